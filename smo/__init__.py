@@ -1,0 +1,1 @@
+"""Batched sliding-mode observers (FOSMO, SOSMO) with streaming metrics."""

@@ -1,0 +1,1 @@
+"""Study definitions (TOML) and the report builder."""

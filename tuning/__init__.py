@@ -1,0 +1,1 @@
+"""Optuna gain tuning, sweeps and the ``smo-tune`` CLI."""

@@ -1,0 +1,541 @@
+r"""Magic Formula tire forces with slip relaxation, and road surfaces as data.
+
+The ground-truth car (``models/simulate.py``) applies the forces of this module at each
+wheel's contact point; MuJoCo's own contact carries only the normal load ``fz``.
+
+Conventions (wheel frame: x along the wheel heading, y to the left, z up)
+-------------------------------------------------------------------------
+``vx, vy``
+    Velocity of the wheel's contact point (the wheel-centre velocity projected on the
+    road plane) in the wheel frame [m/s].
+``omega, radius``
+    Wheel spin rate [rad/s] (positive rolling forward) and effective rolling radius [m];
+    ``u = omega * radius - vx`` is the longitudinal slip velocity [m/s].
+``kappa``
+    Longitudinal slip ratio, steady state ``kappa = (omega r - vx) / |vx|``: positive when
+    driving (the tread moves backwards faster than the road), ``-1`` for a locked wheel
+    rolling forward. The model carries a relaxed ``kappa`` (below), never divides by vx.
+``alpha``
+    Slip angle [rad], steady state ``alpha = -atan(vy / |vx|) ~ -vy / |vx|``: positive when
+    the contact point slides to the right (``vy < 0``).
+``fx``
+    Longitudinal force on the wheel from the road [N], ``fx > 0`` propels the car forward
+    (along the wheel heading); it has the sign of ``kappa``. In the spin dynamics it
+    appears as ``J omega' = Cm - T - r fx - ...`` (DESIGN.md, "The physics").
+``fy``
+    Lateral force on the wheel from the road [N], positive to the left; it has the sign
+    of ``alpha``, i.e. it pushes the contact point against its lateral velocity ``vy``.
+
+Pure force law (Pacejka, *Tire and Vehicle Dynamics*, 3rd ed., 2012, eq. 4.49)
+------------------------------------------------------------------------------
+.. math::
+
+    F = D\,\mu\,F_z \sin\!\big(C \arctan(B s - E (B s - \arctan B s))\big)
+
+with ``s = kappa`` for ``fx`` and ``s = alpha`` [rad] for ``fy``. ``D`` is a peak factor
+(1 nominal), so the peak is ``D mu fz`` and the slope at the origin (slip stiffness) is
+``B C D mu fz``. The road changes only ``mu`` (Pacejka's similarity method, 3rd ed. 4.3.2):
+the peak slip stays put and the slip stiffness scales with ``mu``, the usual trend from
+dry asphalt to snow and ice.
+
+Combined slip
+-------------
+``"ellipse"`` (default): normalised slips ``sx = kappa / kappa_peak``,
+``sy = alpha / alpha_peak``, ``rho = hypot(sx, sy)``, and
+
+.. math::
+
+    F_x = F_{x0}(\rho\,\kappa_{pk})\,s_x / \rho, \qquad
+    F_y = F_{y0}(\rho\,\alpha_{pk})\,s_y / \rho,
+
+so ``(fx / (Dx mu fz))^2 + (fy / (Dy mu fz))^2 <= 1`` always (friction ellipse), and each
+force shrinks as the other slip grows.
+
+``"mf-weighting"``: the MF-5.2 weighting functions (Pacejka 3rd ed. eqs. 4.E50-4.E67,
+shifts and camber terms left out), ``fx = G_xa(kappa, alpha) fx0(kappa)``,
+``fy = G_yk(kappa, alpha) fy0(alpha)`` with
+``G_xa = cos(C_xa atan(B_xa alpha))``, ``B_xa = r_Bx1 cos(atan(r_Bx2 kappa))`` and
+``G_yk = cos(C_yk atan(B_yk kappa))``, ``B_yk = r_By1 cos(atan(r_By2 alpha))``. This is
+the measured-tire form; it can exceed the ellipse by a few per cent near the peak.
+
+Transient slip (first-order relaxation, Pacejka 3rd ed. sec. 7.2.2)
+-------------------------------------------------------------------
+.. math::
+
+    \sigma_x \dot\kappa + |v_x| \kappa = \omega r - v_x, \qquad
+    \sigma_y \dot\alpha + |v_x| \alpha = -v_y
+
+discretised semi-implicitly (unconditionally stable for every ``dt`` and ``vx``):
+``kappa <- (kappa + dt/sigma_x (omega r - vx)) / (1 + dt |vx| / sigma_x)``. At standstill
+``sigma_x kappa`` is the tread deflection, so a wheel at rest holds a static force like a
+spring of stiffness ``B C D mu fz / sigma_x`` instead of dividing by zero. That spring and
+the wheel inertia form a lightly damped mode (about 30 Hz for this car; the relaxation
+term damps it only in proportion to ``|vx|``), so below ``v_low`` the model adds
+Pacejka's low-speed damping (3rd ed. eq. 8.126, MF-Tyre's ``k_Vlow``):
+
+.. math::
+
+    \kappa_{eff} = \kappa + w\,d_x\,(\omega r - v_x), \quad
+    \alpha_{eff} = \alpha - w\,d_y\,v_y, \quad
+    w = \tfrac12 (1 + \cos(\pi |v_x| / v_{low})) \text{ for } |v_x| < v_{low}, \text{ else } 0,
+
+which is a damper of ``d_x B C D mu fz`` [N s/m] on the slip velocity. The defaults make
+the standstill wheel mode about critically damped for a ~0.9 kg m^2 wheel at ~3 kN
+(``tests/test_tire.py`` checks a wheel at rest settles without oscillating).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+ArrayLike = np.ndarray | float
+
+COMBINED_METHODS = ("ellipse", "mf-weighting")
+
+
+def _finite_positive(owner: str, name: str, value: float, *, allow_zero: bool = False) -> None:
+    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        bound = ">= 0" if allow_zero else "> 0"
+        raise InputError(f"{owner}.{name} must be finite and {bound}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MagicFormula:
+    """Coefficients of one direction of the Magic Formula (module docstring).
+
+    Parameters
+    ----------
+    B : float
+        Stiffness factor [1/unit slip], > 0.
+    C : float
+        Shape factor, ``0 < C < 2``; the curve has a peak only for ``C > 1``.
+    D : float
+        Peak factor [-], 1 nominal: the peak force is ``D mu fz``.
+    E : float
+        Curvature factor, ``E <= 1`` (keeps the curve's argument monotone).
+    """
+
+    B: float
+    C: float
+    D: float
+    E: float
+
+    def __post_init__(self) -> None:
+        _finite_positive("MagicFormula", "B", self.B)
+        _finite_positive("MagicFormula", "D", self.D)
+        if not (math.isfinite(self.C) and 0 < self.C < 2):
+            raise InputError(f"MagicFormula.C must be in (0, 2), got {self.C!r}")
+        if not (math.isfinite(self.E) and self.E <= 1):
+            raise InputError(f"MagicFormula.E must be finite and <= 1, got {self.E!r}")
+
+    @property
+    def stiffness(self) -> float:
+        """Normalised slip stiffness ``B C D`` (slope at zero slip per unit ``mu fz``)."""
+        return self.B * self.C * self.D
+
+    def peak_slip(self) -> float:
+        r"""Slip ``s > 0`` at which the curve peaks (``inf`` if ``C <= 1``: no peak).
+
+        Solves :math:`B s - E (B s - \arctan B s) = \tan(\pi / (2 C))` by bisection on
+        ``x = B s``; the left side is strictly increasing for ``E <= 1``.
+        """
+        if self.C <= 1:
+            return math.inf
+        target = math.tan(math.pi / (2 * self.C))
+        E = self.E
+
+        def g(x: float) -> float:
+            return x - E * (x - math.atan(x))
+
+        hi = 1.0
+        while g(hi) < target:
+            hi *= 2.0
+            if hi > 1e12:  # E = 1 and target >= pi/2: argument never reaches it
+                return math.inf
+        lo = 0.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if g(mid) < target:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo <= 1e-15 * hi:
+                break
+        return 0.5 * (lo + hi) / self.B
+
+
+@dataclass(frozen=True)
+class CombinedWeights:
+    """MF-5.2 combined-slip weighting coefficients (``combined="mf-weighting"``).
+
+    Defaults are Pacejka's car tire (3rd ed., Table 4.1 / appendix 3, 205/60R15),
+    rounded: ``r_Bx1 = 13``, ``r_Bx2 = 9.7``, ``r_Cx1 = 1``, ``r_By1 = 10.6``,
+    ``r_By2 = 7.8``, ``r_Cy1 = 1``. ``r_Cx1, r_Cy1`` must be in ``(0, 1]`` so each weight
+    falls monotonically from 1 as the other slip grows.
+    """
+
+    rbx1: float = 13.0
+    rbx2: float = 9.7
+    rcx1: float = 1.0
+    rby1: float = 10.6
+    rby2: float = 7.8
+    rcy1: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("rbx1", "rbx2", "rby1", "rby2"):
+            _finite_positive("CombinedWeights", name, getattr(self, name), allow_zero=True)
+        for name in ("rcx1", "rcy1"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 < v <= 1):
+                raise InputError(f"CombinedWeights.{name} must be in (0, 1], got {v!r}")
+
+
+@dataclass(frozen=True)
+class TireParams:
+    """A tire: Magic Formula coefficients, relaxation, low-speed and rolling terms.
+
+    The defaults are a representative 185/70R14 passenger tire at about 3 kN, not a fit
+    to one measured tire: longitudinal stiffness ``B C D = 21.5`` per unit slip and ``mu
+    fz`` (about 64 kN at 3 kN) with the peak at 10.8 % slip; cornering stiffness ``15.4``
+    per rad and ``mu fz`` (about 46 kN/rad = 0.8 kN/deg at 3 kN) with the peak at 8.0 deg,
+    the usual magnitudes for this size (Pacejka 3rd ed. ch. 1 and 4; Gillespie,
+    *Fundamentals of Vehicle Dynamics*, ch. 10). Relaxation lengths follow
+    ``sigma = C_F / c_carcass`` with carcass stiffnesses of a few 100 kN/m: 0.15 m and
+    0.35 m (Pacejka 3rd ed. sec. 7.2, "about the size of the contact length ... to
+    half the tire radius and more").
+
+    Parameters
+    ----------
+    longitudinal, lateral : MagicFormula
+        Pure-slip curves in ``kappa`` [-] and ``alpha`` [rad].
+    relaxation_length_x, relaxation_length_y : float
+        ``sigma_x``, ``sigma_y`` [m], > 0.
+    v_low : float
+        Speed [m/s] below which the low-speed damping fades in, > 0.
+    low_speed_damping_x, low_speed_damping_y : float
+        ``d_x``, ``d_y`` [s/m], >= 0, slip added per m/s of slip velocity at standstill.
+    combined : str
+        ``"ellipse"`` or ``"mf-weighting"`` (module docstring).
+    weights : CombinedWeights
+        Used by ``"mf-weighting"`` only.
+    rolling_resistance : float
+        ``f_rr`` [-], >= 0: rolling-resistance moment ``f_rr fz r`` against the spin
+        (:func:`rolling_resistance_moment`; 0.010-0.015 on asphalt, Gillespie ch. 4).
+    rolling_radius : float
+        Effective rolling radius [m] used by :func:`rolling_resistance_moment` when no
+        radius is given (0.29 m for 185/70R14).
+    """
+
+    longitudinal: MagicFormula = MagicFormula(B=13.0, C=1.65, D=1.0, E=0.0)
+    lateral: MagicFormula = MagicFormula(B=11.0, C=1.4, D=1.0, E=-1.0)
+    relaxation_length_x: float = 0.15
+    relaxation_length_y: float = 0.35
+    v_low: float = 2.0
+    low_speed_damping_x: float = 0.06
+    low_speed_damping_y: float = 0.25
+    combined: str = "ellipse"
+    weights: CombinedWeights = CombinedWeights()
+    rolling_resistance: float = 0.012
+    rolling_radius: float = 0.29
+
+    def __post_init__(self) -> None:
+        for name in ("relaxation_length_x", "relaxation_length_y", "v_low", "rolling_radius"):
+            _finite_positive("TireParams", name, getattr(self, name))
+        for name in ("low_speed_damping_x", "low_speed_damping_y", "rolling_resistance"):
+            _finite_positive("TireParams", name, getattr(self, name), allow_zero=True)
+        if self.combined not in COMBINED_METHODS:
+            raise InputError(
+                f"TireParams.combined must be one of {', '.join(COMBINED_METHODS)}, "
+                f"got {self.combined!r}"
+            )
+        if self.combined == "ellipse":
+            for name in ("longitudinal", "lateral"):
+                if not math.isfinite(getattr(self, name).peak_slip()):
+                    raise InputError(
+                        f"TireParams.{name}.C must be > 1 (a curve with a peak) for "
+                        f"combined='ellipse', got {getattr(self, name).C!r}"
+                    )
+
+    def replace(self, **changes: object) -> TireParams:
+        """A copy with some fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+# -- road surfaces ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A road surface: friction coefficient ``mu`` scaling the tire's peak force.
+
+    Parameters
+    ----------
+    name : str
+        Registry key.
+    mu : float
+        Peak friction coefficient [-], > 0 (multiplies ``D fz``).
+    description : str
+        Where the number comes from.
+    """
+
+    name: str
+    mu: float
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        _finite_positive(f"Surface({self.name!r})", "mu", self.mu)
+
+
+#: Typical peak friction of a passenger tire (Pacejka 3rd ed. Table 4.x surface sets
+#: D = 1.0 / 0.82 / 0.3 / 0.1; Gillespie ch. 10; ABS literature, e.g. Burckhardt 1993).
+SURFACES: dict[str, Surface] = {
+    s.name: s
+    for s in (
+        Surface("dry", 1.0, "dry asphalt"),
+        Surface("wet", 0.7, "wet asphalt, ~1 mm water film"),
+        Surface("snow", 0.3, "packed snow"),
+        Surface("ice", 0.1, "smooth ice near 0 degC"),
+    )
+}
+
+
+def surface(name: str) -> Surface:
+    """The surface called ``name``; an unknown name raises ``InputError`` listing them."""
+    try:
+        return SURFACES[name]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown road surface {name!r}; valid: {', '.join(SURFACES)}") from None
+
+
+# -- pure vectorised force laws ---------------------------------------------------------
+
+
+def magic_formula(slip: ArrayLike, fz: ArrayLike, mu: ArrayLike, mf: MagicFormula) -> np.ndarray:
+    r"""Pure-slip Magic Formula force, broadcast over any shapes.
+
+    .. math:: F = D \mu F_z \sin(C \arctan(B s - E (B s - \arctan B s)))
+
+    Parameters
+    ----------
+    slip : array_like
+        ``kappa`` [-] or ``alpha`` [rad], any shape.
+    fz : array_like
+        Normal load [N]; negative values are treated as 0 (no contact, no force).
+    mu : array_like
+        Road friction coefficient [-].
+    mf : MagicFormula
+        The curve.
+
+    Returns
+    -------
+    ndarray
+        Force [N], shape ``broadcast(slip, fz, mu)``; odd in ``slip``.
+    """
+    x = mf.B * np.asarray(slip, dtype=float)
+    arg = x - mf.E * (x - np.arctan(x))
+    return (mf.D * np.asarray(mu) * np.maximum(fz, 0.0)) * np.sin(mf.C * np.arctan(arg))
+
+
+def combined_forces(
+    kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, mu: ArrayLike, params: TireParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Combined-slip forces ``(fx, fy)`` [N] (module docstring, "Combined slip").
+
+    Parameters
+    ----------
+    kappa, alpha : array_like
+        Slip ratio [-] and slip angle [rad], broadcastable, e.g. ``(nsim, 4)``.
+    fz, mu : array_like
+        Normal load [N] and road friction [-], broadcastable to the same shape.
+    params : TireParams
+        ``params.combined`` selects ``"ellipse"`` or ``"mf-weighting"``.
+
+    Returns
+    -------
+    fx, fy : ndarray
+        Wheel-frame forces, shape ``broadcast(kappa, alpha, fz, mu)``.
+    """
+    kappa = np.asarray(kappa, dtype=float)
+    alpha = np.asarray(alpha, dtype=float)
+    mfx, mfy = params.longitudinal, params.lateral
+    if params.combined == "ellipse":
+        kp, ap = mfx.peak_slip(), mfy.peak_slip()
+        sx, sy = kappa / kp, alpha / ap
+        rho = np.maximum(np.hypot(sx, sy), 1e-12)
+        fx = magic_formula(rho * kp, fz, mu, mfx) * (sx / rho)
+        fy = magic_formula(rho * ap, fz, mu, mfy) * (sy / rho)
+        return np.broadcast_arrays(fx, fy)  # type: ignore[return-value]
+    w = params.weights
+    b_xa = w.rbx1 * np.cos(np.arctan(w.rbx2 * kappa))
+    g_xa = np.cos(w.rcx1 * np.arctan(b_xa * alpha))
+    b_yk = w.rby1 * np.cos(np.arctan(w.rby2 * alpha))
+    g_yk = np.cos(w.rcy1 * np.arctan(b_yk * kappa))
+    fx = g_xa * magic_formula(kappa, fz, mu, mfx)
+    fy = g_yk * magic_formula(alpha, fz, mu, mfy)
+    return np.broadcast_arrays(fx, fy)  # type: ignore[return-value]
+
+
+def low_speed_weight(vx: ArrayLike, v_low: float) -> np.ndarray:
+    r"""Low-speed damping weight :math:`w = \frac12(1 + \cos(\pi |v_x| / v_{low}))`, 0 above."""
+    r = np.minimum(np.abs(vx) / v_low, 1.0)
+    return 0.5 * (1.0 + np.cos(np.pi * r))
+
+
+def relax_slip(
+    kappa: ArrayLike,
+    alpha: ArrayLike,
+    omega: ArrayLike,
+    radius: ArrayLike,
+    vx: ArrayLike,
+    vy: ArrayLike,
+    dt: float,
+    params: TireParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""One semi-implicit step of the slip relaxation (module docstring).
+
+    .. math::
+
+        \kappa_{k+1} = \frac{\kappa_k + \frac{dt}{\sigma_x}(\omega r - v_x)}
+                            {1 + dt |v_x| / \sigma_x}, \qquad
+        \alpha_{k+1} = \frac{\alpha_k - \frac{dt}{\sigma_y} v_y}{1 + dt |v_x| / \sigma_y}
+
+    Returns the new ``(kappa, alpha)``, shape ``broadcast`` of the inputs.
+    """
+    sx, sy = params.relaxation_length_x, params.relaxation_length_y
+    avx = np.abs(vx)
+    u = np.asarray(omega) * radius - vx
+    k_new = (kappa + (dt / sx) * u) / (1.0 + (dt / sx) * avx)
+    a_new = (alpha - (dt / sy) * np.asarray(vy)) / (1.0 + (dt / sy) * avx)
+    return k_new, a_new
+
+
+def tire_forces(
+    kappa: ArrayLike,
+    alpha: ArrayLike,
+    omega: ArrayLike,
+    radius: ArrayLike,
+    vx: ArrayLike,
+    vy: ArrayLike,
+    fz: ArrayLike,
+    mu: ArrayLike,
+    params: TireParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Forces from relaxed slips plus the low-speed damping (module docstring).
+
+    Returns ``(fx, fy)`` [N] for the relaxed ``kappa, alpha`` after the damping terms
+    ``w d_x (omega r - vx)`` and ``-w d_y vy`` are added to them.
+    """
+    w = low_speed_weight(vx, params.v_low)
+    u = np.asarray(omega) * radius - vx
+    k_eff = kappa + w * params.low_speed_damping_x * u
+    a_eff = alpha - w * params.low_speed_damping_y * np.asarray(vy)
+    return combined_forces(k_eff, a_eff, fz, mu, params)
+
+
+def rolling_resistance_moment(
+    omega: ArrayLike, fz: ArrayLike, params: TireParams, radius: ArrayLike | None = None
+) -> np.ndarray:
+    r"""Rolling-resistance moment [N m] with the sign of ``omega`` (to be subtracted).
+
+    .. math:: M_{rr} = f_{rr} F_z r \,\mathrm{sat}(\omega r / v_{rr}), \quad v_{rr} = 0.1 m/s
+
+    The simulation applies it as ``J omega' = Cm - T - r fx - M_rr``: one of the
+    unmodelled terms the observers call ``mu`` (DESIGN.md). The saturation (linear below
+    0.1 m/s of rolling speed) keeps a wheel at rest from chattering.
+    """
+    r = params.rolling_radius if radius is None else radius
+    sat = np.clip(np.asarray(omega) * r / 0.1, -1.0, 1.0)
+    return params.rolling_resistance * np.maximum(fz, 0.0) * r * sat
+
+
+# -- the thin object the simulation steps -----------------------------------------------
+
+
+@dataclass
+class TireState:
+    """Relaxed slips, arrays of one shape (e.g. ``(nsim, 4)``), updated in place.
+
+    Attributes
+    ----------
+    kappa : ndarray
+        Relaxed longitudinal slip ratio [-] (log it as ``slip_ratio``).
+    alpha : ndarray
+        Relaxed slip angle [rad] (log it as ``slip_angle``).
+    """
+
+    kappa: np.ndarray
+    alpha: np.ndarray
+
+
+class TireModel:
+    """Transient Magic Formula tire stepped by the simulation.
+
+    Parameters
+    ----------
+    params : TireParams
+        The tire; its constants are precomputed here.
+
+    Examples
+    --------
+    >>> tm = TireModel(TireParams())
+    >>> st = tm.initial_state((4,))
+    >>> fx, fy = tm.step(st, omega, 0.29, vx, vy, fz, mu, 1e-3)  # doctest: +SKIP
+    """
+
+    def __init__(self, params: TireParams | None = None) -> None:
+        self.params = params if params is not None else TireParams()
+        p = self.params
+        self._kp = p.longitudinal.peak_slip()
+        self._ap = p.lateral.peak_slip()
+
+    def initial_state(self, shape: int | tuple[int, ...]) -> TireState:
+        """Zero slips of ``shape`` (a car at rest or rolling freely)."""
+        return TireState(kappa=np.zeros(shape), alpha=np.zeros(shape))
+
+    def step(
+        self,
+        state: TireState,
+        omega: ArrayLike,
+        radius: ArrayLike,
+        vx: ArrayLike,
+        vy: ArrayLike,
+        fz: ArrayLike,
+        mu: ArrayLike,
+        dt: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the relaxed slips by ``dt`` and return the forces ``(fx, fy)`` [N].
+
+        Parameters
+        ----------
+        state : TireState
+            Updated in place; its arrays fix the shape, e.g. ``(4,)`` or ``(nsim, 4)``.
+        omega : array_like
+            Wheel spin rate [rad/s].
+        radius : array_like
+            Effective rolling radius [m].
+        vx, vy : array_like
+            Contact-point velocity in the wheel frame [m/s].
+        fz : array_like
+            Normal load [N] (>= 0; 0 gives zero force).
+        mu : array_like
+            Road friction per wheel [-] (mu-split, mu-step).
+        dt : float
+            Step [s], > 0.
+
+        Returns
+        -------
+        fx, fy : ndarray
+            Wheel-frame forces of ``state``'s shape (module docstring for signs).
+        """
+        p = self.params
+        k, a = relax_slip(state.kappa, state.alpha, omega, radius, vx, vy, dt, p)
+        state.kappa[...] = k
+        state.alpha[...] = a
+        return tire_forces(state.kappa, state.alpha, omega, radius, vx, vy, fz, mu, p)

@@ -489,11 +489,15 @@ class TireModel:
     >>> fx, fy = tm.step(st, omega, 0.29, vx, vy, fz, mu, 1e-3)  # doctest: +SKIP
     """
 
+    #: States with at most this many elements (and 1-D) take the scalar ``math`` path.
+    FAST_PATH_MAX_SIZE = 16
+
     def __init__(self, params: TireParams | None = None) -> None:
         self.params = params if params is not None else TireParams()
         p = self.params
         self._kp = p.longitudinal.peak_slip()
         self._ap = p.lateral.peak_slip()
+        self._ellipse = p.combined == "ellipse"
 
     def initial_state(self, shape: int | tuple[int, ...]) -> TireState:
         """Zero slips of ``shape`` (a car at rest or rolling freely)."""
@@ -534,8 +538,90 @@ class TireModel:
         fx, fy : ndarray
             Wheel-frame forces of ``state``'s shape (module docstring for signs).
         """
+        kappa = state.kappa
+        if kappa.ndim == 1 and kappa.size <= self.FAST_PATH_MAX_SIZE:
+            return self._step_scalar(state, omega, radius, vx, vy, fz, mu, dt)
         p = self.params
-        k, a = relax_slip(state.kappa, state.alpha, omega, radius, vx, vy, dt, p)
-        state.kappa[...] = k
+        k, a = relax_slip(kappa, state.alpha, omega, radius, vx, vy, dt, p)
+        kappa[...] = k
         state.alpha[...] = a
-        return tire_forces(state.kappa, state.alpha, omega, radius, vx, vy, fz, mu, p)
+        return tire_forces(kappa, state.alpha, omega, radius, vx, vy, fz, mu, p)
+
+    def _step_scalar(
+        self,
+        state: TireState,
+        omega: ArrayLike,
+        radius: ArrayLike,
+        vx: ArrayLike,
+        vy: ArrayLike,
+        fz: ArrayLike,
+        mu: ArrayLike,
+        dt: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The same law as :func:`relax_slip` + :func:`tire_forces`, per element in ``math``.
+
+        NumPy's per-call overhead dominates on ``(4,)`` arrays (about 10x slower); the
+        tests check this path against the array functions.
+        """
+        p = self.params
+        shape = state.kappa.shape
+        n = state.kappa.size
+        om, rl, vxl, vyl = (_as_list(v, shape, n) for v in (omega, radius, vx, vy))
+        fzl, mul = _as_list(fz, shape, n), _as_list(mu, shape, n)
+        kl, al = state.kappa.tolist(), state.alpha.tolist()
+        cx, cy = dt / p.relaxation_length_x, dt / p.relaxation_length_y
+        mfx, mfy = p.longitudinal, p.lateral
+        v_low, d_x, d_y = p.v_low, p.low_speed_damping_x, p.low_speed_damping_y
+        atan, sin, cos = math.atan, math.sin, math.cos
+        fxo, fyo = [0.0] * n, [0.0] * n
+        ellipse = self._ellipse
+        kp, ap = self._kp, self._ap
+        wt = p.weights
+        for i in range(n):
+            v = vxl[i]
+            av = abs(v)
+            u = om[i] * rl[i] - v
+            k = (kl[i] + cx * u) / (1.0 + cx * av)
+            a = (al[i] - cy * vyl[i]) / (1.0 + cy * av)
+            kl[i] = k
+            al[i] = a
+            if av < v_low:
+                w = 0.5 * (1.0 + cos(math.pi * av / v_low))
+                k += w * d_x * u
+                a -= w * d_y * vyl[i]
+            f = fzl[i]
+            if f <= 0.0:
+                continue
+            muf = mul[i] * f
+            if ellipse:
+                sx, sy = k / kp, a / ap
+                rho = math.hypot(sx, sy)
+                if rho == 0.0:
+                    continue
+                x = mfx.B * kp * rho
+                fx0 = mfx.D * muf * sin(mfx.C * atan(x - mfx.E * (x - atan(x))))
+                x = mfy.B * ap * rho
+                fy0 = mfy.D * muf * sin(mfy.C * atan(x - mfy.E * (x - atan(x))))
+                fxo[i] = fx0 * sx / rho
+                fyo[i] = fy0 * sy / rho
+            else:
+                x = mfx.B * k
+                fx0 = mfx.D * muf * sin(mfx.C * atan(x - mfx.E * (x - atan(x))))
+                x = mfy.B * a
+                fy0 = mfy.D * muf * sin(mfy.C * atan(x - mfy.E * (x - atan(x))))
+                g_xa = cos(wt.rcx1 * atan(wt.rbx1 * cos(atan(wt.rbx2 * k)) * a))
+                g_yk = cos(wt.rcy1 * atan(wt.rby1 * cos(atan(wt.rby2 * a)) * k))
+                fxo[i] = g_xa * fx0
+                fyo[i] = g_yk * fy0
+        state.kappa[:] = kl
+        state.alpha[:] = al
+        return np.array(fxo), np.array(fyo)
+
+
+def _as_list(x: ArrayLike, shape: tuple[int, ...], n: int) -> list[float]:
+    """``x`` broadcast to ``shape`` as a flat list of floats (cheap for the usual cases)."""
+    if type(x) is np.ndarray and x.shape == shape:
+        return x.tolist()
+    if isinstance(x, (int, float)):
+        return [float(x)] * n
+    return np.broadcast_to(np.asarray(x, dtype=float), shape).ravel().tolist()

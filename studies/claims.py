@@ -1,0 +1,375 @@
+"""The paper's Section 5 claims as computed checks: holds / does not hold, with numbers.
+
+Each claim is a function of one tidy metrics frame (one row per case × observer × wheel,
+as :mod:`studies.paper` builds it from ``smo.observe``) and the thresholds of the study
+file (:class:`studies.spec.PaperClaims`); nothing in a verdict is written by hand. The
+paper's wording and how each is read:
+
+=========================  ==============================================================
+paper (Section 5)          check, per case (speed)
+=========================  ==============================================================
+FOSMO "convergence of the  every wheel's FOSMO force estimate enters the band and stays
+estimated force ... in     (``converged``, finite ``t_conv``), nothing diverged
+finite time"
+"chattering for t in       FOSMO's chattering (RMS of the 10 Hz high-passed force
+[0, 2 s]"                  estimate) in ``[0, window]`` is at least ``ratio_min`` times
+                           its value after ``window`` (mean over wheels)
+SOSMO "good convergence    every wheel's SOSMO force estimate converges, none diverged
+in finite time"
+"the chattering            SOSMO's chattering (design metric, mean over wheels) is below
+phenomena is reduced"      FOSMO's at the same speed
+both observers "track Fx"  every wheel's force NRMSE after convergence (% of its mean
+(Figs. 8, 9, 12, 13)       normal load) is below ``nrmse_max``, for each observer
+=========================  ==============================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .spec import PaperClaims
+
+REQUIRED_COLUMNS = (
+    "case",
+    "observer",
+    "wheel",
+    "converged",
+    "t_conv",
+    "diverged",
+    "chattering",
+    "nrmse_force",
+    "chatter_early",
+    "chatter_late",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """One checked claim.
+
+    Attributes
+    ----------
+    id : str
+        Stable identifier, e.g. ``"fosmo-finite-time"``.
+    case : str
+        The case (speed) it was checked on.
+    paper : str
+        What the paper says.
+    holds : bool
+        The verdict.
+    value, threshold : float
+        The deciding number and what it was compared with (units in ``unit``).
+    unit : str
+    detail : str
+        One line with the numbers behind the verdict.
+    """
+
+    id: str
+    case: str
+    paper: str
+    holds: bool
+    value: float
+    threshold: float
+    unit: str
+    detail: str
+
+    @property
+    def verdict(self) -> str:
+        """``"holds"`` or ``"does not hold"``."""
+        return "holds" if self.holds else "does not hold"
+
+
+def chattering_split(
+    t: np.ndarray, fx_hat: np.ndarray, window: float, *, cutoff: float = 10.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Chattering of a force estimate inside ``[0, window]`` and after it.
+
+    The design's chattering metric (RMS of the estimate high-passed by a 2nd-order
+    Butterworth at ``cutoff`` Hz), split at ``t = t[0] + window``:
+
+    .. math::
+
+        c_{early} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t \\le t_0 + w},
+        \\qquad c_{late} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t > t_0 + w}
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Time [s], evenly spaced.
+    fx_hat : ndarray, shape (N, L)
+        Force estimates [N] for L lanes (e.g. the four wheels).
+    window : float
+        Split time after the start [s].
+    cutoff : float
+        High-pass cutoff [Hz].
+
+    Returns
+    -------
+    early, late : ndarray, shape (L,)
+        RMS [N]; NaN where a part is empty or a lane is non-finite.
+    """
+    from scipy.signal import butter, sosfilt
+
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(fx_hat, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
+    fs = (t.size - 1) / (t[-1] - t[0])
+    sos = butter(2, cutoff, btype="highpass", fs=fs, output="sos")
+    finite = np.all(np.isfinite(x), axis=0)
+    hp = sosfilt(sos, np.where(np.isfinite(x), x, 0.0), axis=0)
+    early_mask = t <= t[0] + window
+
+    def rms(mask: np.ndarray) -> np.ndarray:
+        if not mask.any():
+            return np.full(x.shape[1], np.nan)
+        return np.sqrt(np.mean(hp[mask] ** 2, axis=0))
+
+    early, late = rms(early_mask), rms(~early_mask)
+    early[~finite] = np.nan
+    late[~finite] = np.nan
+    return early, late
+
+
+def _check_columns(metrics: pd.DataFrame) -> None:
+    missing = [c for c in REQUIRED_COLUMNS if c not in metrics.columns]
+    if missing:
+        raise ValueError(f"claims need metrics columns {missing}")
+
+
+def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim:
+    ok = sub["converged"].astype(bool) & ~sub["diverged"].astype(bool)
+    n_ok = int(ok.sum())
+    t_max = float(sub["t_conv"].where(ok).max()) if n_ok else float("nan")
+    slow = ", ".join(sub.loc[~ok, "wheel"].astype(str)) or "none"
+    detail = (
+        f"{n_ok}/{len(sub)} wheels converge; t_conv max {t_max:.3g} s"
+        if n_ok
+        else f"no wheel converges ({len(sub)} checked)"
+    )
+    if n_ok < len(sub):
+        detail += f"; not converged: {slow}"
+    return Claim(
+        f"{observer}-finite-time",
+        case,
+        paper,
+        bool(n_ok == len(sub) and len(sub) > 0),
+        t_max,
+        float("nan"),
+        "s",
+        detail,
+    )
+
+
+def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
+    """Check every claim on every case.
+
+    Parameters
+    ----------
+    metrics : pandas.DataFrame
+        One row per case × observer × wheel with :data:`REQUIRED_COLUMNS`; ``observer``
+        is ``"fosmo"`` or ``"sosmo"``.
+    th : PaperClaims
+        The thresholds (chattering window and ratio, NRMSE limit).
+
+    Returns
+    -------
+    list of Claim
+        Per case: FOSMO finite time, FOSMO early chattering, SOSMO finite time, SOSMO
+        chatters less, and Fx tracking for each observer.
+    """
+    _check_columns(metrics)
+    out: list[Claim] = []
+    for case, cdf in metrics.groupby("case", sort=False):
+        case = str(case)
+        fo = cdf[cdf["observer"] == "fosmo"]
+        so = cdf[cdf["observer"] == "sosmo"]
+        if len(fo):
+            out.append(
+                _converges(fo, "fosmo", case, "FOSMO's force estimate converges in finite time")
+            )
+            early = (
+                float(np.nanmean(fo["chatter_early"]))
+                if fo["chatter_early"].notna().any()
+                else float("nan")
+            )
+            late = (
+                float(np.nanmean(fo["chatter_late"]))
+                if fo["chatter_late"].notna().any()
+                else float("nan")
+            )
+            ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
+            out.append(
+                Claim(
+                    "fosmo-early-chattering",
+                    case,
+                    f"FOSMO chatters for t in [0, {th.chattering_window:g} s]",
+                    bool(np.isfinite(early) and ratio >= th.chattering_ratio_min),
+                    ratio,
+                    th.chattering_ratio_min,
+                    "×",
+                    f"chattering {early:.3g} N in [0, {th.chattering_window:g} s] vs "
+                    f"{late:.3g} N after (mean over wheels): ratio {ratio:.3g} "
+                    f"(needs ≥ {th.chattering_ratio_min:g})",
+                )
+            )
+        if len(so):
+            out.append(
+                _converges(so, "sosmo", case, "SOSMO's force estimate converges in finite time")
+            )
+        if len(fo) and len(so):
+            c_fo = float(fo["chattering"].mean())
+            c_so = float(so["chattering"].mean())
+            ratio = c_so / c_fo if c_fo > 0 else float("nan")
+            out.append(
+                Claim(
+                    "sosmo-less-chattering",
+                    case,
+                    "SOSMO reduces the chattering of FOSMO",
+                    bool(c_so < c_fo),
+                    ratio,
+                    1.0,
+                    "×",
+                    f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (mean over "
+                    f"wheels): SOSMO/FOSMO = {ratio:.3g} (needs < 1)",
+                )
+            )
+        for obs, sub in (("fosmo", fo), ("sosmo", so)):
+            if not len(sub):
+                continue
+            nr = sub["nrmse_force"].astype(float)
+            worst = float(nr.max()) if nr.notna().all() else float("nan")
+            w_worst = str(sub.loc[nr.idxmax(), "wheel"]) if nr.notna().any() else "—"
+            holds = bool(np.isfinite(worst) and worst < th.nrmse_max)
+            detail = (
+                f"force NRMSE max {worst:.3g} % ({w_worst}), mean {float(nr.mean()):.3g} % "
+                f"(needs < {th.nrmse_max:g} % of mean Fz on every wheel)"
+                if np.isfinite(worst)
+                else "force NRMSE undefined on some wheel (never converged or diverged)"
+            )
+            out.append(
+                Claim(
+                    f"{obs}-tracks-fx",
+                    case,
+                    f"{obs.upper()} tracks Fx",
+                    holds,
+                    worst,
+                    th.nrmse_max,
+                    "%",
+                    detail,
+                )
+            )
+    return out
+
+
+def to_frame(claims: list[Claim]) -> pd.DataFrame:
+    """One row per claim: ``claim, case, paper, verdict, holds, value, threshold, unit,
+    detail``."""
+    import pandas as pd
+
+    return pd.DataFrame(
+        [
+            {
+                "claim": c.id,
+                "case": c.case,
+                "paper": c.paper,
+                "verdict": c.verdict,
+                "holds": c.holds,
+                "value": c.value,
+                "threshold": c.threshold,
+                "unit": c.unit,
+                "detail": c.detail,
+            }
+            for c in claims
+        ]
+    )
+
+
+def differences(claims: list[Claim], conditions: pd.DataFrame) -> list[str]:
+    """Why our result differs from the paper's, computed from the convergence conditions.
+
+    Parameters
+    ----------
+    claims : list of Claim
+    conditions : pandas.DataFrame
+        ``smo.conditions.check_fosmo`` / ``check_sosmo`` rows with added ``case`` and
+        ``observer`` columns (``condition, lhs, rhs, holds`` per wheel).
+
+    Returns
+    -------
+    list of str
+        Markdown bullet texts: one per claim that does not hold, with the likely cause,
+        then one per paper condition our trajectories violate.
+    """
+    lines: list[str] = []
+
+    def cond(case: str, observer: str, name: str) -> pd.DataFrame:
+        c = conditions
+        return c[(c["case"] == case) & (c["observer"] == observer) & (c["condition"] == name)]
+
+    for c in claims:
+        if c.holds:
+            continue
+        why = []
+        obs = c.id.split("-")[0]
+        if c.id in ("fosmo-finite-time", "fosmo-tracks-fx"):
+            c13 = cond(c.case, "fosmo", "13")
+            loop = cond(c.case, "fosmo", "force-loop")
+            if len(c13) and not c13["holds"].all():
+                why.append(
+                    f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {c13['lhs'].iloc[0]:.3g} "
+                    f"rad/s vs |x̃2(0)| up to {c13['rhs'].max():.3g} rad/s), so x̂1 cannot "
+                    "slide until λ2 has pulled x̂2 up to ω"
+                )
+            if len(loop) and not loop["holds"].all():
+                why.append(
+                    "the averaged force loop (eq. 14) is not Hurwitz: λ3 has the wrong sign for U"
+                )
+        if c.id in ("sosmo-finite-time", "sosmo-tracks-fx", "sosmo-less-chattering"):
+            c24 = cond(c.case, "sosmo", "24")
+            if len(c24) and not c24["holds"].all():
+                bad = c24[~c24["holds"]]
+                why.append(
+                    f"β = {bad['lhs'].iloc[0]:.3g} rad/s² is below the perturbation this run "
+                    f"meets, max|Φ| = r·max|Fx|/J up to {bad['rhs'].max():.3g} rad/s² on "
+                    f"{', '.join(bad['wheel'].astype(str))} (eqs. 24, 27): the sliding mode "
+                    "is lost while the force is large"
+                )
+        if c.id == "fosmo-early-chattering":
+            why.append(
+                "in our run FOSMO's switching does not die out after the window: x̂3 "
+                "integrates λ3·sign(e) for the whole run, so its ripple (≈ λ3·dt per "
+                "sample) stays"
+            )
+        if c.id == "sosmo-less-chattering":
+            why.append(
+                "the force estimate of SOSMO is U⁻¹·LPF(β·sign e), whose ripple scales with β "
+                "and the filter's τ; FOSMO's scales with λ3·dt"
+            )
+        if not why:
+            why.append(f"{obs.upper()}'s measured numbers: {c.detail}")
+        lines.append(
+            f"**{c.paper} ({c.case})** does not hold here: {c.detail}. Likely cause: "
+            + "; ".join(why)
+            + "."
+        )
+    # conditions that fail although the claim may hold (the paper's proof does not apply)
+    for (case, observer, name), grp in conditions.groupby(
+        ["case", "observer", "condition"], sort=False
+    ):
+        if grp["holds"].all() or name in ("lambda3-rule", "19-20", "28"):
+            continue
+        text = str(grp["text"].iloc[0])
+        lines.append(
+            f"{observer.upper()} at {case}: the paper's condition {text} (eq. {name}) does "
+            f"not hold on {int((~grp['holds']).sum())}/{len(grp)} wheels "
+            f"(lhs {grp['lhs'].iloc[0]:.3g} vs rhs up to {grp['rhs'].max():.3g}); "
+            "its convergence proof does not cover this run, whatever the measured result."
+        )
+    return lines

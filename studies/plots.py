@@ -1,0 +1,295 @@
+"""Study figures: vehicle states (the paper's Fig. 5), gain heatmaps, robustness spreads.
+
+Per-wheel ω / Fx figures (Figs. 6–13) come from ``smo.plots``; the Pareto front from
+``tuning``. Every function returns a :class:`matplotlib.figure.Figure` (Agg backend), with
+axes labelled in units and legends; :meth:`studies.report.Report.figure` saves it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from models.trajectory import WHEELS  # noqa: E402
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from models.trajectory import Trajectory
+
+WHEEL_COLORS = dict(zip(WHEELS, ("tab:blue", "tab:orange", "tab:green", "tab:red"), strict=True))
+LINESTYLES = ("-", "--", ":", "-.")
+
+
+def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figure:
+    """Steering, longitudinal acceleration, speed and path of each case (paper Fig. 5).
+
+    Parameters
+    ----------
+    trajs : mapping label -> Trajectory
+        One line style per case (solid, dashed, ...), as the paper's Fig. 5
+        (``—`` 60 km/h, ``--`` 80 km/h).
+    """
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), layout="constrained")
+    (a_steer, a_ax), (a_v, a_xy) = axes
+    for k, (label, tr) in enumerate(trajs.items()):
+        ls = LINESTYLES[k % len(LINESTYLES)]
+        color = f"C{k}"
+        kw = dict(ls=ls, color=color, lw=1.3, label=label)
+        if tr.steer is not None:
+            a_steer.plot(tr.t, np.degrees(tr.steer), **kw)
+        ax = tr.ax if tr.ax is not None else np.gradient(tr.vx, tr.t)
+        a_ax.plot(tr.t, ax, **kw)
+        a_v.plot(tr.t, tr.vx * 3.6, **kw)
+        if tr.xy is not None:
+            a_xy.plot(tr.xy[:, 0], tr.xy[:, 1], **kw)
+    a_steer.set(xlabel="time t [s]", ylabel="road-wheel steering angle δ [deg]")
+    a_steer.set_title("(a) steering", loc="left")
+    a_ax.set(xlabel="time t [s]", ylabel="longitudinal acceleration aₓ [m/s²]")
+    a_ax.set_title("(b) longitudinal acceleration", loc="left")
+    a_v.set(xlabel="time t [s]", ylabel="speed vₓ [km/h]")
+    a_v.set_title("(c) speed", loc="left")
+    a_xy.set(xlabel="x [m]", ylabel="y [m]")
+    a_xy.set_title("(d) path", loc="left")
+    for a in axes.flat:
+        a.grid(True, alpha=0.3)
+        if a.lines:
+            a.legend(fontsize=8)
+        else:
+            a.text(0.5, 0.5, "not recorded", ha="center", va="center", transform=a.transAxes)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def wheels(
+    t: np.ndarray,
+    truth: np.ndarray,
+    estimates: Mapping[str, np.ndarray],
+    *,
+    quantity: str,
+    unit: str,
+    title: str = "",
+    t_max: float | None = None,
+) -> Figure:
+    """Real vs estimated signal for the four wheels, one panel each (paper Figs. 6–13).
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+    truth : ndarray, shape (N, 4)
+    estimates : mapping label -> ndarray, shape (N, 4)
+    quantity, unit : str
+        Axis label parts, e.g. ``"Fx"``, ``"N"``.
+    t_max : float, optional
+        Show only ``t <= t_max`` (a zoom on the start).
+    """
+    sel = slice(None) if t_max is None else t <= t_max
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, layout="constrained")
+    for j, (w, a) in enumerate(zip(WHEELS, axes.flat, strict=True)):
+        a.plot(t[sel], truth[sel, j], color="black", lw=1.6, label=f"{quantity} real")
+        lo, hi = np.nanmin(truth[sel, j]), np.nanmax(truth[sel, j])
+        for k, (label, est) in enumerate(estimates.items()):
+            a.plot(t[sel], est[sel, j], color=f"C{k}", lw=0.9, alpha=0.85, label=label)
+        pad = max(0.25 * (hi - lo), 0.05 * max(abs(hi), abs(lo)), 1e-9)
+        vals = np.concatenate([e[sel, j] for e in estimates.values()] + [truth[sel, j]])
+        vals = vals[np.isfinite(vals)]
+        q_lo, q_hi = np.percentile(vals, [0.5, 99.5]) if vals.size else (lo, hi)
+        a.set_ylim(min(lo - pad, q_lo), max(hi + pad, q_hi))
+        a.set_title(f"{w}", loc="left", color=WHEEL_COLORS[w], fontweight="bold")
+        a.set_ylabel(f"{quantity} [{unit}]")
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=8, loc="best")
+    for a in axes[1]:
+        a.set_xlabel("time t [s]")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def heatmap(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    *,
+    xlabel: str,
+    ylabel: str,
+    zlabel: str,
+    title: str = "",
+    marks: Mapping[str, tuple[float, float]] | None = None,
+    log_z: bool = False,
+    invalid: np.ndarray | None = None,
+) -> Figure:
+    """A metric over a log-spaced gain grid, with reference presets marked.
+
+    Parameters
+    ----------
+    x : ndarray, shape (nx,)
+    y : ndarray, shape (ny,)
+    z : ndarray, shape (ny, nx)
+        Metric per grid cell; NaN cells (and ``invalid``) are grey and hatched.
+    marks : mapping label -> (x, y), optional
+        Points drawn on top (e.g. the paper presets).
+    """
+    from matplotlib.colors import LogNorm
+
+    z = np.asarray(z, dtype=float).copy()
+    bad = ~np.isfinite(z)
+    if invalid is not None:
+        bad |= np.asarray(invalid, dtype=bool)
+    zm = np.ma.masked_array(z, mask=bad)
+    fig, ax = plt.subplots(figsize=(6.4, 5), layout="constrained")
+    ax.set_facecolor("0.85")
+    norm = None
+    if log_z and np.any(zm.compressed() > 0):
+        pos = zm.compressed()[zm.compressed() > 0]
+        norm = LogNorm(vmin=pos.min(), vmax=pos.max())
+    mesh = ax.pcolormesh(x, y, zm, shading="nearest", cmap="viridis", norm=norm)
+    if bad.any():
+        ax.contourf(x, y, bad.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set(xlabel=xlabel, ylabel=ylabel)
+    cb = fig.colorbar(mesh, ax=ax)
+    cb.set_label(zlabel)
+    handles = []
+    if marks:
+        for k, (label, (mx, my)) in enumerate(marks.items()):
+            handles += ax.plot(
+                mx,
+                my,
+                marker="**^sDv"[k % 6],
+                ms=12,
+                color="white",
+                mec="black",
+                ls="none",
+                label=label,
+            )
+    if bad.any():
+        from matplotlib.patches import Patch
+
+        handles.append(Patch(facecolor="0.85", hatch="xx", label="not converged / diverged"))
+    if handles:
+        ax.legend(handles=handles, fontsize=8, loc="upper left", framealpha=0.9)
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def spreads(
+    df: pd.DataFrame,
+    *,
+    group: str,
+    hue: str,
+    value: str,
+    ylabel: str,
+    title: str = "",
+    log_y: bool = False,
+) -> Figure:
+    """Box plots of ``value`` per ``group`` (x) and ``hue`` (colour): median, IQR box,
+    5–95 % whiskers, so a reader sees spreads, not single numbers.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Long frame with columns ``group``, ``hue`` and ``value``.
+    """
+    groups = list(dict.fromkeys(df[group]))
+    hues = list(dict.fromkeys(df[hue]))
+    width = 0.8 / max(len(hues), 1)
+    fig, ax = plt.subplots(
+        figsize=(max(6.4, 1.2 * len(groups) * max(1, len(hues) / 2)), 4.6), layout="constrained"
+    )
+    for k, h in enumerate(hues):
+        data, pos = [], []
+        for i, g in enumerate(groups):
+            v = df.loc[(df[group] == g) & (df[hue] == h), value].to_numpy(dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size:
+                data.append(v)
+                pos.append(i - 0.4 + width * (k + 0.5))
+        if not data:
+            continue
+        bp = ax.boxplot(
+            data,
+            positions=pos,
+            widths=width * 0.9,
+            whis=(5, 95),
+            patch_artist=True,
+            showfliers=False,
+            manage_ticks=False,
+        )
+        for b in bp["boxes"]:
+            b.set(facecolor=f"C{k}", alpha=0.6)
+        for m in bp["medians"]:
+            m.set(color="black")
+        ax.plot([], [], color=f"C{k}", lw=8, alpha=0.6, label=str(h))
+    ax.set_xticks(range(len(groups)), [str(g) for g in groups], rotation=20, ha="right")
+    ax.set_ylabel(ylabel)
+    if log_y:
+        ax.set_yscale("log")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8, title=hue, title_fontsize=8)
+    ax.set_title(title or f"{ylabel}: median, IQR box, 5–95 % whiskers")
+    return fig
+
+
+def bars(
+    df: pd.DataFrame,
+    *,
+    group: str,
+    hue: str,
+    value: str,
+    ylabel: str,
+    title: str = "",
+    log_y: bool = False,
+    missing: Sequence[tuple[str, str]] = (),
+) -> Figure:
+    """Grouped bars of one number per (``group``, ``hue``); ``missing`` pairs get an ``×``
+    (not converged / diverged) instead of a bar."""
+    groups = list(dict.fromkeys(df[group]))
+    hues = list(dict.fromkeys(df[hue]))
+    width = 0.8 / max(len(hues), 1)
+    fig, ax = plt.subplots(
+        figsize=(max(6.4, 1.1 * len(groups) * max(1, len(hues) / 2)), 4.6), layout="constrained"
+    )
+    miss = set(missing)
+    for k, h in enumerate(hues):
+        xs, ys, xm = [], [], []
+        for i, g in enumerate(groups):
+            x = i - 0.4 + width * (k + 0.5)
+            row = df[(df[group] == g) & (df[hue] == h)]
+            v = float(row[value].iloc[0]) if len(row) else float("nan")
+            if (g, h) in miss or not np.isfinite(v):
+                xm.append(x)
+            else:
+                xs.append(x)
+                ys.append(v)
+        ax.bar(xs, ys, width=width * 0.9, color=f"C{k}", label=str(h))
+        if xm:
+            ax.plot(
+                xm,
+                [0] * len(xm),
+                "x",
+                color=f"C{k}",
+                ms=9,
+                mew=2,
+                transform=ax.get_xaxis_transform(),
+                clip_on=False,
+            )
+    ax.set_xticks(range(len(groups)), [str(g) for g in groups], rotation=20, ha="right")
+    ax.set_ylabel(ylabel)
+    if log_y:
+        ax.set_yscale("log")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8, title=hue + " (× = not converged)", title_fontsize=8)
+    if title:
+        ax.set_title(title)
+    return fig

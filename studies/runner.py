@@ -1,0 +1,154 @@
+"""Run a study into a report folder: dispatch on its kind, with caching and progress.
+
+``run(spec, out)`` guards the output folder, builds every part of the study into a staging
+folder through a :class:`~studies.report.Report` and swaps it in when done. Ground truth
+comes from ``models.simulate`` (cached on disk by ``models``) or from a ``.npz`` file;
+tuning results are cached by :mod:`studies.pareto` under ``SMO_TUNE_CACHE`` keyed by the
+study spec and the code they depend on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import os
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from models.errors import InputError
+
+from .report import Report, staged_output
+
+if TYPE_CHECKING:
+    from models.trajectory import Trajectory
+
+    from .spec import Source, Spec
+
+log = logging.getLogger("studies")
+
+
+def cache_dir() -> Path:
+    """The cache root (``SMO_TUNE_CACHE``, default ``.cache/smo-tune``)."""
+    return Path(os.environ.get("SMO_TUNE_CACHE", ".cache/smo-tune"))
+
+
+def code_hash(*packages: str) -> str:
+    """Hash of the Python sources (and shipped TOML) of ``packages``: a cache key part
+    that changes whenever the code a result depends on changes."""
+    import importlib
+
+    h = hashlib.sha256()
+    for name in packages:
+        mod = importlib.import_module(name)
+        root = Path(mod.__file__).parent
+        for p in sorted(root.rglob("*")):
+            if p.suffix in (".py", ".toml", ".xml") and "__pycache__" not in p.parts:
+                h.update(str(p.relative_to(root)).encode())
+                h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@dataclasses.dataclass
+class Context:
+    """What a study part needs besides its spec: progress switches and loaded data."""
+
+    quiet: bool = False
+    trajectories: dict[Any, Trajectory] = dataclasses.field(default_factory=dict)
+
+    def progress(self, iterable: Any = None, **kw: Any) -> Any:
+        """A tqdm bar on stderr (disabled with ``-q``)."""
+        from tqdm.auto import tqdm
+
+        return tqdm(iterable, disable=self.quiet, leave=False, dynamic_ncols=True, **kw)
+
+    def trajectory(self, src: Source) -> Trajectory:
+        """The ground truth of a source (simulated and disk-cached, or read from file)."""
+        key = (
+            src.scenario,
+            str(src.trajectory),
+            src.dt,
+            src.seed,
+            src.t_end,
+            tuple(sorted(src.overrides.items())),
+        )
+        if key in self.trajectories:
+            return self.trajectories[key]
+        if src.trajectory is not None:
+            from models.trajectory import Trajectory
+
+            tr = Trajectory.load(src.trajectory)
+        else:
+            import models
+
+            t0 = time.perf_counter()
+            log.info(
+                "simulating %s (dt %g s%s) ...",
+                src.scenario,
+                src.dt,
+                "".join(f", {k}={v}" for k, v in src.overrides.items()),
+            )
+            tr = models.simulate(src.scenario, dt=src.dt, seed=src.seed, **src.overrides)
+            log.info(
+                "  %s: %.0f s of ground truth in %.1f s",
+                src.scenario,
+                tr.duration,
+                time.perf_counter() - t0,
+            )
+        if src.t_end is not None:
+            n = int((tr.t <= tr.t[0] + src.t_end).sum())
+            if n < 2:
+                raise InputError(
+                    f"t_end = {src.t_end} s leaves fewer than 2 samples of {src.label}"
+                )
+            tr = tr.slice(0, n)
+        self.trajectories[key] = tr
+        return tr
+
+
+def run_part(spec: Spec, report: Report, ctx: Context) -> None:
+    """Build one (non-composite) study into ``report``."""
+    t0 = time.perf_counter()
+    log.info("study %s (%s) ...", spec.name, spec.kind)
+    if spec.kind == "paper":
+        from . import paper
+
+        paper.run(spec, report, ctx)
+    elif spec.kind == "pareto":
+        from . import pareto
+
+        pareto.run(spec, report, ctx)
+    elif spec.kind == "robustness":
+        from . import robustness
+
+        robustness.run(spec, report, ctx)
+    else:  # pragma: no cover - spec validation rules it out
+        raise InputError(f"study {spec.name!r}: kind {spec.kind!r} has no runner")
+    log.info("study %s done in %.1f s", spec.name, time.perf_counter() - t0)
+
+
+def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path:
+    """Build ``spec``'s report in ``out``; returns the path of ``report.md``.
+
+    The output folder is checked before any work (another study's report is refused) and
+    replaced as a whole when the study has succeeded.
+    """
+    t0 = time.perf_counter()
+    ctx = Context(quiet=quiet)
+    with staged_output(out, spec) as stage:
+        report = Report(stage, spec)
+        if spec.kind == "composite":
+            for part in spec.body.parts:  # type: ignore[union-attr]
+                with report.section(f"Part: {part.title}"):
+                    if part.description:
+                        report.text(part.description.strip())
+                    run_part(part, report, ctx)
+            report.extra["parts"] = [
+                {"study": p.name, "spec_hash": p.digest}
+                for p in spec.body.parts  # type: ignore[union-attr]
+            ]
+        else:
+            run_part(spec, report, ctx)
+        report.write(runtime_s=time.perf_counter() - t0)
+    return Path(out) / "report.md"

@@ -1,1 +1,22 @@
-"""Batched sliding-mode observers (FOSMO, SOSMO) with streaming metrics."""
+"""Batched sliding-mode observers (FOSMO, SOSMO) with streaming metrics.
+
+``smo.observe(traj, gains)`` runs B gain settings x 4 wheels at once; gains are
+``smo.FOSMOGains`` / ``smo.SOSMOGains``. Only numpy is imported eagerly (pandas and
+scipy load on first use).
+"""
+
+from .gains import FOSMOGains, SOSMOGains
+from .metrics import MetricOptions
+from .observe import AGGREGATES, INITS, InitialState, Mismatch, Result, observe
+
+__all__ = [
+    "AGGREGATES",
+    "FOSMOGains",
+    "INITS",
+    "InitialState",
+    "MetricOptions",
+    "Mismatch",
+    "Result",
+    "SOSMOGains",
+    "observe",
+]

@@ -1,0 +1,330 @@
+"""Observer gains as data: validated, broadcast to ``(B, 4)``, turned into frames.
+
+A gain field is anything broadcastable to ``([B or 1] x [4 or 1])``: a scalar (one value
+for every setting and wheel), a ``(4,)`` vector (per wheel, shared by all settings), a
+``(B, 1)`` column (one value per setting) or a full ``(B, 4)`` array. ``B`` is the number
+of gain settings run side by side by :func:`smo.observe`; fields may mix leading sizes
+``1`` and ``B``.
+
+FOSMO (paper eq. 10) uses ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and ``lambda3``
+[N/s]; with the design's ``U = -r/J`` (forces in newtons) ``lambda3`` has the sign of
+``U``, i.e. it is **negative** (DESIGN.md, "The physics"). SOSMO (eqs. 21-22, 32) uses
+``alpha`` [rad^0.5/s], ``beta`` [rad/s^2] and the low-pass time constant ``tau`` [s] of
+the force estimate; ``tau >= dt`` is checked by :func:`smo.observe`, which knows ``dt``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+
+from models.errors import InputError
+from models.trajectory import WHEELS
+
+__all__ = ["FOSMOGains", "SOSMOGains", "Gains", "gains_from_dict"]
+
+
+def _as_field(cls_name: str, name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array of shape ``(1 or B, 1 or 4)``; errors name the field."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{cls_name}.{name} must be numeric, broadcastable to ([B or 1] x [4 or 1]); "
+            f"got {value!r}"
+        ) from None
+    shape = arr.shape
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1:
+        arr = arr.reshape(1, -1)
+    if arr.ndim != 2 or arr.shape[1] not in (1, 4) or arr.shape[0] < 1:
+        raise InputError(
+            f"{cls_name}.{name} must be broadcastable to ([B or 1] x [4 or 1]), got shape {shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{cls_name}.{name} must be finite, got non-finite values (shape {shape})")
+    return arr
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Gains:
+    """Common machinery of :class:`FOSMOGains` and :class:`SOSMOGains` (not used directly).
+
+    Each field is stored as a float array of shape ``(1 or B, 1 or 4)``.
+    """
+
+    kind: ClassVar[str] = ""
+    fields: ClassVar[tuple[str, ...]] = ()
+    #: field -> ("positive" | "nonzero") sign rule checked at construction
+    rules: ClassVar[dict[str, str]] = {}
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        lead = 1
+        for f in self.fields:
+            arr = _as_field(name, f, getattr(self, f))
+            rule = self.rules.get(f)
+            if rule == "positive" and np.any(arr <= 0):
+                raise InputError(
+                    f"{name}.{f} must be > 0, got min {arr.min():g} (shape {arr.shape})"
+                )
+            if rule == "nonzero" and np.any(arr == 0):
+                raise InputError(f"{name}.{f} must be nonzero, got a zero (shape {arr.shape})")
+            if arr.shape[0] != 1:
+                if lead not in (1, arr.shape[0]):
+                    raise InputError(
+                        f"{name}.{f} has {arr.shape[0]} settings but another field has {lead}; "
+                        f"leading sizes must be 1 or a common B"
+                    )
+                lead = arr.shape[0]
+            object.__setattr__(self, f, arr)
+        object.__setattr__(self, "_n", lead)
+
+    # -- shapes ------------------------------------------------------------------------
+    @property
+    def n_settings(self) -> int:
+        """Number of gain settings ``B`` (1 when every field has leading size 1)."""
+        return int(self._n)  # type: ignore[attr-defined]
+
+    def __len__(self) -> int:
+        return self.n_settings
+
+    def broadcast(self, B: int | None = None) -> dict[str, np.ndarray]:
+        """Every field as a contiguous ``(B, 4)`` float64 array.
+
+        Parameters
+        ----------
+        B : int, optional
+            Number of settings; defaults to :attr:`n_settings`. Must equal it unless
+            ``n_settings == 1`` (then the single setting is repeated).
+        """
+        B = self.n_settings if B is None else int(B)
+        if self.n_settings not in (1, B):
+            raise InputError(f"cannot broadcast {self.n_settings} gain settings to B={B}")
+        return {
+            f: np.ascontiguousarray(np.broadcast_to(getattr(self, f), (B, 4))) for f in self.fields
+        }
+
+    def take(self, indices: int | Sequence[int] | np.ndarray) -> Gains:
+        """The settings at ``indices`` (in that order) as a new gains object."""
+        idx = np.atleast_1d(np.asarray(indices))
+        if idx.dtype.kind not in "iu" or idx.ndim != 1:
+            raise InputError(f"gain setting indices must be integers, got {indices!r}")
+        B = self.n_settings
+        if idx.size and (idx.min() < -B or idx.max() >= B):
+            raise InputError(f"gain setting index out of range 0..{B - 1}: {idx.tolist()}")
+        out = {}
+        for f in self.fields:
+            arr = getattr(self, f)
+            out[f] = np.broadcast_to(arr, (B, arr.shape[1]))[idx]
+        return type(self)(**out)
+
+    @classmethod
+    def concat(cls, items: Sequence[Gains]) -> Gains:
+        """Stack several gain objects of this class into one with the summed ``B``."""
+        if not items:
+            raise InputError(f"{cls.__name__}.concat needs at least one gains object")
+        for g in items:
+            if not isinstance(g, cls):
+                raise InputError(f"{cls.__name__}.concat got a {type(g).__name__}")
+        out = {f: np.concatenate([g.broadcast()[f] for g in items], axis=0) for f in cls.fields}
+        return cls(**out)
+
+    # -- reporting ---------------------------------------------------------------------
+    def to_frame(self):  # -> pandas.DataFrame
+        """One row per setting (column ``setting``), one column per field.
+
+        A field that is equal on the four wheels of every setting gives one column named
+        after it (``lambda1``); otherwise four columns ``lambda1_FL`` ... ``lambda1_RR``.
+        :meth:`from_frame` reads both forms back.
+        """
+        import pandas as pd
+
+        full = self.broadcast()
+        cols: dict[str, Any] = {"setting": np.arange(self.n_settings)}
+        for f, arr in full.items():
+            if np.all(arr == arr[:, :1]):
+                cols[f] = arr[:, 0].copy()
+            else:
+                for j, w in enumerate(WHEELS):
+                    cols[f"{f}_{w}"] = arr[:, j].copy()
+        return pd.DataFrame(cols)
+
+    def lane_frame(self):  # -> pandas.DataFrame
+        """One row per setting x wheel (columns ``setting``, ``wheel`` and each field)."""
+        import pandas as pd
+
+        full = self.broadcast()
+        B = self.n_settings
+        cols: dict[str, Any] = {
+            "setting": np.repeat(np.arange(B), 4),
+            "wheel": np.tile(np.array(WHEELS, dtype=object), B),
+        }
+        for f, arr in full.items():
+            cols[f] = arr.reshape(-1).copy()
+        return pd.DataFrame(cols)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain-Python form (``kind`` plus each field as a float or nested lists).
+
+        A field constant over settings and wheels becomes a float, one constant over
+        settings a list of four, else a ``B x (1 or 4)`` nested list. TOML/JSON friendly;
+        :func:`gains_from_dict` inverts it.
+        """
+        out: dict[str, Any] = {"kind": self.kind}
+        for f in self.fields:
+            arr = getattr(self, f)
+            if np.all(arr == arr.flat[0]):
+                out[f] = float(arr.flat[0])
+            elif arr.shape[0] == 1:
+                out[f] = [float(v) for v in np.broadcast_to(arr, (1, 4))[0]]
+            else:
+                out[f] = arr.tolist()
+        return out
+
+    @classmethod
+    def from_frame(cls, frame: Any) -> Gains:
+        """Build from a DataFrame or a mapping of columns (one row per setting).
+
+        Each field is read from a column named after it (``lambda1``: same value on all
+        wheels) or from four columns ``lambda1_FL`` ... ``lambda1_RR``. Other columns are
+        ignored, so a tuning population or :meth:`to_frame` output can be passed as is.
+        """
+        cols = frame if isinstance(frame, Mapping) else {c: frame[c] for c in frame.columns}
+        out = {}
+        for f in cls.fields:
+            wheel_cols = [f"{f}_{w}" for w in WHEELS]
+            if f in cols:
+                out[f] = np.asarray(cols[f], dtype=float).reshape(-1, 1)
+            elif all(c in cols for c in wheel_cols):
+                out[f] = np.stack([np.asarray(cols[c], dtype=float) for c in wheel_cols], axis=1)
+            else:
+                raise InputError(
+                    f"{cls.__name__}.from_frame: no column {f!r} (or {wheel_cols[0]!r}..); "
+                    f"columns: {', '.join(map(str, cols))}"
+                )
+        return cls(**out)
+
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{f}={_short(getattr(self, f))}" for f in self.fields)
+        return f"{type(self).__name__}({parts}; B={self.n_settings})"
+
+
+def _short(arr: np.ndarray) -> str:
+    if np.all(arr == arr.flat[0]):
+        return f"{arr.flat[0]:g}"
+    return f"array{arr.shape}"
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class FOSMOGains(Gains):
+    """First-order sliding-mode observer gains (paper eq. 10, Table 1).
+
+    Parameters
+    ----------
+    lambda1 : array_like, ([B or 1] x [4 or 1])
+        Position-injection gain [rad/s], > 0.
+    lambda2 : array_like, ([B or 1] x [4 or 1])
+        Velocity-injection gain [rad/s^2], > 0.
+    lambda3 : array_like, ([B or 1] x [4 or 1])
+        Force-injection gain [N/s], nonzero; it must have the sign of ``U = -r/J``
+        (negative) for the force loop to be stable. See :meth:`from_damping`.
+    """
+
+    lambda1: Any
+    lambda2: Any
+    lambda3: Any
+
+    kind: ClassVar[str] = "fosmo"
+    fields: ClassVar[tuple[str, ...]] = ("lambda1", "lambda2", "lambda3")
+    rules: ClassVar[dict[str, str]] = {
+        "lambda1": "positive",
+        "lambda2": "positive",
+        "lambda3": "nonzero",
+    }
+
+    @classmethod
+    def from_damping(cls, lambda1: Any, lambda2: Any, zeta: Any, U: Any) -> FOSMOGains:
+        r"""Gains whose averaged force loop has damping ratio ``zeta``.
+
+        On the sliding surface the force loop is
+        :math:`s^2 + (\lambda_2/\lambda_1)s + U\lambda_3/\lambda_1 = 0`, so
+
+        .. math:: \lambda_3 = \frac{\lambda_1 (\lambda_2/\lambda_1)^2}{4\zeta^2 U}
+
+        (DESIGN.md, "The physics"), which has the sign of ``U``.
+
+        Parameters
+        ----------
+        lambda1, lambda2 : array_like, ([B or 1] x [4 or 1])
+        zeta : array_like, ([B or 1] x [4 or 1])
+            Damping ratio, > 0.
+        U : array_like, ([B or 1] x [4 or 1])
+            Input gain ``-r/J`` [rad/(N s^2)] of each wheel (e.g. ``-traj.radius/traj.inertia``).
+        """
+        l1 = _as_field(cls.__name__, "lambda1", lambda1)
+        l2 = _as_field(cls.__name__, "lambda2", lambda2)
+        z = _as_field(cls.__name__, "zeta", zeta)
+        u = _as_field(cls.__name__, "U", U)
+        if np.any(z <= 0):
+            raise InputError(f"FOSMOGains.from_damping: zeta must be > 0, got min {z.min():g}")
+        if np.any(u == 0):
+            raise InputError("FOSMOGains.from_damping: U must be nonzero")
+        if np.any(l1 <= 0):
+            raise InputError(f"FOSMOGains.lambda1 must be > 0, got min {l1.min():g}")
+        try:
+            l3 = l1 * (l2 / l1) ** 2 / (4.0 * z**2 * u)
+        except ValueError:
+            raise InputError("FOSMOGains.from_damping: inputs do not broadcast together") from None
+        return cls(lambda1=l1, lambda2=l2, lambda3=l3)
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class SOSMOGains(Gains):
+    """Second-order (super-twisting) sliding-mode observer gains (eqs. 21-22, 32, Table 2).
+
+    Parameters
+    ----------
+    alpha : array_like, ([B or 1] x [4 or 1])
+        Gain of the ``|e|^(1/2)`` injection [rad^0.5/s], > 0.
+    beta : array_like, ([B or 1] x [4 or 1])
+        Gain of the discontinuous injection [rad/s^2], > 0; must exceed the largest
+        ``|f - f_hat + U Fx + mu|`` (about ``r |Fx| / J``).
+    tau : array_like, ([B or 1] x [4 or 1])
+        Time constant [s] of the first-order low-pass that turns ``z2`` into the force
+        (eq. 32); > 0 here, ``>= dt`` checked by :func:`smo.observe`.
+    """
+
+    alpha: Any
+    beta: Any
+    tau: Any
+
+    kind: ClassVar[str] = "sosmo"
+    fields: ClassVar[tuple[str, ...]] = ("alpha", "beta", "tau")
+    rules: ClassVar[dict[str, str]] = {"alpha": "positive", "beta": "positive", "tau": "positive"}
+
+
+_KINDS: dict[str, type[Gains]] = {"fosmo": FOSMOGains, "sosmo": SOSMOGains}
+
+
+def gains_from_dict(data: Mapping[str, Any], kind: str | None = None) -> Gains:
+    """Gains from a mapping with ``kind`` (``fosmo``/``sosmo``) and the fields of that kind.
+
+    Inverse of :meth:`Gains.as_dict`; extra keys are an error naming them.
+    """
+    kind = kind or data.get("kind")
+    if kind not in _KINDS:
+        raise InputError(f"unknown observer kind {kind!r}; valid: {', '.join(_KINDS)}")
+    cls = _KINDS[kind]
+    extra = sorted(set(data) - set(cls.fields) - {"kind"})
+    missing = [f for f in cls.fields if f not in data]
+    if missing or extra:
+        raise InputError(
+            f"{cls.__name__} needs fields {', '.join(cls.fields)}; "
+            f"missing: {', '.join(missing) or '-'}; unknown: {', '.join(extra) or '-'}"
+        )
+    return cls(**{f: data[f] for f in cls.fields})

@@ -1,0 +1,449 @@
+r"""Run FOSMO or SOSMO for B gain settings x 4 wheels over a trajectory: :func:`observe`.
+
+The observer knows the wheel's drive and brake torques and (possibly mismatched) radius
+and inertia, and measures only the wheel angle (optionally through an encoder model):
+
+.. math::
+
+    \hat r = k_r r, \quad \hat J = k_J J, \quad U = -\hat r / \hat J, \quad
+    \hat f = (C_m - T) / \hat J
+
+(DESIGN.md, "The physics"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
+chunks of a few hundred samples; metrics are reduced once per chunk
+(:mod:`smo.metrics`), so memory is O(B) except for the settings named in ``record``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from models.errors import InputError
+from models.trajectory import WHEELS, Trajectory
+
+from . import fosmo, sosmo
+from .gains import FOSMOGains, Gains, SOSMOGains
+from .metrics import MetricOptions, StreamingMetrics, chunk_size, hold_samples
+
+__all__ = ["observe", "Result", "Mismatch", "InitialState", "INITS", "AGGREGATES"]
+
+_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo}
+SCHEMES: tuple[str, ...] = ("euler",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Mismatch:
+    """Observer model error as factors of the plant's values.
+
+    Attributes
+    ----------
+    radius : float or (4,) array
+        ``r_hat = radius * r`` (1 = exact).
+    inertia : float or (4,) array
+        ``J_hat = inertia * J`` (1 = exact).
+    """
+
+    radius: Any = 1.0
+    inertia: Any = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "inertia"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape not in ((), (1,), (4,)):
+                raise InputError(f"mismatch.{name} must be a scalar or (4,), got shape {v.shape}")
+            if not np.all(np.isfinite(v)) or np.any(v <= 0):
+                raise InputError(f"mismatch.{name} must be finite and > 0, got {v.tolist()}")
+            object.__setattr__(self, name, np.broadcast_to(v, (4,)).copy())
+
+    @classmethod
+    def coerce(cls, value: Mismatch | dict[str, Any] | None) -> Mismatch:
+        """``None`` -> exact model; a dict with keys ``radius``/``inertia``."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            bad = sorted(set(value) - {"radius", "inertia"})
+            if bad:
+                raise InputError(
+                    f"unknown mismatch key(s) {', '.join(bad)}; valid: radius, inertia"
+                )
+            return cls(**value)
+        raise InputError(f"mismatch must be a Mismatch or a dict, got {type(value).__name__}")
+
+
+@dataclasses.dataclass(frozen=True)
+class InitialState:
+    """How the observer starts (``x1_hat(0) = y(0)`` always).
+
+    Attributes
+    ----------
+    omega : {"zero", "finite-difference", "truth"}
+        ``x2_hat(0)``: 0 (paper), ``(y_1 - y_0) / dt``, or the true ``omega(0)``.
+    force : {"zero", "truth"}
+        Initial force estimate: 0 (paper) or the true ``Fx(0)``.
+    """
+
+    omega: str = "zero"
+    force: str = "zero"
+
+    def __post_init__(self) -> None:
+        if self.omega not in ("zero", "finite-difference", "truth"):
+            raise InputError(
+                f"init omega {self.omega!r} unknown; valid: zero, finite-difference, truth"
+            )
+        if self.force not in ("zero", "truth"):
+            raise InputError(f"init force {self.force!r} unknown; valid: zero, truth")
+
+
+#: named initial states; ``"paper"`` is the default (x2_hat(0) = 0, force 0)
+INITS: dict[str, InitialState] = {
+    "paper": InitialState("zero", "zero"),
+    "finite-difference": InitialState("finite-difference", "zero"),
+    "truth": InitialState("truth", "truth"),
+}
+
+#: aggregate columns of :meth:`Result.per_setting` / :meth:`Result.summary`:
+#: ``{metric}_{agg}`` over the four wheels, for these metrics and aggregations
+AGGREGATES: dict[str, tuple[str, ...]] = {
+    "t_conv": ("mean", "max"),
+    "chattering": ("mean", "max"),
+    "nrmse_force": ("mean", "max"),
+    "rmse_force": ("mean", "max"),
+    "rmse_omega": ("mean", "max"),
+}
+
+
+@dataclasses.dataclass(eq=False)
+class Result:
+    """Output of :func:`observe`.
+
+    Attributes
+    ----------
+    metrics : pandas.DataFrame
+        One row per setting x wheel (setting-major, wheels FL, FR, RL, RR), columns
+        ``setting, wheel, observer, t_conv, converged, chattering, rmse_force,
+        rmse_force_all, nrmse_force, rmse_omega, diverged, t_diverged, band`` and the
+        gains of that lane (``lambda1, lambda2, lambda3`` or ``alpha, beta, tau``).
+        Definitions in :mod:`smo.metrics`.
+    history : dict of ndarray
+        For the settings in ``record``: ``t`` (N,), and ``fx_hat`` [N], ``omega_hat``
+        [rad/s], ``phi_hat`` [rad] as ``(N, len(record), 4)``: the state at ``t_k``
+        before sample k is used; NaN from the first sample of a diverged lane on.
+        Empty without ``record``. Truth is in :attr:`trajectory`.
+    record : list of int
+        Setting indices of the history's second axis.
+    gains : FOSMOGains or SOSMOGains
+    trajectory : Trajectory
+        The ground truth used (before the encoder).
+    options : dict
+        ``init``, ``mismatch``, ``metrics`` (MetricOptions), ``scheme``, ``chunk``, ``dt``.
+    """
+
+    metrics: Any
+    history: dict[str, np.ndarray]
+    record: list[int]
+    gains: Gains
+    trajectory: Trajectory
+    options: dict[str, Any]
+
+    @property
+    def observer(self) -> str:
+        """``"fosmo"`` or ``"sosmo"``."""
+        return self.gains.kind
+
+    @property
+    def n_settings(self) -> int:
+        """Number of gain settings B."""
+        return self.gains.n_settings
+
+    def per_setting(
+        self, agg: Sequence[str] | None = None, metrics: Sequence[str] | None = None
+    ):  # -> pandas.DataFrame
+        """Aggregates over the four wheels, one row per setting.
+
+        Parameters
+        ----------
+        agg : sequence of str, optional
+            Pandas aggregation names (``"mean"``, ``"max"``, ``"min"``, ``"median"``);
+            default: the per-metric choice in :data:`AGGREGATES` (mean and max).
+        metrics : sequence of str, optional
+            Metric columns to aggregate; default the keys of :data:`AGGREGATES`.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``setting``, ``{metric}_{agg}`` (e.g. ``t_conv_mean``,
+            ``t_conv_max``, ``chattering_max``, ``nrmse_force_mean``), ``n_converged``,
+            ``converged_all``, ``diverged_any``, then the setting's gains
+            (:meth:`Gains.to_frame` columns). NaN metrics of diverged wheels propagate
+            (a diverged setting has NaN means; use ``diverged_any``).
+        """
+        import pandas as pd
+
+        df = self.metrics
+        names = list(metrics) if metrics is not None else list(AGGREGATES)
+        unknown = [m for m in names if m not in df.columns]
+        if unknown:
+            raise InputError(
+                f"unknown metric(s) {', '.join(unknown)}; valid: {', '.join(AGGREGATES)}"
+            )
+        g = df.groupby("setting", sort=True)
+        cols: dict[str, Any] = {}
+        for m in names:
+            for a in agg if agg is not None else AGGREGATES.get(m, ("mean", "max")):
+                if a not in ("mean", "max", "min", "median", "std", "sum"):
+                    raise InputError(
+                        f"unknown aggregation {a!r}; valid: mean, max, min, median, std, sum"
+                    )
+                cols[f"{m}_{a}"] = g[m].agg(a, skipna=False) if a != "std" else g[m].std()
+        out = pd.DataFrame(cols)
+        out["n_converged"] = g["converged"].sum().astype(int)
+        out["converged_all"] = g["converged"].all()
+        out["diverged_any"] = g["diverged"].any()
+        out = out.reset_index()
+        gf = self.gains.to_frame()
+        return out.merge(gf, on="setting", how="left")
+
+    def summary(self):  # -> pandas.DataFrame
+        """:meth:`per_setting` with the default aggregates (the columns tuning uses):
+        ``t_conv_mean/max``, ``chattering_mean/max``, ``nrmse_force_mean/max``,
+        ``rmse_force_mean/max``, ``rmse_omega_mean/max``, ``n_converged``,
+        ``converged_all``, ``diverged_any`` and the gains."""
+        return self.per_setting()
+
+
+def _check_time(t: np.ndarray) -> float:
+    d = np.diff(t)
+    dt = float((t[-1] - t[0]) / (t.size - 1))
+    if not np.all(np.isfinite(t)) or dt <= 0:
+        raise InputError("trajectory time t must be finite and increasing")
+    bad = np.nonzero(np.abs(d - dt) > 1e-6 * dt)[0]
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(
+            f"trajectory time steps must be even (dt={dt:g} s); step {k}->{k + 1} at "
+            f"t={t[k]:g} s is {d[k]:g} s"
+        )
+    return dt
+
+
+def _check_phi(phi: np.ndarray, t: np.ndarray, n: int) -> np.ndarray:
+    phi = np.asarray(phi, dtype=float)
+    if phi.shape != (n, 4):
+        raise InputError(f"measured angles phi must have shape ({n}, 4), got {phi.shape}")
+    ok = np.isfinite(phi).all(axis=1)
+    if not ok.all():
+        k = int(np.argmin(ok))
+        w = [WHEELS[j] for j in range(4) if not np.isfinite(phi[k, j])]
+        raise InputError(
+            f"measured angle phi is not finite at sample {k} (t={t[k]:g} s, wheel "
+            f"{','.join(w)}); angles must be finite"
+        )
+    return phi
+
+
+def _check_traj(traj: Any) -> Trajectory:
+    if not isinstance(traj, Trajectory):
+        raise InputError(f"traj must be a models.Trajectory, got {type(traj).__name__}")
+    for name in ("fx", "omega", "fz", "drive_torque", "brake_torque"):
+        v = getattr(traj, name)
+        if not np.all(np.isfinite(v)):
+            k = int(np.argmin(np.isfinite(v).all(axis=1)))
+            raise InputError(f"trajectory {name} is not finite at sample {k} (t={traj.t[k]:g} s)")
+    return traj
+
+
+def observe(
+    traj: Trajectory,
+    gains: FOSMOGains | SOSMOGains,
+    *,
+    encoder: Any = None,
+    record: Sequence[int] | None = None,
+    mismatch: Mismatch | dict[str, Any] | None = None,
+    init: str | InitialState = "paper",
+    metrics: MetricOptions | dict[str, Any] | None = None,
+    scheme: str = "euler",
+    chunk: int | None = None,
+) -> Result:
+    """Run one observer for ``B`` gain settings x 4 wheels and return streaming metrics.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Ground truth, ``N`` evenly spaced samples.
+    gains : FOSMOGains or SOSMOGains
+        Fields broadcastable to ``([B or 1] x [4 or 1])``; the class picks the observer.
+    encoder : object with ``.apply(traj) -> Trajectory``, optional
+        Measurement model; the observer sees its ``phi``. Truth stays ``traj``.
+    record : sequence of int, optional
+        Setting indices whose full history is kept (:attr:`Result.history`).
+    mismatch : Mismatch or dict, optional
+        Observer radius/inertia as factors of the plant's, e.g.
+        ``{"radius": 1.03, "inertia": 0.9}``.
+    init : str or InitialState
+        ``"paper"`` (default: ``x2_hat(0) = 0``, force 0), ``"finite-difference"``,
+        ``"truth"`` (see :data:`INITS`) or an :class:`InitialState`.
+    metrics : MetricOptions or dict, optional
+        Band, hold, chattering filter and window, divergence bounds.
+    scheme : str
+        Discretisation; only ``"euler"`` (forward Euler, simultaneous update).
+    chunk : int, optional
+        Samples per chunk (default: by memory, at most ``hold / dt + 1``).
+
+    Returns
+    -------
+    Result
+
+    Raises
+    ------
+    InputError
+        Bad gains (naming the field and its shape), ``tau < dt``, non-finite measured
+        angles (naming the first bad sample and its time), uneven time steps, bad
+        ``record`` indices or options.
+    """
+    traj = _check_traj(traj)
+    if not isinstance(gains, (FOSMOGains, SOSMOGains)):
+        raise InputError(f"gains must be FOSMOGains or SOSMOGains, got {type(gains).__name__}")
+    if scheme not in SCHEMES:
+        raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
+    t = traj.t
+    N = t.size
+    dt = _check_time(t)
+    B = gains.n_settings
+    if isinstance(gains, SOSMOGains) and np.any(gains.tau < dt * (1 - 1e-9)):
+        raise InputError(
+            f"SOSMOGains.tau must be >= dt={dt:g} s, got min {gains.tau.min():g} s "
+            f"(shape {gains.tau.shape})"
+        )
+    mm = Mismatch.coerce(mismatch)
+    if isinstance(init, str):
+        if init not in INITS:
+            raise InputError(f"unknown init {init!r}; valid: {', '.join(INITS)}")
+        init_state = INITS[init]
+    elif isinstance(init, InitialState):
+        init_state = init
+    else:
+        raise InputError(f"init must be a name or an InitialState, got {type(init).__name__}")
+    opts = MetricOptions.coerce(metrics)
+    rec = _check_record(record, B)
+
+    meas = traj
+    if encoder is not None:
+        if not hasattr(encoder, "apply"):
+            raise InputError(
+                f"encoder must have an .apply(traj) method, got {type(encoder).__name__}"
+            )
+        meas = encoder.apply(traj)
+        if meas.t.shape != t.shape or not np.array_equal(meas.t, t):
+            raise InputError("encoder.apply must keep the trajectory's time samples")
+    y = _check_phi(meas.phi, t, N)
+
+    # observer model
+    r_hat = traj.radius * mm.radius
+    J_hat = traj.inertia * mm.inertia
+    U = -r_hat / J_hat
+    f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
+    dtf = (dt * f_hat)[:, :, None]
+    dy = np.diff(y, axis=0)[:, :, None]
+
+    core = _CORES[gains.kind]
+    p = core.prescale(gains, U, dt, B)
+    H = hold_samples(opts, dt)
+    C = chunk_size(chunk, 4 * B, H)
+    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts)
+
+    bufs = {s: np.empty((C + 1, 4, B)) for s in core.STATES}
+    bufs["e"][0] = 0.0
+    if init_state.omega == "zero":
+        bufs["x2"][0] = 0.0
+    elif init_state.omega == "finite-difference":
+        bufs["x2"][0] = ((y[1] - y[0]) / dt)[:, None]
+    else:
+        bufs["x2"][0] = traj.omega[0][:, None]
+    fstate = core.STATES[2]
+    fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
+    bufs[fstate][0] = core.force_state(p, fx0)
+
+    R = len(rec)
+    hist: dict[str, np.ndarray] = {}
+    if R:
+        hist = {k: np.empty((N, R, 4)) for k in ("fx_hat", "omega_hat", "phi_hat")}
+        rec_idx = np.asarray(rec, dtype=np.int64)
+
+    states = [bufs[s] for s in core.STATES]
+    with np.errstate(all="ignore"):
+        for c0 in range(0, N, C):
+            m = min(C, N - c0)
+            n_steps = m if c0 + m < N else m - 1
+            core.run(p, *states, dy[c0 : c0 + n_steps], dtf[c0 : c0 + n_steps])
+            fxh = core.force(p, bufs, m)
+            newly = acc.update(c0, fxh, bufs["x2"][:m])
+            if R:
+                hist["fx_hat"][c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
+                hist["omega_hat"][c0 : c0 + m] = bufs["x2"][:m, :, rec_idx].transpose(0, 2, 1)
+                hist["phi_hat"][c0 : c0 + m] = (
+                    bufs["e"][:m, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
+                )
+            if newly[0].size:
+                p.freeze(newly)
+                for s in states:
+                    s[n_steps][newly] = 0.0
+            if c0 + m < N:
+                for s in states:
+                    s[0] = s[m]
+
+    out = acc.finalize()
+    if R:
+        hist["t"] = t.copy()
+        for r, b in enumerate(rec):
+            for w in range(4):
+                if out["diverged"][w, b]:
+                    k = int(acc.div_idx[w, b])
+                    for key in ("fx_hat", "omega_hat", "phi_hat"):
+                        hist[key][k:, r, w] = np.nan
+
+    df = _frame(out, gains)
+    options = {
+        "init": init_state,
+        "mismatch": mm,
+        "metrics": opts,
+        "scheme": scheme,
+        "chunk": C,
+        "dt": dt,
+        "encoder": encoder,
+    }
+    return Result(df, hist, list(rec), gains, traj, options)
+
+
+def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
+    if record is None:
+        return []
+    try:
+        rec = [int(r) for r in record]
+    except (TypeError, ValueError):
+        raise InputError(f"record must be a list of setting indices, got {record!r}") from None
+    if any(not isinstance(r, (int, np.integer)) for r in record):
+        raise InputError(f"record must hold integer setting indices, got {list(record)!r}")
+    bad = [r for r in rec if not 0 <= r < B]
+    if bad:
+        raise InputError(f"record indices {bad} out of range; valid: 0..{B - 1}")
+    return rec
+
+
+def _frame(out: dict[str, np.ndarray], gains: Gains):  # -> pandas.DataFrame
+    import pandas as pd
+
+    df = gains.lane_frame()
+    cols = {"setting": df["setting"], "wheel": df["wheel"]}
+    cols["observer"] = gains.kind
+    frame = pd.DataFrame(cols)
+    for k, v in out.items():
+        frame[k] = v.T.reshape(-1)
+    for f in gains.fields:
+        frame[f] = df[f].to_numpy()
+    return frame

@@ -432,7 +432,10 @@ def tire_forces(
     Returns ``(fx, fy)`` [N] for the relaxed ``kappa, alpha`` after the damping terms
     ``w d_x (omega r - vx)`` and ``-w d_y vy`` are added to them.
     """
-    w = low_speed_weight(vx, params.v_low)
+    avx = np.abs(vx)
+    if np.all(avx >= params.v_low):  # w = 0 everywhere: skip the damping terms
+        return combined_forces(kappa, alpha, fz, mu, params)
+    w = low_speed_weight(avx, params.v_low)
     u = np.asarray(omega) * radius - vx
     k_eff = kappa + w * params.low_speed_damping_x * u
     a_eff = alpha - w * params.low_speed_damping_y * np.asarray(vy)

@@ -251,11 +251,11 @@ def test_car_quarter_starts_from_rest_and_conserves_momentum():
 # -- the object: broadcasting, fast path vs array functions ----------------------------------
 
 
-def _random_inputs(rng, shape):
+def _random_inputs(rng, shape, vx_min=-np.inf):
     return (
         rng.normal(50.0, 8.0, shape),  # omega
         rng.uniform(0.28, 0.30, shape),  # radius
-        rng.normal(3.0, 6.0, shape),  # vx, many below v_low
+        np.maximum(rng.normal(3.0, 6.0, shape), vx_min),  # vx, many below v_low
         rng.normal(0.0, 0.5, shape),  # vy
         rng.uniform(-200.0, 5000.0, shape),  # fz
         rng.uniform(0.1, 1.0, shape),  # mu
@@ -281,11 +281,12 @@ def test_step_matches_array_functions(method):
             np.testing.assert_allclose(st.alpha, a, rtol=1e-12, atol=1e-15)
 
 
-def test_batch_equals_per_element_scalar_runs():
+@pytest.mark.parametrize("vx_min", [-np.inf, 2.5])  # 2.5: no wheel below v_low
+def test_batch_equals_per_element_scalar_runs(vx_min):
     tm = TireModel(P)
     rng = np.random.default_rng(3)
     shape = (5, 4)
-    seq = [_random_inputs(rng, shape) for _ in range(30)]
+    seq = [_random_inputs(rng, shape, vx_min) for _ in range(30)]
     st = tm.initial_state(shape)
     out = [tm.step(st, *inp, 1e-3) for inp in seq]
     for i in range(shape[0]):
@@ -358,3 +359,16 @@ def test_rolling_resistance_opposes_rotation():
 def test_bad_parameters_name_the_field(make, field):
     with pytest.raises(InputError, match=field.replace(".", r"\.")):
         make()
+
+
+def test_benchmark_smoke():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_tire.py"
+    spec = importlib.util.spec_from_file_location("bench_tire", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.measure(2)
+    assert set(res) >= {"TireModel.step (4,)", "TireModel.step (64, 4)"}
+    assert all(np.isfinite(v) and v > 0 for v in res.values())

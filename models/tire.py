@@ -26,15 +26,15 @@ Conventions (wheel frame: x along the wheel heading, y to the left, z up)
     Lateral force on the wheel from the road [N], positive to the left; it has the sign
     of ``alpha``, i.e. it pushes the contact point against its lateral velocity ``vy``.
 
-Pure force law (Pacejka, *Tire and Vehicle Dynamics*, 3rd ed., 2012, eq. 4.49)
-------------------------------------------------------------------------------
+Pure force law (Pacejka, *Tire and Vehicle Dynamics*, 3rd ed., 2012, sec. 4.3)
+-----------------------------------------------------------------------------
 .. math::
 
     F = D\,\mu\,F_z \sin\!\big(C \arctan(B s - E (B s - \arctan B s))\big)
 
 with ``s = kappa`` for ``fx`` and ``s = alpha`` [rad] for ``fy``. ``D`` is a peak factor
 (1 nominal), so the peak is ``D mu fz`` and the slope at the origin (slip stiffness) is
-``B C D mu fz``. The road changes only ``mu`` (Pacejka's similarity method, 3rd ed. 4.3.2):
+``B C D mu fz``. The road changes only ``mu`` (the similarity idea of Pacejka ch. 4):
 the peak slip stays put and the slip stiffness scales with ``mu``, the usual trend from
 dry asphalt to snow and ice.
 
@@ -51,15 +51,15 @@ Combined slip
 so ``(fx / (Dx mu fz))^2 + (fy / (Dy mu fz))^2 <= 1`` always (friction ellipse), and each
 force shrinks as the other slip grows.
 
-``"mf-weighting"``: the MF-5.2 weighting functions (Pacejka 3rd ed. eqs. 4.E50-4.E67,
-shifts and camber terms left out), ``fx = G_xa(kappa, alpha) fx0(kappa)``,
+``"mf-weighting"``: the MF-5.2 combined-slip weighting functions (Pacejka sec. 4.3,
+with the shifts and camber terms left out), ``fx = G_xa(kappa, alpha) fx0(kappa)``,
 ``fy = G_yk(kappa, alpha) fy0(alpha)`` with
 ``G_xa = cos(C_xa atan(B_xa alpha))``, ``B_xa = r_Bx1 cos(atan(r_Bx2 kappa))`` and
 ``G_yk = cos(C_yk atan(B_yk kappa))``, ``B_yk = r_By1 cos(atan(r_By2 alpha))``. This is
 the measured-tire form; it can exceed the ellipse by a few per cent near the peak.
 
-Transient slip (first-order relaxation, Pacejka 3rd ed. sec. 7.2.2)
--------------------------------------------------------------------
+Transient slip (first-order relaxation, Pacejka ch. 7)
+------------------------------------------------------
 .. math::
 
     \sigma_x \dot\kappa + |v_x| \kappa = \omega r - v_x, \qquad
@@ -70,8 +70,8 @@ discretised semi-implicitly (unconditionally stable for every ``dt`` and ``vx``)
 ``sigma_x kappa`` is the tread deflection, so a wheel at rest holds a static force like a
 spring of stiffness ``B C D mu fz / sigma_x`` instead of dividing by zero. That spring and
 the wheel inertia form a lightly damped mode (about 30 Hz for this car; the relaxation
-term damps it only in proportion to ``|vx|``), so below ``v_low`` the model adds
-Pacejka's low-speed damping (3rd ed. eq. 8.126, MF-Tyre's ``k_Vlow``):
+term damps it only in proportion to ``|vx|``), so below ``v_low`` the model adds an
+artificial low-speed damping of the kind MF-Tyre uses (its ``k_Vlow`` parameter):
 
 .. math::
 
@@ -175,10 +175,11 @@ class MagicFormula:
 class CombinedWeights:
     """MF-5.2 combined-slip weighting coefficients (``combined="mf-weighting"``).
 
-    Defaults are Pacejka's car tire (3rd ed., Table 4.1 / appendix 3, 205/60R15),
-    rounded: ``r_Bx1 = 13``, ``r_Bx2 = 9.7``, ``r_Cx1 = 1``, ``r_By1 = 10.6``,
-    ``r_By2 = 7.8``, ``r_Cy1 = 1``. ``r_Cx1, r_Cy1`` must be in ``(0, 1]`` so each weight
-    falls monotonically from 1 as the other slip grows.
+    Defaults are rounded values typical of MF-5.2 passenger-car tire files (the order of
+    Pacejka's example car tire; not fitted to the 185/70R14 here): ``r_Bx1 = 13``,
+    ``r_Bx2 = 9.7``, ``r_Cx1 = 1``, ``r_By1 = 10.6``, ``r_By2 = 7.8``, ``r_Cy1 = 1``.
+    ``r_Cx1, r_Cy1`` must be in ``(0, 1]`` so each weight falls monotonically from 1 as
+    the other slip grows.
     """
 
     rbx1: float = 13.0
@@ -208,8 +209,8 @@ class TireParams:
     the usual magnitudes for this size (Pacejka 3rd ed. ch. 1 and 4; Gillespie,
     *Fundamentals of Vehicle Dynamics*, ch. 10). Relaxation lengths follow
     ``sigma = C_F / c_carcass`` with carcass stiffnesses of a few 100 kN/m: 0.15 m and
-    0.35 m (Pacejka 3rd ed. sec. 7.2, "about the size of the contact length ... to
-    half the tire radius and more").
+    0.35 m, of the order of the contact length and of half the tire radius (Pacejka
+    ch. 7).
 
     Parameters
     ----------
@@ -282,7 +283,7 @@ class Surface:
     mu : float
         Peak friction coefficient [-], > 0 (multiplies ``D fz``).
     description : str
-        Where the number comes from.
+        What the surface is.
     """
 
     name: str
@@ -293,8 +294,9 @@ class Surface:
         _finite_positive(f"Surface({self.name!r})", "mu", self.mu)
 
 
-#: Typical peak friction of a passenger tire (Pacejka 3rd ed. Table 4.x surface sets
-#: D = 1.0 / 0.82 / 0.3 / 0.1; Gillespie ch. 10; ABS literature, e.g. Burckhardt 1993).
+#: Typical peak friction of a passenger tire; the commonly quoted per-surface Magic
+#: Formula sets attributed to Pacejka have D = 1.0 / 0.82 / 0.3 / 0.1 for dry / wet
+#: tarmac / snow / ice; wet asphalt is usually quoted between 0.5 and 0.8, 0.7 here.
 SURFACES: dict[str, Surface] = {
     s.name: s
     for s in (
@@ -541,6 +543,8 @@ class TireModel:
         fx, fy : ndarray
             Wheel-frame forces of ``state``'s shape (module docstring for signs).
         """
+        if not dt > 0:
+            raise InputError(f"TireModel.step dt must be > 0 [s], got {dt!r}")
         kappa = state.kappa
         if kappa.ndim == 1 and kappa.size <= self.FAST_PATH_MAX_SIZE:
             return self._step_scalar(state, omega, radius, vx, vy, fz, mu, dt)

@@ -150,6 +150,23 @@ def test_relaxation_follows_first_order_exponential():
         assert abs(t63 - tau) <= 0.02 * tau + dt
 
 
+@pytest.mark.parametrize("shape", [(4,), (3, 4)])
+def test_sign_conventions(shape):
+    # driving (omega r > vx) pushes forward, braking backwards; the lateral force opposes vy
+    tm = TireModel(P)
+    st = tm.initial_state(shape)
+    vx = np.broadcast_to([15.0, 15.0, 15.0, -10.0], shape)
+    omega = np.broadcast_to([16.0, 14.0, 15.0, -10.0], shape) / 0.3
+    vy = np.broadcast_to([0.5, -0.5, 0.0, 0.3], shape)
+    for _ in range(500):
+        fx, fy = tm.step(st, omega, 0.3, vx, vy, np.full(shape, 3000.0), 1.0, 1e-3)
+    assert np.all(fx[..., 0] > 0) and np.all(fx[..., 1] < 0)
+    assert np.all(fy[..., 0] < 0) and np.all(fy[..., 1] > 0) and np.all(fy[..., 3] < 0)
+    np.testing.assert_allclose(fx[..., 2:], 0.0, atol=1e-9)  # free rolling, also in reverse
+    with pytest.raises(InputError, match="dt must be > 0"):
+        tm.step(st, omega, 0.3, vx, vy, np.full(shape, 3000.0), 1.0, 0.0)
+
+
 def test_relaxed_slip_reaches_steady_state_definitions():
     tm = TireModel(P)
     st = tm.initial_state((4,))

@@ -137,6 +137,12 @@ def chattering_split(
     return early, late
 
 
+def _nanmean(x: pd.Series) -> float:
+    v = x.to_numpy(dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
 def _check_columns(metrics: pd.DataFrame) -> None:
     missing = [c for c in REQUIRED_COLUMNS if c not in metrics.columns]
     if missing:
@@ -155,6 +161,11 @@ def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim
     )
     if n_ok < len(sub):
         detail += f"; not converged: {slow}"
+    n_div = int(sub["diverged"].astype(bool).sum())
+    if n_div:
+        detail += f"; {n_div} diverged"
+        if "t_diverged" in sub.columns and sub["t_diverged"].notna().any():
+            detail += f" (first at t = {float(sub['t_diverged'].min()):.3g} s)"
     return Claim(
         f"{observer}-finite-time",
         case,
@@ -194,29 +205,26 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
             out.append(
                 _converges(fo, "fosmo", case, "FOSMO's force estimate converges in finite time")
             )
-            early = (
-                float(np.nanmean(fo["chatter_early"]))
-                if fo["chatter_early"].notna().any()
-                else float("nan")
-            )
-            late = (
-                float(np.nanmean(fo["chatter_late"]))
-                if fo["chatter_late"].notna().any()
-                else float("nan")
-            )
+            early = _nanmean(fo["chatter_early"])
+            late = _nanmean(fo["chatter_late"])
             ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
+            detail = (
+                f"chattering {early:.3g} N in [0, {th.chattering_window:g} s] vs {late:.3g} N "
+                f"after (mean over wheels): ratio {ratio:.3g} (needs ≥ "
+                f"{th.chattering_ratio_min:g})"
+                if np.isfinite(ratio)
+                else "chattering undefined: no finite FOSMO estimate (diverged)"
+            )
             out.append(
                 Claim(
                     "fosmo-early-chattering",
                     case,
                     f"FOSMO chatters for t in [0, {th.chattering_window:g} s]",
-                    bool(np.isfinite(early) and ratio >= th.chattering_ratio_min),
+                    bool(np.isfinite(ratio) and ratio >= th.chattering_ratio_min),
                     ratio,
                     th.chattering_ratio_min,
                     "×",
-                    f"chattering {early:.3g} N in [0, {th.chattering_window:g} s] vs "
-                    f"{late:.3g} N after (mean over wheels): ratio {ratio:.3g} "
-                    f"(needs ≥ {th.chattering_ratio_min:g})",
+                    detail,
                 )
             )
         if len(so):
@@ -224,15 +232,15 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
                 _converges(so, "sosmo", case, "SOSMO's force estimate converges in finite time")
             )
         if len(fo) and len(so):
-            c_fo = float(fo["chattering"].mean())
-            c_so = float(so["chattering"].mean())
+            c_fo = _nanmean(fo["chattering"])
+            c_so = _nanmean(so["chattering"])
             ratio = c_so / c_fo if c_fo > 0 else float("nan")
             out.append(
                 Claim(
                     "sosmo-less-chattering",
                     case,
                     "SOSMO reduces the chattering of FOSMO",
-                    bool(c_so < c_fo),
+                    bool(np.isfinite(ratio) and ratio < 1.0),
                     ratio,
                     1.0,
                     "×",
@@ -299,77 +307,72 @@ def differences(claims: list[Claim], conditions: pd.DataFrame) -> list[str]:
     claims : list of Claim
     conditions : pandas.DataFrame
         ``smo.conditions.check_fosmo`` / ``check_sosmo`` rows with added ``case`` and
-        ``observer`` columns (``condition, lhs, rhs, holds`` per wheel).
+        ``observer`` columns (``condition, text, lhs, rhs, holds`` per wheel).
 
     Returns
     -------
     list of str
-        Markdown bullet texts: one per claim that does not hold, with the likely cause,
-        then one per paper condition our trajectories violate.
+        Markdown bullet texts: one per claim that does not hold, with the cause the
+        conditions point to where they point to one, then one per observer and case
+        listing the paper's conditions our run violates.
     """
     lines: list[str] = []
 
-    def cond(case: str, observer: str, name: str) -> pd.DataFrame:
+    def failed(case: str, observer: str, name: str) -> pd.DataFrame | None:
         c = conditions
-        return c[(c["case"] == case) & (c["observer"] == observer) & (c["condition"] == name)]
+        g = c[(c["case"] == case) & (c["observer"] == observer) & (c["condition"] == name)]
+        return g[~g["holds"].astype(bool)] if len(g) and not g["holds"].all() else None
 
     for c in claims:
         if c.holds:
             continue
         why = []
-        obs = c.id.split("-")[0]
         if c.id in ("fosmo-finite-time", "fosmo-tracks-fx"):
-            c13 = cond(c.case, "fosmo", "13")
-            loop = cond(c.case, "fosmo", "force-loop")
-            if len(c13) and not c13["holds"].all():
+            g = failed(c.case, "fosmo", "13")
+            if g is not None:
                 why.append(
-                    f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {c13['lhs'].iloc[0]:.3g} "
-                    f"rad/s vs |x̃2(0)| up to {c13['rhs'].max():.3g} rad/s), so x̂1 cannot "
-                    "slide until λ2 has pulled x̂2 up to ω"
+                    f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {g['lhs'].iloc[0]:.3g} rad/s "
+                    f"vs |x̃2(0)| up to {g['rhs'].max():.3g} rad/s), so x̂1 cannot slide until "
+                    "λ2 has pulled x̂2 up to ω"
                 )
-            if len(loop) and not loop["holds"].all():
+            if failed(c.case, "fosmo", "force-loop") is not None:
                 why.append(
                     "the averaged force loop (eq. 14) is not Hurwitz: λ3 has the wrong sign for U"
                 )
-        if c.id in ("sosmo-finite-time", "sosmo-tracks-fx", "sosmo-less-chattering"):
-            c24 = cond(c.case, "sosmo", "24")
-            if len(c24) and not c24["holds"].all():
-                bad = c24[~c24["holds"]]
+        if c.id.startswith("sosmo"):
+            g = failed(c.case, "sosmo", "24")
+            if g is not None:
                 why.append(
-                    f"β = {bad['lhs'].iloc[0]:.3g} rad/s² is below the perturbation this run "
-                    f"meets, max|Φ| = r·max|Fx|/J up to {bad['rhs'].max():.3g} rad/s² on "
-                    f"{', '.join(bad['wheel'].astype(str))} (eqs. 24, 27): the sliding mode "
-                    "is lost while the force is large"
+                    f"β = {g['lhs'].iloc[0]:.3g} rad/s² is below the perturbation this run meets, "
+                    f"max|Φ| = r·max|Fx|/J up to {g['rhs'].max():.3g} rad/s² on "
+                    f"{', '.join(g['wheel'].astype(str))} (eqs. 24, 27): the sliding mode is "
+                    "lost while the force is that large and the estimate saturates at β/|U|"
                 )
-        if c.id == "fosmo-early-chattering":
+        if c.id == "fosmo-early-chattering" and np.isfinite(c.value):
             why.append(
-                "in our run FOSMO's switching does not die out after the window: x̂3 "
-                "integrates λ3·sign(e) for the whole run, so its ripple (≈ λ3·dt per "
-                "sample) stays"
+                "FOSMO's switching does not die out after the window: x̂3 integrates "
+                "λ3·sign(e) for the whole run, so its ripple (≈ |λ3|·dt per sample) stays"
             )
-        if c.id == "sosmo-less-chattering":
-            why.append(
-                "the force estimate of SOSMO is U⁻¹·LPF(β·sign e), whose ripple scales with β "
-                "and the filter's τ; FOSMO's scales with λ3·dt"
+        text = f"**{c.paper} ({c.case})** does not hold here: {c.detail}."
+        if why:
+            text += " Cause: " + "; ".join(why) + "."
+        lines.append(text)
+    # the paper's conditions our runs violate (its proofs then do not cover the run)
+    skip = {"lambda3-rule", "19-20", "28"}  # reported in the table; see smo.conditions
+    for (case, observer), grp in conditions.groupby(["case", "observer"], sort=False):
+        parts = []
+        for name, g in grp.groupby("condition", sort=False):
+            if name in skip or g["holds"].all():
+                continue
+            bad = g[~g["holds"].astype(bool)]
+            parts.append(
+                f"({name}) {g['text'].iloc[0]}: {g['lhs'].iloc[0]:.3g} vs up to "
+                f"{bad['rhs'].max():.3g} ({len(bad)}/{len(g)} wheels)"
             )
-        if not why:
-            why.append(f"{obs.upper()}'s measured numbers: {c.detail}")
-        lines.append(
-            f"**{c.paper} ({c.case})** does not hold here: {c.detail}. Likely cause: "
-            + "; ".join(why)
-            + "."
-        )
-    # conditions that fail although the claim may hold (the paper's proof does not apply)
-    for (case, observer, name), grp in conditions.groupby(
-        ["case", "observer", "condition"], sort=False
-    ):
-        if grp["holds"].all() or name in ("lambda3-rule", "19-20", "28"):
-            continue
-        text = str(grp["text"].iloc[0])
-        lines.append(
-            f"{observer.upper()} at {case}: the paper's condition {text} (eq. {name}) does "
-            f"not hold on {int((~grp['holds']).sum())}/{len(grp)} wheels "
-            f"(lhs {grp['lhs'].iloc[0]:.3g} vs rhs up to {grp['rhs'].max():.3g}); "
-            "its convergence proof does not cover this run, whatever the measured result."
-        )
+        if parts:
+            lines.append(
+                f"{str(observer).upper()} at {case} violates the paper's "
+                + "; ".join(parts)
+                + ". Its convergence proof does not cover this run, whatever the measured result."
+            )
     return lines

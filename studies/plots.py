@@ -102,7 +102,8 @@ def wheels(
         vals = np.concatenate([e[sel, j] for e in estimates.values()] + [truth[sel, j]])
         vals = vals[np.isfinite(vals)]
         q_lo, q_hi = np.percentile(vals, [0.5, 99.5]) if vals.size else (lo, hi)
-        a.set_ylim(min(lo - pad, q_lo), max(hi + pad, q_hi))
+        y0, y1 = min(lo - pad, q_lo), max(hi + pad, q_hi)
+        a.set_ylim(y0 - 0.04 * (y1 - y0), y1 + 0.04 * (y1 - y0))
         a.set_title(f"{w}", loc="left", color=WHEEL_COLORS[w], fontweight="bold")
         a.set_ylabel(f"{quantity} [{unit}]")
         a.grid(True, alpha=0.3)

@@ -152,7 +152,7 @@ def markdown_table(df: pd.DataFrame, columns: Sequence[str] | None = None, digit
     cols = list(columns) if columns is not None else list(df.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(" --- " for _ in cols) + "|"]
     for row in df[cols].itertuples(index=False):
-        lines.append("| " + " | ".join(fmt(v, digits) for v in row) + " |")
+        lines.append("| " + " | ".join(fmt(v, digits).replace("|", "\\|") for v in row) + " |")
     return "\n".join(lines)
 
 

@@ -1,0 +1,316 @@
+"""``kind = "paper"``: Section 5 of the paper on our car, with its claims checked.
+
+For each case (the chicane at 60 and at 80 km/h) the FOSMO and SOSMO presets of Tables
+1–2 run on the ground truth's wheel angles. The report gets the vehicle states (Fig. 5),
+ω and Fx real vs estimated on the four wheels per observer and speed (Figs. 6–13), the
+metrics per observer, speed and wheel, the paper's convergence conditions evaluated on
+our trajectories, and the claims (:mod:`studies.claims`) with their verdicts and numbers.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from models.trajectory import WHEELS
+
+from . import claims as claims_mod
+from . import plots
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .report import Report
+    from .runner import Context
+    from .spec import PaperStudy, Spec
+
+log = logging.getLogger("studies")
+
+METRIC_COLUMNS = (
+    "case",
+    "scenario",
+    "observer",
+    "preset",
+    "wheel",
+    "converged",
+    "t_conv",
+    "chattering",
+    "chatter_early",
+    "chatter_late",
+    "rmse_force",
+    "nrmse_force",
+    "rmse_omega",
+    "diverged",
+)
+
+
+def observe_case(traj, preset_name: str, observer: str, window: float):  # noqa: ANN001
+    """Run one preset on one trajectory; returns (metrics rows, fx_hat, omega_hat, gains).
+
+    ``fx_hat``/``omega_hat`` have shape ``(N, 4)``; the rows carry the design's metrics
+    plus the chattering split at ``window`` (:func:`studies.claims.chattering_split`).
+    """
+    import smo
+    from smo import presets
+
+    preset = presets.load(preset_name)
+    kind = getattr(preset, "observer", observer)
+    if kind != observer:
+        from models.errors import InputError
+
+        raise InputError(f"preset {preset_name!r} is a {kind} preset, expected {observer}")
+    gains = preset.gains_for(traj)
+    res = smo.observe(traj, gains, record=[0])
+    m = res.metrics
+    m = m[m["setting"] == 0].copy()
+    fx_hat = np.asarray(res.history["fx_hat"])[:, 0, :]
+    omega_hat = np.asarray(res.history["omega_hat"])[:, 0, :]
+    early, late = claims_mod.chattering_split(traj.t, fx_hat, window)
+    order = {w: j for j, w in enumerate(WHEELS)}
+    idx = [order[str(w)] for w in m["wheel"]]
+    m["chatter_early"] = early[idx]
+    m["chatter_late"] = late[idx]
+    m["observer"] = observer
+    m["preset"] = preset_name
+    return m, fx_hat, omega_hat, gains
+
+
+def run(spec: Spec, report: Report, ctx: Context) -> None:
+    """Build the paper study into ``report`` (see the module docstring)."""
+    import pandas as pd
+
+    from smo import conditions as cond
+
+    body: PaperStudy = spec.body  # type: ignore[assignment]
+    th = body.claims
+    trajs = {}
+    for case in ctx.progress(body.cases, desc="ground truth", unit="case"):
+        trajs[case.label] = ctx.trajectory(case.source)
+
+    frames, cond_frames, hist = [], [], {}
+    jobs = [(c, obs) for c in body.cases for obs in ("fosmo", "sosmo")]
+    for case, obs in ctx.progress(jobs, desc="observers", unit="run"):
+        tr = trajs[case.label]
+        name = case.fosmo if obs == "fosmo" else case.sosmo
+        m, fx_hat, omega_hat, gains = observe_case(tr, name, obs, th.chattering_window)
+        m["case"] = case.label
+        m["scenario"] = case.source.label
+        frames.append(m)
+        hist[(case.label, obs)] = (fx_hat, omega_hat, name)
+        b = cond.bounds(tr)
+        c = cond.check_fosmo(gains, b) if obs == "fosmo" else cond.check_sosmo(gains, b)
+        c = c[c["setting"] == 0].drop(columns="setting")
+        c.insert(0, "observer", obs)
+        c.insert(0, "case", case.label)
+        cond_frames.append(c)
+        log.info("  %s %s (%s): done", case.label, obs, name)
+    metrics = pd.concat(frames, ignore_index=True)
+    cols = [c for c in METRIC_COLUMNS if c in metrics.columns]
+    metrics = metrics[cols + [c for c in metrics.columns if c not in cols and c != "setting"]]
+    conds = pd.concat(cond_frames, ignore_index=True)
+    verdicts = claims_mod.evaluate(metrics, th)
+
+    # -- report ----------------------------------------------------------------------
+    n_hold = sum(c.holds for c in verdicts)
+    report.add_summary(
+        f"Paper claims: {n_hold} of {len(verdicts)} hold on our car (section "
+        f"'The paper's claims, checked')."
+    )
+    with report.section("The test: vehicle states"):
+        first = next(iter(trajs.values()))
+        report.text(
+            f"{len(trajs)} cases, {first.duration:.1f} s each at dt = {first.dt * 1e3:g} ms; "
+            "the observers measure only the wheel angles φ. Compare with the paper's Fig. 5."
+        )
+        report.figure(
+            "paper-vehicle-states",
+            plots.vehicle_states(trajs, title="Vehicle states (paper Fig. 5)"),
+            caption="Steering, longitudinal acceleration, speed and path of each case",
+        )
+        states = []
+        for label, tr in trajs.items():
+            states.append(
+                {
+                    "case": label,
+                    "duration_s": tr.duration,
+                    "vx_mean_kmh": float(np.mean(tr.vx) * 3.6),
+                    "vx_min_kmh": float(np.min(tr.vx) * 3.6),
+                    "vx_max_kmh": float(np.max(tr.vx) * 3.6),
+                    "steer_max_deg": float(np.degrees(np.max(np.abs(tr.steer))))
+                    if tr.steer is not None
+                    else float("nan"),
+                    **{
+                        f"fx_max_abs_{w}_N": float(np.max(np.abs(tr.fx[:, j])))
+                        for j, w in enumerate(WHEELS)
+                    },
+                    **{f"fz_mean_{w}_N": float(np.mean(tr.fz[:, j])) for j, w in enumerate(WHEELS)},
+                }
+            )
+        report.table(
+            "paper-cases",
+            pd.DataFrame(states),
+            caption="The cases",
+            columns=[
+                "case",
+                "duration_s",
+                "vx_mean_kmh",
+                "vx_min_kmh",
+                "vx_max_kmh",
+                "steer_max_deg",
+                "fx_max_abs_FL_N",
+                "fx_max_abs_RL_N",
+            ],
+        )
+        for label, tr in trajs.items():
+            report.csv(f"paper-trajectory-{_slug(label)}", tr.to_pandas())
+
+    fig_no = {
+        ("fosmo", "omega"): 6,
+        ("fosmo", "fx"): 8,
+        ("sosmo", "omega"): 10,
+        ("sosmo", "fx"): 12,
+    }
+    for obs in ("fosmo", "sosmo"):
+        with report.section(f"{obs.upper()}: ω and Fx, real vs estimated"):
+            for k, case in enumerate(body.cases):
+                tr = trajs[case.label]
+                fx_hat, omega_hat, name = hist[(case.label, obs)]
+                report.figure(
+                    f"paper-{obs}-omega-{_slug(case.label)}",
+                    plots.wheels(
+                        tr.t,
+                        tr.omega,
+                        {f"ω̂ {obs.upper()} ({name})": omega_hat},
+                        quantity="ω",
+                        unit="rad/s",
+                        title=f"{obs.upper()}, {case.label}: wheel speed real vs "
+                        f"estimated (paper Fig. {fig_no[(obs, 'omega')] + k})",
+                    ),
+                    caption=f"{obs.upper()} at {case.label}: ω real vs estimated, four wheels",
+                )
+                report.figure(
+                    f"paper-{obs}-fx-{_slug(case.label)}",
+                    plots.wheels(
+                        tr.t,
+                        tr.fx,
+                        {f"F̂x {obs.upper()} ({name})": fx_hat},
+                        quantity="Fx",
+                        unit="N",
+                        title=f"{obs.upper()}, {case.label}: longitudinal force real "
+                        f"vs estimated (paper Fig. {fig_no[(obs, 'fx')] + k})",
+                    ),
+                    caption=f"{obs.upper()} at {case.label}: Fx real vs estimated, four wheels",
+                )
+                report.csv(
+                    f"paper-{obs}-estimates-{_slug(case.label)}",
+                    _estimates_frame(tr, fx_hat, omega_hat),
+                )
+
+    with report.section("Metrics per observer, speed and wheel"):
+        report.text(
+            "t_conv: first time the force error stays inside the band (max(50 N, 5 % of "
+            "max|Fx|)) for 0.5 s; chattering: RMS of the 10 Hz high-passed force "
+            f"estimate over the run, and split at {th.chattering_window:g} s "
+            "(chatter_early / chatter_late); NRMSE: force RMSE after t_conv as a % of the "
+            "wheel's mean normal load."
+        )
+        shown = [
+            c
+            for c in (
+                "observer",
+                "case",
+                "wheel",
+                "converged",
+                "t_conv",
+                "chattering",
+                "chatter_early",
+                "chatter_late",
+                "rmse_force",
+                "nrmse_force",
+                "rmse_omega",
+                "diverged",
+            )
+            if c in metrics.columns
+        ]
+        report.table(
+            "paper-metrics",
+            metrics,
+            caption="Metrics [t_conv s, chattering and RMSE N, NRMSE %, rmse_omega rad/s]",
+            columns=shown,
+            md=metrics.sort_values(["observer", "case"], kind="stable"),
+        )
+
+    with report.section("The paper's claims, checked"):
+        cf = claims_mod.to_frame(verdicts)
+        report.text(
+            "Each claim is computed from the metrics above with the thresholds of the study "
+            f"file (chattering window {th.chattering_window:g} s, early/late ratio ≥ "
+            f"{th.chattering_ratio_min:g}, NRMSE < {th.nrmse_max:g} %)."
+        )
+        lines = [f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {c.detail}" for c in verdicts]
+        report.text("\n".join(lines))
+        report.csv("paper-claims", cf)
+
+    with report.section("Where our result differs from the paper's, and why"):
+        report.text(
+            "The paper's convergence conditions (eqs. 13, 19–20, 24–28) evaluated on our "
+            "trajectories (smo.conditions); lhs is the gain, rhs the bound it must exceed."
+        )
+        report.table(
+            "paper-conditions",
+            conds,
+            caption="Convergence conditions per observer and case (CSV: per wheel)",
+            md=_conds_summary(conds),
+        )
+        diff = claims_mod.differences(verdicts, conds)
+        report.text(
+            "\n".join(f"- {d}" for d in diff)
+            if diff
+            else "- Every claim holds and every paper condition is met on our car."
+        )
+        report.text(
+            "- The paper gives neither FOSMO's λ3 nor SOSMO's filter time constant τ; the "
+            "presets state the values used and why (`smo-tune presets show NAME`). The "
+            "paper's own rule Λ3 = Uᵀ Λ1 is reported above as `lambda3-rule`, next to the "
+            "value the presets use (eq. 14 damping rule)."
+        )
+
+
+def _slug(label: str) -> str:
+    return (
+        "".join(ch if ch.isalnum() else "-" for ch in label.lower()).strip("-").replace("--", "-")
+    )
+
+
+def _estimates_frame(tr, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:  # noqa: ANN001
+    import pandas as pd
+
+    cols = {"t": tr.t}
+    for j, w in enumerate(WHEELS):
+        cols[f"omega_{w}"] = tr.omega[:, j]
+        cols[f"omega_hat_{w}"] = omega_hat[:, j]
+        cols[f"fx_{w}"] = tr.fx[:, j]
+        cols[f"fx_hat_{w}"] = fx_hat[:, j]
+    return pd.DataFrame(cols)
+
+
+def _conds_summary(conds: pd.DataFrame) -> pd.DataFrame:
+    """One row per case × observer × condition: worst wheel, held on how many wheels."""
+    rows = []
+    for (case, obs, name), g in conds.groupby(["case", "observer", "condition"], sort=False):
+        rows.append(
+            {
+                "case": case,
+                "observer": obs,
+                "condition": name,
+                "text": g["text"].iloc[0],
+                "lhs": float(g["lhs"].iloc[0]),
+                "rhs (max over wheels)": float(g["rhs"].max()),
+                "holds on": f"{int(g['holds'].sum())}/{len(g)} wheels",
+            }
+        )
+    import pandas as pd
+
+    return pd.DataFrame(rows)

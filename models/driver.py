@@ -1,0 +1,228 @@
+r"""The driver: a speed controller and a path follower, as pure array functions.
+
+Every function works on arrays of ``n`` simulations at once (shape ``(n,)`` for car
+quantities, ``(n, 4)`` for wheels, order FL, FR, RL, RR), so the serial run (``n = 1``)
+and a ``mujoco.batch`` run evaluate the very same arithmetic.
+
+Speed controller (PI with feed-forward and anti-windup)
+-------------------------------------------------------
+.. math::
+
+    e = v_{ref} - v, \qquad a_{cmd} = a_{ref} + k_p e + k_i I, \qquad
+    \tau = r\,(m\,a_{cmd} + F_{road}(v)) + \frac{\sum J}{r} a_{cmd}
+
+is the total wheel torque demand, saturated to ``[-T_max, Cm_max]``; :math:`\dot I = e`
+except while the demand is saturated and ``e`` would drive it further (conditional
+integration). A positive demand is drive torque through an open differential to the
+front wheels (equal torque on FL and FR); a negative one is brake torque with a
+front/rear split (``brake_front_share`` on the front axle, half per wheel).
+
+Brake law
+---------
+A brake caliper gives a torque of magnitude ``T_cmd`` against the spin; at standstill
+a Coulomb law would chatter, so the applied torque is the smooth saturated friction law
+
+.. math:: T = T_{cmd} \tanh(\omega / \omega_b)
+
+(``T = T_cmd`` to 1e-12 above ``15 omega_b``). ``T`` is what the simulation applies and
+logs as ``brake_torque``; it is >= 0 while the wheel rolls forward.
+
+Path follower (pure pursuit, Coulter 1992)
+------------------------------------------
+From the rear-axle centre ``(x_r, y_r)`` with yaw ``psi``, the target point on the path
+``y = y_path(x)`` at ``x_t = x_r + L_d``, ``L_d = max(L_min, t_la v)``:
+
+.. math:: \alpha = \operatorname{atan2}(y_t - y_r, x_t - x_r) - \psi, \qquad
+          \delta = \arctan\frac{2 L \sin\alpha}{\ell_d}
+
+with the wheelbase ``L`` and ``l_d`` the distance to the target point; both front wheels
+get ``delta`` (parallel steering).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class SpeedControllerParams:
+    """Gains and limits of the speed controller (module docstring).
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain [1/s] (m/s^2 of acceleration demand per m/s of error).
+    ki : float
+        Integral gain [1/s^2].
+    max_drive_torque : float
+        Total drive torque at the front wheels [N m] (engine x gear, ~1st-2nd gear).
+    max_brake_torque : float
+        Total brake torque [N m].
+    brake_front_share : float
+        Share of the brake torque on the front axle, in [0, 1].
+    brake_omega : float
+        ``omega_b`` [rad/s] of the smooth brake law.
+    """
+
+    kp: float = 2.0
+    ki: float = 1.0
+    max_drive_torque: float = 2000.0
+    max_brake_torque: float = 8000.0
+    brake_front_share: float = 0.7
+    brake_omega: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "max_drive_torque", "max_brake_torque", "brake_omega"):
+            v = getattr(self, name)
+            lo_ok = v > 0 if name == "brake_omega" else v >= 0
+            if not (math.isfinite(v) and lo_ok):
+                bound = "> 0" if name == "brake_omega" else ">= 0"
+                raise InputError(f"SpeedControllerParams.{name} must be {bound}, got {v!r}")
+        if not 0.0 <= self.brake_front_share <= 1.0:
+            raise InputError(
+                f"SpeedControllerParams.brake_front_share must be in [0, 1], "
+                f"got {self.brake_front_share!r}"
+            )
+
+
+@dataclass(frozen=True)
+class PathFollowerParams:
+    """Pure-pursuit look-ahead and steering limit.
+
+    Parameters
+    ----------
+    lookahead_min : float
+        ``L_min`` [m].
+    lookahead_time : float
+        ``t_la`` [s]: ``L_d = max(L_min, t_la v)``.
+    max_steer : float
+        Road-wheel steering limit [rad].
+    """
+
+    lookahead_min: float = 6.0
+    lookahead_time: float = 0.7
+    max_steer: float = 0.55
+
+
+@dataclass(frozen=True)
+class Driver:
+    """Both controllers' parameters (a variant is a copy with other numbers)."""
+
+    speed: SpeedControllerParams = SpeedControllerParams()
+    path: PathFollowerParams = PathFollowerParams()
+
+
+def speed_control(
+    v: np.ndarray,
+    v_ref: np.ndarray,
+    a_ref: np.ndarray,
+    integ: np.ndarray,
+    dt: float,
+    *,
+    mass: np.ndarray,
+    radius: float,
+    road_load: np.ndarray,
+    wheel_inertia: float,
+    params: SpeedControllerParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Total wheel torque demand and the next integrator state (module docstring).
+
+    Parameters
+    ----------
+    v, v_ref, a_ref : ndarray, shape (n,)
+        Speed, target speed [m/s] and target acceleration [m/s^2].
+    integ : ndarray, shape (n,)
+        Integrator ``I`` [m] (integral of the speed error).
+    dt : float
+        Step [s].
+    mass, road_load : ndarray, shape (n,) or scalar
+        Vehicle mass [kg] and estimated road load ``F_road`` [N] (drag + rolling).
+    radius, wheel_inertia : float
+        ``r`` [m] and ``sum J`` over the four wheels [kg m^2].
+    params : SpeedControllerParams
+
+    Returns
+    -------
+    tau : ndarray, shape (n,)
+        Total wheel torque demand [N m], > 0 drive, < 0 brake, saturated.
+    integ_new : ndarray, shape (n,)
+    """
+    e = v_ref - v
+    a_cmd = a_ref + params.kp * e + params.ki * integ
+    tau_raw = radius * (mass * a_cmd + road_load) + (wheel_inertia / radius) * a_cmd
+    tau = np.clip(tau_raw, -params.max_brake_torque, params.max_drive_torque)
+    # conditional integration: freeze I while saturated in the direction e pushes
+    wind = ((tau_raw > params.max_drive_torque) & (e > 0)) | (
+        (tau_raw < -params.max_brake_torque) & (e < 0)
+    )
+    integ_new = np.where(wind, integ, integ + dt * e)
+    return tau, integ_new
+
+
+def split_torque(tau: np.ndarray, params: SpeedControllerParams) -> tuple[np.ndarray, np.ndarray]:
+    """Drive torque per wheel (open differential, FWD) and brake demand per wheel.
+
+    Parameters
+    ----------
+    tau : ndarray, shape (n,)
+        Total demand from :func:`speed_control`.
+
+    Returns
+    -------
+    cm, t_cmd : ndarray, shape (n, 4)
+        ``Cm`` [N m] (``tau/2`` on FL, FR when ``tau > 0``) and the brake magnitude
+        ``T_cmd`` [N m] (``-tau`` split ``share/2, share/2, (1-share)/2, (1-share)/2``).
+    """
+    drive = np.maximum(tau, 0.0)
+    brake = np.maximum(-tau, 0.0)
+    f = 0.5 * params.brake_front_share
+    r = 0.5 * (1.0 - params.brake_front_share)
+    cm = np.zeros(tau.shape + (4,))
+    cm[..., 0] = 0.5 * drive
+    cm[..., 1] = 0.5 * drive
+    t_cmd = np.empty(tau.shape + (4,))
+    t_cmd[..., 0] = f * brake
+    t_cmd[..., 1] = f * brake
+    t_cmd[..., 2] = r * brake
+    t_cmd[..., 3] = r * brake
+    return cm, t_cmd
+
+
+def brake_torque(t_cmd: np.ndarray, omega: np.ndarray, omega_b: float) -> np.ndarray:
+    r"""Applied brake torque :math:`T = T_{cmd}\tanh(\omega/\omega_b)` [N m], shape (n, 4)."""
+    return t_cmd * np.tanh(omega * (1.0 / omega_b))
+
+
+def pure_pursuit(
+    x_r: np.ndarray,
+    y_r: np.ndarray,
+    yaw: np.ndarray,
+    v: np.ndarray,
+    path,
+    wheelbase: float,
+    params: PathFollowerParams,
+) -> np.ndarray:
+    """Road-wheel steering angle [rad], shape (n,) (module docstring).
+
+    Parameters
+    ----------
+    x_r, y_r, yaw, v : ndarray, shape (n,)
+        Rear-axle centre [m], yaw [rad] and speed [m/s].
+    path : Straight or Chicane
+        Anything with ``lateral(x) -> y``.
+    wheelbase : float
+        ``L`` [m].
+    params : PathFollowerParams
+    """
+    ld = np.maximum(params.lookahead_min, params.lookahead_time * v)
+    xt = x_r + ld
+    dx = xt - x_r
+    dy = path.lateral(xt) - y_r
+    alpha = np.arctan2(dy, dx) - yaw
+    delta = np.arctan(2.0 * wheelbase * np.sin(alpha) / np.hypot(dx, dy))
+    return np.clip(delta, -params.max_steer, params.max_steer)

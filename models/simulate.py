@@ -1,0 +1,687 @@
+r"""Simulate the ground-truth car: serial (one ``MjData``) and batched (``mujoco.batch``).
+
+:func:`simulate` runs one scenario and returns a :class:`~models.trajectory.Trajectory`;
+:func:`simulate_batch` runs many variants of one scenario (Monte Carlo over mass,
+friction, speed, ...) on ``mujoco.batch.Batch``. Both step the same array code (the tire
+model, the driver and the force application work on ``(n, 4)`` arrays; the serial run is
+``n = 1``), so a batch member reproduces the serial run bit for bit (``tests``).
+
+One step ``t_k -> t_{k+1}``
+---------------------------
+1. MuJoCo's position/velocity stages at ``t_k`` (``mj_step1``; in a batch
+   ``Batch.step(stage=mjSTAGE_VEL)`` of the previous step) make the sensors current:
+   spin angle/rate, each hub's heading and velocity (sites on the non-spinning knuckles),
+   the chassis pose and velocity.
+2. Tire kinematics in the road plane: heading ``h`` = the knuckle's x-axis projected on
+   the road and normalised, ``l = e_z x h``; ``vx = v_hub . h``, ``vy = v_hub . l``.
+3. ``fx, fy = TireModel.step(...)`` with the normal load ``fz`` of the previous step's
+   contact (touch sensors, i.e. the frictionless contact's normal force; one step of
+   lag, since the normal force comes out of the same constraint solve the tire forces
+   enter).
+4. Force application: the tire force :math:`F = f_x h + f_y l` acts at the nominal
+   contact point :math:`p = p_{hub} - r e_z`, i.e. ``xfrc_applied`` on the wheel body
+   (whose centre of mass is the hub) holds :math:`F` and the moment
+   :math:`(p - p_{hub}) \times F = -r\,e_z \times F`. Its component about the spin axis
+   is exactly :math:`-r f_x` for an upright wheel (``cos`` of the chassis roll/pitch
+   otherwise, > 0.9998 here), which is why the logged ``radius`` is ``r``.
+5. Driver: PI speed control -> drive torque ``Cm`` (FWD, open differential) and brake
+   torque ``T`` (smooth law, ``models.driver``); pure pursuit -> steering servo targets.
+   The motor on each spin joint gets ``Cm - T`` (minus the rolling-resistance moment if
+   ``rolling_resistance_on="wheel"``); the road load (drag + rolling resistance,
+   ``rolling_resistance_on="body"``) acts on the chassis.
+6. ``mj_step2``: constraint solve (normal loads), sensors (touch, accelerometer),
+   semi-implicit Euler.
+
+Hence the logged data obey, per wheel,
+
+.. math:: J\,\frac{\omega_{k+1} - \omega_k}{dt} = C_{m,k} - T_k - r\,F_{x,k} - \mu_k
+
+with :math:`\mu` only the chassis pitch coupling :math:`J\ddot\theta` (and the rolling
+moment in ``"wheel"`` mode); sample ``k`` holds the state at ``t_k`` and the inputs over
+``[t_k, t_{k+1})`` (``models.trajectory``).
+
+Caching
+-------
+Results are stored under ``$SMO_TUNE_CACHE/trajectories`` (default ``.cache/smo-tune``)
+as ``<scenario>-<key>.npz``, ``key`` the sha256 of everything that determines them: the
+scenario's parameters after overrides, car, tire and driver parameters, ``dt``,
+``seed``, the model XML bytes, the source of ``models/*.py`` and the MuJoCo and NumPy
+versions. Files are written atomically (``Trajectory.save``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import logging
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from . import car as carmod
+from .car import CarLayout, CarParams
+from .driver import Driver, brake_torque, pure_pursuit, speed_control, split_torque
+from .errors import InputError, SimulationError
+from .scenarios import Scenario
+from .scenarios import scenario as get_scenario
+from .tire import TireModel, TireParams, rolling_resistance_moment, surface
+from .trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+DT_MAX = 5e-3
+#: A wheel whose normal load stays zero this long [s] means the car left the road.
+OFF_GROUND_LIMIT = 0.2
+#: Checks for non-finite states and lift-off run every this many steps.
+CHECK_EVERY = 10
+V_RR = 0.1  # [m/s] rolling resistance saturates above this speed (no chatter at rest)
+
+_SCENARIO_FIELDS = ("duration", "speed", "phases", "path", "surfaces", "mu", "mass")
+_SCENARIO_FIELDS += ("initial_height", "mu_noise")
+_CAR_FIELDS = ("radius", "drag_area", "air_density", "rolling_resistance")
+_CAR_FIELDS += ("rolling_resistance_on",)
+OVERRIDES: tuple[str, ...] = _SCENARIO_FIELDS + ("surface",) + _CAR_FIELDS
+
+
+# -- set-up ----------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class _Case:
+    """One fully specified run (after overrides), and its cache key."""
+
+    scenario: Scenario
+    car: CarParams
+    tire: TireParams
+    driver: Driver
+    dt: float
+    seed: int
+    xml_path: Path
+    xml_bytes: bytes
+
+    def params(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario.to_dict(),
+            "car": dataclasses.asdict(self.car),
+            "tire": dataclasses.asdict(self.tire),
+            "driver": dataclasses.asdict(self.driver),
+            "dt": self.dt,
+            "seed": self.seed,
+        }
+
+    @functools.cached_property
+    def key(self) -> str:
+        blob = {
+            **self.params(),
+            "model_sha256": carmod.xml_sha256(self.xml_bytes),
+            "code_sha256": code_sha256(),
+            "mujoco": mujoco.__version__,
+            "numpy": np.__version__,
+        }
+        text = json.dumps(blob, sort_keys=True, default=repr)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def code_sha256() -> str:
+    """sha256 over the source of ``models/*.py`` (part of every cache key)."""
+    h = hashlib.sha256()
+    for p in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def cache_dir() -> Path:
+    """``$SMO_TUNE_CACHE/trajectories`` (default ``.cache/smo-tune/trajectories``)."""
+    return Path(os.environ.get("SMO_TUNE_CACHE", ".cache/smo-tune")) / "trajectories"
+
+
+def _make_case(
+    scenario: str | Scenario,
+    dt: float,
+    seed: int,
+    model_xml: str | os.PathLike[str] | None,
+    tire: TireParams | None,
+    driver: Driver | None,
+    overrides: dict[str, Any],
+) -> _Case:
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= DT_MAX):
+        raise InputError(f"dt must be in (0, {DT_MAX}] s, got {dt!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise InputError(f"seed must be an integer, got {seed!r}")
+    sc = get_scenario(scenario)
+    unknown = sorted(set(overrides) - set(OVERRIDES))
+    if unknown:
+        raise InputError(
+            f"unknown override {', '.join(map(repr, unknown))}; valid: {', '.join(OVERRIDES)}"
+        )
+    sc_changes = {k: v for k, v in overrides.items() if k in _SCENARIO_FIELDS}
+    if "surface" in overrides:
+        surface(overrides["surface"])
+        sc_changes["surfaces"] = ((0.0, overrides["surface"]),)
+    for k in ("mass", "mu", "speed", "duration"):  # name the field before dataclass checks
+        v = sc_changes.get(k)
+        if k in sc_changes and v is not None:
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise InputError(f"{k} must be a finite number, got {v!r}")
+            if (k in ("mass", "mu", "duration") and v <= 0) or v < 0:
+                raise InputError(f"{k} must be > 0, got {v!r}")
+    sc = sc.replace(**{k: float(v) if isinstance(v, int) else v for k, v in sc_changes.items()})
+    car_changes = {k: v for k, v in overrides.items() if k in _CAR_FIELDS}
+    car = CarParams(mass=sc.mass, **car_changes)
+    tire = tire if tire is not None else TireParams()
+    if car.rolling_resistance is None:
+        car = dataclasses.replace(car, rolling_resistance=tire.rolling_resistance)
+    path, data = carmod.read_xml(model_xml)
+    return _Case(sc, car, tire, driver or Driver(), float(dt), int(seed), path, data)
+
+
+# -- the step kernel (shared by the serial and the batched run) -------------------------
+class _Run:
+    """``n`` simulations of one scenario over live views of MuJoCo's arrays."""
+
+    def __init__(
+        self,
+        cases: Sequence[_Case],
+        layout: CarLayout,
+        sd: np.ndarray,
+        ctrl: np.ndarray,
+        xfrc: np.ndarray,
+        advance: Callable[[], None],
+        time: Callable[[], np.ndarray],
+    ) -> None:
+        c0 = cases[0]
+        self.cases = cases
+        self.n = n = len(cases)
+        self.dt = c0.dt
+        self.nstep = int(round(c0.scenario.duration / c0.dt)) + 1
+        self.layout = L = layout
+        self.sd, self.ctrl, self.xfrc = sd, ctrl, xfrc
+        self.advance, self.time = advance, time
+        self.r = c0.car.radius
+        self.path = c0.scenario.path
+        self.tire = TireModel(c0.tire)
+        self.driver = c0.driver
+        self.state = self.tire.initial_state((n, 4))
+        self.integ = np.zeros(n)
+        self.mass = np.array([c.car.mass for c in cases])
+        self.k_drag = np.array([0.5 * c.car.air_density * c.car.drag_area for c in cases])
+        self.f_rr = np.array([c.car.rolling_resistance for c in cases])
+        self.rr_on_wheel = c0.car.rolling_resistance_on == "wheel"
+        self.j_sum = float(L.inertia.sum())
+        self.wheel_idx = np.array(L.wheel_bodies)
+        t = np.arange(self.nstep) * self.dt
+        vr = [c.scenario.target_speed(t) for c in cases]
+        self.v_ref = np.stack([v for v, _ in vr], axis=1)  # (N, n)
+        self.a_ref = np.stack([a for _, a in vr], axis=1)
+        self._setup_mu()
+        # live views (n, ...) into sensordata
+        self.omega = sd[:, L.s_omega]
+        self.heading = sd[:, L.s_heading].reshape(n, 4, 3)
+        self.hub_vel = sd[:, L.s_hub_vel].reshape(n, 4, 3)
+        self.hub_pos = sd[:, L.s_hub_pos].reshape(n, 4, 3)
+        self.ch_vel = sd[:, L.s_chassis_vel]
+        self.ch_head = sd[:, L.s_chassis_heading]
+        self.rear = sd[:, L.s_rear_axle]
+        self.fz = np.maximum(sd[:, L.s_fz], 0.0)  # load of the last constraint solve
+        self.wrench = np.zeros((n, 4, 6))
+        # logs, time-major
+        N = self.nstep
+        self.log_pw = np.empty((N, n, 8))  # phi, omega
+        s0, s1 = L.s_delta.start, L.s_chassis.stop
+        self.s_ch = slice(s0, s1)
+        self.log_ch = np.empty((N, n, s1 - s0))  # delta(2), chassis pos/rear/head/vel/quat
+        self.log_acc = np.empty((N, n, 3))
+        self.log = {k: np.empty((N, n, 4)) for k in ("fz", "fx", "fy", "kappa", "alpha")}
+        self.log["cm"] = np.empty((N, n, 4))
+        self.log["brake"] = np.empty((N, n, 4))
+        self.off = np.zeros((n, 4), dtype=int)
+
+    def _setup_mu(self) -> None:
+        """Per-wheel friction lookup: constant, piecewise along x, optional texture."""
+        n = self.n
+        scs = [c.scenario for c in self.cases]
+        prof = []
+        for s in scs:
+            if s.mu is not None:
+                prof.append(((0.0, float(s.mu)),))
+            else:
+                prof.append(tuple((float(x), surface(nm).mu) for x, nm in s.surfaces))
+        self.mu_const = None
+        if all(len(p) == 1 for p in prof) and not any(s.mu_noise > 0 for s in scs):
+            self.mu_const = np.repeat(np.array([[p[0][1]] for p in prof]), 4, axis=1)
+            return
+        k = max(len(p) for p in prof)
+        starts = np.full((n, k), np.inf)
+        mus = np.zeros((n, k))
+        for i, p in enumerate(prof):
+            starts[i, : len(p)] = [x for x, _ in p]
+            starts[i, 0] = -np.inf
+            mus[i, : len(p)] = [m for _, m in p]
+        self.mu_starts = starts[:, None, :]  # (n, 1, k)
+        self.mu_values = mus
+        self.mu_tex = None
+        if any(s.mu_noise > 0 for s in scs):
+            ncell = 2000  # 1 m cells over [-50, 1950] m
+            tex = np.ones((n, ncell + 1))
+            for i, (s, c) in enumerate(zip(scs, self.cases)):
+                if s.mu_noise > 0:
+                    rng = np.random.default_rng(c.seed)
+                    tex[i] = np.clip(1.0 + s.mu_noise * rng.standard_normal(ncell + 1), 0.05, None)
+            self.mu_tex = tex
+
+    def mu(self) -> np.ndarray:
+        if self.mu_const is not None:
+            return self.mu_const
+        x = self.hub_pos[..., 0]  # (n, 4)
+        seg = (x[..., None] >= self.mu_starts).sum(axis=-1) - 1
+        mu = np.take_along_axis(self.mu_values, seg, axis=1)
+        if self.mu_tex is not None:
+            u = np.clip(x + 50.0, 0.0, self.mu_tex.shape[1] - 1.000001)
+            i = u.astype(int)
+            f = u - i
+            t0 = np.take_along_axis(self.mu_tex, i, axis=1)
+            t1 = np.take_along_axis(self.mu_tex, i + 1, axis=1)
+            mu = mu * (t0 + f * (t1 - t0))
+        return mu
+
+    def step(self, k: int) -> None:
+        """Inputs over ``[t_k, t_{k+1})`` from the state at ``t_k``; log; advance."""
+        r, dt, L = self.r, self.dt, self.layout
+        omega = self.omega
+        hd, hv = self.heading, self.hub_vel
+        hx, hy = hd[..., 0], hd[..., 1]
+        inv = 1.0 / np.sqrt(hx * hx + hy * hy)
+        hx = hx * inv
+        hy = hy * inv
+        vwx, vwy = hv[..., 0], hv[..., 1]
+        vx = vwx * hx + vwy * hy
+        vy = vwy * hx - vwx * hy
+        fz = self.fz
+        fx, fy = self.tire.step(self.state, omega, r, vx, vy, fz, self.mu(), dt)
+        w = self.wrench
+        fwx = fx * hx - fy * hy
+        fwy = fx * hy + fy * hx
+        w[..., 0] = fwx
+        w[..., 1] = fwy
+        w[..., 3] = r * fwy
+        w[..., 4] = -r * fwx
+        self.xfrc[:, self.wheel_idx] = w
+        # chassis: speed, road load (drag + rolling resistance on the body)
+        cv, ch = self.ch_vel, self.ch_head
+        cvx, cvy = cv[:, 0], cv[:, 1]
+        chx, chy = ch[:, 0], ch[:, 1]
+        vabs = np.sqrt(cvx * cvx + cvy * cvy)
+        v = (cvx * chx + cvy * chy) / np.sqrt(chx * chx + chy * chy)
+        fz_sum = fz[:, 0] + fz[:, 1] + fz[:, 2] + fz[:, 3]
+        c = self.k_drag * vabs
+        if not self.rr_on_wheel:
+            c = c + self.f_rr * fz_sum / np.maximum(vabs, V_RR)
+        self.xfrc[:, L.chassis_body, 0] = -c * cvx
+        self.xfrc[:, L.chassis_body, 1] = -c * cvy
+        # driver
+        sp = self.driver.speed
+        road_load = self.k_drag * v * v + self.f_rr * self.mass * carmod.GRAVITY
+        tau, self.integ = speed_control(
+            v,
+            self.v_ref[k],
+            self.a_ref[k],
+            self.integ,
+            dt,
+            mass=self.mass,
+            radius=r,
+            road_load=road_load,
+            wheel_inertia=self.j_sum,
+            params=sp,
+        )
+        cm, t_cmd = split_torque(tau, sp)
+        brake = brake_torque(t_cmd, omega, sp.brake_omega)
+        net = cm - brake
+        if self.rr_on_wheel:
+            net = net - rolling_resistance_moment(omega, fz, self.tire.params, r)
+        self.ctrl[:, L.a_torque] = net
+        yaw = np.arctan2(chy, chx)
+        delta = pure_pursuit(
+            self.rear[:, 0], self.rear[:, 1], yaw, v, self.path, L.wheelbase, self.driver.path
+        )
+        self.ctrl[:, L.a_steer] = delta[:, None]
+        # log the state at t_k and the inputs over [t_k, t_k+1)
+        sd = self.sd
+        self.log_pw[k] = sd[:, L.s_phi.start : L.s_omega.stop]
+        self.log_ch[k] = sd[:, self.s_ch]
+        lg = self.log
+        lg["fz"][k] = fz
+        lg["fx"][k] = fx
+        lg["fy"][k] = fy
+        lg["kappa"][k] = self.state.kappa
+        lg["alpha"][k] = self.state.alpha
+        lg["cm"][k] = cm
+        lg["brake"][k] = brake
+        self.advance()
+        self.log_acc[k] = sd[:, L.s_acc]
+        np.maximum(sd[:, L.s_fz], 0.0, out=self.fz)
+        if k % CHECK_EVERY == 0:
+            self._check(k)
+
+    def _check(self, k: int) -> None:
+        t = k * self.dt
+        st = self.log_pw[k]
+        bad = ~np.isfinite(st).all(axis=1) | ~np.isfinite(self.fz).all(axis=1)
+        tm = self.time()
+        bad |= np.abs(tm - (k + 1) * self.dt) > 0.5 * self.dt  # MuJoCo reset after a blow-up
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise SimulationError(
+                f"{self._who(i)}: non-finite or reset state at t = {t:.3f} s "
+                "(the integration diverged)"
+            )
+        self.off = np.where(self.fz <= 0.0, self.off + 1, 0)
+        lim = OFF_GROUND_LIMIT / (CHECK_EVERY * self.dt)
+        if (self.off > lim).any():
+            i, j = np.argwhere(self.off > lim)[0]
+            from .trajectory import WHEELS
+
+            raise SimulationError(
+                f"{self._who(int(i))}: wheel {WHEELS[int(j)]} off the ground for more than "
+                f"{OFF_GROUND_LIMIT} s at t = {t:.3f} s"
+            )
+
+    def _who(self, i: int) -> str:
+        name = self.cases[i].scenario.name
+        return name if self.n == 1 else f"{name} (variant {i})"
+
+    def run(self, progress: bool = False) -> None:
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=self.nstep,
+                unit="step",
+                unit_scale=True,
+                desc=self.cases[0].scenario.name,
+                leave=False,
+            )
+        chunk = 250
+        for k in range(self.nstep):
+            self.step(k)
+            if bar is not None and k % chunk == chunk - 1:
+                bar.update(chunk)
+        if bar is not None:
+            bar.close()
+
+    def trajectories(self) -> list[Trajectory]:
+        L = self.layout
+        out = []
+        t = np.arange(self.nstep) * self.dt
+        o = L.s_delta.start
+        for i, c in enumerate(self.cases):
+            pw = self.log_pw[:, i]
+            ch = self.log_ch[:, i]
+
+            def blk(s: slice, ch: np.ndarray = ch) -> np.ndarray:
+                return ch[:, s.start - o : s.stop - o]
+
+            delta = blk(L.s_delta)
+            pos = blk(L.s_chassis_pos)
+            head = blk(L.s_chassis_heading)
+            vel = blk(L.s_chassis_vel)
+            q = blk(L.s_chassis_quat)
+            acc = self.log_acc[:, i]
+            hn = np.hypot(head[:, 0], head[:, 1])
+            vx = (vel[:, 0] * head[:, 0] + vel[:, 1] * head[:, 1]) / hn
+            qw, qx, qy, qz = q.T
+            g = carmod.GRAVITY  # accelerometer = a - g in the body frame; add g back
+            ax = acc[:, 0] - g * 2.0 * (qx * qz - qw * qy)
+            ay = acc[:, 1] - g * 2.0 * (qy * qz + qw * qx)
+            lg = {k: v[:, i] for k, v in self.log.items()}
+            meta = {
+                "scenario": c.scenario.name,
+                "source": "models.simulate",
+                **c.params(),
+                "model_file": str(c.xml_path),
+                "model_sha256": carmod.xml_sha256(c.xml_bytes),
+                "code_sha256": code_sha256(),
+                "mujoco_version": mujoco.__version__,
+                "numpy_version": np.__version__,
+                "cache_key": c.key,
+                "fz": "normal load of the previous step's contact solve (what the tire used)",
+                "ax_ay": "chassis acceleration in the body frame, gravity removed",
+            }
+            out.append(
+                Trajectory(
+                    t=t,
+                    phi=pw[:, 0:4],
+                    omega=pw[:, 4:8],
+                    fx=lg["fx"],
+                    fz=lg["fz"],
+                    drive_torque=lg["cm"],
+                    brake_torque=lg["brake"],
+                    radius=np.full(4, c.car.radius),
+                    inertia=L.inertia,
+                    vx=vx,
+                    meta=meta,
+                    fy=lg["fy"],
+                    slip_ratio=lg["kappa"],
+                    slip_angle=lg["alpha"],
+                    steer=delta.mean(axis=1),
+                    xy=pos[:, :2],
+                    ax=ax,
+                    ay=ay,
+                )
+            )
+        return out
+
+
+def _initial_state(model: mujoco.MjModel, case: _Case) -> tuple[np.ndarray, np.ndarray]:
+    """``qpos, qvel`` of the car at its static ride height, rolling at the start speed."""
+    qpos = model.qpos0.copy()
+    qvel = np.zeros(model.nv)
+    root = model.joint("root")
+    qpos[root.qposadr[0] + 2] += case.scenario.initial_height
+    v0 = case.scenario.speed
+    qvel[root.dofadr[0]] = v0
+    for c in carmod.CORNERS:
+        qvel[model.joint(f"{c}_spin").dofadr[0]] = v0 / case.car.radius
+    return qpos, qvel
+
+
+# -- public API ------------------------------------------------------------------------
+def simulate(
+    scenario: str | Scenario,
+    *,
+    dt: float = 1e-3,
+    seed: int = 0,
+    cache: bool = True,
+    model_xml: str | os.PathLike[str] | None = None,
+    tire: TireParams | None = None,
+    driver: Driver | None = None,
+    progress: bool = False,
+    **overrides: Any,
+) -> Trajectory:
+    """Simulate ``scenario`` and return the ground-truth trajectory (cached on disk).
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        A registered name (``models.list_scenarios()``) or a :class:`Scenario`.
+    dt : float
+        Time step [s], ``0 < dt <= 0.005`` (one sample per step).
+    seed : int
+        Seeds the random road texture (``mu_noise > 0``); recorded in ``meta``.
+    cache : bool
+        Reuse / store the result under ``$SMO_TUNE_CACHE/trajectories``.
+    model_xml : path, optional
+        Another MJCF than the shipped ``models/car.xml`` (same names).
+    tire : TireParams, optional
+        Tire parameters (default ``TireParams()``, 185/70R14).
+    driver : Driver, optional
+        Controller parameters.
+    progress : bool
+        Show a tqdm bar on stderr.
+    **overrides
+        Scenario fields (``mass``, ``mu``, ``speed``, ``duration``, ``surfaces``, ...),
+        ``surface`` (a name from ``models.tire.SURFACES`` for the whole road) and car
+        fields (``radius``, ``drag_area``, ``rolling_resistance``, ...); ``OVERRIDES``
+        lists them.
+
+    Returns
+    -------
+    Trajectory
+        ``N = round(duration / dt) + 1`` samples with all optional fields.
+
+    Raises
+    ------
+    InputError
+        Unknown scenario or override, non-physical value (names the field), missing or
+        malformed MJCF (names the file, quotes MuJoCo).
+    SimulationError
+        Non-finite state or a wheel off the ground for more than 0.2 s (time and cause).
+    """
+    case = _make_case(scenario, dt, seed, model_xml, tire, driver, overrides)
+    path = cache_dir() / f"{case.scenario.name}-{case.key[:24]}.npz"
+    if cache and path.is_file():
+        try:
+            traj = Trajectory.load(path)
+            log.debug("simulate: cache hit %s", path)
+            return traj
+        except InputError:
+            log.warning("simulate: unreadable cache file %s, recomputing", path)
+    model = carmod.build_model(case.car, case.xml_path if model_xml else None, dt=case.dt)
+    layout = CarLayout.of(model)
+    data = mujoco.MjData(model)
+    qpos, qvel = _initial_state(model, case)
+    data.qpos[:] = qpos
+    data.qvel[:] = qvel
+    mujoco.mj_forward(model, data)
+
+    def advance() -> None:
+        mujoco.mj_step2(model, data)
+        mujoco.mj_step1(model, data)
+
+    run = _Run(
+        [case],
+        layout,
+        data.sensordata.reshape(1, -1),
+        data.ctrl.reshape(1, -1),
+        data.xfrc_applied.reshape(1, model.nbody, 6),
+        advance,
+        lambda: np.array([data.time]),
+    )
+    run.run(progress)
+    traj = run.trajectories()[0]
+    if cache:
+        traj.save(path)
+    return traj
+
+
+def simulate_batch(
+    scenario: str | Scenario,
+    variants: Sequence[dict[str, Any]] | Any,
+    *,
+    dt: float = 1e-3,
+    seed: int = 0,
+    cache: bool = True,
+    model_xml: str | os.PathLike[str] | None = None,
+    tire: TireParams | None = None,
+    driver: Driver | None = None,
+    nthread: int = 0,
+    progress: bool = False,
+) -> list[Trajectory]:
+    """Simulate many variants of one scenario at once on ``mujoco.batch.Batch``.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        The base scenario; every variant shares its path and duration.
+    variants : list of dict or pandas.DataFrame
+        One set of overrides per simulation (as :func:`simulate`'s ``**overrides``),
+        e.g. ``[{"mu": 0.8, "mass": 1300}, ...]`` or a frame with columns ``mu``,
+        ``mass``, ``speed``. ``seed`` may be a column/key too (default: ``seed``).
+    dt, seed, cache, model_xml, tire, driver, progress
+        As :func:`simulate`.
+    nthread : int
+        Batch threads (0: all CPUs).
+
+    Returns
+    -------
+    list of Trajectory
+        In the order of ``variants``; each equals ``simulate(scenario, **variant)``
+        (bit for bit; ``tests/test_simulate.py``) and shares its cache entry.
+    """
+    import mujoco.batch
+
+    if hasattr(variants, "to_dict") and hasattr(variants, "columns"):
+        rows = variants.to_dict(orient="records")
+    else:
+        rows = [dict(v) for v in variants]
+    if not rows:
+        raise InputError("variants must hold at least one set of overrides, got none")
+    cases = []
+    for row in rows:
+        row = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in row.items()}
+        s = row.pop("seed", seed)
+        cases.append(_make_case(scenario, dt, s, model_xml, tire, driver, row))
+    base = cases[0].scenario
+    for i, c in enumerate(cases):
+        if c.scenario.path != base.path or c.scenario.duration != base.duration:
+            raise InputError(
+                f"variants[{i}] changes path or duration; a batch shares both "
+                f"(run such variants in separate batches)"
+            )
+        if c.car.rolling_resistance_on != cases[0].car.rolling_resistance_on:
+            raise InputError(f"variants[{i}] changes rolling_resistance_on; a batch shares it")
+    paths = [cache_dir() / f"{c.scenario.name}-{c.key[:24]}.npz" for c in cases]
+    out: list[Trajectory | None] = [None] * len(cases)
+    if cache:
+        for i, p in enumerate(paths):
+            if p.is_file():
+                try:
+                    out[i] = Trajectory.load(p)
+                except InputError:
+                    pass
+    todo = [i for i, t in enumerate(out) if t is None]
+    if todo:
+        sub = [cases[i] for i in todo]
+        xml = sub[0].xml_path if model_xml else None
+        models: dict[CarParams, mujoco.MjModel] = {}
+        per_sim = []
+        for c in sub:
+            if c.car not in models:
+                models[c.car] = carmod.build_model(c.car, xml, dt=c.dt)
+            per_sim.append(models[c.car])
+        layout = CarLayout.of(per_sim[0])
+        batch = mujoco.batch.Batch(per_sim[0], len(sub), nthread=nthread, persistent=True)
+        if len(models) > 1:
+            batch.set_models(per_sim)
+        qpos = batch.bind("qpos")
+        qvel = batch.bind("qvel")
+        sd = batch.bind("sensordata")  # bind derived fields before the call that fills them
+        ctrl = batch.bind("ctrl")
+        xfrc = batch.bind("xfrc_applied")
+        tbind = batch.bind("time")
+        for j, (m, c) in enumerate(zip(per_sim, sub)):
+            qpos[j], qvel[j] = _initial_state(m, c)
+        batch.forward()
+        vel = mujoco.mjtStage.mjSTAGE_VEL.value
+
+        def advance() -> None:
+            try:
+                batch.step(stage=vel)
+            except mujoco.batch.SimulationError as exc:
+                msgs = "; ".join(f"variant {todo[i]}: {batch.error(i)}" for i in exc.ids[:3])
+                raise SimulationError(f"{base.name}: MuJoCo failed: {msgs}") from None
+
+        run = _Run(sub, layout, sd, ctrl, xfrc, advance, lambda: tbind.reshape(-1))
+        run.run(progress)
+        for i, traj in zip(todo, run.trajectories()):
+            out[i] = traj
+            if cache:
+                traj.save(paths[i])
+    return out  # type: ignore[return-value]

@@ -46,7 +46,7 @@ METRIC_COLUMNS = (
 )
 
 
-def observe_case(traj, preset_name: str, observer: str, window: float):  # noqa: ANN001
+def observe_case(traj, preset_name: str, observer: str, window: float, init: str = "paper"):  # noqa: ANN001,E501
     """Run one preset on one trajectory; returns (metrics rows, fx_hat, omega_hat, gains).
 
     ``fx_hat``/``omega_hat`` have shape ``(N, 4)``; the rows carry the design's metrics
@@ -62,7 +62,7 @@ def observe_case(traj, preset_name: str, observer: str, window: float):  # noqa:
 
         raise InputError(f"preset {preset_name!r} is a {kind} preset, expected {observer}")
     gains = preset.gains_for(traj)
-    res = smo.observe(traj, gains, record=[0])
+    res = smo.observe(traj, gains, record=[0], init=init)
     m = res.metrics
     m = m[m["setting"] == 0].copy()
     fx_hat = np.asarray(res.history["fx_hat"])[:, 0, :]
@@ -94,12 +94,12 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
     for case, obs in ctx.progress(jobs, desc="observers", unit="run"):
         tr = trajs[case.label]
         name = case.fosmo if obs == "fosmo" else case.sosmo
-        m, fx_hat, omega_hat, gains = observe_case(tr, name, obs, th.chattering_window)
+        m, fx_hat, omega_hat, gains = observe_case(tr, name, obs, th.chattering_window, body.init)
         m["case"] = case.label
         m["scenario"] = case.source.label
         frames.append(m)
         hist[(case.label, obs)] = (fx_hat, omega_hat, name)
-        b = cond.bounds(tr)
+        b = cond.bounds(tr, x2_hat0=_x2_hat0(tr, body.init))
         c = cond.check_fosmo(gains, b) if obs == "fosmo" else cond.check_sosmo(gains, b)
         c = c[c["setting"] == 0].drop(columns="setting")
         c.insert(0, "observer", obs)
@@ -122,7 +122,13 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         first = next(iter(trajs.values()))
         report.text(
             f"{len(trajs)} cases, {first.duration:.1f} s each at dt = {first.dt * 1e3:g} ms; "
-            "the observers measure only the wheel angles φ. Compare with the paper's Fig. 5."
+            "the observers measure only the wheel angles φ and start from "
+            + (
+                "the paper's initial state x̂1(0) = y(0), x̂2(0) = 0, force 0. "
+                if body.init == "paper"
+                else f"initial state '{body.init}' (smo.observe init). "
+            )
+            + "Compare with the paper's Fig. 5."
         )
         report.figure(
             "paper-vehicle-states",
@@ -276,6 +282,15 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             "paper's own rule Λ3 = Uᵀ Λ1 is reported above as `lambda3-rule`, next to the "
             "value the presets use (eq. 14 damping rule)."
         )
+
+
+def _x2_hat0(tr, init: str) -> np.ndarray:  # noqa: ANN001
+    """The observer's initial velocity estimate for ``init`` (for condition (13))."""
+    if init == "truth":
+        return tr.omega[0]
+    if init == "finite-difference":
+        return (tr.phi[1] - tr.phi[0]) / (tr.t[1] - tr.t[0])
+    return np.zeros(4)
 
 
 def _slug(label: str) -> str:

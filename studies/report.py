@@ -211,7 +211,7 @@ class Report:
         """Write ``data/NAME.csv`` from ``df``; returns its relative path."""
         rel = f"data/{name}.csv"
         with atomic_path(self._register(rel)) as tmp:
-            df.to_csv(tmp, index=False, float_format="%.6g")
+            df.to_csv(tmp, index=False, float_format="%.10g")
         return rel
 
     def table(

@@ -25,6 +25,8 @@ from models.errors import InputError
 
 KINDS = ("paper", "pareto", "robustness", "composite")
 OBSERVERS = ("fosmo", "sosmo")
+#: Observer initial states (``smo.observe(init=...)``); "paper": x2_hat(0) = 0, force 0.
+INITS = ("paper", "finite-difference", "truth")
 _REQUIRED = object()
 
 
@@ -83,6 +85,7 @@ class PaperStudy:
 
     cases: tuple[PaperCase, ...]
     claims: PaperClaims
+    init: str = "paper"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -354,7 +357,10 @@ def _paper(root: _Table) -> PaperStudy:
         nrmse_max=cl.float("nrmse_max", default=10.0, gt=0),
     )
     cl.done()
-    return PaperStudy(tuple(cases), claims)
+    ob = root.table("observer", default={})
+    init = ob.str("init", default="paper", choices=INITS)
+    ob.done()
+    return PaperStudy(tuple(cases), claims, init)
 
 
 def _pareto(root: _Table) -> ParetoStudy:

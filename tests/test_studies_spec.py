@@ -1,0 +1,158 @@
+"""Study files: the shipped ones parse; bad ones name the file, the key and the expectation."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from models.errors import InputError
+from studies import spec
+
+PAPER = """
+[study]
+name = "mini"
+kind = "paper"
+
+[[cases]]
+label = "60 km/h"
+scenario = "chicane-60"
+fosmo = "paper-fosmo-60"
+sosmo = "paper-sosmo-60"
+
+[claims]
+nrmse_max = 10.0
+
+[quick]
+simulation = { t_end = 3.0 }
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "mini.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def test_shipped_studies_parse_full_and_quick():
+    assert {"main", "paper", "pareto", "robustness"} <= set(spec.names())
+    for name in spec.names():
+        for quick in (False, True):
+            s = spec.load(name, quick=quick)
+            assert s.name == name and s.kind in spec.KINDS
+            assert re.fullmatch(r"[0-9a-f]{64}", s.digest)
+
+
+def test_main_is_default_and_composes_paper_and_a_short_pareto():
+    main = spec.load(None)
+    assert main.name == "main" and main.kind == "composite"
+    parts = {p.name: p for p in main.body.parts}
+    assert list(parts) == ["paper", "pareto"]
+    full = spec.load("pareto")
+    assert parts["pareto"].body.trials < full.body.trials  # "a short pareto"
+    # the paper study's cases are the paper's two speeds with Tables 1-2 presets
+    cases = parts["paper"].body.cases
+    assert [c.source.scenario for c in cases] == ["chicane-60", "chicane-80"]
+    assert [c.fosmo for c in cases] == ["paper-fosmo-60", "paper-fosmo-80"]
+
+
+def test_unknown_study_lists_known_ones():
+    with pytest.raises(InputError) as e:
+        spec.load("no-such-study")
+    msg = str(e.value)
+    assert "'no-such-study'" in msg
+    for name in spec.names():
+        assert name in msg
+
+
+def test_quick_merges_overrides_and_changes_the_hash(tmp_path):
+    p = write(tmp_path, PAPER)
+    full, quick = spec.load(p), spec.load(p, quick=True)
+    assert full.body.cases[0].source.t_end is None
+    assert quick.body.cases[0].source.t_end == 3.0
+    assert full.digest != quick.digest
+    # relative trajectory paths resolve against the study file's folder
+    p2 = write(tmp_path, PAPER.replace('scenario = "chicane-60"', 'trajectory = "x.npz"'), "b.toml")
+    assert spec.load(p2).body.cases[0].source.trajectory == tmp_path / "x.npz"
+    # same content, same hash; one number changed, another hash
+    assert spec.load(p).digest == full.digest
+    p3 = write(tmp_path, PAPER.replace("nrmse_max = 10.0", "nrmse_max = 11.0"), "c.toml")
+    assert spec.load(p3).digest != full.digest
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "expected"),
+    [
+        ("nrmse_max = 10.0", 'nrmse_max = "ten"', "[claims] nrmse_max", "a number > 0"),
+        ("nrmse_max = 10.0", "nrmse_max = -1.0", "[claims] nrmse_max", "a number > 0"),
+        ("nrmse_max = 10.0", "nrmse_maxx = 1.0", "[claims] nrmse_maxx", "unknown key"),
+        ('kind = "paper"', 'kind = "papr"', "[study] kind", "one of paper, pareto"),
+        ('name = "mini"\n', "", "[study] name", "a string (missing)"),
+        ('fosmo = "paper-fosmo-60"', "fosmo = 3", "[cases[0]] fosmo", "a string"),
+        (
+            'scenario = "chicane-60"',
+            'scenario = "chicane-60"\ntrajectory = "a.npz"',
+            "[cases[0]] scenario",
+            "exactly one of 'scenario' or 'trajectory'",
+        ),
+        (
+            "[claims]",
+            "[claims]\nchattering_window = true",
+            "[claims] chattering_window",
+            "a number > 0",
+        ),
+    ],
+)
+def test_malformed_file_names_file_key_and_expectation(tmp_path, old, new, key, expected):
+    assert old in PAPER
+    p = write(tmp_path, PAPER.replace(old, new, 1), "broken.toml")
+    with pytest.raises(InputError) as e:
+        spec.load(p)
+    msg = str(e.value)
+    assert msg.startswith("broken.toml: ")
+    assert key in msg and expected in msg
+    assert "\n" not in msg
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    p = write(tmp_path, "[study\nname = 1", "bad.toml")
+    with pytest.raises(InputError, match=r"bad\.toml: not valid TOML"):
+        spec.load(p)
+    with pytest.raises(InputError, match="does not exist"):
+        spec.load(tmp_path / "missing.toml")
+
+
+def test_pareto_and_robustness_validation(tmp_path):
+    text = spec.resolve("pareto").read_text().replace("trials = 2000", "trials = 0")
+    with pytest.raises(
+        InputError, match=r"pareto\.toml: \[tuning\] trials: expected an integer >= 1"
+    ):
+        spec.load(write(tmp_path, text, "pareto.toml"))
+    text = spec.resolve("robustness").read_text().replace("n = [24, 24]", "n = [24]")
+    with pytest.raises(InputError, match=r"\[heatmaps\[0\]\] n: expected a list of 2 integers"):
+        spec.load(write(tmp_path, text, "robustness.toml"))
+    text = (
+        spec.resolve("robustness")
+        .read_text()
+        .replace("x_range = [0.5, 50.0]", "x_range = [50.0, 0.5]", 1)
+    )
+    with pytest.raises(InputError, match=r"x_range: expected \[low, high\] with 0 < low < high"):
+        spec.load(write(tmp_path, text, "robustness.toml"))
+
+
+def test_composite_with_unknown_part(tmp_path):
+    p = write(tmp_path, '[study]\nname = "c"\nkind = "composite"\n[[parts]]\nstudy = "nope"\n')
+    with pytest.raises(InputError) as e:
+        spec.load(p)
+    assert "mini.toml: [parts[0]] study" in str(e.value) and "known: " in str(e.value)
+    # a part beside the composite file is found, and its overrides apply
+    write(tmp_path, PAPER, "mine.toml")
+    p = write(
+        tmp_path,
+        '[study]\nname = "c"\nkind = "composite"\n[[parts]]\nstudy = "mine"\n'
+        "overrides = { claims = { nrmse_max = 3.0 } }\n",
+        "c.toml",
+    )
+    c = spec.load(p)
+    assert c.body.parts[0].name == "mini" and c.body.parts[0].body.claims.nrmse_max == 3.0

@@ -1,9 +1,279 @@
-"""Subcommands of this part (registered into ``smo-tune`` by ``tuning.cli``)."""
+"""``smo-tune tune`` and ``smo-tune sweep`` (registered into ``smo-tune`` by ``tuning.cli``).
+
+Heavy imports (optuna, pandas, the observers) happen inside the handlers.
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
+from pathlib import Path
+
+from models.errors import InputError
+
+log = logging.getLogger(__name__)
+
+_OBSERVERS = ("fosmo", "sosmo")
+_SAMPLERS = ("nsga2", "tpe", "gp", "random")
+_SPLITS = ("shared", "front-rear")
+
+TUNE_EPILOG = """\
+samplers:
+  nsga2   NSGA-II, population = --batch (one batch is one generation); the default
+  tpe     multi-objective TPE with the constant liar; its cost per trial grows with the
+          study: it slows down badly past a few hundred trials (use nsga2 for more)
+  gp      Gaussian-process sampler (needs torch); slow per trial, for small budgets
+  random  independent log-uniform sampling
+
+storage:
+  default DIR/journal.log (Optuna journal file: crash-safe, several workers on one
+  machine may share it); ':memory:' keeps nothing; an RDB URL (sqlite:///x.db,
+  postgresql://...) lets workers on many machines share one study. The same --storage
+  and --study-name continue a study; --trials is the study's total, so rerunning after a
+  crash resumes and a larger --trials extends it. Watch it live with
+  `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard).
+
+outputs in DIR: trials.csv, pareto.csv, baseline.csv (same-budget random sweep),
+hypervolume.json, pareto.png, presets/<study>-{fastest,smoothest,knee}.toml
+(usable as `smo-tune observe --preset PATH`).
+"""
+
+SWEEP_EPILOG = """\
+grid items: NAME=VALUE (fixed) or NAME=LOW:HIGH:log|lin:COUNT, every gain of the space;
+  fosmo: lambda1 [rad/s], lambda2 [rad/s^2], zeta [-] (lambda3 from the damping rule)
+  sosmo: alpha [rad^0.5/s], beta [rad/s^2], tau [s]
+  with --split front-rear: NAME_front / NAME_rear, or NAME for both axles.
+example: --grid alpha=0.5:50:log:64,beta=50:2000:log:64,tau=0.03
+at most 100000 settings; the CSV appears only once the sweep is complete.
+"""
+
+
+def _check_positive(value: int | None, flag: str) -> None:
+    if value is not None and value < 1:
+        raise InputError(f"{flag} must be an integer >= 1, got {value}")
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--observer",
+        required=True,
+        metavar="fosmo|sosmo",
+        help="observer whose gains are searched: fosmo or sosmo",
+    )
+    p.add_argument(
+        "--scenarios",
+        default="chicane-60,chicane-80",
+        metavar="A,B",
+        help="comma-separated scenario names or .npz trajectory files "
+        "(default: chicane-60,chicane-80)",
+    )
+    p.add_argument(
+        "--split",
+        default="shared",
+        metavar="shared|front-rear",
+        help="one gain set for all wheels (shared, default) or one per axle",
+    )
+    p.add_argument(
+        "--nrmse-limit",
+        type=float,
+        default=10.0,
+        metavar="PCT",
+        help="constraint: force NRMSE (max over wheels and scenarios, %% of "
+        "mean normal load) at most PCT (default 10)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    """Add this part's subcommands to the ``smo-tune`` parser (none yet)."""
+    """Add ``tune`` and ``sweep`` to the ``smo-tune`` parser."""
+    p = sub.add_parser(
+        "tune",
+        parents=[common],
+        help="search observer gains with Optuna (Pareto front)",
+        description=(
+            "Multi-objective Optuna search over an observer's gains: minimise convergence "
+            "time (max over wheels and scenarios) and chattering (mean), subject to force "
+            "NRMSE <= --nrmse-limit and no divergence. Trials are asked and evaluated in "
+            "batches (one batched observer run per scenario); the paper presets are "
+            "evaluated first."
+        ),
+        epilog=TUNE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_common(p)
+    p.add_argument(
+        "--trials",
+        required=True,
+        type=int,
+        metavar="N",
+        help="the study's total number of finished trials",
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=50,
+        metavar="K",
+        help="trials asked and evaluated together (default 50 = NSGA-II population)",
+    )
+    p.add_argument(
+        "--sampler",
+        default="nsga2",
+        metavar="nsga2|tpe|gp|random",
+        help="Optuna sampler (default nsga2; tpe slows badly past a few hundred trials, see below)",
+    )
+    p.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL_OR_PATH",
+        help="journal file path, ':memory:' or RDB URL (default DIR/journal.log)",
+    )
+    p.add_argument(
+        "--study-name",
+        default=None,
+        metavar="S",
+        help="study name (default OBSERVER-SCENARIOS[-front-rear])",
+    )
+    p.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="skip the same-budget random sweep (no hypervolume comparison)",
+    )
+    p.set_defaults(func=cmd_tune)
+
+    s = sub.add_parser(
+        "sweep",
+        parents=[common],
+        help="evaluate a grid or random set of gains (CSV)",
+        description=(
+            "Evaluate a dense grid (--grid) or a random set (--random N) of up to 100000 "
+            "gain settings in batches, without Optuna, streamed to DIR/sweep.csv: heatmap "
+            "data and the baseline a search must beat."
+        ),
+        epilog=SWEEP_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_common(s)
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--grid", metavar="SPEC", help="grid specification (see below)")
+    g.add_argument(
+        "--random",
+        type=int,
+        metavar="N",
+        help="N log-uniform random settings in the default ranges",
+    )
+    s.add_argument(
+        "--batch",
+        type=int,
+        default=1024,
+        metavar="K",
+        help="settings per observer call (default 1024; bounds memory)",
+    )
+    s.set_defaults(func=cmd_sweep)
+
+
+def _check_choice(value: str, valid: tuple[str, ...], what: str) -> str:
+    if value not in valid:
+        raise InputError(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
+    return value
+
+
+def _trajectories(args: argparse.Namespace) -> dict:
+    from .objective import load_scenarios, parse_scenarios, scenario_names_valid
+
+    names = parse_scenarios(args.scenarios)
+    valid = scenario_names_valid()
+    for n in names:
+        if n.endswith(".npz"):
+            if not Path(n).is_file():
+                raise InputError(f"--scenarios: trajectory file {n!r} does not exist")
+        elif valid and n not in valid:
+            raise InputError(
+                f"unknown scenario {n!r}; valid: {', '.join(valid)} or a .npz trajectory file"
+            )
+    return load_scenarios(names)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Handler of ``smo-tune tune``."""
+    _check_choice(args.observer, _OBSERVERS, "observer")
+    _check_choice(args.sampler, _SAMPLERS, "sampler")
+    _check_choice(args.split, _SPLITS, "split")
+    _check_positive(args.trials, "--trials")
+    _check_positive(args.batch, "--batch")
+    from .search import StudyConfig, make_sampler, tune
+
+    make_sampler(args.sampler, seed=args.seed, population=args.batch)  # gp without torch
+    trajs = _trajectories(args)
+    config = StudyConfig(
+        observer=args.observer,
+        scenarios=tuple(trajs),
+        split=args.split,
+        sampler=args.sampler,
+        seed=args.seed,
+        nrmse_limit=args.nrmse_limit,
+        batch=args.batch,
+        study_name=args.study_name,
+        storage=args.storage,
+    )
+    out = tune(
+        config,
+        args.trials,
+        args.out,
+        trajectories=trajs,
+        baseline=not args.no_baseline,
+        progress=not args.quiet,
+    )
+    res = out.result
+    msg = [
+        f"study {config.study_name!r} in {res.storage}: {len(out.trials)} completed "
+        f"trials ({len(res.told)} this run, {res.seconds:.1f} s), front {len(out.front)}"
+    ]
+    if out.hypervolume:
+        hv = out.hypervolume
+        msg.append(
+            f"hypervolume: search {hv['hv_search']:.4f} vs same-budget random "
+            f"sweep {hv['hv_baseline']:.4f}"
+        )
+    for kind, path in out.presets.items():
+        msg.append(f"preset {kind}: {path}")
+    msg.append(f"outputs in {args.out}")
+    if not args.quiet:
+        print("\n".join(msg), file=sys.stderr)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Handler of ``smo-tune sweep``."""
+    _check_choice(args.observer, _OBSERVERS, "observer")
+    _check_choice(args.split, _SPLITS, "split")
+    _check_positive(args.random, "--random")
+    _check_positive(args.batch, "--batch")
+    from .space import SearchSpace
+    from .sweep import grid_settings, random_settings, run_sweep
+
+    space = SearchSpace.default(args.observer, args.split)
+    settings = (
+        grid_settings(space, args.grid)
+        if args.grid is not None
+        else random_settings(space, args.random, args.seed)
+    )
+    trajs = _trajectories(args)
+    path = Path(args.out) / "sweep.csv"
+    res = run_sweep(
+        space,
+        settings,
+        trajs,
+        out_csv=path,
+        nrmse_limit=args.nrmse_limit,
+        batch=args.batch,
+        progress=not args.quiet,
+    )
+    if not args.quiet:
+        n_feas = int(res.frame["feasible"].sum())
+        print(
+            f"{len(res.frame)} settings ({n_feas} feasible) in {res.seconds:.1f} s -> {path}",
+            file=sys.stderr,
+        )
+    return 0

@@ -1,9 +1,320 @@
-"""Subcommands of this part (registered into ``smo-tune`` by ``tuning.cli``)."""
+"""Subcommands of this part (registered into ``smo-tune`` by ``tuning.cli``).
+
+``smo-tune presets list`` / ``presets show NAME``: the registry of gain presets.
+``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] --out DIR``: run
+presets on a trajectory, print their metrics, write ``metrics.csv`` and the paper-style
+plots. Heavy imports (pandas, matplotlib, the observers) happen inside the handlers.
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from models.errors import InputError
+
+log = logging.getLogger("smo-tune")
+
+#: columns of the printed metrics table (all of ``Result.metrics`` goes to the CSV)
+TABLE_COLUMNS = (
+    "preset",
+    "wheel",
+    "t_conv",
+    "converged",
+    "chattering",
+    "rmse_force",
+    "nrmse_force",
+    "rmse_omega",
+    "diverged",
+)
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    """Add this part's subcommands to the ``smo-tune`` parser (none yet)."""
+    """Add ``presets`` and ``observe`` to the ``smo-tune`` parser."""
+    p = sub.add_parser(
+        "presets",
+        help="list or show observer gain presets",
+        description=(
+            "Observer gain presets: the paper's Tables 1-2, Levant's rule, and any preset "
+            "file written by tuning (same TOML format)."
+        ),
+    )
+    psub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    pl = psub.add_parser(
+        "list",
+        parents=[common],
+        help="table of the packaged presets",
+        description="Name, observer, gains and source of every packaged preset.",
+    )
+    pl.set_defaults(func=cmd_presets_list)
+    ps = psub.add_parser(
+        "show",
+        parents=[common],
+        help="print a preset's TOML and its resolved gains",
+        description=(
+            "Print a preset file and the per-wheel gains it resolves to. lambda3 of a "
+            "zeta-preset depends on the wheels' U = -r/J: give --trajectory for a car's "
+            "wheels (default: the project car, r = 0.29 m, J = 0.9 kg m^2); with "
+            "--trajectory the paper's convergence conditions are checked too."
+        ),
+    )
+    ps.add_argument("preset", metavar="NAME_OR_PATH", help="a packaged name or a .toml path")
+    ps.add_argument("--trajectory", metavar="PATH.npz", help="resolve and check on this car")
+    ps.set_defaults(func=cmd_presets_show)
+
+    o = sub.add_parser(
+        "observe",
+        parents=[common],
+        help="run observer presets on a trajectory: metrics table, CSV and plots",
+        description=(
+            "Run one or more presets on a trajectory (presets of one observer and initial "
+            "state share one batched run), print per-wheel metrics, write DIR/metrics.csv "
+            "and, per preset, DIR/<preset>-omega.png and DIR/<preset>-fx.png (real vs "
+            "estimated, as the paper's Figs. 6-13)."
+        ),
+    )
+    o.add_argument("--trajectory", required=True, metavar="PATH.npz", help="ground truth")
+    o.add_argument(
+        "--preset",
+        required=True,
+        action="append",
+        metavar="NAME_OR_PATH",
+        help="preset name or .toml file (repeat for several)",
+    )
+    o.add_argument(
+        "--encoder",
+        metavar="NAME",
+        help="wheel encoder model applied to the angles (models.encoder.ENCODERS, e.g. "
+        "abs-48, enc-2048); default: the true angle",
+    )
+    o.add_argument(
+        "--init",
+        metavar="NAME",
+        help="initial state for every preset (smo.INITS: paper, finite-difference, truth); "
+        "default: each preset's own",
+    )
+    o.add_argument(
+        "--zoom",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="length of the zoom panel on the start [s] (0: none; default 2)",
+    )
+    o.add_argument("--no-plots", action="store_true", help="metrics only")
+    o.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    o.set_defaults(func=cmd_observe)
+
+
+# -- presets ---------------------------------------------------------------------------
+def cmd_presets_list(args: argparse.Namespace) -> int:
+    """``smo-tune presets list``."""
+    from . import presets
+
+    rows = []
+    for name in presets.names():
+        p = presets.load(name)
+        rule = f" (rule {p.rule})" if p.rule else ""
+        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.source))
+    _print_table(("name", "observer", "gains", "init", "source"), rows)
+    return 0
+
+
+def cmd_presets_show(args: argparse.Namespace) -> int:
+    """``smo-tune presets show NAME_OR_PATH [--trajectory T]``."""
+    import numpy as np
+
+    from models.trajectory import WHEELS, Trajectory
+
+    from . import conditions, presets
+
+    text, _path, _label = presets.read_text(args.preset)
+    preset = presets.load(args.preset)
+    print(text.rstrip("\n"))
+    traj = Trajectory.load(args.trajectory) if args.trajectory else None
+    if traj is not None:
+        U = -traj.radius / traj.inertia
+        where = f"the wheels of {args.trajectory}"
+    else:
+        car = presets.REFERENCE_CAR
+        U = np.full(4, -car["radius"] / car["inertia"])
+        where = f"the project car (r = {car['radius']} m, J = {car['inertia']} kg m^2)"
+    gains = preset.gains_for(U=U)
+    print()
+    print(f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, for {where}:")
+    full = gains.broadcast()
+    rows = [(f, *(f"{v:.6g}" for v in arr[0])) for f, arr in full.items()]
+    if preset.observer == "fosmo":
+        zeta = conditions.damping_ratio(full["lambda1"], full["lambda2"], full["lambda3"], U)[0]
+        rows.append(("zeta (force loop)", *(f"{v:.4g}" for v in zeta)))
+        rows.append(("paper rule U*lambda1", *(f"{v:.4g}" for v in U * full["lambda1"][0])))
+    _print_table(("gain", *WHEELS), rows, prefix="# ")
+    if traj is not None:
+        b = conditions.bounds(traj, x2_hat0=preset.init)
+        check = (
+            conditions.check_fosmo(gains, b)
+            if preset.observer == "fosmo"
+            else conditions.check_sosmo(gains, b)
+        )
+        print()
+        print("# convergence conditions (smo.conditions) on this trajectory:")
+        crow = [
+            (
+                r.condition,
+                r.wheel,
+                r.text,
+                f"{r.lhs:.4g}",
+                f"{r.rhs:.4g}",
+                "yes" if r.holds else "NO",
+            )
+            for r in check.itertuples()
+        ]
+        _print_table(("eq.", "wheel", "condition", "lhs", "rhs", "holds"), crow, prefix="# ")
+    return 0
+
+
+# -- observe ---------------------------------------------------------------------------
+def _check_out_dir(out: str) -> Path:
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"--out {out!r} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise InputError(f"--out {out!r} is not a writable directory ({exc.strerror})") from None
+    return path
+
+
+def run_presets(
+    traj: Any, names: list[Any], *, encoder: Any = None, init: str | None = None
+) -> tuple[Any, dict[str, dict[str, Any]]]:
+    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, init).
+
+    Parameters
+    ----------
+    traj : Trajectory
+    names : list of str or Preset
+        Preset names, paths or loaded presets (distinct names).
+    encoder : models.encoder.Encoder, optional
+    init : str, optional
+        Initial state for every preset; default each preset's :attr:`Preset.init`.
+
+    Returns
+    -------
+    metrics : pandas.DataFrame
+        ``Result.metrics`` rows of every preset with a leading ``preset`` column, in the
+        order of ``names``.
+    histories : dict
+        Preset name → ``{"fx_hat": (N, 4), "omega_hat": (N, 4)}``.
+    """
+    import pandas as pd
+
+    from . import presets as presets_mod
+    from .gains import Gains
+    from .observe import observe
+
+    loaded = [n if isinstance(n, presets_mod.Preset) else presets_mod.load(n) for n in names]
+    _check_distinct(loaded)
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, p in enumerate(loaded):
+        groups.setdefault((p.observer, init or p.init), []).append(i)
+    frames: dict[int, Any] = {}
+    hist: dict[str, dict[str, Any]] = {}
+    for (observer, start), idx in groups.items():
+        gains = [loaded[i].gains_for(traj) for i in idx]
+        batch = type(gains[0]).concat(gains) if len(gains) > 1 else gains[0]
+        assert isinstance(batch, Gains)
+        log.info(
+            "observe: %s (init %s) x %d preset(s): %s",
+            observer.upper(),
+            start,
+            len(idx),
+            ", ".join(loaded[i].name for i in idx),
+        )
+        res = observe(traj, batch, encoder=encoder, record=list(range(len(idx))), init=start)
+        for s, i in enumerate(idx):
+            name = loaded[i].name
+            m = res.metrics[res.metrics.setting == s].copy()
+            m.insert(0, "preset", name)
+            m.insert(1, "init", start)
+            frames[i] = m
+            hist[name] = {
+                "fx_hat": res.history["fx_hat"][:, s, :],
+                "omega_hat": res.history["omega_hat"][:, s, :],
+            }
+    metrics = pd.concat([frames[i] for i in range(len(loaded))], ignore_index=True)
+    return metrics.drop(columns=["setting"]), hist
+
+
+def _check_distinct(loaded: list[Any]) -> None:
+    seen: dict[str, Any] = {}
+    for p in loaded:
+        if p.name in seen:
+            first, again = seen[p.name].path or p.name, p.path or p.name
+            raise InputError(
+                f"preset {p.name!r} given twice ({first} and {again}); names must be distinct"
+            )
+        seen[p.name] = p
+
+
+def cmd_observe(args: argparse.Namespace) -> int:
+    """``smo-tune observe``."""
+    from models.encoder import encoder as get_encoder
+    from models.fileio import write_text
+    from models.trajectory import Trajectory
+
+    from . import presets
+    from .observe import INITS
+
+    # every input is checked before the output folder is created or anything runs
+    enc = get_encoder(args.encoder) if args.encoder else None
+    if args.init is not None and args.init not in INITS:
+        raise InputError(f"unknown --init {args.init!r}; valid: {', '.join(INITS)}")
+    if args.zoom < 0:
+        raise InputError(f"--zoom must be >= 0 seconds, got {args.zoom}")
+    loaded = [presets.load(n) for n in args.preset]
+    _check_distinct(loaded)
+    traj = Trajectory.load(args.trajectory)
+    out = _check_out_dir(args.out)
+    metrics, hist = run_presets(traj, loaded, encoder=enc, init=args.init)
+
+    table = metrics[list(TABLE_COLUMNS)]
+    print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    written = [write_text(out / "metrics.csv", metrics.to_csv(index=False))]
+    if not args.no_plots:
+        from .plots import plot_result
+
+        scen = traj.meta.get("scenario") or Path(args.trajectory).stem
+        sensor = f", encoder {args.encoder}" if args.encoder else ""
+        for name, h in hist.items():
+            written += plot_result(
+                traj.t,
+                traj.omega,
+                traj.fx,
+                {name: h["omega_hat"]},
+                {name: h["fx_hat"]},
+                title=f"{name} on {scen}{sensor}",
+                out_dir=out,
+                stem=name,
+                zoom=args.zoom or None,
+            )
+    for p in written:
+        log.info("wrote %s", p)
+    return 0
+
+
+# -- helpers ---------------------------------------------------------------------------
+def _print_table(header: tuple[str, ...], rows: list[tuple[Any, ...]], prefix: str = "") -> None:
+    cells = [tuple(str(c) for c in header)] + [tuple(str(c) for c in r) for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    out = sys.stdout
+    for k, r in enumerate(cells):
+        line = "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()
+        out.write(prefix + line + "\n")
+        if k == 0:
+            out.write(prefix + "  ".join("-" * w for w in widths) + "\n")

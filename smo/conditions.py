@@ -1,0 +1,512 @@
+"""The paper's convergence conditions for FOSMO and SOSMO, checked against a trajectory.
+
+The paper states sufficient conditions in terms of bounds on the signals (eqs. 13, 19–20
+for FOSMO; 24–28 for SOSMO). :func:`bounds` measures those bounds on a ground-truth
+:class:`~models.trajectory.Trajectory`, for the observer's own wheel radius and inertia
+(which may differ from the plant's in a robustness study); :func:`check_fosmo` and
+:func:`check_sosmo` say which conditions a gain set meets, and :func:`derive_fosmo`,
+:func:`derive_sosmo` and :func:`levant` build gain sets that meet them.
+
+Plant (DESIGN.md, "The physics"), per wheel, with ``U = -r/J``:
+
+.. math::
+
+    \\dot\\omega = f + U F_x - \\mu, \\qquad f = (C_m - T)/J
+
+The observer uses :math:`\\hat f = (C_m - T)/\\hat J` and :math:`\\hat U = -\\hat r/\\hat J`.
+
+What the paper leaves open, and how it is read here (each choice is also in the
+docstring of the quantity it affects):
+
+* (13) :math:`\\lambda_1 > |\\tilde x_2|` must hold from the start for the sliding mode to
+  exist at once. With the paper's initial state :math:`\\hat x_2(0) = 0` the initial error
+  is :math:`|\\omega(0)|` — about 57 rad/s at 60 km/h — so the paper's λ1 = 1.2 does not
+  satisfy (13) at t = 0. The sliding surface is then reached only after the λ2 term has
+  dragged :math:`\\hat x_2` close to ω (roughly :math:`|\\omega(0)|/\\lambda_2` seconds);
+  the checks report this, they do not hide it.
+* (19)–(20) :math:`\\Lambda_2 > N_{max} X_{max} \\Lambda_1` is dimensionally inconsistent
+  as printed (rad/s² on the left, rad³/s⁴ on the right) and (20) bounds :math:`\\hat x_2`
+  where the text says :math:`\\tilde x_2`. It is checked literally, with :math:`X_{max}`
+  the bound on :math:`|\\hat x_2|` of eq. (20), taken as :math:`\\max|\\omega|`.
+* :math:`\\Lambda_3 = U^T \\Lambda_1` (the paper's rule) makes the Lyapunov cross term
+  vanish but gives |λ3| ≈ 0.4 N/s, far too slow; the averaged force loop (eq. 14)
+  :math:`s^2 + (\\lambda_2/\\lambda_1) s + U\\lambda_3/\\lambda_1` is what actually sets
+  the force dynamics, so the checks also report whether it is Hurwitz
+  (:math:`U\\lambda_3/\\lambda_1 > 0`) and :func:`damping_ratio` gives its ζ.
+* (28) is the super-twisting condition of Davila, Fridman & Levant (2005), where the
+  same perturbation bound appears in (27) and (28). The paper writes :math:`f_{max}` in
+  (28) but :math:`\\Phi^+` in (27); both readings are checked (``"28"`` literal,
+  ``"28-phi"`` with :math:`\\Phi^+`). If :math:`\\beta \\le` the constant, (28) is
+  undefined and reported as not holding.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from models.errors import InputError
+from models.trajectory import WHEELS, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+    from .gains import FOSMOGains, SOSMOGains
+
+__all__ = [
+    "Bounds",
+    "bounds",
+    "check_fosmo",
+    "check_sosmo",
+    "damping_ratio",
+    "derive_fosmo",
+    "derive_sosmo",
+    "levant",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Bounds:
+    """Signal bounds of the convergence conditions, one value per wheel (FL, FR, RL, RR).
+
+    Every field is an array of shape ``(4,)``.
+
+    Attributes
+    ----------
+    f_max : ndarray, shape (4,)
+        :math:`\\max_t |\\hat f(t)|`, :math:`\\hat f = (C_m - T)/\\hat J` [rad/s²]; the
+        paper's ":math:`\\forall \\hat f(t), |\\hat f(t)| \\le f_{max}`" (before eq. 26).
+    x3_max : ndarray, shape (4,)
+        :math:`\\max_t |F_x(t)|` [N] (before eq. 26).
+    phi_plus : ndarray, shape (4,)
+        :math:`\\Phi^+ = f_{max} + |\\hat U| x_{3max}` [rad/s²] (eq. 26), the paper's
+        a-priori bound on the SOSMO perturbation.
+    phi_max : ndarray, shape (4,)
+        :math:`\\max_t |\\Phi(t)|`, :math:`\\Phi = \\hat f - f - U F_x + \\mu` [rad/s²]
+        (eq. 23), the perturbation actually met on this trajectory. With a matched model
+        it is :math:`r\\max|F_x|/J`; β must exceed it (DESIGN.md, "Sanity anchors").
+    x2_tilde_max : ndarray, shape (4,)
+        :math:`|\\hat x_2(0) - \\omega(0)|` [rad/s], the initial velocity error that (13)
+        asks λ1 to exceed (``x2_hat0 = 0``, the paper's start, gives :math:`|\\omega(0)|`).
+    N_max : ndarray, shape (4,)
+        Bound (19) on :math:`N = \\tilde f + \\tilde U \\hat x_3 + \\mu` [rad/s²]:
+        :math:`\\max_t|\\hat f - f + \\mu| + |\\hat U - U| \\cdot 2 x_{3max}` (the paper
+        bounds :math:`|\\hat x_3| \\le 2 x_{3max}`). Zero for a matched, exact model.
+    X_max : ndarray, shape (4,)
+        Bound (20) on :math:`|\\hat x_2|` [rad/s], taken as :math:`\\max_t|\\omega|` (the
+        estimate tracks ω).
+    mu_max : ndarray, shape (4,)
+        :math:`\\max_t|\\mu|` [rad/s²], the unmodelled acceleration
+        :math:`\\mu = f + U F_x - \\dot\\omega` with :math:`\\dot\\omega` the forward
+        difference (the trajectory's sample convention).
+    U : ndarray, shape (4,)
+        The observer's :math:`\\hat U = -\\hat r/\\hat J` [rad/(s² N)].
+    """
+
+    f_max: np.ndarray
+    x3_max: np.ndarray
+    phi_plus: np.ndarray
+    phi_max: np.ndarray
+    x2_tilde_max: np.ndarray
+    N_max: np.ndarray
+    X_max: np.ndarray
+    mu_max: np.ndarray
+    U: np.ndarray
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per wheel, one column per bound."""
+        import pandas as pd
+
+        cols = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return pd.DataFrame(cols, index=pd.Index(list(WHEELS), name="wheel"))
+
+
+def _per_wheel(value: Any, name: str) -> np.ndarray:
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (4,)).copy()
+    except ValueError:
+        raise InputError(
+            f"{name} must be a scalar or have shape (4,), got shape {np.shape(value)}"
+        ) from None
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise InputError(f"{name} must be finite and > 0, got {arr.tolist()}")
+    return arr
+
+
+def bounds(
+    traj: Trajectory,
+    *,
+    r: Any = None,
+    J: Any = None,
+    x2_hat0: Any = "paper",
+) -> Bounds:
+    """Measure the bounds of the convergence conditions on a trajectory.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Ground truth, signals ``(N, 4)``.
+    r, J : float or array_like, shape (4,), optional
+        The observer's wheel radius [m] and spin inertia [kg m²]; default the plant's
+        (``traj.radius``, ``traj.inertia``).
+    x2_hat0 : float, array_like of shape (4,), or str
+        The observer's initial velocity estimate [rad/s], or the name of an initial
+        state of :data:`smo.INITS` (``"paper"``: 0; ``"finite-difference"``:
+        ``(phi[1] - phi[0]) / dt`` of ``traj.phi``, so pass ``encoder.apply(traj)`` to
+        include the sensor; ``"truth"``: ``omega[0]``).
+
+    Returns
+    -------
+    Bounds
+        See :class:`Bounds` for each definition.
+    """
+    r_p, J_p = traj.radius, traj.inertia
+    r_o = r_p if r is None else _per_wheel(r, "r")
+    J_o = J_p if J is None else _per_wheel(J, "J")
+    if isinstance(x2_hat0, str):
+        from .observe import INITS
+
+        if x2_hat0 not in INITS:
+            raise InputError(f"unknown init {x2_hat0!r}; valid: {', '.join(INITS)}")
+        start = INITS[x2_hat0].omega
+        if start == "zero":
+            x2_hat0 = np.zeros(4)
+        elif start == "finite-difference":
+            x2_hat0 = (traj.phi[1] - traj.phi[0]) / (traj.t[1] - traj.t[0])
+        else:
+            x2_hat0 = traj.omega[0]
+    x2_hat0 = np.broadcast_to(np.asarray(x2_hat0, dtype=float), (4,))
+    U_p, U_o = -r_p / J_p, -r_o / J_o
+    torque = traj.drive_torque - traj.brake_torque  # (N, 4)
+    f, f_hat = torque / J_p, torque / J_o
+    omega_dot = np.diff(traj.omega, axis=0) / np.diff(traj.t)[:, None]  # (N-1, 4)
+    mu = f[:-1] + U_p * traj.fx[:-1] - omega_dot
+    x3_max = np.max(np.abs(traj.fx), axis=0)
+    f_max = np.max(np.abs(f_hat), axis=0)
+    phi = f_hat[:-1] - f[:-1] - U_p * traj.fx[:-1] + mu
+    n_max = np.max(np.abs(f_hat[:-1] - f[:-1] + mu), axis=0) + np.abs(U_o - U_p) * 2 * x3_max
+    return Bounds(
+        f_max=f_max,
+        x3_max=x3_max,
+        phi_plus=f_max + np.abs(U_o) * x3_max,
+        phi_max=np.max(np.abs(phi), axis=0),
+        x2_tilde_max=np.abs(x2_hat0 - traj.omega[0]),
+        N_max=n_max,
+        X_max=np.max(np.abs(traj.omega), axis=0),
+        mu_max=np.max(np.abs(mu), axis=0),
+        U=U_o,
+    )
+
+
+def _settings(gains: Any, names: tuple[str, ...]) -> list[np.ndarray]:
+    """Gain fields as ``(B, 4)`` arrays (duck-typed on attribute names)."""
+    try:
+        fields = [np.atleast_2d(np.asarray(getattr(gains, n), dtype=float)) for n in names]
+    except AttributeError:
+        raise InputError(
+            f"gains must have fields {', '.join(names)}, got {type(gains).__name__}"
+        ) from None
+    b = max(a.shape[0] for a in fields)
+    return [np.broadcast_to(a, (b, 4)) for a in fields]
+
+
+def _frame(rows: list[tuple[str, str, np.ndarray, np.ndarray, np.ndarray]]) -> pd.DataFrame:
+    """Rows ``(condition, text, lhs (B,4), rhs (B,4), holds (B,4))`` → long frame."""
+    import pandas as pd
+
+    parts = []
+    for cond, text, lhs, rhs, holds in rows:
+        b = lhs.shape[0]
+        parts.append(
+            pd.DataFrame(
+                {
+                    "setting": np.repeat(np.arange(b), 4),
+                    "wheel": np.tile(np.array(WHEELS), b),
+                    "condition": cond,
+                    "text": text,
+                    "lhs": lhs.ravel(),
+                    "rhs": rhs.ravel(),
+                    "holds": holds.ravel().astype(bool),
+                }
+            )
+        )
+    df = pd.concat(parts, ignore_index=True)
+    return df.sort_values(["setting", "wheel", "condition"], kind="stable").reset_index(drop=True)
+
+
+def damping_ratio(lambda1: Any, lambda2: Any, lambda3: Any, U: Any) -> np.ndarray:
+    """Damping ratio ζ of FOSMO's averaged force loop (from eq. 14).
+
+    On the sliding surface :math:`\\tilde x_2 = \\lambda_1\\,\\mathrm{sign}_{eq}` and the
+    force error obeys
+
+    .. math::
+
+        s^2 + \\frac{\\lambda_2}{\\lambda_1} s + \\frac{U \\lambda_3}{\\lambda_1} = 0,
+        \\qquad \\zeta = \\frac{\\lambda_2/\\lambda_1}{2\\sqrt{U\\lambda_3/\\lambda_1}}
+
+    so the inverse of the design's rule
+    :math:`\\lambda_3 = \\lambda_1(\\lambda_2/\\lambda_1)^2/(4\\zeta^2 U)`.
+
+    Returns
+    -------
+    ndarray
+        ζ, broadcast shape of the inputs; NaN where :math:`U\\lambda_3/\\lambda_1 \\le 0`
+        (the loop is not Hurwitz: no damping ratio).
+    """
+    l1, l2, l3, u = (np.asarray(a, dtype=float) for a in (lambda1, lambda2, lambda3, U))
+    wn2 = u * l3 / l1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(wn2 > 0, (l2 / l1) / (2 * np.sqrt(np.where(wn2 > 0, wn2, 1.0))), np.nan)
+
+
+def check_fosmo(gains: FOSMOGains, b: Bounds) -> pd.DataFrame:
+    """Which of FOSMO's convergence conditions a gain set meets, per setting and wheel.
+
+    Conditions (rows, by ``condition``):
+
+    ``"13"``
+        :math:`\\lambda_1 > |\\tilde x_2|` with :math:`|\\tilde x_2| =` ``x2_tilde_max``
+        (the initial velocity error; eq. 13).
+    ``"19-20"``
+        :math:`\\lambda_2 > N_{max} X_{max} \\lambda_1`, literally as printed (eqs. 19–20).
+    ``"lambda3-rule"``
+        :math:`\\lambda_3 = U\\lambda_1` (the paper's :math:`\\Lambda_3 = U^T\\Lambda_1`),
+        holds to rtol 1e-9; ``rhs`` is the paper's value, for comparison with the
+        damping rule.
+    ``"force-loop"``
+        :math:`U\\lambda_3/\\lambda_1 > 0`: the averaged force loop (eq. 14) is
+        Hurwitz, i.e. λ3 has the sign of U. ``lhs`` is :math:`\\omega_n^2` [1/s²].
+
+    Parameters
+    ----------
+    gains : FOSMOGains
+        Fields ``lambda1, lambda2, lambda3`` broadcastable to ``([B or 1] x [4 or 1])``.
+    b : Bounds
+        From :func:`bounds`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``setting, wheel, condition, text, lhs, rhs, holds``; ``4 B`` rows per
+        condition.
+    """
+    l1, l2, l3 = _settings(gains, ("lambda1", "lambda2", "lambda3"))
+    shape = l1.shape
+    x2t = np.broadcast_to(b.x2_tilde_max, shape)
+    rhs2 = b.N_max * b.X_max * l1
+    rule = b.U * l1
+    wn2 = b.U * l3 / l1
+    return _frame(
+        [
+            ("13", "lambda1 > |x2_tilde|", l1, x2t, l1 > x2t),
+            ("19-20", "lambda2 > N_max X_max lambda1", l2, rhs2, l2 > rhs2),
+            (
+                "lambda3-rule",
+                "lambda3 = U lambda1",
+                l3,
+                rule,
+                np.isclose(l3, rule, rtol=1e-9, atol=0.0),
+            ),
+            ("force-loop", "U lambda3 / lambda1 > 0", wn2, np.zeros(shape), wn2 > 0),
+        ]
+    )
+
+
+def alpha_min(beta: Any, c: Any, p: float = 0.5) -> np.ndarray:
+    """Right-hand side of inequality (28): the smallest α for a given β.
+
+    .. math::
+
+        \\alpha > \\sqrt{\\frac{2}{\\beta - c}} \\frac{(\\beta + c)(1 + p)}{1 - p}
+
+    with :math:`c = f_{max}` in the paper (:math:`\\Phi^+` in Davila, Fridman & Levant).
+
+    Returns
+    -------
+    ndarray
+        Broadcast shape of ``beta`` and ``c``; ``inf`` where :math:`\\beta \\le c` (the
+        inequality is undefined there and cannot hold).
+    """
+    if not 0 < p < 1:
+        raise InputError(f"p must be in (0, 1), got {p}")
+    beta, c = np.asarray(beta, dtype=float), np.asarray(c, dtype=float)
+    gap = beta - c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        val = np.sqrt(2.0 / np.where(gap > 0, gap, 1.0)) * (beta + c) * (1 + p) / (1 - p)
+    return np.where(gap > 0, val, np.inf)
+
+
+def check_sosmo(gains: SOSMOGains, b: Bounds, p: float = 0.5) -> pd.DataFrame:
+    """Which of SOSMO's convergence conditions a gain set meets, per setting and wheel.
+
+    Conditions (rows, by ``condition``):
+
+    ``"27"``
+        :math:`\\beta > \\Phi^+ = f_{max} + |U| x_{3max}` (eqs. 26–27).
+    ``"24"``
+        :math:`\\beta > \\max_t|\\Phi(t)|`, the perturbation met on this trajectory
+        (``phi_max``): the tight version of (27).
+    ``"28"``
+        :math:`\\alpha >` :func:`alpha_min` ``(beta, f_max, p)`` (eq. 28 as printed).
+    ``"28-phi"``
+        The same with :math:`\\Phi^+` in place of :math:`f_{max}`, as in the original
+        super-twisting condition (Davila, Fridman & Levant 2005).
+
+    Parameters
+    ----------
+    gains : SOSMOGains
+        Fields ``alpha, beta`` (``tau`` is not part of the conditions) broadcastable to
+        ``([B or 1] x [4 or 1])``.
+    b : Bounds
+        From :func:`bounds`.
+    p : float
+        The constant of (28), ``0 < p < 1``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``setting, wheel, condition, text, lhs, rhs, holds``.
+    """
+    alpha, beta = _settings(gains, ("alpha", "beta"))
+    shape = alpha.shape
+    pp = np.broadcast_to(b.phi_plus, shape)
+    pm = np.broadcast_to(b.phi_max, shape)
+    a28 = alpha_min(beta, b.f_max, p)
+    a28p = alpha_min(beta, b.phi_plus, p)
+    return _frame(
+        [
+            ("24", "beta > max|Phi|", beta, pm, beta > pm),
+            ("27", "beta > Phi+", beta, pp, beta > pp),
+            (
+                "28",
+                f"alpha > sqrt(2/(beta-f_max))(beta+f_max)(1+p)/(1-p), p={p:g}",
+                alpha,
+                a28,
+                alpha > a28,
+            ),
+            (
+                "28-phi",
+                f"alpha > sqrt(2/(beta-Phi+))(beta+Phi+)(1+p)/(1-p), p={p:g}",
+                alpha,
+                a28p,
+                alpha > a28p,
+            ),
+        ]
+    )
+
+
+def derive_sosmo(
+    b: Bounds, *, margin: float = 1.2, p: float = 0.5, tau: float = 0.03
+) -> SOSMOGains:
+    """A SOSMO gain set meeting every condition of :func:`check_sosmo`, per wheel.
+
+    .. math::
+
+        \\beta = m\\,\\max(\\Phi^+, \\max|\\Phi|), \\qquad
+        \\alpha = m \\sqrt{\\frac{2}{\\beta - \\Phi^+}} \\frac{(\\beta + \\Phi^+)(1+p)}{1-p}
+
+    (the :math:`\\Phi^+` form of (28) is the stricter one, since :math:`\\Phi^+ \\ge
+    f_{max}` and the bound grows with the constant).
+
+    Parameters
+    ----------
+    b : Bounds
+    margin : float
+        Safety factor ``m > 1`` on each bound.
+    p : float
+        The constant of (28).
+    tau : float
+        Low-pass time constant [s] of the force estimate (not part of the conditions).
+
+    Returns
+    -------
+    SOSMOGains
+        Shape ``(1, 4)``.
+    """
+    from .gains import SOSMOGains
+
+    if not margin > 1:
+        raise InputError(f"margin must be > 1, got {margin}")
+    beta = margin * np.maximum(b.phi_plus, b.phi_max)
+    alpha = margin * alpha_min(beta, b.phi_plus, p)
+    return SOSMOGains(alpha=alpha[None, :], beta=beta[None, :], tau=tau)
+
+
+def derive_fosmo(
+    b: Bounds,
+    *,
+    margin: float = 1.2,
+    zeta: float = 1.0,
+    n_floor: float = 1.0,
+    x2_floor: float = 1.0,
+) -> FOSMOGains:
+    """A FOSMO gain set meeting (13) and (19)–(20), with λ3 from the damping rule.
+
+    .. math::
+
+        \\lambda_1 = m \\max(|\\tilde x_2|, x_{2,floor}), \\quad
+        \\lambda_2 = m \\max(N_{max}, n_{floor}) X_{max} \\lambda_1, \\quad
+        \\lambda_3 = \\frac{\\lambda_1 (\\lambda_2/\\lambda_1)^2}{4\\zeta^2 U}
+
+    λ3 follows the damping rule (DESIGN.md), not the paper's :math:`\\Lambda_3 =
+    U^T\\Lambda_1`, so the ``"lambda3-rule"`` row of :func:`check_fosmo` does not hold
+    for it — by design; the ``"force-loop"`` row does.
+
+    Parameters
+    ----------
+    b : Bounds
+    margin : float
+        Safety factor ``m > 1``.
+    zeta : float
+        Damping ratio of the averaged force loop.
+    n_floor : float
+        Lower bound [rad/s²] used for :math:`N_{max}`, which is 0 for an exact model
+        (then (19)–(20) would allow λ2 → 0); 1 rad/s² is ~1 N m of unmodelled torque on
+        a 0.9 kg m² wheel.
+    x2_floor : float
+        Lower bound [rad/s] used for :math:`|\\tilde x_2|`, which is 0 when the observer
+        starts at the true speed; the sliding mode must also absorb later velocity
+        errors.
+
+    Returns
+    -------
+    FOSMOGains
+        Shape ``(1, 4)``.
+    """
+    from .gains import FOSMOGains
+
+    if not margin > 1:
+        raise InputError(f"margin must be > 1, got {margin}")
+    if not (zeta > 0 and n_floor > 0 and x2_floor > 0):
+        raise InputError(
+            f"zeta, n_floor and x2_floor must be > 0, got {zeta}, {n_floor}, {x2_floor}"
+        )
+    l1 = margin * np.maximum(b.x2_tilde_max, x2_floor)
+    l2 = margin * np.maximum(b.N_max, n_floor) * b.X_max * l1
+    return FOSMOGains.from_damping(l1[None, :], l2[None, :], zeta, b.U)
+
+
+def levant(L: Any, *, tau: float = 0.03) -> SOSMOGains:
+    """Levant's differentiator rule: :math:`\\alpha = 1.5\\sqrt{L}`, :math:`\\beta = 1.1 L`.
+
+    Parameters
+    ----------
+    L : float or array_like, shape ([B or 1] x [4 or 1])
+        Bound [rad/s²] on the second derivative of the measured angle's unknown part
+        (here the perturbation :math:`|\\Phi|`, see :class:`Bounds`), > 0.
+    tau : float
+        Low-pass time constant [s] of the force estimate.
+
+    Returns
+    -------
+    SOSMOGains
+    """
+    from .gains import SOSMOGains
+
+    L = np.asarray(L, dtype=float)
+    if not np.all(np.isfinite(L)) or np.any(L <= 0):
+        raise InputError(f"levant: L must be finite and > 0, got {L.tolist()}")
+    return SOSMOGains(alpha=1.5 * np.sqrt(L), beta=1.1 * L, tau=tau)

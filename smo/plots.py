@@ -1,0 +1,215 @@
+"""Real vs estimated wheel signals in the manner of the paper's Figs. 6–13.
+
+One figure per signal: the four wheels as a 2×2 grid (FL, FR / RL, RR, the paper's
+layout), each wheel with a wide panel over the whole run and a narrow zoom on the start
+(default the first 2 s, where the paper points out the chattering). Truth is a thick
+black line, each estimate a thin coloured one. The functions take plain arrays so any
+part (CLI, studies) can reuse them; files are written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from models.errors import InputError  # noqa: E402
+from models.fileio import atomic_path  # noqa: E402
+from models.trajectory import WHEELS  # noqa: E402
+
+__all__ = ["plot_wheels", "plot_result"]
+
+_WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR": "rear right"}
+
+
+def plot_wheels(
+    t: np.ndarray,
+    truth: np.ndarray | None,
+    estimates: Mapping[str, np.ndarray],
+    *,
+    ylabel: str,
+    title: str,
+    path: str | os.PathLike[str] | None = None,
+    zoom: float | None = 2.0,
+    truth_label: str = "real",
+) -> Any:
+    """Plot a per-wheel signal, real vs estimated, on a 2×2 grid of wheels.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Time [s].
+    truth : ndarray, shape (N, 4), or None
+        The real signal per wheel (FL, FR, RL, RR); None to plot estimates only.
+    estimates : mapping of str to ndarray, shape (N, 4)
+        Legend label → estimated signal. NaN samples (a diverged lane) are left blank.
+    ylabel : str
+        Y axis label with unit, e.g. ``"Fx [N]"``.
+    title : str
+        Figure title.
+    path : path, optional
+        Where to write the PNG (atomically); the figure is closed afterwards.
+    zoom : float or None
+        Length [s] of the zoom panel on the start; None or >= the run: no zoom panel.
+    truth_label : str
+        Legend label of the truth.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or pathlib.Path
+        The figure when ``path`` is None, else the path written.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"plot_wheels: t must have shape (N,) with N >= 2, got {t.shape}")
+    n = t.size
+    series = {} if truth is None else {truth_label: np.asarray(truth, dtype=float)}
+    for label, est in estimates.items():
+        series[label] = np.asarray(est, dtype=float)
+    for label, arr in series.items():
+        if arr.shape != (n, 4):
+            raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
+    span = t[-1] - t[0]
+    use_zoom = zoom is not None and 0 < zoom < span
+    fig = plt.figure(figsize=(15, 8.5) if use_zoom else (12, 8.5), layout="constrained")
+    fig.suptitle(title, fontsize=13)
+    subs = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    handles: list[Any] = []
+    for j, (w, sf) in enumerate(zip(WHEELS, subs.ravel())):
+        if use_zoom:
+            ax, axz = sf.subplots(1, 2, width_ratios=[3, 1.2])
+        else:
+            ax, axz = sf.subplots(1, 1), None
+        sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
+        for i, (label, arr) in enumerate(series.items()):
+            is_truth = truth is not None and i == 0
+            style = (
+                {"color": "black", "lw": 2.0, "zorder": 3}
+                if is_truth
+                else {"color": colours[(i - (truth is not None)) % len(colours)], "lw": 0.9}
+            )
+            (h,) = ax.plot(t, arr[:, j], label=label, **style)
+            if j == 0:
+                handles.append(h)
+            if axz is not None:
+                k = int(np.searchsorted(t, t[0] + zoom, side="right"))
+                axz.plot(t[:k], arr[:k, j], **style)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.set_xlim(t[0], t[-1])
+        if axz is not None:
+            axz.set_xlabel("t [s]")
+            axz.set_title(f"first {zoom:g} s", fontsize=9)
+            axz.grid(alpha=0.3)
+            axz.set_xlim(t[0], t[0] + zoom)
+        if axz is not None:  # main panel: y range of the run after the zoom window
+            k = int(np.searchsorted(t, t[0] + zoom, side="right"))
+            if _set_ylim(
+                ax, [a[k:, j] for a in series.values()], [a[:k, j] for a in series.values()]
+            ):
+                ax.text(
+                    0.01,
+                    0.02,
+                    "start off scale: see zoom",
+                    transform=ax.transAxes,
+                    fontsize=8,
+                    color="0.35",
+                    va="bottom",
+                )
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncol=min(len(handles), 6),
+        frameon=False,
+    )
+    if path is None:
+        return fig
+    path = Path(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _set_ylim(ax: Any, after: list[np.ndarray], before: list[np.ndarray]) -> bool:
+    """Y range of the ``after`` samples (padded); True if ``before`` samples leave it."""
+    vals = np.concatenate([a[np.isfinite(a)] for a in after])
+    if vals.size == 0:
+        return False
+    lo, hi = float(vals.min()), float(vals.max())
+    pad = 0.08 * (hi - lo) if hi > lo else max(0.05 * abs(hi), 1e-3)
+    lo, hi = lo - pad, hi + pad
+    ax.set_ylim(lo, hi)
+    early = np.concatenate([a[np.isfinite(a)] for a in before])
+    return bool(early.size and (early.min() < lo or early.max() > hi))
+
+
+def plot_result(
+    t: np.ndarray,
+    truth_omega: np.ndarray,
+    truth_fx: np.ndarray,
+    omega_hat: Mapping[str, np.ndarray],
+    fx_hat: Mapping[str, np.ndarray],
+    *,
+    title: str,
+    out_dir: str | os.PathLike[str],
+    stem: str,
+    zoom: float | None = 2.0,
+) -> list[Path]:
+    """The paper's pair of figures for one observer run: ω and Fx, real vs estimated.
+
+    Writes ``out_dir/<stem>-omega.png`` (as Figs. 6, 7, 10, 11) and
+    ``out_dir/<stem>-fx.png`` (as Figs. 8, 9, 12, 13).
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+    truth_omega, truth_fx : ndarray, shape (N, 4)
+        Real wheel speed [rad/s] and longitudinal force [N].
+    omega_hat, fx_hat : mapping of str to ndarray, shape (N, 4)
+        Label → estimate (e.g. one entry per preset).
+    title : str
+        Start of both titles (e.g. ``"paper-fosmo-60 on chicane-60"``).
+    out_dir : path
+    stem : str
+    zoom : float or None
+        See :func:`plot_wheels`.
+
+    Returns
+    -------
+    list of Path
+        The two files written.
+    """
+    out = Path(out_dir)
+    return [
+        plot_wheels(
+            t,
+            truth_omega,
+            omega_hat,
+            ylabel="ω [rad/s]",
+            title=f"{title}: wheel speed, real vs estimated",
+            path=out / f"{stem}-omega.png",
+            zoom=zoom,
+        ),
+        plot_wheels(
+            t,
+            truth_fx,
+            fx_hat,
+            ylabel="Fx [N]",
+            title=f"{title}: longitudinal tire force, real vs estimated",
+            path=out / f"{stem}-fx.png",
+            zoom=zoom,
+        ),
+    ]

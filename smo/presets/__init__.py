@@ -1,0 +1,486 @@
+"""Observer presets: gain sets as TOML files, addressed by name.
+
+The files beside this module (``smo/presets/*.toml``, shipped as package data) are the
+registry: the paper's Tables 1–2 (``paper-fosmo-60``, ``paper-fosmo-80``,
+``paper-sosmo-60``, ``paper-sosmo-80``) and Levant's rule (``levant``). Tuning exports
+its results in the same format with :func:`save`; :func:`load` takes a registered name
+or the path of any such file.
+
+File format
+-----------
+::
+
+    name = "paper-fosmo-60"          # required; letters, digits, '-', '_', '.'
+    observer = "fosmo"               # required; "fosmo" or "sosmo"
+    rule = "levant"                  # optional (sosmo only): gains from a rule, see below
+    init = "paper"                   # optional: observer start, a name of smo.INITS
+                                     #   ("paper" default: x2_hat(0) = 0, force 0)
+    description = "..."              # optional, one line
+    source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
+
+    [gains]                          # required; each value a number or a list of four
+    lambda1 = 1.2                    #   numbers, one per wheel FL, FR, RL, RR
+    lambda2 = 75.0
+    zeta = 1.0                       # fosmo: exactly one of lambda3 [N/s, < 0] or zeta
+
+    [notes]                          # optional, free: provenance (study, trial, objectives)
+    why_zeta = "..."
+
+Gains by observer (units as in :mod:`smo.gains`):
+
+========================  ================================================================
+``fosmo``                 ``lambda1`` > 0, ``lambda2`` > 0 and either ``lambda3`` < 0 (the
+                          sign of U = −r/J) or ``zeta`` > 0: λ3 from the damping rule
+                          :math:`\\lambda_3 = \\lambda_1(\\lambda_2/\\lambda_1)^2/(4\\zeta^2U)`,
+                          resolved against the trajectory's (or observer's) U
+``sosmo``                 ``alpha`` > 0, ``beta`` > 0, ``tau`` > 0
+``sosmo``, rule levant    ``L`` > 0 [rad/s²], ``tau`` > 0:
+                          :math:`\\alpha = 1.5\\sqrt L`, :math:`\\beta = 1.1 L`
+========================  ================================================================
+
+Unknown keys are errors (put anything else under ``[notes]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import math
+import os
+import re
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from models.errors import InputError
+from models.fileio import write_text
+
+if TYPE_CHECKING:  # pragma: no cover
+    from models.trajectory import Trajectory
+
+    from ..gains import FOSMOGains, SOSMOGains
+
+__all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
+
+#: The project car's wheel (``models``: 185/70R14, r = 0.29 m, J = 0.9 kg m²). Used only
+#: to *display* λ3 of ζ-presets when no trajectory is given (``smo-tune presets``).
+REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
+
+OBSERVERS = ("fosmo", "sosmo")
+RULES = ("levant",)
+_TOP_KEYS = ("name", "observer", "rule", "init", "description", "source", "gains", "notes")
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+_GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
+    # (observer, rule): (required keys, optional keys)
+    ("fosmo", None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
+    ("sosmo", None): (("alpha", "beta", "tau"), ()),
+    ("sosmo", "levant"): (("L", "tau"), ()),
+}
+_NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
+
+GainValue = float | tuple[float, float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """One observer gain set as stored in a preset file.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (the file stem for packaged presets).
+    observer : {"fosmo", "sosmo"}
+    params : dict
+        The ``[gains]`` table as written: key → float or 4-tuple (FL, FR, RL, RR).
+    description, source : str
+    rule : {"levant"} or None
+        Gains computed from a rule (see the module docstring).
+    init : str
+        Initial state the gains are meant for, a key of :data:`smo.INITS` (pass it as
+        ``smo.observe(..., init=preset.init)``); ``"paper"`` by default.
+    notes : dict
+        The free ``[notes]`` table (provenance).
+    path : Path or None
+        Where it was read from.
+    """
+
+    name: str
+    observer: str
+    params: dict[str, GainValue]
+    description: str = ""
+    source: str = ""
+    rule: str | None = None
+    init: str = "paper"
+    notes: dict[str, Any] = dataclasses.field(default_factory=dict)
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
+        _check_header(self.name, self.observer, self.rule, where)
+        _check_init(self.init, where)
+        object.__setattr__(
+            self, "params", _check_gains(self.params, self.observer, self.rule, where)
+        )
+        object.__setattr__(self, "notes", dict(self.notes))
+
+    # -- resolution --------------------------------------------------------------------
+    @property
+    def needs_U(self) -> bool:
+        """True when a gain depends on the wheel's ``U = -r/J`` (FOSMO given by ``zeta``)."""
+        return self.observer == "fosmo" and "zeta" in self.params
+
+    def gains_for(
+        self, traj: Trajectory | None = None, *, U: Any = None
+    ) -> FOSMOGains | SOSMOGains:
+        """The observer gains, shape ``(1, 4)`` (or ``(1, 1)``), resolved for a wheel set.
+
+        Parameters
+        ----------
+        traj : Trajectory, optional
+            Supplies ``U = -traj.radius / traj.inertia`` (the plant's wheels).
+        U : float or array_like, shape (4,), optional
+            The observer's ``U`` [rad/(N s²)]; overrides ``traj`` (e.g. a mismatched
+            observer). Needed, one way or the other, only if :attr:`needs_U`.
+
+        Returns
+        -------
+        FOSMOGains or SOSMOGains
+        """
+        from ..gains import FOSMOGains, SOSMOGains
+
+        p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
+        if self.observer == "sosmo":
+            if self.rule == "levant":
+                from ..conditions import levant
+
+                return levant(p["L"], tau=p["tau"])
+            return SOSMOGains(alpha=p["alpha"], beta=p["beta"], tau=p["tau"])
+        if "lambda3" in p:
+            return FOSMOGains(lambda1=p["lambda1"], lambda2=p["lambda2"], lambda3=p["lambda3"])
+        if U is None:
+            if traj is None:
+                raise InputError(
+                    f"preset {self.name!r} sets lambda3 by zeta, which depends on U = -r/J: "
+                    "pass a trajectory or U"
+                )
+            U = -traj.radius / traj.inertia
+        U = np.asarray(U, dtype=float)
+        if not np.all(np.isfinite(U)) or np.any(U >= 0):
+            raise InputError(f"U = -r/J must be finite and < 0, got {U.tolist()}")
+        return FOSMOGains.from_damping(p["lambda1"], p["lambda2"], p["zeta"], U)
+
+    @property
+    def gains(self) -> FOSMOGains | SOSMOGains:
+        """The gains when they do not depend on U (else :meth:`gains_for` is needed)."""
+        return self.gains_for()
+
+    def summary(self) -> str:
+        """The ``[gains]`` table on one line, e.g. ``lambda1=1.2 lambda2=75 zeta=1``."""
+        return " ".join(f"{k}={_fmt(v)}" for k, v in self.params.items())
+
+    # -- construction ------------------------------------------------------------------
+    @classmethod
+    def from_gains(
+        cls,
+        name: str,
+        gains: FOSMOGains | SOSMOGains,
+        *,
+        description: str = "",
+        source: str = "",
+        init: str = "paper",
+        notes: Mapping[str, Any] | None = None,
+    ) -> Preset:
+        """A preset holding one gain setting (what tuning exports).
+
+        Parameters
+        ----------
+        gains : FOSMOGains or SOSMOGains
+            Exactly one setting (``n_settings == 1``); fields equal on all wheels are
+            written as scalars, others as 4-lists.
+        """
+        if gains.n_settings != 1:
+            raise InputError(
+                f"a preset holds one gain setting, got {gains.n_settings}; use gains.take([i])"
+            )
+        params: dict[str, GainValue] = {}
+        for f, arr in gains.broadcast(1).items():
+            row = arr[0]
+            params[f] = float(row[0]) if np.all(row == row[0]) else tuple(float(v) for v in row)
+        return cls(
+            name=name,
+            observer=gains.kind,
+            params=params,
+            description=description,
+            source=source,
+            init=init,
+            notes=dict(notes or {}),
+        )
+
+
+# -- validation ------------------------------------------------------------------------
+def _check_header(name: Any, observer: Any, rule: Any, where: str) -> None:
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise InputError(
+            f"{where}: 'name' must be a string of letters, digits, '-', '_', '.', got {name!r}"
+        )
+    if observer not in OBSERVERS:
+        raise InputError(
+            f"{where}: 'observer' must be one of {', '.join(OBSERVERS)}, got {observer!r}"
+        )
+    if rule is not None and rule not in RULES:
+        raise InputError(f"{where}: 'rule' must be one of {', '.join(RULES)}, got {rule!r}")
+    if (observer, rule) not in _GAIN_KEYS:
+        raise InputError(f"{where}: rule {rule!r} is not defined for observer {observer!r}")
+
+
+def _check_init(init: Any, where: str) -> None:
+    from ..observe import INITS
+
+    if init not in INITS:
+        raise InputError(f"{where}: 'init' must be one of {', '.join(INITS)}, got {init!r}")
+
+
+def _check_value(key: str, value: Any, where: str) -> GainValue:
+    sign = "< 0 (the sign of U = -r/J)" if key in _NEGATIVE else "> 0"
+    expect = f"a finite number {sign} or a list of 4 such (FL, FR, RL, RR)"
+
+    def bad() -> InputError:
+        return InputError(f"{where}: [gains].{key} must be {expect}, got {value!r}")
+
+    def num(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+            raise bad()
+        v = float(v)
+        if not math.isfinite(v) or (v >= 0 if key in _NEGATIVE else v <= 0):
+            raise bad()
+        return v
+
+    if isinstance(value, list | tuple | np.ndarray):
+        if len(value) != 4:
+            raise InputError(
+                f"{where}: [gains].{key} has {len(value)} values; expected 1 or 4 (FL, FR, RL, RR)"
+            )
+        return tuple(num(v) for v in value)  # type: ignore[return-value]
+    return num(value)
+
+
+def _check_gains(params: Any, observer: str, rule: str | None, where: str) -> dict[str, GainValue]:
+    if not isinstance(params, Mapping):
+        raise InputError(f"{where}: [gains] must be a table, got {type(params).__name__}")
+    required, optional = _GAIN_KEYS[(observer, rule)]
+    label = observer if rule is None else f"{observer} (rule {rule})"
+    unknown = [k for k in params if k not in required + optional]
+    if unknown:
+        raise InputError(
+            f"{where}: unknown [gains] key {unknown[0]!r} for {label}; "
+            f"valid: {', '.join(required + optional)}"
+        )
+    missing = [k for k in required if k not in params]
+    if missing:
+        raise InputError(
+            f"{where}: [gains] is missing {', '.join(missing)} (needed for {label}: "
+            f"{', '.join(required)})"
+        )
+    if observer == "fosmo" and ("lambda3" in params) == ("zeta" in params):
+        raise InputError(
+            f"{where}: [gains] for fosmo needs exactly one of lambda3 (< 0) or zeta (> 0, "
+            "damping rule)"
+        )
+    order = [k for k in required + optional if k in params]
+    return {k: _check_value(k, params[k], where) for k in order}
+
+
+# -- reading ---------------------------------------------------------------------------
+def _package_files() -> dict[str, Any]:
+    root = importlib.resources.files(__name__)
+    return {p.name[: -len(".toml")]: p for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def names() -> list[str]:
+    """Names of the packaged presets, sorted."""
+    return sorted(_package_files())
+
+
+def loads(
+    text: str, *, path: str | os.PathLike[str] | None = None, where: str | None = None
+) -> Preset:
+    """Parse preset TOML text.
+
+    ``path`` is recorded as :attr:`Preset.path` and, like ``where``, names the source in
+    error messages.
+    """
+    if where is None:
+        where = "preset text" if path is None else f"preset file {str(path)!r}"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{where}: not valid TOML: {exc}") from None
+    unknown = [k for k in data if k not in _TOP_KEYS]
+    if unknown:
+        raise InputError(
+            f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(_TOP_KEYS)} "
+            "(put free text under [notes])"
+        )
+    for key in ("name", "observer", "gains"):
+        if key not in data:
+            raise InputError(f"{where}: missing required key {key!r}")
+    for key in ("description", "source"):
+        if not isinstance(data.get(key, ""), str):
+            raise InputError(f"{where}: {key!r} must be a string, got {data[key]!r}")
+    if not isinstance(data.get("notes", {}), dict):
+        raise InputError(f"{where}: 'notes' must be a table ([notes])")
+    _check_header(data["name"], data["observer"], data.get("rule"), where)
+    _check_init(data.get("init", "paper"), where)
+    return Preset(
+        name=data["name"],
+        observer=data["observer"],
+        params=_check_gains(data["gains"], data["observer"], data.get("rule"), where),
+        description=data.get("description", ""),
+        source=data.get("source", ""),
+        rule=data.get("rule"),
+        init=data.get("init", "paper"),
+        notes=data.get("notes", {}),
+        path=None if path is None else Path(path),
+    )
+
+
+def read_text(name_or_path: str | os.PathLike[str]) -> tuple[str, Path | None, str]:
+    """``(toml_text, path or None, label)`` of a packaged name or a file path."""
+    files = _package_files()
+    s = os.fspath(name_or_path)
+    if isinstance(name_or_path, str) and s in files:
+        return files[s].read_text(encoding="utf-8"), None, s
+    path = Path(s)
+    looks_like_path = isinstance(name_or_path, os.PathLike) or s.endswith(".toml") or os.sep in s
+    if looks_like_path:
+        if not path.is_file():
+            raise InputError(f"preset file {s!r} does not exist")
+        try:
+            return path.read_text(encoding="utf-8"), path, s
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"preset file {s!r} cannot be read: {exc}") from None
+    raise InputError(
+        f"unknown preset {s!r}; valid: {', '.join(sorted(files))} (or a path to a .toml file)"
+    )
+
+
+def load(name_or_path: str | os.PathLike[str]) -> Preset:
+    """Load a packaged preset by name, or a preset file by path.
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        A name from :func:`names`, or a path (anything ending in ``.toml`` or holding a
+        path separator, or a ``PathLike``).
+
+    Raises
+    ------
+    InputError
+        Unknown name (the message lists the valid ones), missing file, or a malformed
+        file (the message names the file, the key and what is expected).
+    """
+    text, path, label = read_text(name_or_path)
+    if path is not None:
+        return loads(text, path=path)
+    preset = loads(text, where=f"packaged preset {label}.toml")
+    if preset.name != label:
+        raise InputError(f"packaged preset {label}.toml declares name {preset.name!r}")
+    return preset
+
+
+# -- writing ---------------------------------------------------------------------------
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_\-]+$")
+_ESCAPES = {
+    '"': '\\"',
+    "\\": "\\\\",
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def _toml_str(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_key(k: Any) -> str:
+    k = str(k)
+    return k if _BARE_KEY.match(k) else _toml_str(k)
+
+
+def _toml_value(v: Any, key: str) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "true" if v else "false"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        v = float(v)
+        if not math.isfinite(v):
+            return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+        return repr(v)
+    if isinstance(v, str):
+        return _toml_str(v)
+    if isinstance(v, list | tuple | np.ndarray):
+        return "[" + ", ".join(_toml_value(x, key) for x in v) + "]"
+    raise InputError(
+        f"preset notes: {key!r} has a value of type {type(v).__name__} TOML cannot hold"
+    )
+
+
+def _toml_table(lines: list[str], header: str, table: Mapping[str, Any]) -> None:
+    scalars = {k: v for k, v in table.items() if not isinstance(v, Mapping)}
+    tables = {k: v for k, v in table.items() if isinstance(v, Mapping)}
+    if scalars or not tables:
+        lines.append("")
+        lines.append(f"[{header}]")
+        lines.extend(f"{_toml_key(k)} = {_toml_value(v, str(k))}" for k, v in scalars.items())
+    for k, sub in tables.items():
+        _toml_table(lines, f"{header}.{_toml_key(k)}", sub)
+
+
+def dumps(preset: Preset) -> str:
+    """The preset as TOML text in the format :func:`loads` reads (round-trips exactly)."""
+    lines = [f"name = {_toml_str(preset.name)}", f"observer = {_toml_str(preset.observer)}"]
+    if preset.rule is not None:
+        lines.append(f"rule = {_toml_str(preset.rule)}")
+    if preset.init != "paper":
+        lines.append(f"init = {_toml_str(preset.init)}")
+    lines.append(f"description = {_toml_str(preset.description)}")
+    lines.append(f"source = {_toml_str(preset.source)}")
+    lines += ["", "[gains]"]
+    lines += [f"{k} = {_toml_value(v, k)}" for k, v in preset.params.items()]
+    if preset.notes:
+        _toml_table(lines, "notes", preset.notes)
+    return "\n".join(lines) + "\n"
+
+
+def save(preset: Preset, path: str | os.PathLike[str]) -> Path:
+    """Write ``preset`` as a TOML file, atomically; returns the path.
+
+    The file is read back and compared before it replaces ``path``, so what is written
+    is what :func:`load` will return.
+    """
+    text = dumps(preset)
+    back = loads(text, path=path)
+    if back.params != preset.params or dumps(back) != text:
+        raise InputError(f"preset {preset.name!r} does not survive a TOML round trip")
+    return write_text(path, text)
+
+
+def _fmt(v: GainValue) -> str:
+    if isinstance(v, tuple):
+        return "[" + ",".join(f"{x:g}" for x in v) + "]"
+    return f"{v:g}"

@@ -1,0 +1,173 @@
+"""Convergence conditions (paper eqs. 13, 19-20, 24-28) against hand-computed bounds.
+
+The trajectory is built so every bound has a closed form: per wheel the force is
+``fx = A (1 + 0.5 sin 2 pi t)`` on [0, 1] s (max ``1.5 |A|`` at t = 0.25 s), the net torque
+is ``Cm - T = r fx`` and the wheel accelerates at 10 rad/s^2 from 50 rad/s, so the
+unmodelled term is ``mu = f + U fx - omega_dot = -10`` rad/s^2 exactly.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from models import InputError, Trajectory
+from smo.conditions import (
+    alpha_min,
+    bounds,
+    check_fosmo,
+    check_sosmo,
+    damping_ratio,
+    derive_fosmo,
+    derive_sosmo,
+    levant,
+)
+from smo.gains import FOSMOGains, SOSMOGains
+
+R, J = 0.3, 1.2  # U = -0.25
+A = np.array([400.0, 300.0, 100.0, -50.0])
+
+
+def _traj():
+    t = np.arange(1001) * 1e-3
+    fx = A * (1 + 0.5 * np.sin(2 * np.pi * t))[:, None]
+    omega = np.broadcast_to(50.0 + 10.0 * t[:, None], (t.size, 4))
+    phi = 50.0 * t[:, None] + 5.0 * t[:, None] ** 2 + np.zeros(4)
+    brake = np.full((t.size, 4), 20.0)
+    return Trajectory(
+        t=t,
+        phi=phi,
+        omega=omega,
+        fx=fx,
+        fz=np.full((t.size, 4), 3000.0),
+        drive_torque=R * fx + brake,
+        brake_torque=brake,
+        radius=R,
+        inertia=J,
+        vx=np.full(t.size, 15.0),
+    )
+
+
+def _row(df, cond, wheel, setting=0):
+    sel = df[(df.condition == cond) & (df.wheel == wheel) & (df.setting == setting)]
+    assert len(sel) == 1
+    return sel.iloc[0]
+
+
+def test_bounds_match_hand_values():
+    b = bounds(_traj())
+    x3 = 1.5 * np.abs(A)
+    np.testing.assert_allclose(b.x3_max, x3, rtol=1e-12)
+    np.testing.assert_allclose(b.f_max, R * x3 / J, rtol=1e-12)  # |f_hat| = r |fx| / J
+    np.testing.assert_allclose(b.U, -0.25, rtol=1e-15)
+    np.testing.assert_allclose(b.phi_plus, R * x3 / J + 0.25 * x3, rtol=1e-12)  # eq. 26
+    np.testing.assert_allclose(b.mu_max, 10.0, rtol=1e-9)
+    np.testing.assert_allclose(b.N_max, 10.0, rtol=1e-9)  # matched model: N = mu
+    # Phi = -U fx + mu = 0.25 fx - 10: FL fx in [200, 600] -> 140; RR fx in [-75, -25] -> 28.75
+    np.testing.assert_allclose(b.phi_max, [140.0, 102.5, 27.5, 28.75], rtol=1e-9)
+    np.testing.assert_allclose(b.x2_tilde_max, 50.0)  # paper start x2_hat(0) = 0
+    np.testing.assert_allclose(b.X_max, 60.0, rtol=1e-12)
+    assert list(b.to_frame().index) == ["FL", "FR", "RL", "RR"]
+    np.testing.assert_allclose(bounds(_traj(), x2_hat0=48.0).x2_tilde_max, 2.0)
+    # (phi1 - phi0) / dt = 50 + 5 dt: the finite-difference start is dt * 5 rad/s off
+    fd = bounds(_traj(), x2_hat0="finite-difference").x2_tilde_max
+    np.testing.assert_allclose(fd, 5e-3, rtol=1e-6)
+    assert np.all(bounds(_traj(), x2_hat0="truth").x2_tilde_max == 0.0)
+    with pytest.raises(InputError, match="unknown init 'warm'; valid: paper"):
+        bounds(_traj(), x2_hat0="warm")
+
+
+def test_bounds_with_mismatched_observer():
+    # observer's J_hat = 1.5: U_hat = -0.2, f_hat - f = r fx (1/1.5 - 1/1.2) = -0.05 fx
+    b = bounds(_traj(), J=1.5)
+    np.testing.assert_allclose(b.U, -0.2)
+    np.testing.assert_allclose(b.f_max[0], 0.3 * 600 / 1.5, rtol=1e-12)
+    np.testing.assert_allclose(b.phi_plus[0], 120.0 + 0.2 * 600, rtol=1e-12)
+    # N_max = max|-0.05 fx - 10| + |U_hat - U| * 2 x3_max = 40 + 0.05 * 1200 = 100 (FL)
+    np.testing.assert_allclose(b.N_max[0], 100.0, rtol=1e-9)
+    with pytest.raises(InputError, match="J must be finite and > 0"):
+        bounds(_traj(), J=[1.0, 1.0, -1.0, 1.0])
+    with pytest.raises(InputError, match=r"r must be a scalar or have shape \(4,\)"):
+        bounds(_traj(), r=[0.3, 0.3])
+
+
+def test_check_fosmo_paper_gains_fail_13_honestly():
+    b = bounds(_traj())
+    g = FOSMOGains.from_damping(1.2, 75.0, 1.0, b.U)
+    df = check_fosmo(g, b)
+    assert set(df.condition) == {"13", "19-20", "lambda3-rule", "force-loop"}
+    assert len(df) == 16
+    r13 = _row(df, "13", "FL")
+    assert (r13.lhs, r13.rhs, r13.holds) == (1.2, 50.0, False)
+    r19 = _row(df, "19-20", "RR")
+    assert r19.rhs == pytest.approx(10.0 * 60.0 * 1.2, rel=1e-9) and not r19.holds
+    rule = _row(df, "lambda3-rule", "FL")
+    assert rule.rhs == pytest.approx(-0.25 * 1.2, rel=1e-12) and not rule.holds
+    assert rule.lhs == pytest.approx(1.2 * (75 / 1.2) ** 2 / (4 * -0.25), rel=1e-12)
+    assert df[df.condition == "force-loop"].holds.all()
+    # the paper's own rule lambda3 = U lambda1 satisfies its row, and the loop is Hurwitz
+    df2 = check_fosmo(FOSMOGains(1.2, 75.0, -0.3), b)
+    assert df2[df2.condition == "lambda3-rule"].holds.all()
+    # a positive lambda3 (wrong sign for U < 0) makes the averaged loop unstable
+    df3 = check_fosmo(FOSMOGains(1.2, 75.0, 0.3), b)
+    assert not df3[df3.condition == "force-loop"].holds.any()
+
+
+def test_check_fosmo_batches_settings():
+    b = bounds(_traj())
+    g = FOSMOGains(lambda1=[[1.2], [60.0]], lambda2=[[75.0], [1e5]], lambda3=-100.0)
+    df = check_fosmo(g, b)
+    assert sorted(df.setting.unique()) == [0, 1]
+    assert not _row(df, "13", "FL", 0).holds and _row(df, "13", "FL", 1).holds
+    assert _row(df, "19-20", "FL", 1).holds  # 1e5 > 10 * 60 * 60
+
+
+def test_damping_ratio_inverts_damping_rule():
+    for zeta in (0.3, 0.7, 1.0, 2.5):
+        g = FOSMOGains.from_damping(1.2, 150.0, zeta, -0.29 / 0.9)
+        assert damping_ratio(g.lambda1, g.lambda2, g.lambda3, -0.29 / 0.9) == pytest.approx(
+            zeta, rel=1e-12
+        )
+    assert np.isnan(damping_ratio(1.2, 75.0, 5.0, -0.3))  # wrong sign: not Hurwitz
+
+
+def test_check_sosmo_hand_values():
+    b = bounds(_traj())
+    df = check_sosmo(SOSMOGains(1.5, 150.0, 0.03), b, p=0.5)
+    fl = {c: _row(df, c, "FL") for c in ("24", "27", "28", "28-phi")}
+    assert fl["24"].holds and fl["24"].rhs == pytest.approx(140.0)  # 150 > 140
+    assert not fl["27"].holds and fl["27"].rhs == pytest.approx(300.0)  # 150 < Phi+ = 300
+    assert fl["28"].rhs == math.inf and not fl["28"].holds  # beta = f_max = 150: undefined
+    # RR: f_max = 0.3 * 75 / 1.2 = 18.75; (28) with p = 0.5: sqrt(2/131.25) * 168.75 * 3
+    rr = _row(df, "28", "RR")
+    assert rr.rhs == pytest.approx(math.sqrt(2 / 131.25) * 168.75 * 3, rel=1e-12)
+    assert not rr.holds
+    assert _row(check_sosmo(SOSMOGains(63.0, 150.0, 0.03), b), "28", "RR").holds
+    assert alpha_min(150.0, 18.75, p=0.2) == pytest.approx(
+        math.sqrt(2 / 131.25) * 168.75 * 1.2 / 0.8, rel=1e-12
+    )
+    with pytest.raises(InputError, match=r"p must be in \(0, 1\)"):
+        check_sosmo(SOSMOGains(1.5, 150.0, 0.03), b, p=1.0)
+
+
+def test_derived_gains_satisfy_their_conditions():
+    for b in (bounds(_traj()), bounds(_traj(), J=1.5, r=0.28)):
+        s = derive_sosmo(b, margin=1.2, p=0.5, tau=0.02)
+        assert check_sosmo(s, b, p=0.5).holds.all()
+        np.testing.assert_allclose(s.beta[0], 1.2 * np.maximum(b.phi_plus, b.phi_max))
+        f = derive_fosmo(b, margin=1.2, zeta=0.8)
+        df = check_fosmo(f, b)
+        assert df[df.condition != "lambda3-rule"].holds.all()
+        np.testing.assert_allclose(
+            damping_ratio(f.lambda1, f.lambda2, f.lambda3, b.U), 0.8, rtol=1e-12
+        )
+    with pytest.raises(InputError, match="margin must be > 1"):
+        derive_sosmo(bounds(_traj()), margin=0.9)
+
+
+def test_levant_rule():
+    g = levant(100.0, tau=0.02)
+    got = (g.alpha[0, 0], g.beta[0, 0], g.tau[0, 0])
+    np.testing.assert_allclose(got, (15.0, 110.0, 0.02), rtol=1e-15)
+    with pytest.raises(InputError, match="L must be finite and > 0"):
+        levant(-1.0)

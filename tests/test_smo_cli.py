@@ -1,0 +1,165 @@
+"""``smo-tune presets`` and ``smo-tune observe`` through the installed entry point."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import smo.presets as P
+from models.synthetic import synthetic
+from smo.cli import run_presets
+from smo.gains import SOSMOGains
+
+EXE = Path(sys.executable).with_name("smo-tune")
+FX = np.array([300.0, 300.0, -80.0, -80.0])  # known constant force per wheel [N]
+
+
+def _run(*args, env=None, check_rc=None):
+    proc = subprocess.run(
+        [str(EXE), *map(str, args)], capture_output=True, text=True, timeout=120, env=env
+    )
+    if check_rc is not None:
+        assert proc.returncode == check_rc, proc.stderr
+    return proc
+
+
+@pytest.fixture
+def env(tmp_path, monkeypatch):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
+    return {**os.environ, "SMO_TUNE_CACHE": str(tmp_path / "cache")}
+
+
+@pytest.fixture
+def traj_path(tmp_path):
+    # r = 0.3 m, J = 1.2 kg m^2 (U = -0.25), a constant force, 1 s at 1 kHz
+    tr = synthetic("constant", duration=1.0, omega0=50.0, fx=FX, radius=0.3, inertia=1.2)
+    return tr.save(tmp_path / "syn.npz")
+
+
+@pytest.fixture
+def good_preset(tmp_path):
+    # super-twisting gains well inside the conditions for |Phi| = 0.25 * 300 = 75 rad/s^2
+    p = P.Preset.from_gains(
+        "good-sosmo", SOSMOGains(alpha=30.0, beta=200.0, tau=0.02), init="finite-difference"
+    )
+    return P.save(p, tmp_path / "good-sosmo.toml")
+
+
+def test_presets_list_and_show(env, traj_path):
+    out = _run("presets", "list", env=env, check_rc=0).stdout
+    for name in P.names():
+        assert name in out
+    assert "Paper Table 1, 60 km/h" in out and "lambda2=75" in out
+    show = _run("presets", "show", "paper-fosmo-60", env=env, check_rc=0).stdout
+    assert 'name = "paper-fosmo-60"' in show
+    # project car: lambda3 = 1.2 * 62.5^2 / (4 * -0.29/0.9) = -3636.85
+    assert "-3636.85" in show
+    show = _run("presets", "show", "paper-fosmo-60", "--trajectory", traj_path, env=env)
+    assert show.returncode == 0, show.stderr
+    # this trajectory's wheels: U = -0.25 -> lambda3 = 1.2 * 62.5^2 / (4 * -0.25) = -4687.5
+    assert "-4687.5" in show.stdout
+    # (13) with x2_hat(0) = 0: lambda1 = 1.2 against |omega(0)| = 50
+    line = next(ln for ln in show.stdout.splitlines() if ln.startswith("# 13 ") and " FL " in ln)
+    assert line.split()[-3:] == ["1.2", "50", "NO"]
+
+
+def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path):
+    out = tmp_path / "out"
+    proc = _run(
+        "observe",
+        "--trajectory",
+        traj_path,
+        "--preset",
+        good_preset,
+        "--preset",
+        "paper-sosmo-80",
+        "--preset",
+        "paper-fosmo-60",
+        "--out",
+        out,
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr
+    df = pd.read_csv(out / "metrics.csv")
+    assert len(df) == 12 and list(df.preset.unique()) == [
+        "good-sosmo",
+        "paper-sosmo-80",
+        "paper-fosmo-60",
+    ]
+    assert {"wheel", "t_conv", "chattering", "rmse_force", "nrmse_force", "diverged"} <= set(
+        df.columns
+    )
+    good = df[df.preset == "good-sosmo"]
+    # the gains meet beta > |Phi| and (28): every wheel converges to the known force
+    assert good.converged.all() and not good.diverged.any()
+    assert (good.rmse_force < 0.1 * np.abs(FX).max()).all()
+    for name in ("good-sosmo", "paper-sosmo-80", "paper-fosmo-60"):
+        for kind in ("omega", "fx"):
+            png = out / f"{name}-{kind}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert "good-sosmo" in proc.stdout and "rmse_force" in proc.stdout
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_batched_presets_match_separate_runs(traj_path, good_preset):
+    from models import Trajectory
+
+    tr = Trajectory.load(traj_path)
+    together, hist = run_presets(tr, ["paper-sosmo-80", str(good_preset), "levant"])
+    for name in ("paper-sosmo-80", "levant"):
+        alone, h1 = run_presets(tr, [name])
+        a = together[together.preset == name].reset_index(drop=True)
+        pd.testing.assert_frame_equal(a, alone, check_exact=True)
+        np.testing.assert_array_equal(hist[name]["fx_hat"], h1[name]["fx_hat"])
+    assert hist["good-sosmo"]["fx_hat"].shape == (tr.n, 4)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--trajectory", "{tmp}/missing.npz"], "trajectory file '.*missing.npz' does not exist"),
+        (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
+        (["--preset", "nope"], "unknown preset 'nope'; valid: levant, paper-fosmo-60"),
+        (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
+        (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
+        (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
+        (["--init", "warm"], "unknown --init 'warm'; valid: paper"),
+        (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
+    ],
+)
+def test_observe_bad_input_exits_2_with_one_line(env, traj_path, tmp_path, args, message):
+    import re
+
+    (tmp_path / "bad.npz").write_text("not a zip")
+    (tmp_path / "afile").write_text("x")
+    base = {
+        "--trajectory": str(traj_path),
+        "--preset": "paper-sosmo-60",
+        "--out": str(tmp_path / "o"),
+    }
+    argv = ["observe"]
+    extra = [a.format(tmp=tmp_path) for a in args]
+    for k, v in base.items():
+        if k not in extra or k == "--preset":
+            argv += [k, v]
+    argv += extra
+    proc = _run(*argv, env=env)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("smo-tune observe: error: ")
+    assert re.search(message, lines[0]), lines[0]
+    assert not (tmp_path / "o").exists()  # nothing created on bad input
+
+
+def test_presets_show_bad_input(env, tmp_path):
+    proc = _run("presets", "show", "nope", env=env)
+    assert proc.returncode == 2 and "unknown preset 'nope'" in proc.stderr
+    bad = tmp_path / "x.toml"
+    bad.write_text('name = "x"\nobserver = "sosmo"\n[gains]\nalpha = 1.0\nbeta = 2.0\n')
+    proc = _run("presets", "show", bad, env=env)
+    assert proc.returncode == 2
+    assert "x.toml" in proc.stderr and "missing tau" in proc.stderr

@@ -1,8 +1,9 @@
 r"""First-order sliding-mode observer (FOSMO, paper eq. 10), batched over lanes.
 
-A *lane* is one wheel of one gain setting. Arrays are wheel-major ``(4, B)`` (C order),
-so every ufunc runs over a long contiguous row; signals per sample are ``(4,)`` and are
-broadcast down the rows as ``(4, 1)``.
+A *lane* is one wheel of one gain setting. The state of one sample time is a stacked,
+wheel-major ``(3, 4, B)`` block ``[e, x2_hat, q]`` (C order), so each ufunc runs over
+long contiguous rows and one call serves several states; per-sample signals are
+``(4,)`` and broadcast down the rows as ``(4, 1)``.
 
 With the output error :math:`e = \hat x_1 - y` the observer is
 
@@ -19,20 +20,23 @@ Discretisation (DESIGN.md): forward Euler at the sample step ``dt``, simultaneou
 sample ``k`` (``dy_k = y_{k+1} - y_k`` and ``f_hat_k``) moves the state from ``t_k`` to
 ``t_{k+1}``. The state is kept as the error ``e`` rather than :math:`\hat x_1` (no
 cancellation against a large angle), gains are pre-scaled by ``dt``, and
-:math:`\operatorname{sign}` is ``copysign``, i.e. **sign(+0) = +1, sign(-0) = -1** (the
-set-valued sign at 0 is [-1, 1]; any member is valid). One step, in this exact order
-of floating-point operations (the reference loop in ``tests/reference.py`` mirrors it):
+:math:`\operatorname{sign}` is the IEEE sign bit, i.e. **sign(+0) = +1, sign(-0) = -1**
+(the set-valued sign at 0 is [-1, 1]; any member is valid). It is applied by OR-ing the
+sign bit of ``e`` into the (non-negative) pre-scaled gains, which equals
+``copysign(a, e)`` bit for bit. Because that keeps only a magnitude, the force state is
+stored as :math:`q = \sigma \hat x_3` with :math:`\sigma = \operatorname{sign}\lambda_3`
+(exact: a sign flip). One step, in this exact order of floating-point operations (the
+reference loop ``tests/reference.py`` mirrors it):
 
 .. math::
 
-    e_{k+1} &= \big((e_k + \Delta t\,\hat x_{2,k}) - a_1 s_k\big) - \Delta y_k \\
-    \hat x_{2,k+1} &= \big((\hat x_{2,k} + (\Delta t\,U)\,\hat x_{3,k}) + \Delta t\,\hat f_k\big)
-        - a_2 s_k \\
-    \hat x_{3,k+1} &= \hat x_{3,k} - a_3 s_k
+    e_{k+1} &= \big((e_k - a_1 s_k) + \Delta t\,\hat x_{2,k}\big) + (-\Delta y_k) \\
+    \hat x_{2,k+1} &= \big((\hat x_{2,k} - a_2 s_k) + (\Delta t\,U\sigma)\,q_k\big)
+        + \Delta t\,\hat f_k \\
+    q_{k+1} &= q_k - a_3 s_k
 
-with :math:`s_k = \operatorname{sign} e_k`, :math:`a_i = \Delta t\,\lambda_i`. Because
-``copysign`` keeps only a magnitude, the force state is stored as
-``q = sign(lambda3) * x3_hat`` (exact: a sign flip), see :class:`FOSMOParams`.
+with :math:`s_k = \operatorname{sign} e_k`, :math:`a_{1,2} = \Delta t\,\lambda_{1,2}`,
+:math:`a_3 = |\Delta t\,\lambda_3|`; then :math:`\hat x_3 = \sigma q`.
 """
 
 from __future__ import annotations
@@ -43,51 +47,54 @@ import numpy as np
 
 from .gains import FOSMOGains
 
-__all__ = ["FOSMOParams", "prescale", "run", "force", "STATES"]
+__all__ = ["FOSMOParams", "prescale", "run", "force", "force_state", "STATES"]
 
-#: state buffers, in order: output error e [rad], omega_hat [rad/s], q = sign(lambda3) x3_hat [N]
+#: stacked state rows: output error e [rad], omega_hat [rad/s], q = sign(lambda3) x3_hat [N]
 STATES: tuple[str, ...] = ("e", "x2", "q")
+
+
+def sign_mask(dtype: np.dtype) -> tuple[type, np.integer]:
+    """Integer view type and sign-bit mask for a float dtype (float64 or float32)."""
+    dtype = np.dtype(dtype)
+    ityp = {8: np.int64, 4: np.int32}[dtype.itemsize]
+    return ityp, ityp(np.iinfo(ityp).min)
 
 
 @dataclasses.dataclass(eq=False)
 class FOSMOParams:
-    """Pre-scaled FOSMO parameters, each ``(4, B)`` wheel-major.
+    """Pre-scaled FOSMO parameters, wheel-major.
 
     Attributes
     ----------
-    a1, a2 : ndarray, shape (4, B)
-        ``dt * lambda1``, ``dt * lambda2``.
-    a3 : ndarray, shape (4, B)
-        ``|dt * lambda3|`` (``copysign`` takes only the magnitude of its first argument).
+    A : ndarray, shape (3, 4, B)
+        ``[dt lambda1, dt lambda2, |dt lambda3|]`` (all >= 0: the sign of ``e`` is OR-ed in).
+    K : ndarray, shape (2, 4, B)
+        Coupling ``[dt, dt U_hat sigma]``: ``e += dt x2``, ``x2 += dt U sigma q``.
     sigma : ndarray, shape (4, B)
-        ``sign(lambda3)``; the force state is stored as ``q = sigma * x3_hat``, so that
-        ``q_{k+1} = q_k - copysign(a3, e_k)`` is exactly ``sigma * (x3 - dt lambda3 s)``.
-    dtU : ndarray, shape (4, B)
-        ``dt * U_hat * sigma`` with ``U_hat = -r_hat / J_hat`` (multiplies ``q``).
+        ``sign(lambda3)``; ``x3_hat = sigma q``.
     U : ndarray, shape (4, B)
-        ``U_hat`` itself.
+        ``U_hat = -r_hat / J_hat`` [rad/(N s^2)].
     dt : float
         Sample step [s].
     """
 
-    a1: np.ndarray
-    a2: np.ndarray
-    a3: np.ndarray
+    A: np.ndarray
+    K: np.ndarray
     sigma: np.ndarray
-    dtU: np.ndarray
     U: np.ndarray
     dt: float
 
     def freeze(self, lanes: tuple[np.ndarray, np.ndarray]) -> None:
-        """Disconnect lanes ``(wheel_idx, setting_idx)``: zero gains and input gain."""
-        for a in (self.a1, self.a2, self.a3, self.dtU):  # sigma kept: force stays q*sigma
-            a[lanes] = 0.0
+        """Disconnect lanes ``(wheel_idx, setting_idx)``: zero injection and coupling."""
+        w, b = lanes
+        self.A[:, w, b] = 0.0
+        self.K[1, w, b] = 0.0
 
 
 def prescale(
     gains: FOSMOGains, U: np.ndarray, dt: float, B: int, dtype: type = np.float64
 ) -> FOSMOParams:
-    """Gains ``(B, 4)`` and ``U_hat`` ``(4,)`` as pre-scaled ``(4, B)`` arrays.
+    """Gains ``(B, 4)`` and ``U_hat`` ``(4,)`` as pre-scaled wheel-major arrays.
 
     Parameters
     ----------
@@ -99,73 +106,57 @@ def prescale(
         Sample step [s].
     B : int
         Number of settings.
+    dtype : float dtype
+        float64 (default) or float32.
     """
     g = gains.broadcast(B)
-
-    def wm(x: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(np.asarray(x, dtype=dtype).T)
-
     Ub = np.broadcast_to(np.asarray(U, dtype=float)[:, None], (4, B))
-    sigma = wm(np.sign(g["lambda3"]))
+    sigma = np.sign(g["lambda3"]).T
+    A = np.stack([dt * g["lambda1"].T, dt * g["lambda2"].T, np.abs(dt * g["lambda3"].T)])
+    K = np.stack([np.full((4, B), dt), dt * Ub * sigma])
     return FOSMOParams(
-        a1=wm(dt * g["lambda1"]),
-        a2=wm(dt * g["lambda2"]),
-        a3=wm(np.abs(dt * g["lambda3"])),
-        sigma=sigma,
-        dtU=np.ascontiguousarray((dt * Ub * sigma).astype(dtype)),
-        U=np.ascontiguousarray(Ub.astype(dtype)),
+        A=np.ascontiguousarray(A, dtype=dtype),
+        K=np.ascontiguousarray(K, dtype=dtype),
+        sigma=np.ascontiguousarray(sigma, dtype=dtype),
+        U=np.ascontiguousarray(Ub, dtype=dtype),
         dt=float(dt),
     )
 
 
-def run(
-    p: FOSMOParams,
-    e: np.ndarray,
-    x2: np.ndarray,
-    q: np.ndarray,
-    dy: np.ndarray,
-    dtf: np.ndarray,
-) -> None:
-    """Step ``n = len(dy)`` samples, in place, row ``i`` -> row ``i + 1``.
+def run(p: FOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
 
     Parameters
     ----------
     p : FOSMOParams
-    e, x2, q : ndarray, shape (>= n + 1, 4, B)
-        State buffers; row 0 holds the state at the first sample time, rows ``1..n``
-        are overwritten with the states at the following sample times.
-    dy : ndarray, shape (n, 4, 1)
-        Measured angle increments ``y_{k+1} - y_k`` [rad].
-    dtf : ndarray, shape (n, 4, 1)
-        ``dt * f_hat_k`` [rad/s].
+    S : ndarray, shape (>= n + 1, 3, 4, B)
+        Stacked states ``[e, x2, q]`` per sample time; ``S[0]`` is the start state, rows
+        ``1..n`` are overwritten.
+    inp : ndarray, shape (n, 2, 4, 1)
+        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
-    dt = p.dt
-    a1, a2, a3, dtU = p.a1, p.a2, p.a3, p.dtU
-    c1 = np.empty_like(a1)
-    c2 = np.empty_like(a1)
-    c3 = np.empty_like(a1)
-    tmp = np.empty_like(a1)
-    cs, mul, add, sub = np.copysign, np.multiply, np.add, np.subtract
-    for i in range(dy.shape[0]):
-        ei, x2i, x3i = e[i], x2[i], q[i]
-        en, x2n, x3n = e[i + 1], x2[i + 1], q[i + 1]
-        cs(a1, ei, out=c1)
-        cs(a2, ei, out=c2)
-        cs(a3, ei, out=c3)
-        mul(x2i, dt, out=tmp)
-        add(ei, tmp, out=en)
-        sub(en, c1, out=en)
-        sub(en, dy[i], out=en)
-        mul(dtU, x3i, out=tmp)
-        add(x2i, tmp, out=x2n)
-        add(x2n, dtf[i], out=x2n)
-        sub(x2n, c2, out=x2n)
-        sub(x3i, c3, out=x3n)
+    ityp, sign = sign_mask(S.dtype)
+    A_bits = p.A.view(ityp)
+    K = p.K
+    sb = np.empty(p.sigma.shape, dtype=ityp)
+    C = np.empty_like(p.A)
+    C_bits = C.view(ityp)
+    T = np.empty_like(K)
+    band, bor, sub, mul, add = np.bitwise_and, np.bitwise_or, np.subtract, np.multiply, np.add
+    S_bits = S.view(ityp)
+    for i in range(inp.shape[0]):
+        s, n = S[i], S[i + 1]
+        band(S_bits[i, 0], sign, out=sb)  # sign bit of e
+        bor(A_bits, sb, out=C_bits)  # C = [a1, a2, a3] * sign(e)
+        sub(s, C, out=n)
+        mul(K, s[1:], out=T)
+        add(n[:2], T, out=n[:2])
+        add(n[:2], inp[i], out=n[:2])
 
 
-def force(p: FOSMOParams, states: dict[str, np.ndarray], m: int) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B), from state buffers: ``x3_hat = sigma * q``."""
-    return np.multiply(states["q"][:m], p.sigma)
+def force(p: FOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
+    """Force estimate [N], shape (m, 4, B), from stacked states: ``x3_hat = sigma q``."""
+    return np.multiply(S[:m, 2], p.sigma, out=out)
 
 
 def force_state(p: FOSMOParams, fx0: np.ndarray) -> np.ndarray:

@@ -144,13 +144,96 @@ def hold_samples(opts: MetricOptions, dt: float) -> int:
     return int(round(opts.hold / dt))
 
 
-def chunk_size(requested: int | None, lanes: int, hold: int, budget: int = 1 << 21) -> int:
-    """Samples per chunk: at most ``hold + 1`` (exact streaming ``t_conv``), about
-    ``budget`` elements per chunk buffer (memory), between 1 and 512."""
-    c = requested if requested is not None else max(16, min(512, budget // max(lanes, 1)))
+def chunk_size(requested: int | None, lanes: int, hold: int, budget: int = 1 << 17) -> int:
+    """Samples per chunk.
+
+    Default: about ``budget`` lane-samples per chunk (1 MiB per float64 state row block,
+    so the chunk stays in the L2 cache), between 8 and 512. Always at most ``hold + 1``
+    (exact streaming ``t_conv``, see the module docstring).
+    """
+    c = requested if requested is not None else max(8, min(512, budget // max(lanes, 1)))
     if c < 1:
         raise InputError(f"chunk must be >= 1 samples, got {c}")
     return int(min(c, hold + 1))
+
+
+class HighPass:
+    r"""Cascaded biquads run along time, chunk by chunk, for ``(4, B)`` lanes.
+
+    Direct form I per section, with the numerator normalised by its first coefficient
+    (:math:`b_0`, folded into :attr:`gain`): the FIR part is vectorised over the chunk
+    (for a Butterworth high-pass it is :math:`\Delta^2 x` or :math:`\Delta x`), the
+    recursive part :math:`y_i = v_i - a_1 y_{i-1} - a_2 y_{i-2}` is one ufunc pass per
+    sample over all lanes. Same transfer function and zero initial state as
+    ``scipy.signal.sosfilt(sos, x, zi=0)``; equal to it up to rounding.
+
+    Parameters
+    ----------
+    sos : ndarray, shape (n_sections, 6)
+    shape : tuple
+        Lane shape, ``(4, B)``.
+    chunk : int
+        Largest chunk length.
+    """
+
+    def __init__(self, sos: np.ndarray, shape: tuple[int, ...], chunk: int) -> None:
+        self.sections = []
+        self.gain = 1.0
+        for b0, b1, b2, a0, a1, a2 in np.asarray(sos, dtype=float):
+            r1, r2 = b1 / b0, b2 / b0
+            if np.isclose(r1, -2.0, rtol=1e-12) and np.isclose(r2, 1.0, rtol=1e-12):
+                kind = "d2"
+            elif np.isclose(r1, -1.0, rtol=1e-12) and r2 == 0.0:
+                kind = "d1"
+            else:
+                kind = "gen"
+            self.gain *= b0 / a0
+            xe = np.zeros((chunk + 2,) + shape)
+            ye = np.zeros((chunk + 2,) + shape)
+            self.sections.append((kind, r1, r2, a1 / a0, a2 / a0, xe, ye))
+        self._v = np.empty((chunk,) + shape)
+        self._w = np.empty((chunk,) + shape)
+        self._t = np.empty(shape)
+
+    def input_buffer(self, m: int) -> np.ndarray:
+        """Where the caller writes the next ``m`` input samples (avoids a copy)."""
+        return self.sections[0][5][2 : 2 + m]
+
+    def run(self, m: int) -> np.ndarray:
+        """Filter the ``m`` samples in :meth:`input_buffer`; returns ``y / gain`` (m, ...).
+
+        The returned array is a view, valid until the next call.
+        """
+        t = self._t
+        mul, sub, add = np.multiply, np.subtract, np.add
+        out = None
+        for k, (kind, r1, r2, a1, a2, xe, ye) in enumerate(self.sections):
+            if k:
+                xe[2 : 2 + m] = out
+            v, w = self._v[:m], self._w[:m]
+            x0, x1, x2 = xe[2 : 2 + m], xe[1 : 1 + m], xe[:m]
+            if kind == "d2":  # x - 2 x_-1 + x_-2
+                sub(x0, x1, out=v)
+                sub(v, x1, out=v)
+                add(v, x2, out=v)
+            elif kind == "d1":  # x - x_-1
+                sub(x0, x1, out=v)
+            else:
+                mul(x1, r1, out=v)
+                add(v, x0, out=v)
+                mul(x2, r2, out=w)
+                add(v, w, out=v)
+            for i in range(m):
+                yi = ye[i + 2]
+                mul(ye[i + 1], a1, out=t)
+                sub(v[i], t, out=yi)
+                if a2 != 0.0:
+                    mul(ye[i], a2, out=t)
+                    sub(yi, t, out=yi)
+            out = ye[2 : 2 + m]
+            xe[:2] = xe[m : m + 2]  # carry the last two inputs and outputs
+            ye[:2] = ye[m : m + 2]
+        return out
 
 
 class StreamingMetrics:
@@ -166,6 +249,8 @@ class StreamingMetrics:
     B : int
         Number of settings.
     opts : MetricOptions
+    chunk : int
+        Largest chunk length passed to :meth:`update` (``<= H + 1``).
     """
 
     def __init__(
@@ -176,6 +261,7 @@ class StreamingMetrics:
         fz: np.ndarray,
         B: int,
         opts: MetricOptions,
+        chunk: int,
     ) -> None:
         from scipy import signal
 
@@ -186,13 +272,19 @@ class StreamingMetrics:
         self.fx, self.omega = fx, omega
         self.B = B
         self.H = hold_samples(opts, dt)
+        if chunk > self.H + 1:
+            raise InputError(f"chunk {chunk} must be <= hold/dt + 1 = {self.H + 1}")
         self.band = np.maximum(opts.band_abs, opts.band_rel * np.max(np.abs(fx), axis=0))
         self.band2 = (self.band**2)[:, None]
         self.mean_fz = np.mean(fz, axis=0)
-        fb = np.maximum(opts.force_bound_factor * np.max(fz, axis=0), opts.force_bound_min)
-        ob = opts.omega_bound_factor * np.max(np.abs(omega), axis=0) + opts.omega_bound_abs
-        self.fbound2 = (fb**2)[:, None]
-        self.obound2 = (ob**2)[:, None]
+        self.force_bound = np.maximum(
+            opts.force_bound_factor * np.max(fz, axis=0), opts.force_bound_min
+        )
+        self.omega_bound = (
+            opts.omega_bound_factor * np.max(np.abs(omega), axis=0) + opts.omega_bound_abs
+        )
+        self.fbound2 = (self.force_bound**2)[:, None]
+        self.obound = self.omega_bound[:, None]
         nyq = 0.5 / dt
         if opts.chatter_cutoff >= nyq:
             raise InputError(
@@ -213,7 +305,9 @@ class StreamingMetrics:
                 f"{t[-1] - t[0]:g} s"
             )
         shape = (4, B)
-        self.zi = np.zeros((self.sos.shape[0], 2, 4 * B))
+        self.hp = HighPass(self.sos, shape, chunk)
+        self._sq = np.empty((chunk,) + shape)
+        self._d = np.empty((chunk,) + shape)
         self.s0 = np.zeros(shape, dtype=np.int64)
         self.conv = np.full(shape, -1, dtype=np.int64)
         self.streak_sum = np.zeros(shape)
@@ -224,82 +318,97 @@ class StreamingMetrics:
         self.diverged = np.zeros(shape, dtype=bool)
         self.div_idx = np.full(shape, -1, dtype=np.int64)
 
-    def update(
-        self, c0: int, fx_hat: np.ndarray, omega_hat: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def force_buffer(self, m: int) -> np.ndarray:
+        """``(m, 4, B)`` array to write the chunk's force estimate into before :meth:`update`."""
+        return self.hp.input_buffer(m)
+
+    def update(self, c0: int, omega_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Consume samples ``c0 .. c0 + m - 1``.
+
+        The force estimate of those samples must already be in :meth:`force_buffer`.
 
         Parameters
         ----------
         c0 : int
             Global index of the chunk's first sample.
-        fx_hat, omega_hat : ndarray, shape (m, 4, B)
-            Estimates at those samples; ``m <= H + 1``.
+        omega_hat : ndarray, shape (m, 4, B)
+            Spin-rate estimate at those samples; ``m <= chunk``.
 
         Returns
         -------
         (wheel_idx, setting_idx) : tuple of ndarray
             Lanes that diverged in this chunk (to be frozen by the caller).
         """
-        from scipy import signal
-
-        m = fx_hat.shape[0]
-        B = self.B
-        L = 4 * B
+        m = omega_hat.shape[0]
+        fx_hat = self.hp.input_buffer(m)
         fx_c = self.fx[c0 : c0 + m, :, None]
         om_c = self.omega[c0 : c0 + m, :, None]
         with np.errstate(all="ignore"):
-            # chattering: high-pass of the estimate, zi carried
-            hp, self.zi = signal.sosfilt(self.sos, fx_hat.reshape(m, L), axis=0, zi=self.zi)
-            r0 = max(0, self.k_chatter - c0)
-            if r0 < m:
-                h = hp[r0:]
-                self.chatter_sq += np.einsum("ij,ij->j", h, h).reshape(4, B)
-            del hp
-            # omega error
-            d = np.subtract(omega_hat, om_c)
-            np.multiply(d, d, out=d)
-            self.omega_sq += d.sum(axis=0)
-            dmax = d.max(axis=0)
+            # omega error: sum of squares and divergence bound
+            d = np.subtract(omega_hat, om_c, out=self._d[:m])
+            self.omega_sq += np.einsum("ijk,ijk->jk", d, d)
+            dabs = np.maximum(d.max(axis=0), -d.min(axis=0))
             # force error
-            sq = np.subtract(fx_hat, fx_c)
+            sq = np.subtract(fx_hat, fx_c, out=self._sq[:m])
             np.multiply(sq, sq, out=sq)
-            bad = ~(sq <= self.band2)
             smax = sq.max(axis=0)
-            newly = ~self.diverged & (~(smax <= self.fbound2) | ~(dmax <= self.obound2))
+            csum = sq.sum(axis=0)
+            newly = ~self.diverged & (~(smax <= self.fbound2) | ~(dabs <= self.obound))
             if newly.any():
                 wi, bi = np.nonzero(newly)
                 cond = ~(sq[:, wi, bi] <= self.fbound2[wi, 0]) | ~(
-                    d[:, wi, bi] <= self.obound2[wi, 0]
+                    np.abs(d[:, wi, bi]) <= self.obound[wi, 0]
                 )
                 self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
                 self.diverged[wi, bi] = True
-            del d
-            np.cumsum(sq, axis=0, out=sq)
-            cs = sq
-            last = cs[-1]
-            self.total_sq += last
-            # lanes converged before this chunk: everything counts
-            done = self.conv >= 0
-            self.post_sum[done] += last[done]
-            # band / hold run-length test for the others
-            nc = ~done & ~self.diverged
-            anyb = bad.any(axis=0)
-            ff = np.argmax(bad, axis=0)
-            lf = m - 1 - np.argmax(bad[::-1], axis=0)
-            we = self.s0 + self.H  # global index where the current streak's window ends
-            conv_now = nc & (we < c0 + m) & (~anyb | (ff > we - c0))
-            self.conv[conv_now] = self.s0[conv_now]
-            self.post_sum[conv_now] = self.streak_sum[conv_now] + last[conv_now]
-            restart = nc & ~conv_now & anyb
-            cont = nc & ~conv_now & ~anyb
-            self.streak_sum[cont] += last[cont]
-            if restart.any():
-                wi, bi = np.nonzero(restart)
-                lfi = lf[wi, bi]
-                self.streak_sum[wi, bi] = last[wi, bi] - cs[lfi, wi, bi]
-                self.s0[wi, bi] = c0 + lfi + 1
+            # chattering: high-passed estimate over the window
+            y = self.hp.run(m)
+            r0 = max(0, self.k_chatter - c0)
+            if r0 < m:
+                h = y[r0:]
+                self.chatter_sq += np.einsum("ijk,ijk->jk", h, h)
+            self.total_sq += csum
+            bad = np.greater(sq, self.band2)
+            self._band_update(c0, m, sq, bad, csum)
         return np.nonzero(newly)
+
+    def _band_update(
+        self, c0: int, m: int, sq: np.ndarray, bad: np.ndarray, csum: np.ndarray
+    ) -> None:
+        """Run-length test of the band over the chunk (exact for ``m <= H + 1``)."""
+        done = self.conv >= 0
+        self.post_sum[done] += csum[done]
+        nc = ~done & ~self.diverged
+        anyb = bad.any(axis=0)
+        # streaks whose hold window ends inside this chunk: converged if no bad sample
+        # up to the window end
+        cand = nc & (self.s0 + self.H < c0 + m)
+        conv_now = np.zeros_like(cand)
+        if cand.any():
+            wi, bi = np.nonzero(cand)
+            r_end = self.s0[wi, bi] + self.H - c0
+            rows = np.arange(m)[:, None]
+            ok = ~(bad[:, wi, bi] & (rows <= r_end)).any(axis=0)
+            wi, bi = wi[ok], bi[ok]
+            conv_now[wi, bi] = True
+            self.conv[wi, bi] = self.s0[wi, bi]
+            self.post_sum[wi, bi] = self.streak_sum[wi, bi] + csum[wi, bi]
+        rest = nc & ~conv_now
+        cont = rest & ~anyb
+        self.streak_sum[cont] += csum[cont]
+        restart = rest & anyb
+        # streak restarts after the last bad sample of the chunk
+        end_bad = restart & bad[-1]
+        self.s0[end_bad] = c0 + m
+        self.streak_sum[end_bad] = 0.0
+        mid = restart & ~bad[-1]
+        if mid.any():
+            wi, bi = np.nonzero(mid)
+            sub = bad[:, wi, bi]
+            lf = m - 1 - np.argmax(sub[::-1], axis=0)
+            rows = np.arange(m)[:, None]
+            self.streak_sum[wi, bi] = np.where(rows > lf, sq[:, wi, bi], 0.0).sum(axis=0)
+            self.s0[wi, bi] = c0 + lf + 1
 
     def finalize(self) -> dict[str, np.ndarray]:
         """Per-lane metrics, each ``(4, B)``; see the module docstring."""
@@ -313,10 +422,10 @@ class StreamingMetrics:
             rmse_force = np.where(conv, np.sqrt(self.post_sum / (N - j)), rmse_all)
             nrmse = 100.0 * rmse_force / self.mean_fz[:, None]
             rmse_omega = np.sqrt(self.omega_sq / N)
-            chattering = np.sqrt(self.chatter_sq / (N - self.k_chatter))
+            chattering = abs(self.hp.gain) * np.sqrt(self.chatter_sq / (N - self.k_chatter))
         dv = self.diverged
         nan = np.nan
-        out = {
+        return {
             "t_conv": np.where(dv, T, t_conv),
             "converged": conv & ~dv,
             "chattering": np.where(dv, nan, chattering),
@@ -328,4 +437,3 @@ class StreamingMetrics:
             "t_diverged": np.where(dv, t[np.maximum(self.div_idx, 0)] - t[0], nan),
             "band": np.broadcast_to(self.band[:, None], dv.shape).copy(),
         }
-        return out

@@ -348,26 +348,27 @@ def observe(
     J_hat = traj.inertia * mm.inertia
     U = -r_hat / J_hat
     f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
-    dtf = (dt * f_hat)[:, :, None]
-    dy = np.diff(y, axis=0)[:, :, None]
 
     core = _CORES[gains.kind]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
     C = chunk_size(chunk, 4 * B, H)
-    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts)
+    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C)
 
-    bufs = {s: np.empty((C + 1, 4, B)) for s in core.STATES}
-    bufs["e"][0] = 0.0
+    # stacked states [e, x2, force state] per sample time; inputs [-dy, dt f_hat]
+    S = np.empty((C + 1, 3, 4, B))
+    inp = np.empty((N - 1, 2, 4, 1))
+    inp[:, 0, :, 0] = -np.diff(y, axis=0)
+    inp[:, 1, :, 0] = dt * f_hat[:-1]
+    S[0, 0] = 0.0
     if init_state.omega == "zero":
-        bufs["x2"][0] = 0.0
+        S[0, 1] = 0.0
     elif init_state.omega == "finite-difference":
-        bufs["x2"][0] = ((y[1] - y[0]) / dt)[:, None]
+        S[0, 1] = ((y[1] - y[0]) / dt)[:, None]
     else:
-        bufs["x2"][0] = traj.omega[0][:, None]
-    fstate = core.STATES[2]
+        S[0, 1] = traj.omega[0][:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
-    bufs[fstate][0] = core.force_state(p, fx0)
+    S[0, 2] = core.force_state(p, fx0)
 
     R = len(rec)
     hist: dict[str, np.ndarray] = {}
@@ -375,27 +376,25 @@ def observe(
         hist = {k: np.empty((N, R, 4)) for k in ("fx_hat", "omega_hat", "phi_hat")}
         rec_idx = np.asarray(rec, dtype=np.int64)
 
-    states = [bufs[s] for s in core.STATES]
     with np.errstate(all="ignore"):
         for c0 in range(0, N, C):
             m = min(C, N - c0)
             n_steps = m if c0 + m < N else m - 1
-            core.run(p, *states, dy[c0 : c0 + n_steps], dtf[c0 : c0 + n_steps])
-            fxh = core.force(p, bufs, m)
-            newly = acc.update(c0, fxh, bufs["x2"][:m])
+            core.run(p, S, inp[c0 : c0 + n_steps])
+            fxh = acc.force_buffer(m)
+            core.force(p, S, m, out=fxh)
             if R:
                 hist["fx_hat"][c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
-                hist["omega_hat"][c0 : c0 + m] = bufs["x2"][:m, :, rec_idx].transpose(0, 2, 1)
+                hist["omega_hat"][c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
                 hist["phi_hat"][c0 : c0 + m] = (
-                    bufs["e"][:m, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
+                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
                 )
+            newly = acc.update(c0, S[:m, 1])
             if newly[0].size:
                 p.freeze(newly)
-                for s in states:
-                    s[n_steps][newly] = 0.0
+                S[n_steps][:, newly[0], newly[1]] = 0.0
             if c0 + m < N:
-                for s in states:
-                    s[0] = s[m]
+                S[0] = S[m]
 
     out = acc.finalize()
     if R:

@@ -82,6 +82,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
     import pandas as pd
 
     from smo import conditions as cond
+    from smo import plots as smo_plots
 
     body: PaperStudy = spec.body  # type: ignore[assignment]
     th = body.claims
@@ -183,32 +184,35 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             for k, case in enumerate(body.cases):
                 tr = trajs[case.label]
                 fx_hat, omega_hat, name = hist[(case.label, obs)]
-                report.figure(
-                    f"paper-{obs}-omega-{_slug(case.label)}",
-                    plots.wheels(
+                for q, truth, est, ylabel in (
+                    ("omega", tr.omega, omega_hat, "ω [rad/s]"),
+                    ("fx", tr.fx, fx_hat, "Fx [N]"),
+                ):
+                    what = "wheel speed ω" if q == "omega" else "longitudinal force Fx"
+                    fig = smo_plots.plot_wheels(
                         tr.t,
-                        tr.omega,
-                        {f"ω̂ {obs.upper()} ({name})": omega_hat},
-                        quantity="ω",
-                        unit="rad/s",
-                        title=f"{obs.upper()}, {case.label}: wheel speed real vs "
-                        f"estimated (paper Fig. {fig_no[(obs, 'omega')] + k})",
-                    ),
-                    caption=f"{obs.upper()} at {case.label}: ω real vs estimated, four wheels",
-                )
-                report.figure(
-                    f"paper-{obs}-fx-{_slug(case.label)}",
-                    plots.wheels(
-                        tr.t,
-                        tr.fx,
-                        {f"F̂x {obs.upper()} ({name})": fx_hat},
-                        quantity="Fx",
-                        unit="N",
-                        title=f"{obs.upper()}, {case.label}: longitudinal force real "
-                        f"vs estimated (paper Fig. {fig_no[(obs, 'fx')] + k})",
-                    ),
-                    caption=f"{obs.upper()} at {case.label}: Fx real vs estimated, four wheels",
-                )
+                        truth,
+                        {f"{obs.upper()} estimate ({name})": est},
+                        ylabel=ylabel,
+                        title=f"{obs.upper()}, {case.label}: {what}, real vs estimated "
+                        f"(as paper Fig. {fig_no[(obs, q)] + k})",
+                        zoom=th.chattering_window,
+                    )
+                    sub = metrics[(metrics["case"] == case.label) & (metrics["observer"] == obs)]
+                    note = ""
+                    if sub["diverged"].any():
+                        t_div = sub["t_diverged"].min() if "t_diverged" in sub else np.nan
+                        note = (
+                            f"; the estimate diverged on {int(sub['diverged'].sum())} wheels"
+                            + (f" from t = {t_div:.2f} s" if np.isfinite(t_div) else "")
+                            + " (blank after that)"
+                        )
+                    report.figure(
+                        f"paper-{obs}-{q}-{_slug(case.label)}",
+                        fig,
+                        caption=f"{obs.upper()} at {case.label}: {what} real vs estimated, "
+                        f"four wheels (right: the first {th.chattering_window:g} s){note}",
+                    )
                 report.csv(
                     f"paper-{obs}-estimates-{_slug(case.label)}",
                     _estimates_frame(tr, fx_hat, omega_hat),
@@ -259,6 +263,17 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         report.text("\n".join(lines))
         report.csv("paper-claims", cf)
 
+    alt = {}
+    for init in body.compare_inits:
+        rows = []
+        for case, obs in ctx.progress(jobs, desc=f"observers, init {init}", unit="run"):
+            name = case.fosmo if obs == "fosmo" else case.sosmo
+            m, *_ = observe_case(trajs[case.label], name, obs, th.chattering_window, init)
+            m["case"] = case.label
+            m["scenario"] = case.source.label
+            rows.append(m)
+        alt[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
+
     with report.section("Where our result differs from the paper's, and why"):
         report.text(
             "The paper's convergence conditions (eqs. 13, 19–20, 24–28) evaluated on our "
@@ -270,6 +285,32 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             caption="Convergence conditions per observer and case (CSV: per wheel)",
             md=_conds_summary(conds),
         )
+        for init, alt_verdicts in alt.items():
+            cmp = claims_mod.to_frame(verdicts)[["claim", "case", "verdict", "value", "unit"]]
+            other = claims_mod.to_frame(alt_verdicts)
+            cmp[f"verdict ({init})"] = other["verdict"].to_numpy()
+            cmp[f"value ({init})"] = other["value"].to_numpy()
+            cmp["detail ({init})".replace("{init}", init)] = other["detail"].to_numpy()
+            n_alt = sum(c.holds for c in alt_verdicts)
+            report.text(
+                f"**The start, tested.** The same runs with the observer's initial state "
+                f"'{init}' ({_INIT_TEXT.get(init, init)}): {n_alt} of {len(alt_verdicts)} "
+                f"claims hold, against {n_hold} with the paper's start."
+            )
+            report.table(
+                f"paper-claims-init-{init}",
+                cmp,
+                caption=f"Claims with the paper's start vs init '{init}'",
+                columns=[
+                    "claim",
+                    "case",
+                    "verdict",
+                    f"verdict ({init})",
+                    "value",
+                    f"value ({init})",
+                    "unit",
+                ],
+            )
         diff = claims_mod.differences(verdicts, conds)
         report.text(
             "\n".join(f"- {d}" for d in diff)
@@ -282,6 +323,14 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             "paper's own rule Λ3 = Uᵀ Λ1 is reported above as `lambda3-rule`, next to the "
             "value the presets use (eq. 14 damping rule)."
         )
+
+
+_INIT_TEXT = {
+    "paper": "x̂2(0) = 0, force 0",
+    "finite-difference": "x̂2(0) from the first two angle samples, force 0, so eq. (13) holds "
+    "at t = 0",
+    "truth": "x̂2(0) = ω(0) and force estimate = Fx(0)",
+}
 
 
 def _x2_hat0(tr, init: str) -> np.ndarray:  # noqa: ANN001

@@ -1,8 +1,9 @@
 """Study figures: vehicle states (the paper's Fig. 5), gain heatmaps, robustness spreads.
 
-Per-wheel ω / Fx figures (Figs. 6–13) come from ``smo.plots``; the Pareto front from
-``tuning``. Every function returns a :class:`matplotlib.figure.Figure` (Agg backend), with
-axes labelled in units and legends; :meth:`studies.report.Report.figure` saves it.
+Per-wheel ω / Fx figures (Figs. 6–13) come from ``smo.plots.plot_wheels``; the Pareto
+front from ``tuning.plots``. Every function returns a :class:`matplotlib.figure.Figure`
+(Agg backend), with axes labelled in units and legends; :meth:`studies.report.Report.figure`
+saves it.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figur
     """
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), layout="constrained")
     (a_steer, a_ax), (a_v, a_xy) = axes
+    ax_lims: list[tuple[float, float, float]] = []
     for k, (label, tr) in enumerate(trajs.items()):
         ls = LINESTYLES[k % len(LINESTYLES)]
         color = f"C{k}"
@@ -47,6 +49,9 @@ def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figur
             a_steer.plot(tr.t, np.degrees(tr.steer), **kw)
         ax = tr.ax if tr.ax is not None else np.gradient(tr.vx, tr.t)
         a_ax.plot(tr.t, ax, **kw)
+        late = tr.t >= tr.t[0] + 0.5  # the start-up settling would dwarf the chicane
+        if late.sum() > 2:
+            ax_lims.append((np.min(ax[late]), np.max(ax[late]), np.max(np.abs(ax[~late]))))
         a_v.plot(tr.t, tr.vx * 3.6, **kw)
         if tr.xy is not None:
             a_xy.plot(tr.xy[:, 0], tr.xy[:, 1], **kw)
@@ -54,6 +59,17 @@ def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figur
     a_steer.set_title("(a) steering", loc="left")
     a_ax.set(xlabel="time t [s]", ylabel="longitudinal acceleration aₓ [m/s²]")
     a_ax.set_title("(b) longitudinal acceleration", loc="left")
+    if ax_lims:
+        lo = min(v[0] for v in ax_lims)
+        hi = max(v[1] for v in ax_lims)
+        pad = max(0.15 * (hi - lo), 0.02)
+        if max(v[2] for v in ax_lims) > max(abs(lo), abs(hi)) + pad:
+            a_ax.set_ylim(lo - pad, hi + pad)
+            a_ax.set_title(
+                "(b) longitudinal acceleration (start-up t < 0.5 s off scale)",
+                loc="left",
+                fontsize=10,
+            )
     a_v.set(xlabel="time t [s]", ylabel="speed vₓ [km/h]")
     a_v.set_title("(c) speed", loc="left")
     a_xy.set(xlabel="x [m]", ylabel="y [m]")
@@ -64,52 +80,6 @@ def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figur
             a.legend(fontsize=8)
         else:
             a.text(0.5, 0.5, "not recorded", ha="center", va="center", transform=a.transAxes)
-    if title:
-        fig.suptitle(title)
-    return fig
-
-
-def wheels(
-    t: np.ndarray,
-    truth: np.ndarray,
-    estimates: Mapping[str, np.ndarray],
-    *,
-    quantity: str,
-    unit: str,
-    title: str = "",
-    t_max: float | None = None,
-) -> Figure:
-    """Real vs estimated signal for the four wheels, one panel each (paper Figs. 6–13).
-
-    Parameters
-    ----------
-    t : ndarray, shape (N,)
-    truth : ndarray, shape (N, 4)
-    estimates : mapping label -> ndarray, shape (N, 4)
-    quantity, unit : str
-        Axis label parts, e.g. ``"Fx"``, ``"N"``.
-    t_max : float, optional
-        Show only ``t <= t_max`` (a zoom on the start).
-    """
-    sel = slice(None) if t_max is None else t <= t_max
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, layout="constrained")
-    for j, (w, a) in enumerate(zip(WHEELS, axes.flat, strict=True)):
-        a.plot(t[sel], truth[sel, j], color="black", lw=1.6, label=f"{quantity} real")
-        lo, hi = np.nanmin(truth[sel, j]), np.nanmax(truth[sel, j])
-        for k, (label, est) in enumerate(estimates.items()):
-            a.plot(t[sel], est[sel, j], color=f"C{k}", lw=0.9, alpha=0.85, label=label)
-        pad = max(0.25 * (hi - lo), 0.05 * max(abs(hi), abs(lo)), 1e-9)
-        vals = np.concatenate([e[sel, j] for e in estimates.values()] + [truth[sel, j]])
-        vals = vals[np.isfinite(vals)]
-        q_lo, q_hi = np.percentile(vals, [0.5, 99.5]) if vals.size else (lo, hi)
-        y0, y1 = min(lo - pad, q_lo), max(hi + pad, q_hi)
-        a.set_ylim(y0 - 0.04 * (y1 - y0), y1 + 0.04 * (y1 - y0))
-        a.set_title(f"{w}", loc="left", color=WHEEL_COLORS[w], fontweight="bold")
-        a.set_ylabel(f"{quantity} [{unit}]")
-        a.grid(True, alpha=0.3)
-        a.legend(fontsize=8, loc="best")
-    for a in axes[1]:
-        a.set_xlabel("time t [s]")
     if title:
         fig.suptitle(title)
     return fig

@@ -243,6 +243,12 @@ class Report:
         self.blocks.append(f"![{caption}]({rel})\n\n*{caption}*")
         return rel
 
+    def image(self, rel: str, src: str | os.PathLike[str], *, caption: str) -> str:
+        """Copy a PNG made elsewhere (e.g. ``tuning``'s Pareto plot) and show it inline."""
+        self.copy(rel, src)
+        self.blocks.append(f"![{caption}]({rel})\n\n*{caption}*")
+        return rel
+
     def copy(self, rel: str, src: str | os.PathLike[str]) -> str:
         """Copy a file (e.g. a recommended preset) into the report folder."""
         with atomic_path(self._register(rel)) as tmp:

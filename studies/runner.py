@@ -80,7 +80,7 @@ class Context:
 
             tr = Trajectory.load(src.trajectory)
         else:
-            import models
+            from models.simulate import simulate
 
             t0 = time.perf_counter()
             log.info(
@@ -89,7 +89,7 @@ class Context:
                 src.dt,
                 "".join(f", {k}={v}" for k, v in src.overrides.items()),
             )
-            tr = models.simulate(src.scenario, dt=src.dt, seed=src.seed, **src.overrides)
+            tr = simulate(src.scenario, dt=src.dt, seed=src.seed, **src.overrides)
             log.info(
                 "  %s: %.0f s of ground truth in %.1f s",
                 src.scenario,

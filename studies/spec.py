@@ -86,6 +86,7 @@ class PaperStudy:
     cases: tuple[PaperCase, ...]
     claims: PaperClaims
     init: str = "paper"
+    compare_inits: tuple[str, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -359,8 +360,9 @@ def _paper(root: _Table) -> PaperStudy:
     cl.done()
     ob = root.table("observer", default={})
     init = ob.str("init", default="paper", choices=INITS)
+    compare = ob.str_list("compare_inits", default=[], choices=INITS)
     ob.done()
-    return PaperStudy(tuple(cases), claims, init)
+    return PaperStudy(tuple(cases), claims, init, tuple(c for c in compare if c != init))
 
 
 def _pareto(root: _Table) -> ParetoStudy:

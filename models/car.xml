@@ -23,7 +23,7 @@
 <mujoco model="smo-tune-car">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="Euler" cone="pyramidal"/>
-  <size memory="2M"/>
+  <size memory="256K"/>
 
   <default>
     <default class="susp_front">

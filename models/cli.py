@@ -1,9 +1,115 @@
-"""Subcommands of this part (registered into ``smo-tune`` by ``tuning.cli``)."""
+"""``smo-tune simulate``: ground-truth trajectories (registered into ``smo-tune``).
+
+Examples::
+
+    smo-tune simulate --list
+    smo-tune simulate --scenario chicane-60 --out runs/c60.npz --plot runs/c60.png
+    smo-tune simulate --scenario brake --set mass=1400 --set surface=wet --out b.npz
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from .errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    """Add this part's subcommands to the ``smo-tune`` parser (none yet)."""
+    """Add ``simulate`` to the ``smo-tune`` parser."""
+    p = sub.add_parser(
+        "simulate",
+        parents=[common],
+        help="simulate a driving scenario -> ground-truth trajectory (.npz, cached)",
+        description=(
+            "Simulate the MuJoCo car with Magic Formula tires through a scenario and write "
+            "the ground-truth trajectory (wheel angles, speeds, forces, torques) as .npz. "
+            "Results are cached under $SMO_TUNE_CACHE (default .cache/smo-tune)."
+        ),
+    )
+    p.add_argument("--scenario", metavar="NAME", help="scenario name (see --list)")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", metavar="PATH.npz", help="trajectory file to write")
+    p.add_argument("--plot", metavar="PATH.png", help="also write a plot of the trajectory")
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a scenario/car parameter (SI units), e.g. mass=1400 [kg], mu=0.7, "
+        "speed=20 [m/s], surface=wet, duration=5 [s] (repeatable)",
+    )
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    p.set_defaults(func=_simulate)
+
+
+def _parse_set(items: list[str]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(f"--set expects KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value  # a bare word, e.g. surface=wet
+    return out
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from . import scenarios
+
+    if args.list:
+        names = scenarios.list_scenarios()
+        width = max(map(len, names))
+        for name in names:
+            print(f"{name:<{width}}  {scenarios.scenario(name).description}")
+        return 0
+    if not args.scenario:
+        raise InputError(
+            f"--scenario is required (or --list); valid: {', '.join(scenarios.list_scenarios())}"
+        )
+    if not args.out:
+        raise InputError("--out PATH.npz is required")
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise InputError(f"--out must end in .npz, got {args.out!r}")
+    if args.plot and Path(args.plot).suffix.lower() != ".png":
+        raise InputError(f"--plot must end in .png, got {args.plot!r}")
+    overrides = _parse_set(args.set)
+
+    from .errors import SimulationError
+    from .simulate import simulate
+
+    try:
+        traj = simulate(
+            args.scenario,
+            dt=args.dt,
+            seed=args.seed,
+            cache=not args.no_cache,
+            progress=not args.quiet,
+            **overrides,
+        )
+    except SimulationError as exc:
+        print(f"smo-tune simulate: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    traj.save(out)
+    msg = (
+        f"{args.scenario}: {traj.n} samples over {traj.duration:g} s, "
+        f"v {traj.vx.min() * 3.6:.1f}-{traj.vx.max() * 3.6:.1f} km/h -> {out}"
+    )
+    if args.plot:
+        from .plots import plot_trajectory
+
+        plot_trajectory(traj, args.plot)
+        msg += f", {args.plot}"
+    if not args.quiet:
+        print(msg)
+    return 0

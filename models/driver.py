@@ -60,7 +60,8 @@ class SpeedControllerParams:
     ki : float
         Integral gain [1/s^2].
     max_drive_torque : float
-        Total drive torque at the front wheels [N m] (engine x gear, ~1st-2nd gear).
+        Total drive torque at the front wheels [N m] (engine x gear); the default keeps
+        each front wheel below ~85 % of its dry traction limit (no traction control).
     max_brake_torque : float
         Total brake torque [N m].
     brake_front_share : float
@@ -71,7 +72,7 @@ class SpeedControllerParams:
 
     kp: float = 2.0
     ki: float = 1.0
-    max_drive_torque: float = 2000.0
+    max_drive_torque: float = 1400.0
     max_brake_torque: float = 8000.0
     brake_front_share: float = 0.7
     brake_omega: float = 1.0
@@ -155,13 +156,16 @@ def speed_control(
     e = v_ref - v
     a_cmd = a_ref + params.kp * e + params.ki * integ
     tau_raw = radius * (mass * a_cmd + road_load) + (wheel_inertia / radius) * a_cmd
-    tau = np.clip(tau_raw, -params.max_brake_torque, params.max_drive_torque)
+    tau = np.minimum(np.maximum(tau_raw, -params.max_brake_torque), params.max_drive_torque)
     # conditional integration: freeze I while saturated in the direction e pushes
     wind = ((tau_raw > params.max_drive_torque) & (e > 0)) | (
         (tau_raw < -params.max_brake_torque) & (e < 0)
     )
     integ_new = np.where(wind, integ, integ + dt * e)
     return tau, integ_new
+
+
+_DRIVE_SPLIT = np.array((0.5, 0.5, 0.0, 0.0))  # open differential, front-wheel drive
 
 
 def split_torque(tau: np.ndarray, params: SpeedControllerParams) -> tuple[np.ndarray, np.ndarray]:
@@ -178,18 +182,11 @@ def split_torque(tau: np.ndarray, params: SpeedControllerParams) -> tuple[np.nda
         ``Cm`` [N m] (``tau/2`` on FL, FR when ``tau > 0``) and the brake magnitude
         ``T_cmd`` [N m] (``-tau`` split ``share/2, share/2, (1-share)/2, (1-share)/2``).
     """
-    drive = np.maximum(tau, 0.0)
-    brake = np.maximum(-tau, 0.0)
     f = 0.5 * params.brake_front_share
     r = 0.5 * (1.0 - params.brake_front_share)
-    cm = np.zeros(tau.shape + (4,))
-    cm[..., 0] = 0.5 * drive
-    cm[..., 1] = 0.5 * drive
-    t_cmd = np.empty(tau.shape + (4,))
-    t_cmd[..., 0] = f * brake
-    t_cmd[..., 1] = f * brake
-    t_cmd[..., 2] = r * brake
-    t_cmd[..., 3] = r * brake
+    tau = tau[..., None]
+    cm = np.maximum(tau, 0.0) * _DRIVE_SPLIT
+    t_cmd = np.maximum(-tau, 0.0) * np.array((f, f, r, r))
     return cm, t_cmd
 
 
@@ -225,4 +222,4 @@ def pure_pursuit(
     dy = path.lateral(xt) - y_r
     alpha = np.arctan2(dy, dx) - yaw
     delta = np.arctan(2.0 * wheelbase * np.sin(alpha) / np.hypot(dx, dy))
-    return np.clip(delta, -params.max_steer, params.max_steer)
+    return np.minimum(np.maximum(delta, -params.max_steer), params.max_steer)

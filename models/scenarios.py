@@ -63,8 +63,8 @@ class Chicane:
         """Path offset ``y(x)`` [m], shape of ``x``."""
         x = np.asarray(x, dtype=float)
         L, w = self.transition, self.offset
-        s1 = np.clip((x - self.start) / L, 0.0, 1.0)
-        s2 = np.clip((x - self.start - L - self.hold) / L, 0.0, 1.0)
+        s1 = np.minimum(np.maximum((x - self.start) * (1.0 / L), 0.0), 1.0)
+        s2 = np.minimum(np.maximum((x - (self.start + L + self.hold)) * (1.0 / L), 0.0), 1.0)
         return 0.5 * w * (np.cos(np.pi * s2) - np.cos(np.pi * s1))
 
     def peak_curvature(self) -> float:
@@ -232,10 +232,10 @@ _REGISTRY: dict[str, Scenario] = {
         ),
         Scenario(
             name="accelerate",
-            description="full-throttle-like acceleration 20 -> 110 km/h on dry asphalt, 8 s",
+            description="strong acceleration (drive torque saturated) 20 -> 100 km/h, dry, 8 s",
             duration=8.0,
             speed=20.0 * KMH,
-            phases=(SpeedPhase(0.5, 5.0, 110.0 * KMH),),
+            phases=(SpeedPhase(0.5, 4.0, 100.0 * KMH),),
         ),
         Scenario(
             name="brake",

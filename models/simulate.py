@@ -87,6 +87,9 @@ _SCENARIO_FIELDS = ("duration", "speed", "phases", "path", "surfaces", "mu", "ma
 _SCENARIO_FIELDS += ("initial_height", "mu_noise")
 _CAR_FIELDS = ("radius", "drag_area", "air_density", "rolling_resistance")
 _CAR_FIELDS += ("rolling_resistance_on",)
+#: ``"scalar"``: the tire's per-wheel ``math`` fast path (serial default); ``"array"``:
+#: its NumPy path, which ``simulate_batch`` uses; the two differ by rounding only.
+TIRE_PATHS = ("scalar", "array")
 OVERRIDES: tuple[str, ...] = _SCENARIO_FIELDS + ("surface",) + _CAR_FIELDS
 
 
@@ -103,9 +106,11 @@ class _Case:
     seed: int
     xml_path: Path
     xml_bytes: bytes
+    tire_path: str = "scalar"
 
     def params(self) -> dict[str, Any]:
         return {
+            "tire_path": self.tire_path,
             "scenario": self.scenario.to_dict(),
             "car": dataclasses.asdict(self.car),
             "tire": dataclasses.asdict(self.tire),
@@ -150,7 +155,10 @@ def _make_case(
     tire: TireParams | None,
     driver: Driver | None,
     overrides: dict[str, Any],
+    tire_path: str = "scalar",
 ) -> _Case:
+    if tire_path not in TIRE_PATHS:
+        raise InputError(f"tire_path must be one of {', '.join(TIRE_PATHS)}, got {tire_path!r}")
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= DT_MAX):
         raise InputError(f"dt must be in (0, {DT_MAX}] s, got {dt!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
@@ -179,7 +187,7 @@ def _make_case(
     if car.rolling_resistance is None:
         car = dataclasses.replace(car, rolling_resistance=tire.rolling_resistance)
     path, data = carmod.read_xml(model_xml)
-    return _Case(sc, car, tire, driver or Driver(), float(dt), int(seed), path, data)
+    return _Case(sc, car, tire, driver or Driver(), float(dt), int(seed), path, data, tire_path)
 
 
 # -- the step kernel (shared by the serial and the batched run) -------------------------
@@ -208,7 +216,9 @@ class _Run:
         self.path = c0.scenario.path
         self.tire = TireModel(c0.tire)
         self.driver = c0.driver
-        self.state = self.tire.initial_state((n, 4))
+        # n = 1: the tire's scalar fast path on (4,) states (same law, ~10x less overhead)
+        self.scalar_tire = n == 1 and c0.tire_path == "scalar"
+        self.state = self.tire.initial_state((4,) if self.scalar_tire else (n, 4))
         self.integ = np.zeros(n)
         self.mass = np.array([c.car.mass for c in cases])
         self.k_drag = np.array([0.5 * c.car.air_density * c.car.drag_area for c in cases])
@@ -304,7 +314,11 @@ class _Run:
         vx = vwx * hx + vwy * hy
         vy = vwy * hx - vwx * hy
         fz = self.fz
-        fx, fy = self.tire.step(self.state, omega, r, vx, vy, fz, self.mu(), dt)
+        if self.scalar_tire:
+            fx, fy = self.tire.step(self.state, omega[0], r, vx[0], vy[0], fz[0], self.mu()[0], dt)
+            fx, fy = fx[None], fy[None]
+        else:
+            fx, fy = self.tire.step(self.state, omega, r, vx, vy, fz, self.mu(), dt)
         w = self.wrench
         fwx = fx * hx - fy * hy
         fwy = fx * hy + fy * hx
@@ -441,10 +455,12 @@ class _Run:
             ax = acc[:, 0] - g * 2.0 * (qx * qz - qw * qy)
             ay = acc[:, 1] - g * 2.0 * (qy * qz + qw * qx)
             lg = {k: v[:, i] for k, v in self.log.items()}
+            params = c.params()
             meta = {
                 "scenario": c.scenario.name,
+                "scenario_params": params.pop("scenario"),
                 "source": "models.simulate",
-                **c.params(),
+                **params,
                 "model_file": str(c.xml_path),
                 "model_sha256": carmod.xml_sha256(c.xml_bytes),
                 "code_sha256": code_sha256(),
@@ -503,6 +519,7 @@ def simulate(
     tire: TireParams | None = None,
     driver: Driver | None = None,
     progress: bool = False,
+    tire_path: str = "scalar",
     **overrides: Any,
 ) -> Trajectory:
     """Simulate ``scenario`` and return the ground-truth trajectory (cached on disk).
@@ -525,6 +542,10 @@ def simulate(
         Controller parameters.
     progress : bool
         Show a tqdm bar on stderr.
+    tire_path : str
+        ``"scalar"`` (fast, default) or ``"array"`` (the NumPy path ``simulate_batch``
+        uses; a batch member then equals this run bit for bit). The two agree to
+        rounding (relative ~1e-12, ``tests/test_simulate.py``).
     **overrides
         Scenario fields (``mass``, ``mu``, ``speed``, ``duration``, ``surfaces``, ...),
         ``surface`` (a name from ``models.tire.SURFACES`` for the whole road) and car
@@ -544,7 +565,7 @@ def simulate(
     SimulationError
         Non-finite state or a wheel off the ground for more than 0.2 s (time and cause).
     """
-    case = _make_case(scenario, dt, seed, model_xml, tire, driver, overrides)
+    case = _make_case(scenario, dt, seed, model_xml, tire, driver, overrides, tire_path)
     path = cache_dir() / f"{case.scenario.name}-{case.key[:24]}.npz"
     if cache and path.is_file():
         try:
@@ -612,8 +633,9 @@ def simulate_batch(
     Returns
     -------
     list of Trajectory
-        In the order of ``variants``; each equals ``simulate(scenario, **variant)``
-        (bit for bit; ``tests/test_simulate.py``) and shares its cache entry.
+        In the order of ``variants``; each equals ``simulate(scenario,
+        tire_path="array", **variant)`` bit for bit (``tests/test_simulate.py``) and
+        shares its cache entry.
     """
     import mujoco.batch
 
@@ -627,7 +649,7 @@ def simulate_batch(
     for row in rows:
         row = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in row.items()}
         s = row.pop("seed", seed)
-        cases.append(_make_case(scenario, dt, s, model_xml, tire, driver, row))
+        cases.append(_make_case(scenario, dt, s, model_xml, tire, driver, row, "array"))
     base = cases[0].scenario
     for i, c in enumerate(cases):
         if c.scenario.path != base.path or c.scenario.duration != base.duration:

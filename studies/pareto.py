@@ -151,7 +151,7 @@ def compare(res: ObserverResult, trajs: dict, body: ParetoStudy) -> pd.DataFrame
     import pandas as pd
 
     from smo import presets as presets_mod
-    from tuning.objective import Evaluator
+    from tuning.objective import BIG, Evaluator
     from tuning.search import preset_params
     from tuning.space import SearchSpace
 
@@ -177,15 +177,22 @@ def compare(res: ObserverResult, trajs: dict, body: ParetoStudy) -> pd.DataFrame
     ev.insert(0, "kind", kinds)
     ev.insert(0, "preset", names)
     ev["feasible"] = (ev["c_nrmse"] <= 0) & (ev["c_diverged"] <= 0) & (ev["c_converged"] <= 0)
+    # tuning's finite stand-in for "undefined" (diverged / never converged) -> NaN here
+    num = ev.select_dtypes("number").columns
+    ev[num] = ev[num].mask(ev[num] >= BIG)
     return ev
 
 
 def run(spec: Spec, report: Report, ctx: Context) -> None:
     """Build the Pareto study into ``report`` (see the module docstring)."""
+    import warnings
+
+    import optuna
     import pandas as pd
 
     from tuning.space import SearchSpace
 
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     body: ParetoStudy = spec.body  # type: ignore[assignment]
     trajs = {}
     for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
@@ -326,9 +333,13 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
                 + (f", {int(r['n_diverged'])} diverge" if r["n_diverged"] else "")
             )
         )
+
+        def num(v: float, unit: str) -> str:
+            return f"{v:.3g} {unit}" if np.isfinite(v) else "undefined"
+
         return (
-            f"t_conv {r['t_conv']:.3g} s, chattering {r['chattering']:.3g} N, NRMSE "
-            f"{r['nrmse']:.3g} % ({conv})"
+            f"t_conv {num(r['t_conv'], 's')}, chattering {num(r['chattering'], 'N')}, "
+            f"NRMSE {num(r['nrmse'], '%')} ({conv})"
         )
 
     out.append(

@@ -183,3 +183,21 @@ def test_malformed_file_names_file_key_and_expectation(tmp_path, edit, match):
     assert "bad.toml" in str(info.value) and "\n" not in str(info.value)
     path.write_text(GOOD)
     assert P.load(path).params["lambda2"] == (75.0, 75.0, 60.0, 60.0)
+
+
+def test_fosmo_preset_start_is_what_makes_it_converge():
+    """The documented reason for init = "finite-difference": (13) lambda1 > |x2_tilde(0)|.
+
+    From the preset's start the observer converges to the known force; from the paper's
+    x2_hat(0) = 0 (|x2_tilde(0)| = 57.5 rad/s >> lambda1 = 1.2) it diverges.
+    """
+    import smo
+    from models.synthetic import synthetic
+
+    tr = synthetic("constant", duration=3.0, omega0=57.5, fx=150.0)
+    p = P.load("paper-fosmo-60")
+    assert p.init == "finite-difference"
+    good = smo.observe(tr, p.gains_for(tr), init=p.init).metrics
+    assert good.converged.all() and (good.rmse_force < 10.0).all()
+    bad = smo.observe(tr, p.gains_for(tr), init="paper").metrics
+    assert bad.diverged.all()

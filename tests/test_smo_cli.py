@@ -42,14 +42,14 @@ def traj_path(tmp_path):
 
 @pytest.fixture
 def good_preset(tmp_path):
-    # super-twisting gains well inside the conditions for |Phi| = 0.25 * 300 = 75 rad/s^2
+    # super-twisting gains with beta = 2 |Phi| (|Phi| = 0.25 * 300 = 75 rad/s^2)
     p = P.Preset.from_gains(
-        "good-sosmo", SOSMOGains(alpha=30.0, beta=200.0, tau=0.02), init="finite-difference"
+        "good-sosmo", SOSMOGains(alpha=30.0, beta=150.0, tau=0.05), init="finite-difference"
     )
     return P.save(p, tmp_path / "good-sosmo.toml")
 
 
-def test_presets_list_and_show(env, traj_path):
+def test_presets_list_and_show(env, traj_path, tmp_path):
     out = _run("presets", "list", env=env, check_rc=0).stdout
     for name in P.names():
         assert name in out
@@ -62,7 +62,13 @@ def test_presets_list_and_show(env, traj_path):
     assert show.returncode == 0, show.stderr
     # this trajectory's wheels: U = -0.25 -> lambda3 = 1.2 * 62.5^2 / (4 * -0.25) = -4687.5
     assert "-4687.5" in show.stdout
-    # (13) with x2_hat(0) = 0: lambda1 = 1.2 against |omega(0)| = 50
+    # (13) from the preset's own start (encoder finite difference): |x2_tilde(0)| ~ 0
+    line = next(ln for ln in show.stdout.splitlines() if ln.startswith("# 13 ") and " FL " in ln)
+    assert line.split()[-1] == "yes"
+    # ... and from the paper's x2_hat(0) = 0: lambda1 = 1.2 against |omega(0)| = 50
+    paper_start = P.Preset(**{**P.load("paper-fosmo-60").__dict__, "init": "paper"})
+    path = P.save(paper_start, tmp_path / "paper-start.toml")
+    show = _run("presets", "show", path, "--trajectory", traj_path, env=env, check_rc=0)
     line = next(ln for ln in show.stdout.splitlines() if ln.startswith("# 13 ") and " FL " in ln)
     assert line.split()[-3:] == ["1.2", "50", "NO"]
 

@@ -222,12 +222,13 @@ def _check_time(t: np.ndarray) -> float:
     dt = float((t[-1] - t[0]) / (t.size - 1))
     if not np.all(np.isfinite(t)) or dt <= 0:
         raise InputError("trajectory time t must be finite and increasing")
-    bad = np.nonzero(np.abs(d - dt) > 1e-6 * dt)[0]
+    ref = float(np.median(d))
+    bad = np.nonzero(np.abs(d - ref) > 1e-6 * ref)[0]
     if bad.size:
         k = int(bad[0])
         raise InputError(
-            f"trajectory time steps must be even (dt={dt:g} s); step {k}->{k + 1} at "
-            f"t={t[k]:g} s is {d[k]:g} s"
+            f"trajectory time steps must be even (median step {ref:g} s, relative "
+            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {d[k]:.9g} s"
         )
     return dt
 

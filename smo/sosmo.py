@@ -33,6 +33,7 @@ and :math:`\hat F_{x,k} = \bar z_{2,k} / U`.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -84,10 +85,15 @@ def prescale(
     tau = g["tau"].T
     beta = g["beta"].T
     Ub = np.broadcast_to(np.asarray(U, dtype=float)[:, None], (4, B))
-    M = np.stack([np.ones((4, B)), np.ones((4, B)), np.exp(-dt / tau)])
+    # libm exp/expm1 element by element (numpy's SIMD exp may differ by an ulp with the
+    # array length; the pole must not depend on B)
+    x = (-dt / tau).ravel().tolist()
+    a = np.array([math.exp(v) for v in x]).reshape(tau.shape)
+    one_minus_a = np.array([-math.expm1(v) for v in x]).reshape(tau.shape)
+    M = np.stack([np.ones((4, B)), np.ones((4, B)), a])
     return SOSMOParams(
         b_alpha=np.ascontiguousarray(dt * g["alpha"].T, dtype=dtype),
-        Bbt=np.ascontiguousarray(np.stack([dt * beta, -np.expm1(-dt / tau) * beta]), dtype=dtype),
+        Bbt=np.ascontiguousarray(np.stack([dt * beta, one_minus_a * beta]), dtype=dtype),
         M=np.ascontiguousarray(M, dtype=dtype),
         U=np.ascontiguousarray(Ub, dtype=dtype),
         dt=float(dt),

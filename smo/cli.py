@@ -289,7 +289,9 @@ def cmd_observe(args: argparse.Namespace) -> int:
     if not args.no_plots:
         from .plots import plot_result
 
-        scen = traj.meta.get("scenario") or Path(args.trajectory).stem
+        scen = traj.meta.get("scenario")
+        scen = scen.get("name") if isinstance(scen, dict) else scen
+        scen = scen if isinstance(scen, str) and scen else Path(args.trajectory).stem
         sensor = f", encoder {args.encoder}" if args.encoder else ""
         for name, h in hist.items():
             written += plot_result(

@@ -123,8 +123,9 @@ def plot_wheels(
                     "start off scale: see zoom",
                     transform=ax.transAxes,
                     fontsize=8,
-                    color="0.35",
+                    color="0.3",
                     va="bottom",
+                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5},
                 )
     fig.legend(
         handles=handles,

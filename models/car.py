@@ -257,8 +257,6 @@ class CarLayout:
                 raise InputError("car model: sensor chassis_acc must follow the *_fz sensors")
             spin = [model.joint(f"{c}_spin") for c in CORNERS]
             dof = tuple(int(j.dofadr[0]) for j in spin)
-            d = mujoco.MjData(model)
-            mujoco.mj_setConst(model, d)
             front = model.body("fl_corner").pos[0]
             rear = model.body("rl_corner").pos[0]
             cid = model.body("chassis").id

@@ -128,7 +128,7 @@ def speed_control(
     mass: np.ndarray,
     radius: float,
     road_load: np.ndarray,
-    wheel_inertia: float,
+    wheel_inertia: np.ndarray | float,
     params: SpeedControllerParams,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Total wheel torque demand and the next integrator state (module docstring).
@@ -143,8 +143,10 @@ def speed_control(
         Step [s].
     mass, road_load : ndarray, shape (n,) or scalar
         Vehicle mass [kg] and estimated road load ``F_road`` [N] (drag + rolling).
-    radius, wheel_inertia : float
-        ``r`` [m] and ``sum J`` over the four wheels [kg m^2].
+    radius : float
+        ``r`` [m].
+    wheel_inertia : ndarray, shape (n,) or float
+        ``sum J`` over the four wheels [kg m^2].
     params : SpeedControllerParams
 
     Returns

@@ -203,6 +203,7 @@ class _Run:
         xfrc: np.ndarray,
         advance: Callable[[], None],
         time: Callable[[], np.ndarray],
+        inertia: np.ndarray,
     ) -> None:
         c0 = cases[0]
         self.cases = cases
@@ -224,7 +225,10 @@ class _Run:
         self.k_drag = np.array([0.5 * c.car.air_density * c.car.drag_area for c in cases])
         self.f_rr = np.array([c.car.rolling_resistance for c in cases])
         self.rr_on_wheel = c0.car.rolling_resistance_on == "wheel"
-        self.j_sum = float(L.inertia.sum())
+        # per simulation: dof_M0 carries the rounding of each model's own mass matrix
+        self.inertia = np.asarray(inertia, dtype=float).reshape(n, 4)
+        i4 = self.inertia
+        self.j_sum = i4[:, 0] + i4[:, 1] + i4[:, 2] + i4[:, 3]
         self.wheel_idx = np.array(L.wheel_bodies)
         t = np.arange(self.nstep) * self.dt
         vr = [c.scenario.target_speed(t) for c in cases]
@@ -341,7 +345,9 @@ class _Run:
         self.xfrc[:, L.chassis_body, 1] = -c * cvy
         # driver
         sp = self.driver.speed
-        road_load = self.k_drag * v * v + self.f_rr * self.mass * carmod.GRAVITY
+        # feed-forward of the road load, with the rolling resistance's own saturation
+        sat = np.minimum(np.maximum(v * (1.0 / V_RR), -1.0), 1.0)
+        road_load = self.k_drag * v * vabs + self.f_rr * self.mass * carmod.GRAVITY * sat
         tau, self.integ = speed_control(
             v,
             self.v_ref[k],
@@ -470,6 +476,7 @@ class _Run:
                 "fz": "normal load of the previous step's contact solve (what the tire used)",
                 "ax_ay": "chassis acceleration in the body frame, gravity removed",
             }
+            meta = json.loads(json.dumps(meta, default=str))  # as a saved file reads back
             out.append(
                 Trajectory(
                     t=t,
@@ -480,7 +487,7 @@ class _Run:
                     drive_torque=lg["cm"],
                     brake_torque=lg["brake"],
                     radius=np.full(4, c.car.radius),
-                    inertia=L.inertia,
+                    inertia=self.inertia[i],
                     vx=vx,
                     meta=meta,
                     fy=lg["fy"],
@@ -594,6 +601,7 @@ def simulate(
         data.xfrc_applied.reshape(1, model.nbody, 6),
         advance,
         lambda: np.array([data.time]),
+        layout.inertia,
     )
     run.run(progress)
     traj = run.trajectories()[0]
@@ -700,7 +708,8 @@ def simulate_batch(
                 msgs = "; ".join(f"variant {todo[i]}: {batch.error(i)}" for i in exc.ids[:3])
                 raise SimulationError(f"{base.name}: MuJoCo failed: {msgs}") from None
 
-        run = _Run(sub, layout, sd, ctrl, xfrc, advance, lambda: tbind.reshape(-1))
+        inertia = np.stack([CarLayout.of(m).inertia for m in per_sim])
+        run = _Run(sub, layout, sd, ctrl, xfrc, advance, lambda: tbind.reshape(-1), inertia)
         run.run(progress)
         for i, traj in zip(todo, run.trajectories()):
             out[i] = traj

@@ -1,0 +1,102 @@
+"""``smo-tune simulate`` through a subprocess, as a user runs it."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from models import Trajectory, list_scenarios
+
+EXE = Path(sys.executable).with_name("smo-tune")
+
+
+def _run(*args, env):
+    return subprocess.run(
+        [str(EXE), *map(str, args)], capture_output=True, text=True, env=env, timeout=120
+    )
+
+
+@pytest.fixture()
+def env(tmp_path):
+    e = dict(os.environ)
+    e["SMO_TUNE_CACHE"] = str(tmp_path / "cache")
+    return e
+
+
+def test_list_names_every_scenario_with_a_description(env):
+    p = _run("simulate", "--list", env=env)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == list_scenarios()
+    assert all(len(ln.split()) > 3 for ln in lines)
+
+
+def test_simulate_writes_trajectory_and_plot(env, tmp_path):
+    out, png = tmp_path / "run" / "b.npz", tmp_path / "run" / "b.png"
+    p = _run(
+        "simulate",
+        "--scenario",
+        "brake",
+        "--set",
+        "duration=1.5",
+        "--set",
+        "mass=1300",
+        "--out",
+        out,
+        "--plot",
+        png,
+        env=env,
+    )
+    assert p.returncode == 0, p.stderr
+    tr = Trajectory.load(out)
+    assert tr.meta["scenario"] == "brake" and tr.meta["car"]["mass"] == 1300
+    assert tr.n == 1501
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    assert np.all(np.isfinite(tr.fx))
+    assert "brake" in p.stdout and str(out) in p.stdout
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (("--scenario", "slalom", "--out", "x.npz"), "chicane-60"),
+        (("--scenario", "brake", "--out", "x.csv"), "--out"),
+        (("--scenario", "brake", "--out", "x.npz", "--dt", "0.02"), "dt"),
+        (("--scenario", "brake", "--out", "x.npz", "--set", "mass=-5"), "mass"),
+        (("--scenario", "brake", "--out", "x.npz", "--set", "mu=0"), "mu"),
+        (("--scenario", "brake", "--out", "x.npz", "--set", "colour=red"), "colour"),
+        (("--scenario", "brake", "--out", "x.npz", "--plot", "x.jpg"), "--plot"),
+        (("--out", "x.npz"), "--scenario"),
+    ],
+)
+def test_bad_input_exit_2_one_line_nothing_written(env, tmp_path, args, needle):
+    p = subprocess.run(
+        [str(EXE), "simulate", *args], capture_output=True, text=True, env=env, cwd=tmp_path
+    )
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("smo-tune simulate: error:")
+    assert needle in lines[0]
+    assert list(tmp_path.iterdir()) == []  # no output, no cache
+
+
+def test_unstable_run_exits_1_and_writes_nothing(env, tmp_path):
+    out = tmp_path / "x.npz"
+    p = _run(
+        "simulate",
+        "--scenario",
+        "straight-60",
+        "--set",
+        "initial_height=1.0",
+        "--set",
+        "duration=1",
+        "--out",
+        out,
+        env=env,
+    )
+    assert p.returncode == 1
+    assert "off the ground" in p.stderr and "t = " in p.stderr
+    assert not out.exists()

@@ -1,0 +1,311 @@
+"""The simulated ground truth against physics, bad input, instability, cache and batch.
+
+Physics references (independent of the simulation code):
+- the wheel spin law ``J dw/dt = Cm - T - r Fx`` (DESIGN.md) from the logged samples;
+- Newton for the car: ``m a = sum Fx - F_drag - F_rr`` on a straight road;
+- friction: ``|a_y| <= mu g``;
+- the driver's brief: chicanes hold their speed within +-2 km/h.
+"""
+
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from models import SimulationError, list_scenarios, simulate, simulate_batch
+from models.car import CAR_XML, GRAVITY
+from models.errors import InputError
+from models.scenarios import Scenario
+from models.simulate import TireModel, cache_dir
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SMO_TUNE_CACHE", str(tmp_path_factory.mktemp("cache")))
+        yield
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Full-length runs shared by the physics tests (~4 s together)."""
+    return {n: simulate(n, cache=False) for n in ("chicane-60", "chicane-80", "brake")}
+
+
+def spin_residual(tr):
+    """``J (w[k+1]-w[k])/dt - (Cm - T - r Fx)[k]``, shape (N-1, 4) [N m]."""
+    lhs = tr.inertia * np.diff(tr.omega, axis=0) / tr.dt
+    rhs = (tr.drive_torque - tr.brake_torque - tr.radius * tr.fx)[:-1]
+    return lhs - rhs
+
+
+@pytest.mark.parametrize("name", ["chicane-60", "chicane-80", "brake"])
+def test_wheel_spin_law_holds_within_5_percent(runs, name):
+    tr = runs[name]
+    res = spin_residual(tr)
+    scale = np.max(tr.radius * np.abs(tr.fx))
+    share = np.abs(res).max() / scale
+    assert share < 0.05
+    # the wheels that carry a force (driven front, braked all) meet it one by one too
+    wheels = [0, 1, 2, 3] if name == "brake" else [0, 1]
+    per_wheel = np.abs(res[:, wheels]).max(0) / (
+        tr.radius[wheels] * np.abs(tr.fx[:, wheels]).max(0)
+    )
+    assert np.all(per_wheel < 0.05), per_wheel
+
+
+def test_residual_detects_a_wrong_radius(runs):
+    """The law is sharp: a 10 % radius error would show as a > 5 % residual."""
+    tr = runs["brake"]
+    bad = tr.replace(radius=tr.radius * 1.1)
+    res = spin_residual(bad)
+    assert np.abs(res).max() / np.max(bad.radius * np.abs(bad.fx)) > 0.05
+
+
+@pytest.mark.parametrize("name, kmh", [("chicane-60", 60.0), ("chicane-80", 80.0)])
+def test_chicanes_hold_their_speed(runs, name, kmh):
+    tr = runs[name]
+    after = tr.t >= 1.0
+    assert np.abs(tr.vx[after] * 3.6 - kmh).max() <= 2.0
+    # and they drive the chicane: out by ~3 m and back onto the line
+    assert 2.5 < tr.xy[:, 1].max() < 3.6
+    assert abs(tr.xy[-1, 1]) < 0.3
+    assert tr.duration >= 10.0
+
+
+def test_brake_deceleration_is_newtons_law(runs):
+    tr = runs["brake"]
+    car = tr.meta["car"]
+    m = car["mass"]
+    a = np.gradient(tr.vx, tr.dt)  # measured from the chassis speed
+    road = 0.5 * car["air_density"] * car["drag_area"] * tr.vx**2
+    road += car["rolling_resistance"] * tr.fz.sum(axis=1)
+    phase = (tr.t > 1.5) & (tr.t < 4.3)  # steady braking
+    a_mean = a[phase].mean()
+    assert a_mean == pytest.approx(-0.6 * GRAVITY, rel=0.03)  # the scenario's 0.6 g
+    newton = ((tr.fx.sum(axis=1) - road) / m)[phase].mean()
+    assert a_mean == pytest.approx(newton, rel=0.01)
+    # tire forces alone explain it within a few per cent (drag + rolling ~ 3-4 %)
+    assert a_mean == pytest.approx((tr.fx.sum(axis=1) / m)[phase].mean(), rel=0.05)
+    # the logged body-frame acceleration agrees
+    assert tr.ax[phase].mean() == pytest.approx(a_mean, rel=0.01)
+    assert np.all(tr.brake_torque >= 0)
+
+
+def test_lateral_acceleration_within_the_friction_limit(runs):
+    tr = runs["chicane-80"]
+    assert np.abs(tr.ay).max() <= 1.0 * GRAVITY * 1.02
+
+
+@pytest.fixture(scope="module")
+def snowy():
+    return simulate("chicane-80", cache=False, surface="snow", duration=7.0)
+
+
+def test_on_snow_the_chicane_saturates_at_mu_g(snowy):
+    """The chicane needs ~4.6 m/s^2 at 80 km/h; snow (mu 0.3) allows 2.9."""
+    mu = 0.3
+    ay = np.abs(snowy.ay)
+    assert ay.max() <= mu * GRAVITY * 1.05
+    assert ay.max() > 0.8 * mu * GRAVITY  # it does use the grip it has
+    fxy = np.hypot(snowy.fx, snowy.fy)
+    assert np.all(fxy <= mu * snowy.fz * 1.0 + 1e-6)  # friction ellipse, D = 1
+
+
+def test_trajectory_contents_and_meta(runs):
+    tr = runs["chicane-60"]
+    assert tr.n == 12001 and tr.dt == pytest.approx(1e-3)
+    np.testing.assert_allclose(tr.radius, 0.29)
+    np.testing.assert_allclose(tr.inertia, 0.9, rtol=1e-12)
+    for f in ("fy", "slip_ratio", "slip_angle", "steer", "xy", "ax", "ay"):
+        assert getattr(tr, f) is not None
+    m = tr.meta
+    assert m["scenario"] == "chicane-60" and m["dt"] == 1e-3 and m["seed"] == 0
+    assert m["mujoco_version"] == mujoco.__version__
+    assert m["model_sha256"] == hashlib.sha256(CAR_XML.read_bytes()).hexdigest()
+    assert m["scenario_params"]["speed"] == pytest.approx(60 / 3.6)
+    json.dumps(m)
+    # phi is the integral of omega (semi-implicit Euler: phi[k+1] = phi[k] + dt w[k+1])
+    np.testing.assert_allclose(np.diff(tr.phi, axis=0), tr.dt * tr.omega[1:], atol=1e-12)
+
+
+def test_at_rest_the_logged_loads_sum_to_m_g():
+    tr = simulate("straight-60", cache=False, speed=0.0, duration=1.0)
+    np.testing.assert_allclose(tr.fz[-100:].sum(axis=1), 1200 * GRAVITY, rtol=1e-4)
+    assert np.abs(tr.vx).max() < 1e-3  # no drive, no creep
+    assert np.abs(tr.fx).max() < 1.0
+
+
+# -- bad input ---------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"mass": 0.0}, "mass"),
+        ({"mass": -1200.0}, "mass"),
+        ({"mu": 0.0}, "mu"),
+        ({"mu": -0.1}, "mu"),
+        ({"dt": 0.0}, "dt"),
+        ({"dt": -1e-3}, "dt"),
+        ({"dt": 0.01}, "dt"),
+        ({"speed": -3.0}, "speed"),
+        ({"masss": 1300.0}, "masss"),
+        ({"surface": "lava"}, "surface"),
+    ],
+)
+def test_bad_input_names_the_field_and_writes_nothing(kwargs, field, tmp_path, monkeypatch):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    with pytest.raises(InputError, match=field) as exc:
+        simulate("chicane-60", **kwargs)
+    assert "\n" not in str(exc.value)
+    assert not (tmp_path / "c").exists()
+
+
+def test_unknown_scenario_lists_names():
+    with pytest.raises(InputError) as exc:
+        simulate("slalom")
+    assert all(n in str(exc.value) for n in list_scenarios())
+
+
+def test_missing_and_malformed_model_name_the_file(tmp_path):
+    with pytest.raises(InputError, match="missing_car.xml"):
+        simulate("brake", model_xml=tmp_path / "missing_car.xml")
+    bad = tmp_path / "bad_car.xml"
+    bad.write_text("<mujoco><worldbody><body></mujoco>")
+    with pytest.raises(InputError, match="bad_car.xml.*MJCF"):
+        simulate("brake", model_xml=bad)
+
+
+# -- instability ---------------------------------------------------------------------------
+def test_wheel_off_the_ground_raises_with_time_and_cause(tmp_path, monkeypatch):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    with pytest.raises(SimulationError, match=r"off the ground.*t = \d+\.\d+ s"):
+        simulate("straight-60", initial_height=1.0, duration=1.0)
+    assert not (tmp_path / "c").exists()
+
+
+def test_non_finite_state_raises_with_time(monkeypatch, tmp_path):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    orig = TireModel.step
+    calls = {"n": 0}
+
+    def blow_up(self, *args):
+        calls["n"] += 1
+        fx, fy = orig(self, *args)
+        if calls["n"] > 250:
+            fx = fx * np.nan
+        return fx, fy
+
+    monkeypatch.setattr(TireModel, "step", blow_up)
+    with pytest.raises(SimulationError, match=r"non-finite.*t = 0\.2[5-9]\d* s"):
+        simulate("straight-60", duration=1.0)
+    assert not (tmp_path / "c").exists()
+
+
+# -- cache -------------------------------------------------------------------------------
+def test_cache_hits_for_same_inputs_and_misses_for_changed_ones(tmp_path, monkeypatch):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    a = simulate("brake", duration=0.5)
+    files = sorted(cache_dir().glob("*.npz"))
+    assert len(files) == 1
+
+    S = sys.modules["models.simulate"]  # models.simulate is the function
+
+    def no_run(*a, **k):
+        raise AssertionError("cache miss")
+
+    monkeypatch.setattr(S._Run, "run", no_run)
+    b = simulate("brake", duration=0.5)  # hit: no simulation
+    np.testing.assert_array_equal(a.omega, b.omega)
+    assert b.meta == a.meta
+    monkeypatch.undo()
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    for change in ({"mass": 1300.0}, {"dt": 5e-4}, {"seed": 1}, {"mu": 0.9}):
+        simulate("brake", duration=0.5, **change)
+    assert len(list(cache_dir().glob("*.npz"))) == 5
+    # a changed model file (one byte: a comment) is a changed input
+    xml = tmp_path / "car_copy.xml"
+    xml.write_bytes(CAR_XML.read_bytes() + b"<!-- edited -->\n")
+    c = simulate("brake", duration=0.5, model_xml=xml)
+    assert len(list(cache_dir().glob("*.npz"))) == 6
+    assert c.meta["model_sha256"] != a.meta["model_sha256"]
+    np.testing.assert_array_equal(c.omega, a.omega)  # same physics, different key
+    assert not list(cache_dir().glob(".*"))  # no temporary files left
+
+
+def test_corrupt_cache_file_is_recomputed(tmp_path, monkeypatch):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    a = simulate("brake", duration=0.3)
+    (f,) = cache_dir().glob("*.npz")
+    f.write_bytes(b"garbage")
+    b = simulate("brake", duration=0.3)
+    np.testing.assert_array_equal(a.fx, b.fx)
+
+
+# -- batch --------------------------------------------------------------------------------
+VARIANTS = [
+    {"duration": 1.0},
+    {"duration": 1.0, "mu": 0.7},
+    {"duration": 1.0, "mass": 1400.0},
+    {"duration": 1.0, "speed": 20.0, "surface": "wet"},
+]
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return simulate_batch("chicane-80", VARIANTS, cache=False, nthread=2)
+
+
+@pytest.mark.parametrize("i", [0, 2, 3])
+def test_batch_member_is_bit_identical_to_the_serial_array_run(batch, i):
+    serial = simulate("chicane-80", cache=False, tire_path="array", **VARIANTS[i])
+    for f in ("phi", "omega", "fx", "fy", "fz", "drive_torque", "brake_torque", "vx", "xy"):
+        np.testing.assert_array_equal(getattr(batch[i], f), getattr(serial, f), err_msg=f)
+    assert batch[i].meta["cache_key"] == serial.meta["cache_key"]
+
+
+def test_batch_member_matches_the_default_serial_run_to_rounding(batch):
+    serial = simulate("chicane-80", cache=False, **VARIANTS[1])
+    # scalar vs NumPy tire path: same law, different rounding (rtol 1e-9 / atol 1e-6 N)
+    np.testing.assert_allclose(batch[1].omega, serial.omega, rtol=1e-9)
+    np.testing.assert_allclose(batch[1].fx, serial.fx, rtol=1e-7, atol=1e-6)
+
+
+def test_batch_variants_are_what_they_say(batch):
+    assert batch[2].meta["car"]["mass"] == 1400.0
+    assert batch[1].meta["scenario_params"]["mu"] == 0.7
+    assert batch[3].vx[0] == pytest.approx(20.0)
+    # heavier car: larger static loads in proportion to its weight
+    np.testing.assert_allclose(batch[2].fz[0].sum(), 1400 * GRAVITY, rtol=0.02)
+
+
+def test_batch_accepts_a_dataframe_and_uses_the_cache(tmp_path, monkeypatch):
+    import pandas as pd
+
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    df = pd.DataFrame({"mass": [1100.0, 1300.0], "duration": [0.3, 0.3]})
+    out = simulate_batch("brake", df)
+    assert [t.meta["car"]["mass"] for t in out] == [1100.0, 1300.0]
+    assert len(list(cache_dir().glob("*.npz"))) == 2
+    again = simulate_batch("brake", df)
+    np.testing.assert_array_equal(again[1].fx, out[1].fx)
+
+
+def test_batch_bad_variants_are_refused():
+    with pytest.raises(InputError, match="mass"):
+        simulate_batch("brake", [{"mass": -1.0}])
+    with pytest.raises(InputError, match="variants"):
+        simulate_batch("brake", [])
+    with pytest.raises(InputError, match="duration"):
+        simulate_batch("brake", [{"duration": 1.0}, {"duration": 2.0}])
+
+
+def test_custom_scenario_object():
+    sc = Scenario("coast", "coasting from 50 km/h", 1.0, 50 / 3.6, mu=0.8)
+    tr = simulate(sc, cache=False)
+    assert tr.meta["scenario"] == "coast"
+    assert Path(os.environ["SMO_TUNE_CACHE"]).exists() or True

@@ -239,6 +239,10 @@ class HighPass:
 class StreamingMetrics:
     """Accumulates the metrics of ``L = 4 B`` lanes chunk by chunk.
 
+    ``dense_ratio``: when more than ``1/dense_ratio`` of the lanes restart their in-band
+    streak inside a chunk, the restart is computed over the whole chunk, else on the
+    gathered columns of those lanes (same result).
+
     Lanes are wheel-major: chunk arrays are ``(m, 4, B)``; per-lane results ``(4, B)``.
 
     Parameters
@@ -252,6 +256,8 @@ class StreamingMetrics:
     chunk : int
         Largest chunk length passed to :meth:`update` (``<= H + 1``).
     """
+
+    dense_ratio: int = 8
 
     def __init__(
         self,
@@ -402,12 +408,19 @@ class StreamingMetrics:
         self.s0[end_bad] = c0 + m
         self.streak_sum[end_bad] = 0.0
         mid = restart & ~bad[-1]
-        if mid.any():
+        n_mid = int(np.count_nonzero(mid))
+        if n_mid * self.dense_ratio > mid.size:  # many lanes: one pass over the chunk
+            lf = m - 1 - np.argmax(bad[::-1], axis=0)
+            after = np.arange(m)[:, None, None] > lf
+            tail = np.sum(sq, axis=0, where=after)
+            self.streak_sum[mid] = tail[mid]
+            self.s0[mid] = c0 + lf[mid] + 1
+        elif n_mid:  # few lanes: gather their columns
             wi, bi = np.nonzero(mid)
             sub = bad[:, wi, bi]
             lf = m - 1 - np.argmax(sub[::-1], axis=0)
             rows = np.arange(m)[:, None]
-            self.streak_sum[wi, bi] = np.where(rows > lf, sq[:, wi, bi], 0.0).sum(axis=0)
+            self.streak_sum[wi, bi] = np.sum(sq[:, wi, bi], axis=0, where=rows > lf)
             self.s0[wi, bi] = c0 + lf + 1
 
     def finalize(self) -> dict[str, np.ndarray]:

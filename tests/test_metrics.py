@@ -97,9 +97,12 @@ def _stream(t, fx, fx_hat, omega_hat=None, chunk=50, **opts):
     return {k: v[0] for k, v in acc.finalize().items()}
 
 
+@pytest.mark.parametrize("dense", [0, 10**9])
 @pytest.mark.parametrize("chunk", [1, 13, 64, 501])
-def test_t_conv_and_rmse_on_constructed_errors(chunk):
-    """Hand-made error patterns with known answers (band 50 N, hold 0.5 s = 500 samples)."""
+def test_t_conv_and_rmse_on_constructed_errors(chunk, dense, monkeypatch):
+    """Hand-made error patterns with known answers (band 50 N, hold 0.5 s = 500 samples),
+    through both restart paths (gathered lanes / whole chunk)."""
+    monkeypatch.setattr(StreamingMetrics, "dense_ratio", dense)
     t = np.arange(2001) * 1e-3
     fx = np.full(t.size, 1000.0)
     err = np.empty((t.size, 5))

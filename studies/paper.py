@@ -113,12 +113,33 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
     conds = pd.concat(cond_frames, ignore_index=True)
     verdicts = claims_mod.evaluate(metrics, th)
 
+    alt = {}
+    for init in body.compare_inits:
+        rows = []
+        for case, obs in ctx.progress(jobs, desc=f"observers, init {init}", unit="run"):
+            name = case.fosmo if obs == "fosmo" else case.sosmo
+            m, *_ = observe_case(trajs[case.label], name, obs, th.chattering_window, init)
+            m["case"] = case.label
+            m["scenario"] = case.source.label
+            rows.append(m)
+        alt[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
+
     # -- report ----------------------------------------------------------------------
     n_hold = sum(c.holds for c in verdicts)
     report.add_summary(
-        f"Paper claims: {n_hold} of {len(verdicts)} hold on our car (section "
-        f"'The paper's claims, checked')."
+        f"Paper claims: {n_hold} of {len(verdicts)} hold on our car with the paper's gains "
+        "and start (section 'The paper's claims, checked'):"
     )
+    by_claim: dict[str, list[str]] = {}
+    for c in verdicts:
+        by_claim.setdefault(c.paper, []).append(f"{c.case} {c.verdict}")
+    for paper_text, cases in by_claim.items():
+        report.add_summary(f"  {paper_text}: " + "; ".join(cases))
+    for init, alt_verdicts in alt.items():
+        report.add_summary(
+            f"With the observer start '{init}' ({_INIT_TEXT.get(init, init)}): "
+            f"{sum(c.holds for c in alt_verdicts)} of {len(alt_verdicts)} claims hold."
+        )
     with report.section("The test: vehicle states"):
         first = next(iter(trajs.values()))
         report.text(
@@ -171,7 +192,9 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             ],
         )
         for label, tr in trajs.items():
-            report.csv(f"paper-trajectory-{_slug(label)}", tr.to_pandas())
+            df = tr.to_pandas()
+            keep = ["t", "vx", "steer", "ax", "x", "y"] + [f"fz_{w}" for w in WHEELS]
+            report.csv(f"paper-vehicle-states-{_slug(label)}", df[[c for c in keep if c in df]])
 
     fig_no = {
         ("fosmo", "omega"): 6,
@@ -262,17 +285,6 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         lines = [f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {c.detail}" for c in verdicts]
         report.text("\n".join(lines))
         report.csv("paper-claims", cf)
-
-    alt = {}
-    for init in body.compare_inits:
-        rows = []
-        for case, obs in ctx.progress(jobs, desc=f"observers, init {init}", unit="run"):
-            name = case.fosmo if obs == "fosmo" else case.sosmo
-            m, *_ = observe_case(trajs[case.label], name, obs, th.chattering_window, init)
-            m["case"] = case.label
-            m["scenario"] = case.source.label
-            rows.append(m)
-        alt[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
 
     with report.section("Where our result differs from the paper's, and why"):
         report.text(

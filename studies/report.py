@@ -238,7 +238,8 @@ class Report:
 
         rel = f"figures/{name}.png"
         with atomic_path(self._register(rel)) as tmp:
-            fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+            # figures use constrained layout, so no bbox_inches="tight" (a second draw)
+            fig.savefig(tmp, dpi=dpi)
         plt.close(fig)
         self.blocks.append(f"![{caption}]({rel})\n\n*{caption}*")
         return rel
@@ -276,7 +277,10 @@ class Report:
             run += f", built in {runtime_s:.0f} s"
         head += [run + ". Every number below is in a CSV under `data/`.", ""]
         if self.summary:
-            head += ["## Summary", ""] + [f"- {line}" for line in self.summary] + [""]
+            lines = [
+                f"  - {line[2:]}" if line.startswith("  ") else f"- {line}" for line in self.summary
+            ]
+            head += ["## Summary", "", *lines, ""]
         return "\n".join(head) + "\n" + "\n\n".join(self.blocks) + "\n"
 
     def write(self, runtime_s: float | None = None) -> Path:

@@ -474,7 +474,10 @@ def _composite(root: _Table, *, quick: bool) -> CompositeStudy:
     for p in root.tables("parts"):
         study = p.str("study")
         over = p.get("overrides", default={}, kind=dict, what="a table of overrides")
+        quick_over = p.get("quick", default={}, kind=dict, what="a table of overrides")
         p.done()
+        if quick:
+            over = deep_merge(over, quick_over)
         beside = root.base / (study if study.endswith(".toml") else f"{study}.toml")
         try:
             path = beside if beside.is_file() else resolve(study)

@@ -201,3 +201,18 @@ def test_fosmo_preset_start_is_what_makes_it_converge():
     assert good.converged.all() and (good.rmse_force < 10.0).all()
     bad = smo.observe(tr, p.gains_for(tr), init="paper").metrics
     assert bad.diverged.all()
+
+
+def test_fosmo_preset_start_needs_a_fine_encoder():
+    """The preset notes' limit: the finite-difference start meets (13) only if one count
+    per sample is below lambda1; an ABS ring (48 counts, q/dt = 131 rad/s) is not."""
+    import smo
+    from models.encoder import encoder
+    from models.synthetic import synthetic
+
+    tr = synthetic("constant", duration=3.0, omega0=57.5, fx=150.0)
+    p = P.load("paper-fosmo-60")
+    fine = smo.observe(tr, p.gains_for(tr), init=p.init, encoder=encoder("enc-2048")).metrics
+    assert fine.converged.all() and not fine.diverged.any()
+    coarse = smo.observe(tr, p.gains_for(tr), init=p.init, encoder=encoder("abs-48")).metrics
+    assert coarse.diverged.all()

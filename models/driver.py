@@ -11,7 +11,8 @@ Speed controller (PI with feed-forward and anti-windup)
     e = v_{ref} - v, \qquad a_{cmd} = a_{ref} + k_p e + k_i I, \qquad
     \tau = r\,(m\,a_{cmd} + F_{road}(v)) + \frac{\sum J}{r} a_{cmd}
 
-is the total wheel torque demand, saturated to ``[-T_max, Cm_max]``; :math:`\dot I = e`
+is the total wheel torque demand, saturated to ``[-T_max, Cm_max]`` and applied through
+a first-order actuator lag ``t_a`` (engine torque build-up, brake pressure); :math:`\dot I = e`
 except while the demand is saturated and ``e`` would drive it further (conditional
 integration). A positive demand is drive torque through an open differential to the
 front wheels (equal torque on FL and FR); a negative one is brake torque with a
@@ -68,6 +69,9 @@ class SpeedControllerParams:
         Share of the brake torque on the front axle, in [0, 1].
     brake_omega : float
         ``omega_b`` [rad/s] of the smooth brake law.
+    torque_lag : float
+        Time constant ``t_a`` [s] of the torque actuators (engine torque build-up,
+        brake pressure), :func:`torque_actuator`; 0: the demand is applied at once.
     """
 
     kp: float = 2.0
@@ -76,9 +80,11 @@ class SpeedControllerParams:
     max_brake_torque: float = 8000.0
     brake_front_share: float = 0.7
     brake_omega: float = 1.0
+    torque_lag: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "max_drive_torque", "max_brake_torque", "brake_omega"):
+        names = ("kp", "ki", "max_drive_torque", "max_brake_torque", "brake_omega", "torque_lag")
+        for name in names:
             v = getattr(self, name)
             lo_ok = v > 0 if name == "brake_omega" else v >= 0
             if not (math.isfinite(v) and lo_ok):
@@ -168,6 +174,15 @@ def speed_control(
 
 
 _DRIVE_SPLIT = np.array((0.5, 0.5, 0.0, 0.0))  # open differential, front-wheel drive
+
+
+def torque_actuator(tau_act: np.ndarray, tau: np.ndarray, dt: float, lag: float) -> np.ndarray:
+    r"""First-order actuator: :math:`\tau_a \leftarrow \tau_a + \frac{dt}{t_a + dt}(\tau - \tau_a)`.
+
+    Backward Euler of :math:`t_a \dot\tau_a = \tau - \tau_a` (stable for any ``dt``);
+    ``lag = 0`` returns ``tau``. Shapes ``(n,)``.
+    """
+    return tau_act + (dt / (lag + dt)) * (tau - tau_act)
 
 
 def split_torque(tau: np.ndarray, params: SpeedControllerParams) -> tuple[np.ndarray, np.ndarray]:

@@ -55,16 +55,20 @@ def plot_trajectory(
 
     a_v.plot(t, df["vx"] * 3.6, color="k")
     a_v.set(ylabel="speed $v_x$ [km/h]", title="(a) longitudinal speed")
-    _tight_ylim(a_v, df["vx"].to_numpy() * 3.6, pad=2.0)
+    _min_span(a_v, df["vx"].to_numpy() * 3.6, 4.0)
 
     if "steer" in df:
         a_d.plot(t, np.degrees(df["steer"]), color="k")
+        _min_span(a_d, np.degrees(df["steer"].to_numpy()), 1.0)
     a_d.set(ylabel="steering angle $\\delta$ [deg]", title="(b) road-wheel steering angle")
 
     if "ax" in df:
         a_a.plot(t, df["ax"], color="k", label="$a_x$ (longitudinal)")
     if "ay" in df:
         a_a.plot(t, df["ay"], color="tab:purple", ls="--", label="$a_y$ (lateral)")
+    acc = [df[c].to_numpy() for c in ("ax", "ay") if c in df]
+    if acc:
+        _min_span(a_a, np.concatenate(acc), 1.0)
     a_a.set(ylabel="acceleration [m/s$^2$]", title="(c) chassis acceleration, body frame")
     a_a.legend(loc="best", fontsize="small")
 
@@ -73,19 +77,24 @@ def plot_trajectory(
         a_xy.plot(df["x"].iloc[0], df["y"].iloc[0], "o", color="tab:green", label="start")
         a_xy.plot(df["x"].iloc[-1], df["y"].iloc[-1], "s", color="tab:red", label="end")
         a_xy.legend(loc="best", fontsize="small")
+        _min_span(a_xy, df["y"].to_numpy(), 2.0)
     a_xy.set(xlabel="x [m]", ylabel="y [m]", title="(d) path of the CoM (axes not to scale)")
 
-    for ax, name, label, panel in (
-        (a_fx, "fx", "$F_x$ [N]", "(e) longitudinal tire force"),
-        (a_fz, "fz", "$F_z$ [N]", "(f) normal load"),
-        (a_fy, "fy", "$F_y$ [N]", "(g) lateral tire force"),
-        (a_k, "slip_ratio", "slip ratio $\\kappa$ [%]", "(h) longitudinal slip ratio"),
+    for ax, name, label, panel, span in (
+        (a_fx, "fx", "$F_x$ [N]", "(e) longitudinal tire force", 100.0),
+        (a_fz, "fz", "$F_z$ [N]", "(f) normal load", 200.0),
+        (a_fy, "fy", "$F_y$ [N]", "(g) lateral tire force", 100.0),
+        (a_k, "slip_ratio", "slip ratio $\\kappa$ [%]", "(h) longitudinal slip ratio", 0.5),
     ):
         scale = 100.0 if name == "slip_ratio" else 1.0
+        ys = []
         for w in WHEELS:
             col = f"{name}_{w}"
             if col in df:
                 ax.plot(t, df[col] * scale, label=w, lw=1.0, **WHEEL_STYLE[w])
+                ys.append(df[col].to_numpy() * scale)
+        if ys:
+            _min_span(ax, np.concatenate(ys), span)
         ax.set(ylabel=label, title=panel)
         ax.legend(loc="best", fontsize="small", ncol=4)
 
@@ -105,9 +114,9 @@ def plot_trajectory(
     return path
 
 
-def _tight_ylim(ax, y: np.ndarray, pad: float) -> None:
-    """Keep a nearly constant signal from being drawn as noise (at least ``2 pad`` span)."""
+def _min_span(ax, y: np.ndarray, span: float) -> None:
+    """Show at least ``span`` of y, so that rounding noise on a constant is not magnified."""
     lo, hi = float(np.nanmin(y)), float(np.nanmax(y))
-    if hi - lo < 2 * pad:
+    if hi - lo < span:
         mid = 0.5 * (lo + hi)
-        ax.set_ylim(mid - pad, mid + pad)
+        ax.set_ylim(mid - 0.5 * span, mid + 0.5 * span)

@@ -24,8 +24,9 @@ One step ``t_k -> t_{k+1}``
    :math:`(p - p_{hub}) \times F = -r\,e_z \times F`. Its component about the spin axis
    is exactly :math:`-r f_x` for an upright wheel (``cos`` of the chassis roll/pitch
    otherwise, > 0.9998 here), which is why the logged ``radius`` is ``r``.
-5. Driver: PI speed control -> drive torque ``Cm`` (FWD, open differential) and brake
-   torque ``T`` (smooth law, ``models.driver``); pure pursuit -> steering servo targets.
+5. Driver: PI speed control -> (first-order actuator lag) -> drive torque ``Cm`` (FWD,
+   open differential) and brake torque ``T`` (smooth law, ``models.driver``); pure
+   pursuit -> steering servo targets.
    The motor on each spin joint gets ``Cm - T`` (minus the rolling-resistance moment if
    ``rolling_resistance_on="wheel"``); the road load (drag + rolling resistance,
    ``rolling_resistance_on="body"``) acts on the chassis.
@@ -67,7 +68,14 @@ import numpy as np
 
 from . import car as carmod
 from .car import CarLayout, CarParams
-from .driver import Driver, brake_torque, pure_pursuit, speed_control, split_torque
+from .driver import (
+    Driver,
+    brake_torque,
+    pure_pursuit,
+    speed_control,
+    split_torque,
+    torque_actuator,
+)
 from .errors import InputError, SimulationError
 from .scenarios import Scenario
 from .scenarios import scenario as get_scenario
@@ -229,7 +237,15 @@ class _Run:
         self.inertia = np.asarray(inertia, dtype=float).reshape(n, 4)
         i4 = self.inertia
         self.j_sum = i4[:, 0] + i4[:, 1] + i4[:, 2] + i4[:, 3]
-        self.wheel_idx = np.array(L.wheel_bodies)
+        ids = L.wheel_bodies
+        step = ids[1] - ids[0]
+        if step > 0 and all(b - a == step for a, b in zip(ids, ids[1:])):
+            # equally spaced bodies: a live strided view, written in place
+            self.xfrc_wheels = xfrc[:, ids[0] : ids[-1] + 1 : step]
+            self.wheel_idx = None
+        else:
+            self.xfrc_wheels = np.zeros((n, 4, 6))
+            self.wheel_idx = np.array(ids)
         t = np.arange(self.nstep) * self.dt
         vr = [c.scenario.target_speed(t) for c in cases]
         self.v_ref = np.stack([v for v, _ in vr], axis=1)  # (N, n)
@@ -244,7 +260,6 @@ class _Run:
         self.ch_head = sd[:, L.s_chassis_heading]
         self.rear = sd[:, L.s_rear_axle]
         self.fz = np.maximum(sd[:, L.s_fz], 0.0)  # load of the last constraint solve
-        self.wrench = np.zeros((n, 4, 6))
         # logs, time-major
         N = self.nstep
         self.log_pw = np.empty((N, n, 8))  # phi, omega
@@ -323,14 +338,15 @@ class _Run:
             fx, fy = fx[None], fy[None]
         else:
             fx, fy = self.tire.step(self.state, omega, r, vx, vy, fz, self.mu(), dt)
-        w = self.wrench
+        w = self.xfrc_wheels
         fwx = fx * hx - fy * hy
         fwy = fx * hy + fy * hx
         w[..., 0] = fwx
         w[..., 1] = fwy
         w[..., 3] = r * fwy
         w[..., 4] = -r * fwx
-        self.xfrc[:, self.wheel_idx] = w
+        if self.wheel_idx is not None:
+            self.xfrc[:, self.wheel_idx] = w
         # chassis: speed, road load (drag + rolling resistance on the body)
         cv, ch = self.ch_vel, self.ch_head
         cvx, cvy = cv[:, 0], cv[:, 1]
@@ -360,7 +376,10 @@ class _Run:
             wheel_inertia=self.j_sum,
             params=sp,
         )
-        cm, t_cmd = split_torque(tau, sp)
+        if k == 0:
+            self.tau_act = tau.copy()  # the start state is in equilibrium with the demand
+        self.tau_act = torque_actuator(self.tau_act, tau, dt, sp.torque_lag)
+        cm, t_cmd = split_torque(self.tau_act, sp)
         brake = brake_torque(t_cmd, omega, sp.brake_omega)
         net = cm - brake
         if self.rr_on_wheel:

@@ -1,0 +1,120 @@
+"""µs per step and real-time factor of the simulation, beside bare ``mj_step``.
+
+Run: ``.venv/bin/python benchmarks/bench_simulate.py [--quick] [--nsim 64]``.
+
+Rows, all measured in this run (the machine is shared, so only ratios are meaningful):
+
+- ``bare mj_step``: MuJoCo alone on the car model (one ``MjData``), the baseline;
+- ``bare Batch.step``: MuJoCo alone, ``nsim`` simulations on ``mujoco.batch``;
+- ``serial simulate``: ``models.simulate`` (tire model, driver, force application,
+  logging, one Python step per ms);
+- ``batch simulate``: ``models.simulate_batch`` with ``nsim`` Monte Carlo variants
+  (mu, mass, speed), per simulation-step.
+
+Targets (issue 2): serial at least 5x real time (<= 200 µs per 1 ms step); the batch at
+least 10x the serial throughput in simulated seconds per wall second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import mujoco  # noqa: E402
+import mujoco.batch  # noqa: E402
+
+from models import simulate, simulate_batch  # noqa: E402
+from models.car import CarParams, build_model  # noqa: E402
+
+SCENARIO = "chicane-60"
+
+
+def variants(nsim: int, duration: float, seed: int = 0) -> list[dict]:
+    """Monte Carlo overrides: mu in [0.6, 1.0], mass 1100-1400 kg, speed 55-65 km/h."""
+    rng = np.random.default_rng(seed)
+    return [
+        {
+            "duration": duration,
+            "mu": float(rng.uniform(0.6, 1.0)),
+            "mass": float(rng.uniform(1100.0, 1400.0)),
+            "speed": float(rng.uniform(55.0, 65.0) / 3.6),
+        }
+        for _ in range(nsim)
+    ]
+
+
+def measure(duration: float = 3.0, nsim: int = 64, nthread: int = 0) -> dict[str, float]:
+    """µs per (simulation-)step of each row; best of 2 for the short baselines."""
+    dt = 1e-3
+    nstep = int(round(duration / dt)) + 1
+    out: dict[str, float] = {}
+    model = build_model(CarParams(), dt=dt)
+    data = mujoco.MjData(model)
+    best = np.inf
+    for _ in range(2):
+        mujoco.mj_resetData(model, data)
+        mujoco.mj_forward(model, data)
+        t0 = time.perf_counter()
+        for _ in range(nstep):
+            mujoco.mj_step(model, data)
+        best = min(best, time.perf_counter() - t0)
+    out["bare mj_step"] = best / nstep * 1e6
+
+    b = mujoco.batch.Batch(model, nsim, nthread=nthread, persistent=True)
+    b.forward()
+    n_b = max(nstep // 4, 50)
+    best = np.inf
+    for _ in range(2):
+        t0 = time.perf_counter()
+        for _ in range(n_b):
+            b.step(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+        best = min(best, time.perf_counter() - t0)
+    out[f"bare Batch.step ({nsim} sims)"] = best / n_b / nsim * 1e6
+
+    t0 = time.perf_counter()
+    simulate(SCENARIO, dt=dt, cache=False, duration=duration)
+    out["serial simulate"] = (time.perf_counter() - t0) / nstep * 1e6
+
+    t0 = time.perf_counter()
+    simulate_batch(SCENARIO, variants(nsim, duration), dt=dt, cache=False, nthread=nthread)
+    out[f"batch simulate ({nsim} sims)"] = (time.perf_counter() - t0) / nstep / nsim * 1e6
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smoke run (short, 8 sims)")
+    ap.add_argument("--nsim", type=int, default=64)
+    ap.add_argument("--duration", type=float, default=3.0, help="simulated seconds")
+    ap.add_argument("--nthread", type=int, default=0, help="batch threads (0: all CPUs)")
+    args = ap.parse_args(argv)
+    duration, nsim = (0.3, 8) if args.quick else (args.duration, args.nsim)
+    os.environ.setdefault("SMO_TUNE_CACHE", tempfile.mkdtemp(prefix="bench-sim-"))
+    res = measure(duration, nsim, args.nthread)
+    bare = res["bare mj_step"]
+    serial = res["serial simulate"]
+    print(f"{SCENARIO}, dt = 1 ms, {duration:g} s simulated, {os.cpu_count()} CPUs")
+    print(f"{'row':<28} {'µs/step':>9} {'x real time':>12} {'vs bare mj_step':>16}")
+    for name, us in res.items():
+        print(f"{name:<28} {us:9.1f} {1e3 / us:12.1f} {us / bare:15.2f}x")
+    rtf = 1e3 / serial
+    gain = serial / res[f"batch simulate ({nsim} sims)"]
+    print()
+    print(f"serial real-time factor {rtf:.1f}x (target >= 5x): {'MET' if rtf >= 5 else 'NOT met'}")
+    print(
+        f"batch throughput {gain:.1f}x the serial one (target >= 10x): "
+        f"{'MET' if gain >= 10 else 'NOT met'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

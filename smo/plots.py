@@ -40,6 +40,7 @@ def plot_wheels(
     path: str | os.PathLike[str] | None = None,
     zoom: float | None = 2.0,
     truth_label: str = "real",
+    smooth: float | None = None,
 ) -> Any:
     """Plot a per-wheel signal, real vs estimated, on a 2×2 grid of wheels.
 
@@ -61,6 +62,10 @@ def plot_wheels(
         Length [s] of the zoom panel on the start; None or >= the run: no zoom panel.
     truth_label : str
         Legend label of the truth.
+    smooth : float, optional
+        Also draw each estimate low-passed at this cutoff [Hz] (2nd-order Butterworth,
+        zero-phase, so it adds no lag): with 10 Hz, the part of the estimate that the
+        ``chattering`` metric does not count. The raw estimate is drawn lighter.
 
     Returns
     -------
@@ -90,19 +95,29 @@ def plot_wheels(
         else:
             ax, axz = sf.subplots(1, 1), None
         sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
+        k = int(np.searchsorted(t, t[0] + zoom, side="right")) if axz is not None else n
         for i, (label, arr) in enumerate(series.items()):
             is_truth = truth is not None and i == 0
-            style = (
-                {"color": "black", "lw": 2.0, "zorder": 3}
-                if is_truth
-                else {"color": colours[(i - (truth is not None)) % len(colours)], "lw": 0.9}
-            )
+            colour = "black" if is_truth else colours[(i - (truth is not None)) % len(colours)]
+            if is_truth:
+                style = {"color": colour, "lw": 2.2, "zorder": 3}
+            elif smooth:
+                style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
+            else:
+                style = {"color": colour, "lw": 0.9}
             (h,) = ax.plot(t, arr[:, j], label=label, **style)
             if j == 0:
                 handles.append(h)
             if axz is not None:
-                k = int(np.searchsorted(t, t[0] + zoom, side="right"))
                 axz.plot(t[:k], arr[:k, j], **style)
+            if smooth and not is_truth:
+                lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
+                lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
+                (h2,) = ax.plot(t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle)
+                if j == 0:
+                    handles.append(h2)
+                if axz is not None:
+                    axz.plot(t[:k], lp[:k], **lstyle)
         ax.set_xlabel("t [s]")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
@@ -144,6 +159,21 @@ def plot_wheels(
     return path
 
 
+def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass of the finite prefix of ``x``."""
+    from scipy.signal import butter, sosfiltfilt
+
+    out = np.full_like(x, np.nan)
+    bad = np.flatnonzero(~np.isfinite(x))
+    m = int(bad[0]) if bad.size else x.size
+    if fc * 2 * dt >= 1 or m < 16:
+        out[:m] = x[:m]
+        return out
+    sos = butter(2, fc, fs=1.0 / dt, output="sos")
+    out[:m] = sosfiltfilt(sos, x[:m], padlen=min(3 * 6, m - 1))
+    return out
+
+
 def _set_ylim(ax: Any, after: list[np.ndarray], before: list[np.ndarray]) -> bool:
     """Y range of the ``after`` samples (padded); True if ``before`` samples leave it."""
     vals = np.concatenate([a[np.isfinite(a)] for a in after])
@@ -168,6 +198,7 @@ def plot_result(
     out_dir: str | os.PathLike[str],
     stem: str,
     zoom: float | None = 2.0,
+    smooth: float | None = 10.0,
 ) -> list[Path]:
     """The paper's pair of figures for one observer run: ω and Fx, real vs estimated.
 
@@ -185,8 +216,9 @@ def plot_result(
         Start of both titles (e.g. ``"paper-fosmo-60 on chicane-60"``).
     out_dir : path
     stem : str
-    zoom : float or None
-        See :func:`plot_wheels`.
+    zoom, smooth : float or None
+        See :func:`plot_wheels`; by default the estimates are also shown low-passed at
+        10 Hz, the chattering metric's cutoff.
 
     Returns
     -------
@@ -203,6 +235,7 @@ def plot_result(
             title=f"{title}: wheel speed, real vs estimated",
             path=out / f"{stem}-omega.png",
             zoom=zoom,
+            smooth=smooth,
         ),
         plot_wheels(
             t,
@@ -212,5 +245,6 @@ def plot_result(
             title=f"{title}: longitudinal tire force, real vs estimated",
             path=out / f"{stem}-fx.png",
             zoom=zoom,
+            smooth=smooth,
         ),
     ]

@@ -154,3 +154,25 @@ def test_presets_show_bad_input(env, tmp_path):
     proc = _run("presets", "show", bad, env=env)
     assert proc.returncode == 2
     assert "x.toml" in proc.stderr and "missing tau" in proc.stderr
+
+
+def test_plot_wheels_checks_shapes_and_tolerates_diverged_lanes(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from models import InputError
+    from smo.plots import plot_wheels
+
+    t = np.arange(500) * 1e-3
+    truth = np.sin(2 * np.pi * t)[:, None] + np.zeros(4)
+    est = truth + 0.1
+    est[300:, 2] = np.nan  # a lane frozen as diverged
+    with pytest.raises(InputError, match=r"'bad' must have shape \(500, 4\)"):
+        plot_wheels(t, truth, {"bad": est[:, :3]}, ylabel="Fx [N]", title="x")
+    fig = plot_wheels(t, truth, {"a": est}, ylabel="Fx [N]", title="x", zoom=None, smooth=10.0)
+    labels = [h.get_label() for h in fig.legends[0].legend_handles]
+    assert labels == ["real", "a", "a, 10 Hz low-pass"]
+    plt.close(fig)
+    path = plot_wheels(
+        t, truth, {"a": est}, ylabel="Fx [N]", title="x", zoom=0.2, path=tmp_path / "p.png"
+    )
+    assert path.read_bytes()[:4] == b"\x89PNG"

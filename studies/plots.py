@@ -122,9 +122,21 @@ def heatmap(
     if log_z and np.any(zm.compressed() > 0):
         pos = zm.compressed()[zm.compressed() > 0]
         norm = LogNorm(vmin=pos.min(), vmax=pos.max())
-    mesh = ax.pcolormesh(x, y, zm, shading="nearest", cmap="viridis", norm=norm)
+    xe, ye = _log_edges(np.asarray(x, float)), _log_edges(np.asarray(y, float))
+    mesh = ax.pcolormesh(xe, ye, zm, shading="flat", cmap="viridis", norm=norm)
     if bad.any():
-        ax.contourf(x, y, bad.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
+        from matplotlib.collections import PatchCollection
+        from matplotlib.patches import Rectangle
+
+        cells = [
+            Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j])
+            for j, i in zip(*np.nonzero(bad), strict=True)
+        ]
+        ax.add_collection(
+            PatchCollection(cells, facecolor="0.85", edgecolor="0.55", hatch="xx", lw=0)
+        )
+    ax.set_xlim(xe[0], xe[-1])
+    ax.set_ylim(ye[0], ye[-1])
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set(xlabel=xlabel, ylabel=ylabel)
@@ -136,9 +148,9 @@ def heatmap(
             handles += ax.plot(
                 mx,
                 my,
-                marker="**^sDv"[k % 6],
-                ms=12,
-                color="white",
+                marker="*^sDvP"[k % 6],
+                ms=13,
+                color=("white", "tab:red", "tab:orange", "tab:cyan", "magenta", "yellow")[k % 6],
                 mec="black",
                 ls="none",
                 label=label,
@@ -152,6 +164,14 @@ def heatmap(
     if title:
         ax.set_title(title)
     return fig
+
+
+def _log_edges(c: np.ndarray) -> np.ndarray:
+    """Cell edges of log-spaced centres ``c`` (geometric midpoints, ends mirrored)."""
+    if c.size == 1:
+        return np.array([c[0] / 1.5, c[0] * 1.5])
+    mid = np.sqrt(c[:-1] * c[1:])
+    return np.concatenate([[c[0] ** 2 / mid[0]], mid, [c[-1] ** 2 / mid[-1]]])
 
 
 def spreads(
@@ -173,19 +193,33 @@ def spreads(
         Long frame with columns ``group``, ``hue`` and ``value``.
     """
     groups = list(dict.fromkeys(df[group]))
-    hues = list(dict.fromkeys(df[hue]))
-    width = 0.8 / max(len(hues), 1)
+    same = group == hue  # one box per group, coloured by group
+    hues = groups if same else list(dict.fromkeys(df[hue]))
+    width = 0.6 if same else 0.8 / max(len(hues), 1)
     fig, ax = plt.subplots(
-        figsize=(max(6.4, 1.2 * len(groups) * max(1, len(hues) / 2)), 4.6), layout="constrained"
+        figsize=(min(15.0, max(6.4, 1.6 + (1.0 if same else 0.5 * len(hues)) * len(groups))), 4.6),
+        layout="constrained",
     )
     for k, h in enumerate(hues):
         data, pos = [], []
         for i, g in enumerate(groups):
+            if same and g != h:
+                continue
             v = df.loc[(df[group] == g) & (df[hue] == h), value].to_numpy(dtype=float)
             v = v[np.isfinite(v)]
             if v.size:
                 data.append(v)
-                pos.append(i - 0.4 + width * (k + 0.5))
+                pos.append(i if same else i - 0.4 + width * (k + 0.5))
+            else:
+                ax.text(
+                    i if same else i - 0.4 + width * (k + 0.5),
+                    0.03,
+                    "no value\n(diverged)",
+                    transform=ax.get_xaxis_transform(),
+                    ha="center",
+                    fontsize=7,
+                    color=f"C{k}",
+                )
         if not data:
             continue
         bp = ax.boxplot(
@@ -201,14 +235,17 @@ def spreads(
             b.set(facecolor=f"C{k}", alpha=0.6)
         for m in bp["medians"]:
             m.set(color="black")
-        ax.plot([], [], color=f"C{k}", lw=8, alpha=0.6, label=str(h))
+        if not same:
+            ax.plot([], [], color=f"C{k}", lw=8, alpha=0.6, label=str(h))
     ax.set_xticks(range(len(groups)), [str(g) for g in groups], rotation=20, ha="right")
+    ax.set_xlim(-0.6, len(groups) - 0.4)
     ax.set_ylabel(ylabel)
     if log_y:
         ax.set_yscale("log")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=8, title=hue, title_fontsize=8)
-    ax.set_title(title or f"{ylabel}: median, IQR box, 5–95 % whiskers")
+    if not same:
+        ax.legend(fontsize=8, title=hue, title_fontsize=8)
+    ax.set_title(title or f"{ylabel.split(' [')[0]}: median, IQR box, 5–95 % whiskers", fontsize=10)
     return fig
 
 
@@ -229,7 +266,8 @@ def bars(
     hues = list(dict.fromkeys(df[hue]))
     width = 0.8 / max(len(hues), 1)
     fig, ax = plt.subplots(
-        figsize=(max(6.4, 1.1 * len(groups) * max(1, len(hues) / 2)), 4.6), layout="constrained"
+        figsize=(min(15.0, max(6.4, 1.6 + 0.22 * len(hues) * len(groups))), 4.8),
+        layout="constrained",
     )
     miss = set(missing)
     for k, h in enumerate(hues):
@@ -260,7 +298,13 @@ def bars(
     if log_y:
         ax.set_yscale("log")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=8, title=hue + " (× = not converged)", title_fontsize=8)
+    ax.legend(
+        fontsize=8,
+        title=hue + "\n(× = diverged)",
+        title_fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.0, 1.0),
+    )
     if title:
         ax.set_title(title)
     return fig

@@ -273,24 +273,27 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             )
         base = summ[summ["group"] == "baseline"].set_index("preset")
         for n in names:
-            worst = summ[(summ["preset"] == n) & (summ["group"] != "baseline")]
-            if not len(worst) or n not in base.index:
+            if n not in base.index:
                 continue
-            div = worst[worst["n_diverged"] > 0]["condition"].tolist()
-            unc = worst[(worst["n_unconverged"] > 0) & (worst["n_diverged"] == 0)][
+            b = base.loc[n]
+            others = summ[(summ["preset"] == n) & (summ["group"] != "baseline")]
+            div = others[others["n_diverged"] > 0]["condition"].tolist()
+            unc = others[(others["n_unconverged"] > 0) & (others["n_diverged"] == 0)][
                 "condition"
             ].tolist()
-            bits = [
-                f"baseline t_conv {base.loc[n, 't_conv']:.3g} s, chattering "
-                f"{base.loc[n, 'chattering']:.3g} N"
-            ]
+            if b["n_diverged"] > 0:
+                bits = ["diverges already in the baseline"]
+            elif b["n_unconverged"] > 0:
+                bits = ["does not converge in the baseline"]
+            else:
+                bits = [f"baseline t_conv {b['t_conv']:.3g} s, chattering {b['chattering']:.3g} N"]
             if div:
                 bits.append("diverges under " + ", ".join(div))
             if unc:
                 bits.append("does not converge under " + ", ".join(unc))
-            if not div and not unc:
+            if not div and not unc and not (b["n_diverged"] or b["n_unconverged"]):
                 bits.append(
-                    f"converges under every condition (t_conv up to {worst['t_conv'].max():.3g} s)"
+                    f"converges under every condition (t_conv up to {others['t_conv'].max():.3g} s)"
                 )
             report.add_summary(f"`{n}`: " + "; ".join(bits) + ".")
 

@@ -326,9 +326,9 @@ class _Run:
         omega = self.omega
         hd, hv = self.heading, self.hub_vel
         hx, hy = hd[..., 0], hd[..., 1]
-        inv = 1.0 / np.sqrt(hx * hx + hy * hy)
-        hx = hx * inv
-        hy = hy * inv
+        hn = np.hypot(hx, hy)
+        hx = hx / hn
+        hy = hy / hn
         vwx, vwy = hv[..., 0], hv[..., 1]
         vx = vwx * hx + vwy * hy
         vy = vwy * hx - vwx * hy
@@ -351,8 +351,8 @@ class _Run:
         cv, ch = self.ch_vel, self.ch_head
         cvx, cvy = cv[:, 0], cv[:, 1]
         chx, chy = ch[:, 0], ch[:, 1]
-        vabs = np.sqrt(cvx * cvx + cvy * cvy)
-        v = (cvx * chx + cvy * chy) / np.sqrt(chx * chx + chy * chy)
+        vabs = np.hypot(cvx, cvy)
+        v = (cvx * chx + cvy * chy) / np.hypot(chx, chy)
         fz_sum = fz[:, 0] + fz[:, 1] + fz[:, 2] + fz[:, 3]
         c = self.k_drag * vabs
         if not self.rr_on_wheel:

@@ -309,3 +309,19 @@ def test_custom_scenario_object():
     tr = simulate(sc, cache=False)
     assert tr.meta["scenario"] == "coast"
     assert Path(os.environ["SMO_TUNE_CACHE"]).exists() or True
+
+
+def test_benchmark_functions_smoke():
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import bench_simulate
+
+    res = bench_simulate.measure(duration=0.05, nsim=2, nthread=1)
+    assert set(res) == {
+        "bare mj_step",
+        "bare Batch.step (2 sims)",
+        "serial simulate",
+        "batch simulate (2 sims)",
+    }
+    assert all(np.isfinite(v) and v > 0 for v in res.values())
+    v = bench_simulate.variants(5, 1.0, seed=3)
+    assert len(v) == 5 and all(0.6 <= x["mu"] <= 1.0 for x in v)

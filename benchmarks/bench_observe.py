@@ -94,7 +94,10 @@ def time_core(traj, gains, repeat: int) -> float:
 
 
 def naive_setting(traj, gains, b: int) -> np.ndarray:
-    """Textbook NumPy loop for setting ``b``: ``(4,)`` arrays, ``np.sign``, forward Euler."""
+    """Textbook NumPy loop for setting ``b``: ``(4,)`` arrays, ``np.sign``, forward Euler.
+
+    (``np.sign(0) = 0``, so its first step differs from ``smo``'s sign(+0) = +1; it is a
+    timing baseline, not a reference.)"""
     g = {k: v[b] for k, v in gains.broadcast().items()}
     dt, y = traj.dt, traj.phi
     U = -traj.radius / traj.inertia

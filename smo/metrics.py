@@ -193,6 +193,7 @@ class HighPass:
             self.sections.append((kind, r1, r2, a1 / a0, a2 / a0, xe, ye))
         self._v = np.empty((chunk,) + shape)
         self._w = np.empty((chunk,) + shape)
+        self._D = np.empty((chunk + 1,) + shape)
         self._t = np.empty(shape)
 
     def input_buffer(self, m: int) -> np.ndarray:
@@ -212,10 +213,10 @@ class HighPass:
                 xe[2 : 2 + m] = out
             v, w = self._v[:m], self._w[:m]
             x0, x1, x2 = xe[2 : 2 + m], xe[1 : 1 + m], xe[:m]
-            if kind == "d2":  # x - 2 x_-1 + x_-2
-                sub(x0, x1, out=v)
-                sub(v, x1, out=v)
-                add(v, x2, out=v)
+            if kind == "d2":  # x - 2 x_-1 + x_-2 = (x - x_-1) - (x_-1 - x_-2)
+                D = self._D[: m + 1]
+                sub(xe[1 : 2 + m], xe[: 1 + m], out=D)
+                sub(D[1:], D[:-1], out=v)
             elif kind == "d1":  # x - x_-1
                 sub(x0, x1, out=v)
             else:
@@ -385,7 +386,10 @@ class StreamingMetrics:
         done = self.conv >= 0
         self.post_sum[done] += csum[done]
         nc = ~done & ~self.diverged
-        anyb = bad.any(axis=0)
+        # 1 + index of the last out-of-band sample (0: none), on small integers
+        rank = np.arange(1, m + 1, dtype=np.uint16 if m > 255 else np.uint8)[:, None, None]
+        lfp1 = np.multiply(bad, rank, dtype=rank.dtype).max(axis=0)
+        anyb = lfp1 > 0
         # streaks whose hold window ends inside this chunk: converged if no bad sample
         # up to the window end
         cand = nc & (self.s0 + self.H < c0 + m)
@@ -403,25 +407,23 @@ class StreamingMetrics:
         cont = rest & ~anyb
         self.streak_sum[cont] += csum[cont]
         restart = rest & anyb
-        # streak restarts after the last bad sample of the chunk
-        end_bad = restart & bad[-1]
+        # the streak restarts after the last bad sample of the chunk
+        end_bad = restart & (lfp1 == m)
         self.s0[end_bad] = c0 + m
         self.streak_sum[end_bad] = 0.0
-        mid = restart & ~bad[-1]
+        mid = restart & (lfp1 < m)
         n_mid = int(np.count_nonzero(mid))
         if n_mid * self.dense_ratio > mid.size:  # many lanes: one pass over the chunk
-            lf = m - 1 - np.argmax(bad[::-1], axis=0)
-            after = np.arange(m)[:, None, None] > lf
+            after = np.arange(m, dtype=rank.dtype)[:, None, None] >= lfp1
             tail = np.sum(sq, axis=0, where=after)
             self.streak_sum[mid] = tail[mid]
-            self.s0[mid] = c0 + lf[mid] + 1
+            self.s0[mid] = c0 + lfp1[mid].astype(np.int64)
         elif n_mid:  # few lanes: gather their columns
             wi, bi = np.nonzero(mid)
-            sub = bad[:, wi, bi]
-            lf = m - 1 - np.argmax(sub[::-1], axis=0)
+            start = lfp1[wi, bi].astype(np.int64)
             rows = np.arange(m)[:, None]
-            self.streak_sum[wi, bi] = np.sum(sq[:, wi, bi], axis=0, where=rows > lf)
-            self.s0[wi, bi] = c0 + lf + 1
+            self.streak_sum[wi, bi] = np.sum(sq[:, wi, bi], axis=0, where=rows >= start)
+            self.s0[wi, bi] = c0 + start
 
     def finalize(self) -> dict[str, np.ndarray]:
         """Per-lane metrics, each ``(4, B)``; see the module docstring."""

@@ -113,7 +113,7 @@ def run(p: SOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
     """
     ityp, sign = sign_mask(S.dtype)
     dt = S.dtype.type(p.dt)
-    ba, M = p.b_alpha, p.M
+    ba, a = p.b_alpha, p.M[2]
     Mag = np.empty((3,) + ba.shape, dtype=S.dtype)  # [b_alpha sqrt|e|, dt beta, (1-a) beta]
     Mag[1:] = p.Bbt
     Mag_bits = Mag.view(ityp)
@@ -131,8 +131,9 @@ def run(p: SOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
         sqrt(T, out=T)
         mul(ba, T, out=Mag[0])
         bor(Mag_bits, sb, out=C_bits)  # C = [c1, dt beta s, (1-a) beta s]
-        mul(M, s, out=n)  # [e, x2, a zf]
-        sub(n, C, out=n)
+        sub(s[:2], C[:2], out=n[:2])
+        mul(a, s[2], out=n[2])
+        sub(n[2], C[2], out=n[2])
         mul(s[1], dt, out=T)
         add(n[0], T, out=n[0])
         add(n[:2], inp[i], out=n[:2])

@@ -300,3 +300,20 @@ def test_mismatch_dataclass_and_result_options(traj):
     res = smo.observe(traj, g, mismatch=mm)
     assert res.options["mismatch"] is mm and dataclasses.is_dataclass(res.options["metrics"])
     assert res.observer == "sosmo" and res.n_settings == 1
+
+
+def test_benchmark_smoke():
+    """bench_observe's functions at tiny size: the table prints, the naive loop runs."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "bench_observe.py"
+    spec = importlib.util.spec_from_file_location("bench_observe", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rows = bench.run((1, 3), n=601, n_naive=101, repeat=1, mem=True)
+    text = bench.report(rows, 601)
+    assert "fosmo" in text and "sosmo" in text and "peak memory" in text
+    tr = bench.make_traj(301)
+    naive = bench.naive_setting(tr, bench.make_gains("sosmo", 2, tr), 1)
+    assert naive.shape == (301, 4) and np.isfinite(naive[:-1]).all()

@@ -186,7 +186,9 @@ def _make_case(
         if k in sc_changes and v is not None:
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise InputError(f"{k} must be a finite number, got {v!r}")
-            if (k in ("mass", "mu", "duration") and v <= 0) or v < 0:
+            if k == "speed" and v < 0:
+                raise InputError(f"speed must be >= 0 m/s, got {v!r}")
+            if k != "speed" and v <= 0:
                 raise InputError(f"{k} must be > 0, got {v!r}")
     sc = sc.replace(**{k: float(v) if isinstance(v, int) else v for k, v in sc_changes.items()})
     car_changes = {k: v for k, v in overrides.items() if k in _CAR_FIELDS}

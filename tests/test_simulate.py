@@ -325,3 +325,16 @@ def test_benchmark_functions_smoke():
     assert all(np.isfinite(v) and v > 0 for v in res.values())
     v = bench_simulate.variants(5, 1.0, seed=3)
     assert len(v) == 5 and all(0.6 <= x["mu"] <= 1.0 for x in v)
+
+
+def test_rolling_resistance_on_the_wheel_is_the_only_extra_term():
+    """In ``"wheel"`` mode the spin-law residual is -M_rr = -f_rr fz r (tire module)."""
+    from models.tire import TireParams, rolling_resistance_moment
+
+    tr = simulate("straight-60", cache=False, duration=2.0, rolling_resistance_on="wheel")
+    m_rr = rolling_resistance_moment(tr.omega, tr.fz, TireParams(), tr.radius)[:-1]
+    res = spin_residual(tr)
+    assert np.abs(m_rr).max() > 5.0  # ~10 N m per wheel: a real term
+    np.testing.assert_allclose(res, -m_rr, atol=0.05 * np.abs(m_rr).max())
+    # and the car now coasts down on its free-rolling rear wheels' tire force
+    assert tr.fx[-1000:, 2:].mean() < -0.5 * 0.012 * tr.fz[-1000:, 2:].mean()

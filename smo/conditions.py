@@ -399,7 +399,7 @@ def check_sosmo(gains: SOSMOGains, b: Bounds, p: float = 0.5) -> pd.DataFrame:
 
 
 def derive_sosmo(
-    b: Bounds, *, margin: float = 1.2, p: float = 0.5, tau: float = 0.03
+    b: Bounds, *, margin: float = 1.2, p: float = 0.5, tau: float = 0.05
 ) -> SOSMOGains:
     """A SOSMO gain set meeting every condition of :func:`check_sosmo`, per wheel.
 
@@ -489,7 +489,7 @@ def derive_fosmo(
     return FOSMOGains.from_damping(l1[None, :], l2[None, :], zeta, b.U)
 
 
-def levant(L: Any, *, tau: float = 0.03) -> SOSMOGains:
+def levant(L: Any, *, tau: float = 0.05) -> SOSMOGains:
     """Levant's differentiator rule: :math:`\\alpha = 1.5\\sqrt{L}`, :math:`\\beta = 1.1 L`.
 
     Parameters

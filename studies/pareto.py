@@ -89,7 +89,7 @@ def tune_observer(
         )
         config = StudyConfig(
             observer=observer,
-            scenarios=tuple(body.scenarios),
+            scenarios=tuple(trajs),
             sampler=body.sampler,
             seed=body.seed,
             nrmse_limit=body.nrmse_max,
@@ -196,10 +196,11 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
     body: ParetoStudy = spec.body  # type: ignore[assignment]
     trajs = {}
     for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
-        trajs[name] = ctx.trajectory(Source(scenario=name, dt=body.dt, t_end=body.t_end))
+        src = Source.of(name, dt=body.dt, t_end=body.t_end)
+        trajs[src.label] = ctx.trajectory(src)
     report.text(
         f"Budget: {body.trials} trials per observer ({body.sampler}, populations of "
-        f"{body.batch}, seed {body.seed}) on {', '.join(body.scenarios)}; one gain set for "
+        f"{body.batch}, seed {body.seed}) on {', '.join(trajs)}; one gain set for "
         f"all scenarios and wheels. Objectives (both minimised): t_conv = max over wheels "
         f"and scenarios of the convergence time [s] (a lane that never converges counts as "
         f"the run length), chattering = mean RMS of the 10 Hz high-passed force estimate "

@@ -119,9 +119,8 @@ def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, 
                 f"({pspec.kind})"
             )
         pb = pspec.body
-        trajs = {
-            s: ctx.trajectory(Source(scenario=s, dt=pb.dt, t_end=pb.t_end)) for s in pb.scenarios
-        }
+        srcs = [Source.of(s, dt=pb.dt, t_end=pb.t_end) for s in pb.scenarios]
+        trajs = {src.label: ctx.trajectory(src) for src in srcs}
         for obs in pb.observers:
             res = pareto.tune_observer(pspec, pb, obs, trajs, ctx)
             knee = res.presets.get("knee")
@@ -135,11 +134,11 @@ def conditions(body: RobustnessStudy) -> list[dict[str, Any]]:
     """The condition list: ``{group, label, source, encoder, mismatch}``."""
     from models.encoder import Encoder, encoder
 
-    base = Source(scenario=body.scenario, dt=body.dt, t_end=body.t_end)
+    base = Source.of(body.scenario, dt=body.dt, t_end=body.t_end)
     out = [
         dict(
             group="baseline",
-            label=f"{body.scenario}, ideal sensor",
+            label=f"{base.label}, ideal sensor",
             source=base,
             encoder=None,
             mismatch=None,
@@ -160,7 +159,7 @@ def conditions(body: RobustnessStudy) -> list[dict[str, Any]]:
             )
         )
     for s in body.surfaces:
-        src = Source(scenario=body.scenario, dt=body.dt, t_end=body.t_end, overrides={"surface": s})
+        src = Source.of(body.scenario, dt=body.dt, t_end=body.t_end, surface=s)
         out.append(dict(group="road", label=f"road {s}", source=src, encoder=None, mismatch=None))
     for m in body.mismatch:
         out.append(
@@ -176,8 +175,8 @@ def conditions(body: RobustnessStudy) -> list[dict[str, Any]]:
         out.append(
             dict(
                 group="scenario",
-                label=sc,
-                source=Source(scenario=sc, dt=body.dt, t_end=body.t_end),
+                label=Source.of(sc).label,
+                source=Source.of(sc, dt=body.dt, t_end=body.t_end),
                 encoder=None,
                 mismatch=None,
             )
@@ -299,7 +298,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
 
     # -- heatmaps --------------------------------------------------------------------
     for hm in body.heatmaps:
-        tr = ctx.trajectory(Source(scenario=hm.scenario, dt=body.dt, t_end=body.t_end))
+        tr = ctx.trajectory(Source.of(hm.scenario, dt=body.dt, t_end=body.t_end))
         log.info("heatmap %s: %s x %s, %d x %d settings", hm.observer, hm.x, hm.y, *hm.n)
         x, y, s = heatmap_grid(hm, tr)
         marks = {}
@@ -309,7 +308,9 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             g = p.gains_for(tr).broadcast(1)
             marks[n] = (float(np.mean(g[hm.x])), float(np.mean(g[hm.y])))
         stem = f"robustness-heatmap-{hm.observer}-{hm.x}-{hm.y}"
-        with report.section(f"{hm.observer.upper()} gain map: {hm.x} × {hm.y} on {hm.scenario}"):
+        with report.section(
+            f"{hm.observer.upper()} gain map: {hm.x} × {hm.y} on {Source.of(hm.scenario).label}"
+        ):
             fixed = ", ".join(f"{k} = {v:g}" for k, v in hm.fixed.items())
             report.text(
                 f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({fixed} fixed), all four wheels "
@@ -330,7 +331,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                         xlabel=_gain_label(hm.x),
                         ylabel=_gain_label(hm.y),
                         zlabel=LABELS[metric],
-                        title=f"{hm.observer.upper()} on {hm.scenario}: "
+                        title=f"{hm.observer.upper()} on {Source.of(hm.scenario).label}: "
                         f"{LABELS[metric].split(',')[0]}",
                         marks=marks,
                         log_z=metric != "t_conv",

@@ -48,6 +48,20 @@ class Source:
     t_end: float | None = None
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
 
+    @classmethod
+    def of(
+        cls, name: str, *, dt: float = 1e-3, t_end: float | None = None, **overrides: Any
+    ) -> Source:
+        """A scenario name, or a ``.npz`` trajectory path (then no overrides)."""
+        if name.endswith(".npz"):
+            if overrides:
+                raise InputError(
+                    f"{name}: a trajectory file cannot take simulate overrides "
+                    f"({', '.join(overrides)}); give a scenario name"
+                )
+            return cls(trajectory=Path(name), dt=dt, t_end=t_end)
+        return cls(scenario=name, dt=dt, t_end=t_end, overrides=dict(overrides))
+
     @property
     def label(self) -> str:
         """Scenario name, or the trajectory file's stem."""
@@ -369,7 +383,7 @@ def _pareto(root: _Table) -> ParetoStudy:
     sim = _simulation(root)
     tu = root.table("tuning")
     observers = tu.str_list("observers", default=list(OBSERVERS), choices=OBSERVERS)
-    scenarios = tu.str_list("scenarios", default=["chicane-60", "chicane-80"])
+    scenarios = [tu.npz(n) for n in tu.str_list("scenarios", default=["chicane-60", "chicane-80"])]
     trials = tu.int("trials", ge=1)
     batch = tu.int("batch", default=64, ge=1)
     sampler = tu.str("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
@@ -402,7 +416,7 @@ def _robustness(root: _Table) -> RobustnessStudy:
     tuned_from = pr.str("tuned_from", default=None)
     pr.done()
     co = root.table("conditions", default={})
-    scenario = co.str("scenario", default="chicane-60")
+    scenario = co.npz(co.str("scenario", default="chicane-60"))
     encoders = co.str_list("encoders", default=[])
     noise = co.float_list("angle_noise", default=[], ge=0)
     surfaces = co.str_list("surfaces", default=[])
@@ -423,7 +437,7 @@ def _robustness(root: _Table) -> RobustnessStudy:
         observer = h.str("observer", choices=OBSERVERS)
         hm = Heatmap(
             observer=observer,
-            scenario=h.str("scenario", default=scenario),
+            scenario=h.npz(h.str("scenario", default=scenario)),
             x=h.str("x"),
             y=h.str("y"),
             x_range=h.range("x_range"),
@@ -447,7 +461,7 @@ def _robustness(root: _Table) -> RobustnessStudy:
         for k in var_raw:
             variations[k] = m.sub("variations").range(k, positive=False)
         mc = MonteCarlo(
-            scenario=m.str("scenario", default=scenario),
+            scenario=m.str("scenario", default=scenario),  # simulate_batch: a name
             n=m.int("n", ge=2),
             seed=m.int("seed", default=0, ge=0),
             variations=variations,
@@ -581,6 +595,12 @@ class _Table:
             return None
         p = Path(v)
         return p if p.is_absolute() else self.base / p
+
+    def npz(self, name: str) -> str:
+        """A scenario name as is; a relative ``.npz`` path made relative to the file."""
+        if name.endswith(".npz") and not Path(name).is_absolute():
+            return str(self.base / name)
+        return name
 
     def str_list(
         self, key: str, *, default: Any = _REQUIRED, choices: tuple | None = None

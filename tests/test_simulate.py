@@ -338,3 +338,18 @@ def test_rolling_resistance_on_the_wheel_is_the_only_extra_term():
     np.testing.assert_allclose(res, -m_rr, atol=0.05 * np.abs(m_rr).max())
     # and the car now coasts down on its free-rolling rear wheels' tire force
     assert tr.fx[-1000:, 2:].mean() < -0.5 * 0.012 * tr.fz[-1000:, 2:].mean()
+
+
+def test_braking_to_standstill_does_not_chatter():
+    """The smooth brake law stops the car without torque reversals or a rolling-back wheel."""
+    from models.scenarios import SpeedPhase
+
+    sc = Scenario("stop", "brake to standstill", 4.0, 8.0, phases=(SpeedPhase(0.2, -4.0, 0.0),))
+    tr = simulate(sc, cache=False)
+    stopped = tr.t > 2.5
+    assert np.abs(tr.vx[stopped]).max() < 0.05  # [m/s]
+    assert tr.omega.min() >= 0.0 and np.all(tr.brake_torque >= 0.0)
+    # omega decays monotonically once stopped: no stick-slip oscillation
+    assert np.all(np.diff(tr.omega[stopped], axis=0) <= 1e-9)
+    res = spin_residual(tr)
+    assert np.abs(res).max() < 0.05 * np.max(tr.radius * np.abs(tr.fx))

@@ -206,8 +206,8 @@ def report(rows: list[dict[str, float]], n: int) -> str:
             lines.append(
                 f"peak memory of observe, {r['observer']}, B={r['B']}, N={n}: "
                 f"{r['peak_mb']:.0f} MB "
-                f"(full history would be {r['B'] * 4 * n * 8 * 3 / 1e6:.0f} MB; target < 200 MB: "
-                f"{'met' if r['peak_mb'] < 200 else 'NOT met'})"
+                f"(one (N, B, 4) float64 history: {r['B'] * 4 * n * 8 / 1e6:.0f} MB; "
+                f"target < 200 MB: {'met' if r['peak_mb'] < 200 else 'NOT met'})"
             )
     lines.append(
         f"NumPy overhead: the core is the 'core/0.7ns' column times slower than the "

@@ -299,29 +299,52 @@ def to_frame(claims: list[Claim]) -> pd.DataFrame:
     )
 
 
-def differences(claims: list[Claim], conditions: pd.DataFrame) -> list[str]:
-    """Why our result differs from the paper's, computed from the convergence conditions.
+def differences(
+    claims: list[Claim],
+    conditions: pd.DataFrame,
+    metrics: pd.DataFrame | None = None,
+    alternatives: dict[str, list[Claim]] | None = None,
+    dt: float | None = None,
+) -> list[str]:
+    """Why our result differs from the paper's, computed from conditions and reruns.
 
     Parameters
     ----------
     claims : list of Claim
+        The verdicts with the paper's gains and start.
     conditions : pandas.DataFrame
         ``smo.conditions.check_fosmo`` / ``check_sosmo`` rows with added ``case`` and
         ``observer`` columns (``condition, text, lhs, rhs, holds`` per wheel).
+    metrics : pandas.DataFrame, optional
+        The metrics frame (its gain columns ``lambda3``, ``beta``, ``tau`` quantify the
+        ripple of each observer's force estimate).
+    alternatives : dict, optional
+        ``{init name: claims}`` — the same claims rechecked with another observer start;
+        a claim that then holds had the start as its cause (a computed test, not a guess).
+    dt : float, optional
+        Sample step [s], for FOSMO's force step ``|λ3|·dt``.
 
     Returns
     -------
     list of str
-        Markdown bullet texts: one per claim that does not hold, with the cause the
-        conditions point to where they point to one, then one per observer and case
-        listing the paper's conditions our run violates.
+        Markdown bullet texts: one per claim that does not hold, with the causes the
+        conditions point to and the rerun's verdict, then one per observer and case listing
+        the paper's conditions our run violates.
     """
     lines: list[str] = []
+    alternatives = alternatives or {}
+    alt = {init: {(c.id, c.case): c for c in cl} for init, cl in alternatives.items()}
 
     def failed(case: str, observer: str, name: str) -> pd.DataFrame | None:
         c = conditions
         g = c[(c["case"] == case) & (c["observer"] == observer) & (c["condition"] == name)]
         return g[~g["holds"].astype(bool)] if len(g) and not g["holds"].all() else None
+
+    def gain(case: str, observer: str, name: str) -> float:
+        if metrics is None or name not in metrics.columns:
+            return float("nan")
+        g = metrics[(metrics["case"] == case) & (metrics["observer"] == observer)][name]
+        return float(g.abs().mean()) if len(g) else float("nan")
 
     for c in claims:
         if c.holds:
@@ -332,14 +355,14 @@ def differences(claims: list[Claim], conditions: pd.DataFrame) -> list[str]:
             if g is not None:
                 why.append(
                     f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {g['lhs'].iloc[0]:.3g} rad/s "
-                    f"vs |x̃2(0)| up to {g['rhs'].max():.3g} rad/s), so x̂1 cannot slide until "
-                    "λ2 has pulled x̂2 up to ω"
+                    f"vs |x̃2(0)| up to {g['rhs'].max():.3g} rad/s): x̂1 cannot slide, and while "
+                    "it cannot, x̂3 integrates λ3·sign(e) unchecked and winds up"
                 )
             if failed(c.case, "fosmo", "force-loop") is not None:
                 why.append(
                     "the averaged force loop (eq. 14) is not Hurwitz: λ3 has the wrong sign for U"
                 )
-        if c.id.startswith("sosmo"):
+        if c.id in ("sosmo-finite-time", "sosmo-tracks-fx"):
             g = failed(c.case, "sosmo", "24")
             if g is not None:
                 why.append(
@@ -348,14 +371,54 @@ def differences(claims: list[Claim], conditions: pd.DataFrame) -> list[str]:
                     f"{', '.join(g['wheel'].astype(str))} (eqs. 24, 27): the sliding mode is "
                     "lost while the force is that large and the estimate saturates at β/|U|"
                 )
-        if c.id == "fosmo-early-chattering" and np.isfinite(c.value):
+            g = failed(c.case, "sosmo", "28")
+            if g is not None:
+                why.append(
+                    f"α = {g['lhs'].iloc[0]:.3g} is far below the bound of eq. (28) "
+                    f"({g['rhs'].max():.3g} with f_max, p = 0.5): with so little α the "
+                    "super-twisting loop is weakly damped and circles the origin slowly"
+                )
+        if c.id in ("fosmo-early-chattering", "sosmo-less-chattering") and not np.isfinite(c.value):
+            why.append("FOSMO diverged (see its finite-time claim), so there is nothing to compare")
+        if c.id == "fosmo-early-chattering":
+            l3 = gain(c.case, "fosmo", "lambda3")
+            step = f" (|λ3|·dt = {l3 * dt:.3g} N per sample)" if dt and np.isfinite(l3) else ""
             why.append(
-                "FOSMO's switching does not die out after the window: x̂3 integrates "
-                "λ3·sign(e) for the whole run, so its ripple (≈ |λ3|·dt per sample) stays"
+                "once converged, FOSMO's switching does not die out after the window: x̂3 "
+                f"integrates λ3·sign(e) for the whole run, so its ripple{step} stays"
             )
+        if c.id == "sosmo-less-chattering":
+            beta, tau = gain(c.case, "sosmo", "beta"), gain(c.case, "sosmo", "tau")
+            l3 = gain(c.case, "fosmo", "lambda3")
+            bits = (
+                f"SOSMO's force estimate is U⁻¹·LPF_τ(z2) with z2 = ±β: the low-pass (τ = "
+                f"{tau * 1e3:.3g} ms) only thins a ±β = ±{beta:.3g} rad/s² square wave"
+                if np.isfinite(beta) and np.isfinite(tau)
+                else "SOSMO's force estimate is a low-passed switching signal"
+            )
+            if np.isfinite(l3) and dt:
+                bits += (
+                    f", whereas FOSMO's x̂3 is an integral that moves by |λ3|·dt = "
+                    f"{l3 * dt:.3g} N per sample"
+                )
+            why.append(bits)
         text = f"**{c.paper} ({c.case})** does not hold here: {c.detail}."
         if why:
-            text += " Cause: " + "; ".join(why) + "."
+            text += " What the conditions and gains point to: " + "; ".join(why) + "."
+        for init, verdicts in alt.items():
+            a = verdicts.get((c.id, c.case))
+            if a is None:
+                continue
+            if a.holds:
+                text += (
+                    f" *Tested:* with the observer start '{init}' it holds ({a.detail}), so "
+                    "the paper's start x̂2(0) = 0 is enough to explain the difference."
+                )
+            else:
+                text += (
+                    f" *Tested:* with the observer start '{init}' it still does not hold "
+                    f"({a.detail}): the start alone does not explain it."
+                )
         lines.append(text)
     # the paper's conditions our runs violate (its proofs then do not cover the run)
     skip = {"lambda3-rule", "19-20", "28"}  # reported in the table; see smo.conditions

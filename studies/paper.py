@@ -323,7 +323,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                     "unit",
                 ],
             )
-        diff = claims_mod.differences(verdicts, conds)
+        diff = claims_mod.differences(verdicts, conds, metrics, alt, first.dt)
         report.text(
             "\n".join(f"- {d}" for d in diff)
             if diff

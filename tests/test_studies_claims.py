@@ -138,6 +138,14 @@ def test_differences_explain_failures_from_the_conditions():
     fin = [s for s in lines if "converges in finite time (60 km/h)" in s]
     assert len(fin) == 1 and "eq. (13)" in fin[0] and "57" in fin[0]
     assert any(s.startswith("FOSMO at 60 km/h violates") for s in lines)
+    # a rerun with another start in which the claim holds names the start as the cause
+    good = claims.evaluate(frame(), PaperClaims())
+    lines = claims.differences(cs, conds, alternatives={"finite-difference": good})
+    fin = next(s for s in lines if "converges in finite time (60 km/h)" in s)
+    assert "'finite-difference' it holds" in fin and "enough to explain" in fin
+    lines = claims.differences(cs, conds, alternatives={"truth": cs})
+    fin = next(s for s in lines if "converges in finite time (60 km/h)" in s)
+    assert "still does not hold" in fin
     # nothing to explain when everything holds and every condition is met
     assert (
         claims.differences(claims.evaluate(frame(), PaperClaims()), conds.assign(holds=True)) == []

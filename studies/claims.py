@@ -245,7 +245,9 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
                     1.0,
                     "×",
                     f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (mean over "
-                    f"wheels): SOSMO/FOSMO = {ratio:.3g} (needs < 1)",
+                    f"wheels): SOSMO/FOSMO = {ratio:.3g} (needs < 1)"
+                    if np.isfinite(ratio)
+                    else f"chattering SOSMO {c_so:.3g} N vs FOSMO undefined (diverged)",
                 )
             )
         for obs, sub in (("fosmo", fo), ("sosmo", so)):

@@ -233,7 +233,9 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                 f"pareto-{observer}-front",
                 res.front,
                 caption=f"{observer.upper()} Pareto front ({len(res.front)} feasible, "
-                "non-dominated trials; t_conv s, chattering N, nrmse %)",
+                "non-dominated trials"
+                + (", 15 evenly spread shown, all in the CSV" if len(res.front) > 15 else "")
+                + "; t_conv s, chattering N, nrmse %)",
                 columns=shown,
                 md=res.front if len(res.front) <= 15 else _thin(res.front, 15),
             )
@@ -343,8 +345,20 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
             f"NRMSE {num(r['nrmse'], '%')} ({conv})"
         )
 
+    gain = ""
+    if all(
+        np.isfinite(float(r[m])) and float(r[m]) > 0
+        for r in (k, p)
+        for m in ("t_conv", "chattering")
+    ):
+        gain = (
+            f" The knee converges {p['t_conv'] / k['t_conv']:.2g}× as fast and chatters "
+            f"{p['chattering'] / k['chattering']:.2g}× less than `{p['preset']}`."
+        )
+    elif np.isfinite(float(k["t_conv"])):
+        gain = f" Unlike `{p['preset']}`, the knee converges on every wheel and scenario."
     out.append(
         f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {desc(k)}; best paper preset "
-        f"`{p['preset']}`: {desc(p)} (max over wheels and scenarios)."
+        f"`{p['preset']}`: {desc(p)} (max over wheels and scenarios).{gain}"
     )
     return out

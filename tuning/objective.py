@@ -88,9 +88,9 @@ def load_scenarios(names: Sequence[str], *, dt: float = 1e-3, seed: int = 0) -> 
             out[name] = Trajectory.load(Path(name))
             continue
         try:
-            import models
+            import importlib
 
-            simulate = models.simulate
+            simulate = importlib.import_module("models.simulate").simulate
         except (ImportError, AttributeError):
             raise InputError(
                 f"scenario {name!r}: the car simulation (models.simulate) is not available; "

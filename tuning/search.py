@@ -9,15 +9,18 @@ Everything Optuna needs to resume is in the storage; nothing is kept elsewhere.
 Storages (``--storage``)
 ------------------------
 * a file path (default ``DIR/journal.log``): Optuna's journal file, crash-safe and shared
-  by several processes on one machine. It is opened with :class:`SyncOnFinishBackend`,
-  Optuna's :class:`~optuna.storages.journal.JournalFileBackend` with one change: it calls
-  ``fsync`` only for records that finish a trial or change the study, not for every
-  record (measured: fsync was ~80 % of the per-trial cost). Every record is still
-  written under the journal's file lock before the call returns, so a killed process
-  (SIGKILL) loses nothing that was told; after a power cut the journal holds every
-  trial whose ``tell`` returned, because the finishing record's ``fsync`` flushes the
-  file's earlier records too. The file format is Optuna's own (``optuna-dashboard
-  FILE`` and ``JournalFileBackend`` read it).
+  by several processes on one machine. It is opened with ``SyncOnFinishBackend``,
+  Optuna's :class:`~optuna.storages.journal.JournalFileBackend` with two changes:
+  (i) it calls ``fsync`` only for records that finish a trial or change the study, not
+  for every record (measured: fsync was ~80 % of the per-trial cost); every record is
+  still written to the file before the call returns, so a killed process (SIGKILL) loses
+  nothing that was told, and after a power cut the journal holds every trial whose
+  ``tell`` returned, because the finishing record's ``fsync`` flushes the file's earlier
+  records too; (ii) its lock is an ``fcntl.flock`` on the journal (``FlockLock``), which
+  the kernel releases when a process dies, where Optuna's symlink lock left behind by a
+  killed worker stalls the others for its 30 s grace period. All workers on one journal
+  must use smo-tune (they all take the same flock); on NFS use an RDB URL. The file
+  format is Optuna's own (``optuna-dashboard FILE`` and ``JournalFileBackend`` read it).
 * ``:memory:`` -- in-memory (tests, throw-away runs);
 * any Optuna RDB URL (``sqlite:///x.db``, ``postgresql://...``): workers on many machines.
 
@@ -26,7 +29,7 @@ scenarios, NRMSE limit, objectives); opening it with other settings, or a study 
 same name with other directions, is refused with :class:`~models.errors.InputError`.
 
 ``n_trials`` is the study's target: a run asks trials until the study holds
-``n_trials`` finished ones (all workers together), so rerunning the same command after
+``n_trials`` COMPLETE ones (all workers together), so rerunning the same command after
 a crash resumes, and a larger ``--trials`` extends the study. Several workers may
 overshoot by at most one batch each.
 """
@@ -39,6 +42,7 @@ import os
 import re
 import socket
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -69,7 +73,10 @@ FORMAT_VERSION = 1
 
 # -- storage ---------------------------------------------------------------------------
 def _journal_backend_class():
-    from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock
+    import fcntl
+
+    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal._file import BaseJournalFileLock
     from optuna.storages.journal._storage import JournalOperation
     from optuna.trial import TrialState
 
@@ -81,31 +88,59 @@ def _journal_backend_class():
     }
     finished = {int(s) for s in TrialState if s.is_finished()}
 
-    class SyncOnFinishBackend(JournalFileBackend):
-        """Optuna's journal file backend that fsyncs only records that finish a trial or
-        change the study (see the module docstring); same file format and lock."""
+    class FlockLock(BaseJournalFileLock):
+        """An exclusive ``fcntl.flock`` on the journal file itself.
+
+        The kernel drops it when its process dies, so a worker killed while writing
+        never leaves a stale lock (Optuna's symlink lock would make the next worker wait
+        out its 30 s grace period). Local file systems only (NFS: use an RDB URL).
+        """
 
         def __init__(self, file_path: str) -> None:
-            self._sync_lock = JournalFileSymlinkLock(file_path)
-            super().__init__(file_path, lock_obj=self._sync_lock)
+            self._path = file_path
+            self._fd: int | None = None
+
+        def acquire(self) -> bool:
+            fd = os.open(self._path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            self._fd = fd
+            return True
+
+        def release(self) -> None:
+            fd, self._fd = self._fd, None
+            if fd is None:
+                raise RuntimeError("journal lock released without being held")
+            try:
+                fcntl.flock(fd, fcntl.LOCK_UN)
+            finally:
+                os.close(fd)
+
+    class SyncOnFinishBackend(JournalFileBackend):
+        """Optuna's journal file backend (same file format) with a :class:`FlockLock`
+        and ``fsync`` only for records that finish a trial or change the study (see the
+        module docstring)."""
+
+        def __init__(self, file_path: str) -> None:
+            self._flock = FlockLock(file_path)
+            super().__init__(file_path, lock_obj=self._flock)
 
         def append_logs(self, logs: list[dict[str, Any]]) -> None:
-            text = "\n".join(_json_dumps(r) for r in logs) + "\n"
+            data = ("\n".join(_json_dumps(r) for r in logs) + "\n").encode("utf-8")
             must_sync = any(
                 r.get("op_code") in study_ops
                 or (r.get("state") is not None and int(r["state"]) in finished)
                 for r in logs
             )
-            while not self._sync_lock.acquire():  # acquire() blocks; False only on timeout
-                time.sleep(0.001)
+            self._flock.acquire()
             try:
-                with open(self._file_path, "ab") as f:
-                    f.write(text.encode("utf-8"))
-                    f.flush()
-                    if must_sync:
-                        os.fsync(f.fileno())
+                fd = self._flock._fd
+                view = memoryview(data)
+                while view:  # O_APPEND: each write lands at the end of the file
+                    view = view[os.write(fd, view) :]
+                if must_sync:
+                    os.fsync(fd)
             finally:
-                self._sync_lock.release()
+                self._flock.release()
 
     return SyncOnFinishBackend
 
@@ -303,7 +338,9 @@ def open_study(config: StudyConfig, storage, *, sampler=None):
             )
         study.set_user_attr(ATTR, want)
         study.set_user_attr("objective_names", list(OBJECTIVES))
-        study.set_metric_names(list(OBJECTIVES))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.set_metric_names(list(OBJECTIVES))
     elif have != want:
         raise InputError(
             f"study {name!r} searches {_describe_identity(have)}; refusing to mix it with "
@@ -318,21 +355,44 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def fail_dead_trials(study) -> list[int]:
-    """Mark as FAIL the RUNNING trials asked by processes of this host that are gone.
+#: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
+ORPHAN_AGE = 600.0
 
-    A process killed mid-batch leaves its asked trials RUNNING; they are harmless to the
-    samplers but would never finish. Trials of other hosts are left alone.
-    Returns the numbers of the trials failed.
+
+def _owner_state(trial) -> str:
+    """``"alive"``, ``"dead"`` or ``"unknown"`` for the process that asked ``trial``."""
+    w = str(trial.user_attrs.get("worker", ""))
+    h, _, pid = w.rpartition(":")
+    if not w or not pid.isdigit():
+        return "unknown"
+    if h != socket.gethostname():
+        return "alive"  # another machine: trust it (Optuna's heartbeat is RDB-only)
+    return "alive" if _alive(int(pid)) else "dead"
+
+
+def fail_dead_trials(study) -> list[int]:
+    """Mark as FAIL the RUNNING trials whose process is gone.
+
+    A process killed mid-batch leaves its asked trials RUNNING. Each trial records
+    ``worker = host:pid`` right after it is asked; trials of this host whose pid is gone
+    are failed, trials of other hosts are left alone, and a trial killed before its
+    record was written (one storage write wide) is failed once older than
+    :data:`ORPHAN_AGE`. Returns the numbers of the trials failed.
     """
+    import datetime
+
     from optuna.trial import TrialState
 
-    host = socket.gethostname()
     failed = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        w = str(t.user_attrs.get("worker", ""))
-        h, _, pid = w.rpartition(":")
-        if h != host or not pid.isdigit() or _alive(int(pid)):
+        owner = _owner_state(t)
+        if owner == "unknown":
+            start = t.datetime_start
+            now = datetime.datetime.now(start.tzinfo) if start else None
+            age = (now - start).total_seconds() if start else 0.0
+            if age < ORPHAN_AGE:
+                continue
+        elif owner == "alive":
             continue
         study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
         failed.append(t.number)
@@ -383,14 +443,18 @@ def preset_params(space: SearchSpace, preset, traj) -> dict[str, float]:
             U = -np.asarray(traj.radius, float) / np.asarray(traj.inertia, float)
             l1, l2, l3 = per["lambda1"], per["lambda2"], per["lambda3"]
             per["zeta"] = np.sqrt(l1 * (l2 / l1) ** 2 / (4.0 * l3 * U))
+
+    def geomean(v: np.ndarray) -> float:
+        return float(v[0]) if np.all(v == v[0]) else float(np.exp(np.mean(np.log(v))))
+
     out = {}
     for p in space.params:
         v = np.asarray(per[p.name], float)
         if space.split == "shared":
-            out[p.name] = float(np.exp(np.mean(np.log(v))))
+            out[p.name] = geomean(v)
         else:
-            out[f"{p.name}_front"] = float(np.exp(np.mean(np.log(v[:2]))))
-            out[f"{p.name}_rear"] = float(np.exp(np.mean(np.log(v[2:]))))
+            out[f"{p.name}_front"] = geomean(v[:2])
+            out[f"{p.name}_rear"] = geomean(v[2:])
     return out
 
 
@@ -485,13 +549,41 @@ def completed_trials_frame(study, space: SearchSpace, nrmse_limit: float | None 
     return pd.DataFrame(rows, columns=cols)
 
 
+def ask_owned(study, worker: str, *, waiting: bool = True):
+    """``study.ask()`` for a trial that carries ``user_attrs["worker"]`` from its first
+    storage record on, so a process killed at any point leaves RUNNING trials that
+    :func:`fail_dead_trials` can attribute.
+
+    New trials are created from a RUNNING template holding the record (one journal
+    record, as ``study.ask`` writes); an enqueued (WAITING) trial is popped by
+    ``study.ask`` and gets the record right after. Relies on Optuna's storage API
+    (``create_new_trial(template_trial=...)``) and, to keep samplers from a stale
+    per-thread trial cache, on ``Study._thread_local`` as ``study.ask`` does; if those
+    are not there it falls back to ``study.ask()`` plus ``set_user_attr``.
+    """
+    import optuna
+    from optuna.trial import TrialState, create_trial
+
+    storage = getattr(study, "_storage", None)
+    local = getattr(study, "_thread_local", None)
+    if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
+        t = study.ask()
+        t.set_user_attr("worker", worker)
+        return t
+    template = create_trial(state=TrialState.RUNNING, user_attrs={"worker": worker})
+    trial_id = storage.create_new_trial(study._study_id, template_trial=template)
+    local.cached_all_trials = None
+    return optuna.Trial(study, trial_id)
+
+
 def _count(study) -> tuple[int, int]:
+    """``(complete, in flight)``: COMPLETE trials, and RUNNING trials of live workers."""
     from optuna.trial import TrialState
 
     trials = study.get_trials(deepcopy=False)
-    finished = sum(t.state.is_finished() for t in trials)
-    running = sum(t.state == TrialState.RUNNING for t in trials)
-    return finished, running
+    complete = sum(t.state == TrialState.COMPLETE for t in trials)
+    running = sum(t.state == TrialState.RUNNING and _owner_state(t) == "alive" for t in trials)
+    return complete, running
 
 
 def run_study(
@@ -503,12 +595,13 @@ def run_study(
     default_storage: Path | None = None,
     on_batch: Callable[[int], None] | None = None,
 ) -> StudyResult:
-    """Run (or continue) the study until it holds ``n_trials`` finished trials.
+    """Run (or continue) the study until it holds ``n_trials`` COMPLETE trials.
 
     Parameters
     ----------
     config : StudyConfig
-    n_trials : int -- target number of finished trials in the study (>= 1).
+    n_trials : int -- target number of COMPLETE trials in the study (>= 1); trials failed
+        by a crash do not count.
     trajectories : ``{scenario: Trajectory}``; default ``load_scenarios(config.scenarios)``.
     progress : show a tqdm bar (stderr) with the current Pareto-front size.
     default_storage : journal path used when ``config.storage`` is ``None``.
@@ -561,11 +654,12 @@ def run_study(
             k = min(int(config.batch), int(n_trials) - finished - running)
             if k <= 0:
                 break
-            trials = [study.ask() for _ in range(k)]
-            params = []
-            for t in trials:
+            waiting = bool(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
+            trials, params = [], []
+            for _ in range(k):
+                t = ask_owned(study, me, waiting=waiting)
+                trials.append(t)
                 params.append(space.suggest(t))
-                t.set_user_attr("worker", me)
             try:
                 res = evaluator(settings_from_params(space, params))
             except BaseException:

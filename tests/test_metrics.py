@@ -182,3 +182,30 @@ def test_window_and_cutoff_checked_against_run():
         smo.observe(tr, g)  # default window starts at 0.5 s
     with pytest.raises(InputError, match="Nyquist"):
         smo.observe(tr, g, metrics={"chatter_start": 0.1, "chatter_cutoff": 600.0})
+
+
+def test_fosmo_streaming_equals_direct_with_a_diverging_neighbour():
+    tr = synthetic("step", duration=2.0, dt=1e-3, fx=300.0, fx_offset=0.0, t_step=0.8)
+    U = -tr.radius / tr.inertia
+    g = smo.FOSMOGains.concat(
+        [
+            smo.FOSMOGains.from_damping(3.0, 150.0, [[1.0], [2.0]], U),
+            smo.FOSMOGains(lambda1=3.0, lambda2=150.0, lambda3=4000.0),  # wrong sign
+        ]
+    )
+    res = smo.observe(tr, g, record=[0, 1, 2], init="finite-difference", chunk=29)
+    m, h = res.metrics, res.history
+    assert m["diverged"].tolist() == [False] * 8 + [True] * 4
+    for _, row in m[~m["diverged"]].iterrows():
+        b, w = int(row["setting"]), "FL FR RL RR".split().index(row["wheel"])
+        ref = metrics_lane(
+            tr.t,
+            h["fx_hat"][:, b, w],
+            tr.fx[:, w],
+            h["omega_hat"][:, b, w],
+            tr.omega[:, w],
+            tr.fz[:, w],
+        )
+        assert row["converged"] == ref["converged"]
+        for k in SCALAR:
+            np.testing.assert_allclose(row[k], ref[k], rtol=1e-9, err_msg=k)

@@ -5,6 +5,7 @@
 scipy load on first use).
 """
 
+from . import conditions, presets  # light: numpy + tomllib only
 from .gains import FOSMOGains, SOSMOGains
 from .metrics import MetricOptions
 from .observe import AGGREGATES, INITS, InitialState, Mismatch, Result, observe
@@ -18,5 +19,7 @@ __all__ = [
     "Mismatch",
     "Result",
     "SOSMOGains",
+    "conditions",
+    "presets",
     "observe",
 ]

@@ -95,13 +95,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nsim", type=int, default=64)
     ap.add_argument("--duration", type=float, default=3.0, help="simulated seconds")
     ap.add_argument("--nthread", type=int, default=0, help="batch threads (0: all CPUs)")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs per row")
     args = ap.parse_args(argv)
     duration, nsim = (0.3, 8) if args.quick else (args.duration, args.nsim)
+    repeat = 1 if args.quick else max(args.repeat, 1)
     os.environ.setdefault("SMO_TUNE_CACHE", tempfile.mkdtemp(prefix="bench-sim-"))
-    res = measure(duration, nsim, args.nthread)
+    runs = [measure(duration, nsim, args.nthread) for _ in range(repeat)]
+    res = {k: min(r[k] for r in runs) for k in runs[0]}  # best of: least disturbed by others
     bare = res["bare mj_step"]
     serial = res["serial simulate"]
-    print(f"{SCENARIO}, dt = 1 ms, {duration:g} s simulated, {os.cpu_count()} CPUs")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"{SCENARIO}, dt = 1 ms, {duration:g} s simulated, {os.cpu_count()} CPUs, "
+        f"best of {repeat}, load average {load:.1f}"
+    )
     print(f"{'row':<28} {'µs/step':>9} {'x real time':>12} {'vs bare mj_step':>16}")
     for name, us in res.items():
         print(f"{name:<28} {us:9.1f} {1e3 / us:12.1f} {us / bare:15.2f}x")

@@ -353,3 +353,26 @@ def test_braking_to_standstill_does_not_chatter():
     assert np.all(np.diff(tr.omega[stopped], axis=0) <= 1e-9)
     res = spin_residual(tr)
     assert np.abs(res).max() < 0.05 * np.max(tr.radius * np.abs(tr.fx))
+
+
+def test_mu_step_acts_per_wheel_where_the_patch_starts():
+    """The driven front wheels meet the wet patch when their hub reaches x = 60 m; at
+    nearly the same force the slip grows by more than 1/mu_wet (Pacejka's similarity)."""
+    tr = simulate("mu-step", cache=False, duration=4.5)
+    x_front = tr.xy[:, 0] + 1.0  # front axle 1.0 m ahead of the CoM (car.xml), straight
+    k = np.abs(tr.slip_ratio[:, 0])
+    steady = tr.t > 2.0  # after the start of the acceleration ramp
+    ratio = k[1:] / np.maximum(k[:-1], 1e-12)
+    jump = int(np.argmax(steady[1:] & (ratio > 1.02)))
+    assert x_front[jump] == pytest.approx(60.0, abs=0.1)  # one step: ~0.02 m
+    assert k[jump + 300] / k[jump - 50] > 1 / 0.7
+    # nothing happens before the hub reaches the patch (x of the step after: 1 ms later)
+    assert np.all(ratio[steady[1:] & (x_front[1:] < 60.0)] < 1.001)
+
+
+def test_mu_noise_is_seeded():
+    a = simulate("straight-60", cache=False, duration=1.0, mu_noise=0.1, seed=1)
+    b = simulate("straight-60", cache=False, duration=1.0, mu_noise=0.1, seed=1)
+    c = simulate("straight-60", cache=False, duration=1.0, mu_noise=0.1, seed=2)
+    np.testing.assert_array_equal(a.slip_ratio, b.slip_ratio)
+    assert not np.array_equal(a.slip_ratio, c.slip_ratio)

@@ -33,14 +33,14 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="a shipped study (main, paper, pareto, robustness) or a study .toml file "
         "(default: main); --list names them",
     )
-    p.add_argument("--out", metavar="DIR", help="report folder (required unless --list)")
+    p.add_argument("--out", metavar="DIR", help="report folder (default: reports/NAME)")
     p.add_argument("--quick", action="store_true", help="the study's [quick] budget (a smoke run)")
     p.add_argument("--list", action="store_true", help="list the shipped studies and exit")
     p.set_defaults(func=_study)
 
 
 def _study(args: argparse.Namespace) -> int:
-    from models.errors import InputError
+    import time
 
     from . import spec as spec_mod
 
@@ -49,11 +49,11 @@ def _study(args: argparse.Namespace) -> int:
             s = spec_mod.load(name)
             print(f"{name:12s} {s.kind:11s} {s.title}")
         return 0
-    if not args.out:
-        raise InputError("--out DIR is required (the report folder)")
     spec = spec_mod.load(args.study, quick=args.quick)
     from .runner import run
 
-    path = run(spec, args.out, quiet=args.quiet)
-    print(f"report: {path}")
+    out = args.out or f"reports/{spec.name}"
+    t0 = time.perf_counter()
+    path = run(spec, out, quiet=args.quiet)
+    print(f"report: {path} ({time.perf_counter() - t0:.0f} s)")
     return 0

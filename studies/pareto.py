@@ -299,7 +299,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             line = (
                 f"{str(r['observer']).upper()}: the search's front "
                 f"{'beats' if better else 'does not beat'} the random sweep "
-                f"(hypervolume {r['hv_search']:.3g} vs {r['hv_random_sweep']:.3g})."
+                f"(hypervolume {r['hv_search']:.4g} vs {r['hv_random_sweep']:.4g})."
             )
             report.add_summary(line)
         if buys:

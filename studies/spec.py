@@ -8,6 +8,25 @@ lists ``[[parts]]``, each naming another study plus its own overrides.
 
 Every error is an :class:`~models.errors.InputError` naming the file, the key and what is
 expected, e.g. ``paper.toml: [claims] nrmse_max: expected a number > 0, got 'ten'``.
+
+Keys by kind (defaults in brackets; the shipped files are commented examples):
+
+``paper``
+    ``[simulation] dt [1e-3], seed [0], t_end [none]``; ``[[cases]] label, scenario |
+    trajectory (.npz, relative to the file), fosmo, sosmo (preset names or paths),
+    overrides [{}]``; ``[observer] init ["paper"], compare_inits [[]]``;
+    ``[claims] chattering_window [2.0 s], chattering_ratio_min [2.0], nrmse_max [10 %]``.
+``pareto``
+    ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo], scenarios (names or
+    .npz) [chicane-60, chicane-80], trials, batch [64], sampler [nsga2], seed [0],
+    nrmse_max [10]``; ``[baseline] presets [[]], random_sweep [true]``.
+``robustness``
+    ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[conditions] scenario,
+    encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
+    ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed,
+    metrics``; ``[montecarlo] scenario, n, seed, variations = {field = [low, high]}``.
+``composite``
+    ``[[parts]] study (name or path), overrides [{}], quick [{}]``.
 """
 
 from __future__ import annotations

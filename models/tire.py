@@ -87,6 +87,7 @@ the standstill wheel mode about critically damped for a ~0.9 kg m^2 wheel at ~3 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -140,6 +141,7 @@ class MagicFormula:
         """Normalised slip stiffness ``B C D`` (slope at zero slip per unit ``mu fz``)."""
         return self.B * self.C * self.D
 
+    @functools.lru_cache(maxsize=256)  # frozen, hashable: bisect once per curve
     def peak_slip(self) -> float:
         r"""Slip ``s > 0`` at which the curve peaks (``inf`` if ``C <= 1``: no peak).
 

@@ -22,7 +22,11 @@
 -->
 <mujoco model="smo-tune-car">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.001" integrator="Euler" cone="pyramidal"/>
+  <!-- eulerdamp off: the dampers are mild enough for explicit Euler up to dt = 5 ms
+       (c dt / m_unsprung < 0.5), and it saves the extra factorisation per step -->
+  <option timestep="0.001" integrator="Euler" cone="pyramidal">
+    <flag eulerdamp="disable"/>
+  </option>
   <size memory="256K"/>
 
   <default>

@@ -1,0 +1,210 @@
+"""Trials per second: the batched, persisted study vs the naive one-setting-per-call loop.
+
+    .venv/bin/python benchmarks/bench_tune.py            # 2000 trials on chicane-60 + chicane-80
+    .venv/bin/python benchmarks/bench_tune.py --quick    # smoke run on short synthetic runs
+
+Paths measured in the same run (same scenarios, NSGA-II, journal file storage):
+
+* ``batched``: ``tuning.search.run_study`` -- ask a population of ``--batch`` trials,
+  one ``smo.observe`` call per scenario for the whole population, tell; journal file
+  through ``SyncOnFinishBackend`` (fsync only for finishing records, flock lock);
+* ``naive``: ``study.optimize(objective, n_trials)`` on Optuna's stock
+  ``JournalFileBackend``, the objective evaluating one setting per call (one
+  ``smo.observe`` call per scenario and trial), the same constraints;
+* breakdown rows: the batched loop on in-memory storage and on Optuna's stock journal
+  backend, and, inside the smo-tune run, the time spent in the batched objective vs in
+  Optuna and the storage, to show where the time goes.
+
+Targets (issue 4): batched persisted 2000-trial study <= 60 s; >= 20x the naive trials/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def scenarios(quick: bool) -> dict:
+    """Ground truth: the paper's chicanes (cached by ``models.simulate``), or for
+    ``--quick`` two 2 s synthetic runs shaped like them."""
+    if not quick:
+        from tuning.objective import load_scenarios
+
+        return load_scenarios(["chicane-60", "chicane-80"])
+    from models.synthetic import synthetic
+
+    out = {}
+    for kmh, base in ((60, 130.0), (80, 165.0)):
+
+        def fx(t, base=base):
+            front = (t >= 0.02) * (base + 0.15 * base * np.sin(2 * np.pi * 0.3 * t))
+            return np.stack([front, front, 0 * t, 0 * t], axis=1)
+
+        out[f"syn-{kmh}"] = synthetic(
+            fx, duration=2.0, omega0=kmh / 3.6 / 0.29, fz=[3436.0, 3436.0, 2449.0, 2449.0]
+        )
+    return out
+
+
+def measure_batched(
+    trajs: dict,
+    n: int,
+    storage: str,
+    *,
+    batch: int = 50,
+    observer: str = "fosmo",
+    stock_journal: bool = False,
+) -> tuple[float, float]:
+    """``(total, observer)`` seconds for a fresh ``run_study`` of ``n`` trials on
+    ``storage``; ``observer`` is the time spent inside the batched objective."""
+    from tuning import objective, search
+
+    cfg = search.StudyConfig(
+        observer=observer, scenarios=tuple(trajs), storage=storage, batch=batch, study_name="bench"
+    )
+    spent = [0.0]
+    real_call = objective.Evaluator.__call__
+
+    def timed(self, settings):
+        t = time.perf_counter()
+        try:
+            return real_call(self, settings)
+        finally:
+            spent[0] += time.perf_counter() - t
+
+    real_open = search.open_storage
+
+    def stock(spec, *, default=None):  # Optuna's own backend: fsync per record, symlink lock
+        import optuna
+
+        be = optuna.storages.journal.JournalFileBackend(str(spec))
+        return optuna.storages.JournalStorage(be), str(spec)
+
+    objective.Evaluator.__call__ = timed
+    if stock_journal:
+        search.open_storage = stock
+    try:
+        t0 = time.perf_counter()
+        search.run_study(cfg, n, trajectories=trajs)
+        return time.perf_counter() - t0, spent[0]
+    finally:
+        objective.Evaluator.__call__ = real_call
+        search.open_storage = real_open
+
+
+def measure_naive(trajs: dict, n: int, storage_path: str, *, observer: str = "fosmo") -> float:
+    """Seconds for ``study.optimize(objective, n)``, one setting per objective call."""
+    import optuna
+
+    from tuning.objective import Evaluator
+    from tuning.space import SearchSpace, settings_from_params
+
+    space = SearchSpace.default(observer)
+    ev = Evaluator(space, trajs)
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(storage_path)
+    )
+    study = optuna.create_study(
+        storage=storage,
+        directions=["minimize", "minimize"],
+        sampler=optuna.samplers.NSGAIISampler(seed=0),
+    )
+
+    def objective(trial):
+        row = ev(settings_from_params(space, [space.suggest(trial)])).iloc[0]
+        trial.set_constraint("nrmse", row["c_nrmse"])
+        trial.set_constraint("diverged", row["c_diverged"])
+        trial.set_constraint("converged", row["c_converged"])
+        return row["t_conv"], row["chattering"]
+
+    t0 = time.perf_counter()
+    study.optimize(objective, n_trials=n)
+    return time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smoke run (small, synthetic)")
+    ap.add_argument("--trials", type=int, default=None, help="batched study size (2000)")
+    ap.add_argument("--naive-trials", type=int, default=None, help="naive loop size (60)")
+    ap.add_argument("--batch", type=int, default=50)
+    ap.add_argument("--observer", default="fosmo", choices=("fosmo", "sosmo"))
+    args = ap.parse_args(argv)
+    warnings.filterwarnings("ignore")
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    n = args.trials or (200 if args.quick else 2000)
+    n_naive = args.naive_trials or (20 if args.quick else 60)
+    trajs = scenarios(args.quick)
+    samples = sum(t.n for t in trajs.values())
+    print(
+        f"scenarios: {', '.join(trajs)} ({samples} samples in all); observer "
+        f"{args.observer}; batch {args.batch}; NSGA-II"
+    )
+    from tuning.objective import Evaluator
+    from tuning.space import SearchSpace
+
+    space = SearchSpace.default(args.observer)
+    Evaluator(space, trajs)(space.sample_random(2, seed=0))  # warm-up: imports, caches
+    rows = []
+    kw = dict(batch=args.batch, observer=args.observer)
+    with tempfile.TemporaryDirectory() as d:
+        t_naive = measure_naive(trajs, n_naive, f"{d}/naive.log", observer=args.observer)
+        rows.append(("naive optimize, 1 setting/call, stock journal", n_naive, t_naive))
+        t_mem, e_mem = measure_batched(trajs, n, ":memory:", **kw)
+        rows.append(("batched ask/tell, in memory", n, t_mem))
+        t_stock, e_stock = measure_batched(trajs, n, f"{d}/stock.log", stock_journal=True, **kw)
+        rows.append(("batched ask/tell, stock journal file", n, t_stock))
+        t_bat, e_bat = measure_batched(trajs, n, f"{d}/batched.log", **kw)
+        rows.append(("batched ask/tell, journal file (smo-tune)", n, t_bat))
+        rows.append(("  of which the batched observer", n, e_bat))
+        rows.append(("  of which Optuna + storage", n, t_bat - e_bat))
+    naive_rate = n_naive / t_naive
+    print(f"\n{'path':<48} {'trials':>7} {'s':>8} {'trials/s':>9} {'ms/trial':>9} {'vs naive':>9}")
+    for name, k, s in rows:
+        print(
+            f"{name:<48} {k:>7} {s:>8.2f} {k / s:>9.1f} {1e3 * s / k:>9.2f} "
+            f"{(k / s) / naive_rate:>8.1f}x"
+        )
+    ratio = (n / t_bat) / naive_rate
+    scale = 2000 / n
+    print("\ntargets:")
+    ok1 = t_bat * scale <= 60.0
+    print(
+        f"  persisted 2000-trial study <= 60 s: {t_bat * scale:.1f} s"
+        f"{' (extrapolated from ' + str(n) + ')' if n != 2000 else ''} -> "
+        f"{'met' if ok1 else 'NOT met'}"
+    )
+    ok2 = ratio >= 20.0
+    print(f"  >= 20x naive trials/s: {ratio:.1f}x -> {'met' if ok2 else 'NOT met'}")
+    opt = {
+        name: (t - e) / n * 1e3
+        for name, t, e in (
+            ("memory", t_mem, e_mem),
+            ("stock", t_stock, e_stock),
+            ("smo-tune", t_bat, e_bat),
+        )
+    }
+    print(
+        f"  where the time goes (batched, smo-tune journal): observer "
+        f"{100 * e_bat / t_bat:.0f} %, Optuna + storage {100 * (t_bat - e_bat) / t_bat:.0f} %"
+    )
+    print(
+        f"  Optuna + storage per trial: memory {opt['memory']:.2f} ms, stock journal "
+        f"{opt['stock']:.2f} ms, smo-tune journal {opt['smo-tune']:.2f} ms"
+    )
+    return 0 if (ok1 and ok2) or args.quick else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

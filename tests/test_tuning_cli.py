@@ -1,0 +1,149 @@
+"""``smo-tune tune`` / ``smo-tune sweep``: outputs, bad input, the sweep's atomic CSV."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from _tuning_synth import chicane_pair
+
+from tuning.cli import main
+
+
+@pytest.fixture(scope="module")
+def scen(tmp_path_factory):
+    d = tmp_path_factory.mktemp("scen")
+    paths = []
+    for name, traj in chicane_pair(duration=2.0).items():
+        traj.save(d / f"{name}.npz")
+        paths.append(str(d / f"{name}.npz"))
+    return ",".join(paths)
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
+
+
+def _err(capsys) -> str:
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "extra,match",
+    [
+        (["--observer", "smo3"], "unknown observer 'smo3'; valid: fosmo, sosmo"),
+        (["--sampler", "cmaes"], "unknown sampler 'cmaes'; valid: nsga2, tpe, gp, random"),
+        (["--trials", "0"], "--trials must be an integer >= 1, got 0"),
+        (["--batch", "0"], "--batch must be an integer >= 1, got 0"),
+        (["--storage", "nosuch://x"], "cannot open database 'nosuch://x'"),
+        (["--scenarios", "nowhere-42"], "unknown scenario 'nowhere-42'; valid: chicane-60"),
+        (["--scenarios", "missing.npz"], "trajectory file 'missing.npz' does not exist"),
+        (["--split", "diagonal"], "unknown split 'diagonal'; valid: shared, front-rear"),
+        (["--nrmse-limit", "-1"], "--nrmse-limit must be a percentage > 0"),
+    ],
+)
+def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
+    args = ["tune", "--observer", "sosmo", "--scenarios", scen, "--trials", "4",
+            "--out", str(tmp_path / "o")]
+    for i in range(0, len(extra), 2):  # later flags win in argparse
+        args += extra[i:i + 2]
+    assert main(args) == 2
+    line = _err(capsys)
+    assert line.startswith("smo-tune tune: error: ") and match in line, line
+
+
+@pytest.mark.parametrize(
+    "grid,match",
+    [
+        ("alpha=0.5:50:log:4,beta=50:2000:log", "NAME=VALUE or NAME=LOW:HIGH:log|lin:COUNT"),
+        ("alpha=1,beta=2", "missing tau"),
+        ("lambda1=1,beta=2,tau=0.1", "unknown gain 'lambda1'"),
+    ],
+)
+def test_sweep_bad_grid_exit_2(tmp_path, capsys, scen, grid, match):
+    args = ["sweep", "--observer", "sosmo", "--scenarios", scen, "--grid", grid,
+            "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    line = _err(capsys)
+    assert line.startswith("smo-tune sweep: error: ") and match in line, line
+    assert not (tmp_path / "o" / "sweep.csv").exists()
+
+
+def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
+    out = tmp_path / "o"
+    args = ["tune", "-q", "--observer", "sosmo", "--scenarios", scen, "--trials", "60",
+            "--batch", "20", "--study-name", "e2e", "--out", str(out)]
+    assert main(args) == 0
+    for name in ("trials.csv", "pareto.csv", "baseline.csv", "hypervolume.json",
+                 "pareto.png", "journal.log"):
+        assert (out / name).is_file(), name
+    trials = pd.read_csv(out / "trials.csv")
+    assert len(trials) == 60 and {"values_t_conv", "values_chattering"} <= set(trials.columns)
+    base = pd.read_csv(out / "baseline.csv")
+    assert len(base) == 60  # same budget
+    hv = json.loads((out / "hypervolume.json").read_text())
+    assert hv["reference"] == [1.1, 1.1] and hv["budget"] == 60
+    front = pd.read_csv(out / "pareto.csv")
+    from smo import presets
+
+    for kind in ("fastest", "smoothest", "knee"):
+        path = out / "presets" / f"e2e-{kind}.toml"
+        p = presets.load(path)
+        assert p.observer == "sosmo" and p.notes["study"] == "e2e"
+        row = front[front["number"] == p.notes["trial"]].iloc[0]
+        assert p.params == {"alpha": row["alpha"], "beta": row["beta"], "tau": row["tau"]}
+    # the exported preset runs through `smo-tune observe --preset PATH`
+    first = scen.split(",")[0]
+    assert main(["observe", "-q", "--trajectory", first, "--preset",
+                 str(out / "presets" / "e2e-knee.toml"), "--no-plots",
+                 "--out", str(tmp_path / "obs")]) == 0
+    # rerun: the study is complete, nothing is asked; a different observer is refused
+    assert main(args) == 0
+    assert len(pd.read_csv(out / "trials.csv")) == 60
+    capsys.readouterr()
+    bad = [a if a != "sosmo" else "fosmo" for a in args]
+    assert main(bad) == 2
+    assert "refusing to mix" in _err(capsys)
+
+
+def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):
+    out = tmp_path / "o"
+    args = ["sweep", "-q", "--observer", "sosmo", "--scenarios", scen, "--grid",
+            "alpha=2:60:log:5,beta=100:600:log:4,tau=0.02:0.08:log:2", "--batch", "7",
+            "--out", str(out)]
+    assert main(args) == 0
+    df = pd.read_csv(out / "sweep.csv")
+    assert len(df) == 40 and df["setting"].tolist() == list(range(40))
+    np.testing.assert_allclose(sorted(set(df["alpha"])), np.geomspace(2, 60, 5), rtol=1e-12)
+    assert df["feasible"].dtype == bool
+    # a crash mid-sweep leaves neither a partial sweep.csv nor a temporary file
+    import tuning.sweep as sweep_mod
+
+    real = sweep_mod.Evaluator.__call__
+    calls = []
+
+    def flaky(self, settings):
+        calls.append(len(settings))
+        if len(calls) == 3:
+            raise RuntimeError("boom")
+        return real(self, settings)
+
+    monkeypatch.setattr(sweep_mod.Evaluator, "__call__", flaky)
+    out2 = tmp_path / "o2"
+    with pytest.raises(RuntimeError, match="boom"):
+        main([a if a != str(out) else str(out2) for a in args])
+    assert calls == [7, 7, 7]
+    assert list(out2.iterdir()) == []
+
+
+def test_sweep_random(tmp_path, scen):
+    out = tmp_path / "o"
+    assert main(["sweep", "-q", "--observer", "fosmo", "--split", "front-rear", "--scenarios",
+                 scen, "--random", "30", "--seed", "4", "--out", str(out)]) == 0
+    df = pd.read_csv(out / "sweep.csv")
+    assert len(df) == 30 and "lambda1_front" in df and "zeta_rear" in df

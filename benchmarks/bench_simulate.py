@@ -8,6 +8,8 @@ Rows, all measured in this run (the machine is shared, so only ratios are meanin
 - ``bare Batch.step``: MuJoCo alone, ``nsim`` simulations on ``mujoco.batch``;
 - ``serial simulate``: ``models.simulate`` (tire model, driver, force application,
   logging, one Python step per ms);
+- ``serial, array tire path``: the same with ``tire_path="array"``, the arithmetic a
+  batch member reproduces bit for bit (the default uses the tire's scalar fast path);
 - ``batch simulate``: ``models.simulate_batch`` with ``nsim`` Monte Carlo variants
   (mu, mass, speed), per simulation-step.
 
@@ -84,6 +86,10 @@ def measure(duration: float = 3.0, nsim: int = 64, nthread: int = 0) -> dict[str
     out["serial simulate"] = (time.perf_counter() - t0) / nstep * 1e6
 
     t0 = time.perf_counter()
+    simulate(SCENARIO, dt=dt, cache=False, duration=duration, tire_path="array")
+    out["serial, array tire path"] = (time.perf_counter() - t0) / nstep * 1e6
+
+    t0 = time.perf_counter()
     simulate_batch(SCENARIO, variants(nsim, duration), dt=dt, cache=False, nthread=nthread)
     out[f"batch simulate ({nsim} sims)"] = (time.perf_counter() - t0) / nstep / nsim * 1e6
     return out
@@ -120,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         f"batch throughput {gain:.1f}x the serial one (target >= 10x): "
         f"{'MET' if gain >= 10 else 'NOT met'}"
     )
+    gain_a = res["serial, array tire path"] / res[f"batch simulate ({nsim} sims)"]
+    print(f"  (vs the serial array-path run a batch member equals bit for bit: {gain_a:.1f}x)")
     return 0
 
 

@@ -320,6 +320,7 @@ def test_benchmark_functions_smoke():
         "bare mj_step",
         "bare Batch.step (2 sims)",
         "serial simulate",
+        "serial, array tire path",
         "batch simulate (2 sims)",
     }
     assert all(np.isfinite(v) and v > 0 for v in res.values())

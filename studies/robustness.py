@@ -296,6 +296,45 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                 )
             report.add_summary(f"`{n}`: " + "; ".join(bits) + ".")
 
+    # -- why the harder scenarios fail: SOSMO's beta against the perturbation -------
+    sos = [n for n in names if presets[n].observer == "sosmo"]
+    if sos:
+        from smo import conditions as cond
+
+        rows = []
+        for c in conditions(body):
+            if c["group"] not in ("baseline", "scenario", "road"):
+                continue
+            tr = ctx.trajectory(c["source"])
+            b = cond.bounds(tr)
+            for n in sos:
+                beta = float(np.mean(presets[n].gains_for(tr).broadcast(1)["beta"]))
+                rows.append(
+                    {
+                        "condition": c["label"],
+                        "fx_max_abs_N": float(np.max(b.x3_max)),
+                        "phi_max_rad_s2": float(np.max(b.phi_max)),
+                        "preset": n,
+                        "beta_rad_s2": beta,
+                        "beta_covers_phi": bool(beta > np.max(b.phi_max)),
+                    }
+                )
+        bf = pd.DataFrame(rows)
+        with report.section("Why the harder scenarios are hard for SOSMO"):
+            report.text(
+                "SOSMO keeps its sliding mode only while β exceeds the perturbation "
+                "|Φ| = |f̂ − f − U·Fx + μ| ≈ r·|Fx|/J (eqs. 24, 27; `smo.conditions.bounds`). "
+                "Braking and accelerating hard need several times the β that the chicane "
+                "needs; where β does not cover max|Φ| the estimate saturates at β/|U| and "
+                "the lane may run away."
+            )
+            report.table(
+                "robustness-beta-vs-perturbation",
+                bf,
+                caption="SOSMO presets: β against the largest perturbation per "
+                "condition (Fx N, Φ and β rad/s²)",
+            )
+
     # -- heatmaps --------------------------------------------------------------------
     for hm in body.heatmaps:
         tr = ctx.trajectory(Source.of(hm.scenario, dt=body.dt, t_end=body.t_end))

@@ -123,3 +123,12 @@ def test_heatmap_needs_every_gain(tmp_path):
     tr = synthetic("constant", duration=0.2)
     with pytest.raises(InputError, match="set tau in 'fixed'"):
         robustness.heatmap_grid(s.body.heatmaps[0], tr)
+
+
+def test_beta_against_the_analytic_perturbation(built):
+    # synthetic truth, no unmodelled torque: max|Phi| = r max|Fx| / J exactly
+    b = pd.read_csv(built / "data/robustness-beta-vs-perturbation.csv")
+    assert set(b["preset"]) == {"paper-sosmo-80"}
+    row = b.iloc[0]
+    np.testing.assert_allclose(row["phi_max_rad_s2"], 0.29 * row["fx_max_abs_N"] / 0.9, rtol=1e-6)
+    assert bool(row["beta_covers_phi"]) == (row["beta_rad_s2"] > row["phi_max_rad_s2"])

@@ -322,6 +322,51 @@ class _Run:
             mu = mu * (t0 + f * (t1 - t0))
         return mu
 
+    def _road_load(self, v: np.ndarray, vabs: np.ndarray) -> np.ndarray:
+        """The driver's feed-forward of drag + rolling resistance (saturated at rest) [N]."""
+        sat = np.minimum(np.maximum(v * (1.0 / V_RR), -1.0), 1.0)
+        return self.k_drag * v * vabs + self.f_rr * self.mass * carmod.GRAVITY * sat
+
+    def prime(self, set_spin: Callable[[np.ndarray], None]) -> None:
+        """Start in steady rolling instead of with a slip transient.
+
+        The driver's first torque demand needs the force ``fx0 = (Cm - T) / r`` on each
+        wheel; the tire starts with the slip that gives it in the linear range,
+        ``kappa0 = fx0 / (B C D mu fz)``, and each wheel spins at the matching
+        ``omega0 = v_x (1 + kappa0) / r`` (``set_spin`` writes it and recomputes the
+        forward stages). Without this, ``kappa = 0`` at ``t = 0`` gives a ~50 ms force
+        overshoot that is an artefact of the initial condition, not of the road.
+        """
+        r = self.r
+        cv, ch = self.ch_vel, self.ch_head
+        vabs = np.hypot(cv[:, 0], cv[:, 1])
+        v = (cv[:, 0] * ch[:, 0] + cv[:, 1] * ch[:, 1]) / np.hypot(ch[:, 0], ch[:, 1])
+        sp = self.driver.speed
+        tau, _ = speed_control(
+            v,
+            self.v_ref[0],
+            self.a_ref[0],
+            self.integ,
+            self.dt,
+            mass=self.mass,
+            radius=r,
+            road_load=self._road_load(v, vabs),
+            wheel_inertia=self.j_sum,
+            params=sp,
+        )
+        cm, t_cmd = split_torque(tau, sp)
+        net = cm - brake_torque(t_cmd, self.omega, sp.brake_omega)
+        if self.rr_on_wheel:
+            net = net - rolling_resistance_moment(self.omega, self.fz, self.tire.params, r)
+        stiff = self.tire.params.longitudinal.stiffness * self.mu() * np.maximum(self.fz, 1.0)
+        kappa0 = np.clip((net / r) / stiff, -0.02, 0.02)  # linear range only
+        hd, hv = self.heading, self.hub_vel
+        hn = np.hypot(hd[..., 0], hd[..., 1])
+        vxw = (hv[..., 0] * hd[..., 0] + hv[..., 1] * hd[..., 1]) / hn
+        set_spin(vxw * (1.0 + kappa0) / r)
+        self.state.kappa[...] = kappa0.reshape(self.state.kappa.shape)
+        np.maximum(self.sd[:, self.layout.s_fz], 0.0, out=self.fz)
+
     def step(self, k: int) -> None:
         """Inputs over ``[t_k, t_{k+1})`` from the state at ``t_k``; log; advance."""
         r, dt, L = self.r, self.dt, self.layout
@@ -363,9 +408,7 @@ class _Run:
         self.xfrc[:, L.chassis_body, 1] = -c * cvy
         # driver
         sp = self.driver.speed
-        # feed-forward of the road load, with the rolling resistance's own saturation
-        sat = np.minimum(np.maximum(v * (1.0 / V_RR), -1.0), 1.0)
-        road_load = self.k_drag * v * vabs + self.f_rr * self.mass * carmod.GRAVITY * sat
+        road_load = self._road_load(v, vabs)
         tau, self.integ = speed_control(
             v,
             self.v_ref[k],
@@ -624,6 +667,13 @@ def simulate(
         lambda: np.array([data.time]),
         layout.inertia,
     )
+    spin = list(layout.spin_dof)
+
+    def set_spin(omega: np.ndarray) -> None:
+        data.qvel[spin] = omega[0]
+        mujoco.mj_forward(model, data)
+
+    run.prime(set_spin)
     run.run(progress)
     traj = run.trajectories()[0]
     if cache:
@@ -731,6 +781,13 @@ def simulate_batch(
 
         inertia = np.stack([CarLayout.of(m).inertia for m in per_sim])
         run = _Run(sub, layout, sd, ctrl, xfrc, advance, lambda: tbind.reshape(-1), inertia)
+        spin = list(layout.spin_dof)
+
+        def set_spin(omega: np.ndarray) -> None:
+            qvel[:, spin] = omega
+            batch.forward()
+
+        run.prime(set_spin)
         run.run(progress)
         for i, traj in zip(todo, run.trajectories()):
             out[i] = traj

@@ -377,3 +377,19 @@ def test_mu_noise_is_seeded():
     c = simulate("straight-60", cache=False, duration=1.0, mu_noise=0.1, seed=2)
     np.testing.assert_array_equal(a.slip_ratio, b.slip_ratio)
     assert not np.array_equal(a.slip_ratio, c.slip_ratio)
+
+
+def test_start_is_steady_rolling(runs):
+    """Before the chicane (first second, straight, constant speed) the car is in
+    equilibrium from t = 0: no start-up slip transient in the forces or the spin."""
+    tr = runs["chicane-60"]
+    first = tr.t < 1.0
+    fx = tr.fx[first, :2]
+    assert np.ptp(fx, axis=0).max() < 0.02 * np.abs(fx).mean()
+    assert np.ptp(tr.omega[first], axis=0).max() < 1e-3 * tr.omega[0].mean()
+    # and the driven wheels' force balances the road load (drag, rolling) at 60 km/h
+    car = tr.meta["car"]
+    v = tr.vx[0]
+    road = 0.5 * car["air_density"] * car["drag_area"] * v**2
+    road += car["rolling_resistance"] * 1200 * GRAVITY
+    assert fx[0].sum() == pytest.approx(road, rel=0.02)

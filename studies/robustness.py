@@ -201,7 +201,19 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
     y = np.geomspace(*hm.y_range, ny)
     X, Y = np.meshgrid(x, y)  # (ny, nx), row-major: setting = iy * nx + ix
     cls = smo.FOSMOGains if hm.observer == "fosmo" else smo.SOSMOGains
-    fields = dict(hm.fixed)
+    fields: dict[str, Any] = {}
+    if hm.fixed_from:
+        from smo import presets as presets_mod
+
+        p = presets_mod.load(hm.fixed_from)
+        if p.observer != hm.observer:
+            raise InputError(
+                f"heatmap fixed_from: {hm.fixed_from!r} is a {p.observer} preset, the map is "
+                f"{hm.observer}"
+            )
+        g = p.gains_for(traj).broadcast(1)
+        fields.update({k: float(np.mean(v)) for k, v in g.items()})
+    fields.update(hm.fixed)
     fields[hm.x] = X.ravel()[:, None]
     fields[hm.y] = Y.ravel()[:, None]
     missing = [f for f in cls.fields if f not in fields]
@@ -219,6 +231,9 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
     s = summarise(res.metrics, ["setting"])
     s[hm.x] = X.ravel()[s["setting"].to_numpy()]
     s[hm.y] = Y.ravel()[s["setting"].to_numpy()]
+    for k, v in fields.items():
+        if k not in (hm.x, hm.y):
+            s[k] = float(v)
     return x, y, s
 
 
@@ -341,19 +356,29 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         log.info("heatmap %s: %s x %s, %d x %d settings", hm.observer, hm.x, hm.y, *hm.n)
         x, y, s = heatmap_grid(hm, tr)
         marks = {}
+        other = [
+            f
+            for f in s.columns
+            if f in ("alpha", "beta", "tau", "lambda1", "lambda2", "lambda3")
+            and f not in (hm.x, hm.y)
+        ]
+        fixed_txt = ", ".join(f"{k} = {float(s[k].iloc[0]):.3g}" for k in other)
         for n, p in presets.items():
             if p.observer != hm.observer:
                 continue
             g = p.gains_for(tr).broadcast(1)
-            marks[n] = (float(np.mean(g[hm.x])), float(np.mean(g[hm.y])))
+            rest = ", ".join(f"{k} = {float(np.mean(g[k])):.3g}" for k in other)
+            label = n + (f" ({rest})" if rest and rest != fixed_txt else "")
+            marks[label] = (float(np.mean(g[hm.x])), float(np.mean(g[hm.y])))
         stem = f"robustness-heatmap-{hm.observer}-{hm.x}-{hm.y}"
         with report.section(
             f"{hm.observer.upper()} gain map: {hm.x} × {hm.y} on {Source.of(hm.scenario).label}"
         ):
-            fixed = ", ".join(f"{k} = {v:g}" for k, v in hm.fixed.items())
+            src = f" from {hm.fixed_from}" if hm.fixed_from else ""
             report.text(
-                f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({fixed} fixed), all four wheels "
-                "each; hatched cells: a wheel never converged or diverged."
+                f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({fixed_txt} fixed{src}), all four "
+                "wheels each; hatched cells: a wheel never converged or diverged. A preset "
+                "whose other gains differ from the map's says so in the legend."
             )
             report.csv(stem, s)
             for metric in hm.metrics:

@@ -23,8 +23,9 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
 ``robustness``
     ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[conditions] scenario,
     encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
-    ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed,
-    metrics``; ``[montecarlo] scenario, n, seed, variations = {field = [low, high]}``.
+    ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed [{}],
+    fixed_from [none] (a preset for the other gains), metrics``; ``[montecarlo] scenario,
+    n, seed, variations = {field = [low, high]}``.
 ``composite``
     ``[[parts]] study (name or path), overrides [{}], quick [{}]``.
 """
@@ -153,7 +154,11 @@ class Mismatch:
 
 @dataclasses.dataclass(frozen=True)
 class Heatmap:
-    """A gain grid (log-spaced ``x`` by ``y``) of one observer on one scenario."""
+    """A gain grid (log-spaced ``x`` by ``y``) of one observer on one scenario.
+
+    The other gains come from ``fixed`` (numbers) or else from the preset ``fixed_from``
+    (resolved on the scenario's trajectory).
+    """
 
     observer: str
     scenario: str
@@ -164,6 +169,7 @@ class Heatmap:
     n: tuple[int, int]
     fixed: dict[str, float]
     metrics: tuple[str, ...]
+    fixed_from: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -463,11 +469,10 @@ def _robustness(root: _Table) -> RobustnessStudy:
             y_range=h.range("y_range"),
             n=tuple(h.int_list("n", length=2, ge=2)),  # type: ignore[arg-type]
             fixed={
-                k: float(v)
-                for k, v in h.get(
-                    "fixed", default={}, kind=dict, what="a table of gain values"
-                ).items()
+                k: h.sub("fixed").float(k, gt=0)
+                for k in h.get("fixed", default={}, kind=dict, what="a table of gain values")
             },
+            fixed_from=h.str("fixed_from", default=None),
             metrics=tuple(h.str_list("metrics", default=["t_conv", "chattering", "nrmse_force"])),
         )
         h.done()

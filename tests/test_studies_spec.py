@@ -135,7 +135,7 @@ def test_pareto_and_robustness_validation(tmp_path):
     text = (
         spec.resolve("robustness")
         .read_text()
-        .replace("x_range = [0.5, 50.0]", "x_range = [50.0, 0.5]", 1)
+        .replace("x_range = [0.3, 100.0]", "x_range = [100.0, 0.3]", 1)
     )
     with pytest.raises(InputError, match=r"x_range: expected \[low, high\] with 0 < low < high"):
         spec.load(write(tmp_path, text, "robustness.toml"))

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import logging
 import math
 import os
 import shutil
@@ -39,6 +40,7 @@ if TYPE_CHECKING:
     from .spec import Spec
 
 MANIFEST = "study.json"
+log = logging.getLogger("studies")
 
 
 # ---------------------------------------------------------------------------------------
@@ -241,6 +243,7 @@ class Report:
             # figures use constrained layout, so no bbox_inches="tight" (a second draw)
             fig.savefig(tmp, dpi=dpi)
         plt.close(fig)
+        log.info("  wrote %s", rel)
         self.blocks.append(f"![{caption}]({rel})\n\n*{caption}*")
         return rel
 

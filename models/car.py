@@ -23,6 +23,7 @@ with the sprung (chassis) mass :math:`m_s` and the axle positions :math:`x_f, x_
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 from dataclasses import dataclass
@@ -108,6 +109,43 @@ def xml_sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def _parse(data: bytes, p: Path):
+    """``MjSpec`` of the XML; parse errors become ``InputError`` naming the file."""
+    try:
+        spec = mujoco.MjSpec.from_string(data.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        msg = " ".join(str(exc).split())
+        raise InputError(f"car model {str(p)!r} is not valid MJCF: {msg}") from None
+    spec.modelfiledir = str(p.parent)
+    return spec
+
+
+@functools.lru_cache(maxsize=8)
+def _base_info(data: bytes, path: str) -> dict:
+    """Masses, axle positions and spring rates of the model as written (compiled once)."""
+    p = Path(path)
+    spec = _parse(data, p)
+    try:
+        base = spec.compile()
+    except ValueError as exc:
+        msg = " ".join(str(exc).split())
+        raise InputError(f"car model {str(p)!r} is not valid MJCF: {msg}") from None
+    try:
+        cid = base.body("chassis").id
+        corners = {c: base.body(f"{c}_corner").id for c in CORNERS}
+        k = {c: float(base.jnt_stiffness[base.joint(f"{c}_susp").id]) for c in CORNERS}
+    except KeyError as exc:
+        raise InputError(f"car model {str(p)!r} lacks the element {exc}") from None
+    return {
+        "total": float(mujoco.mj_getTotalmass(base)),
+        "m_chassis": float(base.body_mass[cid]),
+        "x_cg": float(base.body_ipos[cid][0]),
+        "x_f": float(base.body_pos[corners["fl"]][0]),
+        "x_r": float(base.body_pos[corners["rl"]][0]),
+        "k": k,
+    }
+
+
 def build_model(car: CarParams, path: str | Path | None = None, *, dt: float = 1e-3):
     """Compile the car for ``car`` and time step ``dt``.
 
@@ -133,47 +171,23 @@ def build_model(car: CarParams, path: str | Path | None = None, *, dt: float = 1
         the unsprung mass.
     """
     p, data = read_xml(path)
-    try:
-        spec = mujoco.MjSpec.from_string(data.decode("utf-8"))
-        spec.modelfiledir = str(p.parent)
-        base = spec.compile()
-    except (ValueError, UnicodeDecodeError) as exc:
-        msg = " ".join(str(exc).split())
-        raise InputError(f"car model {str(p)!r} is not valid MJCF: {msg}") from None
-    try:
-        chassis = spec.body("chassis")
-        if chassis is None:
-            raise KeyError("chassis")
-        cid = base.body("chassis").id
-        corners = {c: base.body(f"{c}_corner").id for c in CORNERS}
-        susp = {c: spec.joint(f"{c}_susp") for c in CORNERS}
-        if any(j is None for j in susp.values()):
-            raise KeyError("<corner>_susp")
-    except KeyError as exc:
-        raise InputError(f"car model {str(p)!r} lacks the element {exc}") from None
-
-    total = float(mujoco.mj_getTotalmass(base))
-    m_chassis0 = float(base.body_mass[cid])
-    unsprung = total - m_chassis0
+    info = _base_info(data, str(p))
+    spec = _parse(data, p)
+    unsprung = info["total"] - info["m_chassis"]
     if car.mass <= unsprung:
         raise InputError(
             f"mass must be > the unsprung mass {unsprung:.0f} kg of {p.name}, got {car.mass!r}"
         )
     m_chassis = car.mass - unsprung
-    scale = m_chassis / m_chassis0
+    chassis = spec.body("chassis")
     chassis.mass = m_chassis
-    chassis.inertia = np.asarray(chassis.inertia) * scale
-
+    chassis.inertia = np.asarray(chassis.inertia) * (m_chassis / info["m_chassis"])
     # static corner loads -> spring references (equilibrium at q = 0)
-    x_cg = float(base.body_ipos[cid][0])
-    x_f = float(base.body_pos[corners["fl"]][0])
-    x_r = float(base.body_pos[corners["rl"]][0])
-    share_f = (x_cg - x_r) / (x_f - x_r)
+    share_f = (info["x_cg"] - info["x_r"]) / (info["x_f"] - info["x_r"])
     for c in CORNERS:
         share = share_f if c in ("fl", "fr") else 1.0 - share_f
         load = 0.5 * m_chassis * GRAVITY * share
-        k = float(base.jnt_stiffness[base.joint(f"{c}_susp").id])
-        susp[c].springref = -load / k
+        spec.joint(f"{c}_susp").springref = -load / info["k"][c]
     spec.option.timestep = dt
     try:
         return spec.compile()

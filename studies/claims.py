@@ -12,8 +12,9 @@ FOSMO "convergence of the  every wheel's FOSMO force estimate enters the band an
 estimated force ... in     (``converged``, finite ``t_conv``), nothing diverged
 finite time"
 "chattering for t in       FOSMO's chattering (RMS of the 10 Hz high-passed force
-[0, 2 s]"                  estimate) in ``[0, window]`` is at least ``ratio_min`` times
-                           its value after ``window`` (mean over wheels)
+[0, 2 s]"                  estimate) in ``[start, window]`` (start 0.5 s: past the
+                           start-up transient) is at least ``ratio_min`` times its value
+                           after ``window`` (mean over wheels)
 SOSMO "good convergence    every wheel's SOSMO force estimate converges, none diverged
 in finite time"
 "the chattering            SOSMO's chattering (design metric, mean over wheels) is below
@@ -86,16 +87,23 @@ class Claim:
 
 
 def chattering_split(
-    t: np.ndarray, fx_hat: np.ndarray, window: float, *, cutoff: float = 10.0
+    t: np.ndarray,
+    fx_hat: np.ndarray,
+    window: float,
+    *,
+    start: float = 0.0,
+    cutoff: float = 10.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Chattering of a force estimate inside ``[0, window]`` and after it.
+    """Chattering of a force estimate inside ``[start, window]`` and after ``window``.
 
     The design's chattering metric (RMS of the estimate high-passed by a 2nd-order
-    Butterworth at ``cutoff`` Hz), split at ``t = t[0] + window``:
+    Butterworth at ``cutoff`` Hz, filter state zero at ``t[0]``), split at
+    ``t_0 + window``; ``start`` leaves out the start-up transient as ``smo.metrics``
+    does (its ``chatter_start``, 0.5 s):
 
     .. math::
 
-        c_{early} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t \\le t_0 + w},
+        c_{early} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t_0 + s \\le t \\le t_0 + w},
         \\qquad c_{late} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t > t_0 + w}
 
     Parameters
@@ -106,6 +114,8 @@ def chattering_split(
         Force estimates [N] for L lanes (e.g. the four wheels).
     window : float
         Split time after the start [s].
+    start : float
+        Start of the early part after ``t[0]`` [s], ``< window``.
     cutoff : float
         High-pass cutoff [Hz].
 
@@ -124,14 +134,16 @@ def chattering_split(
     sos = butter(2, cutoff, btype="highpass", fs=fs, output="sos")
     finite = np.all(np.isfinite(x), axis=0)
     hp = sosfilt(sos, np.where(np.isfinite(x), x, 0.0), axis=0)
-    early_mask = t <= t[0] + window
+    rel = t - t[0]
+    early_mask = (rel >= start) & (rel <= window)
+    late_mask = rel > window
 
     def rms(mask: np.ndarray) -> np.ndarray:
         if not mask.any():
             return np.full(x.shape[1], np.nan)
         return np.sqrt(np.mean(hp[mask] ** 2, axis=0))
 
-    early, late = rms(early_mask), rms(~early_mask)
+    early, late = rms(early_mask), rms(late_mask)
     early[~finite] = np.nan
     late[~finite] = np.nan
     return early, late
@@ -209,7 +221,8 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
             late = _nanmean(fo["chatter_late"])
             ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
             detail = (
-                f"chattering {early:.3g} N in [0, {th.chattering_window:g} s] vs {late:.3g} N "
+                f"chattering {early:.3g} N in [{th.chattering_start:g}, "
+                f"{th.chattering_window:g} s] vs {late:.3g} N "
                 f"after (mean over wheels): ratio {ratio:.3g} (needs ≥ "
                 f"{th.chattering_ratio_min:g})"
                 if np.isfinite(ratio)

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 
     from .report import Report
     from .runner import Context
-    from .spec import PaperStudy, Spec
+    from .spec import PaperClaims, PaperStudy, Spec
 
 log = logging.getLogger("studies")
 
@@ -46,7 +46,7 @@ METRIC_COLUMNS = (
 )
 
 
-def observe_case(traj, preset_name: str, observer: str, window: float, init: str = "paper"):  # noqa: ANN001,E501
+def observe_case(traj, preset_name: str, observer: str, th: PaperClaims, init: str = "paper"):  # noqa: ANN001,E501
     """Run one preset on one trajectory; returns (metrics rows, fx_hat, omega_hat, gains).
 
     ``fx_hat``/``omega_hat`` have shape ``(N, 4)``; the rows carry the design's metrics
@@ -67,7 +67,9 @@ def observe_case(traj, preset_name: str, observer: str, window: float, init: str
     m = m[m["setting"] == 0].copy()
     fx_hat = np.asarray(res.history["fx_hat"])[:, 0, :]
     omega_hat = np.asarray(res.history["omega_hat"])[:, 0, :]
-    early, late = claims_mod.chattering_split(traj.t, fx_hat, window)
+    early, late = claims_mod.chattering_split(
+        traj.t, fx_hat, th.chattering_window, start=th.chattering_start
+    )
     order = {w: j for j, w in enumerate(WHEELS)}
     idx = [order[str(w)] for w in m["wheel"]]
     m["chatter_early"] = early[idx]
@@ -95,7 +97,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
     for case, obs in ctx.progress(jobs, desc="observers", unit="run"):
         tr = trajs[case.label]
         name = case.fosmo if obs == "fosmo" else case.sosmo
-        m, fx_hat, omega_hat, gains = observe_case(tr, name, obs, th.chattering_window, body.init)
+        m, fx_hat, omega_hat, gains = observe_case(tr, name, obs, th, body.init)
         m["case"] = case.label
         m["scenario"] = case.source.label
         frames.append(m)
@@ -118,7 +120,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         rows = []
         for case, obs in ctx.progress(jobs, desc=f"observers, init {init}", unit="run"):
             name = case.fosmo if obs == "fosmo" else case.sosmo
-            m, *_ = observe_case(trajs[case.label], name, obs, th.chattering_window, init)
+            m, *_ = observe_case(trajs[case.label], name, obs, th, init)
             m["case"] = case.label
             m["scenario"] = case.source.label
             rows.append(m)
@@ -245,7 +247,8 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         report.text(
             "t_conv: first time the force error stays inside the band (max(50 N, 5 % of "
             "max|Fx|)) for 0.5 s; chattering: RMS of the 10 Hz high-passed force "
-            f"estimate over the run, and split at {th.chattering_window:g} s "
+            f"estimate from 0.5 s on, and split into [{th.chattering_start:g}, "
+            f"{th.chattering_window:g} s] and after "
             "(chatter_early / chatter_late); NRMSE: force RMSE after t_conv as a % of the "
             "wheel's mean normal load."
         )
@@ -279,7 +282,8 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         cf = claims_mod.to_frame(verdicts)
         report.text(
             "Each claim is computed from the metrics above with the thresholds of the study "
-            f"file (chattering window {th.chattering_window:g} s, early/late ratio ≥ "
+            f"file (chattering window [{th.chattering_start:g}, {th.chattering_window:g} s] vs "
+            f"after, early/late ratio ≥ "
             f"{th.chattering_ratio_min:g}, NRMSE < {th.nrmse_max:g} %)."
         )
         lines = [f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {c.detail}" for c in verdicts]

@@ -15,7 +15,8 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
     ``[simulation] dt [1e-3], seed [0], t_end [none]``; ``[[cases]] label, scenario |
     trajectory (.npz, relative to the file), fosmo, sosmo (preset names or paths),
     overrides [{}]``; ``[observer] init ["paper"], compare_inits [[]]``;
-    ``[claims] chattering_window [2.0 s], chattering_ratio_min [2.0], nrmse_max [10 %]``.
+    ``[claims] chattering_window [2.0 s], chattering_start [0.5 s], chattering_ratio_min
+    [2.0], nrmse_max [10 %]``.
 ``pareto``
     ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo], scenarios (names or
     .npz) [chicane-60, chicane-80], trials, batch [64], sampler [nsga2], seed [0],
@@ -103,12 +104,15 @@ class PaperClaims:
     """Thresholds that turn the paper's wording into checks (see ``studies.claims``).
 
     ``chattering_window`` [s]: FOSMO's "chattering for t in [0, 2 s]" compares the RMS of
-    the 10 Hz high-passed force estimate in ``[0, window]`` with the rest of the run; it
-    holds when the ratio is at least ``chattering_ratio_min``. ``nrmse_max`` [% of mean
+    the 10 Hz high-passed force estimate in ``[chattering_start, window]`` with the rest of
+    the run; it holds when the ratio is at least ``chattering_ratio_min``. The first
+    ``chattering_start`` seconds are the start-up transient (convergence, not chattering;
+    ``smo.metrics`` leaves out the same 0.5 s). ``nrmse_max`` [% of mean
     Fz]: "tracks Fx" holds when every wheel's force NRMSE after convergence is below it.
     """
 
     chattering_window: float = 2.0
+    chattering_start: float = 0.5
     chattering_ratio_min: float = 2.0
     nrmse_max: float = 10.0
 
@@ -393,6 +397,7 @@ def _paper(root: _Table) -> PaperStudy:
     cl = root.table("claims", default={})
     claims = PaperClaims(
         chattering_window=cl.float("chattering_window", default=2.0, gt=0),
+        chattering_start=cl.float("chattering_start", default=0.5, ge=0),
         chattering_ratio_min=cl.float("chattering_ratio_min", default=2.0, gt=0),
         nrmse_max=cl.float("nrmse_max", default=10.0, gt=0),
     )

@@ -23,6 +23,13 @@ def test_chattering_split_against_analytic_rms():
     # |H(0.5 Hz)| = 0.0025 (slow part ~0.5 N RMS); the start-up transient is short.
     np.testing.assert_allclose(early[0], a / np.sqrt(2), rtol=0.03)
     assert late[0] < 3.0 and early[1] < 3.0 and late[1] < 1.0
+    # a start-up transient (a 2 kN spike in the first 0.1 s) is left out with start=0.5
+    x_spike = x.copy()
+    x_spike[t < 0.1, 0] += 2000.0
+    e0, _ = claims.chattering_split(t, x_spike, 2.0)
+    e5, _ = claims.chattering_split(t, x_spike, 2.0, start=0.5)
+    assert e0[0] > 2 * a
+    np.testing.assert_allclose(e5[0], a / np.sqrt(2), rtol=0.03)
     # a non-finite lane gives NaN, not a number
     x[100, 1] = np.nan
     early, late = claims.chattering_split(t, x, 2.0)

@@ -161,10 +161,15 @@ class HighPass:
     r"""Cascaded biquads run along time, chunk by chunk, for ``(4, B)`` lanes.
 
     Direct form I per section, with the numerator normalised by its first coefficient
-    (:math:`b_0`, folded into :attr:`gain`): the FIR part is vectorised over the chunk
-    (for a Butterworth high-pass it is :math:`\Delta^2 x` or :math:`\Delta x`), the
-    recursive part :math:`y_i = v_i - a_1 y_{i-1} - a_2 y_{i-2}` is one ufunc pass per
-    sample over all lanes. Same transfer function and zero initial state as
+    (:math:`b_0`, folded into :attr:`gain`):
+
+    .. math:: y_i = x_i + r_1 x_{i-1} + r_2 x_{i-2} - a_1 y_{i-1} - a_2 y_{i-2}
+
+    (for a Butterworth high-pass :math:`r_1 = -2, r_2 = 1`, so the input's level cancels
+    before the recursion). Input and output of a section are interleaved in one buffer,
+    ``Z[i] = [x_i, y_i]``, so the five terms of one sample are five consecutive rows
+    ``Z[i-2], Z[i-1], x_i`` and the sample is a single matrix-vector product (BLAS
+    ``gemv``) over all lanes. Same transfer function and zero initial state as
     ``scipy.signal.sosfilt(sos, x, zi=0)``; equal to it up to rounding.
 
     Parameters
@@ -177,63 +182,39 @@ class HighPass:
     """
 
     def __init__(self, sos: np.ndarray, shape: tuple[int, ...], chunk: int) -> None:
+        self.shape = tuple(shape)
         self.sections = []
         self.gain = 1.0
         for b0, b1, b2, a0, a1, a2 in np.asarray(sos, dtype=float):
-            r1, r2 = b1 / b0, b2 / b0
-            if np.isclose(r1, -2.0, rtol=1e-12) and np.isclose(r2, 1.0, rtol=1e-12):
-                kind = "d2"
-            elif np.isclose(r1, -1.0, rtol=1e-12) and r2 == 0.0:
-                kind = "d1"
-            else:
-                kind = "gen"
             self.gain *= b0 / a0
-            xe = np.zeros((chunk + 2,) + shape)
-            ye = np.zeros((chunk + 2,) + shape)
-            self.sections.append((kind, r1, r2, a1 / a0, a2 / a0, xe, ye))
-        self._v = np.empty((chunk,) + shape)
-        self._w = np.empty((chunk,) + shape)
-        self._D = np.empty((chunk + 1,) + shape)
-        self._t = np.empty(shape)
+            # coefficients of the rows [x_-2, y_-2, x_-1, y_-1, x_0]
+            coef = np.array([b2 / b0, -a2 / a0, b1 / b0, -a1 / a0, 1.0])
+            self.sections.append((coef, np.zeros((chunk + 2, 2) + self.shape)))
 
     def input_buffer(self, m: int) -> np.ndarray:
-        """Where the caller writes the next ``m`` input samples (avoids a copy)."""
-        return self.sections[0][5][2 : 2 + m]
+        """Where the caller writes the next ``m`` input samples, ``(m,) + shape`` (a
+        strided view; avoids a copy)."""
+        return self.sections[0][1][2 : 2 + m, 0]
 
     def run(self, m: int) -> np.ndarray:
-        """Filter the ``m`` samples in :meth:`input_buffer`; returns ``y / gain`` (m, ...).
+        """Filter the ``m`` samples in :meth:`input_buffer`; returns ``y / gain``,
+        ``(m,) + shape``.
 
         The returned array is a view, valid until the next call.
         """
-        t = self._t
-        mul, sub, add = np.multiply, np.subtract, np.add
-        out = None
-        for k, (kind, r1, r2, a1, a2, xe, ye) in enumerate(self.sections):
-            if k:
-                xe[2 : 2 + m] = out
-            v, w = self._v[:m], self._w[:m]
-            x0, x1, x2 = xe[2 : 2 + m], xe[1 : 1 + m], xe[:m]
-            if kind == "d2":  # x - 2 x_-1 + x_-2 = (x - x_-1) - (x_-1 - x_-2)
-                D = self._D[: m + 1]
-                sub(xe[1 : 2 + m], xe[: 1 + m], out=D)
-                sub(D[1:], D[:-1], out=v)
-            elif kind == "d1":  # x - x_-1
-                sub(x0, x1, out=v)
-            else:
-                mul(x1, r1, out=v)
-                add(v, x0, out=v)
-                mul(x2, r2, out=w)
-                add(v, w, out=v)
+        dot, L = np.dot, int(np.prod(self.shape))
+        prev = None
+        for coef, Z in self.sections:
+            if prev is not None:
+                Z[2 : 2 + m, 0] = prev[2 : 2 + m, 1]
+            flat = Z.reshape(Z.shape[0] * 2, L)  # rows x_0, y_0, x_1, y_1, ... (a view)
             for i in range(m):
-                yi = ye[i + 2]
-                mul(ye[i + 1], a1, out=t)
-                sub(v[i], t, out=yi)
-                if a2 != 0.0:
-                    mul(ye[i], a2, out=t)
-                    sub(yi, t, out=yi)
-            out = ye[2 : 2 + m]
-            xe[:2] = xe[m : m + 2]  # carry the last two inputs and outputs
-            ye[:2] = ye[m : m + 2]
+                # y_i from rows x_{i-2}, y_{i-2}, x_{i-1}, y_{i-1}, x_i (buffer index i + 2)
+                dot(coef, flat[2 * i : 2 * i + 5], out=flat[2 * i + 5])
+            prev = Z
+        out = prev[2 : 2 + m, 1]
+        for _, Z in self.sections:
+            Z[:2] = Z[m : m + 2]  # carry the last two inputs and outputs
         return out
 
 

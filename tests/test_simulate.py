@@ -190,6 +190,7 @@ def test_wheel_off_the_ground_raises_with_time_and_cause(tmp_path, monkeypatch):
 
 def test_non_finite_state_raises_with_time(monkeypatch, tmp_path):
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "c"))
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to ./MUJOCO_LOG.TXT
     orig = TireModel.step
     calls = {"n": 0}
 

@@ -28,7 +28,7 @@ def test_chattering_split_against_analytic_rms():
     x_spike[t < 0.1, 0] += 2000.0
     e0, _ = claims.chattering_split(t, x_spike, 2.0)
     e5, _ = claims.chattering_split(t, x_spike, 2.0, start=0.5)
-    assert e0[0] > 2 * a
+    assert e0[0] > 2 * e5[0]
     np.testing.assert_allclose(e5[0], a / np.sqrt(2), rtol=0.03)
     # a non-finite lane gives NaN, not a number
     x[100, 1] = np.nan

@@ -10,7 +10,7 @@ our trajectories, and the claims (:mod:`studies.claims`) with their verdicts and
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,8 @@ from . import plots
 
 if TYPE_CHECKING:
     import pandas as pd
+
+    from models.trajectory import Trajectory
 
     from .report import Report
     from .runner import Context
@@ -46,7 +48,9 @@ METRIC_COLUMNS = (
 )
 
 
-def observe_case(traj, preset_name: str, observer: str, th: PaperClaims, init: str = "paper"):  # noqa: ANN001,E501
+def observe_case(
+    traj: Trajectory, preset_name: str, observer: str, th: PaperClaims, init: str = "paper"
+) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, Any]:
     """Run one preset on one trajectory; returns (metrics rows, fx_hat, omega_hat, gains).
 
     ``fx_hat``/``omega_hat`` have shape ``(N, 4)``; the rows carry the design's metrics
@@ -349,7 +353,7 @@ _INIT_TEXT = {
 }
 
 
-def _x2_hat0(tr, init: str) -> np.ndarray:  # noqa: ANN001
+def _x2_hat0(tr: Trajectory, init: str) -> np.ndarray:
     """The observer's initial velocity estimate for ``init`` (for condition (13))."""
     if init == "truth":
         return tr.omega[0]
@@ -364,7 +368,7 @@ def _slug(label: str) -> str:
     )
 
 
-def _estimates_frame(tr, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:  # noqa: ANN001
+def _estimates_frame(tr: Trajectory, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:
     import pandas as pd
 
     cols = {"t": tr.t}

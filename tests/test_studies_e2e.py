@@ -52,9 +52,12 @@ def study_dir(tmp_path_factory):
     return d
 
 
-def write_spec(d, nrmse: float, name: str = "mini.toml"):
+def write_spec(d, nrmse: float, name: str = "mini.toml", one_case: bool = False):
+    text = STUDY.replace("NRMSE", repr(float(nrmse)))
+    if one_case:  # the 60 km/h case only (a cheaper rerun)
+        text = text[: text.index('[[cases]]\nlabel = "80 km/h"')] + text[text.index("[claims]") :]
     p = d / name
-    p.write_text(STUDY.replace("NRMSE", repr(float(nrmse))), encoding="utf-8")
+    p.write_text(text, encoding="utf-8")
     return p
 
 
@@ -137,15 +140,14 @@ def test_claims_follow_the_metrics_not_the_text(built, study_dir, tmp_path):
     assert np.isfinite(worst).any()
     strict = float(np.nanmin(worst)) / 2  # below every wheel's NRMSE: nothing tracks
     out2 = tmp_path / "strict"
-    assert (
-        main(["study", str(write_spec(study_dir, strict, "strict.toml")), "--out", str(out2), "-q"])
-        == 0
-    )
+    spec2 = write_spec(study_dir, strict, "strict.toml", one_case=True)
+    assert main(["study", str(spec2), "--out", str(out2), "-q"]) == 0
     c2 = pd.read_csv(out2 / "data/paper-claims.csv")
     track = c2[c2["claim"].str.endswith("tracks-fx")]
     assert not track["holds"].any()
     md = (out2 / "report.md").read_text()
-    assert md.count("**DOES NOT HOLD** — FOSMO tracks Fx") == 2
+    assert md.count("**DOES NOT HOLD** — FOSMO tracks Fx") == 1
+    assert set(c2["case"]) == {"60 km/h"}
 
 
 def test_output_folder_of_another_study_is_refused(built, study_dir, capsys):

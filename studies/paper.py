@@ -85,6 +85,7 @@ def observe_case(
 
 def run(spec: Spec, report: Report, ctx: Context) -> None:
     """Build the paper study into ``report`` (see the module docstring)."""
+    import matplotlib.pyplot as plt
     import pandas as pd
 
     from smo import conditions as cond
@@ -218,15 +219,18 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                     ("fx", tr.fx, fx_hat, "Fx [N]"),
                 ):
                     what = "wheel speed ω" if q == "omega" else "longitudinal force Fx"
-                    fig = smo_plots.plot_wheels(
-                        tr.t,
-                        truth,
-                        {f"{obs.upper()} estimate ({name})": est},
-                        ylabel=ylabel,
-                        title=f"{obs.upper()}, {case.label}: {what}, real vs estimated "
-                        f"(as paper Fig. {fig_no[(obs, q)] + k})",
-                        zoom=th.chattering_window,
-                    )
+                    # a 15-inch-wide figure shown at page width: larger type keeps it
+                    # readable at the displayed size
+                    with plt.rc_context({"font.size": 13}):
+                        fig = smo_plots.plot_wheels(
+                            tr.t,
+                            truth,
+                            {f"{obs.upper()} estimate ({name})": est},
+                            ylabel=ylabel,
+                            title=f"{obs.upper()}, {case.label}: {what}, real vs estimated "
+                            f"(as paper Fig. {fig_no[(obs, q)] + k})",
+                            zoom=th.chattering_window,
+                        )
                     sub = metrics[(metrics["case"] == case.label) & (metrics["observer"] == obs)]
                     note = ""
                     if sub["diverged"].any():

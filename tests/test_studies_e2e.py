@@ -172,3 +172,10 @@ def test_cli_unknown_study_exit_code_2():
     assert r.returncode == 2
     assert r.stderr.startswith("smo-tune study: error: unknown study 'nope'; known: main")
     assert "paper" in r.stderr and "robustness" in r.stderr
+
+
+def test_cli_list_names_every_study(capsys):
+    assert main(["study", "--list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out] == ["main", "paper", "pareto", "robustness"]
+    assert "composite" in out[0]

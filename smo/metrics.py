@@ -273,6 +273,9 @@ class StreamingMetrics:
         )
         self.fbound2 = (self.force_bound**2)[:, None]
         self.obound = self.omega_bound[:, None]
+        # screen for the chunk's sum of squared omega errors: sum <= this implies every
+        # |d| < obound despite the rounding of d^2 (see :meth:`update`)
+        self.obound2_screen = self.obound**2 * (1.0 - 8.0 * np.finfo(float).eps)
         nyq = 0.5 / dt
         if opts.chatter_cutoff >= nyq:
             raise InputError(
@@ -294,8 +297,8 @@ class StreamingMetrics:
             )
         shape = (4, B)
         self.hp = HighPass(self.sos, shape, chunk)
-        self._sq = np.empty((chunk,) + shape)
-        self._d = np.empty((chunk,) + shape)
+        self._E = np.empty((chunk, 2) + shape)  # squared errors [omega, force]
+        self._bad = np.empty((chunk,) + shape, dtype=bool)
         self.s0 = np.zeros(shape, dtype=np.int64)
         self.conv = np.full(shape, -1, dtype=np.int64)
         self.streak_sum = np.zeros(shape)
@@ -326,47 +329,58 @@ class StreamingMetrics:
         -------
         (wheel_idx, setting_idx) : tuple of ndarray
             Lanes that diverged in this chunk (to be frozen by the caller).
+
+        Notes
+        -----
+        The squared errors of omega and force share one ``(m, 2, 4, B)`` buffer, so the
+        difference, square and chunk sum are one pass each. The divergence bounds are
+        screened on the chunk sums of squares: a sum of non-negative terms rounds to at
+        least its largest term, so a lane whose sum is within the bound (the omega bound
+        shrunk by a few ulps for the square) has no sample beyond it. Only the lanes
+        that fail the screen are checked sample by sample, with the exact per-sample
+        test.
         """
         m = omega_hat.shape[0]
         fx_hat = self.hp.input_buffer(m)
-        fx_c = self.fx[c0 : c0 + m, :, None]
-        om_c = self.omega[c0 : c0 + m, :, None]
+        E = self._E[:m]
         with np.errstate(all="ignore"):
-            # omega error: sum of squares and divergence bound
-            d = np.subtract(omega_hat, om_c, out=self._d[:m])
-            self.omega_sq += np.einsum("ijk,ijk->jk", d, d)
-            dabs = np.maximum(d.max(axis=0), -d.min(axis=0))
-            # force error
-            sq = np.subtract(fx_hat, fx_c, out=self._sq[:m])
-            np.multiply(sq, sq, out=sq)
-            smax = sq.max(axis=0)
-            csum = sq.sum(axis=0)
-            newly = ~self.diverged & (~(smax <= self.fbound2) | ~(dabs <= self.obound))
+            np.subtract(omega_hat, self.omega[c0 : c0 + m, :, None], out=E[:, 0])
+            np.subtract(fx_hat, self.fx[c0 : c0 + m, :, None], out=E[:, 1])
+            np.multiply(E, E, out=E)
+            sums = E.sum(axis=0)  # [sum d^2, sum eF^2] per lane
+            sq, csum = E[:, 1], sums[1]
+            self.omega_sq += sums[0]
+            self.total_sq += csum
+            screen = ~(sums[1] <= self.fbound2) | ~(sums[0] <= self.obound2_screen)
+            newly = screen & ~self.diverged
             if newly.any():
                 wi, bi = np.nonzero(newly)
-                cond = ~(sq[:, wi, bi] <= self.fbound2[wi, 0]) | ~(
-                    np.abs(d[:, wi, bi]) <= self.obound[wi, 0]
-                )
+                d = omega_hat[:, wi, bi] - self.omega[c0 : c0 + m, wi]
+                cond = ~(sq[:, wi, bi] <= self.fbound2[wi, 0]) | ~(np.abs(d) <= self.obound[wi, 0])
+                hit = cond.any(axis=0)
+                wi, bi, cond = wi[hit], bi[hit], cond[:, hit]
                 self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
                 self.diverged[wi, bi] = True
+                newly = (wi, bi)
+            else:
+                newly = (np.empty(0, np.int64), np.empty(0, np.int64))
             # chattering: high-passed estimate over the window
             y = self.hp.run(m)
             r0 = max(0, self.k_chatter - c0)
             if r0 < m:
                 h = y[r0:]
                 self.chatter_sq += np.einsum("ijk,ijk->jk", h, h)
-            self.total_sq += csum
-            bad = np.greater(sq, self.band2)
-            self._band_update(c0, m, sq, bad, csum)
-        return np.nonzero(newly)
+            self._band_update(c0, m, sq, csum)
+        return newly
 
-    def _band_update(
-        self, c0: int, m: int, sq: np.ndarray, bad: np.ndarray, csum: np.ndarray
-    ) -> None:
+    def _band_update(self, c0: int, m: int, sq: np.ndarray, csum: np.ndarray) -> None:
         """Run-length test of the band over the chunk (exact for ``m <= H + 1``)."""
         done = self.conv >= 0
-        self.post_sum[done] += csum[done]
+        np.add(self.post_sum, csum, out=self.post_sum, where=done)
         nc = ~done & ~self.diverged
+        if not nc.any():  # every lane converged or diverged: no band test needed
+            return
+        bad = np.greater(sq, self.band2, out=self._bad[:m])
         # 1 + index of the last out-of-band sample (0: none), on small integers
         rank = np.arange(1, m + 1, dtype=np.uint16 if m > 255 else np.uint8)[:, None, None]
         lfp1 = np.multiply(bad, rank, dtype=rank.dtype).max(axis=0)

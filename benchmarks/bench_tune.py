@@ -60,7 +60,7 @@ def measure_batched(
     n: int,
     storage: str,
     *,
-    batch: int = 50,
+    batch: int = 100,
     observer: str = "fosmo",
     stock_journal: bool = False,
 ) -> tuple[float, float]:
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="smoke run (small, synthetic)")
     ap.add_argument("--trials", type=int, default=None, help="batched study size (2000)")
     ap.add_argument("--naive-trials", type=int, default=None, help="naive loop size (60)")
-    ap.add_argument("--batch", type=int, default=50)
+    ap.add_argument("--batch", type=int, default=100, help="trials per batch (100, the default)")
     ap.add_argument("--observer", default="fosmo", choices=("fosmo", "sosmo"))
     args = ap.parse_args(argv)
     warnings.filterwarnings("ignore")
@@ -159,8 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     kw = dict(batch=args.batch, observer=args.observer)
     with tempfile.TemporaryDirectory() as d:
-        t_naive = measure_naive(trajs, n_naive, f"{d}/naive.log", observer=args.observer)
-        rows.append(("naive optimize, 1 setting/call, stock journal", n_naive, t_naive))
+        # the naive baseline is measured in two halves, before and after the batched runs,
+        # so that load changes on the shared machine hit both paths alike
+        half = max(1, n_naive // 2)
+        t_naive = measure_naive(trajs, half, f"{d}/naive1.log", observer=args.observer)
         t_mem, e_mem = measure_batched(trajs, n, ":memory:", **kw)
         rows.append(("batched ask/tell, in memory", n, t_mem))
         t_stock, e_stock = measure_batched(trajs, n, f"{d}/stock.log", stock_journal=True, **kw)
@@ -169,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("batched ask/tell, journal file (smo-tune)", n, t_bat))
         rows.append(("  of which the batched observer", n, e_bat))
         rows.append(("  of which Optuna + storage", n, t_bat - e_bat))
+        t_naive += measure_naive(trajs, n_naive - half, f"{d}/naive2.log", observer=args.observer)
+        rows.insert(0, ("naive optimize, 1 setting/call, stock journal", n_naive, t_naive))
     naive_rate = n_naive / t_naive
     print(f"\n{'path':<48} {'trials':>7} {'s':>8} {'trials/s':>9} {'ms/trial':>9} {'vs naive':>9}")
     for name, k, s in rows:

@@ -21,10 +21,18 @@ from tuning.space import SearchSpace
 from tuning.sweep import random_settings, run_sweep
 
 
-def check_claims(observer: str, trajs: dict, n_trials: int, batch: int, seed: int,
-                 *, need_converging_preset: bool) -> None:
-    cfg = StudyConfig(observer=observer, scenarios=tuple(trajs), storage=":memory:",
-                      batch=batch, seed=seed)
+def check_claims(
+    observer: str,
+    trajs: dict,
+    n_trials: int,
+    batch: int,
+    seed: int,
+    *,
+    need_converging_preset: bool,
+) -> None:
+    cfg = StudyConfig(
+        observer=observer, scenarios=tuple(trajs), storage=":memory:", batch=batch, seed=seed
+    )
     res = run_study(cfg, n_trials, trajectories=trajs)
     trials = res.trials()
     fr = front(trials)

@@ -48,10 +48,19 @@ def _err(capsys) -> str:
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
-    args = ["tune", "--observer", "sosmo", "--scenarios", scen, "--trials", "4",
-            "--out", str(tmp_path / "o")]
+    args = [
+        "tune",
+        "--observer",
+        "sosmo",
+        "--scenarios",
+        scen,
+        "--trials",
+        "4",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     for i in range(0, len(extra), 2):  # later flags win in argparse
-        args += extra[i:i + 2]
+        args += extra[i : i + 2]
     assert main(args) == 2
     line = _err(capsys)
     assert line.startswith("smo-tune tune: error: ") and match in line, line
@@ -66,8 +75,17 @@ def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
     ],
 )
 def test_sweep_bad_grid_exit_2(tmp_path, capsys, scen, grid, match):
-    args = ["sweep", "--observer", "sosmo", "--scenarios", scen, "--grid", grid,
-            "--out", str(tmp_path / "o")]
+    args = [
+        "sweep",
+        "--observer",
+        "sosmo",
+        "--scenarios",
+        scen,
+        "--grid",
+        grid,
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert main(args) == 2
     line = _err(capsys)
     assert line.startswith("smo-tune sweep: error: ") and match in line, line
@@ -76,11 +94,31 @@ def test_sweep_bad_grid_exit_2(tmp_path, capsys, scen, grid, match):
 
 def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
     out = tmp_path / "o"
-    args = ["tune", "-q", "--observer", "sosmo", "--scenarios", scen, "--trials", "60",
-            "--batch", "20", "--study-name", "e2e", "--out", str(out)]
+    args = [
+        "tune",
+        "-q",
+        "--observer",
+        "sosmo",
+        "--scenarios",
+        scen,
+        "--trials",
+        "60",
+        "--batch",
+        "20",
+        "--study-name",
+        "e2e",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
-    for name in ("trials.csv", "pareto.csv", "baseline.csv", "hypervolume.json",
-                 "pareto.png", "journal.log"):
+    for name in (
+        "trials.csv",
+        "pareto.csv",
+        "baseline.csv",
+        "hypervolume.json",
+        "pareto.png",
+        "journal.log",
+    ):
         assert (out / name).is_file(), name
     trials = pd.read_csv(out / "trials.csv")
     assert len(trials) == 60 and {"values_t_conv", "values_chattering"} <= set(trials.columns)
@@ -99,9 +137,22 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
         assert p.params == {"alpha": row["alpha"], "beta": row["beta"], "tau": row["tau"]}
     # the exported preset runs through `smo-tune observe --preset PATH`
     first = scen.split(",")[0]
-    assert main(["observe", "-q", "--trajectory", first, "--preset",
-                 str(out / "presets" / "e2e-knee.toml"), "--no-plots",
-                 "--out", str(tmp_path / "obs")]) == 0
+    assert (
+        main(
+            [
+                "observe",
+                "-q",
+                "--trajectory",
+                first,
+                "--preset",
+                str(out / "presets" / "e2e-knee.toml"),
+                "--no-plots",
+                "--out",
+                str(tmp_path / "obs"),
+            ]
+        )
+        == 0
+    )
     # rerun: the study is complete, nothing is asked; a different observer is refused
     assert main(args) == 0
     assert len(pd.read_csv(out / "trials.csv")) == 60
@@ -113,9 +164,20 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
 
 def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):
     out = tmp_path / "o"
-    args = ["sweep", "-q", "--observer", "sosmo", "--scenarios", scen, "--grid",
-            "alpha=2:60:log:5,beta=100:600:log:4,tau=0.02:0.08:log:2", "--batch", "7",
-            "--out", str(out)]
+    args = [
+        "sweep",
+        "-q",
+        "--observer",
+        "sosmo",
+        "--scenarios",
+        scen,
+        "--grid",
+        "alpha=2:60:log:5,beta=100:600:log:4,tau=0.02:0.08:log:2",
+        "--batch",
+        "7",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     df = pd.read_csv(out / "sweep.csv")
     assert len(df) == 40 and df["setting"].tolist() == list(range(40))
@@ -143,7 +205,26 @@ def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):
 
 def test_sweep_random(tmp_path, scen):
     out = tmp_path / "o"
-    assert main(["sweep", "-q", "--observer", "fosmo", "--split", "front-rear", "--scenarios",
-                 scen, "--random", "30", "--seed", "4", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "-q",
+                "--observer",
+                "fosmo",
+                "--split",
+                "front-rear",
+                "--scenarios",
+                scen,
+                "--random",
+                "30",
+                "--seed",
+                "4",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     df = pd.read_csv(out / "sweep.csv")
     assert len(df) == 30 and "lambda1_front" in df and "zeta_rear" in df

@@ -167,7 +167,7 @@ def test_journal_resume_and_refusal(tmp_path, small):
         open_study(StudyConfig(observer="sosmo", study_name="foreign"), storage)
 
 
-def test_fsync_only_for_finishing_records(tmp_path, small, monkeypatch):
+def test_fsync_once_per_batch_and_study_record(tmp_path, small, monkeypatch):
     calls = []
     real = os.fsync
     monkeypatch.setattr(os, "fsync", lambda fd: calls.append(fd) or real(fd))
@@ -179,9 +179,17 @@ def test_fsync_only_for_finishing_records(tmp_path, small, monkeypatch):
     study_ops = sum(r["op_code"] in (0, 1, 2, 3) for r in lines)
     finishing = sum(r["op_code"] == 6 and r["state"] in (1, 2, 3) for r in lines)
     assert finishing == 20
-    # each of those records was fsynced, no other record was (enqueue of the presets: no)
-    assert len(calls) == study_ops + finishing
-    assert len(lines) > 5 * len(calls)
+    # one fsync per study record and one per batch of 10 finished trials, none else
+    assert len(calls) == study_ops + 2
+    assert len(lines) > 20 * len(calls)
+    # outside a group commit every finishing record is fsynced at once
+    from tuning.search import open_storage
+
+    storage, _ = open_storage(str(tmp_path / "k.log"))
+    study = optuna.create_study(storage=storage, directions=["minimize"])
+    calls.clear()
+    study.optimize(lambda t: t.suggest_float("x", 0, 1), n_trials=3)
+    assert len(calls) == 3
 
 
 def test_storages_and_samplers(tmp_path):

@@ -108,14 +108,15 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         required=True,
         type=int,
         metavar="N",
-        help="the study's total number of finished trials",
+        help="the study's total number of completed trials (a rerun resumes / extends)",
     )
     p.add_argument(
         "--batch",
         type=int,
-        default=50,
+        default=100,
         metavar="K",
-        help="trials asked and evaluated together (default 50 = NSGA-II population)",
+        help="trials asked and evaluated together, = the NSGA-II population (default 100; "
+        "use 20-50 for studies of a few hundred trials)",
     )
     p.add_argument(
         "--sampler",

@@ -9,16 +9,18 @@ Everything Optuna needs to resume is in the storage; nothing is kept elsewhere.
 Storages (``--storage``)
 ------------------------
 * a file path (default ``DIR/journal.log``): Optuna's journal file, crash-safe and shared
-  by several processes on one machine. It is opened with ``SyncOnFinishBackend``,
+  by several processes on one machine. It is opened with ``SyncOnFinishBackend``:
   Optuna's :class:`~optuna.storages.journal.JournalFileBackend` with two changes:
-  (i) it calls ``fsync`` only for records that finish a trial or change the study, not
-  for every record (measured: fsync was ~80 % of the per-trial cost); every record is
-  still written to the file before the call returns, so a killed process (SIGKILL) loses
-  nothing that was told, and after a power cut the journal holds every trial whose
-  ``tell`` returned, because the finishing record's ``fsync`` flushes the file's earlier
-  records too; (ii) its lock is an ``fcntl.flock`` on the journal (``FlockLock``), which
-  the kernel releases when a process dies, where Optuna's symlink lock left behind by a
-  killed worker stalls the others for its 30 s grace period. All workers on one journal
+  (i) it calls ``fsync`` only for records that change the study and, once per batch
+  (:func:`group_commit`), for the trials the batch finished, not for every record
+  (measured: fsync was ~80 % of the per-trial cost on this machine). Every record is
+  still written to the file (``os.write`` under the lock) before the call returns, so a
+  killed process (SIGKILL) loses nothing that was told; after a power cut the journal
+  holds every batch whose commit returned (an ``fsync`` flushes the file's earlier
+  records too), so at most the last batch is lost; (ii) its lock is an ``fcntl.flock``
+  on the journal (``FlockLock``), which the kernel releases when a process dies, where
+  Optuna's symlink lock left behind by a killed worker stalls the others for its 30 s
+  grace period. All workers on one journal
   must use smo-tune (they all take the same flock); on NFS use an RDB URL. The file
   format is Optuna's own (``optuna-dashboard FILE`` and ``JournalFileBackend`` read it).
 * ``:memory:`` -- in-memory (tests, throw-away runs);
@@ -36,6 +38,7 @@ overshoot by at most one batch each.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -43,7 +46,7 @@ import re
 import socket
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +67,10 @@ from .space import SearchSpace, settings_from_params
 log = logging.getLogger(__name__)
 
 SAMPLERS: tuple[str, ...] = ("nsga2", "tpe", "gp", "random")
-DEFAULT_BATCH = 50
+#: Trials per ask/evaluate/tell round = NSGA-II population. The observer's cost per call
+#: is mostly per time step, so larger batches are cheaper per trial (bench_tune.py:
+#: 100 gives ~1.5x the trials/s of 50 at the same 2000-trial hypervolume).
+DEFAULT_BATCH = 100
 MEMORY = ":memory:"
 #: Key of the study user attribute that records what the study searches.
 ATTR = "smo_tune"
@@ -117,19 +123,20 @@ def _journal_backend_class():
 
     class SyncOnFinishBackend(JournalFileBackend):
         """Optuna's journal file backend (same file format) with a :class:`FlockLock`
-        and ``fsync`` only for records that finish a trial or change the study (see the
-        module docstring)."""
+        and ``fsync`` only for records that finish a trial or change the study; inside
+        :meth:`group_commit` the finishing records of a batch share one ``fsync`` at its
+        end (see the module docstring)."""
 
         def __init__(self, file_path: str) -> None:
             self._flock = FlockLock(file_path)
+            self._deferred: int | None = None  # finishing records awaiting the commit
             super().__init__(file_path, lock_obj=self._flock)
 
         def append_logs(self, logs: list[dict[str, Any]]) -> None:
             data = ("\n".join(_json_dumps(r) for r in logs) + "\n").encode("utf-8")
-            must_sync = any(
-                r.get("op_code") in study_ops
-                or (r.get("state") is not None and int(r["state"]) in finished)
-                for r in logs
+            study = any(r.get("op_code") in study_ops for r in logs)
+            finishing = any(
+                r.get("state") is not None and int(r["state"]) in finished for r in logs
             )
             self._flock.acquire()
             try:
@@ -137,12 +144,41 @@ def _journal_backend_class():
                 view = memoryview(data)
                 while view:  # O_APPEND: each write lands at the end of the file
                     view = view[os.write(fd, view) :]
-                if must_sync:
+                if study or (finishing and self._deferred is None):
                     os.fsync(fd)
+                elif finishing:
+                    self._deferred += 1
             finally:
                 self._flock.release()
 
+        @contextlib.contextmanager
+        def group_commit(self) -> Iterator[None]:
+            """Defer the ``fsync`` of finishing records to one at the end of the block."""
+            outer = self._deferred is not None
+            if not outer:
+                self._deferred = 0
+            try:
+                yield
+            finally:
+                if not outer:
+                    pending, self._deferred = self._deferred, None
+                    if pending:
+                        fd = os.open(self._file_path, os.O_RDONLY)
+                        try:
+                            os.fsync(fd)
+                        finally:
+                            os.close(fd)
+
     return SyncOnFinishBackend
+
+
+def group_commit(storage):
+    """Context manager: one ``fsync`` for all trials finished inside it, when ``storage``
+    is a smo-tune journal file (a no-op for other storages)."""
+    backend = getattr(storage, "_backend", None)
+    if backend is not None and hasattr(backend, "group_commit"):
+        return backend.group_commit()
+    return contextlib.nullcontext()
 
 
 def _json_dumps(record: dict[str, Any]) -> str:
@@ -531,7 +567,7 @@ def completed_trials_frame(study, space: SearchSpace, nrmse_limit: float | None 
         row["c_diverged"] = c.get("diverged", np.nan)
         row["c_converged"] = c.get("converged", np.nan)
         row["feasible"] = bool(all(v <= 0 for v in c.values()))
-        row["n_unconverged"] = t.user_attrs.get("n_unconverged", -1)
+        row["n_unconverged"] = int(t.user_attrs.get("n_unconverged", c.get("converged", -1)))
         row["preset"] = t.user_attrs.get("preset", "")
         rows.append(row)
     cols = [
@@ -672,13 +708,15 @@ def run_study(
             c_div = res["c_diverged"].to_numpy(float)
             c_conv = res["c_converged"].to_numpy(float)
             n_unconv = res["n_unconverged"].to_numpy(int)
-            for i, t in enumerate(trials):
-                t.set_user_attr("n_unconverged", int(n_unconv[i]))
-                t.set_constraint("nrmse", c_nrmse[i])
-                t.set_constraint("diverged", c_div[i])
-                t.set_constraint("converged", c_conv[i])
-                study.tell(t, [t_conv[i], chat[i]])
-                told.append(t.number)
+            with group_commit(storage):
+                for i, t in enumerate(trials):
+                    if not config.require_convergence:  # else the constraint holds the count
+                        t.set_user_attr("n_unconverged", int(n_unconv[i]))
+                    t.set_constraint("nrmse", c_nrmse[i])
+                    t.set_constraint("diverged", c_div[i])
+                    t.set_constraint("converged", c_conv[i])
+                    study.tell(t, [t_conv[i], chat[i]])
+                    told.append(t.number)
             if on_batch is not None:
                 on_batch(len(told))
             finished, running = _count(study)

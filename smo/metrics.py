@@ -374,51 +374,65 @@ class StreamingMetrics:
         return newly
 
     def _band_update(self, c0: int, m: int, sq: np.ndarray, csum: np.ndarray) -> None:
-        """Run-length test of the band over the chunk (exact for ``m <= H + 1``)."""
+        """Run-length test of the band over the chunk (exact for ``m <= H + 1``).
+
+        Only what the streak bookkeeping needs is computed: a lane out of band at the
+        chunk's last sample restarts there (one row tested); the full-chunk test is
+        run only for the pending lanes in band at that sample (on all lanes at once
+        when many, else on their gathered columns) and for the lanes whose hold
+        window ends inside the chunk.
+        """
         done = self.conv >= 0
         np.add(self.post_sum, csum, out=self.post_sum, where=done)
         nc = ~done & ~self.diverged
         if not nc.any():  # every lane converged or diverged: no band test needed
             return
-        bad = np.greater(sq, self.band2, out=self._bad[:m])
-        # 1 + index of the last out-of-band sample (0: none), on small integers
-        rank = np.arange(1, m + 1, dtype=np.uint16 if m > 255 else np.uint8)[:, None, None]
-        lfp1 = np.multiply(bad, rank, dtype=rank.dtype).max(axis=0)
-        anyb = lfp1 > 0
+        band2 = self.band2
+        rows = np.arange(m)[:, None]
         # streaks whose hold window ends inside this chunk: converged if no bad sample
         # up to the window end
         cand = nc & (self.s0 + self.H < c0 + m)
-        conv_now = np.zeros_like(cand)
+        rest = nc
         if cand.any():
             wi, bi = np.nonzero(cand)
             r_end = self.s0[wi, bi] + self.H - c0
-            rows = np.arange(m)[:, None]
-            ok = ~(bad[:, wi, bi] & (rows <= r_end)).any(axis=0)
+            ok = ~((sq[:, wi, bi] > band2[wi, 0]) & (rows <= r_end)).any(axis=0)
             wi, bi = wi[ok], bi[ok]
-            conv_now[wi, bi] = True
             self.conv[wi, bi] = self.s0[wi, bi]
             self.post_sum[wi, bi] = self.streak_sum[wi, bi] + csum[wi, bi]
-        rest = nc & ~conv_now
-        cont = rest & ~anyb
-        self.streak_sum[cont] += csum[cont]
-        restart = rest & anyb
-        # the streak restarts after the last bad sample of the chunk
-        end_bad = restart & (lfp1 == m)
+            rest = nc & (self.conv < 0)
+        # out of band at the last sample: the streak restarts after the chunk
+        last_bad = np.greater(sq[m - 1], band2)
+        end_bad = rest & last_bad
         self.s0[end_bad] = c0 + m
         self.streak_sum[end_bad] = 0.0
-        mid = restart & (lfp1 < m)
-        n_mid = int(np.count_nonzero(mid))
-        if n_mid * self.dense_ratio > mid.size:  # many lanes: one pass over the chunk
-            after = np.arange(m, dtype=rank.dtype)[:, None, None] >= lfp1
-            tail = np.sum(sq, axis=0, where=after)
-            self.streak_sum[mid] = tail[mid]
-            self.s0[mid] = c0 + lfp1[mid].astype(np.int64)
-        elif n_mid:  # few lanes: gather their columns
-            wi, bi = np.nonzero(mid)
-            start = lfp1[wi, bi].astype(np.int64)
-            rows = np.arange(m)[:, None]
-            self.streak_sum[wi, bi] = np.sum(sq[:, wi, bi], axis=0, where=rows >= start)
-            self.s0[wi, bi] = c0 + start
+        # in band at the last sample: 1 + index of the last out-of-band sample (0: none)
+        scan = rest & ~last_bad
+        n_scan = int(np.count_nonzero(scan))
+        if not n_scan:
+            return
+        if n_scan * self.dense_ratio > scan.size:  # many lanes: one pass over the chunk
+            bad = np.greater(sq, band2, out=self._bad[:m])
+            rank = np.arange(1, m + 1, dtype=np.uint16 if m > 255 else np.uint8)[:, None, None]
+            lfp1 = np.multiply(bad, rank, dtype=rank.dtype).max(axis=0)
+            cont = scan & (lfp1 == 0)
+            mid = scan & (lfp1 > 0)
+            self.streak_sum[cont] += csum[cont]
+            if mid.any():
+                after = np.arange(m, dtype=rank.dtype)[:, None, None] >= lfp1
+                tail = np.sum(sq, axis=0, where=after)
+                self.streak_sum[mid] = tail[mid]
+                self.s0[mid] = c0 + lfp1[mid].astype(np.int64)
+        else:  # few lanes: gather their columns
+            wi, bi = np.nonzero(scan)
+            bad = sq[:, wi, bi] > band2[wi, 0]
+            lfp1 = np.where(bad.any(axis=0), m - np.argmax(bad[::-1], axis=0), 0)
+            c = lfp1 == 0
+            self.streak_sum[wi[c], bi[c]] += csum[wi[c], bi[c]]
+            wi, bi, start = wi[~c], bi[~c], lfp1[~c]
+            if wi.size:
+                self.streak_sum[wi, bi] = np.sum(sq[:, wi, bi], axis=0, where=rows >= start)
+                self.s0[wi, bi] = c0 + start
 
     def finalize(self) -> dict[str, np.ndarray]:
         """Per-lane metrics, each ``(4, B)``; see the module docstring."""

@@ -297,7 +297,8 @@ class StreamingMetrics:
             )
         shape = (4, B)
         self.hp = HighPass(self.sos, shape, chunk)
-        self._E = np.empty((chunk, 2) + shape)  # squared errors [omega, force]
+        self._E = np.empty((chunk, 2) + shape)  # errors [omega, force]
+        self._sq = np.empty((chunk,) + shape)
         self._bad = np.empty((chunk,) + shape, dtype=bool)
         self.s0 = np.zeros(shape, dtype=np.int64)
         self.conv = np.full(shape, -1, dtype=np.int64)
@@ -332,8 +333,9 @@ class StreamingMetrics:
 
         Notes
         -----
-        The squared errors of omega and force share one ``(m, 2, 4, B)`` buffer, so the
-        difference, square and chunk sum are one pass each. The divergence bounds are
+        The errors of omega and force share one ``(m, 2, 4, B)`` buffer: one difference
+        pass each and one sum-of-squares pass for both; the squared force error is
+        formed only where the band bookkeeping needs it. The divergence bounds are
         screened on the chunk sums of squares: a sum of non-negative terms rounds to at
         least its largest term, so a lane whose sum is within the bound (the omega bound
         shrunk by a few ulps for the square) has no sample beyond it. Only the lanes
@@ -346,9 +348,9 @@ class StreamingMetrics:
         with np.errstate(all="ignore"):
             np.subtract(omega_hat, self.omega[c0 : c0 + m, :, None], out=E[:, 0])
             np.subtract(fx_hat, self.fx[c0 : c0 + m, :, None], out=E[:, 1])
-            np.multiply(E, E, out=E)
-            sums = E.sum(axis=0)  # [sum d^2, sum eF^2] per lane
-            sq, csum = E[:, 1], sums[1]
+            flat = E.reshape(m, -1)
+            sums = np.einsum("ij,ij->j", flat, flat).reshape(E.shape[1:])  # [d^2, eF^2]
+            ef, csum = E[:, 1], sums[1]
             self.omega_sq += sums[0]
             self.total_sq += csum
             screen = ~(sums[1] <= self.fbound2) | ~(sums[0] <= self.obound2_screen)
@@ -356,7 +358,8 @@ class StreamingMetrics:
             if newly.any():
                 wi, bi = np.nonzero(newly)
                 d = omega_hat[:, wi, bi] - self.omega[c0 : c0 + m, wi]
-                cond = ~(sq[:, wi, bi] <= self.fbound2[wi, 0]) | ~(np.abs(d) <= self.obound[wi, 0])
+                e = ef[:, wi, bi]
+                cond = ~(e * e <= self.fbound2[wi, 0]) | ~(np.abs(d) <= self.obound[wi, 0])
                 hit = cond.any(axis=0)
                 wi, bi, cond = wi[hit], bi[hit], cond[:, hit]
                 self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
@@ -370,11 +373,14 @@ class StreamingMetrics:
             if r0 < m:
                 h = y[r0:]
                 self.chatter_sq += np.einsum("ijk,ijk->jk", h, h)
-            self._band_update(c0, m, sq, csum)
+            self._band_update(c0, m, ef, csum)
         return newly
 
-    def _band_update(self, c0: int, m: int, sq: np.ndarray, csum: np.ndarray) -> None:
+    def _band_update(self, c0: int, m: int, ef: np.ndarray, csum: np.ndarray) -> None:
         """Run-length test of the band over the chunk (exact for ``m <= H + 1``).
+
+        ``ef`` is the chunk's force error ``(m, 4, B)``, ``csum`` its sum of squares.
+        A sample is out of band when ``ef * ef > band**2``.
 
         Only what the streak bookkeeping needs is computed: a lane out of band at the
         chunk's last sample restarts there (one row tested); the full-chunk test is
@@ -396,13 +402,14 @@ class StreamingMetrics:
         if cand.any():
             wi, bi = np.nonzero(cand)
             r_end = self.s0[wi, bi] + self.H - c0
-            ok = ~((sq[:, wi, bi] > band2[wi, 0]) & (rows <= r_end)).any(axis=0)
+            e = ef[:, wi, bi]
+            ok = ~((e * e > band2[wi, 0]) & (rows <= r_end)).any(axis=0)
             wi, bi = wi[ok], bi[ok]
             self.conv[wi, bi] = self.s0[wi, bi]
             self.post_sum[wi, bi] = self.streak_sum[wi, bi] + csum[wi, bi]
             rest = nc & (self.conv < 0)
         # out of band at the last sample: the streak restarts after the chunk
-        last_bad = np.greater(sq[m - 1], band2)
+        last_bad = np.greater(ef[m - 1] * ef[m - 1], band2)
         end_bad = rest & last_bad
         self.s0[end_bad] = c0 + m
         self.streak_sum[end_bad] = 0.0
@@ -412,6 +419,7 @@ class StreamingMetrics:
         if not n_scan:
             return
         if n_scan * self.dense_ratio > scan.size:  # many lanes: one pass over the chunk
+            sq = np.multiply(ef, ef, out=self._sq[:m])
             bad = np.greater(sq, band2, out=self._bad[:m])
             rank = np.arange(1, m + 1, dtype=np.uint16 if m > 255 else np.uint8)[:, None, None]
             lfp1 = np.multiply(bad, rank, dtype=rank.dtype).max(axis=0)
@@ -425,13 +433,16 @@ class StreamingMetrics:
                 self.s0[mid] = c0 + lfp1[mid].astype(np.int64)
         else:  # few lanes: gather their columns
             wi, bi = np.nonzero(scan)
-            bad = sq[:, wi, bi] > band2[wi, 0]
+            sq = ef[:, wi, bi]
+            sq *= sq
+            bad = sq > band2[wi, 0]
             lfp1 = np.where(bad.any(axis=0), m - np.argmax(bad[::-1], axis=0), 0)
             c = lfp1 == 0
             self.streak_sum[wi[c], bi[c]] += csum[wi[c], bi[c]]
             wi, bi, start = wi[~c], bi[~c], lfp1[~c]
             if wi.size:
-                self.streak_sum[wi, bi] = np.sum(sq[:, wi, bi], axis=0, where=rows >= start)
+                keep = ~c
+                self.streak_sum[wi, bi] = np.sum(sq[:, keep], axis=0, where=rows >= start)
                 self.s0[wi, bi] = c0 + start
 
     def finalize(self) -> dict[str, np.ndarray]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from models.fileio import atomic_path
 
-from .objective import OBJECTIVES
+from .objective import BIG, OBJECTIVES
 from .pareto import front as pareto_front
 
 
@@ -38,7 +38,7 @@ def plot_pareto(
     import matplotlib.pyplot as plt
 
     x, y = OBJECTIVES
-    fig, ax = plt.subplots(figsize=(8.0, 5.6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(10.5, 5.8), constrained_layout=True)
     feas = trials[trials["feasible"].astype(bool)]
     infeas = trials[~trials["feasible"].astype(bool)]
     if baseline is not None and len(baseline):
@@ -73,7 +73,8 @@ def plot_pareto(
             marker="x",
             lw=0.6,
             alpha=0.35,
-            label=f"trials violating a constraint ({len(infeas)})",
+            label=f"trials violating a constraint ({len(infeas)};\n"
+            "never converged: at the run length)",
         )
     ax.scatter(
         feas[x],
@@ -109,28 +110,53 @@ def plot_pareto(
                 label=f"exported: {kind}",
             )
     presets = trials[trials["preset"].astype(str) != ""] if "preset" in trials else trials[:0]
-    for i, (_, r) in enumerate(presets.iterrows()):
-        ok = bool(r["feasible"])
-        ax.scatter(
-            [r[x]],
-            [r[y]],
-            s=140,
-            marker="*",
-            zorder=6,
-            facecolor=f"C{(i + 2) % 10}" if ok else "white",
-            edgecolor=f"C{(i + 2) % 10}" if not ok else "k",
-            lw=1.2,
-            label=f"{r['preset']}" + ("" if ok else " (infeasible)"),
-        )
+    on_scale = presets[presets[y] < BIG]
     ax.set_xlabel("convergence time t_conv, max over wheels and scenarios [s]")
     ax.set_ylabel("chattering, mean over wheels and scenarios [N]")
-    vals = np.r_[feas[y].to_numpy(float), presets[y].to_numpy(float)]
-    vals = vals[np.isfinite(vals) & (vals > 0) & (vals < 1e5)]
-    if vals.size and vals.max() / max(vals.min(), 1e-12) > 30:
-        ax.set_yscale("log")
-    ax.grid(True, which="both", alpha=0.3)
+    # axes from the feasible points and the presets, not from the infeasible cloud
+    vals = [feas[y].to_numpy(float), on_scale[y].to_numpy(float)]
+    if baseline is not None and len(baseline):
+        vals.append(baseline.loc[baseline["feasible"].astype(bool), y].to_numpy(float))
+    v = np.concatenate(vals)
+    v = v[np.isfinite(v) & (v > 0) & (v < 1e5)]
+    if v.size:
+        log = v.max() / v.min() > 30
+        if log:
+            ax.set_yscale("log")
+            ax.set_ylim(v.min() / 1.6, v.max() * 1.6)
+        else:
+            pad = 0.08 * (v.max() - v.min() or v.max())
+            ax.set_ylim(max(0.0, v.min() - pad), v.max() + pad)
+    xs = trials[x].to_numpy(float)
+    xs = xs[np.isfinite(xs)]
+    if xs.size:
+        ax.set_xlim(0.0, xs.max() * 1.03)
+    # paper presets last, so that those off the scale (diverged) sit on the top edge
+    top = ax.get_ylim()[1]
+    n_off = 0
+    for i, (_, r) in enumerate(presets.iterrows()):
+        ok = bool(r["feasible"])
+        off = not (r[y] < top)
+        n_off += off  # off-scale markers share a spot: shrink each next one to keep all seen
+        why = "" if ok else (" (diverged: off scale)" if off else " (infeasible)")
+        color = f"C{(i + 2) % 10}"
+        ax.scatter(
+            [r[x]],
+            [top if off else r[y]],
+            s=max(40, 220 - 70 * (n_off - 1)) if off else 140,
+            marker="^" if off else "*",
+            zorder=6,
+            facecolor=color if ok else "white",
+            edgecolor="k" if ok else color,
+            lw=1.2,
+            clip_on=False,
+            label=f"{r['preset']}{why}",
+        )
+    ax.set_ylim(top=top)
+    ax.grid(True, which="major", alpha=0.35)
+    ax.grid(True, which="minor", alpha=0.12)
     ax.set_title(title or "Pareto front: convergence time vs chattering")
-    ax.legend(fontsize=7.5, loc="upper right", framealpha=0.9)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=130)

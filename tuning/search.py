@@ -235,14 +235,23 @@ def open_storage(spec: str | os.PathLike[str] | None, *, default: Path | None = 
 def make_sampler(name: str, *, seed: int | None = 0, population: int = DEFAULT_BATCH):
     """The Optuna sampler ``name`` (one of :data:`SAMPLERS`), seeded.
 
-    ``nsga2`` uses ``population_size = population`` so that one batch is one generation;
+    ``nsga2`` uses ``population_size = population`` (one batch is one generation) and SBX
+    crossover;
     ``tpe`` uses the constant liar (a batch is asked before any result is told); ``gp``
     needs ``torch``.
     """
     import optuna
 
     if name == "nsga2":
-        return optuna.samplers.NSGAIISampler(population_size=max(2, population), seed=seed)
+        # SBX, NSGA-II's own crossover for real-coded genes (Deb 2002), applied by Optuna in
+        # the log-transformed space; it beat Optuna's default uniform crossover on the
+        # chicanes at 2000 trials (hypervolume vs the same random sweep, both observers)
+        with warnings.catch_warnings():  # SBXCrossover is marked experimental
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            crossover = optuna.samplers.nsgaii.SBXCrossover()
+        return optuna.samplers.NSGAIISampler(
+            population_size=max(2, population), seed=seed, crossover=crossover
+        )
     if name == "tpe":
         return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
     if name == "random":

@@ -90,6 +90,9 @@ OFF_GROUND_LIMIT = 0.2
 #: Checks for non-finite states and lift-off run every this many steps.
 CHECK_EVERY = 10
 V_RR = 0.1  # [m/s] rolling resistance saturates above this speed (no chatter at rest)
+#: Per-wheel log slots of ``_Run.log_w``.
+_WHEEL_LOG = ("fz", "fx", "fy", "kappa", "alpha", "cm", "brake")
+_W_FZ, _W_FX, _W_FY, _W_KAPPA, _W_ALPHA, _W_CM, _W_BRAKE = range(len(_WHEEL_LOG))
 
 _SCENARIO_FIELDS = ("duration", "speed", "phases", "path", "surfaces", "mu", "mass")
 _SCENARIO_FIELDS += ("initial_height", "mu_noise")
@@ -229,7 +232,12 @@ class _Run:
         self.driver = c0.driver
         # n = 1: the tire's scalar fast path on (4,) states (same law, ~10x less overhead)
         self.scalar_tire = n == 1 and c0.tire_path == "scalar"
-        self.state = self.tire.initial_state((4,) if self.scalar_tire else (n, 4))
+        if self.scalar_tire:
+            self.kernel = None
+            self.state = self.tire.initial_state((4,))
+        else:  # the array path on preallocated buffers (bit for bit TireModel.step's)
+            self.kernel = self.tire.kernel((n, 4))
+            self.state = self.kernel.state
         self.integ = np.zeros(n)
         self.mass = np.array([c.car.mass for c in cases])
         self.k_drag = np.array([0.5 * c.car.air_density * c.car.drag_area for c in cases])
@@ -261,18 +269,27 @@ class _Run:
         self.ch_vel = sd[:, L.s_chassis_vel]
         self.ch_head = sd[:, L.s_chassis_heading]
         self.rear = sd[:, L.s_rear_axle]
-        self.fz = np.maximum(sd[:, L.s_fz], 0.0)  # load of the last constraint solve
-        # logs, time-major
+        # logs, time-major. Per wheel one block (N, slot, n, 4) whose slots at step k are
+        # C-contiguous (n, 4) arrays the step writes into (the load of the last contact
+        # solve, the tire forces, slips, drive and brake torque); the sensors one block
+        # (N, n, ncol) filled by one np.take per step.
         N = self.nstep
-        self.log_pw = np.empty((N, n, 8))  # phi, omega
+        self.log_w = np.empty((N + 1, len(_WHEEL_LOG), n, 4))  # row N: scratch
+        self.fz = self.log_w[0, _W_FZ]  # load of the last constraint solve
+        np.maximum(sd[:, L.s_fz], 0.0, out=self.fz)
+        # phi, omega | delta(2), chassis pos/rear/head/vel/quat | acc (of the row before)
         s0, s1 = L.s_delta.start, L.s_chassis.stop
-        self.s_ch = slice(s0, s1)
-        self.log_ch = np.empty((N, n, s1 - s0))  # delta(2), chassis pos/rear/head/vel/quat
-        self.log_acc = np.empty((N, n, 3))
-        self.log = {k: np.empty((N, n, 4)) for k in ("fz", "fx", "fy", "kappa", "alpha")}
-        self.log["cm"] = np.empty((N, n, 4))
-        self.log["brake"] = np.empty((N, n, 4))
+        cols = ((L.s_phi.start, L.s_omega.stop), (s0, s1), (L.s_acc.start, L.s_acc.stop))
+        self.sd_cols = np.concatenate([np.arange(a, b) for a, b in cols])
+        self.c_ch = 8  # column of delta in log_sd
+        self.c_acc = 8 + (s1 - s0)
+        self.log_sd = np.empty((N, n, len(self.sd_cols)))
+        self.acc_last = np.empty((n, 3))
         self.off = np.zeros((n, 4), dtype=int)
+        # scratch (n, 4) / (2, n, 4) for the step
+        self._hn, self._hx, self._hy, self._vx, self._vy = (np.empty((n, 4)) for _ in range(5))
+        self._t2 = np.empty((2, n, 4))
+        self._t2b = np.empty((2, n, 4))
 
     def _setup_mu(self) -> None:
         """Per-wheel friction lookup: constant, piecewise along x, optional texture."""
@@ -372,26 +389,35 @@ class _Run:
         r, dt, L = self.r, self.dt, self.layout
         omega = self.omega
         hd, hv = self.heading, self.hub_vel
-        hx, hy = hd[..., 0], hd[..., 1]
-        hn = np.hypot(hx, hy)
-        hx = hx / hn
-        hy = hy / hn
-        vwx, vwy = hv[..., 0], hv[..., 1]
-        vx = vwx * hx + vwy * hy
-        vy = vwy * hx - vwx * hy
+        hn, hx, hy, vx, vy = self._hn, self._hx, self._hy, self._vx, self._vy
+        np.hypot(hd[..., 0], hd[..., 1], out=hn)
+        np.divide(hd[..., 0], hn, out=hx)
+        np.divide(hd[..., 1], hn, out=hy)
+        t, tb = self._t2, self._t2b
+        np.multiply(hv[..., 0], hx, out=t[0])
+        np.multiply(hv[..., 1], hy, out=t[1])
+        np.add(t[0], t[1], out=vx)  # vx = v_hub . h
+        np.multiply(hv[..., 1], hx, out=t[0])
+        np.multiply(hv[..., 0], hy, out=t[1])
+        np.subtract(t[0], t[1], out=vy)  # vy = v_hub . l
         fz = self.fz
-        if self.scalar_tire:
+        lw = self.log_w[k]  # this step's (slot, n, 4) log rows
+        f = lw[_W_FX : _W_FY + 1]  # (fx, fy), (2, n, 4)
+        if self.kernel is None:
             fx, fy = self.tire.step(self.state, omega[0], r, vx[0], vy[0], fz[0], self.mu()[0], dt)
-            fx, fy = fx[None], fy[None]
+            f[0, 0], f[1, 0] = fx, fy
+            lw[_W_KAPPA, 0], lw[_W_ALPHA, 0] = self.state.kappa, self.state.alpha
         else:
-            fx, fy = self.tire.step(self.state, omega, r, vx, vy, fz, self.mu(), dt)
+            self.kernel.step(omega, r, vx, vy, fz, self.mu(), dt, out=f)
+            lw[_W_KAPPA : _W_ALPHA + 1] = self.kernel.ka
+        # F = fx h + fy l at the contact point: moment -r e_z x F about the hub
         w = self.xfrc_wheels
-        fwx = fx * hx - fy * hy
-        fwy = fx * hy + fy * hx
-        w[..., 0] = fwx
-        w[..., 1] = fwy
-        w[..., 3] = r * fwy
-        w[..., 4] = -r * fwx
+        np.multiply(f, hx, out=t)  # fx hx, fy hx
+        np.multiply(f, hy, out=tb)  # fx hy, fy hy
+        np.subtract(t[0], tb[1], out=w[..., 0])
+        np.add(tb[0], t[1], out=w[..., 1])
+        np.multiply(w[..., 1], r, out=w[..., 3])
+        np.multiply(w[..., 0], -r, out=w[..., 4])
         if self.wheel_idx is not None:
             self.xfrc[:, self.wheel_idx] = w
         # chassis: speed, road load (drag + rolling resistance on the body)
@@ -426,6 +452,8 @@ class _Run:
         self.tau_act = torque_actuator(self.tau_act, tau, dt, sp.torque_lag)
         cm, t_cmd = split_torque(self.tau_act, sp)
         brake = brake_torque(t_cmd, omega, sp.brake_omega)
+        lw[_W_CM] = cm
+        lw[_W_BRAKE] = brake
         net = cm - brake
         if self.rr_on_wheel:
             net = net - rolling_resistance_moment(omega, fz, self.tire.params, r)
@@ -435,27 +463,18 @@ class _Run:
             self.rear[:, 0], self.rear[:, 1], yaw, v, self.path, L.wheelbase, self.driver.path
         )
         self.ctrl[:, L.a_steer] = delta[:, None]
-        # log the state at t_k and the inputs over [t_k, t_k+1)
+        # log the state at t_k (and the acceleration over the step before)
         sd = self.sd
-        self.log_pw[k] = sd[:, L.s_phi.start : L.s_omega.stop]
-        self.log_ch[k] = sd[:, self.s_ch]
-        lg = self.log
-        lg["fz"][k] = fz
-        lg["fx"][k] = fx
-        lg["fy"][k] = fy
-        lg["kappa"][k] = self.state.kappa
-        lg["alpha"][k] = self.state.alpha
-        lg["cm"][k] = cm
-        lg["brake"][k] = brake
+        np.take(sd, self.sd_cols, axis=1, out=self.log_sd[k], mode="clip")
         self.advance()
-        self.log_acc[k] = sd[:, L.s_acc]
+        self.fz = self.log_w[k + 1, _W_FZ]  # row N is scratch
         np.maximum(sd[:, L.s_fz], 0.0, out=self.fz)
         if k % CHECK_EVERY == 0:
             self._check(k)
 
     def _check(self, k: int) -> None:
         t = k * self.dt
-        st = self.log_pw[k]
+        st = self.log_sd[k, :, :8]  # phi, omega
         bad = ~np.isfinite(st).all(axis=1) | ~np.isfinite(self.fz).all(axis=1)
         tm = self.time()
         bad |= np.abs(tm - (k + 1) * self.dt) > 0.5 * self.dt  # MuJoCo reset after a blow-up
@@ -493,10 +512,12 @@ class _Run:
                 leave=False,
             )
         chunk = 250
+        step = self.step
         for k in range(self.nstep):
-            self.step(k)
+            step(k)
             if bar is not None and k % chunk == chunk - 1:
                 bar.update(chunk)
+        self.acc_last[...] = self.sd[:, self.layout.s_acc]
         if bar is not None:
             bar.close()
 
@@ -505,9 +526,10 @@ class _Run:
         out = []
         t = np.arange(self.nstep) * self.dt
         o = L.s_delta.start
+        N = self.nstep
         for i, c in enumerate(self.cases):
-            pw = self.log_pw[:, i]
-            ch = self.log_ch[:, i]
+            pw = self.log_sd[:, i, : self.c_ch]
+            ch = self.log_sd[:, i, self.c_ch : self.c_acc]
 
             def blk(s: slice, ch: np.ndarray = ch) -> np.ndarray:
                 return ch[:, s.start - o : s.stop - o]
@@ -517,14 +539,15 @@ class _Run:
             head = blk(L.s_chassis_heading)
             vel = blk(L.s_chassis_vel)
             q = blk(L.s_chassis_quat)
-            acc = self.log_acc[:, i]
+            # row k's acc columns hold the acceleration of step k - 1
+            acc = np.concatenate([self.log_sd[1:, i, self.c_acc :], self.acc_last[i, None]])
             hn = np.hypot(head[:, 0], head[:, 1])
             vx = (vel[:, 0] * head[:, 0] + vel[:, 1] * head[:, 1]) / hn
             qw, qx, qy, qz = q.T
             g = carmod.GRAVITY  # accelerometer = a - g in the body frame; add g back
             ax = acc[:, 0] - g * 2.0 * (qx * qz - qw * qy)
             ay = acc[:, 1] - g * 2.0 * (qy * qz + qw * qx)
-            lg = {k: v[:, i] for k, v in self.log.items()}
+            lg = {name: self.log_w[:N, j, i] for j, name in enumerate(_WHEEL_LOG)}
             params = c.params()
             meta = {
                 "scenario": c.scenario.name,

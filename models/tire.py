@@ -506,6 +506,10 @@ class TireModel:
         self._ap = p.lateral.peak_slip()
         self._ellipse = p.combined == "ellipse"
 
+    def kernel(self, shape: tuple[int, ...]) -> TireKernel:
+        """The preallocated array path for states of ``shape`` (:class:`TireKernel`)."""
+        return TireKernel(self, shape)
+
     def initial_state(self, shape: int | tuple[int, ...]) -> TireState:
         """Zero slips of ``shape`` (a car at rest or rolling freely)."""
         return TireState(kappa=np.zeros(shape), alpha=np.zeros(shape))
@@ -625,6 +629,142 @@ class TireModel:
         state.kappa[:] = kl
         state.alpha[:] = al
         return np.array(fxo), np.array(fyo)
+
+
+class TireKernel:
+    r"""The array path of :meth:`TireModel.step` for one shape, on preallocated buffers.
+
+    Bit for bit the arithmetic of :func:`relax_slip` + :func:`tire_forces` (the
+    reference, ``tests/test_tire.py``), with the longitudinal and lateral directions
+    stacked into ``(2, *shape)`` arrays so that each NumPy call does both: the slip
+    relaxation
+
+    .. math:: \begin{pmatrix}\kappa\\ \alpha\end{pmatrix} \leftarrow
+              \frac{\begin{pmatrix}\kappa\\ \alpha\end{pmatrix}
+              + \frac{dt}{\sigma}\begin{pmatrix}\omega r - v_x\\ -v_y\end{pmatrix}}
+              {1 + \frac{dt}{\sigma} |v_x|}
+
+    and the friction-ellipse Magic Formula ``F = D mu fz sin(C atan(B s - E (B s -
+    atan B s)))`` at ``s = rho (kappa_pk, alpha_pk)``, scaled by ``(s_x, s_y) / rho``.
+    Per step this is about 20 NumPy calls on ``(2, n, 4)`` instead of about 50 on
+    ``(n, 4)`` with their temporaries, which is what a ``mujoco.batch`` step pays for.
+
+    Parameters
+    ----------
+    model : TireModel
+    shape : tuple of int
+        State shape, e.g. ``(nsim, 4)``.
+
+    Attributes
+    ----------
+    state : TireState
+        The relaxed slips, views ``ka[0]`` (kappa) and ``ka[1]`` (alpha) of one
+        ``(2, *shape)`` block ``ka``; step only this state.
+    """
+
+    def __init__(self, model: TireModel, shape: tuple[int, ...]) -> None:
+        p = model.params
+        self.model, self.params, self.shape = model, p, tuple(shape)
+        s2 = (2, *self.shape)
+        self.ka = np.zeros(s2)
+        self.state = TireState(kappa=self.ka[0], alpha=self.ka[1])
+        col = (2,) + (1,) * len(self.shape)  # per-direction constants, broadcast on s2
+        mfx, mfy = p.longitudinal, p.lateral
+        self._peak = np.array([model._kp, model._ap]).reshape(col)
+        self._B = np.array([mfx.B, mfy.B]).reshape(col)
+        self._C = np.array([mfx.C, mfy.C]).reshape(col)
+        self._D = np.array([mfx.D, mfy.D]).reshape(col)
+        self._E = np.array([mfx.E, mfy.E]).reshape(col)
+        self._sigma = np.array([p.relaxation_length_x, p.relaxation_length_y])
+        self._c = np.empty(col)
+        self._dt = None
+        self._u, self._den, self._s, self._x = (np.empty(s2) for _ in range(4))
+        self._t1, self._t2, self._dm = (np.empty(s2) for _ in range(3))
+        self._avx, self._rho, self._fzp = (np.empty(self.shape) for _ in range(3))
+        self._eff = np.empty(s2)
+
+    def step(
+        self,
+        omega: np.ndarray,
+        radius: float,
+        vx: np.ndarray,
+        vy: np.ndarray,
+        fz: np.ndarray,
+        mu: ArrayLike,
+        dt: float,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance :attr:`state` by ``dt``; return ``out`` = ``(fx, fy)`` stacked [N].
+
+        Parameters
+        ----------
+        omega, vx, vy, fz : ndarray, shape ``shape``
+            As :meth:`TireModel.step`.
+        radius : float
+            Effective rolling radius [m].
+        mu : array_like
+            Road friction, broadcastable to ``shape``.
+        dt : float
+            Step [s], > 0.
+        out : ndarray, shape ``(2, *shape)``, optional
+            Where to write the forces (a new array if omitted), C-contiguous.
+
+        Returns
+        -------
+        ndarray, shape ``(2, *shape)``
+            ``out[0] = fx``, ``out[1] = fy``.
+        """
+        if dt != self._dt:
+            if not dt > 0:
+                raise InputError(f"TireKernel.step dt must be > 0 [s], got {dt!r}")
+            self._c[...] = (dt / self._sigma).reshape(self._c.shape)
+            self._dt = dt
+        if out is None:
+            out = np.empty((2, *self.shape))
+        p, ka, u, den, avx = self.params, self.ka, self._u, self._den, self._avx
+        # relax_slip, both directions at once
+        np.abs(vx, out=avx)
+        np.multiply(omega, radius, out=u[0])
+        np.subtract(u[0], vx, out=u[0])
+        np.negative(vy, out=u[1])
+        np.multiply(u, self._c, out=u)
+        np.add(ka, u, out=ka)
+        np.multiply(avx, self._c, out=den)
+        np.add(den, 1.0, out=den)
+        np.divide(ka, den, out=ka)
+        # tire_forces: the low-speed damping only where some |vx| < v_low
+        slip = ka
+        if not avx.min() >= p.v_low:
+            w = low_speed_weight(avx, p.v_low)
+            uk = np.asarray(omega) * radius - vx
+            slip = self._eff
+            np.add(ka[0], w * p.low_speed_damping_x * uk, out=slip[0])
+            np.subtract(ka[1], w * p.low_speed_damping_y * np.asarray(vy), out=slip[1])
+        if not self.model._ellipse:
+            fx, fy = combined_forces(slip[0], slip[1], fz, mu, p)
+            out[0], out[1] = fx, fy
+            return out
+        # combined_forces, "ellipse"; transcendental calls never in place
+        s, rho, x, t1, t2, dm = self._s, self._rho, self._x, self._t1, self._t2, self._dm
+        np.divide(slip, self._peak, out=s)
+        np.hypot(s[0], s[1], out=rho)
+        np.maximum(rho, 1e-12, out=rho)
+        np.multiply(rho, self._peak, out=x)
+        np.multiply(self._B, x, out=x)  # magic_formula: x = B slip ...
+        np.arctan(x, out=t1)
+        np.subtract(x, t1, out=t1)
+        np.multiply(self._E, t1, out=t1)
+        np.subtract(x, t1, out=t1)
+        np.arctan(t1, out=t2)
+        np.multiply(self._C, t2, out=t2)
+        np.sin(t2, out=t1)
+        np.multiply(self._D, mu, out=dm)
+        np.maximum(fz, 0.0, out=self._fzp)
+        np.multiply(dm, self._fzp, out=dm)
+        np.multiply(dm, t1, out=dm)  # ... = D mu fz sin(C atan(arg))
+        np.divide(s, rho, out=s)
+        np.multiply(dm, s, out=out)
+        return out
 
 
 def _as_list(x: ArrayLike, shape: tuple[int, ...], n: int) -> list[float]:

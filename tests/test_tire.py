@@ -298,6 +298,33 @@ def test_step_matches_array_functions(method):
             np.testing.assert_allclose(st.alpha, a, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("method", ["ellipse", "mf-weighting"])
+@pytest.mark.parametrize("vx_min", [-np.inf, 2.5])  # 2.5: no wheel below v_low
+def test_kernel_is_bit_identical_to_the_array_functions(method, vx_min):
+    # TireKernel (stacked, preallocated) must reproduce relax_slip + tire_forces exactly:
+    # simulate_batch members equal the serial array run only if it does
+    p = P.replace(combined=method)
+    tm = TireModel(p)
+    rng = np.random.default_rng(11)
+    for shape in [(1, 4), (3, 4), (64, 4)]:
+        ker = tm.kernel(shape)
+        k, a = np.zeros(shape), np.zeros(shape)
+        out = np.empty((2, *shape))
+        for n in range(40):
+            omega, _, vx, vy, fz, mu = _random_inputs(rng, shape, vx_min)
+            mu_arg = mu if n % 2 else 0.8  # per-wheel and scalar friction
+            res = ker.step(omega, 0.29, vx, vy, fz, mu_arg, 1e-3, out=out)
+            assert res is out
+            k, a = relax_slip(k, a, omega, 0.29, vx, vy, 1e-3, p)
+            fx_ref, fy_ref = tire_forces(k, a, omega, 0.29, vx, vy, fz, mu_arg, p)
+            np.testing.assert_array_equal(ker.state.kappa, k)
+            np.testing.assert_array_equal(ker.state.alpha, a)
+            np.testing.assert_array_equal(out[0], fx_ref)
+            np.testing.assert_array_equal(out[1], fy_ref)
+    with pytest.raises(InputError, match="dt"):
+        tm.kernel((1, 4)).step(omega[:1], 0.29, vx[:1], vy[:1], fz[:1], 0.8, 0.0)
+
+
 @pytest.mark.parametrize("vx_min", [-np.inf, 2.5])  # 2.5: no wheel below v_low
 def test_batch_equals_per_element_scalar_runs(vx_min):
     tm = TireModel(P)

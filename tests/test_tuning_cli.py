@@ -228,3 +228,25 @@ def test_sweep_random(tmp_path, scen):
     )
     df = pd.read_csv(out / "sweep.csv")
     assert len(df) == 30 and "lambda1_front" in df and "zeta_rear" in df
+
+
+def test_allow_unconverged_drops_the_convergence_constraint(tmp_path, scen):
+    args = [
+        "sweep",
+        "-q",
+        "--observer",
+        "sosmo",
+        "--scenarios",
+        scen,
+        "--random",
+        "25",
+        "--seed",
+        "2",
+    ]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--allow-unconverged", "--out", str(tmp_path / "b")]) == 0
+    a = pd.read_csv(tmp_path / "a" / "sweep.csv")
+    b = pd.read_csv(tmp_path / "b" / "sweep.csv")
+    np.testing.assert_array_equal(a["c_converged"], a["n_unconverged"])
+    assert (b["c_converged"] == 0).all() and (a["n_unconverged"] > 0).any()
+    np.testing.assert_array_equal(b["feasible"], (b["c_nrmse"] <= 0) & (b["c_diverged"] <= 0))

@@ -82,6 +82,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="constraint: force NRMSE (max over wheels and scenarios, %% of "
         "mean normal load) at most PCT (default 10)",
     )
+    p.add_argument(
+        "--allow-unconverged",
+        action="store_true",
+        help="drop the constraint that every wheel converges in every scenario (without "
+        "it, gains too small to track anything can be feasible and own the smooth end of "
+        "the front)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
@@ -95,7 +102,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         description=(
             "Multi-objective Optuna search over an observer's gains: minimise convergence "
             "time (max over wheels and scenarios) and chattering (mean), subject to force "
-            "NRMSE <= --nrmse-limit and no divergence. Trials are asked and evaluated in "
+            "NRMSE <= --nrmse-limit, no divergence and every wheel converging. Trials are "
+            "asked and evaluated in "
             "batches (one batched observer run per scenario); the paper presets are "
             "evaluated first."
         ),
@@ -217,6 +225,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         batch=args.batch,
         study_name=args.study_name,
         storage=args.storage,
+        require_convergence=not args.allow_unconverged,
     )
     out = tune(
         config,
@@ -270,6 +279,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         nrmse_limit=args.nrmse_limit,
         batch=args.batch,
         progress=not args.quiet,
+        require_convergence=not args.allow_unconverged,
     )
     if not args.quiet:
         n_feas = int(res.frame["feasible"].sum())

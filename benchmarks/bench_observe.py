@@ -179,7 +179,7 @@ def report(rows: list[dict[str, float]], n: int) -> str:
     """The printed table with ratios and target checks."""
     lines = [
         f"N = {n} samples, float64, ns per lane-step (lane = one wheel of one setting)",
-        f"{'observer':8s} {'B':>5s} {'observe':>9s} {'core':>8s} {'naive':>9s} "
+        f"{'observer':8s} {'B':>5s} {'observe':>9s} {'core':>8s} {'metrics':>8s} {'naive':>9s} "
         f"{'x naive':>8s} {'core/0.7ns':>10s}",
     ]
     for r in rows:
@@ -187,9 +187,13 @@ def report(rows: list[dict[str, float]], n: int) -> str:
             continue
         lines.append(
             f"{r['observer']:8s} {r['B']:5d} {r['observe_ns']:9.2f} {r['core_ns']:8.2f} "
+            f"{r['observe_ns'] - r['core_ns']:8.2f} "
             f"{r['naive_ns']:9.1f} {r['naive_ns'] / r['observe_ns']:8.0f} "
             f"{r['core_ns'] / COMPILED_NS:10.1f}"
         )
+    lines.append(
+        "(metrics = observe - core: force conversion, streaming metrics, chunk bookkeeping)"
+    )
     lines.append("")
     for r in rows:
         if r.get("B") == 1024 and "observe_ns" in r:
@@ -201,6 +205,22 @@ def report(rows: list[dict[str, float]], n: int) -> str:
                     f"(<= {TARGET_NS:g}: {'met' if ok_ns else 'NOT met'}), {sp:.0f}x naive "
                     f"(>= {TARGET_SPEEDUP:g}x: {'met' if sp >= TARGET_SPEEDUP else 'NOT met'})"
                 )
+    for r in rows:
+        if r.get("B") == 1024 and "observe_ns" in r:
+            ob, co = r["observe_ns"], r["core_ns"]
+            verdict = (
+                "MEETS"
+                if ob <= TARGET_NS and r["naive_ns"] / ob >= TARGET_SPEEDUP
+                else ("does NOT meet")
+            )
+            lines.append(
+                f"where it stands, {r['observer']} B=1024: the full observe() call {verdict} "
+                f"the issue-3 targets: {ob:.1f} ns/lane-step = core {co:.1f} + metrics "
+                f"{ob - co:.1f} ({100 * (ob - co) / ob:.0f} % of the call); "
+                f"{r['naive_ns'] / ob:.0f}x the naive loop (core alone "
+                f"{r['naive_ns'] / co:.0f}x). Meeting 10 ns would leave "
+                f"{max(TARGET_NS - co, 0):.1f} ns for the metrics."
+            )
     for r in rows:
         if "peak_mb" in r:
             lines.append(

@@ -221,9 +221,16 @@ class HighPass:
 class StreamingMetrics:
     """Accumulates the metrics of ``L = 4 B`` lanes chunk by chunk.
 
-    ``dense_ratio``: when more than ``1/dense_ratio`` of the lanes restart their in-band
-    streak inside a chunk, the restart is computed over the whole chunk, else on the
-    gathered columns of those lanes (same result).
+    ``dense_ratio``: when more than ``1/dense_ratio`` of the lanes need the whole chunk
+    scanned for their last out-of-band sample (pending lanes in band at the chunk's last
+    sample), the scan runs over all lanes at once, else on the gathered columns of
+    those lanes (same result).
+
+    Cost per chunk (what the design of :meth:`update` minimises, each a pass over the
+    ``(m, 4, B)`` chunk): one difference each for omega and force, one sum of squares
+    for both, the high-pass (one BLAS ``gemv`` per sample, see :class:`HighPass`) and
+    its sum of squares; the band and divergence tests touch only one row or the few
+    lanes that need more.
 
     Lanes are wheel-major: chunk arrays are ``(m, 4, B)``; per-lane results ``(4, B)``.
 

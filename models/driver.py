@@ -42,6 +42,7 @@ get ``delta`` (parallel steering).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -165,11 +166,13 @@ def speed_control(
     a_cmd = a_ref + params.kp * e + params.ki * integ
     tau_raw = radius * (mass * a_cmd + road_load) + (wheel_inertia / radius) * a_cmd
     tau = np.minimum(np.maximum(tau_raw, -params.max_brake_torque), params.max_drive_torque)
-    # conditional integration: freeze I while saturated in the direction e pushes
-    wind = ((tau_raw > params.max_drive_torque) & (e > 0)) | (
-        (tau_raw < -params.max_brake_torque) & (e < 0)
-    )
-    integ_new = np.where(wind, integ, integ + dt * e)
+    integ_new = integ + dt * e
+    if np.any(tau != tau_raw):  # saturated somewhere (or NaN)
+        # conditional integration: freeze I while saturated in the direction e pushes
+        wind = ((tau_raw > params.max_drive_torque) & (e > 0)) | (
+            (tau_raw < -params.max_brake_torque) & (e < 0)
+        )
+        integ_new = np.where(wind, integ, integ_new)
     return tau, integ_new
 
 
@@ -199,12 +202,20 @@ def split_torque(tau: np.ndarray, params: SpeedControllerParams) -> tuple[np.nda
         ``Cm`` [N m] (``tau/2`` on FL, FR when ``tau > 0``) and the brake magnitude
         ``T_cmd`` [N m] (``-tau`` split ``share/2, share/2, (1-share)/2, (1-share)/2``).
     """
-    f = 0.5 * params.brake_front_share
-    r = 0.5 * (1.0 - params.brake_front_share)
     tau = tau[..., None]
     cm = np.maximum(tau, 0.0) * _DRIVE_SPLIT
-    t_cmd = np.maximum(-tau, 0.0) * np.array((f, f, r, r))
+    t_cmd = np.maximum(-tau, 0.0) * _brake_split(params.brake_front_share)
     return cm, t_cmd
+
+
+@functools.lru_cache(maxsize=64)
+def _brake_split(share: float) -> np.ndarray:
+    """``(share/2, share/2, (1-share)/2, (1-share)/2)``, read-only."""
+    f = 0.5 * share
+    r = 0.5 * (1.0 - share)
+    out = np.array((f, f, r, r))
+    out.flags.writeable = False
+    return out
 
 
 def brake_torque(t_cmd: np.ndarray, omega: np.ndarray, omega_b: float) -> np.ndarray:

@@ -243,6 +243,7 @@ class _Run:
         self.k_drag = np.array([0.5 * c.car.air_density * c.car.drag_area for c in cases])
         self.f_rr = np.array([c.car.rolling_resistance for c in cases])
         self.rr_on_wheel = c0.car.rolling_resistance_on == "wheel"
+        self._rr_weight = self.f_rr * self.mass * carmod.GRAVITY
         # per simulation: dof_M0 carries the rounding of each model's own mass matrix
         self.inertia = np.asarray(inertia, dtype=float).reshape(n, 4)
         i4 = self.inertia
@@ -287,7 +288,10 @@ class _Run:
         self.acc_last = np.empty((n, 3))
         self.off = np.zeros((n, 4), dtype=int)
         # scratch (n, 4) / (2, n, 4) for the step
-        self._hn, self._hx, self._hy, self._vx, self._vy = (np.empty((n, 4)) for _ in range(5))
+        self._hn, self._vx, self._vy = (np.empty((n, 4)) for _ in range(3))
+        self._h, self._a, self._b = (np.empty((n, 4, 2)) for _ in range(3))
+        self._arm = np.array([self.r, -self.r])
+        self.xfrc_chassis = xfrc[:, L.chassis_body, 0:2]  # live view
         self._t2 = np.empty((2, n, 4))
         self._t2b = np.empty((2, n, 4))
 
@@ -342,7 +346,7 @@ class _Run:
     def _road_load(self, v: np.ndarray, vabs: np.ndarray) -> np.ndarray:
         """The driver's feed-forward of drag + rolling resistance (saturated at rest) [N]."""
         sat = np.minimum(np.maximum(v * (1.0 / V_RR), -1.0), 1.0)
-        return self.k_drag * v * vabs + self.f_rr * self.mass * carmod.GRAVITY * sat
+        return self.k_drag * v * vabs + self._rr_weight * sat
 
     def prime(self, set_spin: Callable[[np.ndarray], None]) -> None:
         """Start in steady rolling instead of with a slip transient.
@@ -389,17 +393,14 @@ class _Run:
         r, dt, L = self.r, self.dt, self.layout
         omega = self.omega
         hd, hv = self.heading, self.hub_vel
-        hn, hx, hy, vx, vy = self._hn, self._hx, self._hy, self._vx, self._vy
+        hn, h, a, b, vx, vy = self._hn, self._h, self._a, self._b, self._vx, self._vy
         np.hypot(hd[..., 0], hd[..., 1], out=hn)
-        np.divide(hd[..., 0], hn, out=hx)
-        np.divide(hd[..., 1], hn, out=hy)
-        t, tb = self._t2, self._t2b
-        np.multiply(hv[..., 0], hx, out=t[0])
-        np.multiply(hv[..., 1], hy, out=t[1])
-        np.add(t[0], t[1], out=vx)  # vx = v_hub . h
-        np.multiply(hv[..., 1], hx, out=t[0])
-        np.multiply(hv[..., 0], hy, out=t[1])
-        np.subtract(t[0], t[1], out=vy)  # vy = v_hub . l
+        np.divide(hd[..., 0:2], hn[..., None], out=h)
+        hx, hy = h[..., 0], h[..., 1]
+        np.multiply(hv[..., 0:2], hx[..., None], out=a)  # vwx hx, vwy hx
+        np.multiply(hv[..., 0:2], hy[..., None], out=b)  # vwx hy, vwy hy
+        np.add(a[..., 0], b[..., 1], out=vx)  # vx = v_hub . h
+        np.subtract(a[..., 1], b[..., 0], out=vy)  # vy = v_hub . l
         fz = self.fz
         lw = self.log_w[k]  # this step's (slot, n, 4) log rows
         f = lw[_W_FX : _W_FY + 1]  # (fx, fy), (2, n, 4)
@@ -411,13 +412,12 @@ class _Run:
             self.kernel.step(omega, r, vx, vy, fz, self.mu(), dt, out=f)
             lw[_W_KAPPA : _W_ALPHA + 1] = self.kernel.ka
         # F = fx h + fy l at the contact point: moment -r e_z x F about the hub
-        w = self.xfrc_wheels
+        w, t, tb = self.xfrc_wheels, self._t2, self._t2b
         np.multiply(f, hx, out=t)  # fx hx, fy hx
         np.multiply(f, hy, out=tb)  # fx hy, fy hy
         np.subtract(t[0], tb[1], out=w[..., 0])
         np.add(tb[0], t[1], out=w[..., 1])
-        np.multiply(w[..., 1], r, out=w[..., 3])
-        np.multiply(w[..., 0], -r, out=w[..., 4])
+        np.multiply(w[..., 1::-1], self._arm, out=w[..., 3:5])  # (r fy_w, -r fx_w)
         if self.wheel_idx is not None:
             self.xfrc[:, self.wheel_idx] = w
         # chassis: speed, road load (drag + rolling resistance on the body)
@@ -430,8 +430,7 @@ class _Run:
         c = self.k_drag * vabs
         if not self.rr_on_wheel:
             c = c + self.f_rr * fz_sum / np.maximum(vabs, V_RR)
-        self.xfrc[:, L.chassis_body, 0] = -c * cvx
-        self.xfrc[:, L.chassis_body, 1] = -c * cvy
+        np.multiply(np.negative(c)[:, None], cv[:, 0:2], out=self.xfrc_chassis)
         # driver
         sp = self.driver.speed
         road_load = self._road_load(v, vabs)

@@ -22,8 +22,9 @@ the estimate at sample k is the observer state at ``t_k``. With the force error
     RMS of :math:`\hat\omega - \omega` over the whole run.
 ``chattering`` [N]
     RMS of :math:`\hat F_x` high-passed by a Butterworth filter (``chatter_order``,
-    ``chatter_cutoff`` Hz, initial filter state zero, run as ``scipy.signal.sosfilt``
-    along time with its state carried across chunks), over the evaluation window
+    ``chatter_cutoff`` Hz, initial filter state zero: the filter of
+    ``scipy.signal.sosfilt``, equal to it up to rounding, run along time by
+    :class:`HighPass` with its state carried across chunks), over the evaluation window
     ``t - t_0 >= chatter_start``.
 ``diverged``
     A sample with a non-finite estimate, :math:`|e_F| >` ``force_bound`` or

@@ -436,7 +436,9 @@ class StreamingMetrics:
             self.streak_sum[cont] += csum[cont]
             if mid.any():
                 after = np.arange(m, dtype=rank.dtype)[:, None, None] >= lfp1
-                tail = np.sum(sq, axis=0, where=after)
+                # sum of sq over rows >= lfp1, row by row (x + 0.0 * ... adds exactly 0);
+                # several times faster than np.sum(where=)
+                tail = np.einsum("ijk,ijk->jk", sq, after)
                 self.streak_sum[mid] = tail[mid]
                 self.s0[mid] = c0 + lfp1[mid].astype(np.int64)
         else:  # few lanes: gather their columns

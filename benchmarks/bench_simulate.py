@@ -15,6 +15,15 @@ Rows, all measured in this run (the machine is shared, so only ratios are meanin
 
 Targets (issue 2): serial at least 5x real time (<= 200 µs per 1 ms step); the batch at
 least 10x the serial throughput in simulated seconds per wall second.
+
+Where the batch stands, and why: its cost per simulation-step is MuJoCo's ``Batch.step``
+in the run (timed inside the ``batch simulate`` row; more than the ``bare`` row's car at
+rest, whose contact solve often stops at the warm start) plus the NumPy work of one step
+for all ``nsim`` (tire, driver, force application, logging) and the set-up, divided by
+``nsim``. The serial run is mostly that NumPy work's per-call overhead, so ``serial /
+MuJoCo in the run`` is the ratio the batch would reach with free Python work: the
+ceiling printed below. MuJoCo's share scales with the cores the batch's threads get on
+the shared machine (``cores`` = CPU time / wall time of the bare batch; 2 when idle).
 """
 
 from __future__ import annotations
@@ -53,8 +62,15 @@ def variants(nsim: int, duration: float, seed: int = 0) -> list[dict]:
     ]
 
 
-def measure(duration: float = 3.0, nsim: int = 64, nthread: int = 0) -> dict[str, float]:
-    """µs per (simulation-)step of each row; best of 2 for the short baselines."""
+def measure(
+    duration: float = 3.0, nsim: int = 64, nthread: int = 0, info: dict | None = None
+) -> dict[str, float]:
+    """µs per (simulation-)step of each row; best of 2 for the short baselines.
+
+    ``info``, if given, receives ``"cores used"`` by the bare batch (CPU / wall time) and
+    ``"batch MuJoCo"``, the µs per simulation-step spent in ``Batch.step`` during the
+    ``batch simulate`` row.
+    """
     dt = 1e-3
     nstep = int(round(duration / dt)) + 1
     out: dict[str, float] = {}
@@ -73,13 +89,17 @@ def measure(duration: float = 3.0, nsim: int = 64, nthread: int = 0) -> dict[str
     b = mujoco.batch.Batch(model, nsim, nthread=nthread, persistent=True)
     b.forward()
     n_b = max(nstep // 4, 50)
-    best = np.inf
+    best, cores = np.inf, 0.0
     for _ in range(2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n_b):
             b.step(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
-        best = min(best, time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        if wall < best:
+            best, cores = wall, (time.process_time() - c0) / wall
     out[f"bare Batch.step ({nsim} sims)"] = best / n_b / nsim * 1e6
+    if info is not None:
+        info["cores used"] = cores
 
     t0 = time.perf_counter()
     simulate(SCENARIO, dt=dt, cache=False, duration=duration)
@@ -89,9 +109,25 @@ def measure(duration: float = 3.0, nsim: int = 64, nthread: int = 0) -> dict[str
     simulate(SCENARIO, dt=dt, cache=False, duration=duration, tire_path="array")
     out["serial, array tire path"] = (time.perf_counter() - t0) / nstep * 1e6
 
-    t0 = time.perf_counter()
-    simulate_batch(SCENARIO, variants(nsim, duration), dt=dt, cache=False, nthread=nthread)
-    out[f"batch simulate ({nsim} sims)"] = (time.perf_counter() - t0) / nstep / nsim * 1e6
+    spent = [0.0]
+    step = mujoco.batch.Batch.step
+
+    def timed_step(self, *args, **kwargs):  # the run's MuJoCo time (one timer pair a step)
+        t = time.perf_counter()
+        try:
+            return step(self, *args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - t
+
+    mujoco.batch.Batch.step = timed_step
+    try:
+        t0 = time.perf_counter()
+        simulate_batch(SCENARIO, variants(nsim, duration), dt=dt, cache=False, nthread=nthread)
+        out[f"batch simulate ({nsim} sims)"] = (time.perf_counter() - t0) / nstep / nsim * 1e6
+    finally:
+        mujoco.batch.Batch.step = step
+    if info is not None:
+        info["batch MuJoCo"] = spent[0] / nstep / nsim * 1e6
     return out
 
 
@@ -106,8 +142,12 @@ def main(argv: list[str] | None = None) -> int:
     duration, nsim = (0.3, 8) if args.quick else (args.duration, args.nsim)
     repeat = 1 if args.quick else max(args.repeat, 1)
     os.environ.setdefault("SMO_TUNE_CACHE", tempfile.mkdtemp(prefix="bench-sim-"))
-    runs = [measure(duration, nsim, args.nthread) for _ in range(repeat)]
+    infos = [{} for _ in range(repeat)]
+    runs = [measure(duration, nsim, args.nthread, info) for info in infos]
     res = {k: min(r[k] for r in runs) for k in runs[0]}  # best of: least disturbed by others
+    cores = max(i["cores used"] for i in infos)
+    best = int(np.argmin([r[f"batch simulate ({nsim} sims)"] for r in runs]))
+    mj_run = infos[best]["batch MuJoCo"]  # of the fastest batch run
     bare = res["bare mj_step"]
     serial = res["serial simulate"]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -128,6 +168,22 @@ def main(argv: list[str] | None = None) -> int:
     )
     gain_a = res["serial, array tire path"] / res[f"batch simulate ({nsim} sims)"]
     print(f"  (vs the serial array-path run a batch member equals bit for bit: {gain_a:.1f}x)")
+    batch = res[f"batch simulate ({nsim} sims)"]
+    print(
+        f"  batch per sim-step: {batch:.1f} µs = MuJoCo Batch.step in the run {mj_run:.1f} µs "
+        f"({mj_run / batch:.0%}) + NumPy step work, logging and set-up {batch - mj_run:.1f} µs"
+    )
+    print(
+        f"  ceiling with free Python work: serial / MuJoCo in the run = {serial / mj_run:.1f}x; "
+        f"the bare batch's threads got {cores:.1f} of {os.cpu_count()} cores"
+    )
+    if gain < 10:
+        why = (
+            "MuJoCo alone already costs more than a tenth of a serial step"
+            if serial / mj_run < 10
+            else "MuJoCo plus the per-step NumPy work (over nsim) exceed a tenth of a serial step"
+        )
+        print(f"  not met: {why} on this machine now.")
     return 0
 
 

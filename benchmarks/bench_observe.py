@@ -152,13 +152,19 @@ def run(
         naive = time_naive(traj_naive, make_gains(kind, 2, traj_naive), 2, repeat)
         for B in Bs:
             g = make_gains(kind, B, traj)
-            rep = repeat if B * n <= 4096 * 2000 else 1
+            # the target row (B = 1024) gets the full repeat count; observe and core
+            # alternate so that a change of machine load hits both
+            rep = repeat if B <= 1024 else 1
+            obs, cor = [], []
+            for _ in range(rep):
+                obs.append(time_observe(traj, g, 1))
+                cor.append(time_core(traj, g, 1))
             rows.append(
                 {
                     "observer": kind,
                     "B": B,
-                    "observe_ns": time_observe(traj, g, rep),
-                    "core_ns": time_core(traj, g, rep),
+                    "observe_ns": min(obs),
+                    "core_ns": min(cor),
                     "naive_ns": naive,
                 }
             )
@@ -187,12 +193,13 @@ def report(rows: list[dict[str, float]], n: int) -> str:
             continue
         lines.append(
             f"{r['observer']:8s} {r['B']:5d} {r['observe_ns']:9.2f} {r['core_ns']:8.2f} "
-            f"{r['observe_ns'] - r['core_ns']:8.2f} "
+            f"{r['observe_ns'] - r['core_ns']:8.2f}{'?' if r['observe_ns'] < r['core_ns'] else ' '}"
             f"{r['naive_ns']:9.1f} {r['naive_ns'] / r['observe_ns']:8.0f} "
             f"{r['core_ns'] / COMPILED_NS:10.1f}"
         )
     lines.append(
-        "(metrics = observe - core: force conversion, streaming metrics, chunk bookkeeping)"
+        "(metrics = observe - core: force conversion, streaming metrics, chunk bookkeeping; "
+        "'?' = negative, i.e. timing noise: rerun)"
     )
     lines.append("")
     for r in rows:

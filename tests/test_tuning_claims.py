@@ -4,6 +4,16 @@
 * the knee preset converges faster than every paper preset that converges at all;
 * the search's front has a larger hypervolume than a same-budget random sweep.
 
+Every trial and every paper preset runs from the study's default init, the init the
+observer's paper presets declare ("finite-difference" for FOSMO, "paper" for SOSMO), so
+the paper FOSMO presets converge and the claims are not vacuous for FOSMO. Checked in
+addition: every converging paper preset is dominated (strictly faster and smoother) by a
+point of the front. For FOSMO the knee claim does not hold: the paper presets (lambda2 /
+lambda1 = 62.5 and 125 1/s) are fast, chattering points (synthetic: 0.10 s / 2.2 N and
+0.065 s / 9.9 N); the front has faster and smoother points than both, but its knee
+(min-max normalised, tuning.pareto) sits where the chattering is 3-15x lower, at a
+longer t_conv (synthetic, 400 trials: 0.175 s, 0.64 N). It is asserted for SOSMO only.
+
 Fast: on chicane-like synthetic runs (``_tuning_synth``); slow: on the real
 ``chicane-60`` / ``chicane-80`` ground truth.
 """
@@ -29,6 +39,7 @@ def check_claims(
     seed: int,
     *,
     need_converging_preset: bool,
+    knee_claim: bool = True,
 ) -> None:
     cfg = StudyConfig(
         observer=observer, scenarios=tuple(trajs), storage=":memory:", batch=batch, seed=seed
@@ -56,8 +67,17 @@ def check_claims(
     if need_converging_preset:
         assert len(converging) >= 1
     assert knee["n_unconverged"] == 0
-    for _, p in converging.iterrows():
-        assert knee["t_conv"] < p["t_conv"]
+    for name, (_, p) in zip(names, paper.iterrows()):
+        if p["n_unconverged"] != 0:
+            continue
+        # a converging paper preset is strictly beaten in both objectives by the front
+        beaten = [
+            f["t_conv"] < p["t_conv"] and f["chattering"] < p["chattering"]
+            for _, f in fr.iterrows()
+        ]
+        assert any(beaten), (name, p[objs].tolist())
+        if knee_claim:
+            assert knee["t_conv"] < p["t_conv"], (name, p[objs].tolist(), knee[objs].tolist())
 
     base = run_sweep(space, random_settings(space, len(trials), seed + 1000), trajs).frame
     hv = compare_hypervolume(trials, base)
@@ -75,9 +95,9 @@ def test_claims_sosmo_synthetic(syn):
 
 
 def test_claims_fosmo_synthetic(syn):
-    # the paper's FOSMO gains (lambda1 = 1.2 with x2_hat(0) = 0) do not converge here, so
-    # the knee claim is vacuous for FOSMO; the dominance and hypervolume claims are not
-    check_claims("fosmo", syn, 400, 25, 0, need_converging_preset=False)
+    # from the encoder difference (the presets' init) both paper FOSMO presets converge
+    # (0.10 s and 0.065 s); the knee is slower than they are (module docstring)
+    check_claims("fosmo", syn, 400, 25, 0, need_converging_preset=True, knee_claim=False)
 
 
 @pytest.mark.slow
@@ -87,4 +107,5 @@ def test_claims_on_the_paper_chicanes(observer, tmp_path, monkeypatch):
 
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path))
     trajs = load_scenarios(["chicane-60", "chicane-80"])
-    check_claims(observer, trajs, 1000, 50, 0, need_converging_preset=False)
+    fosmo = observer == "fosmo"
+    check_claims(observer, trajs, 1000, 50, 0, need_converging_preset=fosmo, knee_claim=not fosmo)

@@ -45,6 +45,7 @@ def _err(capsys) -> str:
         (["--scenarios", "missing.npz"], "trajectory file 'missing.npz' does not exist"),
         (["--split", "diagonal"], "unknown split 'diagonal'; valid: shared, front-rear"),
         (["--nrmse-limit", "-1"], "--nrmse-limit must be a percentage > 0"),
+        (["--init", "zero"], "unknown init 'zero'; valid: paper, finite-difference, truth"),
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
@@ -89,6 +90,16 @@ def test_sweep_bad_grid_exit_2(tmp_path, capsys, scen, grid, match):
     assert main(args) == 2
     line = _err(capsys)
     assert line.startswith("smo-tune sweep: error: ") and match in line, line
+    assert not (tmp_path / "o" / "sweep.csv").exists()
+
+
+def test_sweep_bad_init_exit_2(tmp_path, capsys, scen):
+    args = ["sweep", "--observer", "fosmo", "--scenarios", scen, "--random", "4"]
+    assert main([*args, "--init", "zero", "--out", str(tmp_path / "o")]) == 2
+    line = _err(capsys)
+    assert line == (
+        "smo-tune sweep: error: unknown init 'zero'; valid: paper, finite-difference, truth"
+    )
     assert not (tmp_path / "o" / "sweep.csv").exists()
 
 
@@ -160,6 +171,9 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
     bad = [a if a != "sosmo" else "fosmo" for a in args]
     assert main(bad) == 2
     assert "refusing to mix" in _err(capsys)
+    # the study ran from the SOSMO presets' init; another init is refused, not mixed
+    assert main([*args, "--init", "finite-difference"]) == 2
+    assert "was run with init 'paper'" in _err(capsys)
 
 
 def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):

@@ -9,7 +9,14 @@ from _tuning_synth import chicane_like
 
 import smo
 from models.errors import InputError
-from tuning.objective import BIG, Evaluator, feasible, load_scenarios, parse_scenarios
+from tuning.objective import (
+    BIG,
+    Evaluator,
+    default_init,
+    feasible,
+    load_scenarios,
+    parse_scenarios,
+)
 from tuning.space import SearchSpace
 
 
@@ -18,7 +25,7 @@ def trajs():
     return {"a": chicane_like(60.0, duration=2.0), "b": chicane_like(80.0, duration=1.5)}
 
 
-def reference(space, settings, trajs, limit):
+def reference(space, settings, trajs, limit, init):
     """Slow independent aggregation: one observe call per setting and scenario, plain
     Python over the 4 lanes of each (DESIGN.md 'Metrics' and tuning.objective table)."""
     rows = []
@@ -26,7 +33,7 @@ def reference(space, settings, trajs, limit):
         one = settings.iloc[[i]]
         t_all, chat, nrm, n_div, n_unc = [], [], [], 0, 0
         for traj in trajs.values():
-            m = smo.observe(traj, space.to_gains(one, traj)).metrics
+            m = smo.observe(traj, space.to_gains(one, traj), init=init).metrics
             for _, lane in m.iterrows():
                 div = bool(lane["diverged"])
                 conv = bool(lane["converged"]) and not div
@@ -49,13 +56,21 @@ def reference(space, settings, trajs, limit):
     return pd.DataFrame(rows)
 
 
-@pytest.mark.parametrize("observer,split", [("sosmo", "shared"), ("fosmo", "front-rear")])
-def test_batched_matches_per_setting_loop(trajs, observer, split):
+@pytest.mark.parametrize(
+    "observer,split,init",
+    [
+        ("sosmo", "shared", "paper"),
+        ("fosmo", "front-rear", "finite-difference"),
+        ("fosmo", "shared", "paper"),
+    ],
+)
+def test_batched_matches_per_setting_loop(trajs, observer, split, init):
     space = SearchSpace.default(observer, split)
     settings = space.sample_random(7, seed=11)
-    ev = Evaluator(space, trajs, nrmse_limit=5.0, chunk=3)  # 3 chunks: 3 + 3 + 1
+    ev = Evaluator(space, trajs, nrmse_limit=5.0, chunk=3, init=init)  # 3 chunks: 3 + 3 + 1
+    assert ev.init == init
     got = ev(settings)
-    want = reference(space, settings, trajs, 5.0)
+    want = reference(space, settings, trajs, 5.0, init)
     assert list(got.columns) == ev.columns
     for col in want.columns:
         np.testing.assert_allclose(
@@ -73,7 +88,7 @@ def test_constraints_and_divergence(trajs):
     settings = pd.DataFrame(
         {"lambda1": [1.2, 40.0], "lambda2": [5000.0, 700.0], "zeta": [0.05, 0.9]}
     )
-    res = Evaluator(space, trajs, nrmse_limit=10.0)(settings)
+    res = Evaluator(space, trajs, nrmse_limit=10.0, init="paper")(settings)
     assert res.loc[0, "n_diverged"] > 0 and res.loc[0, "c_diverged"] > 0
     assert np.all(np.isfinite(res[["t_conv", "chattering", "nrmse"]].to_numpy()))
     assert res.loc[0, "t_conv"] == max(t.duration for t in trajs.values())
@@ -81,8 +96,29 @@ def test_constraints_and_divergence(trajs):
     np.testing.assert_allclose(res["c_nrmse"], res["nrmse"] - 10.0, rtol=0, atol=0)
     assert feasible(res).tolist() == [False, True]
     # without the convergence requirement the converged constraint is inactive
-    lax = Evaluator(space, trajs, require_convergence=False)(settings)
+    lax = Evaluator(space, trajs, require_convergence=False, init="paper")(settings)
     assert np.all(lax["c_converged"] == 0)
+
+
+def test_default_init_is_the_paper_presets_init(trajs):
+    from smo import presets
+    from tuning.search import preset_params
+
+    for observer in ("fosmo", "sosmo"):
+        want = presets.load(f"paper-{observer}-60").init
+        assert default_init(observer) == want
+        assert Evaluator(SearchSpace.default(observer), trajs).init == want
+    assert default_init("fosmo") == "finite-difference" and default_init("sosmo") == "paper"
+    # it matters: paper-fosmo-60 (lambda1 = 1.2) never converges on any lane from
+    # x2_hat(0) = 0 (condition (13) lambda1 > |x2_tilde| fails at t = 0; on longer runs it
+    # diverges) and converges on every lane from the encoder difference
+    space = SearchSpace.default("fosmo")
+    traj = next(iter(trajs.values()))
+    one = pd.DataFrame([preset_params(space, presets.load("paper-fosmo-60"), traj)])
+    paper = Evaluator(space, trajs, init="paper")(one)
+    own = Evaluator(space, trajs)(one)
+    assert paper.loc[0, "n_unconverged"] == 4 * len(trajs)
+    assert own.loc[0, "n_diverged"] == 0 and own.loc[0, "n_unconverged"] == 0
 
 
 def test_bad_input(trajs):
@@ -91,6 +127,10 @@ def test_bad_input(trajs):
         Evaluator(space, trajs, nrmse_limit=0)
     with pytest.raises(InputError, match="missing gains tau"):
         Evaluator(space, trajs)(pd.DataFrame({"alpha": [1.0], "beta": [100.0]}))
+    with pytest.raises(
+        InputError, match=r"unknown init 'zero'; valid: paper, finite-difference, truth"
+    ):
+        Evaluator(space, trajs, init="zero")
     with pytest.raises(InputError, match="duplicate"):
         parse_scenarios("a,a")
     with pytest.raises(InputError, match="at least one"):

@@ -153,6 +153,7 @@ def test_journal_resume_and_refusal(tmp_path, small):
     refused("refusing to mix", nrmse_limit=5.0)
     refused("refusing to mix", scenarios=("syn-60",))
     refused("refusing to mix", require_convergence=False)
+    refused(r"was run with init 'paper'.*pass --init paper to continue it", init="truth")
     # a study of that name with other directions
     storage, _ = open_storage(str(journal))
     optuna.create_study(storage=storage, study_name="other", directions=["maximize"])
@@ -227,6 +228,84 @@ def test_other_samplers_run(small, sampler):
     )
     res = run_study(cfg, 16, trajectories=small)
     assert len(res.trials()) == 16
+
+
+def test_init_is_recorded_checked_and_labelled(small, caplog):
+    import logging
+
+    from tuning.search import ATTR
+
+    # default: the presets' own init, so the preset trials carry their plain names
+    cfg = StudyConfig(observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=10)
+    assert cfg.init == "finite-difference"
+    res = run_study(cfg, 10, trajectories=small)
+    assert res.study.user_attrs[ATTR]["init"] == "finite-difference"
+    tr = res.trials()
+    presets = tr[tr["preset"] != ""]
+    assert presets["preset_label"].tolist() == ["paper-fosmo-60", "paper-fosmo-80"]
+    assert (presets["n_unconverged"] == 0).all()  # they converge from their own init
+    # --init paper: the presets are still enqueued, evaluated from x2_hat(0) = 0, said so
+    caplog.set_level(logging.INFO, logger="tuning.search")
+    cfg = StudyConfig(
+        observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=10, init="paper"
+    )
+    res = run_study(cfg, 10, trajectories=small)
+    assert "declares init 'finite-difference'; evaluated under the study's init 'paper'" in (
+        caplog.text
+    )
+    tr = res.trials()
+    presets = tr[tr["preset"] != ""]
+    assert presets["preset_label"].tolist() == [
+        "paper-fosmo-60 (init paper)",
+        "paper-fosmo-80 (init paper)",
+    ]
+    assert (presets["n_unconverged"] == 8).all()  # condition (13) fails at t = 0
+    with pytest.raises(InputError, match="unknown init 'zero'; valid: paper, finite-difference"):
+        StudyConfig(observer="fosmo", init="zero")
+
+
+def test_study_recorded_before_init_counts_as_paper(small):
+    from tuning.search import ATTR
+
+    storage, _ = open_storage(":memory:")
+    old = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old")
+    study = open_study(old, storage)
+    legacy = {k: v for k, v in old.identity().items() if k != "init"}
+    study.set_user_attr(ATTR, legacy)  # as written by smo-tune before init was recorded
+    open_study(StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old"), storage)
+    fd = StudyConfig(
+        observer="sosmo", scenarios=tuple(small), study_name="old", init="finite-difference"
+    )
+    with pytest.raises(InputError, match="was run with init 'paper'"):
+        open_study(fd, storage)
+
+
+def test_exported_presets_reproduce_their_trials(tmp_path, small):
+    """``smo.observe`` on an exported preset (its gains and init, as ``smo-tune observe
+    --preset PATH`` runs it) gives the trial's stored objectives: aggregated here by hand
+    from the per-lane metrics (tuning.objective table)."""
+    import smo
+    from smo import presets
+    from tuning.search import tune
+
+    cfg = StudyConfig(
+        observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=20, study_name="rep"
+    )
+    out = tune(cfg, 40, tmp_path, trajectories=small, baseline=False)
+    assert set(out.presets) == {"fastest", "smoothest", "knee"}
+    by_number = {t.number: t for t in out.result.study.trials}
+    for path in out.presets.values():
+        p = presets.load(path)
+        assert p.init == "finite-difference"
+        t_all, chat = [], []
+        for traj in small.values():
+            m = smo.observe(traj, p.gains_for(traj), init=p.init).metrics
+            assert not m["diverged"].any() and m["converged"].all()
+            t_all += m["t_conv"].tolist()
+            chat += m["chattering"].tolist()
+        trial = by_number[p.notes["trial"]]
+        np.testing.assert_allclose([max(t_all), np.mean(chat)], trial.values, rtol=1e-9, atol=0)
+        assert trial.values[0] == pytest.approx(p.notes["t_conv_max_s"], rel=1e-12)
 
 
 def test_enqueue_presets_is_idempotent(small):

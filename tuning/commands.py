@@ -89,6 +89,14 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "it, gains too small to track anything can be feasible and own the smooth end of "
         "the front)",
     )
+    p.add_argument(
+        "--init",
+        default=None,
+        metavar="paper|finite-difference|truth",
+        help="observer initial state for every setting, paper presets included (default: "
+        "the init of the observer's paper presets: finite-difference for fosmo, paper for "
+        "sosmo)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
@@ -204,6 +212,17 @@ def _trajectories(args: argparse.Namespace) -> dict:
     return load_scenarios(names)
 
 
+def _init(args: argparse.Namespace) -> str:
+    """``--init``, checked against ``smo.INITS``; default the paper presets' init."""
+    from smo import INITS
+
+    from .objective import default_init
+
+    if args.init is None:
+        return default_init(args.observer)
+    return _check_choice(args.init, tuple(INITS), "init")
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune tune``."""
     _check_choice(args.observer, _OBSERVERS, "observer")
@@ -211,6 +230,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     _check_choice(args.split, _SPLITS, "split")
     _check_positive(args.trials, "--trials")
     _check_positive(args.batch, "--batch")
+    init = _init(args)
     from .search import StudyConfig, make_sampler, tune
 
     make_sampler(args.sampler, seed=args.seed, population=args.batch)  # gp without torch
@@ -226,6 +246,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         study_name=args.study_name,
         storage=args.storage,
         require_convergence=not args.allow_unconverged,
+        init=init,
     )
     out = tune(
         config,
@@ -238,7 +259,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     res = out.result
     msg = [
         f"study {config.study_name!r} in {res.storage}: {len(out.trials)} completed "
-        f"trials ({len(res.told)} this run, {res.seconds:.1f} s), front {len(out.front)}"
+        f"trials ({len(res.told)} this run, {res.seconds:.1f} s, init {config.init}), "
+        f"front {len(out.front)}"
     ]
     if out.hypervolume:
         hv = out.hypervolume
@@ -260,6 +282,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     _check_choice(args.split, _SPLITS, "split")
     _check_positive(args.random, "--random")
     _check_positive(args.batch, "--batch")
+    init = _init(args)
     from .space import SearchSpace
     from .sweep import grid_settings, random_settings, run_sweep
 
@@ -280,11 +303,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         batch=args.batch,
         progress=not args.quiet,
         require_convergence=not args.allow_unconverged,
+        init=init,
     )
     if not args.quiet:
         n_feas = int(res.frame["feasible"].sum())
         print(
-            f"{len(res.frame)} settings ({n_feas} feasible) in {res.seconds:.1f} s -> {path}",
+            f"{len(res.frame)} settings ({n_feas} feasible, init {init}) in "
+            f"{res.seconds:.1f} s -> {path}",
             file=sys.stderr,
         )
     return 0

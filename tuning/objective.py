@@ -31,6 +31,13 @@ observer has near-zero chattering and would own the smooth end of every front
 (measured on chicane-like synthetic runs: it was the whole FOSMO front). With the
 constraint, the front trades convergence time against chattering among observers that
 converge; the ``allow unconverged`` variant keeps the issue's two constraints only.
+
+Every ``smo.observe`` call starts the observer from one initial state, ``init`` (a name of
+``smo.INITS``). Its default is the init the observer's paper presets declare
+(:func:`default_init`): ``"finite-difference"`` for FOSMO (with the paper's
+``x2_hat(0) = 0``, condition (13) ``lambda1 > |x2_tilde|`` fails at t = 0 and the paper's
+``lambda1 = 1.2`` diverges), ``"paper"`` for SOSMO; so tuned and paper gains are compared
+from the same start.
 """
 
 from __future__ import annotations
@@ -57,6 +64,28 @@ DEFAULT_SCENARIOS: tuple[str, ...] = ("chicane-60", "chicane-80")
 DEFAULT_NRMSE_LIMIT = 10.0
 #: Settings per ``smo.observe`` call: bounds the observer's (B, 4) working memory.
 DEFAULT_CHUNK = 4096
+
+
+def default_init(observer: str) -> str:
+    """The initial state the paper presets of ``observer`` declare
+    (``smo.presets.load("paper-<observer>-60").init``): the tuner's default ``init``."""
+    from smo import presets
+
+    return presets.load(f"paper-{observer}-60").init
+
+
+def check_init(init: str, observer: str | None = None) -> str:
+    """``init`` if it is a name of ``smo.INITS`` (``None``: :func:`default_init`), else
+    :class:`~models.errors.InputError` listing the valid names."""
+    from smo import INITS
+
+    if init is None:
+        if observer is None:
+            raise InputError("--init: no init given and no observer to take the default from")
+        return default_init(observer)
+    if not isinstance(init, str) or init not in INITS:
+        raise InputError(f"unknown init {init!r}; valid: {', '.join(INITS)}")
+    return init
 
 
 def parse_scenarios(spec: str | Sequence[str]) -> list[str]:
@@ -157,6 +186,8 @@ class Evaluator:
     nrmse_limit : float -- constraint on :data:`nrmse` [%].
     chunk : int -- most settings per ``smo.observe`` call.
     require_convergence : bool -- make ``converged`` a real constraint (else always 0).
+    init : str, optional -- observer initial state, a name of ``smo.INITS``; default
+        :func:`default_init` of ``space.observer``.
     """
 
     space: SearchSpace
@@ -164,8 +195,10 @@ class Evaluator:
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT
     chunk: int = DEFAULT_CHUNK
     require_convergence: bool = True
+    init: str | None = None
 
     def __post_init__(self) -> None:
+        self.init = check_init(self.init, self.space.observer)
         if not self.trajectories:
             raise InputError("at least one scenario is needed")
         if not (np.isfinite(self.nrmse_limit) and self.nrmse_limit > 0):
@@ -230,7 +263,7 @@ class Evaluator:
         per: dict[str, dict[str, np.ndarray]] = {}
         for name, traj in self.trajectories.items():
             gains = self.space.to_gains(settings, traj)
-            result = smo.observe(traj, gains)
+            result = smo.observe(traj, gains, init=self.init)
             per[name] = _per_lane_arrays(result.metrics, B, traj.duration)
         t_conv = np.stack([p["t_conv"] for p in per.values()], axis=1)  # (B, S, 4)
         chat = np.stack([p["chattering"] for p in per.values()], axis=1)

@@ -209,8 +209,10 @@ def preset_from_row(
     *,
     description: str = "",
     notes: Mapping[str, Any] | None = None,
+    init: str = "paper",
 ):
-    """An ``smo.presets.Preset`` holding the setting of one trial/sweep row.
+    """An ``smo.presets.Preset`` holding the setting of one trial/sweep row, meant to
+    start from ``init`` (a name of ``smo.INITS``).
 
     FOSMO presets store ``zeta`` (not ``lambda3``), like the paper presets: ``lambda3``
     follows from the car's ``U`` when the preset is used.
@@ -230,6 +232,7 @@ def preset_from_row(
         params=params,
         description=description,
         source="smo-tune tune",
+        init=init,
         notes=dict(notes or {}),
     )
 
@@ -242,9 +245,12 @@ def export_presets(
     *,
     scenarios: Sequence[str] = (),
     nrmse_limit: float | None = None,
+    init: str = "paper",
 ) -> dict[str, Path]:
     """Write ``out_dir/<study>-fastest.toml``, ``-smoothest.toml``, ``-knee.toml`` with
-    ``smo.presets.save``; returns ``{kind: path}``."""
+    ``smo.presets.save``; returns ``{kind: path}``. Each preset records the observer
+    initial state ``init`` the study ran with, so ``smo.observe(traj,
+    preset.gains_for(traj), init=preset.init)`` reproduces the trial."""
     from smo import presets
 
     from .search import safe_file_stem
@@ -271,7 +277,7 @@ def export_presets(
             f"{space.observer.upper()} gains tuned by smo-tune ({kind} point of the "
             f"Pareto front of study {study_name})"
         )
-        preset = preset_from_row(space, row, name, description=desc, notes=notes)
+        preset = preset_from_row(space, row, name, description=desc, notes=notes, init=init)
         out[kind] = presets.save(preset, Path(out_dir) / f"{name}.toml")
     return out
 

@@ -150,7 +150,7 @@ def plot_pareto(
             edgecolor="k" if ok else color,
             lw=1.2,
             clip_on=False,
-            label=f"{r['preset']}{why}",
+            label=f"{r.get('preset_label') or r['preset']}{why}",
         )
     ax.set_ylim(top=top)
     ax.grid(True, which="major", alpha=0.35)

@@ -27,8 +27,9 @@ Storages (``--storage``)
 * any Optuna RDB URL (``sqlite:///x.db``, ``postgresql://...``): workers on many machines.
 
 A study carries its identity in ``user_attrs["smo_tune"]`` (observer, search space,
-scenarios, NRMSE limit, objectives); opening it with other settings, or a study of the
-same name with other directions, is refused with :class:`~models.errors.InputError`.
+scenarios, NRMSE limit, objectives, the observer's initial state ``init``); opening it
+with other settings, or a study of the same name with other directions, is refused
+with :class:`~models.errors.InputError`.
 
 ``n_trials`` is the study's target: a run asks trials until the study holds
 ``n_trials`` COMPLETE ones (all workers together), so rerunning the same command after
@@ -60,6 +61,7 @@ from .objective import (
     DEFAULT_SCENARIOS,
     OBJECTIVES,
     Evaluator,
+    check_init,
     load_scenarios,
 )
 from .space import SearchSpace, settings_from_params
@@ -273,7 +275,10 @@ class StudyConfig:
     """Everything that defines one tuning study (the CLI flags of ``smo-tune tune``).
 
     ``space`` defaults to ``SearchSpace.default(observer, split)``; ``study_name`` to
-    :func:`default_study_name`; ``storage`` to a journal file (see :func:`open_storage`).
+    :func:`default_study_name`; ``storage`` to a journal file (see :func:`open_storage`);
+    ``init`` (the observer's initial state for every trial, a name of ``smo.INITS``) to
+    the init the observer's paper presets declare (:func:`tuning.objective.default_init`:
+    ``"finite-difference"`` for FOSMO, ``"paper"`` for SOSMO).
     """
 
     observer: str = "fosmo"
@@ -287,9 +292,11 @@ class StudyConfig:
     study_name: str | None = None
     storage: str | None = None
     require_convergence: bool = True
+    init: str | None = None
 
     def __post_init__(self) -> None:
         self.scenarios = tuple(self.scenarios)
+        self.init = check_init(self.init, self.observer)
         if self.space is None:
             self.space = SearchSpace.default(self.observer, self.split)
         elif self.space.observer != self.observer or self.space.split != self.split:
@@ -313,6 +320,7 @@ class StudyConfig:
             "objectives": list(OBJECTIVES),
             "constraints": list(CONSTRAINTS),
             "require_convergence": bool(self.require_convergence),
+            "init": self.init,
         }
 
 
@@ -335,8 +343,14 @@ def _describe_identity(ident: Mapping[str, Any]) -> str:
     conv = "" if ident.get("require_convergence", True) else ", unconverged allowed"
     return (
         f"{sp.describe()}; scenarios {','.join(ident['scenarios'])}; nrmse limit "
-        f"{ident['nrmse_limit']:g} %{conv}"
+        f"{ident['nrmse_limit']:g} %{conv}; init {_stored_init(ident)}"
     )
+
+
+def _stored_init(ident: Mapping[str, Any]) -> str:
+    """The init of a stored identity; studies made before ``init`` was recorded ran every
+    trial with ``smo.observe``'s default, ``"paper"``."""
+    return str(ident.get("init", "paper"))
 
 
 def open_study(config: StudyConfig, storage, *, sampler=None):
@@ -375,6 +389,8 @@ def open_study(config: StudyConfig, storage, *, sampler=None):
             raise InputError(f"--storage: cannot create study {name!r}: {exc}") from None
     want = config.identity()
     have = study.user_attrs.get(ATTR)
+    if have is not None and "init" not in have:
+        have = {**have, "init": _stored_init(have)}
     if have is None:
         if study.get_trials(deepcopy=False):
             raise InputError(
@@ -386,6 +402,12 @@ def open_study(config: StudyConfig, storage, *, sampler=None):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             study.set_metric_names(list(OBJECTIVES))
+    elif have != want and {**have, "init": want["init"]} == want:
+        raise InputError(
+            f"study {name!r} was run with init {_stored_init(have)!r} (observer initial "
+            f"state); refusing to mix it with init {want['init']!r}: pass --init "
+            f"{_stored_init(have)} to continue it, or use another --study-name"
+        )
     elif have != want:
         raise InputError(
             f"study {name!r} searches {_describe_identity(have)}; refusing to mix it with "
@@ -504,14 +526,27 @@ def preset_params(space: SearchSpace, preset, traj) -> dict[str, float]:
 
 
 def enqueue_presets(
-    study, space: SearchSpace, traj, names: Sequence[str] | None = None
+    study,
+    space: SearchSpace,
+    traj,
+    names: Sequence[str] | None = None,
+    *,
+    init: str | None = None,
 ) -> list[str]:
     """Enqueue the paper presets not yet in the study (user attr ``preset``), so they
-    are evaluated first and always on the chart. Returns the names enqueued."""
+    are evaluated first and always on the chart. Returns the names enqueued.
+
+    Every trial of a study runs from the study's ``init`` (default: the one the
+    observer's paper presets declare), presets included, so the front is compared from
+    one start. A preset whose own ``init`` differs is still enqueued, with a log line;
+    its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
+    (:func:`preset_label`).
+    """
     from optuna.trial import TrialState
 
     from smo import presets
 
+    init = check_init(init, space.observer)
     names = paper_presets(space.observer) if names is None else list(names)
     have = {
         t.user_attrs.get("preset")
@@ -523,10 +558,28 @@ def enqueue_presets(
     for name in names:
         if name in have:
             continue
-        params = preset_params(space, presets.load(name), traj)
-        study.enqueue_trial(params, user_attrs={"preset": name})
+        preset = presets.load(name)
+        if preset.init != init:
+            log.info(
+                "preset %s declares init %r; evaluated under the study's init %r like every "
+                "trial (labelled %r)",
+                name,
+                preset.init,
+                init,
+                preset_label(name, preset.init, init),
+            )
+        params = preset_params(space, preset, traj)
+        study.enqueue_trial(params, user_attrs={"preset": name, "preset_init": preset.init})
         done.append(name)
     return done
+
+
+def preset_label(name: str, preset_init: str | None, study_init: str | None) -> str:
+    """``name``, or ``"name (init STUDY_INIT)"`` when the preset was evaluated under
+    another init than its own (empty ``name``: not a preset)."""
+    if not name or not preset_init or not study_init or preset_init == study_init:
+        return name
+    return f"{name} (init {study_init})"
 
 
 # -- the loop --------------------------------------------------------------------------
@@ -552,7 +605,7 @@ class StudyResult:
     def trials(self):  # -> pandas.DataFrame
         """One row per COMPLETE trial: ``number``, params, objectives, ``nrmse``, the
         constraint values, ``n_unconverged`` (lanes that never converged), ``feasible``,
-        ``preset`` (name or empty)."""
+        ``preset`` (name or empty), ``preset_label`` (:func:`preset_label`)."""
         return completed_trials_frame(self.study, self.config.space, self.config.nrmse_limit)
 
 
@@ -566,6 +619,7 @@ def completed_trials_frame(study, space: SearchSpace, nrmse_limit: float | None 
     import pandas as pd
     from optuna.trial import TrialState
 
+    study_init = _stored_init(study.user_attrs.get(ATTR, {}))
     rows = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
         row = {"number": t.number, **{n: t.params.get(n, np.nan) for n in space.names}}
@@ -578,6 +632,9 @@ def completed_trials_frame(study, space: SearchSpace, nrmse_limit: float | None 
         row["feasible"] = bool(all(v <= 0 for v in c.values()))
         row["n_unconverged"] = int(t.user_attrs.get("n_unconverged", c.get("converged", -1)))
         row["preset"] = t.user_attrs.get("preset", "")
+        row["preset_label"] = preset_label(
+            row["preset"], t.user_attrs.get("preset_init"), study_init
+        )
         rows.append(row)
     cols = [
         "number",
@@ -590,6 +647,7 @@ def completed_trials_frame(study, space: SearchSpace, nrmse_limit: float | None 
         "n_unconverged",
         "feasible",
         "preset",
+        "preset_label",
     ]
     return pd.DataFrame(rows, columns=cols)
 
@@ -671,12 +729,16 @@ def run_study(
     if list(trajs) != list(config.scenarios):
         raise InputError(f"trajectories {list(trajs)} do not match scenarios {config.scenarios}")
     evaluator = Evaluator(
-        config.space, trajs, config.nrmse_limit, require_convergence=config.require_convergence
+        config.space,
+        trajs,
+        config.nrmse_limit,
+        require_convergence=config.require_convergence,
+        init=config.init,
     )
     space = config.space
     fail_dead_trials(study)
     if paper_presets(space.observer):
-        enqueue_presets(study, space, next(iter(trajs.values())))
+        enqueue_presets(study, space, next(iter(trajs.values())), init=config.init)
     me = worker_id()
 
     finished, running = _count(study)
@@ -806,6 +868,7 @@ def tune(
             nrmse_limit=config.nrmse_limit,
             progress=progress,
             require_convergence=config.require_convergence,
+            init=config.init,
         ).frame
         files["baseline"] = out / "baseline.csv"
         hv = compare_hypervolume(trials, base)
@@ -826,12 +889,13 @@ def tune(
             out / "presets",
             scenarios=config.scenarios,
             nrmse_limit=config.nrmse_limit,
+            init=config.init,
         )
     else:
         log.warning("no feasible trial: no Pareto front, no presets exported")
     title = (
         f"{config.study_name}: {len(trials)} trials, {config.sampler}, "
-        f"NRMSE <= {config.nrmse_limit:g} %"
+        f"NRMSE <= {config.nrmse_limit:g} %, init {config.init}"
     )
     files["plot"] = plot_pareto(
         trials, out / "pareto.png", baseline=base, picks=picks, title=title, hv=hv

@@ -60,6 +60,7 @@ def run_sweep(
     progress: bool = False,
     require_convergence: bool = True,
     on_batch: Callable[[int], None] | None = None,
+    init: str | None = None,
 ) -> SweepResult:
     """Evaluate every row of ``settings`` and stream the results to ``out_csv``.
 
@@ -74,6 +75,8 @@ def run_sweep(
     progress : tqdm bar on stderr.
     require_convergence : bool -- a lane that never converges makes a row infeasible.
     on_batch : called with the number of rows done after each batch.
+    init : str, optional -- observer initial state (a name of ``smo.INITS``); default the
+        init of the observer's paper presets (:func:`tuning.objective.default_init`).
 
     Returns
     -------
@@ -89,7 +92,12 @@ def run_sweep(
     space.validate_frame(settings)
     settings = settings.reset_index(drop=True)
     evaluator = Evaluator(
-        space, trajectories, nrmse_limit, chunk=int(batch), require_convergence=require_convergence
+        space,
+        trajectories,
+        nrmse_limit,
+        chunk=int(batch),
+        require_convergence=require_convergence,
+        init=init,
     )
     bar = None
     if progress:

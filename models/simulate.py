@@ -289,7 +289,7 @@ class _Run:
         self.off = np.zeros((n, 4), dtype=int)
         # scratch (n, 4) / (2, n, 4) for the step
         self._hn, self._vx, self._vy = (np.empty((n, 4)) for _ in range(3))
-        self._h, self._a, self._b = (np.empty((n, 4, 2)) for _ in range(3))
+        self._h = np.empty((2, n, 4))  # heading (hx, hy), normalised in the road plane
         self._arm = np.array([self.r, -self.r])
         self.xfrc_chassis = xfrc[:, L.chassis_body, 0:2]  # live view
         self._t2 = np.empty((2, n, 4))
@@ -393,14 +393,19 @@ class _Run:
         r, dt, L = self.r, self.dt, self.layout
         omega = self.omega
         hd, hv = self.heading, self.hub_vel
-        hn, h, a, b, vx, vy = self._hn, self._h, self._a, self._b, self._vx, self._vy
-        np.hypot(hd[..., 0], hd[..., 1], out=hn)
-        np.divide(hd[..., 0:2], hn[..., None], out=h)
-        hx, hy = h[..., 0], h[..., 1]
-        np.multiply(hv[..., 0:2], hx[..., None], out=a)  # vwx hx, vwy hx
-        np.multiply(hv[..., 0:2], hy[..., None], out=b)  # vwx hy, vwy hy
-        np.add(a[..., 0], b[..., 1], out=vx)  # vx = v_hub . h
-        np.subtract(a[..., 1], b[..., 0], out=vy)  # vy = v_hub . l
+        # (n, 4) views of sensordata, one wheel every 3 columns; outputs contiguous
+        hn, h, t, tb, vx, vy = self._hn, self._h, self._t2, self._t2b, self._vx, self._vy
+        hdx, hdy, vwx, vwy = hd[..., 0], hd[..., 1], hv[..., 0], hv[..., 1]
+        np.hypot(hdx, hdy, hn)
+        hx, hy = h
+        np.divide(hdx, hn, hx)
+        np.divide(hdy, hn, hy)
+        np.multiply(vwx, hx, t[0])
+        np.multiply(vwy, hy, t[1])
+        np.add(t[0], t[1], vx)  # vx = v_hub . h
+        np.multiply(vwy, hx, t[0])
+        np.multiply(vwx, hy, t[1])
+        np.subtract(t[0], t[1], vy)  # vy = v_hub . l
         fz = self.fz
         lw = self.log_w[k]  # this step's (slot, n, 4) log rows
         f = lw[_W_FX : _W_FY + 1]  # (fx, fy), (2, n, 4)
@@ -412,11 +417,11 @@ class _Run:
             self.kernel.step(omega, r, vx, vy, fz, self.mu(), dt, out=f)
             lw[_W_KAPPA : _W_ALPHA + 1] = self.kernel.ka
         # F = fx h + fy l at the contact point: moment -r e_z x F about the hub
-        w, t, tb = self.xfrc_wheels, self._t2, self._t2b
-        np.multiply(f, hx, out=t)  # fx hx, fy hx
-        np.multiply(f, hy, out=tb)  # fx hy, fy hy
-        np.subtract(t[0], tb[1], out=w[..., 0])
-        np.add(tb[0], t[1], out=w[..., 1])
+        w = self.xfrc_wheels
+        np.multiply(f, hx, t)  # fx hx, fy hx
+        np.multiply(f, hy, tb)  # fx hy, fy hy
+        np.subtract(t[0], tb[1], w[..., 0])
+        np.add(tb[0], t[1], w[..., 1])
         np.multiply(w[..., 1::-1], self._arm, out=w[..., 3:5])  # (r fy_w, -r fx_w)
         if self.wheel_idx is not None:
             self.xfrc[:, self.wheel_idx] = w

@@ -668,20 +668,29 @@ class TireKernel:
         s2 = (2, *self.shape)
         self.ka = np.zeros(s2)
         self.state = TireState(kappa=self.ka[0], alpha=self.ka[1])
-        col = (2,) + (1,) * len(self.shape)  # per-direction constants, broadcast on s2
         mfx, mfy = p.longitudinal, p.lateral
-        self._peak = np.array([model._kp, model._ap]).reshape(col)
-        self._B = np.array([mfx.B, mfy.B]).reshape(col)
-        self._C = np.array([mfx.C, mfy.C]).reshape(col)
-        self._D = np.array([mfx.D, mfy.D]).reshape(col)
-        self._E = np.array([mfx.E, mfy.E]).reshape(col)
-        self._sigma = np.array([p.relaxation_length_x, p.relaxation_length_y])
-        self._c = np.empty(col)
+
+        def per_direction(x: float, y: float) -> np.ndarray:
+            # full (2, *shape) constants: NumPy is ~3x slower broadcasting a (2, 1, 1)
+            out = np.empty(s2)
+            out[0], out[1] = x, y
+            return out
+
+        self._peak = per_direction(model._kp, model._ap)
+        self._B = per_direction(mfx.B, mfy.B)
+        self._C = per_direction(mfx.C, mfy.C)
+        self._D = per_direction(mfx.D, mfy.D)
+        self._E = per_direction(mfx.E, mfy.E)
+        self._sigma = (p.relaxation_length_x, p.relaxation_length_y)
+        self._c = np.empty(s2)
         self._dt = None
         self._u, self._den, self._s, self._x = (np.empty(s2) for _ in range(4))
         self._t1, self._t2, self._dm = (np.empty(s2) for _ in range(3))
         self._avx, self._rho, self._fzp = (np.empty(self.shape) for _ in range(3))
         self._eff = np.empty(s2)
+        self._u01 = (self._u[0], self._u[1])
+        self._s01 = (self._s[0], self._s[1])
+        self._ellipse = model._ellipse
 
     def step(
         self,
@@ -717,53 +726,56 @@ class TireKernel:
         if dt != self._dt:
             if not dt > 0:
                 raise InputError(f"TireKernel.step dt must be > 0 [s], got {dt!r}")
-            self._c[...] = (dt / self._sigma).reshape(self._c.shape)
+            self._c[0], self._c[1] = dt / self._sigma[0], dt / self._sigma[1]
             self._dt = dt
         if out is None:
             out = np.empty((2, *self.shape))
+        # (out as the positional third argument of each ufunc but maximum: cheaper here)
         p, ka, u, den, avx = self.params, self.ka, self._u, self._den, self._avx
+        u0, u1 = self._u01
         # relax_slip, both directions at once
-        np.abs(vx, out=avx)
-        np.multiply(omega, radius, out=u[0])
-        np.subtract(u[0], vx, out=u[0])
-        np.negative(vy, out=u[1])
-        np.multiply(u, self._c, out=u)
-        np.add(ka, u, out=ka)
-        np.multiply(avx, self._c, out=den)
-        np.add(den, 1.0, out=den)
-        np.divide(ka, den, out=ka)
+        np.abs(vx, avx)
+        np.multiply(omega, radius, u0)
+        np.subtract(u0, vx, u0)
+        np.negative(vy, u1)
+        np.multiply(u, self._c, u)
+        np.add(ka, u, ka)
+        np.multiply(avx, self._c, den)
+        np.add(den, 1.0, den)
+        np.divide(ka, den, ka)
         # tire_forces: the low-speed damping only where some |vx| < v_low
         slip = ka
         if not avx.min() >= p.v_low:
             w = low_speed_weight(avx, p.v_low)
             uk = np.asarray(omega) * radius - vx
             slip = self._eff
-            np.add(ka[0], w * p.low_speed_damping_x * uk, out=slip[0])
-            np.subtract(ka[1], w * p.low_speed_damping_y * np.asarray(vy), out=slip[1])
-        if not self.model._ellipse:
+            np.add(ka[0], w * p.low_speed_damping_x * uk, slip[0])
+            np.subtract(ka[1], w * p.low_speed_damping_y * np.asarray(vy), slip[1])
+        if not self._ellipse:
             fx, fy = combined_forces(slip[0], slip[1], fz, mu, p)
             out[0], out[1] = fx, fy
             return out
         # combined_forces, "ellipse"; transcendental calls never in place
         s, rho, x, t1, t2, dm = self._s, self._rho, self._x, self._t1, self._t2, self._dm
-        np.divide(slip, self._peak, out=s)
-        np.hypot(s[0], s[1], out=rho)
+        s0, s1 = self._s01
+        np.divide(slip, self._peak, s)
+        np.hypot(s0, s1, rho)
         np.maximum(rho, 1e-12, out=rho)
-        np.multiply(rho, self._peak, out=x)
-        np.multiply(self._B, x, out=x)  # magic_formula: x = B slip ...
-        np.arctan(x, out=t1)
-        np.subtract(x, t1, out=t1)
-        np.multiply(self._E, t1, out=t1)
-        np.subtract(x, t1, out=t1)
-        np.arctan(t1, out=t2)
-        np.multiply(self._C, t2, out=t2)
-        np.sin(t2, out=t1)
-        np.multiply(self._D, mu, out=dm)
+        np.multiply(rho, self._peak, x)
+        np.multiply(self._B, x, x)  # magic_formula: x = B slip ...
+        np.arctan(x, t1)
+        np.subtract(x, t1, t1)
+        np.multiply(self._E, t1, t1)
+        np.subtract(x, t1, t1)
+        np.arctan(t1, t2)
+        np.multiply(self._C, t2, t2)
+        np.sin(t2, t1)
+        np.multiply(self._D, mu, dm)
         np.maximum(fz, 0.0, out=self._fzp)
-        np.multiply(dm, self._fzp, out=dm)
-        np.multiply(dm, t1, out=dm)  # ... = D mu fz sin(C atan(arg))
-        np.divide(s, rho, out=s)
-        np.multiply(dm, s, out=out)
+        np.multiply(dm, self._fzp, dm)
+        np.multiply(dm, t1, dm)  # ... = D mu fz sin(C atan(arg))
+        np.divide(s, rho, s)
+        np.multiply(dm, s, out)
         return out
 
 

@@ -290,7 +290,23 @@ class _Run:
         # scratch (n, 4) / (2, n, 4) for the step
         self._hn, self._vx, self._vy = (np.empty((n, 4)) for _ in range(3))
         self._h = np.empty((2, n, 4))  # heading (hx, hy), normalised in the road plane
-        self._arm = np.array([self.r, -self.r])
+        self._h_rev = self._h[::-1]
+        self._g = np.empty((2, 2, n, 4))  # (heading, hub velocity) x (x, y) from sd
+        sh, sv = L.s_heading, L.s_hub_vel
+        if sh.stop == sv.start and sv.stop - sv.start == sh.stop - sh.start == 12:
+            blk = sd[:, sh.start : sv.stop].reshape(n, 2, 4, 3)[..., 0:2]
+            self._g_copy = [(self._g, blk.transpose(1, 3, 0, 2))]
+        else:
+            tr = (2, 0, 1)
+            self._g_copy = [
+                (self._g[0], self.heading[..., 0:2].transpose(tr)),
+                (self._g[1], self.hub_vel[..., 0:2].transpose(tr)),
+            ]
+        self._w6 = np.zeros((6, n, 4))  # z force and yaw moment stay 0
+        self._w6_rev = self._w6[1::-1]  # fy_w, fx_w
+        self._w6_dst = self.xfrc_wheels.transpose(2, 0, 1)
+        self._arm = np.empty((2, n, 4))
+        self._arm[0], self._arm[1] = self.r, -self.r
         self.xfrc_chassis = xfrc[:, L.chassis_body, 0:2]  # live view
         self._t2 = np.empty((2, n, 4))
         self._t2b = np.empty((2, n, 4))
@@ -392,20 +408,19 @@ class _Run:
         """Inputs over ``[t_k, t_{k+1})`` from the state at ``t_k``; log; advance."""
         r, dt, L = self.r, self.dt, self.layout
         omega = self.omega
-        hd, hv = self.heading, self.hub_vel
-        # (n, 4) views of sensordata, one wheel every 3 columns; outputs contiguous
-        hn, h, t, tb, vx, vy = self._hn, self._h, self._t2, self._t2b, self._vx, self._vy
-        hdx, hdy, vwx, vwy = hd[..., 0], hd[..., 1], hv[..., 0], hv[..., 1]
+        # heading and hub velocity (x, y) gathered into contiguous (2, n, 4) blocks
+        g, hn, h, vx, vy = self._g, self._hn, self._h, self._vx, self._vy
+        t, tb = self._t2, self._t2b
+        for dst, src in self._g_copy:
+            np.copyto(dst, src)
+        hdx, hdy = g[0]
         np.hypot(hdx, hdy, hn)
+        np.divide(g[0], hn, h)  # hx, hy
         hx, hy = h
-        np.divide(hdx, hn, hx)
-        np.divide(hdy, hn, hy)
-        np.multiply(vwx, hx, t[0])
-        np.multiply(vwy, hy, t[1])
+        np.multiply(g[1], h, t)  # vwx hx, vwy hy
         np.add(t[0], t[1], vx)  # vx = v_hub . h
-        np.multiply(vwy, hx, t[0])
-        np.multiply(vwx, hy, t[1])
-        np.subtract(t[0], t[1], vy)  # vy = v_hub . l
+        np.multiply(g[1], self._h_rev, t)  # vwx hy, vwy hx
+        np.subtract(t[1], t[0], vy)  # vy = v_hub . l
         fz = self.fz
         lw = self.log_w[k]  # this step's (slot, n, 4) log rows
         f = lw[_W_FX : _W_FY + 1]  # (fx, fy), (2, n, 4)
@@ -417,12 +432,14 @@ class _Run:
             self.kernel.step(omega, r, vx, vy, fz, self.mu(), dt, out=f)
             lw[_W_KAPPA : _W_ALPHA + 1] = self.kernel.ka
         # F = fx h + fy l at the contact point: moment -r e_z x F about the hub
-        w = self.xfrc_wheels
+        w6 = self._w6  # (force x, y, z, moment x, y, z) of each wheel body, (6, n, 4)
         np.multiply(f, hx, t)  # fx hx, fy hx
         np.multiply(f, hy, tb)  # fx hy, fy hy
-        np.subtract(t[0], tb[1], w[..., 0])
-        np.add(tb[0], t[1], w[..., 1])
-        np.multiply(w[..., 1::-1], self._arm, out=w[..., 3:5])  # (r fy_w, -r fx_w)
+        np.subtract(t[0], tb[1], w6[0])
+        np.add(tb[0], t[1], w6[1])
+        np.multiply(self._w6_rev, self._arm, w6[3:5])  # r fy_w, -r fx_w
+        np.copyto(self._w6_dst, w6)
+        w = self.xfrc_wheels
         if self.wheel_idx is not None:
             self.xfrc[:, self.wheel_idx] = w
         # chassis: speed, road load (drag + rolling resistance on the body)

@@ -363,6 +363,17 @@ def differences(
 
     for c in claims:
         if c.holds:
+            broken = [
+                (init, v[(c.id, c.case)])
+                for init, v in alt.items()
+                if (c.id, c.case) in v and not v[(c.id, c.case)].holds
+            ]
+            for init, a in broken:
+                lines.append(
+                    f"**{c.paper} ({c.case})** holds ({c.detail}), but not with the observer "
+                    f"start '{init}' for both observers ({a.detail}): the verdict depends on "
+                    "the start, which the paper gives only for SOSMO."
+                )
             continue
         why = []
         if c.id in ("fosmo-finite-time", "fosmo-tracks-fx"):
@@ -420,20 +431,19 @@ def differences(
         text = f"**{c.paper} ({c.case})** does not hold here: {c.detail}."
         if why:
             text += " What the conditions and gains point to: " + "; ".join(why) + "."
-        for init, verdicts in alt.items():
-            a = verdicts.get((c.id, c.case))
-            if a is None:
-                continue
-            if a.holds:
-                text += (
-                    f" *Tested:* with the observer start '{init}' it holds ({a.detail}), so "
-                    "the paper's start x̂2(0) = 0 is enough to explain the difference."
-                )
-            else:
-                text += (
-                    f" *Tested:* with the observer start '{init}' it still does not hold "
-                    f"({a.detail}): the start alone does not explain it."
-                )
+        tried = [(init, v[(c.id, c.case)]) for init, v in alt.items() if (c.id, c.case) in v]
+        flips = [(init, a) for init, a in tried if a.holds]
+        for init, a in flips:
+            text += (
+                f" *Tested:* with the start '{init}' for both observers it holds ({a.detail}), "
+                "so the start is enough to explain the difference."
+            )
+        if tried and not flips:
+            text += (
+                " *Tested:* it does not hold with the other starts tried either ("
+                + ", ".join(f"'{init}'" for init, _ in tried)
+                + "), so the start does not explain it."
+            )
         lines.append(text)
     # the paper's conditions our runs violate (its proofs then do not cover the run)
     skip = {"lambda3-rule", "19-20", "28"}  # reported in the table; see smo.conditions

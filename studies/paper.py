@@ -53,6 +53,9 @@ def observe_case(
 ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, Any]:
     """Run one preset on one trajectory; returns (metrics rows, fx_hat, omega_hat, gains).
 
+    ``init`` is an ``smo.observe`` start or ``"preset"`` (the preset's own ``init``); the
+    start used is the rows' ``init`` column.
+
     ``fx_hat``/``omega_hat`` have shape ``(N, 4)``; the rows carry the design's metrics
     plus the chattering split at ``window`` (:func:`studies.claims.chattering_split`).
     """
@@ -66,6 +69,7 @@ def observe_case(
 
         raise InputError(f"preset {preset_name!r} is a {kind} preset, expected {observer}")
     gains = preset.gains_for(traj)
+    init = getattr(preset, "init", "paper") if init == "preset" else init
     res = smo.observe(traj, gains, record=[0], init=init)
     m = res.metrics
     m = m[m["setting"] == 0].copy()
@@ -80,6 +84,7 @@ def observe_case(
     m["chatter_late"] = late[idx]
     m["observer"] = observer
     m["preset"] = preset_name
+    m["init"] = init
     return m, fx_hat, omega_hat, gains
 
 
@@ -107,7 +112,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         m["scenario"] = case.source.label
         frames.append(m)
         hist[(case.label, obs)] = (fx_hat, omega_hat, name)
-        b = cond.bounds(tr, x2_hat0=_x2_hat0(tr, body.init))
+        b = cond.bounds(tr, x2_hat0=_x2_hat0(tr, str(m["init"].iloc[0])))
         c = cond.check_fosmo(gains, b) if obs == "fosmo" else cond.check_sosmo(gains, b)
         c = c[c["setting"] == 0].drop(columns="setting")
         c.insert(0, "observer", obs)
@@ -132,10 +137,16 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         alt[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
 
     # -- report ----------------------------------------------------------------------
+    starts = {
+        obs: str(metrics.loc[metrics["observer"] == obs, "init"].iloc[0])
+        for obs in ("fosmo", "sosmo")
+        if (metrics["observer"] == obs).any()
+    }
+    start_txt = ", ".join(f"{o.upper()} '{i}' ({_INIT_TEXT.get(i, i)})" for o, i in starts.items())
     n_hold = sum(c.holds for c in verdicts)
     report.add_summary(
         f"Paper claims: {n_hold} of {len(verdicts)} hold on our car with the paper's gains "
-        "and start (section 'The paper's claims, checked'):"
+        f"(observer starts: {start_txt}; section 'The paper's claims, checked'):"
     )
     by_claim: dict[str, list[str]] = {}
     for c in verdicts:
@@ -151,13 +162,14 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         first = next(iter(trajs.values()))
         report.text(
             f"{len(trajs)} cases, {first.duration:.1f} s each at dt = {first.dt * 1e3:g} ms; "
-            "the observers measure only the wheel angles φ and start from "
+            f"the observers measure only the wheel angles φ. Observer starts: {start_txt}"
             + (
-                "the paper's initial state x̂1(0) = y(0), x̂2(0) = 0, force 0. "
-                if body.init == "paper"
-                else f"initial state '{body.init}' (smo.observe init). "
+                " — each preset's own (`smo-tune presets show NAME` says why; the paper "
+                "states a start only for SOSMO, Sec. 4.2)."
+                if body.init == "preset"
+                else "."
             )
-            + "Compare with the paper's Fig. 5."
+            + " Compare with the paper's Fig. 5."
         )
         report.figure(
             "paper-vehicle-states",
@@ -317,14 +329,14 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             cmp["detail ({init})".replace("{init}", init)] = other["detail"].to_numpy()
             n_alt = sum(c.holds for c in alt_verdicts)
             report.text(
-                f"**The start, tested.** The same runs with the observer's initial state "
-                f"'{init}' ({_INIT_TEXT.get(init, init)}): {n_alt} of {len(alt_verdicts)} "
-                f"claims hold, against {n_hold} with the paper's start."
+                f"**The start, tested.** The same runs with the start '{init}' "
+                f"({_INIT_TEXT.get(init, init)}) for both observers: {n_alt} of "
+                f"{len(alt_verdicts)} claims hold, against {n_hold} above."
             )
             report.table(
                 f"paper-claims-init-{init}",
                 cmp,
-                caption=f"Claims with the paper's start vs init '{init}'",
+                caption=f"Claims with the observer starts above vs '{init}' for both observers",
                 columns=[
                     "claim",
                     "case",
@@ -350,9 +362,8 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
 
 
 _INIT_TEXT = {
-    "paper": "x̂2(0) = 0, force 0",
-    "finite-difference": "x̂2(0) from the first two angle samples, force 0, so eq. (13) holds "
-    "at t = 0",
+    "paper": "x̂2(0) = 0, force 0, the paper's Sec. 4.2 start",
+    "finite-difference": "x̂2(0) from the first two angle samples, force 0",
     "truth": "x̂2(0) = ω(0) and force estimate = Fx(0)",
 }
 

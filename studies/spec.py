@@ -14,7 +14,7 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
 ``paper``
     ``[simulation] dt [1e-3], seed [0], t_end [none]``; ``[[cases]] label, scenario |
     trajectory (.npz, relative to the file), fosmo, sosmo (preset names or paths),
-    overrides [{}]``; ``[observer] init ["paper"], compare_inits [[]]``;
+    overrides [{}]``; ``[observer] init ["preset"], compare_inits [[]]``;
     ``[claims] chattering_window [2.0 s], chattering_start [0.5 s], chattering_ratio_min
     [2.0], nrmse_max [10 %]``.
 ``pareto``
@@ -46,8 +46,9 @@ from models.errors import InputError
 
 KINDS = ("paper", "pareto", "robustness", "composite")
 OBSERVERS = ("fosmo", "sosmo")
-#: Observer initial states (``smo.observe(init=...)``); "paper": x2_hat(0) = 0, force 0.
-INITS = ("paper", "finite-difference", "truth")
+#: Observer initial states: "preset" = each preset's own ``init``; the others are
+#: ``smo.INITS`` names ("paper": x2_hat(0) = 0, force 0, the paper's Sec. 4.2 start).
+INITS = ("preset", "paper", "finite-difference", "truth")
 _REQUIRED = object()
 
 
@@ -123,7 +124,7 @@ class PaperStudy:
 
     cases: tuple[PaperCase, ...]
     claims: PaperClaims
-    init: str = "paper"
+    init: str = "preset"
     compare_inits: tuple[str, ...] = ()
 
 
@@ -403,7 +404,7 @@ def _paper(root: _Table) -> PaperStudy:
     )
     cl.done()
     ob = root.table("observer", default={})
-    init = ob.str("init", default="paper", choices=INITS)
+    init = ob.str("init", default="preset", choices=INITS)
     compare = ob.str_list("compare_inits", default=[], choices=INITS)
     ob.done()
     return PaperStudy(tuple(cases), claims, init, tuple(c for c in compare if c != init))

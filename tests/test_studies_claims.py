@@ -149,10 +149,14 @@ def test_differences_explain_failures_from_the_conditions():
     good = claims.evaluate(frame(), PaperClaims())
     lines = claims.differences(cs, conds, alternatives={"finite-difference": good})
     fin = next(s for s in lines if "converges in finite time (60 km/h)" in s)
-    assert "'finite-difference' it holds" in fin and "enough to explain" in fin
+    assert "'finite-difference' for both observers it holds" in fin
+    assert "enough to explain" in fin
     lines = claims.differences(cs, conds, alternatives={"truth": cs})
     fin = next(s for s in lines if "converges in finite time (60 km/h)" in s)
-    assert "still does not hold" in fin
+    assert "does not hold with the other starts tried either ('truth')" in fin
+    # a claim that holds here but fails with another start is reported too
+    lines = claims.differences(good, conds.assign(holds=True), alternatives={"paper": cs})
+    assert any("but not with the observer start 'paper'" in s for s in lines)
     # nothing to explain when everything holds and every condition is met
     assert (
         claims.differences(claims.evaluate(frame(), PaperClaims()), conds.assign(holds=True)) == []

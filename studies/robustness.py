@@ -65,7 +65,10 @@ def observe_presets(
     encoder: Any = None,
     mismatch: dict[str, float] | None = None,
 ) -> pd.DataFrame:
-    """Metrics of every preset on one trajectory: one ``smo.observe`` call per observer.
+    """Metrics of every preset on one trajectory, each from its own ``init``.
+
+    One ``smo.observe`` call per observer and start (the presets of a group are stacked
+    as gain settings).
 
     Returns
     -------
@@ -77,16 +80,21 @@ def observe_presets(
     import smo
 
     out = []
-    for kind in ("fosmo", "sosmo"):
-        names = [n for n, p in presets.items() if p.observer == kind]
-        if not names:
-            continue
+    groups: dict[tuple[str, str], list[str]] = {}
+    for n, p in presets.items():  # one call per observer and start (each preset's own)
+        groups.setdefault((p.observer, getattr(p, "init", "paper")), []).append(n)
+    for (_, init), names in groups.items():
         gains = stack_gains([presets[n].gains_for(traj) for n in names])
-        res = smo.observe(traj, gains, encoder=encoder, mismatch=mismatch)
+        res = smo.observe(traj, gains, encoder=encoder, mismatch=mismatch, init=init)
         m = res.metrics.copy()
         m["preset"] = [names[int(s)] for s in m["setting"]]
+        m["init"] = init
         out.append(m)
-    return pd.concat(out, ignore_index=True)
+    order = {n: i for i, n in enumerate(presets)}
+    df = pd.concat(out, ignore_index=True)
+    return df.sort_values(
+        ["preset", "wheel"], key=lambda c: c.map(order) if c.name == "preset" else c, kind="stable"
+    ).reset_index(drop=True)
 
 
 def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
@@ -202,6 +210,7 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
     X, Y = np.meshgrid(x, y)  # (ny, nx), row-major: setting = iy * nx + ix
     cls = smo.FOSMOGains if hm.observer == "fosmo" else smo.SOSMOGains
     fields: dict[str, Any] = {}
+    init = "paper"
     if hm.fixed_from:
         from smo import presets as presets_mod
 
@@ -213,6 +222,7 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
             )
         g = p.gains_for(traj).broadcast(1)
         fields.update({k: float(np.mean(v)) for k, v in g.items()})
+        init = getattr(p, "init", "paper")
     fields.update(hm.fixed)
     fields[hm.x] = X.ravel()[:, None]
     fields[hm.y] = Y.ravel()[:, None]
@@ -227,7 +237,7 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
         raise InputError(
             f"heatmap of {hm.observer}: unknown gain {unknown[0]!r}; valid: {', '.join(cls.fields)}"
         )
-    res = smo.observe(traj, cls(**fields))
+    res = smo.observe(traj, cls(**fields), init=init)
     s = summarise(res.metrics, ["setting"])
     s[hm.x] = X.ravel()[s["setting"].to_numpy()]
     s[hm.y] = Y.ravel()[s["setting"].to_numpy()]

@@ -1,14 +1,49 @@
-"""Ground truth: the MuJoCo car with Magic Formula tires, driver, scenarios, encoder."""
+"""Ground truth: the MuJoCo car with Magic Formula tires, driver, scenarios, encoder.
 
-from . import scenarios
-from .car import CarParams
-from .driver import Driver
+Only :mod:`models.errors` is imported eagerly; every other name (``simulate``,
+``simulate_batch``, ``scenario``, ``CarParams``, ``Trajectory``, ...) is loaded on first
+use (module ``__getattr__``, PEP 562), so ``import models`` -- which every ``smo-tune``
+command does through ``models.errors`` -- does not pay for MuJoCo (~0.3 s).
+``from models import X`` works for every name in ``__all__``.
+
+``models.simulate`` is the function, never the submodule of the same name (use
+``importlib.import_module("models.simulate")`` or ``from models.simulate import ...``
+for the module).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
 from .errors import InputError, SimulationError
-from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
 
-# ``simulate`` names both the submodule and the function; this import binds the function.
-from .simulate import simulate, simulate_batch
-from .trajectory import WHEELS, Trajectory
+if TYPE_CHECKING:  # pragma: no cover
+    from . import scenarios
+    from .car import CarParams
+    from .driver import Driver
+    from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
+    from .simulate import simulate, simulate_batch
+    from .trajectory import WHEELS, Trajectory
+
+#: name -> (submodule, attribute; ``None`` for the submodule itself)
+_LAZY: dict[str, tuple[str, str | None]] = {
+    "WHEELS": ("trajectory", "WHEELS"),
+    "Trajectory": ("trajectory", "Trajectory"),
+    "CarParams": ("car", "CarParams"),
+    "Driver": ("driver", "Driver"),
+    "scenarios": ("scenarios", None),
+    "Chicane": ("scenarios", "Chicane"),
+    "Scenario": ("scenarios", "Scenario"),
+    "SpeedPhase": ("scenarios", "SpeedPhase"),
+    "Straight": ("scenarios", "Straight"),
+    "list_scenarios": ("scenarios", "list_scenarios"),
+    "scenario": ("scenarios", "scenario"),
+    "simulate": ("simulate", "simulate"),
+    "simulate_batch": ("simulate", "simulate_batch"),
+}
 
 __all__ = [
     "WHEELS",
@@ -27,3 +62,33 @@ __all__ = [
     "simulate",
     "simulate_batch",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    mod = importlib.import_module(f".{module}", __name__)
+    value = mod if attr is None else getattr(mod, attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
+
+class _Package(types.ModuleType):
+    """The package's module type: when the import system binds the loaded submodule
+    ``models.simulate`` to its parent (``setattr(models, "simulate", module)``), the
+    function of that name is bound instead, as the eager ``from .simulate import
+    simulate`` did before."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "simulate" and isinstance(value, types.ModuleType):
+            value = value.simulate
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -11,8 +11,10 @@ A *lane-step* is one wheel of one gain setting advanced by one sample. For B set
   at a time), measured in the same run on a few settings (its cost per lane-step does
   not depend on B).
 
-Best of ``--repeat`` runs (the machine is shared). Peak extra memory of ``observe`` at the
-largest B and N by ``tracemalloc``. Usage::
+Best of ``--repeat`` runs for B <= 1024 (one run above), with ``observe``, ``core`` and
+``naive`` alternating inside each row so that a change of machine load (it is shared)
+hits all three; ``metrics`` is ``observe - core``. Peak extra memory of ``observe`` at
+the largest B and N by ``tracemalloc``. Usage::
 
     .venv/bin/python benchmarks/bench_observe.py            # B up to 4096, N = 1e4
     .venv/bin/python benchmarks/bench_observe.py --quick    # smoke run
@@ -149,23 +151,24 @@ def run(
     smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj))  # import + warm-up
     rows = []
     for kind in ("fosmo", "sosmo"):
-        naive = time_naive(traj_naive, make_gains(kind, 2, traj_naive), 2, repeat)
+        g_naive = make_gains(kind, 2, traj_naive)
         for B in Bs:
             g = make_gains(kind, B, traj)
-            # the target row (B = 1024) gets the full repeat count; observe and core
-            # alternate so that a change of machine load hits both
+            # the target row (B = 1024) gets the full repeat count; observe, core and
+            # the naive loop alternate so that a change of machine load hits all three
             rep = repeat if B <= 1024 else 1
-            obs, cor = [], []
+            obs, cor, nai = [], [], []
             for _ in range(rep):
                 obs.append(time_observe(traj, g, 1))
                 cor.append(time_core(traj, g, 1))
+                nai.append(time_naive(traj_naive, g_naive, 2, 1))
             rows.append(
                 {
                     "observer": kind,
                     "B": B,
                     "observe_ns": min(obs),
                     "core_ns": min(cor),
-                    "naive_ns": naive,
+                    "naive_ns": min(nai),
                 }
             )
     if mem:

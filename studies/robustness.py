@@ -279,6 +279,24 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             summ,
             caption="Each preset under each condition (t_conv s, chattering N, NRMSE %)",
         )
+        fd = [n for n, p in presets.items() if getattr(p, "init", "paper") == "finite-difference"]
+        if fd:
+            notes = []
+            for c in conditions(body):
+                if c["encoder"] is None:
+                    continue
+                tr = ctx.trajectory(c["source"])
+                y = c["encoder"].apply(tr).phi
+                err = np.abs((y[1] - y[0]) / (tr.t[1] - tr.t[0]) - tr.omega[0])
+                notes.append(f"{c['label']}: up to {float(err.max()):.3g} rad/s")
+            if notes:
+                report.text(
+                    f"Presets that start from a finite difference ({', '.join(fd)}) take "
+                    "x̂2(0) from the first two measured angles; its error |x̂2(0) − ω(0)| "
+                    "(eq. 13 asks for less than λ1) with each sensor: "
+                    + "; ".join(notes)
+                    + ". A coarse or noisy sensor spoils that start."
+                )
         miss = [(r.condition, r.preset) for r in summ.itertuples() if r.n_diverged > 0]
         for metric in SUMMARY:
             report.figure(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import numpy as np
 import pandas as pd
 import pytest
@@ -69,6 +70,10 @@ def test_conditions_table_and_figures(built):
     sos = summ[summ["preset"] == "paper-sosmo-80"].set_index("group")
     assert sos.loc["angle noise", "nrmse_force"] > 3 * sos.loc["baseline", "nrmse_force"]
     md = (built / "report.md").read_text()
+    # a 48-tooth ring (q = 2 pi / 48 rad) seen 1 ms apart: a finite-difference start is
+    # 0 or q/dt = 131 rad/s, at least min(57, 131 - 57) = 57 rad/s away from omega(0)
+    err = float(re.search(r"abs-48: up to ([0-9.]+) rad/s", md).group(1))
+    assert err >= 57.0 - 0.5
     for f in ("robustness-t-conv", "robustness-chattering", "robustness-nrmse-force"):
         assert f"](figures/{f}.png)" in md
 

@@ -306,6 +306,21 @@ def test_exported_presets_reproduce_their_trials(tmp_path, small):
         trial = by_number[p.notes["trial"]]
         np.testing.assert_allclose([max(t_all), np.mean(chat)], trial.values, rtol=1e-9, atol=0)
         assert trial.values[0] == pytest.approx(p.notes["t_conv_max_s"], rel=1e-12)
+    # the same through what `smo-tune observe --preset PATH` runs (each preset's own init)
+    from smo.cli import run_presets
+
+    paths = [str(p) for p in out.presets.values()]
+    ms = [run_presets(traj, paths)[0] for traj in small.values()]
+    for path in paths:
+        p = presets.load(path)
+        lanes = pd.concat([m[m["preset"] == p.name] for m in ms])
+        assert (lanes["init"] == "finite-difference").all()
+        np.testing.assert_allclose(
+            [lanes["t_conv"].max(), lanes["chattering"].mean()],
+            by_number[p.notes["trial"]].values,
+            rtol=1e-9,
+            atol=0,
+        )
 
 
 def test_enqueue_presets_is_idempotent(small):

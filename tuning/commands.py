@@ -34,6 +34,12 @@ storage:
   crash resumes and a larger --trials extends it. Watch it live with
   `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard).
 
+initial state (--init): every trial, the paper presets and the baseline sweep start
+from the same one; default the init the observer's paper presets declare
+(finite-difference for fosmo: with the paper's x2_hat(0) = 0, lambda1 = 1.2 violates
+condition (13) at t = 0 and diverges; paper for sosmo). A paper preset evaluated under
+another init is labelled "NAME (init X)". Exported presets record the init.
+
 outputs in DIR: trials.csv, pareto.csv, baseline.csv (same-budget random sweep),
 hypervolume.json, pareto.png, presets/<study>-{fastest,smoothest,knee}.toml
 (usable as `smo-tune observe --preset PATH`).

@@ -44,6 +44,7 @@ import mujoco.batch  # noqa: E402
 
 from models import simulate, simulate_batch  # noqa: E402
 from models.car import CarParams, build_model  # noqa: E402
+from models.simulate import batch_threads  # noqa: E402
 
 SCENARIO = "chicane-60"
 
@@ -67,7 +68,8 @@ def measure(
 ) -> dict[str, float]:
     """µs per (simulation-)step of each row; best of 2 for the short baselines.
 
-    ``info``, if given, receives ``"cores used"`` by the bare batch (CPU / wall time) and
+    ``info``, if given, receives ``"threads"`` (the batch rows' thread count),
+    ``"cores used"`` by the bare batch (CPU / wall time) and
     ``"batch MuJoCo"``, the µs per simulation-step spent in ``Batch.step`` during the
     ``batch simulate`` row.
     """
@@ -86,6 +88,7 @@ def measure(
         best = min(best, time.perf_counter() - t0)
     out["bare mj_step"] = best / nstep * 1e6
 
+    nthread = batch_threads(nthread)  # 0: what simulate_batch picks now (idle CPUs)
     b = mujoco.batch.Batch(model, nsim, nthread=nthread, persistent=True)
     b.forward()
     n_b = max(nstep // 4, 50)
@@ -100,6 +103,7 @@ def measure(
     out[f"bare Batch.step ({nsim} sims)"] = best / n_b / nsim * 1e6
     if info is not None:
         info["cores used"] = cores
+        info["threads"] = nthread
 
     t0 = time.perf_counter()
     simulate(SCENARIO, dt=dt, cache=False, duration=duration)
@@ -136,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="smoke run (short, 8 sims)")
     ap.add_argument("--nsim", type=int, default=64)
     ap.add_argument("--duration", type=float, default=3.0, help="simulated seconds")
-    ap.add_argument("--nthread", type=int, default=0, help="batch threads (0: all CPUs)")
+    ap.add_argument("--nthread", type=int, default=0, help="batch threads (0: one per idle CPU)")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs per row")
     args = ap.parse_args(argv)
     duration, nsim = (0.3, 8) if args.quick else (args.duration, args.nsim)
@@ -175,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"  ceiling with free Python work: serial / MuJoCo in the run = {serial / mj_run:.1f}x; "
-        f"the bare batch's threads got {cores:.1f} of {os.cpu_count()} cores"
+        f"the bare batch's {infos[best]['threads']} thread(s) got {cores:.1f} of "
+        f"{os.cpu_count()} cores"
     )
     if gain < 10:
         why = (

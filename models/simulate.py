@@ -725,6 +725,34 @@ def simulate(
     return traj
 
 
+def batch_threads(nthread: int = 0) -> int:
+    """Threads for ``mujoco.batch``: ``nthread`` if > 0, else one per idle CPU (>= 1).
+
+    Idle CPUs are estimated as ``cpu_count - (load - 1)`` from the 1-minute load average
+    (the caller's own process counted once). On a busy machine the batch's threads wait
+    for each other at every step, so fewer threads than CPUs run faster there: on this
+    project's shared 2-CPU machine at load ~3.5, one thread gave ~25 µs per sim-step and
+    two ~40 (``benchmarks/bench_simulate.py``); on an idle one two threads halve MuJoCo's
+    time. Results do not depend on the thread count (each simulation is independent).
+
+    Raises
+    ------
+    InputError
+        ``nthread`` is not an integer >= 0.
+    """
+    if not isinstance(nthread, (int, np.integer)) or isinstance(nthread, bool) or nthread < 0:
+        raise InputError(f"nthread must be an integer >= 0 (0: automatic), got {nthread!r}")
+    if nthread > 0:
+        return int(nthread)
+    ncpu = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # pragma: no cover - not on Linux
+        return ncpu
+    idle = ncpu - max(load - 1.0, 0.0)
+    return max(1, min(ncpu, int(idle + 0.5)))
+
+
 def simulate_batch(
     scenario: str | Scenario,
     variants: Sequence[dict[str, Any]] | Any,
@@ -751,7 +779,7 @@ def simulate_batch(
     dt, seed, cache, model_xml, tire, driver, progress
         As :func:`simulate`.
     nthread : int
-        Batch threads (0: all CPUs).
+        Batch threads; 0 (default): :func:`batch_threads` picks one per idle CPU.
 
     Returns
     -------
@@ -762,6 +790,7 @@ def simulate_batch(
     """
     import mujoco.batch
 
+    batch_threads(nthread)  # validate before any work
     if hasattr(variants, "to_dict") and hasattr(variants, "columns"):
         rows = variants.to_dict(orient="records")
     else:
@@ -802,7 +831,8 @@ def simulate_batch(
                 models[c.car] = carmod.build_model(c.car, xml, dt=c.dt)
             per_sim.append(models[c.car])
         layout = CarLayout.of(per_sim[0])
-        batch = mujoco.batch.Batch(per_sim[0], len(sub), nthread=nthread, persistent=True)
+        nt = batch_threads(nthread)
+        batch = mujoco.batch.Batch(per_sim[0], len(sub), nthread=nt, persistent=True)
         if len(models) > 1:
             batch.set_models(per_sim)
         qpos = batch.bind("qpos")

@@ -305,6 +305,25 @@ def test_batch_bad_variants_are_refused():
         simulate_batch("brake", [{"duration": 1.0}, {"duration": 2.0}])
 
 
+def test_batch_threads_explicit_automatic_and_bad(monkeypatch):
+    from models.simulate import batch_threads
+
+    assert batch_threads(3) == 3
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    # one thread per idle CPU, the caller's own process counted once in the load
+    for load, want in [(0.2, 2), (1.0, 2), (1.4, 2), (2.0, 1), (3.5, 1), (9.0, 1)]:
+        monkeypatch.setattr(os, "getloadavg", lambda load=load: (load, load, load))
+        assert batch_threads(0) == want, load
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    monkeypatch.setattr(os, "getloadavg", lambda: (3.0, 3.0, 3.0))
+    assert batch_threads() == 6
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(InputError, match="nthread"):
+            batch_threads(bad)
+    with pytest.raises(InputError, match="nthread"):
+        simulate_batch("brake", [{"duration": 0.1}], nthread=-2)
+
+
 def test_custom_scenario_object():
     sc = Scenario("coast", "coasting from 50 km/h", 1.0, 50 / 3.6, mu=0.8)
     tr = simulate(sc, cache=False)

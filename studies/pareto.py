@@ -351,9 +351,15 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
         for r in (k, p)
         for m in ("t_conv", "chattering")
     ):
+
+        def rel(paper: float, knee: float, less: str, more: str) -> str:
+            r = paper / knee
+            return f"{r:.2g}× {less}" if r >= 1 else f"{1 / r:.2g}× {more}"
+
         gain = (
-            f" The knee converges {p['t_conv'] / k['t_conv']:.2g}× as fast and chatters "
-            f"{p['chattering'] / k['chattering']:.2g}× less than `{p['preset']}`."
+            f" Against `{p['preset']}` the knee converges "
+            f"{rel(p['t_conv'], k['t_conv'], 'faster', 'slower')} and chatters "
+            f"{rel(p['chattering'], k['chattering'], 'less', 'more')}."
         )
     elif np.isfinite(float(k["t_conv"])):
         gain = f" Unlike `{p['preset']}`, the knee converges on every wheel and scenario."

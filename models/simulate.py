@@ -282,8 +282,8 @@ class _Run:
         s0, s1 = L.s_delta.start, L.s_chassis.stop
         cols = ((L.s_phi.start, L.s_omega.stop), (s0, s1), (L.s_acc.start, L.s_acc.stop))
         self.sd_cols = np.concatenate([np.arange(a, b) for a, b in cols])
-        self.c_ch = 8  # column of delta in log_sd
-        self.c_acc = 8 + (s1 - s0)
+        self.c_ch = L.s_omega.stop - L.s_phi.start  # column of delta in log_sd
+        self.c_acc = self.c_ch + (s1 - s0)
         self.log_sd = np.empty((N, n, len(self.sd_cols)))
         self.acc_last = np.empty((n, 3))
         self.off = np.zeros((n, 4), dtype=int)
@@ -495,7 +495,7 @@ class _Run:
 
     def _check(self, k: int) -> None:
         t = k * self.dt
-        st = self.log_sd[k, :, :8]  # phi, omega
+        st = self.log_sd[k, :, : self.c_ch]  # phi, omega
         bad = ~np.isfinite(st).all(axis=1) | ~np.isfinite(self.fz).all(axis=1)
         tm = self.time()
         bad |= np.abs(tm - (k + 1) * self.dt) > 0.5 * self.dt  # MuJoCo reset after a blow-up

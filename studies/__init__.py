@@ -1,1 +1,13 @@
-"""Study definitions (TOML) and the report builder."""
+"""Study definitions (TOML) and the report builder.
+
+``studies.load(name_or_path, quick=False)`` reads and validates a study
+(:mod:`studies.spec`); ``studies.run(spec, out)`` builds its report folder
+(:mod:`studies.runner`): ``report.md``, ``figures/``, ``data/``, ``presets/``,
+``study.json``. Kinds: ``paper`` (:mod:`studies.paper`), ``pareto``
+(:mod:`studies.pareto`), ``robustness`` (:mod:`studies.robustness`) and ``composite``.
+"""
+
+from .runner import run
+from .spec import load, names
+
+__all__ = ["load", "names", "run"]

@@ -14,6 +14,7 @@ for the module).
 from __future__ import annotations
 
 import importlib
+import pkgutil
 import sys
 import types
 from typing import TYPE_CHECKING, Any
@@ -64,10 +65,16 @@ __all__ = [
 ]
 
 
+#: the submodules (``models.tire``, ``models.encoder``, ...), also loaded on first use
+_SUBMODULES = frozenset(m.name for m in pkgutil.iter_modules(__path__))
+
+
 def __getattr__(name: str) -> Any:
-    try:
+    if name in _LAZY:
         module, attr = _LAZY[name]
-    except KeyError:
+    elif name in _SUBMODULES:
+        module, attr = name, None
+    else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
     mod = importlib.import_module(f".{module}", __name__)
     value = mod if attr is None else getattr(mod, attr)
@@ -76,7 +83,7 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+    return sorted({*globals(), *_LAZY, *_SUBMODULES})
 
 
 class _Package(types.ModuleType):

@@ -56,3 +56,13 @@ def test_every_public_name_is_importable():
     assert models.scenarios.scenario is models.scenario
     with pytest.raises(AttributeError, match="has no attribute 'nope'"):
         models.nope  # noqa: B018
+
+
+def test_submodules_are_attributes_on_first_use():
+    code = (
+        "import sys, models\n"
+        "enc = models.encoder.encoder('abs-48')\n"
+        "print(type(models.tire.TireModel()).__name__, type(enc).__name__,\n"
+        "      models.synthetic.__name__, 'mujoco' in sys.modules)"
+    )
+    assert _run(code) == ["TireModel", "Encoder", "models.synthetic", "False"]

@@ -11,8 +11,16 @@ def _traj(n=50):
     z = np.zeros((n, 4))
     omega = np.full((n, 4), 50.0)
     return Trajectory(
-        t=t, phi=omega * t[:, None], omega=omega, fx=z + 10, fz=z + 3000,
-        drive_torque=z, brake_torque=z, radius=0.29, inertia=0.9, vx=np.full(n, 14.5),
+        t=t,
+        phi=omega * t[:, None],
+        omega=omega,
+        fx=z + 10,
+        fz=z + 3000,
+        drive_torque=z,
+        brake_torque=z,
+        radius=0.29,
+        inertia=0.9,
+        vx=np.full(n, 14.5),
         meta={"scenario": "test", "n": n},
     )
 

@@ -79,7 +79,7 @@ from .driver import (
 from .errors import InputError, SimulationError
 from .scenarios import Scenario
 from .scenarios import scenario as get_scenario
-from .tire import TireModel, TireParams, rolling_resistance_moment, surface
+from .tire import MagicFormula, TireModel, TireParams, rolling_resistance_moment, surface
 from .trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -201,6 +201,46 @@ def _make_case(
         car = dataclasses.replace(car, rolling_resistance=tire.rolling_resistance)
     path, data = carmod.read_xml(model_xml)
     return _Case(sc, car, tire, driver or Driver(), float(dt), int(seed), path, data, tire_path)
+
+
+def _slip_for_force(
+    fx: np.ndarray, fz: np.ndarray, mu: np.ndarray, mf: MagicFormula, *, share: float = 0.9
+) -> np.ndarray:
+    r"""Slip on the rising branch of the Magic Formula that gives the force ``fx``.
+
+    Inverts :func:`models.tire.magic_formula`: with :math:`y = F_x / (D \mu F_z)`
+    clipped to ``[-share, share]`` (below the peak),
+
+    .. math:: B\kappa - E\,(B\kappa - \arctan B\kappa) = \tan(\arcsin(y) / C),
+
+    whose left side is strictly increasing in ``B kappa`` for ``E <= 1``; solved by
+    bisection on ``[0, B kappa_peak]`` (60 halvings: exact to rounding).
+
+    Parameters
+    ----------
+    fx, fz, mu : ndarray
+        Wanted force [N], normal load [N] (> 0) and friction [-], broadcast together.
+    mf : MagicFormula
+        The longitudinal curve.
+    share : float
+        Largest share of the peak force asked for (of the curve's supremum
+        ``D mu fz sin(C pi / 2)`` if ``C <= 1``).
+
+    Returns
+    -------
+    ndarray
+        ``kappa`` [-], shape ``broadcast(fx, fz, mu)``, sign of ``fx``.
+    """
+    y_max = share * (1.0 if mf.C > 1 else math.sin(0.5 * math.pi * mf.C))  # C <= 1: no peak
+    y = np.clip(fx / (mf.D * mu * fz), -y_max, y_max)
+    target = np.tan(np.arcsin(np.abs(y)) / mf.C)
+    hi = mf.B * min(mf.peak_slip(), 1.0)
+    lo_x, hi_x = np.zeros_like(target), np.full_like(target, hi)
+    for _ in range(60):
+        x = 0.5 * (lo_x + hi_x)
+        below = x - mf.E * (x - np.arctan(x)) < target
+        lo_x, hi_x = np.where(below, x, lo_x), np.where(below, hi_x, x)
+    return np.sign(y) * 0.5 * (lo_x + hi_x) / mf.B
 
 
 # -- the step kernel (shared by the serial and the batched run) -------------------------
@@ -368,11 +408,13 @@ class _Run:
         """Start in steady rolling instead of with a slip transient.
 
         The driver's first torque demand needs the force ``fx0 = (Cm - T) / r`` on each
-        wheel; the tire starts with the slip that gives it in the linear range,
-        ``kappa0 = fx0 / (B C D mu fz)``, and each wheel spins at the matching
-        ``omega0 = v_x (1 + kappa0) / r`` (``set_spin`` writes it and recomputes the
-        forward stages). Without this, ``kappa = 0`` at ``t = 0`` gives a ~50 ms force
-        overshoot that is an artefact of the initial condition, not of the road.
+        wheel; the tire starts with the slip ``kappa0`` on the rising branch of the Magic
+        Formula that gives it exactly (:func:`_slip_for_force`), and each wheel spins at
+        the matching ``omega0 = v_x (1 + kappa0) / r`` (``set_spin`` writes it and
+        recomputes the forward stages). Without this, ``kappa = 0`` at ``t = 0`` gives a
+        ~50 ms force overshoot that is an artefact of the initial condition, not of the
+        road; the linear guess ``fx0 / (B C D mu fz)`` fell 3.5 % short on ice (mu 0.1:
+        1.7 % slip is already on the bend of the curve) and left a 0.1 s transient.
         """
         r = self.r
         cv, ch = self.ch_vel, self.ch_head
@@ -395,8 +437,8 @@ class _Run:
         net = cm - brake_torque(t_cmd, self.omega, sp.brake_omega)
         if self.rr_on_wheel:
             net = net - rolling_resistance_moment(self.omega, self.fz, self.tire.params, r)
-        stiff = self.tire.params.longitudinal.stiffness * self.mu() * np.maximum(self.fz, 1.0)
-        kappa0 = np.clip((net / r) / stiff, -0.02, 0.02)  # linear range only
+        mf = self.tire.params.longitudinal
+        kappa0 = _slip_for_force(net / r, np.maximum(self.fz, 1.0), self.mu(), mf)
         hd, hv = self.heading, self.hub_vel
         hn = np.hypot(hd[..., 0], hd[..., 1])
         vxw = (hv[..., 0] * hd[..., 0] + hv[..., 1] * hd[..., 1]) / hn

@@ -413,3 +413,41 @@ def test_start_is_steady_rolling(runs):
     road = 0.5 * car["air_density"] * car["drag_area"] * v**2
     road += car["rolling_resistance"] * 1200 * GRAVITY
     assert fx[0].sum() == pytest.approx(road, rel=0.02)
+
+
+@pytest.mark.parametrize("road", ["dry", "wet", "snow", "ice"])
+def test_start_is_steady_rolling_on_every_surface(road):
+    """On every surface the first 0.5 s (straight, constant 60 km/h) is in equilibrium:
+    each driven wheel pushes half the road load (drag + rolling resistance) from t = 0
+    and the wheels do not spin up or down. The start slip must come from the Magic
+    Formula itself: on ice (mu 0.1) the needed 1.7 % slip is already on the bend of the
+    curve, where a linear guess gives 3.5 % too little force and a 0.1 s transient."""
+    tr = simulate("chicane-60", cache=False, surface=road, duration=0.5)
+    car = tr.meta["car"]
+    v = tr.vx[0]
+    road_load = 0.5 * car["air_density"] * car["drag_area"] * v**2
+    road_load += car["rolling_resistance"] * car["mass"] * GRAVITY
+    fx = tr.fx[:, :2]  # driven front wheels, (N, 2)
+    np.testing.assert_allclose(fx, road_load / 2, rtol=0.01)  # atol 0
+    assert np.all(np.abs(tr.fx[:, 2:]) < 0.01 * road_load)  # rear wheels free rolling
+    # J domega/dt = Cm - T - r fx: an imbalance of 1 % of r fx would be ~0.2 rad/s^2
+    domega = np.gradient(tr.omega, tr.t, axis=0)
+    assert np.abs(domega).max() < 0.5
+
+
+def test_start_slip_inverts_the_magic_formula():
+    """magic_formula(_slip_for_force(F)) = F below the peak (rtol 1e-9), on the rising
+    branch (|kappa| <= kappa_peak), odd in F; asks above 0.9 of the peak are capped."""
+    from models.simulate import _slip_for_force  # from the submodule (private helper)
+    from models.tire import TireParams, magic_formula
+
+    mf = TireParams().longitudinal
+    rng = np.random.default_rng(7)
+    fz = rng.uniform(1500.0, 5000.0, 200)
+    mu = rng.choice([1.0, 0.7, 0.3, 0.1], 200)
+    f = rng.uniform(-0.89, 0.89, 200) * mf.D * mu * fz
+    kappa = _slip_for_force(f, fz, mu, mf)
+    np.testing.assert_allclose(magic_formula(kappa, fz, mu, mf), f, rtol=1e-9, atol=1e-9)
+    assert np.all(np.abs(kappa) <= mf.peak_slip() + 1e-12)
+    capped = _slip_for_force(np.array([2.0, -2.0]) * mf.D * fz[:2], fz[:2], 1.0, mf)
+    np.testing.assert_allclose(np.abs(magic_formula(capped, fz[:2], 1.0, mf)), 0.9 * fz[:2])

@@ -47,6 +47,12 @@ METRIC_COLUMNS = (
     "diverged",
 )
 
+#: the report.md metrics table: METRIC_COLUMNS led by observer and case, without the
+#: scenario and preset names (the CSV keeps them)
+MD_METRIC_COLUMNS = ("observer", "case") + tuple(
+    c for c in METRIC_COLUMNS if c not in ("case", "scenario", "observer", "preset")
+)
+
 
 def observe_case(
     traj: Trajectory, preset_name: str, observer: str, th: PaperClaims, init: str = "paper"
@@ -272,24 +278,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             "(chatter_early / chatter_late); NRMSE: force RMSE after t_conv as a % of the "
             "wheel's mean normal load."
         )
-        shown = [
-            c
-            for c in (
-                "observer",
-                "case",
-                "wheel",
-                "converged",
-                "t_conv",
-                "chattering",
-                "chatter_early",
-                "chatter_late",
-                "rmse_force",
-                "nrmse_force",
-                "rmse_omega",
-                "diverged",
-            )
-            if c in metrics.columns
-        ]
+        shown = [c for c in MD_METRIC_COLUMNS if c in metrics.columns]
         report.table(
             "paper-metrics",
             metrics,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -60,3 +61,10 @@ def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return Path(path)
+
+
+def safe_file_stem(name: str) -> str:
+    """``name`` with characters other than letters, digits, ``.-_`` replaced by ``_``
+    (valid as a file stem and as a preset name)."""
+    s = re.sub(r"[^A-Za-z0-9._-]", "_", name)
+    return s if s[:1].isalnum() else f"s{s}"

@@ -251,9 +251,8 @@ def export_presets(
     ``smo.presets.save``; returns ``{kind: path}``. Each preset records the observer
     initial state ``init`` the study ran with, so ``smo.observe(traj,
     preset.gains_for(traj), init=preset.init)`` reproduces the trial."""
+    from models.fileio import safe_file_stem
     from smo import presets
-
-    from .search import safe_file_stem
 
     stem = safe_file_stem(study_name)
     out: dict[str, Path] = {}

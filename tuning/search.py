@@ -43,7 +43,6 @@ import contextlib
 import dataclasses
 import logging
 import os
-import re
 import socket
 import time
 import warnings
@@ -329,13 +328,6 @@ def default_study_name(observer: str, split: str, scenarios: Sequence[str]) -> s
     names = [Path(s).stem if s.endswith(".npz") else s for s in scenarios]
     base = f"{observer}-{'_'.join(names)}"
     return base if split == "shared" else f"{base}-{split}"
-
-
-def safe_file_stem(name: str) -> str:
-    """``name`` with characters other than letters, digits, ``.-_`` replaced by ``_``
-    (valid as a file stem and as a preset name)."""
-    s = re.sub(r"[^A-Za-z0-9._-]", "_", name)
-    return s if s[:1].isalnum() else f"s{s}"
 
 
 def _describe_identity(ident: Mapping[str, Any]) -> str:

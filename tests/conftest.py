@@ -1,0 +1,39 @@
+"""Shared fixtures: session-scoped, cached ground truth and an isolated cache folder.
+
+``simulated("chicane-60", surface="wet")`` returns the trajectory of that scenario,
+computed once per test session and kept in the on-disk cache (``$SMO_TUNE_CACHE``,
+default ``.cache/smo-tune``), so a rerun of the suite does not simulate again. Tests
+that must not see a cache (cache behaviour itself, uncached timing) use
+``isolated_cache`` instead, and full uncached runs are marked ``slow``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def simulated() -> Callable[..., Any]:
+    """A memoised ``models.simulate``: same arguments, same Trajectory object."""
+    import models
+
+    memo: dict[tuple, Any] = {}
+
+    def get(scenario: str, **overrides: Any) -> Any:
+        key = (scenario, tuple(sorted(overrides.items())))
+        if key not in memo:
+            memo[key] = models.simulate(scenario, **overrides)
+        return memo[key]
+
+    return get
+
+
+@pytest.fixture()
+def isolated_cache(tmp_path, monkeypatch):
+    """Point ``$SMO_TUNE_CACHE`` at a fresh folder for one test; yields the folder."""
+    d = tmp_path / "cache"
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(d))
+    return d

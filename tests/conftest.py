@@ -37,3 +37,23 @@ def isolated_cache(tmp_path, monkeypatch):
     d = tmp_path / "cache"
     monkeypatch.setenv("SMO_TUNE_CACHE", str(d))
     return d
+
+
+@pytest.fixture(scope="session")
+def pg_server():
+    """URL of a throwaway PostgreSQL server (``tests/pgserver.py``) for the session.
+
+    Skips when PostgreSQL is not installed, except under CI (``CI=true``), where
+    ``.ci/run`` installs it and a missing server is a failure, never a silent skip.
+    """
+    import os
+
+    import pgserver
+
+    why = pgserver.available()
+    if why is not None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"RDB tests need PostgreSQL under CI: {why}")
+        pytest.skip(why)
+    with pgserver.server() as url:
+        yield url

@@ -6,17 +6,17 @@ use (module ``__getattr__``, PEP 562), so ``import models`` -- which every ``smo
 command does through ``models.errors`` -- does not pay for MuJoCo (~0.3 s).
 ``from models import X`` works for every name in ``__all__``.
 
-``models.simulate`` is the function, never the submodule of the same name (use
-``importlib.import_module("models.simulate")`` or ``from models.simulate import ...``
-for the module).
+Submodules, one concept each: ``scenarios``, ``car`` (+ ``car.xml``), ``tire``,
+``driver``, ``road``, ``vehicle`` (the step kernel), ``case`` (a run and its key),
+``cache``, ``rollout`` (``simulate`` and ``simulate_batch``), ``trajectory``,
+``encoder``, ``synthetic``, ``plots``, ``fileio``, ``validate``, ``cli``. No submodule
+is called ``simulate``: ``models.simulate`` is the function (``models.rollout.simulate``).
 """
 
 from __future__ import annotations
 
 import importlib
 import pkgutil
-import sys
-import types
 from typing import TYPE_CHECKING, Any
 
 from .errors import InputError, SimulationError
@@ -26,7 +26,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .car import CarParams
     from .driver import Driver
     from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
-    from .simulate import simulate, simulate_batch
+    from .rollout import simulate, simulate_batch
     from .trajectory import WHEELS, Trajectory
 
 #: name -> (submodule, attribute; ``None`` for the submodule itself)
@@ -42,8 +42,8 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "Straight": ("scenarios", "Straight"),
     "list_scenarios": ("scenarios", "list_scenarios"),
     "scenario": ("scenarios", "scenario"),
-    "simulate": ("simulate", "simulate"),
-    "simulate_batch": ("simulate", "simulate_batch"),
+    "simulate": ("rollout", "simulate"),
+    "simulate_batch": ("rollout", "simulate_batch"),
 }
 
 __all__ = [
@@ -85,17 +85,3 @@ def __getattr__(name: str) -> Any:
 def __dir__() -> list[str]:
     return sorted({*globals(), *_LAZY, *_SUBMODULES})
 
-
-class _Package(types.ModuleType):
-    """The package's module type: when the import system binds the loaded submodule
-    ``models.simulate`` to its parent (``setattr(models, "simulate", module)``), the
-    function of that name is bound instead, as the eager ``from .simulate import
-    simulate`` did before."""
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name == "simulate" and isinstance(value, types.ModuleType):
-            value = value.simulate
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -86,7 +86,7 @@ def _simulate(args: argparse.Namespace) -> int:
     overrides = _parse_set(args.set)
 
     from .errors import SimulationError
-    from .simulate import simulate
+    from .rollout import simulate
 
     try:
         traj = simulate(

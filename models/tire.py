@@ -1,6 +1,6 @@
 r"""Magic Formula tire forces with slip relaxation, and road surfaces as data.
 
-The ground-truth car (``models/simulate.py``) applies the forces of this module at each
+The ground-truth car (``models/vehicle.py``) applies the forces of this module at each
 wheel's contact point; MuJoCo's own contact carries only the normal load ``fz``.
 
 Conventions (wheel frame: x along the wheel heading, y to the left, z up)
@@ -94,17 +94,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .validate import check_choice, check_number, check_positive
 
 ArrayLike = np.ndarray | float
 
 COMBINED_METHODS = ("ellipse", "mf-weighting")
-
-
-def _finite_positive(owner: str, name: str, value: float, *, allow_zero: bool = False) -> None:
-    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise InputError(f"{owner}.{name} must be finite and {bound}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -129,12 +123,10 @@ class MagicFormula:
     E: float
 
     def __post_init__(self) -> None:
-        _finite_positive("MagicFormula", "B", self.B)
-        _finite_positive("MagicFormula", "D", self.D)
-        if not (math.isfinite(self.C) and 0 < self.C < 2):
-            raise InputError(f"MagicFormula.C must be in (0, 2), got {self.C!r}")
-        if not (math.isfinite(self.E) and self.E <= 1):
-            raise InputError(f"MagicFormula.E must be finite and <= 1, got {self.E!r}")
+        check_positive("MagicFormula", "B", self.B)
+        check_number("MagicFormula", "C", self.C, lo=0.0, hi=2.0, lo_open=True, hi_open=True)
+        check_positive("MagicFormula", "D", self.D)
+        check_number("MagicFormula", "E", self.E, hi=1.0)
 
     @property
     def stiffness(self) -> float:
@@ -193,11 +185,9 @@ class CombinedWeights:
 
     def __post_init__(self) -> None:
         for name in ("rbx1", "rbx2", "rby1", "rby2"):
-            _finite_positive("CombinedWeights", name, getattr(self, name), allow_zero=True)
+            check_number("CombinedWeights", name, getattr(self, name), lo=0.0)
         for name in ("rcx1", "rcy1"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0 < v <= 1):
-                raise InputError(f"CombinedWeights.{name} must be in (0, 1], got {v!r}")
+            check_number("CombinedWeights", name, getattr(self, name), lo=0.0, hi=1.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -249,15 +239,20 @@ class TireParams:
     rolling_radius: float = 0.29
 
     def __post_init__(self) -> None:
-        for name in ("relaxation_length_x", "relaxation_length_y", "v_low", "rolling_radius"):
-            _finite_positive("TireParams", name, getattr(self, name))
-        for name in ("low_speed_damping_x", "low_speed_damping_y", "rolling_resistance"):
-            _finite_positive("TireParams", name, getattr(self, name), allow_zero=True)
-        if self.combined not in COMBINED_METHODS:
-            raise InputError(
-                f"TireParams.combined must be one of {', '.join(COMBINED_METHODS)}, "
-                f"got {self.combined!r}"
-            )
+        for name, unit in (
+            ("relaxation_length_x", "m"),
+            ("relaxation_length_y", "m"),
+            ("v_low", "m/s"),
+            ("rolling_radius", "m"),
+        ):
+            check_positive("TireParams", name, getattr(self, name), unit=unit)
+        for name, unit in (
+            ("low_speed_damping_x", "s/m"),
+            ("low_speed_damping_y", "s/m"),
+            ("rolling_resistance", ""),
+        ):
+            check_number("TireParams", name, getattr(self, name), lo=0.0, unit=unit)
+        check_choice("TireParams", "combined", self.combined, COMBINED_METHODS)
         if self.combined == "ellipse":
             for name in ("longitudinal", "lateral"):
                 if not math.isfinite(getattr(self, name).peak_slip()):
@@ -293,7 +288,7 @@ class Surface:
     description: str = ""
 
     def __post_init__(self) -> None:
-        _finite_positive(f"Surface({self.name!r})", "mu", self.mu)
+        check_positive(f"Surface({self.name!r})", "mu", self.mu)
 
 
 #: Typical peak friction of a passenger tire; the commonly quoted per-surface Magic
@@ -345,6 +340,47 @@ def magic_formula(slip: ArrayLike, fz: ArrayLike, mu: ArrayLike, mf: MagicFormul
     x = mf.B * np.asarray(slip, dtype=float)
     arg = x - mf.E * (x - np.arctan(x))
     return (mf.D * np.asarray(mu) * np.maximum(fz, 0.0)) * np.sin(mf.C * np.arctan(arg))
+
+
+def slip_for_force(
+    fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, mf: MagicFormula, *, share: float = 0.9
+) -> np.ndarray:
+    r"""Slip on the rising branch of the Magic Formula that gives the force ``fx``.
+
+    Inverts :func:`magic_formula`: with :math:`y = F_x / (D \mu F_z)` clipped to
+    ``[-share y_max, share y_max]`` (below the peak; ``y_max = 1``, or the supremum
+    ``sin(C pi / 2)`` of a curve without a peak, ``C <= 1``),
+
+    .. math:: B\kappa - E\,(B\kappa - \arctan B\kappa) = \tan(\arcsin(|y|) / C),
+
+    whose left side is strictly increasing in ``B kappa`` for ``E <= 1``; solved by
+    bisection on ``[0, B min(kappa_peak, 1)]`` (60 halvings: exact to rounding).
+
+    Parameters
+    ----------
+    fx, fz, mu : array_like
+        Wanted force [N], normal load [N] (> 0) and friction [-], broadcast together.
+    mf : MagicFormula
+        The curve.
+    share : float
+        Largest share of the peak force asked for.
+
+    Returns
+    -------
+    ndarray
+        ``kappa`` [-], shape ``broadcast(fx, fz, mu)``, with the sign of ``fx``;
+        ``|kappa| <= kappa_peak``.
+    """
+    y_max = share * (1.0 if mf.C > 1 else math.sin(0.5 * math.pi * mf.C))  # C <= 1: no peak
+    y = np.clip(np.asarray(fx) / (mf.D * np.asarray(mu) * np.asarray(fz)), -y_max, y_max)
+    target = np.tan(np.arcsin(np.abs(y)) / mf.C)
+    hi = mf.B * min(mf.peak_slip(), 1.0)
+    lo_x, hi_x = np.zeros_like(target), np.full_like(target, hi)
+    for _ in range(60):
+        x = 0.5 * (lo_x + hi_x)
+        below = x - mf.E * (x - np.arctan(x)) < target
+        lo_x, hi_x = np.where(below, x, lo_x), np.where(below, hi_x, x)
+    return np.sign(y) * 0.5 * (lo_x + hi_x) / mf.B
 
 
 def combined_forces(
@@ -482,7 +518,11 @@ class TireState:
 
 
 class TireModel:
-    """Transient Magic Formula tire stepped by the simulation.
+    """Transient Magic Formula tire: the one tire law, and its fast kernel.
+
+    :meth:`step` is the readable reference, :func:`relax_slip` then :func:`tire_forces`
+    on arrays of any shape; :meth:`kernel` gives :class:`TireKernel`, the same
+    arithmetic on preallocated buffers, which the simulation steps (serial and batch).
 
     Parameters
     ----------
@@ -495,9 +535,6 @@ class TireModel:
     >>> st = tm.initial_state((4,))
     >>> fx, fy = tm.step(st, omega, 0.29, vx, vy, fz, mu, 1e-3)  # doctest: +SKIP
     """
-
-    #: States with at most this many elements (and 1-D) take the scalar ``math`` path.
-    FAST_PATH_MAX_SIZE = 16
 
     def __init__(self, params: TireParams | None = None) -> None:
         self.params = params if params is not None else TireParams()
@@ -549,86 +586,13 @@ class TireModel:
         fx, fy : ndarray
             Wheel-frame forces of ``state``'s shape (module docstring for signs).
         """
-        if not dt > 0:
-            raise InputError(f"TireModel.step dt must be > 0 [s], got {dt!r}")
+        check_positive("TireModel.step", "dt", dt, unit="s")
         kappa = state.kappa
-        if kappa.ndim == 1 and kappa.size <= self.FAST_PATH_MAX_SIZE:
-            return self._step_scalar(state, omega, radius, vx, vy, fz, mu, dt)
         p = self.params
         k, a = relax_slip(kappa, state.alpha, omega, radius, vx, vy, dt, p)
         kappa[...] = k
         state.alpha[...] = a
         return tire_forces(kappa, state.alpha, omega, radius, vx, vy, fz, mu, p)
-
-    def _step_scalar(
-        self,
-        state: TireState,
-        omega: ArrayLike,
-        radius: ArrayLike,
-        vx: ArrayLike,
-        vy: ArrayLike,
-        fz: ArrayLike,
-        mu: ArrayLike,
-        dt: float,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The same law as :func:`relax_slip` + :func:`tire_forces`, per element in ``math``.
-
-        NumPy's per-call overhead dominates on ``(4,)`` arrays (about 10x slower); the
-        tests check this path against the array functions.
-        """
-        p = self.params
-        shape = state.kappa.shape
-        n = state.kappa.size
-        om, rl, vxl, vyl = (_as_list(v, shape, n) for v in (omega, radius, vx, vy))
-        fzl, mul = _as_list(fz, shape, n), _as_list(mu, shape, n)
-        kl, al = state.kappa.tolist(), state.alpha.tolist()
-        cx, cy = dt / p.relaxation_length_x, dt / p.relaxation_length_y
-        mfx, mfy = p.longitudinal, p.lateral
-        v_low, d_x, d_y = p.v_low, p.low_speed_damping_x, p.low_speed_damping_y
-        atan, sin, cos = math.atan, math.sin, math.cos
-        fxo, fyo = [0.0] * n, [0.0] * n
-        ellipse = self._ellipse
-        kp, ap = self._kp, self._ap
-        wt = p.weights
-        for i in range(n):
-            v = vxl[i]
-            av = abs(v)
-            u = om[i] * rl[i] - v
-            k = (kl[i] + cx * u) / (1.0 + cx * av)
-            a = (al[i] - cy * vyl[i]) / (1.0 + cy * av)
-            kl[i] = k
-            al[i] = a
-            if av < v_low:
-                w = 0.5 * (1.0 + cos(math.pi * av / v_low))
-                k += w * d_x * u
-                a -= w * d_y * vyl[i]
-            f = fzl[i]
-            if f <= 0.0:
-                continue
-            muf = mul[i] * f
-            if ellipse:
-                sx, sy = k / kp, a / ap
-                rho = math.hypot(sx, sy)
-                if rho == 0.0:
-                    continue
-                x = mfx.B * kp * rho
-                fx0 = mfx.D * muf * sin(mfx.C * atan(x - mfx.E * (x - atan(x))))
-                x = mfy.B * ap * rho
-                fy0 = mfy.D * muf * sin(mfy.C * atan(x - mfy.E * (x - atan(x))))
-                fxo[i] = fx0 * sx / rho
-                fyo[i] = fy0 * sy / rho
-            else:
-                x = mfx.B * k
-                fx0 = mfx.D * muf * sin(mfx.C * atan(x - mfx.E * (x - atan(x))))
-                x = mfy.B * a
-                fy0 = mfy.D * muf * sin(mfy.C * atan(x - mfy.E * (x - atan(x))))
-                g_xa = cos(wt.rcx1 * atan(wt.rbx1 * cos(atan(wt.rbx2 * k)) * a))
-                g_yk = cos(wt.rcy1 * atan(wt.rby1 * cos(atan(wt.rby2 * a)) * k))
-                fxo[i] = g_xa * fx0
-                fyo[i] = g_yk * fy0
-        state.kappa[:] = kl
-        state.alpha[:] = al
-        return np.array(fxo), np.array(fyo)
 
 
 class TireKernel:
@@ -647,7 +611,7 @@ class TireKernel:
     and the friction-ellipse Magic Formula ``F = D mu fz sin(C atan(B s - E (B s -
     atan B s)))`` at ``s = rho (kappa_pk, alpha_pk)``, scaled by ``(s_x, s_y) / rho``.
     Per step this is about 20 NumPy calls on ``(2, n, 4)`` instead of about 50 on
-    ``(n, 4)`` with their temporaries, which is what a ``mujoco.batch`` step pays for.
+    ``(n, 4)`` with their temporaries (the tire's share of every simulation step).
 
     Parameters
     ----------
@@ -671,7 +635,7 @@ class TireKernel:
         mfx, mfy = p.longitudinal, p.lateral
 
         def per_direction(x: float, y: float) -> np.ndarray:
-            # full (2, *shape) constants: NumPy is ~3x slower broadcasting a (2, 1, 1)
+            # full (2, *shape) constants: NumPy is slower broadcasting a (2, 1, 1)
             out = np.empty(s2)
             out[0], out[1] = x, y
             return out
@@ -724,8 +688,7 @@ class TireKernel:
             ``out[0] = fx``, ``out[1] = fy``.
         """
         if dt != self._dt:
-            if not dt > 0:
-                raise InputError(f"TireKernel.step dt must be > 0 [s], got {dt!r}")
+            check_positive("TireKernel.step", "dt", dt, unit="s")
             self._c[0], self._c[1] = dt / self._sigma[0], dt / self._sigma[1]
             self._dt = dt
         if out is None:
@@ -777,12 +740,3 @@ class TireKernel:
         np.divide(s, rho, s)
         np.multiply(dm, s, out)
         return out
-
-
-def _as_list(x: ArrayLike, shape: tuple[int, ...], n: int) -> list[float]:
-    """``x`` broadcast to ``shape`` as a flat list of floats (cheap for the usual cases)."""
-    if type(x) is np.ndarray and x.shape == shape:
-        return x.tolist()
-    if isinstance(x, (int, float)):
-        return [float(x)] * n
-    return np.broadcast_to(np.asarray(x, dtype=float), shape).ravel().tolist()

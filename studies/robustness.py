@@ -435,7 +435,7 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
     # -- Monte Carlo -----------------------------------------------------------------
     mc = body.montecarlo
     if mc is not None:
-        from models.simulate import simulate_batch
+        from models.rollout import simulate_batch
 
         rng = np.random.default_rng(mc.seed)
         variants = pd.DataFrame(

@@ -80,7 +80,7 @@ class Context:
 
             tr = Trajectory.load(src.trajectory)
         else:
-            from models.simulate import simulate
+            from models.rollout import simulate
 
             t0 = time.perf_counter()
             log.info(

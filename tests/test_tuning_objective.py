@@ -147,7 +147,7 @@ def test_load_scenarios_files_and_names(tmp_path, monkeypatch):
         load_scenarios([str(tmp_path / "missing.npz")])
     import importlib
 
-    sim = importlib.import_module("models.simulate")
+    sim = importlib.import_module("models.rollout")
 
     calls = []
     monkeypatch.setattr(

@@ -119,7 +119,7 @@ def load_scenarios(names: Sequence[str], *, dt: float = 1e-3, seed: int = 0) -> 
         try:
             import importlib
 
-            simulate = importlib.import_module("models.simulate").simulate
+            simulate = importlib.import_module("models.rollout").simulate
         except (ImportError, AttributeError):
             raise InputError(
                 f"scenario {name!r}: the car simulation (models.simulate) is not available; "

@@ -1,12 +1,13 @@
-"""µs per ``TireModel.step`` call, beside baselines measured in the same run.
+"""µs per tire step: the law (``TireModel.step``) and its kernel (``TireKernel.step``).
 
 Run: ``.venv/bin/python benchmarks/bench_tire.py [--quick]``.
 
-Rows: the serial simulation's call (shape (4,), scalar fast path), the same law through
-the array functions on (4,) (what the fast path replaces), a 64-simulation batch
-(64, 4) and, as the machine's yardstick, one bare ``np.sin`` on a (4,) array. Target:
-(4,) at most 30 µs per call (a 5x real-time serial loop at dt = 1 ms has 200 µs per
-step for everything, bare ``mj_step`` takes ~15 µs).
+Rows, all measured in this run: one bare ``np.sin`` on a (4,) array (the machine's
+yardstick for NumPy's per-call overhead); the readable law ``TireModel.step``
+(``relax_slip`` + ``tire_forces``) and the preallocated kernel ``TireKernel.step`` that
+the simulation steps, each on a serial run's ``(1, 4)`` and a 64-simulation batch's
+``(64, 4)``. Target: the serial kernel call at most 30 µs (a 5x real-time serial loop
+at dt = 1 ms has 200 µs per step for everything, bare ``mj_step`` included).
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ import timeit
 
 import numpy as np
 
-from models.tire import TireModel, TireParams, relax_slip, tire_forces
+from models.tire import TireModel, TireParams
+
+TARGETS = {"TireKernel.step (1, 4)": 30.0}
 
 
 def _inputs(shape: tuple[int, ...], seed: int = 0) -> tuple[np.ndarray, ...]:
@@ -33,27 +36,26 @@ def _inputs(shape: tuple[int, ...], seed: int = 0) -> tuple[np.ndarray, ...]:
 
 def measure(reps: int, params: TireParams | None = None) -> dict[str, float]:
     """µs per call of each row (best of 5 repeats of ``reps`` calls)."""
-    p = params or TireParams()
-    tm = TireModel(p)
+    tm = TireModel(params or TireParams())
     out: dict[str, float] = {}
 
     def best(fn, n: int) -> float:
         return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
 
     x4 = _inputs((4,))
-    st4 = tm.initial_state((4,))
     out["np.sin (4,) baseline"] = best(lambda: np.sin(x4[0]), reps)
-    out["TireModel.step (4,)"] = best(lambda: tm.step(st4, *x4, 1e-3), reps)
-    k4, a4 = np.zeros(4), np.zeros(4)
+    for shape, n in (((1, 4), reps), ((64, 4), max(reps // 4, 1))):
+        omega, radius, vx, vy, fz, mu = x = _inputs(shape)
+        st = tm.initial_state(shape)
+        out[f"TireModel.step {shape}"] = best(lambda st=st, x=x: tm.step(st, *x, 1e-3), n)
+        ker, f = tm.kernel(shape), np.empty((2, *shape))
+        r = float(radius.flat[0])
 
-    def array_path() -> None:
-        k, a = relax_slip(k4, a4, *x4[:4], 1e-3, p)
-        tire_forces(k, a, *x4, p)
+        def kernel_step(ker=ker, f=f, x=(omega, vx, vy, fz, mu), r=r) -> None:
+            o, v, w, z, m = x
+            ker.step(o, r, v, w, z, m, 1e-3, out=f)
 
-    out["array functions (4,)"] = best(array_path, reps)
-    x64 = _inputs((64, 4))
-    st64 = tm.initial_state((64, 4))
-    out["TireModel.step (64, 4)"] = best(lambda: tm.step(st64, *x64, 1e-3), max(reps // 4, 1))
+        out[f"TireKernel.step {shape}"] = best(kernel_step, n)
     return out
 
 
@@ -64,15 +66,15 @@ def main(argv: list[str] | None = None) -> int:
     res = measure(200 if args.quick else 20_000)
     base = res["np.sin (4,) baseline"]
     print(f"{'row':28s} {'us/call':>9s} {'x np.sin':>9s}  target")
-    targets = {"TireModel.step (4,)": 30.0}
     for name, us in res.items():
-        tgt = targets.get(name)
+        tgt = TARGETS.get(name)
         mark = "" if tgt is None else f"<= {tgt:g} us: {'met' if us <= tgt else 'MISSED'}"
         print(f"{name:28s} {us:9.2f} {us / base:9.1f}  {mark}")
-    ratio = res["array functions (4,)"] / res["TireModel.step (4,)"]
-    print(f"fast path speed-up over the array functions on (4,): {ratio:.1f}x")
-    per = res["TireModel.step (64, 4)"] / 64
-    print(f"(64, 4): {per:.2f} us per simulation per step")
+    for shape in ("(1, 4)", "(64, 4)"):
+        ratio = res[f"TireModel.step {shape}"] / res[f"TireKernel.step {shape}"]
+        print(f"kernel speed-up over the law on {shape}: {ratio:.1f}x")
+    per = res["TireKernel.step (64, 4)"] / 64
+    print(f"(64, 4) kernel: {per:.2f} us per simulation per step")
     return 0
 
 

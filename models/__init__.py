@@ -25,8 +25,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from . import scenarios
     from .car import CarParams
     from .driver import Driver
-    from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
     from .rollout import simulate, simulate_batch
+    from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
     from .trajectory import WHEELS, Trajectory
 
 #: name -> (submodule, attribute; ``None`` for the submodule itself)
@@ -84,4 +84,3 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted({*globals(), *_LAZY, *_SUBMODULES})
-

@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ import mujoco
 import numpy as np
 
 from .errors import InputError
+from .validate import check_choice, check_number, check_positive
 
 #: The MJCF shipped with the package.
 CAR_XML: Path = Path(__file__).with_name("car.xml")
@@ -79,20 +79,15 @@ class CarParams:
     rolling_resistance_on: str = "body"
 
     def __post_init__(self) -> None:
-        for name in ("mass", "radius", "air_density"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.drag_area) and self.drag_area >= 0):
-            raise InputError(f"drag_area must be finite and >= 0, got {self.drag_area!r}")
-        rr = self.rolling_resistance
-        if rr is not None and not (math.isfinite(rr) and rr >= 0):
-            raise InputError(f"rolling_resistance must be finite and >= 0, got {rr!r}")
-        if self.rolling_resistance_on not in ROLLING_RESISTANCE_MODES:
-            raise InputError(
-                f"rolling_resistance_on must be one of {', '.join(ROLLING_RESISTANCE_MODES)}, "
-                f"got {self.rolling_resistance_on!r}"
-            )
+        check_positive("CarParams", "mass", self.mass, unit="kg")
+        check_positive("CarParams", "radius", self.radius, unit="m")
+        check_number("CarParams", "drag_area", self.drag_area, lo=0.0, unit="m^2")
+        check_positive("CarParams", "air_density", self.air_density, unit="kg/m^3")
+        check_number(
+            "CarParams", "rolling_resistance", self.rolling_resistance, lo=0.0, allow_none=True
+        )
+        modes = ROLLING_RESISTANCE_MODES
+        check_choice("CarParams", "rolling_resistance_on", self.rolling_resistance_on, modes)
 
 
 def read_xml(path: str | Path | None = None) -> tuple[Path, bytes]:

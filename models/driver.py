@@ -43,12 +43,11 @@ get ``delta`` (parallel steering).
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from .validate import check_number, check_positive
 
 
 @dataclass(frozen=True)
@@ -84,18 +83,17 @@ class SpeedControllerParams:
     torque_lag: float = 0.05
 
     def __post_init__(self) -> None:
-        names = ("kp", "ki", "max_drive_torque", "max_brake_torque", "brake_omega", "torque_lag")
-        for name in names:
-            v = getattr(self, name)
-            lo_ok = v > 0 if name == "brake_omega" else v >= 0
-            if not (math.isfinite(v) and lo_ok):
-                bound = "> 0" if name == "brake_omega" else ">= 0"
-                raise InputError(f"SpeedControllerParams.{name} must be {bound}, got {v!r}")
-        if not 0.0 <= self.brake_front_share <= 1.0:
-            raise InputError(
-                f"SpeedControllerParams.brake_front_share must be in [0, 1], "
-                f"got {self.brake_front_share!r}"
-            )
+        own = "SpeedControllerParams"
+        for name, unit in (
+            ("kp", "1/s"),
+            ("ki", "1/s^2"),
+            ("max_drive_torque", "N m"),
+            ("max_brake_torque", "N m"),
+            ("torque_lag", "s"),
+        ):
+            check_number(own, name, getattr(self, name), lo=0.0, unit=unit)
+        check_positive(own, "brake_omega", self.brake_omega, unit="rad/s")
+        check_number(own, "brake_front_share", self.brake_front_share, lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ import numpy as np
 
 from .errors import InputError
 from .trajectory import Trajectory
+from .validate import check_number
 
 
 @dataclass(frozen=True)
@@ -63,12 +64,8 @@ class Encoder:
         c = self.counts_per_rev
         if c is not None and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1):
             raise InputError(f"Encoder.counts_per_rev must be an integer >= 1 or None, got {c!r}")
-        ns = self.noise_std
-        if not (isinstance(ns, (int, float)) and math.isfinite(ns) and ns >= 0):
-            raise InputError(f"Encoder.noise_std must be finite and >= 0 [rad], got {ns!r}")
-        r = self.rate
-        if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
-            raise InputError(f"Encoder.rate must be finite and > 0 [Hz] or None, got {r!r}")
+        check_number("Encoder", "noise_std", self.noise_std, lo=0.0, unit="rad")
+        check_number("Encoder", "rate", self.rate, lo=0.0, lo_open=True, unit="Hz", allow_none=True)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise InputError(f"Encoder.seed must be an integer, got {self.seed!r}")
 

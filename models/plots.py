@@ -3,7 +3,8 @@
 :func:`plot_trajectory` draws, from ``Trajectory.to_pandas()``: speed, road-wheel
 steering angle, longitudinal/lateral acceleration, the x/y path, and per wheel the
 longitudinal force ``Fx``, the normal load ``Fz``, the lateral force ``Fy`` and the slip
-ratio. The file is written atomically.
+ratio. The figure is a :class:`matplotlib.figure.Figure` drawn without ``pyplot``, so
+the user's backend and open figures are left alone; the file is written atomically.
 """
 
 from __future__ import annotations
@@ -11,15 +12,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .errors import InputError  # noqa: E402
-from .fileio import atomic_path  # noqa: E402
-from .trajectory import WHEELS, Trajectory  # noqa: E402
+from .errors import InputError
+from .fileio import atomic_path
+from .trajectory import WHEELS, Trajectory
 
 #: One colour and line style per wheel (FL, FR, RL, RR), readable in grey scale too.
 WHEEL_STYLE = {
@@ -50,7 +49,8 @@ def plot_trajectory(
         raise InputError(f"plot file must end in .png, got {str(path)!r}")
     df = traj.to_pandas()
     t = df["t"].to_numpy()
-    fig, axes = plt.subplots(4, 2, figsize=(12, 12), sharex=False, constrained_layout=True)
+    fig = Figure(figsize=(12, 12), layout="constrained")
+    axes = fig.subplots(4, 2, sharex=False)
     (a_v, a_d), (a_a, a_xy), (a_fx, a_fz), (a_fy, a_k) = axes
 
     a_v.plot(t, df["vx"] * 3.6, color="k")
@@ -70,7 +70,8 @@ def plot_trajectory(
     if acc:
         _min_span(a_a, np.concatenate(acc), 1.0)
     a_a.set(ylabel="acceleration [m/s$^2$]", title="(c) chassis acceleration, body frame")
-    a_a.legend(loc="best", fontsize="small")
+    if acc:
+        a_a.legend(loc="best", fontsize="small")
 
     if "x" in df:
         a_xy.plot(df["x"], df["y"], color="k")
@@ -93,10 +94,10 @@ def plot_trajectory(
             if col in df:
                 ax.plot(t, df[col] * scale, label=w, lw=1.0, **WHEEL_STYLE[w])
                 ys.append(df[col].to_numpy() * scale)
+        ax.set(ylabel=label, title=panel)
         if ys:
             _min_span(ax, np.concatenate(ys), span)
-        ax.set(ylabel=label, title=panel)
-        ax.legend(loc="best", fontsize="small", ncol=4)
+            ax.legend(loc="best", fontsize="small", ncol=4)
 
     for ax in (a_v, a_d, a_a, a_fx, a_fz, a_fy, a_k):
         ax.set_xlabel("time t [s]")
@@ -110,11 +111,10 @@ def plot_trajectory(
     fig.suptitle(f"{name}  ({sub})")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
-    plt.close(fig)
     return path
 
 
-def _min_span(ax, y: np.ndarray, span: float) -> None:
+def _min_span(ax: Axes, y: np.ndarray, span: float) -> None:
     """Show at least ``span`` of y, so that rounding noise on a constant is not magnified."""
     lo, hi = float(np.nanmin(y)), float(np.nanmax(y))
     if hi - lo < span:

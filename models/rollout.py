@@ -319,4 +319,3 @@ def _run_batch(
     run.prime(set_spin)
     run.run(progress)
     return run.trajectories()
-

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .validate import check_number, check_positive
 
 KMH = 1.0 / 3.6
 
@@ -134,21 +135,17 @@ class Scenario:
     mu_noise: float = 0.0
 
     def __post_init__(self) -> None:
-        def bad(name: str, valid: str, value: object) -> InputError:
-            return InputError(f"scenario {self.name!r}: {name} must be {valid}, got {value!r}")
+        own = f"Scenario({self.name!r})"
 
-        if not (_num(self.duration) and self.duration > 0):
-            raise bad("duration", "a number > 0 s", self.duration)
-        if not (_num(self.speed) and self.speed >= 0):
-            raise bad("speed", "a number >= 0 m/s", self.speed)
-        if not (_num(self.mass) and self.mass > 0):
-            raise bad("mass", "a number > 0 kg", self.mass)
-        if self.mu is not None and not (_num(self.mu) and self.mu > 0):
-            raise bad("mu", "a number > 0", self.mu)
-        if not (_num(self.mu_noise) and 0 <= self.mu_noise < 0.5):
-            raise bad("mu_noise", "in [0, 0.5)", self.mu_noise)
-        if not (_num(self.initial_height) and self.initial_height >= 0):
-            raise bad("initial_height", "a number >= 0 m", self.initial_height)
+        def bad(name: str, valid: str, value: object) -> InputError:
+            return InputError(f"{own}.{name} must be {valid}, got {value!r}")
+
+        check_positive(own, "duration", self.duration, unit="s")
+        check_number(own, "speed", self.speed, lo=0.0, unit="m/s")
+        check_positive(own, "mass", self.mass, unit="kg")
+        check_number(own, "mu", self.mu, lo=0.0, lo_open=True, allow_none=True)
+        check_number(own, "mu_noise", self.mu_noise, lo=0.0, hi=0.5, hi_open=True)
+        check_number(own, "initial_height", self.initial_height, lo=0.0, unit="m")
         if not self.surfaces:
             raise bad("surfaces", "a non-empty list of (x_start, surface)", self.surfaces)
         from .tire import surface

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .validate import check_number, check_positive
 from .trajectory import Trajectory
 
 __all__ = ["synthetic", "PROFILES"]
@@ -111,10 +112,8 @@ def synthetic(
     Trajectory
         With ``meta = {"source": "synthetic", "fx_profile": ..., ...}``.
     """
-    if not (np.isfinite(duration) and np.isfinite(dt) and dt > 0 and duration >= dt):
-        raise InputError(
-            f"synthetic: need dt > 0 and duration >= dt, got dt={dt}, duration={duration}"
-        )
+    check_positive("synthetic", "dt", dt, unit="s")
+    check_number("synthetic", "duration", duration, lo=dt, unit="s (at least dt)")
     n = int(round(duration / dt)) + 1
     t = np.arange(n) * dt
     r = _per_wheel("radius", radius)

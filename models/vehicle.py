@@ -16,10 +16,10 @@ One step ``t_k -> t_{k+1}``
    the chassis pose and velocity.
 2. Tire kinematics in the road plane: heading ``h`` = the knuckle's x-axis projected on
    the road and normalised, ``l = e_z x h``; ``vx = v_hub . h``, ``vy = v_hub . l``.
-3. ``fx, fy`` from the tire kernel (``TireModel.step``'s law) with the normal load ``fz`` of the previous step's
-   contact (touch sensors, i.e. the frictionless contact's normal force; one step of
-   lag, since the normal force comes out of the same constraint solve the tire forces
-   enter).
+3. ``fx, fy`` from the tire kernel (``TireModel.step``'s law) with the normal load
+   ``fz`` of the previous step's contact (touch sensors, i.e. the frictionless contact's
+   normal force; one step of lag, since the normal force comes out of the same
+   constraint solve the tire forces enter).
 4. Force application: the tire force :math:`F = f_x h + f_y l` acts at the nominal
    contact point :math:`p = p_{hub} - r e_z`, i.e. ``xfrc_applied`` on the wheel body
    (whose centre of mass is the hub) holds :math:`F` and the moment

@@ -177,3 +177,47 @@ def metrics_lane(
         "chattering": math.sqrt(np.mean(hp[k0:] ** 2)),
         "band": band,
     }
+
+
+def tire_step(kappa, alpha, omega, radius, vx, vy, fz, mu, dt, params):
+    """One step of the transient Magic Formula tire for one wheel, in ``math`` floats.
+
+    Written from ``models.tire``'s module docstring, independently of its array code:
+    semi-implicit slip relaxation, the low-speed damping below ``v_low``, then the
+    combined-slip forces (``"ellipse"`` or ``"mf-weighting"``). Returns the new
+    ``(kappa, alpha)`` and the forces ``(fx, fy)``; agrees with the array law to
+    rounding only (other operation order).
+    """
+    p = params
+    mfx, mfy = p.longitudinal, p.lateral
+
+    def mf(s, muf, c):
+        x = c.B * s
+        return c.D * muf * math.sin(c.C * math.atan(x - c.E * (x - math.atan(x))))
+
+    av = abs(vx)
+    u = omega * radius - vx
+    cx, cy = dt / p.relaxation_length_x, dt / p.relaxation_length_y
+    kappa = (kappa + cx * u) / (1.0 + cx * av)
+    alpha = (alpha - cy * vy) / (1.0 + cy * av)
+    k, a = kappa, alpha
+    if av < p.v_low:
+        w = 0.5 * (1.0 + math.cos(math.pi * av / p.v_low))
+        k += w * p.low_speed_damping_x * u
+        a -= w * p.low_speed_damping_y * vy
+    if fz <= 0.0:
+        return kappa, alpha, 0.0, 0.0
+    muf = mu * fz
+    if p.combined == "ellipse":
+        kp, ap = mfx.peak_slip(), mfy.peak_slip()
+        sx, sy = k / kp, a / ap
+        rho = math.hypot(sx, sy)
+        if rho == 0.0:
+            return kappa, alpha, 0.0, 0.0
+        fx = mf(kp * rho, muf, mfx) * sx / rho
+        fy = mf(ap * rho, muf, mfy) * sy / rho
+        return kappa, alpha, fx, fy
+    wt = p.weights
+    g_xa = math.cos(wt.rcx1 * math.atan(wt.rbx1 * math.cos(math.atan(wt.rbx2 * k)) * a))
+    g_yk = math.cos(wt.rcy1 * math.atan(wt.rby1 * math.cos(math.atan(wt.rby2 * a)) * k))
+    return kappa, alpha, g_xa * mf(k, muf, mfx), g_yk * mf(a, muf, mfy)

@@ -2,13 +2,16 @@
 
 Independent references: a fine grid for the peak, a central difference for the slope,
 the continuous first-order exponential for the relaxation, static equilibrium and plain
-semi-implicit Euler wheel models for the low-speed behaviour.
+semi-implicit Euler wheel models for the low-speed behaviour, and a scalar ``math`` loop
+written from the module docstring (``tests/reference.py``) for the array law, which the
+fast kernel must then reproduce bit for bit.
 """
 
 import math
 
 import numpy as np
 import pytest
+from reference import tire_step
 
 from models.errors import InputError
 from models.tire import (
@@ -21,6 +24,7 @@ from models.tire import (
     magic_formula,
     relax_slip,
     rolling_resistance_moment,
+    slip_for_force,
     surface,
     tire_forces,
 )
@@ -163,7 +167,9 @@ def test_sign_conventions(shape):
     assert np.all(fx[..., 0] > 0) and np.all(fx[..., 1] < 0)
     assert np.all(fy[..., 0] < 0) and np.all(fy[..., 1] > 0) and np.all(fy[..., 3] < 0)
     np.testing.assert_allclose(fx[..., 2:], 0.0, atol=1e-9)  # free rolling, also in reverse
-    with pytest.raises(InputError, match="dt must be > 0"):
+    with pytest.raises(
+        InputError, match=r"TireModel\.step\.dt must be a finite number > 0 s, got 0\.0"
+    ):
         tm.step(st, omega, 0.3, vx, vy, np.full(shape, 3000.0), 1.0, 0.0)
 
 
@@ -265,7 +271,7 @@ def test_car_quarter_starts_from_rest_and_conserves_momentum():
     assert 0 < st.kappa[0] < P.longitudinal.peak_slip()
 
 
-# -- the object: broadcasting, fast path vs array functions ----------------------------------
+# -- one law, one kernel: scalar reference vs array law vs kernel ------------------------
 
 
 def _random_inputs(rng, shape, vx_min=-np.inf):
@@ -280,33 +286,39 @@ def _random_inputs(rng, shape, vx_min=-np.inf):
 
 
 @pytest.mark.parametrize("method", ["ellipse", "mf-weighting"])
-def test_step_matches_array_functions(method):
+def test_law_matches_the_scalar_reference(method):
+    """TireModel.step (relax_slip + tire_forces on arrays) against a per-wheel ``math``
+    loop from the equations; other operation order, so rtol 1e-12 / atol 1e-9 N."""
     p = P.replace(combined=method)
     tm = TireModel(p)
     rng = np.random.default_rng(7)
-    for shape in [(4,), (1, 4), (64, 4)]:
+    for shape in [(4,), (16, 4)]:
         st = tm.initial_state(shape)
-        k, a = np.zeros(shape), np.zeros(shape)
+        ref = [(0.0, 0.0)] * math.prod(shape)
         for _ in range(50):
             inp = _random_inputs(rng, shape)
             fx, fy = tm.step(st, *inp, 1e-3)
-            k, a = relax_slip(k, a, *inp[:4], 1e-3, p)
-            fx_ref, fy_ref = tire_forces(k, a, *inp, p)
-            np.testing.assert_allclose(fx, fx_ref, rtol=1e-12, atol=1e-9)
-            np.testing.assert_allclose(fy, fy_ref, rtol=1e-12, atol=1e-9)
-            np.testing.assert_allclose(st.kappa, k, rtol=1e-12, atol=1e-15)
-            np.testing.assert_allclose(st.alpha, a, rtol=1e-12, atol=1e-15)
+            flat = [x.ravel().tolist() for x in inp]
+            out = [tire_step(*ref[i], *(x[i] for x in flat), 1e-3, p) for i in range(len(ref))]
+            ref = [(k, a) for k, a, _, _ in out]
+            for got, want in (
+                (st.kappa, [o[0] for o in out]),
+                (st.alpha, [o[1] for o in out]),
+            ):
+                np.testing.assert_allclose(got.ravel(), want, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(fx.ravel(), [o[2] for o in out], rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(fy.ravel(), [o[3] for o in out], rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("method", ["ellipse", "mf-weighting"])
 @pytest.mark.parametrize("vx_min", [-np.inf, 2.5])  # 2.5: no wheel below v_low
 def test_kernel_is_bit_identical_to_the_array_functions(method, vx_min):
-    # TireKernel (stacked, preallocated) must reproduce relax_slip + tire_forces exactly:
-    # simulate_batch members equal the serial array run only if it does
+    # TireKernel (stacked, preallocated) must reproduce relax_slip + tire_forces exactly
+    # (rtol 0): the simulation steps the kernel, the law is the reference
     p = P.replace(combined=method)
     tm = TireModel(p)
     rng = np.random.default_rng(11)
-    for shape in [(1, 4), (3, 4), (64, 4)]:
+    for shape in [(4,), (1, 4), (3, 4), (64, 4)]:
         ker = tm.kernel(shape)
         k, a = np.zeros(shape), np.zeros(shape)
         out = np.empty((2, *shape))
@@ -321,12 +333,14 @@ def test_kernel_is_bit_identical_to_the_array_functions(method, vx_min):
             np.testing.assert_array_equal(ker.state.alpha, a)
             np.testing.assert_array_equal(out[0], fx_ref)
             np.testing.assert_array_equal(out[1], fy_ref)
-    with pytest.raises(InputError, match="dt"):
+    with pytest.raises(InputError, match=r"TireKernel\.step\.dt must be a finite number > 0 s"):
         tm.kernel((1, 4)).step(omega[:1], 0.29, vx[:1], vy[:1], fz[:1], 0.8, 0.0)
 
 
 @pytest.mark.parametrize("vx_min", [-np.inf, 2.5])  # 2.5: no wheel below v_low
-def test_batch_equals_per_element_scalar_runs(vx_min):
+def test_elements_do_not_interact(vx_min):
+    """A (5, 4) state steps like 20 separate (1,) states (no cross-talk; rtol 1e-12, as
+    NumPy may round a vectorised loop differently from a one-element one)."""
     tm = TireModel(P)
     rng = np.random.default_rng(3)
     shape = (5, 4)
@@ -380,29 +394,90 @@ def test_rolling_resistance_opposes_rotation():
 
 
 @pytest.mark.parametrize(
-    "make, field",
+    "make, message",
     [
-        (lambda: MagicFormula(B=0.0, C=1.5, D=1.0, E=0.0), "MagicFormula.B"),
-        (lambda: MagicFormula(B=10.0, C=2.5, D=1.0, E=0.0), "MagicFormula.C"),
-        (lambda: MagicFormula(B=10.0, C=1.5, D=-1.0, E=0.0), "MagicFormula.D"),
-        (lambda: MagicFormula(B=10.0, C=1.5, D=1.0, E=1.5), "MagicFormula.E"),
-        (lambda: TireParams(relaxation_length_x=0.0), "TireParams.relaxation_length_x"),
-        (lambda: TireParams(relaxation_length_y=float("nan")), "TireParams.relaxation_length_y"),
-        (lambda: TireParams(v_low=-1.0), "TireParams.v_low"),
-        (lambda: TireParams(low_speed_damping_x=-0.1), "TireParams.low_speed_damping_x"),
-        (lambda: TireParams(rolling_resistance=-0.01), "TireParams.rolling_resistance"),
-        (lambda: TireParams(combined="circle"), "TireParams.combined"),
+        (
+            lambda: MagicFormula(B=0.0, C=1.5, D=1.0, E=0.0),
+            "MagicFormula.B must be a finite number > 0, got 0.0",
+        ),
+        (
+            lambda: MagicFormula(B=10.0, C=2.5, D=1.0, E=0.0),
+            "MagicFormula.C must be a finite number in (0, 2), got 2.5",
+        ),
+        (
+            lambda: MagicFormula(B=10.0, C=1.5, D=-1.0, E=0.0),
+            "MagicFormula.D must be a finite number > 0, got -1.0",
+        ),
+        (
+            lambda: MagicFormula(B=10.0, C=1.5, D=1.0, E=1.5),
+            "MagicFormula.E must be a finite number <= 1, got 1.5",
+        ),
+        (
+            lambda: TireParams(relaxation_length_x=0.0),
+            "TireParams.relaxation_length_x must be a finite number > 0 m, got 0.0",
+        ),
+        (
+            lambda: TireParams(relaxation_length_y=float("nan")),
+            "TireParams.relaxation_length_y must be a finite number > 0 m, got nan",
+        ),
+        (
+            lambda: TireParams(v_low=-1.0),
+            "TireParams.v_low must be a finite number > 0 m/s, got -1.0",
+        ),
+        (
+            lambda: TireParams(low_speed_damping_x=-0.1),
+            "TireParams.low_speed_damping_x must be a finite number >= 0 s/m, got -0.1",
+        ),
+        (
+            lambda: TireParams(rolling_resistance=-0.01),
+            "TireParams.rolling_resistance must be a finite number >= 0, got -0.01",
+        ),
+        (
+            lambda: TireParams(combined="circle"),
+            "TireParams.combined must be one of ellipse, mf-weighting; got 'circle'",
+        ),
         (
             lambda: TireParams(lateral=MagicFormula(B=10.0, C=0.9, D=1.0, E=0.0)),
-            "TireParams.lateral.C",
+            "TireParams.lateral.C must be > 1",
         ),
-        (lambda: CombinedWeights(rcx1=1.5), "CombinedWeights.rcx1"),
-        (lambda: SURFACES["dry"].__class__("x", 0.0), "mu"),
+        (
+            lambda: CombinedWeights(rcx1=1.5),
+            "CombinedWeights.rcx1 must be a finite number in (0, 1], got 1.5",
+        ),
+        (
+            lambda: CombinedWeights(rby2=-2.0),
+            "CombinedWeights.rby2 must be a finite number >= 0, got -2.0",
+        ),
+        (
+            lambda: SURFACES["dry"].__class__("x", 0.0),
+            "Surface('x').mu must be a finite number > 0, got 0.0",
+        ),
     ],
 )
-def test_bad_parameters_name_the_field(make, field):
-    with pytest.raises(InputError, match=field.replace(".", r"\.")):
+def test_bad_parameters_name_the_field_and_value(make, message):
+    with pytest.raises(InputError) as exc:
         make()
+    assert str(exc.value).startswith(message)
+
+
+@pytest.mark.parametrize("mf", [P.longitudinal, *CURVES[2:], MagicFormula(8.0, 0.9, 1.0, 0.3)])
+def test_slip_for_force_inverts_the_magic_formula(mf):
+    """magic_formula(slip_for_force(F)) = F below the peak (rtol 1e-9), on the rising
+    branch (|kappa| <= kappa_peak), odd in F; asks above 0.9 of the peak are capped."""
+    rng = np.random.default_rng(7)
+    fz = rng.uniform(1500.0, 5000.0, 200)
+    mu = rng.choice([1.0, 0.7, 0.3, 0.1], 200)
+    top = 1.0 if mf.C > 1 else math.sin(0.5 * math.pi * mf.C)  # C <= 1: supremum, no peak
+    f = rng.uniform(-0.89, 0.89, 200) * top * mf.D * mu * fz
+    kappa = slip_for_force(f, fz, mu, mf)
+    np.testing.assert_allclose(magic_formula(kappa, fz, mu, mf), f, rtol=1e-9, atol=1e-9)
+    assert np.all(np.sign(kappa) == np.sign(f))
+    assert np.all(np.abs(kappa) <= min(mf.peak_slip(), 1.0) + 1e-12)
+    np.testing.assert_array_equal(slip_for_force(-f, fz, mu, mf), -kappa)
+    capped = slip_for_force(np.array([2.0, -2.0]) * mf.D * fz[:2], fz[:2], 1.0, mf)
+    np.testing.assert_allclose(
+        magic_formula(capped, fz[:2], 1.0, mf), np.array([0.9, -0.9]) * top * mf.D * fz[:2]
+    )
 
 
 def test_benchmark_smoke():
@@ -414,5 +489,5 @@ def test_benchmark_smoke():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     res = mod.measure(2)
-    assert set(res) >= {"TireModel.step (4,)", "TireModel.step (64, 4)"}
+    assert set(res) >= {"TireKernel.step (1, 4)", "TireModel.step (64, 4)"}
     assert all(np.isfinite(v) and v > 0 for v in res.values())

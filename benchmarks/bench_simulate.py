@@ -6,10 +6,8 @@ Rows, all measured in this run (the machine is shared, so only ratios are meanin
 
 - ``bare mj_step``: MuJoCo alone on the car model (one ``MjData``), the baseline;
 - ``bare Batch.step``: MuJoCo alone, ``nsim`` simulations on ``mujoco.batch``;
-- ``serial simulate``: ``models.simulate`` (tire model, driver, force application,
-  logging, one Python step per ms);
-- ``serial, array tire path``: the same with ``tire_path="array"``, the arithmetic a
-  batch member reproduces bit for bit (the default uses the tire's scalar fast path);
+- ``serial simulate``: ``models.simulate`` (tire kernel, driver, force application,
+  logging, one Python step per ms), the run a batch member reproduces bit for bit;
 - ``batch simulate``: ``models.simulate_batch`` with ``nsim`` Monte Carlo variants
   (mu, mass, speed), per simulation-step.
 
@@ -44,7 +42,7 @@ import mujoco.batch  # noqa: E402
 
 from models import simulate, simulate_batch  # noqa: E402
 from models.car import CarParams, build_model  # noqa: E402
-from models.simulate import batch_threads  # noqa: E402
+from models.rollout import batch_threads  # noqa: E402
 
 SCENARIO = "chicane-60"
 
@@ -109,10 +107,6 @@ def measure(
     simulate(SCENARIO, dt=dt, cache=False, duration=duration)
     out["serial simulate"] = (time.perf_counter() - t0) / nstep * 1e6
 
-    t0 = time.perf_counter()
-    simulate(SCENARIO, dt=dt, cache=False, duration=duration, tire_path="array")
-    out["serial, array tire path"] = (time.perf_counter() - t0) / nstep * 1e6
-
     spent = [0.0]
     step = mujoco.batch.Batch.step
 
@@ -170,8 +164,6 @@ def main(argv: list[str] | None = None) -> int:
         f"batch throughput {gain:.1f}x the serial one (target >= 10x): "
         f"{'MET' if gain >= 10 else 'NOT met'}"
     )
-    gain_a = res["serial, array tire path"] / res[f"batch simulate ({nsim} sims)"]
-    print(f"  (vs the serial array-path run a batch member equals bit for bit: {gain_a:.1f}x)")
     batch = res[f"batch simulate ({nsim} sims)"]
     print(
         f"  batch per sim-step: {batch:.1f} µs = MuJoCo Batch.step in the run {mj_run:.1f} µs "

@@ -3,7 +3,7 @@
 Only :mod:`models.errors` is imported eagerly; every other name (``simulate``,
 ``simulate_batch``, ``scenario``, ``CarParams``, ``Trajectory``, ...) is loaded on first
 use (module ``__getattr__``, PEP 562), so ``import models`` -- which every ``smo-tune``
-command does through ``models.errors`` -- does not pay for MuJoCo (~0.3 s).
+command does through ``models.errors`` -- does not pay for importing MuJoCo.
 ``from models import X`` works for every name in ``__all__``.
 
 Submodules, one concept each: ``scenarios``, ``car`` (+ ``car.xml``), ``tire``,

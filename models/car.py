@@ -25,8 +25,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -90,7 +92,7 @@ class CarParams:
         check_choice("CarParams", "rolling_resistance_on", self.rolling_resistance_on, modes)
 
 
-def read_xml(path: str | Path | None = None) -> tuple[Path, bytes]:
+def read_xml(path: str | os.PathLike[str] | None = None) -> tuple[Path, bytes]:
     """The MJCF file's path and bytes; a missing file raises ``InputError`` naming it."""
     p = CAR_XML if path is None else Path(path)
     try:
@@ -104,7 +106,7 @@ def xml_sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _parse(data: bytes, p: Path):
+def _parse(data: bytes, p: Path) -> mujoco.MjSpec:
     """``MjSpec`` of the XML; parse errors become ``InputError`` naming the file."""
     try:
         spec = mujoco.MjSpec.from_string(data.decode("utf-8"))
@@ -141,7 +143,9 @@ def _base_info(data: bytes, path: str) -> dict:
     }
 
 
-def build_model(car: CarParams, path: str | Path | None = None, *, dt: float = 1e-3):
+def build_model(
+    car: CarParams, path: str | os.PathLike[str] | None = None, *, dt: float = 1e-3
+) -> mujoco.MjModel:
     """Compile the car for ``car`` and time step ``dt``.
 
     Parameters
@@ -190,7 +194,7 @@ def build_model(car: CarParams, path: str | Path | None = None, *, dt: float = 1
         raise InputError(f"car model {str(p)!r}: {' '.join(str(exc).split())}") from None
 
 
-def _block(model, kind: str, names: list[str]) -> slice:
+def _block(model: mujoco.MjModel, kind: str, names: list[str]) -> slice:
     """Slice of the flat array for ``names`` (contiguous, in this order), resolved by name."""
     if kind == "sensor":
         adr = [int(model.sensor(n).adr[0]) for n in names]
@@ -245,7 +249,7 @@ class CarLayout:
     unsprung_mass: float
 
     @classmethod
-    def of(cls, model) -> CarLayout:
+    def of(cls, model: mujoco.MjModel) -> CarLayout:
         """Resolve the layout of a compiled car model."""
         try:
 
@@ -301,6 +305,6 @@ class CarLayout:
             raise InputError(f"car model lacks the named element {exc}") from None
 
 
-def with_params(car: CarParams, **changes: object) -> CarParams:
+def with_params(car: CarParams, **changes: Any) -> CarParams:
     """A copy of ``car`` with some fields replaced (validated again)."""
     return dataclasses.replace(car, **changes)

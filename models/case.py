@@ -32,9 +32,17 @@ from .validate import check_number
 #: Largest time step [s] (the tire relaxation and the contact need at least 200 Hz).
 DT_MAX = 5e-3
 
-_SCENARIO_FIELDS = ("duration", "speed", "phases", "path", "surfaces", "mu", "mass")
+_SCENARIO_FIELDS: tuple[str, ...] = (
+    "duration",
+    "speed",
+    "phases",
+    "path",
+    "surfaces",
+    "mu",
+    "mass",
+)
 _SCENARIO_FIELDS += ("initial_height", "mu_noise")
-_CAR_FIELDS = ("radius", "drag_area", "air_density", "rolling_resistance")
+_CAR_FIELDS: tuple[str, ...] = ("radius", "drag_area", "air_density", "rolling_resistance")
 _CAR_FIELDS += ("rolling_resistance_on",)
 #: Names :func:`models.simulate` accepts as ``**overrides``: scenario fields, ``surface``
 #: (one road surface for the whole road) and car fields.

@@ -44,10 +44,17 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from .validate import check_number, check_positive
+
+
+class LateralPath(Protocol):
+    """A path to follow: its lateral offset ``y(x)`` [m] (``Straight``, ``Chicane``)."""
+
+    def lateral(self, x: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -226,7 +233,7 @@ def pure_pursuit(
     y_r: np.ndarray,
     yaw: np.ndarray,
     v: np.ndarray,
-    path,
+    path: LateralPath,
     wheelbase: float,
     params: PathFollowerParams,
 ) -> np.ndarray:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -159,7 +160,7 @@ class Scenario:
             if not (_num(ph.t_start) and ph.t_start >= 0 and _num(ph.accel)):
                 raise bad("phases", "SpeedPhase(t_start >= 0, accel, v_stop)", ph)
 
-    def replace(self, **changes: object) -> Scenario:
+    def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
 

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .validate import check_number, check_positive
 from .trajectory import Trajectory
+from .validate import check_number, check_positive
 
 __all__ = ["synthetic", "PROFILES"]
 

@@ -90,6 +90,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -261,7 +262,7 @@ class TireParams:
                         f"combined='ellipse', got {getattr(self, name).C!r}"
                     )
 
-    def replace(self, **changes: object) -> TireParams:
+    def replace(self, **changes: Any) -> TireParams:
         """A copy with some fields replaced."""
         return dataclasses.replace(self, **changes)
 
@@ -647,7 +648,7 @@ class TireKernel:
         self._E = per_direction(mfx.E, mfy.E)
         self._sigma = (p.relaxation_length_x, p.relaxation_length_y)
         self._c = np.empty(s2)
-        self._dt = None
+        self._dt: float | None = None
         self._u, self._den, self._s, self._x = (np.empty(s2) for _ in range(4))
         self._t1, self._t2, self._dm = (np.empty(s2) for _ in range(3))
         self._avx, self._rho, self._fzp = (np.empty(self.shape) for _ in range(3))

@@ -35,12 +35,15 @@ import dataclasses
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import InputError
 from .fileio import atomic_path
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
 
 WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
 
@@ -179,7 +182,7 @@ class Trajectory:
         except InputError as exc:
             raise InputError(f"{str(path)!r}: {exc}") from None
 
-    def to_pandas(self):  # -> pandas.DataFrame
+    def to_pandas(self) -> pd.DataFrame:
         """Wide frame: one row per sample, columns ``t``, ``vx``, ``fx_FL``, ..."""
         import pandas as pd
 

@@ -84,10 +84,16 @@ def test_layout_resolves_names_and_the_spin_inertia():
 def test_mass_at_or_below_the_unsprung_mass_is_refused():
     with pytest.raises(InputError, match="mass"):
         build_model(CarParams(mass=100.0))
-    with pytest.raises(InputError, match="mass"):
+    with pytest.raises(
+        InputError, match=r"^CarParams\.mass must be a finite number > 0 kg, got 0\.0$"
+    ):
         CarParams(mass=0.0)
-    with pytest.raises(InputError, match="radius"):
+    with pytest.raises(
+        InputError, match=r"^CarParams\.radius must be a finite number > 0 m, got -0\.3$"
+    ):
         CarParams(radius=-0.3)
+    with pytest.raises(InputError, match=r"^CarParams\.air_density must be .* got nan$"):
+        CarParams(air_density=float("nan"))
 
 
 def test_missing_mjcf_names_the_file(tmp_path):

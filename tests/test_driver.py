@@ -108,9 +108,10 @@ def test_pure_pursuit_limits_and_symmetry():
 
 
 def test_parameter_validation():
-    with pytest.raises(InputError, match="brake_front_share"):
+    own = r"^SpeedControllerParams\."
+    with pytest.raises(InputError, match=own + r"brake_front_share .* in \[0, 1\], got 1\.5$"):
         SpeedControllerParams(brake_front_share=1.5)
-    with pytest.raises(InputError, match="brake_omega"):
+    with pytest.raises(InputError, match=own + r"brake_omega .* > 0 rad/s, got 0\.0$"):
         SpeedControllerParams(brake_omega=0.0)
-    with pytest.raises(InputError, match="kp"):
+    with pytest.raises(InputError, match=own + r"kp must be a finite number >= 0 1/s, got -1\.0$"):
         SpeedControllerParams(kp=-1.0)

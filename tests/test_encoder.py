@@ -130,8 +130,10 @@ def test_presets():
     ],
 )
 def test_bad_parameters_name_the_field(kwargs, field):
-    with pytest.raises(InputError, match=f"Encoder.{field}"):
+    with pytest.raises(InputError) as exc:
         Encoder(**kwargs)
+    msg = str(exc.value)
+    assert msg.startswith(f"Encoder.{field} must be ") and msg.endswith(repr(kwargs[field]))
 
 
 def test_bad_measure_inputs():

@@ -1,4 +1,8 @@
-"""``import models`` is light (MuJoCo on first use only) and keeps every public name."""
+"""``import models`` is light (MuJoCo on first use only) and keeps every public name.
+
+Each check runs in a fresh interpreter, so what an earlier test imported cannot hide a
+heavy import or a missing name.
+"""
 
 from __future__ import annotations
 
@@ -29,19 +33,27 @@ def test_cli_start_does_not_import_mujoco():
 
 
 @pytest.mark.parametrize(
-    "first", ["import models", "import models.simulate", "from models.simulate import _Run"]
+    "first",
+    ["import models", "import models.rollout", "from models.vehicle import VehicleRun"],
 )
-def test_models_simulate_is_the_function(first):
+def test_models_simulate_is_the_rollout_function(first):
+    """Whatever was imported first, ``models.simulate`` is a plain function (no module of
+    that name exists) and the one in ``models.rollout``."""
     code = (
         f"{first}\n"
-        "import sys, types, models\n"
-        "from models import simulate\n"
-        "import models.simulate as alias\n"
-        "mod = sys.modules['models.simulate']\n"
-        "print(isinstance(mod, types.ModuleType), models.simulate is mod.simulate,\n"
-        "      simulate is mod.simulate, alias is mod.simulate, 'mujoco' in sys.modules)"
+        "import importlib.util, inspect, sys, models\n"
+        "from models import simulate, simulate_batch\n"
+        "from models.rollout import simulate as sim2, simulate_batch as batch2\n"
+        "print(inspect.isfunction(models.simulate), models.simulate is sim2, simulate is sim2,\n"
+        "      simulate_batch is batch2, importlib.util.find_spec('models.simulate') is None,\n"
+        "      'models.simulate' in sys.modules)"
     )
-    assert _run(code) == ["True", "True", "True", "True", "True"]
+    assert _run(code) == ["True", "True", "True", "True", "True", "False"]
+
+
+def test_the_package_module_is_an_ordinary_module():
+    code = "import types, models\nprint(type(models) is types.ModuleType)"
+    assert _run(code) == ["True"]
 
 
 def test_every_public_name_is_importable():
@@ -58,11 +70,26 @@ def test_every_public_name_is_importable():
         models.nope  # noqa: B018
 
 
-def test_submodules_are_attributes_on_first_use():
+@pytest.mark.parametrize(
+    "name, light",
+    [
+        ("tire", True),
+        ("encoder", True),
+        ("synthetic", True),
+        ("road", True),
+        ("cache", True),
+        ("validate", True),
+        ("rollout", False),
+        ("vehicle", False),
+        ("case", False),
+        ("car", False),
+    ],
+)
+def test_submodules_are_attributes_on_first_use(name, light):
+    """``models.<sub>`` loads the submodule; only the MuJoCo side pulls in mujoco."""
     code = (
         "import sys, models\n"
-        "enc = models.encoder.encoder('abs-48')\n"
-        "print(type(models.tire.TireModel()).__name__, type(enc).__name__,\n"
-        "      models.synthetic.__name__, 'mujoco' in sys.modules)"
+        f"mod = models.{name}\n"
+        f"print(mod.__name__, mod is sys.modules['models.{name}'], 'mujoco' in sys.modules)"
     )
-    assert _run(code) == ["TireModel", "Encoder", "models.synthetic", "False"]
+    assert _run(code) == [f"models.{name}", "True", str(not light)]

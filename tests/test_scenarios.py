@@ -81,8 +81,11 @@ def test_multi_phase_profile_continues_from_the_previous_end():
     ],
 )
 def test_scenario_validation_names_the_field(field, value):
-    with pytest.raises(InputError, match=field):
+    with pytest.raises(InputError) as exc:
         scenario("brake").replace(**{field: value})
+    msg = str(exc.value)
+    assert msg.startswith(f"Scenario('brake').{field} must be a finite number ")
+    assert msg.endswith(f"got {value!r}")
 
 
 def test_unknown_surface_is_refused():

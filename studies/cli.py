@@ -1,12 +1,64 @@
-"""``smo-tune study [NAME|PATH] --out DIR [--quick]``: build a study report.
+"""``smo-tune``: the command-line entry point, and its ``study`` subcommand.
 
-Registered into ``smo-tune`` by ``tuning.cli``. Heavy imports happen inside the handler,
-so ``smo-tune --help`` stays fast.
+The entry point (``[project.scripts] smo-tune = "studies.cli:main"``) lives here, in the
+top layer, because it assembles every layer's subcommands: ``models.cli`` (simulate),
+``smo.cli`` (observe, presets), ``tuning.cli`` (tune, sweep) and this module's
+``study``. Plain argparse in Optuna's ``cli.py`` pattern: each part registers its own
+subcommands with ``register(sub, common)``; :func:`build_parser` adds the shared
+``-v/-q`` flags and :func:`main` turns bad input into exit code 2 with one line.
+
+``smo-tune study [NAME|PATH] --out DIR [--quick]`` builds a study report. Heavy imports
+happen inside the handler, so ``smo-tune --help`` stays fast.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from models import cli as models_cli
+from models.errors import InputError
+from smo import cli as smo_cli
+from tuning import cli as tuning_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full ``smo-tune`` parser with every subcommand registered."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
+
+    parser = argparse.ArgumentParser(
+        prog="smo-tune",
+        description=(
+            "Sliding-mode observers (FOSMO, SOSMO) for longitudinal tire force: simulate "
+            "ground truth in MuJoCo, run observers for many gain settings at once, tune "
+            "gains with Optuna, build study reports."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in (models_cli.register, smo_cli.register, tuning_cli.register, register):
+        add(sub, common)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``smo-tune``; returns the process exit code (0 ok, 2 bad input, 1 failure,
+    130 interrupted)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
+    logging.basicConfig(level=level, format="%(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"smo-tune {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
@@ -57,3 +109,7 @@ def _study(args: argparse.Namespace) -> int:
     path = run(spec, out, quiet=args.quiet)
     print(f"report: {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

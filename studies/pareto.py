@@ -72,7 +72,8 @@ def tune_observer(
     """Run (or reuse from cache) the tuning study of one observer."""
     import pandas as pd
 
-    from tuning.search import StudyConfig, tune
+    from tuning.study import StudyConfig
+    from tuning.tune import tune
 
     folder = cache_dir() / "studies" / f"{spec.name}-{observer}-{cache_key(spec, body, observer)}"
     done = folder / "done.json"

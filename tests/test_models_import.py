@@ -20,7 +20,7 @@ def test_import_models_and_smo_does_not_import_mujoco():
 def test_cli_start_does_not_import_mujoco():
     code = (
         "import sys, contextlib, io\n"
-        "from tuning.cli import main\n"
+        "from studies.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()):\n"
         "    rc = main(['presets', 'list'])\n"
         "print(rc, 'mujoco' in sys.modules)"

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from models.synthetic import synthetic
-from tuning.cli import main
+from studies.cli import main
 
 STUDY = """
 [study]
@@ -164,7 +164,7 @@ def test_output_folder_of_another_study_is_refused(built, study_dir, capsys):
 
 def test_cli_unknown_study_exit_code_2():
     r = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "study", "nope", "--out", "x"],
+        [sys.executable, "-m", "studies.cli", "study", "nope", "--out", "x"],
         capture_output=True,
         text=True,
         timeout=60,

@@ -26,8 +26,9 @@ from _tuning_synth import chicane_pair
 from smo import presets
 from tuning.objective import Evaluator
 from tuning.pareto import compare_hypervolume, dominates, front, pick_presets
-from tuning.search import StudyConfig, paper_presets, preset_params, run_study
+from tuning.search import paper_presets, preset_params, run_study
 from tuning.space import SearchSpace
+from tuning.study import StudyConfig
 from tuning.sweep import random_settings, run_sweep
 
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from _tuning_synth import chicane_pair
 
-from tuning.cli import main
+from studies.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -36,16 +36,16 @@ def _err(capsys) -> str:
 @pytest.mark.parametrize(
     "extra,match",
     [
-        (["--observer", "smo3"], "unknown observer 'smo3'; valid: fosmo, sosmo"),
-        (["--sampler", "cmaes"], "unknown sampler 'cmaes'; valid: nsga2, tpe, gp, random"),
-        (["--trials", "0"], "--trials must be an integer >= 1, got 0"),
-        (["--batch", "0"], "--batch must be an integer >= 1, got 0"),
+        (["--observer", "smo3"], "--observer must be one of fosmo, sosmo; got 'smo3'"),
+        (["--sampler", "cmaes"], "--sampler must be one of nsga2, tpe, gp, random; got 'cmaes'"),
+        (["--trials", "0"], "--trials must be a finite number >= 1, got 0"),
+        (["--batch", "0"], "--batch must be a finite number >= 1, got 0"),
         (["--storage", "nosuch://x"], "cannot open database 'nosuch://x'"),
         (["--scenarios", "nowhere-42"], "unknown scenario 'nowhere-42'; valid: chicane-60"),
         (["--scenarios", "missing.npz"], "trajectory file 'missing.npz' does not exist"),
-        (["--split", "diagonal"], "unknown split 'diagonal'; valid: shared, front-rear"),
-        (["--nrmse-limit", "-1"], "--nrmse-limit must be a percentage > 0"),
-        (["--init", "zero"], "unknown init 'zero'; valid: paper, finite-difference, truth"),
+        (["--split", "diagonal"], "--split must be one of shared, front-rear; got 'diagonal'"),
+        (["--nrmse-limit", "-1"], "--nrmse-limit must be a finite number > 0 %, got -1.0"),
+        (["--init", "zero"], "--init must be one of paper, finite-difference, truth; got 'zero'"),
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
@@ -98,7 +98,7 @@ def test_sweep_bad_init_exit_2(tmp_path, capsys, scen):
     assert main([*args, "--init", "zero", "--out", str(tmp_path / "o")]) == 2
     line = _err(capsys)
     assert line == (
-        "smo-tune sweep: error: unknown init 'zero'; valid: paper, finite-difference, truth"
+        "smo-tune sweep: error: --init must be one of paper, finite-difference, truth; got 'zero'"
     )
     assert not (tmp_path / "o" / "sweep.csv").exists()
 

@@ -123,12 +123,15 @@ def test_default_init_is_the_paper_presets_init(trajs):
 
 def test_bad_input(trajs):
     space = SearchSpace.default("sosmo")
-    with pytest.raises(InputError, match="nrmse-limit"):
+    with pytest.raises(
+        InputError, match="Evaluator.nrmse_limit must be a finite number > 0 %, got 0"
+    ):
         Evaluator(space, trajs, nrmse_limit=0)
     with pytest.raises(InputError, match="missing gains tau"):
         Evaluator(space, trajs)(pd.DataFrame({"alpha": [1.0], "beta": [100.0]}))
     with pytest.raises(
-        InputError, match=r"unknown init 'zero'; valid: paper, finite-difference, truth"
+        InputError,
+        match=r"Evaluator.init must be one of paper, finite-difference, truth; got 'zero'",
     ):
         Evaluator(space, trajs, init="zero")
     with pytest.raises(InputError, match="duplicate"):
@@ -145,13 +148,13 @@ def test_load_scenarios_files_and_names(tmp_path, monkeypatch):
     assert list(got) == [str(path)] and got[str(path)].n == 501
     with pytest.raises(InputError, match="does not exist"):
         load_scenarios([str(tmp_path / "missing.npz")])
-    import importlib
+    import models
 
-    sim = importlib.import_module("models.simulate")
-
-    calls = []
+    calls = []  # scenario names go to the public models.simulate
     monkeypatch.setattr(
-        sim, "simulate", lambda name, **kw: calls.append(name) or chicane_like(60.0, duration=0.5)
+        models,
+        "simulate",
+        lambda name, **kw: calls.append(name) or chicane_like(60.0, duration=0.5),
     )
     got = load_scenarios(["chicane-60"])
     assert calls == ["chicane-60"] and got["chicane-60"].n == 501

@@ -31,9 +31,11 @@ def test_names_shared_and_split():
     ]
     d = SearchSpace.default("fosmo").distributions()
     assert all(dist.log for dist in d.values())
-    with pytest.raises(InputError, match="unknown observer 'smo3'; valid: fosmo, sosmo"):
+    with pytest.raises(
+        InputError, match="SearchSpace.observer must be one of fosmo, sosmo; got 'smo3'"
+    ):
         SearchSpace.default("smo3")
-    with pytest.raises(InputError, match="valid: shared, front-rear"):
+    with pytest.raises(InputError, match="SearchSpace.split must be one of shared, front-rear"):
         SearchSpace.default("sosmo", "left-right")
 
 
@@ -165,7 +167,7 @@ def test_identity_round_trip_and_ranges():
     back = SearchSpace.from_dict(space.to_dict())
     assert back == space and back.fingerprint() == space.fingerprint()
     assert space.fingerprint() != SearchSpace.default("fosmo", "front-rear").fingerprint()
-    with pytest.raises(InputError, match="log range of x must be > 0"):
+    with pytest.raises(InputError, match=r"Param.x.low must be a finite number > 0, got 0.0"):
         Param("x", 0.0, 1.0, "-")
     with pytest.raises(InputError, match="unknown gain 'alpha' for fosmo"):
         parse_ranges("fosmo", "alpha=1:2")

@@ -1,61 +1,305 @@
-"""``smo-tune``: the command-line entry point (Optuna's ``cli.py`` pattern).
+"""``smo-tune tune`` and ``smo-tune sweep`` (registered into ``smo-tune`` by ``studies.cli``).
 
-Plain argparse, one small function per subcommand. Each part of the project registers
-its own subcommands (``models.cli``: simulate; ``smo.cli``: observe, presets;
-``tuning.commands``: tune, sweep; ``studies.cli``: study); this module only assembles
-them, adds the shared ``-v/-q`` flags and turns bad input into exit code 2 with one line.
+Plain argparse in Optuna's ``cli.py`` pattern: :func:`register` adds the subcommands, one
+handler each. Bad flags are refused with one :class:`~models.errors.InputError` line
+(``models.validate`` wording) before any work starts.
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
-from collections.abc import Sequence
+from pathlib import Path
 
+import smo
 from models.errors import InputError
+from models.trajectory import Trajectory
+from models.validate import check_choice, check_number
+
+from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
+from .samplers import SAMPLERS, make_sampler
+from .space import OBSERVERS, SPLITS, SearchSpace
+from .sweep import grid_settings, random_settings, run_sweep
+
+TUNE_EPILOG = """\
+samplers:
+  nsga2   NSGA-II, population = --batch (one batch is one generation); the default
+  tpe     multi-objective TPE with the constant liar; its cost per trial grows with the
+          study: it slows down badly past a few hundred trials (use nsga2 for more)
+  gp      Gaussian-process sampler (needs torch); slow per trial, for small budgets
+  random  independent log-uniform sampling
+
+storage:
+  default DIR/journal.log (Optuna journal file: crash-safe, several workers on one
+  machine may share it); ':memory:' keeps nothing; an RDB URL (sqlite:///x.db,
+  postgresql://...) lets workers on many machines share one study. The same --storage
+  and --study-name continue a study; --trials is the study's total, so rerunning after a
+  crash resumes and a larger --trials extends it. Watch it live with
+  `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard).
+
+initial state (--init): every trial, the paper presets and the baseline sweep start
+from the same one; default the init the observer's paper presets declare
+(finite-difference for fosmo: with the paper's x2_hat(0) = 0, lambda1 = 1.2 violates
+condition (13) at t = 0 and diverges; paper for sosmo). A paper preset evaluated under
+another init is labelled "NAME (init X)". Exported presets record the init.
+
+outputs in DIR: trials.csv, pareto.csv, baseline.csv (same-budget random sweep),
+hypervolume.json, pareto.png, presets/<study>-{fastest,smoothest,knee}.toml
+(usable as `smo-tune observe --preset PATH`).
+"""
+
+SWEEP_EPILOG = """\
+grid items: NAME=VALUE (fixed) or NAME=LOW:HIGH:log|lin:COUNT, every gain of the space;
+  fosmo: lambda1 [rad/s], lambda2 [rad/s^2], zeta [-] (lambda3 from the damping rule)
+  sosmo: alpha [rad^0.5/s], beta [rad/s^2], tau [s]
+  with --split front-rear: NAME_front / NAME_rear, or NAME for both axles.
+example: --grid alpha=0.5:50:log:64,beta=50:2000:log:64,tau=0.03
+at most 100000 settings; the CSV appears only once the sweep is complete.
+"""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full ``smo-tune`` parser with every subcommand registered."""
-    from models import cli as models_cli
-    from smo import cli as smo_cli
-    from studies import cli as studies_cli
-    from tuning import commands as tuning_commands
-
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
-    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
-
-    parser = argparse.ArgumentParser(
-        prog="smo-tune",
-        description=(
-            "Sliding-mode observers (FOSMO, SOSMO) for longitudinal tire force: simulate "
-            "ground truth in MuJoCo, run observers for many gain settings at once, tune "
-            "gains with Optuna, build study reports."
-        ),
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--observer",
+        required=True,
+        metavar="fosmo|sosmo",
+        help="observer whose gains are searched: fosmo or sosmo",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in (models_cli, smo_cli, tuning_commands, studies_cli):
-        module.register(sub, common)
-    return parser
+    p.add_argument(
+        "--scenarios",
+        default="chicane-60,chicane-80",
+        metavar="A,B",
+        help="comma-separated scenario names or .npz trajectory files "
+        "(default: chicane-60,chicane-80)",
+    )
+    p.add_argument(
+        "--split",
+        default="shared",
+        metavar="shared|front-rear",
+        help="one gain set for all wheels (shared, default) or one per axle",
+    )
+    p.add_argument(
+        "--nrmse-limit",
+        type=float,
+        default=10.0,
+        metavar="PCT",
+        help="constraint: force NRMSE (max over wheels and scenarios, %% of "
+        "mean normal load) at most PCT (default 10)",
+    )
+    p.add_argument(
+        "--allow-unconverged",
+        action="store_true",
+        help="drop the constraint that every wheel converges in every scenario (without "
+        "it, gains too small to track anything can be feasible and own the smooth end of "
+        "the front)",
+    )
+    p.add_argument(
+        "--init",
+        default=None,
+        metavar="paper|finite-difference|truth",
+        help="observer initial state for every setting, paper presets included (default: "
+        "the init of the observer's paper presets: finite-difference for fosmo, paper for "
+        "sosmo)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``smo-tune``; returns the process exit code (0 ok, 2 bad input, 1 failure)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
-    logging.basicConfig(level=level, format="%(message)s")
-    try:
-        return int(args.func(args) or 0)
-    except InputError as exc:
-        print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"smo-tune {args.command}: interrupted", file=sys.stderr)
-        return 130
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add ``tune`` and ``sweep`` to the ``smo-tune`` parser."""
+    p = sub.add_parser(
+        "tune",
+        parents=[common],
+        help="search observer gains with Optuna (Pareto front)",
+        description=(
+            "Multi-objective Optuna search over an observer's gains: minimise convergence "
+            "time (max over wheels and scenarios) and chattering (mean), subject to force "
+            "NRMSE <= --nrmse-limit, no divergence and every wheel converging. Trials are "
+            "asked and evaluated in "
+            "batches (one batched observer run per scenario); the paper presets are "
+            "evaluated first."
+        ),
+        epilog=TUNE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_common(p)
+    p.add_argument(
+        "--trials",
+        required=True,
+        type=int,
+        metavar="N",
+        help="the study's total number of completed trials (a rerun resumes / extends)",
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=100,
+        metavar="K",
+        help="trials asked and evaluated together, = the NSGA-II population (default 100; "
+        "use 20-50 for studies of a few hundred trials)",
+    )
+    p.add_argument(
+        "--sampler",
+        default="nsga2",
+        metavar="nsga2|tpe|gp|random",
+        help="Optuna sampler (default nsga2; tpe slows badly past a few hundred trials, see below)",
+    )
+    p.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL_OR_PATH",
+        help="journal file path, ':memory:' or RDB URL (default DIR/journal.log)",
+    )
+    p.add_argument(
+        "--study-name",
+        default=None,
+        metavar="S",
+        help="study name (default OBSERVER-SCENARIOS[-front-rear])",
+    )
+    p.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="skip the same-budget random sweep (no hypervolume comparison)",
+    )
+    p.set_defaults(func=cmd_tune)
+
+    s = sub.add_parser(
+        "sweep",
+        parents=[common],
+        help="evaluate a grid or random set of gains (CSV)",
+        description=(
+            "Evaluate a dense grid (--grid) or a random set (--random N) of up to 100000 "
+            "gain settings in batches, without Optuna, streamed to DIR/sweep.csv: heatmap "
+            "data and the baseline a search must beat."
+        ),
+        epilog=SWEEP_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_common(s)
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--grid", metavar="SPEC", help="grid specification (see below)")
+    g.add_argument(
+        "--random",
+        type=int,
+        metavar="N",
+        help="N log-uniform random settings in the default ranges",
+    )
+    s.add_argument(
+        "--batch",
+        type=int,
+        default=1024,
+        metavar="K",
+        help="settings per observer call (default 1024; bounds memory)",
+    )
+    s.set_defaults(func=cmd_sweep)
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+def _check_common(args: argparse.Namespace) -> str:
+    """Check the flags ``tune`` and ``sweep`` share; returns the ``--init`` to use (default:
+    the init of the observer's paper presets)."""
+    check_choice("", "--observer", args.observer, OBSERVERS)
+    check_choice("", "--split", args.split, SPLITS)
+    check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
+    check_number("", "--batch", args.batch, lo=1)
+    if args.init is None:
+        return default_init(args.observer)
+    return check_choice("", "--init", args.init, tuple(smo.INITS))
+
+
+def _trajectories(args: argparse.Namespace) -> dict[str, Trajectory]:
+    names = parse_scenarios(args.scenarios)
+    valid = scenario_names_valid()
+    for n in names:
+        if n.endswith(".npz"):
+            if not Path(n).is_file():
+                raise InputError(f"--scenarios: trajectory file {n!r} does not exist")
+        elif valid and n not in valid:
+            raise InputError(
+                f"unknown scenario {n!r}; valid: {', '.join(valid)} or a .npz trajectory file"
+            )
+    return load_scenarios(names)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Handler of ``smo-tune tune``."""
+    init = _check_common(args)
+    check_choice("", "--sampler", args.sampler, SAMPLERS)
+    check_number("", "--trials", args.trials, lo=1)
+    # the modules that import optuna load here, not at start-up, so that `smo-tune
+    # --help` and the other subcommands do not pay for it
+    from .study import StudyConfig
+    from .tune import tune
+
+    make_sampler(args.sampler, seed=args.seed, population=args.batch)  # gp without torch
+    trajs = _trajectories(args)
+    config = StudyConfig(
+        observer=args.observer,
+        scenarios=tuple(trajs),
+        split=args.split,
+        sampler=args.sampler,
+        seed=args.seed,
+        nrmse_limit=args.nrmse_limit,
+        batch=args.batch,
+        study_name=args.study_name,
+        storage=args.storage,
+        require_convergence=not args.allow_unconverged,
+        init=init,
+    )
+    out = tune(
+        config,
+        args.trials,
+        args.out,
+        trajectories=trajs,
+        baseline=not args.no_baseline,
+        progress=not args.quiet,
+    )
+    res = out.result
+    msg = [
+        f"study {config.study_name!r} in {res.storage}: {len(out.trials)} completed "
+        f"trials ({len(res.told)} this run, {res.seconds:.1f} s, init {config.init}), "
+        f"front {len(out.front)}"
+    ]
+    if out.hypervolume:
+        hv = out.hypervolume
+        msg.append(
+            f"hypervolume: search {hv['hv_search']:.4f} vs same-budget random "
+            f"sweep {hv['hv_baseline']:.4f}"
+        )
+    for kind, path in out.presets.items():
+        msg.append(f"preset {kind}: {path}")
+    msg.append(f"outputs in {args.out}")
+    if not args.quiet:
+        print("\n".join(msg), file=sys.stderr)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Handler of ``smo-tune sweep``."""
+    init = _check_common(args)
+    space = SearchSpace.default(args.observer, args.split)
+    settings = (
+        grid_settings(space, args.grid)
+        if args.grid is not None
+        else random_settings(space, args.random, args.seed)
+    )
+    trajs = _trajectories(args)
+    path = Path(args.out) / "sweep.csv"
+    res = run_sweep(
+        space,
+        settings,
+        trajs,
+        out_csv=path,
+        nrmse_limit=args.nrmse_limit,
+        batch=args.batch,
+        progress=not args.quiet,
+        require_convergence=not args.allow_unconverged,
+        init=init,
+    )
+    if not args.quiet:
+        n_feas = int(res.frame["feasible"].sum())
+        print(
+            f"{len(res.frame)} settings ({n_feas} feasible, init {init}) in "
+            f"{res.seconds:.1f} s -> {path}",
+            file=sys.stderr,
+        )
+    return 0

@@ -44,14 +44,25 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+import models
+import smo
 from models.errors import InputError
+from models.scenarios import list_scenarios
+from models.trajectory import WHEELS, Trajectory
+from models.validate import check_choice, check_number
 
 from .space import SearchSpace
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: Objective names, both minimised, in the order told to Optuna.
 OBJECTIVES: tuple[str, ...] = ("t_conv", "chattering")
@@ -69,23 +80,18 @@ DEFAULT_CHUNK = 4096
 def default_init(observer: str) -> str:
     """The initial state the paper presets of ``observer`` declare
     (``smo.presets.load("paper-<observer>-60").init``): the tuner's default ``init``."""
-    from smo import presets
-
-    return presets.load(f"paper-{observer}-60").init
+    return smo.presets.load(f"paper-{observer}-60").init
 
 
-def check_init(init: str, observer: str | None = None) -> str:
-    """``init`` if it is a name of ``smo.INITS`` (``None``: :func:`default_init`), else
-    :class:`~models.errors.InputError` listing the valid names."""
-    from smo import INITS
-
+def check_init(init: str | None, observer: str | None = None, *, owner: str = "") -> str:
+    """``init`` if it is a name of ``smo.INITS`` (``None``: :func:`default_init` of
+    ``observer``), else :class:`~models.errors.InputError` listing the valid names
+    (``models.validate.check_choice``; ``owner`` names the object in the message)."""
     if init is None:
         if observer is None:
             raise InputError("--init: no init given and no observer to take the default from")
         return default_init(observer)
-    if not isinstance(init, str) or init not in INITS:
-        raise InputError(f"unknown init {init!r}; valid: {', '.join(INITS)}")
-    return init
+    return check_choice(owner, "init", init, tuple(smo.INITS))
 
 
 def parse_scenarios(spec: str | Sequence[str]) -> list[str]:
@@ -99,9 +105,11 @@ def parse_scenarios(spec: str | Sequence[str]) -> list[str]:
     return names
 
 
-def load_scenarios(names: Sequence[str], *, dt: float = 1e-3, seed: int = 0) -> dict:
-    """Ground-truth trajectories by scenario name (``models.simulate``, cached on disk)
-    or by ``.npz`` path (``Trajectory.load``).
+def load_scenarios(
+    names: Sequence[str], *, dt: float = 1e-3, seed: int = 0
+) -> dict[str, Trajectory]:
+    """Ground-truth trajectories by scenario name (``models.simulate``, cached on disk;
+    MuJoCo loads on the first simulation) or by ``.npz`` path (``Trajectory.load``).
 
     This is the single place the tuner gets trajectories from; tests monkeypatch it.
 
@@ -109,40 +117,25 @@ def load_scenarios(names: Sequence[str], *, dt: float = 1e-3, seed: int = 0) -> 
     -------
     dict ``{name: models.Trajectory}`` in the order of ``names``.
     """
-    from models.trajectory import Trajectory
-
     out = {}
     for name in names:
         if name.endswith(".npz") or os.sep in name:
             out[name] = Trajectory.load(Path(name))
-            continue
-        try:
-            import importlib
-
-            simulate = importlib.import_module("models.simulate").simulate
-        except (ImportError, AttributeError):
-            raise InputError(
-                f"scenario {name!r}: the car simulation (models.simulate) is not available; "
-                "give trajectory files (.npz) instead"
-            ) from None
-        out[name] = simulate(name, dt=dt, seed=seed)
+        else:
+            out[name] = models.simulate(name, dt=dt, seed=seed)
     return out
 
 
 def scenario_names_valid() -> list[str]:
-    """Names ``models.simulate`` accepts (empty when the car model is not installed)."""
-    try:
-        from models.scenarios import list_scenarios
-    except ImportError:
-        return []
+    """Names ``models.simulate`` accepts."""
     return list(list_scenarios())
 
 
-def _per_lane_arrays(metrics, n_settings: int, duration: float) -> dict[str, np.ndarray]:
+def _per_lane_arrays(
+    metrics: pd.DataFrame, n_settings: int, duration: float
+) -> dict[str, np.ndarray]:
     """Per-lane metric arrays of shape ``(B, 4)`` from a ``Result.metrics`` frame
     (setting-major, wheels in ``models.WHEELS`` order, as ``smo.observe`` documents)."""
-    from models.trajectory import WHEELS
-
     m = metrics
     if len(m) != n_settings * 4:
         raise RuntimeError(f"observer returned {len(m)} metric rows, expected {n_settings * 4}")
@@ -191,26 +184,25 @@ class Evaluator:
     """
 
     space: SearchSpace
-    trajectories: Mapping[str, object]
+    trajectories: Mapping[str, Trajectory]
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT
     chunk: int = DEFAULT_CHUNK
     require_convergence: bool = True
-    init: str | None = None
+    init: str = None  # type: ignore[assignment]  # None: default_init(space.observer)
 
     def __post_init__(self) -> None:
-        self.init = check_init(self.init, self.space.observer)
+        self.init = check_init(self.init, self.space.observer, owner="Evaluator")
         if not self.trajectories:
             raise InputError("at least one scenario is needed")
-        if not (np.isfinite(self.nrmse_limit) and self.nrmse_limit > 0):
-            raise InputError(f"--nrmse-limit must be a percentage > 0, got {self.nrmse_limit}")
-        if self.chunk < 1:
-            raise InputError(f"chunk must be >= 1, got {self.chunk}")
+        check_number("Evaluator", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
+        check_number("Evaluator", "chunk", self.chunk, lo=1)
 
     @property
     def scenarios(self) -> list[str]:
+        """The scenario names, in the order of :attr:`trajectories`."""
         return list(self.trajectories)
 
-    def __call__(self, settings):  # settings: DataFrame (B, P) -> DataFrame (B, ...)
+    def __call__(self, settings: pd.DataFrame) -> pd.DataFrame:
         """Objectives, constraints and per-scenario aggregates for each row of ``settings``.
 
         Parameters
@@ -254,10 +246,8 @@ class Evaluator:
             cols += [f"t_conv@{s}", f"chattering@{s}", f"nrmse@{s}"]
         return cols
 
-    def _evaluate_chunk(self, settings):
+    def _evaluate_chunk(self, settings: pd.DataFrame) -> pd.DataFrame:
         import pandas as pd
-
-        import smo
 
         B = len(settings)
         per: dict[str, dict[str, np.ndarray]] = {}
@@ -292,22 +282,15 @@ class Evaluator:
         return pd.DataFrame(out)
 
 
-class _quiet_nanmean:
+@contextmanager
+def _quiet_nanmean() -> Iterator[None]:
     """Silence numpy's 'Mean of empty slice' for settings whose every lane diverged."""
-
-    def __enter__(self):
-        import warnings
-
-        self._cm = warnings.catch_warnings()
-        self._cm.__enter__()
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore", category=RuntimeWarning)
-        return self
-
-    def __exit__(self, *exc):
-        return self._cm.__exit__(*exc)
+        yield
 
 
-def feasible(frame) -> np.ndarray:
+def feasible(frame: pd.DataFrame) -> np.ndarray:
     """Boolean mask of rows whose constraint columns ``c_*`` are all ``<= 0``."""
     cols = [f"c_{c}" for c in CONSTRAINTS if f"c_{c}" in frame]
     return np.all(frame[cols].to_numpy(float) <= 0, axis=1)

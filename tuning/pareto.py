@@ -34,14 +34,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from models.errors import InputError
+from models.fileio import safe_file_stem
+from smo import presets
+from smo.presets import Preset
 
-from .objective import OBJECTIVES
+from .objective import OBJECTIVES, feasible
 from .space import SearchSpace
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: Reference point of the normalised hypervolume (see the module docstring).
 HV_REFERENCE = 1.1
@@ -115,7 +121,7 @@ def hypervolume_2d(F: np.ndarray, ref: Sequence[float]) -> float:
     return float(np.sum((r1 - F[:, 0]) * np.clip(prev - F[:, 1], 0.0, None)))
 
 
-def front(frame, objectives: Sequence[str] = OBJECTIVES):  # -> pandas.DataFrame
+def front(frame: pd.DataFrame, objectives: Sequence[str] = OBJECTIVES) -> pd.DataFrame:
     """Feasible, non-dominated rows of ``frame`` sorted by the first objective.
 
     ``frame`` needs the objective columns and either ``feasible`` or the constraint
@@ -127,15 +133,15 @@ def front(frame, objectives: Sequence[str] = OBJECTIVES):  # -> pandas.DataFrame
     return sub[mask].sort_values(list(objectives), kind="stable").reset_index(drop=True)
 
 
-def _feasible(frame) -> np.ndarray:
-    from .objective import feasible
-
+def _feasible(frame: pd.DataFrame) -> np.ndarray:
     if "feasible" in frame:
         return frame["feasible"].to_numpy(bool)
     return feasible(frame)
 
 
-def compare_hypervolume(search, baseline, objectives: Sequence[str] = OBJECTIVES) -> dict[str, Any]:
+def compare_hypervolume(
+    search: pd.DataFrame, baseline: pd.DataFrame, objectives: Sequence[str] = OBJECTIVES
+) -> dict[str, Any]:
     """Hypervolumes of two point sets in one normalised objective space.
 
     Parameters
@@ -184,7 +190,9 @@ def knee_index(F: np.ndarray) -> int:
     return int(np.argmin(d))
 
 
-def pick_presets(front_frame, objectives: Sequence[str] = OBJECTIVES) -> dict[str, int]:
+def pick_presets(
+    front_frame: pd.DataFrame, objectives: Sequence[str] = OBJECTIVES
+) -> dict[str, int]:
     """Row positions in ``front_frame`` of the ``fastest``, ``smoothest`` and ``knee``
     settings (see the module docstring)."""
     if len(front_frame) == 0:
@@ -210,15 +218,13 @@ def preset_from_row(
     description: str = "",
     notes: Mapping[str, Any] | None = None,
     init: str = "paper",
-):
+) -> Preset:
     """An ``smo.presets.Preset`` holding the setting of one trial/sweep row, meant to
     start from ``init`` (a name of ``smo.INITS``).
 
     FOSMO presets store ``zeta`` (not ``lambda3``), like the paper presets: ``lambda3``
     follows from the car's ``U`` when the preset is used.
     """
-    from smo.presets import Preset
-
     params: dict[str, Any] = {}
     for p in space.params:
         if space.split == "shared":
@@ -237,25 +243,22 @@ def preset_from_row(
     )
 
 
-def export_presets(
-    front_frame,
+def front_presets(
+    front_frame: pd.DataFrame,
     space: SearchSpace,
     study_name: str,
-    out_dir: Path,
     *,
     scenarios: Sequence[str] = (),
     nrmse_limit: float | None = None,
     init: str = "paper",
-) -> dict[str, Path]:
-    """Write ``out_dir/<study>-fastest.toml``, ``-smoothest.toml``, ``-knee.toml`` with
-    ``smo.presets.save``; returns ``{kind: path}``. Each preset records the observer
-    initial state ``init`` the study ran with, so ``smo.observe(traj,
-    preset.gains_for(traj), init=preset.init)`` reproduces the trial."""
-    from models.fileio import safe_file_stem
-    from smo import presets
-
+) -> dict[str, Preset]:
+    """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`),
+    named ``<study>-<kind>``: ``{kind: Preset}``. Each preset records the observer initial
+    state ``init`` the study ran with, so ``smo.observe(traj, preset.gains_for(traj),
+    init=preset.init)`` reproduces the trial, and in ``notes`` the study, the pick, the
+    scenarios, the trial number and its objectives."""
     stem = safe_file_stem(study_name)
-    out: dict[str, Path] = {}
+    out: dict[str, Preset] = {}
     for kind, i in pick_presets(front_frame).items():
         row = front_frame.iloc[i]
         name = f"{stem}-{kind}"
@@ -276,9 +279,31 @@ def export_presets(
             f"{space.observer.upper()} gains tuned by smo-tune ({kind} point of the "
             f"Pareto front of study {study_name})"
         )
-        preset = preset_from_row(space, row, name, description=desc, notes=notes, init=init)
-        out[kind] = presets.save(preset, Path(out_dir) / f"{name}.toml")
+        out[kind] = preset_from_row(space, row, name, description=desc, notes=notes, init=init)
     return out
+
+
+def save_presets(found: Mapping[str, Preset], out_dir: str | Path) -> dict[str, Path]:
+    """Write each preset to ``out_dir/<name>.toml`` (``smo.presets.save``); ``{kind: path}``."""
+    return {kind: presets.save(p, Path(out_dir) / f"{p.name}.toml") for kind, p in found.items()}
+
+
+def export_presets(
+    front_frame: pd.DataFrame,
+    space: SearchSpace,
+    study_name: str,
+    out_dir: Path,
+    *,
+    scenarios: Sequence[str] = (),
+    nrmse_limit: float | None = None,
+    init: str = "paper",
+) -> dict[str, Path]:
+    """Write ``out_dir/<study>-fastest.toml``, ``-smoothest.toml``, ``-knee.toml``
+    (:func:`front_presets`, :func:`save_presets`); returns ``{kind: path}``."""
+    found = front_presets(
+        front_frame, space, study_name, scenarios=scenarios, nrmse_limit=nrmse_limit, init=init
+    )
+    return save_presets(found, out_dir)
 
 
 def _isnan(v: Any) -> bool:

@@ -1,10 +1,14 @@
-"""The Pareto-front plot: tuned front, all trials, paper presets, random-sweep baseline."""
+"""The Pareto-front plot: tuned front, all trials, paper presets, random-sweep baseline.
+
+:func:`pareto_figure` builds a :class:`matplotlib.figure.Figure` directly (no pyplot, no
+backend chosen for the caller); :func:`plot_pareto` writes it atomically.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,32 +17,34 @@ from models.fileio import atomic_path
 from .objective import BIG, OBJECTIVES
 from .pareto import front as pareto_front
 
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
 
-def plot_pareto(
-    trials,
-    path: str | Path,
+
+def pareto_figure(
+    trials: pd.DataFrame,
     *,
-    baseline=None,
+    baseline: pd.DataFrame | None = None,
     picks: Mapping[str, int] | None = None,
     title: str = "",
     hv: Mapping[str, Any] | None = None,
-) -> Path:
-    """Convergence time against chattering for a study, written atomically to ``path``.
+) -> Figure:
+    """Convergence time against chattering for a study.
 
     Parameters
     ----------
     trials : DataFrame -- completed trials (objectives, ``feasible``, ``preset``).
     baseline : DataFrame, optional -- random-sweep rows (objectives and ``feasible``).
     picks : ``{"fastest"|"smoothest"|"knee": row in the trials' front}``, optional.
+    title : str -- the axes title (default: a generic one).
     hv : output of :func:`tuning.pareto.compare_hypervolume`, shown in the legend.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # heavy; only when a figure is drawn
 
     x, y = OBJECTIVES
-    fig, ax = plt.subplots(figsize=(10.5, 5.8), constrained_layout=True)
+    fig = Figure(figsize=(10.5, 5.8), layout="constrained")
+    ax = fig.add_subplot()
     feas = trials[trials["feasible"].astype(bool)]
     infeas = trials[~trials["feasible"].astype(bool)]
     if baseline is not None and len(baseline):
@@ -157,10 +163,23 @@ def plot_pareto(
     ax.grid(True, which="minor", alpha=0.12)
     ax.set_title(title or "Pareto front: convergence time vs chattering")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
+    return fig
+
+
+def plot_pareto(
+    trials: pd.DataFrame,
+    path: str | Path,
+    *,
+    baseline: pd.DataFrame | None = None,
+    picks: Mapping[str, int] | None = None,
+    title: str = "",
+    hv: Mapping[str, Any] | None = None,
+) -> Path:
+    """:func:`pareto_figure` written atomically to ``path`` (PNG at 130 dpi); returns it."""
+    fig = pareto_figure(trials, baseline=baseline, picks=picks, title=title, hv=hv)
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=130)
-    plt.close(fig)
     return path
 
 

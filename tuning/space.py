@@ -38,11 +38,18 @@ import dataclasses
 import json
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+import smo
 from models.errors import InputError
+from models.trajectory import Trajectory
+from models.validate import check_choice, check_number
+
+if TYPE_CHECKING:
+    import optuna
+    import pandas as pd
 
 OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo")
 SPLITS: tuple[str, ...] = ("shared", "front-rear")
@@ -64,13 +71,11 @@ class Param:
     log: bool = True
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
-            raise InputError(
-                f"range of {self.name} must be finite with low < high, got "
-                f"[{self.low}, {self.high}]"
-            )
-        if self.log and self.low <= 0:
-            raise InputError(f"log range of {self.name} must be > 0, got low={self.low}")
+        # a log range needs low > 0; every range needs low < high
+        check_number(
+            "Param", f"{self.name}.low", self.low, lo=0 if self.log else None, lo_open=True
+        )
+        check_number("Param", f"{self.name}.high", self.high, lo=self.low, lo_open=True)
 
 
 #: Default ranges: a decade or more either side of the paper's tables (FOSMO lambda1 = 1.2,
@@ -125,10 +130,8 @@ class SearchSpace:
     split: str = "shared"
 
     def __post_init__(self) -> None:
-        if self.observer not in OBSERVERS:
-            raise InputError(f"unknown observer {self.observer!r}; valid: {', '.join(OBSERVERS)}")
-        if self.split not in SPLITS:
-            raise InputError(f"unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
+        check_choice("SearchSpace", "observer", self.observer, OBSERVERS)
+        check_choice("SearchSpace", "split", self.split, SPLITS)
         want = [p.name for p in DEFAULT_PARAMS[self.observer]]
         got = [p.name for p in self.params]
         if sorted(got) != sorted(want):
@@ -140,8 +143,7 @@ class SearchSpace:
     @classmethod
     def default(cls, observer: str, split: str = "shared") -> SearchSpace:
         """The default space of ``observer`` (``DEFAULT_PARAMS``) with ``split``."""
-        if observer not in OBSERVERS:
-            raise InputError(f"unknown observer {observer!r}; valid: {', '.join(OBSERVERS)}")
+        check_choice("SearchSpace", "observer", observer, OBSERVERS)
         return cls(observer, DEFAULT_PARAMS[observer], split)
 
     # -- names and distributions ---------------------------------------------------------
@@ -167,16 +169,16 @@ class SearchSpace:
                 return p
         raise InputError(f"unknown gain {name!r}; valid: {', '.join(self.names)}")
 
-    def distributions(self):  # -> dict[str, optuna.distributions.FloatDistribution]
+    def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
         """``{name: FloatDistribution(low, high, log=...)}`` for ``study.ask``."""
-        from optuna.distributions import FloatDistribution
+        from optuna.distributions import FloatDistribution  # heavy; only when asked
 
         return {
             n: FloatDistribution(self.param(n).low, self.param(n).high, log=self.param(n).log)
             for n in self.names
         }
 
-    def suggest(self, trial) -> dict[str, float]:  # trial: optuna.Trial
+    def suggest(self, trial: optuna.Trial) -> dict[str, float]:
         """Suggest every parameter on an Optuna ``trial``; returns ``{name: value}``."""
         out = {}
         for n in self.names:
@@ -185,7 +187,7 @@ class SearchSpace:
         return out
 
     # -- sampling ------------------------------------------------------------------------
-    def sample_random(self, n: int, seed: int | None = 0):  # -> pandas.DataFrame
+    def sample_random(self, n: int, seed: int | None = 0) -> pd.DataFrame:
         """``n`` settings drawn independently, log-uniform in each range (as Optuna's
         ``RandomSampler`` does); a frame with one column per name, shape ``(n, P)``."""
         import pandas as pd
@@ -200,7 +202,7 @@ class SearchSpace:
                 cols[name] = rng.uniform(p.low, p.high, n)
         return pd.DataFrame(cols)
 
-    def validate_frame(self, settings) -> None:
+    def validate_frame(self, settings: pd.DataFrame | Mapping[str, Any]) -> None:
         """Raise :class:`InputError` unless ``settings`` has every name, finite and > 0."""
         missing = [n for n in self.names if n not in settings]
         if missing:
@@ -208,9 +210,10 @@ class SearchSpace:
                 f"settings are missing gains {', '.join(missing)}; needed: {', '.join(self.names)}"
             )
         for n in self.names:
-            v = np.asarray(settings[n], dtype=float)
-            if not np.all(np.isfinite(v)) or np.any(v <= 0):
-                raise InputError(f"gain {n} must be finite and > 0")
+            v = np.asarray(settings[n], dtype=float).reshape(-1)
+            bad = ~(np.isfinite(v) & (v > 0))
+            if bad.any():  # the first bad value, in the one wording
+                check_number("settings", n, float(v[bad][0]), lo=0, lo_open=True)
 
     # -- gains ---------------------------------------------------------------------------
     def wheel_array(self, settings: Mapping[str, Any], base: str) -> np.ndarray:
@@ -226,7 +229,9 @@ class SearchSpace:
         out[:, list(AXLES["rear"])] = rear[:, None]
         return out
 
-    def to_gains(self, settings: Mapping[str, Any], traj):
+    def to_gains(
+        self, settings: pd.DataFrame | Mapping[str, Any], traj: Trajectory
+    ) -> smo.FOSMOGains | smo.SOSMOGains:
         """Observer gains for ``B`` settings on trajectory ``traj``.
 
         Parameters
@@ -238,8 +243,6 @@ class SearchSpace:
         -------
         ``smo.FOSMOGains`` or ``smo.SOSMOGains`` with fields of shape ``(B, 4)``.
         """
-        import smo
-
         self.validate_frame(settings)
         if self.observer == "sosmo":
             return smo.SOSMOGains(
@@ -320,7 +323,7 @@ def _float(text: str, what: str, item: str) -> float:
         raise InputError(f"{what}: {text!r} in {item!r} is not a number") from None
 
 
-def parse_grid(space: SearchSpace, spec: str):  # -> pandas.DataFrame
+def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
     """A dense grid of settings from a spec such as
     ``alpha=0.5:50:log:64,beta=50:2000:log:64,tau=0.03``.
 
@@ -371,8 +374,8 @@ def parse_grid(space: SearchSpace, spec: str):  # -> pandas.DataFrame
                 values = np.linspace(low, high, count)
         else:
             raise InputError(f"--grid: {item!r} must be NAME=VALUE or NAME=LOW:HIGH:log|lin:COUNT")
-        if not np.all(np.isfinite(values)) or np.any(values <= 0):
-            raise InputError(f"--grid: values of {name} must be finite and > 0")
+        for v in values[~(np.isfinite(values) & (values > 0))][:1]:
+            check_number("", f"--grid {name}", float(v), lo=0, lo_open=True)
         for t in targets:
             if t in axes:
                 raise InputError(f"--grid: {t} given twice")
@@ -394,7 +397,7 @@ def parse_grid(space: SearchSpace, spec: str):  # -> pandas.DataFrame
 MAX_SWEEP = 100_000
 
 
-def settings_from_params(space: SearchSpace, rows: Sequence[Mapping[str, float]]):
+def settings_from_params(space: SearchSpace, rows: Sequence[Mapping[str, float]]) -> pd.DataFrame:
     """A settings frame from a list of ``{name: value}`` dicts (e.g. trial params)."""
     import pandas as pd
 

@@ -15,15 +15,20 @@ import dataclasses
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from models.errors import InputError
 from models.fileio import atomic_path
+from models.trajectory import Trajectory
+from models.validate import check_number
 
 from .objective import DEFAULT_NRMSE_LIMIT, Evaluator, feasible
 from .space import MAX_SWEEP, SearchSpace, parse_grid
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 DEFAULT_SWEEP_BATCH = 1024
 
@@ -32,27 +37,26 @@ DEFAULT_SWEEP_BATCH = 1024
 class SweepResult:
     """A finished sweep: the rows (``frame``), the CSV path (or ``None``), wall time."""
 
-    frame: Any
+    frame: pd.DataFrame
     path: Path | None
     seconds: float
 
 
-def random_settings(space: SearchSpace, n: int, seed: int | None = 0):
+def random_settings(space: SearchSpace, n: int, seed: int | None = 0) -> pd.DataFrame:
     """``n`` log-uniform random settings of ``space`` (``1 <= n <= MAX_SWEEP``)."""
-    if not (1 <= int(n) <= MAX_SWEEP):
-        raise InputError(f"--random must be an integer in 1..{MAX_SWEEP}, got {n}")
+    check_number("", "--random", n, lo=1, hi=MAX_SWEEP)
     return space.sample_random(int(n), seed)
 
 
-def grid_settings(space: SearchSpace, spec: str):
+def grid_settings(space: SearchSpace, spec: str) -> pd.DataFrame:
     """The grid of ``spec`` (see :func:`tuning.space.parse_grid`)."""
     return parse_grid(space, spec)
 
 
 def run_sweep(
     space: SearchSpace,
-    settings,
-    trajectories: Mapping[str, Any],
+    settings: pd.DataFrame,
+    trajectories: Mapping[str, Trajectory],
     *,
     out_csv: str | Path | None = None,
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT,
@@ -87,8 +91,7 @@ def run_sweep(
 
     if len(settings) > MAX_SWEEP:
         raise InputError(f"a sweep holds at most {MAX_SWEEP} settings, got {len(settings)}")
-    if int(batch) < 1:
-        raise InputError(f"--batch must be an integer >= 1, got {batch}")
+    check_number("run_sweep", "batch", batch, lo=1)
     space.validate_frame(settings)
     settings = settings.reset_index(drop=True)
     evaluator = Evaluator(

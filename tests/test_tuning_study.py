@@ -1,0 +1,293 @@
+"""A study's identity and resume: refusal of other settings, init records, dead workers,
+a SIGKILL mid-study, two workers on one journal."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pytest
+from _tuning_synth import chicane_pair
+from optuna.trial import TrialState
+
+from models.errors import InputError
+from tuning.objective import Evaluator
+from tuning.search import run_study
+from tuning.space import SearchSpace, settings_from_params
+from tuning.storage import open_storage
+from tuning.study import (
+    ATTR,
+    StudyConfig,
+    default_study_name,
+    fail_dead_trials,
+    open_study,
+    worker_id,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def small():
+    """Two short chicane-like runs (1.5 s): cheap enough for many small studies."""
+    return chicane_pair(duration=1.5)
+
+
+def _values(study):
+    return {
+        t.number: (tuple(t.values), dict(t.params), dict(t.constraints))
+        for t in study.get_trials(states=(TrialState.COMPLETE,))
+    }
+
+
+def test_config_defaults_and_bad_fields():
+    cfg = StudyConfig(observer="fosmo", scenarios=("chicane-60", "runs/x.npz"))
+    assert cfg.study_name == "fosmo-chicane-60_x"
+    assert cfg.space == SearchSpace.default("fosmo") and cfg.init == "finite-difference"
+    assert default_study_name("sosmo", "front-rear", ["a"]) == "sosmo-a-front-rear"
+    with pytest.raises(InputError, match="StudyConfig.batch must be a finite number >= 1"):
+        StudyConfig(observer="sosmo", batch=0)
+    with pytest.raises(InputError, match="StudyConfig.nrmse_limit must be a finite number > 0"):
+        StudyConfig(observer="sosmo", nrmse_limit=float("nan"))
+    with pytest.raises(InputError, match="StudyConfig.sampler must be one of nsga2, tpe"):
+        StudyConfig(observer="sosmo", sampler="cmaes")
+    with pytest.raises(InputError, match="space does not match"):
+        StudyConfig(observer="sosmo", space=SearchSpace.default("fosmo"))
+
+
+def test_journal_resume_and_refusal(tmp_path, small):
+    journal = tmp_path / "j.log"
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(journal), batch=10)
+    first = run_study(cfg, 30, trajectories=small)
+    before = _values(first.study)
+    assert len(before) == 30
+    again = run_study(
+        StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(journal), batch=10),
+        30,
+        trajectories=small,
+    )
+    assert again.told == []  # already complete: nothing to do
+    more = run_study(
+        StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(journal), batch=10),
+        50,
+        trajectories=small,
+    )
+    after = _values(more.study)
+    assert len(after) == 50 and all(after[n] == v for n, v in before.items())
+    # presets are not enqueued twice on resume
+    assert sum(t.user_attrs.get("preset", "") != "" for t in more.study.trials) == 2
+    # the journal is Optuna's own format: plain JournalFileBackend reads it
+    plain = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(journal)))
+    assert len(_values(optuna.load_study(study_name=cfg.study_name, storage=plain))) == 50
+
+    def refused(match, **kw):
+        base = dict(
+            observer="sosmo",
+            scenarios=tuple(small),
+            storage=str(journal),
+            study_name=cfg.study_name,
+        )
+        base.update(kw)
+        with pytest.raises(InputError, match=match):
+            run_study(
+                StudyConfig(**base),
+                60,
+                trajectories=small
+                if "scenarios" not in kw
+                else {k: small["syn-60"] for k in kw["scenarios"]},
+            )
+
+    refused("refusing to mix", observer="fosmo")
+    refused("refusing to mix", split="front-rear")
+    refused("refusing to mix", nrmse_limit=5.0)
+    refused("refusing to mix", scenarios=("syn-60",))
+    refused("refusing to mix", require_convergence=False)
+    refused(r"was run with init 'paper'.*pass --init paper to continue it", init="truth")
+    # a study of that name with other directions
+    storage, _ = open_storage(str(journal))
+    optuna.create_study(storage=storage, study_name="other", directions=["maximize"])
+    with pytest.raises(InputError, match="exists with directions \\['maximize'\\]"):
+        open_study(StudyConfig(observer="sosmo", study_name="other"), storage)
+    # a foreign two-objective study with trials
+    foreign = optuna.create_study(
+        storage=storage, study_name="foreign", directions=["minimize", "minimize"]
+    )
+    foreign.add_trial(optuna.trial.create_trial(values=[1.0, 2.0]))
+    with pytest.raises(InputError, match="not made by smo-tune"):
+        open_study(StudyConfig(observer="sosmo", study_name="foreign"), storage)
+
+
+def test_study_recorded_before_init_counts_as_paper(small):
+    storage, _ = open_storage(":memory:")
+    old = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old")
+    study = open_study(old, storage)
+    legacy = {k: v for k, v in old.identity().items() if k != "init"}
+    study.set_user_attr(ATTR, legacy)  # as written by smo-tune before init was recorded
+    open_study(StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old"), storage)
+    fd = StudyConfig(
+        observer="sosmo", scenarios=tuple(small), study_name="old", init="finite-difference"
+    )
+    with pytest.raises(InputError, match="was run with init 'paper'"):
+        open_study(fd, storage)
+
+
+def _dead_pid() -> int:
+    """The pid of a process that has exited (and been reaped)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_fail_dead_trials_only_fails_trials_of_gone_processes():
+    storage, _ = open_storage(":memory:")
+    study = open_study(StudyConfig(observer="sosmo", study_name="w"), storage)
+    host = socket.gethostname()
+    owners = {
+        "dead": f"{host}:{_dead_pid()}",
+        "me": worker_id(),
+        "elsewhere": "another-machine:1",
+        "unrecorded": "",
+    }
+    numbers = {}
+    for kind, w in owners.items():
+        t = study.ask()
+        if w:
+            t.set_user_attr("worker", w)
+        numbers[kind] = t.number
+    assert worker_id() == f"{host}:{os.getpid()}"
+    # only the dead local worker's trial; a young unrecorded one may still be written
+    assert fail_dead_trials(study) == [numbers["dead"]]
+    states = {t.number: t.state for t in study.trials}
+    assert states[numbers["dead"]] == TrialState.FAIL
+    assert all(states[numbers[k]] == TrialState.RUNNING for k in ("me", "elsewhere", "unrecorded"))
+    assert fail_dead_trials(study) == []
+
+
+# -- processes ------------------------------------------------------------------------------
+def _scenario_files(tmp_path) -> str:
+    paths = []
+    for name, traj in chicane_pair(duration=0.8).items():
+        p = tmp_path / f"{name}.npz"
+        traj.save(p)
+        paths.append(str(p))
+    return ",".join(paths)
+
+
+def _tune_cmd(scen: str, journal: Path, out: Path, trials: int, batch: int) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "studies.cli",
+        "tune",
+        "-q",
+        "--observer",
+        "sosmo",
+        "--scenarios",
+        scen,
+        "--trials",
+        str(trials),
+        "--batch",
+        str(batch),
+        "--storage",
+        str(journal),
+        "--study-name",
+        "crash",
+        "--out",
+        str(out),
+        "--no-baseline",
+    ]
+
+
+def _complete(journal: Path) -> dict:
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal))
+    )
+    if "crash" not in {s.study_name for s in storage.get_all_studies()}:
+        return {}
+    return _values(optuna.load_study(study_name="crash", storage=storage))
+
+
+def _n_told(journal: Path) -> int:
+    """COMPLETE records in the journal, counted from its lines (cheap enough to poll)."""
+    if not journal.exists():
+        return 0
+    n = 0
+    for line in journal.read_bytes().splitlines():
+        if line.startswith(b'{"op_code":6') and b'"state":1' in line:
+            n += 1
+    return n
+
+
+def _env(tmp_path):
+    return {**os.environ, "SMO_TUNE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+
+
+def test_sigkill_mid_study_then_resume_loses_nothing(tmp_path):
+    scen = _scenario_files(tmp_path)
+    journal = tmp_path / "journal.log"
+    cmd = _tune_cmd(scen, journal, tmp_path / "out", trials=120, batch=10)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(tmp_path), stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if _n_told(journal) >= 30:
+            break
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+    before = _complete(journal)
+    assert 30 <= len(before) < 120
+    # resume: the same command finishes the study
+    done = subprocess.run(
+        cmd, cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    after = _complete(journal)
+    assert len(after) == 120
+    assert all(after[n] == v for n, v in before.items())  # no completed trial lost/changed
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal))
+    )
+    study = optuna.load_study(study_name="crash", storage=storage)
+    states = {t.state.name for t in study.trials}
+    assert "RUNNING" not in states  # the killed batch was marked FAIL on resume
+    assert (tmp_path / "out" / "trials.csv").exists()
+
+
+def test_two_workers_share_one_journal(tmp_path):
+    scen = _scenario_files(tmp_path)
+    journal = tmp_path / "journal.log"
+    cmds = [_tune_cmd(scen, journal, tmp_path / f"out{i}", trials=160, batch=10) for i in range(2)]
+    procs = [
+        subprocess.Popen(c, cwd=tmp_path, env=_env(tmp_path), stderr=subprocess.PIPE) for c in cmds
+    ]
+    for p in procs:
+        assert p.wait(timeout=120) == 0, p.stderr.read().decode()
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal))
+    )
+    study = optuna.load_study(study_name="crash", storage=storage)
+    trials = study.trials
+    numbers = [t.number for t in trials]
+    assert numbers == list(range(len(trials)))  # unique, no gaps
+    complete = [t for t in trials if t.state.name == "COMPLETE"]
+    assert 160 <= len(complete) <= 160 + 2 * 10  # at most one batch of overshoot per worker
+    pids = {p.pid for p in procs}
+    owners = {int(t.user_attrs["worker"].rsplit(":", 1)[1]) for t in complete}
+    assert owners == pids  # both workers contributed
+    # no lost or mixed results: every trial's values are the objective of its own params
+    from models.trajectory import Trajectory
+
+    trajs = {s: Trajectory.load(s) for s in scen.split(",")}
+    space = SearchSpace.default("sosmo")
+    want = Evaluator(space, trajs)(settings_from_params(space, [t.params for t in complete]))
+    np.testing.assert_allclose(
+        [t.values for t in complete], want[["t_conv", "chattering"]].to_numpy(), rtol=1e-12
+    )

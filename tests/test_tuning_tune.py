@@ -1,0 +1,101 @@
+"""``tuning.tune``: the files of a tune run, and presets that reproduce their trials."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from _tuning_synth import chicane_pair
+
+import smo
+from smo import presets
+from smo.cli import run_presets
+from tuning.pareto import front
+from tuning.search import run_study
+from tuning.study import StudyConfig
+from tuning.sweep import random_settings, run_sweep
+from tuning.tune import tables, tune
+
+
+@pytest.fixture(scope="module")
+def small():
+    """Two short chicane-like runs (1.5 s): cheap enough for many small studies."""
+    return chicane_pair(duration=1.5)
+
+
+def test_exported_presets_reproduce_their_trials(tmp_path, small):
+    """``smo.observe`` on an exported preset (its gains and init, as ``smo-tune observe
+    --preset PATH`` runs it) gives the trial's stored objectives: aggregated here by hand
+    from the per-lane metrics (tuning.objective table)."""
+    cfg = StudyConfig(
+        observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=20, study_name="rep"
+    )
+    out = tune(cfg, 40, tmp_path, trajectories=small, baseline=False)
+    assert set(out.presets) == {"fastest", "smoothest", "knee"}
+    by_number = {t.number: t for t in out.result.study.trials}
+    for path in out.presets.values():
+        p = presets.load(path)
+        assert p.init == "finite-difference"
+        t_all, chat = [], []
+        for traj in small.values():
+            m = smo.observe(traj, p.gains_for(traj), init=p.init).metrics
+            assert not m["diverged"].any() and m["converged"].all()
+            t_all += m["t_conv"].tolist()
+            chat += m["chattering"].tolist()
+        trial = by_number[p.notes["trial"]]
+        np.testing.assert_allclose([max(t_all), np.mean(chat)], trial.values, rtol=1e-9, atol=0)
+        assert trial.values[0] == pytest.approx(p.notes["t_conv_max_s"], rel=1e-12)
+    # the same through what `smo-tune observe --preset PATH` runs (each preset's own init)
+    paths = [str(p) for p in out.presets.values()]
+    ms = [run_presets(traj, paths)[0] for traj in small.values()]
+    for path in paths:
+        p = presets.load(path)
+        lanes = pd.concat([m[m["preset"] == p.name] for m in ms])
+        assert (lanes["init"] == "finite-difference").all()
+        np.testing.assert_allclose(
+            [lanes["t_conv"].max(), lanes["chattering"].mean()],
+            by_number[p.notes["trial"]].values,
+            rtol=1e-9,
+            atol=0,
+        )
+    # without a baseline: no sweep files, an empty hypervolume record
+    assert not (tmp_path / "baseline.csv").exists() and out.hypervolume == {}
+    assert set(out.files) == {"trials", "pareto", "plot"}
+
+
+def test_files_come_from_the_frames(tmp_path, small):
+    """trials.csv is Optuna's ``trials_dataframe``, pareto.csv the front of the trials,
+    baseline.csv the same CSV text the streamed sweep writes for the same seed, and
+    ``tables`` writes nothing."""
+    cfg = StudyConfig(
+        observer="sosmo", scenarios=tuple(small), storage=":memory:", batch=10, seed=5
+    )
+    out = tune(cfg, 20, tmp_path / "o", trajectories=small)
+    assert (tmp_path / "o" / "pareto.png").stat().st_size > 0
+    csv = pd.read_csv(tmp_path / "o" / "trials.csv")
+    assert csv["number"].tolist() == out.trials["number"].tolist()
+    np.testing.assert_array_equal(csv["values_t_conv"], out.trials["t_conv"])
+    pareto = pd.read_csv(tmp_path / "o" / "pareto.csv")
+    assert pareto["number"].tolist() == front(out.trials)["number"].tolist()
+    streamed = run_sweep(
+        cfg.space,
+        random_settings(cfg.space, 20, 5),
+        small,
+        out_csv=tmp_path / "streamed.csv",
+        nrmse_limit=cfg.nrmse_limit,
+    )
+    assert (tmp_path / "o" / "baseline.csv").read_text() == streamed.path.read_text()
+    hv = json.loads((tmp_path / "o" / "hypervolume.json").read_text())
+    assert hv["budget"] == 20 and hv == out.hypervolume
+    assert set(out.files) == {"trials", "pareto", "baseline", "hypervolume", "plot"}
+    # pure: the tables of a finished study need no folder
+    res = run_study(cfg, 20, trajectories=small)
+    t = tables(res)
+    assert t.baseline is None and t.hypervolume == {}
+    assert set(t.presets) == set(t.picks) == {"fastest", "smoothest", "knee"}
+    assert {p.name for p in t.presets.values()} == {
+        f"{cfg.study_name}-{k}" for k in ("fastest", "smoothest", "knee")
+    }
+    assert set(tmp_path.iterdir()) == {tmp_path / "o", tmp_path / "streamed.csv"}

@@ -1,0 +1,248 @@
+"""A study's identity: what it searches, its name, resuming it, and its dead workers.
+
+A study carries its identity in ``user_attrs["smo_tune"]`` (:attr:`StudyConfig.identity`:
+search space, scenarios, NRMSE limit, objectives, constraints, the observer's initial
+state ``init``); opening it with other settings, or a study of the same name with other
+directions, is refused with :class:`~models.errors.InputError`, so results of two
+different searches are never mixed in one study.
+
+Workers: each trial records ``user_attrs["worker"] = "host:pid"`` of the process that
+asked it. A process killed mid-batch leaves its trials RUNNING; :func:`fail_dead_trials`
+marks those of this host whose process is gone as FAIL, so a rerun of the same command
+resumes the study without them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import logging
+import os
+import socket
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages import BaseStorage
+from optuna.trial import FrozenTrial, TrialState
+
+from models.errors import InputError
+from models.validate import check_choice, check_number
+
+from .objective import CONSTRAINTS, DEFAULT_NRMSE_LIMIT, DEFAULT_SCENARIOS, OBJECTIVES, check_init
+from .samplers import DEFAULT_BATCH, SAMPLERS, make_sampler
+from .space import SearchSpace
+
+log = logging.getLogger(__name__)
+
+#: Key of the study user attribute that records what the study searches.
+ATTR = "smo_tune"
+FORMAT_VERSION = 1
+#: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
+ORPHAN_AGE = 600.0
+
+
+@dataclasses.dataclass
+class StudyConfig:
+    """Everything that defines one tuning study (the CLI flags of ``smo-tune tune``).
+
+    ``space`` defaults to ``SearchSpace.default(observer, split)``; ``study_name`` to
+    :func:`default_study_name`; ``storage`` to a journal file (see
+    :func:`tuning.storage.open_storage`); ``init`` (the observer's initial state for
+    every trial, a name of ``smo.INITS``) to the init the observer's paper presets
+    declare (:func:`tuning.objective.default_init`: ``"finite-difference"`` for FOSMO,
+    ``"paper"`` for SOSMO).
+    """
+
+    observer: str = "fosmo"
+    scenarios: tuple[str, ...] = DEFAULT_SCENARIOS
+    split: str = "shared"
+    space: SearchSpace = None  # type: ignore[assignment]  # None: the default space
+    sampler: str = "nsga2"
+    seed: int | None = 0
+    nrmse_limit: float = DEFAULT_NRMSE_LIMIT
+    batch: int = DEFAULT_BATCH
+    study_name: str = None  # type: ignore[assignment]  # None: default_study_name
+    storage: str | None = None
+    require_convergence: bool = True
+    init: str = None  # type: ignore[assignment]  # None: the paper presets' init
+
+    def __post_init__(self) -> None:
+        self.scenarios = tuple(self.scenarios)
+        self.init = check_init(self.init, self.observer, owner="StudyConfig")
+        if self.space is None:
+            self.space = SearchSpace.default(self.observer, self.split)
+        elif self.space.observer != self.observer or self.space.split != self.split:
+            raise InputError("space does not match observer/split")
+        check_choice("StudyConfig", "sampler", self.sampler, SAMPLERS)
+        check_number("StudyConfig", "batch", self.batch, lo=1)
+        check_number("StudyConfig", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
+        if self.study_name is None:
+            self.study_name = default_study_name(self.observer, self.split, self.scenarios)
+
+    def identity(self) -> dict[str, Any]:
+        """What a study must match to be continued (stored in ``user_attrs["smo_tune"]``)."""
+        return {
+            "format": FORMAT_VERSION,
+            "space": self.space.to_dict(),
+            "scenarios": list(self.scenarios),
+            "nrmse_limit": float(self.nrmse_limit),
+            "objectives": list(OBJECTIVES),
+            "constraints": list(CONSTRAINTS),
+            "require_convergence": bool(self.require_convergence),
+            "init": self.init,
+        }
+
+
+def default_study_name(observer: str, split: str, scenarios: Sequence[str]) -> str:
+    """``fosmo-chicane-60_chicane-80`` (``-front-rear`` added for the split space)."""
+    names = [Path(s).stem if s.endswith(".npz") else s for s in scenarios]
+    base = f"{observer}-{'_'.join(names)}"
+    return base if split == "shared" else f"{base}-{split}"
+
+
+def stored_init(ident: Mapping[str, Any]) -> str:
+    """The init of a stored identity; studies made before ``init`` was recorded ran every
+    trial with ``smo.observe``'s default, ``"paper"``."""
+    return str(ident.get("init", "paper"))
+
+
+def describe_identity(ident: Mapping[str, Any]) -> str:
+    """One line naming what a stored identity searches (for refusal messages)."""
+    sp = SearchSpace.from_dict(ident["space"])
+    conv = "" if ident.get("require_convergence", True) else ", unconverged allowed"
+    return (
+        f"{sp.describe()}; scenarios {','.join(ident['scenarios'])}; nrmse limit "
+        f"{ident['nrmse_limit']:g} %{conv}; init {stored_init(ident)}"
+    )
+
+
+def open_study(
+    config: StudyConfig,
+    storage: BaseStorage,
+    *,
+    sampler: optuna.samplers.BaseSampler | None = None,
+) -> optuna.Study:
+    """Create the study, or load it and check it searches the same thing.
+
+    Parameters
+    ----------
+    config : StudyConfig
+    storage : the Optuna storage (:func:`tuning.storage.open_storage`).
+    sampler : default ``make_sampler(config.sampler, seed=config.seed,
+        population=config.batch)``.
+
+    Raises
+    ------
+    InputError
+        If a study named ``config.study_name`` exists with other directions, without the
+        ``smo_tune`` record, or with another observer, space, scenario set or limit.
+    """
+    sampler = sampler or make_sampler(config.sampler, seed=config.seed, population=config.batch)
+    directions = ["minimize"] * len(OBJECTIVES)
+    name = config.study_name
+    exists = name in {s.study_name for s in storage.get_all_studies()}
+    if exists:
+        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+        got = [d.name.lower() for d in study.directions]
+        if got != directions:
+            raise InputError(
+                f"study {name!r} exists with directions {got}; this search needs "
+                f"{directions} ({', '.join(OBJECTIVES)}): use another --study-name"
+            )
+    else:
+        try:
+            study = optuna.create_study(
+                storage=storage,
+                study_name=name,
+                sampler=sampler,
+                directions=directions,  # type: ignore[arg-type]  # Literal["minimize"]
+                load_if_exists=True,
+            )
+        except Exception as exc:
+            raise InputError(f"--storage: cannot create study {name!r}: {exc}") from None
+    want = config.identity()
+    have = study.user_attrs.get(ATTR)
+    if have is not None and "init" not in have:
+        have = {**have, "init": stored_init(have)}
+    if have is None:
+        if study.get_trials(deepcopy=False):
+            raise InputError(
+                f"study {name!r} exists but was not made by smo-tune tune (no {ATTR!r} "
+                "record): use another --study-name"
+            )
+        study.set_user_attr(ATTR, want)
+        study.set_user_attr("objective_names", list(OBJECTIVES))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.set_metric_names(list(OBJECTIVES))
+    elif have != want and {**have, "init": want["init"]} == want:
+        raise InputError(
+            f"study {name!r} was run with init {stored_init(have)!r} (observer initial "
+            f"state); refusing to mix it with init {want['init']!r}: pass --init "
+            f"{stored_init(have)} to continue it, or use another --study-name"
+        )
+    elif have != want:
+        raise InputError(
+            f"study {name!r} searches {describe_identity(have)}; refusing to mix it with "
+            f"{describe_identity(want)}: use the same settings or another --study-name"
+        )
+    return study
+
+
+# -- workers ---------------------------------------------------------------------------
+def worker_id() -> str:
+    """``host:pid`` of this process (recorded on each trial it asks)."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def owner_state(trial: FrozenTrial) -> str:
+    """``"alive"``, ``"dead"`` or ``"unknown"`` for the process that asked ``trial``."""
+    w = str(trial.user_attrs.get("worker", ""))
+    h, _, pid = w.rpartition(":")
+    if not w or not pid.isdigit():
+        return "unknown"
+    if h != socket.gethostname():
+        return "alive"  # another machine: trust it (Optuna's heartbeat is RDB-only)
+    return "alive" if _alive(int(pid)) else "dead"
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def fail_dead_trials(study: optuna.Study) -> list[int]:
+    """Mark as FAIL the RUNNING trials whose process is gone.
+
+    A process killed mid-batch leaves its asked trials RUNNING. Each trial records
+    ``worker = host:pid`` when it is asked; trials of this host whose pid is gone are
+    failed, trials of other hosts are left alone, and a trial killed before its record
+    was written (one storage write wide) is failed once older than :data:`ORPHAN_AGE`.
+    Returns the numbers of the trials failed.
+    """
+    failed = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        owner = owner_state(t)
+        if owner == "unknown":
+            start = t.datetime_start
+            now = datetime.datetime.now(start.tzinfo) if start else None
+            age = (now - start).total_seconds() if start and now else 0.0
+            if age < ORPHAN_AGE:
+                continue
+        elif owner == "alive":
+            continue
+        study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
+        failed.append(t.number)
+    if failed:
+        log.info("marked %d trials of dead workers as FAIL", len(failed))
+    return failed

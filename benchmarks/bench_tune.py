@@ -7,7 +7,8 @@ Paths measured in the same run (same scenarios, NSGA-II, journal file storage):
 
 * ``batched``: ``tuning.search.run_study`` -- ask a population of ``--batch`` trials,
   one ``smo.observe`` call per scenario for the whole population, tell; journal file
-  through ``SyncOnFinishBackend`` (fsync only for finishing records, flock lock);
+  through ``tuning.storage.SyncOnFinishBackend`` (fsync only for finishing records,
+  flock lock);
 * ``naive``: ``study.optimize(objective, n_trials)`` on Optuna's stock
   ``JournalFileBackend``, the objective evaluating one setting per call (one
   ``smo.observe`` call per scenario and trial), the same constraints;
@@ -67,8 +68,9 @@ def measure_batched(
     """``(total, observer)`` seconds for a fresh ``run_study`` of ``n`` trials on
     ``storage``; ``observer`` is the time spent inside the batched objective."""
     from tuning import objective, search
+    from tuning.study import StudyConfig
 
-    cfg = search.StudyConfig(
+    cfg = StudyConfig(
         observer=observer, scenarios=tuple(trajs), storage=storage, batch=batch, study_name="bench"
     )
     spent = [0.0]
@@ -81,7 +83,7 @@ def measure_batched(
         finally:
             spent[0] += time.perf_counter() - t
 
-    real_open = search.open_storage
+    real_open = search.open_storage  # the name run_study calls (from tuning.storage)
 
     def stock(spec, *, default=None):  # Optuna's own backend: fsync per record, symlink lock
         import optuna

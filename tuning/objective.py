@@ -188,7 +188,7 @@ class Evaluator:
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT
     chunk: int = DEFAULT_CHUNK
     require_convergence: bool = True
-    init: str = None  # type: ignore[assignment]  # None: default_init(space.observer)
+    init: str | None = None
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -249,6 +249,7 @@ class Evaluator:
     def _evaluate_chunk(self, settings: pd.DataFrame) -> pd.DataFrame:
         import pandas as pd
 
+        assert self.init is not None  # resolved in __post_init__
         B = len(settings)
         per: dict[str, dict[str, np.ndarray]] = {}
         for name, traj in self.trajectories.items():

@@ -94,8 +94,8 @@ def pareto_mask(F: np.ndarray) -> np.ndarray:
 
 def dominates(p: Sequence[float], q: Sequence[float]) -> bool:
     """True if ``p`` dominates ``q`` (minimisation)."""
-    p, q = np.asarray(p, float), np.asarray(q, float)
-    return bool(np.all(p <= q) and np.any(p < q))
+    a, b = np.asarray(p, float), np.asarray(q, float)
+    return bool(np.all(a <= b) and np.any(a < b))
 
 
 def hypervolume_2d(F: np.ndarray, ref: Sequence[float]) -> float:

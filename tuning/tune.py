@@ -4,16 +4,16 @@
 same-budget random sweep; :func:`tables` turns both into frames, a hypervolume record
 and presets (pure: no files); :func:`write_outputs` writes them into ``out/``:
 
-=======================================  ===============================================
-``trials.csv``                           ``study.trials_dataframe()`` (Optuna's columns)
-``pareto.csv``                           the feasible Pareto front (:func:`front`)
-``baseline.csv``                         the same-budget random sweep, seeded with
-                                         ``config.seed`` (:func:`baseline_sweep`)
-``hypervolume.json``                     search vs sweep (:func:`hypervolume_record`)
-``pareto.png``                           :func:`tuning.plots.pareto_figure`
-``presets/<study>-{fastest,smoothest,    the picks of the front
-knee}.toml``                             (:func:`tuning.pareto.front_presets`)
-=======================================  ===============================================
+==================================  ====================================================
+``trials.csv``                      ``study.trials_dataframe()`` (Optuna's columns)
+``pareto.csv``                      the feasible Pareto front (:func:`tuning.pareto.front`)
+``baseline.csv``                    the same-budget random sweep, seeded with
+                                    ``config.seed`` (:func:`baseline_sweep`)
+``hypervolume.json``                search vs sweep (:func:`hypervolume_record`)
+``pareto.png``                      :func:`tuning.plots.pareto_figure`
+``presets/<study>-<pick>.toml``     ``<pick>`` in fastest, smoothest, knee
+                                    (:func:`tuning.pareto.front_presets`)
+==================================  ====================================================
 
 The default storage is the journal file ``out/journal.log``.
 """

@@ -98,3 +98,89 @@ def test_foreign_or_corrupt_files_are_refused_without_writing_a_byte(tmp_path, c
 def test_a_folder_is_refused(tmp_path):
     with pytest.raises(InputError, match="is a folder"):
         journal.check(tmp_path)
+
+
+# -- through smo-tune's own storage and study loop --------------------------------------
+def test_a_torn_smo_tune_journal_resumes_without_losing_a_complete_trial(tmp_path):
+    """A real study's journal cut at every byte of its last two records opens (the torn
+    bytes set aside), keeps every trial whose COMPLETE record is whole, and resumes to the
+    requested total with the earlier trials unchanged."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from _tuning_synth import chicane_pair
+
+    from tuning.search import run_study
+    from tuning.storage import open_storage
+    from tuning.study import StudyConfig
+
+    small = chicane_pair(duration=0.8)
+    path = tmp_path / "journal.log"
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(path), batch=5)
+    # the worker that wrote the journal is another process, gone by the time we resume
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[2]); from _tuning_synth import chicane_pair;"
+        "from tuning.search import run_study; from tuning.study import StudyConfig;"
+        "s = chicane_pair(duration=0.8);"
+        "run_study(StudyConfig(observer='sosmo', scenarios=tuple(s), storage=sys.argv[1],"
+        " batch=5), 10, trajectories=s)"
+    )
+    tests = str(Path(__file__).parent)
+    subprocess.run([sys.executable, "-c", code, str(path), tests], check=True, timeout=120)
+    whole = path.read_bytes()
+    lines = whole.split(b"\n")[:-1]
+    first_cut = len(whole) - len(lines[-1]) - len(lines[-2]) - 2
+
+    def complete(p):
+        storage, _ = open_storage(str(p))
+        study = optuna.load_study(study_name=cfg.study_name, storage=storage)
+        return {
+            t.number: tuple(t.values)
+            for t in study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+        }
+
+    full = complete(path)
+    assert len(full) == 10
+    cuts = range(first_cut + 1, len(whole))
+    for cut in cuts:
+        p = tmp_path / "cut.log"
+        p.write_bytes(whole[:cut])
+        got = complete(p)
+        kept = p.read_bytes()
+        assert whole.startswith(kept) and kept.endswith(b"\n")
+        n_whole = len(_complete_from_records(kept.split(b"\n")[:-1]))
+        assert len(got) == n_whole >= 9 and all(full[n] == v for n, v in got.items())
+        p.unlink()
+        journal.torn_path(p).unlink(missing_ok=True)
+    # resume from a cut inside the last record: the study reaches its total again
+    path.write_bytes(whole[: len(whole) - 7])
+    before = complete(path)
+    cfg2 = StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(path), batch=5)
+    run_study(cfg2, 10, trajectories=small)
+    after = complete(path)
+    assert len(after) == 10 and all(after[n] == v for n, v in before.items())
+    assert journal.torn_path(path).read_bytes() == whole[len(whole) - len(lines[-1]) - 1 : -7]
+
+
+def test_tune_refuses_a_storage_path_that_is_not_a_journal_without_writing(tmp_path):
+    import subprocess
+    import sys
+
+    from _tuning_synth import chicane_pair
+
+    scen = tmp_path / "s.npz"
+    next(iter(chicane_pair(duration=0.5).values())).save(scen)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "studies.cli", "tune", "--observer", "sosmo", "--trials", "5"]
+        + ["--storage", str(notes), "--out", str(tmp_path / "out"), "--scenarios", str(scen)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "not an Optuna journal" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert notes.read_text() == "my notes\n"
+    assert not journal.torn_path(notes).exists()

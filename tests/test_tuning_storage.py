@@ -94,8 +94,9 @@ def test_storages(tmp_path):
         open_storage(str(tmp_path / "file" / "j.log"))
     bad = tmp_path / "garbage.log"
     bad.write_text("this is not a journal\n{also not\n")
-    with pytest.raises(InputError, match="cannot open journal file"):
+    with pytest.raises(InputError, match="exists and is not an Optuna journal"):
         open_storage(str(bad))
+    assert bad.read_text() == "this is not a journal\n{also not\n"  # not a byte written
     with pytest.raises(InputError, match="no storage given and no default path"):
         open_storage(None)
     s, where = open_storage(None, default=tmp_path / "d.log")

@@ -278,7 +278,7 @@ def test_two_workers_share_one_journal(tmp_path):
     numbers = [t.number for t in trials]
     assert numbers == list(range(len(trials)))  # unique, no gaps
     complete = [t for t in trials if t.state.name == "COMPLETE"]
-    assert 160 <= len(complete) <= 160 + 2 * 10  # at most one batch of overshoot per worker
+    assert len(complete) == 160  # surplus asks are failed, never evaluated (search.surplus)
     pids = {p.pid for p in procs}
     owners = {int(t.user_attrs["worker"].rsplit(":", 1)[1]) for t in complete}
     assert owners == pids  # both workers contributed

@@ -258,6 +258,25 @@ def _count(study: optuna.Study) -> tuple[int, int]:
     return complete, running
 
 
+def surplus(study: optuna.Study, mine: Sequence[int], n_trials: int) -> list[int]:
+    """Of this worker's just-asked trials ``mine``, those beyond the study's total.
+
+    Workers that ask at the same moment each see room for a batch, and together would
+    overshoot ``n_trials``. Every live trial (COMPLETE, or RUNNING and not of a dead
+    worker) is ranked by its number, which the storage hands out in order; a trial whose
+    rank is ``>= n_trials`` is surplus. Every trial numbered below one of ``mine`` already
+    exists when this runs, so the workers agree on the ranks and the study ends with
+    exactly ``n_trials`` COMPLETE trials.
+    """
+    live = sorted(
+        t.number
+        for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING))
+        if t.state == TrialState.COMPLETE or owner_state(t) != "dead"
+    )
+    over = set(live[int(n_trials) :])
+    return [n for n in mine if n in over]
+
+
 def run_study(
     config: StudyConfig,
     n_trials: int,
@@ -330,6 +349,15 @@ def run_study(
                 t = ask_owned(study, me, waiting=waiting)
                 trials.append(t)
                 params.append(space.suggest(t))
+            extra = set(surplus(study, [t.number for t in trials], n_trials))
+            if extra:
+                for t in trials:
+                    if t.number in extra:
+                        study.tell(t, state=TrialState.FAIL, skip_if_finished=True)
+                keep = [i for i, t in enumerate(trials) if t.number not in extra]
+                trials, params = [trials[i] for i in keep], [params[i] for i in keep]
+                if not trials:
+                    break
             try:
                 res = evaluator(settings_from_params(space, params))
             except BaseException:
@@ -364,4 +392,5 @@ def run_study(
     finally:
         if bar is not None:
             bar.close()
+    fail_dead_trials(study)  # a survivor cleans up after workers that died meanwhile
     return StudyResult(study, config, where, told, time.perf_counter() - t0)

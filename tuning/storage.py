@@ -40,7 +40,11 @@ from optuna.trial import TrialState
 
 from models.errors import InputError
 
+from . import journal
+
 MEMORY = ":memory:"
+#: key of the PostgreSQL advisory lock held while Optuna creates its tables
+SCHEMA_LOCK = 0x5D0_7E5E
 
 
 class FlockLock:
@@ -98,6 +102,11 @@ class SyncOnFinishBackend(JournalFileBackend):
             int(JournalOperation.SET_STUDY_SYSTEM_ATTR),
         }
         self._finished = {int(s) for s in TrialState if s.is_finished()}
+        fd = self._flock.acquire()
+        try:  # a torn last record from a worker that died mid-append is set aside
+            journal.repair_fd(fd, file_path)
+        finally:
+            self._flock.release()
 
     @staticmethod
     def of(storage: BaseStorage) -> SyncOnFinishBackend | None:
@@ -115,6 +124,7 @@ class SyncOnFinishBackend(JournalFileBackend):
         )
         fd = self._flock.acquire()
         try:
+            journal.repair_fd(fd, self._file_path)  # never append onto a partial line
             view = memoryview(data)
             while view:  # O_APPEND: each write lands at the end of the file
                 view = view[os.write(fd, view) :]
@@ -177,7 +187,7 @@ def open_storage(
         return optuna.storages.InMemoryStorage(), MEMORY
     if "://" in spec:
         try:
-            return optuna.storages.RDBStorage(spec), spec
+            return _rdb_storage(spec), spec
         except Exception as exc:  # sqlalchemy raises many types; all mean "cannot open"
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise InputError(
@@ -185,6 +195,7 @@ def open_storage(
                 "path, ':memory:' or an RDB URL such as sqlite:///study.db"
             ) from None
     path = Path(spec)
+    journal.check(path)  # a file that is not a journal is refused before any write
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(SyncOnFinishBackend(str(path))), str(path)
@@ -193,3 +204,29 @@ def open_storage(
             f"--storage: cannot open journal file {spec!r} ({type(exc).__name__}: {exc}); "
             "valid: a writable journal file path, ':memory:' or an RDB URL"
         ) from None
+
+
+def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
+    """``RDBStorage(url)``; on PostgreSQL, under an advisory lock.
+
+    Optuna creates its tables on first use; two workers doing that at the same moment on
+    an empty PostgreSQL database race on the catalog (``UniqueViolation ...
+    pg_type_typname_nsp_index``, a known PostgreSQL limit of concurrent ``CREATE
+    TABLE``). A session-level ``pg_advisory_lock`` serialises the creation; the lock is
+    released as soon as the tables exist.
+    """
+    if not url.split(":", 1)[0].startswith("postgresql"):
+        return optuna.storages.RDBStorage(url)
+    import sqlalchemy
+    from sqlalchemy.pool import NullPool
+
+    engine = sqlalchemy.create_engine(url, poolclass=NullPool)
+    try:
+        with engine.connect() as conn:
+            conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": SCHEMA_LOCK})
+            try:
+                return optuna.storages.RDBStorage(url)
+            finally:
+                conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": SCHEMA_LOCK})
+    finally:
+        engine.dispose()

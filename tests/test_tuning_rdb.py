@@ -1,0 +1,125 @@
+"""Distributed tuning on a real PostgreSQL server (tests/pgserver.py, loopback only).
+
+Two workers start at the same instant on an empty database (Optuna creates its tables
+then: the schema race), one is SIGKILLed mid-run, the survivor finishes, and a resume of
+the same command leaves exactly ``--trials`` COMPLETE trials with unique numbers.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+import pgserver
+import pytest
+from _tuning_synth import chicane_pair
+from optuna.trial import TrialState
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIALS = 120
+
+#: a worker that imports everything first, then waits for a common start instant
+_AT = (
+    "import sys, time; import optuna, sqlalchemy, psycopg2; from studies.cli import main;"
+    "t0 = float(sys.argv[1])\n"
+    "while time.time() < t0: pass\n"
+    "sys.exit(main(sys.argv[2:]))"
+)
+
+
+def _tune(scen: str, url: str, out: Path) -> list[str]:
+    return [
+        *("tune", "-q", "--observer", "sosmo", "--scenarios", scen, "--trials", str(TRIALS)),
+        *("--batch", "10", "--storage", url, "--study-name", "pg", "--out", str(out)),
+        "--no-baseline",
+    ]
+
+
+def _trials(url: str) -> list[optuna.trial.FrozenTrial]:
+    storage = optuna.storages.RDBStorage(url)
+    try:
+        return optuna.load_study(study_name="pg", storage=storage).trials
+    except KeyError:
+        return []
+
+
+@pytest.fixture()
+def scen(tmp_path) -> str:
+    paths = []
+    for name, traj in chicane_pair(duration=0.8).items():
+        traj.save(tmp_path / f"{name}.npz")
+        paths.append(str(tmp_path / f"{name}.npz"))
+    return ",".join(paths)
+
+
+def test_two_workers_on_an_empty_database_one_killed_then_resume(pg_server, tmp_path, scen):
+    url = pgserver.create_database(pg_server, "two_workers")
+    env = {**os.environ, "SMO_TUNE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    start = time.time() + 4.0  # both have imported everything by then
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _AT, str(start), *_tune(scen, url, tmp_path / f"o{i}")],
+            cwd=tmp_path,
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    victim, survivor = procs
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and victim.poll() is None:
+        n = sum(t.state == TrialState.COMPLETE for t in _trials(url)) if time.time() > start else 0
+        if n >= 30:
+            break
+        time.sleep(0.2)
+    assert victim.poll() is None, victim.stderr.read()  # schema race would have ended it
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
+    assert survivor.wait(timeout=120) == 0, survivor.stderr.read()
+    # resume: the same command, on the same database
+    again = subprocess.run(
+        [sys.executable, "-m", "studies.cli", *_tune(scen, url, tmp_path / "o2")],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert again.returncode == 0, again.stderr
+    trials = _trials(url)
+    numbers = [t.number for t in trials]
+    assert sorted(numbers) == list(range(len(trials)))  # unique, no gaps
+    states = [t.state for t in trials]
+    assert states.count(TrialState.COMPLETE) == TRIALS
+    assert TrialState.RUNNING not in states  # the victim's batch was failed by a survivor
+    owners = {t.user_attrs["worker"].rsplit(":", 1)[1] for t in trials}
+    assert str(victim.pid) in owners and str(survivor.pid) in owners
+
+
+def test_concurrent_schema_creation_is_serialised(pg_server):
+    """Four processes open the same empty database at one instant: all succeed."""
+    url = pgserver.create_database(pg_server, "schema_race")
+    code = (
+        "import sys, time; from tuning.storage import open_storage;"
+        "t0 = float(sys.argv[2])\n"
+        "while time.time() < t0: pass\n"
+        "open_storage(sys.argv[1])"
+    )
+    start = time.time() + 3.0
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, url, str(start)],
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(4)
+    ]
+    errors = [p.stderr.read() for p in procs if p.wait(timeout=60) != 0]
+    assert not errors, errors[0]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -51,14 +52,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
     logging.basicConfig(level=level, format="%(message)s")
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
         print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # an output path that is read-only, under a file, on a full disk
+        what = f"cannot write {exc.filename}: " if exc.filename else ""
+        print(f"smo-tune {args.command}: error: {what}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Terminated:
+        print(
+            f"smo-tune {args.command}: terminated (SIGTERM); finished work is kept", file=sys.stderr
+        )
+        return 143
     except KeyboardInterrupt:
-        print(f"smo-tune {args.command}: interrupted", file=sys.stderr)
+        print(f"smo-tune {args.command}: interrupted; finished work is kept", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so every ``finally`` and every
+    ``except BaseException`` clean-up runs as for Ctrl-C (a tune fails its unfinished
+    batch in the storage instead of leaving it RUNNING)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated()
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import signal
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -277,6 +278,18 @@ def surplus(study: optuna.Study, mine: Sequence[int], n_trials: int) -> list[int
     return [n for n in mine if n in over]
 
 
+def _fail_unfinished(study: optuna.Study, trials: Sequence[optuna.Trial]) -> None:
+    """Tell FAIL for every trial of ``trials`` not finished yet, with SIGINT and SIGTERM
+    held off meanwhile (a second Ctrl-C must not leave half of them RUNNING)."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        for t in trials:
+            study.tell(t, state=TrialState.FAIL, skip_if_finished=True)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def run_study(
     config: StudyConfig,
     n_trials: int,
@@ -343,42 +356,42 @@ def run_study(
             k = min(int(config.batch), int(n_trials) - finished - running)
             if k <= 0:
                 break
-            waiting = bool(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
-            trials, params = [], []
-            for _ in range(k):
-                t = ask_owned(study, me, waiting=waiting)
-                trials.append(t)
-                params.append(space.suggest(t))
-            extra = set(surplus(study, [t.number for t in trials], n_trials))
-            if extra:
-                for t in trials:
-                    if t.number in extra:
-                        study.tell(t, state=TrialState.FAIL, skip_if_finished=True)
-                keep = [i for i, t in enumerate(trials) if t.number not in extra]
-                trials, params = [trials[i] for i in keep], [params[i] for i in keep]
-                if not trials:
-                    break
+            trials: list[optuna.Trial] = []
+            params: list[dict] = []
             try:
+                waiting = bool(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
+                for _ in range(k):
+                    t = ask_owned(study, me, waiting=waiting)
+                    trials.append(t)
+                    params.append(space.suggest(t))
+                extra = set(surplus(study, [t.number for t in trials], n_trials))
+                if extra:
+                    for t in trials:
+                        if t.number in extra:
+                            study.tell(t, state=TrialState.FAIL, skip_if_finished=True)
+                    keep = [i for i, t in enumerate(trials) if t.number not in extra]
+                    trials, params = [trials[i] for i in keep], [params[i] for i in keep]
+                    if not trials:
+                        break
                 res = evaluator(settings_from_params(space, params))
-            except BaseException:
-                for t in trials:
-                    study.tell(t, state=TrialState.FAIL, skip_if_finished=True)
+                t_conv = res["t_conv"].to_numpy(float)
+                chat = res["chattering"].to_numpy(float)
+                c_nrmse = res["c_nrmse"].to_numpy(float)
+                c_div = res["c_diverged"].to_numpy(float)
+                c_conv = res["c_converged"].to_numpy(float)
+                n_unconv = res["n_unconverged"].to_numpy(int)
+                with group_commit(storage):
+                    for i, t in enumerate(trials):
+                        if not config.require_convergence:  # else the constraint holds the count
+                            t.set_user_attr("n_unconverged", int(n_unconv[i]))
+                        t.set_constraint("nrmse", c_nrmse[i])
+                        t.set_constraint("diverged", c_div[i])
+                        t.set_constraint("converged", c_conv[i])
+                        study.tell(t, [t_conv[i], chat[i]])
+                        told.append(t.number)
+            except BaseException:  # Ctrl-C, SIGTERM, a crash: no trial left RUNNING
+                _fail_unfinished(study, trials)
                 raise
-            t_conv = res["t_conv"].to_numpy(float)
-            chat = res["chattering"].to_numpy(float)
-            c_nrmse = res["c_nrmse"].to_numpy(float)
-            c_div = res["c_diverged"].to_numpy(float)
-            c_conv = res["c_converged"].to_numpy(float)
-            n_unconv = res["n_unconverged"].to_numpy(int)
-            with group_commit(storage):
-                for i, t in enumerate(trials):
-                    if not config.require_convergence:  # else the constraint holds the count
-                        t.set_user_attr("n_unconverged", int(n_unconv[i]))
-                    t.set_constraint("nrmse", c_nrmse[i])
-                    t.set_constraint("diverged", c_div[i])
-                    t.set_constraint("converged", c_conv[i])
-                    study.tell(t, [t_conv[i], chat[i]])
-                    told.append(t.number)
             if on_batch is not None:
                 on_batch(len(told))
             finished, running = _count(study)

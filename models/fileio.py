@@ -8,11 +8,14 @@ file in the same folder, flushed, then moved over the target with ``os.replace``
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from .errors import InputError
 
 
 @contextlib.contextmanager
@@ -67,7 +70,21 @@ def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 
 
 def safe_file_stem(name: str) -> str:
-    """``name`` with characters other than letters, digits, ``.-_`` replaced by ``_``
-    (valid as a file stem and as a preset name)."""
-    s = re.sub(r"[^A-Za-z0-9._-]", "_", name)
-    return s if s[:1].isalnum() else f"s{s}"
+    """A file stem for ``name``, distinct for distinct names.
+
+    A name made only of letters, digits and ``.-_`` that starts with a letter or digit is
+    its own stem (``sosmo-chicane-60_chicane-80``). Any other name becomes a slug (other
+    characters replaced by ``_``) plus ``-`` and 8 hex digits of its sha256, so two names
+    that slug alike (``a/b``, ``a:b``) never share a file.
+
+    Raises
+    ------
+    InputError
+        ``name`` is empty or only white space.
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise InputError(f"a name must be a non-empty string, got {name!r}")
+    if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name):
+        return name
+    slug = re.sub(r"[^A-Za-z0-9._-]", "_", name).strip("._-")[:80] or "s"
+    return f"{slug}-{hashlib.sha256(name.encode()).hexdigest()[:8]}"

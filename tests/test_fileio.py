@@ -25,3 +25,26 @@ def test_mode_follows_umask(tmp_path):
         os.umask(old)
     assert p.read_text() == "x\n"
     assert (p.stat().st_mode & 0o777) == 0o644
+
+
+def test_safe_file_stem_keeps_safe_names_and_never_collides():
+    from models.errors import InputError
+    from models.fileio import safe_file_stem
+
+    assert safe_file_stem("sosmo-chicane-60_chicane-80") == "sosmo-chicane-60_chicane-80"
+    names = ["a/b", "a:b", "a b", "a_b", "_a_b", ".a_b", "ä_b", "a/b/"]
+    stems = [safe_file_stem(n) for n in names]
+    assert len(set(stems)) == len(names)  # "a_b" stays itself; the others get a hash
+    assert all(len(s) <= 100 and s[0].isalnum() for s in stems)
+    long = safe_file_stem("x" * 300 + "/")
+    assert len(long) < 100
+    for bad in ("", "   "):
+        with pytest.raises(InputError, match="non-empty"):
+            safe_file_stem(bad)
+
+
+def test_an_unwritable_target_is_named_not_its_temporary_file(tmp_path):
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(OSError) as info:
+        write_text(tmp_path / "f" / "out.csv", "y")
+    assert info.value.filename == str(tmp_path / "f" / "out.csv")

@@ -291,3 +291,51 @@ def test_two_workers_share_one_journal(tmp_path):
     np.testing.assert_allclose(
         [t.values for t in complete], want[["t_conv", "chattering"]].to_numpy(), rtol=1e-12
     )
+
+
+def test_a_trajectory_file_is_one_study_by_content_not_by_spelling(tmp_path, small):
+    name, traj = next(iter(small.items()))
+    f = tmp_path / "a.npz"
+    traj.save(f)
+    journal = str(tmp_path / "j.log")
+    spellings = [str(f), str(tmp_path / "." / "a.npz"), os.path.relpath(f)]
+    for i, s in enumerate(spellings):  # every spelling extends the one study
+        cfg = StudyConfig(observer="sosmo", scenarios=(s,), storage=journal, study_name="x")
+        run_study(cfg, 5 * (i + 1), trajectories={s: traj})
+    # new contents under the same path: another study, refused
+    other = next(iter(chicane_pair(duration=1.0).values()))
+    other.save(f)
+    cfg = StudyConfig(observer="sosmo", scenarios=(str(f),), storage=journal, study_name="x")
+    with pytest.raises(InputError, match="refusing to mix"):
+        run_study(cfg, 20, trajectories={str(f): other})
+
+
+_RACE = (
+    "import sys, time; sys.path.insert(0, sys.argv[4]);"
+    "from _tuning_synth import chicane_pair; from tuning.study import StudyConfig, open_study;"
+    "from tuning.storage import open_storage; from models.errors import InputError;"
+    "s = chicane_pair(duration=0.5);"
+    "cfg = StudyConfig(observer='sosmo', scenarios=tuple(s), study_name='race',"
+    " nrmse_limit=float(sys.argv[2]));"
+    "storage, _ = open_storage(sys.argv[1]); t0 = float(sys.argv[3])\n"
+    "while time.time() < t0: pass\n"
+    "try:\n    open_study(cfg, storage); print('ran')\n"
+    "except InputError: print('refused')"
+)
+
+
+@pytest.mark.parametrize("attempt", range(3))
+def test_two_workers_creating_one_study_with_other_limits_one_is_refused(tmp_path, attempt):
+    journal = str(tmp_path / "j.log")
+    start = time.time() + 2.5
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _RACE, journal, lim, str(start), str(ROOT / "tests")],
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for lim in ("10", "30")
+    ]
+    outs = sorted(p.communicate(timeout=60)[0].strip() for p in procs)
+    assert outs == ["ran", "refused"]

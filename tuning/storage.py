@@ -230,3 +230,45 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
                 conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": SCHEMA_LOCK})
     finally:
         engine.dispose()
+
+
+@contextlib.contextmanager
+def creation_lock(storage: BaseStorage, name: str) -> Iterator[None]:
+    """Hold a lock, shared by every worker of ``storage``, while study ``name`` is
+    created and its identity checked and recorded (:func:`tuning.study.open_study`).
+
+    Without it two workers that start one study at the same moment with different
+    settings could both find it empty, both record their own identity, and both run.
+    A journal (and a SQLite file) uses an ``flock`` on ``<file>.lock`` (not the journal
+    itself: its lock is taken again by every append); PostgreSQL a transaction-free
+    session advisory lock keyed by the study name; in-memory storages are one process.
+    """
+    backend = SyncOnFinishBackend.of(storage)
+    path: str | None = backend._file_path if backend is not None else None
+    url = None
+    if isinstance(storage, optuna.storages.RDBStorage):
+        url = storage.engine.url
+        if url.get_backend_name() == "sqlite" and url.database:
+            path = url.database
+    if path is not None:
+        fd = os.open(f"{path}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            os.close(fd)  # closing drops the flock
+        return
+    if url is not None and url.get_backend_name() == "postgresql":
+        import hashlib
+
+        import sqlalchemy
+
+        key = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big", signed=True)
+        with storage.engine.connect() as conn:
+            conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": key})
+            try:
+                yield
+            finally:
+                conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": key})
+        return
+    yield

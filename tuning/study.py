@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import hashlib
 import logging
 import os
 import socket
@@ -34,6 +35,7 @@ from models.validate import check_choice, check_number
 from .objective import CONSTRAINTS, DEFAULT_NRMSE_LIMIT, DEFAULT_SCENARIOS, OBJECTIVES, check_init
 from .samplers import DEFAULT_BATCH, SAMPLERS, make_sampler
 from .space import SearchSpace
+from .storage import creation_lock
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +44,10 @@ ATTR = "smo_tune"
 FORMAT_VERSION = 1
 #: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
 ORPHAN_AGE = 600.0
+
+
+#: longest study name: it becomes file stems (``<name>-smoothest.toml``)
+MAX_NAME = 120
 
 
 @dataclasses.dataclass
@@ -81,13 +87,20 @@ class StudyConfig:
         check_number("StudyConfig", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         if self.study_name is None:
             self.study_name = default_study_name(self.observer, self.split, self.scenarios)
+        if not isinstance(self.study_name, str) or not self.study_name.strip():
+            raise InputError(f"--study-name must be a non-empty name, got {self.study_name!r}")
+        if len(self.study_name) > MAX_NAME:
+            raise InputError(
+                f"--study-name must be at most {MAX_NAME} characters (it names files), got "
+                f"{len(self.study_name)}"
+            )
 
     def identity(self) -> dict[str, Any]:
         """What a study must match to be continued (stored in ``user_attrs["smo_tune"]``)."""
         return {
             "format": FORMAT_VERSION,
             "space": self.space.to_dict(),
-            "scenarios": list(self.scenarios),
+            "scenarios": [scenario_key(s) for s in self.scenarios],
             "nrmse_limit": float(self.nrmse_limit),
             "objectives": list(OBJECTIVES),
             "constraints": list(CONSTRAINTS),
@@ -96,10 +109,26 @@ class StudyConfig:
         }
 
 
+def scenario_key(scenario: str) -> str:
+    """How a scenario enters a study's identity: a shipped scenario by name, a trajectory
+    file by the sha256 of its bytes (``npz:<16 hex>``), so every spelling of one file is
+    the same study and a file whose contents changed is another."""
+    if scenario.endswith(".npz") or os.sep in scenario:
+        try:
+            data = Path(scenario).read_bytes()
+        except OSError as exc:
+            raise InputError(f"--scenarios: cannot read {scenario!r}: {exc.strerror}") from None
+        return f"npz:{hashlib.sha256(data).hexdigest()[:16]}"
+    return scenario
+
+
 def default_study_name(observer: str, split: str, scenarios: Sequence[str]) -> str:
     """``fosmo-chicane-60_chicane-80`` (``-front-rear`` added for the split space)."""
     names = [Path(s).stem if s.endswith(".npz") else s for s in scenarios]
     base = f"{observer}-{'_'.join(names)}"
+    if len(base) > MAX_NAME - 20:  # many scenarios: a prefix and a hash of the whole list
+        digest = hashlib.sha256("\n".join(scenarios).encode()).hexdigest()[:8]
+        base = f"{base[: MAX_NAME - 40]}-{len(names)}-scenarios-{digest}"
     return base if split == "shared" else f"{base}-{split}"
 
 
@@ -141,6 +170,13 @@ def open_study(
         ``smo_tune`` record, or with another observer, space, scenario set or limit.
     """
     sampler = sampler or make_sampler(config.sampler, seed=config.seed, population=config.batch)
+    with creation_lock(storage, config.study_name):
+        return _open_study_locked(config, storage, sampler)
+
+
+def _open_study_locked(
+    config: StudyConfig, storage: BaseStorage, sampler: optuna.samplers.BaseSampler
+) -> optuna.Study:
     directions = ["minimize"] * len(OBJECTIVES)
     name = config.study_name
     exists = name in {s.study_name for s in storage.get_all_studies()}

@@ -99,3 +99,26 @@ def test_files_come_from_the_frames(tmp_path, small):
         f"{cfg.study_name}-{k}" for k in ("fastest", "smoothest", "knee")
     }
     assert set(tmp_path.iterdir()) == {tmp_path / "o", tmp_path / "streamed.csv"}
+
+
+def test_an_out_folder_of_another_study_is_refused_untouched(tmp_path):
+    from _tuning_synth import chicane_pair
+
+    from models.errors import InputError
+    from tuning.study import StudyConfig
+    from tuning.tune import tune
+
+    small = chicane_pair(duration=0.6)
+    out = tmp_path / "out"
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="first", batch=5)
+    tune(cfg, 5, out, trajectories=small, baseline=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    other = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="second", batch=5)
+    with pytest.raises(InputError, match="holds the outputs of another study \('first'\)"):
+        tune(other, 5, out, trajectories=small, baseline=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    tune(cfg, 10, out, trajectories=small, baseline=False)  # the same study continues
+    # outputs without a marker (e.g. written by hand or an older version) are refused too
+    (out / "tune.json").unlink()
+    with pytest.raises(InputError, match="does not name"):
+        tune(cfg, 10, out, trajectories=small, baseline=False)

@@ -28,6 +28,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from models.errors import InputError
 from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
 from smo.presets import Preset
@@ -184,6 +185,49 @@ def write_outputs(
     return files, exported
 
 
+#: the record of which study an output folder belongs to
+MARKER = "tune.json"
+_OUTPUTS = ("trials.csv", "pareto.csv", "baseline.csv", "hypervolume.json", "pareto.png")
+
+
+def claim_output(out: Path, config: StudyConfig) -> None:
+    """Refuse ``out`` if it holds another study's outputs, else record this study there.
+
+    ``out/tune.json`` names the study (and its storage) the folder's files come from. A
+    folder whose marker names another study, or which holds tune outputs without a
+    marker, is refused before anything runs; nothing in it is touched.
+    """
+    marker = out / MARKER
+    mine = {"study_name": config.study_name, "storage": _storage_label(config.storage, out)}
+    if marker.exists():
+        try:
+            have = json.loads(marker.read_text())
+        except (OSError, ValueError):
+            have = None
+        if have != mine:
+            raise InputError(
+                f"--out {str(out)!r} holds the outputs of another study "
+                f"({(have or {}).get('study_name', 'unreadable ' + MARKER)!r}); give another "
+                "--out, or the same --study-name and --storage to continue that study"
+            )
+        return
+    found = [f for f in _OUTPUTS if (out / f).exists()]
+    if found:
+        raise InputError(
+            f"--out {str(out)!r} already holds {', '.join(found)} from a study this folder "
+            f"does not name (no {MARKER}); give an empty or new --out"
+        )
+    write_text(marker, json.dumps(mine, indent=2) + "\n")
+
+
+def _storage_label(storage: str | None, out: Path) -> str:
+    if storage is None:
+        return str((out / "journal.log").resolve())
+    if "://" in storage or storage in (":memory:", "memory"):
+        return storage
+    return str(Path(storage).resolve())
+
+
 def tune(
     config: StudyConfig,
     n_trials: int,
@@ -207,6 +251,7 @@ def tune(
     """
     out = Path(out)
     trajs = trajectories if trajectories is not None else load_scenarios(config.scenarios)
+    claim_output(out, config)
     res = run_study(
         config, n_trials, trajectories=trajs, progress=progress, default_storage=out / "journal.log"
     )

@@ -3,7 +3,7 @@
 ``smo-tune presets list`` / ``presets show NAME``: the registry of gain presets.
 ``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] --out DIR``: run
 presets on a trajectory, print their metrics, write ``metrics.csv`` and the paper-style
-plots. Heavy imports (pandas, matplotlib, the observers) happen inside the handlers.
+plots. matplotlib is imported only when plotting.
 """
 
 from __future__ import annotations
@@ -15,7 +15,17 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from models.encoder import encoder as get_encoder
 from models.errors import InputError
+from models.fileio import write_text
+from models.trajectory import WHEELS, Trajectory
+from models.validate import check_choice, check_number
+
+from . import conditions, presets
+from .observe import INITS
+from .runs import load_presets, run_presets
 
 log = logging.getLogger("smo-tune")
 
@@ -112,8 +122,6 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 # -- presets ---------------------------------------------------------------------------
 def cmd_presets_list(args: argparse.Namespace) -> int:
     """``smo-tune presets list``."""
-    from . import presets
-
     rows = []
     for name in presets.names():
         p = presets.load(name)
@@ -125,12 +133,6 @@ def cmd_presets_list(args: argparse.Namespace) -> int:
 
 def cmd_presets_show(args: argparse.Namespace) -> int:
     """``smo-tune presets show NAME_OR_PATH [--trajectory T]``."""
-    import numpy as np
-
-    from models.trajectory import WHEELS, Trajectory
-
-    from . import conditions, presets
-
     text, _path, _label = presets.read_text(args.preset)
     preset = presets.load(args.preset)
     print(text.rstrip("\n"))
@@ -190,98 +192,18 @@ def _check_out_dir(out: str) -> Path:
     return path
 
 
-def run_presets(
-    traj: Any, names: list[Any], *, encoder: Any = None, init: str | None = None
-) -> tuple[Any, dict[str, dict[str, Any]]]:
-    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, init).
-
-    Parameters
-    ----------
-    traj : Trajectory
-    names : list of str or Preset
-        Preset names, paths or loaded presets (distinct names).
-    encoder : models.encoder.Encoder, optional
-    init : str, optional
-        Initial state for every preset; default each preset's :attr:`Preset.init`.
-
-    Returns
-    -------
-    metrics : pandas.DataFrame
-        ``Result.metrics`` rows of every preset with a leading ``preset`` column, in the
-        order of ``names``.
-    histories : dict
-        Preset name → ``{"fx_hat": (N, 4), "omega_hat": (N, 4)}``.
-    """
-    import pandas as pd
-
-    from . import presets as presets_mod
-    from .gains import Gains
-    from .observe import observe
-
-    loaded = [n if isinstance(n, presets_mod.Preset) else presets_mod.load(n) for n in names]
-    _check_distinct(loaded)
-    groups: dict[tuple[str, str], list[int]] = {}
-    for i, p in enumerate(loaded):
-        groups.setdefault((p.observer, init or p.init), []).append(i)
-    frames: dict[int, Any] = {}
-    hist: dict[str, dict[str, Any]] = {}
-    for (observer, start), idx in groups.items():
-        gains = [loaded[i].gains_for(traj) for i in idx]
-        batch = type(gains[0]).concat(gains) if len(gains) > 1 else gains[0]
-        assert isinstance(batch, Gains)
-        log.info(
-            "observe: %s (init %s) x %d preset(s): %s",
-            observer.upper(),
-            start,
-            len(idx),
-            ", ".join(loaded[i].name for i in idx),
-        )
-        res = observe(traj, batch, encoder=encoder, record=list(range(len(idx))), init=start)
-        for s, i in enumerate(idx):
-            name = loaded[i].name
-            m = res.metrics[res.metrics.setting == s].copy()
-            m.insert(0, "preset", name)
-            m.insert(1, "init", start)
-            frames[i] = m
-            hist[name] = {
-                "fx_hat": res.history["fx_hat"][:, s, :],
-                "omega_hat": res.history["omega_hat"][:, s, :],
-            }
-    metrics = pd.concat([frames[i] for i in range(len(loaded))], ignore_index=True)
-    return metrics.drop(columns=["setting"]), hist
-
-
-def _check_distinct(loaded: list[Any]) -> None:
-    seen: dict[str, Any] = {}
-    for p in loaded:
-        if p.name in seen:
-            first, again = seen[p.name].path or p.name, p.path or p.name
-            raise InputError(
-                f"preset {p.name!r} given twice ({first} and {again}); names must be distinct"
-            )
-        seen[p.name] = p
-
-
 def cmd_observe(args: argparse.Namespace) -> int:
     """``smo-tune observe``."""
-    from models.encoder import encoder as get_encoder
-    from models.fileio import write_text
-    from models.trajectory import Trajectory
-
-    from . import presets
-    from .observe import INITS
-
     # every input is checked before the output folder is created or anything runs
     enc = get_encoder(args.encoder) if args.encoder else None
-    if args.init is not None and args.init not in INITS:
-        raise InputError(f"unknown --init {args.init!r}; valid: {', '.join(INITS)}")
-    if args.zoom < 0:
-        raise InputError(f"--zoom must be >= 0 seconds, got {args.zoom}")
-    loaded = [presets.load(n) for n in args.preset]
-    _check_distinct(loaded)
+    if args.init is not None:
+        check_choice("", "--init", args.init, tuple(INITS))
+    check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
+    loaded = load_presets(args.preset)
     traj = Trajectory.load(args.trajectory)
     out = _check_out_dir(args.out)
-    metrics, hist = run_presets(traj, loaded, encoder=enc, init=args.init)
+    metrics, hist = run_presets(traj, loaded, encoder=enc, init=args.init, record=True)
+    metrics = metrics.drop(columns=["setting"])
 
     table = metrics[list(TABLE_COLUMNS)]
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))

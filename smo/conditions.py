@@ -49,11 +49,13 @@ import numpy as np
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
+from models.validate import check_number, check_positive
+
+from .gains import FOSMOGains, SOSMOGains
+from .observe import INITS
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
-
-    from .gains import FOSMOGains, SOSMOGains
 
 __all__ = [
     "Bounds",
@@ -166,8 +168,6 @@ def bounds(
     r_o = r_p if r is None else _per_wheel(r, "r")
     J_o = J_p if J is None else _per_wheel(J, "J")
     if isinstance(x2_hat0, str):
-        from .observe import INITS
-
         if x2_hat0 not in INITS:
             raise InputError(f"unknown init {x2_hat0!r}; valid: {', '.join(INITS)}")
         start = INITS[x2_hat0].omega
@@ -330,8 +330,7 @@ def alpha_min(beta: Any, c: Any, p: float = 0.5) -> np.ndarray:
         Broadcast shape of ``beta`` and ``c``; ``inf`` where :math:`\\beta \\le c` (the
         inequality is undefined there and cannot hold).
     """
-    if not 0 < p < 1:
-        raise InputError(f"p must be in (0, 1), got {p}")
+    check_number("alpha_min", "p", p, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     beta, c = np.asarray(beta, dtype=float), np.asarray(c, dtype=float)
     gap = beta - c
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -426,10 +425,7 @@ def derive_sosmo(
     SOSMOGains
         Shape ``(1, 4)``.
     """
-    from .gains import SOSMOGains
-
-    if not margin > 1:
-        raise InputError(f"margin must be > 1, got {margin}")
+    check_number("derive_sosmo", "margin", margin, lo=1.0, lo_open=True)
     beta = margin * np.maximum(b.phi_plus, b.phi_max)
     alpha = margin * alpha_min(beta, b.phi_plus, p)
     return SOSMOGains(alpha=alpha[None, :], beta=beta[None, :], tau=tau)
@@ -476,14 +472,10 @@ def derive_fosmo(
     FOSMOGains
         Shape ``(1, 4)``.
     """
-    from .gains import FOSMOGains
-
-    if not margin > 1:
-        raise InputError(f"margin must be > 1, got {margin}")
-    if not (zeta > 0 and n_floor > 0 and x2_floor > 0):
-        raise InputError(
-            f"zeta, n_floor and x2_floor must be > 0, got {zeta}, {n_floor}, {x2_floor}"
-        )
+    check_number("derive_fosmo", "margin", margin, lo=1.0, lo_open=True)
+    check_positive("derive_fosmo", "zeta", zeta)
+    check_positive("derive_fosmo", "n_floor", n_floor, unit="1/s")
+    check_positive("derive_fosmo", "x2_floor", x2_floor, unit="rad/s")
     l1 = margin * np.maximum(b.x2_tilde_max, x2_floor)
     l2 = margin * np.maximum(b.N_max, n_floor) * b.X_max * l1
     return FOSMOGains.from_damping(l1[None, :], l2[None, :], zeta, b.U)
@@ -504,8 +496,6 @@ def levant(L: Any, *, tau: float = 0.05) -> SOSMOGains:
     -------
     SOSMOGains
     """
-    from .gains import SOSMOGains
-
     L = np.asarray(L, dtype=float)
     if not np.all(np.isfinite(L)) or np.any(L <= 0):
         raise InputError(f"levant: L must be finite and > 0, got {L.tolist()}")

@@ -4,7 +4,9 @@ One figure per signal: the four wheels as a 2×2 grid (FL, FR / RL, RR, the pape
 layout), each wheel with a wide panel over the whole run and a narrow zoom on the start
 (default the first 2 s, where the paper points out the chattering). Truth is a thick
 black line, each estimate a thin coloured one. The functions take plain arrays so any
-part (CLI, studies) can reuse them; files are written atomically.
+part (CLI, studies) can reuse them; files are written atomically. Figures are built as
+:class:`matplotlib.figure.Figure` objects, outside pyplot: no backend is chosen and no
+global figure state is touched.
 """
 
 from __future__ import annotations
@@ -12,22 +14,49 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models.errors import InputError  # noqa: E402
-from models.fileio import atomic_path  # noqa: E402
-from models.trajectory import WHEELS  # noqa: E402
+from models.errors import InputError
+from models.fileio import atomic_path
+from models.trajectory import WHEELS
 
 __all__ = ["plot_wheels", "plot_result"]
 
 _WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR": "rear right"}
+
+
+@overload
+def plot_wheels(
+    t: np.ndarray,
+    truth: np.ndarray | None,
+    estimates: Mapping[str, np.ndarray],
+    *,
+    ylabel: str,
+    title: str,
+    path: None = None,
+    zoom: float | None = 2.0,
+    truth_label: str = "real",
+    smooth: float | None = None,
+) -> Figure: ...
+
+
+@overload
+def plot_wheels(
+    t: np.ndarray,
+    truth: np.ndarray | None,
+    estimates: Mapping[str, np.ndarray],
+    *,
+    ylabel: str,
+    title: str,
+    path: str | os.PathLike[str],
+    zoom: float | None = 2.0,
+    truth_label: str = "real",
+    smooth: float | None = None,
+) -> Path: ...
 
 
 def plot_wheels(
@@ -41,7 +70,7 @@ def plot_wheels(
     zoom: float | None = 2.0,
     truth_label: str = "real",
     smooth: float | None = None,
-) -> Any:
+) -> Figure | Path:
     """Plot a per-wheel signal, real vs estimated, on a 2×2 grid of wheels.
 
     Parameters
@@ -57,7 +86,7 @@ def plot_wheels(
     title : str
         Figure title.
     path : path, optional
-        Where to write the PNG (atomically); the figure is closed afterwards.
+        Where to write the PNG (atomically).
     zoom : float or None
         Length [s] of the zoom panel on the start; None or >= the run: no zoom panel.
     truth_label : str
@@ -70,7 +99,8 @@ def plot_wheels(
     Returns
     -------
     matplotlib.figure.Figure or pathlib.Path
-        The figure when ``path`` is None, else the path written.
+        The figure when ``path`` is None, else the path written (the figure is then
+        dropped).
     """
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 2:
@@ -84,10 +114,10 @@ def plot_wheels(
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
     span = t[-1] - t[0]
     use_zoom = zoom is not None and 0 < zoom < span
-    fig = plt.figure(figsize=(15, 8.5) if use_zoom else (12, 8.5), layout="constrained")
+    fig = Figure(figsize=(15, 8.5) if use_zoom else (12, 8.5), layout="constrained")
     fig.suptitle(title, fontsize=13)
     subs = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     handles: list[Any] = []
     for j, (w, sf) in enumerate(zip(WHEELS, subs.ravel())):
         if use_zoom:
@@ -151,11 +181,8 @@ def plot_wheels(
     if path is None:
         return fig
     path = Path(path)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     return path
 
 

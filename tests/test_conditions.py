@@ -146,7 +146,8 @@ def test_check_sosmo_hand_values():
     assert alpha_min(150.0, 18.75, p=0.2) == pytest.approx(
         math.sqrt(2 / 131.25) * 168.75 * 1.2 / 0.8, rel=1e-12
     )
-    with pytest.raises(InputError, match=r"p must be in \(0, 1\)"):
+    bad_p = r"alpha_min\.p must be a finite number in \(0, 1\), got 1\.0"
+    with pytest.raises(InputError, match=bad_p):
         check_sosmo(SOSMOGains(1.5, 150.0, 0.03), b, p=1.0)
 
 
@@ -161,7 +162,8 @@ def test_derived_gains_satisfy_their_conditions():
         np.testing.assert_allclose(
             damping_ratio(f.lambda1, f.lambda2, f.lambda3, b.U), 0.8, rtol=1e-12
         )
-    with pytest.raises(InputError, match="margin must be > 1"):
+    bad_margin = r"derive_sosmo\.margin must be a finite number > 1, got 0\.9"
+    with pytest.raises(InputError, match=bad_margin):
         derive_sosmo(bounds(_traj()), margin=0.9)
 
 

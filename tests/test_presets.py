@@ -216,3 +216,71 @@ def test_fosmo_preset_start_needs_a_fine_encoder():
     assert fine.converged.all() and not fine.diverged.any()
     coarse = smo.observe(tr, p.gains_for(tr), init=p.init, encoder=encoder("abs-48")).metrics
     assert coarse.diverged.all()
+
+
+#: a preset file as the hand-written TOML writer before tomli-w exported it (tuning's
+#: knee preset of the quick pareto study): exported files keep loading
+OLD_EXPORT = """name = "pareto-sosmo-knee"
+observer = "sosmo"
+description = "SOSMO gains tuned by smo-tune (knee point of the Pareto front of study pareto-sosmo)"
+source = "smo-tune tune"
+
+[gains]
+alpha = 27.630799986965464
+beta = 117.53226376570254
+tau = 0.2593358780547786
+
+[notes]
+study = "pareto-sosmo"
+pick = "knee"
+t_conv_max_s = 1.1460000000000001
+trial = 40
+"""
+
+
+def test_files_of_the_old_writer_still_load_and_resave_the_same(tmp_path):
+    old = tmp_path / "old.toml"
+    old.write_text(OLD_EXPORT)
+    p = P.load(old)
+    assert p.params == {
+        "alpha": 27.630799986965464,
+        "beta": 117.53226376570254,
+        "tau": 0.2593358780547786,
+    }
+    assert p.notes["t_conv_max_s"] == 1.1460000000000001 and p.notes["trial"] == 40
+    back = P.load(P.save(p, tmp_path / "new.toml"))
+    assert (back.params, back.notes, back.init, back.description) == (
+        p.params,
+        p.notes,
+        p.init,
+        p.description,
+    )
+
+
+@pytest.mark.parametrize("name", P.names())
+def test_packaged_presets_round_trip_through_save(tmp_path, name):
+    p = P.load(name)
+    back = P.load(P.save(p, tmp_path / f"{name}.toml"))
+    assert (back.name, back.observer, back.rule, back.init) == (p.name, p.observer, p.rule, p.init)
+    assert back.params == p.params and back.notes == p.notes
+    assert (back.description, back.source) == (p.description, p.source)
+    for f, arr in back.gains_for(U=U_CAR).broadcast().items():
+        np.testing.assert_array_equal(arr, p.gains_for(U=U_CAR).broadcast()[f])
+
+
+def test_notes_with_numpy_values_are_written_as_plain_toml(tmp_path):
+    g = SOSMOGains(alpha=2.0, beta=150.0, tau=0.03)
+    notes = {"n": np.int64(3), "x": np.float64(0.5), "ok": np.bool_(True), "v": np.arange(2.0)}
+    back = P.load(P.save(P.Preset.from_gains("np", g, notes=notes), tmp_path / "np.toml"))
+    assert back.notes == {"n": 3, "x": 0.5, "ok": True, "v": [0.0, 1.0]}
+    with pytest.raises(InputError, match=r"preset notes: 'deep\.obj' has a value of type object"):
+        P.dumps(P.Preset.from_gains("np", g, notes={"deep": {"obj": object()}}))
+
+
+def test_gain_errors_name_the_wheel_and_the_unit():
+    with pytest.raises(InputError, match=r"\[gains\]\.alpha\[RL\] must be a finite number > 0"):
+        P.Preset("x", "sosmo", {"alpha": [1.0, 1.0, -1.0, 1.0], "beta": 1.0, "tau": 0.1})
+    with pytest.raises(InputError, match=r"\[gains\]\.tau must be a finite number > 0 s, got 0"):
+        P.Preset("x", "sosmo", {"alpha": 1.0, "beta": 1.0, "tau": 0})
+    with pytest.raises(InputError, match=r"'init' must be one of paper, .*; got 'warm'"):
+        P.Preset("x", "sosmo", {"alpha": 1.0, "beta": 1.0, "tau": 0.1}, init="warm")

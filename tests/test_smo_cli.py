@@ -11,7 +11,6 @@ import pytest
 
 import smo.presets as P
 from models.synthetic import synthetic
-from smo.cli import run_presets
 from smo.gains import SOSMOGains
 
 EXE = Path(sys.executable).with_name("smo-tune")
@@ -96,19 +95,6 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
-def test_batched_presets_match_separate_runs(traj_path, good_preset):
-    from models import Trajectory
-
-    tr = Trajectory.load(traj_path)
-    together, hist = run_presets(tr, ["paper-sosmo-80", str(good_preset), "levant"])
-    for name in ("paper-sosmo-80", "levant"):
-        alone, h1 = run_presets(tr, [name])
-        a = together[together.preset == name].reset_index(drop=True)
-        pd.testing.assert_frame_equal(a, alone, check_exact=True)
-        np.testing.assert_array_equal(hist[name]["fx_hat"], h1[name]["fx_hat"])
-    assert hist["good-sosmo"]["fx_hat"].shape == (tr.n, 4)
-
-
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -118,8 +104,9 @@ def test_batched_presets_match_separate_runs(traj_path, good_preset):
         (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
         (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
         (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
-        (["--init", "warm"], "unknown --init 'warm'; valid: paper"),
+        (["--init", "warm"], "--init must be one of paper, finite-difference, truth; got 'warm'"),
         (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
+        (["--zoom", "-1"], "--zoom must be a finite number >= 0 s, got -1.0"),
     ],
 )
 def test_observe_bad_input_exits_2_with_one_line(env, traj_path, tmp_path, args, message):

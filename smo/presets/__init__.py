@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.resources
-import math
 import os
 import re
 import tomllib
@@ -54,14 +53,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import tomli_w
 
 from models.errors import InputError
 from models.fileio import write_text
+from models.trajectory import WHEELS
+from models.validate import check_choice, check_number
+
+from ..conditions import levant
+from ..gains import FOSMOGains, SOSMOGains
+from ..observe import INITS
 
 if TYPE_CHECKING:  # pragma: no cover
     from models.trajectory import Trajectory
-
-    from ..gains import FOSMOGains, SOSMOGains
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 
@@ -149,13 +153,9 @@ class Preset:
         -------
         FOSMOGains or SOSMOGains
         """
-        from ..gains import FOSMOGains, SOSMOGains
-
         p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
         if self.observer == "sosmo":
             if self.rule == "levant":
-                from ..conditions import levant
-
                 return levant(p["L"], tau=p["tau"])
             return SOSMOGains(alpha=p["alpha"], beta=p["beta"], tau=p["tau"])
         if "lambda3" in p:
@@ -221,50 +221,55 @@ class Preset:
 
 
 # -- validation ------------------------------------------------------------------------
+#: unit of each ``[gains]`` key, shown in error messages
+_UNITS = {
+    "lambda1": "rad/s",
+    "lambda2": "rad/s^2",
+    "lambda3": "N/s (the sign of U = -r/J)",
+    "zeta": "",
+    "alpha": "rad^0.5/s",
+    "beta": "rad/s^2",
+    "tau": "s",
+    "L": "rad/s^2",
+}
+
+
 def _check_header(name: Any, observer: Any, rule: Any, where: str) -> None:
     if not isinstance(name, str) or not _NAME_RE.match(name):
         raise InputError(
             f"{where}: 'name' must be a string of letters, digits, '-', '_', '.', got {name!r}"
         )
-    if observer not in OBSERVERS:
-        raise InputError(
-            f"{where}: 'observer' must be one of {', '.join(OBSERVERS)}, got {observer!r}"
-        )
-    if rule is not None and rule not in RULES:
-        raise InputError(f"{where}: 'rule' must be one of {', '.join(RULES)}, got {rule!r}")
+    check_choice("", f"{where}: 'observer'", observer, OBSERVERS)
+    if rule is not None:
+        check_choice("", f"{where}: 'rule'", rule, RULES)
     if (observer, rule) not in _GAIN_KEYS:
         raise InputError(f"{where}: rule {rule!r} is not defined for observer {observer!r}")
 
 
 def _check_init(init: Any, where: str) -> None:
-    from ..observe import INITS
-
-    if init not in INITS:
-        raise InputError(f"{where}: 'init' must be one of {', '.join(INITS)}, got {init!r}")
+    check_choice("", f"{where}: 'init'", init, tuple(INITS))
 
 
 def _check_value(key: str, value: Any, where: str) -> GainValue:
-    sign = "< 0 (the sign of U = -r/J)" if key in _NEGATIVE else "> 0"
-    expect = f"a finite number {sign} or a list of 4 such (FL, FR, RL, RR)"
+    """A gain value: a finite number (> 0; ``lambda3`` < 0) or four of them."""
+    unit = _UNITS.get(key, "")
 
-    def bad() -> InputError:
-        return InputError(f"{where}: [gains].{key} must be {expect}, got {value!r}")
+    def num(label: str, v: Any) -> float:
+        if isinstance(v, np.integer | np.floating):
+            v = v.item()
+        if key in _NEGATIVE:
+            out = check_number("", label, v, hi=0.0, hi_open=True, unit=unit)
+        else:
+            out = check_number("", label, v, lo=0.0, lo_open=True, unit=unit)
+        assert out is not None
+        return out
 
-    def num(v: Any) -> float:
-        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-            raise bad()
-        v = float(v)
-        if not math.isfinite(v) or (v >= 0 if key in _NEGATIVE else v <= 0):
-            raise bad()
-        return v
-
+    label = f"{where}: [gains].{key}"
     if isinstance(value, list | tuple | np.ndarray):
         if len(value) != 4:
-            raise InputError(
-                f"{where}: [gains].{key} has {len(value)} values; expected 1 or 4 (FL, FR, RL, RR)"
-            )
-        return tuple(num(v) for v in value)  # type: ignore[return-value]
-    return num(value)
+            raise InputError(f"{label} has {len(value)} values; expected 1 or 4 (FL, FR, RL, RR)")
+        return tuple(num(f"{label}[{WHEELS[j]}]", v) for j, v in enumerate(value))  # type: ignore[return-value]
+    return num(label, value)
 
 
 def _check_gains(params: Any, observer: str, rule: str | None, where: str) -> dict[str, GainValue]:
@@ -392,79 +397,40 @@ def load(name_or_path: str | os.PathLike[str]) -> Preset:
 
 
 # -- writing ---------------------------------------------------------------------------
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_\-]+$")
-_ESCAPES = {
-    '"': '\\"',
-    "\\": "\\\\",
-    "\b": "\\b",
-    "\t": "\\t",
-    "\n": "\\n",
-    "\f": "\\f",
-    "\r": "\\r",
-}
-
-
-def _toml_str(s: str) -> str:
-    out = []
-    for ch in s:
-        if ch in _ESCAPES:
-            out.append(_ESCAPES[ch])
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04X}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_key(k: Any) -> str:
-    k = str(k)
-    return k if _BARE_KEY.match(k) else _toml_str(k)
-
-
-def _toml_value(v: Any, key: str) -> str:
-    if isinstance(v, bool | np.bool_):
-        return "true" if v else "false"
-    if isinstance(v, int | np.integer):
-        return str(int(v))
-    if isinstance(v, float | np.floating):
-        v = float(v)
-        if not math.isfinite(v):
-            return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-        return repr(v)
-    if isinstance(v, str):
-        return _toml_str(v)
-    if isinstance(v, list | tuple | np.ndarray):
-        return "[" + ", ".join(_toml_value(x, key) for x in v) + "]"
+def _plain(v: Any, key: str) -> Any:
+    """``v`` with numpy scalars and arrays as Python values; InputError if TOML cannot
+    hold it (the message names the ``[notes]`` key)."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, bool | int | float | str):
+        return v
+    if isinstance(v, list | tuple):
+        return [_plain(x, key) for x in v]
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x, f"{key}.{k}") for k, x in v.items()}
     raise InputError(
         f"preset notes: {key!r} has a value of type {type(v).__name__} TOML cannot hold"
     )
 
 
-def _toml_table(lines: list[str], header: str, table: Mapping[str, Any]) -> None:
-    scalars = {k: v for k, v in table.items() if not isinstance(v, Mapping)}
-    tables = {k: v for k, v in table.items() if isinstance(v, Mapping)}
-    if scalars or not tables:
-        lines.append("")
-        lines.append(f"[{header}]")
-        lines.extend(f"{_toml_key(k)} = {_toml_value(v, str(k))}" for k, v in scalars.items())
-    for k, sub in tables.items():
-        _toml_table(lines, f"{header}.{_toml_key(k)}", sub)
-
-
 def dumps(preset: Preset) -> str:
-    """The preset as TOML text in the format :func:`loads` reads (round-trips exactly)."""
-    lines = [f"name = {_toml_str(preset.name)}", f"observer = {_toml_str(preset.observer)}"]
+    """The preset as TOML text in the format :func:`loads` reads (round-trips exactly).
+
+    Written by ``tomli_w``: the header keys, then ``[gains]`` and ``[notes]``.
+    """
+    doc: dict[str, Any] = {"name": preset.name, "observer": preset.observer}
     if preset.rule is not None:
-        lines.append(f"rule = {_toml_str(preset.rule)}")
+        doc["rule"] = preset.rule
     if preset.init != "paper":
-        lines.append(f"init = {_toml_str(preset.init)}")
-    lines.append(f"description = {_toml_str(preset.description)}")
-    lines.append(f"source = {_toml_str(preset.source)}")
-    lines += ["", "[gains]"]
-    lines += [f"{k} = {_toml_value(v, k)}" for k, v in preset.params.items()]
+        doc["init"] = preset.init
+    doc["description"] = preset.description
+    doc["source"] = preset.source
+    doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}
     if preset.notes:
-        _toml_table(lines, "notes", preset.notes)
-    return "\n".join(lines) + "\n"
+        doc["notes"] = {str(k): _plain(v, str(k)) for k, v in preset.notes.items()}
+    return tomli_w.dumps(doc, multiline_strings=True)
 
 
 def save(preset: Preset, path: str | os.PathLike[str]) -> Path:

@@ -1,0 +1,171 @@
+"""Run several presets on one trajectory: :func:`run_presets`.
+
+Presets of one observer and one start share a single batched :func:`smo.observe` call:
+their gains are stacked with :meth:`Gains.concat` as settings ``b = 0 .. B-1`` of that
+call, each lane is computed independently of its neighbours, so a preset's numbers are
+the ones it gets when run alone (tested). The CLI (``smo-tune observe``) and the
+``paper`` and ``robustness`` studies all run their presets through here.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from models.errors import InputError
+from models.trajectory import Trajectory
+
+from . import presets as presets_mod
+from .gains import FOSMOGains, Gains, SOSMOGains
+from .metrics import MetricOptions
+from .observe import Mismatch, observe
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["PresetRuns", "run_presets", "load_presets"]
+
+log = logging.getLogger("smo-tune")
+
+#: the recorded history arrays of :attr:`smo.Result.history` (each ``(N, B, 4)``)
+HISTORY_KEYS = ("fx_hat", "omega_hat", "phi_hat")
+
+
+class PresetRuns(NamedTuple):
+    """Output of :func:`run_presets` (a tuple: ``metrics, histories = run_presets(...)``).
+
+    Attributes
+    ----------
+    metrics : pandas.DataFrame
+        One row per preset x wheel, presets in the order given and wheels FL, FR, RL, RR.
+        Columns ``preset``, ``init`` (the start used), then every column of
+        :attr:`smo.Result.metrics`; its ``setting`` is the preset's lane in the batched
+        call of its observer and start.
+    histories : dict
+        Preset name -> ``{"fx_hat", "omega_hat", "phi_hat"}``, each an ``(N, 4)`` array
+        (NaN from the first sample of a diverged wheel on); empty unless ``record``.
+    """
+
+    metrics: pd.DataFrame
+    histories: dict[str, dict[str, np.ndarray]]
+
+
+PresetLike = presets_mod.Preset | str | os.PathLike[str]
+
+
+def load_presets(presets: Iterable[PresetLike]) -> list[presets_mod.Preset]:
+    """Presets from names, paths or :class:`~smo.presets.Preset` objects, names distinct.
+
+    Raises
+    ------
+    InputError
+        An unknown name or a bad file (from :func:`smo.presets.load`), or two presets
+        with one name.
+    """
+    loaded = [p if isinstance(p, presets_mod.Preset) else presets_mod.load(p) for p in presets]
+    seen: dict[str, presets_mod.Preset] = {}
+    for p in loaded:
+        if p.name in seen:
+            first, again = seen[p.name].path or p.name, p.path or p.name
+            raise InputError(
+                f"preset {p.name!r} given twice ({first} and {again}); names must be distinct"
+            )
+        seen[p.name] = p
+    return loaded
+
+
+def run_presets(
+    traj: Trajectory,
+    presets: Iterable[PresetLike],
+    *,
+    encoder: Any = None,
+    mismatch: Mismatch | dict[str, Any] | None = None,
+    init: str | None = None,
+    record: bool = False,
+    metrics: MetricOptions | dict[str, Any] | None = None,
+) -> PresetRuns:
+    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, start).
+
+    Preset ``p`` runs with the gains :meth:`Preset.gains_for` resolves on ``traj``
+    (a ``zeta`` preset's :math:`\\lambda_3 = \\lambda_1 (\\lambda_2/\\lambda_1)^2 /
+    (4\\zeta^2 U)` uses the plant's ``U = -r/J``), from ``init`` or its own
+    :attr:`Preset.init`. The presets of one group are stacked in their given order as the
+    settings ``(B, 4)`` of one call; groups are run in the order of their first preset.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Ground truth, ``N`` samples.
+    presets : iterable of Preset, str or path
+        Loaded presets, packaged names or preset files; names must be distinct.
+    encoder : object with ``.apply(traj) -> Trajectory``, optional
+        Measurement model (``models.encoder``); default the true angle.
+    mismatch : smo.Mismatch or dict, optional
+        Observer radius and inertia as factors of the plant's.
+    init : str, optional
+        Start of every preset (a name of :data:`smo.INITS`); default each preset's own.
+    record : bool
+        Keep every preset's ``(N, 4)`` histories (memory ``O(N)`` per preset).
+    metrics : smo.MetricOptions or dict, optional
+        Metric options passed to :func:`smo.observe`.
+
+    Returns
+    -------
+    PresetRuns
+        ``(metrics, histories)``: one metrics row per preset x wheel, and the histories
+        by preset name when ``record``.
+
+    Raises
+    ------
+    InputError
+        Bad presets (see :func:`load_presets`) or anything :func:`smo.observe` refuses.
+    """
+    import pandas as pd
+
+    loaded = load_presets(presets)
+    if not loaded:
+        raise InputError("run_presets needs at least one preset")
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, p in enumerate(loaded):
+        groups.setdefault((p.observer, init or p.init), []).append(i)
+    frames: dict[int, pd.DataFrame] = {}
+    hist: dict[str, dict[str, np.ndarray]] = {}
+    for (observer, start), idx in groups.items():
+        gains = _stack([loaded[i].gains_for(traj) for i in idx])
+        log.info(
+            "observe: %s (init %s) x %d preset(s): %s",
+            observer.upper(),
+            start,
+            len(idx),
+            ", ".join(loaded[i].name for i in idx),
+        )
+        res = observe(
+            traj,
+            gains,
+            encoder=encoder,
+            mismatch=mismatch,
+            init=start,
+            metrics=metrics,
+            record=list(range(len(idx))) if record else None,
+        )
+        for s, i in enumerate(idx):
+            name = loaded[i].name
+            m = res.metrics[res.metrics["setting"] == s].copy()
+            m.insert(0, "init", start)
+            m.insert(0, "preset", name)
+            frames[i] = m
+            if record:
+                hist[name] = {k: res.history[k][:, s, :] for k in HISTORY_KEYS}
+    out = pd.concat([frames[i] for i in range(len(loaded))], ignore_index=True)
+    return PresetRuns(out, hist)
+
+
+def _stack(gains: list[FOSMOGains | SOSMOGains]) -> FOSMOGains | SOSMOGains:
+    """One gains object of the group's class holding each preset as a row ``(B, 4)``."""
+    batch: Gains = type(gains[0]).concat(gains)
+    assert isinstance(batch, FOSMOGains | SOSMOGains)
+    return batch

@@ -2,7 +2,7 @@
 
 Each claim is a function of one tidy metrics frame (one row per case × observer × wheel,
 as :mod:`studies.paper` builds it from ``smo.observe``) and the thresholds of the study
-file (:class:`studies.spec.PaperClaims`); nothing in a verdict is written by hand. The
+file (:class:`studies.schema.PaperClaims`); nothing in a verdict is written by hand. The
 paper's wording and how each is read:
 
 =========================  ==============================================================
@@ -34,7 +34,7 @@ import numpy as np
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .spec import PaperClaims
+    from .schema import PaperClaims
 
 REQUIRED_COLUMNS = (
     "case",

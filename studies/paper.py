@@ -5,30 +5,41 @@ For each case (the chicane at 60 and at 80 km/h) the FOSMO and SOSMO presets of 
 ω and Fx real vs estimated on the four wheels per observer and speed (Figs. 6–13), the
 metrics per observer, speed and wheel, the paper's convergence conditions evaluated on
 our trajectories, and the claims (:mod:`studies.claims`) with their verdicts and numbers.
+
+:func:`compute` runs everything into :class:`PaperFrames` (one frame per table and
+figure); :func:`write` turns the frames into the report's prose, CSV and PNG.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from models.trajectory import WHEELS
+from models.errors import InputError
+from models.trajectory import WHEELS, Trajectory
+from smo import conditions as cond
+from smo import presets as presets_mod
+from smo.gains import FOSMOGains, SOSMOGains
+from smo.runs import run_presets
 
 from . import claims as claims_mod
 from . import plots
+from .claims import Claim
+from .schema import PaperCase, PaperClaims, PaperStudy, Spec
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from models.trajectory import Trajectory
-
     from .report import Report
     from .runner import Context
-    from .spec import PaperClaims, PaperStudy, Spec
 
 log = logging.getLogger("studies")
+
+OBSERVERS = ("fosmo", "sosmo")
+GAIN_FIELDS = {"fosmo": FOSMOGains.fields, "sosmo": SOSMOGains.fields}
 
 METRIC_COLUMNS = (
     "case",
@@ -53,157 +64,333 @@ MD_METRIC_COLUMNS = ("observer", "case") + tuple(
     c for c in METRIC_COLUMNS if c not in ("case", "scenario", "observer", "preset")
 )
 
+#: the paper's figure numbers of the first case (the second case is the next figure)
+FIGURE_NUMBERS = {
+    ("fosmo", "omega"): 6,
+    ("fosmo", "fx"): 8,
+    ("sosmo", "omega"): 10,
+    ("sosmo", "fx"): 12,
+}
 
-def observe_case(
-    traj: Trajectory, preset_name: str, observer: str, th: PaperClaims, init: str = "paper"
-) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, Any]:
-    """Run one preset on one trajectory; returns (metrics rows, fx_hat, omega_hat, gains).
+INIT_TEXT = {
+    "paper": "x̂2(0) = 0, force 0, the paper's Sec. 4.2 start",
+    "finite-difference": "x̂2(0) from the first two angle samples, force 0",
+    "truth": "x̂2(0) = ω(0) and force estimate = Fx(0)",
+}
 
-    ``init`` is an ``smo.observe`` start or ``"preset"`` (the preset's own ``init``); the
-    start used is the rows' ``init`` column.
 
-    ``fx_hat``/``omega_hat`` have shape ``(N, 4)``; the rows carry the design's metrics
-    plus the chattering split at ``window`` (:func:`studies.claims.chattering_split`).
+@dataclasses.dataclass
+class PaperFrames:
+    """The paper study's results, one frame per table or figure of the report.
+
+    Attributes
+    ----------
+    study : PaperStudy
+        The study definition (thresholds and cases, for the prose).
+    cases : pandas.DataFrame
+        One row per case: duration, speeds, steering, largest |Fx| and mean Fz per wheel.
+    states : dict of str to pandas.DataFrame
+        Case label -> vehicle states over time (``t, vx, steer, ax, x, y, fz_W``):
+        the paper's Fig. 5.
+    estimates : dict of (str, str) to pandas.DataFrame
+        (observer, case label) -> ``t, omega_W, omega_hat_W, fx_W, fx_hat_W``: Figs. 6–13.
+    presets : dict of (str, str) to str
+        (observer, case label) -> the preset as the study names it.
+    metrics : pandas.DataFrame
+        One row per case x observer x wheel: :data:`METRIC_COLUMNS`, then the other
+        ``smo.observe`` columns, then ``init`` (the start used).
+    conditions : pandas.DataFrame
+        The paper's convergence conditions per case x observer x condition x wheel.
+    claims : list of Claim
+        The verdicts with each preset's start.
+    alternatives : dict of str to list of Claim
+        Start name -> the same claims with that start for both observers.
+    dt : float
+        Sample step [s] of the first case.
     """
-    import smo
-    from smo import presets
 
-    preset = presets.load(preset_name)
-    kind = getattr(preset, "observer", observer)
-    if kind != observer:
-        from models.errors import InputError
+    study: PaperStudy
+    cases: pd.DataFrame
+    states: dict[str, pd.DataFrame]
+    estimates: dict[tuple[str, str], pd.DataFrame]
+    presets: dict[tuple[str, str], str]
+    metrics: pd.DataFrame
+    conditions: pd.DataFrame
+    claims: list[Claim]
+    alternatives: dict[str, list[Claim]]
+    dt: float
 
-        raise InputError(f"preset {preset_name!r} is a {kind} preset, expected {observer}")
-    gains = preset.gains_for(traj)
-    init = getattr(preset, "init", "paper") if init == "preset" else init
-    res = smo.observe(traj, gains, record=[0], init=init)
-    m = res.metrics
-    m = m[m["setting"] == 0].copy()
-    fx_hat = np.asarray(res.history["fx_hat"])[:, 0, :]
-    omega_hat = np.asarray(res.history["omega_hat"])[:, 0, :]
-    early, late = claims_mod.chattering_split(
-        traj.t, fx_hat, th.chattering_window, start=th.chattering_start
-    )
-    order = {w: j for j, w in enumerate(WHEELS)}
-    idx = [order[str(w)] for w in m["wheel"]]
-    m["chatter_early"] = early[idx]
-    m["chatter_late"] = late[idx]
-    m["observer"] = observer
-    m["preset"] = preset_name
-    m["init"] = init
-    return m, fx_hat, omega_hat, gains
+    @property
+    def starts(self) -> dict[str, str]:
+        """Observer -> the start its presets ran from."""
+        m = self.metrics
+        return {
+            o: str(m.loc[m["observer"] == o, "init"].iloc[0])
+            for o in OBSERVERS
+            if (m["observer"] == o).any()
+        }
 
 
-def run(spec: Spec, report: Report, ctx: Context) -> None:
-    """Build the paper study into ``report`` (see the module docstring)."""
-    import matplotlib.pyplot as plt
+# ---------------------------------------------------------------------------------------
+# computation
+# ---------------------------------------------------------------------------------------
+def observe_case(
+    traj: Trajectory, case: PaperCase, th: PaperClaims, init: str = "preset"
+) -> tuple[pd.DataFrame, dict[str, dict[str, np.ndarray]]]:
+    """Run a case's FOSMO and SOSMO presets on its trajectory (:func:`smo.runs.run_presets`).
+
+    Parameters
+    ----------
+    traj : Trajectory
+    case : PaperCase
+    th : PaperClaims
+        ``chattering_window`` and ``chattering_start`` split the chattering
+        (:func:`studies.claims.chattering_split`) into ``chatter_early`` and
+        ``chatter_late``.
+    init : str
+        An ``smo.observe`` start for both, or ``"preset"`` (each preset's own ``init``).
+
+    Returns
+    -------
+    metrics : pandas.DataFrame
+        One row per observer x wheel (FOSMO first): :data:`METRIC_COLUMNS`, the other
+        ``smo.observe`` columns and ``init`` (FOSMO's gains, ``init``, SOSMO's gains: the
+        column union of the two observers' frames; a gain of the other observer is NaN).
+    histories : dict
+        Observer -> ``{"fx_hat", "omega_hat"}``, each ``(N, 4)``.
+    """
     import pandas as pd
 
-    from smo import conditions as cond
-    from smo import plots as smo_plots
+    names = {"fosmo": case.fosmo, "sosmo": case.sosmo}
+    loaded = {obs: presets_mod.load(name) for obs, name in names.items()}
+    for obs, p in loaded.items():
+        if p.observer != obs:
+            raise InputError(f"preset {names[obs]!r} is a {p.observer} preset, expected {obs}")
+    runs = run_presets(
+        traj, list(loaded.values()), init=None if init == "preset" else init, record=True
+    )
+    rows, hist = [], {}
+    for obs, p in loaded.items():
+        m = runs.metrics[runs.metrics["preset"] == p.name]
+        m = m.drop(columns=[f for f in GAIN_FIELDS[_other(obs)] if f in m.columns])
+        h = runs.histories[p.name]
+        early, late = claims_mod.chattering_split(
+            traj.t, h["fx_hat"], th.chattering_window, start=th.chattering_start
+        )
+        idx = [WHEELS.index(str(w)) for w in m["wheel"]]
+        m["chatter_early"] = early[idx]
+        m["chatter_late"] = late[idx]
+        m["preset"] = names[obs]  # as the study file names it
+        m["case"] = case.label
+        m["scenario"] = case.source.label
+        rows.append(_ordered(m))
+        hist[obs] = {"fx_hat": h["fx_hat"], "omega_hat": h["omega_hat"]}
+    # FOSMO's gain columns, then SOSMO's (each observer's frame ends in its gains, init)
+    return pd.concat(rows, ignore_index=True), hist
 
-    body: PaperStudy = spec.body  # type: ignore[assignment]
+
+def _other(observer: str) -> str:
+    return "sosmo" if observer == "fosmo" else "fosmo"
+
+
+def _ordered(metrics: pd.DataFrame) -> pd.DataFrame:
+    """:data:`METRIC_COLUMNS`, the other ``smo.observe`` columns, ``init``; no ``setting``."""
+    first = [c for c in METRIC_COLUMNS if c in metrics.columns]
+    rest = [c for c in metrics.columns if c not in first and c not in ("setting", "init")]
+    return metrics[first + rest + ["init"]]
+
+
+def case_conditions(traj: Trajectory, case: PaperCase, starts: dict[str, str]) -> pd.DataFrame:
+    """The paper's convergence conditions of a case's presets on its trajectory.
+
+    Parameters
+    ----------
+    starts : dict
+        Observer -> the start it ran from (condition (13) needs ``x̂2(0)``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``case, observer`` then the columns of ``smo.conditions.check_fosmo`` /
+        ``check_sosmo`` (one row per condition x wheel), FOSMO first.
+    """
+    import pandas as pd
+
+    out = []
+    for obs, name in (("fosmo", case.fosmo), ("sosmo", case.sosmo)):
+        gains = presets_mod.load(name).gains_for(traj)
+        b = cond.bounds(traj, x2_hat0=x2_hat0(traj, starts[obs]))
+        if isinstance(gains, FOSMOGains):
+            c = cond.check_fosmo(gains, b)
+        else:
+            c = cond.check_sosmo(gains, b)
+        c = c[c["setting"] == 0].drop(columns="setting")
+        c.insert(0, "observer", obs)
+        c.insert(0, "case", case.label)
+        out.append(c)
+    return pd.concat(out, ignore_index=True)
+
+
+def x2_hat0(traj: Trajectory, init: str) -> np.ndarray:
+    """The observer's initial velocity estimate ``x̂2(0)`` [rad/s] for ``init``, ``(4,)``."""
+    if init == "truth":
+        return traj.omega[0]
+    if init == "finite-difference":
+        return (traj.phi[1] - traj.phi[0]) / (traj.t[1] - traj.t[0])
+    return np.zeros(4)
+
+
+def cases_frame(trajs: dict[str, Trajectory]) -> pd.DataFrame:
+    """One row per case: duration [s], speed mean / min / max [km/h], largest steering
+    angle [deg], largest |Fx| and mean Fz per wheel [N]."""
+    import pandas as pd
+
+    rows = []
+    for label, tr in trajs.items():
+        steer = float(np.degrees(np.max(np.abs(tr.steer)))) if tr.steer is not None else np.nan
+        rows.append(
+            {
+                "case": label,
+                "duration_s": tr.duration,
+                "vx_mean_kmh": float(np.mean(tr.vx) * 3.6),
+                "vx_min_kmh": float(np.min(tr.vx) * 3.6),
+                "vx_max_kmh": float(np.max(tr.vx) * 3.6),
+                "steer_max_deg": steer,
+                **{
+                    f"fx_max_abs_{w}_N": float(np.max(np.abs(tr.fx[:, j])))
+                    for j, w in enumerate(WHEELS)
+                },
+                **{f"fz_mean_{w}_N": float(np.mean(tr.fz[:, j])) for j, w in enumerate(WHEELS)},
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def states_frame(traj: Trajectory) -> pd.DataFrame:
+    """``t, vx, steer, ax, x, y, fz_W`` of a trajectory (the recorded ones)."""
+    df = traj.to_pandas()
+    keep = ["t", "vx", "steer", "ax", "x", "y"] + [f"fz_{w}" for w in WHEELS]
+    return df[[c for c in keep if c in df]]
+
+
+def estimates_frame(traj: Trajectory, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:
+    """``t`` and per wheel ``omega_W, omega_hat_W, fx_W, fx_hat_W`` (truth beside estimate)."""
+    import pandas as pd
+
+    cols = {"t": traj.t}
+    for j, w in enumerate(WHEELS):
+        cols[f"omega_{w}"] = traj.omega[:, j]
+        cols[f"omega_hat_{w}"] = omega_hat[:, j]
+        cols[f"fx_{w}"] = traj.fx[:, j]
+        cols[f"fx_hat_{w}"] = fx_hat[:, j]
+    return pd.DataFrame(cols)
+
+
+def compute(spec: Spec, ctx: Context) -> PaperFrames:
+    """Run the paper study: ground truth, both observers per case, conditions, claims."""
+    import pandas as pd
+
+    body = spec.body
+    assert isinstance(body, PaperStudy)
     th = body.claims
     trajs = {}
     for case in ctx.progress(body.cases, desc="ground truth", unit="case"):
         trajs[case.label] = ctx.trajectory(case.source)
-
-    frames, cond_frames, hist = [], [], {}
-    jobs = [(c, obs) for c in body.cases for obs in ("fosmo", "sosmo")]
-    for case, obs in ctx.progress(jobs, desc="observers", unit="run"):
+    frames, conds, estimates, names = [], [], {}, {}
+    for case in ctx.progress(body.cases, desc="observers", unit="case"):
         tr = trajs[case.label]
-        name = case.fosmo if obs == "fosmo" else case.sosmo
-        m, fx_hat, omega_hat, gains = observe_case(tr, name, obs, th, body.init)
-        m["case"] = case.label
-        m["scenario"] = case.source.label
+        m, hist = observe_case(tr, case, th, body.init)
+        starts = {o: str(m.loc[m["observer"] == o, "init"].iloc[0]) for o in OBSERVERS}
+        conds.append(case_conditions(tr, case, starts))
         frames.append(m)
-        hist[(case.label, obs)] = (fx_hat, omega_hat, name)
-        b = cond.bounds(tr, x2_hat0=_x2_hat0(tr, str(m["init"].iloc[0])))
-        c = cond.check_fosmo(gains, b) if obs == "fosmo" else cond.check_sosmo(gains, b)
-        c = c[c["setting"] == 0].drop(columns="setting")
-        c.insert(0, "observer", obs)
-        c.insert(0, "case", case.label)
-        cond_frames.append(c)
-        log.info("  %s %s (%s): done", case.label, obs, name)
+        for obs, h in hist.items():
+            estimates[(obs, case.label)] = estimates_frame(tr, h["fx_hat"], h["omega_hat"])
+            names[(obs, case.label)] = case.fosmo if obs == "fosmo" else case.sosmo
+        log.info("  %s: done (%s, %s)", case.label, case.fosmo, case.sosmo)
     metrics = pd.concat(frames, ignore_index=True)
-    cols = [c for c in METRIC_COLUMNS if c in metrics.columns]
-    metrics = metrics[cols + [c for c in metrics.columns if c not in cols and c != "setting"]]
-    conds = pd.concat(cond_frames, ignore_index=True)
-    verdicts = claims_mod.evaluate(metrics, th)
-
-    alt = {}
+    alternatives = {}
     for init in body.compare_inits:
-        rows = []
-        for case, obs in ctx.progress(jobs, desc=f"observers, init {init}", unit="run"):
-            name = case.fosmo if obs == "fosmo" else case.sosmo
-            m, *_ = observe_case(trajs[case.label], name, obs, th, init)
-            m["case"] = case.label
-            m["scenario"] = case.source.label
-            rows.append(m)
-        alt[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
+        rows = [
+            observe_case(trajs[c.label], c, th, init)[0]
+            for c in ctx.progress(body.cases, desc=f"observers, init {init}", unit="case")
+        ]
+        alternatives[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
+    first = next(iter(trajs.values()))
+    return PaperFrames(
+        study=body,
+        cases=cases_frame(trajs),
+        states={label: states_frame(tr) for label, tr in trajs.items()},
+        estimates=estimates,
+        presets=names,
+        metrics=metrics,
+        conditions=pd.concat(conds, ignore_index=True),
+        claims=claims_mod.evaluate(metrics, th),
+        alternatives=alternatives,
+        dt=first.dt,
+    )
 
-    # -- report ----------------------------------------------------------------------
-    starts = {
-        obs: str(metrics.loc[metrics["observer"] == obs, "init"].iloc[0])
-        for obs in ("fosmo", "sosmo")
-        if (metrics["observer"] == obs).any()
-    }
-    start_txt = ", ".join(f"{o.upper()} '{i}' ({_INIT_TEXT.get(i, i)})" for o, i in starts.items())
-    n_hold = sum(c.holds for c in verdicts)
+
+# ---------------------------------------------------------------------------------------
+# the report
+# ---------------------------------------------------------------------------------------
+def write(frames: PaperFrames, report: Report) -> None:
+    """Turn :class:`PaperFrames` into the report's sections, CSV and figures."""
+    _write_summary(frames, report)
+    _write_states(frames, report)
+    for obs in OBSERVERS:
+        _write_estimates(frames, obs, report)
+    _write_metrics(frames, report)
+    _write_claims(frames, report)
+    _write_differences(frames, report)
+
+
+def _start_text(frames: PaperFrames) -> str:
+    return ", ".join(f"{o.upper()} '{i}' ({INIT_TEXT.get(i, i)})" for o, i in frames.starts.items())
+
+
+def _write_summary(frames: PaperFrames, report: Report) -> None:
+    verdicts = frames.claims
     report.add_summary(
-        f"Paper claims: {n_hold} of {len(verdicts)} hold on our car with the paper's gains "
-        f"(observer starts: {start_txt}; section 'The paper's claims, checked'):"
+        f"Paper claims: {sum(c.holds for c in verdicts)} of {len(verdicts)} hold on our car "
+        f"with the paper's gains (observer starts: {_start_text(frames)}; section 'The "
+        "paper's claims, checked'):"
     )
     by_claim: dict[str, list[str]] = {}
     for c in verdicts:
         by_claim.setdefault(c.paper, []).append(f"{c.case} {c.verdict}")
     for paper_text, cases in by_claim.items():
         report.add_summary(f"  {paper_text}: " + "; ".join(cases))
-    for init, alt_verdicts in alt.items():
+    for init, alt in frames.alternatives.items():
         report.add_summary(
-            f"With the observer start '{init}' ({_INIT_TEXT.get(init, init)}): "
-            f"{sum(c.holds for c in alt_verdicts)} of {len(alt_verdicts)} claims hold."
+            f"With the observer start '{init}' ({INIT_TEXT.get(init, init)}): "
+            f"{sum(c.holds for c in alt)} of {len(alt)} claims hold."
         )
+
+
+def _write_states(frames: PaperFrames, report: Report) -> None:
+    cases = frames.cases
+    own = frames.study.init == "preset"
     with report.section("The test: vehicle states"):
-        first = next(iter(trajs.values()))
         report.text(
-            f"{len(trajs)} cases, {first.duration:.1f} s each at dt = {first.dt * 1e3:g} ms; "
-            f"the observers measure only the wheel angles φ. Observer starts: {start_txt}"
+            f"{len(cases)} cases, {cases['duration_s'].iloc[0]:.1f} s each at dt = "
+            f"{frames.dt * 1e3:g} ms; the observers measure only the wheel angles φ. "
+            f"Observer starts: {_start_text(frames)}"
             + (
                 " — each preset's own (`smo-tune presets show NAME` says why; the paper "
                 "states a start only for SOSMO, Sec. 4.2)."
-                if body.init == "preset"
+                if own
                 else "."
             )
             + " Compare with the paper's Fig. 5."
         )
         report.figure(
             "paper-vehicle-states",
-            plots.vehicle_states(trajs, title="Vehicle states (paper Fig. 5)"),
+            plots.vehicle_states(frames.states, title="Vehicle states (paper Fig. 5)"),
             caption="Steering, longitudinal acceleration, speed and path of each case",
         )
-        states = []
-        for label, tr in trajs.items():
-            states.append(
-                {
-                    "case": label,
-                    "duration_s": tr.duration,
-                    "vx_mean_kmh": float(np.mean(tr.vx) * 3.6),
-                    "vx_min_kmh": float(np.min(tr.vx) * 3.6),
-                    "vx_max_kmh": float(np.max(tr.vx) * 3.6),
-                    "steer_max_deg": float(np.degrees(np.max(np.abs(tr.steer))))
-                    if tr.steer is not None
-                    else float("nan"),
-                    **{
-                        f"fx_max_abs_{w}_N": float(np.max(np.abs(tr.fx[:, j])))
-                        for j, w in enumerate(WHEELS)
-                    },
-                    **{f"fz_mean_{w}_N": float(np.mean(tr.fz[:, j])) for j, w in enumerate(WHEELS)},
-                }
-            )
         report.table(
             "paper-cases",
-            pd.DataFrame(states),
+            cases,
             caption="The cases",
             columns=[
                 "case",
@@ -216,59 +403,59 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                 "fx_max_abs_RL_N",
             ],
         )
-        for label, tr in trajs.items():
-            df = tr.to_pandas()
-            keep = ["t", "vx", "steer", "ax", "x", "y"] + [f"fz_{w}" for w in WHEELS]
-            report.csv(f"paper-vehicle-states-{_slug(label)}", df[[c for c in keep if c in df]])
+        for label, df in frames.states.items():
+            report.csv(f"paper-vehicle-states-{slug(label)}", df)
 
-    fig_no = {
-        ("fosmo", "omega"): 6,
-        ("fosmo", "fx"): 8,
-        ("sosmo", "omega"): 10,
-        ("sosmo", "fx"): 12,
-    }
-    for obs in ("fosmo", "sosmo"):
-        with report.section(f"{obs.upper()}: ω and Fx, real vs estimated"):
-            for k, case in enumerate(body.cases):
-                tr = trajs[case.label]
-                fx_hat, omega_hat, name = hist[(case.label, obs)]
-                for q, truth, est, ylabel in (
-                    ("omega", tr.omega, omega_hat, "ω [rad/s]"),
-                    ("fx", tr.fx, fx_hat, "Fx [N]"),
-                ):
-                    what = "wheel speed ω" if q == "omega" else "longitudinal force Fx"
-                    # a 15-inch-wide figure shown at page width: larger type keeps it
-                    # readable at the displayed size
-                    with plt.rc_context({"font.size": 13}):
-                        fig = smo_plots.plot_wheels(
-                            tr.t,
-                            truth,
-                            {f"{obs.upper()} estimate ({name})": est},
-                            ylabel=ylabel,
-                            title=f"{obs.upper()}, {case.label}: {what}, real vs estimated "
-                            f"(as paper Fig. {fig_no[(obs, q)] + k})",
-                            zoom=th.chattering_window,
-                        )
-                    sub = metrics[(metrics["case"] == case.label) & (metrics["observer"] == obs)]
-                    note = ""
-                    if sub["diverged"].any():
-                        t_div = sub["t_diverged"].min() if "t_diverged" in sub else np.nan
-                        note = (
-                            f"; the estimate diverged on {int(sub['diverged'].sum())} wheels"
-                            + (f" from t = {t_div:.2f} s" if np.isfinite(t_div) else "")
-                            + " (blank after that)"
-                        )
-                    report.figure(
-                        f"paper-{obs}-{q}-{_slug(case.label)}",
-                        fig,
-                        caption=f"{obs.upper()} at {case.label}: {what} real vs estimated, "
-                        f"four wheels (right: the first {th.chattering_window:g} s){note}",
+
+def _write_estimates(frames: PaperFrames, obs: str, report: Report) -> None:
+    import matplotlib
+
+    window = frames.study.claims.chattering_window
+    with report.section(f"{obs.upper()}: ω and Fx, real vs estimated"):
+        for k, case in enumerate(frames.study.cases):
+            est = frames.estimates[(obs, case.label)]
+            name = frames.presets[(obs, case.label)]
+            m = frames.metrics
+            note = _divergence_note(m[(m["case"] == case.label) & (m["observer"] == obs)])
+            for q, what, ylabel in (
+                ("omega", "wheel speed ω", "ω [rad/s]"),
+                ("fx", "longitudinal force Fx", "Fx [N]"),
+            ):
+                # a 15-inch-wide figure shown at page width: larger type keeps it readable
+                with matplotlib.rc_context({"font.size": 13}):
+                    fig = plots.wheels_from_frame(
+                        est,
+                        q,
+                        f"{obs.upper()} estimate ({name})",
+                        ylabel=ylabel,
+                        title=f"{obs.upper()}, {case.label}: {what}, real vs estimated "
+                        f"(as paper Fig. {FIGURE_NUMBERS[(obs, q)] + k})",
+                        zoom=window,
                     )
-                report.csv(
-                    f"paper-{obs}-estimates-{_slug(case.label)}",
-                    _estimates_frame(tr, fx_hat, omega_hat),
+                report.figure(
+                    f"paper-{obs}-{q}-{slug(case.label)}",
+                    fig,
+                    caption=f"{obs.upper()} at {case.label}: {what} real vs estimated, "
+                    f"four wheels (right: the first {window:g} s){note}",
                 )
+            report.csv(f"paper-{obs}-estimates-{slug(case.label)}", est)
 
+
+def _divergence_note(sub: pd.DataFrame) -> str:
+    """``"; the estimate diverged on 2 wheels from t = 1.23 s (blank after that)"``."""
+    if not sub["diverged"].any():
+        return ""
+    t_div = sub["t_diverged"].min() if "t_diverged" in sub else np.nan
+    return (
+        f"; the estimate diverged on {int(sub['diverged'].sum())} wheels"
+        + (f" from t = {t_div:.2f} s" if np.isfinite(t_div) else "")
+        + " (blank after that)"
+    )
+
+
+def _write_metrics(frames: PaperFrames, report: Report) -> None:
+    th = frames.study.claims
+    metrics = frames.metrics
     with report.section("Metrics per observer, speed and wheel"):
         report.text(
             "t_conv: first time the force error stays inside the band (max(50 N, 5 % of "
@@ -278,27 +465,34 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
             "(chatter_early / chatter_late); NRMSE: force RMSE after t_conv as a % of the "
             "wheel's mean normal load."
         )
-        shown = [c for c in MD_METRIC_COLUMNS if c in metrics.columns]
         report.table(
             "paper-metrics",
             metrics,
             caption="Metrics [t_conv s, chattering and RMSE N, NRMSE %, rmse_omega rad/s]",
-            columns=shown,
+            columns=[c for c in MD_METRIC_COLUMNS if c in metrics.columns],
             md=metrics.sort_values(["observer", "case"], kind="stable"),
         )
 
+
+def _write_claims(frames: PaperFrames, report: Report) -> None:
+    th = frames.study.claims
     with report.section("The paper's claims, checked"):
-        cf = claims_mod.to_frame(verdicts)
         report.text(
             "Each claim is computed from the metrics above with the thresholds of the study "
             f"file (chattering window [{th.chattering_start:g}, {th.chattering_window:g} s] vs "
             f"after, early/late ratio ≥ "
             f"{th.chattering_ratio_min:g}, NRMSE < {th.nrmse_max:g} %)."
         )
-        lines = [f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {c.detail}" for c in verdicts]
-        report.text("\n".join(lines))
-        report.csv("paper-claims", cf)
+        report.text(
+            "\n".join(
+                f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {c.detail}"
+                for c in frames.claims
+            )
+        )
+        report.csv("paper-claims", claims_mod.to_frame(frames.claims))
 
+
+def _write_differences(frames: PaperFrames, report: Report) -> None:
     with report.section("Where our result differs from the paper's, and why"):
         report.text(
             "The paper's convergence conditions (eqs. 13, 19–20, 24–28) evaluated on our "
@@ -306,25 +500,20 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         )
         report.table(
             "paper-conditions",
-            conds,
+            frames.conditions,
             caption="Convergence conditions per observer and case (CSV: per wheel)",
-            md=_conds_summary(conds),
+            md=conditions_summary(frames.conditions),
         )
-        for init, alt_verdicts in alt.items():
-            cmp = claims_mod.to_frame(verdicts)[["claim", "case", "verdict", "value", "unit"]]
-            other = claims_mod.to_frame(alt_verdicts)
-            cmp[f"verdict ({init})"] = other["verdict"].to_numpy()
-            cmp[f"value ({init})"] = other["value"].to_numpy()
-            cmp["detail ({init})".replace("{init}", init)] = other["detail"].to_numpy()
-            n_alt = sum(c.holds for c in alt_verdicts)
+        n_hold = sum(c.holds for c in frames.claims)
+        for init, alt in frames.alternatives.items():
             report.text(
                 f"**The start, tested.** The same runs with the start '{init}' "
-                f"({_INIT_TEXT.get(init, init)}) for both observers: {n_alt} of "
-                f"{len(alt_verdicts)} claims hold, against {n_hold} above."
+                f"({INIT_TEXT.get(init, init)}) for both observers: "
+                f"{sum(c.holds for c in alt)} of {len(alt)} claims hold, against {n_hold} above."
             )
             report.table(
                 f"paper-claims-init-{init}",
-                cmp,
+                claims_against(frames.claims, alt, init),
                 caption=f"Claims with the observer starts above vs '{init}' for both observers",
                 columns=[
                     "claim",
@@ -336,7 +525,9 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
                     "unit",
                 ],
             )
-        diff = claims_mod.differences(verdicts, conds, metrics, alt, first.dt)
+        diff = claims_mod.differences(
+            frames.claims, frames.conditions, frames.metrics, frames.alternatives, frames.dt
+        )
         report.text(
             "\n".join(f"- {d}" for d in diff)
             if diff
@@ -350,42 +541,21 @@ def run(spec: Spec, report: Report, ctx: Context) -> None:
         )
 
 
-_INIT_TEXT = {
-    "paper": "x̂2(0) = 0, force 0, the paper's Sec. 4.2 start",
-    "finite-difference": "x̂2(0) from the first two angle samples, force 0",
-    "truth": "x̂2(0) = ω(0) and force estimate = Fx(0)",
-}
+def claims_against(claims: list[Claim], alt: list[Claim], init: str) -> pd.DataFrame:
+    """The claims beside the same claims with the start ``init``: ``claim, case, verdict,
+    value, unit``, then ``verdict (init)``, ``value (init)``, ``detail (init)``."""
+    cmp = claims_mod.to_frame(claims)[["claim", "case", "verdict", "value", "unit"]]
+    other = claims_mod.to_frame(alt)
+    cmp[f"verdict ({init})"] = other["verdict"].to_numpy()
+    cmp[f"value ({init})"] = other["value"].to_numpy()
+    cmp[f"detail ({init})"] = other["detail"].to_numpy()
+    return cmp
 
 
-def _x2_hat0(tr: Trajectory, init: str) -> np.ndarray:
-    """The observer's initial velocity estimate for ``init`` (for condition (13))."""
-    if init == "truth":
-        return tr.omega[0]
-    if init == "finite-difference":
-        return (tr.phi[1] - tr.phi[0]) / (tr.t[1] - tr.t[0])
-    return np.zeros(4)
-
-
-def _slug(label: str) -> str:
-    return (
-        "".join(ch if ch.isalnum() else "-" for ch in label.lower()).strip("-").replace("--", "-")
-    )
-
-
-def _estimates_frame(tr: Trajectory, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:
+def conditions_summary(conds: pd.DataFrame) -> pd.DataFrame:
+    """One row per case x observer x condition: the worst wheel, held on how many wheels."""
     import pandas as pd
 
-    cols = {"t": tr.t}
-    for j, w in enumerate(WHEELS):
-        cols[f"omega_{w}"] = tr.omega[:, j]
-        cols[f"omega_hat_{w}"] = omega_hat[:, j]
-        cols[f"fx_{w}"] = tr.fx[:, j]
-        cols[f"fx_hat_{w}"] = fx_hat[:, j]
-    return pd.DataFrame(cols)
-
-
-def _conds_summary(conds: pd.DataFrame) -> pd.DataFrame:
-    """One row per case × observer × condition: worst wheel, held on how many wheels."""
     rows = []
     for (case, obs, name), g in conds.groupby(["case", "observer", "condition"], sort=False):
         rows.append(
@@ -399,6 +569,11 @@ def _conds_summary(conds: pd.DataFrame) -> pd.DataFrame:
                 "holds on": f"{int(g['holds'].sum())}/{len(g)} wheels",
             }
         )
-    import pandas as pd
-
     return pd.DataFrame(rows)
+
+
+def slug(label: str) -> str:
+    """A file-name part of a case label: ``"60 km/h"`` -> ``"60-km-h"``."""
+    return (
+        "".join(ch if ch.isalnum() else "-" for ch in label.lower()).strip("-").replace("--", "-")
+    )

@@ -13,7 +13,6 @@ CSV, the hypervolume against the random sweep, the recommended presets (copied i
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 from pathlib import Path
@@ -22,20 +21,26 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from models.fileio import atomic_path, write_text
+from models.trajectory import Trajectory
+from smo import presets as presets_mod
+from tuning.objective import BIG, Evaluator
+from tuning.search import StudyConfig, preset_params, tune
+from tuning.space import SearchSpace
 
-from .runner import cache_dir, code_hash
-from .spec import Source
+from . import cache
+from .schema import ParetoStudy, Source, Spec
 
 if TYPE_CHECKING:
     import pandas as pd
 
     from .report import Report
     from .runner import Context
-    from .spec import ParetoStudy, Spec
 
 log = logging.getLogger("studies")
 
 PICKS = ("fastest", "knee", "smoothest")
+#: the packages whose code a tuning result depends on (part of its cache key)
+CODE = ("models", "smo", "tuning")
 
 
 @dataclasses.dataclass
@@ -53,75 +58,87 @@ class ObserverResult:
 
 
 def cache_key(spec: Spec, body: ParetoStudy, observer: str) -> str:
-    """Hash of everything one observer's tuning result depends on."""
+    """Hash of everything one observer's tuning result depends on: the observer, the
+    study's name and settings (not its observer list or baseline presets) and the code
+    of :data:`CODE`."""
     fields = dataclasses.asdict(body)
     fields.pop("observers")
     fields.pop("baseline_presets")
-    src = {
-        "observer": observer,
-        "study": spec.name,
-        "fields": fields,
-        "code": code_hash("models", "smo", "tuning"),
-    }
-    return hashlib.sha256(json.dumps(src, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return cache.key(
+        {
+            "observer": observer,
+            "study": spec.name,
+            "fields": fields,
+            "code": cache.code_hash(*CODE),
+        }
+    )
 
 
 def tune_observer(
-    spec: Spec, body: ParetoStudy, observer: str, trajs: dict, ctx: Context
+    spec: Spec, body: ParetoStudy, observer: str, trajs: dict[str, Trajectory], ctx: Context
 ) -> ObserverResult:
     """Run (or reuse from cache) the tuning study of one observer."""
+    key = cache_key(spec, body, observer)
+    folder = cache.folder("studies", f"{spec.name}-{observer}-{key}")
+    cached = (folder / "done.json").is_file()
+    if cached:
+        log.info("tuning %s: cached (%s)", observer, folder)
+    else:
+        _tune(spec, body, observer, trajs, folder, progress=not ctx.quiet)
+    return read_result(folder, observer, cached=cached)
+
+
+def _tune(
+    spec: Spec,
+    body: ParetoStudy,
+    observer: str,
+    trajs: dict[str, Trajectory],
+    folder: Path,
+    *,
+    progress: bool,
+) -> None:
+    """``tuning.search.tune`` into ``folder``, then its trials frame and ``done.json``."""
+    log.info(
+        "tuning %s: %d trials on %s (batch %d, %s) -> %s",
+        observer,
+        body.trials,
+        ", ".join(body.scenarios),
+        body.batch,
+        body.sampler,
+        folder,
+    )
+    config = StudyConfig(
+        observer=observer,
+        scenarios=tuple(trajs),
+        sampler=body.sampler,
+        seed=body.seed,
+        nrmse_limit=body.nrmse_max,
+        batch=body.batch,
+        study_name=f"{spec.name}-{observer}",
+    )
+    out = tune(
+        config,
+        body.trials,
+        folder,
+        trajectories=trajs,
+        baseline=body.random_sweep,
+        progress=progress,
+    )
+    with atomic_path(folder / "trials-frame.csv") as tmp:
+        out.trials.to_csv(tmp, index=False)
+    done = {
+        "presets": {k: str(v.name) for k, v in out.presets.items()},
+        "hypervolume": out.hypervolume,
+        "seconds": out.result.seconds,
+    }
+    write_text(folder / "done.json", json.dumps(done, indent=2, default=str) + "\n")
+
+
+def read_result(folder: Path, observer: str, *, cached: bool) -> ObserverResult:
+    """An observer's tuning outputs from its (finished) folder."""
     import pandas as pd
 
-    from tuning.search import StudyConfig, tune
-
-    folder = cache_dir() / "studies" / f"{spec.name}-{observer}-{cache_key(spec, body, observer)}"
-    done = folder / "done.json"
-    cached = done.is_file()
-    if not cached:
-        log.info(
-            "tuning %s: %d trials on %s (batch %d, %s) -> %s",
-            observer,
-            body.trials,
-            ", ".join(body.scenarios),
-            body.batch,
-            body.sampler,
-            folder,
-        )
-        config = StudyConfig(
-            observer=observer,
-            scenarios=tuple(trajs),
-            sampler=body.sampler,
-            seed=body.seed,
-            nrmse_limit=body.nrmse_max,
-            batch=body.batch,
-            study_name=f"{spec.name}-{observer}",
-        )
-        out = tune(
-            config,
-            body.trials,
-            folder,
-            trajectories=trajs,
-            baseline=body.random_sweep,
-            progress=not ctx.quiet,
-        )
-        with atomic_path(folder / "trials-frame.csv") as tmp:
-            out.trials.to_csv(tmp, index=False)
-        write_text(
-            done,
-            json.dumps(
-                {
-                    "presets": {k: str(v.name) for k, v in out.presets.items()},
-                    "hypervolume": out.hypervolume,
-                    "seconds": out.result.seconds,
-                },
-                indent=2,
-                default=str,
-            )
-            + "\n",
-        )
-    else:
-        log.info("tuning %s: cached (%s)", observer, folder)
-    info = json.loads(done.read_text())
+    info = json.loads((folder / "done.json").read_text())
     trials = pd.read_csv(
         folder / "trials-frame.csv", keep_default_na=False, na_values=["", "nan", "NaN"]
     )
@@ -138,7 +155,7 @@ def tune_observer(
     )
 
 
-def compare(res: ObserverResult, trajs: dict, body: ParetoStudy) -> pd.DataFrame:
+def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy) -> pd.DataFrame:
     """The paper presets and the recommended presets, evaluated per scenario.
 
     Returns
@@ -149,11 +166,6 @@ def compare(res: ObserverResult, trajs: dict, body: ParetoStudy) -> pd.DataFrame
         ``t_conv@S, chattering@S, nrmse@S`` (``tuning.objective.Evaluator``).
     """
     import pandas as pd
-
-    from smo import presets as presets_mod
-    from tuning.objective import BIG, Evaluator
-    from tuning.search import preset_params
-    from tuning.space import SearchSpace
 
     space = SearchSpace.default(res.observer)
     first = next(iter(trajs.values()))
@@ -183,129 +195,165 @@ def compare(res: ObserverResult, trajs: dict, body: ParetoStudy) -> pd.DataFrame
     return ev
 
 
-def run(spec: Spec, report: Report, ctx: Context) -> None:
-    """Build the Pareto study into ``report`` (see the module docstring)."""
+@dataclasses.dataclass
+class ObserverFrames:
+    """One observer's part of the report: its tuning result and the preset comparison."""
+
+    result: ObserverResult
+    space: SearchSpace
+    compare: pd.DataFrame
+
+
+@dataclasses.dataclass
+class ParetoFrames:
+    """The Pareto study's results, one frame per table or figure of the report.
+
+    Attributes
+    ----------
+    study : ParetoStudy
+    scenarios : list of str
+        Labels of the tuning scenarios.
+    observers : list of ObserverFrames
+        In the study's order.
+    hypervolume : pandas.DataFrame
+        One row per observer: trials, feasible trials, front sizes and the hypervolume of
+        the search's front against the random sweep's.
+    """
+
+    study: ParetoStudy
+    scenarios: list[str]
+    observers: list[ObserverFrames]
+    hypervolume: pd.DataFrame
+
+
+def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
+    """Trials, feasible trials, front sizes and hypervolumes of one observer's search."""
+    hv = res.hypervolume or {}
+    return {
+        "observer": res.observer,
+        "trials": int(len(res.trials)),
+        "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
+        "front_size": int(hv.get("n_front_search", len(res.front))),
+        "hv_search": hv.get("hv_search", np.nan),
+        "hv_random_sweep": hv.get("hv_baseline", np.nan),
+        "random_front_size": hv.get("n_front_baseline", np.nan),
+    }
+
+
+def compute(spec: Spec, ctx: Context) -> ParetoFrames:
+    """Tune (or reuse) each observer and compare its picks with the paper presets."""
     import warnings
 
     import optuna
     import pandas as pd
 
-    from tuning.space import SearchSpace
-
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    body: ParetoStudy = spec.body  # type: ignore[assignment]
+    body = spec.body
+    assert isinstance(body, ParetoStudy)
     trajs = {}
     for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
         src = Source.of(name, dt=body.dt, t_end=body.t_end)
         trajs[src.label] = ctx.trajectory(src)
+    observers = []
+    for observer in body.observers:
+        res = tune_observer(spec, body, observer, trajs, ctx)
+        observers.append(
+            ObserverFrames(res, SearchSpace.default(observer), compare(res, trajs, body))
+        )
+    hv = pd.DataFrame([hypervolume_row(o.result) for o in observers])
+    return ParetoFrames(body, list(trajs), observers, hv)
+
+
+def write(frames: ParetoFrames, report: Report) -> None:
+    """Turn :class:`ParetoFrames` into the report's sections, CSV, figures and presets."""
+    body = frames.study
     report.text(
         f"Budget: {body.trials} trials per observer ({body.sampler}, populations of "
-        f"{body.batch}, seed {body.seed}) on {', '.join(trajs)}; one gain set for "
+        f"{body.batch}, seed {body.seed}) on {', '.join(frames.scenarios)}; one gain set for "
         f"all scenarios and wheels. Objectives (both minimised): t_conv = max over wheels "
         f"and scenarios of the convergence time [s] (a lane that never converges counts as "
         f"the run length), chattering = mean RMS of the 10 Hz high-passed force estimate "
         f"[N]. Feasible: force NRMSE < {body.nrmse_max:g} % of mean Fz on every wheel, every "
         "wheel converged, nothing diverged."
     )
-    hv_rows, buys = [], []
-    for observer in body.observers:
-        res = tune_observer(spec, body, observer, trajs, ctx)
-        space = SearchSpace.default(observer)
-        with report.section(f"{observer.upper()}"):
-            report.text(
-                f"Search space: {space.describe()}." + (" (cached result)" if res.cached else "")
-            )
-            png = res.folder / "pareto.png"
-            if png.is_file():
-                report.image(
-                    f"figures/pareto-{observer}.png",
-                    png,
-                    caption=f"{observer.upper()}: convergence time vs chattering — trials, "
-                    "Pareto front, random sweep of the same budget, paper presets",
-                )
-            report.csv(f"pareto-{observer}-trials", res.trials)
-            shown = [
-                c
-                for c in ["number", *space.names, "t_conv", "chattering", "nrmse", "n_unconverged"]
-                if c in res.front.columns
-            ]
-            report.table(
-                f"pareto-{observer}-front",
-                res.front,
-                caption=f"{observer.upper()} Pareto front ({len(res.front)} feasible, "
-                "non-dominated trials"
-                + (", 15 evenly spread shown, all in the CSV" if len(res.front) > 15 else "")
-                + "; t_conv s, chattering N, nrmse %)",
-                columns=shown,
-                md=res.front if len(res.front) <= 15 else _thin(res.front, 15),
-            )
-            if res.baseline is not None:
-                report.csv(f"pareto-{observer}-random-sweep", res.baseline)
-            hv = res.hypervolume or {}
-            hv_rows.append(
-                {
-                    "observer": observer,
-                    "trials": int(len(res.trials)),
-                    "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
-                    "front_size": int(hv.get("n_front_search", len(res.front))),
-                    "hv_search": hv.get("hv_search", np.nan),
-                    "hv_random_sweep": hv.get("hv_baseline", np.nan),
-                    "random_front_size": hv.get("n_front_baseline", np.nan),
-                }
-            )
-            cmp = compare(res, trajs, body)
-            if len(cmp):
-                scen_cols = [c for c in cmp.columns if "@" in c]
-                report.table(
-                    f"pareto-{observer}-presets",
-                    cmp,
-                    caption=f"{observer.upper()}: paper presets vs recommended presets on the "
-                    "same scenarios (t_conv s, chattering N, nrmse %)",
-                    columns=[
-                        "preset",
-                        "kind",
-                        *space.names,
-                        "t_conv",
-                        "chattering",
-                        "nrmse",
-                        "n_unconverged",
-                        "feasible",
-                        *scen_cols,
-                    ],
-                )
-                buys.extend(_buys(observer, cmp))
-            for k, path in res.presets.items():
-                if path.is_file():
-                    report.copy(f"presets/{path.name}", path)
-            if res.presets:
-                report.text(
-                    "Recommended presets (in `presets/`; use with `smo-tune observe --preset "
-                    "PATH`): "
-                    + ", ".join(f"`{p.name}` ({k})" for k, p in res.presets.items())
-                    + ". *fastest*: lowest t_conv on the front; *smoothest*: lowest "
-                    "chattering; *knee*: closest to the utopia point after normalising both "
-                    "objectives over the front."
-                )
+    buys = []
+    for o in frames.observers:
+        with report.section(f"{o.result.observer.upper()}"):
+            _write_observer(o, report)
+        if len(o.compare):
+            buys.extend(_buys(o.result.observer, o.compare))
     with report.section("Search vs random sweep, and what the tuned presets buy"):
-        hvf = pd.DataFrame(hv_rows)
         report.table(
             "pareto-hypervolume",
-            hvf,
+            frames.hypervolume,
             caption="Hypervolume of the search's front vs a random sweep of the same budget "
             "(objectives min-max normalised over both fronts, reference point (1.1, 1.1))",
         )
-        for _, r in hvf.iterrows():
+        for _, r in frames.hypervolume.iterrows():
             better = r["hv_search"] > r["hv_random_sweep"]
-            line = (
+            report.add_summary(
                 f"{str(r['observer']).upper()}: the search's front "
                 f"{'beats' if better else 'does not beat'} the random sweep "
                 f"(hypervolume {r['hv_search']:.4g} vs {r['hv_random_sweep']:.4g})."
             )
-            report.add_summary(line)
         if buys:
             report.text("\n".join(f"- {b}" for b in buys))
             for b in buys:
                 report.add_summary(b)
+
+
+def _write_observer(o: ObserverFrames, report: Report) -> None:
+    res, space, cmp = o.result, o.space, o.compare
+    observer = res.observer
+    report.text(f"Search space: {space.describe()}." + (" (cached result)" if res.cached else ""))
+    png = res.folder / "pareto.png"
+    if png.is_file():
+        report.image(
+            f"figures/pareto-{observer}.png",
+            png,
+            caption=f"{observer.upper()}: convergence time vs chattering — trials, "
+            "Pareto front, random sweep of the same budget, paper presets",
+        )
+    report.csv(f"pareto-{observer}-trials", res.trials)
+    front = res.front
+    shown = ["number", *space.names, "t_conv", "chattering", "nrmse", "n_unconverged"]
+    report.table(
+        f"pareto-{observer}-front",
+        front,
+        caption=f"{observer.upper()} Pareto front ({len(front)} feasible, non-dominated trials"
+        + (", 15 evenly spread shown, all in the CSV" if len(front) > 15 else "")
+        + "; t_conv s, chattering N, nrmse %)",
+        columns=[c for c in shown if c in front.columns],
+        md=front if len(front) <= 15 else _thin(front, 15),
+    )
+    if res.baseline is not None:
+        report.csv(f"pareto-{observer}-random-sweep", res.baseline)
+    if len(cmp):
+        report.table(
+            f"pareto-{observer}-presets",
+            cmp,
+            caption=f"{observer.upper()}: paper presets vs recommended presets on the "
+            "same scenarios (t_conv s, chattering N, nrmse %)",
+            columns=[
+                "preset",
+                "kind",
+                *space.names,
+                *("t_conv", "chattering", "nrmse", "n_unconverged", "feasible"),
+                *(c for c in cmp.columns if "@" in c),
+            ],
+        )
+    for path in res.presets.values():
+        if path.is_file():
+            report.copy(f"presets/{path.name}", path)
+    if res.presets:
+        report.text(
+            "Recommended presets (in `presets/`; use with `smo-tune observe --preset "
+            "PATH`): "
+            + ", ".join(f"`{p.name}` ({k})" for k, p in res.presets.items())
+            + ". *fastest*: lowest t_conv on the front; *smoothest*: lowest "
+            "chattering; *knee*: closest to the utopia point after normalising both "
+            "objectives over the front."
+        )
 
 
 def _thin(front: pd.DataFrame, n: int) -> pd.DataFrame:

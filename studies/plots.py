@@ -1,9 +1,12 @@
-"""Study figures: vehicle states (the paper's Fig. 5), gain heatmaps, robustness spreads.
+"""Study figures from study frames: vehicle states (the paper's Fig. 5), per-wheel
+estimates (Figs. 6–13, drawn by ``smo.plots.plot_wheels``), gain heatmaps, robustness
+bars and spreads. The Pareto front comes from ``tuning.plots``.
 
-Per-wheel ω / Fx figures (Figs. 6–13) come from ``smo.plots.plot_wheels``; the Pareto
-front from ``tuning.plots``. Every function returns a :class:`matplotlib.figure.Figure`
-(Agg backend), with axes labelled in units and legends; :meth:`studies.report.Report.figure`
-saves it.
+Every function takes DataFrames (or arrays) and returns a
+:class:`matplotlib.figure.Figure` built directly, outside pyplot (no backend is chosen,
+no global figure state), with axes labelled in units and legends;
+:meth:`studies.report.Report.figure` saves it. matplotlib is imported on first use, so
+importing :mod:`studies` stays light.
 """
 
 from __future__ import annotations
@@ -11,50 +14,53 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models.trajectory import WHEELS  # noqa: E402
+from models.trajectory import WHEELS
 
 if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from models.trajectory import Trajectory
-
 WHEEL_COLORS = dict(zip(WHEELS, ("tab:blue", "tab:orange", "tab:green", "tab:red"), strict=True))
 LINESTYLES = ("-", "--", ":", "-.")
 
 
-def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figure:
+def _figure(figsize: tuple[float, float]) -> Figure:
+    """A new constrained-layout figure, not registered with pyplot."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize, layout="constrained")
+
+
+def vehicle_states(states: Mapping[str, pd.DataFrame], *, title: str = "") -> Figure:
     """Steering, longitudinal acceleration, speed and path of each case (paper Fig. 5).
 
     Parameters
     ----------
-    trajs : mapping label -> Trajectory
-        One line style per case (solid, dashed, ...), as the paper's Fig. 5
-        (``—`` 60 km/h, ``--`` 80 km/h).
+    states : mapping label -> pandas.DataFrame
+        Per case the columns ``t`` [s], ``vx`` [m/s] and, where recorded, ``steer``
+        [rad], ``ax`` [m/s²] (else the derivative of ``vx``), ``x``, ``y`` [m]. One line
+        style per case (solid, dashed, ...), as the paper's Fig. 5 (``—`` 60 km/h,
+        ``--`` 80 km/h).
     """
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), layout="constrained")
+    fig = _figure((10, 6.5))
+    axes = fig.subplots(2, 2)
     (a_steer, a_ax), (a_v, a_xy) = axes
     ax_lims: list[tuple[float, float, float]] = []
-    for k, (label, tr) in enumerate(trajs.items()):
-        ls = LINESTYLES[k % len(LINESTYLES)]
-        color = f"C{k}"
-        kw = dict(ls=ls, color=color, lw=1.3, label=label)
-        if tr.steer is not None:
-            a_steer.plot(tr.t, np.degrees(tr.steer), **kw)
-        ax = tr.ax if tr.ax is not None else np.gradient(tr.vx, tr.t)
-        a_ax.plot(tr.t, ax, **kw)
-        late = tr.t >= tr.t[0] + 0.5  # the start-up settling would dwarf the chicane
+    for k, (label, df) in enumerate(states.items()):
+        kw = dict(ls=LINESTYLES[k % len(LINESTYLES)], color=f"C{k}", lw=1.3, label=label)
+        t, vx = df["t"].to_numpy(float), df["vx"].to_numpy(float)
+        if "steer" in df:
+            a_steer.plot(t, np.degrees(df["steer"].to_numpy(float)), **kw)
+        ax = df["ax"].to_numpy(float) if "ax" in df else np.gradient(vx, t)
+        a_ax.plot(t, ax, **kw)
+        late = t >= t[0] + 0.5  # the start-up settling would dwarf the chicane
         if late.sum() > 2:
             ax_lims.append((np.min(ax[late]), np.max(ax[late]), np.max(np.abs(ax[~late]))))
-        a_v.plot(tr.t, tr.vx * 3.6, **kw)
-        if tr.xy is not None:
-            a_xy.plot(tr.xy[:, 0], tr.xy[:, 1], **kw)
+        a_v.plot(t, vx * 3.6, **kw)
+        if "x" in df and "y" in df:
+            a_xy.plot(df["x"].to_numpy(float), df["y"].to_numpy(float), **kw)
     a_steer.set(xlabel="time t [s]", ylabel="road-wheel steering angle δ [deg]")
     a_steer.set_title("(a) steering", loc="left")
     a_ax.set(xlabel="time t [s]", ylabel="longitudinal acceleration aₓ [m/s²]")
@@ -83,6 +89,36 @@ def vehicle_states(trajs: Mapping[str, Trajectory], *, title: str = "") -> Figur
     if title:
         fig.suptitle(title)
     return fig
+
+
+def wheels_from_frame(
+    estimates: pd.DataFrame,
+    quantity: str,
+    label: str,
+    *,
+    ylabel: str,
+    title: str,
+    zoom: float | None = 2.0,
+) -> Figure:
+    """Real vs estimated ``quantity`` (``"omega"`` or ``"fx"``) on the four wheels.
+
+    Parameters
+    ----------
+    estimates : pandas.DataFrame
+        Columns ``t`` and per wheel W ``{quantity}_W`` (truth) and ``{quantity}_hat_W``
+        (estimate), as :func:`studies.paper.estimates_frame` builds them.
+    label : str
+        Legend label of the estimate.
+    ylabel, title, zoom
+        As :func:`smo.plots.plot_wheels`.
+    """
+    from smo.plots import plot_wheels
+
+    truth = estimates[[f"{quantity}_{w}" for w in WHEELS]].to_numpy(float)
+    est = estimates[[f"{quantity}_hat_{w}" for w in WHEELS]].to_numpy(float)
+    return plot_wheels(
+        estimates["t"].to_numpy(float), truth, {label: est}, ylabel=ylabel, title=title, zoom=zoom
+    )
 
 
 def heatmap(
@@ -116,7 +152,8 @@ def heatmap(
     if invalid is not None:
         bad |= np.asarray(invalid, dtype=bool)
     zm = np.ma.masked_array(z, mask=bad)
-    fig, ax = plt.subplots(figsize=(6.4, 5), layout="constrained")
+    fig = _figure((6.4, 5))
+    ax = fig.subplots()
     ax.set_facecolor("0.85")
     norm = None
     if log_z and np.any(zm.compressed() > 0):
@@ -196,10 +233,10 @@ def spreads(
     same = group == hue  # one box per group, coloured by group
     hues = groups if same else list(dict.fromkeys(df[hue]))
     width = 0.6 if same else 0.8 / max(len(hues), 1)
-    fig, ax = plt.subplots(
-        figsize=(min(15.0, max(6.4, 1.6 + (1.0 if same else 0.5 * len(hues)) * len(groups))), 4.6),
-        layout="constrained",
+    fig = _figure(
+        (min(15.0, max(6.4, 1.6 + (1.0 if same else 0.5 * len(hues)) * len(groups))), 4.6)
     )
+    ax = fig.subplots()
     for k, h in enumerate(hues):
         data, pos = [], []
         for i, g in enumerate(groups):
@@ -265,10 +302,8 @@ def bars(
     groups = list(dict.fromkeys(df[group]))
     hues = list(dict.fromkeys(df[hue]))
     width = 0.8 / max(len(hues), 1)
-    fig, ax = plt.subplots(
-        figsize=(min(15.0, max(6.4, 1.6 + 0.22 * len(hues) * len(groups))), 4.8),
-        layout="constrained",
-    )
+    fig = _figure((min(15.0, max(6.4, 1.6 + 0.22 * len(hues) * len(groups))), 4.8))
+    ax = fig.subplots()
     miss = set(missing)
     for k, h in enumerate(hues):
         xs, ys, xm = [], [], []

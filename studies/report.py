@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from .spec import Spec
+    from .schema import Spec
 
 MANIFEST = "study.json"
 log = logging.getLogger("studies")
@@ -235,14 +235,20 @@ class Report:
         return rel
 
     def figure(self, name: str, fig: Figure, *, caption: str, dpi: int = 110) -> str:
-        """Save ``fig`` as ``figures/NAME.png`` and show it inline with its caption."""
-        import matplotlib.pyplot as plt
+        """Save ``fig`` as ``figures/NAME.png`` and show it inline with its caption.
 
+        A figure made through pyplot is closed afterwards; one built as a plain
+        :class:`~matplotlib.figure.Figure` (as :mod:`studies.plots` does) is simply
+        dropped.
+        """
         rel = f"figures/{name}.png"
         with atomic_path(self._register(rel)) as tmp:
             # figures use constrained layout, so no bbox_inches="tight" (a second draw)
             fig.savefig(tmp, dpi=dpi)
-        plt.close(fig)
+        if getattr(fig.canvas, "manager", None) is not None:  # registered with pyplot
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
         log.info("  wrote %s", rel)
         self.blocks.append(f"![{caption}]({rel})\n\n*{caption}*")
         return rel

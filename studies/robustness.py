@@ -14,26 +14,37 @@ is set) runs on every condition; results per condition × preset × wheel go to 
 summarised (t_conv max, chattering mean, NRMSE max over wheels) in tables and bar charts.
 A gain heatmap (e.g. α × β for SOSMO) shows where the presets sit, and a Monte Carlo set
 of vehicle variants from the batched simulator gives spreads (median, IQR, 5–95 %).
+
+:func:`compute` runs everything into :class:`RobustnessFrames`; :func:`write` turns the
+frames into the report's prose, CSV and PNG.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from models.encoder import Encoder, encoder
 from models.errors import InputError
+from models.trajectory import Trajectory
+from smo import FOSMOGains, Mismatch, SOSMOGains, observe
+from smo import conditions as cond
+from smo import presets as presets_mod
+from smo.presets import Preset
+from smo.runs import run_presets
 
-from . import plots
-from .spec import Source
+from . import pareto, plots
+from . import spec as spec_mod
+from .schema import Heatmap, MonteCarlo, ParetoStudy, RobustnessStudy, Source, Spec
 
 if TYPE_CHECKING:
     import pandas as pd
 
     from .report import Report
     from .runner import Context
-    from .spec import Heatmap, RobustnessStudy, Spec
 
 log = logging.getLogger("studies")
 
@@ -44,57 +55,98 @@ LABELS = {
     "chattering": "chattering, mean over wheels [N]",
     "nrmse_force": "force NRMSE, max over wheels [% of mean Fz]",
 }
+GAIN_LABELS = {
+    "alpha": "α [rad^½/s]",
+    "beta": "β [rad/s²]",
+    "tau": "τ [s]",
+    "lambda1": "λ1 [rad/s]",
+    "lambda2": "λ2 [rad/s²]",
+    "lambda3": "λ3 [N/s]",
+}
 
 
-def stack_gains(gain_list: list[Any]) -> Any:
-    """One gains object holding several presets' settings as rows ``(B, 4)``."""
-    from smo import FOSMOGains, SOSMOGains
+@dataclasses.dataclass(frozen=True)
+class Condition:
+    """One change against the baseline: its group, label, ground truth and sensor/model."""
 
-    kinds = {g.kind for g in gain_list}
-    if len(kinds) != 1:
-        raise ValueError("stack_gains needs gains of one observer")
-    cls = FOSMOGains if kinds == {"fosmo"} else SOSMOGains
-    rows = [g.broadcast(1) for g in gain_list]
-    return cls(**{k: np.concatenate([r[k] for r in rows], axis=0) for k in cls.fields})
+    group: str
+    label: str
+    source: Source
+    encoder: Encoder | None = None
+    mismatch: Mismatch | None = None
 
 
+@dataclasses.dataclass
+class HeatmapFrames:
+    """One gain map: the grid axes, one row per cell, and where the presets sit."""
+
+    heatmap: Heatmap
+    x: np.ndarray
+    y: np.ndarray
+    cells: pd.DataFrame
+    marks: dict[str, tuple[float, float]]
+    fixed_text: str
+
+
+@dataclasses.dataclass
+class MonteCarloFrames:
+    """The vehicle variants, every preset's metrics on each, and their spreads."""
+
+    montecarlo: MonteCarlo
+    variants: pd.DataFrame
+    per_wheel: pd.DataFrame
+    summary: pd.DataFrame
+    spreads: pd.DataFrame
+
+
+@dataclasses.dataclass
+class RobustnessFrames:
+    """The robustness study's results, one frame per table or figure of the report.
+
+    Attributes
+    ----------
+    presets : dict of str to Preset
+        The presets run, by name, in report order.
+    per_wheel : pandas.DataFrame
+        ``group, condition``, the ``smo.observe`` metrics, ``preset, init``: one row per
+        condition x preset x wheel.
+    summary : pandas.DataFrame
+        :func:`summarise` of ``per_wheel`` per group, condition and preset.
+    start_errors : pandas.DataFrame
+        Per sensor condition: ``condition`` and ``error_max`` [rad/s], the largest
+        |x̂2(0) − ω(0)| of a finite-difference start (empty without such presets).
+    beta : pandas.DataFrame or None
+        SOSMO presets' β against the largest perturbation per condition.
+    heatmaps : list of HeatmapFrames
+    montecarlo : MonteCarloFrames or None
+    """
+
+    presets: dict[str, Preset]
+    per_wheel: pd.DataFrame
+    summary: pd.DataFrame
+    start_errors: pd.DataFrame
+    beta: pd.DataFrame | None
+    heatmaps: list[HeatmapFrames]
+    montecarlo: MonteCarloFrames | None
+
+
+# ---------------------------------------------------------------------------------------
+# computation
+# ---------------------------------------------------------------------------------------
 def observe_presets(
-    traj: Any,
-    presets: dict[str, Any],
+    traj: Trajectory,
+    presets: dict[str, Preset],
     *,
     encoder: Any = None,
-    mismatch: dict[str, float] | None = None,
+    mismatch: Mismatch | None = None,
 ) -> pd.DataFrame:
     """Metrics of every preset on one trajectory, each from its own ``init``.
 
-    One ``smo.observe`` call per observer and start (the presets of a group are stacked
-    as gain settings).
-
-    Returns
-    -------
-    pandas.DataFrame
-        ``smo.observe`` metrics rows (preset × wheel) with a ``preset`` column.
+    :func:`smo.runs.run_presets`, with the columns in this study's CSV layout: the
+    ``smo.observe`` metrics (preset × wheel rows), then ``preset`` and ``init``.
     """
-    import pandas as pd
-
-    import smo
-
-    out = []
-    groups: dict[tuple[str, str], list[str]] = {}
-    for n, p in presets.items():  # one call per observer and start (each preset's own)
-        groups.setdefault((p.observer, getattr(p, "init", "paper")), []).append(n)
-    for (_, init), names in groups.items():
-        gains = stack_gains([presets[n].gains_for(traj) for n in names])
-        res = smo.observe(traj, gains, encoder=encoder, mismatch=mismatch, init=init)
-        m = res.metrics.copy()
-        m["preset"] = [names[int(s)] for s in m["setting"]]
-        m["init"] = init
-        out.append(m)
-    order = {n: i for i, n in enumerate(presets)}
-    df = pd.concat(out, ignore_index=True)
-    return df.sort_values(
-        ["preset", "wheel"], key=lambda c: c.map(order) if c.name == "preset" else c, kind="stable"
-    ).reset_index(drop=True)
+    m = run_presets(traj, presets.values(), encoder=encoder, mismatch=mismatch).metrics
+    return m[[c for c in m.columns if c not in ("preset", "init")] + ["preset", "init"]]
 
 
 def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
@@ -111,109 +163,128 @@ def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     return s
 
 
-def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, Any]:
+def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, Preset]:
     """The paper presets and (with ``tuned_from``) the knee preset of each observer."""
-    from smo import presets as presets_mod
-
     out = {n: presets_mod.load(n) for n in body.presets}
-    if body.tuned_from:
-        from . import pareto
-        from . import spec as spec_mod
-
-        pspec = spec_mod.load(body.tuned_from, quick=quick)
-        if pspec.kind != "pareto":
-            raise InputError(
-                f"[presets] tuned_from: expected a pareto study, got {body.tuned_from!r} "
-                f"({pspec.kind})"
-            )
-        pb = pspec.body
-        srcs = [Source.of(s, dt=pb.dt, t_end=pb.t_end) for s in pb.scenarios]
-        trajs = {src.label: ctx.trajectory(src) for src in srcs}
-        for obs in pb.observers:
-            res = pareto.tune_observer(pspec, pb, obs, trajs, ctx)
-            knee = res.presets.get("knee")
-            if knee is not None and knee.is_file():
-                p = presets_mod.load(knee)
-                out[p.name] = p
+    if not body.tuned_from:
+        return out
+    pspec = spec_mod.load(body.tuned_from, quick=quick)
+    pb = pspec.body
+    if not isinstance(pb, ParetoStudy):
+        raise InputError(
+            f"[presets] tuned_from: expected a pareto study, got {body.tuned_from!r} ({pspec.kind})"
+        )
+    srcs = [Source.of(s, dt=pb.dt, t_end=pb.t_end) for s in pb.scenarios]
+    trajs = {src.label: ctx.trajectory(src) for src in srcs}
+    for obs in pb.observers:
+        res = pareto.tune_observer(pspec, pb, obs, trajs, ctx)
+        knee = res.presets.get("knee")
+        if knee is not None and knee.is_file():
+            p = presets_mod.load(knee)
+            out[p.name] = p
     return out
 
 
-def conditions(body: RobustnessStudy) -> list[dict[str, Any]]:
-    """The condition list: ``{group, label, source, encoder, mismatch}``."""
-    from models.encoder import Encoder, encoder
-
+def conditions(body: RobustnessStudy) -> list[Condition]:
+    """The baseline, then one condition per encoder, noise level, road, mismatch and
+    scenario of the study."""
     base = Source.of(body.scenario, dt=body.dt, t_end=body.t_end)
-    out = [
-        dict(
-            group="baseline",
-            label=f"{base.label}, ideal sensor",
-            source=base,
-            encoder=None,
-            mismatch=None,
-        )
+    out = [Condition("baseline", f"{base.label}, ideal sensor", base)]
+    out += [Condition("encoder", name, base, encoder=encoder(name)) for name in body.encoders]
+    out += [
+        Condition("angle noise", f"noise {sd:g} rad", base, encoder=Encoder(noise_std=sd, seed=0))
+        for sd in body.angle_noise
     ]
-    for name in body.encoders:
-        out.append(
-            dict(group="encoder", label=name, source=base, encoder=encoder(name), mismatch=None)
+    out += [
+        Condition(
+            "road", f"road {s}", Source.of(body.scenario, dt=body.dt, t_end=body.t_end, surface=s)
         )
-    for sd in body.angle_noise:
-        out.append(
-            dict(
-                group="angle noise",
-                label=f"noise {sd:g} rad",
-                source=base,
-                encoder=Encoder(noise_std=sd, seed=0),
-                mismatch=None,
-            )
-        )
-    for s in body.surfaces:
-        src = Source.of(body.scenario, dt=body.dt, t_end=body.t_end, surface=s)
-        out.append(dict(group="road", label=f"road {s}", source=src, encoder=None, mismatch=None))
-    for m in body.mismatch:
-        out.append(
-            dict(
-                group="model mismatch",
-                label=m.label,
-                source=base,
-                encoder=None,
-                mismatch={"radius": m.radius, "inertia": m.inertia},
-            )
-        )
-    for sc in body.scenarios:
-        out.append(
-            dict(
-                group="scenario",
-                label=Source.of(sc).label,
-                source=Source.of(sc, dt=body.dt, t_end=body.t_end),
-                encoder=None,
-                mismatch=None,
-            )
-        )
+        for s in body.surfaces
+    ]
+    out += [
+        Condition("model mismatch", label, base, mismatch=m) for label, m in body.mismatch.items()
+    ]
+    out += [
+        Condition("scenario", Source.of(sc).label, Source.of(sc, dt=body.dt, t_end=body.t_end))
+        for sc in body.scenarios
+    ]
     return out
 
 
-def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
-    """Run the log-spaced ``hm.x`` × ``hm.y`` grid in one ``smo.observe`` call.
+def run_conditions(
+    conds: list[Condition], presets: dict[str, Preset], ctx: Context
+) -> pd.DataFrame:
+    """Every preset under every condition: ``group, condition`` + :func:`observe_presets`."""
+    import pandas as pd
 
-    Returns
-    -------
-    x : ndarray, shape (nx,)
-    y : ndarray, shape (ny,)
-    frame : pandas.DataFrame
-        One row per grid cell (``x``, ``y`` values, the summary metrics).
-    """
-    import smo
+    rows = []
+    for c in ctx.progress(conds, desc="conditions", unit="condition"):
+        tr = ctx.trajectory(c.source)
+        m = observe_presets(tr, presets, encoder=c.encoder, mismatch=c.mismatch)
+        m.insert(0, "condition", c.label)
+        m.insert(0, "group", c.group)
+        rows.append(m)
+        log.info("  condition %s: done", c.label)
+    return pd.concat(rows, ignore_index=True)
 
+
+def start_errors(conds: list[Condition], presets: dict[str, Preset], ctx: Context) -> pd.DataFrame:
+    """The largest error |x̂2(0) − ω(0)| [rad/s] of a finite-difference start
+    ``x̂2(0) = (y_1 - y_0)/dt`` per sensor condition (empty without such presets)."""
+    import pandas as pd
+
+    rows = []
+    if any(p.init == "finite-difference" for p in presets.values()):
+        for c in conds:
+            if c.encoder is None:
+                continue
+            tr = ctx.trajectory(c.source)
+            y = c.encoder.apply(tr).phi
+            err = np.abs((y[1] - y[0]) / (tr.t[1] - tr.t[0]) - tr.omega[0])
+            rows.append({"condition": c.label, "error_max": float(err.max())})
+    return pd.DataFrame(rows, columns=["condition", "error_max"])
+
+
+def beta_against_perturbation(
+    conds: list[Condition], presets: dict[str, Preset], ctx: Context
+) -> pd.DataFrame | None:
+    """SOSMO presets' β against the largest perturbation max|Φ| (``smo.conditions.bounds``)
+    on the baseline, road and scenario conditions; None without SOSMO presets."""
+    import pandas as pd
+
+    sos = [n for n, p in presets.items() if p.observer == "sosmo"]
+    if not sos:
+        return None
+    rows = []
+    for c in conds:
+        if c.group not in ("baseline", "scenario", "road"):
+            continue
+        tr = ctx.trajectory(c.source)
+        b = cond.bounds(tr)
+        for n in sos:
+            beta = float(np.mean(presets[n].gains_for(tr).broadcast(1)["beta"]))
+            rows.append(
+                {
+                    "condition": c.label,
+                    "fx_max_abs_N": float(np.max(b.x3_max)),
+                    "phi_max_rad_s2": float(np.max(b.phi_max)),
+                    "preset": n,
+                    "beta_rad_s2": beta,
+                    "beta_covers_phi": bool(beta > np.max(b.phi_max)),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[FOSMOGains | SOSMOGains, str, dict]:
+    """The gains of a map's log-spaced grid, the start, and every gain's value (the two
+    axes as ``(nx * ny, 1)`` columns, row-major: setting = iy * nx + ix)."""
     nx, ny = hm.n
-    x = np.geomspace(*hm.x_range, nx)
-    y = np.geomspace(*hm.y_range, ny)
-    X, Y = np.meshgrid(x, y)  # (ny, nx), row-major: setting = iy * nx + ix
-    cls = smo.FOSMOGains if hm.observer == "fosmo" else smo.SOSMOGains
+    X, Y = np.meshgrid(np.geomspace(*hm.x_range, nx), np.geomspace(*hm.y_range, ny))
+    cls = FOSMOGains if hm.observer == "fosmo" else SOSMOGains
     fields: dict[str, Any] = {}
     init = "paper"
     if hm.fixed_from:
-        from smo import presets as presets_mod
-
         p = presets_mod.load(hm.fixed_from)
         if p.observer != hm.observer:
             raise InputError(
@@ -222,7 +293,7 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
             )
         g = p.gains_for(traj).broadcast(1)
         fields.update({k: float(np.mean(v)) for k, v in g.items()})
-        init = getattr(p, "init", "paper")
+        init = p.init
     fields.update(hm.fixed)
     fields[hm.x] = X.ravel()[:, None]
     fields[hm.y] = Y.ravel()[:, None]
@@ -237,261 +308,85 @@ def heatmap_grid(hm: Heatmap, traj: Any) -> tuple[np.ndarray, np.ndarray, pd.Dat
         raise InputError(
             f"heatmap of {hm.observer}: unknown gain {unknown[0]!r}; valid: {', '.join(cls.fields)}"
         )
-    res = smo.observe(traj, cls(**fields), init=init)
+    return cls(**fields), init, fields
+
+
+def heatmap_grid(hm: Heatmap, traj: Trajectory) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
+    """Run the log-spaced ``hm.x`` × ``hm.y`` grid in one ``smo.observe`` call.
+
+    Returns
+    -------
+    x : ndarray, shape (nx,)
+    y : ndarray, shape (ny,)
+    frame : pandas.DataFrame
+        One row per grid cell (``x``, ``y`` values, the summary metrics).
+    """
+    for metric in hm.metrics:
+        if metric not in SUMMARY:
+            raise InputError(f"heatmap metric {metric!r}; valid: {', '.join(SUMMARY)}")
+    gains, init, fields = heatmap_gains(hm, traj)
+    res = observe(traj, gains, init=init)
     s = summarise(res.metrics, ["setting"])
-    s[hm.x] = X.ravel()[s["setting"].to_numpy()]
-    s[hm.y] = Y.ravel()[s["setting"].to_numpy()]
+    setting = s["setting"].to_numpy()
+    s[hm.x] = fields[hm.x][setting, 0]
+    s[hm.y] = fields[hm.y][setting, 0]
     for k, v in fields.items():
         if k not in (hm.x, hm.y):
             s[k] = float(v)
-    return x, y, s
+    return np.geomspace(*hm.x_range, hm.n[0]), np.geomspace(*hm.y_range, hm.n[1]), s
 
 
-def run(spec: Spec, report: Report, ctx: Context) -> None:
-    """Build the robustness study into ``report`` (see the module docstring)."""
+def heatmap_frames(hm: Heatmap, presets: dict[str, Preset], traj: Trajectory) -> HeatmapFrames:
+    """:func:`heatmap_grid` plus the presets of the map's observer as marks; a preset whose
+    other gains differ from the map's says so in its label."""
+    x, y, s = heatmap_grid(hm, traj)
+    other = [f for f in s.columns if f in GAIN_LABELS and f not in (hm.x, hm.y)]
+    fixed_txt = ", ".join(f"{k} = {float(s[k].iloc[0]):.3g}" for k in other)
+    marks = {}
+    for n, p in presets.items():
+        if p.observer != hm.observer:
+            continue
+        g = p.gains_for(traj).broadcast(1)
+        rest = ", ".join(f"{k} = {float(np.mean(g[k])):.3g}" for k in other)
+        label = n + (f" ({rest})" if rest and rest != fixed_txt else "")
+        marks[label] = (float(np.mean(g[hm.x])), float(np.mean(g[hm.y])))
+    return HeatmapFrames(hm, x, y, s, marks, fixed_txt)
+
+
+def montecarlo(
+    mc: MonteCarlo, body: RobustnessStudy, presets: dict[str, Preset], ctx: Context
+) -> MonteCarloFrames:
+    """Uniform vehicle variants (seeded) through ``models.simulate_batch``; every preset on
+    every variant, summarised per variant and spread over the variants."""
     import pandas as pd
 
-    body: RobustnessStudy = spec.body  # type: ignore[assignment]
-    presets = load_presets(body, ctx, spec.quick)
-    names = list(presets)
-    report.text(
-        "Presets: "
-        + ", ".join(f"`{n}` ({presets[n].observer.upper()})" for n in names)
-        + ". Summaries per condition: t_conv max over wheels [s] (the run length when a "
-        "wheel never converges), chattering mean over wheels [N], force NRMSE max over "
-        "wheels [% of mean Fz]; '—' where undefined (a wheel diverged)."
+    from models.simulate import simulate_batch  # MuJoCo: loaded only when needed
+
+    rng = np.random.default_rng(mc.seed)
+    variants = pd.DataFrame({k: rng.uniform(lo, hi, mc.n) for k, (lo, hi) in mc.variations.items()})
+    log.info(
+        "Monte Carlo: %d variants of %s (%s) through the batched simulator",
+        mc.n,
+        mc.scenario,
+        ", ".join(mc.variations),
     )
-    # -- one thing at a time ---------------------------------------------------------
+    trajs = simulate_batch(mc.scenario, variants, dt=body.dt, progress=not ctx.quiet)
     rows = []
-    for c in ctx.progress(conditions(body), desc="conditions", unit="condition"):
-        tr = ctx.trajectory(c["source"])
-        m = observe_presets(tr, presets, encoder=c["encoder"], mismatch=c["mismatch"])
-        m.insert(0, "condition", c["label"])
-        m.insert(0, "group", c["group"])
+    for i, tr in enumerate(ctx.progress(trajs, desc="Monte Carlo", unit="variant")):
+        if body.t_end is not None:
+            tr = tr.slice(0, int((tr.t <= tr.t[0] + body.t_end).sum()))
+        m = observe_presets(tr, presets)
+        m.insert(0, "variant", i)
         rows.append(m)
-        log.info("  condition %s: done", c["label"])
     per_wheel = pd.concat(rows, ignore_index=True)
-    summ = summarise(per_wheel, ["group", "condition", "preset"])
-    with report.section("One change at a time"):
-        report.csv("robustness-conditions-per-wheel", per_wheel)
-        report.table(
-            "robustness-conditions",
-            summ,
-            caption="Each preset under each condition (t_conv s, chattering N, NRMSE %)",
-        )
-        fd = [n for n, p in presets.items() if getattr(p, "init", "paper") == "finite-difference"]
-        if fd:
-            notes = []
-            for c in conditions(body):
-                if c["encoder"] is None:
-                    continue
-                tr = ctx.trajectory(c["source"])
-                y = c["encoder"].apply(tr).phi
-                err = np.abs((y[1] - y[0]) / (tr.t[1] - tr.t[0]) - tr.omega[0])
-                notes.append(f"{c['label']}: up to {float(err.max()):.3g} rad/s")
-            if notes:
-                report.text(
-                    f"Presets that start from a finite difference ({', '.join(fd)}) take "
-                    "x̂2(0) from the first two measured angles; its error |x̂2(0) − ω(0)| "
-                    "(eq. 13 asks for less than λ1) with each sensor: "
-                    + "; ".join(notes)
-                    + ". A coarse or noisy sensor spoils that start."
-                )
-        miss = [(r.condition, r.preset) for r in summ.itertuples() if r.n_diverged > 0]
-        for metric in SUMMARY:
-            report.figure(
-                f"robustness-{metric.replace('_', '-')}",
-                plots.bars(
-                    summ,
-                    group="condition",
-                    hue="preset",
-                    value=metric,
-                    ylabel=LABELS[metric],
-                    log_y=metric != "t_conv",
-                    missing=miss,
-                    title=f"{LABELS[metric].split(',')[0]} per condition",
-                ),
-                caption=f"{LABELS[metric]} per condition and preset (× = undefined: diverged)",
-            )
-        base = summ[summ["group"] == "baseline"].set_index("preset")
-        for n in names:
-            if n not in base.index:
-                continue
-            b = base.loc[n]
-            others = summ[(summ["preset"] == n) & (summ["group"] != "baseline")]
-            div = others[others["n_diverged"] > 0]["condition"].tolist()
-            unc = others[(others["n_unconverged"] > 0) & (others["n_diverged"] == 0)][
-                "condition"
-            ].tolist()
-            if b["n_diverged"] > 0:
-                bits = ["diverges already in the baseline"]
-            elif b["n_unconverged"] > 0:
-                bits = ["does not converge in the baseline"]
-            else:
-                bits = [f"baseline t_conv {b['t_conv']:.3g} s, chattering {b['chattering']:.3g} N"]
-            if div:
-                bits.append("diverges under " + ", ".join(div))
-            if unc:
-                bits.append("does not converge under " + ", ".join(unc))
-            if not div and not unc and not (b["n_diverged"] or b["n_unconverged"]):
-                bits.append(
-                    f"converges under every condition (t_conv up to {others['t_conv'].max():.3g} s)"
-                )
-            report.add_summary(f"`{n}`: " + "; ".join(bits) + ".")
-
-    # -- why the harder scenarios fail: SOSMO's beta against the perturbation -------
-    sos = [n for n in names if presets[n].observer == "sosmo"]
-    if sos:
-        from smo import conditions as cond
-
-        rows = []
-        for c in conditions(body):
-            if c["group"] not in ("baseline", "scenario", "road"):
-                continue
-            tr = ctx.trajectory(c["source"])
-            b = cond.bounds(tr)
-            for n in sos:
-                beta = float(np.mean(presets[n].gains_for(tr).broadcast(1)["beta"]))
-                rows.append(
-                    {
-                        "condition": c["label"],
-                        "fx_max_abs_N": float(np.max(b.x3_max)),
-                        "phi_max_rad_s2": float(np.max(b.phi_max)),
-                        "preset": n,
-                        "beta_rad_s2": beta,
-                        "beta_covers_phi": bool(beta > np.max(b.phi_max)),
-                    }
-                )
-        bf = pd.DataFrame(rows)
-        with report.section("Why the harder scenarios are hard for SOSMO"):
-            report.text(
-                "SOSMO keeps its sliding mode only while β exceeds the perturbation "
-                "|Φ| = |f̂ − f − U·Fx + μ| ≈ r·|Fx|/J (eqs. 24, 27; `smo.conditions.bounds`). "
-                "Braking and accelerating hard need several times the β that the chicane "
-                "needs; where β does not cover max|Φ| the estimate saturates at β/|U| and "
-                "the lane may run away."
-            )
-            report.table(
-                "robustness-beta-vs-perturbation",
-                bf,
-                caption="SOSMO presets: β against the largest perturbation per "
-                "condition (Fx N, Φ and β rad/s²)",
-            )
-
-    # -- heatmaps --------------------------------------------------------------------
-    for hm in body.heatmaps:
-        tr = ctx.trajectory(Source.of(hm.scenario, dt=body.dt, t_end=body.t_end))
-        log.info("heatmap %s: %s x %s, %d x %d settings", hm.observer, hm.x, hm.y, *hm.n)
-        x, y, s = heatmap_grid(hm, tr)
-        marks = {}
-        other = [
-            f
-            for f in s.columns
-            if f in ("alpha", "beta", "tau", "lambda1", "lambda2", "lambda3")
-            and f not in (hm.x, hm.y)
-        ]
-        fixed_txt = ", ".join(f"{k} = {float(s[k].iloc[0]):.3g}" for k in other)
-        for n, p in presets.items():
-            if p.observer != hm.observer:
-                continue
-            g = p.gains_for(tr).broadcast(1)
-            rest = ", ".join(f"{k} = {float(np.mean(g[k])):.3g}" for k in other)
-            label = n + (f" ({rest})" if rest and rest != fixed_txt else "")
-            marks[label] = (float(np.mean(g[hm.x])), float(np.mean(g[hm.y])))
-        stem = f"robustness-heatmap-{hm.observer}-{hm.x}-{hm.y}"
-        with report.section(
-            f"{hm.observer.upper()} gain map: {hm.x} × {hm.y} on {Source.of(hm.scenario).label}"
-        ):
-            src = f" from {hm.fixed_from}" if hm.fixed_from else ""
-            report.text(
-                f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({fixed_txt} fixed{src}), all four "
-                "wheels each; hatched cells: a wheel never converged or diverged. A preset "
-                "whose other gains differ from the map's says so in the legend."
-            )
-            report.csv(stem, s)
-            for metric in hm.metrics:
-                if metric not in s.columns:
-                    raise InputError(f"heatmap metric {metric!r}; valid: {', '.join(SUMMARY)}")
-                z = s[metric].to_numpy(float).reshape(hm.n[1], hm.n[0])
-                bad = (s["n_unconverged"].to_numpy() > 0).reshape(hm.n[1], hm.n[0])
-                report.figure(
-                    f"{stem}-{metric.replace('_', '-')}",
-                    plots.heatmap(
-                        x,
-                        y,
-                        np.where(bad, np.nan, z),
-                        xlabel=_gain_label(hm.x),
-                        ylabel=_gain_label(hm.y),
-                        zlabel=LABELS[metric],
-                        title=f"{hm.observer.upper()} on {Source.of(hm.scenario).label}: "
-                        f"{LABELS[metric].split(',')[0]}",
-                        marks=marks,
-                        log_z=metric != "t_conv",
-                        invalid=bad,
-                    ),
-                    caption=f"{hm.observer.upper()} {hm.x} × {hm.y}: {LABELS[metric]}",
-                )
-
-    # -- Monte Carlo -----------------------------------------------------------------
-    mc = body.montecarlo
-    if mc is not None:
-        from models.simulate import simulate_batch
-
-        rng = np.random.default_rng(mc.seed)
-        variants = pd.DataFrame(
-            {k: rng.uniform(lo, hi, mc.n) for k, (lo, hi) in mc.variations.items()}
-        )
-        log.info(
-            "Monte Carlo: %d variants of %s (%s) through the batched simulator",
-            mc.n,
-            mc.scenario,
-            ", ".join(mc.variations),
-        )
-        trajs = simulate_batch(mc.scenario, variants, dt=body.dt, progress=not ctx.quiet)
-        rows = []
-        for i, tr in enumerate(ctx.progress(trajs, desc="Monte Carlo", unit="variant")):
-            if body.t_end is not None:
-                tr = tr.slice(0, int((tr.t <= tr.t[0] + body.t_end).sum()))
-            m = observe_presets(tr, presets)
-            m.insert(0, "variant", i)
-            rows.append(m)
-        mcw = pd.concat(rows, ignore_index=True)
-        ms = summarise(mcw, ["variant", "preset"]).merge(
-            variants.reset_index(names="variant"), on="variant"
-        )
-        spread = _spreads(ms, names)
-        with report.section(f"Monte Carlo over {mc.n} vehicle variants ({mc.scenario})"):
-            rng_txt = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in mc.variations.items())
-            report.text(
-                f"Uniform draws (seed {mc.seed}): {rng_txt} (mass kg, mu -, speed m/s), "
-                "simulated at once by `models.simulate_batch`; each preset on each variant."
-            )
-            report.csv("robustness-montecarlo-variants", variants.reset_index(names="variant"))
-            report.csv("robustness-montecarlo-per-wheel", mcw)
-            report.csv("robustness-montecarlo", ms)
-            report.table(
-                "robustness-montecarlo-spreads",
-                spread,
-                caption="Spread over the variants: median, interquartile range and 5–95 % "
-                "(t_conv s, chattering N, NRMSE %); converged / diverged: share of variants",
-            )
-            for metric in SUMMARY:
-                report.figure(
-                    f"robustness-montecarlo-{metric.replace('_', '-')}",
-                    plots.spreads(
-                        ms,
-                        group="preset",
-                        hue="preset",
-                        value=metric,
-                        ylabel=LABELS[metric],
-                        log_y=metric != "t_conv",
-                    ),
-                    caption=f"Monte Carlo spread of {LABELS[metric]} per preset "
-                    "(box: IQR, line: median, whiskers: 5–95 %)",
-                )
+    variants = variants.reset_index(names="variant")
+    summary = summarise(per_wheel, ["variant", "preset"]).merge(variants, on="variant")
+    return MonteCarloFrames(mc, variants, per_wheel, summary, spreads(summary, list(presets)))
 
 
-def _spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
+def spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
+    """Per preset over the variants: the shares that converged / diverged, and per metric
+    the median, the interquartile range and the 5–95 % range (as text)."""
     import pandas as pd
 
     rows = []
@@ -514,12 +409,201 @@ def _spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _gain_label(name: str) -> str:
-    return {
-        "alpha": "α [rad^½/s]",
-        "beta": "β [rad/s²]",
-        "tau": "τ [s]",
-        "lambda1": "λ1 [rad/s]",
-        "lambda2": "λ2 [rad/s²]",
-        "lambda3": "λ3 [N/s]",
-    }.get(name, name)
+def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
+    """Run the robustness study: conditions, β check, gain maps, Monte Carlo."""
+    body = spec.body
+    assert isinstance(body, RobustnessStudy)
+    presets = load_presets(body, ctx, spec.quick)
+    conds = conditions(body)
+    per_wheel = run_conditions(conds, presets, ctx)
+    heatmaps = []
+    for hm in body.heatmaps:
+        log.info("heatmap %s: %s x %s, %d x %d settings", hm.observer, hm.x, hm.y, *hm.n)
+        tr = ctx.trajectory(Source.of(hm.scenario, dt=body.dt, t_end=body.t_end))
+        heatmaps.append(heatmap_frames(hm, presets, tr))
+    mc = body.montecarlo
+    return RobustnessFrames(
+        presets=presets,
+        per_wheel=per_wheel,
+        summary=summarise(per_wheel, ["group", "condition", "preset"]),
+        start_errors=start_errors(conds, presets, ctx),
+        beta=beta_against_perturbation(conds, presets, ctx),
+        heatmaps=heatmaps,
+        montecarlo=None if mc is None else montecarlo(mc, body, presets, ctx),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# the report
+# ---------------------------------------------------------------------------------------
+def write(frames: RobustnessFrames, report: Report) -> None:
+    """Turn :class:`RobustnessFrames` into the report's sections, CSV and figures."""
+    presets = frames.presets
+    report.text(
+        "Presets: "
+        + ", ".join(f"`{n}` ({p.observer.upper()})" for n, p in presets.items())
+        + ". Summaries per condition: t_conv max over wheels [s] (the run length when a "
+        "wheel never converges), chattering mean over wheels [N], force NRMSE max over "
+        "wheels [% of mean Fz]; '—' where undefined (a wheel diverged)."
+    )
+    with report.section("One change at a time"):
+        _write_conditions(frames, report)
+    if frames.beta is not None:
+        _write_beta(frames.beta, report)
+    for hm in frames.heatmaps:
+        _write_heatmap(hm, report)
+    if frames.montecarlo is not None:
+        _write_montecarlo(frames.montecarlo, report)
+
+
+def _write_conditions(frames: RobustnessFrames, report: Report) -> None:
+    summ = frames.summary
+    report.csv("robustness-conditions-per-wheel", frames.per_wheel)
+    report.table(
+        "robustness-conditions",
+        summ,
+        caption="Each preset under each condition (t_conv s, chattering N, NRMSE %)",
+    )
+    if len(frames.start_errors):
+        fd = [n for n, p in frames.presets.items() if p.init == "finite-difference"]
+        notes = [
+            f"{r.condition}: up to {r.error_max:.3g} rad/s"
+            for r in frames.start_errors.itertuples()
+        ]
+        report.text(
+            f"Presets that start from a finite difference ({', '.join(fd)}) take "
+            "x̂2(0) from the first two measured angles; its error |x̂2(0) − ω(0)| "
+            "(eq. 13 asks for less than λ1) with each sensor: "
+            + "; ".join(notes)
+            + ". A coarse or noisy sensor spoils that start."
+        )
+    miss = [(r.condition, r.preset) for r in summ.itertuples() if r.n_diverged > 0]
+    for metric in SUMMARY:
+        report.figure(
+            f"robustness-{metric.replace('_', '-')}",
+            plots.bars(
+                summ,
+                group="condition",
+                hue="preset",
+                value=metric,
+                ylabel=LABELS[metric],
+                log_y=metric != "t_conv",
+                missing=miss,
+                title=f"{LABELS[metric].split(',')[0]} per condition",
+            ),
+            caption=f"{LABELS[metric]} per condition and preset (× = undefined: diverged)",
+        )
+    for n in frames.presets:
+        line = preset_verdict(summ, n)
+        if line:
+            report.add_summary(line)
+
+
+def preset_verdict(summ: pd.DataFrame, name: str) -> str | None:
+    """One summary line: how a preset does in the baseline and where it fails to converge
+    or diverges (None if the baseline did not run it)."""
+    base = summ[summ["group"] == "baseline"].set_index("preset")
+    if name not in base.index:
+        return None
+    b = base.loc[name]
+    others = summ[(summ["preset"] == name) & (summ["group"] != "baseline")]
+    div = others[others["n_diverged"] > 0]["condition"].tolist()
+    unc = others[(others["n_unconverged"] > 0) & (others["n_diverged"] == 0)]["condition"].tolist()
+    if b["n_diverged"] > 0:
+        bits = ["diverges already in the baseline"]
+    elif b["n_unconverged"] > 0:
+        bits = ["does not converge in the baseline"]
+    else:
+        bits = [f"baseline t_conv {b['t_conv']:.3g} s, chattering {b['chattering']:.3g} N"]
+    if div:
+        bits.append("diverges under " + ", ".join(div))
+    if unc:
+        bits.append("does not converge under " + ", ".join(unc))
+    if not div and not unc and not (b["n_diverged"] or b["n_unconverged"]):
+        bits.append(
+            f"converges under every condition (t_conv up to {others['t_conv'].max():.3g} s)"
+        )
+    return f"`{name}`: " + "; ".join(bits) + "."
+
+
+def _write_beta(beta: pd.DataFrame, report: Report) -> None:
+    with report.section("Why the harder scenarios are hard for SOSMO"):
+        report.text(
+            "SOSMO keeps its sliding mode only while β exceeds the perturbation "
+            "|Φ| = |f̂ − f − U·Fx + μ| ≈ r·|Fx|/J (eqs. 24, 27; `smo.conditions.bounds`). "
+            "Braking and accelerating hard need several times the β that the chicane "
+            "needs; where β does not cover max|Φ| the estimate saturates at β/|U| and "
+            "the lane may run away."
+        )
+        report.table(
+            "robustness-beta-vs-perturbation",
+            beta,
+            caption="SOSMO presets: β against the largest perturbation per "
+            "condition (Fx N, Φ and β rad/s²)",
+        )
+
+
+def _write_heatmap(h: HeatmapFrames, report: Report) -> None:
+    hm, s = h.heatmap, h.cells
+    where = Source.of(hm.scenario).label
+    stem = f"robustness-heatmap-{hm.observer}-{hm.x}-{hm.y}"
+    with report.section(f"{hm.observer.upper()} gain map: {hm.x} × {hm.y} on {where}"):
+        src = f" from {hm.fixed_from}" if hm.fixed_from else ""
+        report.text(
+            f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({h.fixed_text} fixed{src}), all four "
+            "wheels each; hatched cells: a wheel never converged or diverged. A preset "
+            "whose other gains differ from the map's says so in the legend."
+        )
+        report.csv(stem, s)
+        bad = (s["n_unconverged"].to_numpy() > 0).reshape(hm.n[1], hm.n[0])
+        for metric in hm.metrics:
+            z = s[metric].to_numpy(float).reshape(hm.n[1], hm.n[0])
+            report.figure(
+                f"{stem}-{metric.replace('_', '-')}",
+                plots.heatmap(
+                    h.x,
+                    h.y,
+                    np.where(bad, np.nan, z),
+                    xlabel=GAIN_LABELS.get(hm.x, hm.x),
+                    ylabel=GAIN_LABELS.get(hm.y, hm.y),
+                    zlabel=LABELS[metric],
+                    title=f"{hm.observer.upper()} on {where}: {LABELS[metric].split(',')[0]}",
+                    marks=h.marks,
+                    log_z=metric != "t_conv",
+                    invalid=bad,
+                ),
+                caption=f"{hm.observer.upper()} {hm.x} × {hm.y}: {LABELS[metric]}",
+            )
+
+
+def _write_montecarlo(mc: MonteCarloFrames, report: Report) -> None:
+    spec = mc.montecarlo
+    with report.section(f"Monte Carlo over {spec.n} vehicle variants ({spec.scenario})"):
+        ranges = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in spec.variations.items())
+        report.text(
+            f"Uniform draws (seed {spec.seed}): {ranges} (mass kg, mu -, speed m/s), "
+            "simulated at once by `models.simulate_batch`; each preset on each variant."
+        )
+        report.csv("robustness-montecarlo-variants", mc.variants)
+        report.csv("robustness-montecarlo-per-wheel", mc.per_wheel)
+        report.csv("robustness-montecarlo", mc.summary)
+        report.table(
+            "robustness-montecarlo-spreads",
+            mc.spreads,
+            caption="Spread over the variants: median, interquartile range and 5–95 % "
+            "(t_conv s, chattering N, NRMSE %); converged / diverged: share of variants",
+        )
+        for metric in SUMMARY:
+            report.figure(
+                f"robustness-montecarlo-{metric.replace('_', '-')}",
+                plots.spreads(
+                    mc.summary,
+                    group="preset",
+                    hue="preset",
+                    value=metric,
+                    ylabel=LABELS[metric],
+                    log_y=metric != "t_conv",
+                ),
+                caption=f"Monte Carlo spread of {LABELS[metric]} per preset "
+                "(box: IQR, line: median, whiskers: 5–95 %)",
+            )

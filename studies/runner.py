@@ -1,53 +1,30 @@
 """Run a study into a report folder: dispatch on its kind, with caching and progress.
 
 ``run(spec, out)`` guards the output folder, builds every part of the study into a staging
-folder through a :class:`~studies.report.Report` and swaps it in when done. Ground truth
-comes from ``models.simulate`` (cached on disk by ``models``) or from a ``.npz`` file;
-tuning results are cached by :mod:`studies.pareto` under ``SMO_TUNE_CACHE`` keyed by the
-study spec and the code they depend on.
+folder through a :class:`~studies.report.Report` and swaps it in when done. Each kind's
+module computes its frames (``compute(spec, ctx)``) and writes them into the report
+(``write(frames, report)``). Ground truth comes from ``models.simulate`` (cached on disk
+by ``models``) or from a ``.npz`` file; tuning results are cached by
+:mod:`studies.pareto` under :func:`studies.cache.root`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import os
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from models.errors import InputError
+from models.trajectory import Trajectory
 
+from . import paper, pareto, robustness
 from .report import Report, staged_output
-
-if TYPE_CHECKING:
-    from models.trajectory import Trajectory
-
-    from .spec import Source, Spec
+from .schema import CompositeStudy, Source, Spec
 
 log = logging.getLogger("studies")
-
-
-def cache_dir() -> Path:
-    """The cache root (``SMO_TUNE_CACHE``, default ``.cache/smo-tune``)."""
-    return Path(os.environ.get("SMO_TUNE_CACHE", ".cache/smo-tune"))
-
-
-def code_hash(*packages: str) -> str:
-    """Hash of the Python sources (and shipped TOML) of ``packages``: a cache key part
-    that changes whenever the code a result depends on changes."""
-    import importlib
-
-    h = hashlib.sha256()
-    for name in packages:
-        mod = importlib.import_module(name)
-        root = Path(mod.__file__).parent
-        for p in sorted(root.rglob("*")):
-            if p.suffix in (".py", ".toml", ".xml") and "__pycache__" not in p.parts:
-                h.update(str(p.relative_to(root)).encode())
-                h.update(p.read_bytes())
-    return h.hexdigest()[:16]
 
 
 @dataclasses.dataclass
@@ -76,11 +53,9 @@ class Context:
         if key in self.trajectories:
             return self.trajectories[key]
         if src.trajectory is not None:
-            from models.trajectory import Trajectory
-
             tr = Trajectory.load(src.trajectory)
         else:
-            from models.simulate import simulate
+            from models.simulate import simulate  # MuJoCo: loaded only when needed
 
             t0 = time.perf_counter()
             log.info(
@@ -108,21 +83,15 @@ class Context:
 
 
 def run_part(spec: Spec, report: Report, ctx: Context) -> None:
-    """Build one (non-composite) study into ``report``."""
+    """Build one (non-composite) study into ``report``: compute its frames, write them."""
     t0 = time.perf_counter()
     log.info("study %s (%s) ...", spec.name, spec.kind)
     if spec.kind == "paper":
-        from . import paper
-
-        paper.run(spec, report, ctx)
+        paper.write(paper.compute(spec, ctx), report)
     elif spec.kind == "pareto":
-        from . import pareto
-
-        pareto.run(spec, report, ctx)
+        pareto.write(pareto.compute(spec, ctx), report)
     elif spec.kind == "robustness":
-        from . import robustness
-
-        robustness.run(spec, report, ctx)
+        robustness.write(robustness.compute(spec, ctx), report)
     else:  # pragma: no cover - spec validation rules it out
         raise InputError(f"study {spec.name!r}: kind {spec.kind!r} has no runner")
     log.info("study %s done in %.1f s", spec.name, time.perf_counter() - t0)
@@ -138,15 +107,14 @@ def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path
     ctx = Context(quiet=quiet)
     with staged_output(out, spec) as stage:
         report = Report(stage, spec)
-        if spec.kind == "composite":
-            for part in spec.body.parts:  # type: ignore[union-attr]
+        if isinstance(spec.body, CompositeStudy):
+            for part in spec.body.parts:
                 with report.section(f"Part: {part.title}"):
                     if part.description:
                         report.text(part.description.strip())
                     run_part(part, report, ctx)
             report.extra["parts"] = [
-                {"study": p.name, "spec_hash": p.digest}
-                for p in spec.body.parts  # type: ignore[union-attr]
+                {"study": p.name, "spec_hash": p.digest} for p in spec.body.parts
             ]
         else:
             run_part(spec, report, ctx)

@@ -1,4 +1,4 @@
-"""Study definitions as data: parse and validate a study TOML into dataclasses.
+"""Read a study TOML file into the dataclasses of :mod:`studies.schema`, validated.
 
 A study file has a ``[study]`` table (``name``, ``kind``, ``title``, ``description``) and
 the tables its kind reads (see :data:`KINDS`). A ``[quick]`` table holds overrides that
@@ -7,7 +7,8 @@ on a smaller budget, never a different code path. A ``composite`` study (the mai
 lists ``[[parts]]``, each naming another study plus its own overrides.
 
 Every error is an :class:`~models.errors.InputError` naming the file, the key and what is
-expected, e.g. ``paper.toml: [claims] nrmse_max: expected a number > 0, got 'ten'``.
+expected, e.g. ``paper.toml: [claims] nrmse_max must be a finite number > 0, got 'ten'``
+(the getters of :class:`studies.toml_table.Table`).
 
 Keys by kind (defaults in brackets; the shipped files are commented examples):
 
@@ -34,7 +35,6 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import importlib.resources
 import json
@@ -43,191 +43,26 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
+from smo import Mismatch
 
-KINDS = ("paper", "pareto", "robustness", "composite")
-OBSERVERS = ("fosmo", "sosmo")
-#: Observer initial states: "preset" = each preset's own ``init``; the others are
-#: ``smo.INITS`` names ("paper": x2_hat(0) = 0, force 0, the paper's Sec. 4.2 start).
-INITS = ("preset", "paper", "finite-difference", "truth")
-_REQUIRED = object()
+from .schema import (
+    INITS,
+    KINDS,
+    OBSERVERS,
+    CompositeStudy,
+    Heatmap,
+    MonteCarlo,
+    PaperCase,
+    PaperClaims,
+    PaperStudy,
+    ParetoStudy,
+    RobustnessStudy,
+    Source,
+    Spec,
+)
+from .toml_table import Table
 
-
-# ---------------------------------------------------------------------------------------
-# dataclasses (one per kind)
-# ---------------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Source:
-    """Where a case's ground truth comes from: a simulated scenario or a ``.npz`` file.
-
-    ``overrides`` go to ``models.simulate`` (e.g. ``surface = "wet"``); ``t_end`` [s]
-    truncates the trajectory (quick runs).
-    """
-
-    scenario: str | None = None
-    trajectory: Path | None = None
-    dt: float = 1e-3
-    seed: int = 0
-    t_end: float | None = None
-    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
-
-    @classmethod
-    def of(
-        cls, name: str, *, dt: float = 1e-3, t_end: float | None = None, **overrides: Any
-    ) -> Source:
-        """A scenario name, or a ``.npz`` trajectory path (then no overrides)."""
-        if name.endswith(".npz"):
-            if overrides:
-                raise InputError(
-                    f"{name}: a trajectory file cannot take simulate overrides "
-                    f"({', '.join(overrides)}); give a scenario name"
-                )
-            return cls(trajectory=Path(name), dt=dt, t_end=t_end)
-        return cls(scenario=name, dt=dt, t_end=t_end, overrides=dict(overrides))
-
-    @property
-    def label(self) -> str:
-        """Scenario name, or the trajectory file's stem."""
-        return self.scenario if self.scenario else Path(str(self.trajectory)).stem
-
-
-@dataclasses.dataclass(frozen=True)
-class PaperCase:
-    """One speed of the paper's test: a source and the FOSMO / SOSMO preset to run."""
-
-    label: str
-    source: Source
-    fosmo: str
-    sosmo: str
-
-
-@dataclasses.dataclass(frozen=True)
-class PaperClaims:
-    """Thresholds that turn the paper's wording into checks (see ``studies.claims``).
-
-    ``chattering_window`` [s]: FOSMO's "chattering for t in [0, 2 s]" compares the RMS of
-    the 10 Hz high-passed force estimate in ``[chattering_start, window]`` with the rest of
-    the run; it holds when the ratio is at least ``chattering_ratio_min``. The first
-    ``chattering_start`` seconds are the start-up transient (convergence, not chattering;
-    ``smo.metrics`` leaves out the same 0.5 s). ``nrmse_max`` [% of mean
-    Fz]: "tracks Fx" holds when every wheel's force NRMSE after convergence is below it.
-    """
-
-    chattering_window: float = 2.0
-    chattering_start: float = 0.5
-    chattering_ratio_min: float = 2.0
-    nrmse_max: float = 10.0
-
-
-@dataclasses.dataclass(frozen=True)
-class PaperStudy:
-    """``kind = "paper"``: Section 5 of the paper on our car."""
-
-    cases: tuple[PaperCase, ...]
-    claims: PaperClaims
-    init: str = "preset"
-    compare_inits: tuple[str, ...] = ()
-
-
-@dataclasses.dataclass(frozen=True)
-class ParetoStudy:
-    """``kind = "pareto"``: one Optuna tuning study per observer on the paper's scenarios.
-
-    ``baseline_presets`` are drawn on the fronts; the random sweep gets the same budget.
-    """
-
-    observers: tuple[str, ...]
-    scenarios: tuple[str, ...]
-    trials: int
-    batch: int
-    sampler: str
-    seed: int
-    nrmse_max: float
-    dt: float
-    t_end: float | None
-    baseline_presets: tuple[str, ...]
-    random_sweep: bool
-
-
-@dataclasses.dataclass(frozen=True)
-class Mismatch:
-    """Observer model error: the observer uses ``radius * r`` and ``inertia * J``."""
-
-    label: str
-    radius: float = 1.0
-    inertia: float = 1.0
-
-
-@dataclasses.dataclass(frozen=True)
-class Heatmap:
-    """A gain grid (log-spaced ``x`` by ``y``) of one observer on one scenario.
-
-    The other gains come from ``fixed`` (numbers) or else from the preset ``fixed_from``
-    (resolved on the scenario's trajectory).
-    """
-
-    observer: str
-    scenario: str
-    x: str
-    y: str
-    x_range: tuple[float, float]
-    y_range: tuple[float, float]
-    n: tuple[int, int]
-    fixed: dict[str, float]
-    metrics: tuple[str, ...]
-    fixed_from: str | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class MonteCarlo:
-    """Vehicle variants through the batched simulator; spreads of each preset's metrics."""
-
-    scenario: str
-    n: int
-    seed: int
-    variations: dict[str, tuple[float, float]]
-
-
-@dataclasses.dataclass(frozen=True)
-class RobustnessStudy:
-    """``kind = "robustness"``: presets under sensor, road, model and scenario changes."""
-
-    presets: tuple[str, ...]
-    tuned_from: str | None
-    scenario: str
-    dt: float
-    t_end: float | None
-    encoders: tuple[str, ...]
-    angle_noise: tuple[float, ...]
-    surfaces: tuple[str, ...]
-    mismatch: tuple[Mismatch, ...]
-    scenarios: tuple[str, ...]
-    heatmaps: tuple[Heatmap, ...]
-    montecarlo: MonteCarlo | None
-
-
-@dataclasses.dataclass(frozen=True)
-class CompositeStudy:
-    """``kind = "composite"``: several studies in one report (the main job)."""
-
-    parts: tuple[Spec, ...]
-
-
-@dataclasses.dataclass(frozen=True)
-class Spec:
-    """A validated study: its identity, its body and the hash of everything it reads."""
-
-    name: str
-    kind: str
-    title: str
-    description: str
-    path: Path | None
-    quick: bool
-    body: PaperStudy | ParetoStudy | RobustnessStudy | CompositeStudy
-    digest: str
-
-    def short_hash(self) -> str:
-        """First 12 hex digits of :attr:`digest`."""
-        return self.digest[:12]
+__all__ = ["KINDS", "deep_merge", "from_dict", "load", "names", "resolve"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -326,7 +161,7 @@ def from_dict(
         merged = deep_merge(merged, quick_table)
     if overrides:
         merged = deep_merge(merged, overrides)
-    root = _Table(merged, fname, "", base=path.parent if path else Path.cwd())
+    root = Table(merged, fname, "", base=path.parent if path else Path.cwd())
     root.allow("quick")
     study = root.table("study")
     name = study.str("name")
@@ -356,7 +191,7 @@ def from_dict(
 # ---------------------------------------------------------------------------------------
 # kinds
 # ---------------------------------------------------------------------------------------
-def _source(t: _Table, sim: dict[str, Any]) -> Source:
+def _source(t: Table, sim: dict[str, Any]) -> Source:
     scenario = t.str("scenario", default=None)
     trajectory = t.path("trajectory", default=None)
     if (scenario is None) == (trajectory is None):
@@ -372,7 +207,7 @@ def _source(t: _Table, sim: dict[str, Any]) -> Source:
     )
 
 
-def _simulation(root: _Table) -> dict[str, Any]:
+def _simulation(root: Table) -> dict[str, Any]:
     sim = root.table("simulation", default={})
     out = {
         "dt": sim.float("dt", default=1e-3, gt=0, le=0.01),
@@ -383,7 +218,7 @@ def _simulation(root: _Table) -> dict[str, Any]:
     return out
 
 
-def _paper(root: _Table) -> PaperStudy:
+def _paper(root: Table) -> PaperStudy:
     sim = _simulation(root)
     cases = []
     for c in root.tables("cases"):
@@ -410,7 +245,7 @@ def _paper(root: _Table) -> PaperStudy:
     return PaperStudy(tuple(cases), claims, init, tuple(c for c in compare if c != init))
 
 
-def _pareto(root: _Table) -> ParetoStudy:
+def _pareto(root: Table) -> ParetoStudy:
     sim = _simulation(root)
     tu = root.table("tuning")
     observers = tu.str_list("observers", default=list(OBSERVERS), choices=OBSERVERS)
@@ -440,7 +275,7 @@ def _pareto(root: _Table) -> ParetoStudy:
     )
 
 
-def _robustness(root: _Table) -> RobustnessStudy:
+def _robustness(root: Table) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
     presets = pr.str_list("paper")
@@ -452,14 +287,14 @@ def _robustness(root: _Table) -> RobustnessStudy:
     noise = co.float_list("angle_noise", default=[], ge=0)
     surfaces = co.str_list("surfaces", default=[])
     scenarios = co.str_list("scenarios", default=[])
-    mism = []
+    mism: dict[str, Mismatch] = {}
     for m in co.tables("mismatch"):
-        mism.append(
-            Mismatch(
-                label=m.str("label"),
-                radius=m.float("radius", default=1.0, gt=0),
-                inertia=m.float("inertia", default=1.0, gt=0),
-            )
+        label = m.str("label")
+        if label in mism:
+            raise m.error("label", "distinct from the other mismatch labels", label)
+        mism[label] = Mismatch(
+            radius=m.float("radius", default=1.0, gt=0),
+            inertia=m.float("inertia", default=1.0, gt=0),
         )
         m.done()
     co.done()
@@ -506,14 +341,14 @@ def _robustness(root: _Table) -> RobustnessStudy:
         tuple(encoders),
         tuple(noise),
         tuple(surfaces),
-        tuple(mism),
+        mism,
         tuple(scenarios),
         tuple(heatmaps),
         mc,
     )
 
 
-def _composite(root: _Table, *, quick: bool) -> CompositeStudy:
+def _composite(root: Table, *, quick: bool) -> CompositeStudy:
     parts = []
     for p in root.tables("parts"):
         study = p.str("study")
@@ -534,172 +369,3 @@ def _composite(root: _Table, *, quick: bool) -> CompositeStudy:
     if not parts:
         raise root.error("parts", "at least one [[parts]] table")
     return CompositeStudy(tuple(parts))
-
-
-# ---------------------------------------------------------------------------------------
-# the validating reader
-# ---------------------------------------------------------------------------------------
-class _Table:
-    """A TOML table with typed getters whose errors name file, key and expectation."""
-
-    def __init__(self, raw: Any, fname: str, section: str, base: Path) -> None:
-        if not isinstance(raw, dict):
-            raise InputError(f"{fname}: [{section}]: expected a table, got {raw!r}")
-        self.raw = raw
-        self.fname = fname
-        self.section = section
-        self.base = base
-        self.used: set[str] = set()
-
-    # errors ------------------------------------------------------------------------
-    def where(self, key: str) -> str:
-        return f"{self.fname}: [{self.section}] {key}" if self.section else f"{self.fname}: {key}"
-
-    def error(self, key: str, expected: str, got: Any = _REQUIRED) -> InputError:
-        tail = "" if got is _REQUIRED else f", got {got!r}"
-        return InputError(f"{self.where(key)}: expected {expected}{tail}")
-
-    def allow(self, *keys: str) -> None:
-        self.used.update(keys)
-
-    def done(self) -> None:
-        unknown = sorted(set(self.raw) - self.used)
-        if unknown:
-            valid = ", ".join(sorted(self.used)) or "none"
-            raise InputError(f"{self.where(unknown[0])}: unknown key; valid keys here: {valid}")
-
-    # getters -----------------------------------------------------------------------
-    def get(self, key: str, *, default: Any = _REQUIRED, kind: type | tuple, what: str) -> Any:
-        self.used.add(key)
-        if key not in self.raw:
-            if default is _REQUIRED:
-                raise self.error(key, what + " (missing)")
-            return default
-        v = self.raw[key]
-        if not isinstance(v, kind) or (isinstance(v, bool) and kind in (int, float, (int, float))):
-            raise self.error(key, what, v)
-        return v
-
-    def str(self, key: str, *, default: Any = _REQUIRED, choices: tuple | None = None) -> Any:
-        what = f"one of {', '.join(choices)}" if choices else "a string"
-        v = self.get(key, default=default, kind=str, what=what)
-        if v is not None and choices and v not in choices:
-            raise self.error(key, what, v)
-        return v
-
-    def float(
-        self,
-        key: str,
-        *,
-        default: Any = _REQUIRED,
-        gt: float | None = None,
-        ge: float | None = None,
-        le: float | None = None,
-    ) -> Any:
-        what = "a number" + _bounds(gt, ge, le)
-        v = self.get(key, default=default, kind=(int, float), what=what)
-        if v is None:
-            return None
-        v = float(v)
-        if (
-            (gt is not None and not v > gt)
-            or (ge is not None and not v >= ge)
-            or (le is not None and not v <= le)
-        ):
-            raise self.error(key, what, v)
-        return v
-
-    def int(self, key: str, *, default: Any = _REQUIRED, ge: int | None = None) -> Any:
-        what = "an integer" + _bounds(None, ge, None)
-        v = self.get(key, default=default, kind=int, what=what)
-        if v is not None and ge is not None and v < ge:
-            raise self.error(key, what, v)
-        return v
-
-    def bool(self, key: str, *, default: Any = _REQUIRED) -> Any:
-        return self.get(key, default=default, kind=bool, what="true or false")
-
-    def path(self, key: str, *, default: Any = _REQUIRED) -> Path | None:
-        v = self.get(key, default=default, kind=str, what="a file path")
-        if v is None:
-            return None
-        p = Path(v)
-        return p if p.is_absolute() else self.base / p
-
-    def npz(self, name: str) -> str:
-        """A scenario name as is; a relative ``.npz`` path made relative to the file."""
-        if name.endswith(".npz") and not Path(name).is_absolute():
-            return str(self.base / name)
-        return name
-
-    def str_list(
-        self, key: str, *, default: Any = _REQUIRED, choices: tuple | None = None
-    ) -> list[str]:
-        what = "a list of strings" + (f" from {', '.join(choices)}" if choices else "")
-        v = self.get(key, default=default, kind=list, what=what)
-        if not all(isinstance(s, str) for s in v) or (choices and not all(s in choices for s in v)):
-            raise self.error(key, what, v)
-        return list(v)
-
-    def float_list(self, key: str, *, default: Any = _REQUIRED, ge: float | None = None) -> list:
-        what = "a list of numbers" + _bounds(None, ge, None)
-        v = self.get(key, default=default, kind=list, what=what)
-        ok = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-        if not ok or (ge is not None and any(x < ge for x in v)):
-            raise self.error(key, what, v)
-        return [float(x) for x in v]
-
-    def int_list(self, key: str, *, length: int, ge: int) -> list[int]:
-        what = f"a list of {length} integers >= {ge}"
-        v = self.get(key, kind=list, what=what)
-        if len(v) != length or not all(
-            isinstance(x, int) and not isinstance(x, bool) and x >= ge for x in v
-        ):
-            raise self.error(key, what, v)
-        return list(v)
-
-    def range(self, key: str, *, positive: bool = True) -> tuple[float, float]:
-        what = "[low, high] with " + ("0 < low < high" if positive else "low < high")
-        v = self.get(key, kind=list, what=what)
-        ok = len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-        if not ok or not v[0] < v[1] or (positive and v[0] <= 0):
-            raise self.error(key, what, v)
-        return float(v[0]), float(v[1])
-
-    def sub(self, key: str) -> _Table:
-        self.used.add(key)
-        name = f"{self.section}.{key}" if self.section else key
-        return _Table(self.raw.get(key, {}), self.fname, name, self.base)
-
-    def table(self, key: str, *, default: Any = _REQUIRED) -> _Table:
-        self.used.add(key)
-        if key not in self.raw:
-            if default is _REQUIRED:
-                raise InputError(f"{self.fname}: [{self._name(key)}]: missing table")
-            return _Table(default, self.fname, self._name(key), self.base)
-        if not isinstance(self.raw[key], dict):
-            raise self.error(key, "a table", self.raw[key])
-        return _Table(self.raw[key], self.fname, self._name(key), self.base)
-
-    def tables(self, key: str) -> list[_Table]:
-        self.used.add(key)
-        v = self.raw.get(key, [])
-        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-            raise self.error(key, f"an array of tables ([[{self._name(key)}]])", v)
-        return [
-            _Table(x, self.fname, f"{self._name(key)}[{i}]", self.base) for i, x in enumerate(v)
-        ]
-
-    def _name(self, key: str) -> str:
-        return f"{self.section}.{key}" if self.section else key
-
-
-def _bounds(gt: float | None, ge: float | None, le: float | None) -> str:
-    parts = []
-    if gt is not None:
-        parts.append(f"> {gt:g}")
-    if ge is not None:
-        parts.append(f">= {ge:g}")
-    if le is not None:
-        parts.append(f"<= {le:g}")
-    return (" " + " and ".join(parts)) if parts else ""

@@ -8,7 +8,7 @@ import pytest
 
 from models.trajectory import WHEELS
 from studies import claims
-from studies.spec import PaperClaims
+from studies.schema import PaperClaims
 
 
 def test_chattering_split_against_analytic_rms():

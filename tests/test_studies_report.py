@@ -11,9 +11,10 @@ import pytest
 from models.errors import InputError
 from studies import spec as spec_mod
 from studies.report import Report, check_output, fmt, markdown_table, staged_output
+from studies.schema import Spec
 
 
-def make_spec(name: str, nrmse: float = 10.0) -> spec_mod.Spec:
+def make_spec(name: str, nrmse: float = 10.0) -> Spec:
     raw = {
         "study": {"name": name, "kind": "paper"},
         "cases": [

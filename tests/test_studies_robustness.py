@@ -88,18 +88,6 @@ def test_heatmap_grid_is_the_log_grid(built):
     np.testing.assert_allclose(h["alpha"][:3], np.geomspace(2, 50, 3), rtol=1e-12)
 
 
-def test_stack_gains_keeps_each_preset():
-    from smo import presets
-
-    tr = synthetic("constant", duration=0.2)
-    a, b = presets.load("paper-sosmo-60"), presets.load("paper-sosmo-80")
-    g = robustness.stack_gains([a.gains_for(tr), b.gains_for(tr)])
-    assert g.n_settings == 2
-    np.testing.assert_array_equal(g.broadcast()["alpha"][:, 0], [1.5, 10.0])
-    with pytest.raises(ValueError, match="one observer"):
-        robustness.stack_gains([a.gains_for(tr), presets.load("paper-fosmo-60").gains_for(tr)])
-
-
 def test_spreads_are_the_percentiles():
     rng = np.random.default_rng(7)
     v = rng.lognormal(size=40)
@@ -113,7 +101,7 @@ def test_spreads_are_the_percentiles():
             "n_diverged": 0,
         }
     )
-    sp = robustness._spreads(ms, ["p"]).iloc[0]
+    sp = robustness.spreads(ms, ["p"]).iloc[0]
     q = np.percentile(v, [5, 25, 50, 75, 95])
     assert sp["t_conv_median"] == pytest.approx(q[2], rel=1e-12)
     assert sp["t_conv_iqr"] == f"{q[1]:.3g}–{q[3]:.3g}"

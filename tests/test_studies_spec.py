@@ -84,12 +84,22 @@ def test_quick_merges_overrides_and_changes_the_hash(tmp_path):
 @pytest.mark.parametrize(
     ("old", "new", "key", "expected"),
     [
-        ("nrmse_max = 10.0", 'nrmse_max = "ten"', "[claims] nrmse_max", "a number > 0"),
-        ("nrmse_max = 10.0", "nrmse_max = -1.0", "[claims] nrmse_max", "a number > 0"),
+        (
+            "nrmse_max = 10.0",
+            'nrmse_max = "ten"',
+            "[claims] nrmse_max",
+            "must be a finite number > 0, got 'ten'",
+        ),
+        (
+            "nrmse_max = 10.0",
+            "nrmse_max = -1.0",
+            "[claims] nrmse_max",
+            "must be a finite number > 0, got -1.0",
+        ),
         ("nrmse_max = 10.0", "nrmse_maxx = 1.0", "[claims] nrmse_maxx", "unknown key"),
         ('kind = "paper"', 'kind = "papr"', "[study] kind", "one of paper, pareto"),
-        ('name = "mini"\n', "", "[study] name", "a string (missing)"),
-        ('fosmo = "paper-fosmo-60"', "fosmo = 3", "[cases[0]] fosmo", "a string"),
+        ('name = "mini"\n', "", "[study] name", "is missing; it must be a string"),
+        ('fosmo = "paper-fosmo-60"', "fosmo = 3", "[cases[0]] fosmo", "must be a string, got 3"),
         (
             'scenario = "chicane-60"',
             'scenario = "chicane-60"\ntrajectory = "a.npz"',
@@ -100,7 +110,7 @@ def test_quick_merges_overrides_and_changes_the_hash(tmp_path):
             "[claims]",
             "[claims]\nchattering_window = true",
             "[claims] chattering_window",
-            "a number > 0",
+            "must be a finite number > 0, got True",
         ),
     ],
 )
@@ -126,18 +136,22 @@ def test_not_toml_and_missing_file(tmp_path):
 def test_pareto_and_robustness_validation(tmp_path):
     text = spec.resolve("pareto").read_text().replace("trials = 2000", "trials = 0")
     with pytest.raises(
-        InputError, match=r"pareto\.toml: \[tuning\] trials: expected an integer >= 1"
+        InputError, match=r"pareto\.toml: \[tuning\] trials must be an integer >= 1, got 0"
     ):
         spec.load(write(tmp_path, text, "pareto.toml"))
     text = spec.resolve("robustness").read_text().replace("n = [24, 24]", "n = [24]")
-    with pytest.raises(InputError, match=r"\[heatmaps\[0\]\] n: expected a list of 2 integers"):
+    with pytest.raises(
+        InputError, match=r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2, got \[24\]"
+    ):
         spec.load(write(tmp_path, text, "robustness.toml"))
     text = (
         spec.resolve("robustness")
         .read_text()
         .replace("x_range = [0.3, 100.0]", "x_range = [100.0, 0.3]", 1)
     )
-    with pytest.raises(InputError, match=r"x_range: expected \[low, high\] with 0 < low < high"):
+    with pytest.raises(
+        InputError, match=r"x_range must be \[low, high\] with 0 < low < high, got \[100\.0, 0\.3\]"
+    ):
         spec.load(write(tmp_path, text, "robustness.toml"))
 
 

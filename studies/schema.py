@@ -1,0 +1,208 @@
+"""Study definitions as data: one frozen dataclass per study kind (the schema).
+
+:mod:`studies.spec` reads a study TOML file into these classes and validates it; the
+study modules (:mod:`studies.paper`, :mod:`studies.pareto`, :mod:`studies.robustness`)
+take them as input. Nothing here reads files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from models.errors import InputError
+from smo import INITS as SMO_INITS
+from smo import Mismatch
+
+KINDS = ("paper", "pareto", "robustness", "composite")
+OBSERVERS = ("fosmo", "sosmo")
+#: Observer initial states: "preset" = each preset's own ``init``; the others are
+#: ``smo.INITS`` names ("paper": x2_hat(0) = 0, force 0, the paper's Sec. 4.2 start).
+INITS = ("preset", *SMO_INITS)
+
+__all__ = [
+    "INITS",
+    "KINDS",
+    "OBSERVERS",
+    "CompositeStudy",
+    "Heatmap",
+    "MonteCarlo",
+    "PaperCase",
+    "PaperClaims",
+    "PaperStudy",
+    "ParetoStudy",
+    "RobustnessStudy",
+    "Source",
+    "Spec",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Source:
+    """Where a case's ground truth comes from: a simulated scenario or a ``.npz`` file.
+
+    ``overrides`` go to ``models.simulate`` (e.g. ``surface = "wet"``); ``t_end`` [s]
+    truncates the trajectory (quick runs).
+    """
+
+    scenario: str | None = None
+    trajectory: Path | None = None
+    dt: float = 1e-3
+    seed: int = 0
+    t_end: float | None = None
+    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def of(
+        cls, name: str, *, dt: float = 1e-3, t_end: float | None = None, **overrides: Any
+    ) -> Source:
+        """A scenario name, or a ``.npz`` trajectory path (then no overrides)."""
+        if name.endswith(".npz"):
+            if overrides:
+                raise InputError(
+                    f"{name}: a trajectory file cannot take simulate overrides "
+                    f"({', '.join(overrides)}); give a scenario name"
+                )
+            return cls(trajectory=Path(name), dt=dt, t_end=t_end)
+        return cls(scenario=name, dt=dt, t_end=t_end, overrides=dict(overrides))
+
+    @property
+    def label(self) -> str:
+        """Scenario name, or the trajectory file's stem."""
+        return self.scenario if self.scenario else Path(str(self.trajectory)).stem
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperCase:
+    """One speed of the paper's test: a source and the FOSMO / SOSMO preset to run."""
+
+    label: str
+    source: Source
+    fosmo: str
+    sosmo: str
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperClaims:
+    """Thresholds that turn the paper's wording into checks (see ``studies.claims``).
+
+    ``chattering_window`` [s]: FOSMO's "chattering for t in [0, 2 s]" compares the RMS of
+    the 10 Hz high-passed force estimate in ``[chattering_start, window]`` with the rest of
+    the run; it holds when the ratio is at least ``chattering_ratio_min``. The first
+    ``chattering_start`` seconds are the start-up transient (convergence, not chattering;
+    ``smo.metrics`` leaves out the same 0.5 s). ``nrmse_max`` [% of mean
+    Fz]: "tracks Fx" holds when every wheel's force NRMSE after convergence is below it.
+    """
+
+    chattering_window: float = 2.0
+    chattering_start: float = 0.5
+    chattering_ratio_min: float = 2.0
+    nrmse_max: float = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperStudy:
+    """``kind = "paper"``: Section 5 of the paper on our car."""
+
+    cases: tuple[PaperCase, ...]
+    claims: PaperClaims
+    init: str = "preset"
+    compare_inits: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class ParetoStudy:
+    """``kind = "pareto"``: one Optuna tuning study per observer on the paper's scenarios.
+
+    ``baseline_presets`` are drawn on the fronts; the random sweep gets the same budget.
+    """
+
+    observers: tuple[str, ...]
+    scenarios: tuple[str, ...]
+    trials: int
+    batch: int
+    sampler: str
+    seed: int
+    nrmse_max: float
+    dt: float
+    t_end: float | None
+    baseline_presets: tuple[str, ...]
+    random_sweep: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class Heatmap:
+    """A gain grid (log-spaced ``x`` by ``y``) of one observer on one scenario.
+
+    The other gains come from ``fixed`` (numbers) or else from the preset ``fixed_from``
+    (resolved on the scenario's trajectory).
+    """
+
+    observer: str
+    scenario: str
+    x: str
+    y: str
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+    n: tuple[int, int]
+    fixed: dict[str, float]
+    metrics: tuple[str, ...]
+    fixed_from: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class MonteCarlo:
+    """Vehicle variants through the batched simulator; spreads of each preset's metrics."""
+
+    scenario: str
+    n: int
+    seed: int
+    variations: dict[str, tuple[float, float]]
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustnessStudy:
+    """``kind = "robustness"``: presets under sensor, road, model and scenario changes.
+
+    ``mismatch`` maps a condition label (e.g. ``"J +10 %"``) to the observer's model
+    error, an :class:`smo.Mismatch`.
+    """
+
+    presets: tuple[str, ...]
+    tuned_from: str | None
+    scenario: str
+    dt: float
+    t_end: float | None
+    encoders: tuple[str, ...]
+    angle_noise: tuple[float, ...]
+    surfaces: tuple[str, ...]
+    mismatch: dict[str, Mismatch]
+    scenarios: tuple[str, ...]
+    heatmaps: tuple[Heatmap, ...]
+    montecarlo: MonteCarlo | None
+
+
+@dataclasses.dataclass(frozen=True)
+class CompositeStudy:
+    """``kind = "composite"``: several studies in one report (the main job)."""
+
+    parts: tuple[Spec, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A validated study: its identity, its body and the hash of everything it reads."""
+
+    name: str
+    kind: str
+    title: str
+    description: str
+    path: Path | None
+    quick: bool
+    body: PaperStudy | ParetoStudy | RobustnessStudy | CompositeStudy
+    digest: str
+
+    def short_hash(self) -> str:
+        """First 12 hex digits of :attr:`digest`."""
+        return self.digest[:12]

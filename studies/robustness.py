@@ -108,7 +108,7 @@ class RobustnessFrames:
     presets : dict of str to Preset
         The presets run, by name, in report order.
     per_wheel : pandas.DataFrame
-        ``group, condition``, the ``smo.observe`` metrics, ``preset, init``: one row per
+        ``group, condition, preset, init`` and the ``smo.observe`` metrics: one row per
         condition x preset x wheel.
     summary : pandas.DataFrame
         :func:`summarise` of ``per_wheel`` per group, condition and preset.
@@ -142,11 +142,10 @@ def observe_presets(
 ) -> pd.DataFrame:
     """Metrics of every preset on one trajectory, each from its own ``init``.
 
-    :func:`smo.runs.run_presets`, with the columns in this study's CSV layout: the
-    ``smo.observe`` metrics (preset × wheel rows), then ``preset`` and ``init``.
+    :func:`smo.runs.run_presets`: ``preset, init`` and the ``smo.observe`` metrics, one
+    row per preset × wheel.
     """
-    m = run_presets(traj, presets.values(), encoder=encoder, mismatch=mismatch).metrics
-    return m[[c for c in m.columns if c not in ("preset", "init")] + ["preset", "init"]]
+    return run_presets(traj, presets.values(), encoder=encoder, mismatch=mismatch).metrics
 
 
 def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:

@@ -45,6 +45,11 @@ TABLE_COLUMNS = (
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add ``presets`` and ``observe`` to the ``smo-tune`` parser."""
+    _register_presets(sub, common)
+    _register_observe(sub, common)
+
+
+def _register_presets(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser(
         "presets",
         help="list or show observer gain presets",
@@ -76,6 +81,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     ps.add_argument("--trajectory", metavar="PATH.npz", help="resolve and check on this car")
     ps.set_defaults(func=cmd_presets_show)
 
+
+def _register_observe(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     o = sub.add_parser(
         "observe",
         parents=[common],

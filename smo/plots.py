@@ -112,66 +112,16 @@ def plot_wheels(
     for label, arr in series.items():
         if arr.shape != (n, 4):
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
-    span = t[-1] - t[0]
-    use_zoom = zoom is not None and 0 < zoom < span
-    fig = Figure(figsize=(15, 8.5) if use_zoom else (12, 8.5), layout="constrained")
+    zoom = zoom if zoom is not None and 0 < zoom < t[-1] - t[0] else None
+    fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5), layout="constrained")
     fig.suptitle(title, fontsize=13)
     subs = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)
-    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     handles: list[Any] = []
-    for j, (w, sf) in enumerate(zip(WHEELS, subs.ravel())):
-        if use_zoom:
-            ax, axz = sf.subplots(1, 2, width_ratios=[3, 1.2])
-        else:
-            ax, axz = sf.subplots(1, 1), None
-        sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
-        k = int(np.searchsorted(t, t[0] + zoom, side="right")) if axz is not None else n
-        for i, (label, arr) in enumerate(series.items()):
-            is_truth = truth is not None and i == 0
-            colour = "black" if is_truth else colours[(i - (truth is not None)) % len(colours)]
-            if is_truth:
-                style = {"color": colour, "lw": 2.2, "zorder": 3}
-            elif smooth:
-                style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
-            else:
-                style = {"color": colour, "lw": 0.9}
-            (h,) = ax.plot(t, arr[:, j], label=label, **style)
-            if j == 0:
-                handles.append(h)
-            if axz is not None:
-                axz.plot(t[:k], arr[:k, j], **style)
-            if smooth and not is_truth:
-                lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
-                lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
-                (h2,) = ax.plot(t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle)
-                if j == 0:
-                    handles.append(h2)
-                if axz is not None:
-                    axz.plot(t[:k], lp[:k], **lstyle)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-        ax.set_xlim(t[0], t[-1])
-        if axz is not None:
-            axz.set_xlabel("t [s]")
-            axz.set_title(f"first {zoom:g} s", fontsize=9)
-            axz.grid(alpha=0.3)
-            axz.set_xlim(t[0], t[0] + zoom)
-        if axz is not None:  # main panel: y range of the run after the zoom window
-            k = int(np.searchsorted(t, t[0] + zoom, side="right"))
-            if _set_ylim(
-                ax, [a[k:, j] for a in series.values()], [a[:k, j] for a in series.values()]
-            ):
-                ax.text(
-                    0.01,
-                    0.02,
-                    "start off scale: see zoom",
-                    transform=ax.transAxes,
-                    fontsize=8,
-                    color="0.3",
-                    va="bottom",
-                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5},
-                )
+    for j, sf in enumerate(subs.ravel()):
+        h = _wheel_panel(
+            sf, j, t, series, truth is not None, ylabel=ylabel, zoom=zoom, smooth=smooth
+        )
+        handles += h if j == 0 else []
     fig.legend(
         handles=handles,
         loc="outside lower center",
@@ -184,6 +134,70 @@ def plot_wheels(
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     return path
+
+
+def _wheel_panel(
+    sf: Any,
+    j: int,
+    t: np.ndarray,
+    series: dict[str, np.ndarray],
+    has_truth: bool,
+    *,
+    ylabel: str,
+    zoom: float | None,
+    smooth: float | None,
+) -> list[Any]:
+    """Wheel ``j`` on subfigure ``sf``: the run (and a zoom on the start); its handles."""
+    w = WHEELS[j]
+    if zoom:
+        ax, axz = sf.subplots(1, 2, width_ratios=[3, 1.2])
+    else:
+        ax, axz = sf.subplots(1, 1), None
+    sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
+    k = int(np.searchsorted(t, t[0] + zoom, side="right")) if zoom else t.size
+    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    handles = []
+    for i, (label, arr) in enumerate(series.items()):
+        is_truth = has_truth and i == 0
+        colour = "black" if is_truth else colours[(i - has_truth) % len(colours)]
+        if is_truth:
+            style = {"color": colour, "lw": 2.2, "zorder": 3}
+        elif smooth:
+            style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
+        else:
+            style = {"color": colour, "lw": 0.9}
+        handles += ax.plot(t, arr[:, j], label=label, **style)
+        if axz is not None:
+            axz.plot(t[:k], arr[:k, j], **style)
+        if smooth and not is_truth:
+            lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
+            lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
+            handles += ax.plot(t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle)
+            if axz is not None:
+                axz.plot(t[:k], lp[:k], **lstyle)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.set_xlim(t[0], t[-1])
+    if axz is None:
+        return handles
+    axz.set_xlabel("t [s]")
+    axz.set_title(f"first {zoom:g} s", fontsize=9)
+    axz.grid(alpha=0.3)
+    axz.set_xlim(t[0], t[0] + zoom)
+    # main panel: y range of the run after the zoom window
+    if _set_ylim(ax, [a[k:, j] for a in series.values()], [a[:k, j] for a in series.values()]):
+        ax.text(
+            0.01,
+            0.02,
+            "start off scale: see zoom",
+            transform=ax.transAxes,
+            fontsize=8,
+            color="0.3",
+            va="bottom",
+            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5},
+        )
+    return handles
 
 
 def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:

@@ -190,6 +190,71 @@ def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim
     )
 
 
+def _early_chattering(fo: pd.DataFrame, case: str, th: PaperClaims) -> Claim:
+    early = _nanmean(fo["chatter_early"])
+    late = _nanmean(fo["chatter_late"])
+    ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
+    detail = (
+        f"chattering {early:.3g} N in [{th.chattering_start:g}, "
+        f"{th.chattering_window:g} s] vs {late:.3g} N "
+        f"after (mean over wheels): ratio {ratio:.3g} (needs ≥ "
+        f"{th.chattering_ratio_min:g})"
+        if np.isfinite(ratio)
+        else "chattering undefined: no finite FOSMO estimate (diverged)"
+    )
+    return Claim(
+        "fosmo-early-chattering",
+        case,
+        f"FOSMO chatters for t in [0, {th.chattering_window:g} s]",
+        bool(np.isfinite(ratio) and ratio >= th.chattering_ratio_min),
+        ratio,
+        th.chattering_ratio_min,
+        "×",
+        detail,
+    )
+
+
+def _less_chattering(fo: pd.DataFrame, so: pd.DataFrame, case: str) -> Claim:
+    c_fo = _nanmean(fo["chattering"])
+    c_so = _nanmean(so["chattering"])
+    ratio = c_so / c_fo if c_fo > 0 else float("nan")
+    return Claim(
+        "sosmo-less-chattering",
+        case,
+        "SOSMO reduces the chattering of FOSMO",
+        bool(np.isfinite(ratio) and ratio < 1.0),
+        ratio,
+        1.0,
+        "×",
+        f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (mean over "
+        f"wheels): SOSMO/FOSMO = {ratio:.3g} (needs < 1)"
+        if np.isfinite(ratio)
+        else f"chattering SOSMO {c_so:.3g} N vs FOSMO undefined (diverged)",
+    )
+
+
+def _tracks(sub: pd.DataFrame, observer: str, case: str, th: PaperClaims) -> Claim:
+    nr = sub["nrmse_force"].astype(float)
+    worst = float(nr.max()) if nr.notna().all() else float("nan")
+    w_worst = str(sub.loc[nr.idxmax(), "wheel"]) if nr.notna().any() else "—"
+    detail = (
+        f"force NRMSE max {worst:.3g} % ({w_worst}), mean {float(nr.mean()):.3g} % "
+        f"(needs < {th.nrmse_max:g} % of mean Fz on every wheel)"
+        if np.isfinite(worst)
+        else "force NRMSE undefined on some wheel (never converged or diverged)"
+    )
+    return Claim(
+        f"{observer}-tracks-fx",
+        case,
+        f"{observer.upper()} tracks Fx",
+        bool(np.isfinite(worst) and worst < th.nrmse_max),
+        worst,
+        th.nrmse_max,
+        "%",
+        detail,
+    )
+
+
 def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
     """Check every claim on every case.
 
@@ -217,77 +282,16 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
             out.append(
                 _converges(fo, "fosmo", case, "FOSMO's force estimate converges in finite time")
             )
-            early = _nanmean(fo["chatter_early"])
-            late = _nanmean(fo["chatter_late"])
-            ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
-            detail = (
-                f"chattering {early:.3g} N in [{th.chattering_start:g}, "
-                f"{th.chattering_window:g} s] vs {late:.3g} N "
-                f"after (mean over wheels): ratio {ratio:.3g} (needs ≥ "
-                f"{th.chattering_ratio_min:g})"
-                if np.isfinite(ratio)
-                else "chattering undefined: no finite FOSMO estimate (diverged)"
-            )
-            out.append(
-                Claim(
-                    "fosmo-early-chattering",
-                    case,
-                    f"FOSMO chatters for t in [0, {th.chattering_window:g} s]",
-                    bool(np.isfinite(ratio) and ratio >= th.chattering_ratio_min),
-                    ratio,
-                    th.chattering_ratio_min,
-                    "×",
-                    detail,
-                )
-            )
+            out.append(_early_chattering(fo, case, th))
         if len(so):
             out.append(
                 _converges(so, "sosmo", case, "SOSMO's force estimate converges in finite time")
             )
         if len(fo) and len(so):
-            c_fo = _nanmean(fo["chattering"])
-            c_so = _nanmean(so["chattering"])
-            ratio = c_so / c_fo if c_fo > 0 else float("nan")
-            out.append(
-                Claim(
-                    "sosmo-less-chattering",
-                    case,
-                    "SOSMO reduces the chattering of FOSMO",
-                    bool(np.isfinite(ratio) and ratio < 1.0),
-                    ratio,
-                    1.0,
-                    "×",
-                    f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (mean over "
-                    f"wheels): SOSMO/FOSMO = {ratio:.3g} (needs < 1)"
-                    if np.isfinite(ratio)
-                    else f"chattering SOSMO {c_so:.3g} N vs FOSMO undefined (diverged)",
-                )
-            )
-        for obs, sub in (("fosmo", fo), ("sosmo", so)):
-            if not len(sub):
-                continue
-            nr = sub["nrmse_force"].astype(float)
-            worst = float(nr.max()) if nr.notna().all() else float("nan")
-            w_worst = str(sub.loc[nr.idxmax(), "wheel"]) if nr.notna().any() else "—"
-            holds = bool(np.isfinite(worst) and worst < th.nrmse_max)
-            detail = (
-                f"force NRMSE max {worst:.3g} % ({w_worst}), mean {float(nr.mean()):.3g} % "
-                f"(needs < {th.nrmse_max:g} % of mean Fz on every wheel)"
-                if np.isfinite(worst)
-                else "force NRMSE undefined on some wheel (never converged or diverged)"
-            )
-            out.append(
-                Claim(
-                    f"{obs}-tracks-fx",
-                    case,
-                    f"{obs.upper()} tracks Fx",
-                    holds,
-                    worst,
-                    th.nrmse_max,
-                    "%",
-                    detail,
-                )
-            )
+            out.append(_less_chattering(fo, so, case))
+        out += [
+            _tracks(sub, obs, case, th) for obs, sub in (("fosmo", fo), ("sosmo", so)) if len(sub)
+        ]
     return out
 
 
@@ -347,105 +351,143 @@ def differences(
         the paper's conditions our run violates.
     """
     lines: list[str] = []
-    alternatives = alternatives or {}
-    alt = {init: {(c.id, c.case): c for c in cl} for init, cl in alternatives.items()}
-
-    def failed(case: str, observer: str, name: str) -> pd.DataFrame | None:
-        c = conditions
-        g = c[(c["case"] == case) & (c["observer"] == observer) & (c["condition"] == name)]
-        return g[~g["holds"].astype(bool)] if len(g) and not g["holds"].all() else None
-
-    def gain(case: str, observer: str, name: str) -> float:
-        if metrics is None or name not in metrics.columns:
-            return float("nan")
-        g = metrics[(metrics["case"] == case) & (metrics["observer"] == observer)][name]
-        return float(g.abs().mean()) if len(g) else float("nan")
-
+    alt = {init: {(c.id, c.case): c for c in cl} for init, cl in (alternatives or {}).items()}
     for c in claims:
         if c.holds:
-            broken = [
-                (init, v[(c.id, c.case)])
-                for init, v in alt.items()
-                if (c.id, c.case) in v and not v[(c.id, c.case)].holds
-            ]
-            for init, a in broken:
-                lines.append(
-                    f"**{c.paper} ({c.case})** holds ({c.detail}), but not with the observer "
-                    f"start '{init}' for both observers ({a.detail}): the verdict depends on "
-                    "the start, which the paper gives only for SOSMO."
-                )
+            lines += _start_dependence(c, alt)
             continue
-        why = []
-        if c.id in ("fosmo-finite-time", "fosmo-tracks-fx"):
-            g = failed(c.case, "fosmo", "13")
-            if g is not None:
-                why.append(
-                    f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {g['lhs'].iloc[0]:.3g} rad/s "
-                    f"vs |x̃2(0)| up to {g['rhs'].max():.3g} rad/s): x̂1 cannot slide, and while "
-                    "it cannot, x̂3 integrates λ3·sign(e) unchecked and winds up"
-                )
-            if failed(c.case, "fosmo", "force-loop") is not None:
-                why.append(
-                    "the averaged force loop (eq. 14) is not Hurwitz: λ3 has the wrong sign for U"
-                )
-        if c.id in ("sosmo-finite-time", "sosmo-tracks-fx"):
-            g = failed(c.case, "sosmo", "24")
-            if g is not None:
-                why.append(
-                    f"β = {g['lhs'].iloc[0]:.3g} rad/s² is below the perturbation this run meets, "
-                    f"max|Φ| = r·max|Fx|/J up to {g['rhs'].max():.3g} rad/s² on "
-                    f"{', '.join(g['wheel'].astype(str))} (eqs. 24, 27): the sliding mode is "
-                    "lost while the force is that large and the estimate saturates at β/|U|"
-                )
-            g = failed(c.case, "sosmo", "28")
-            if g is not None:
-                why.append(
-                    f"α = {g['lhs'].iloc[0]:.3g} is far below the bound of eq. (28) "
-                    f"({g['rhs'].max():.3g} with f_max, p = 0.5): with so little α the "
-                    "super-twisting loop is weakly damped and circles the origin slowly"
-                )
-        if c.id in ("fosmo-early-chattering", "sosmo-less-chattering") and not np.isfinite(c.value):
-            why.append("FOSMO diverged (see its finite-time claim), so there is nothing to compare")
-        if c.id == "fosmo-early-chattering":
-            l3 = gain(c.case, "fosmo", "lambda3")
-            step = f" (|λ3|·dt = {l3 * dt:.3g} N per sample)" if dt and np.isfinite(l3) else ""
-            why.append(
-                "once converged, FOSMO's switching does not die out after the window: x̂3 "
-                f"integrates λ3·sign(e) for the whole run, so its ripple{step} stays"
-            )
-        if c.id == "sosmo-less-chattering":
-            beta, tau = gain(c.case, "sosmo", "beta"), gain(c.case, "sosmo", "tau")
-            l3 = gain(c.case, "fosmo", "lambda3")
-            bits = (
-                f"SOSMO's force estimate is U⁻¹·LPF_τ(z2) with z2 = ±β: the low-pass (τ = "
-                f"{tau * 1e3:.3g} ms) only thins a ±β = ±{beta:.3g} rad/s² square wave"
-                if np.isfinite(beta) and np.isfinite(tau)
-                else "SOSMO's force estimate is a low-passed switching signal"
-            )
-            if np.isfinite(l3) and dt:
-                bits += (
-                    f", whereas FOSMO's x̂3 is an integral that moves by |λ3|·dt = "
-                    f"{l3 * dt:.3g} N per sample"
-                )
-            why.append(bits)
+        why = _causes(c, conditions, metrics, dt)
         text = f"**{c.paper} ({c.case})** does not hold here: {c.detail}."
         if why:
             text += " What the conditions and gains point to: " + "; ".join(why) + "."
-        tried = [(init, v[(c.id, c.case)]) for init, v in alt.items() if (c.id, c.case) in v]
-        flips = [(init, a) for init, a in tried if a.holds]
-        for init, a in flips:
-            text += (
-                f" *Tested:* with the start '{init}' for both observers it holds ({a.detail}), "
-                "so the start is enough to explain the difference."
-            )
-        if tried and not flips:
-            text += (
-                " *Tested:* it does not hold with the other starts tried either ("
-                + ", ".join(f"'{init}'" for init, _ in tried)
-                + "), so the start does not explain it."
-            )
-        lines.append(text)
-    # the paper's conditions our runs violate (its proofs then do not cover the run)
+        lines.append(text + _tested(c, alt))
+    return lines + _violations(conditions)
+
+
+Alternatives = dict[str, dict[tuple[str, str], Claim]]
+
+
+def _start_dependence(c: Claim, alt: Alternatives) -> list[str]:
+    """A claim that holds, but not with another start: one line per such start."""
+    return [
+        f"**{c.paper} ({c.case})** holds ({c.detail}), but not with the observer "
+        f"start '{init}' for both observers ({v[(c.id, c.case)].detail}): the verdict "
+        "depends on the start, which the paper gives only for SOSMO."
+        for init, v in alt.items()
+        if (c.id, c.case) in v and not v[(c.id, c.case)].holds
+    ]
+
+
+def _tested(c: Claim, alt: Alternatives) -> str:
+    """What rerunning a failed claim from the other starts showed."""
+    tried = [(init, v[(c.id, c.case)]) for init, v in alt.items() if (c.id, c.case) in v]
+    flips = [(init, a) for init, a in tried if a.holds]
+    text = "".join(
+        f" *Tested:* with the start '{init}' for both observers it holds ({a.detail}), "
+        "so the start is enough to explain the difference."
+        for init, a in flips
+    )
+    if tried and not flips:
+        text += (
+            " *Tested:* it does not hold with the other starts tried either ("
+            + ", ".join(f"'{init}'" for init, _ in tried)
+            + "), so the start does not explain it."
+        )
+    return text
+
+
+def _failed(conditions: pd.DataFrame, case: str, observer: str, name: str) -> pd.DataFrame | None:
+    """The wheels on which condition ``name`` fails, None if it holds on all."""
+    c = conditions
+    g = c[(c["case"] == case) & (c["observer"] == observer) & (c["condition"] == name)]
+    return g[~g["holds"].astype(bool)] if len(g) and not g["holds"].all() else None
+
+
+def _gain(metrics: pd.DataFrame | None, case: str, observer: str, name: str) -> float:
+    """Mean |gain| of an observer at a case (NaN if unknown)."""
+    if metrics is None or name not in metrics.columns:
+        return float("nan")
+    g = metrics[(metrics["case"] == case) & (metrics["observer"] == observer)][name]
+    return float(g.abs().mean()) if len(g) else float("nan")
+
+
+def _causes(
+    c: Claim, conditions: pd.DataFrame, metrics: pd.DataFrame | None, dt: float | None
+) -> list[str]:
+    """What the conditions and gains point to for a claim that does not hold."""
+    why = []
+    if c.id in ("fosmo-finite-time", "fosmo-tracks-fx"):
+        why += _fosmo_causes(conditions, c.case)
+    if c.id in ("sosmo-finite-time", "sosmo-tracks-fx"):
+        why += _sosmo_causes(conditions, c.case)
+    if c.id in ("fosmo-early-chattering", "sosmo-less-chattering") and not np.isfinite(c.value):
+        why.append("FOSMO diverged (see its finite-time claim), so there is nothing to compare")
+    if c.id == "fosmo-early-chattering":
+        l3 = _gain(metrics, c.case, "fosmo", "lambda3")
+        step = f" (|λ3|·dt = {l3 * dt:.3g} N per sample)" if dt and np.isfinite(l3) else ""
+        why.append(
+            "once converged, FOSMO's switching does not die out after the window: x̂3 "
+            f"integrates λ3·sign(e) for the whole run, so its ripple{step} stays"
+        )
+    if c.id == "sosmo-less-chattering":
+        why.append(_ripple_cause(metrics, c.case, dt))
+    return why
+
+
+def _fosmo_causes(conditions: pd.DataFrame, case: str) -> list[str]:
+    why = []
+    g = _failed(conditions, case, "fosmo", "13")
+    if g is not None:
+        why.append(
+            f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {g['lhs'].iloc[0]:.3g} rad/s "
+            f"vs |x̃2(0)| up to {g['rhs'].max():.3g} rad/s): x̂1 cannot slide, and while "
+            "it cannot, x̂3 integrates λ3·sign(e) unchecked and winds up"
+        )
+    if _failed(conditions, case, "fosmo", "force-loop") is not None:
+        why.append("the averaged force loop (eq. 14) is not Hurwitz: λ3 has the wrong sign for U")
+    return why
+
+
+def _sosmo_causes(conditions: pd.DataFrame, case: str) -> list[str]:
+    why = []
+    g = _failed(conditions, case, "sosmo", "24")
+    if g is not None:
+        why.append(
+            f"β = {g['lhs'].iloc[0]:.3g} rad/s² is below the perturbation this run meets, "
+            f"max|Φ| = r·max|Fx|/J up to {g['rhs'].max():.3g} rad/s² on "
+            f"{', '.join(g['wheel'].astype(str))} (eqs. 24, 27): the sliding mode is "
+            "lost while the force is that large and the estimate saturates at β/|U|"
+        )
+    g = _failed(conditions, case, "sosmo", "28")
+    if g is not None:
+        why.append(
+            f"α = {g['lhs'].iloc[0]:.3g} is far below the bound of eq. (28) "
+            f"({g['rhs'].max():.3g} with f_max, p = 0.5): with so little α the "
+            "super-twisting loop is weakly damped and circles the origin slowly"
+        )
+    return why
+
+
+def _ripple_cause(metrics: pd.DataFrame | None, case: str, dt: float | None) -> str:
+    beta, tau = _gain(metrics, case, "sosmo", "beta"), _gain(metrics, case, "sosmo", "tau")
+    l3 = _gain(metrics, case, "fosmo", "lambda3")
+    bits = (
+        f"SOSMO's force estimate is U⁻¹·LPF_τ(z2) with z2 = ±β: the low-pass (τ = "
+        f"{tau * 1e3:.3g} ms) only thins a ±β = ±{beta:.3g} rad/s² square wave"
+        if np.isfinite(beta) and np.isfinite(tau)
+        else "SOSMO's force estimate is a low-passed switching signal"
+    )
+    if np.isfinite(l3) and dt:
+        bits += (
+            f", whereas FOSMO's x̂3 is an integral that moves by |λ3|·dt = "
+            f"{l3 * dt:.3g} N per sample"
+        )
+    return bits
+
+
+def _violations(conditions: pd.DataFrame) -> list[str]:
+    """The paper's conditions our runs violate (its proofs then do not cover the run)."""
+    lines = []
     skip = {"lambda3-rule", "19-20", "28"}  # reported in the table; see smo.conditions
     for (case, observer), grp in conditions.groupby(["case", "observer"], sort=False):
         parts = []

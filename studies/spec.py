@@ -287,51 +287,10 @@ def _robustness(root: Table) -> RobustnessStudy:
     noise = co.float_list("angle_noise", default=[], ge=0)
     surfaces = co.str_list("surfaces", default=[])
     scenarios = co.str_list("scenarios", default=[])
-    mism: dict[str, Mismatch] = {}
-    for m in co.tables("mismatch"):
-        label = m.str("label")
-        if label in mism:
-            raise m.error("label", "distinct from the other mismatch labels", label)
-        mism[label] = Mismatch(
-            radius=m.float("radius", default=1.0, gt=0),
-            inertia=m.float("inertia", default=1.0, gt=0),
-        )
-        m.done()
+    mism = _mismatches(co)
     co.done()
-    heatmaps = []
-    for h in root.tables("heatmaps"):
-        observer = h.str("observer", choices=OBSERVERS)
-        hm = Heatmap(
-            observer=observer,
-            scenario=h.npz(h.str("scenario", default=scenario)),
-            x=h.str("x"),
-            y=h.str("y"),
-            x_range=h.range("x_range"),
-            y_range=h.range("y_range"),
-            n=tuple(h.int_list("n", length=2, ge=2)),  # type: ignore[arg-type]
-            fixed={
-                k: h.sub("fixed").float(k, gt=0)
-                for k in h.get("fixed", default={}, kind=dict, what="a table of gain values")
-            },
-            fixed_from=h.str("fixed_from", default=None),
-            metrics=tuple(h.str_list("metrics", default=["t_conv", "chattering", "nrmse_force"])),
-        )
-        h.done()
-        heatmaps.append(hm)
-    mc = None
-    if "montecarlo" in root.raw:
-        m = root.table("montecarlo")
-        var_raw = m.get("variations", kind=dict, what="a table name = [low, high]")
-        variations = {}
-        for k in var_raw:
-            variations[k] = m.sub("variations").range(k, positive=False)
-        mc = MonteCarlo(
-            scenario=m.str("scenario", default=scenario),  # simulate_batch: a name
-            n=m.int("n", ge=2),
-            seed=m.int("seed", default=0, ge=0),
-            variations=variations,
-        )
-        m.done()
+    heatmaps = tuple(_heatmap(h, scenario) for h in root.tables("heatmaps"))
+    mc = _montecarlo(root.table("montecarlo"), scenario) if "montecarlo" in root.raw else None
     return RobustnessStudy(
         tuple(presets),
         tuned_from,
@@ -343,9 +302,57 @@ def _robustness(root: Table) -> RobustnessStudy:
         tuple(surfaces),
         mism,
         tuple(scenarios),
-        tuple(heatmaps),
+        heatmaps,
         mc,
     )
+
+
+def _mismatches(co: Table) -> dict[str, Mismatch]:
+    """``[[conditions.mismatch]]``: label -> ``smo.Mismatch`` (labels distinct)."""
+    out: dict[str, Mismatch] = {}
+    for m in co.tables("mismatch"):
+        label = m.str("label")
+        if label in out:
+            raise m.error("label", "distinct from the other mismatch labels", label)
+        out[label] = Mismatch(
+            radius=m.float("radius", default=1.0, gt=0),
+            inertia=m.float("inertia", default=1.0, gt=0),
+        )
+        m.done()
+    return out
+
+
+def _heatmap(h: Table, scenario: str) -> Heatmap:
+    """One ``[[heatmaps]]`` table; the scenario defaults to the conditions' one."""
+    fixed = h.get("fixed", default={}, kind=dict, what="a table of gain values")
+    hm = Heatmap(
+        observer=h.str("observer", choices=OBSERVERS),
+        scenario=h.npz(h.str("scenario", default=scenario)),
+        x=h.str("x"),
+        y=h.str("y"),
+        x_range=h.range("x_range"),
+        y_range=h.range("y_range"),
+        n=tuple(h.int_list("n", length=2, ge=2)),  # type: ignore[arg-type]
+        fixed={k: h.sub("fixed").float(k, gt=0) for k in fixed},
+        fixed_from=h.str("fixed_from", default=None),
+        metrics=tuple(h.str_list("metrics", default=["t_conv", "chattering", "nrmse_force"])),
+    )
+    h.done()
+    return hm
+
+
+def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
+    """The ``[montecarlo]`` table: ``variations = {field = [low, high]}``."""
+    var_raw = m.get("variations", kind=dict, what="a table name = [low, high]")
+    variations = {k: m.sub("variations").range(k, positive=False) for k in var_raw}
+    mc = MonteCarlo(
+        scenario=m.str("scenario", default=scenario),  # simulate_batch: a name
+        n=m.int("n", ge=2),
+        seed=m.int("seed", default=0, ge=0),
+        variations=variations,
+    )
+    m.done()
+    return mc
 
 
 def _composite(root: Table, *, quick: bool) -> CompositeStudy:

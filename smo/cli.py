@@ -24,6 +24,7 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, presets
+from .gains import FOSMOGains
 from .observe import INITS
 from .runs import load_presets, run_presets
 
@@ -163,11 +164,10 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
     _print_table(("gain", *WHEELS), rows, prefix="# ")
     if traj is not None:
         b = conditions.bounds(traj, x2_hat0=preset.init)
-        check = (
-            conditions.check_fosmo(gains, b)
-            if preset.observer == "fosmo"
-            else conditions.check_sosmo(gains, b)
-        )
+        if isinstance(gains, FOSMOGains):
+            check = conditions.check_fosmo(gains, b)
+        else:
+            check = conditions.check_sosmo(gains, b)
         print()
         print("# convergence conditions (smo.conditions) on this trajectory:")
         crow = [
@@ -216,7 +216,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     written = [write_text(out / "metrics.csv", metrics.to_csv(index=False))]
     if not args.no_plots:
-        from .plots import plot_result
+        from .plots import plot_result  # matplotlib: loaded only when drawing
 
         scen = traj.meta.get("scenario")
         scen = scen.get("name") if isinstance(scen, dict) else scen

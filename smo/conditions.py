@@ -481,7 +481,7 @@ def derive_fosmo(
     return FOSMOGains.from_damping(l1[None, :], l2[None, :], zeta, b.U)
 
 
-def levant(L: Any, *, tau: float = 0.05) -> SOSMOGains:
+def levant(L: Any, *, tau: Any = 0.05) -> SOSMOGains:
     """Levant's differentiator rule: :math:`\\alpha = 1.5\\sqrt{L}`, :math:`\\beta = 1.1 L`.
 
     Parameters
@@ -489,7 +489,7 @@ def levant(L: Any, *, tau: float = 0.05) -> SOSMOGains:
     L : float or array_like, shape ([B or 1] x [4 or 1])
         Bound [rad/s²] on the second derivative of the measured angle's unknown part
         (here the perturbation :math:`|\\Phi|`, see :class:`Bounds`), > 0.
-    tau : float
+    tau : float or array_like, shape ([B or 1] x [4 or 1])
         Low-pass time constant [s] of the force estimate.
 
     Returns

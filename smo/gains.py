@@ -17,12 +17,15 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from models.errors import InputError
 from models.trajectory import WHEELS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["FOSMOGains", "SOSMOGains", "Gains", "gains_from_dict"]
 
@@ -135,7 +138,7 @@ class Gains:
         return cls(**out)
 
     # -- reporting ---------------------------------------------------------------------
-    def to_frame(self):  # -> pandas.DataFrame
+    def to_frame(self) -> pd.DataFrame:
         """One row per setting (column ``setting``), one column per field.
 
         A field that is equal on the four wheels of every setting gives one column named
@@ -154,7 +157,7 @@ class Gains:
                     cols[f"{f}_{w}"] = arr[:, j].copy()
         return pd.DataFrame(cols)
 
-    def lane_frame(self):  # -> pandas.DataFrame
+    def lane_frame(self) -> pd.DataFrame:
         """One row per setting x wheel (columns ``setting``, ``wheel`` and each field)."""
         import pandas as pd
 

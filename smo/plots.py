@@ -115,7 +115,7 @@ def plot_wheels(
     zoom = zoom if zoom is not None and 0 < zoom < t[-1] - t[0] else None
     fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5), layout="constrained")
     fig.suptitle(title, fontsize=13)
-    subs = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)
+    subs: Any = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)  # (2, 2) array
     handles: list[Any] = []
     for j, sf in enumerate(subs.ravel()):
         h = _wheel_panel(

@@ -363,7 +363,7 @@ def _thin(front: pd.DataFrame, n: int) -> pd.DataFrame:
 
 def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
     """Sentences with numbers: the knee preset against the best paper preset."""
-    out = []
+    out: list[str] = []
     paper = cmp[cmp["kind"] == "paper"]
     tuned = cmp[cmp["kind"].str.startswith("tuned")]
     if not len(paper) or not len(tuned):

@@ -12,7 +12,7 @@ importing :mod:`studies` stays light.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -112,7 +112,7 @@ def wheels_from_frame(
     ylabel, title, zoom
         As :func:`smo.plots.plot_wheels`.
     """
-    from smo.plots import plot_wheels
+    from smo.plots import plot_wheels  # matplotlib: loaded only when drawing
 
     truth = estimates[[f"{quantity}_{w}" for w in WHEELS]].to_numpy(float)
     est = estimates[[f"{quantity}_hat_{w}" for w in WHEELS]].to_numpy(float)
@@ -179,7 +179,7 @@ def heatmap(
     ax.set(xlabel=xlabel, ylabel=ylabel)
     cb = fig.colorbar(mesh, ax=ax)
     cb.set_label(zlabel)
-    handles = []
+    handles: list[Any] = []
     if marks:
         for k, (label, (mx, my)) in enumerate(marks.items()):
             handles += ax.plot(

@@ -57,6 +57,7 @@ class Context:
         else:
             from models.simulate import simulate  # MuJoCo: loaded only when needed
 
+            assert src.scenario is not None  # a Source has a scenario or a trajectory
             t0 = time.perf_counter()
             log.info(
                 "simulating %s (dt %g s%s) ...",

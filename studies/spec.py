@@ -164,10 +164,10 @@ def from_dict(
     root = Table(merged, fname, "", base=path.parent if path else Path.cwd())
     root.allow("quick")
     study = root.table("study")
-    name = study.str("name")
-    kind = study.str("kind", choices=KINDS)
-    title = study.str("title", default=name)
-    description = study.str("description", default="")
+    name = study.string("name")
+    kind = study.string("kind", choices=KINDS)
+    title = study.string("title", default=name)
+    description = study.string("description", default="")
     study.done()
     body: Any
     if kind == "paper":
@@ -192,7 +192,7 @@ def from_dict(
 # kinds
 # ---------------------------------------------------------------------------------------
 def _source(t: Table, sim: dict[str, Any]) -> Source:
-    scenario = t.str("scenario", default=None)
+    scenario = t.string("scenario", default=None)
     trajectory = t.path("trajectory", default=None)
     if (scenario is None) == (trajectory is None):
         raise t.error("scenario", "exactly one of 'scenario' or 'trajectory' (a .npz file)")
@@ -210,9 +210,9 @@ def _source(t: Table, sim: dict[str, Any]) -> Source:
 def _simulation(root: Table) -> dict[str, Any]:
     sim = root.table("simulation", default={})
     out = {
-        "dt": sim.float("dt", default=1e-3, gt=0, le=0.01),
-        "seed": sim.int("seed", default=0, ge=0),
-        "t_end": sim.float("t_end", default=None, gt=0),
+        "dt": sim.number("dt", default=1e-3, gt=0, le=0.01),
+        "seed": sim.integer("seed", default=0, ge=0),
+        "t_end": sim.number("t_end", default=None, gt=0),
     }
     sim.done()
     return out
@@ -222,25 +222,25 @@ def _paper(root: Table) -> PaperStudy:
     sim = _simulation(root)
     cases = []
     for c in root.tables("cases"):
-        label = c.str("label")
+        label = c.string("label")
         src = _source(c, sim)
-        fosmo = c.str("fosmo")
-        sosmo = c.str("sosmo")
+        fosmo = c.string("fosmo")
+        sosmo = c.string("sosmo")
         c.done()
         cases.append(PaperCase(label, src, fosmo, sosmo))
     if not cases:
         raise root.error("cases", "at least one [[cases]] table")
     cl = root.table("claims", default={})
     claims = PaperClaims(
-        chattering_window=cl.float("chattering_window", default=2.0, gt=0),
-        chattering_start=cl.float("chattering_start", default=0.5, ge=0),
-        chattering_ratio_min=cl.float("chattering_ratio_min", default=2.0, gt=0),
-        nrmse_max=cl.float("nrmse_max", default=10.0, gt=0),
+        chattering_window=cl.number("chattering_window", default=2.0, gt=0),
+        chattering_start=cl.number("chattering_start", default=0.5, ge=0),
+        chattering_ratio_min=cl.number("chattering_ratio_min", default=2.0, gt=0),
+        nrmse_max=cl.number("nrmse_max", default=10.0, gt=0),
     )
     cl.done()
     ob = root.table("observer", default={})
-    init = ob.str("init", default="preset", choices=INITS)
-    compare = ob.str_list("compare_inits", default=[], choices=INITS)
+    init = ob.string("init", default="preset", choices=INITS)
+    compare = ob.strings("compare_inits", default=[], choices=INITS)
     ob.done()
     return PaperStudy(tuple(cases), claims, init, tuple(c for c in compare if c != init))
 
@@ -248,17 +248,17 @@ def _paper(root: Table) -> PaperStudy:
 def _pareto(root: Table) -> ParetoStudy:
     sim = _simulation(root)
     tu = root.table("tuning")
-    observers = tu.str_list("observers", default=list(OBSERVERS), choices=OBSERVERS)
-    scenarios = [tu.npz(n) for n in tu.str_list("scenarios", default=["chicane-60", "chicane-80"])]
-    trials = tu.int("trials", ge=1)
-    batch = tu.int("batch", default=64, ge=1)
-    sampler = tu.str("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
-    seed = tu.int("seed", default=0, ge=0)
-    nrmse_max = tu.float("nrmse_max", default=10.0, gt=0)
+    observers = tu.strings("observers", default=list(OBSERVERS), choices=OBSERVERS)
+    scenarios = [tu.npz(n) for n in tu.strings("scenarios", default=["chicane-60", "chicane-80"])]
+    trials = tu.integer("trials", ge=1)
+    batch = tu.integer("batch", default=64, ge=1)
+    sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
+    seed = tu.integer("seed", default=0, ge=0)
+    nrmse_max = tu.number("nrmse_max", default=10.0, gt=0)
     tu.done()
     bl = root.table("baseline", default={})
-    presets = bl.str_list("presets", default=[])
-    random_sweep = bl.bool("random_sweep", default=True)
+    presets = bl.strings("presets", default=[])
+    random_sweep = bl.boolean("random_sweep", default=True)
     bl.done()
     return ParetoStudy(
         tuple(observers),
@@ -278,15 +278,15 @@ def _pareto(root: Table) -> ParetoStudy:
 def _robustness(root: Table) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
-    presets = pr.str_list("paper")
-    tuned_from = pr.str("tuned_from", default=None)
+    presets = pr.strings("paper")
+    tuned_from = pr.string("tuned_from", default=None)
     pr.done()
     co = root.table("conditions", default={})
-    scenario = co.npz(co.str("scenario", default="chicane-60"))
-    encoders = co.str_list("encoders", default=[])
-    noise = co.float_list("angle_noise", default=[], ge=0)
-    surfaces = co.str_list("surfaces", default=[])
-    scenarios = co.str_list("scenarios", default=[])
+    scenario = co.npz(co.string("scenario", default="chicane-60"))
+    encoders = co.strings("encoders", default=[])
+    noise = co.numbers("angle_noise", default=[], ge=0)
+    surfaces = co.strings("surfaces", default=[])
+    scenarios = co.strings("scenarios", default=[])
     mism = _mismatches(co)
     co.done()
     heatmaps = tuple(_heatmap(h, scenario) for h in root.tables("heatmaps"))
@@ -311,12 +311,12 @@ def _mismatches(co: Table) -> dict[str, Mismatch]:
     """``[[conditions.mismatch]]``: label -> ``smo.Mismatch`` (labels distinct)."""
     out: dict[str, Mismatch] = {}
     for m in co.tables("mismatch"):
-        label = m.str("label")
+        label = m.string("label")
         if label in out:
             raise m.error("label", "distinct from the other mismatch labels", label)
         out[label] = Mismatch(
-            radius=m.float("radius", default=1.0, gt=0),
-            inertia=m.float("inertia", default=1.0, gt=0),
+            radius=m.number("radius", default=1.0, gt=0),
+            inertia=m.number("inertia", default=1.0, gt=0),
         )
         m.done()
     return out
@@ -326,16 +326,16 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
     """One ``[[heatmaps]]`` table; the scenario defaults to the conditions' one."""
     fixed = h.get("fixed", default={}, kind=dict, what="a table of gain values")
     hm = Heatmap(
-        observer=h.str("observer", choices=OBSERVERS),
-        scenario=h.npz(h.str("scenario", default=scenario)),
-        x=h.str("x"),
-        y=h.str("y"),
-        x_range=h.range("x_range"),
-        y_range=h.range("y_range"),
-        n=tuple(h.int_list("n", length=2, ge=2)),  # type: ignore[arg-type]
-        fixed={k: h.sub("fixed").float(k, gt=0) for k in fixed},
-        fixed_from=h.str("fixed_from", default=None),
-        metrics=tuple(h.str_list("metrics", default=["t_conv", "chattering", "nrmse_force"])),
+        observer=h.string("observer", choices=OBSERVERS),
+        scenario=h.npz(h.string("scenario", default=scenario)),
+        x=h.string("x"),
+        y=h.string("y"),
+        x_range=h.interval("x_range"),
+        y_range=h.interval("y_range"),
+        n=tuple(h.integers("n", length=2, ge=2)),  # type: ignore[arg-type]
+        fixed={k: h.sub("fixed").number(k, gt=0) for k in fixed},
+        fixed_from=h.string("fixed_from", default=None),
+        metrics=tuple(h.strings("metrics", default=["t_conv", "chattering", "nrmse_force"])),
     )
     h.done()
     return hm
@@ -344,11 +344,11 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
 def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
     """The ``[montecarlo]`` table: ``variations = {field = [low, high]}``."""
     var_raw = m.get("variations", kind=dict, what="a table name = [low, high]")
-    variations = {k: m.sub("variations").range(k, positive=False) for k in var_raw}
+    variations = {k: m.sub("variations").interval(k, positive=False) for k in var_raw}
     mc = MonteCarlo(
-        scenario=m.str("scenario", default=scenario),  # simulate_batch: a name
-        n=m.int("n", ge=2),
-        seed=m.int("seed", default=0, ge=0),
+        scenario=m.string("scenario", default=scenario),  # simulate_batch: a name
+        n=m.integer("n", ge=2),
+        seed=m.integer("seed", default=0, ge=0),
         variations=variations,
     )
     m.done()
@@ -358,7 +358,7 @@ def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
 def _composite(root: Table, *, quick: bool) -> CompositeStudy:
     parts = []
     for p in root.tables("parts"):
-        study = p.str("study")
+        study = p.string("study")
         over = p.get("overrides", default={}, kind=dict, what="a table of overrides")
         quick_over = p.get("quick", default={}, kind=dict, what="a table of overrides")
         p.done()

@@ -80,7 +80,7 @@ class Table:
             raise self.error(key, what, v)
         return v
 
-    def str(self, key: str, *, default: Any = REQUIRED, choices: tuple | None = None) -> Any:
+    def string(self, key: str, *, default: Any = REQUIRED, choices: tuple | None = None) -> Any:
         """A string, optionally one of ``choices``."""
         what = f"one of {', '.join(choices)}" if choices else "a string"
         v = self.get(key, default=default, kind=str, what=what)
@@ -88,7 +88,7 @@ class Table:
             raise self.error(key, what, v)
         return v
 
-    def float(
+    def number(
         self,
         key: str,
         *,
@@ -112,7 +112,7 @@ class Table:
             hi=le,
         )
 
-    def int(self, key: str, *, default: Any = REQUIRED, ge: int | None = None) -> Any:
+    def integer(self, key: str, *, default: Any = REQUIRED, ge: int | None = None) -> Any:
         """An integer ``>= ge``."""
         what = "an integer" + _bounds(None, ge, None)
         v = self.get(key, default=default, kind=int, what=what)
@@ -120,7 +120,7 @@ class Table:
             raise self.error(key, what, v)
         return v
 
-    def bool(self, key: str, *, default: Any = REQUIRED) -> Any:
+    def boolean(self, key: str, *, default: Any = REQUIRED) -> Any:
         """``true`` or ``false``."""
         return self.get(key, default=default, kind=bool, what="true or false")
 
@@ -138,7 +138,7 @@ class Table:
             return str(self.base / name)
         return name
 
-    def str_list(
+    def strings(
         self, key: str, *, default: Any = REQUIRED, choices: tuple | None = None
     ) -> list[str]:
         """A list of strings, optionally each one of ``choices``."""
@@ -148,9 +148,7 @@ class Table:
             raise self.error(key, what, v)
         return list(v)
 
-    def float_list(
-        self, key: str, *, default: Any = REQUIRED, ge: float | None = None
-    ) -> list[float]:
+    def numbers(self, key: str, *, default: Any = REQUIRED, ge: float | None = None) -> list[float]:
         """A list of finite numbers, each ``>= ge``."""
         v = self.get(key, default=default, kind=list, what="a list of numbers")
         return [
@@ -158,7 +156,7 @@ class Table:
             for i, x in enumerate(v)
         ]
 
-    def int_list(self, key: str, *, length: int, ge: int) -> list[int]:
+    def integers(self, key: str, *, length: int, ge: int) -> list[int]:
         """A list of ``length`` integers, each ``>= ge``."""
         what = f"a list of {length} integers >= {ge}"
         v = self.get(key, kind=list, what=what)
@@ -168,7 +166,7 @@ class Table:
             raise self.error(key, what, v)
         return list(v)
 
-    def range(self, key: str, *, positive: bool = True) -> tuple[float, float]:
+    def interval(self, key: str, *, positive: bool = True) -> tuple[float, float]:
         """``[low, high]`` with ``low < high`` (and ``0 < low`` if ``positive``)."""
         what = "[low, high] with " + ("0 < low < high" if positive else "low < high")
         v = self.get(key, kind=list, what=what)

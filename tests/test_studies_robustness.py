@@ -13,6 +13,7 @@ from models.synthetic import synthetic
 from studies import robustness
 from studies import spec as spec_mod
 from studies.runner import run
+from studies.schema import Source
 
 STUDY = """
 [study]
@@ -126,3 +127,101 @@ def test_beta_against_the_analytic_perturbation(built):
     row = b.iloc[0]
     np.testing.assert_allclose(row["phi_max_rad_s2"], 0.29 * row["fx_max_abs_N"] / 0.9, rtol=1e-6)
     assert bool(row["beta_covers_phi"]) == (row["beta_rad_s2"] > row["phi_max_rad_s2"])
+
+
+def test_conditions_one_change_at_a_time(tmp_path):
+    import smo
+    from models.encoder import Encoder
+
+    (tmp_path / "r.toml").write_text(
+        STUDY.replace("[observer_start]\n", "")
+        .replace('scenario = "s.npz"', 'scenario = "chicane-60"\nsurfaces = ["wet"]')
+        .replace("[[heatmaps]]", 'scenarios = ["brake"]\n[[heatmaps]]')
+    )
+    conds = robustness.conditions(spec_mod.load(tmp_path / "r.toml").body)
+    assert [(c.group, c.label) for c in conds] == [
+        ("baseline", "chicane-60, ideal sensor"),
+        ("encoder", "abs-48"),
+        ("angle noise", "noise 0.02 rad"),
+        ("road", "road wet"),
+        ("model mismatch", "J +10 %"),
+        ("scenario", "brake"),
+    ]
+    base, enc, noise, road, mism, scen = conds
+    assert base.encoder is None and base.mismatch is None and enc.source == base.source
+    assert isinstance(noise.encoder, Encoder) and noise.encoder.noise_std == 0.02
+    assert road.source.overrides == {"surface": "wet"} and road.source.scenario == "chicane-60"
+    assert isinstance(mism.mismatch, smo.Mismatch) and mism.mismatch.inertia.tolist() == [1.1] * 4
+    assert scen.source.scenario == "brake" and scen.encoder is None
+
+
+def test_start_errors_of_a_finite_difference_start():
+    from models.encoder import Encoder, encoder
+    from smo import presets
+
+    tr = synthetic("constant", duration=0.2, omega0=57.0)
+    src = Source(trajectory="x.npz")
+
+    class Ctx:
+        def trajectory(self, s):
+            return tr
+
+    conds = [
+        robustness.Condition("baseline", "ideal", src),
+        robustness.Condition("encoder", "fine", src, encoder=Encoder()),
+        robustness.Condition("encoder", "abs-48", src, encoder=encoder("abs-48")),
+    ]
+    fd = {"f": presets.load("paper-fosmo-60")}  # init = finite-difference
+    e = robustness.start_errors(conds, fd, Ctx())
+    assert list(e["condition"]) == ["fine", "abs-48"]  # only sensor conditions
+    assert e["error_max"].iloc[0] < 0.5  # the true angle: (phi_1 - phi_0)/dt ~ omega(0)
+    # one 48-tooth count (2 pi / 48 rad) per 1 ms or none: at least 57 rad/s off
+    assert e["error_max"].iloc[1] >= 57.0 - 0.5
+    none = robustness.start_errors(conds, {"s": presets.load("paper-sosmo-60")}, Ctx())
+    assert none.empty and list(none.columns) == ["condition", "error_max"]
+
+
+def test_preset_verdict_lines():
+    summ = pd.DataFrame(
+        {
+            "group": ["baseline", "encoder", "road", "baseline"],
+            "condition": ["base", "abs-48", "road wet", "base"],
+            "preset": ["a", "a", "a", "b"],
+            "t_conv": [0.5, 12.0, 0.7, 12.0],
+            "chattering": [2.0, np.nan, 3.0, 50.0],
+            "n_unconverged": [0, 4, 0, 4],
+            "n_diverged": [0, 4, 0, 0],
+        }
+    )
+    assert robustness.preset_verdict(summ, "a") == (
+        "`a`: baseline t_conv 0.5 s, chattering 2 N; diverges under abs-48."
+    )
+    assert robustness.preset_verdict(summ, "b") == "`b`: does not converge in the baseline."
+    assert robustness.preset_verdict(summ, "c") is None
+
+
+def test_heatmap_marks_say_when_a_presets_other_gains_differ():
+    from smo import presets
+
+    tr = synthetic("constant", duration=0.6, omega0=57.0, fx=100.0)
+    (hm,) = spec_mod.from_dict(
+        {
+            "study": {"name": "h", "kind": "robustness"},
+            "presets": {"paper": []},
+            "heatmaps": [
+                {
+                    "observer": "sosmo",
+                    "x": "alpha",
+                    "y": "beta",
+                    "x_range": [1.0, 20.0],
+                    "y_range": [50.0, 500.0],
+                    "n": [2, 2],
+                    "fixed": {"tau": 0.03},
+                }
+            ],
+        }
+    ).body.heatmaps
+    ps = {n: presets.load(n) for n in ("paper-sosmo-80", "paper-fosmo-60")}
+    h = robustness.heatmap_frames(hm, ps, tr)
+    assert h.fixed_text == "tau = 0.03" and len(h.cells) == 4
+    assert h.marks == {"paper-sosmo-80 (tau = 0.05)": (10.0, 150.0)}  # FOSMO: not on the map

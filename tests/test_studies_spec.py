@@ -170,3 +170,23 @@ def test_composite_with_unknown_part(tmp_path):
     )
     c = spec.load(p)
     assert c.body.parts[0].name == "mini" and c.body.parts[0].body.claims.nrmse_max == 3.0
+
+
+def test_robustness_mismatch_labels_distinct_and_noise_checked_per_value(tmp_path):
+    text = spec.resolve("robustness").read_text()
+    dup = text.replace('{ label = "r -3 %", radius = 0.97 }', '{ label = "r +3 %", radius = 0.97 }')
+    with pytest.raises(
+        InputError,
+        match=r"robustness\.toml: \[conditions\.mismatch\[1\]\] label must be distinct from the "
+        r"other mismatch labels, got 'r \+3 %'",
+    ):
+        spec.load(write(tmp_path, dup, "robustness.toml"))
+    neg = text.replace("angle_noise = [1e-4, 1e-3]", "angle_noise = [1e-4, -1e-3]")
+    with pytest.raises(
+        InputError,
+        match=r"\[conditions\] angle_noise\[1\] must be a finite number >= 0, got -0\.001",
+    ):
+        spec.load(write(tmp_path, neg, "robustness.toml"))
+    bad = text.replace("radius = 0.97", "radius = 0.0")
+    with pytest.raises(InputError, match=r"mismatch\[1\]\] radius must be a finite number > 0"):
+        spec.load(write(tmp_path, bad, "robustness.toml"))

@@ -85,7 +85,8 @@ _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]
 }
 _NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
 
-GainValue = float | tuple[float, float, float, float]
+#: a gain as written: one value for every wheel, or four (FL, FR, RL, RR)
+GainValue = float | tuple[float, ...]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,7 +269,7 @@ def _check_value(key: str, value: Any, where: str) -> GainValue:
     if isinstance(value, list | tuple | np.ndarray):
         if len(value) != 4:
             raise InputError(f"{label} has {len(value)} values; expected 1 or 4 (FL, FR, RL, RR)")
-        return tuple(num(f"{label}[{WHEELS[j]}]", v) for j, v in enumerate(value))  # type: ignore[return-value]
+        return tuple(num(f"{label}[{WHEELS[j]}]", v) for j, v in enumerate(value))
     return num(label, value)
 
 

@@ -1,0 +1,80 @@
+"""Study figures: built from frames as plain Figure objects, no pyplot state, no backend."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+
+from studies import plots
+
+
+def _managed(fig) -> bool:
+    return getattr(fig.canvas, "manager", None) is not None
+
+
+def test_figures_are_plain_figures_outside_pyplot():
+    t = np.linspace(0, 2, 201)
+    states = {
+        "a": pd.DataFrame(
+            {"t": t, "vx": 16.7 + 0 * t, "steer": 0.01 * np.sin(t), "x": t, "y": 0 * t}
+        ),
+        "b": pd.DataFrame({"t": t, "vx": 22.2 + 0.1 * t}),  # no steering or path recorded
+    }
+    fig = plots.vehicle_states(states, title="x")
+    a_steer, a_ax, a_v, a_xy = fig.axes
+    assert len(a_steer.lines) == 1 and len(a_v.lines) == 2 and len(a_xy.lines) == 1
+    # ax not recorded: the derivative of vx (0 and 0.1 m/s^2)
+    np.testing.assert_allclose(a_ax.lines[1].get_ydata(), 0.1, rtol=1e-9)
+    summ = pd.DataFrame(
+        {"c": ["x", "x", "y", "y"], "p": ["a", "b", "a", "b"], "v": [1.0, 2, 3, np.nan]}
+    )
+    figs = [
+        fig,
+        plots.heatmap(
+            np.array([1.0, 2.0]),
+            np.array([10.0, 20.0]),
+            np.array([[1.0, np.nan], [2.0, 3.0]]),
+            xlabel="x",
+            ylabel="y",
+            zlabel="z",
+            marks={"p": (1.5, 15.0)},
+            log_z=True,
+        ),
+        plots.bars(summ, group="c", hue="p", value="v", ylabel="v [s]", missing=[("y", "b")]),
+        plots.spreads(summ, group="c", hue="p", value="v", ylabel="v [s]"),
+    ]
+    for f in figs:
+        assert not _managed(f)
+    assert "matplotlib.pyplot" not in sys.modules or not any(_managed(f) for f in figs)
+
+
+def test_wheels_from_frame_draws_truth_and_estimate():
+    t = np.arange(100) * 1e-3
+    cols = {"t": t}
+    for j, w in enumerate(("FL", "FR", "RL", "RR")):
+        cols[f"fx_{w}"] = np.full(100, 10.0 * j)
+        cols[f"fx_hat_{w}"] = np.full(100, 10.0 * j + 1)
+    fig = plots.wheels_from_frame(
+        pd.DataFrame(cols), "fx", "est", ylabel="Fx [N]", title="x", zoom=None
+    )
+    ax = fig.axes[2]  # RL
+    truth, est = ax.lines
+    np.testing.assert_array_equal(truth.get_ydata(), 20.0)
+    np.testing.assert_array_equal(est.get_ydata(), 21.0)
+    assert [h.get_label() for h in fig.legends[0].legend_handles] == ["real", "est"]
+
+
+def test_importing_the_plot_modules_forces_no_backend():
+    code = (
+        "import matplotlib, smo.plots, studies.plots, studies.report\n"
+        "print(matplotlib.get_backend())"
+    )
+    env = {**os.environ, "MPLBACKEND": "svg"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    )
+    assert out.stdout.strip() == "svg"

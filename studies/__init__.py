@@ -1,10 +1,12 @@
 """Study definitions (TOML) and the report builder.
 
 ``studies.load(name_or_path, quick=False)`` reads and validates a study
-(:mod:`studies.spec`); ``studies.run(spec, out)`` builds its report folder
-(:mod:`studies.runner`): ``report.md``, ``figures/``, ``data/``, ``presets/``,
-``study.json``. Kinds: ``paper`` (:mod:`studies.paper`), ``pareto``
-(:mod:`studies.pareto`), ``robustness`` (:mod:`studies.robustness`) and ``composite``.
+(:mod:`studies.spec`, into the dataclasses of :mod:`studies.schema`); ``studies.run(spec,
+out)`` builds its report folder (:mod:`studies.runner`): ``report.md``, ``figures/``,
+``data/``, ``presets/``, ``study.json``. Kinds: ``paper`` (:mod:`studies.paper`),
+``pareto`` (:mod:`studies.pareto`), ``robustness`` (:mod:`studies.robustness`) and
+``composite``. Each kind's module has a pure ``compute(spec, ctx)`` that returns its
+frames and a thin ``write(frames, report)`` that turns them into prose, CSV and PNG.
 """
 
 from .runner import run

@@ -123,12 +123,17 @@ class PaperFrames:
     @property
     def starts(self) -> dict[str, str]:
         """Observer -> the start its presets ran from."""
-        m = self.metrics
-        return {
-            o: str(m.loc[m["observer"] == o, "init"].iloc[0])
-            for o in OBSERVERS
-            if (m["observer"] == o).any()
-        }
+        return starts_of(self.metrics)
+
+
+def starts_of(metrics: pd.DataFrame) -> dict[str, str]:
+    """Observer -> the start (``init``) of its rows in a metrics frame."""
+    m = metrics
+    return {
+        o: str(m.loc[m["observer"] == o, "init"].iloc[0])
+        for o in OBSERVERS
+        if (m["observer"] == o).any()
+    }
 
 
 # ---------------------------------------------------------------------------------------
@@ -300,8 +305,7 @@ def compute(spec: Spec, ctx: Context) -> PaperFrames:
     for case in ctx.progress(body.cases, desc="observers", unit="case"):
         tr = trajs[case.label]
         m, hist = observe_case(tr, case, th, body.init)
-        starts = {o: str(m.loc[m["observer"] == o, "init"].iloc[0]) for o in OBSERVERS}
-        conds.append(case_conditions(tr, case, starts))
+        conds.append(case_conditions(tr, case, starts_of(m)))
         frames.append(m)
         for obs, h in hist.items():
             estimates[(obs, case.label)] = estimates_frame(tr, h["fx_hat"], h["omega_hat"])

@@ -4,7 +4,9 @@ One figure per signal: the four wheels as a 2×2 grid (FL, FR / RL, RR, the pape
 layout), each wheel with a wide panel over the whole run and a narrow zoom on the start
 (default the first 2 s, where the paper points out the chattering). Truth is a thick
 black line, each estimate a thin coloured one. The functions take plain arrays so any
-part (CLI, studies) can reuse them; files are written atomically.
+part (CLI, studies) can reuse them; files are written atomically. Figures are built as
+:class:`matplotlib.figure.Figure` objects, outside pyplot: no backend is chosen and no
+global figure state is touched.
 """
 
 from __future__ import annotations
@@ -12,22 +14,49 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models.errors import InputError  # noqa: E402
-from models.fileio import atomic_path  # noqa: E402
-from models.trajectory import WHEELS  # noqa: E402
+from models.errors import InputError
+from models.fileio import atomic_path
+from models.trajectory import WHEELS
 
 __all__ = ["plot_wheels", "plot_result"]
 
 _WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR": "rear right"}
+
+
+@overload
+def plot_wheels(
+    t: np.ndarray,
+    truth: np.ndarray | None,
+    estimates: Mapping[str, np.ndarray],
+    *,
+    ylabel: str,
+    title: str,
+    path: None = None,
+    zoom: float | None = 2.0,
+    truth_label: str = "real",
+    smooth: float | None = None,
+) -> Figure: ...
+
+
+@overload
+def plot_wheels(
+    t: np.ndarray,
+    truth: np.ndarray | None,
+    estimates: Mapping[str, np.ndarray],
+    *,
+    ylabel: str,
+    title: str,
+    path: str | os.PathLike[str],
+    zoom: float | None = 2.0,
+    truth_label: str = "real",
+    smooth: float | None = None,
+) -> Path: ...
 
 
 def plot_wheels(
@@ -41,7 +70,7 @@ def plot_wheels(
     zoom: float | None = 2.0,
     truth_label: str = "real",
     smooth: float | None = None,
-) -> Any:
+) -> Figure | Path:
     """Plot a per-wheel signal, real vs estimated, on a 2×2 grid of wheels.
 
     Parameters
@@ -57,7 +86,7 @@ def plot_wheels(
     title : str
         Figure title.
     path : path, optional
-        Where to write the PNG (atomically); the figure is closed afterwards.
+        Where to write the PNG (atomically).
     zoom : float or None
         Length [s] of the zoom panel on the start; None or >= the run: no zoom panel.
     truth_label : str
@@ -70,7 +99,8 @@ def plot_wheels(
     Returns
     -------
     matplotlib.figure.Figure or pathlib.Path
-        The figure when ``path`` is None, else the path written.
+        The figure when ``path`` is None, else the path written (the figure is then
+        dropped).
     """
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 2:
@@ -82,66 +112,16 @@ def plot_wheels(
     for label, arr in series.items():
         if arr.shape != (n, 4):
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
-    span = t[-1] - t[0]
-    use_zoom = zoom is not None and 0 < zoom < span
-    fig = plt.figure(figsize=(15, 8.5) if use_zoom else (12, 8.5), layout="constrained")
+    zoom = zoom if zoom is not None and 0 < zoom < t[-1] - t[0] else None
+    fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5), layout="constrained")
     fig.suptitle(title, fontsize=13)
-    subs = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    subs: Any = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)  # (2, 2) array
     handles: list[Any] = []
-    for j, (w, sf) in enumerate(zip(WHEELS, subs.ravel())):
-        if use_zoom:
-            ax, axz = sf.subplots(1, 2, width_ratios=[3, 1.2])
-        else:
-            ax, axz = sf.subplots(1, 1), None
-        sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
-        k = int(np.searchsorted(t, t[0] + zoom, side="right")) if axz is not None else n
-        for i, (label, arr) in enumerate(series.items()):
-            is_truth = truth is not None and i == 0
-            colour = "black" if is_truth else colours[(i - (truth is not None)) % len(colours)]
-            if is_truth:
-                style = {"color": colour, "lw": 2.2, "zorder": 3}
-            elif smooth:
-                style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
-            else:
-                style = {"color": colour, "lw": 0.9}
-            (h,) = ax.plot(t, arr[:, j], label=label, **style)
-            if j == 0:
-                handles.append(h)
-            if axz is not None:
-                axz.plot(t[:k], arr[:k, j], **style)
-            if smooth and not is_truth:
-                lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
-                lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
-                (h2,) = ax.plot(t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle)
-                if j == 0:
-                    handles.append(h2)
-                if axz is not None:
-                    axz.plot(t[:k], lp[:k], **lstyle)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-        ax.set_xlim(t[0], t[-1])
-        if axz is not None:
-            axz.set_xlabel("t [s]")
-            axz.set_title(f"first {zoom:g} s", fontsize=9)
-            axz.grid(alpha=0.3)
-            axz.set_xlim(t[0], t[0] + zoom)
-        if axz is not None:  # main panel: y range of the run after the zoom window
-            k = int(np.searchsorted(t, t[0] + zoom, side="right"))
-            if _set_ylim(
-                ax, [a[k:, j] for a in series.values()], [a[:k, j] for a in series.values()]
-            ):
-                ax.text(
-                    0.01,
-                    0.02,
-                    "start off scale: see zoom",
-                    transform=ax.transAxes,
-                    fontsize=8,
-                    color="0.3",
-                    va="bottom",
-                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5},
-                )
+    for j, sf in enumerate(subs.ravel()):
+        h = _wheel_panel(
+            sf, j, t, series, truth is not None, ylabel=ylabel, zoom=zoom, smooth=smooth
+        )
+        handles += h if j == 0 else []
     fig.legend(
         handles=handles,
         loc="outside lower center",
@@ -151,12 +131,73 @@ def plot_wheels(
     if path is None:
         return fig
     path = Path(path)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     return path
+
+
+def _wheel_panel(
+    sf: Any,
+    j: int,
+    t: np.ndarray,
+    series: dict[str, np.ndarray],
+    has_truth: bool,
+    *,
+    ylabel: str,
+    zoom: float | None,
+    smooth: float | None,
+) -> list[Any]:
+    """Wheel ``j`` on subfigure ``sf``: the run (and a zoom on the start); its handles."""
+    w = WHEELS[j]
+    if zoom:
+        ax, axz = sf.subplots(1, 2, width_ratios=[3, 1.2])
+    else:
+        ax, axz = sf.subplots(1, 1), None
+    sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
+    k = int(np.searchsorted(t, t[0] + zoom, side="right")) if zoom else t.size
+    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    handles = []
+    for i, (label, arr) in enumerate(series.items()):
+        is_truth = has_truth and i == 0
+        colour = "black" if is_truth else colours[(i - has_truth) % len(colours)]
+        if is_truth:
+            style = {"color": colour, "lw": 2.2, "zorder": 3}
+        elif smooth:
+            style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
+        else:
+            style = {"color": colour, "lw": 0.9}
+        handles += ax.plot(t, arr[:, j], label=label, **style)
+        if axz is not None:
+            axz.plot(t[:k], arr[:k, j], **style)
+        if smooth and not is_truth:
+            lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
+            lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
+            handles += ax.plot(t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle)
+            if axz is not None:
+                axz.plot(t[:k], lp[:k], **lstyle)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.set_xlim(t[0], t[-1])
+    if axz is None:
+        return handles
+    axz.set_xlabel("t [s]")
+    axz.set_title(f"first {zoom:g} s", fontsize=9)
+    axz.grid(alpha=0.3)
+    axz.set_xlim(t[0], t[0] + zoom)
+    # main panel: y range of the run after the zoom window
+    if _set_ylim(ax, [a[k:, j] for a in series.values()], [a[:k, j] for a in series.values()]):
+        ax.text(
+            0.01,
+            0.02,
+            "start off scale: see zoom",
+            transform=ax.transAxes,
+            fontsize=8,
+            color="0.3",
+            va="bottom",
+            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5},
+        )
+    return handles
 
 
 def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:

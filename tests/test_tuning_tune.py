@@ -11,7 +11,7 @@ from _tuning_synth import chicane_pair
 
 import smo
 from smo import presets
-from smo.cli import run_presets
+from smo.runs import run_presets
 from tuning.pareto import front
 from tuning.search import run_study
 from tuning.study import StudyConfig
@@ -114,7 +114,7 @@ def test_an_out_folder_of_another_study_is_refused_untouched(tmp_path):
     tune(cfg, 5, out, trajectories=small, baseline=False)
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     other = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="second", batch=5)
-    with pytest.raises(InputError, match="holds the outputs of another study \('first'\)"):
+    with pytest.raises(InputError, match=r"holds the outputs of another study \('first'\)"):
         tune(other, 5, out, trajectories=small, baseline=False)
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
     tune(cfg, 10, out, trajectories=small, baseline=False)  # the same study continues

@@ -9,7 +9,23 @@ out)`` builds its report folder (:mod:`studies.runner`): ``report.md``, ``figure
 frames and a thin ``write(frames, report)`` that turns them into prose, CSV and PNG.
 """
 
-from .runner import run
-from .spec import load, names
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .runner import run
+    from .spec import load, names
 
 __all__ = ["load", "names", "run"]
+#: loaded on first use (PEP 562): ``smo-tune --help`` must not pay for Optuna
+_LAZY = {"run": "runner", "load": "spec", "names": "spec"}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    globals()[name] = value
+    return value

@@ -25,7 +25,15 @@ if TYPE_CHECKING:  # pragma: no cover
     from . import scenarios
     from .car import CarParams
     from .driver import Driver
-    from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
+    from .scenarios import (
+        Chicane,
+        Scenario,
+        SpeedPhase,
+        Straight,
+        Turn,
+        list_scenarios,
+        scenario,
+    )
     from .simulate import simulate, simulate_batch
     from .trajectory import WHEELS, Trajectory
 
@@ -40,6 +48,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "Scenario": ("scenarios", "Scenario"),
     "SpeedPhase": ("scenarios", "SpeedPhase"),
     "Straight": ("scenarios", "Straight"),
+    "Turn": ("scenarios", "Turn"),
     "list_scenarios": ("scenarios", "list_scenarios"),
     "scenario": ("scenarios", "scenario"),
     "simulate": ("simulate", "simulate"),
@@ -57,6 +66,7 @@ __all__ = [
     "SpeedPhase",
     "Straight",
     "Trajectory",
+    "Turn",
     "list_scenarios",
     "scenario",
     "scenarios",

@@ -5,6 +5,7 @@ Examples::
     smo-tune simulate --list
     smo-tune simulate --scenario chicane-60 --out runs/c60.npz --plot runs/c60.png
     smo-tune simulate --scenario brake --set mass=1400 --set surface=wet --out b.npz
+    smo-tune simulate --scenario chicane-60 --set rolling_resistance_on=wheel --out rr.npz
 """
 
 from __future__ import annotations
@@ -44,7 +45,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         action="append",
         default=[],
         help="override a scenario/car parameter (SI units), e.g. mass=1400 [kg], mu=0.7, "
-        "speed=20 [m/s], surface=wet, duration=5 [s] (repeatable)",
+        "speed=20 [m/s], surface=wet, duration=5 [s], rolling_resistance_on=wheel (the "
+        "rolling-resistance moment on the wheels: the paper's unmodelled term mu) "
+        "(repeatable)",
     )
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.set_defaults(func=_simulate)

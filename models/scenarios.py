@@ -7,8 +7,31 @@ and the car's mass. Variants are the same scenario with other numbers
 (:meth:`Scenario.replace`, or ``models.simulate(name, mass=..., mu=..., speed=...)``).
 
 Registered: ``chicane-60``, ``chicane-80`` (the paper's test, sec. 5.2: a chicane at
-constant 60 / 80 km/h on a plane road), ``accelerate``, ``brake``, ``mu-step``,
-``straight-60``.
+constant 60 / 80 km/h on a plane road), ``chicane-100`` (the same at 100 km/h, with
+longer transitions), ``straight-60``, ``accelerate``, ``brake``, ``mu-step``,
+``drive-cycle`` (stop-and-go: throttle and brake steps at 0.15-0.45 g) and
+``brake-in-turn`` (0.4 g braking in a 150 m radius turn).
+
+Force events
+------------
+:meth:`Scenario.events` lists the instants [s] where the scenario changes the tire force
+on purpose: every change of the target acceleration (a speed phase starting, a ramp
+reaching its ``v_stop``, the target speed reaching 0) and every change of the road's
+friction (a surface boundary with another peak mu, at the time the target-speed profile
+puts the car's origin there; the front wheels cross about 1 m earlier). They are the
+instants the *driver* or the *road* changes; the force follows within the torque
+actuator's lag (0.05 s), later where the drive torque saturates (``accelerate``: the car
+reaches 100 km/h ~0.2 s after its target does). The simulation writes them to
+``Trajectory.meta["events"]`` (``smo.metrics`` scores the recovery after each).
+
+Rolling resistance
+------------------
+The override ``rolling_resistance_on="wheel"`` (``models.simulate(...,
+rolling_resistance_on="wheel")``, ``smo-tune simulate --set rolling_resistance_on=wheel``)
+moves the rolling-resistance moment from the chassis onto each spin joint
+(``models.car.CarParams``): the unmodelled term :math:`\mu` of the paper's wheel model
+:math:`\dot\omega = f + U F_x - \mu`, which the observers do not know and their sliding
+modes exist to reject.
 """
 
 from __future__ import annotations
@@ -20,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .validate import check_number
 
 KMH = 1.0 / 3.6
 
@@ -73,6 +97,53 @@ class Chicane:
 
 
 @dataclass(frozen=True)
+class Turn:
+    r"""A straight, then a constant-radius turn to the left, then the arc's tangent.
+
+    With :math:`s = x - x_0` (``start``) and :math:`s_1 = R \sin\theta` (``radius``,
+    ``angle``):
+
+    .. math::
+
+        y(s) = R - \sqrt{R^2 - \min(s, s_1)^2} + \max(s - s_1, 0)\tan\theta,
+        \quad s \ge 0
+
+    (0 before ``start``): curvature :math:`1/R` over the arc, lateral acceleration
+    :math:`v^2 / R` (3.3 m/s^2 at 80 km/h for the default 150 m).
+
+    Parameters
+    ----------
+    start : float
+        Turn-in point [m], >= 0.
+    radius : float
+        ``R`` [m], > 0.
+    angle : float
+        Heading change over the arc [rad], in (0, 1.2].
+    """
+
+    start: float = 30.0
+    radius: float = 150.0
+    angle: float = 0.8
+
+    def __post_init__(self) -> None:
+        check_number("Turn", "start", self.start, lo=0.0, unit="m")
+        check_number("Turn", "radius", self.radius, lo=0.0, lo_open=True, unit="m")
+        check_number("Turn", "angle", self.angle, lo=0.0, hi=1.2, lo_open=True, unit="rad")
+
+    def lateral(self, x: np.ndarray) -> np.ndarray:
+        """Path offset ``y(x)`` [m], shape of ``x``."""
+        R = self.radius
+        s = np.maximum(np.asarray(x, dtype=float) - self.start, 0.0)
+        s1 = R * math.sin(self.angle)
+        sa = np.minimum(s, s1)
+        return (R - np.sqrt(R * R - sa * sa)) + (s - sa) * math.tan(self.angle)
+
+    def peak_curvature(self) -> float:
+        """:math:`1/R` [1/m]."""
+        return 1.0 / self.radius
+
+
+@dataclass(frozen=True)
 class SpeedPhase:
     """From ``t_start`` on, change the target speed at ``accel`` until it reaches ``v_stop``.
 
@@ -106,7 +177,7 @@ class Scenario:
         (wheels spinning at ``speed / r``).
     phases : tuple of SpeedPhase
         Target-speed changes; none: constant ``speed``.
-    path : Straight or Chicane
+    path : Straight, Chicane or Turn
         The line the steering follows (pure pursuit).
     surfaces : tuple of (x_start, surface name)
         Road surface from ``x_start`` [m] on (sorted); names from ``models.tire.SURFACES``.
@@ -126,7 +197,7 @@ class Scenario:
     duration: float
     speed: float
     phases: tuple[SpeedPhase, ...] = ()
-    path: Straight | Chicane = field(default_factory=Straight)
+    path: Straight | Chicane | Turn = field(default_factory=Straight)
     surfaces: tuple[tuple[float, str], ...] = ((0.0, "dry"),)
     mu: float | None = None
     mass: float = 1200.0
@@ -173,6 +244,25 @@ class Scenario:
         return d
 
     # -- derived profiles ----------------------------------------------------------
+    def _ramps(self) -> list[tuple[float, float, float, float]]:
+        """``(t_start, t_end, v_start, accel)`` of each phase in time order (closed form):
+        the target ramps at ``accel`` from ``t_start`` until ``t_end`` (its ``v_stop`` or
+        the next phase, ``inf`` for the last without ``v_stop``), then holds."""
+        phases = sorted(self.phases, key=lambda p: p.t_start)
+        out = []
+        v0 = float(self.speed)
+        for i, ph in enumerate(phases):
+            t1 = phases[i + 1].t_start if i + 1 < len(phases) else math.inf
+            if ph.accel != 0 and ph.v_stop is not None:
+                t_end = min(t1, ph.t_start + max(0.0, (ph.v_stop - v0) / ph.accel))
+            else:
+                t_end = t1
+            out.append((ph.t_start, t_end, v0, ph.accel))
+            dur = (t_end if math.isfinite(t_end) else t1) - ph.t_start
+            if math.isfinite(dur):
+                v0 = v0 + ph.accel * dur
+        return out
+
     def target_speed(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Target speed ``v_ref`` [m/s] and its slope ``a_ref`` [m/s^2] at times ``t`` (N,).
 
@@ -182,48 +272,86 @@ class Scenario:
         t = np.asarray(t, dtype=float)
         v = np.full_like(t, self.speed)
         a = np.zeros_like(t)
-        phases = sorted(self.phases, key=lambda p: p.t_start)
-        v0 = float(self.speed)
-        for i, ph in enumerate(phases):
-            t1 = phases[i + 1].t_start if i + 1 < len(phases) else math.inf
-            if ph.accel != 0 and ph.v_stop is not None:
-                t_end = min(t1, ph.t_start + max(0.0, (ph.v_stop - v0) / ph.accel))
-            else:
-                t_end = t1
-            m = t >= ph.t_start
-            tau = np.clip(t[m] - ph.t_start, 0.0, t_end - ph.t_start)
-            v[m] = v0 + ph.accel * tau
-            a[m] = np.where(t[m] < t_end, ph.accel, 0.0)
-            dur = (t_end if math.isfinite(t_end) else t1) - ph.t_start
-            if math.isfinite(dur):
-                v0 = v0 + ph.accel * dur
+        for t_start, t_end, v0, accel in self._ramps():
+            m = t >= t_start
+            tau = np.clip(t[m] - t_start, 0.0, t_end - t_start)
+            v[m] = v0 + accel * tau
+            a[m] = np.where(t[m] < t_end, accel, 0.0)
         np.maximum(v, 0.0, out=v)
         a[v <= 0.0] = 0.0
         return v, a
+
+    def events(self) -> tuple[float, ...]:
+        """Force events [s] in ``(0, duration)``, sorted (module docstring, "Force events").
+
+        Target-acceleration changes: the candidates ``t_start`` and ``t_end`` of every
+        ramp and the instant a falling target reaches 0, kept where :meth:`target_speed`'s
+        ``a_ref`` differs 1 us before and after. Friction changes: the surface boundaries
+        whose peak mu differs from the surface before (none when ``mu`` is set), at the
+        time ``x_ref(t) = x_start`` for the distance ``x_ref`` travelled at the target
+        speed (trapezoidal integral on a 1 ms grid, interpolated).
+        """
+        cands: set[float] = set()
+        for t_start, t_end, v0, accel in self._ramps():
+            cands.update((t_start, t_end))
+            if accel < 0 and v0 > 0:
+                cands.add(t_start - v0 / accel)
+        eps = 1e-6
+        times = sorted(c for c in cands if 0.0 < c < self.duration)
+        if times:
+            _, a_before = self.target_speed(np.array(times) - eps)
+            _, a_after = self.target_speed(np.array(times) + eps)
+            times = [c for c, b, a in zip(times, a_before, a_after) if a != b]
+        if self.mu is None and len(self.surfaces) > 1:
+            from .tire import surface
+
+            grid = np.linspace(0.0, self.duration, int(round(self.duration / 1e-3)) + 1)
+            v, _ = self.target_speed(grid)
+            x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(grid))])
+            mus = [surface(name).mu for _, name in self.surfaces]
+            for (x_s, _), mu_prev, mu in zip(self.surfaces[1:], mus, mus[1:]):
+                if mu != mu_prev and 0.0 < x_s < x[-1]:
+                    t_x = float(np.interp(x_s, x, grid))
+                    if 0.0 < t_x < self.duration:
+                        times.append(t_x)
+        return tuple(sorted(float(t) for t in times))
 
 
 def _num(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _chicane(kmh: float) -> Scenario:
+def _chicane(kmh: float, path: Chicane | None = None, note: str = "") -> Scenario:
     return Scenario(
         name=f"chicane-{kmh:.0f}",
         description=(
-            f"paper sec. 5.2: chicane (3 m out and back) at constant {kmh:.0f} km/h, "
+            f"paper sec. 5.2: chicane (3 m out and back{note}) at constant {kmh:.0f} km/h, "
             "plane dry road, 12 s"
         ),
         duration=12.0,
         speed=kmh * KMH,
-        path=Chicane(),
+        path=path or Chicane(),
     )
 
+
+G = 9.81  # [m/s^2] per g of the scenario descriptions
+
+#: stop-and-go: throttle and brake steps between 15 and 70 km/h, 8 force events
+_DRIVE_CYCLE = (
+    SpeedPhase(1.0, 0.25 * G, 70.0 * KMH),
+    SpeedPhase(5.5, -0.45 * G, 25.0 * KMH),
+    SpeedPhase(9.5, 0.15 * G, 45.0 * KMH),
+    SpeedPhase(14.0, -0.30 * G, 15.0 * KMH),
+)
 
 _REGISTRY: dict[str, Scenario] = {
     s.name: s
     for s in (
         _chicane(60.0),
         _chicane(80.0),
+        # 60 m transitions keep the peak lateral acceleration at 3.2 m/s^2 (the paper's
+        # 40 m would ask for 7.1 m/s^2 at 100 km/h, 0.7 g)
+        _chicane(100.0, Chicane(transition=60.0, hold=30.0), ", 60 m transitions"),
         Scenario(
             name="straight-60",
             description="straight line at constant 60 km/h, dry (free rolling), 5 s",
@@ -251,6 +379,27 @@ _REGISTRY: dict[str, Scenario] = {
             speed=60.0 * KMH,
             phases=(SpeedPhase(0.5, 2.5, 130.0 * KMH),),
             surfaces=((0.0, "dry"), (60.0, "wet"), (140.0, "dry")),
+        ),
+        Scenario(
+            name="drive-cycle",
+            description=(
+                "stop-and-go on a dry straight: 40 -> 70 km/h at 0.25 g, brake to 25 at "
+                "0.45 g, 45 at 0.15 g, brake to 15 at 0.3 g; 8 force events, 18 s"
+            ),
+            duration=18.0,
+            speed=40.0 * KMH,
+            phases=_DRIVE_CYCLE,
+        ),
+        Scenario(
+            name="brake-in-turn",
+            description=(
+                "80 km/h into a 150 m radius left turn (3.3 m/s^2), braking at 0.4 g to "
+                "30 km/h in the turn, dry, 7 s"
+            ),
+            duration=7.0,
+            speed=80.0 * KMH,
+            phases=(SpeedPhase(2.5, -0.4 * G, 30.0 * KMH),),
+            path=Turn(start=30.0, radius=150.0, angle=0.8),
         ),
     )
 }

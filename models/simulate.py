@@ -615,6 +615,7 @@ class _Run:
             meta = {
                 "scenario": c.scenario.name,
                 "scenario_params": params.pop("scenario"),
+                "events": list(c.scenario.events()),  # [s], smo.metrics scores recovery
                 "source": "models.simulate",
                 **params,
                 "model_file": str(c.xml_path),

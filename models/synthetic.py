@@ -109,7 +109,10 @@ def synthetic(
     Returns
     -------
     Trajectory
-        With ``meta = {"source": "synthetic", "fx_profile": ..., ...}``.
+        With ``meta = {"source": "synthetic", "fx_profile": ..., "events": [...], ...}``:
+        ``events`` [s] is ``[t_step]`` for a step inside the run (``smo.metrics``'s force
+        events), ``[]`` for ``constant`` and ``sine`` (no deliberate change), and absent
+        for a callable profile (``smo.metrics.detect_events`` finds them on the truth).
     """
     if not (np.isfinite(duration) and np.isfinite(dt) and dt > 0 and duration >= dt):
         raise InputError(
@@ -152,12 +155,15 @@ def synthetic(
     omega[1:] = w0 + np.cumsum(dt * acc[:-1], axis=0)
     phi = np.zeros((n, 4))
     phi[1:] = np.cumsum(dt * omega[:-1] + 0.5 * dt * dt * acc[:-1], axis=0)
-    meta = {
+    meta: dict[str, Any] = {
         "source": "synthetic",
         "fx_profile": fx_profile if isinstance(fx_profile, str) else "callable",
         "dt": dt,
         "duration": duration,
     }
+    if not callable(fx_profile):  # a callable's events are unknown: smo.metrics detects them
+        step = fx_profile == "step" and 0.0 < t_step < t[-1] and np.any(amp != off)
+        meta["events"] = [float(t_step)] if step else []
     return Trajectory(
         t=t,
         phi=phi,

@@ -33,7 +33,7 @@ import numpy as np
 import smo
 from models.synthetic import synthetic
 from smo import fosmo, sosmo
-from smo.metrics import chunk_size
+from smo.streaming import chunk_size
 
 COMPILED_NS = 0.7  # compiled-loop figure quoted in issue 3 (not measured here)
 TARGET_NS = 10.0

@@ -1,25 +1,37 @@
 """Batched sliding-mode observers (FOSMO, SOSMO) with streaming metrics.
 
 ``smo.observe(traj, gains)`` runs B gain settings x 4 wheels at once; gains are
-``smo.FOSMOGains`` / ``smo.SOSMOGains``. Only numpy is imported eagerly (pandas and
-scipy load on first use).
+``smo.FOSMOGains`` / ``smo.SOSMOGains``. Metrics v2 (their definitions,
+``smo.metrics.evaluate`` for any estimate history, ``smo.NRMSE_LIMIT``) live in
+:mod:`smo.metrics`. Only numpy is imported eagerly (pandas and scipy load on first use).
 """
 
-from . import conditions, presets  # light: numpy + tomllib only
+from . import conditions, metrics, presets  # light: numpy + tomllib only
 from .gains import FOSMOGains, SOSMOGains
-from .metrics import MetricOptions
-from .observe import AGGREGATES, INITS, InitialState, Mismatch, Result, observe
+from .metrics import NRMSE_LIMIT, MetricOptions
+from .observe import (
+    AGGREGATES,
+    DEFAULT_COMPARISON_INIT,
+    INITS,
+    InitialState,
+    Mismatch,
+    Result,
+    observe,
+)
 
 __all__ = [
     "AGGREGATES",
+    "DEFAULT_COMPARISON_INIT",
     "FOSMOGains",
     "INITS",
     "InitialState",
     "MetricOptions",
     "Mismatch",
+    "NRMSE_LIMIT",
     "Result",
     "SOSMOGains",
     "conditions",
+    "metrics",
     "presets",
     "observe",
 ]

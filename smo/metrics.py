@@ -1,126 +1,242 @@
-r"""Streaming per-lane metrics (DESIGN.md, "Metrics"): O(lanes) memory, updated per chunk.
+r"""Metrics v2 (DESIGN.md, "Metrics (v2)"): the definitions, and :func:`evaluate`.
 
-A lane is one wheel of one gain setting. The run has N samples at ``t_0 .. t_{N-1}``;
-the estimate at sample k is the observer state at ``t_k``. With the force error
-:math:`e_F = \hat F_x - F_x`:
+A *lane* is one wheel of one estimate (one gain setting). :func:`evaluate` scores any
+estimate history with these definitions on whole arrays; the streaming accumulator of
+:func:`smo.observe` (:mod:`smo.streaming`) computes the same numbers chunk by chunk in
+O(lanes) memory, and the tests hold the two equal to 1e-9.
 
-``t_conv`` [s]
-    First time ``t_j - t_0`` such that :math:`|e_F| \le` ``band`` at every sample
-    ``j .. j + H`` (``H = round(hold / dt)``, so the band holds for ``hold`` seconds),
-    ``band = max(band_abs, band_rel * max_k |F_x|)`` of that wheel. The whole hold
-    window must lie inside the run. A lane that never converges gets
-    ``converged = False`` and ``t_conv`` = the run length ``t_{N-1} - t_0``.
-``rmse_force`` [N]
-    RMS of :math:`e_F` over samples ``j .. N-1`` (from ``t_conv`` to the end, whatever
-    happens after the hold window). For a lane that never converged: over the whole run
-    (then it is the same as ``rmse_force_all``).
-``rmse_force_all`` [N]
-    RMS of :math:`e_F` over the whole run.
-``nrmse_force`` [%]
-    ``100 * rmse_force / mean_k F_z`` of that wheel.
-``rmse_omega`` [rad/s]
-    RMS of :math:`\hat\omega - \omega` over the whole run.
+Samples and the error split
+---------------------------
+The run has N samples :math:`t_0 .. t_{N-1}`, evenly spaced by
+:math:`\Delta t = (t_{N-1} - t_0)/(N-1)`; the estimate at sample k is the observer state
+at :math:`t_k`. Times below are seconds after :math:`t_0`; :math:`T = t_{N-1} - t_0` is
+the run length. Per lane, with the true force :math:`F_k` and the estimate
+:math:`\hat F_k`:
+
+.. math::
+
+    e_k = \hat F_k - F_k, \qquad \bar e = \mathrm{LP}(e), \qquad \tilde e = e - \bar e
+
+where LP is the 2nd-order Butterworth low-pass at ``fc`` (``scipy.signal.butter(2, fc,
+fs=1/dt, output="sos")`` run causally by ``sosfilt`` from a zero initial state), so
+:math:`\bar e_0 = b_0 e_0`: an error present at :math:`t_0` enters :math:`\bar e` as a
+step.
+
+``force_scale`` :math:`S` [N]
+    :math:`\sqrt{\mathrm{mean}_{k,w} F_{k,w}^2}` over the N samples and the four wheels:
+    one number per trajectory (a rear wheel that only rolls does not blow up a ratio).
+``band`` [N]
+    :math:`\max(` ``band_abs`` :math:`,` ``band_rel`` :math:`\cdot S)`, per trajectory.
+*in band*
+    sample k with :math:`|\bar e_k| \le` ``band`` (a NaN is never in band).
+*holds from j*
+    samples :math:`j .. j + H` are all in band, :math:`H` = ``round(hold / dt)`` (so the
+    band holds over ``hold`` seconds). The window must lie inside the run,
+    :math:`j + H \le N - 1`, and, for an event's recovery, inside the event's interval.
+``t_conv`` [s], ``converged``
+    :math:`t_{j_c} - t_0` for the first :math:`j_c` the band holds from; ``converged`` =
+    such a :math:`j_c` exists. Otherwise ``t_conv`` = :math:`T` and ``converged`` False
+    (a run shorter than ``hold`` never converges). Events do not interrupt this search.
+
+Force events and recovery
+-------------------------
+Event times [s, on the trajectory's clock ``t``] come from :func:`event_times`:
+``traj.meta["events"]`` when the key is there (an empty list means "none"), else
+:func:`detect_events` on the true force (``MetricOptions.events`` can force either, or
+none). :func:`event_samples` maps them onto samples:
+
+* time :math:`\tau` -> :math:`k` = the first sample with :math:`t_k \ge \tau` (to
+  1e-9 dt, so an event on a sample time is that sample);
+* events at :math:`k = 0` are dropped (the start-up is ``t_conv``'s), and so are events
+  with :math:`k + H > N - 1` (closer than ``hold`` to the end: their recovery cannot be
+  judged);
+* an event less than ``hold`` after the previous kept one (:math:`k - k_{prev} \le H`)
+  is merged into it (dropped): its interval could not hold the window.
+
+The kept events :math:`k_1 < \dots < k_n` (``n_events``) split the run into intervals
+:math:`I_i = [k_i, e_i]`, :math:`e_i = k_{i+1} - 1` (:math:`e_n = N - 1`).
+
+``t_recover`` of event i [s]
+    :math:`t_j - t_{k_i}` for the first :math:`j \ge k_i` the band holds from with
+    :math:`j + H \le e_i`: the estimate has caught up before the next event. If there is
+    none the event is *not recovered* and counts its whole interval,
+    :math:`t_{k_{i+1}} - t_{k_i}` (the last: :math:`t_{N-1} - t_{k_i}`).
+``t_recover_max`` [s]
+    The largest ``t_recover`` (0 without events).
+``events_recovered``
+    How many events are recovered.
+``t_settle`` [s]
+    :math:`\max(` ``t_conv`` :math:`,` ``t_recover_max`` :math:`)`: the convergence time
+    tuning minimises (:math:`T` for a lane that never converged).
+``settled``
+    ``converged`` and every event recovered.
+
+Errors after convergence
+------------------------
+The *scoring window* is :math:`k \ge j_0`, :math:`j_0 = j_c` for a converged lane, else
+the first sample with :math:`t_k - t_0 \ge` ``window_start`` (a window start past the
+run's last sample is refused).
+
 ``chattering`` [N]
-    RMS of :math:`\hat F_x` high-passed by a Butterworth filter (``chatter_order``,
-    ``chatter_cutoff`` Hz, initial filter state zero: the filter of
-    ``scipy.signal.sosfilt``, equal to it up to rounding, run along time by
-    :class:`HighPass` with its state carried across chunks), over the evaluation window
-    ``t - t_0 >= chatter_start``.
-``diverged``
-    A sample with a non-finite estimate, :math:`|e_F| >` ``force_bound`` or
-    :math:`|\hat\omega - \omega| >` ``omega_bound`` (see :class:`MetricOptions`).
-    ``t_diverged`` is the time of the first such sample. All other metrics of a diverged
-    lane are NaN, except ``t_conv`` (run length) and ``converged`` (False).
+    :math:`\sqrt{\mathrm{mean}_{k \ge j_0} \tilde e_k^2}`: the estimate's fast ripple
+    around the truth (the truth's own fast content cancels in :math:`e`).
+``rmse_force`` [N]
+    :math:`\sqrt{\mathrm{mean}_{k \ge j_0} e_k^2}`, transients after events included
+    (lag costs).
+``nrmse_force`` [%]
+    ``100 rmse_force / S`` (NaN when :math:`S = 0`). See :data:`NRMSE_LIMIT`.
+``nrmse_load`` [%]
+    ``100 rmse_force / mean_k Fz`` of the wheel (the v1 ``nrmse_force``).
+``rmse_omega`` [rad/s]
+    :math:`\sqrt{\mathrm{mean}_k (\hat\omega_k - \omega_k)^2}` over the whole run (NaN
+    when :func:`evaluate` gets no ``omega_hat``).
 
-Streaming exactness: the current in-band streak start ``s0`` and the sum of
-:math:`e_F^2` since ``s0`` are carried per lane; when the streak reaches ``H + 1``
-samples, ``j = s0`` and the sum from ``s0`` continues to the end. This is exact (up to
-summation order) provided a chunk holds at most ``H + 1`` samples, which
-:func:`chunk_size` guarantees.
+Divergence
+----------
+A lane diverges at its first sample with a non-finite :math:`\hat F`, :math:`|e| >`
+``force_bound`` (:math:`\max(` ``force_bound_factor`` :math:`\max_k F_z,`
+``force_bound_min`` :math:`)` of the wheel) or, with an :math:`\hat\omega`, a
+non-finite one or :math:`|\hat\omega - \omega| >` ``omega_bound``
+(``omega_bound_factor`` :math:`\max_k |\omega| +` ``omega_bound_abs``). Then
+``diverged`` = True, ``t_diverged`` = that sample's time, ``converged`` = ``settled`` =
+False, ``t_conv`` = ``t_settle`` = :math:`T`, ``events_recovered`` = 0 and every other
+metric NaN (``force_scale``, ``band`` and ``n_events`` describe the trajectory and
+stay). :func:`smo.observe` freezes such a lane; its neighbours are untouched.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from models.errors import InputError
+from models.trajectory import WHEELS, Trajectory
+from models.validate import check_choice, check_number
 
-__all__ = ["MetricOptions", "StreamingMetrics", "chunk_size", "METRIC_COLUMNS"]
+__all__ = [
+    "METRIC_COLUMNS",
+    "NRMSE_LIMIT",
+    "EVENT_SOURCES",
+    "MetricOptions",
+    "detect_events",
+    "evaluate",
+    "evaluate_events",
+    "event_samples",
+    "event_times",
+    "force_scale",
+    "hold_samples",
+    "lowpass_sos",
+    "sample_step",
+    "window_sample",
+]
 
-#: per-lane metric columns produced by :meth:`StreamingMetrics.finalize`
+#: per-lane metric columns of :func:`evaluate` and ``Result.metrics`` (after ``setting,
+#: wheel``): the DESIGN.md contract first, then the extras
 METRIC_COLUMNS: tuple[str, ...] = (
     "t_conv",
-    "converged",
+    "t_recover_max",
+    "t_settle",
     "chattering",
     "rmse_force",
-    "rmse_force_all",
     "nrmse_force",
+    "nrmse_load",
+    "force_scale",
     "rmse_omega",
+    "converged",
     "diverged",
-    "t_diverged",
+    "settled",
+    "n_events",
+    "events_recovered",
     "band",
+    "t_diverged",
 )
+
+#: Default "tracks Fx" limit on ``nrmse_force`` [% of the force scale S], for tuning's
+#: constraint and the claims. Measured with v2 on the shipped scenarios (dt = 1 ms,
+#: ideal encoder; ``tests/test_metrics.py`` checks the zero-estimator side):
+#:
+#: * the zero estimator scores, on the wheel with the largest force, 130-141 % on every
+#:   scenario whose force exceeds 100 N (it must be >= ~100 %: S is the RMS over the
+#:   wheels, so one wheel's RMS is at least S);
+#: * the truth delayed by 20 ms: 0.6-2.5 %; by 100 ms: 1.8-12 % (brake 12 %,
+#:   drive-cycle 8 %, chicanes < 2 %): lag on a braking edge costs;
+#: * the paper presets at their own speeds (chicane-60 / -80): FOSMO 19-25 %, SOSMO
+#:   6-10 %; on ``brake`` FOSMO-60 diverges and SOSMO-60 scores 30 %.
+#:
+#: 20 % is an order of magnitude below the zero estimator, passes an estimator that lags
+#: by 100 ms everywhere, and is the level at which a force estimate is still useful for
+#: slip or friction control.
+NRMSE_LIMIT: float = 20.0
+
+#: where :func:`event_times` takes the events from (``MetricOptions.events``)
+EVENT_SOURCES: tuple[str, ...] = ("auto", "meta", "detect", "none")
 
 
 @dataclasses.dataclass(frozen=True)
 class MetricOptions:
-    """Metric definitions (defaults from DESIGN.md).
+    """Metric definitions (module docstring; defaults from DESIGN.md).
 
     Attributes
     ----------
+    fc : float
+        Cutoff of the error split :math:`\\bar e = LP(e)` [Hz] (10); below Nyquist.
     band_abs : float
-        Absolute convergence band [N] (50).
+        Absolute convergence band [N] (20).
     band_rel : float
-        Band relative to the wheel's ``max |Fx|`` [-] (0.05).
+        Band relative to the force scale S [-] (0.05).
     hold : float
-        Time the error must stay in the band [s] (0.5).
-    chatter_cutoff : float
-        High-pass cutoff for ``chattering`` [Hz] (10).
-    chatter_order : int
-        Butterworth order (2).
-    chatter_start : float
-        Start of the chattering window, seconds after ``t_0`` (0.5: the filter's and the
-        observer's start-up transient are not chattering).
-    force_bound_factor : float
-        Divergence when ``|Fx_hat - Fx| > force_bound_factor * max_k Fz`` of the wheel
-        (10; no tire force can reach 10x the load).
-    force_bound_min : float
-        Floor of that force bound [N] (1e4), for wheels with tiny loads.
+        Time the band must hold [s] (0.5).
+    window_start : float
+        Start of the scoring window of a lane that never converges [s after t_0] (0.5:
+        leaves out the start transient of the error filter's zero initial state).
+    force_bound_factor, force_bound_min : float
+        Divergence when ``|F_hat - F| > max(force_bound_factor * max Fz, force_bound_min)``
+        of the wheel (10, 1e4 N: no tire force reaches 10x the load).
     omega_bound_factor, omega_bound_abs : float
-        Divergence when ``|omega_hat - omega| > omega_bound_factor * max_k |omega| +
-        omega_bound_abs`` (10 and 100 rad/s).
+        Divergence when ``|omega_hat - omega| > omega_bound_factor * max |omega| +
+        omega_bound_abs`` of the wheel (10, 100 rad/s).
+    events : str
+        Source of the force events: ``"auto"`` (``meta["events"]`` if present, else
+        :func:`detect_events`), ``"meta"`` (required), ``"detect"`` or ``"none"``.
+    event_rate, event_fc, event_gap : float
+        :func:`detect_events`' threshold [1/s] (2), low-pass cutoff [Hz] (5) and minimum
+        gap [s] (0.5).
     """
 
-    band_abs: float = 50.0
+    fc: float = 10.0
+    band_abs: float = 20.0
     band_rel: float = 0.05
     hold: float = 0.5
-    chatter_cutoff: float = 10.0
-    chatter_order: int = 2
-    chatter_start: float = 0.5
+    window_start: float = 0.5
     force_bound_factor: float = 10.0
     force_bound_min: float = 1e4
     omega_bound_factor: float = 10.0
     omega_bound_abs: float = 100.0
+    events: str = "auto"
+    event_rate: float = 2.0
+    event_fc: float = 5.0
+    event_gap: float = 0.5
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise InputError(f"metric option {f.name} must be a finite number, got {v!r}")
-        for name in ("band_abs", "band_rel", "hold", "chatter_start"):
-            if getattr(self, name) < 0:
-                raise InputError(f"metric option {name} must be >= 0, got {getattr(self, name)}")
-        for name in ("chatter_cutoff", "force_bound_factor", "omega_bound_factor"):
-            if getattr(self, name) <= 0:
-                raise InputError(f"metric option {name} must be > 0, got {getattr(self, name)}")
-        if int(self.chatter_order) != self.chatter_order or self.chatter_order < 1:
-            raise InputError(
-                f"metric option chatter_order must be an integer >= 1, got {self.chatter_order}"
-            )
+        own = "MetricOptions"
+        pos = dict(lo=0.0, lo_open=True)
+        check_number(own, "fc", self.fc, **pos, unit="Hz")
+        check_number(own, "band_abs", self.band_abs, lo=0.0, unit="N")
+        check_number(own, "band_rel", self.band_rel, lo=0.0)
+        check_number(own, "hold", self.hold, lo=0.0, unit="s")
+        check_number(own, "window_start", self.window_start, lo=0.0, unit="s")
+        check_number(own, "force_bound_factor", self.force_bound_factor, **pos)
+        check_number(own, "force_bound_min", self.force_bound_min, lo=0.0, unit="N")
+        check_number(own, "omega_bound_factor", self.omega_bound_factor, **pos)
+        check_number(own, "omega_bound_abs", self.omega_bound_abs, lo=0.0, unit="rad/s")
+        check_choice(own, "events", self.events, EVENT_SOURCES)
+        check_number(own, "event_rate", self.event_rate, **pos, unit="1/s")
+        check_number(own, "event_fc", self.event_fc, **pos, unit="Hz")
+        check_number(own, "event_gap", self.event_gap, lo=0.0, unit="s")
 
     @classmethod
     def coerce(cls, value: MetricOptions | dict[str, Any] | None) -> MetricOptions:
@@ -140,345 +256,431 @@ class MetricOptions:
         raise InputError(f"metrics must be a MetricOptions or a dict, got {type(value).__name__}")
 
 
+# -- sample-level helpers shared with smo.streaming ------------------------------------
+def sample_step(t: np.ndarray) -> float:
+    """``dt = (t[-1] - t[0]) / (N - 1)`` of an evenly spaced time axis (N >= 2).
+
+    Raises
+    ------
+    InputError
+        Non-finite or non-increasing ``t``, or a step off the median by more than 1e-6
+        (relative), naming the first such step.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"trajectory time t must have shape (N,) with N >= 2, got {t.shape}")
+    d = np.diff(t)
+    dt = float((t[-1] - t[0]) / (t.size - 1))
+    if not np.all(np.isfinite(t)) or not dt > 0:
+        raise InputError("trajectory time t must be finite and increasing")
+    ref = float(np.median(d))
+    bad = np.nonzero(np.abs(d - ref) > 1e-6 * ref)[0]
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(
+            f"trajectory time steps must be even (median step {ref:g} s, relative "
+            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {d[k]:.9g} s"
+        )
+    return dt
+
+
 def hold_samples(opts: MetricOptions, dt: float) -> int:
     """``H = round(hold / dt)``: the band must hold at samples ``j .. j + H``."""
     return int(round(opts.hold / dt))
 
 
-def chunk_size(requested: int | None, lanes: int, hold: int, budget: int = 1 << 17) -> int:
-    """Samples per chunk.
+def force_scale(fx: np.ndarray) -> float:
+    """``S = sqrt(mean(fx**2))`` over all samples and wheels [N]; ``fx`` (N, 4)."""
+    fx = np.asarray(fx, dtype=float)
+    return float(np.sqrt(np.mean(fx * fx)))
 
-    Default: about ``budget`` lane-samples per chunk (1 MiB per float64 state row block,
-    so the chunk stays in the L2 cache), between 8 and 512. Always at most ``hold + 1``
-    (exact streaming ``t_conv``, see the module docstring).
+
+def band_of(opts: MetricOptions, scale: float) -> float:
+    """``max(band_abs, band_rel * S)`` [N]."""
+    return max(opts.band_abs, opts.band_rel * scale)
+
+
+def lowpass_sos(fc: float, dt: float, order: int = 2) -> np.ndarray:
+    """Butterworth low-pass at ``fc`` [Hz] for the step ``dt`` as second-order sections.
+
+    Raises
+    ------
+    InputError
+        ``fc`` at or above the Nyquist rate ``1 / (2 dt)``.
     """
-    c = requested if requested is not None else max(8, min(512, budget // max(lanes, 1)))
-    if c < 1:
-        raise InputError(f"chunk must be >= 1 samples, got {c}")
-    return int(min(c, hold + 1))
+    from scipy import signal
+
+    nyq = 0.5 / dt
+    if not fc < nyq:
+        raise InputError(f"fc {fc:g} Hz must be below the Nyquist rate {nyq:g} Hz of dt={dt:g} s")
+    return signal.butter(order, fc, btype="lowpass", fs=1.0 / dt, output="sos")
 
 
-class HighPass:
-    r"""Cascaded biquads run along time, chunk by chunk, for ``(4, B)`` lanes.
+def window_sample(t: np.ndarray, window_start: float) -> int:
+    """First sample with ``t_k - t_0 >= window_start`` (to 1e-9 dt).
 
-    Direct form I per section, with the numerator normalised by its first coefficient
-    (:math:`b_0`, folded into :attr:`gain`):
-
-    .. math:: y_i = x_i + r_1 x_{i-1} + r_2 x_{i-2} - a_1 y_{i-1} - a_2 y_{i-2}
-
-    (for a Butterworth high-pass :math:`r_1 = -2, r_2 = 1`, so the input's level cancels
-    before the recursion). Input and output of a section are interleaved in one buffer,
-    ``Z[i] = [x_i, y_i]``, so the five terms of one sample are five consecutive rows
-    ``Z[i-2], Z[i-1], x_i`` and the sample is a single matrix-vector product (BLAS
-    ``gemv``) over all lanes. Same transfer function and zero initial state as
-    ``scipy.signal.sosfilt(sos, x, zi=0)``; equal to it up to rounding.
-
-    Parameters
-    ----------
-    sos : ndarray, shape (n_sections, 6)
-    shape : tuple
-        Lane shape, ``(4, B)``.
-    chunk : int
-        Largest chunk length.
+    Raises
+    ------
+    InputError
+        No such sample (the window would be empty).
     """
-
-    def __init__(self, sos: np.ndarray, shape: tuple[int, ...], chunk: int) -> None:
-        self.shape = tuple(shape)
-        self.sections = []
-        self.gain = 1.0
-        for b0, b1, b2, a0, a1, a2 in np.asarray(sos, dtype=float):
-            self.gain *= b0 / a0
-            # coefficients of the rows [x_-2, y_-2, x_-1, y_-1, x_0]
-            coef = np.array([b2 / b0, -a2 / a0, b1 / b0, -a1 / a0, 1.0])
-            self.sections.append((coef, np.zeros((chunk + 2, 2) + self.shape)))
-
-    def input_buffer(self, m: int) -> np.ndarray:
-        """Where the caller writes the next ``m`` input samples, ``(m,) + shape`` (a
-        strided view; avoids a copy)."""
-        return self.sections[0][1][2 : 2 + m, 0]
-
-    def run(self, m: int) -> np.ndarray:
-        """Filter the ``m`` samples in :meth:`input_buffer`; returns ``y / gain``,
-        ``(m,) + shape``.
-
-        The returned array is a view, valid until the next call.
-        """
-        dot, L = np.dot, int(np.prod(self.shape))
-        prev = None
-        for coef, Z in self.sections:
-            if prev is not None:
-                Z[2 : 2 + m, 0] = prev[2 : 2 + m, 1]
-            flat = Z.reshape(Z.shape[0] * 2, L)  # rows x_0, y_0, x_1, y_1, ... (a view)
-            for i in range(m):
-                # y_i from rows x_{i-2}, y_{i-2}, x_{i-1}, y_{i-1}, x_i (buffer index i + 2)
-                dot(coef, flat[2 * i : 2 * i + 5], out=flat[2 * i + 5])
-            prev = Z
-        out = prev[2 : 2 + m, 1]
-        for _, Z in self.sections:
-            Z[:2] = Z[m : m + 2]  # carry the last two inputs and outputs
-        return out
+    dt = (t[-1] - t[0]) / (t.size - 1)
+    k = int(np.searchsorted(t - t[0], window_start - 1e-9 * dt))
+    if k >= t.size:
+        raise InputError(
+            f"MetricOptions.window_start {window_start:g} s leaves no samples in a run of "
+            f"{t[-1] - t[0]:g} s"
+        )
+    return k
 
 
-class StreamingMetrics:
-    """Accumulates the metrics of ``L = 4 B`` lanes chunk by chunk.
+def divergence_bounds(
+    opts: MetricOptions, omega: np.ndarray, fz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-wheel ``(force_bound, omega_bound)``, each (4,) (module docstring)."""
+    fb = np.maximum(opts.force_bound_factor * np.max(fz, axis=0), opts.force_bound_min)
+    ob = opts.omega_bound_factor * np.max(np.abs(omega), axis=0) + opts.omega_bound_abs
+    return fb, ob
 
-    ``dense_ratio``: when more than ``1/dense_ratio`` of the lanes need the whole chunk
-    scanned for their last out-of-band sample (pending lanes in band at the chunk's last
-    sample), the scan runs over all lanes at once, else on the gathered columns of
-    those lanes (same result).
 
-    Cost per chunk (what the design of :meth:`update` minimises, each a pass over the
-    ``(m, 4, B)`` chunk): one difference each for omega and force, one sum of squares
-    for both, the high-pass (one BLAS ``gemv`` per sample, see :class:`HighPass`) and
-    its sum of squares; the band and divergence tests touch only one row or the few
-    lanes that need more.
+# -- force events ----------------------------------------------------------------------
+def detect_events(
+    t: np.ndarray,
+    fx: np.ndarray,
+    *,
+    rate: float = 2.0,
+    fc: float = 5.0,
+    gap: float = 0.5,
+) -> np.ndarray:
+    r"""Force events found on the true force (for trajectories without ``meta["events"]``).
 
-    Lanes are wheel-major: chunk arrays are ``(m, 4, B)``; per-lane results ``(4, B)``.
+    The rule: low-pass each wheel's force with a 2nd-order Butterworth at ``fc`` run
+    forwards and backwards (``scipy.signal.sosfiltfilt``, no lag), differentiate
+    (``numpy.gradient``) and take the largest rate over the wheels relative to the force
+    scale :math:`S` (:func:`force_scale`):
+
+    .. math:: r_k = \max_w |\tfrac{d}{dt} \mathrm{LP}(F_{x,w})|_k \,/\, S
+
+    An event is each sample where :math:`r` rises above ``rate`` (from at or below it at
+    the sample before; sample 0 never counts), unless it is less than ``gap`` after the
+    previous event. The zero-phase filter spreads a step over about ``1/fc``, so the
+    event is found *before* a force step, never after it: up to 0.1 s before an ideal
+    step, ~0.05 s before the scenarios' brake and throttle steps (whose force rises over
+    the actuator lag); recovery is then measured from a little earlier. With the defaults (2 S/s, 5 Hz) the shipped scenarios'
+    throttle and brake steps (peak ``r`` 10-15 /s) are found and their steady driving is
+    not (chicanes: ``r`` < 0.6 /s); friction steps under a held acceleration demand barely
+    change Fx (``mu-step``: ``r`` < 1 /s) and are not found.
 
     Parameters
     ----------
     t : ndarray, shape (N,)
-    fx, omega, fz : ndarray, shape (N, 4)
-        Truth: force [N], spin rate [rad/s], normal load [N].
-    B : int
-        Number of settings.
-    opts : MetricOptions
-    chunk : int
-        Largest chunk length passed to :meth:`update` (``<= H + 1``).
+        Evenly spaced time [s], N >= 2.
+    fx : ndarray, shape (N, 4)
+        True longitudinal force [N].
+    rate : float
+        Threshold [1/s] (force-scale units per second), > 0.
+    fc : float
+        Low-pass cutoff [Hz], below Nyquist.
+    gap : float
+        Minimum time between two events [s], >= 0.
+
+    Returns
+    -------
+    ndarray, shape (n_events,)
+        Event times on the clock of ``t`` [s], increasing; empty for a constant or zero
+        force.
     """
+    from scipy import signal
 
-    dense_ratio: int = 8
+    t = np.asarray(t, dtype=float)
+    fx = np.asarray(fx, dtype=float)
+    check_number("detect_events", "rate", rate, lo=0.0, lo_open=True, unit="1/s")
+    check_number("detect_events", "gap", gap, lo=0.0, unit="s")
+    dt = sample_step(t)
+    if fx.shape != (t.size, 4):
+        raise InputError(f"detect_events: fx must have shape ({t.size}, 4), got {fx.shape}")
+    scale = force_scale(fx)
+    if not scale > 0 or t.size < 16:
+        return np.empty(0)
+    sos = lowpass_sos(fc, dt)
+    lp = signal.sosfiltfilt(sos, fx, axis=0)
+    r = np.max(np.abs(np.gradient(lp, dt, axis=0)), axis=1) / scale
+    above = r > rate
+    onsets = np.flatnonzero(above[1:] & ~above[:-1]) + 1
+    out: list[float] = []
+    for k in onsets:
+        if not out or t[k] - out[-1] >= gap - 1e-9 * dt:
+            out.append(float(t[k]))
+    return np.array(out)
 
-    def __init__(
-        self,
-        t: np.ndarray,
-        fx: np.ndarray,
-        omega: np.ndarray,
-        fz: np.ndarray,
-        B: int,
-        opts: MetricOptions,
-        chunk: int,
-    ) -> None:
-        from scipy import signal
 
-        self.opts = opts
-        self.t = t
-        self.N = N = t.size
-        self.dt = dt = float((t[-1] - t[0]) / (N - 1))
-        self.fx, self.omega = fx, omega
-        self.B = B
-        self.H = hold_samples(opts, dt)
-        if chunk > self.H + 1:
-            raise InputError(f"chunk {chunk} must be <= hold/dt + 1 = {self.H + 1}")
-        self.band = np.maximum(opts.band_abs, opts.band_rel * np.max(np.abs(fx), axis=0))
-        self.band2 = (self.band**2)[:, None]
-        self.mean_fz = np.mean(fz, axis=0)
-        self.force_bound = np.maximum(
-            opts.force_bound_factor * np.max(fz, axis=0), opts.force_bound_min
+def event_times(traj: Trajectory, opts: MetricOptions | None = None) -> np.ndarray:
+    """The force events [s] of ``traj`` by ``opts.events`` (module docstring).
+
+    Raises
+    ------
+    InputError
+        ``events="meta"`` without the key, or ``meta["events"]`` not a list of finite
+        numbers.
+    """
+    opts = MetricOptions.coerce(opts)
+    src = opts.events
+    if src == "none":
+        return np.empty(0)
+    has = "events" in traj.meta
+    if src == "meta" and not has:
+        raise InputError(
+            'MetricOptions.events="meta" but the trajectory has no meta["events"]; '
+            'use "auto" or "detect"'
         )
-        self.omega_bound = (
-            opts.omega_bound_factor * np.max(np.abs(omega), axis=0) + opts.omega_bound_abs
-        )
-        self.fbound2 = (self.force_bound**2)[:, None]
-        self.obound = self.omega_bound[:, None]
-        # screen for the chunk's sum of squared omega errors: sum <= this implies every
-        # |d| < obound despite the rounding of d^2 (see :meth:`update`)
-        self.obound2_screen = self.obound**2 * (1.0 - 8.0 * np.finfo(float).eps)
-        nyq = 0.5 / dt
-        if opts.chatter_cutoff >= nyq:
+    if has and src in ("auto", "meta"):
+        raw = traj.meta["events"]
+        try:
+            ev = np.asarray(raw, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            ev = np.array([np.nan])
+        if not isinstance(raw, (list, tuple, np.ndarray)) or not np.all(np.isfinite(ev)):
             raise InputError(
-                f"chatter_cutoff {opts.chatter_cutoff} Hz must be below the Nyquist rate "
-                f"{nyq:g} Hz of dt={dt:g} s"
+                f'trajectory meta["events"] must be a list of finite times [s], got {raw!r}'
             )
-        self.sos = signal.butter(
-            int(opts.chatter_order),
-            opts.chatter_cutoff,
-            btype="highpass",
-            fs=1.0 / dt,
-            output="sos",
-        )
-        self.k_chatter = int(np.searchsorted(t - t[0], opts.chatter_start - 1e-9 * dt))
-        if self.k_chatter >= N:
-            raise InputError(
-                f"chatter_start {opts.chatter_start} s leaves no samples in a run of "
-                f"{t[-1] - t[0]:g} s"
-            )
-        shape = (4, B)
-        self.hp = HighPass(self.sos, shape, chunk)
-        self._E = np.empty((chunk, 2) + shape)  # errors [omega, force]
-        self._sq = np.empty((chunk,) + shape)
-        self._bad = np.empty((chunk,) + shape, dtype=bool)
-        self.s0 = np.zeros(shape, dtype=np.int64)
-        self.conv = np.full(shape, -1, dtype=np.int64)
-        self.streak_sum = np.zeros(shape)
-        self.post_sum = np.zeros(shape)
-        self.total_sq = np.zeros(shape)
-        self.omega_sq = np.zeros(shape)
-        self.chatter_sq = np.zeros(shape)
-        self.diverged = np.zeros(shape, dtype=bool)
-        self.div_idx = np.full(shape, -1, dtype=np.int64)
+        return np.sort(ev)
+    return detect_events(
+        traj.t, traj.fx, rate=opts.event_rate, fc=opts.event_fc, gap=opts.event_gap
+    )
 
-    def force_buffer(self, m: int) -> np.ndarray:
-        """``(m, 4, B)`` array to write the chunk's force estimate into before :meth:`update`."""
-        return self.hp.input_buffer(m)
 
-    def update(self, c0: int, omega_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Consume samples ``c0 .. c0 + m - 1``.
+def event_samples(t: np.ndarray, times: Sequence[float] | np.ndarray, hold: int) -> np.ndarray:
+    """Kept event samples ``k_1 < ... < k_n`` (module docstring, "Force events").
 
-        The force estimate of those samples must already be in :meth:`force_buffer`.
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+    times : sequence of float
+        Event times on the clock of ``t`` [s], any order.
+    hold : int
+        ``H`` [samples].
 
-        Parameters
-        ----------
-        c0 : int
-            Global index of the chunk's first sample.
-        omega_hat : ndarray, shape (m, 4, B)
-            Spin-rate estimate at those samples; ``m <= chunk``.
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+    """
+    n = t.size
+    dt = (t[-1] - t[0]) / (n - 1)
+    ks = np.searchsorted(t, np.sort(np.asarray(times, dtype=float)) - 1e-9 * dt)
+    kept: list[int] = []
+    for k in ks.tolist():
+        if k <= 0 or k + hold > n - 1:
+            continue
+        if kept and k - kept[-1] <= hold:
+            continue
+        kept.append(int(k))
+    return np.array(kept, dtype=np.int64)
 
-        Returns
-        -------
-        (wheel_idx, setting_idx) : tuple of ndarray
-            Lanes that diverged in this chunk (to be frozen by the caller).
 
-        Notes
-        -----
-        The errors of omega and force share one ``(m, 2, 4, B)`` buffer: one difference
-        pass each and one sum-of-squares pass for both; the squared force error is
-        formed only where the band bookkeeping needs it. The divergence bounds are
-        screened on the chunk sums of squares: a sum of non-negative terms rounds to at
-        least its largest term, so a lane whose sum is within the bound (the omega bound
-        shrunk by a few ulps for the square) has no sample beyond it. Only the lanes
-        that fail the screen are checked sample by sample, with the exact per-sample
-        test.
-        """
-        m = omega_hat.shape[0]
-        fx_hat = self.hp.input_buffer(m)
-        E = self._E[:m]
-        with np.errstate(all="ignore"):
-            np.subtract(omega_hat, self.omega[c0 : c0 + m, :, None], out=E[:, 0])
-            np.subtract(fx_hat, self.fx[c0 : c0 + m, :, None], out=E[:, 1])
-            flat = E.reshape(m, -1)
-            sums = np.einsum("ij,ij->j", flat, flat).reshape(E.shape[1:])  # [d^2, eF^2]
-            ef, csum = E[:, 1], sums[1]
-            self.omega_sq += sums[0]
-            self.total_sq += csum
-            screen = ~(sums[1] <= self.fbound2) | ~(sums[0] <= self.obound2_screen)
-            newly = screen & ~self.diverged
-            if newly.any():
-                wi, bi = np.nonzero(newly)
-                d = omega_hat[:, wi, bi] - self.omega[c0 : c0 + m, wi]
-                e = ef[:, wi, bi]
-                cond = ~(e * e <= self.fbound2[wi, 0]) | ~(np.abs(d) <= self.obound[wi, 0])
-                hit = cond.any(axis=0)
-                wi, bi, cond = wi[hit], bi[hit], cond[:, hit]
-                self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
-                self.diverged[wi, bi] = True
-                newly = (wi, bi)
-            else:
-                newly = (np.empty(0, np.int64), np.empty(0, np.int64))
-            # chattering: high-passed estimate over the window
-            y = self.hp.run(m)
-            r0 = max(0, self.k_chatter - c0)
-            if r0 < m:
-                h = y[r0:]
-                self.chatter_sq += np.einsum("ijk,ijk->jk", h, h)
-            self._band_update(c0, m, ef, csum)
-        return newly
+# -- the direct (whole-array) reference ------------------------------------------------
+def _as_lanes(name: str, x: Any, n: int) -> np.ndarray:
+    """``(N, 4)`` or ``(N, B, 4)`` -> ``(N, B, 4)`` float array."""
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 2:
+        a = a[:, None, :]
+    if a.ndim != 3 or a.shape[0] != n or a.shape[2] != 4:
+        raise InputError(f"{name} must have shape ({n}, 4) or ({n}, B, 4), got {a.shape}")
+    return a
 
-    def _band_update(self, c0: int, m: int, ef: np.ndarray, csum: np.ndarray) -> None:
-        """Run-length test of the band over the chunk (exact for ``m <= H + 1``).
 
-        ``ef`` is the chunk's force error ``(m, 4, B)``, ``csum`` its sum of squares.
-        A sample is out of band when ``ef * ef > band**2``.
+class _Setup:
+    """What every lane of one trajectory shares (scale, band, H, events, window, bounds)."""
 
-        Only what the streak bookkeeping needs is computed: a lane out of band at the
-        chunk's last sample restarts there (one row tested); the full-chunk test is
-        run only for the pending lanes in band at that sample (on all lanes at once
-        when many, else on their gathered columns) and for the lanes whose hold
-        window ends inside the chunk.
-        """
-        done = self.conv >= 0
-        np.add(self.post_sum, csum, out=self.post_sum, where=done)
-        nc = ~done & ~self.diverged
-        if not nc.any():  # every lane converged or diverged: no band test needed
-            return
-        band2 = self.band2
-        rows = np.arange(m)[:, None]
-        # streaks whose hold window ends inside this chunk: converged if no bad sample
-        # up to the window end
-        cand = nc & (self.s0 + self.H < c0 + m)
-        rest = nc
-        if cand.any():
-            wi, bi = np.nonzero(cand)
-            r_end = self.s0[wi, bi] + self.H - c0
-            e = ef[:, wi, bi]
-            ok = ~((e * e > band2[wi, 0]) & (rows <= r_end)).any(axis=0)
-            wi, bi = wi[ok], bi[ok]
-            self.conv[wi, bi] = self.s0[wi, bi]
-            self.post_sum[wi, bi] = self.streak_sum[wi, bi] + csum[wi, bi]
-            rest = nc & (self.conv < 0)
-        # out of band at the last sample: the streak restarts after the chunk
-        last_bad = np.greater(ef[m - 1] * ef[m - 1], band2)
-        end_bad = rest & last_bad
-        self.s0[end_bad] = c0 + m
-        self.streak_sum[end_bad] = 0.0
-        # in band at the last sample: 1 + index of the last out-of-band sample (0: none)
-        scan = rest & ~last_bad
-        n_scan = int(np.count_nonzero(scan))
-        if not n_scan:
-            return
-        if n_scan * self.dense_ratio > scan.size:  # many lanes: one pass over the chunk
-            sq = np.multiply(ef, ef, out=self._sq[:m])
-            bad = np.greater(sq, band2, out=self._bad[:m])
-            rank = np.arange(1, m + 1, dtype=np.uint16 if m > 255 else np.uint8)[:, None, None]
-            lfp1 = np.multiply(bad, rank, dtype=rank.dtype).max(axis=0)
-            cont = scan & (lfp1 == 0)
-            mid = scan & (lfp1 > 0)
-            self.streak_sum[cont] += csum[cont]
-            if mid.any():
-                after = np.arange(m, dtype=rank.dtype)[:, None, None] >= lfp1
-                # sum of sq over rows >= lfp1, row by row (x + 0.0 * ... adds exactly 0);
-                # several times faster than np.sum(where=)
-                tail = np.einsum("ijk,ijk->jk", sq, after)
-                self.streak_sum[mid] = tail[mid]
-                self.s0[mid] = c0 + lfp1[mid].astype(np.int64)
-        else:  # few lanes: gather their columns
-            wi, bi = np.nonzero(scan)
-            sq = ef[:, wi, bi]
-            sq *= sq
-            bad = sq > band2[wi, 0]
-            lfp1 = np.where(bad.any(axis=0), m - np.argmax(bad[::-1], axis=0), 0)
-            c = lfp1 == 0
-            self.streak_sum[wi[c], bi[c]] += csum[wi[c], bi[c]]
-            wi, bi, start = wi[~c], bi[~c], lfp1[~c]
-            if wi.size:
-                keep = ~c
-                self.streak_sum[wi, bi] = np.sum(sq[:, keep], axis=0, where=rows >= start)
-                self.s0[wi, bi] = c0 + start
+    def __init__(self, traj: Trajectory, opts: MetricOptions) -> None:
+        t = traj.t
+        self.t, self.N = t, t.size
+        self.dt = sample_step(t)
+        self.T = float(t[-1] - t[0])
+        self.scale = force_scale(traj.fx)
+        self.band = band_of(opts, self.scale)
+        self.H = hold_samples(opts, self.dt)
+        self.sos = lowpass_sos(opts.fc, self.dt)
+        self.k_window = window_sample(t, opts.window_start)
+        self.events = event_samples(t, event_times(traj, opts), self.H)
+        self.ends = np.append(self.events[1:] - 1, self.N - 1).astype(np.int64)
+        self.mean_fz = np.mean(traj.fz, axis=0)
+        self.force_bound, self.omega_bound = divergence_bounds(opts, traj.omega, traj.fz)
 
-    def finalize(self) -> dict[str, np.ndarray]:
-        """Per-lane metrics, each ``(4, B)``; see the module docstring."""
-        N, t = self.N, self.t
-        T = float(t[-1] - t[0])
-        conv = self.conv >= 0
-        j = np.where(conv, self.conv, 0)
-        with np.errstate(all="ignore"):
-            t_conv = np.where(conv, t[j] - t[0], T)
-            rmse_all = np.sqrt(self.total_sq / N)
-            rmse_force = np.where(conv, np.sqrt(self.post_sum / (N - j)), rmse_all)
-            nrmse = 100.0 * rmse_force / self.mean_fz[:, None]
-            rmse_omega = np.sqrt(self.omega_sq / N)
-            chattering = abs(self.hp.gain) * np.sqrt(self.chatter_sq / (N - self.k_chatter))
-        dv = self.diverged
-        nan = np.nan
-        return {
-            "t_conv": np.where(dv, T, t_conv),
-            "converged": conv & ~dv,
-            "chattering": np.where(dv, nan, chattering),
-            "rmse_force": np.where(dv, nan, rmse_force),
-            "rmse_force_all": np.where(dv, nan, rmse_all),
-            "nrmse_force": np.where(dv, nan, nrmse),
-            "rmse_omega": np.where(dv, nan, rmse_omega),
-            "diverged": dv.copy(),
-            "t_diverged": np.where(dv, t[np.maximum(self.div_idx, 0)] - t[0], nan),
-            "band": np.broadcast_to(self.band[:, None], dv.shape).copy(),
+
+def _first_hold(held: np.ndarray, lo: int, hi: int) -> int:
+    """First ``j`` in ``[lo, hi]`` with ``held[j]``, else -1."""
+    if hi < lo:
+        return -1
+    seg = held[lo : hi + 1]
+    return lo + int(np.argmax(seg)) if seg.any() else -1
+
+
+def _lane(
+    s: _Setup, e: np.ndarray, ebar: np.ndarray, d: np.ndarray | None, w: int
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+    """Metrics of one lane from its whole history (module docstring, literally).
+
+    ``e`` force error (N,), ``ebar`` its low-pass, ``d`` the spin-rate error (N,) or
+    None, ``w`` the wheel. Returns the row, ``t_recover`` and ``recovered`` per event.
+    """
+    t, N, H, T = s.t, s.N, s.H, s.T
+    n_ev = s.events.size
+    bad = ~np.isfinite(e) | ~(np.abs(e) <= s.force_bound[w])
+    if d is not None:
+        bad |= ~(np.abs(d) <= s.omega_bound[w])
+    if bad.any():
+        k = int(np.argmax(bad))
+        nan = math.nan
+        row = dict.fromkeys(METRIC_COLUMNS, nan)
+        row.update(
+            t_conv=T, t_settle=T, converged=False, diverged=True, settled=False,
+            n_events=n_ev, events_recovered=0, t_diverged=float(t[k] - t[0]),
+            force_scale=s.scale, band=s.band,
+        )  # fmt: skip
+        return row, np.full(n_ev, nan), np.zeros(n_ev, dtype=bool)
+    # held[j]: the band holds on samples j .. j + H (j = 0 .. N - 1 - H)
+    out = np.concatenate([[0], np.cumsum(~(np.abs(ebar) <= s.band))])
+    held = out[H + 1 :] == out[: N - H] if N > H else np.zeros(0, dtype=bool)
+    j_c = _first_hold(held, 0, N - 1 - H)
+    converged = j_c >= 0
+    t_conv = float(t[j_c] - t[0]) if converged else T
+    t_rec = np.empty(n_ev)
+    rec = np.zeros(n_ev, dtype=bool)
+    for i, (k, end) in enumerate(zip(s.events.tolist(), s.ends.tolist())):
+        j = _first_hold(held, k, end - H)
+        rec[i] = j >= 0
+        stop = j if rec[i] else (end + 1 if i + 1 < n_ev else N - 1)
+        t_rec[i] = t[stop] - t[k]
+    t_rec_max = float(t_rec.max()) if n_ev else 0.0
+    j0 = j_c if converged else s.k_window
+    et = e - ebar
+    rmse = math.sqrt(np.mean(e[j0:] ** 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        row = {
+            "t_conv": t_conv,
+            "t_recover_max": t_rec_max,
+            "t_settle": max(t_conv, t_rec_max),
+            "chattering": math.sqrt(np.mean(et[j0:] ** 2)),
+            "rmse_force": rmse,
+            "nrmse_force": 100.0 * rmse / s.scale if s.scale > 0 else math.nan,
+            "nrmse_load": 100.0 * rmse / s.mean_fz[w] if s.mean_fz[w] > 0 else math.nan,
+            "force_scale": s.scale,
+            "rmse_omega": math.sqrt(np.mean(d**2)) if d is not None else math.nan,
+            "converged": converged,
+            "diverged": False,
+            "settled": converged and bool(rec.all()),
+            "n_events": n_ev,
+            "events_recovered": int(rec.sum()),
+            "band": s.band,
+            "t_diverged": math.nan,
         }
+    return row, t_rec, rec
+
+
+def _run(traj: Trajectory, fx_hat: Any, omega_hat: Any, options: Any):
+    from scipy import signal
+
+    if not isinstance(traj, Trajectory):
+        raise InputError(f"traj must be a models.Trajectory, got {type(traj).__name__}")
+    opts = MetricOptions.coerce(options)
+    s = _Setup(traj, opts)
+    F = _as_lanes("fx_hat", fx_hat, s.N)
+    W = None if omega_hat is None else _as_lanes("omega_hat", omega_hat, s.N)
+    if W is not None and W.shape != F.shape:
+        raise InputError(f"omega_hat must have the shape of fx_hat {F.shape}, got {W.shape}")
+    with np.errstate(invalid="ignore", over="ignore"):
+        E = F - traj.fx[:, None, :]
+        Ebar = signal.sosfilt(s.sos, np.where(np.isfinite(E), E, 0.0), axis=0)
+        D = None if W is None else W - traj.omega[:, None, :]
+    lanes = []
+    for b in range(F.shape[1]):
+        for w in range(4):
+            d = None if D is None else D[:, b, w]
+            lanes.append((b, w, *_lane(s, E[:, b, w], Ebar[:, b, w], d, w)))
+    return s, lanes
+
+
+def evaluate(
+    traj: Trajectory,
+    fx_hat: np.ndarray,
+    omega_hat: np.ndarray | None = None,
+    *,
+    options: MetricOptions | dict[str, Any] | None = None,
+):  # -> pandas.DataFrame
+    """Score any estimate history with the v2 metrics (module docstring).
+
+    The plain whole-array implementation: per lane, ``scipy.signal.sosfilt`` for the
+    error split and run lengths from a cumulative count of out-of-band samples. It is
+    the reference :func:`smo.observe`'s streaming metrics are tested against.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Ground truth (``fx``, ``omega``, ``fz``, ``meta["events"]``).
+    fx_hat : ndarray, shape (N, 4) or (N, B, 4)
+        Force estimate [N] of B settings (B = 1 for ``(N, 4)``).
+    omega_hat : ndarray, same shape, optional
+        Spin-rate estimate [rad/s]; without it ``rmse_omega`` is NaN and only the force
+        can diverge.
+    options : MetricOptions or dict, optional
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per setting x wheel (setting-major, wheels FL, FR, RL, RR): ``setting,
+        wheel`` and :data:`METRIC_COLUMNS`, as ``Result.metrics``.
+
+    Examples
+    --------
+    >>> evaluate(traj, np.zeros_like(traj.fx))  # the zero estimator  # doctest: +SKIP
+    """
+    import pandas as pd
+
+    _, lanes = _run(traj, fx_hat, omega_hat, options)
+    rows = [{"setting": b, "wheel": WHEELS[w], **row} for b, w, row, _, _ in lanes]
+    return _typed(pd.DataFrame(rows, columns=["setting", "wheel", *METRIC_COLUMNS]))
+
+
+def evaluate_events(
+    traj: Trajectory,
+    fx_hat: np.ndarray,
+    omega_hat: np.ndarray | None = None,
+    *,
+    options: MetricOptions | dict[str, Any] | None = None,
+):  # -> pandas.DataFrame
+    """Per-event recovery of :func:`evaluate`'s lanes.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per setting x wheel x kept event: ``setting, wheel, event`` (0-based),
+        ``t_event`` [s after t_0], ``t_recover`` [s], ``recovered`` (module docstring;
+        NaN / False for a diverged lane). Empty without events.
+    """
+    import pandas as pd
+
+    s, lanes = _run(traj, fx_hat, omega_hat, options)
+    t_ev = s.t[s.events] - s.t[0]
+    rows = [
+        {
+            "setting": b,
+            "wheel": WHEELS[w],
+            "event": i,
+            "t_event": float(t_ev[i]),
+            "t_recover": float(tr[i]),
+            "recovered": bool(ok[i]),
+        }
+        for b, w, _, tr, ok in lanes
+        for i in range(t_ev.size)
+    ]
+    cols = ["setting", "wheel", "event", "t_event", "t_recover", "recovered"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def _typed(df):  # -> pandas.DataFrame
+    """Column dtypes shared by :func:`evaluate` and ``Result.metrics``."""
+    for c in ("converged", "diverged", "settled"):
+        df[c] = df[c].astype(bool)
+    for c in ("n_events", "events_recovered"):
+        df[c] = df[c].astype(np.int64)
+    return df

@@ -9,8 +9,16 @@ and inertia, and measures only the wheel angle (optionally through an encoder mo
     \hat f = (C_m - T) / \hat J
 
 (DESIGN.md, "The physics"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
-chunks of a few hundred samples; metrics are reduced once per chunk
-(:mod:`smo.metrics`), so memory is O(B) except for the settings named in ``record``.
+chunks of a few hundred samples; the v2 metrics (:mod:`smo.metrics`, definitions) are
+reduced once per chunk (:mod:`smo.streaming`), so memory is O(B) except for the
+settings named in ``record``; they equal :func:`smo.metrics.evaluate` on the full
+history.
+
+Initial state (``init``, :data:`INITS`): ``x1_hat(0) = y(0)`` always; ``x2_hat(0)`` is 0
+(``"paper"``, the paper's sec. 4.2 start and the default), the two-sample difference
+``(y_1 - y_0)/dt`` (``"finite-difference"``), the least-squares slope of ``y`` over the
+first ``window`` seconds (``"ls-slope"``, :data:`DEFAULT_COMPARISON_INIT`) or the true
+``omega(0)`` (``"truth"``, with the true force too).
 """
 
 from __future__ import annotations
@@ -24,12 +32,23 @@ import numpy as np
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
+from models.validate import check_number
 
 from . import fosmo, sosmo
 from .gains import FOSMOGains, Gains, SOSMOGains
-from .metrics import MetricOptions, StreamingMetrics, chunk_size, hold_samples
+from .metrics import MetricOptions, event_times, hold_samples, sample_step
+from .streaming import StreamingMetrics, chunk_size
 
-__all__ = ["observe", "Result", "Mismatch", "InitialState", "INITS", "AGGREGATES"]
+__all__ = [
+    "observe",
+    "Result",
+    "Mismatch",
+    "InitialState",
+    "INITS",
+    "AGGREGATES",
+    "DEFAULT_COMPARISON_INIT",
+    "ls_slope",
+]
 
 _CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo}
 SCHEMES: tuple[str, ...] = ("euler",)
@@ -76,46 +95,96 @@ class Mismatch:
         raise InputError(f"mismatch must be a Mismatch or a dict, got {type(value).__name__}")
 
 
+OMEGA_STARTS: tuple[str, ...] = ("zero", "finite-difference", "ls-slope", "truth")
+
+
 @dataclasses.dataclass(frozen=True)
 class InitialState:
     """How the observer starts (``x1_hat(0) = y(0)`` always).
 
     Attributes
     ----------
-    omega : {"zero", "finite-difference", "truth"}
-        ``x2_hat(0)``: 0 (paper), ``(y_1 - y_0) / dt``, or the true ``omega(0)``.
+    omega : {"zero", "finite-difference", "ls-slope", "truth"}
+        ``x2_hat(0)``: 0 (paper), ``(y_1 - y_0) / dt``, the least-squares slope of the
+        measured angle over the first ``window`` seconds (:func:`ls_slope`), or the true
+        ``omega(0)``.
     force : {"zero", "truth"}
         Initial force estimate: 0 (paper) or the true ``Fx(0)``.
+    window : float
+        Length of the ``"ls-slope"`` fit [s] (> 0; default 0.02).
     """
 
     omega: str = "zero"
     force: str = "zero"
+    window: float = 0.02
 
     def __post_init__(self) -> None:
-        if self.omega not in ("zero", "finite-difference", "truth"):
-            raise InputError(
-                f"init omega {self.omega!r} unknown; valid: zero, finite-difference, truth"
-            )
+        if self.omega not in OMEGA_STARTS:
+            raise InputError(f"init omega {self.omega!r} unknown; valid: {', '.join(OMEGA_STARTS)}")
         if self.force not in ("zero", "truth"):
             raise InputError(f"init force {self.force!r} unknown; valid: zero, truth")
+        check_number("InitialState", "window", self.window, lo=0.0, lo_open=True, unit="s")
 
 
-#: named initial states; ``"paper"`` is the default (x2_hat(0) = 0, force 0)
+#: named initial states; ``"paper"`` is :func:`observe`'s default (x2_hat(0) = 0, force 0)
 INITS: dict[str, InitialState] = {
     "paper": InitialState("zero", "zero"),
     "finite-difference": InitialState("finite-difference", "zero"),
+    "ls-slope": InitialState("ls-slope", "zero", window=0.02),
     "truth": InitialState("truth", "truth"),
 }
 
+#: the start for comparing observers (DESIGN.md, "Scenario suites"): it also works on
+#: quantised encoders (``tests/test_observe.py``); :func:`observe` keeps ``"paper"``
+DEFAULT_COMPARISON_INIT: str = "ls-slope"
+
 #: aggregate columns of :meth:`Result.per_setting` / :meth:`Result.summary`:
-#: ``{metric}_{agg}`` over the four wheels, for these metrics and aggregations
+#: ``{metric}_{agg}`` over the four wheels; ``max`` is the worst wheel (what tuning and
+#: the claims use), ``mean`` is for reading only
 AGGREGATES: dict[str, tuple[str, ...]] = {
+    "t_settle": ("mean", "max"),
     "t_conv": ("mean", "max"),
+    "t_recover_max": ("mean", "max"),
     "chattering": ("mean", "max"),
     "nrmse_force": ("mean", "max"),
+    "nrmse_load": ("mean", "max"),
     "rmse_force": ("mean", "max"),
     "rmse_omega": ("mean", "max"),
 }
+
+
+def ls_slope(y: np.ndarray, dt: float, window: float) -> np.ndarray:
+    r"""Least-squares slope of the measured angle over the first ``window`` seconds.
+
+    With the :math:`n = \max(2, \mathrm{round}(w / \Delta t) + 1)` samples
+    :math:`y_0 .. y_{n-1}` (at most N) and :math:`c_k = t_k - \bar t`:
+
+    .. math:: \hat x_2(0) = \frac{\sum_k c_k y_k}{\sum_k c_k^2}
+
+    It estimates :math:`\omega` at the window's centre (a bias of
+    :math:`\dot\omega w / 2` against :math:`\omega(0)`) and uses ``window`` seconds of
+    future samples. On an encoder with resolution :math:`q` (quantisation error in
+    :math:`[0, q)`) its error is below :math:`q \sum_{c_k > 0} c_k / \sum c_k^2 \approx
+    1.5 q / w` plus that bias, where the two-sample difference can be off by
+    :math:`q / \Delta t`: for a 48-tooth ring at 1 kHz, 9.8 rad/s against 131 rad/s.
+
+    Parameters
+    ----------
+    y : ndarray, shape (N, 4)
+        Measured angle [rad].
+    dt : float
+        Sample step [s].
+    window : float
+        Fit length [s], > 0.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Slope [rad/s].
+    """
+    n = min(y.shape[0], max(2, int(round(window / dt)) + 1))
+    c = (np.arange(n) - 0.5 * (n - 1)) * dt
+    return c @ (y[:n] - y[0]) / (c @ c)
 
 
 @dataclasses.dataclass(eq=False)
@@ -126,10 +195,12 @@ class Result:
     ----------
     metrics : pandas.DataFrame
         One row per setting x wheel (setting-major, wheels FL, FR, RL, RR), columns
-        ``setting, wheel, observer, t_conv, converged, chattering, rmse_force,
-        rmse_force_all, nrmse_force, rmse_omega, diverged, t_diverged, band`` and the
-        gains of that lane (``lambda1, lambda2, lambda3`` or ``alpha, beta, tau``).
-        Definitions in :mod:`smo.metrics`.
+        ``setting, wheel, observer``, :data:`smo.metrics.METRIC_COLUMNS` (``t_conv,
+        t_recover_max, t_settle, chattering, rmse_force, nrmse_force, nrmse_load,
+        force_scale, rmse_omega, converged, diverged, settled, n_events,
+        events_recovered, band, t_diverged``) and the gains of that lane (``lambda1,
+        lambda2, lambda3`` or ``alpha, beta, tau``). Definitions in :mod:`smo.metrics`;
+        the same numbers as :func:`smo.metrics.evaluate` on the full history.
     history : dict of ndarray
         For the settings in ``record``: ``t`` (N,), and ``fx_hat`` [N], ``omega_hat``
         [rad/s], ``phi_hat`` [rad] as ``(N, len(record), 4)``: the state at ``t_k``
@@ -142,6 +213,10 @@ class Result:
         The ground truth used (before the encoder).
     options : dict
         ``init``, ``mismatch``, ``metrics`` (MetricOptions), ``scheme``, ``chunk``, ``dt``.
+    events : pandas.DataFrame
+        Per-event recovery, one row per setting x wheel x kept force event: ``setting,
+        wheel, event, t_event, t_recover, recovered`` (as
+        :func:`smo.metrics.evaluate_events`); empty without events.
     """
 
     metrics: Any
@@ -150,6 +225,7 @@ class Result:
     gains: Gains
     trajectory: Trajectory
     options: dict[str, Any]
+    events: Any = None
 
     @property
     def observer(self) -> str:
@@ -177,11 +253,13 @@ class Result:
         Returns
         -------
         pandas.DataFrame
-            Columns ``setting``, ``{metric}_{agg}`` (e.g. ``t_conv_mean``,
-            ``t_conv_max``, ``chattering_max``, ``nrmse_force_mean``), ``n_converged``,
-            ``converged_all``, ``diverged_any``, then the setting's gains
-            (:meth:`Gains.to_frame` columns). NaN metrics of diverged wheels propagate
-            (a diverged setting has NaN means; use ``diverged_any``).
+            Columns ``setting``, ``{metric}_{agg}`` (e.g. ``t_settle_max``,
+            ``t_conv_mean``, ``chattering_max``, ``nrmse_force_max``), ``n_converged``,
+            ``converged_all``, ``n_settled``, ``settled_all``, ``diverged_any``, then the
+            setting's gains (:meth:`Gains.to_frame` columns). ``max`` is the worst
+            wheel. NaN metrics of diverged wheels propagate (a diverged setting has NaN
+            aggregates except the times, which are the run length; use
+            ``diverged_any``).
         """
         import pandas as pd
 
@@ -204,33 +282,20 @@ class Result:
         out = pd.DataFrame(cols)
         out["n_converged"] = g["converged"].sum().astype(int)
         out["converged_all"] = g["converged"].all()
+        out["n_settled"] = g["settled"].sum().astype(int)
+        out["settled_all"] = g["settled"].all()
         out["diverged_any"] = g["diverged"].any()
         out = out.reset_index()
         gf = self.gains.to_frame()
         return out.merge(gf, on="setting", how="left")
 
     def summary(self):  # -> pandas.DataFrame
-        """:meth:`per_setting` with the default aggregates (the columns tuning uses):
-        ``t_conv_mean/max``, ``chattering_mean/max``, ``nrmse_force_mean/max``,
-        ``rmse_force_mean/max``, ``rmse_omega_mean/max``, ``n_converged``,
-        ``converged_all``, ``diverged_any`` and the gains."""
+        """:meth:`per_setting` with the default aggregates: ``{m}_mean`` and ``{m}_max``
+        over the wheels for every metric of :data:`AGGREGATES` (``t_settle``,
+        ``t_conv``, ``t_recover_max``, ``chattering``, ``nrmse_force``, ``nrmse_load``,
+        ``rmse_force``, ``rmse_omega``), ``n_converged``, ``converged_all``,
+        ``n_settled``, ``settled_all``, ``diverged_any`` and the gains."""
         return self.per_setting()
-
-
-def _check_time(t: np.ndarray) -> float:
-    d = np.diff(t)
-    dt = float((t[-1] - t[0]) / (t.size - 1))
-    if not np.all(np.isfinite(t)) or dt <= 0:
-        raise InputError("trajectory time t must be finite and increasing")
-    ref = float(np.median(d))
-    bad = np.nonzero(np.abs(d - ref) > 1e-6 * ref)[0]
-    if bad.size:
-        k = int(bad[0])
-        raise InputError(
-            f"trajectory time steps must be even (median step {ref:g} s, relative "
-            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {d[k]:.9g} s"
-        )
-    return dt
 
 
 def _check_phi(phi: np.ndarray, t: np.ndarray, n: int) -> np.ndarray:
@@ -288,9 +353,12 @@ def observe(
         ``{"radius": 1.03, "inertia": 0.9}``.
     init : str or InitialState
         ``"paper"`` (default: ``x2_hat(0) = 0``, force 0), ``"finite-difference"``,
-        ``"truth"`` (see :data:`INITS`) or an :class:`InitialState`.
+        ``"ls-slope"`` (:data:`DEFAULT_COMPARISON_INIT`, the start for comparing
+        observers), ``"truth"`` (see :data:`INITS`) or an :class:`InitialState`.
     metrics : MetricOptions or dict, optional
-        Band, hold, chattering filter and window, divergence bounds.
+        Error-split cutoff, band, hold, window start, divergence bounds, event source
+        (:class:`smo.metrics.MetricOptions`); the force events come from
+        ``traj.meta["events"]`` or are detected on the truth.
     scheme : str
         Discretisation; only ``"euler"`` (forward Euler, simultaneous update).
     chunk : int, optional
@@ -314,7 +382,7 @@ def observe(
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
     t = traj.t
     N = t.size
-    dt = _check_time(t)
+    dt = sample_step(t)
     B = gains.n_settings
     if isinstance(gains, SOSMOGains) and np.any(gains.tau < dt * (1 - 1e-9)):
         raise InputError(
@@ -354,7 +422,7 @@ def observe(
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
     C = chunk_size(chunk, 4 * B, H)
-    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C)
+    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C, event_times(traj, opts))
 
     # stacked states [e, x2, force state] per sample time; inputs [-dy, dt f_hat]
     S = np.empty((C + 1, 3, 4, B))
@@ -366,6 +434,8 @@ def observe(
         S[0, 1] = 0.0
     elif init_state.omega == "finite-difference":
         S[0, 1] = ((y[1] - y[0]) / dt)[:, None]
+    elif init_state.omega == "ls-slope":
+        S[0, 1] = ls_slope(y, dt, init_state.window)[:, None]
     else:
         S[0, 1] = traj.omega[0][:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
@@ -408,6 +478,7 @@ def observe(
                         hist[key][k:, r, w] = np.nan
 
     df = _frame(out, gains)
+    events = _events_frame(acc, gains)
     options = {
         "init": init_state,
         "mismatch": mm,
@@ -417,7 +488,7 @@ def observe(
         "dt": dt,
         "encoder": encoder,
     }
-    return Result(df, hist, list(rec), gains, traj, options)
+    return Result(df, hist, list(rec), gains, traj, options, events)
 
 
 def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
@@ -433,6 +504,24 @@ def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
     if bad:
         raise InputError(f"record indices {bad} out of range; valid: 0..{B - 1}")
     return rec
+
+
+def _events_frame(acc: StreamingMetrics, gains: Gains):  # -> pandas.DataFrame
+    import pandas as pd
+
+    t_rec, recd = acc.recovery()  # (n_ev, 4, B)
+    n_ev, B = t_rec.shape[0], gains.n_settings
+    t_ev = acc.t[acc.events] - acc.t[0]
+    # rows setting-major, then wheel, then event
+    cols = {
+        "setting": np.repeat(np.arange(B), 4 * n_ev),
+        "wheel": np.tile(np.repeat(np.array(WHEELS), n_ev), B),
+        "event": np.tile(np.arange(n_ev), 4 * B),
+        "t_event": np.tile(t_ev, 4 * B),
+        "t_recover": t_rec.transpose(2, 1, 0).reshape(-1),
+        "recovered": recd.transpose(2, 1, 0).reshape(-1),
+    }
+    return pd.DataFrame(cols)
 
 
 def _frame(out: dict[str, np.ndarray], gains: Gains):  # -> pandas.DataFrame

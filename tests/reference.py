@@ -10,8 +10,8 @@ Used by the tests to check the batched path of ``smo``:
   with the batched path only to a stated tolerance (a sign decision that flips on a
   rounding difference changes the chattering sequence).
 
-Everything here is plain Python floats and ``math``; only the metric reference uses
-numpy/scipy on whole arrays (no streaming).
+Everything here is plain Python floats and ``math``; the metric reference uses scipy
+only for the error split's filter (which the definition names) and loops for the rest.
 """
 
 from __future__ import annotations
@@ -133,47 +133,66 @@ def observer_model(traj, mismatch_radius=1.0, mismatch_inertia=1.0):
     return -r_hat / J_hat, (traj.drive_torque - traj.brake_torque) / J_hat
 
 
-def metrics_lane(
-    t,
-    fx_hat,
-    fx,
-    omega_hat,
-    omega,
-    fz,
-    *,
-    band_abs=50.0,
-    band_rel=0.05,
-    hold=0.5,
-    chatter_cutoff=10.0,
-    chatter_order=2,
-    chatter_start=0.5,
-):
-    """The design's metrics for one lane from its full history (no streaming).
+def metrics_lane(t, fx_hat, fx, fz, *, scale, events=(), omega_hat=None, omega=None, **opts):
+    """The v2 metrics of one lane, by plain loops over the samples (smo.metrics docstring).
 
-    ``t_conv`` by a sliding window over the in-band flags, chattering by
-    ``scipy.signal.sosfilt`` over the whole estimate.
+    Only the error split uses ``scipy.signal.sosfilt`` (the definition names it); every
+    run length, window and sum is a Python loop. ``scale`` is the trajectory's force
+    scale S, ``events`` the event times [s]; ``opts`` the ``MetricOptions`` fields used
+    here (``fc``, ``band_abs``, ``band_rel``, ``hold``, ``window_start``). No divergence.
     """
-    n = t.size
+    fc = opts.get("fc", 10.0)
+    band = max(opts.get("band_abs", 20.0), opts.get("band_rel", 0.05) * scale)
+    n = len(t)
     dt = (t[-1] - t[0]) / (n - 1)
-    eF = fx_hat - fx
-    band = max(band_abs, band_rel * np.max(np.abs(fx)))
-    H = int(round(hold / dt))
-    inband = np.abs(eF) <= band
-    ok = np.lib.stride_tricks.sliding_window_view(inband, H + 1).all(axis=-1)
-    converged = bool(ok.any())
-    j = int(np.argmax(ok)) if converged else 0
-    t_conv = t[j] - t[0] if converged else t[-1] - t[0]
-    rmse_force = math.sqrt(np.mean(eF[j:] ** 2))
-    sos = signal.butter(chatter_order, chatter_cutoff, btype="highpass", fs=1 / dt, output="sos")
-    hp = signal.sosfilt(sos, fx_hat)
-    k0 = int(np.searchsorted(t - t[0], chatter_start - 1e-9 * dt))
-    return {
+    H = int(round(opts.get("hold", 0.5) / dt))
+    e = [float(a) - float(b) for a, b in zip(fx_hat, fx)]
+    sos = signal.butter(2, fc, fs=1 / dt, output="sos")
+    ebar = [float(v) for v in signal.sosfilt(sos, np.array(e))]
+    inband = [abs(v) <= band for v in ebar]
+
+    def holds(j, last):  # band on j .. j + H, all <= last
+        return j + H <= last and all(inband[j : j + H + 1])
+
+    j_c = next((j for j in range(n) if holds(j, n - 1)), None)
+    T = t[-1] - t[0]
+    # events -> samples, dropped and merged as documented
+    ks = []
+    for tau in sorted(events):
+        k = next((i for i in range(n) if t[i] >= tau - 1e-9 * dt), n)
+        if k == 0 or k + H > n - 1 or (ks and k - ks[-1] <= H):
+            continue
+        ks.append(k)
+    t_rec, rec = [], []
+    for i, k in enumerate(ks):
+        last = ks[i + 1] - 1 if i + 1 < len(ks) else n - 1
+        j = next((j for j in range(k, last + 1) if holds(j, last)), None)
+        rec.append(j is not None)
+        stop = j if j is not None else (last + 1 if i + 1 < len(ks) else n - 1)
+        t_rec.append(t[stop] - t[k])
+    ws = opts.get("window_start", 0.5)
+    j0 = j_c if j_c is not None else next(i for i in range(n) if t[i] - t[0] >= ws - 1e-9 * dt)
+    rmse = math.sqrt(sum(v * v for v in e[j0:]) / (n - j0))
+    chat = math.sqrt(sum((a - b) ** 2 for a, b in zip(e[j0:], ebar[j0:])) / (n - j0))
+    t_conv = t[j_c] - t[0] if j_c is not None else T
+    out = {
         "t_conv": t_conv,
-        "converged": converged,
-        "rmse_force": rmse_force,
-        "rmse_force_all": math.sqrt(np.mean(eF**2)),
-        "nrmse_force": 100 * rmse_force / np.mean(fz),
-        "rmse_omega": math.sqrt(np.mean((omega_hat - omega) ** 2)),
-        "chattering": math.sqrt(np.mean(hp[k0:] ** 2)),
+        "converged": j_c is not None,
+        "t_recover": t_rec,
+        "recovered": rec,
+        "t_recover_max": max(t_rec) if t_rec else 0.0,
+        "t_settle": max(t_conv, max(t_rec) if t_rec else 0.0),
+        "settled": j_c is not None and all(rec),
+        "events_recovered": sum(rec),
+        "n_events": len(ks),
+        "rmse_force": rmse,
+        "chattering": chat,
+        "nrmse_force": 100 * rmse / scale,
+        "nrmse_load": 100 * rmse / float(np.mean(fz)),
         "band": band,
     }
+    if omega_hat is not None:
+        out["rmse_omega"] = math.sqrt(
+            sum((float(a) - float(b)) ** 2 for a, b in zip(omega_hat, omega)) / n
+        )
+    return out

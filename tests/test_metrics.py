@@ -1,155 +1,249 @@
-"""Streaming metrics: against a direct full-history computation, analytic cases, chunks."""
+"""Metrics v2: evaluate against a loop reference and hand-computed cases, streaming against
+evaluate for any chunk size, force events, and the anchors of DESIGN.md."""
+
+import math
 
 import numpy as np
 import pytest
 from reference import metrics_lane
-from scipy import signal
+from scipy import optimize, signal
 
 import smo
+from models import list_scenarios
 from models.errors import InputError
 from models.synthetic import synthetic
-from smo.metrics import HighPass, MetricOptions, StreamingMetrics, chunk_size
+from smo.metrics import (
+    METRIC_COLUMNS,
+    NRMSE_LIMIT,
+    MetricOptions,
+    detect_events,
+    evaluate,
+    evaluate_events,
+    event_samples,
+    event_times,
+)
+from smo.streaming import SOSFilter, StreamingMetrics, chunk_size
 
-SCALAR = ("t_conv", "chattering", "rmse_force", "rmse_force_all", "nrmse_force", "rmse_omega")
+TIMES = ("t_conv", "t_recover_max", "t_settle", "t_diverged")
+EXACT = ("converged", "diverged", "settled", "n_events", "events_recovered")
+FLOATS = tuple(c for c in METRIC_COLUMNS if c not in TIMES + EXACT)
 
 
+def assert_same_metrics(got, want, rtol=1e-9):
+    """Times to the same sample (bitwise), flags and counts equal, the rest to rtol."""
+    assert list(got["setting"]) == list(want["setting"])
+    assert list(got["wheel"]) == list(want["wheel"])
+    for c in TIMES + EXACT:
+        np.testing.assert_array_equal(got[c].to_numpy(), want[c].to_numpy(), err_msg=c)
+    for c in FLOATS:
+        np.testing.assert_allclose(
+            got[c].to_numpy(float), want[c].to_numpy(float), rtol=rtol, atol=1e-9, err_msg=c
+        )
+
+
+# -- the error split's filter ----------------------------------------------------------
 @pytest.mark.parametrize("order", [1, 2, 3])
-def test_highpass_matches_sosfilt_across_chunks(order):
+def test_sosfilter_matches_sosfilt_across_chunks(order):
     rng = np.random.default_rng(order)
     x = rng.normal(size=(500, 4, 3)).cumsum(axis=0) + 100.0
-    sos = signal.butter(order, 10.0, btype="highpass", fs=1000.0, output="sos")
+    sos = signal.butter(order, 10.0, fs=1000.0, output="sos")
     want = signal.sosfilt(sos, x, axis=0)
-    hp = HighPass(sos, (4, 3), chunk=37)
+    filt = SOSFilter(sos, (4, 3), chunk=37)
     got, c0 = [], 0
     for m in rng.integers(1, 38, size=100):
         m = int(min(m, 500 - c0))
         if m == 0:
             break
-        hp.input_buffer(m)[:] = x[c0 : c0 + m]
-        got.append(hp.gain * hp.run(m))
+        filt.input_buffer(m)[:] = x[c0 : c0 + m]
+        got.append(filt.run(m).copy())
         c0 += m
-    np.testing.assert_allclose(np.concatenate(got), want[:c0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate(got), want[:c0], rtol=1e-12, atol=1e-9)
 
 
+# -- evaluate against the loop reference -----------------------------------------------
+def _steps(duration=4.0, times=(1.0, 2.5), levels=(100.0, 400.0, -200.0), fz=3500.0):
+    """Synthetic force steps (same on all wheels) with their events in meta."""
+    bounds = np.asarray(times)
+
+    def force(t):
+        return np.asarray(levels)[np.searchsorted(bounds, t, side="right")]
+
+    tr = synthetic(force, duration=duration, dt=1e-3, fz=fz)
+    return tr.replace(meta={**tr.meta, "events": list(times)})
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_evaluate_equals_the_loop_reference_on_random_errors(seed):
+    """Errors that wander in and out of the band, events anywhere (some merged, one
+    dropped near the end), against plain loops over the definitions."""
+    rng = np.random.default_rng(seed)
+    tr = _steps(duration=3.5, times=(0.6, 1.5, 1.8, 2.6, 3.2), levels=(50, 300, -100, 200, 0, 90))
+    n = tr.n
+    # a slow random walk of some 10-50 N plus decaying bursts: in and out of the 20 N band
+    walk = 0.3 * np.cumsum(rng.normal(0, 3.0, (n, 4)), axis=0)
+    kicks = (rng.random((n, 4)) < 0.003) * rng.normal(0, 300.0, (n, 4))
+    bursts = signal.lfilter([1.0], [1.0, -math.exp(-1e-3 / 0.08)], kicks, axis=0)
+    fx_hat = tr.fx + walk + bursts + 60.0 * np.exp(-tr.t / 0.2)[:, None]
+    omega_hat = tr.omega + rng.normal(0, 0.5, (n, 4))
+    got = evaluate(tr, fx_hat, omega_hat)
+    ev = evaluate_events(tr, fx_hat, omega_hat)
+    scale = float(np.sqrt(np.mean(tr.fx**2)))
+    for w in range(4):
+        ref = metrics_lane(
+            tr.t,
+            fx_hat[:, w],
+            tr.fx[:, w],
+            tr.fz[:, w],
+            scale=scale,
+            events=tr.meta["events"],
+            omega_hat=omega_hat[:, w],
+            omega=tr.omega[:, w],
+        )
+        row = got.iloc[w]
+        for k in ("t_conv", "t_recover_max", "t_settle", "converged", "settled"):
+            assert row[k] == ref[k], k
+        assert row["n_events"] == ref["n_events"] == 3  # 1.8 merged into 1.5; 3.2 dropped
+        assert row["events_recovered"] == ref["events_recovered"]
+        for k in ("rmse_force", "chattering", "nrmse_force", "nrmse_load", "rmse_omega"):
+            np.testing.assert_allclose(row[k], ref[k], rtol=1e-10, err_msg=k)
+        sub = ev[ev.wheel == row["wheel"]]
+        np.testing.assert_array_equal(sub["t_recover"], ref["t_recover"])
+        np.testing.assert_array_equal(sub["recovered"], ref["recovered"])
+    # not trivial: some lanes/events recover late, some not at all
+    assert (ev["t_recover"] > 0).any()
+
+
+def _butterworth_tail(A, band, fc=10.0):
+    """Time u after the end of a long error pulse of height A until the continuous 2nd-order
+    Butterworth low-pass output A (1 - s(u)) falls to the band for good:
+    1 - s(u) = exp(-a u)(cos a u + sin a u), a = 2 pi fc / sqrt 2 (zeta = 1/sqrt 2)."""
+    a = 2 * math.pi * fc / math.sqrt(2)
+    return optimize.brentq(
+        lambda u: A * math.exp(-a * u) * (math.cos(a * u) + math.sin(a * u)) - band, 0.0, 0.05
+    )
+
+
+def test_per_event_recovery_on_known_steps():
+    """Steps at 1.0, 2.5, 2.8 (merged: 0.3 s < hold), 4.0 and 5.8 s (dropped: too close to
+    the 6 s end). The estimate is the truth plus designed error pulses:
+
+    * event 1.0 s: lags the 300 N step by 0.2 s (error -300 N on [1.0, 1.2)): recovered at
+      0.2 s + the Butterworth tail from 300 N to the 20 N band (hand-computed below);
+    * event 2.5 s: +300 N error until 3.9 s: not recovered before the next event (4.0 s),
+      so it counts its whole interval, 1.5 s, and is flagged;
+    * event 4.0 s: the pulse's tail is already < 4.3 % x 300 N = 13 N < band: 0 s.
+    """
+    tr = _steps(duration=6.0, times=(1.0, 2.5, 2.8, 4.0, 5.8), levels=(100, 400, -200, 300, 0, 50))
+    t = tr.t
+    err = np.where((t >= 1.0) & (t < 1.2), -300.0, 0.0) + np.where(
+        (t >= 2.5) & (t < 3.9), 300.0, 0.0
+    )
+    fx_hat = tr.fx + err[:, None]
+    m = evaluate(tr, fx_hat)
+    ev = evaluate_events(tr, fx_hat)
+    assert (m["n_events"] == 3).all() and (m["events_recovered"] == 2).all()
+    fl = ev[ev.wheel == "FL"]
+    np.testing.assert_allclose(fl["t_event"], [1.0, 2.5, 4.0], atol=1e-12)
+    want1 = 0.2 + _butterworth_tail(300.0, 20.0)  # 0.2 + 0.0452 s
+    np.testing.assert_allclose(fl["t_recover"].iloc[0], want1, atol=2e-3)
+    assert fl["t_recover"].iloc[1] == pytest.approx(1.5, abs=1e-12)
+    assert fl["t_recover"].iloc[2] == 0.0
+    assert fl["recovered"].tolist() == [True, False, True]
+    assert (m["t_conv"] == 0.0).all() and not m["settled"].any()
+    np.testing.assert_allclose(m["t_recover_max"], 1.5, atol=1e-12)
+    np.testing.assert_allclose(m["t_settle"], 1.5, atol=1e-12)
+
+
+# -- streaming equals evaluate ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def observed():
-    """SOSMO lanes that converge at different times, some never, on a force step."""
-    tr = synthetic(
-        "step", duration=3.0, dt=1e-3, fx=[400.0, 380.0, -100.0, 30.0], fx_offset=100.0, t_step=1.2
+    """SOSMO and FOSMO lanes that converge at different times, some never, one diverging,
+    on force steps with events (one merged, one too close to the end)."""
+    tr = _steps(duration=3.5, times=(0.8, 1.6, 1.9, 2.5, 3.2), levels=(100, 450, -150, 250, 0, 80))
+    U = -tr.radius / tr.inertia
+    sos = smo.SOSMOGains(
+        alpha=[[20.0], [40.0], [10.0], [60.0]],
+        beta=[[400.0], [900.0], [300.0], [2500.0]],
+        tau=[[0.05], [0.01], [0.2], [0.005]],
     )
-    g = smo.SOSMOGains(alpha=[[20.0], [40.0], [10.0]], beta=400.0, tau=[[0.05], [0.1], [0.02]])
-    runs = {c: smo.observe(tr, g, record=[0, 1, 2], chunk=c) for c in (1, 7, 32, 501)}
+    fos = smo.FOSMOGains.concat(
+        [
+            smo.FOSMOGains.from_damping(3.0, 150.0, [[1.0], [2.0]], U),
+            smo.FOSMOGains(lambda1=3.0, lambda2=150.0, lambda3=4000.0),  # wrong sign
+        ]
+    )
+    runs = {}
+    for name, g in (("sosmo", sos), ("fosmo", fos)):
+        rec = list(range(g.n_settings))
+        for c in (1, 7, 32, 501):
+            runs[name, c] = smo.observe(tr, g, record=rec, init="finite-difference", chunk=c)
     return tr, runs
 
 
-def test_streaming_equals_direct_computation(observed):
+@pytest.mark.parametrize("chunk", [1, 7, 32, 501])
+@pytest.mark.parametrize("observer", ["sosmo", "fosmo"])
+def test_streaming_equals_evaluate(observed, observer, chunk):
     tr, runs = observed
-    res = runs[32]
-    for _, row in res.metrics.iterrows():
-        b, w = int(row["setting"]), "FL FR RL RR".split().index(row["wheel"])
-        h = res.history
-        ref = metrics_lane(
-            tr.t,
-            h["fx_hat"][:, b, w],
-            tr.fx[:, w],
-            h["omega_hat"][:, b, w],
-            tr.omega[:, w],
-            tr.fz[:, w],
-        )
-        assert row["converged"] == ref["converged"]
-        for k in SCALAR:
-            np.testing.assert_allclose(row[k], ref[k], rtol=1e-9, err_msg=k)
-    # not trivial: lanes converge after a transient, some never; the step at 1.2 s
-    # is inside the rmse_force window of the converged ones
-    m = res.metrics
-    assert m["converged"].any() and not m["converged"].all()
-    assert (m.loc[m["converged"], "t_conv"] > 0.1).all()
+    res = runs[observer, chunk]
+    h = res.history
+    want = evaluate(tr, h["fx_hat"], h["omega_hat"])
+    assert_same_metrics(res.metrics, want)
+    ev = evaluate_events(tr, h["fx_hat"], h["omega_hat"])
+    np.testing.assert_array_equal(res.events["t_recover"], ev["t_recover"])
+    np.testing.assert_array_equal(res.events["recovered"], ev["recovered"])
+    np.testing.assert_array_equal(res.events["wheel"], ev["wheel"])
 
 
-def test_chunk_size_does_not_change_metrics(observed):
+def test_streamed_lanes_cover_the_cases(observed):
+    """The comparison above is not trivial: converged late, never, diverged; events
+    recovered late and not at all."""
     _, runs = observed
-    base = runs[501].metrics
-    for c, res in runs.items():
-        m = res.metrics
-        np.testing.assert_array_equal(m["converged"], base["converged"])
-        np.testing.assert_array_equal(m["t_conv"], base["t_conv"])
-        for k in SCALAR:
-            np.testing.assert_allclose(m[k], base[k], rtol=1e-10, err_msg=f"chunk {c}: {k}")
+    m = runs["sosmo", 32].metrics
+    assert m["converged"].any() and not m["converged"].all()
+    assert (m.loc[m["converged"], "t_conv"] > 0.05).any()
+    assert (m["t_recover_max"] > 0).any()
+    assert (m["events_recovered"] < m["n_events"]).any()
+    assert (m["n_events"] == 3).all()
+    f = runs["fosmo", 32].metrics
+    assert f["diverged"].tolist() == [False] * 8 + [True] * 4
 
 
-def _stream(t, fx, fx_hat, omega_hat=None, chunk=50, **opts):
-    n, L = fx_hat.shape
-    omega = np.full((n, 4), 50.0)
-    fz = np.full((n, 4), 4000.0)
-    B = L
-    # lane j on wheel FL of setting j; other wheels copy it
-    F = np.repeat(fx_hat[:, None, :], 4, axis=1)
-    W = np.repeat(
-        (omega_hat if omega_hat is not None else np.full((n, L), 50.0))[:, None, :], 4, axis=1
-    )
-    acc = StreamingMetrics(
-        t, np.repeat(fx[:, None], 4, 1), omega, fz, B, MetricOptions(**opts), chunk
-    )
+@pytest.mark.parametrize("chunk", [1, 13, 64, 501])
+def test_streaming_on_constructed_errors(chunk):
+    """Hand-made error patterns through StreamingMetrics directly, against evaluate: an
+    excursion restarting the streak, never in band, always in band, in band only for the
+    last 0.4 s (hold window past the end), a NaN (divergence)."""
+    tr = _steps(duration=2.0, times=(0.7, 1.2), levels=(1000.0, 1200.0, 900.0))
+    t, n = tr.t, tr.n
+    err = np.empty((n, 5))
+    err[:, 0] = np.where(t < 0.3, 100.0, 10.0)
+    err[700:705, 0] = 400.0  # an excursion at the event: its streak restarts after
+    err[:, 1] = 100.0
+    err[:, 2] = 10.0
+    err[:, 3] = np.where(t < 1.6, 100.0, 10.0)
+    err[:, 4] = 10.0
+    err[900, 4] = np.nan
+    fx_hat = tr.fx[:, None, :] + err[:, :, None]  # (N, 5, 4)
+    opts = MetricOptions()
+    acc = StreamingMetrics(t, tr.fx, tr.omega, tr.fz, 5, opts, chunk, event_times(tr, opts))
+    F = fx_hat.transpose(0, 2, 1)  # (N, 4, B)
+    W = np.broadcast_to(tr.omega[:, :, None], F.shape)
     for c0 in range(0, n, chunk):
         m = min(chunk, n - c0)
         acc.force_buffer(m)[:] = F[c0 : c0 + m]
         acc.update(c0, W[c0 : c0 + m])
-    return {k: v[0] for k, v in acc.finalize().items()}
-
-
-@pytest.mark.parametrize("dense", [0, 10**9])
-@pytest.mark.parametrize("chunk", [1, 13, 64, 501])
-def test_t_conv_and_rmse_on_constructed_errors(chunk, dense, monkeypatch):
-    """Hand-made error patterns with known answers (band 50 N, hold 0.5 s = 500 samples),
-    through both restart paths (gathered lanes / whole chunk)."""
-    monkeypatch.setattr(StreamingMetrics, "dense_ratio", dense)
-    t = np.arange(2001) * 1e-3
-    fx = np.full(t.size, 1000.0)
-    err = np.empty((t.size, 5))
-    err[:, 0] = np.where(t < 0.3, 100.0, 10.0)
-    err[700, 0] = 60.0  # one excursion: the streak restarts at sample 701
-    err[:, 1] = 100.0  # never in band
-    err[:, 2] = 10.0  # always in band
-    err[:, 3] = np.where(t < 1.6, 100.0, 10.0)  # in band, but the hold window runs past the end
-    err[:, 4] = 10.0
-    err[900, 4] = np.nan  # non-finite estimate
-    out = _stream(t, fx, fx[:, None] + err, chunk=chunk)
-    assert out["converged"].tolist() == [True, False, True, False, False]
-    np.testing.assert_allclose(out["t_conv"], [0.701, 2.0, 0.0, 2.0, 2.0], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(
-        out["rmse_force"][:4],
-        [10.0, 100.0, 10.0, np.sqrt((1600 * 1e4 + 401 * 100) / 2001)],
-        rtol=1e-12,
-    )
-    assert out["diverged"].tolist() == [False, False, False, False, True]
-    np.testing.assert_allclose(out["t_diverged"][4], 0.9)
-    assert np.isnan(out["rmse_force"][4]) and np.isnan(out["chattering"][4])
-    np.testing.assert_allclose(out["nrmse_force"][0], 100 * 10.0 / 4000.0, rtol=1e-12)
-
-
-def test_chattering_is_rms_of_highpassed_sine():
-    """A 50 Hz ripple passes the 10 Hz 2nd-order Butterworth high-pass with gain
-    |H| = r^2 / sqrt(1 + r^4), r = f / fc; a 1 Hz one is attenuated to ~1 %."""
-    t = np.arange(3001) * 1e-3
-    fx = np.full(t.size, 500.0)
-    est = np.stack(
-        [fx + 5.0 * np.sin(2 * np.pi * 50.0 * t), fx + 5.0 * np.sin(2 * np.pi * 1.0 * t)], 1
-    )
-    out = _stream(t, fx, est, chunk=40, chatter_start=1.0)
-    for f, got in zip((50.0, 1.0), out["chattering"]):
-        r = f / 10.0
-        want = 5.0 / np.sqrt(2) * r**2 / np.sqrt(1 + r**4)
-        np.testing.assert_allclose(got, want, rtol=2e-2)
-
-
-def test_omega_bound_flags_divergence():
-    t = np.arange(1001) * 1e-3
-    fx = np.full(t.size, 0.0)
-    om = np.full((t.size, 2), 50.0)
-    om[400:, 1] = 50.0 + 10 * 50.0 + 100.0 + 1.0  # just beyond 10 max|omega| + 100 rad/s
-    out = _stream(t, fx, np.zeros((t.size, 2)), omega_hat=om, chunk=64, chatter_start=0.1)
-    assert out["diverged"].tolist() == [False, True]
-    np.testing.assert_allclose(out["t_diverged"][1], 0.4)
+    out = acc.finalize()
+    want = evaluate(tr, fx_hat, np.broadcast_to(tr.omega[:, None, :], fx_hat.shape))
+    for k, v in out.items():
+        w = want[k].to_numpy().reshape(5, 4).T
+        if k in TIMES + EXACT:
+            np.testing.assert_array_equal(v, w, err_msg=k)
+        else:
+            np.testing.assert_allclose(v, w, rtol=1e-9, atol=1e-9, err_msg=k)
+    fl = want[want.wheel == "FL"]
+    assert fl["converged"].tolist() == [True, False, True, False, False]
+    assert fl["diverged"].tolist() == [False] * 4 + [True]
+    assert fl["t_diverged"].iloc[4] == pytest.approx(0.9)
 
 
 def test_chunk_size_rules():
@@ -160,13 +254,130 @@ def test_chunk_size_rules():
         chunk_size(0, 4, 500)
 
 
+# -- anchors on the shipped scenarios ---------------------------------------------------
+def test_truth_scores_zero(simulated):
+    for name in ("chicane-60", "brake", "drive-cycle"):
+        tr = simulated(name)
+        m = evaluate(tr, tr.fx, tr.omega)
+        assert (m["chattering"] == 0).all() and (m["rmse_force"] == 0).all()
+        assert (m["t_conv"] == 0).all() and (m["t_settle"] == 0).all()
+        assert (m["rmse_omega"] == 0).all() and m["settled"].all()
+        assert (m["n_events"] == len(tr.meta["events"])).all()
+
+
+@pytest.mark.parametrize("name", list_scenarios())
+def test_zero_estimator_fails_the_nrmse_limit(simulated, name):
+    """On every shipped scenario, every wheel whose force exceeds 100 N (RMS) fails the
+    default limit with the zero estimator, and so does the worst wheel."""
+    tr = simulated(name)
+    m = evaluate(tr, np.zeros_like(tr.fx), tr.omega)
+    big = np.sqrt(np.mean(tr.fx**2, axis=0)) > 100.0
+    assert big.any()
+    assert (m["nrmse_force"][big] > NRMSE_LIMIT).all(), m[["wheel", "nrmse_force"]]
+    assert m["nrmse_force"].max() > 5 * NRMSE_LIMIT
+    # it may "converge" where the force starts near 0 (brake's rear wheels before the
+    # brake), but it never settles: it cannot recover from a force event
+    assert not m.loc[big, "settled"].any()
+
+
+def test_delayed_truth_recovers_late_and_does_not_chatter(simulated):
+    """The truth 100 ms late on brake: every wheel needs time after the brake events, and
+    its fast error part (edges of the lag error) stays well below its RMSE (measured
+    0.36-0.39 of it)."""
+    tr = simulated("brake")
+    k = 100
+    late = np.concatenate([np.repeat(tr.fx[:1], k, axis=0), tr.fx[:-k]])
+    m = evaluate(tr, late)
+    assert (m["t_recover_max"] > 0.1).all()
+    assert (m["t_conv"] == 0).all() and m["converged"].all()
+    assert (m["chattering"] < 0.5 * m["rmse_force"]).all()
+
+
+@pytest.mark.parametrize("name", ["chicane-60", "brake"])
+def test_sine_ripple_is_chattering(simulated, name):
+    """Truth + 30 N at 100 Hz: chattering = 30/sqrt(2) |1 - H(100 Hz)| = 21.4 N (H the
+    10 Hz low-pass, |H| ~ 1 %), i.e. 21.2 N +- 5 %; t_conv 0 (the ripple is filtered out
+    of the band test)."""
+    tr = simulated(name)
+    est = tr.fx + 30.0 * np.sin(2 * np.pi * 100.0 * tr.t)[:, None]
+    m = evaluate(tr, est)
+    sos = signal.butter(2, 10.0, fs=1000.0, output="sos")
+    _, h = signal.sosfreqz(sos, worN=[100.0], fs=1000.0)
+    want = 30.0 / math.sqrt(2) * abs(1 - h[0])
+    np.testing.assert_allclose(m["chattering"], want, rtol=2e-3)
+    np.testing.assert_allclose(m["chattering"], 21.2, rtol=0.05)
+    assert (m["t_conv"] == 0).all()
+
+
+# -- force events -----------------------------------------------------------------------
+def test_event_samples_drop_and_merge():
+    t = np.arange(3001) * 1e-3  # H = 500
+    got = event_samples(t, [2.9, 0.0, 1.0, 1.2, 1.5005, 2.0, 2.5], 500)
+    # 0.0: the start-up; 1.2 merged into 1.0; 1.5005 -> sample 1501 (> 500 after 1.0);
+    # 2.0 merged (499 after); 2.5: 2500 + 500 = N - 1 kept; 2.9 too close to the end
+    np.testing.assert_array_equal(got, [1000, 1501, 2500])
+    assert event_samples(t, [1.0 - 1e-13], 500).tolist() == [1000]  # rounding of t
+
+
+def test_event_times_sources():
+    tr = _steps(times=(1.0, 2.5))
+    assert event_times(tr).tolist() == [1.0, 2.5]
+    assert event_times(tr, MetricOptions(events="none")).size == 0
+    det = event_times(tr, MetricOptions(events="detect"))
+    assert det.size == 2 and np.all(np.abs(det - [1.0, 2.5]) < 0.1)
+    plain = tr.replace(meta={"source": "user"})
+    np.testing.assert_array_equal(event_times(plain), det)  # auto: detected without the key
+    with pytest.raises(InputError, match='meta\\["events"\\]'):
+        event_times(plain, MetricOptions(events="meta"))
+    with pytest.raises(InputError, match="list of finite times"):
+        event_times(tr.replace(meta={"events": "soon"}))
+
+
+def test_detect_events_finds_steps_before_they_happen_and_nothing_on_constant():
+    const = synthetic("constant", duration=3.0, fx=500.0)
+    assert detect_events(const.t, const.fx).size == 0
+    assert detect_events(const.t, np.zeros_like(const.fx)).size == 0
+    sine = synthetic("sine", duration=3.0, fx=100.0, fx_offset=300.0, freq=0.2)
+    assert detect_events(sine.t, sine.fx).size == 0  # slow: 0.3 S/s
+    steps = (0.5, 1.3, 1.6, 2.4)  # 1.6 within the 0.5 s gap of 1.3
+    tr = _steps(duration=3.0, times=steps, levels=(0, 800, 200, 900, 100))
+    got = detect_events(tr.t, tr.fx)
+    want = np.array([0.5, 1.3, 2.4])
+    assert got.size == 3
+    assert np.all(got <= want + 1e-12) and np.all(got > want - 0.1)
+
+
+@pytest.mark.parametrize("name", ["brake", "accelerate", "drive-cycle", "brake-in-turn"])
+def test_detect_events_finds_the_scenario_events(simulated, name):
+    """Every throttle/brake event of the scenario is found within -0.1 .. +0.25 s (late
+    only where the car lags its target: accelerate reaches 100 km/h ~0.2 s after the
+    target does), and nothing else is."""
+    tr = simulated(name)
+    want = np.array(tr.meta["events"])
+    got = detect_events(tr.t, tr.fx)
+    assert got.size == want.size, (got, want)
+    np.testing.assert_array_less(got, want + 0.25)
+    np.testing.assert_array_less(want - 0.1, got)
+
+
+def test_detect_events_none_on_chicanes(simulated):
+    for name in ("chicane-60", "chicane-80", "chicane-100"):
+        tr = simulated(name)
+        assert tr.meta["events"] == []
+        assert detect_events(tr.t, tr.fx).size == 0
+
+
+# -- options ----------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "kw, match",
     [
-        ({"band_abs": -1.0}, "band_abs"),
-        ({"hold": float("nan")}, "hold"),
-        ({"chatter_cutoff": 0.0}, "chatter_cutoff"),
-        ({"chatter_order": 1.5}, "chatter_order"),
+        ({"band_abs": -1.0}, "MetricOptions.band_abs"),
+        ({"hold": float("nan")}, "MetricOptions.hold"),
+        ({"fc": 0.0}, "MetricOptions.fc"),
+        ({"window_start": -0.1}, "MetricOptions.window_start"),
+        ({"events": "maybe"}, "MetricOptions.events"),
+        ({"force_bound_factor": 0}, "MetricOptions.force_bound_factor"),
+        ({"event_rate": "2"}, "MetricOptions.event_rate"),
         ({"bogus": 1}, "unknown metric option"),
     ],
 )
@@ -178,34 +389,26 @@ def test_bad_metric_options(kw, match):
 def test_window_and_cutoff_checked_against_run():
     tr = synthetic("constant", duration=0.3, dt=1e-3)
     g = smo.SOSMOGains(alpha=10.0, beta=200.0, tau=0.02)
-    with pytest.raises(InputError, match="chatter_start"):
+    with pytest.raises(InputError, match="window_start"):
         smo.observe(tr, g)  # default window starts at 0.5 s
     with pytest.raises(InputError, match="Nyquist"):
-        smo.observe(tr, g, metrics={"chatter_start": 0.1, "chatter_cutoff": 600.0})
+        smo.observe(tr, g, metrics={"window_start": 0.1, "fc": 600.0})
+    with pytest.raises(InputError, match="window_start"):
+        evaluate(tr, tr.fx)
+    with pytest.raises(InputError, match=r"fx_hat must have shape \(301, 4\)"):
+        evaluate(tr, tr.fx[:10], options={"window_start": 0.1})
 
 
-def test_fosmo_streaming_equals_direct_with_a_diverging_neighbour():
-    tr = synthetic("step", duration=2.0, dt=1e-3, fx=300.0, fx_offset=0.0, t_step=0.8)
-    U = -tr.radius / tr.inertia
-    g = smo.FOSMOGains.concat(
-        [
-            smo.FOSMOGains.from_damping(3.0, 150.0, [[1.0], [2.0]], U),
-            smo.FOSMOGains(lambda1=3.0, lambda2=150.0, lambda3=4000.0),  # wrong sign
-        ]
-    )
-    res = smo.observe(tr, g, record=[0, 1, 2], init="finite-difference", chunk=29)
-    m, h = res.metrics, res.history
-    assert m["diverged"].tolist() == [False] * 8 + [True] * 4
-    for _, row in m[~m["diverged"]].iterrows():
-        b, w = int(row["setting"]), "FL FR RL RR".split().index(row["wheel"])
-        ref = metrics_lane(
-            tr.t,
-            h["fx_hat"][:, b, w],
-            tr.fx[:, w],
-            h["omega_hat"][:, b, w],
-            tr.omega[:, w],
-            tr.fz[:, w],
-        )
-        assert row["converged"] == ref["converged"]
-        for k in SCALAR:
-            np.testing.assert_allclose(row[k], ref[k], rtol=1e-9, err_msg=k)
+def test_evaluate_shapes_and_columns():
+    tr = _steps()
+    one = evaluate(tr, tr.fx + 5.0)
+    many = evaluate(tr, np.stack([tr.fx + 5.0, tr.fx - 50.0], axis=1))
+    assert list(one.columns) == ["setting", "wheel", *METRIC_COLUMNS]
+    assert len(one) == 4 and len(many) == 8
+    assert many["setting"].tolist() == [0] * 4 + [1] * 4
+    assert np.isnan(one["rmse_omega"]).all()  # no omega_hat
+    assert many.loc[4:, "converged"].tolist() == [False] * 4  # 50 N > band 20 N
+    np.testing.assert_allclose(one["rmse_force"], 5.0, rtol=1e-12)
+    # a constant offset is slow: only the error filter's start from zero shows in the fast
+    # part (5 N decaying in ~30 ms, RMS over 4 s ~0.3 N)
+    assert 0 < one["chattering"].max() < 0.5

@@ -10,7 +10,7 @@ Registered: ``chicane-60``, ``chicane-80`` (the paper's test, sec. 5.2: a chican
 constant 60 / 80 km/h on a plane road), ``chicane-100`` (the same at 100 km/h, with
 longer transitions), ``straight-60``, ``accelerate``, ``brake``, ``mu-step``,
 ``drive-cycle`` (stop-and-go: throttle and brake steps at 0.15-0.45 g) and
-``brake-in-turn`` (0.4 g braking in a 150 m radius turn).
+``brake-in-turn`` (0.4 g braking in a 150 m radius turn, 1.6 s after turn-in).
 
 Force events
 ------------
@@ -394,11 +394,11 @@ _REGISTRY: dict[str, Scenario] = {
             name="brake-in-turn",
             description=(
                 "80 km/h into a 150 m radius left turn (3.3 m/s^2), braking at 0.4 g to "
-                "30 km/h in the turn, dry, 7 s"
+                "30 km/h in the turn, dry, 8 s"
             ),
-            duration=7.0,
+            duration=8.0,
             speed=80.0 * KMH,
-            phases=(SpeedPhase(2.5, -0.4 * G, 30.0 * KMH),),
+            phases=(SpeedPhase(3.0, -0.4 * G, 30.0 * KMH),),
             path=Turn(start=30.0, radius=150.0, angle=0.8),
         ),
     )

@@ -23,12 +23,14 @@ log = logging.getLogger("smo-tune")
 TABLE_COLUMNS = (
     "preset",
     "wheel",
+    "t_settle",
     "t_conv",
-    "converged",
+    "t_recover_max",
     "chattering",
     "rmse_force",
     "nrmse_force",
     "rmse_omega",
+    "settled",
     "diverged",
 )
 
@@ -94,8 +96,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     o.add_argument(
         "--init",
         metavar="NAME",
-        help="initial state for every preset (smo.INITS: paper, finite-difference, truth); "
-        "default: each preset's own",
+        help="initial state for every preset (smo.INITS: paper, finite-difference, "
+        "ls-slope, truth; ls-slope is the start for comparing observers); default: each "
+        "preset's own",
     )
     o.add_argument(
         "--zoom",

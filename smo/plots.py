@@ -64,8 +64,9 @@ def plot_wheels(
         Legend label of the truth.
     smooth : float, optional
         Also draw each estimate low-passed at this cutoff [Hz] (2nd-order Butterworth,
-        zero-phase, so it adds no lag): with 10 Hz, the part of the estimate that the
-        ``chattering`` metric does not count. The raw estimate is drawn lighter.
+        zero-phase, so it adds no lag): with 10 Hz, the cutoff of the metrics' error
+        split (``chattering`` is the RMS of the error's part above it, ``smo.metrics``).
+        The raw estimate is drawn lighter.
 
     Returns
     -------
@@ -218,7 +219,7 @@ def plot_result(
     stem : str
     zoom, smooth : float or None
         See :func:`plot_wheels`; by default the estimates are also shown low-passed at
-        10 Hz, the chattering metric's cutoff.
+        10 Hz, the cutoff of the metrics' error split.
 
     Returns
     -------

@@ -246,6 +246,43 @@ def test_streaming_on_constructed_errors(chunk):
     assert fl["t_diverged"].iloc[4] == pytest.approx(0.9)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_streaming_random_errors_events_holds_and_chunks(seed):
+    """Random errors, events (some on chunk edges, some merged), short holds (so segments
+    of exactly H + 1 rows are common) and chunk lengths varying from call to call."""
+    rng = np.random.default_rng(seed)
+    hold = float(rng.choice([0.01, 0.05, 0.2]))
+    opts = MetricOptions(hold=hold, window_start=float(rng.uniform(0, 0.5)))
+    H = int(round(hold / 1e-3))
+    times = np.sort(rng.uniform(0.05, 1.9, 6))
+    times[0] = round(times[0], 2)  # on a sample
+    tr = _steps(duration=2.0, times=tuple(times), levels=tuple(rng.uniform(-500, 500, 7)))
+    n, B = tr.n, 3
+    walk = 0.5 * np.cumsum(rng.normal(0, 3.0, (n, 4, B)), axis=0)
+    kicks = (rng.random((n, 4, B)) < 0.01) * rng.normal(0, 200.0, (n, 4, B))
+    F = tr.fx[:, :, None] + walk + signal.lfilter([1.0], [1.0, -0.97], kicks, axis=0)
+    W = tr.omega[:, :, None] + rng.normal(0, 0.1, (n, 4, B))
+    acc = StreamingMetrics(tr.t, tr.fx, tr.omega, tr.fz, B, opts, H + 1, event_times(tr, opts))
+    c0 = 0
+    while c0 < n:
+        m = int(min(rng.integers(1, H + 2), n - c0))
+        acc.force_buffer(m)[:] = F[c0 : c0 + m]
+        acc.update(c0, W[c0 : c0 + m])
+        c0 += m
+    out = acc.finalize()
+    want = evaluate(tr, F.transpose(0, 2, 1), W.transpose(0, 2, 1), options=opts)
+    for k, v in out.items():
+        w = want[k].to_numpy().reshape(B, 4).T
+        if k in TIMES + EXACT:
+            np.testing.assert_array_equal(v, w, err_msg=k)
+        else:
+            np.testing.assert_allclose(v, w, rtol=1e-9, atol=1e-9, err_msg=k)
+    t_rec, recd = acc.recovery()
+    ev = evaluate_events(tr, F.transpose(0, 2, 1), W.transpose(0, 2, 1), options=opts)
+    np.testing.assert_array_equal(t_rec.transpose(2, 1, 0).reshape(-1), ev["t_recover"])
+    np.testing.assert_array_equal(recd.transpose(2, 1, 0).reshape(-1), ev["recovered"])
+
+
 def test_chunk_size_rules():
     assert chunk_size(None, 4 * 1024, 500) == 32
     assert chunk_size(None, 4, 500) == 501  # capped by hold + 1

@@ -100,3 +100,23 @@ def test_unstable_run_exits_1_and_writes_nothing(env, tmp_path):
     assert p.returncode == 1
     assert "off the ground" in p.stderr and "t = " in p.stderr
     assert not out.exists()
+
+
+def test_rolling_resistance_on_the_wheel_is_a_set_option(env, tmp_path):
+    """``--set rolling_resistance_on=wheel``: the paper's unmodelled term mu, the rolling
+    moment on the spin joints, shows as the residual of the spin law."""
+    from models.tire import TireParams, rolling_resistance_moment
+
+    out = tmp_path / "rr.npz"
+    args = ("simulate", "--scenario", "straight-60", "--set", "duration=0.3")
+    p = _run(*args, "--set", "rolling_resistance_on=wheel", "--out", out, env=env)
+    assert p.returncode == 0, p.stderr
+    tr = Trajectory.load(out)
+    assert tr.meta["car"]["rolling_resistance_on"] == "wheel"
+    dt = tr.t[1] - tr.t[0]
+    lhs = tr.inertia * np.diff(tr.omega, axis=0) / dt
+    rhs = tr.drive_torque - tr.brake_torque - tr.radius * tr.fx
+    m_rr = rolling_resistance_moment(tr.omega, tr.fz, TireParams(), tr.radius)
+    np.testing.assert_allclose((rhs[:-1] - lhs).mean(axis=0), m_rr[:-1].mean(axis=0), rtol=0.05)
+    bad = _run(*args, "--set", "rolling_resistance_on=road", "--out", out, env=env)
+    assert bad.returncode == 2 and "rolling_resistance_on must be one of body, wheel" in bad.stderr

@@ -14,6 +14,7 @@ import smo
 from models.errors import InputError
 from models.synthetic import synthetic
 from smo.gains import gains_from_dict
+from smo.observe import ls_slope
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +114,56 @@ def test_init_truth_starts_on_truth(traj):
     res = smo.observe(traj, g, record=[0], init="truth")
     np.testing.assert_allclose(res.history["omega_hat"][0, 0], traj.omega[0], rtol=1e-15)
     np.testing.assert_allclose(res.history["fx_hat"][0, 0], traj.fx[0], rtol=1e-12)
+
+
+def test_ls_slope_start_is_exact_on_a_ramp_and_used_by_observe(traj):
+    """The least-squares slope of an exactly linear angle is its slope; observe starts
+    x2_hat there (and nowhere else: x1_hat(0) = y(0), force 0)."""
+    dt = 1e-3
+    t = np.arange(50) * dt
+    y = np.outer(t, [10.0, 20.0, -5.0, 57.0]) + [1.0, 2.0, 3.0, 4.0]
+    np.testing.assert_allclose(ls_slope(y, dt, 0.02), [10.0, 20.0, -5.0, 57.0], rtol=1e-10)
+    g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
+    res = smo.observe(traj, g, record=[0], init="ls-slope")
+    np.testing.assert_array_equal(res.history["omega_hat"][0, 0], ls_slope(traj.phi, dt, 0.02))
+    np.testing.assert_array_equal(res.history["fx_hat"][0, 0], 0.0)
+    assert smo.DEFAULT_COMPARISON_INIT == "ls-slope" in smo.INITS
+    long = smo.InitialState("ls-slope", window=0.05)
+    res = smo.observe(traj, g, record=[0], init=long)
+    np.testing.assert_array_equal(res.history["omega_hat"][0, 0], ls_slope(traj.phi, dt, 0.05))
+    with pytest.raises(InputError, match=r"InitialState\.window must be a finite number > 0"):
+        smo.InitialState("ls-slope", window=0.0)
+
+
+@pytest.mark.parametrize("name", ["chicane-60", "brake"])
+@pytest.mark.parametrize("counts", [48, 2048])
+def test_ls_slope_start_on_quantised_encoders(simulated, name, counts):
+    """On an encoder with resolution q the quantisation error lies in [0, q), so the
+    least-squares slope over n samples is off by less than q sum_{c>0} c / sum c^2
+    (c_k = t_k - mean t) plus the drift omega' w / 2 of the window's centre; the two-sample
+    difference can be off by q / dt. abs-48 at 60 km/h: the bound is 9.4 rad/s and the
+    measured error ~1 rad/s, where the two-sample difference is off by 57-74 rad/s."""
+    from models.encoder import Encoder
+
+    tr = simulated(name)
+    dt, w = 1e-3, smo.INITS["ls-slope"].window
+    q = 2 * np.pi / counts
+    n = int(round(w / dt)) + 1
+    c = (np.arange(n) - 0.5 * (n - 1)) * dt
+    drift = np.abs(np.diff(tr.omega[:n], axis=0)).max() / dt * w / 2
+    bound = q * c[c > 0].sum() / (c @ c) + drift
+    assert bound < 0.1 * q / dt  # the analytic bounds: far apart
+    g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
+    err = {}
+    for init in ("ls-slope", "finite-difference"):
+        e = []
+        for seed in range(4):
+            enc = Encoder(counts_per_rev=counts, seed=seed)
+            res = smo.observe(tr, g, encoder=enc, record=[0], init=init, metrics={"hold": 0.1})
+            e.append(np.abs(res.history["omega_hat"][0, 0] - tr.omega[0]))
+        err[init] = np.array(e)  # (seeds, wheels)
+    assert err["ls-slope"].max() <= bound
+    assert err["ls-slope"].mean() < 0.05 * err["finite-difference"].mean()
 
 
 def test_from_damping_gives_requested_damping():
@@ -250,7 +301,10 @@ def test_uneven_time_steps(traj):
         ({"record": [0.5]}, "record"),
         ({"mismatch": {"radius": -1.0}}, r"mismatch\.radius must be finite and > 0"),
         ({"mismatch": {"mass": 1.0}}, "unknown mismatch key"),
-        ({"init": "guess"}, "unknown init 'guess'; valid: paper, finite-difference, truth"),
+        (
+            {"init": "guess"},
+            "unknown init 'guess'; valid: paper, finite-difference, ls-slope, truth",
+        ),
         ({"scheme": "rk4"}, "unknown scheme 'rk4'; valid: euler"),
         ({"metrics": {"hold": -1.0}}, "hold"),
     ],

@@ -7,12 +7,13 @@ import pytest
 
 from models import list_scenarios, scenario
 from models.errors import InputError
-from models.scenarios import KMH, Chicane, Scenario, SpeedPhase
+from models.scenarios import KMH, Chicane, Scenario, SpeedPhase, Turn
 
 
 def test_registry_has_the_issue_scenarios():
     names = list_scenarios()
-    for n in ("chicane-60", "chicane-80", "accelerate", "brake", "mu-step"):
+    names_v2 = ("chicane-100", "drive-cycle", "brake-in-turn")
+    for n in ("chicane-60", "chicane-80", "accelerate", "brake", "mu-step", *names_v2):
         assert n in names
         assert scenario(n).description
     assert scenario("chicane-60").speed == pytest.approx(60 / 3.6)
@@ -97,3 +98,101 @@ def test_to_dict_is_json_able():
 
     d = scenario("mu-step").to_dict()
     assert json.loads(json.dumps(d))["path"]["kind"] == "Straight"
+
+
+# -- force events as scenario data --------------------------------------------------------
+def test_events_of_the_brake_ramp_closed_form():
+    a = -0.6 * 9.81
+    assert scenario("brake").events() == pytest.approx((1.0, 1.0 + (20 - 100) * KMH / a))
+    for name in ("chicane-60", "chicane-80", "chicane-100", "straight-60"):
+        assert scenario(name).events() == ()
+
+
+def test_events_of_surface_steps_and_a_stop():
+    """mu-step: the throttle step, then the wet patch's ends where the target-speed
+    distance x(t) = v0 t + a (t - 0.5)^2 / 2 reaches 60 and 140 m; a ramp to standstill
+    ends when the target reaches 0; a surface of equal mu is no event; mu set: none."""
+    sc = scenario("mu-step")
+    v0, a = 60 * KMH, 2.5
+    want = [0.5]
+    for x in (60.0, 140.0):  # v0 t + a (t - 0.5)^2 / 2 = x
+        want.append(float(np.roots([a / 2, v0 - a / 2, a / 8 - x]).max()))
+    assert sc.events() == pytest.approx(want, abs=1e-6)
+    assert sc.replace(mu=0.9).events() == (0.5,)
+    same = sc.replace(surfaces=((0.0, "dry"), (50.0, "dry")))
+    assert same.events() == (0.5,)
+    stop = Scenario("stop", "", 10.0, 10.0, phases=(SpeedPhase(1.0, -4.0),))
+    assert stop.events() == pytest.approx((1.0, 3.5))
+
+
+def test_simulated_meta_lists_the_scenario_events(simulated):
+    for name in ("brake", "mu-step", "drive-cycle", "brake-in-turn", "chicane-60"):
+        tr = simulated(name)
+        assert tr.meta["events"] == pytest.approx(list(scenario(name).events()))
+
+
+# -- the scenarios with force transients ----------------------------------------------------
+def _accel(tr):
+    """Longitudinal acceleration [m/s^2] from the speed, low-passed at 2 Hz (no lag)."""
+    from scipy import signal
+
+    sos = signal.butter(2, 2.0, fs=1.0 / (tr.t[1] - tr.t[0]), output="sos")
+    return signal.sosfiltfilt(sos, np.gradient(tr.vx, tr.t))
+
+
+def test_drive_cycle_alternates_throttle_and_brake(simulated):
+    """Stop-and-go: brakes at >= 0.3 g, accelerates at >= 0.1 g, never beyond 0.55 g, and
+    the torque switches between drive and brake at every one of its >= 6 events."""
+    g = 9.81
+    tr = simulated("drive-cycle")
+    a = _accel(tr)
+    assert a.min() <= -0.3 * g and a.max() >= 0.1 * g
+    assert np.abs(a).max() <= 0.55 * g
+    ev = tr.meta["events"]
+    assert len(ev) >= 6
+    # in each speed phase (event k to k + 1) the first half is drive or brake, alternating
+    drive = tr.drive_torque.sum(axis=1)
+    brake = tr.brake_torque.sum(axis=1)
+    kinds = []
+    for t0, t1 in zip(ev[::2], ev[1::2]):
+        m = (tr.t > t0 + 0.2) & (tr.t < t1)
+        kinds.append("drive" if drive[m].mean() > 5 * brake[m].mean() else "brake")
+        assert max(drive[m].mean(), brake[m].mean()) > 300.0  # N m: a real demand
+    assert kinds == ["drive", "brake", "drive", "brake"]
+
+
+def test_brake_in_turn_brakes_while_steering(simulated):
+    """While the brakes act (> 500 N m), the car steers left into the turn at every sample
+    and turns (lateral acceleration > 0.3 m/s^2), decelerating at >= 0.35 g."""
+    tr = simulated("brake-in-turn")
+    braking = tr.brake_torque.sum(axis=1) > 500.0
+    assert np.ptp(tr.t[braking]) > 2.0
+    assert (tr.steer[braking] > 0).all()
+    assert (tr.ay[braking] > 0.3).all()
+    assert _accel(tr)[braking].min() < -0.35 * 9.81
+    assert tr.ay.max() > 3.0  # v^2 / R = 3.3 m/s^2 at 80 km/h on R = 150 m
+
+
+def test_chicane_100_holds_100_kmh(simulated):
+    tr = simulated("chicane-100")
+    np.testing.assert_allclose(tr.vx * 3.6, 100.0, atol=1.0)
+    assert 2.5 < np.abs(tr.ay).max() < 4.0  # the 60 m transitions: 3.2 m/s^2 peak
+
+
+def test_turn_path_is_an_arc_then_its_tangent():
+    c = Turn(start=30.0, radius=150.0, angle=0.8)
+    x = np.linspace(0.0, 300.0, 300001)
+    y = c.lateral(x)
+    h = x[1] - x[0]
+    yp = np.gradient(y, h)
+    ypp = np.gradient(yp, h)
+    kappa = ypp / (1 + yp**2) ** 1.5
+    s1 = 30.0 + 150.0 * np.sin(0.8)
+    arc = (x > 31.0) & (x < s1 - 1.0)
+    np.testing.assert_allclose(kappa[arc], 1 / 150.0, rtol=1e-3)
+    assert np.abs(kappa[x < 29.0]).max() == 0 and np.abs(kappa[x > s1 + 1.0]).max() < 1e-6
+    np.testing.assert_allclose(yp[x > s1 + 1.0], np.tan(0.8), rtol=1e-9)
+    with pytest.raises(InputError, match="Turn.radius"):
+        Turn(radius=0.0)
+    with pytest.raises(InputError, match="Turn.angle"):
+        Turn(angle=1.5)

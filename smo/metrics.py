@@ -18,17 +18,21 @@ the run length. Per lane, with the true force :math:`F_k` and the estimate
     e_k = \hat F_k - F_k, \qquad \bar e = \mathrm{LP}(e), \qquad \tilde e = e - \bar e
 
 where LP is the 2nd-order Butterworth low-pass at ``fc`` (``scipy.signal.butter(2, fc,
-fs=1/dt, output="sos")`` run causally by ``sosfilt`` from a zero initial state), so
-:math:`\bar e_0 = b_0 e_0`: an error present at :math:`t_0` enters :math:`\bar e` as a
-step.
+fs=1/dt, output="sos")`` run causally by ``sosfilt`` from a zero initial state; ``fc``
+must be below the Nyquist rate), so :math:`\bar e_0 = b_0 e_0`: an error present at
+:math:`t_0` enters :math:`\bar e` as a step, and :math:`\tilde e` starts with it (a
+start transient of about ``1/(2 fc)``, which ``window_start`` leaves out of the scores of
+a lane that never converges).
 
 ``force_scale`` :math:`S` [N]
     :math:`\sqrt{\mathrm{mean}_{k,w} F_{k,w}^2}` over the N samples and the four wheels:
     one number per trajectory (a rear wheel that only rolls does not blow up a ratio).
 ``band`` [N]
-    :math:`\max(` ``band_abs`` :math:`,` ``band_rel`` :math:`\cdot S)`, per trajectory.
+    :math:`\max(` ``band_abs`` :math:`,` ``band_rel`` :math:`\cdot S)`, per trajectory
+    (``band_abs`` when :math:`S = 0`).
 *in band*
-    sample k with :math:`|\bar e_k| \le` ``band`` (a NaN is never in band).
+    sample k with :math:`|\bar e_k| \le` ``band`` (a non-finite error is divergence,
+    below, not a band question).
 *holds from j*
     samples :math:`j .. j + H` are all in band, :math:`H` = ``round(hold / dt)`` (so the
     band holds over ``hold`` seconds). The window must lie inside the run,
@@ -86,7 +90,8 @@ run's last sample is refused).
 ``nrmse_force`` [%]
     ``100 rmse_force / S`` (NaN when :math:`S = 0`). See :data:`NRMSE_LIMIT`.
 ``nrmse_load`` [%]
-    ``100 rmse_force / mean_k Fz`` of the wheel (the v1 ``nrmse_force``).
+    ``100 rmse_force / mean_k Fz`` of the wheel (the v1 ``nrmse_force``; NaN when the
+    mean load is not > 0).
 ``rmse_omega`` [rad/s]
     :math:`\sqrt{\mathrm{mean}_k (\hat\omega_k - \omega_k)^2}` over the whole run (NaN
     when :func:`evaluate` gets no ``omega_hat``).
@@ -156,20 +161,22 @@ METRIC_COLUMNS: tuple[str, ...] = (
 )
 
 #: Default "tracks Fx" limit on ``nrmse_force`` [% of the force scale S], for tuning's
-#: constraint and the claims. Measured with v2 on the shipped scenarios (dt = 1 ms,
-#: ideal encoder; ``tests/test_metrics.py`` checks the zero-estimator side):
+#: constraint and the claims: a lane tracks Fx if its ``nrmse_force`` is at most this.
+#: Measured with v2 on the ten shipped scenarios (dt = 1 ms, ideal encoder):
 #:
-#: * the zero estimator scores, on the wheel with the largest force, 130-141 % on every
-#:   scenario whose force exceeds 100 N (it must be >= ~100 %: S is the RMS over the
-#:   wheels, so one wheel's RMS is at least S);
-#: * the truth delayed by 20 ms: 0.6-2.5 %; by 100 ms: 1.8-12 % (brake 12 %,
-#:   drive-cycle 8 %, chicanes < 2 %): lag on a braking edge costs;
-#: * the paper presets at their own speeds (chicane-60 / -80): FOSMO 19-25 %, SOSMO
-#:   6-10 %; on ``brake`` FOSMO-60 diverges and SOSMO-60 scores 30 %.
+#: * the zero estimator: 136-147 % on the worst wheel of every scenario (it must be about
+#:   100 % or more: S is the RMS over the wheels, so one wheel's RMS is at least S), and
+#:   >= 40 % on every wheel whose RMS force exceeds 100 N (drive-cycle's rear wheels);
+#: * the truth delayed by 20 ms: <= 7.1 %; by 50 ms: <= 15.7 %; by 100 ms: 26-28 % on
+#:   brake, drive-cycle and brake-in-turn (<= 14 % elsewhere): lag on a brake edge costs;
+#: * the paper presets where they converge (chicanes, straight-60; init as in the preset
+#:   or ls-slope): FOSMO-60 1.7-3.0 %, FOSMO-80 6.4-11.7 %, SOSMO-80 7.0-15.1 %, Levant's
+#:   rule 3.5-6.9 %; SOSMO-60 never converges (48-451 %). On the braking scenarios every
+#:   paper preset diverges on some wheel.
 #:
-#: 20 % is an order of magnitude below the zero estimator, passes an estimator that lags
-#: by 100 ms everywhere, and is the level at which a force estimate is still useful for
-#: slip or friction control.
+#: 20 % fails the zero estimator by a factor of 2 on every loaded wheel and of 7 on the
+#: worst one, passes an estimate that lags by 50 ms everywhere and every converging
+#: paper preset on the chicanes, and fails a 100 ms lag on hard braking.
 NRMSE_LIMIT: float = 20.0
 
 #: where :func:`event_times` takes the events from (``MetricOptions.events``)
@@ -366,10 +373,11 @@ def detect_events(
     previous event. The zero-phase filter spreads a step over about ``1/fc``, so the
     event is found *before* a force step, never after it: up to 0.1 s before an ideal
     step, ~0.05 s before the scenarios' brake and throttle steps (whose force rises over
-    the actuator lag); recovery is then measured from a little earlier. With the defaults (2 S/s, 5 Hz) the shipped scenarios'
-    throttle and brake steps (peak ``r`` 10-15 /s) are found and their steady driving is
-    not (chicanes: ``r`` < 0.6 /s); friction steps under a held acceleration demand barely
-    change Fx (``mu-step``: ``r`` < 1 /s) and are not found.
+    the actuator lag); recovery is then measured from a little earlier. With the
+    defaults (2 S/s, 5 Hz) the shipped scenarios' throttle and brake steps (peak ``r``
+    10-15 /s) are found and their steady driving is not (chicanes: ``r`` < 0.6 /s);
+    friction steps under a held acceleration demand barely change Fx (``mu-step``:
+    ``r`` < 1 /s) and are not found.
 
     Parameters
     ----------

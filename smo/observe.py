@@ -166,7 +166,8 @@ def ls_slope(y: np.ndarray, dt: float, window: float) -> np.ndarray:
     future samples. On an encoder with resolution :math:`q` (quantisation error in
     :math:`[0, q)`) its error is below :math:`q \sum_{c_k > 0} c_k / \sum c_k^2 \approx
     1.5 q / w` plus that bias, where the two-sample difference can be off by
-    :math:`q / \Delta t`: for a 48-tooth ring at 1 kHz, 9.8 rad/s against 131 rad/s.
+    :math:`q / \Delta t`: for a 48-tooth ring at 1 kHz and the default 20 ms (n = 21),
+    9.4 rad/s against 131 rad/s.
 
     Parameters
     ----------

@@ -62,7 +62,7 @@ def test_matches_textbook_euler_to_tolerance(traj):
 def test_positive_lambda3_uses_sign_state(traj):
     """copysign keeps only magnitudes: a positive lambda3 must still enter with its sign."""
     g = smo.FOSMOGains(lambda1=3.0, lambda2=100.0, lambda3=[[-2000.0], [2000.0]])
-    res = smo.observe(traj.slice(0, 600), g, record=[0, 1], metrics={"chatter_start": 0.1})
+    res = smo.observe(traj.slice(0, 600), g, record=[0, 1], metrics={"window_start": 0.1})
     U, f_hat = observer_model(traj)
     for b, l3 in enumerate((-2000.0, 2000.0)):
         _, _, fx = fosmo_lane(traj.phi[:600, 0], f_hat[:600, 0], U[0], traj.dt, 3.0, 100.0, l3)

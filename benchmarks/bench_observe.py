@@ -4,7 +4,8 @@ A *lane-step* is one wheel of one gain setting advanced by one sample. For B set
 (4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured here:
 
 * ``observe``: the whole :func:`smo.observe` call (stepping, force conversion, streaming
-  metrics: band/hold, rmse, high-pass chattering, divergence checks);
+  metrics v2: the low-pass error split, band/hold for t_conv and event recovery, rmse,
+  chattering, divergence checks);
 * ``core``: the observer stepping alone (``smo.fosmo.run`` / ``smo.sosmo.run`` over
   cache-sized chunks, no metrics);
 * ``naive``: a textbook per-setting NumPy loop (``(4,)`` arrays, ``np.sign``, one setting

@@ -120,7 +120,7 @@ import numpy as np
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
-from models.validate import check_choice, check_number
+from models.validate import check_choice, check_number, check_positive
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -230,19 +230,18 @@ class MetricOptions:
 
     def __post_init__(self) -> None:
         own = "MetricOptions"
-        pos = dict(lo=0.0, lo_open=True)
-        check_number(own, "fc", self.fc, **pos, unit="Hz")
+        check_positive(own, "fc", self.fc, unit="Hz")
         check_number(own, "band_abs", self.band_abs, lo=0.0, unit="N")
         check_number(own, "band_rel", self.band_rel, lo=0.0)
         check_number(own, "hold", self.hold, lo=0.0, unit="s")
         check_number(own, "window_start", self.window_start, lo=0.0, unit="s")
-        check_number(own, "force_bound_factor", self.force_bound_factor, **pos)
+        check_positive(own, "force_bound_factor", self.force_bound_factor)
         check_number(own, "force_bound_min", self.force_bound_min, lo=0.0, unit="N")
-        check_number(own, "omega_bound_factor", self.omega_bound_factor, **pos)
+        check_positive(own, "omega_bound_factor", self.omega_bound_factor)
         check_number(own, "omega_bound_abs", self.omega_bound_abs, lo=0.0, unit="rad/s")
         check_choice(own, "events", self.events, EVENT_SOURCES)
-        check_number(own, "event_rate", self.event_rate, **pos, unit="1/s")
-        check_number(own, "event_fc", self.event_fc, **pos, unit="Hz")
+        check_positive(own, "event_rate", self.event_rate, unit="1/s")
+        check_positive(own, "event_fc", self.event_fc, unit="Hz")
         check_number(own, "event_gap", self.event_gap, lo=0.0, unit="s")
 
     @classmethod

@@ -259,7 +259,7 @@ class Result:
             ``converged_all``, ``n_settled``, ``settled_all``, ``diverged_any``, then the
             setting's gains (:meth:`Gains.to_frame` columns). ``max`` is the worst
             wheel. NaN metrics of diverged wheels propagate (a diverged setting has NaN
-            aggregates except the times, which are the run length; use
+            aggregates except ``t_conv`` and ``t_settle``, the run length; use
             ``diverged_any``).
         """
         import pandas as pd

@@ -102,9 +102,9 @@ class SOSFilter:
         The returned array (and the input buffer) are views, valid until the next call.
         """
         dot, L = np.dot, int(np.prod(self.shape))
-        prev = None
+        prev = self.sections[0][1]
         for coef, Z in self.sections:
-            if prev is not None:
+            if Z is not prev:
                 Z[2 : 2 + m, 0] = prev[2 : 2 + m, 1]
             flat = Z.reshape(Z.shape[0] * 2, L)  # rows x_0, y_0, x_1, y_1, ... (a view)
             for i in range(m):

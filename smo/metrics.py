@@ -164,14 +164,14 @@ METRIC_COLUMNS: tuple[str, ...] = (
 #: constraint and the claims: a lane tracks Fx if its ``nrmse_force`` is at most this.
 #: Measured with v2 on the ten shipped scenarios (dt = 1 ms, ideal encoder):
 #:
-#: * the zero estimator: 136-147 % on the worst wheel of every scenario (it must be about
+#: * the zero estimator: 135-147 % on the worst wheel of every scenario (it must be about
 #:   100 % or more: S is the RMS over the wheels, so one wheel's RMS is at least S), and
 #:   >= 40 % on every wheel whose RMS force exceeds 100 N (drive-cycle's rear wheels);
 #: * the truth delayed by 20 ms: <= 7.1 %; by 50 ms: <= 15.7 %; by 100 ms: 26-28 % on
 #:   brake, drive-cycle and brake-in-turn (<= 14 % elsewhere): lag on a brake edge costs;
 #: * the paper presets where they converge (chicanes, straight-60; init as in the preset
 #:   or ls-slope): FOSMO-60 1.7-3.0 %, FOSMO-80 6.4-11.7 %, SOSMO-80 7.0-15.1 %, Levant's
-#:   rule 3.5-6.9 %; SOSMO-60 never converges (48-451 %). On the braking scenarios every
+#:   rule 3.5-6.9 %; SOSMO-60 never converges (47-451 %). On the braking scenarios every
 #:   paper preset diverges on some wheel.
 #:
 #: 20 % fails the zero estimator by a factor of 2 on every loaded wheel and of 7 on the

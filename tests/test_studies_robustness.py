@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import smo
 from models.errors import InputError
 from models.synthetic import synthetic
 from studies import robustness
@@ -68,9 +69,13 @@ def test_conditions_table_and_figures(built):
     assert set(summ["preset"]) == {"paper-fosmo-80", "paper-sosmo-80"}
     per_wheel = pd.read_csv(built / "data/robustness-conditions-per-wheel.csv")
     assert len(per_wheel) == 4 * 2 * 4
-    # physics: 0.02 rad of angle noise spoils SOSMO's force estimate, the ideal sensor does not
-    sos = summ[summ["preset"] == "paper-sosmo-80"].set_index("group")
-    assert sos.loc["angle noise", "nrmse_force"] > 3 * sos.loc["baseline", "nrmse_force"]
+    # physics: FOSMO tracks the force from the ideal sensor; 0.02 rad of angle noise (a
+    # derivative of 20 rad/s per sample at 1 kHz, far above lambda1) spoils it
+    fos = summ[summ["preset"] == "paper-fosmo-80"].set_index("group")
+    assert fos.loc["baseline", "n_diverged"] == 0
+    assert fos.loc["baseline", "nrmse_force"] < smo.NRMSE_LIMIT
+    noisy = fos.loc["angle noise"]
+    assert noisy["n_diverged"] > 0 or noisy["nrmse_force"] > 3 * fos.loc["baseline", "nrmse_force"]
     md = (built / "report.md").read_text()
     # a 48-tooth ring (q = 2 pi / 48 rad) seen 1 ms apart: a finite-difference start is
     # 0 or q/dt = 131 rad/s, at least min(57, 131 - 57) = 57 rad/s away from omega(0)

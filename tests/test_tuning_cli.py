@@ -45,7 +45,7 @@ def _err(capsys) -> str:
         (["--scenarios", "missing.npz"], "trajectory file 'missing.npz' does not exist"),
         (["--split", "diagonal"], "--split must be one of shared, front-rear; got 'diagonal'"),
         (["--nrmse-limit", "-1"], "--nrmse-limit must be a finite number > 0 %, got -1.0"),
-        (["--init", "zero"], "--init must be one of paper, finite-difference, truth; got 'zero'"),
+        (["--init", "zero"], "--init must be one of paper, finite-difference, ls-slope, truth; got 'zero'"),
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
@@ -98,7 +98,7 @@ def test_sweep_bad_init_exit_2(tmp_path, capsys, scen):
     assert main([*args, "--init", "zero", "--out", str(tmp_path / "o")]) == 2
     line = _err(capsys)
     assert line == (
-        "smo-tune sweep: error: --init must be one of paper, finite-difference, truth; got 'zero'"
+        "smo-tune sweep: error: --init must be one of paper, finite-difference, ls-slope, truth; got 'zero'"
     )
     assert not (tmp_path / "o" / "sweep.csv").exists()
 

@@ -131,7 +131,7 @@ def test_bad_input(trajs):
         Evaluator(space, trajs)(pd.DataFrame({"alpha": [1.0], "beta": [100.0]}))
     with pytest.raises(
         InputError,
-        match=r"Evaluator.init must be one of paper, finite-difference, truth; got 'zero'",
+        match=r"Evaluator.init must be one of paper, finite-difference, ls-slope, truth; got 'zero'",
     ):
         Evaluator(space, trajs, init="zero")
     with pytest.raises(InputError, match="duplicate"):

@@ -11,6 +11,9 @@ FOSMO (paper eq. 10) uses ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and ``lambd
 ``U``, i.e. it is **negative** (DESIGN.md, "The physics"). SOSMO (eqs. 21-22, 32) uses
 ``alpha`` [rad^0.5/s], ``beta`` [rad/s^2] and the low-pass time constant ``tau`` [s] of
 the force estimate; ``tau >= dt`` is checked by :func:`smo.observe`, which knows ``dt``.
+The Kalman baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`) uses the force
+random-walk intensity ``q`` [N^2/s], the angle measurement variance ``r`` [rad^2] and an
+optional process noise on the wheel speed ``q_omega`` [rad^2/s^3].
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import WHEELS
 
-__all__ = ["FOSMOGains", "SOSMOGains", "Gains", "gains_from_dict"]
+__all__ = ["FOSMOGains", "SOSMOGains", "KalmanGains", "Gains", "gains_from_dict"]
 
 
 def _as_field(cls_name: str, name: str, value: Any) -> np.ndarray:
@@ -52,15 +55,18 @@ def _as_field(cls_name: str, name: str, value: Any) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Gains:
-    """Common machinery of :class:`FOSMOGains` and :class:`SOSMOGains` (not used directly).
+    """Common machinery of :class:`FOSMOGains`, :class:`SOSMOGains` and
+    :class:`KalmanGains` (not used directly).
 
     Each field is stored as a float array of shape ``(1 or B, 1 or 4)``.
     """
 
     kind: ClassVar[str] = ""
     fields: ClassVar[tuple[str, ...]] = ()
-    #: field -> ("positive" | "nonzero") sign rule checked at construction
+    #: field -> ("positive" | "nonnegative" | "nonzero") sign rule checked at construction
     rules: ClassVar[dict[str, str]] = {}
+    #: fields that may be left out (of a frame or a dict) and their value then
+    defaults: ClassVar[dict[str, float]] = {}
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -71,6 +77,10 @@ class Gains:
             if rule == "positive" and np.any(arr <= 0):
                 raise InputError(
                     f"{name}.{f} must be > 0, got min {arr.min():g} (shape {arr.shape})"
+                )
+            if rule == "nonnegative" and np.any(arr < 0):
+                raise InputError(
+                    f"{name}.{f} must be >= 0, got min {arr.min():g} (shape {arr.shape})"
                 )
             if rule == "nonzero" and np.any(arr == 0):
                 raise InputError(f"{name}.{f} must be nonzero, got a zero (shape {arr.shape})")
@@ -192,7 +202,8 @@ class Gains:
 
         Each field is read from a column named after it (``lambda1``: same value on all
         wheels) or from four columns ``lambda1_FL`` ... ``lambda1_RR``. Other columns are
-        ignored, so a tuning population or :meth:`to_frame` output can be passed as is.
+        ignored, so a tuning population or :meth:`to_frame` output can be passed as is; a
+        field with a default (:attr:`defaults`, e.g. ``KalmanGains.q_omega``) may be absent.
         """
         cols = frame if isinstance(frame, Mapping) else {c: frame[c] for c in frame.columns}
         out = {}
@@ -202,6 +213,8 @@ class Gains:
                 out[f] = np.asarray(cols[f], dtype=float).reshape(-1, 1)
             elif all(c in cols for c in wheel_cols):
                 out[f] = np.stack([np.asarray(cols[c], dtype=float) for c in wheel_cols], axis=1)
+            elif f in cls.defaults:
+                out[f] = cls.defaults[f]
             else:
                 raise InputError(
                     f"{cls.__name__}.from_frame: no column {f!r} (or {wheel_cols[0]!r}..); "
@@ -308,23 +321,60 @@ class SOSMOGains(Gains):
     rules: ClassVar[dict[str, str]] = {"alpha": "positive", "beta": "positive", "tau": "positive"}
 
 
-_KINDS: dict[str, type[Gains]] = {"fosmo": FOSMOGains, "sosmo": SOSMOGains}
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class KalmanGains(Gains):
+    r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`).
+
+    The filter's model is the wheel's, with the force as a random walk:
+    :math:`\dot\varphi = \omega`, :math:`\dot\omega = \hat f + U F_x + w_\omega`,
+    :math:`\dot F_x = w`, measured :math:`y = \varphi + v`; the gains below are the
+    noise intensities, from which :func:`smo.kalman.prescale` solves for the gain.
+
+    Parameters
+    ----------
+    q : array_like, ([B or 1] x [4 or 1])
+        Intensity of the force random walk ``w`` [N^2/s], > 0: the force's variance grows
+        by ``q dt`` per step (e.g. ``dF^2 / dT`` for a change ``dF`` expected within ``dT``).
+    r : array_like, ([B or 1] x [4 or 1])
+        Variance of one angle sample ``v`` [rad^2], > 0 (``q_enc^2 / 12`` for an encoder
+        with count size ``q_enc = 2 pi / counts``).
+    q_omega : array_like, ([B or 1] x [4 or 1]), optional
+        Intensity of a process noise ``w_omega`` on the wheel speed [rad^2/s^3], >= 0
+        (default 0: the speed follows the model exactly).
+    """
+
+    q: Any
+    r: Any
+    q_omega: Any = 0.0
+
+    kind: ClassVar[str] = "kalman"
+    fields: ClassVar[tuple[str, ...]] = ("q", "r", "q_omega")
+    rules: ClassVar[dict[str, str]] = {"q": "positive", "r": "positive", "q_omega": "nonnegative"}
+    defaults: ClassVar[dict[str, float]] = {"q_omega": 0.0}
+
+
+_KINDS: dict[str, type[Gains]] = {
+    "fosmo": FOSMOGains,
+    "sosmo": SOSMOGains,
+    "kalman": KalmanGains,
+}
 
 
 def gains_from_dict(data: Mapping[str, Any], kind: str | None = None) -> Gains:
-    """Gains from a mapping with ``kind`` (``fosmo``/``sosmo``) and the fields of that kind.
+    """Gains from a mapping with ``kind`` (``fosmo``/``sosmo``/``kalman``) and its fields.
 
-    Inverse of :meth:`Gains.as_dict`; extra keys are an error naming them.
+    Inverse of :meth:`Gains.as_dict`; extra keys are an error naming them; fields with a
+    default (``KalmanGains.q_omega``) may be left out.
     """
     kind = kind or data.get("kind")
     if kind not in _KINDS:
         raise InputError(f"unknown observer kind {kind!r}; valid: {', '.join(_KINDS)}")
     cls = _KINDS[kind]
     extra = sorted(set(data) - set(cls.fields) - {"kind"})
-    missing = [f for f in cls.fields if f not in data]
+    missing = [f for f in cls.fields if f not in data and f not in cls.defaults]
     if missing or extra:
         raise InputError(
             f"{cls.__name__} needs fields {', '.join(cls.fields)}; "
             f"missing: {', '.join(missing) or '-'}; unknown: {', '.join(extra) or '-'}"
         )
-    return cls(**{f: data[f] for f in cls.fields})
+    return cls(**{f: data[f] for f in cls.fields if f in data})

@@ -25,13 +25,13 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
 
-from . import fosmo, sosmo
-from .gains import FOSMOGains, Gains, SOSMOGains
+from . import fosmo, kalman, sosmo
+from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
 from .metrics import MetricOptions, StreamingMetrics, chunk_size, hold_samples
 
 __all__ = ["observe", "Result", "Mismatch", "InitialState", "INITS", "AGGREGATES"]
 
-_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo}
+_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo, "kalman": kalman}
 SCHEMES: tuple[str, ...] = ("euler",)
 
 
@@ -308,8 +308,10 @@ def observe(
         ``record`` indices or options.
     """
     traj = _check_traj(traj)
-    if not isinstance(gains, (FOSMOGains, SOSMOGains)):
-        raise InputError(f"gains must be FOSMOGains or SOSMOGains, got {type(gains).__name__}")
+    if not isinstance(gains, (FOSMOGains, SOSMOGains, KalmanGains)):
+        raise InputError(
+            f"gains must be FOSMOGains, SOSMOGains or KalmanGains, got {type(gains).__name__}"
+        )
     if scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
     t = traj.t

@@ -2,7 +2,8 @@
 
 The files beside this module (``smo/presets/*.toml``, shipped as package data) are the
 registry: the paper's Tables 1–2 (``paper-fosmo-60``, ``paper-fosmo-80``,
-``paper-sosmo-60``, ``paper-sosmo-80``) and Levant's rule (``levant``). Tuning exports
+``paper-sosmo-60``, ``paper-sosmo-80``), Levant's rule (``levant``) and the Kalman
+baseline (``kalman-enc2048``, ``kalman-ideal``). Tuning exports
 its results in the same format with :func:`save`; :func:`load` takes a registered name
 or the path of any such file.
 
@@ -11,7 +12,7 @@ File format
 ::
 
     name = "paper-fosmo-60"          # required; letters, digits, '-', '_', '.'
-    observer = "fosmo"               # required; "fosmo" or "sosmo"
+    observer = "fosmo"               # required; "fosmo", "sosmo" or "kalman"
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
@@ -36,6 +37,8 @@ Gains by observer (units as in :mod:`smo.gains`):
 ``sosmo``                 ``alpha`` > 0, ``beta`` > 0, ``tau`` > 0
 ``sosmo``, rule levant    ``L`` > 0 [rad/s²], ``tau`` > 0:
                           :math:`\\alpha = 1.5\\sqrt L`, :math:`\\beta = 1.1 L`
+``kalman``                ``q`` > 0 [N²/s], ``r`` > 0 [rad²], optional ``q_omega`` >= 0
+                          [rad²/s³] (:class:`smo.gains.KalmanGains`)
 ========================  ================================================================
 
 Unknown keys are errors (put anything else under ``[notes]``).
@@ -61,7 +64,7 @@ from models.fileio import write_text
 if TYPE_CHECKING:  # pragma: no cover
     from models.trajectory import Trajectory
 
-    from ..gains import FOSMOGains, SOSMOGains
+    from ..gains import FOSMOGains, KalmanGains, SOSMOGains
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 
@@ -69,7 +72,7 @@ __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 #: to *display* λ3 of ζ-presets when no trajectory is given (``smo-tune presets``).
 REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
-OBSERVERS = ("fosmo", "sosmo")
+OBSERVERS = ("fosmo", "sosmo", "kalman")
 RULES = ("levant",)
 _TOP_KEYS = ("name", "observer", "rule", "init", "description", "source", "gains", "notes")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
@@ -78,8 +81,10 @@ _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]
     ("fosmo", None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
     ("sosmo", None): (("alpha", "beta", "tau"), ()),
     ("sosmo", "levant"): (("L", "tau"), ()),
+    ("kalman", None): (("q", "r"), ("q_omega",)),
 }
 _NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
+_NONNEGATIVE = {"q_omega"}  # may be 0
 
 GainValue = float | tuple[float, float, float, float]
 
@@ -92,7 +97,7 @@ class Preset:
     ----------
     name : str
         Registry name (the file stem for packaged presets).
-    observer : {"fosmo", "sosmo"}
+    observer : {"fosmo", "sosmo", "kalman"}
     params : dict
         The ``[gains]`` table as written: key → float or 4-tuple (FL, FR, RL, RR).
     description, source : str
@@ -134,7 +139,7 @@ class Preset:
 
     def gains_for(
         self, traj: Trajectory | None = None, *, U: Any = None
-    ) -> FOSMOGains | SOSMOGains:
+    ) -> FOSMOGains | SOSMOGains | KalmanGains:
         """The observer gains, shape ``(1, 4)`` (or ``(1, 1)``), resolved for a wheel set.
 
         Parameters
@@ -147,11 +152,13 @@ class Preset:
 
         Returns
         -------
-        FOSMOGains or SOSMOGains
+        FOSMOGains, SOSMOGains or KalmanGains
         """
-        from ..gains import FOSMOGains, SOSMOGains
+        from ..gains import FOSMOGains, KalmanGains, SOSMOGains
 
         p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
+        if self.observer == "kalman":
+            return KalmanGains(**p)
         if self.observer == "sosmo":
             if self.rule == "levant":
                 from ..conditions import levant
@@ -173,7 +180,7 @@ class Preset:
         return FOSMOGains.from_damping(p["lambda1"], p["lambda2"], p["zeta"], U)
 
     @property
-    def gains(self) -> FOSMOGains | SOSMOGains:
+    def gains(self) -> FOSMOGains | SOSMOGains | KalmanGains:
         """The gains when they do not depend on U (else :meth:`gains_for` is needed)."""
         return self.gains_for()
 
@@ -186,7 +193,7 @@ class Preset:
     def from_gains(
         cls,
         name: str,
-        gains: FOSMOGains | SOSMOGains,
+        gains: FOSMOGains | SOSMOGains | KalmanGains,
         *,
         description: str = "",
         source: str = "",
@@ -197,7 +204,7 @@ class Preset:
 
         Parameters
         ----------
-        gains : FOSMOGains or SOSMOGains
+        gains : FOSMOGains, SOSMOGains or KalmanGains
             Exactly one setting (``n_settings == 1``); fields equal on all wheels are
             written as scalars, others as 4-lists.
         """
@@ -245,6 +252,7 @@ def _check_init(init: Any, where: str) -> None:
 
 def _check_value(key: str, value: Any, where: str) -> GainValue:
     sign = "< 0 (the sign of U = -r/J)" if key in _NEGATIVE else "> 0"
+    sign = ">= 0" if key in _NONNEGATIVE else sign
     expect = f"a finite number {sign} or a list of 4 such (FL, FR, RL, RR)"
 
     def bad() -> InputError:
@@ -254,7 +262,11 @@ def _check_value(key: str, value: Any, where: str) -> GainValue:
         if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
             raise bad()
         v = float(v)
-        if not math.isfinite(v) or (v >= 0 if key in _NEGATIVE else v <= 0):
+        if key in _NONNEGATIVE:
+            wrong = v < 0
+        else:
+            wrong = v >= 0 if key in _NEGATIVE else v <= 0
+        if not math.isfinite(v) or wrong:
             raise bad()
         return v
 

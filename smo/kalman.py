@@ -1,0 +1,304 @@
+r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"), batched over lanes.
+
+The filter's model is the observers' wheel model with the force as a random walk:
+
+.. math::
+
+    \dot\varphi = \omega, \qquad \dot\omega = \hat f + U F_x + w_\omega, \qquad
+    \dot F_x = w, \qquad y_k = \varphi(t_k) + v_k
+
+with :math:`U = -\hat r/\hat J`, :math:`\hat f = (C_m - T)/\hat J` as for the SMOs,
+white noises of intensities ``q`` [N²/s] (``w``) and ``q_omega`` [rad²/s³]
+(``w_omega``), and a sample variance ``r`` [rad²] (:class:`smo.gains.KalmanGains`). It
+is linear, so it cannot chatter.
+
+Discretisation (DESIGN.md, "Discretisation"): forward Euler at the sample step
+:math:`\Delta t`, with the noise integrated the same way (Euler-Maruyama), so the
+filter's discrete model is exactly the one the forward-Euler observers integrate:
+
+.. math::
+
+    x_{k+1} = F x_k + G\,\Delta t \hat f_k + w_k, \quad
+    F = \begin{bmatrix} 1 & \Delta t & 0 \\ 0 & 1 & \Delta t U \\ 0 & 0 & 1 \end{bmatrix},
+    \quad G = \begin{bmatrix} 0 \\ 1 \\ 0 \end{bmatrix}, \quad
+    Q = \operatorname{cov} w_k = \operatorname{diag}(0,\ q_\omega \Delta t,\ q \Delta t),
+
+:math:`H = [1, 0, 0]`, :math:`R = r`. (The exact Van Loan ``Q`` would add
+:math:`O(\Delta t^3)` cross terms belonging to the exact transition :math:`e^{A\Delta t}`,
+not to the Euler ``F``.)
+
+Gain: ``P`` is the steady-state *a-priori* covariance, the stabilising solution of the
+discrete algebraic Riccati equation (``scipy.linalg.solve_discrete_are(F.T, H.T, Q, R)``)
+
+.. math::
+
+    P = F P F^\top - F P H^\top (H P H^\top + R)^{-1} H P F^\top + Q,
+
+:math:`K = P H^\top / (H P H^\top + R)` the a-priori (filter) gain and
+:math:`L = F K` the predictor gain. The filter runs in **one-step predictor form**, which
+is predict-after-update with the a-priori gain written as one simultaneous update:
+
+.. math::
+
+    \hat x_{k|k} = \hat x_{k|k-1} + K \nu_k, \quad
+    \hat x_{k+1|k} = F \hat x_{k|k} + G \Delta t \hat f_k
+    \;\Longleftrightarrow\;
+    \hat x_{k+1|k} = F \hat x_{k|k-1} + G \Delta t \hat f_k + L \nu_k,
+
+with the innovation :math:`\nu_k = y_k - \hat\varphi_{k|k-1} = -e_k`. Sample ``k`` moves
+the state from ``t_k`` to ``t_{k+1}``, and the state held at ``t_k`` (histories, metrics)
+is :math:`\hat x_{k|k-1}`, before sample ``k`` is used, as for the SMOs. The error
+dynamics are :math:`\varepsilon_{k+1} = (F - L H)\varepsilon_k + \dots`; the stabilising
+``P`` puts the poles :math:`\operatorname{eig}(F - LH)` (those of :math:`F - KHF` of the
+filtered estimate) inside the unit circle.
+
+Numerics: with :math:`D = \operatorname{diag}(1, 1/\Delta t, 1/(\Delta t^2 U))` the
+scaled state :math:`z = D^{-1}x` has :math:`F_z = \begin{bmatrix}1&1&0\\0&1&1\\0&0&1
+\end{bmatrix}`, :math:`H_z = H` and, divided by ``r``,
+:math:`Q_z/r = \operatorname{diag}(0, \rho_\omega, \rho)` with
+:math:`\rho = q \Delta t^5 U^2 / r`, :math:`\rho_\omega = q_\omega \Delta t^3 / r`. The
+DARE is solved there, both sides divided by :math:`s = \max(1, \rho, \rho_\omega)` (so a
+tiny ``r`` of an ideal encoder or a huge ``q`` is as well conditioned as a moderate
+one), and mapped back: :math:`P = r\,s\,D \hat P D`, :math:`K = D K_z`. The gains depend
+on :math:`(\rho_\omega, \rho)` only, so lanes sharing that pair (wheels of one axle,
+settings that differ in scale only) share one solve.
+
+The stacked state of one sample time is the wheel-major ``(3, 4, B)`` block
+``[e, x2_hat, fx_hat]`` of :mod:`smo.fosmo` (:math:`e = \hat\varphi - y`, no
+cancellation against a large angle). One step, in this exact order of floating-point
+operations (mirrored by ``tests/reference.py``):
+
+.. math::
+
+    e_{k+1} &= \big((e_k - l_1 e_k) + \Delta t\,\hat\omega_k\big) + (-\Delta y_k) \\
+    \hat\omega_{k+1} &= \big((\hat\omega_k - l_2 e_k) + (\Delta t\,U)\,\hat F_k\big)
+        + \Delta t\,\hat f_k \\
+    \hat F_{k+1} &= \hat F_k - l_3 e_k
+
+with :math:`\Delta y_k = y_{k+1} - y_k` and :math:`L = [l_1, l_2, l_3]^\top`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from models.errors import InputError
+from models.trajectory import WHEELS
+
+from .gains import KalmanGains
+
+__all__ = [
+    "KalmanParams",
+    "RiccatiError",
+    "prescale",
+    "run",
+    "force",
+    "force_state",
+    "steady_state",
+    "STATES",
+]
+
+#: stacked state rows: output error e [rad], omega_hat [rad/s], force estimate [N]
+STATES: tuple[str, ...] = ("e", "x2", "fx")
+
+#: scaled transition matrix F_z = D^-1 F D (a chain of three integrators)
+_FZ = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+_HZ = np.array([[1.0], [0.0], [0.0]])  # H_z^T
+#: largest relative DARE residual accepted from the solver (scaled coordinates)
+_RESIDUAL_TOL = 1e-8
+
+
+class RiccatiError(ArithmeticError):
+    """No accurate stabilising DARE solution for flat lane ``lane`` (``reason`` says why)."""
+
+    def __init__(self, lane: int, reason: str) -> None:
+        super().__init__(f"lane {lane}: {reason}")
+        self.lane, self.reason = lane, reason
+
+
+@dataclasses.dataclass(eq=False)
+class KalmanParams:
+    """Steady-state Kalman gains and couplings, wheel-major.
+
+    Attributes
+    ----------
+    L : ndarray, shape (3, 4, B)
+        Predictor gain ``L = F K`` ``[l1 [-], l2 [1/s], l3 [N/rad]]``.
+    Kc : ndarray, shape (2, 4, B)
+        Coupling ``[dt, dt U_hat]``: ``e += dt omega_hat``, ``omega_hat += dt U fx_hat``.
+    K : ndarray, shape (3, 4, B)
+        A-priori (filter) gain ``K = P H^T / (H P H^T + r)``.
+    P : ndarray, shape (3, 3, 4, B)
+        Steady-state a-priori error covariance of ``[phi, omega, Fx]`` (rad, rad/s, N).
+    U : ndarray, shape (4, B)
+        ``U_hat = -r_hat / J_hat`` [rad/(N s^2)].
+    dt : float
+        Sample step [s].
+    """
+
+    L: np.ndarray
+    Kc: np.ndarray
+    K: np.ndarray
+    P: np.ndarray
+    U: np.ndarray
+    dt: float
+
+    def freeze(self, lanes: tuple[np.ndarray, np.ndarray]) -> None:
+        """Disconnect lanes ``(wheel_idx, setting_idx)``: zero gain and force coupling."""
+        w, b = lanes
+        self.L[:, w, b] = 0.0
+        self.Kc[1, w, b] = 0.0
+
+
+def _scaled_dare(rho_omega: float, rho: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(P_hat, K_z, s)`` of the scaled DARE (module docstring); ``P/r = s D P_hat D``."""
+    import scipy.linalg
+
+    s = max(1.0, rho_omega, rho)
+    Q = np.diag([0.0, rho_omega / s, rho / s])
+    R = np.array([[1.0 / s]])
+    P = scipy.linalg.solve_discrete_are(_FZ.T, _HZ, Q, R)
+    P = 0.5 * (P + P.T)
+    S = P[0, 0] + R[0, 0]
+    FP = _FZ @ P
+    res = FP @ _FZ.T - np.outer(FP[:, 0], FP[:, 0]) / S + Q - P
+    scale = max(float(np.abs(P).max()), float(np.abs(Q).max()))
+    if not (np.all(np.isfinite(P)) and np.abs(res).max() <= _RESIDUAL_TOL * scale):
+        raise ArithmeticError(f"relative DARE residual {np.abs(res).max() / scale:.1e}")
+    return P, P[:, 0] / S, s
+
+
+def steady_state(
+    q: np.ndarray, r: np.ndarray, q_omega: np.ndarray, U: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state a-priori gain ``K`` and covariance ``P`` for arrays of lanes.
+
+    Parameters
+    ----------
+    q, r, q_omega, U : ndarray, same shape (...)
+        Noise intensities (:class:`smo.gains.KalmanGains`) and the observer's ``U``.
+    dt : float
+        Sample step [s].
+
+    Returns
+    -------
+    K : ndarray, shape (..., 3)
+        ``P H^T / (H P H^T + r)``; the predictor gain is ``F K``.
+    P : ndarray, shape (..., 3, 3)
+        Stabilising solution of the DARE (module docstring).
+
+    Raises
+    ------
+    RiccatiError
+        With the flat index of the first lane whose DARE has no accurate stabilising
+        solution.
+    """
+    import scipy.linalg
+
+    q, r, q_omega, U = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (q, r, q_omega, U))
+    )
+    shape = q.shape
+    rho = (q / r).ravel() * (dt**5 * U * U).ravel()
+    rho_omega = (q_omega / r).ravel() * dt**3
+    pairs, inverse = np.unique(np.stack([rho_omega, rho], axis=1), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    Ph = np.empty((len(pairs), 3, 3))
+    Kz = np.empty((len(pairs), 3))
+    sc = np.empty(len(pairs))
+    for j, (ro, rh) in enumerate(pairs):
+        try:
+            Ph[j], Kz[j], sc[j] = _scaled_dare(float(ro), float(rh))
+        except (ArithmeticError, np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
+            lane = int(np.argmax(inverse == j))
+            raise RiccatiError(lane, f"rho={rh:.3g}, rho_omega={ro:.3g}: {exc}") from None
+    D = np.stack([np.ones(rho.size), np.full(rho.size, 1.0 / dt), 1.0 / (dt * dt * U.ravel())], 1)
+    K = D * Kz[inverse]
+    P = (r.ravel() * sc[inverse])[:, None, None] * D[:, :, None] * Ph[inverse] * D[:, None, :]
+    return K.reshape(shape + (3,)), P.reshape(shape + (3, 3))
+
+
+def prescale(
+    gains: KalmanGains, U: np.ndarray, dt: float, B: int, dtype: type = np.float64
+) -> KalmanParams:
+    """Steady-state gains for ``B`` settings x 4 wheels as wheel-major arrays.
+
+    Parameters
+    ----------
+    gains : KalmanGains
+        Broadcast to ``B`` settings.
+    U : ndarray, shape (4,)
+        Observer input gain ``-r_hat / J_hat`` per wheel.
+    dt : float
+        Sample step [s].
+    B : int
+        Number of settings.
+    dtype : float dtype
+        float64 (default) or float32 (gains are solved in float64, then cast).
+
+    Raises
+    ------
+    InputError
+        A setting whose Riccati equation has no accurate stabilising solution (a force
+        random walk ``q`` negligible next to ``q_omega``), naming setting and wheel.
+    """
+    g = gains.broadcast(B)
+    Ub = np.broadcast_to(np.asarray(U, dtype=float)[:, None], (4, B))
+    q, r, qo = g["q"].T, g["r"].T, g["q_omega"].T
+    try:
+        K, P = steady_state(q, r, qo, Ub, dt)
+    except RiccatiError as exc:
+        w, b = divmod(exc.lane, B)
+        raise InputError(
+            f"KalmanGains setting {b}, wheel {WHEELS[w]} (q={q[w, b]:g}, r={r[w, b]:g}, "
+            f"q_omega={qo[w, b]:g}, dt={dt:g}): no accurate steady-state Kalman gain "
+            f"({exc.reason}); q is negligible next to q_omega, raise q"
+        ) from None
+    K = np.moveaxis(K, -1, 0)  # (3, 4, B)
+    L = np.stack([K[0] + dt * K[1], K[1] + (dt * Ub) * K[2], K[2]])  # F K
+    Kc = np.stack([np.full((4, B), dt), dt * Ub])
+    return KalmanParams(
+        L=np.ascontiguousarray(L, dtype=dtype),
+        Kc=np.ascontiguousarray(Kc, dtype=dtype),
+        K=np.ascontiguousarray(K, dtype=dtype),
+        P=np.ascontiguousarray(np.moveaxis(P, (-2, -1), (0, 1)), dtype=dtype),
+        U=np.ascontiguousarray(Ub, dtype=dtype),
+        dt=float(dt),
+    )
+
+
+def run(p: KalmanParams, S: np.ndarray, inp: np.ndarray) -> None:
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+
+    Parameters
+    ----------
+    p : KalmanParams
+    S : ndarray, shape (>= n + 1, 3, 4, B)
+        Stacked states ``[e, omega_hat, fx_hat]`` per sample time; ``S[0]`` is the start
+        state, rows ``1..n`` are overwritten.
+    inp : ndarray, shape (n, 2, 4, 1)
+        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
+    """
+    L, Kc = p.L, p.Kc
+    C = np.empty_like(L)
+    T = np.empty_like(Kc)
+    sub, mul, add = np.subtract, np.multiply, np.add
+    for i in range(inp.shape[0]):
+        s, n = S[i], S[i + 1]
+        mul(L, s[0], out=C)  # C = L e = -L nu
+        sub(s, C, out=n)
+        mul(Kc, s[1:], out=T)  # [dt omega_hat, dt U fx_hat]
+        add(n[:2], T, out=n[:2])
+        add(n[:2], inp[i], out=n[:2])
+
+
+def force(p: KalmanParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
+    """Force estimate [N], shape (m, 4, B): the state ``fx_hat`` itself."""
+    return np.positive(S[:m, 2], out=out)
+
+
+def force_state(p: KalmanParams, fx0: np.ndarray) -> np.ndarray:
+    """Force state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]."""
+    return np.broadcast_to(np.asarray(fx0, dtype=float)[:, None], p.U.shape).copy()

@@ -151,8 +151,15 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         zeta = conditions.damping_ratio(full["lambda1"], full["lambda2"], full["lambda3"], U)[0]
         rows.append(("zeta (force loop)", *(f"{v:.4g}" for v in zeta)))
         rows.append(("paper rule U*lambda1", *(f"{v:.4g}" for v in U * full["lambda1"][0])))
+    if preset.observer == "kalman":
+        from . import kalman
+
+        dt = traj.dt if traj is not None else 1e-3
+        p = kalman.prescale(gains, U, dt, 1)
+        for i, lab in enumerate(("l1 [-]", "l2 [1/s]", "l3 [N/rad]")):
+            rows.append((f"{lab} (dt {dt:g} s)", *(f"{v:.4g}" for v in p.L[i, :, 0])))
     _print_table(("gain", *WHEELS), rows, prefix="# ")
-    if traj is not None:
+    if traj is not None and preset.observer != "kalman":  # no SMO conditions for a KF
         b = conditions.bounds(traj, x2_hat0=preset.init)
         check = (
             conditions.check_fosmo(gains, b)

@@ -217,6 +217,7 @@ def steady_state(
     D = np.stack([np.ones(rho.size), np.full(rho.size, 1.0 / dt), 1.0 / (dt * dt * U.ravel())], 1)
     K = D * Kz[inverse]
     P = (r.ravel() * sc[inverse])[:, None, None] * D[:, :, None] * Ph[inverse] * D[:, None, :]
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))  # exactly symmetric after the rounding of D P D
     return K.reshape(shape + (3,)), P.reshape(shape + (3, 3))
 
 

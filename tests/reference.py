@@ -177,3 +177,79 @@ def metrics_lane(
         "chattering": math.sqrt(np.mean(hp[k0:] ** 2)),
         "band": band,
     }
+
+
+def kalman_gain(U, dt, q, r, q_omega=0.0):
+    """Steady-state Kalman gain of DESIGN's baseline, straight from the equations.
+
+    Forward-Euler model ``x_{k+1} = F x_k + G dt f_hat_k + w_k`` with ``x = [phi, omega,
+    Fx]``, ``F = [[1, dt, 0], [0, 1, dt U], [0, 0, 1]]``, ``Q = diag(0, q_omega dt, q dt)``,
+    ``H = [1, 0, 0]``, ``R = r``; ``P`` the a-priori DARE solution in physical units
+    (``scipy.linalg.solve_discrete_are`` on the unscaled matrices).
+
+    Returns
+    -------
+    K : tuple of 3 floats
+        A-priori (filter) gain ``P H^T / (H P H^T + r)``.
+    L : tuple of 3 floats
+        Predictor gain ``F K``.
+    P : ndarray, shape (3, 3)
+    """
+    from scipy import linalg
+
+    F = np.array([[1.0, dt, 0.0], [0.0, 1.0, dt * U], [0.0, 0.0, 1.0]])
+    H = np.array([[1.0, 0.0, 0.0]])
+    Q = np.diag([0.0, q_omega * dt, q * dt])
+    P = linalg.solve_discrete_are(F.T, H.T, Q, np.array([[r]]))
+    K = P[:, 0] / (P[0, 0] + r)
+    L = F @ K
+    return tuple(float(v) for v in K), tuple(float(v) for v in L), P
+
+
+def kalman_lane(y, f_hat, U, dt, gain, x2_0=0.0, fx_0=0.0, form="error"):
+    """Steady-state Kalman filter (DESIGN's baseline) for one lane.
+
+    ``form="error"``: one-step predictor form on the output error ``e = phi_hat - y``
+    with the predictor gain ``gain = L = (l1, l2, l3)`` and the floating-point
+    operations in the order the ``smo.kalman`` docstring states (bit for bit):
+    ``e' = ((e - l1 e) + dt omega) + (-dy)``, ``omega' = ((omega - l2 e) + (dt U) F) +
+    dt f_hat``, ``F' = F - l3 e``.
+
+    ``form="absolute"``: the textbook filter on ``phi_hat`` itself with the a-priori gain
+    ``gain = K``: update ``x+ = x + K (y_k - phi_hat)``, then forward-Euler predict
+    ``phi' = phi+ + dt omega+``, ``omega' = omega+ + dt (f_hat + U F+)``, ``F' = F+``.
+
+    Returns
+    -------
+    phi_hat, omega_hat, fx_hat : ndarray, shape (N,)
+        The a-priori state at ``t_k``, before sample k is used.
+    """
+    n = len(y)
+    phi_hat, omega_hat, fx_hat = np.empty(n), np.empty(n), np.empty(n)
+    x2, fx = float(x2_0), float(fx_0)
+    g1, g2, g3 = (float(v) for v in gain)
+    if form == "error":
+        dtU = dt * U
+        e = 0.0
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k] = e + y[k], x2, fx
+            if k == n - 1:
+                break
+            dy = y[k + 1] - y[k]
+            e, x2, fx = (
+                ((e - g1 * e) + dt * x2) + (-dy),
+                ((x2 - g2 * e) + dtU * fx) + dt * f_hat[k],
+                fx - g3 * e,
+            )
+    elif form == "absolute":
+        x1 = float(y[0])
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k] = x1, x2, fx
+            if k == n - 1:
+                break
+            nu = y[k] - x1
+            x1, x2, fx = x1 + g1 * nu, x2 + g2 * nu, fx + g3 * nu
+            x1, x2 = x1 + dt * x2, x2 + dt * (f_hat[k] + U * fx)
+    else:
+        raise ValueError(form)
+    return phi_hat, omega_hat, fx_hat

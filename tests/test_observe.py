@@ -262,7 +262,7 @@ def test_bad_options(traj, kw, match):
 
 
 def test_bad_gains_type(traj):
-    with pytest.raises(InputError, match="gains must be FOSMOGains or SOSMOGains"):
+    with pytest.raises(InputError, match="gains must be FOSMOGains, SOSMOGains or KalmanGains"):
         smo.observe(traj, {"alpha": 1.0})
 
 

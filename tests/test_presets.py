@@ -161,7 +161,7 @@ def test_unknown_name_lists_valid_names():
 @pytest.mark.parametrize(
     "edit, match",
     [
-        (('observer = "fosmo"', 'observer = "kalman"'), r"'observer' must be one of fosmo, sosmo"),
+        (('observer = "fosmo"', 'observer = "ekf"'), r"'observer' must be one of fosmo, sosmo,"),
         (("lambda1 = 1.2\n", ""), r"\[gains\] is missing lambda1"),
         (("lambda1 = 1.2", "lambda1 = -1.2"), r"\[gains\]\.lambda1 must be a finite number > 0"),
         (("[75.0, 75.0, 60.0, 60.0]", "[75.0, 60.0]"), r"lambda2 has 2 values; expected 1 or 4"),

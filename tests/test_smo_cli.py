@@ -114,7 +114,7 @@ def test_batched_presets_match_separate_runs(traj_path, good_preset):
     [
         (["--trajectory", "{tmp}/missing.npz"], "trajectory file '.*missing.npz' does not exist"),
         (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
-        (["--preset", "nope"], "unknown preset 'nope'; valid: levant, paper-fosmo-60"),
+        (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
         (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
         (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
         (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),

@@ -214,7 +214,7 @@ class Gains:
             elif all(c in cols for c in wheel_cols):
                 out[f] = np.stack([np.asarray(cols[c], dtype=float) for c in wheel_cols], axis=1)
             elif f in cls.defaults:
-                out[f] = cls.defaults[f]
+                out[f] = np.full((1, 1), cls.defaults[f])
             else:
                 raise InputError(
                     f"{cls.__name__}.from_frame: no column {f!r} (or {wheel_cols[0]!r}..); "

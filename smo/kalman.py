@@ -61,7 +61,8 @@ DARE is solved there, both sides divided by :math:`s = \max(1, \rho, \rho_\omega
 tiny ``r`` of an ideal encoder or a huge ``q`` is as well conditioned as a moderate
 one), and mapped back: :math:`P = r\,s\,D \hat P D`, :math:`K = D K_z`. The gains depend
 on :math:`(\rho_\omega, \rho)` only, so lanes sharing that pair (wheels of one axle,
-settings that differ in scale only) share one solve.
+settings that differ in scale only) share one solve, and solves are memoised across
+calls (the same settings on many trajectories of one car).
 
 The stacked state of one sample time is the wheel-major ``(3, 4, B)`` block
 ``[e, x2_hat, fx_hat]`` of :mod:`smo.fosmo` (:math:`e = \hat\varphi - y`, no
@@ -81,6 +82,7 @@ with :math:`\Delta y_k = y_{k+1} - y_k` and :math:`L = [l_1, l_2, l_3]^\top`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -152,8 +154,14 @@ class KalmanParams:
         self.Kc[1, w, b] = 0.0
 
 
+@functools.lru_cache(maxsize=4096)
 def _scaled_dare(rho_omega: float, rho: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(P_hat, K_z, s)`` of the scaled DARE (module docstring); ``P/r = s D P_hat D``."""
+    """``(P_hat, K_z, s)`` of the scaled DARE (module docstring); ``P/r = s D P_hat D``.
+
+    A pure function of two floats, memoised: tuning evaluates the same settings on many
+    trajectories of one car (same ``dt`` and ``U``), and one ``solve_discrete_are`` of
+    this size costs ~1.5 ms of Python overhead (more when BLAS threads contend).
+    """
     import scipy.linalg
 
     s = max(1.0, rho_omega, rho)
@@ -167,7 +175,10 @@ def _scaled_dare(rho_omega: float, rho: float) -> tuple[np.ndarray, np.ndarray, 
     scale = max(float(np.abs(P).max()), float(np.abs(Q).max()))
     if not (np.all(np.isfinite(P)) and np.abs(res).max() <= _RESIDUAL_TOL * scale):
         raise ArithmeticError(f"relative DARE residual {np.abs(res).max() / scale:.1e}")
-    return P, P[:, 0] / S, s
+    K = P[:, 0] / S
+    P.setflags(write=False)
+    K.setflags(write=False)
+    return P, K, s
 
 
 def steady_state(

@@ -268,7 +268,7 @@ def test_constant_force_ideal_encoder_converges_to_truth():
     Cm = 0.29 * fx + 0.9 * a  # J omega' = Cm - r Fx
     tr = synthetic("constant", duration=2.0, fx=fx, drive_torque=Cm, omega0=30.0)
     g = KalmanGains(q=[[1e5], [3e7]], r=1e-12)
-    res = smo.observe(tr, g, record=[0, 1], init="finite-difference")
+    res = smo.observe(tr, g, record=[0, 1], init="finite-difference", encoder=encoder("ideal"))
     m = res.metrics
     assert m.converged.all() and not m.diverged.any() and (m.t_conv < 0.1).all()
     tail = slice(1000, None)

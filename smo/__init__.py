@@ -1,14 +1,15 @@
 """Batched sliding-mode observers (FOSMO, SOSMO) with streaming metrics.
 
 ``smo.observe(traj, gains)`` runs B gain settings x 4 wheels at once; gains are
-``smo.FOSMOGains`` / ``smo.SOSMOGains``; ``smo.run_presets(traj, presets)`` runs named
-presets (:mod:`smo.runs`). Metrics v2 (their definitions, ``smo.metrics.evaluate`` for
-any estimate history, ``smo.NRMSE_LIMIT``) live in :mod:`smo.metrics`. Only numpy is
-imported eagerly (pandas and scipy load on first use).
+``smo.FOSMOGains`` / ``smo.SOSMOGains`` (or ``smo.KalmanGains``, the Kalman baseline);
+``smo.run_presets(traj, presets)`` runs named presets (:mod:`smo.runs`). Metrics v2
+(their definitions, ``smo.metrics.evaluate`` for any estimate history,
+``smo.NRMSE_LIMIT``) live in :mod:`smo.metrics`. Only numpy is imported eagerly (pandas
+and scipy load on first use).
 """
 
 from . import conditions, metrics, presets  # light: numpy, tomllib, tomli_w
-from .gains import FOSMOGains, SOSMOGains
+from .gains import FOSMOGains, KalmanGains, SOSMOGains
 from .metrics import NRMSE_LIMIT, MetricOptions
 from .observe import (
     AGGREGATES,
@@ -27,6 +28,7 @@ __all__ = [
     "FOSMOGains",
     "INITS",
     "InitialState",
+    "KalmanGains",
     "MetricOptions",
     "Mismatch",
     "NRMSE_LIMIT",

@@ -34,8 +34,8 @@ from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_number
 
-from . import fosmo, sosmo
-from .gains import FOSMOGains, Gains, SOSMOGains
+from . import fosmo, kalman, sosmo
+from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
 from .streaming import StreamingMetrics, chunk_size
 
@@ -50,7 +50,7 @@ __all__ = [
     "ls_slope",
 ]
 
-_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo}
+_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo, "kalman": kalman}
 SCHEMES: tuple[str, ...] = ("euler",)
 
 
@@ -377,8 +377,10 @@ def observe(
         ``record`` indices or options.
     """
     traj = _check_traj(traj)
-    if not isinstance(gains, (FOSMOGains, SOSMOGains)):
-        raise InputError(f"gains must be FOSMOGains or SOSMOGains, got {type(gains).__name__}")
+    if not isinstance(gains, (FOSMOGains, SOSMOGains, KalmanGains)):
+        raise InputError(
+            f"gains must be FOSMOGains, SOSMOGains or KalmanGains, got {type(gains).__name__}"
+        )
     if scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
     t = traj.t

@@ -100,11 +100,14 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     [
         (["--trajectory", "{tmp}/missing.npz"], "trajectory file '.*missing.npz' does not exist"),
         (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
-        (["--preset", "nope"], "unknown preset 'nope'; valid: levant, paper-fosmo-60"),
+        (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
         (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
         (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
         (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
-        (["--init", "warm"], "--init must be one of paper, finite-difference, ls-slope, truth; got 'warm'"),
+        (
+            ["--init", "warm"],
+            "--init must be one of paper, finite-difference, ls-slope, truth; got 'warm'",
+        ),
         (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
         (["--zoom", "-1"], "--zoom must be a finite number >= 0 s, got -1.0"),
     ],

@@ -20,6 +20,8 @@ import pytest
 from _tuning_synth import chicane_pair
 from optuna.trial import TrialState
 
+from tuning.storage import open_storage
+
 ROOT = Path(__file__).resolve().parents[1]
 TRIALS = 120
 
@@ -41,7 +43,7 @@ def _tune(scen: str, url: str, out: Path) -> list[str]:
 
 
 def _trials(url: str) -> list[optuna.trial.FrozenTrial]:
-    storage = optuna.storages.RDBStorage(url)
+    storage, _ = open_storage(url)  # the schema lock: workers may be creating tables
     try:
         return optuna.load_study(study_name="pg", storage=storage).trials
     except KeyError:

@@ -25,14 +25,23 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
 
-from . import fosmo, sosmo
+from . import fosmo, fosmo_implicit, sosmo, sosmo_implicit
 from .gains import FOSMOGains, Gains, SOSMOGains
 from .metrics import MetricOptions, StreamingMetrics, chunk_size, hold_samples
 
-__all__ = ["observe", "Result", "Mismatch", "InitialState", "INITS", "AGGREGATES"]
+__all__ = ["observe", "Result", "Mismatch", "InitialState", "INITS", "AGGREGATES", "SCHEMES"]
 
-_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo}
-SCHEMES: tuple[str, ...] = ("euler",)
+#: discretisations (DESIGN.md): ``"euler"`` forward Euler, simultaneous update (default);
+#: ``"implicit"`` the set-valued sign at ``e_{k+1}`` (:mod:`smo.fosmo_implicit`,
+#: :mod:`smo.sosmo_implicit`)
+SCHEMES: tuple[str, ...] = ("euler", "implicit")
+#: observer core by (observer kind, scheme)
+_CORES: dict[tuple[str, str], types.ModuleType] = {
+    ("fosmo", "euler"): fosmo,
+    ("sosmo", "euler"): sosmo,
+    ("fosmo", "implicit"): fosmo_implicit,
+    ("sosmo", "implicit"): sosmo_implicit,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,8 +300,10 @@ def observe(
         ``"truth"`` (see :data:`INITS`) or an :class:`InitialState`.
     metrics : MetricOptions or dict, optional
         Band, hold, chattering filter and window, divergence bounds.
-    scheme : str
-        Discretisation; only ``"euler"`` (forward Euler, simultaneous update).
+    scheme : {"euler", "implicit"}
+        Discretisation: ``"euler"`` (default; forward Euler, simultaneous update) or
+        ``"implicit"`` (set-valued sign at ``e_{k+1}``, closed form; ``tau < dt`` allowed
+        for SOSMO, ``tau -> 0`` is no filter). See :data:`SCHEMES`.
     chunk : int, optional
         Samples per chunk (default: by memory, at most ``hold / dt + 1``).
 
@@ -303,7 +314,7 @@ def observe(
     Raises
     ------
     InputError
-        Bad gains (naming the field and its shape), ``tau < dt``, non-finite measured
+        Bad gains (naming the field and its shape), ``tau < dt`` (euler), non-finite measured
         angles (naming the first bad sample and its time), uneven time steps, bad
         ``record`` indices or options.
     """
@@ -316,10 +327,11 @@ def observe(
     N = t.size
     dt = _check_time(t)
     B = gains.n_settings
-    if isinstance(gains, SOSMOGains) and np.any(gains.tau < dt * (1 - 1e-9)):
+    euler_sosmo = isinstance(gains, SOSMOGains) and scheme == "euler"
+    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):
         raise InputError(
-            f"SOSMOGains.tau must be >= dt={dt:g} s, got min {gains.tau.min():g} s "
-            f"(shape {gains.tau.shape})"
+            f"SOSMOGains.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
+            f"under 'implicit'), got min {gains.tau.min():g} s (shape {gains.tau.shape})"
         )
     mm = Mismatch.coerce(mismatch)
     if isinstance(init, str):
@@ -350,7 +362,7 @@ def observe(
     U = -r_hat / J_hat
     f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
 
-    core = _CORES[gains.kind]
+    core = _CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
     C = chunk_size(chunk, 4 * B, H)

@@ -1,0 +1,144 @@
+r"""FOSMO (paper eq. 10) with the implicit, set-valued sign (scheme ``"implicit"``), batched.
+
+Same observer, state layout and interface as :mod:`smo.fosmo` (stacked wheel-major
+``(3, 4, B)`` block ``[e, x2_hat, q]`` with :math:`q = \sigma \hat x_3`,
+:math:`\sigma = \operatorname{sign}\lambda_3`, inputs ``[-dy_k, dt f_hat_k]``); only the
+discretisation of the sign differs (Acary & Brogliato, Systems & Control Letters 59,
+2010). With :math:`e = \hat x_1 - y`, :math:`h = \Delta t` and the set-valued sign
+:math:`\operatorname{Sgn}(0) = [-1, 1]`, the multiplier :math:`s_{k+1}` of the step
+``k -> k+1`` is taken in :math:`\operatorname{Sgn}(e_{k+1})` instead of
+:math:`\operatorname{sign} e_k`:
+
+.. math::
+
+    e_{k+1} &= v_k - h\lambda_1 s_{k+1}, \quad s_{k+1} \in \operatorname{Sgn}(e_{k+1}),
+        \qquad v_k = e_k + h\hat x_{2,k} - \Delta y_k \\
+    \hat x_{2,k+1} &= \hat x_{2,k} + h(\hat f_k + U\hat x_{3,k}) - h\lambda_2 s_{k+1} \\
+    \hat x_{3,k+1} &= \hat x_{3,k} - h\lambda_3 s_{k+1}
+
+where :math:`v_k` is the injection-free prediction of the error. The first line is
+:math:`e_{k+1} + h\lambda_1\operatorname{Sgn}(e_{k+1}) \ni v_k`, whose unique solution (the
+resolvent of the maximal monotone :math:`h\lambda_1\operatorname{Sgn}`) is a projection:
+
+.. math::
+
+    h\lambda_1 s_{k+1} = \Pi_{[-h\lambda_1,\, h\lambda_1]}(v_k), \qquad
+    e_{k+1} = v_k - \Pi_{[-h\lambda_1,\, h\lambda_1]}(v_k),
+
+i.e. :math:`e_{k+1} = 0`, :math:`s_{k+1} = v_k/(h\lambda_1)` when
+:math:`|v_k| \le h\lambda_1` (sliding), else :math:`s_{k+1} = \operatorname{sign} v_k`
+and :math:`e_{k+1} = v_k - h\lambda_1 s_{k+1}`. Both branches give ``e = 0``,
+``s = sign v`` at :math:`|v_k| = h\lambda_1`, and the map :math:`v \mapsto (e, s)` is
+Lipschitz (constants 1 and :math:`1/(h\lambda_1)`): no sign decision can flip on a
+rounding difference. The same :math:`s_{k+1}` drives :math:`\hat x_2` and
+:math:`\hat x_3`, so the equivalent injection is explicit.
+
+**Decision: only the multiplier is implicit.** :math:`\hat x_2` enters :math:`e` and
+:math:`\hat x_3` enters :math:`\hat x_2` at ``k``, as in the euler scheme (simultaneous
+update): the set-valued part needs nothing else to stay closed form, and the two schemes
+then differ in the sign alone. On the sliding set (``e_k = 0``)
+:math:`s_{k+1} = (\hat x_{2,k} - \Delta y_k/h)/\lambda_1` and the step is forward Euler of
+the averaged force loop :math:`s^2 + (\lambda_2/\lambda_1)s + U\lambda_3/\lambda_1 = 0`
+(DESIGN.md), which stays on the set while :math:`|\hat x_{2,k} - \Delta y_k/h| \le
+\lambda_1` (the discrete form of condition (13)). With a constant force and an exact
+model its fixed point is :math:`\hat x_2 = \Delta y/h`, :math:`\hat x_3 = F_x` exactly.
+
+One step, in this exact order of floating-point operations (``tests/reference.py``
+mirrors it), with :math:`a_{1,2} = \Delta t\,\lambda_{1,2}`, :math:`a_3 = |\Delta t\,
+\lambda_3|` as in :mod:`smo.fosmo`:
+
+.. math::
+
+    v &= (e_k + \Delta t\,\hat x_{2,k}) + (-\Delta y_k) \\
+    p &= \min(\max(v, -a_1), a_1), \qquad e_{k+1} = v - p, \qquad s = p / a_1 \\
+    \hat x_{2,k+1} &= \big((\hat x_{2,k} - a_2 s) + (\Delta t\,U\sigma)\,q_k\big)
+        + \Delta t\,\hat f_k \\
+    q_{k+1} &= q_k - a_3 s
+
+(on the sliding set ``p = v`` exactly, so ``e_{k+1}`` is exactly 0; outside it
+``p = ±a_1`` and ``s = ±1`` exactly); then :math:`\hat x_3 = \sigma q`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import fosmo
+from .fosmo import STATES, FOSMOParams, force, force_state
+from .gains import FOSMOGains
+
+__all__ = ["FOSMOImplicitParams", "prescale", "run", "force", "force_state", "STATES"]
+
+
+@dataclasses.dataclass(eq=False)
+class FOSMOImplicitParams(FOSMOParams):
+    """:class:`smo.fosmo.FOSMOParams` plus the projection bound ``-a1``.
+
+    Attributes
+    ----------
+    neg_a1 : ndarray, shape (4, B)
+        ``-dt lambda1``, the lower end of the projection interval.
+    """
+
+    neg_a1: np.ndarray = dataclasses.field(default_factory=lambda: np.empty(0))
+
+    def freeze(self, lanes: tuple[np.ndarray, np.ndarray]) -> None:
+        """Disconnect lanes ``(wheel_idx, setting_idx)``: no injection into x2 and q, no
+        coupling; the projection keeps ``a1 = 1`` so ``s = p / a1`` stays finite."""
+        w, b = lanes
+        self.A[0, w, b] = 1.0
+        self.neg_a1[w, b] = -1.0
+        self.A[1:, w, b] = 0.0
+        self.K[1, w, b] = 0.0
+
+
+def prescale(
+    gains: FOSMOGains, U: np.ndarray, dt: float, B: int, dtype: type = np.float64
+) -> FOSMOImplicitParams:
+    """Gains ``(B, 4)`` and ``U_hat`` ``(4,)`` as pre-scaled wheel-major arrays.
+
+    The same arrays as :func:`smo.fosmo.prescale` (``A = [dt lambda1, dt lambda2,
+    |dt lambda3|]``, ``K = [dt, dt U sigma]``) plus ``neg_a1 = -dt lambda1``.
+    """
+    p = fosmo.prescale(gains, U, dt, B, dtype)
+    return FOSMOImplicitParams(
+        A=p.A, K=p.K, sigma=p.sigma, U=p.U, dt=p.dt, neg_a1=np.negative(p.A[0])
+    )
+
+
+def run(p: FOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+
+    Parameters
+    ----------
+    p : FOSMOImplicitParams
+    S : ndarray, shape (>= n + 1, 3, 4, B)
+        Stacked states ``[e, x2, q]`` per sample time; ``S[0]`` is the start state, rows
+        ``1..n`` are overwritten.
+    inp : ndarray, shape (n, 2, 4, 1)
+        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
+    """
+    a1, neg_a1, A23, K = p.A[0], p.neg_a1, p.A[1:], p.K
+    shape = a1.shape
+    T = np.empty((2,) + shape, dtype=S.dtype)  # [dt x2, dt U sigma q]
+    v = np.empty(shape, dtype=S.dtype)
+    P = np.empty(shape, dtype=S.dtype)
+    sg = np.empty(shape, dtype=S.dtype)
+    C = np.empty((2,) + shape, dtype=S.dtype)  # [a2 s, a3 s]
+    sub, mul, add, div = np.subtract, np.multiply, np.add, np.divide
+    vmax, vmin = np.maximum, np.minimum
+    for i in range(inp.shape[0]):
+        s, n = S[i], S[i + 1]
+        mul(K, s[1:], out=T)
+        add(s[0], T[0], out=v)
+        add(v, inp[i, 0], out=v)  # v = (e + dt x2) + (-dy)
+        vmax(v, neg_a1, out=P)
+        vmin(P, a1, out=P)  # P = proj(v) = a1 s
+        sub(v, P, out=n[0])
+        div(P, a1, out=sg)
+        mul(A23, sg, out=C)
+        sub(s[1:], C, out=n[1:])  # [x2 - a2 s, q - a3 s]
+        add(n[1], T[1], out=n[1])
+        add(n[1], inp[i, 1], out=n[1])

@@ -38,13 +38,17 @@ eq. (32), discretised exactly for ``z2`` held over the step as in :mod:`smo.sosm
 for :math:`\tau \le h/750` the pole rounds to :math:`a = 0`, :math:`1 - a = 1` and
 :math:`\hat F_{x,k+1} = -\beta s_{k+1} / U` (no filter).
 
-On the sliding set (``e_k = e_{k+1} = 0``) the step is deadbeat:
-:math:`\hat x_{2,k+1} = \Delta y_k / h` and
-:math:`-\beta s_{k+1} = (\Delta y_k/h - \hat x_{2,k})/h - \hat f_k`, i.e. (from the second
-sample on the set) the angle's second difference minus the known input, which is
-:math:`U F_x` exactly for a constant force, an exact model and ideal angles. The set is
-kept while :math:`|(\Delta y_k/h - \hat x_{2,k})/h - \hat f_k| \le \beta` (the discrete
-form of the condition on :math:`\beta`).
+A sliding step (``e_{k+1} = 0``) is deadbeat in the speed,
+:math:`\hat x_{2,k+1} = (\Delta y_k - e_k)/h`, and with ``e_k = 0``
+
+.. math:: -\beta s_{k+1} = (\Delta y_k/h - \hat x_{2,k})/h - \hat f_k,
+
+so once ``e_{k-1} = e_k = e_{k+1} = 0`` (from the third sample on the set) the force is
+the angle's second difference :math:`(\Delta y_k - \Delta y_{k-1})/h^2` minus the known
+input, over ``U``: :math:`F_x` exactly for a constant force, an exact model and ideal
+angles (up to the rounding of a second difference, ~ eps max|phi| / (h^2 |U|)). The set
+is kept while that second difference minus :math:`\hat f_k` stays within
+:math:`\pm\beta` (the discrete form of the condition on :math:`\beta`).
 
 One step, in this exact order of floating-point operations (``tests/reference.py``
 mirrors it), with :math:`b_\alpha = \Delta t\,\alpha`, :math:`b_\beta = \Delta t\,\beta`,

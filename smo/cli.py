@@ -71,8 +71,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         parents=[common],
         help="run observer presets on a trajectory: metrics table, CSV and plots",
         description=(
-            "Run one or more presets on a trajectory (presets of one observer and initial "
-            "state share one batched run), print per-wheel metrics, write DIR/metrics.csv "
+            "Run one or more presets on a trajectory, each under its own scheme (presets of "
+            "one observer, initial state and scheme share one batched run), print per-wheel "
+            "metrics, write DIR/metrics.csv "
             "and, per preset, DIR/<preset>-omega.png and DIR/<preset>-fx.png (real vs "
             "estimated, as the paper's Figs. 6-13)."
         ),
@@ -118,8 +119,8 @@ def cmd_presets_list(args: argparse.Namespace) -> int:
     for name in presets.names():
         p = presets.load(name)
         rule = f" (rule {p.rule})" if p.rule else ""
-        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.source))
-    _print_table(("name", "observer", "gains", "init", "source"), rows)
+        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.scheme, p.source))
+    _print_table(("name", "observer", "gains", "init", "scheme", "source"), rows)
     return 0
 
 
@@ -144,7 +145,10 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         where = f"the project car (r = {car['radius']} m, J = {car['inertia']} kg m^2)"
     gains = preset.gains_for(U=U)
     print()
-    print(f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, for {where}:")
+    print(
+        f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, "
+        f"scheme {preset.scheme!r}, for {where}:"
+    )
     full = gains.broadcast()
     rows = [(f, *(f"{v:.6g}" for v in arr[0])) for f, arr in full.items()]
     if preset.observer == "fosmo":
@@ -193,7 +197,8 @@ def _check_out_dir(out: str) -> Path:
 def run_presets(
     traj: Any, names: list[Any], *, encoder: Any = None, init: str | None = None
 ) -> tuple[Any, dict[str, dict[str, Any]]]:
-    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, init).
+    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, init,
+    scheme); each preset runs under its own :attr:`Preset.scheme`.
 
     Parameters
     ----------
@@ -207,8 +212,8 @@ def run_presets(
     Returns
     -------
     metrics : pandas.DataFrame
-        ``Result.metrics`` rows of every preset with a leading ``preset`` column, in the
-        order of ``names``.
+        ``Result.metrics`` rows of every preset with leading ``preset``, ``init`` and
+        ``scheme`` columns, in the order of ``names``.
     histories : dict
         Preset name → ``{"fx_hat": (N, 4), "omega_hat": (N, 4)}``.
     """
@@ -220,28 +225,32 @@ def run_presets(
 
     loaded = [n if isinstance(n, presets_mod.Preset) else presets_mod.load(n) for n in names]
     _check_distinct(loaded)
-    groups: dict[tuple[str, str], list[int]] = {}
+    groups: dict[tuple[str, str, str], list[int]] = {}
     for i, p in enumerate(loaded):
-        groups.setdefault((p.observer, init or p.init), []).append(i)
+        groups.setdefault((p.observer, init or p.init, p.scheme), []).append(i)
     frames: dict[int, Any] = {}
     hist: dict[str, dict[str, Any]] = {}
-    for (observer, start), idx in groups.items():
+    for (observer, start, scheme), idx in groups.items():
         gains = [loaded[i].gains_for(traj) for i in idx]
         batch = type(gains[0]).concat(gains) if len(gains) > 1 else gains[0]
         assert isinstance(batch, Gains)
         log.info(
-            "observe: %s (init %s) x %d preset(s): %s",
+            "observe: %s (init %s, scheme %s) x %d preset(s): %s",
             observer.upper(),
             start,
+            scheme,
             len(idx),
             ", ".join(loaded[i].name for i in idx),
         )
-        res = observe(traj, batch, encoder=encoder, record=list(range(len(idx))), init=start)
+        res = observe(
+            traj, batch, encoder=encoder, record=list(range(len(idx))), init=start, scheme=scheme
+        )
         for s, i in enumerate(idx):
             name = loaded[i].name
             m = res.metrics[res.metrics.setting == s].copy()
             m.insert(0, "preset", name)
             m.insert(1, "init", start)
+            m.insert(2, "scheme", scheme)
             frames[i] = m
             hist[name] = {
                 "fx_hat": res.history["fx_hat"][:, s, :],

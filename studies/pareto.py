@@ -152,15 +152,15 @@ def compare(res: ObserverResult, trajs: dict, body: ParetoStudy) -> pd.DataFrame
 
     from smo import presets as presets_mod
     from tuning.objective import BIG, Evaluator
-    from tuning.search import preset_params
+    from tuning.search import paper_presets, preset_params
     from tuning.space import SearchSpace
 
     space = SearchSpace.default(res.observer)
     first = next(iter(trajs.values()))
     names, kinds, rows = [], [], []
-    wanted = [p for p in body.baseline_presets if f"-{res.observer}-" in p] or [
-        p for p in presets_mod.names() if p.startswith(f"paper-{res.observer}-")
-    ]
+    wanted = [p for p in body.baseline_presets if f"-{res.observer}-" in p] or paper_presets(
+        res.observer
+    )
     for p in wanted:
         names.append(p)
         kinds.append("paper")

@@ -173,6 +173,7 @@ def test_unknown_name_lists_valid_names():
         (('name = "mine"\n', ""), "missing required key 'name'"),
         (("lambda1 = 1.2", "lambda1 = = 1.2"), "not valid TOML"),
         (('observer = "fosmo"', 'observer = "fosmo"\nrule = "levant"'), "rule 'levant' is not"),
+        (('observer = "fosmo"', 'observer = "fosmo"\nscheme = "rk4"'), "'scheme' must be one of"),
     ],
 )
 def test_malformed_file_names_file_key_and_expectation(tmp_path, edit, match):
@@ -216,3 +217,25 @@ def test_fosmo_preset_start_needs_a_fine_encoder():
     assert fine.converged.all() and not fine.diverged.any()
     coarse = smo.observe(tr, p.gains_for(tr), init=p.init, encoder=encoder("abs-48")).metrics
     assert coarse.diverged.all()
+
+
+def test_implicit_presets_are_the_paper_gains_under_the_implicit_scheme():
+    """paper-*-implicit: the paper preset's gains, start and observer, scheme "implicit";
+    every other packaged preset is "euler" (the default, not written to the file)."""
+    for name in PAPER:
+        base, impl = P.load(name), P.load(f"{name}-implicit")
+        assert (base.scheme, impl.scheme) == ("euler", "implicit")
+        assert (impl.observer, impl.params, impl.init) == (base.observer, base.params, base.init)
+        assert impl.notes and "scheme" in impl.notes
+        assert 'scheme = "implicit"' in P.dumps(impl) and "scheme" not in P.dumps(base)
+    schemes = {n: P.load(n).scheme for n in P.names()}
+    assert {n for n, s in schemes.items() if s == "implicit"} == {f"{n}-implicit" for n in PAPER}
+
+
+def test_scheme_roundtrips_and_is_checked(tmp_path):
+    p = P.Preset.from_gains("tuned-i", SOSMOGains(10.0, 150.0, 1e-4), scheme="implicit")
+    back = P.load(P.save(p, tmp_path / "tuned-i.toml"))
+    assert back.scheme == "implicit" and back.params == p.params
+    assert P.loads(GOOD).scheme == "euler"
+    with pytest.raises(InputError, match=r"preset 'x': 'scheme' must be one of euler, implicit"):
+        P.Preset.from_gains("x", SOSMOGains(10.0, 150.0, 0.05), scheme="trapezoid")

@@ -96,6 +96,34 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+def test_presets_run_under_their_own_scheme(traj_path):
+    """run_presets groups by scheme: each preset's numbers are smo.observe's under its
+    scheme, and the frame says which."""
+    import smo
+    from models import Trajectory
+
+    tr = Trajectory.load(traj_path)
+    names = ["paper-sosmo-80", "paper-sosmo-80-implicit", "paper-fosmo-60-implicit"]
+    metrics, hist = run_presets(tr, names)
+    assert metrics.groupby("preset", sort=False)["scheme"].first().tolist() == [
+        "euler",
+        "implicit",
+        "implicit",
+    ]
+    for name in names:
+        p = P.load(name)
+        res = smo.observe(tr, p.gains_for(tr), init=p.init, scheme=p.scheme, record=[0])
+        np.testing.assert_array_equal(hist[name]["fx_hat"], res.history["fx_hat"][:, 0])
+    assert not np.array_equal(
+        hist["paper-sosmo-80"]["fx_hat"], hist["paper-sosmo-80-implicit"]["fx_hat"]
+    )
+    out = _run("presets", "list", check_rc=0).stdout
+    line = next(ln for ln in out.splitlines() if ln.startswith("paper-sosmo-60-implicit "))
+    assert " implicit " in line
+    show = _run("presets", "show", "paper-fosmo-80-implicit", check_rc=0).stdout
+    assert "scheme 'implicit'" in show
+
+
 def test_batched_presets_match_separate_runs(traj_path, good_preset):
     from models import Trajectory
 

@@ -473,12 +473,14 @@ def _alive(pid: int) -> bool:
 
 
 def paper_presets(observer: str) -> list[str]:
-    """Names of the paper's presets for ``observer`` (``paper-fosmo-60``, ...)."""
+    """Names of the paper's presets for ``observer`` under the euler scheme, the one
+    tuning evaluates (``paper-fosmo-60``, ...; not ``paper-fosmo-60-implicit``)."""
     try:
         from smo import presets
     except ImportError:
         return []
-    return sorted(n for n in presets.names() if n.startswith(f"paper-{observer}-"))
+    names = [n for n in presets.names() if n.startswith(f"paper-{observer}-")]
+    return sorted(n for n in names if presets.load(n).scheme == "euler")
 
 
 def preset_params(space: SearchSpace, preset, traj) -> dict[str, float]:

@@ -2,7 +2,8 @@
 
 The files beside this module (``smo/presets/*.toml``, shipped as package data) are the
 registry: the paper's Tables 1–2 (``paper-fosmo-60``, ``paper-fosmo-80``,
-``paper-sosmo-60``, ``paper-sosmo-80``) and Levant's rule (``levant``). Tuning exports
+``paper-sosmo-60``, ``paper-sosmo-80``), the same gains under the implicit scheme
+(``paper-*-implicit``) and Levant's rule (``levant``). Tuning exports
 its results in the same format with :func:`save`; :func:`load` takes a registered name
 or the path of any such file.
 
@@ -15,6 +16,8 @@ File format
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
+    scheme = "euler"                 # optional: discretisation, a name of
+                                     #   smo.observe.SCHEMES ("euler" default, "implicit")
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
@@ -71,7 +74,17 @@ REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
 OBSERVERS = ("fosmo", "sosmo")
 RULES = ("levant",)
-_TOP_KEYS = ("name", "observer", "rule", "init", "description", "source", "gains", "notes")
+_TOP_KEYS = (
+    "name",
+    "observer",
+    "rule",
+    "init",
+    "scheme",
+    "description",
+    "source",
+    "gains",
+    "notes",
+)
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
     # (observer, rule): (required keys, optional keys)
@@ -101,6 +114,9 @@ class Preset:
     init : str
         Initial state the gains are meant for, a key of :data:`smo.INITS` (pass it as
         ``smo.observe(..., init=preset.init)``); ``"paper"`` by default.
+    scheme : str
+        Discretisation the gains are meant for, a name of :data:`smo.observe.SCHEMES`
+        (pass it as ``smo.observe(..., scheme=preset.scheme)``); ``"euler"`` by default.
     notes : dict
         The free ``[notes]`` table (provenance).
     path : Path or None
@@ -116,11 +132,13 @@ class Preset:
     init: str = "paper"
     notes: dict[str, Any] = dataclasses.field(default_factory=dict)
     path: Path | None = None
+    scheme: str = "euler"
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
         _check_header(self.name, self.observer, self.rule, where)
         _check_init(self.init, where)
+        _check_scheme(self.scheme, where)
         object.__setattr__(
             self, "params", _check_gains(self.params, self.observer, self.rule, where)
         )
@@ -191,6 +209,7 @@ class Preset:
         description: str = "",
         source: str = "",
         init: str = "paper",
+        scheme: str = "euler",
         notes: Mapping[str, Any] | None = None,
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
@@ -216,6 +235,7 @@ class Preset:
             description=description,
             source=source,
             init=init,
+            scheme=scheme,
             notes=dict(notes or {}),
         )
 
@@ -241,6 +261,13 @@ def _check_init(init: Any, where: str) -> None:
 
     if init not in INITS:
         raise InputError(f"{where}: 'init' must be one of {', '.join(INITS)}, got {init!r}")
+
+
+def _check_scheme(scheme: Any, where: str) -> None:
+    from ..observe import SCHEMES
+
+    if scheme not in SCHEMES:
+        raise InputError(f"{where}: 'scheme' must be one of {', '.join(SCHEMES)}, got {scheme!r}")
 
 
 def _check_value(key: str, value: Any, where: str) -> GainValue:
@@ -334,6 +361,7 @@ def loads(
         raise InputError(f"{where}: 'notes' must be a table ([notes])")
     _check_header(data["name"], data["observer"], data.get("rule"), where)
     _check_init(data.get("init", "paper"), where)
+    _check_scheme(data.get("scheme", "euler"), where)
     return Preset(
         name=data["name"],
         observer=data["observer"],
@@ -344,6 +372,7 @@ def loads(
         init=data.get("init", "paper"),
         notes=data.get("notes", {}),
         path=None if path is None else Path(path),
+        scheme=data.get("scheme", "euler"),
     )
 
 
@@ -458,6 +487,8 @@ def dumps(preset: Preset) -> str:
         lines.append(f"rule = {_toml_str(preset.rule)}")
     if preset.init != "paper":
         lines.append(f"init = {_toml_str(preset.init)}")
+    if preset.scheme != "euler":
+        lines.append(f"scheme = {_toml_str(preset.scheme)}")
     lines.append(f"description = {_toml_str(preset.description)}")
     lines.append(f"source = {_toml_str(preset.source)}")
     lines += ["", "[gains]"]

@@ -10,7 +10,8 @@ FOSMO (paper eq. 10) uses ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and ``lambd
 [N/s]; with the design's ``U = -r/J`` (forces in newtons) ``lambda3`` has the sign of
 ``U``, i.e. it is **negative** (DESIGN.md, "The physics"). SOSMO (eqs. 21-22, 32) uses
 ``alpha`` [rad^0.5/s], ``beta`` [rad/s^2] and the low-pass time constant ``tau`` [s] of
-the force estimate; ``tau >= dt`` is checked by :func:`smo.observe`, which knows ``dt``.
+the force estimate; ``tau >= dt`` (euler scheme) is checked by :func:`smo.observe`,
+which knows ``dt``.
 """
 
 from __future__ import annotations
@@ -296,7 +297,8 @@ class SOSMOGains(Gains):
         ``|f - f_hat + U Fx + mu|`` (about ``r |Fx| / J``).
     tau : array_like, ([B or 1] x [4 or 1])
         Time constant [s] of the first-order low-pass that turns ``z2`` into the force
-        (eq. 32); > 0 here, ``>= dt`` checked by :func:`smo.observe`.
+        (eq. 32); > 0 here; under the euler scheme ``>= dt``, checked by
+        :func:`smo.observe` (the implicit scheme takes any ``tau > 0``).
     """
 
     alpha: Any

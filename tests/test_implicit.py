@@ -252,10 +252,11 @@ def _differences(kind):
 @pytest.mark.parametrize("kind, x1_order", [("fosmo", 1), ("sosmo", 2)])
 def test_schemes_converge_to_each_other_as_dt_shrinks(kind, x1_order):
     """Measured (1 ms .. 0.125 ms): the x2_hat and force differences halve with dt
-    (ratios 1.8-2.5, first order: both schemes are within O(dt) of the continuous
-    observer, the explicit one by its chattering); the x1_hat difference halves for
-    FOSMO (its injection lambda1 sign e is O(1) and switches) and quarters for SOSMO
-    (its x1 injection alpha |e|^(1/2) vanishes on the set)."""
+    (ratios 1.86-2.49, fitted slopes 1.09 / 1.10 FOSMO, 1.00 / 1.00 SOSMO: first order,
+    both schemes are within O(dt) of the continuous observer, the explicit one by its
+    chattering); the x1_hat difference halves for FOSMO (slope 1.00: its injection
+    lambda1 sign e is O(1) and switches) and quarters for SOSMO (slope 2.00: its x1
+    injection alpha |e|^(1/2) vanishes on the set)."""
     d = _differences(kind)
     ratios = d[:-1] / d[1:]
     assert np.all((ratios[:, :2] > 1.6) & (ratios[:, :2] < 2.8)), ratios

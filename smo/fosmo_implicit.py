@@ -29,9 +29,10 @@ i.e. :math:`e_{k+1} = 0`, :math:`s_{k+1} = v_k/(h\lambda_1)` when
 :math:`|v_k| \le h\lambda_1` (sliding), else :math:`s_{k+1} = \operatorname{sign} v_k`
 and :math:`e_{k+1} = v_k - h\lambda_1 s_{k+1}`. Both branches give ``e = 0``,
 ``s = sign v`` at :math:`|v_k| = h\lambda_1`, and the map :math:`v \mapsto (e, s)` is
-Lipschitz (constants 1 and :math:`1/(h\lambda_1)`): no sign decision can flip on a
-rounding difference. The same :math:`s_{k+1}` drives :math:`\hat x_2` and
-:math:`\hat x_3`, so the equivalent injection is explicit.
+Lipschitz (constants 1 and :math:`1/(h\lambda_1)`): a rounding difference in ``v``
+moves the step by as little, never by a whole sign flip (``2 h lambda``) as in euler.
+The same :math:`s_{k+1}` drives :math:`\hat x_2` and :math:`\hat x_3`, so the
+equivalent injection is explicit.
 
 **Decision: only the multiplier is implicit.** :math:`\hat x_2` enters :math:`e` and
 :math:`\hat x_3` enters :math:`\hat x_2` at ``k``, as in the euler scheme (simultaneous

@@ -29,7 +29,8 @@ a strictly increasing set-valued map of :math:`e_{k+1}`, so exactly one solution
   cancellation), :math:`e_{k+1} = s_{k+1}\rho^2`.
 
 At :math:`|v_k| = h^2\beta` both give ``e = 0``, ``s = sign v`` (continuous; the map
-:math:`v \mapsto (e, s)` is Lipschitz, no sign decision flips on rounding).
+:math:`v \mapsto (e, s)` is Lipschitz: a rounding difference in ``v`` never makes a whole
+sign flip).
 
 The force is the equivalent injection :math:`z_2 = -\beta s_{k+1}` through the low-pass of
 eq. (32), discretised exactly for ``z2`` held over the step as in :mod:`smo.sosmo`:

@@ -91,8 +91,9 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         parents=[common],
         help="run observer presets on a trajectory: metrics table, CSV and plots",
         description=(
-            "Run one or more presets on a trajectory (presets of one observer and initial "
-            "state share one batched run), print per-wheel metrics, write DIR/metrics.csv "
+            "Run one or more presets on a trajectory, each under its own scheme (presets of "
+            "one observer, initial state and scheme share one batched run), print per-wheel "
+            "metrics, write DIR/metrics.csv "
             "and, per preset, DIR/<preset>-omega.png and DIR/<preset>-fx.png (real vs "
             "estimated, as the paper's Figs. 6-13)."
         ),
@@ -137,8 +138,8 @@ def cmd_presets_list(args: argparse.Namespace) -> int:
     for name in presets.names():
         p = presets.load(name)
         rule = f" (rule {p.rule})" if p.rule else ""
-        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.source))
-    _print_table(("name", "observer", "gains", "init", "source"), rows)
+        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.scheme, p.source))
+    _print_table(("name", "observer", "gains", "init", "scheme", "source"), rows)
     return 0
 
 
@@ -157,7 +158,10 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         where = f"the project car (r = {car['radius']} m, J = {car['inertia']} kg m^2)"
     gains = preset.gains_for(U=U)
     print()
-    print(f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, for {where}:")
+    print(
+        f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, "
+        f"scheme {preset.scheme!r}, for {where}:"
+    )
     full = gains.broadcast()
     rows = [(f, *(f"{v:.6g}" for v in arr[0])) for f, arr in full.items()]
     if preset.observer == "fosmo":

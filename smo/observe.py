@@ -34,7 +34,7 @@ from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_number
 
-from . import fosmo, kalman, sosmo
+from . import fosmo, fosmo_implicit, kalman, sosmo, sosmo_implicit
 from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
 from .streaming import StreamingMetrics, chunk_size
@@ -47,11 +47,22 @@ __all__ = [
     "INITS",
     "AGGREGATES",
     "DEFAULT_COMPARISON_INIT",
+    "SCHEMES",
     "ls_slope",
 ]
 
-_CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo, "kalman": kalman}
-SCHEMES: tuple[str, ...] = ("euler",)
+#: discretisations (DESIGN.md): ``"euler"`` forward Euler, simultaneous update (default);
+#: ``"implicit"`` the set-valued sign at ``e_{k+1}`` (:mod:`smo.fosmo_implicit`,
+#: :mod:`smo.sosmo_implicit`)
+SCHEMES: tuple[str, ...] = ("euler", "implicit")
+#: observer core by (observer kind, scheme); the Kalman filter is linear: one scheme
+_CORES: dict[tuple[str, str], types.ModuleType] = {
+    ("fosmo", "euler"): fosmo,
+    ("sosmo", "euler"): sosmo,
+    ("fosmo", "implicit"): fosmo_implicit,
+    ("sosmo", "implicit"): sosmo_implicit,
+    ("kalman", "euler"): kalman,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -360,8 +371,11 @@ def observe(
         Error-split cutoff, band, hold, window start, divergence bounds, event source
         (:class:`smo.metrics.MetricOptions`); the force events come from
         ``traj.meta["events"]`` or are detected on the truth.
-    scheme : str
-        Discretisation; only ``"euler"`` (forward Euler, simultaneous update).
+    scheme : {"euler", "implicit"}
+        Discretisation: ``"euler"`` (default; forward Euler, simultaneous update) or
+        ``"implicit"`` (set-valued sign at ``e_{k+1}``, closed form; ``tau < dt`` allowed
+        for SOSMO, ``tau -> 0`` is no filter). See :data:`SCHEMES`. The Kalman filter
+        has only ``"euler"``.
     chunk : int, optional
         Samples per chunk (default: by memory, at most ``hold / dt + 1``).
 
@@ -372,7 +386,7 @@ def observe(
     Raises
     ------
     InputError
-        Bad gains (naming the field and its shape), ``tau < dt``, non-finite measured
+        Bad gains (naming the field and its shape), ``tau < dt`` (euler), non-finite measured
         angles (naming the first bad sample and its time), uneven time steps, bad
         ``record`` indices or options.
     """
@@ -383,14 +397,18 @@ def observe(
         )
     if scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
+    if (gains.kind, scheme) not in _CORES:
+        valid = ", ".join(s for k, s in _CORES if k == gains.kind)
+        raise InputError(f"scheme {scheme!r} does not apply to {gains.kind}; valid: {valid}")
     t = traj.t
     N = t.size
     dt = sample_step(t)
     B = gains.n_settings
-    if isinstance(gains, SOSMOGains) and np.any(gains.tau < dt * (1 - 1e-9)):
+    euler_sosmo = isinstance(gains, SOSMOGains) and scheme == "euler"
+    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):
         raise InputError(
-            f"SOSMOGains.tau must be >= dt={dt:g} s, got min {gains.tau.min():g} s "
-            f"(shape {gains.tau.shape})"
+            f"SOSMOGains.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
+            f"under 'implicit'), got min {gains.tau.min():g} s (shape {gains.tau.shape})"
         )
     mm = Mismatch.coerce(mismatch)
     if isinstance(init, str):
@@ -421,7 +439,7 @@ def observe(
     U = -r_hat / J_hat
     f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
 
-    core = _CORES[gains.kind]
+    core = _CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
     C = chunk_size(chunk, 4 * B, H)

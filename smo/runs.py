@@ -20,7 +20,7 @@ from models.errors import InputError
 from models.trajectory import Trajectory
 
 from . import presets as presets_mod
-from .gains import FOSMOGains, Gains, SOSMOGains
+from .gains import Gains
 from .metrics import MetricOptions
 from .observe import Mismatch, observe
 
@@ -88,7 +88,8 @@ def run_presets(
     record: bool = False,
     metrics: MetricOptions | dict[str, Any] | None = None,
 ) -> PresetRuns:
-    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, start).
+    """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, start,
+    scheme): each preset runs under its own :attr:`Preset.scheme`.
 
     Preset ``p`` runs with the gains :meth:`Preset.gains_for` resolves on ``traj``
     (a ``zeta`` preset's :math:`\\lambda_3 = \\lambda_1 (\\lambda_2/\\lambda_1)^2 /
@@ -129,17 +130,18 @@ def run_presets(
     loaded = load_presets(presets)
     if not loaded:
         raise InputError("run_presets needs at least one preset")
-    groups: dict[tuple[str, str], list[int]] = {}
+    groups: dict[tuple[str, str, str], list[int]] = {}
     for i, p in enumerate(loaded):
-        groups.setdefault((p.observer, init or p.init), []).append(i)
+        groups.setdefault((p.observer, init or p.init, p.scheme), []).append(i)
     frames: dict[int, pd.DataFrame] = {}
     hist: dict[str, dict[str, np.ndarray]] = {}
-    for (observer, start), idx in groups.items():
+    for (observer, start, scheme), idx in groups.items():
         gains = _stack([loaded[i].gains_for(traj) for i in idx])
         log.info(
-            "observe: %s (init %s) x %d preset(s): %s",
+            "observe: %s (init %s, scheme %s) x %d preset(s): %s",
             observer.upper(),
             start,
+            scheme,
             len(idx),
             ", ".join(loaded[i].name for i in idx),
         )
@@ -149,12 +151,14 @@ def run_presets(
             encoder=encoder,
             mismatch=mismatch,
             init=start,
+            scheme=scheme,
             metrics=metrics,
             record=list(range(len(idx))) if record else None,
         )
         for s, i in enumerate(idx):
             name = loaded[i].name
             m = res.metrics[res.metrics["setting"] == s].copy()
+            m.insert(0, "scheme", scheme)
             m.insert(0, "init", start)
             m.insert(0, "preset", name)
             frames[i] = m
@@ -164,8 +168,6 @@ def run_presets(
     return PresetRuns(out, hist)
 
 
-def _stack(gains: list[FOSMOGains | SOSMOGains]) -> FOSMOGains | SOSMOGains:
+def _stack(gains: list[Gains]) -> Gains:
     """One gains object of the group's class holding each preset as a row ``(B, 4)``."""
-    batch: Gains = type(gains[0]).concat(gains)
-    assert isinstance(batch, FOSMOGains | SOSMOGains)
-    return batch
+    return type(gains[0]).concat(gains)

@@ -24,7 +24,7 @@ from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
 from tuning.objective import BIG, Evaluator
-from tuning.search import preset_params
+from tuning.search import paper_presets, preset_params
 from tuning.space import SearchSpace
 from tuning.study import StudyConfig
 from tuning.tune import tune
@@ -172,9 +172,9 @@ def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy
     space = SearchSpace.default(res.observer)
     first = next(iter(trajs.values()))
     names, kinds, rows = [], [], []
-    wanted = [p for p in body.baseline_presets if f"-{res.observer}-" in p] or [
-        p for p in presets_mod.names() if p.startswith(f"paper-{res.observer}-")
-    ]
+    wanted = [p for p in body.baseline_presets if f"-{res.observer}-" in p] or paper_presets(
+        res.observer
+    )
     for p in wanted:
         names.append(p)
         kinds.append("paper")

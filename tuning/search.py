@@ -59,8 +59,10 @@ log = logging.getLogger(__name__)
 
 # -- the paper presets -----------------------------------------------------------------
 def paper_presets(observer: str) -> list[str]:
-    """Names of the paper's presets for ``observer`` (``paper-fosmo-60``, ...)."""
-    return sorted(n for n in presets.names() if n.startswith(f"paper-{observer}-"))
+    """Names of the paper's presets for ``observer`` under the euler scheme, the one
+    tuning evaluates (``paper-fosmo-60``, ...; not ``paper-fosmo-60-implicit``)."""
+    names = [n for n in presets.names() if n.startswith(f"paper-{observer}-")]
+    return sorted(n for n in names if presets.load(n).scheme == "euler")
 
 
 def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[str, float]:

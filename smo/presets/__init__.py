@@ -2,8 +2,9 @@
 
 The files beside this module (``smo/presets/*.toml``, shipped as package data) are the
 registry: the paper's Tables 1–2 (``paper-fosmo-60``, ``paper-fosmo-80``,
-``paper-sosmo-60``, ``paper-sosmo-80``), Levant's rule (``levant``) and the Kalman
-baseline (``kalman-enc2048``, ``kalman-ideal``). Tuning exports
+``paper-sosmo-60``, ``paper-sosmo-80``), the same gains under the implicit scheme
+(``paper-*-implicit``), Levant's rule (``levant``) and the Kalman baseline
+(``kalman-enc2048``, ``kalman-ideal``). Tuning exports
 its results in the same format with :func:`save`; :func:`load` takes a registered name
 or the path of any such file.
 
@@ -16,6 +17,8 @@ File format
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
+    scheme = "euler"                 # optional: discretisation, a name of
+                                     #   smo.observe.SCHEMES ("euler" default, "implicit")
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
@@ -78,7 +81,17 @@ REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
 OBSERVERS = ("fosmo", "sosmo", "kalman")
 RULES = ("levant",)
-_TOP_KEYS = ("name", "observer", "rule", "init", "description", "source", "gains", "notes")
+_TOP_KEYS = (
+    "name",
+    "observer",
+    "rule",
+    "init",
+    "scheme",
+    "description",
+    "source",
+    "gains",
+    "notes",
+)
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
     # (observer, rule): (required keys, optional keys)
@@ -111,6 +124,9 @@ class Preset:
     init : str
         Initial state the gains are meant for, a key of :data:`smo.INITS` (pass it as
         ``smo.observe(..., init=preset.init)``); ``"paper"`` by default.
+    scheme : str
+        Discretisation the gains are meant for, a name of :data:`smo.observe.SCHEMES`
+        (pass it as ``smo.observe(..., scheme=preset.scheme)``); ``"euler"`` by default.
     notes : dict
         The free ``[notes]`` table (provenance).
     path : Path or None
@@ -126,11 +142,13 @@ class Preset:
     init: str = "paper"
     notes: dict[str, Any] = dataclasses.field(default_factory=dict)
     path: Path | None = None
+    scheme: str = "euler"
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
         _check_header(self.name, self.observer, self.rule, where)
         _check_init(self.init, where)
+        _check_scheme(self.scheme, where)
         object.__setattr__(
             self, "params", _check_gains(self.params, self.observer, self.rule, where)
         )
@@ -199,6 +217,7 @@ class Preset:
         description: str = "",
         source: str = "",
         init: str = "paper",
+        scheme: str = "euler",
         notes: Mapping[str, Any] | None = None,
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
@@ -224,6 +243,7 @@ class Preset:
             description=description,
             source=source,
             init=init,
+            scheme=scheme,
             notes=dict(notes or {}),
         )
 
@@ -259,6 +279,13 @@ def _check_header(name: Any, observer: Any, rule: Any, where: str) -> None:
 
 def _check_init(init: Any, where: str) -> None:
     check_choice("", f"{where}: 'init'", init, tuple(INITS))
+
+
+def _check_scheme(scheme: Any, where: str) -> None:
+    from ..observe import SCHEMES
+
+    if scheme not in SCHEMES:
+        raise InputError(f"{where}: 'scheme' must be one of {', '.join(SCHEMES)}, got {scheme!r}")
 
 
 def _check_value(key: str, value: Any, where: str) -> GainValue:
@@ -352,6 +379,7 @@ def loads(
         raise InputError(f"{where}: 'notes' must be a table ([notes])")
     _check_header(data["name"], data["observer"], data.get("rule"), where)
     _check_init(data.get("init", "paper"), where)
+    _check_scheme(data.get("scheme", "euler"), where)
     return Preset(
         name=data["name"],
         observer=data["observer"],
@@ -362,6 +390,7 @@ def loads(
         init=data.get("init", "paper"),
         notes=data.get("notes", {}),
         path=None if path is None else Path(path),
+        scheme=data.get("scheme", "euler"),
     )
 
 
@@ -438,6 +467,8 @@ def dumps(preset: Preset) -> str:
         doc["rule"] = preset.rule
     if preset.init != "paper":
         doc["init"] = preset.init
+    if preset.scheme != "euler":
+        doc["scheme"] = preset.scheme
     doc["description"] = preset.description
     doc["source"] = preset.source
     doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}

@@ -19,7 +19,7 @@ from models.encoder import Encoder
 from models.errors import InputError
 from models.synthetic import synthetic
 from smo import fosmo_implicit, sosmo_implicit
-from smo.observe import SCHEMES
+from smo.observe import SCHEMES, ls_slope
 
 EPS = np.finfo(float).eps
 MISMATCH = {"radius": 1.02, "inertia": np.array([0.95, 1.0, 1.05, 1.0])}
@@ -56,7 +56,12 @@ def _sosmo_gains(seed):
 
 def _start(init, y, tr, w):
     """(x2_0, force_0) of wheel w for an init name, as DESIGN.md defines them."""
-    x2_0 = {"paper": 0.0, "finite-difference": (y[1, w] - y[0, w]) / tr.dt, "truth": tr.omega[0, w]}
+    x2_0 = {
+        "paper": 0.0,
+        "finite-difference": (y[1, w] - y[0, w]) / tr.dt,
+        "ls-slope": ls_slope(y, tr.dt, smo.INITS["ls-slope"].window)[w],
+        "truth": tr.omega[0, w],
+    }
     return x2_0[init], tr.fx[0, w] if init == "truth" else 0.0
 
 
@@ -129,7 +134,7 @@ def test_positive_lambda3_uses_sign_state(traj):
     real-valued multiplier too (a positive lambda3 is unstable: short run)."""
     g = smo.FOSMOGains(lambda1=6.0, lambda2=100.0, lambda3=[[-2000.0], [2000.0]])
     tr = traj.slice(0, 200)
-    res = smo.observe(tr, g, record=[0, 1], scheme="implicit", metrics={"chatter_start": 0.1})
+    res = smo.observe(tr, g, record=[0, 1], scheme="implicit", metrics={"window_start": 0.1})
     U, f_hat = observer_model(tr)
     for b, l3 in enumerate((-2000.0, 2000.0)):
         _, _, fx = fosmo_implicit_lane(tr.phi[:, 0], f_hat[:, 0], U[0], tr.dt, 6.0, 100.0, l3)

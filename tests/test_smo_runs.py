@@ -42,6 +42,7 @@ def mixed():
         "tuned-fosmo", FOSMOGains(lambda1=3.0, lambda2=90.0, lambda3=-2000.0), init="paper"
     )
     names = ["paper-sosmo-80", "paper-fosmo-60", "levant", "paper-fosmo-80", "paper-sosmo-60"]
+    names += ["paper-sosmo-80-implicit", "kalman-enc2048"]
     return [per_wheel, *map(P.load, names), tuned]
 
 
@@ -50,8 +51,9 @@ def one_by_one(traj, presets, *, init=None, **kw):
     rows, hist = [], {}
     for p in presets:
         start = init or p.init
-        res = smo.observe(traj, p.gains_for(traj), init=start, record=[0], **kw)
+        res = smo.observe(traj, p.gains_for(traj), init=start, scheme=p.scheme, record=[0], **kw)
         m = res.metrics.copy()
+        m.insert(0, "scheme", p.scheme)
         m.insert(0, "init", start)
         m.insert(0, "preset", p.name)
         rows.append(m)
@@ -77,8 +79,12 @@ def test_batched_groups_equal_separate_observe_calls(traj, mixed):
         for k in HISTORY_KEYS:
             assert hist[p.name][k].shape == (traj.n, 4)
             np.testing.assert_array_equal(hist[p.name][k], want_hist[p.name][k])
-    # each (observer, init) group is one batch: settings 0..B-1 in the given order
-    sosmo_fd = metrics[(metrics["observer"] == "sosmo") & (metrics["init"] == "paper")]
+    # each (observer, init, scheme) group is one batch: settings 0..B-1 in the given order
+    sosmo_fd = metrics[
+        (metrics["observer"] == "sosmo")
+        & (metrics["init"] == "paper")
+        & (metrics["scheme"] == "euler")
+    ]
     assert list(dict.fromkeys(sosmo_fd["preset"])) == ["paper-sosmo-80", "levant", "paper-sosmo-60"]
     assert list(dict.fromkeys(sosmo_fd["setting"])) == [0, 1, 2]
 

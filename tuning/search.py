@@ -280,14 +280,16 @@ def surplus(study: optuna.Study, mine: Sequence[int], n_trials: int) -> list[int
     return [n for n in mine if n in over]
 
 
-def _fail_unfinished(study: optuna.Study, trials: Sequence[optuna.Trial]) -> None:
-    """Tell FAIL for every trial of ``trials`` not finished yet, with SIGINT and SIGTERM
+def _fail_unfinished(study: optuna.Study, worker: str) -> None:
+    """Tell FAIL for every RUNNING trial of this ``worker`` (its batch, and a trial asked
+    the instant the signal came, before the batch list held it), with SIGINT and SIGTERM
     held off meanwhile (a second Ctrl-C must not leave half of them RUNNING)."""
     held = {signal.SIGINT, signal.SIGTERM}
     old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
     try:
-        for t in trials:
-            study.tell(t, state=TrialState.FAIL, skip_if_finished=True)
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            if t.user_attrs.get("worker") == worker:
+                study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
@@ -392,7 +394,7 @@ def run_study(
                         study.tell(t, [t_conv[i], chat[i]])
                         told.append(t.number)
             except BaseException:  # Ctrl-C, SIGTERM, a crash: no trial left RUNNING
-                _fail_unfinished(study, trials)
+                _fail_unfinished(study, me)
                 raise
             if on_batch is not None:
                 on_batch(len(told))

@@ -33,6 +33,7 @@ __all__ = ["observe", "Result", "Mismatch", "InitialState", "INITS", "AGGREGATES
 
 _CORES: dict[str, types.ModuleType] = {"fosmo": fosmo, "sosmo": sosmo}
 SCHEMES: tuple[str, ...] = ("euler",)
+BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,6 +271,8 @@ def observe(
     metrics: MetricOptions | dict[str, Any] | None = None,
     scheme: str = "euler",
     chunk: int | None = None,
+    backend: str = "auto",
+    threads: int | None = None,
 ) -> Result:
     """Run one observer for ``B`` gain settings x 4 wheels and return streaming metrics.
 
@@ -294,7 +297,15 @@ def observe(
     scheme : str
         Discretisation; only ``"euler"`` (forward Euler, simultaneous update).
     chunk : int, optional
-        Samples per chunk (default: by memory, at most ``hold / dt + 1``).
+        Samples per chunk of the NumPy path (default: by memory, at most
+        ``hold / dt + 1``); the compiled path walks each lane through time in one pass.
+    backend : {"auto", "numba", "numpy"}
+        ``"numpy"``: the readable reference (:mod:`smo.fosmo`, :mod:`smo.sosmo`,
+        :mod:`smo.metrics`); ``"numba"``: the compiled kernel (:mod:`smo.kernel`), same
+        numbers up to rounding; ``"auto"`` (default): numba when it imports, else NumPy.
+        The one that ran is ``Result.options["backend"]``.
+    threads : int, optional
+        Threads of the compiled path (default: numba's, one per core); ignored by NumPy.
 
     Returns
     -------
@@ -332,6 +343,7 @@ def observe(
         raise InputError(f"init must be a name or an InitialState, got {type(init).__name__}")
     opts = MetricOptions.coerce(metrics)
     rec = _check_record(record, B)
+    which = _pick_backend(backend, threads, opts)
 
     meas = traj
     if encoder is not None:
@@ -353,52 +365,35 @@ def observe(
     core = _CORES[gains.kind]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
-    C = chunk_size(chunk, 4 * B, H)
-    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C)
-
-    # stacked states [e, x2, force state] per sample time; inputs [-dy, dt f_hat]
-    S = np.empty((C + 1, 3, 4, B))
-    inp = np.empty((N - 1, 2, 4, 1))
-    inp[:, 0, :, 0] = -np.diff(y, axis=0)
-    inp[:, 1, :, 0] = dt * f_hat[:-1]
-    S[0, 0] = 0.0
+    # start state [e, x2, force state]; inputs [-dy, dt f_hat]
+    x0 = np.empty((3, 4, B))
+    x0[0] = 0.0
     if init_state.omega == "zero":
-        S[0, 1] = 0.0
+        x0[1] = 0.0
     elif init_state.omega == "finite-difference":
-        S[0, 1] = ((y[1] - y[0]) / dt)[:, None]
+        x0[1] = ((y[1] - y[0]) / dt)[:, None]
     else:
-        S[0, 1] = traj.omega[0][:, None]
+        x0[1] = traj.omega[0][:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
-    S[0, 2] = core.force_state(p, fx0)
+    x0[2] = core.force_state(p, fx0)
+    inp = np.empty((N - 1, 2, 4))
+    inp[:, 0] = -np.diff(y, axis=0)
+    inp[:, 1] = dt * f_hat[:-1]
 
     R = len(rec)
-    hist: dict[str, np.ndarray] = {}
-    if R:
-        hist = {k: np.empty((N, R, 4)) for k in ("fx_hat", "omega_hat", "phi_hat")}
-        rec_idx = np.asarray(rec, dtype=np.int64)
-
-    with np.errstate(all="ignore"):
-        for c0 in range(0, N, C):
-            m = min(C, N - c0)
-            n_steps = m if c0 + m < N else m - 1
-            core.run(p, S, inp[c0 : c0 + n_steps])
-            fxh = acc.force_buffer(m)
-            core.force(p, S, m, out=fxh)
-            if R:
-                hist["fx_hat"][c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
-                hist["omega_hat"][c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
-                hist["phi_hat"][c0 : c0 + m] = (
-                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
-                )
-            newly = acc.update(c0, S[:m, 1])
-            if newly[0].size:
-                p.freeze(newly)
-                S[n_steps][:, newly[0], newly[1]] = 0.0
-            if c0 + m < N:
-                S[0] = S[m]
+    hist_arr = np.empty((3, N, R, 4))  # [fx_hat, omega_hat, phi_hat]
+    C = chunk_size(chunk, 4 * B, H)
+    if which == "numba":
+        acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, 1)
+        _run_numba(p, acc, x0, inp, y, rec, hist_arr, threads)
+    else:
+        acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C)
+        _run_numpy(core, p, acc, x0, inp, y, rec, hist_arr, C)
 
     out = acc.finalize()
+    hist: dict[str, np.ndarray] = {}
     if R:
+        hist = dict(zip(("fx_hat", "omega_hat", "phi_hat"), hist_arr))
         hist["t"] = t.copy()
         for r, b in enumerate(rec):
             for w in range(4):
@@ -413,11 +408,121 @@ def observe(
         "mismatch": mm,
         "metrics": opts,
         "scheme": scheme,
-        "chunk": C,
+        "chunk": C if which == "numpy" else None,
         "dt": dt,
         "encoder": encoder,
+        "backend": which,
+        "threads": threads,
     }
     return Result(df, hist, list(rec), gains, traj, options)
+
+
+def _run_numpy(
+    core: types.ModuleType,
+    p: Any,
+    acc: StreamingMetrics,
+    x0: np.ndarray,
+    inp: np.ndarray,
+    y: np.ndarray,
+    rec: list[int],
+    hist: np.ndarray,
+    C: int,
+) -> None:
+    """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
+    freeze the lanes that diverged in it."""
+    N = y.shape[0]
+    B = x0.shape[2]
+    S = np.empty((C + 1, 3, 4, B))
+    S[0] = x0
+    u = inp[:, :, :, None]
+    rec_idx = np.asarray(rec, dtype=np.int64)
+    with np.errstate(all="ignore"):
+        for c0 in range(0, N, C):
+            m = min(C, N - c0)
+            n_steps = m if c0 + m < N else m - 1
+            core.run(p, S, u[c0 : c0 + n_steps])
+            fxh = acc.force_buffer(m)
+            core.force(p, S, m, out=fxh)
+            if rec_idx.size:
+                hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
+                hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
+                hist[2, c0 : c0 + m] = (
+                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
+                )
+            newly = acc.update(c0, S[:m, 1])
+            if newly[0].size:
+                p.freeze(newly)
+                S[n_steps][:, newly[0], newly[1]] = 0.0
+            if c0 + m < N:
+                S[0] = S[m]
+
+
+def _run_numba(
+    p: Any,
+    acc: StreamingMetrics,
+    x0: np.ndarray,
+    inp: np.ndarray,
+    y: np.ndarray,
+    rec: list[int],
+    hist: np.ndarray,
+    threads: int | None,
+) -> None:
+    """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators."""
+    from . import kernel
+
+    N = y.shape[0]
+    sig = np.zeros((4, 4, N))  # per wheel [-dy, dt f_hat, Fx, omega]
+    sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
+    sig[:, 2] = acc.fx.T
+    sig[:, 3] = acc.omega.T
+    wc = np.ascontiguousarray(
+        np.stack([acc.band2[:, 0], acc.fbound2[:, 0], acc.obound[:, 0]], axis=1)
+    )
+    b0, b1, b2, a0, a1, a2 = acc.sos[0]
+    hp = np.array([b1 / b0, b2 / b0, -a1 / a0, -a2 / a0])
+    # recorded lanes (wheel, setting, history slot)
+    lanes = [(w, b, r) for r, b in enumerate(rec) for w in range(4)]
+    rec_arr = np.array(lanes, dtype=np.int64).reshape(-1, 3)
+    accf, acci = kernel.run(
+        p, x0, sig, y, wc, acc.H, acc.k_chatter, hp, rec_arr, hist, threads=threads
+    )
+    acc.post_sum, acc.total_sq, acc.omega_sq, acc.chatter_sq, acc.streak_sum = accf
+    acc.conv, acc.div_idx, acc.s0 = acci
+    acc.diverged = acc.div_idx >= 0
+
+
+def _pick_backend(backend: str, threads: int | None, opts: MetricOptions) -> str:
+    """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: numba if it imports)."""
+    if backend not in BACKENDS:
+        raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    ok, why = _numba_available(opts)
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+            raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+        hi = _numba_threads() if ok else None
+        if threads < 1 or (hi is not None and threads > hi):
+            raise InputError(f"threads must be in 1..{hi or 'cores'}, got {threads}")
+    if backend == "numpy":
+        return "numpy"
+    if backend == "numba" and not ok:
+        raise InputError(f"backend 'numba' unavailable: {why}; use backend='numpy'")
+    return "numba" if ok else "numpy"
+
+
+def _numba_available(opts: MetricOptions) -> tuple[bool, str]:
+    if int(opts.chatter_order) != 2:
+        return False, f"the compiled kernel has chatter_order 2 only, got {opts.chatter_order}"
+    try:
+        from . import kernel  # noqa: F401
+    except ImportError as exc:  # numba missing or broken
+        return False, f"numba does not import ({exc})"
+    return True, ""
+
+
+def _numba_threads() -> int:
+    from . import kernel
+
+    return kernel.max_threads()
 
 
 def _check_record(record: Sequence[int] | None, B: int) -> list[int]:

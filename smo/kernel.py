@@ -1,0 +1,350 @@
+r"""Compiled (numba) backend of :func:`smo.observe`: observer and metrics in one pass.
+
+The NumPy path (:mod:`smo.fosmo`, :mod:`smo.sosmo`, :mod:`smo.metrics`) is the readable
+reference; this module computes the same numbers (equal up to rounding, tested in
+``tests/test_kernel.py``) without leaving the registers between the observer step and
+the streaming metrics.
+
+Layout
+------
+One generic lane driver, :func:`_drive`, walks blocks of lanes through time once. A
+*block* is up to ``nb`` settings of one wheel, so the per-sample inputs and the truth
+are scalars for the whole block and the inner loop over its lanes is a contiguous,
+branch-free loop that LLVM vectorises. Blocks run in parallel (``prange``). Per lane the
+driver carries the observer state (three floats) and every streaming metric: the
+high-pass biquad of the estimate, the in-band streak (start, sum of squares), the
+convergence index, the sums of squares and the divergence flag.
+
+Each observer contributes only what differs, as compiled functions inlined into the
+driver: ``step`` (one forward-Euler step, the operation order of its NumPy module's
+docstring, so the histories agree bit for bit) and ``force`` (force estimate from the
+state). They are picked at compile time by the type of the packed parameters (a
+namedtuple per observer, :data:`CORES`), so the driver is compiled, and cached on
+disk, once per observer, the first time that observer runs. To add a core: write its
+``step``/``force`` here (numba's cache tracks this file only) and add one
+:func:`register` line.
+
+No ``fastmath``: IEEE semantics and the NumPy path's operation order, so results match
+it to rounding (the observer states bit for bit; the metric sums in another order).
+The sign is :func:`math.copysign`, i.e. the IEEE sign bit as in the NumPy path.
+
+Diverged lanes: from the first sample that fails the divergence test, the lane's state
+is held at zero (the NumPy path zeroes its gains and state at the end of the chunk);
+its metrics are discarded by :meth:`smo.metrics.StreamingMetrics.finalize` as in the
+NumPy path, and its neighbours are untouched (lanes never interact).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from numba import njit, prange
+from numba.extending import overload
+
+from .fosmo import FOSMOParams
+from .sosmo import SOSMOParams
+
+__all__ = ["CORES", "Core", "register", "run", "max_threads", "BLOCK"]
+
+#: settings per block (one wheel): the block's lane state stays in the L1 cache
+BLOCK = 128
+
+# -- observer cores ------------------------------------------------------------------
+
+
+@njit(inline="always")
+def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
+    """FOSMO forward-Euler step, the op order of :mod:`smo.fosmo`."""
+    c1 = math.copysign(p.A[0, w, b], e)
+    c2 = math.copysign(p.A[1, w, b], e)
+    c3 = math.copysign(p.A[2, w, b], e)
+    return ((e - c1) + p.K[0, w, b] * x2) + mdy, ((x2 - c2) + p.K[1, w, b] * q) + dtf, q - c3
+
+
+@njit(inline="always")
+def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
+    """``x3_hat = q sigma``."""
+    return q * p.sigma[w, b]
+
+
+@njit(inline="always")
+def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+    """SOSMO forward-Euler step with the exact low-pass, the op order of :mod:`smo.sosmo`."""
+    c1 = math.copysign(p.b_alpha[w, b] * math.sqrt(abs(e)), e)
+    cb = math.copysign(p.Bbt[0, w, b], e)
+    ct = math.copysign(p.Bbt[1, w, b], e)
+    return ((e - c1) + x2 * p.dt) + mdy, (x2 - cb) + dtf, p.M[2, w, b] * zf - ct
+
+
+@njit(inline="always")
+def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
+    """``F_hat = z2_bar / U`` (eq. 32)."""
+    return zf / p.U[w, b]
+
+
+@dataclasses.dataclass(frozen=True)
+class Core:
+    """One observer's compiled pieces.
+
+    Attributes
+    ----------
+    params : type
+        The NumPy path's parameter dataclass (e.g. :class:`smo.fosmo.FOSMOParams`).
+    packed : type
+        Namedtuple with the dataclass's fields: the numba argument type that selects
+        this core's ``step`` and ``force`` at compile time.
+    step : numba dispatcher
+        ``step(p, w, b, s0, s1, s2, mdy, dtf) -> (s0, s1, s2)``: state at ``t_k`` to
+        ``t_{k+1}`` of lane ``(w, b)``; ``s0 = e``, ``s1 = omega_hat``.
+    force : numba dispatcher
+        ``force(p, w, b, s2) -> F_hat`` [N].
+    """
+
+    params: type
+    packed: type
+    step: Any
+    force: Any
+
+    def pack(self, p: Any) -> Any:
+        """The parameter dataclass as this core's namedtuple (arrays shared, no copy)."""
+        return self.packed(*(getattr(p, f) for f in self.packed._fields))
+
+
+#: compiled cores by parameter dataclass
+CORES: dict[type, Core] = {}
+_BY_PACKED: dict[type, Core] = {}
+
+
+def register(params: type, step: Any, force: Any) -> Core:
+    """Add an observer core: its parameter dataclass and its compiled step and force."""
+    fields = [f.name for f in dataclasses.fields(params)]
+    packed = collections.namedtuple(params.__name__ + "Packed", fields)
+    packed.__module__ = __name__
+    globals()[packed.__name__] = packed  # importable by name: numba's cache pickles it
+    core = Core(params, packed, step, force)
+    CORES[params] = core
+    _BY_PACKED[packed] = core
+    return core
+
+
+register(FOSMOParams, _fosmo_step, _fosmo_force)
+register(SOSMOParams, _sosmo_step, _sosmo_force)
+
+
+def _step(p, w, b, s0, s1, s2, mdy, dtf):  # pragma: no cover - replaced when compiled
+    raise NotImplementedError
+
+
+def _force(p, w, b, s2):  # pragma: no cover - replaced when compiled
+    raise NotImplementedError
+
+
+@overload(_step, inline="always")
+def _ov_step(p, w, b, s0, s1, s2, mdy, dtf):
+    step = _BY_PACKED[p.instance_class].step
+    return lambda p, w, b, s0, s1, s2, mdy, dtf: step(p, w, b, s0, s1, s2, mdy, dtf)
+
+
+@overload(_force, inline="always")
+def _ov_force(p, w, b, s2):
+    force = _BY_PACKED[p.instance_class].force
+    return lambda p, w, b, s2: force(p, w, b, s2)
+
+
+# -- the lane driver -----------------------------------------------------------------
+
+
+# rows of a block's lane state (one flat array, row-major, BLOCK lanes per row: constant
+# offsets let LLVM prove the rows independent and vectorise the lane loop)
+_E, _X2, _X3, _OSQ, _TSQ, _CSQ, _PSUM, _SSUM, _HX1, _HX2, _HY1, _HY2, _S0, _CONV, _DIV = range(15)
+_ROWS = 15
+
+
+@njit(parallel=True, cache=True)
+def _drive(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci):  # pragma: no cover
+    """Walk every lane through time once: observer, histories, streaming metrics.
+
+    Parameters
+    ----------
+    p : packed parameters (namedtuple of a :class:`Core`)
+    x0 : (3, 4, B) start state ``[e, omega_hat, force state]``
+    sig : (4, 4, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k]`` (inputs 0 at N-1)
+    y : (N, 4) measured angle (for ``phi_hat`` of recorded lanes)
+    wc : (4, 3) per wheel ``[band^2, force_bound^2, omega_bound]``
+    H : hold in samples; k_chat : first sample of the chattering window
+    hp : (4,) high-pass ``[b1/b0, b2/b0, -a1/a0, -a2/a0]`` (normalised direct form I)
+    rec : (M, 3) recorded lanes ``(wheel, setting, slot)``; hist : (3, N, R, 4) out
+        ``[fx_hat, omega_hat, phi_hat]`` at ``[:, k, slot, wheel]``
+    accf : (5, 4, B) out ``[post_sum, total_sq, omega_sq, chatter_sq, streak_sum]``
+    acci : (3, 4, B) out ``[conv, div_idx, s0]``
+
+    Sample indices (streak start, convergence, divergence) are carried as float64
+    (exact below 2**53) so that the lane loop is one type; -1 means none.
+    """
+    B = x0.shape[2]
+    nblk = (B + BLOCK - 1) // BLOCK
+    for blk in prange(4 * nblk):
+        w = blk // nblk
+        b0 = (blk % nblk) * BLOCK
+        _block(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci, w, b0, min(BLOCK, B - b0))
+
+
+@njit(cache=True, error_model="numpy")
+def _block(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci, w, b0, n):  # pragma: no cover
+    """One block: settings ``b0 .. b0 + n - 1`` of wheel ``w`` (see :func:`_drive`)."""
+    N = sig.shape[2]
+    M = rec.shape[0]
+    NB = BLOCK
+    b0 = max(b0, 0)  # lets LLVM drop the negative-index wrap-around: contiguous loads
+    w = max(w, 0)
+    r1, r2, na1, na2 = hp[0], hp[1], hp[2], hp[3]
+    if True:
+        Z = np.zeros(_ROWS * NB)
+        for j in range(n):
+            Z[_E * NB + j] = x0[0, w, b0 + j]
+            Z[_X2 * NB + j] = x0[1, w, b0 + j]
+            Z[_X3 * NB + j] = x0[2, w, b0 + j]
+            Z[_CONV * NB + j] = -1.0
+            Z[_DIV * NB + j] = -1.0
+        band2, fb2, ob = wc[w, 0], wc[w, 1], wc[w, 2]
+        Hf = float(H)
+        # recorded lanes of this block: (slot r, lane j)
+        rr = np.empty(M, dtype=np.int64)
+        rj = np.empty(M, dtype=np.int64)
+        nr = 0
+        for i in range(M):
+            if rec[i, 0] == w and b0 <= rec[i, 1] < b0 + n:
+                rr[nr] = rec[i, 2]
+                rj[nr] = rec[i, 1] - b0
+                nr += 1
+        for k in range(N):
+            mdy = sig[w, 0, k]
+            dtf = sig[w, 1, k]
+            fx = sig[w, 2, k]
+            om = sig[w, 3, k]
+            kf = float(k)
+            for i in range(nr):
+                j = rj[i]
+                hist[0, k, rr[i], w] = _force(p, w, b0 + j, Z[_X3 * NB + j])
+                hist[1, k, rr[i], w] = Z[_X2 * NB + j]
+                hist[2, k, rr[i], w] = Z[_E * NB + j] + y[k, w]
+            chat = 1.0 if k >= k_chat else 0.0
+            for j in range(n):
+                b = b0 + j
+                e = Z[_E * NB + j]
+                x2 = Z[_X2 * NB + j]
+                x3 = Z[_X3 * NB + j]
+                osq = Z[_OSQ * NB + j]
+                tsq = Z[_TSQ * NB + j]
+                csq = Z[_CSQ * NB + j]
+                psum = Z[_PSUM * NB + j]
+                ssum = Z[_SSUM * NB + j]
+                hx1 = Z[_HX1 * NB + j]
+                hx2 = Z[_HX2 * NB + j]
+                hy1 = Z[_HY1 * NB + j]
+                hy2 = Z[_HY2 * NB + j]
+                s0 = Z[_S0 * NB + j]
+                conv = Z[_CONV * NB + j]
+                div = Z[_DIV * NB + j]
+                fxh = _force(p, w, b, x3)
+                d = x2 - om
+                ef = fxh - fx
+                ef2 = ef * ef
+                # divergence: non-finite or beyond the bounds (the NumPy path's test)
+                ok = (ef2 <= fb2) & (abs(d) <= ob)
+                alive = div < 0.0
+                div = kf if alive & (not ok) else div
+                alive = alive & ok
+                osq += d * d
+                tsq += ef2
+                # chattering: high-pass of the estimate (normalised direct form I)
+                yh = (((fxh + r1 * hx1) + r2 * hx2) + na1 * hy1) + na2 * hy2
+                csq += chat * (yh * yh)
+                # band: streak start, its sum of squares, convergence at H + 1 in band
+                bad = ef2 > band2
+                nc = conv < 0.0
+                ss = 0.0 if bad else ssum + ef2
+                st = kf + 1.0 if bad else s0
+                hit = nc & (not bad) & (kf - st == Hf)
+                psum = ss if hit else (psum if nc else psum + ef2)
+                conv = st if hit else conv
+                # observer step; a diverged lane is held at zero
+                e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
+                Z[_E * NB + j] = e if alive else 0.0
+                Z[_X2 * NB + j] = x2 if alive else 0.0
+                Z[_X3 * NB + j] = x3 if alive else 0.0
+                Z[_OSQ * NB + j] = osq
+                Z[_TSQ * NB + j] = tsq
+                Z[_CSQ * NB + j] = csq
+                Z[_PSUM * NB + j] = psum
+                Z[_SSUM * NB + j] = ss
+                Z[_HX1 * NB + j] = fxh
+                Z[_HX2 * NB + j] = hx1
+                Z[_HY1 * NB + j] = yh
+                Z[_HY2 * NB + j] = hy1
+                Z[_S0 * NB + j] = st
+                Z[_CONV * NB + j] = conv
+                Z[_DIV * NB + j] = div
+        for j in range(n):
+            b = b0 + j
+            accf[0, w, b] = Z[_PSUM * NB + j]
+            accf[1, w, b] = Z[_TSQ * NB + j]
+            accf[2, w, b] = Z[_OSQ * NB + j]
+            accf[3, w, b] = Z[_CSQ * NB + j]
+            accf[4, w, b] = Z[_SSUM * NB + j]
+            acci[0, w, b] = np.int64(Z[_CONV * NB + j])
+            acci[1, w, b] = np.int64(Z[_DIV * NB + j])
+            acci[2, w, b] = np.int64(Z[_S0 * NB + j])
+
+
+# -- Python side ---------------------------------------------------------------------
+
+
+def max_threads() -> int:
+    """Threads numba may use (``NUMBA_NUM_THREADS``, default: the CPU count)."""
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def run(
+    p: Any,
+    x0: np.ndarray,
+    sig: np.ndarray,
+    y: np.ndarray,
+    wc: np.ndarray,
+    H: int,
+    k_chat: int,
+    hp: np.ndarray,
+    rec: np.ndarray,
+    hist: np.ndarray,
+    *,
+    threads: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the compiled driver for parameters ``p`` (a registered dataclass).
+
+    Returns
+    -------
+    accf : ndarray, shape (5, 4, B)
+        ``[post_sum, total_sq, omega_sq, chatter_sq, streak_sum]``.
+    acci : ndarray, shape (3, 4, B)
+        ``[conv, div_idx, s0]`` (``-1``: not converged / not diverged).
+    """
+    core = CORES[type(p)]
+    B = x0.shape[2]
+    accf = np.empty((5, 4, B))
+    acci = np.empty((3, 4, B), dtype=np.int64)
+    args = (core.pack(p), x0, sig, y, wc, int(H), int(k_chat), hp, rec, hist)
+    if threads is None:
+        _drive(*args, accf, acci)
+    else:
+        old = numba.get_num_threads()
+        numba.set_num_threads(int(threads))
+        try:
+            _drive(*args, accf, acci)
+        finally:
+            numba.set_num_threads(old)
+    return accf, acci

@@ -23,10 +23,12 @@ def _gains(seed=1):
     )
 
 
-def test_matches_reference_bit_for_bit(traj):
-    """Same arithmetic (error state, dt-prescaled gains, op order): identical bits."""
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_matches_reference_bit_for_bit(traj, backend):
+    """Same arithmetic (error state, dt-prescaled gains, op order): identical bits, on
+    the NumPy reference path and the compiled kernel."""
     g = _gains()
-    res = smo.observe(traj, g, record=[0, 1, 2], init="finite-difference")
+    res = smo.observe(traj, g, record=[0, 1, 2], init="finite-difference", backend=backend)
     U, f_hat = observer_model(traj)
     gb = g.broadcast()
     for b in range(3):
@@ -59,10 +61,13 @@ def test_matches_textbook_euler_to_tolerance(traj):
         np.testing.assert_allclose(res.history["fx_hat"][:, 0, w], fx, rtol=0, atol=1e-6)
 
 
-def test_positive_lambda3_uses_sign_state(traj):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_positive_lambda3_uses_sign_state(traj, backend):
     """copysign keeps only magnitudes: a positive lambda3 must still enter with its sign."""
     g = smo.FOSMOGains(lambda1=3.0, lambda2=100.0, lambda3=[[-2000.0], [2000.0]])
-    res = smo.observe(traj.slice(0, 600), g, record=[0, 1], metrics={"chatter_start": 0.1})
+    res = smo.observe(
+        traj.slice(0, 600), g, record=[0, 1], metrics={"chatter_start": 0.1}, backend=backend
+    )
     U, f_hat = observer_model(traj)
     for b, l3 in enumerate((-2000.0, 2000.0)):
         _, _, fx = fosmo_lane(traj.phi[:600, 0], f_hat[:600, 0], U[0], traj.dt, 3.0, 100.0, l3)

@@ -38,13 +38,17 @@ def observed():
         "step", duration=3.0, dt=1e-3, fx=[400.0, 380.0, -100.0, 30.0], fx_offset=100.0, t_step=1.2
     )
     g = smo.SOSMOGains(alpha=[[20.0], [40.0], [10.0]], beta=400.0, tau=[[0.05], [0.1], [0.02]])
-    runs = {c: smo.observe(tr, g, record=[0, 1, 2], chunk=c) for c in (1, 7, 32, 501)}
+    runs = {
+        c: smo.observe(tr, g, record=[0, 1, 2], chunk=c, backend="numpy") for c in (1, 7, 32, 501)
+    }
+    runs["numba"] = smo.observe(tr, g, record=[0, 1, 2], backend="numba")
     return tr, runs
 
 
-def test_streaming_equals_direct_computation(observed):
+@pytest.mark.parametrize("run", [32, "numba"])
+def test_streaming_equals_direct_computation(observed, run):
     tr, runs = observed
-    res = runs[32]
+    res = runs[run]
     for _, row in res.metrics.iterrows():
         b, w = int(row["setting"]), "FL FR RL RR".split().index(row["wheel"])
         h = res.history
@@ -184,7 +188,8 @@ def test_window_and_cutoff_checked_against_run():
         smo.observe(tr, g, metrics={"chatter_start": 0.1, "chatter_cutoff": 600.0})
 
 
-def test_fosmo_streaming_equals_direct_with_a_diverging_neighbour():
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_fosmo_streaming_equals_direct_with_a_diverging_neighbour(backend):
     tr = synthetic("step", duration=2.0, dt=1e-3, fx=300.0, fx_offset=0.0, t_step=0.8)
     U = -tr.radius / tr.inertia
     g = smo.FOSMOGains.concat(
@@ -193,7 +198,7 @@ def test_fosmo_streaming_equals_direct_with_a_diverging_neighbour():
             smo.FOSMOGains(lambda1=3.0, lambda2=150.0, lambda3=4000.0),  # wrong sign
         ]
     )
-    res = smo.observe(tr, g, record=[0, 1, 2], init="finite-difference", chunk=29)
+    res = smo.observe(tr, g, record=[0, 1, 2], init="finite-difference", chunk=29, backend=backend)
     m, h = res.metrics, res.history
     assert m["diverged"].tolist() == [False] * 8 + [True] * 4
     for _, row in m[~m["diverged"]].iterrows():

@@ -65,12 +65,14 @@ def test_summary_is_explicit_wheel_aggregate(fosmo_result):
         fosmo_result.per_setting(agg=["mode"])
 
 
-def test_diverged_lane_is_frozen_and_isolated(traj):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_diverged_lane_is_frozen_and_isolated(traj, backend):
     """A crazy setting between two sane ones: flagged, NaN history from the first bad
     sample, and the neighbours' metrics identical to running them alone."""
     lam2 = np.array([[150.0], [1e9], [200.0]])
     g = smo.FOSMOGains(lambda1=3.0, lambda2=lam2, lambda3=-4000.0)
-    res = smo.observe(traj, g, record=[0, 1], init="finite-difference", chunk=32)
+    kw = {"init": "finite-difference", "chunk": 32, "backend": backend}
+    res = smo.observe(traj, g, record=[0, 1], **kw)
     m = res.metrics
     assert m.loc[m.setting == 1, "diverged"].all()
     assert not m.loc[m.setting != 1, "diverged"].any()
@@ -80,29 +82,31 @@ def test_diverged_lane_is_frozen_and_isolated(traj):
     assert np.isnan(res.history["fx_hat"][-1, 1]).all()
     assert np.isfinite(res.history["fx_hat"][:, 0]).all()
     assert res.summary()["diverged_any"].tolist() == [False, True, False]
-    alone = smo.observe(traj, g.take([0, 2]), chunk=32, init="finite-difference").metrics
+    alone = smo.observe(traj, g.take([0, 2]), **kw).metrics
     cols = ["t_conv", "converged", "chattering", "rmse_force", "rmse_omega"]
     sane = m[m.setting != 1].reset_index(drop=True)
     pd.testing.assert_frame_equal(sane[cols], alone[cols])
 
 
-def test_sosmo_crazy_gain_isolated(traj):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_sosmo_crazy_gain_isolated(traj, backend):
     g = smo.SOSMOGains(alpha=[[20.0], [1e12]], beta=[[300.0], [1e12]], tau=0.05)
-    res = smo.observe(traj, g, chunk=16)
+    res = smo.observe(traj, g, chunk=16, backend=backend)
     m = res.metrics
     assert m["diverged"].tolist() == [False] * 4 + [True] * 4
     assert np.isfinite(m.loc[:3, "chattering"]).all()
 
 
-def test_encoder_is_applied_truth_kept(traj):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_encoder_is_applied_truth_kept(traj, backend):
     class Quantiser:
         def apply(self, tr):
             q = 2 * np.pi / 2048
             return tr.replace(phi=np.floor(tr.phi / q) * q)
 
     g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
-    res = smo.observe(traj, g, encoder=Quantiser(), record=[0])
-    plain = smo.observe(traj, g, record=[0])
+    res = smo.observe(traj, g, encoder=Quantiser(), record=[0], backend=backend)
+    plain = smo.observe(traj, g, record=[0], backend=backend)
     assert res.trajectory is traj
     assert not np.array_equal(res.history["omega_hat"], plain.history["omega_hat"])
     assert np.all(res.metrics["rmse_omega"] < 1.5 * plain.metrics["rmse_omega"] + 1.0)

@@ -14,14 +14,15 @@ def traj():
     return synthetic("sine", duration=1.0, dt=1e-3, fx=300.0, fx_offset=100.0, freq=2.0)
 
 
-def test_matches_reference_bit_for_bit(traj):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_matches_reference_bit_for_bit(traj, backend):
     rng = np.random.default_rng(3)
     g = smo.SOSMOGains(
         alpha=rng.uniform(5, 20, (3, 4)),
         beta=rng.uniform(150, 300, (3, 1)),
         tau=rng.uniform(0.005, 0.05, (3, 4)),
     )
-    res = smo.observe(traj, g, record=[2, 0])
+    res = smo.observe(traj, g, record=[2, 0], backend=backend)
     U, f_hat = observer_model(traj)
     gb = g.broadcast()
     for r, b in enumerate((2, 0)):

@@ -1,0 +1,180 @@
+"""The compiled backend (smo.kernel, numba) against the NumPy reference path of observe().
+
+How the two are compared: the kernel performs the observer's IEEE operations in the
+NumPy path's order (no fastmath, no FMA contraction; ``math.copysign`` = the NumPy path's
+sign-bit OR), so the recorded histories are compared **bit for bit on every lane**,
+converged, unconverged or chaotic alike, and so are the metrics that are sample indices
+or flags (``t_conv``, ``converged``, ``diverged``, ``t_diverged``): the band and
+divergence tests see identical numbers. Only the sums of squares are accumulated in
+another order (per sample here, per chunk there), so the RMS metrics are compared at
+``rtol = 1e-9``. If a platform's compiler ever fused ``a * b + c``, the histories of
+chaotic lanes would part by rounding; this test would then fail loudly on the history
+check rather than pass on a weaker one.
+"""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import smo
+from models.encoder import Encoder
+from models.errors import InputError
+from models.synthetic import synthetic
+
+pytest.importorskip("numba")
+
+EXACT = ("setting", "wheel", "converged", "diverged", "t_conv", "t_diverged", "band")
+RMS = ("chattering", "rmse_force", "rmse_force_all", "nrmse_force", "rmse_omega")
+
+
+@pytest.fixture(scope="module")
+def traj():
+    return synthetic(
+        "step", duration=1.6, dt=1e-3, fx=[350.0, 330.0, -80.0, 20.0], fx_offset=120.0, t_step=0.7
+    )
+
+
+def both(traj, gains, **kw):
+    """observe() with each backend; asserts which one ran."""
+    a = smo.observe(traj, gains, backend="numba", **kw)
+    b = smo.observe(traj, gains, backend="numpy", **kw)
+    assert a.options["backend"] == "numba" and b.options["backend"] == "numpy"
+    return a, b
+
+
+def assert_same(a, b):
+    """Every metric column and every history: see the module docstring for the rule."""
+    ma, mb = a.metrics, b.metrics
+    assert list(ma.columns) == list(mb.columns)
+    for c in ma.columns:
+        if c in RMS:
+            np.testing.assert_allclose(ma[c], mb[c], rtol=1e-9, atol=0, err_msg=c)
+        elif c in EXACT or c not in RMS:
+            pd.testing.assert_series_equal(ma[c], mb[c], check_exact=True, obj=c)
+    assert a.history.keys() == b.history.keys()
+    for k in a.history:
+        np.testing.assert_array_equal(a.history[k], b.history[k], err_msg=k)
+
+
+def random_fosmo(rng, B, traj, diverge=()):
+    U = -traj.radius / traj.inertia
+    g = smo.FOSMOGains.from_damping(
+        rng.uniform(1.5, 8, (B, 4)), rng.uniform(60, 400, (B, 1)), rng.uniform(0.3, 3, (B, 1)), U
+    )
+    l2 = g.lambda2.copy()
+    l3 = np.broadcast_to(g.lambda3, (B, 4)).copy()
+    for i, b in enumerate(diverge):
+        if i % 2:
+            l3[b] = -l3[b]  # wrong sign of lambda3: the force loop runs away
+        else:
+            l2[b] = 1e9  # the spin-rate state blows up at once
+    return smo.FOSMOGains(lambda1=g.lambda1, lambda2=l2, lambda3=l3)
+
+
+def random_sosmo(rng, B, diverge=()):
+    alpha = rng.uniform(3, 60, (B, 4))
+    beta = rng.uniform(80, 900, (B, 1))
+    tau = rng.uniform(0.002, 0.2, (B, 4))
+    for b in diverge:
+        alpha[b], beta[b] = 1e12, 1e12
+    return smo.SOSMOGains(alpha=alpha, beta=beta, tau=tau)
+
+
+@pytest.mark.parametrize("init", sorted(smo.INITS))
+def test_fosmo_random_gains_every_init(traj, init):
+    """Random per-wheel gains, two diverging settings among them, each init."""
+    rng = np.random.default_rng(11)
+    g = random_fosmo(rng, 37, traj, diverge=(3, 30))
+    a, b = both(traj, g, init=init, record=[0, 3, 17, 30, 36])
+    assert_same(a, b)
+    m = a.metrics
+    assert m.loc[m.setting.isin([3, 30]), "diverged"].all()
+    assert 0 < m["converged"].sum() < len(m)  # not trivial: some lanes converge, some not
+    assert np.isnan(a.history["fx_hat"][-1, 1]).all()  # setting 3 recorded: NaN after
+
+
+@pytest.mark.parametrize("init", sorted(smo.INITS))
+def test_sosmo_random_gains_every_init(traj, init):
+    rng = np.random.default_rng(5)
+    g = random_sosmo(rng, 29, diverge=(7,))
+    a, b = both(traj, g, init=init, record=[7, 0, 28])
+    assert_same(a, b)
+    m = a.metrics
+    assert m.loc[m.setting == 7, "diverged"].all() and not m.loc[m.setting != 7, "diverged"].any()
+    assert m["converged"].any()
+
+
+def test_mismatch_and_quantised_encoder(traj):
+    """Observer r, J off by a few percent per wheel; a 2048-count encoder with noise."""
+    rng = np.random.default_rng(2)
+    enc = Encoder(counts_per_rev=2048, noise_std=1e-4, seed=3)
+    mm = {"radius": [1.03, 0.98, 1.0, 1.01], "inertia": [0.9, 1.1, 1.0, 0.95]}
+    for g in (random_fosmo(rng, 9, traj), random_sosmo(rng, 9)):
+        a, b = both(traj, g, mismatch=mm, encoder=enc, record=[1, 8], init="finite-difference")
+        assert_same(a, b)
+
+
+@pytest.mark.parametrize("kind", ["fosmo", "sosmo"])
+def test_single_setting_and_blocks(traj, kind):
+    """B = 1, and B just above one block (a partial last block of lanes)."""
+    from smo import kernel
+
+    rng = np.random.default_rng(8)
+    for B in (1, kernel.BLOCK + 3):
+        g = random_fosmo(rng, B, traj) if kind == "fosmo" else random_sosmo(rng, B)
+        rec = [0] if B == 1 else [0, kernel.BLOCK - 1, kernel.BLOCK, B - 1]
+        a, b = both(traj, g, record=rec)
+        assert_same(a, b)
+
+
+def test_diverged_lane_isolated_in_kernel(traj):
+    """A diverging lane in the middle of a block: flagged at the same sample as NumPy,
+    NaN history from there, neighbours as if run alone."""
+    g = smo.FOSMOGains(lambda1=3.0, lambda2=np.array([[150.0], [1e9], [200.0]]), lambda3=-4000.0)
+    a, b = both(traj, g, record=[0, 1], init="finite-difference")
+    assert_same(a, b)
+    alone = smo.observe(traj, g.take([0, 2]), backend="numba", init="finite-difference")
+    cols = ["t_conv", "converged", "chattering", "rmse_force", "rmse_omega"]
+    sane = a.metrics[a.metrics.setting != 1].reset_index(drop=True)
+    pd.testing.assert_frame_equal(sane[cols], alone.metrics[cols])
+
+
+def test_threads_do_not_change_results(traj):
+    rng = np.random.default_rng(4)
+    g = random_sosmo(rng, 300)
+    one = smo.observe(traj, g, backend="numba", threads=1, record=[5])
+    two = smo.observe(traj, g, backend="numba", threads=2 if _cores() >= 2 else 1, record=[5])
+    pd.testing.assert_frame_equal(one.metrics, two.metrics, check_exact=True)
+    np.testing.assert_array_equal(one.history["fx_hat"], two.history["fx_hat"])
+
+
+def _cores():
+    from smo import kernel
+
+    return kernel.max_threads()
+
+
+def test_auto_picks_numba_and_options(traj):
+    g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
+    res = smo.observe(traj, g)
+    assert res.options["backend"] == "numba"
+    # the compiled kernel has the default 2nd-order chattering filter only
+    res = smo.observe(traj, g, metrics={"chatter_order": 3})
+    assert res.options["backend"] == "numpy"
+    with pytest.raises(InputError, match="chatter_order 2 only"):
+        smo.observe(traj, g, backend="numba", metrics={"chatter_order": 3})
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"backend": "cuda"}, "unknown backend 'cuda'; valid: auto, numba, numpy"),
+        ({"threads": 0}, r"threads must be in 1\.\."),
+        ({"threads": 2.5}, "threads must be an integer"),
+        ({"threads": 10**6}, r"threads must be in 1\.\."),
+    ],
+)
+def test_bad_backend_options(traj, kw, match):
+    g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
+    with pytest.raises(InputError, match=match):
+        smo.observe(traj, g, **kw)

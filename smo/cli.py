@@ -237,6 +237,7 @@ def run_presets(
             ", ".join(loaded[i].name for i in idx),
         )
         res = observe(traj, batch, encoder=encoder, record=list(range(len(idx))), init=start)
+        log.info("observe: backend %s", res.options["backend"])
         for s, i in enumerate(idx):
             name = loaded[i].name
             m = res.metrics[res.metrics.setting == s].copy()

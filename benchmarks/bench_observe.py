@@ -1,20 +1,23 @@
-"""Throughput of the batched observers: ns per lane-step, against a naive loop.
+"""Throughput of the observers: ns per lane-step, compiled vs NumPy vs a naive loop.
 
 A *lane-step* is one wheel of one gain setting advanced by one sample. For B settings
-(4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured here:
+(4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured in one run:
 
-* ``observe``: the whole :func:`smo.observe` call (stepping, force conversion, streaming
-  metrics: band/hold, rmse, high-pass chattering, divergence checks);
-* ``core``: the observer stepping alone (``smo.fosmo.run`` / ``smo.sosmo.run`` over
+* ``numba 1t`` / ``numba 2t``: the whole :func:`smo.observe` call on the compiled backend
+  (``backend="numba"``, ``threads=1`` / ``2``): set-up, the one-pass kernel (stepping and
+  every streaming metric), the metrics frame;
+* ``numpy``: the whole call on the NumPy reference path (``backend="numpy"``);
+* ``core``: the NumPy observer stepping alone (``smo.fosmo.run`` / ``smo.sosmo.run`` over
   cache-sized chunks, no metrics);
 * ``naive``: a textbook per-setting NumPy loop (``(4,)`` arrays, ``np.sign``, one setting
-  at a time), measured in the same run on a few settings (its cost per lane-step does
-  not depend on B).
+  at a time), measured on a few settings (its cost per lane-step does not depend on B).
 
-Best of ``--repeat`` runs for B <= 1024 (one run above), with ``observe``, ``core`` and
-``naive`` alternating inside each row so that a change of machine load (it is shared)
-hits all three; ``metrics`` is ``observe - core``. Peak extra memory of ``observe`` at
-the largest B and N by ``tracemalloc``. Usage::
+Best of ``--repeat`` runs for B <= 1024 (one run above), the variants alternating inside
+each row so that a change of machine load (it is shared) hits all of them; the targets
+are judged on ratios taken in the same run. Peak extra memory of ``observe`` at the
+largest B by ``tracemalloc`` (NumPy allocations; the kernel's own per-block lane state,
+a few kB per block in flight, is not traced). The first call (compile or load of the
+on-disk cache) is timed separately. Usage::
 
     .venv/bin/python benchmarks/bench_observe.py            # B up to 4096, N = 1e4
     .venv/bin/python benchmarks/bench_observe.py --quick    # smoke run
@@ -35,9 +38,10 @@ from models.synthetic import synthetic
 from smo import fosmo, sosmo
 from smo.metrics import chunk_size
 
-COMPILED_NS = 0.7  # compiled-loop figure quoted in issue 3 (not measured here)
-TARGET_NS = 10.0
-TARGET_SPEEDUP = 150.0
+TARGET_NS = 1.5  # whole observe(), numba, 1 thread, B = 1024, float64
+TARGET_SPEEDUP = 1000.0  # against the naive per-setting loop
+TARGET_THREADS = 1.7  # 2 threads vs 1
+TARGET_MB = 200.0  # peak memory at B = 4096
 
 
 def make_traj(n: int, dt: float = 1e-3):
@@ -68,10 +72,31 @@ def best_of(fn, repeat: int) -> float:
     return best
 
 
-def time_observe(traj, gains, repeat: int) -> float:
-    """ns per lane-step of the full ``smo.observe`` call."""
-    s = best_of(lambda: smo.observe(traj, gains, init="finite-difference"), repeat)
+def time_observe(traj, gains, repeat: int, backend: str = "numpy", threads=None) -> float:
+    """ns per lane-step of the full ``smo.observe`` call on one backend."""
+    kw = {"init": "finite-difference", "backend": backend, "threads": threads}
+    s = best_of(lambda: smo.observe(traj, gains, **kw), repeat)
     return s / (4 * gains.n_settings * traj.n) * 1e9
+
+
+def numba_threads() -> int:
+    """Threads the compiled backend may use (0: numba not installed)."""
+    try:
+        from smo import kernel
+    except ImportError:
+        return 0
+    return kernel.max_threads()
+
+
+def first_call(traj) -> dict[str, float]:
+    """Wall time [s] of the first compiled call per observer in this process (disk-cache
+    load, or compile when the cache is cold)."""
+    out = {}
+    for kind in ("fosmo", "sosmo"):
+        t0 = time.perf_counter()
+        smo.observe(traj.slice(0, 600), make_gains(kind, 2, traj), backend="numba")
+        out[kind] = time.perf_counter() - t0
+    return out
 
 
 def time_core(traj, gains, repeat: int) -> float:
@@ -132,11 +157,11 @@ def time_naive(traj, gains, n_settings: int, repeat: int) -> float:
     return s / (4 * k * traj.n) * 1e9
 
 
-def peak_memory(traj, gains) -> float:
+def peak_memory(traj, gains, backend: str) -> float:
     """Peak memory traced during ``observe`` [MB] (trajectory allocated before)."""
     tracemalloc.start()
     tracemalloc.reset_peak()
-    smo.observe(traj, gains)
+    smo.observe(traj, gains, backend=backend)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return peak / 1e6
@@ -148,101 +173,94 @@ def run(
     """Measure every B and observer; returns one dict per row."""
     traj = make_traj(n)
     traj_naive = make_traj(n_naive)
-    smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj))  # import + warm-up
-    rows = []
+    smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj), backend="numpy")  # imports
+    nt = numba_threads()
+    rows: list[dict] = []
+    if nt:
+        rows.append({"first_call_s": first_call(traj)})
     for kind in ("fosmo", "sosmo"):
         g_naive = make_gains(kind, 2, traj_naive)
         for B in Bs:
             g = make_gains(kind, B, traj)
-            # the target row (B = 1024) gets the full repeat count; observe, core and
-            # the naive loop alternate so that a change of machine load hits all three
             rep = repeat if B <= 1024 else 1
-            obs, cor, nai = [], [], []
-            for _ in range(rep):
-                obs.append(time_observe(traj, g, 1))
-                cor.append(time_core(traj, g, 1))
-                nai.append(time_naive(traj_naive, g_naive, 2, 1))
-            rows.append(
-                {
-                    "observer": kind,
-                    "B": B,
-                    "observe_ns": min(obs),
-                    "core_ns": min(cor),
-                    "naive_ns": min(nai),
-                }
-            )
+            t: dict[str, list[float]] = {"numba1": [], "numba2": [], "numpy": [], "core": []}
+            t["naive"] = []
+            for _ in range(rep):  # alternate: a change of machine load hits every variant
+                if nt:
+                    t["numba1"].append(time_observe(traj, g, 1, "numba", 1))
+                    if nt >= 2:
+                        t["numba2"].append(time_observe(traj, g, 1, "numba", 2))
+                t["numpy"].append(time_observe(traj, g, 1, "numpy"))
+                t["core"].append(time_core(traj, g, 1))
+                t["naive"].append(time_naive(traj_naive, g_naive, 2, 1))
+            row = {"observer": kind, "B": B}
+            row.update({f"{k}_ns": min(v) if v else float("nan") for k, v in t.items()})
+            rows.append(row)
     if mem:
         big = max(Bs)
         for kind in ("fosmo", "sosmo"):
-            rows.append(
-                {
-                    "observer": kind,
-                    "B": big,
-                    "peak_mb": peak_memory(traj, make_gains(kind, big, traj)),
-                }
-            )
+            g = make_gains(kind, big, traj)
+            for backend in ("numba", "numpy") if nt else ("numpy",):
+                rows.append(
+                    {
+                        "observer": kind,
+                        "B": big,
+                        "backend": backend,
+                        "peak_mb": peak_memory(traj, g, backend),
+                    }
+                )
     return rows
 
 
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
 def report(rows: list[dict[str, float]], n: int) -> str:
-    """The printed table with ratios and target checks."""
-    lines = [
-        f"N = {n} samples, float64, ns per lane-step (lane = one wheel of one setting)",
-        f"{'observer':8s} {'B':>5s} {'observe':>9s} {'core':>8s} {'metrics':>8s} {'naive':>9s} "
-        f"{'x naive':>8s} {'core/0.7ns':>10s}",
+    """The printed table with ratios and where each figure stands against the targets."""
+    lines = []
+    for r in rows:
+        if "first_call_s" in r:
+            fc = r["first_call_s"]
+            lines.append(
+                "first compiled call in this process (disk-cache load, or compile if cold): "
+                + ", ".join(f"{k} {v:.2f} s" for k, v in fc.items())
+            )
+    lines += [
+        f"N = {n} samples, float64, wall ns per lane-step (lane = one wheel of one setting); "
+        "the machine is shared: absolute figures are noisy, ratios are from the same run",
+        f"{'observer':8s} {'B':>5s} {'numba 1t':>9s} {'numba 2t':>9s} {'numpy':>8s} "
+        f"{'core':>7s} {'naive':>8s} {'2t/1t':>6s} {'numpy/nb':>8s} {'naive/nb':>9s}",
     ]
     for r in rows:
-        if "observe_ns" not in r:
+        if "numpy_ns" not in r:
             continue
+        n1, n2 = r["numba1_ns"], r["numba2_ns"]
         lines.append(
-            f"{r['observer']:8s} {r['B']:5d} {r['observe_ns']:9.2f} {r['core_ns']:8.2f} "
-            f"{r['observe_ns'] - r['core_ns']:8.2f}{'?' if r['observe_ns'] < r['core_ns'] else ' '}"
-            f"{r['naive_ns']:9.1f} {r['naive_ns'] / r['observe_ns']:8.0f} "
-            f"{r['core_ns'] / COMPILED_NS:10.1f}"
+            f"{r['observer']:8s} {r['B']:5d} {n1:9.2f} {n2:9.2f} {r['numpy_ns']:8.2f} "
+            f"{r['core_ns']:7.2f} {r['naive_ns']:8.1f} {n1 / n2:6.2f} "
+            f"{r['numpy_ns'] / n1:8.1f} {r['naive_ns'] / n1:9.0f}"
         )
-    lines.append(
-        "(metrics = observe - core: force conversion, streaming metrics, chunk bookkeeping; "
-        "'?' = negative, i.e. timing noise: rerun)"
-    )
     lines.append("")
     for r in rows:
-        if r.get("B") == 1024 and "observe_ns" in r:
-            for col in ("observe_ns", "core_ns"):
-                ok_ns = r[col] <= TARGET_NS
-                sp = r["naive_ns"] / r[col]
-                lines.append(
-                    f"target B=1024 {r['observer']} {col[:-3]:7s}: {r[col]:.2f} ns "
-                    f"(<= {TARGET_NS:g}: {'met' if ok_ns else 'NOT met'}), {sp:.0f}x naive "
-                    f"(>= {TARGET_SPEEDUP:g}x: {'met' if sp >= TARGET_SPEEDUP else 'NOT met'})"
-                )
-    for r in rows:
-        if r.get("B") == 1024 and "observe_ns" in r:
-            ob, co = r["observe_ns"], r["core_ns"]
-            verdict = (
-                "MEETS"
-                if ob <= TARGET_NS and r["naive_ns"] / ob >= TARGET_SPEEDUP
-                else ("does NOT meet")
-            )
+        if r.get("B") == 1024 and "numpy_ns" in r:
+            n1, n2, nv = r["numba1_ns"], r["numba2_ns"], r["naive_ns"]
             lines.append(
-                f"where it stands, {r['observer']} B=1024: the full observe() call {verdict} "
-                f"the issue-3 targets: {ob:.1f} ns/lane-step = core {co:.1f} + metrics "
-                f"{ob - co:.1f} ({100 * (ob - co) / ob:.0f} % of the call); "
-                f"{r['naive_ns'] / ob:.0f}x the naive loop (core alone "
-                f"{r['naive_ns'] / co:.0f}x). Meeting 10 ns would leave "
-                f"{max(TARGET_NS - co, 0):.1f} ns for the metrics."
+                f"target B=1024 {r['observer']}: numba 1 thread {n1:.2f} ns/lane-step "
+                f"(<= {TARGET_NS:g}: {_met(n1 <= TARGET_NS)}); {nv / n1:.0f}x the naive loop "
+                f"(>= {TARGET_SPEEDUP:g}x: {_met(nv / n1 >= TARGET_SPEEDUP)}); 2 threads "
+                f"{n1 / n2:.2f}x 1 thread (>= {TARGET_THREADS:g}x: "
+                f"{_met(n1 / n2 >= TARGET_THREADS)}); NumPy path {r['numpy_ns']:.1f} ns "
+                f"({r['numpy_ns'] / n1:.0f}x slower)"
             )
     for r in rows:
         if "peak_mb" in r:
             lines.append(
-                f"peak memory of observe, {r['observer']}, B={r['B']}, N={n}: "
-                f"{r['peak_mb']:.0f} MB "
-                f"(one (N, B, 4) float64 history: {r['B'] * 4 * n * 8 / 1e6:.0f} MB; "
-                f"target < 200 MB: {'met' if r['peak_mb'] < 200 else 'NOT met'})"
+                f"peak memory of observe, {r['observer']}, {r['backend']}, B={r['B']}, "
+                f"N={n}: {r['peak_mb']:.0f} MB (one (N, B, 4) float64 history would be "
+                f"{r['B'] * 4 * n * 8 / 1e6:.0f} MB; target < {TARGET_MB:g} MB: "
+                f"{_met(r['peak_mb'] < TARGET_MB)})"
             )
-    lines.append(
-        f"NumPy overhead: the core is the 'core/0.7ns' column times slower than the "
-        f"~{COMPILED_NS} ns/lane-step compiled loop quoted in issue 3 (not measured here)."
-    )
     return "\n".join(lines)
 
 

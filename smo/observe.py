@@ -495,7 +495,7 @@ def _pick_backend(backend: str, threads: int | None, opts: MetricOptions) -> str
     """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: numba if it imports)."""
     if backend not in BACKENDS:
         raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
-    ok, why = _numba_available(opts)
+    ok, why = _numba_available(opts) if backend != "numpy" else (False, "not asked for")
     if threads is not None:
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
             raise InputError(f"threads must be an integer >= 1, got {threads!r}")

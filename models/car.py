@@ -25,14 +25,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from .errors import InputError
+from .validate import check_choice, check_number, check_positive
 
 #: The MJCF shipped with the package.
 CAR_XML: Path = Path(__file__).with_name("car.xml")
@@ -79,23 +81,18 @@ class CarParams:
     rolling_resistance_on: str = "body"
 
     def __post_init__(self) -> None:
-        for name in ("mass", "radius", "air_density"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.drag_area) and self.drag_area >= 0):
-            raise InputError(f"drag_area must be finite and >= 0, got {self.drag_area!r}")
-        rr = self.rolling_resistance
-        if rr is not None and not (math.isfinite(rr) and rr >= 0):
-            raise InputError(f"rolling_resistance must be finite and >= 0, got {rr!r}")
-        if self.rolling_resistance_on not in ROLLING_RESISTANCE_MODES:
-            raise InputError(
-                f"rolling_resistance_on must be one of {', '.join(ROLLING_RESISTANCE_MODES)}, "
-                f"got {self.rolling_resistance_on!r}"
-            )
+        check_positive("CarParams", "mass", self.mass, unit="kg")
+        check_positive("CarParams", "radius", self.radius, unit="m")
+        check_number("CarParams", "drag_area", self.drag_area, lo=0.0, unit="m^2")
+        check_positive("CarParams", "air_density", self.air_density, unit="kg/m^3")
+        check_number(
+            "CarParams", "rolling_resistance", self.rolling_resistance, lo=0.0, allow_none=True
+        )
+        modes = ROLLING_RESISTANCE_MODES
+        check_choice("CarParams", "rolling_resistance_on", self.rolling_resistance_on, modes)
 
 
-def read_xml(path: str | Path | None = None) -> tuple[Path, bytes]:
+def read_xml(path: str | os.PathLike[str] | None = None) -> tuple[Path, bytes]:
     """The MJCF file's path and bytes; a missing file raises ``InputError`` naming it."""
     p = CAR_XML if path is None else Path(path)
     try:
@@ -109,7 +106,7 @@ def xml_sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _parse(data: bytes, p: Path):
+def _parse(data: bytes, p: Path) -> mujoco.MjSpec:
     """``MjSpec`` of the XML; parse errors become ``InputError`` naming the file."""
     try:
         spec = mujoco.MjSpec.from_string(data.decode("utf-8"))
@@ -146,7 +143,9 @@ def _base_info(data: bytes, path: str) -> dict:
     }
 
 
-def build_model(car: CarParams, path: str | Path | None = None, *, dt: float = 1e-3):
+def build_model(
+    car: CarParams, path: str | os.PathLike[str] | None = None, *, dt: float = 1e-3
+) -> mujoco.MjModel:
     """Compile the car for ``car`` and time step ``dt``.
 
     Parameters
@@ -195,7 +194,7 @@ def build_model(car: CarParams, path: str | Path | None = None, *, dt: float = 1
         raise InputError(f"car model {str(p)!r}: {' '.join(str(exc).split())}") from None
 
 
-def _block(model, kind: str, names: list[str]) -> slice:
+def _block(model: mujoco.MjModel, kind: str, names: list[str]) -> slice:
     """Slice of the flat array for ``names`` (contiguous, in this order), resolved by name."""
     if kind == "sensor":
         adr = [int(model.sensor(n).adr[0]) for n in names]
@@ -250,7 +249,7 @@ class CarLayout:
     unsprung_mass: float
 
     @classmethod
-    def of(cls, model) -> CarLayout:
+    def of(cls, model: mujoco.MjModel) -> CarLayout:
         """Resolve the layout of a compiled car model."""
         try:
 
@@ -306,6 +305,6 @@ class CarLayout:
             raise InputError(f"car model lacks the named element {exc}") from None
 
 
-def with_params(car: CarParams, **changes: object) -> CarParams:
+def with_params(car: CarParams, **changes: Any) -> CarParams:
     """A copy of ``car`` with some fields replaced (validated again)."""
     return dataclasses.replace(car, **changes)

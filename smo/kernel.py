@@ -54,6 +54,28 @@ __all__ = ["CORES", "Core", "register", "run", "max_threads", "BLOCK"]
 #: settings per block (one wheel): the block's lane state stays in the L1 cache
 BLOCK = 128
 
+
+def _prefer_wide_vectors() -> bool:
+    """Let LLVM use 512-bit vectors on CPUs with AVX-512 (it prefers 256 by default there).
+
+    A code-generation tuning only (IEEE semantics are unchanged); applied through
+    ``numba.config.CPU_FEATURES`` before the first compilation, and only when the user
+    has not chosen ``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` himself. numba's on-disk
+    cache is keyed by the feature string, so it stays consistent. Returns whether set.
+    """
+    if numba.config.CPU_FEATURES is not None or numba.config.CPU_NAME is not None:
+        return False
+    import llvmlite.binding as llvm
+
+    features = llvm.get_host_cpu_features()
+    if not features.get("avx512f"):
+        return False
+    numba.config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
+    return True
+
+
+WIDE_VECTORS = _prefer_wide_vectors()
+
 # -- observer cores ------------------------------------------------------------------
 
 

@@ -8,7 +8,7 @@ the streaming metrics.
 Layout
 ------
 One generic lane driver, :func:`_drive`, walks blocks of lanes through time once. A
-*block* is up to ``nb`` settings of one wheel, so the per-sample inputs and the truth
+*block* is up to :data:`BLOCK` settings of one wheel, so the per-sample inputs and the truth
 are scalars for the whole block and the inner loop over its lanes is a contiguous,
 branch-free loop that LLVM vectorises. Blocks run in parallel (``prange``). Per lane the
 driver carries the observer state (three floats) and every streaming metric: the
@@ -32,6 +32,11 @@ Diverged lanes: from the first sample that fails the divergence test, the lane's
 is held at zero (the NumPy path zeroes its gains and state at the end of the chunk);
 its metrics are discarded by :meth:`smo.metrics.StreamingMetrics.finalize` as in the
 NumPy path, and its neighbours are untouched (lanes never interact).
+
+Compile time: the driver is compiled per observer on its first use and cached on disk
+(``smo/__pycache__/kernel.*.nbi/.nbc``); measured on the shared 2-core machine, about
+4-6 s per observer cold and 0.3 s for the first call of a process with a warm cache
+(numba's threading layer starting), then nothing.
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ import numpy as np
 import smo
 from models.synthetic import synthetic
 from smo import fosmo, sosmo
-from smo.metrics import chunk_size
+from smo.streaming import chunk_size
 
 TARGET_NS = 1.5  # whole observe(), numba, 1 thread, B = 1024, float64
 TARGET_SPEEDUP = 1000.0  # against the naive per-setting loop

@@ -26,7 +26,15 @@ if TYPE_CHECKING:  # pragma: no cover
     from .car import CarParams
     from .driver import Driver
     from .rollout import simulate, simulate_batch
-    from .scenarios import Chicane, Scenario, SpeedPhase, Straight, list_scenarios, scenario
+    from .scenarios import (
+        Chicane,
+        Scenario,
+        SpeedPhase,
+        Straight,
+        Turn,
+        list_scenarios,
+        scenario,
+    )
     from .trajectory import WHEELS, Trajectory
 
 #: name -> (submodule, attribute; ``None`` for the submodule itself)
@@ -40,6 +48,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "Scenario": ("scenarios", "Scenario"),
     "SpeedPhase": ("scenarios", "SpeedPhase"),
     "Straight": ("scenarios", "Straight"),
+    "Turn": ("scenarios", "Turn"),
     "list_scenarios": ("scenarios", "list_scenarios"),
     "scenario": ("scenarios", "scenario"),
     "simulate": ("rollout", "simulate"),
@@ -57,6 +66,7 @@ __all__ = [
     "SpeedPhase",
     "Straight",
     "Trajectory",
+    "Turn",
     "list_scenarios",
     "scenario",
     "scenarios",

@@ -2,27 +2,39 @@
 
 ``smo.observe(traj, gains)`` runs B gain settings x 4 wheels at once; gains are
 ``smo.FOSMOGains`` / ``smo.SOSMOGains``; ``smo.run_presets(traj, presets)`` runs named
-presets (:mod:`smo.runs`). Only numpy is imported eagerly (pandas and
-scipy load on first use).
+presets (:mod:`smo.runs`). Metrics v2 (their definitions, ``smo.metrics.evaluate`` for
+any estimate history, ``smo.NRMSE_LIMIT``) live in :mod:`smo.metrics`. Only numpy is
+imported eagerly (pandas and scipy load on first use).
 """
 
-from . import conditions, presets  # light: numpy, tomllib, tomli_w
+from . import conditions, metrics, presets  # light: numpy, tomllib, tomli_w
 from .gains import FOSMOGains, SOSMOGains
-from .metrics import MetricOptions
-from .observe import AGGREGATES, INITS, InitialState, Mismatch, Result, observe
+from .metrics import NRMSE_LIMIT, MetricOptions
+from .observe import (
+    AGGREGATES,
+    DEFAULT_COMPARISON_INIT,
+    INITS,
+    InitialState,
+    Mismatch,
+    Result,
+    observe,
+)
 from .runs import PresetRuns, run_presets
 
 __all__ = [
     "AGGREGATES",
+    "DEFAULT_COMPARISON_INIT",
     "FOSMOGains",
     "INITS",
     "InitialState",
     "MetricOptions",
     "Mismatch",
+    "NRMSE_LIMIT",
     "PresetRuns",
     "Result",
     "SOSMOGains",
     "conditions",
+    "metrics",
     "presets",
     "observe",
     "run_presets",

@@ -10,10 +10,14 @@ Layout
 One generic lane driver, :func:`_drive`, walks blocks of lanes through time once. A
 *block* is up to :data:`BLOCK` settings of one wheel, so the per-sample inputs and the truth
 are scalars for the whole block and the inner loop over its lanes is a contiguous,
-branch-free loop that LLVM vectorises. Blocks run in parallel (``prange``). Per lane the
-driver carries the observer state (three floats) and every streaming metric: the
-high-pass biquad of the estimate, the in-band streak (start, sum of squares), the
-convergence index, the sums of squares and the divergence flag.
+branch-free loop that LLVM vectorises. Per lane the driver carries the observer state
+(three floats) and every streaming v2 metric of :mod:`smo.metrics`: the low-pass biquad
+of the force error (the error split), the last out-of-band sample (which starts the
+streaks of ``t_conv`` and of the current event's recovery), the convergence and
+recovery samples, the sums of squares of the error and of its fast part (from the
+streak start / ``t_conv``, and from ``window_start``), of the spin-rate error, and the
+divergence sample. :meth:`smo.streaming.StreamingMetrics.finalize` turns them into the
+metrics, as on the NumPy path.
 
 Each observer contributes only what differs, as compiled functions inlined into the
 driver: ``step`` (one forward-Euler step, the operation order of its NumPy module's
@@ -30,7 +34,7 @@ The sign is :func:`math.copysign`, i.e. the IEEE sign bit as in the NumPy path.
 
 Diverged lanes: from the first sample that fails the divergence test, the lane's state
 is held at zero (the NumPy path zeroes its gains and state at the end of the chunk);
-its metrics are discarded by :meth:`smo.metrics.StreamingMetrics.finalize` as in the
+its metrics are discarded by :meth:`smo.streaming.StreamingMetrics.finalize` as on the
 NumPy path, and its neighbours are untouched (lanes never interact).
 
 Compile time: the driver is compiled per observer on its first use and cached on disk
@@ -188,12 +192,12 @@ def _ov_force(p, w, b, s2):
 
 # rows of a block's lane state (one flat array, row-major, BLOCK lanes per row: constant
 # offsets let LLVM prove the rows independent and vectorise the lane loop)
-_E, _X2, _X3, _OSQ, _TSQ, _CSQ, _PSUM, _SSUM, _HX1, _HX2, _HY1, _HY2, _S0, _CONV, _DIV = range(15)
-_ROWS = 15
+(_E, _X2, _X3, _EX1, _EX2, _EY1, _EY2, _OSQ, _SE, _ST, _WE, _WT, _LB, _CONV, _DIV, _RC) = range(16)
+_ROWS = 16
 
 
 @njit(parallel=True, cache=True)
-def _drive(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci):  # pragma: no cover
+def _drive(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov):  # pragma: no cover
     """Walk every lane through time once: observer, histories, streaming metrics.
 
     Parameters
@@ -202,131 +206,176 @@ def _drive(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci):  # pragma: 
     x0 : (3, 4, B) start state ``[e, omega_hat, force state]``
     sig : (4, 4, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k]`` (inputs 0 at N-1)
     y : (N, 4) measured angle (for ``phi_hat`` of recorded lanes)
-    wc : (4, 3) per wheel ``[band^2, force_bound^2, omega_bound]``
-    H : hold in samples; k_chat : first sample of the chattering window
-    hp : (4,) high-pass ``[b1/b0, b2/b0, -a1/a0, -a2/a0]`` (normalised direct form I)
+    wc : (4, 3) per wheel ``[band, force_bound^2, omega_bound]``
+    ints : (2,) ``[H, k_window]``: hold [samples], first sample of the scoring window
+    lp : (5,) low-pass ``[b0, b1, b2, a1, a2] / a0`` (direct form I)
+    ev : (n_ev,) kept event samples, increasing
     rec : (M, 3) recorded lanes ``(wheel, setting, slot)``; hist : (3, N, R, 4) out
         ``[fx_hat, omega_hat, phi_hat]`` at ``[:, k, slot, wheel]``
-    accf : (5, 4, B) out ``[post_sum, total_sq, omega_sq, chatter_sq, streak_sum]``
-    acci : (3, 4, B) out ``[conv, div_idx, s0]``
-
-    Sample indices (streak start, convergence, divergence) are carried as float64
-    (exact below 2**53) so that the lane loop is one type; -1 means none.
+    accf : (5, 4, B) out: sums ``[e^2, et^2]`` from the streak start (from ``t_conv``
+        once converged), ``[e^2, et^2]`` from ``k_window``, and ``(omega_hat - omega)^2``
+    acci : (3, 4, B) out ``[conv, div_idx, last out-of-band sample]`` (-1: none)
+    recov : (n_ev, 4, B) out: recovery sample of each event (-1: not recovered)
     """
     B = x0.shape[2]
     nblk = (B + BLOCK - 1) // BLOCK
     for blk in prange(4 * nblk):
         w = blk // nblk
         b0 = (blk % nblk) * BLOCK
-        _block(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci, w, b0, min(BLOCK, B - b0))
+        n = min(BLOCK, B - b0)
+        _block(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n)
 
 
 @njit(cache=True, error_model="numpy")
-def _block(p, x0, sig, y, wc, H, k_chat, hp, rec, hist, accf, acci, w, b0, n):  # pragma: no cover
-    """One block: settings ``b0 .. b0 + n - 1`` of wheel ``w`` (see :func:`_drive`)."""
+def _block(
+    p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n
+):  # pragma: no cover
+    """One block: settings ``b0 .. b0 + n - 1`` of wheel ``w`` (see :func:`_drive`).
+
+    Per sample, for every lane (the definitions of :mod:`smo.metrics`):
+
+    * ``e = F_hat - F``, ``ebar = LP(e)``, ``et = e - ebar``; out of band: ``|ebar| > band``;
+      ``lb`` = last out-of-band sample;
+    * start-up: while not converged, a streak starts at ``lb + 1``; it holds at
+      ``k = lb + 1 + H`` in band, then ``conv = lb + 1``. The sums of ``e^2``, ``et^2``
+      restart at each out-of-band sample until then and run on to the end after;
+    * event ``i`` (``ev[i] <= k < ev[i+1]``): its streak starts at ``max(lb + 1, ev[i])``
+      and recovers the first time it holds; not recovered by ``ev[i+1]``: ``-1``;
+    * divergence: the NumPy path's test; the lane is then held at zero.
+
+    Sample indices are carried as float64 (exact below 2**53) so that the lane loop is
+    one type.
+    """
     N = sig.shape[2]
     M = rec.shape[0]
     NB = BLOCK
     b0 = max(b0, 0)  # lets LLVM drop the negative-index wrap-around: contiguous loads
     w = max(w, 0)
-    r1, r2, na1, na2 = hp[0], hp[1], hp[2], hp[3]
-    if True:
-        Z = np.zeros(_ROWS * NB)
-        for j in range(n):
-            Z[_E * NB + j] = x0[0, w, b0 + j]
-            Z[_X2 * NB + j] = x0[1, w, b0 + j]
-            Z[_X3 * NB + j] = x0[2, w, b0 + j]
-            Z[_CONV * NB + j] = -1.0
-            Z[_DIV * NB + j] = -1.0
-        band2, fb2, ob = wc[w, 0], wc[w, 1], wc[w, 2]
-        Hf = float(H)
-        # recorded lanes of this block: (slot r, lane j)
-        rr = np.empty(M, dtype=np.int64)
-        rj = np.empty(M, dtype=np.int64)
-        nr = 0
-        for i in range(M):
-            if rec[i, 0] == w and b0 <= rec[i, 1] < b0 + n:
-                rr[nr] = rec[i, 2]
-                rj[nr] = rec[i, 1] - b0
-                nr += 1
-        for k in range(N):
-            mdy = sig[w, 0, k]
-            dtf = sig[w, 1, k]
-            fx = sig[w, 2, k]
-            om = sig[w, 3, k]
-            kf = float(k)
-            for i in range(nr):
-                j = rj[i]
-                hist[0, k, rr[i], w] = _force(p, w, b0 + j, Z[_X3 * NB + j])
-                hist[1, k, rr[i], w] = Z[_X2 * NB + j]
-                hist[2, k, rr[i], w] = Z[_E * NB + j] + y[k, w]
-            chat = 1.0 if k >= k_chat else 0.0
+    n_ev = ev.shape[0]
+    c0, c1, c2, na1, na2 = lp[0], lp[1], lp[2], -lp[3], -lp[4]
+    band, fb2, ob = wc[w, 0], wc[w, 1], wc[w, 2]
+    Hf = float(ints[0])
+    k_win = ints[1]
+    Z = np.zeros(_ROWS * NB)
+    for j in range(n):
+        Z[_E * NB + j] = x0[0, w, b0 + j]
+        Z[_X2 * NB + j] = x0[1, w, b0 + j]
+        Z[_X3 * NB + j] = x0[2, w, b0 + j]
+        Z[_LB * NB + j] = -1.0
+        Z[_CONV * NB + j] = -1.0
+        Z[_DIV * NB + j] = -1.0
+        Z[_RC * NB + j] = -1.0
+    # recorded lanes of this block: (slot r, lane j)
+    rr = np.empty(M, dtype=np.int64)
+    rj = np.empty(M, dtype=np.int64)
+    nr = 0
+    for i in range(M):
+        if rec[i, 0] == w and b0 <= rec[i, 1] < b0 + n:
+            rr[nr] = rec[i, 2]
+            rj[nr] = rec[i, 1] - b0
+            nr += 1
+    ie = -1  # current event
+    k_next = ev[0] if n_ev else N
+    kif = 0.0
+    for k in range(N):
+        if k == k_next:  # a new event: close the previous one's recovery search
+            if ie >= 0:
+                for j in range(n):
+                    recov[ie, w, b0 + j] = np.int64(Z[_RC * NB + j])
             for j in range(n):
-                b = b0 + j
-                e = Z[_E * NB + j]
-                x2 = Z[_X2 * NB + j]
-                x3 = Z[_X3 * NB + j]
-                osq = Z[_OSQ * NB + j]
-                tsq = Z[_TSQ * NB + j]
-                csq = Z[_CSQ * NB + j]
-                psum = Z[_PSUM * NB + j]
-                ssum = Z[_SSUM * NB + j]
-                hx1 = Z[_HX1 * NB + j]
-                hx2 = Z[_HX2 * NB + j]
-                hy1 = Z[_HY1 * NB + j]
-                hy2 = Z[_HY2 * NB + j]
-                s0 = Z[_S0 * NB + j]
-                conv = Z[_CONV * NB + j]
-                div = Z[_DIV * NB + j]
-                fxh = _force(p, w, b, x3)
-                d = x2 - om
-                ef = fxh - fx
-                ef2 = ef * ef
-                # divergence: non-finite or beyond the bounds (the NumPy path's test)
-                ok = (ef2 <= fb2) & (abs(d) <= ob)
-                alive = div < 0.0
-                div = kf if alive & (not ok) else div
-                alive = alive & ok
-                osq += d * d
-                tsq += ef2
-                # chattering: high-pass of the estimate (normalised direct form I)
-                yh = (((fxh + r1 * hx1) + r2 * hx2) + na1 * hy1) + na2 * hy2
-                csq += chat * (yh * yh)
-                # band: streak start, its sum of squares, convergence at H + 1 in band
-                bad = ef2 > band2
-                nc = conv < 0.0
-                ss = 0.0 if bad else ssum + ef2
-                st = kf + 1.0 if bad else s0
-                hit = nc & (not bad) & (kf - st == Hf)
-                psum = ss if hit else (psum if nc else psum + ef2)
-                conv = st if hit else conv
-                # observer step; a diverged lane is held at zero
-                e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
-                Z[_E * NB + j] = e if alive else 0.0
-                Z[_X2 * NB + j] = x2 if alive else 0.0
-                Z[_X3 * NB + j] = x3 if alive else 0.0
-                Z[_OSQ * NB + j] = osq
-                Z[_TSQ * NB + j] = tsq
-                Z[_CSQ * NB + j] = csq
-                Z[_PSUM * NB + j] = psum
-                Z[_SSUM * NB + j] = ss
-                Z[_HX1 * NB + j] = fxh
-                Z[_HX2 * NB + j] = hx1
-                Z[_HY1 * NB + j] = yh
-                Z[_HY2 * NB + j] = hy1
-                Z[_S0 * NB + j] = st
-                Z[_CONV * NB + j] = conv
-                Z[_DIV * NB + j] = div
+                Z[_RC * NB + j] = -1.0
+            ie += 1
+            kif = float(ev[ie])
+            k_next = ev[ie + 1] if ie + 1 < n_ev else N
+        has_ev = ie >= 0
+        mdy = sig[w, 0, k]
+        dtf = sig[w, 1, k]
+        fx = sig[w, 2, k]
+        om = sig[w, 3, k]
+        kf = float(k)
+        win = k >= k_win
+        for i in range(nr):
+            j = rj[i]
+            hist[0, k, rr[i], w] = _force(p, w, b0 + j, Z[_X3 * NB + j])
+            hist[1, k, rr[i], w] = Z[_X2 * NB + j]
+            hist[2, k, rr[i], w] = Z[_E * NB + j] + y[k, w]
         for j in range(n):
             b = b0 + j
-            accf[0, w, b] = Z[_PSUM * NB + j]
-            accf[1, w, b] = Z[_TSQ * NB + j]
-            accf[2, w, b] = Z[_OSQ * NB + j]
-            accf[3, w, b] = Z[_CSQ * NB + j]
-            accf[4, w, b] = Z[_SSUM * NB + j]
-            acci[0, w, b] = np.int64(Z[_CONV * NB + j])
-            acci[1, w, b] = np.int64(Z[_DIV * NB + j])
-            acci[2, w, b] = np.int64(Z[_S0 * NB + j])
+            e = Z[_E * NB + j]
+            x2 = Z[_X2 * NB + j]
+            x3 = Z[_X3 * NB + j]
+            ex1 = Z[_EX1 * NB + j]
+            ex2 = Z[_EX2 * NB + j]
+            ey1 = Z[_EY1 * NB + j]
+            ey2 = Z[_EY2 * NB + j]
+            osq = Z[_OSQ * NB + j]
+            se = Z[_SE * NB + j]
+            st = Z[_ST * NB + j]
+            we = Z[_WE * NB + j]
+            wt = Z[_WT * NB + j]
+            lb = Z[_LB * NB + j]
+            conv = Z[_CONV * NB + j]
+            div = Z[_DIV * NB + j]
+            rc = Z[_RC * NB + j]
+            fxh = _force(p, w, b, x3)
+            d = x2 - om
+            ef = fxh - fx
+            ef2 = ef * ef
+            # divergence: non-finite or beyond the bounds (the NumPy path's test)
+            ok = (ef2 <= fb2) & (abs(d) <= ob)
+            alive = div < 0.0
+            div = kf if alive & (not ok) else div
+            alive = alive & ok
+            osq += d * d
+            # error split: ebar = LP(e) (direct form I, rows x_-2, y_-2, x_-1, y_-1, x_0)
+            eb = (((c2 * ex2 + na2 * ey2) + c1 * ex1) + na1 * ey1) + c0 * ef
+            et = ef - eb
+            et2 = et * et
+            bad = abs(eb) > band
+            lb = kf if bad else lb
+            # start-up: streak from lb + 1, held at lb + 1 + H; sums restart until then
+            pend = conv < 0.0
+            reset = pend & bad
+            se = 0.0 if reset else se + ef2
+            st = 0.0 if reset else st + et2
+            conv = lb + 1.0 if pend & (not bad) & (kf - lb - 1.0 == Hf) else conv
+            # scoring window of a lane that never converges
+            we = we + ef2 if win else we
+            wt = wt + et2 if win else wt
+            # current event: streak from max(lb + 1, k_i)
+            je = max(lb + 1.0, kif)
+            rc = je if has_ev & (rc < 0.0) & (not bad) & (kf - je == Hf) else rc
+            # observer step; a diverged lane is held at zero
+            e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
+            Z[_E * NB + j] = e if alive else 0.0
+            Z[_X2 * NB + j] = x2 if alive else 0.0
+            Z[_X3 * NB + j] = x3 if alive else 0.0
+            Z[_EX1 * NB + j] = ef
+            Z[_EX2 * NB + j] = ex1
+            Z[_EY1 * NB + j] = eb
+            Z[_EY2 * NB + j] = ey1
+            Z[_OSQ * NB + j] = osq
+            Z[_SE * NB + j] = se
+            Z[_ST * NB + j] = st
+            Z[_WE * NB + j] = we
+            Z[_WT * NB + j] = wt
+            Z[_LB * NB + j] = lb
+            Z[_CONV * NB + j] = conv
+            Z[_DIV * NB + j] = div
+            Z[_RC * NB + j] = rc
+    if ie >= 0:
+        for j in range(n):
+            recov[ie, w, b0 + j] = np.int64(Z[_RC * NB + j])
+    for j in range(n):
+        b = b0 + j
+        accf[0, w, b] = Z[_SE * NB + j]
+        accf[1, w, b] = Z[_ST * NB + j]
+        accf[2, w, b] = Z[_WE * NB + j]
+        accf[3, w, b] = Z[_WT * NB + j]
+        accf[4, w, b] = Z[_OSQ * NB + j]
+        acci[0, w, b] = np.int64(Z[_CONV * NB + j])
+        acci[1, w, b] = np.int64(Z[_DIV * NB + j])
+        acci[2, w, b] = np.int64(Z[_LB * NB + j])
 
 
 # -- Python side ---------------------------------------------------------------------
@@ -343,35 +392,40 @@ def run(
     sig: np.ndarray,
     y: np.ndarray,
     wc: np.ndarray,
-    H: int,
-    k_chat: int,
-    hp: np.ndarray,
+    ints: np.ndarray,
+    lp: np.ndarray,
+    ev: np.ndarray,
     rec: np.ndarray,
     hist: np.ndarray,
     *,
     threads: int | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Run the compiled driver for parameters ``p`` (a registered dataclass).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run the compiled driver for parameters ``p`` (a registered dataclass); the
+    arguments as :func:`_drive` documents them.
 
     Returns
     -------
     accf : ndarray, shape (5, 4, B)
-        ``[post_sum, total_sq, omega_sq, chatter_sq, streak_sum]``.
+        Sums ``[e^2, et^2]`` from ``t_conv`` (from the streak start if not converged),
+        ``[e^2, et^2]`` from the window start, ``(omega_hat - omega)^2``.
     acci : ndarray, shape (3, 4, B)
-        ``[conv, div_idx, s0]`` (``-1``: not converged / not diverged).
+        ``[conv, div_idx, last out-of-band sample]`` (-1: none).
+    recov : ndarray, shape (n_events, 4, B)
+        Recovery sample per event (-1: not recovered).
     """
     core = CORES[type(p)]
     B = x0.shape[2]
     accf = np.empty((5, 4, B))
     acci = np.empty((3, 4, B), dtype=np.int64)
-    args = (core.pack(p), x0, sig, y, wc, int(H), int(k_chat), hp, rec, hist)
+    recov = np.full((ev.shape[0], 4, B), -1, dtype=np.int64)
+    args = (core.pack(p), x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov)
     if threads is None:
-        _drive(*args, accf, acci)
+        _drive(*args)
     else:
         old = numba.get_num_threads()
         numba.set_num_threads(int(threads))
         try:
-            _drive(*args, accf, acci)
+            _drive(*args)
         finally:
             numba.set_num_threads(old)
-    return accf, acci
+    return accf, acci, recov

@@ -20,18 +20,23 @@ import smo
 from models.encoder import Encoder
 from models.errors import InputError
 from models.synthetic import synthetic
+from smo.metrics import evaluate, evaluate_events
 
 pytest.importorskip("numba")
 
-EXACT = ("setting", "wheel", "converged", "diverged", "t_conv", "t_diverged", "band")
-RMS = ("chattering", "rmse_force", "rmse_force_all", "nrmse_force", "rmse_omega")
+RMS = ("chattering", "rmse_force", "nrmse_force", "nrmse_load", "rmse_omega")
+
+
+def _three_steps(t):
+    """A force with three deliberate changes (events at 0.6, 1.2 and 1.9 s)."""
+    f = np.where(t < 0.6, 120.0, np.where(t < 1.2, 380.0, np.where(t < 1.9, -150.0, 60.0)))
+    return f[:, None] * np.array([1.0, 0.95, 0.3, 0.05])
 
 
 @pytest.fixture(scope="module")
 def traj():
-    return synthetic(
-        "step", duration=1.6, dt=1e-3, fx=[350.0, 330.0, -80.0, 20.0], fx_offset=120.0, t_step=0.7
-    )
+    tr = synthetic(_three_steps, duration=2.6, dt=1e-3)
+    return tr.replace(meta={**tr.meta, "events": [0.6, 1.2, 1.9]})
 
 
 def both(traj, gains, **kw):
@@ -43,14 +48,16 @@ def both(traj, gains, **kw):
 
 
 def assert_same(a, b):
-    """Every metric column and every history: see the module docstring for the rule."""
+    """Every metric column, every event's recovery and every history: see the module
+    docstring for the rule."""
     ma, mb = a.metrics, b.metrics
     assert list(ma.columns) == list(mb.columns)
     for c in ma.columns:
         if c in RMS:
             np.testing.assert_allclose(ma[c], mb[c], rtol=1e-9, atol=0, err_msg=c)
-        elif c in EXACT or c not in RMS:
+        else:
             pd.testing.assert_series_equal(ma[c], mb[c], check_exact=True, obj=c)
+    pd.testing.assert_frame_equal(a.events, b.events, check_exact=True)
     assert a.history.keys() == b.history.keys()
     for k in a.history:
         np.testing.assert_array_equal(a.history[k], b.history[k], err_msg=k)
@@ -90,6 +97,7 @@ def test_fosmo_random_gains_every_init(traj, init):
     m = a.metrics
     assert m.loc[m.setting.isin([3, 30]), "diverged"].all()
     assert 0 < m["converged"].sum() < len(m)  # not trivial: some lanes converge, some not
+    assert 0 < m["events_recovered"].sum() < 3 * m["converged"].sum()  # some events not
     assert np.isnan(a.history["fx_hat"][-1, 1]).all()  # setting 3 recorded: NaN after
 
 
@@ -154,15 +162,33 @@ def _cores():
     return kernel.max_threads()
 
 
-def test_auto_picks_numba_and_options(traj):
+def test_kernel_equals_evaluate(traj):
+    """The streamed metrics of the kernel against smo.metrics.evaluate, the whole-array
+    reference, on the recorded histories (and with other options: band, hold, fc,
+    window, events detected on the truth)."""
+    rng = np.random.default_rng(9)
+    g = random_sosmo(rng, 6, diverge=(4,))
+    opts = {"band_abs": 30.0, "hold": 0.3, "fc": 15.0, "window_start": 0.2, "events": "detect"}
+    for metrics in (None, opts):
+        res = smo.observe(traj, g, backend="numba", record=range(6), metrics=metrics)
+        h = res.history
+        ref = evaluate(traj, h["fx_hat"], h["omega_hat"], options=metrics)
+        ref_ev = evaluate_events(traj, h["fx_hat"], h["omega_hat"], options=metrics)
+        for c in ref.columns:
+            if c in RMS:
+                np.testing.assert_allclose(res.metrics[c], ref[c], rtol=1e-9, err_msg=c)
+            else:
+                np.testing.assert_array_equal(res.metrics[c], ref[c], err_msg=c)
+        pd.testing.assert_frame_equal(res.events, ref_ev, check_dtype=False)
+    assert res.metrics["n_events"].iloc[0] >= 2
+
+
+def test_auto_picks_numba(traj):
     g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
     res = smo.observe(traj, g)
     assert res.options["backend"] == "numba"
-    # the compiled kernel has the default 2nd-order chattering filter only
-    res = smo.observe(traj, g, metrics={"chatter_order": 3})
-    assert res.options["backend"] == "numpy"
-    with pytest.raises(InputError, match="chatter_order 2 only"):
-        smo.observe(traj, g, backend="numba", metrics={"chatter_order": 3})
+    res = smo.observe(traj, g, backend="numpy")
+    assert res.options["backend"] == "numpy" and res.options["threads"] is None
 
 
 @pytest.mark.parametrize(

@@ -105,7 +105,10 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
         (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
         (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
         (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
-        (["--init", "warm"], "--init must be one of paper, finite-difference, ls-slope, truth; got 'warm'"),
+        (
+            ["--init", "warm"],
+            "--init must be one of paper, finite-difference, ls-slope, truth; got 'warm'",
+        ),
         (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
         (["--zoom", "-1"], "--zoom must be a finite number >= 0 s, got -1.0"),
     ],

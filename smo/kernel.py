@@ -154,7 +154,7 @@ _BY_PACKED: dict[type, Core] = {}
 def register(params: type, step: Any, force: Any) -> Core:
     """Add an observer core: its parameter dataclass and its compiled step and force."""
     fields = [f.name for f in dataclasses.fields(params)]
-    packed = collections.namedtuple(params.__name__ + "Packed", fields)
+    packed = collections.namedtuple(params.__name__ + "Packed", fields)  # type: ignore[misc]
     packed.__module__ = __name__
     globals()[packed.__name__] = packed  # importable by name: numba's cache pickles it
     core = Core(params, packed, step, force)
@@ -383,7 +383,7 @@ def _block(
 
 def max_threads() -> int:
     """Threads numba may use (``NUMBA_NUM_THREADS``, default: the CPU count)."""
-    return int(numba.config.NUMBA_NUM_THREADS)
+    return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 
 
 def run(

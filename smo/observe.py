@@ -36,7 +36,7 @@ from models.validate import check_number
 
 from . import fosmo, fosmo_implicit, kalman, sosmo, sosmo_implicit
 from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
-from .metrics import MetricOptions, event_times, hold_samples, sample_step
+from .metrics import MetricOptions, event_times, hold_samples, lowpass_sos, sample_step
 from .streaming import StreamingMetrics, chunk_size
 
 __all__ = [
@@ -63,6 +63,10 @@ _CORES: dict[tuple[str, str], types.ModuleType] = {
     ("sosmo", "implicit"): sosmo_implicit,
     ("kalman", "euler"): kalman,
 }
+BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
+#: (observer, scheme) pairs the compiled kernel (:mod:`smo.kernel`) has a step for; the
+#: others run on NumPy under ``backend="auto"``
+COMPILED: frozenset[tuple[str, str]] = frozenset({("fosmo", "euler"), ("sosmo", "euler")})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -347,6 +351,8 @@ def observe(
     metrics: MetricOptions | dict[str, Any] | None = None,
     scheme: str = "euler",
     chunk: int | None = None,
+    backend: str = "auto",
+    threads: int | None = None,
 ) -> Result:
     """Run one observer for ``B`` gain settings x 4 wheels and return streaming metrics.
 
@@ -377,7 +383,15 @@ def observe(
         for SOSMO, ``tau -> 0`` is no filter). See :data:`SCHEMES`. The Kalman filter
         has only ``"euler"``.
     chunk : int, optional
-        Samples per chunk (default: by memory, at most ``hold / dt + 1``).
+        Samples per chunk of the NumPy path (default: by memory, at most
+        ``hold / dt + 1``); the compiled path walks each lane through time in one pass.
+    backend : {"auto", "numba", "numpy"}
+        ``"numpy"``: the readable reference (:mod:`smo.fosmo`, :mod:`smo.sosmo`,
+        :mod:`smo.metrics`); ``"numba"``: the compiled kernel (:mod:`smo.kernel`), same
+        numbers up to rounding; ``"auto"`` (default): numba when it imports, else NumPy.
+        The one that ran is ``Result.options["backend"]``.
+    threads : int, optional
+        Threads of the compiled path (default: numba's, one per core); ignored by NumPy.
 
     Returns
     -------
@@ -421,6 +435,7 @@ def observe(
         raise InputError(f"init must be a name or an InitialState, got {type(init).__name__}")
     opts = MetricOptions.coerce(metrics)
     rec = _check_record(record, B)
+    which = _pick_backend(backend, threads, (gains.kind, scheme))
 
     meas = traj
     if encoder is not None:
@@ -442,54 +457,38 @@ def observe(
     core = _CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
-    C = chunk_size(chunk, 4 * B, H)
-    acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C, event_times(traj, opts))
-
-    # stacked states [e, x2, force state] per sample time; inputs [-dy, dt f_hat]
-    S = np.empty((C + 1, 3, 4, B))
-    inp = np.empty((N - 1, 2, 4, 1))
-    inp[:, 0, :, 0] = -np.diff(y, axis=0)
-    inp[:, 1, :, 0] = dt * f_hat[:-1]
-    S[0, 0] = 0.0
+    # start state [e, x2, force state]; inputs [-dy, dt f_hat]
+    x0 = np.empty((3, 4, B))
+    x0[0] = 0.0
     if init_state.omega == "zero":
-        S[0, 1] = 0.0
+        x0[1] = 0.0
     elif init_state.omega == "finite-difference":
-        S[0, 1] = ((y[1] - y[0]) / dt)[:, None]
+        x0[1] = ((y[1] - y[0]) / dt)[:, None]
     elif init_state.omega == "ls-slope":
-        S[0, 1] = ls_slope(y, dt, init_state.window)[:, None]
+        x0[1] = ls_slope(y, dt, init_state.window)[:, None]
     else:
-        S[0, 1] = traj.omega[0][:, None]
+        x0[1] = traj.omega[0][:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
-    S[0, 2] = core.force_state(p, fx0)
+    x0[2] = core.force_state(p, fx0)
+    inp = np.empty((N - 1, 2, 4))
+    inp[:, 0] = -np.diff(y, axis=0)
+    inp[:, 1] = dt * f_hat[:-1]
 
     R = len(rec)
-    hist: dict[str, np.ndarray] = {}
-    if R:
-        hist = {k: np.empty((N, R, 4)) for k in ("fx_hat", "omega_hat", "phi_hat")}
-        rec_idx = np.asarray(rec, dtype=np.int64)
-
-    with np.errstate(all="ignore"):
-        for c0 in range(0, N, C):
-            m = min(C, N - c0)
-            n_steps = m if c0 + m < N else m - 1
-            core.run(p, S, inp[c0 : c0 + n_steps])
-            fxh = acc.force_buffer(m)
-            core.force(p, S, m, out=fxh)
-            if R:
-                hist["fx_hat"][c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
-                hist["omega_hat"][c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
-                hist["phi_hat"][c0 : c0 + m] = (
-                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
-                )
-            newly = acc.update(c0, S[:m, 1])
-            if newly[0].size:
-                p.freeze(newly)
-                S[n_steps][:, newly[0], newly[1]] = 0.0
-            if c0 + m < N:
-                S[0] = S[m]
+    hist_arr = np.empty((3, N, R, 4))  # [fx_hat, omega_hat, phi_hat]
+    C = chunk_size(chunk, 4 * B, H)
+    events = event_times(traj, opts)
+    if which == "numba":
+        acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, 1, events)
+        _run_numba(p, acc, x0, inp, y, rec, hist_arr, threads)
+    else:
+        acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C, events)
+        _run_numpy(core, p, acc, x0, inp, y, rec, hist_arr, C)
 
     out = acc.finalize()
+    hist: dict[str, np.ndarray] = {}
     if R:
+        hist = dict(zip(("fx_hat", "omega_hat", "phi_hat"), hist_arr))
         hist["t"] = t.copy()
         for r, b in enumerate(rec):
             for w in range(4):
@@ -499,17 +498,128 @@ def observe(
                         hist[key][k:, r, w] = np.nan
 
     df = _frame(out, gains)
-    events = _events_frame(acc, gains)
+    event_frame = _events_frame(acc, gains)
     options = {
         "init": init_state,
         "mismatch": mm,
         "metrics": opts,
         "scheme": scheme,
-        "chunk": C,
+        "chunk": C if which == "numpy" else None,
         "dt": dt,
         "encoder": encoder,
+        "backend": which,
+        "threads": threads,
     }
-    return Result(df, hist, list(rec), gains, traj, options, events)
+    return Result(df, hist, list(rec), gains, traj, options, event_frame)
+
+
+def _run_numpy(
+    core: types.ModuleType,
+    p: Any,
+    acc: StreamingMetrics,
+    x0: np.ndarray,
+    inp: np.ndarray,
+    y: np.ndarray,
+    rec: list[int],
+    hist: np.ndarray,
+    C: int,
+) -> None:
+    """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
+    freeze the lanes that diverged in it."""
+    N = y.shape[0]
+    B = x0.shape[2]
+    S = np.empty((C + 1, 3, 4, B))
+    S[0] = x0
+    u = inp[:, :, :, None]
+    rec_idx = np.asarray(rec, dtype=np.int64)
+    with np.errstate(all="ignore"):
+        for c0 in range(0, N, C):
+            m = min(C, N - c0)
+            n_steps = m if c0 + m < N else m - 1
+            core.run(p, S, u[c0 : c0 + n_steps])
+            fxh = acc.force_buffer(m)
+            core.force(p, S, m, out=fxh)
+            if rec_idx.size:
+                hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
+                hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
+                hist[2, c0 : c0 + m] = (
+                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
+                )
+            newly = acc.update(c0, S[:m, 1])
+            if newly[0].size:
+                p.freeze(newly)
+                S[n_steps][:, newly[0], newly[1]] = 0.0
+            if c0 + m < N:
+                S[0] = S[m]
+
+
+def _run_numba(
+    p: Any,
+    acc: StreamingMetrics,
+    x0: np.ndarray,
+    inp: np.ndarray,
+    y: np.ndarray,
+    rec: list[int],
+    hist: np.ndarray,
+    threads: int | None,
+) -> None:
+    """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators."""
+    from . import kernel
+
+    N = y.shape[0]
+    sig = np.zeros((4, 4, N))  # per wheel [-dy, dt f_hat, Fx, omega]
+    sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
+    sig[:, 2] = acc.fx.T
+    sig[:, 3] = acc.omega.T
+    wc = np.stack([np.full(4, acc.band), acc.fbound2[:, 0], acc.obound[:, 0]], axis=1)
+    sos = lowpass_sos(acc.opts.fc, acc.dt)[0]
+    lp = np.array([sos[0], sos[1], sos[2], sos[4], sos[5]]) / sos[3]
+    ints = np.array([acc.H, acc.k_window], dtype=np.int64)
+    # recorded lanes (wheel, setting, history slot)
+    lanes = [(w, b, r) for r, b in enumerate(rec) for w in range(4)]
+    rec_arr = np.array(lanes, dtype=np.int64).reshape(-1, 3)
+    accf, acci, recov = kernel.run(
+        p, x0, sig, y, wc, ints, lp, acc.events.astype(np.int64), rec_arr, hist, threads=threads
+    )
+    acc.post, acc.win, acc.omega_sq = accf[0:2], accf[2:4], accf[4]
+    acc.conv, acc.div_idx, acc.lb = acci
+    acc.rec = recov
+    acc.diverged = acc.div_idx >= 0
+
+
+def _pick_backend(backend: str, threads: int | None, case: tuple[str, str]) -> str:
+    """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: numba if it imports
+    and has a kernel for ``case`` = (observer, scheme))."""
+    if backend not in BACKENDS:
+        raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    ok, why = _numba_available() if backend != "numpy" else (False, "not asked for")
+    if ok and case not in COMPILED:
+        ok, why = False, f"no compiled kernel for {case[0]} under scheme {case[1]!r} yet"
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+            raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+        hi = _numba_threads() if ok else None
+        if threads < 1 or (hi is not None and threads > hi):
+            raise InputError(f"threads must be in 1..{hi or 'cores'}, got {threads}")
+    if backend == "numpy":
+        return "numpy"
+    if backend == "numba" and not ok:
+        raise InputError(f"backend 'numba' unavailable: {why}; use backend='numpy'")
+    return "numba" if ok else "numpy"
+
+
+def _numba_available() -> tuple[bool, str]:
+    try:
+        from . import kernel  # noqa: F401
+    except ImportError as exc:  # numba missing or broken
+        return False, f"numba does not import ({exc})"
+    return True, ""
+
+
+def _numba_threads() -> int:
+    from . import kernel
+
+    return kernel.max_threads()
 
 
 def _check_record(record: Sequence[int] | None, B: int) -> list[int]:

@@ -155,6 +155,7 @@ def run_presets(
             metrics=metrics,
             record=list(range(len(idx))) if record else None,
         )
+        log.info("observe: backend %s", res.options["backend"])
         for s, i in enumerate(idx):
             name = loaded[i].name
             m = res.metrics[res.metrics["setting"] == s].copy()

@@ -23,10 +23,11 @@ def _gains(seed=1):
     )
 
 
-def test_matches_reference_bit_for_bit(traj):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_matches_reference_bit_for_bit(traj, backend):
     """Same arithmetic (error state, dt-prescaled gains, op order): identical bits."""
     g = _gains()
-    res = smo.observe(traj, g, record=[0, 1, 2], init="finite-difference")
+    res = smo.observe(traj, g, record=[0, 1, 2], init="finite-difference", backend=backend)
     U, f_hat = observer_model(traj)
     gb = g.broadcast()
     for b in range(3):

@@ -176,11 +176,15 @@ def observed():
     for name, g in (("sosmo", sos), ("fosmo", fos)):
         rec = list(range(g.n_settings))
         for c in (1, 7, 32, 501):
-            runs[name, c] = smo.observe(tr, g, record=rec, init="finite-difference", chunk=c)
+            kw = {"record": rec, "init": "finite-difference", "chunk": c, "backend": "numpy"}
+            runs[name, c] = smo.observe(tr, g, **kw)
+        runs[name, "numba"] = smo.observe(
+            tr, g, record=rec, init="finite-difference", backend="numba"
+        )
     return tr, runs
 
 
-@pytest.mark.parametrize("chunk", [1, 7, 32, 501])
+@pytest.mark.parametrize("chunk", [1, 7, 32, 501, "numba"])
 @pytest.mark.parametrize("observer", ["sosmo", "fosmo"])
 def test_streaming_equals_evaluate(observed, observer, chunk):
     tr, runs = observed

@@ -56,7 +56,10 @@ from numba import njit, prange
 from numba.extending import overload
 
 from .fosmo import FOSMOParams
+from .fosmo_implicit import FOSMOImplicitParams
+from .kalman import KalmanParams
 from .sosmo import SOSMOParams
+from .sosmo_implicit import SOSMOImplicitParams
 
 __all__ = ["CORES", "Core", "register", "run", "max_threads", "BLOCK"]
 
@@ -118,6 +121,64 @@ def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
     return zf / p.U[w, b]
 
 
+@njit(inline="always")
+def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
+    """FOSMO step with the implicit sign (a projection), the op order of
+    :mod:`smo.fosmo_implicit`. The clamp is written so that a NaN ``v`` stays NaN, as
+    ``np.maximum`` / ``np.minimum`` do."""
+    a1 = p.A[0, w, b]
+    nb = p.neg_a1[w, b]
+    v = (e + p.K[0, w, b] * x2) + mdy
+    pr = nb if v < nb else v
+    pr = a1 if pr > a1 else pr
+    sg = pr / a1
+    return v - pr, ((x2 - p.A[1, w, b] * sg) + p.K[1, w, b] * q) + dtf, q - p.A[2, w, b] * sg
+
+
+@njit(inline="always")
+def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+    """Implicit super-twisting step (projection and the root without cancellation), the
+    op order of :mod:`smo.sosmo_implicit`."""
+    c = p.c[w, b]
+    nc = p.neg_c[w, b]
+    ba = p.b_alpha[w, b]
+    wv = x2 + dtf
+    v = (e + wv * p.dt) + mdy
+    pr = nc if v < nc else v
+    pr = c if pr > c else pr
+    u = v - pr
+    sg = pr / c
+    m = abs(u)
+    rho = (m + m) / (ba + math.sqrt(p.b_alpha2[w, b] + m * 4.0))
+    return (
+        math.copysign(rho * rho, u),
+        wv - p.Bbt[0, w, b] * sg,
+        p.a[w, b] * zf - p.Bbt[1, w, b] * sg,
+    )
+
+
+@njit(inline="always")
+def _sosmo_implicit_force(p, w, b, zf):  # pragma: no cover - compiled
+    """``F_hat = z2_bar / U`` (eq. 32)."""
+    return zf / p.U[w, b]
+
+
+@njit(inline="always")
+def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
+    """Steady-state Kalman predictor step, the op order of :mod:`smo.kalman`."""
+    return (
+        ((e - p.L[0, w, b] * e) + p.Kc[0, w, b] * x2) + mdy,
+        ((x2 - p.L[1, w, b] * e) + p.Kc[1, w, b] * fx) + dtf,
+        fx - p.L[2, w, b] * e,
+    )
+
+
+@njit(inline="always")
+def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
+    """The force state itself."""
+    return fx
+
+
 @dataclasses.dataclass(frozen=True)
 class Core:
     """One observer's compiled pieces.
@@ -142,8 +203,17 @@ class Core:
     force: Any
 
     def pack(self, p: Any) -> Any:
-        """The parameter dataclass as this core's namedtuple (arrays shared, no copy)."""
-        return self.packed(*(getattr(p, f) for f in self.packed._fields))
+        """The parameter dataclass as this core's namedtuple: arrays shared when C-contiguous
+        and writeable, else copied so (a read-only broadcast view, e.g. ``U`` at B = 1,
+        would be another numba type: a second compilation of the whole driver)."""
+        return self.packed(*(_plain(getattr(p, f)) for f in self.packed._fields))
+
+
+def _plain(v: Any) -> Any:
+    """A C-contiguous writeable array (no copy when it is one), or a float."""
+    if isinstance(v, np.ndarray):
+        return np.require(v, requirements=("C", "W"))
+    return float(v)
 
 
 #: compiled cores by parameter dataclass
@@ -165,6 +235,9 @@ def register(params: type, step: Any, force: Any) -> Core:
 
 register(FOSMOParams, _fosmo_step, _fosmo_force)
 register(SOSMOParams, _sosmo_step, _sosmo_force)
+register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
+register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_implicit_force)
+register(KalmanParams, _kalman_step, _kalman_force)
 
 
 def _step(p, w, b, s0, s1, s2, mdy, dtf):  # pragma: no cover - replaced when compiled

@@ -24,6 +24,7 @@ first ``window`` seconds (``"ls-slope"``, :data:`DEFAULT_COMPARISON_INIT`) or th
 from __future__ import annotations
 
 import dataclasses
+import os
 import types
 from collections.abc import Sequence
 from typing import Any
@@ -64,9 +65,12 @@ _CORES: dict[tuple[str, str], types.ModuleType] = {
     ("kalman", "euler"): kalman,
 }
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
+#: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the
+#: same choices as the argument; lets a whole ``smo-tune`` run be A/B-timed per backend)
+BACKEND_ENV = "SMO_TUNE_BACKEND"
 #: (observer, scheme) pairs the compiled kernel (:mod:`smo.kernel`) has a step for; the
 #: others run on NumPy under ``backend="auto"``
-COMPILED: frozenset[tuple[str, str]] = frozenset({("fosmo", "euler"), ("sosmo", "euler")})
+COMPILED: frozenset[tuple[str, str]] = frozenset(_CORES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -588,10 +592,12 @@ def _run_numba(
 
 
 def _pick_backend(backend: str, threads: int | None, case: tuple[str, str]) -> str:
-    """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: numba if it imports
-    and has a kernel for ``case`` = (observer, scheme))."""
+    """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: ``$SMO_TUNE_BACKEND``
+    if set, else numba if it imports and has a kernel for ``case`` = (observer, scheme))."""
     if backend not in BACKENDS:
         raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        backend = _env_backend()
     ok, why = _numba_available() if backend != "numpy" else (False, "not asked for")
     if ok and case not in COMPILED:
         ok, why = False, f"no compiled kernel for {case[0]} under scheme {case[1]!r} yet"
@@ -606,6 +612,16 @@ def _pick_backend(backend: str, threads: int | None, case: tuple[str, str]) -> s
     if backend == "numba" and not ok:
         raise InputError(f"backend 'numba' unavailable: {why}; use backend='numpy'")
     return "numba" if ok else "numpy"
+
+
+def _env_backend() -> str:
+    """``$SMO_TUNE_BACKEND`` (:data:`BACKEND_ENV`), ``"auto"`` when unset or empty."""
+    value = os.environ.get(BACKEND_ENV, "").strip().lower() or "auto"
+    if value not in BACKENDS:
+        raise InputError(
+            f"${BACKEND_ENV}={os.environ[BACKEND_ENV]!r} unknown; valid: {', '.join(BACKENDS)}"
+        )
+    return value
 
 
 def _numba_available() -> tuple[bool, str]:

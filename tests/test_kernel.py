@@ -78,13 +78,46 @@ def random_fosmo(rng, B, traj, diverge=()):
     return smo.FOSMOGains(lambda1=g.lambda1, lambda2=l2, lambda3=l3)
 
 
-def random_sosmo(rng, B, diverge=()):
+def random_sosmo(rng, B, diverge=(), scheme="euler"):
+    """Per-wheel alpha and tau; under ``"implicit"`` tau spans 10 us .. 0.2 s (below dt
+    too) and the divergers also get tau = 1e-9 (no filter)."""
     alpha = rng.uniform(3, 60, (B, 4))
     beta = rng.uniform(80, 900, (B, 1))
-    tau = rng.uniform(0.002, 0.2, (B, 4))
+    if scheme == "euler":
+        tau = rng.uniform(0.002, 0.2, (B, 4))
+    else:
+        tau = 10.0 ** rng.uniform(-5, -0.7, (B, 4))
     for b in diverge:
         alpha[b], beta[b] = 1e12, 1e12
+        if scheme != "euler":
+            tau[b] = 1e-9
     return smo.SOSMOGains(alpha=alpha, beta=beta, tau=tau)
+
+
+def random_kalman(rng, B, diverge=()):
+    """Per-wheel force noise q, a per-setting r and q_omega; the divergers are
+    near-deadbeat (q = 1e6, r = 1e-12): from the paper's start (omega_hat = 0) they turn
+    the speed error into a force transient far beyond the divergence bound."""
+    q = 10.0 ** rng.uniform(3, 8, (B, 4))
+    r = 10.0 ** rng.uniform(-11, -6, (B, 1))
+    q_omega = 10.0 ** rng.uniform(-2, 2, (B, 1))
+    for b in diverge:
+        q[b], r[b], q_omega[b] = 1e6, 1e-12, 0.0
+    return smo.KalmanGains(q=q, r=r, q_omega=q_omega)
+
+
+def random_gains(kind, scheme, rng, B, traj, diverge=()):
+    """Random per-wheel gains of one observer (the ``random_*`` above)."""
+    if kind == "fosmo":
+        return random_fosmo(rng, B, traj, diverge)
+    if kind == "sosmo":
+        return random_sosmo(rng, B, diverge, scheme)
+    return random_kalman(rng, B, diverge)
+
+
+#: every compiled (observer, scheme)
+CASES = [("fosmo", "euler"), ("sosmo", "euler"), ("fosmo", "implicit"), ("sosmo", "implicit")]
+CASES.append(("kalman", "euler"))
 
 
 @pytest.mark.parametrize("init", sorted(smo.INITS))
@@ -112,26 +145,54 @@ def test_sosmo_random_gains_every_init(traj, init):
     assert m["converged"].any()
 
 
-def test_mismatch_and_quantised_encoder(traj):
+@pytest.mark.parametrize("init", sorted(smo.INITS))
+@pytest.mark.parametrize("kind, scheme", [c for c in CASES if c[1] == "implicit"] + [CASES[-1]])
+def test_implicit_and_kalman_random_gains_every_init(traj, kind, scheme, init):
+    """The implicit FOSMO/SOSMO and the Kalman filter: random per-wheel gains with
+    diverging settings, each init. The implicit FOSMO's divergers (lambda2 = 1e9, a
+    wrong-signed lambda3) diverge from every start; the implicit SOSMO's (alpha = beta =
+    1e12, no filter) and the Kalman filter's (near-deadbeat) only from the paper's
+    (omega_hat(0) = 0), since both are deadbeat, not unstable, from a good start."""
+    rng = np.random.default_rng({"fosmo": 13, "sosmo": 6, "kalman": 21}[kind])
+    diverge = (3, 30) if kind == "fosmo" else (7,)
+    g = random_gains(kind, scheme, rng, 37, traj, diverge)
+    rec = [0, 3, 7, 17, 30, 36]
+    a, b = both(traj, g, init=init, scheme=scheme, record=rec)
+    assert_same(a, b)
+    m = a.metrics
+    diverged = m.groupby("setting")["diverged"].all()
+    if kind == "fosmo" or init == "paper":
+        assert diverged[list(diverge)].all()
+        assert np.isnan(a.history["fx_hat"][-1, rec.index(diverge[0])]).all()
+    assert m["converged"].any()
+    if init != "paper":
+        assert 0 < m["events_recovered"].sum() < 3 * m["converged"].sum()
+
+
+@pytest.mark.parametrize("kind, scheme", CASES)
+def test_mismatch_and_quantised_encoder(traj, kind, scheme):
     """Observer r, J off by a few percent per wheel; a 2048-count encoder with noise."""
     rng = np.random.default_rng(2)
     enc = Encoder(counts_per_rev=2048, noise_std=1e-4, seed=3)
     mm = {"radius": [1.03, 0.98, 1.0, 1.01], "inertia": [0.9, 1.1, 1.0, 0.95]}
-    for g in (random_fosmo(rng, 9, traj), random_sosmo(rng, 9)):
-        a, b = both(traj, g, mismatch=mm, encoder=enc, record=[1, 8], init="finite-difference")
-        assert_same(a, b)
+    g = random_gains(kind, scheme, rng, 9, traj)
+    a, b = both(
+        traj, g, mismatch=mm, encoder=enc, record=[1, 8], init="finite-difference", scheme=scheme
+    )
+    assert_same(a, b)
+    assert a.metrics["converged"].any()
 
 
-@pytest.mark.parametrize("kind", ["fosmo", "sosmo"])
-def test_single_setting_and_blocks(traj, kind):
+@pytest.mark.parametrize("kind, scheme", CASES)
+def test_single_setting_and_blocks(traj, kind, scheme):
     """B = 1, and B just above one block (a partial last block of lanes)."""
     from smo import kernel
 
     rng = np.random.default_rng(8)
     for B in (1, kernel.BLOCK + 3):
-        g = random_fosmo(rng, B, traj) if kind == "fosmo" else random_sosmo(rng, B)
+        g = random_gains(kind, scheme, rng, B, traj)
         rec = [0] if B == 1 else [0, kernel.BLOCK - 1, kernel.BLOCK, B - 1]
-        a, b = both(traj, g, record=rec)
+        a, b = both(traj, g, record=rec, scheme=scheme)
         assert_same(a, b)
 
 

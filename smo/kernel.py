@@ -46,13 +46,15 @@ Compile time: the driver is compiled per observer on its first use and cached on
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import dataclasses
+import itertools
 import math
 from typing import Any
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from numba.extending import overload
 
 from .fosmo import FOSMOParams
@@ -61,7 +63,7 @@ from .kalman import KalmanParams
 from .sosmo import SOSMOParams
 from .sosmo_implicit import SOSMOImplicitParams
 
-__all__ = ["CORES", "Core", "register", "run", "max_threads", "BLOCK"]
+__all__ = ["CORES", "Core", "register", "run", "ready", "signature", "pack", "max_threads", "BLOCK"]
 
 #: settings per block (one wheel): the block's lane state stays in the L1 cache
 BLOCK = 128
@@ -209,11 +211,55 @@ class Core:
         return self.packed(*(_plain(getattr(p, f)) for f in self.packed._fields))
 
 
-def _plain(v: Any) -> Any:
-    """A C-contiguous writeable array (no copy when it is one), or a float."""
+def _plain(v: Any, dtype: Any = None) -> Any:
+    """A C-contiguous writeable array (no copy when it is one), or a float: one numba type
+    per argument, so one compilation per core (a read-only or strided view would be
+    another type, hence another compilation of the whole driver)."""
     if isinstance(v, np.ndarray):
-        return np.require(v, requirements=("C", "W"))
+        return np.require(v, dtype=dtype, requirements=("C", "W"))
     return float(v)
+
+
+def pack(p: Any) -> Any:
+    """``p`` (a registered parameter dataclass) as its core's namedtuple."""
+    return CORES[type(p)].pack(p)
+
+
+def _arg_types() -> tuple[Any, ...]:
+    """numba types of :func:`_drive`'s arguments after ``p``, as :func:`run` passes them."""
+    f8, i8 = numba.types.float64, numba.types.int64
+
+    def arr(dtype: Any, ndim: int) -> Any:
+        return numba.types.Array(dtype, ndim, "C")
+
+    arrays = ((f8, 3), (f8, 3), (f8, 2), (f8, 2), (i8, 1), (f8, 1), (i8, 1), (i8, 2))
+    arrays += ((f8, 4), (f8, 3), (i8, 3), (i8, 3))
+    return tuple(arr(d, n) for d, n in arrays) + (i8, i8)
+
+
+def signature(p: Any) -> tuple[Any, ...]:
+    """The numba signature :func:`run` calls the driver with for parameters ``p``."""
+    return (numba.typeof(pack(p)),) + _arg_types()
+
+
+def ready(p: Any) -> bool:
+    """Whether the driver for ``p``'s core runs without compiling: compiled in this
+    process, or in numba's on-disk cache for this source and CPU (then the first call
+    only loads it, ~0.5 s with numba's start-up).
+
+    The cache is probed through numba's index file (``Cache._index_key`` and
+    ``_cache_file._load_index``, internals of numba 0.61-0.6x); if they change, this
+    says False and ``backend="auto"`` only compiles later than it could.
+    """
+    sig = signature(p)
+    if sig in _drive.overloads:
+        return True
+    try:
+        cache = _drive._cache
+        key = cache._index_key(sig, _drive.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - numba internals moved: treat as not cached
+        return False
 
 
 #: compiled cores by parameter dataclass
@@ -269,9 +315,14 @@ def _ov_force(p, w, b, s2):
 _ROWS = 16
 
 
-@njit(parallel=True, cache=True)
-def _drive(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov):  # pragma: no cover
-    """Walk every lane through time once: observer, histories, streaming metrics.
+@njit(nogil=True, cache=True)
+def _drive(
+    p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, lo, hi
+):  # pragma: no cover
+    """Walk the lanes of blocks ``lo .. hi - 1`` through time once: observer, histories,
+    streaming metrics. Blocks are numbered wheel-major: block ``i`` holds settings
+    ``(i % nblk) * BLOCK ..`` of wheel ``i // nblk`` (``nblk`` blocks per wheel). Runs
+    without the GIL: :func:`run` gives blocks to threads.
 
     Parameters
     ----------
@@ -289,17 +340,18 @@ def _drive(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov):  # pr
         once converged), ``[e^2, et^2]`` from ``k_window``, and ``(omega_hat - omega)^2``
     acci : (3, 4, B) out ``[conv, div_idx, last out-of-band sample]`` (-1: none)
     recov : (n_ev, 4, B) out: recovery sample of each event (-1: not recovered)
+    lo, hi : first and past-the-last block
     """
     B = x0.shape[2]
     nblk = (B + BLOCK - 1) // BLOCK
-    for blk in prange(4 * nblk):
+    for blk in range(lo, hi):
         w = blk // nblk
         b0 = (blk % nblk) * BLOCK
         n = min(BLOCK, B - b0)
         _block(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(nogil=True, cache=True, error_model="numpy")
 def _block(
     p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n
 ):  # pragma: no cover
@@ -454,6 +506,11 @@ def _block(
 # -- Python side ---------------------------------------------------------------------
 
 
+def n_blocks(B: int) -> int:
+    """Blocks per wheel for ``B`` settings (as :func:`_drive` counts them)."""
+    return (B + BLOCK - 1) // BLOCK
+
+
 def max_threads() -> int:
     """Threads numba may use (``NUMBA_NUM_THREADS``, default: the CPU count)."""
     return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
@@ -486,19 +543,45 @@ def run(
     recov : ndarray, shape (n_events, 4, B)
         Recovery sample per event (-1: not recovered).
     """
-    core = CORES[type(p)]
     B = x0.shape[2]
+    if hist.dtype != np.float64 or not (hist.flags.c_contiguous and hist.flags.writeable):
+        raise ValueError("hist must be a writeable C-contiguous float64 array")
     accf = np.empty((5, 4, B))
     acci = np.empty((3, 4, B), dtype=np.int64)
     recov = np.full((ev.shape[0], 4, B), -1, dtype=np.int64)
-    args = (core.pack(p), x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov)
-    if threads is None:
-        _drive(*args)
-    else:
-        old = numba.get_num_threads()
-        numba.set_num_threads(int(threads))
-        try:
-            _drive(*args)
-        finally:
-            numba.set_num_threads(old)
+    inputs = [_plain(a, np.float64) for a in (x0, sig, y, wc)]
+    inputs += [_plain(ints, np.int64), _plain(lp, np.float64)]
+    inputs += [_plain(ev, np.int64), _plain(rec, np.int64)]
+    args = (pack(p), *inputs, hist, accf, acci, recov)
+    total = 4 * n_blocks(B)
+    nt = min(int(threads) if threads is not None else max_threads(), total)
+    if nt <= 1:
+        _drive(*args, 0, total)
+        return accf, acci, recov
+    _drive(*args, 0, 0)  # no block: compiles or loads the driver here, not in a worker
+    # dynamic schedule: each thread takes the next block (a dispatch costs ~2 us, a block
+    # of 128 lanes x 1e4 samples ~2 ms), so a thread slowed by other load takes fewer
+    nxt = itertools.count()
+
+    def work() -> None:
+        while (i := next(nxt)) < total:
+            _drive(*args, i, i + 1)
+
+    futures = [_pool().submit(work) for _ in range(nt - 1)]
+    work()
+    for f in futures:
+        f.result()
     return accf, acci, recov
+
+
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    """The worker threads of :func:`run` (created on first use, :func:`max_threads` - 1)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = concurrent.futures.ThreadPoolExecutor(
+            max(1, max_threads() - 1), thread_name_prefix="smo-kernel"
+        )
+    return _POOL

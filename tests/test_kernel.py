@@ -12,6 +12,8 @@ chaotic lanes would part by rounding; this test would then fail loudly on the hi
 check rather than pass on a weaker one.
 """
 
+import importlib
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -244,12 +246,72 @@ def test_kernel_equals_evaluate(traj):
     assert res.metrics["n_events"].iloc[0] >= 2
 
 
-def test_auto_picks_numba(traj):
+OBSERVE = importlib.import_module("smo.observe")  # the module (smo.observe is the function)
+
+
+def test_auto_picks_a_ready_kernel(traj, monkeypatch):
+    monkeypatch.delenv("SMO_TUNE_BACKEND", raising=False)
     g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
+    smo.observe(traj, g, backend="numba")  # compiled in this process from here on
     res = smo.observe(traj, g)
     assert res.options["backend"] == "numba"
     res = smo.observe(traj, g, backend="numpy")
     assert res.options["backend"] == "numpy" and res.options["threads"] is None
+
+
+def test_auto_runs_numpy_until_compiling_pays(traj, monkeypatch):
+    """A kernel neither compiled nor cached: NumPy until the NumPy work of this process for
+    that (observer, scheme), this call included, reaches AUTO_COMPILE_AFTER; per case."""
+    from smo import kernel
+
+    monkeypatch.delenv("SMO_TUNE_BACKEND", raising=False)
+    monkeypatch.setattr(kernel, "ready", lambda p: False)
+    monkeypatch.setattr(OBSERVE, "_NUMPY_WORK", {})
+    B = 3
+    work = traj.n * (4 * B + OBSERVE.NUMPY_SAMPLE_COST)  # one call's NumPy work
+    monkeypatch.setattr(OBSERVE, "AUTO_COMPILE_AFTER", 2.5 * work)
+    g = random_sosmo(np.random.default_rng(1), B)
+    ran = [smo.observe(traj, g).options["backend"] for _ in range(4)]
+    assert ran == ["numpy", "numpy", "numba", "numba"]
+    assert smo.observe(traj, g, scheme="implicit").options["backend"] == "numpy"  # own count
+    monkeypatch.setattr(OBSERVE, "AUTO_COMPILE_AFTER", 0.5 * work)  # one call pays alone
+    assert smo.observe(traj, random_kalman(np.random.default_rng(1), B)).options["backend"] == (
+        "numba"
+    )
+
+
+def test_backend_from_environment(traj, monkeypatch):
+    """$SMO_TUNE_BACKEND steers backend="auto" only; an explicit backend wins."""
+    g = smo.FOSMOGains(lambda1=3.0, lambda2=150.0, lambda3=-4000.0)
+    for env, want in (("numpy", "numpy"), ("NUMBA", "numba"), ("", "numba")):
+        monkeypatch.setenv("SMO_TUNE_BACKEND", env)
+        smo.observe(traj, g, backend="numba")  # compiled: "auto" then picks numba
+        assert smo.observe(traj, g).options["backend"] == want
+    monkeypatch.setenv("SMO_TUNE_BACKEND", "numpy")
+    assert smo.observe(traj, g, backend="numba").options["backend"] == "numba"
+    monkeypatch.setenv("SMO_TUNE_BACKEND", "cuda")
+    with pytest.raises(InputError, match=r"\$SMO_TUNE_BACKEND='cuda' unknown; valid: auto, numba"):
+        smo.observe(traj, g)
+
+
+def test_one_compilation_per_core(traj):
+    """Read-only, strided or B = 1 inputs reach the driver as the one numba type per core:
+    kernel.ready() knows the signature a run compiles, and each core has one."""
+    from smo import kernel
+
+    rng = np.random.default_rng(3)
+    view = traj.replace(phi=np.asfortranarray(traj.phi))
+    view.phi.setflags(write=False)
+    for kind, scheme in CASES:
+        for B in (1, 2):
+            g = random_gains(kind, scheme, rng, B, traj)
+            smo.observe(view if B == 1 else traj, g, scheme=scheme, backend="numba")
+        U = -traj.radius / traj.inertia
+        p = OBSERVE._CORES[(kind, scheme)].prescale(g.take([0]), U, traj.dt, 1)
+        assert kernel.ready(p)
+        packed = kernel.CORES[type(p)].packed
+        sigs = [s for s in kernel._drive.signatures if s[0].instance_class is packed]
+        assert sigs == [kernel.signature(p)]
 
 
 @pytest.mark.parametrize(

@@ -140,7 +140,14 @@ def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - com
 @njit(inline="always")
 def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
     """Implicit super-twisting step (projection and the root without cancellation), the
-    op order of :mod:`smo.sosmo_implicit`."""
+    op order of :mod:`smo.sosmo_implicit`, with one division instead of two.
+
+    Of ``s = p / c`` and ``rho = 2|u| / (b_alpha + sqrt(...))`` a lane needs one: on the
+    sliding set (``u = v - p = +0``) ``rho = +0 / (b_alpha + b_alpha) = +0`` (NaN only
+    if ``b_alpha = 0``), off it ``p = +-c`` exactly and ``s = +-1``
+    (``copysign(1, p) + (p - p)``, NaN for a NaN ``p``). So the lane divides once, the
+    quotient it needs; every value equals the NumPy path's bit for bit. (The divider is
+    the bottleneck: ~1.2 ns per float64 division on the reference machine.)"""
     c = p.c[w, b]
     nc = p.neg_c[w, b]
     ba = p.b_alpha[w, b]
@@ -149,9 +156,12 @@ def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - co
     pr = nc if v < nc else v
     pr = c if pr > c else pr
     u = v - pr
-    sg = pr / c
     m = abs(u)
-    rho = (m + m) / (ba + math.sqrt(p.b_alpha2[w, b] + m * 4.0))
+    root = math.sqrt(p.b_alpha2[w, b] + m * 4.0)
+    sliding = u == 0.0
+    q = (pr if sliding else m + m) / (c if sliding else ba + root)
+    sg = q if sliding else math.copysign(1.0, pr) + (pr - pr)
+    rho = (0.0 if ba > 0.0 else math.nan) if sliding else q
     return (
         math.copysign(rho * rho, u),
         wv - p.Bbt[0, w, b] * sg,

@@ -1,23 +1,30 @@
 """Throughput of the observers: ns per lane-step, compiled vs NumPy vs a naive loop.
 
 A *lane-step* is one wheel of one gain setting advanced by one sample. For B settings
-(4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured in one run:
+(4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured in one run,
+for FOSMO and SOSMO (forward Euler), their implicit schemes and the Kalman filter:
 
 * ``numba 1t`` / ``numba 2t``: the whole :func:`smo.observe` call on the compiled backend
   (``backend="numba"``, ``threads=1`` / ``2``): set-up, the one-pass kernel (stepping and
   every streaming metric), the metrics frame;
 * ``numpy``: the whole call on the NumPy reference path (``backend="numpy"``);
-* ``core``: the NumPy observer stepping alone (``smo.fosmo.run`` / ``smo.sosmo.run`` over
+* ``core``: the NumPy observer stepping alone (the core module's ``run`` over
   cache-sized chunks, no metrics);
 * ``naive``: a textbook per-setting NumPy loop (``(4,)`` arrays, ``np.sign``, one setting
-  at a time), measured on a few settings (its cost per lane-step does not depend on B).
+  at a time), measured on a few settings (its cost per lane-step does not depend on B);
+  for the forward-Euler FOSMO and SOSMO only.
+
+The Kalman filter's steady-state gains (one Riccati solve per distinct setting, memoised)
+are solved before its timings: they are set-up, not stepping.
 
 Best of ``--repeat`` runs for B <= 1024 (one run above), the variants alternating inside
 each row so that a change of machine load (it is shared) hits all of them; the targets
-are judged on ratios taken in the same run. Peak extra memory of ``observe`` at the
-largest B by ``tracemalloc`` (NumPy allocations; the kernel's own per-block lane state,
-a few kB per block in flight, is not traced). The first call (compile or load of the
-on-disk cache) is timed separately. Usage::
+are judged on ratios taken in the same run, and the load average is printed. Peak extra
+memory of ``observe`` at the largest B by ``tracemalloc`` (NumPy allocations; the
+kernel's own per-block lane state, 16 kB per block in flight, is not traced). Compile
+and cache-load times of the kernel are measured in two child processes sharing a fresh
+``NUMBA_CACHE_DIR`` (the first compiles every core, the second loads them), so the
+project's own cache is left alone. Usage::
 
     .venv/bin/python benchmarks/bench_observe.py            # B up to 4096, N = 1e4
     .venv/bin/python benchmarks/bench_observe.py --quick    # smoke run
@@ -26,22 +33,45 @@ on-disk cache) is timed separately. Usage::
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 import smo
 from models.synthetic import synthetic
-from smo import fosmo, sosmo
+from smo import fosmo, fosmo_implicit, kalman, sosmo, sosmo_implicit
 from smo.streaming import chunk_size
 
+ROOT = Path(__file__).resolve().parents[1]
 TARGET_NS = 1.5  # whole observe(), numba, 1 thread, B = 1024, float64
 TARGET_SPEEDUP = 1000.0  # against the naive per-setting loop
 TARGET_THREADS = 1.7  # 2 threads vs 1
 TARGET_MB = 200.0  # peak memory at B = 4096
+TARGET_IMPLICIT = 1.5  # implicit scheme vs forward Euler, per lane-step, same backend
+
+#: benchmarked cases: label -> (observer, scheme)
+CASES: dict[str, tuple[str, str]] = {
+    "fosmo": ("fosmo", "euler"),
+    "sosmo": ("sosmo", "euler"),
+    "fosmo-implicit": ("fosmo", "implicit"),
+    "sosmo-implicit": ("sosmo", "implicit"),
+    "kalman": ("kalman", "euler"),
+}
+CORE_MODULES = {
+    ("fosmo", "euler"): fosmo,
+    ("sosmo", "euler"): sosmo,
+    ("fosmo", "implicit"): fosmo_implicit,
+    ("sosmo", "implicit"): sosmo_implicit,
+    ("kalman", "euler"): kalman,
+}
 
 
 def make_traj(n: int, dt: float = 1e-3):
@@ -50,13 +80,15 @@ def make_traj(n: int, dt: float = 1e-3):
 
 
 def make_gains(kind: str, B: int, traj, seed: int = 0):
-    """B random, sane gain settings of one observer."""
+    """B random, sane gain settings of one observer (the same for both schemes)."""
     rng = np.random.default_rng(seed)
     if kind == "fosmo":
         U = -traj.radius / traj.inertia
         return smo.FOSMOGains.from_damping(
             rng.uniform(2, 6, (B, 1)), rng.uniform(100, 300, (B, 1)), rng.uniform(0.7, 2, (B, 1)), U
         )
+    if kind == "kalman":
+        return smo.KalmanGains(q=10.0 ** rng.uniform(4, 7, (B, 1)), r=1e-9)
     return smo.SOSMOGains(
         alpha=rng.uniform(10, 40, (B, 1)), beta=rng.uniform(200, 400, (B, 1)), tau=0.05
     )
@@ -72,10 +104,10 @@ def best_of(fn, repeat: int) -> float:
     return best
 
 
-def time_observe(traj, gains, repeat: int, backend: str = "numpy", threads=None) -> float:
-    """ns per lane-step of the full ``smo.observe`` call on one backend."""
-    kw = {"init": "finite-difference", "backend": backend, "threads": threads}
-    s = best_of(lambda: smo.observe(traj, gains, **kw), repeat)
+def time_observe(traj, gains, scheme: str, backend: str = "numpy", threads=None) -> float:
+    """ns per lane-step of one full ``smo.observe`` call on one backend."""
+    kw = {"init": "finite-difference", "backend": backend, "threads": threads, "scheme": scheme}
+    s = best_of(lambda: smo.observe(traj, gains, **kw), 1)
     return s / (4 * gains.n_settings * traj.n) * 1e9
 
 
@@ -88,21 +120,44 @@ def numba_threads() -> int:
     return kernel.max_threads()
 
 
-def first_call(traj) -> dict[str, float]:
-    """Wall time [s] of the first compiled call per observer in this process (disk-cache
-    load, or compile when the cache is cold)."""
+_FIRST_CALL = """
+import json, sys, time
+t0 = time.perf_counter()
+import smo
+from models.synthetic import synthetic
+sys.path.insert(0, {bench!r})
+from bench_observe import CASES, make_gains
+traj = synthetic("sine", duration=0.6, dt=1e-3, fx=300.0, fx_offset=100.0, freq=1.0)
+smo.observe(traj, make_gains("fosmo", 2, traj), backend="numpy")  # imports
+out = {{"import": time.perf_counter() - t0}}
+for label, (kind, scheme) in CASES.items():
+    t = time.perf_counter()
+    smo.observe(traj, make_gains(kind, 2, traj), scheme=scheme, backend="numba")
+    out[label] = time.perf_counter() - t
+print(json.dumps(out))
+"""
+
+
+def first_calls() -> dict[str, dict[str, float]]:
+    """Wall time [s] of the first compiled call per case in a fresh process: ``compile``
+    with an empty ``NUMBA_CACHE_DIR``, ``load`` from the cache that run wrote (the first
+    case of each includes numba's own start-up)."""
+    code = _FIRST_CALL.format(bench=str(Path(__file__).parent))
     out = {}
-    for kind in ("fosmo", "sosmo"):
-        t0 = time.perf_counter()
-        smo.observe(traj.slice(0, 600), make_gains(kind, 2, traj), backend="numba")
-        out[kind] = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "NUMBA_CACHE_DIR": d, "PYTHONPATH": str(ROOT)}
+        for what in ("compile", "load"):
+            r = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            )
+            out[what] = json.loads(r.stdout.strip().splitlines()[-1])
     return out
 
 
-def time_core(traj, gains, repeat: int) -> float:
-    """ns per lane-step of the stepping alone, chunked as ``observe`` does."""
+def time_core(traj, gains, kind: str, scheme: str, repeat: int) -> float:
+    """ns per lane-step of the NumPy stepping alone, chunked as ``observe`` does."""
     B = gains.n_settings
-    core = fosmo if gains.kind == "fosmo" else sosmo
+    core = CORE_MODULES[(kind, scheme)]
     U = -traj.radius / traj.inertia
     C = chunk_size(None, 4 * B, 500)
     inp = np.zeros((traj.n - 1, 2, 4, 1))
@@ -157,58 +212,74 @@ def time_naive(traj, gains, n_settings: int, repeat: int) -> float:
     return s / (4 * k * traj.n) * 1e9
 
 
-def peak_memory(traj, gains, backend: str) -> float:
+def peak_memory(traj, gains, scheme: str, backend: str) -> float:
     """Peak memory traced during ``observe`` [MB] (trajectory allocated before)."""
     tracemalloc.start()
     tracemalloc.reset_peak()
-    smo.observe(traj, gains, backend=backend)
+    smo.observe(traj, gains, backend=backend, scheme=scheme)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return peak / 1e6
 
 
 def run(
-    Bs: Sequence[int], n: int, n_naive: int, repeat: int, mem: bool = True
-) -> list[dict[str, float]]:
-    """Measure every B and observer; returns one dict per row."""
+    Bs: Sequence[int],
+    n: int,
+    n_naive: int,
+    repeat: int,
+    cases: Sequence[str] = tuple(CASES),
+    mem: bool = True,
+) -> list[dict]:
+    """Measure every case and B; returns one dict per row."""
     traj = make_traj(n)
     traj_naive = make_traj(n_naive)
-    smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj), backend="numpy")  # imports
     nt = numba_threads()
-    rows: list[dict] = []
+    rows: list[dict] = [{"load_before": os.getloadavg()[0]}]
     if nt:
-        rows.append({"first_call_s": first_call(traj)})
-    for kind in ("fosmo", "sosmo"):
+        rows.append({"first_call_s": first_calls()})
+        for label in cases:  # compile or load outside the timings
+            kind, scheme = CASES[label]
+            g = make_gains(kind, 2, traj)
+            smo.observe(traj.slice(0, 600), g, backend="numba", scheme=scheme)
+    smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj), backend="numpy")  # imports
+    for label in cases:
+        kind, scheme = CASES[label]
+        naive = scheme == "euler" and kind != "kalman"
         g_naive = make_gains(kind, 2, traj_naive)
         for B in Bs:
             g = make_gains(kind, B, traj)
+            if kind == "kalman":  # solve (and memoise) the Riccati gains outside the timing
+                kalman.prescale(g, -traj.radius / traj.inertia, traj.dt, B)
             rep = repeat if B <= 1024 else 1
-            t: dict[str, list[float]] = {"numba1": [], "numba2": [], "numpy": [], "core": []}
+            t: dict[str, list[float]] = {k: [] for k in ("numba1", "numba2", "numpy", "core")}
             t["naive"] = []
             for _ in range(rep):  # alternate: a change of machine load hits every variant
                 if nt:
-                    t["numba1"].append(time_observe(traj, g, 1, "numba", 1))
+                    t["numba1"].append(time_observe(traj, g, scheme, "numba", 1))
                     if nt >= 2:
-                        t["numba2"].append(time_observe(traj, g, 1, "numba", 2))
-                t["numpy"].append(time_observe(traj, g, 1, "numpy"))
-                t["core"].append(time_core(traj, g, 1))
-                t["naive"].append(time_naive(traj_naive, g_naive, 2, 1))
-            row = {"observer": kind, "B": B}
+                        t["numba2"].append(time_observe(traj, g, scheme, "numba", 2))
+                t["numpy"].append(time_observe(traj, g, scheme, "numpy"))
+                t["core"].append(time_core(traj, g, kind, scheme, 1))
+                if naive:
+                    t["naive"].append(time_naive(traj_naive, g_naive, 2, 1))
+            row = {"observer": label, "B": B}
             row.update({f"{k}_ns": min(v) if v else float("nan") for k, v in t.items()})
             rows.append(row)
     if mem:
         big = max(Bs)
-        for kind in ("fosmo", "sosmo"):
-            g = make_gains(kind, big, traj)
+        for label in cases:
+            kind, scheme = CASES[label]
+            g = make_gains(kind, big, traj)  # (Kalman gains memoised by the timing rows)
             for backend in ("numba", "numpy") if nt else ("numpy",):
                 rows.append(
                     {
-                        "observer": kind,
+                        "observer": label,
                         "B": big,
                         "backend": backend,
-                        "peak_mb": peak_memory(traj, g, backend),
+                        "peak_mb": peak_memory(traj, g, scheme, backend),
                     }
                 )
+    rows.append({"load_after": os.getloadavg()[0]})
     return rows
 
 
@@ -216,51 +287,69 @@ def _met(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
-def report(rows: list[dict[str, float]], n: int) -> str:
+def _rows(rows: list[dict], key: str) -> list[dict]:
+    return [r for r in rows if key in r]
+
+
+def report(rows: list[dict], n: int) -> str:
     """The printed table with ratios and where each figure stands against the targets."""
     lines = []
-    for r in rows:
-        if "first_call_s" in r:
-            fc = r["first_call_s"]
+    load = [r[k] for r in rows for k in ("load_before", "load_after") if k in r]
+    for r in _rows(rows, "first_call_s"):
+        fc = r["first_call_s"]
+        for what in ("compile", "load"):
             lines.append(
-                "first compiled call in this process (disk-cache load, or compile if cold): "
-                + ", ".join(f"{k} {v:.2f} s" for k, v in fc.items())
+                f"first compiled call per case, fresh process, {what} "
+                f"({'empty' if what == 'compile' else 'warm'} numba cache; the first case "
+                "includes numba's start-up): "
+                + ", ".join(f"{k} {v:.2f} s" for k, v in fc[what].items() if k != "import")
             )
     lines += [
         f"N = {n} samples, float64, wall ns per lane-step (lane = one wheel of one setting); "
-        "the machine is shared: absolute figures are noisy, ratios are from the same run",
-        f"{'observer':8s} {'B':>5s} {'numba 1t':>9s} {'numba 2t':>9s} {'numpy':>8s} "
+        f"the machine is shared (load average {' -> '.join(f'{x:.1f}' for x in load)} on "
+        f"{os.cpu_count()} cores): absolute figures are noisy, ratios are from the same run",
+        f"{'observer':15s} {'B':>5s} {'numba 1t':>9s} {'numba 2t':>9s} {'numpy':>8s} "
         f"{'core':>7s} {'naive':>8s} {'2t/1t':>6s} {'numpy/nb':>8s} {'naive/nb':>9s}",
     ]
-    for r in rows:
-        if "numpy_ns" not in r:
-            continue
+    for r in _rows(rows, "numpy_ns"):
         n1, n2 = r["numba1_ns"], r["numba2_ns"]
         lines.append(
-            f"{r['observer']:8s} {r['B']:5d} {n1:9.2f} {n2:9.2f} {r['numpy_ns']:8.2f} "
+            f"{r['observer']:15s} {r['B']:5d} {n1:9.2f} {n2:9.2f} {r['numpy_ns']:8.2f} "
             f"{r['core_ns']:7.2f} {r['naive_ns']:8.1f} {n1 / n2:6.2f} "
             f"{r['numpy_ns'] / n1:8.1f} {r['naive_ns'] / n1:9.0f}"
         )
-    lines.append("")
-    for r in rows:
-        if r.get("B") == 1024 and "numpy_ns" in r:
-            n1, n2, nv = r["numba1_ns"], r["numba2_ns"], r["naive_ns"]
-            lines.append(
-                f"target B=1024 {r['observer']}: numba 1 thread {n1:.2f} ns/lane-step "
-                f"(<= {TARGET_NS:g}: {_met(n1 <= TARGET_NS)}); {nv / n1:.0f}x the naive loop "
-                f"(>= {TARGET_SPEEDUP:g}x: {_met(nv / n1 >= TARGET_SPEEDUP)}); 2 threads "
-                f"{n1 / n2:.2f}x 1 thread (>= {TARGET_THREADS:g}x: "
-                f"{_met(n1 / n2 >= TARGET_THREADS)}); NumPy path {r['numpy_ns']:.1f} ns "
-                f"({r['numpy_ns'] / n1:.0f}x slower)"
+    lines += ["", "targets (issue 9), B = 1024:"]
+    at = {r["observer"]: r for r in _rows(rows, "numpy_ns") if r["B"] == 1024}
+    for label, r in at.items():
+        n1, n2, nv = r["numba1_ns"], r["numba2_ns"], r["naive_ns"]
+        parts = [
+            f"numba 1 thread {n1:.2f} ns/lane-step (<= {TARGET_NS:g}: {_met(n1 <= TARGET_NS)})",
+            f"2 threads {n1 / n2:.2f}x 1 thread (>= {TARGET_THREADS:g}x: "
+            f"{_met(n1 / n2 >= TARGET_THREADS)})",
+        ]
+        if np.isfinite(nv):
+            parts.append(
+                f"{nv / n1:.0f}x the naive loop (>= {TARGET_SPEEDUP:g}x: "
+                f"{_met(nv / n1 >= TARGET_SPEEDUP)})"
             )
-    for r in rows:
-        if "peak_mb" in r:
-            lines.append(
-                f"peak memory of observe, {r['observer']}, {r['backend']}, B={r['B']}, "
-                f"N={n}: {r['peak_mb']:.0f} MB (one (N, B, 4) float64 history would be "
-                f"{r['B'] * 4 * n * 8 / 1e6:.0f} MB; target < {TARGET_MB:g} MB: "
-                f"{_met(r['peak_mb'] < TARGET_MB)})"
+        kind, scheme = CASES[label]
+        euler = at.get(kind)
+        if scheme == "implicit" and euler is not None:
+            rn, rp = n1 / euler["numba1_ns"], r["numpy_ns"] / euler["numpy_ns"]
+            parts.append(
+                f"vs {kind} (euler) {rn:.2f}x on numba, {rp:.2f}x on NumPy (<= "
+                f"{TARGET_IMPLICIT:g}x: {_met(rn <= TARGET_IMPLICIT)}, "
+                f"{_met(rp <= TARGET_IMPLICIT)})"
             )
+        parts.append(f"NumPy path {r['numpy_ns']:.1f} ns ({r['numpy_ns'] / n1:.0f}x slower)")
+        lines.append(f"  {label}: " + "; ".join(parts))
+    for r in _rows(rows, "peak_mb"):
+        lines.append(
+            f"  peak memory of observe, {r['observer']}, {r['backend']}, B={r['B']}, N={n}: "
+            f"{r['peak_mb']:.0f} MB (one (N, B, 4) float64 history would be "
+            f"{r['B'] * 4 * n * 8 / 1e6:.0f} MB; < {TARGET_MB:g} MB: "
+            f"{_met(r['peak_mb'] < TARGET_MB)})"
+        )
     return "\n".join(lines)
 
 
@@ -268,12 +357,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small smoke run")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument(
+        "--cases", default=",".join(CASES), help=f"comma-separated subset of {', '.join(CASES)}"
+    )
     a = ap.parse_args(argv)
+    cases = [c for c in a.cases.split(",") if c]
+    bad = [c for c in cases if c not in CASES]
+    if bad:
+        ap.error(f"unknown case(s) {', '.join(bad)}; valid: {', '.join(CASES)}")
     if a.quick:
         Bs, n, n_naive, repeat = (1, 64, 1024), 2001, 301, 1
     else:
         Bs, n, n_naive, repeat = (1, 64, 256, 1024, 4096), 10001, 2001, a.repeat
-    rows = run(Bs, n, n_naive, repeat)
+    rows = run(Bs, n, n_naive, repeat, cases)
     print(report(rows, n))
     return 0
 

@@ -14,14 +14,22 @@ Paths measured in the same run (same scenarios, NSGA-II, journal file storage):
   ``smo.observe`` call per scenario and trial), the same constraints;
 * breakdown rows: the batched loop on in-memory storage and on Optuna's stock journal
   backend, and, inside the smo-tune run, the time spent in the batched objective vs in
-  Optuna and the storage, to show where the time goes.
+  Optuna and the storage, to show where the time goes;
+* backends: the rows above run on ``--backend`` (default ``numba``, the compiled kernel);
+  the persisted smo-tune study is run again on every other backend of ``--compare``
+  (default ``numpy``, the reference path the tuning ran on before the kernel), selected
+  through ``$SMO_TUNE_BACKEND`` (what ``observe(backend="auto")`` honours), so the tuning
+  code is unchanged. Each backend is warmed up (compiled or loaded) before it is timed.
 
-Targets (issue 4): batched persisted 2000-trial study <= 60 s; >= 20x the naive trials/s.
+Targets: issue 4, batched persisted 2000-trial study <= 60 s and >= 20x the naive
+trials/s; issue 9, the compiled backend >= 2x the NumPy backend's trials/s on it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import tempfile
 import time
@@ -32,6 +40,20 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+
+@contextlib.contextmanager
+def backend(name: str):
+    """``smo.observe(backend="auto")`` runs ``name`` inside (via ``$SMO_TUNE_BACKEND``)."""
+    old = os.environ.get("SMO_TUNE_BACKEND")
+    os.environ["SMO_TUNE_BACKEND"] = name
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["SMO_TUNE_BACKEND"]
+        else:
+            os.environ["SMO_TUNE_BACKEND"] = old
 
 
 def scenarios(quick: bool) -> dict:
@@ -140,7 +162,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--naive-trials", type=int, default=None, help="naive loop size (60)")
     ap.add_argument("--batch", type=int, default=100, help="trials per batch (100, the default)")
     ap.add_argument("--observer", default="fosmo", choices=("fosmo", "sosmo"))
+    ap.add_argument(
+        "--backend", default="numba", choices=("numba", "numpy"), help="observe backend (numba)"
+    )
+    ap.add_argument(
+        "--compare", default="numpy", help="other backends for the persisted study (numpy; '')"
+    )
     args = ap.parse_args(argv)
+    others = [b for b in args.compare.split(",") if b and b != args.backend]
+    bad = [b for b in others if b not in ("numba", "numpy")]
+    if bad:
+        ap.error(f"unknown backend(s) {', '.join(bad)}; valid: numba, numpy")
     warnings.filterwarnings("ignore")
     import optuna
 
@@ -151,16 +183,18 @@ def main(argv: list[str] | None = None) -> int:
     samples = sum(t.n for t in trajs.values())
     print(
         f"scenarios: {', '.join(trajs)} ({samples} samples in all); observer "
-        f"{args.observer}; batch {args.batch}; NSGA-II"
+        f"{args.observer}; batch {args.batch}; NSGA-II; observe backend {args.backend}"
     )
     from tuning.objective import Evaluator
     from tuning.space import SearchSpace
 
     space = SearchSpace.default(args.observer)
-    Evaluator(space, trajs)(space.sample_random(2, seed=0))  # warm-up: imports, caches
+    for b in [args.backend, *others]:
+        with backend(b):  # warm-up: imports, caches, the kernel compiled or loaded
+            Evaluator(space, trajs)(space.sample_random(2, seed=0))
     rows = []
     kw = dict(batch=args.batch, observer=args.observer)
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, backend(args.backend):
         # the naive baseline is measured in two halves, before and after the batched runs,
         # so that load changes on the shared machine hit both paths alike
         half = max(1, n_naive // 2)
@@ -173,13 +207,19 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("batched ask/tell, journal file (smo-tune)", n, t_bat))
         rows.append(("  of which the batched observer", n, e_bat))
         rows.append(("  of which Optuna + storage", n, t_bat - e_bat))
+        t_other = {}
+        for b in others:
+            with backend(b):
+                t_other[b], e_other = measure_batched(trajs, n, f"{d}/batched-{b}.log", **kw)
+            rows.append((f"batched, journal file (smo-tune), backend {b}", n, t_other[b]))
+            rows.append((f"  of which the batched observer ({b})", n, e_other))
         t_naive += measure_naive(trajs, n_naive - half, f"{d}/naive2.log", observer=args.observer)
         rows.insert(0, ("naive optimize, 1 setting/call, stock journal", n_naive, t_naive))
     naive_rate = n_naive / t_naive
-    print(f"\n{'path':<48} {'trials':>7} {'s':>8} {'trials/s':>9} {'ms/trial':>9} {'vs naive':>9}")
+    print(f"\n{'path':<52} {'trials':>7} {'s':>8} {'trials/s':>9} {'ms/trial':>9} {'vs naive':>9}")
     for name, k, s in rows:
         print(
-            f"{name:<48} {k:>7} {s:>8.2f} {k / s:>9.1f} {1e3 * s / k:>9.2f} "
+            f"{name:<52} {k:>7} {s:>8.2f} {k / s:>9.1f} {1e3 * s / k:>9.2f} "
             f"{(k / s) / naive_rate:>8.1f}x"
         )
     ratio = (n / t_bat) / naive_rate
@@ -193,6 +233,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ok2 = ratio >= 20.0
     print(f"  >= 20x naive trials/s: {ratio:.1f}x -> {'met' if ok2 else 'NOT met'}")
+    for b, t in t_other.items():
+        r = t / t_bat
+        print(
+            f"  backend {args.backend} vs {b} (persisted study, trials/s): {r:.2f}x"
+            + (f" (>= 2x: {'met' if r >= 2.0 else 'NOT met'})" if b == "numpy" else "")
+        )
     opt = {
         name: (t - e) / n * 1e3
         for name, t, e in (

@@ -20,13 +20,28 @@ divergence sample. :meth:`smo.streaming.StreamingMetrics.finalize` turns them in
 metrics, as on the NumPy path.
 
 Each observer contributes only what differs, as compiled functions inlined into the
-driver: ``step`` (one forward-Euler step, the operation order of its NumPy module's
+driver: ``step`` (one step of its scheme, the operation order of its NumPy module's
 docstring, so the histories agree bit for bit) and ``force`` (force estimate from the
-state). They are picked at compile time by the type of the packed parameters (a
-namedtuple per observer, :data:`CORES`), so the driver is compiled, and cached on
-disk, once per observer, the first time that observer runs. To add a core: write its
-``step``/``force`` here (numba's cache tracks this file only) and add one
+state). Cores: FOSMO and SOSMO (forward Euler), their implicit schemes
+(:mod:`smo.fosmo_implicit`, :mod:`smo.sosmo_implicit`) and the steady-state Kalman
+predictor (:mod:`smo.kalman`). They are picked at compile time by the type of the packed
+parameters (a namedtuple per parameter dataclass, :data:`CORES`), so the driver is
+compiled, and cached on disk, once per core, the first time that core runs. To add a
+core: write its ``step``/``force`` here (numba's cache tracks this file only) and add one
 :func:`register` line.
+
+Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
+(one per core by default, a shared counter: a thread slowed by other load takes fewer
+blocks). Not ``prange``: a ``parallel=True`` driver costs ~1.5 s more to compile per
+core (measured, CPU time: 3.3 against 4.9 s) and numba's threading layer to start, for
+the same speed (2 threads vs 1 on the shared 2-core machine: 1.36-1.61x against
+1.19-1.33x with prange, same run).
+
+Types: :func:`run` hands every array over C-contiguous and writeable (a read-only ``U``
+at B = 1 or a strided angle array would each be another numba type, i.e. another
+compilation of the whole driver), so there is one signature per core
+(:func:`signature`), and :func:`ready` can tell from numba's cache index whether a call
+would compile.
 
 No ``fastmath``: IEEE semantics and the NumPy path's operation order, so results match
 it to rounding (the observer states bit for bit; the metric sums in another order).
@@ -37,10 +52,11 @@ is held at zero (the NumPy path zeroes its gains and state at the end of the chu
 its metrics are discarded by :meth:`smo.streaming.StreamingMetrics.finalize` as on the
 NumPy path, and its neighbours are untouched (lanes never interact).
 
-Compile time: the driver is compiled per observer on its first use and cached on disk
-(``smo/__pycache__/kernel.*.nbi/.nbc``); measured on the shared 2-core machine, about
-4-6 s per observer cold and 0.3 s for the first call of a process with a warm cache
-(numba's threading layer starting), then nothing.
+Compile time: measured on the shared 2-core machine (``benchmarks/bench_observe.py``
+prints it), about 2.5-4 s per core cold (the first also starts numba, ~1 s) and 0.4 s
+for the first call of a process with a warm cache (numba's start-up), then nothing.
+``observe(backend="auto")`` therefore runs NumPy for a cold core until the work would
+pay for compiling it (:data:`smo.observe.AUTO_COMPILE_AFTER`).
 """
 
 from __future__ import annotations

@@ -43,3 +43,21 @@ def chicane_pair(duration: float = 4.0) -> dict:
         "syn-60": chicane_like(60.0, duration=duration),
         "syn-80": chicane_like(80.0, duration=duration),
     }
+
+
+def brake_like(*, duration: float = 3.0, dt: float = 1e-3, t_step: float = 1.5):
+    """A force step from 150 N (rolling) to -900 N (braking) at ``t_step`` on every wheel,
+    at 60 km/h: the one force event (``meta["events"] == [t_step]``) an estimate must
+    recover from, so ``t_settle`` sees lag that the start-up alone would not."""
+    return synthetic(
+        "step",
+        duration=duration,
+        dt=dt,
+        fx=-900.0,
+        fx_offset=150.0,
+        t_step=t_step,
+        omega0=60.0 / 3.6 / RADIUS,
+        radius=RADIUS,
+        inertia=0.9,
+        fz=[3436.0, 3436.0, 2449.0, 2449.0],
+    )

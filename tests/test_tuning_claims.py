@@ -1,18 +1,17 @@
-"""What the tuner must show (issue 4), on small budgets.
+"""What the tuner must show (issue 4), on small budgets, under metrics v2.
 
 * no paper preset dominates any point of the tuned front;
-* the knee preset converges faster than every paper preset that converges at all;
+* the knee preset settles faster than every paper preset that settles at all;
 * the search's front has a larger hypervolume than a same-budget random sweep.
 
-Every trial and every paper preset runs from the study's default init, the init the
-observer's paper presets declare ("finite-difference" for FOSMO, "paper" for SOSMO), so
-the paper FOSMO presets converge and the claims are not vacuous for FOSMO. Checked in
-addition: every converging paper preset is dominated (strictly faster and smoother) by a
-point of the front. For FOSMO the knee claim does not hold: the paper presets (lambda2 /
-lambda1 = 62.5 and 125 1/s) are fast, chattering points (synthetic: 0.10 s / 2.2 N and
-0.065 s / 9.9 N); the front has faster and smoother points than both, but its knee
-(min-max normalised, tuning.pareto) sits where the chattering is 3-15x lower, at a
-longer t_conv (synthetic, 400 trials: 0.175 s, 0.64 N). It is asserted for SOSMO only.
+Every trial and every paper preset runs from the study's default init,
+``smo.DEFAULT_COMPARISON_INIT`` ("ls-slope") for both observers, from which the paper
+FOSMO presets settle, so the claims are not vacuous for FOSMO. Checked in addition: every
+settling paper preset is dominated (strictly faster and smoother) by a point of the
+front. For FOSMO the knee claim does not hold: paper-fosmo-80 (lambda2 / lambda1 = 125
+1/s) is a fast, chattering point; the front has faster and smoother points than it, but
+the knee (min-max normalised, tuning.pareto) sits where the chattering is several times
+lower, at a slightly longer t_settle. It is asserted for SOSMO only.
 
 Fast: on chicane-like synthetic runs (``_tuning_synth``); slow: on the real
 ``chicane-60`` / ``chicane-80`` ground truth.
@@ -58,27 +57,27 @@ def check_claims(
     import pandas as pd
 
     paper = Evaluator(space, trajs)(pd.DataFrame(rows))
-    objs = ["t_conv", "chattering"]
+    objs = ["t_settle", "chattering"]
     for name, (_, p) in zip(names, paper.iterrows()):
         for _, f in fr.iterrows():
             assert not dominates(p[objs], f[objs]), (name, p[objs].tolist(), f[objs].tolist())
 
     knee = fr.iloc[pick_presets(fr)["knee"]]
-    converging = paper[paper["n_unconverged"] == 0]
+    converging = paper[paper["n_unsettled"] == 0]
     if need_converging_preset:
         assert len(converging) >= 1
-    assert knee["n_unconverged"] == 0
+    assert knee["n_unsettled"] == 0
     for name, (_, p) in zip(names, paper.iterrows()):
-        if p["n_unconverged"] != 0:
+        if p["n_unsettled"] != 0:
             continue
         # a converging paper preset is strictly beaten in both objectives by the front
         beaten = [
-            f["t_conv"] < p["t_conv"] and f["chattering"] < p["chattering"]
+            f["t_settle"] < p["t_settle"] and f["chattering"] < p["chattering"]
             for _, f in fr.iterrows()
         ]
         assert any(beaten), (name, p[objs].tolist())
         if knee_claim:
-            assert knee["t_conv"] < p["t_conv"], (name, p[objs].tolist(), knee[objs].tolist())
+            assert knee["t_settle"] < p["t_settle"], (name, p[objs].tolist(), knee[objs].tolist())
 
     base = run_sweep(space, random_settings(space, len(trials), seed + 1000), trajs).frame
     hv = compare_hypervolume(trials, base)
@@ -91,13 +90,13 @@ def syn():
 
 
 def test_claims_sosmo_synthetic(syn):
-    # paper-sosmo-80 converges on these runs; paper-sosmo-60 (alpha = 1.5) does not
+    # paper-sosmo-80 settles on these runs; paper-sosmo-60 (alpha = 1.5) does not
     check_claims("sosmo", syn, 400, 25, 0, need_converging_preset=True)
 
 
 def test_claims_fosmo_synthetic(syn):
-    # from the encoder difference (the presets' init) both paper FOSMO presets converge
-    # (0.10 s and 0.065 s); the knee is slower than they are (module docstring)
+    # from the ls-slope start both paper FOSMO presets settle; the knee is slower than
+    # paper-fosmo-80 (module docstring)
     check_claims("fosmo", syn, 400, 25, 0, need_converging_preset=True, knee_claim=False)
 
 

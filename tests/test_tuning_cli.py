@@ -136,7 +136,7 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
     ):
         assert (out / name).is_file(), name
     trials = pd.read_csv(out / "trials.csv")
-    assert len(trials) == 60 and {"values_t_conv", "values_chattering"} <= set(trials.columns)
+    assert len(trials) == 60 and {"values_t_settle", "values_chattering"} <= set(trials.columns)
     base = pd.read_csv(out / "baseline.csv")
     assert len(base) == 60  # same budget
     hv = json.loads((out / "hypervolume.json").read_text())
@@ -175,9 +175,9 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
     bad = [a if a != "sosmo" else "fosmo" for a in args]
     assert main(bad) == 2
     assert "refusing to mix" in _err(capsys)
-    # the study ran from the SOSMO presets' init; another init is refused, not mixed
+    # the study ran from the default init, ls-slope; another init is refused, not mixed
     assert main([*args, "--init", "finite-difference"]) == 2
-    assert "was run with init 'paper'" in _err(capsys)
+    assert "was run with init 'ls-slope'" in _err(capsys)
 
 
 def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):
@@ -248,7 +248,7 @@ def test_sweep_random(tmp_path, scen):
     assert len(df) == 30 and "lambda1_front" in df and "zeta_rear" in df
 
 
-def test_allow_unconverged_drops_the_convergence_constraint(tmp_path, scen):
+def test_allow_unconverged_drops_the_settling_constraint(tmp_path, scen):
     args = [
         "sweep",
         "-q",
@@ -265,6 +265,8 @@ def test_allow_unconverged_drops_the_convergence_constraint(tmp_path, scen):
     assert main([*args, "--allow-unconverged", "--out", str(tmp_path / "b")]) == 0
     a = pd.read_csv(tmp_path / "a" / "sweep.csv")
     b = pd.read_csv(tmp_path / "b" / "sweep.csv")
-    np.testing.assert_array_equal(a["c_converged"], a["n_unconverged"])
-    assert (b["c_converged"] == 0).all() and (a["n_unconverged"] > 0).any()
-    np.testing.assert_array_equal(b["feasible"], (b["c_nrmse"] <= 0) & (b["c_diverged"] <= 0))
+    np.testing.assert_array_equal(a["c_settled"], a["n_unsettled"])
+    assert (b["c_settled"] == 0).all() and (a["n_unsettled"] > 0).any()
+    np.testing.assert_array_equal(
+        b["feasible"], (b["c_nrmse_force"] <= 0) & (b["c_diverged"] <= 0)
+    )

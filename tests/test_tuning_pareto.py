@@ -91,7 +91,7 @@ def test_hypervolume_analytic_and_optuna():
 
 def _frame(F, feasible=None):
     F = np.asarray(F, float)
-    df = pd.DataFrame({"t_conv": F[:, 0], "chattering": F[:, 1]})
+    df = pd.DataFrame({"t_settle": F[:, 0], "chattering": F[:, 1]})
     df["feasible"] = True if feasible is None else feasible
     return df
 
@@ -99,7 +99,7 @@ def _frame(F, feasible=None):
 def test_front_drops_infeasible_and_dominated():
     df = _frame([[1, 5], [2, 2], [3, 3], [0.5, 0.5]], feasible=[True, True, True, False])
     fr = front(df)
-    assert fr[["t_conv", "chattering"]].to_numpy().tolist() == [[1, 5], [2, 2]]
+    assert fr[["t_settle", "chattering"]].to_numpy().tolist() == [[1, 5], [2, 2]]
 
 
 def test_compare_hypervolume_normalisation():
@@ -130,14 +130,14 @@ def test_knee_on_analytic_front():
         knee_index(np.zeros((0, 2)))
 
 
-def test_pick_presets_prefers_converged_points():
+def test_pick_presets_prefers_settled_points():
     fr = _frame([[0.5, 9.0], [1.0, 4.0], [2.0, 2.0], [6.0, 0.001]])
-    fr["n_unconverged"] = [0, 0, 0, 4]  # the last one never converged: no preset
+    fr["n_unsettled"] = [0, 0, 0, 4]  # the last one never settled: no preset
     picks = pick_presets(fr)
     assert picks["fastest"] == 0 and picks["smoothest"] == 2
-    # knee over the three converged points, normalised: (0, 1), (.333, .286), (1, 0)
+    # knee over the three settled points, normalised: (0, 1), (.333, .286), (1, 0)
     assert picks["knee"] == 1
-    fr["n_unconverged"] = 4  # none converged: the whole front is used
+    fr["n_unsettled"] = 4  # none settled: the whole front is used
     assert pick_presets(fr)["smoothest"] == 3
 
 
@@ -148,11 +148,11 @@ def test_export_presets_load_back(tmp_path, observer, split):
     space = SearchSpace.default(observer, split)
     rng = np.random.default_rng(1)
     df = space.sample_random(3, seed=2)
-    df["t_conv"] = [0.3, 0.6, 1.2]
+    df["t_settle"] = [0.3, 0.6, 1.2]
     df["chattering"] = [9.0, 3.0, 1.0]
     df["feasible"] = True
     df["number"] = [7, 8, 9]
-    df["nrmse"] = rng.random(3)
+    df["nrmse_force"] = rng.random(3)
     paths = export_presets(front(df), space, "my-study", tmp_path)
     assert sorted(paths) == ["fastest", "knee", "smoothest"]
     assert paths["fastest"].name == "my-study-fastest.toml"
@@ -168,3 +168,20 @@ def test_export_presets_load_back(tmp_path, observer, split):
                 got, [row[f"{p.name}_front"]] * 2 + [row[f"{p.name}_rear"]] * 2, rtol=0
             )
     assert presets.load(paths["smoothest"]).notes["trial"] == 9
+    # the notes name the v2 objectives and their aggregate (max over wheels and scenarios)
+    assert fastest.notes["t_settle_max_s"] == 0.3 and fastest.notes["chattering_max_N"] == 9.0
+    assert fastest.notes["nrmse_force_max_pct"] == df["nrmse_force"].iloc[0]
+
+
+def test_attained_is_the_fronts_step_curve():
+    """At time t a front offers the least chattering among its points with t_settle <= t
+    (a step: the points in between were never evaluated); NaN before its first point."""
+    from tuning.pareto import attained
+
+    fr = _frame([[1.0, 8.0], [2.0, 4.0], [4.0, 1.0]])
+    got = attained(fr, [0.5, 1.0, 1.5, 2.0, 3.9, 4.0, 10.0])
+    np.testing.assert_array_equal(got, [np.nan, 8.0, 8.0, 4.0, 4.0, 1.0, 1.0])
+    # unsorted input and a dominated point change nothing
+    shuffled = _frame([[4.0, 1.0], [3.0, 5.0], [1.0, 8.0], [2.0, 4.0]])
+    np.testing.assert_array_equal(attained(shuffled, [3.0, 3.5]), [4.0, 4.0])
+    assert np.isnan(attained(fr.iloc[0:0], [1.0])).all()

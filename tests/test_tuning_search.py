@@ -55,17 +55,17 @@ def test_batched_study_tells_what_the_evaluator_computes(small):
     settings = settings_from_params(space, [t.params for t in study.trials])
     want = Evaluator(space, small).__call__(settings)
     got = np.array([t.values for t in study.trials])
-    np.testing.assert_allclose(got, want[["t_conv", "chattering"]].to_numpy(), rtol=1e-12)
+    np.testing.assert_allclose(got, want[["t_settle", "chattering"]].to_numpy(), rtol=1e-12)
     for t, (_, row) in zip(study.trials, want.iterrows()):
         assert t.constraints == {
-            "nrmse": row["c_nrmse"],
+            "nrmse_force": row["c_nrmse_force"],
             "diverged": row["c_diverged"],
-            "converged": row["c_converged"],
+            "settled": row["c_settled"],
         }
     # NSGA-II generations: population = batch
     assert isinstance(study.sampler, optuna.samplers.NSGAIISampler)
-    # the frame's nrmse is the constraint plus the limit
-    np.testing.assert_allclose(trials["nrmse"], want["nrmse"], rtol=1e-12)
+    # the frame's nrmse_force is the constraint plus the limit
+    np.testing.assert_allclose(trials["nrmse_force"], want["nrmse_force"], rtol=1e-12)
 
 
 def test_fosmo_split_presets_map_exactly(small):
@@ -93,17 +93,34 @@ def test_bad_target():
 
 
 def test_init_is_recorded_checked_and_labelled(small, caplog):
-    # default: the presets' own init, so the preset trials carry their plain names
+    # default: ls-slope for both observers; the FOSMO presets declare finite-difference,
+    # so their trials are labelled with the start they ran from
+    caplog.set_level(logging.INFO, logger="tuning.search")
     cfg = StudyConfig(observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=10)
-    assert cfg.init == "finite-difference"
+    assert cfg.init == "ls-slope"
     res = run_study(cfg, 10, trajectories=small)
-    assert res.study.user_attrs[ATTR]["init"] == "finite-difference"
+    assert res.study.user_attrs[ATTR]["init"] == "ls-slope"
+    assert "declares init 'finite-difference'; evaluated under the study's init 'ls-slope'" in (
+        caplog.text
+    )
     tr = res.trials()
     presets = tr[tr["preset"] != ""]
-    assert presets["preset_label"].tolist() == ["paper-fosmo-60", "paper-fosmo-80"]
-    assert (presets["n_unconverged"] == 0).all()  # they converge from their own init
+    assert presets["preset_label"].tolist() == [
+        "paper-fosmo-60 (init ls-slope)",
+        "paper-fosmo-80 (init ls-slope)",
+    ]
+    assert (presets["n_unsettled"] == 0).all()  # they settle from the least-squares slope
+    # a preset run from its own init carries its plain name
+    cfg = StudyConfig(
+        observer="fosmo",
+        scenarios=tuple(small),
+        storage=":memory:",
+        batch=10,
+        init="finite-difference",
+    )
+    tr = run_study(cfg, 10, trajectories=small).trials()
+    assert tr.loc[tr["preset"] != "", "preset_label"].tolist() == presets["preset"].tolist()
     # --init paper: the presets are still enqueued, evaluated from x2_hat(0) = 0, said so
-    caplog.set_level(logging.INFO, logger="tuning.search")
     cfg = StudyConfig(
         observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=10, init="paper"
     )
@@ -117,7 +134,7 @@ def test_init_is_recorded_checked_and_labelled(small, caplog):
         "paper-fosmo-60 (init paper)",
         "paper-fosmo-80 (init paper)",
     ]
-    assert (presets["n_unconverged"] == 8).all()  # condition (13) fails at t = 0
+    assert (presets["n_unsettled"] == 8).all()  # condition (13) fails at t = 0
     with pytest.raises(
         InputError, match="StudyConfig.init must be one of paper, finite-difference"
     ):

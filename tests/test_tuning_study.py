@@ -50,7 +50,12 @@ def _values(study):
 def test_config_defaults_and_bad_fields():
     cfg = StudyConfig(observer="fosmo", scenarios=("chicane-60", "runs/x.npz"))
     assert cfg.study_name == "fosmo-chicane-60_x"
-    assert cfg.space == SearchSpace.default("fosmo") and cfg.init == "finite-difference"
+    assert cfg.space == SearchSpace.default("fosmo") and cfg.init == "ls-slope"
+    assert cfg.nrmse_limit == 20.0 and cfg.require_convergence
+    ident = StudyConfig(observer="fosmo", scenarios=("chicane-60",)).identity()
+    assert ident["format"] == 2 and ident["objectives"] == ["t_settle", "chattering"]
+    assert ident["constraints"] == ["nrmse_force", "diverged", "settled"]
+    assert ident["aggregates"]["chattering"] == "max"
     assert default_study_name("sosmo", "front-rear", ["a"]) == "sosmo-a-front-rear"
     with pytest.raises(InputError, match="StudyConfig.batch must be a finite number >= 1"):
         StudyConfig(observer="sosmo", batch=0)
@@ -109,7 +114,7 @@ def test_journal_resume_and_refusal(tmp_path, small):
     refused("refusing to mix", nrmse_limit=5.0)
     refused("refusing to mix", scenarios=("syn-60",))
     refused("refusing to mix", require_convergence=False)
-    refused(r"was run with init 'paper'.*pass --init paper to continue it", init="truth")
+    refused(r"was run with init 'ls-slope'.*pass --init ls-slope to continue it", init="truth")
     # a study of that name with other directions
     storage, _ = open_storage(str(journal))
     optuna.create_study(storage=storage, study_name="other", directions=["maximize"])
@@ -124,18 +129,45 @@ def test_journal_resume_and_refusal(tmp_path, small):
         open_study(StudyConfig(observer="sosmo", study_name="foreign"), storage)
 
 
-def test_study_recorded_before_init_counts_as_paper(small):
-    storage, _ = open_storage(":memory:")
-    old = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old")
-    study = open_study(old, storage)
-    legacy = {k: v for k, v in old.identity().items() if k != "init"}
-    study.set_user_attr(ATTR, legacy)  # as written by smo-tune before init was recorded
-    open_study(StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old"), storage)
-    fd = StudyConfig(
-        observer="sosmo", scenarios=tuple(small), study_name="old", init="finite-difference"
+def v1_identity(cfg: StudyConfig) -> dict:
+    """The identity smo-tune wrote before metrics v2 (study format 1)."""
+    ident = cfg.identity()
+    ident.pop("aggregates")
+    ident.update(
+        format=1,
+        objectives=["t_conv", "chattering"],
+        constraints=["nrmse", "diverged", "converged"],
+        nrmse_limit=10.0,
+        init="finite-difference",
     )
-    with pytest.raises(InputError, match="was run with init 'paper'"):
-        open_study(fd, storage)
+    return ident
+
+
+def test_a_v1_study_is_refused_with_cause_and_remedy(tmp_path, small):
+    """A journal of the v1 tuner holds t_conv and mean-chattering values under the same
+    two minimised directions: continuing it would mix two definitions in one front."""
+    journal = tmp_path / "old.log"
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(journal))
+    storage, _ = open_storage(str(journal))
+    old = optuna.create_study(
+        storage=storage, study_name=cfg.study_name, directions=["minimize", "minimize"]
+    )
+    old.set_user_attr(ATTR, v1_identity(cfg))
+    old.add_trial(optuna.trial.create_trial(values=[0.5, 3.0]))
+    msg = (
+        r"study 'sosmo-syn-60_syn-80' was made with study format 1 \(metrics v1 objectives: "
+        r"t_conv and the mean chattering.*this smo-tune tunes format 2 \(metrics v2: "
+        r"t_settle, chattering.*give a new --study-name, or a new --storage"
+    )
+    with pytest.raises(InputError, match=msg):
+        run_study(cfg, 10, trajectories=small)
+    # nothing was added to the old study
+    assert len(old.get_trials()) == 1
+    # a new name in the same journal works
+    new = StudyConfig(
+        observer="sosmo", scenarios=tuple(small), storage=str(journal), study_name="v2", batch=5
+    )
+    assert len(run_study(new, 5, trajectories=small).trials()) == 5
 
 
 def _dead_pid() -> int:
@@ -289,7 +321,7 @@ def test_two_workers_share_one_journal(tmp_path):
     space = SearchSpace.default("sosmo")
     want = Evaluator(space, trajs)(settings_from_params(space, [t.params for t in complete]))
     np.testing.assert_allclose(
-        [t.values for t in complete], want[["t_conv", "chattering"]].to_numpy(), rtol=1e-12
+        [t.values for t in complete], want[["t_settle", "chattering"]].to_numpy(), rtol=1e-12
     )
 
 

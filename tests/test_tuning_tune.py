@@ -37,25 +37,26 @@ def test_exported_presets_reproduce_their_trials(tmp_path, small):
     by_number = {t.number: t for t in out.result.study.trials}
     for path in out.presets.values():
         p = presets.load(path)
-        assert p.init == "finite-difference"
+        assert p.init == "ls-slope"
         t_all, chat = [], []
         for traj in small.values():
             m = smo.observe(traj, p.gains_for(traj), init=p.init).metrics
-            assert not m["diverged"].any() and m["converged"].all()
-            t_all += m["t_conv"].tolist()
+            assert not m["diverged"].any() and m["settled"].all()
+            t_all += m["t_settle"].tolist()
             chat += m["chattering"].tolist()
         trial = by_number[p.notes["trial"]]
-        np.testing.assert_allclose([max(t_all), np.mean(chat)], trial.values, rtol=1e-9, atol=0)
-        assert trial.values[0] == pytest.approx(p.notes["t_conv_max_s"], rel=1e-12)
+        np.testing.assert_allclose([max(t_all), max(chat)], trial.values, rtol=1e-9, atol=0)
+        assert trial.values[0] == pytest.approx(p.notes["t_settle_max_s"], rel=1e-12)
+        assert trial.values[1] == pytest.approx(p.notes["chattering_max_N"], rel=1e-12)
     # the same through what `smo-tune observe --preset PATH` runs (each preset's own init)
     paths = [str(p) for p in out.presets.values()]
     ms = [run_presets(traj, paths)[0] for traj in small.values()]
     for path in paths:
         p = presets.load(path)
         lanes = pd.concat([m[m["preset"] == p.name] for m in ms])
-        assert (lanes["init"] == "finite-difference").all()
+        assert (lanes["init"] == "ls-slope").all()
         np.testing.assert_allclose(
-            [lanes["t_conv"].max(), lanes["chattering"].mean()],
+            [lanes["t_settle"].max(), lanes["chattering"].max()],
             by_number[p.notes["trial"]].values,
             rtol=1e-9,
             atol=0,
@@ -76,7 +77,7 @@ def test_files_come_from_the_frames(tmp_path, small):
     assert (tmp_path / "o" / "pareto.png").stat().st_size > 0
     csv = pd.read_csv(tmp_path / "o" / "trials.csv")
     assert csv["number"].tolist() == out.trials["number"].tolist()
-    np.testing.assert_array_equal(csv["values_t_conv"], out.trials["t_conv"])
+    np.testing.assert_array_equal(csv["values_t_settle"], out.trials["t_settle"])
     pareto = pd.read_csv(tmp_path / "o" / "pareto.csv")
     assert pareto["number"].tolist() == front(out.trials)["number"].tolist()
     streamed = run_sweep(

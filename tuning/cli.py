@@ -37,11 +37,21 @@ storage:
   crash resumes and a larger --trials extends it. Watch it live with
   `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard).
 
+objectives (metrics v2, smo.metrics): t_settle = max over wheels and scenarios of
+max(t_conv, t_recover_max), the start-up and the recovery after every force event;
+chattering = max over wheels and scenarios of the RMS of the force error above 10 Hz.
+constraints: nrmse_force (max) <= --nrmse-limit % of the force scale (default 20, the
+measured smo.NRMSE_LIMIT: the zero estimator scores 135-147 %), no divergence, every
+lane settled (converged and every event recovered; --allow-unconverged drops this one).
+A journal of an older smo-tune (metrics v1 objectives) is refused: use a new
+--study-name or --storage.
+
 initial state (--init): every trial, the paper presets and the baseline sweep start
-from the same one; default the init the observer's paper presets declare
-(finite-difference for fosmo: with the paper's x2_hat(0) = 0, lambda1 = 1.2 violates
-condition (13) at t = 0 and diverges; paper for sosmo). A paper preset evaluated under
-another init is labelled "NAME (init X)". Exported presets record the init.
+from the same one, for both observers: default ls-slope (the least-squares slope of the
+angle over 20 ms; it also works on quantised encoders, where the two-sample difference
+is off by one count per sample). A paper preset evaluated under another init than its
+own is labelled "NAME (init X)"; --init paper is the paper's x2_hat(0) = 0. Exported
+presets record the init.
 
 outputs in DIR: trials.csv, pareto.csv, baseline.csv (same-budget random sweep),
 hypervolume.json, pareto.png, presets/<study>-{fastest,smoothest,knee}.toml
@@ -81,25 +91,23 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--nrmse-limit",
         type=float,
-        default=10.0,
+        default=smo.NRMSE_LIMIT,
         metavar="PCT",
-        help="constraint: force NRMSE (max over wheels and scenarios, %% of "
-        "mean normal load) at most PCT (default 10)",
+        help="constraint: force NRMSE (max over wheels and scenarios, %% of the force "
+        f"scale) at most PCT (default {smo.NRMSE_LIMIT:g}, smo.NRMSE_LIMIT)",
     )
     p.add_argument(
         "--allow-unconverged",
         action="store_true",
-        help="drop the constraint that every wheel converges in every scenario (without "
-        "it, gains too small to track anything can be feasible and own the smooth end of "
-        "the front)",
+        help="drop the constraint that every wheel settles (converges and recovers after "
+        "every force event) in every scenario",
     )
     p.add_argument(
         "--init",
         default=None,
-        metavar="paper|finite-difference|truth",
-        help="observer initial state for every setting, paper presets included (default: "
-        "the init of the observer's paper presets: finite-difference for fosmo, paper for "
-        "sosmo)",
+        metavar="ls-slope|paper|finite-difference|truth",
+        help="observer initial state for every setting, paper presets included, both "
+        f"observers (default {smo.DEFAULT_COMPARISON_INIT})",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
@@ -112,10 +120,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         parents=[common],
         help="search observer gains with Optuna (Pareto front)",
         description=(
-            "Multi-objective Optuna search over an observer's gains: minimise convergence "
-            "time (max over wheels and scenarios) and chattering (mean), subject to force "
-            "NRMSE <= --nrmse-limit, no divergence and every wheel converging. Trials are "
-            "asked and evaluated in "
+            "Multi-objective Optuna search over an observer's gains: minimise the settling "
+            "time t_settle and the chattering (both the max over wheels and scenarios), "
+            "subject to force NRMSE <= --nrmse-limit, no divergence and every wheel "
+            "settling. Trials are asked and evaluated in "
             "batches (one batched observer run per scenario); the paper presets are "
             "evaluated first."
         ),
@@ -195,8 +203,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 
 def _check_common(args: argparse.Namespace) -> str:
-    """Check the flags ``tune`` and ``sweep`` share; returns the ``--init`` to use (default:
-    the init of the observer's paper presets)."""
+    """Check the flags ``tune`` and ``sweep`` share; returns the ``--init`` to use (default
+    ``smo.DEFAULT_COMPARISON_INIT``)."""
     check_choice("", "--observer", args.observer, OBSERVERS)
     check_choice("", "--split", args.split, SPLITS)
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")

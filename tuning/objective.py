@@ -2,42 +2,60 @@
 
 For ``B`` settings and scenarios ``s`` (trajectories), one ``smo.observe`` call per
 scenario (and per chunk of at most ``chunk`` settings, which bounds memory) gives the
-per-lane metrics (one lane = one wheel of one setting, DESIGN.md "Metrics"). They are
-aggregated, explicitly and by name, per setting:
+per-lane v2 metrics (one lane = one wheel of one setting; DESIGN.md "Metrics (v2)",
+:mod:`smo.metrics`). They are aggregated per setting, explicitly and by name
+(:data:`AGGREGATES`), over the wheels and the scenarios:
 
 =================  ==========================================================  ========
 column             aggregate                                                   role
 =================  ==========================================================  ========
-``t_conv``         max over wheels and scenarios of the convergence time; a    minimise
-                   lane that never converges (or diverged) counts as the
-                   scenario's run length [s]
-``chattering``     mean over wheels and scenarios of the RMS of the            minimise
-                   high-passed force estimate [N] (diverged lanes left out)
-``nrmse``          max over wheels and scenarios of the force NRMSE after      <= limit
-                   ``t_conv`` (over the whole run if it never converged)
-                   [% of mean normal load]; a diverged lane counts as :data:`BIG`
-``n_diverged``     number of diverged lanes over all scenarios                 == 0
+``t_settle``       **max** of ``t_settle = max(t_conv, t_recover_max)`` [s]:   minimise
+                   the start-up and the recovery after every force event; a
+                   lane that never converges or diverged counts as the run
+                   length, an event not recovered as its whole interval
+``chattering``     **max** of the RMS of the fast part of the force error      minimise
+                   (above the metrics' 10 Hz split) [N]; diverged lanes left
+                   out (the ``diverged`` constraint already fails them)
+``nrmse_force``    **max** of the force NRMSE [% of the force scale S] after   <= limit
+                   ``t_conv`` (from ``window_start`` if never converged); a
+                   diverged lane counts as :data:`BIG`
+``n_diverged``     number of diverged lanes                                    == 0
+``n_unsettled``    number of lanes not ``settled`` (converged and every event  == 0
+                   recovered; a diverged lane is not settled)
 =================  ==========================================================  ========
 
-plus per-scenario columns ``t_conv@NAME``, ``chattering@NAME``, ``nrmse@NAME``.
+plus per-scenario columns ``t_settle@NAME``, ``chattering@NAME``, ``nrmse_force@NAME``
+(the same aggregates over the four wheels of one scenario). A max, never a mean: one
+bad wheel or one bad scenario is what a user of the estimate meets.
 
 The Optuna constraints (feasible when ``<= 0``, :meth:`optuna.trial.Trial.set_constraint`)
-are ``nrmse = nrmse - nrmse_limit`` (percentage points), ``diverged = n_diverged`` and,
-unless ``require_convergence=False``, ``converged = n_unconverged`` (lanes that never
-entered and held the band). Why the last one: the NRMSE is a share of the normal load,
-so a limit of 10 % (~400 N on a 4 kN wheel) is met by an observer whose gains are too
-small to move at all when the forces are a few hundred newtons (a chicane); such an
-observer has near-zero chattering and would own the smooth end of every front
-(measured on chicane-like synthetic runs: it was the whole FOSMO front). With the
-constraint, the front trades convergence time against chattering among observers that
-converge; the ``allow unconverged`` variant keeps the issue's two constraints only.
+are ``nrmse_force = nrmse_force - nrmse_limit`` (percentage points), ``diverged =
+n_diverged`` and, unless ``require_convergence=False`` (``--allow-unconverged``), ``settled =
+n_unsettled``.
 
-Every ``smo.observe`` call starts the observer from one initial state, ``init`` (a name of
-``smo.INITS``). Its default is the init the observer's paper presets declare
-(:func:`default_init`): ``"finite-difference"`` for FOSMO (with the paper's
-``x2_hat(0) = 0``, condition (13) ``lambda1 > |x2_tilde|`` fails at t = 0 and the paper's
-``lambda1 = 1.2`` diverges), ``"paper"`` for SOSMO; so tuned and paper gains are compared
-from the same start.
+The limit's default is ``smo.NRMSE_LIMIT`` (20 % of the force scale), taken from the
+measurements in its docstring (:data:`smo.metrics.NRMSE_LIMIT`): the zero estimator
+scores 135-147 % on the worst wheel of every shipped scenario, so it fails by a factor of
+7, and >= 40 % on every wheel with an RMS force above 100 N; an estimate that lags the
+truth by 50 ms scores <= 15.7 % everywhere and passes, one lagging by 100 ms scores
+26-28 % on the braking scenarios and fails. So the constraint binds: an observer that
+does not follow the force is infeasible whatever its chattering. The ``settled``
+constraint adds that the band must be reached and held after every force event; without
+it (``--allow-unconverged``) a setting that tracks within the NRMSE limit but never holds
+the band can still be feasible.
+
+Every ``smo.observe`` call starts the observer from one initial state, ``init`` (a name
+of ``smo.INITS``), the same for every setting, the paper presets and the baseline sweep:
+by default ``smo.DEFAULT_COMPARISON_INIT`` (``"ls-slope"``, the least-squares slope of
+the angle over 20 ms) for both observers, because it also works on quantised encoders
+(the two-sample difference is off by up to one encoder count per sample, e.g.
+131 rad/s on a 48-tooth ring at 1 kHz) and
+meets FOSMO's condition (13) at t = 0 on the ideal encoder, where the paper's
+``x2_hat(0) = 0`` does not. ``init = "paper"`` is a labelled case.
+
+:func:`score_estimates` applies the same aggregates to any estimate history scored with
+``smo.metrics.evaluate`` (the zero estimator :func:`zero_estimator`, a user's own
+estimator), so reports put them beside the tuned and paper presets.
 """
 
 from __future__ import annotations
@@ -45,8 +63,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -65,31 +82,40 @@ if TYPE_CHECKING:
     import pandas as pd
 
 #: Objective names, both minimised, in the order told to Optuna.
-OBJECTIVES: tuple[str, ...] = ("t_conv", "chattering")
+OBJECTIVES: tuple[str, ...] = ("t_settle", "chattering")
 #: Constraint names (``trial.set_constraint``), feasible when <= 0.
-CONSTRAINTS: tuple[str, ...] = ("nrmse", "diverged", "converged")
+CONSTRAINTS: tuple[str, ...] = ("nrmse_force", "diverged", "settled")
+#: How each aggregate column is made from the per-lane metrics, over wheels and scenarios
+#: (module docstring): part of a study's identity.
+AGGREGATES: dict[str, str] = {
+    "t_settle": "max",
+    "chattering": "max",
+    "nrmse_force": "max",
+    "n_diverged": "count",
+    "n_unsettled": "count",
+}
 #: Stand-in for an undefined or unbounded value (finite, so storages and dashboards
 #: that speak strict JSON keep working).
 BIG = 1.0e6
 DEFAULT_SCENARIOS: tuple[str, ...] = ("chicane-60", "chicane-80")
-DEFAULT_NRMSE_LIMIT = 10.0
+#: The ``nrmse_force`` limit [% of the force scale]: ``smo.NRMSE_LIMIT`` (module docstring).
+DEFAULT_NRMSE_LIMIT: float = smo.NRMSE_LIMIT
 #: Settings per ``smo.observe`` call: bounds the observer's (B, 4) working memory.
 DEFAULT_CHUNK = 4096
 
 
-def default_init(observer: str) -> str:
-    """The initial state the paper presets of ``observer`` declare
-    (``smo.presets.load("paper-<observer>-60").init``): the tuner's default ``init``."""
-    return smo.presets.load(f"paper-{observer}-60").init
+def default_init(observer: str | None = None) -> str:
+    """The tuner's default ``init``: ``smo.DEFAULT_COMPARISON_INIT`` (``"ls-slope"``) for
+    every observer, so tuned and paper gains of both observers are compared from one
+    start (module docstring). ``observer`` is accepted for the callers that name it."""
+    return smo.DEFAULT_COMPARISON_INIT
 
 
 def check_init(init: str | None, observer: str | None = None, *, owner: str = "") -> str:
-    """``init`` if it is a name of ``smo.INITS`` (``None``: :func:`default_init` of
-    ``observer``), else :class:`~models.errors.InputError` listing the valid names
+    """``init`` if it is a name of ``smo.INITS`` (``None``: :func:`default_init`), else
+    :class:`~models.errors.InputError` listing the valid names
     (``models.validate.check_choice``; ``owner`` names the object in the message)."""
     if init is None:
-        if observer is None:
-            raise InputError("--init: no init given and no observer to take the default from")
         return default_init(observer)
     return check_choice(owner, "init", init, tuple(smo.INITS))
 
@@ -131,11 +157,16 @@ def scenario_names_valid() -> list[str]:
     return list(list_scenarios())
 
 
-def _per_lane_arrays(
-    metrics: pd.DataFrame, n_settings: int, duration: float
-) -> dict[str, np.ndarray]:
-    """Per-lane metric arrays of shape ``(B, 4)`` from a ``Result.metrics`` frame
-    (setting-major, wheels in ``models.WHEELS`` order, as ``smo.observe`` documents)."""
+def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]:
+    """Per-lane arrays of shape ``(B, 4)`` from a v2 metrics frame (``Result.metrics`` or
+    ``smo.metrics.evaluate``: setting-major, wheels in ``models.WHEELS`` order).
+
+    Returns
+    -------
+    dict with ``t_settle`` [s] (the run length for a diverged lane, as the metrics give),
+    ``chattering`` [N] (NaN where diverged or undefined), ``nrmse_force`` [%]
+    (:data:`BIG` where diverged or undefined), ``diverged`` and ``settled`` (bool).
+    """
     m = metrics
     if len(m) != n_settings * 4:
         raise RuntimeError(f"observer returned {len(m)} metric rows, expected {n_settings * 4}")
@@ -149,23 +180,80 @@ def _per_lane_arrays(
         return m[name].to_numpy(dtype=float).reshape(n_settings, 4)
 
     diverged = m["diverged"].to_numpy(dtype=bool).reshape(n_settings, 4)
-    t_conv = col("t_conv")
-    if "converged" in m:
-        converged = m["converged"].to_numpy(dtype=bool).reshape(n_settings, 4).copy()
-    else:
-        converged = np.isfinite(t_conv)
-    converged &= ~diverged & np.isfinite(t_conv)
-    nrmse = col("nrmse_force")
+    settled = m["settled"].to_numpy(dtype=bool).reshape(n_settings, 4) & ~diverged
+    chat, nrmse, t_settle = col("chattering"), col("nrmse_force"), col("t_settle")
     return {
-        # smo.metrics: an unconverged lane has t_conv = run length and nrmse over the run
-        "t_conv": np.where(converged, t_conv, duration),
-        "chattering": np.where(
-            diverged | ~np.isfinite(col("chattering")), np.nan, col("chattering")
-        ),
-        "nrmse": np.where(~diverged & np.isfinite(nrmse), nrmse, BIG),
+        "t_settle": t_settle,
+        "chattering": np.where(diverged | ~np.isfinite(chat), np.nan, chat),
+        "nrmse_force": np.where(~diverged & np.isfinite(nrmse), nrmse, BIG),
         "diverged": diverged,
-        "converged": converged,
+        "settled": settled,
     }
+
+
+def aggregate(
+    per: Mapping[str, Mapping[str, np.ndarray]],
+    nrmse_limit: float = DEFAULT_NRMSE_LIMIT,
+    *,
+    require_convergence: bool = True,
+) -> dict[str, np.ndarray]:
+    """The aggregate and constraint columns of :data:`AGGREGATES` from per-lane arrays.
+
+    Parameters
+    ----------
+    per : ``{scenario: lane_arrays(...)}``, each array of shape ``(B, 4)``
+    nrmse_limit : float -- the ``nrmse_force`` limit [%].
+    require_convergence : bool -- make ``settled`` a real constraint (else ``c_settled = 0``).
+
+    Returns
+    -------
+    dict of ``(B,)`` arrays: ``t_settle``, ``chattering``, ``nrmse_force``,
+    ``n_diverged``, ``n_unsettled``, ``c_nrmse_force``, ``c_diverged``, ``c_settled`` and
+    per scenario ``t_settle@S``, ``chattering@S``, ``nrmse_force@S``.
+    """
+    if not per:
+        raise InputError("at least one scenario is needed")
+    stack = {k: np.stack([p[k] for p in per.values()], axis=1) for k in next(iter(per.values()))}
+    B = stack["t_settle"].shape[0]  # each (B, S, 4)
+
+    def worst(x: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+        """max ignoring NaN (diverged lanes); BIG when every lane is NaN."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", category=RuntimeWarning)  # all-NaN slices
+            v = np.nanmax(x, axis=axes)
+        return np.where(np.isfinite(v), np.minimum(v, BIG), BIG)
+
+    out: dict[str, np.ndarray] = {
+        "t_settle": worst(stack["t_settle"], (1, 2)),
+        "chattering": worst(stack["chattering"], (1, 2)),
+        "nrmse_force": worst(stack["nrmse_force"], (1, 2)),
+        "n_diverged": stack["diverged"].reshape(B, -1).sum(axis=1).astype(int),
+        "n_unsettled": (~stack["settled"]).reshape(B, -1).sum(axis=1).astype(int),
+    }
+    out["c_nrmse_force"] = out["nrmse_force"] - float(nrmse_limit)
+    out["c_diverged"] = out["n_diverged"].astype(float)
+    out["c_settled"] = out["n_unsettled"].astype(float) if require_convergence else np.zeros(B)
+    for k, s in enumerate(per):
+        for name in ("t_settle", "chattering", "nrmse_force"):
+            out[f"{name}@{s}"] = worst(stack[name][:, k], (1,))
+    return out
+
+
+def aggregate_columns(scenarios: Sequence[str]) -> list[str]:
+    """The columns :func:`aggregate` returns, in order."""
+    cols = [
+        "t_settle",
+        "chattering",
+        "nrmse_force",
+        "n_diverged",
+        "n_unsettled",
+        "c_nrmse_force",
+        "c_diverged",
+        "c_settled",
+    ]
+    for s in scenarios:
+        cols += [f"t_settle@{s}", f"chattering@{s}", f"nrmse_force@{s}"]
+    return cols
 
 
 @dataclasses.dataclass
@@ -176,11 +264,11 @@ class Evaluator:
     ----------
     space : SearchSpace
     trajectories : mapping ``{scenario name: models.Trajectory}``
-    nrmse_limit : float -- constraint on :data:`nrmse` [%].
+    nrmse_limit : float -- constraint on ``nrmse_force`` [% of the force scale].
     chunk : int -- most settings per ``smo.observe`` call.
-    require_convergence : bool -- make ``converged`` a real constraint (else always 0).
+    require_convergence : bool -- make ``settled`` a real constraint (else always 0).
     init : str, optional -- observer initial state, a name of ``smo.INITS``; default
-        :func:`default_init` of ``space.observer``.
+        :func:`default_init` (``"ls-slope"``).
     """
 
     space: SearchSpace
@@ -211,10 +299,8 @@ class Evaluator:
 
         Returns
         -------
-        DataFrame, shape ``(B, ...)``: the ``settings`` columns, then ``t_conv``,
-        ``chattering``, ``nrmse``, ``n_diverged``, ``n_unconverged``, the constraint
-        columns ``c_nrmse``, ``c_diverged``, ``c_converged`` and per-scenario ``t_conv@NAME``,
-        ``chattering@NAME``, ``nrmse@NAME``.
+        DataFrame, shape ``(B, ...)``: the ``settings`` columns, then the columns of
+        :func:`aggregate` (module docstring).
         """
         import pandas as pd
 
@@ -231,20 +317,7 @@ class Evaluator:
     @property
     def columns(self) -> list[str]:
         """Columns of the frame :meth:`__call__` returns."""
-        cols = [
-            *self.space.names,
-            "t_conv",
-            "chattering",
-            "nrmse",
-            "n_diverged",
-            "n_unconverged",
-            "c_nrmse",
-            "c_diverged",
-            "c_converged",
-        ]
-        for s in self.scenarios:
-            cols += [f"t_conv@{s}", f"chattering@{s}", f"nrmse@{s}"]
-        return cols
+        return [*self.space.names, *aggregate_columns(self.scenarios)]
 
     def _evaluate_chunk(self, settings: pd.DataFrame) -> pd.DataFrame:
         import pandas as pd
@@ -255,40 +328,56 @@ class Evaluator:
         for name, traj in self.trajectories.items():
             gains = self.space.to_gains(settings, traj)
             result = smo.observe(traj, gains, init=self.init)
-            per[name] = _per_lane_arrays(result.metrics, B, traj.duration)
-        t_conv = np.stack([p["t_conv"] for p in per.values()], axis=1)  # (B, S, 4)
-        chat = np.stack([p["chattering"] for p in per.values()], axis=1)
-        nrmse = np.stack([p["nrmse"] for p in per.values()], axis=1)
-        div = np.stack([p["diverged"] for p in per.values()], axis=1)
-        conv = np.stack([p["converged"] for p in per.values()], axis=1)
-        with np.errstate(invalid="ignore"), _quiet_nanmean():
-            chat_mean = np.nanmean(chat.reshape(B, -1), axis=1)
+            per[name] = lane_arrays(result.metrics, B)
         out = {n: settings[n].to_numpy(dtype=float) for n in self.space.names}
-        out["t_conv"] = t_conv.reshape(B, -1).max(axis=1)
-        out["chattering"] = np.where(np.isfinite(chat_mean), chat_mean, BIG)
-        out["nrmse"] = np.minimum(nrmse.reshape(B, -1).max(axis=1), BIG)
-        out["n_diverged"] = div.reshape(B, -1).sum(axis=1).astype(int)
-        out["n_unconverged"] = (~conv).reshape(B, -1).sum(axis=1).astype(int)
-        out["c_nrmse"] = out["nrmse"] - self.nrmse_limit
-        out["c_diverged"] = out["n_diverged"].astype(float)
-        out["c_converged"] = (
-            out["n_unconverged"].astype(float) if self.require_convergence else np.zeros(B)
-        )
-        for k, s in enumerate(self.trajectories):
-            out[f"t_conv@{s}"] = t_conv[:, k].max(axis=1)
-            with _quiet_nanmean():
-                c = np.nanmean(chat[:, k], axis=1)
-            out[f"chattering@{s}"] = np.where(np.isfinite(c), c, BIG)
-            out[f"nrmse@{s}"] = np.minimum(nrmse[:, k].max(axis=1), BIG)
+        out.update(aggregate(per, self.nrmse_limit, require_convergence=self.require_convergence))
         return pd.DataFrame(out)
 
 
-@contextmanager
-def _quiet_nanmean() -> Iterator[None]:
-    """Silence numpy's 'Mean of empty slice' for settings whose every lane diverged."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", category=RuntimeWarning)
-        yield
+def score_estimates(
+    trajectories: Mapping[str, Trajectory],
+    estimates: Mapping[str, np.ndarray],
+    nrmse_limit: float = DEFAULT_NRMSE_LIMIT,
+    *,
+    require_convergence: bool = True,
+) -> pd.DataFrame:
+    """Any estimator's force histories, scored and aggregated like the tuner's settings.
+
+    Parameters
+    ----------
+    trajectories : ``{scenario: Trajectory}``
+    estimates : ``{scenario: fx_hat}``, each of shape ``(N, 4)`` or ``(N, B, 4)`` (the
+        same ``B`` for every scenario); scored with ``smo.metrics.evaluate``.
+
+    Returns
+    -------
+    DataFrame, shape ``(B, ...)``: the columns of :func:`aggregate` and ``feasible``.
+    """
+    import pandas as pd
+
+    from smo.metrics import evaluate
+
+    if list(estimates) != list(trajectories):
+        raise InputError(
+            f"estimates for {list(estimates)} do not match the scenarios {list(trajectories)}"
+        )
+    per = {}
+    for name, traj in trajectories.items():
+        fx_hat = np.asarray(estimates[name], dtype=float)
+        B = 1 if fx_hat.ndim == 2 else fx_hat.shape[1]
+        per[name] = lane_arrays(evaluate(traj, fx_hat), B)
+    frame = pd.DataFrame(aggregate(per, nrmse_limit, require_convergence=require_convergence))
+    frame["feasible"] = feasible(frame)
+    return frame
+
+
+def zero_estimator(
+    trajectories: Mapping[str, Trajectory], nrmse_limit: float = DEFAULT_NRMSE_LIMIT
+) -> pd.DataFrame:
+    """:func:`score_estimates` of the zero estimator (``F_hat = 0`` on every wheel), the
+    reference every "tracks Fx" verdict must beat (DESIGN.md, "Metrics (v2)"): one row."""
+    zeros = {n: np.zeros_like(t.fx, dtype=float) for n, t in trajectories.items()}
+    return score_estimates(trajectories, zeros, nrmse_limit)
 
 
 def feasible(frame: pd.DataFrame) -> np.ndarray:

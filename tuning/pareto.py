@@ -20,13 +20,21 @@ is ``1.1^2 = 1.21``.
 
 Exported presets (:func:`pick_presets`)
 ---------------------------------------
-``fastest``: least ``t_conv`` (ties: least chattering); ``smoothest``: least
-``chattering`` (ties: least ``t_conv``); ``knee``: the point closest (Euclidean) to the
+``fastest``: least ``t_settle`` (ties: least chattering); ``smoothest``: least
+``chattering`` (ties: least ``t_settle``); ``knee``: the point closest (Euclidean) to the
 utopia point ``(0, 0)`` after min-max normalising the candidates to ``[0, 1]^2``.
-The candidates are the front points on which every lane converged (``n_unconverged ==
-0``) when there are any: with a lax NRMSE limit, gains too small to track anything can
-be feasible and have near-zero chattering, and such an observer is no preset. Without
-converged front points, the whole front is used.
+The candidates are the front points on which every lane settled (``n_unsettled == 0``)
+when there are any (a study run with ``--allow-unconverged`` can have feasible points
+that never hold the band, and such an observer is no preset); without such points, the
+whole front is used.
+
+Fronts compared (:func:`attained`)
+----------------------------------
+What a front offers at a convergence time ``t`` is the least chattering of its points
+with ``t_settle <= t``: a step function (the front's attainment curve), since a setting
+between two trials was never evaluated and a straight line between them is not a
+promise. Two fronts are compared at matched convergence time by evaluating both
+curves at the same ``t``.
 """
 
 from __future__ import annotations
@@ -190,6 +198,36 @@ def knee_index(F: np.ndarray) -> int:
     return int(np.argmin(d))
 
 
+def attained(
+    front_frame: pd.DataFrame,
+    t: np.ndarray | Sequence[float],
+    objectives: Sequence[str] = OBJECTIVES,
+) -> np.ndarray:
+    r"""The front's attainment curve at convergence times ``t`` (module docstring).
+
+    .. math:: c_F(t) = \min\{c_i : (t_i, c_i) \in F,\ t_i \le t\}
+
+    Parameters
+    ----------
+    front_frame : DataFrame -- front points with the two ``objectives`` columns.
+    t : array_like, shape ``(n,)`` -- first-objective values [s].
+
+    Returns
+    -------
+    ndarray, shape ``(n,)`` -- the least second objective reached by time ``t``; NaN
+    before the front's first point (or for an empty front).
+    """
+    t = np.asarray(t, dtype=float)
+    if len(front_frame) == 0:
+        return np.full(t.shape, np.nan)
+    ti = front_frame[objectives[0]].to_numpy(float)
+    ci = front_frame[objectives[1]].to_numpy(float)
+    order = np.argsort(ti, kind="stable")
+    ti, best = ti[order], np.minimum.accumulate(ci[order])
+    k = np.searchsorted(ti, t, side="right") - 1
+    return np.where(k >= 0, best[np.clip(k, 0, None)], np.nan)
+
+
 def pick_presets(
     front_frame: pd.DataFrame, objectives: Sequence[str] = OBJECTIVES
 ) -> dict[str, int]:
@@ -198,8 +236,8 @@ def pick_presets(
     if len(front_frame) == 0:
         raise InputError("the Pareto front is empty: no feasible trial to export")
     cand = np.arange(len(front_frame))
-    if "n_unconverged" in front_frame:
-        ok = front_frame["n_unconverged"].to_numpy() == 0
+    if "n_unsettled" in front_frame:
+        ok = front_frame["n_unsettled"].to_numpy() == 0
         if ok.any():
             cand = cand[ok]
     t, c = (front_frame[o].to_numpy(float)[cand] for o in objectives[:2])
@@ -256,7 +294,8 @@ def front_presets(
     named ``<study>-<kind>``: ``{kind: Preset}``. Each preset records the observer initial
     state ``init`` the study ran with, so ``smo.observe(traj, preset.gains_for(traj),
     init=preset.init)`` reproduces the trial, and in ``notes`` the study, the pick, the
-    scenarios, the trial number and its objectives."""
+    scenarios, the trial number, its objectives (``t_settle_max_s``,
+    ``chattering_max_N``: max over wheels and scenarios) and ``nrmse_force_max_pct``."""
     stem = safe_file_stem(study_name)
     out: dict[str, Preset] = {}
     for kind, i in pick_presets(front_frame).items():
@@ -266,13 +305,14 @@ def front_presets(
             "study": study_name,
             "pick": kind,
             "scenarios": ", ".join(scenarios),
-            "t_conv_max_s": float(row[OBJECTIVES[0]]),
-            "chattering_mean_N": float(row[OBJECTIVES[1]]),
+            "metrics": "v2 (smo.metrics), init " + init,
+            "t_settle_max_s": float(row[OBJECTIVES[0]]),
+            "chattering_max_N": float(row[OBJECTIVES[1]]),
         }
         if "number" in row and not _isnan(row["number"]):
             notes["trial"] = int(row["number"])
-        if "nrmse" in row and not _isnan(row["nrmse"]):
-            notes["nrmse_max_pct"] = float(row["nrmse"])
+        if "nrmse_force" in row and not _isnan(row["nrmse_force"]):
+            notes["nrmse_force_max_pct"] = float(row["nrmse_force"])
         if nrmse_limit is not None:
             notes["nrmse_limit_pct"] = float(nrmse_limit)
         desc = (

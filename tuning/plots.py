@@ -30,7 +30,7 @@ def pareto_figure(
     title: str = "",
     hv: Mapping[str, Any] | None = None,
 ) -> Figure:
-    """Convergence time against chattering for a study.
+    """Settling time against chattering for a study (the objectives, metrics v2).
 
     Parameters
     ----------
@@ -80,7 +80,7 @@ def pareto_figure(
             lw=0.6,
             alpha=0.35,
             label=f"trials violating a constraint ({len(infeas)};\n"
-            "never converged: at the run length)",
+            "never settled: at the run length)",
         )
     ax.scatter(
         feas[x],
@@ -117,8 +117,8 @@ def pareto_figure(
             )
     presets = trials[trials["preset"].astype(str) != ""] if "preset" in trials else trials[:0]
     on_scale = presets[presets[y] < BIG]
-    ax.set_xlabel("convergence time t_conv, max over wheels and scenarios [s]")
-    ax.set_ylabel("chattering, mean over wheels and scenarios [N]")
+    ax.set_xlabel("settling time t_settle, max over wheels and scenarios [s]")
+    ax.set_ylabel("chattering (force error above 10 Hz), max over wheels and scenarios [N]")
     # axes from the feasible points and the presets, not from the infeasible cloud
     vals = [feas[y].to_numpy(float), on_scale[y].to_numpy(float)]
     if baseline is not None and len(baseline):
@@ -161,7 +161,7 @@ def pareto_figure(
     ax.set_ylim(top=top)
     ax.grid(True, which="major", alpha=0.35)
     ax.grid(True, which="minor", alpha=0.12)
-    ax.set_title(title or "Pareto front: convergence time vs chattering")
+    ax.set_title(title or "Pareto front: settling time vs chattering")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
     return fig
 

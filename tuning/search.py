@@ -14,7 +14,8 @@ overshoot by at most one batch each.
 
 Before the first batch the paper presets of the observer (``paper-sosmo-60``, ...) are
 enqueued (:func:`enqueue_presets`), so they are evaluated first, from the study's
-``init`` like every trial, and always appear on the chart.
+``init`` like every trial (default ``smo.DEFAULT_COMPARISON_INIT``, ``"ls-slope"``, for
+both observers), and always appear on the chart.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from models.validate import check_number
 from smo import presets
 from smo.presets import Preset
 
-from .objective import OBJECTIVES, Evaluator, check_init, load_scenarios
+from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
 from .space import SearchSpace, settings_from_params
 from .storage import group_commit, open_storage
@@ -122,8 +123,8 @@ def enqueue_presets(
     """Enqueue the paper presets not yet in the study (user attr ``preset``), so they
     are evaluated first and always on the chart. Returns the names enqueued.
 
-    Every trial of a study runs from the study's ``init`` (default: the one the
-    observer's paper presets declare), presets included, so the front is compared from
+    Every trial of a study runs from the study's ``init`` (default
+    ``smo.DEFAULT_COMPARISON_INIT``), presets included, so the front is compared from
     one start. A preset whose own ``init`` differs is still enqueued, with a log line;
     its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
     (:func:`preset_label`).
@@ -177,9 +178,10 @@ class StudyResult:
     seconds: float
 
     def trials(self) -> pd.DataFrame:
-        """One row per COMPLETE trial: ``number``, params, objectives, ``nrmse``, the
-        constraint values, ``n_unconverged`` (lanes that never converged), ``feasible``,
-        ``preset`` (name or empty), ``preset_label`` (:func:`preset_label`)."""
+        """One row per COMPLETE trial: ``number``, params, the objectives ``t_settle`` and
+        ``chattering``, ``nrmse_force``, the constraint values ``c_*``, ``n_unsettled``
+        (lanes not settled), ``feasible``, ``preset`` (name or empty), ``preset_label``
+        (:func:`preset_label`)."""
         return completed_trials_frame(self.study, self.config.space, self.config.nrmse_limit)
 
 
@@ -200,12 +202,12 @@ def completed_trials_frame(
         row = {"number": t.number, **{n: t.params.get(n, np.nan) for n in space.names}}
         row.update(dict(zip(OBJECTIVES, t.values)))
         c = t.constraints
-        row["c_nrmse"] = c.get("nrmse", np.nan)
-        row["nrmse"] = row["c_nrmse"] + limit
+        row["c_nrmse_force"] = c.get("nrmse_force", np.nan)
+        row["nrmse_force"] = row["c_nrmse_force"] + limit
         row["c_diverged"] = c.get("diverged", np.nan)
-        row["c_converged"] = c.get("converged", np.nan)
+        row["c_settled"] = c.get("settled", np.nan)
         row["feasible"] = bool(all(v <= 0 for v in c.values()))
-        row["n_unconverged"] = int(t.user_attrs.get("n_unconverged", c.get("converged", -1)))
+        row["n_unsettled"] = int(t.user_attrs.get("n_unsettled", c.get("settled", -1)))
         row["preset"] = t.user_attrs.get("preset", "")
         row["preset_label"] = preset_label(
             row["preset"], t.user_attrs.get("preset_init"), study_init
@@ -215,11 +217,11 @@ def completed_trials_frame(
         "number",
         *space.names,
         *OBJECTIVES,
-        "nrmse",
-        "c_nrmse",
+        "nrmse_force",
+        "c_nrmse_force",
         "c_diverged",
-        "c_converged",
-        "n_unconverged",
+        "c_settled",
+        "n_unsettled",
         "feasible",
         "preset",
         "preset_label",
@@ -378,20 +380,16 @@ def run_study(
                     if not trials:
                         break
                 res = evaluator(settings_from_params(space, params))
-                t_conv = res["t_conv"].to_numpy(float)
-                chat = res["chattering"].to_numpy(float)
-                c_nrmse = res["c_nrmse"].to_numpy(float)
-                c_div = res["c_diverged"].to_numpy(float)
-                c_conv = res["c_converged"].to_numpy(float)
-                n_unconv = res["n_unconverged"].to_numpy(int)
+                values = res[list(OBJECTIVES)].to_numpy(float)
+                cons = {c: res[f"c_{c}"].to_numpy(float) for c in CONSTRAINTS}
+                n_unsettled = res["n_unsettled"].to_numpy(int)
                 with group_commit(storage):
                     for i, t in enumerate(trials):
                         if not config.require_convergence:  # else the constraint holds the count
-                            t.set_user_attr("n_unconverged", int(n_unconv[i]))
-                        t.set_constraint("nrmse", c_nrmse[i])
-                        t.set_constraint("diverged", c_div[i])
-                        t.set_constraint("converged", c_conv[i])
-                        study.tell(t, [t_conv[i], chat[i]])
+                            t.set_user_attr("n_unsettled", int(n_unsettled[i]))
+                        for c in CONSTRAINTS:
+                            t.set_constraint(c, cons[c][i])
+                        study.tell(t, values[i].tolist())
                         told.append(t.number)
             except BaseException:  # Ctrl-C, SIGTERM, a crash: no trial left RUNNING
                 _fail_unfinished(study, me)

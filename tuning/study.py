@@ -1,10 +1,18 @@
 """A study's identity: what it searches, its name, resuming it, and its dead workers.
 
 A study carries its identity in ``user_attrs["smo_tune"]`` (:attr:`StudyConfig.identity`:
-search space, scenarios, NRMSE limit, objectives, constraints, the observer's initial
-state ``init``); opening it with other settings, or a study of the same name with other
-directions, is refused with :class:`~models.errors.InputError`, so results of two
-different searches are never mixed in one study.
+format, search space, scenarios, NRMSE limit, objectives, constraints and their
+aggregates, the observer's initial state ``init``); opening it with other settings, or a
+study of the same name with other directions, is refused with
+:class:`~models.errors.InputError`, so results of two different searches are never mixed
+in one study.
+
+:data:`FORMAT_VERSION` is 2 since metrics v2 (objectives ``t_settle`` and the max
+chattering of the force error's fast part, NRMSE in % of the force scale, every lane
+settling). A study of format 1 (``t_conv`` and the mean chattering of the high-passed
+estimate, NRMSE in % of the wheel load) holds numbers of other definitions under the same
+names; it is refused with a message naming the cause and the remedy (a new
+``--study-name`` or a new ``--storage``).
 
 Workers: each trial records ``user_attrs["worker"] = "host:pid"`` of the process that
 asked it. A process killed mid-batch leaves its trials RUNNING; :func:`fail_dead_trials`
@@ -32,7 +40,14 @@ from optuna.trial import FrozenTrial, TrialState
 from models.errors import InputError
 from models.validate import check_choice, check_number
 
-from .objective import CONSTRAINTS, DEFAULT_NRMSE_LIMIT, DEFAULT_SCENARIOS, OBJECTIVES, check_init
+from .objective import (
+    AGGREGATES,
+    CONSTRAINTS,
+    DEFAULT_NRMSE_LIMIT,
+    DEFAULT_SCENARIOS,
+    OBJECTIVES,
+    check_init,
+)
 from .samplers import DEFAULT_BATCH, SAMPLERS, make_sampler
 from .space import SearchSpace
 from .storage import creation_lock
@@ -41,7 +56,8 @@ log = logging.getLogger(__name__)
 
 #: Key of the study user attribute that records what the study searches.
 ATTR = "smo_tune"
-FORMAT_VERSION = 1
+#: Version of the identity record and of what the objectives mean (module docstring).
+FORMAT_VERSION = 2
 #: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
 ORPHAN_AGE = 600.0
 
@@ -57,9 +73,10 @@ class StudyConfig:
     ``space`` defaults to ``SearchSpace.default(observer, split)``; ``study_name`` to
     :func:`default_study_name`; ``storage`` to a journal file (see
     :func:`tuning.storage.open_storage`); ``init`` (the observer's initial state for
-    every trial, a name of ``smo.INITS``) to the init the observer's paper presets
-    declare (:func:`tuning.objective.default_init`: ``"finite-difference"`` for FOSMO,
-    ``"paper"`` for SOSMO).
+    every trial, a name of ``smo.INITS``) to ``smo.DEFAULT_COMPARISON_INIT``
+    (``"ls-slope"``, :func:`tuning.objective.default_init`) for both observers;
+    ``nrmse_limit`` [% of the force scale] to ``smo.NRMSE_LIMIT``; ``require_convergence``
+    (every lane settles) to True.
     """
 
     observer: str = "fosmo"
@@ -73,7 +90,7 @@ class StudyConfig:
     study_name: str = None  # type: ignore[assignment]  # None: default_study_name
     storage: str | None = None
     require_convergence: bool = True
-    init: str = None  # type: ignore[assignment]  # None: the paper presets' init
+    init: str = None  # type: ignore[assignment]  # None: smo.DEFAULT_COMPARISON_INIT
 
     def __post_init__(self) -> None:
         self.scenarios = tuple(self.scenarios)
@@ -104,6 +121,7 @@ class StudyConfig:
             "nrmse_limit": float(self.nrmse_limit),
             "objectives": list(OBJECTIVES),
             "constraints": list(CONSTRAINTS),
+            "aggregates": dict(AGGREGATES),
             "require_convergence": bool(self.require_convergence),
             "init": self.init,
         }
@@ -130,6 +148,23 @@ def default_study_name(observer: str, split: str, scenarios: Sequence[str]) -> s
         digest = hashlib.sha256("\n".join(scenarios).encode()).hexdigest()[:8]
         base = f"{base[: MAX_NAME - 40]}-{len(names)}-scenarios-{digest}"
     return base if split == "shared" else f"{base}-{split}"
+
+
+def outdated_message(name: str, fmt: Any) -> str:
+    """Why a study of another :data:`FORMAT_VERSION` is refused, and what to do."""
+    what = (
+        "metrics v1 objectives: t_conv and the mean chattering of the high-passed "
+        "estimate, NRMSE in % of the wheel load"
+        if fmt in (None, 1)
+        else "objectives this version does not know"
+    )
+    return (
+        f"study {name!r} was made with study format {fmt} ({what}); this smo-tune tunes "
+        f"format {FORMAT_VERSION} (metrics v2: {', '.join(OBJECTIVES)} as the max over "
+        f"wheels and scenarios, nrmse_force in % of the force scale, every lane settled), "
+        "and the two cannot be mixed in one study: give a new --study-name, or a new "
+        "--storage (e.g. another --out folder)"
+    )
 
 
 def stored_init(ident: Mapping[str, Any]) -> str:
@@ -201,6 +236,8 @@ def _open_study_locked(
             raise InputError(f"--storage: cannot create study {name!r}: {exc}") from None
     want = config.identity()
     have = study.user_attrs.get(ATTR)
+    if have is not None and have.get("format") != FORMAT_VERSION:
+        raise InputError(outdated_message(name, have.get("format")))
     if have is not None and "init" not in have:
         have = {**have, "init": stored_init(have)}
     if have is None:

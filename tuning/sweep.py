@@ -74,13 +74,13 @@ def run_sweep(
     settings : DataFrame, shape ``(n, P)`` with the columns ``space.names``
     trajectories : ``{scenario: Trajectory}``
     out_csv : path, optional -- written atomically when the sweep is complete.
-    nrmse_limit : float -- constraint [%] deciding ``feasible``.
+    nrmse_limit : float -- ``nrmse_force`` constraint [% of the force scale].
     batch : int -- settings per observer call.
     progress : tqdm bar on stderr.
-    require_convergence : bool -- a lane that never converges makes a row infeasible.
+    require_convergence : bool -- a lane that does not settle makes a row infeasible.
     on_batch : called with the number of rows done after each batch.
-    init : str, optional -- observer initial state (a name of ``smo.INITS``); default the
-        init of the observer's paper presets (:func:`tuning.objective.default_init`).
+    init : str, optional -- observer initial state (a name of ``smo.INITS``); default
+        ``smo.DEFAULT_COMPARISON_INIT`` (:func:`tuning.objective.default_init`).
 
     Returns
     -------

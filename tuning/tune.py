@@ -97,8 +97,9 @@ def baseline_sweep(
     progress: bool = False,
 ) -> pd.DataFrame:
     """The random sweep a search must beat: ``max(1, budget)`` log-uniform settings of
-    ``config.space`` drawn with ``config.seed``, evaluated like the trials (same limit,
-    convergence rule and init). Returns the sweep frame (:func:`tuning.sweep.run_sweep`)."""
+    ``config.space`` drawn with ``config.seed``, evaluated like the trials (same
+    objectives, limit, settling rule and init, by default ``smo.DEFAULT_COMPARISON_INIT``
+    for both observers). Returns the sweep frame (:func:`tuning.sweep.run_sweep`)."""
     settings = random_settings(config.space, max(1, int(budget)), config.seed)
     return run_sweep(
         config.space,

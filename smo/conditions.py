@@ -19,7 +19,10 @@ What the paper leaves open, and how it is read here (each choice is also in the
 docstring of the quantity it affects):
 
 * (13) :math:`\\lambda_1 > |\\tilde x_2|` must hold from the start for the sliding mode to
-  exist at once. With the paper's initial state :math:`\\hat x_2(0) = 0` the initial error
+  exist at once, and along the run for it to persist: :func:`check_fosmo` checks it at
+  t = 0 (``x2_tilde_max``), :func:`check_13_along_run` on a recorded run (the share of
+  samples where it holds, the first and last violation). With the paper's initial state
+  :math:`\\hat x_2(0) = 0` the initial error
   is :math:`|\\omega(0)|` — about 57 rad/s at 60 km/h — so the paper's λ1 = 1.2 does not
   satisfy (13) at t = 0. The sliding surface is then reached only after the λ2 term has
   dragged :math:`\\hat x_2` close to ω (roughly :math:`|\\omega(0)|/\\lambda_2` seconds);
@@ -52,20 +55,23 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_number, check_positive
 
 from .gains import FOSMOGains, SOSMOGains
-from .observe import INITS
+from .observe import INITS, InitialState, ls_slope
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 __all__ = [
     "Bounds",
+    "beta_margin",
     "bounds",
+    "check_13_along_run",
     "check_fosmo",
     "check_sosmo",
     "damping_ratio",
     "derive_fosmo",
     "derive_sosmo",
     "levant",
+    "start_speed",
 ]
 
 
@@ -153,11 +159,10 @@ def bounds(
     r, J : float or array_like, shape (4,), optional
         The observer's wheel radius [m] and spin inertia [kg m²]; default the plant's
         (``traj.radius``, ``traj.inertia``).
-    x2_hat0 : float, array_like of shape (4,), or str
-        The observer's initial velocity estimate [rad/s], or the name of an initial
-        state of :data:`smo.INITS` (``"paper"``: 0; ``"finite-difference"``:
-        ``(phi[1] - phi[0]) / dt`` of ``traj.phi``, so pass ``encoder.apply(traj)`` to
-        include the sensor; ``"truth"``: ``omega[0]``).
+    x2_hat0 : float, array_like of shape (4,), str or InitialState
+        The observer's initial velocity estimate [rad/s], or a start of
+        :data:`smo.INITS` resolved by :func:`x2_hat0` on ``traj.phi`` (pass
+        ``encoder.apply(traj)`` to include the sensor).
 
     Returns
     -------
@@ -167,16 +172,8 @@ def bounds(
     r_p, J_p = traj.radius, traj.inertia
     r_o = r_p if r is None else _per_wheel(r, "r")
     J_o = J_p if J is None else _per_wheel(J, "J")
-    if isinstance(x2_hat0, str):
-        if x2_hat0 not in INITS:
-            raise InputError(f"unknown init {x2_hat0!r}; valid: {', '.join(INITS)}")
-        start = INITS[x2_hat0].omega
-        if start == "zero":
-            x2_hat0 = np.zeros(4)
-        elif start == "finite-difference":
-            x2_hat0 = (traj.phi[1] - traj.phi[0]) / (traj.t[1] - traj.t[0])
-        else:
-            x2_hat0 = traj.omega[0]
+    if isinstance(x2_hat0, str | InitialState):
+        x2_hat0 = start_speed(traj, x2_hat0)
     x2_hat0 = np.broadcast_to(np.asarray(x2_hat0, dtype=float), (4,))
     U_p, U_o = -r_p / J_p, -r_o / J_o
     torque = traj.drive_torque - traj.brake_torque  # (N, 4)
@@ -197,6 +194,133 @@ def bounds(
         X_max=np.max(np.abs(traj.omega), axis=0),
         mu_max=np.max(np.abs(mu), axis=0),
         U=U_o,
+    )
+
+
+def start_speed(traj: Trajectory, init: str | InitialState = "paper") -> np.ndarray:
+    """The observer's initial velocity estimate :math:`\\hat x_2(0)` [rad/s] of a start.
+
+    As :func:`smo.observe` sets it from the measured angle ``traj.phi`` (pass
+    ``encoder.apply(traj)`` to include the sensor): 0 (``"paper"``), the two-sample
+    difference ``(phi[1] - phi[0]) / dt`` (``"finite-difference"``), the least-squares
+    slope over the start's window (``"ls-slope"``, :func:`smo.observe.ls_slope`) or the
+    true ``omega[0]`` (``"truth"``).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    if isinstance(init, str):
+        if init not in INITS:
+            raise InputError(f"unknown init {init!r}; valid: {', '.join(INITS)}")
+        init = INITS[init]
+    if not isinstance(init, InitialState):
+        raise InputError(f"init must be a name or an InitialState, got {type(init).__name__}")
+    dt = float(traj.t[1] - traj.t[0])
+    if init.omega == "zero":
+        return np.zeros(4)
+    if init.omega == "finite-difference":
+        return (traj.phi[1] - traj.phi[0]) / dt
+    if init.omega == "ls-slope":
+        return ls_slope(traj.phi, dt, init.window)
+    return np.asarray(traj.omega[0], dtype=float).copy()
+
+
+def check_13_along_run(lambda1: Any, omega_hat: np.ndarray, traj: Trajectory) -> pd.DataFrame:
+    """Condition (13) :math:`\\lambda_1 > |\\tilde x_2(t)|` along a recorded FOSMO run.
+
+    With :math:`\\tilde x_2 = \\hat x_2 - \\omega` at every sample, the sliding mode on
+    :math:`e = 0` exists while (13) holds (:math:`\\dot e = \\tilde x_2 - \\lambda_1
+    \\operatorname{sign} e`); checked at t = 0 only (:func:`check_fosmo`) it says nothing
+    about the rest of the run. A non-finite :math:`\\hat x_2` (a diverged lane) counts as
+    a violation.
+
+    Parameters
+    ----------
+    lambda1 : float or array_like, shape (4,)
+        [rad/s].
+    omega_hat : ndarray, shape (N, 4)
+        The recorded :math:`\\hat x_2` [rad/s] (``Result.history["omega_hat"][:, b]``).
+    traj : Trajectory
+        The ground truth it ran on (``omega``, ``t``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per wheel: ``wheel, condition`` (``"13-run"``), ``text``, ``lhs`` (λ1),
+        ``rhs`` (:math:`\\max_t |\\tilde x_2|`, inf if not finite), ``holds`` (at every
+        sample), ``share_held`` (fraction of samples where it holds),
+        ``t_first_violation`` and ``t_last_violation`` [s after ``t[0]``; NaN if it never
+        fails].
+    """
+    import pandas as pd
+
+    l1 = _per_wheel(lambda1, "lambda1")
+    w = np.asarray(omega_hat, dtype=float)
+    if w.shape != traj.omega.shape:
+        raise InputError(f"omega_hat must have shape {traj.omega.shape}, got {w.shape}")
+    with np.errstate(invalid="ignore"):
+        err = np.abs(w - traj.omega)
+    ok = np.isfinite(err) & (err < l1)
+    rel = traj.t - traj.t[0]
+    bad = ~ok
+    n = rel.size
+    first = np.where(bad.any(axis=0), rel[np.argmax(bad, axis=0)], np.nan)
+    last = np.where(bad.any(axis=0), rel[n - 1 - np.argmax(bad[::-1], axis=0)], np.nan)
+    return pd.DataFrame(
+        {
+            "wheel": list(WHEELS),
+            "condition": "13-run",
+            "text": "lambda1 > |x2_tilde(t)| along the run",
+            "lhs": l1,
+            "rhs": np.max(np.where(np.isfinite(err), err, np.inf), axis=0),
+            "holds": ok.all(axis=0),
+            "share_held": ok.mean(axis=0),
+            "t_first_violation": first,
+            "t_last_violation": last,
+        }
+    )
+
+
+def beta_margin(gains: SOSMOGains, b: Bounds) -> pd.DataFrame:
+    """Condition (24) :math:`\\beta > \\max_t|\\Phi|` of SOSMO settings, and what it means.
+
+    While it holds the super-twisting loop can reject the perturbation
+    :math:`\\Phi \\approx r F_x / J` the run meets; where it fails, the injection saturates
+    at :math:`\\pm\\beta` and the force estimate at :math:`\\beta/|U|`.
+
+    Parameters
+    ----------
+    gains : SOSMOGains
+        ``beta`` broadcastable to ``([B or 1] x [4 or 1])``.
+    b : Bounds
+        From :func:`bounds` on the run.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per setting x wheel: ``setting, wheel, beta`` [rad/s²], ``phi_max``
+        [rad/s²], ``beta_over_phi`` (> 1: holds), ``fx_covered_N`` = β/|U| (the largest
+        force the sliding mode follows), ``fx_max_N`` = max|Fx| of the run, ``holds``.
+    """
+    import pandas as pd
+
+    (beta,) = _settings(gains, ("beta",))
+    n = beta.shape[0]
+    pm = np.broadcast_to(b.phi_max, beta.shape)
+    with np.errstate(divide="ignore"):
+        ratio = beta / pm
+    return pd.DataFrame(
+        {
+            "setting": np.repeat(np.arange(n), 4),
+            "wheel": np.tile(np.array(WHEELS), n),
+            "beta": beta.ravel(),
+            "phi_max": pm.ravel(),
+            "beta_over_phi": ratio.ravel(),
+            "fx_covered_N": (beta / np.abs(b.U)).ravel(),
+            "fx_max_N": np.broadcast_to(b.x3_max, beta.shape).ravel(),
+            "holds": (beta > pm).ravel(),
+        }
     )
 
 

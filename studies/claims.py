@@ -1,27 +1,40 @@
 """The paper's Section 5 claims as computed checks: holds / does not hold, with numbers.
 
 Each claim is a function of one tidy metrics frame (one row per case × observer × wheel,
-as :mod:`studies.paper` builds it from ``smo.observe``) and the thresholds of the study
-file (:class:`studies.schema.PaperClaims`); nothing in a verdict is written by hand. The
-paper's wording and how each is read:
+as :mod:`studies.paper` builds it from ``smo.observe``, metrics v2, with the zero
+estimator's rows beside the observers') and the thresholds of the study file
+(:class:`studies.schema.PaperClaims`); nothing in a verdict is written by hand.
+Aggregates over the wheels are named: every claim takes the worst wheel (max), as
+tuning does. The paper's wording and how each is read:
 
 =========================  ==============================================================
 paper (Section 5)          check, per case (speed)
 =========================  ==============================================================
-FOSMO "convergence of the  every wheel's FOSMO force estimate enters the band and stays
-estimated force ... in     (``converged``, finite ``t_conv``), nothing diverged
-finite time"
-"chattering for t in       FOSMO's chattering (RMS of the 10 Hz high-passed force
-[0, 2 s]"                  estimate) in ``[start, window]`` (start 0.5 s: past the
-                           start-up transient) is at least ``ratio_min`` times its value
-                           after ``window`` (mean over wheels)
-SOSMO "good convergence    every wheel's SOSMO force estimate converges, none diverged
+FOSMO "convergence of the  every wheel's FOSMO force estimate settles (``settled``:
+estimated force ... in     converged and every force event recovered; finite
+finite time"               ``t_settle``), nothing diverged
+"chattering for t in       FOSMO's chattering in ``[start, window]`` (start 0: the
+[0, 2 s]"                  start-up included) is at least ``ratio_min`` times its value
+                           after ``window`` (max over wheels of each); chattering = RMS
+                           of the fast part of the force *error* (:func:`chattering_split`,
+                           the v2 split)
+SOSMO "good convergence    every wheel's SOSMO force estimate settles, none diverged
 in finite time"
-"the chattering            SOSMO's chattering (design metric, mean over wheels) is below
-phenomena is reduced"      FOSMO's at the same speed
-both observers "track Fx"  every wheel's force NRMSE after convergence (% of its mean
-(Figs. 8, 9, 12, 13)       normal load) is below ``nrmse_max``, for each observer
+"the chattering            (a) at the paper's gains (its τ is not given; the presets'
+phenomena is reduced"      τ = 50 ms): SOSMO's chattering (max over wheels) is below
+                           FOSMO's at the same speed; (b) at matched convergence time
+                           (:func:`matched_chattering`, on the two tuned fronts of the
+                           pareto study, one start for both): SOSMO's front is below
+                           FOSMO's at every t_settle both fronts reach
+both observers "track Fx"  every wheel's ``nrmse_force`` (% of the force scale S) is
+(Figs. 8, 9, 12, 13)       below ``nrmse_max`` (default ``smo.NRMSE_LIMIT``), *and* the
+                           zero estimator (F̂ ≡ 0, scored with ``smo.metrics.evaluate``
+                           on the same case) is not: a limit the zero estimator meets
+                           cannot tell tracking from not moving, so the claim is
+                           then reported as not holding
 =========================  ==============================================================
+
+Rows of the zero estimator have ``observer == ZERO``.
 """
 
 from __future__ import annotations
@@ -36,12 +49,17 @@ if TYPE_CHECKING:
 
     from .schema import PaperClaims
 
+#: the ``observer`` of the zero estimator's rows (F_hat = 0, smo.metrics.evaluate)
+ZERO = "zero"
+#: how the reports name it
+ZERO_LABEL = "zero estimator"
+
 REQUIRED_COLUMNS = (
     "case",
     "observer",
     "wheel",
-    "converged",
-    "t_conv",
+    "settled",
+    "t_settle",
     "diverged",
     "chattering",
     "nrmse_force",
@@ -89,6 +107,7 @@ class Claim:
 def chattering_split(
     t: np.ndarray,
     fx_hat: np.ndarray,
+    fx: np.ndarray,
     window: float,
     *,
     start: float = 0.0,
@@ -96,52 +115,62 @@ def chattering_split(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Chattering of a force estimate inside ``[start, window]`` and after ``window``.
 
-    The design's chattering metric (RMS of the estimate high-passed by a 2nd-order
-    Butterworth at ``cutoff`` Hz, filter state zero at ``t[0]``), split at
-    ``t_0 + window``; ``start`` leaves out the start-up transient as ``smo.metrics``
-    does (its ``chatter_start``, 0.5 s):
+    The v2 chattering (``smo.metrics``): the force error :math:`e = \\hat F_x - F_x`
+    split by the causal 2nd-order Butterworth low-pass at ``cutoff`` Hz (zero initial
+    state at ``t[0]``, :func:`smo.metrics.lowpass_sos`) into :math:`\\bar e` and the fast
+    part :math:`\\tilde e = e - \\bar e`, whose RMS is taken on each side of
+    ``t_0 + window``:
 
     .. math::
 
-        c_{early} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t_0 + s \\le t \\le t_0 + w},
-        \\qquad c_{late} = \\sqrt{\\overline{(HP\\,\\hat F_x)^2}}\\big|_{t > t_0 + w}
+        c_{early} = \\sqrt{\\overline{\\tilde e^2}}\\big|_{t_0 + s \\le t \\le t_0 + w},
+        \\qquad c_{late} = \\sqrt{\\overline{\\tilde e^2}}\\big|_{t > t_0 + w}
+
+    The default ``start = 0`` keeps the start-up in the early part (the paper's
+    "for t in [0, 2 s]"): the observer's convergence transient is part of what it does
+    there. The truth's own fast content cancels in :math:`e`.
 
     Parameters
     ----------
     t : ndarray, shape (N,)
         Time [s], evenly spaced.
-    fx_hat : ndarray, shape (N, L)
-        Force estimates [N] for L lanes (e.g. the four wheels).
+    fx_hat, fx : ndarray, shape (N, L)
+        Force estimates and the true forces [N] for L lanes (e.g. the four wheels).
     window : float
         Split time after the start [s].
     start : float
         Start of the early part after ``t[0]`` [s], ``< window``.
     cutoff : float
-        High-pass cutoff [Hz].
+        Cutoff of the error split [Hz].
 
     Returns
     -------
     early, late : ndarray, shape (L,)
         RMS [N]; NaN where a part is empty or a lane is non-finite.
     """
-    from scipy.signal import butter, sosfilt
+    from scipy.signal import sosfilt
+
+    from smo.metrics import lowpass_sos, sample_step
 
     t = np.asarray(t, dtype=float)
     x = np.asarray(fx_hat, dtype=float)
+    f = np.asarray(fx, dtype=float)
     if x.ndim == 1:
         x = x[:, None]
-    fs = (t.size - 1) / (t[-1] - t[0])
-    sos = butter(2, cutoff, btype="highpass", fs=fs, output="sos")
-    finite = np.all(np.isfinite(x), axis=0)
-    hp = sosfilt(sos, np.where(np.isfinite(x), x, 0.0), axis=0)
+    if f.ndim == 1:
+        f = f[:, None]
+    e = x - f
+    finite = np.all(np.isfinite(e), axis=0)
+    e0 = np.where(np.isfinite(e), e, 0.0)
+    fast = e0 - sosfilt(lowpass_sos(cutoff, sample_step(t)), e0, axis=0)
     rel = t - t[0]
     early_mask = (rel >= start) & (rel <= window)
     late_mask = rel > window
 
     def rms(mask: np.ndarray) -> np.ndarray:
         if not mask.any():
-            return np.full(x.shape[1], np.nan)
-        return np.sqrt(np.mean(hp[mask] ** 2, axis=0))
+            return np.full(e.shape[1], np.nan)
+        return np.sqrt(np.mean(fast[mask] ** 2, axis=0))
 
     early, late = rms(early_mask), rms(late_mask)
     early[~finite] = np.nan
@@ -149,10 +178,10 @@ def chattering_split(
     return early, late
 
 
-def _nanmean(x: pd.Series) -> float:
+def _worst(x: pd.Series) -> float:
+    """Max over the wheels; NaN if any wheel is undefined."""
     v = x.to_numpy(dtype=float)
-    v = v[np.isfinite(v)]
-    return float(v.mean()) if v.size else float("nan")
+    return float(v.max()) if v.size and np.isfinite(v).all() else float("nan")
 
 
 def _check_columns(metrics: pd.DataFrame) -> None:
@@ -162,17 +191,17 @@ def _check_columns(metrics: pd.DataFrame) -> None:
 
 
 def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim:
-    ok = sub["converged"].astype(bool) & ~sub["diverged"].astype(bool)
+    ok = sub["settled"].astype(bool) & ~sub["diverged"].astype(bool)
     n_ok = int(ok.sum())
-    t_max = float(sub["t_conv"].where(ok).max()) if n_ok else float("nan")
+    t_max = float(sub["t_settle"].where(ok).max()) if n_ok else float("nan")
     slow = ", ".join(sub.loc[~ok, "wheel"].astype(str)) or "none"
     detail = (
-        f"{n_ok}/{len(sub)} wheels converge; t_conv max {t_max:.3g} s"
+        f"{n_ok}/{len(sub)} wheels settle; t_settle max {t_max:.3g} s"
         if n_ok
-        else f"no wheel converges ({len(sub)} checked)"
+        else f"no wheel settles ({len(sub)} checked)"
     )
     if n_ok < len(sub):
-        detail += f"; not converged: {slow}"
+        detail += f"; not settled: {slow}"
     n_div = int(sub["diverged"].astype(bool).sum())
     if n_div:
         detail += f"; {n_div} diverged"
@@ -191,13 +220,13 @@ def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim
 
 
 def _early_chattering(fo: pd.DataFrame, case: str, th: PaperClaims) -> Claim:
-    early = _nanmean(fo["chatter_early"])
-    late = _nanmean(fo["chatter_late"])
+    early = _worst(fo["chatter_early"])
+    late = _worst(fo["chatter_late"])
     ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
     detail = (
         f"chattering {early:.3g} N in [{th.chattering_start:g}, "
-        f"{th.chattering_window:g} s] vs {late:.3g} N "
-        f"after (mean over wheels): ratio {ratio:.3g} (needs ≥ "
+        f"{th.chattering_window:g} s] vs {late:.3g} N after (max over wheels; RMS of "
+        f"the force error above 10 Hz, start-up included): ratio {ratio:.3g} (needs ≥ "
         f"{th.chattering_ratio_min:g})"
         if np.isfinite(ratio)
         else "chattering undefined: no finite FOSMO estimate (diverged)"
@@ -205,7 +234,7 @@ def _early_chattering(fo: pd.DataFrame, case: str, th: PaperClaims) -> Claim:
     return Claim(
         "fosmo-early-chattering",
         case,
-        f"FOSMO chatters for t in [0, {th.chattering_window:g} s]",
+        f"FOSMO chatters for t in [{th.chattering_start:g}, {th.chattering_window:g} s]",
         bool(np.isfinite(ratio) and ratio >= th.chattering_ratio_min),
         ratio,
         th.chattering_ratio_min,
@@ -214,40 +243,62 @@ def _early_chattering(fo: pd.DataFrame, case: str, th: PaperClaims) -> Claim:
     )
 
 
+def _tau_text(so: pd.DataFrame) -> str:
+    if "tau" not in so.columns or not so["tau"].notna().any():
+        return "the presets' τ"
+    return f"τ = {float(so['tau'].abs().max()) * 1e3:.3g} ms"
+
+
 def _less_chattering(fo: pd.DataFrame, so: pd.DataFrame, case: str) -> Claim:
-    c_fo = _nanmean(fo["chattering"])
-    c_so = _nanmean(so["chattering"])
+    c_fo = _worst(fo["chattering"])
+    c_so = _worst(so["chattering"])
     ratio = c_so / c_fo if c_fo > 0 else float("nan")
     return Claim(
         "sosmo-less-chattering",
         case,
-        "SOSMO reduces the chattering of FOSMO",
+        "SOSMO reduces the chattering of FOSMO, at the paper's gains (SOSMO "
+        f"{_tau_text(so)}: the paper gives no τ)",
         bool(np.isfinite(ratio) and ratio < 1.0),
         ratio,
         1.0,
         "×",
-        f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (mean over "
-        f"wheels): SOSMO/FOSMO = {ratio:.3g} (needs < 1)"
+        f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (max over wheels): "
+        f"SOSMO/FOSMO = {ratio:.3g} (needs < 1); not at matched convergence time (see the "
+        "pareto study's fronts)"
         if np.isfinite(ratio)
-        else f"chattering SOSMO {c_so:.3g} N vs FOSMO undefined (diverged)",
+        else f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N: undefined (diverged)",
     )
 
 
-def _tracks(sub: pd.DataFrame, observer: str, case: str, th: PaperClaims) -> Claim:
+def _tracks(
+    sub: pd.DataFrame, zero: pd.DataFrame | None, observer: str, case: str, th: PaperClaims
+) -> Claim:
     nr = sub["nrmse_force"].astype(float)
     worst = float(nr.max()) if nr.notna().all() else float("nan")
     w_worst = str(sub.loc[nr.idxmax(), "wheel"]) if nr.notna().any() else "—"
+    z = _worst(zero["nrmse_force"]) if zero is not None and len(zero) else float("nan")
+    passes = bool(np.isfinite(worst) and worst < th.nrmse_max)
+    zero_passes = bool(np.isfinite(z) and z < th.nrmse_max)
     detail = (
-        f"force NRMSE max {worst:.3g} % ({w_worst}), mean {float(nr.mean()):.3g} % "
-        f"(needs < {th.nrmse_max:g} % of mean Fz on every wheel)"
+        f"force NRMSE max {worst:.3g} % of the force scale ({w_worst}), mean "
+        f"{float(nr.mean()):.3g} % (needs < {th.nrmse_max:g} % on every wheel)"
         if np.isfinite(worst)
-        else "force NRMSE undefined on some wheel (never converged or diverged)"
+        else "force NRMSE undefined on some wheel (diverged)"
     )
+    if zero is None or not len(zero):
+        detail += "; no zero-estimator reference"
+    elif zero_passes:
+        detail += (
+            f"; but the {ZERO_LABEL} scores {z:.3g} % and passes too: the limit cannot "
+            "tell tracking from not moving"
+        )
+    else:
+        detail += f"; {ZERO_LABEL} {z:.3g} %"
     return Claim(
         f"{observer}-tracks-fx",
         case,
         f"{observer.upper()} tracks Fx",
-        bool(np.isfinite(worst) and worst < th.nrmse_max),
+        passes and zero is not None and len(zero) > 0 and not zero_passes,
         worst,
         th.nrmse_max,
         "%",
@@ -262,7 +313,8 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
     ----------
     metrics : pandas.DataFrame
         One row per case × observer × wheel with :data:`REQUIRED_COLUMNS`; ``observer``
-        is ``"fosmo"`` or ``"sosmo"``.
+        is ``"fosmo"``, ``"sosmo"`` or :data:`ZERO` (the zero estimator, the reference of
+        "tracks Fx").
     th : PaperClaims
         The thresholds (chattering window and ratio, NRMSE limit).
 
@@ -270,7 +322,7 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
     -------
     list of Claim
         Per case: FOSMO finite time, FOSMO early chattering, SOSMO finite time, SOSMO
-        chatters less, and Fx tracking for each observer.
+        chatters less (at the paper's gains), and Fx tracking for each observer.
     """
     _check_columns(metrics)
     out: list[Claim] = []
@@ -278,6 +330,7 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
         case = str(case)
         fo = cdf[cdf["observer"] == "fosmo"]
         so = cdf[cdf["observer"] == "sosmo"]
+        zero = cdf[cdf["observer"] == ZERO]
         if len(fo):
             out.append(
                 _converges(fo, "fosmo", case, "FOSMO's force estimate converges in finite time")
@@ -290,9 +343,81 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
         if len(fo) and len(so):
             out.append(_less_chattering(fo, so, case))
         out += [
-            _tracks(sub, obs, case, th) for obs, sub in (("fosmo", fo), ("sosmo", so)) if len(sub)
+            _tracks(sub, zero, obs, case, th)
+            for obs, sub in (("fosmo", fo), ("sosmo", so))
+            if len(sub)
         ]
     return out
+
+
+def matched_chattering(
+    fronts: dict[str, pd.DataFrame], case: str = "tuned fronts", *, init: str = ""
+) -> Claim:
+    """The claim "SOSMO reduces the chattering of FOSMO" at matched convergence time.
+
+    Each front's attainment curve :math:`c_F(t)` (the least chattering among its points
+    with ``t_settle <= t``, :func:`tuning.pareto.attained`) is evaluated at every
+    ``t_settle`` of either front inside the range both reach, :math:`[\\max(t_{F,0},
+    t_{S,0}), \\min(t_{F,end}, t_{S,end})]`. The claim holds when SOSMO's curve is below
+    FOSMO's at every such time; ``value`` is the largest ratio SOSMO/FOSMO there.
+
+    Parameters
+    ----------
+    fronts : ``{"fosmo": front, "sosmo": front}`` with ``t_settle`` and ``chattering``
+        (objectives of the same definition, from the same start).
+    case : str -- what the fronts were tuned on (for the report).
+    init : str -- the start both ran from (for the report).
+    """
+    from tuning.pareto import attained
+
+    paper = "SOSMO reduces the chattering of FOSMO, at matched convergence time (tuned fronts"
+    paper += f", init {init})" if init else ")"
+    fo, so = fronts.get("fosmo"), fronts.get("sosmo")
+    if fo is None or so is None or not len(fo) or not len(so):
+        return Claim(
+            "sosmo-less-chattering-matched",
+            case,
+            paper,
+            False,
+            float("nan"),
+            1.0,
+            "×",
+            "a front is empty: nothing to compare",
+        )
+    tf, ts = fo["t_settle"].to_numpy(float), so["t_settle"].to_numpy(float)
+    lo, hi = max(tf.min(), ts.min()), min(tf.max(), ts.max())
+    t = np.unique(np.concatenate([tf, ts]))
+    t = t[(t >= lo) & (t <= hi)]
+    if not t.size:
+        return Claim(
+            "sosmo-less-chattering-matched",
+            case,
+            paper,
+            False,
+            float("nan"),
+            1.0,
+            "×",
+            f"the fronts do not overlap in t_settle (FOSMO {tf.min():.3g}–{tf.max():.3g} s, "
+            f"SOSMO {ts.min():.3g}–{ts.max():.3g} s): no matched comparison",
+        )
+    cf, cs = attained(fo, t), attained(so, t)
+    ratio = cs / cf
+    below = int(np.sum(ratio < 1.0))
+    worst = float(np.max(ratio))
+    k = int(np.argmax(ratio))
+    return Claim(
+        "sosmo-less-chattering-matched",
+        case,
+        paper,
+        bool(below == t.size),
+        worst,
+        1.0,
+        "×",
+        f"at {t.size} matched t_settle in [{lo:.3g}, {hi:.3g} s] SOSMO's front chatters less "
+        f"at {below}; SOSMO/FOSMO from {float(np.min(ratio)):.3g} to {worst:.3g} (median "
+        f"{float(np.median(ratio)):.3g}; at t_settle = {t[k]:.3g} s: SOSMO {cs[k]:.3g} N vs "
+        f"FOSMO {cf[k]:.3g} N)",
+    )
 
 
 def to_frame(claims: list[Claim]) -> pd.DataFrame:
@@ -422,12 +547,13 @@ def _causes(
         why += _sosmo_causes(conditions, c.case)
     if c.id in ("fosmo-early-chattering", "sosmo-less-chattering") and not np.isfinite(c.value):
         why.append("FOSMO diverged (see its finite-time claim), so there is nothing to compare")
-    if c.id == "fosmo-early-chattering":
+    if c.id == "fosmo-early-chattering" and np.isfinite(c.value):
         l3 = _gain(metrics, c.case, "fosmo", "lambda3")
         step = f" (|λ3|·dt = {l3 * dt:.3g} N per sample)" if dt and np.isfinite(l3) else ""
         why.append(
-            "once converged, FOSMO's switching does not die out after the window: x̂3 "
-            f"integrates λ3·sign(e) for the whole run, so its ripple{step} stays"
+            "FOSMO's switching does not die out after the window: x̂3 integrates "
+            f"λ3·sign(e) for the whole run, so its ripple{step} stays, and a short start-up "
+            "adds little to the RMS over the window"
         )
     if c.id == "sosmo-less-chattering":
         why.append(_ripple_cause(metrics, c.case, dt))
@@ -442,6 +568,14 @@ def _fosmo_causes(conditions: pd.DataFrame, case: str) -> list[str]:
             f"eq. (13) λ1 > |x̃2| fails at the start (λ1 = {g['lhs'].iloc[0]:.3g} rad/s "
             f"vs |x̃2(0)| up to {g['rhs'].max():.3g} rad/s): x̂1 cannot slide, and while "
             "it cannot, x̂3 integrates λ3·sign(e) unchecked and winds up"
+        )
+    g = _failed(conditions, case, "fosmo", "13-run")
+    if g is not None and "share_held" in g.columns:
+        why.append(
+            f"along the run (13) holds on {100 * float(g['share_held'].min()):.3g} % of the "
+            f"samples of the worst wheel; it first fails at t = "
+            f"{float(g['t_first_violation'].min()):.3g} s and last at t = "
+            f"{float(g['t_last_violation'].max()):.3g} s"
         )
     if _failed(conditions, case, "fosmo", "force-loop") is not None:
         why.append("the averaged force loop (eq. 14) is not Hurwitz: λ3 has the wrong sign for U")
@@ -495,10 +629,13 @@ def _violations(conditions: pd.DataFrame) -> list[str]:
             if name in skip or g["holds"].all():
                 continue
             bad = g[~g["holds"].astype(bool)]
-            parts.append(
+            part = (
                 f"({name}) {g['text'].iloc[0]}: {g['lhs'].iloc[0]:.3g} vs up to "
-                f"{bad['rhs'].max():.3g} ({len(bad)}/{len(g)} wheels)"
+                f"{bad['rhs'].max():.3g} ({len(bad)}/{len(g)} wheels"
             )
+            if "share_held" in g.columns and g["share_held"].notna().any():
+                part += f"; held on {100 * float(g['share_held'].min()):.3g} % of the samples"
+            parts.append(part + ")")
         if parts:
             lines.append(
                 f"{str(observer).upper()} at {case} violates the paper's "

@@ -1,10 +1,14 @@
 """``kind = "paper"``: Section 5 of the paper on our car, with its claims checked.
 
 For each case (the chicane at 60 and at 80 km/h) the FOSMO and SOSMO presets of Tables
-1–2 run on the ground truth's wheel angles. The report gets the vehicle states (Fig. 5),
-ω and Fx real vs estimated on the four wheels per observer and speed (Figs. 6–13), the
-metrics per observer, speed and wheel, the paper's convergence conditions evaluated on
-our trajectories, and the claims (:mod:`studies.claims`) with their verdicts and numbers.
+1–2 run on the ground truth's wheel angles, both from one start (default
+``smo.DEFAULT_COMPARISON_INIT``; the paper's own start is a labelled rerun,
+``compare_inits``). The report gets the vehicle states (Fig. 5), ω and Fx real vs
+estimated on the four wheels per observer and speed (Figs. 6–13), the v2 metrics per
+observer, speed and wheel with the zero estimator (F̂ ≡ 0, ``smo.metrics.evaluate``) beside
+them, the paper's convergence conditions evaluated on our trajectories (condition (13)
+also along the run, condition (24) for every SOSMO preset on every case), and the claims
+(:mod:`studies.claims`) with their verdicts and numbers.
 
 :func:`compute` runs everything into :class:`PaperFrames` (one frame per table and
 figure); :func:`write` turns the frames into the report's prose, CSV and PNG.
@@ -14,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,11 +27,12 @@ from models.trajectory import WHEELS, Trajectory
 from smo import conditions as cond
 from smo import presets as presets_mod
 from smo.gains import FOSMOGains, SOSMOGains
+from smo.metrics import evaluate as evaluate_estimate
 from smo.runs import run_presets
 
 from . import claims as claims_mod
 from . import plots
-from .claims import Claim
+from .claims import ZERO, ZERO_LABEL, Claim
 from .schema import PaperCase, PaperClaims, PaperStudy, Spec
 
 if TYPE_CHECKING:
@@ -47,8 +52,10 @@ METRIC_COLUMNS = (
     "observer",
     "preset",
     "wheel",
-    "converged",
+    "settled",
+    "t_settle",
     "t_conv",
+    "t_recover_max",
     "chattering",
     "chatter_early",
     "chatter_late",
@@ -57,6 +64,9 @@ METRIC_COLUMNS = (
     "rmse_omega",
     "diverged",
 )
+
+#: the per-case figures of the summary and of the presets-vs-zero table (max over wheels)
+HEADLINE = ("t_settle", "chattering", "nrmse_force")
 
 #: the report.md metrics table: METRIC_COLUMNS led by observer and case, without the
 #: scenario and preset names (the CSV keeps them)
@@ -75,6 +85,7 @@ FIGURE_NUMBERS = {
 INIT_TEXT = {
     "paper": "x̂2(0) = 0, force 0, the paper's Sec. 4.2 start",
     "finite-difference": "x̂2(0) from the first two angle samples, force 0",
+    "ls-slope": "x̂2(0) from the least-squares slope of the angle over 20 ms, force 0",
     "truth": "x̂2(0) = ω(0) and force estimate = Fx(0)",
 }
 
@@ -98,9 +109,13 @@ class PaperFrames:
         (observer, case label) -> the preset as the study names it.
     metrics : pandas.DataFrame
         One row per case x observer x wheel: :data:`METRIC_COLUMNS`, then the other
-        ``smo.observe`` columns, then ``init`` (the start used).
+        ``smo.observe`` columns, then ``init`` (the start used). The zero estimator's
+        rows have ``observer == studies.claims.ZERO`` (:func:`zero_case`).
     conditions : pandas.DataFrame
-        The paper's convergence conditions per case x observer x condition x wheel.
+        The paper's convergence conditions per case x observer x condition x wheel, with
+        (13) along the run (``share_held``, ``t_first_violation``, ``t_last_violation``).
+    beta : pandas.DataFrame
+        Condition (24) of every SOSMO preset on every case (:func:`beta_table`).
     claims : list of Claim
         The verdicts with each preset's start.
     alternatives : dict of str to list of Claim
@@ -116,6 +131,7 @@ class PaperFrames:
     presets: dict[tuple[str, str], str]
     metrics: pd.DataFrame
     conditions: pd.DataFrame
+    beta: pd.DataFrame
     claims: list[Claim]
     alternatives: dict[str, list[Claim]]
     dt: float
@@ -149,8 +165,8 @@ def observe_case(
     traj : Trajectory
     case : PaperCase
     th : PaperClaims
-        ``chattering_window`` and ``chattering_start`` split the chattering
-        (:func:`studies.claims.chattering_split`) into ``chatter_early`` and
+        ``chattering_window`` and ``chattering_start`` split the chattering of the force
+        error (:func:`studies.claims.chattering_split`) into ``chatter_early`` and
         ``chatter_late``.
     init : str
         An ``smo.observe`` start for both, or ``"preset"`` (each preset's own ``init``).
@@ -180,7 +196,7 @@ def observe_case(
         m = m.drop(columns=[f for f in GAIN_FIELDS[_other(obs)] if f in m.columns])
         h = runs.histories[p.name]
         early, late = claims_mod.chattering_split(
-            traj.t, h["fx_hat"], th.chattering_window, start=th.chattering_start
+            traj.t, h["fx_hat"], traj.fx, th.chattering_window, start=th.chattering_start
         )
         idx = [WHEELS.index(str(w)) for w in m["wheel"]]
         m["chatter_early"] = early[idx]
@@ -205,44 +221,126 @@ def _ordered(metrics: pd.DataFrame) -> pd.DataFrame:
     return metrics[first + rest + ["init"]]
 
 
-def case_conditions(traj: Trajectory, case: PaperCase, starts: dict[str, str]) -> pd.DataFrame:
+def zero_case(traj: Trajectory, case: PaperCase, th: PaperClaims) -> pd.DataFrame:
+    """The zero estimator (F̂ ≡ 0 on every wheel) on a case, scored with
+    ``smo.metrics.evaluate`` like the observers (no ω̂: ``rmse_omega`` is NaN).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Four rows in the layout of :func:`observe_case`: ``observer`` =
+        :data:`studies.claims.ZERO`, ``preset`` = ``"zero estimator"``, ``init`` empty.
+    """
+    zeros = np.zeros_like(traj.fx, dtype=float)
+    m = evaluate_estimate(traj, zeros)
+    early, late = claims_mod.chattering_split(
+        traj.t, zeros, traj.fx, th.chattering_window, start=th.chattering_start
+    )
+    m["chatter_early"] = early
+    m["chatter_late"] = late
+    m["observer"] = ZERO
+    m["preset"] = ZERO_LABEL
+    m["case"] = case.label
+    m["scenario"] = case.source.label
+    m["init"] = ""
+    return _ordered(m)
+
+
+def case_conditions(
+    traj: Trajectory,
+    case: PaperCase,
+    starts: dict[str, str],
+    histories: dict[str, dict[str, np.ndarray]] | None = None,
+) -> pd.DataFrame:
     """The paper's convergence conditions of a case's presets on its trajectory.
 
     Parameters
     ----------
     starts : dict
-        Observer -> the start it ran from (condition (13) needs ``x̂2(0)``).
+        Observer -> the start it ran from (condition (13) at t = 0 needs ``x̂2(0)``,
+        ``smo.conditions.start_speed``).
+    histories : dict, optional
+        Observer -> ``{"omega_hat": (N, 4)}`` of the run (:func:`observe_case`); with
+        FOSMO's, condition (13) is also checked along the run
+        (``smo.conditions.check_13_along_run``, condition ``"13-run"``).
 
     Returns
     -------
     pandas.DataFrame
         ``case, observer`` then the columns of ``smo.conditions.check_fosmo`` /
-        ``check_sosmo`` (one row per condition x wheel), FOSMO first.
+        ``check_sosmo`` (one row per condition x wheel), FOSMO first; the ``"13-run"``
+        rows add ``share_held``, ``t_first_violation``, ``t_last_violation``.
     """
     import pandas as pd
 
     out = []
     for obs, name in (("fosmo", case.fosmo), ("sosmo", case.sosmo)):
         gains = presets_mod.load(name).gains_for(traj)
-        b = cond.bounds(traj, x2_hat0=x2_hat0(traj, starts[obs]))
+        b = cond.bounds(traj, x2_hat0=starts[obs])
         if isinstance(gains, FOSMOGains):
             c = cond.check_fosmo(gains, b)
         else:
             c = cond.check_sosmo(gains, b)
         c = c[c["setting"] == 0].drop(columns="setting")
+        if isinstance(gains, FOSMOGains) and histories and obs in histories:
+            l1 = gains.broadcast(1)["lambda1"][0]
+            run = cond.check_13_along_run(l1, histories[obs]["omega_hat"], traj)
+            c = pd.concat([c, run], ignore_index=True)
         c.insert(0, "observer", obs)
         c.insert(0, "case", case.label)
         out.append(c)
     return pd.concat(out, ignore_index=True)
 
 
-def x2_hat0(traj: Trajectory, init: str) -> np.ndarray:
-    """The observer's initial velocity estimate ``x̂2(0)`` [rad/s] for ``init``, ``(4,)``."""
-    if init == "truth":
-        return traj.omega[0]
-    if init == "finite-difference":
-        return (traj.phi[1] - traj.phi[0]) / (traj.t[1] - traj.t[0])
-    return np.zeros(4)
+def beta_table(
+    presets: dict[str, presets_mod.Preset], trajs: dict[str, Trajectory]
+) -> pd.DataFrame:
+    """Condition (24) β > max|Φ| of every SOSMO preset on every trajectory.
+
+    ``smo.conditions.beta_margin`` per wheel, summarised per preset and trajectory:
+    ``case, preset, beta`` [rad/s², mean over wheels], ``phi_max`` [rad/s², worst wheel]
+    and its ``wheel``, ``beta_over_phi`` (its smallest ratio), ``fx_covered_N`` (β/|U|,
+    the largest force the sliding mode follows, smallest over wheels), ``fx_max_N`` (the
+    run's max|Fx|), ``holds_on`` (``"k/4 wheels"``) and ``holds`` (on every wheel). Empty
+    without SOSMO presets.
+    """
+    import pandas as pd
+
+    rows = []
+    for label, tr in trajs.items():
+        b = cond.bounds(tr)
+        for name, p in presets.items():
+            if p.observer != "sosmo":
+                continue
+            m = cond.beta_margin(p.gains_for(tr), b)
+            k = int(m["phi_max"].to_numpy().argmax())
+            rows.append(
+                {
+                    "case": label,
+                    "preset": name,
+                    "beta": float(m["beta"].mean()),
+                    "phi_max": float(m["phi_max"].iloc[k]),
+                    "wheel": str(m["wheel"].iloc[k]),
+                    "beta_over_phi": float(m["beta_over_phi"].min()),
+                    "fx_covered_N": float(m["fx_covered_N"].min()),
+                    "fx_max_N": float(m["fx_max_N"].max()),
+                    "holds_on": f"{int(m['holds'].sum())}/{len(m)} wheels",
+                    "holds": bool(m["holds"].all()),
+                }
+            )
+    cols = [
+        "case",
+        "preset",
+        "beta",
+        "phi_max",
+        "wheel",
+        "beta_over_phi",
+        "fx_covered_N",
+        "fx_max_N",
+        "holds_on",
+        "holds",
+    ]
+    return pd.DataFrame(rows, columns=cols)
 
 
 def cases_frame(trajs: dict[str, Trajectory]) -> pd.DataFrame:
@@ -302,11 +400,12 @@ def compute(spec: Spec, ctx: Context) -> PaperFrames:
     for case in ctx.progress(body.cases, desc="ground truth", unit="case"):
         trajs[case.label] = ctx.trajectory(case.source)
     frames, conds, estimates, names = [], [], {}, {}
+    zeros = {c.label: zero_case(trajs[c.label], c, th) for c in body.cases}
     for case in ctx.progress(body.cases, desc="observers", unit="case"):
         tr = trajs[case.label]
         m, hist = observe_case(tr, case, th, body.init)
-        conds.append(case_conditions(tr, case, starts_of(m)))
-        frames.append(m)
+        conds.append(case_conditions(tr, case, starts_of(m), hist))
+        frames += [m, zeros[case.label]]
         for obs, h in hist.items():
             estimates[(obs, case.label)] = estimates_frame(tr, h["fx_hat"], h["omega_hat"])
             names[(obs, case.label)] = case.fosmo if obs == "fosmo" else case.sosmo
@@ -314,11 +413,11 @@ def compute(spec: Spec, ctx: Context) -> PaperFrames:
     metrics = pd.concat(frames, ignore_index=True)
     alternatives = {}
     for init in body.compare_inits:
-        rows = [
-            observe_case(trajs[c.label], c, th, init)[0]
-            for c in ctx.progress(body.cases, desc=f"observers, init {init}", unit="case")
-        ]
+        rows = []
+        for c in ctx.progress(body.cases, desc=f"observers, init {init}", unit="case"):
+            rows += [observe_case(trajs[c.label], c, th, init)[0], zeros[c.label]]
         alternatives[init] = claims_mod.evaluate(pd.concat(rows, ignore_index=True), th)
+    sosmo = {n: presets_mod.load(n) for c in body.cases for n in (c.sosmo,)}
     first = next(iter(trajs.values()))
     return PaperFrames(
         study=body,
@@ -328,6 +427,7 @@ def compute(spec: Spec, ctx: Context) -> PaperFrames:
         presets=names,
         metrics=metrics,
         conditions=pd.concat(conds, ignore_index=True),
+        beta=beta_table(sosmo, trajs),
         claims=claims_mod.evaluate(metrics, th),
         alternatives=alternatives,
         dt=first.dt,
@@ -349,15 +449,47 @@ def write(frames: PaperFrames, report: Report) -> None:
 
 
 def _start_text(frames: PaperFrames) -> str:
-    return ", ".join(f"{o.upper()} '{i}' ({INIT_TEXT.get(i, i)})" for o, i in frames.starts.items())
+    starts = frames.starts
+    if len(set(starts.values())) == 1:
+        i = next(iter(starts.values()))
+        return f"'{i}' for both observers ({INIT_TEXT.get(i, i)})"
+    return ", ".join(f"{o.upper()} '{i}' ({INIT_TEXT.get(i, i)})" for o, i in starts.items())
+
+
+def headline(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Per case and estimator (each observer's preset, then the zero estimator): the
+    :data:`HEADLINE` metrics as the max over wheels (``nrmse_force`` NaN if a wheel's is
+    undefined), ``settled`` on how many wheels and ``diverged`` on any."""
+    import pandas as pd
+
+    rows = []
+    for (case, obs), g in metrics.groupby(["case", "observer"], sort=False):
+        row = {"case": case, "estimator": str(g["preset"].iloc[0]), "observer": obs}
+        for m in HEADLINE:
+            v = g[m].to_numpy(float)
+            row[f"{m}_max"] = float(v.max()) if np.isfinite(v).all() else float("nan")
+        row["settled"] = f"{int(g['settled'].sum())}/{len(g)}"
+        row["diverged"] = bool(g["diverged"].any())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _figures(r: Any) -> str:
+    def num(v: float, unit: str) -> str:
+        return f"{v:.3g} {unit}" if np.isfinite(v) else "undefined"
+
+    return (
+        f"t_settle {num(r['t_settle_max'], 's')}, chattering {num(r['chattering_max'], 'N')}, "
+        f"nrmse_force {num(r['nrmse_force_max'], '%')}" + (", diverged" if r["diverged"] else "")
+    )
 
 
 def _write_summary(frames: PaperFrames, report: Report) -> None:
     verdicts = frames.claims
     report.add_summary(
         f"Paper claims: {sum(c.holds for c in verdicts)} of {len(verdicts)} hold on our car "
-        f"with the paper's gains (observer starts: {_start_text(frames)}; section 'The "
-        "paper's claims, checked'):"
+        f"with the paper's gains (metrics v2; observer starts: {_start_text(frames)}; "
+        "section 'The paper's claims, checked'):"
     )
     by_claim: dict[str, list[str]] = {}
     for c in verdicts:
@@ -368,6 +500,13 @@ def _write_summary(frames: PaperFrames, report: Report) -> None:
         report.add_summary(
             f"With the observer start '{init}' ({INIT_TEXT.get(init, init)}): "
             f"{sum(c.holds for c in alt)} of {len(alt)} claims hold."
+        )
+    limit = frames.study.claims.nrmse_max
+    for case, g in headline(frames.metrics).groupby("case", sort=False):
+        report.add_summary(
+            f"{case}, max over wheels: "
+            + "; ".join(f"`{r.estimator}` {_figures(r._asdict())}" for r in g.itertuples())
+            + f' ("tracks Fx" needs nrmse_force < {limit:g} % on every wheel).'
         )
 
 
@@ -462,17 +601,27 @@ def _write_metrics(frames: PaperFrames, report: Report) -> None:
     metrics = frames.metrics
     with report.section("Metrics per observer, speed and wheel"):
         report.text(
-            "t_conv: first time the force error stays inside the band (max(50 N, 5 % of "
-            "max|Fx|)) for 0.5 s; chattering: RMS of the 10 Hz high-passed force "
-            f"estimate from 0.5 s on, and split into [{th.chattering_start:g}, "
-            f"{th.chattering_window:g} s] and after "
-            "(chatter_early / chatter_late); NRMSE: force RMSE after t_conv as a % of the "
-            "wheel's mean normal load."
+            "Metrics v2 (`smo.metrics`): the force error e = F̂x − Fx is split by a 10 Hz "
+            "low-pass into ē and the fast part ẽ. t_conv: first time |ē| stays inside the "
+            "band (max(20 N, 5 % of the force scale S, the RMS of Fx over the run and the "
+            "wheels)) for 0.5 s; t_settle: the larger of t_conv and the longest recovery "
+            "after a force event; chattering: RMS of ẽ from t_conv on, and split into "
+            f"[{th.chattering_start:g}, {th.chattering_window:g} s] (start-up included) and "
+            "after (chatter_early / chatter_late); nrmse_force: force RMSE from t_conv on "
+            "as a % of S. The zero estimator (F̂ ≡ 0) is scored with the same definitions "
+            "(`smo.metrics.evaluate`); a 'tracks Fx' limit it also met would be no test."
+        )
+        report.table(
+            "paper-vs-zero",
+            headline(metrics),
+            caption="Each preset and the zero estimator per case, max over wheels "
+            "(t_settle s, chattering N, nrmse_force % of the force scale)",
         )
         report.table(
             "paper-metrics",
             metrics,
-            caption="Metrics [t_conv s, chattering and RMSE N, NRMSE %, rmse_omega rad/s]",
+            caption="Metrics [t_settle, t_conv, t_recover_max s; chattering and RMSE N; "
+            "nrmse_force % of the force scale; rmse_omega rad/s]",
             columns=[c for c in MD_METRIC_COLUMNS if c in metrics.columns],
             md=metrics.sort_values(["observer", "case"], kind="stable"),
         )
@@ -484,8 +633,11 @@ def _write_claims(frames: PaperFrames, report: Report) -> None:
         report.text(
             "Each claim is computed from the metrics above with the thresholds of the study "
             f"file (chattering window [{th.chattering_start:g}, {th.chattering_window:g} s] vs "
-            f"after, early/late ratio ≥ "
-            f"{th.chattering_ratio_min:g}, NRMSE < {th.nrmse_max:g} %)."
+            f"after, early/late ratio ≥ {th.chattering_ratio_min:g}, nrmse_force < "
+            f"{th.nrmse_max:g} % of the force scale on every wheel while the zero estimator "
+            "is not); every aggregate over the wheels is the max (the worst wheel). 'SOSMO "
+            "reduces the chattering' is checked here at the paper's gains only; the pareto "
+            "study compares the two observers at matched convergence time on their fronts."
         )
         report.text(
             "\n".join(
@@ -505,9 +657,18 @@ def _write_differences(frames: PaperFrames, report: Report) -> None:
         report.table(
             "paper-conditions",
             frames.conditions,
-            caption="Convergence conditions per observer and case (CSV: per wheel)",
+            caption="Convergence conditions per observer and case (CSV: per wheel); "
+            "13-run: (13) at every sample of the run",
             md=conditions_summary(frames.conditions),
         )
+        if len(frames.beta):
+            report.table(
+                "paper-beta-vs-perturbation",
+                frames.beta,
+                caption="Condition (24) β > max|Φ| for every SOSMO preset on every case "
+                "(β, Φ rad/s²; fx_covered_N = β/|U|, the largest force the sliding mode "
+                "follows)",
+            )
         n_hold = sum(c.holds for c in frames.claims)
         for init, alt in frames.alternatives.items():
             report.text(
@@ -561,19 +722,33 @@ def conditions_summary(conds: pd.DataFrame) -> pd.DataFrame:
     import pandas as pd
 
     rows = []
+    run = "share_held" in conds.columns
     for (case, obs, name), g in conds.groupby(["case", "observer", "condition"], sort=False):
-        rows.append(
-            {
-                "case": case,
-                "observer": obs,
-                "condition": name,
-                "text": g["text"].iloc[0],
-                "lhs": float(g["lhs"].iloc[0]),
-                "rhs (max over wheels)": float(g["rhs"].max()),
-                "holds on": f"{int(g['holds'].sum())}/{len(g)} wheels",
-            }
-        )
+        row = {
+            "case": case,
+            "observer": obs,
+            "condition": name,
+            "text": g["text"].iloc[0],
+            "lhs": float(g["lhs"].iloc[0]),
+            "rhs (max over wheels)": float(g["rhs"].max()),
+            "holds on": f"{int(g['holds'].sum())}/{len(g)} wheels",
+        }
+        if run:
+            row["along the run"] = _along(g)
+        rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _along(g: pd.DataFrame) -> str:
+    """``"held on 99.7 % of samples (worst wheel); fails 0–0.21 s"`` for a 13-run group."""
+    share = g["share_held"].to_numpy(float)
+    if not np.isfinite(share).any():
+        return ""
+    text = f"held on {100 * float(np.nanmin(share)):.4g} % of samples (worst wheel)"
+    first, last = g["t_first_violation"].min(), g["t_last_violation"].max()
+    if np.isfinite(first):
+        text += f"; fails between {first:.3g} and {last:.3g} s"
+    return text
 
 
 def slug(label: str) -> str:

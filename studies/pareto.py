@@ -1,13 +1,18 @@
 """``kind = "pareto"``: one Optuna tuning study per observer on the paper's scenarios.
 
-Each observer's study is ``tuning.tune.tune`` (NSGA-II by default, paper presets
+Each observer's study is ``tuning.tune.tune`` (metrics v2 objectives ``t_settle`` and
+``chattering``, max over wheels and scenarios; NSGA-II by default, paper presets
 enqueued first, a random sweep of the same budget as the baseline, fastest / knee /
-smoothest presets exported from the front). Its folder is cached under
+smoothest presets exported from the front), every trial of both observers from one start
+(``init``, default ``smo.DEFAULT_COMPARISON_INIT``). Its folder is cached under
 ``$SMO_TUNE_CACHE/studies/`` keyed by the study settings and the code of ``models``,
 ``smo`` and ``tuning``: a rerun reuses it, a change recomputes it (an interrupted run
 continues from its journal). The report gets the Pareto plot, the fronts and trials as
 CSV, the hypervolume against the random sweep, the recommended presets (copied into
-``presets/``) and what they buy against the paper presets, per scenario.
+``presets/``), what they buy against the paper presets and the zero estimator (F̂ ≡ 0,
+``tuning.objective.zero_estimator``), per scenario, and the claim "SOSMO reduces the
+chattering of FOSMO" at matched convergence time on the two fronts
+(:func:`studies.claims.matched_chattering`).
 """
 
 from __future__ import annotations
@@ -23,13 +28,15 @@ import numpy as np
 from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
-from tuning.objective import BIG, Evaluator
+from tuning.objective import BIG, Evaluator, feasible, zero_estimator
 from tuning.search import paper_presets, preset_params
 from tuning.space import SearchSpace
 from tuning.study import StudyConfig
 from tuning.tune import tune
 
 from . import cache
+from . import claims as claims_mod
+from .claims import ZERO_LABEL, Claim
 from .schema import ParetoStudy, Source, Spec
 
 if TYPE_CHECKING:
@@ -117,6 +124,7 @@ def _tune(
         nrmse_limit=body.nrmse_max,
         batch=body.batch,
         study_name=f"{spec.name}-{observer}",
+        init=body.init,
     )
     out = tune(
         config,
@@ -158,14 +166,17 @@ def read_result(folder: Path, observer: str, *, cached: bool) -> ObserverResult:
 
 
 def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy) -> pd.DataFrame:
-    """The paper presets and the recommended presets, evaluated per scenario.
+    """The paper presets, the recommended presets and the zero estimator, evaluated per
+    scenario from the study's ``init``, like the trials.
 
     Returns
     -------
     pandas.DataFrame
-        One row per preset: ``preset, kind (paper|tuned), gains..., t_conv,
-        chattering, nrmse, n_unconverged, n_diverged, feasible`` and per scenario
-        ``t_conv@S, chattering@S, nrmse@S`` (``tuning.objective.Evaluator``).
+        One row per preset: ``preset, kind (paper|tuned (pick)|zero estimator),
+        gains..., t_settle, chattering, nrmse_force, n_unsettled, n_diverged, feasible``
+        and per scenario ``t_settle@S, chattering@S, nrmse_force@S``
+        (``tuning.objective.Evaluator``; the zero estimator from
+        ``tuning.objective.zero_estimator``, no gains). Undefined values are NaN.
     """
     import pandas as pd
 
@@ -187,10 +198,14 @@ def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy
     if not rows:
         return pd.DataFrame()
     settings = pd.DataFrame(rows)[space.names]
-    ev = Evaluator(space, trajs, body.nrmse_max)(settings)
+    ev = Evaluator(space, trajs, body.nrmse_max, init=body.init)(settings)
     ev.insert(0, "kind", kinds)
     ev.insert(0, "preset", names)
-    ev["feasible"] = (ev["c_nrmse"] <= 0) & (ev["c_diverged"] <= 0) & (ev["c_converged"] <= 0)
+    zero = zero_estimator(trajs, body.nrmse_max).drop(columns="feasible")
+    zero.insert(0, "kind", ZERO_LABEL)
+    zero.insert(0, "preset", ZERO_LABEL)
+    ev = pd.concat([ev, zero], ignore_index=True)
+    ev["feasible"] = feasible(ev)
     # tuning's finite stand-in for "undefined" (diverged / never converged) -> NaN here
     num = ev.select_dtypes("number").columns
     ev[num] = ev[num].mask(ev[num] >= BIG)
@@ -220,12 +235,16 @@ class ParetoFrames:
     hypervolume : pandas.DataFrame
         One row per observer: trials, feasible trials, front sizes and the hypervolume of
         the search's front against the random sweep's.
+    matched : Claim or None
+        "SOSMO reduces the chattering of FOSMO" at matched convergence time on the two
+        fronts (None unless both observers were tuned).
     """
 
     study: ParetoStudy
     scenarios: list[str]
     observers: list[ObserverFrames]
     hypervolume: pd.DataFrame
+    matched: Claim | None = None
 
 
 def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
@@ -263,7 +282,11 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
             ObserverFrames(res, SearchSpace.default(observer), compare(res, trajs, body))
         )
     hv = pd.DataFrame([hypervolume_row(o.result) for o in observers])
-    return ParetoFrames(body, list(trajs), observers, hv)
+    fronts = {o.result.observer: o.result.front for o in observers}
+    matched = None
+    if {"fosmo", "sosmo"} <= set(fronts):
+        matched = claims_mod.matched_chattering(fronts, ", ".join(trajs), init=body.init)
+    return ParetoFrames(body, list(trajs), observers, hv, matched)
 
 
 def write(frames: ParetoFrames, report: Report) -> None:
@@ -272,11 +295,14 @@ def write(frames: ParetoFrames, report: Report) -> None:
     report.text(
         f"Budget: {body.trials} trials per observer ({body.sampler}, populations of "
         f"{body.batch}, seed {body.seed}) on {', '.join(frames.scenarios)}; one gain set for "
-        f"all scenarios and wheels. Objectives (both minimised): t_conv = max over wheels "
-        f"and scenarios of the convergence time [s] (a lane that never converges counts as "
-        f"the run length), chattering = mean RMS of the 10 Hz high-passed force estimate "
-        f"[N]. Feasible: force NRMSE < {body.nrmse_max:g} % of mean Fz on every wheel, every "
-        "wheel converged, nothing diverged."
+        f"all scenarios and wheels; every trial, preset and sweep setting of both observers "
+        f"from the start '{body.init}'. Objectives (metrics v2, both minimised, each the "
+        "max over wheels and scenarios): t_settle = max(t_conv, longest recovery after a "
+        "force event) [s] (a lane that never settles counts as the run length, an event "
+        "not recovered as its whole interval), chattering = RMS of the force error above "
+        f"10 Hz [N]. Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on "
+        "every wheel, every wheel settled, nothing diverged. The zero estimator (F̂ ≡ 0) is "
+        "scored beside the presets."
     )
     buys = []
     for o in frames.observers:
@@ -284,6 +310,8 @@ def write(frames: ParetoFrames, report: Report) -> None:
             _write_observer(o, report)
         if len(o.compare):
             buys.extend(_buys(o.result.observer, o.compare))
+    if frames.matched is not None:
+        _write_matched(frames, report)
     with report.section("Search vs random sweep, and what the tuned presets buy"):
         report.table(
             "pareto-hypervolume",
@@ -318,13 +346,13 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
         )
     report.csv(f"pareto-{observer}-trials", res.trials)
     front = res.front
-    shown = ["number", *space.names, "t_conv", "chattering", "nrmse", "n_unconverged"]
+    shown = ["number", *space.names, "t_settle", "chattering", "nrmse_force", "n_unsettled"]
     report.table(
         f"pareto-{observer}-front",
         front,
         caption=f"{observer.upper()} Pareto front ({len(front)} feasible, non-dominated trials"
         + (", 15 evenly spread shown, all in the CSV" if len(front) > 15 else "")
-        + "; t_conv s, chattering N, nrmse %)",
+        + "; t_settle s, chattering N, nrmse_force % of the force scale)",
         columns=[c for c in shown if c in front.columns],
         md=front if len(front) <= 15 else _thin(front, 15),
     )
@@ -334,13 +362,14 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
         report.table(
             f"pareto-{observer}-presets",
             cmp,
-            caption=f"{observer.upper()}: paper presets vs recommended presets on the "
-            "same scenarios (t_conv s, chattering N, nrmse %)",
+            caption=f"{observer.upper()}: paper presets, recommended presets and the zero "
+            "estimator on the same scenarios, max over wheels and scenarios (t_settle s, "
+            "chattering N, nrmse_force % of the force scale)",
             columns=[
                 "preset",
                 "kind",
                 *space.names,
-                *("t_conv", "chattering", "nrmse", "n_unconverged", "feasible"),
+                *("t_settle", "chattering", "nrmse_force", "n_unsettled", "feasible"),
                 *(c for c in cmp.columns if "@" in c),
             ],
         )
@@ -352,7 +381,7 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
             "Recommended presets (in `presets/`; use with `smo-tune observe --preset "
             "PATH`): "
             + ", ".join(f"`{p.name}` ({k})" for k, p in res.presets.items())
-            + ". *fastest*: lowest t_conv on the front; *smoothest*: lowest "
+            + ". *fastest*: lowest t_settle on the front; *smoothest*: lowest "
             "chattering; *knee*: closest to the utopia point after normalising both "
             "objectives over the front."
         )
@@ -363,43 +392,64 @@ def _thin(front: pd.DataFrame, n: int) -> pd.DataFrame:
     return front.iloc[idx]
 
 
+def _write_matched(frames: ParetoFrames, report: Report) -> None:
+    """The two fronts compared at matched convergence time (one line in the summary)."""
+    c = frames.matched
+    assert c is not None
+    with report.section("SOSMO against FOSMO at matched convergence time"):
+        report.text(
+            "The paper's 'SOSMO reduces the chattering of FOSMO' compares the two at its own "
+            "gains, with a τ it does not state. Here both tuned fronts (same scenarios, "
+            "same objectives, same start) are compared at the same t_settle: each front's "
+            "least chattering among its points with t_settle ≤ t (a step curve: settings "
+            "between two trials were never run), at every t_settle of either front inside "
+            "the range both reach (`studies.claims.matched_chattering`)."
+        )
+        report.text(f"- **{c.verdict.upper()}** — {c.paper}: {c.detail}")
+        report.csv("pareto-claims", claims_mod.to_frame([c]))
+    report.add_summary(f"{c.paper}: {c.verdict} ({c.detail}).")
+
+
+def _desc(r: Any) -> str:
+    """``t_settle 0.1 s, chattering 2 N, nrmse_force 3 % (settles)``."""
+    conv = (
+        "settles"
+        if r["n_unsettled"] == 0 and r["n_diverged"] == 0
+        else (
+            f"{int(r['n_unsettled'])} lanes never settle"
+            + (f", {int(r['n_diverged'])} diverge" if r["n_diverged"] else "")
+        )
+    )
+
+    def num(v: float, unit: str) -> str:
+        return f"{v:.3g} {unit}" if np.isfinite(v) else "undefined"
+
+    return (
+        f"t_settle {num(r['t_settle'], 's')}, chattering {num(r['chattering'], 'N')}, "
+        f"nrmse_force {num(r['nrmse_force'], '%')} ({conv})"
+    )
+
+
 def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
-    """Sentences with numbers: the knee preset against the best paper preset."""
+    """Sentences with numbers: the knee preset against the best paper preset, and the zero
+    estimator beside them (max over wheels and scenarios)."""
     out: list[str] = []
     paper = cmp[cmp["kind"] == "paper"]
     tuned = cmp[cmp["kind"].str.startswith("tuned")]
+    zero = cmp[cmp["kind"] == ZERO_LABEL]
     if not len(paper) or not len(tuned):
         return out
     # the best paper preset: feasible first, then fastest
-    p = paper.sort_values(["feasible", "t_conv", "chattering"], ascending=[False, True, True]).iloc[
-        0
-    ]
+    p = paper.sort_values(
+        ["feasible", "t_settle", "chattering"], ascending=[False, True, True]
+    ).iloc[0]
     knee = tuned[tuned["kind"] == "tuned (knee)"]
     k = knee.iloc[0] if len(knee) else tuned.iloc[0]
-
-    def desc(r: Any) -> str:
-        conv = (
-            "converges"
-            if r["n_unconverged"] == 0 and r["n_diverged"] == 0
-            else (
-                f"{int(r['n_unconverged'])} lanes never converge"
-                + (f", {int(r['n_diverged'])} diverge" if r["n_diverged"] else "")
-            )
-        )
-
-        def num(v: float, unit: str) -> str:
-            return f"{v:.3g} {unit}" if np.isfinite(v) else "undefined"
-
-        return (
-            f"t_conv {num(r['t_conv'], 's')}, chattering {num(r['chattering'], 'N')}, "
-            f"NRMSE {num(r['nrmse'], '%')} ({conv})"
-        )
-
     gain = ""
     if all(
         np.isfinite(float(r[m])) and float(r[m]) > 0
         for r in (k, p)
-        for m in ("t_conv", "chattering")
+        for m in ("t_settle", "chattering")
     ):
 
         def rel(paper: float, knee: float, less: str, more: str) -> str:
@@ -407,14 +457,15 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
             return f"{r:.2g}× {less}" if r >= 1 else f"{1 / r:.2g}× {more}"
 
         gain = (
-            f" Against `{p['preset']}` the knee converges "
-            f"{rel(p['t_conv'], k['t_conv'], 'faster', 'slower')} and chatters "
+            f" Against `{p['preset']}` the knee settles "
+            f"{rel(p['t_settle'], k['t_settle'], 'faster', 'slower')} and chatters "
             f"{rel(p['chattering'], k['chattering'], 'less', 'more')}."
         )
-    elif np.isfinite(float(k["t_conv"])):
-        gain = f" Unlike `{p['preset']}`, the knee converges on every wheel and scenario."
+    elif np.isfinite(float(k["t_settle"])):
+        gain = f" Unlike `{p['preset']}`, the knee settles on every wheel and scenario."
+    z = f"; {ZERO_LABEL}: {_desc(zero.iloc[0])}" if len(zero) else ""
     out.append(
-        f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {desc(k)}; best paper preset "
-        f"`{p['preset']}`: {desc(p)} (max over wheels and scenarios).{gain}"
+        f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {_desc(k)}; best paper preset "
+        f"`{p['preset']}`: {_desc(p)}{z} (max over wheels and scenarios).{gain}"
     )
     return out

@@ -10,10 +10,14 @@ exact wheel model):
 * harder scenarios (``brake``, ``accelerate``, ``mu-step``).
 
 Every preset (the paper's, plus the knee presets of a Pareto study when ``tuned_from``
-is set) runs on every condition; results per condition × preset × wheel go to CSV and are
-summarised (t_conv max, chattering mean, NRMSE max over wheels) in tables and bar charts.
-A gain heatmap (e.g. α × β for SOSMO) shows where the presets sit, and a Monte Carlo set
-of vehicle variants from the batched simulator gives spreads (median, IQR, 5–95 %).
+is set) runs on every condition from one start (``init``, default
+``smo.DEFAULT_COMPARISON_INIT``; ``"preset"``: each preset's own), with the zero
+estimator (F̂ ≡ 0, ``smo.metrics.evaluate``) scored beside them; results per condition ×
+preset × wheel go to CSV and are summarised with the v2 metrics (t_settle, chattering and
+nrmse_force, each the max over wheels) in tables and bar charts. Condition (24) β >
+max|Φ| is computed for every SOSMO preset on every trajectory. A gain heatmap (e.g. α ×
+β for SOSMO) shows where the presets sit, and a Monte Carlo set of vehicle variants from
+the batched simulator gives spreads (median, IQR, 5–95 %).
 
 :func:`compute` runs everything into :class:`RobustnessFrames`; :func:`write` turns the
 frames into the report's prose, CSV and PNG.
@@ -33,11 +37,13 @@ from models.trajectory import Trajectory
 from smo import FOSMOGains, Mismatch, SOSMOGains, observe
 from smo import conditions as cond
 from smo import presets as presets_mod
+from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
 
-from . import pareto, plots
+from . import paper, pareto, plots
 from . import spec as spec_mod
+from .claims import ZERO_LABEL
 from .schema import Heatmap, MonteCarlo, ParetoStudy, RobustnessStudy, Source, Spec
 
 if TYPE_CHECKING:
@@ -48,12 +54,12 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("studies")
 
-SUMMARY = ("t_conv", "chattering", "nrmse_force")
-UNITS = {"t_conv": "s", "chattering": "N", "nrmse_force": "% of mean Fz"}
+SUMMARY = ("t_settle", "chattering", "nrmse_force")
+UNITS = {"t_settle": "s", "chattering": "N", "nrmse_force": "% of the force scale"}
 LABELS = {
-    "t_conv": "convergence time t_conv, max over wheels [s]",
-    "chattering": "chattering, mean over wheels [N]",
-    "nrmse_force": "force NRMSE, max over wheels [% of mean Fz]",
+    "t_settle": "settling time t_settle, max over wheels [s]",
+    "chattering": "chattering (force error above 10 Hz), max over wheels [N]",
+    "nrmse_force": "force NRMSE, max over wheels [% of the force scale]",
 }
 GAIN_LABELS = {
     "alpha": "α [rad^½/s]",
@@ -112,11 +118,13 @@ class RobustnessFrames:
         condition x preset x wheel.
     summary : pandas.DataFrame
         :func:`summarise` of ``per_wheel`` per group, condition and preset.
+    init : str
+        The start of every preset (``"preset"``: each preset's own).
     start_errors : pandas.DataFrame
-        Per sensor condition: ``condition`` and ``error_max`` [rad/s], the largest
-        |x̂2(0) − ω(0)| of a finite-difference start (empty without such presets).
+        Per start and sensor condition: ``init, condition`` and ``error_max`` [rad/s], the
+        largest |x̂2(0) − ω(0)| of the starts that estimate it from the angle.
     beta : pandas.DataFrame or None
-        SOSMO presets' β against the largest perturbation per condition.
+        Condition (24) of every SOSMO preset per condition (``paper.beta_table``).
     heatmaps : list of HeatmapFrames
     montecarlo : MonteCarloFrames or None
     """
@@ -124,6 +132,7 @@ class RobustnessFrames:
     presets: dict[str, Preset]
     per_wheel: pd.DataFrame
     summary: pd.DataFrame
+    init: str
     start_errors: pd.DataFrame
     beta: pd.DataFrame | None
     heatmaps: list[HeatmapFrames]
@@ -139,24 +148,51 @@ def observe_presets(
     *,
     encoder: Any = None,
     mismatch: Mismatch | None = None,
+    init: str = "preset",
+    zero: bool = True,
 ) -> pd.DataFrame:
-    """Metrics of every preset on one trajectory, each from its own ``init``.
+    """Metrics of every preset on one trajectory from ``init`` (``"preset"``: each its own),
+    then the zero estimator's.
 
     :func:`smo.runs.run_presets`: ``preset, init`` and the ``smo.observe`` metrics, one
-    row per preset × wheel.
+    row per preset × wheel; with ``zero``, four rows ``preset = "zero estimator"``
+    (:func:`zero_rows`: F̂ ≡ 0 does not depend on the sensor or the model).
     """
-    return run_presets(traj, presets.values(), encoder=encoder, mismatch=mismatch).metrics
+    import pandas as pd
+
+    m = run_presets(
+        traj,
+        presets.values(),
+        encoder=encoder,
+        mismatch=mismatch,
+        init=None if init == "preset" else init,
+    ).metrics
+    return pd.concat([m, zero_rows(traj)], ignore_index=True) if zero else m
+
+
+def zero_rows(traj: Trajectory) -> pd.DataFrame:
+    """The zero estimator (F̂ ≡ 0) on ``traj``, ``smo.metrics.evaluate``: four rows with
+    ``preset = "zero estimator"`` and an empty ``init``."""
+    m = evaluate_estimate(traj, np.zeros_like(traj.fx, dtype=float))
+    m.insert(0, "init", "")
+    m.insert(0, "preset", ZERO_LABEL)
+    return m
 
 
 def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
-    """Per ``by`` group: t_conv max, chattering mean, nrmse_force max over wheels, and the
-    number of wheels that never converged or diverged (undefined metrics stay NaN)."""
+    """Per ``by`` group, each the max over the wheels (the worst wheel): t_settle,
+    chattering, nrmse_force (NaN when a wheel's is undefined), and the number of wheels
+    that did not settle or diverged."""
+
+    def worst(x: pd.Series) -> float:
+        return float(x.max()) if x.notna().all() else np.nan
+
     g = m.groupby(by, sort=False)
     s = g.agg(
-        t_conv=("t_conv", "max"),
-        chattering=("chattering", "mean"),
-        nrmse_force=("nrmse_force", lambda x: x.max() if x.notna().all() else np.nan),
-        n_unconverged=("converged", lambda x: int((~x.astype(bool)).sum())),
+        t_settle=("t_settle", "max"),
+        chattering=("chattering", worst),
+        nrmse_force=("nrmse_force", worst),
+        n_unsettled=("settled", lambda x: int((~x.astype(bool)).sum())),
         n_diverged=("diverged", lambda x: int(x.astype(bool).sum())),
     ).reset_index()
     return s
@@ -211,15 +247,16 @@ def conditions(body: RobustnessStudy) -> list[Condition]:
 
 
 def run_conditions(
-    conds: list[Condition], presets: dict[str, Preset], ctx: Context
+    conds: list[Condition], presets: dict[str, Preset], ctx: Context, init: str = "preset"
 ) -> pd.DataFrame:
-    """Every preset under every condition: ``group, condition`` + :func:`observe_presets`."""
+    """Every preset under every condition from ``init``, and the zero estimator:
+    ``group, condition`` + :func:`observe_presets`."""
     import pandas as pd
 
     rows = []
     for c in ctx.progress(conds, desc="conditions", unit="condition"):
         tr = ctx.trajectory(c.source)
-        m = observe_presets(tr, presets, encoder=c.encoder, mismatch=c.mismatch)
+        m = observe_presets(tr, presets, encoder=c.encoder, mismatch=c.mismatch, init=init)
         m.insert(0, "condition", c.label)
         m.insert(0, "group", c.group)
         rows.append(m)
@@ -227,52 +264,43 @@ def run_conditions(
     return pd.concat(rows, ignore_index=True)
 
 
-def start_errors(conds: list[Condition], presets: dict[str, Preset], ctx: Context) -> pd.DataFrame:
-    """The largest error |x̂2(0) − ω(0)| [rad/s] of a finite-difference start
-    ``x̂2(0) = (y_1 - y_0)/dt`` per sensor condition (empty without such presets)."""
+def start_errors(
+    conds: list[Condition], presets: dict[str, Preset], ctx: Context, init: str = "preset"
+) -> pd.DataFrame:
+    """The largest error |x̂2(0) − ω(0)| [rad/s] of each start that estimates the speed
+    from the measured angle (``"finite-difference"``, ``"ls-slope"``), per sensor
+    condition (``smo.conditions.start_speed`` on the encoder's angles). The starts are
+    ``init``, or with ``"preset"`` the presets' own; empty when none of them does."""
     import pandas as pd
 
+    used = [init] if init != "preset" else sorted({p.init for p in presets.values()})
+    starts = [s for s in used if s in ("finite-difference", "ls-slope")]
     rows = []
-    if any(p.init == "finite-difference" for p in presets.values()):
+    for start in starts:
         for c in conds:
             if c.encoder is None:
                 continue
             tr = ctx.trajectory(c.source)
-            y = c.encoder.apply(tr).phi
-            err = np.abs((y[1] - y[0]) / (tr.t[1] - tr.t[0]) - tr.omega[0])
-            rows.append({"condition": c.label, "error_max": float(err.max())})
-    return pd.DataFrame(rows, columns=["condition", "error_max"])
+            meas = c.encoder.apply(tr)
+            err = np.abs(cond.start_speed(meas, start) - tr.omega[0])
+            rows.append({"init": start, "condition": c.label, "error_max": float(err.max())})
+    return pd.DataFrame(rows, columns=["init", "condition", "error_max"])
 
 
 def beta_against_perturbation(
     conds: list[Condition], presets: dict[str, Preset], ctx: Context
 ) -> pd.DataFrame | None:
-    """SOSMO presets' β against the largest perturbation max|Φ| (``smo.conditions.bounds``)
-    on the baseline, road and scenario conditions; None without SOSMO presets."""
-    import pandas as pd
-
-    sos = [n for n, p in presets.items() if p.observer == "sosmo"]
-    if not sos:
+    """Condition (24) β > max|Φ| of every SOSMO preset (``paper.beta_table``) on the
+    baseline, road and scenario conditions (the ones with their own ground truth); None
+    without SOSMO presets."""
+    if not any(p.observer == "sosmo" for p in presets.values()):
         return None
-    rows = []
-    for c in conds:
-        if c.group not in ("baseline", "scenario", "road"):
-            continue
-        tr = ctx.trajectory(c.source)
-        b = cond.bounds(tr)
-        for n in sos:
-            beta = float(np.mean(presets[n].gains_for(tr).broadcast(1)["beta"]))
-            rows.append(
-                {
-                    "condition": c.label,
-                    "fx_max_abs_N": float(np.max(b.x3_max)),
-                    "phi_max_rad_s2": float(np.max(b.phi_max)),
-                    "preset": n,
-                    "beta_rad_s2": beta,
-                    "beta_covers_phi": bool(beta > np.max(b.phi_max)),
-                }
-            )
-    return pd.DataFrame(rows)
+    trajs = {
+        c.label: ctx.trajectory(c.source)
+        for c in conds
+        if c.group in ("baseline", "scenario", "road")
+    }
+    return paper.beta_table(presets, trajs).rename(columns={"case": "condition"})
 
 
 def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[FOSMOGains | SOSMOGains, str, dict]:
@@ -310,8 +338,11 @@ def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[FOSMOGains | SOSMOGain
     return cls(**fields), init, fields
 
 
-def heatmap_grid(hm: Heatmap, traj: Trajectory) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
-    """Run the log-spaced ``hm.x`` × ``hm.y`` grid in one ``smo.observe`` call.
+def heatmap_grid(
+    hm: Heatmap, traj: Trajectory, init: str = "preset"
+) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
+    """Run the log-spaced ``hm.x`` × ``hm.y`` grid in one ``smo.observe`` call, from
+    ``init`` (``"preset"``: the ``fixed_from`` preset's, else ``"paper"``).
 
     Returns
     -------
@@ -323,8 +354,8 @@ def heatmap_grid(hm: Heatmap, traj: Trajectory) -> tuple[np.ndarray, np.ndarray,
     for metric in hm.metrics:
         if metric not in SUMMARY:
             raise InputError(f"heatmap metric {metric!r}; valid: {', '.join(SUMMARY)}")
-    gains, init, fields = heatmap_gains(hm, traj)
-    res = observe(traj, gains, init=init)
+    gains, own, fields = heatmap_gains(hm, traj)
+    res = observe(traj, gains, init=own if init == "preset" else init)
     s = summarise(res.metrics, ["setting"])
     setting = s["setting"].to_numpy()
     s[hm.x] = fields[hm.x][setting, 0]
@@ -335,10 +366,12 @@ def heatmap_grid(hm: Heatmap, traj: Trajectory) -> tuple[np.ndarray, np.ndarray,
     return np.geomspace(*hm.x_range, hm.n[0]), np.geomspace(*hm.y_range, hm.n[1]), s
 
 
-def heatmap_frames(hm: Heatmap, presets: dict[str, Preset], traj: Trajectory) -> HeatmapFrames:
+def heatmap_frames(
+    hm: Heatmap, presets: dict[str, Preset], traj: Trajectory, init: str = "preset"
+) -> HeatmapFrames:
     """:func:`heatmap_grid` plus the presets of the map's observer as marks; a preset whose
     other gains differ from the map's says so in its label."""
-    x, y, s = heatmap_grid(hm, traj)
+    x, y, s = heatmap_grid(hm, traj, init)
     other = [f for f in s.columns if f in GAIN_LABELS and f not in (hm.x, hm.y)]
     fixed_txt = ", ".join(f"{k} = {float(s[k].iloc[0]):.3g}" for k in other)
     marks = {}
@@ -374,17 +407,18 @@ def montecarlo(
     for i, tr in enumerate(ctx.progress(trajs, desc="Monte Carlo", unit="variant")):
         if body.t_end is not None:
             tr = tr.slice(0, int((tr.t <= tr.t[0] + body.t_end).sum()))
-        m = observe_presets(tr, presets)
+        m = observe_presets(tr, presets, init=body.init)
         m.insert(0, "variant", i)
         rows.append(m)
     per_wheel = pd.concat(rows, ignore_index=True)
     variants = variants.reset_index(names="variant")
     summary = summarise(per_wheel, ["variant", "preset"]).merge(variants, on="variant")
-    return MonteCarloFrames(mc, variants, per_wheel, summary, spreads(summary, list(presets)))
+    names = [*presets, ZERO_LABEL]
+    return MonteCarloFrames(mc, variants, per_wheel, summary, spreads(summary, names))
 
 
 def spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
-    """Per preset over the variants: the shares that converged / diverged, and per metric
+    """Per preset over the variants: the shares that settled / diverged, and per metric
     the median, the interquartile range and the 5–95 % range (as text)."""
     import pandas as pd
 
@@ -394,7 +428,7 @@ def spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
         row: dict[str, Any] = {
             "preset": n,
             "variants": len(sub),
-            "converged": float((sub["n_unconverged"] == 0).mean()),
+            "settled": float((sub["n_unsettled"] == 0).mean()),
             "diverged": float((sub["n_diverged"] > 0).mean()),
         }
         for metric in SUMMARY:
@@ -414,18 +448,19 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
     assert isinstance(body, RobustnessStudy)
     presets = load_presets(body, ctx, spec.quick)
     conds = conditions(body)
-    per_wheel = run_conditions(conds, presets, ctx)
+    per_wheel = run_conditions(conds, presets, ctx, body.init)
     heatmaps = []
     for hm in body.heatmaps:
         log.info("heatmap %s: %s x %s, %d x %d settings", hm.observer, hm.x, hm.y, *hm.n)
         tr = ctx.trajectory(Source.of(hm.scenario, dt=body.dt, t_end=body.t_end))
-        heatmaps.append(heatmap_frames(hm, presets, tr))
+        heatmaps.append(heatmap_frames(hm, presets, tr, body.init))
     mc = body.montecarlo
     return RobustnessFrames(
         presets=presets,
         per_wheel=per_wheel,
         summary=summarise(per_wheel, ["group", "condition", "preset"]),
-        start_errors=start_errors(conds, presets, ctx),
+        init=body.init,
+        start_errors=start_errors(conds, presets, ctx, body.init),
         beta=beta_against_perturbation(conds, presets, ctx),
         heatmaps=heatmaps,
         montecarlo=None if mc is None else montecarlo(mc, body, presets, ctx),
@@ -438,12 +473,19 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
 def write(frames: RobustnessFrames, report: Report) -> None:
     """Turn :class:`RobustnessFrames` into the report's sections, CSV and figures."""
     presets = frames.presets
+    start = (
+        "each from its own start"
+        if frames.init == "preset"
+        else f"all from the start '{frames.init}'"
+    )
     report.text(
         "Presets: "
         + ", ".join(f"`{n}` ({p.observer.upper()})" for n, p in presets.items())
-        + ". Summaries per condition: t_conv max over wheels [s] (the run length when a "
-        "wheel never converges), chattering mean over wheels [N], force NRMSE max over "
-        "wheels [% of mean Fz]; '—' where undefined (a wheel diverged)."
+        + f", {start}, and the {ZERO_LABEL} (F̂ ≡ 0, the reference a tracking estimate "
+        "must beat). Summaries per condition (metrics v2, each the max over the wheels): "
+        "t_settle [s] (the run length when a wheel never settles), chattering [N] (RMS of "
+        "the force error above 10 Hz), nrmse_force [% of the force scale]; '—' where "
+        "undefined (a wheel diverged)."
     )
     with report.section("One change at a time"):
         _write_conditions(frames, report)
@@ -461,20 +503,19 @@ def _write_conditions(frames: RobustnessFrames, report: Report) -> None:
     report.table(
         "robustness-conditions",
         summ,
-        caption="Each preset under each condition (t_conv s, chattering N, NRMSE %)",
+        caption="Each preset and the zero estimator under each condition, max over wheels "
+        "(t_settle s, chattering N, nrmse_force % of the force scale)",
     )
-    if len(frames.start_errors):
-        fd = [n for n, p in frames.presets.items() if p.init == "finite-difference"]
-        notes = [
-            f"{r.condition}: up to {r.error_max:.3g} rad/s"
-            for r in frames.start_errors.itertuples()
-        ]
+    for start, g in frames.start_errors.groupby("init", sort=False):
+        notes = [f"{r.condition}: up to {r.error_max:.3g} rad/s" for r in g.itertuples()]
+        how = (
+            "the first two measured angles"
+            if start == "finite-difference"
+            else "the least-squares slope of the measured angle over 20 ms"
+        )
         report.text(
-            f"Presets that start from a finite difference ({', '.join(fd)}) take "
-            "x̂2(0) from the first two measured angles; its error |x̂2(0) − ω(0)| "
-            "(eq. 13 asks for less than λ1) with each sensor: "
-            + "; ".join(notes)
-            + ". A coarse or noisy sensor spoils that start."
+            f"The start '{start}' takes x̂2(0) from {how}; its error |x̂2(0) − ω(0)| "
+            "(eq. 13 asks FOSMO for less than λ1) with each sensor: " + "; ".join(notes) + "."
         )
     miss = [(r.condition, r.preset) for r in summ.itertuples() if r.n_diverged > 0]
     for metric in SUMMARY:
@@ -486,13 +527,13 @@ def _write_conditions(frames: RobustnessFrames, report: Report) -> None:
                 hue="preset",
                 value=metric,
                 ylabel=LABELS[metric],
-                log_y=metric != "t_conv",
+                log_y=metric != "t_settle",
                 missing=miss,
                 title=f"{LABELS[metric].split(',')[0]} per condition",
             ),
             caption=f"{LABELS[metric]} per condition and preset (× = undefined: diverged)",
         )
-    for n in frames.presets:
+    for n in [*frames.presets, ZERO_LABEL]:
         line = preset_verdict(summ, n)
         if line:
             report.add_summary(line)
@@ -507,20 +548,23 @@ def preset_verdict(summ: pd.DataFrame, name: str) -> str | None:
     b = base.loc[name]
     others = summ[(summ["preset"] == name) & (summ["group"] != "baseline")]
     div = others[others["n_diverged"] > 0]["condition"].tolist()
-    unc = others[(others["n_unconverged"] > 0) & (others["n_diverged"] == 0)]["condition"].tolist()
+    unc = others[(others["n_unsettled"] > 0) & (others["n_diverged"] == 0)]["condition"].tolist()
     if b["n_diverged"] > 0:
         bits = ["diverges already in the baseline"]
-    elif b["n_unconverged"] > 0:
-        bits = ["does not converge in the baseline"]
+    elif b["n_unsettled"] > 0:
+        bits = ["does not settle in the baseline"]
     else:
-        bits = [f"baseline t_conv {b['t_conv']:.3g} s, chattering {b['chattering']:.3g} N"]
+        bits = [
+            f"baseline t_settle {b['t_settle']:.3g} s, chattering {b['chattering']:.3g} N, "
+            f"nrmse_force {b['nrmse_force']:.3g} %"
+        ]
     if div:
         bits.append("diverges under " + ", ".join(div))
     if unc:
-        bits.append("does not converge under " + ", ".join(unc))
-    if not div and not unc and not (b["n_diverged"] or b["n_unconverged"]):
+        bits.append("does not settle under " + ", ".join(unc))
+    if not div and not unc and not (b["n_diverged"] or b["n_unsettled"]):
         bits.append(
-            f"converges under every condition (t_conv up to {others['t_conv'].max():.3g} s)"
+            f"settles under every condition (t_settle up to {others['t_settle'].max():.3g} s)"
         )
     return f"`{name}`: " + "; ".join(bits) + "."
 
@@ -529,16 +573,16 @@ def _write_beta(beta: pd.DataFrame, report: Report) -> None:
     with report.section("Why the harder scenarios are hard for SOSMO"):
         report.text(
             "SOSMO keeps its sliding mode only while β exceeds the perturbation "
-            "|Φ| = |f̂ − f − U·Fx + μ| ≈ r·|Fx|/J (eqs. 24, 27; `smo.conditions.bounds`). "
-            "Braking and accelerating hard need several times the β that the chicane "
-            "needs; where β does not cover max|Φ| the estimate saturates at β/|U| and "
-            "the lane may run away."
+            "|Φ| = |f̂ − f − U·Fx + μ| ≈ r·|Fx|/J (condition (24); eq. 27; "
+            "`smo.conditions.beta_margin`). Braking and accelerating hard need several "
+            "times the β that the chicane needs; where β does not cover max|Φ| the "
+            "estimate saturates at β/|U| (fx_covered_N) and the lane may run away."
         )
         report.table(
             "robustness-beta-vs-perturbation",
             beta,
-            caption="SOSMO presets: β against the largest perturbation per "
-            "condition (Fx N, Φ and β rad/s²)",
+            caption="Condition (24) for every SOSMO preset on every condition with its own "
+            "ground truth (β, Φ rad/s²; fx_covered_N = β/|U|, fx_max_N = max|Fx|)",
         )
 
 
@@ -550,11 +594,11 @@ def _write_heatmap(h: HeatmapFrames, report: Report) -> None:
         src = f" from {hm.fixed_from}" if hm.fixed_from else ""
         report.text(
             f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({h.fixed_text} fixed{src}), all four "
-            "wheels each; hatched cells: a wheel never converged or diverged. A preset "
+            "wheels each; hatched cells: a wheel never settled or diverged. A preset "
             "whose other gains differ from the map's says so in the legend."
         )
         report.csv(stem, s)
-        bad = (s["n_unconverged"].to_numpy() > 0).reshape(hm.n[1], hm.n[0])
+        bad = (s["n_unsettled"].to_numpy() > 0).reshape(hm.n[1], hm.n[0])
         for metric in hm.metrics:
             z = s[metric].to_numpy(float).reshape(hm.n[1], hm.n[0])
             report.figure(
@@ -568,7 +612,7 @@ def _write_heatmap(h: HeatmapFrames, report: Report) -> None:
                     zlabel=LABELS[metric],
                     title=f"{hm.observer.upper()} on {where}: {LABELS[metric].split(',')[0]}",
                     marks=h.marks,
-                    log_z=metric != "t_conv",
+                    log_z=metric != "t_settle",
                     invalid=bad,
                 ),
                 caption=f"{hm.observer.upper()} {hm.x} × {hm.y}: {LABELS[metric]}",
@@ -590,7 +634,8 @@ def _write_montecarlo(mc: MonteCarloFrames, report: Report) -> None:
             "robustness-montecarlo-spreads",
             mc.spreads,
             caption="Spread over the variants: median, interquartile range and 5–95 % "
-            "(t_conv s, chattering N, NRMSE %); converged / diverged: share of variants",
+            "(t_settle s, chattering N, nrmse_force %; each the max over wheels); settled / "
+            "diverged: share of variants",
         )
         for metric in SUMMARY:
             report.figure(
@@ -601,7 +646,7 @@ def _write_montecarlo(mc: MonteCarloFrames, report: Report) -> None:
                     hue="preset",
                     value=metric,
                     ylabel=LABELS[metric],
-                    log_y=metric != "t_conv",
+                    log_y=metric != "t_settle",
                 ),
                 caption=f"Monte Carlo spread of {LABELS[metric]} per preset "
                 "(box: IQR, line: median, whiskers: 5–95 %)",

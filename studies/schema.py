@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
+from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
-from smo import Mismatch
 
 KINDS = ("paper", "pareto", "robustness", "composite")
 OBSERVERS = ("fosmo", "sosmo")
@@ -88,26 +88,33 @@ class PaperClaims:
     """Thresholds that turn the paper's wording into checks (see ``studies.claims``).
 
     ``chattering_window`` [s]: FOSMO's "chattering for t in [0, 2 s]" compares the RMS of
-    the 10 Hz high-passed force estimate in ``[chattering_start, window]`` with the rest of
-    the run; it holds when the ratio is at least ``chattering_ratio_min``. The first
-    ``chattering_start`` seconds are the start-up transient (convergence, not chattering;
-    ``smo.metrics`` leaves out the same 0.5 s). ``nrmse_max`` [% of mean
-    Fz]: "tracks Fx" holds when every wheel's force NRMSE after convergence is below it.
+    the fast part of the force error (the v2 split at 10 Hz) in ``[chattering_start,
+    window]`` with the rest of the run; it holds when the ratio is at least
+    ``chattering_ratio_min``. ``chattering_start`` defaults to 0: the start-up is part of
+    "[0, 2 s]". ``nrmse_max`` [% of the force scale, default ``smo.NRMSE_LIMIT``]:
+    "tracks Fx" holds when every wheel's ``nrmse_force`` is below it and the zero
+    estimator's is not.
     """
 
     chattering_window: float = 2.0
-    chattering_start: float = 0.5
+    chattering_start: float = 0.0
     chattering_ratio_min: float = 2.0
-    nrmse_max: float = 10.0
+    nrmse_max: float = NRMSE_LIMIT
 
 
 @dataclasses.dataclass(frozen=True)
 class PaperStudy:
-    """``kind = "paper"``: Section 5 of the paper on our car."""
+    """``kind = "paper"``: Section 5 of the paper on our car.
+
+    ``init``: the start of both observers for the claims (default
+    ``smo.DEFAULT_COMPARISON_INIT``; ``"preset"`` = each preset's own);
+    ``compare_inits``: the claims rerun from each of these starts (labelled cases, e.g.
+    the paper's own ``"paper"``).
+    """
 
     cases: tuple[PaperCase, ...]
     claims: PaperClaims
-    init: str = "preset"
+    init: str = DEFAULT_COMPARISON_INIT
     compare_inits: tuple[str, ...] = ()
 
 
@@ -116,6 +123,9 @@ class ParetoStudy:
     """``kind = "pareto"``: one Optuna tuning study per observer on the paper's scenarios.
 
     ``baseline_presets`` are drawn on the fronts; the random sweep gets the same budget.
+    ``nrmse_max`` [% of the force scale] is the tuning's ``nrmse_force`` limit; ``init``
+    the one start of every trial, preset and sweep setting of both observers (a name of
+    ``smo.INITS``).
     """
 
     observers: tuple[str, ...]
@@ -129,6 +139,7 @@ class ParetoStudy:
     t_end: float | None
     baseline_presets: tuple[str, ...]
     random_sweep: bool
+    init: str = DEFAULT_COMPARISON_INIT
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,7 +177,8 @@ class RobustnessStudy:
     """``kind = "robustness"``: presets under sensor, road, model and scenario changes.
 
     ``mismatch`` maps a condition label (e.g. ``"J +10 %"``) to the observer's model
-    error, an :class:`smo.Mismatch`.
+    error, an :class:`smo.Mismatch`. ``init`` is the start of every preset (default
+    ``smo.DEFAULT_COMPARISON_INIT``; ``"preset"`` = each preset's own).
     """
 
     presets: tuple[str, ...]
@@ -181,6 +193,7 @@ class RobustnessStudy:
     scenarios: tuple[str, ...]
     heatmaps: tuple[Heatmap, ...]
     montecarlo: MonteCarlo | None
+    init: str = DEFAULT_COMPARISON_INIT
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,15 +15,18 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
 ``paper``
     ``[simulation] dt [1e-3], seed [0], t_end [none]``; ``[[cases]] label, scenario |
     trajectory (.npz, relative to the file), fosmo, sosmo (preset names or paths),
-    overrides [{}]``; ``[observer] init ["preset"], compare_inits [[]]``;
-    ``[claims] chattering_window [2.0 s], chattering_start [0.5 s], chattering_ratio_min
-    [2.0], nrmse_max [10 %]``.
+    overrides [{}]``; ``[observer] init ["ls-slope", smo.DEFAULT_COMPARISON_INIT; "preset":
+    each preset's own], compare_inits [[]]``; ``[claims] chattering_window [2.0 s],
+    chattering_start [0 s], chattering_ratio_min [2.0], nrmse_max [smo.NRMSE_LIMIT = 20,
+    % of the force scale]``.
 ``pareto``
     ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo], scenarios (names or
     .npz) [chicane-60, chicane-80], trials, batch [64], sampler [nsga2], seed [0],
-    nrmse_max [10]``; ``[baseline] presets [[]], random_sweep [true]``.
+    nrmse_max [smo.NRMSE_LIMIT, % of the force scale], init ["ls-slope"]``; ``[baseline]
+    presets [[]], random_sweep [true]``.
 ``robustness``
-    ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[conditions] scenario,
+    ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[observer] init
+    ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
     encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
     ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed [{}],
     fixed_from [none] (a preset for the other gains), metrics``; ``[montecarlo] scenario,
@@ -43,7 +46,8 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
-from smo import Mismatch
+from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
+from smo import INITS as SMO_INITS
 
 from .schema import (
     INITS,
@@ -233,13 +237,13 @@ def _paper(root: Table) -> PaperStudy:
     cl = root.table("claims", default={})
     claims = PaperClaims(
         chattering_window=cl.number("chattering_window", default=2.0, gt=0),
-        chattering_start=cl.number("chattering_start", default=0.5, ge=0),
+        chattering_start=cl.number("chattering_start", default=0.0, ge=0),
         chattering_ratio_min=cl.number("chattering_ratio_min", default=2.0, gt=0),
-        nrmse_max=cl.number("nrmse_max", default=10.0, gt=0),
+        nrmse_max=cl.number("nrmse_max", default=NRMSE_LIMIT, gt=0),
     )
     cl.done()
     ob = root.table("observer", default={})
-    init = ob.string("init", default="preset", choices=INITS)
+    init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)
     compare = ob.strings("compare_inits", default=[], choices=INITS)
     ob.done()
     return PaperStudy(tuple(cases), claims, init, tuple(c for c in compare if c != init))
@@ -254,7 +258,8 @@ def _pareto(root: Table) -> ParetoStudy:
     batch = tu.integer("batch", default=64, ge=1)
     sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
     seed = tu.integer("seed", default=0, ge=0)
-    nrmse_max = tu.number("nrmse_max", default=10.0, gt=0)
+    nrmse_max = tu.number("nrmse_max", default=NRMSE_LIMIT, gt=0)
+    init = tu.string("init", default=DEFAULT_COMPARISON_INIT, choices=tuple(SMO_INITS))
     tu.done()
     bl = root.table("baseline", default={})
     presets = bl.strings("presets", default=[])
@@ -272,6 +277,7 @@ def _pareto(root: Table) -> ParetoStudy:
         sim["t_end"],
         tuple(presets),
         random_sweep,
+        init,
     )
 
 
@@ -281,6 +287,9 @@ def _robustness(root: Table) -> RobustnessStudy:
     presets = pr.strings("paper")
     tuned_from = pr.string("tuned_from", default=None)
     pr.done()
+    ob = root.table("observer", default={})
+    init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)
+    ob.done()
     co = root.table("conditions", default={})
     scenario = co.npz(co.string("scenario", default="chicane-60"))
     encoders = co.strings("encoders", default=[])
@@ -304,6 +313,7 @@ def _robustness(root: Table) -> RobustnessStudy:
         tuple(scenarios),
         heatmaps,
         mc,
+        init,
     )
 
 
@@ -335,7 +345,7 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
         n=tuple(h.integers("n", length=2, ge=2)),  # type: ignore[arg-type]
         fixed={k: h.sub("fixed").number(k, gt=0) for k in fixed},
         fixed_from=h.string("fixed_from", default=None),
-        metrics=tuple(h.strings("metrics", default=["t_conv", "chattering", "nrmse_force"])),
+        metrics=tuple(h.strings("metrics", default=["t_settle", "chattering", "nrmse_force"])),
     )
     h.done()
     return hm

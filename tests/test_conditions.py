@@ -14,13 +14,16 @@ import pytest
 from models import InputError, Trajectory
 from smo.conditions import (
     alpha_min,
+    beta_margin,
     bounds,
+    check_13_along_run,
     check_fosmo,
     check_sosmo,
     damping_ratio,
     derive_fosmo,
     derive_sosmo,
     levant,
+    start_speed,
 )
 from smo.gains import FOSMOGains, SOSMOGains
 
@@ -173,3 +176,60 @@ def test_levant_rule():
     np.testing.assert_allclose(got, (15.0, 110.0, 0.02), rtol=1e-15)
     with pytest.raises(InputError, match="L must be finite and > 0"):
         levant(-1.0)
+
+
+def test_start_speeds_are_the_observers():
+    """phi = 50 t + 5 t^2: the least-squares slope over [0, w] is exactly the speed at the
+    window's centre, 50 + 10 w / 2 (a quadratic's secant slope over a symmetric window),
+    and observe starts from the same number."""
+    import smo
+
+    tr = _traj()
+    np.testing.assert_allclose(start_speed(tr, "ls-slope"), 50.0 + 10.0 * 0.01, rtol=1e-9)
+    np.testing.assert_allclose(start_speed(tr, "finite-difference"), 50.0 + 5e-3, rtol=1e-9)
+    assert np.all(start_speed(tr, "paper") == 0) and np.all(start_speed(tr, "truth") == 50.0)
+    np.testing.assert_allclose(bounds(tr, x2_hat0="ls-slope").x2_tilde_max, 0.1, rtol=1e-6)
+    res = smo.observe(tr, FOSMOGains(5.0, 100.0, -1e3), init="ls-slope", record=[0])
+    np.testing.assert_allclose(res.history["omega_hat"][0, 0], start_speed(tr, "ls-slope"))
+    with pytest.raises(InputError, match="unknown init 'warm'"):
+        start_speed(tr, "warm")
+
+
+def test_13_along_the_run_counts_samples_and_violations():
+    tr = _traj()
+    w = tr.omega.copy()
+    # FL: off by 2 rad/s on samples 100..199 and again at 700; FR: always within 1;
+    # RL: NaN from sample 500 on (a diverged lane); RR: exact
+    w[100:200, 0] += 2.0
+    w[700, 0] -= 3.0
+    w[:, 1] += 0.5
+    w[500:, 2] = np.nan
+    df = check_13_along_run(1.0, w, tr).set_index("wheel")
+    assert df.loc["FL", "share_held"] == pytest.approx(1 - 101 / 1001, abs=1e-12)
+    assert df.loc["FL", "t_first_violation"] == pytest.approx(0.1)
+    assert df.loc["FL", "t_last_violation"] == pytest.approx(0.7)
+    assert df.loc["FL", "rhs"] == pytest.approx(3.0) and not df.loc["FL", "holds"]
+    assert df.loc["FR", "holds"] and np.isnan(df.loc["FR", "t_first_violation"])
+    assert df.loc["RL", "share_held"] == pytest.approx(500 / 1001)
+    assert df.loc["RL", "rhs"] == np.inf and df.loc["RL", "t_last_violation"] == 1.0
+    assert df.loc["RR", "share_held"] == 1.0 and (df["condition"] == "13-run").all()
+    with pytest.raises(InputError, match=r"omega_hat must have shape \(1001, 4\)"):
+        check_13_along_run(1.0, w[:10], tr)
+
+
+def test_beta_margin_against_hand_bounds():
+    """phi_max = [140, 102.5, 27.5, 28.75] rad/s^2 (test_bounds_match_hand_values), U = -0.25:
+    beta = 120 covers FR, RL, RR but not FL, and follows forces up to 120 / 0.25 = 480 N."""
+    b = bounds(_traj())
+    df = beta_margin(SOSMOGains(alpha=10.0, beta=[[120.0], [200.0]], tau=0.05), b)
+    assert len(df) == 8
+    one = df[df["setting"] == 0].set_index("wheel")
+    assert one["holds"].tolist() == [False, True, True, True]
+    np.testing.assert_allclose(one["beta_over_phi"], 120.0 / np.array([140, 102.5, 27.5, 28.75]))
+    np.testing.assert_allclose(one["fx_covered_N"], 480.0)
+    np.testing.assert_allclose(one["fx_max_N"], 1.5 * np.abs(A))
+    assert df[df["setting"] == 1]["holds"].all()
+    # the same verdict as condition "24" of check_sosmo
+    c = check_sosmo(SOSMOGains(alpha=10.0, beta=[[120.0], [200.0]], tau=0.05), b)
+    c24 = c[c["condition"] == "24"].sort_values(["setting", "wheel"])
+    assert c24["holds"].tolist() == df.sort_values(["setting", "wheel"])["holds"].tolist()

@@ -267,6 +267,4 @@ def test_allow_unconverged_drops_the_settling_constraint(tmp_path, scen):
     b = pd.read_csv(tmp_path / "b" / "sweep.csv")
     np.testing.assert_array_equal(a["c_settled"], a["n_unsettled"])
     assert (b["c_settled"] == 0).all() and (a["n_unsettled"] > 0).any()
-    np.testing.assert_array_equal(
-        b["feasible"], (b["c_nrmse_force"] <= 0) & (b["c_diverged"] <= 0)
-    )
+    np.testing.assert_array_equal(b["feasible"], (b["c_nrmse_force"] <= 0) & (b["c_diverged"] <= 0))

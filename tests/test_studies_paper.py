@@ -43,7 +43,7 @@ def test_observe_case_equals_one_observe_per_preset(traj):
         pd.testing.assert_frame_equal(rows[list(want.columns)], want, check_exact=True)
         fx_hat = res.history["fx_hat"][:, 0, :]
         np.testing.assert_array_equal(hist[obs]["fx_hat"], fx_hat)
-        early, late = claims.chattering_split(traj.t, fx_hat, 0.8, start=0.2)
+        early, late = claims.chattering_split(traj.t, fx_hat, traj.fx, 0.8, start=0.2)
         np.testing.assert_array_equal(rows["chatter_early"], early)
         np.testing.assert_array_equal(rows["chatter_late"], late)
         assert set(rows["init"]) == {p.init} and set(rows["preset"]) == {name}
@@ -60,21 +60,45 @@ def test_observe_case_with_one_start_and_a_wrong_slot(traj):
         paper.observe_case(traj, swapped, TH)
 
 
-def test_x2_hat0_of_each_start(traj):
-    np.testing.assert_array_equal(paper.x2_hat0(traj, "truth"), traj.omega[0])
-    fd = (traj.phi[1] - traj.phi[0]) / traj.dt
-    np.testing.assert_allclose(paper.x2_hat0(traj, "finite-difference"), fd, rtol=1e-12)
-    np.testing.assert_array_equal(paper.x2_hat0(traj, "paper"), np.zeros(4))
+def test_zero_case_is_evaluate_of_zeros(traj):
+    z = paper.zero_case(traj, CASE, TH)
+    want = smo.metrics.evaluate(traj, np.zeros((traj.n, 4))).drop(columns="setting")
+    pd.testing.assert_frame_equal(z[list(want.columns)], want, check_exact=True)
+    assert set(z["observer"]) == {claims.ZERO} and set(z["preset"]) == {"zero estimator"}
+    early, late = claims.chattering_split(traj.t, np.zeros((traj.n, 4)), traj.fx, 0.8, start=0.2)
+    np.testing.assert_array_equal(z["chatter_early"], early)
+    assert list(z.columns[: len(paper.METRIC_COLUMNS)]) == list(paper.METRIC_COLUMNS)
 
 
 def test_case_conditions_are_smo_conditions_of_the_presets(traj):
-    starts = {"fosmo": "finite-difference", "sosmo": "paper"}
-    c = paper.case_conditions(traj, CASE, starts)
+    starts = {"fosmo": "ls-slope", "sosmo": "paper"}
+    m, hist = paper.observe_case(traj, CASE, TH, init="ls-slope")
+    c = paper.case_conditions(traj, CASE, starts, hist)
     g = presets.load(CASE.sosmo).gains_for(traj)
     want = cond.check_sosmo(g, cond.bounds(traj, x2_hat0=np.zeros(4))).drop(columns="setting")
     got = c[c["observer"] == "sosmo"].drop(columns=["case", "observer"]).reset_index(drop=True)
-    pd.testing.assert_frame_equal(got, want.reset_index(drop=True))
+    pd.testing.assert_frame_equal(got[list(want.columns)], want.reset_index(drop=True))
     assert list(c.columns[:2]) == ["case", "observer"] and set(c["case"]) == {"60 km/h"}
+    # FOSMO: (13) at t = 0 from the ls-slope start, and along the recorded run
+    fo = c[c["observer"] == "fosmo"]
+    x2t = fo[fo["condition"] == "13"]["rhs"].to_numpy()
+    np.testing.assert_allclose(x2t, np.abs(cond.start_speed(traj, "ls-slope") - traj.omega[0]))
+    run = fo[fo["condition"] == "13-run"].reset_index(drop=True)
+    want = cond.check_13_along_run(1.2, hist["fosmo"]["omega_hat"], traj)
+    pd.testing.assert_frame_equal(run[list(want.columns)], want)
+    assert len(run) == 4 and run["share_held"].between(0, 1).all()
+
+
+def test_beta_table_is_condition_24_of_every_sosmo_preset(traj):
+    ps = {n: presets.load(n) for n in ("paper-sosmo-60", "levant", "paper-fosmo-60")}
+    t = paper.beta_table(ps, {"a": traj})
+    assert t["preset"].tolist() == ["paper-sosmo-60", "levant"]  # FOSMO has no (24)
+    b = cond.bounds(traj)
+    # synthetic truth, no unmodelled torque: max|Phi| = r max|Fx| / J exactly
+    np.testing.assert_allclose(t["phi_max"], 0.29 * np.max(np.abs(traj.fx)) / 0.9, rtol=1e-6)
+    np.testing.assert_allclose(t["fx_covered_N"].iloc[0], 150.0 * 0.9 / 0.29, rtol=1e-12)
+    beta = presets.load("levant").gains_for(traj).broadcast(1)["beta"][0]
+    assert t["holds"].tolist() == [bool(150.0 > b.phi_max.max()), bool((beta > b.phi_max).all())]
 
 
 def test_cases_states_and_estimates_frames(traj):
@@ -91,6 +115,25 @@ def test_cases_states_and_estimates_frames(traj):
     np.testing.assert_array_equal(est["fx_hat_RL"], fx_hat[:, 2])
     np.testing.assert_array_equal(est["omega_hat_FR"], 2 * traj.omega[:, 1])
     np.testing.assert_array_equal(est["fx_FL"], traj.fx[:, 0])
+
+
+def test_headline_is_the_worst_wheel():
+    m = pd.DataFrame(
+        {
+            "case": ["c"] * 8,
+            "observer": ["fosmo"] * 4 + [claims.ZERO] * 4,
+            "preset": ["p"] * 4 + ["zero estimator"] * 4,
+            "t_settle": [0.1, 0.3, 0.0, 0.0, 12, 12, 0, 0],
+            "chattering": [2.0, 3.0, 1.0, 1.0, 0.1, 0.2, 0.0, 0.0],
+            "nrmse_force": [2.0, 4.0, 1.0, 1.0, 140, 142, 1, 1],
+            "settled": [True] * 4 + [False, False, True, True],
+            "diverged": [False] * 8,
+        }
+    )
+    h = paper.headline(m)
+    assert h["estimator"].tolist() == ["p", "zero estimator"]
+    assert h["t_settle_max"].tolist() == [0.3, 12.0] and h["nrmse_force_max"].tolist() == [4, 142]
+    assert h["settled"].tolist() == ["4/4", "2/4"]
 
 
 def test_conditions_summary_worst_wheel_and_count():
@@ -129,10 +172,13 @@ def test_compute_gives_one_frame_per_table_and_figure(tmp_path):
         'sosmo = "paper-sosmo-80"\n'
     )
     f = paper.compute(spec_mod.load(tmp_path / "p.toml"), Context(quiet=True))
-    assert len(f.metrics) == 8 and len(f.cases) == 1 and list(f.states) == ["A"]
+    assert len(f.metrics) == 12 and len(f.cases) == 1 and list(f.states) == ["A"]
+    assert set(f.metrics["observer"]) == {"fosmo", "sosmo", claims.ZERO}
     assert set(f.estimates) == {("fosmo", "A"), ("sosmo", "A")}
     assert f.presets[("sosmo", "A")] == "paper-sosmo-80"
-    assert f.starts == {"fosmo": "finite-difference", "sosmo": "paper"}
+    assert f.starts == {"fosmo": "ls-slope", "sosmo": "ls-slope"}  # one start, the default
+    assert f.beta["preset"].tolist() == ["paper-sosmo-80"]
+    assert "13-run" in set(f.conditions["condition"])
     assert [c.id for c in f.claims] == [c.id for c in claims.evaluate(f.metrics, f.study.claims)]
     assert list(f.alternatives) == ["truth"] and f.dt == pytest.approx(1e-3)
     assert set(f.conditions["observer"]) == {"fosmo", "sosmo"}

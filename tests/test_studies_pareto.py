@@ -56,15 +56,25 @@ def test_report_files_presets_and_columns(setup):
         assert f"](figures/pareto-{obs}.png)" in text
         trials = pd.read_csv(out / f"data/pareto-{obs}-trials.csv")
         assert len(trials) == 8
-        assert {"number", "t_conv", "chattering", "nrmse", "feasible", "preset"} <= set(
+        assert {"number", "t_settle", "chattering", "nrmse_force", "feasible", "preset"} <= set(
             trials.columns
         )
         # the paper presets were enqueued first, so they are on the chart
         assert {f"paper-{obs}-60", f"paper-{obs}-80"} <= set(trials["preset"].dropna())
         cmp = pd.read_csv(out / f"data/pareto-{obs}-presets.csv")
         assert cmp["preset"].iloc[0] == f"paper-{obs}-60"
-        for col in ("t_conv@a", "chattering@b", "nrmse@a", "feasible"):
+        for col in ("t_settle@a", "chattering@b", "nrmse_force@a", "feasible"):
             assert col in cmp.columns
+        # the zero estimator beside the presets: never feasible; its NRMSE is 100 % when
+        # every wheel carries the same force (one wheel's RMS is then the force scale)
+        zero = cmp[cmp["kind"] == "zero estimator"].iloc[0]
+        assert not zero["feasible"] and zero["nrmse_force"] >= 100.0 - 1e-9
+        assert zero["n_unsettled"] > 0
+        assert "| zero estimator | zero estimator |" in text
+    # both fronts compared at matched convergence time, one start for both
+    c = pd.read_csv(out / "data/pareto-claims.csv").iloc[0]
+    assert c["claim"] == "sosmo-less-chattering-matched" and "init ls-slope" in c["paper"]
+    assert "at matched convergence time" in text
     hv = pd.read_csv(out / "data/pareto-hypervolume.csv")
     assert list(hv["observer"]) == ["fosmo", "sosmo"]
     assert {"hv_search", "hv_random_sweep"} <= set(hv.columns)

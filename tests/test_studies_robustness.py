@@ -65,10 +65,17 @@ def test_conditions_table_and_figures(built):
         "angle noise",
         "model mismatch",
     ]
-    assert len(summ) == 4 * 2  # conditions x presets
-    assert set(summ["preset"]) == {"paper-fosmo-80", "paper-sosmo-80"}
+    assert len(summ) == 4 * 3  # conditions x (presets + the zero estimator)
+    assert set(summ["preset"]) == {"paper-fosmo-80", "paper-sosmo-80", "zero estimator"}
     per_wheel = pd.read_csv(built / "data/robustness-conditions-per-wheel.csv")
-    assert len(per_wheel) == 4 * 2 * 4
+    assert len(per_wheel) == 4 * 3 * 4
+    # one start for every preset (the default), none for the zero estimator
+    presets_rows = per_wheel[per_wheel["preset"] != "zero estimator"]
+    assert set(presets_rows["init"]) == {"ls-slope"}
+    # the zero estimator fails the NRMSE limit under every condition (it ignores the sensor)
+    zero = summ[summ["preset"] == "zero estimator"]
+    assert (zero["nrmse_force"] > 4 * smo.NRMSE_LIMIT).all() and (zero["n_unsettled"] > 0).all()
+    assert "zero estimator" in (built / "report.md").read_text()
     # physics: FOSMO tracks the force from the ideal sensor; 0.02 rad of angle noise (a
     # derivative of 20 rad/s per sample at 1 kHz, far above lambda1) spoils it
     fos = summ[summ["preset"] == "paper-fosmo-80"].set_index("group")
@@ -77,11 +84,12 @@ def test_conditions_table_and_figures(built):
     noisy = fos.loc["angle noise"]
     assert noisy["n_diverged"] > 0 or noisy["nrmse_force"] > 3 * fos.loc["baseline", "nrmse_force"]
     md = (built / "report.md").read_text()
-    # a 48-tooth ring (q = 2 pi / 48 rad) seen 1 ms apart: a finite-difference start is
-    # 0 or q/dt = 131 rad/s, at least min(57, 131 - 57) = 57 rad/s away from omega(0)
+    # a 48-tooth ring (q = 2 pi / 48 rad) at 1 kHz: the least-squares slope over 21
+    # samples is off by at most about 1.5 q / 20 ms = 9.8 rad/s (smo.observe.ls_slope),
+    # where a two-sample difference is off by at least 57 rad/s (below)
     err = float(re.search(r"abs-48: up to ([0-9.]+) rad/s", md).group(1))
-    assert err >= 57.0 - 0.5
-    for f in ("robustness-t-conv", "robustness-chattering", "robustness-nrmse-force"):
+    assert err < 1.5 * (2 * np.pi / 48) / 0.02 + 0.5
+    for f in ("robustness-t-settle", "robustness-chattering", "robustness-nrmse-force"):
         assert f"](figures/{f}.png)" in md
 
 
@@ -100,19 +108,19 @@ def test_spreads_are_the_percentiles():
     ms = pd.DataFrame(
         {
             "preset": "p",
-            "t_conv": v,
+            "t_settle": v,
             "chattering": v * 2,
             "nrmse_force": np.nan,
-            "n_unconverged": (v > 3).astype(int),
+            "n_unsettled": (v > 3).astype(int),
             "n_diverged": 0,
         }
     )
     sp = robustness.spreads(ms, ["p"]).iloc[0]
     q = np.percentile(v, [5, 25, 50, 75, 95])
-    assert sp["t_conv_median"] == pytest.approx(q[2], rel=1e-12)
-    assert sp["t_conv_iqr"] == f"{q[1]:.3g}–{q[3]:.3g}"
+    assert sp["t_settle_median"] == pytest.approx(q[2], rel=1e-12)
+    assert sp["t_settle_iqr"] == f"{q[1]:.3g}–{q[3]:.3g}"
     assert sp["chattering_p5_p95"] == f"{2 * q[0]:.3g}–{2 * q[4]:.3g}"
-    assert sp["converged"] == pytest.approx(np.mean(v <= 3))
+    assert sp["settled"] == pytest.approx(np.mean(v <= 3))
     assert sp["nrmse_force_iqr"] == "—"
 
 
@@ -130,8 +138,10 @@ def test_beta_against_the_analytic_perturbation(built):
     b = pd.read_csv(built / "data/robustness-beta-vs-perturbation.csv")
     assert set(b["preset"]) == {"paper-sosmo-80"}
     row = b.iloc[0]
-    np.testing.assert_allclose(row["phi_max_rad_s2"], 0.29 * row["fx_max_abs_N"] / 0.9, rtol=1e-6)
-    assert bool(row["beta_covers_phi"]) == (row["beta_rad_s2"] > row["phi_max_rad_s2"])
+    np.testing.assert_allclose(row["phi_max"], 0.29 * row["fx_max_N"] / 0.9, rtol=1e-6)
+    np.testing.assert_allclose(row["fx_covered_N"], 150.0 * 0.9 / 0.29, rtol=1e-9)  # CSV
+    assert bool(row["holds"]) == (row["beta"] > row["phi_max"])
+    assert "Condition (24)" in (built / "report.md").read_text()
 
 
 def test_conditions_one_change_at_a_time(tmp_path):
@@ -160,7 +170,7 @@ def test_conditions_one_change_at_a_time(tmp_path):
     assert scen.source.scenario == "brake" and scen.encoder is None
 
 
-def test_start_errors_of_a_finite_difference_start():
+def test_start_errors_of_the_starts_that_read_the_angle():
     from models.encoder import Encoder, encoder
     from smo import presets
 
@@ -179,11 +189,15 @@ def test_start_errors_of_a_finite_difference_start():
     fd = {"f": presets.load("paper-fosmo-60")}  # init = finite-difference
     e = robustness.start_errors(conds, fd, Ctx())
     assert list(e["condition"]) == ["fine", "abs-48"]  # only sensor conditions
+    assert set(e["init"]) == {"finite-difference"}
     assert e["error_max"].iloc[0] < 0.5  # the true angle: (phi_1 - phi_0)/dt ~ omega(0)
     # one 48-tooth count (2 pi / 48 rad) per 1 ms or none: at least 57 rad/s off
     assert e["error_max"].iloc[1] >= 57.0 - 0.5
+    # the least-squares slope over 20 ms: within ~1.5 q / w = 9.8 rad/s on the ring
+    ls = robustness.start_errors(conds, fd, Ctx(), "ls-slope")
+    assert set(ls["init"]) == {"ls-slope"} and ls["error_max"].iloc[1] < 10.0
     none = robustness.start_errors(conds, {"s": presets.load("paper-sosmo-60")}, Ctx())
-    assert none.empty and list(none.columns) == ["condition", "error_max"]
+    assert none.empty and list(none.columns) == ["init", "condition", "error_max"]
 
 
 def test_preset_verdict_lines():
@@ -192,16 +206,17 @@ def test_preset_verdict_lines():
             "group": ["baseline", "encoder", "road", "baseline"],
             "condition": ["base", "abs-48", "road wet", "base"],
             "preset": ["a", "a", "a", "b"],
-            "t_conv": [0.5, 12.0, 0.7, 12.0],
+            "t_settle": [0.5, 12.0, 0.7, 12.0],
             "chattering": [2.0, np.nan, 3.0, 50.0],
-            "n_unconverged": [0, 4, 0, 4],
+            "nrmse_force": [4.0, np.nan, 5.0, 90.0],
+            "n_unsettled": [0, 4, 0, 4],
             "n_diverged": [0, 4, 0, 0],
         }
     )
     assert robustness.preset_verdict(summ, "a") == (
-        "`a`: baseline t_conv 0.5 s, chattering 2 N; diverges under abs-48."
+        "`a`: baseline t_settle 0.5 s, chattering 2 N, nrmse_force 4 %; diverges under abs-48."
     )
-    assert robustness.preset_verdict(summ, "b") == "`b`: does not converge in the baseline."
+    assert robustness.preset_verdict(summ, "b") == "`b`: does not settle in the baseline."
     assert robustness.preset_verdict(summ, "c") is None
 
 

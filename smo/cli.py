@@ -25,7 +25,7 @@ from models.validate import check_choice, check_number
 
 from . import conditions, presets
 from .gains import FOSMOGains
-from .observe import INITS
+from .observe import INITS, observe
 from .runs import load_presets, run_presets
 
 log = logging.getLogger("smo-tune")
@@ -196,7 +196,42 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
             for r in check.itertuples()
         ]
         _print_table(("eq.", "wheel", "condition", "lhs", "rhs", "holds"), crow, prefix="# ")
+        print()
+        for line in _condition_lines(preset, gains, b, traj):
+            print(f"# {line}")
     return 0
+
+
+def _condition_lines(
+    preset: presets.Preset, gains: Any, b: conditions.Bounds, traj: Trajectory
+) -> list[str]:
+    """SOSMO: condition (24) on this trajectory, with the force beta covers; FOSMO:
+    condition (13) along a run of the preset from its own start (``smo.observe``)."""
+    if isinstance(gains, FOSMOGains):
+        res = observe(traj, gains, init=preset.init, scheme=preset.scheme, record=[0])
+        l1 = gains.broadcast(1)["lambda1"][0]
+        run = conditions.check_13_along_run(l1, res.history["omega_hat"][:, 0], traj)
+        out = [f"condition (13) lambda1 > |x2_tilde(t)| along a run from init {preset.init!r}:"]
+        for r in run.itertuples():
+            when = (
+                f"; fails first at {r.t_first_violation:.4g} s, last at {r.t_last_violation:.4g} s"
+                if r.t_first_violation == r.t_first_violation  # not NaN
+                else ""
+            )
+            out.append(
+                f"  {r.wheel}: held on {100 * r.share_held:.4g} % of samples, max|x2_tilde| "
+                f"{r.rhs:.4g} rad/s vs lambda1 {r.lhs:.4g}{when}"
+            )
+        return out
+    m = conditions.beta_margin(gains, b)
+    k = int(m["phi_max"].to_numpy().argmax())
+    return [
+        f"condition (24) beta > max|Phi| on this trajectory: beta = {m['beta'].iloc[k]:.4g} "
+        f"rad/s^2 vs max|Phi| = {m['phi_max'].iloc[k]:.4g} rad/s^2 ({m['wheel'].iloc[k]}), "
+        f"holds on {int(m['holds'].sum())}/4 wheels",
+        f"  beta covers |Fx| <= beta/|U| = {m['fx_covered_N'].min():.4g} N; this run's "
+        f"max|Fx| = {m['fx_max_N'].max():.4g} N",
+    ]
 
 
 # -- observe ---------------------------------------------------------------------------

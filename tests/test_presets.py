@@ -307,3 +307,91 @@ def test_scheme_roundtrips_and_is_checked(tmp_path):
     assert P.loads(GOOD).scheme == "euler"
     with pytest.raises(InputError, match=r"preset 'x': 'scheme' must be one of euler, implicit"):
         P.Preset.from_gains("x", SOSMOGains(10.0, 150.0, 0.05), scheme="trapezoid")
+
+
+# -- the figures quoted in the preset notes, recomputed ---------------------------------
+def _note(name: str) -> str:
+    return " ".join(" ".join(str(v).split()) for v in P.load(name).notes.values())
+
+
+def _sci(x: float, fmt: str) -> str:
+    """``f"{x:{fmt}}"`` as the notes write exponents: 4.0e-3, -1.31e5 (no padding, no +)."""
+    text = f"{x:{fmt}}"
+    mant, _, exp = text.partition("e")
+    return f"{mant}e{int(exp)}" if exp else text
+
+
+def test_levant_L_follows_its_rule_on_the_current_chicanes(simulated):
+    """levant's L = 1.5 x the larger max|Phi| of chicane-60 / chicane-80, rounded up to the
+    next 10 rad/s^2 (its note), and the figures derived from L."""
+    from smo.conditions import bounds
+
+    phi = max(float(bounds(simulated(s)).phi_max.max()) for s in ("chicane-60", "chicane-80"))
+    L = P.load("levant").params["L"]
+    assert L == 10 * math.ceil(1.5 * phi / 10), (phi, L)
+    note = _note("levant")
+    assert f"alpha = {1.5 * math.sqrt(L):.1f}, beta = {1.1 * L:.0f}" in note
+    assert f"beta J / r = {1.1 * L * 0.9 / 0.29:.0f} N" in note
+
+
+def test_fosmo_notes_quote_the_damping_rule_and_the_start(simulated):
+    U = -0.29 / 0.9
+    for name, speed, scen in (
+        ("paper-fosmo-60", 60, "chicane-60"),
+        ("paper-fosmo-80", 80, "chicane-80"),
+    ):
+        p = P.load(name)
+        l1, l2 = p.params["lambda1"], p.params["lambda2"]
+        l3 = l1 * (l2 / l1) ** 2 / (4 * p.params["zeta"] ** 2 * U)
+        wn = math.sqrt(U * l3 / l1)
+        note = _note(name)
+        assert f"lambda3 = {l3:.0f} N/s ({abs(l3) * 1e-3:.{2 if speed == 60 else 3}g} N" in note
+        assert f"natural frequency of {wn:.3g} rad/s" in note or f"frequency is {wn:.2g}" in note
+        assert f"({wn / (2 * math.pi):.0f} Hz)" in note
+        # omega(0) = v / r of the current trajectory: the |x2_tilde(0)| of the paper start
+        w0 = float(simulated(scen).omega[0].max())
+        assert f"{w0:.1f} rad/s at {speed} km/h" in note
+    assert f"U lambda1 = {U * 1.2:.2f} N/s" in _note("paper-fosmo-60")
+    q = 2 * math.pi / np.array([96, 48]) / 1e-3
+    assert f"q/dt = {q[0]:.0f}-{q[1]:.0f} rad/s" in _note("paper-fosmo-60")
+
+
+def test_sosmo_notes_quote_the_force_beta_covers_and_the_filter():
+    for name in ("paper-sosmo-60", "paper-sosmo-80"):
+        p = P.load(name)
+        assert f"beta J / r = {p.params['beta'] * 0.9 / 0.29:.0f} N" in _note(name)
+    tau = P.load("paper-sosmo-60").params["tau"]
+    note = _note("paper-sosmo-60")
+    assert f"corner at {1 / (2 * math.pi * tau):.2g} Hz" in note
+    assert (
+        f"{math.degrees(math.atan(2 * math.pi * 0.5 * tau)):.0f} degrees of lag at 0.5 Hz" in note
+    )
+
+
+@pytest.mark.parametrize("name", ["kalman-enc2048", "kalman-ideal"])
+def test_kalman_notes_quote_the_steady_state_design(name):
+    """The predictor gain, poles and force std of the notes: the DARE solved again here
+    (smo.kalman.steady_state) for the project car at dt = 1 ms."""
+    from smo.kalman import steady_state
+
+    p = P.load(name)
+    q, r, U, dt = p.params["q"], p.params["r"], -0.29 / 0.9, 1e-3
+    K, Pm = steady_state(np.array(q), np.array(r), np.array(0.0), np.array(U), dt)
+    F = np.array([[1.0, dt, 0.0], [0.0, 1.0, dt * U], [0.0, 0.0, 1.0]])
+    L = F @ K
+    z = np.linalg.eigvals(F - np.outer(L, [1.0, 0.0, 0.0]))
+    mag = np.sort(np.abs(z))
+    note = _note(name)
+    rho = q * dt**5 * U**2 / r
+    if name == "kalman-enc2048":
+        assert f"rho = q dt^5 U^2 / r = {_sci(rho, '.1e')}" in note
+        assert f"L = [{L[0]:.3f}, {L[1]:.0f} 1/s, {_sci(L[2], '.2e')} N/rad]" in note
+        assert f"poles {mag[0]:.3f} and {mag[2]:.3f} exp(+-{abs(np.angle(z)).max():.3f} j)" in note
+        assert f"slowest time constant {-dt / math.log(mag[2]) * 1e3:.1f} ms" in note
+        assert f"sqrt(P33) = {math.sqrt(Pm[2, 2]):.0f} N" in note
+    else:
+        assert f"q dt^5 U^2 / r = {_sci(rho, '.1e')} >> 1" in note
+        assert f"L = [{L[0]:.3f}, {L[1]:.0f} 1/s, {_sci(L[2], '.2e')} N/rad]" in note
+        assert f"|z| = {mag[0]:.3f} and {mag[2]:.3f}" in note
+        tc = sorted(-dt / np.log(mag[[0, 2]]) * 1e3)
+        assert f"(time constants {tc[0]:.2f}-{tc[1]:.2f} ms" in note

@@ -71,6 +71,23 @@ def test_presets_list_and_show(env, traj_path, tmp_path):
     show = _run("presets", "show", path, "--trajectory", traj_path, env=env, check_rc=0)
     line = next(ln for ln in show.stdout.splitlines() if ln.startswith("# 13 ") and " FL " in ln)
     assert line.split()[-3:] == ["1.2", "50", "NO"]
+    # ... and along the run: from x2_hat(0) = 0 it fails at t = 0
+    assert "condition (13) lambda1 > |x2_tilde(t)| along a run from init 'paper'" in show.stdout
+    fl = next(ln for ln in show.stdout.splitlines() if ln.startswith("#   FL: held on"))
+    assert "fails first at 0 s" in fl
+
+
+def test_presets_show_condition_24_of_a_sosmo_preset(env, traj_path, good_preset):
+    """|Phi| = r |Fx| / J = 0.25 * 200 = 50 rad/s^2 on the front wheels; beta = 150 holds
+    on every wheel and follows forces up to beta / |U| = 600 N."""
+    show = _run("presets", "show", good_preset, "--trajectory", traj_path, env=env, check_rc=0)
+    lines = show.stdout.splitlines()
+    c24 = next(ln for ln in lines if ln.startswith("# condition (24)"))
+    assert "beta = 150 rad/s^2 vs max|Phi| = 50 rad/s^2 (FL), holds on 4/4 wheels" in c24
+    assert any("beta/|U| = 600 N; this run's max|Fx| = 200 N" in ln for ln in lines)
+    # levant's rule is a SOSMO preset too
+    show = _run("presets", "show", "levant", "--trajectory", traj_path, env=env, check_rc=0)
+    assert "# condition (24) beta > max|Phi| on this trajectory: beta = 121 " in show.stdout
 
 
 def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path):

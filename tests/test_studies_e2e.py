@@ -93,7 +93,8 @@ def test_report_files_and_csv_columns(built):
         "observer",
         "preset",
         "wheel",
-        "converged",
+        "settled",
+        "t_settle",
         "t_conv",
         "chattering",
         "chatter_early",
@@ -104,8 +105,10 @@ def test_report_files_and_csv_columns(built):
         "diverged",
     ):
         assert col in m.columns, col
-    assert len(m) == 2 * 2 * 4  # cases x observers x wheels
+    assert len(m) == 2 * 3 * 4  # cases x (observers + the zero estimator) x wheels
     assert set(m["wheel"]) == {"FL", "FR", "RL", "RR"}
+    assert set(m["observer"]) == {"fosmo", "sosmo", "zero"}
+    assert "zero estimator" in md and (out / "data/paper-vs-zero.csv").is_file()
     c = pd.read_csv(out / "data/paper-claims.csv")
     assert list(c.columns) == [
         "claim",
@@ -130,9 +133,14 @@ def test_claims_follow_the_metrics_not_the_text(built, study_dir, tmp_path):
     out, _ = built
     m = pd.read_csv(out / "data/paper-metrics.csv")
     c = pd.read_csv(out / "data/paper-claims.csv")
-    # independent recomputation of "tracks Fx" from the metrics CSV
+    # independent recomputation of "tracks Fx" from the metrics CSV: every wheel below the
+    # limit, and the zero estimator's rows of the same case not
     for (case, obs), g in m.groupby(["case", "observer"]):
+        if obs == "zero":
+            continue
+        z = m[(m["case"] == case) & (m["observer"] == "zero")]["nrmse_force"]
         expect = bool(g["nrmse_force"].notna().all() and (g["nrmse_force"] < 10.0).all())
+        expect &= not bool((z < 10.0).all())
         row = c[(c["claim"] == f"{obs}-tracks-fx") & (c["case"] == case)]
         assert bool(row["holds"].iloc[0]) == expect
     # change an input (the threshold), the verdict and the report change with it

@@ -107,7 +107,7 @@ def measure_naive(trajs: dict, n: int, storage_path: str, *, observer: str = "fo
     """Seconds for ``study.optimize(objective, n)``, one setting per objective call."""
     import optuna
 
-    from tuning.objective import Evaluator
+    from tuning.objective import CONSTRAINTS, OBJECTIVES, Evaluator
     from tuning.space import SearchSpace, settings_from_params
 
     space = SearchSpace.default(observer)
@@ -123,10 +123,9 @@ def measure_naive(trajs: dict, n: int, storage_path: str, *, observer: str = "fo
 
     def objective(trial):
         row = ev(settings_from_params(space, [space.suggest(trial)])).iloc[0]
-        trial.set_constraint("nrmse", row["c_nrmse"])
-        trial.set_constraint("diverged", row["c_diverged"])
-        trial.set_constraint("converged", row["c_converged"])
-        return row["t_conv"], row["chattering"]
+        for c in CONSTRAINTS:
+            trial.set_constraint(c, row[f"c_{c}"])
+        return tuple(row[o] for o in OBJECTIVES)
 
     t0 = time.perf_counter()
     study.optimize(objective, n_trials=n)

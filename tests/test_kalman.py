@@ -154,7 +154,9 @@ def test_dedup_does_not_change_bits(traj):
 
 
 def test_riccati_without_accurate_solution_names_setting_and_wheel():
-    g = KalmanGains(q=[[1e6], [1e-20]], r=1e-6, q_omega=[[0.0], [1e3]])
+    # rho = 1e-50 next to rho_omega = 1: the force pole rounds to 1 (the doubling
+    # solution is refused as not stabilising) and scipy finds no finite solution
+    g = KalmanGains(q=[[1e6], [1e-40]], r=1e-6, q_omega=[[0.0], [1e3]])
     with pytest.raises(InputError, match=r"KalmanGains setting 1, wheel FL .*raise q"):
         kalman.prescale(g, np.full(4, U_CAR), DT, 2)
 

@@ -667,3 +667,9 @@ def _frame(out: dict[str, np.ndarray], gains: Gains):  # -> pandas.DataFrame
     for f in gains.fields:
         frame[f] = df[f].to_numpy()
     return frame
+
+
+def schemes_of(kind: str) -> tuple[str, ...]:
+    """The schemes of :data:`SCHEMES` observer ``kind`` (``"fosmo"``, ``"sosmo"``,
+    ``"kalman"``) has a core for; the Kalman filter is linear: ``("euler",)``."""
+    return tuple(s for s in SCHEMES if (kind, s) in _CORES)

@@ -15,10 +15,18 @@ import smo
 from models.errors import InputError
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
+from smo.observe import SCHEMES, schemes_of
 
 from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
 from .samplers import SAMPLERS, make_sampler
-from .space import OBSERVERS, SPLITS, SearchSpace
+from .space import (
+    OBSERVERS,
+    OPTIONAL_PARAMS,
+    SPLITS,
+    SearchSpace,
+    grid_gains,
+    parse_ranges,
+)
 from .sweep import grid_settings, random_settings, run_sweep
 
 TUNE_EPILOG = """\
@@ -40,8 +48,21 @@ storage:
 initial state (--init): every trial, the paper presets and the baseline sweep start
 from the same one; default the init the observer's paper presets declare
 (finite-difference for fosmo: with the paper's x2_hat(0) = 0, lambda1 = 1.2 violates
-condition (13) at t = 0 and diverges; paper for sosmo). A paper preset evaluated under
-another init is labelled "NAME (init X)". Exported presets record the init.
+condition (13) at t = 0 and diverges; paper for sosmo; finite-difference for kalman, as
+its kalman-* presets). A paper preset evaluated under another init is labelled
+"NAME (init X)". Exported presets record the init.
+
+scheme (--scheme): the discretisation of every trial, euler (default) or implicit
+(set-valued sign at e_{k+1}; fosmo and sosmo). It is part of the study's identity (a
+study is never continued under another scheme) and of the exported presets; an
+implicit study enqueues paper-*-implicit (the paper's gains under that scheme) and
+searches sosmo tau down to 1e-4 s (tau -> 0 is the unfiltered implicit estimate).
+
+kalman (--observer kalman): the steady-state Kalman baseline, searching the force
+random-walk intensity q [N^2/s] in [1e1, 1e10] and the angle variance r [rad^2] in
+[1e-12, 1e-2] (log-uniform; see tuning.space for the physics of the bounds), optionally
+q_omega [rad^2/s^3] with --ranges q_omega; kalman-enc2048 and kalman-ideal are
+evaluated first. With q_omega = 0 the filter depends on q/r only.
 
 outputs in DIR: trials.csv, pareto.csv, baseline.csv (same-budget random sweep),
 hypervolume.json, pareto.png, presets/<study>-{fastest,smoothest,knee}.toml
@@ -52,8 +73,10 @@ SWEEP_EPILOG = """\
 grid items: NAME=VALUE (fixed) or NAME=LOW:HIGH:log|lin:COUNT, every gain of the space;
   fosmo: lambda1 [rad/s], lambda2 [rad/s^2], zeta [-] (lambda3 from the damping rule)
   sosmo: alpha [rad^0.5/s], beta [rad/s^2], tau [s]
+  kalman: q [N^2/s], r [rad^2], optionally q_omega [rad^2/s^3] (else 0)
   with --split front-rear: NAME_front / NAME_rear, or NAME for both axles.
-example: --grid alpha=0.5:50:log:64,beta=50:2000:log:64,tau=0.03
+examples: --grid alpha=0.5:50:log:64,beta=50:2000:log:64,tau=0.03
+          --observer kalman --grid q=1e3:1e9:log:25,r=7.84e-7
 at most 100000 settings; the CSV appears only once the sweep is complete.
 """
 
@@ -62,8 +85,22 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--observer",
         required=True,
-        metavar="fosmo|sosmo",
-        help="observer whose gains are searched: fosmo or sosmo",
+        metavar="fosmo|sosmo|kalman",
+        help="observer whose gains are searched: fosmo, sosmo or kalman (the Kalman baseline)",
+    )
+    p.add_argument(
+        "--scheme",
+        default="euler",
+        metavar="euler|implicit",
+        help="discretisation of every setting (default euler; implicit: set-valued sign at "
+        "e_{k+1}, fosmo and sosmo only); part of a study's identity",
+    )
+    p.add_argument(
+        "--ranges",
+        default=None,
+        metavar="SPEC",
+        help="override default ranges: NAME=LOW:HIGH[:log|lin],...; an optional gain "
+        "(kalman: q_omega) named here is searched too, bare NAME for its default range",
     )
     p.add_argument(
         "--scenarios",
@@ -182,7 +219,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--random",
         type=int,
         metavar="N",
-        help="N log-uniform random settings in the default ranges",
+        help="N log-uniform random settings in the ranges (default or --ranges)",
     )
     s.add_argument(
         "--batch",
@@ -198,12 +235,29 @@ def _check_common(args: argparse.Namespace) -> str:
     """Check the flags ``tune`` and ``sweep`` share; returns the ``--init`` to use (default:
     the init of the observer's paper presets)."""
     check_choice("", "--observer", args.observer, OBSERVERS)
+    check_choice("", "--scheme", args.scheme, SCHEMES)
+    valid = schemes_of(args.observer)
+    if args.scheme not in valid:
+        raise InputError(
+            f"--scheme {args.scheme} does not apply to {args.observer}; valid: {', '.join(valid)}"
+        )
     check_choice("", "--split", args.split, SPLITS)
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
     check_number("", "--batch", args.batch, lo=1)
     if args.init is None:
         return default_init(args.observer)
     return check_choice("", "--init", args.init, tuple(smo.INITS))
+
+
+def _space(args: argparse.Namespace, grid: str | None = None) -> SearchSpace:
+    """The search space of ``--observer``, ``--split``, ``--scheme`` and ``--ranges``, with
+    the optional gains a ``--grid`` sets (kalman ``q_omega``)."""
+    spec = args.ranges
+    if grid is not None:
+        optional = {p.name for p in OPTIONAL_PARAMS.get(args.observer, ())}
+        extra = [n for n in grid_gains(grid) if n in optional]
+        spec = ",".join(x for x in (args.ranges, *extra) if x) or None
+    return parse_ranges(args.observer, spec, args.split, scheme=args.scheme)
 
 
 def _trajectories(args: argparse.Namespace) -> dict[str, Trajectory]:
@@ -231,11 +285,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from .tune import tune
 
     make_sampler(args.sampler, seed=args.seed, population=args.batch)  # gp without torch
+    space = _space(args)
     trajs = _trajectories(args)
     config = StudyConfig(
         observer=args.observer,
         scenarios=tuple(trajs),
         split=args.split,
+        space=space,
+        scheme=args.scheme,
         sampler=args.sampler,
         seed=args.seed,
         nrmse_limit=args.nrmse_limit,
@@ -256,8 +313,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     res = out.result
     msg = [
         f"study {config.study_name!r} in {res.storage}: {len(out.trials)} completed "
-        f"trials ({len(res.told)} this run, {res.seconds:.1f} s, init {config.init}), "
-        f"front {len(out.front)}"
+        f"trials ({len(res.told)} this run, {res.seconds:.1f} s, init {config.init}, "
+        f"scheme {config.scheme}), front {len(out.front)}"
     ]
     if out.hypervolume:
         hv = out.hypervolume
@@ -276,7 +333,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune sweep``."""
     init = _check_common(args)
-    space = SearchSpace.default(args.observer, args.split)
+    space = _space(args, args.grid)
     settings = (
         grid_settings(space, args.grid)
         if args.grid is not None
@@ -294,11 +351,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         require_convergence=not args.allow_unconverged,
         init=init,
+        scheme=args.scheme,
     )
     if not args.quiet:
         n_feas = int(res.frame["feasible"].sum())
         print(
-            f"{len(res.frame)} settings ({n_feas} feasible, init {init}) in "
+            f"{len(res.frame)} settings ({n_feas} feasible, init {init}, scheme "
+            f"{args.scheme}) in "
             f"{res.seconds:.1f} s -> {path}",
             file=sys.stderr,
         )

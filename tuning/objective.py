@@ -77,10 +77,21 @@ DEFAULT_NRMSE_LIMIT = 10.0
 DEFAULT_CHUNK = 4096
 
 
+#: the packaged preset whose ``init`` is each observer's default (the Kalman baseline has
+#: no paper preset: its own presets start from the encoder difference)
+INIT_PRESET: dict[str, str] = {
+    "fosmo": "paper-fosmo-60",
+    "sosmo": "paper-sosmo-60",
+    "kalman": "kalman-enc2048",
+}
+
+
 def default_init(observer: str) -> str:
-    """The initial state the paper presets of ``observer`` declare
-    (``smo.presets.load("paper-<observer>-60").init``): the tuner's default ``init``."""
-    return smo.presets.load(f"paper-{observer}-60").init
+    """The initial state the reference presets of ``observer`` declare
+    (``smo.presets.load(INIT_PRESET[observer]).init``, e.g. ``paper-sosmo-60``): the
+    tuner's default ``init``."""
+    check_choice("", "observer", observer, tuple(INIT_PRESET))
+    return smo.presets.load(INIT_PRESET[observer]).init
 
 
 def check_init(init: str | None, observer: str | None = None, *, owner: str = "") -> str:
@@ -181,6 +192,7 @@ class Evaluator:
     require_convergence : bool -- make ``converged`` a real constraint (else always 0).
     init : str, optional -- observer initial state, a name of ``smo.INITS``; default
         :func:`default_init` of ``space.observer``.
+    scheme : str -- discretisation passed to ``smo.observe`` (``"euler"``, ``"implicit"``).
     """
 
     space: SearchSpace
@@ -189,6 +201,7 @@ class Evaluator:
     chunk: int = DEFAULT_CHUNK
     require_convergence: bool = True
     init: str | None = None
+    scheme: str = "euler"
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -254,7 +267,7 @@ class Evaluator:
         per: dict[str, dict[str, np.ndarray]] = {}
         for name, traj in self.trajectories.items():
             gains = self.space.to_gains(settings, traj)
-            result = smo.observe(traj, gains, init=self.init)
+            result = smo.observe(traj, gains, init=self.init, scheme=self.scheme)
             per[name] = _per_lane_arrays(result.metrics, B, traj.duration)
         t_conv = np.stack([p["t_conv"] for p in per.values()], axis=1)  # (B, S, 4)
         chat = np.stack([p["chattering"] for p in per.values()], axis=1)

@@ -218,12 +218,15 @@ def preset_from_row(
     description: str = "",
     notes: Mapping[str, Any] | None = None,
     init: str = "paper",
+    scheme: str = "euler",
 ) -> Preset:
     """An ``smo.presets.Preset`` holding the setting of one trial/sweep row, meant to
-    start from ``init`` (a name of ``smo.INITS``).
+    start from ``init`` (a name of ``smo.INITS``) and run under ``scheme``
+    (:attr:`Preset.scheme`, written to the TOML).
 
     FOSMO presets store ``zeta`` (not ``lambda3``), like the paper presets: ``lambda3``
-    follows from the car's ``U`` when the preset is used.
+    follows from the car's ``U`` when the preset is used. Kalman presets store ``q``,
+    ``r`` and ``q_omega`` only when the space searches it (else the preset's default, 0).
     """
     params: dict[str, Any] = {}
     for p in space.params:
@@ -239,6 +242,7 @@ def preset_from_row(
         description=description,
         source="smo-tune tune",
         init=init,
+        scheme=scheme,
         notes=dict(notes or {}),
     )
 
@@ -251,11 +255,13 @@ def front_presets(
     scenarios: Sequence[str] = (),
     nrmse_limit: float | None = None,
     init: str = "paper",
+    scheme: str = "euler",
 ) -> dict[str, Preset]:
     """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`),
     named ``<study>-<kind>``: ``{kind: Preset}``. Each preset records the observer initial
-    state ``init`` the study ran with, so ``smo.observe(traj, preset.gains_for(traj),
-    init=preset.init)`` reproduces the trial, and in ``notes`` the study, the pick, the
+    state ``init`` and the ``scheme`` the study ran with, so ``smo.observe(traj,
+    preset.gains_for(traj), init=preset.init, scheme=preset.scheme)`` (and
+    ``smo.run_presets``) reproduces the trial, and in ``notes`` the study, the pick, the
     scenarios, the trial number and its objectives."""
     stem = safe_file_stem(study_name)
     out: dict[str, Preset] = {}
@@ -275,11 +281,14 @@ def front_presets(
             notes["nrmse_max_pct"] = float(row["nrmse"])
         if nrmse_limit is not None:
             notes["nrmse_limit_pct"] = float(nrmse_limit)
+        under = "" if scheme == "euler" else f", {scheme} scheme"
         desc = (
             f"{space.observer.upper()} gains tuned by smo-tune ({kind} point of the "
-            f"Pareto front of study {study_name})"
+            f"Pareto front of study {study_name}{under})"
         )
-        out[kind] = preset_from_row(space, row, name, description=desc, notes=notes, init=init)
+        out[kind] = preset_from_row(
+            space, row, name, description=desc, notes=notes, init=init, scheme=scheme
+        )
     return out
 
 
@@ -297,11 +306,18 @@ def export_presets(
     scenarios: Sequence[str] = (),
     nrmse_limit: float | None = None,
     init: str = "paper",
+    scheme: str = "euler",
 ) -> dict[str, Path]:
     """Write ``out_dir/<study>-fastest.toml``, ``-smoothest.toml``, ``-knee.toml``
     (:func:`front_presets`, :func:`save_presets`); returns ``{kind: path}``."""
     found = front_presets(
-        front_frame, space, study_name, scenarios=scenarios, nrmse_limit=nrmse_limit, init=init
+        front_frame,
+        space,
+        study_name,
+        scenarios=scenarios,
+        nrmse_limit=nrmse_limit,
+        init=init,
+        scheme=scheme,
     )
     return save_presets(found, out_dir)
 

@@ -12,9 +12,11 @@ kept elsewhere.
 a crash resumes, and a larger ``--trials`` extends the study. Several workers may
 overshoot by at most one batch each.
 
-Before the first batch the paper presets of the observer (``paper-sosmo-60``, ...) are
-enqueued (:func:`enqueue_presets`), so they are evaluated first, from the study's
-``init`` like every trial, and always appear on the chart.
+Before the first batch the reference presets of the observer are enqueued
+(:func:`enqueue_presets`): the paper's (``paper-sosmo-60``, ...; in a study of the
+implicit scheme the same gains as ``paper-sosmo-60-implicit``, ...) or, for the Kalman
+baseline, ``kalman-*``. So they are evaluated first, from the study's ``init`` and under
+its scheme like every trial, and always appear on the chart.
 """
 
 from __future__ import annotations
@@ -58,11 +60,26 @@ log = logging.getLogger(__name__)
 
 
 # -- the paper presets -----------------------------------------------------------------
-def paper_presets(observer: str) -> list[str]:
-    """Names of the paper's presets for ``observer`` under the euler scheme, the one
-    tuning evaluates (``paper-fosmo-60``, ...; not ``paper-fosmo-60-implicit``)."""
-    names = [n for n in presets.names() if n.startswith(f"paper-{observer}-")]
-    return sorted(n for n in names if presets.load(n).scheme == "euler")
+#: name prefix of the packaged presets a study of each observer evaluates first
+REFERENCE_PREFIX: dict[str, str] = {
+    "fosmo": "paper-fosmo-",
+    "sosmo": "paper-sosmo-",
+    "kalman": "kalman-",
+}
+
+
+def paper_presets(observer: str, scheme: str = "euler") -> list[str]:
+    """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
+    evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
+    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets."""
+    prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
+    out = []
+    for n in presets.names():
+        if n.startswith(prefix):
+            p = presets.load(n)
+            if p.observer == observer and p.scheme == scheme:
+                out.append(n)
+    return sorted(out)
 
 
 def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[str, float]:
@@ -103,6 +120,19 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
     return out
 
 
+def unrepresented(space: SearchSpace, preset: Preset, traj: Trajectory) -> list[str]:
+    """Why ``preset`` is not a point of ``space``: its values outside their ranges
+    (:meth:`SearchSpace.outside`) and gains the space leaves at a default the preset does
+    not have (a Kalman preset with ``q_omega != 0`` in a space without ``q_omega``), as
+    ``"name=value"``; empty when it is a point of the space."""
+    why = space.outside(preset_params(space, preset, traj))
+    if space.observer == "kalman" and "q_omega" not in {p.name for p in space.params}:
+        qo = np.asarray(preset.params.get("q_omega", 0.0), float)
+        if np.any(qo != 0):
+            why.append(f"q_omega={float(qo.max()):g} (not searched: 0)")
+    return why
+
+
 def preset_label(name: str, preset_init: str | None, study_init: str | None) -> str:
     """``name``, or ``"name (init STUDY_INIT)"`` when the preset was evaluated under
     another init than its own (empty ``name``: not a preset)."""
@@ -118,18 +148,22 @@ def enqueue_presets(
     names: Sequence[str] | None = None,
     *,
     init: str | None = None,
+    scheme: str = "euler",
 ) -> list[str]:
-    """Enqueue the paper presets not yet in the study (user attr ``preset``), so they
-    are evaluated first and always on the chart. Returns the names enqueued.
+    """Enqueue the reference presets not yet in the study (user attr ``preset``), so
+    they are evaluated first and always on the chart. Returns the names enqueued.
 
-    Every trial of a study runs from the study's ``init`` (default: the one the
-    observer's paper presets declare), presets included, so the front is compared from
-    one start. A preset whose own ``init`` differs is still enqueued, with a log line;
-    its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
-    (:func:`preset_label`).
+    ``names`` defaults to :func:`paper_presets` of the space's observer and ``scheme``
+    (the study's). Every trial of a study runs from the study's ``init`` (default: the
+    one the observer's paper presets declare), presets included, so the front is
+    compared from one start. A preset whose own ``init`` differs is still enqueued, with a
+    log line; its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
+    (:func:`preset_label`). A preset that is not a point of the space
+    (:func:`unrepresented`: a narrowed range, or ``q_omega = 0`` in a space that searches
+    ``q_omega`` log-uniformly) is not enqueued, with a log line.
     """
     init = check_init(init, space.observer)
-    names = paper_presets(space.observer) if names is None else list(names)
+    names = paper_presets(space.observer, scheme) if names is None else list(names)
     have = {
         t.user_attrs.get("preset")
         for t in study.get_trials(
@@ -141,6 +175,14 @@ def enqueue_presets(
         if name in have:
             continue
         preset = presets.load(name)
+        why = unrepresented(space, preset, traj)
+        if why:
+            log.info(
+                "preset %s is not a point of the search space (%s): not enqueued",
+                name,
+                ", ".join(why),
+            )
+            continue
         if preset.init != init:
             log.info(
                 "preset %s declares init %r; evaluated under the study's init %r like every "
@@ -333,11 +375,14 @@ def run_study(
         config.nrmse_limit,
         require_convergence=config.require_convergence,
         init=config.init,
+        scheme=config.scheme,
     )
     space = config.space
     fail_dead_trials(study)
-    if paper_presets(space.observer):
-        enqueue_presets(study, space, next(iter(trajs.values())), init=config.init)
+    if paper_presets(space.observer, config.scheme):
+        enqueue_presets(
+            study, space, next(iter(trajs.values())), init=config.init, scheme=config.scheme
+        )
     me = worker_id()
 
     finished, running = _count(study)

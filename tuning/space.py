@@ -30,6 +30,44 @@ carries the sign and the size of ``U`` (it differs between front and rear wheels
 between cars), ``zeta`` is dimensionless and transfers between scenarios; (iii) presets
 already document their ``zeta``. The wheel's ``U`` is taken from each trajectory's
 ``radius`` and ``inertia`` when gains are built (:meth:`SearchSpace.to_gains`).
+
+Kalman baseline (DESIGN.md "Baseline", :class:`smo.KalmanGains`): the force random-walk
+intensity ``q`` [N^2/s] and the angle sample variance ``r`` [rad^2], log-uniform, and,
+only when asked (:data:`OPTIONAL_PARAMS`, ``--ranges q_omega``), the speed process noise
+``q_omega`` [rad^2/s^3] (else 0). The default bounds come from the sensors and the forces
+of the shipped scenarios:
+
+* ``r`` in ``[1e-12, 1e-2]``: an encoder's quantisation variance ``d^2/12`` (count size
+  ``d = 2 pi / counts``) spans ``7.8e-7`` (2048 counts) to ``1.4e-3`` (an ABS ring of 48
+  teeth, ``abs-48``); the low end is the noise-free encoder (``kalman-ideal``: 1 urad^2,
+  above the float rounding of angles of ~1e3 rad), the high end ~7 x the 48-tooth
+  variance (tooth-pitch errors; a slowly turning wheel's quantisation error is not white).
+* ``q`` in ``[1e1, 1e10]``: ``(dF)^2 / dT`` of the truth's force changes, measured on the
+  shipped scenarios (``models.simulate``, any wheel): the chicanes' wander 3e2-1.2e3
+  (windows of 0.3-1 s), a brake application or a full-throttle start 3-6e7 (3 kN in 10-100
+  ms, ``brake``, ``accelerate``, ``drive-cycle``), the mu step 5.8e8 (one 1 ms sample).
+  The low end is a decade below the chicanes (a filter slower than every force change:
+  smooth under coarse encoders, at the price of lag), the high end a 3 kN jump followed
+  within one sample (9e9: the deadbeat end).
+* ``q_omega`` in ``[1e-4, 1e4]`` (optional): unmodelled wheel accelerations ``da`` as
+  ``da^2 T``, from 0.1 rad/s^2 (a 0.1 N m bearing-drag change) over 10 ms to 100 rad/s^2
+  (a 10 % inertia error under a 1 kN m brake torque) over 1 s.
+
+With ``q_omega = 0`` the steady-state gain depends on ``q`` and ``r`` only through
+``rho = q dt^5 U^2 / r`` (:mod:`smo.kalman`): every ``(q, r)`` with one ratio is the same
+filter, so the default two-gain box is a one-parameter family (``rho`` from ~1e-16, a
+force pole at 0.997, to ~1e6, deadbeat) and its front a curve in ``q / r``. Searching both
+keeps the issue's parametrisation and each gain's physical reading; ``q_omega`` adds the
+second real degree of freedom.
+
+Schemes (DESIGN.md "Discretisation"; ``observe(scheme=...)``): the default ranges are the
+``"euler"`` ones; under ``"implicit"`` (:data:`SCHEME_PARAMS`) the SOSMO ``tau`` range
+goes down to ``1e-4`` s (``dt/10`` at 1 kHz): the implicit step keeps ``x2_hat`` and the
+force bounded for any ``tau > 0``, and ``tau -> 0`` is its chattering-free unfiltered
+estimate ``-beta s / U`` (the pole ``exp(-dt/tau) = 4.5e-5`` at ``dt/10``), so the search
+can choose no filter at all. The explicit scheme needs ``tau >= dt`` and keeps
+``[0.002, 0.5]``. The FOSMO and Kalman ranges do not depend on the scheme (the Kalman
+filter is linear: it has the ``"euler"`` scheme only).
 """
 
 from __future__ import annotations
@@ -51,7 +89,7 @@ if TYPE_CHECKING:
     import optuna
     import pandas as pd
 
-OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo")
+OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo", "kalman")
 SPLITS: tuple[str, ...] = ("shared", "front-rear")
 #: Wheel columns of each axle in ``models.WHEELS`` order (FL, FR, RL, RR).
 AXLES: dict[str, tuple[int, ...]] = {"front": (0, 1), "rear": (2, 3)}
@@ -91,7 +129,40 @@ DEFAULT_PARAMS: dict[str, tuple[Param, ...]] = {
         Param("beta", 10.0, 5000.0, "rad/s^2"),
         Param("tau", 0.002, 0.5, "s"),
     ),
+    # Kalman: from encoder quantisation variances and measured force rates (docstring)
+    "kalman": (
+        Param("q", 1e1, 1e10, "N^2/s"),
+        Param("r", 1e-12, 1e-2, "rad^2"),
+    ),
 }
+#: Gains a space may add to its observer's :data:`DEFAULT_PARAMS` (``--ranges NAME``);
+#: left out, they take the gain class's default (``KalmanGains.q_omega = 0``).
+OPTIONAL_PARAMS: dict[str, tuple[Param, ...]] = {
+    "kalman": (Param("q_omega", 1e-4, 1e4, "rad^2/s^3"),),
+}
+#: Default ranges that differ under a scheme: ``(observer, scheme) -> params``.
+SCHEME_PARAMS: dict[tuple[str, str], tuple[Param, ...]] = {
+    ("sosmo", "implicit"): (Param("tau", 1e-4, 0.5, "s"),),
+}
+
+
+def default_params(
+    observer: str, scheme: str = "euler", optional: Sequence[str] = ()
+) -> tuple[Param, ...]:
+    """The default ranges of ``observer`` under ``scheme`` (:data:`DEFAULT_PARAMS` with
+    :data:`SCHEME_PARAMS` applied), plus the ``optional`` gains named
+    (:data:`OPTIONAL_PARAMS`)."""
+    check_choice("SearchSpace", "observer", observer, OBSERVERS)
+    over = {p.name: p for p in SCHEME_PARAMS.get((observer, scheme), ())}
+    params = [over.get(p.name, p) for p in DEFAULT_PARAMS[observer]]
+    extra = {p.name: p for p in OPTIONAL_PARAMS.get(observer, ())}
+    for name in optional:
+        if name not in extra:
+            valid = ", ".join(extra) or "none"
+            raise InputError(f"{observer} has no optional gain {name!r}; optional: {valid}")
+        if name not in {p.name for p in params}:
+            params.append(extra[name])
+    return tuple(params)
 
 
 def lambda3_from_zeta(
@@ -120,8 +191,9 @@ class SearchSpace:
 
     Parameters
     ----------
-    observer : ``"fosmo"`` or ``"sosmo"``
-    params : tuple of Param -- the observer's gains (see the module docstring).
+    observer : ``"fosmo"``, ``"sosmo"`` or ``"kalman"``
+    params : tuple of Param -- the observer's gains (see the module docstring), each of
+        :data:`DEFAULT_PARAMS` once, plus any of :data:`OPTIONAL_PARAMS`.
     split : ``"shared"`` or ``"front-rear"``
     """
 
@@ -133,18 +205,27 @@ class SearchSpace:
         check_choice("SearchSpace", "observer", self.observer, OBSERVERS)
         check_choice("SearchSpace", "split", self.split, SPLITS)
         want = [p.name for p in DEFAULT_PARAMS[self.observer]]
+        extra = [p.name for p in OPTIONAL_PARAMS.get(self.observer, ())]
         got = [p.name for p in self.params]
-        if sorted(got) != sorted(want):
+        if len(set(got)) != len(got) or not set(want) <= set(got) <= set(want + extra):
+            opt = f" (optional: {', '.join(extra)})" if extra else ""
             raise InputError(
-                f"{self.observer} search space must have gains {', '.join(want)}, got "
+                f"{self.observer} search space must have gains {', '.join(want)}{opt}, got "
                 f"{', '.join(got) or 'none'}"
             )
 
     @classmethod
-    def default(cls, observer: str, split: str = "shared") -> SearchSpace:
-        """The default space of ``observer`` (``DEFAULT_PARAMS``) with ``split``."""
-        check_choice("SearchSpace", "observer", observer, OBSERVERS)
-        return cls(observer, DEFAULT_PARAMS[observer], split)
+    def default(
+        cls,
+        observer: str,
+        split: str = "shared",
+        *,
+        scheme: str = "euler",
+        optional: Sequence[str] = (),
+    ) -> SearchSpace:
+        """The default space of ``observer`` under ``scheme`` with ``split``
+        (:func:`default_params`), plus the ``optional`` gains named."""
+        return cls(observer, default_params(observer, scheme, optional), split)
 
     # -- names and distributions ---------------------------------------------------------
     @property
@@ -168,6 +249,16 @@ class SearchSpace:
             if p.name == base:
                 return p
         raise InputError(f"unknown gain {name!r}; valid: {', '.join(self.names)}")
+
+    def outside(self, params: Mapping[str, float]) -> list[str]:
+        """The names of :attr:`names` whose value in ``params`` is missing or outside its
+        range, as ``"name=value"`` (empty: ``params`` is a point of the space)."""
+        out = []
+        for n in self.names:
+            v, p = params.get(n), self.param(n)
+            if v is None or not (p.low <= float(v) <= p.high):
+                out.append(f"{n}={v if v is None else format(float(v), 'g')}")
+        return out
 
     def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
         """``{name: FloatDistribution(low, high, log=...)}`` for ``study.ask``."""
@@ -231,7 +322,7 @@ class SearchSpace:
 
     def to_gains(
         self, settings: pd.DataFrame | Mapping[str, Any], traj: Trajectory
-    ) -> smo.FOSMOGains | smo.SOSMOGains:
+    ) -> smo.FOSMOGains | smo.SOSMOGains | smo.KalmanGains:
         """Observer gains for ``B`` settings on trajectory ``traj``.
 
         Parameters
@@ -241,7 +332,8 @@ class SearchSpace:
 
         Returns
         -------
-        ``smo.FOSMOGains`` or ``smo.SOSMOGains`` with fields of shape ``(B, 4)``.
+        ``smo.FOSMOGains``, ``smo.SOSMOGains`` or ``smo.KalmanGains`` with fields of
+        shape ``(B, 4)`` (a Kalman space without ``q_omega`` gives ``q_omega = 0``).
         """
         self.validate_frame(settings)
         if self.observer == "sosmo":
@@ -249,6 +341,13 @@ class SearchSpace:
                 alpha=self.wheel_array(settings, "alpha"),
                 beta=self.wheel_array(settings, "beta"),
                 tau=self.wheel_array(settings, "tau"),
+            )
+        if self.observer == "kalman":
+            has = {p.name for p in self.params}
+            return smo.KalmanGains(
+                q=self.wheel_array(settings, "q"),
+                r=self.wheel_array(settings, "r"),
+                q_omega=self.wheel_array(settings, "q_omega") if "q_omega" in has else 0.0,
             )
         lambda1 = self.wheel_array(settings, "lambda1")
         lambda2 = self.wheel_array(settings, "lambda2")
@@ -283,23 +382,31 @@ class SearchSpace:
         return json.dumps(self.to_dict(), sort_keys=True)
 
 
-def parse_ranges(observer: str, spec: str | None, split: str = "shared") -> SearchSpace:
+def parse_ranges(
+    observer: str, spec: str | None, split: str = "shared", *, scheme: str = "euler"
+) -> SearchSpace:
     """A space from ``"alpha=0.5:50,beta=50:2000"``: override some default ranges.
 
-    Items not mentioned keep :data:`DEFAULT_PARAMS`; ``name=low:high[:lin]`` (log unless
-    ``lin``).
+    Items not mentioned keep :func:`default_params` (of ``scheme``);
+    ``name=low:high[:log|lin]`` (log unless ``lin``). An optional gain
+    (:data:`OPTIONAL_PARAMS`, e.g. kalman ``q_omega``) named here is searched too: bare
+    ``name`` for its default range.
     """
-    space = SearchSpace.default(observer, split)
+    space = SearchSpace.default(observer, split, scheme=scheme)
     if not spec:
         return space
     params = {p.name: p for p in space.params}
+    extra = {p.name: p for p in OPTIONAL_PARAMS.get(observer, ())}
     for item in _split_items(spec, "--ranges"):
-        name, _, rng = item.partition("=")
+        name, eq, rng = item.partition("=")
         name = name.strip()
+        if name in extra and name not in params:
+            params[name] = extra[name]
         if name not in params:
-            raise InputError(
-                f"--ranges: unknown gain {name!r} for {observer}; valid: {', '.join(params)}"
-            )
+            valid = ", ".join([*params, *(n for n in extra if n not in params)])
+            raise InputError(f"--ranges: unknown gain {name!r} for {observer}; valid: {valid}")
+        if not eq and name in extra:
+            continue  # an optional gain at its default range
         fields = rng.split(":")
         if len(fields) not in (2, 3) or (len(fields) == 3 and fields[2] not in ("log", "lin")):
             raise InputError(f"--ranges: {item!r} must be NAME=LOW:HIGH[:log|lin]")
@@ -307,6 +414,14 @@ def parse_ranges(observer: str, spec: str | None, split: str = "shared") -> Sear
         log = len(fields) == 2 or fields[2] == "log"
         params[name] = dataclasses.replace(params[name], low=low, high=high, log=log)
     return SearchSpace(observer, tuple(params.values()), split)
+
+
+def grid_gains(spec: str) -> list[str]:
+    """The gain names a ``--grid`` spec mentions (``alpha_front`` -> ``alpha``), in order:
+    so that a sweep can add the optional gains its grid sets (``q_omega=...``)."""
+    names = [item.partition("=")[0].strip() for item in _split_items(spec, "--grid")]
+    base = [n.rsplit("_", 1)[0] if n.endswith(("_front", "_rear")) else n for n in names]
+    return list(dict.fromkeys(base))
 
 
 def _split_items(spec: str, what: str) -> list[str]:

@@ -2,9 +2,11 @@
 
 A study carries its identity in ``user_attrs["smo_tune"]`` (:attr:`StudyConfig.identity`:
 search space, scenarios, NRMSE limit, objectives, constraints, the observer's initial
-state ``init``); opening it with other settings, or a study of the same name with other
-directions, is refused with :class:`~models.errors.InputError`, so results of two
-different searches are never mixed in one study.
+state ``init`` and the discretisation ``scheme``); opening it with other settings, or a
+study of the same name with other directions, is refused with
+:class:`~models.errors.InputError`, so results of two different searches are never mixed
+in one study. Studies recorded before ``init`` or ``scheme`` were part of the identity ran
+``smo.observe``'s defaults then, ``"paper"`` and ``"euler"``.
 
 Workers: each trial records ``user_attrs["worker"] = "host:pid"`` of the process that
 asked it. A process killed mid-batch leaves its trials RUNNING; :func:`fail_dead_trials`
@@ -31,10 +33,11 @@ from optuna.trial import FrozenTrial, TrialState
 
 from models.errors import InputError
 from models.validate import check_choice, check_number
+from smo.observe import SCHEMES, schemes_of
 
 from .objective import CONSTRAINTS, DEFAULT_NRMSE_LIMIT, DEFAULT_SCENARIOS, OBJECTIVES, check_init
 from .samplers import DEFAULT_BATCH, SAMPLERS, make_sampler
-from .space import SearchSpace
+from .space import OBSERVERS, SearchSpace
 from .storage import creation_lock
 
 log = logging.getLogger(__name__)
@@ -58,8 +61,11 @@ class StudyConfig:
     :func:`default_study_name`; ``storage`` to a journal file (see
     :func:`tuning.storage.open_storage`); ``init`` (the observer's initial state for
     every trial, a name of ``smo.INITS``) to the init the observer's paper presets
-    declare (:func:`tuning.objective.default_init`: ``"finite-difference"`` for FOSMO,
-    ``"paper"`` for SOSMO).
+    declare (:func:`tuning.objective.default_init`: ``"finite-difference"`` for FOSMO
+    and the Kalman baseline, ``"paper"`` for SOSMO). ``scheme`` (a name of
+    ``smo.observe.SCHEMES`` that applies to the observer; the Kalman filter has
+    ``"euler"`` only) is the discretisation of every trial; it picks the default space's
+    ranges (:data:`tuning.space.SCHEME_PARAMS`) and the presets enqueued first.
     """
 
     observer: str = "fosmo"
@@ -74,19 +80,24 @@ class StudyConfig:
     storage: str | None = None
     require_convergence: bool = True
     init: str = None  # type: ignore[assignment]  # None: the paper presets' init
+    scheme: str = "euler"
 
     def __post_init__(self) -> None:
         self.scenarios = tuple(self.scenarios)
+        check_choice("StudyConfig", "observer", self.observer, OBSERVERS)
+        self.scheme = check_scheme(self.scheme, self.observer, owner="StudyConfig")
         self.init = check_init(self.init, self.observer, owner="StudyConfig")
         if self.space is None:
-            self.space = SearchSpace.default(self.observer, self.split)
+            self.space = SearchSpace.default(self.observer, self.split, scheme=self.scheme)
         elif self.space.observer != self.observer or self.space.split != self.split:
             raise InputError("space does not match observer/split")
         check_choice("StudyConfig", "sampler", self.sampler, SAMPLERS)
         check_number("StudyConfig", "batch", self.batch, lo=1)
         check_number("StudyConfig", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         if self.study_name is None:
-            self.study_name = default_study_name(self.observer, self.split, self.scenarios)
+            self.study_name = default_study_name(
+                self.observer, self.split, self.scenarios, scheme=self.scheme
+            )
         if not isinstance(self.study_name, str) or not self.study_name.strip():
             raise InputError(f"--study-name must be a non-empty name, got {self.study_name!r}")
         if len(self.study_name) > MAX_NAME:
@@ -106,7 +117,21 @@ class StudyConfig:
             "constraints": list(CONSTRAINTS),
             "require_convergence": bool(self.require_convergence),
             "init": self.init,
+            "scheme": self.scheme,
         }
+
+
+def check_scheme(scheme: str | None, observer: str, *, owner: str = "") -> str:
+    """``scheme`` (``None``: ``"euler"``) if it is a name of ``smo.observe.SCHEMES`` that
+    ``observer`` has, else :class:`~models.errors.InputError` naming the valid ones."""
+    scheme = "euler" if scheme is None else scheme
+    check_choice(owner, "scheme", scheme, SCHEMES)
+    valid = schemes_of(observer)
+    if scheme not in valid:
+        raise InputError(
+            f"scheme {scheme!r} does not apply to {observer}; valid: {', '.join(valid)}"
+        )
+    return scheme
 
 
 def scenario_key(scenario: str) -> str:
@@ -122,14 +147,18 @@ def scenario_key(scenario: str) -> str:
     return scenario
 
 
-def default_study_name(observer: str, split: str, scenarios: Sequence[str]) -> str:
-    """``fosmo-chicane-60_chicane-80`` (``-front-rear`` added for the split space)."""
+def default_study_name(
+    observer: str, split: str, scenarios: Sequence[str], *, scheme: str = "euler"
+) -> str:
+    """``fosmo-chicane-60_chicane-80`` (``-front-rear`` added for the split space,
+    ``-implicit`` for a scheme other than euler)."""
     names = [Path(s).stem if s.endswith(".npz") else s for s in scenarios]
     base = f"{observer}-{'_'.join(names)}"
     if len(base) > MAX_NAME - 20:  # many scenarios: a prefix and a hash of the whole list
         digest = hashlib.sha256("\n".join(scenarios).encode()).hexdigest()[:8]
         base = f"{base[: MAX_NAME - 40]}-{len(names)}-scenarios-{digest}"
-    return base if split == "shared" else f"{base}-{split}"
+    base = base if split == "shared" else f"{base}-{split}"
+    return base if scheme == "euler" else f"{base}-{scheme}"
 
 
 def stored_init(ident: Mapping[str, Any]) -> str:
@@ -138,13 +167,20 @@ def stored_init(ident: Mapping[str, Any]) -> str:
     return str(ident.get("init", "paper"))
 
 
+def stored_scheme(ident: Mapping[str, Any]) -> str:
+    """The scheme of a stored identity; studies made before ``scheme`` was recorded ran
+    every trial with ``smo.observe``'s default, ``"euler"``."""
+    return str(ident.get("scheme", "euler"))
+
+
 def describe_identity(ident: Mapping[str, Any]) -> str:
     """One line naming what a stored identity searches (for refusal messages)."""
     sp = SearchSpace.from_dict(ident["space"])
     conv = "" if ident.get("require_convergence", True) else ", unconverged allowed"
     return (
         f"{sp.describe()}; scenarios {','.join(ident['scenarios'])}; nrmse limit "
-        f"{ident['nrmse_limit']:g} %{conv}; init {stored_init(ident)}"
+        f"{ident['nrmse_limit']:g} %{conv}; init {stored_init(ident)}; scheme "
+        f"{stored_scheme(ident)}"
     )
 
 
@@ -201,8 +237,8 @@ def _open_study_locked(
             raise InputError(f"--storage: cannot create study {name!r}: {exc}") from None
     want = config.identity()
     have = study.user_attrs.get(ATTR)
-    if have is not None and "init" not in have:
-        have = {**have, "init": stored_init(have)}
+    if have is not None:  # records older than init / scheme: the defaults they ran with
+        have = {**have, "init": stored_init(have), "scheme": stored_scheme(have)}
     if have is None:
         if study.get_trials(deepcopy=False):
             raise InputError(
@@ -214,6 +250,12 @@ def _open_study_locked(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             study.set_metric_names(list(OBJECTIVES))
+    elif have["scheme"] != want["scheme"]:
+        raise InputError(
+            f"study {name!r} was run with scheme {have['scheme']!r} (discretisation); "
+            f"refusing to mix it with scheme {want['scheme']!r}: pass --scheme "
+            f"{have['scheme']} to continue it, or use another --study-name"
+        )
     elif have != want and {**have, "init": want["init"]} == want:
         raise InputError(
             f"study {name!r} was run with init {stored_init(have)!r} (observer initial "

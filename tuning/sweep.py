@@ -65,6 +65,7 @@ def run_sweep(
     require_convergence: bool = True,
     on_batch: Callable[[int], None] | None = None,
     init: str | None = None,
+    scheme: str = "euler",
 ) -> SweepResult:
     """Evaluate every row of ``settings`` and stream the results to ``out_csv``.
 
@@ -81,6 +82,7 @@ def run_sweep(
     on_batch : called with the number of rows done after each batch.
     init : str, optional -- observer initial state (a name of ``smo.INITS``); default the
         init of the observer's paper presets (:func:`tuning.objective.default_init`).
+    scheme : str -- discretisation of every setting (``smo.observe(..., scheme=)``).
 
     Returns
     -------
@@ -101,6 +103,7 @@ def run_sweep(
         chunk=int(batch),
         require_convergence=require_convergence,
         init=init,
+        scheme=scheme,
     )
     bar = None
     if progress:

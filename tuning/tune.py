@@ -98,7 +98,8 @@ def baseline_sweep(
 ) -> pd.DataFrame:
     """The random sweep a search must beat: ``max(1, budget)`` log-uniform settings of
     ``config.space`` drawn with ``config.seed``, evaluated like the trials (same limit,
-    convergence rule and init). Returns the sweep frame (:func:`tuning.sweep.run_sweep`)."""
+    convergence rule, init and scheme). Returns the sweep frame
+    (:func:`tuning.sweep.run_sweep`)."""
     settings = random_settings(config.space, max(1, int(budget)), config.seed)
     return run_sweep(
         config.space,
@@ -108,6 +109,7 @@ def baseline_sweep(
         progress=progress,
         require_convergence=config.require_convergence,
         init=config.init,
+        scheme=config.scheme,
     ).frame
 
 
@@ -137,10 +139,11 @@ def tables(result: StudyResult, baseline: pd.DataFrame | None = None) -> TuneTab
             scenarios=config.scenarios,
             nrmse_limit=config.nrmse_limit,
             init=config.init,
+            scheme=config.scheme,
         )
     title = (
         f"{config.study_name}: {len(trials)} trials, {config.sampler}, "
-        f"NRMSE <= {config.nrmse_limit:g} %, init {config.init}"
+        f"NRMSE <= {config.nrmse_limit:g} %, init {config.init}, scheme {config.scheme}"
     )
     return TuneTables(
         result.study.trials_dataframe(), trials, fr, baseline, hv, picks, found, title

@@ -26,7 +26,7 @@ from models.validate import check_choice, check_number
 from . import conditions, presets
 from .gains import FOSMOGains
 from .observe import INITS
-from .runs import load_presets, run_presets
+from .runs import load_presets, preset_scheme, run_presets
 
 log = logging.getLogger("smo-tune")
 
@@ -91,8 +91,9 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         parents=[common],
         help="run observer presets on a trajectory: metrics table, CSV and plots",
         description=(
-            "Run one or more presets on a trajectory, each under its own scheme (presets of "
-            "one observer, initial state and scheme share one batched run), print per-wheel "
+            "Run one or more presets on a trajectory, each under its own scheme or all under "
+            "--scheme (presets of one observer, initial state and scheme share one batched "
+            "run), print per-wheel "
             "metrics, write DIR/metrics.csv "
             "and, per preset, DIR/<preset>-omega.png and DIR/<preset>-fx.png (real vs "
             "estimated, as the paper's Figs. 6-13)."
@@ -118,6 +119,12 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         help="initial state for every preset (smo.INITS: paper, finite-difference, "
         "ls-slope, truth; ls-slope is the start for comparing observers); default: each "
         "preset's own",
+    )
+    o.add_argument(
+        "--scheme",
+        metavar="euler|implicit",
+        help="discretisation for every preset (smo.observe scheme: euler, implicit); "
+        "default: each preset's own (paper-*-implicit are implicit)",
     )
     o.add_argument(
         "--zoom",
@@ -221,9 +228,13 @@ def cmd_observe(args: argparse.Namespace) -> int:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
     loaded = load_presets(args.preset)
+    for p in loaded:
+        preset_scheme(p, args.scheme)
     traj = Trajectory.load(args.trajectory)
     out = _check_out_dir(args.out)
-    metrics, hist = run_presets(traj, loaded, encoder=enc, init=args.init, record=True)
+    metrics, hist = run_presets(
+        traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
+    )
     metrics = metrics.drop(columns=["setting"])
 
     table = metrics[list(TABLE_COLUMNS)]
@@ -236,6 +247,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
         scen = scen.get("name") if isinstance(scen, dict) else scen
         scen = scen if isinstance(scen, str) and scen else Path(args.trajectory).stem
         sensor = f", encoder {args.encoder}" if args.encoder else ""
+        sensor += f", scheme {args.scheme}" if args.scheme else ""
         for name, h in hist.items():
             written += plot_result(
                 traj.t,

@@ -22,12 +22,12 @@ from models.trajectory import Trajectory
 from . import presets as presets_mod
 from .gains import Gains
 from .metrics import MetricOptions
-from .observe import Mismatch, observe
+from .observe import SCHEMES, Mismatch, observe, schemes_of
 
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["PresetRuns", "run_presets", "load_presets"]
+__all__ = ["PresetRuns", "run_presets", "load_presets", "preset_scheme"]
 
 log = logging.getLogger("smo-tune")
 
@@ -78,6 +78,29 @@ def load_presets(presets: Iterable[PresetLike]) -> list[presets_mod.Preset]:
     return loaded
 
 
+def preset_scheme(preset: presets_mod.Preset, scheme: str | None = None) -> str:
+    """The scheme ``preset`` runs under: ``scheme`` when given (an override), else its own
+    :attr:`Preset.scheme`.
+
+    Raises
+    ------
+    InputError
+        ``scheme`` is not a name of :data:`smo.observe.SCHEMES`, or one the preset's
+        observer has no core for (the Kalman filter has ``"euler"`` only).
+    """
+    if scheme is None:
+        return preset.scheme
+    if scheme not in SCHEMES:
+        raise InputError(f"--scheme must be one of {', '.join(SCHEMES)}; got {scheme!r}")
+    valid = schemes_of(preset.observer)
+    if scheme not in valid:
+        raise InputError(
+            f"--scheme {scheme} does not apply to preset {preset.name!r} ({preset.observer}: "
+            f"{', '.join(valid)} only)"
+        )
+    return scheme
+
+
 def run_presets(
     traj: Trajectory,
     presets: Iterable[PresetLike],
@@ -85,11 +108,12 @@ def run_presets(
     encoder: Any = None,
     mismatch: Mismatch | dict[str, Any] | None = None,
     init: str | None = None,
+    scheme: str | None = None,
     record: bool = False,
     metrics: MetricOptions | dict[str, Any] | None = None,
 ) -> PresetRuns:
     """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, start,
-    scheme): each preset runs under its own :attr:`Preset.scheme`.
+    scheme): each preset runs under its own :attr:`Preset.scheme`, or under ``scheme``.
 
     Preset ``p`` runs with the gains :meth:`Preset.gains_for` resolves on ``traj``
     (a ``zeta`` preset's :math:`\\lambda_3 = \\lambda_1 (\\lambda_2/\\lambda_1)^2 /
@@ -109,6 +133,9 @@ def run_presets(
         Observer radius and inertia as factors of the plant's.
     init : str, optional
         Start of every preset (a name of :data:`smo.INITS`); default each preset's own.
+    scheme : str, optional
+        Discretisation of every preset (a name of :data:`smo.observe.SCHEMES`); default
+        each preset's own (:func:`preset_scheme`).
     record : bool
         Keep every preset's ``(N, 4)`` histories (memory ``O(N)`` per preset).
     metrics : smo.MetricOptions or dict, optional
@@ -130,9 +157,10 @@ def run_presets(
     loaded = load_presets(presets)
     if not loaded:
         raise InputError("run_presets needs at least one preset")
+    schemes = [preset_scheme(p, scheme) for p in loaded]  # all refused before any run
     groups: dict[tuple[str, str, str], list[int]] = {}
     for i, p in enumerate(loaded):
-        groups.setdefault((p.observer, init or p.init, p.scheme), []).append(i)
+        groups.setdefault((p.observer, init or p.init, schemes[i]), []).append(i)
     frames: dict[int, pd.DataFrame] = {}
     hist: dict[str, dict[str, np.ndarray]] = {}
     for (observer, start, scheme), idx in groups.items():

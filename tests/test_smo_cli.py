@@ -125,6 +125,43 @@ def test_presets_run_under_their_own_scheme(traj_path):
     assert "scheme 'implicit'" in show
 
 
+def test_observe_scheme_overrides_every_preset(env, traj_path, tmp_path):
+    """``observe --scheme implicit``: every preset runs under the implicit scheme, the
+    numbers are ``smo.observe(..., scheme="implicit")``'s; without the flag each preset
+    keeps its own (paper-sosmo-80 euler, its -implicit twin implicit)."""
+    import smo
+    from models import Trajectory
+
+    tr = Trajectory.load(traj_path)
+    names = ["paper-sosmo-80", "paper-fosmo-60", "paper-sosmo-80-implicit"]
+    argv = ["observe", "--trajectory", traj_path, "--no-plots", "-q"]
+    for n in names:
+        argv += ["--preset", n]
+    _run(*argv, "--scheme", "implicit", "--out", tmp_path / "imp", env=env, check_rc=0)
+    _run(*argv, "--out", tmp_path / "own", env=env, check_rc=0)
+    imp = pd.read_csv(tmp_path / "imp" / "metrics.csv")
+    own = pd.read_csv(tmp_path / "own" / "metrics.csv")
+    assert (imp["scheme"] == "implicit").all()
+    assert own.groupby("preset", sort=False)["scheme"].first().tolist() == [
+        "euler",
+        "euler",
+        "implicit",
+    ]
+    cols = ["t_conv", "t_settle", "chattering", "rmse_force", "nrmse_force", "rmse_omega"]
+    for name in names:
+        p = P.load(name)
+        want = smo.observe(tr, p.gains_for(tr), init=p.init, scheme="implicit").metrics
+        got = imp[imp["preset"] == name]
+        np.testing.assert_allclose(got[cols].to_numpy(float), want[cols].to_numpy(float),
+                                   rtol=1e-12, atol=0)  # fmt: skip
+        assert got["wheel"].tolist() == want["wheel"].tolist()
+    # the two spellings of one preset under one scheme are the same numbers
+    a = imp[imp["preset"] == "paper-sosmo-80"][cols].to_numpy(float)
+    b = own[own["preset"] == "paper-sosmo-80-implicit"][cols].to_numpy(float)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, own[own["preset"] == "paper-sosmo-80"][cols].to_numpy(float))
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -140,6 +177,11 @@ def test_presets_run_under_their_own_scheme(traj_path):
         ),
         (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
         (["--zoom", "-1"], "--zoom must be a finite number >= 0 s, got -1.0"),
+        (["--scheme", "rk4"], "--scheme must be one of euler, implicit; got 'rk4'"),
+        (
+            ["--scheme", "implicit", "--preset", "kalman-ideal"],
+            "--scheme implicit does not apply to preset 'kalman-ideal' \\(kalman: euler only\\)",
+        ),
     ],
 )
 def test_observe_bad_input_exits_2_with_one_line(env, traj_path, tmp_path, args, message):

@@ -49,6 +49,13 @@ def _err(capsys) -> str:
             ["--init", "zero"],
             "--init must be one of paper, finite-difference, ls-slope, truth; got 'zero'",
         ),
+        (["--scheme", "rk4"], "--scheme must be one of euler, implicit; got 'rk4'"),
+        (
+            ["--observer", "kalman", "--scheme", "implicit"],
+            "--scheme implicit does not apply to kalman; valid: euler",
+        ),
+        (["--ranges", "q_omega"], "--ranges: unknown gain 'q_omega' for sosmo"),
+        (["--ranges", "tau=1e-4"], "--ranges: 'tau=1e-4' must be NAME=LOW:HIGH[:log|lin]"),
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
@@ -76,6 +83,7 @@ def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
         ("alpha=0.5:50:log:4,beta=50:2000:log", "NAME=VALUE or NAME=LOW:HIGH:log|lin:COUNT"),
         ("alpha=1,beta=2", "missing tau"),
         ("lambda1=1,beta=2,tau=0.1", "unknown gain 'lambda1'"),
+        ("alpha=1,beta=2,tau=0.1,q_omega=1", "unknown gain 'q_omega' for sosmo/shared"),
     ],
 )
 def test_sweep_bad_grid_exit_2(tmp_path, capsys, scen, grid, match):
@@ -268,3 +276,113 @@ def test_allow_unconverged_drops_the_convergence_constraint(tmp_path, scen):
     np.testing.assert_array_equal(a["c_converged"], a["n_unconverged"])
     assert (b["c_converged"] == 0).all() and (a["n_unconverged"] > 0).any()
     np.testing.assert_array_equal(b["feasible"], (b["c_nrmse"] <= 0) & (b["c_diverged"] <= 0))
+
+
+def test_kalman_tune_end_to_end(tmp_path, scen, capsys):
+    """``tune --observer kalman`` on .npz trajectories: the kalman-* presets are the first
+    trials, the exported presets are Kalman presets that `observe` runs, and the study
+    is refused under another observer."""
+    from smo import presets
+
+    out = tmp_path / "o"
+    args = [
+        "tune",
+        "-q",
+        "--observer",
+        "kalman",
+        "--scenarios",
+        scen,
+        "--trials",
+        "30",
+        "--batch",
+        "10",
+        "--study-name",
+        "kf",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    trials = pd.read_csv(out / "trials.csv")
+    assert len(trials) == 30 and {"params_q", "params_r"} <= set(trials.columns)
+    assert trials["user_attrs_preset"].iloc[:2].tolist() == ["kalman-enc2048", "kalman-ideal"]
+    q, r = trials["params_q"], trials["params_r"]
+    assert q.between(1e1, 1e10).all() and r.between(1e-12, 1e-2).all()
+    base = pd.read_csv(out / "baseline.csv")
+    assert len(base) == 30 and {"q", "r"} <= set(base.columns)
+    front = pd.read_csv(out / "pareto.csv")
+    assert len(front) >= 1
+    for kind in ("fastest", "smoothest", "knee"):
+        p = presets.load(out / "presets" / f"kf-{kind}.toml")
+        assert (p.observer, p.init, p.scheme) == ("kalman", "finite-difference", "euler")
+        row = front[front["number"] == p.notes["trial"]].iloc[0]
+        assert p.params == {"q": row["q"], "r": row["r"]}
+    obs = tmp_path / "obs"
+    knee = str(out / "presets" / "kf-knee.toml")
+    first = scen.split(",")[0]
+    assert main(["observe", "-q", "--trajectory", first, "--preset", knee, "--no-plots",
+                 "--out", str(obs)]) == 0  # fmt: skip
+    m = pd.read_csv(obs / "metrics.csv")
+    assert len(m) == 4 and not m["diverged"].any()
+    capsys.readouterr()
+    assert main([a if a != "kalman" else "sosmo" for a in args]) == 2
+    assert "refusing to mix" in _err(capsys)
+
+
+def test_kalman_sweep_grid_and_q_omega(tmp_path, scen):
+    """``sweep --observer kalman --grid q=...,r=...``: one row per grid point; a grid that
+    sets q_omega adds it to the space; the filter depends on q/r only (same rho, same
+    row) while q_omega changes it."""
+    base = ["sweep", "-q", "--observer", "kalman", "--scenarios", scen]
+    grid = "q=1e3:1e9:log:4,r=1e-8:1e-6:log:3"
+    assert main([*base, "--grid", grid, "--out", str(tmp_path / "a")]) == 0
+    a = pd.read_csv(tmp_path / "a" / "sweep.csv")
+    assert len(a) == 12 and "q_omega" not in a
+    np.testing.assert_allclose(sorted(set(a["q"])), np.geomspace(1e3, 1e9, 4), rtol=1e-12)
+    grid_qo = "q=1e6,r=1e-7:1e-6:log:2,q_omega=1e-2:1e2:log:3"
+    assert main([*base, "--grid", grid_qo, "--out", str(tmp_path / "b")]) == 0
+    b = pd.read_csv(tmp_path / "b" / "sweep.csv")
+    assert len(b) == 6 and np.allclose(sorted(set(b["q_omega"])), [1e-2, 1.0, 1e2])
+    assert b.groupby("r")["chattering"].nunique().eq(3).all()  # q_omega matters
+    # q/r alone decides a filter without q_omega: (q, r) and (2q, 2r) give the same row
+    same = "q=1e6:2e6:lin:2,r=1e-7:2e-7:lin:2"
+    assert main([*base, "--grid", same, "--out", str(tmp_path / "c")]) == 0
+    c = pd.read_csv(tmp_path / "c" / "sweep.csv").set_index(["q", "r"])
+    cols = ["t_conv", "chattering", "nrmse"]
+    assert c.loc[(1e6, 1e-7), cols].tolist() == c.loc[(2e6, 2e-7), cols].tolist()
+    assert c.loc[(1e6, 1e-7), "chattering"] != c.loc[(2e6, 1e-7), "chattering"]
+    # --random draws from the default ranges (or --ranges)
+    rnd = ["--random", "8", "--ranges", "q_omega=1:10", "--out", str(tmp_path / "d")]
+    assert main([*base, *rnd]) == 0
+    d = pd.read_csv(tmp_path / "d" / "sweep.csv")
+    assert d["q_omega"].between(1, 10).all() and d["r"].between(1e-12, 1e-2).all()
+
+
+def test_implicit_tune_records_the_scheme_and_refuses_euler(tmp_path, scen, capsys):
+    """``tune --scheme implicit``: the paper-*-implicit presets are the first trials, the
+    tau range goes below dt, exported presets say scheme = "implicit", and the same study
+    is refused under --scheme euler with one line."""
+    out = tmp_path / "o"
+    args = ["tune", "-q", "--observer", "sosmo", "--scenarios", scen, "--trials", "20",
+            "--batch", "10", "--scheme", "implicit", "--study-name", "imp",
+            "--no-baseline", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    trials = pd.read_csv(out / "trials.csv")
+    assert trials["user_attrs_preset"].iloc[:2].tolist() == [
+        "paper-sosmo-60-implicit",
+        "paper-sosmo-80-implicit",
+    ]
+    assert trials["params_tau"].between(1e-4, 0.5).all()
+    from smo import presets
+
+    found = sorted((out / "presets").glob("imp-*.toml"))
+    assert len(found) == 3
+    for path in found:
+        assert presets.load(path).scheme == "implicit"
+        assert 'scheme = "implicit"' in path.read_text()
+    capsys.readouterr()
+    assert main([a if a != "implicit" else "euler" for a in args]) == 2
+    assert _err(capsys) == (
+        "smo-tune tune: error: study 'imp' was run with scheme 'implicit' (discretisation); "
+        "refusing to mix it with scheme 'euler': pass --scheme implicit to continue it, or use "
+        "another --study-name"
+    )

@@ -138,6 +138,80 @@ def test_study_recorded_before_init_counts_as_paper(small):
         open_study(fd, storage)
 
 
+def test_scheme_is_part_of_the_identity(tmp_path, small):
+    """The scheme is recorded; the study is refused, with one line, under another scheme;
+    records older than the scheme count as euler; the default names differ."""
+    journal = str(tmp_path / "j.log")
+    kw = dict(observer="sosmo", scenarios=tuple(small), storage=journal, batch=6)
+    imp = StudyConfig(**kw, scheme="implicit")
+    assert imp.study_name == default_study_name("sosmo", "shared", tuple(small)) + "-implicit"
+    assert imp.space == SearchSpace.default("sosmo", scheme="implicit")
+    res = run_study(imp, 6, trajectories=small)
+    assert res.study.user_attrs[ATTR]["scheme"] == "implicit"
+    # the implicit study evaluated the paper's gains under its scheme first
+    presets = [t.user_attrs.get("preset") for t in res.study.trials[:2]]
+    assert presets == ["paper-sosmo-60-implicit", "paper-sosmo-80-implicit"]
+    # every trial was evaluated under the implicit scheme
+    settings = settings_from_params(imp.space, [t.params for t in res.study.trials])
+    want = Evaluator(imp.space, small, scheme="implicit")(settings)
+    got = np.array([t.values for t in res.study.trials])
+    np.testing.assert_allclose(got, want[["t_conv", "chattering"]].to_numpy(), rtol=1e-12)
+    euler = Evaluator(imp.space, small)(settings)[["t_conv", "chattering"]].to_numpy()
+    assert not np.allclose(got, euler)
+    again = StudyConfig(**kw, scheme="euler", study_name=imp.study_name, space=imp.space)
+    with pytest.raises(InputError) as err:
+        run_study(again, 12, trajectories=small)
+    assert str(err.value) == (
+        f"study {imp.study_name!r} was run with scheme 'implicit' (discretisation); refusing "
+        "to mix it with scheme 'euler': pass --scheme implicit to continue it, or use another "
+        "--study-name"
+    )
+    assert "\n" not in str(err.value)
+    # a record written before the scheme was part of the identity ran euler
+    storage, _ = open_storage(":memory:")
+    old = StudyConfig(observer="fosmo", scenarios=tuple(small), study_name="old")
+    study = open_study(old, storage)
+    study.set_user_attr(ATTR, {k: v for k, v in old.identity().items() if k != "scheme"})
+    open_study(StudyConfig(observer="fosmo", scenarios=tuple(small), study_name="old"), storage)
+    with pytest.raises(InputError, match="was run with scheme 'euler'"):
+        open_study(
+            StudyConfig(
+                observer="fosmo", scenarios=tuple(small), study_name="old", scheme="implicit"
+            ),
+            storage,
+        )
+    # the Kalman filter has one scheme; a name that is no scheme is refused
+    with pytest.raises(
+        InputError, match="scheme 'implicit' does not apply to kalman; valid: euler"
+    ):
+        StudyConfig(observer="kalman", scheme="implicit")
+    with pytest.raises(InputError, match="StudyConfig.scheme must be one of euler, implicit"):
+        StudyConfig(observer="sosmo", scheme="rk4")
+
+
+def test_kalman_study_starts_from_its_presets(small):
+    """A Kalman study runs from the kalman-* presets' init, evaluates them first, and
+    does not enqueue them into a space whose log range of q_omega excludes their 0."""
+    cfg = StudyConfig(observer="kalman", scenarios=tuple(small), storage=":memory:", batch=6)
+    assert cfg.init == "finite-difference" and cfg.space.names == ["q", "r"]
+    res = run_study(cfg, 6, trajectories=small)
+    first = res.study.trials[:2]
+    assert [t.user_attrs["preset"] for t in first] == ["kalman-enc2048", "kalman-ideal"]
+    assert first[0].params == {"q": 3.0e7, "r": 7.843656858674175e-7}
+    from tuning.space import parse_ranges
+
+    qo = StudyConfig(
+        observer="kalman",
+        scenarios=tuple(small),
+        storage=":memory:",
+        batch=4,
+        space=parse_ranges("kalman", "q_omega"),
+    )
+    res = run_study(qo, 4, trajectories=small)
+    assert not any(t.user_attrs.get("preset") for t in res.study.trials)
+    assert all(1e-4 <= t.params["q_omega"] <= 1e4 for t in res.study.trials)
+
+
 def _dead_pid() -> int:
     """The pid of a process that has exited (and been reaped)."""
     proc = subprocess.Popen([sys.executable, "-c", "pass"])

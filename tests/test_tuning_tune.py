@@ -25,35 +25,47 @@ def small():
     return chicane_pair(duration=1.5)
 
 
-def test_exported_presets_reproduce_their_trials(tmp_path, small):
-    """``smo.observe`` on an exported preset (its gains and init, as ``smo-tune observe
-    --preset PATH`` runs it) gives the trial's stored objectives: aggregated here by hand
-    from the per-lane metrics (tuning.objective table)."""
+@pytest.mark.parametrize(
+    "observer, scheme, init",
+    [("fosmo", "euler", "finite-difference"), ("sosmo", "implicit", "paper"),
+     ("kalman", "euler", "finite-difference")],
+)  # fmt: skip
+def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, scheme, init):
+    """``smo.observe`` on an exported preset (its gains, init and scheme, as ``smo-tune
+    observe --preset PATH`` runs it) gives the trial's stored objectives: aggregated here
+    by hand from the per-lane metrics (tuning.objective table)."""
     cfg = StudyConfig(
-        observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=20, study_name="rep"
+        observer=observer,
+        scenarios=tuple(small),
+        storage=":memory:",
+        batch=20,
+        study_name="rep",
+        scheme=scheme,
     )
     out = tune(cfg, 40, tmp_path, trajectories=small, baseline=False)
     assert set(out.presets) == {"fastest", "smoothest", "knee"}
     by_number = {t.number: t for t in out.result.study.trials}
     for path in out.presets.values():
         p = presets.load(path)
-        assert p.init == "finite-difference"
+        assert (p.observer, p.init, p.scheme) == (observer, init, scheme)
+        assert (f'scheme = "{scheme}"' in path.read_text()) == (scheme != "euler")
         t_all, chat = [], []
         for traj in small.values():
-            m = smo.observe(traj, p.gains_for(traj), init=p.init).metrics
+            m = smo.observe(traj, p.gains_for(traj), init=p.init, scheme=p.scheme).metrics
             assert not m["diverged"].any() and m["converged"].all()
             t_all += m["t_conv"].tolist()
             chat += m["chattering"].tolist()
         trial = by_number[p.notes["trial"]]
         np.testing.assert_allclose([max(t_all), np.mean(chat)], trial.values, rtol=1e-9, atol=0)
         assert trial.values[0] == pytest.approx(p.notes["t_conv_max_s"], rel=1e-12)
-    # the same through what `smo-tune observe --preset PATH` runs (each preset's own init)
+    # the same through what `smo-tune observe --preset PATH` runs (each preset's own init
+    # and scheme)
     paths = [str(p) for p in out.presets.values()]
     ms = [run_presets(traj, paths)[0] for traj in small.values()]
     for path in paths:
         p = presets.load(path)
         lanes = pd.concat([m[m["preset"] == p.name] for m in ms])
-        assert (lanes["init"] == "finite-difference").all()
+        assert (lanes["init"] == init).all() and (lanes["scheme"] == scheme).all()
         np.testing.assert_allclose(
             [lanes["t_conv"].max(), lanes["chattering"].mean()],
             by_number[p.notes["trial"]].values,

@@ -1,9 +1,10 @@
 """Subcommands of this part (registered into ``smo-tune`` by ``tuning.cli``).
 
 ``smo-tune presets list`` / ``presets show NAME``: the registry of gain presets.
-``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] --out DIR``: run
-presets on a trajectory, print their metrics, write ``metrics.csv`` and the paper-style
-plots. matplotlib is imported only when plotting.
+``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] [--scheme S] --out DIR``:
+run presets on a trajectory (each under its own scheme, or all under ``--scheme``), print
+their metrics, write ``metrics.csv`` and the paper-style plots. matplotlib is imported
+only when plotting.
 """
 
 from __future__ import annotations
@@ -228,8 +229,8 @@ def cmd_observe(args: argparse.Namespace) -> int:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
     loaded = load_presets(args.preset)
-    for p in loaded:
-        preset_scheme(p, args.scheme)
+    for preset in loaded:  # refused before anything is created
+        preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
     out = _check_out_dir(args.out)
     metrics, hist = run_presets(

@@ -42,6 +42,7 @@ with :math:`s_k = \operatorname{sign} e_k`, :math:`a_{1,2} = \Delta t\,\lambda_{
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -53,10 +54,10 @@ __all__ = ["FOSMOParams", "prescale", "run", "force", "force_state", "STATES"]
 STATES: tuple[str, ...] = ("e", "x2", "q")
 
 
-def sign_mask(dtype: np.dtype) -> tuple[type, np.integer]:
+def sign_mask(dtype: np.dtype) -> tuple[Any, Any]:
     """Integer view type and sign-bit mask for a float dtype (float64 or float32)."""
     dtype = np.dtype(dtype)
-    ityp = {8: np.int64, 4: np.int32}[dtype.itemsize]
+    ityp: Any = {8: np.int64, 4: np.int32}[dtype.itemsize]
     return ityp, ityp(np.iinfo(ityp).min)
 
 

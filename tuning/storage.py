@@ -264,6 +264,7 @@ def creation_lock(storage: BaseStorage, name: str) -> Iterator[None]:
         import sqlalchemy
 
         key = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big", signed=True)
+        assert isinstance(storage, optuna.storages.RDBStorage)
         with storage.engine.connect() as conn:
             conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": key})
             try:

@@ -1,31 +1,23 @@
-"""Where study results are cached and under which key.
+"""Where study results are cached and under which key: :mod:`models.cache`, shortened.
 
 Results live in ``$SMO_TUNE_CACHE/<area>/`` (default ``.cache/smo-tune``, beside the
 trajectories ``models`` caches there); a result's folder name carries :func:`key` of
 everything it depends on, including :func:`code_hash` of the packages that compute it,
 so a changed study or changed code misses the cache instead of reusing a stale result.
-
-The key values are those the studies have always used (cached results stay valid).
+The root, the JSON key and the source hash are :mod:`models.cache`'s; this module only
+names the folders and shortens the digests to 16 hex digits for file names.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib
-import json
-import os
 from pathlib import Path
 from typing import Any
 
+from models import cache as _cache
+
 __all__ = ["code_hash", "folder", "key", "root"]
 
-ENV = "SMO_TUNE_CACHE"
-DEFAULT = ".cache/smo-tune"
-
-
-def root() -> Path:
-    """The cache root: ``$SMO_TUNE_CACHE``, default ``.cache/smo-tune``."""
-    return Path(os.environ.get(ENV, DEFAULT))
+root = _cache.root
 
 
 def folder(area: str, name: str) -> Path:
@@ -34,25 +26,10 @@ def folder(area: str, name: str) -> Path:
 
 
 def code_hash(*packages: str) -> str:
-    """16 hex digits of SHA-256 over the sources of ``packages``.
-
-    Every ``.py``, ``.toml`` and ``.xml`` file under each package folder, in sorted
-    order, contributes its relative path and its bytes: a cache key part that changes
-    whenever the code (or shipped data) a result depends on changes.
-    """
-    h = hashlib.sha256()
-    for name in packages:
-        mod = importlib.import_module(name)
-        assert mod.__file__ is not None
-        pkg = Path(mod.__file__).parent
-        for p in sorted(pkg.rglob("*")):
-            if p.suffix in (".py", ".toml", ".xml") and "__pycache__" not in p.parts:
-                h.update(str(p.relative_to(pkg)).encode())
-                h.update(p.read_bytes())
-    return h.hexdigest()[:16]
+    """16 hex digits of :func:`models.cache.code_sha256` over the folders of ``packages``."""
+    return _cache.code_sha256(*map(_cache.package_dir, packages))[:16]
 
 
 def key(parts: dict[str, Any]) -> str:
-    """16 hex digits of SHA-256 over ``parts`` as sorted JSON (``str`` for non-JSON)."""
-    text = json.dumps(parts, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    """16 hex digits of :func:`models.cache.key` (sha256 of ``parts`` as sorted JSON)."""
+    return _cache.key(parts)[:16]

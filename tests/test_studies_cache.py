@@ -1,4 +1,4 @@
-"""The study cache: its root, result folders and keys (the values the studies always used)."""
+"""The study cache: its root, result folders and keys (models.cache, shortened to 16 hex)."""
 
 from __future__ import annotations
 
@@ -42,10 +42,10 @@ def package(tmp_path, monkeypatch):
 
 
 def test_code_hash_covers_sources_and_shipped_data_only(package):
-    def reference() -> str:  # the rule, written out: sorted files, relative path + bytes
-        h = hashlib.sha256()
+    def reference() -> str:  # the rule, written out: folder name, sorted files, path + bytes
+        h = hashlib.sha256(b"pkg_for_hash\0")
         for rel in ("__init__.py", "sub/data.toml"):
-            h.update(rel.encode())
+            h.update(rel.encode() + b"\0")
             h.update((package / rel).read_bytes())
         return h.hexdigest()[:16]
 

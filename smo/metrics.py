@@ -114,9 +114,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pandas loads on first use
+    import pandas as pd
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
@@ -613,7 +616,7 @@ def evaluate(
     omega_hat: np.ndarray | None = None,
     *,
     options: MetricOptions | dict[str, Any] | None = None,
-):  # -> pandas.DataFrame
+) -> pd.DataFrame:
     """Score any estimate history with the v2 metrics (module docstring).
 
     The plain whole-array implementation: per lane, ``scipy.signal.sosfilt`` for the
@@ -654,7 +657,7 @@ def evaluate_events(
     omega_hat: np.ndarray | None = None,
     *,
     options: MetricOptions | dict[str, Any] | None = None,
-):  # -> pandas.DataFrame
+) -> pd.DataFrame:
     """Per-event recovery of :func:`evaluate`'s lanes.
 
     Returns
@@ -684,7 +687,7 @@ def evaluate_events(
     return pd.DataFrame(rows, columns=cols)
 
 
-def _typed(df):  # -> pandas.DataFrame
+def _typed(df: pd.DataFrame) -> pd.DataFrame:
     """Column dtypes shared by :func:`evaluate` and ``Result.metrics``."""
     for c in ("converged", "diverged", "settled"):
         df[c] = df[c].astype(bool)

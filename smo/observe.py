@@ -26,9 +26,12 @@ from __future__ import annotations
 import dataclasses
 import types
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pandas loads on first use
+    import pandas as pd
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
@@ -255,7 +258,7 @@ class Result:
 
     def per_setting(
         self, agg: Sequence[str] | None = None, metrics: Sequence[str] | None = None
-    ):  # -> pandas.DataFrame
+    ) -> pd.DataFrame:
         """Aggregates over the four wheels, one row per setting.
 
         Parameters
@@ -305,7 +308,7 @@ class Result:
         gf = self.gains.to_frame()
         return out.merge(gf, on="setting", how="left")
 
-    def summary(self):  # -> pandas.DataFrame
+    def summary(self) -> pd.DataFrame:
         """:meth:`per_setting` with the default aggregates: ``{m}_mean`` and ``{m}_max``
         over the wheels for every metric of :data:`AGGREGATES` (``t_settle``,
         ``t_conv``, ``t_recover_max``, ``chattering``, ``nrmse_force``, ``nrmse_load``,
@@ -637,7 +640,7 @@ def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
     return rec
 
 
-def _events_frame(acc: StreamingMetrics, gains: Gains):  # -> pandas.DataFrame
+def _events_frame(acc: StreamingMetrics, gains: Gains) -> pd.DataFrame:
     import pandas as pd
 
     t_rec, recd = acc.recovery()  # (n_ev, 4, B)
@@ -655,7 +658,7 @@ def _events_frame(acc: StreamingMetrics, gains: Gains):  # -> pandas.DataFrame
     return pd.DataFrame(cols)
 
 
-def _frame(out: dict[str, np.ndarray], gains: Gains):  # -> pandas.DataFrame
+def _frame(out: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
     import pandas as pd
 
     df = gains.lane_frame()

@@ -135,8 +135,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="paper|finite-difference|truth",
         help="observer initial state for every setting, paper presets included (default: "
-        "the init of the observer's paper presets: finite-difference for fosmo, paper for "
-        "sosmo)",
+        "the init of the observer's paper presets: finite-difference for fosmo and kalman, "
+        "paper for sosmo)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
@@ -153,7 +153,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
             "time (max over wheels and scenarios) and chattering (mean), subject to force "
             "NRMSE <= --nrmse-limit, no divergence and every wheel converging. Trials are "
             "asked and evaluated in "
-            "batches (one batched observer run per scenario); the paper presets are "
+            "batches (one batched observer run per scenario); the paper presets (for "
+            "kalman the kalman-* presets; under --scheme implicit paper-*-implicit) are "
             "evaluated first."
         ),
         epilog=TUNE_EPILOG,
@@ -191,7 +192,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--study-name",
         default=None,
         metavar="S",
-        help="study name (default OBSERVER-SCENARIOS[-front-rear])",
+        help="study name (default OBSERVER-SCENARIOS[-front-rear][-implicit])",
     )
     p.add_argument(
         "--no-baseline",

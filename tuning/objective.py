@@ -76,7 +76,7 @@ from models.scenarios import list_scenarios
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from .space import SearchSpace
+from .space import OBSERVERS, SearchSpace
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -106,8 +106,11 @@ DEFAULT_CHUNK = 4096
 
 def default_init(observer: str | None = None) -> str:
     """The tuner's default ``init``: ``smo.DEFAULT_COMPARISON_INIT`` (``"ls-slope"``) for
-    every observer, so tuned and paper gains of both observers are compared from one
-    start (module docstring). ``observer`` is accepted for the callers that name it."""
+    every observer (the Kalman baseline included), so tuned and reference gains of all
+    observers are compared from one start (module docstring). ``observer``, when given,
+    must be one of :data:`tuning.space.OBSERVERS`."""
+    if observer is not None:
+        check_choice("", "observer", observer, OBSERVERS)
     return smo.DEFAULT_COMPARISON_INIT
 
 
@@ -269,6 +272,7 @@ class Evaluator:
     require_convergence : bool -- make ``settled`` a real constraint (else always 0).
     init : str, optional -- observer initial state, a name of ``smo.INITS``; default
         :func:`default_init` (``"ls-slope"``).
+    scheme : str -- discretisation passed to ``smo.observe`` (``"euler"``, ``"implicit"``).
     """
 
     space: SearchSpace
@@ -277,6 +281,7 @@ class Evaluator:
     chunk: int = DEFAULT_CHUNK
     require_convergence: bool = True
     init: str | None = None
+    scheme: str = "euler"
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -327,7 +332,7 @@ class Evaluator:
         per: dict[str, dict[str, np.ndarray]] = {}
         for name, traj in self.trajectories.items():
             gains = self.space.to_gains(settings, traj)
-            result = smo.observe(traj, gains, init=self.init)
+            result = smo.observe(traj, gains, init=self.init, scheme=self.scheme)
             per[name] = lane_arrays(result.metrics, B)
         out = {n: settings[n].to_numpy(dtype=float) for n in self.space.names}
         out.update(aggregate(per, self.nrmse_limit, require_convergence=self.require_convergence))

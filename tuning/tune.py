@@ -98,8 +98,9 @@ def baseline_sweep(
 ) -> pd.DataFrame:
     """The random sweep a search must beat: ``max(1, budget)`` log-uniform settings of
     ``config.space`` drawn with ``config.seed``, evaluated like the trials (same
-    objectives, limit, settling rule and init, by default ``smo.DEFAULT_COMPARISON_INIT``
-    for both observers). Returns the sweep frame (:func:`tuning.sweep.run_sweep`)."""
+    objectives, limit, settling rule, init and scheme; by default the init is
+    ``smo.DEFAULT_COMPARISON_INIT`` for every observer). Returns the sweep frame
+    (:func:`tuning.sweep.run_sweep`)."""
     settings = random_settings(config.space, max(1, int(budget)), config.seed)
     return run_sweep(
         config.space,
@@ -109,6 +110,7 @@ def baseline_sweep(
         progress=progress,
         require_convergence=config.require_convergence,
         init=config.init,
+        scheme=config.scheme,
     ).frame
 
 
@@ -138,10 +140,11 @@ def tables(result: StudyResult, baseline: pd.DataFrame | None = None) -> TuneTab
             scenarios=config.scenarios,
             nrmse_limit=config.nrmse_limit,
             init=config.init,
+            scheme=config.scheme,
         )
     title = (
         f"{config.study_name}: {len(trials)} trials, {config.sampler}, "
-        f"NRMSE <= {config.nrmse_limit:g} %, init {config.init}"
+        f"NRMSE <= {config.nrmse_limit:g} %, init {config.init}, scheme {config.scheme}"
     )
     return TuneTables(
         result.study.trials_dataframe(), trials, fr, baseline, hv, picks, found, title

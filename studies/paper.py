@@ -312,7 +312,9 @@ def beta_table(
         for name, p in presets.items():
             if p.observer != "sosmo":
                 continue
-            m = cond.beta_margin(p.gains_for(tr), b)
+            gains = p.gains_for(tr)
+            assert isinstance(gains, SOSMOGains)  # an observer "sosmo" preset
+            m = cond.beta_margin(gains, b)
             k = int(m["phi_max"].to_numpy().argmax())
             rows.append(
                 {

@@ -97,7 +97,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
             "study. Ground truth and tuning results are cached under $SMO_TUNE_CACHE "
             "(default .cache/smo-tune), so a rerun is fast and a changed study is recomputed. "
             "An output folder holding another study's report is refused; the same study's "
-            "report is replaced as a whole."
+            "report is replaced when the new one is complete (files you added to the "
+            "folder are kept)."
         ),
     )
     p.add_argument(

@@ -12,22 +12,28 @@ A report folder looks like::
 The folder is built in a hidden staging folder beside ``OUT`` and swapped in only when the
 whole study has succeeded, so a reader never sees a half-written report and a failed run
 leaves the previous one intact. :func:`check_output` refuses a folder that holds another
-study's report (or anything that is not a report) instead of mixing files into it; the
-same study's folder is refreshed as a whole (no stale figure survives a rerun).
+study's report (or anything that is not a report) instead of mixing files into it. A rerun
+of the same study replaces exactly the files the old ``study.json`` lists (no stale figure
+survives) and keeps anything else in ``OUT``: a file the user added survives. What a killed
+run leaves beside ``OUT`` (its staging folder, a half-done swap) is cleaned up, or the swap
+finished, by the next run into ``OUT`` (:func:`clean_debris`). Folders get the umask's
+mode, files the usual ``0666 & ~umask`` (:func:`models.fileio.atomic_path`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fcntl
 import json
 import logging
 import math
 import os
+import re
+import secrets
 import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
 
 from models.errors import InputError
@@ -92,28 +98,210 @@ def check_output(out: str | os.PathLike[str], spec: Spec) -> str:
 
 @contextlib.contextmanager
 def staged_output(out: str | os.PathLike[str], spec: Spec) -> Iterator[Path]:
-    """Yield a staging folder; on success it replaces ``out`` as a whole.
+    """Yield a staging folder; on success it replaces the report in ``out``.
 
-    The guard (:func:`check_output`) runs first, before any work. On an exception the
-    staging folder is removed and ``out`` is untouched.
+    First the debris of killed runs into ``out`` is cleaned (:func:`clean_debris`), then
+    the guard (:func:`check_output`) runs, before any work. On an exception the staging
+    folder is removed and ``out`` is untouched. On success the files the old
+    ``study.json`` lists are replaced by the new report; anything else in ``out`` (a
+    file the user added) is kept, and a user file at a path the new report writes is
+    refused (:func:`_swap`). The staging folder is ``.<out>.staging-XXXXXXXX`` beside
+    ``out``, made with the umask's mode, and held by an ``flock`` while the run lives,
+    so a later run never removes the folder of a live one.
     """
     out = Path(out)
+    clean_debris(out)
     check_output(out, spec)
     out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+    stage = _make_dir(out.parent, f".{out.name}.staging-")
     try:
-        yield stage
-        check_output(out, spec)  # nobody put another study there meanwhile
-        old = None
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-            os.replace(out, old / "report")
-        os.replace(stage, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        with _claimed(stage):
+            yield stage
+            check_output(out, spec)  # nobody put another study there meanwhile
+            _swap(stage, out, read_manifest(out))
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+
+
+#: the names of staging and swap folders beside ``OUT``: ``.OUT.staging-XXXXXXXX``,
+#: ``.OUT.old-XXXXXXXX`` (8 characters, as ``tempfile.mkdtemp`` and :func:`_make_dir` make)
+_DEBRIS = r"(staging|old)-[a-z0-9_]{8}"
+
+
+def clean_debris(out: str | os.PathLike[str]) -> list[Path]:
+    """Remove what killed runs into ``out`` left beside it; returns what was removed.
+
+    A run killed while it builds (``kill -9``, a power cut) leaves its staging folder
+    ``.OUT.staging-*``, which is removed. A run killed while it swaps the new report in
+    leaves ``.OUT.old-*/report``, the previous report with the user's files: if ``OUT``
+    is missing it is put back as ``OUT``; otherwise the user's files still in it (those
+    its ``study.json`` does not list) are moved back into ``OUT``. Folders held by a live
+    run (its ``flock``) are left alone.
+    """
+    out = Path(out)
+    if not out.parent.is_dir():
+        return []
+    pattern = re.compile(re.escape(f".{out.name}.") + _DEBRIS)
+    found = []
+    for p in out.parent.iterdir():
+        m = pattern.fullmatch(p.name)
+        if m and p.is_dir() and not p.is_symlink():
+            found.append((m.group(1) != "old", p.name, p))
+    removed = []
+    for _, _, p in sorted(found):  # swaps first: one may need its staged report gone
+        fd = _try_claim(p)
+        if fd is None:  # a live run
+            continue
+        try:
+            if p.name.startswith(f".{out.name}.old-"):
+                if not _recover(p, out):
+                    continue
+            else:
+                shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+            log.info("removed %s, left by a killed run", p)
+        finally:
+            os.close(fd)
+    return removed
+
+
+def user_entries(folder: Path, manifest: dict[str, Any] | None) -> list[str]:
+    """What in a report ``folder`` is not the report: the paths (relative, ``/``) of the
+    files, links and folders its ``manifest`` does not list, outermost only."""
+    files = manifest.get("files") if manifest else None
+    listed = {MANIFEST}
+    if isinstance(files, list):
+        listed |= {PurePosixPath(f).as_posix() for f in files if isinstance(f, str)}
+    report_dirs = {p.as_posix() for f in listed for p in PurePosixPath(f).parents}
+    found = []
+    for root, dirs, names in os.walk(folder):
+        here = PurePosixPath(Path(root).relative_to(folder).as_posix())
+        for d in list(dirs):
+            rel = (here / d).as_posix()
+            if rel not in report_dirs or (Path(root) / d).is_symlink():
+                found.append(rel)
+                dirs.remove(d)
+        found += [(here / n).as_posix() for n in names if (here / n).as_posix() not in listed]
+    return sorted(found)
+
+
+def _swap(stage: Path, out: Path, manifest: dict[str, Any] | None) -> None:
+    """Put the report built in ``stage`` in place of the one in ``out``, keeping the
+    user's files (:func:`user_entries` of the old ``manifest``).
+
+    ``out`` moves aside to ``.OUT.old-*/report``, ``stage`` becomes ``out``, the user's
+    files move over, and the old report is deleted. A crash in between leaves the old
+    folder for :func:`clean_debris` to finish the swap on the next run.
+
+    Raises
+    ------
+    InputError
+        A user file sits at a path the new report writes (nothing is changed).
+    """
+    if not out.exists():
+        os.replace(stage, out)
+        return
+    mine = user_entries(out, manifest)
+    clash = [rel for rel in mine if _occupied(stage, rel)]
+    if clash:
+        raise InputError(
+            f"output folder {str(out)!r}: {clash[0]!r} is not part of the previous report "
+            f"(not listed in its {MANIFEST}) and the new report writes that path; move it "
+            "away and rerun (the previous report is unchanged)"
+        )
+    old = _make_dir(out.parent, f".{out.name}.old-")
+    with _claimed(old):
+        os.replace(out, old / "report")
+        try:
+            os.replace(stage, out)
+        except BaseException:
+            os.replace(old / "report", out)
+            raise
+        left = _restore(old / "report", out, mine)
+        if left:  # pragma: no cover - only a racing writer gets here (clash checked)
+            log.warning("kept %s: %s could not be moved back into %s", old, left, out)
+            return
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _recover(old: Path, out: Path) -> bool:
+    """Finish a swap a killed run left in ``old`` (see :func:`clean_debris`); True when
+    ``old`` is gone."""
+    prev = old / "report"
+    if prev.is_dir():
+        if not out.exists():  # killed before the new report moved in: put the old back
+            os.replace(prev, out)
+        else:
+            try:
+                manifest = read_manifest(prev)
+            except InputError:
+                manifest = None
+            left = _restore(prev, out, user_entries(prev, manifest))
+            if left:
+                log.warning("kept %s: %s would overwrite files in %s", old, left, out)
+                return False
+    shutil.rmtree(old, ignore_errors=True)
+    return True
+
+
+def _restore(src: Path, dst: Path, rels: Sequence[str]) -> list[str]:
+    """Move the entries ``rels`` from ``src`` to the same paths in ``dst``; returns
+    those that could not move (their path is taken in ``dst``)."""
+    left = []
+    for rel in rels:
+        s, d = src / rel, dst / rel
+        if not os.path.lexists(s):
+            continue
+        if _occupied(dst, rel):
+            left.append(rel)
+            continue
+        d.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(s, d)
+    return left
+
+
+def _occupied(folder: Path, rel: str) -> bool:
+    """Whether ``folder / rel`` is taken (it, or a file where one of its folders goes)."""
+    up = [folder / q for q in PurePosixPath(rel).parents if q != PurePosixPath(".")]
+    return os.path.lexists(folder / rel) or any(q.is_file() or q.is_symlink() for q in up)
+
+
+def _make_dir(parent: Path, prefix: str) -> Path:
+    """A new folder ``prefix`` + 8 hex digits in ``parent``, with the umask's mode (not
+    ``tempfile.mkdtemp``'s 0700: the staging folder becomes the report)."""
+    while True:
+        p = parent / f"{prefix}{secrets.token_hex(4)}"
+        try:
+            os.mkdir(p)
+            return p
+        except FileExistsError:  # pragma: no cover - 1 in 4e9
+            continue
+
+
+@contextlib.contextmanager
+def _claimed(folder: Path) -> Iterator[None]:
+    """Hold an ``flock`` on ``folder`` (the kernel drops it when the process dies)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _try_claim(folder: Path) -> int | None:
+    """An open, ``flock``-ed descriptor of ``folder``, or None if a live run holds it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
 
 # ---------------------------------------------------------------------------------------

@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -120,3 +126,147 @@ def test_fmt_and_markdown_table():
     assert fmt(1.5e-5) == "1.50e-05" and fmt(3) == "3"
     t = markdown_table(pd.DataFrame({"a": [1.0], "b": ["x"]}))
     assert t.splitlines() == ["| a | b |", "| --- | --- |", "| 1 | x |"]
+
+
+# -- user files, debris of killed runs, modes ------------------------------------------------
+def _tree(folder):
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    }
+
+
+def test_a_rerun_keeps_the_files_the_user_added(tmp_path):
+    out = tmp_path / "rep"
+    build(out, make_spec("alpha"), files=("data/old.csv", "data/x.csv"))
+    (out / "notes.txt").write_text("mine")
+    (out / "data" / "mine.csv").write_text("my numbers")
+    (out / "scratch" / "deep").mkdir(parents=True)
+    (out / "scratch" / "deep" / "a.txt").write_text("a")
+    (out / "empty").mkdir()
+    build(out, make_spec("alpha", nrmse=5.0), files=("data/x.csv", "figures/f.png"))
+    tree = _tree(out)
+    assert tree["notes.txt"] == b"mine" and tree["data/mine.csv"] == b"my numbers"
+    assert tree["scratch/deep/a.txt"] == b"a" and (out / "empty").is_dir()
+    assert "data/old.csv" not in tree  # listed by the old study.json: replaced
+    man = json.loads((out / "study.json").read_text())
+    assert set(man["files"]) == {"report.md", "data/x.csv", "figures/f.png"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    build(out, make_spec("alpha"))  # and again: still kept
+    assert _tree(out)["notes.txt"] == b"mine"
+
+
+def test_a_user_file_where_the_new_report_writes_is_refused_and_nothing_changes(tmp_path):
+    out = tmp_path / "rep"
+    build(out, make_spec("alpha"))
+    (out / "data" / "new.csv").write_text("mine")
+    before = _tree(out)
+    with pytest.raises(InputError) as e:
+        build(out, make_spec("alpha"), files=("data/x.csv", "data/new.csv"))
+    msg = str(e.value)
+    assert "'data/new.csv' is not part of the previous report" in msg and "\n" not in msg
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+
+
+def test_folders_take_the_umask_mode(tmp_path):
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "rep"
+        build(out, make_spec("alpha"))
+        assert stat.S_IMODE(out.stat().st_mode) == 0o755
+        assert stat.S_IMODE((out / "data").stat().st_mode) == 0o755
+        assert stat.S_IMODE((out / "data" / "x.csv").stat().st_mode) == 0o644
+        os.umask(0o077)
+        build(out, make_spec("alpha"))
+        assert stat.S_IMODE(out.stat().st_mode) == 0o700
+    finally:
+        os.umask(old)
+
+
+# a process that builds a report and dies (SIGKILL from the test, or os._exit at the K-th
+# os.replace of the swap): what a kill -9 leaves behind
+_KILLED = r"""
+import os, sys, time
+from studies import spec as spec_mod
+from studies.report import Report, staged_output
+
+out, die_at = sys.argv[1], int(sys.argv[2])
+raw = {"study": {"name": "alpha", "kind": "paper"},
+       "cases": [{"label": "a", "scenario": "chicane-60", "fosmo": "f", "sosmo": "s"}],
+       "claims": {"nrmse_max": 10.0}}
+spec = spec_mod.from_dict(raw)
+with staged_output(out, spec) as stage:
+    rep = Report(stage, spec)
+    rep.write_file("data/x.csv", "2\n")
+    rep.write(runtime_s=0.1)
+    if die_at == 0:
+        print("ready", flush=True)
+        time.sleep(120)
+    real, calls = os.replace, [0]
+
+    def dying(a, b):
+        calls[0] += 1
+        if calls[0] == die_at:
+            os._exit(9)
+        real(a, b)
+
+    os.replace = dying
+"""
+
+
+def _start_killed(out, die_at):
+    root = Path(__file__).resolve().parents[1]
+    return subprocess.Popen(
+        [sys.executable, "-c", _KILLED, str(out), str(die_at)],
+        cwd=root,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+
+
+def test_staging_debris_of_a_killed_run_is_cleaned_by_the_next_run(tmp_path):
+    out = tmp_path / "rep"
+    build(out, make_spec("alpha"))
+    (out / "notes.txt").write_text("mine")
+    p = _start_killed(out, 0)
+    assert p.stdout.readline().strip() == "ready"
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    debris = [q.name for q in tmp_path.iterdir() if q.name != "rep"]
+    assert len(debris) == 1 and debris[0].startswith(".rep.staging-")
+    build(out, make_spec("alpha"))
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["rep"]
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_the_staging_folder_of_a_live_run_is_not_touched(tmp_path):
+    out = tmp_path / "rep"
+    p = _start_killed(out, 0)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        live = [q for q in tmp_path.iterdir() if q.name.startswith(".rep.staging-")]
+        assert len(live) == 1
+        build(out, make_spec("alpha"))  # another run into the same folder meanwhile
+        assert live[0].is_dir() and (live[0] / "data" / "x.csv").is_file()
+    finally:
+        p.kill()
+        p.wait(timeout=30)
+
+
+@pytest.mark.parametrize("die_at", [1, 2, 3])
+def test_a_run_killed_during_the_swap_loses_neither_report_nor_user_file(tmp_path, die_at):
+    # os.replace calls of the swap: 1 out -> .old, 2 staging -> out, 3 the user's file back
+    out = tmp_path / "rep"
+    build(out, make_spec("alpha"))
+    (out / "notes.txt").write_text("mine")
+    p = _start_killed(out, die_at)
+    assert p.wait(timeout=60) == 9
+    assert any(q.name.startswith(".rep.") for q in tmp_path.iterdir())  # debris left
+    build(out, make_spec("alpha"), files=("data/y.csv",))
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["rep"]
+    assert (out / "notes.txt").read_text() == "mine"
+    assert set(json.loads((out / "study.json").read_text())["files"]) == {
+        "report.md",
+        "data/y.csv",
+    }
+    assert not (out / "data" / "x.csv").exists()

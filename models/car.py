@@ -33,8 +33,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from . import limits
 from .errors import InputError
-from .validate import check_choice, check_number, check_positive
+from .validate import check_choice
 
 #: The MJCF shipped with the package.
 CAR_XML: Path = Path(__file__).with_name("car.xml")
@@ -53,18 +54,23 @@ class CarParams:
     Parameters
     ----------
     mass : float
-        Total vehicle mass [kg], > the unsprung mass of the model (140 kg). The chassis
-        mass (and its inertia, proportionally) absorbs the difference.
+        Total vehicle mass [kg], in [500, 3000] and > the unsprung mass of the model
+        (140 kg). The chassis mass (and its inertia, proportionally) absorbs the
+        difference.
     radius : float
-        Effective rolling radius ``r`` [m]: the slip kinematics use ``omega r`` and the
-        tire force is applied ``r`` below the hub, so ``r`` is also the exact moment arm
-        of ``fx`` about the spin axis.
+        Effective rolling radius ``r`` [m], in [0.2, 0.4]: the slip kinematics use
+        ``omega r`` and the tire force is applied ``r`` below the hub, so ``r`` is also
+        the exact moment arm of ``fx`` about the spin axis.
     drag_area : float
-        ``c_d A`` [m^2], aerodynamic drag ``F = 1/2 rho c_d A v^2`` on the chassis.
+        ``c_d A`` [m^2], in [0, 2], aerodynamic drag ``F = 1/2 rho c_d A v^2`` on the
+        chassis.
     air_density : float
-        ``rho`` [kg/m^3].
+        ``rho`` [kg/m^3], in [0.5, 1.5].
     rolling_resistance : float
-        ``f_rr`` [-]; ``None`` takes the tire's ``TireParams.rolling_resistance``.
+        ``f_rr`` [-], in [0, 0.05]; ``None`` takes the tire's
+        ``TireParams.rolling_resistance``.
+
+    The ranges and their reasons: :data:`models.limits.RANGES`.
     rolling_resistance_on : str
         ``"body"`` (default): rolling resistance ``f_rr sum(fz)`` is part of the road
         load on the chassis (the coast-down model), so the wheel spin equation has no
@@ -81,13 +87,8 @@ class CarParams:
     rolling_resistance_on: str = "body"
 
     def __post_init__(self) -> None:
-        check_positive("CarParams", "mass", self.mass, unit="kg")
-        check_positive("CarParams", "radius", self.radius, unit="m")
-        check_number("CarParams", "drag_area", self.drag_area, lo=0.0, unit="m^2")
-        check_positive("CarParams", "air_density", self.air_density, unit="kg/m^3")
-        check_number(
-            "CarParams", "rolling_resistance", self.rolling_resistance, lo=0.0, allow_none=True
-        )
+        for name in ("mass", "radius", "drag_area", "air_density", "rolling_resistance"):
+            limits.check("CarParams", name, getattr(self, name))
         modes = ROLLING_RESISTANCE_MODES
         check_choice("CarParams", "rolling_resistance_on", self.rolling_resistance_on, modes)
 

@@ -19,18 +19,15 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from . import cache
+from . import cache, limits
 from . import car as carmod
 from .car import CarParams
 from .driver import Driver
 from .errors import InputError
+from .limits import DT_MAX as DT_MAX  # re-exported
 from .scenarios import Scenario
 from .scenarios import scenario as get_scenario
 from .tire import TireParams, surface
-from .validate import check_number
-
-#: Largest time step [s] (the tire relaxation and the contact need at least 200 Hz).
-DT_MAX = 5e-3
 
 _SCENARIO_FIELDS: tuple[str, ...] = (
     "duration",
@@ -47,6 +44,43 @@ _CAR_FIELDS += ("rolling_resistance_on",)
 #: Names :func:`models.simulate` accepts as ``**overrides``: scenario fields, ``surface``
 #: (one road surface for the whole road) and car fields.
 OVERRIDES: tuple[str, ...] = _SCENARIO_FIELDS + ("surface",) + _CAR_FIELDS
+
+#: What the overrides that are not one number take (the numbers: ``models.limits``).
+_FORMS = {
+    "phases": "list of [t_start, accel] or [t_start, accel, v_stop] [s, m/s^2, m/s]",
+    "path": '{"kind": "Straight"|"Chicane"|"Turn", <field>: <value>, ...}',
+    "surfaces": "list of [x_start, surface name], sorted by x_start [m]",
+    "surface": "one road surface for the whole road: dry, wet, snow, ice",
+    "rolling_resistance_on": "body or wheel (the moment on the spin joints: the paper's mu)",
+}
+#: A valid value of every override, as a ``--set KEY=VALUE`` spells it (JSON or a word).
+EXAMPLES = {
+    "duration": "2.0",
+    "speed": "20.0",
+    "phases": "[[0.5,-4.0,10.0]]",
+    "path": '{"kind":"Chicane","offset":2.0}',
+    "surfaces": '[[0,"dry"],[20,"wet"]]',
+    "mu": "0.7",
+    "mass": "1400",
+    "initial_height": "0.05",
+    "mu_noise": "0.1",
+    "surface": "wet",
+    "radius": "0.3",
+    "drag_area": "0.7",
+    "air_density": "1.1",
+    "rolling_resistance": "0.012",
+    "rolling_resistance_on": "wheel",
+}
+
+
+def override_table() -> list[tuple[str, str, str, str]]:
+    """``(key, what it takes, an example, why)`` of every name of :data:`OVERRIDES`."""
+    rows = []
+    for key in OVERRIDES:
+        r = limits.RANGES.get(key)
+        what = _FORMS[key] if r is None else r.text()
+        rows.append((key, what, EXAMPLES[key], "" if r is None else r.why))
+    return rows
 
 
 @functools.lru_cache(maxsize=1)
@@ -134,15 +168,17 @@ def make_case(
     scenario : str or Scenario
         A registered name or a scenario object.
     dt : float
-        Time step [s], ``0 < dt <= DT_MAX``.
+        Time step [s], ``0 < dt <= DT_MAX``; ``duration / dt + 1`` at most
+        :data:`models.limits.MAX_SAMPLES`.
     seed : int
-        Road-texture seed.
+        Road-texture seed, >= 0.
     model_xml : path, optional
         Another MJCF than the shipped ``models/car.xml``.
     tire, driver : optional
         Defaults ``TireParams()``, ``Driver()``.
     overrides : mapping, optional
-        Names from :data:`OVERRIDES`.
+        Names from :data:`OVERRIDES` (:func:`override_table`: what each takes, its range
+        and the reason of the range).
 
     Raises
     ------
@@ -150,9 +186,9 @@ def make_case(
         Unknown scenario or override, a bad number (names the field), a missing or
         malformed model file.
     """
-    check_number("simulate", "dt", dt, lo=0.0, hi=DT_MAX, lo_open=True, unit="s")
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-        raise InputError(f"simulate.seed must be an integer, got {seed!r}")
+    limits.check("simulate", "dt", dt)
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise InputError(f"simulate.seed must be an integer >= 0, got {seed!r}")
     overrides = dict(overrides or {})
     sc = get_scenario(scenario)
     unknown = sorted(set(overrides) - set(OVERRIDES))
@@ -170,6 +206,7 @@ def make_case(
         for k, v in sc_changes.items()
     }
     sc = sc.replace(**sc_changes)
+    limits.check_samples(sc.duration, float(dt))  # before any memory is taken
     car_changes = {k: v for k, v in overrides.items() if k in _CAR_FIELDS}
     car = CarParams(mass=sc.mass, **car_changes)
     tire = tire if tire is not None else TireParams()

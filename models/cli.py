@@ -3,6 +3,7 @@
 Examples::
 
     smo-tune simulate --list
+    smo-tune simulate --ranges
     smo-tune simulate --scenario chicane-60 --out runs/c60.npz --plot runs/c60.png
     smo-tune simulate --scenario brake --set mass=1400 --set surface=wet --out b.npz
     smo-tune simulate --scenario chicane-60 --set rolling_resistance_on=wheel --out rr.npz
@@ -36,8 +37,20 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     p.add_argument("--scenario", metavar="NAME", help="scenario name (see --list)")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
-    p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--ranges",
+        action="store_true",
+        help="list every --set key (what it takes, an example) and the range of every "
+        "number with the reason of its bounds, and exit",
+    )
+    p.add_argument(
+        "--dt",
+        type=float,
+        default=1e-3,
+        help="time step [s], in (0, 0.005] (default 0.001); duration/dt + 1 samples at "
+        "most 1e7 (about 700 bytes each)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed, >= 0 (default 0)")
     p.add_argument("--out", metavar="PATH.npz", help="trajectory file to write")
     p.add_argument("--plot", metavar="PATH.png", help="also write a plot of the trajectory")
     p.add_argument(
@@ -47,8 +60,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         default=[],
         help="override a scenario/car parameter (SI units), e.g. mass=1400 [kg], mu=0.7, "
         "speed=20 [m/s], surface=wet, duration=5 [s], rolling_resistance_on=wheel (the "
-        "rolling-resistance moment on the wheels: the paper's unmodelled term mu) "
-        "(repeatable)",
+        "rolling-resistance moment on the wheels: the paper's unmodelled term mu); VALUE "
+        "is JSON or a word; every key, its range and the reason: --ranges (repeatable)",
     )
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.set_defaults(func=_simulate)
@@ -67,9 +80,29 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def ranges_text() -> str:
+    """The ``--ranges`` listing: every override, then every other bounded number."""
+    from .case import OVERRIDES, override_table
+    from .limits import RANGES
+
+    lines = ["--set KEY=VALUE (models.simulate(**overrides)); VALUE is JSON or a word:"]
+    for key, what, example, why in override_table():
+        lines.append(f"  {key:<22} {what}   e.g. --set {key}={example}")
+        if why:
+            lines.append(f"  {'':<22}   {why}")
+    lines.append("other inputs (--dt, the speed phases, paths and wheel encoders):")
+    for key, r in RANGES.items():
+        if key not in OVERRIDES:
+            lines += [f"  {key:<22} {r.text()}", f"  {'':<22}   {r.why}"]
+    return "\n".join(lines)
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from . import scenarios
 
+    if args.ranges:
+        print(ranges_text())
+        return 0
     if args.list:
         names = scenarios.list_scenarios()
         width = max(map(len, names))

@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from . import limits
 from .errors import InputError
 from .trajectory import Trajectory
-from .validate import check_number
 
 
 @dataclass(frozen=True)
@@ -40,13 +40,15 @@ class Encoder:
     Parameters
     ----------
     counts_per_rev : int or None
-        Edges per revolution (``>= 1``), e.g. 48 for an ABS tone ring, 2048 for an optical
-        encoder; None: no quantisation.
+        Edges per revolution, in ``[1, 2**24]``, e.g. 48 for an ABS tone ring, 2048 for an
+        optical encoder; None: no quantisation.
     noise_std : float
-        Standard deviation of additive white Gaussian noise [rad], ``>= 0``.
+        Standard deviation of additive white Gaussian noise [rad], in ``[0, pi]``.
     rate : float or None
-        Sample rate [Hz], ``> 0`` and at most the trajectory's rate ``1 / dt``; the value
-        is held between ticks. None: every trajectory sample.
+        Sample rate [Hz], in ``(0, 1e6]`` and at most the trajectory's rate ``1 / dt``;
+        the value is held between ticks. None: every trajectory sample.
+
+    The ranges and their reasons: :data:`models.limits.RANGES`.
     seed : int
         Seed of the noise and the edge phases (``numpy.random.default_rng``).
     random_phase : bool
@@ -62,10 +64,15 @@ class Encoder:
 
     def __post_init__(self) -> None:
         c = self.counts_per_rev
-        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1):
-            raise InputError(f"Encoder.counts_per_rev must be an integer >= 1 or None, got {c!r}")
-        check_number("Encoder", "noise_std", self.noise_std, lo=0.0, unit="rad")
-        check_number("Encoder", "rate", self.rate, lo=0.0, lo_open=True, unit="Hz", allow_none=True)
+        top = int(limits.RANGES["Encoder.counts_per_rev"].hi or 0)
+        if c is not None and (
+            isinstance(c, bool) or not isinstance(c, (int, np.integer)) or not 1 <= c <= top
+        ):
+            raise InputError(
+                f"Encoder.counts_per_rev must be an integer in [1, {top}] or None, got {c!r}"
+            )
+        limits.check("Encoder", "noise_std", self.noise_std, "Encoder.noise_std")
+        limits.check("Encoder", "rate", self.rate, "Encoder.rate")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise InputError(f"Encoder.seed must be an integer, got {self.seed!r}")
 

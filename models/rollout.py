@@ -28,6 +28,7 @@ import numpy as np
 
 from . import cache as _cache
 from . import car as carmod
+from . import limits
 from .car import CarLayout, CarParams
 from .case import OVERRIDES, Case, make_case
 from .driver import Driver
@@ -59,9 +60,11 @@ def simulate(
     scenario : str or Scenario
         A registered name (``models.list_scenarios()``) or a :class:`Scenario`.
     dt : float
-        Time step [s], ``0 < dt <= 0.005`` (one sample per step).
+        Time step [s], ``0 < dt <= 0.005`` (one sample per step); the run's
+        ``duration / dt + 1`` samples at most ``models.limits.MAX_SAMPLES`` (1e7, about
+        700 bytes each).
     seed : int
-        Seeds the random road texture (``mu_noise > 0``); recorded in ``meta``.
+        Seeds the random road texture (``mu_noise > 0``), >= 0; recorded in ``meta``.
     cache : bool
         Reuse / store the result under ``$SMO_TUNE_CACHE/trajectories``.
     model_xml : path, optional
@@ -76,7 +79,9 @@ def simulate(
         Scenario fields (``mass``, ``mu``, ``speed``, ``duration``, ``surfaces``, ...),
         ``surface`` (a name from ``models.tire.SURFACES`` for the whole road) and car
         fields (``radius``, ``drag_area``, ``rolling_resistance``, ...); ``OVERRIDES``
-        lists them.
+        lists them, ``models.case.override_table()`` gives what each takes, and every
+        number has a range in ``models.limits.RANGES`` (with its reason), checked before
+        anything runs (``smo-tune simulate --ranges`` prints them).
 
     Returns
     -------
@@ -86,8 +91,9 @@ def simulate(
     Raises
     ------
     InputError
-        Unknown scenario or override, non-physical value (names the field), missing or
-        malformed MJCF (names the file, quotes MuJoCo).
+        Unknown scenario or override, a value outside its range (names the field, the
+        range and the value), too many samples for memory, missing or malformed MJCF
+        (names the file, quotes MuJoCo).
     SimulationError
         Non-finite state or a wheel off the ground for more than 0.2 s (time and cause).
     """
@@ -210,6 +216,7 @@ def batch_cases(
             )
         )
     base = cases[0]
+    limits.check_samples(base.scenario.duration, base.dt, runs=len(cases))
     for i, c in enumerate(cases):
         if c.scenario.path != base.scenario.path or c.scenario.duration != base.scenario.duration:
             raise InputError(

@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from . import limits
 from .errors import InputError
-from .validate import check_number, check_positive
 
 KMH = 1.0 / 3.6
 
@@ -74,15 +74,19 @@ class Chicane:
     Parameters
     ----------
     start, transition, hold : float
-        [m], ``start >= 0``, ``transition > 0``, ``hold >= 0``.
+        [m], ``start >= 0``, ``5 <= transition <= 1000``, ``hold >= 0``.
     offset : float
-        Lateral offset ``w`` [m] (positive to the left).
+        Lateral offset ``w`` [m] (positive to the left), ``|w| <= 20``.
     """
 
     start: float = 30.0
     transition: float = 40.0
     hold: float = 20.0
     offset: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("start", "transition", "hold", "offset"):
+            limits.check("Chicane", name, getattr(self, name), f"Chicane.{name}")
 
     def lateral(self, x: np.ndarray) -> np.ndarray:
         """Path offset ``y(x)`` [m], shape of ``x``."""
@@ -117,7 +121,7 @@ class Turn:
     start : float
         Turn-in point [m], >= 0.
     radius : float
-        ``R`` [m], > 0.
+        ``R`` [m], in [5, 1e4] (``models.limits``).
     angle : float
         Heading change over the arc [rad], in (0, 1.2].
     """
@@ -127,9 +131,8 @@ class Turn:
     angle: float = 0.8
 
     def __post_init__(self) -> None:
-        check_number("Turn", "start", self.start, lo=0.0, unit="m")
-        check_number("Turn", "radius", self.radius, lo=0.0, lo_open=True, unit="m")
-        check_number("Turn", "angle", self.angle, lo=0.0, hi=1.2, lo_open=True, unit="rad")
+        for name in ("start", "radius", "angle"):
+            limits.check("Turn", name, getattr(self, name), f"Turn.{name}")
 
     def lateral(self, x: np.ndarray) -> np.ndarray:
         """Path offset ``y(x)`` [m], shape of ``x``."""
@@ -144,6 +147,29 @@ class Turn:
         return 1.0 / self.radius
 
 
+PATHS: dict[str, type] = {"straight": Straight, "chicane": Chicane, "turn": Turn}
+
+
+def coerce_path(value: object) -> Straight | Chicane | Turn:
+    """A path from a path object or a table ``{"kind": "Chicane", "offset": 2.0, ...}``
+    (``kind`` one of Straight, Chicane, Turn; the other keys its fields, defaults for
+    the rest): the form :meth:`Scenario.to_dict` writes and a ``--set path=...`` takes."""
+    if isinstance(value, (Straight, Chicane, Turn)):
+        return value
+    form = '{"kind": "Straight" | "Chicane" | "Turn", <field>: <value>, ...}'
+    if not isinstance(value, dict) or str(value.get("kind", "")).lower() not in PATHS:
+        raise InputError(f"a path must be {form}, got {value!r}")
+    cls = PATHS[str(value["kind"]).lower()]
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(value) - fields - {"kind"})
+    if unknown:
+        raise InputError(
+            f"a {cls.__name__} path has no field {', '.join(map(repr, unknown))}; valid: "
+            f"{', '.join(sorted(fields)) or 'none'}"
+        )
+    return cls(**{k: v for k, v in value.items() if k != "kind"})
+
+
 @dataclass(frozen=True)
 class SpeedPhase:
     """From ``t_start`` on, change the target speed at ``accel`` until it reaches ``v_stop``.
@@ -153,44 +179,75 @@ class SpeedPhase:
     t_start : float
         [s], >= 0.
     accel : float
-        Target acceleration [m/s^2] (negative: braking).
+        Target acceleration [m/s^2] (negative: braking), within +-2 g.
     v_stop : float or None
-        Target speed [m/s] at which the ramp ends; ``None``: no end (until the next phase).
+        Target speed [m/s] at which the ramp ends, in [0, 70]; ``None``: no end (until
+        the next phase).
     """
 
     t_start: float
     accel: float
     v_stop: float | None = None
 
+    def __post_init__(self) -> None:
+        for name in ("t_start", "accel", "v_stop"):
+            limits.check("SpeedPhase", name, getattr(self, name), f"phases.{name}")
+
+    @classmethod
+    def coerce(cls, value: object) -> SpeedPhase:
+        """A phase from a :class:`SpeedPhase`, ``[t_start, accel(, v_stop)]`` or a table
+        ``{t_start, accel, v_stop}`` (the forms of a ``--set`` or a study file)."""
+        if isinstance(value, SpeedPhase):
+            return value
+        if isinstance(value, (list, tuple)) and len(value) in (2, 3):
+            return cls(*value)
+        if isinstance(value, dict) and {"t_start", "accel"} <= set(value) <= {
+            "t_start",
+            "accel",
+            "v_stop",
+        }:
+            return cls(**value)
+        raise InputError(
+            f"a phase must be [t_start, accel] or [t_start, accel, v_stop], got {value!r}"
+        )
+
 
 @dataclass(frozen=True)
 class Scenario:
     """A driving scenario (module docstring).
+
+    Every number is checked against its range in :data:`models.limits.RANGES` (the
+    reasons are there; ``smo-tune simulate --ranges`` prints them).
 
     Parameters
     ----------
     name, description : str
         Registry key and a one-line description.
     duration : float
-        Simulated time [s], > 0.
+        Simulated time [s], > 0 (``models.simulate`` caps ``duration / dt`` samples).
     speed : float
-        Initial and initial target speed [m/s], >= 0: the car starts rolling at it
-        (wheels spinning at ``speed / r``).
+        Initial and initial target speed [m/s], in [0, 70]: the car starts rolling at it
+        (wheels spinning at ``speed / r``). The target profile stays within 70 m/s too.
     phases : tuple of SpeedPhase
-        Target-speed changes; none: constant ``speed``.
+        Target-speed changes; none: constant ``speed``. Lists ``[t_start, accel]`` or
+        ``[t_start, accel, v_stop]`` are accepted and become :class:`SpeedPhase`.
     path : Straight, Chicane or Turn
-        The line the steering follows (pure pursuit).
+        The line the steering follows (pure pursuit); a table ``{"kind": "Chicane",
+        "offset": 2.0}`` is accepted (:func:`coerce_path`).
     surfaces : tuple of (x_start, surface name)
-        Road surface from ``x_start`` [m] on (sorted); names from ``models.tire.SURFACES``.
+        Road surface from ``x_start`` [m] (>= 0) on (sorted); names from
+        ``models.tire.SURFACES``.
     mu : float or None
-        If set, one friction coefficient for the whole road, replacing ``surfaces``.
+        If set, one friction coefficient for the whole road, replacing ``surfaces``, in
+        [0.05, 1.5].
     mass : float
-        Total vehicle mass [kg].
+        Total vehicle mass [kg], in [500, 3000].
     initial_height : float
-        Start the car this far above its static ride height [m] (a drop test).
+        Start the car this far above its static ride height [m] (a drop test), in
+        [0, 0.15].
     mu_noise : float
         Relative standard deviation of a random friction texture along the road (1 m
-        cells, drawn from ``seed``); 0 (default) gives the deterministic road.
+        cells, drawn from ``seed``), in [0, 0.5); 0 (default) gives the deterministic road.
     """
 
     name: str
@@ -211,24 +268,32 @@ class Scenario:
         def bad(name: str, valid: str, value: object) -> InputError:
             return InputError(f"{own}.{name} must be {valid}, got {value!r}")
 
-        check_positive(own, "duration", self.duration, unit="s")
-        check_number(own, "speed", self.speed, lo=0.0, unit="m/s")
-        check_positive(own, "mass", self.mass, unit="kg")
-        check_number(own, "mu", self.mu, lo=0.0, lo_open=True, allow_none=True)
-        check_number(own, "mu_noise", self.mu_noise, lo=0.0, hi=0.5, hi_open=True)
-        check_number(own, "initial_height", self.initial_height, lo=0.0, unit="m")
-        if not self.surfaces:
-            raise bad("surfaces", "a non-empty list of (x_start, surface)", self.surfaces)
-        from .tire import surface
-
-        xs = [float(x) for x, _ in self.surfaces]
-        if xs != sorted(xs):
-            raise bad("surfaces", "sorted by x_start", self.surfaces)
-        for _, s in self.surfaces:
-            surface(s)
-        for ph in self.phases:
-            if not (_num(ph.t_start) and ph.t_start >= 0 and _num(ph.accel)):
-                raise bad("phases", "SpeedPhase(t_start >= 0, accel, v_stop)", ph)
+        for name in ("duration", "speed", "mass", "mu", "mu_noise", "initial_height"):
+            limits.check(own, name, getattr(self, name))
+        # lists from a --set or a study file become the tuples / objects of the fields
+        try:
+            path = coerce_path(self.path)
+        except InputError as exc:
+            raise InputError(f"{own}.path: {exc}") from None
+        if not isinstance(self.phases, (list, tuple)):
+            raise bad(
+                "phases", "a list of [t_start, accel] or [t_start, accel, v_stop]", self.phases
+            )
+        phases = []
+        for i, ph in enumerate(self.phases):
+            try:
+                phases.append(SpeedPhase.coerce(ph))
+            except InputError as exc:
+                raise InputError(f"{own}.phases[{i}]: {exc}") from None
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "phases", tuple(phases))
+        object.__setattr__(self, "surfaces", _surfaces(own, self.surfaces))
+        v_peak, t_peak = self.peak_target_speed()
+        if v_peak > limits.SPEED_MAX:
+            raise InputError(
+                f"{own}: the target speed reaches {v_peak:.4g} m/s ({v_peak * 3.6:.0f} km/h) "
+                f"at t = {t_peak:.4g} s; at most {limits.SPEED_MAX:g} m/s (252 km/h)"
+            )
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields replaced (validated again)."""
@@ -278,6 +343,17 @@ class Scenario:
         a[v <= 0.0] = 0.0
         return v, a
 
+    def peak_target_speed(self) -> tuple[float, float]:
+        """The highest target speed [m/s] over ``[0, duration]`` and when [s] (exact: the
+        profile is piecewise linear between its ramps' ends)."""
+        cands = {0.0, float(self.duration)}
+        for t_start, t_end, _, _ in self._ramps():
+            cands.update(t for t in (t_start, t_end) if 0.0 <= t <= self.duration)
+        times = np.array(sorted(cands))
+        v, _ = self.target_speed(times)
+        k = int(np.argmax(v))
+        return float(v[k]), float(times[k])
+
     def events(self) -> tuple[float, ...]:
         """Force events [s] in ``(0, duration)``, sorted (module docstring, "Force events").
 
@@ -314,8 +390,23 @@ class Scenario:
         return tuple(sorted(float(t) for t in times))
 
 
-def _num(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+def _surfaces(own: str, value: object) -> tuple[tuple[float, str], ...]:
+    """``surfaces`` checked and as a tuple of ``(x_start, name)``."""
+    from .tire import surface
+
+    form = "a non-empty list of [x_start, surface name], sorted by x_start"
+    if not isinstance(value, (list, tuple)) or not value:
+        raise InputError(f"{own}.surfaces must be {form}, got {value!r}")
+    out = []
+    for i, item in enumerate(value):
+        if not isinstance(item, (list, tuple)) or len(item) != 2:
+            raise InputError(f"{own}.surfaces[{i}] must be [x_start, surface name], got {item!r}")
+        x = limits.check(own, f"surfaces[{i}].x_start", item[0], "surfaces.x_start")
+        surface(item[1])
+        out.append((float(x), str(item[1])))  # type: ignore[arg-type]
+    if [x for x, _ in out] != sorted(x for x, _ in out):
+        raise InputError(f"{own}.surfaces must be {form}, got {value!r}")
+    return tuple(out)
 
 
 def _chicane(kmh: float, path: Chicane | None = None, note: str = "") -> Scenario:

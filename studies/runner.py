@@ -11,6 +11,7 @@ by ``models``) or from a ``.npz`` file; tuning results are cached by
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import os
 import time
@@ -48,7 +49,7 @@ class Context:
             src.dt,
             src.seed,
             src.t_end,
-            tuple(sorted(src.overrides.items())),
+            json.dumps(src.overrides, sort_keys=True, default=str),  # lists: phases, path
         )
         if key in self.trajectories:
             return self.trajectories[key]

@@ -140,8 +140,7 @@ def load(
         Unknown name, unreadable or malformed file: names the file, key and expectation.
     """
     path = resolve(name_or_path)
-    raw = _read_toml(path)
-    return from_dict(raw, path=path, quick=quick, overrides=overrides)
+    return _from_dict(_read_toml(path), path, quick, overrides, ())
 
 
 def from_dict(
@@ -152,7 +151,21 @@ def from_dict(
     overrides: dict[str, Any] | None = None,
 ) -> Spec:
     """Validate an already-parsed study table; see :func:`load`."""
+    return _from_dict(raw, path, quick, overrides, ())
+
+
+def _from_dict(
+    raw: dict[str, Any],
+    path: Path | None,
+    quick: bool,
+    overrides: dict[str, Any] | None,
+    chain: tuple[Path, ...],
+) -> Spec:
+    """:func:`from_dict`; ``chain`` holds the files of the composites being read around
+    this one (outermost first), so a composite that includes itself is named."""
     fname = path.name if path is not None else "<study>"
+    if path is not None:
+        chain = (*chain, path.resolve())
     quick_table = raw.get("quick", {})
     if not isinstance(quick_table, dict):
         raise InputError(f"{fname}: [quick]: expected a table of overrides")
@@ -177,7 +190,7 @@ def from_dict(
     elif kind == "robustness":
         body = _robustness(root)
     else:
-        body = _composite(root, quick=quick)
+        body = _composite(root, quick=quick, chain=chain)
     root.done()
     digest_src: dict[str, Any] = {"study": merged, "quick": quick}
     if isinstance(body, CompositeStudy):
@@ -355,7 +368,7 @@ def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
     return mc
 
 
-def _composite(root: Table, *, quick: bool) -> CompositeStudy:
+def _composite(root: Table, *, quick: bool, chain: tuple[Path, ...]) -> CompositeStudy:
     parts = []
     for p in root.tables("parts"):
         study = p.string("study")
@@ -369,7 +382,16 @@ def _composite(root: Table, *, quick: bool) -> CompositeStudy:
             path = beside if beside.is_file() else resolve(study)
         except InputError as exc:
             raise p.error("study", f"a known study ({exc})") from None
-        sub = load(path, quick=quick, overrides=over)
+        if path.resolve() in chain:  # before reading it: it would read itself forever
+            loop = [*chain[chain.index(path.resolve()) :], path.resolve()]
+            raise p.error(
+                "study",
+                "a study that does not include this one (a cycle: "
+                + " -> ".join(q.name for q in loop)
+                + ")",
+                study,
+            )
+        sub = _from_dict(_read_toml(path), path, quick, over, chain)
         if sub.kind == "composite":
             raise root.error("parts", f"a non-composite study, got {study!r}")
         parts.append(sub)

@@ -81,15 +81,19 @@ def test_layout_resolves_names_and_the_spin_inertia():
     assert model.joint("root").type[0] == mujoco.mjtJoint.mjJNT_FREE
 
 
-def test_mass_at_or_below_the_unsprung_mass_is_refused():
-    with pytest.raises(InputError, match="mass"):
-        build_model(CarParams(mass=100.0))
+def test_mass_at_or_below_the_unsprung_mass_is_refused(tmp_path):
+    # a model whose hubs weigh 150 kg each: 4 x (12 + 150 + 15) = 708 kg unsprung
+    heavy = tmp_path / "heavy.xml"
+    heavy.write_text(CAR_XML.read_text().replace('mass="8"', 'mass="150"'))
+    with pytest.raises(InputError, match=r"mass must be > the unsprung mass 708 kg of heavy"):
+        build_model(CarParams(mass=700.0), heavy)
     with pytest.raises(
-        InputError, match=r"^CarParams\.mass must be a finite number > 0 kg, got 0\.0$"
+        InputError, match=r"^CarParams\.mass must be a finite number in \[500, 3000\] kg, got 0\.0$"
     ):
         CarParams(mass=0.0)
     with pytest.raises(
-        InputError, match=r"^CarParams\.radius must be a finite number > 0 m, got -0\.3$"
+        InputError,
+        match=r"^CarParams\.radius must be a finite number in \[0\.2, 0\.4\] m, got -0\.3$",
     ):
         CarParams(radius=-0.3)
     with pytest.raises(InputError, match=r"^CarParams\.air_density must be .* got nan$"):

@@ -75,8 +75,8 @@ def test_key_tracks_the_model_file(tmp_path):
         ({"dt": 0.0}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.0"),
         ({"dt": DT_MAX * 2}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.01"),
         ({"dt": True}, "simulate.dt must be a finite number in (0, 0.005] s, got True"),
-        ({"seed": 1.5}, "simulate.seed must be an integer, got 1.5"),
-        ({"seed": True}, "simulate.seed must be an integer, got True"),
+        ({"seed": 1.5}, "simulate.seed must be an integer >= 0, got 1.5"),
+        ({"seed": True}, "simulate.seed must be an integer >= 0, got True"),
         ({"overrides": {"mass": True}}, "Scenario('brake').mass must be a finite number"),
         (
             {"overrides": {"mu_noise": 0.5}},
@@ -84,7 +84,7 @@ def test_key_tracks_the_model_file(tmp_path):
         ),
         (
             {"overrides": {"drag_area": -1.0}},
-            "CarParams.drag_area must be a finite number >= 0 m^2, got -1.0",
+            "CarParams.drag_area must be a finite number in [0, 2] m^2, got -1.0",
         ),
         (
             {"overrides": {"rolling_resistance_on": "road"}},

@@ -89,8 +89,12 @@ def test_unstable_run_exits_1_and_writes_nothing(env, tmp_path):
         "simulate",
         "--scenario",
         "straight-60",
+        "--set",  # a 10 m radius turn at 72 km/h with mu 1.5: the car tips over
+        'path={"kind": "Turn", "radius": 10.0, "start": 5.0}',
         "--set",
-        "initial_height=1.0",
+        "mu=1.5",
+        "--set",
+        "speed=20",
         "--set",
         "duration=1",
         "--out",

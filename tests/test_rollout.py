@@ -27,20 +27,26 @@ def _cached(folder: Path) -> list[Path]:
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"mass": 0.0}, "Scenario('chicane-60').mass must be a finite number > 0 kg, got 0.0"),
+        (
+            {"mass": 0.0},
+            "Scenario('chicane-60').mass must be a finite number in [500, 3000] kg, got 0.0",
+        ),
         (
             {"mass": -1200.0},
-            "Scenario('chicane-60').mass must be a finite number > 0 kg, got -1200.0",
+            "Scenario('chicane-60').mass must be a finite number in [500, 3000] kg, got -1200.0",
         ),
         (
             {"mass": "heavy"},
-            "Scenario('chicane-60').mass must be a finite number > 0 kg, got 'heavy'",
+            "Scenario('chicane-60').mass must be a finite number in [500, 3000] kg, got 'heavy'",
         ),
-        ({"mu": 0.0}, "Scenario('chicane-60').mu must be a finite number > 0, got 0.0"),
-        ({"mu": -0.1}, "Scenario('chicane-60').mu must be a finite number > 0, got -0.1"),
+        ({"mu": 0.0}, "Scenario('chicane-60').mu must be a finite number in [0.05, 1.5], got 0.0"),
+        (
+            {"mu": -0.1},
+            "Scenario('chicane-60').mu must be a finite number in [0.05, 1.5], got -0.1",
+        ),
         (
             {"speed": -3.0},
-            "Scenario('chicane-60').speed must be a finite number >= 0 m/s, got -3.0",
+            "Scenario('chicane-60').speed must be a finite number in [0, 70] m/s, got -3.0",
         ),
         (
             {"duration": float("nan")},
@@ -49,8 +55,8 @@ def _cached(folder: Path) -> list[Path]:
         ({"dt": 0.0}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.0"),
         ({"dt": -1e-3}, "simulate.dt must be a finite number in (0, 0.005] s, got -0.001"),
         ({"dt": 0.01}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.01"),
-        ({"seed": 1.5}, "simulate.seed must be an integer, got 1.5"),
-        ({"radius": -0.3}, "CarParams.radius must be a finite number > 0 m, got -0.3"),
+        ({"seed": 1.5}, "simulate.seed must be an integer >= 0, got 1.5"),
+        ({"radius": -0.3}, "CarParams.radius must be a finite number in [0.2, 0.4] m, got -0.3"),
         ({"masss": 1300.0}, "unknown override 'masss'; valid: duration, speed"),
         ({"surface": "lava"}, "unknown road surface 'lava'; valid: dry, wet, snow, ice"),
     ],
@@ -140,8 +146,14 @@ def test_corrupt_cache_file_is_recomputed(isolated_cache):
 
 
 def test_a_failed_run_writes_no_cache_entry(isolated_cache):
-    with pytest.raises(SimulationError):
-        simulate("straight-60", initial_height=1.0, duration=1.0)
+    with pytest.raises(SimulationError):  # a 10 m turn at 72 km/h: the car tips over
+        simulate(
+            "straight-60",
+            path={"kind": "Turn", "radius": 10.0, "start": 5.0},
+            mu=1.5,
+            speed=20.0,
+            duration=1.0,
+        )
     assert not isolated_cache.exists()
 
 
@@ -194,7 +206,9 @@ def test_batch_accepts_a_dataframe_and_shares_the_serial_cache(isolated_cache, m
 
 
 def test_batch_bad_variants_are_refused():
-    with pytest.raises(InputError, match=r"mass must be a finite number > 0 kg, got -1\.0"):
+    with pytest.raises(
+        InputError, match=r"mass must be a finite number in \[500, 3000\] kg, got -1\.0"
+    ):
         simulate_batch("brake", [{"mass": -1.0}])
     with pytest.raises(InputError, match="variants"):
         simulate_batch("brake", [])

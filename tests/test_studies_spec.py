@@ -190,3 +190,23 @@ def test_robustness_mismatch_labels_distinct_and_noise_checked_per_value(tmp_pat
     bad = text.replace("radius = 0.97", "radius = 0.0")
     with pytest.raises(InputError, match=r"mismatch\[1\]\] radius must be a finite number > 0"):
         spec.load(write(tmp_path, bad, "robustness.toml"))
+
+
+def _composite(part: str) -> str:
+    return f'[study]\nname = "c"\nkind = "composite"\n[[parts]]\nstudy = "{part}"\n'
+
+
+def test_a_composite_that_includes_itself_is_one_line_naming_the_cycle(tmp_path):
+    a = write(tmp_path, _composite("a"), "a.toml")
+    with pytest.raises(InputError) as e:
+        spec.load(a)
+    msg = str(e.value)
+    assert msg.startswith("a.toml: [parts[0]] study must be a study that does not include")
+    assert "(a cycle: a.toml -> a.toml)" in msg and "\n" not in msg
+    # through another file, by name and by path
+    write(tmp_path, _composite("c.toml"), "b.toml")
+    write(tmp_path, _composite(str(tmp_path / "b.toml")), "c.toml")
+    with pytest.raises(InputError, match=r"a cycle: b\.toml -> c\.toml -> b\.toml\)"):
+        spec.load(tmp_path / "b.toml")
+    with pytest.raises(InputError, match=r"a cycle: c\.toml -> b\.toml -> c\.toml\)"):
+        spec.load(tmp_path / "c.toml")

@@ -216,7 +216,14 @@ def test_start_is_steady_rolling_on_every_surface(simulated, road):
 # -- instability ---------------------------------------------------------------------------
 def test_wheel_off_the_ground_raises_with_time_and_cause(isolated_cache):
     with pytest.raises(SimulationError, match=r"wheel \w\w off the ground.*t = \d+\.\d+ s"):
-        simulate("straight-60", initial_height=1.0, duration=1.0)
+        # a 10 m radius turn at 72 km/h with mu 1.5: 40 m/s^2 asked, the car tips over
+        simulate(
+            "straight-60",
+            path={"kind": "Turn", "radius": 10.0, "start": 5.0},
+            mu=1.5,
+            speed=20.0,
+            duration=1.0,
+        )
     assert not isolated_cache.exists()
 
 

@@ -1,0 +1,269 @@
+"""The documented range of every physical and numerical input of a simulation, and why.
+
+:data:`RANGES` holds one :class:`Range` per input of :func:`models.simulate` (its ``dt``,
+the scenario, path, speed-phase and car fields a ``--set`` override reaches) and of
+:class:`models.encoder.Encoder`. The dataclasses check their fields against it in
+``__post_init__``, so a value outside is one ``InputError`` line before anything runs,
+whichever way it came in (a ``--set``, a study file, a Python call), and the line names
+the field, the range and the value. ``smo-tune simulate --ranges`` prints the table with
+the reason of each bound; the bounds are what the model or the physics supports:
+
+* the car is ``models/car.xml`` (a ~1200 kg passenger car, springs for that mass, tire
+  geometry radius 0.2905 m) on a 185/70R14 tire whose Magic Formula set represents ~3 kN
+  of load (``models.tire.TireParams``);
+* the simulation stops a run whose wheel is off the ground for more than 0.2 s.
+
+Memory: a run holds ``N = round(duration / dt) + 1`` samples, about
+:data:`BYTES_PER_SAMPLE` bytes each (the logs of :class:`models.vehicle.VehicleRun`, the
+trajectory and its file; measured with ``tracemalloc``). :func:`check_samples` refuses
+more than :data:`MAX_SAMPLES` samples per call (a batch: summed over its variants),
+naming the estimate, instead of letting the kernel kill the process.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import InputError
+from .validate import check_number
+
+#: Samples one call may hold (a batch: all its variants together): 10 000 s at 1 kHz.
+MAX_SAMPLES = 10_000_000
+#: Peak memory of :func:`models.simulate` per sample and run (690 B measured, incl. save).
+BYTES_PER_SAMPLE = 700
+#: Largest time step [s] (the tire relaxation and the contact need at least 200 Hz).
+DT_MAX = 5e-3
+
+
+@dataclass(frozen=True)
+class Range:
+    """A closed or open interval for one number, with its unit and the reason of it."""
+
+    lo: float | None
+    hi: float | None
+    unit: str = ""
+    why: str = ""
+    lo_open: bool = False
+    hi_open: bool = False
+    allow_none: bool = False
+
+    def check(self, owner: str, name: str, value: object) -> float | None:
+        """:func:`models.validate.check_number` with these bounds."""
+        return check_number(
+            owner,
+            name,
+            value,
+            lo=self.lo,
+            hi=self.hi,
+            lo_open=self.lo_open,
+            hi_open=self.hi_open,
+            unit=self.unit,
+            allow_none=self.allow_none,
+        )
+
+    def text(self) -> str:
+        """``[500, 3000] kg``, ``> 0 s``, ``[0.05, 1.5] or None (JSON null)``."""
+        if self.lo is not None and self.hi is not None:
+            s = (
+                f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}"
+                f"{')' if self.hi_open else ']'}"
+            )
+        elif self.lo is not None:
+            s = f"{'>' if self.lo_open else '>='} {_num(self.lo)}"
+        elif self.hi is not None:
+            s = f"{'<' if self.hi_open else '<='} {_num(self.hi)}"
+        else:
+            s = "finite"
+        s += f" {self.unit}" if self.unit else ""
+        return s + (" or None (JSON null)" if self.allow_none else "")
+
+
+_G = 9.81
+#: Highest speed [m/s] of a run, its target profile included (252 km/h).
+SPEED_MAX = 70.0
+
+RANGES: dict[str, Range] = {
+    # simulate
+    "dt": Range(
+        0.0,
+        DT_MAX,
+        "s",
+        "the contact (solref 0.01 s) and the tire relaxation need >= 200 Hz; smaller "
+        f"steps are bounded by the {MAX_SAMPLES:.0e}-sample cap only",
+        lo_open=True,
+    ),
+    # scenario
+    "duration": Range(
+        0.0,
+        None,
+        "s",
+        f"with dt at most {MAX_SAMPLES:.0e} samples (duration / dt + 1, about "
+        f"{BYTES_PER_SAMPLE} bytes each)",
+        lo_open=True,
+    ),
+    "speed": Range(
+        0.0,
+        SPEED_MAX,
+        "m/s",
+        "standstill to 252 km/h, the target profile included: the 185/70R14 tire is "
+        "rated to 240 km/h at most (V), its Magic Formula set is not meant beyond",
+    ),
+    "mass": Range(
+        500.0,
+        3000.0,
+        "kg",
+        "the chassis absorbs the change at fixed springs and tires (car.xml, ~1200 kg; "
+        "tire set at ~3 kN): a light city car to a large SUV, 0.4-2.5 x the tire's load",
+    ),
+    "mu": Range(
+        0.05,
+        1.5,
+        "",
+        "peak road friction: wet ice (0.05) to racing slicks on dry asphalt (1.5; road "
+        "tires peak at 1.0-1.2); none: the surfaces",
+        allow_none=True,
+    ),
+    "mu_noise": Range(
+        0.0,
+        0.5,
+        "",
+        "relative std of the friction texture; from 0.5 on > 3 % of its cells fall to the "
+        "0.05 floor: holes, not a texture",
+        hi_open=True,
+    ),
+    "initial_height": Range(
+        0.0,
+        0.15,
+        "m",
+        "a drop from h is sqrt(2 h / g) in the air; a wheel off the ground > 0.2 s (h = "
+        "0.196 m) stops the run",
+    ),
+    "phases.t_start": Range(0.0, None, "s", "from the start of the run"),
+    "phases.accel": Range(
+        -2.0 * _G,
+        2.0 * _G,
+        "m/s^2",
+        "+-2 g: no road tire transmits more than ~1.5 g; more only saturates the driver",
+    ),
+    "phases.v_stop": Range(
+        0.0, SPEED_MAX, "m/s", "as speed; none: the ramp runs on", allow_none=True
+    ),
+    "surfaces.x_start": Range(0.0, None, "m", "along the road; the first reaches back to -inf"),
+    # paths
+    "Chicane.start": Range(0.0, None, "m", "along the road"),
+    "Chicane.transition": Range(
+        5.0,
+        1000.0,
+        "m",
+        "a lane change shorter than two wheelbases is a step the pure-pursuit steering "
+        "cannot follow",
+    ),
+    "Chicane.hold": Range(0.0, None, "m", "along the road"),
+    "Chicane.offset": Range(-20.0, 20.0, "m", "five lane widths either side"),
+    "Turn.start": Range(0.0, None, "m", "along the road"),
+    "Turn.radius": Range(
+        5.0,
+        1e4,
+        "m",
+        "the steering range (+-0.6 rad) on the 2.5 m wheelbase turns no tighter than 3.7 m",
+    ),
+    "Turn.angle": Range(
+        0.0, 1.2, "rad", "the arc's heading change (69 deg: the path is y(x))", lo_open=True
+    ),
+    # car
+    "radius": Range(
+        0.2,
+        0.4,
+        "m",
+        "effective rolling radius; the tire geometry touching the road is 0.2905 m: 13-20 "
+        "in passenger wheels, +-30 %",
+    ),
+    "drag_area": Range(
+        0.0, 2.0, "m^2", "c_d A: passenger cars 0.5-1.0, vans and large SUVs up to ~1.5"
+    ),
+    "air_density": Range(
+        0.5,
+        1.5,
+        "kg/m^3",
+        "1.225 at sea level and 15 degC; 0.74 at 5000 m altitude, 1.45 at -30 degC",
+    ),
+    "rolling_resistance": Range(
+        0.0,
+        0.05,
+        "",
+        "f_rr: car tires on asphalt 0.007-0.015, ~0.03 on gravel (Gillespie ch. 4); none: "
+        "the tire's",
+        allow_none=True,
+    ),
+    # encoder
+    "Encoder.counts_per_rev": Range(
+        1.0,
+        float(2**24),
+        "",
+        "an integer; the finest optical encoders count 2^20-2^23 per turn; none: no quantisation",
+        allow_none=True,
+    ),
+    "Encoder.noise_std": Range(
+        0.0, math.pi, "rad", "beyond half a turn a reading carries no angle"
+    ),
+    "Encoder.rate": Range(
+        0.0,
+        1e6,
+        "Hz",
+        "and at most the trajectory's sample rate 1/dt; none: every sample",
+        lo_open=True,
+        allow_none=True,
+    ),
+}
+
+
+def check(owner: str, field: str, value: object, key: str | None = None) -> float | None:
+    """Check ``value`` of ``owner.field`` against ``RANGES[key or field]``."""
+    return RANGES[key or field].check(owner, field, value)
+
+
+def samples(duration: float, dt: float) -> int:
+    """``N = round(duration / dt) + 1`` samples of a run."""
+    return int(round(duration / dt)) + 1
+
+
+def check_samples(duration: float, dt: float, runs: int = 1) -> int:
+    """Refuse a call that would hold more than :data:`MAX_SAMPLES` samples.
+
+    Returns ``N`` of one run.
+
+    Raises
+    ------
+    InputError
+        ``duration 1e+06 s at dt 0.001 s is 1e+09 samples (about 700 GB of memory); at
+        most 1e+07 (7 GB): shorten duration or raise dt``.
+    """
+    n = samples(duration, dt)
+    total = n * runs
+    if total > MAX_SAMPLES:
+        what = f"{runs} runs of " if runs > 1 else ""
+        raise InputError(
+            f"{what}duration {duration:g} s at dt {dt:g} s is {total:.3g} samples (about "
+            f"{_bytes(total * BYTES_PER_SAMPLE)} of memory); at most {MAX_SAMPLES:.0e} "
+            f"({_bytes(MAX_SAMPLES * BYTES_PER_SAMPLE)}): shorten duration or raise dt"
+        )
+    return n
+
+
+def _num(x: float) -> str:
+    """``16777216`` for an integer below 1e9, else ``%g``."""
+    return str(int(x)) if x == int(x) and abs(x) < 1e9 else f"{x:g}"
+
+
+def _bytes(b: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if b < 1000 or unit == "PB":
+            return f"{b:.3g} {unit}"
+        b /= 1000
+    raise AssertionError  # pragma: no cover
+
+
+def table() -> list[tuple[str, str, str]]:
+    """``(name, range, reason)`` of every entry of :data:`RANGES`, in order."""
+    return [(k, r.text(), r.why) for k, r in RANGES.items()]

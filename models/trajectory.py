@@ -50,6 +50,10 @@ WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
 _REQUIRED_N4 = ("phi", "omega", "fx", "fz", "drive_torque", "brake_torque")
 _OPTIONAL_N4 = ("fy", "slip_ratio", "slip_angle")
 _OPTIONAL_N = ("steer", "ax", "ay")
+_REQUIRED = frozenset(("t", "radius", "inertia", "vx", *_REQUIRED_N4))
+#: Largest deviation of a time step from the median step, relative to it, that a loaded
+#: trajectory may have (``smo.metrics.sample_step`` uses the same).
+STEP_RTOL = 1e-6
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -161,26 +165,47 @@ class Trajectory:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Trajectory:
-        """Read a file written by :meth:`save`; a bad file names itself and the problem."""
+        """Read a file written by :meth:`save`, validated whole before use.
+
+        The checks, each failure one line naming the file, the key and what is expected:
+        every array is a known field (``t``, ``phi``, ... of the module docstring) and the
+        required ones are there; each holds real numbers of its shape (``(N,)``,
+        ``(N, 4)``, ``(N, 2)`` for ``xy``, ``(4,)`` for ``radius`` and ``inertia``, with
+        ``N >= 2``), all finite; ``radius`` and ``inertia`` are > 0; ``t`` is strictly
+        increasing and evenly spaced (every step within :data:`STEP_RTOL` = 1e-6 of the
+        median step, the tolerance of ``smo.metrics.sample_step``); ``meta``, if present,
+        is a JSON object (a string array as :meth:`save` writes it).
+
+        Raises
+        ------
+        InputError
+            Missing, unreadable or malformed file (see above).
+        """
         path = Path(path)
+        where = repr(str(path))
         if not path.is_file():
-            raise InputError(f"trajectory file {str(path)!r} does not exist")
+            raise InputError(f"trajectory file {where} does not exist")
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
         except Exception as exc:  # zipfile/pickle/format errors all mean "not ours"
-            raise InputError(f"{str(path)!r} is not a trajectory .npz file: {exc}") from None
-        names = {f.name for f in dataclasses.fields(cls)}
-        required = {"t", "radius", "inertia", "vx", *_REQUIRED_N4}
-        missing = sorted(required - data.keys())
+            raise InputError(f"{where} is not a trajectory .npz file: {exc}") from None
+        fields = [f.name for f in dataclasses.fields(cls) if f.name != "meta"]
+        unknown = sorted(set(data) - set(fields) - {"meta"})
+        if unknown:
+            raise InputError(
+                f"{where}: unknown array {unknown[0]!r}; a trajectory file holds "
+                f"{', '.join(fields)} and meta"
+            )
+        missing = [k for k in fields if k in _REQUIRED and k not in data]
         if missing:
-            raise InputError(f"{str(path)!r} is missing trajectory arrays: {', '.join(missing)}")
-        meta = json.loads(str(data.pop("meta"))) if "meta" in data else {}
-        kwargs = {k: v for k, v in data.items() if k in names}
+            raise InputError(f"{where} is missing trajectory arrays: {', '.join(missing)}")
+        meta = _load_meta(where, data.pop("meta", None))
+        _check_arrays(where, data)
         try:
-            return cls(meta=meta, **kwargs)
-        except InputError as exc:
-            raise InputError(f"{str(path)!r}: {exc}") from None
+            return cls(meta=meta, **data)
+        except InputError as exc:  # pragma: no cover - _check_arrays covers these
+            raise InputError(f"{where}: {exc}") from None
 
     def to_pandas(self) -> pd.DataFrame:
         """Wide frame: one row per sample, columns ``t``, ``vx``, ``fx_FL``, ..."""
@@ -199,3 +224,75 @@ class Trajectory:
                 for j, w in enumerate(WHEELS):
                     cols[f"{name}_{w}"] = v[:, j]
         return pd.DataFrame(cols)
+
+
+def _load_meta(where: str, raw: np.ndarray | None) -> dict[str, Any]:
+    """``meta`` of a file: a 0-d string array holding a JSON object."""
+    if raw is None:
+        return {}
+    if raw.ndim != 0 or raw.dtype.kind not in "US":
+        raise InputError(
+            f"{where}: meta must be a JSON object stored as one string, got an array of "
+            f"dtype {raw.dtype} and shape {raw.shape}"
+        )
+    text = raw.item()
+    try:
+        meta = json.loads(text)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{where}: meta must be a JSON object, got invalid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{where}: meta must be a JSON object, got a {type(meta).__name__}")
+    return meta
+
+
+def _check_arrays(where: str, data: dict[str, np.ndarray]) -> None:
+    """Dtypes, shapes, finite values and the time axis of a file's arrays (in place:
+    the arrays become float)."""
+    for k, v in data.items():
+        if v.dtype.kind not in "iuf":
+            raise InputError(f"{where}: {k} must hold real numbers, got dtype {v.dtype}")
+        data[k] = v.astype(float, copy=False)
+    t = data["t"]
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"{where}: t must have shape (N,) with N >= 2, got {t.shape}")
+    n = t.size
+    for k, v in data.items():
+        if k in ("radius", "inertia"):
+            want: tuple[int, ...] = (4,)
+        elif k in _REQUIRED_N4 + _OPTIONAL_N4:
+            want = (n, 4)
+        elif k == "xy":
+            want = (n, 2)
+        else:
+            want = (n,)
+        if v.shape != want:
+            of_t = f" (N = {n}: the samples of t)" if want != (4,) else " (one per wheel)"
+            raise InputError(f"{where}: {k} must have shape {want}{of_t}, got {v.shape}")
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = np.unravel_index(int(np.argmax(bad)), v.shape)
+            if k == "t":
+                at = f"sample {i[0]}"
+            elif want == (4,):
+                at = f"wheel {i[0]}"
+            else:
+                at = f"sample {i[0]} (t = {t[i[0]]:g} s)"
+            raise InputError(f"{where}: {k} must be finite, got {float(v[i])} at {at}")
+    for k in ("radius", "inertia"):
+        if np.any(data[k] <= 0):
+            raise InputError(f"{where}: {k} must be > 0 on every wheel, got {data[k].tolist()}")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        k = int(np.argmax(d <= 0))
+        raise InputError(
+            f"{where}: t must be strictly increasing; step {k}->{k + 1} at t = {t[k]:g} s is "
+            f"{d[k]:.9g} s"
+        )
+    ref = float(np.median(d))
+    off = np.abs(d - ref) > STEP_RTOL * ref
+    if off.any():
+        k = int(np.argmax(off))
+        raise InputError(
+            f"{where}: t must be evenly spaced (every step within {STEP_RTOL:g} of the median "
+            f"step {ref:g} s); step {k}->{k + 1} at t = {t[k]:g} s is {d[k]:.9g} s"
+        )

@@ -57,3 +57,98 @@ def test_bad_file_is_named(tmp_path):
     with pytest.raises(InputError, match=".npz"):
         _traj().save(tmp_path / "x.csv")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.npz"]  # nothing half-written
+
+
+# -- a file is validated whole on load: one line per failure, naming the key ----------------
+def _arrays(n=50):
+    d = {k: v for k, v in _traj(n).to_dict().items() if k != "meta"}
+    d["meta"] = np.array('{"scenario": "test"}')
+    return d
+
+
+def _with(d, key, value):
+    d = dict(d)
+    if value is None:
+        d.pop(key)
+    else:
+        d[key] = value
+    return d
+
+
+def _nan_at(d, key, index, value=np.nan):
+    v = np.array(d[key], dtype=float)
+    v[index] = value
+    return _with(d, key, v)
+
+
+def _t_dup(d):
+    t = d["t"].copy()
+    t[20] = t[19]
+    return _with(d, "t", t)
+
+
+def _t_uneven(d, rel):
+    t = d["t"].copy()
+    t[21:] += rel * 1e-3  # step 20->21 is (1 + rel) dt
+    return _with(d, "t", t)
+
+
+D = _arrays()
+BAD_FILES = {
+    "missing key": (_with(D, "fx", None), "is missing trajectory arrays: fx"),
+    "unknown key": (_with(D, "Fx", D["fx"]), "unknown array 'Fx'; a trajectory file holds t, phi"),
+    "(N, 4) shape": (_with(D, "fx", D["fx"][:, :3]), "fx must have shape (50, 4)"),
+    "(N,) shape": (_with(D, "vx", D["vx"][:-1]), "vx must have shape (50,)"),
+    "(4,) shape": (_with(D, "radius", np.full((2, 2), 0.29)), "radius must have shape (4,)"),
+    "scalar radius": (_with(D, "radius", np.array(0.29)), "radius must have shape (4,)"),
+    "N < 2": (
+        {k: (v[:1] if v.ndim and v.shape[0] == 50 else v) for k, v in D.items()},
+        "t must have shape (N,) with N >= 2, got (1,)",
+    ),
+    "strings": (_with(D, "t", np.array(["a"] * 50)), "t must hold real numbers, got dtype <U1"),
+    "complex": (_with(D, "omega", D["omega"] + 1j), "omega must hold real numbers"),
+    "nan": (_nan_at(D, "phi", (7, 2)), "phi must be finite, got nan at sample 7 (t = 0.007 s)"),
+    "inf optional": (
+        _with(D, "fy", np.where(np.arange(50)[:, None] == 3, np.inf, np.zeros((50, 4)))),
+        "fy must be finite, got inf at sample 3",
+    ),
+    "nan t": (_nan_at(D, "t", 0), "t must be finite, got nan at sample 0"),
+    "inf radius": (_nan_at(D, "radius", 1, np.inf), "radius must be finite, got inf at wheel 1"),
+    "zero inertia": (_nan_at(D, "inertia", 2, 0.0), "inertia must be > 0 on every wheel"),
+    "repeated t": (_t_dup(D), "t must be strictly increasing; step 19->20 at t = 0.019 s is 0 s"),
+    "reversed t": (_with(D, "t", D["t"][::-1].copy()), "t must be strictly increasing"),
+    "uneven t": (
+        _t_uneven(D, 1e-5),
+        "t must be evenly spaced (every step within 1e-06 of the median step 0.001 s); step 20->21",
+    ),
+    "meta not JSON": (
+        _with(D, "meta", np.array("{oops")),
+        "meta must be a JSON object, got invalid",
+    ),
+    "meta a list": (_with(D, "meta", np.array("[1, 2]")), "meta must be a JSON object, got a list"),
+    "meta numbers": (
+        _with(D, "meta", np.arange(3)),
+        "meta must be a JSON object stored as one string, got an array of dtype int64",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES))
+def test_a_bad_file_is_one_line_naming_the_key_and_what_is_expected(case, tmp_path):
+    arrays, words = BAD_FILES[case]
+    f = tmp_path / "x.npz"
+    np.savez(f, **arrays)
+    with pytest.raises(InputError) as e:
+        Trajectory.load(f)
+    msg = str(e.value)
+    assert msg.startswith(f"{str(f)!r}") and words in msg and "\n" not in msg, msg
+
+
+def test_time_jitter_within_the_tolerance_loads(tmp_path):
+    f = tmp_path / "x.npz"
+    np.savez(f, **_t_uneven(D, 5e-7))  # half the 1e-6 tolerance
+    tr = Trajectory.load(f)
+    assert tr.n == 50 and tr.meta == {"scenario": "test"}
+    del_meta = _with(D, "meta", None)  # meta is optional
+    np.savez(f, **del_meta)
+    assert Trajectory.load(f).meta == {}

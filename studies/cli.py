@@ -5,7 +5,8 @@ top layer, because it assembles every layer's subcommands: ``models.cli`` (simul
 ``smo.cli`` (observe, presets), ``tuning.cli`` (tune, sweep) and this module's
 ``study``. Plain argparse in Optuna's ``cli.py`` pattern: each part registers its own
 subcommands with ``register(sub, common)``; :func:`build_parser` adds the shared
-``-v/-q`` flags and :func:`main` turns bad input into exit code 2 with one line.
+``-v/-q`` flags and :func:`main` turns bad input into exit code 2 with one line (numeric
+warnings the bad input caused are dropped; on any other exit they are shown at the end).
 
 ``smo-tune study [NAME|PATH] --out DIR [--quick]`` builds a study report. Heavy imports
 happen inside the handler, so ``smo-tune --help`` stays fast.
@@ -17,6 +18,7 @@ import argparse
 import logging
 import signal
 import sys
+import warnings
 from collections.abc import Sequence
 
 from models import cli as models_cli
@@ -53,12 +55,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
     logging.basicConfig(level=level, format="%(message)s")
     previous = signal.signal(signal.SIGTERM, _terminate)
+    # numeric warnings (numpy's RuntimeWarning on an overflow, ...) are held back and shown
+    # when the command ends, after its output; bad input that caused them gets its one
+    # error line and nothing else
+    caught: list[warnings.WarningMessage] = []
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings(record=True) as caught:
+            return int(args.func(args) or 0)
     except InputError as exc:
+        caught.clear()
         print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # an output path that is read-only, under a file, on a full disk
+        caught.clear()
         what = f"cannot write {exc.filename}: " if exc.filename else ""
         print(f"smo-tune {args.command}: error: {what}{exc.strerror or exc}", file=sys.stderr)
         return 2
@@ -72,6 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        for w in caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno, w.file, w.line)
 
 
 class Terminated(KeyboardInterrupt):

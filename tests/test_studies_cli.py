@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
 from _tuning_synth import chicane_pair
@@ -81,3 +82,84 @@ def test_an_unwritable_output_path_is_one_line_and_exit_2(tmp_path, where):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"cannot write {out}" in lines[0], proc.stderr
+
+
+# -- numeric warnings never precede the error line ------------------------------------------
+def _smo_tune(tmp_path, *args):
+    return subprocess.run(
+        [sys.executable, "-m", "studies.cli", *map(str, args)],
+        env=_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def _tiny_preset(tmp_path, **gains):
+    g = {"lambda1": 1.2, "lambda2": 75.0, "zeta": 1.0, **gains}
+    body = "\n".join(f"{k} = {v!r}" for k, v in g.items())
+    p = tmp_path / "tiny.toml"
+    p.write_text(f'name = "tiny"\nobserver = "fosmo"\n[gains]\n{body}\n')
+    return p
+
+
+@pytest.fixture()
+def syn(tmp_path):
+    traj = chicane_pair(duration=1.0)["syn-60"]
+    good = traj.save(tmp_path / "syn.npz")
+    nan_phi = traj.phi.copy()
+    nan_phi[40, 1] = float("nan")
+    arrays = {k: v for k, v in traj.to_dict().items() if k != "meta"}
+    np.savez(tmp_path / "nan.npz", **{**arrays, "phi": nan_phi})
+    np.savez(tmp_path / "zero-r.npz", **{**arrays, "radius": np.zeros(4)})
+    return good
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        "observe-overflowing-gain",  # lambda3 = lambda1 (lambda2/lambda1)^2 / ... overflows
+        "presets-show-overflowing-gain",
+        "sweep-overflowing-grid",
+        "observe-nan-trajectory",
+        "observe-zero-radius",
+        "simulate-zero-radius",
+    ],
+)
+def test_a_bad_input_that_warns_numerically_prints_only_its_error_line(tmp_path, syn, case):
+    preset = _tiny_preset(tmp_path, lambda1=1e-300)
+    out = tmp_path / "out"
+    args = {
+        "observe-overflowing-gain": ["observe", "--trajectory", syn, "--preset", preset],
+        "presets-show-overflowing-gain": ["presets", "show", preset, "--trajectory", syn],
+        "sweep-overflowing-grid": ["sweep", "--observer", "fosmo", "--scenarios", syn]
+        + ["--grid", "lambda1=1.2,lambda2=1e300,zeta=1"],
+        "observe-nan-trajectory": ["observe", "--trajectory", tmp_path / "nan.npz"]
+        + ["--preset", "paper-fosmo-60"],
+        "observe-zero-radius": ["observe", "--trajectory", tmp_path / "zero-r.npz"]
+        + ["--preset", "paper-fosmo-60"],
+        "simulate-zero-radius": ["simulate", "--scenario", "brake", "--set", "radius=0"],
+    }[case]
+    if args[0] in ("observe", "sweep", "simulate"):
+        args += ["--out", out / "x.npz" if args[0] == "simulate" else out]
+    if args[0] == "observe":
+        args += ["--no-plots"]
+    p = _smo_tune(tmp_path, *args, "-q")  # -q: no progress bars
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert lines[0].startswith(f"smo-tune {args[0]}: error: "), lines[0]
+
+
+def test_numeric_warnings_of_a_run_that_succeeds_are_shown_after_its_output(tmp_path, syn):
+    from models import Trajectory
+
+    tr = Trajectory.load(syn)
+    tr.replace(omega=tr.omega * 1e300).save(tmp_path / "huge.npz")  # finite; its square is not
+    out = tmp_path / "out"
+    p = _smo_tune(
+        tmp_path,
+        *["observe", "-q", "--trajectory", tmp_path / "huge.npz", "--preset", "paper-fosmo-60"],
+        *["--no-plots", "--out", out],
+    )
+    assert p.returncode == 0, p.stderr
+    assert "RuntimeWarning: overflow" in p.stderr and (out / "metrics.csv").is_file()

@@ -101,3 +101,78 @@ def test_storages(tmp_path):
         open_storage(None)
     s, where = open_storage(None, default=tmp_path / "d.log")
     assert where == str(tmp_path / "d.log") and SyncOnFinishBackend.of(s) is not None
+
+
+# -- the private Optuna pieces SyncOnFinishBackend relies on ---------------------------------
+WRITTEN_FOR = "5.1"  # the Optuna version tuning.storage.SyncOnFinishBackend was written for
+
+
+def _pinned(what, got, want):
+    """Fail loudly, naming the Optuna version the backend was written for."""
+    assert got == want, (
+        f"tuning.storage.SyncOnFinishBackend was written for Optuna {WRITTEN_FOR} and relies "
+        f"on {what}, which changed in the installed Optuna {optuna.__version__}: got "
+        f"{got!r}, expected {want!r}; review SyncOnFinishBackend (append_logs, of) and "
+        "tuning.storage.creation_lock before using this Optuna"
+    )
+
+
+def test_the_private_optuna_pieces_of_the_journal_backend_are_those_of_optuna_5_1(tmp_path):
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal._storage import JournalOperation
+    from optuna.trial import TrialState
+
+    _pinned("the Optuna major version", optuna.__version__.split(".")[0], WRITTEN_FOR[0])
+    _pinned(
+        "the codes and names of optuna.storages.journal._storage.JournalOperation",
+        {m.name: int(m) for m in JournalOperation},
+        {
+            "CREATE_STUDY": 0,
+            "DELETE_STUDY": 1,
+            "SET_STUDY_USER_ATTR": 2,
+            "SET_STUDY_SYSTEM_ATTR": 3,
+            "CREATE_TRIAL": 4,
+            "SET_TRIAL_PARAM": 5,
+            "SET_TRIAL_STATE_VALUES": 6,
+            "SET_TRIAL_INTERMEDIATE_VALUE": 7,
+            "SET_TRIAL_USER_ATTR": 8,
+            "SET_TRIAL_SYSTEM_ATTR": 9,
+            "DISCARD_TRIALS": 10,
+        },
+    )
+    _pinned(
+        "the int values of TrialState in the journal's 'state' key",
+        {s.name: int(s) for s in TrialState},
+        {"RUNNING": 0, "COMPLETE": 1, "PRUNED": 2, "FAIL": 3, "WAITING": 4},
+    )
+    handed: list[dict] = []
+
+    class Recording(SyncOnFinishBackend):
+        def append_logs(self, logs):
+            handed.extend(logs)
+            super().append_logs(logs)
+
+    path = tmp_path / "journal.log"
+    backend = Recording(str(path))
+    _pinned("JournalFileBackend._file_path", backend._file_path, str(path))
+    storage = JournalStorage(backend)
+    _pinned("JournalStorage._backend (SyncOnFinishBackend.of)", storage._backend, backend)
+    assert SyncOnFinishBackend.of(storage) is backend
+    study = optuna.create_study(storage=storage, study_name="pin")
+    study.optimize(lambda t: t.suggest_float("x", 0, 1), n_trials=1)
+    _pinned(
+        "the record keys JournalStorage hands to append_logs ('op_code', 'state')",
+        [(r.get("op_code"), r.get("state")) for r in handed if "state" in r],
+        [(int(JournalOperation.SET_TRIAL_STATE_VALUES), int(TrialState.COMPLETE))],
+    )
+    _pinned(
+        "the op_code of the study record",
+        handed[0]["op_code"],
+        int(JournalOperation.CREATE_STUDY),
+    )
+    # what the backend wrote, Optuna's own reader reads back
+    back = optuna.load_study(
+        study_name="pin", storage=JournalStorage(JournalFileBackend(str(path)))
+    )
+    assert [t.state for t in back.trials] == [TrialState.COMPLETE]

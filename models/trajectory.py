@@ -283,16 +283,16 @@ def _check_arrays(where: str, data: dict[str, np.ndarray]) -> None:
             raise InputError(f"{where}: {k} must be > 0 on every wheel, got {data[k].tolist()}")
     d = np.diff(t)
     if np.any(d <= 0):
-        k = int(np.argmax(d <= 0))
+        j = int(np.argmax(d <= 0))
         raise InputError(
-            f"{where}: t must be strictly increasing; step {k}->{k + 1} at t = {t[k]:g} s is "
-            f"{d[k]:.9g} s"
+            f"{where}: t must be strictly increasing; step {j}->{j + 1} at t = {t[j]:g} s is "
+            f"{d[j]:.9g} s"
         )
     ref = float(np.median(d))
     off = np.abs(d - ref) > STEP_RTOL * ref
     if off.any():
-        k = int(np.argmax(off))
+        j = int(np.argmax(off))
         raise InputError(
             f"{where}: t must be evenly spaced (every step within {STEP_RTOL:g} of the median "
-            f"step {ref:g} s); step {k}->{k + 1} at t = {t[k]:g} s is {d[k]:.9g} s"
+            f"step {ref:g} s); step {j}->{j + 1} at t = {t[j]:g} s is {d[j]:.9g} s"
         )

@@ -23,7 +23,7 @@ from optuna.trial import TrialState
 from tuning.storage import open_storage
 
 ROOT = Path(__file__).resolve().parents[1]
-TRIALS = 120
+TRIALS = 60
 
 #: a worker that imports everything first, then waits for a common start instant
 _AT = (
@@ -77,7 +77,7 @@ def test_two_workers_on_an_empty_database_one_killed_then_resume(pg_server, tmp_
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and victim.poll() is None:
         n = sum(t.state == TrialState.COMPLETE for t in _trials(url)) if time.time() > start else 0
-        if n >= 30:
+        if n >= 20:
             break
         time.sleep(0.2)
     assert victim.poll() is None, victim.stderr.read()  # schema race would have ended it

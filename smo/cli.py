@@ -25,7 +25,7 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, presets
-from .gains import FOSMOGains
+from .gains import FOSMOGains, KalmanGains, SOSMOGains
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
 
@@ -180,6 +180,7 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         from . import kalman
 
         dt = traj.dt if traj is not None else 1e-3
+        assert isinstance(gains, KalmanGains)
         p = kalman.prescale(gains, U, dt, 1)
         for i, lab in enumerate(("l1 [-]", "l2 [1/s]", "l3 [N/rad]")):
             rows.append((f"{lab} (dt {dt:g} s)", *(f"{v:.4g}" for v in p.L[i, :, 0])))
@@ -189,6 +190,7 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         if isinstance(gains, FOSMOGains):
             check = conditions.check_fosmo(gains, b)
         else:
+            assert isinstance(gains, SOSMOGains)
             check = conditions.check_sosmo(gains, b)
         print()
         print("# convergence conditions (smo.conditions) on this trajectory:")

@@ -345,7 +345,7 @@ def _check_traj(traj: Any) -> Trajectory:
 
 def observe(
     traj: Trajectory,
-    gains: FOSMOGains | SOSMOGains,
+    gains: FOSMOGains | SOSMOGains | KalmanGains,
     *,
     encoder: Any = None,
     record: Sequence[int] | None = None,
@@ -422,10 +422,11 @@ def observe(
     dt = sample_step(t)
     B = gains.n_settings
     euler_sosmo = isinstance(gains, SOSMOGains) and scheme == "euler"
-    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):
+    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[union-attr]
         raise InputError(
             f"SOSMOGains.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
-            f"under 'implicit'), got min {gains.tau.min():g} s (shape {gains.tau.shape})"
+            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[union-attr]
+            f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
         )
     mm = Mismatch.coerce(mismatch)
     if isinstance(init, str):

@@ -280,6 +280,7 @@ def case_conditions(
         if isinstance(gains, FOSMOGains):
             c = cond.check_fosmo(gains, b)
         else:
+            assert isinstance(gains, SOSMOGains)
             c = cond.check_sosmo(gains, b)
         c = c[c["setting"] == 0].drop(columns="setting")
         if isinstance(gains, FOSMOGains) and histories and obs in histories:

@@ -28,9 +28,12 @@ import logging
 import os
 import types
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pandas loads on first use
+    import pandas as pd
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
@@ -273,7 +276,7 @@ class Result:
 
     def per_setting(
         self, agg: Sequence[str] | None = None, metrics: Sequence[str] | None = None
-    ):  # -> pandas.DataFrame
+    ) -> pd.DataFrame:
         """Aggregates over the four wheels, one row per setting.
 
         Parameters
@@ -323,7 +326,7 @@ class Result:
         gf = self.gains.to_frame()
         return out.merge(gf, on="setting", how="left")
 
-    def summary(self):  # -> pandas.DataFrame
+    def summary(self) -> pd.DataFrame:
         """:meth:`per_setting` with the default aggregates: ``{m}_mean`` and ``{m}_max``
         over the wheels for every metric of :data:`AGGREGATES` (``t_settle``,
         ``t_conv``, ``t_recover_max``, ``chattering``, ``nrmse_force``, ``nrmse_load``,
@@ -360,7 +363,7 @@ def _check_traj(traj: Any) -> Trajectory:
 
 def observe(
     traj: Trajectory,
-    gains: FOSMOGains | SOSMOGains,
+    gains: FOSMOGains | SOSMOGains | KalmanGains,
     *,
     encoder: Any = None,
     record: Sequence[int] | None = None,
@@ -442,10 +445,11 @@ def observe(
     dt = sample_step(t)
     B = gains.n_settings
     euler_sosmo = isinstance(gains, SOSMOGains) and scheme == "euler"
-    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):
+    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[union-attr]
         raise InputError(
             f"SOSMOGains.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
-            f"under 'implicit'), got min {gains.tau.min():g} s (shape {gains.tau.shape})"
+            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[union-attr]
+            f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
         )
     mm = Mismatch.coerce(mismatch)
     if isinstance(init, str):
@@ -693,7 +697,7 @@ def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
     return rec
 
 
-def _events_frame(acc: StreamingMetrics, gains: Gains):  # -> pandas.DataFrame
+def _events_frame(acc: StreamingMetrics, gains: Gains) -> pd.DataFrame:
     import pandas as pd
 
     t_rec, recd = acc.recovery()  # (n_ev, 4, B)
@@ -711,7 +715,7 @@ def _events_frame(acc: StreamingMetrics, gains: Gains):  # -> pandas.DataFrame
     return pd.DataFrame(cols)
 
 
-def _frame(out: dict[str, np.ndarray], gains: Gains):  # -> pandas.DataFrame
+def _frame(out: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
     import pandas as pd
 
     df = gains.lane_frame()
@@ -723,3 +727,9 @@ def _frame(out: dict[str, np.ndarray], gains: Gains):  # -> pandas.DataFrame
     for f in gains.fields:
         frame[f] = df[f].to_numpy()
     return frame
+
+
+def schemes_of(kind: str) -> tuple[str, ...]:
+    """The schemes of :data:`SCHEMES` observer ``kind`` (``"fosmo"``, ``"sosmo"``,
+    ``"kalman"``) has a core for; the Kalman filter is linear: ``("euler",)``."""
+    return tuple(s for s in SCHEMES if (kind, s) in _CORES)

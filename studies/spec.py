@@ -15,15 +15,18 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
 ``paper``
     ``[simulation] dt [1e-3], seed [0], t_end [none]``; ``[[cases]] label, scenario |
     trajectory (.npz, relative to the file), fosmo, sosmo (preset names or paths),
-    overrides [{}]``; ``[observer] init ["preset"], compare_inits [[]]``;
-    ``[claims] chattering_window [2.0 s], chattering_start [0.5 s], chattering_ratio_min
-    [2.0], nrmse_max [10 %]``.
+    overrides [{}]``; ``[observer] init ["ls-slope", smo.DEFAULT_COMPARISON_INIT; "preset":
+    each preset's own], compare_inits [[]]``; ``[claims] chattering_window [2.0 s],
+    chattering_start [0 s], chattering_ratio_min [2.0], nrmse_max [smo.NRMSE_LIMIT = 20,
+    % of the force scale]``.
 ``pareto``
     ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo], scenarios (names or
     .npz) [chicane-60, chicane-80], trials, batch [64], sampler [nsga2], seed [0],
-    nrmse_max [10]``; ``[baseline] presets [[]], random_sweep [true]``.
+    nrmse_max [smo.NRMSE_LIMIT, % of the force scale], init ["ls-slope"]``; ``[baseline]
+    presets [[]], random_sweep [true]``.
 ``robustness``
-    ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[conditions] scenario,
+    ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[observer] init
+    ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
     encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
     ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed [{}],
     fixed_from [none] (a preset for the other gains), metrics``; ``[montecarlo] scenario,
@@ -43,7 +46,8 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
-from smo import Mismatch
+from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
+from smo import INITS as SMO_INITS
 
 from .schema import (
     INITS,
@@ -140,8 +144,7 @@ def load(
         Unknown name, unreadable or malformed file: names the file, key and expectation.
     """
     path = resolve(name_or_path)
-    raw = _read_toml(path)
-    return from_dict(raw, path=path, quick=quick, overrides=overrides)
+    return _from_dict(_read_toml(path), path, quick, overrides, ())
 
 
 def from_dict(
@@ -152,7 +155,21 @@ def from_dict(
     overrides: dict[str, Any] | None = None,
 ) -> Spec:
     """Validate an already-parsed study table; see :func:`load`."""
+    return _from_dict(raw, path, quick, overrides, ())
+
+
+def _from_dict(
+    raw: dict[str, Any],
+    path: Path | None,
+    quick: bool,
+    overrides: dict[str, Any] | None,
+    chain: tuple[Path, ...],
+) -> Spec:
+    """:func:`from_dict`; ``chain`` holds the files of the composites being read around
+    this one (outermost first), so a composite that includes itself is named."""
     fname = path.name if path is not None else "<study>"
+    if path is not None:
+        chain = (*chain, path.resolve())
     quick_table = raw.get("quick", {})
     if not isinstance(quick_table, dict):
         raise InputError(f"{fname}: [quick]: expected a table of overrides")
@@ -177,7 +194,7 @@ def from_dict(
     elif kind == "robustness":
         body = _robustness(root)
     else:
-        body = _composite(root, quick=quick)
+        body = _composite(root, quick=quick, chain=chain)
     root.done()
     digest_src: dict[str, Any] = {"study": merged, "quick": quick}
     if isinstance(body, CompositeStudy):
@@ -233,13 +250,13 @@ def _paper(root: Table) -> PaperStudy:
     cl = root.table("claims", default={})
     claims = PaperClaims(
         chattering_window=cl.number("chattering_window", default=2.0, gt=0),
-        chattering_start=cl.number("chattering_start", default=0.5, ge=0),
+        chattering_start=cl.number("chattering_start", default=0.0, ge=0),
         chattering_ratio_min=cl.number("chattering_ratio_min", default=2.0, gt=0),
-        nrmse_max=cl.number("nrmse_max", default=10.0, gt=0),
+        nrmse_max=cl.number("nrmse_max", default=NRMSE_LIMIT, gt=0),
     )
     cl.done()
     ob = root.table("observer", default={})
-    init = ob.string("init", default="preset", choices=INITS)
+    init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)
     compare = ob.strings("compare_inits", default=[], choices=INITS)
     ob.done()
     return PaperStudy(tuple(cases), claims, init, tuple(c for c in compare if c != init))
@@ -254,7 +271,8 @@ def _pareto(root: Table) -> ParetoStudy:
     batch = tu.integer("batch", default=64, ge=1)
     sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
     seed = tu.integer("seed", default=0, ge=0)
-    nrmse_max = tu.number("nrmse_max", default=10.0, gt=0)
+    nrmse_max = tu.number("nrmse_max", default=NRMSE_LIMIT, gt=0)
+    init = tu.string("init", default=DEFAULT_COMPARISON_INIT, choices=tuple(SMO_INITS))
     tu.done()
     bl = root.table("baseline", default={})
     presets = bl.strings("presets", default=[])
@@ -272,6 +290,7 @@ def _pareto(root: Table) -> ParetoStudy:
         sim["t_end"],
         tuple(presets),
         random_sweep,
+        init,
     )
 
 
@@ -281,6 +300,9 @@ def _robustness(root: Table) -> RobustnessStudy:
     presets = pr.strings("paper")
     tuned_from = pr.string("tuned_from", default=None)
     pr.done()
+    ob = root.table("observer", default={})
+    init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)
+    ob.done()
     co = root.table("conditions", default={})
     scenario = co.npz(co.string("scenario", default="chicane-60"))
     encoders = co.strings("encoders", default=[])
@@ -304,6 +326,7 @@ def _robustness(root: Table) -> RobustnessStudy:
         tuple(scenarios),
         heatmaps,
         mc,
+        init,
     )
 
 
@@ -335,7 +358,7 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
         n=tuple(h.integers("n", length=2, ge=2)),  # type: ignore[arg-type]
         fixed={k: h.sub("fixed").number(k, gt=0) for k in fixed},
         fixed_from=h.string("fixed_from", default=None),
-        metrics=tuple(h.strings("metrics", default=["t_conv", "chattering", "nrmse_force"])),
+        metrics=tuple(h.strings("metrics", default=["t_settle", "chattering", "nrmse_force"])),
     )
     h.done()
     return hm
@@ -355,7 +378,7 @@ def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
     return mc
 
 
-def _composite(root: Table, *, quick: bool) -> CompositeStudy:
+def _composite(root: Table, *, quick: bool, chain: tuple[Path, ...]) -> CompositeStudy:
     parts = []
     for p in root.tables("parts"):
         study = p.string("study")
@@ -369,7 +392,16 @@ def _composite(root: Table, *, quick: bool) -> CompositeStudy:
             path = beside if beside.is_file() else resolve(study)
         except InputError as exc:
             raise p.error("study", f"a known study ({exc})") from None
-        sub = load(path, quick=quick, overrides=over)
+        if path.resolve() in chain:  # before reading it: it would read itself forever
+            loop = [*chain[chain.index(path.resolve()) :], path.resolve()]
+            raise p.error(
+                "study",
+                "a study that does not include this one (a cycle: "
+                + " -> ".join(q.name for q in loop)
+                + ")",
+                study,
+            )
+        sub = _from_dict(_read_toml(path), path, quick, over, chain)
         if sub.kind == "composite":
             raise root.error("parts", f"a non-composite study, got {study!r}")
         parts.append(sub)

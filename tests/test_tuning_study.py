@@ -50,7 +50,12 @@ def _values(study):
 def test_config_defaults_and_bad_fields():
     cfg = StudyConfig(observer="fosmo", scenarios=("chicane-60", "runs/x.npz"))
     assert cfg.study_name == "fosmo-chicane-60_x"
-    assert cfg.space == SearchSpace.default("fosmo") and cfg.init == "finite-difference"
+    assert cfg.space == SearchSpace.default("fosmo") and cfg.init == "ls-slope"
+    assert cfg.nrmse_limit == 20.0 and cfg.require_convergence
+    ident = StudyConfig(observer="fosmo", scenarios=("chicane-60",)).identity()
+    assert ident["format"] == 2 and ident["objectives"] == ["t_settle", "chattering"]
+    assert ident["constraints"] == ["nrmse_force", "diverged", "settled"]
+    assert ident["aggregates"]["chattering"] == "max"
     assert default_study_name("sosmo", "front-rear", ["a"]) == "sosmo-a-front-rear"
     with pytest.raises(InputError, match="StudyConfig.batch must be a finite number >= 1"):
         StudyConfig(observer="sosmo", batch=0)
@@ -109,7 +114,7 @@ def test_journal_resume_and_refusal(tmp_path, small):
     refused("refusing to mix", nrmse_limit=5.0)
     refused("refusing to mix", scenarios=("syn-60",))
     refused("refusing to mix", require_convergence=False)
-    refused(r"was run with init 'paper'.*pass --init paper to continue it", init="truth")
+    refused(r"was run with init 'ls-slope'.*pass --init ls-slope to continue it", init="truth")
     # a study of that name with other directions
     storage, _ = open_storage(str(journal))
     optuna.create_study(storage=storage, study_name="other", directions=["maximize"])
@@ -124,18 +129,120 @@ def test_journal_resume_and_refusal(tmp_path, small):
         open_study(StudyConfig(observer="sosmo", study_name="foreign"), storage)
 
 
-def test_study_recorded_before_init_counts_as_paper(small):
-    storage, _ = open_storage(":memory:")
-    old = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old")
-    study = open_study(old, storage)
-    legacy = {k: v for k, v in old.identity().items() if k != "init"}
-    study.set_user_attr(ATTR, legacy)  # as written by smo-tune before init was recorded
-    open_study(StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="old"), storage)
-    fd = StudyConfig(
-        observer="sosmo", scenarios=tuple(small), study_name="old", init="finite-difference"
+def v1_identity(cfg: StudyConfig) -> dict:
+    """The identity smo-tune wrote before metrics v2 (study format 1)."""
+    ident = cfg.identity()
+    ident.pop("aggregates")
+    ident.update(
+        format=1,
+        objectives=["t_conv", "chattering"],
+        constraints=["nrmse", "diverged", "converged"],
+        nrmse_limit=10.0,
+        init="finite-difference",
     )
-    with pytest.raises(InputError, match="was run with init 'paper'"):
-        open_study(fd, storage)
+    return ident
+
+
+def test_a_v1_study_is_refused_with_cause_and_remedy(tmp_path, small):
+    """A journal of the v1 tuner holds t_conv and mean-chattering values under the same
+    two minimised directions: continuing it would mix two definitions in one front."""
+    journal = tmp_path / "old.log"
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), storage=str(journal))
+    storage, _ = open_storage(str(journal))
+    old = optuna.create_study(
+        storage=storage, study_name=cfg.study_name, directions=["minimize", "minimize"]
+    )
+    old.set_user_attr(ATTR, v1_identity(cfg))
+    old.add_trial(optuna.trial.create_trial(values=[0.5, 3.0]))
+    msg = (
+        r"study 'sosmo-syn-60_syn-80' was made with study format 1 \(metrics v1 objectives: "
+        r"t_conv and the mean chattering.*this smo-tune tunes format 2 \(metrics v2: "
+        r"t_settle, chattering.*give a new --study-name, or a new --storage"
+    )
+    with pytest.raises(InputError, match=msg):
+        run_study(cfg, 10, trajectories=small)
+    # nothing was added to the old study
+    assert len(old.get_trials()) == 1
+    # a new name in the same journal works
+    new = StudyConfig(
+        observer="sosmo", scenarios=tuple(small), storage=str(journal), study_name="v2", batch=5
+    )
+    assert len(run_study(new, 5, trajectories=small).trials()) == 5
+
+
+def test_scheme_is_part_of_the_identity(tmp_path, small):
+    """The scheme is recorded; the study is refused, with one line, under another scheme;
+    records older than the scheme count as euler; the default names differ."""
+    journal = str(tmp_path / "j.log")
+    kw = dict(observer="sosmo", scenarios=tuple(small), storage=journal, batch=6)
+    imp = StudyConfig(**kw, scheme="implicit")
+    assert imp.study_name == default_study_name("sosmo", "shared", tuple(small)) + "-implicit"
+    assert imp.space == SearchSpace.default("sosmo", scheme="implicit")
+    res = run_study(imp, 6, trajectories=small)
+    assert res.study.user_attrs[ATTR]["scheme"] == "implicit"
+    # the implicit study evaluated the paper's gains under its scheme first
+    presets = [t.user_attrs.get("preset") for t in res.study.trials[:2]]
+    assert presets == ["paper-sosmo-60-implicit", "paper-sosmo-80-implicit"]
+    # every trial was evaluated under the implicit scheme
+    settings = settings_from_params(imp.space, [t.params for t in res.study.trials])
+    want = Evaluator(imp.space, small, scheme="implicit")(settings)
+    got = np.array([t.values for t in res.study.trials])
+    np.testing.assert_allclose(got, want[["t_settle", "chattering"]].to_numpy(), rtol=1e-12)
+    euler = Evaluator(imp.space, small)(settings)[["t_settle", "chattering"]].to_numpy()
+    assert not np.allclose(got, euler)
+    again = StudyConfig(**kw, scheme="euler", study_name=imp.study_name, space=imp.space)
+    with pytest.raises(InputError) as err:
+        run_study(again, 12, trajectories=small)
+    assert str(err.value) == (
+        f"study {imp.study_name!r} was run with scheme 'implicit' (discretisation); refusing "
+        "to mix it with scheme 'euler': pass --scheme implicit to continue it, or use another "
+        "--study-name"
+    )
+    assert "\n" not in str(err.value)
+    # a record written before the scheme was part of the identity ran euler
+    storage, _ = open_storage(":memory:")
+    old = StudyConfig(observer="fosmo", scenarios=tuple(small), study_name="old")
+    study = open_study(old, storage)
+    study.set_user_attr(ATTR, {k: v for k, v in old.identity().items() if k != "scheme"})
+    open_study(StudyConfig(observer="fosmo", scenarios=tuple(small), study_name="old"), storage)
+    with pytest.raises(InputError, match="was run with scheme 'euler'"):
+        open_study(
+            StudyConfig(
+                observer="fosmo", scenarios=tuple(small), study_name="old", scheme="implicit"
+            ),
+            storage,
+        )
+    # the Kalman filter has one scheme; a name that is no scheme is refused
+    with pytest.raises(
+        InputError, match="scheme 'implicit' does not apply to kalman; valid: euler"
+    ):
+        StudyConfig(observer="kalman", scheme="implicit")
+    with pytest.raises(InputError, match="StudyConfig.scheme must be one of euler, implicit"):
+        StudyConfig(observer="sosmo", scheme="rk4")
+
+
+def test_kalman_study_starts_from_its_presets(small):
+    """A Kalman study runs from the one comparison start (ls-slope) like the observers,
+    evaluates the kalman-* presets first, and does not enqueue them into a space whose
+    log range of q_omega excludes their 0."""
+    cfg = StudyConfig(observer="kalman", scenarios=tuple(small), storage=":memory:", batch=6)
+    assert cfg.init == "ls-slope" and cfg.space.names == ["q", "r"]
+    res = run_study(cfg, 6, trajectories=small)
+    first = res.study.trials[:2]
+    assert [t.user_attrs["preset"] for t in first] == ["kalman-enc2048", "kalman-ideal"]
+    assert first[0].params == {"q": 3.0e7, "r": 7.843656858674175e-7}
+    from tuning.space import parse_ranges
+
+    qo = StudyConfig(
+        observer="kalman",
+        scenarios=tuple(small),
+        storage=":memory:",
+        batch=4,
+        space=parse_ranges("kalman", "q_omega"),
+    )
+    res = run_study(qo, 4, trajectories=small)
+    assert not any(t.user_attrs.get("preset") for t in res.study.trials)
+    assert all(1e-4 <= t.params["q_omega"] <= 1e4 for t in res.study.trials)
 
 
 def _dead_pid() -> int:
@@ -289,7 +396,7 @@ def test_two_workers_share_one_journal(tmp_path):
     space = SearchSpace.default("sosmo")
     want = Evaluator(space, trajs)(settings_from_params(space, [t.params for t in complete]))
     np.testing.assert_allclose(
-        [t.values for t in complete], want[["t_conv", "chattering"]].to_numpy(), rtol=1e-12
+        [t.values for t in complete], want[["t_settle", "chattering"]].to_numpy(), rtol=1e-12
     )
 
 

@@ -12,9 +12,12 @@ kept elsewhere.
 a crash resumes, and a larger ``--trials`` extends the study. Several workers may
 overshoot by at most one batch each.
 
-Before the first batch the paper presets of the observer (``paper-sosmo-60``, ...) are
-enqueued (:func:`enqueue_presets`), so they are evaluated first, from the study's
-``init`` like every trial, and always appear on the chart.
+Before the first batch the reference presets of the observer are enqueued
+(:func:`enqueue_presets`): the paper's (``paper-sosmo-60``, ...; in a study of the
+implicit scheme the same gains as ``paper-sosmo-60-implicit``, ...) or, for the Kalman
+baseline, ``kalman-*``. So they are evaluated first, from the study's ``init`` (default
+``smo.DEFAULT_COMPARISON_INIT``, ``"ls-slope"``, for every observer) and under its scheme
+like every trial, and always appear on the chart.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from models.validate import check_number
 from smo import presets
 from smo.presets import Preset
 
-from .objective import OBJECTIVES, Evaluator, check_init, load_scenarios
+from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
 from .space import SearchSpace, settings_from_params
 from .storage import group_commit, open_storage
@@ -58,11 +61,26 @@ log = logging.getLogger(__name__)
 
 
 # -- the paper presets -----------------------------------------------------------------
-def paper_presets(observer: str) -> list[str]:
-    """Names of the paper's presets for ``observer`` under the euler scheme, the one
-    tuning evaluates (``paper-fosmo-60``, ...; not ``paper-fosmo-60-implicit``)."""
-    names = [n for n in presets.names() if n.startswith(f"paper-{observer}-")]
-    return sorted(n for n in names if presets.load(n).scheme == "euler")
+#: name prefix of the packaged presets a study of each observer evaluates first
+REFERENCE_PREFIX: dict[str, str] = {
+    "fosmo": "paper-fosmo-",
+    "sosmo": "paper-sosmo-",
+    "kalman": "kalman-",
+}
+
+
+def paper_presets(observer: str, scheme: str = "euler") -> list[str]:
+    """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
+    evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
+    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets."""
+    prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
+    out = []
+    for n in presets.names():
+        if n.startswith(prefix):
+            p = presets.load(n)
+            if p.observer == observer and p.scheme == scheme:
+                out.append(n)
+    return sorted(out)
 
 
 def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[str, float]:
@@ -103,6 +121,19 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
     return out
 
 
+def unrepresented(space: SearchSpace, preset: Preset, traj: Trajectory) -> list[str]:
+    """Why ``preset`` is not a point of ``space``: its values outside their ranges
+    (:meth:`SearchSpace.outside`) and gains the space leaves at a default the preset does
+    not have (a Kalman preset with ``q_omega != 0`` in a space without ``q_omega``), as
+    ``"name=value"``; empty when it is a point of the space."""
+    why = space.outside(preset_params(space, preset, traj))
+    if space.observer == "kalman" and "q_omega" not in {p.name for p in space.params}:
+        qo = np.asarray(preset.params.get("q_omega", 0.0), float)
+        if np.any(qo != 0):
+            why.append(f"q_omega={float(qo.max()):g} (not searched: 0)")
+    return why
+
+
 def preset_label(name: str, preset_init: str | None, study_init: str | None) -> str:
     """``name``, or ``"name (init STUDY_INIT)"`` when the preset was evaluated under
     another init than its own (empty ``name``: not a preset)."""
@@ -118,18 +149,22 @@ def enqueue_presets(
     names: Sequence[str] | None = None,
     *,
     init: str | None = None,
+    scheme: str = "euler",
 ) -> list[str]:
-    """Enqueue the paper presets not yet in the study (user attr ``preset``), so they
-    are evaluated first and always on the chart. Returns the names enqueued.
+    """Enqueue the reference presets not yet in the study (user attr ``preset``), so
+    they are evaluated first and always on the chart. Returns the names enqueued.
 
-    Every trial of a study runs from the study's ``init`` (default: the one the
-    observer's paper presets declare), presets included, so the front is compared from
-    one start. A preset whose own ``init`` differs is still enqueued, with a log line;
-    its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
-    (:func:`preset_label`).
+    ``names`` defaults to :func:`paper_presets` of the space's observer and ``scheme``
+    (the study's). Every trial of a study runs from the study's ``init`` (default
+    ``smo.DEFAULT_COMPARISON_INIT``), presets included, so the front is compared from
+    one start. A preset whose own ``init`` differs is still enqueued, with a
+    log line; its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
+    (:func:`preset_label`). A preset that is not a point of the space
+    (:func:`unrepresented`: a narrowed range, or ``q_omega = 0`` in a space that searches
+    ``q_omega`` log-uniformly) is not enqueued, with a log line.
     """
     init = check_init(init, space.observer)
-    names = paper_presets(space.observer) if names is None else list(names)
+    names = paper_presets(space.observer, scheme) if names is None else list(names)
     have = {
         t.user_attrs.get("preset")
         for t in study.get_trials(
@@ -141,6 +176,14 @@ def enqueue_presets(
         if name in have:
             continue
         preset = presets.load(name)
+        why = unrepresented(space, preset, traj)
+        if why:
+            log.info(
+                "preset %s is not a point of the search space (%s): not enqueued",
+                name,
+                ", ".join(why),
+            )
+            continue
         if preset.init != init:
             log.info(
                 "preset %s declares init %r; evaluated under the study's init %r like every "
@@ -177,9 +220,10 @@ class StudyResult:
     seconds: float
 
     def trials(self) -> pd.DataFrame:
-        """One row per COMPLETE trial: ``number``, params, objectives, ``nrmse``, the
-        constraint values, ``n_unconverged`` (lanes that never converged), ``feasible``,
-        ``preset`` (name or empty), ``preset_label`` (:func:`preset_label`)."""
+        """One row per COMPLETE trial: ``number``, params, the objectives ``t_settle`` and
+        ``chattering``, ``nrmse_force``, the constraint values ``c_*``, ``n_unsettled``
+        (lanes not settled), ``feasible``, ``preset`` (name or empty), ``preset_label``
+        (:func:`preset_label`)."""
         return completed_trials_frame(self.study, self.config.space, self.config.nrmse_limit)
 
 
@@ -200,12 +244,12 @@ def completed_trials_frame(
         row = {"number": t.number, **{n: t.params.get(n, np.nan) for n in space.names}}
         row.update(dict(zip(OBJECTIVES, t.values)))
         c = t.constraints
-        row["c_nrmse"] = c.get("nrmse", np.nan)
-        row["nrmse"] = row["c_nrmse"] + limit
+        row["c_nrmse_force"] = c.get("nrmse_force", np.nan)
+        row["nrmse_force"] = row["c_nrmse_force"] + limit
         row["c_diverged"] = c.get("diverged", np.nan)
-        row["c_converged"] = c.get("converged", np.nan)
+        row["c_settled"] = c.get("settled", np.nan)
         row["feasible"] = bool(all(v <= 0 for v in c.values()))
-        row["n_unconverged"] = int(t.user_attrs.get("n_unconverged", c.get("converged", -1)))
+        row["n_unsettled"] = int(t.user_attrs.get("n_unsettled", c.get("settled", -1)))
         row["preset"] = t.user_attrs.get("preset", "")
         row["preset_label"] = preset_label(
             row["preset"], t.user_attrs.get("preset_init"), study_init
@@ -215,11 +259,11 @@ def completed_trials_frame(
         "number",
         *space.names,
         *OBJECTIVES,
-        "nrmse",
-        "c_nrmse",
+        "nrmse_force",
+        "c_nrmse_force",
         "c_diverged",
-        "c_converged",
-        "n_unconverged",
+        "c_settled",
+        "n_unsettled",
         "feasible",
         "preset",
         "preset_label",
@@ -333,11 +377,14 @@ def run_study(
         config.nrmse_limit,
         require_convergence=config.require_convergence,
         init=config.init,
+        scheme=config.scheme,
     )
     space = config.space
     fail_dead_trials(study)
-    if paper_presets(space.observer):
-        enqueue_presets(study, space, next(iter(trajs.values())), init=config.init)
+    if paper_presets(space.observer, config.scheme):
+        enqueue_presets(
+            study, space, next(iter(trajs.values())), init=config.init, scheme=config.scheme
+        )
     me = worker_id()
 
     finished, running = _count(study)
@@ -378,20 +425,16 @@ def run_study(
                     if not trials:
                         break
                 res = evaluator(settings_from_params(space, params))
-                t_conv = res["t_conv"].to_numpy(float)
-                chat = res["chattering"].to_numpy(float)
-                c_nrmse = res["c_nrmse"].to_numpy(float)
-                c_div = res["c_diverged"].to_numpy(float)
-                c_conv = res["c_converged"].to_numpy(float)
-                n_unconv = res["n_unconverged"].to_numpy(int)
+                values = res[list(OBJECTIVES)].to_numpy(float)
+                cons = {c: res[f"c_{c}"].to_numpy(float) for c in CONSTRAINTS}
+                n_unsettled = res["n_unsettled"].to_numpy(int)
                 with group_commit(storage):
                     for i, t in enumerate(trials):
                         if not config.require_convergence:  # else the constraint holds the count
-                            t.set_user_attr("n_unconverged", int(n_unconv[i]))
-                        t.set_constraint("nrmse", c_nrmse[i])
-                        t.set_constraint("diverged", c_div[i])
-                        t.set_constraint("converged", c_conv[i])
-                        study.tell(t, [t_conv[i], chat[i]])
+                            t.set_user_attr("n_unsettled", int(n_unsettled[i]))
+                        for c in CONSTRAINTS:
+                            t.set_constraint(c, cons[c][i])
+                        study.tell(t, values[i].tolist())
                         told.append(t.number)
             except BaseException:  # Ctrl-C, SIGTERM, a crash: no trial left RUNNING
                 _fail_unfinished(study, me)

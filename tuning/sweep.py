@@ -65,6 +65,7 @@ def run_sweep(
     require_convergence: bool = True,
     on_batch: Callable[[int], None] | None = None,
     init: str | None = None,
+    scheme: str = "euler",
 ) -> SweepResult:
     """Evaluate every row of ``settings`` and stream the results to ``out_csv``.
 
@@ -74,13 +75,14 @@ def run_sweep(
     settings : DataFrame, shape ``(n, P)`` with the columns ``space.names``
     trajectories : ``{scenario: Trajectory}``
     out_csv : path, optional -- written atomically when the sweep is complete.
-    nrmse_limit : float -- constraint [%] deciding ``feasible``.
+    nrmse_limit : float -- ``nrmse_force`` constraint [% of the force scale].
     batch : int -- settings per observer call.
     progress : tqdm bar on stderr.
-    require_convergence : bool -- a lane that never converges makes a row infeasible.
+    require_convergence : bool -- a lane that does not settle makes a row infeasible.
     on_batch : called with the number of rows done after each batch.
-    init : str, optional -- observer initial state (a name of ``smo.INITS``); default the
-        init of the observer's paper presets (:func:`tuning.objective.default_init`).
+    init : str, optional -- observer initial state (a name of ``smo.INITS``); default
+        ``smo.DEFAULT_COMPARISON_INIT`` (:func:`tuning.objective.default_init`).
+    scheme : str -- discretisation of every setting (``smo.observe(..., scheme=)``).
 
     Returns
     -------
@@ -101,6 +103,7 @@ def run_sweep(
         chunk=int(batch),
         require_convergence=require_convergence,
         init=init,
+        scheme=scheme,
     )
     bar = None
     if progress:

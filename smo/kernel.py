@@ -93,14 +93,15 @@ def _prefer_wide_vectors() -> bool:
     has not chosen ``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` himself. numba's on-disk
     cache is keyed by the feature string, so it stays consistent. Returns whether set.
     """
-    if numba.config.CPU_FEATURES is not None or numba.config.CPU_NAME is not None:
+    config: Any = numba.config  # attributes set from the environment at import
+    if config.CPU_FEATURES is not None or config.CPU_NAME is not None:
         return False
     import llvmlite.binding as llvm
 
     features = llvm.get_host_cpu_features()
     if not features.get("avx512f"):
         return False
-    numba.config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
+    config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
     return True
 
 
@@ -226,7 +227,7 @@ class Core:
     """
 
     params: type
-    packed: type
+    packed: Any
     step: Any
     force: Any
 
@@ -258,8 +259,8 @@ def _arg_types() -> tuple[Any, ...]:
     def arr(dtype: Any, ndim: int) -> Any:
         return numba.types.Array(dtype, ndim, "C")
 
-    arrays = ((f8, 3), (f8, 3), (f8, 2), (f8, 2), (i8, 1), (f8, 1), (i8, 1), (i8, 2))
-    arrays += ((f8, 4), (f8, 3), (i8, 3), (i8, 3))
+    arrays: list[tuple[Any, int]] = [(f8, 3), (f8, 3), (f8, 2), (f8, 2), (i8, 1), (f8, 1)]
+    arrays += [(i8, 1), (i8, 2), (f8, 4), (f8, 3), (i8, 3), (i8, 3)]
     return tuple(arr(d, n) for d, n in arrays) + (i8, i8)
 
 
@@ -278,11 +279,12 @@ def ready(p: Any) -> bool:
     says False and ``backend="auto"`` only compiles later than it could.
     """
     sig = signature(p)
-    if sig in _drive.overloads:
+    drive: Any = _drive
+    if sig in drive.overloads:
         return True
     try:
-        cache = _drive._cache
-        key = cache._index_key(sig, _drive.targetctx.codegen())
+        cache = drive._cache
+        key = cache._index_key(sig, drive.targetctx.codegen())
         return key in cache._cache_file._load_index()
     except Exception:  # noqa: BLE001 - numba internals moved: treat as not cached
         return False
@@ -581,17 +583,18 @@ def run(
     args = (pack(p), *inputs, hist, accf, acci, recov)
     total = 4 * n_blocks(B)
     nt = min(int(threads) if threads is not None else max_threads(), total)
+    drive: Any = _drive
     if nt <= 1:
-        _drive(*args, 0, total)
+        drive(*args, 0, total)
         return accf, acci, recov
-    _drive(*args, 0, 0)  # no block: compiles or loads the driver here, not in a worker
+    drive(*args, 0, 0)  # no block: compiles or loads the driver here, not in a worker
     # dynamic schedule: each thread takes the next block (a dispatch costs ~2 us, a block
     # of 128 lanes x 1e4 samples ~2 ms), so a thread slowed by other load takes fewer
     nxt = itertools.count()
 
     def work() -> None:
         while (i := next(nxt)) < total:
-            _drive(*args, i, i + 1)
+            drive(*args, i, i + 1)
 
     futures = [_pool().submit(work) for _ in range(nt - 1)]
     work()

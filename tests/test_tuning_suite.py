@@ -1,0 +1,290 @@
+"""Scenario suites (``tuning.suite``): parsing, validation, Monte Carlo draws, simulation.
+
+The shipped suites are checked for what DESIGN.md asks of them (the training suite's
+manoeuvres and g levels, a test suite that shares no trajectory with it); the batch
+path is compared bit for bit with ``models.simulate`` on short runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import models
+from models.encoder import ENCODERS
+from models.errors import InputError
+from models.trajectory import Trajectory
+from tuning import suite
+from tuning.suite import Suite, draw, load, loads, names
+
+G = 9.81
+
+SMALL = """
+name = "small"
+seed = 7
+encoder = "enc-2048-noisy"
+[vary]
+mass = [1100.0, 1400.0]
+model_inertia = [0.9, 1.1]
+encoder = ["enc-2048-noisy", "abs-48"]
+[[scenario]]
+name = "chicane-60"
+variants = 4
+set = { duration = 0.3 }
+"""
+
+
+def _ax_g(traj: Trajectory) -> tuple[float, float]:
+    """Peak braking and acceleration [g] of the 0.2 s moving average of ``ax``."""
+    k = int(round(0.2 / traj.dt))
+    ax = np.convolve(traj.ax, np.ones(k) / k, mode="valid")
+    return -float(ax.min()) / G, float(ax.max()) / G
+
+
+def _sub(s: Suite, entry: str) -> Suite:
+    return dataclasses.replace(s, cases=tuple(c for c in s if c.entry == entry))
+
+
+# -- the shipped suites ----------------------------------------------------------------
+def test_shipped_suites_are_registered_and_parse():
+    assert {"train", "test"} <= set(names())
+    train, test = load("train"), load("test")
+    assert train.source == "package:train" and len(train) >= 24
+    assert len(set(train.labels)) == len(train) and len(set(test.labels)) == len(test)
+    assert len(test) >= 12
+
+
+def test_training_suite_holds_the_manoeuvres_and_realistic_sensors():
+    train = load("train")
+    entries = {c.scenario for c in train}
+    assert {"chicane-60", "chicane-80", "brake", "accelerate", "mu-step", "drive-cycle"} <= entries
+    for e in entries:
+        assert sum(c.scenario == e for c in train) >= 4  # variants of each
+    # the noisy 2048-count encoder by default, the 48-tooth ring as a variant
+    nominal = [c for c in train if c.variant == 0]
+    assert all(c.encoder_name == "enc-2048-noisy" for c in nominal)
+    assert all(c.encoder.noise_std == ENCODERS["enc-2048-noisy"].noise_std for c in nominal)
+    assert any(c.encoder_name == "abs-48" for c in train)
+    assert "ideal" not in {c.encoder_name for c in train}
+    # each case measures with its own seed; variants change the plant and the model
+    assert len({c.encoder.seed for c in train}) == len(train)
+    assert len({c.mismatch["inertia"] for c in train}) > len(entries)
+    assert len({c.tire_stiffness for c in train}) >= 2
+    # mu-step keeps its friction step
+    assert all("mu" not in c.overrides for c in train if c.scenario == "mu-step")
+
+
+def test_train_and_test_share_no_trajectory():
+    train, test = load("train"), load("test")
+    k_train = {c.truth_key() for c in train}
+    k_test = {c.truth_key() for c in test}
+    assert len(k_train) == len(train)  # every case its own ground truth
+    assert not k_train & k_test
+    # nor a scenario run as the training suite runs it: each test entry differs in what
+    # the car does (speed, surface, mass range, another scenario)
+    assert "brake-in-turn" in {c.scenario for c in test}
+    assert "brake-in-turn" not in {c.scenario for c in train}
+    assert "chicane-100" in {c.scenario for c in test}
+    masses_train = [c.overrides.get("mass", 1200.0) for c in train]
+    masses_test = [c.overrides.get("mass", 1200.0) for c in test]
+    assert min(masses_test) < min(masses_train) and max(masses_test) > max(masses_train)
+    assert {c.encoder_name for c in test} - {c.encoder_name for c in train}  # other sensors
+
+
+def test_training_suite_brakes_at_half_a_g_and_accelerates_at_0_3_g():
+    train = load("train")
+    for c, traj in _sub(train, "brake").trajectories().items():
+        brake, _ = _ax_g(traj)
+        assert brake >= 0.5, (c, brake)
+    for c, traj in _sub(train, "accelerate").trajectories().items():
+        _, acc = _ax_g(traj)
+        assert acc >= 0.3, (c, acc)
+
+
+# -- variants --------------------------------------------------------------------------
+def test_variant_draws_are_reproducible_and_independent_per_key():
+    a, b = loads(SMALL), loads(SMALL)
+    assert [c.to_dict() for c in a] == [c.to_dict() for c in b]
+    assert a.digest() == b.digest()
+    # another seed: other draws
+    c = loads(SMALL.replace("seed = 7", "seed = 8"))
+    assert c.digest() != a.digest()
+    # a new varied key leaves the other keys' draws as they were
+    d = loads(SMALL.replace("[vary]", "[vary]\nmu = [0.8, 1.0]"))
+    for x, y in zip(a, d):
+        assert x.overrides.get("mass") == y.overrides.get("mass")
+        assert x.mismatch == y.mismatch and x.encoder == y.encoder
+
+
+def test_nominal_first_and_latin_hypercube_strata():
+    s = loads(SMALL)
+    c0 = s.cases[0]
+    assert c0.label == "chicane-60#0"
+    assert "mass" not in c0.overrides and c0.mismatch == {"radius": 1.0, "inertia": 1.0}
+    assert c0.encoder_name == "enc-2048-noisy"
+    masses = sorted(c.overrides["mass"] for c in s.cases[1:])
+    # one draw in each third of [1100, 1400]
+    assert [int((m - 1100.0) // 100.0) for m in masses] == [0, 1, 2]
+    seq = np.random.SeedSequence(3)
+    v = draw(("range", [0.0, 1.0]), 50, seq)
+    assert sorted(int(x * 50) for x in v) == list(range(50))
+    ch = draw(("choice", ["a", "a", "b"]), 6, np.random.SeedSequence(4))
+    assert sorted(ch) == ["a"] * 4 + ["b"] * 2  # repeating an item weights it
+
+
+def test_case_encoder_noise_and_model_are_what_the_file_says():
+    s = loads(SMALL.replace("[vary]", "[vary]\nnoise_std = [0.002, 0.003]"))
+    for c in s.cases[1:]:
+        assert 0.002 <= c.encoder.noise_std < 0.003
+        assert c.encoder.counts_per_rev == ENCODERS[c.encoder_name].counts_per_rev
+        assert 0.9 <= c.mismatch["inertia"] < 1.1
+
+
+def test_speed_in_kmh_and_tire_stiffness():
+    s = loads(
+        """
+name = "x"
+[[scenario]]
+name = "chicane-60"
+set = { speed_kmh = 72.0, tire_stiffness = 0.8, duration = 1.0 }
+"""
+    )
+    (c,) = s.cases
+    assert c.overrides["speed"] == pytest.approx(20.0)
+    base = models.tire.TireParams()
+    assert c.tire().longitudinal.B == pytest.approx(0.8 * base.longitudinal.B)
+    assert c.tire().longitudinal.D == base.longitudinal.D
+
+
+# -- validation ------------------------------------------------------------------------
+def test_every_problem_of_a_file_gets_its_own_line():
+    bad = """
+name = "bad"
+colour = "red"
+[vary]
+mass = [1400.0, 1100.0]
+[[scenario]]
+name = "mu-step"
+vary = { mu = [0.8, 1.0] }
+[[scenario]]
+name = "brake"
+variants = 0
+[[scenario]]
+name = "chicane-60"
+set = { encoder = "laser" }
+vary = { duration = [1.0, 2.0] }
+[[scenario]]
+name = "nowhere"
+"""
+    with pytest.raises(InputError) as exc:
+        loads(bad, source="bad.toml")
+    msg = str(exc.value)
+    lines = msg.splitlines()
+    assert lines[0] == "suite bad.toml: 8 problems", msg
+    body = "\n".join(lines[1:])
+    for part in (
+        "unknown key(s) colour",
+        "scenario[0] (mu-step).vary.mass: a range [low, high] needs low < high",
+        "mu would replace the 3 surfaces of mu-step",
+        "scenario[1] (brake).variants: must be an integer in [1, 1000], got 0",
+        "scenario[2] (chicane-60).set.encoder: unknown sensor 'laser'",
+        "scenario[2] (chicane-60).vary.duration: cannot vary (a batch shares it)",
+        "scenario[3] (nowhere).name: unknown scenario 'nowhere'",
+    ):
+        assert part in body, (part, msg)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("name = 'x'", "suite <string>: scenario: needs at least one [[scenario]] entry"),
+        ("name = 'x'\n[[scenario]]\nname = 'brake'\nset = { masss = 1.0 }", "set.masss: unknown"),
+        ("name = 'x'\n[[scenario]]\nname = 'brake'\nvary = { mass = 1200.0 }", "under set"),
+        ("name = 'x'\n[[scenario]]\nname = 'brake'\nset = { mass = -5.0 }", "mass must be"),
+        ("name = 'x'\n[[scenario]]\nfile = 'x.csv'", "must be a path ending in .npz"),
+        ("name = 'x'\n[[scenario]]\nname = 'brake'\nfile = 'a.npz'", "exactly one of name"),
+        ("name = 'x'\nnot toml [", "not valid TOML"),
+        (
+            "name = 'x'\n[[scenario]]\nname = 'brake'\n[[scenario]]\nname = 'brake'",
+            "label 'brake' is used by another entry",
+        ),
+    ],
+)
+def test_bad_suites_are_refused_with_one_line(text, message):
+    with pytest.raises(InputError, match=None) as exc:
+        loads(text)
+    assert message in str(exc.value)
+
+
+def test_unknown_suite_name_lists_the_shipped_ones():
+    with pytest.raises(InputError, match="neither a shipped suite"):
+        load("no-such-suite")
+
+
+# -- simulation ------------------------------------------------------------------------
+def test_batch_member_equals_the_serial_run(isolated_cache):
+    s = loads(SMALL.replace("[vary]", "[vary]\ntire_stiffness = { choice = [1.0, 0.9] }"))
+    trajs = s.trajectories(cache=False)
+    assert list(trajs) == s.labels
+    for c in s.cases:
+        ref = models.simulate(
+            c.scenario, seed=c.road_seed, tire=c.tire(), cache=False, **c.overrides
+        )
+        got = trajs[c.label]
+        for f in ("t", "phi", "omega", "fx", "fz", "drive_torque", "brake_torque", "vx"):
+            np.testing.assert_array_equal(getattr(got, f), getattr(ref, f), err_msg=f)
+        np.testing.assert_array_equal(got.inertia, ref.inertia)
+
+
+def test_cases_with_one_ground_truth_share_one_simulation(isolated_cache):
+    s = loads(
+        """
+name = "x"
+[vary]
+encoder = ["abs-48", "enc-2048"]
+model_radius = [0.98, 1.02]
+[[scenario]]
+name = "chicane-60"
+variants = 3
+set = { duration = 0.2 }
+"""
+    )
+    trajs = s.trajectories()
+    assert len({id(t) for t in trajs.values()}) == 1
+    assert len(list((isolated_cache / "trajectories").glob("*.npz"))) == 1
+    assert len({c.truth_key() for c in s}) == 1
+
+
+def test_external_trajectory_files(tmp_path, isolated_cache):
+    traj = models.simulate("chicane-60", duration=0.2)
+    traj.save(tmp_path / "mine.npz")
+    text = """
+name = "ext"
+[[scenario]]
+file = "mine.npz"
+variants = 2
+vary = { model_inertia = [0.9, 1.1] }
+"""
+    (tmp_path / "s.toml").write_text(text)
+    s = load(tmp_path / "s.toml")
+    assert s.labels == ["mine#0", "mine#1"]
+    got = s.trajectories()
+    np.testing.assert_array_equal(got["mine#1"].fx, traj.fx)
+    assert s.cases[0].truth_key().startswith("npz:")
+    # a file is not re-simulated: no simulation keys
+    (tmp_path / "t.toml").write_text(text.replace("model_inertia", "mass"))
+    with pytest.raises(InputError, match="a trajectory file is not re-simulated"):
+        load(tmp_path / "t.toml")
+    (tmp_path / "u.toml").write_text(text.replace("mine.npz", "gone.npz"))
+    with pytest.raises(InputError, match="does not exist"):
+        load(tmp_path / "u.toml")
+
+
+def test_to_frame_lists_every_case():
+    s = loads(SMALL)
+    f = s.to_frame()
+    assert list(f["label"]) == s.labels
+    assert {"mass", "encoder", "model_radius", "model_inertia", "seed"} <= set(f.columns)
+    assert suite.DEFAULT_TRAIN == "train" and suite.DEFAULT_TEST == "test"

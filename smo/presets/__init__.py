@@ -30,6 +30,10 @@ File format
     [notes]                          # optional, free: provenance (study, trial, objectives)
     why_zeta = "..."
 
+    [validated]                      # optional, written by `smo-tune tune`: where the
+    train_suite = "train"            #   gains were tuned and tested, with which figures
+    test_suite = "test"              #   (tuning.validate); a table like [notes]
+
 Gains by observer (units as in :mod:`smo.gains`):
 
 ========================  ================================================================
@@ -91,6 +95,7 @@ _TOP_KEYS = (
     "source",
     "gains",
     "notes",
+    "validated",
 )
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -131,6 +136,11 @@ class Preset:
         The free ``[notes]`` table (provenance).
     path : Path or None
         Where it was read from.
+    scheme : str
+    validated : dict
+        The ``[validated]`` table: the suites the gains were tuned and tested on and the
+        figures there (written by ``smo-tune tune``, :mod:`tuning.validate`); empty if
+        never validated.
     """
 
     name: str
@@ -143,6 +153,7 @@ class Preset:
     notes: dict[str, Any] = dataclasses.field(default_factory=dict)
     path: Path | None = None
     scheme: str = "euler"
+    validated: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
@@ -153,6 +164,7 @@ class Preset:
             self, "params", _check_gains(self.params, self.observer, self.rule, where)
         )
         object.__setattr__(self, "notes", dict(self.notes))
+        object.__setattr__(self, "validated", dict(self.validated))
 
     # -- resolution --------------------------------------------------------------------
     @property
@@ -375,8 +387,9 @@ def loads(
     for key in ("description", "source"):
         if not isinstance(data.get(key, ""), str):
             raise InputError(f"{where}: {key!r} must be a string, got {data[key]!r}")
-    if not isinstance(data.get("notes", {}), dict):
-        raise InputError(f"{where}: 'notes' must be a table ([notes])")
+    for key in ("notes", "validated"):
+        if not isinstance(data.get(key, {}), dict):
+            raise InputError(f"{where}: {key!r} must be a table ([{key}])")
     _check_header(data["name"], data["observer"], data.get("rule"), where)
     _check_init(data.get("init", "paper"), where)
     _check_scheme(data.get("scheme", "euler"), where)
@@ -391,6 +404,7 @@ def loads(
         notes=data.get("notes", {}),
         path=None if path is None else Path(path),
         scheme=data.get("scheme", "euler"),
+        validated=data.get("validated", {}),
     )
 
 
@@ -460,7 +474,8 @@ def _plain(v: Any, key: str) -> Any:
 def dumps(preset: Preset) -> str:
     """The preset as TOML text in the format :func:`loads` reads (round-trips exactly).
 
-    Written by ``tomli_w``: the header keys, then ``[gains]`` and ``[notes]``.
+    Written by ``tomli_w``: the header keys, then ``[gains]``, ``[notes]`` and
+    ``[validated]``.
     """
     doc: dict[str, Any] = {"name": preset.name, "observer": preset.observer}
     if preset.rule is not None:
@@ -474,6 +489,8 @@ def dumps(preset: Preset) -> str:
     doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}
     if preset.notes:
         doc["notes"] = {str(k): _plain(v, str(k)) for k, v in preset.notes.items()}
+    if preset.validated:
+        doc["validated"] = {str(k): _plain(v, str(k)) for k, v in preset.validated.items()}
     return tomli_w.dumps(doc, multiline_strings=True)
 
 

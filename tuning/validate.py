@@ -1,0 +1,226 @@
+r"""Where a tuned preset was validated: its figures on the training and the test suite.
+
+Every preset ``smo-tune tune`` exports is scored on the test suite the search never saw
+(DESIGN.md, "Scenario suites and generalisation"). This module turns the frames of an
+:class:`~tuning.objective.Evaluator` run (per-case columns ``{metric}@{case}``, the
+aggregates and the constraint columns ``c_*``) into:
+
+- :func:`summarise`: per setting, the worst-case and median ``t_settle``,
+  ``chattering`` and ``nrmse_force`` over the cases (worst wheel of each case), the
+  counts of diverged lanes and unsettled cases, and whether the constraints hold under
+  the study's aggregate;
+- :func:`verdict`: ``"generalises"`` or ``"does not generalise: ..."`` naming the broken
+  constraint and the case where it breaks;
+- :func:`condition_24`: the margin of SOSMO's condition (24), :math:`\beta > \max|\Phi|`
+  (:func:`smo.conditions.bounds`), over the cases of a suite with each case's observer
+  model:
+
+  .. math:: m = \min_{c,w} \beta_w / \max_t |\Phi_{cw}(t)|
+
+  (> 1: the condition holds on every wheel of every case);
+- :func:`validated_table`: the ``[validated]`` table of the preset's TOML
+  (``smo.presets.Preset.validated``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .aggregate import BIG, allowed_unsettled
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from models.trajectory import Trajectory
+
+#: figures reported per suite: (metric column, unit suffix of the table keys)
+FIGURES: tuple[tuple[str, str], ...] = (
+    ("t_settle", "s"),
+    ("chattering", "N"),
+    ("nrmse_force", "pct"),
+)
+GENERALISES = "generalises"
+NOT_GENERALISES = "does not generalise"
+
+
+def case_matrix(frame: pd.DataFrame, labels: Sequence[str], metric: str) -> np.ndarray:
+    """``frame[f"{metric}@{case}"]`` for every case, shape ``(B, C)``."""
+    return np.stack([frame[f"{metric}@{c}"].to_numpy(float) for c in labels], axis=1)
+
+
+def summarise(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
+    """Worst-case and median figures over the cases, one row per row of ``frame``.
+
+    Parameters
+    ----------
+    frame : an Evaluator frame over the cases ``labels`` (columns ``t_settle@C``,
+        ``chattering@C``, ``nrmse_force@C``, ``diverged@C``, ``settled@C``, the
+        constraint columns ``c_*``).
+    labels : the case labels.
+
+    Returns
+    -------
+    DataFrame with ``{m}_max``, ``{m}_median`` for ``m`` in ``t_settle, chattering,
+    nrmse_force``, ``worst_{m}`` (the case of the max), ``n_diverged_cases``,
+    ``n_unsettled_cases``, ``feasible`` (every ``c_*`` <= 0) and ``cases`` (C).
+    """
+    import pandas as pd
+
+    from .objective import feasible
+
+    out: dict[str, Any] = {}
+    for m, _ in FIGURES:
+        x = case_matrix(frame, labels, m)
+        x = np.where(np.isfinite(x), x, BIG)
+        out[f"{m}_max"] = x.max(axis=1)
+        out[f"{m}_median"] = np.median(x, axis=1)
+        out[f"worst_{m}"] = [labels[i] for i in np.argmax(x, axis=1)]
+    div = case_matrix(frame, labels, "diverged") > 0
+    settled = case_matrix(frame, labels, "settled") > 0
+    out["n_diverged_cases"] = div.sum(axis=1)
+    out["n_unsettled_cases"] = (~settled).sum(axis=1)
+    out["diverged_cases"] = [_names(labels, r) for r in div]
+    out["unsettled_cases"] = [_names(labels, r) for r in ~settled]
+    out["feasible"] = feasible(frame)
+    out["cases"] = len(labels)
+    return pd.DataFrame(out, index=frame.index)
+
+
+def verdict(row: Mapping[str, Any], nrmse_limit: float, aggregate: str = "max") -> str:
+    """``"generalises"``, or ``"does not generalise: "`` and what breaks where, for a
+    :func:`summarise` row of the test suite."""
+    if bool(row["feasible"]):
+        return GENERALISES
+    why = []
+    if row["n_diverged_cases"]:
+        why.append(f"diverges on {_first(row['diverged_cases'])}")
+    allowed = allowed_unsettled(int(row["cases"]), aggregate)
+    if row["n_unsettled_cases"] > allowed:
+        why.append(
+            f"does not settle on {row['n_unsettled_cases']} of {row['cases']} cases "
+            f"({_first(row['unsettled_cases'])})"
+        )
+    if float(row["nrmse_force_max"]) > nrmse_limit:
+        nr = float(row["nrmse_force_max"])
+        shown = f"{nr:.1f} %" if nr < BIG else "undefined"
+        why.append(f"nrmse_force {shown} > {nrmse_limit:g} % on {row['worst_nrmse_force']}")
+    return f"{NOT_GENERALISES}: {'; '.join(why) or 'a constraint breaks'}"
+
+
+def condition_24(
+    beta: Any,
+    trajectories: Mapping[str, Trajectory],
+    mismatches: Mapping[str, Mapping[str, float]] | None = None,
+) -> dict[str, Any]:
+    """Margin of SOSMO's condition (24) over the cases (module docstring).
+
+    Parameters
+    ----------
+    beta : float or array_like, shape (4,) -- [rad/s^2], per wheel FL, FR, RL, RR.
+    trajectories : ``{case: Trajectory}`` (ground truth).
+    mismatches : ``{case: {"radius": k_r, "inertia": k_J}}``, the observer's model.
+
+    Returns
+    -------
+    dict: ``beta`` (the smallest), ``phi_max`` [rad/s^2] and ``case`` of the binding
+    wheel, ``margin`` (min of beta / max|Phi|) and ``holds`` (margin > 1).
+    """
+    from smo.conditions import bounds
+
+    b = np.broadcast_to(np.asarray(beta, dtype=float), (4,))
+    best: tuple[float, str, float, float] | None = None
+    for label, traj in trajectories.items():
+        mm = (mismatches or {}).get(label, {})
+        r = traj.radius * float(mm.get("radius", 1.0))
+        J = traj.inertia * float(mm.get("inertia", 1.0))
+        phi = bounds(traj, r=r, J=J).phi_max
+        ratio = b / phi
+        w = int(np.argmin(ratio))
+        if best is None or ratio[w] < best[0]:
+            best = (float(ratio[w]), label, float(phi[w]), float(b[w]))
+    assert best is not None
+    margin, case, phi_w, beta_w = best
+    return {
+        "beta": beta_w,
+        "phi_max": phi_w,
+        "case": case,
+        "margin": margin,
+        "holds": bool(margin > 1.0),
+    }
+
+
+def suite_figures(row: Mapping[str, Any]) -> dict[str, Any]:
+    """The figures of one :func:`summarise` row as a ``[validated.train|test]`` table."""
+    out: dict[str, Any] = {}
+    for m, unit in FIGURES:
+        for stat in ("max", "median"):
+            out[f"{m}_{stat}_{unit}"] = _round(row[f"{m}_{stat}"])
+        out[f"worst_{m}"] = str(row[f"worst_{m}"])
+    out["n_diverged_cases"] = int(row["n_diverged_cases"])
+    out["n_unsettled_cases"] = int(row["n_unsettled_cases"])
+    out["cases"] = int(row["cases"])
+    out["feasible"] = bool(row["feasible"])
+    return out
+
+
+def validated_table(
+    train: Mapping[str, Any],
+    test: Mapping[str, Any],
+    *,
+    train_suite: Any,
+    test_suite: Any,
+    aggregate: str,
+    nrmse_limit: float,
+    init: str,
+    condition: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """The ``[validated]`` table of a preset.
+
+    Parameters
+    ----------
+    train, test : :func:`summarise` rows of the preset on each suite.
+    train_suite, test_suite : :class:`~tuning.suite.Suite` (name, identity).
+    aggregate, nrmse_limit, init : the study's.
+    condition : ``{"train": condition_24(...), "test": ...}`` for SOSMO; None: n/a.
+    """
+    v = verdict(test, nrmse_limit, aggregate)
+    table: dict[str, Any] = {
+        "train_suite": train_suite.name,
+        "test_suite": test_suite.name,
+        "train_suite_id": train_suite.identity(),
+        "test_suite_id": test_suite.identity(),
+        "aggregate": aggregate,
+        "nrmse_limit_pct": float(nrmse_limit),
+        "init": init,
+        "generalises": v == GENERALISES,
+        "verdict": v,
+        "train": suite_figures(train),
+        "test": suite_figures(test),
+    }
+    if condition:
+        table["condition_24"] = {
+            k: {kk: _round(vv) if isinstance(vv, float) else vv for kk, vv in c.items()}
+            for k, c in condition.items()
+        }
+    else:
+        table["condition_24"] = "n/a (SOSMO only: beta > max|Phi|)"
+    return table
+
+
+def _names(labels: Sequence[str], mask: np.ndarray) -> list[str]:
+    return [labels[i] for i in np.flatnonzero(mask)]
+
+
+def _first(names: Sequence[str]) -> str:
+    names = list(names)
+    if len(names) <= 2:
+        return ", ".join(names)
+    return f"{names[0]}, {names[1]} and {len(names) - 2} more"
+
+
+def _round(v: Any) -> float:
+    v = float(v)
+    return float(f"{v:.6g}") if np.isfinite(v) else v

@@ -187,3 +187,90 @@ def _hv_label(hv: Mapping[str, Any] | None, key: str) -> str:
     if not hv or hv.get(key) is None:
         return ""
     return f", HV {hv[key]:.3f}"
+
+
+#: the panels of :func:`generalisation_figure`: (metric, axis label)
+GAP_PANELS: tuple[tuple[str, str], ...] = (
+    ("t_settle", "t_settle [s]"),
+    ("chattering", "chattering [N]"),
+    ("nrmse_force", "nrmse_force [%]"),
+)
+
+
+def generalisation_figure(
+    gap: pd.DataFrame,
+    *,
+    picks: Mapping[str, int] | None = None,
+    nrmse_limit: float | None = None,
+    title: str = "",
+    ratio: float = 1.5,
+) -> Figure:
+    """Train against test for every point of the Pareto front: the generalisation gap.
+
+    One panel per metric of :data:`GAP_PANELS`, each point a front setting at
+    ``(train, test)``; the diagonal is "as on the training suite", the dashed line
+    ``test = ratio * train`` (``t_settle`` only) the 1.5x target. Points whose test
+    figures break a constraint are drawn hollow in red.
+
+    Parameters
+    ----------
+    gap : DataFrame -- one row per front point, columns ``{m}_train``, ``{m}_test`` and
+        ``feasible_test`` (:func:`tuning.tune.generalisation_frame`).
+    picks : ``{"fastest"|"smoothest"|"knee": row of gap}``, optional, labelled.
+    nrmse_limit : the constraint [%], drawn on the NRMSE panel.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13.5, 4.6), layout="constrained")
+    axes = fig.subplots(1, len(GAP_PANELS))
+    ok = gap["feasible_test"].to_numpy(bool) if len(gap) else np.zeros(0, bool)
+    for ax, (m, label) in zip(axes, GAP_PANELS):
+        x = np.minimum(gap[f"{m}_train"].to_numpy(float), BIG)
+        y = np.minimum(gap[f"{m}_test"].to_numpy(float), BIG)
+        ax.scatter(x[ok], y[ok], s=22, c="C0", label=f"generalises ({ok.sum()})")
+        ax.scatter(
+            x[~ok],
+            y[~ok],
+            s=26,
+            facecolors="none",
+            edgecolors="C3",
+            label=f"breaks a constraint on test ({(~ok).sum()})",
+        )
+        finite = np.r_[x, y][np.r_[x, y] < BIG]
+        hi = float(finite.max()) * 1.08 if finite.size else 1.0
+        lo = 0.0
+        ax.plot([lo, hi], [lo, hi], color="0.4", lw=0.8, label="test = train")
+        if m == "t_settle":
+            ax.plot(
+                [lo, hi],
+                [lo, ratio * hi],
+                "--",
+                color="0.4",
+                lw=0.8,
+                label=f"test = {ratio:g} x train",
+            )
+        if m == "nrmse_force" and nrmse_limit is not None:
+            ax.axhline(nrmse_limit, color="C3", lw=0.8, ls=":", label=f"limit {nrmse_limit:g} %")
+            ax.axvline(nrmse_limit, color="C3", lw=0.8, ls=":")
+        for kind, i in (picks or {}).items():
+            if 0 <= i < len(gap) and x[i] < BIG and y[i] < BIG:
+                ax.annotate(
+                    kind, (x[i], y[i]), textcoords="offset points", xytext=(5, 4), fontsize=8
+                )
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, max(hi, ratio * hi if m == "t_settle" else hi))
+        ax.set_xlabel(f"{label}, training suite")
+        ax.set_ylabel(f"{label}, test suite")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(title or "Generalisation: every front point on the training and the test suite")
+    return fig
+
+
+def plot_generalisation(gap: pd.DataFrame, path: str | Path, **kwargs: Any) -> Path:
+    """:func:`generalisation_figure` written atomically to ``path`` (PNG, 130 dpi)."""
+    fig = generalisation_figure(gap, **kwargs)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130)
+    return path

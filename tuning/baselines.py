@@ -1,0 +1,155 @@
+r"""Honest baselines: the search and the random sweep, each over several seeds.
+
+One search against one sweep is a coin toss (issue 10 measured 1.207 against 1.206). So
+``smo-tune tune`` runs the search and the same-budget random sweep with ``n >= 3`` seeds
+each (:func:`replicate_seeds`) and compares the hypervolumes
+(:func:`tuning.pareto.hypervolume_2d`) of all ``2n`` fronts in **one** normalised
+objective space, the ideal and nadir points taken over the union of every front:
+
+.. math::
+
+    \bar H_s = \frac1n \sum_k H(\mathcal F^{search}_k), \qquad
+    [\min_k H(\mathcal F^{sweep}_k),\ \max_k H(\mathcal F^{sweep}_k)]
+
+The verdict (:func:`hypervolume_seeds`) is ``"beats"`` only when the search's mean lies
+above the sweep's whole spread (its min..max over the seeds), ``"loses"`` when it lies
+below it, and ``"ties"`` otherwise.
+
+Seeds: ``seed, seed + 1, ..., seed + n - 1`` for both the search (the first is the study
+whose presets are exported; the others are studies of their own, ``<study>-seed<k>``)
+and the sweep. A worker started without ``--seed`` draws its sampler seed from
+``os.urandom`` (:func:`fresh_seed`), so two workers never ask the same points; each
+trial records the seed of the worker that asked it (user attr ``sampler_seed``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from models.errors import InputError
+
+from .pareto import HV_REFERENCE, front, hypervolume_2d
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+#: default number of seeds of the search and of the sweep
+DEFAULT_SEEDS = 3
+VERDICTS = ("beats", "ties", "loses")
+
+
+def fresh_seed() -> int:
+    """A sampler seed from ``os.urandom``: 31 bits, distinct for every worker."""
+    return int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF
+
+
+def replicate_seeds(seed: int, n: int = DEFAULT_SEEDS) -> list[int]:
+    """``[seed, seed + 1, ..., seed + n - 1]`` (``n >= 1``)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"--seeds must be an integer >= 1, got {n!r}")
+    return [int(seed) + k for k in range(n)]
+
+
+def hypervolume_seeds(
+    searches: Sequence[pd.DataFrame],
+    sweeps: Sequence[pd.DataFrame],
+    objectives: Sequence[str],
+    *,
+    seeds: Sequence[int] | None = None,
+) -> dict[str, Any]:
+    """Hypervolumes of several search runs and several sweeps, in one normalisation.
+
+    Parameters
+    ----------
+    searches, sweeps : completed trials / sweep rows (objectives and ``feasible`` or the
+        ``c_*`` columns), one frame per seed.
+    objectives : the two objective columns (minimised).
+    seeds : the seeds, for the record.
+
+    Returns
+    -------
+    dict: ``hv_search``, ``hv_sweep`` (lists, one per seed), ``search`` and ``sweep``
+    (``{"mean", "std", "min", "max"}``), ``verdict`` (:data:`VERDICTS`), ``ideal``,
+    ``nadir`` (raw objective units), ``reference``, ``seeds``, ``n_front_search``,
+    ``n_front_sweep`` (lists) and ``hv_max`` (the largest possible value, 1.1^2).
+    """
+    objectives = list(objectives)
+    fa = [front(f, objectives)[objectives].to_numpy(float) for f in searches]
+    fb = [front(f, objectives)[objectives].to_numpy(float) for f in sweeps]
+    pts = [f for f in fa + fb if f.size]
+    out: dict[str, Any] = {
+        "objectives": objectives,
+        "reference": [HV_REFERENCE] * len(objectives),
+        "hv_max": HV_REFERENCE ** len(objectives),
+        "seeds": list(seeds) if seeds is not None else None,
+        "n_front_search": [len(f) for f in fa],
+        "n_front_sweep": [len(f) for f in fb],
+    }
+    if not pts:
+        ideal = nadir = None
+        hs, hb = [0.0] * len(fa), [0.0] * len(fb)
+    else:
+        both = np.vstack(pts)
+        ideal, nadir = both.min(axis=0), both.max(axis=0)
+        span = np.where(nadir > ideal, nadir - ideal, 1.0)
+
+        def hv(F: np.ndarray) -> float:
+            return hypervolume_2d((F - ideal) / span, out["reference"]) if F.size else 0.0
+
+        hs, hb = [hv(f) for f in fa], [hv(f) for f in fb]
+        ideal, nadir = ideal.tolist(), nadir.tolist()
+    out.update(
+        ideal=ideal,
+        nadir=nadir,
+        hv_search=hs,
+        hv_sweep=hb,
+        search=_stats(hs),
+        sweep=_stats(hb),
+    )
+    out["verdict"] = verdict(out["search"]["mean"], out["sweep"])
+    return out
+
+
+def verdict(search_mean: float, sweep: dict[str, float]) -> str:
+    """``"beats"`` if ``search_mean`` is above the sweep's max, ``"loses"`` if below its
+    min, else ``"ties"``."""
+    if search_mean > sweep["max"]:
+        return "beats"
+    if search_mean < sweep["min"]:
+        return "loses"
+    return "ties"
+
+
+def describe(record: dict[str, Any]) -> str:
+    """One line for the tune output, e.g. ``hypervolume over 3 seeds: search 1.031 +-
+    0.012 (1.02..1.04), random sweep 0.987 +- 0.020 (0.96..1.01): the search beats the
+    sweep (its mean is above the sweep's spread)``."""
+    s, b = record["search"], record["sweep"]
+    n = len(record["hv_search"])
+    why = {
+        "beats": "its mean is above the sweep's spread",
+        "ties": "its mean is inside the sweep's spread",
+        "loses": "its mean is below the sweep's spread",
+    }[record["verdict"]]
+    return (
+        f"hypervolume over {n} seeds (max {record['hv_max']:.2f}): search "
+        f"{s['mean']:.4f} +- {s['std']:.4f} ({s['min']:.4f}..{s['max']:.4f}), same-budget "
+        f"random sweep {b['mean']:.4f} +- {b['std']:.4f} ({b['min']:.4f}..{b['max']:.4f}): "
+        f"the search {record['verdict']} the sweep ({why})"
+    )
+
+
+def _stats(v: Sequence[float]) -> dict[str, float]:
+    a = np.asarray(v, dtype=float)
+    if a.size == 0:
+        return {"mean": 0.0, "std": 0.0, "min": 0.0, "max": 0.0}
+    return {
+        "mean": float(a.mean()),
+        "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+        "min": float(a.min()),
+        "max": float(a.max()),
+    }

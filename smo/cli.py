@@ -1,9 +1,10 @@
 """Subcommands of this part (registered into ``smo-tune`` by ``tuning.cli``).
 
 ``smo-tune presets list`` / ``presets show NAME``: the registry of gain presets.
-``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] --out DIR``: run
-presets on a trajectory, print their metrics, write ``metrics.csv`` and the paper-style
-plots. matplotlib is imported only when plotting.
+``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] [--scheme S] --out DIR``:
+run presets on a trajectory (each under its own scheme, or all under ``--scheme``), print
+their metrics, write ``metrics.csv`` and the paper-style plots. matplotlib is imported
+only when plotting.
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, presets
-from .gains import FOSMOGains
-from .observe import INITS
-from .runs import load_presets, run_presets
+from .gains import FOSMOGains, KalmanGains, SOSMOGains
+from .observe import INITS, observe
+from .runs import load_presets, preset_scheme, run_presets
 
 log = logging.getLogger("smo-tune")
 
@@ -91,8 +92,9 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         parents=[common],
         help="run observer presets on a trajectory: metrics table, CSV and plots",
         description=(
-            "Run one or more presets on a trajectory, each under its own scheme (presets of "
-            "one observer, initial state and scheme share one batched run), print per-wheel "
+            "Run one or more presets on a trajectory, each under its own scheme or all under "
+            "--scheme (presets of one observer, initial state and scheme share one batched "
+            "run), print per-wheel "
             "metrics, write DIR/metrics.csv "
             "and, per preset, DIR/<preset>-omega.png and DIR/<preset>-fx.png (real vs "
             "estimated, as the paper's Figs. 6-13)."
@@ -118,6 +120,12 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         help="initial state for every preset (smo.INITS: paper, finite-difference, "
         "ls-slope, truth; ls-slope is the start for comparing observers); default: each "
         "preset's own",
+    )
+    o.add_argument(
+        "--scheme",
+        metavar="euler|implicit",
+        help="discretisation for every preset (smo.observe scheme: euler, implicit); "
+        "default: each preset's own (paper-*-implicit are implicit)",
     )
     o.add_argument(
         "--zoom",
@@ -172,6 +180,7 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         from . import kalman
 
         dt = traj.dt if traj is not None else 1e-3
+        assert isinstance(gains, KalmanGains)
         p = kalman.prescale(gains, U, dt, 1)
         for i, lab in enumerate(("l1 [-]", "l2 [1/s]", "l3 [N/rad]")):
             rows.append((f"{lab} (dt {dt:g} s)", *(f"{v:.4g}" for v in p.L[i, :, 0])))
@@ -181,6 +190,7 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         if isinstance(gains, FOSMOGains):
             check = conditions.check_fosmo(gains, b)
         else:
+            assert isinstance(gains, SOSMOGains)
             check = conditions.check_sosmo(gains, b)
         print()
         print("# convergence conditions (smo.conditions) on this trajectory:")
@@ -196,7 +206,42 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
             for r in check.itertuples()
         ]
         _print_table(("eq.", "wheel", "condition", "lhs", "rhs", "holds"), crow, prefix="# ")
+        print()
+        for line in _condition_lines(preset, gains, b, traj):
+            print(f"# {line}")
     return 0
+
+
+def _condition_lines(
+    preset: presets.Preset, gains: Any, b: conditions.Bounds, traj: Trajectory
+) -> list[str]:
+    """SOSMO: condition (24) on this trajectory, with the force beta covers; FOSMO:
+    condition (13) along a run of the preset from its own start (``smo.observe``)."""
+    if isinstance(gains, FOSMOGains):
+        res = observe(traj, gains, init=preset.init, scheme=preset.scheme, record=[0])
+        l1 = gains.broadcast(1)["lambda1"][0]
+        run = conditions.check_13_along_run(l1, res.history["omega_hat"][:, 0], traj)
+        out = [f"condition (13) lambda1 > |x2_tilde(t)| along a run from init {preset.init!r}:"]
+        for r in run.itertuples():
+            when = (
+                f"; fails first at {r.t_first_violation:.4g} s, last at {r.t_last_violation:.4g} s"
+                if r.t_first_violation == r.t_first_violation  # not NaN
+                else ""
+            )
+            out.append(
+                f"  {r.wheel}: held on {100 * r.share_held:.4g} % of samples, max|x2_tilde| "
+                f"{r.rhs:.4g} rad/s vs lambda1 {r.lhs:.4g}{when}"
+            )
+        return out
+    m = conditions.beta_margin(gains, b)
+    k = int(m["phi_max"].to_numpy().argmax())
+    return [
+        f"condition (24) beta > max|Phi| on this trajectory: beta = {m['beta'].iloc[k]:.4g} "
+        f"rad/s^2 vs max|Phi| = {m['phi_max'].iloc[k]:.4g} rad/s^2 ({m['wheel'].iloc[k]}), "
+        f"holds on {int(m['holds'].sum())}/4 wheels",
+        f"  beta covers |Fx| <= beta/|U| = {m['fx_covered_N'].min():.4g} N; this run's "
+        f"max|Fx| = {m['fx_max_N'].max():.4g} N",
+    ]
 
 
 # -- observe ---------------------------------------------------------------------------
@@ -221,9 +266,13 @@ def cmd_observe(args: argparse.Namespace) -> int:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
     loaded = load_presets(args.preset)
+    for preset in loaded:  # refused before anything is created
+        preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
     out = _check_out_dir(args.out)
-    metrics, hist = run_presets(traj, loaded, encoder=enc, init=args.init, record=True)
+    metrics, hist = run_presets(
+        traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
+    )
     metrics = metrics.drop(columns=["setting"])
 
     table = metrics[list(TABLE_COLUMNS)]
@@ -236,6 +285,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
         scen = scen.get("name") if isinstance(scen, dict) else scen
         scen = scen if isinstance(scen, str) and scen else Path(args.trajectory).stem
         sensor = f", encoder {args.encoder}" if args.encoder else ""
+        sensor += f", scheme {args.scheme}" if args.scheme else ""
         for name, h in hist.items():
             written += plot_result(
                 traj.t,

@@ -7,14 +7,9 @@ import pandas as pd
 import pytest
 
 from models.errors import InputError
-from tuning.baselines import (
-    describe,
-    fresh_seed,
-    hypervolume_seeds,
-    replicate_seeds,
-    verdict,
-)
+from tuning.baselines import describe, hypervolume_seeds, replicate_seeds, verdict
 from tuning.pareto import hypervolume_2d
+from tuning.samplers import fresh_seed
 
 OBJ = ["f1", "f2"]
 

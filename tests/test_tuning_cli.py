@@ -22,6 +22,17 @@ def scen(tmp_path_factory):
     return ",".join(paths)
 
 
+@pytest.fixture(scope="module")
+def tsuite(scen, tmp_path_factory):
+    """A test suite over the same synthetic runs through other sensors (no simulation)."""
+    d = tmp_path_factory.mktemp("tsuite")
+    lines = ['name = "syn-test"', "nominal_first = false", 'encoder = "abs-96"']
+    for path in scen.split(","):
+        lines += ["[[scenario]]", f"file = {path!r}"]
+    (d / "test.toml").write_text("\n".join(lines) + "\n")
+    return str(d / "test.toml")
+
+
 @pytest.fixture(autouse=True)
 def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
@@ -115,7 +126,7 @@ def test_sweep_bad_init_exit_2(tmp_path, capsys, scen):
     assert not (tmp_path / "o" / "sweep.csv").exists()
 
 
-def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
+def test_tune_end_to_end_outputs(tmp_path, scen, tsuite, capsys):
     out = tmp_path / "o"
     args = [
         "tune",
@@ -124,6 +135,8 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
         "sosmo",
         "--scenarios",
         scen,
+        "--test-suite",
+        tsuite,
         "--trials",
         "60",
         "--batch",
@@ -141,6 +154,8 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
         "hypervolume.json",
         "pareto.png",
         "journal.log",
+        "generalisation.csv",
+        "generalisation.png",
     ):
         assert (out / name).is_file(), name
     trials = pd.read_csv(out / "trials.csv")
@@ -149,6 +164,7 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
     assert len(base) == 60  # same budget
     hv = json.loads((out / "hypervolume.json").read_text())
     assert hv["reference"] == [1.1, 1.1] and hv["budget"] == 60
+    assert len(hv["hv_search"]) == 3 and len(hv["hv_sweep"]) == 3  # three seeds each
     front = pd.read_csv(out / "pareto.csv")
     from smo import presets
 
@@ -156,6 +172,8 @@ def test_tune_end_to_end_outputs(tmp_path, scen, capsys):
         path = out / "presets" / f"e2e-{kind}.toml"
         p = presets.load(path)
         assert p.observer == "sosmo" and p.notes["study"] == "e2e"
+        assert p.validated["test_suite"] == "syn-test"
+        assert p.validated["train_suite"].startswith("scenarios ")
         row = front[front["number"] == p.notes["trial"]].iloc[0]
         assert p.params == {"alpha": row["alpha"], "beta": row["beta"], "tau": row["tau"]}
     # the exported preset runs through `smo-tune observe --preset PATH`
@@ -298,6 +316,8 @@ def test_kalman_tune_end_to_end(tmp_path, scen, capsys):
         "10",
         "--study-name",
         "kf",
+        "--test-suite",
+        "none",
         "--out",
         str(out),
     ]
@@ -364,7 +384,7 @@ def test_implicit_tune_records_the_scheme_and_refuses_euler(tmp_path, scen, caps
     out = tmp_path / "o"
     args = ["tune", "-q", "--observer", "sosmo", "--scenarios", scen, "--trials", "20",
             "--batch", "10", "--scheme", "implicit", "--study-name", "imp",
-            "--no-baseline", "--out", str(out)]  # fmt: skip
+            "--no-baseline", "--test-suite", "none", "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     trials = pd.read_csv(out / "trials.csv")
     assert trials["user_attrs_preset"].iloc[:2].tolist() == [

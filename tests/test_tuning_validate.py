@@ -113,13 +113,6 @@ def test_verdict_names_what_breaks_and_where():
 
 
 def test_validated_table_round_trips_through_a_preset(tmp_path):
-    class S:
-        def __init__(self, name):
-            self.name = name
-
-        def identity(self):
-            return f"suite:{self.name}:0123"
-
     f, labels = _frame(
         [0.2, 0.9, 0.4], [5.0, 3.0, 9.0], [4.0, 12.0, 8.0], [0, 0, 0], [1, 1, 1], [-8.0, 0.0, 0.0]
     )
@@ -130,8 +123,8 @@ def test_validated_table_round_trips_through_a_preset(tmp_path):
     table = validated_table(
         row,
         row,
-        train_suite=S("train"),
-        test_suite=S("test"),
+        train_suite=("train", "suite:train:0123"),
+        test_suite=("test", "suite:test:0123"),
         aggregate="max",
         nrmse_limit=20.0,
         init="ls-slope",
@@ -144,8 +137,8 @@ def test_validated_table_round_trips_through_a_preset(tmp_path):
     no = validated_table(
         row,
         row,
-        train_suite=S("a"),
-        test_suite=S("b"),
+        train_suite=("a", "a"),
+        test_suite=("b", "b"),
         aggregate="max",
         nrmse_limit=20.0,
         init="ls-slope",

@@ -2,7 +2,7 @@ r"""How per-lane figures become one number per setting: the worst case, or a qua
 
 A suite gives each setting ``C`` cases (scenarios x variants) of four wheels. Every
 aggregate first takes the worst wheel of each case (a case is one trajectory the user
-drives), then reduces over the cases (:data:`AGGREGATES`):
+drives), then reduces over the cases (:data:`QUANTILES`):
 
 ``max`` (default)
     the worst case: the figure every trajectory of the suite meets;
@@ -33,16 +33,16 @@ import numpy as np
 from models.errors import InputError
 
 #: aggregate name -> quantile over the cases (``1.0``: the max)
-AGGREGATES: dict[str, float] = {"max": 1.0, "q90": 0.9, "q75": 0.75, "median": 0.5}
+QUANTILES: dict[str, float] = {"max": 1.0, "q90": 0.9, "q75": 0.75, "median": 0.5}
 DEFAULT_AGGREGATE = "max"
 #: Stand-in for an undefined value (as :data:`tuning.objective.BIG`).
 BIG = 1.0e6
 
 
 def check_aggregate(name: object, owner: str = "--aggregate") -> str:
-    """``name`` if it is one of :data:`AGGREGATES`, else one :class:`InputError` line."""
-    if name not in AGGREGATES:
-        raise InputError(f"{owner} must be one of {', '.join(AGGREGATES)}; got {name!r}")
+    """``name`` if it is one of :data:`QUANTILES`, else one :class:`InputError` line."""
+    if name not in QUANTILES:
+        raise InputError(f"{owner} must be one of {', '.join(QUANTILES)}; got {name!r}")
     return str(name)
 
 
@@ -69,13 +69,13 @@ def combine(x: np.ndarray, how: str = DEFAULT_AGGREGATE) -> np.ndarray:
     Parameters
     ----------
     x : ndarray, shape ``(B, C, 4)`` -- settings x cases x wheels.
-    how : a name of :data:`AGGREGATES`.
+    how : a name of :data:`QUANTILES`.
 
     Returns
     -------
     ndarray, shape ``(B,)``
     """
-    q = AGGREGATES[check_aggregate(how)]
+    q = QUANTILES[check_aggregate(how)]
     per_case = worst_wheel(np.asarray(x, dtype=float))  # (B, C)
     if q >= 1.0:
         return per_case.max(axis=1)
@@ -84,7 +84,7 @@ def combine(x: np.ndarray, how: str = DEFAULT_AGGREGATE) -> np.ndarray:
 
 def allowed_unsettled(n_cases: int, how: str = DEFAULT_AGGREGATE) -> int:
     """Cases that may hold an unsettled lane under ``how``: ``floor((1 - q) C)``."""
-    q = AGGREGATES[check_aggregate(how)]
+    q = QUANTILES[check_aggregate(how)]
     return int(math.floor((1.0 - q) * n_cases + 1e-9))
 
 

@@ -18,21 +18,27 @@ below it, and ``"ties"`` otherwise.
 Seeds: ``seed, seed + 1, ..., seed + n - 1`` for both the search (the first is the study
 whose presets are exported; the others are studies of their own, ``<study>-seed<k>``)
 and the sweep. A worker started without ``--seed`` draws its sampler seed from
-``os.urandom`` (:func:`fresh_seed`), so two workers never ask the same points; each
+``os.urandom`` (:func:`tuning.samplers.fresh_seed`), so two workers never ask the same points; each
 trial records the seed of the worker that asked it (user attr ``sampler_seed``).
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from models.errors import InputError
+from models.trajectory import Trajectory
 
+from .objective import OBJECTIVES
 from .pareto import HV_REFERENCE, front, hypervolume_2d
+from .search import StudyResult, run_study
+from .study import StudyConfig
+from .sweep import random_settings, run_sweep
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -40,11 +46,6 @@ if TYPE_CHECKING:
 #: default number of seeds of the search and of the sweep
 DEFAULT_SEEDS = 3
 VERDICTS = ("beats", "ties", "loses")
-
-
-def fresh_seed() -> int:
-    """A sampler seed from ``os.urandom``: 31 bits, distinct for every worker."""
-    return int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF
 
 
 def replicate_seeds(seed: int, n: int = DEFAULT_SEEDS) -> list[int]:
@@ -153,3 +154,97 @@ def _stats(v: Sequence[float]) -> dict[str, float]:
         "min": float(a.min()),
         "max": float(a.max()),
     }
+
+
+NOTE = (
+    "objectives min-max normalised over the union of every front (all seeds of the search "
+    "and of the sweep); reference point (1.1, 1.1); see tuning.baselines"
+)
+
+
+@dataclasses.dataclass
+class Baselines:
+    """The replicate searches and the sweeps of :func:`run_baselines`.
+
+    Attributes
+    ----------
+    seeds : list of int -- seed ``k`` drove search ``k`` and sweep ``k``.
+    searches : list of DataFrame -- completed trials of each search (the first is the
+        study whose presets are exported).
+    sweeps : list of DataFrame -- each sweep's rows (:func:`tuning.sweep.run_sweep`).
+    record : dict -- :func:`hypervolume_seeds` plus ``budget`` and ``note``
+        (``hypervolume.json``).
+    """
+
+    seeds: list[int]
+    searches: list[pd.DataFrame]
+    sweeps: list[pd.DataFrame]
+    record: dict[str, Any]
+
+
+def sweep(
+    config: StudyConfig,
+    budget: int,
+    trajectories: Mapping[str, Trajectory],
+    seed: int,
+    *,
+    progress: bool = False,
+) -> pd.DataFrame:
+    """A same-budget random sweep: ``max(1, budget)`` log-uniform settings of
+    ``config.space`` drawn with ``seed``, evaluated like the trials (same suite sensors
+    and models, aggregate, limit, settling rule and init)."""
+    suite = config.suite
+    return run_sweep(
+        config.space,
+        random_settings(config.space, max(1, int(budget)), seed),
+        trajectories,
+        nrmse_limit=config.nrmse_limit,
+        progress=progress,
+        require_convergence=config.require_convergence,
+        init=config.init,
+        encoders=suite.encoders() if suite is not None else None,
+        mismatches=suite.mismatches() if suite is not None else None,
+        aggregate=config.aggregate,
+    ).frame
+
+
+def replicate_name(study_name: str, seed: int) -> str:
+    """``<study>-seed<seed>``: the study of a replicate of the search."""
+    return f"{study_name}-seed{seed}"
+
+
+def run_baselines(
+    config: StudyConfig,
+    result: StudyResult,
+    n_trials: int,
+    trajectories: Mapping[str, Trajectory],
+    *,
+    seeds: int = DEFAULT_SEEDS,
+    default_storage: Path | None = None,
+    progress: bool = False,
+) -> Baselines:
+    """The search with ``seeds`` seeds and the random sweep with as many, on one budget.
+
+    ``result`` is the search with ``config.seed`` (already run); the others run as
+    studies ``<study>-seed<s>`` in the same storage (so a rerun resumes them), each to
+    ``n_trials`` completed trials with the same paper presets enqueued. Sweep ``k`` has
+    as many settings as search 0 has completed trials.
+    """
+    seed_list = replicate_seeds(int(config.seed), seeds)
+    searches = [result.trials()]
+    for s in seed_list[1:]:
+        rep = dataclasses.replace(config, seed=s, study_name=replicate_name(config.study_name, s))
+        r = run_study(
+            rep,
+            n_trials,
+            trajectories=trajectories,
+            progress=progress,
+            default_storage=default_storage,
+        )
+        searches.append(r.trials())
+    budget = len(searches[0])
+    sweeps = [sweep(config, budget, trajectories, s, progress=progress) for s in seed_list]
+    rec = hypervolume_seeds(searches, sweeps, OBJECTIVES, seeds=seed_list)
+    rec["budget"] = int(budget)
+    rec["note"] = NOTE
+    return Baselines(seed_list, searches, sweeps, rec)

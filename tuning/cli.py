@@ -17,8 +17,9 @@ from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
 from smo.observe import SCHEMES, schemes_of
 
+from .aggregate import DEFAULT_AGGREGATE, QUANTILES, check_aggregate
 from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
-from .samplers import SAMPLERS, make_sampler
+from .samplers import SAMPLERS, fresh_seed, make_sampler
 from .space import (
     OBSERVERS,
     OPTIONAL_PARAMS,
@@ -27,6 +28,9 @@ from .space import (
     grid_gains,
     parse_ranges,
 )
+from .suite import DEFAULT_TEST, DEFAULT_TRAIN, Suite
+from .suite import load as load_suite
+from .suite import names as suite_names
 from .sweep import grid_settings, random_settings, run_sweep
 
 TUNE_EPILOG = """\
@@ -113,10 +117,24 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--scenarios",
-        default="chicane-60,chicane-80",
+        default=None,
         metavar="A,B",
-        help="comma-separated scenario names or .npz trajectory files "
-        "(default: chicane-60,chicane-80)",
+        help="comma-separated scenario names or .npz trajectory files, measured ideally "
+        "and observed with the exact wheel model (default: the training suite)",
+    )
+    p.add_argument(
+        "--suite",
+        default=None,
+        metavar="NAME|FILE",
+        help=f"scenario suite to run on: a shipped one ({', '.join(suite_names())}) or a "
+        f"suite TOML file (default: {DEFAULT_TRAIN}, when --scenarios is not given)",
+    )
+    p.add_argument(
+        "--aggregate",
+        default=DEFAULT_AGGREGATE,
+        metavar="|".join(QUANTILES),
+        help="aggregate over wheels, scenarios and variants: max (default, the worst case) "
+        "or a quantile over the cases of the worst wheel",
     )
     p.add_argument(
         "--split",
@@ -145,7 +163,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="observer initial state for every setting, paper presets included, every "
         f"observer (default {smo.DEFAULT_COMPARISON_INIT})",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed (default: a fresh one from os.urandom, printed and recorded, so "
+        "workers started together search different points)",
+    )
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
 
@@ -204,7 +228,23 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--no-baseline",
         action="store_true",
-        help="skip the same-budget random sweep (no hypervolume comparison)",
+        help="skip the baselines (no replicate searches, no random sweeps, no hypervolume)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=3,
+        metavar="N",
+        help="seeds of the search and of the same-budget random sweep (default 3: the "
+        "search is said to beat the sweep only when its mean hypervolume lies outside the "
+        "sweep's spread)",
+    )
+    p.add_argument(
+        "--test-suite",
+        default=DEFAULT_TEST,
+        metavar="NAME|FILE|none",
+        help=f"score every front point and exported preset on this suite (default "
+        f"{DEFAULT_TEST}; none: skip)",
     )
     p.set_defaults(func=cmd_tune)
 
@@ -252,6 +292,9 @@ def _check_common(args: argparse.Namespace) -> str:
     check_choice("", "--split", args.split, SPLITS)
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
     check_number("", "--batch", args.batch, lo=1)
+    check_aggregate(args.aggregate)
+    if args.scenarios is not None and args.suite is not None:
+        raise InputError("give --scenarios or --suite, not both")
     if args.init is None:
         return default_init(args.observer)
     return check_choice("", "--init", args.init, tuple(smo.INITS))
@@ -282,19 +325,38 @@ def _trajectories(args: argparse.Namespace) -> dict[str, Trajectory]:
     return load_scenarios(names)
 
 
+def _cases(args: argparse.Namespace) -> tuple[Suite | None, dict[str, Trajectory]]:
+    """``(suite or None, {case: Trajectory})``: ``--scenarios``, else ``--suite`` (default
+    the training suite), simulated in batches and cached."""
+    if args.scenarios is not None:
+        return None, _trajectories(args)
+    suite = load_suite(args.suite or DEFAULT_TRAIN)
+    return suite, suite.trajectories(progress=not args.quiet)
+
+
+def _seed(args: argparse.Namespace) -> int:
+    return int(args.seed) if args.seed is not None else fresh_seed()
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune tune``."""
     init = _check_common(args)
     check_choice("", "--sampler", args.sampler, SAMPLERS)
     check_number("", "--trials", args.trials, lo=1)
+    check_number("", "--seeds", args.seeds, lo=1)
+    test = None
+    if str(args.test_suite).lower() != "none":
+        test = load_suite(args.test_suite)
     # the modules that import optuna load here, not at start-up, so that `smo-tune
     # --help` and the other subcommands do not pay for it
+    from .baselines import describe
     from .study import StudyConfig
     from .tune import tune
 
-    make_sampler(args.sampler, seed=args.seed, population=args.batch)  # gp without torch
+    seed = _seed(args)
+    make_sampler(args.sampler, seed=seed, population=args.batch)  # gp without torch
     space = _space(args)
-    trajs = _trajectories(args)
+    suite, trajs = _cases(args)
     config = StudyConfig(
         observer=args.observer,
         scenarios=tuple(trajs),
@@ -302,13 +364,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
         space=space,
         scheme=args.scheme,
         sampler=args.sampler,
-        seed=args.seed,
+        seed=seed,
         nrmse_limit=args.nrmse_limit,
         batch=args.batch,
         study_name=args.study_name,
         storage=args.storage,
         require_convergence=not args.allow_unconverged,
         init=init,
+        suite=suite,
+        aggregate=args.aggregate,
     )
     out = tune(
         config,
@@ -316,22 +380,35 @@ def cmd_tune(args: argparse.Namespace) -> int:
         args.out,
         trajectories=trajs,
         baseline=not args.no_baseline,
+        seeds=args.seeds,
+        test_suite=test,
         progress=not args.quiet,
     )
     res = out.result
+    on = f"suite {suite.name} ({len(suite)} cases)" if suite is not None else "scenarios"
     msg = [
         f"study {config.study_name!r} in {res.storage}: {len(out.trials)} completed "
-        f"trials ({len(res.told)} this run, {res.seconds:.1f} s, init {config.init}, "
-        f"scheme {config.scheme}), front {len(out.front)}"
+        f"trials on {on} ({len(res.told)} this run, {res.seconds:.1f} s, seed {seed}, init "
+        f"{config.init}, scheme {config.scheme}, aggregate {config.aggregate}), front "
+        f"{len(out.front)}"
     ]
     if out.hypervolume:
-        hv = out.hypervolume
-        msg.append(
-            f"hypervolume: search {hv['hv_search']:.4f} vs same-budget random "
-            f"sweep {hv['hv_baseline']:.4f}"
-        )
+        msg.append(describe(out.hypervolume))
+    if not len(out.front):
+        msg.append("no feasible trial: nothing exported")
+    v = out.validation
     for kind, path in out.presets.items():
-        msg.append(f"preset {kind}: {path}")
+        line = f"preset {kind}: {path}"
+        if v is not None:
+            row = v.test.iloc[v.picks[kind]]
+            line += (
+                f" -- test suite {v.presets[kind].validated['test_suite']}: worst t_settle "
+                f"{row['t_settle_max']:.3f} s, worst nrmse_force {row['nrmse_force_max']:.1f} "
+                f"%: {v.verdicts[kind]}"
+            )
+        msg.append(line)
+    if v is not None:
+        msg.append(f"train vs test for every front point: {out.files['generalisation_plot']}")
     msg.append(f"outputs in {args.out}")
     if not args.quiet:
         print("\n".join(msg), file=sys.stderr)
@@ -345,9 +422,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     settings = (
         grid_settings(space, args.grid)
         if args.grid is not None
-        else random_settings(space, args.random, args.seed)
+        else random_settings(space, args.random, _seed(args))
     )
-    trajs = _trajectories(args)
+    suite, trajs = _cases(args)
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(
         space,
@@ -360,6 +437,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         require_convergence=not args.allow_unconverged,
         init=init,
         scheme=args.scheme,
+        encoders=suite.encoders() if suite is not None else None,
+        mismatches=suite.mismatches() if suite is not None else None,
+        aggregate=args.aggregate,
     )
     if not args.quiet:
         n_feas = int(res.frame["feasible"].sum())

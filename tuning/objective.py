@@ -62,10 +62,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -76,6 +75,14 @@ from models.scenarios import list_scenarios
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
+from .aggregate import (
+    DEFAULT_AGGREGATE,
+    allowed_unsettled,
+    check_aggregate,
+    combine,
+    unsettled_cases,
+    worst_wheel,
+)
 from .space import OBSERVERS, SearchSpace
 
 if TYPE_CHECKING:
@@ -194,11 +201,28 @@ def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]
     }
 
 
+def column_rules(how: str = DEFAULT_AGGREGATE) -> dict[str, str]:
+    """How each aggregate column is made under the aggregate ``how``
+    (:mod:`tuning.aggregate`): the study identity's ``aggregates`` record.
+    ``column_rules("max") == AGGREGATES``."""
+    check_aggregate(how, "aggregate")
+    if how == DEFAULT_AGGREGATE:
+        return dict(AGGREGATES)
+    return {
+        "t_settle": how,
+        "chattering": how,
+        "nrmse_force": how,
+        "n_diverged": "count",
+        "n_unsettled": f"count; feasible with unsettled lanes on at most {how} cases",
+    }
+
+
 def aggregate(
     per: Mapping[str, Mapping[str, np.ndarray]],
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT,
     *,
     require_convergence: bool = True,
+    how: str = DEFAULT_AGGREGATE,
 ) -> dict[str, np.ndarray]:
     """The aggregate and constraint columns of :data:`AGGREGATES` from per-lane arrays.
 
@@ -207,38 +231,44 @@ def aggregate(
     per : ``{scenario: lane_arrays(...)}``, each array of shape ``(B, 4)``
     nrmse_limit : float -- the ``nrmse_force`` limit [%].
     require_convergence : bool -- make ``settled`` a real constraint (else ``c_settled = 0``).
+    how : ``"max"`` (default: over wheels and scenarios) or a quantile over the scenarios
+        of the worst wheel (``"q90"``, ``"q75"``, ``"median"``, :mod:`tuning.aggregate`);
+        under a quantile ``c_settled`` is the number of scenarios with an unsettled lane
+        beyond the ``floor((1 - q) S)`` allowed.
 
     Returns
     -------
     dict of ``(B,)`` arrays: ``t_settle``, ``chattering``, ``nrmse_force``,
-    ``n_diverged``, ``n_unsettled``, ``c_nrmse_force``, ``c_diverged``, ``c_settled`` and
-    per scenario ``t_settle@S``, ``chattering@S``, ``nrmse_force@S``.
+    ``n_diverged``, ``n_unsettled`` (lanes), ``c_nrmse_force``, ``c_diverged``,
+    ``c_settled`` and per scenario ``t_settle@S``, ``chattering@S``, ``nrmse_force@S``
+    (worst wheel), ``diverged@S`` (diverged lanes), ``settled@S`` (1 if every wheel
+    settled, else 0).
     """
     if not per:
         raise InputError("at least one scenario is needed")
     stack = {k: np.stack([p[k] for p in per.values()], axis=1) for k in next(iter(per.values()))}
     B = stack["t_settle"].shape[0]  # each (B, S, 4)
-
-    def worst(x: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
-        """max ignoring NaN (diverged lanes); BIG when every lane is NaN."""
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", category=RuntimeWarning)  # all-NaN slices
-            v = np.nanmax(x, axis=axes)
-        return np.where(np.isfinite(v), np.minimum(v, BIG), BIG)
-
     out: dict[str, np.ndarray] = {
-        "t_settle": worst(stack["t_settle"], (1, 2)),
-        "chattering": worst(stack["chattering"], (1, 2)),
-        "nrmse_force": worst(stack["nrmse_force"], (1, 2)),
+        "t_settle": combine(stack["t_settle"], how),
+        "chattering": combine(stack["chattering"], how),
+        "nrmse_force": combine(stack["nrmse_force"], how),
         "n_diverged": stack["diverged"].reshape(B, -1).sum(axis=1).astype(int),
         "n_unsettled": (~stack["settled"]).reshape(B, -1).sum(axis=1).astype(int),
     }
     out["c_nrmse_force"] = out["nrmse_force"] - float(nrmse_limit)
     out["c_diverged"] = out["n_diverged"].astype(float)
-    out["c_settled"] = out["n_unsettled"].astype(float) if require_convergence else np.zeros(B)
+    if not require_convergence:
+        out["c_settled"] = np.zeros(B)
+    elif how == DEFAULT_AGGREGATE:
+        out["c_settled"] = out["n_unsettled"].astype(float)
+    else:
+        allowed = allowed_unsettled(len(per), how)
+        out["c_settled"] = (unsettled_cases(stack["settled"]) - allowed).astype(float)
     for k, s in enumerate(per):
         for name in ("t_settle", "chattering", "nrmse_force"):
-            out[f"{name}@{s}"] = worst(stack[name][:, k], (1,))
+            out[f"{name}@{s}"] = worst_wheel(stack[name][:, k])
+        out[f"diverged@{s}"] = stack["diverged"][:, k].sum(axis=1).astype(float)
+        out[f"settled@{s}"] = stack["settled"][:, k].all(axis=1).astype(float)
     return out
 
 
@@ -256,6 +286,7 @@ def aggregate_columns(scenarios: Sequence[str]) -> list[str]:
     ]
     for s in scenarios:
         cols += [f"t_settle@{s}", f"chattering@{s}", f"nrmse_force@{s}"]
+        cols += [f"diverged@{s}", f"settled@{s}"]
     return cols
 
 
@@ -273,6 +304,13 @@ class Evaluator:
     init : str, optional -- observer initial state, a name of ``smo.INITS``; default
         :func:`default_init` (``"ls-slope"``).
     scheme : str -- discretisation passed to ``smo.observe`` (``"euler"``, ``"implicit"``).
+    encoders : mapping ``{scenario: encoder}``, optional -- the sensor of each scenario
+        (``smo.observe(encoder=)``; a suite case's own, :meth:`tuning.suite.Suite.encoders`);
+        a scenario not named is measured ideally. Each is applied once, not per batch.
+    mismatches : mapping ``{scenario: {"radius": k_r, "inertia": k_J}}``, optional --
+        the observer's model of each scenario's wheel (``smo.observe(mismatch=)``); FOSMO's
+        ``lambda3`` follows from ``zeta`` with the observer's ``U = -r_hat/J_hat``.
+    aggregate : ``"max"`` (default) or a quantile name (:func:`aggregate`).
     """
 
     space: SearchSpace
@@ -282,6 +320,9 @@ class Evaluator:
     require_convergence: bool = True
     init: str | None = None
     scheme: str = "euler"
+    encoders: Mapping[str, Any] | None = None
+    mismatches: Mapping[str, Any] | None = None
+    aggregate: str = DEFAULT_AGGREGATE
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -289,6 +330,23 @@ class Evaluator:
             raise InputError("at least one scenario is needed")
         check_number("Evaluator", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         check_number("Evaluator", "chunk", self.chunk, lo=1)
+        check_aggregate(self.aggregate, "Evaluator.aggregate")
+        for what, m in (("encoders", self.encoders), ("mismatches", self.mismatches)):
+            unknown = sorted(set(m or {}) - set(self.trajectories))
+            if unknown:
+                raise InputError(f"Evaluator.{what} names unknown scenarios {unknown}")
+        self._sensors = {
+            name: _Measured(enc, self.trajectories[name])
+            for name, enc in (self.encoders or {}).items()
+            if enc is not None
+        }
+        self._models = {}
+        for name, traj in self.trajectories.items():
+            mm = smo.Mismatch.coerce((self.mismatches or {}).get(name))
+            self._models[name] = (
+                mm,
+                traj.replace(radius=traj.radius * mm.radius, inertia=traj.inertia * mm.inertia),
+            )
 
     @property
     def scenarios(self) -> list[str]:
@@ -331,12 +389,44 @@ class Evaluator:
         B = len(settings)
         per: dict[str, dict[str, np.ndarray]] = {}
         for name, traj in self.trajectories.items():
-            gains = self.space.to_gains(settings, traj)
-            result = smo.observe(traj, gains, init=self.init, scheme=self.scheme)
+            mm, model = self._models[name]
+            gains = self.space.to_gains(settings, model)
+            result = smo.observe(
+                traj,
+                gains,
+                init=self.init,
+                scheme=self.scheme,
+                encoder=self._sensors.get(name),
+                mismatch=mm,
+            )
             per[name] = lane_arrays(result.metrics, B)
         out = {n: settings[n].to_numpy(dtype=float) for n in self.space.names}
-        out.update(aggregate(per, self.nrmse_limit, require_convergence=self.require_convergence))
+        out.update(
+            aggregate(
+                per,
+                self.nrmse_limit,
+                require_convergence=self.require_convergence,
+                how=self.aggregate,
+            )
+        )
         return pd.DataFrame(out)
+
+
+class _Measured:
+    """An encoder whose reading of one trajectory is computed once (``.apply`` as the
+    encoder's for that trajectory, the cached copy every later call)."""
+
+    def __init__(self, encoder: Any, traj: Trajectory) -> None:
+        if not hasattr(encoder, "apply"):
+            raise InputError(
+                f"encoder must have an .apply(traj) method, got {type(encoder).__name__}"
+            )
+        self.encoder = encoder
+        self.traj = traj
+        self.reading = encoder.apply(traj)
+
+    def apply(self, traj: Trajectory) -> Trajectory:
+        return self.reading if traj is self.traj else self.encoder.apply(traj)
 
 
 def score_estimates(

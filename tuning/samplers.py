@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from typing import TYPE_CHECKING
 
@@ -26,6 +27,13 @@ SAMPLERS: tuple[str, ...] = ("nsga2", "tpe", "gp", "random")
 #: is mostly per time step, so larger batches are cheaper per trial
 #: (``benchmarks/bench_tune.py`` measures it).
 DEFAULT_BATCH = 100
+
+
+def fresh_seed() -> int:
+    """A sampler seed from ``os.urandom`` (31 bits): what a worker started without
+    ``--seed`` uses, so two workers never ask the same points (recorded on each trial as
+    ``user_attrs["sampler_seed"]``)."""
+    return int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF
 
 
 def make_sampler(

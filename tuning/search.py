@@ -28,7 +28,7 @@ import signal
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import optuna
@@ -53,6 +53,7 @@ from .study import (
     stored_init,
     worker_id,
 )
+from .suite import Suite
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -272,10 +273,17 @@ def completed_trials_frame(
 
 
 # -- the loop --------------------------------------------------------------------------
-def ask_owned(study: optuna.Study, worker: str, *, waiting: bool = True) -> optuna.Trial:
+def ask_owned(
+    study: optuna.Study,
+    worker: str,
+    *,
+    waiting: bool = True,
+    attrs: Mapping[str, Any] | None = None,
+) -> optuna.Trial:
     """``study.ask()`` for a trial that carries ``user_attrs["worker"]`` from its first
     storage record on, so a process killed at any point leaves RUNNING trials that
-    :func:`tuning.study.fail_dead_trials` can attribute.
+    :func:`tuning.study.fail_dead_trials` can attribute. ``attrs`` (e.g. the worker's
+    ``sampler_seed``) are written with it.
 
     New trials are created from a RUNNING template holding the record (one journal
     record, as ``study.ask`` writes); an enqueued (WAITING) trial is popped by
@@ -290,8 +298,12 @@ def ask_owned(study: optuna.Study, worker: str, *, waiting: bool = True) -> optu
     if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
         t = study.ask()
         t.set_user_attr("worker", worker)
+        for k, v in (attrs or {}).items():
+            t.set_user_attr(k, v)
         return t
-    template = create_trial(state=TrialState.RUNNING, user_attrs={"worker": worker})
+    template = create_trial(
+        state=TrialState.RUNNING, user_attrs={"worker": worker, **dict(attrs or {})}
+    )
     trial_id = storage.create_new_trial(study._study_id, template_trial=template)
     local.cached_all_trials = None
     return optuna.Trial(study, trial_id)
@@ -338,6 +350,34 @@ def _fail_unfinished(study: optuna.Study, worker: str) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def study_trajectories(config: StudyConfig, progress: bool = False) -> dict[str, Trajectory]:
+    """The ground truth a study runs on: its suite's cases (:meth:`Suite.trajectories`,
+    simulated in batches and cached) or its scenarios (:func:`load_scenarios`)."""
+    if config.suite is not None:
+        return config.suite.trajectories(progress=progress)
+    return load_scenarios(config.scenarios)
+
+
+def make_evaluator(
+    config: StudyConfig, trajectories: Mapping[str, Trajectory], suite: Suite | None = None
+) -> Evaluator:
+    """The :class:`Evaluator` of ``config`` on ``trajectories``: each case of ``suite``
+    (default ``config.suite``) measured by its own encoder and observed with its own
+    model mismatch, under ``config.scheme``, aggregated with ``config.aggregate``."""
+    suite = suite if suite is not None else config.suite
+    return Evaluator(
+        config.space,
+        trajectories,
+        config.nrmse_limit,
+        require_convergence=config.require_convergence,
+        init=config.init,
+        scheme=config.scheme,
+        encoders=suite.encoders() if suite is not None else None,
+        mismatches=suite.mismatches() if suite is not None else None,
+        aggregate=config.aggregate,
+    )
+
+
 def run_study(
     config: StudyConfig,
     n_trials: int,
@@ -354,7 +394,7 @@ def run_study(
     config : StudyConfig
     n_trials : int -- target number of COMPLETE trials in the study (>= 1); trials failed
         by a crash do not count.
-    trajectories : ``{scenario: Trajectory}``; default ``load_scenarios(config.scenarios)``.
+    trajectories : ``{scenario: Trajectory}``; default :func:`study_trajectories`.
     progress : show a tqdm bar (stderr) with the current Pareto-front size.
     default_storage : journal path used when ``config.storage`` is ``None``.
     on_batch : called with the number of trials told so far by this run after each batch
@@ -368,17 +408,10 @@ def run_study(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage, where = open_storage(config.storage, default=default_storage)
     study = open_study(config, storage)
-    trajs = trajectories if trajectories is not None else load_scenarios(config.scenarios)
+    trajs = trajectories if trajectories is not None else study_trajectories(config, progress)
     if list(trajs) != list(config.scenarios):
         raise InputError(f"trajectories {list(trajs)} do not match scenarios {config.scenarios}")
-    evaluator = Evaluator(
-        config.space,
-        trajs,
-        config.nrmse_limit,
-        require_convergence=config.require_convergence,
-        init=config.init,
-        scheme=config.scheme,
-    )
+    evaluator = make_evaluator(config, trajs)
     space = config.space
     fail_dead_trials(study)
     if paper_presets(space.observer, config.scheme):
@@ -386,6 +419,7 @@ def run_study(
             study, space, next(iter(trajs.values())), init=config.init, scheme=config.scheme
         )
     me = worker_id()
+    mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}
 
     finished, running = _count(study)
     bar = None
@@ -412,7 +446,7 @@ def run_study(
             try:
                 waiting = bool(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
                 for _ in range(k):
-                    t = ask_owned(study, me, waiting=waiting)
+                    t = ask_owned(study, me, waiting=waiting, attrs=mine)
                     trials.append(t)
                     params.append(space.suggest(t))
                 extra = set(surplus(study, [t.number for t in trials], n_trials))

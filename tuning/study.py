@@ -38,20 +38,23 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from models.errors import InputError
+from models.fileio import safe_file_stem
 from models.validate import check_choice, check_number
 from smo.observe import SCHEMES, schemes_of
 
+from .aggregate import DEFAULT_AGGREGATE, check_aggregate
 from .objective import (
-    AGGREGATES,
     CONSTRAINTS,
     DEFAULT_NRMSE_LIMIT,
     DEFAULT_SCENARIOS,
     OBJECTIVES,
     check_init,
+    column_rules,
 )
-from .samplers import DEFAULT_BATCH, SAMPLERS, make_sampler
+from .samplers import DEFAULT_BATCH, SAMPLERS, fresh_seed, make_sampler
 from .space import OBSERVERS, SearchSpace
 from .storage import creation_lock
+from .suite import Suite
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +84,13 @@ class StudyConfig:
     applies to the observer; the Kalman filter has ``"euler"`` only) is the
     discretisation of every trial; it picks the default space's ranges
     (:data:`tuning.space.SCHEME_PARAMS`) and the presets enqueued first.
+
+    ``suite`` (a :class:`tuning.suite.Suite`) tunes on its cases: ``scenarios`` become its
+    labels and the identity records the suite (``suite:NAME:DIGEST``), so a study of one
+    suite is never continued on another. ``aggregate`` (``"max"``, ``"q90"``, ``"q75"``,
+    ``"median"``; :mod:`tuning.aggregate`) is part of the identity too. ``seed=None``
+    draws the sampler's seed from ``os.urandom`` (:func:`tuning.samplers.fresh_seed`);
+    :attr:`seed` then holds it.
     """
 
     observer: str = "fosmo"
@@ -96,11 +106,18 @@ class StudyConfig:
     require_convergence: bool = True
     init: str = None  # type: ignore[assignment]  # None: smo.DEFAULT_COMPARISON_INIT
     scheme: str = "euler"
+    suite: Suite | None = None
+    aggregate: str = DEFAULT_AGGREGATE
 
     def __post_init__(self) -> None:
+        if self.suite is not None:
+            self.scenarios = tuple(self.suite.labels)
         self.scenarios = tuple(self.scenarios)
         check_choice("StudyConfig", "observer", self.observer, OBSERVERS)
         self.scheme = check_scheme(self.scheme, self.observer, owner="StudyConfig")
+        check_aggregate(self.aggregate)
+        if self.seed is None:
+            self.seed = fresh_seed()
         self.init = check_init(self.init, self.observer, owner="StudyConfig")
         if self.space is None:
             self.space = SearchSpace.default(self.observer, self.split, scheme=self.scheme)
@@ -111,7 +128,12 @@ class StudyConfig:
         check_number("StudyConfig", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         if self.study_name is None:
             self.study_name = default_study_name(
-                self.observer, self.split, self.scenarios, scheme=self.scheme
+                self.observer,
+                self.split,
+                self.scenarios,
+                scheme=self.scheme,
+                suite=self.suite,
+                aggregate=self.aggregate,
             )
         if not isinstance(self.study_name, str) or not self.study_name.strip():
             raise InputError(f"--study-name must be a non-empty name, got {self.study_name!r}")
@@ -126,11 +148,15 @@ class StudyConfig:
         return {
             "format": FORMAT_VERSION,
             "space": self.space.to_dict(),
-            "scenarios": [scenario_key(s) for s in self.scenarios],
+            "scenarios": (
+                [self.suite.identity()]
+                if self.suite is not None
+                else [scenario_key(s) for s in self.scenarios]
+            ),
             "nrmse_limit": float(self.nrmse_limit),
             "objectives": list(OBJECTIVES),
             "constraints": list(CONSTRAINTS),
-            "aggregates": dict(AGGREGATES),
+            "aggregates": column_rules(self.aggregate),
             "require_convergence": bool(self.require_convergence),
             "init": self.init,
             "scheme": self.scheme,
@@ -164,15 +190,27 @@ def scenario_key(scenario: str) -> str:
 
 
 def default_study_name(
-    observer: str, split: str, scenarios: Sequence[str], *, scheme: str = "euler"
+    observer: str,
+    split: str,
+    scenarios: Sequence[str],
+    *,
+    scheme: str = "euler",
+    suite: Suite | None = None,
+    aggregate: str = DEFAULT_AGGREGATE,
 ) -> str:
-    """``fosmo-chicane-60_chicane-80`` (``-front-rear`` added for the split space,
-    ``-implicit`` for a scheme other than euler)."""
-    names = [Path(s).stem if s.endswith(".npz") else s for s in scenarios]
-    base = f"{observer}-{'_'.join(names)}"
-    if len(base) > MAX_NAME - 20:  # many scenarios: a prefix and a hash of the whole list
-        digest = hashlib.sha256("\n".join(scenarios).encode()).hexdigest()[:8]
-        base = f"{base[: MAX_NAME - 40]}-{len(names)}-scenarios-{digest}"
+    """``fosmo-chicane-60_chicane-80``, or ``sosmo-train`` for a suite (``-q90`` added for a
+    quantile aggregate, ``-front-rear`` for the split space, ``-implicit`` for a scheme
+    other than euler)."""
+    if suite is not None:
+        base = f"{observer}-{safe_file_stem(suite.name)}"
+    else:
+        names = [Path(s).stem if s.endswith(".npz") else s for s in scenarios]
+        base = f"{observer}-{'_'.join(names)}"
+        if len(base) > MAX_NAME - 20:  # many scenarios: a prefix and a hash of the list
+            digest = hashlib.sha256("\n".join(scenarios).encode()).hexdigest()[:8]
+            base = f"{base[: MAX_NAME - 40]}-{len(names)}-scenarios-{digest}"
+    if aggregate != DEFAULT_AGGREGATE:
+        base = f"{base}-{aggregate}"
     base = base if split == "shared" else f"{base}-{split}"
     return base if scheme == "euler" else f"{base}-{scheme}"
 
@@ -210,9 +248,10 @@ def describe_identity(ident: Mapping[str, Any]) -> str:
     """One line naming what a stored identity searches (for refusal messages)."""
     sp = SearchSpace.from_dict(ident["space"])
     conv = "" if ident.get("require_convergence", True) else ", unconverged allowed"
+    agg = ident.get("aggregates", {}).get("t_settle", DEFAULT_AGGREGATE)
     return (
-        f"{sp.describe()}; scenarios {','.join(ident['scenarios'])}; nrmse limit "
-        f"{ident['nrmse_limit']:g} %{conv}; init {stored_init(ident)}; scheme "
+        f"{sp.describe()}; scenarios {','.join(ident['scenarios'])}; aggregate {agg}; nrmse "
+        f"limit {ident['nrmse_limit']:g} %{conv}; init {stored_init(ident)}; scheme "
         f"{stored_scheme(ident)}"
     )
 

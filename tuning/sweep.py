@@ -24,6 +24,7 @@ from models.fileio import atomic_path
 from models.trajectory import Trajectory
 from models.validate import check_number
 
+from .aggregate import DEFAULT_AGGREGATE
 from .objective import DEFAULT_NRMSE_LIMIT, Evaluator, feasible
 from .space import MAX_SWEEP, SearchSpace, parse_grid
 
@@ -66,6 +67,9 @@ def run_sweep(
     on_batch: Callable[[int], None] | None = None,
     init: str | None = None,
     scheme: str = "euler",
+    encoders: Mapping[str, Any] | None = None,
+    mismatches: Mapping[str, Any] | None = None,
+    aggregate: str = DEFAULT_AGGREGATE,
 ) -> SweepResult:
     """Evaluate every row of ``settings`` and stream the results to ``out_csv``.
 
@@ -83,6 +87,8 @@ def run_sweep(
     init : str, optional -- observer initial state (a name of ``smo.INITS``); default
         ``smo.DEFAULT_COMPARISON_INIT`` (:func:`tuning.objective.default_init`).
     scheme : str -- discretisation of every setting (``smo.observe(..., scheme=)``).
+    encoders, mismatches, aggregate : as :class:`~tuning.objective.Evaluator` (a suite's
+        sensors and observer models, and the aggregate).
 
     Returns
     -------
@@ -104,6 +110,9 @@ def run_sweep(
         require_convergence=require_convergence,
         init=init,
         scheme=scheme,
+        encoders=encoders,
+        mismatches=mismatches,
+        aggregate=aggregate,
     )
     bar = None
     if progress:

@@ -1,18 +1,27 @@
 """``smo-tune tune`` as a function: run the study, then write its report folder.
 
-:func:`tune` runs the study (:func:`tuning.search.run_study`) and, when asked, the
-same-budget random sweep; :func:`tables` turns both into frames, a hypervolume record
-and presets (pure: no files); :func:`write_outputs` writes them into ``out/``:
+:func:`tune` runs the study (:func:`tuning.search.run_study`) on its suite (or its
+scenarios) and, when asked, the honest baselines (:mod:`tuning.baselines`: the search
+and the same-budget random sweep with several seeds each); :func:`tables` turns them
+into frames, a hypervolume record and presets (pure: no files); every exported preset,
+and every front point, is then scored on the test suite (:func:`tuning.validate.
+validate_front`); :func:`write_outputs` writes it all into ``out/``:
 
 ==================================  ====================================================
-``trials.csv``                      ``study.trials_dataframe()`` (Optuna's columns)
-``pareto.csv``                      the feasible Pareto front (:func:`tuning.pareto.front`)
-``baseline.csv``                    the same-budget random sweep, seeded with
+``trials.csv``                      ``study.trials_dataframe()`` (Optuna's columns; the
+                                    training figures)
+``pareto.csv``                      the feasible Pareto front (:func:`tuning.pareto.front`;
+                                    the training figures)
+``baseline.csv``                    the first same-budget random sweep, seeded with
                                     ``config.seed`` (:func:`baseline_sweep`)
-``hypervolume.json``                search vs sweep (:func:`hypervolume_record`)
+``hypervolume.json``                the searches vs the sweeps over the seeds
+                                    (:func:`tuning.baselines.hypervolume_seeds`)
 ``pareto.png``                      :func:`tuning.plots.pareto_figure`
+``generalisation.csv``, ``.png``    every front point on the training and the test suite
+                                    (:func:`tuning.plots.generalisation_figure`)
 ``presets/<study>-<pick>.toml``     ``<pick>`` in fastest, smoothest, knee
-                                    (:func:`tuning.pareto.front_presets`)
+                                    (:func:`tuning.pareto.front_presets`), each with its
+                                    ``[validated]`` table
 ==================================  ====================================================
 
 The default storage is the journal file ``out/journal.log``.
@@ -33,22 +42,18 @@ from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
 from smo.presets import Preset
 
-from .objective import load_scenarios
-from .pareto import compare_hypervolume, front, front_presets, pick_presets, save_presets
-from .plots import plot_pareto
-from .search import StudyResult, run_study
+from .baselines import DEFAULT_SEEDS, run_baselines, sweep
+from .pareto import front, front_presets, pick_presets, save_presets
+from .plots import plot_generalisation, plot_pareto
+from .search import StudyResult, run_study, study_trajectories
 from .study import StudyConfig
-from .sweep import random_settings, run_sweep
+from .suite import Suite
+from .validate import Validation, validate_front
 
 if TYPE_CHECKING:
     import pandas as pd
 
 log = logging.getLogger(__name__)
-
-HV_NOTE = (
-    "objectives min-max normalised over the union of both fronts; "
-    "reference point (1.1, 1.1); see tuning.pareto"
-)
 
 
 @dataclasses.dataclass
@@ -60,10 +65,14 @@ class TuneOutputs:
     result : StudyResult -- the study and this run's bookkeeping.
     trials : DataFrame -- completed trials (:meth:`StudyResult.trials`).
     front : DataFrame -- the feasible Pareto front of ``trials``.
-    baseline : DataFrame or None -- the same-budget random sweep.
-    hypervolume : dict -- :func:`hypervolume_record` (empty without a baseline).
+    baseline : DataFrame or None -- the first same-budget random sweep.
+    hypervolume : dict -- :func:`tuning.baselines.hypervolume_seeds` record (empty
+        without a baseline).
     presets : ``{kind: path}`` of the exported presets.
-    files : ``{"trials"|"pareto"|"baseline"|"hypervolume"|"plot": path}``.
+    files : ``{"trials"|"pareto"|"baseline"|"hypervolume"|"plot"|"generalisation"|
+        "generalisation_plot": path}``.
+    validation : the front on the training and the test suite, or None (no test suite
+        or no front).
     """
 
     result: StudyResult
@@ -73,6 +82,7 @@ class TuneOutputs:
     hypervolume: dict[str, Any]
     presets: dict[str, Path]
     files: dict[str, Path]
+    validation: Validation | None = None
 
 
 @dataclasses.dataclass
@@ -87,6 +97,7 @@ class TuneTables:
     picks: dict[str, int]  #: rows of ``front`` marked on the plot
     presets: dict[str, Preset]  #: -> presets/<name>.toml
     title: str  #: the plot's title
+    validation: Validation | None = None  #: -> generalisation.csv/.png, [validated]
 
 
 def baseline_sweep(
@@ -96,39 +107,23 @@ def baseline_sweep(
     *,
     progress: bool = False,
 ) -> pd.DataFrame:
-    """The random sweep a search must beat: ``max(1, budget)`` log-uniform settings of
-    ``config.space`` drawn with ``config.seed``, evaluated like the trials (same
-    objectives, limit, settling rule, init and scheme; by default the init is
-    ``smo.DEFAULT_COMPARISON_INIT`` for every observer). Returns the sweep frame
-    (:func:`tuning.sweep.run_sweep`)."""
-    settings = random_settings(config.space, max(1, int(budget)), config.seed)
-    return run_sweep(
-        config.space,
-        settings,
-        trajectories,
-        nrmse_limit=config.nrmse_limit,
-        progress=progress,
-        require_convergence=config.require_convergence,
-        init=config.init,
-        scheme=config.scheme,
-    ).frame
+    """The random sweep a search must beat, seeded with ``config.seed``
+    (:func:`tuning.baselines.sweep`)."""
+    return sweep(config, budget, trajectories, int(config.seed), progress=progress)
 
 
-def hypervolume_record(trials: pd.DataFrame, baseline: pd.DataFrame) -> dict[str, Any]:
-    """:func:`tuning.pareto.compare_hypervolume` of the trials against the sweep, plus the
-    ``budget`` (number of completed trials) and a ``note`` on the normalisation."""
-    hv = compare_hypervolume(trials, baseline)
-    hv["budget"] = int(len(trials))
-    hv["note"] = HV_NOTE
-    return hv
-
-
-def tables(result: StudyResult, baseline: pd.DataFrame | None = None) -> TuneTables:
-    """The frames, hypervolume record, picks and presets of a finished study (no files)."""
+def tables(
+    result: StudyResult,
+    baseline: pd.DataFrame | None = None,
+    hypervolume: Mapping[str, Any] | None = None,
+) -> TuneTables:
+    """The frames, hypervolume record, picks and presets of a finished study (no files);
+    ``hypervolume`` is the record of :func:`tuning.baselines.run_baselines` (``{}``
+    without a baseline)."""
     config = result.config
     trials = result.trials()
     fr = front(trials)
-    hv = hypervolume_record(trials, baseline) if baseline is not None else {}
+    hv = dict(hypervolume or {})
     picks: dict[str, int] = {}
     found: dict[str, Preset] = {}
     if len(fr):
@@ -142,9 +137,11 @@ def tables(result: StudyResult, baseline: pd.DataFrame | None = None) -> TuneTab
             init=config.init,
             scheme=config.scheme,
         )
+    where = f"suite {config.suite.name}, " if config.suite is not None else ""
     title = (
-        f"{config.study_name}: {len(trials)} trials, {config.sampler}, "
-        f"NRMSE <= {config.nrmse_limit:g} %, init {config.init}, scheme {config.scheme}"
+        f"{config.study_name}: {len(trials)} trials, {config.sampler}, {where}"
+        f"aggregate {config.aggregate}, NRMSE <= {config.nrmse_limit:g} %, init {config.init}, "
+        f"scheme {config.scheme}"
     )
     return TuneTables(
         result.study.trials_dataframe(), trials, fr, baseline, hv, picks, found, title
@@ -177,21 +174,44 @@ def write_outputs(
         files["hypervolume"] = write_text(
             out / "hypervolume.json", json.dumps(t.hypervolume, indent=2) + "\n"
         )
-    exported = save_presets(t.presets, out / "presets")
+    v = t.validation
+    exported = save_presets(v.presets if v is not None else t.presets, out / "presets")
+    hv = t.hypervolume
+    first = (
+        {"hv_search": hv["hv_search"][0], "hv_baseline": hv["hv_sweep"][0]}
+        if hv.get("hv_search")
+        else None
+    )
     files["plot"] = plot_pareto(
         t.trials,
         out / "pareto.png",
         baseline=t.baseline,
         picks=t.picks,
         title=t.title,
-        hv=t.hypervolume,
+        hv=first,
     )
+    if v is not None:
+        files["generalisation"] = write_csv(out / "generalisation.csv", v.gap)
+        files["generalisation_plot"] = plot_generalisation(
+            v.gap,
+            out / "generalisation.png",
+            picks=t.picks,
+            nrmse_limit=v.nrmse_limit,
+            title=f"{t.title}: train vs test",
+        )
     return files, exported
 
 
 #: the record of which study an output folder belongs to
 MARKER = "tune.json"
-_OUTPUTS = ("trials.csv", "pareto.csv", "baseline.csv", "hypervolume.json", "pareto.png")
+_OUTPUTS = (
+    "trials.csv",
+    "pareto.csv",
+    "baseline.csv",
+    "hypervolume.json",
+    "pareto.png",
+    "generalisation.csv",
+)
 
 
 def claim_output(out: Path, config: StudyConfig) -> None:
@@ -239,32 +259,55 @@ def tune(
     *,
     trajectories: Mapping[str, Trajectory] | None = None,
     baseline: bool = True,
+    seeds: int = DEFAULT_SEEDS,
+    test_suite: Suite | None = None,
+    test_trajectories: Mapping[str, Trajectory] | None = None,
     progress: bool = False,
 ) -> TuneOutputs:
-    """Run the study to ``n_trials`` completed trials, then the same-budget random sweep
-    (unless ``baseline=False``), and write ``out/`` (see the module docstring).
+    """Run the study to ``n_trials`` completed trials, then the baselines (unless
+    ``baseline=False``), score the front on ``test_suite``, and write ``out/`` (see the
+    module docstring).
 
     Parameters
     ----------
     config : StudyConfig
     n_trials : int -- the study's target of COMPLETE trials (a rerun resumes / extends).
     out : the output folder; the default storage is ``out/journal.log``.
-    trajectories : ``{scenario: Trajectory}``; default ``load_scenarios(config.scenarios)``.
-    baseline : run the random sweep and the hypervolume comparison.
+    trajectories : ``{case: Trajectory}``; default
+        :func:`tuning.search.study_trajectories` (the suite's, simulated and cached).
+    baseline : run the searches and sweeps of :func:`tuning.baselines.run_baselines`.
+    seeds : their number of seeds (>= 1; the issue's honest comparison needs >= 3).
+    test_suite : score every front point and exported preset there (None: no
+        validation, no ``generalisation.*``, presets without ``[validated]``).
+    test_trajectories : its ground truth; default ``test_suite.trajectories()``.
     progress : tqdm bars on stderr.
     """
     out = Path(out)
-    trajs = trajectories if trajectories is not None else load_scenarios(config.scenarios)
+    trajs = trajectories if trajectories is not None else study_trajectories(config, progress)
     claim_output(out, config)
+    journal = out / "journal.log"
     res = run_study(
-        config, n_trials, trajectories=trajs, progress=progress, default_storage=out / "journal.log"
+        config, n_trials, trajectories=trajs, progress=progress, default_storage=journal
     )
-    base = None
+    base, hv = None, {}
     if baseline:
-        budget = len(res.trials())
-        base = baseline_sweep(config, budget, trajs, progress=progress)
-    t = tables(res, base)
+        b = run_baselines(
+            config, res, n_trials, trajs, seeds=seeds, default_storage=journal, progress=progress
+        )
+        base, hv = b.sweeps[0], b.record
+    t = tables(res, base, hv)
     if not len(t.front):
         log.warning("no feasible trial: no Pareto front, no presets exported")
+    elif test_suite is not None:
+        test_trajs = (
+            test_trajectories
+            if test_trajectories is not None
+            else test_suite.trajectories(progress=progress)
+        )
+        t.validation = validate_front(
+            config, t.front, t.picks, t.presets, trajs, test_suite, test_trajs
+        )
     files, exported = write_outputs(t, out)
-    return TuneOutputs(res, t.trials, t.front, t.baseline, t.hypervolume, exported, files)
+    return TuneOutputs(
+        res, t.trials, t.front, t.baseline, t.hypervolume, exported, files, t.validation
+    )

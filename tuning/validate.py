@@ -19,22 +19,29 @@ aggregates and the constraint columns ``c_*``) into:
 
   (> 1: the condition holds on every wheel of every case);
 - :func:`validated_table`: the ``[validated]`` table of the preset's TOML
-  (``smo.presets.Preset.validated``).
+  (``smo.presets.Preset.validated``);
+- :func:`validate_front`: all of it for every point of a Pareto front (the
+  generalisation gap, ``generalisation.csv``) and the exported presets.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from models.trajectory import Trajectory
+from smo.presets import Preset
+
 from .aggregate import BIG, allowed_unsettled
+from .search import make_evaluator
+from .study import StudyConfig
+from .suite import Suite
 
 if TYPE_CHECKING:
     import pandas as pd
-
-    from models.trajectory import Trajectory
 
 #: figures reported per suite: (metric column, unit suffix of the table keys)
 FIGURES: tuple[tuple[str, str], ...] = (
@@ -170,8 +177,8 @@ def validated_table(
     train: Mapping[str, Any],
     test: Mapping[str, Any],
     *,
-    train_suite: Any,
-    test_suite: Any,
+    train_suite: tuple[str, str],
+    test_suite: tuple[str, str],
     aggregate: str,
     nrmse_limit: float,
     init: str,
@@ -182,16 +189,16 @@ def validated_table(
     Parameters
     ----------
     train, test : :func:`summarise` rows of the preset on each suite.
-    train_suite, test_suite : :class:`~tuning.suite.Suite` (name, identity).
+    train_suite, test_suite : ``(name, identity)`` of each suite.
     aggregate, nrmse_limit, init : the study's.
     condition : ``{"train": condition_24(...), "test": ...}`` for SOSMO; None: n/a.
     """
     v = verdict(test, nrmse_limit, aggregate)
     table: dict[str, Any] = {
-        "train_suite": train_suite.name,
-        "test_suite": test_suite.name,
-        "train_suite_id": train_suite.identity(),
-        "test_suite_id": test_suite.identity(),
+        "train_suite": str(train_suite[0]),
+        "test_suite": str(test_suite[0]),
+        "train_suite_id": str(train_suite[1]),
+        "test_suite_id": str(test_suite[1]),
         "aggregate": aggregate,
         "nrmse_limit_pct": float(nrmse_limit),
         "init": init,
@@ -208,6 +215,115 @@ def validated_table(
     else:
         table["condition_24"] = "n/a (SOSMO only: beta > max|Phi|)"
     return table
+
+
+@dataclasses.dataclass
+class Validation:
+    """A front scored on the training and the test suite (:func:`validate_front`).
+
+    Attributes
+    ----------
+    gap : DataFrame -- one row per front point: ``number``, the gains, ``{m}_train`` and
+        ``{m}_test`` (the study's aggregate of ``m`` in ``t_settle, chattering,
+        nrmse_force``), ``{m}_{max|median}_{train|test}``, ``feasible_train``,
+        ``feasible_test``, ``verdict`` -> ``generalisation.csv``.
+    train, test : DataFrame -- :func:`summarise` of each suite, one row per front point.
+    presets : ``{kind: Preset}`` with their ``[validated]`` table.
+    verdicts : ``{kind: verdict}``.
+    nrmse_limit : float -- the constraint the verdicts use [%].
+    picks : ``{kind: row of gap}``.
+    """
+
+    gap: pd.DataFrame
+    train: pd.DataFrame
+    test: pd.DataFrame
+    presets: dict[str, Preset]
+    verdicts: dict[str, str]
+    nrmse_limit: float
+    picks: dict[str, int]
+
+
+def suite_label(config: StudyConfig) -> tuple[str, str]:
+    """``(name, identity)`` of the cases a study was tuned on (its suite, or its list of
+    scenarios)."""
+    if config.suite is not None:
+        return config.suite.name, config.suite.identity()
+    ident = config.identity()["scenarios"]
+    return "scenarios " + ",".join(config.scenarios), ",".join(ident)
+
+
+def validate_front(
+    config: StudyConfig,
+    front: pd.DataFrame,
+    picks: Mapping[str, int],
+    found: Mapping[str, Preset],
+    train_trajectories: Mapping[str, Trajectory],
+    test_suite: Suite,
+    test_trajectories: Mapping[str, Trajectory],
+) -> Validation:
+    """Score every point of ``front`` on the training cases and on ``test_suite``, and
+    give each exported preset (``found``, at rows ``picks`` of ``front``) its
+    ``[validated]`` table (condition (24) for SOSMO).
+
+    The training figures are evaluated again (the trials hold only the aggregates);
+    they equal the trials' objectives.
+    """
+    import pandas as pd
+
+    space = config.space
+    settings = front[space.names].reset_index(drop=True)
+    ev_train = make_evaluator(config, train_trajectories)
+    ev_test = make_evaluator(config, test_trajectories, suite=test_suite)
+    tr, te = ev_train(settings), ev_test(settings)
+    s_tr = summarise(tr, list(train_trajectories))
+    s_te = summarise(te, list(test_trajectories))
+    cols: dict[str, Any] = {}
+    if "number" in front:
+        cols["number"] = front["number"].to_numpy()
+    for n in space.names:
+        cols[n] = settings[n].to_numpy(float)
+    for m, _ in FIGURES:
+        cols[f"{m}_train"] = tr[m].to_numpy(float)
+        cols[f"{m}_test"] = te[m].to_numpy(float)
+    for m, _ in FIGURES:
+        for stat in ("max", "median"):
+            cols[f"{m}_{stat}_train"] = s_tr[f"{m}_{stat}"].to_numpy(float)
+            cols[f"{m}_{stat}_test"] = s_te[f"{m}_{stat}"].to_numpy(float)
+    cols["feasible_train"] = s_tr["feasible"].to_numpy(bool)
+    cols["feasible_test"] = s_te["feasible"].to_numpy(bool)
+    cols["verdict"] = [
+        verdict(s_te.iloc[i], config.nrmse_limit, config.aggregate) for i in range(len(s_te))
+    ]
+    gap = pd.DataFrame(cols)
+    gap["pick"] = ""
+    for kind, i in picks.items():
+        gap.loc[i, "pick"] = (gap.loc[i, "pick"] + " " + kind).strip()
+    out: dict[str, Preset] = {}
+    verdicts: dict[str, str] = {}
+    for kind, preset in found.items():
+        i = picks[kind]
+        cond = None
+        if space.observer == "sosmo":
+            beta = space.wheel_array(settings.iloc[[i]], "beta")[0]
+            cond = {
+                "train": condition_24(
+                    beta, train_trajectories, config.suite.mismatches() if config.suite else None
+                ),
+                "test": condition_24(beta, test_trajectories, test_suite.mismatches()),
+            }
+        table = validated_table(
+            s_tr.iloc[i],
+            s_te.iloc[i],
+            train_suite=suite_label(config),
+            test_suite=(test_suite.name, test_suite.identity()),
+            aggregate=config.aggregate,
+            nrmse_limit=config.nrmse_limit,
+            init=config.init,
+            condition=cond,
+        )
+        out[kind] = dataclasses.replace(preset, validated=table)
+        verdicts[kind] = table["verdict"]
+    return Validation(gap, s_tr, s_te, out, verdicts, float(config.nrmse_limit), dict(picks))
 
 
 def _names(labels: Sequence[str], mask: np.ndarray) -> list[str]:

@@ -304,3 +304,17 @@ def test_bad_suite_flags_exit_2(tmp_path, capsys, extra, match):
     assert main([*args, *extra]) == 2
     err = capsys.readouterr().err
     assert match in err, err
+
+
+def test_bench_tune_smoke(capsys):
+    """benchmarks/bench_tune.py --quick runs end to end on a synthetic suite."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "bench_tune.py"
+    spec = importlib.util.spec_from_file_location("bench_tune", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--quick", "--trials", "40", "--batch", "20", "--naive-trials", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "suite bench-quick: 6 trajectories" in out and "where the time goes" in out

@@ -318,3 +318,12 @@ def test_bench_tune_smoke(capsys):
     assert bench.main(["--quick", "--trials", "40", "--batch", "20", "--naive-trials", "2"]) == 0
     out = capsys.readouterr().out
     assert "suite bench-quick: 6 trajectories" in out and "where the time goes" in out
+
+
+def test_without_a_feasible_trial_the_closest_one_says_what_breaks(tmp_path, suites):
+    hard = load_suite(suites / "hard.toml")
+    cfg = StudyConfig(observer="sosmo", suite=hard, storage=":memory:", batch=10, nrmse_limit=0.01)
+    out = tune(cfg, 10, tmp_path / "o", baseline=False, test_suite=hard)
+    assert not len(out.front) and not out.presets and out.validation is None
+    assert out.closest.startswith("the closest, trial ")
+    assert "> 0.01 % on hard#0" in out.closest

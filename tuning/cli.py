@@ -395,7 +395,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if out.hypervolume:
         msg.append(describe(out.hypervolume))
     if not len(out.front):
-        msg.append("no feasible trial: nothing exported")
+        msg.append(f"no feasible trial, nothing exported; {out.closest}")
     v = out.validation
     for kind, path in out.presets.items():
         line = f"preset {kind}: {path}"

@@ -48,7 +48,7 @@ from .plots import plot_generalisation, plot_pareto
 from .search import StudyResult, run_study, study_trajectories
 from .study import StudyConfig
 from .suite import Suite
-from .validate import Validation, validate_front
+from .validate import Validation, closest, validate_front
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -73,6 +73,8 @@ class TuneOutputs:
         "generalisation_plot": path}``.
     validation : the front on the training and the test suite, or None (no test suite
         or no front).
+    closest : without a front, what breaks for the trial nearest to feasibility
+        (:func:`tuning.validate.closest`); else ``""``.
     """
 
     result: StudyResult
@@ -83,6 +85,7 @@ class TuneOutputs:
     presets: dict[str, Path]
     files: dict[str, Path]
     validation: Validation | None = None
+    closest: str = ""
 
 
 @dataclasses.dataclass
@@ -296,8 +299,10 @@ def tune(
         )
         base, hv = b.sweeps[0], b.record
     t = tables(res, base, hv)
+    near = ""
     if not len(t.front):
-        log.warning("no feasible trial: no Pareto front, no presets exported")
+        near = closest(config, t.trials, trajs)
+        log.warning("no feasible trial: no Pareto front, no presets exported; %s", near)
     elif test_suite is not None:
         test_trajs = (
             test_trajectories
@@ -309,5 +314,5 @@ def tune(
         )
     files, exported = write_outputs(t, out)
     return TuneOutputs(
-        res, t.trials, t.front, t.baseline, t.hypervolume, exported, files, t.validation
+        res, t.trials, t.front, t.baseline, t.hypervolume, exported, files, t.validation, near
     )

@@ -326,6 +326,27 @@ def validate_front(
     return Validation(gap, s_tr, s_te, out, verdicts, float(config.nrmse_limit), dict(picks))
 
 
+def closest(
+    config: StudyConfig, trials: pd.DataFrame, trajectories: Mapping[str, Trajectory]
+) -> str:
+    """What breaks for the trial nearest to feasibility, when none is feasible: fewest
+    diverged lanes, then least settling violation, then least NRMSE excess; its cases
+    evaluated again to name where each constraint breaks. ``""`` without trials."""
+    if not len(trials):
+        return ""
+    order = trials.assign(
+        _d=trials["c_diverged"].clip(lower=0),
+        _s=trials["c_settled"].clip(lower=0),
+        _n=trials["c_nrmse_force"].clip(lower=0),
+    ).sort_values(["_d", "_s", "_n"], kind="stable")
+    best = order.iloc[0]
+    settings = order.iloc[[0]][config.space.names].reset_index(drop=True)
+    row = summarise(make_evaluator(config, trajectories)(settings), list(trajectories)).iloc[0]
+    why = verdict(row, config.nrmse_limit, config.aggregate).split(": ", 1)[-1]
+    gains = ", ".join(f"{n}={float(best[n]):.4g}" for n in config.space.names)
+    return f"the closest, trial {int(best['number'])} ({gains}): {why}"
+
+
 def _names(labels: Sequence[str], mask: np.ndarray) -> list[str]:
     return [labels[i] for i in np.flatnonzero(mask)]
 

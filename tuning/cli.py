@@ -77,9 +77,23 @@ random-walk intensity q [N^2/s] in [1e1, 1e10] and the angle variance r [rad^2] 
 q_omega [rad^2/s^3] with --ranges q_omega; kalman-enc2048 and kalman-ideal are
 evaluated first. With q_omega = 0 the filter depends on q/r only.
 
-outputs in DIR: trials.csv, pareto.csv, baseline.csv (same-budget random sweep),
-hypervolume.json, pareto.png, presets/<study>-{fastest,smoothest,knee}.toml
-(usable as `smo-tune observe --preset PATH`).
+suites: without --scenarios the study runs on the training suite (train: 24 cases, the
+paper chicanes, 0.65 g braking, 0.38 g acceleration, a mu step and a drive cycle x 4
+variants of mass, friction, tire stiffness, observer r/J model and sensor) and every
+front point and exported preset is scored on the held-out test suite (test: 21 cases);
+--suite / --test-suite name a shipped suite or a TOML file (tuning/suite.py), and
+--test-suite none skips the scoring. --aggregate max (default: the worst wheel of the
+worst case) or q90/q75/median (a quantile over the cases) is part of the study.
+
+baselines: the search and a same-budget random sweep each run with --seeds seeds (default
+3); hypervolume.json gives the mean and spread; the search "beats" the sweep only when its
+mean lies above the sweep's spread. Without --seed a fresh seed is drawn (os.urandom).
+
+outputs in DIR: trials.csv, pareto.csv (training figures), baseline.csv (the first
+same-budget random sweep), hypervolume.json, pareto.png, generalisation.csv and .png
+(train against test for every front point), presets/<study>-{fastest,smoothest,knee}.toml
+with a [validated] table (usable as `smo-tune observe --preset PATH`); a preset whose test
+figures break a constraint is flagged "does not generalise".
 """
 
 SWEEP_EPILOG = """\

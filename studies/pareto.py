@@ -132,6 +132,7 @@ def _tune(
         folder,
         trajectories=trajs,
         baseline=body.random_sweep,
+        seeds=body.seeds,
         progress=progress,
     )
     with atomic_path(folder / "trials-frame.csv") as tmp:
@@ -250,14 +251,20 @@ class ParetoFrames:
 def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
     """Trials, feasible trials, front sizes and hypervolumes of one observer's search."""
     hv = res.hypervolume or {}
+    search, sweep = hv.get("search", {}), hv.get("sweep", {})
     return {
         "observer": res.observer,
         "trials": int(len(res.trials)),
         "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
-        "front_size": int(hv.get("n_front_search", len(res.front))),
-        "hv_search": hv.get("hv_search", np.nan),
-        "hv_random_sweep": hv.get("hv_baseline", np.nan),
-        "random_front_size": hv.get("n_front_baseline", np.nan),
+        "front_size": int(len(res.front)),
+        "seeds": len(hv.get("hv_search", [])),
+        "hv_search_mean": search.get("mean", np.nan),
+        "hv_search_min": search.get("min", np.nan),
+        "hv_search_max": search.get("max", np.nan),
+        "hv_random_sweep_mean": sweep.get("mean", np.nan),
+        "hv_random_sweep_min": sweep.get("min", np.nan),
+        "hv_random_sweep_max": sweep.get("max", np.nan),
+        "verdict": hv.get("verdict", ""),
     }
 
 
@@ -316,15 +323,20 @@ def write(frames: ParetoFrames, report: Report) -> None:
         report.table(
             "pareto-hypervolume",
             frames.hypervolume,
-            caption="Hypervolume of the search's front vs a random sweep of the same budget "
-            "(objectives min-max normalised over both fronts, reference point (1.1, 1.1))",
+            caption="Hypervolume of the search's fronts vs random sweeps of the same budget, "
+            "each over several seeds (objectives min-max normalised over every front, "
+            "reference point (1.1, 1.1)); the search beats the sweep only when its mean "
+            "lies above the sweep's min..max",
         )
         for _, r in frames.hypervolume.iterrows():
-            better = r["hv_search"] > r["hv_random_sweep"]
+            if not r["verdict"]:
+                continue
             report.add_summary(
-                f"{str(r['observer']).upper()}: the search's front "
-                f"{'beats' if better else 'does not beat'} the random sweep "
-                f"(hypervolume {r['hv_search']:.4g} vs {r['hv_random_sweep']:.4g})."
+                f"{str(r['observer']).upper()}: over {r['seeds']} seeds the search "
+                f"{r['verdict']} the random sweep (hypervolume {r['hv_search_mean']:.4g} "
+                f"[{r['hv_search_min']:.4g}..{r['hv_search_max']:.4g}] vs "
+                f"{r['hv_random_sweep_mean']:.4g} [{r['hv_random_sweep_min']:.4g}.."
+                f"{r['hv_random_sweep_max']:.4g}])."
             )
         if buys:
             report.text("\n".join(f"- {b}" for b in buys))

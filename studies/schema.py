@@ -126,6 +126,8 @@ class ParetoStudy:
     ``nrmse_max`` [% of the force scale] is the tuning's ``nrmse_force`` limit; ``init``
     the one start of every trial, preset and sweep setting of both observers (a name of
     ``smo.INITS``).
+    ``seeds``: the search and the sweep each run with that many seeds (``[baseline]
+    seeds``, default 3, :mod:`tuning.baselines`).
     """
 
     observers: tuple[str, ...]
@@ -140,6 +142,7 @@ class ParetoStudy:
     baseline_presets: tuple[str, ...]
     random_sweep: bool
     init: str = DEFAULT_COMPARISON_INIT
+    seeds: int = 3
 
 
 @dataclasses.dataclass(frozen=True)

@@ -23,7 +23,7 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
     ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo], scenarios (names or
     .npz) [chicane-60, chicane-80], trials, batch [64], sampler [nsga2], seed [0],
     nrmse_max [smo.NRMSE_LIMIT, % of the force scale], init ["ls-slope"]``; ``[baseline]
-    presets [[]], random_sweep [true]``.
+    presets [[]], random_sweep [true], seeds [3]``.
 ``robustness``
     ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[observer] init
     ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
@@ -277,6 +277,7 @@ def _pareto(root: Table) -> ParetoStudy:
     bl = root.table("baseline", default={})
     presets = bl.strings("presets", default=[])
     random_sweep = bl.boolean("random_sweep", default=True)
+    seeds = bl.integer("seeds", default=3, ge=1)
     bl.done()
     return ParetoStudy(
         tuple(observers),
@@ -291,6 +292,7 @@ def _pareto(root: Table) -> ParetoStudy:
         tuple(presets),
         random_sweep,
         init,
+        seeds,
     )
 
 

@@ -137,7 +137,7 @@ def describe(record: dict[str, Any]) -> str:
         "loses": "its mean is below the sweep's spread",
     }[record["verdict"]]
     return (
-        f"hypervolume over {n} seeds (max {record['hv_max']:.2f}): search "
+        f"hypervolume over {n} seed{'s' if n != 1 else ''} (max {record['hv_max']:.2f}): search "
         f"{s['mean']:.4f} +- {s['std']:.4f} ({s['min']:.4f}..{s['max']:.4f}), same-budget "
         f"random sweep {b['mean']:.4f} +- {b['std']:.4f} ({b['min']:.4f}..{b['max']:.4f}): "
         f"the search {record['verdict']} the sweep ({why})"

@@ -17,7 +17,7 @@ from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
 from smo.observe import SCHEMES, schemes_of
 
-from .aggregate import DEFAULT_AGGREGATE, QUANTILES, check_aggregate
+from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
 from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
 from .samplers import SAMPLERS, fresh_seed, make_sampler
 from .space import (
@@ -415,10 +415,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
         line = f"preset {kind}: {path}"
         if v is not None:
             row = v.test.iloc[v.picks[kind]]
+            nr = float(row["nrmse_force_max"])
+            nr_s = f"{nr:.1f} %" if nr < BIG else "undefined (a lane diverged)"
             line += (
                 f" -- test suite {v.presets[kind].validated['test_suite']}: worst t_settle "
-                f"{row['t_settle_max']:.3f} s, worst nrmse_force {row['nrmse_force_max']:.1f} "
-                f"%: {v.verdicts[kind]}"
+                f"{row['t_settle_max']:.3f} s, worst nrmse_force {nr_s}: {v.verdicts[kind]}"
             )
         msg.append(line)
     if v is not None:

@@ -434,10 +434,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune sweep``."""
     init = _check_common(args)
     space = _space(args, args.grid)
+    seed = _seed(args)
     settings = (
         grid_settings(space, args.grid)
         if args.grid is not None
-        else random_settings(space, args.random, _seed(args))
+        else random_settings(space, args.random, seed)
     )
     suite, trajs = _cases(args)
     path = Path(args.out) / "sweep.csv"
@@ -459,8 +460,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not args.quiet:
         n_feas = int(res.frame["feasible"].sum())
         print(
-            f"{len(res.frame)} settings ({n_feas} feasible, init {init}, scheme "
-            f"{args.scheme}) in "
+            f"{len(res.frame)} settings ({n_feas} feasible, init {init}, scheme {args.scheme}"
+            f"{'' if args.grid is not None else f', seed {seed}'}, on "
+            f"{'suite ' + suite.name if suite is not None else 'scenarios'}) in "
             f"{res.seconds:.1f} s -> {path}",
             file=sys.stderr,
         )

@@ -77,7 +77,8 @@ def test_report_files_presets_and_columns(setup):
     assert "at matched convergence time" in text
     hv = pd.read_csv(out / "data/pareto-hypervolume.csv")
     assert list(hv["observer"]) == ["fosmo", "sosmo"]
-    assert {"hv_search", "hv_random_sweep"} <= set(hv.columns)
+    assert {"hv_search_mean", "hv_random_sweep_min", "hv_random_sweep_max"} <= set(hv.columns)
+    assert (hv["seeds"] == 3).all() and set(hv["verdict"]) <= {"beats", "ties", "loses"}
     # recommended presets are copied into the report and load as presets
     from smo import presets
 

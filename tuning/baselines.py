@@ -230,6 +230,7 @@ def run_baselines(
     ``n_trials`` completed trials with the same paper presets enqueued. Sweep ``k`` has
     as many settings as search 0 has completed trials.
     """
+    assert config.seed is not None  # StudyConfig draws one when none is given
     seed_list = replicate_seeds(int(config.seed), seeds)
     searches = [result.trials()]
     for s in seed_list[1:]:

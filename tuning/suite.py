@@ -274,8 +274,8 @@ class Suite:
             if c.file is not None:
                 truth[k] = Trajectory.load(c.file)
                 continue
-            g = (c.scenario, c.tire(), c.dt, c.overrides.get("duration"))
-            g += (c.overrides.get("rolling_resistance_on"),)
+            ov = c.overrides
+            g = (c.scenario, c.tire(), c.dt, ov.get("duration"), ov.get("rolling_resistance_on"))
             groups.setdefault(g, []).append(c)
         for (scenario, tire, dt, *_), members in groups.items():
             variants = [{**m.overrides, "seed": m.road_seed} for m in members]

@@ -112,6 +112,7 @@ def baseline_sweep(
 ) -> pd.DataFrame:
     """The random sweep a search must beat, seeded with ``config.seed``
     (:func:`tuning.baselines.sweep`)."""
+    assert config.seed is not None  # StudyConfig draws one when none is given
     return sweep(config, budget, trajectories, int(config.seed), progress=progress)
 
 

@@ -348,7 +348,7 @@ def closest(
 
 
 def _names(labels: Sequence[str], mask: np.ndarray) -> list[str]:
-    return [labels[i] for i in np.flatnonzero(mask)]
+    return [labels[int(i)] for i in np.flatnonzero(mask)]
 
 
 def _first(names: Sequence[str]) -> str:

@@ -52,6 +52,7 @@ def test_verdict_edges_and_infeasible_fronts():
     none = _front([[0.0, 0.0]], feasible=False)
     rec = hypervolume_seeds([none], [none], OBJ)
     assert rec["hv_search"] == [0.0] and rec["verdict"] == "ties"
+    assert "no feasible point in any search or sweep" in describe(rec)
 
 
 def test_seeds():

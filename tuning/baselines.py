@@ -131,6 +131,11 @@ def describe(record: dict[str, Any]) -> str:
     sweep (its mean is above the sweep's spread)``."""
     s, b = record["search"], record["sweep"]
     n = len(record["hv_search"])
+    if not any(record["n_front_search"]) and not any(record["n_front_sweep"]):
+        return (
+            f"hypervolume over {n} seed{'s' if n != 1 else ''}: no feasible point in any "
+            "search or sweep, nothing to compare"
+        )
     why = {
         "beats": "its mean is above the sweep's spread",
         "ties": "its mean is inside the sweep's spread",

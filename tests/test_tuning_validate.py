@@ -112,6 +112,23 @@ def test_verdict_names_what_breaks_and_where():
     assert "nrmse_force undefined > 20 % on y#0" in v
 
 
+def test_a_quantile_verdict_quotes_the_aggregate_and_the_allowance():
+    f, labels = _frame(
+        [0.2, 3.0, 0.4],
+        [5.0, 3.0, 9.0],
+        [4.0, 70.0, 25.0],
+        [0, 0, 0],
+        [1, 0, 0],
+        [5.0, 0.0, 1.0],
+    )
+    f["nrmse_force"] = 25.0  # the median over the cases, as the Evaluator gives it
+    s = summarise(f, labels).iloc[0]
+    assert s["nrmse_force_agg"] == 25.0 and s["nrmse_force_max"] == 70.0
+    v = verdict(s, 20.0, "median")
+    assert "nrmse_force (median over the cases) 25.0 % > 20 %, worst 70.0 % on y#0" in v
+    assert "does not settle on 2 of 3 cases (y#0, z#0, at most 1 allowed)" in v
+
+
 def test_validated_table_round_trips_through_a_preset(tmp_path):
     f, labels = _frame(
         [0.2, 0.9, 0.4], [5.0, 3.0, 9.0], [4.0, 12.0, 8.0], [0, 0, 0], [1, 1, 1], [-8.0, 0.0, 0.0]

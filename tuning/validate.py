@@ -70,7 +70,8 @@ def summarise(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
 
     Returns
     -------
-    DataFrame with ``{m}_max``, ``{m}_median`` for ``m`` in ``t_settle, chattering,
+    DataFrame with ``{m}_max``, ``{m}_median`` and ``{m}_agg`` (the frame's aggregate
+    column ``m``: the study's aggregate) for ``m`` in ``t_settle, chattering,
     nrmse_force``, ``worst_{m}`` (the case of the max), ``n_diverged_cases``,
     ``n_unsettled_cases``, ``feasible`` (every ``c_*`` <= 0) and ``cases`` (C).
     """
@@ -85,6 +86,7 @@ def summarise(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
         out[f"{m}_max"] = x.max(axis=1)
         out[f"{m}_median"] = np.median(x, axis=1)
         out[f"worst_{m}"] = [labels[i] for i in np.argmax(x, axis=1)]
+        out[f"{m}_agg"] = frame[m].to_numpy(float) if m in frame else out[f"{m}_max"]
     div = case_matrix(frame, labels, "diverged") > 0
     settled = case_matrix(frame, labels, "settled") > 0
     out["n_diverged_cases"] = div.sum(axis=1)
@@ -106,14 +108,22 @@ def verdict(row: Mapping[str, Any], nrmse_limit: float, aggregate: str = "max") 
         why.append(f"diverges on {_first(row['diverged_cases'])}")
     allowed = allowed_unsettled(int(row["cases"]), aggregate)
     if row["n_unsettled_cases"] > allowed:
+        limit = f", at most {allowed} allowed" if allowed else ""
         why.append(
             f"does not settle on {row['n_unsettled_cases']} of {row['cases']} cases "
-            f"({_first(row['unsettled_cases'])})"
+            f"({_first(row['unsettled_cases'])}{limit})"
         )
-    if float(row["nrmse_force_max"]) > nrmse_limit:
+    agg = float(row.get("nrmse_force_agg", row["nrmse_force_max"]))
+    if agg > nrmse_limit:
         nr = float(row["nrmse_force_max"])
-        shown = f"{nr:.1f} %" if nr < BIG else "undefined"
-        why.append(f"nrmse_force {shown} > {nrmse_limit:g} % on {row['worst_nrmse_force']}")
+        worst = f"{nr:.1f} %" if nr < BIG else "undefined"
+        if aggregate == "max":
+            why.append(f"nrmse_force {worst} > {nrmse_limit:g} % on {row['worst_nrmse_force']}")
+        else:
+            why.append(
+                f"nrmse_force ({aggregate} over the cases) {agg:.1f} % > {nrmse_limit:g} %, "
+                f"worst {worst} on {row['worst_nrmse_force']}"
+            )
     return f"{NOT_GENERALISES}: {'; '.join(why) or 'a constraint breaks'}"
 
 
@@ -159,12 +169,15 @@ def condition_24(
     }
 
 
-def suite_figures(row: Mapping[str, Any]) -> dict[str, Any]:
-    """The figures of one :func:`summarise` row as a ``[validated.train|test]`` table."""
+def suite_figures(row: Mapping[str, Any], aggregate: str = "max") -> dict[str, Any]:
+    """The figures of one :func:`summarise` row as a ``[validated.train|test]`` table
+    (with ``{m}_{aggregate}_{unit}`` too when the aggregate is another quantile)."""
     out: dict[str, Any] = {}
     for m, unit in FIGURES:
         for stat in ("max", "median"):
             out[f"{m}_{stat}_{unit}"] = _round(row[f"{m}_{stat}"])
+        if aggregate not in ("max", "median") and f"{m}_agg" in row:
+            out[f"{m}_{aggregate}_{unit}"] = _round(row[f"{m}_agg"])
         out[f"worst_{m}"] = str(row[f"worst_{m}"])
     out["n_diverged_cases"] = int(row["n_diverged_cases"])
     out["n_unsettled_cases"] = int(row["n_unsettled_cases"])
@@ -204,8 +217,8 @@ def validated_table(
         "init": init,
         "generalises": v == GENERALISES,
         "verdict": v,
-        "train": suite_figures(train),
-        "test": suite_figures(test),
+        "train": suite_figures(train, aggregate),
+        "test": suite_figures(test, aggregate),
     }
     if condition:
         table["condition_24"] = {

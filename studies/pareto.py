@@ -254,7 +254,7 @@ def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
     search, sweep = hv.get("search", {}), hv.get("sweep", {})
     return {
         "observer": res.observer,
-        "trials": int(len(res.trials)),
+        "trials": int(len(res.trials)),  # over every search seed
         "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
         "front_size": int(len(res.front)),
         "seeds": len(hv.get("hv_search", [])),

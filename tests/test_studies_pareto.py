@@ -55,7 +55,7 @@ def test_report_files_presets_and_columns(setup):
     for obs in ("fosmo", "sosmo"):
         assert f"](figures/pareto-{obs}.png)" in text
         trials = pd.read_csv(out / f"data/pareto-{obs}-trials.csv")
-        assert len(trials) == 8
+        assert len(trials) == 8 * 3 and trials["seed"].nunique() == 3  # every search seed
         assert {"number", "t_settle", "chattering", "nrmse_force", "feasible", "preset"} <= set(
             trials.columns
         )

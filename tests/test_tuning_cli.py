@@ -171,10 +171,11 @@ def test_tune_end_to_end_outputs(tmp_path, scen, tsuite, capsys):
     for kind in ("fastest", "smoothest", "knee"):
         path = out / "presets" / f"e2e-{kind}.toml"
         p = presets.load(path)
-        assert p.observer == "sosmo" and p.notes["study"] == "e2e"
+        assert p.observer == "sosmo" and p.notes["study"].startswith("e2e")
         assert p.validated["test_suite"] == "syn-test"
         assert p.validated["train_suite"].startswith("scenarios ")
-        row = front[front["number"] == p.notes["trial"]].iloc[0]
+        mine = (front["number"] == p.notes["trial"]) & (front["study"] == p.notes["study"])
+        row = front[mine].iloc[0]
         assert p.params == {"alpha": row["alpha"], "beta": row["beta"], "tau": row["tau"]}
     # the exported preset runs through `smo-tune observe --preset PATH`
     first = scen.split(",")[0]

@@ -253,6 +253,13 @@ def test_three_seeds_of_search_and_sweep(tmp_path, suites):
     assert names == {cfg.study_name, f"{cfg.study_name}-seed8", f"{cfg.study_name}-seed9"}
     assert len(pd.read_csv(tmp_path / "o" / "baseline.csv")) == 20
     assert out.hypervolume == hv
+    # the front and its presets come from every search seed
+    assert set(out.trials["study"]) == names and len(out.trials) == 60
+    from tuning.pareto import front
+
+    np.testing.assert_array_equal(front(out.trials)["number"], out.front["number"])
+    for p in out.presets.values():
+        assert presets.load(p).notes["study"] in names
 
 
 def journal_storage(path: str):

@@ -79,7 +79,8 @@ def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, sche
 
 
 def test_files_come_from_the_frames(tmp_path, small):
-    """trials.csv is Optuna's ``trials_dataframe``, pareto.csv the front of the trials,
+    """trials.csv is the study's Optuna ``trials_dataframe``, pareto.csv the front of the
+    trials of every search seed,
     baseline.csv the same CSV text the streamed sweep writes for the same seed, and
     ``tables`` writes nothing."""
     cfg = StudyConfig(
@@ -88,8 +89,10 @@ def test_files_come_from_the_frames(tmp_path, small):
     out = tune(cfg, 20, tmp_path / "o", trajectories=small)
     assert (tmp_path / "o" / "pareto.png").stat().st_size > 0
     csv = pd.read_csv(tmp_path / "o" / "trials.csv")
-    assert csv["number"].tolist() == out.trials["number"].tolist()
-    np.testing.assert_array_equal(csv["values_t_settle"], out.trials["t_settle"])
+    own = out.trials[out.trials["study"] == cfg.study_name]  # the study, not its replicates
+    assert csv["number"].tolist() == own["number"].tolist()
+    np.testing.assert_array_equal(csv["values_t_settle"], own["t_settle"])
+    assert out.trials["seed"].nunique() == 3  # the front is that of every search seed
     pareto = pd.read_csv(tmp_path / "o" / "pareto.csv")
     assert pareto["number"].tolist() == front(out.trials)["number"].tolist()
     streamed = run_sweep(

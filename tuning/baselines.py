@@ -174,8 +174,8 @@ class Baselines:
     Attributes
     ----------
     seeds : list of int -- seed ``k`` drove search ``k`` and sweep ``k``.
-    searches : list of DataFrame -- completed trials of each search (the first is the
-        study whose presets are exported).
+    searches : list of DataFrame -- completed trials of each search, with columns
+        ``study`` and ``seed`` (the first is the study itself).
     sweeps : list of DataFrame -- each sweep's rows (:func:`tuning.sweep.run_sweep`).
     record : dict -- :func:`hypervolume_seeds` plus ``budget`` and ``note``
         (``hypervolume.json``).
@@ -237,9 +237,10 @@ def run_baselines(
     """
     assert config.seed is not None  # StudyConfig draws one when none is given
     seed_list = replicate_seeds(int(config.seed), seeds)
-    searches = [result.trials()]
+    searches = [result.trials().assign(study=config.study_name, seed=seed_list[0])]
     for s in seed_list[1:]:
-        rep = dataclasses.replace(config, seed=s, study_name=replicate_name(config.study_name, s))
+        name = replicate_name(config.study_name, s)
+        rep = dataclasses.replace(config, seed=s, study_name=name)
         r = run_study(
             rep,
             n_trials,
@@ -247,7 +248,7 @@ def run_baselines(
             progress=progress,
             default_storage=default_storage,
         )
-        searches.append(r.trials())
+        searches.append(r.trials().assign(study=name, seed=s))
     budget = len(searches[0])
     sweeps = [sweep(config, budget, trajectories, s, progress=progress) for s in seed_list]
     rec = hypervolume_seeds(searches, sweeps, OBJECTIVES, seeds=seed_list)

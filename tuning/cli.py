@@ -401,10 +401,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     res = out.result
     on = f"suite {suite.name} ({len(suite)} cases)" if suite is not None else "scenarios"
     msg = [
-        f"study {config.study_name!r} in {res.storage}: {len(out.trials)} completed "
+        f"study {config.study_name!r} in {res.storage}: {len(res.trials())} completed "
         f"trials on {on} ({len(res.told)} this run, {res.seconds:.1f} s, seed {seed}, init "
-        f"{config.init}, scheme {config.scheme}, aggregate {config.aggregate}), front "
-        f"{len(out.front)}"
+        f"{config.init}, scheme {config.scheme}, aggregate {config.aggregate}); front of every "
+        f"search seed {len(out.front)}"
     ]
     if out.hypervolume:
         msg.append(describe(out.hypervolume))

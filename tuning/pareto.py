@@ -307,8 +307,9 @@ def front_presets(
     for kind, i in pick_presets(front_frame).items():
         row = front_frame.iloc[i]
         name = f"{stem}-{kind}"
+        own = row["study"] if "study" in row and isinstance(row["study"], str) else ""
         notes = {
-            "study": study_name,
+            "study": own or study_name,
             "pick": kind,
             "scenarios": ", ".join(scenarios),
             "metrics": "v2 (smo.metrics), init " + init,

@@ -116,6 +116,7 @@ def pareto_figure(
                 label=f"exported: {kind}",
             )
     presets = trials[trials["preset"].astype(str) != ""] if "preset" in trials else trials[:0]
+    presets = presets.drop_duplicates("preset")  # one per preset, not one per search seed
     on_scale = presets[presets[y] < BIG]
     ax.set_xlabel("settling time t_settle, max over wheels and scenarios [s]")
     ax.set_ylabel("chattering (force error above 10 Hz), max over wheels and scenarios [N]")

@@ -33,7 +33,7 @@ import dataclasses
 import json
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -93,7 +93,7 @@ class TuneTables:
     """Everything the files of a tune run are made of (:func:`tables`)."""
 
     study_trials: pd.DataFrame  #: ``study.trials_dataframe()`` -> trials.csv
-    trials: pd.DataFrame  #: completed trials (objectives, constraints, presets)
+    trials: pd.DataFrame  #: completed trials of every search run (``study``, ``seed``)
     front: pd.DataFrame  #: feasible Pareto front -> pareto.csv
     baseline: pd.DataFrame | None  #: random sweep -> baseline.csv
     hypervolume: dict[str, Any]  #: -> hypervolume.json (empty without a baseline)
@@ -120,13 +120,26 @@ def tables(
     result: StudyResult,
     baseline: pd.DataFrame | None = None,
     hypervolume: Mapping[str, Any] | None = None,
+    searches: Sequence[pd.DataFrame] | None = None,
 ) -> TuneTables:
     """The frames, hypervolume record, picks and presets of a finished study (no files);
     ``hypervolume`` is the record of :func:`tuning.baselines.run_baselines` (``{}``
-    without a baseline)."""
+    without a baseline).
+
+    The front, and the presets picked from it, are those of every search run
+    (``searches``: the study and its replicates with other seeds, each with columns
+    ``study`` and ``seed``; default the study alone): the budget spent on the replicates
+    is not thrown away, and a seed that found no feasible point does not leave the
+    output empty. The hypervolume compares the seeds one by one."""
+    import pandas as pd
+
     config = result.config
     trials = result.trials()
-    fr = front(trials)
+    if searches:
+        searched = pd.concat(list(searches), ignore_index=True)
+    else:
+        searched = trials.assign(study=config.study_name, seed=config.seed)
+    fr = front(searched)
     hv = dict(hypervolume or {})
     picks: dict[str, int] = {}
     found: dict[str, Preset] = {}
@@ -142,13 +155,15 @@ def tables(
             scheme=config.scheme,
         )
     where = f"suite {config.suite.name}, " if config.suite is not None else ""
+    n_runs = searched["study"].nunique()
+    runs = f" x {n_runs} seeds" if n_runs > 1 else ""
     title = (
-        f"{config.study_name}: {len(trials)} trials, {config.sampler}, {where}"
+        f"{config.study_name}: {len(trials)} trials{runs}, {config.sampler}, {where}"
         f"aggregate {config.aggregate}, NRMSE <= {config.nrmse_limit:g} %, init {config.init}, "
         f"scheme {config.scheme}"
     )
     return TuneTables(
-        result.study.trials_dataframe(), trials, fr, baseline, hv, picks, found, title
+        result.study.trials_dataframe(), searched, fr, baseline, hv, picks, found, title
     )
 
 
@@ -299,7 +314,7 @@ def tune(
             config, res, n_trials, trajs, seeds=seeds, default_storage=journal, progress=progress
         )
         base, hv = b.sweeps[0], b.record
-    t = tables(res, base, hv)
+    t = tables(res, base, hv, b.searches if baseline else None)
     near = ""
     if not len(t.front):
         near = closest(config, t.trials, trajs)

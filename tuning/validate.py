@@ -357,7 +357,9 @@ def closest(
     row = summarise(make_evaluator(config, trajectories)(settings), list(trajectories)).iloc[0]
     why = verdict(row, config.nrmse_limit, config.aggregate).split(": ", 1)[-1]
     gains = ", ".join(f"{n}={float(best[n]):.4g}" for n in config.space.names)
-    return f"the closest, trial {int(best['number'])} ({gains}): {why}"
+    study = str(best.get("study", "") or config.study_name)
+    of = "" if study == config.study_name else f" of {study}"
+    return f"the closest, trial {int(best['number'])}{of} ({gains}): {why}"
 
 
 def _names(labels: Sequence[str], mask: np.ndarray) -> list[str]:

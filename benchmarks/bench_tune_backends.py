@@ -1,7 +1,7 @@
-"""Issue 9: the persisted 2000-trial study on chicane-60 + chicane-80, numba vs NumPy (and vs naive).
+"""Issue 9: a persisted 2000-trial study on chicane-60 + chicane-80, numba vs NumPy vs naive.
 
-    .venv/bin/python benchmarks/bench_tune.py            # 2000 trials on chicane-60 + chicane-80
-    .venv/bin/python benchmarks/bench_tune.py --quick    # smoke run on short synthetic runs
+    .venv/bin/python benchmarks/bench_tune_backends.py   # 2000 trials, chicane-60 + chicane-80
+    .venv/bin/python benchmarks/bench_tune_backends.py --quick   # smoke run
 
 Paths measured in the same run (same scenarios, NSGA-II, journal file storage):
 

@@ -335,7 +335,9 @@ def test_kalman_tune_end_to_end(tmp_path, scen, capsys):
     for kind in ("fastest", "smoothest", "knee"):
         p = presets.load(out / "presets" / f"kf-{kind}.toml")
         assert (p.observer, p.init, p.scheme) == ("kalman", "ls-slope", "euler")
-        row = front[front["number"] == p.notes["trial"]].iloc[0]
+        # the front holds every search seed's study: a trial is (study, number)
+        row = front[(front["number"] == p.notes["trial"]) & (front["study"] == p.notes["study"])]
+        row = row.iloc[0]
         assert p.params == {"q": row["q"], "r": row["r"]}
     obs = tmp_path / "obs"
     knee = str(out / "presets" / "kf-knee.toml")

@@ -335,7 +335,8 @@ def test_kalman_tune_end_to_end(tmp_path, scen, capsys):
     for kind in ("fastest", "smoothest", "knee"):
         p = presets.load(out / "presets" / f"kf-{kind}.toml")
         assert (p.observer, p.init, p.scheme) == ("kalman", "ls-slope", "euler")
-        row = front[front["number"] == p.notes["trial"]].iloc[0]
+        mine = (front["number"] == p.notes["trial"]) & (front["study"] == p.notes["study"])
+        row = front[mine].iloc[0]  # the front is that of every search seed
         assert p.params == {"q": row["q"], "r": row["r"]}
     obs = tmp_path / "obs"
     knee = str(out / "presets" / "kf-knee.toml")

@@ -20,13 +20,28 @@ divergence sample. :meth:`smo.streaming.StreamingMetrics.finalize` turns them in
 metrics, as on the NumPy path.
 
 Each observer contributes only what differs, as compiled functions inlined into the
-driver: ``step`` (one forward-Euler step, the operation order of its NumPy module's
+driver: ``step`` (one step of its scheme, the operation order of its NumPy module's
 docstring, so the histories agree bit for bit) and ``force`` (force estimate from the
-state). They are picked at compile time by the type of the packed parameters (a
-namedtuple per observer, :data:`CORES`), so the driver is compiled, and cached on
-disk, once per observer, the first time that observer runs. To add a core: write its
-``step``/``force`` here (numba's cache tracks this file only) and add one
+state). Cores: FOSMO and SOSMO (forward Euler), their implicit schemes
+(:mod:`smo.fosmo_implicit`, :mod:`smo.sosmo_implicit`) and the steady-state Kalman
+predictor (:mod:`smo.kalman`). They are picked at compile time by the type of the packed
+parameters (a namedtuple per parameter dataclass, :data:`CORES`), so the driver is
+compiled, and cached on disk, once per core, the first time that core runs. To add a
+core: write its ``step``/``force`` here (numba's cache tracks this file only) and add one
 :func:`register` line.
+
+Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
+(one per core by default, a shared counter: a thread slowed by other load takes fewer
+blocks). Not ``prange``: a ``parallel=True`` driver costs ~1.5 s more to compile per
+core (measured, CPU time: 3.3 against 4.9 s) and numba's threading layer to start, for
+the same speed (2 threads vs 1 on the shared 2-core machine: 1.36-1.61x against
+1.19-1.33x with prange, same run).
+
+Types: :func:`run` hands every array over C-contiguous and writeable (a read-only ``U``
+at B = 1 or a strided angle array would each be another numba type, i.e. another
+compilation of the whole driver), so there is one signature per core
+(:func:`signature`), and :func:`ready` can tell from numba's cache index whether a call
+would compile.
 
 No ``fastmath``: IEEE semantics and the NumPy path's operation order, so results match
 it to rounding (the observer states bit for bit; the metric sums in another order).
@@ -37,28 +52,34 @@ is held at zero (the NumPy path zeroes its gains and state at the end of the chu
 its metrics are discarded by :meth:`smo.streaming.StreamingMetrics.finalize` as on the
 NumPy path, and its neighbours are untouched (lanes never interact).
 
-Compile time: the driver is compiled per observer on its first use and cached on disk
-(``smo/__pycache__/kernel.*.nbi/.nbc``); measured on the shared 2-core machine, about
-4-6 s per observer cold and 0.3 s for the first call of a process with a warm cache
-(numba's threading layer starting), then nothing.
+Compile time: measured on the shared 2-core machine (``benchmarks/bench_observe.py``
+prints it), about 2.5-4 s per core cold (the first also starts numba, ~1 s) and 0.4 s
+for the first call of a process with a warm cache (numba's start-up), then nothing.
+``observe(backend="auto")`` therefore runs NumPy for a cold core until the work would
+pay for compiling it (:data:`smo.observe.AUTO_COMPILE_AFTER`).
 """
 
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import dataclasses
+import itertools
 import math
 from typing import Any
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from numba.extending import overload
 
 from .fosmo import FOSMOParams
+from .fosmo_implicit import FOSMOImplicitParams
+from .kalman import KalmanParams
 from .sosmo import SOSMOParams
+from .sosmo_implicit import SOSMOImplicitParams
 
-__all__ = ["CORES", "Core", "register", "run", "max_threads", "BLOCK"]
+__all__ = ["CORES", "Core", "register", "run", "ready", "signature", "pack", "max_threads", "BLOCK"]
 
 #: settings per block (one wheel): the block's lane state stays in the L1 cache
 BLOCK = 128
@@ -72,14 +93,15 @@ def _prefer_wide_vectors() -> bool:
     has not chosen ``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` himself. numba's on-disk
     cache is keyed by the feature string, so it stays consistent. Returns whether set.
     """
-    if numba.config.CPU_FEATURES is not None or numba.config.CPU_NAME is not None:
+    config: Any = numba.config  # attributes set from the environment at import
+    if config.CPU_FEATURES is not None or config.CPU_NAME is not None:
         return False
     import llvmlite.binding as llvm
 
     features = llvm.get_host_cpu_features()
     if not features.get("avx512f"):
         return False
-    numba.config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
+    config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
     return True
 
 
@@ -118,6 +140,74 @@ def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
     return zf / p.U[w, b]
 
 
+@njit(inline="always")
+def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
+    """FOSMO step with the implicit sign (a projection), the op order of
+    :mod:`smo.fosmo_implicit`. The clamp is written so that a NaN ``v`` stays NaN, as
+    ``np.maximum`` / ``np.minimum`` do."""
+    a1 = p.A[0, w, b]
+    nb = p.neg_a1[w, b]
+    v = (e + p.K[0, w, b] * x2) + mdy
+    pr = nb if v < nb else v
+    pr = a1 if pr > a1 else pr
+    sg = pr / a1
+    return v - pr, ((x2 - p.A[1, w, b] * sg) + p.K[1, w, b] * q) + dtf, q - p.A[2, w, b] * sg
+
+
+@njit(inline="always")
+def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+    """Implicit super-twisting step (projection and the root without cancellation), the
+    op order of :mod:`smo.sosmo_implicit`, with one division instead of two.
+
+    Of ``s = p / c`` and ``rho = 2|u| / (b_alpha + sqrt(...))`` a lane needs one: on the
+    sliding set (``u = v - p = +0``) ``rho = +0 / (b_alpha + b_alpha) = +0`` (NaN only
+    if ``b_alpha = 0``), off it ``p = +-c`` exactly and ``s = +-1``
+    (``copysign(1, p) + (p - p)``, NaN for a NaN ``p``). So the lane divides once, the
+    quotient it needs; every value equals the NumPy path's bit for bit. (The divider is
+    the bottleneck: ~1.2 ns per float64 division on the reference machine.)"""
+    c = p.c[w, b]
+    nc = p.neg_c[w, b]
+    ba = p.b_alpha[w, b]
+    wv = x2 + dtf
+    v = (e + wv * p.dt) + mdy
+    pr = nc if v < nc else v
+    pr = c if pr > c else pr
+    u = v - pr
+    m = abs(u)
+    root = math.sqrt(p.b_alpha2[w, b] + m * 4.0)
+    sliding = u == 0.0
+    q = (pr if sliding else m + m) / (c if sliding else ba + root)
+    sg = q if sliding else math.copysign(1.0, pr) + (pr - pr)
+    rho = (0.0 if ba > 0.0 else math.nan) if sliding else q
+    return (
+        math.copysign(rho * rho, u),
+        wv - p.Bbt[0, w, b] * sg,
+        p.a[w, b] * zf - p.Bbt[1, w, b] * sg,
+    )
+
+
+@njit(inline="always")
+def _sosmo_implicit_force(p, w, b, zf):  # pragma: no cover - compiled
+    """``F_hat = z2_bar / U`` (eq. 32)."""
+    return zf / p.U[w, b]
+
+
+@njit(inline="always")
+def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
+    """Steady-state Kalman predictor step, the op order of :mod:`smo.kalman`."""
+    return (
+        ((e - p.L[0, w, b] * e) + p.Kc[0, w, b] * x2) + mdy,
+        ((x2 - p.L[1, w, b] * e) + p.Kc[1, w, b] * fx) + dtf,
+        fx - p.L[2, w, b] * e,
+    )
+
+
+@njit(inline="always")
+def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
+    """The force state itself."""
+    return fx
+
+
 @dataclasses.dataclass(frozen=True)
 class Core:
     """One observer's compiled pieces.
@@ -137,13 +227,67 @@ class Core:
     """
 
     params: type
-    packed: type
+    packed: Any
     step: Any
     force: Any
 
     def pack(self, p: Any) -> Any:
-        """The parameter dataclass as this core's namedtuple (arrays shared, no copy)."""
-        return self.packed(*(getattr(p, f) for f in self.packed._fields))
+        """The parameter dataclass as this core's namedtuple: arrays shared when C-contiguous
+        and writeable, else copied so (a read-only broadcast view, e.g. ``U`` at B = 1,
+        would be another numba type: a second compilation of the whole driver)."""
+        return self.packed(*(_plain(getattr(p, f)) for f in self.packed._fields))
+
+
+def _plain(v: Any, dtype: Any = None) -> Any:
+    """A C-contiguous writeable array (no copy when it is one), or a float: one numba type
+    per argument, so one compilation per core (a read-only or strided view would be
+    another type, hence another compilation of the whole driver)."""
+    if isinstance(v, np.ndarray):
+        return np.require(v, dtype=dtype, requirements=("C", "W"))
+    return float(v)
+
+
+def pack(p: Any) -> Any:
+    """``p`` (a registered parameter dataclass) as its core's namedtuple."""
+    return CORES[type(p)].pack(p)
+
+
+def _arg_types() -> tuple[Any, ...]:
+    """numba types of :func:`_drive`'s arguments after ``p``, as :func:`run` passes them."""
+    f8, i8 = numba.types.float64, numba.types.int64
+
+    def arr(dtype: Any, ndim: int) -> Any:
+        return numba.types.Array(dtype, ndim, "C")
+
+    arrays: list[tuple[Any, int]] = [(f8, 3), (f8, 3), (f8, 2), (f8, 2), (i8, 1), (f8, 1)]
+    arrays += [(i8, 1), (i8, 2), (f8, 4), (f8, 3), (i8, 3), (i8, 3)]
+    return tuple(arr(d, n) for d, n in arrays) + (i8, i8)
+
+
+def signature(p: Any) -> tuple[Any, ...]:
+    """The numba signature :func:`run` calls the driver with for parameters ``p``."""
+    return (numba.typeof(pack(p)),) + _arg_types()
+
+
+def ready(p: Any) -> bool:
+    """Whether the driver for ``p``'s core runs without compiling: compiled in this
+    process, or in numba's on-disk cache for this source and CPU (then the first call
+    only loads it, ~0.5 s with numba's start-up).
+
+    The cache is probed through numba's index file (``Cache._index_key`` and
+    ``_cache_file._load_index``, internals of numba 0.61-0.6x); if they change, this
+    says False and ``backend="auto"`` only compiles later than it could.
+    """
+    sig = signature(p)
+    drive: Any = _drive
+    if sig in drive.overloads:
+        return True
+    try:
+        cache = drive._cache
+        key = cache._index_key(sig, drive.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - numba internals moved: treat as not cached
+        return False
 
 
 #: compiled cores by parameter dataclass
@@ -165,6 +309,9 @@ def register(params: type, step: Any, force: Any) -> Core:
 
 register(FOSMOParams, _fosmo_step, _fosmo_force)
 register(SOSMOParams, _sosmo_step, _sosmo_force)
+register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
+register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_implicit_force)
+register(KalmanParams, _kalman_step, _kalman_force)
 
 
 def _step(p, w, b, s0, s1, s2, mdy, dtf):  # pragma: no cover - replaced when compiled
@@ -196,9 +343,14 @@ def _ov_force(p, w, b, s2):
 _ROWS = 16
 
 
-@njit(parallel=True, cache=True)
-def _drive(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov):  # pragma: no cover
-    """Walk every lane through time once: observer, histories, streaming metrics.
+@njit(nogil=True, cache=True)
+def _drive(
+    p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, lo, hi
+):  # pragma: no cover
+    """Walk the lanes of blocks ``lo .. hi - 1`` through time once: observer, histories,
+    streaming metrics. Blocks are numbered wheel-major: block ``i`` holds settings
+    ``(i % nblk) * BLOCK ..`` of wheel ``i // nblk`` (``nblk`` blocks per wheel). Runs
+    without the GIL: :func:`run` gives blocks to threads.
 
     Parameters
     ----------
@@ -216,17 +368,18 @@ def _drive(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov):  # pr
         once converged), ``[e^2, et^2]`` from ``k_window``, and ``(omega_hat - omega)^2``
     acci : (3, 4, B) out ``[conv, div_idx, last out-of-band sample]`` (-1: none)
     recov : (n_ev, 4, B) out: recovery sample of each event (-1: not recovered)
+    lo, hi : first and past-the-last block
     """
     B = x0.shape[2]
     nblk = (B + BLOCK - 1) // BLOCK
-    for blk in prange(4 * nblk):
+    for blk in range(lo, hi):
         w = blk // nblk
         b0 = (blk % nblk) * BLOCK
         n = min(BLOCK, B - b0)
         _block(p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(nogil=True, cache=True, error_model="numpy")
 def _block(
     p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n
 ):  # pragma: no cover
@@ -381,6 +534,11 @@ def _block(
 # -- Python side ---------------------------------------------------------------------
 
 
+def n_blocks(B: int) -> int:
+    """Blocks per wheel for ``B`` settings (as :func:`_drive` counts them)."""
+    return (B + BLOCK - 1) // BLOCK
+
+
 def max_threads() -> int:
     """Threads numba may use (``NUMBA_NUM_THREADS``, default: the CPU count)."""
     return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
@@ -413,19 +571,46 @@ def run(
     recov : ndarray, shape (n_events, 4, B)
         Recovery sample per event (-1: not recovered).
     """
-    core = CORES[type(p)]
     B = x0.shape[2]
+    if hist.dtype != np.float64 or not (hist.flags.c_contiguous and hist.flags.writeable):
+        raise ValueError("hist must be a writeable C-contiguous float64 array")
     accf = np.empty((5, 4, B))
     acci = np.empty((3, 4, B), dtype=np.int64)
     recov = np.full((ev.shape[0], 4, B), -1, dtype=np.int64)
-    args = (core.pack(p), x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov)
-    if threads is None:
-        _drive(*args)
-    else:
-        old = numba.get_num_threads()
-        numba.set_num_threads(int(threads))
-        try:
-            _drive(*args)
-        finally:
-            numba.set_num_threads(old)
+    inputs = [_plain(a, np.float64) for a in (x0, sig, y, wc)]
+    inputs += [_plain(ints, np.int64), _plain(lp, np.float64)]
+    inputs += [_plain(ev, np.int64), _plain(rec, np.int64)]
+    args = (pack(p), *inputs, hist, accf, acci, recov)
+    total = 4 * n_blocks(B)
+    nt = min(int(threads) if threads is not None else max_threads(), total)
+    drive: Any = _drive
+    if nt <= 1:
+        drive(*args, 0, total)
+        return accf, acci, recov
+    drive(*args, 0, 0)  # no block: compiles or loads the driver here, not in a worker
+    # dynamic schedule: each thread takes the next block (a dispatch costs ~2 us, a block
+    # of 128 lanes x 1e4 samples ~2 ms), so a thread slowed by other load takes fewer
+    nxt = itertools.count()
+
+    def work() -> None:
+        while (i := next(nxt)) < total:
+            drive(*args, i, i + 1)
+
+    futures = [_pool().submit(work) for _ in range(nt - 1)]
+    work()
+    for f in futures:
+        f.result()
     return accf, acci, recov
+
+
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    """The worker threads of :func:`run` (created on first use, :func:`max_threads` - 1)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = concurrent.futures.ThreadPoolExecutor(
+            max(1, max_threads() - 1), thread_name_prefix="smo-kernel"
+        )
+    return _POOL

@@ -101,8 +101,9 @@ def test_each_case_is_measured_by_its_encoder_and_observed_with_its_model(suites
             init="ls-slope",
         ).metrics
         worst = m.groupby("setting")[["t_settle", "nrmse_force"]].max()
-        np.testing.assert_allclose(res[f"t_settle@{c.label}"], worst["t_settle"], rtol=0)
-        np.testing.assert_allclose(res[f"nrmse_force@{c.label}"], worst["nrmse_force"], rtol=0)
+        # the same calls, up to the rounding a compiled kernel may differ by (smo.observe)
+        np.testing.assert_allclose(res[f"t_settle@{c.label}"], worst["t_settle"], rtol=1e-9)
+        np.testing.assert_allclose(res[f"nrmse_force@{c.label}"], worst["nrmse_force"], rtol=1e-9)
         settled = m.groupby("setting")["settled"].all().to_numpy(float)
         np.testing.assert_array_equal(res[f"settled@{c.label}"], settled)
     # the sensor matters: the same gains measured ideally give other figures

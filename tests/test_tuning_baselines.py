@@ -61,3 +61,27 @@ def test_seeds():
         replicate_seeds(0, 0)
     seeds = {fresh_seed() for _ in range(50)}
     assert len(seeds) == 50 and all(0 <= s < 2**31 for s in seeds)
+
+
+@pytest.mark.parametrize("observer", ["fosmo", "sosmo"])
+def test_sweep_runs_under_the_study_scheme(simulated, observer):
+    """The random sweep a search is judged against is evaluated under the study's scheme
+    (it once ran every setting under Euler, and failed on SOSMO's implicit-only τ < dt)."""
+    from tuning.baselines import sweep
+    from tuning.objective import Evaluator
+    from tuning.study import StudyConfig
+    from tuning.sweep import random_settings
+
+    traj = simulated("chicane-60").slice(0, 3000)
+    trajs = {"chicane-60": traj}
+    config = StudyConfig(observer=observer, scenarios=("chicane-60",), scheme="implicit")
+    got = sweep(config, 6, trajs, seed=3)
+    settings = random_settings(config.space, 6, 3)
+    want = {
+        scheme: Evaluator(config.space, trajs, init=config.init, scheme=scheme)(settings)
+        for scheme in ("implicit", "euler")
+        if scheme == "implicit" or observer == "fosmo"  # SOSMO's τ range: implicit only
+    }
+    np.testing.assert_allclose(got["chattering"], want["implicit"]["chattering"], rtol=1e-12)
+    if "euler" in want:
+        assert not np.allclose(got["chattering"], want["euler"]["chattering"])

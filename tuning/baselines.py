@@ -197,7 +197,7 @@ def sweep(
 ) -> pd.DataFrame:
     """A same-budget random sweep: ``max(1, budget)`` log-uniform settings of
     ``config.space`` drawn with ``seed``, evaluated like the trials (same suite sensors
-    and models, aggregate, limit, settling rule and init)."""
+    and models, aggregate, limit, settling rule, init and scheme)."""
     suite = config.suite
     return run_sweep(
         config.space,
@@ -207,6 +207,7 @@ def sweep(
         progress=progress,
         require_convergence=config.require_convergence,
         init=config.init,
+        scheme=config.scheme,
         encoders=suite.encoders() if suite is not None else None,
         mismatches=suite.mismatches() if suite is not None else None,
         aggregate=config.aggregate,

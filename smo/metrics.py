@@ -112,6 +112,7 @@ stay). :func:`smo.observe` freezes such a lane; its neighbours are untouched.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -317,11 +318,17 @@ def lowpass_sos(fc: float, dt: float, order: int = 2) -> np.ndarray:
     InputError
         ``fc`` at or above the Nyquist rate ``1 / (2 dt)``.
     """
-    from scipy import signal
-
     nyq = 0.5 / dt
     if not fc < nyq:
         raise InputError(f"fc {fc:g} Hz must be below the Nyquist rate {nyq:g} Hz of dt={dt:g} s")
+    return _butter(float(fc), float(dt), int(order)).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _butter(fc: float, dt: float, order: int) -> np.ndarray:
+    """``scipy.signal.butter`` (~8 ms a call: once per (fc, dt, order) and process)."""
+    from scipy import signal
+
     return signal.butter(order, fc, btype="lowpass", fs=1.0 / dt, output="sos")
 
 

@@ -24,6 +24,7 @@ first ``window`` seconds (``"ls-slope"``, :data:`DEFAULT_COMPARISON_INIT`) or th
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import os
 import types
@@ -254,15 +255,30 @@ class Result:
         Per-event recovery, one row per setting x wheel x kept force event: ``setting,
         wheel, event, t_event, t_recover, recovered`` (as
         :func:`smo.metrics.evaluate_events`); empty without events.
+    lanes : dict of ndarray
+        The numbers of :attr:`metrics` without the frame: each metric column as a
+        ``(B, 4)`` array (setting, wheel). :attr:`metrics` and :attr:`events` are built
+        from ``lanes`` on first access (a tuner reading ``lanes`` never pays for them).
     """
 
-    metrics: Any
+    lanes: dict[str, np.ndarray]
     history: dict[str, np.ndarray]
     record: list[int]
     gains: Gains
     trajectory: Trajectory
     options: dict[str, Any]
-    events: Any = None
+    recovery: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # t_ev, t_rec, recd
+
+    @functools.cached_property
+    def metrics(self) -> pd.DataFrame:
+        """One row per setting x wheel (see the class docstring)."""
+        return _frame(self.lanes, self.gains)
+
+    @functools.cached_property
+    def events(self) -> pd.DataFrame:
+        """Per-event recovery (see the class docstring)."""
+        assert self.recovery is not None
+        return _events_frame(*self.recovery, self.gains)
 
     @property
     def observer(self) -> str:
@@ -526,8 +542,9 @@ def observe(
                     for key in ("fx_hat", "omega_hat", "phi_hat"):
                         hist[key][k:, r, w] = np.nan
 
-    df = _frame(out, gains)
-    event_frame = _events_frame(acc, gains)
+    lanes = {k: np.ascontiguousarray(v.T) for k, v in out.items()}  # (4, B) -> (B, 4)
+    t_rec, recd = acc.recovery()  # (n_ev, 4, B)
+    recovery = (acc.t[acc.events] - acc.t[0], t_rec, recd)
     options = {
         "init": init_state,
         "mismatch": mm,
@@ -539,7 +556,7 @@ def observe(
         "backend": which,
         "threads": threads,
     }
-    return Result(df, hist, list(rec), gains, traj, options, event_frame)
+    return Result(lanes, hist, list(rec), gains, traj, options, recovery)
 
 
 def _run_numpy(
@@ -697,12 +714,14 @@ def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
     return rec
 
 
-def _events_frame(acc: StreamingMetrics, gains: Gains) -> pd.DataFrame:
+def _events_frame(
+    t_ev: np.ndarray, t_rec: np.ndarray, recd: np.ndarray, gains: Gains
+) -> pd.DataFrame:
+    """Rows of :attr:`Result.events` from the event times ``(n_ev,)`` and the
+    recoveries ``(n_ev, 4, B)``."""
     import pandas as pd
 
-    t_rec, recd = acc.recovery()  # (n_ev, 4, B)
     n_ev, B = t_rec.shape[0], gains.n_settings
-    t_ev = acc.t[acc.events] - acc.t[0]
     # rows setting-major, then wheel, then event
     cols = {
         "setting": np.repeat(np.arange(B), 4 * n_ev),
@@ -715,15 +734,15 @@ def _events_frame(acc: StreamingMetrics, gains: Gains) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
-def _frame(out: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
+def _frame(lanes: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
     import pandas as pd
 
     df = gains.lane_frame()
     cols = {"setting": df["setting"], "wheel": df["wheel"]}
     cols["observer"] = gains.kind
     frame = pd.DataFrame(cols)
-    for k, v in out.items():
-        frame[k] = v.T.reshape(-1)
+    for k, v in lanes.items():
+        frame[k] = v.reshape(-1)
     for f in gains.fields:
         frame[f] = df[f].to_numpy()
     return frame

@@ -196,6 +196,12 @@ def test_streaming_equals_evaluate(observed, observer, chunk):
     np.testing.assert_array_equal(res.events["t_recover"], ev["t_recover"])
     np.testing.assert_array_equal(res.events["recovered"], ev["recovered"])
     np.testing.assert_array_equal(res.events["wheel"], ev["wheel"])
+    # the (B, 4) arrays a tuner reads hold the frame's numbers, setting by setting
+    for k, v in res.lanes.items():
+        assert v.shape == (res.n_settings, 4)
+        np.testing.assert_array_equal(v.reshape(-1), res.metrics[k].to_numpy(dtype=v.dtype))
+        if k in want:
+            np.testing.assert_allclose(v.reshape(-1), want[k].to_numpy(float), rtol=1e-9)
 
 
 def test_streamed_lanes_cover_the_cases(observed):

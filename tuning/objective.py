@@ -186,12 +186,18 @@ def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]
         m = m.assign(_w=m["wheel"].map({w: i for i, w in enumerate(WHEELS)}))
         m = m.sort_values(["setting", "_w"], kind="stable")
 
-    def col(name: str) -> np.ndarray:
-        return m[name].to_numpy(dtype=float).reshape(n_settings, 4)
+    names = ("t_settle", "chattering", "nrmse_force", "diverged", "settled")
+    return lane_objectives({k: m[k].to_numpy().reshape(n_settings, 4) for k in names})
 
-    diverged = m["diverged"].to_numpy(dtype=bool).reshape(n_settings, 4)
-    settled = m["settled"].to_numpy(dtype=bool).reshape(n_settings, 4) & ~diverged
-    chat, nrmse, t_settle = col("chattering"), col("nrmse_force"), col("t_settle")
+
+def lane_objectives(lanes: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """:func:`lane_arrays` from ``(B, 4)`` metric arrays (``smo.observe``'s
+    ``Result.lanes``, no frame in between)."""
+    diverged = np.asarray(lanes["diverged"], dtype=bool)
+    settled = np.asarray(lanes["settled"], dtype=bool) & ~diverged
+    chat, nrmse, t_settle = (
+        np.asarray(lanes[k], dtype=float) for k in ("chattering", "nrmse_force", "t_settle")
+    )
     return {
         "t_settle": t_settle,
         "chattering": np.where(diverged | ~np.isfinite(chat), np.nan, chat),
@@ -399,7 +405,7 @@ class Evaluator:
                 encoder=self._sensors.get(name),
                 mismatch=mm,
             )
-            per[name] = lane_arrays(result.metrics, B)
+            per[name] = lane_objectives(result.lanes)
         out = {n: settings[n].to_numpy(dtype=float) for n in self.space.names}
         out.update(
             aggregate(

@@ -7,6 +7,11 @@ black line, each estimate a thin coloured one. The functions take plain arrays s
 part (CLI, studies) can reuse them; files are written atomically. Figures are built as
 :class:`matplotlib.figure.Figure` objects, outside pyplot: no backend is chosen and no
 global figure state is touched.
+
+The signals are dense (12 000 samples over a panel a few hundred pixels wide), so each is
+drawn as a :class:`ColumnLine`: at draw time it keeps, per pixel column, the first, last,
+lowest and highest sample (:func:`column_extrema`, the "M4" reduction), which rasterises
+to the same pixels as the full line at a fraction of the cost.
 """
 
 from __future__ import annotations
@@ -19,14 +24,82 @@ from typing import Any, overload
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
+from matplotlib.lines import Line2D
 
 from models.errors import InputError
 from models.fileio import atomic_path
 from models.trajectory import WHEELS
 
-__all__ = ["plot_wheels", "plot_result"]
+__all__ = ["plot_wheels", "plot_result", "column_extrema", "ColumnLine"]
 
 _WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR": "rear right"}
+
+
+def column_extrema(px: np.ndarray, y: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Indices of the samples a line needs at pixel resolution (the M4 reduction).
+
+    The samples are grouped into runs of one pixel column ``floor(px)`` and one kind
+    (finite or NaN); columns left of ``lo`` or right of ``hi`` count as one column each.
+    Of every finite run the first, last, lowest and highest sample are kept, of a NaN run
+    (a gap) its first and last. The polyline through the kept samples covers the same
+    range in every column and joins neighbouring columns by the same segments, so it
+    rasterises like the full line.
+
+    Parameters
+    ----------
+    px : ndarray, shape (N,)
+        Sample positions in display pixels, non-decreasing.
+    y : ndarray, shape (N,)
+        Sample values (NaN: a gap).
+    lo, hi : float
+        Pixel range of the axes.
+
+    Returns
+    -------
+    ndarray of int, shape (M,)
+        Increasing indices into ``y``, ``M <= N``; the first and the last sample included.
+    """
+    n = y.size
+    if n < 5:
+        return np.arange(n)
+    col = np.clip(np.floor(px), np.floor(lo) - 1, np.floor(hi) + 1)
+    nan = np.isnan(y)
+    cut = np.flatnonzero((col[1:] != col[:-1]) | (nan[1:] != nan[:-1])) + 1
+    first = np.concatenate(([0], cut))
+    last = np.concatenate((cut - 1, [n - 1]))
+    run = np.repeat(np.arange(first.size), np.diff(np.concatenate((first, [n]))))
+    order = np.lexsort((np.where(nan, 0.0, y), run))  # by run, then by value
+    keep = np.zeros(n, dtype=bool)
+    keep[first] = keep[last] = True
+    keep[order[first]] = keep[order[last]] = True  # each run's lowest and highest
+    return np.flatnonzero(keep)
+
+
+class ColumnLine(Line2D):
+    """A :class:`~matplotlib.lines.Line2D` over increasing x that draws only the samples
+    :func:`column_extrema` keeps at the renderer's resolution (recomputed at each draw,
+    so a changed view, size or dpi stays exact); limits and legend use the full data."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, **kw: Any) -> None:
+        super().__init__(x, y, **kw)
+        self._full = (np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+
+    def draw(self, renderer: Any) -> None:
+        x, y = self._full
+        box = self.axes.bbox
+        px = self.get_transform().transform(np.column_stack((x, np.zeros_like(x))))[:, 0]
+        keep = column_extrema(px, y, box.x0, box.x1)
+        self.set_data(x[keep], y[keep])
+        super().draw(renderer)
+
+
+def _line(ax: Any, x: np.ndarray, y: np.ndarray, **kw: Any) -> Line2D:
+    """``ax.plot(x, y, **kw)`` as one :class:`ColumnLine`."""
+    line = ColumnLine(x, y, **kw)
+    ax.add_line(line)
+    ax.autoscale_view()
+    return line
 
 
 @overload
@@ -114,21 +187,22 @@ def plot_wheels(
         if arr.shape != (n, 4):
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
     zoom = zoom if zoom is not None and 0 < zoom < t[-1] - t[0] else None
-    fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5), layout="constrained")
-    fig.suptitle(title, fontsize=13)
-    subs: Any = fig.subfigures(2, 2, wspace=0.03, hspace=0.03)  # (2, 2) array
-    handles: list[Any] = []
-    for j, sf in enumerate(subs.ravel()):
-        h = _wheel_panel(
-            sf, j, t, series, truth is not None, ylabel=ylabel, zoom=zoom, smooth=smooth
+    fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5))
+    texts = [fig.suptitle(title, fontsize=13, va="top")]
+    panels, handles = [], []
+    for j in range(4):
+        w = WHEELS[j]
+        texts.append(fig.text(0, 0, f"{w} ({_WHEEL_NAMES[w]})", fontsize=11, ha="center", va="top"))
+        axes, h = _wheel_panel(
+            fig, j, t, series, truth is not None, ylabel=ylabel, zoom=zoom, smooth=smooth
         )
+        panels.append(axes)
         handles += h if j == 0 else []
-    fig.legend(
-        handles=handles,
-        loc="outside lower center",
-        ncol=min(len(handles), 6),
-        frameon=False,
+    ncol = min(len(handles), 6)
+    legend = fig.legend(
+        handles=handles, loc="lower center", ncol=ncol, frameon=False, borderaxespad=0
     )
+    _layout(fig, texts, panels, legend, rows=-(-len(handles) // ncol))
     if path is None:
         return fig
     path = Path(path)
@@ -138,7 +212,7 @@ def plot_wheels(
 
 
 def _wheel_panel(
-    sf: Any,
+    fig: Figure,
     j: int,
     t: np.ndarray,
     series: dict[str, np.ndarray],
@@ -147,14 +221,12 @@ def _wheel_panel(
     ylabel: str,
     zoom: float | None,
     smooth: float | None,
-) -> list[Any]:
-    """Wheel ``j`` on subfigure ``sf``: the run (and a zoom on the start); its handles."""
+) -> tuple[list[Any], list[Any]]:
+    """Wheel ``j``: the run (and a zoom on the start); its axes and legend handles. The
+    axes are placed by :func:`_layout`."""
     w = WHEELS[j]
-    if zoom:
-        ax, axz = sf.subplots(1, 2, width_ratios=[3, 1.2])
-    else:
-        ax, axz = sf.subplots(1, 1), None
-    sf.suptitle(f"{w} ({_WHEEL_NAMES[w]})", fontsize=11)
+    ax = fig.add_axes((0, 0, 1, 1), label=f"{w} run")
+    axz = fig.add_axes((0, 0, 1, 1), label=f"{w} zoom") if zoom else None
     k = int(np.searchsorted(t, t[0] + zoom, side="right")) if zoom else t.size
     colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     handles = []
@@ -167,21 +239,21 @@ def _wheel_panel(
             style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
         else:
             style = {"color": colour, "lw": 0.9}
-        handles += ax.plot(t, arr[:, j], label=label, **style)
+        handles.append(_line(ax, t, arr[:, j], label=label, **style))
         if axz is not None:
-            axz.plot(t[:k], arr[:k, j], **style)
+            _line(axz, t[:k], arr[:k, j], **style)
         if smooth and not is_truth:
             lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
             lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
-            handles += ax.plot(t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle)
+            handles.append(_line(ax, t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle))
             if axz is not None:
-                axz.plot(t[:k], lp[:k], **lstyle)
+                _line(axz, t[:k], lp[:k], **lstyle)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.set_xlim(t[0], t[-1])
     if axz is None:
-        return handles
+        return [ax], handles
     axz.set_xlabel("t [s]")
     axz.set_title(f"first {zoom:g} s", fontsize=9)
     axz.grid(alpha=0.3)
@@ -198,7 +270,93 @@ def _wheel_panel(
             va="bottom",
             bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5},
         )
-    return handles
+    return [ax, axz], handles
+
+
+# -- layout ---------------------------------------------------------------------------
+
+#: gap [pt] around each block of text (constrained layout's is 3 pt)
+_PAD = 4.0
+
+
+def _text_size(s: str, size: Any) -> tuple[float, float]:
+    """Width and line height [pt] of the one-line text ``s`` at font size ``size``."""
+    from matplotlib.textpath import text_to_path
+
+    prop = FontProperties(size=size)
+    w = text_to_path.get_text_width_height_descent(s, prop, ismath="$" in s)[0] if s else 0.0
+    return w, text_to_path.get_text_width_height_descent("lp", prop, ismath=False)[1]
+
+
+def _tick_labels(axis: Any) -> tuple[list[str], str]:
+    """The major tick labels shown on ``axis`` at its current limits, and its offset text."""
+    lo, hi = sorted(axis.get_view_interval())
+    locs = axis.get_majorticklocs()
+    labels = axis.get_major_formatter().format_ticks(locs)
+    tol = 1e-9 * max(hi - lo, 1e-300)
+    shown = [s for v, s in zip(locs, labels, strict=True) if lo - tol <= v <= hi + tol]
+    return shown, axis.get_major_formatter().get_offset()
+
+
+def _layout(
+    fig: Figure, texts: list[Any], panels: list[list[Any]], legend: Any, *, rows: int
+) -> None:
+    """Place the figure title ``texts[0]``, the 2 x 2 wheel blocks (title ``texts[1 + j]``,
+    run panel and optional zoom ``panels[j]``) and the legend (``rows`` rows), from the
+    measured sizes of their texts.
+
+    The same margins for all four blocks, the widest tick labels' (a fixed grid, one
+    measure of each text: constrained layout measures every artist on each of its passes
+    and each draw). Sizes [pt]: a y axis needs its tick labels, tick and pad, and the
+    panel its label; below a panel the x tick labels and label; the last x tick label
+    overhangs the panel by half its width.
+    """
+    rc = matplotlib.rcParams
+    W, H = fig.get_figwidth() * 72, fig.get_figheight() * 72
+    tick_y = rc["ytick.major.size"] + rc["ytick.major.pad"]
+    tick_x = rc["xtick.major.size"] + rc["xtick.major.pad"]
+    wy = [0.0] * 2  # widest y tick labels: run, zoom
+    over = [0.0] * 2  # half the last x tick label
+    off_h = 0.0  # y offset text above a panel
+    for axes in panels:
+        for i, a in enumerate(axes):
+            labels, offset = _tick_labels(a.yaxis)
+            wy[i] = max([wy[i]] + [_text_size(s, rc["ytick.labelsize"])[0] for s in labels])
+            if offset:
+                off_h = max(off_h, _text_size(offset, rc["ytick.labelsize"])[1] + 2)
+            xl = _tick_labels(a.xaxis)[0]
+            over[i] = max(over[i], _text_size(xl[-1] if xl else "", rc["xtick.labelsize"])[0] / 2)
+    h_lab = _text_size("", rc["axes.labelsize"])[1]
+    h_xt = _text_size("", rc["xtick.labelsize"])[1]
+    h_title = _text_size("", 11)[1]
+    h_zoom = _text_size("", 9)[1] + rc["axes.titlepad"] if len(panels[0]) > 1 else 0.0
+    # legend rows: text or handle, the spacing between rows and the border pad
+    fs = FontProperties(size=rc["legend.fontsize"]).get_size_in_points()
+    h_leg = rows * max(_text_size("", fs)[1], rc["legend.handleheight"] * fs)
+    h_leg += (rows - 1) * rc["legend.labelspacing"] * fs + 2 * rc["legend.borderpad"] * fs
+    # horizontal, within a block of width W / 2
+    left = _PAD + h_lab + rc["axes.labelpad"] + wy[0] + tick_y
+    right = _PAD + over[-1 if len(panels[0]) > 1 else 0]
+    gap = over[0] + 2 * _PAD + wy[1] + tick_y if len(panels[0]) > 1 else 0.0
+    width = W / 2 - left - right - gap
+    widths = [width * 3 / 4.2, width * 1.2 / 4.2] if len(panels[0]) > 1 else [width]
+    # vertical: figure title, then two rows of blocks, then the legend
+    top = 2 * _PAD + _text_size("", 13)[1]
+    bottom = h_leg + _PAD
+    block = (H - top - bottom) / 2
+    above = 1.5 * _PAD + h_title + _PAD + max(h_zoom, off_h)  # blocks 3 pads apart
+    below = tick_x + h_xt + rc["axes.labelpad"] + h_lab + 1.5 * _PAD
+    height = block - above - below
+    texts[0].set_y(1 - _PAD / H)
+    legend.set_bbox_to_anchor((0.5, _PAD / H), transform=fig.transFigure)
+    for j, (axes, name) in enumerate(zip(panels, texts[1:], strict=True)):
+        x0 = (j % 2) * W / 2
+        y_top = H - top - (j // 2) * block
+        name.set_position(((x0 + W / 4) / W, (y_top - 1.5 * _PAD) / H))
+        x = x0 + left
+        for a, w in zip(axes, widths, strict=True):
+            a.set_position((x / W, (y_top - above - height) / H, w / W, height / H))
+            x += w + gap
 
 
 def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:

@@ -337,6 +337,27 @@ def fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
+_CSV_QUOTED = re.compile(r'[,"\r\n]')
+
+
+def write_csv(df: pd.DataFrame, path: str | os.PathLike[str]) -> None:
+    """``df.to_csv(path, index=False, float_format="%.10g")``, the same bytes.
+
+    A frame of float64 columns only (the time series: 12 000 rows) is formatted a row at a
+    time with one ``%`` (pandas formats each value through several Python calls, ~3x
+    slower); NaN is an empty field, as pandas writes it. Any other frame goes to pandas.
+    """
+    names = list(df.columns)
+    plain = all(isinstance(c, str) and c and not _CSV_QUOTED.search(c) for c in names)
+    if not (names and plain and all(str(d) == "float64" for d in df.dtypes)):
+        df.to_csv(path, index=False, float_format="%.10g")
+        return
+    row = ",".join(["%.10g"] * len(names))
+    # the fields are numbers, so "nan" is a whole field: NaN, written empty
+    body = "".join(row % tuple(r) + "\n" for r in df.to_numpy().tolist()).replace("nan", "")
+    Path(path).write_text(",".join(names) + "\n" + body, encoding="utf-8")
+
+
 def markdown_table(df: pd.DataFrame, columns: Sequence[str] | None = None, digits: int = 3) -> str:
     """A GitHub-Markdown table of ``df`` (selected ``columns``), numbers via :func:`fmt`."""
     cols = list(columns) if columns is not None else list(df.columns)
@@ -398,10 +419,10 @@ class Report:
         return path
 
     def csv(self, name: str, df: pd.DataFrame) -> str:
-        """Write ``data/NAME.csv`` from ``df``; returns its relative path."""
+        """Write ``data/NAME.csv`` from ``df`` (:func:`write_csv`); returns its relative path."""
         rel = f"data/{name}.csv"
         with atomic_path(self._register(rel)) as tmp:
-            df.to_csv(tmp, index=False, float_format="%.10g")
+            write_csv(df, tmp)
         return rel
 
     def table(

@@ -270,3 +270,24 @@ def test_a_run_killed_during_the_swap_loses_neither_report_nor_user_file(tmp_pat
         "data/y.csv",
     }
     assert not (out / "data" / "x.csv").exists()
+
+
+def test_write_csv_writes_the_bytes_pandas_writes(tmp_path):
+    """The row-at-a-time path of an all-float frame and the pandas path of any other."""
+    from studies.report import write_csv
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 3)) * 10.0 ** rng.integers(-300, 300, size=(200, 3))
+    x[::7, 0] = np.nan
+    x[1, 1], x[2, 1], x[3, 1], x[4, 2] = np.inf, -np.inf, -0.0, 123456789012.0
+    frames = {
+        "floats": pd.DataFrame(x, columns=["t", "nan_count", "fx_hat_FL"]),
+        "empty": pd.DataFrame({"a": np.array([], dtype=float)}),
+        "mixed": pd.DataFrame({"case": ["60, km/h", 'say "x"'], "n": [1, 2], "v": [0.1, np.nan]}),
+        "quoted name": pd.DataFrame({"a,b": [1.5, 2.5]}),
+    }
+    for name, df in frames.items():
+        write_csv(df, tmp_path / f"{name}.csv")
+        df.to_csv(tmp_path / f"{name}-pandas.csv", index=False, float_format="%.10g")
+        got = (tmp_path / f"{name}.csv").read_bytes()
+        assert got == (tmp_path / f"{name}-pandas.csv").read_bytes(), name

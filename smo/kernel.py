@@ -30,6 +30,15 @@ compiled, and cached on disk, once per core, the first time that core runs. To a
 core: write its ``step``/``force`` here (numba's cache tracks this file only) and add one
 :func:`register` line.
 
+Processes: numba writes each cache file atomically (a temporary file, then ``os.replace``),
+but adding an entry re-reads and rewrites the function's index
+(``numba.core.caching.IndexDataCacheFile.save``), and a new entry takes the first free
+data-file number: two processes saving *different* cores at once could lose an entry or
+write both into one data file, so one index key would load the other core's code. A
+process's first call of each core (load, or compile and save) therefore holds an
+exclusive lock on ``smo-kernel.lock`` in the cache folder (:func:`_cache_lock`); the
+background compile of :mod:`smo.warmup` and the caller's own can then overlap safely.
+
 Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
 (one per core by default, a shared counter: a thread slowed by other load takes fewer
 blocks). Not ``prange``: a ``parallel=True`` driver costs ~1.5 s more to compile per
@@ -63,9 +72,12 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import dataclasses
 import itertools
 import math
+import os
+from collections.abc import Iterator
 from typing import Any
 
 import numba
@@ -584,10 +596,13 @@ def run(
     total = 4 * n_blocks(B)
     nt = min(int(threads) if threads is not None else max_threads(), total)
     drive: Any = _drive
+    if type(args[0]) not in _LOADED:  # compile or load the driver, here, not in a worker
+        with _cache_lock():
+            drive(*args, 0, 0)  # no block
+        _LOADED.add(type(args[0]))
     if nt <= 1:
         drive(*args, 0, total)
         return accf, acci, recov
-    drive(*args, 0, 0)  # no block: compiles or loads the driver here, not in a worker
     # dynamic schedule: each thread takes the next block (a dispatch costs ~2 us, a block
     # of 128 lanes x 1e4 samples ~2 ms), so a thread slowed by other load takes fewer
     nxt = itertools.count()
@@ -601,6 +616,31 @@ def run(
     for f in futures:
         f.result()
     return accf, acci, recov
+
+
+#: packed-parameter types whose driver this process has compiled or loaded
+_LOADED: set[type] = set()
+
+
+@contextlib.contextmanager
+def _cache_lock() -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``smo-kernel.lock`` in numba's cache folder of
+    :func:`_drive` (see "Processes" in the module docstring). Where there is no such
+    folder or no ``fcntl`` (numba internals moved, Windows), no lock."""
+    try:
+        import fcntl
+
+        folder = _drive._cache._cache_path  # type: ignore[attr-defined]
+        os.makedirs(folder, exist_ok=True)
+        fd = os.open(os.path.join(folder, "smo-kernel.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+    except Exception:  # noqa: BLE001 - no lock: numba's own (racy) caching as before
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None

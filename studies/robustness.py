@@ -446,6 +446,7 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
     """Run the robustness study: conditions, β check, gain maps, Monte Carlo."""
     body = spec.body
     assert isinstance(body, RobustnessStudy)
+    ctx.wait_for_kernels()  # tuning (tuned_from) and the gain maps run the kernel
     presets = load_presets(body, ctx, spec.quick)
     conds = conditions(body)
     per_wheel = run_conditions(conds, presets, ctx, body.init)

@@ -6,6 +6,11 @@ module computes its frames (``compute(spec, ctx)``) and writes them into the rep
 (``write(frames, report)``). Ground truth comes from ``models.simulate`` (cached on disk
 by ``models``) or from a ``.npz`` file; tuning results are cached by
 :mod:`studies.pareto` under :func:`studies.cache.root`.
+
+A study with a part other than ``paper`` (they tune or run many observers) starts the
+background compile of the numba kernel first (:func:`smo.warmup.start`; nothing when numba
+is missing, ``$SMO_TUNE_BACKEND=numpy`` or every core is cached); the paper part draws
+meanwhile, and a part calls :meth:`Context.wait_for_kernels` before its first tuning.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 
 from models.errors import InputError
 from models.trajectory import Trajectory
+from smo import warmup
 
 from . import paper, pareto, robustness
 from .report import Report, staged_output
@@ -34,6 +40,15 @@ class Context:
 
     quiet: bool = False
     trajectories: dict[Any, Trajectory] = dataclasses.field(default_factory=dict)
+    #: the background compile of the numba kernel, if one was started (:func:`run`)
+    kernels: warmup.WarmUp | None = None
+
+    def wait_for_kernels(self, timeout: float = 120.0) -> None:
+        """Wait (at most ``timeout`` s, once) for the background compile of the numba
+        kernel, so that tuning loads every core instead of compiling it. Call before the
+        first tuning; a no-op without a warm-up; a failed or late one is only logged."""
+        if self.kernels is not None:
+            self.kernels.wait(timeout)
 
     def progress(self, iterable: Any = None, **kw: Any) -> Any:
         """A tqdm bar on stderr (disabled with ``-q``)."""
@@ -106,7 +121,10 @@ def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path
     replaced as a whole when the study has succeeded.
     """
     t0 = time.perf_counter()
+    parts = spec.body.parts if isinstance(spec.body, CompositeStudy) else (spec,)
     ctx = Context(quiet=quiet)
+    if any(p.kind != "paper" for p in parts):  # the others tune or run many observers
+        ctx.kernels = warmup.start()
     with staged_output(out, spec) as stage:
         report = Report(stage, spec)
         if isinstance(spec.body, CompositeStudy):
@@ -120,5 +138,6 @@ def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path
             ]
         else:
             run_part(spec, report, ctx)
+        ctx.wait_for_kernels()  # no compile left running after the study
         report.write(runtime_s=time.perf_counter() - t0)
     return Path(out) / "report.md"

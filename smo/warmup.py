@@ -1,0 +1,162 @@
+"""Compile the numba kernel in the background, into numba's on-disk cache.
+
+The compiled driver of :mod:`smo.kernel` costs 2.5-4 s per observer core to compile cold,
+once per machine (then ``cache=True`` loads it in ~0.1 s). :func:`start` hands that to one
+child process (``python -m smo.warmup``), which runs a tiny ``observe(...,
+backend="numba")`` per core of :data:`smo.observe.COMPILED` on a synthetic trajectory,
+through the same :func:`smo.kernel.run` as real calls (so the cached signature is theirs,
+:func:`smo.kernel.signature`). The caller goes on (a study draws its figures on the other
+core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` then finds
+every core ready (:func:`smo.kernel.ready`) and never compiles inline.
+
+Nothing here may break the caller: numba missing, ``$SMO_TUNE_BACKEND=numpy`` or every core
+cached already means no child (:func:`start` returns None); a child that fails or overruns
+the timeout is logged and the caller goes on (``backend="auto"`` then compiles what is
+missing itself). Concurrent compiles of the child and the caller are safe:
+:func:`smo.kernel.run` holds a file lock for a process's first call of each core.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from . import presets
+from .observe import _CORES, COMPILED, _env_backend, _numba_available, observe
+
+__all__ = ["WarmUp", "needed", "start"]
+
+log = logging.getLogger("smo")
+
+#: a preset per observer kind: the gains of the warm-up runs (any valid values will do)
+PRESETS = {"fosmo": "paper-fosmo-60", "sosmo": "paper-sosmo-60", "kalman": "kalman-ideal"}
+#: the cores in the order a study tunes them (the euler ones first), then any other
+ORDER = [("fosmo", "euler"), ("sosmo", "euler"), ("kalman", "euler")]
+
+
+def _cases(traj: Any) -> Iterator[tuple[tuple[str, str], Any]]:
+    """``((kind, scheme), gains)`` of every compiled core, :data:`ORDER` first."""
+    cases = [c for c in ORDER if c in COMPILED]
+    cases += sorted(COMPILED - set(cases))
+    for kind, scheme in cases:
+        yield (kind, scheme), presets.load(PRESETS[kind]).gains_for(traj)
+
+
+def _trajectory() -> Any:
+    """1 s of a synthetic run at 1 kHz (the metrics need a scoring window after 0.5 s)."""
+    from models.synthetic import synthetic
+
+    return synthetic(duration=1.0, dt=1e-3)
+
+
+def _missing(traj: Any) -> list[tuple[tuple[str, str], Any]]:
+    """The cores whose driver is neither compiled in this process nor cached on disk."""
+    from . import kernel
+
+    out = []
+    U = -traj.radius / traj.inertia  # as observe() builds its parameters
+    for case, gains in _cases(traj):
+        p = _CORES[case].prescale(gains, U, 1e-3, gains.n_settings)
+        if not kernel.ready(p):
+            out.append((case, gains))
+    return out
+
+
+def needed() -> bool:
+    """Whether a warm-up would help: numba imports, ``$SMO_TUNE_BACKEND`` is not
+    ``numpy`` and some core is not ready. False (logged) on any error."""
+    try:
+        if _env_backend() == "numpy":
+            return False
+        ok, why = _numba_available()
+        if not ok:
+            log.debug("kernel warm-up: skipped, %s", why)
+            return False
+        return bool(_missing(_trajectory()))
+    except Exception as exc:  # noqa: BLE001 - a warm-up must never break the caller
+        log.warning("kernel warm-up: skipped (%s: %s)", type(exc).__name__, exc)
+        return False
+
+
+class WarmUp:
+    """A running warm-up process; :meth:`wait` for it. Made by :func:`start`."""
+
+    def __init__(self, argv: Sequence[str], env: dict[str, str] | None = None) -> None:
+        """Start ``argv`` (stdout discarded, stderr kept in a temporary file for the log)."""
+        self._err: IO[bytes] = tempfile.TemporaryFile()
+        self.t0 = time.perf_counter()
+        self.proc = subprocess.Popen(
+            list(argv),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=self._err,
+            env=env,
+        )
+        self.ok: bool | None = None  # None: not waited for yet
+
+    def wait(self, timeout: float | None = 120.0) -> bool:
+        """Wait up to ``timeout`` s; True if every core compiled. Never raises: a failed
+        child is logged with the end of its stderr, an overrun one is left running."""
+        if self.ok is not None:
+            return self.ok
+        t0 = time.perf_counter()
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            log.warning(
+                "kernel warm-up: still compiling after %.0f s, going on without it", timeout
+            )
+            return False
+        waited = time.perf_counter() - t0
+        if rc == 0:
+            log.info(
+                "kernel warm-up: done in %.1f s (waited %.1f s)",
+                time.perf_counter() - self.t0,
+                waited,
+            )
+        else:
+            self._err.seek(0)
+            tail = self._err.read().decode(errors="replace").strip().splitlines()[-3:]
+            log.warning("kernel warm-up failed (exit %s): %s", rc, " | ".join(tail) or "no output")
+        self._err.close()
+        self.ok = rc == 0
+        return self.ok
+
+
+def start() -> WarmUp | None:
+    """Start the background compile if :func:`needed`; None when there is nothing to do
+    or the process could not start (logged)."""
+    if not needed():
+        return None
+    # the child must import this very package: the same source, the same cache folder
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    try:
+        w = WarmUp([sys.executable, "-m", "smo.warmup"], env=env)
+    except OSError as exc:
+        log.warning("kernel warm-up: could not start (%s)", exc)
+        return None
+    log.info("kernel warm-up: compiling in the background (pid %d)", w.proc.pid)
+    return w
+
+
+def main() -> int:
+    """Compile (or load) every core's driver; the body of ``python -m smo.warmup``."""
+    traj = _trajectory()
+    for (kind, scheme), gains in _missing(traj):
+        t0 = time.perf_counter()
+        observe(traj, gains, scheme=scheme, backend="numba", threads=1)
+        print(f"{kind}/{scheme}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -11,7 +11,10 @@ global figure state is touched.
 The signals are dense (12 000 samples over a panel a few hundred pixels wide), so each is
 drawn as a :class:`ColumnLine`: at draw time it keeps, per pixel column, the first, last,
 lowest and highest sample (:func:`column_extrema`, the "M4" reduction), which rasterises
-to the same pixels as the full line at a fraction of the cost.
+like the full line (it differs only in the anti-aliasing at the edges of a stroke) at a
+fraction of the cost. The panels sit on a fixed grid whose margins come from the measured
+sizes of the texts (:func:`_layout`): one measure of each, where constrained layout
+measures every artist on each of its passes (it took half the time of a figure).
 """
 
 from __future__ import annotations
@@ -78,19 +81,22 @@ def column_extrema(px: np.ndarray, y: np.ndarray, lo: float, hi: float) -> np.nd
 
 class ColumnLine(Line2D):
     """A :class:`~matplotlib.lines.Line2D` over increasing x that draws only the samples
-    :func:`column_extrema` keeps at the renderer's resolution (recomputed at each draw,
-    so a changed view, size or dpi stays exact); limits and legend use the full data."""
+    :func:`column_extrema` keeps at the renderer's resolution, recomputed from the full
+    data at each draw (a changed view, size or dpi stays exact). The data limits come
+    from the full data (the kept samples have the same extremes anyway); after a draw
+    ``get_data()`` returns the samples drawn."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray, **kw: Any) -> None:
         super().__init__(x, y, **kw)
         self._full = (np.asarray(x, dtype=float), np.asarray(y, dtype=float))
 
     def draw(self, renderer: Any) -> None:
-        x, y = self._full
-        box = self.axes.bbox
-        px = self.get_transform().transform(np.column_stack((x, np.zeros_like(x))))[:, 0]
-        keep = column_extrema(px, y, box.x0, box.x1)
-        self.set_data(x[keep], y[keep])
+        if self.axes is not None:
+            x, y = self._full
+            box = self.axes.bbox
+            px = self.get_transform().transform(np.column_stack((x, np.zeros_like(x))))[:, 0]
+            keep = column_extrema(px, y, box.x0, box.x1)
+            self.set_data(x[keep], y[keep])
         super().draw(renderer)
 
 

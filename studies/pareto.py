@@ -28,16 +28,19 @@ import numpy as np
 from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
-from tuning.objective import BIG, Evaluator, feasible, zero_estimator
-from tuning.search import paper_presets, preset_params
+from tuning.objective import BIG, feasible, zero_estimator
+from tuning.search import make_evaluator, paper_presets, preset_params
 from tuning.space import SearchSpace
 from tuning.study import StudyConfig
+from tuning.suite import Suite
+from tuning.suite import load as load_suite
 from tuning.tune import tune
 
-from . import cache
+from . import cache, plots
 from . import claims as claims_mod
+from . import estimators as est
 from .claims import ZERO_LABEL, Claim
-from .schema import ParetoStudy, Source, Spec
+from .schema import ParetoStudy, Source, Spec, estimator_label
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -54,7 +57,9 @@ CODE = ("models", "smo", "tuning")
 
 @dataclasses.dataclass
 class ObserverResult:
-    """One observer's tuning outputs, as read back from its cache folder."""
+    """One estimator's tuning outputs (observer x scheme), as read back from its cache
+    folder; ``gap`` is ``generalisation.csv`` (every front point on train and test),
+    None without a test suite or a front."""
 
     observer: str
     folder: Path
@@ -64,18 +69,61 @@ class ObserverResult:
     hypervolume: dict[str, Any]
     presets: dict[str, Path]
     cached: bool
+    scheme: str = "euler"
+    gap: pd.DataFrame | None = None
+    closest: str = ""
+
+    @property
+    def label(self) -> str:
+        """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``."""
+        return estimator_label(self.observer, self.scheme)
 
 
-def cache_key(spec: Spec, body: ParetoStudy, observer: str) -> str:
-    """Hash of everything one observer's tuning result depends on: the observer, the
-    study's name and settings (not its observer list or baseline presets) and the code
-    of :data:`CODE`."""
+@dataclasses.dataclass
+class Cases:
+    """The ground truth of a study: training cases and (optionally) test cases, each a
+    suite (its sensors and observer models) or a plain list of scenarios (ideal sensor,
+    exact model: ``suite`` None)."""
+
+    train: dict[str, Trajectory]
+    train_suite: Suite | None = None
+    test: dict[str, Trajectory] | None = None
+    test_suite: Suite | None = None
+
+
+def load_cases(body: ParetoStudy, ctx: Context) -> Cases:
+    """Simulate (or read from the disk cache) the study's suites or scenarios."""
+    if body.suite is None:
+        trajs = {}
+        for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
+            src = Source.of(name, dt=body.dt, t_end=body.t_end)
+            trajs[src.label] = ctx.trajectory(src)
+        out = Cases(trajs)
+    else:
+        train = load_suite(body.suite)
+        log.info("suite %s: %d cases", train.name, len(train.cases))
+        out = Cases(train.trajectories(progress=not ctx.quiet), train)
+    if body.test_suite is not None:
+        test = load_suite(body.test_suite)
+        log.info("test suite %s: %d cases", test.name, len(test.cases))
+        out.test, out.test_suite = test.trajectories(progress=not ctx.quiet), test
+    return out
+
+
+def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> str:
+    """Hash of everything one estimator's tuning result depends on: the observer and
+    scheme, the study's name and settings (not its observer, scheme or baseline preset
+    lists), the content of its suites and the code of :data:`CODE`."""
     fields = dataclasses.asdict(body)
-    fields.pop("observers")
-    fields.pop("baseline_presets")
+    for k in ("observers", "baseline_presets", "schemes"):
+        fields.pop(k)
+    for k in ("suite", "test_suite"):
+        if fields[k] is not None:
+            fields[k] = load_suite(fields[k]).identity()  # the cases, not the file name
     return cache.key(
         {
             "observer": observer,
+            **({"scheme": scheme} if scheme != "euler" else {}),
             "study": spec.name,
             "fields": fields,
             "code": cache.code_hash(*CODE),
@@ -83,57 +131,69 @@ def cache_key(spec: Spec, body: ParetoStudy, observer: str) -> str:
     )
 
 
-def tune_observer(
-    spec: Spec, body: ParetoStudy, observer: str, trajs: dict[str, Trajectory], ctx: Context
-) -> ObserverResult:
-    """Run (or reuse from cache) the tuning study of one observer."""
-    key = cache_key(spec, body, observer)
-    folder = cache.folder("studies", f"{spec.name}-{observer}-{key}")
-    cached = (folder / "done.json").is_file()
-    if cached:
-        log.info("tuning %s: cached (%s)", observer, folder)
-    else:
-        _tune(spec, body, observer, trajs, folder, progress=not ctx.quiet)
-    return read_result(folder, observer, cached=cached)
-
-
-def _tune(
-    spec: Spec,
-    body: ParetoStudy,
-    observer: str,
-    trajs: dict[str, Trajectory],
-    folder: Path,
-    *,
-    progress: bool,
-) -> None:
-    """``tuning.tune.tune`` into ``folder``, then its trials frame and ``done.json``."""
-    log.info(
-        "tuning %s: %d trials on %s (batch %d, %s) -> %s",
-        observer,
-        body.trials,
-        ", ".join(body.scenarios),
-        body.batch,
-        body.sampler,
-        folder,
-    )
-    config = StudyConfig(
+def study_config(
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str, cases: Cases
+) -> StudyConfig:
+    """The :class:`tuning.study.StudyConfig` of one estimator's tuning study."""
+    return StudyConfig(
         observer=observer,
-        scenarios=tuple(trajs),
+        scenarios=tuple(cases.train),
         sampler=body.sampler,
         seed=body.seed,
         nrmse_limit=body.nrmse_max,
         batch=body.batch,
-        study_name=f"{spec.name}-{observer}",
+        study_name=f"{spec.name}-{estimator_label(observer, scheme)}",
         init=body.init,
+        scheme=scheme,
+        suite=cases.train_suite,
+        aggregate=body.aggregate,
+    )
+
+
+def tune_observer(
+    spec: Spec,
+    body: ParetoStudy,
+    observer: str,
+    cases: Cases,
+    ctx: Context,
+    scheme: str = "euler",
+) -> ObserverResult:
+    """Run (or reuse from cache) the tuning study of one estimator."""
+    key = cache_key(spec, body, observer, scheme)
+    label = estimator_label(observer, scheme)
+    folder = cache.folder("studies", f"{spec.name}-{label}-{key}")
+    cached = (folder / "done.json").is_file()
+    if cached:
+        log.info("tuning %s: cached (%s)", label, folder)
+    else:
+        ctx.wait_for_kernels()
+        _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
+    return read_result(folder, observer, cached=cached, scheme=scheme)
+
+
+def _tune(config: StudyConfig, body: ParetoStudy, cases: Cases, folder: Path, ctx: Context) -> None:
+    """``tuning.tune.tune`` into ``folder``, then its trials frame and ``done.json``."""
+    where = f"suite {config.suite.name}" if config.suite else ", ".join(cases.train)
+    log.info(
+        "tuning %s (scheme %s): %d trials on %s (batch %d, %s) -> %s",
+        config.observer,
+        config.scheme,
+        body.trials,
+        where,
+        body.batch,
+        body.sampler,
+        folder,
     )
     out = tune(
         config,
         body.trials,
         folder,
-        trajectories=trajs,
+        trajectories=cases.train,
         baseline=body.random_sweep,
         seeds=body.seeds,
-        progress=progress,
+        test_suite=cases.test_suite,
+        test_trajectories=cases.test,
+        progress=not ctx.quiet,
     )
     with atomic_path(folder / "trials-frame.csv") as tmp:
         out.trials.to_csv(tmp, index=False)
@@ -141,12 +201,15 @@ def _tune(
         "presets": {k: str(v.name) for k, v in out.presets.items()},
         "hypervolume": out.hypervolume,
         "seconds": out.result.seconds,
+        "closest": out.closest,
     }
     write_text(folder / "done.json", json.dumps(done, indent=2, default=str) + "\n")
 
 
-def read_result(folder: Path, observer: str, *, cached: bool) -> ObserverResult:
-    """An observer's tuning outputs from its (finished) folder."""
+def read_result(
+    folder: Path, observer: str, *, cached: bool, scheme: str = "euler"
+) -> ObserverResult:
+    """An estimator's tuning outputs from its (finished) folder."""
     import pandas as pd
 
     info = json.loads((folder / "done.json").read_text())
@@ -154,42 +217,63 @@ def read_result(folder: Path, observer: str, *, cached: bool) -> ObserverResult:
         folder / "trials-frame.csv", keep_default_na=False, na_values=["", "nan", "NaN"]
     )
     trials["preset"] = trials["preset"].astype(str).replace("nan", "")
-    front = (
-        pd.read_csv(folder / "pareto.csv")
-        if (folder / "pareto.csv").is_file()
-        else trials.iloc[0:0]
-    )
-    base = pd.read_csv(folder / "baseline.csv") if (folder / "baseline.csv").is_file() else None
+
+    def optional(name: str) -> pd.DataFrame | None:
+        f = folder / name
+        if not f.is_file():
+            return None
+        return pd.read_csv(f, keep_default_na=False, na_values=["", "nan", "NaN"])
+
+    front = optional("pareto.csv")
     presets = {k: folder / "presets" / v for k, v in info["presets"].items()}
     return ObserverResult(
-        observer, folder, trials, front, base, info["hypervolume"], presets, cached
+        observer,
+        folder,
+        trials,
+        front if front is not None else trials.iloc[0:0],
+        optional("baseline.csv"),
+        info["hypervolume"],
+        presets,
+        cached,
+        scheme,
+        optional("generalisation.csv"),
+        info.get("closest", ""),
     )
 
 
-def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy) -> pd.DataFrame:
-    """The paper presets, the recommended presets and the zero estimator, evaluated per
-    scenario from the study's ``init``, like the trials.
+def _evaluate(
+    config: StudyConfig, settings: pd.DataFrame, trajs: dict[str, Trajectory], suite: Suite | None
+) -> pd.DataFrame:
+    """``settings`` evaluated like the trials on ``trajs`` (a suite's sensors and models)."""
+    return make_evaluator(config, trajs, suite=suite)(settings)
+
+
+def compare(
+    res: ObserverResult, cases: Cases, body: ParetoStudy, config: StudyConfig
+) -> pd.DataFrame:
+    """The reference presets, the recommended presets and the zero estimator, evaluated
+    like the trials (the study's ``init``, aggregate, sensors and models) on the
+    training cases and, when there are any, on the test cases.
 
     Returns
     -------
     pandas.DataFrame
-        One row per preset: ``preset, kind (paper|tuned (pick)|zero estimator),
-        gains..., t_settle, chattering, nrmse_force, n_unsettled, n_diverged, feasible``
-        and per scenario ``t_settle@S, chattering@S, nrmse_force@S``
-        (``tuning.objective.Evaluator``; the zero estimator from
+        One row per preset and suite: ``preset, kind (paper|reference|tuned (pick)|zero
+        estimator), suite (train|test), gains..., t_settle, chattering, nrmse_force,
+        n_unsettled, n_diverged, feasible`` and per case ``t_settle@C, chattering@C,
+        nrmse_force@C`` (``tuning.objective.Evaluator``; the zero estimator from
         ``tuning.objective.zero_estimator``, no gains). Undefined values are NaN.
     """
     import pandas as pd
 
-    space = SearchSpace.default(res.observer)
-    first = next(iter(trajs.values()))
+    space = config.space
+    first = next(iter(cases.train.values()))
     names, kinds, rows = [], [], []
-    wanted = [p for p in body.baseline_presets if f"-{res.observer}-" in p] or paper_presets(
-        res.observer
-    )
+    refs = paper_presets(res.observer, res.scheme)
+    wanted = [p for p in body.baseline_presets if p in refs] or refs
     for p in wanted:
         names.append(p)
-        kinds.append("paper")
+        kinds.append("paper" if p.startswith("paper-") else "reference")
         rows.append(preset_params(space, presets_mod.load(p), first))
     for k in PICKS:
         if k in res.presets and res.presets[k].is_file():
@@ -199,13 +283,21 @@ def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy
     if not rows:
         return pd.DataFrame()
     settings = pd.DataFrame(rows)[space.names]
-    ev = Evaluator(space, trajs, body.nrmse_max, init=body.init)(settings)
-    ev.insert(0, "kind", kinds)
-    ev.insert(0, "preset", names)
-    zero = zero_estimator(trajs, body.nrmse_max).drop(columns="feasible")
-    zero.insert(0, "kind", ZERO_LABEL)
-    zero.insert(0, "preset", ZERO_LABEL)
-    ev = pd.concat([ev, zero], ignore_index=True)
+    suites = [("train", cases.train, cases.train_suite)]
+    if cases.test is not None:
+        suites.append(("test", cases.test, cases.test_suite))
+    parts = []
+    for which, trajs, suite in suites:
+        ev = _evaluate(config, settings, trajs, suite)
+        ev.insert(0, "suite", which)
+        ev.insert(0, "kind", kinds)
+        ev.insert(0, "preset", names)
+        zero = zero_estimator(trajs, body.nrmse_max).drop(columns="feasible")
+        zero.insert(0, "suite", which)
+        zero.insert(0, "kind", ZERO_LABEL)
+        zero.insert(0, "preset", ZERO_LABEL)
+        parts += [ev, zero]
+    ev = pd.concat(parts, ignore_index=True)
     ev["feasible"] = feasible(ev)
     # tuning's finite stand-in for "undefined" (diverged / never converged) -> NaN here
     num = ev.select_dtypes("number").columns
@@ -215,11 +307,37 @@ def compare(res: ObserverResult, trajs: dict[str, Trajectory], body: ParetoStudy
 
 @dataclasses.dataclass
 class ObserverFrames:
-    """One observer's part of the report: its tuning result and the preset comparison."""
+    """One estimator's part of the report: its tuning result and the preset comparison."""
 
     result: ObserverResult
     space: SearchSpace
     compare: pd.DataFrame
+    config: StudyConfig
+
+
+@dataclasses.dataclass
+class Comparison:
+    """The estimators side by side (:mod:`studies.estimators`).
+
+    Attributes
+    ----------
+    overview : zero estimator, reference presets and tuned picks on train and test.
+    fronts : ``{"train"|"test": {estimator: front}}`` (test: the training front's points
+        that stay feasible on the test suite, non-dominated there).
+    dominance : ``{"train"|"test": frame}`` of :func:`studies.estimators.dominance`.
+    sentences : the summary's sentences, computed from the frames above.
+    winners : per test case, the best knee by each figure (empty without a test suite).
+    split, shares : :func:`studies.estimators.chattering_split` and its shares (empty
+        without both schemes).
+    """
+
+    overview: pd.DataFrame
+    fronts: dict[str, dict[str, pd.DataFrame]]
+    dominance: dict[str, pd.DataFrame]
+    sentences: list[str]
+    winners: pd.DataFrame | None = None
+    split: pd.DataFrame | None = None
+    shares: pd.DataFrame | None = None
 
 
 @dataclasses.dataclass
@@ -230,15 +348,17 @@ class ParetoFrames:
     ----------
     study : ParetoStudy
     scenarios : list of str
-        Labels of the tuning scenarios.
+        Labels of the training cases.
     observers : list of ObserverFrames
-        In the study's order.
+        One per estimator (observer x scheme), in the study's order.
     hypervolume : pandas.DataFrame
-        One row per observer: trials, feasible trials, front sizes and the hypervolume of
-        the search's front against the random sweep's.
+        One row per estimator: trials, feasible trials, front sizes and the hypervolume
+        of the search's front against the random sweep's.
     matched : Claim or None
         "SOSMO reduces the chattering of FOSMO" at matched convergence time on the two
-        fronts (None unless both observers were tuned).
+        Euler fronts (None unless both observers were tuned).
+    comparison : Comparison
+    cases : the training and test cases.
     """
 
     study: ParetoStudy
@@ -246,14 +366,16 @@ class ParetoFrames:
     observers: list[ObserverFrames]
     hypervolume: pd.DataFrame
     matched: Claim | None = None
+    comparison: Comparison | None = None
+    cases: Cases | None = None
 
 
 def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
-    """Trials, feasible trials, front sizes and hypervolumes of one observer's search."""
+    """Trials, feasible trials, front sizes and hypervolumes of one estimator's search."""
     hv = res.hypervolume or {}
     search, sweep = hv.get("search", {}), hv.get("sweep", {})
     return {
-        "observer": res.observer,
+        "estimator": res.label,
         "trials": int(len(res.trials)),  # over every search seed
         "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
         "front_size": int(len(res.front)),
@@ -269,7 +391,8 @@ def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
 
 
 def compute(spec: Spec, ctx: Context) -> ParetoFrames:
-    """Tune (or reuse) each observer and compare its picks with the paper presets."""
+    """Tune (or reuse) each estimator, compare its picks with the reference presets,
+    and compare the estimators with each other."""
     import warnings
 
     import optuna
@@ -278,45 +401,124 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     body = spec.body
     assert isinstance(body, ParetoStudy)
-    trajs = {}
-    for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
-        src = Source.of(name, dt=body.dt, t_end=body.t_end)
-        trajs[src.label] = ctx.trajectory(src)
+    cases = load_cases(body, ctx)
     observers = []
-    for observer in body.observers:
-        res = tune_observer(spec, body, observer, trajs, ctx)
+    for observer, scheme in body.estimators:
+        res = tune_observer(spec, body, observer, cases, ctx, scheme)
+        config = study_config(spec, body, observer, scheme, cases)
         observers.append(
-            ObserverFrames(res, SearchSpace.default(observer), compare(res, trajs, body))
+            ObserverFrames(res, config.space, compare(res, cases, body, config), config)
         )
     hv = pd.DataFrame([hypervolume_row(o.result) for o in observers])
-    fronts = {o.result.observer: o.result.front for o in observers}
+    euler = {o.result.observer: o.result.front for o in observers if o.result.scheme == "euler"}
     matched = None
-    if {"fosmo", "sosmo"} <= set(fronts):
-        matched = claims_mod.matched_chattering(fronts, ", ".join(trajs), init=body.init)
-    return ParetoFrames(body, list(trajs), observers, hv, matched)
+    if {"fosmo", "sosmo"} <= set(euler):
+        where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
+        matched = claims_mod.matched_chattering(euler, where, init=body.init)
+    comparison = compare_estimators(spec, body, observers, cases)
+    return ParetoFrames(body, list(cases.train), observers, hv, matched, comparison, cases)
+
+
+def compare_estimators(
+    spec: Spec, body: ParetoStudy, observers: list[ObserverFrames], cases: Cases
+) -> Comparison:
+    """:class:`Comparison` of the tuned estimators (:mod:`studies.estimators`)."""
+    overview = est.overview({o.result.label: o.compare for o in observers})
+    fronts: dict[str, dict[str, pd.DataFrame]] = {
+        "train": {o.result.label: o.result.front for o in observers}
+    }
+    if cases.test is not None:
+        fronts["test"] = {o.result.label: est.test_front(o.result.gap) for o in observers}
+    names = {
+        "train": f"the training suite ({_cases_name(cases.train_suite, cases.train)})",
+        "test": f"the test suite ({_cases_name(cases.test_suite, cases.test or {})})",
+    }
+    dom, sentences = {}, []
+    for which, fr in fronts.items():
+        dom[which] = est.dominance(fr)
+        missing = [k for k, f in fr.items() if not len(f)]
+        if len(fr) > 1:
+            sentences.append(est.dominance_sentence(dom[which], names[which], missing))
+    winners = None
+    if cases.test is not None:
+        knees = {
+            o.result.label: o.compare[
+                (o.compare["kind"] == "tuned (knee)") & (o.compare["suite"] == "test")
+            ]
+            for o in observers
+            if len(o.compare)
+        }
+        knees = {k: v for k, v in knees.items() if len(v)}
+        if len(knees) > 1:
+            winners = est.case_winners(knees, cases.test_suite, list(cases.test))
+            sentences.append(est.winners_sentence(winners, "nrmse_force"))
+            sentences.append(est.winners_sentence(winners, "chattering"))
+    split = shares = None
+    by_key = {(o.result.observer, o.result.scheme): o for o in observers}
+    smos = [o for o in ("fosmo", "sosmo") if {(o, "euler"), (o, "implicit")} <= set(by_key)]
+    if smos and cases.test is not None:
+        gain_sets = []
+        for obs in smos:
+            o = by_key[(obs, "euler")]
+            first = next(iter(cases.train.values()))
+            for name in paper_presets(obs, "euler")[:1]:
+                gain_sets.append(
+                    est.GainSet(obs, name, preset_params(o.space, presets_mod.load(name), first))
+                )
+            knee = o.result.presets.get("knee")
+            if knee is not None and knee.is_file():
+                p = presets_mod.load(knee)
+                gain_sets.append(est.GainSet(obs, knee.stem, preset_params(o.space, p, first)))
+        configs = {k: v.config for k, v in by_key.items()}
+        split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
+        shares = est.split_shares(split)
+        sentences.append(est.split_sentence(shares))
+    return Comparison(overview, fronts, dom, [s for s in sentences if s], winners, split, shares)
+
+
+def _cases_name(suite: Suite | None, trajs: dict[str, Trajectory]) -> str:
+    if suite is not None:
+        return f"suite {suite.name}, {len(suite.cases)} cases"
+    return ", ".join(trajs)
 
 
 def write(frames: ParetoFrames, report: Report) -> None:
     """Turn :class:`ParetoFrames` into the report's sections, CSV, figures and presets."""
     body = frames.study
+    cases = frames.cases
+    labels = ", ".join(o.result.label for o in frames.observers)
+    if cases is not None and cases.train_suite is not None:
+        where = f"the training suite '{cases.train_suite.name}' ({len(cases.train)} cases"
+        where += f": {cases.train_suite.description})" if cases.train_suite.description else ")"
+    else:
+        where = ", ".join(frames.scenarios)
+    test = ""
+    if cases is not None and cases.test_suite is not None:
+        test = (
+            f" Every front point and exported preset is then scored on the test suite "
+            f"'{cases.test_suite.name}' ({len(cases.test or {})} cases the search never saw: "
+            f"{cases.test_suite.description})."
+        )
     report.text(
-        f"Budget: {body.trials} trials per observer ({body.sampler}, populations of "
-        f"{body.batch}, seed {body.seed}) on {', '.join(frames.scenarios)}; one gain set for "
-        f"all scenarios and wheels; every trial, preset and sweep setting of both observers "
-        f"from the start '{body.init}'. Objectives (metrics v2, both minimised, each the "
-        "max over wheels and scenarios): t_settle = max(t_conv, longest recovery after a "
+        f"Estimators: {labels}. Budget: {body.trials} trials per estimator ({body.sampler}, "
+        f"populations of {body.batch}, seed {body.seed}) on {where}; one gain set for "
+        f"all cases and wheels; every trial, preset and sweep setting from the start "
+        f"'{body.init}'. Objectives (metrics v2, both minimised, each the {body.aggregate} "
+        "over wheels and cases): t_settle = max(t_conv, longest recovery after a "
         "force event) [s] (a lane that never settles counts as the run length, an event "
         "not recovered as its whole interval), chattering = RMS of the force error above "
         f"10 Hz [N]. Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on "
         "every wheel, every wheel settled, nothing diverged. The zero estimator (F̂ ≡ 0) is "
-        "scored beside the presets."
+        "scored beside the presets." + test
     )
+    if frames.comparison is not None and len(frames.observers) > 1:
+        _write_comparison(frames, report)
     buys = []
     for o in frames.observers:
-        with report.section(f"{o.result.observer.upper()}"):
+        with report.section(o.result.label.upper()):
             _write_observer(o, report)
         if len(o.compare):
-            buys.extend(_buys(o.result.observer, o.compare))
+            buys.extend(_buys(o.result.label, o.compare))
     if frames.matched is not None:
         _write_matched(frames, report)
     with report.section("Search vs random sweep, and what the tuned presets buy"):
@@ -332,7 +534,7 @@ def write(frames: ParetoFrames, report: Report) -> None:
             if not r["verdict"]:
                 continue
             report.add_summary(
-                f"{str(r['observer']).upper()}: over {r['seeds']} seeds the search "
+                f"{str(r['estimator']).upper()}: over {r['seeds']} seeds the search "
                 f"{r['verdict']} the random sweep (hypervolume {r['hv_search_mean']:.4g} "
                 f"[{r['hv_search_min']:.4g}..{r['hv_search_max']:.4g}] vs "
                 f"{r['hv_random_sweep_mean']:.4g} [{r['hv_random_sweep_min']:.4g}.."
@@ -344,45 +546,162 @@ def write(frames: ParetoFrames, report: Report) -> None:
                 report.add_summary(b)
 
 
+def _write_comparison(frames: ParetoFrames, report: Report) -> None:
+    """The estimators on one figure, the side-by-side table and the sentences."""
+    c = frames.comparison
+    assert c is not None
+    with report.section("The estimators compared"):
+        notes = {}
+        for o in frames.observers:
+            if not len(o.result.front):
+                notes[o.result.label] = "no feasible gain set"
+        knees: dict[str, dict[str, tuple[float, float]]] = {}
+        for o in frames.observers:
+            g = o.result.gap
+            if g is None or not len(g) or "pick" not in g:
+                continue
+            k = g[g["pick"].astype(str).str.contains("knee", na=False)]
+            if len(k):
+                r = k.iloc[0]
+                for which in ("train", "test"):
+                    knees.setdefault(which, {})[o.result.label] = (
+                        float(r[f"t_settle_{which}"]),
+                        float(r[f"chattering_{which}"]),
+                    )
+        panels = {
+            "train": "training suite: feasible Pareto fronts",
+            "test": "test suite: the training fronts' points feasible there",
+        }
+        fig = plots.fronts(
+            {panels[k]: v for k, v in c.fronts.items()},
+            knees={panels[k]: v for k, v in knees.items()},
+            notes=notes,
+            title="Convergence time vs chattering of every tuned estimator (★ knee)",
+        )
+        report.figure(
+            "pareto-estimators",
+            fig,
+            caption="Every estimator's front on the same axes: left, the training fronts; "
+            "right, the same points scored on the test suite (only those that stay feasible "
+            "there, non-dominated); the knee of each estimator starred",
+        )
+        cols = ["estimator", "preset", "kind"]
+        for which in ("train", "test"):
+            cols += [f"{m}_{which}" for m in est.FIGS] + [f"feasible_{which}"]
+        report.table(
+            "pareto-overview",
+            c.overview,
+            caption="The zero estimator, the reference presets and the tuned picks of every "
+            "estimator on the training and the test suite (worst case over wheels and cases "
+            "under the study's aggregate; t_settle s, chattering N, nrmse_force % of the "
+            "force scale; feasible: the study's constraints hold)",
+            columns=[x for x in cols if x in c.overview.columns],
+        )
+        for which, dom in c.dominance.items():
+            if len(dom):
+                report.table(
+                    f"pareto-dominance-{which}",
+                    dom,
+                    caption=f"Who has the least chattering at matched t_settle on the {which} "
+                    "fronts (`studies.estimators.dominance`: each front's attainment curve, "
+                    "the lowest wins; s and N)",
+                )
+        if c.winners is not None and len(c.winners):
+            report.table(
+                "pareto-test-cases",
+                c.winners,
+                caption="Per test case (worst wheel), each knee's figures and the best knee "
+                "by each (sensor; model = the observer's r̂/r, Ĵ/J)",
+                columns=["case", "sensor", "model"]
+                + [x for x in c.winners.columns if x.startswith("best_")],
+            )
+        if c.split is not None and len(c.split):
+            report.text(
+                "How much of the chattering is discretisation and how much measurement: "
+                "fixed gains (the paper preset and the Euler knee) run under the Euler and "
+                "the implicit scheme, with ideal angles and with a 2048-count encoder "
+                "(quantisation only), on the test cases with their observer models "
+                "(`studies.estimators.chattering_split`). Discretisation = what the implicit "
+                "scheme removes under the encoder, measurement = what the encoder adds to "
+                "the implicit scheme, the rest remains with ideal angles."
+            )
+            report.table(
+                "pareto-chattering-split",
+                c.split,
+                caption="Fixed gains under both schemes and both sensors on the test "
+                "cases (median and max over cases of the worst wheel)",
+            )
+            if c.shares is not None:
+                report.table(
+                    "pareto-chattering-shares",
+                    c.shares,
+                    caption="Shares of the chattering under Euler with the encoder "
+                    "(median test case)",
+                )
+        text = "\n".join(f"- {x}" for x in c.sentences)
+        if text:
+            report.text(text)
+        for x in c.sentences:
+            report.add_summary(x)
+
+
 def _write_observer(o: ObserverFrames, report: Report) -> None:
     res, space, cmp = o.result, o.space, o.compare
-    observer = res.observer
-    report.text(f"Search space: {space.describe()}." + (" (cached result)" if res.cached else ""))
+    label = res.label
+    report.text(
+        f"Search space: {space.describe()}; scheme {res.scheme}."
+        + (" (cached result)" if res.cached else "")
+    )
+    if not len(res.front) and res.closest:
+        report.text(f"No feasible trial, so no front and no presets: {res.closest}.")
     png = res.folder / "pareto.png"
     if png.is_file():
         report.image(
-            f"figures/pareto-{observer}.png",
+            f"figures/pareto-{label}.png",
             png,
-            caption=f"{observer.upper()}: convergence time vs chattering — trials, "
-            "Pareto front, random sweep of the same budget, paper presets",
+            caption=f"{label.upper()}: convergence time vs chattering — trials, "
+            "Pareto front, random sweep of the same budget, reference presets",
         )
-    report.csv(f"pareto-{observer}-trials", res.trials)
+    gpng = res.folder / "generalisation.png"
+    if gpng.is_file():
+        report.image(
+            f"figures/generalisation-{label}.png",
+            gpng,
+            caption=f"{label.upper()}: every front point on the training suite against "
+            "the test suite",
+        )
+    if res.gap is not None:
+        report.csv(f"pareto-{label}-generalisation", res.gap)
+    report.csv(f"pareto-{label}-trials", res.trials)
     front = res.front
     shown = ["number", *space.names, "t_settle", "chattering", "nrmse_force", "n_unsettled"]
     report.table(
-        f"pareto-{observer}-front",
+        f"pareto-{label}-front",
         front,
-        caption=f"{observer.upper()} Pareto front ({len(front)} feasible, non-dominated trials"
+        caption=f"{label.upper()} Pareto front ({len(front)} feasible, non-dominated trials"
         + (", 15 evenly spread shown, all in the CSV" if len(front) > 15 else "")
         + "; t_settle s, chattering N, nrmse_force % of the force scale)",
         columns=[c for c in shown if c in front.columns],
         md=front if len(front) <= 15 else _thin(front, 15),
     )
     if res.baseline is not None:
-        report.csv(f"pareto-{observer}-random-sweep", res.baseline)
+        report.csv(f"pareto-{label}-random-sweep", res.baseline)
     if len(cmp):
+        per_case = [c for c in cmp.columns if "@" in c]
         report.table(
-            f"pareto-{observer}-presets",
+            f"pareto-{label}-presets",
             cmp,
-            caption=f"{observer.upper()}: paper presets, recommended presets and the zero "
-            "estimator on the same scenarios, max over wheels and scenarios (t_settle s, "
-            "chattering N, nrmse_force % of the force scale)",
+            caption=f"{label.upper()}: reference presets, recommended presets and the zero "
+            "estimator, on the training and the test cases (worst case over wheels and "
+            "cases; t_settle s, chattering N, nrmse_force % of the force scale; per case "
+            "in the CSV)",
             columns=[
                 "preset",
                 "kind",
+                "suite",
                 *space.names,
                 *("t_settle", "chattering", "nrmse_force", "n_unsettled", "feasible"),
-                *(c for c in cmp.columns if "@" in c),
+                *(per_case if len(per_case) <= 6 else []),
             ],
         )
     for path in res.presets.values():
@@ -446,7 +765,9 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
     """Sentences with numbers: the knee preset against the best paper preset, and the zero
     estimator beside them (max over wheels and scenarios)."""
     out: list[str] = []
-    paper = cmp[cmp["kind"] == "paper"]
+    test = cmp[cmp["suite"] == "test"] if "suite" in cmp else cmp.iloc[0:0]
+    cmp = cmp[cmp["suite"] == "train"] if "suite" in cmp else cmp
+    paper = cmp[cmp["kind"].isin(["paper", "reference"])]
     tuned = cmp[cmp["kind"].str.startswith("tuned")]
     zero = cmp[cmp["kind"] == ZERO_LABEL]
     if not len(paper) or not len(tuned):
@@ -476,8 +797,11 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
     elif np.isfinite(float(k["t_settle"])):
         gain = f" Unlike `{p['preset']}`, the knee settles on every wheel and scenario."
     z = f"; {ZERO_LABEL}: {_desc(zero.iloc[0])}" if len(zero) else ""
+    kt = test[test["preset"] == k["preset"]]
+    on_test = f" On the test suite the knee has {_desc(kt.iloc[0])}." if len(kt) else ""
     out.append(
-        f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {_desc(k)}; best paper preset "
-        f"`{p['preset']}`: {_desc(p)}{z} (max over wheels and scenarios).{gain}"
+        f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {_desc(k)}; best reference "
+        f"preset `{p['preset']}`: {_desc(p)}{z} (training cases, worst case over wheels "
+        f"and cases).{gain}{on_test}"
     )
     return out

@@ -343,3 +343,59 @@ def bars(
     if title:
         ax.set_title(title)
     return fig
+
+
+#: one colour and marker per tuned estimator (observer x scheme) on the front figures
+ESTIMATOR_STYLE: dict[str, tuple[str, str]] = {
+    "fosmo": ("tab:blue", "o"),
+    "fosmo-implicit": ("tab:cyan", "s"),
+    "sosmo": ("tab:red", "^"),
+    "sosmo-implicit": ("tab:orange", "v"),
+    "kalman": ("tab:green", "D"),
+}
+
+
+def fronts(
+    panels: Mapping[str, Mapping[str, pd.DataFrame]],
+    *,
+    knees: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
+    notes: Mapping[str, str] | None = None,
+    title: str = "",
+) -> Figure:
+    """The Pareto fronts of several estimators on shared axes, one panel per suite.
+
+    Parameters
+    ----------
+    panels : ``{panel title: {estimator: front}}``, each front with ``t_settle`` [s] and
+        ``chattering`` [N] (drawn as a staircase: the attainment curve), e.g. the
+        training fronts and the same points' test figures.
+    knees : ``{panel title: {estimator: (t_settle, chattering)}}``, marked with a star.
+    notes : ``{estimator: text}`` for the legend, e.g. ``"no feasible gain set"``.
+    """
+    fig = _figure((13.0, 5.4))
+    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
+    notes = notes or {}
+    for ax, (name, fr) in zip(axes, panels.items(), strict=True):
+        for est, f in fr.items():
+            color, marker = ESTIMATOR_STYLE.get(est, ("0.3", "o"))
+            label = est.upper() + (f" ({notes[est]})" if est in notes else "")
+            if f is None or not len(f):
+                ax.plot([], [], color=color, marker=marker, ls="none", label=label)
+                continue
+            f = f.sort_values("t_settle")
+            x, y = f["t_settle"].to_numpy(float), f["chattering"].to_numpy(float)
+            ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8)
+            ax.plot(x, y, marker=marker, ms=5, ls="none", color=color, label=f"{label}, {len(f)}")
+            k = (knees or {}).get(name, {}).get(est)
+            if k is not None and all(np.isfinite(k)):
+                ax.plot(*k, marker="*", ms=15, color=color, mec="k", ls="none")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("t_settle [s] (worst case)")
+        ax.set_title(name)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, title="estimator, front points", title_fontsize=8)
+    axes[0].set_ylabel("chattering [N] (worst case)")
+    if title:
+        fig.suptitle(title)
+    return fig

@@ -199,7 +199,8 @@ def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
 
 
 def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, Preset]:
-    """The paper presets and (with ``tuned_from``) the knee preset of each observer."""
+    """The paper presets and (with ``tuned_from``) the knee preset of each estimator of
+    that pareto study (observer x scheme, the Kalman baseline included)."""
     out = {n: presets_mod.load(n) for n in body.presets}
     if not body.tuned_from:
         return out
@@ -209,10 +210,9 @@ def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, 
         raise InputError(
             f"[presets] tuned_from: expected a pareto study, got {body.tuned_from!r} ({pspec.kind})"
         )
-    srcs = [Source.of(s, dt=pb.dt, t_end=pb.t_end) for s in pb.scenarios]
-    trajs = {src.label: ctx.trajectory(src) for src in srcs}
-    for obs in pb.observers:
-        res = pareto.tune_observer(pspec, pb, obs, trajs, ctx)
+    cases = pareto.load_cases(pb, ctx)
+    for obs, scheme in pb.estimators:
+        res = pareto.tune_observer(pspec, pb, obs, cases, ctx, scheme)
         knee = res.presets.get("knee")
         if knee is not None and knee.is_file():
             p = presets_mod.load(knee)

@@ -17,6 +17,10 @@ from smo import INITS as SMO_INITS
 
 KINDS = ("paper", "pareto", "robustness", "composite")
 OBSERVERS = ("fosmo", "sosmo")
+#: what a pareto study can tune: the SMOs and the Kalman baseline (``smo.KalmanGains``)
+TUNED_OBSERVERS = ("fosmo", "sosmo", "kalman")
+#: discretisations (``smo.observe(scheme=)``); the Kalman filter has Euler only
+SCHEMES = ("euler", "implicit")
 #: Observer initial states: "preset" = each preset's own ``init``; the others are
 #: ``smo.INITS`` names ("paper": x2_hat(0) = 0, force 0, the paper's Sec. 4.2 start).
 INITS = ("preset", *SMO_INITS)
@@ -25,6 +29,8 @@ __all__ = [
     "INITS",
     "KINDS",
     "OBSERVERS",
+    "SCHEMES",
+    "TUNED_OBSERVERS",
     "CompositeStudy",
     "Heatmap",
     "MonteCarlo",
@@ -35,6 +41,7 @@ __all__ = [
     "RobustnessStudy",
     "Source",
     "Spec",
+    "estimator_label",
 ]
 
 
@@ -120,14 +127,19 @@ class PaperStudy:
 
 @dataclasses.dataclass(frozen=True)
 class ParetoStudy:
-    """``kind = "pareto"``: one Optuna tuning study per observer on the paper's scenarios.
+    """``kind = "pareto"``: one Optuna tuning study per estimator (observer x scheme) on
+    a training suite or a list of scenarios.
 
     ``baseline_presets`` are drawn on the fronts; the random sweep gets the same budget.
     ``nrmse_max`` [% of the force scale] is the tuning's ``nrmse_force`` limit; ``init``
-    the one start of every trial, preset and sweep setting of both observers (a name of
+    the one start of every trial, preset and sweep setting of every observer (a name of
     ``smo.INITS``).
     ``seeds``: the search and the sweep each run with that many seeds (``[baseline]
     seeds``, default 3, :mod:`tuning.baselines`).
+    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite.load`) replaces
+    ``scenarios``; ``test_suite`` is where every front point and exported preset is
+    scored (None: no validation); ``aggregate`` the aggregate over cases
+    (:mod:`tuning.aggregate`). ``schemes``: each SMO is tuned under each of them.
     """
 
     observers: tuple[str, ...]
@@ -143,6 +155,26 @@ class ParetoStudy:
     random_sweep: bool
     init: str = DEFAULT_COMPARISON_INIT
     seeds: int = 3
+    schemes: tuple[str, ...] = ("euler",)
+    suite: str | None = None
+    test_suite: str | None = None
+    aggregate: str = "max"
+
+    @property
+    def estimators(self) -> list[tuple[str, str]]:
+        """``(observer, scheme)`` of every tuning study, in the study's order: each SMO
+        under each of :attr:`schemes`, the Kalman filter under Euler once."""
+        out = []
+        for obs in self.observers:
+            for scheme in self.schemes if obs != "kalman" else ("euler",):
+                if (obs, scheme) not in out:
+                    out.append((obs, scheme))
+        return out
+
+
+def estimator_label(observer: str, scheme: str = "euler") -> str:
+    """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``: one tuned estimator's name."""
+    return observer if scheme == "euler" else f"{observer}-{scheme}"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,10 +20,12 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
     chattering_start [0 s], chattering_ratio_min [2.0], nrmse_max [smo.NRMSE_LIMIT = 20,
     % of the force scale]``.
 ``pareto``
-    ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo], scenarios (names or
-    .npz) [chicane-60, chicane-80], trials, batch [64], sampler [nsga2], seed [0],
-    nrmse_max [smo.NRMSE_LIMIT, % of the force scale], init ["ls-slope"]``; ``[baseline]
-    presets [[]], random_sweep [true], seeds [3]``.
+    ``[simulation]`` as above; ``[tuning] observers [fosmo, sosmo] (and kalman), schemes
+    [[euler]] (each SMO under each), suite [none] (a shipped suite or a suite file) or
+    scenarios (names or .npz) [chicane-60, chicane-80], test_suite ["test" with a suite,
+    else none; "none": no validation], aggregate [max], trials, batch [64], sampler
+    [nsga2], seed [0], nrmse_max [smo.NRMSE_LIMIT, % of the force scale], init
+    ["ls-slope"]``; ``[baseline] presets [[]], random_sweep [true], seeds [3]``.
 ``robustness``
     ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[observer] init
     ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
@@ -48,11 +50,17 @@ from typing import Any
 from models.errors import InputError
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
+from tuning.aggregate import DEFAULT_AGGREGATE, QUANTILES
+from tuning.suite import DEFAULT_TEST
+from tuning.suite import load as load_suite
+from tuning.suite import names as suite_names
 
 from .schema import (
     INITS,
     KINDS,
     OBSERVERS,
+    SCHEMES,
+    TUNED_OBSERVERS,
     CompositeStudy,
     Heatmap,
     MonteCarlo,
@@ -265,8 +273,18 @@ def _paper(root: Table) -> PaperStudy:
 def _pareto(root: Table) -> ParetoStudy:
     sim = _simulation(root)
     tu = root.table("tuning")
-    observers = tu.strings("observers", default=list(OBSERVERS), choices=OBSERVERS)
-    scenarios = [tu.npz(n) for n in tu.strings("scenarios", default=["chicane-60", "chicane-80"])]
+    observers = tu.strings("observers", default=list(OBSERVERS), choices=TUNED_OBSERVERS)
+    schemes = tu.strings("schemes", default=["euler"], choices=SCHEMES)
+    suite = _suite(tu, "suite")
+    if suite is not None and "scenarios" in tu.raw:
+        raise tu.error("scenarios", "either 'suite' or 'scenarios', not both")
+    test_suite = _suite(tu, "test_suite", default=DEFAULT_TEST if suite is not None else None)
+    aggregate = tu.string("aggregate", default=DEFAULT_AGGREGATE, choices=tuple(QUANTILES))
+    scenarios = (
+        []
+        if suite is not None
+        else [tu.npz(n) for n in tu.strings("scenarios", default=["chicane-60", "chicane-80"])]
+    )
     trials = tu.integer("trials", ge=1)
     batch = tu.integer("batch", default=64, ge=1)
     sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
@@ -293,7 +311,29 @@ def _pareto(root: Table) -> ParetoStudy:
         random_sweep,
         init,
         seeds,
+        tuple(schemes),
+        suite,
+        test_suite,
+        aggregate,
     )
+
+
+def _suite(t: Table, key: str, default: str | None = None) -> str | None:
+    """A suite key: a shipped suite name, a suite TOML path (relative to the study
+    file; returned absolute) or ``"none"``; parsed here so a bad suite fails before any
+    work (:func:`tuning.suite.load`)."""
+    value = t.string(key, default=default)
+    if value is None or value == "none":
+        return None
+    if value not in suite_names():
+        p = Path(value)
+        value = str(p if p.is_absolute() else (t.base / p).resolve())
+    try:
+        load_suite(value)
+    except InputError as exc:
+        shipped = ", ".join(suite_names())
+        raise t.error(key, f"a shipped suite ({shipped}), a suite file or 'none' ({exc})") from None
+    return value
 
 
 def _robustness(root: Table) -> RobustnessStudy:

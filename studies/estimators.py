@@ -1,0 +1,380 @@
+r"""The tuned estimators side by side: who dominates where, and what the chattering is made of.
+
+A pareto study tunes several *estimators* (an observer under a scheme: ``fosmo``,
+``sosmo``, ``fosmo-implicit``, ``sosmo-implicit``, and the Kalman baseline ``kalman``)
+with the same tuner, objectives, constraints, start and cases. This module compares
+them, from frames only (no tuning):
+
+- :func:`overview`: the zero estimator, the reference presets and the tuned knees of
+  every estimator, with their figures on the training and the test suite side by side;
+- :func:`test_front`: a training front scored on the test suite (its points that stay
+  feasible there, non-dominated);
+- :func:`dominance`: where each estimator has the least chattering at matched settling
+  time. With the attainment curve of front :math:`F` (:func:`tuning.pareto.attained`)
+
+  .. math:: c_F(t) = \min\{c_i : (t_i, c_i) \in F,\ t_i \le t\},
+
+  the best estimator at ``t`` is :math:`\arg\min_F c_F(t)` (estimators with no point at
+  or before ``t`` are out); runs of equal winners over the sorted ``t_settle`` values of
+  all fronts give the intervals;
+- :func:`case_winners`: per test case, which knee has the lowest ``nrmse_force``,
+  ``chattering`` and ``t_settle`` (worst wheel), with the case's sensor and model;
+- :func:`chattering_split`: the chattering of fixed gains under Euler and implicit
+  discretisation, with ideal angles and with a 2048-count encoder, on the test cases;
+  with :math:`C_{s,m}` the median over cases (worst wheel) for scheme ``s`` and sensor
+  ``m``,
+
+  .. math::
+
+     \text{discretisation} = C_{E,M} - C_{I,M}, \quad
+     \text{measurement} = C_{I,M} - C_{I,0}, \quad \text{rest} = C_{I,0},
+
+  as shares of :math:`C_{E,M}` (they add to 1 when the implicit scheme chatters no more
+  than Euler; "rest" is the error's fast part that is neither, e.g. the lag on the
+  truth's own fast content, or model mismatch).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from models.encoder import Encoder
+from models.trajectory import Trajectory
+from tuning.objective import BIG
+from tuning.pareto import attained, pareto_mask
+
+from .claims import ZERO_LABEL
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from tuning.study import StudyConfig
+    from tuning.suite import Suite
+
+FIGS = ("t_settle", "chattering", "nrmse_force")
+#: the sensors of :func:`chattering_split`: ideal angles and the 2048-count encoder
+#: (quantisation only, each case's own edge phase)
+SPLIT_SENSORS = ("ideal", "enc-2048")
+
+
+def overview(compares: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """One row per preset: ``estimator, preset, kind`` and ``{m}_{train|test}``,
+    ``feasible_{train|test}`` for ``m`` in :data:`FIGS`.
+
+    ``compares`` maps an estimator label to its :func:`studies.pareto.compare` frame
+    (column ``suite``). The zero estimator, the same in every frame, comes first, once;
+    then each estimator's reference presets and tuned picks in order.
+    """
+    import pandas as pd
+
+    rows: list[dict[str, Any]] = []
+    seen_zero = False
+    for label, cmp in compares.items():
+        if not len(cmp):
+            continue
+        for (preset, kind), g in cmp.groupby(["preset", "kind"], sort=False):
+            if kind == ZERO_LABEL:
+                if seen_zero:
+                    continue
+                seen_zero = True
+            row: dict[str, Any] = {
+                "estimator": "" if kind == ZERO_LABEL else label,
+                "preset": preset,
+                "kind": kind,
+            }
+            for _, r in g.iterrows():
+                for m in FIGS:
+                    row[f"{m}_{r['suite']}"] = float(r[m])
+                row[f"feasible_{r['suite']}"] = bool(r["feasible"])
+            rows.append(row)
+    out = pd.DataFrame(rows)
+    zero = out["kind"] == ZERO_LABEL if len(out) else []
+    return pd.concat([out[zero], out[~zero]], ignore_index=True) if len(out) else out
+
+
+def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:
+    """The points of a training front (``generalisation.csv``) that are feasible on the
+    test suite, non-dominated in their test ``t_settle`` and ``chattering``, sorted by
+    ``t_settle``; columns ``t_settle, chattering, nrmse_force`` hold the test figures."""
+    import pandas as pd
+
+    if gap is None or not len(gap):
+        return pd.DataFrame(columns=list(FIGS))
+    sub = gap[gap["feasible_test"].astype(bool)]
+    sub = sub.assign(**{m: sub[f"{m}_test"].to_numpy(float) for m in FIGS})
+    sub = sub[np.isfinite(sub[list(FIGS[:2])].to_numpy(float)).all(axis=1)]
+    mask = pareto_mask(sub[["t_settle", "chattering"]].to_numpy(float))
+    return sub[mask].sort_values(["t_settle", "chattering"]).reset_index(drop=True)
+
+
+def dominance(fronts: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Where each front has the least chattering at matched ``t_settle`` (module
+    docstring).
+
+    Returns
+    -------
+    DataFrame, one row per interval ``[t_from, t_to]`` (the ``t_settle`` values of all
+    fronts where the winner changes; the last interval ends at the largest value):
+    ``t_from, t_to, best, chattering`` (the winner's least chattering at ``t_to``),
+    ``second, second_chattering`` (the next best at ``t_to``; ``""``/NaN when alone).
+    Empty fronts are left out; no front at all gives an empty frame.
+    """
+    import pandas as pd
+
+    cols = ["t_from", "t_to", "best", "chattering", "second", "second_chattering"]
+    live = {k: f for k, f in fronts.items() if f is not None and len(f)}
+    if not live:
+        return pd.DataFrame(columns=cols)
+    t = np.unique(np.concatenate([f["t_settle"].to_numpy(float) for f in live.values()]))
+    t = t[np.isfinite(t)]
+    names = list(live)
+    c = np.stack([attained(live[k], t) for k in names])  # (F, n), NaN before a front starts
+    c = np.where(np.isnan(c), np.inf, c)
+    order = np.argsort(c, axis=0, kind="stable")
+    best = order[0]
+    rows: list[dict[str, Any]] = []
+    ends: list[int] = []
+    for i in range(t.size):
+        b = int(best[i])
+        if rows and rows[-1]["best"] == names[b]:
+            rows[-1]["t_to"] = float(t[i])
+            ends[-1] = i
+            continue
+        rows.append({"t_from": float(t[i]), "t_to": float(t[i]), "best": names[b]})
+        ends.append(i)
+    for row, i in zip(rows, ends, strict=True):
+        # the figures at the interval's end, where every front that started is in
+        b = names.index(row["best"])
+        row["chattering"] = float(c[b, i])
+        s = int(order[1, i]) if len(names) > 1 else None
+        ok = s is not None and np.isfinite(c[s, i])
+        row["second"] = names[s] if ok and s is not None else ""
+        row["second_chattering"] = float(c[s, i]) if ok and s is not None else np.nan
+    return pd.DataFrame(rows, columns=cols)
+
+
+def dominance_sentence(dom: pd.DataFrame, where: str, missing: Sequence[str] = ()) -> str:
+    """One sentence from :func:`dominance`: which estimator has the least chattering in
+    which ``t_settle`` range, and which estimators have no feasible point at all."""
+    if not len(dom):
+        text = f"On {where}, no estimator has a feasible gain set"
+    else:
+        parts = []
+        for _, r in dom.iterrows():
+            rng = (
+                f"at t_settle {r['t_from']:.3g} s"
+                if r["t_from"] == r["t_to"]
+                else f"for t_settle {r['t_from']:.3g}–{r['t_to']:.3g} s"
+            )
+            vs = (
+                f" (at {r['t_to']:.3g} s: {r['chattering']:.3g} N against "
+                f"{str(r['second']).upper()} {r['second_chattering']:.3g} N)"
+                if r["second"]
+                else " (no other front reaches it)"
+            )
+            parts.append(f"{str(r['best']).upper()} {rng}{vs}")
+        text = f"On {where}, the least chattering at matched settling time: " + "; ".join(parts)
+    if missing:
+        text += f"; no feasible gain set: {', '.join(m.upper() for m in missing)}"
+    return text + "."
+
+
+def case_winners(
+    knees: Mapping[str, pd.DataFrame], suite: Suite | None, labels: Sequence[str]
+) -> pd.DataFrame:
+    """Per case, the knee with the lowest ``nrmse_force``, ``chattering`` and
+    ``t_settle`` (each the worst wheel of the case).
+
+    Parameters
+    ----------
+    knees : ``{estimator: one-row frame}`` with per-case columns ``{m}@{case}``
+        (a knee's :func:`studies.pareto.compare` row on these cases).
+    suite : the cases' suite (for each case's sensor and observer model), or None.
+    labels : the case labels.
+
+    Returns
+    -------
+    DataFrame, one row per case: ``case, sensor, model`` (``r_hat/r, J_hat/J``),
+    ``{m}@{estimator}`` for every knee and ``best_{m}`` (``""`` when no knee has a
+    finite value).
+    """
+    import pandas as pd
+
+    rows = []
+    for c in labels:
+        row: dict[str, Any] = {"case": c, "sensor": "ideal", "model": "exact"}
+        if suite is not None:
+            case = suite.case(c)
+            row["sensor"] = _sensor(case.encoder)
+            mm = case.mismatch
+            row["model"] = f"{mm.get('radius', 1.0):.3f}, {mm.get('inertia', 1.0):.3f}"
+        for m in FIGS:
+            vals = {}
+            for k, r in knees.items():
+                v = float(r[f"{m}@{c}"].iloc[0]) if f"{m}@{c}" in r else np.nan
+                v = np.nan if v >= BIG else v
+                row[f"{m}@{k}"] = v
+                vals[k] = v
+            ok = {k: v for k, v in vals.items() if np.isfinite(v)}
+            row[f"best_{m}"] = min(ok, key=ok.__getitem__) if ok else ""
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _sensor(enc: Encoder) -> str:
+    """``"2048 counts + 1 mrad noise"``, ``"ideal"``."""
+    parts = []
+    if enc.counts_per_rev:
+        parts.append(f"{enc.counts_per_rev} counts")
+    if enc.noise_std:
+        parts.append(f"{enc.noise_std * 1e3:.3g} mrad noise")
+    return " + ".join(parts) or "ideal"
+
+
+def winners_sentence(win: pd.DataFrame, metric: str = "nrmse_force") -> str:
+    """``"Lowest nrmse_force per test case: KALMAN on 15 of 21 (...), ..."``, with the
+    sensors of the cases each estimator wins."""
+    col = f"best_{metric}"
+    if not len(win):
+        return ""
+    counts = win[col].replace("", "none").value_counts()
+    parts = []
+    for est, n in counts.items():
+        sensors = win.loc[win[col].replace("", "none") == est, "sensor"].value_counts()
+        by = ", ".join(f"{k} ×{v}" for k, v in sensors.items())
+        parts.append(f"{str(est).upper()} on {n} of {len(win)} ({by})")
+    return f"Lowest {metric} per test case among the knees: " + "; ".join(parts) + "."
+
+
+@dataclasses.dataclass(frozen=True)
+class GainSet:
+    """Fixed gains of one observer for :func:`chattering_split`: a name and the
+    setting (one row of the observer's search space)."""
+
+    observer: str
+    name: str
+    setting: Mapping[str, float]
+
+
+def chattering_split(
+    gain_sets: Sequence[GainSet],
+    configs: Mapping[tuple[str, str], StudyConfig],
+    trajectories: Mapping[str, Trajectory],
+    suite: Suite | None,
+) -> pd.DataFrame:
+    """Each gain set under both schemes and both :data:`SPLIT_SENSORS` on the cases.
+
+    ``configs[(observer, scheme)]`` gives the evaluator settings (init, limit,
+    aggregate) of each run; each case keeps its observer model (``suite``'s mismatch)
+    and gets the sensor of the run in place of its own (the 2048-count encoder with the
+    case's edge phase seed).
+
+    Returns
+    -------
+    DataFrame, one row per gain set x scheme x sensor: ``observer, gains, scheme,
+    sensor``, ``{m}_median`` and ``{m}_max`` over the cases (worst wheel) for ``m`` in
+    :data:`FIGS`, ``n_unsettled`` (cases not settled), ``n_diverged``.
+    """
+    import pandas as pd
+
+    from tuning.objective import Evaluator
+
+    rows = []
+    labels = list(trajectories)
+    for gs in gain_sets:
+        for scheme in ("euler", "implicit"):
+            config = configs[(gs.observer, scheme)]
+            settings = pd.DataFrame([dict(gs.setting)])[config.space.names]
+            for sensor in SPLIT_SENSORS:
+                encoders = {c: _split_encoder(sensor, suite, c) for c in labels}
+                ev = Evaluator(
+                    config.space,
+                    trajectories,
+                    config.nrmse_limit,
+                    require_convergence=config.require_convergence,
+                    init=config.init,
+                    scheme=scheme,
+                    encoders=encoders,
+                    mismatches=suite.mismatches() if suite is not None else None,
+                    aggregate=config.aggregate,
+                )(settings)
+                row: dict[str, Any] = {
+                    "observer": gs.observer,
+                    "gains": gs.name,
+                    "scheme": scheme,
+                    "sensor": sensor,
+                }
+                for m in FIGS:
+                    x = np.array([float(ev[f"{m}@{c}"].iloc[0]) for c in labels])
+                    x = np.where(np.isfinite(x) & (x < BIG), x, np.nan)
+                    row[f"{m}_median"] = float(np.nanmedian(x)) if np.isfinite(x).any() else np.nan
+                    row[f"{m}_max"] = float(np.nanmax(x)) if np.isfinite(x).any() else np.nan
+                row["n_unsettled"] = int(
+                    sum(float(ev[f"settled@{c}"].iloc[0]) <= 0 for c in labels)
+                )
+                row["n_diverged"] = int(sum(float(ev[f"diverged@{c}"].iloc[0]) > 0 for c in labels))
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _split_encoder(sensor: str, suite: Suite | None, case: str) -> Encoder | None:
+    if sensor == "ideal":
+        return None
+    seed = suite.case(case).encoder.seed if suite is not None else 0
+    return Encoder(counts_per_rev=2048, seed=seed)
+
+
+def split_shares(split: pd.DataFrame, stat: str = "median") -> pd.DataFrame:
+    """Per gain set, the chattering shares of the module docstring from
+    :func:`chattering_split` (statistic ``stat`` over the cases).
+
+    Returns
+    -------
+    DataFrame: ``observer, gains, C_euler_enc, C_implicit_enc, C_implicit_ideal,
+    C_euler_ideal`` [N] and ``discretisation, measurement, rest`` (shares of
+    ``C_euler_enc``).
+    """
+    import pandas as pd
+
+    rows = []
+    col = f"chattering_{stat}"
+    for (obs, gains), g in split.groupby(["observer", "gains"], sort=False):
+        c = {(r["scheme"], r["sensor"]): float(r[col]) for _, r in g.iterrows()}
+        em, im = c[("euler", "enc-2048")], c[("implicit", "enc-2048")]
+        e0, i0 = c[("euler", "ideal")], c[("implicit", "ideal")]
+        rows.append(
+            {
+                "observer": obs,
+                "gains": gains,
+                "C_euler_enc": em,
+                "C_implicit_enc": im,
+                "C_implicit_ideal": i0,
+                "C_euler_ideal": e0,
+                "discretisation": (em - im) / em if em > 0 else np.nan,
+                "measurement": (im - i0) / em if em > 0 else np.nan,
+                "rest": i0 / em if em > 0 else np.nan,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def split_sentence(shares: pd.DataFrame) -> str:
+    """One sentence per gain set: what share of its chattering under the 2048-count
+    encoder is discretisation, measurement and the rest."""
+    out = []
+    for _, r in shares.iterrows():
+        if not np.isfinite(r["discretisation"]):
+            continue
+        out.append(
+            f"{str(r['observer']).upper()} `{r['gains']}`: of {r['C_euler_enc']:.3g} N of "
+            f"chattering (Euler, 2048-count encoder, median test case) "
+            f"{100 * r['discretisation']:.0f} % is discretisation (the implicit scheme at the "
+            f"same gains removes it: {r['C_implicit_enc']:.3g} N), "
+            f"{100 * r['measurement']:.0f} % measurement (implicit with ideal angles: "
+            f"{r['C_implicit_ideal']:.3g} N) and {100 * r['rest']:.0f} % neither"
+        )
+    return ". ".join(out) + ("." if out else "")

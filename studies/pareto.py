@@ -376,6 +376,8 @@ def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
     search, sweep = hv.get("search", {}), hv.get("sweep", {})
     return {
         "estimator": res.label,
+        "observer": res.observer,
+        "scheme": res.scheme,
         "trials": int(len(res.trials)),  # over every search seed
         "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
         "front_size": int(len(res.front)),

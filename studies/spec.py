@@ -322,17 +322,22 @@ def _suite(t: Table, key: str, default: str | None = None) -> str | None:
     """A suite key: a shipped suite name, a suite TOML path (relative to the study
     file; returned absolute) or ``"none"``; parsed here so a bad suite fails before any
     work (:func:`tuning.suite.load`)."""
-    value = t.string(key, default=default)
-    if value is None or value == "none":
+    given = t.string(key, default=default)
+    if given is None or given == "none":
         return None
-    if value not in suite_names():
-        p = Path(value)
-        value = str(p if p.is_absolute() else (t.base / p).resolve())
+    if given in suite_names():
+        return str(given)
+    p = Path(given)
+    value = str(p if p.is_absolute() else (t.base / p).resolve())
+    if not Path(value).is_file():
+        shipped = ", ".join(suite_names())
+        raise t.error(
+            key, f"a shipped suite ({shipped}), a suite file or 'none' (no file {value})", given
+        )
     try:
         load_suite(value)
     except InputError as exc:
-        shipped = ", ".join(suite_names())
-        raise t.error(key, f"a shipped suite ({shipped}), a suite file or 'none' ({exc})") from None
+        raise InputError(f"{t.where(key)}: {exc}") from None
     return value
 
 

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from models.errors import InputError
 from models.synthetic import synthetic
 from studies import pareto
 from studies import spec as spec_mod
 from studies.runner import run
+from studies.schema import estimator_label
 
 STUDY = """
 [study]
@@ -99,3 +103,129 @@ def test_tuning_is_cached_and_a_changed_spec_recomputes(setup):
     # rerun into the same folder: the tuning result is reused, the report refreshed
     md = run(s8, d / "out", quiet=True)
     assert "(cached result)" in md.read_text()
+
+
+SUITE_STUDY = """
+[study]
+name = "mini-suites"
+kind = "pareto"
+
+[tuning]
+observers = ["fosmo", "sosmo", "kalman"]
+schemes = ["euler", "implicit"]
+suite = "train.toml"
+test_suite = "test.toml"
+trials = 8
+batch = 4
+seed = 3
+nrmse_max = 60.0
+
+[baseline]
+seeds = 1
+"""
+
+
+def _suite_file(path, name, files, encoder="enc-2048"):
+    entries = "".join(f'\n[[scenario]]\nfile = "{f}"\n' for f in files)
+    path.write_text(f'name = "{name}"\nencoder = "{encoder}"\n{entries}')
+
+
+@pytest.fixture(scope="module")
+def suites(tmp_path_factory):
+    d = tmp_path_factory.mktemp("suites")
+    synthetic("sine", duration=1.5, fx=200.0, fx_offset=60.0, freq=0.5, omega0=57.0).save(
+        d / "a.npz"
+    )
+    synthetic("step", duration=1.5, fx=250.0, t_step=0.7, omega0=60.0).save(d / "b.npz")
+    synthetic("step", duration=1.5, fx=150.0, t_step=0.5, omega0=50.0).save(d / "c.npz")
+    _suite_file(d / "train.toml", "mini-train", ["a.npz", "b.npz"])
+    _suite_file(d / "test.toml", "mini-test", ["c.npz"])
+    (d / "s.toml").write_text(SUITE_STUDY)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("SMO_TUNE_CACHE", str(d / "cache"))
+    spec = spec_mod.load(d / "s.toml")
+    md = run(spec, d / "out", quiet=True)
+    yield d, spec, md
+    mp.undo()
+
+
+def test_suite_study_tunes_every_estimator_and_compares_them(suites):
+    d, spec, md = suites
+    out = md.parent
+    text = md.read_text()
+    labels = ["fosmo", "fosmo-implicit", "sosmo", "sosmo-implicit", "kalman"]
+    assert [estimator_label(o, s) for o, s in spec.body.estimators] == labels
+    hv = pd.read_csv(out / "data/pareto-hypervolume.csv")
+    assert list(hv["estimator"]) == labels
+    assert list(hv["scheme"]) == ["euler", "implicit", "euler", "implicit", "euler"]
+    assert "](figures/pareto-estimators.png)" in text
+    ov = pd.read_csv(out / "data/pareto-overview.csv")
+    assert ov["kind"].iloc[0] == "zero estimator" and (ov["kind"] == "zero estimator").sum() == 1
+    for col in ("t_settle_train", "t_settle_test", "feasible_train", "feasible_test"):
+        assert col in ov.columns
+    # each estimator's reference presets, under its own scheme
+    assert {"paper-fosmo-60-implicit", "kalman-enc2048"} <= set(ov["preset"])
+    for label in labels:
+        cmp = pd.read_csv(out / f"data/pareto-{label}-presets.csv")
+        assert set(cmp["suite"]) == {"train", "test"}
+        assert {"t_settle@c#0", "t_settle@a#0"} <= set(cmp.columns)
+    # the trials ran under their scheme: the implicit SOSMO searches tau below dt
+    tr = pd.read_csv(out / "data/pareto-sosmo-implicit-trials.csv")
+    assert len(tr) == 8
+
+
+def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
+    d, spec, md = suites
+    out = md.parent
+    from tuning.suite import load as load_suite
+
+    for o, s in spec.body.estimators:
+        res = pareto.tune_observer(
+            spec, spec.body, o, pareto.load_cases(spec.body, _Quiet()), _Quiet(), s
+        )
+        assert res.cached
+        if len(res.front):
+            gap = res.gap
+            assert gap is not None and len(gap) == len(res.front)
+            # the test figures are those of a direct evaluation of the point on the test
+            # suite (its sensor), not the training figures
+            config = pareto.study_config(
+                spec, spec.body, o, s, pareto.load_cases(spec.body, _Quiet())
+            )
+            test = load_suite(spec.body.test_suite)
+            ev = pareto._evaluate(config, gap[config.space.names], test.trajectories(), test)
+            np.testing.assert_allclose(gap["t_settle_test"], ev["t_settle"], rtol=1e-12)
+            label = estimator_label(o, s)
+            assert (out / f"data/pareto-{label}-generalisation.csv").is_file()
+
+
+def test_suite_content_is_part_of_the_cache_key(suites, tmp_path):
+    d, spec, _ = suites
+    k = pareto.cache_key(spec, spec.body, "fosmo")
+    assert k != pareto.cache_key(spec, spec.body, "fosmo", "implicit")
+    (tmp_path / "a.npz").write_bytes((d / "a.npz").read_bytes())
+    (tmp_path / "b.npz").write_bytes((d / "b.npz").read_bytes())
+    _suite_file(tmp_path / "train.toml", "mini-train", ["a.npz", "b.npz"], encoder="abs-96")
+    other = dataclasses.replace(spec.body, suite=str(tmp_path / "train.toml"))
+    assert pareto.cache_key(spec, other, "fosmo") != k
+
+
+def test_bad_suite_in_a_study_is_one_clear_error(tmp_path):
+    (tmp_path / "s.toml").write_text(SUITE_STUDY.replace('"train.toml"', '"nope.toml"'))
+    with pytest.raises(InputError, match=r"\[tuning\] suite must be a shipped suite"):
+        spec_mod.load(tmp_path / "s.toml")
+    (tmp_path / "s2.toml").write_text(
+        SUITE_STUDY.replace('suite = "train.toml"', 'suite = "main-train"\nscenarios = ["a"]')
+    )
+    with pytest.raises(InputError, match="either 'suite' or 'scenarios'"):
+        spec_mod.load(tmp_path / "s2.toml")
+
+
+class _Quiet:
+    quiet = True
+
+    def progress(self, it=None, **kw):
+        return it
+
+    def wait_for_kernels(self):
+        pass

@@ -288,3 +288,20 @@ def test_to_frame_lists_every_case():
     assert list(f["label"]) == s.labels
     assert {"mass", "encoder", "model_radius", "model_inertia", "seed"} <= set(f.columns)
     assert suite.DEFAULT_TRAIN == "train" and suite.DEFAULT_TEST == "test"
+
+
+def test_main_job_suites_are_cuts_of_the_shipped_ones_and_stay_disjoint():
+    """The main job's suites: the same entries as train / test, fewer cases, and no
+    ground truth shared between any training and any test suite."""
+    train, test = load("train"), load("test")
+    mtrain, mtest = load("main-train"), load("main-test")
+    assert {c.entry for c in mtrain} == {c.entry for c in train}
+    assert {c.entry for c in mtest} == {c.entry for c in test}
+    assert len(mtrain) < len(train) and len(mtest) < len(test)
+    # the nominal training cases are the full suite's (same seed, same scenarios)
+    nominal = {c.truth_key() for c in train if c.variant == 0}
+    assert nominal <= {c.truth_key() for c in mtrain}
+    assert {c.encoder_name for c in mtrain} >= {"enc-2048-noisy", "abs-48"}
+    k_train = {c.truth_key() for s in (train, mtrain) for c in s}
+    k_test = {c.truth_key() for s in (test, mtest) for c in s}
+    assert not k_train & k_test

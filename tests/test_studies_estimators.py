@@ -1,0 +1,163 @@
+"""The estimators compared (``studies.estimators``): dominance against a brute-force
+scan, the test front, the chattering shares, per-case winners, the overview."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from studies import estimators as est
+
+
+def _front(points):
+    p = np.asarray(points, float)
+    return pd.DataFrame({"t_settle": p[:, 0], "chattering": p[:, 1]})
+
+
+def _brute_best(fronts, t):
+    """The estimator with the least chattering among its points with t_settle <= t."""
+    best, c_best = None, np.inf
+    for name, f in fronts.items():
+        ok = f[f["t_settle"] <= t]
+        if len(ok) and ok["chattering"].min() < c_best:
+            best, c_best = name, float(ok["chattering"].min())
+    return best, c_best
+
+
+def test_dominance_matches_a_brute_force_scan():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        fronts = {
+            k: _front(np.column_stack([rng.uniform(0.05, 2, n), rng.uniform(1, 100, n)]))
+            for k, n in (("a", 5), ("b", 7), ("c", 3))
+        }
+        fronts["empty"] = _front(np.zeros((0, 2)))
+        dom = est.dominance(fronts)
+        assert "empty" not in set(dom["best"])
+        t_all = np.unique(np.concatenate([f["t_settle"] for f in fronts.values()]))
+        assert dom["t_from"].iloc[0] == t_all[0] and dom["t_to"].iloc[-1] == t_all[-1]
+        for t in t_all:
+            row = dom[(dom["t_from"] <= t) & (dom["t_to"] >= t)]
+            assert len(row) == 1
+            name, _ = _brute_best(fronts, t)
+            assert row["best"].iloc[0] == name
+        for _, r in dom.iterrows():  # the figures quoted at the interval's end
+            name, c = _brute_best(fronts, r["t_to"])
+            assert r["chattering"] == pytest.approx(c)
+            others = {k: f for k, f in fronts.items() if k != name}
+            second, c2 = _brute_best(others, r["t_to"])
+            assert r["second"] == (second or "")
+            if second:
+                assert r["second_chattering"] == pytest.approx(c2)
+        # consecutive intervals change the winner
+        assert (dom["best"].to_numpy()[1:] != dom["best"].to_numpy()[:-1]).all()
+
+
+def test_dominance_sentence_names_ranges_and_missing_fronts():
+    fronts = {"kalman": _front([[0.2, 50.0], [0.5, 20.0]]), "fosmo": _front([[0.1, 90.0]])}
+    dom = est.dominance(fronts)
+    assert list(dom["best"]) == ["fosmo", "kalman"]
+    s = est.dominance_sentence(dom, "the test suite", ["sosmo"])
+    assert "FOSMO at t_settle 0.1 s (no other front reaches it)" in s
+    assert "KALMAN for t_settle 0.2–0.5 s (at 0.5 s: 20 N against FOSMO 90 N)" in s
+    assert s.endswith("no feasible gain set: SOSMO.")
+    assert "no estimator" in est.dominance_sentence(est.dominance({}), "x")
+
+
+def test_test_front_keeps_test_feasible_non_dominated_points():
+    gap = pd.DataFrame(
+        {
+            "t_settle_test": [0.1, 0.2, 0.3, 0.15, 0.4],
+            "chattering_test": [50.0, 40.0, 45.0, 10.0, 5.0],
+            "nrmse_force_test": [5.0] * 5,
+            "feasible_test": [True, True, True, False, True],
+        }
+    )
+    tf = est.test_front(gap)
+    # (0.15, 10) is infeasible on test; (0.3, 45) is dominated by (0.2, 40)
+    assert tf[["t_settle", "chattering"]].to_numpy().tolist() == [
+        [0.1, 50.0],
+        [0.2, 40.0],
+        [0.4, 5.0],
+    ]
+    assert len(est.test_front(None)) == 0
+
+
+def test_split_shares_add_up():
+    rows = []
+    for scheme, sensor, c in (
+        ("euler", "enc-2048", 100.0),
+        ("implicit", "enc-2048", 40.0),
+        ("euler", "ideal", 70.0),
+        ("implicit", "ideal", 10.0),
+    ):
+        rows.append(
+            {
+                "observer": "sosmo",
+                "gains": "g",
+                "scheme": scheme,
+                "sensor": sensor,
+                "chattering_median": c,
+            }
+        )
+    sh = est.split_shares(pd.DataFrame(rows)).iloc[0]
+    assert sh["discretisation"] == pytest.approx(0.6)
+    assert sh["measurement"] == pytest.approx(0.3)
+    assert sh["rest"] == pytest.approx(0.1)
+    assert sh["discretisation"] + sh["measurement"] + sh["rest"] == pytest.approx(1.0)
+    text = est.split_sentence(est.split_shares(pd.DataFrame(rows)))
+    assert "60 % is discretisation" in text and "30 % measurement" in text
+
+
+def test_case_winners_and_sentence():
+    knees = {
+        "fosmo": pd.DataFrame(
+            {
+                "nrmse_force@a": [5.0],
+                "nrmse_force@b": [30.0],
+                "chattering@a": [9.0],
+                "chattering@b": [1e12],
+                "t_settle@a": [0.1],
+                "t_settle@b": [0.5],
+            }
+        ),
+        "kalman": pd.DataFrame(
+            {
+                "nrmse_force@a": [8.0],
+                "nrmse_force@b": [10.0],
+                "chattering@a": [3.0],
+                "chattering@b": [4.0],
+                "t_settle@a": [0.2],
+                "t_settle@b": [0.3],
+            }
+        ),
+    }
+    win = est.case_winners(knees, None, ["a", "b"])
+    assert list(win["best_nrmse_force"]) == ["fosmo", "kalman"]
+    assert list(win["best_chattering"]) == ["kalman", "kalman"]  # 1e12 = undefined (BIG)
+    assert np.isnan(win["chattering@fosmo"].iloc[1])
+    s = est.winners_sentence(win)
+    assert "FOSMO on 1 of 2" in s and "KALMAN on 1 of 2" in s and "ideal ×1" in s
+
+
+def test_overview_puts_the_zero_estimator_first_once_with_both_suites():
+    def cmp(preset, kind):
+        return pd.DataFrame(
+            {
+                "preset": [preset, preset, "zero estimator", "zero estimator"],
+                "kind": [kind, kind, "zero estimator", "zero estimator"],
+                "suite": ["train", "test", "train", "test"],
+                "t_settle": [0.1, 0.2, 9.0, 9.0],
+                "chattering": [1.0, 2.0, 0.5, 0.5],
+                "nrmse_force": [3.0, 4.0, 140.0, 140.0],
+                "feasible": [True, False, False, False],
+            }
+        )
+
+    ov = est.overview({"fosmo": cmp("k1", "tuned (knee)"), "kalman": cmp("k2", "tuned (knee)")})
+    assert list(ov["preset"]) == ["zero estimator", "k1", "k2"]
+    assert list(ov["estimator"]) == ["", "fosmo", "kalman"]
+    r = ov.iloc[1]
+    assert r["t_settle_train"] == 0.1 and r["t_settle_test"] == 0.2
+    assert r["feasible_train"] and not r["feasible_test"]

@@ -392,7 +392,6 @@ class Evaluator:
         import pandas as pd
 
         assert self.init is not None  # resolved in __post_init__
-        B = len(settings)
         per: dict[str, dict[str, np.ndarray]] = {}
         for name, traj in self.trajectories.items():
             mm, model = self._models[name]

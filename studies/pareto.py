@@ -557,7 +557,7 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
         for o in frames.observers:
             if not len(o.result.front):
                 notes[o.result.label] = "no feasible gain set"
-        knees: dict[str, dict[str, tuple[float, float]]] = {}
+        knees: dict[str, dict[str, tuple[float, float, bool]]] = {}
         for o in frames.observers:
             g = o.result.gap
             if g is None or not len(g) or "pick" not in g:
@@ -569,6 +569,7 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                     knees.setdefault(which, {})[o.result.label] = (
                         float(r[f"t_settle_{which}"]),
                         float(r[f"chattering_{which}"]),
+                        bool(r[f"feasible_{which}"]),
                     )
         panels = {
             "train": "training suite: feasible Pareto fronts",

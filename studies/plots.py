@@ -358,7 +358,7 @@ ESTIMATOR_STYLE: dict[str, tuple[str, str]] = {
 def fronts(
     panels: Mapping[str, Mapping[str, pd.DataFrame]],
     *,
-    knees: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
+    knees: Mapping[str, Mapping[str, tuple[float, float, bool]]] | None = None,
     notes: Mapping[str, str] | None = None,
     title: str = "",
 ) -> Figure:
@@ -369,33 +369,52 @@ def fronts(
     panels : ``{panel title: {estimator: front}}``, each front with ``t_settle`` [s] and
         ``chattering`` [N] (drawn as a staircase: the attainment curve), e.g. the
         training fronts and the same points' test figures.
-    knees : ``{panel title: {estimator: (t_settle, chattering)}}``, marked with a star.
+    knees : ``{panel title: {estimator: (t_settle, chattering, feasible)}}``, marked with
+        a star (hollow where the knee breaks the constraints in that panel).
     notes : ``{estimator: text}`` for the legend, e.g. ``"no feasible gain set"``.
     """
+    from matplotlib.ticker import ScalarFormatter
+
     fig = _figure((13.0, 5.4))
-    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
     notes = notes or {}
     for ax, (name, fr) in zip(axes, panels.items(), strict=True):
+        xs: list[float] = []
+        ys: list[float] = []
         for est, f in fr.items():
             color, marker = ESTIMATOR_STYLE.get(est, ("0.3", "o"))
-            label = est.upper() + (f" ({notes[est]})" if est in notes else "")
-            if f is None or not len(f):
+            label = est.upper()
+            if est in notes:
+                label += f" ({notes[est]})"
+            elif f is None or not len(f):
+                label += " (no point feasible here)"
+            if f is not None and len(f):
+                f = f.sort_values("t_settle")
+                x, y = f["t_settle"].to_numpy(float), f["chattering"].to_numpy(float)
+                ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8)
+                label += f", {len(f)} points"
+                ax.plot(x, y, marker=marker, ms=6, ls="none", color=color, label=label, zorder=3)
+                xs += list(x)
+                ys += list(y)
+            else:
                 ax.plot([], [], color=color, marker=marker, ls="none", label=label)
-                continue
-            f = f.sort_values("t_settle")
-            x, y = f["t_settle"].to_numpy(float), f["chattering"].to_numpy(float)
-            ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8)
-            ax.plot(x, y, marker=marker, ms=5, ls="none", color=color, label=f"{label}, {len(f)}")
             k = (knees or {}).get(name, {}).get(est)
-            if k is not None and all(np.isfinite(k)):
-                ax.plot(*k, marker="*", ms=15, color=color, mec="k", ls="none")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+            if k is not None and np.isfinite(k[0]) and np.isfinite(k[1]):
+                face = color if k[2] else "none"
+                ax.plot(k[0], k[1], marker="*", ms=16, mfc=face, mec=color, mew=1.5, ls="none")
+                ax.plot(k[0], k[1], marker="*", ms=16, mfc="none", mec="k", mew=0.6, ls="none")
+                xs.append(k[0])
+                ys.append(k[1])
+        for axis, v in ((ax.xaxis, xs), (ax.yaxis, ys)):
+            v = [q for q in v if q > 0]
+            if v and max(v) / min(v) > 20:  # log only where the range asks for it
+                (ax.set_xscale if axis is ax.xaxis else ax.set_yscale)("log")
+                axis.set_major_formatter(ScalarFormatter())
         ax.set_xlabel("t_settle [s] (worst case)")
+        ax.set_ylabel("chattering [N] (worst case)")
         ax.set_title(name)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8, title="estimator, front points", title_fontsize=8)
-    axes[0].set_ylabel("chattering [N] (worst case)")
+        ax.legend(fontsize=8, title="estimator (★ knee; hollow: infeasible here)", title_fontsize=8)
     if title:
         fig.suptitle(title)
     return fig

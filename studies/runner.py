@@ -56,9 +56,6 @@ class Context:
 
         return tqdm(iterable, disable=self.quiet, leave=False, dynamic_ncols=True, **kw)
 
-    def wait_for_kernels(self) -> None:
-        """Wait for compiled observer kernels being built in the background (none yet)."""
-
     def trajectory(self, src: Source) -> Trajectory:
         """The ground truth of a source (simulated and disk-cached, or read from file)."""
         key = (

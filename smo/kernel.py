@@ -32,12 +32,15 @@ core: write its ``step``/``force`` here (numba's cache tracks this file only) an
 
 Processes: numba writes each cache file atomically (a temporary file, then ``os.replace``),
 but adding an entry re-reads and rewrites the function's index
-(``numba.core.caching.IndexDataCacheFile.save``), and a new entry takes the first free
-data-file number: two processes saving *different* cores at once could lose an entry or
-write both into one data file, so one index key would load the other core's code. A
-process's first call of each core (load, or compile and save) therefore holds an
-exclusive lock on ``smo-kernel.lock`` in the cache folder (:func:`_cache_lock`); the
-background compile of :mod:`smo.warmup` and the caller's own can then overlap safely.
+(``numba.core.caching.IndexDataCacheFile.save``), a new entry takes the first free
+data-file number, and the index is written before the data: two processes saving
+*different* cores at once could lose an entry or write both into one data file (one
+index key would then load the other core's code), and a reader could see an entry whose
+data is not written yet. So every cache save and load of :func:`_drive` and
+:func:`_block` holds an exclusive lock on ``smo-kernel.lock`` in the cache folder
+(:func:`_cache_lock`, milliseconds: the compile itself runs outside it). The background
+compile of :mod:`smo.warmup` and a caller's own compile or load can then overlap safely;
+two processes compiling the same core both save the same entry.
 
 Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
 (one per core by default, a shared counter: a thread slowed by other load takes fewer
@@ -77,6 +80,7 @@ import dataclasses
 import itertools
 import math
 import os
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -543,6 +547,61 @@ def _block(
         acci[2, w, b] = np.int64(Z[_LB * NB + j])
 
 
+# -- the on-disk cache across processes ----------------------------------------------
+
+_LOCK_DEPTH = threading.local()  # this thread's nesting of _cache_lock
+
+
+@contextlib.contextmanager
+def _cache_lock() -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``smo-kernel.lock`` in numba's cache folder of
+    :func:`_drive` (see "Processes" in the module docstring); re-entrant within a thread.
+    Where there is no such folder or no ``fcntl`` (numba internals moved, Windows): no
+    lock, numba's own caching as before."""
+    depth = getattr(_LOCK_DEPTH, "n", 0)
+    fd = None
+    if depth == 0:
+        try:
+            import fcntl
+
+            folder = _drive._cache._cache_path  # type: ignore[attr-defined]
+            os.makedirs(folder, exist_ok=True)
+            fd = os.open(os.path.join(folder, "smo-kernel.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except Exception:  # noqa: BLE001
+            if fd is not None:
+                os.close(fd)
+            fd = None
+    _LOCK_DEPTH.n = depth + 1
+    try:
+        yield
+    finally:
+        _LOCK_DEPTH.n = depth
+        if fd is not None:
+            os.close(fd)  # releases the lock
+
+
+def _lock_cache(dispatcher: Any) -> bool:
+    """Make ``dispatcher``'s on-disk cache load and save under :func:`_cache_lock`
+    (``Cache.load_overload`` / ``save_overload``, numba internals: if they moved, nothing
+    is changed and False is returned)."""
+    cache = getattr(dispatcher, "_cache", None)
+    if not all(hasattr(cache, m) for m in ("load_overload", "save_overload")):
+        return False
+    for name in ("load_overload", "save_overload"):
+        method = getattr(cache, name)
+
+        def locked(*args: Any, _method: Any = method, **kw: Any) -> Any:
+            with _cache_lock():
+                return _method(*args, **kw)
+
+        setattr(cache, name, locked)
+    return True
+
+
+CACHE_LOCKED = _lock_cache(_drive) and _lock_cache(_block)
+
+
 # -- Python side ---------------------------------------------------------------------
 
 
@@ -596,13 +655,10 @@ def run(
     total = 4 * n_blocks(B)
     nt = min(int(threads) if threads is not None else max_threads(), total)
     drive: Any = _drive
-    if type(args[0]) not in _LOADED:  # compile or load the driver, here, not in a worker
-        with _cache_lock():
-            drive(*args, 0, 0)  # no block
-        _LOADED.add(type(args[0]))
     if nt <= 1:
         drive(*args, 0, total)
         return accf, acci, recov
+    drive(*args, 0, 0)  # no block: compiles or loads the driver here, not in a worker
     # dynamic schedule: each thread takes the next block (a dispatch costs ~2 us, a block
     # of 128 lanes x 1e4 samples ~2 ms), so a thread slowed by other load takes fewer
     nxt = itertools.count()
@@ -616,31 +672,6 @@ def run(
     for f in futures:
         f.result()
     return accf, acci, recov
-
-
-#: packed-parameter types whose driver this process has compiled or loaded
-_LOADED: set[type] = set()
-
-
-@contextlib.contextmanager
-def _cache_lock() -> Iterator[None]:
-    """Hold an exclusive ``flock`` on ``smo-kernel.lock`` in numba's cache folder of
-    :func:`_drive` (see "Processes" in the module docstring). Where there is no such
-    folder or no ``fcntl`` (numba internals moved, Windows), no lock."""
-    try:
-        import fcntl
-
-        folder = _drive._cache._cache_path  # type: ignore[attr-defined]
-        os.makedirs(folder, exist_ok=True)
-        fd = os.open(os.path.join(folder, "smo-kernel.lock"), os.O_RDWR | os.O_CREAT, 0o666)
-    except Exception:  # noqa: BLE001 - no lock: numba's own (racy) caching as before
-        yield
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)  # releases the lock
 
 
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None

@@ -51,6 +51,7 @@ for kind, scheme in cases:
     out[f"{kind}/{scheme}"] = [ready, a.options["backend"], same]
 stats = kernel._drive.stats
 out["misses"] = sum(stats.cache_misses.values())
+out["locked"] = kernel.CACHE_LOCKED  # numba's cache load and save under the lock file
 print(json.dumps(out))
 """
 
@@ -71,13 +72,15 @@ def test_the_warm_up_makes_every_core_ready_in_a_cold_cache_even_racing_a_compil
     assert handle.wait(timeout=600) is True
     assert race.returncode == 0, race.stderr
     raced = json.loads(race.stdout)
-    assert all(v[1] == "numba" and v[2] for k, v in raced.items() if k != "misses"), raced
+    assert raced.pop("locked") is True and raced.pop("misses") >= 0
+    assert all(v[1] == "numba" and v[2] for v in raced.values()), raced
     check = subprocess.run(
         [sys.executable, "-c", _SCRIPT, "check"], env=env, capture_output=True, text=True
     )
     assert check.returncode == 0, check.stderr
     got = json.loads(check.stdout)
-    assert got.pop("misses") == 0, got  # loaded, never compiled
+    assert got.pop("misses") == 0 and got.pop("locked") is True, got  # loaded, not compiled
+    assert (next((tmp_path / "numba").iterdir()) / "smo-kernel.lock").is_file()
     assert got == {f"{k}/{s}": [True, "numba", True] for k, s in warmup.COMPILED}
     # a second warm-up finds nothing to do
     assert warmup.WarmUp([sys.executable, "-m", "smo.warmup"], env=env).wait(600) is True

@@ -115,17 +115,14 @@ class WarmUp:
             )
             return False
         waited = time.perf_counter() - t0
-        if rc == 0:
-            log.info(
-                "kernel warm-up: done in %.1f s (waited %.1f s)",
-                time.perf_counter() - self.t0,
-                waited,
-            )
-        else:
-            self._err.seek(0)
-            tail = self._err.read().decode(errors="replace").strip().splitlines()[-3:]
-            log.warning("kernel warm-up failed (exit %s): %s", rc, " | ".join(tail) or "no output")
+        self._err.seek(0)
+        lines = self._err.read().decode(errors="replace").strip().splitlines()
         self._err.close()
+        if rc == 0:
+            log.info("kernel warm-up: %s (waited %.1f s)", lines[-1] if lines else "done", waited)
+        else:
+            tail = " | ".join(lines[-3:]) or "no output"
+            log.warning("kernel warm-up failed (exit %s): %s", rc, tail)
         self.ok = rc == 0
         return self.ok
 
@@ -150,11 +147,16 @@ def start() -> WarmUp | None:
 
 def main() -> int:
     """Compile (or load) every core's driver; the body of ``python -m smo.warmup``."""
+    t_start = time.perf_counter()
     traj = _trajectory()
-    for (kind, scheme), gains in _missing(traj):
+    missing = _missing(traj)
+    for (kind, scheme), gains in missing:
         t0 = time.perf_counter()
         observe(traj, gains, scheme=scheme, backend="numba", threads=1)
         print(f"{kind}/{scheme}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    names = ", ".join(f"{k}/{s}" for (k, s), _ in missing)
+    did = f"compiled {names}" if names else "every core cached already"
+    print(f"{did} in {time.perf_counter() - t_start:.1f} s", file=sys.stderr)
     return 0
 
 

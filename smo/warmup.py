@@ -12,8 +12,8 @@ every core ready (:func:`smo.kernel.ready`) and never compiles inline.
 Nothing here may break the caller: numba missing, ``$SMO_TUNE_BACKEND=numpy`` or every core
 cached already means no child (:func:`start` returns None); a child that fails or overruns
 the timeout is logged and the caller goes on (``backend="auto"`` then compiles what is
-missing itself). Concurrent compiles of the child and the caller are safe:
-:func:`smo.kernel.run` holds a file lock for a process's first call of each core.
+missing itself). Concurrent compiles of the child and the caller are safe: numba's cache
+loads and saves of the driver run under a lock file ("Processes" in :mod:`smo.kernel`).
 """
 
 from __future__ import annotations
@@ -91,7 +91,6 @@ class WarmUp:
     def __init__(self, argv: Sequence[str], env: dict[str, str] | None = None) -> None:
         """Start ``argv`` (stdout discarded, stderr kept in a temporary file for the log)."""
         self._err: IO[bytes] = tempfile.TemporaryFile()
-        self.t0 = time.perf_counter()
         self.proc = subprocess.Popen(
             list(argv),
             stdin=subprocess.DEVNULL,

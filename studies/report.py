@@ -452,7 +452,7 @@ class Report:
         """
         rel = f"figures/{name}.png"
         with atomic_path(self._register(rel)) as tmp:
-            # figures use constrained layout, so no bbox_inches="tight" (a second draw)
+            # figures are laid out (constrained or fixed), so no bbox_inches="tight" (a second draw)
             fig.savefig(tmp, dpi=dpi)
         if getattr(fig.canvas, "manager", None) is not None:  # registered with pyplot
             import matplotlib.pyplot as plt

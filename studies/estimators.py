@@ -92,8 +92,10 @@ def overview(compares: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
                 row[f"feasible_{r['suite']}"] = bool(r["feasible"])
             rows.append(row)
     out = pd.DataFrame(rows)
-    zero = out["kind"] == ZERO_LABEL if len(out) else []
-    return pd.concat([out[zero], out[~zero]], ignore_index=True) if len(out) else out
+    if not len(out):
+        return out
+    zero = (out["kind"] == ZERO_LABEL).to_numpy()
+    return pd.concat([out[zero], out[~zero]], ignore_index=True)
 
 
 def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:

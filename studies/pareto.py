@@ -17,9 +17,12 @@ chattering of FOSMO" at matched convergence time on the two fronts
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import logging
+import multiprocessing
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -91,8 +94,15 @@ class Cases:
     test_suite: Suite | None = None
 
 
-def load_cases(body: ParetoStudy, ctx: Context) -> Cases:
-    """Simulate (or read from the disk cache) the study's suites or scenarios."""
+def load_cases(body: ParetoStudy, ctx: Context, *, workers: int = 1) -> Cases:
+    """Simulate (or read from the disk cache) the study's suites or scenarios.
+
+    With ``workers > 1`` and both suites to simulate, the test suite is simulated in a
+    child process (:func:`_child_pool`) while this one simulates the training suite;
+    both land in the disk cache, so the result is the same.
+    """
+    test = load_suite(body.test_suite) if body.test_suite is not None else None
+    pending = None
     if body.suite is None:
         trajs = {}
         for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
@@ -102,12 +112,36 @@ def load_cases(body: ParetoStudy, ctx: Context) -> Cases:
     else:
         train = load_suite(body.suite)
         log.info("suite %s: %d cases", train.name, len(train.cases))
-        out = Cases(train.trajectories(progress=not ctx.quiet), train)
-    if body.test_suite is not None:
-        test = load_suite(body.test_suite)
+        pool = None
+        if workers > 1 and test is not None and test.uncached() and train.uncached():
+            log.info("test suite %s: simulated in a child process meanwhile", test.name)
+            pool = _child_pool(1)
+            pending = pool.submit(_simulate_suite, str(body.test_suite))
+        try:
+            out = Cases(train.trajectories(progress=not ctx.quiet), train)
+            if pending is not None:
+                pending.result()
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+    if test is not None:
         log.info("test suite %s: %d cases", test.name, len(test.cases))
         out.test, out.test_suite = test.trajectories(progress=not ctx.quiet), test
     return out
+
+
+def _child_pool(n: int) -> concurrent.futures.ProcessPoolExecutor:
+    """``n`` fresh worker processes (``spawn``: this process runs threads, which a
+    ``fork`` would copy mid-flight); they inherit the environment (cache folder,
+    backend) and ``sys.path``."""
+    return concurrent.futures.ProcessPoolExecutor(
+        n, mp_context=multiprocessing.get_context("spawn")
+    )
+
+
+def _simulate_suite(suite: str) -> int:
+    """A child's job: simulate a suite into the disk cache; the number of cases."""
+    return len(load_suite(suite).trajectories())
 
 
 def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> str:
@@ -115,7 +149,7 @@ def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler
     scheme, the study's name and settings (not its observer, scheme or baseline preset
     lists), the content of its suites and the code of :data:`CODE`."""
     fields = dataclasses.asdict(body)
-    for k in ("observers", "baseline_presets", "schemes"):
+    for k in ("observers", "baseline_presets", "schemes", "workers"):
         fields.pop(k)
     for k in ("suite", "test_suite"):
         if fields[k] is not None:
@@ -150,6 +184,12 @@ def study_config(
     )
 
 
+def result_folder(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> Path:
+    """The cache folder of one estimator's tuning result (``done.json`` when finished)."""
+    key = cache_key(spec, body, observer, scheme)
+    return cache.folder("studies", f"{spec.name}-{estimator_label(observer, scheme)}-{key}")
+
+
 def tune_observer(
     spec: Spec,
     body: ParetoStudy,
@@ -159,16 +199,69 @@ def tune_observer(
     scheme: str = "euler",
 ) -> ObserverResult:
     """Run (or reuse from cache) the tuning study of one estimator."""
-    key = cache_key(spec, body, observer, scheme)
-    label = estimator_label(observer, scheme)
-    folder = cache.folder("studies", f"{spec.name}-{label}-{key}")
+    folder = result_folder(spec, body, observer, scheme)
     cached = (folder / "done.json").is_file()
     if cached:
-        log.info("tuning %s: cached (%s)", label, folder)
+        log.info("tuning %s: cached (%s)", estimator_label(observer, scheme), folder)
     else:
         ctx.wait_for_kernels()
         _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
     return read_result(folder, observer, cached=cached, scheme=scheme)
+
+
+def tune_all(
+    spec: Spec, body: ParetoStudy, cases: Cases, ctx: Context, *, workers: int = 1
+) -> list[ObserverResult]:
+    """:func:`tune_observer` for every estimator of the study, in its order.
+
+    With ``workers > 1`` and more than one estimator to tune, they run in that many
+    child processes (each estimator's study is seeded and stored on its own, so the
+    results are those of a serial run; the kernel is compiled first, by the warm-up,
+    so the children only load it). A failure in any child is raised here.
+    """
+    todo = [
+        (o, s)
+        for o, s in body.estimators
+        if not (result_folder(spec, body, o, s) / "done.json").is_file()
+    ]
+    if workers > 1 and len(todo) > 1:
+        ctx.wait_for_kernels()
+        n = min(workers, len(todo))
+        log.info("tuning %d estimators in %d processes", len(todo), n)
+        with _child_pool(n) as pool:
+            futures = [pool.submit(_tune_child, spec, body, o, s) for o, s in todo]
+            bar = ctx.progress(total=len(futures), desc="estimators tuned", unit="estimator")
+            try:
+                for f in concurrent.futures.as_completed(futures):
+                    f.result()
+                    bar.update()
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+            finally:
+                bar.close()
+    out = []
+    for o, s in body.estimators:
+        folder = result_folder(spec, body, o, s)
+        if (o, s) in todo and (folder / "done.json").is_file():
+            out.append(read_result(folder, o, cached=False, scheme=s))
+        else:
+            out.append(tune_observer(spec, body, o, cases, ctx, s))
+    return out
+
+
+def _tune_child(spec: Spec, body: ParetoStudy, observer: str, scheme: str) -> str:
+    """A child's job: one estimator's tuning into its cache folder (the cases from the
+    disk cache the parent filled); the folder."""
+    from .runner import Context  # the runner imports this module
+
+    ctx = Context(quiet=True)
+    cases = load_cases(body, ctx)
+    folder = result_folder(spec, body, observer, scheme)
+    if not (folder / "done.json").is_file():
+        _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
+    return str(folder)
 
 
 def _tune(config: StudyConfig, body: ParetoStudy, cases: Cases, folder: Path, ctx: Context) -> None:
@@ -403,11 +496,11 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     body = spec.body
     assert isinstance(body, ParetoStudy)
-    cases = load_cases(body, ctx)
+    workers = body.workers or os.cpu_count() or 1
+    cases = load_cases(body, ctx, workers=workers)
     observers = []
-    for observer, scheme in body.estimators:
-        res = tune_observer(spec, body, observer, cases, ctx, scheme)
-        config = study_config(spec, body, observer, scheme, cases)
+    for res in tune_all(spec, body, cases, ctx, workers=workers):
+        config = study_config(spec, body, res.observer, res.scheme, cases)
         observers.append(
             ObserverFrames(res, config.space, compare(res, cases, body, config), config)
         )

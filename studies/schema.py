@@ -140,6 +140,8 @@ class ParetoStudy:
     ``scenarios``; ``test_suite`` is where every front point and exported preset is
     scored (None: no validation); ``aggregate`` the aggregate over cases
     (:mod:`tuning.aggregate`). ``schemes``: each SMO is tuned under each of them.
+    ``workers``: processes that tune estimators side by side (0: one per core; the
+    results do not depend on it).
     """
 
     observers: tuple[str, ...]
@@ -159,6 +161,7 @@ class ParetoStudy:
     suite: str | None = None
     test_suite: str | None = None
     aggregate: str = "max"
+    workers: int = 0
 
     @property
     def estimators(self) -> list[tuple[str, str]]:

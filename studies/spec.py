@@ -25,7 +25,8 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
     scenarios (names or .npz) [chicane-60, chicane-80], test_suite ["test" with a suite,
     else none; "none": no validation], aggregate [max], trials, batch [64], sampler
     [nsga2], seed [0], nrmse_max [smo.NRMSE_LIMIT, % of the force scale], init
-    ["ls-slope"]``; ``[baseline] presets [[]], random_sweep [true], seeds [3]``.
+    ["ls-slope"], workers [0: one process per core]``; ``[baseline] presets [[]],
+    random_sweep [true], seeds [3]``.
 ``robustness``
     ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[observer] init
     ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
@@ -291,6 +292,7 @@ def _pareto(root: Table) -> ParetoStudy:
     seed = tu.integer("seed", default=0, ge=0)
     nrmse_max = tu.number("nrmse_max", default=NRMSE_LIMIT, gt=0)
     init = tu.string("init", default=DEFAULT_COMPARISON_INIT, choices=tuple(SMO_INITS))
+    workers = tu.integer("workers", default=0, ge=0)
     tu.done()
     bl = root.table("baseline", default={})
     presets = bl.strings("presets", default=[])
@@ -315,6 +317,7 @@ def _pareto(root: Table) -> ParetoStudy:
         suite,
         test_suite,
         aggregate,
+        workers,
     )
 
 

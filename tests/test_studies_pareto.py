@@ -27,6 +27,7 @@ scenarios = ["a.npz", "b.npz"]
 trials = TRIALS
 batch = 4
 seed = 3
+workers = 1
 
 [baseline]
 presets = ["paper-fosmo-60", "paper-sosmo-60"]
@@ -119,6 +120,7 @@ trials = 8
 batch = 4
 seed = 3
 nrmse_max = 60.0
+workers = 2
 
 [baseline]
 seeds = 1
@@ -197,6 +199,23 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
             np.testing.assert_allclose(gap["t_settle_test"], ev["t_settle"], rtol=1e-12)
             label = estimator_label(o, s)
             assert (out / f"data/pareto-{label}-generalisation.csv").is_file()
+
+
+def test_estimators_tuned_side_by_side_equal_a_serial_run(suites, tmp_path, monkeypatch):
+    """workers = 2 (the fixture's run) and workers = 1 give the same trials and fronts."""
+    d, spec, md = suites
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
+    serial = dataclasses.replace(spec, body=dataclasses.replace(spec.body, workers=1))
+    md1 = run(serial, tmp_path / "out", quiet=True)
+    for label in ("fosmo", "sosmo-implicit", "kalman"):
+        for name in ("trials", "front"):
+            f = f"data/pareto-{label}-{name}.csv"
+            a, b = md.parent / f, md1.parent / f
+            assert a.is_file() == b.is_file()
+            if a.is_file():
+                pa, pb = pd.read_csv(a), pd.read_csv(b)
+                cols = [c for c in pa.columns if not c.startswith(("datetime", "duration"))]
+                pd.testing.assert_frame_equal(pa[cols], pb[cols])
 
 
 def test_suite_content_is_part_of_the_cache_key(suites, tmp_path):

@@ -251,9 +251,11 @@ variants = 3
 set = { duration = 0.2 }
 """
     )
+    assert s.uncached() == 1  # three cases, one ground truth, nothing cached yet
     trajs = s.trajectories()
     assert len({id(t) for t in trajs.values()}) == 1
     assert len(list((isolated_cache / "trajectories").glob("*.npz"))) == 1
+    assert s.uncached() == 0
     assert len({c.truth_key() for c in s}) == 1
 
 

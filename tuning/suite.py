@@ -264,19 +264,11 @@ class Suite:
         docstring, "Simulation"); cases with one ground truth share the object."""
         from models.rollout import simulate_batch
 
-        keys = {c.label: c.truth_key() for c in self.cases}
-        first: dict[str, SuiteCase] = {}
-        for c in self.cases:
-            first.setdefault(keys[c.label], c)
+        keys, first, groups = self._batches()
         truth: dict[str, Trajectory] = {}
-        groups: dict[tuple, list[SuiteCase]] = {}
         for k, c in first.items():
             if c.file is not None:
                 truth[k] = Trajectory.load(c.file)
-                continue
-            ov = c.overrides
-            g = (c.scenario, c.tire(), c.dt, ov.get("duration"), ov.get("rolling_resistance_on"))
-            groups.setdefault(g, []).append(c)
         for (scenario, tire, dt, *_), members in groups.items():
             variants = [{**m.overrides, "seed": m.road_seed} for m in members]
             trajs = simulate_batch(
@@ -291,6 +283,41 @@ class Suite:
             for m, t in zip(members, trajs):
                 truth[keys[m.label]] = t
         return {c.label: truth[keys[c.label]] for c in self.cases}
+
+    def _batches(
+        self,
+    ) -> tuple[dict[str, str], dict[str, SuiteCase], dict[tuple, list[SuiteCase]]]:
+        """``(ground-truth key per label, first case per key, simulated cases grouped by
+        what a batch shares)``."""
+        keys = {c.label: c.truth_key() for c in self.cases}
+        first: dict[str, SuiteCase] = {}
+        for c in self.cases:
+            first.setdefault(keys[c.label], c)
+        groups: dict[tuple, list[SuiteCase]] = {}
+        for c in first.values():
+            if c.file is None:
+                ov = c.overrides
+                g = (
+                    c.scenario,
+                    c.tire(),
+                    c.dt,
+                    ov.get("duration"),
+                    ov.get("rolling_resistance_on"),
+                )
+                groups.setdefault(g, []).append(c)
+        return keys, first, groups
+
+    def uncached(self) -> int:
+        """How many ground truths :meth:`trajectories` would still have to simulate
+        (not a file and not in the disk cache)."""
+        from models.rollout import batch_cases
+
+        n = 0
+        for (scenario, tire, dt, *_), members in self._batches()[2].items():
+            variants = [{**m.overrides, "seed": m.road_seed} for m in members]
+            cases = batch_cases(scenario, variants, dt=dt, tire=tire)
+            n += sum(not Path(c.cache_path).is_file() for c in cases)
+        return n
 
     def to_frame(self) -> pd.DataFrame:
         """One row per case: ``label, entry, variant, scenario, file``, the values of

@@ -8,7 +8,8 @@ them, from frames only (no tuning):
 - :func:`overview`: the zero estimator, the reference presets and the tuned knees of
   every estimator, with their figures on the training and the test suite side by side;
 - :func:`test_front`: a training front scored on the test suite (its points that stay
-  feasible there, non-dominated);
+  feasible there, non-dominated); :func:`best_infeasible`: where an estimator with no
+  feasible gain set stands;
 - :func:`dominance`: where each estimator has the least chattering at matched settling
   time. With the attainment curve of front :math:`F` (:func:`tuning.pareto.attained`)
 
@@ -109,6 +110,17 @@ def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:
     sub = gap[gap["feasible_test"].astype(bool)]
     sub = sub.assign(**{m: sub[f"{m}_test"].to_numpy(float) for m in FIGS})
     sub = sub[np.isfinite(sub[list(FIGS[:2])].to_numpy(float)).all(axis=1)]
+    mask = pareto_mask(sub[["t_settle", "chattering"]].to_numpy(float))
+    return sub[mask].sort_values(["t_settle", "chattering"]).reset_index(drop=True)
+
+
+def best_infeasible(trials: pd.DataFrame) -> pd.DataFrame:
+    """The non-dominated ``t_settle``/``chattering`` points of ``trials`` with the
+    constraints ignored (rows with both figures finite and defined), sorted by
+    ``t_settle``: where an estimator with no feasible gain set stands."""
+    x = trials[["t_settle", "chattering"]].to_numpy(float)
+    ok = np.isfinite(x).all(axis=1) & (x < BIG).all(axis=1)
+    sub = trials[ok]
     mask = pareto_mask(sub[["t_settle", "chattering"]].to_numpy(float))
     return sub[mask].sort_values(["t_settle", "chattering"]).reset_index(drop=True)
 

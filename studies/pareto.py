@@ -668,16 +668,23 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
             "train": "training suite: feasible Pareto fronts",
             "test": "test suite: the training fronts' points feasible there",
         }
+        bad = {
+            o.result.label: est.best_infeasible(o.result.trials)
+            for o in frames.observers
+            if not len(o.result.front)
+        }
         fig = plots.fronts(
             {panels[k]: v for k, v in c.fronts.items()},
             knees={panels[k]: v for k, v in knees.items()},
             notes=notes,
+            infeasible={panels["train"]: bad},
             title="Convergence time vs chattering of every tuned estimator (★ knee)",
         )
         report.figure(
             "pareto-estimators",
             fig,
-            caption="Every estimator's front on the same axes: left, the training fronts; "
+            caption="Every estimator's front on the same axes: left, the training fronts "
+            "(an estimator without a feasible gain set: its best infeasible trials, hollow); "
             "right, the same points scored on the test suite (only those that stay feasible "
             "there, non-dominated); the knee of each estimator starred",
         )

@@ -360,6 +360,7 @@ def fronts(
     *,
     knees: Mapping[str, Mapping[str, tuple[float, float, bool]]] | None = None,
     notes: Mapping[str, str] | None = None,
+    infeasible: Mapping[str, Mapping[str, pd.DataFrame]] | None = None,
     title: str = "",
 ) -> Figure:
     """The Pareto fronts of several estimators on shared axes, one panel per suite.
@@ -372,6 +373,9 @@ def fronts(
     knees : ``{panel title: {estimator: (t_settle, chattering, feasible)}}``, marked with
         a star (hollow where the knee breaks the constraints in that panel).
     notes : ``{estimator: text}`` for the legend, e.g. ``"no feasible gain set"``.
+    infeasible : ``{panel title: {estimator: points}}``: for an estimator with no
+        feasible point there, its best infeasible trials (non-dominated, constraints
+        ignored), drawn hollow and dotted so the reader sees where it stands.
     """
     from matplotlib.ticker import ScalarFormatter
 
@@ -392,12 +396,24 @@ def fronts(
                 f = f.sort_values("t_settle")
                 x, y = f["t_settle"].to_numpy(float), f["chattering"].to_numpy(float)
                 ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8)
-                label += f", {len(f)} points"
+                label += f", {len(f)} point" + ("s" if len(f) > 1 else "")
                 ax.plot(x, y, marker=marker, ms=6, ls="none", color=color, label=label, zorder=3)
                 xs += list(x)
                 ys += list(y)
             else:
-                ax.plot([], [], color=color, marker=marker, ls="none", label=label)
+                bad = (infeasible or {}).get(name, {}).get(est)
+                if bad is not None and len(bad):
+                    bad = bad.sort_values("t_settle")
+                    x, y = bad["t_settle"].to_numpy(float), bad["chattering"].to_numpy(float)
+                    label += "; hollow: its best infeasible trials"
+                    ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1, ls=":")
+                    ax.plot(
+                        x, y, marker=marker, ms=6, mfc="none", ls="none", color=color, label=label
+                    )
+                    xs += list(x)
+                    ys += list(y)
+                else:
+                    ax.plot([], [], color=color, marker=marker, ls="none", label=label)
             k = (knees or {}).get(name, {}).get(est)
             if k is not None and np.isfinite(k[0]) and np.isfinite(k[1]):
                 face = color if k[2] else "none"

@@ -161,3 +161,19 @@ def test_overview_puts_the_zero_estimator_first_once_with_both_suites():
     r = ov.iloc[1]
     assert r["t_settle_train"] == 0.1 and r["t_settle_test"] == 0.2
     assert r["feasible_train"] and not r["feasible_test"]
+
+
+def test_best_infeasible_ignores_constraints_and_undefined_points():
+    trials = pd.DataFrame(
+        {
+            "t_settle": [0.5, 0.3, 0.8, 0.2, 0.4],
+            "chattering": [10.0, 20.0, 5.0, np.nan, 1e12],
+            "feasible": [False] * 5,
+        }
+    )
+    b = est.best_infeasible(trials)
+    assert b[["t_settle", "chattering"]].to_numpy().tolist() == [
+        [0.3, 20.0],
+        [0.5, 10.0],
+        [0.8, 5.0],
+    ]

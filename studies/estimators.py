@@ -266,12 +266,14 @@ def winners_sentence(win: pd.DataFrame, metric: str = "nrmse_force") -> str:
 
 @dataclasses.dataclass(frozen=True)
 class GainSet:
-    """Fixed gains of one observer for :func:`chattering_split`: a name and the
-    setting (one row of the observer's search space)."""
+    """Fixed gains of one observer for :func:`chattering_split`: a name, the setting
+    (one row of the observer's search space) and the schemes to run it under (SOSMO's
+    tau < dt exists only under the implicit scheme)."""
 
     observer: str
     name: str
     setting: Mapping[str, float]
+    schemes: tuple[str, ...] = ("euler", "implicit")
 
 
 def chattering_split(
@@ -300,7 +302,7 @@ def chattering_split(
     rows = []
     labels = list(trajectories)
     for gs in gain_sets:
-        for scheme in ("euler", "implicit"):
+        for scheme in gs.schemes:
             config = configs[(gs.observer, scheme)]
             settings = pd.DataFrame([dict(gs.setting)])[config.space.names]
             for sensor in SPLIT_SENSORS:
@@ -358,6 +360,8 @@ def split_shares(split: pd.DataFrame, stat: str = "median") -> pd.DataFrame:
     col = f"chattering_{stat}"
     for (obs, gains), g in split.groupby(["observer", "gains"], sort=False):
         c = {(r["scheme"], r["sensor"]): float(r[col]) for _, r in g.iterrows()}
+        if len(c) < 4:  # a gain set valid under one scheme only (SOSMO tau < dt)
+            continue
         em, im = c[("euler", "enc-2048")], c[("implicit", "enc-2048")]
         e0, i0 = c[("euler", "ideal")], c[("implicit", "ideal")]
         rows.append(

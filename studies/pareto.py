@@ -560,10 +560,18 @@ def compare_estimators(
                 gain_sets.append(
                     est.GainSet(obs, name, preset_params(o.space, presets_mod.load(name), first))
                 )
-            knee = o.result.presets.get("knee")
-            if knee is not None and knee.is_file():
-                p = presets_mod.load(knee)
-                gain_sets.append(est.GainSet(obs, knee.stem, preset_params(o.space, p, first)))
+            for scheme in ("euler", "implicit"):  # each scheme's own knee
+                ob = by_key[(obs, scheme)]
+                knee = ob.result.presets.get("knee")
+                if knee is None or not knee.is_file():
+                    continue
+                setting = preset_params(ob.space, presets_mod.load(knee), first)
+                both = obs != "sosmo" or setting["tau"] >= body.dt
+                gain_sets.append(
+                    est.GainSet(
+                        obs, knee.stem, setting, ("euler", "implicit") if both else ("implicit",)
+                    )
+                )
         configs = {k: v.config for k, v in by_key.items()}
         split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
         shares = est.split_shares(split)

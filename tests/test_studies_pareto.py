@@ -248,3 +248,41 @@ class _Quiet:
 
     def wait_for_kernels(self):
         pass
+
+
+def test_chattering_split_runs_fixed_gains_under_each_scheme_and_sensor(suites):
+    """The split's rows are direct evaluations of the same gains with the sensor
+    swapped: ideal angles, or a 2048-count encoder with each case's edge-phase seed."""
+    from models.encoder import Encoder
+    from smo import presets
+    from tuning.objective import Evaluator
+    from tuning.search import preset_params
+    from tuning.suite import load as load_suite
+
+    d, spec, md = suites
+    split = pd.read_csv(md.parent / "data/pareto-chattering-split.csv")
+    first = split.groupby(["observer", "gains"]).size()
+    assert (first.isin([2, 4])).all()  # 2 sensors x (1 or 2) schemes per gain set
+    assert set(split["sensor"]) == {"ideal", "enc-2048"}
+    row = split[
+        (split["gains"] == "paper-fosmo-60")
+        & (split["scheme"] == "implicit")
+        & (split["sensor"] == "enc-2048")
+    ].iloc[0]
+    test = load_suite(spec.body.test_suite)
+    trajs = test.trajectories()
+    cases = pareto.load_cases(spec.body, _Quiet())
+    config = pareto.study_config(spec, spec.body, "fosmo", "implicit", cases)
+    setting = preset_params(config.space, presets.load("paper-fosmo-60"), cases.train["a#0"])
+    enc = {c: Encoder(counts_per_rev=2048, seed=test.case(c).encoder.seed) for c in trajs}
+    ev = Evaluator(
+        config.space,
+        trajs,
+        config.nrmse_limit,
+        init=config.init,
+        scheme="implicit",
+        encoders=enc,
+        mismatches=test.mismatches(),
+    )(pd.DataFrame([setting])[config.space.names])
+    want = float(ev["chattering@c#0"].iloc[0])
+    assert row["chattering_median"] == pytest.approx(want, rel=1e-8)  # CSV: 10 digits

@@ -221,10 +221,14 @@ def _scaled_dares(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
         With the row ``j`` of ``pairs`` that has no accurate stabilising solution.
     """
     keys = [(float(a), float(b)) for a, b in pairs.tolist()]
-    todo = [j for j, k in enumerate(keys) if k not in _SOLVED]
+    first = {k: j for j, k in reversed(list(enumerate(keys)))}  # one solve per pair
+    todo = [j for k, j in first.items() if k not in _SOLVED]
+    if todo and len(_SOLVED) + len(todo) > _MAX_SOLVED:
+        # full: start over with this call's pairs (cached ones included, or the
+        # lookup below would miss the ones the clear drops)
+        _SOLVED.clear()
+        todo = list(first.values())
     if todo:
-        if len(_SOLVED) + len(todo) > _MAX_SOLVED:
-            _SOLVED.clear()
         ro, rh = pairs[todo, 0], pairs[todo, 1]
         Q, R, s = _scaled_system(ro, rh)
         P, conv = riccati.solve_discrete_are(_FZ.T, _HZ, Q, R)

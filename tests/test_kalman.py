@@ -153,6 +153,21 @@ def test_dedup_does_not_change_bits(traj):
     np.testing.assert_array_equal(res.history["fx_hat"], one.history["fx_hat"])
 
 
+def test_full_solve_cache_never_loses_a_pair_it_returns(traj, monkeypatch):
+    """When the per-process cache of solved pairs overflows, it starts over with the
+    call's pairs: pairs solved before and asked again are still returned (a long
+    study once failed here with a KeyError), with the same bits."""
+    monkeypatch.setattr(kalman, "_SOLVED", {})
+    monkeypatch.setattr(kalman, "_MAX_SOLVED", 8)
+    U, _ = observer_model(traj)
+    g = _gains(6)  # 3 settings x 4 wheels: 12 distinct pairs
+    want = kalman.prescale(g, U, DT, 3).L.copy()  # solved with a cache that overflows
+    kalman._SOLVED.clear()
+    kalman.prescale(g.take([0]), U, DT, 1)  # 4 pairs cached
+    got = kalman.prescale(g, U, DT, 3).L  # 4 cached + 8 new > the cap of 8
+    np.testing.assert_array_equal(got, want)
+
+
 def test_riccati_without_accurate_solution_names_setting_and_wheel():
     # rho = 1e-50 next to rho_omega = 1: the force pole rounds to 1 (the doubling
     # solution is refused as not stabilising) and scipy finds no finite solution

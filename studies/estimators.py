@@ -212,7 +212,8 @@ def case_winners(
 
     Returns
     -------
-    DataFrame, one row per case: ``case, sensor, model`` (``r_hat/r, J_hat/J``),
+    DataFrame, one row per case: ``case, sensor`` (counts per revolution),
+    ``noise_mrad``, ``model`` (``r_hat/r, J_hat/J``),
     ``{m}@{estimator}`` for every knee and ``best_{m}`` (``""`` when no knee has a
     finite value).
     """
@@ -220,10 +221,11 @@ def case_winners(
 
     rows = []
     for c in labels:
-        row: dict[str, Any] = {"case": c, "sensor": "ideal", "model": "exact"}
+        row: dict[str, Any] = {"case": c, "sensor": "ideal", "noise_mrad": 0.0, "model": "exact"}
         if suite is not None:
             case = suite.case(c)
             row["sensor"] = _sensor(case.encoder)
+            row["noise_mrad"] = float(case.encoder.noise_std) * 1e3
             mm = case.mismatch
             row["model"] = f"{mm.get('radius', 1.0):.3f}, {mm.get('inertia', 1.0):.3f}"
         for m in FIGS:
@@ -240,13 +242,8 @@ def case_winners(
 
 
 def _sensor(enc: Encoder) -> str:
-    """``"2048 counts + 1 mrad noise"``, ``"ideal"``."""
-    parts = []
-    if enc.counts_per_rev:
-        parts.append(f"{enc.counts_per_rev} counts")
-    if enc.noise_std:
-        parts.append(f"{enc.noise_std * 1e3:.3g} mrad noise")
-    return " + ".join(parts) or "ideal"
+    """``"2048 counts"``, ``"ideal"`` (the noise is in its own column)."""
+    return f"{enc.counts_per_rev} counts" if enc.counts_per_rev else "ideal"
 
 
 def winners_sentence(win: pd.DataFrame, metric: str = "nrmse_force") -> str:

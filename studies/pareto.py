@@ -229,7 +229,8 @@ def tune_all(
         n = min(workers, len(todo))
         log.info("tuning %d estimators in %d processes", len(todo), n)
         with _child_pool(n) as pool:
-            futures = [pool.submit(_tune_child, spec, body, o, s) for o, s in todo]
+            level = logging.getLogger().getEffectiveLevel()
+            futures = [pool.submit(_tune_child, spec, body, o, s, level) for o, s in todo]
             bar = ctx.progress(total=len(futures), desc="estimators tuned", unit="estimator")
             try:
                 for f in concurrent.futures.as_completed(futures):
@@ -251,11 +252,15 @@ def tune_all(
     return out
 
 
-def _tune_child(spec: Spec, body: ParetoStudy, observer: str, scheme: str) -> str:
+def _tune_child(
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str, level: int = logging.WARNING
+) -> str:
     """A child's job: one estimator's tuning into its cache folder (the cases from the
-    disk cache the parent filled); the folder."""
+    disk cache the parent filled); the folder. Its log goes to stderr at the parent's
+    level, warnings (e.g. "no feasible trial") and up only."""
     from .runner import Context  # the runner imports this module
 
+    logging.basicConfig(level=max(level, logging.WARNING), format="%(message)s")
     ctx = Context(quiet=True)
     cases = load_cases(body, ctx)
     folder = result_folder(spec, body, observer, scheme)
@@ -723,7 +728,7 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                 c.winners,
                 caption="Per test case (worst wheel), each knee's figures and the best knee "
                 "by each (sensor; model = the observer's r̂/r, Ĵ/J)",
-                columns=["case", "sensor", "model"]
+                columns=["case", "sensor", "noise_mrad", "model"]
                 + [x for x in c.winners.columns if x.startswith("best_")],
             )
         if c.split is not None and len(c.split):

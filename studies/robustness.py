@@ -41,7 +41,7 @@ from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
 
-from . import paper, pareto, plots
+from . import paper, plots, tuning_runs
 from . import spec as spec_mod
 from .claims import ZERO_LABEL
 from .schema import Heatmap, MonteCarlo, ParetoStudy, RobustnessStudy, Source, Spec
@@ -210,9 +210,9 @@ def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, 
         raise InputError(
             f"[presets] tuned_from: expected a pareto study, got {body.tuned_from!r} ({pspec.kind})"
         )
-    cases = pareto.load_cases(pb, ctx)
+    cases = tuning_runs.load_cases(pb, ctx)
     for obs, scheme in pb.estimators:
-        res = pareto.tune_observer(pspec, pb, obs, cases, ctx, scheme)
+        res = tuning_runs.tune_observer(pspec, pb, obs, cases, ctx, scheme)
         knee = res.presets.get("knee")
         if knee is not None and knee.is_file():
             p = presets_mod.load(knee)

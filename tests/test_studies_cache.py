@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from studies import cache, pareto
+from studies import cache, tuning_runs
 from studies import spec as spec_mod
 
 
@@ -79,4 +79,4 @@ def test_pareto_key_keeps_the_value_of_the_old_formula():
         "code": cache.code_hash("models", "smo", "tuning"),
     }
     old = hashlib.sha256(json.dumps(src, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    assert pareto.cache_key(s, s.body, "sosmo") == old
+    assert tuning_runs.cache_key(s, s.body, "sosmo") == old

@@ -11,7 +11,7 @@ import pytest
 
 from models.errors import InputError
 from models.synthetic import synthetic
-from studies import pareto
+from studies import pareto, tuning_runs
 from studies import spec as spec_mod
 from studies.runner import run
 from studies.schema import estimator_label
@@ -95,10 +95,10 @@ def test_report_files_presets_and_columns(setup):
 def test_tuning_is_cached_and_a_changed_spec_recomputes(setup):
     d, _ = setup
     s8, s9 = spec_mod.load(d / "p8.toml"), spec_mod.load(d / "p9.toml")
-    k8 = pareto.cache_key(s8, s8.body, "fosmo")
-    assert k8 == pareto.cache_key(spec_mod.load(d / "p8.toml"), s8.body, "fosmo")
-    assert k8 != pareto.cache_key(s9, s9.body, "fosmo")
-    assert k8 != pareto.cache_key(s8, s8.body, "sosmo")
+    k8 = tuning_runs.cache_key(s8, s8.body, "fosmo")
+    assert k8 == tuning_runs.cache_key(spec_mod.load(d / "p8.toml"), s8.body, "fosmo")
+    assert k8 != tuning_runs.cache_key(s9, s9.body, "fosmo")
+    assert k8 != tuning_runs.cache_key(s8, s8.body, "sosmo")
     folders = sorted(p.name for p in (d / "cache" / "studies").iterdir())
     assert any(k8 in f for f in folders)
     # rerun into the same folder: the tuning result is reused, the report refreshed
@@ -182,8 +182,8 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
     from tuning.suite import load as load_suite
 
     for o, s in spec.body.estimators:
-        res = pareto.tune_observer(
-            spec, spec.body, o, pareto.load_cases(spec.body, _Quiet()), _Quiet(), s
+        res = tuning_runs.tune_observer(
+            spec, spec.body, o, tuning_runs.load_cases(spec.body, _Quiet()), _Quiet(), s
         )
         assert res.cached
         if len(res.front):
@@ -191,8 +191,8 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
             assert gap is not None and len(gap) == len(res.front)
             # the test figures are those of a direct evaluation of the point on the test
             # suite (its sensor), not the training figures
-            config = pareto.study_config(
-                spec, spec.body, o, s, pareto.load_cases(spec.body, _Quiet())
+            config = tuning_runs.study_config(
+                spec, spec.body, o, s, tuning_runs.load_cases(spec.body, _Quiet())
             )
             test = load_suite(spec.body.test_suite)
             ev = pareto._evaluate(config, gap[config.space.names], test.trajectories(), test)
@@ -220,13 +220,13 @@ def test_estimators_tuned_side_by_side_equal_a_serial_run(suites, tmp_path, monk
 
 def test_suite_content_is_part_of_the_cache_key(suites, tmp_path):
     d, spec, _ = suites
-    k = pareto.cache_key(spec, spec.body, "fosmo")
-    assert k != pareto.cache_key(spec, spec.body, "fosmo", "implicit")
+    k = tuning_runs.cache_key(spec, spec.body, "fosmo")
+    assert k != tuning_runs.cache_key(spec, spec.body, "fosmo", "implicit")
     (tmp_path / "a.npz").write_bytes((d / "a.npz").read_bytes())
     (tmp_path / "b.npz").write_bytes((d / "b.npz").read_bytes())
     _suite_file(tmp_path / "train.toml", "mini-train", ["a.npz", "b.npz"], encoder="abs-96")
     other = dataclasses.replace(spec.body, suite=str(tmp_path / "train.toml"))
-    assert pareto.cache_key(spec, other, "fosmo") != k
+    assert tuning_runs.cache_key(spec, other, "fosmo") != k
 
 
 def test_bad_suite_in_a_study_is_one_clear_error(tmp_path):
@@ -271,8 +271,8 @@ def test_chattering_split_runs_fixed_gains_under_each_scheme_and_sensor(suites):
     ].iloc[0]
     test = load_suite(spec.body.test_suite)
     trajs = test.trajectories()
-    cases = pareto.load_cases(spec.body, _Quiet())
-    config = pareto.study_config(spec, spec.body, "fosmo", "implicit", cases)
+    cases = tuning_runs.load_cases(spec.body, _Quiet())
+    config = tuning_runs.study_config(spec, spec.body, "fosmo", "implicit", cases)
     setting = preset_params(config.space, presets.load("paper-fosmo-60"), cases.train["a#0"])
     enc = {c: Encoder(counts_per_rev=2048, seed=test.case(c).encoder.seed) for c in trajs}
     ev = Evaluator(

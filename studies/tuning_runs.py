@@ -1,0 +1,325 @@
+"""A pareto study's tuning runs: one Optuna study per estimator, cached, run side by side.
+
+An *estimator* is an observer under a scheme (``fosmo``, ``sosmo-implicit``, ``kalman``,
+...; :func:`studies.schema.estimator_label`). :func:`tune_all` runs (or reuses) the
+tuning study of each estimator of a :class:`~studies.schema.ParetoStudy`
+(``tuning.tune.tune``: the search and its baselines with several seeds, the fronts and
+presets, every front point scored on the test suite), each into its own folder under
+``$SMO_TUNE_CACHE/studies/`` keyed by :func:`cache_key` -- the study settings, the
+content of its suites and the code of :data:`CODE` -- so a rerun reuses it, a change
+recomputes it and an interrupted run continues from its journal. With several cores the
+estimators tune in child processes; :func:`load_cases` simulates the test suite in a
+child while the training suite simulates. :func:`read_result` reads a finished folder
+back as an :class:`ObserverResult`.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import logging
+import multiprocessing
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from models.fileio import atomic_path, write_text
+from models.trajectory import Trajectory
+from tuning.study import StudyConfig
+from tuning.suite import Suite
+from tuning.suite import load as load_suite
+from tuning.tune import tune
+
+from . import cache
+from .schema import ParetoStudy, Source, Spec, estimator_label
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .runner import Context
+
+log = logging.getLogger("studies")
+
+#: the packages whose code a tuning result depends on (part of its cache key)
+CODE = ("models", "smo", "tuning")
+
+
+@dataclasses.dataclass
+class ObserverResult:
+    """One estimator's tuning outputs (observer x scheme), as read back from its cache
+    folder; ``gap`` is ``generalisation.csv`` (every front point on train and test),
+    None without a test suite or a front."""
+
+    observer: str
+    folder: Path
+    trials: pd.DataFrame
+    front: pd.DataFrame
+    baseline: pd.DataFrame | None
+    hypervolume: dict[str, Any]
+    presets: dict[str, Path]
+    cached: bool
+    scheme: str = "euler"
+    gap: pd.DataFrame | None = None
+    closest: str = ""
+
+    @property
+    def label(self) -> str:
+        """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``."""
+        return estimator_label(self.observer, self.scheme)
+
+
+@dataclasses.dataclass
+class Cases:
+    """The ground truth of a study: training cases and (optionally) test cases, each a
+    suite (its sensors and observer models) or a plain list of scenarios (ideal sensor,
+    exact model: ``suite`` None)."""
+
+    train: dict[str, Trajectory]
+    train_suite: Suite | None = None
+    test: dict[str, Trajectory] | None = None
+    test_suite: Suite | None = None
+
+
+def load_cases(body: ParetoStudy, ctx: Context, *, workers: int = 1) -> Cases:
+    """Simulate (or read from the disk cache) the study's suites or scenarios.
+
+    With ``workers > 1`` and both suites to simulate, the test suite is simulated in a
+    child process (:func:`_child_pool`) while this one simulates the training suite;
+    both land in the disk cache, so the result is the same.
+    """
+    test = load_suite(body.test_suite) if body.test_suite is not None else None
+    pending = None
+    if body.suite is None:
+        trajs = {}
+        for name in ctx.progress(body.scenarios, desc="ground truth", unit="scenario"):
+            src = Source.of(name, dt=body.dt, t_end=body.t_end)
+            trajs[src.label] = ctx.trajectory(src)
+        out = Cases(trajs)
+    else:
+        train = load_suite(body.suite)
+        log.info("suite %s: %d cases", train.name, len(train.cases))
+        pool = None
+        if workers > 1 and test is not None and test.uncached() and train.uncached():
+            log.info("test suite %s: simulated in a child process meanwhile", test.name)
+            pool = _child_pool(1)
+            pending = pool.submit(_simulate_suite, str(body.test_suite))
+        try:
+            out = Cases(train.trajectories(progress=not ctx.quiet), train)
+            if pending is not None:
+                pending.result()
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+    if test is not None:
+        log.info("test suite %s: %d cases", test.name, len(test.cases))
+        out.test, out.test_suite = test.trajectories(progress=not ctx.quiet), test
+    return out
+
+
+def _child_pool(n: int) -> concurrent.futures.ProcessPoolExecutor:
+    """``n`` fresh worker processes (``spawn``: this process runs threads, which a
+    ``fork`` would copy mid-flight); they inherit the environment (cache folder,
+    backend) and ``sys.path``."""
+    return concurrent.futures.ProcessPoolExecutor(
+        n, mp_context=multiprocessing.get_context("spawn")
+    )
+
+
+def _simulate_suite(suite: str) -> int:
+    """A child's job: simulate a suite into the disk cache; the number of cases."""
+    return len(load_suite(suite).trajectories())
+
+
+def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> str:
+    """Hash of everything one estimator's tuning result depends on: the observer and
+    scheme, the study's name and settings (not its observer, scheme or baseline preset
+    lists), the content of its suites and the code of :data:`CODE`."""
+    fields = dataclasses.asdict(body)
+    for k in ("observers", "baseline_presets", "schemes", "workers"):
+        fields.pop(k)
+    for k in ("suite", "test_suite"):
+        if fields[k] is not None:
+            fields[k] = load_suite(fields[k]).identity()  # the cases, not the file name
+    return cache.key(
+        {
+            "observer": observer,
+            **({"scheme": scheme} if scheme != "euler" else {}),
+            "study": spec.name,
+            "fields": fields,
+            "code": cache.code_hash(*CODE),
+        }
+    )
+
+
+def study_config(
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str, cases: Cases
+) -> StudyConfig:
+    """The :class:`tuning.study.StudyConfig` of one estimator's tuning study."""
+    return StudyConfig(
+        observer=observer,
+        scenarios=tuple(cases.train),
+        sampler=body.sampler,
+        seed=body.seed,
+        nrmse_limit=body.nrmse_max,
+        batch=body.batch,
+        study_name=f"{spec.name}-{estimator_label(observer, scheme)}",
+        init=body.init,
+        scheme=scheme,
+        suite=cases.train_suite,
+        aggregate=body.aggregate,
+    )
+
+
+def result_folder(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> Path:
+    """The cache folder of one estimator's tuning result (``done.json`` when finished)."""
+    key = cache_key(spec, body, observer, scheme)
+    return cache.folder("studies", f"{spec.name}-{estimator_label(observer, scheme)}-{key}")
+
+
+def tune_observer(
+    spec: Spec,
+    body: ParetoStudy,
+    observer: str,
+    cases: Cases,
+    ctx: Context,
+    scheme: str = "euler",
+) -> ObserverResult:
+    """Run (or reuse from cache) the tuning study of one estimator."""
+    folder = result_folder(spec, body, observer, scheme)
+    cached = (folder / "done.json").is_file()
+    if cached:
+        log.info("tuning %s: cached (%s)", estimator_label(observer, scheme), folder)
+    else:
+        ctx.wait_for_kernels()
+        _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
+    return read_result(folder, observer, cached=cached, scheme=scheme)
+
+
+def tune_all(
+    spec: Spec, body: ParetoStudy, cases: Cases, ctx: Context, *, workers: int = 1
+) -> list[ObserverResult]:
+    """:func:`tune_observer` for every estimator of the study, in its order.
+
+    With ``workers > 1`` and more than one estimator to tune, they run in that many
+    child processes (each estimator's study is seeded and stored on its own, so the
+    results are those of a serial run; the kernel is compiled first, by the warm-up,
+    so the children only load it). A failure in any child is raised here.
+    """
+    todo = [
+        (o, s)
+        for o, s in body.estimators
+        if not (result_folder(spec, body, o, s) / "done.json").is_file()
+    ]
+    if workers > 1 and len(todo) > 1:
+        ctx.wait_for_kernels()
+        n = min(workers, len(todo))
+        log.info("tuning %d estimators in %d processes", len(todo), n)
+        with _child_pool(n) as pool:
+            level = logging.getLogger().getEffectiveLevel()
+            futures = [pool.submit(_tune_child, spec, body, o, s, level) for o, s in todo]
+            bar = ctx.progress(total=len(futures), desc="estimators tuned", unit="estimator")
+            try:
+                for f in concurrent.futures.as_completed(futures):
+                    f.result()
+                    bar.update()
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+            finally:
+                bar.close()
+    out = []
+    for o, s in body.estimators:
+        folder = result_folder(spec, body, o, s)
+        if (o, s) in todo and (folder / "done.json").is_file():
+            out.append(read_result(folder, o, cached=False, scheme=s))
+        else:
+            out.append(tune_observer(spec, body, o, cases, ctx, s))
+    return out
+
+
+def _tune_child(
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str, level: int = logging.WARNING
+) -> str:
+    """A child's job: one estimator's tuning into its cache folder (the cases from the
+    disk cache the parent filled); the folder. Its log goes to stderr at the parent's
+    level, warnings (e.g. "no feasible trial") and up only."""
+    from .runner import Context  # the runner imports this module
+
+    logging.basicConfig(level=max(level, logging.WARNING), format="%(message)s")
+    ctx = Context(quiet=True)
+    cases = load_cases(body, ctx)
+    folder = result_folder(spec, body, observer, scheme)
+    if not (folder / "done.json").is_file():
+        _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
+    return str(folder)
+
+
+def _tune(config: StudyConfig, body: ParetoStudy, cases: Cases, folder: Path, ctx: Context) -> None:
+    """``tuning.tune.tune`` into ``folder``, then its trials frame and ``done.json``."""
+    where = f"suite {config.suite.name}" if config.suite else ", ".join(cases.train)
+    log.info(
+        "tuning %s (scheme %s): %d trials on %s (batch %d, %s) -> %s",
+        config.observer,
+        config.scheme,
+        body.trials,
+        where,
+        body.batch,
+        body.sampler,
+        folder,
+    )
+    out = tune(
+        config,
+        body.trials,
+        folder,
+        trajectories=cases.train,
+        baseline=body.random_sweep,
+        seeds=body.seeds,
+        test_suite=cases.test_suite,
+        test_trajectories=cases.test,
+        progress=not ctx.quiet,
+    )
+    with atomic_path(folder / "trials-frame.csv") as tmp:
+        out.trials.to_csv(tmp, index=False)
+    done = {
+        "presets": {k: str(v.name) for k, v in out.presets.items()},
+        "hypervolume": out.hypervolume,
+        "seconds": out.result.seconds,
+        "closest": out.closest,
+    }
+    write_text(folder / "done.json", json.dumps(done, indent=2, default=str) + "\n")
+
+
+def read_result(
+    folder: Path, observer: str, *, cached: bool, scheme: str = "euler"
+) -> ObserverResult:
+    """An estimator's tuning outputs from its (finished) folder."""
+    import pandas as pd
+
+    info = json.loads((folder / "done.json").read_text())
+    trials = pd.read_csv(
+        folder / "trials-frame.csv", keep_default_na=False, na_values=["", "nan", "NaN"]
+    )
+    trials["preset"] = trials["preset"].astype(str).replace("nan", "")
+
+    def optional(name: str) -> pd.DataFrame | None:
+        f = folder / name
+        if not f.is_file():
+            return None
+        return pd.read_csv(f, keep_default_na=False, na_values=["", "nan", "NaN"])
+
+    front = optional("pareto.csv")
+    presets = {k: folder / "presets" / v for k, v in info["presets"].items()}
+    return ObserverResult(
+        observer,
+        folder,
+        trials,
+        front if front is not None else trials.iloc[0:0],
+        optional("baseline.csv"),
+        info["hypervolume"],
+        presets,
+        cached,
+        scheme,
+        optional("generalisation.csv"),
+        info.get("closest", ""),
+    )

@@ -445,7 +445,7 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
         if c.split is not None and len(c.split):
             report.text(
                 "How much of the chattering is discretisation and how much measurement: "
-                "fixed gains (the paper preset and the Euler knee) run under the Euler and "
+                "fixed gains (the paper preset and each scheme's knee) run under the Euler and "
                 "the implicit scheme, with ideal angles and with a 2048-count encoder "
                 "(quantisation only), on the test cases with their observer models "
                 "(`studies.estimators.chattering_split`). Discretisation = what the implicit "

@@ -253,10 +253,17 @@ def generalisation_figure(
         if m == "nrmse_force" and nrmse_limit is not None:
             ax.axhline(nrmse_limit, color="C3", lw=0.8, ls=":", label=f"limit {nrmse_limit:g} %")
             ax.axvline(nrmse_limit, color="C3", lw=0.8, ls=":")
-        for kind, i in (picks or {}).items():
+        by_row: dict[int, list[str]] = {}
+        for kind, i in (picks or {}).items():  # one label per point ("fastest, knee")
+            by_row.setdefault(int(i), []).append(kind)
+        for i, kinds in by_row.items():
             if 0 <= i < len(gap) and x[i] < BIG and y[i] < BIG:
                 ax.annotate(
-                    kind, (x[i], y[i]), textcoords="offset points", xytext=(5, 4), fontsize=8
+                    ", ".join(kinds),
+                    (x[i], y[i]),
+                    textcoords="offset points",
+                    xytext=(5, 4),
+                    fontsize=8,
                 )
         ax.set_xlim(lo, hi)
         ax.set_ylim(lo, max(hi, ratio * hi if m == "t_settle" else hi))

@@ -377,7 +377,7 @@ def fronts(
         feasible point there, its best infeasible trials (non-dominated, constraints
         ignored), drawn hollow and dotted so the reader sees where it stands.
     """
-    from matplotlib.ticker import ScalarFormatter
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
     fig = _figure((13.0, 5.4))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
@@ -425,7 +425,9 @@ def fronts(
             v = [q for q in v if q > 0]
             if v and max(v) / min(v) > 20:  # log only where the range asks for it
                 (ax.set_xscale if axis is ax.xaxis else ax.set_yscale)("log")
+                axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))  # 0.2, 0.5, 1, 2
                 axis.set_major_formatter(ScalarFormatter())
+                axis.set_minor_formatter(NullFormatter())  # no crowded 3x10^-1 labels
         ax.set_xlabel("t_settle [s] (worst case)")
         ax.set_ylabel("chattering [N] (worst case)")
         ax.set_title(name)

@@ -36,9 +36,9 @@ from models.trajectory import Trajectory
 
 from .objective import OBJECTIVES
 from .pareto import HV_REFERENCE, front, hypervolume_2d
-from .search import StudyResult, run_study
+from .search import StudyResult, make_evaluator, run_study
 from .study import StudyConfig
-from .sweep import random_settings, run_sweep
+from .sweep import DEFAULT_SWEEP_BATCH, random_settings, sweep_settings
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -198,20 +198,9 @@ def sweep(
     """A same-budget random sweep: ``max(1, budget)`` log-uniform settings of
     ``config.space`` drawn with ``seed``, evaluated like the trials (same suite sensors
     and models, aggregate, limit, settling rule, init and scheme)."""
-    suite = config.suite
-    return run_sweep(
-        config.space,
-        random_settings(config.space, max(1, int(budget)), seed),
-        trajectories,
-        nrmse_limit=config.nrmse_limit,
-        progress=progress,
-        require_convergence=config.require_convergence,
-        init=config.init,
-        scheme=config.scheme,
-        encoders=suite.encoders() if suite is not None else None,
-        mismatches=suite.mismatches() if suite is not None else None,
-        aggregate=config.aggregate,
-    ).frame
+    evaluator = make_evaluator(config, trajectories, chunk=DEFAULT_SWEEP_BATCH)
+    settings = random_settings(config.space, max(1, int(budget)), seed)
+    return sweep_settings(evaluator, settings, progress=progress).frame
 
 
 def replicate_name(study_name: str, seed: int) -> str:

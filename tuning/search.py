@@ -359,23 +359,27 @@ def study_trajectories(config: StudyConfig, progress: bool = False) -> dict[str,
 
 
 def make_evaluator(
-    config: StudyConfig, trajectories: Mapping[str, Trajectory], suite: Suite | None = None
+    config: StudyConfig,
+    trajectories: Mapping[str, Trajectory],
+    suite: Suite | None = None,
+    **options: Any,
 ) -> Evaluator:
     """The :class:`Evaluator` of ``config`` on ``trajectories``: each case of ``suite``
     (default ``config.suite``) measured by its own encoder and observed with its own
-    model mismatch, under ``config.scheme``, aggregated with ``config.aggregate``."""
+    model mismatch, under ``config.scheme``, aggregated with ``config.aggregate``.
+    ``options`` replace :class:`Evaluator` fields (e.g. ``chunk``, ``scheme``,
+    ``encoders``): the one place a study's settings become an evaluator's."""
     suite = suite if suite is not None else config.suite
-    return Evaluator(
-        config.space,
-        trajectories,
-        config.nrmse_limit,
-        require_convergence=config.require_convergence,
-        init=config.init,
-        scheme=config.scheme,
-        encoders=suite.encoders() if suite is not None else None,
-        mismatches=suite.mismatches() if suite is not None else None,
-        aggregate=config.aggregate,
-    )
+    kw: dict[str, Any] = {
+        "require_convergence": config.require_convergence,
+        "init": config.init,
+        "scheme": config.scheme,
+        "encoders": suite.encoders() if suite is not None else None,
+        "mismatches": suite.mismatches() if suite is not None else None,
+        "aggregate": config.aggregate,
+    }
+    kw.update(options)
+    return Evaluator(config.space, trajectories, config.nrmse_limit, **kw)
 
 
 def run_study(

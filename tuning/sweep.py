@@ -95,13 +95,10 @@ def run_sweep(
     SweepResult -- ``frame`` has ``n`` rows: ``setting``, the evaluator columns,
     ``feasible``.
     """
-    import pandas as pd
-
     if len(settings) > MAX_SWEEP:
         raise InputError(f"a sweep holds at most {MAX_SWEEP} settings, got {len(settings)}")
     check_number("run_sweep", "batch", batch, lo=1)
     space.validate_frame(settings)
-    settings = settings.reset_index(drop=True)
     evaluator = Evaluator(
         space,
         trajectories,
@@ -114,6 +111,26 @@ def run_sweep(
         mismatches=mismatches,
         aggregate=aggregate,
     )
+    return sweep_settings(
+        evaluator, settings, out_csv=out_csv, progress=progress, on_batch=on_batch
+    )
+
+
+def sweep_settings(
+    evaluator: Evaluator,
+    settings: pd.DataFrame,
+    *,
+    out_csv: str | Path | None = None,
+    progress: bool = False,
+    on_batch: Callable[[int], None] | None = None,
+) -> SweepResult:
+    """:func:`run_sweep` with a ready :class:`~tuning.objective.Evaluator` (e.g. a
+    study's, :func:`tuning.search.make_evaluator`): ``evaluator.chunk`` settings per
+    observer call, the rest as :func:`run_sweep`."""
+    import pandas as pd
+
+    settings = settings.reset_index(drop=True)
+    batch = int(evaluator.chunk)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -123,8 +140,8 @@ def run_sweep(
     t0 = time.perf_counter()
     try:
         with _maybe_atomic(out_csv) as tmp:
-            for start in range(0, len(settings), int(batch)):
-                chunk = settings.iloc[start : start + int(batch)]
+            for start in range(0, len(settings), batch):
+                chunk = settings.iloc[start : start + batch]
                 res = evaluator(chunk)
                 res.insert(0, "setting", np.arange(start, start + len(chunk)))
                 res["feasible"] = feasible(res)

@@ -47,6 +47,7 @@ from models.encoder import Encoder
 from models.trajectory import Trajectory
 from tuning.objective import BIG
 from tuning.pareto import attained, pareto_mask
+from tuning.search import make_evaluator
 
 from .claims import ZERO_LABEL
 
@@ -294,8 +295,6 @@ def chattering_split(
     """
     import pandas as pd
 
-    from tuning.objective import Evaluator
-
     rows = []
     labels = list(trajectories)
     for gs in gain_sets:
@@ -303,17 +302,13 @@ def chattering_split(
             config = configs[(gs.observer, scheme)]
             settings = pd.DataFrame([dict(gs.setting)])[config.space.names]
             for sensor in SPLIT_SENSORS:
-                encoders = {c: _split_encoder(sensor, suite, c) for c in labels}
-                ev = Evaluator(
-                    config.space,
+                ev = make_evaluator(
+                    config,
                     trajectories,
-                    config.nrmse_limit,
-                    require_convergence=config.require_convergence,
-                    init=config.init,
+                    suite,
                     scheme=scheme,
-                    encoders=encoders,
+                    encoders={c: _split_encoder(sensor, suite, c) for c in labels},
                     mismatches=suite.mismatches() if suite is not None else None,
-                    aggregate=config.aggregate,
                 )(settings)
                 row: dict[str, Any] = {
                     "observer": gs.observer,

@@ -50,13 +50,6 @@ log = logging.getLogger("studies")
 PICKS = ("fastest", "knee", "smoothest")
 
 
-def _evaluate(
-    config: StudyConfig, settings: pd.DataFrame, trajs: dict[str, Trajectory], suite: Suite | None
-) -> pd.DataFrame:
-    """``settings`` evaluated like the trials on ``trajs`` (a suite's sensors and models)."""
-    return make_evaluator(config, trajs, suite=suite)(settings)
-
-
 def compare(
     res: ObserverResult, cases: Cases, body: ParetoStudy, config: StudyConfig
 ) -> pd.DataFrame:
@@ -97,7 +90,7 @@ def compare(
         suites.append(("test", cases.test, cases.test_suite))
     parts = []
     for which, trajs, suite in suites:
-        ev = _evaluate(config, settings, trajs, suite)
+        ev = make_evaluator(config, trajs, suite)(settings)
         ev.insert(0, "suite", which)
         ev.insert(0, "kind", kinds)
         ev.insert(0, "preset", names)

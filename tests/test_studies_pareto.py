@@ -11,8 +11,8 @@ import pytest
 
 from models.errors import InputError
 from models.synthetic import synthetic
-from studies import pareto, tuning_runs
 from studies import spec as spec_mod
+from studies import tuning_runs
 from studies.runner import run
 from studies.schema import estimator_label
 
@@ -179,6 +179,7 @@ def test_suite_study_tunes_every_estimator_and_compares_them(suites):
 def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
     d, spec, md = suites
     out = md.parent
+    from tuning.search import make_evaluator
     from tuning.suite import load as load_suite
 
     for o, s in spec.body.estimators:
@@ -195,7 +196,7 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
                 spec, spec.body, o, s, tuning_runs.load_cases(spec.body, _Quiet())
             )
             test = load_suite(spec.body.test_suite)
-            ev = pareto._evaluate(config, gap[config.space.names], test.trajectories(), test)
+            ev = make_evaluator(config, test.trajectories(), test)(gap[config.space.names])
             np.testing.assert_allclose(gap["t_settle_test"], ev["t_settle"], rtol=1e-12)
             label = estimator_label(o, s)
             assert (out / f"data/pareto-{label}-generalisation.csv").is_file()

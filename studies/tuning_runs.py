@@ -205,18 +205,18 @@ def tune_all(
     results are those of a serial run; the kernel is compiled first, by the warm-up,
     so the children only load it). A failure in any child is raised here.
     """
-    todo = [
-        (o, s)
-        for o, s in body.estimators
-        if not (result_folder(spec, body, o, s) / "done.json").is_file()
-    ]
+    folders = {(o, s): result_folder(spec, body, o, s) for o, s in body.estimators}
+    cached = {k: (f / "done.json").is_file() for k, f in folders.items()}
+    todo = [k for k, done in cached.items() if not done]
     if workers > 1 and len(todo) > 1:
         ctx.wait_for_kernels()
         n = min(workers, len(todo))
         log.info("tuning %d estimators in %d processes", len(todo), n)
         with _child_pool(n) as pool:
             level = logging.getLogger().getEffectiveLevel()
-            futures = [pool.submit(_tune_child, spec, body, o, s, level) for o, s in todo]
+            futures = [
+                pool.submit(_tune_child, spec, body, o, s, folders[(o, s)], level) for o, s in todo
+            ]
             bar = ctx.progress(total=len(futures), desc="estimators tuned", unit="estimator")
             try:
                 for f in concurrent.futures.as_completed(futures):
@@ -229,30 +229,33 @@ def tune_all(
             finally:
                 bar.close()
     out = []
-    for o, s in body.estimators:
-        folder = result_folder(spec, body, o, s)
-        if (o, s) in todo and (folder / "done.json").is_file():
-            out.append(read_result(folder, o, cached=False, scheme=s))
-        else:
-            out.append(tune_observer(spec, body, o, cases, ctx, s))
+    for (o, s), folder in folders.items():
+        if cached[(o, s)]:
+            log.info("tuning %s: cached (%s)", estimator_label(o, s), folder)
+        elif not (folder / "done.json").is_file():  # one process: here, in turn
+            ctx.wait_for_kernels()
+            _tune(study_config(spec, body, o, s, cases), body, cases, folder, ctx)
+        out.append(read_result(folder, o, cached=cached[(o, s)], scheme=s))
     return out
 
 
 def _tune_child(
-    spec: Spec, body: ParetoStudy, observer: str, scheme: str, level: int = logging.WARNING
-) -> str:
-    """A child's job: one estimator's tuning into its cache folder (the cases from the
-    disk cache the parent filled); the folder. Its log goes to stderr at the parent's
-    level, warnings (e.g. "no feasible trial") and up only."""
+    spec: Spec,
+    body: ParetoStudy,
+    observer: str,
+    scheme: str,
+    folder: Path,
+    level: int = logging.WARNING,
+) -> None:
+    """A child's job: one estimator's tuning into its cache ``folder`` (the cases from
+    the disk cache the parent filled). Its log goes to stderr at the parent's level,
+    warnings (e.g. "no feasible trial") and up only."""
     from .runner import Context  # the runner imports this module
 
     logging.basicConfig(level=max(level, logging.WARNING), format="%(message)s")
     ctx = Context(quiet=True)
     cases = load_cases(body, ctx)
-    folder = result_folder(spec, body, observer, scheme)
-    if not (folder / "done.json").is_file():
-        _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
-    return str(folder)
+    _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
 
 
 def _tune(config: StudyConfig, body: ParetoStudy, cases: Cases, folder: Path, ctx: Context) -> None:

@@ -46,7 +46,7 @@ import numpy as np
 from models.encoder import Encoder
 from models.trajectory import Trajectory
 from tuning.objective import BIG
-from tuning.pareto import attained, pareto_mask
+from tuning.pareto import attained, front
 from tuning.search import make_evaluator
 
 from .claims import ZERO_LABEL
@@ -111,8 +111,7 @@ def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:
     sub = gap[gap["feasible_test"].astype(bool)]
     sub = sub.assign(**{m: sub[f"{m}_test"].to_numpy(float) for m in FIGS})
     sub = sub[np.isfinite(sub[list(FIGS[:2])].to_numpy(float)).all(axis=1)]
-    mask = pareto_mask(sub[["t_settle", "chattering"]].to_numpy(float))
-    return sub[mask].sort_values(["t_settle", "chattering"]).reset_index(drop=True)
+    return front(sub.assign(feasible=True))
 
 
 def best_infeasible(trials: pd.DataFrame) -> pd.DataFrame:
@@ -121,9 +120,7 @@ def best_infeasible(trials: pd.DataFrame) -> pd.DataFrame:
     ``t_settle``: where an estimator with no feasible gain set stands."""
     x = trials[["t_settle", "chattering"]].to_numpy(float)
     ok = np.isfinite(x).all(axis=1) & (x < BIG).all(axis=1)
-    sub = trials[ok]
-    mask = pareto_mask(sub[["t_settle", "chattering"]].to_numpy(float))
-    return sub[mask].sort_values(["t_settle", "chattering"]).reset_index(drop=True)
+    return front(trials[ok].assign(feasible=True))
 
 
 def dominance(fronts: Mapping[str, pd.DataFrame]) -> pd.DataFrame:

@@ -219,13 +219,11 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     if {"fosmo", "sosmo"} <= set(euler):
         where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
         matched = claims_mod.matched_chattering(euler, where, init=body.init)
-    comparison = compare_estimators(spec, body, observers, cases)
+    comparison = compare_estimators(observers, cases)
     return ParetoFrames(body, list(cases.train), observers, hv, matched, comparison, cases)
 
 
-def compare_estimators(
-    spec: Spec, body: ParetoStudy, observers: list[ObserverFrames], cases: Cases
-) -> Comparison:
+def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Comparison:
     """:class:`Comparison` of the tuned estimators (:mod:`studies.estimators`)."""
     overview = est.overview({o.result.label: o.compare for o in observers})
     fronts: dict[str, dict[str, pd.DataFrame]] = {
@@ -259,33 +257,46 @@ def compare_estimators(
             sentences.append(est.winners_sentence(winners, "chattering"))
     split = shares = None
     by_key = {(o.result.observer, o.result.scheme): o for o in observers}
-    smos = [o for o in ("fosmo", "sosmo") if {(o, "euler"), (o, "implicit")} <= set(by_key)]
-    if smos and cases.test is not None:
-        gain_sets = []
-        for obs in smos:
-            o = by_key[(obs, "euler")]
-            first = next(iter(cases.train.values()))
-            for name in paper_presets(obs, "euler")[:1]:
-                gain_sets.append(
-                    est.GainSet(obs, name, preset_params(o.space, presets_mod.load(name), first))
-                )
-            for scheme in ("euler", "implicit"):  # each scheme's own knee
-                ob = by_key[(obs, scheme)]
-                knee = ob.result.presets.get("knee")
-                if knee is None or not knee.is_file():
-                    continue
-                setting = preset_params(ob.space, presets_mod.load(knee), first)
-                both = obs != "sosmo" or setting["tau"] >= body.dt
-                gain_sets.append(
-                    est.GainSet(
-                        obs, knee.stem, setting, ("euler", "implicit") if both else ("implicit",)
-                    )
-                )
-        configs = {k: v.config for k, v in by_key.items()}
-        split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
-        shares = est.split_shares(split)
-        sentences.append(est.split_sentence(shares))
+    if cases.test is not None:
+        gain_sets = _split_gain_sets(by_key, cases)
+        if gain_sets:
+            configs = {k: v.config for k, v in by_key.items()}
+            split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
+            shares = est.split_shares(split)
+            sentences.append(est.split_sentence(shares))
     return Comparison(overview, fronts, dom, [s for s in sentences if s], winners, split, shares)
+
+
+def _split_gain_sets(
+    by_key: dict[tuple[str, str], ObserverFrames], cases: Cases
+) -> list[est.GainSet]:
+    """The fixed gains of the chattering split, for each SMO tuned under both schemes:
+    its first paper preset and each scheme's knee (a SOSMO knee with ``tau < dt`` runs
+    under the implicit scheme only, as ``smo.observe`` requires)."""
+    first = next(iter(cases.train.values()))
+    assert cases.test is not None
+    test = next(iter(cases.test.values()))
+    dt = float(test.t[1] - test.t[0])
+    out = []
+    for obs in ("fosmo", "sosmo"):
+        if not {(obs, "euler"), (obs, "implicit")} <= set(by_key):
+            continue
+        space = by_key[(obs, "euler")].space
+        for name in paper_presets(obs, "euler")[:1]:
+            out.append(est.GainSet(obs, name, preset_params(space, presets_mod.load(name), first)))
+        for scheme in ("euler", "implicit"):  # each scheme's own knee
+            ob = by_key[(obs, scheme)]
+            knee = ob.result.presets.get("knee")
+            if knee is None or not knee.is_file():
+                continue
+            setting = preset_params(ob.space, presets_mod.load(knee), first)
+            both = obs != "sosmo" or setting["tau"] >= dt
+            out.append(
+                est.GainSet(
+                    obs, knee.stem, setting, ("euler", "implicit") if both else ("implicit",)
+                )
+            )
+    return out
 
 
 def _cases_name(suite: Suite | None, trajs: dict[str, Trajectory]) -> str:

@@ -168,6 +168,8 @@ class VehicleRun:
         self.c_ch = L.s_omega.stop - L.s_phi.start  # column of delta in log_sd
         self.c_acc = self.c_ch + (s1 - s0)
         self.log_sd = np.empty((N, n, len(self.sd_cols)))
+        self._sd_names = _sensor_names(L, self.sd_cols)
+        self._checked = 0  # log rows below this one have been checked finite
         self.acc_last = np.empty((n, 3))
         self.off = np.zeros((n, 4), dtype=int)
         # scratch (n, 4) / (2, n, 4) for the step
@@ -327,16 +329,18 @@ class VehicleRun:
             self._check(k)
 
     def _check(self, k: int) -> None:
-        t = k * self.dt
-        st = self.log_sd[k, :, : self.c_ch]  # phi, omega
-        bad = ~np.isfinite(st).all(axis=1) | ~np.isfinite(self.fz).all(axis=1)
+        """Every logged signal of rows ``[checked, k]`` finite, MuJoCo's clock not reset.
+
+        MuJoCo >= 4.2 no longer turns a NaN applied force into a non-finite state, so the
+        logs themselves (forces, loads, torques, slips, states) are what is checked.
+        """
+        self._check_finite(k + 1)
         tm = self.time()
-        bad |= np.abs(tm - (k + 1) * self.dt) > 0.5 * self.dt  # MuJoCo reset after a blow-up
-        if bad.any():
-            i = int(np.argmax(bad))
+        reset = np.abs(tm - (k + 1) * self.dt) > 0.5 * self.dt  # MuJoCo reset after a blow-up
+        if reset.any():
+            i = int(np.argmax(reset))
             raise SimulationError(
-                f"{self._who(i)}: non-finite or reset state at t = {t:.3f} s "
-                "(the integration diverged)"
+                f"{self._who(i)}: reset state at t = {k * self.dt:.3f} s (the integration diverged)"
             )
         self.off = np.where(self.fz <= 0.0, self.off + 1, 0)
         lim = OFF_GROUND_LIMIT / (CHECK_EVERY * self.dt)
@@ -344,8 +348,36 @@ class VehicleRun:
             i, j = np.argwhere(self.off > lim)[0]
             raise SimulationError(
                 f"{self._who(int(i))}: wheel {WHEELS[int(j)]} off the ground for more than "
-                f"{OFF_GROUND_LIMIT} s at t = {t:.3f} s"
+                f"{OFF_GROUND_LIMIT} s at t = {k * self.dt:.3f} s"
             )
+
+    def _check_finite(self, stop: int) -> None:
+        """Raise on the first non-finite value in log rows ``[checked, stop)``."""
+        k0 = self._checked
+        if stop <= k0:
+            return
+        w = self.log_w[k0:stop]  # (rows, slot, n, 4)
+        sd = self.log_sd[k0:stop]  # (rows, n, ncol)
+        bad_w = ~np.isfinite(w)
+        bad_sd = ~np.isfinite(sd)
+        if bad_w.any() or bad_sd.any():
+            # the earliest row first; within a row the wheel signals, then the sensors
+            rw = np.argwhere(bad_w)[0] if bad_w.any() else None
+            rs = np.argwhere(bad_sd)[0] if bad_sd.any() else None
+            if rs is None or (rw is not None and rw[0] <= rs[0]):
+                row, slot, i, j = (int(v) for v in rw)
+                what = f"{_WHEEL_LOG[slot]} of wheel {WHEELS[j]}"
+                value = w[row, slot, i, j]
+            else:
+                row, i, col = (int(v) for v in rs)
+                what = self._sd_names[col]
+                value = sd[row, i, col]
+            t = (k0 + row) * self.dt
+            raise SimulationError(
+                f"{self._who(i)}: non-finite {what} ({value}) at t = {t:.3f} s "
+                "(the simulation diverged or a force law returned NaN/inf)"
+            )
+        self._checked = stop
 
     def _who(self, i: int) -> str:
         name = self.cases[i].scenario.name
@@ -371,6 +403,11 @@ class VehicleRun:
             if bar is not None and k % chunk == chunk - 1:
                 bar.update(chunk)
         self.acc_last[...] = self.sd[:, self.layout.s_acc]
+        self._check_finite(self.nstep)
+        if not np.isfinite(self.acc_last).all():
+            i = int(np.argmax(~np.isfinite(self.acc_last).all(axis=1)))
+            t = (self.nstep - 1) * self.dt
+            raise SimulationError(f"{self._who(i)}: non-finite chassis acc at t = {t:.3f} s")
         if bar is not None:
             bar.close()
 
@@ -443,6 +480,28 @@ class VehicleRun:
                 )
             )
         return out
+
+
+def _sensor_names(L: CarLayout, cols: np.ndarray) -> list[str]:
+    """A readable name for each logged sensor column (``"omega of wheel FL"``)."""
+    names: dict[int, str] = {}
+    per_wheel = {"phi": L.s_phi, "omega": L.s_omega}
+    for label, sl in per_wheel.items():
+        for j, c in enumerate(range(sl.start, sl.stop)):
+            names[c] = f"{label} of wheel {WHEELS[j]}"
+    blocks = {
+        "steer": L.s_delta,
+        "chassis position": L.s_chassis_pos,
+        "rear axle position": L.s_rear_axle,
+        "chassis heading": L.s_chassis_heading,
+        "chassis velocity": L.s_chassis_vel,
+        "chassis quaternion": L.s_chassis_quat,
+        "chassis acc": L.s_acc,
+    }
+    for label, sl in blocks.items():
+        for j, c in enumerate(range(sl.start, sl.stop)):
+            names[c] = f"{label}[{j}]"
+    return [names.get(int(c), f"sensor column {int(c)}") for c in cols]
 
 
 def initial_state(model: mujoco.MjModel, case: Case) -> tuple[np.ndarray, np.ndarray]:

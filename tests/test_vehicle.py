@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from models import SimulationError, simulate
+from models import SimulationError, simulate, vehicle
 from models.car import CAR_XML, GRAVITY
 from models.scenarios import Scenario, SpeedPhase
 from models.tire import TireKernel, TireParams, rolling_resistance_moment
@@ -240,6 +240,56 @@ def test_non_finite_state_raises_with_time(monkeypatch, isolated_cache, tmp_path
         return out
 
     monkeypatch.setattr(TireKernel, "step", blow_up)
-    with pytest.raises(SimulationError, match=r"non-finite.*t = 0\.2[5-9]\d* s"):
+    # the NaN force is caught in the log itself (MuJoCo >= 4.2 keeps the state finite)
+    with pytest.raises(SimulationError, match=r"non-finite fx of wheel FL .*t = 0\.25\d* s"):
         simulate("straight-60", duration=1.0)
     assert not isolated_cache.exists()
+
+
+# every logged signal: the wheel log slots, then sensor columns (phi, omega, chassis)
+_SIGNALS = [("w", s, j) for s in range(7) for j in (0, 3)] + [
+    ("sd", c, None) for c in (0, 5, 8, 12, 20, 27)
+]
+
+
+@pytest.mark.parametrize("kind, idx, wheel", _SIGNALS)
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_a_non_finite_value_in_any_logged_signal_raises(
+    monkeypatch, isolated_cache, kind, idx, wheel, value
+):
+    """NaN or inf written into one log entry at step 123 is named, with wheel and time,
+    and nothing reaches the cache, whatever MuJoCo does with it."""
+
+    orig = vehicle.VehicleRun.step
+
+    def poison(self, k):
+        orig(self, k)
+        if k == 123:
+            if kind == "w":
+                self.log_w[k, idx, 0, wheel] = value
+            else:
+                self.log_sd[k, 0, idx] = value
+
+    monkeypatch.setattr(vehicle.VehicleRun, "step", poison)
+    if kind == "w":
+        what = rf"{vehicle._WHEEL_LOG[idx]} of wheel {vehicle.WHEELS[wheel]}"
+    else:
+        what = r"(phi|omega) of wheel \w\w|steer\[\d\]|chassis|rear axle"
+    with pytest.raises(SimulationError, match=rf"non-finite ({what}) .* t = 0\.123 s"):
+        simulate("straight-60", duration=0.3)
+    assert not isolated_cache.exists()
+
+
+def test_a_non_finite_value_in_the_last_rows_raises(monkeypatch, isolated_cache):
+    """Rows after the last periodic check are checked at the end of the run."""
+
+    orig = vehicle.VehicleRun.step
+
+    def poison(self, k):
+        orig(self, k)
+        if k == self.nstep - 1:
+            self.log_w[k, 1, 0, 2] = np.nan  # fx of RL in the very last row
+
+    monkeypatch.setattr(vehicle.VehicleRun, "step", poison)
+    with pytest.raises(SimulationError, match=r"non-finite fx of wheel RL .*t = 0\.305 s"):
+        simulate("straight-60", duration=0.305)

@@ -229,13 +229,15 @@ def run(
     repeat: int,
     cases: Sequence[str] = tuple(CASES),
     mem: bool = True,
+    first: bool = True,
 ) -> list[dict]:
-    """Measure every case and B; returns one dict per row."""
+    """Measure every case and B; returns one dict per row (``first``: also the cold
+    compile and the cache load in fresh processes, :func:`first_calls`, ~10 s)."""
     traj = make_traj(n)
     traj_naive = make_traj(n_naive)
     nt = numba_threads()
     rows: list[dict] = [{"load_before": os.getloadavg()[0]}]
-    if nt:
+    if nt and first:
         rows.append({"first_call_s": first_calls()})
         for label in cases:  # compile or load outside the timings
             kind, scheme = CASES[label]

@@ -15,9 +15,33 @@ from typing import Any
 import pytest
 
 
+class FrozenMeta(dict):
+    """A ``dict`` that refuses changes (json and ``==`` see a plain dict)."""
+
+    def _refuse(self, *args: Any, **kwargs: Any) -> None:
+        raise TypeError("a shared session trajectory is read-only: copy it to change it")
+
+    __setitem__ = __delitem__ = clear = pop = popitem = setdefault = update = _refuse  # type: ignore[assignment]
+
+
+def freeze(traj: Any) -> Any:
+    """Make a trajectory shared by many tests read-only: every array and ``meta``."""
+    import dataclasses
+
+    import numpy as np
+
+    for f in dataclasses.fields(traj):
+        v = getattr(traj, f.name)
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    object.__setattr__(traj, "meta", FrozenMeta(traj.meta))
+    return traj
+
+
 @pytest.fixture(scope="session")
 def simulated() -> Callable[..., Any]:
-    """A memoised ``models.simulate``: same arguments, same Trajectory object."""
+    """A memoised ``models.simulate``: same arguments, same Trajectory object, read-only
+    (a test that writes into a shared trajectory fails instead of corrupting others)."""
     import models
 
     memo: dict[tuple, Any] = {}
@@ -25,7 +49,7 @@ def simulated() -> Callable[..., Any]:
     def get(scenario: str, **overrides: Any) -> Any:
         key = (scenario, tuple(sorted(overrides.items())))
         if key not in memo:
-            memo[key] = models.simulate(scenario, **overrides)
+            memo[key] = freeze(models.simulate(scenario, **overrides))
         return memo[key]
 
     return get

@@ -369,9 +369,25 @@ def test_benchmark_smoke():
     spec = importlib.util.spec_from_file_location("bench_observe", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    rows = bench.run((1, 3), n=601, n_naive=101, repeat=1, mem=True)
+    rows = bench.run((1, 3), n=601, n_naive=101, repeat=1, mem=True, first=False)
     text = bench.report(rows, 601)
     assert "fosmo" in text and "sosmo" in text and "peak memory" in text
     tr = bench.make_traj(301)
     naive = bench.naive_setting(tr, bench.make_gains("sosmo", 2, tr), 1)
     assert naive.shape == (301, 4) and np.isfinite(naive[:-1]).all()
+
+
+@pytest.mark.slow
+def test_benchmark_first_calls_compile_then_load():
+    """The cold-compile / cache-load rows (fresh processes, ~10 s): one figure per case."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "bench_observe.py"
+    spec = importlib.util.spec_from_file_location("bench_observe", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = bench.first_calls()
+    assert set(out) == {"compile", "load"}
+    assert out["compile"].keys() == out["load"].keys() == {"import", *bench.CASES}
+    assert all(v > 0 for d in out.values() for v in d.values())

@@ -44,6 +44,7 @@ def test_a_signal_mid_tune_ends_with_one_line_and_no_running_trial(tmp_path, sig
     cmd = [sys.executable, "-m", "studies.cli", "tune", "-q", "--observer", "sosmo"]
     cmd += ["--scenarios", ",".join(paths), "--trials", "400", "--batch", "10"]
     cmd += ["--storage", str(journal), "--out", str(tmp_path / "out"), "--no-baseline"]
+    cmd += ["--test-suite", "none"]
     proc = subprocess.Popen(
         cmd, cwd=tmp_path, env=_env(tmp_path), stderr=subprocess.PIPE, text=True
     )

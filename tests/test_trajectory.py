@@ -152,3 +152,12 @@ def test_time_jitter_within_the_tolerance_loads(tmp_path):
     del_meta = _with(D, "meta", None)  # meta is optional
     np.savez(f, **del_meta)
     assert Trajectory.load(f).meta == {}
+
+
+def test_the_shared_session_trajectories_are_read_only(simulated):
+    tr = simulated("chicane-60")
+    with pytest.raises(ValueError, match="read-only"):
+        tr.fx[0, 0] = 1.0
+    with pytest.raises(TypeError, match="read-only"):
+        tr.meta["scenario"] = "other"
+    assert simulated("chicane-60") is tr and tr.meta["scenario"] == "chicane-60"

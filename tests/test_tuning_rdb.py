@@ -29,6 +29,7 @@ TRIALS = 60
 _AT = (
     "import sys, time; import optuna, sqlalchemy, psycopg2; from studies.cli import main;"
     "t0 = float(sys.argv[1])\n"
+    "time.sleep(max(0.0, t0 - time.time() - 0.02))\n"  # sleep, then spin the last 20 ms
     "while time.time() < t0: pass\n"
     "sys.exit(main(sys.argv[2:]))"
 )
@@ -38,7 +39,7 @@ def _tune(scen: str, url: str, out: Path) -> list[str]:
     return [
         *("tune", "-q", "--observer", "sosmo", "--scenarios", scen, "--trials", str(TRIALS)),
         *("--batch", "10", "--storage", url, "--study-name", "pg", "--out", str(out)),
-        "--no-baseline",
+        *("--no-baseline", "--test-suite", "none"),  # no held-out scoring (20 s cold)
     ]
 
 
@@ -110,6 +111,7 @@ def test_concurrent_schema_creation_is_serialised(pg_server):
     code = (
         "import sys, time; from tuning.storage import open_storage;"
         "t0 = float(sys.argv[2])\n"
+        "time.sleep(max(0.0, t0 - time.time() - 0.02))\n"  # sleep, then spin the last 20 ms
         "while time.time() < t0: pass\n"
         "open_storage(sys.argv[1])"
     )

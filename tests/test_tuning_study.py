@@ -309,6 +309,7 @@ def _tune_cmd(scen: str, journal: Path, out: Path, trials: int, batch: int) -> l
         "--out",
         str(out),
         "--no-baseline",
+        *("--test-suite", "none"),  # the crash tests need no held-out scoring (20 s cold)
     ]
 
 
@@ -425,6 +426,7 @@ _RACE = (
     "cfg = StudyConfig(observer='sosmo', scenarios=tuple(s), study_name='race',"
     " nrmse_limit=float(sys.argv[2]));"
     "storage, _ = open_storage(sys.argv[1]); t0 = float(sys.argv[3])\n"
+    "time.sleep(max(0.0, t0 - time.time() - 0.02))\n"  # sleep, then spin the last 20 ms
     "while time.time() < t0: pass\n"
     "try:\n    open_study(cfg, storage); print('ran')\n"
     "except InputError: print('refused')"

@@ -21,12 +21,13 @@ sample ``k`` (``dy_k = y_{k+1} - y_k`` and ``f_hat_k``) moves the state from ``t
 ``t_{k+1}``. The state is kept as the error ``e`` rather than :math:`\hat x_1` (no
 cancellation against a large angle), gains are pre-scaled by ``dt``, and
 :math:`\operatorname{sign}` is the IEEE sign bit, i.e. **sign(+0) = +1, sign(-0) = -1**
-(the set-valued sign at 0 is [-1, 1]; any member is valid). It is applied by OR-ing the
-sign bit of ``e`` into the (non-negative) pre-scaled gains, which equals
-``copysign(a, e)`` bit for bit. Because that keeps only a magnitude, the force state is
+(the set-valued sign at 0 is [-1, 1]; any member is valid), applied as
+``copysign(a, e)`` on the (non-negative) pre-scaled gains. Because that keeps only a
+magnitude, the force state is
 stored as :math:`q = \sigma \hat x_3` with :math:`\sigma = \operatorname{sign}\lambda_3`
-(exact: a sign flip). One step, in this exact order of floating-point operations (the
-reference loop ``tests/reference.py`` mirrors it):
+(exact: a sign flip). One step, in this exact order of floating-point operations
+(:func:`smo.laws.fosmo_step`, the one source of both backends; the reference loop
+``tests/reference.py`` mirrors it):
 
 .. math::
 
@@ -42,23 +43,16 @@ with :math:`s_k = \operatorname{sign} e_k`, :math:`a_{1,2} = \Delta t\,\lambda_{
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import numpy as np
 
+from . import laws
 from .gains import FOSMOGains
 
 __all__ = ["FOSMOParams", "prescale", "run", "force", "force_state", "STATES"]
 
 #: stacked state rows: output error e [rad], omega_hat [rad/s], q = sign(lambda3) x3_hat [N]
 STATES: tuple[str, ...] = ("e", "x2", "q")
-
-
-def sign_mask(dtype: np.dtype) -> tuple[Any, Any]:
-    """Integer view type and sign-bit mask for a float dtype (float64 or float32)."""
-    dtype = np.dtype(dtype)
-    ityp: Any = {8: np.int64, 4: np.int32}[dtype.itemsize]
-    return ityp, ityp(np.iinfo(ityp).min)
 
 
 @dataclasses.dataclass(eq=False)
@@ -125,7 +119,8 @@ def prescale(
 
 
 def run(p: FOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
+    (:func:`smo.laws.fosmo_step` on the ``(4, B)`` lanes).
 
     Parameters
     ----------
@@ -136,28 +131,25 @@ def run(p: FOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
     inp : ndarray, shape (n, 2, 4, 1)
         Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
-    ityp, sign = sign_mask(S.dtype)
-    A_bits = p.A.view(ityp)
-    K = p.K
-    sb = np.empty(p.sigma.shape, dtype=ityp)
-    C = np.empty_like(p.A)
-    C_bits = C.view(ityp)
-    T = np.empty_like(K)
-    band, bor, sub, mul, add = np.bitwise_and, np.bitwise_or, np.subtract, np.multiply, np.add
-    S_bits = S.view(ityp)
+    step = laws.fosmo_step
+    a1, a2, a3 = p.A
+    k1, k2 = p.K
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        band(S_bits[i, 0], sign, out=sb)  # sign bit of e
-        bor(A_bits, sb, out=C_bits)  # C = [a1, a2, a3] * sign(e)
-        sub(s, C, out=n)
-        mul(K, s[1:], out=T)
-        add(n[:2], T, out=n[:2])
-        add(n[:2], inp[i], out=n[:2])
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, a2, a3, k1, k2)
 
 
 def force(p: FOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B), from stacked states: ``x3_hat = sigma q``."""
-    return np.multiply(S[:m, 2], p.sigma, out=out)
+    """Force estimate [N], shape (m, 4, B), from stacked states (:func:`smo.laws.fosmo_force`)."""
+    return _into(out, laws.fosmo_force(S[:m, 2], p.sigma))
+
+
+def _into(out: np.ndarray | None, x: np.ndarray) -> np.ndarray:
+    """``x``, copied into ``out`` when given."""
+    if out is None:
+        return x
+    out[...] = x
+    return out
 
 
 def force_state(p: FOSMOParams, fx0: np.ndarray) -> np.ndarray:

@@ -44,9 +44,10 @@ the averaged force loop :math:`s^2 + (\lambda_2/\lambda_1)s + U\lambda_3/\lambda
 \lambda_1` (the discrete form of condition (13)). With a constant force and an exact
 model its fixed point is :math:`\hat x_2 = \Delta y/h`, :math:`\hat x_3 = F_x` exactly.
 
-One step, in this exact order of floating-point operations (``tests/reference.py``
-mirrors it), with :math:`a_{1,2} = \Delta t\,\lambda_{1,2}`, :math:`a_3 = |\Delta t\,
-\lambda_3|` as in :mod:`smo.fosmo`:
+One step, in this exact order of floating-point operations
+(:func:`smo.laws.fosmo_implicit_step`; ``tests/reference.py`` mirrors it), with
+:math:`a_{1,2} = \Delta t\,\lambda_{1,2}`, :math:`a_3 = |\Delta t\,\lambda_3|` as in
+:mod:`smo.fosmo`:
 
 .. math::
 
@@ -66,7 +67,7 @@ import dataclasses
 
 import numpy as np
 
-from . import fosmo
+from . import fosmo, laws
 from .fosmo import STATES, FOSMOParams, force, force_state
 from .gains import FOSMOGains
 
@@ -110,7 +111,8 @@ def prescale(
 
 
 def run(p: FOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
+    (:func:`smo.laws.fosmo_implicit_step` on the ``(4, B)`` lanes).
 
     Parameters
     ----------
@@ -121,25 +123,8 @@ def run(p: FOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
     inp : ndarray, shape (n, 2, 4, 1)
         Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
-    a1, neg_a1, A23, K = p.A[0], p.neg_a1, p.A[1:], p.K
-    shape = a1.shape
-    T = np.empty((2,) + shape, dtype=S.dtype)  # [dt x2, dt U sigma q]
-    v = np.empty(shape, dtype=S.dtype)
-    P = np.empty(shape, dtype=S.dtype)
-    sg = np.empty(shape, dtype=S.dtype)
-    C = np.empty((2,) + shape, dtype=S.dtype)  # [a2 s, a3 s]
-    sub, mul, add, div = np.subtract, np.multiply, np.add, np.divide
-    vmax, vmin = np.maximum, np.minimum
+    step = laws.fosmo_implicit_step
+    (a1, a2, a3), na1, (k1, k2) = p.A, p.neg_a1, p.K
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        mul(K, s[1:], out=T)
-        add(s[0], T[0], out=v)
-        add(v, inp[i, 0], out=v)  # v = (e + dt x2) + (-dy)
-        vmax(v, neg_a1, out=P)
-        vmin(P, a1, out=P)  # P = proj(v) = a1 s
-        sub(v, P, out=n[0])
-        div(P, a1, out=sg)
-        mul(A23, sg, out=C)
-        sub(s[1:], C, out=n[1:])  # [x2 - a2 s, q - a3 s]
-        add(n[1], T[1], out=n[1])
-        add(n[1], inp[i, 1], out=n[1])
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, na1, a2, a3, k1, k2)

@@ -72,7 +72,7 @@ circle, else that pair is solved by scipy (the residual checked the same way).
 The stacked state of one sample time is the wheel-major ``(3, 4, B)`` block
 ``[e, x2_hat, fx_hat]`` of :mod:`smo.fosmo` (:math:`e = \hat\varphi - y`, no
 cancellation against a large angle). One step, in this exact order of floating-point
-operations (mirrored by ``tests/reference.py``):
+operations (:func:`smo.laws.kalman_step`; mirrored by ``tests/reference.py``):
 
 .. math::
 
@@ -94,7 +94,8 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import WHEELS
 
-from . import riccati
+from . import laws, riccati
+from .fosmo import _into
 from .gains import KalmanGains
 
 __all__ = [
@@ -350,7 +351,8 @@ def prescale(
 
 
 def run(p: KalmanParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
+    (:func:`smo.laws.kalman_step` on the ``(4, B)`` lanes).
 
     Parameters
     ----------
@@ -361,22 +363,17 @@ def run(p: KalmanParams, S: np.ndarray, inp: np.ndarray) -> None:
     inp : ndarray, shape (n, 2, 4, 1)
         Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
-    L, Kc = p.L, p.Kc
-    C = np.empty_like(L)
-    T = np.empty_like(Kc)
-    sub, mul, add = np.subtract, np.multiply, np.add
+    step = laws.kalman_step
+    (l1, l2, l3), (k1, k2) = p.L, p.Kc
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        mul(L, s[0], out=C)  # C = L e = -L nu
-        sub(s, C, out=n)
-        mul(Kc, s[1:], out=T)  # [dt omega_hat, dt U fx_hat]
-        add(n[:2], T, out=n[:2])
-        add(n[:2], inp[i], out=n[:2])
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], l1, l2, l3, k1, k2)
 
 
 def force(p: KalmanParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): the state ``fx_hat`` itself."""
-    return np.positive(S[:m, 2], out=out)
+    """Force estimate [N], shape (m, 4, B): the state ``fx_hat`` itself
+    (:func:`smo.laws.kalman_force`)."""
+    return _into(out, laws.kalman_force(S[:m, 2], p.U))
 
 
 def force_state(p: KalmanParams, fx0: np.ndarray) -> np.ndarray:

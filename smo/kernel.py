@@ -1,87 +1,70 @@
-r"""Compiled (numba) backend of :func:`smo.observe`: observer and metrics in one pass.
+r"""Compiled (numba) backend of :func:`smo.observe`: the lane driver, observer and metrics
+in one pass.
 
-The NumPy path (:mod:`smo.fosmo`, :mod:`smo.sosmo`, :mod:`smo.metrics`) is the readable
-reference; this module computes the same numbers (equal up to rounding, tested in
-``tests/test_kernel.py``) without leaving the registers between the observer step and
-the streaming metrics.
+The laws themselves are not here: every observer step and force and every per-sample
+metric is a function of :mod:`smo.laws`, the one source the NumPy backend runs too. This
+module binds them to lanes (which parameter row goes where), inlines them into one
+compiled driver and hands blocks of lanes to threads. The NumPy path computes the same
+numbers (histories bit for bit, tested in ``tests/test_kernel.py``).
 
 Layout
 ------
 One generic lane driver, :func:`_drive`, walks blocks of lanes through time once. A
-*block* is up to :data:`BLOCK` settings of one wheel, so the per-sample inputs and the truth
-are scalars for the whole block and the inner loop over its lanes is a contiguous,
-branch-free loop that LLVM vectorises. Per lane the driver carries the observer state
-(three floats) and every streaming v2 metric of :mod:`smo.metrics`: the low-pass biquad
-of the force error (the error split), the last out-of-band sample (which starts the
-streaks of ``t_conv`` and of the current event's recovery), the convergence and
-recovery samples, the sums of squares of the error and of its fast part (from the
-streak start / ``t_conv``, and from ``window_start``), of the spin-rate error, and the
-divergence sample. :meth:`smo.streaming.StreamingMetrics.finalize` turns them into the
+*block* is up to :data:`BLOCK` settings of one wheel, so the per-sample inputs and the
+truth are scalars for the whole block and the inner loop over its lanes is a contiguous,
+branch-free loop that LLVM vectorises (packed ``vsqrtpd`` / ``vdivpd``). Per lane the
+driver carries the observer state (three floats) and the streaming metrics (the
+low-pass biquad of the force error, the last out-of-band sample, the convergence,
+recovery and divergence samples, the sums of squares), all updated by the laws of
+:mod:`smo.laws`; :meth:`smo.streaming.StreamingMetrics.finalize` turns them into the
 metrics, as on the NumPy path.
 
-Each observer contributes only what differs, as compiled functions inlined into the
-driver: ``step`` (one step of its scheme, the operation order of its NumPy module's
-docstring, so the histories agree bit for bit) and ``force`` (force estimate from the
-state). Cores: FOSMO and SOSMO (forward Euler), their implicit schemes
-(:mod:`smo.fosmo_implicit`, :mod:`smo.sosmo_implicit`) and the steady-state Kalman
-predictor (:mod:`smo.kalman`). They are picked at compile time by the type of the packed
-parameters (a namedtuple per parameter dataclass, :data:`CORES`), so the driver is
+Each observer contributes a binding of its laws, ``step(p, w, b, s0, s1, s2, mdy, dtf)``
+and ``force(p, w, b, s2)`` (:class:`Core`), picked at compile time by the type of the
+packed parameters (a namedtuple per parameter dataclass, :data:`CORES`), so the driver is
 compiled, and cached on disk, once per core, the first time that core runs. To add a
-core: write its ``step``/``force`` here (numba's cache tracks this file only) and add one
-:func:`register` line.
+core: its laws in :mod:`smo.laws`, its binding here and one :func:`register` line.
+``smo.laws.select``'s compiled twin (``a if c else b``) is registered here with
+``numba.extending.overload``.
 
-Processes: numba writes each cache file atomically (a temporary file, then ``os.replace``),
-but adding an entry re-reads and rewrites the function's index
-(``numba.core.caching.IndexDataCacheFile.save``), a new entry takes the first free
-data-file number, and the index is written before the data: two processes saving
-*different* cores at once could lose an entry or write both into one data file (one
-index key would then load the other core's code), and a reader could see an entry whose
-data is not written yet. So every cache save and load of :func:`_drive` and
-:func:`_block` holds an exclusive lock on ``smo-kernel.lock`` in the cache folder
-(:func:`_cache_lock`, milliseconds: the compile itself runs outside it). The background
-compile of :mod:`smo.warmup` and a caller's own compile or load can then overlap safely;
-two processes compiling the same core both save the same entry.
+Disk cache: numba tracks this file only, so :mod:`smo.numba_cache` keys the driver's
+cache entries by a hash of :mod:`smo.laws` too, and locks their loads and saves across
+processes (the background compile of :mod:`smo.warmup` and a caller's own can overlap).
 
 Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
 (one per core by default, a shared counter: a thread slowed by other load takes fewer
 blocks). Not ``prange``: a ``parallel=True`` driver costs ~1.5 s more to compile per
-core (measured, CPU time: 3.3 against 4.9 s) and numba's threading layer to start, for
-the same speed (2 threads vs 1 on the shared 2-core machine: 1.36-1.61x against
-1.19-1.33x with prange, same run).
+core and numba's threading layer to start, for the same speed on the shared machine.
 
 Types: :func:`run` hands every array over C-contiguous and writeable (a read-only ``U``
 at B = 1 or a strided angle array would each be another numba type, i.e. another
-compilation of the whole driver), so there is one signature per core
-(:func:`signature`), and :func:`ready` can tell from numba's cache index whether a call
-would compile.
+compilation of the whole driver), so there is one signature per core (:func:`signature`).
 
-No ``fastmath``: IEEE semantics and the NumPy path's operation order, so results match
-it to rounding (the observer states bit for bit; the metric sums in another order).
-The sign is :func:`math.copysign`, i.e. the IEEE sign bit as in the NumPy path.
+No ``fastmath``: IEEE semantics and the laws' operation order, so the observer states
+equal the NumPy path's bit for bit (the metric sums are added in another order).
 
-Diverged lanes: from the first sample that fails the divergence test, the lane's state
-is held at zero (the NumPy path zeroes its gains and state at the end of the chunk);
-its metrics are discarded by :meth:`smo.streaming.StreamingMetrics.finalize` as on the
-NumPy path, and its neighbours are untouched (lanes never interact).
+Wide vectors: on CPUs with AVX-512, LLVM prefers 256-bit vectors; ``SMO_TUNE_WIDE_VECTORS=1``
+(:data:`WIDE_VECTORS_ENV`) lets it use 512 bits, by setting ``numba.config.CPU_FEATURES``
+when this module is imported (a process-wide numba setting, hence opt-in; ignored when
+``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` are set; numba's cache is keyed by the
+feature string, so it stays consistent).
 
-Compile time: measured on the shared 2-core machine (``benchmarks/bench_observe.py``
-prints it), about 2.5-4 s per core cold (the first also starts numba, ~1 s) and 0.4 s
-for the first call of a process with a warm cache (numba's start-up), then nothing.
-``observe(backend="auto")`` therefore runs NumPy for a cold core until the work would
-pay for compiling it (:data:`smo.observe.AUTO_COMPILE_AFTER`).
+Diverged lanes: from the first sample that fails the divergence test the lane's state is
+held at zero (the NumPy path zeroes its gains and state at the end of the chunk); its
+metrics are discarded by :meth:`smo.streaming.StreamingMetrics.finalize` as on the NumPy
+path, and its neighbours are untouched (lanes never interact).
+
+Compile time: about 2.5-4 s per core cold (the first also starts numba, ~1 s) and 0.4 s
+for the first call of a process with a warm cache (``benchmarks/bench_observe.py``).
 """
 
 from __future__ import annotations
 
 import collections
 import concurrent.futures
-import contextlib
 import dataclasses
 import itertools
-import math
 import os
-import threading
-from collections.abc import Iterator
 from typing import Any
 
 import numba
@@ -89,30 +72,40 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
+from . import laws, numba_cache
 from .fosmo import FOSMOParams
 from .fosmo_implicit import FOSMOImplicitParams
 from .kalman import KalmanParams
 from .sosmo import SOSMOParams
 from .sosmo_implicit import SOSMOImplicitParams
 
-__all__ = ["CORES", "Core", "register", "run", "ready", "signature", "pack", "max_threads", "BLOCK"]
+__all__ = [
+    "CORES",
+    "Core",
+    "register",
+    "run",
+    "ready",
+    "signature",
+    "pack",
+    "max_threads",
+    "BLOCK",
+    "WIDE_VECTORS_ENV",
+]
 
 #: settings per block (one wheel): the block's lane state stays in the L1 cache
 BLOCK = 128
+#: environment variable: ``1`` lets LLVM use 512-bit vectors (module docstring)
+WIDE_VECTORS_ENV = "SMO_TUNE_WIDE_VECTORS"
 
 
 def _prefer_wide_vectors() -> bool:
-    """Let LLVM use 512-bit vectors on CPUs with AVX-512 (it prefers 256 by default there).
-
-    A code-generation tuning only (IEEE semantics are unchanged); applied through
-    ``numba.config.CPU_FEATURES`` before the first compilation, and only when the user
-    has not chosen ``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` himself. numba's on-disk
-    cache is keyed by the feature string, so it stays consistent. Returns whether set.
-    """
+    """Apply ``$SMO_TUNE_WIDE_VECTORS=1`` (module docstring); returns whether set."""
+    if os.environ.get(WIDE_VECTORS_ENV, "").strip() != "1":
+        return False
     config: Any = numba.config  # attributes set from the environment at import
     if config.CPU_FEATURES is not None or config.CPU_NAME is not None:
         return False
-    import llvmlite.binding as llvm
+    import llvmlite.binding as llvm  # lazy: only for the opt-in
 
     features = llvm.get_host_cpu_features()
     if not features.get("avx512f"):
@@ -123,105 +116,114 @@ def _prefer_wide_vectors() -> bool:
 
 WIDE_VECTORS = _prefer_wide_vectors()
 
-# -- observer cores ------------------------------------------------------------------
+
+@overload(laws.select)
+def _ov_select(c, a, b):
+    """The compiled twin of :func:`smo.laws.select` on scalars: ``a if c else b``."""
+    if isinstance(c, numba.types.Boolean):
+        return lambda c, a, b: a if c else b
+    return None
+
+
+@overload(laws.clip)
+def _ov_clip(v, lo, hi):
+    """The compiled twin of :func:`smo.laws.clip` on scalars (a NaN ``v`` stays NaN)."""
+    if isinstance(v, numba.types.Float):
+
+        def clip(v, lo, hi):  # pragma: no cover - compiled
+            p = lo if v < lo else v
+            return hi if p > hi else p
+
+        return clip
+    return None
+
+
+def _inline(f: Any) -> Any:
+    """A law of :mod:`smo.laws`, compiled to be inlined into the driver."""
+    return njit(inline="always")(f)
+
+
+# the laws, compiled for inlining (numba compiles smo/laws.py itself)
+_fosmo_law = _inline(laws.fosmo_step)
+_sosmo_law = _inline(laws.sosmo_step)
+_fosmo_implicit_law = _inline(laws.fosmo_implicit_step)
+_sosmo_implicit_law = _inline(laws.sosmo_implicit_step)
+_kalman_law = _inline(laws.kalman_step)
+_fosmo_force_law = _inline(laws.fosmo_force)
+_sosmo_force_law = _inline(laws.sosmo_force)
+_kalman_force_law = _inline(laws.kalman_force)
+_rate_error = _inline(laws.rate_error)
+_force_error = _inline(laws.force_error)
+_within_bounds = _inline(laws.within_bounds)
+_diverged_at = _inline(laws.diverged_at)
+_add_square = _inline(laws.add_square)
+_lowpass = _inline(laws.lowpass)
+_fast_part = _inline(laws.fast_part)
+_out_of_band = _inline(laws.out_of_band)
+_last_bad = _inline(laws.last_bad)
+_startup = _inline(laws.startup)
+_window_sum = _inline(laws.window_sum)
+_recovery = _inline(laws.recovery)
+_select = laws.select  # its compiled twin: _ov_select
+
+# -- observer cores: which parameter of lane (w, b) goes to which argument of the law ----
 
 
 @njit(inline="always")
 def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
-    """FOSMO forward-Euler step, the op order of :mod:`smo.fosmo`."""
-    c1 = math.copysign(p.A[0, w, b], e)
-    c2 = math.copysign(p.A[1, w, b], e)
-    c3 = math.copysign(p.A[2, w, b], e)
-    return ((e - c1) + p.K[0, w, b] * x2) + mdy, ((x2 - c2) + p.K[1, w, b] * q) + dtf, q - c3
-
-
-@njit(inline="always")
-def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
-    """``x3_hat = q sigma``."""
-    return q * p.sigma[w, b]
-
-
-@njit(inline="always")
-def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
-    """SOSMO forward-Euler step with the exact low-pass, the op order of :mod:`smo.sosmo`."""
-    c1 = math.copysign(p.b_alpha[w, b] * math.sqrt(abs(e)), e)
-    cb = math.copysign(p.Bbt[0, w, b], e)
-    ct = math.copysign(p.Bbt[1, w, b], e)
-    return ((e - c1) + x2 * p.dt) + mdy, (x2 - cb) + dtf, p.M[2, w, b] * zf - ct
-
-
-@njit(inline="always")
-def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
-    """``F_hat = z2_bar / U`` (eq. 32)."""
-    return zf / p.U[w, b]
-
-
-@njit(inline="always")
-def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
-    """FOSMO step with the implicit sign (a projection), the op order of
-    :mod:`smo.fosmo_implicit`. The clamp is written so that a NaN ``v`` stays NaN, as
-    ``np.maximum`` / ``np.minimum`` do."""
-    a1 = p.A[0, w, b]
-    nb = p.neg_a1[w, b]
-    v = (e + p.K[0, w, b] * x2) + mdy
-    pr = nb if v < nb else v
-    pr = a1 if pr > a1 else pr
-    sg = pr / a1
-    return v - pr, ((x2 - p.A[1, w, b] * sg) + p.K[1, w, b] * q) + dtf, q - p.A[2, w, b] * sg
-
-
-@njit(inline="always")
-def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
-    """Implicit super-twisting step (projection and the root without cancellation), the
-    op order of :mod:`smo.sosmo_implicit`, with one division instead of two.
-
-    Of ``s = p / c`` and ``rho = 2|u| / (b_alpha + sqrt(...))`` a lane needs one: on the
-    sliding set (``u = v - p = +0``) ``rho = +0 / (b_alpha + b_alpha) = +0`` (NaN only
-    if ``b_alpha = 0``), off it ``p = +-c`` exactly and ``s = +-1``
-    (``copysign(1, p) + (p - p)``, NaN for a NaN ``p``). So the lane divides once, the
-    quotient it needs; every value equals the NumPy path's bit for bit. (The divider is
-    the bottleneck: ~1.2 ns per float64 division on the reference machine.)"""
-    c = p.c[w, b]
-    nc = p.neg_c[w, b]
-    ba = p.b_alpha[w, b]
-    wv = x2 + dtf
-    v = (e + wv * p.dt) + mdy
-    pr = nc if v < nc else v
-    pr = c if pr > c else pr
-    u = v - pr
-    m = abs(u)
-    root = math.sqrt(p.b_alpha2[w, b] + m * 4.0)
-    sliding = u == 0.0
-    q = (pr if sliding else m + m) / (c if sliding else ba + root)
-    sg = q if sliding else math.copysign(1.0, pr) + (pr - pr)
-    rho = (0.0 if ba > 0.0 else math.nan) if sliding else q
-    return (
-        math.copysign(rho * rho, u),
-        wv - p.Bbt[0, w, b] * sg,
-        p.a[w, b] * zf - p.Bbt[1, w, b] * sg,
+    A, K = p.A, p.K
+    return _fosmo_law(
+        e, x2, q, mdy, dtf, A[0, w, b], A[1, w, b], A[2, w, b], K[0, w, b], K[1, w, b]
     )
 
 
 @njit(inline="always")
-def _sosmo_implicit_force(p, w, b, zf):  # pragma: no cover - compiled
-    """``F_hat = z2_bar / U`` (eq. 32)."""
-    return zf / p.U[w, b]
+def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
+    return _fosmo_force_law(q, p.sigma[w, b])
+
+
+@njit(inline="always")
+def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+    Bbt = p.Bbt
+    return _sosmo_law(
+        e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt[0, w, b], Bbt[1, w, b], p.M[2, w, b], p.dt
+    )
+
+
+@njit(inline="always")
+def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
+    return _sosmo_force_law(zf, p.U[w, b])
+
+
+@njit(inline="always")
+def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
+    A, K = p.A, p.K
+    return _fosmo_implicit_law(
+        e, x2, q, mdy, dtf, A[0, w, b], p.neg_a1[w, b], A[1, w, b], A[2, w, b], K[0, w, b],
+        K[1, w, b],
+    )  # fmt: skip
+
+
+@njit(inline="always")
+def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+    Bbt = p.Bbt
+    return _sosmo_implicit_law(
+        e, x2, zf, mdy, dtf, p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b],
+        Bbt[0, w, b], Bbt[1, w, b], p.a[w, b], p.dt,
+    )  # fmt: skip
 
 
 @njit(inline="always")
 def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
-    """Steady-state Kalman predictor step, the op order of :mod:`smo.kalman`."""
-    return (
-        ((e - p.L[0, w, b] * e) + p.Kc[0, w, b] * x2) + mdy,
-        ((x2 - p.L[1, w, b] * e) + p.Kc[1, w, b] * fx) + dtf,
-        fx - p.L[2, w, b] * e,
+    L, Kc = p.L, p.Kc
+    return _kalman_law(
+        e, x2, fx, mdy, dtf, L[0, w, b], L[1, w, b], L[2, w, b], Kc[0, w, b], Kc[1, w, b]
     )
 
 
 @njit(inline="always")
 def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
-    """The force state itself."""
-    return fx
+    return _kalman_force_law(fx, p.U[w, b])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -256,8 +258,7 @@ class Core:
 
 def _plain(v: Any, dtype: Any = None) -> Any:
     """A C-contiguous writeable array (no copy when it is one), or a float: one numba type
-    per argument, so one compilation per core (a read-only or strided view would be
-    another type, hence another compilation of the whole driver)."""
+    per argument, so one compilation per core."""
     if isinstance(v, np.ndarray):
         return np.require(v, dtype=dtype, requirements=("C", "W"))
     return float(v)
@@ -287,23 +288,10 @@ def signature(p: Any) -> tuple[Any, ...]:
 
 def ready(p: Any) -> bool:
     """Whether the driver for ``p``'s core runs without compiling: compiled in this
-    process, or in numba's on-disk cache for this source and CPU (then the first call
-    only loads it, ~0.5 s with numba's start-up).
-
-    The cache is probed through numba's index file (``Cache._index_key`` and
-    ``_cache_file._load_index``, internals of numba 0.61-0.6x); if they change, this
-    says False and ``backend="auto"`` only compiles later than it could.
-    """
-    sig = signature(p)
-    drive: Any = _drive
-    if sig in drive.overloads:
-        return True
-    try:
-        cache = drive._cache
-        key = cache._index_key(sig, drive.targetctx.codegen())
-        return key in cache._cache_file._load_index()
-    except Exception:  # noqa: BLE001 - numba internals moved: treat as not cached
-        return False
+    process, or in numba's disk cache for this source and CPU
+    (:func:`smo.numba_cache.ready`). For :mod:`smo.warmup`; ``backend="auto"`` does not
+    ask."""
+    return numba_cache.ready(_drive, signature(p))
 
 
 #: compiled cores by parameter dataclass
@@ -326,7 +314,7 @@ def register(params: type, step: Any, force: Any) -> Core:
 register(FOSMOParams, _fosmo_step, _fosmo_force)
 register(SOSMOParams, _sosmo_step, _sosmo_force)
 register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
-register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_implicit_force)
+register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_force)
 register(KalmanParams, _kalman_step, _kalman_force)
 
 
@@ -374,7 +362,7 @@ def _drive(
     x0 : (3, 4, B) start state ``[e, omega_hat, force state]``
     sig : (4, 4, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k]`` (inputs 0 at N-1)
     y : (N, 4) measured angle (for ``phi_hat`` of recorded lanes)
-    wc : (4, 3) per wheel ``[band, force_bound^2, omega_bound]``
+    wc : (4, 3) per wheel ``[band, force_bound, omega_bound]``
     ints : (2,) ``[H, k_window]``: hold [samples], first sample of the scoring window
     lp : (5,) low-pass ``[b0, b1, b2, a1, a2] / a0`` (direct form I)
     ev : (n_ev,) kept event samples, increasing
@@ -399,22 +387,10 @@ def _drive(
 def _block(
     p, x0, sig, y, wc, ints, lp, ev, rec, hist, accf, acci, recov, w, b0, n
 ):  # pragma: no cover
-    """One block: settings ``b0 .. b0 + n - 1`` of wheel ``w`` (see :func:`_drive`).
-
-    Per sample, for every lane (the definitions of :mod:`smo.metrics`):
-
-    * ``e = F_hat - F``, ``ebar = LP(e)``, ``et = e - ebar``; out of band: ``|ebar| > band``;
-      ``lb`` = last out-of-band sample;
-    * start-up: while not converged, a streak starts at ``lb + 1``; it holds at
-      ``k = lb + 1 + H`` in band, then ``conv = lb + 1``. The sums of ``e^2``, ``et^2``
-      restart at each out-of-band sample until then and run on to the end after;
-    * event ``i`` (``ev[i] <= k < ev[i+1]``): its streak starts at ``max(lb + 1, ev[i])``
-      and recovers the first time it holds; not recovered by ``ev[i+1]``: ``-1``;
-    * divergence: the NumPy path's test; the lane is then held at zero.
-
-    Sample indices are carried as float64 (exact below 2**53) so that the lane loop is
-    one type.
-    """
+    """One block: settings ``b0 .. b0 + n - 1`` of wheel ``w`` (see :func:`_drive`); per
+    sample and lane the laws of :mod:`smo.laws` (metrics, then the observer step; a
+    diverged lane is held at zero). Sample indices are carried as float64 (exact below
+    2**53) so that the lane loop is one type."""
     N = sig.shape[2]
     M = rec.shape[0]
     NB = BLOCK
@@ -422,7 +398,7 @@ def _block(
     w = max(w, 0)
     n_ev = ev.shape[0]
     c0, c1, c2, na1, na2 = lp[0], lp[1], lp[2], -lp[3], -lp[4]
-    band, fb2, ob = wc[w, 0], wc[w, 1], wc[w, 2]
+    band, fb, ob = wc[w, 0], wc[w, 1], wc[w, 2]
     Hf = float(ints[0])
     k_win = ints[1]
     Z = np.zeros(_ROWS * NB)
@@ -445,7 +421,7 @@ def _block(
             nr += 1
     ie = -1  # current event
     k_next = ev[0] if n_ev else N
-    kif = 0.0
+    kif = -1.0  # current event's sample (before the first: recoveries are discarded)
     for k in range(N):
         if k == k_next:  # a new event: close the previous one's recovery search
             if ie >= 0:
@@ -456,7 +432,6 @@ def _block(
             ie += 1
             kif = float(ev[ie])
             k_next = ev[ie + 1] if ie + 1 < n_ev else N
-        has_ev = ie >= 0
         mdy = sig[w, 0, k]
         dtf = sig[w, 1, k]
         fx = sig[w, 2, k]
@@ -473,65 +448,42 @@ def _block(
             e = Z[_E * NB + j]
             x2 = Z[_X2 * NB + j]
             x3 = Z[_X3 * NB + j]
-            ex1 = Z[_EX1 * NB + j]
-            ex2 = Z[_EX2 * NB + j]
-            ey1 = Z[_EY1 * NB + j]
-            ey2 = Z[_EY2 * NB + j]
-            osq = Z[_OSQ * NB + j]
-            se = Z[_SE * NB + j]
-            st = Z[_ST * NB + j]
-            we = Z[_WE * NB + j]
-            wt = Z[_WT * NB + j]
             lb = Z[_LB * NB + j]
-            conv = Z[_CONV * NB + j]
-            div = Z[_DIV * NB + j]
-            rc = Z[_RC * NB + j]
-            fxh = _force(p, w, b, x3)
-            d = x2 - om
-            ef = fxh - fx
-            ef2 = ef * ef
-            # divergence: non-finite or beyond the bounds (the NumPy path's test)
-            ok = (ef2 <= fb2) & (abs(d) <= ob)
-            alive = div < 0.0
-            div = kf if alive & (not ok) else div
-            alive = alive & ok
-            osq += d * d
-            # error split: ebar = LP(e) (direct form I, rows x_-2, y_-2, x_-1, y_-1, x_0)
-            eb = (((c2 * ex2 + na2 * ey2) + c1 * ex1) + na1 * ey1) + c0 * ef
-            et = ef - eb
+            # metrics of sample k
+            ef = _force_error(_force(p, w, b, x3), fx)
+            d = _rate_error(x2, om)
+            div = _diverged_at(kf, _within_bounds(ef, d, fb, ob), Z[_DIV * NB + j])
+            eb = _lowpass(
+                ef, Z[_EX1 * NB + j], Z[_EX2 * NB + j], Z[_EY1 * NB + j], Z[_EY2 * NB + j],
+                c0, c1, c2, na1, na2,
+            )  # fmt: skip
+            et = _fast_part(ef, eb)
+            e2 = ef * ef
             et2 = et * et
-            bad = abs(eb) > band
-            lb = kf if bad else lb
-            # start-up: streak from lb + 1, held at lb + 1 + H; sums restart until then
-            pend = conv < 0.0
-            reset = pend & bad
-            se = 0.0 if reset else se + ef2
-            st = 0.0 if reset else st + et2
-            conv = lb + 1.0 if pend & (not bad) & (kf - lb - 1.0 == Hf) else conv
-            # scoring window of a lane that never converges
-            we = we + ef2 if win else we
-            wt = wt + et2 if win else wt
-            # current event: streak from max(lb + 1, k_i)
-            je = max(lb + 1.0, kif)
-            rc = je if has_ev & (rc < 0.0) & (not bad) & (kf - je == Hf) else rc
+            bad = _out_of_band(eb, band)
+            lb = _last_bad(bad, kf, lb)
+            conv, se, st = _startup(
+                kf, lb, bad, Z[_CONV * NB + j], Z[_SE * NB + j], Z[_ST * NB + j], e2, et2, Hf
+            )
             # observer step; a diverged lane is held at zero
             e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
-            Z[_E * NB + j] = e if alive else 0.0
-            Z[_X2 * NB + j] = x2 if alive else 0.0
-            Z[_X3 * NB + j] = x3 if alive else 0.0
+            alive = div < 0.0
+            Z[_E * NB + j] = _select(alive, e, 0.0)
+            Z[_X2 * NB + j] = _select(alive, x2, 0.0)
+            Z[_X3 * NB + j] = _select(alive, x3, 0.0)
+            Z[_EX2 * NB + j] = Z[_EX1 * NB + j]
             Z[_EX1 * NB + j] = ef
-            Z[_EX2 * NB + j] = ex1
+            Z[_EY2 * NB + j] = Z[_EY1 * NB + j]
             Z[_EY1 * NB + j] = eb
-            Z[_EY2 * NB + j] = ey1
-            Z[_OSQ * NB + j] = osq
+            Z[_OSQ * NB + j] = _add_square(Z[_OSQ * NB + j], d)
             Z[_SE * NB + j] = se
             Z[_ST * NB + j] = st
-            Z[_WE * NB + j] = we
-            Z[_WT * NB + j] = wt
+            Z[_WE * NB + j] = _window_sum(win, Z[_WE * NB + j], e2)
+            Z[_WT * NB + j] = _window_sum(win, Z[_WT * NB + j], et2)
             Z[_LB * NB + j] = lb
             Z[_CONV * NB + j] = conv
             Z[_DIV * NB + j] = div
-            Z[_RC * NB + j] = rc
+            Z[_RC * NB + j] = _recovery(kf, lb, kif, Z[_RC * NB + j], Hf)
     if ie >= 0:
         for j in range(n):
             recov[ie, w, b0 + j] = np.int64(Z[_RC * NB + j])
@@ -547,59 +499,12 @@ def _block(
         acci[2, w, b] = np.int64(Z[_LB * NB + j])
 
 
-# -- the on-disk cache across processes ----------------------------------------------
+# -- the disk cache: keyed by the laws' source, locked across processes ---------------
 
-_LOCK_DEPTH = threading.local()  # this thread's nesting of _cache_lock
-
-
-@contextlib.contextmanager
-def _cache_lock() -> Iterator[None]:
-    """Hold an exclusive ``flock`` on ``smo-kernel.lock`` in numba's cache folder of
-    :func:`_drive` (see "Processes" in the module docstring); re-entrant within a thread.
-    Where there is no such folder or no ``fcntl`` (numba internals moved, Windows): no
-    lock, numba's own caching as before."""
-    depth = getattr(_LOCK_DEPTH, "n", 0)
-    fd = None
-    if depth == 0:
-        try:
-            import fcntl
-
-            folder = _drive._cache._cache_path  # type: ignore[attr-defined]
-            os.makedirs(folder, exist_ok=True)
-            fd = os.open(os.path.join(folder, "smo-kernel.lock"), os.O_RDWR | os.O_CREAT, 0o666)
-            fcntl.flock(fd, fcntl.LOCK_EX)
-        except Exception:  # noqa: BLE001
-            if fd is not None:
-                os.close(fd)
-            fd = None
-    _LOCK_DEPTH.n = depth + 1
-    try:
-        yield
-    finally:
-        _LOCK_DEPTH.n = depth
-        if fd is not None:
-            os.close(fd)  # releases the lock
-
-
-def _lock_cache(dispatcher: Any) -> bool:
-    """Make ``dispatcher``'s on-disk cache load and save under :func:`_cache_lock`
-    (``Cache.load_overload`` / ``save_overload``, numba internals: if they moved, nothing
-    is changed and False is returned)."""
-    cache = getattr(dispatcher, "_cache", None)
-    if not all(hasattr(cache, m) for m in ("load_overload", "save_overload")):
-        return False
-    for name in ("load_overload", "save_overload"):
-        method = getattr(cache, name)
-
-        def locked(*args: Any, _method: Any = method, **kw: Any) -> Any:
-            with _cache_lock():
-                return _method(*args, **kw)
-
-        setattr(cache, name, locked)
-    return True
-
-
-CACHE_LOCKED = _lock_cache(_drive) and _lock_cache(_block)
+#: the driver's cache keys include a hash of these sources (numba tracks this file only)
+LAW_SOURCES: tuple[str, ...] = (laws.__file__,)
+CACHE_KEYED = all(numba_cache.key_by_sources(d, LAW_SOURCES) for d in (_drive, _block))
+CACHE_LOCKED = all(numba_cache.lock(d, folder_of=_drive) for d in (_drive, _block))
 
 
 # -- Python side ---------------------------------------------------------------------

@@ -617,7 +617,7 @@ def _run_numba(
     sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
     sig[:, 2] = acc.fx.T
     sig[:, 3] = acc.omega.T
-    wc = np.stack([np.full(4, acc.band), acc.fbound2[:, 0], acc.obound[:, 0]], axis=1)
+    wc = np.stack([np.full(4, acc.band), acc.fbound[:, 0], acc.obound[:, 0]], axis=1)
     sos = lowpass_sos(acc.opts.fc, acc.dt)[0]
     lp = np.array([sos[0], sos[1], sos[2], sos[4], sos[5]]) / sos[3]
     ints = np.array([acc.H, acc.k_window], dtype=np.int64)

@@ -17,7 +17,8 @@ applied as the IEEE sign bit of ``e`` (``copysign``; sign(+0) = +1). The low-pas
 discretised **exactly** for an injection held over the step (zero-order hold):
 :math:`\bar z_{2,k+1} = a \bar z_{2,k} + (1-a) z_{2,k}` with :math:`a = e^{-\Delta t/\tau}`
 (``1 - a`` computed as ``-expm1(-dt/tau)``). One step, in this exact order of
-floating-point operations (mirrored by ``tests/reference.py``):
+floating-point operations (:func:`smo.laws.sosmo_step`; mirrored by
+``tests/reference.py``):
 
 .. math::
 
@@ -37,7 +38,8 @@ import math
 
 import numpy as np
 
-from .fosmo import sign_mask
+from . import laws
+from .fosmo import _into
 from .gains import SOSMOGains
 
 __all__ = ["SOSMOParams", "prescale", "run", "force", "force_state", "STATES"]
@@ -101,7 +103,8 @@ def prescale(
 
 
 def run(p: SOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
+    (:func:`smo.laws.sosmo_step` on the ``(4, B)`` lanes).
 
     Parameters
     ----------
@@ -111,37 +114,17 @@ def run(p: SOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
     inp : ndarray, shape (n, 2, 4, 1)
         ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
     """
-    ityp, sign = sign_mask(S.dtype)
-    dt = S.dtype.type(p.dt)
-    ba, a = p.b_alpha, p.M[2]
-    Mag = np.empty((3,) + ba.shape, dtype=S.dtype)  # [b_alpha sqrt|e|, dt beta, (1-a) beta]
-    Mag[1:] = p.Bbt
-    Mag_bits = Mag.view(ityp)
-    C = np.empty_like(Mag)
-    C_bits = C.view(ityp)
-    sb = np.empty(ba.shape, dtype=ityp)
-    T = np.empty_like(ba)
-    band, bor, sub, mul, add = np.bitwise_and, np.bitwise_or, np.subtract, np.multiply, np.add
-    absolute, sqrt = np.absolute, np.sqrt
-    S_bits = S.view(ityp)
+    step = laws.sosmo_step
+    ba, (bb, bt), a, dt = p.b_alpha, p.Bbt, p.M[2], S.dtype.type(p.dt)
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        band(S_bits[i, 0], sign, out=sb)
-        absolute(s[0], out=T)
-        sqrt(T, out=T)
-        mul(ba, T, out=Mag[0])
-        bor(Mag_bits, sb, out=C_bits)  # C = [c1, dt beta s, (1-a) beta s]
-        sub(s[:2], C[:2], out=n[:2])
-        mul(a, s[2], out=n[2])
-        sub(n[2], C[2], out=n[2])
-        mul(s[1], dt, out=T)
-        add(n[0], T, out=n[0])
-        add(n[:2], inp[i], out=n[:2])
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, bb, bt, a, dt)
 
 
 def force(p: SOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (eq. 32)."""
-    return np.divide(S[:m, 2], p.U, out=out)
+    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (eq. 32,
+    :func:`smo.laws.sosmo_force`)."""
+    return _into(out, laws.sosmo_force(S[:m, 2], p.U))
 
 
 def force_state(p: SOSMOParams, fx0: np.ndarray) -> np.ndarray:

@@ -51,8 +51,9 @@ angles (up to the rounding of a second difference, ~ eps max|phi| / (h^2 |U|)). 
 is kept while that second difference minus :math:`\hat f_k` stays within
 :math:`\pm\beta` (the discrete form of the condition on :math:`\beta`).
 
-One step, in this exact order of floating-point operations (``tests/reference.py``
-mirrors it), with :math:`b_\alpha = \Delta t\,\alpha`, :math:`b_\beta = \Delta t\,\beta`,
+One step, in this exact order of floating-point operations
+(:func:`smo.laws.sosmo_implicit_step`; ``tests/reference.py`` mirrors it), with
+:math:`b_\alpha = \Delta t\,\alpha`, :math:`b_\beta = \Delta t\,\beta`,
 :math:`c = \Delta t\,b_\beta`, :math:`b_\tau = (1-a)\beta`:
 
 .. math::
@@ -74,7 +75,8 @@ import dataclasses
 
 import numpy as np
 
-from . import sosmo
+from . import laws, sosmo
+from .fosmo import _into
 from .gains import SOSMOGains
 from .sosmo import STATES
 
@@ -143,7 +145,8 @@ def prescale(
 
 
 def run(p: SOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``.
+    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
+    (:func:`smo.laws.sosmo_implicit_step` on the ``(4, B)`` lanes).
 
     Parameters
     ----------
@@ -153,44 +156,22 @@ def run(p: SOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
     inp : ndarray, shape (n, 2, 4, 1)
         ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
     """
+    step = laws.sosmo_implicit_step
+    ba, ba2, c, nc, (bb, bt), a = p.b_alpha, p.b_alpha2, p.c, p.neg_c, p.Bbt, p.a
     dt = S.dtype.type(p.dt)
-    ba, ba2, c, neg_c, Bbt, a = p.b_alpha, p.b_alpha2, p.c, p.neg_c, p.Bbt, p.a
-    shape = ba.shape
-    w, v, P, m, d = (np.empty(shape, dtype=S.dtype) for _ in range(5))
-    sg = np.empty(shape, dtype=S.dtype)
-    C = np.empty((2,) + shape, dtype=S.dtype)  # [b_beta s, b_tau s]
-    sub, mul, add, div = np.subtract, np.multiply, np.add, np.divide
-    vmax, vmin, absolute, sqrt, copysign = np.maximum, np.minimum, np.absolute, np.sqrt, np.copysign
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        add(s[1], inp[i, 1], out=w)  # w = x2 + dt f_hat
-        mul(w, dt, out=v)
-        add(s[0], v, out=v)
-        add(v, inp[i, 0], out=v)  # v = (e + dt w) + (-dy)
-        vmax(v, neg_c, out=P)
-        vmin(P, c, out=P)  # P = proj(v) = c s
-        sub(v, P, out=v)  # u = v - P
-        div(P, c, out=sg)
-        absolute(v, out=m)
-        mul(m, 4.0, out=d)
-        add(ba2, d, out=d)
-        sqrt(d, out=d)
-        add(ba, d, out=d)
-        add(m, m, out=m)
-        div(m, d, out=m)  # rho = sqrt|e_{k+1}|
-        mul(m, m, out=m)
-        copysign(m, v, out=n[0])
-        mul(Bbt, sg, out=C)
-        sub(w, C[0], out=n[1])
-        mul(a, s[2], out=n[2])
-        sub(n[2], C[1], out=n[2])
+        n[0], n[1], n[2] = step(
+            s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, ba2, c, nc, bb, bt, a, dt
+        )
 
 
 def force(
     p: SOSMOImplicitParams, S: np.ndarray, m: int, out: np.ndarray | None = None
 ) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (eq. 32)."""
-    return np.divide(S[:m, 2], p.U, out=out)
+    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (eq. 32,
+    :func:`smo.laws.sosmo_force`)."""
+    return _into(out, laws.sosmo_force(S[:m, 2], p.U))
 
 
 def force_state(p: SOSMOImplicitParams, fx0: np.ndarray) -> np.ndarray:

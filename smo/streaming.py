@@ -27,12 +27,11 @@ How the definitions stream
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from models.errors import InputError
 
+from . import laws
 from .metrics import (
     MetricOptions,
     band_of,
@@ -165,11 +164,12 @@ class StreamingMetrics:
         self.band = band_of(opts, self.scale)
         self.mean_fz = np.mean(fz, axis=0)
         fbound, obound = divergence_bounds(opts, omega, fz)
-        self.fbound2 = (fbound**2)[:, None]
-        self.obound = obound[:, None]
-        # screen for the chunk's sum of squared omega errors: sum <= this implies every
-        # |d| < obound despite the rounding of d^2 (see :meth:`update`)
-        self.obound2_screen = self.obound**2 * (1.0 - 8.0 * np.finfo(float).eps)
+        self.fbound, self.obound = fbound[:, None], obound[:, None]
+        # screens for the chunk's sums of squared errors: sum <= this implies every
+        # |e| < bound despite the rounding of the squares (see :meth:`update`)
+        shrink = 1.0 - 8.0 * np.finfo(float).eps
+        self.fbound2_screen = self.fbound**2 * shrink
+        self.obound2_screen = self.obound**2 * shrink
         self.k_window = window_sample(t, opts.window_start)
         self.events = event_samples(t, events, H)
         self.ends = np.append(self.events[1:] - 1, N - 1).astype(np.int64)
@@ -228,25 +228,26 @@ class StreamingMetrics:
         e = self.filter.input_buffer(m)
         d = self._d[:m]
         with np.errstate(all="ignore"):
-            np.subtract(e, self.fx[c0 : c0 + m, :, None], out=e)  # the buffer now holds e
-            np.subtract(omega_hat, self.omega[c0 : c0 + m, :, None], out=d)
+            e[...] = laws.force_error(e, self.fx[c0 : c0 + m, :, None])  # the buffer holds e
+            d[...] = laws.rate_error(omega_hat, self.omega[c0 : c0 + m, :, None])
             dsum = _sumsq(d)
             self.omega_sq += dsum
             ebar = self.filter.run(m)
-            et = np.subtract(e, ebar, out=self._et[:m])
+            et = self._et[:m]
+            et[...] = laws.fast_part(e, ebar)
             cuts = self._cuts[(self._cuts > c0) & (self._cuts < c0 + m)] - c0
             bounds = [0, *cuts.tolist(), m]
             esum = np.zeros(self.diverged.shape)
             for r0, r1 in zip(bounds[:-1], bounds[1:]):
                 esum += self._segment(c0, r0, r1, e, et, ebar)
-            screen = ~(esum <= self.fbound2) | ~(dsum <= self.obound2_screen)
+            screen = ~(esum <= self.fbound2_screen) | ~(dsum <= self.obound2_screen)
             newly = screen & ~self.diverged
             if not newly.any():
                 return np.empty(0, np.int64), np.empty(0, np.int64)
             wi, bi = np.nonzero(newly)
             ee = e[:, wi, bi]
             dd = d[:, wi, bi]
-            cond = ~(ee * ee <= self.fbound2[wi, 0]) | ~(np.abs(dd) <= self.obound[wi, 0])
+            cond = ~laws.within_bounds(ee, dd, self.fbound[wi, 0], self.obound[wi, 0])
             hit = cond.any(axis=0)
             wi, bi, cond = wi[hit], bi[hit], cond[:, hit]
             self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
@@ -282,7 +283,7 @@ class StreamingMetrics:
         else:
             pos = np.flatnonzero(need)
             eb2 = eb2[:, pos]
-        bad = np.abs(eb2) > self.band  # (n, k)
+        bad = laws.out_of_band(eb2, self.band)  # (n, k)
         anyb = bad.any(axis=0)
         end_bad = bad[-1]
         H = self.H
@@ -355,12 +356,9 @@ class StreamingMetrics:
         j0 = np.where(conv, j_c, self.k_window)
         sums = np.where(conv, self.post, self.win)
         with np.errstate(all="ignore"):
-            rmse, chat = np.sqrt(sums / (N - j0))
-            nrmse = 100.0 * rmse / self.scale if self.scale > 0 else np.full(dv.shape, math.nan)
-            nrmse_load = np.where(
-                self.mean_fz[:, None] > 0, 100.0 * rmse / self.mean_fz[:, None], np.nan
+            rmse, chat, nrmse, nrmse_load, rmse_omega = laws.scores(
+                sums[0], sums[1], N - j0, self.omega_sq, N, self.scale, self.mean_fz[:, None]
             )
-            rmse_omega = np.sqrt(self.omega_sq / N)
         nan = np.nan
         full = np.full(dv.shape, 1.0)
         return {

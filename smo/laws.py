@@ -1,0 +1,296 @@
+r"""Every law of :mod:`smo`, once: the observer steps and forces, the per-sample metrics.
+
+Each function here is a plain function of numbers, built only from operations that mean
+the same on NumPy arrays and on numba scalars: ``+ - * /``, comparisons, ``&``,
+:func:`abs`, :func:`numpy.sqrt`, :func:`numpy.copysign`, :func:`numpy.maximum` and the
+helpers :func:`select` (``np.where`` here) and :func:`clip`, whose compiled twins (``a if
+c else b``, one compare and blend per bound) :mod:`smo.kernel` registers with
+``numba.extending.overload``.
+So one source serves both backends of :func:`smo.observe`:
+
+* the NumPy backend (:mod:`smo.fosmo`, :mod:`smo.sosmo`, ... and :mod:`smo.streaming`)
+  calls them on wheel-major ``(4, B)`` arrays (per-sample inputs ``(4, 1)``), or on whole
+  ``(m, 4, B)`` chunks for the laws without a time recursion;
+* the compiled backend (:mod:`smo.kernel`) inlines them, one lane at a time, into its
+  lane loop (numba compiles this very source; :mod:`smo.numba_cache` keys numba's disk
+  cache by a hash of this file, so an edit here recompiles).
+
+The operation order of every formula is part of the contract: the observer histories of
+both backends and of the scalar loops of ``tests/reference.py`` agree bit for bit (no
+``fastmath``, IEEE semantics; ``copysign(a, e)`` with ``a >= 0`` is the IEEE sign bit of
+``e`` on ``a``: ``sign(+0) = +1``, ``sign(-0) = -1``). The derivations, references and
+parameter definitions live in the observer modules (:mod:`smo.fosmo` eq. 10,
+:mod:`smo.sosmo` eqs. 21-22 and 32, :mod:`smo.fosmo_implicit`,
+:mod:`smo.sosmo_implicit`, :mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
+The independent oracles do not call this module: ``tests/reference.py`` (scalar loops)
+and :func:`smo.metrics.evaluate` (whole arrays).
+
+Observer steps
+--------------
+``*_step(e, x2, s3, mdy, dtf, *params) -> (e, x2, s3)`` moves the state of a lane from
+``t_k`` to ``t_{k+1}``: ``e = x1_hat - y`` [rad], ``x2 = omega_hat`` [rad/s], ``s3`` the
+force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
+``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
+parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N].
+
+Per-sample metrics
+------------------
+Per lane and sample ``k`` (:mod:`smo.metrics` defines them; the streaming state is in
+:mod:`smo.kernel` and :mod:`smo.streaming`): :func:`force_error`, :func:`lowpass`
+(the error split's biquad, direct form I), :func:`fast_part`, :func:`rate_error`,
+:func:`add_square`, :func:`within_bounds` (the divergence test) and
+:func:`diverged_at`, :func:`out_of_band`, :func:`last_bad`, :func:`startup` (the
+``t_conv`` streak and its sums), :func:`window_sum`, :func:`recovery` (an event's
+streak); and from the accumulated sums the scores, :func:`scores`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "select",
+    "clip",
+    "fosmo_step",
+    "fosmo_force",
+    "sosmo_step",
+    "sosmo_force",
+    "fosmo_implicit_step",
+    "sosmo_implicit_step",
+    "kalman_step",
+    "kalman_force",
+    "force_error",
+    "rate_error",
+    "add_square",
+    "lowpass",
+    "fast_part",
+    "within_bounds",
+    "diverged_at",
+    "out_of_band",
+    "last_bad",
+    "startup",
+    "window_sum",
+    "recovery",
+    "scores",
+]
+
+NAN = float("nan")
+
+
+def select(c: Any, a: Any, b: Any) -> Any:
+    """``a`` where ``c``, else ``b``: :func:`numpy.where` (compiled: ``a if c else b``)."""
+    return np.where(c, a, b)
+
+
+def clip(v: Any, lo: Any, hi: Any) -> Any:
+    """``min(max(v, lo), hi)``, a NaN ``v`` kept: :func:`numpy.maximum` then
+    :func:`numpy.minimum` (compiled: ``lo if v < lo else v``, then ``hi if p > hi else p``,
+    one compare and blend each; the bounds are finite parameters)."""
+    return np.minimum(np.maximum(v, lo), hi)
+
+
+# -- observer steps ----------------------------------------------------------------------
+
+
+def fosmo_step(e, x2, q, mdy, dtf, a1, a2, a3, k1, k2):  # type: ignore[no-untyped-def]
+    r"""FOSMO, forward Euler (:mod:`smo.fosmo`): with ``s = sign e``
+
+    .. math::
+
+        e' = ((e - a_1 s) + k_1 x_2) - \Delta y, \quad
+        x_2' = ((x_2 - a_2 s) + k_2 q) + \Delta t \hat f, \quad q' = q - a_3 s
+
+    ``a = [dt lambda1, dt lambda2, |dt lambda3|]`` (>= 0), ``k = [dt, dt U sigma]``.
+    """
+    c1 = np.copysign(a1, e)
+    c2 = np.copysign(a2, e)
+    c3 = np.copysign(a3, e)
+    return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * q) + dtf, q - c3
+
+
+def fosmo_force(q, sigma):  # type: ignore[no-untyped-def]
+    """FOSMO force ``x3_hat = sigma q`` [N] (both schemes)."""
+    return q * sigma
+
+
+def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, b_beta, b_tau, a, dt):  # type: ignore[no-untyped-def]
+    r"""SOSMO, forward Euler with the exact low-pass (:mod:`smo.sosmo`): with ``s = sign e``
+
+    .. math::
+
+        e' = ((e - \operatorname{copysign}(b_\alpha \sqrt{|e|}, e)) + x_2 \Delta t)
+            - \Delta y, \quad
+        x_2' = (x_2 - b_\beta s) + \Delta t \hat f, \quad \bar z_2' = a \bar z_2 - b_\tau s
+    """
+    c1 = np.copysign(b_alpha * np.sqrt(abs(e)), e)
+    cb = np.copysign(b_beta, e)
+    ct = np.copysign(b_tau, e)
+    return ((e - c1) + x2 * dt) + mdy, (x2 - cb) + dtf, a * zf - ct
+
+
+def sosmo_force(zf, U):  # type: ignore[no-untyped-def]
+    """SOSMO force ``z2_bar / U`` [N] (eq. 32; both schemes)."""
+    return zf / U
+
+
+def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, a2, a3, k1, k2):  # type: ignore[no-untyped-def]
+    r"""FOSMO with the implicit sign, a projection (:mod:`smo.fosmo_implicit`):
+
+    .. math::
+
+        v = (e + k_1 x_2) - \Delta y, \quad p = \min(\max(v, -a_1), a_1), \quad
+        s = p / a_1, \\
+        e' = v - p, \quad x_2' = ((x_2 - a_2 s) + k_2 q) + \Delta t \hat f, \quad
+        q' = q - a_3 s
+
+    (:func:`clip` keeps a NaN ``v``.)
+    """
+    v = (e + k1 * x2) + mdy
+    p = clip(v, neg_a1, a1)
+    s = p / a1
+    return v - p, ((x2 - a2 * s) + k2 * q) + dtf, q - a3 * s
+
+
+def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, b_beta, b_tau, a, dt):  # type: ignore[no-untyped-def]  # noqa: E501
+    r"""Implicit super-twisting (:mod:`smo.sosmo_implicit`): with ``w = x2 + dt f_hat``,
+    ``v = (e + w dt) - dy``, ``p = min(max(v, -c), c)``, ``u = v - p``:
+
+    .. math::
+
+        s = p / c, \quad \rho = (|u| + |u|) / (b_\alpha + \sqrt{b_\alpha b_\alpha + 4|u|}),
+        \quad e' = \operatorname{copysign}(\rho\rho, u), \quad
+        x_2' = w - b_\beta s, \quad \bar z_2' = a \bar z_2 - b_\tau s
+
+    (on the sliding set ``p = v`` exactly, so ``u = 0`` and ``e' = 0``; off it
+    ``s = +-1`` exactly). Both quotients are computed on every lane: the compiled loop
+    is vectorised (packed ``vdivpd``), where a lane-wise choice of the one quotient it
+    needs saved nothing (measured with ``benchmarks/bench_observe.py``).
+    """
+    w = x2 + dtf
+    v = (e + w * dt) + mdy
+    p = clip(v, neg_c, c)
+    u = v - p
+    s = p / c
+    m = abs(u)
+    rho = (m + m) / (b_alpha + np.sqrt(b_alpha2 + m * 4.0))
+    return np.copysign(rho * rho, u), w - b_beta * s, a * zf - b_tau * s
+
+
+def kalman_step(e, x2, fx, mdy, dtf, l1, l2, l3, k1, k2):  # type: ignore[no-untyped-def]
+    r"""Steady-state Kalman predictor (:mod:`smo.kalman`), ``L = [l1, l2, l3]``,
+    ``k = [dt, dt U]``:
+
+    .. math::
+
+        e' = ((e - l_1 e) + k_1 \hat\omega) - \Delta y, \quad
+        \hat\omega' = ((\hat\omega - l_2 e) + k_2 \hat F) + \Delta t \hat f, \quad
+        \hat F' = \hat F - l_3 e
+    """
+    return ((e - l1 * e) + k1 * x2) + mdy, ((x2 - l2 * e) + k2 * fx) + dtf, fx - l3 * e
+
+
+def kalman_force(fx, unused):  # type: ignore[no-untyped-def]
+    """The Kalman force state itself [N] (``unused``: the common ``force(s3, param)``
+    form)."""
+    return +fx
+
+
+# -- per-sample metrics (smo.metrics has the definitions) --------------------------------
+
+
+def force_error(fx_hat, fx):  # type: ignore[no-untyped-def]
+    """``e = F_hat - F`` [N]."""
+    return fx_hat - fx
+
+
+def rate_error(omega_hat, omega):  # type: ignore[no-untyped-def]
+    """``d = omega_hat - omega`` [rad/s]."""
+    return omega_hat - omega
+
+
+def add_square(s, x):  # type: ignore[no-untyped-def]
+    """``s + x^2``: one sample of a sum of squares."""
+    return s + x * x
+
+
+def lowpass(x0, x1, x2, y1, y2, b0, b1, b2, na1, na2):  # type: ignore[no-untyped-def]
+    r"""One biquad sample, direct form I, ``a0`` divided out and ``na = -a``:
+
+    .. math:: y_0 = (((b_2 x_2 + n_{a2} y_2) + b_1 x_1) + n_{a1} y_1) + b_0 x_0
+
+    ``x1, x2`` the last two inputs, ``y1, y2`` the last two outputs (zero at the start).
+    """
+    return (((b2 * x2 + na2 * y2) + b1 * x1) + na1 * y1) + b0 * x0
+
+
+def fast_part(e, ebar):  # type: ignore[no-untyped-def]
+    """``e_tilde = e - ebar``: the error's fast part [N]."""
+    return e - ebar
+
+
+def within_bounds(e, d, force_bound, omega_bound):  # type: ignore[no-untyped-def]
+    """The divergence test: a sample is sane while ``|e| <= force_bound`` and
+    ``|omega_hat - omega| <= omega_bound`` (False for a NaN)."""
+    return (abs(e) <= force_bound) & (abs(d) <= omega_bound)
+
+
+def diverged_at(k, ok, div):  # type: ignore[no-untyped-def]
+    """The divergence sample after sample ``k``: the first ``k`` that fails
+    :func:`within_bounds` (``div = -1``: none yet)."""
+    return select(ok | (div >= 0.0), div, k)
+
+
+def out_of_band(ebar, band):  # type: ignore[no-untyped-def]
+    """``|ebar| > band`` (a NaN is never out of band: divergence, not a band question)."""
+    return abs(ebar) > band
+
+
+def last_bad(bad, k, lb):  # type: ignore[no-untyped-def]
+    """The last out-of-band sample after sample ``k`` (``lb = -1``: none yet)."""
+    return select(bad, k, lb)
+
+
+def startup(k, lb, bad, conv, se, st, e2, et2, H):  # type: ignore[no-untyped-def]
+    """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``).
+
+    While not converged (``conv < 0``) a streak starts at ``lb + 1``; it holds at
+    ``k = lb + 1 + H`` (then ``k`` is in band: an out-of-band ``k`` is ``lb``), and then
+    ``conv = lb + 1``. The sums ``se``, ``st`` of
+    ``e^2``, ``e_tilde^2`` restart at every out-of-band sample until then and run on to
+    the end after (the sums from ``t_conv``). Returns ``(conv, se, st)``.
+    """
+    pend = conv < 0.0
+    reset = pend & bad
+    se = select(reset, 0.0, se + e2)
+    st = select(reset, 0.0, st + et2)
+    conv = select(pend & (k - lb - 1.0 == H), lb + 1.0, conv)
+    return conv, se, st
+
+
+def window_sum(inside, s, x2):  # type: ignore[no-untyped-def]
+    """A sum of squares over the scoring window of a lane that never converges."""
+    return select(inside, s + x2, s)
+
+
+def recovery(k, lb, k_event, rc, H):  # type: ignore[no-untyped-def]
+    """The current event's recovery after sample ``k`` (``k_event`` its sample, ``rc``
+    its recovery sample, -1: not yet): the streak starts at ``max(lb + 1, k_event)`` and
+    recovers the first time it holds, at ``k = start + H`` (in band, as in
+    :func:`startup`). Times are float samples (exact below 2**53)."""
+    j = np.maximum(lb + 1.0, k_event)
+    return select((rc < 0.0) & (k - j == H), j, rc)
+
+
+def scores(sums_e2, sums_et2, n, omega_sq, N, scale, mean_fz):  # type: ignore[no-untyped-def]
+    """``(rmse_force, fast_rms, nrmse_force, nrmse_load, rmse_omega)`` from the sums of
+    ``e^2`` and ``e_tilde^2`` over the ``n`` scored samples and of the spin-rate error
+    over all ``N`` (:mod:`smo.metrics`): ``rmse = sqrt(sum / n)``,
+    ``nrmse_force = 100 rmse / S`` (NaN for ``S = 0``), ``nrmse_load = 100 rmse /
+    mean Fz`` (NaN unless ``mean Fz > 0``)."""
+    rmse = np.sqrt(sums_e2 / n)
+    fast = np.sqrt(sums_et2 / n)
+    nrmse = select(scale > 0.0, 100.0 * rmse / scale, NAN)
+    nrmse_load = select(mean_fz > 0.0, 100.0 * rmse / mean_fz, NAN)
+    return rmse, fast, nrmse, nrmse_load, np.sqrt(omega_sq / N)

@@ -583,15 +583,14 @@ def _run_numpy(
             m = min(C, N - c0)
             n_steps = m if c0 + m < N else m - 1
             core.run(p, S, u[c0 : c0 + n_steps])
-            fxh = acc.force_buffer(m)
-            core.force(p, S, m, out=fxh)
+            fxh = core.force(p, S, m)
             if rec_idx.size:
                 hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
                 hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
                 hist[2, c0 : c0 + m] = (
                     S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
                 )
-            newly = acc.update(c0, S[:m, 1])
+            newly = acc.update(c0, fxh, S[:m, 1])
             if newly[0].size:
                 p.freeze(newly)
                 S[n_steps][:, newly[0], newly[1]] = 0.0

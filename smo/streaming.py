@@ -177,8 +177,6 @@ class StreamingMetrics:
         self._cuts = np.unique(np.append(self.events, self.k_window))
         shape = (4, B)
         self.filter = SOSFilter(lowpass_sos(opts.fc, dt), shape, chunk)
-        self._d = np.empty((chunk,) + shape)
-        self._et = np.empty((chunk,) + shape)
         self.lb = np.full(shape, -1, dtype=np.int64)  # last out-of-band sample
         self.conv = np.full(shape, -1, dtype=np.int64)  # j_c, -1: not (yet) converged
         self.rec = np.full((self.events.size,) + shape, -1, dtype=np.int64)  # recovery j
@@ -190,22 +188,17 @@ class StreamingMetrics:
         self.diverged = np.zeros(shape, dtype=bool)
         self.div_idx = np.full(shape, -1, dtype=np.int64)
 
-    def force_buffer(self, m: int) -> np.ndarray:
-        """``(m, 4, B)`` array to write the chunk's force estimate into before
-        :meth:`update` (read it before :meth:`update`: it then holds the error)."""
-        return self.filter.input_buffer(m)
-
-    def update(self, c0: int, omega_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def update(
+        self, c0: int, fx_hat: np.ndarray, omega_hat: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Consume samples ``c0 .. c0 + m - 1``.
-
-        The force estimate of those samples must already be in :meth:`force_buffer`.
 
         Parameters
         ----------
         c0 : int
             Global index of the chunk's first sample.
-        omega_hat : ndarray, shape (m, 4, B)
-            Spin-rate estimate at those samples; ``m <= chunk``.
+        fx_hat, omega_hat : ndarray, shape (m, 4, B)
+            Force [N] and spin-rate [rad/s] estimates at those samples; ``m <= chunk``.
 
         Returns
         -------
@@ -226,15 +219,13 @@ class StreamingMetrics:
         """
         m = omega_hat.shape[0]
         e = self.filter.input_buffer(m)
-        d = self._d[:m]
         with np.errstate(all="ignore"):
-            e[...] = laws.force_error(e, self.fx[c0 : c0 + m, :, None])  # the buffer holds e
-            d[...] = laws.rate_error(omega_hat, self.omega[c0 : c0 + m, :, None])
+            e[...] = laws.force_error(fx_hat, self.fx[c0 : c0 + m, :, None])
+            d = laws.rate_error(omega_hat, self.omega[c0 : c0 + m, :, None])
             dsum = _sumsq(d)
             self.omega_sq += dsum
             ebar = self.filter.run(m)
-            et = self._et[:m]
-            et[...] = laws.fast_part(e, ebar)
+            et = laws.fast_part(e, ebar)
             cuts = self._cuts[(self._cuts > c0) & (self._cuts < c0 + m)] - c0
             bounds = [0, *cuts.tolist(), m]
             esum = np.zeros(self.diverged.shape)

@@ -240,8 +240,7 @@ def test_streaming_on_constructed_errors(chunk):
     W = np.broadcast_to(tr.omega[:, :, None], F.shape)
     for c0 in range(0, n, chunk):
         m = min(chunk, n - c0)
-        acc.force_buffer(m)[:] = F[c0 : c0 + m]
-        acc.update(c0, W[c0 : c0 + m])
+        acc.update(c0, F[c0 : c0 + m], W[c0 : c0 + m])
     out = acc.finalize()
     want = evaluate(tr, fx_hat, np.broadcast_to(tr.omega[:, None, :], fx_hat.shape))
     for k, v in out.items():
@@ -276,8 +275,7 @@ def test_streaming_random_errors_events_holds_and_chunks(seed):
     c0 = 0
     while c0 < n:
         m = int(min(rng.integers(1, H + 2), n - c0))
-        acc.force_buffer(m)[:] = F[c0 : c0 + m]
-        acc.update(c0, W[c0 : c0 + m])
+        acc.update(c0, F[c0 : c0 + m], W[c0 : c0 + m])
         c0 += m
     out = acc.finalize()
     want = evaluate(tr, F.transpose(0, 2, 1), W.transpose(0, 2, 1), options=opts)

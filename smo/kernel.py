@@ -24,8 +24,9 @@ and ``force(p, w, b, s2)`` (:class:`Core`), picked at compile time by the type o
 packed parameters (a namedtuple per parameter dataclass, :data:`CORES`), so the driver is
 compiled, and cached on disk, once per core, the first time that core runs. To add a
 core: its laws in :mod:`smo.laws`, its binding here and one :func:`register` line.
-``smo.laws.select``'s compiled twin (``a if c else b``) is registered here with
-``numba.extending.overload``.
+Every law gets its compiled twin here with ``numba.extending.overload``: the law itself,
+inlined where it is called (in the driver and inside other laws), and for the helpers
+:func:`smo.laws.select` and :func:`smo.laws.clip` the scalar forms ``a if c else b``.
 
 Disk cache: numba tracks this file only, so :mod:`smo.numba_cache` keys the driver's
 cache entries by a hash of :mod:`smo.laws` too, and locks their loads and saves across
@@ -63,6 +64,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import dataclasses
+import functools
 import itertools
 import os
 from typing import Any
@@ -138,33 +140,20 @@ def _ov_clip(v, lo, hi):
     return None
 
 
-def _inline(f: Any) -> Any:
-    """A law of :mod:`smo.laws`, compiled to be inlined into the driver."""
-    return njit(inline="always")(f)
+def _twin(law: Any) -> None:
+    """Compile ``law`` of :mod:`smo.laws` as itself, inlined where it is called (in the
+    driver and inside other laws)."""
+
+    @functools.wraps(law)  # the same signature as the law (numba checks it)
+    def typer(*args: Any, **kw: Any) -> Any:
+        return law
+
+    overload(law, inline="always")(typer)
 
 
-# the laws, compiled for inlining (numba compiles smo/laws.py itself)
-_fosmo_law = _inline(laws.fosmo_step)
-_sosmo_law = _inline(laws.sosmo_step)
-_fosmo_implicit_law = _inline(laws.fosmo_implicit_step)
-_sosmo_implicit_law = _inline(laws.sosmo_implicit_step)
-_kalman_law = _inline(laws.kalman_step)
-_fosmo_force_law = _inline(laws.fosmo_force)
-_sosmo_force_law = _inline(laws.sosmo_force)
-_kalman_force_law = _inline(laws.kalman_force)
-_rate_error = _inline(laws.rate_error)
-_force_error = _inline(laws.force_error)
-_within_bounds = _inline(laws.within_bounds)
-_diverged_at = _inline(laws.diverged_at)
-_add_square = _inline(laws.add_square)
-_lowpass = _inline(laws.lowpass)
-_fast_part = _inline(laws.fast_part)
-_out_of_band = _inline(laws.out_of_band)
-_last_bad = _inline(laws.last_bad)
-_startup = _inline(laws.startup)
-_window_sum = _inline(laws.window_sum)
-_recovery = _inline(laws.recovery)
-_select = laws.select  # its compiled twin: _ov_select
+for _name in laws.__all__:
+    if _name not in ("select", "clip"):
+        _twin(getattr(laws, _name))
 
 # -- observer cores: which parameter of lane (w, b) goes to which argument of the law ----
 
@@ -172,33 +161,33 @@ _select = laws.select  # its compiled twin: _ov_select
 @njit(inline="always")
 def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
     A, K = p.A, p.K
-    return _fosmo_law(
+    return laws.fosmo_step(
         e, x2, q, mdy, dtf, A[0, w, b], A[1, w, b], A[2, w, b], K[0, w, b], K[1, w, b]
     )
 
 
 @njit(inline="always")
 def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
-    return _fosmo_force_law(q, p.sigma[w, b])
+    return laws.fosmo_force(q, p.sigma[w, b])
 
 
 @njit(inline="always")
 def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
     Bbt = p.Bbt
-    return _sosmo_law(
+    return laws.sosmo_step(
         e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt[0, w, b], Bbt[1, w, b], p.M[2, w, b], p.dt
     )
 
 
 @njit(inline="always")
 def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
-    return _sosmo_force_law(zf, p.U[w, b])
+    return laws.sosmo_force(zf, p.U[w, b])
 
 
 @njit(inline="always")
 def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
     A, K = p.A, p.K
-    return _fosmo_implicit_law(
+    return laws.fosmo_implicit_step(
         e, x2, q, mdy, dtf, A[0, w, b], p.neg_a1[w, b], A[1, w, b], A[2, w, b], K[0, w, b],
         K[1, w, b],
     )  # fmt: skip
@@ -207,7 +196,7 @@ def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - com
 @njit(inline="always")
 def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
     Bbt = p.Bbt
-    return _sosmo_implicit_law(
+    return laws.sosmo_implicit_step(
         e, x2, zf, mdy, dtf, p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b],
         Bbt[0, w, b], Bbt[1, w, b], p.a[w, b], p.dt,
     )  # fmt: skip
@@ -216,14 +205,14 @@ def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - co
 @njit(inline="always")
 def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
     L, Kc = p.L, p.Kc
-    return _kalman_law(
+    return laws.kalman_step(
         e, x2, fx, mdy, dtf, L[0, w, b], L[1, w, b], L[2, w, b], Kc[0, w, b], Kc[1, w, b]
     )
 
 
 @njit(inline="always")
 def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
-    return _kalman_force_law(fx, p.U[w, b])
+    return laws.kalman_force(fx, p.U[w, b])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -442,7 +431,7 @@ def _block(
             j = rj[i]
             hist[0, k, rr[i], w] = _force(p, w, b0 + j, Z[_X3 * NB + j])
             hist[1, k, rr[i], w] = Z[_X2 * NB + j]
-            hist[2, k, rr[i], w] = Z[_E * NB + j] + y[k, w]
+            hist[2, k, rr[i], w] = laws.angle(Z[_E * NB + j], y[k, w])
         for j in range(n):
             b = b0 + j
             e = Z[_E * NB + j]
@@ -450,40 +439,38 @@ def _block(
             x3 = Z[_X3 * NB + j]
             lb = Z[_LB * NB + j]
             # metrics of sample k
-            ef = _force_error(_force(p, w, b, x3), fx)
-            d = _rate_error(x2, om)
-            div = _diverged_at(kf, _within_bounds(ef, d, fb, ob), Z[_DIV * NB + j])
-            eb = _lowpass(
+            ef = laws.force_error(_force(p, w, b, x3), fx)
+            d = laws.rate_error(x2, om)
+            div = laws.diverged_at(kf, laws.within_bounds(ef, d, fb, ob), Z[_DIV * NB + j])
+            eb = laws.lowpass(
                 ef, Z[_EX1 * NB + j], Z[_EX2 * NB + j], Z[_EY1 * NB + j], Z[_EY2 * NB + j],
                 c0, c1, c2, na1, na2,
             )  # fmt: skip
-            et = _fast_part(ef, eb)
-            e2 = ef * ef
-            et2 = et * et
-            bad = _out_of_band(eb, band)
-            lb = _last_bad(bad, kf, lb)
-            conv, se, st = _startup(
-                kf, lb, bad, Z[_CONV * NB + j], Z[_SE * NB + j], Z[_ST * NB + j], e2, et2, Hf
+            et = laws.fast_part(ef, eb)
+            bad = laws.out_of_band(eb, band)
+            lb = laws.last_bad(bad, kf, lb)
+            conv, se, st = laws.startup(
+                kf, lb, bad, Z[_CONV * NB + j], Z[_SE * NB + j], Z[_ST * NB + j], ef, et, Hf
             )
             # observer step; a diverged lane is held at zero
             e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
             alive = div < 0.0
-            Z[_E * NB + j] = _select(alive, e, 0.0)
-            Z[_X2 * NB + j] = _select(alive, x2, 0.0)
-            Z[_X3 * NB + j] = _select(alive, x3, 0.0)
+            Z[_E * NB + j] = laws.select(alive, e, 0.0)
+            Z[_X2 * NB + j] = laws.select(alive, x2, 0.0)
+            Z[_X3 * NB + j] = laws.select(alive, x3, 0.0)
             Z[_EX2 * NB + j] = Z[_EX1 * NB + j]
             Z[_EX1 * NB + j] = ef
             Z[_EY2 * NB + j] = Z[_EY1 * NB + j]
             Z[_EY1 * NB + j] = eb
-            Z[_OSQ * NB + j] = _add_square(Z[_OSQ * NB + j], d)
+            Z[_OSQ * NB + j] = laws.add_square(Z[_OSQ * NB + j], d)
             Z[_SE * NB + j] = se
             Z[_ST * NB + j] = st
-            Z[_WE * NB + j] = _window_sum(win, Z[_WE * NB + j], e2)
-            Z[_WT * NB + j] = _window_sum(win, Z[_WT * NB + j], et2)
+            Z[_WE * NB + j] = laws.window_sum(win, Z[_WE * NB + j], ef)
+            Z[_WT * NB + j] = laws.window_sum(win, Z[_WT * NB + j], et)
             Z[_LB * NB + j] = lb
             Z[_CONV * NB + j] = conv
             Z[_DIV * NB + j] = div
-            Z[_RC * NB + j] = _recovery(kf, lb, kif, Z[_RC * NB + j], Hf)
+            Z[_RC * NB + j] = laws.recovery(kf, lb, kif, Z[_RC * NB + j], Hf)
     if ie >= 0:
         for j in range(n):
             recov[ie, w, b0 + j] = np.int64(Z[_RC * NB + j])

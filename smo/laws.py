@@ -31,7 +31,8 @@ Observer steps
 ``t_k`` to ``t_{k+1}``: ``e = x1_hat - y`` [rad], ``x2 = omega_hat`` [rad/s], ``s3`` the
 force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
 ``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
-parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N].
+parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N];
+:func:`angle` gives ``x1_hat``.
 
 Per-sample metrics
 ------------------
@@ -53,6 +54,7 @@ import numpy as np
 __all__ = [
     "select",
     "clip",
+    "angle",
     "fosmo_step",
     "fosmo_force",
     "sosmo_step",
@@ -108,6 +110,11 @@ def fosmo_step(e, x2, q, mdy, dtf, a1, a2, a3, k1, k2):  # type: ignore[no-untyp
     c2 = np.copysign(a2, e)
     c3 = np.copysign(a3, e)
     return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * q) + dtf, q - c3
+
+
+def angle(e, y):  # type: ignore[no-untyped-def]
+    """The angle estimate ``x1_hat = e + y`` [rad] from the output error (every observer)."""
+    return e + y
 
 
 def fosmo_force(q, sigma):  # type: ignore[no-untyped-def]
@@ -252,26 +259,26 @@ def last_bad(bad, k, lb):  # type: ignore[no-untyped-def]
     return select(bad, k, lb)
 
 
-def startup(k, lb, bad, conv, se, st, e2, et2, H):  # type: ignore[no-untyped-def]
+def startup(k, lb, bad, conv, se, st, e, et, H):  # type: ignore[no-untyped-def]
     """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``).
 
     While not converged (``conv < 0``) a streak starts at ``lb + 1``; it holds at
     ``k = lb + 1 + H`` (then ``k`` is in band: an out-of-band ``k`` is ``lb``), and then
-    ``conv = lb + 1``. The sums ``se``, ``st`` of
-    ``e^2``, ``e_tilde^2`` restart at every out-of-band sample until then and run on to
-    the end after (the sums from ``t_conv``). Returns ``(conv, se, st)``.
+    ``conv = lb + 1``. The sums ``se``, ``st`` of ``e^2``, ``e_tilde^2`` restart at every
+    out-of-band sample until then and run on to the end after (the sums from ``t_conv``).
+    Returns ``(conv, se, st)``.
     """
     pend = conv < 0.0
     reset = pend & bad
-    se = select(reset, 0.0, se + e2)
-    st = select(reset, 0.0, st + et2)
+    se = select(reset, 0.0, add_square(se, e))
+    st = select(reset, 0.0, add_square(st, et))
     conv = select(pend & (k - lb - 1.0 == H), lb + 1.0, conv)
     return conv, se, st
 
 
-def window_sum(inside, s, x2):  # type: ignore[no-untyped-def]
-    """A sum of squares over the scoring window of a lane that never converges."""
-    return select(inside, s + x2, s)
+def window_sum(inside, s, x):  # type: ignore[no-untyped-def]
+    """A sum of squares of ``x`` over the scoring window of a lane that never converges."""
+    return select(inside, add_square(s, x), s)
 
 
 def recovery(k, lb, k_event, rc, H):  # type: ignore[no-untyped-def]

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import logging
 import os
 import types
 from collections.abc import Sequence
@@ -40,12 +39,10 @@ from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_number
 
-from . import fosmo, fosmo_implicit, kalman, sosmo, sosmo_implicit
+from . import fosmo, fosmo_implicit, kalman, laws, sosmo, sosmo_implicit
 from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
 from .metrics import MetricOptions, event_times, hold_samples, lowpass_sos, sample_step
 from .streaming import StreamingMetrics, chunk_size
-
-log = logging.getLogger(__name__)
 
 __all__ = [
     "observe",
@@ -75,17 +72,6 @@ BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
 #: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the
 #: same choices as the argument; lets a whole ``smo-tune`` run be A/B-timed per backend)
 BACKEND_ENV = "SMO_TUNE_BACKEND"
-#: ``backend="auto"`` with a kernel neither compiled in this process nor in numba's on-disk
-#: cache: NumPy runs until the NumPy work done for that (observer, scheme) in this process
-#: reaches this many lane-step equivalents, ``N (4 B + NUMPY_SAMPLE_COST)`` per call, then
-#: the kernel compiles (~3 s cold per observer, once per machine). 5e7 is ~1 s of NumPy
-#: (~20 ns per lane-step and ~5 us per sample on the 2-core reference machine): one
-#: ``smo-tune observe`` or the paper study never compiles, a tuning run does after its
-#: first batches (README, "Backends", for the measurements).
-AUTO_COMPILE_AFTER: float = 5e7
-#: per-sample overhead of the NumPy path in lane-step equivalents (~5 us / 20 ns)
-NUMPY_SAMPLE_COST: float = 256.0
-_NUMPY_WORK: dict[tuple[str, str], float] = {}
 #: (observer, scheme) pairs the compiled kernel (:mod:`smo.kernel`) has a step for; the
 #: others run on NumPy under ``backend="auto"``
 COMPILED: frozenset[tuple[str, str]] = frozenset(_CORES)
@@ -425,12 +411,11 @@ def observe(
     backend : {"auto", "numba", "numpy"}
         ``"numpy"``: the readable reference (:mod:`smo.fosmo`, :mod:`smo.sosmo`,
         :mod:`smo.metrics`, ...); ``"numba"``: the compiled kernel (:mod:`smo.kernel`),
-        same numbers up to rounding (compiles on first use, ~3 s per observer and scheme,
-        then cached on disk); ``"auto"`` (default): ``$SMO_TUNE_BACKEND`` if set
-        (``numpy``, ``numba`` or ``auto``), else numba when it imports and its kernel is
-        compiled or cached, else NumPy until the process has done enough NumPy work for
-        that observer to pay for compiling (:data:`AUTO_COMPILE_AFTER`), then numba.
-        The one that ran is ``Result.options["backend"]``.
+        the same laws (:mod:`smo.laws`) and numbers (histories bit for bit; compiles on
+        first use, ~3 s per observer and scheme, then cached on disk; :mod:`smo.warmup`
+        compiles in the background); ``"auto"`` (default): ``$SMO_TUNE_BACKEND`` if set
+        (``numpy``, ``numba`` or ``auto``), else numba whenever it imports, whatever ran
+        before in the process. The one that ran is ``Result.options["backend"]``.
     threads : int, optional
         Threads of the compiled path (default: one per core, ``NUMBA_NUM_THREADS``);
         ignored by NumPy.
@@ -478,7 +463,7 @@ def observe(
         raise InputError(f"init must be a name or an InitialState, got {type(init).__name__}")
     opts = MetricOptions.coerce(metrics)
     rec = _check_record(record, B)
-    which = _pick_backend(backend, threads, (gains.kind, scheme))
+    which = _pick_backend(backend, threads, (gains.kind, scheme))  # before the work
 
     meas = traj
     if encoder is not None:
@@ -499,8 +484,6 @@ def observe(
 
     core = _CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
-    if which == "auto-numba":
-        which = _auto_backend(p, (gains.kind, scheme), B, N)
     H = hold_samples(opts, dt)
     # start state [e, x2, force state]; inputs [-dy, dt f_hat]
     x0 = np.empty((3, 4, B))
@@ -587,8 +570,8 @@ def _run_numpy(
             if rec_idx.size:
                 hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
                 hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
-                hist[2, c0 : c0 + m] = (
-                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1) + y[c0 : c0 + m, None, :]
+                hist[2, c0 : c0 + m] = laws.angle(
+                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1), y[c0 : c0 + m, None, :]
                 )
             newly = acc.update(c0, fxh, S[:m, 1])
             if newly[0].size:
@@ -652,26 +635,7 @@ def _pick_backend(backend: str, threads: int | None, case: tuple[str, str]) -> s
         return "numpy"
     if backend == "numba" and not ok:
         raise InputError(f"backend 'numba' unavailable: {why}; use backend='numpy'")
-    if not ok:
-        return "numpy"
-    return "numba" if backend == "numba" else "auto-numba"
-
-
-def _auto_backend(p: Any, case: tuple[str, str], B: int, N: int) -> str:
-    """``backend="auto"`` with the kernel available: numba if its driver for ``case`` is
-    ready (:func:`smo.kernel.ready`: compiled in this process or cached on disk), else
-    NumPy until this process's NumPy work for ``case`` reaches :data:`AUTO_COMPILE_AFTER`
-    (this call included), then numba (it compiles)."""
-    from . import kernel
-
-    if kernel.ready(p):
-        return "numba"
-    work = _NUMPY_WORK.get(case, 0.0) + N * (4.0 * B + NUMPY_SAMPLE_COST)
-    _NUMPY_WORK[case] = work
-    if work >= AUTO_COMPILE_AFTER:
-        log.debug("observe: compiling the %s/%s kernel (NumPy work %.2g)", *case, work)
-        return "numba"
-    return "numpy"
+    return "numba" if ok else "numpy"
 
 
 def _env_backend() -> str:

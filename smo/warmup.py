@@ -6,8 +6,8 @@ child process (``python -m smo.warmup``), which runs a tiny ``observe(...,
 backend="numba")`` per core of :data:`smo.observe.COMPILED` on a synthetic trajectory,
 through the same :func:`smo.kernel.run` as real calls (so the cached signature is theirs,
 :func:`smo.kernel.signature`). The caller goes on (a study draws its figures on the other
-core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` then finds
-every core ready (:func:`smo.kernel.ready`) and never compiles inline.
+core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` (the
+kernel whenever numba imports) then loads every core and never compiles inline.
 
 Nothing here may break the caller: numba missing, ``$SMO_TUNE_BACKEND=numpy`` or every core
 cached already means no child (:func:`start` returns None); a child that fails or overruns

@@ -259,25 +259,29 @@ def test_auto_picks_a_ready_kernel(traj, monkeypatch):
     assert res.options["backend"] == "numpy" and res.options["threads"] is None
 
 
-def test_auto_runs_numpy_until_compiling_pays(traj, monkeypatch):
-    """A kernel neither compiled nor cached: NumPy until the NumPy work of this process for
-    that (observer, scheme), this call included, reaches AUTO_COMPILE_AFTER; per case."""
+def test_auto_is_numba_whatever_ran_before(traj, monkeypatch):
+    """backend="auto" is the kernel whenever numba imports: after NumPy runs of the same
+    core, for every core, without asking whether its driver is compiled or cached."""
     from smo import kernel
 
     monkeypatch.delenv("SMO_TUNE_BACKEND", raising=False)
-    monkeypatch.setattr(kernel, "ready", lambda p: False)
-    monkeypatch.setattr(OBSERVE, "_NUMPY_WORK", {})
-    B = 3
-    work = traj.n * (4 * B + OBSERVE.NUMPY_SAMPLE_COST)  # one call's NumPy work
-    monkeypatch.setattr(OBSERVE, "AUTO_COMPILE_AFTER", 2.5 * work)
-    g = random_sosmo(np.random.default_rng(1), B)
-    ran = [smo.observe(traj, g).options["backend"] for _ in range(4)]
-    assert ran == ["numpy", "numpy", "numba", "numba"]
-    assert smo.observe(traj, g, scheme="implicit").options["backend"] == "numpy"  # own count
-    monkeypatch.setattr(OBSERVE, "AUTO_COMPILE_AFTER", 0.5 * work)  # one call pays alone
-    assert smo.observe(traj, random_kalman(np.random.default_rng(1), B)).options["backend"] == (
-        "numba"
-    )
+    monkeypatch.setattr(kernel, "ready", lambda p: pytest.fail("auto asked kernel.ready"))
+    rng = np.random.default_rng(1)
+    for kind, scheme in CASES:
+        g = random_gains(kind, scheme, rng, 3, traj)
+        assert smo.observe(traj, g, scheme=scheme, backend="numpy").options["backend"] == "numpy"
+        assert smo.observe(traj, g, scheme=scheme).options["backend"] == "numba"
+    for gone in ("AUTO_COMPILE_AFTER", "_NUMPY_WORK", "NUMPY_SAMPLE_COST"):
+        assert not hasattr(OBSERVE, gone), gone
+
+
+def test_auto_is_numpy_without_numba(traj, monkeypatch):
+    monkeypatch.delenv("SMO_TUNE_BACKEND", raising=False)
+    monkeypatch.setattr(OBSERVE, "_numba_available", lambda: (False, "no numba here"))
+    g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
+    assert smo.observe(traj, g).options["backend"] == "numpy"
+    with pytest.raises(InputError, match="backend 'numba' unavailable: no numba here"):
+        smo.observe(traj, g, backend="numba")
 
 
 def test_backend_from_environment(traj, monkeypatch):

@@ -33,7 +33,6 @@ from smo.warmup import PRESETS
 
 O = importlib.import_module("smo.observe")  # (smo.observe is also the function)
 mode = sys.argv[1]
-O.AUTO_COMPILE_AFTER = float("inf")  # auto: numba only if ready, never compile
 traj = synthetic("sine", duration=1.5, dt=1e-3, fx=400.0, radius=0.31, inertia=1.1)
 cases = sorted(O.COMPILED, reverse=True)
 out = {}

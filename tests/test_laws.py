@@ -1,0 +1,180 @@
+"""smo.laws: one source for both backends.
+
+* Each law gives the same bits on NumPy arrays (the NumPy backend's ``(4, B)`` lanes) as
+  compiled by numba on one lane at a time (the kernel's inlined form), signed zeros and
+  NaNs included; the helpers ``select`` and ``clip`` equal their compiled twins.
+* Structure: the observer modules' ``run``/``force``, the kernel's lane bindings and its
+  lane loop do no arithmetic of their own (they only call laws), and no smo module but
+  the laws applies a sign, a square root or a clamp to a state.
+"""
+
+import ast
+import inspect
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smo import laws
+
+ROOT = Path(__file__).resolve().parents[1]
+SMO = ROOT / "smo"
+
+
+def _args(f, rng, n=257):
+    """Random float arguments for law ``f`` (n lanes): mixed magnitudes, exact zeros of
+    both signs and a NaN in the first (state) argument; bools for flags."""
+    names = list(inspect.signature(f).parameters)
+    out = []
+    for i, name in enumerate(names):
+        if name in ("ok", "bad", "inside") or (f is laws.select and name == "c"):
+            out.append(rng.random(n) < 0.5)
+            continue
+        x = rng.normal(0, 1, n) * 10.0 ** rng.integers(-6, 3, n)
+        if name in ("k", "lb", "conv", "div", "rc", "k_event", "H"):
+            x = np.floor(rng.uniform(-1, 40, n))
+        elif i == 0:
+            x[:6] = [0.0, -0.0, np.nan, 1e-300, -1e-300, 0.0]
+        elif name in ("a1", "a2", "a3", "b_alpha", "b_beta", "b_tau", "c", "b_alpha2", "a"):
+            x = np.abs(x)
+            x[0] = 0.0 if name not in ("a1", "c") else x[0]
+        elif name in ("neg_a1", "neg_c"):
+            x = -np.abs(x)
+        out.append(x)
+    if "neg_a1" in names:  # the projection interval of the implicit FOSMO: [-a1, a1]
+        out[names.index("neg_a1")] = -out[names.index("a1")]
+    if "neg_c" in names:
+        out[names.index("neg_c")] = -out[names.index("c")]
+        out[names.index("b_alpha2")] = out[names.index("b_alpha")] ** 2
+    return out
+
+
+def _bits(x):
+    x = np.asarray(x)
+    return x.view(np.int64) if x.dtype == np.float64 else x
+
+
+@pytest.mark.parametrize("name", [n for n in laws.__all__ if n not in ("scores",)])
+def test_each_law_is_the_same_on_arrays_and_compiled_per_lane(name):
+    numba = pytest.importorskip("numba")
+    from smo import kernel  # noqa: F401 - registers the compiled twins of select and clip
+
+    f = getattr(laws, name)
+    rng = np.random.default_rng(sum(map(ord, name)))
+    args = _args(f, rng)
+    with np.errstate(all="ignore"):
+        want = f(*args)
+    one = numba.njit(error_model="numpy")(f)
+    got = [one(*(a[i].item() for a in args)) for i in range(args[0].size)]
+    want = want if isinstance(want, tuple) else (want,)
+    got_cols = list(zip(*got)) if isinstance(got[0], tuple) else [got]
+    assert len(got_cols) == len(want)
+    for g, w in zip(got_cols, want):
+        np.testing.assert_array_equal(_bits(np.array(g, dtype=np.asarray(w).dtype)), _bits(w))
+
+
+def test_the_scores():
+    with np.errstate(all="ignore"):
+        r = laws.scores(
+            np.array([4.0, 0.0]), np.array([1.0, 0.0]), 4, np.array([9.0, 0.0]), 9, 2.0, 0.0
+        )
+    np.testing.assert_array_equal(r[0], [1.0, 0.0])
+    np.testing.assert_array_equal(r[1], [0.5, 0.0])
+    np.testing.assert_array_equal(r[2], [50.0, 0.0])
+    assert np.isnan(r[3]).all()  # no mean load
+    np.testing.assert_array_equal(r[4], [1.0, 0.0])
+    with np.errstate(all="ignore"):
+        assert np.isnan(laws.scores(1.0, 1.0, 1, 1.0, 1, 0.0, 1.0)[2])  # no force scale
+
+
+def test_select_and_clip_twins_on_the_edges():
+    numba = pytest.importorskip("numba")
+    from smo import kernel  # noqa: F401
+
+    sel = numba.njit(lambda c, a, b: laws.select(c, a, b))
+    clip = numba.njit(lambda v, lo, hi: laws.clip(v, lo, hi))
+    vals = [np.nan, -np.inf, -2.0, -1.0, -0.0, 0.0, 0.5, 1.0, 3.0, np.inf]
+    for v in vals:
+        want = laws.clip(np.array(v), -1.0, 1.0)
+        assert _bits(np.float64(clip(v, -1.0, 1.0))) == _bits(want), v
+        for c in (True, False):
+            assert _bits(np.float64(sel(c, v, 7.0))) == _bits(laws.select(c, v, 7.0)), (c, v)
+
+
+def _functions(path, names):
+    tree = ast.parse(path.read_text())
+    return {n.name: n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name in names}
+
+
+#: integer lane and sample counters of the kernel (``b = b0 + j``)
+INDEX = {"b0", "j", "k", "i", "w"}
+
+
+def _arithmetic(node):
+    """BinOps outside subscripts (index arithmetic is bookkeeping, not a law)."""
+    found = []
+
+    def visit(n, in_index):
+        if isinstance(n, ast.Subscript):
+            visit(n.value, in_index)
+            visit(n.slice, True)
+            return
+        if isinstance(n, ast.BinOp) and not in_index:
+            if not all(isinstance(x, ast.Name) and x.id in INDEX for x in (n.left, n.right)):
+                found.append(ast.unparse(n))
+        for child in ast.iter_child_nodes(n):
+            visit(child, in_index)
+
+    for stmt in getattr(node, "body", [node]):
+        visit(stmt, False)
+    return found
+
+
+def test_the_backends_only_call_laws():
+    for mod in ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman"):
+        for name, fn in _functions(SMO / f"{mod}.py", {"run", "force"}).items():
+            assert not _arithmetic(fn), (mod, name, _arithmetic(fn))
+    bindings = {
+        f"_{k}_{w}"
+        for k in ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman")
+        for w in ("step", "force")
+    }
+    fns = _functions(SMO / "kernel.py", bindings | {"_block"})
+    assert bindings & set(fns) == {b for b in bindings if b in fns} and len(fns) >= 9
+    for name, fn in fns.items():
+        body = fn
+        if name == "_block":  # the lane loop: the innermost loop that steps the observer
+            loops = [
+                n for n in ast.walk(fn) if isinstance(n, ast.For) and "_step(" in ast.unparse(n)
+            ]
+            body = loops[-1]
+        assert not _arithmetic(body), (name, _arithmetic(body))
+
+
+def test_no_other_module_applies_a_sign_root_or_clamp():
+    # the oracle (metrics.evaluate), gain set-up, plotting
+    allowed = {"laws.py", "conditions.py", "metrics.py", "riccati.py", "plots.py"}
+    for path in sorted(SMO.glob("*.py")):
+        if path.name in allowed:
+            continue
+        calls = [
+            ast.unparse(n.func)
+            for n in ast.walk(ast.parse(path.read_text()))
+            if isinstance(n, ast.Call) and isinstance(n.func, (ast.Attribute, ast.Name))
+        ]
+        bad = [c for c in calls if c.split(".")[-1] in ("copysign", "sqrt", "clip", "bitwise_or")]
+        assert not bad, (path.name, bad)
+
+
+def test_the_structural_checks_can_fail(tmp_path):
+    src = textwrap.dedent(
+        """
+        def run(p, S, inp):
+            for i in range(inp.shape[0]):
+                S[i + 1, 0] = S[i, 0] - p.A[0] * inp[i, 0]
+        """
+    )
+    fn = ast.parse(src).body[0]
+    assert _arithmetic(fn)[0] == "S[i, 0] - p.A[0] * inp[i, 0]"
+    assert not _arithmetic(ast.parse("S[i + 1] = step(S[i], p.A[0])").body[0])

@@ -55,7 +55,7 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_number, check_positive
 
 from .gains import FOSMOGains, SOSMOGains
-from .observe import INITS, InitialState, ls_slope
+from .initial import INITS, InitialState, ls_slope
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd

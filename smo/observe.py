@@ -14,34 +14,36 @@ reduced once per chunk (:mod:`smo.streaming`), so memory is O(B) except for the
 settings named in ``record``; they equal :func:`smo.metrics.evaluate` on the full
 history.
 
-Initial state (``init``, :data:`INITS`): ``x1_hat(0) = y(0)`` always; ``x2_hat(0)`` is 0
-(``"paper"``, the paper's sec. 4.2 start and the default), the two-sample difference
-``(y_1 - y_0)/dt`` (``"finite-difference"``), the least-squares slope of ``y`` over the
-first ``window`` seconds (``"ls-slope"``, :data:`DEFAULT_COMPARISON_INIT`) or the true
-``omega(0)`` (``"truth"``, with the true force too).
+The pieces live beside it: the initial state in :mod:`smo.initial`, which backend runs
+and how in :mod:`smo.backend` (the NumPy cores and the compiled kernel, both on the laws
+of :mod:`smo.laws`), the :class:`~smo.result.Result` in :mod:`smo.result`; their public
+names are importable from here too.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import os
-import types
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # pandas loads on first use
-    import pandas as pd
-
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
-from models.validate import check_number
 
-from . import fosmo, fosmo_implicit, kalman, laws, sosmo, sosmo_implicit
-from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
-from .metrics import MetricOptions, event_times, hold_samples, lowpass_sos, sample_step
+from . import backend as _backend
+from .backend import CORES, SCHEMES, schemes_of
+from .gains import FOSMOGains, KalmanGains, SOSMOGains
+from .initial import (
+    DEFAULT_COMPARISON_INIT,
+    INITS,
+    InitialState,
+    ls_slope,
+    omega_start,
+    resolve,
+)
+from .metrics import MetricOptions, event_times, hold_samples, sample_step
+from .result import AGGREGATES, Result
 from .streaming import StreamingMetrics, chunk_size
 
 __all__ = [
@@ -54,27 +56,8 @@ __all__ = [
     "DEFAULT_COMPARISON_INIT",
     "SCHEMES",
     "ls_slope",
+    "schemes_of",
 ]
-
-#: discretisations (DESIGN.md): ``"euler"`` forward Euler, simultaneous update (default);
-#: ``"implicit"`` the set-valued sign at ``e_{k+1}`` (:mod:`smo.fosmo_implicit`,
-#: :mod:`smo.sosmo_implicit`)
-SCHEMES: tuple[str, ...] = ("euler", "implicit")
-#: observer core by (observer kind, scheme); the Kalman filter is linear: one scheme
-_CORES: dict[tuple[str, str], types.ModuleType] = {
-    ("fosmo", "euler"): fosmo,
-    ("sosmo", "euler"): sosmo,
-    ("fosmo", "implicit"): fosmo_implicit,
-    ("sosmo", "implicit"): sosmo_implicit,
-    ("kalman", "euler"): kalman,
-}
-BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
-#: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the
-#: same choices as the argument; lets a whole ``smo-tune`` run be A/B-timed per backend)
-BACKEND_ENV = "SMO_TUNE_BACKEND"
-#: (observer, scheme) pairs the compiled kernel (:mod:`smo.kernel`) has a step for; the
-#: others run on NumPy under ``backend="auto"``
-COMPILED: frozenset[tuple[str, str]] = frozenset(_CORES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,225 +99,6 @@ class Mismatch:
                 )
             return cls(**value)
         raise InputError(f"mismatch must be a Mismatch or a dict, got {type(value).__name__}")
-
-
-OMEGA_STARTS: tuple[str, ...] = ("zero", "finite-difference", "ls-slope", "truth")
-
-
-@dataclasses.dataclass(frozen=True)
-class InitialState:
-    """How the observer starts (``x1_hat(0) = y(0)`` always).
-
-    Attributes
-    ----------
-    omega : {"zero", "finite-difference", "ls-slope", "truth"}
-        ``x2_hat(0)``: 0 (paper), ``(y_1 - y_0) / dt``, the least-squares slope of the
-        measured angle over the first ``window`` seconds (:func:`ls_slope`), or the true
-        ``omega(0)``.
-    force : {"zero", "truth"}
-        Initial force estimate: 0 (paper) or the true ``Fx(0)``.
-    window : float
-        Length of the ``"ls-slope"`` fit [s] (> 0; default 0.02).
-    """
-
-    omega: str = "zero"
-    force: str = "zero"
-    window: float = 0.02
-
-    def __post_init__(self) -> None:
-        if self.omega not in OMEGA_STARTS:
-            raise InputError(f"init omega {self.omega!r} unknown; valid: {', '.join(OMEGA_STARTS)}")
-        if self.force not in ("zero", "truth"):
-            raise InputError(f"init force {self.force!r} unknown; valid: zero, truth")
-        check_number("InitialState", "window", self.window, lo=0.0, lo_open=True, unit="s")
-
-
-#: named initial states; ``"paper"`` is :func:`observe`'s default (x2_hat(0) = 0, force 0)
-INITS: dict[str, InitialState] = {
-    "paper": InitialState("zero", "zero"),
-    "finite-difference": InitialState("finite-difference", "zero"),
-    "ls-slope": InitialState("ls-slope", "zero", window=0.02),
-    "truth": InitialState("truth", "truth"),
-}
-
-#: the start for comparing observers (DESIGN.md, "Scenario suites"): it also works on
-#: quantised encoders (``tests/test_observe.py``); :func:`observe` keeps ``"paper"``
-DEFAULT_COMPARISON_INIT: str = "ls-slope"
-
-#: aggregate columns of :meth:`Result.per_setting` / :meth:`Result.summary`:
-#: ``{metric}_{agg}`` over the four wheels; ``max`` is the worst wheel (what tuning and
-#: the claims use), ``mean`` is for reading only
-AGGREGATES: dict[str, tuple[str, ...]] = {
-    "t_settle": ("mean", "max"),
-    "t_conv": ("mean", "max"),
-    "t_recover_max": ("mean", "max"),
-    "chattering": ("mean", "max"),
-    "nrmse_force": ("mean", "max"),
-    "nrmse_load": ("mean", "max"),
-    "rmse_force": ("mean", "max"),
-    "rmse_omega": ("mean", "max"),
-}
-
-
-def ls_slope(y: np.ndarray, dt: float, window: float) -> np.ndarray:
-    r"""Least-squares slope of the measured angle over the first ``window`` seconds.
-
-    With the :math:`n = \max(2, \mathrm{round}(w / \Delta t) + 1)` samples
-    :math:`y_0 .. y_{n-1}` (at most N) and :math:`c_k = t_k - \bar t`:
-
-    .. math:: \hat x_2(0) = \frac{\sum_k c_k y_k}{\sum_k c_k^2}
-
-    It estimates :math:`\omega` at the window's centre (a bias of
-    :math:`\dot\omega w / 2` against :math:`\omega(0)`) and uses ``window`` seconds of
-    future samples. On an encoder with resolution :math:`q` (quantisation error in
-    :math:`[0, q)`) its error is below :math:`q \sum_{c_k > 0} c_k / \sum c_k^2 \approx
-    1.5 q / w` plus that bias, where the two-sample difference can be off by
-    :math:`q / \Delta t`: for a 48-tooth ring at 1 kHz and the default 20 ms (n = 21),
-    9.4 rad/s against 131 rad/s.
-
-    Parameters
-    ----------
-    y : ndarray, shape (N, 4)
-        Measured angle [rad].
-    dt : float
-        Sample step [s].
-    window : float
-        Fit length [s], > 0.
-
-    Returns
-    -------
-    ndarray, shape (4,)
-        Slope [rad/s].
-    """
-    n = min(y.shape[0], max(2, int(round(window / dt)) + 1))
-    c = (np.arange(n) - 0.5 * (n - 1)) * dt
-    return c @ (y[:n] - y[0]) / (c @ c)
-
-
-@dataclasses.dataclass(eq=False)
-class Result:
-    """Output of :func:`observe`.
-
-    Attributes
-    ----------
-    metrics : pandas.DataFrame
-        One row per setting x wheel (setting-major, wheels FL, FR, RL, RR), columns
-        ``setting, wheel, observer``, :data:`smo.metrics.METRIC_COLUMNS` (``t_conv,
-        t_recover_max, t_settle, chattering, rmse_force, nrmse_force, nrmse_load,
-        force_scale, rmse_omega, converged, diverged, settled, n_events,
-        events_recovered, band, t_diverged``) and the gains of that lane (``lambda1,
-        lambda2, lambda3`` or ``alpha, beta, tau``). Definitions in :mod:`smo.metrics`;
-        the same numbers as :func:`smo.metrics.evaluate` on the full history.
-    history : dict of ndarray
-        For the settings in ``record``: ``t`` (N,), and ``fx_hat`` [N], ``omega_hat``
-        [rad/s], ``phi_hat`` [rad] as ``(N, len(record), 4)``: the state at ``t_k``
-        before sample k is used; NaN from the first sample of a diverged lane on.
-        Empty without ``record``. Truth is in :attr:`trajectory`.
-    record : list of int
-        Setting indices of the history's second axis.
-    gains : FOSMOGains or SOSMOGains
-    trajectory : Trajectory
-        The ground truth used (before the encoder).
-    options : dict
-        ``init``, ``mismatch``, ``metrics`` (MetricOptions), ``scheme``, ``chunk``, ``dt``.
-    events : pandas.DataFrame
-        Per-event recovery, one row per setting x wheel x kept force event: ``setting,
-        wheel, event, t_event, t_recover, recovered`` (as
-        :func:`smo.metrics.evaluate_events`); empty without events.
-    lanes : dict of ndarray
-        The numbers of :attr:`metrics` without the frame: each metric column as a
-        ``(B, 4)`` array (setting, wheel). :attr:`metrics` and :attr:`events` are built
-        from ``lanes`` on first access (a tuner reading ``lanes`` never pays for them).
-    """
-
-    lanes: dict[str, np.ndarray]
-    history: dict[str, np.ndarray]
-    record: list[int]
-    gains: Gains
-    trajectory: Trajectory
-    options: dict[str, Any]
-    recovery: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # t_ev, t_rec, recd
-
-    @functools.cached_property
-    def metrics(self) -> pd.DataFrame:
-        """One row per setting x wheel (see the class docstring)."""
-        return _frame(self.lanes, self.gains)
-
-    @functools.cached_property
-    def events(self) -> pd.DataFrame:
-        """Per-event recovery (see the class docstring)."""
-        assert self.recovery is not None
-        return _events_frame(*self.recovery, self.gains)
-
-    @property
-    def observer(self) -> str:
-        """``"fosmo"`` or ``"sosmo"``."""
-        return self.gains.kind
-
-    @property
-    def n_settings(self) -> int:
-        """Number of gain settings B."""
-        return self.gains.n_settings
-
-    def per_setting(
-        self, agg: Sequence[str] | None = None, metrics: Sequence[str] | None = None
-    ) -> pd.DataFrame:
-        """Aggregates over the four wheels, one row per setting.
-
-        Parameters
-        ----------
-        agg : sequence of str, optional
-            Pandas aggregation names (``"mean"``, ``"max"``, ``"min"``, ``"median"``);
-            default: the per-metric choice in :data:`AGGREGATES` (mean and max).
-        metrics : sequence of str, optional
-            Metric columns to aggregate; default the keys of :data:`AGGREGATES`.
-
-        Returns
-        -------
-        pandas.DataFrame
-            Columns ``setting``, ``{metric}_{agg}`` (e.g. ``t_settle_max``,
-            ``t_conv_mean``, ``chattering_max``, ``nrmse_force_max``), ``n_converged``,
-            ``converged_all``, ``n_settled``, ``settled_all``, ``diverged_any``, then the
-            setting's gains (:meth:`Gains.to_frame` columns). ``max`` is the worst
-            wheel. NaN metrics of diverged wheels propagate (a diverged setting has NaN
-            aggregates except ``t_conv`` and ``t_settle``, the run length; use
-            ``diverged_any``).
-        """
-        import pandas as pd
-
-        df = self.metrics
-        names = list(metrics) if metrics is not None else list(AGGREGATES)
-        unknown = [m for m in names if m not in df.columns]
-        if unknown:
-            raise InputError(
-                f"unknown metric(s) {', '.join(unknown)}; valid: {', '.join(AGGREGATES)}"
-            )
-        g = df.groupby("setting", sort=True)
-        cols: dict[str, Any] = {}
-        for m in names:
-            for a in agg if agg is not None else AGGREGATES.get(m, ("mean", "max")):
-                if a not in ("mean", "max", "min", "median", "std", "sum"):
-                    raise InputError(
-                        f"unknown aggregation {a!r}; valid: mean, max, min, median, std, sum"
-                    )
-                cols[f"{m}_{a}"] = g[m].agg(a, skipna=False) if a != "std" else g[m].std()
-        out = pd.DataFrame(cols)
-        out["n_converged"] = g["converged"].sum().astype(int)
-        out["converged_all"] = g["converged"].all()
-        out["n_settled"] = g["settled"].sum().astype(int)
-        out["settled_all"] = g["settled"].all()
-        out["diverged_any"] = g["diverged"].any()
-        out = out.reset_index()
-        gf = self.gains.to_frame()
-        return out.merge(gf, on="setting", how="left")
-
-    def summary(self) -> pd.DataFrame:
-        """:meth:`per_setting` with the default aggregates: ``{m}_mean`` and ``{m}_max``
-        over the wheels for every metric of :data:`AGGREGATES` (``t_settle``,
-        ``t_conv``, ``t_recover_max``, ``chattering``, ``nrmse_force``, ``nrmse_load``,
-        ``rmse_force``, ``rmse_omega``), ``n_converged``, ``converged_all``,
-        ``n_settled``, ``settled_all``, ``diverged_any`` and the gains."""
-        return self.per_setting()
 
 
 def _check_phi(phi: np.ndarray, t: np.ndarray, n: int) -> np.ndarray:
@@ -438,8 +202,8 @@ def observe(
         )
     if scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
-    if (gains.kind, scheme) not in _CORES:
-        valid = ", ".join(s for k, s in _CORES if k == gains.kind)
+    if (gains.kind, scheme) not in CORES:
+        valid = ", ".join(s for k, s in CORES if k == gains.kind)
         raise InputError(f"scheme {scheme!r} does not apply to {gains.kind}; valid: {valid}")
     t = traj.t
     N = t.size
@@ -453,17 +217,10 @@ def observe(
             f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
         )
     mm = Mismatch.coerce(mismatch)
-    if isinstance(init, str):
-        if init not in INITS:
-            raise InputError(f"unknown init {init!r}; valid: {', '.join(INITS)}")
-        init_state = INITS[init]
-    elif isinstance(init, InitialState):
-        init_state = init
-    else:
-        raise InputError(f"init must be a name or an InitialState, got {type(init).__name__}")
+    init_state = resolve(init)
     opts = MetricOptions.coerce(metrics)
     rec = _check_record(record, B)
-    which = _pick_backend(backend, threads, (gains.kind, scheme))  # before the work
+    which = _backend.pick(backend, threads, (gains.kind, scheme))  # before the work
 
     meas = traj
     if encoder is not None:
@@ -482,20 +239,13 @@ def observe(
     U = -r_hat / J_hat
     f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
 
-    core = _CORES[(gains.kind, scheme)]
+    core = CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
     # start state [e, x2, force state]; inputs [-dy, dt f_hat]
     x0 = np.empty((3, 4, B))
     x0[0] = 0.0
-    if init_state.omega == "zero":
-        x0[1] = 0.0
-    elif init_state.omega == "finite-difference":
-        x0[1] = ((y[1] - y[0]) / dt)[:, None]
-    elif init_state.omega == "ls-slope":
-        x0[1] = ls_slope(y, dt, init_state.window)[:, None]
-    else:
-        x0[1] = traj.omega[0][:, None]
+    x0[1] = omega_start(init_state, y, dt, traj.omega[0])[:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
     x0[2] = core.force_state(p, fx0)
     inp = np.empty((N - 1, 2, 4))
@@ -508,10 +258,10 @@ def observe(
     events = event_times(traj, opts)
     if which == "numba":
         acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, 1, events)
-        _run_numba(p, acc, x0, inp, y, rec, hist_arr, threads)
+        _backend.run_numba(p, acc, x0, inp, y, rec, hist_arr, threads)
     else:
         acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C, events)
-        _run_numpy(core, p, acc, x0, inp, y, rec, hist_arr, C)
+        _backend.run_numpy(core, p, acc, x0, inp, y, rec, hist_arr, C)
 
     out = acc.finalize()
     hist: dict[str, np.ndarray] = {}
@@ -542,126 +292,6 @@ def observe(
     return Result(lanes, hist, list(rec), gains, traj, options, recovery)
 
 
-def _run_numpy(
-    core: types.ModuleType,
-    p: Any,
-    acc: StreamingMetrics,
-    x0: np.ndarray,
-    inp: np.ndarray,
-    y: np.ndarray,
-    rec: list[int],
-    hist: np.ndarray,
-    C: int,
-) -> None:
-    """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
-    freeze the lanes that diverged in it."""
-    N = y.shape[0]
-    B = x0.shape[2]
-    S = np.empty((C + 1, 3, 4, B))
-    S[0] = x0
-    u = inp[:, :, :, None]
-    rec_idx = np.asarray(rec, dtype=np.int64)
-    with np.errstate(all="ignore"):
-        for c0 in range(0, N, C):
-            m = min(C, N - c0)
-            n_steps = m if c0 + m < N else m - 1
-            core.run(p, S, u[c0 : c0 + n_steps])
-            fxh = core.force(p, S, m)
-            if rec_idx.size:
-                hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
-                hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
-                hist[2, c0 : c0 + m] = laws.angle(
-                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1), y[c0 : c0 + m, None, :]
-                )
-            newly = acc.update(c0, fxh, S[:m, 1])
-            if newly[0].size:
-                p.freeze(newly)
-                S[n_steps][:, newly[0], newly[1]] = 0.0
-            if c0 + m < N:
-                S[0] = S[m]
-
-
-def _run_numba(
-    p: Any,
-    acc: StreamingMetrics,
-    x0: np.ndarray,
-    inp: np.ndarray,
-    y: np.ndarray,
-    rec: list[int],
-    hist: np.ndarray,
-    threads: int | None,
-) -> None:
-    """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators."""
-    from . import kernel
-
-    N = y.shape[0]
-    sig = np.zeros((4, 4, N))  # per wheel [-dy, dt f_hat, Fx, omega]
-    sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
-    sig[:, 2] = acc.fx.T
-    sig[:, 3] = acc.omega.T
-    wc = np.stack([np.full(4, acc.band), acc.fbound[:, 0], acc.obound[:, 0]], axis=1)
-    sos = lowpass_sos(acc.opts.fc, acc.dt)[0]
-    lp = np.array([sos[0], sos[1], sos[2], sos[4], sos[5]]) / sos[3]
-    ints = np.array([acc.H, acc.k_window], dtype=np.int64)
-    # recorded lanes (wheel, setting, history slot)
-    lanes = [(w, b, r) for r, b in enumerate(rec) for w in range(4)]
-    rec_arr = np.array(lanes, dtype=np.int64).reshape(-1, 3)
-    accf, acci, recov = kernel.run(
-        p, x0, sig, y, wc, ints, lp, acc.events.astype(np.int64), rec_arr, hist, threads=threads
-    )
-    acc.post, acc.win, acc.omega_sq = accf[0:2], accf[2:4], accf[4]
-    acc.conv, acc.div_idx, acc.lb = acci
-    acc.rec = recov
-    acc.diverged = acc.div_idx >= 0
-
-
-def _pick_backend(backend: str, threads: int | None, case: tuple[str, str]) -> str:
-    """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: ``$SMO_TUNE_BACKEND``
-    if set, else numba if it imports and has a kernel for ``case`` = (observer, scheme))."""
-    if backend not in BACKENDS:
-        raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
-    if backend == "auto":
-        backend = _env_backend()
-    ok, why = _numba_available() if backend != "numpy" else (False, "not asked for")
-    if ok and case not in COMPILED:
-        ok, why = False, f"no compiled kernel for {case[0]} under scheme {case[1]!r} yet"
-    if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
-            raise InputError(f"threads must be an integer >= 1, got {threads!r}")
-        hi = _numba_threads() if ok else None
-        if threads < 1 or (hi is not None and threads > hi):
-            raise InputError(f"threads must be in 1..{hi or 'cores'}, got {threads}")
-    if backend == "numpy":
-        return "numpy"
-    if backend == "numba" and not ok:
-        raise InputError(f"backend 'numba' unavailable: {why}; use backend='numpy'")
-    return "numba" if ok else "numpy"
-
-
-def _env_backend() -> str:
-    """``$SMO_TUNE_BACKEND`` (:data:`BACKEND_ENV`), ``"auto"`` when unset or empty."""
-    value = os.environ.get(BACKEND_ENV, "").strip().lower() or "auto"
-    if value not in BACKENDS:
-        raise InputError(
-            f"${BACKEND_ENV}={os.environ[BACKEND_ENV]!r} unknown; valid: {', '.join(BACKENDS)}"
-        )
-    return value
-
-
-def _numba_available() -> tuple[bool, str]:
-    try:
-        from . import kernel  # noqa: F401
-    except ImportError as exc:  # numba missing or broken
-        return False, f"numba does not import ({exc})"
-    return True, ""
-
-
-def _numba_threads() -> int:
-    from . import kernel
-
-    return kernel.max_threads()
-
-
 def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
     if record is None:
         return []
@@ -675,43 +305,3 @@ def _check_record(record: Sequence[int] | None, B: int) -> list[int]:
     if bad:
         raise InputError(f"record indices {bad} out of range; valid: 0..{B - 1}")
     return rec
-
-
-def _events_frame(
-    t_ev: np.ndarray, t_rec: np.ndarray, recd: np.ndarray, gains: Gains
-) -> pd.DataFrame:
-    """Rows of :attr:`Result.events` from the event times ``(n_ev,)`` and the
-    recoveries ``(n_ev, 4, B)``."""
-    import pandas as pd
-
-    n_ev, B = t_rec.shape[0], gains.n_settings
-    # rows setting-major, then wheel, then event
-    cols = {
-        "setting": np.repeat(np.arange(B), 4 * n_ev),
-        "wheel": np.tile(np.repeat(np.array(WHEELS), n_ev), B),
-        "event": np.tile(np.arange(n_ev), 4 * B),
-        "t_event": np.tile(t_ev, 4 * B),
-        "t_recover": t_rec.transpose(2, 1, 0).reshape(-1),
-        "recovered": recd.transpose(2, 1, 0).reshape(-1),
-    }
-    return pd.DataFrame(cols)
-
-
-def _frame(lanes: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
-    import pandas as pd
-
-    df = gains.lane_frame()
-    cols = {"setting": df["setting"], "wheel": df["wheel"]}
-    cols["observer"] = gains.kind
-    frame = pd.DataFrame(cols)
-    for k, v in lanes.items():
-        frame[k] = v.reshape(-1)
-    for f in gains.fields:
-        frame[f] = df[f].to_numpy()
-    return frame
-
-
-def schemes_of(kind: str) -> tuple[str, ...]:
-    """The schemes of :data:`SCHEMES` observer ``kind`` (``"fosmo"``, ``"sosmo"``,
-    ``"kalman"``) has a core for; the Kalman filter is linear: ``("euler",)``."""
-    return tuple(s for s in SCHEMES if (kind, s) in _CORES)

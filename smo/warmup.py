@@ -3,7 +3,7 @@
 The compiled driver of :mod:`smo.kernel` costs 2.5-4 s per observer core to compile cold,
 once per machine (then ``cache=True`` loads it in ~0.1 s). :func:`start` hands that to one
 child process (``python -m smo.warmup``), which runs a tiny ``observe(...,
-backend="numba")`` per core of :data:`smo.observe.COMPILED` on a synthetic trajectory,
+backend="numba")`` per core of :data:`smo.backend.COMPILED` on a synthetic trajectory,
 through the same :func:`smo.kernel.run` as real calls (so the cached signature is theirs,
 :func:`smo.kernel.signature`). The caller goes on (a study draws its figures on the other
 core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` (the
@@ -29,7 +29,8 @@ from pathlib import Path
 from typing import IO, Any
 
 from . import presets
-from .observe import _CORES, COMPILED, _env_backend, _numba_available, observe
+from .backend import COMPILED, CORES, _env_backend, _numba_available
+from .observe import observe
 
 __all__ = ["WarmUp", "needed", "start"]
 
@@ -63,7 +64,7 @@ def _missing(traj: Any) -> list[tuple[tuple[str, str], Any]]:
     out = []
     U = -traj.radius / traj.inertia  # as observe() builds its parameters
     for case, gains in _cases(traj):
-        p = _CORES[case].prescale(gains, U, 1e-3, gains.n_settings)
+        p = CORES[case].prescale(gains, U, 1e-3, gains.n_settings)
         if not kernel.ready(p):
             out.append((case, gains))
     return out

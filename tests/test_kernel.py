@@ -247,6 +247,7 @@ def test_kernel_equals_evaluate(traj):
 
 
 OBSERVE = importlib.import_module("smo.observe")  # the module (smo.observe is the function)
+BACKEND = importlib.import_module("smo.backend")
 
 
 def test_auto_picks_a_ready_kernel(traj, monkeypatch):
@@ -272,12 +273,12 @@ def test_auto_is_numba_whatever_ran_before(traj, monkeypatch):
         assert smo.observe(traj, g, scheme=scheme, backend="numpy").options["backend"] == "numpy"
         assert smo.observe(traj, g, scheme=scheme).options["backend"] == "numba"
     for gone in ("AUTO_COMPILE_AFTER", "_NUMPY_WORK", "NUMPY_SAMPLE_COST"):
-        assert not hasattr(OBSERVE, gone), gone
+        assert not hasattr(OBSERVE, gone) and not hasattr(BACKEND, gone), gone
 
 
 def test_auto_is_numpy_without_numba(traj, monkeypatch):
     monkeypatch.delenv("SMO_TUNE_BACKEND", raising=False)
-    monkeypatch.setattr(OBSERVE, "_numba_available", lambda: (False, "no numba here"))
+    monkeypatch.setattr(BACKEND, "_numba_available", lambda: (False, "no numba here"))
     g = smo.SOSMOGains(alpha=20.0, beta=300.0, tau=0.05)
     assert smo.observe(traj, g).options["backend"] == "numpy"
     with pytest.raises(InputError, match="backend 'numba' unavailable: no numba here"):
@@ -311,7 +312,7 @@ def test_one_compilation_per_core(traj):
             g = random_gains(kind, scheme, rng, B, traj)
             smo.observe(view if B == 1 else traj, g, scheme=scheme, backend="numba")
         U = -traj.radius / traj.inertia
-        p = OBSERVE._CORES[(kind, scheme)].prescale(g.take([0]), U, traj.dt, 1)
+        p = BACKEND.CORES[(kind, scheme)].prescale(g.take([0]), U, traj.dt, 1)
         assert kernel.ready(p)
         packed = kernel.CORES[type(p)].packed
         sigs = [s for s in kernel._drive.signatures if s[0].instance_class is packed]

@@ -31,16 +31,16 @@ from smo import kernel, presets
 from models.synthetic import synthetic
 from smo.warmup import PRESETS
 
-O = importlib.import_module("smo.observe")  # (smo.observe is also the function)
+BACKEND = importlib.import_module("smo.backend")
 mode = sys.argv[1]
 traj = synthetic("sine", duration=1.5, dt=1e-3, fx=400.0, radius=0.31, inertia=1.1)
-cases = sorted(O.COMPILED, reverse=True)
+cases = sorted(BACKEND.COMPILED, reverse=True)
 out = {}
 for kind, scheme in cases:
     g = presets.load(PRESETS[kind]).gains_for(traj)
     g = type(g).concat([g, g, g])
     U = -traj.radius / traj.inertia
-    p = O._CORES[(kind, scheme)].prescale(g, U, 1e-3, 3)
+    p = BACKEND.CORES[(kind, scheme)].prescale(g, U, 1e-3, 3)
     ready = kernel.ready(p)
     backend = "numba" if mode == "race" else "auto"
     a = smo.observe(traj, g, scheme=scheme, backend=backend, init="ls-slope")

@@ -1,0 +1,180 @@
+"""Which implementation of the observers runs, and running it: the NumPy cores by
+(observer, scheme) and the compiled kernel (:mod:`smo.kernel`), both on the laws of
+:mod:`smo.laws`.
+
+``backend="auto"`` is the compiled kernel whenever numba imports (whatever ran before in
+the process; :mod:`smo.warmup` compiles it in the background), else NumPy;
+``$SMO_TUNE_BACKEND`` (:data:`BACKEND_ENV`) overrides ``auto`` for a whole run.
+"""
+
+from __future__ import annotations
+
+import os
+import types
+from typing import Any
+
+import numpy as np
+
+from models.errors import InputError
+
+from . import fosmo, fosmo_implicit, kalman, laws, sosmo, sosmo_implicit
+from .metrics import lowpass_sos
+from .streaming import StreamingMetrics
+
+__all__ = [
+    "SCHEMES",
+    "CORES",
+    "COMPILED",
+    "BACKENDS",
+    "BACKEND_ENV",
+    "schemes_of",
+    "pick",
+    "run_numpy",
+    "run_numba",
+]
+
+#: discretisations (DESIGN.md): ``"euler"`` forward Euler, simultaneous update (default);
+#: ``"implicit"`` the set-valued sign at ``e_{k+1}`` (:mod:`smo.fosmo_implicit`,
+#: :mod:`smo.sosmo_implicit`)
+SCHEMES: tuple[str, ...] = ("euler", "implicit")
+#: observer core by (observer kind, scheme); the Kalman filter is linear: one scheme
+CORES: dict[tuple[str, str], types.ModuleType] = {
+    ("fosmo", "euler"): fosmo,
+    ("sosmo", "euler"): sosmo,
+    ("fosmo", "implicit"): fosmo_implicit,
+    ("sosmo", "implicit"): sosmo_implicit,
+    ("kalman", "euler"): kalman,
+}
+BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
+#: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the
+#: same choices as the argument; lets a whole ``smo-tune`` run be A/B-timed per backend)
+BACKEND_ENV = "SMO_TUNE_BACKEND"
+#: (observer, scheme) pairs the compiled kernel (:mod:`smo.kernel`) has a step for; the
+#: others run on NumPy under ``backend="auto"``
+COMPILED: frozenset[tuple[str, str]] = frozenset(CORES)
+
+
+def schemes_of(kind: str) -> tuple[str, ...]:
+    """The schemes of :data:`SCHEMES` observer ``kind`` (``"fosmo"``, ``"sosmo"``,
+    ``"kalman"``) has a core for; the Kalman filter is linear: ``("euler",)``."""
+    return tuple(s for s in SCHEMES if (kind, s) in CORES)
+
+
+def run_numpy(
+    core: types.ModuleType,
+    p: Any,
+    acc: StreamingMetrics,
+    x0: np.ndarray,
+    inp: np.ndarray,
+    y: np.ndarray,
+    rec: list[int],
+    hist: np.ndarray,
+    C: int,
+) -> None:
+    """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
+    freeze the lanes that diverged in it."""
+    N = y.shape[0]
+    B = x0.shape[2]
+    S = np.empty((C + 1, 3, 4, B))
+    S[0] = x0
+    u = inp[:, :, :, None]
+    rec_idx = np.asarray(rec, dtype=np.int64)
+    with np.errstate(all="ignore"):
+        for c0 in range(0, N, C):
+            m = min(C, N - c0)
+            n_steps = m if c0 + m < N else m - 1
+            core.run(p, S, u[c0 : c0 + n_steps])
+            fxh = core.force(p, S, m)
+            if rec_idx.size:
+                hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
+                hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
+                hist[2, c0 : c0 + m] = laws.angle(
+                    S[:m, 0][:, :, rec_idx].transpose(0, 2, 1), y[c0 : c0 + m, None, :]
+                )
+            newly = acc.update(c0, fxh, S[:m, 1])
+            if newly[0].size:
+                p.freeze(newly)
+                S[n_steps][:, newly[0], newly[1]] = 0.0
+            if c0 + m < N:
+                S[0] = S[m]
+
+
+def run_numba(
+    p: Any,
+    acc: StreamingMetrics,
+    x0: np.ndarray,
+    inp: np.ndarray,
+    y: np.ndarray,
+    rec: list[int],
+    hist: np.ndarray,
+    threads: int | None,
+) -> None:
+    """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators."""
+    from . import kernel  # lazy: numba
+
+    N = y.shape[0]
+    sig = np.zeros((4, 4, N))  # per wheel [-dy, dt f_hat, Fx, omega]
+    sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
+    sig[:, 2] = acc.fx.T
+    sig[:, 3] = acc.omega.T
+    wc = np.stack([np.full(4, acc.band), acc.fbound[:, 0], acc.obound[:, 0]], axis=1)
+    sos = lowpass_sos(acc.opts.fc, acc.dt)[0]
+    lp = np.array([sos[0], sos[1], sos[2], sos[4], sos[5]]) / sos[3]
+    ints = np.array([acc.H, acc.k_window], dtype=np.int64)
+    # recorded lanes (wheel, setting, history slot)
+    lanes = [(w, b, r) for r, b in enumerate(rec) for w in range(4)]
+    rec_arr = np.array(lanes, dtype=np.int64).reshape(-1, 3)
+    accf, acci, recov = kernel.run(
+        p, x0, sig, y, wc, ints, lp, acc.events.astype(np.int64), rec_arr, hist, threads=threads
+    )
+    acc.post, acc.win, acc.omega_sq = accf[0:2], accf[2:4], accf[4]
+    acc.conv, acc.div_idx, acc.lb = acci
+    acc.rec = recov
+    acc.diverged = acc.div_idx >= 0
+
+
+def pick(backend: str, threads: int | None, case: tuple[str, str]) -> str:
+    """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: ``$SMO_TUNE_BACKEND``
+    if set, else numba if it imports and has a kernel for ``case`` = (observer, scheme))."""
+    if backend not in BACKENDS:
+        raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        backend = _env_backend()
+    ok, why = _numba_available() if backend != "numpy" else (False, "not asked for")
+    if ok and case not in COMPILED:
+        ok, why = False, f"no compiled kernel for {case[0]} under scheme {case[1]!r} yet"
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+            raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+        hi = _numba_threads() if ok else None
+        if threads < 1 or (hi is not None and threads > hi):
+            raise InputError(f"threads must be in 1..{hi or 'cores'}, got {threads}")
+    if backend == "numpy":
+        return "numpy"
+    if backend == "numba" and not ok:
+        raise InputError(f"backend 'numba' unavailable: {why}; use backend='numpy'")
+    return "numba" if ok else "numpy"
+
+
+def _env_backend() -> str:
+    """``$SMO_TUNE_BACKEND`` (:data:`BACKEND_ENV`), ``"auto"`` when unset or empty."""
+    value = os.environ.get(BACKEND_ENV, "").strip().lower() or "auto"
+    if value not in BACKENDS:
+        raise InputError(
+            f"${BACKEND_ENV}={os.environ[BACKEND_ENV]!r} unknown; valid: {', '.join(BACKENDS)}"
+        )
+    return value
+
+
+def _numba_available() -> tuple[bool, str]:
+    try:
+        from . import kernel  # noqa: F401  # lazy: numba
+    except ImportError as exc:  # numba missing or broken
+        return False, f"numba does not import ({exc})"
+    return True, ""
+
+
+def _numba_threads() -> int:
+    from . import kernel  # lazy: numba
+
+    return kernel.max_threads()

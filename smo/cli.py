@@ -24,7 +24,7 @@ from models.fileio import write_text
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from . import conditions, presets
+from . import conditions, kalman, presets
 from .gains import FOSMOGains, KalmanGains, SOSMOGains
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
@@ -177,8 +177,6 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         rows.append(("zeta (force loop)", *(f"{v:.4g}" for v in zeta)))
         rows.append(("paper rule U*lambda1", *(f"{v:.4g}" for v in U * full["lambda1"][0])))
     if preset.observer == "kalman":
-        from . import kalman
-
         dt = traj.dt if traj is not None else 1e-3
         assert isinstance(gains, KalmanGains)
         p = kalman.prescale(gains, U, dt, 1)
@@ -279,7 +277,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     written = [write_text(out / "metrics.csv", metrics.to_csv(index=False))]
     if not args.no_plots:
-        from .plots import plot_result  # matplotlib: loaded only when drawing
+        from .plots import plot_result  # lazy: matplotlib
 
         scen = traj.meta.get("scenario")
         scen = scen.get("name") if isinstance(scen, dict) else scen

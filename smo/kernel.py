@@ -107,7 +107,7 @@ def _prefer_wide_vectors() -> bool:
     config: Any = numba.config  # attributes set from the environment at import
     if config.CPU_FEATURES is not None or config.CPU_NAME is not None:
         return False
-    import llvmlite.binding as llvm  # lazy: only for the opt-in
+    import llvmlite.binding as llvm  # lazy: numba
 
     features = llvm.get_host_cpu_features()
     if not features.get("avx512f"):

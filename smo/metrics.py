@@ -1,9 +1,12 @@
 r"""Metrics v2 (DESIGN.md, "Metrics (v2)"): the definitions, and :func:`evaluate`.
 
 A *lane* is one wheel of one estimate (one gain setting). :func:`evaluate` scores any
-estimate history with these definitions on whole arrays; the streaming accumulator of
-:func:`smo.observe` (:mod:`smo.streaming`) computes the same numbers chunk by chunk in
-O(lanes) memory, and the tests hold the two equal to 1e-9.
+estimate history with these definitions on whole arrays, an oracle written apart on
+purpose; the streaming accumulator of :func:`smo.observe` (:mod:`smo.streaming` and the
+compiled :mod:`smo.kernel`, both on the per-sample laws of :mod:`smo.laws`) computes the
+same numbers in O(lanes) memory, and the tests hold them equal to 1e-9. The options and
+what they fix for a trajectory live in :mod:`smo.metric_options`, the force events in
+:mod:`smo.events` (both importable from here).
 
 Samples and the error split
 ---------------------------
@@ -111,26 +114,37 @@ stay). :func:`smo.observe` freezes such a lane; its neighbours are untouched.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import math
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:  # pandas loads on first use
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
-from models.validate import check_choice, check_number, check_positive
+
+from .events import detect_events, event_samples, event_times
+from .metric_options import (
+    EVENT_SOURCES,
+    MetricOptions,
+    band_of,
+    divergence_bounds,
+    force_scale,
+    hold_samples,
+    lowpass_sos,
+    sample_step,
+    window_sample,
+)
 
 __all__ = [
     "METRIC_COLUMNS",
     "NRMSE_LIMIT",
     "EVENT_SOURCES",
     "MetricOptions",
+    "band_of",
+    "divergence_bounds",
     "detect_events",
     "evaluate",
     "evaluate_events",
@@ -182,316 +196,6 @@ METRIC_COLUMNS: tuple[str, ...] = (
 #: worst one, passes an estimate that lags by 50 ms everywhere and every converging
 #: paper preset on the chicanes, and fails a 100 ms lag on hard braking.
 NRMSE_LIMIT: float = 20.0
-
-#: where :func:`event_times` takes the events from (``MetricOptions.events``)
-EVENT_SOURCES: tuple[str, ...] = ("auto", "meta", "detect", "none")
-
-
-@dataclasses.dataclass(frozen=True)
-class MetricOptions:
-    """Metric definitions (module docstring; defaults from DESIGN.md).
-
-    Attributes
-    ----------
-    fc : float
-        Cutoff of the error split :math:`\\bar e = LP(e)` [Hz] (10); below Nyquist.
-    band_abs : float
-        Absolute convergence band [N] (20).
-    band_rel : float
-        Band relative to the force scale S [-] (0.05).
-    hold : float
-        Time the band must hold [s] (0.5).
-    window_start : float
-        Start of the scoring window of a lane that never converges [s after t_0] (0.5:
-        leaves out the start transient of the error filter's zero initial state).
-    force_bound_factor, force_bound_min : float
-        Divergence when ``|F_hat - F| > max(force_bound_factor * max Fz, force_bound_min)``
-        of the wheel (10, 1e4 N: no tire force reaches 10x the load).
-    omega_bound_factor, omega_bound_abs : float
-        Divergence when ``|omega_hat - omega| > omega_bound_factor * max |omega| +
-        omega_bound_abs`` of the wheel (10, 100 rad/s).
-    events : str
-        Source of the force events: ``"auto"`` (``meta["events"]`` if present, else
-        :func:`detect_events`), ``"meta"`` (required), ``"detect"`` or ``"none"``.
-    event_rate, event_fc, event_gap : float
-        :func:`detect_events`' threshold [1/s] (2), low-pass cutoff [Hz] (5) and minimum
-        gap [s] (0.5).
-    """
-
-    fc: float = 10.0
-    band_abs: float = 20.0
-    band_rel: float = 0.05
-    hold: float = 0.5
-    window_start: float = 0.5
-    force_bound_factor: float = 10.0
-    force_bound_min: float = 1e4
-    omega_bound_factor: float = 10.0
-    omega_bound_abs: float = 100.0
-    events: str = "auto"
-    event_rate: float = 2.0
-    event_fc: float = 5.0
-    event_gap: float = 0.5
-
-    def __post_init__(self) -> None:
-        own = "MetricOptions"
-        check_positive(own, "fc", self.fc, unit="Hz")
-        check_number(own, "band_abs", self.band_abs, lo=0.0, unit="N")
-        check_number(own, "band_rel", self.band_rel, lo=0.0)
-        check_number(own, "hold", self.hold, lo=0.0, unit="s")
-        check_number(own, "window_start", self.window_start, lo=0.0, unit="s")
-        check_positive(own, "force_bound_factor", self.force_bound_factor)
-        check_number(own, "force_bound_min", self.force_bound_min, lo=0.0, unit="N")
-        check_positive(own, "omega_bound_factor", self.omega_bound_factor)
-        check_number(own, "omega_bound_abs", self.omega_bound_abs, lo=0.0, unit="rad/s")
-        check_choice(own, "events", self.events, EVENT_SOURCES)
-        check_positive(own, "event_rate", self.event_rate, unit="1/s")
-        check_positive(own, "event_fc", self.event_fc, unit="Hz")
-        check_number(own, "event_gap", self.event_gap, lo=0.0, unit="s")
-
-    @classmethod
-    def coerce(cls, value: MetricOptions | dict[str, Any] | None) -> MetricOptions:
-        """``None`` -> defaults, a dict -> fields (unknown keys named), or as is."""
-        if value is None:
-            return cls()
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, dict):
-            valid = {f.name for f in dataclasses.fields(cls)}
-            bad = sorted(set(value) - valid)
-            if bad:
-                raise InputError(
-                    f"unknown metric option(s) {', '.join(bad)}; valid: {', '.join(sorted(valid))}"
-                )
-            return cls(**value)
-        raise InputError(f"metrics must be a MetricOptions or a dict, got {type(value).__name__}")
-
-
-# -- sample-level helpers shared with smo.streaming ------------------------------------
-def sample_step(t: np.ndarray) -> float:
-    """``dt = (t[-1] - t[0]) / (N - 1)`` of an evenly spaced time axis (N >= 2).
-
-    Raises
-    ------
-    InputError
-        Non-finite or non-increasing ``t``, or a step off the median by more than 1e-6
-        (relative), naming the first such step.
-    """
-    t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or t.size < 2:
-        raise InputError(f"trajectory time t must have shape (N,) with N >= 2, got {t.shape}")
-    d = np.diff(t)
-    dt = float((t[-1] - t[0]) / (t.size - 1))
-    if not np.all(np.isfinite(t)) or not dt > 0:
-        raise InputError("trajectory time t must be finite and increasing")
-    ref = float(np.median(d))
-    bad = np.nonzero(np.abs(d - ref) > 1e-6 * ref)[0]
-    if bad.size:
-        k = int(bad[0])
-        raise InputError(
-            f"trajectory time steps must be even (median step {ref:g} s, relative "
-            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {d[k]:.9g} s"
-        )
-    return dt
-
-
-def hold_samples(opts: MetricOptions, dt: float) -> int:
-    """``H = round(hold / dt)``: the band must hold at samples ``j .. j + H``."""
-    return int(round(opts.hold / dt))
-
-
-def force_scale(fx: np.ndarray) -> float:
-    """``S = sqrt(mean(fx**2))`` over all samples and wheels [N]; ``fx`` (N, 4)."""
-    fx = np.asarray(fx, dtype=float)
-    return float(np.sqrt(np.mean(fx * fx)))
-
-
-def band_of(opts: MetricOptions, scale: float) -> float:
-    """``max(band_abs, band_rel * S)`` [N]."""
-    return max(opts.band_abs, opts.band_rel * scale)
-
-
-def lowpass_sos(fc: float, dt: float, order: int = 2) -> np.ndarray:
-    """Butterworth low-pass at ``fc`` [Hz] for the step ``dt`` as second-order sections.
-
-    Raises
-    ------
-    InputError
-        ``fc`` at or above the Nyquist rate ``1 / (2 dt)``.
-    """
-    nyq = 0.5 / dt
-    if not fc < nyq:
-        raise InputError(f"fc {fc:g} Hz must be below the Nyquist rate {nyq:g} Hz of dt={dt:g} s")
-    return _butter(float(fc), float(dt), int(order)).copy()
-
-
-@functools.lru_cache(maxsize=64)
-def _butter(fc: float, dt: float, order: int) -> np.ndarray:
-    """``scipy.signal.butter`` (~8 ms a call: once per (fc, dt, order) and process)."""
-    from scipy import signal
-
-    return signal.butter(order, fc, btype="lowpass", fs=1.0 / dt, output="sos")
-
-
-def window_sample(t: np.ndarray, window_start: float) -> int:
-    """First sample with ``t_k - t_0 >= window_start`` (to 1e-9 dt).
-
-    Raises
-    ------
-    InputError
-        No such sample (the window would be empty).
-    """
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    k = int(np.searchsorted(t - t[0], window_start - 1e-9 * dt))
-    if k >= t.size:
-        raise InputError(
-            f"MetricOptions.window_start {window_start:g} s leaves no samples in a run of "
-            f"{t[-1] - t[0]:g} s"
-        )
-    return k
-
-
-def divergence_bounds(
-    opts: MetricOptions, omega: np.ndarray, fz: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-wheel ``(force_bound, omega_bound)``, each (4,) (module docstring)."""
-    fb = np.maximum(opts.force_bound_factor * np.max(fz, axis=0), opts.force_bound_min)
-    ob = opts.omega_bound_factor * np.max(np.abs(omega), axis=0) + opts.omega_bound_abs
-    return fb, ob
-
-
-# -- force events ----------------------------------------------------------------------
-def detect_events(
-    t: np.ndarray,
-    fx: np.ndarray,
-    *,
-    rate: float = 2.0,
-    fc: float = 5.0,
-    gap: float = 0.5,
-) -> np.ndarray:
-    r"""Force events found on the true force (for trajectories without ``meta["events"]``).
-
-    The rule: low-pass each wheel's force with a 2nd-order Butterworth at ``fc`` run
-    forwards and backwards (``scipy.signal.sosfiltfilt``, no lag), differentiate
-    (``numpy.gradient``) and take the largest rate over the wheels relative to the force
-    scale :math:`S` (:func:`force_scale`):
-
-    .. math:: r_k = \max_w |\tfrac{d}{dt} \mathrm{LP}(F_{x,w})|_k \,/\, S
-
-    An event is each sample where :math:`r` rises above ``rate`` (from at or below it at
-    the sample before; sample 0 never counts), unless it is less than ``gap`` after the
-    previous event. The zero-phase filter spreads a step over about ``1/fc``, so the
-    event is found *before* a force step, never after it: up to 0.1 s before an ideal
-    step, ~0.05 s before the scenarios' brake and throttle steps (whose force rises over
-    the actuator lag); recovery is then measured from a little earlier. With the
-    defaults (2 S/s, 5 Hz) the shipped scenarios' throttle and brake steps (peak ``r``
-    10-15 /s) are found and their steady driving is not (chicanes: ``r`` < 0.6 /s);
-    friction steps under a held acceleration demand barely change Fx (``mu-step``:
-    ``r`` < 1 /s) and are not found.
-
-    Parameters
-    ----------
-    t : ndarray, shape (N,)
-        Evenly spaced time [s], N >= 2.
-    fx : ndarray, shape (N, 4)
-        True longitudinal force [N].
-    rate : float
-        Threshold [1/s] (force-scale units per second), > 0.
-    fc : float
-        Low-pass cutoff [Hz], below Nyquist.
-    gap : float
-        Minimum time between two events [s], >= 0.
-
-    Returns
-    -------
-    ndarray, shape (n_events,)
-        Event times on the clock of ``t`` [s], increasing; empty for a constant or zero
-        force.
-    """
-    from scipy import signal
-
-    t = np.asarray(t, dtype=float)
-    fx = np.asarray(fx, dtype=float)
-    check_number("detect_events", "rate", rate, lo=0.0, lo_open=True, unit="1/s")
-    check_number("detect_events", "gap", gap, lo=0.0, unit="s")
-    dt = sample_step(t)
-    if fx.shape != (t.size, 4):
-        raise InputError(f"detect_events: fx must have shape ({t.size}, 4), got {fx.shape}")
-    scale = force_scale(fx)
-    if not scale > 0 or t.size < 16:
-        return np.empty(0)
-    sos = lowpass_sos(fc, dt)
-    lp = signal.sosfiltfilt(sos, fx, axis=0)
-    r = np.max(np.abs(np.gradient(lp, dt, axis=0)), axis=1) / scale
-    above = r > rate
-    onsets = np.flatnonzero(above[1:] & ~above[:-1]) + 1
-    out: list[float] = []
-    for k in onsets:
-        if not out or t[k] - out[-1] >= gap - 1e-9 * dt:
-            out.append(float(t[k]))
-    return np.array(out)
-
-
-def event_times(traj: Trajectory, opts: MetricOptions | None = None) -> np.ndarray:
-    """The force events [s] of ``traj`` by ``opts.events`` (module docstring).
-
-    Raises
-    ------
-    InputError
-        ``events="meta"`` without the key, or ``meta["events"]`` not a list of finite
-        numbers.
-    """
-    opts = MetricOptions.coerce(opts)
-    src = opts.events
-    if src == "none":
-        return np.empty(0)
-    has = "events" in traj.meta
-    if src == "meta" and not has:
-        raise InputError(
-            'MetricOptions.events="meta" but the trajectory has no meta["events"]; '
-            'use "auto" or "detect"'
-        )
-    if has and src in ("auto", "meta"):
-        raw = traj.meta["events"]
-        try:
-            ev = np.asarray(raw, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            ev = np.array([np.nan])
-        if not isinstance(raw, (list, tuple, np.ndarray)) or not np.all(np.isfinite(ev)):
-            raise InputError(
-                f'trajectory meta["events"] must be a list of finite times [s], got {raw!r}'
-            )
-        return np.sort(ev)
-    return detect_events(
-        traj.t, traj.fx, rate=opts.event_rate, fc=opts.event_fc, gap=opts.event_gap
-    )
-
-
-def event_samples(t: np.ndarray, times: Sequence[float] | np.ndarray, hold: int) -> np.ndarray:
-    """Kept event samples ``k_1 < ... < k_n`` (module docstring, "Force events").
-
-    Parameters
-    ----------
-    t : ndarray, shape (N,)
-    times : sequence of float
-        Event times on the clock of ``t`` [s], any order.
-    hold : int
-        ``H`` [samples].
-
-    Returns
-    -------
-    ndarray of int64, shape (n,)
-    """
-    n = t.size
-    dt = (t[-1] - t[0]) / (n - 1)
-    ks = np.searchsorted(t, np.sort(np.asarray(times, dtype=float)) - 1e-9 * dt)
-    kept: list[int] = []
-    for k in ks.tolist():
-        if k <= 0 or k + hold > n - 1:
-            continue
-        if kept and k - kept[-1] <= hold:
-            continue
-        kept.append(int(k))
-    return np.array(kept, dtype=np.int64)
 
 
 # -- the direct (whole-array) reference ------------------------------------------------
@@ -595,7 +299,7 @@ def _lane(
 
 
 def _run(traj: Trajectory, fx_hat: Any, omega_hat: Any, options: Any):
-    from scipy import signal
+    from scipy import signal  # lazy: scipy
 
     if not isinstance(traj, Trajectory):
         raise InputError(f"traj must be a models.Trajectory, got {type(traj).__name__}")
@@ -651,7 +355,7 @@ def evaluate(
     --------
     >>> evaluate(traj, np.zeros_like(traj.fx))  # the zero estimator  # doctest: +SKIP
     """
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
     _, lanes = _run(traj, fx_hat, omega_hat, options)
     rows = [{"setting": b, "wheel": WHEELS[w], **row} for b, w, row, _, _ in lanes]
@@ -674,7 +378,7 @@ def evaluate_events(
         ``t_event`` [s after t_0], ``t_recover`` [s], ``recovered`` (module docstring;
         NaN / False for a diverged lane). Empty without events.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
     s, lanes = _run(traj, fx_hat, omega_hat, options)
     t_ev = s.t[s.events] - s.t[0]

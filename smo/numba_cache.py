@@ -76,7 +76,7 @@ def cache_lock(dispatcher: Any) -> Iterator[None]:
     fd = None
     if depth == 0:
         try:
-            import fcntl  # lazy: POSIX only
+            import fcntl  # lazy: posix
 
             folder = dispatcher._cache._cache_path
             os.makedirs(folder, exist_ok=True)

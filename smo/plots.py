@@ -29,6 +29,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
+from matplotlib.textpath import text_to_path
+from scipy.signal import butter, sosfiltfilt
 
 from models.errors import InputError
 from models.fileio import atomic_path
@@ -287,8 +289,6 @@ _PAD = 4.0
 
 def _text_size(s: str, size: Any) -> tuple[float, float]:
     """Width and line height [pt] of the one-line text ``s`` at font size ``size``."""
-    from matplotlib.textpath import text_to_path
-
     prop = FontProperties(size=size)
     w = text_to_path.get_text_width_height_descent(s, prop, ismath="$" in s)[0] if s else 0.0
     return w, text_to_path.get_text_width_height_descent("lp", prop, ismath=False)[1]
@@ -367,8 +367,6 @@ def _layout(
 
 def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:
     """Zero-phase 2nd-order Butterworth low-pass of the finite prefix of ``x``."""
-    from scipy.signal import butter, sosfiltfilt
-
     out = np.full_like(x, np.nan)
     bad = np.flatnonzero(~np.isfinite(x))
     m = int(bad[0]) if bad.size else x.size

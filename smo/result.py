@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pandas loads on first use
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
 from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
@@ -124,7 +124,7 @@ class Result:
             aggregates except ``t_conv`` and ``t_settle``, the run length; use
             ``diverged_any``).
         """
-        import pandas as pd
+        import pandas as pd  # lazy: pandas
 
         df = self.metrics
         names = list(metrics) if metrics is not None else list(AGGREGATES)
@@ -166,7 +166,7 @@ def _events_frame(
 ) -> pd.DataFrame:
     """Rows of :attr:`Result.events` from the event times ``(n_ev,)`` and the
     recoveries ``(n_ev, 4, B)``."""
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
     n_ev, B = t_rec.shape[0], gains.n_settings
     # rows setting-major, then wheel, then event
@@ -182,7 +182,7 @@ def _events_frame(
 
 
 def _frame(lanes: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
     df = gains.lane_frame()
     cols = {"setting": df["setting"], "wheel": df["wheel"]}

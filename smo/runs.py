@@ -25,7 +25,7 @@ from .metrics import MetricOptions
 from .observe import SCHEMES, Mismatch, observe, schemes_of
 
 if TYPE_CHECKING:
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
 __all__ = ["PresetRuns", "run_presets", "load_presets", "preset_scheme"]
 
@@ -152,7 +152,7 @@ def run_presets(
     InputError
         Bad presets (see :func:`load_presets`) or anything :func:`smo.observe` refuses.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
     loaded = load_presets(presets)
     if not loaded:

@@ -32,11 +32,11 @@ import numpy as np
 from models.errors import InputError
 
 from . import laws
-from .metrics import (
+from .events import event_samples
+from .metric_options import (
     MetricOptions,
     band_of,
     divergence_bounds,
-    event_samples,
     force_scale,
     hold_samples,
     lowpass_sos,

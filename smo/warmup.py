@@ -28,6 +28,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from models.synthetic import synthetic
+
 from . import presets
 from .backend import COMPILED, CORES, _env_backend, _numba_available
 from .observe import observe
@@ -52,14 +54,12 @@ def _cases(traj: Any) -> Iterator[tuple[tuple[str, str], Any]]:
 
 def _trajectory() -> Any:
     """1 s of a synthetic run at 1 kHz (the metrics need a scoring window after 0.5 s)."""
-    from models.synthetic import synthetic
-
     return synthetic(duration=1.0, dt=1e-3)
 
 
 def _missing(traj: Any) -> list[tuple[tuple[str, str], Any]]:
     """The cores whose driver is neither compiled in this process nor cached on disk."""
-    from . import kernel
+    from . import kernel  # lazy: numba
 
     out = []
     U = -traj.radius / traj.inertia  # as observe() builds its parameters

@@ -60,22 +60,20 @@ import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import tomli_w
 
 from models.errors import InputError
 from models.fileio import write_text
-from models.trajectory import WHEELS
+from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
+from ..backend import SCHEMES
 from ..conditions import levant
 from ..gains import FOSMOGains, KalmanGains, SOSMOGains
-from ..observe import INITS
-
-if TYPE_CHECKING:  # pragma: no cover
-    from models.trajectory import Trajectory
+from ..initial import INITS
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 
@@ -294,8 +292,6 @@ def _check_init(init: Any, where: str) -> None:
 
 
 def _check_scheme(scheme: Any, where: str) -> None:
-    from ..observe import SCHEMES
-
     if scheme not in SCHEMES:
         raise InputError(f"{where}: 'scheme' must be one of {', '.join(SCHEMES)}, got {scheme!r}")
 

@@ -71,7 +71,7 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from ..backend import SCHEMES
-from ..conditions import levant
+from ..design import levant
 from ..gains import FOSMOGains, KalmanGains, SOSMOGains
 from ..initial import INITS
 

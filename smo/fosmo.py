@@ -133,7 +133,7 @@ def run(p: FOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
     """
     step = laws.fosmo_step
     a1, a2, a3 = p.A
-    k1, k2 = p.K
+    k1, k2 = S.dtype.type(p.dt), p.K[1]  # K[0] is dt on every lane: a scalar reads less
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
         n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, a2, a3, k1, k2)

@@ -161,9 +161,7 @@ for _name in laws.__all__:
 @njit(inline="always")
 def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
     A, K = p.A, p.K
-    return laws.fosmo_step(
-        e, x2, q, mdy, dtf, A[0, w, b], A[1, w, b], A[2, w, b], K[0, w, b], K[1, w, b]
-    )
+    return laws.fosmo_step(e, x2, q, mdy, dtf, A[0, w, b], A[1, w, b], A[2, w, b], p.dt, K[1, w, b])
 
 
 @njit(inline="always")
@@ -188,7 +186,7 @@ def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
 def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
     A, K = p.A, p.K
     return laws.fosmo_implicit_step(
-        e, x2, q, mdy, dtf, A[0, w, b], p.neg_a1[w, b], A[1, w, b], A[2, w, b], K[0, w, b],
+        e, x2, q, mdy, dtf, A[0, w, b], p.neg_a1[w, b], A[1, w, b], A[2, w, b], p.dt,
         K[1, w, b],
     )  # fmt: skip
 
@@ -206,7 +204,7 @@ def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - co
 def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
     L, Kc = p.L, p.Kc
     return laws.kalman_step(
-        e, x2, fx, mdy, dtf, L[0, w, b], L[1, w, b], L[2, w, b], Kc[0, w, b], Kc[1, w, b]
+        e, x2, fx, mdy, dtf, L[0, w, b], L[1, w, b], L[2, w, b], p.dt, Kc[1, w, b]
     )
 
 

@@ -132,11 +132,10 @@ def run(p: FOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
         Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
     step = laws.fosmo_step
-    a1, a2, a3 = p.A
-    k1, k2 = S.dtype.type(p.dt), p.K[1]  # K[0] is dt on every lane: a scalar reads less
+    A, k1, k2 = p.A, S.dtype.type(p.dt), p.K[1]  # K[0] is dt on every lane: a scalar
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, a2, a3, k1, k2)
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], A, k1, k2)
 
 
 def force(p: FOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:

@@ -124,7 +124,7 @@ def run(p: FOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
         Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
     step = laws.fosmo_implicit_step
-    (a1, a2, a3), na1, k1, k2 = p.A, p.neg_a1, S.dtype.type(p.dt), p.K[1]  # K[0] = dt
+    a1, A23, na1, k1, k2 = p.A[0], p.A[1:], p.neg_a1, S.dtype.type(p.dt), p.K[1]  # K[0] = dt
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, na1, a2, a3, k1, k2)
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, na1, A23, k1, k2)

@@ -364,10 +364,10 @@ def run(p: KalmanParams, S: np.ndarray, inp: np.ndarray) -> None:
         Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
     """
     step = laws.kalman_step
-    (l1, l2, l3), k1, k2 = p.L, S.dtype.type(p.dt), p.Kc[1]  # Kc[0] = dt on every lane
+    L, k1, k2 = p.L, S.dtype.type(p.dt), p.Kc[1]  # Kc[0] = dt on every lane: a scalar
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], l1, l2, l3, k1, k2)
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], L, k1, k2)
 
 
 def force(p: KalmanParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:

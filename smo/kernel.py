@@ -140,6 +140,34 @@ def _ov_clip(v, lo, hi):
     return None
 
 
+def _stacked(f: Any) -> Any:
+    """The compiled twin of a stack helper (:func:`smo.laws.signed`, :func:`smo.laws.scaled`)
+    on a tuple of 2 or 3 numbers: a tuple of ``f(a, x)``."""
+
+    def twin(A, x):
+        if isinstance(A, numba.types.UniTuple) and A.count == 2:
+            return lambda A, x: (f(A[0], x), f(A[1], x))
+        if isinstance(A, numba.types.UniTuple) and A.count == 3:
+            return lambda A, x: (f(A[0], x), f(A[1], x), f(A[2], x))
+        return None
+
+    return twin
+
+
+@njit(inline="always")
+def _copysign(a, x):  # pragma: no cover - compiled
+    return np.copysign(a, x)
+
+
+@njit(inline="always")
+def _times(a, x):  # pragma: no cover - compiled
+    return a * x
+
+
+overload(laws.signed)(_stacked(_copysign))
+overload(laws.scaled)(_stacked(_times))
+
+
 def _twin(law: Any) -> None:
     """Compile ``law`` of :mod:`smo.laws` as itself, inlined where it is called (in the
     driver and inside other laws)."""
@@ -152,7 +180,7 @@ def _twin(law: Any) -> None:
 
 
 for _name in laws.__all__:
-    if _name not in ("select", "clip"):
+    if _name not in ("select", "clip", "signed", "scaled"):
         _twin(getattr(laws, _name))
 
 # -- observer cores: which parameter of lane (w, b) goes to which argument of the law ----
@@ -160,8 +188,8 @@ for _name in laws.__all__:
 
 @njit(inline="always")
 def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
-    A, K = p.A, p.K
-    return laws.fosmo_step(e, x2, q, mdy, dtf, A[0, w, b], A[1, w, b], A[2, w, b], p.dt, K[1, w, b])
+    A = (p.A[0, w, b], p.A[1, w, b], p.A[2, w, b])
+    return laws.fosmo_step(e, x2, q, mdy, dtf, A, p.dt, p.K[1, w, b])
 
 
 @njit(inline="always")
@@ -171,10 +199,8 @@ def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
 
 @njit(inline="always")
 def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
-    Bbt = p.Bbt
-    return laws.sosmo_step(
-        e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt[0, w, b], Bbt[1, w, b], p.M[2, w, b], p.dt
-    )
+    Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
+    return laws.sosmo_step(e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt, p.M[2, w, b], p.dt)
 
 
 @njit(inline="always")
@@ -184,28 +210,22 @@ def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
 
 @njit(inline="always")
 def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
-    A, K = p.A, p.K
-    return laws.fosmo_implicit_step(
-        e, x2, q, mdy, dtf, A[0, w, b], p.neg_a1[w, b], A[1, w, b], A[2, w, b], p.dt,
-        K[1, w, b],
-    )  # fmt: skip
+    A23 = (p.A[1, w, b], p.A[2, w, b])
+    a1, na1, k2 = p.A[0, w, b], p.neg_a1[w, b], p.K[1, w, b]
+    return laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
 
 
 @njit(inline="always")
 def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
-    Bbt = p.Bbt
-    return laws.sosmo_implicit_step(
-        e, x2, zf, mdy, dtf, p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b],
-        Bbt[0, w, b], Bbt[1, w, b], p.a[w, b], p.dt,
-    )  # fmt: skip
+    Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
+    ba, ba2, c, nc = p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b]
+    return laws.sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba2, c, nc, Bbt, p.a[w, b], p.dt)
 
 
 @njit(inline="always")
 def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
-    L, Kc = p.L, p.Kc
-    return laws.kalman_step(
-        e, x2, fx, mdy, dtf, L[0, w, b], L[1, w, b], L[2, w, b], p.dt, Kc[1, w, b]
-    )
+    L = (p.L[0, w, b], p.L[1, w, b], p.L[2, w, b])
+    return laws.kalman_step(e, x2, fx, mdy, dtf, L, p.dt, p.Kc[1, w, b])
 
 
 @njit(inline="always")

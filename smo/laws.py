@@ -2,10 +2,11 @@ r"""Every law of :mod:`smo`, once: the observer steps and forces, the per-sample
 
 Each function here is a plain function of numbers, built only from operations that mean
 the same on NumPy arrays and on numba scalars: ``+ - * /``, comparisons, ``&``,
-:func:`abs`, :func:`numpy.sqrt`, :func:`numpy.copysign`, :func:`numpy.maximum` and the
-helpers :func:`select` (``np.where`` here) and :func:`clip`, whose compiled twins (``a if
-c else b``, one compare and blend per bound) :mod:`smo.kernel` registers with
-``numba.extending.overload``.
+:func:`abs`, :func:`numpy.sqrt`, :func:`numpy.copysign` and the helpers :func:`select`
+(``np.where`` here), :func:`clip`, :func:`signed` and :func:`scaled`, whose compiled
+twins (``a if c else b``; one compare and blend per bound; a tuple of scalars for a stack
+of gains) :mod:`smo.kernel` registers with ``numba.extending.overload``. A stack of gains
+(``A``, ``Bbt``, ``L``) is one ``(k, 4, B)`` array on NumPy, so one call serves its rows.
 So one source serves both backends of :func:`smo.observe`:
 
 * the NumPy backend (:mod:`smo.fosmo`, :mod:`smo.sosmo`, ... and :mod:`smo.streaming`)
@@ -53,6 +54,8 @@ import numpy as np
 
 __all__ = [
     "select",
+    "signed",
+    "scaled",
     "clip",
     "angle",
     "fosmo_step",
@@ -86,6 +89,18 @@ def select(c: Any, a: Any, b: Any) -> Any:
     return np.where(c, a, b)
 
 
+def signed(A: Any, e: Any) -> Any:
+    """``copysign(a, e)`` for each magnitude ``a`` of the stack ``A``: on NumPy one call
+    over the stack's first axis (``A`` of shape ``(k, 4, B)``, ``e`` of ``(4, B)``; its
+    rows unpack); compiled, ``A`` is a tuple of ``k`` numbers and so is the result."""
+    return np.copysign(A, e)
+
+
+def scaled(A: Any, x: Any) -> Any:
+    """``a x`` for each factor ``a`` of the stack ``A`` (as :func:`signed`)."""
+    return np.multiply(A, x)
+
+
 def clip(v: Any, lo: Any, hi: Any) -> Any:
     """``min(max(v, lo), hi)``, a NaN ``v`` kept: :func:`numpy.maximum` then
     :func:`numpy.minimum` (compiled: ``lo if v < lo else v``, then ``hi if p > hi else p``,
@@ -96,7 +111,7 @@ def clip(v: Any, lo: Any, hi: Any) -> Any:
 # -- observer steps ----------------------------------------------------------------------
 
 
-def fosmo_step(e, x2, q, mdy, dtf, a1, a2, a3, k1, k2):  # type: ignore[no-untyped-def]
+def fosmo_step(e, x2, q, mdy, dtf, A, k1, k2):  # type: ignore[no-untyped-def]
     r"""FOSMO, forward Euler (:mod:`smo.fosmo`): with ``s = sign e``
 
     .. math::
@@ -104,11 +119,10 @@ def fosmo_step(e, x2, q, mdy, dtf, a1, a2, a3, k1, k2):  # type: ignore[no-untyp
         e' = ((e - a_1 s) + k_1 x_2) - \Delta y, \quad
         x_2' = ((x_2 - a_2 s) + k_2 q) + \Delta t \hat f, \quad q' = q - a_3 s
 
-    ``a = [dt lambda1, dt lambda2, |dt lambda3|]`` (>= 0), ``k = [dt, dt U sigma]``.
+    ``A = [a1, a2, a3] = [dt lambda1, dt lambda2, |dt lambda3|]`` (>= 0),
+    ``k = [dt, dt U sigma]``.
     """
-    c1 = np.copysign(a1, e)
-    c2 = np.copysign(a2, e)
-    c3 = np.copysign(a3, e)
+    c1, c2, c3 = signed(A, e)
     return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * q) + dtf, q - c3
 
 
@@ -122,7 +136,7 @@ def fosmo_force(q, sigma):  # type: ignore[no-untyped-def]
     return q * sigma
 
 
-def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, b_beta, b_tau, a, dt):  # type: ignore[no-untyped-def]
+def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, Bbt, a, dt):  # type: ignore[no-untyped-def]
     r"""SOSMO, forward Euler with the exact low-pass (:mod:`smo.sosmo`): with ``s = sign e``
 
     .. math::
@@ -130,10 +144,11 @@ def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, b_beta, b_tau, a, dt):  # type: ign
         e' = ((e - \operatorname{copysign}(b_\alpha \sqrt{|e|}, e)) + x_2 \Delta t)
             - \Delta y, \quad
         x_2' = (x_2 - b_\beta s) + \Delta t \hat f, \quad \bar z_2' = a \bar z_2 - b_\tau s
+
+    with ``Bbt = [b_beta, b_tau]``.
     """
     c1 = np.copysign(b_alpha * np.sqrt(abs(e)), e)
-    cb = np.copysign(b_beta, e)
-    ct = np.copysign(b_tau, e)
+    cb, ct = signed(Bbt, e)
     return ((e - c1) + x2 * dt) + mdy, (x2 - cb) + dtf, a * zf - ct
 
 
@@ -142,7 +157,7 @@ def sosmo_force(zf, U):  # type: ignore[no-untyped-def]
     return zf / U
 
 
-def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, a2, a3, k1, k2):  # type: ignore[no-untyped-def]
+def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, A23, k1, k2):  # type: ignore[no-untyped-def]
     r"""FOSMO with the implicit sign, a projection (:mod:`smo.fosmo_implicit`):
 
     .. math::
@@ -152,15 +167,16 @@ def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, a2, a3, k1, k2):  # type
         e' = v - p, \quad x_2' = ((x_2 - a_2 s) + k_2 q) + \Delta t \hat f, \quad
         q' = q - a_3 s
 
-    (:func:`clip` keeps a NaN ``v``.)
+    with ``A23 = [a2, a3]`` (:func:`clip` keeps a NaN ``v``).
     """
     v = (e + k1 * x2) + mdy
     p = clip(v, neg_a1, a1)
     s = p / a1
-    return v - p, ((x2 - a2 * s) + k2 * q) + dtf, q - a3 * s
+    c2, c3 = scaled(A23, s)
+    return v - p, ((x2 - c2) + k2 * q) + dtf, q - c3
 
 
-def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, b_beta, b_tau, a, dt):  # type: ignore[no-untyped-def]  # noqa: E501
+def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, Bbt, a, dt):  # type: ignore[no-untyped-def]  # noqa: E501
     r"""Implicit super-twisting (:mod:`smo.sosmo_implicit`): with ``w = x2 + dt f_hat``,
     ``v = (e + w dt) - dy``, ``p = min(max(v, -c), c)``, ``u = v - p``:
 
@@ -182,10 +198,11 @@ def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, b_beta
     s = p / c
     m = abs(u)
     rho = (m + m) / (b_alpha + np.sqrt(b_alpha2 + m * 4.0))
-    return np.copysign(rho * rho, u), w - b_beta * s, a * zf - b_tau * s
+    cb, ct = scaled(Bbt, s)  # Bbt = [b_beta, b_tau]
+    return np.copysign(rho * rho, u), w - cb, a * zf - ct
 
 
-def kalman_step(e, x2, fx, mdy, dtf, l1, l2, l3, k1, k2):  # type: ignore[no-untyped-def]
+def kalman_step(e, x2, fx, mdy, dtf, L, k1, k2):  # type: ignore[no-untyped-def]
     r"""Steady-state Kalman predictor (:mod:`smo.kalman`), ``L = [l1, l2, l3]``,
     ``k = [dt, dt U]``:
 
@@ -195,7 +212,8 @@ def kalman_step(e, x2, fx, mdy, dtf, l1, l2, l3, k1, k2):  # type: ignore[no-unt
         \hat\omega' = ((\hat\omega - l_2 e) + k_2 \hat F) + \Delta t \hat f, \quad
         \hat F' = \hat F - l_3 e
     """
-    return ((e - l1 * e) + k1 * x2) + mdy, ((x2 - l2 * e) + k2 * fx) + dtf, fx - l3 * e
+    c1, c2, c3 = scaled(L, e)
+    return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * fx) + dtf, fx - c3
 
 
 def kalman_force(fx, unused):  # type: ignore[no-untyped-def]

@@ -115,10 +115,10 @@ def run(p: SOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
         ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
     """
     step = laws.sosmo_step
-    ba, (bb, bt), a, dt = p.b_alpha, p.Bbt, p.M[2], S.dtype.type(p.dt)
+    ba, Bbt, a, dt = p.b_alpha, p.Bbt, p.M[2], S.dtype.type(p.dt)
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, bb, bt, a, dt)
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, Bbt, a, dt)
 
 
 def force(p: SOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:

@@ -157,13 +157,11 @@ def run(p: SOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
         ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
     """
     step = laws.sosmo_implicit_step
-    ba, ba2, c, nc, (bb, bt), a = p.b_alpha, p.b_alpha2, p.c, p.neg_c, p.Bbt, p.a
+    ba, ba2, c, nc, Bbt, a = p.b_alpha, p.b_alpha2, p.c, p.neg_c, p.Bbt, p.a
     dt = S.dtype.type(p.dt)
     for i in range(inp.shape[0]):
         s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(
-            s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, ba2, c, nc, bb, bt, a, dt
-        )
+        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, ba2, c, nc, Bbt, a, dt)
 
 
 def force(

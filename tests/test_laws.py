@@ -31,6 +31,9 @@ def _args(f, rng, n=257):
         if name in ("ok", "bad", "inside") or (f is laws.select and name == "c"):
             out.append(rng.random(n) < 0.5)
             continue
+        if name in STACKS:  # a stack of non-negative gains, (k, n); a tuple per lane
+            out.append(np.abs(rng.normal(0, 1, (STACKS[name], n))) * 10.0 ** rng.integers(-4, 3))
+            continue
         x = rng.normal(0, 1, n) * 10.0 ** rng.integers(-6, 3, n)
         if name in ("k", "lb", "conv", "div", "rc", "k_event", "H"):
             x = np.floor(rng.uniform(-1, 40, n))
@@ -50,12 +53,23 @@ def _args(f, rng, n=257):
     return out
 
 
+#: stack arguments of the laws and their heights (a (k, 4, B) array on NumPy)
+STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2}
+
+
+def _lane(a, i):
+    """Lane ``i`` of argument ``a``: a number, or a tuple for a stack."""
+    return tuple(float(v) for v in a[:, i]) if a.ndim == 2 else a[i].item()
+
+
 def _bits(x):
     x = np.asarray(x)
     return x.view(np.int64) if x.dtype == np.float64 else x
 
 
-@pytest.mark.parametrize("name", [n for n in laws.__all__ if n not in ("scores",)])
+@pytest.mark.parametrize(
+    "name", [n for n in laws.__all__ if n not in ("scores", "signed", "scaled")]
+)
 def test_each_law_is_the_same_on_arrays_and_compiled_per_lane(name):
     numba = pytest.importorskip("numba")
     from smo import kernel  # noqa: F401 - registers the compiled twins of select and clip
@@ -66,7 +80,7 @@ def test_each_law_is_the_same_on_arrays_and_compiled_per_lane(name):
     with np.errstate(all="ignore"):
         want = f(*args)
     one = numba.njit(error_model="numpy")(f)
-    got = [one(*(a[i].item() for a in args)) for i in range(args[0].size)]
+    got = [one(*(_lane(a, i) for a in args)) for i in range(args[0].size)]
     want = want if isinstance(want, tuple) else (want,)
     got_cols = list(zip(*got)) if isinstance(got[0], tuple) else [got]
     assert len(got_cols) == len(want)
@@ -100,6 +114,27 @@ def test_select_and_clip_twins_on_the_edges():
         assert _bits(np.float64(clip(v, -1.0, 1.0))) == _bits(want), v
         for c in (True, False):
             assert _bits(np.float64(sel(c, v, 7.0))) == _bits(laws.select(c, v, 7.0)), (c, v)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_stack_helpers_twins(k):
+    """signed / scaled on a (k, n) stack on NumPy against their compiled twins on a tuple
+    of k numbers per lane, bit for bit (signed zeros, a NaN sign)."""
+    numba = pytest.importorskip("numba")
+    from smo import kernel  # noqa: F401
+
+    rng = np.random.default_rng(k)
+    A = np.abs(rng.normal(0, 1, (k, 9)))
+    A[:, 0] = 0.0
+    x = rng.normal(0, 1, 9)
+    x[:3] = [0.0, -0.0, np.nan]
+    for law in (laws.signed, laws.scaled):
+        one = numba.njit(lambda A, x, law=law: law(A, x))
+        want = law(A, x)
+        for i in range(9):
+            got = one(tuple(float(v) for v in A[:, i]), float(x[i]))
+            assert len(got) == k
+            np.testing.assert_array_equal(_bits(np.array(got)), _bits(want[:, i]))
 
 
 def _functions(path, names):
@@ -152,16 +187,29 @@ def test_the_backends_only_call_laws():
         assert not _arithmetic(body), (name, _arithmetic(body))
 
 
+#: functions of smo.kernel that are compiled twins of the laws' helpers
+TWINS = {"_copysign", "_times", "_ov_select", "_ov_clip"}
+
+
 def test_no_other_module_applies_a_sign_root_or_clamp():
-    # the oracle (metrics.evaluate), gain set-up, plotting
-    allowed = {"laws.py", "conditions.py", "metrics.py", "riccati.py", "plots.py"}
+    # the oracle (metrics.evaluate), per-trajectory quantities shared by the oracle and
+    # both backends (metric_options: the force scale), gain set-up, plotting
+    allowed = {"laws.py", "metrics.py", "metric_options.py", "conditions.py", "design.py"}
+    allowed |= {"riccati.py", "plots.py"}
     for path in sorted(SMO.glob("*.py")):
         if path.name in allowed:
             continue
+        tree = ast.parse(path.read_text())
+        twins = [  # the compiled twins of the laws' helpers (smo.kernel)
+            n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name in TWINS
+        ]
+        inside = {id(c) for t in twins for c in ast.walk(t)}
         calls = [
             ast.unparse(n.func)
-            for n in ast.walk(ast.parse(path.read_text()))
-            if isinstance(n, ast.Call) and isinstance(n.func, (ast.Attribute, ast.Name))
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Call)
+            and isinstance(n.func, (ast.Attribute, ast.Name))
+            and id(n) not in inside
         ]
         bad = [c for c in calls if c.split(".")[-1] in ("copysign", "sqrt", "clip", "bitwise_or")]
         assert not bad, (path.name, bad)

@@ -142,9 +142,11 @@ def _ov_clip(v, lo, hi):
 
 def _stacked(f: Any) -> Any:
     """The compiled twin of a stack helper (:func:`smo.laws.signed`, :func:`smo.laws.scaled`)
-    on a tuple of 2 or 3 numbers: a tuple of ``f(a, x)``."""
+    on a number (``f(a, x)``) or a tuple of 2 or 3 numbers (a tuple of ``f(a, x)``)."""
 
     def twin(A, x):
+        if isinstance(A, numba.types.Float):
+            return lambda A, x: f(A, x)
         if isinstance(A, numba.types.UniTuple) and A.count == 2:
             return lambda A, x: (f(A[0], x), f(A[1], x))
         if isinstance(A, numba.types.UniTuple) and A.count == 3:

@@ -90,10 +90,22 @@ def select(c: Any, a: Any, b: Any) -> Any:
 
 
 def signed(A: Any, e: Any) -> Any:
-    """``copysign(a, e)`` for each magnitude ``a`` of the stack ``A``: on NumPy one call
-    over the stack's first axis (``A`` of shape ``(k, 4, B)``, ``e`` of ``(4, B)``; its
-    rows unpack); compiled, ``A`` is a tuple of ``k`` numbers and so is the result."""
-    return np.copysign(A, e)
+    """``copysign(a, e)`` for each magnitude ``a >= +0`` (sign bit clear) of ``A``.
+
+    On NumPy ``A`` is an array (a stack ``(k, 4, B)`` against ``e`` of ``(4, B)``: one call
+    for its rows, which unpack) and the sign bit of ``e`` is OR-ed into it: the same bits
+    as :func:`numpy.copysign`, which NumPy does not vectorise (~4x slower). Compiled, ``A``
+    is a number or a tuple of numbers and the twin is ``copysign`` of each.
+    """
+    A = np.asarray(A)
+    e = np.asarray(e)
+    ityp = _INT[A.dtype.itemsize]
+    sign = np.bitwise_and(e.view(ityp), ityp(np.iinfo(ityp).min))
+    return np.bitwise_or(A.view(ityp), sign).view(A.dtype)
+
+
+#: signed integer type of a float's width (the view :func:`signed` works in)
+_INT: dict[int, Any] = {8: np.int64, 4: np.int32}
 
 
 def scaled(A: Any, x: Any) -> Any:
@@ -147,7 +159,7 @@ def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, Bbt, a, dt):  # type: ignore[no-unt
 
     with ``Bbt = [b_beta, b_tau]``.
     """
-    c1 = np.copysign(b_alpha * np.sqrt(abs(e)), e)
+    c1 = signed(b_alpha * np.sqrt(abs(e)), e)
     cb, ct = signed(Bbt, e)
     return ((e - c1) + x2 * dt) + mdy, (x2 - cb) + dtf, a * zf - ct
 

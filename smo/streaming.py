@@ -7,11 +7,22 @@ and :meth:`StreamingMetrics.finalize` returns the same numbers as
 the same sample). Lanes are wheel-major: chunk arrays are ``(m, 4, B)``, per-lane
 results ``(4, B)``.
 
+The per-sample laws are those of :mod:`smo.laws`, the compiled kernel's too: the errors
+(:func:`~smo.laws.force_error`, :func:`~smo.laws.rate_error`), the fast part, the
+divergence test (:func:`~smo.laws.within_bounds`), the band test
+(:func:`~smo.laws.out_of_band`) and the scores from the sums (:func:`~smo.laws.scores`)
+are called on whole ``(m, 4, B)`` chunks, since none of them recurs in time. What does
+recur is streamed in chunk form here, the kernel doing it sample by sample: the biquad
+of the error split (:func:`~smo.laws.lowpass`; here one BLAS ``gemv`` per sample over
+all lanes, the same five products summed), and the streak searches of ``t_conv`` and the
+recoveries (:func:`~smo.laws.startup`, :func:`~smo.laws.recovery`; here per segment,
+below).
+
 How the definitions stream
 --------------------------
 * The error split runs along time in :class:`SOSFilter` with its state carried across
-  chunks: the estimate is written into the filter's input buffer, the truth subtracted
-  in place (so the buffer holds :math:`e`), and the filter yields :math:`\bar e`.
+  chunks: the force error is written into the filter's input buffer and the filter
+  yields :math:`\bar e`.
 * One number per lane carries the band test: ``lb``, the last out-of-band sample seen
   (-1: none). The start-up streak starts at ``lb + 1`` and the current event's at
   ``max(lb + 1, k_i)``; a streak that starts at ``j`` is held once sample ``j + H`` is

@@ -20,17 +20,17 @@ recovery and divergence samples, the sums of squares), all updated by the laws o
 metrics, as on the NumPy path.
 
 Each observer contributes a binding of its laws, ``step(p, w, b, s0, s1, s2, mdy, dtf)``
-and ``force(p, w, b, s2)`` (:class:`Core`), picked at compile time by the type of the
-packed parameters (a namedtuple per parameter dataclass, :data:`CORES`), so the driver is
-compiled, and cached on disk, once per core, the first time that core runs. To add a
-core: its laws in :mod:`smo.laws`, its binding here and one :func:`register` line.
-Every law gets its compiled twin here with ``numba.extending.overload``: the law itself,
-inlined where it is called (in the driver and inside other laws), and for the helpers
-:func:`smo.laws.select` and :func:`smo.laws.clip` the scalar forms ``a if c else b``.
+and ``force(p, w, b, s2)`` (a :class:`~smo.compiled.Core` in :data:`CORES`), picked at
+compile time by the type of the packed parameters (a namedtuple per parameter
+dataclass), so the driver is compiled, and cached on disk, once per core, the first time
+that core runs. The compiled twins of the laws and the bindings live in
+:mod:`smo.compiled`. To add a core: its laws in :mod:`smo.laws`, its binding and one
+:func:`register` line in :mod:`smo.compiled`.
 
 Disk cache: numba tracks this file only, so :mod:`smo.numba_cache` keys the driver's
-cache entries by a hash of :mod:`smo.laws` too, and locks their loads and saves across
-processes (the background compile of :mod:`smo.warmup` and a caller's own can overlap).
+cache entries by a hash of :mod:`smo.laws` and :mod:`smo.compiled` too
+(:data:`LAW_SOURCES`), and locks their loads and saves across processes (the background
+compile of :mod:`smo.warmup` and a caller's own can overlap).
 
 Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
 (one per core by default, a shared counter: a thread slowed by other load takes fewer
@@ -61,10 +61,7 @@ for the first call of a process with a warm cache (``benchmarks/bench_observe.py
 
 from __future__ import annotations
 
-import collections
 import concurrent.futures
-import dataclasses
-import functools
 import itertools
 import os
 from typing import Any
@@ -72,14 +69,9 @@ from typing import Any
 import numba
 import numpy as np
 from numba import njit
-from numba.extending import overload
 
-from . import laws, numba_cache
-from .fosmo import FOSMOParams
-from .fosmo_implicit import FOSMOImplicitParams
-from .kalman import KalmanParams
-from .sosmo import SOSMOParams
-from .sosmo_implicit import SOSMOImplicitParams
+from . import compiled, laws, numba_cache
+from .compiled import CORES, Core, _force, _step, pack, plain, register
 
 __all__ = [
     "CORES",
@@ -119,165 +111,6 @@ def _prefer_wide_vectors() -> bool:
 WIDE_VECTORS = _prefer_wide_vectors()
 
 
-@overload(laws.select)
-def _ov_select(c, a, b):
-    """The compiled twin of :func:`smo.laws.select` on scalars: ``a if c else b``."""
-    if isinstance(c, numba.types.Boolean):
-        return lambda c, a, b: a if c else b
-    return None
-
-
-@overload(laws.clip)
-def _ov_clip(v, lo, hi):
-    """The compiled twin of :func:`smo.laws.clip` on scalars (a NaN ``v`` stays NaN)."""
-    if isinstance(v, numba.types.Float):
-
-        def clip(v, lo, hi):  # pragma: no cover - compiled
-            p = lo if v < lo else v
-            return hi if p > hi else p
-
-        return clip
-    return None
-
-
-def _stacked(f: Any) -> Any:
-    """The compiled twin of a stack helper (:func:`smo.laws.signed`, :func:`smo.laws.scaled`)
-    on a number (``f(a, x)``) or a tuple of 2 or 3 numbers (a tuple of ``f(a, x)``)."""
-
-    def twin(A, x):
-        if isinstance(A, numba.types.Float):
-            return lambda A, x: f(A, x)
-        if isinstance(A, numba.types.UniTuple) and A.count == 2:
-            return lambda A, x: (f(A[0], x), f(A[1], x))
-        if isinstance(A, numba.types.UniTuple) and A.count == 3:
-            return lambda A, x: (f(A[0], x), f(A[1], x), f(A[2], x))
-        return None
-
-    return twin
-
-
-@njit(inline="always")
-def _copysign(a, x):  # pragma: no cover - compiled
-    return np.copysign(a, x)
-
-
-@njit(inline="always")
-def _times(a, x):  # pragma: no cover - compiled
-    return a * x
-
-
-overload(laws.signed)(_stacked(_copysign))
-overload(laws.scaled)(_stacked(_times))
-
-
-def _twin(law: Any) -> None:
-    """Compile ``law`` of :mod:`smo.laws` as itself, inlined where it is called (in the
-    driver and inside other laws)."""
-
-    @functools.wraps(law)  # the same signature as the law (numba checks it)
-    def typer(*args: Any, **kw: Any) -> Any:
-        return law
-
-    overload(law, inline="always")(typer)
-
-
-for _name in laws.__all__:
-    if _name not in ("select", "clip", "signed", "scaled"):
-        _twin(getattr(laws, _name))
-
-# -- observer cores: which parameter of lane (w, b) goes to which argument of the law ----
-
-
-@njit(inline="always")
-def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
-    A = (p.A[0, w, b], p.A[1, w, b], p.A[2, w, b])
-    return laws.fosmo_step(e, x2, q, mdy, dtf, A, p.dt, p.K[1, w, b])
-
-
-@njit(inline="always")
-def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
-    return laws.fosmo_force(q, p.sigma[w, b])
-
-
-@njit(inline="always")
-def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
-    Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
-    return laws.sosmo_step(e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt, p.M[2, w, b], p.dt)
-
-
-@njit(inline="always")
-def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
-    return laws.sosmo_force(zf, p.U[w, b])
-
-
-@njit(inline="always")
-def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
-    A23 = (p.A[1, w, b], p.A[2, w, b])
-    a1, na1, k2 = p.A[0, w, b], p.neg_a1[w, b], p.K[1, w, b]
-    return laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
-
-
-@njit(inline="always")
-def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
-    Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
-    ba, ba2, c, nc = p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b]
-    return laws.sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba2, c, nc, Bbt, p.a[w, b], p.dt)
-
-
-@njit(inline="always")
-def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
-    L = (p.L[0, w, b], p.L[1, w, b], p.L[2, w, b])
-    return laws.kalman_step(e, x2, fx, mdy, dtf, L, p.dt, p.Kc[1, w, b])
-
-
-@njit(inline="always")
-def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
-    return laws.kalman_force(fx, p.U[w, b])
-
-
-@dataclasses.dataclass(frozen=True)
-class Core:
-    """One observer's compiled pieces.
-
-    Attributes
-    ----------
-    params : type
-        The NumPy path's parameter dataclass (e.g. :class:`smo.fosmo.FOSMOParams`).
-    packed : type
-        Namedtuple with the dataclass's fields: the numba argument type that selects
-        this core's ``step`` and ``force`` at compile time.
-    step : numba dispatcher
-        ``step(p, w, b, s0, s1, s2, mdy, dtf) -> (s0, s1, s2)``: state at ``t_k`` to
-        ``t_{k+1}`` of lane ``(w, b)``; ``s0 = e``, ``s1 = omega_hat``.
-    force : numba dispatcher
-        ``force(p, w, b, s2) -> F_hat`` [N].
-    """
-
-    params: type
-    packed: Any
-    step: Any
-    force: Any
-
-    def pack(self, p: Any) -> Any:
-        """The parameter dataclass as this core's namedtuple: arrays shared when C-contiguous
-        and writeable, else copied so (a read-only broadcast view, e.g. ``U`` at B = 1,
-        would be another numba type: a second compilation of the whole driver)."""
-        return self.packed(*(_plain(getattr(p, f)) for f in self.packed._fields))
-
-
-def _plain(v: Any, dtype: Any = None) -> Any:
-    """A C-contiguous writeable array (no copy when it is one), or a float: one numba type
-    per argument, so one compilation per core."""
-    if isinstance(v, np.ndarray):
-        return np.require(v, dtype=dtype, requirements=("C", "W"))
-    return float(v)
-
-
-def pack(p: Any) -> Any:
-    """``p`` (a registered parameter dataclass) as its core's namedtuple."""
-    return CORES[type(p)].pack(p)
-
-
 def _arg_types() -> tuple[Any, ...]:
     """numba types of :func:`_drive`'s arguments after ``p``, as :func:`run` passes them."""
     f8, i8 = numba.types.float64, numba.types.int64
@@ -301,50 +134,6 @@ def ready(p: Any) -> bool:
     (:func:`smo.numba_cache.ready`). For :mod:`smo.warmup`; ``backend="auto"`` does not
     ask."""
     return numba_cache.ready(_drive, signature(p))
-
-
-#: compiled cores by parameter dataclass
-CORES: dict[type, Core] = {}
-_BY_PACKED: dict[type, Core] = {}
-
-
-def register(params: type, step: Any, force: Any) -> Core:
-    """Add an observer core: its parameter dataclass and its compiled step and force."""
-    fields = [f.name for f in dataclasses.fields(params)]
-    packed = collections.namedtuple(params.__name__ + "Packed", fields)  # type: ignore[misc]
-    packed.__module__ = __name__
-    globals()[packed.__name__] = packed  # importable by name: numba's cache pickles it
-    core = Core(params, packed, step, force)
-    CORES[params] = core
-    _BY_PACKED[packed] = core
-    return core
-
-
-register(FOSMOParams, _fosmo_step, _fosmo_force)
-register(SOSMOParams, _sosmo_step, _sosmo_force)
-register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
-register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_force)
-register(KalmanParams, _kalman_step, _kalman_force)
-
-
-def _step(p, w, b, s0, s1, s2, mdy, dtf):  # pragma: no cover - replaced when compiled
-    raise NotImplementedError
-
-
-def _force(p, w, b, s2):  # pragma: no cover - replaced when compiled
-    raise NotImplementedError
-
-
-@overload(_step, inline="always")
-def _ov_step(p, w, b, s0, s1, s2, mdy, dtf):
-    step = _BY_PACKED[p.instance_class].step
-    return lambda p, w, b, s0, s1, s2, mdy, dtf: step(p, w, b, s0, s1, s2, mdy, dtf)
-
-
-@overload(_force, inline="always")
-def _ov_force(p, w, b, s2):
-    force = _BY_PACKED[p.instance_class].force
-    return lambda p, w, b, s2: force(p, w, b, s2)
 
 
 # -- the lane driver -----------------------------------------------------------------
@@ -509,7 +298,7 @@ def _block(
 # -- the disk cache: keyed by the laws' source, locked across processes ---------------
 
 #: the driver's cache keys include a hash of these sources (numba tracks this file only)
-LAW_SOURCES: tuple[str, ...] = (laws.__file__,)
+LAW_SOURCES: tuple[str, ...] = (laws.__file__, compiled.__file__)
 CACHE_KEYED = all(numba_cache.key_by_sources(d, LAW_SOURCES) for d in (_drive, _block))
 CACHE_LOCKED = all(numba_cache.lock(d, folder_of=_drive) for d in (_drive, _block))
 
@@ -560,9 +349,9 @@ def run(
     accf = np.empty((5, 4, B))
     acci = np.empty((3, 4, B), dtype=np.int64)
     recov = np.full((ev.shape[0], 4, B), -1, dtype=np.int64)
-    inputs = [_plain(a, np.float64) for a in (x0, sig, y, wc)]
-    inputs += [_plain(ints, np.int64), _plain(lp, np.float64)]
-    inputs += [_plain(ev, np.int64), _plain(rec, np.int64)]
+    inputs = [plain(a, np.float64) for a in (x0, sig, y, wc)]
+    inputs += [plain(ints, np.int64), plain(lp, np.float64)]
+    inputs += [plain(ev, np.int64), plain(rec, np.int64)]
     args = (pack(p), *inputs, hist, accf, acci, recov)
     total = 4 * n_blocks(B)
     nt = min(int(threads) if threads is not None else max_threads(), total)

@@ -175,7 +175,7 @@ def test_the_backends_only_call_laws():
         for k in ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman")
         for w in ("step", "force")
     }
-    fns = _functions(SMO / "kernel.py", bindings | {"_block"})
+    fns = _functions(SMO / "compiled.py", bindings) | _functions(SMO / "kernel.py", {"_block"})
     assert bindings & set(fns) == {b for b in bindings if b in fns} and len(fns) >= 9
     for name, fn in fns.items():
         body = fn
@@ -188,7 +188,7 @@ def test_the_backends_only_call_laws():
 
 
 #: functions of smo.kernel that are compiled twins of the laws' helpers
-TWINS = {"_copysign", "_times", "_ov_select", "_ov_clip"}
+TWINS = {"_copysign", "_times", "_ov_select", "_ov_clip"}  # in smo.compiled
 
 
 def test_no_other_module_applies_a_sign_root_or_clamp():

@@ -13,7 +13,7 @@ import pytest
 
 numba = pytest.importorskip("numba")
 
-from smo import kernel, laws, numba_cache  # noqa: E402
+from smo import compiled, kernel, laws, numba_cache  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 VERSION = tuple(int(v) for v in numba.__version__.split(".")[:2])
@@ -35,7 +35,8 @@ def test_internals_of_the_numba_release_it_was_written_against(tmp_path):
     # the index key ends with the hash of the laws' source, read at import
     sig = (numba.types.float64,)
     key = kernel._drive._cache._index_key(sig, kernel._drive.targetctx.codegen())
-    assert key[-1] == ("smo-sources", numba_cache.source_hash([laws.__file__]))
+    assert key[-1] == ("smo-sources", numba_cache.source_hash(kernel.LAW_SOURCES))
+    assert laws.__file__ in kernel.LAW_SOURCES and compiled.__file__ in kernel.LAW_SOURCES
     assert key[0] == sig  # numba's own key comes first, unchanged
     # the lock file lives in the driver's cache folder; re-entrant in a thread
     with numba_cache.cache_lock(kernel._drive), numba_cache.cache_lock(kernel._drive):

@@ -98,14 +98,16 @@ def signed(A: Any, e: Any) -> Any:
     is a number or a tuple of numbers and the twin is ``copysign`` of each.
     """
     A = np.asarray(A)
-    e = np.asarray(e)
-    ityp = _INT[A.dtype.itemsize]
-    sign = np.bitwise_and(e.view(ityp), ityp(np.iinfo(ityp).min))
+    ityp, bit = _SIGN_BIT[A.dtype.itemsize]
+    sign = np.bitwise_and(np.asarray(e).view(ityp), bit)
     return np.bitwise_or(A.view(ityp), sign).view(A.dtype)
 
 
-#: signed integer type of a float's width (the view :func:`signed` works in)
-_INT: dict[int, Any] = {8: np.int64, 4: np.int32}
+#: integer view and sign-bit mask of a float's width (what :func:`signed` works in)
+_SIGN_BIT: dict[int, tuple[Any, Any]] = {
+    8: (np.int64, np.int64(-(2**63))),
+    4: (np.int32, np.int32(-(2**31))),
+}
 
 
 def scaled(A: Any, x: Any) -> Any:

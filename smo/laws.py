@@ -5,7 +5,7 @@ the same on NumPy arrays and on numba scalars: ``+ - * /``, comparisons, ``&``,
 :func:`abs`, :func:`numpy.sqrt`, :func:`numpy.copysign` and the helpers :func:`select`
 (``np.where`` here), :func:`clip`, :func:`signed` and :func:`scaled`, whose compiled
 twins (``a if c else b``; one compare and blend per bound; a tuple of scalars for a stack
-of gains) :mod:`smo.kernel` registers with ``numba.extending.overload``. A stack of gains
+of gains) :mod:`smo.compiled` registers with ``numba.extending.overload``. A stack of gains
 (``A``, ``Bbt``, ``L``) is one ``(k, 4, B)`` array on NumPy, so one call serves its rows.
 So one source serves both backends of :func:`smo.observe`:
 
@@ -13,8 +13,8 @@ So one source serves both backends of :func:`smo.observe`:
   calls them on wheel-major ``(4, B)`` arrays (per-sample inputs ``(4, 1)``), or on whole
   ``(m, 4, B)`` chunks for the laws without a time recursion;
 * the compiled backend (:mod:`smo.kernel`) inlines them, one lane at a time, into its
-  lane loop (numba compiles this very source; :mod:`smo.numba_cache` keys numba's disk
-  cache by a hash of this file, so an edit here recompiles).
+  lane loop (numba compiles this very source; the driver's disk-cache keys include a
+  hash of this file, :mod:`smo.numba_cache`, so an edit here recompiles).
 
 The operation order of every formula is part of the contract: the observer histories of
 both backends and of the scalar loops of ``tests/reference.py`` agree bit for bit (no
@@ -94,8 +94,9 @@ def signed(A: Any, e: Any) -> Any:
 
     On NumPy ``A`` is an array (a stack ``(k, 4, B)`` against ``e`` of ``(4, B)``: one call
     for its rows, which unpack) and the sign bit of ``e`` is OR-ed into it: the same bits
-    as :func:`numpy.copysign`, which NumPy does not vectorise (~4x slower). Compiled, ``A``
-    is a number or a tuple of numbers and the twin is ``copysign`` of each.
+    as :func:`numpy.copysign`, which NumPy does not vectorise (measured: ~1.4x the time of
+    the two bit operations). Compiled, ``A`` is a number or a tuple of numbers and the
+    twin is ``copysign`` of each.
     """
     A = np.asarray(A)
     ityp, bit = _SIGN_BIT[A.dtype.itemsize]
@@ -125,7 +126,7 @@ def clip(v: Any, lo: Any, hi: Any) -> Any:
 # -- observer steps ----------------------------------------------------------------------
 
 
-def fosmo_step(e, x2, q, mdy, dtf, A, k1, k2):  # type: ignore[no-untyped-def]
+def fosmo_step(e, x2, q, mdy, dtf, A, k1, k2):
     r"""FOSMO, forward Euler (:mod:`smo.fosmo`): with ``s = sign e``
 
     .. math::
@@ -140,17 +141,17 @@ def fosmo_step(e, x2, q, mdy, dtf, A, k1, k2):  # type: ignore[no-untyped-def]
     return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * q) + dtf, q - c3
 
 
-def angle(e, y):  # type: ignore[no-untyped-def]
+def angle(e, y):
     """The angle estimate ``x1_hat = e + y`` [rad] from the output error (every observer)."""
     return e + y
 
 
-def fosmo_force(q, sigma):  # type: ignore[no-untyped-def]
+def fosmo_force(q, sigma):
     """FOSMO force ``x3_hat = sigma q`` [N] (both schemes)."""
     return q * sigma
 
 
-def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, Bbt, a, dt):  # type: ignore[no-untyped-def]
+def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, Bbt, a, dt):
     r"""SOSMO, forward Euler with the exact low-pass (:mod:`smo.sosmo`): with ``s = sign e``
 
     .. math::
@@ -166,12 +167,12 @@ def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, Bbt, a, dt):  # type: ignore[no-unt
     return ((e - c1) + x2 * dt) + mdy, (x2 - cb) + dtf, a * zf - ct
 
 
-def sosmo_force(zf, U):  # type: ignore[no-untyped-def]
+def sosmo_force(zf, U):
     """SOSMO force ``z2_bar / U`` [N] (eq. 32; both schemes)."""
     return zf / U
 
 
-def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, A23, k1, k2):  # type: ignore[no-untyped-def]
+def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, A23, k1, k2):
     r"""FOSMO with the implicit sign, a projection (:mod:`smo.fosmo_implicit`):
 
     .. math::
@@ -190,7 +191,7 @@ def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, A23, k1, k2):  # type: i
     return v - p, ((x2 - c2) + k2 * q) + dtf, q - c3
 
 
-def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, Bbt, a, dt):  # type: ignore[no-untyped-def]  # noqa: E501
+def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, Bbt, a, dt):
     r"""Implicit super-twisting (:mod:`smo.sosmo_implicit`): with ``w = x2 + dt f_hat``,
     ``v = (e + w dt) - dy``, ``p = min(max(v, -c), c)``, ``u = v - p``:
 
@@ -216,7 +217,7 @@ def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, Bbt, a
     return np.copysign(rho * rho, u), w - cb, a * zf - ct
 
 
-def kalman_step(e, x2, fx, mdy, dtf, L, k1, k2):  # type: ignore[no-untyped-def]
+def kalman_step(e, x2, fx, mdy, dtf, L, k1, k2):
     r"""Steady-state Kalman predictor (:mod:`smo.kalman`), ``L = [l1, l2, l3]``,
     ``k = [dt, dt U]``:
 
@@ -230,7 +231,7 @@ def kalman_step(e, x2, fx, mdy, dtf, L, k1, k2):  # type: ignore[no-untyped-def]
     return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * fx) + dtf, fx - c3
 
 
-def kalman_force(fx, unused):  # type: ignore[no-untyped-def]
+def kalman_force(fx, unused):
     """The Kalman force state itself [N] (``unused``: the common ``force(s3, param)``
     form)."""
     return +fx
@@ -239,22 +240,22 @@ def kalman_force(fx, unused):  # type: ignore[no-untyped-def]
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------
 
 
-def force_error(fx_hat, fx):  # type: ignore[no-untyped-def]
+def force_error(fx_hat, fx):
     """``e = F_hat - F`` [N]."""
     return fx_hat - fx
 
 
-def rate_error(omega_hat, omega):  # type: ignore[no-untyped-def]
+def rate_error(omega_hat, omega):
     """``d = omega_hat - omega`` [rad/s]."""
     return omega_hat - omega
 
 
-def add_square(s, x):  # type: ignore[no-untyped-def]
+def add_square(s, x):
     """``s + x^2``: one sample of a sum of squares."""
     return s + x * x
 
 
-def lowpass(x0, x1, x2, y1, y2, b0, b1, b2, na1, na2):  # type: ignore[no-untyped-def]
+def lowpass(x0, x1, x2, y1, y2, b0, b1, b2, na1, na2):
     r"""One biquad sample, direct form I, ``a0`` divided out and ``na = -a``:
 
     .. math:: y_0 = (((b_2 x_2 + n_{a2} y_2) + b_1 x_1) + n_{a1} y_1) + b_0 x_0
@@ -264,34 +265,34 @@ def lowpass(x0, x1, x2, y1, y2, b0, b1, b2, na1, na2):  # type: ignore[no-untype
     return (((b2 * x2 + na2 * y2) + b1 * x1) + na1 * y1) + b0 * x0
 
 
-def fast_part(e, ebar):  # type: ignore[no-untyped-def]
+def fast_part(e, ebar):
     """``e_tilde = e - ebar``: the error's fast part [N]."""
     return e - ebar
 
 
-def within_bounds(e, d, force_bound, omega_bound):  # type: ignore[no-untyped-def]
+def within_bounds(e, d, force_bound, omega_bound):
     """The divergence test: a sample is sane while ``|e| <= force_bound`` and
     ``|omega_hat - omega| <= omega_bound`` (False for a NaN)."""
     return (abs(e) <= force_bound) & (abs(d) <= omega_bound)
 
 
-def diverged_at(k, ok, div):  # type: ignore[no-untyped-def]
+def diverged_at(k, ok, div):
     """The divergence sample after sample ``k``: the first ``k`` that fails
     :func:`within_bounds` (``div = -1``: none yet)."""
     return select(ok | (div >= 0.0), div, k)
 
 
-def out_of_band(ebar, band):  # type: ignore[no-untyped-def]
+def out_of_band(ebar, band):
     """``|ebar| > band`` (a NaN is never out of band: divergence, not a band question)."""
     return abs(ebar) > band
 
 
-def last_bad(bad, k, lb):  # type: ignore[no-untyped-def]
+def last_bad(bad, k, lb):
     """The last out-of-band sample after sample ``k`` (``lb = -1``: none yet)."""
     return select(bad, k, lb)
 
 
-def startup(k, lb, bad, conv, se, st, e, et, H):  # type: ignore[no-untyped-def]
+def startup(k, lb, bad, conv, se, st, e, et, H):
     """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``).
 
     While not converged (``conv < 0``) a streak starts at ``lb + 1``; it holds at
@@ -308,12 +309,12 @@ def startup(k, lb, bad, conv, se, st, e, et, H):  # type: ignore[no-untyped-def]
     return conv, se, st
 
 
-def window_sum(inside, s, x):  # type: ignore[no-untyped-def]
+def window_sum(inside, s, x):
     """A sum of squares of ``x`` over the scoring window of a lane that never converges."""
     return select(inside, add_square(s, x), s)
 
 
-def recovery(k, lb, k_event, rc, H):  # type: ignore[no-untyped-def]
+def recovery(k, lb, k_event, rc, H):
     """The current event's recovery after sample ``k`` (``k_event`` its sample, ``rc``
     its recovery sample, -1: not yet): the streak starts at ``max(lb + 1, k_event)`` and
     recovers the first time it holds, at ``k = start + H`` (in band, as in
@@ -322,7 +323,7 @@ def recovery(k, lb, k_event, rc, H):  # type: ignore[no-untyped-def]
     return select((rc < 0.0) & (k - j == H), j, rc)
 
 
-def scores(sums_e2, sums_et2, n, omega_sq, N, scale, mean_fz):  # type: ignore[no-untyped-def]
+def scores(sums_e2, sums_et2, n, omega_sq, N, scale, mean_fz):
     """``(rmse_force, fast_rms, nrmse_force, nrmse_load, rmse_omega)`` from the sums of
     ``e^2`` and ``e_tilde^2`` over the ``n`` scored samples and of the spin-rate error
     over all ``N`` (:mod:`smo.metrics`): ``rmse = sqrt(sum / n)``,

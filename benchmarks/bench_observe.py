@@ -24,10 +24,15 @@ memory of ``observe`` at the largest B by ``tracemalloc`` (NumPy allocations; th
 kernel's own per-block lane state, 16 kB per block in flight, is not traced). Compile
 and cache-load times of the kernel are measured in two child processes sharing a fresh
 ``NUMBA_CACHE_DIR`` (the first compiles every core, the second loads them), so the
-project's own cache is left alone. Usage::
+project's own cache is left alone.
+
+``--against DIR`` instead times this checkout's ``smo`` against the one in checkout
+``DIR`` (e.g. the main branch) in one process, call by call, on both backends (CPU time,
+B = 1024): the comparison to trust on a shared machine. Usage::
 
     .venv/bin/python benchmarks/bench_observe.py            # B up to 4096, N = 1e4
     .venv/bin/python benchmarks/bench_observe.py --quick    # smoke run
+    .venv/bin/python benchmarks/bench_observe.py --against ../main
 """
 
 from __future__ import annotations
@@ -355,6 +360,53 @@ def report(rows: list[dict], n: int) -> str:
     return "\n".join(lines)
 
 
+def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> str:
+    """This checkout's ``smo`` against another checkout's in one process, alternating
+    call by call (the machine's load hits both alike): ns per lane-step of the whole
+    ``observe`` on each backend, best of ``repeat``, in CPU time of this process.
+
+    The other checkout's ``smo`` package is copied to a temporary folder as
+    ``smo_against`` (its relative imports follow; ``models`` is this checkout's).
+    """
+    import importlib
+    import shutil
+
+    src = Path(other).resolve() / "smo"
+    if not (src / "__init__.py").is_file():
+        raise SystemExit(f"--against {other}: no smo package there")
+    tmp = tempfile.mkdtemp(prefix="smo-against-")
+    shutil.copytree(src, Path(tmp) / "smo_against", ignore=shutil.ignore_patterns("__pycache__"))
+    sys.path.insert(0, tmp)
+    theirs = importlib.import_module("smo_against")
+    traj = make_traj(n)
+    lines = [f"{'observer':15s} {'backend':8s} {'this':>8s} {'other':>8s} {'this/other':>10s}"]
+    backends = ("numba", "numpy") if numba_threads() else ("numpy",)
+    for label in cases:
+        kind, scheme = CASES[label]
+        ours_g = make_gains(kind, B, traj)
+        their_g = getattr(theirs, type(ours_g).__name__)(
+            **{f: getattr(ours_g, f) for f in ours_g.fields}
+        )
+        for backend in backends:
+            kw = {"backend": backend, "scheme": scheme, "init": "finite-difference"}
+            kw["threads"] = 1 if backend == "numba" else None
+            best = {"this": float("inf"), "other": float("inf")}
+            for pkg, g in ((smo, ours_g), (theirs, their_g)):  # compile / import first
+                pkg.observe(traj.slice(0, 600), g.take([0, 1]), **kw)
+            for _ in range(repeat):
+                for key, pkg, g in (("other", theirs, their_g), ("this", smo, ours_g)):
+                    t0 = time.process_time()
+                    pkg.observe(traj, g, **kw)
+                    ns = (time.process_time() - t0) / (4 * B * n) * 1e9
+                    best[key] = min(best[key], ns)
+            lines.append(
+                f"{label:15s} {backend:8s} {best['this']:8.2f} {best['other']:8.2f} "
+                f"{best['this'] / best['other']:10.3f}"
+            )
+    head = f"this checkout against {other}, B = {B}, N = {n}, CPU ns per lane-step, best of "
+    return head + f"{repeat} (load average {os.getloadavg()[0]:.1f})\n" + "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small smoke run")
@@ -362,11 +414,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--cases", default=",".join(CASES), help=f"comma-separated subset of {', '.join(CASES)}"
     )
+    ap.add_argument(
+        "--against",
+        metavar="DIR",
+        help="compare with the smo package of another checkout DIR in one process "
+        "(B = 1024, alternating calls) instead of the full table",
+    )
     a = ap.parse_args(argv)
     cases = [c for c in a.cases.split(",") if c]
     bad = [c for c in cases if c not in CASES]
     if bad:
         ap.error(f"unknown case(s) {', '.join(bad)}; valid: {', '.join(CASES)}")
+    if a.against:
+        n = 2001 if a.quick else 10001
+        print(against(a.against, 1024, n, 2 if a.quick else max(a.repeat, 5), cases))
+        return 0
     if a.quick:
         Bs, n, n_naive, repeat = (1, 64, 1024), 2001, 301, 1
     else:

@@ -377,6 +377,25 @@ def test_benchmark_smoke():
     assert naive.shape == (301, 4) and np.isfinite(naive[:-1]).all()
 
 
+def test_benchmark_against_another_checkout(monkeypatch):
+    """--against: this checkout's smo against a copy of itself in one process (NumPy only
+    here, tiny): one row per case and backend, the ratio printed."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "bench_observe", root / "benchmarks" / "bench_observe.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    monkeypatch.setattr(bench, "numba_threads", lambda: 0)
+    text = bench.against(str(root), 2, 601, 1, ["fosmo", "kalman"])
+    rows = text.splitlines()[2:]
+    assert [r.split()[:2] for r in rows] == [["fosmo", "numpy"], ["kalman", "numpy"]]
+    assert all(float(r.split()[-1]) > 0 for r in rows)
+
+
 @pytest.mark.slow
 def test_benchmark_first_calls_compile_then_load():
     """The cold-compile / cache-load rows (fresh processes, ~10 s): one figure per case."""

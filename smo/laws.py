@@ -234,7 +234,7 @@ def kalman_step(e, x2, fx, mdy, dtf, L, k1, k2):
 def kalman_force(fx, unused):
     """The Kalman force state itself [N] (``unused``: the common ``force(s3, param)``
     form)."""
-    return +fx
+    return fx
 
 
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------

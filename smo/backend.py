@@ -113,10 +113,11 @@ def run_numba(
     from . import kernel  # lazy: numba
 
     N = y.shape[0]
-    sig = np.zeros((4, 4, N))  # per wheel [-dy, dt f_hat, Fx, omega]
+    sig = np.zeros((4, 5, N))  # per wheel [-dy, dt f_hat, Fx, omega, quiet]
     sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
     sig[:, 2] = acc.fx.T
     sig[:, 3] = acc.omega.T
+    sig[:, 4] = acc.quiet.T
     wc = np.stack([np.full(4, acc.band), acc.fbound[:, 0], acc.obound[:, 0]], axis=1)
     sos = lowpass_sos(acc.opts.fc, acc.dt)[0]
     lp = np.array([sos[0], sos[1], sos[2], sos[4], sos[5]]) / sos[3]
@@ -127,7 +128,7 @@ def run_numba(
     accf, acci, recov = kernel.run(
         p, x0, sig, y, wc, ints, lp, acc.events.astype(np.int64), rec_arr, hist, threads=threads
     )
-    acc.post, acc.win, acc.omega_sq = accf[0:2], accf[2:4], accf[4]
+    acc.post, acc.win, acc.omega_sq = accf[[0, 1, 5]], accf[2:4], accf[4]
     acc.conv, acc.div_idx, acc.lb = acci
     acc.rec = recov
     acc.diverged = acc.div_idx >= 0

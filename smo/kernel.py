@@ -141,8 +141,10 @@ def ready(p: Any) -> bool:
 
 # rows of a block's lane state (one flat array, row-major, BLOCK lanes per row: constant
 # offsets let LLVM prove the rows independent and vectorise the lane loop)
-(_E, _X2, _X3, _EX1, _EX2, _EY1, _EY2, _OSQ, _SE, _ST, _WE, _WT, _LB, _CONV, _DIV, _RC) = range(16)
-_ROWS = 16
+(_E, _X2, _X3, _EX1, _EX2, _EY1, _EY2, _OSQ, _SE, _ST, _SQ, _WE, _WT, _LB, _CONV, _DIV, _RC) = (
+    range(17)
+)
+_ROWS = 17
 
 
 @njit(nogil=True, cache=True)
@@ -158,7 +160,8 @@ def _drive(
     ----------
     p : packed parameters (namedtuple of a :class:`Core`)
     x0 : (3, 4, B) start state ``[e, omega_hat, force state]``
-    sig : (4, 4, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k]`` (inputs 0 at N-1)
+    sig : (4, 5, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k, quiet_k]`` (inputs 0
+        at N-1; ``quiet_k`` 1.0 on the truth's quiet samples, :mod:`smo.quiet`)
     y : (N, 4) measured angle (for ``phi_hat`` of recorded lanes)
     wc : (4, 3) per wheel ``[band, force_bound, omega_bound]``
     ints : (2,) ``[H, k_window]``: hold [samples], first sample of the scoring window
@@ -166,8 +169,9 @@ def _drive(
     ev : (n_ev,) kept event samples, increasing
     rec : (M, 3) recorded lanes ``(wheel, setting, slot)``; hist : (3, N, R, 4) out
         ``[fx_hat, omega_hat, phi_hat]`` at ``[:, k, slot, wheel]``
-    accf : (5, 4, B) out: sums ``[e^2, et^2]`` from the streak start (from ``t_conv``
-        once converged), ``[e^2, et^2]`` from ``k_window``, and ``(omega_hat - omega)^2``
+    accf : (6, 4, B) out: sums ``[e^2, et^2]`` from the streak start (from ``t_conv``
+        once converged), ``[e^2, et^2]`` from ``k_window``, ``(omega_hat - omega)^2``,
+        and ``et^2`` on quiet samples from the streak start (from ``t_conv``)
     acci : (3, 4, B) out ``[conv, div_idx, last out-of-band sample]`` (-1: none)
     recov : (n_ev, 4, B) out: recovery sample of each event (-1: not recovered)
     lo, hi : first and past-the-last block
@@ -234,6 +238,7 @@ def _block(
         dtf = sig[w, 1, k]
         fx = sig[w, 2, k]
         om = sig[w, 3, k]
+        qk = sig[w, 4, k]
         kf = float(k)
         win = k >= k_win
         for i in range(nr):
@@ -258,9 +263,11 @@ def _block(
             et = laws.fast_part(ef, eb)
             bad = laws.out_of_band(eb, band)
             lb = laws.last_bad(bad, kf, lb)
-            conv, se, st = laws.startup(
-                kf, lb, bad, Z[_CONV * NB + j], Z[_SE * NB + j], Z[_ST * NB + j], ef, et, Hf
-            )
+            eq = laws.quiet_part(qk, et)
+            conv, se, st, sq = laws.startup(
+                kf, lb, bad, Z[_CONV * NB + j], Z[_SE * NB + j], Z[_ST * NB + j],
+                Z[_SQ * NB + j], ef, et, eq, Hf,
+            )  # fmt: skip
             # observer step; a diverged lane is held at zero
             e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
             alive = div < 0.0
@@ -274,6 +281,7 @@ def _block(
             Z[_OSQ * NB + j] = laws.add_square(Z[_OSQ * NB + j], d)
             Z[_SE * NB + j] = se
             Z[_ST * NB + j] = st
+            Z[_SQ * NB + j] = sq
             Z[_WE * NB + j] = laws.window_sum(win, Z[_WE * NB + j], ef)
             Z[_WT * NB + j] = laws.window_sum(win, Z[_WT * NB + j], et)
             Z[_LB * NB + j] = lb
@@ -290,6 +298,7 @@ def _block(
         accf[2, w, b] = Z[_WE * NB + j]
         accf[3, w, b] = Z[_WT * NB + j]
         accf[4, w, b] = Z[_OSQ * NB + j]
+        accf[5, w, b] = Z[_SQ * NB + j]
         acci[0, w, b] = np.int64(Z[_CONV * NB + j])
         acci[1, w, b] = np.int64(Z[_DIV * NB + j])
         acci[2, w, b] = np.int64(Z[_LB * NB + j])
@@ -335,9 +344,10 @@ def run(
 
     Returns
     -------
-    accf : ndarray, shape (5, 4, B)
+    accf : ndarray, shape (6, 4, B)
         Sums ``[e^2, et^2]`` from ``t_conv`` (from the streak start if not converged),
-        ``[e^2, et^2]`` from the window start, ``(omega_hat - omega)^2``.
+        ``[e^2, et^2]`` from the window start, ``(omega_hat - omega)^2``, and ``et^2`` on
+        the truth's quiet samples from ``t_conv``.
     acci : ndarray, shape (3, 4, B)
         ``[conv, div_idx, last out-of-band sample]`` (-1: none).
     recov : ndarray, shape (n_events, 4, B)
@@ -346,7 +356,7 @@ def run(
     B = x0.shape[2]
     if hist.dtype != np.float64 or not (hist.flags.c_contiguous and hist.flags.writeable):
         raise ValueError("hist must be a writeable C-contiguous float64 array")
-    accf = np.empty((5, 4, B))
+    accf = np.empty((6, 4, B))
     acci = np.empty((3, 4, B), dtype=np.int64)
     recov = np.full((ev.shape[0], 4, B), -1, dtype=np.int64)
     inputs = [plain(a, np.float64) for a in (x0, sig, y, wc)]

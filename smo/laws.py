@@ -42,7 +42,8 @@ Per lane and sample ``k`` (:mod:`smo.metrics` defines them; the streaming state 
 (the error split's biquad, direct form I), :func:`fast_part`, :func:`rate_error`,
 :func:`add_square`, :func:`within_bounds` (the divergence test) and
 :func:`diverged_at`, :func:`out_of_band`, :func:`last_bad`, :func:`startup` (the
-``t_conv`` streak and its sums), :func:`window_sum`, :func:`recovery` (an event's
+``t_conv`` streak and its sums), :func:`quiet_part` (the fast part on the truth's quiet
+samples, metrics v3) and :func:`quiet_rms`, :func:`window_sum`, :func:`recovery` (an event's
 streak); and from the accumulated sums the scores, :func:`scores`.
 """
 
@@ -76,6 +77,8 @@ __all__ = [
     "out_of_band",
     "last_bad",
     "startup",
+    "quiet_part",
+    "quiet_rms",
     "window_sum",
     "recovery",
     "scores",
@@ -292,21 +295,35 @@ def last_bad(bad, k, lb):
     return select(bad, k, lb)
 
 
-def startup(k, lb, bad, conv, se, st, e, et, H):
+def startup(k, lb, bad, conv, se, st, sq, e, et, eq, H):
     """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``).
 
     While not converged (``conv < 0``) a streak starts at ``lb + 1``; it holds at
     ``k = lb + 1 + H`` (then ``k`` is in band: an out-of-band ``k`` is ``lb``), and then
-    ``conv = lb + 1``. The sums ``se``, ``st`` of ``e^2``, ``e_tilde^2`` restart at every
-    out-of-band sample until then and run on to the end after (the sums from ``t_conv``).
-    Returns ``(conv, se, st)``.
+    ``conv = lb + 1``. The sums ``se``, ``st``, ``sq`` of ``e^2``, ``e_tilde^2`` and of
+    the quiet part ``eq`` squared (:func:`quiet_part`) restart at every out-of-band
+    sample until then and run on to the end after (the sums from ``t_conv``).
+    Returns ``(conv, se, st, sq)``.
     """
     pend = conv < 0.0
     reset = pend & bad
     se = select(reset, 0.0, add_square(se, e))
     st = select(reset, 0.0, add_square(st, et))
+    sq = select(reset, 0.0, add_square(sq, eq))
     conv = select(pend & (k - lb - 1.0 == H), lb + 1.0, conv)
-    return conv, se, st
+    return conv, se, st, sq
+
+
+def quiet_part(quiet, et):
+    """``e_tilde`` where the truth is quiet (``quiet`` 1.0), else 0: the samples v3's
+    chattering is taken over (:mod:`smo.quiet`)."""
+    return quiet * et
+
+
+def quiet_rms(sum_q, n_q, defined):
+    """v3 chattering: ``sqrt(sum_q / n_q)`` over the quiet samples, NaN where not
+    ``defined`` (under ``quiet_min`` of quiet time, or never converged)."""
+    return select(defined, np.sqrt(sum_q / np.maximum(n_q, 1.0)), NAN)
 
 
 def window_sum(inside, s, x):

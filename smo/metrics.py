@@ -1,4 +1,4 @@
-r"""Metrics v2 (DESIGN.md, "Metrics (v2)"): the definitions, and :func:`evaluate`.
+r"""Metrics v3 (DESIGN.md, "Metrics (v3)"): the definitions, and :func:`evaluate`.
 
 A *lane* is one wheel of one estimate (one gain setting). :func:`evaluate` scores any
 estimate history with these definitions on whole arrays, an oracle written apart on
@@ -84,9 +84,19 @@ The *scoring window* is :math:`k \ge j_0`, :math:`j_0 = j_c` for a converged lan
 the first sample with :math:`t_k - t_0 \ge` ``window_start`` (a window start past the
 run's last sample is refused).
 
-``chattering`` [N]
-    :math:`\sqrt{\mathrm{mean}_{k \ge j_0} \tilde e_k^2}`: the estimate's fast ripple
-    around the truth (the truth's own fast content cancels in :math:`e`).
+``chattering`` [N] (v3)
+    :math:`\sqrt{\mathrm{mean}_{k \in Q} \tilde e_k^2}` over the lane's *quiet samples*
+    :math:`Q = \{k \ge j_c\} \cap` the truth's quiet mask (:mod:`smo.quiet`: no force
+    event within ``[t_ev - 50 ms, t_ev + hold + 0.1 s]``, no fast content of the truth's
+    own within 0.1 s): the estimate's own ripple (switching, quantisation, noise), not
+    its lag at force steps. Undefined (NaN) when ``quiet_s`` < 1 s, and for a lane that
+    never converges (its :math:`Q` is empty).
+``quiet_s`` [s]
+    :math:`|Q| \Delta t` (0 for a lane that never converges).
+``fast_rms`` [N]
+    :math:`\sqrt{\mathrm{mean}_{k \ge j_0} \tilde e_k^2}`: v2's "chattering", kept for
+    continuity. It measures how well the truth's fast content is followed (a lag at a
+    brake step is in it), not chattering.
 ``rmse_force`` [N]
     :math:`\sqrt{\mathrm{mean}_{k \ge j_0} e_k^2}`, transients after events included
     (lag costs).
@@ -137,6 +147,7 @@ from .metric_options import (
     sample_step,
     window_sample,
 )
+from .quiet import QUIET, truth_quiet
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -164,6 +175,8 @@ METRIC_COLUMNS: tuple[str, ...] = (
     "t_recover_max",
     "t_settle",
     "chattering",
+    "quiet_s",
+    "fast_rms",
     "rmse_force",
     "nrmse_force",
     "nrmse_load",
@@ -226,6 +239,7 @@ class _Setup:
         self.ends = np.append(self.events[1:] - 1, self.N - 1).astype(np.int64)
         self.mean_fz = np.mean(traj.fz, axis=0)
         self.force_bound, self.omega_bound = divergence_bounds(opts, traj.omega, traj.fz)
+        self.quiet = truth_quiet(traj, opts)  # (N, 4): the truth's quiet samples
 
 
 def _first_hold(held: np.ndarray, lo: int, hi: int) -> int:
@@ -255,7 +269,7 @@ def _lane(
         row = dict.fromkeys(METRIC_COLUMNS, nan)
         row.update(
             t_conv=T, t_settle=T, converged=False, diverged=True, settled=False,
-            n_events=n_ev, events_recovered=0, t_diverged=float(t[k] - t[0]),
+            n_events=n_ev, events_recovered=0, t_diverged=float(t[k] - t[0]), quiet_s=0.0,
             force_scale=s.scale, band=s.band,
         )  # fmt: skip
         return row, np.full(n_ev, nan), np.zeros(n_ev, dtype=bool)
@@ -276,12 +290,18 @@ def _lane(
     j0 = j_c if converged else s.k_window
     et = e - ebar
     rmse = math.sqrt(np.mean(e[j0:] ** 2))
+    q = s.quiet[j_c:, w] if converged else np.zeros(0, dtype=bool)
+    quiet_s = float(q.sum()) * s.dt
+    defined = quiet_s >= QUIET.quiet_min - 1e-9 * s.dt
+    chattering = math.sqrt(np.mean(et[j_c:][q] ** 2)) if converged and defined else math.nan
     with np.errstate(divide="ignore", invalid="ignore"):
         row = {
             "t_conv": t_conv,
             "t_recover_max": t_rec_max,
             "t_settle": max(t_conv, t_rec_max),
-            "chattering": math.sqrt(np.mean(et[j0:] ** 2)),
+            "chattering": chattering,
+            "quiet_s": quiet_s,
+            "fast_rms": math.sqrt(np.mean(et[j0:] ** 2)),
             "rmse_force": rmse,
             "nrmse_force": 100.0 * rmse / s.scale if s.scale > 0 else math.nan,
             "nrmse_load": 100.0 * rmse / s.mean_fz[w] if s.mean_fz[w] > 0 else math.nan,

@@ -76,7 +76,26 @@ def dilate(mask: np.ndarray, n: int) -> np.ndarray:
 def truth_quiet(
     traj: Trajectory, options: MetricOptions | None = None, rule: QuietRule = QUIET
 ) -> np.ndarray:
+    """The samples the truth of ``traj`` leaves quiet, per wheel (:func:`quiet_mask` with
+    the trajectory's events, :func:`smo.events.event_times`); shape (N, 4), bool."""
+    opts = MetricOptions.coerce(options)
+    return quiet_mask(traj.t, traj.fx, event_times(traj, opts), opts, rule)
+
+
+def quiet_mask(
+    t: np.ndarray,
+    fx: np.ndarray,
+    events: np.ndarray | tuple[float, ...],
+    options: MetricOptions | None = None,
+    rule: QuietRule = QUIET,
+) -> np.ndarray:
     """The samples the truth leaves quiet, per wheel (module docstring).
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+    fx : ndarray, shape (N, 4) -- the true force [N].
+    events : force-event times on the clock of ``t`` [s].
 
     Returns
     -------
@@ -85,15 +104,21 @@ def truth_quiet(
     from scipy import signal  # lazy: startup
 
     opts = MetricOptions.coerce(options)
-    t = traj.t
     dt = sample_step(t)
-    fx = np.asarray(traj.fx, dtype=float)
+    fx = np.asarray(fx, dtype=float)
     S = force_scale(fx)
     fast = np.abs(fx - signal.sosfilt(lowpass_sos(opts.fc, dt), fx, axis=0))
     loud = dilate(fast > max(rule.floor_abs, rule.floor_rel * S), int(round(rule.margin / dt)))
     quiet = ~loud
-    for ev in event_times(traj, opts):  # on the trajectory's clock, as the metrics take them
-        quiet[(t >= ev - rule.pre - 1e-9 * dt) & (t <= ev + opts.hold + rule.post + 1e-9 * dt)] = (
-            False
-        )
+    tol = 1e-9 * dt
+    for ev in np.asarray(events, dtype=float):  # on the clock of t, as the metrics take them
+        quiet[(t >= ev - rule.pre - tol) & (t <= ev + opts.hold + rule.post + tol)] = False
     return quiet
+
+
+def quiet_count(quiet: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Quiet samples from sample ``j`` to the end, per lane: ``quiet`` (N, 4) and ``j``
+    (4, B) of first samples; returns (4, B) counts."""
+    c = np.concatenate([np.zeros((1, 4), dtype=np.int64), np.cumsum(quiet, axis=0)])
+    w = np.arange(4)[:, None]
+    return c[-1][:, None] - c[j, w]

@@ -1,4 +1,4 @@
-r"""The v2 metrics of :mod:`smo.metrics`, streamed: O(lanes) memory, updated per chunk.
+r"""The metrics of :mod:`smo.metrics` (v3), streamed: O(lanes) memory, updated per chunk.
 
 :func:`smo.observe` advances the observers a chunk of ``m`` samples at a time; after
 each chunk :meth:`StreamingMetrics.update` folds that chunk into per-lane accumulators,
@@ -31,9 +31,11 @@ How the definitions stream
   :func:`chunk_size` guarantees: a streak that starts inside a segment cannot also end
   in it, so each streak end is checked in exactly one segment, against the first
   out-of-band row of that segment.
-* Sums of :math:`e^2` and :math:`\tilde e^2` are kept from the streak start (reset to
-  the sum after the last out-of-band row), from ``t_conv`` on once converged, and from
-  ``window_start`` on for lanes that never converge.
+* Sums of :math:`e^2`, :math:`\tilde e^2` and :math:`\tilde e^2` on the truth's quiet
+  samples (:mod:`smo.quiet`; v3's chattering) are kept from the streak start (reset to
+  the sum after the last out-of-band row) and from ``t_conv`` on once converged; those of
+  :math:`e^2` and :math:`\tilde e^2` from ``window_start`` on for lanes that never
+  converge. The quiet samples from ``t_conv`` on are counted from the mask at the end.
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ from .metric_options import (
     lowpass_sos,
     window_sample,
 )
+from .quiet import QUIET, quiet_count, quiet_mask
 
 __all__ = ["SOSFilter", "StreamingMetrics", "chunk_size"]
 
@@ -183,6 +186,9 @@ class StreamingMetrics:
         self.obound2_screen = self.obound**2 * shrink
         self.k_window = window_sample(t, opts.window_start)
         self.events = event_samples(t, events, H)
+        # the truth's quiet samples (metrics v3), per wheel; as a float to mask products
+        self.quiet = quiet_mask(t, fx, events, opts)
+        self.quiet_f = self.quiet.astype(float)[:, :, None]
         self.ends = np.append(self.events[1:] - 1, N - 1).astype(np.int64)
         # segment boundaries: event samples and the window start
         self._cuts = np.unique(np.append(self.events, self.k_window))
@@ -191,9 +197,10 @@ class StreamingMetrics:
         self.lb = np.full(shape, -1, dtype=np.int64)  # last out-of-band sample
         self.conv = np.full(shape, -1, dtype=np.int64)  # j_c, -1: not (yet) converged
         self.rec = np.full((self.events.size,) + shape, -1, dtype=np.int64)  # recovery j
-        # sums of [e^2, etilde^2]: since the streak start, since j_c, since window_start
-        self.streak = np.zeros((2,) + shape)
-        self.post = np.zeros((2,) + shape)
+        # sums of [e^2, etilde^2, etilde^2 on quiet samples]: since the streak start and
+        # since j_c; of [e^2, etilde^2] since window_start
+        self.streak = np.zeros((3,) + shape)
+        self.post = np.zeros((3,) + shape)
         self.win = np.zeros((2,) + shape)
         self.omega_sq = np.zeros(shape)
         self.diverged = np.zeros(shape, dtype=bool)
@@ -264,9 +271,10 @@ class StreamingMetrics:
         :math:`e^2` per lane, ``(4, B)``."""
         s0, s1 = c0 + r0, c0 + r1 - 1  # global first and last sample
         n = r1 - r0
-        sums = np.stack([_sumsq(e[r0:r1]), _sumsq(et[r0:r1])])  # (2, 4, B)
+        eq = laws.quiet_part(self.quiet_f[s0 : s1 + 1], et[r0:r1])
+        sums = np.stack([_sumsq(e[r0:r1]), _sumsq(et[r0:r1]), _sumsq(eq)])  # (3, 4, B)
         if s0 >= self.k_window:
-            self.win += sums
+            self.win += sums[:2]
         done = self.conv >= 0
         np.add(self.post, sums, out=self.post, where=done)
         i = int(np.searchsorted(self.events, s0, side="right")) - 1  # current event
@@ -316,11 +324,11 @@ class StreamingMetrics:
                 hit[c[held]] = True
             else:
                 rec[pos[c[held]]] = j_e[c[held]]
-        streak, sums2 = self.streak.reshape(2, -1), sums.reshape(2, -1)
+        streak, sums2 = self.streak.reshape(3, -1), sums.reshape(3, -1)
         if hit.any():
             ph = pos[hit]
             conv_all[ph] = lb[hit] + 1
-            self.post.reshape(2, -1)[:, ph] = streak[:, ph] + sums2[:, ph]
+            self.post.reshape(3, -1)[:, ph] = streak[:, ph] + sums2[:, ph]
         # streak sums of the lanes still looking for t_conv: continue; restart after the
         # segment (out of band at its last row); or restart after the last out-of-band row
         pend &= ~hit
@@ -337,8 +345,8 @@ class StreamingMetrics:
                 c = c[sel]
                 pr = pos[c]
                 after = np.arange(n)[:, None] > last[c]
-                for q, x in enumerate((e, et)):
-                    xs = x[r0:r1].reshape(n, L)[:, pr]
+                for q, x in enumerate((e[r0:r1], et[r0:r1], eq)):
+                    xs = x.reshape(n, L)[:, pr]
                     streak[q, pr] = np.einsum("ij,ij,ij->j", xs, xs, after)
         lb_all[pos[anyb]] = s0 + last[anyb]
         return sums[0]
@@ -356,11 +364,15 @@ class StreamingMetrics:
         t_rec_max = t_rec.max(axis=0) if n_ev else np.zeros(dv.shape)
         n_rec = recd.sum(axis=0) if n_ev else np.zeros(dv.shape, dtype=np.int64)
         j0 = np.where(conv, j_c, self.k_window)
-        sums = np.where(conv, self.post, self.win)
+        sums = np.where(conv, self.post[:2], self.win)
+        nq = np.where(conv, quiet_count(self.quiet, j_c), 0)
+        quiet_s = nq * self.dt
         with np.errstate(all="ignore"):
-            rmse, chat, nrmse, nrmse_load, rmse_omega = laws.scores(
+            rmse, fast, nrmse, nrmse_load, rmse_omega = laws.scores(
                 sums[0], sums[1], N - j0, self.omega_sq, N, self.scale, self.mean_fz[:, None]
             )
+            defined = conv & (quiet_s >= QUIET.quiet_min - 1e-9 * self.dt)
+            chat = laws.quiet_rms(self.post[2], nq, defined)
         nan = np.nan
         full = np.full(dv.shape, 1.0)
         return {
@@ -368,6 +380,8 @@ class StreamingMetrics:
             "t_recover_max": np.where(dv, nan, t_rec_max),
             "t_settle": np.where(dv, T, np.maximum(t_conv, t_rec_max)),
             "chattering": np.where(dv, nan, chat),
+            "quiet_s": np.where(dv, 0.0, quiet_s),
+            "fast_rms": np.where(dv, nan, fast),
             "rmse_force": np.where(dv, nan, rmse),
             "nrmse_force": np.where(dv, nan, nrmse),
             "nrmse_load": np.where(dv, nan, nrmse_load),

@@ -263,7 +263,7 @@ def observer_model(traj, mismatch_radius=1.0, mismatch_inertia=1.0):
 
 
 def metrics_lane(t, fx_hat, fx, fz, *, scale, events=(), omega_hat=None, omega=None, **opts):
-    """The v2 metrics of one lane, by plain loops over the samples (smo.metrics docstring).
+    """The v3 metrics of one lane, by plain loops over the samples (smo.metrics docstring).
 
     Only the error split uses ``scipy.signal.sosfilt`` (the definition names it); every
     run length, window and sum is a Python loop. ``scale`` is the trajectory's force
@@ -302,7 +302,23 @@ def metrics_lane(t, fx_hat, fx, fz, *, scale, events=(), omega_hat=None, omega=N
     ws = opts.get("window_start", 0.5)
     j0 = j_c if j_c is not None else next(i for i in range(n) if t[i] - t[0] >= ws - 1e-9 * dt)
     rmse = math.sqrt(sum(v * v for v in e[j0:]) / (n - j0))
-    chat = math.sqrt(sum((a - b) ** 2 for a, b in zip(e[j0:], ebar[j0:])) / (n - j0))
+    fast = math.sqrt(sum((a - b) ** 2 for a, b in zip(e[j0:], ebar[j0:])) / (n - j0))
+    # v3 chattering: over the quiet samples from j_c, the truth's quiet ones only
+    truth_lp = [float(v) for v in signal.sosfilt(sos, np.array(fx, dtype=float))]
+    floor = max(2.0, 0.005 * scale)
+    loud = [abs(float(a) - b) > floor for a, b in zip(fx, truth_lp)]
+    m = int(round(0.1 / dt))
+    quiet = [not any(loud[max(0, k - m) : k + m + 1]) for k in range(n)]
+    hold = opts.get("hold", 0.5)
+    for tau in events:
+        for k in range(n):
+            if tau - 0.05 - 1e-9 * dt <= t[k] <= tau + hold + 0.1 + 1e-9 * dt:
+                quiet[k] = False
+    q_idx = [k for k in range(j_c, n) if quiet[k]] if j_c is not None else []
+    quiet_s = len(q_idx) * dt
+    chat = math.nan
+    if quiet_s >= 1.0 - 1e-9 * dt:
+        chat = math.sqrt(sum((e[k] - ebar[k]) ** 2 for k in q_idx) / len(q_idx))
     t_conv = t[j_c] - t[0] if j_c is not None else T
     out = {
         "t_conv": t_conv,
@@ -316,6 +332,8 @@ def metrics_lane(t, fx_hat, fx, fz, *, scale, events=(), omega_hat=None, omega=N
         "n_events": len(ks),
         "rmse_force": rmse,
         "chattering": chat,
+        "quiet_s": quiet_s,
+        "fast_rms": fast,
         "nrmse_force": 100 * rmse / scale,
         "nrmse_load": 100 * rmse / float(np.mean(fz)),
         "band": band,

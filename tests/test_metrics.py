@@ -104,7 +104,10 @@ def test_evaluate_equals_the_loop_reference_on_random_errors(seed):
             assert row[k] == ref[k], k
         assert row["n_events"] == ref["n_events"] == 3  # 1.8 merged into 1.5; 3.2 dropped
         assert row["events_recovered"] == ref["events_recovered"]
-        for k in ("rmse_force", "chattering", "nrmse_force", "nrmse_load", "rmse_omega"):
+        for k in (
+            "rmse_force", "chattering", "quiet_s", "fast_rms", "nrmse_force", "nrmse_load",
+            "rmse_omega",
+        ):  # fmt: skip
             np.testing.assert_allclose(row[k], ref[k], rtol=1e-10, err_msg=k)
         sub = ev[ev.wheel == row["wheel"]]
         np.testing.assert_array_equal(sub["t_recover"], ref["t_recover"])
@@ -204,6 +207,23 @@ def test_streaming_equals_evaluate(observed, observer, chunk):
             np.testing.assert_allclose(v.reshape(-1), want[k].to_numpy(float), rtol=1e-9)
 
 
+@pytest.mark.parametrize(
+    "backend, chunk", [("numpy", 1), ("numpy", 32), ("numpy", 501), ("numba", None)]
+)
+def test_streamed_v3_chattering_equals_evaluate_on_a_quiet_stretch(backend, chunk):
+    """Force steps, then 2.5 s without events: v3's chattering is defined there for the
+    lanes that converged (streamed sums on the truth's quiet samples, both backends)."""
+    tr = _steps(duration=6.0, times=(0.8, 1.6, 2.5, 5.7), levels=(100, 450, -150, 250, 80))
+    g = smo.SOSMOGains(alpha=[[20.0], [60.0]], beta=[[900.0], [2500.0]], tau=[[0.05], [0.005]])
+    res = smo.observe(tr, g, record=[0, 1], init="finite-difference", chunk=chunk, backend=backend)
+    want = evaluate(tr, res.history["fx_hat"], res.history["omega_hat"])
+    assert_same_metrics(res.metrics, want)
+    m = res.metrics
+    assert m["chattering"].notna().all() and (m["quiet_s"] >= 2.0).all()
+    low = m[m["setting"] == 0]  # a low-gain lane: v2's figure holds the steps' content
+    assert (low["fast_rms"] > low["chattering"]).all()
+
+
 def test_streamed_lanes_cover_the_cases(observed):
     """The comparison above is not trivial: converged late, never, diverged; events
     recovered late and not at all."""
@@ -214,6 +234,7 @@ def test_streamed_lanes_cover_the_cases(observed):
     assert (m["t_recover_max"] > 0).any()
     assert (m["events_recovered"] < m["n_events"]).any()
     assert (m["n_events"] == 3).all()
+    assert m["chattering"].isna().all()  # no quiet second here: v3 chattering undefined
     f = runs["fosmo", 32].metrics
     assert f["diverged"].tolist() == [False] * 8 + [True] * 4
 
@@ -457,3 +478,40 @@ def test_evaluate_shapes_and_columns():
     # a constant offset is slow: only the error filter's start from zero shows in the fast
     # part (5 N decaying in ~30 ms, RMS over 4 s ~0.3 N)
     assert 0 < one["chattering"].max() < 0.5
+
+
+# -- v3: chattering where the force is quiet (DESIGN "Metrics (v3)") --------------------
+def _delayed(tr, seconds):
+    k = int(round(seconds / tr.dt))
+    return np.concatenate([np.repeat(tr.fx[:1], k, axis=0), tr.fx[:-k]])
+
+
+@pytest.mark.parametrize("name", ["brake", "drive-cycle"])
+def test_a_lagging_truth_barely_chatters_in_v3(simulated, name):
+    """The truth delayed 100 ms: pure lag, no ripple. v2's figure called its step
+    content chattering; v3 sees it only in rmse (chattering < 0.1 x rmse)."""
+    tr = simulated(name)
+    m = evaluate(tr, _delayed(tr, 0.1), tr.omega)
+    ok = m["converged"] & m["chattering"].notna()
+    assert ok.all(), m[["wheel", "converged", "quiet_s"]]
+    assert (m["chattering"] < 0.1 * m["rmse_force"]).all(), m[["chattering", "rmse_force"]]
+    assert (m["fast_rms"] > 3 * m["chattering"]).any()  # where v2 saw "chattering"
+
+
+@pytest.mark.parametrize("name", list_scenarios())
+def test_a_100_hz_ripple_of_30_n_scores_its_rms_on_every_shipped_scenario(simulated, name):
+    """30 N at 100 Hz on the truth: RMS 30 / sqrt(2) = 21.2 N (the 10 Hz split passes
+    it whole), within 5 %, on every wheel with a defined chattering."""
+    tr = simulated(name)
+    ripple = 30.0 * np.sin(2 * np.pi * 100.0 * tr.t)[:, None]
+    m = evaluate(tr, tr.fx + ripple, tr.omega)
+    d = m[m["chattering"].notna()]
+    assert len(d) >= 2, m[["wheel", "quiet_s"]]
+    np.testing.assert_allclose(d["chattering"], 30.0 / np.sqrt(2), rtol=0.05)
+
+
+def test_a_run_without_a_quiet_second_has_an_undefined_chattering():
+    tr = _steps(duration=2.4, times=(0.6, 1.2, 1.8), levels=(100, 300, -100, 200))
+    m = evaluate(tr, tr.fx, tr.omega)
+    assert m["converged"].all() and (m["quiet_s"] < 1.0).all()
+    assert m["chattering"].isna().all() and (m["fast_rms"] == 0).all()

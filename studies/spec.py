@@ -44,13 +44,16 @@ import copy
 import hashlib
 import importlib.resources
 import json
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
+from models.scenarios import scenario as _scenario
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
+from smo import presets as presets_mod
 from tuning.aggregate import DEFAULT_AGGREGATE, QUANTILES
 from tuning.suite import DEFAULT_TEST
 from tuning.suite import load as load_suite
@@ -76,6 +79,12 @@ from .schema import (
 from .toml_table import Table
 
 __all__ = ["KINDS", "deep_merge", "from_dict", "load", "names", "resolve"]
+
+#: a study name: it names the report folder and the cache folders, so one path component
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+NAME_RULE = "1 to 64 letters, digits, '.', '-', '_', starting with a letter or digit"
+#: a case label: free text on one line (it names figures through a file stem)
+LABEL_MAX = 64
 
 
 # ---------------------------------------------------------------------------------------
@@ -191,6 +200,8 @@ def _from_dict(
     root.allow("quick")
     study = root.table("study")
     name = study.string("name")
+    if not NAME.fullmatch(name):
+        raise study.error("name", NAME_RULE, name)
     kind = study.string("kind", choices=KINDS)
     title = study.string("title", default=name)
     description = study.string("description", default="")
@@ -217,11 +228,45 @@ def _from_dict(
 # ---------------------------------------------------------------------------------------
 # kinds
 # ---------------------------------------------------------------------------------------
+def _label(t: Table, key: str) -> str:
+    """A case label: non-empty, at most :data:`LABEL_MAX` characters, printable."""
+    v = t.string(key)
+    if not v.strip() or len(v) > LABEL_MAX or not v.isprintable():
+        raise t.error(key, f"a label of 1 to {LABEL_MAX} printable characters on one line", v)
+    return v
+
+
+def _preset(t: Table, key: str) -> str:
+    """A preset name or file, read now so that a bad one fails before any work."""
+    v = t.string(key)
+    try:
+        presets_mod.load(v)
+    except InputError as exc:
+        raise InputError(f"{t.where(key)}: {exc}") from None
+    return v
+
+
+def _check_scenario(t: Table, key: str, name: str) -> None:
+    """Refuse an unknown scenario name or a missing ``.npz`` file (before any work)."""
+    if name.endswith(".npz"):
+        if not Path(name).is_file():
+            raise t.error(key, "a scenario name or an existing .npz file", name)
+        return
+    try:
+        _scenario(name)
+    except InputError as exc:
+        raise InputError(f"{t.where(key)}: {exc}") from None
+
+
 def _source(t: Table, sim: dict[str, Any]) -> Source:
     scenario = t.string("scenario", default=None)
     trajectory = t.path("trajectory", default=None)
     if (scenario is None) == (trajectory is None):
         raise t.error("scenario", "exactly one of 'scenario' or 'trajectory' (a .npz file)")
+    if trajectory is not None and not trajectory.is_file():
+        raise t.error("trajectory", "an existing .npz file", str(trajectory))
+    if scenario is not None:
+        _check_scenario(t, "scenario", scenario)
     overrides = t.get("overrides", default={}, kind=dict, what="a table of simulate overrides")
     return Source(
         scenario=scenario,
@@ -246,12 +291,14 @@ def _simulation(root: Table) -> dict[str, Any]:
 
 def _paper(root: Table) -> PaperStudy:
     sim = _simulation(root)
-    cases = []
+    cases: list[PaperCase] = []
     for c in root.tables("cases"):
-        label = c.string("label")
+        label = _label(c, "label")
+        if label in [k.label for k in cases]:
+            raise c.error("label", "distinct from the other cases' labels", label)
         src = _source(c, sim)
-        fosmo = c.string("fosmo")
-        sosmo = c.string("sosmo")
+        fosmo = _preset(c, "fosmo")
+        sosmo = _preset(c, "sosmo")
         c.done()
         cases.append(PaperCase(label, src, fosmo, sosmo))
     if not cases:
@@ -276,6 +323,10 @@ def _pareto(root: Table) -> ParetoStudy:
     tu = root.table("tuning")
     observers = tu.strings("observers", default=list(OBSERVERS), choices=TUNED_OBSERVERS)
     schemes = tu.strings("schemes", default=["euler"], choices=SCHEMES)
+    for key, given in (("observers", observers), ("schemes", schemes)):
+        if not given:
+            choices = TUNED_OBSERVERS if key == "observers" else SCHEMES
+            raise tu.error(key, f"a non-empty list from {', '.join(choices)}", given)
     suite = _suite(tu, "suite")
     if suite is not None and "scenarios" in tu.raw:
         raise tu.error("scenarios", "either 'suite' or 'scenarios', not both")
@@ -286,6 +337,8 @@ def _pareto(root: Table) -> ParetoStudy:
         if suite is not None
         else [tu.npz(n) for n in tu.strings("scenarios", default=["chicane-60", "chicane-80"])]
     )
+    for i, sc in enumerate(scenarios):
+        _check_scenario(tu, f"scenarios[{i}]", sc)
     trials = tu.integer("trials", ge=1)
     batch = tu.integer("batch", default=64, ge=1)
     sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
@@ -348,6 +401,11 @@ def _robustness(root: Table) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
     presets = pr.strings("paper")
+    for i, v in enumerate(presets):
+        try:
+            presets_mod.load(v)
+        except InputError as exc:
+            raise InputError(f"{pr.where(f'paper[{i}]')}: {exc}") from None
     tuned_from = pr.string("tuned_from", default=None)
     pr.done()
     ob = root.table("observer", default={})

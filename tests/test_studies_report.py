@@ -24,7 +24,12 @@ def make_spec(name: str, nrmse: float = 10.0) -> Spec:
     raw = {
         "study": {"name": name, "kind": "paper"},
         "cases": [
-            {"label": "a", "scenario": "chicane-60", "fosmo": "f", "sosmo": "s"},
+            {
+                "label": "a",
+                "scenario": "chicane-60",
+                "fosmo": "paper-fosmo-60",
+                "sosmo": "paper-sosmo-60",
+            },
         ],
         "claims": {"nrmse_max": nrmse},
     }
@@ -192,7 +197,8 @@ from studies.report import Report, staged_output
 
 out, die_at = sys.argv[1], int(sys.argv[2])
 raw = {"study": {"name": "alpha", "kind": "paper"},
-       "cases": [{"label": "a", "scenario": "chicane-60", "fosmo": "f", "sosmo": "s"}],
+       "cases": [{"label": "a", "scenario": "chicane-60",
+                  "fosmo": "paper-fosmo-60", "sosmo": "paper-sosmo-60"}],
        "claims": {"nrmse_max": 10.0}}
 spec = spec_mod.from_dict(raw)
 with staged_output(out, spec) as stage:

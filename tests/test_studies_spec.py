@@ -74,6 +74,7 @@ def test_quick_merges_overrides_and_changes_the_hash(tmp_path):
     assert full.digest != quick.digest
     # relative trajectory paths resolve against the study file's folder
     p2 = write(tmp_path, PAPER.replace('scenario = "chicane-60"', 'trajectory = "x.npz"'), "b.toml")
+    (tmp_path / "x.npz").write_bytes(b"")  # checked to exist at load; read when run
     assert spec.load(p2).body.cases[0].source.trajectory == tmp_path / "x.npz"
     # same content, same hash; one number changed, another hash
     assert spec.load(p).digest == full.digest
@@ -210,3 +211,45 @@ def test_a_composite_that_includes_itself_is_one_line_naming_the_cycle(tmp_path)
         spec.load(tmp_path / "b.toml")
     with pytest.raises(InputError, match=r"a cycle: c\.toml -> b\.toml -> c\.toml\)"):
         spec.load(tmp_path / "c.toml")
+
+
+@pytest.mark.parametrize("name", ["../escape", "/tmp/abs", "", "a\nb", "a/b", ".hidden", "x" * 65])
+def test_a_study_name_is_one_safe_path_component(tmp_path, name):
+    text = PAPER.replace('name = "mini"', f"name = {name!r}".replace("'", '"'), 1)
+    with pytest.raises(InputError) as e:
+        spec.load(write(tmp_path, text))
+    msg = str(e.value)
+    assert (
+        msg.startswith("mini.toml: [study] name must be 1 to 64 letters, digits")
+        and "\n" not in msg
+    )
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        ('label = "60 km/h"', 'label = "60\\nkm/h"', "[cases[0]] label must be a label of 1 to 64"),
+        ('label = "60 km/h"', 'label = " "', "[cases[0]] label must be a label of 1 to 64"),
+        ('fosmo = "paper-fosmo-60"', 'fosmo = "nope"', "[cases[0]] fosmo: unknown preset 'nope'"),
+        ('scenario = "chicane-60"', 'scenario = "nope"', "[cases[0]] scenario: unknown scenario"),
+        ('scenario = "chicane-60"', 'trajectory = "gone.npz"', "trajectory must be an existing"),
+    ],
+)
+def test_case_labels_presets_and_sources_are_checked_at_load(tmp_path, old, new, expected):
+    with pytest.raises(InputError) as e:
+        spec.load(write(tmp_path, PAPER.replace(old, new, 1)))
+    assert expected in str(e.value) and "\n" not in str(e.value)
+
+
+def test_two_cases_with_one_label_are_refused_at_load(tmp_path):
+    case = PAPER[PAPER.index("[[cases]]") : PAPER.index("[claims]")]
+    text = PAPER.replace(case, case + case.replace("chicane-60", "chicane-80"))
+    with pytest.raises(InputError, match=r"\[cases\[1\]\] label must be distinct from the other"):
+        spec.load(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("key", ["observers", "schemes"])
+def test_a_pareto_study_without_observers_or_schemes_is_refused(tmp_path, key):
+    text = '[study]\nname = "p"\nkind = "pareto"\n[tuning]\ntrials = 4\n' + f"{key} = []\n"
+    with pytest.raises(InputError, match=rf"\[tuning\] {key} must be a non-empty list from"):
+        spec.load(write(tmp_path, text))

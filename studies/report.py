@@ -16,8 +16,11 @@ study's report (or anything that is not a report) instead of mixing files into i
 of the same study replaces exactly the files the old ``study.json`` lists (no stale figure
 survives) and keeps anything else in ``OUT``: a file the user added survives. What a killed
 run leaves beside ``OUT`` (its staging folder, a half-done swap) is cleaned up, or the swap
-finished, by the next run into ``OUT`` (:func:`clean_debris`). Folders get the umask's
-mode, files the usual ``0666 & ~umask`` (:func:`models.fileio.atomic_path`).
+finished, by the next run into ``OUT`` (:func:`clean_debris`); only folders this module
+made are touched (real folders of this user holding its marker, never a symlink). ``OUT``
+given as a symlink to a folder is written through (the report goes into its target).
+Folders get the umask's mode, files the usual ``0666 & ~umask``
+(:func:`models.fileio.atomic_path`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import os
 import re
 import secrets
 import shutil
+import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
@@ -46,6 +50,8 @@ if TYPE_CHECKING:
     from .schema import Spec
 
 MANIFEST = "study.json"
+#: the marker file in every staging and swap folder this module makes (see :func:`clean_debris`)
+MARKER = ".smo-tune-debris"
 log = logging.getLogger("studies")
 
 
@@ -64,6 +70,28 @@ def read_manifest(out: str | os.PathLike[str]) -> dict[str, Any] | None:
     if not isinstance(data, dict) or "study" not in data:
         raise InputError(f"output folder {str(out)!r}: {MANIFEST} names no study")
     return data
+
+
+def output_folder(out: str | os.PathLike[str]) -> Path:
+    """``out`` as an absolute, normalised path (``.`` becomes the working directory's
+    name); a symlink to a folder is followed, so the report goes into its target.
+
+    Raises
+    ------
+    InputError
+        ``out`` is the root folder, or a symlink that does not lead to a folder.
+    """
+    p = Path(os.path.abspath(out))
+    if p.is_symlink():
+        if not p.is_dir():
+            raise InputError(
+                f"--out {str(out)!r} is a symlink to {os.readlink(p)!r}, which is not a "
+                "folder; give a folder or a symlink to one"
+            )
+        p = Path(os.path.realpath(p))
+    if p.parent == p:
+        raise InputError(f"--out {str(out)!r} is the root folder; give a folder below it")
+    return p
 
 
 def check_output(out: str | os.PathLike[str], spec: Spec) -> str:
@@ -106,10 +134,10 @@ def staged_output(out: str | os.PathLike[str], spec: Spec) -> Iterator[Path]:
     ``study.json`` lists are replaced by the new report; anything else in ``out`` (a
     file the user added) is kept, and a user file at a path the new report writes is
     refused (:func:`_swap`). The staging folder is ``.<out>.staging-XXXXXXXX`` beside
-    ``out``, made with the umask's mode, and held by an ``flock`` while the run lives,
-    so a later run never removes the folder of a live one.
+    ``out`` (:func:`output_folder`), made with the umask's mode, and held by an ``flock``
+    while the run lives, so a later run never removes the folder of a live one.
     """
-    out = Path(out)
+    out = output_folder(out)
     clean_debris(out)
     check_output(out, spec)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -137,7 +165,9 @@ def clean_debris(out: str | os.PathLike[str]) -> list[Path]:
     leaves ``.OUT.old-*/report``, the previous report with the user's files: if ``OUT``
     is missing it is put back as ``OUT``; otherwise the user's files still in it (those
     its ``study.json`` does not list) are moved back into ``OUT``. Folders held by a live
-    run (its ``flock``) are left alone.
+    run (its ``flock``) are left alone, and so is anything this module did not make
+    (:func:`_ours`: a symlink, another user's folder, a folder without :data:`MARKER`),
+    with one warning.
     """
     out = Path(out)
     if not out.parent.is_dir():
@@ -146,8 +176,12 @@ def clean_debris(out: str | os.PathLike[str]) -> list[Path]:
     found = []
     for p in out.parent.iterdir():
         m = pattern.fullmatch(p.name)
-        if m and p.is_dir() and not p.is_symlink():
-            found.append((m.group(1) != "old", p.name, p))
+        if not m:
+            continue
+        if not _ours(p, m.group(1) == "old"):
+            log.warning("left %s alone: it looks like debris but smo-tune did not make it", p)
+            continue
+        found.append((m.group(1) != "old", p.name, p))
     removed = []
     for _, _, p in sorted(found):  # swaps first: one may need its staged report gone
         fd = _try_claim(p)
@@ -166,15 +200,32 @@ def clean_debris(out: str | os.PathLike[str]) -> list[Path]:
     return removed
 
 
+def _ours(p: Path, swap: bool) -> bool:
+    """Whether ``p`` is a staging or (``swap``) swap folder this module made: a real
+    folder of this user with :data:`MARKER` in it, and in a swap folder ``report`` (if
+    there) a real folder of this user too."""
+
+    def mine(q: Path, kind: int) -> bool:
+        try:
+            st = q.lstat()
+        except OSError:
+            return False
+        return stat.S_IFMT(st.st_mode) == kind and st.st_uid == os.getuid()
+
+    if not (mine(p, stat.S_IFDIR) and mine(p / MARKER, stat.S_IFREG)):
+        return False
+    return not swap or not os.path.lexists(p / "report") or mine(p / "report", stat.S_IFDIR)
+
+
 def user_entries(folder: Path, manifest: dict[str, Any] | None) -> list[str]:
     """What in a report ``folder`` is not the report: the paths (relative, ``/``) of the
     files, links and folders its ``manifest`` does not list, outermost only."""
     files = manifest.get("files") if manifest else None
-    listed = {MANIFEST}
+    listed = {MANIFEST, MARKER}  # the marker: left in OUT by a run killed mid-swap
     if isinstance(files, list):
         listed |= {PurePosixPath(f).as_posix() for f in files if isinstance(f, str)}
     report_dirs = {p.as_posix() for f in listed for p in PurePosixPath(f).parents}
-    found = []
+    found: list[str] = []
     for root, dirs, names in os.walk(folder):
         here = PurePosixPath(Path(root).relative_to(folder).as_posix())
         for d in list(dirs):
@@ -201,6 +252,13 @@ def _swap(stage: Path, out: Path, manifest: dict[str, Any] | None) -> None:
     """
     if not out.exists():
         os.replace(stage, out)
+        (out / MARKER).unlink()
+        return
+    if not any(out.iterdir()):  # an empty folder (maybe the working directory): fill it
+        (stage / MARKER).unlink()
+        for p in sorted(stage.iterdir(), key=lambda q: q.name == MANIFEST):  # manifest last
+            os.replace(p, out / p.name)
+        stage.rmdir()
         return
     mine = user_entries(out, manifest)
     clash = [rel for rel in mine if _occupied(stage, rel)]
@@ -218,6 +276,7 @@ def _swap(stage: Path, out: Path, manifest: dict[str, Any] | None) -> None:
         except BaseException:
             os.replace(old / "report", out)
             raise
+        (out / MARKER).unlink()
         left = _restore(old / "report", out, mine)
         if left:  # pragma: no cover - only a racing writer gets here (clash checked)
             log.warning("kept %s: %s could not be moved back into %s", old, left, out)
@@ -229,7 +288,7 @@ def _recover(old: Path, out: Path) -> bool:
     """Finish a swap a killed run left in ``old`` (see :func:`clean_debris`); True when
     ``old`` is gone."""
     prev = old / "report"
-    if prev.is_dir():
+    if prev.is_dir() and not prev.is_symlink():  # (checked by _ours; never follow a link)
         if not out.exists():  # killed before the new report moved in: put the old back
             os.replace(prev, out)
         else:
@@ -269,14 +328,17 @@ def _occupied(folder: Path, rel: str) -> bool:
 
 def _make_dir(parent: Path, prefix: str) -> Path:
     """A new folder ``prefix`` + 8 hex digits in ``parent``, with the umask's mode (not
-    ``tempfile.mkdtemp``'s 0700: the staging folder becomes the report)."""
+    ``tempfile.mkdtemp``'s 0700: the staging folder becomes the report), holding the
+    empty file :data:`MARKER` (what :func:`clean_debris` recognises)."""
     while True:
         p = parent / f"{prefix}{secrets.token_hex(4)}"
         try:
             os.mkdir(p)
-            return p
+            break
         except FileExistsError:  # pragma: no cover - 1 in 4e9
             continue
+    os.close(os.open(p / MARKER, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+    return p
 
 
 @contextlib.contextmanager

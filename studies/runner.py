@@ -123,9 +123,9 @@ def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path
     t0 = time.perf_counter()
     parts = spec.body.parts if isinstance(spec.body, CompositeStudy) else (spec,)
     ctx = Context(quiet=quiet)
-    if any(p.kind != "paper" for p in parts):  # the others tune or run many observers
-        ctx.kernels = warmup.start()
-    with staged_output(out, spec) as stage:
+    with staged_output(out, spec) as stage:  # the output checked first, before any work
+        if any(p.kind != "paper" for p in parts):  # the others tune or run many observers
+            ctx.kernels = warmup.start()
         report = Report(stage, spec)
         if isinstance(spec.body, CompositeStudy):
             for part in spec.body.parts:

@@ -297,3 +297,50 @@ def test_write_csv_writes_the_bytes_pandas_writes(tmp_path):
         df.to_csv(tmp_path / f"{name}-pandas.csv", index=False, float_format="%.10g")
         got = (tmp_path / f"{name}.csv").read_bytes()
         assert got == (tmp_path / f"{name}-pandas.csv").read_bytes(), name
+
+
+# -- what the project did not make is never followed or replaced ---------------------------
+@pytest.mark.parametrize("marked", [False, True])
+def test_a_symlink_planted_as_swap_debris_is_left_alone(tmp_path, marked, caplog):
+    from studies.report import MARKER
+
+    out = tmp_path / "rep"
+    build(out, make_spec("alpha"))
+    secret = tmp_path / "secret"
+    secret.mkdir()
+    (secret / "a.txt").write_text("s1")
+    old = tmp_path / ".rep.old-abcd1234"
+    old.mkdir()
+    if marked:  # even with the marker, a report that is a symlink is not followed
+        (old / MARKER).write_text("")
+    (old / "report").symlink_to(secret)
+    build(out, make_spec("alpha"))
+    assert sorted(p.name for p in secret.iterdir()) == ["a.txt"]
+    assert not (out / "a.txt").exists() and (old / "report").is_symlink()
+    assert f"left {old} alone" in caplog.text
+
+
+def test_an_out_that_is_a_symlink_is_written_through(tmp_path):
+    target = tmp_path / "target"
+    target.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    build(link, make_spec("alpha"))
+    build(link, make_spec("alpha"))  # and refreshed through it
+    assert link.is_symlink() and (target / "study.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "target"]
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    with pytest.raises(InputError, match="is a symlink to .*, which is not a folder"):
+        build(tmp_path / "dangling", make_spec("alpha"))
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_an_empty_working_directory_is_a_fine_out(tmp_path, monkeypatch):
+    here = tmp_path / "empty"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    inode = os.stat(".").st_ino
+    build(".", make_spec("alpha"))
+    assert os.stat(".").st_ino == inode  # filled in place, not replaced
+    assert sorted(p.name for p in here.iterdir()) == ["data", "report.md", "study.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]

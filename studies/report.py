@@ -140,6 +140,7 @@ def staged_output(out: str | os.PathLike[str], spec: Spec) -> Iterator[Path]:
     out = output_folder(out)
     clean_debris(out)
     check_output(out, spec)
+    made = [q for q in (out.parent, *out.parent.parents) if not q.exists()]  # innermost first
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = _make_dir(out.parent, f".{out.name}.staging-")
     try:
@@ -149,6 +150,9 @@ def staged_output(out: str | os.PathLike[str], spec: Spec) -> Iterator[Path]:
             _swap(stage, out, read_manifest(out))
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
+        for q in made:  # a failed run leaves no folder it made
+            with contextlib.suppress(OSError):
+                q.rmdir()
         raise
 
 

@@ -76,7 +76,7 @@ from .schema import (
     Source,
     Spec,
 )
-from .toml_table import Table
+from .toml_table import REQUIRED, Table
 
 __all__ = ["KINDS", "deep_merge", "from_dict", "load", "names", "resolve"]
 
@@ -236,13 +236,14 @@ def _label(t: Table, key: str) -> str:
     return v
 
 
-def _preset(t: Table, key: str) -> str:
+def _preset(t: Table, key: str, default: Any = REQUIRED) -> Any:
     """A preset name or file, read now so that a bad one fails before any work."""
-    v = t.string(key)
-    try:
-        presets_mod.load(v)
-    except InputError as exc:
-        raise InputError(f"{t.where(key)}: {exc}") from None
+    v = t.string(key, default=default)
+    if v is not None:
+        try:
+            presets_mod.load(v)
+        except InputError as exc:
+            raise InputError(f"{t.where(key)}: {exc}") from None
     return v
 
 
@@ -407,6 +408,11 @@ def _robustness(root: Table) -> RobustnessStudy:
         except InputError as exc:
             raise InputError(f"{pr.where(f'paper[{i}]')}: {exc}") from None
     tuned_from = pr.string("tuned_from", default=None)
+    if tuned_from is not None:
+        try:
+            resolve(tuned_from)
+        except InputError as exc:
+            raise InputError(f"{pr.where('tuned_from')}: {exc}") from None
     pr.done()
     ob = root.table("observer", default={})
     init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)
@@ -465,7 +471,7 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
         y_range=h.interval("y_range"),
         n=tuple(h.integers("n", length=2, ge=2)),  # type: ignore[arg-type]
         fixed={k: h.sub("fixed").number(k, gt=0) for k in fixed},
-        fixed_from=h.string("fixed_from", default=None),
+        fixed_from=_preset(h, "fixed_from", default=None),
         metrics=tuple(h.strings("metrics", default=["t_settle", "chattering", "nrmse_force"])),
     )
     h.done()

@@ -163,3 +163,53 @@ def test_numeric_warnings_of_a_run_that_succeeds_are_shown_after_its_output(tmp_
     )
     assert p.returncode == 0, p.stderr
     assert "RuntimeWarning: overflow" in p.stderr and (out / "metrics.csv").is_file()
+
+
+# -- a bad study is refused before anything is printed or created -----------------------------
+_PAPER = """[study]
+name = "NAME"
+kind = "paper"
+[[cases]]
+label = "a"
+scenario = "chicane-60"
+fosmo = "FOSMO"
+sosmo = "paper-sosmo-60"
+"""
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (_PAPER.replace("NAME", "../escape"), "[study] name must be 1 to 64"),
+        (_PAPER.replace("NAME", ""), "[study] name must be 1 to 64"),
+        (_PAPER.replace("FOSMO", "nope"), "fosmo: unknown preset 'nope'"),
+        (
+            _PAPER + _PAPER[_PAPER.index("[[cases]]") :].replace("chicane-60", "chicane-80"),
+            "[cases[1]] label must be distinct",
+        ),
+        (
+            '[study]\nname = "p"\nkind = "pareto"\n[tuning]\ntrials = 4\nobservers = []\n',
+            "[tuning] observers must be a non-empty list",
+        ),
+    ],
+    ids=["escaping-name", "empty-name", "unknown-preset", "duplicate-label", "no-observers"],
+)
+def test_a_bad_study_is_one_line_exit_2_and_creates_nothing(tmp_path, text, expected):
+    work = tmp_path / "work"
+    work.mkdir()
+    study = tmp_path / "bad.toml"
+    study.write_text(text.replace("NAME", "ok").replace("FOSMO", "paper-fosmo-60"))
+    for out in ([], ["--out", "new/deep/out"]):
+        p = subprocess.run(
+            [sys.executable, "-m", "studies.cli", "study", str(study), *out],
+            cwd=work,
+            env=_env(tmp_path),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1, p.stderr
+        assert lines[0].startswith("smo-tune study: error: bad.toml: ") and expected in lines[0]
+        assert p.stdout == "" and list(work.iterdir()) == []  # no reports/, no new/deep
+        assert sorted(tmp_path.iterdir()) == [study, work]  # and no cache

@@ -104,6 +104,14 @@ def test_failed_run_keeps_previous_report(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
 
 
+def test_a_failed_run_leaves_no_folder_it_made(tmp_path):
+    (tmp_path / "new").mkdir()
+    with pytest.raises(RuntimeError):
+        with staged_output(tmp_path / "new" / "deep" / "er" / "rep", make_spec("alpha")):
+            raise RuntimeError("boom")
+    assert [p.name for p in tmp_path.rglob("*")] == ["new"]
+
+
 def test_tables_figures_and_markdown(tmp_path):
     import matplotlib.pyplot as plt
 

@@ -11,15 +11,27 @@ recomputes it and an interrupted run continues from its journal. With several co
 estimators tune in child processes; :func:`load_cases` simulates the test suite in a
 child while the training suite simulates. :func:`read_result` reads a finished folder
 back as an :class:`ObserverResult`.
+
+A cached result is trusted only when :func:`check_cached` finds it whole (``done.json``
+parses and has its keys, every file it names is a plain file inside the folder, the
+trials table holds the budget the key promises); a damaged one is recomputed from its
+journal, with one warning. A run holds an ``flock`` on each estimator's folder while it
+tunes and reads it (:func:`_locked`), so two runs of one study on one cache take turns
+instead of tuning one journal as two workers.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
+import fcntl
 import json
 import logging
 import multiprocessing
+import os
+import re
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -176,6 +188,96 @@ def result_folder(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "e
     return cache.folder("studies", f"{spec.name}-{estimator_label(observer, scheme)}-{key}")
 
 
+#: a preset file name in ``done.json`` (one plain name inside ``presets/``)
+_PRESET_FILE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\.toml")
+
+
+def check_cached(folder: Path, body: ParetoStudy) -> str | None:
+    """What is wrong with the finished result in ``folder``, ``None`` if it is whole.
+
+    Checks that ``done.json`` parses and has its keys, that every preset it names is a
+    plain file in ``folder/presets`` (no symlink, no ``..``), and that the trials table
+    holds ``body.trials`` trials for each search seed, as the cache key promises.
+    """
+    import pandas as pd
+
+    def plain(f: Path) -> bool:  # a regular file inside the folder, not a symlink
+        return (
+            f.is_file()
+            and not f.is_symlink()
+            and Path(os.path.realpath(f)).is_relative_to(os.path.realpath(folder))
+        )
+
+    try:
+        info = json.loads((folder / "done.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return f"done.json does not parse: {exc}"
+    if not isinstance(info, dict) or not {"presets", "hypervolume"} <= set(info):
+        return "done.json lacks 'presets' or 'hypervolume'"
+    presets, hv = info["presets"], info["hypervolume"]
+    if not isinstance(presets, dict) or not isinstance(hv, dict):
+        return "done.json: 'presets' and 'hypervolume' must be tables"
+    for k, v in presets.items():
+        if not (isinstance(v, str) and _PRESET_FILE.fullmatch(v) and plain(folder / "presets" / v)):
+            return f"done.json: preset {k!r} is not a file in presets/ ({v!r})"
+    for f in (
+        "trials-frame.csv",
+        "pareto.csv",
+        "baseline.csv",
+        "generalisation.csv",
+        "pareto.png",
+        "generalisation.png",
+    ):
+        if os.path.lexists(folder / f) and not plain(folder / f):
+            return f"{f} is not a plain file"
+    try:
+        trials = pd.read_csv(folder / "trials-frame.csv")
+    except (OSError, ValueError) as exc:  # missing, empty, damaged
+        return f"trials-frame.csv does not read: {exc}"
+    seeds = body.seeds if body.random_sweep else 1
+    per_seed = trials.groupby("seed").size() if {"seed", "preset"} <= set(trials) else None
+    if per_seed is None or len(per_seed) != seeds or (per_seed != body.trials).any():
+        return (
+            f"trials-frame.csv holds {len(trials)} trials, not {body.trials} for each of "
+            f"{seeds} seed(s)"
+        )
+    return None
+
+
+def _cached(folder: Path, body: ParetoStudy, label: str) -> bool:
+    """Whether ``folder`` holds a finished result to reuse; a damaged one (see
+    :func:`check_cached`) loses its ``done.json``, so it is recomputed, and is named in
+    one warning."""
+    if not os.path.lexists(folder / "done.json"):
+        return False
+    problem = check_cached(folder, body)
+    if problem is None:
+        log.info("tuning %s: cached (%s)", label, folder)
+        return True
+    log.warning(
+        "tuning %s: the cached result in %s is damaged (%s); recomputing", label, folder, problem
+    )
+    (folder / "done.json").unlink()
+    return False
+
+
+@contextlib.contextmanager
+def _locked(folder: Path, label: str) -> Iterator[None]:
+    """Hold an ``flock`` on an estimator's cache ``folder`` (made if missing); another
+    run of the same study holding it is waited for, with one info line."""
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("tuning %s: another run is tuning %s; waiting for it", label, folder)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # the lock goes with the descriptor (and with a dead process)
+
+
 def tune_observer(
     spec: Spec,
     body: ParetoStudy,
@@ -186,13 +288,13 @@ def tune_observer(
 ) -> ObserverResult:
     """Run (or reuse from cache) the tuning study of one estimator."""
     folder = result_folder(spec, body, observer, scheme)
-    cached = (folder / "done.json").is_file()
-    if cached:
-        log.info("tuning %s: cached (%s)", estimator_label(observer, scheme), folder)
-    else:
-        ctx.wait_for_kernels()
-        _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
-    return read_result(folder, observer, cached=cached, scheme=scheme)
+    label = estimator_label(observer, scheme)
+    with _locked(folder, label):
+        cached = _cached(folder, body, label)
+        if not cached:
+            ctx.wait_for_kernels()
+            _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
+        return read_result(folder, observer, cached=cached, scheme=scheme)
 
 
 def tune_all(
@@ -206,7 +308,22 @@ def tune_all(
     so the children only load it). A failure in any child is raised here.
     """
     folders = {(o, s): result_folder(spec, body, o, s) for o, s in body.estimators}
-    cached = {k: (f / "done.json").is_file() for k, f in folders.items()}
+    with contextlib.ExitStack() as held:
+        for (o, s), f in sorted(folders.items(), key=lambda kv: kv[1]):  # one order: no deadlock
+            held.enter_context(_locked(f, estimator_label(o, s)))
+        return _tune_all(spec, body, cases, ctx, folders, workers)
+
+
+def _tune_all(
+    spec: Spec,
+    body: ParetoStudy,
+    cases: Cases,
+    ctx: Context,
+    folders: dict[tuple[str, str], Path],
+    workers: int,
+) -> list[ObserverResult]:
+    """:func:`tune_all` with its folders locked."""
+    cached = {(o, s): _cached(f, body, estimator_label(o, s)) for (o, s), f in folders.items()}
     todo = [k for k, done in cached.items() if not done]
     if workers > 1 and len(todo) > 1:
         ctx.wait_for_kernels()
@@ -230,9 +347,7 @@ def tune_all(
                 bar.close()
     out = []
     for (o, s), folder in folders.items():
-        if cached[(o, s)]:
-            log.info("tuning %s: cached (%s)", estimator_label(o, s), folder)
-        elif not (folder / "done.json").is_file():  # one process: here, in turn
+        if not cached[(o, s)] and not (folder / "done.json").is_file():  # here, in turn
             ctx.wait_for_kernels()
             _tune(study_config(spec, body, o, s, cases), body, cases, folder, ctx)
         out.append(read_result(folder, o, cached=cached[(o, s)], scheme=s))

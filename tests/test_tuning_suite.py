@@ -210,6 +210,15 @@ name = "nowhere"
             "name = 'x'\n[[scenario]]\nname = 'brake'\n[[scenario]]\nname = 'brake'",
             "label 'brake' is used by another entry",
         ),
+        (
+            "name = 'x'\n[[scenario]]\nname = 'brake'\nlabel = \"a\\nb\"",
+            "label: must be 1 to 64 printable characters on one line",
+        ),
+        (
+            "name = 'x'\n[[scenario]]\nname = 'brake'\nlabel = '" + "x" * 65 + "'",
+            "label: must be 1 to 64 printable characters on one line",
+        ),
+        ("name = \"a\\nb\"\n[[scenario]]\nname = 'brake'", "name: must be 1 to 64 printable"),
     ],
 )
 def test_bad_suites_are_refused_with_one_line(text, message):

@@ -123,6 +123,8 @@ FIXED_KEYS: tuple[str, ...] = ("duration", "rolling_resistance_on", "surfaces")
 _TOP = ("name", "description", "seed", "dt", "encoder", "nominal_first", "vary", "scenario")
 _ENTRY = ("name", "file", "label", "variants", "set", "vary")
 MAX_VARIANTS = 1000
+#: the longest case label (labels name figures and table rows)
+MAX_LABEL = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -397,8 +399,8 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
     if unknown:
         p.add("", f"unknown key(s) {', '.join(unknown)}; valid: {', '.join(_TOP)}")
     name = data.get("name")
-    if not isinstance(name, str) or not name.strip():
-        p.add("name", f"must be a non-empty string, got {name!r}")
+    if not isinstance(name, str) or not name.strip() or len(name) > 64 or not name.isprintable():
+        p.add("name", f"must be 1 to 64 printable characters on one line, got {name!r}")
         name = "?"
     description = data.get("description", "")
     if not isinstance(description, str):
@@ -485,8 +487,19 @@ def _entry(
             p.add(f"{where}.file", f"trajectory file {str(file)!r} does not exist")
             return []
     label = e.get("label", scen if scen is not None else Path(str(file)).stem)
-    if not isinstance(label, str) or not label or "#" in label or "," in label:
-        p.add(f"{where}.label", f"must be a non-empty name without '#' or ',', got {label!r}")
+    if (
+        not isinstance(label, str)
+        or not label.strip()
+        or len(label) > MAX_LABEL
+        or not label.isprintable()
+        or "#" in label
+        or "," in label
+    ):
+        p.add(
+            f"{where}.label",
+            f"must be 1 to {MAX_LABEL} printable characters on one line, without '#' or ',', "
+            f"got {label!r}",
+        )
         return []
     n = e.get("variants", 1)
     if not _is_int(n) or not 1 <= n <= MAX_VARIANTS:

@@ -12,7 +12,7 @@ File format
 -----------
 ::
 
-    name = "paper-fosmo-60"          # required; letters, digits, '-', '_', '.'
+    name = "paper-fosmo-60"          # required; 1-128 letters, digits, '-', '_', '.'
     observer = "fosmo"               # required; "fosmo", "sosmo" or "kalman"
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
@@ -97,7 +97,8 @@ _TOP_KEYS = (
     "notes",
     "validated",
 )
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+#: a preset name (it names files): fullmatch, so no trailing newline slips through ``$``
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
     # (observer, rule): (required keys, optional keys)
     ("fosmo", None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
@@ -278,9 +279,10 @@ _UNITS = {
 
 
 def _check_header(name: Any, observer: Any, rule: Any, where: str) -> None:
-    if not isinstance(name, str) or not _NAME_RE.match(name):
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
         raise InputError(
-            f"{where}: 'name' must be a string of letters, digits, '-', '_', '.', got {name!r}"
+            f"{where}: 'name' must be 1 to 128 letters, digits, '-', '_', '.' (starting with a "
+            f"letter or digit), got {name!r}"
         )
     check_choice("", f"{where}: 'observer'", observer, OBSERVERS)
     if rule is not None:

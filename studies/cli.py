@@ -109,7 +109,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
             "(default .cache/smo-tune), so a rerun is fast and a changed study is recomputed. "
             "An output folder holding another study's report is refused; the same study's "
             "report is replaced when the new one is complete (files you added to the "
-            "folder are kept)."
+            "folder are kept). An empty folder (also .) is filled; a symlink to a folder is "
+            "written through."
         ),
     )
     p.add_argument(

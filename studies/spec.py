@@ -1,10 +1,13 @@
 """Read a study TOML file into the dataclasses of :mod:`studies.schema`, validated.
 
 A study file has a ``[study]`` table (``name``, ``kind``, ``title``, ``description``) and
-the tables its kind reads (see :data:`KINDS`). A ``[quick]`` table holds overrides that
-``--quick`` deep-merges over the file before validation, so a quick run is the same study
-on a smaller budget, never a different code path. A ``composite`` study (the main job)
-lists ``[[parts]]``, each naming another study plus its own overrides.
+the tables its kind reads (see :data:`KINDS`). The name is one path component (it names
+the default report folder and the cache folders; :data:`NAME`); every preset, scenario
+and trajectory file a study names is checked here, so bad input fails before any work.
+A ``[quick]`` table holds overrides that ``--quick`` deep-merges over the file before
+validation, so a quick run is the same study on a smaller budget, never a different
+code path. A ``composite`` study (the main job) lists ``[[parts]]``, each naming another
+study plus its own overrides.
 
 Every error is an :class:`~models.errors.InputError` naming the file, the key and what is
 expected, e.g. ``paper.toml: [claims] nrmse_max must be a finite number > 0, got 'ten'``

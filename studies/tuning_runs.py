@@ -208,6 +208,8 @@ def check_cached(folder: Path, body: ParetoStudy) -> str | None:
             and Path(os.path.realpath(f)).is_relative_to(os.path.realpath(folder))
         )
 
+    if not plain(folder / "done.json"):
+        return "done.json is not a plain file"
     try:
         info = json.loads((folder / "done.json").read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:

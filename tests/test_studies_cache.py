@@ -134,6 +134,9 @@ def _damage(folder, how):
         (folder.parent / "secret.toml").write_text("secret")
         done = {"presets": {"knee": "../../secret.toml"}, "hypervolume": {}, "seconds": 0}
         (folder / "done.json").write_text(json.dumps(done))
+    elif how == "symlinked-done":  # a whole done.json, but somewhere else
+        (folder / "done.json").rename(folder.parent / "elsewhere.json")
+        (folder / "done.json").symlink_to(folder.parent / "elsewhere.json")
     elif how == "missing-key":
         (folder / "done.json").write_text("{}")
     elif how == "truncated-trials":
@@ -141,7 +144,9 @@ def _damage(folder, how):
         (folder / "trials-frame.csv").write_text("".join(lines[:7]))  # 6 of 8 trials
 
 
-@pytest.mark.parametrize("how", ["not-json", "climbing-preset", "missing-key", "truncated-trials"])
+@pytest.mark.parametrize(
+    "how", ["not-json", "climbing-preset", "symlinked-done", "missing-key", "truncated-trials"]
+)
 def test_a_damaged_cached_result_is_recomputed_never_trusted(tiny, how, caplog):
     s, folder, calls, tune_all = tiny
     tune_all()

@@ -10,8 +10,9 @@ one is never read:
 - :func:`code_sha256`: sha256 of the source (``*.py``, ``*.toml``, ``*.xml``) of given
   package folders, a key part that changes whenever the code a result depends on does.
 
-Trajectories are written atomically (:meth:`Trajectory.save`); an unreadable entry is
-reported and recomputed, never returned.
+Trajectories are written atomically (:meth:`Trajectory.save`); an unreadable entry, or
+one whose ``meta`` is not its key's run (a file copied under another name), is reported
+and recomputed, never returned.
 """
 
 from __future__ import annotations
@@ -113,9 +114,21 @@ def trajectory_path(name: str, digest: str) -> Path:
     return root() / "trajectories" / f"{name}-{digest[:24]}.npz"
 
 
-def load_trajectory(path: str | os.PathLike[str]) -> Trajectory | None:
-    """The cached trajectory at ``path``, or ``None`` if there is none or it is unreadable
-    (then a warning is logged and the caller recomputes it)."""
+def load_trajectory(
+    path: str | os.PathLike[str], expect: Mapping[str, Any] | None = None
+) -> Trajectory | None:
+    """The cached trajectory at ``path``, or ``None`` if there is none, it is unreadable
+    or it is another run's (then a warning is logged and the caller recomputes it).
+
+    Parameters
+    ----------
+    path : path
+        The entry (:func:`trajectory_path`).
+    expect : mapping, optional
+        Entries the trajectory's ``meta`` must hold, e.g. its ``cache_key``, scenario and
+        parameters (:meth:`models.case.Case.identity`): a file copied or written under
+        another key is recomputed, never returned as the run asked for.
+    """
     path = Path(path)
     if not path.is_file():
         return None
@@ -123,6 +136,14 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory | None:
         traj = Trajectory.load(path)
     except InputError:
         log.warning("cache: unreadable file %s, recomputing", path)
+        return None
+    bad = [k for k, v in (expect or {}).items() if traj.meta.get(k) != v]
+    if bad:
+        log.warning(
+            "cache: %s holds another run (its meta %s is not this key's), recomputing",
+            path,
+            bad[0],
+        )
         return None
     log.debug("cache: hit %s", path)
     return traj

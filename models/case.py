@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -140,6 +141,18 @@ class Case:
             "numpy": np.__version__,
         }
 
+    def identity(self) -> dict[str, Any]:
+        """What this run's trajectory ``meta`` holds of its key, scenario and parameters
+        (as a saved file reads them back): a cache entry is checked against it."""
+        params = self.params()
+        ident = {
+            "cache_key": self.key,
+            "scenario": self.scenario.name,
+            "scenario_params": params.pop("scenario"),
+            **params,
+        }
+        return json.loads(json.dumps(ident, default=str))
+
     @functools.cached_property
     def key(self) -> str:
         """sha256 of :meth:`params` and :meth:`versions` (:func:`models.cache.key`)."""
@@ -171,7 +184,7 @@ def make_case(
         Time step [s], ``0 < dt <= DT_MAX``; ``duration / dt + 1`` at most
         :data:`models.limits.MAX_SAMPLES`.
     seed : int
-        Road-texture seed, >= 0.
+        Road-texture seed, in ``[0, 2**32)`` (:func:`models.limits.check_seed`).
     model_xml : path, optional
         Another MJCF than the shipped ``models/car.xml``.
     tire, driver : optional
@@ -187,8 +200,7 @@ def make_case(
         malformed model file.
     """
     limits.check("simulate", "dt", dt)
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise InputError(f"simulate.seed must be an integer >= 0, got {seed!r}")
+    limits.check_seed("simulate.seed", seed)
     overrides = dict(overrides or {})
     sc = get_scenario(scenario)
     unknown = sorted(set(overrides) - set(OVERRIDES))

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .limits import check_seed, parse_json
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +51,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="time step [s], in (0, 0.005] (default 0.001); duration/dt + 1 samples at "
         "most 1e7 (about 700 bytes each)",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed, >= 0 (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="road-texture seed in [0, 2^32) (default 0)")
     p.add_argument("--out", metavar="PATH.npz", help="trajectory file to write")
     p.add_argument("--plot", metavar="PATH.png", help="also write a plot of the trajectory")
     p.add_argument(
@@ -74,7 +75,7 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
         if not sep or not key:
             raise InputError(f"--set expects KEY=VALUE, got {item!r}")
         try:
-            out[key.strip()] = json.loads(value)
+            out[key.strip()] = parse_json(value, f"--set {key.strip()}")
         except json.JSONDecodeError:
             out[key.strip()] = value  # a bare word, e.g. surface=wet
     return out
@@ -120,6 +121,7 @@ def _simulate(args: argparse.Namespace) -> int:
         raise InputError(f"--out must end in .npz, got {args.out!r}")
     if args.plot and Path(args.plot).suffix.lower() != ".png":
         raise InputError(f"--plot must end in .png, got {args.plot!r}")
+    check_seed("--seed", args.seed)
     overrides = _parse_set(args.set)
 
     from .errors import SimulationError

@@ -18,20 +18,50 @@ Memory: a run holds ``N = round(duration / dt) + 1`` samples, about
 trajectory and its file; measured with ``tracemalloc``). :func:`check_samples` refuses
 more than :data:`MAX_SAMPLES` samples per call (a batch: summed over its variants),
 naming the estimate, instead of letting the kernel kill the process.
+
+Files and values a user hands in are bounded before they take memory or stack:
+
+* a trajectory ``.npz`` (:meth:`models.Trajectory.load`): each member's ``.npy`` header
+  (shape, dtype) is read from the zip before anything is inflated (:func:`check_npz`):
+  at most :data:`MAX_SAMPLES` samples and :data:`MAX_ARRAY_BYTES` per array, so a small
+  file cannot inflate to gigabytes;
+* JSON and TOML text (``--set`` values, study, suite and preset files, a trajectory's
+  ``meta``; :func:`parse_json`, :func:`parse_toml`): nested at most :data:`MAX_DEPTH`
+  levels, integers 64-bit (TOML's own range), instead of a ``RecursionError`` or
+  Python's int-string limit deep inside;
+* random seeds (:func:`check_seed`): ``[0, 2**32)``, what NumPy's legacy generators and
+  so the Optuna samplers take, for every command alike.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import sys
+import tomllib
+import zipfile
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from .errors import InputError
-from .validate import check_number
+from .validate import check_number, show
 
 #: Samples one call may hold (a batch: all its variants together): 10 000 s at 1 kHz.
 MAX_SAMPLES = 10_000_000
 #: Peak memory of :func:`models.simulate` per sample and run (690 B measured, incl. save).
 BYTES_PER_SAMPLE = 700
+#: Largest array of a trajectory file [bytes, as float64]: an (N, 4) array of MAX_SAMPLES.
+MAX_ARRAY_BYTES = 8 * 4 * MAX_SAMPLES
+#: Largest ``meta`` of a trajectory file [bytes] (a simulated run's is a few kB).
+MAX_META_BYTES = 1_000_000
+#: Deepest nesting of arrays and tables in JSON or TOML input (the inputs need <= 4).
+MAX_DEPTH = 32
+#: Integers in JSON and TOML input: 64-bit, TOML's own range.
+INT_BITS = 64
+#: Random seeds: ``[0, SEED_END)``, NumPy's legacy seed range (the Optuna samplers).
+SEED_END = 2**32
 #: Largest time step [s] (the tire relaxation and the contact need at least 200 Hz).
 DT_MAX = 5e-3
 
@@ -249,6 +279,133 @@ def check_samples(duration: float, dt: float, runs: int = 1) -> int:
             f"({_bytes(MAX_SAMPLES * BYTES_PER_SAMPLE)}): shorten duration or raise dt"
         )
     return n
+
+
+def check_seed(name: str, value: object) -> int:
+    """Return ``value`` if it is an integer seed in ``[0, 2**32)``, else one line.
+
+    Raises
+    ------
+    InputError
+        ``--seed must be an integer in [0, 4294967295], got -1``.
+    """
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    if not ok or not 0 <= value < SEED_END:  # type: ignore[operator]
+        raise InputError(f"{name} must be an integer in [0, {SEED_END - 1}], got {show(value)}")
+    return int(value)  # type: ignore[arg-type]
+
+
+def parse_json(text: str, where: str) -> Any:
+    """``json.loads(text)`` within :data:`MAX_DEPTH` levels and 64-bit integers.
+
+    Raises
+    ------
+    json.JSONDecodeError
+        ``text`` is not JSON (callers may take it as a bare word).
+    InputError
+        Nested too deep or an integer too large: ``--set phases: arrays and tables
+        nested more than 32 levels deep; at most 32``.
+    """
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        raise
+    except (RecursionError, ValueError) as exc:  # ValueError: Python's int-string limit
+        raise _parse_error(where, exc) from None
+    check_nesting(data, where)
+    return data
+
+
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """``tomllib.loads(text)`` within :data:`MAX_DEPTH` levels and 64-bit integers.
+
+    Raises
+    ------
+    InputError
+        Not TOML (``WHERE: not valid TOML: ...``), nested too deep or an integer too large.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{where}: not valid TOML: {exc}") from None
+    except (RecursionError, ValueError) as exc:
+        raise _parse_error(where, exc) from None
+    check_nesting(data, where, top=-1)  # the document's own table is no nesting
+    return data
+
+
+def _parse_error(where: str, exc: BaseException) -> InputError:
+    if isinstance(exc, RecursionError):
+        return InputError(_TOO_DEEP.format(where=where, n=MAX_DEPTH))
+    return InputError(  # Python's int-string conversion limit
+        f"{where}: an integer of more than {sys.get_int_max_str_digits()} digits; integers "
+        f"are {INT_BITS}-bit [-2^63, 2^63); write a large number as a float (1e30)"
+    )
+
+
+_TOO_DEEP = "{where}: arrays and tables nested more than {n} levels deep; at most {n}"
+
+
+def check_nesting(data: Any, where: str, top: int = 0) -> None:
+    """Refuse ``data`` (parsed JSON or TOML) nested deeper than :data:`MAX_DEPTH` levels
+    (``top``: the level of ``data`` itself, minus one) or holding an integer outside the
+    64-bit range; walked without recursion."""
+    lim = 2 ** (INT_BITS - 1)
+    todo = [(data, top)]
+    while todo:
+        v, depth = todo.pop()
+        if isinstance(v, (dict, list)):
+            if depth >= MAX_DEPTH:
+                raise InputError(_TOO_DEEP.format(where=where, n=MAX_DEPTH))
+            todo.extend((x, depth + 1) for x in (v.values() if isinstance(v, dict) else v))
+        elif isinstance(v, int) and not isinstance(v, bool) and not -lim <= v < lim:
+            raise InputError(
+                f"{where}: {show(v)} is outside the {INT_BITS}-bit integer range [-2^63, 2^63); "
+                "write a large number as a float (1e30)"
+            )
+
+
+def check_npz(path: str, where: str) -> None:
+    """Refuse a ``.npz`` whose arrays would inflate beyond the limits, from the ``.npy``
+    headers of its zip members (nothing is inflated).
+
+    Each array holds at most :data:`MAX_SAMPLES` rows and :data:`MAX_ARRAY_BYTES` bytes as
+    float64; ``meta`` at most :data:`MAX_META_BYTES`. A member that is not an ``.npy``
+    array is left to ``numpy.load`` (the caller's "not a trajectory file" line).
+
+    Raises
+    ------
+    InputError
+        ``'big.npz': array 't' of shape (200000000,) and dtype float64 takes 1.6 GB
+        loaded; a trajectory file holds at most 1e+07 samples (320 MB per array, ...)``.
+    """
+    fmt = np.lib.format
+    readers = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
+    try:
+        zf = zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile):
+        return  # not a zip: numpy.load reports it
+    with zf:
+        for info in zf.infolist():
+            name = info.filename.removesuffix(".npy")
+            try:
+                with zf.open(info) as fh:
+                    read = readers.get(fmt.read_magic(fh))
+                    if read is None:
+                        continue
+                    shape, _, dtype = read(fh)
+            except Exception:  # a broken member: numpy.load reports it
+                continue
+            # numbers are loaded as float64: 8 bytes each whatever the file's dtype
+            nbytes = math.prod(shape) * (dtype.itemsize if name == "meta" else 8)
+            limit = MAX_META_BYTES if name == "meta" else MAX_ARRAY_BYTES
+            if nbytes > limit or (shape and shape[0] > MAX_SAMPLES):
+                raise InputError(
+                    f"{where}: array {name!r} of shape {shape} and dtype {dtype} takes "
+                    f"{_bytes(nbytes)} loaded; a trajectory file holds at most "
+                    f"{MAX_SAMPLES:.0e} samples ({_bytes(MAX_ARRAY_BYTES)} per array, "
+                    f"{_bytes(MAX_META_BYTES)} of meta)"
+                )
 
 
 def _num(x: float) -> str:

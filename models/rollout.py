@@ -107,7 +107,7 @@ def simulate(
         overrides=overrides,
     )
     if cache:
-        hit = _cache.load_trajectory(case.cache_path)
+        hit = _cache.load_trajectory(case.cache_path, case.identity())
         if hit is not None:
             return hit
     model = carmod.build_model(case.car, case.xml_path if model_xml else None, dt=case.dt)
@@ -268,7 +268,7 @@ def simulate_batch(
     )
     out: list[Trajectory | None] = [None] * len(cases)
     if cache:
-        out = [_cache.load_trajectory(c.cache_path) for c in cases]
+        out = [_cache.load_trajectory(c.cache_path, c.identity()) for c in cases]
     todo = [i for i, t in enumerate(out) if t is None]
     if todo:
         sub = [cases[i] for i in todo]

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import limits
 from .errors import InputError
 from .fileio import atomic_path
 
@@ -168,8 +169,10 @@ class Trajectory:
         """Read a file written by :meth:`save`, validated whole before use.
 
         The checks, each failure one line naming the file, the key and what is expected:
-        every array is a known field (``t``, ``phi``, ... of the module docstring) and the
-        required ones are there; each holds real numbers of its shape (``(N,)``,
+        before anything is inflated, every array's ``.npy`` header within the size limits
+        (:func:`models.limits.check_npz`: at most ``MAX_SAMPLES`` samples); every array is
+        a known field (``t``, ``phi``, ... of the module docstring) and the required ones
+        are there; each holds real numbers of its shape (``(N,)``,
         ``(N, 4)``, ``(N, 2)`` for ``xy``, ``(4,)`` for ``radius`` and ``inertia``, with
         ``N >= 2``), all finite; ``radius`` and ``inertia`` are > 0; ``t`` is strictly
         increasing and evenly spaced (every step within :data:`STEP_RTOL` = 1e-6 of the
@@ -185,6 +188,7 @@ class Trajectory:
         where = repr(str(path))
         if not path.is_file():
             raise InputError(f"trajectory file {where} does not exist")
+        limits.check_npz(str(path), where)  # from the headers, before inflating anything
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
@@ -237,7 +241,7 @@ def _load_meta(where: str, raw: np.ndarray | None) -> dict[str, Any]:
         )
     text = raw.item()
     try:
-        meta = json.loads(text)
+        meta = limits.parse_json(text, f"{where}: meta")
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{where}: meta must be a JSON object, got invalid JSON ({exc})") from None
     if not isinstance(meta, dict):

@@ -59,7 +59,11 @@ def check_number(
     what = f"a finite number {bound}" if bound != "finite" else "a finite number"
     if unit:
         what = f"{what} {unit}"
-    ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+    ok = isinstance(value, Real) and not isinstance(value, bool)
+    try:
+        ok = ok and math.isfinite(value)  # type: ignore[arg-type]
+    except OverflowError:  # an integer beyond the float range
+        ok = False
     if ok:
         v = float(value)  # type: ignore[arg-type]
         ok = (lo is None or (v > lo if lo_open else v >= lo)) and (
@@ -67,8 +71,16 @@ def check_number(
         )
     if not ok:
         label = f"{owner}.{name}" if owner else name
-        raise InputError(f"{label} must be {what}, got {value!r}")
+        raise InputError(f"{label} must be {what}, got {show(value)}")
     return float(value)  # type: ignore[arg-type]
+
+
+def show(value: object) -> str:
+    """``repr(value)``; an integer of more than 30 digits as ``an integer of ~400 digits``
+    (``repr`` of a huge one is a wall of digits, or an error past 4300)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 100:
+        return f"an integer of ~{int(value.bit_length() * math.log10(2)) + 1} digits"
+    return repr(value)
 
 
 def check_positive(owner: str, name: str, value: object, *, unit: str = "") -> float:

@@ -96,3 +96,28 @@ def test_trajectory_round_trip_and_unreadable_entries(isolated_cache, caplog):
     with caplog.at_level("WARNING", logger="models.cache"):
         assert cache.load_trajectory(path) is None
     assert "unreadable" in caplog.text and str(path) in caplog.text
+
+
+def test_an_entry_of_another_run_under_a_key_is_recomputed(isolated_cache, caplog):
+    import models
+    from models.case import make_case
+
+    a = models.simulate("brake", duration=0.02)
+    want = make_case("chicane-60", overrides={"duration": 0.02})
+    # a valid trajectory of another scenario placed under chicane-60's key
+    cache.store_trajectory(want.cache_path, a)
+    with caplog.at_level("WARNING", logger="models.cache"):
+        b = models.simulate("chicane-60", duration=0.02)
+    assert b.meta["scenario"] == "chicane-60" and b.meta["cache_key"] == want.key
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "holds another run" in lines[0] and "recomputing" in lines[0]
+    assert str(want.cache_path) in lines[0]
+    # the recomputed run replaced the stray file: the next call is a plain hit
+    caplog.clear()
+    assert models.simulate("chicane-60", duration=0.02).meta["cache_key"] == want.key
+    assert not caplog.records
+    # same key, but the meta's parameters are not this run's (a hand-edited file)
+    bad = b.replace(meta={**b.meta, "seed": 7})
+    cache.store_trajectory(want.cache_path, bad)
+    assert cache.load_trajectory(want.cache_path, want.identity()) is None
+    assert cache.load_trajectory(want.cache_path) is not None  # no key given: no check

@@ -75,8 +75,8 @@ def test_key_tracks_the_model_file(tmp_path):
         ({"dt": 0.0}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.0"),
         ({"dt": DT_MAX * 2}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.01"),
         ({"dt": True}, "simulate.dt must be a finite number in (0, 0.005] s, got True"),
-        ({"seed": 1.5}, "simulate.seed must be an integer >= 0, got 1.5"),
-        ({"seed": True}, "simulate.seed must be an integer >= 0, got True"),
+        ({"seed": 1.5}, "simulate.seed must be an integer in [0, 4294967295], got 1.5"),
+        ({"seed": True}, "simulate.seed must be an integer in [0, 4294967295], got True"),
         ({"overrides": {"mass": True}}, "Scenario('brake').mass must be a finite number"),
         (
             {"overrides": {"mu_noise": 0.5}},

@@ -152,3 +152,60 @@ def test_paths_and_surfaces_from_json_forms_equal_the_objects():
         surfaces=((0.0, "dry"), (30.0, "wet")),
     )
     assert a == b and a.to_dict() == b.to_dict()
+
+
+@pytest.mark.parametrize(
+    "value, words",
+    [
+        ("1" * 5000, "--set mass: an integer of more than 4300 digits; integers are 64-bit"),
+        ("1" * 400, "--set mass: an integer of ~400 digits is outside the 64-bit integer range"),
+        ("[" * 100_000, "--set mass: arrays and tables nested more than 32 levels deep"),
+        ("[" * 40 + "]" * 40, "--set mass: arrays and tables nested more than 32 levels deep"),
+        ('{"a":' * 50 + "1" + "}" * 50, "nested more than 32 levels deep; at most 32"),
+    ],
+    ids=["5000-digits", "400-digits", "unclosed-deep", "closed-deep", "objects"],
+)
+def test_a_huge_or_deeply_nested_set_value_is_one_line(value, words, capsys, tmp_path):
+    rc, err = _simulate(capsys, tmp_path, f"mass={value}")
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1, err[:500]
+    assert lines[0].startswith("smo-tune simulate: error: ") and words in lines[0], lines[0]
+    assert len(lines[0]) < 300 and not (tmp_path / "x.npz").exists()
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32, 2**70])
+def test_simulate_refuses_a_seed_outside_0_to_2_32(seed, capsys, tmp_path):
+    rc, err = _simulate(capsys, tmp_path, scenario="brake")  # the valid run first
+    assert rc == 0, err
+    capsys.readouterr()
+    argv = ["simulate", "-q", "--scenario", "brake", "--no-cache", "--seed", str(seed)]
+    rc = main([*argv, "--out", str(tmp_path / "y.npz"), "--set", "duration=0.05"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err == (
+        f"smo-tune simulate: error: --seed must be an integer in [0, 4294967295], got {seed}\n"
+    )
+    assert not (tmp_path / "y.npz").exists()
+    with pytest.raises(InputError, match=r"^simulate.seed must be an integer in \[0, 4294967295\]"):
+        models.simulate("brake", seed=seed, duration=0.05, cache=False)
+
+
+def test_parse_json_and_toml_bound_depth_and_integers():
+    deep = limits.MAX_DEPTH
+    ok = "[" * deep + "]" * deep
+    assert limits.parse_json(ok, "x") is not None
+    assert limits.parse_toml(f"a = {ok}", "x")["a"] is not None
+    for text in ("[" * (deep + 1) + "]" * (deep + 1), "[" * 5000 + "]" * 5000):
+        with pytest.raises(InputError, match=r"^x: arrays and tables nested more than 32"):
+            limits.parse_json(text, "x")
+        with pytest.raises(InputError, match=r"^f.toml: arrays and tables nested more than 32"):
+            limits.parse_toml(f"a = {text}", "f.toml")
+    # dotted keys nest tables without recursion in the parser; the walk still counts them
+    with pytest.raises(InputError, match="nested more than 32 levels"):
+        limits.parse_toml("[" + ".".join(["t"] * 5000) + "]\nx = 1", "f.toml")
+    with pytest.raises(InputError, match="f.toml: an integer of more than 4300 digits"):
+        limits.parse_toml("a = " + "9" * 5000, "f.toml")
+    with pytest.raises(InputError, match=r"f.toml: 9223372036854775808 is outside the 64-bit"):
+        limits.parse_toml(f"a = {2**63}", "f.toml")
+    assert limits.parse_toml(f"a = {2**63 - 1}", "f.toml") == {"a": 2**63 - 1}
+    with pytest.raises(InputError, match="f.toml: not valid TOML"):
+        limits.parse_toml("a = [", "f.toml")

@@ -55,7 +55,7 @@ def _cached(folder: Path) -> list[Path]:
         ({"dt": 0.0}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.0"),
         ({"dt": -1e-3}, "simulate.dt must be a finite number in (0, 0.005] s, got -0.001"),
         ({"dt": 0.01}, "simulate.dt must be a finite number in (0, 0.005] s, got 0.01"),
-        ({"seed": 1.5}, "simulate.seed must be an integer >= 0, got 1.5"),
+        ({"seed": 1.5}, "simulate.seed must be an integer in [0, 4294967295], got 1.5"),
         ({"radius": -0.3}, "CarParams.radius must be a finite number in [0.2, 0.4] m, got -0.3"),
         ({"masss": 1300.0}, "unknown override 'masss'; valid: duration, speed"),
         ({"surface": "lava"}, "unknown road surface 'lava'; valid: dry, wet, snow, ice"),

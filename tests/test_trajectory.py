@@ -152,3 +152,57 @@ def test_time_jitter_within_the_tolerance_loads(tmp_path):
     del_meta = _with(D, "meta", None)  # meta is optional
     np.savez(f, **del_meta)
     assert Trajectory.load(f).meta == {}
+
+
+def _bomb(path, shape, name="t", dtype="<f8", data_bytes=1 << 20):
+    """A zip member ``name.npy`` whose header claims ``shape``, followed by ``data_bytes``
+    zeros (deflated to almost nothing): a small file that would inflate to ``shape``."""
+    import io
+    import zipfile
+
+    hdr = io.BytesIO()
+    header = {"descr": dtype, "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(hdr, header)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+            fh.write(hdr.getvalue() + bytes(data_bytes))
+
+
+@pytest.mark.parametrize(
+    "shape, name, dtype, words",
+    [
+        ((200_000_000,), "t", "<f8", "'t' of shape (200000000,) and dtype float64 takes 1.6 GB"),
+        ((10_000_001,), "t", "<f4", "takes 80 MB loaded; a trajectory file holds at most 1e+07"),
+        ((20_000_000, 4), "fx", "<i2", "'fx' of shape (20000000, 4) and dtype int16 takes 640 MB"),
+        ((), "meta", "<U100000000", "array 'meta' of shape () and dtype <U100000000 takes 400 MB"),
+    ],
+)
+def test_a_file_that_would_inflate_beyond_the_limit_is_refused_from_its_headers(
+    shape, name, dtype, words, tmp_path
+):
+    import tracemalloc
+
+    f = tmp_path / "bomb.npz"
+    _bomb(f, shape, name, dtype)
+    assert f.stat().st_size < 100_000
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputError) as e:
+            Trajectory.load(f)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    msg = str(e.value)
+    assert msg.startswith(f"{str(f)!r}: ") and words in msg and "\n" not in msg, msg
+    assert peak < 5e6, peak  # nothing inflated
+
+
+def test_a_cache_entry_that_would_inflate_is_recomputed_not_loaded(isolated_cache, caplog):
+    from models import cache
+
+    path = cache.trajectory_path("chicane-60", "cd" * 32)
+    path.parent.mkdir(parents=True)
+    _bomb(path, (200_000_000,))
+    with caplog.at_level("WARNING", logger="models.cache"):
+        assert cache.load_trajectory(path) is None
+    assert "unreadable" in caplog.text

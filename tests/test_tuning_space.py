@@ -149,7 +149,8 @@ def test_grid_spec():
         ("alpha=1:2:log:4,beta=100", "missing tau"),
         ("gamma=1,alpha=1,beta=1,tau=0.1", "unknown gain 'gamma'.*valid: alpha, beta, tau"),
         ("alpha=1:2:4,beta=1,tau=1", "NAME=VALUE or NAME=LOW:HIGH:log\\|lin:COUNT"),
-        ("alpha=1:2:log:0,beta=1,tau=1", "COUNT .* integer >= 1"),
+        ("alpha=1:2:log:0,beta=1,tau=1", r"COUNT .* integer in \[1, 100000\]"),
+        ("alpha=1:2:log:" + "9" * 5000 + ",beta=1,tau=1", r"COUNT .* integer in \[1, 100000\]"),
         ("alpha=x,beta=1,tau=1", "'x' .* is not a number"),
         ("alpha=-1:2:log:3,beta=1,tau=1", "LOW, HIGH > 0"),
         ("alpha=1,alpha=2,beta=1,tau=1", "alpha given twice"),
@@ -160,6 +161,33 @@ def test_grid_spec():
 def test_grid_spec_errors(spec, match):
     with pytest.raises(InputError, match=match):
         parse_grid(SearchSpace.default("sosmo"), spec)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "alpha=1:10:log:1000000000,beta=1:10:log:2,tau=0.03",
+        "alpha=1:10:log:100000000000,beta=1,tau=0.03",
+        "alpha=1:10:lin:400,beta=1:10:log:400,tau=0.03",
+        "alpha=1:10:log:1000,beta_front=1,beta_rear=1,tau=1:2:log:1000",
+    ],
+)
+def test_grid_counts_beyond_the_limit_are_refused_before_any_array_is_made(spec, monkeypatch):
+    import tuning.space as space_mod
+
+    def spy(real):
+        def f(lo, hi, num, *a, **k):
+            assert num <= MAX_SWEEP, f"an axis of {num} values was made"
+            return real(lo, hi, num, *a, **k)
+
+        return f
+
+    monkeypatch.setattr(space_mod.np, "geomspace", spy(np.geomspace))
+    monkeypatch.setattr(space_mod.np, "linspace", spy(np.linspace))
+    monkeypatch.setattr(space_mod.np, "meshgrid", lambda *a, **k: pytest.fail("meshgrid"))
+    split = "front-rear" if "_front" in spec else "shared"
+    with pytest.raises(InputError, match=f"^--grid: .*{MAX_SWEEP}"):
+        parse_grid(SearchSpace.default("sosmo", split), spec)
 
 
 def test_identity_round_trip_and_ranges():

@@ -453,6 +453,7 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
     import pandas as pd
 
     axes: dict[str, np.ndarray] = {}
+    size = 1  # settings so far, checked before the next axis is made
     for item in _split_items(spec, "--grid"):
         name, eq, rng = item.partition("=")
         name = name.strip()
@@ -475,12 +476,7 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
             values = np.array([_float(fields[0], "--grid", item)])
         elif len(fields) == 4 and fields[2] in ("log", "lin"):
             low, high = (_float(f, "--grid", item) for f in fields[:2])
-            try:
-                count = int(fields[3])
-            except ValueError:
-                count = 0
-            if count < 1:
-                raise InputError(f"--grid: COUNT in {item!r} must be an integer >= 1")
+            count = _count(fields[3], item)
             if fields[2] == "log":
                 if low <= 0 or high <= 0:
                     raise InputError(f"--grid: log range in {item!r} needs LOW, HIGH > 0")
@@ -489,6 +485,12 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
                 values = np.linspace(low, high, count)
         else:
             raise InputError(f"--grid: {item!r} must be NAME=VALUE or NAME=LOW:HIGH:log|lin:COUNT")
+        size *= values.size ** len(targets)  # a gain of both axes is two axes
+        if size > MAX_SWEEP:
+            raise InputError(
+                f"--grid: {size} settings up to {item!r} exceed the limit of {MAX_SWEEP} "
+                "(the product of the COUNTs)"
+            )
         for v in values[~(np.isfinite(values) & (values > 0))][:1]:
             check_number("", f"--grid {name}", float(v), lo=0, lo_open=True)
         for t in targets:
@@ -501,15 +503,24 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
             f"--grid: missing {', '.join(missing)}; every gain of "
             f"{space.observer}/{space.split} needs a value: {', '.join(space.names)}"
         )
-    size = math.prod(v.size for v in axes.values())
-    if size > MAX_SWEEP:
-        raise InputError(f"--grid: {size} settings exceed the limit of {MAX_SWEEP}")
     mesh = np.meshgrid(*(axes[n] for n in space.names), indexing="ij")
     return pd.DataFrame({n: m.reshape(-1) for n, m in zip(space.names, mesh)})
 
 
 #: Largest sweep (grid size or ``--random N``).
 MAX_SWEEP = 100_000
+
+
+def _count(text: str, item: str) -> int:
+    """A grid COUNT in ``[1, MAX_SWEEP]``, checked before any array is made."""
+    ok = text.strip().isdigit() and len(text.strip()) <= 12
+    count = int(text) if ok else 0
+    if not 1 <= count <= MAX_SWEEP:
+        raise InputError(
+            f"--grid: COUNT in {item!r} must be an integer in [1, {MAX_SWEEP}] (a sweep holds "
+            f"at most {MAX_SWEEP} settings), got {text[:20]!r}"
+        )
+    return count
 
 
 def settings_from_params(space: SearchSpace, rows: Sequence[Mapping[str, float]]) -> pd.DataFrame:

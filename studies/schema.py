@@ -28,6 +28,8 @@ INITS = ("preset", *SMO_INITS)
 __all__ = [
     "INITS",
     "KINDS",
+    "MAX_HEATMAP",
+    "MAX_VARIANTS",
     "OBSERVERS",
     "SCHEMES",
     "TUNED_OBSERVERS",
@@ -178,6 +180,14 @@ class ParetoStudy:
 def estimator_label(observer: str, scheme: str = "euler") -> str:
     """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``: one tuned estimator's name."""
     return observer if scheme == "euler" else f"{observer}-{scheme}"
+
+
+#: Most cells of a ``[[heatmaps]]`` map (``nx * ny``): all of them run in one
+#: ``smo.observe`` call, memory and time linear in the cells (the shipped map: 24 x 24).
+MAX_HEATMAP = 10_000
+#: Most ``[montecarlo] n`` variants: one ``models.simulate_batch`` call, whose runs
+#: together hold at most ``models.limits.MAX_SAMPLES`` samples (1000 runs of 10 s).
+MAX_VARIANTS = 1000
 
 
 @dataclasses.dataclass(frozen=True)

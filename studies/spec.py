@@ -32,8 +32,9 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
     ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
     encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
     ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed [{}],
-    fixed_from [none] (a preset for the other gains), metrics``; ``[montecarlo] scenario,
-    n, seed, variations = {field = [low, high]}``.
+    fixed_from [none] (a preset for the other gains), metrics``, ``nx * ny`` at most
+    ``schema.MAX_HEATMAP``; ``[montecarlo] scenario, n (at most ``schema.MAX_VARIANTS``),
+    seed, variations = {field = [low, high]}``. Every seed is in ``[0, 2**32)``.
 ``composite``
     ``[[parts]] study (name or path), overrides [{}], quick [{}]``.
 """
@@ -44,11 +45,11 @@ import copy
 import hashlib
 import importlib.resources
 import json
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
+from models.limits import parse_toml
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
 from tuning.aggregate import DEFAULT_AGGREGATE, QUANTILES
@@ -59,6 +60,8 @@ from tuning.suite import names as suite_names
 from .schema import (
     INITS,
     KINDS,
+    MAX_HEATMAP,
+    MAX_VARIANTS,
     OBSERVERS,
     SCHEMES,
     TUNED_OBSERVERS,
@@ -110,12 +113,10 @@ def resolve(name_or_path: str | Path | None) -> Path:
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path.name}: not valid TOML: {exc}") from None
-    except OSError as exc:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"study file {str(path)!r} cannot be read: {exc}") from None
+    return parse_toml(text, path.name)  # nesting and integers bounded (models.limits)
 
 
 def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -237,7 +238,7 @@ def _simulation(root: Table) -> dict[str, Any]:
     sim = root.table("simulation", default={})
     out = {
         "dt": sim.number("dt", default=1e-3, gt=0, le=0.01),
-        "seed": sim.integer("seed", default=0, ge=0),
+        "seed": sim.seed(),
         "t_end": sim.number("t_end", default=None, gt=0),
     }
     sim.done()
@@ -289,7 +290,7 @@ def _pareto(root: Table) -> ParetoStudy:
     trials = tu.integer("trials", ge=1)
     batch = tu.integer("batch", default=64, ge=1)
     sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
-    seed = tu.integer("seed", default=0, ge=0)
+    seed = tu.seed()
     nrmse_max = tu.number("nrmse_max", default=NRMSE_LIMIT, gt=0)
     init = tu.string("init", default=DEFAULT_COMPARISON_INIT, choices=tuple(SMO_INITS))
     workers = tu.integer("workers", default=0, ge=0)
@@ -405,7 +406,7 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
         y=h.string("y"),
         x_range=h.interval("x_range"),
         y_range=h.interval("y_range"),
-        n=tuple(h.integers("n", length=2, ge=2)),  # type: ignore[arg-type]
+        n=tuple(h.integers("n", length=2, ge=2, prod=MAX_HEATMAP)),  # type: ignore[arg-type]
         fixed={k: h.sub("fixed").number(k, gt=0) for k in fixed},
         fixed_from=h.string("fixed_from", default=None),
         metrics=tuple(h.strings("metrics", default=["t_settle", "chattering", "nrmse_force"])),
@@ -420,8 +421,8 @@ def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
     variations = {k: m.sub("variations").interval(k, positive=False) for k in var_raw}
     mc = MonteCarlo(
         scenario=m.string("scenario", default=scenario),  # simulate_batch: a name
-        n=m.integer("n", ge=2),
-        seed=m.integer("seed", default=0, ge=0),
+        n=m.integer("n", ge=2, le=MAX_VARIANTS),
+        seed=m.seed(),
         variations=variations,
     )
     m.done()

@@ -9,10 +9,12 @@ project's one wording for a bad number.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
+from models.limits import SEED_END
 from models.validate import check_number
 
 __all__ = ["REQUIRED", "Table"]
@@ -112,13 +114,19 @@ class Table:
             hi=le,
         )
 
-    def integer(self, key: str, *, default: Any = REQUIRED, ge: int | None = None) -> Any:
-        """An integer ``>= ge``."""
-        what = "an integer" + _bounds(None, ge, None)
+    def integer(
+        self, key: str, *, default: Any = REQUIRED, ge: int | None = None, le: int | None = None
+    ) -> Any:
+        """An integer ``>= ge`` and ``<= le``."""
+        what = "an integer" + _bounds(None, ge, le)
         v = self.get(key, default=default, kind=int, what=what)
-        if v is not None and ge is not None and v < ge:
+        if v is not None and ((ge is not None and v < ge) or (le is not None and v > le)):
             raise self.error(key, what, v)
         return v
+
+    def seed(self, key: str = "seed") -> int:
+        """A random seed in ``[0, 2**32)`` (:func:`models.limits.check_seed`), default 0."""
+        return self.integer(key, default=0, ge=0, le=SEED_END - 1)
 
     def boolean(self, key: str, *, default: Any = REQUIRED) -> Any:
         """``true`` or ``false``."""
@@ -156,13 +164,19 @@ class Table:
             for i, x in enumerate(v)
         ]
 
-    def integers(self, key: str, *, length: int, ge: int) -> list[int]:
-        """A list of ``length`` integers, each ``>= ge``."""
-        what = f"a list of {length} integers >= {ge}"
+    def integers(
+        self, key: str, *, length: int, ge: int, le: int | None = None, prod: int | None = None
+    ) -> list[int]:
+        """A list of ``length`` integers, each ``>= ge`` and ``<= le``, their product at
+        most ``prod``."""
+        what = f"a list of {length} integers >= {ge}" + (f" and <= {le}" if le else "")
+        what += f" whose product is at most {prod}" if prod else ""
         v = self.get(key, kind=list, what=what)
         if len(v) != length or not all(
-            isinstance(x, int) and not isinstance(x, bool) and x >= ge for x in v
+            isinstance(x, int) and not isinstance(x, bool) and ge <= x <= (le or x) for x in v
         ):
+            raise self.error(key, what, v)
+        if prod is not None and math.prod(v) > prod:
             raise self.error(key, what, v)
         return list(v)
 
@@ -205,11 +219,14 @@ class Table:
 
 
 def _bounds(gt: float | None, ge: float | None, le: float | None) -> str:
+    def num(x: float) -> str:  # an integer bound in full (4294967295, not 4.29497e+09)
+        return str(x) if isinstance(x, int) else f"{x:g}"
+
     parts = []
     if gt is not None:
-        parts.append(f"> {gt:g}")
+        parts.append(f"> {num(gt)}")
     if ge is not None:
-        parts.append(f">= {ge:g}")
+        parts.append(f">= {num(ge)}")
     if le is not None:
-        parts.append(f"<= {le:g}")
+        parts.append(f"<= {num(le)}")
     return (" " + " and ".join(parts)) if parts else ""

@@ -172,6 +172,8 @@ def test_unknown_name_lists_valid_names():
         (('name = "mine"', 'name = "mine"\ntrial = 3'), r"unknown key 'trial'.*\[notes\]"),
         (('name = "mine"\n', ""), "missing required key 'name'"),
         (("lambda1 = 1.2", "lambda1 = = 1.2"), "not valid TOML"),
+        (("lambda1 = 1.2", "lambda1 = " + "[" * 5000 + "]" * 5000), "nested more than 32"),
+        (("lambda1 = 1.2", "lambda1 = " + "7" * 5000), "an integer of more than 4300 digits"),
         (('observer = "fosmo"', 'observer = "fosmo"\nrule = "levant"'), "rule 'levant' is not"),
         (('observer = "fosmo"', 'observer = "fosmo"\nscheme = "rk4"'), "'scheme' must be one of"),
     ],

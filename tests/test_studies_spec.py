@@ -141,7 +141,9 @@ def test_pareto_and_robustness_validation(tmp_path):
         spec.load(write(tmp_path, text, "pareto.toml"))
     text = spec.resolve("robustness").read_text().replace("n = [24, 24]", "n = [24]")
     with pytest.raises(
-        InputError, match=r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2, got \[24\]"
+        InputError,
+        match=r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2 whose product is at most "
+        r"10000, got \[24\]",
     ):
         spec.load(write(tmp_path, text, "robustness.toml"))
     text = (
@@ -210,3 +212,51 @@ def test_a_composite_that_includes_itself_is_one_line_naming_the_cycle(tmp_path)
         spec.load(tmp_path / "b.toml")
     with pytest.raises(InputError, match=r"a cycle: c\.toml -> b\.toml -> c\.toml\)"):
         spec.load(tmp_path / "c.toml")
+
+
+@pytest.mark.parametrize(
+    "study, old, new, words",
+    [
+        (
+            "robustness",
+            "n = [24, 24]",
+            "n = [100000, 100000]",
+            r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2 whose product is at most "
+            r"10000, got \[100000, 100000\]",
+        ),
+        (
+            "robustness",
+            "n = 32",
+            "n = 1000000000000",
+            r"\[montecarlo\] n must be an integer >= 2 and <= 1000, got 1000000000000",
+        ),
+        (
+            "robustness",
+            "n = 32\nseed = 0",
+            "n = 32\nseed = 4294967296",
+            r"\[montecarlo\] seed must be an integer >= 0 and <= 4294967295, got 4294967296",
+        ),
+        (
+            "pareto",
+            'sampler = "nsga2"\nseed = 0',
+            'sampler = "nsga2"\nseed = 1099511627776',
+            r"\[tuning\] seed must be an integer >= 0 and <= 4294967295, got 1099511627776",
+        ),
+        (
+            "paper",
+            "seed = 0",
+            "seed = -1",
+            r"\[simulation\] seed must be an integer >= 0 and <= 4294967295, got -1",
+        ),
+        ("paper", "[simulation]", "x = " + "[" * 5000 + "]" * 5000 + "\n[simulation]", "nested"),
+        ("paper", "[simulation]", "x = " + "9" * 5000 + "\n[simulation]", "4300 digits"),
+    ],
+)
+def test_sizes_seeds_and_nesting_are_bounded_at_parse_time(tmp_path, study, old, new, words):
+    text = spec.resolve(study).read_text()
+    assert old in text
+    p = write(tmp_path, text.replace(old, new, 1), f"{study}.toml")
+    with pytest.raises(InputError) as e:
+        spec.load(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{study}.toml: ") and re.search(words, msg) and "\n" not in msg, msg

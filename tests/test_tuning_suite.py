@@ -206,6 +206,8 @@ name = "nowhere"
         ("name = 'x'\n[[scenario]]\nfile = 'x.csv'", "must be a path ending in .npz"),
         ("name = 'x'\n[[scenario]]\nname = 'brake'\nfile = 'a.npz'", "exactly one of name"),
         ("name = 'x'\nnot toml [", "not valid TOML"),
+        ("name = 'x'\nx = " + "[" * 5000 + "]" * 5000, "nested more than 32 levels deep"),
+        ("name = 'x'\nx = " + "9" * 5000, "an integer of more than 4300 digits"),
         (
             "name = 'x'\n[[scenario]]\nname = 'brake'\n[[scenario]]\nname = 'brake'",
             "label 'brake' is used by another entry",

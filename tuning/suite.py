@@ -70,7 +70,6 @@ import importlib.resources
 import json
 import math
 import os
-import tomllib
 import zlib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -80,6 +79,7 @@ import numpy as np
 
 from models.encoder import ENCODERS, Encoder
 from models.errors import InputError
+from models.limits import parse_toml
 from models.trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -379,10 +379,7 @@ def load(name_or_path: str | os.PathLike[str]) -> Suite:
 
 def loads(text: str, *, source: str = "<string>", base: Path | None = None) -> Suite:
     """Parse suite TOML ``text`` (:func:`parse`); ``base`` resolves relative files."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"suite {source}: not valid TOML: {exc}") from None
+    data = parse_toml(text, f"suite {source}")  # nesting and integers bounded
     return parse(data, source=source, base=base)
 
 

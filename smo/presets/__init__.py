@@ -57,7 +57,6 @@ import dataclasses
 import importlib.resources
 import os
 import re
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -67,6 +66,7 @@ import tomli_w
 
 from models.errors import InputError
 from models.fileio import write_text
+from models.limits import parse_toml
 from models.trajectory import WHEELS
 from models.validate import check_choice, check_number
 
@@ -371,10 +371,7 @@ def loads(
     """
     if where is None:
         where = "preset text" if path is None else f"preset file {str(path)!r}"
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{where}: not valid TOML: {exc}") from None
+    data = parse_toml(text, where)  # nesting and integers bounded (models.limits)
     unknown = [k for k in data if k not in _TOP_KEYS]
     if unknown:
         raise InputError(

@@ -10,6 +10,7 @@ only when plotting.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import tempfile
@@ -24,7 +25,7 @@ from models.fileio import write_text
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from . import conditions, presets
+from . import conditions, kalman, presets
 from .gains import FOSMOGains, KalmanGains, SOSMOGains
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
@@ -177,8 +178,6 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         rows.append(("zeta (force loop)", *(f"{v:.4g}" for v in zeta)))
         rows.append(("paper rule U*lambda1", *(f"{v:.4g}" for v in U * full["lambda1"][0])))
     if preset.observer == "kalman":
-        from . import kalman
-
         dt = traj.dt if traj is not None else 1e-3
         assert isinstance(gains, KalmanGains)
         p = kalman.prescale(gains, U, dt, 1)
@@ -261,7 +260,7 @@ def _check_out_dir(out: str) -> Path:
 def cmd_observe(args: argparse.Namespace) -> int:
     """``smo-tune observe``."""
     # every input is checked before the output folder is created or anything runs
-    enc = get_encoder(args.encoder) if args.encoder else None
+    enc = get_encoder(args.encoder) if args.encoder is not None else None  # "" is no name
     if args.init is not None:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
@@ -269,10 +268,23 @@ def cmd_observe(args: argparse.Namespace) -> int:
     for preset in loaded:  # refused before anything is created
         preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
+    U = -traj.radius / traj.inertia
+    for preset in loaded:  # a Kalman q/r the gain cannot be solved for: refused here
+        if preset.observer == "kalman":
+            g = preset.gains_for(U=U)
+            assert isinstance(g, KalmanGains)
+            kalman.check_gains(g, U, traj.dt, g.n_settings)
+    made = [d for d in (Path(args.out), *Path(args.out).parents) if not d.exists()]
     out = _check_out_dir(args.out)
-    metrics, hist = run_presets(
-        traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
-    )
+    try:
+        metrics, hist = run_presets(
+            traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
+        )
+    except InputError:  # e.g. Kalman gains with no steady state: leave no folder behind
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only when empty
+        raise
     metrics = metrics.drop(columns=["setting"])
 
     table = metrics[list(TABLE_COLUMNS)]

@@ -98,7 +98,9 @@ from . import riccati
 from .gains import KalmanGains
 
 __all__ = [
+    "RHO_RANGE",
     "KalmanParams",
+    "check_gains",
     "RiccatiError",
     "prescale",
     "run",
@@ -118,12 +120,22 @@ _HZ = np.array([[1.0], [0.0], [0.0]])  # H_z^T
 _RESIDUAL_TOL = 1e-8
 
 
-class RiccatiError(ArithmeticError):
-    """No accurate stabilising DARE solution for flat lane ``lane`` (``reason`` says why)."""
+#: Range of ``rho = q dt^5 U^2 / r`` the gain is solved in (module docstring): the default
+#: search box spans ~1e-14 (a force pole at 0.997) to ~1e6 (deadbeat); below 1e-31 the
+#: doubling does not settle in 80 steps (scipy's fallback fails from 1e-50 on), and a
+#: ``q/r`` that overflows to inf makes the solve singular.
+RHO_RANGE = (1e-30, 1e30)
 
-    def __init__(self, lane: int, reason: str) -> None:
+
+class RiccatiError(ArithmeticError):
+    """No accurate stabilising DARE solution for flat lane ``lane`` (``reason`` says why,
+    ``hint`` what to change)."""
+
+    def __init__(
+        self, lane: int, reason: str, hint: str = "q is negligible next to q_omega, raise q"
+    ) -> None:
         super().__init__(f"lane {lane}: {reason}")
-        self.lane, self.reason = lane, reason
+        self.lane, self.reason, self.hint = lane, reason, hint
 
 
 @dataclasses.dataclass(eq=False)
@@ -231,7 +243,10 @@ def _scaled_dares(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     if todo:
         ro, rh = pairs[todo, 0], pairs[todo, 1]
         Q, R, s = _scaled_system(ro, rh)
-        P, conv = riccati.solve_discrete_are(_FZ.T, _HZ, Q, R)
+        try:
+            P, conv = riccati.solve_discrete_are(_FZ.T, _HZ, Q, R)
+        except np.linalg.LinAlgError:  # a singular R: every pair goes to scipy below
+            P, conv = np.full((len(todo), 3, 3), np.nan), np.zeros(len(todo), dtype=bool)
         with np.errstate(invalid="ignore", divide="ignore"):
             K = P[:, :, 0] / (P[:, 0, 0] + R[:, 0, 0])[:, None]
             good = conv & (_residual(P, Q, R) <= _RESIDUAL_TOL)
@@ -256,6 +271,36 @@ def _scaled_dares(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     )
 
 
+def _check_rho(
+    q: np.ndarray, r: np.ndarray, q_omega: np.ndarray, U: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Flat ``rho``, ``rho_omega`` of same-shape lanes; :class:`RiccatiError` for the first
+    lane outside :data:`RHO_RANGE` (``rho_omega`` only above it)."""
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        rho = (q / r).ravel() * (dt**5 * U * U).ravel()
+        rho_omega = (q_omega / r).ravel() * dt**3
+    lo, hi = RHO_RANGE
+    out = ~((rho >= lo) & (rho <= hi) & (rho_omega <= hi))
+    if out.any():
+        j = int(np.argmax(out))
+        scale = dt**5 * float(U.ravel()[j]) ** 2
+        if lo <= rho[j] <= hi:
+            raise RiccatiError(
+                j,
+                f"rho_omega = q_omega dt^3 / r = {rho_omega[j]:.3g} is above {hi:g}; at this "
+                f"dt q_omega/r must be at most {hi / dt**3:.3g}",
+                "lower q_omega or raise r",
+            )
+        raise RiccatiError(
+            j,
+            f"rho = q dt^5 U^2 / r = {rho[j]:.3g} is outside [{lo:g}, {hi:g}], where the "
+            f"gain is solved; at this dt and wheel q/r must be in [{lo / scale:.3g}, "
+            f"{hi / scale:.3g}]",
+            "raise q or lower r" if rho[j] < lo else "lower q or raise r",
+        )
+    return rho, rho_omega
+
+
 def steady_state(
     q: np.ndarray, r: np.ndarray, q_omega: np.ndarray, U: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -278,15 +323,14 @@ def steady_state(
     Raises
     ------
     RiccatiError
-        With the flat index of the first lane whose DARE has no accurate stabilising
-        solution.
+        With the flat index of the first lane whose ``rho`` is outside :data:`RHO_RANGE`
+        (or ``rho_omega`` above it), or whose DARE has no accurate stabilising solution.
     """
     q, r, q_omega, U = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (q, r, q_omega, U))
     )
     shape = q.shape
-    rho = (q / r).ravel() * (dt**5 * U * U).ravel()
-    rho_omega = (q_omega / r).ravel() * dt**3
+    rho, rho_omega = _check_rho(q, r, q_omega, U, dt)
     pairs, inverse = np.unique(np.stack([rho_omega, rho], axis=1), axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
     try:
@@ -321,21 +365,16 @@ def prescale(
     Raises
     ------
     InputError
-        A setting whose Riccati equation has no accurate stabilising solution (a force
-        random walk ``q`` negligible next to ``q_omega``), naming setting and wheel.
+        A setting whose ``q/r`` is outside the range the gain is solved in
+        (:data:`RHO_RANGE`) or whose Riccati equation has no accurate stabilising solution
+        (a force random walk ``q`` negligible next to ``q_omega``), naming setting, wheel,
+        ``q``, ``r`` and the valid range.
     """
-    g = gains.broadcast(B)
-    Ub = np.broadcast_to(np.asarray(U, dtype=float)[:, None], (4, B))
-    q, r, qo = g["q"].T, g["r"].T, g["q_omega"].T
+    q, r, qo, Ub = _lanes(gains, U, B)
     try:
         K, P = steady_state(q, r, qo, Ub, dt)
     except RiccatiError as exc:
-        w, b = divmod(exc.lane, B)
-        raise InputError(
-            f"KalmanGains setting {b}, wheel {WHEELS[w]} (q={q[w, b]:g}, r={r[w, b]:g}, "
-            f"q_omega={qo[w, b]:g}, dt={dt:g}): no accurate steady-state Kalman gain "
-            f"({exc.reason}); q is negligible next to q_omega, raise q"
-        ) from None
+        raise _refused(exc, q, r, qo, dt) from None
     K = np.moveaxis(K, -1, 0)  # (3, 4, B)
     L = np.stack([K[0] + dt * K[1], K[1] + (dt * Ub) * K[2], K[2]])  # F K
     Kc = np.stack([np.full((4, B), dt), dt * Ub])
@@ -346,6 +385,44 @@ def prescale(
         P=np.ascontiguousarray(np.moveaxis(P, (-2, -1), (0, 1)), dtype=dtype),
         U=np.ascontiguousarray(Ub, dtype=dtype),
         dt=float(dt),
+    )
+
+
+def check_gains(gains: KalmanGains, U: np.ndarray, dt: float, B: int) -> None:
+    """Refuse, before any run, settings whose ``q/r`` is outside the range the gain is
+    solved in (:data:`RHO_RANGE`): the :func:`prescale` line, nothing solved.
+
+    Raises
+    ------
+    InputError
+        ``KalmanGains setting 0, wheel FL (q=1e+308, r=1e-12, ...): ... q/r must be in
+        [9.63e-25, 9.63e+55]); lower q or raise r``.
+    """
+    q, r, qo, Ub = _lanes(gains, U, B)
+    try:
+        _check_rho(q, r, qo, Ub, dt)
+    except RiccatiError as exc:
+        raise _refused(exc, q, r, qo, dt) from None
+
+
+def _lanes(
+    gains: KalmanGains, U: np.ndarray, B: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``q, r, q_omega, U`` as wheel-major ``(4, B)`` arrays."""
+    g = gains.broadcast(B)
+    Ub = np.broadcast_to(np.asarray(U, dtype=float)[:, None], (4, B))
+    return g["q"].T, g["r"].T, g["q_omega"].T, Ub
+
+
+def _refused(
+    exc: RiccatiError, q: np.ndarray, r: np.ndarray, qo: np.ndarray, dt: float
+) -> InputError:
+    """The one line of a refused lane: setting, wheel, q, r, q_omega, dt, why, what to do."""
+    w, b = divmod(exc.lane, q.shape[1])
+    return InputError(
+        f"KalmanGains setting {b}, wheel {WHEELS[w]} (q={q[w, b]:g}, r={r[w, b]:g}, "
+        f"q_omega={qo[w, b]:g}, dt={dt:g}): no accurate steady-state Kalman gain "
+        f"({exc.reason}); {exc.hint}"
     )
 
 

@@ -5,7 +5,8 @@ top layer, because it assembles every layer's subcommands: ``models.cli`` (simul
 ``smo.cli`` (observe, presets), ``tuning.cli`` (tune, sweep) and this module's
 ``study``. Plain argparse in Optuna's ``cli.py`` pattern: each part registers its own
 subcommands with ``register(sub, common)``; :func:`build_parser` adds the shared
-``-v/-q`` flags and :func:`main` turns bad input into exit code 2 with one line (numeric
+``-v/-q`` flags; a bad flag is one line and exit code 2 (:class:`Parser`, for every
+subcommand) and :func:`main` turns bad input into exit code 2 with one line (numeric
 warnings the bad input caused are dropped; on any other exit they are shown at the end).
 
 ``smo-tune study [NAME|PATH] --out DIR [--quick]`` builds a study report. Heavy imports
@@ -20,6 +21,7 @@ import signal
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 
 from models import cli as models_cli
 from models.errors import InputError
@@ -27,13 +29,40 @@ from smo import cli as smo_cli
 from tuning import cli as tuning_cli
 
 
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr, exit code 2:
+    ``smo-tune tune: error: unrecognized arguments: --bogus (see smo-tune tune --help)``.
+
+    Every subcommand's parser is one too (``add_subparsers`` makes its parsers of the
+    parent's class), and an unrecognised argument is reported by the subcommand it was
+    given to, not by ``smo-tune``.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Print one line naming the command and where its usage is, and exit 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[no-untyped-def]
+        ns, extras = super().parse_known_args(args, namespace)
+        if extras and not hasattr(ns, "_parser"):
+            ns._parser = self  # the innermost subcommand that left arguments over
+        return ns, extras
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[no-untyped-def]
+        ns, extras = self.parse_known_args(args, namespace)
+        owner = vars(ns).pop("_parser", self)
+        if extras:
+            owner.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The full ``smo-tune`` parser with every subcommand registered."""
+    """The full ``smo-tune`` parser with every subcommand registered (:class:`Parser`)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="smo-tune",
         description=(
             "Sliding-mode observers (FOSMO, SOSMO) for longitudinal tire force: simulate "

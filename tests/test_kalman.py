@@ -3,6 +3,7 @@ the Riccati solution against its definition and the time-varying filter, closed-
 poles, and the physics on known forces."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -174,6 +175,37 @@ def test_riccati_without_accurate_solution_names_setting_and_wheel():
     g = KalmanGains(q=[[1e6], [1e-40]], r=1e-6, q_omega=[[0.0], [1e3]])
     with pytest.raises(InputError, match=r"KalmanGains setting 1, wheel FL .*raise q"):
         kalman.prescale(g, np.full(4, U_CAR), DT, 2)
+
+
+@pytest.mark.parametrize(
+    "q, r, q_omega, words",
+    [
+        (1e308, 1e-12, 0.0, r"rho = q dt\^5 U\^2 / r = inf is outside \[1e-30, 1e\+30\].*lower q"),
+        (1e300, 1e-300, 0.0, r"q/r must be in \[9\.\d+e-15, 9\.\d+e\+45\]\); lower q or raise r"),
+        (1e-300, 1.0, 0.0, r"rho = q dt\^5 U\^2 / r = 1\.\d+e-316 is outside .*raise q or lower r"),
+        (1e6, 1e-6, 1e308, r"rho_omega = q_omega dt\^3 / r = inf is above 1e\+30.*lower q_omega"),
+    ],
+)
+def test_a_q_r_ratio_outside_the_solved_range_is_one_line_naming_q_r_and_the_range(
+    q, r, q_omega, words
+):
+    g = KalmanGains(q=[[1e6], [q]], r=[[1e-6], [r]], q_omega=[[0.0], [q_omega]])
+    U = np.full(4, U_CAR)
+    for call in (kalman.prescale, kalman.check_gains):  # a singular solve before: LinAlgError
+        with pytest.raises(InputError) as e:
+            call(g, U, DT, 2)
+        msg = str(e.value)
+        assert (
+            msg.startswith(f"KalmanGains setting 1, wheel FL (q={q:g}, r={r:g}, ")
+            and "\n" not in msg
+        )
+        assert re.search(words, msg), msg
+    # just inside the bounds: a stabilising, finite gain
+    lo, hi = kalman.RHO_RANGE
+    scale = DT**5 * U_CAR**2
+    inside = KalmanGains(q=[[lo / scale * 1.000001], [hi / scale / 1.000001]], r=1.0)
+    p = kalman.prescale(inside, U, DT, 2)
+    assert np.isfinite(p.L).all()
 
 
 # -- the batched path against the scalar loops -------------------------------------------

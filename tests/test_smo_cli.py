@@ -186,6 +186,13 @@ def test_observe_scheme_overrides_every_preset(env, traj_path, tmp_path):
         (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
         (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
         (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
+        (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-96, enc-2048"),
+        (
+            ["--preset", "{tmp}/kx.toml"],
+            r"KalmanGains setting 0, wheel FL \(q=1e\+308, r=1e-12, q_omega=0, dt=0.001\): .*"
+            r"q/r must be in \[\S+, \S+\]\); lower q or raise r$",
+        ),
+        (["--bogus"], r"unrecognized arguments: --bogus \(see smo-tune observe --help\)$"),
         (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
         (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
         (
@@ -206,6 +213,9 @@ def test_observe_bad_input_exits_2_with_one_line(env, traj_path, tmp_path, args,
 
     (tmp_path / "bad.npz").write_text("not a zip")
     (tmp_path / "afile").write_text("x")
+    (tmp_path / "kx.toml").write_text(
+        'name = "kx"\nobserver = "kalman"\n[gains]\nq = 1e308\nr = 1e-12\n'
+    )
     base = {
         "--trajectory": str(traj_path),
         "--preset": "paper-sosmo-60",

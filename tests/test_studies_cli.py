@@ -163,3 +163,41 @@ def test_numeric_warnings_of_a_run_that_succeeds_are_shown_after_its_output(tmp_
     )
     assert p.returncode == 0, p.stderr
     assert "RuntimeWarning: overflow" in p.stderr and (out / "metrics.csv").is_file()
+
+
+def _commands(parser, prefix=()):
+    """Every leaf subcommand of the ``smo-tune`` parser, as word tuples."""
+    import argparse
+
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [prefix]
+    return [c for name, p in subs[0].choices.items() for c in _commands(p, (*prefix, name))]
+
+
+def test_every_parser_error_is_one_line_exit_2(capsys):
+    from studies.cli import build_parser, main
+
+    commands = _commands(build_parser())
+    assert {"simulate", "observe", "tune", "sweep", "study"} <= {c[0] for c in commands}
+    assert ("presets", "list") in commands and ("presets", "show") in commands
+    for cmd in [(), ("presets",), *commands]:
+        prog = " ".join(("smo-tune", *cmd))
+        for bad in (["--bogus"], ["--seed", "x", "--dt", "y", "--trials", "z"]):
+            with pytest.raises(SystemExit) as e:
+                main([*cmd, *bad])
+            err = capsys.readouterr().err
+            assert e.value.code == 2 and err.count("\n") == 1, (cmd, err)
+            assert err.startswith(f"{prog}: error: ") and err.endswith(f"(see {prog} --help)\n")
+    # a flag no subcommand knows is reported by the subcommand it was given to
+    for cmd in (["presets", "list"], ["study"], ["simulate", "--list"]):
+        with pytest.raises(SystemExit):
+            main([*cmd, "--bogus"])
+        prog = " ".join(["smo-tune", *cmd[:2]]) if cmd[0] == "presets" else f"smo-tune {cmd[0]}"
+        assert capsys.readouterr().err == (
+            f"{prog}: error: unrecognized arguments: --bogus (see {prog} --help)\n"
+        )
+    with pytest.raises(SystemExit) as e:  # --help is still the full usage, on stdout
+        main(["tune", "--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and out.startswith("usage: smo-tune tune") and "--trials N" in out

@@ -38,6 +38,14 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
 
 
+def _rc(argv: list[str]) -> int:
+    """``main(argv)``, or the code of the ``SystemExit`` argparse raises on a bad flag."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)  # type: ignore[arg-type]
+
+
 def _err(capsys) -> str:
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1, lines
@@ -67,6 +75,11 @@ def _err(capsys) -> str:
         ),
         (["--ranges", "q_omega"], "--ranges: unknown gain 'q_omega' for sosmo"),
         (["--ranges", "tau=1e-4"], "--ranges: 'tau=1e-4' must be NAME=LOW:HIGH[:log|lin]"),
+        (["--seed", "-1"], "--seed must be an integer in [0, 4294967295], got -1"),
+        (["--seed", str(2**32)], "--seed must be an integer in [0, 4294967295], got 4294967296"),
+        (["--seed", str(2**70)], f"--seed must be an integer in [0, 4294967295], got {2**70}"),
+        (["--bogus"], "unrecognized arguments: --bogus (see smo-tune tune --help)"),
+        (["--trials", "x"], "argument --trials: invalid int value: 'x' (see smo-tune tune --help)"),
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
@@ -83,9 +96,31 @@ def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
     ]
     for i in range(0, len(extra), 2):  # later flags win in argparse
         args += extra[i : i + 2]
-    assert main(args) == 2
+    assert _rc(args) == 2
     line = _err(capsys)
     assert line.startswith("smo-tune tune: error: ") and match in line, line
+    if "--storage" not in extra:  # tune.py opens the storage after making the folder
+        assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "grid, match",
+    [
+        ("q=1e300,r=1e-300", r"\(q=1e\+300, r=1e-300, .*q/r must be in \[\S+, \S+\]\); lower q"),
+        ("q=1:1e9:log:1000000000,r=1", r"COUNT in 'q=1:1e9:log:1000000000' must be an integer in"),
+        ("q=1:1e9:log:1000,r=1:2:log:1000", r"1000000 settings up to 'r=1:2:log:1000' exceed"),
+    ],
+)
+def test_sweep_kalman_grid_out_of_range_is_one_line_and_creates_nothing(
+    tmp_path, capsys, scen, grid, match
+):
+    import re
+
+    args = ["sweep", "--observer", "kalman", "--scenarios", scen, "--grid", grid]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    line = _err(capsys)
+    assert line.startswith("smo-tune sweep: error: ") and re.search(match, line), line
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize(
@@ -245,7 +280,50 @@ def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):
     with pytest.raises(RuntimeError, match="boom"):
         main([a if a != str(out) else str(out2) for a in args])
     assert calls == [7, 7, 7]
-    assert list(out2.iterdir()) == []
+    assert not out2.exists()  # nothing created: no partial CSV, no staging file, no folder
+
+
+def test_a_later_sweep_removes_the_staging_file_of_a_killed_one_only(tmp_path, scen):
+    import fcntl
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tuning.sweep import remove_stale_staging
+
+    out = tmp_path / "o"
+    # a sweep killed (SIGKILL) while its staging file is open: no clean-up code runs
+    code = (
+        "import os, signal, sys\n"
+        "from tuning.sweep import _maybe_atomic\n"
+        "with _maybe_atomic(sys.argv[1]) as tmp:\n"
+        "    tmp.write_text('setting\\n0\\n')\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": root}
+    p = subprocess.run([sys.executable, "-c", code, str(out / "sweep.csv")], env=env)
+    assert p.returncode == -9
+    (dead,) = out.iterdir()  # left behind
+    # a live sweep's staging file (locked), and files of the user's that look alike
+    live = out / ".sweep.csv.1-0123abcd.staging"
+    live.write_text("live")
+    fd = os.open(live, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    mine = [out / n for n in ("sweep.csv.bak", ".sweep.csv.notes", ".sweep.csv.1-xyz.staging")]
+    for f in mine:
+        f.write_text("the user's")
+    try:
+        args = ["sweep", "-q", "--observer", "sosmo", "--scenarios", scen, "--out", str(out)]
+        assert main([*args, "--grid", "alpha=2,beta=100,tau=0.03"]) == 0
+        assert not dead.exists() and live.exists() and all(f.exists() for f in mine)
+        assert (out / "sweep.csv").is_file()
+        assert remove_stale_staging(out / "sweep.csv") == []  # the live one is held
+    finally:
+        os.close(fd)
+    assert remove_stale_staging(out / "sweep.csv") == [live]  # its holder is gone
+    assert sorted(out.iterdir()) == sorted([out / "sweep.csv", *mine])
 
 
 def test_sweep_random(tmp_path, scen):

@@ -13,8 +13,10 @@ from pathlib import Path
 
 import smo
 from models.errors import InputError
+from models.limits import check_seed
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
+from smo import kalman
 from smo.observe import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
@@ -181,8 +183,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "--seed",
         type=int,
         default=None,
-        help="random seed (default: a fresh one from os.urandom, printed and recorded, so "
-        "workers started together search different points)",
+        help="random seed in [0, 2^32) (default: a fresh one from os.urandom, printed and "
+        "recorded, so workers started together search different points)",
     )
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
@@ -307,6 +309,8 @@ def _check_common(args: argparse.Namespace) -> str:
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
     check_number("", "--batch", args.batch, lo=1)
     check_aggregate(args.aggregate)
+    if args.seed is not None:
+        check_seed("--seed", args.seed)
     if args.scenarios is not None and args.suite is not None:
         raise InputError("give --scenarios or --suite, not both")
     if args.init is None:
@@ -441,6 +445,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         else random_settings(space, args.random, seed)
     )
     suite, trajs = _cases(args)
+    if args.observer == "kalman":  # a q/r the gain cannot be solved for: before any run
+        for tr in trajs.values():
+            g = space.to_gains(settings, tr)
+            kalman.check_gains(g, -tr.radius / tr.inertia, tr.dt, len(settings))
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(
         space,

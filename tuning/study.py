@@ -39,6 +39,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from models.errors import InputError
 from models.fileio import safe_file_stem
+from models.limits import check_seed
 from models.validate import check_choice, check_number
 from smo.observe import SCHEMES, schemes_of
 
@@ -118,6 +119,7 @@ class StudyConfig:
         check_aggregate(self.aggregate)
         if self.seed is None:
             self.seed = fresh_seed()
+        self.seed = check_seed("StudyConfig.seed", self.seed)  # the samplers' [0, 2**32)
         self.init = check_init(self.init, self.observer, owner="StudyConfig")
         if self.space is None:
             self.space = SearchSpace.default(self.observer, self.split, scheme=self.scheme)

@@ -2,16 +2,24 @@
 
 Up to :data:`~tuning.space.MAX_SWEEP` (10^5) settings are evaluated in batches of
 ``batch`` (one ``smo.observe`` call per scenario and batch, so memory stays bounded by
-the batch, not the sweep) and appended to a temporary file beside the target; only a
-complete sweep is moved over ``out_csv`` (``models.fileio.atomic_path``), so a crash
-never leaves a partial file under the final name. The rows are the
+the batch, not the sweep) and appended to a staging file beside the target
+(``.sweep.csv.<pid>-<hex>.staging``, held with an ``flock`` while the sweep runs); only
+a complete sweep is moved over ``out_csv``, so a crash never leaves a partial file under
+the final name, and a later sweep into the same file removes the staging files that no
+live sweep holds (:func:`remove_stale_staging`). The rows are the
 :class:`~tuning.objective.Evaluator` columns plus ``setting`` (row number) and
 ``feasible``: heatmap data and the baseline a search must beat.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
+import logging
+import os
+import re
+import secrets
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -20,7 +28,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from models.errors import InputError
-from models.fileio import atomic_path
 from models.trajectory import Trajectory
 from models.validate import check_number
 
@@ -31,7 +38,11 @@ from .space import MAX_SWEEP, SearchSpace, parse_grid
 if TYPE_CHECKING:
     import pandas as pd
 
+log = logging.getLogger(__name__)
+
 DEFAULT_SWEEP_BATCH = 1024
+#: Suffix of a sweep's staging file, ``.sweep.csv.<pid>-<8 hex>.staging``.
+STAGING_SUFFIX = ".staging"
 
 
 @dataclasses.dataclass
@@ -169,18 +180,98 @@ def sweep_settings(
     )
 
 
+def staging_files(out_csv: str | Path) -> list[Path]:
+    """The staging files of sweeps into ``out_csv`` (``.sweep.csv.<pid>-<hex>.staging``
+    beside it), live or left by a killed run."""
+    out = Path(out_csv)
+    pattern = re.compile(rf"\.{re.escape(out.name)}\.\d+-[0-9a-f]{{8}}{STAGING_SUFFIX}")
+    if not out.parent.is_dir():
+        return []
+    return sorted(p for p in out.parent.iterdir() if pattern.fullmatch(p.name))
+
+
+def remove_stale_staging(out_csv: str | Path) -> list[Path]:
+    """Remove the staging files of ``out_csv`` that no live sweep holds; returns them.
+
+    A running sweep holds an exclusive ``flock`` on its staging file from before the file
+    has its staging name until it is moved over ``out_csv``, so a file of that name whose
+    lock can be taken belongs to a run that died (SIGKILL, power loss). Only names of that
+    pattern are looked at: no file of the user's is touched.
+    """
+    removed = []
+    for p in staging_files(out_csv):
+        try:
+            fd = os.open(p, os.O_RDONLY)
+        except OSError:
+            continue  # gone meanwhile, or not ours to read
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue  # a live sweep holds it
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+            removed.append(p)
+            log.warning("sweep: removed %s, the staging file of a sweep that died", p)
+        finally:
+            os.close(fd)
+    return removed
+
+
 class _maybe_atomic:
+    """The staging file of a sweep (``None`` without ``out_csv``): created locked under
+    a staging name, moved over ``out_csv`` when the sweep is complete, removed if it is
+    not; stale ones of dead runs are removed first (:func:`remove_stale_staging`)."""
+
     def __init__(self, path: str | Path | None) -> None:
-        self._cm = atomic_path(path) if path is not None else None
+        self.path = Path(path) if path is not None else None
+        self.fd = -1
+        self.tmp: Path | None = None
+        self.made: Path | None = None  # the first folder this sweep created
 
     def __enter__(self) -> Path | None:
-        if self._cm is None:
+        if self.path is None:
             return None
-        tmp = self._cm.__enter__()
-        tmp.unlink(missing_ok=True)  # appended batch by batch from empty
-        return tmp
+        parent = self.path.parent
+        missing = [d for d in (parent, *parent.parents) if not d.exists()]
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.made = missing[-1] if missing else None
+            remove_stale_staging(self.path)
+            stem = parent / f".{self.path.name}.{os.getpid()}-{secrets.token_hex(4)}"
+            new = stem.with_name(stem.name + ".new")
+            self.fd = os.open(new, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+            self.tmp = new
+            fcntl.flock(self.fd, fcntl.LOCK_EX)  # held until the file is moved or removed
+            staging = stem.with_name(stem.name + STAGING_SUFFIX)
+            os.rename(new, staging)  # under its staging name only once locked
+            self.tmp = staging
+        except OSError as exc:  # name the file the user asked for
+            self._close(failed=True)
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
+        return self.tmp
 
-    def __exit__(self, *exc: Any) -> bool:
-        if self._cm is None:
+    def __exit__(self, exc_type: Any, *exc: Any) -> bool:
+        if self.path is None:
             return False
-        return bool(self._cm.__exit__(*exc))
+        ok = exc_type is None and self.tmp is not None
+        if ok:
+            os.fsync(self.fd)
+            os.replace(self.tmp, self.path)
+        self._close(failed=not ok)
+        return False
+
+    def _close(self, failed: bool) -> None:
+        if failed:
+            if self.tmp is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    self.tmp.unlink()
+            if self.made is not None:  # a failed sweep leaves no folder it made
+                for d in (self.path.parent, *self.path.parent.parents):  # type: ignore[union-attr]
+                    with contextlib.suppress(OSError):
+                        d.rmdir()  # only when empty
+                    if d == self.made:
+                        break
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1

@@ -209,8 +209,10 @@ def remove_stale_staging(out_csv: str | Path) -> list[Path]:
         except OSError:
             continue  # a live sweep holds it
         else:
-            with contextlib.suppress(FileNotFoundError):
+            try:
                 p.unlink()
+            except OSError:  # gone meanwhile, or a folder we may not change
+                continue
             removed.append(p)
             log.warning("sweep: removed %s, the staging file of a sweep that died", p)
         finally:
@@ -255,9 +257,13 @@ class _maybe_atomic:
         if self.path is None:
             return False
         ok = exc_type is None and self.tmp is not None
-        if ok:
-            os.fsync(self.fd)
-            os.replace(self.tmp, self.path)
+        try:
+            if ok:
+                os.fsync(self.fd)
+                os.replace(self.tmp, self.path)  # type: ignore[arg-type]
+        except BaseException:
+            self._close(failed=True)
+            raise
         self._close(failed=not ok)
         return False
 

@@ -107,7 +107,7 @@ def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
     "grid, match",
     [
         ("q=1e300,r=1e-300", r"\(q=1e\+300, r=1e-300, .*q/r must be in \[\S+, \S+\]\); lower q"),
-        ("q=1:1e9:log:1000000000,r=1", r"COUNT in 'q=1:1e9:log:1000000000' must be an integer in"),
+        ("q=1:1e9:log:100000000000,r=1", r"COUNT in 'q=1:1e9:log:100000000000' must be an"),
         ("q=1:1e9:log:1000,r=1:2:log:1000", r"1000000 settings up to 'r=1:2:log:1000' exceed"),
     ],
 )

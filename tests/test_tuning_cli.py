@@ -79,6 +79,11 @@ def _err(capsys) -> str:
         (["--seed", str(2**32)], "--seed must be an integer in [0, 4294967295], got 4294967296"),
         (["--seed", str(2**70)], f"--seed must be an integer in [0, 4294967295], got {2**70}"),
         (["--bogus"], "unrecognized arguments: --bogus (see smo-tune tune --help)"),
+        (
+            ["--seed", str(2**32 - 2), "--seeds", "3"],
+            "--seed + --seeds - 1 (the last replicate's seed, --seeds 3) must be an integer in "
+            "[0, 4294967295], got 4294967296",
+        ),
         (["--trials", "x"], "argument --trials: invalid int value: 'x' (see smo-tune tune --help)"),
     ],
 )

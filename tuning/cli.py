@@ -362,6 +362,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
     check_choice("", "--sampler", args.sampler, SAMPLERS)
     check_number("", "--trials", args.trials, lo=1)
     check_number("", "--seeds", args.seeds, lo=1)
+    if args.seed is not None and not args.no_baseline:  # replicates: seed .. seed + seeds - 1
+        check_seed(
+            f"--seed + --seeds - 1 (the last replicate's seed, --seeds {args.seeds})",
+            args.seed + args.seeds - 1,
+        )
     test = None
     if str(args.test_suite).lower() != "none":
         test = load_suite(args.test_suite)

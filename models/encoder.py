@@ -17,6 +17,32 @@ sample is a tick when ``rate`` is None), ``theta_j`` in ``[0, q)`` is the wheel'
 two independent streams spawned from ``seed``. An incremental
 encoder counts edges, hence the floor: the quantisation error ``phi - y`` (noise-free)
 lies in ``[0, q)``. ``counts_per_rev=None`` means no quantisation.
+
+Edge timing (``timer_rate``: an ABS unit's capture timer)
+---------------------------------------------------------
+ABS units do not count teeth at the sample instant: a capture timer time-stamps every
+edge of the tone ring, and the angle at ``t_k`` is rebuilt from the last edge and the
+last edge period. Edges sit at :math:`A_m = m q - \theta_j`; the angle crosses edge ``m``
+at :math:`t_m` (linear interpolation between the trajectory's samples: its error is
+:math:`|\ddot\varphi| dt^2 / 8`, about 1e-5 rad at 100 rad/s^2 and 1 ms); the timer
+latches :math:`\hat t_m = \lfloor t_m f \rfloor / f` (``f = timer_rate``). With the last
+two edges ``a`` (at :math:`\hat t_a`) and ``b`` before it crossed in one direction
+``s = +-1`` (a direction-sensing active sensor),
+
+.. math::
+
+    y_k = \operatorname{clip}\Big(A_a + s\,q\,\frac{t_k - \hat t_a}{\hat t_a - \hat t_b},
+          \; q c_k - \theta_j, \; q (c_k + 1) - \theta_j\Big),
+
+where ``c_k`` is the tooth the angle is in (the floor count): the rebuilt angle never
+passes the next edge, nor goes back past the last one. Before two edges, after a reversal
+(the last two crossings in opposite directions) and for a zero period, ``y_k`` is the
+floor count :math:`q c_k - \theta_j`. At constant speed ``omega`` the error is below
+``2 omega / f`` (each of the two time stamps is late by less than ``1 / f``); with
+:math:`|\dot\omega| \le a` it is below :math:`a\,\tau (P + \tau / 2) + 2\omega/f`
+(``P`` the last period, ``tau = t_k - t_a``): the period gives the mean speed over the
+last tooth, and the angle is extrapolated from it. Without ``timer_rate`` the sensor
+counts edges at the sample instant (the floor above).
 """
 
 from __future__ import annotations
@@ -54,6 +80,10 @@ class Encoder:
     random_phase : bool
         Draw each wheel's edge phase uniformly in ``[0, q)`` (True) or put an edge at
         ``phi = 0`` on every wheel (False).
+    timer_rate : float or None
+        Rate [Hz] of the capture timer that time-stamps each edge, in ``[1e3, 1e9]``; the
+        angle is then rebuilt from the last edge and the last edge period (module
+        docstring, "Edge timing"). None: edges counted at the sample instant.
     """
 
     counts_per_rev: int | None = None
@@ -61,6 +91,7 @@ class Encoder:
     rate: float | None = None
     seed: int = 0
     random_phase: bool = True
+    timer_rate: float | None = None
 
     def __post_init__(self) -> None:
         c = self.counts_per_rev
@@ -73,6 +104,9 @@ class Encoder:
             )
         limits.check("Encoder", "noise_std", self.noise_std, "Encoder.noise_std")
         limits.check("Encoder", "rate", self.rate, "Encoder.rate")
+        limits.check("Encoder", "timer_rate", self.timer_rate, "Encoder.timer_rate")
+        if self.timer_rate is not None and c is None:
+            raise InputError("Encoder.timer_rate needs counts_per_rev (edges to time-stamp)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise InputError(f"Encoder.seed must be an integer, got {self.seed!r}")
 
@@ -138,9 +172,16 @@ class Encoder:
         theta = rng_phase.uniform(0.0, q, size=4) if (q > 0 and self.random_phase) else 0.0
         tick = self.ticks(t)
         held = np.flatnonzero(tick)
-        y = phi[held]
-        if q > 0:
-            y = q * np.floor((y + theta) / q) - theta
+        if self.timer_rate is not None:
+            th = np.broadcast_to(theta, (4,))
+            y = np.stack(
+                [edge_timed(phi[:, j], t, q, float(th[j]), self.timer_rate) for j in range(4)],
+                axis=1,
+            )[held]
+        elif q > 0:
+            y = q * np.floor((phi[held] + theta) / q) - theta
+        else:
+            y = phi[held]
         if self.noise_std > 0:
             y = y + rng_noise.normal(0.0, self.noise_std, size=y.shape)
         last = np.cumsum(tick) - 1  # index into the ticks of the last tick <= k
@@ -152,11 +193,64 @@ class Encoder:
         return traj.replace(phi=measured, meta={**traj.meta, "encoder": self.to_meta()})
 
 
-#: Named sensors: an ideal one, ABS tone rings (48 teeth; 96 counting both edges) and a
-#: 2048-count optical encoder, plus a noisy 2048 variant (1 mrad white noise).
+def edge_timed(phi: np.ndarray, t: np.ndarray, q: float, theta: float, f: float) -> np.ndarray:
+    """The angle an ABS unit rebuilds from time-stamped edges (module docstring).
+
+    Parameters
+    ----------
+    phi : ndarray, shape (N,)
+        True angle of one wheel at the sample times [rad].
+    t : ndarray, shape (N,)
+        Sample times [s], increasing.
+    q : float
+        Edge pitch ``2 pi / counts_per_rev`` [rad].
+    theta : float
+        The wheel's edge phase in ``[0, q)`` [rad].
+    f : float
+        Capture timer rate [Hz].
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        The rebuilt angle at each sample [rad].
+    """
+    c = np.floor((phi + theta) / q)  # the tooth the angle is in (floor count)
+    dc = np.diff(c)
+    k = np.flatnonzero(dc)  # intervals [t_k, t_k+1] in which edges are crossed
+    n = np.abs(dc[k]).astype(np.int64)
+    iv = np.repeat(k, n)  # the interval of each crossing, in time order
+    j = np.arange(iv.size) - np.repeat(np.cumsum(n) - n, n)  # 0, 1, .. within an interval
+    s = np.sign(dc[iv])
+    m = np.where(s > 0, c[iv] + 1.0 + j, c[iv] - j)  # forward: c+1, c+2..; back: c, c-1..
+    a = m * q - theta  # the edges' angles
+    te = t[iv] + (a - phi[iv]) / (phi[iv + 1] - phi[iv]) * (t[iv + 1] - t[iv])
+    tc = np.floor(te * f) / f  # the capture timer's count at each edge
+    floor = q * c - theta
+    last = np.searchsorted(iv, np.arange(t.size), side="left") - 1  # last edge before t_k
+    y = floor.copy()
+    ok = last >= 1
+    kk = np.flatnonzero(ok)
+    la = last[ok]
+    lb = la - 1
+    period = tc[la] - tc[lb]
+    use = (s[la] == s[lb]) & (period > 0)
+    kk, la, period = kk[use], la[use], period[use]
+    ext = a[la] + s[la] * q * (t[kk] - tc[la]) / period
+    y[kk] = np.minimum(np.maximum(ext, floor[kk]), floor[kk] + q)
+    return y
+
+
+#: Named sensors (DESIGN "Sensors, and presets per sensor"): an ideal one; ``abs-48``, an
+#: ABS tone ring of 48 teeth read as ABS units read it (edges time-stamped by a 1 MHz
+#: capture timer, the angle rebuilt from the last edge period); ``enc-2048``, an optical
+#: encoder counting 2048 edges at the sample instant (quantisation only). Labelled stress
+#: cases: ``abs-48-count`` (the ring's teeth counted at the sample instant: a sawtooth of
+#: up to one tooth), ``abs-96`` (both edges counted) and ``enc-2048-noisy`` (1 mrad white
+#: noise, more than its 0.89 mrad quantisation).
 ENCODERS: dict[str, Encoder] = {
     "ideal": Encoder(),
-    "abs-48": Encoder(counts_per_rev=48),
+    "abs-48": Encoder(counts_per_rev=48, timer_rate=1e6),
+    "abs-48-count": Encoder(counts_per_rev=48),
     "abs-96": Encoder(counts_per_rev=96),
     "enc-2048": Encoder(counts_per_rev=2048),
     "enc-2048-noisy": Encoder(counts_per_rev=2048, noise_std=1e-3),

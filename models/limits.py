@@ -215,6 +215,13 @@ RANGES: dict[str, Range] = {
         lo_open=True,
         allow_none=True,
     ),
+    "Encoder.timer_rate": Range(
+        1e3,
+        1e9,
+        "Hz",
+        "ABS units capture edges with 0.25-10 MHz timers; none: edges counted at the sample",
+        allow_none=True,
+    ),
 }
 
 

@@ -445,3 +445,33 @@ def kalman_lane(y, f_hat, U, dt, gain, x2_0=0.0, fx_0=0.0, form="error"):
     else:
         raise ValueError(form)
     return phi_hat, omega_hat, fx_hat
+
+
+def edge_timed_lane(phi, t, q, theta, f):
+    """An ABS unit's rebuilt angle, one sample at a time (``models.encoder.edge_timed``).
+
+    Walks the samples keeping the tooth count and the last two time-stamped edges; each
+    edge crossed between two samples is found by stepping through the teeth in order and
+    interpolating linearly in time, as a capture unit sees them one by one.
+    """
+    tooth = math.floor((phi[0] + theta) / q)
+    edges: list[tuple[float, float, int]] = []  # (captured time, edge angle, direction)
+    out = []
+    for k in range(len(t)):
+        if k > 0:
+            now = math.floor((phi[k] + theta) / q)
+            while now != tooth:
+                s = 1 if now > tooth else -1
+                m = tooth + 1 if s > 0 else tooth  # the edge between the teeth
+                a = m * q - theta
+                te = t[k - 1] + (a - phi[k - 1]) / (phi[k] - phi[k - 1]) * (t[k] - t[k - 1])
+                edges.append((math.floor(te * f) / f, a, s))
+                tooth += s
+        lo = tooth * q - theta
+        y = lo
+        if len(edges) >= 2:
+            (tb, _, sb), (ta, aa, sa) = edges[-2], edges[-1]
+            if sa == sb and ta - tb > 0:
+                y = min(max(aa + sa * q * (t[k] - ta) / (ta - tb), lo), lo + q)
+        out.append(y)
+    return np.array(out)

@@ -4,9 +4,10 @@ import math
 
 import numpy as np
 import pytest
+from reference import edge_timed_lane
 
 from models import Trajectory
-from models.encoder import ENCODERS, Encoder, encoder
+from models.encoder import ENCODERS, Encoder, edge_timed, encoder
 from models.errors import InputError
 
 
@@ -145,3 +146,100 @@ def test_bad_measure_inputs():
         Encoder().measure(phi[:, :3], t)
     with pytest.raises(InputError, match="strictly increasing"):
         Encoder().measure(phi, t[::-1])
+
+
+# -- edge timing (ABS units: a capture timer time-stamps each edge) --------------------
+
+Q48 = 2 * math.pi / 48
+F = 1e6
+
+
+def _after_two_edges(y, phi, theta, q=Q48):
+    """Samples after the second edge crossing (before it the rebuild is the floor count)."""
+    c = np.floor((phi + theta) / q)
+    crossings = np.cumsum(np.abs(np.diff(c, prepend=c[0])))
+    return crossings >= 2
+
+
+@pytest.mark.parametrize("omega", [20.0, 57.0, 80.0, 240.0])  # 240: ~1.8 edges per sample
+def test_edge_timed_at_constant_speed_errs_less_than_two_timer_ticks_of_rotation(omega):
+    t = np.arange(3000) * 1e-3
+    rng = np.random.default_rng(int(omega))
+    theta, phi0 = rng.uniform(0, Q48), rng.uniform(0, 10)
+    phi = phi0 + omega * t
+    y = edge_timed(phi, t, Q48, theta, F)
+    ok = _after_two_edges(y, phi, theta)
+    err = np.abs(y - phi)[ok]
+    assert ok.mean() > 0.99 and err.max() <= 2 * omega / F + 1e-9
+    # the counting sensor is off by up to a tooth on the same run
+    assert np.abs(np.floor((phi + theta) / Q48) * Q48 - theta - phi).max() > 0.9 * Q48
+
+
+@pytest.mark.parametrize("a", [50.0, 200.0])
+def test_edge_timed_under_constant_deceleration_meets_its_bound(a):
+    """phi = w0 t - a t^2 / 2: the last period gives the mean speed over the last tooth;
+    the error bound of the module docstring, a tau (P + tau/2) + 2 w / f, plus the linear
+    interpolation of the crossing between samples (a dt^2 / 8)."""
+    dt, w0 = 1e-3, 80.0
+    t = np.arange(int(0.9 * w0 / a / dt)) * dt  # stop before standstill
+    phi = w0 * t - 0.5 * a * t**2
+    theta = 0.3 * Q48
+    y = edge_timed(phi, t, Q48, theta, F)
+    ok = _after_two_edges(y, phi, theta)
+    # exact edge times of the analytic angle: the last two before each sample
+    m = np.arange(1, int((phi[-1] + theta) / Q48) + 1)
+    te = (w0 - np.sqrt(w0**2 - 2 * a * (m * Q48 - theta))) / a
+    last = np.searchsorted(te, t, side="right") - 1
+    k = np.flatnonzero(ok & (last >= 1))
+    tau = t[k] - te[last[k]]
+    period = te[last[k]] - te[last[k] - 1]
+    w = w0 - a * t[k]
+    bound = a * tau * (period + tau / 2) + 2 * w0 / F + a * dt**2 / 8 * 2
+    err = np.abs(y[k] - phi[k])
+    assert (err <= bound + 1e-12).all(), float((err - bound).max())
+    assert err.max() > 0.2 * bound.max()  # the bound is not vacuous: the lag is there
+    assert (w > 0).all()
+
+
+def test_edge_timed_equals_an_independent_scalar_rebuild_on_a_braking_car(simulated):
+    tr = simulated("brake")
+    for j, theta in enumerate([0.0, 0.01, 0.07, 0.12]):
+        y = edge_timed(tr.phi[:, j], tr.t, Q48, theta, F)
+        ref = edge_timed_lane(tr.phi[:, j].tolist(), tr.t.tolist(), Q48, theta, F)
+        np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12)
+    # and its error is a few mrad where counting teeth errs by a tooth
+    y = encoder("abs-48").measure(tr.phi, tr.t)
+    e = y - tr.phi
+    assert np.sqrt(np.mean((e - e.mean(axis=0)) ** 2)) < 3e-3
+
+
+def test_edge_timed_handles_backward_rotation_and_reversals():
+    """Forward, then backward: the rebuild stays inside the current tooth, holds the floor
+    count after a reversal until two edges in the new direction, then extrapolates
+    backwards with the same constant-speed bound."""
+    t = np.arange(4000) * 1e-3
+    w = 40.0
+    phi = np.where(t < 2.0, w * t, w * 2.0 - w * (t - 2.0))  # reversal at t = 2 s
+    theta = 0.05
+    y = edge_timed(phi, t, Q48, theta, F)
+    ref = edge_timed_lane(phi.tolist(), t.tolist(), Q48, theta, F)
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12)
+    c = np.floor((phi + theta) / Q48)
+    lo = c * Q48 - theta
+    assert ((y >= lo - 1e-12) & (y <= lo + Q48 + 1e-12)).all()
+    back = (t > 2.0 + 3 * Q48 / w) & (t < 3.9)  # two backward edges after the turn
+    assert np.abs(y - phi)[back].max() <= 2 * w / F + 1e-9
+    # between the first and the second backward edge: the floor count, not an
+    # extrapolation in the old direction (before the first one the turn is not seen)
+    down = np.flatnonzero(np.diff(c) < 0) + 1  # samples just after each backward edge
+    turn = np.arange(down[0], down[1])
+    assert turn.size >= 2
+    np.testing.assert_array_equal(y[turn], lo[turn])
+
+
+def test_edge_timed_sensor_validation_and_presets():
+    assert encoder("abs-48").timer_rate == 1e6 and encoder("abs-48-count").timer_rate is None
+    with pytest.raises(InputError, match="Encoder.timer_rate needs counts_per_rev"):
+        Encoder(timer_rate=1e6)
+    with pytest.raises(InputError, match=r"Encoder\.timer_rate must be .*\[1000, 1e\+09\]"):
+        Encoder(counts_per_rev=48, timer_rate=10.0)

@@ -186,7 +186,7 @@ def test_observe_scheme_overrides_every_preset(env, traj_path, tmp_path):
         (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
         (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
         (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
-        (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-48-count, abs-96, enc-2048"),
+        (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-48-count, abs-96"),
         (
             ["--preset", "{tmp}/kx.toml"],
             r"KalmanGains setting 0, wheel FL \(q=1e\+308, r=1e-12, q_omega=0, dt=0.001\): .*"

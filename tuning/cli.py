@@ -47,7 +47,12 @@ storage:
   postgresql://...) lets workers on many machines share one study. The same --storage
   and --study-name continue a study; --trials is the study's total, so rerunning after a
   crash resumes and a larger --trials extends it. Watch it live with
-  `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard).
+  `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard). A path must be a
+  regular file holding an Optuna journal, or new; anything else (another file, a folder,
+  a FIFO, a device) is refused untouched. A URL is shown and recorded with its password
+  masked (user:***@host). PostgreSQL: a server that does not complete a connection in
+  10 s is given up (one error line), each statement is limited to 60 s, and Ctrl-C or
+  SIGTERM end a run at once, even while connecting.
 
 objectives (metrics v2, smo.metrics): t_settle = max over wheels and scenarios of
 max(t_conv, t_recover_max), the start-up and the recovery after every force event;
@@ -231,7 +236,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--storage",
         default=None,
         metavar="URL_OR_PATH",
-        help="journal file path, ':memory:' or RDB URL (default DIR/journal.log)",
+        help="journal file path, ':memory:' or RDB URL (default DIR/journal.log); a "
+        "PostgreSQL server gets 10 s to connect and 60 s per statement (see below)",
     )
     p.add_argument(
         "--study-name",

@@ -19,6 +19,14 @@
   (``optuna-dashboard FILE`` and ``JournalFileBackend`` read it).
 * ``:memory:`` -- in-memory (tests, throw-away runs);
 * any Optuna RDB URL (``sqlite:///x.db``, ``postgresql://...``): workers on many machines.
+
+A URL is shown, logged and recorded only with its password masked (:func:`mask_url`:
+``postgresql://user:***@host/db``); the real URL is used only to connect. A PostgreSQL
+server is given :data:`CONNECT_TIMEOUT` (10 s) to complete a connection and
+:data:`STATEMENT_TIMEOUT` (60 s, set on the server) for each statement; with psycopg2
+the waiting happens in Python (:func:`_wait`), so a server that accepts and never answers
+ends in one error line within 10 s, and SIGINT / SIGTERM are answered at once. TCP
+keepalives (and libpq's ``tcp_user_timeout``) detect a peer that vanished mid-run.
 """
 
 from __future__ import annotations
@@ -27,6 +35,9 @@ import contextlib
 import fcntl
 import json
 import os
+import re
+import select
+import time
 from collections.abc import Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
@@ -45,6 +56,25 @@ from . import journal
 MEMORY = ":memory:"
 #: key of the PostgreSQL advisory lock held while Optuna creates its tables
 SCHEMA_LOCK = 0x5D0_7E5E
+#: [s] a PostgreSQL connection not completed within this is given up
+CONNECT_TIMEOUT = 10.0
+#: [s] longest PostgreSQL statement (server side); a connected server that does not
+#: answer within this plus 5 s is given up (client side)
+STATEMENT_TIMEOUT = 60.0
+
+
+def mask_url(spec: str) -> str:
+    """``spec`` as it may be shown and stored: a URL's password (in its user part or a
+    ``password=`` query item) replaced by ``***``; paths and ``:memory:`` unchanged."""
+    if "://" not in spec:
+        return spec
+    try:
+        from sqlalchemy.engine import make_url
+
+        shown = make_url(spec).render_as_string(hide_password=True)
+    except Exception:  # not parseable: mask ``user:password@`` by hand
+        shown = re.sub(r"^([^/]*//[^/@:]*:)[^@]*@", r"\1***@", spec)
+    return re.sub(r"([?&]password=)[^&]*", r"\1***", shown)
 
 
 class FlockLock:
@@ -176,7 +206,13 @@ def open_storage(
     Returns
     -------
     ``(storage, description)`` -- an ``optuna.storages.BaseStorage`` and the string to
-    show the user (the path or URL).
+    show the user (the path, or the URL with its password masked: :func:`mask_url`).
+
+    Raises
+    ------
+    InputError
+        A database that cannot be opened (within :data:`CONNECT_TIMEOUT` for
+        PostgreSQL), or a path that is not a journal (:func:`tuning.journal.check`).
     """
     if spec is None:
         if default is None:
@@ -186,50 +222,138 @@ def open_storage(
     if spec in (MEMORY, "memory"):
         return optuna.storages.InMemoryStorage(), MEMORY
     if "://" in spec:
+        shown = mask_url(spec)
         try:
-            return _rdb_storage(spec), spec
+            return _rdb_storage(spec), shown
         except Exception as exc:  # sqlalchemy raises many types; all mean "cannot open"
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            first = re.sub(r"^\([\w.]+\) ", "", first)  # sqlalchemy's "(psycopg2.X) " prefix
+            password = _password(spec)
+            if password:
+                first = first.replace(password, "***")
             raise InputError(
-                f"--storage: cannot open database {spec!r} ({first}); valid: a journal file "
+                f"--storage: cannot open database {shown!r} ({first}); valid: a journal file "
                 "path, ':memory:' or an RDB URL such as sqlite:///study.db"
             ) from None
     path = Path(spec)
-    journal.check(path)  # a file that is not a journal is refused before any write
+    journal.check(path)  # not a regular file, or not a journal: refused before any open
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        return JournalStorage(SyncOnFinishBackend(str(path))), str(path)
+        backend = SyncOnFinishBackend(str(path))
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(
             f"--storage: cannot open journal file {spec!r} ({type(exc).__name__}: {exc}); "
             "valid: a writable journal file path, ':memory:' or an RDB URL"
         ) from None
+    try:
+        return JournalStorage(backend), str(path)
+    except Exception as exc:  # Optuna's replay of records it cannot apply (KeyError, ...)
+        raise InputError(
+            f"--storage: {spec!r} is not a journal Optuna can replay ({type(exc).__name__}: "
+            f"{exc}); valid: a journal written by smo-tune or Optuna, or a new path"
+        ) from None
+
+
+def _password(url: str) -> str | None:
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(url).password or None
+    except Exception:
+        return None
 
 
 def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
-    """``RDBStorage(url)``; on PostgreSQL, under an advisory lock.
+    """``RDBStorage(url)``; on PostgreSQL with timeouts and under an advisory lock.
 
     Optuna creates its tables on first use; two workers doing that at the same moment on
     an empty PostgreSQL database race on the catalog (``UniqueViolation ...
     pg_type_typname_nsp_index``, a known PostgreSQL limit of concurrent ``CREATE
     TABLE``). A session-level ``pg_advisory_lock`` serialises the creation; the lock is
-    released as soon as the tables exist.
+    released as soon as the tables exist. The connections get :func:`_pg_connect_args`
+    (the timeouts of the module docstring).
     """
-    if not url.split(":", 1)[0].startswith("postgresql"):
-        return optuna.storages.RDBStorage(url)
     import sqlalchemy
+    from sqlalchemy.engine import make_url
+
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "postgresql":
+        return optuna.storages.RDBStorage(url)
+    if parsed.drivername == "postgresql" and not _importable("psycopg"):
+        # SQLAlchemy 2.1's default driver is psycopg 3; smo-tune installs psycopg2
+        url = parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
     from sqlalchemy.pool import NullPool
 
-    engine = sqlalchemy.create_engine(url, poolclass=NullPool)
+    kw = {"connect_args": _pg_connect_args(make_url(url))}
+    engine = sqlalchemy.create_engine(url, poolclass=NullPool, **kw)
     try:
         with engine.connect() as conn:
             conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": SCHEMA_LOCK})
             try:
-                return optuna.storages.RDBStorage(url)
+                return optuna.storages.RDBStorage(url, engine_kwargs=kw)
             finally:
                 conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": SCHEMA_LOCK})
     finally:
         engine.dispose()
+
+
+def _importable(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
+def _pg_connect_args(url: Any) -> dict[str, Any]:
+    """libpq settings of a PostgreSQL connection (psycopg2 or psycopg): connect timeout,
+    server-side statement timeout, TCP keepalives and ``tcp_user_timeout``; with psycopg2
+    the :func:`_wait` callback is installed (it bounds every wait, and lets signals in)."""
+    driver = url.get_driver_name()
+    if driver not in ("psycopg2", "psycopg"):
+        return {}  # another driver: its own options
+    args: dict[str, Any] = {
+        "connect_timeout": int(CONNECT_TIMEOUT),
+        "keepalives": 1,
+        "keepalives_idle": 5,
+        "keepalives_interval": 2,
+        "keepalives_count": 3,
+    }
+    if "options" not in url.query:
+        args["options"] = f"-c statement_timeout={int(STATEMENT_TIMEOUT * 1000)}"
+    if driver == "psycopg2":
+        import psycopg2.extensions
+
+        if psycopg2.extensions.libpq_version() >= 120000:  # tcp_user_timeout: libpq 12
+            args["tcp_user_timeout"] = int(CONNECT_TIMEOUT * 1000)
+        psycopg2.extensions.set_wait_callback(_wait)
+    return args
+
+
+def _wait(conn: Any) -> None:
+    """psycopg2 wait callback: ``select`` in Python until ``conn`` is ready.
+
+    libpq's own blocking wait retries through signals, so a server that accepts and never
+    answers would hold SIGINT / SIGTERM until the timeout; here a signal's handler runs at
+    once. A connection gets :data:`CONNECT_TIMEOUT` to complete, a statement
+    :data:`STATEMENT_TIMEOUT` + 5 s to be answered (the server cancels it at
+    :data:`STATEMENT_TIMEOUT`); then ``psycopg2.OperationalError``.
+    """
+    import psycopg2
+    import psycopg2.extensions as ext
+
+    connected = conn.status in (ext.STATUS_READY, ext.STATUS_BEGIN, ext.STATUS_PREPARED)
+    limit = STATEMENT_TIMEOUT + 5.0 if connected else CONNECT_TIMEOUT
+    deadline = time.monotonic() + limit
+    while True:
+        state = conn.poll()
+        if state == ext.POLL_OK:
+            return
+        fd = conn.fileno()
+        rw = ([fd], []) if state == ext.POLL_READ else ([], [fd])
+        left = deadline - time.monotonic()
+        if left <= 0:
+            what = "a statement" if connected else "the connection"
+            raise psycopg2.OperationalError(f"no answer from the server to {what} in {limit:g} s")
+        select.select(*rw, [], left)
 
 
 @contextlib.contextmanager

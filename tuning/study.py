@@ -102,7 +102,7 @@ class StudyConfig:
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT
     batch: int = DEFAULT_BATCH
     study_name: str = None  # type: ignore[assignment]  # None: default_study_name
-    storage: str | None = None
+    storage: str | None = dataclasses.field(default=None, repr=False)  # a URL's password
     require_convergence: bool = True
     init: str = None  # type: ignore[assignment]  # None: smo.DEFAULT_COMPARISON_INIT
     scheme: str = "euler"
@@ -305,8 +305,9 @@ def _open_study_locked(
                 directions=directions,  # type: ignore[arg-type]  # Literal["minimize"]
                 load_if_exists=True,
             )
-        except Exception as exc:
-            raise InputError(f"--storage: cannot create study {name!r}: {exc}") from None
+        except Exception as exc:  # one line: sqlalchemy's errors span several
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise InputError(f"--storage: cannot create study {name!r}: {first}") from None
     want = config.identity()
     have = study.user_attrs.get(ATTR)
     if have is not None and have.get("format") != FORMAT_VERSION:

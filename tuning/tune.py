@@ -24,7 +24,11 @@ validate_front`); :func:`write_outputs` writes it all into ``out/``:
                                     ``[validated]`` table
 ==================================  ====================================================
 
-The default storage is the journal file ``out/journal.log``.
+The default storage is the journal file ``out/journal.log``. Every input is checked
+before anything is written into ``out/``: the folder (:func:`check_output`), then the
+storage and the study in it (:func:`check_storage`: a path that is not a journal, a
+database that does not answer, a study of other settings); only then is ``tune.json``
+written (:func:`claim_output`; a storage URL's password masked).
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import optuna
+
 from models.errors import InputError
 from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
@@ -46,7 +52,8 @@ from .baselines import DEFAULT_SEEDS, run_baselines, sweep
 from .pareto import front, front_presets, pick_presets, save_presets
 from .plots import plot_generalisation, plot_pareto
 from .search import StudyResult, run_study, study_trajectories
-from .study import StudyConfig
+from .storage import mask_url, open_storage
+from .study import StudyConfig, open_study
 from .suite import Suite
 from .validate import Validation, closest, validate_front
 
@@ -233,42 +240,76 @@ _OUTPUTS = (
 )
 
 
-def claim_output(out: Path, config: StudyConfig) -> None:
-    """Refuse ``out`` if it holds another study's outputs, else record this study there.
+def check_output(out: Path, config: StudyConfig) -> bool:
+    """Refuse ``out`` if it holds another study's outputs; writes nothing.
 
-    ``out/tune.json`` names the study (and its storage) the folder's files come from. A
-    folder whose marker names another study, or which holds tune outputs without a
-    marker, is refused before anything runs; nothing in it is touched.
+    ``out/tune.json`` names the study (and its storage, password masked) the folder's
+    files come from. A folder whose marker names another study, or which holds tune
+    outputs without a marker, is refused. Returns whether the marker is there.
     """
     marker = out / MARKER
-    mine = {"study_name": config.study_name, "storage": _storage_label(config.storage, out)}
+    mine = _marker(config, out)
     if marker.exists():
         try:
             have = json.loads(marker.read_text())
         except (OSError, ValueError):
             have = None
+        if isinstance(have, dict) and isinstance(have.get("storage"), str):
+            have = {**have, "storage": mask_url(have["storage"])}  # written before masking
         if have != mine:
             raise InputError(
                 f"--out {str(out)!r} holds the outputs of another study "
                 f"({(have or {}).get('study_name', 'unreadable ' + MARKER)!r}); give another "
                 "--out, or the same --study-name and --storage to continue that study"
             )
-        return
+        return True
     found = [f for f in _OUTPUTS if (out / f).exists()]
     if found:
         raise InputError(
             f"--out {str(out)!r} already holds {', '.join(found)} from a study this folder "
             f"does not name (no {MARKER}); give an empty or new --out"
         )
-    write_text(marker, json.dumps(mine, indent=2) + "\n")
+    return False
+
+
+def claim_output(out: Path, config: StudyConfig) -> None:
+    """:func:`check_output`, then record this study in ``out/tune.json`` (rewritten if
+    it holds a storage password)."""
+    marker = out / MARKER
+    if not check_output(out, config) or _password_in(marker):
+        write_text(marker, json.dumps(_marker(config, out), indent=2) + "\n")
+
+
+def _marker(config: StudyConfig, out: Path) -> dict[str, str]:
+    return {"study_name": config.study_name, "storage": _storage_label(config.storage, out)}
+
+
+def _password_in(marker: Path) -> bool:
+    try:
+        storage = json.loads(marker.read_text()).get("storage", "")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(storage, str) and mask_url(storage) != storage
 
 
 def _storage_label(storage: str | None, out: Path) -> str:
     if storage is None:
         return str((out / "journal.log").resolve())
     if "://" in storage or storage in (":memory:", "memory"):
-        return storage
+        return mask_url(storage)
     return str(Path(storage).resolve())
+
+
+def check_storage(config: StudyConfig, default: Path) -> None:
+    """Open ``config.storage`` (default ``default``) and the study in it once, so that a
+    storage that cannot be opened, or that holds the study with other settings, is
+    refused (:class:`~models.errors.InputError`) before ``out/`` is written."""
+    storage, _ = open_storage(config.storage, default=default)
+    try:
+        open_study(config, storage)
+    finally:
+        if isinstance(storage, optuna.storages.RDBStorage):
+            storage.engine.dispose()
 
 
 def tune(
@@ -303,8 +344,13 @@ def tune(
     """
     out = Path(out)
     trajs = trajectories if trajectories is not None else study_trajectories(config, progress)
-    claim_output(out, config)
     journal = out / "journal.log"
+    # every input is checked before anything is written into out/ (a new default journal
+    # has nothing to check)
+    check_output(out, config)
+    if config.storage is not None or journal.exists():
+        check_storage(config, journal)
+    claim_output(out, config)
     res = run_study(
         config, n_trials, trajectories=trajs, progress=progress, default_storage=journal
     )

@@ -89,6 +89,69 @@ def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
 
 
 @pytest.mark.parametrize(
+    "content, match",
+    [
+        (b'{"a": 1}', "is not an Optuna journal"),
+        (b'{"a": 1}\n', "is not an Optuna journal"),
+        (b'{"op_code": 1, "a": 1}', "is not an Optuna journal"),
+        (b'{"op_code": 99, "x": 1}\n{"op_code": "z"}\n', "is not an Optuna journal"),
+        (b'{"op_code": 0}\n', "is not an Optuna journal"),
+        (None, "is a folder"),
+    ],
+)
+def test_tune_refuses_a_storage_file_that_is_not_a_journal_untouched(
+    tmp_path, capsys, scen, content, match
+):
+    """A user's JSON file (or a folder) as --storage: one line naming it and saying what
+    a journal is, exit 2, the file byte for byte as it was, nothing set aside, no --out."""
+    path = tmp_path / "mine.json"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    out = tmp_path / "o"
+    args = ["tune", "--observer", "sosmo", "--scenarios", scen, "--trials", "3"]
+    args += ["--no-baseline", "--test-suite", "none", "--storage", str(path)]
+    assert main([*args, "--out", str(out)]) == 2
+    line = _err(capsys)
+    assert line.startswith("smo-tune tune: error: --storage: ") and match in line, line
+    assert repr(str(path)) in line
+    if content is not None:
+        assert "an Optuna journal is a file of JSON records" in line
+        assert path.read_bytes() == content
+    assert not path.with_name(path.name + ".torn").exists()
+    assert not out.exists()
+    # the corrected rerun into the same --out runs
+    assert main([*args[:-1], str(tmp_path / "j.log"), "--out", str(out), "-q"]) == 0
+
+
+def test_tune_refuses_a_fifo_storage_at_once(tmp_path, scen):
+    """A FIFO as --storage (opening one blocks until a writer comes): refused in one line
+    without being opened; run as a process, so that a hang fails the test, bounded."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    fifo = tmp_path / "journal.fifo"
+    os.mkfifo(fifo)
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(
+        [sys.executable, "-m", "studies.cli", "tune", "--observer", "sosmo", "--trials", "3"]
+        + ["--scenarios", scen, "--no-baseline", "--test-suite", "none"]
+        + ["--storage", str(fifo), "--out", str(tmp_path / "o")],
+        env={**os.environ, "PYTHONPATH": str(root)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"{str(fifo)!r} is a FIFO (named pipe)" in lines[0], lines
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
     "grid,match",
     [
         ("alpha=0.5:50:log:4,beta=50:2000:log", "NAME=VALUE or NAME=LOW:HIGH:log|lin:COUNT"),

@@ -76,13 +76,31 @@ def test_a_repair_never_loses_an_earlier_fragment(tmp_path):
     assert p.read_bytes() == b'{"op_code": 0}\n'
 
 
+#: the first record of a real journal (what Optuna writes when it creates a study)
+FIRST = b'{"op_code":0,"worker_id":"w-1","study_name":"s","directions":[1]}\n'
+TRIAL = b'{"op_code":4,"worker_id":"w-1","study_id":0,"datetime_start":"2026-01-01T00:00:00"}\n'
+
+
 @pytest.mark.parametrize(
     "content, words",
     [
         (b"hello world\nthis is my notes file\n", "not an Optuna journal"),
         (b"plain text without newline", "not an Optuna journal"),
         (b'[1, 2, 3]\n{"op_code": 0}\n', "not an Optuna journal"),
-        (b'{"op_code": 0}\n{"op_code": 4, "x": \n{"op_code": 5}\n', "corrupt at line 2 of 3"),
+        (FIRST + b'{"op_code": 4, "x": \n' + TRIAL, "corrupt at line 2 of 3"),
+        (FIRST + b'{"op_code": 42, "worker_id": "w"}\n' + TRIAL, "corrupt at line 2 of 3"),
+        # a user's one-line JSON file, with and without its newline
+        (b'{"a": 1}', "not an Optuna journal"),
+        (b'{"a": 1}\n', "not an Optuna journal"),
+        # JSON lines with op_code keys that are not journal records (Optuna's replay of
+        # these fails with "Should not reach" or KeyError)
+        (b'{"op_code": 99, "x": 1}\n{"op_code": "z"}\n', "not an Optuna journal"),
+        (b'{"op_code": 0}\n', "not an Optuna journal"),
+        (b'{"op_code": 0, "worker_id": "w"}\n' + TRIAL, "not an Optuna journal"),
+        (TRIAL + FIRST, "not an Optuna journal"),  # records, but none creating the study
+        # one whole JSON line with an op_code and no newline: not a torn journal
+        (b'{"op_code": 1, "a": 1}', "not an Optuna journal"),
+        (b'{"op_code": 0}', "not an Optuna journal"),
     ],
 )
 def test_foreign_or_corrupt_files_are_refused_without_writing_a_byte(tmp_path, content, words):
@@ -98,6 +116,69 @@ def test_foreign_or_corrupt_files_are_refused_without_writing_a_byte(tmp_path, c
 def test_a_folder_is_refused(tmp_path):
     with pytest.raises(InputError, match="is a folder"):
         journal.check(tmp_path)
+
+
+def test_a_refusal_says_what_a_journal_is(tmp_path):
+    p = tmp_path / "a.json"
+    p.write_bytes(b'{"a": 1}\n')
+    with pytest.raises(InputError) as err:
+        journal.check(p)
+    msg = str(err.value)
+    assert repr(str(p)) in msg and journal.WHAT in msg and "\n" not in msg
+
+
+def test_a_lone_torn_first_record_is_accepted_and_its_bytes_set_aside(tmp_path):
+    """What a worker killed while writing the first record leaves: accepted (repair
+    sets it aside), as is the whole first record missing only its newline."""
+    for n, tail in enumerate((FIRST[:20], FIRST[:-1], b'{"op_code": 0, "worker_id": "w')):
+        p = tmp_path / f"j{n}.log"
+        p.write_bytes(tail)
+        journal.check(p)
+        journal.repair(p)
+        assert p.read_bytes() == b"" and journal.torn_path(p).read_bytes() == tail
+
+
+def _socket_file(path):
+    import socket
+
+    s = socket.socket(socket.AF_UNIX)
+    s.bind(str(path))
+    return s
+
+
+@pytest.mark.parametrize("kind", ["fifo", "/dev/zero", "socket", "folder"])
+def test_special_files_are_refused_without_being_opened(tmp_path, kind, monkeypatch):
+    """A FIFO (opening it blocks), /dev/zero (reading it never ends), a socket and a
+    folder: refused by ``stat`` alone, naming the path and what it is."""
+    path, sock = tmp_path / "j.log", None
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "socket":
+        sock = _socket_file(path)
+    elif kind == "folder":
+        path.mkdir()
+    else:
+        path = "/dev/zero"
+    opened = []  # every open of the check, by os.open or the builtin
+    real_open, real_os_open = open, os.open
+    monkeypatch.setattr(journal, "open", lambda p, *a: opened.append(p) or real_open(p, *a), False)
+    monkeypatch.setattr(os, "open", lambda p, *a: opened.append(p) or real_os_open(p, *a))
+    want = {"fifo": "is a FIFO", "/dev/zero": "is a character device", "socket": "is a socket"}
+    try:
+        with pytest.raises(InputError, match=want.get(kind, "is a folder")) as err:
+            journal.check(path)
+    finally:
+        if sock is not None:
+            sock.close()
+    assert repr(str(path)) in str(err.value) and "journal file path" in str(err.value)
+    assert opened == []
+
+
+def test_a_new_path_is_accepted_and_one_under_a_file_refused(tmp_path):
+    journal.check(tmp_path / "new.log")  # does not exist yet: fine
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(InputError, match="cannot open journal file .*Not a directory"):
+        journal.check(tmp_path / "file" / "j.log")
 
 
 # -- through smo-tune's own storage and study loop --------------------------------------

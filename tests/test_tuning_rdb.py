@@ -7,6 +7,7 @@ the same command leaves exactly ``--trials`` COMPLETE trials with unique numbers
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -125,3 +126,32 @@ def test_concurrent_schema_creation_is_serialised(pg_server):
     ]
     errors = [p.stderr.read() for p in procs if p.wait(timeout=60) != 0]
     assert not errors, errors[0]
+
+
+def test_a_password_in_the_url_is_never_shown_nor_recorded(pg_server, tmp_path, scen):
+    """The summary line, the logs (-v) and tune.json show the URL as user:***@host; the
+    run itself connects with the real password (the throwaway server trusts any)."""
+    from sqlalchemy.engine import make_url
+
+    url = make_url(pgserver.create_database(pg_server, "masked"))
+    if url.password is None:
+        url = url.set(password="s3cr3t-pw")
+    secret = str(url.password)
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "studies.cli", "tune", "-v", "--observer", "sosmo"]
+        + ["--scenarios", scen, "--trials", "5", "--batch", "5", "--no-baseline"]
+        + ["--test-suite", "none", "--study-name", "pw", "--out", str(out)]
+        + ["--storage", url.render_as_string(hide_password=False)],
+        cwd=tmp_path,
+        env={**os.environ, "SMO_TUNE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    shown = url.render_as_string(hide_password=True)
+    assert f"in {shown}:" in proc.stderr
+    assert secret not in proc.stdout + proc.stderr
+    assert json.loads((out / "tune.json").read_text())["storage"] == shown
+    assert all(secret not in p.read_text(errors="replace") for p in out.rglob("*") if p.is_file())

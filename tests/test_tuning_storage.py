@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+import threading
+from pathlib import Path
 
 import optuna
 import pytest
@@ -103,6 +106,147 @@ def test_storages(tmp_path):
     assert where == str(tmp_path / "d.log") and SyncOnFinishBackend.of(s) is not None
 
 
+# -- URLs: passwords masked, a PostgreSQL server that never answers ----------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture()
+def silent_server():
+    """A TCP server on 127.0.0.1 (loopback only) that accepts connections and never
+    answers; yields ``(port, connections accepted so far)``."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    conns: list[socket.socket] = []
+
+    def accept() -> None:
+        while True:
+            try:
+                conns.append(srv.accept()[0])
+            except OSError:  # shut down
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    try:
+        yield srv.getsockname()[1], conns
+    finally:
+        srv.shutdown(socket.SHUT_RDWR)  # wakes the accept
+        srv.close()
+        for c in conns:
+            c.close()
+
+
+def test_mask_url():
+    from tuning.storage import mask_url
+
+    assert mask_url("postgresql://user:secret@host/db") == "postgresql://user:***@host/db"
+    assert (
+        mask_url("postgresql+psycopg2://u:p%40ss@h:5432/d?sslmode=require")
+        == "postgresql+psycopg2://u:***@h:5432/d?sslmode=require"
+    )
+    assert "secret" not in mask_url("postgresql://u@h/d?password=secret&sslmode=require")
+    for plain in ("sqlite:///x.db", ":memory:", "/tmp/j.log", "postgresql://u@h/d"):
+        assert mask_url(plain) == plain
+
+
+def test_a_database_that_cannot_be_opened_is_named_with_its_password_masked():
+    pytest.importorskip("psycopg2")
+    port = _free_port()  # nothing listens: refused at once
+    with pytest.raises(InputError) as err:
+        open_storage(f"postgresql+psycopg2://user:secret@127.0.0.1:{port}/db")
+    msg = str(err.value)
+    assert f"cannot open database 'postgresql+psycopg2://user:***@127.0.0.1:{port}/db'" in msg
+    assert "secret" not in msg and "\n" not in msg
+
+
+def test_a_postgresql_server_that_never_answers_is_given_up(silent_server, monkeypatch):
+    pytest.importorskip("psycopg2")
+    from tuning import storage
+
+    port, conns = silent_server
+    monkeypatch.setattr(storage, "CONNECT_TIMEOUT", 0.5, raising=False)  # 10 s in use
+    got: dict[str, str] = {}
+
+    def connect() -> None:
+        try:
+            open_storage(f"postgresql+psycopg2://u:secret@127.0.0.1:{port}/db")
+        except InputError as exc:
+            got["error"] = str(exc)
+
+    t = threading.Thread(target=connect, daemon=True)
+    t.start()
+    t.join(timeout=20)  # bounded: the old code waited forever
+    assert not t.is_alive(), "open_storage still waits for a server that never answers"
+    assert conns, "the client never connected"
+    assert "no answer from the server to the connection in 0.5 s" in got["error"]
+    assert "u:***@127.0.0.1" in got["error"] and "secret" not in got["error"]
+
+
+#: the CLI with SIGINT's default Python handler even if this process ignores SIGINT
+_CLI = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler);"
+    "from studies.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
+def test_sigterm_and_sigint_end_a_tune_waiting_on_a_silent_postgresql_server(
+    silent_server, tmp_path
+):
+    """Two ``smo-tune tune`` processes connecting to a server that never answers: SIGTERM
+    ends one with exit 143, SIGINT the other with 130, each with one line, at once (not
+    after the connect timeout), and neither has written its --out."""
+    pytest.importorskip("psycopg2")
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    port, conns = silent_server
+    scen = tmp_path / "s.npz"
+    next(iter(chicane_pair(duration=0.5).values())).save(scen)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "SMO_TUNE_CACHE": str(tmp_path / "cache")}
+    sigs = {signal.SIGTERM: (143, "terminated (SIGTERM)"), signal.SIGINT: (130, "interrupted")}
+    procs = {
+        sig: subprocess.Popen(
+            [sys.executable, "-c", _CLI, "tune", "-q", "--observer", "sosmo"]
+            + ["--scenarios", str(scen), "--trials", "3", "--no-baseline"]
+            + ["--test-suite", "none", "--out", str(tmp_path / f"o{int(sig)}")]
+            + ["--storage", f"postgresql+psycopg2://u:secret@127.0.0.1:{port}/db"],
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for sig in sigs
+    }
+    try:
+        deadline = time.monotonic() + 60  # both import and connect (2 cores, shared)
+        while len(conns) < 2 and time.monotonic() < deadline:
+            assert all(p.poll() is None for p in procs.values()), [
+                p.stderr.read() for p in procs.values() if p.poll() is not None
+            ]
+            time.sleep(0.05)
+        assert len(conns) == 2, "the workers never connected"
+        for sig, p in procs.items():
+            p.send_signal(sig)
+        for sig, p in procs.items():
+            code, words = sigs[sig]
+            assert p.wait(timeout=5) == code  # the connect timeout is 10 s
+            lines = p.stderr.read().strip().splitlines()
+            assert len(lines) == 1 and words in lines[0], lines
+            assert not (tmp_path / f"o{int(sig)}").exists()
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
 # -- the private Optuna pieces SyncOnFinishBackend relies on ---------------------------------
 WRITTEN_FOR = "5.1"  # the Optuna version tuning.storage.SyncOnFinishBackend was written for
 
@@ -140,6 +284,13 @@ def test_the_private_optuna_pieces_of_the_journal_backend_are_those_of_optuna_5_
             "SET_TRIAL_SYSTEM_ATTR": 9,
             "DISCARD_TRIALS": 10,
         },
+    )
+    from tuning.journal import OP_CODES
+
+    _pinned(
+        "the op codes tuning.journal.check accepts (OP_CODES)",
+        OP_CODES,
+        frozenset(int(m) for m in JournalOperation),
     )
     _pinned(
         "the int values of TrialState in the journal's 'state' key",

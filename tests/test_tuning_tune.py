@@ -138,3 +138,48 @@ def test_an_out_folder_of_another_study_is_refused_untouched(tmp_path):
     (out / "tune.json").unlink()
     with pytest.raises(InputError, match="does not name"):
         tune(cfg, 10, out, trajectories=small, baseline=False)
+
+
+def test_tune_json_records_a_storage_url_with_its_password_masked(tmp_path):
+    from tuning.tune import MARKER, claim_output
+
+    small = chicane_pair(duration=0.6)
+    url = "postgresql://user:secret@db.example/tuning"
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="s", storage=url)
+    out = tmp_path / "out"
+    claim_output(out, cfg)
+    text = (out / MARKER).read_text()
+    assert "secret" not in text and json.loads(text)["storage"] == (
+        "postgresql://user:***@db.example/tuning"
+    )
+    assert "secret" not in repr(cfg)
+    # a marker written before masking names the same study: accepted, and rewritten
+    (out / MARKER).write_text(json.dumps({"study_name": "s", "storage": url}))
+    claim_output(out, cfg)
+    assert "secret" not in (out / MARKER).read_text()
+
+
+def test_a_refused_storage_or_study_writes_nothing_into_out(tmp_path):
+    """Bad input is refused before ``out/`` is created: a --storage that is not a journal,
+    and a storage holding the study with other settings; the corrected rerun into the
+    same --out then runs (the old code wrote tune.json first and refused that rerun)."""
+    from models.errors import InputError
+
+    small = chicane_pair(duration=0.6)
+    shared = tmp_path / "shared.log"
+
+    def cfg(**kw):
+        return StudyConfig(observer="sosmo", scenarios=tuple(small), batch=5, **kw)
+
+    tune(cfg(storage=str(shared)), 5, tmp_path / "first", trajectories=small, baseline=False)
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match="refusing to mix it"):
+        tune(cfg(storage=str(shared), nrmse_limit=30), 5, out, trajectories=small, baseline=False)
+    assert not out.exists()
+    notes = tmp_path / "notes.json"
+    notes.write_text('{"a": 1}\n')
+    with pytest.raises(InputError, match="is not an Optuna journal"):
+        tune(cfg(storage=str(notes)), 5, out, trajectories=small, baseline=False)
+    assert not out.exists() and notes.read_text() == '{"a": 1}\n'
+    tune(cfg(storage=str(tmp_path / "new.log")), 5, out, trajectories=small, baseline=False)
+    assert (out / "tune.json").exists() and (out / "trials.csv").exists()

@@ -143,7 +143,7 @@ def test_tune_refuses_a_fifo_storage_at_once(tmp_path, scen):
         env={**os.environ, "PYTHONPATH": str(root)},
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=30,  # the old code never returned
     )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()

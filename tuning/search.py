@@ -209,7 +209,8 @@ class StudyResult:
     ----------
     study : optuna.Study
     config : StudyConfig
-    storage : str -- where the study lives (path, URL or ``:memory:``).
+    storage : str -- where the study lives (path, ``:memory:`` or URL, its password
+        masked: :func:`tuning.storage.mask_url`).
     told : list of int -- trial numbers told by this run.
     seconds : float -- wall time of the ask/evaluate/tell loop.
     """

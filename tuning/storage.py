@@ -311,7 +311,7 @@ def _pg_connect_args(url: Any) -> dict[str, Any]:
     if driver not in ("psycopg2", "psycopg"):
         return {}  # another driver: its own options
     args: dict[str, Any] = {
-        "connect_timeout": int(CONNECT_TIMEOUT),
+        "connect_timeout": max(2, round(CONNECT_TIMEOUT)),  # libpq's minimum is 2 s
         "keepalives": 1,
         "keepalives_idle": 5,
         "keepalives_interval": 2,
@@ -323,7 +323,7 @@ def _pg_connect_args(url: Any) -> dict[str, Any]:
         import psycopg2.extensions
 
         if psycopg2.extensions.libpq_version() >= 120000:  # tcp_user_timeout: libpq 12
-            args["tcp_user_timeout"] = int(CONNECT_TIMEOUT * 1000)
+            args["tcp_user_timeout"] = max(1000, int(CONNECT_TIMEOUT * 1000))
         psycopg2.extensions.set_wait_callback(_wait)
     return args
 

@@ -304,6 +304,7 @@ def check_storage(config: StudyConfig, default: Path) -> None:
     """Open ``config.storage`` (default ``default``) and the study in it once, so that a
     storage that cannot be opened, or that holds the study with other settings, is
     refused (:class:`~models.errors.InputError`) before ``out/`` is written."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # as run_study
     storage, _ = open_storage(config.storage, default=default)
     try:
         open_study(config, storage)

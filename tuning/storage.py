@@ -280,7 +280,7 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
     if parsed.get_backend_name() != "postgresql":
         return optuna.storages.RDBStorage(url)
     if parsed.drivername == "postgresql" and not _importable("psycopg"):
-        # SQLAlchemy 2.1's default driver is psycopg 3; smo-tune installs psycopg2
+        # SQLAlchemy 2.1 defaults to psycopg 3; the [test] extra installs psycopg2
         url = parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
     from sqlalchemy.pool import NullPool
 

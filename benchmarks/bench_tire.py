@@ -17,7 +17,8 @@ import timeit
 
 import numpy as np
 
-from models.tire import TireModel, TireParams
+from models.tire import TireParams
+from models.tire_kernel import TireModel
 
 TARGETS = {"TireKernel.step (1, 4)": 30.0}
 

@@ -3,7 +3,7 @@ r"""The vehicle step: ``n`` runs of one scenario stepped together on MuJoCo's ar
 :class:`VehicleRun` holds live views of MuJoCo's ``sensordata``, ``ctrl`` and
 ``xfrc_applied`` for ``n`` simulations, shape ``(n, ...)``; the front ends in
 :mod:`models.rollout` give it one ``MjData`` (``n = 1``) or a ``mujoco.batch.Batch``
-and a function that advances them. The tire (:class:`~models.tire.TireKernel`), the
+and a function that advances them. The tire (:class:`~models.tire_kernel.TireKernel`), the
 road friction (:class:`~models.road.RoadFriction`), the driver and the force
 application all work on ``(n, 4)`` arrays with the same operations for every ``n``, so
 a batch member reproduces the serial run bit for bit (``tests/test_rollout.py``).
@@ -58,7 +58,8 @@ from .case import Case
 from .driver import brake_torque, pure_pursuit, speed_control, split_torque, torque_actuator
 from .errors import SimulationError
 from .road import RoadFriction
-from .tire import TireModel, rolling_resistance_moment, slip_for_force
+from .tire import rolling_resistance_moment, slip_for_force
+from .tire_kernel import TireModel
 from .trajectory import WHEELS, Trajectory
 
 #: A wheel whose normal load stays zero this long [s] means the car left the road.

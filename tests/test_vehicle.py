@@ -20,7 +20,8 @@ import pytest
 from models import SimulationError, simulate, vehicle
 from models.car import CAR_XML, GRAVITY
 from models.scenarios import Scenario, SpeedPhase
-from models.tire import TireKernel, TireParams, rolling_resistance_moment
+from models.tire import TireParams, rolling_resistance_moment
+from models.tire_kernel import TireKernel
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,7 @@ from models.errors import InputError
 from models.trajectory import Trajectory
 from smo import warmup
 
-from . import paper, pareto, robustness
+from . import paper, paper_report, pareto, pareto_report, robustness, robustness_report
 from .report import Report, staged_output
 from .schema import CompositeStudy, Source, Spec
 
@@ -104,11 +104,11 @@ def run_part(spec: Spec, report: Report, ctx: Context) -> None:
     t0 = time.perf_counter()
     log.info("study %s (%s) ...", spec.name, spec.kind)
     if spec.kind == "paper":
-        paper.write(paper.compute(spec, ctx), report)
+        paper_report.write(paper.compute(spec, ctx), report)
     elif spec.kind == "pareto":
-        pareto.write(pareto.compute(spec, ctx), report)
+        pareto_report.write(pareto.compute(spec, ctx), report)
     elif spec.kind == "robustness":
-        robustness.write(robustness.compute(spec, ctx), report)
+        robustness_report.write(robustness.compute(spec, ctx), report)
     else:  # pragma: no cover - spec validation rules it out
         raise InputError(f"study {spec.name!r}: kind {spec.kind!r} has no runner")
     log.info("study %s done in %.1f s", spec.name, time.perf_counter() - t0)

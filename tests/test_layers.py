@@ -10,6 +10,7 @@ layers below it, never one above.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -101,3 +102,54 @@ def test_the_check_sees_local_relative_and_importlib_imports(tmp_path):
 @pytest.mark.parametrize("layer", LAYERS)
 def test_every_layer_is_checked(layer):
     assert list((ROOT / layer).rglob("*.py")), f"no modules found under {layer}/"
+
+
+#: the comment a function-local import must carry: ``# lazy: <one-word reason>``
+LAZY = re.compile(r"#\s*lazy:\s*[\w-]+")
+
+
+def local_imports(root: Path = ROOT) -> list[str]:
+    """Function-local imports without a ``# lazy: reason`` comment, one line each.
+
+    Imports go at module top; a local one is allowed where the module is heavy (mujoco,
+    numba, matplotlib, pandas: start-up time) or would close an import cycle, and then
+    says so on its line (or the line of its closing parenthesis).
+    """
+    bad = []
+    for layer in LAYERS:
+        for path in sorted((root / layer).rglob("*.py")):
+            text = path.read_text(encoding="utf-8")
+            lines = text.splitlines()
+            for fn in ast.walk(ast.parse(text, filename=str(path))):
+                if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    continue
+                for node in ast.walk(fn):
+                    if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                        continue
+                    span = lines[node.lineno - 1 : (node.end_lineno or node.lineno)]
+                    if not any(LAZY.search(s) for s in span):
+                        where = f"{path.relative_to(root)}:{node.lineno}"
+                        bad.append(f"{where}: {lines[node.lineno - 1].strip()}")
+    return sorted(set(bad))
+
+
+def test_every_function_local_import_states_its_reason():
+    bad = local_imports()
+    assert not bad, "local import without '# lazy: reason':\n" + "\n".join(bad)
+
+
+def test_the_local_import_check_sees_nested_and_multiline_imports(tmp_path):
+    for layer in LAYERS:
+        (tmp_path / layer).mkdir()
+    (tmp_path / "models" / "a.py").write_text(
+        "import numpy\n\n"
+        "def f():\n    import pandas as pd  # lazy: startup\n    from . import b\n"
+        "    def g():\n        from .c import (\n            d,\n        )\n"
+        "    from .e import (\n        h,\n    )  # lazy: cycle\n"
+        "class K:\n    def m(self):\n        import json  # not a reason\n"
+    )
+    assert local_imports(tmp_path) == [
+        "models/a.py:15: import json  # not a reason",
+        "models/a.py:5: from . import b",
+        "models/a.py:7: from .c import (",
+    ]

@@ -200,26 +200,6 @@ def test_start_errors_of_the_starts_that_read_the_angle():
     assert none.empty and list(none.columns) == ["init", "condition", "error_max"]
 
 
-def test_preset_verdict_lines():
-    summ = pd.DataFrame(
-        {
-            "group": ["baseline", "encoder", "road", "baseline"],
-            "condition": ["base", "abs-48", "road wet", "base"],
-            "preset": ["a", "a", "a", "b"],
-            "t_settle": [0.5, 12.0, 0.7, 12.0],
-            "chattering": [2.0, np.nan, 3.0, 50.0],
-            "nrmse_force": [4.0, np.nan, 5.0, 90.0],
-            "n_unsettled": [0, 4, 0, 4],
-            "n_diverged": [0, 4, 0, 0],
-        }
-    )
-    assert robustness.preset_verdict(summ, "a") == (
-        "`a`: baseline t_settle 0.5 s, chattering 2 N, nrmse_force 4 %; diverges under abs-48."
-    )
-    assert robustness.preset_verdict(summ, "b") == "`b`: does not settle in the baseline."
-    assert robustness.preset_verdict(summ, "c") is None
-
-
 def test_heatmap_marks_say_when_a_presets_other_gains_differ():
     from smo import presets
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import claims as claims_mod
-from . import plots
+from . import claims_report, plots
 from .claims import Claim
 from .paper import METRIC_COLUMNS, OBSERVERS, PaperFrames
 
@@ -300,7 +300,7 @@ def _write_differences(frames: PaperFrames, report: Report) -> None:
                     "unit",
                 ],
             )
-        diff = claims_mod.differences(
+        diff = claims_report.differences(
             frames.claims, frames.conditions, frames.metrics, frames.alternatives, frames.dt
         )
         report.text(

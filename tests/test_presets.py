@@ -175,6 +175,8 @@ def test_unknown_name_lists_valid_names():
         (('name = "mine"', 'name = "../mine"'), r"'name' must be 1 to 128 letters, digits"),
         (('name = "mine"', f'name = "{"m" * 129}"'), r"'name' must be 1 to 128 letters, digits"),
         (("lambda1 = 1.2", "lambda1 = = 1.2"), "not valid TOML"),
+        (("lambda1 = 1.2", "lambda1 = " + "[" * 5000 + "]" * 5000), "nested more than 32"),
+        (("lambda1 = 1.2", "lambda1 = " + "7" * 5000), "an integer of more than 4300 digits"),
         (('observer = "fosmo"', 'observer = "fosmo"\nrule = "levant"'), "rule 'levant' is not"),
         (('observer = "fosmo"', 'observer = "fosmo"\nscheme = "rk4"'), "'scheme' must be one of"),
     ],

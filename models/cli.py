@@ -18,8 +18,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
-from .limits import check_seed, parse_json
+from . import scenarios
+from .errors import InputError, SimulationError
+from .limits import RANGES, check_seed, parse_json
 
 log = logging.getLogger(__name__)
 
@@ -83,8 +84,7 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
 
 def ranges_text() -> str:
     """The ``--ranges`` listing: every override, then every other bounded number."""
-    from .case import OVERRIDES, override_table
-    from .limits import RANGES
+    from .case import OVERRIDES, override_table  # lazy: mujoco
 
     lines = ["--set KEY=VALUE (models.simulate(**overrides)); VALUE is JSON or a word:"]
     for key, what, example, why in override_table():
@@ -99,7 +99,6 @@ def ranges_text() -> str:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from . import scenarios
 
     if args.ranges:
         print(ranges_text())
@@ -124,8 +123,7 @@ def _simulate(args: argparse.Namespace) -> int:
     check_seed("--seed", args.seed)
     overrides = _parse_set(args.set)
 
-    from .errors import SimulationError
-    from .rollout import simulate
+    from .rollout import simulate  # lazy: mujoco
 
     try:
         traj = simulate(
@@ -145,7 +143,7 @@ def _simulate(args: argparse.Namespace) -> int:
         f"v {traj.vx.min() * 3.6:.1f}-{traj.vx.max() * 3.6:.1f} km/h -> {out}"
     )
     if args.plot:
-        from .plots import plot_trajectory
+        from .plots import plot_trajectory  # lazy: matplotlib
 
         plot_trajectory(traj, args.plot)
         msg += f", {args.plot}"

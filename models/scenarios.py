@@ -45,6 +45,7 @@ import numpy as np
 
 from . import limits
 from .errors import InputError
+from .tire import surface
 
 KMH = 1.0 / 3.6
 
@@ -376,8 +377,6 @@ class Scenario:
             _, a_after = self.target_speed(np.array(times) + eps)
             times = [c for c, b, a in zip(times, a_before, a_after) if a != b]
         if self.mu is None and len(self.surfaces) > 1:
-            from .tire import surface
-
             grid = np.linspace(0.0, self.duration, int(round(self.duration / 1e-3)) + 1)
             v, _ = self.target_speed(grid)
             x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(grid))])
@@ -392,7 +391,6 @@ class Scenario:
 
 def _surfaces(own: str, value: object) -> tuple[tuple[float, str], ...]:
     """``surfaces`` checked and as a tuple of ``(x_start, name)``."""
-    from .tire import surface
 
     form = "a non-empty list of [x_start, surface name], sorted by x_start"
     if not isinstance(value, (list, tuple)) or not value:

@@ -213,7 +213,7 @@ class Trajectory:
 
     def to_pandas(self) -> pd.DataFrame:
         """Wide frame: one row per sample, columns ``t``, ``vx``, ``fx_FL``, ..."""
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         cols: dict[str, np.ndarray] = {"t": self.t, "vx": self.vx}
         for name in _OPTIONAL_N:

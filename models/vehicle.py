@@ -388,7 +388,7 @@ class VehicleRun:
         """All steps from ``t_0``; ``progress``: a tqdm bar on stderr."""
         bar = None
         if progress:
-            from tqdm import tqdm
+            from tqdm import tqdm  # lazy: startup
 
             bar = tqdm(
                 total=self.nstep,

@@ -44,6 +44,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from smo.metrics import lowpass_sos, sample_step
+from tuning.pareto import attained
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -148,9 +151,7 @@ def chattering_split(
     early, late : ndarray, shape (L,)
         RMS [N]; NaN where a part is empty or a lane is non-finite.
     """
-    from scipy.signal import sosfilt
-
-    from smo.metrics import lowpass_sos, sample_step
+    from scipy.signal import sosfilt  # lazy: startup
 
     t = np.asarray(t, dtype=float)
     x = np.asarray(fx_hat, dtype=float)
@@ -368,7 +369,6 @@ def matched_chattering(
     case : str -- what the fronts were tuned on (for the report).
     init : str -- the start both ran from (for the report).
     """
-    from tuning.pareto import attained
 
     paper = "SOSMO reduces the chattering of FOSMO, at matched convergence time (tuned fronts"
     paper += f", init {init})" if init else ")"
@@ -423,7 +423,7 @@ def matched_chattering(
 def to_frame(claims: list[Claim]) -> pd.DataFrame:
     """One row per claim: ``claim, case, paper, verdict, holds, value, threshold, unit,
     detail``."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     return pd.DataFrame(
         [

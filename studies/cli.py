@@ -19,6 +19,7 @@ import argparse
 import logging
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from typing import NoReturn
@@ -27,6 +28,8 @@ from models import cli as models_cli
 from models.errors import InputError
 from smo import cli as smo_cli
 from tuning import cli as tuning_cli
+
+from . import spec as spec_mod
 
 
 class Parser(argparse.ArgumentParser):
@@ -157,9 +160,6 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 
 def _study(args: argparse.Namespace) -> int:
-    import time
-
-    from . import spec as spec_mod
 
     if args.list:
         for name in spec_mod.names():
@@ -167,7 +167,7 @@ def _study(args: argparse.Namespace) -> int:
             print(f"{name:12s} {s.kind:11s} {s.title}")
         return 0
     spec = spec_mod.load(args.study, quick=args.quick)
-    from .runner import run
+    from .runner import run  # lazy: startup (optuna)
 
     out = args.out or f"reports/{spec.name}"
     t0 = time.perf_counter()

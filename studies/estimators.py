@@ -71,7 +71,7 @@ def overview(compares: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     (column ``suite``). The zero estimator, the same in every frame, comes first, once;
     then each estimator's reference presets and tuned picks in order.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows: list[dict[str, Any]] = []
     seen_zero = False
@@ -104,7 +104,7 @@ def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:
     """The points of a training front (``generalisation.csv``) that are feasible on the
     test suite, non-dominated in their test ``t_settle`` and ``chattering``, sorted by
     ``t_settle``; columns ``t_settle, chattering, nrmse_force`` hold the test figures."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     if gap is None or not len(gap):
         return pd.DataFrame(columns=list(FIGS))
@@ -135,7 +135,7 @@ def dominance(fronts: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     ``second, second_chattering`` (the next best at ``t_to``; ``""``/NaN when alone).
     Empty fronts are left out; no front at all gives an empty frame.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     cols = ["t_from", "t_to", "best", "chattering", "second", "second_chattering"]
     live = {k: f for k, f in fronts.items() if f is not None and len(f)}
@@ -215,7 +215,7 @@ def case_winners(
     ``{m}@{estimator}`` for every knee and ``best_{m}`` (``""`` when no knee has a
     finite value).
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for c in labels:
@@ -290,7 +290,7 @@ def chattering_split(
     sensor``, ``{m}_median`` and ``{m}_max`` over the cases (worst wheel) for ``m`` in
     :data:`FIGS`, ``n_unsettled`` (cases not settled), ``n_diverged``.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     labels = list(trajectories)
@@ -343,7 +343,7 @@ def split_shares(split: pd.DataFrame, stat: str = "median") -> pd.DataFrame:
     C_euler_ideal`` [N] and ``discretisation, measurement, rest`` (shares of
     ``C_euler_enc``).
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     col = f"chattering_{stat}"

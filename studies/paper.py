@@ -38,7 +38,7 @@ from .schema import PaperCase, PaperClaims, PaperStudy, Spec
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .runner import Context
+    from .context import Context
 
 log = logging.getLogger("studies")
 
@@ -155,7 +155,7 @@ def observe_case(
     histories : dict
         Observer -> ``{"fx_hat", "omega_hat"}``, each ``(N, 4)``.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     names = {"fosmo": case.fosmo, "sosmo": case.sosmo}
     loaded = {obs: presets_mod.load(name) for obs, name in names.items()}
@@ -246,7 +246,7 @@ def case_conditions(
         ``check_sosmo`` (one row per condition x wheel), FOSMO first; the ``"13-run"``
         rows add ``share_held``, ``t_first_violation``, ``t_last_violation``.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     out = []
     for obs, name in (("fosmo", case.fosmo), ("sosmo", case.sosmo)):
@@ -280,7 +280,7 @@ def beta_table(
     run's max|Fx|), ``holds_on`` (``"k/4 wheels"``) and ``holds`` (on every wheel). Empty
     without SOSMO presets.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for label, tr in trajs.items():
@@ -324,7 +324,7 @@ def beta_table(
 def cases_frame(trajs: dict[str, Trajectory]) -> pd.DataFrame:
     """One row per case: duration [s], speed mean / min / max [km/h], largest steering
     angle [deg], largest |Fx| and mean Fz per wheel [N]."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for label, tr in trajs.items():
@@ -356,7 +356,7 @@ def states_frame(traj: Trajectory) -> pd.DataFrame:
 
 def estimates_frame(traj: Trajectory, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:
     """``t`` and per wheel ``omega_W, omega_hat_W, fx_W, fx_hat_W`` (truth beside estimate)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     cols = {"t": traj.t}
     for j, w in enumerate(WHEELS):
@@ -369,7 +369,7 @@ def estimates_frame(traj: Trajectory, fx_hat: np.ndarray, omega_hat: np.ndarray)
 
 def compute(spec: Spec, ctx: Context) -> PaperFrames:
     """Run the paper study: ground truth, both observers per case, conditions, claims."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     body = spec.body
     assert isinstance(body, PaperStudy)

@@ -70,7 +70,7 @@ def headline(metrics: pd.DataFrame) -> pd.DataFrame:
     """Per case and estimator (each observer's preset, then the zero estimator): the
     :data:`HEADLINE` metrics as the max over wheels (``nrmse_force`` NaN if a wheel's is
     undefined), ``settled`` on how many wheels and ``diverged`` on any."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for (case, obs), g in metrics.groupby(["case", "observer"], sort=False):
@@ -161,7 +161,7 @@ def _write_states(frames: PaperFrames, report: Report) -> None:
 
 
 def _write_estimates(frames: PaperFrames, obs: str, report: Report) -> None:
-    import matplotlib
+    import matplotlib  # lazy: matplotlib
 
     window = frames.study.claims.chattering_window
     with report.section(f"{obs.upper()}: ω and Fx, real vs estimated"):
@@ -329,7 +329,7 @@ def claims_against(claims: list[Claim], alt: list[Claim], init: str) -> pd.DataF
 
 def conditions_summary(conds: pd.DataFrame) -> pd.DataFrame:
     """One row per case x observer x condition: the worst wheel, held on how many wheels."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     run = "share_held" in conds.columns

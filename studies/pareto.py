@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -42,7 +43,7 @@ from .tuning_runs import Cases, ObserverResult, load_cases, study_config, tune_a
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .runner import Context
+    from .context import Context
 
 log = logging.getLogger("studies")
 
@@ -65,7 +66,7 @@ def compare(
         nrmse_force@C`` (``tuning.objective.Evaluator``; the zero estimator from
         ``tuning.objective.zero_estimator``, no gains). Undefined values are NaN.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     space = config.space
     first = next(iter(cases.train.values()))
@@ -196,10 +197,9 @@ def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
 def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     """Tune (or reuse) each estimator, compare its picks with the reference presets,
     and compare the estimators with each other."""
-    import warnings
 
-    import optuna
-    import pandas as pd
+    import optuna  # lazy: startup
+    import pandas as pd  # lazy: startup
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     body = spec.body

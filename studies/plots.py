@@ -28,7 +28,7 @@ LINESTYLES = ("-", "--", ":", "-.")
 
 def _figure(figsize: tuple[float, float]) -> Figure:
     """A new constrained-layout figure, not registered with pyplot."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib
 
     return Figure(figsize=figsize, layout="constrained")
 
@@ -112,7 +112,7 @@ def wheels_from_frame(
     ylabel, title, zoom
         As :func:`smo.plots.plot_wheels`.
     """
-    from smo.plots import plot_wheels  # matplotlib: loaded only when drawing
+    from smo.plots import plot_wheels  # lazy: matplotlib
 
     truth = estimates[[f"{quantity}_{w}" for w in WHEELS]].to_numpy(float)
     est = estimates[[f"{quantity}_hat_{w}" for w in WHEELS]].to_numpy(float)
@@ -145,7 +145,7 @@ def heatmap(
     marks : mapping label -> (x, y), optional
         Points drawn on top (e.g. the paper presets).
     """
-    from matplotlib.colors import LogNorm
+    from matplotlib.colors import LogNorm  # lazy: matplotlib
 
     z = np.asarray(z, dtype=float).copy()
     bad = ~np.isfinite(z)
@@ -162,8 +162,8 @@ def heatmap(
     xe, ye = _log_edges(np.asarray(x, float)), _log_edges(np.asarray(y, float))
     mesh = ax.pcolormesh(xe, ye, zm, shading="flat", cmap="viridis", norm=norm)
     if bad.any():
-        from matplotlib.collections import PatchCollection
-        from matplotlib.patches import Rectangle
+        from matplotlib.collections import PatchCollection  # lazy: matplotlib
+        from matplotlib.patches import Rectangle  # lazy: matplotlib
 
         cells = [
             Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j])
@@ -193,7 +193,7 @@ def heatmap(
                 label=label,
             )
     if bad.any():
-        from matplotlib.patches import Patch
+        from matplotlib.patches import Patch  # lazy: matplotlib
 
         handles.append(Patch(facecolor="0.85", hatch="xx", label="not converged / diverged"))
     if handles:
@@ -377,7 +377,7 @@ def fronts(
         feasible point there, its best infeasible trials (non-dominated, constraints
         ignored), drawn hollow and dotted so the reader sees where it stands.
     """
-    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter  # lazy: matplotlib
 
     fig = _figure((13.0, 5.4))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]

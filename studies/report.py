@@ -40,6 +40,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from models.errors import InputError
 from models.fileio import atomic_path, write_text
 
@@ -390,8 +392,6 @@ def fmt(v: Any, digits: int = 3) -> str:
             return f"{v:.{digits - 1}e}"
         return f"{v:.{digits}g}" if abs(v) < 10**digits else f"{v:.0f}"
     try:  # numpy scalars
-        import numpy as np
-
         if isinstance(v, np.bool_):
             return "yes" if bool(v) else "no"
         if isinstance(v, np.integer):
@@ -521,7 +521,7 @@ class Report:
             # figures are laid out (constrained or fixed), so no bbox_inches="tight" (a second draw)
             fig.savefig(tmp, dpi=dpi)
         if getattr(fig.canvas, "manager", None) is not None:  # registered with pyplot
-            import matplotlib.pyplot as plt
+            import matplotlib.pyplot as plt  # lazy: matplotlib
 
             plt.close(fig)
         log.info("  wrote %s", rel)

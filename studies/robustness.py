@@ -42,15 +42,14 @@ from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
 
-from . import paper, tuning_runs
-from . import spec as spec_mod
+from . import paper
 from .claims import ZERO_LABEL
-from .schema import Heatmap, MonteCarlo, ParetoStudy, RobustnessStudy, Source, Spec
+from .schema import Heatmap, MonteCarlo, RobustnessStudy, Source, Spec
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .runner import Context
+    from .context import Context
 
 log = logging.getLogger("studies")
 
@@ -152,7 +151,7 @@ def observe_presets(
     row per preset × wheel; with ``zero``, four rows ``preset = "zero estimator"``
     (:func:`zero_rows`: F̂ ≡ 0 does not depend on the sensor or the model).
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     m = run_presets(
         traj,
@@ -192,25 +191,13 @@ def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     return s
 
 
-def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, Preset]:
+def load_presets(body: RobustnessStudy, ctx: Context) -> dict[str, Preset]:
     """The paper presets and (with ``tuned_from``) the knee preset of each estimator of
-    that pareto study (observer x scheme, the Kalman baseline included)."""
+    that pareto study (observer x scheme, the Kalman baseline included), which the runner
+    tuned before this part (:func:`studies.runner.build_dependencies`)."""
     out = {n: presets_mod.load(n) for n in body.presets}
-    if not body.tuned_from:
-        return out
-    pspec = spec_mod.load(body.tuned_from, quick=quick)
-    pb = pspec.body
-    if not isinstance(pb, ParetoStudy):
-        raise InputError(
-            f"[presets] tuned_from: expected a pareto study, got {body.tuned_from!r} ({pspec.kind})"
-        )
-    cases = tuning_runs.load_cases(pb, ctx)
-    for obs, scheme in pb.estimators:
-        res = tuning_runs.tune_observer(pspec, pb, obs, cases, ctx, scheme)
-        knee = res.presets.get("knee")
-        if knee is not None and knee.is_file():
-            p = presets_mod.load(knee)
-            out[p.name] = p
+    if body.tuned_from is not None:
+        out.update(ctx.tuned_presets(body.tuned_from.digest, body.tuned_from.name))
     return out
 
 
@@ -245,7 +232,7 @@ def run_conditions(
 ) -> pd.DataFrame:
     """Every preset under every condition from ``init``, and the zero estimator:
     ``group, condition`` + :func:`observe_presets`."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for c in ctx.progress(conds, desc="conditions", unit="condition"):
@@ -265,7 +252,7 @@ def start_errors(
     from the measured angle (``"finite-difference"``, ``"ls-slope"``), per sensor
     condition (``smo.conditions.start_speed`` on the encoder's angles). The starts are
     ``init``, or with ``"preset"`` the presets' own; empty when none of them does."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     used = [init] if init != "preset" else sorted({p.init for p in presets.values()})
     starts = [s for s in used if s in ("finite-difference", "ls-slope")]
@@ -384,9 +371,9 @@ def montecarlo(
 ) -> MonteCarloFrames:
     """Uniform vehicle variants (seeded) through ``models.simulate_batch``; every preset on
     every variant, summarised per variant and spread over the variants."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
-    from models.rollout import simulate_batch  # MuJoCo: loaded only when needed
+    from models.rollout import simulate_batch  # lazy: mujoco
 
     rng = np.random.default_rng(mc.seed)
     variants = pd.DataFrame({k: rng.uniform(lo, hi, mc.n) for k, (lo, hi) in mc.variations.items()})
@@ -414,7 +401,7 @@ def montecarlo(
 def spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
     """Per preset over the variants: the shares that settled / diverged, and per metric
     the median, the interquartile range and the 5–95 % range (as text)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for n in names:
@@ -441,7 +428,7 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
     body = spec.body
     assert isinstance(body, RobustnessStudy)
     ctx.wait_for_kernels()  # tuning (tuned_from) and the gain maps run the kernel
-    presets = load_presets(body, ctx, spec.quick)
+    presets = load_presets(body, ctx)
     conds = conditions(body)
     per_wheel = run_conditions(conds, presets, ctx, body.init)
     heatmaps = []

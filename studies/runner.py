@@ -15,103 +15,70 @@ meanwhile, and a part calls :meth:`Context.wait_for_kernels` before its first tu
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
-from models.trajectory import Trajectory
 from smo import warmup
 
-from . import paper, paper_report, pareto, pareto_report, robustness, robustness_report
+from . import (
+    paper,
+    paper_report,
+    pareto,
+    pareto_report,
+    robustness,
+    robustness_report,
+    tuning_runs,
+)
+from .context import Context
 from .report import Report, staged_output
-from .schema import CompositeStudy, Source, Spec
+from .schema import CompositeStudy, ParetoStudy, Spec
 
 log = logging.getLogger("studies")
 
 
-@dataclasses.dataclass
-class Context:
-    """What a study part needs besides its spec: progress switches and loaded data."""
-
-    quiet: bool = False
-    trajectories: dict[Any, Trajectory] = dataclasses.field(default_factory=dict)
-    #: the background compile of the numba kernel, if one was started (:func:`run`)
-    kernels: warmup.WarmUp | None = None
-
-    def wait_for_kernels(self, timeout: float = 120.0) -> None:
-        """Wait (at most ``timeout`` s, once) for the background compile of the numba
-        kernel, so that tuning loads every core instead of compiling it. Call before the
-        first tuning; a no-op without a warm-up; a failed or late one is only logged."""
-        if self.kernels is not None:
-            self.kernels.wait(timeout)
-
-    def progress(self, iterable: Any = None, **kw: Any) -> Any:
-        """A tqdm bar on stderr (disabled with ``-q``)."""
-        from tqdm.auto import tqdm
-
-        return tqdm(iterable, disable=self.quiet, leave=False, dynamic_ncols=True, **kw)
-
-    def trajectory(self, src: Source) -> Trajectory:
-        """The ground truth of a source (simulated and disk-cached, or read from file)."""
-        key = (
-            src.scenario,
-            str(src.trajectory),
-            src.dt,
-            src.seed,
-            src.t_end,
-            json.dumps(src.overrides, sort_keys=True, default=str),  # lists: phases, path
-        )
-        if key in self.trajectories:
-            return self.trajectories[key]
-        if src.trajectory is not None:
-            tr = Trajectory.load(src.trajectory)
-        else:
-            from models.rollout import simulate  # MuJoCo: loaded only when needed
-
-            assert src.scenario is not None  # a Source has a scenario or a trajectory
-            t0 = time.perf_counter()
-            log.info(
-                "simulating %s (dt %g s%s) ...",
-                src.scenario,
-                src.dt,
-                "".join(f", {k}={v}" for k, v in src.overrides.items()),
-            )
-            tr = simulate(src.scenario, dt=src.dt, seed=src.seed, **src.overrides)
-            log.info(
-                "  %s: %.0f s of ground truth in %.1f s",
-                src.scenario,
-                tr.duration,
-                time.perf_counter() - t0,
-            )
-        if src.t_end is not None:
-            n = int((tr.t <= tr.t[0] + src.t_end).sum())
-            if n < 2:
-                raise InputError(
-                    f"t_end = {src.t_end} s leaves fewer than 2 samples of {src.label}"
-                )
-            tr = tr.slice(0, n)
-        self.trajectories[key] = tr
-        return tr
+#: each study kind: ``compute(spec, ctx) -> frames`` and ``write(frames, report)``
+KINDS: dict[str, tuple[Callable[[Spec, Context], Any], Callable[[Any, Report], None]]] = {
+    "paper": (paper.compute, paper_report.write),
+    "pareto": (pareto.compute, pareto_report.write),
+    "robustness": (robustness.compute, robustness_report.write),
+}
 
 
 def run_part(spec: Spec, report: Report, ctx: Context) -> None:
     """Build one (non-composite) study into ``report``: compute its frames, write them."""
     t0 = time.perf_counter()
     log.info("study %s (%s) ...", spec.name, spec.kind)
-    if spec.kind == "paper":
-        paper_report.write(paper.compute(spec, ctx), report)
-    elif spec.kind == "pareto":
-        pareto_report.write(pareto.compute(spec, ctx), report)
-    elif spec.kind == "robustness":
-        robustness_report.write(robustness.compute(spec, ctx), report)
-    else:  # pragma: no cover - spec validation rules it out
+    if spec.kind not in KINDS:  # pragma: no cover - spec validation rules it out
         raise InputError(f"study {spec.name!r}: kind {spec.kind!r} has no runner")
+    compute, write = KINDS[spec.kind]
+    write(compute(spec, ctx), report)
     log.info("study %s done in %.1f s", spec.name, time.perf_counter() - t0)
+
+
+def dependencies(parts: tuple[Spec, ...]) -> list[Spec]:
+    """The pareto studies the parts were tuned from (``tuned_from``), each once, in order."""
+    out: dict[str, Spec] = {}
+    for p in parts:
+        dep = getattr(p.body, "tuned_from", None)
+        if dep is not None:
+            out.setdefault(dep.digest, dep)
+    return list(out.values())
+
+
+def build_dependencies(parts: tuple[Spec, ...], ctx: Context) -> None:
+    """Tune every study a part was tuned from (cached) and keep its knee presets in ctx."""
+    for dep in dependencies(parts):
+        if dep.digest in ctx.tuned:
+            continue
+        assert isinstance(dep.body, ParetoStudy)  # spec.load checks the kind
+        ctx.wait_for_kernels()
+        log.info("study %s: tuning the study it was tuned from, %s ...", parts[0].name, dep.name)
+        ctx.tuned[dep.digest] = tuning_runs.knee_presets(dep, dep.body, ctx)
 
 
 def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path:
@@ -127,6 +94,7 @@ def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path
         if any(p.kind != "paper" for p in parts):  # the others tune or run many observers
             ctx.kernels = warmup.start()
         report = Report(stage, spec)
+        build_dependencies(parts, ctx)
         if isinstance(spec.body, CompositeStudy):
             for part in spec.body.parts:
                 with report.section(f"Part: {part.title}"):

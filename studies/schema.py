@@ -230,7 +230,7 @@ class RobustnessStudy:
     """
 
     presets: tuple[str, ...]
-    tuned_from: str | None
+    tuned_from: Spec | None  # the pareto study loaded at load time (its knees join presets)
     scenario: str
     dt: float
     t_end: float | None

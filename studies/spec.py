@@ -216,13 +216,15 @@ def _from_dict(
     elif kind == "pareto":
         body = _pareto(root)
     elif kind == "robustness":
-        body = _robustness(root)
+        body = _robustness(root, quick)
     else:
         body = _composite(root, quick=quick, chain=chain)
     root.done()
     digest_src: dict[str, Any] = {"study": merged, "quick": quick}
     if isinstance(body, CompositeStudy):
         digest_src["parts"] = [p.digest for p in body.parts]
+    if isinstance(body, RobustnessStudy) and body.tuned_from is not None:
+        digest_src["tuned_from"] = body.tuned_from.digest
     digest = hashlib.sha256(
         json.dumps(digest_src, sort_keys=True, default=str).encode()
     ).hexdigest()
@@ -402,7 +404,7 @@ def _suite(t: Table, key: str, default: str | None = None) -> str | None:
     return value
 
 
-def _robustness(root: Table) -> RobustnessStudy:
+def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
     presets = pr.strings("paper")
@@ -411,12 +413,15 @@ def _robustness(root: Table) -> RobustnessStudy:
             presets_mod.load(v)
         except InputError as exc:
             raise InputError(f"{pr.where(f'paper[{i}]')}: {exc}") from None
-    tuned_from = pr.string("tuned_from", default=None)
-    if tuned_from is not None:
+    tuned_name = pr.string("tuned_from", default=None)
+    tuned_from = None
+    if tuned_name is not None:  # resolved and validated now; the runner builds it first
         try:
-            resolve(tuned_from)
+            tuned_from = load(resolve(tuned_name), quick=quick)
         except InputError as exc:
             raise InputError(f"{pr.where('tuned_from')}: {exc}") from None
+        if tuned_from.kind != "pareto":
+            raise pr.error("tuned_from", "a pareto study", f"{tuned_name} ({tuned_from.kind})")
     pr.done()
     ob = root.table("observer", default={})
     init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)

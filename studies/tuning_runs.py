@@ -37,18 +37,19 @@ from typing import TYPE_CHECKING, Any
 
 from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
+from smo import presets as presets_mod
+from smo.presets import Preset
 from tuning.study import StudyConfig
 from tuning.suite import Suite
 from tuning.suite import load as load_suite
 from tuning.tune import tune
 
 from . import cache
+from .context import Context
 from .schema import ParetoStudy, Source, Spec, estimator_label
 
 if TYPE_CHECKING:
     import pandas as pd
-
-    from .runner import Context
 
 log = logging.getLogger("studies")
 
@@ -199,7 +200,7 @@ def check_cached(folder: Path, body: ParetoStudy) -> str | None:
     plain file in ``folder/presets`` (no symlink, no ``..``), and that the trials table
     holds ``body.trials`` trials for each search seed, as the cache key promises.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     def plain(f: Path) -> bool:  # a regular file inside the folder, not a symlink
         return (
@@ -356,6 +357,20 @@ def _tune_all(
     return out
 
 
+def knee_presets(spec: Spec, body: ParetoStudy, ctx: Context) -> dict[str, Preset]:
+    """The knee preset of every estimator of a pareto study (tuned, or read from cache),
+    by preset name; an estimator without a feasible point has none."""
+    workers = body.workers or os.cpu_count() or 1
+    cases = load_cases(body, ctx, workers=workers)
+    out = {}
+    for res in tune_all(spec, body, cases, ctx, workers=workers):
+        knee = res.presets.get("knee")
+        if knee is not None and knee.is_file():
+            p = presets_mod.load(knee)
+            out[p.name] = p
+    return out
+
+
 def _tune_child(
     spec: Spec,
     body: ParetoStudy,
@@ -367,8 +382,6 @@ def _tune_child(
     """A child's job: one estimator's tuning into its cache ``folder`` (the cases from
     the disk cache the parent filled). Its log goes to stderr at the parent's level,
     warnings (e.g. "no feasible trial") and up only."""
-    from .runner import Context  # the runner imports this module
-
     logging.basicConfig(level=max(level, logging.WARNING), format="%(message)s")
     ctx = Context(quiet=True)
     cases = load_cases(body, ctx)
@@ -414,7 +427,7 @@ def read_result(
     folder: Path, observer: str, *, cached: bool, scheme: str = "euler"
 ) -> ObserverResult:
     """An estimator's tuning outputs from its (finished) folder."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     info = json.loads((folder / "done.json").read_text())
     trials = pd.read_csv(

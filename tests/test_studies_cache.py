@@ -103,7 +103,7 @@ def tiny(tmp_path, isolated_cache, monkeypatch):
     yields ``(spec, folder, calls, tune_all)``."""
     import pandas as pd
 
-    from studies.runner import Context
+    from studies.context import Context
 
     (tmp_path / "a.npz").write_bytes(b"")
     (tmp_path / "tiny.toml").write_text(TINY)

@@ -14,7 +14,7 @@ from smo import conditions as cond
 from smo import presets
 from studies import claims, paper
 from studies import spec as spec_mod
-from studies.runner import Context
+from studies.context import Context
 from studies.schema import PaperCase, PaperClaims, Source
 
 TH = PaperClaims(chattering_window=0.8, chattering_start=0.2)

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from smo import warmup
-from studies.runner import Context
+from studies.context import Context
 
 pytest.importorskip("numba")
 

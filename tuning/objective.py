@@ -74,6 +74,7 @@ from models.errors import InputError
 from models.scenarios import list_scenarios
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
+from smo.metrics import evaluate
 
 from .aggregate import (
     DEFAULT_AGGREGATE,
@@ -371,7 +372,7 @@ class Evaluator:
         DataFrame, shape ``(B, ...)``: the ``settings`` columns, then the columns of
         :func:`aggregate` (module docstring).
         """
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         self.space.validate_frame(settings)
         settings = settings.reset_index(drop=True)[self.space.names]
@@ -389,7 +390,7 @@ class Evaluator:
         return [*self.space.names, *aggregate_columns(self.scenarios)]
 
     def _evaluate_chunk(self, settings: pd.DataFrame) -> pd.DataFrame:
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         assert self.init is not None  # resolved in __post_init__
         per: dict[str, dict[str, np.ndarray]] = {}
@@ -453,9 +454,7 @@ def score_estimates(
     -------
     DataFrame, shape ``(B, ...)``: the columns of :func:`aggregate` and ``feasible``.
     """
-    import pandas as pd
-
-    from smo.metrics import evaluate
+    import pandas as pd  # lazy: startup
 
     if list(estimates) != list(trajectories):
         raise InputError(

@@ -40,7 +40,8 @@ def pareto_figure(
     title : str -- the axes title (default: a generic one).
     hv : output of :func:`tuning.pareto.compare_hypervolume`, shown in the legend.
     """
-    from matplotlib.figure import Figure  # heavy; only when a figure is drawn
+    # heavy; only when a figure is drawn
+    from matplotlib.figure import Figure  # lazy: matplotlib
 
     x, y = OBJECTIVES
     fig = Figure(figsize=(10.5, 5.8), layout="constrained")
@@ -220,7 +221,7 @@ def generalisation_figure(
     picks : ``{"fastest"|"smoothest"|"knee": row of gap}``, optional, labelled.
     nrmse_limit : the constraint [%], drawn on the NRMSE panel.
     """
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib
 
     fig = Figure(figsize=(13.5, 4.6), layout="constrained")
     axes = fig.subplots(1, len(GAP_PANELS))

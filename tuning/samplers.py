@@ -45,7 +45,8 @@ def make_sampler(
     crossover; ``tpe`` uses the constant liar (a batch is asked before any result is
     told); ``gp`` needs ``torch``.
     """
-    import optuna  # heavy: only when a study is run, not at `smo-tune --help`
+    # heavy: only when a study is run, not at `smo-tune --help`
+    import optuna  # lazy: startup
 
     check_choice("", "sampler", name, SAMPLERS)
     if name == "nsga2":
@@ -63,7 +64,7 @@ def make_sampler(
     if name == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     try:
-        import torch  # noqa: F401
+        import torch  # noqa: F401  # lazy: optional
     except ImportError:
         raise InputError(
             "--sampler gp needs torch (pip install torch); valid without it: nsga2, tpe, random"

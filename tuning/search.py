@@ -232,7 +232,7 @@ def completed_trials_frame(
     study: optuna.Study, space: SearchSpace, nrmse_limit: float | None = None
 ) -> pd.DataFrame:
     """COMPLETE trials of ``study`` as a frame (see :meth:`StudyResult.trials`)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     limit = (
         nrmse_limit
@@ -428,7 +428,7 @@ def run_study(
     finished, running = _count(study)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # lazy: startup
 
         bar = tqdm(
             total=int(n_trials),

@@ -262,7 +262,8 @@ class SearchSpace:
 
     def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
         """``{name: FloatDistribution(low, high, log=...)}`` for ``study.ask``."""
-        from optuna.distributions import FloatDistribution  # heavy; only when asked
+        # heavy; only when asked
+        from optuna.distributions import FloatDistribution  # lazy: startup
 
         return {
             n: FloatDistribution(self.param(n).low, self.param(n).high, log=self.param(n).log)
@@ -281,7 +282,7 @@ class SearchSpace:
     def sample_random(self, n: int, seed: int | None = 0) -> pd.DataFrame:
         """``n`` settings drawn independently, log-uniform in each range (as Optuna's
         ``RandomSampler`` does); a frame with one column per name, shape ``(n, P)``."""
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         rng = np.random.default_rng(seed)
         cols = {}
@@ -450,7 +451,7 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
     -------
     DataFrame, shape ``(prod(COUNT), P)`` -- the Cartesian product, first name slowest.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     axes: dict[str, np.ndarray] = {}
     size = 1  # settings so far, checked before the next axis is made
@@ -525,7 +526,7 @@ def _count(text: str, item: str) -> int:
 
 def settings_from_params(space: SearchSpace, rows: Sequence[Mapping[str, float]]) -> pd.DataFrame:
     """A settings frame from a list of ``{name: value}`` dicts (e.g. trial params)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     frame = pd.DataFrame(list(rows), columns=space.names)
     space.validate_frame(frame)

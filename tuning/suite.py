@@ -80,12 +80,13 @@ import numpy as np
 from models.encoder import ENCODERS, Encoder
 from models.errors import InputError
 from models.limits import parse_toml
+from models.scenarios import scenario as get_scenario
+from models.tire import TireParams
 from models.trajectory import Trajectory
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from models.tire import TireParams
 
 #: the suites shipped in ``tuning/suites/``: tuning's default and its held-out test
 DEFAULT_TRAIN = "train"
@@ -165,7 +166,6 @@ class SuiteCase:
     def tire(self) -> TireParams:
         """The tire: ``TireParams()`` with ``B`` of both curves scaled by
         :attr:`tire_stiffness` (the peak force stays ``D mu fz``)."""
-        from models.tire import TireParams
 
         base = TireParams()
         if self.tire_stiffness == 1.0:
@@ -181,7 +181,7 @@ class SuiteCase:
         (:attr:`models.case.Case.key`, no simulation run) or ``npz:<sha256>`` of a file."""
         if self.file is not None:
             return f"npz:{_file_sha(self.file)}"
-        from models.case import make_case
+        from models.case import make_case  # lazy: mujoco
 
         return make_case(
             self.scenario,  # type: ignore[arg-type]  # not None without a file
@@ -264,7 +264,7 @@ class Suite:
     ) -> dict[str, Trajectory]:
         """Ground truth of every case, ``{label: Trajectory}`` in case order (module
         docstring, "Simulation"); cases with one ground truth share the object."""
-        from models.rollout import simulate_batch
+        from models.rollout import simulate_batch  # lazy: mujoco
 
         keys, first, groups = self._batches()
         truth: dict[str, Trajectory] = {}
@@ -312,7 +312,7 @@ class Suite:
     def uncached(self) -> int:
         """How many ground truths :meth:`trajectories` would still have to simulate
         (not a file and not in the disk cache)."""
-        from models.rollout import batch_cases
+        from models.rollout import batch_cases  # lazy: mujoco
 
         n = 0
         for (scenario, tire, dt, *_), members in self._batches()[2].items():
@@ -325,7 +325,7 @@ class Suite:
         """One row per case: ``label, entry, variant, scenario, file``, the values of
         :data:`KEYS` that the case sets (NaN / empty where it does not), ``encoder``,
         ``model_radius``, ``model_inertia``, ``seed``."""
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         rows = []
         for c in self.cases:
@@ -468,8 +468,6 @@ def _entry(
         p.add(where, "give exactly one of name (a registered scenario) or file (a .npz)")
         return []
     if scen is not None:
-        from models.scenarios import scenario as get_scenario
-
         try:
             sc_obj = get_scenario(scen)
         except InputError as exc:
@@ -603,7 +601,7 @@ def _case(
         dt=dt,
     )
     if scen is not None:
-        from models.case import make_case
+        from models.case import make_case  # lazy: mujoco
 
         make_case(scen, dt=dt, seed=road_seed, tire=case.tire(), overrides=over)  # validates
     return case

@@ -138,13 +138,13 @@ def sweep_settings(
     """:func:`run_sweep` with a ready :class:`~tuning.objective.Evaluator` (e.g. a
     study's, :func:`tuning.search.make_evaluator`): ``evaluator.chunk`` settings per
     observer call, the rest as :func:`run_sweep`."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     settings = settings.reset_index(drop=True)
     batch = int(evaluator.chunk)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # lazy: startup
 
         bar = tqdm(total=len(settings), unit="setting", desc="sweep", dynamic_ncols=True)
     parts = []

@@ -33,9 +33,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from models.trajectory import Trajectory
+from smo.conditions import bounds
 from smo.presets import Preset
 
 from .aggregate import BIG, allowed_unsettled
+from .objective import feasible
 from .search import make_evaluator
 from .study import StudyConfig
 from .suite import Suite
@@ -75,9 +77,7 @@ def summarise(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
     nrmse_force``, ``worst_{m}`` (the case of the max), ``n_diverged_cases``,
     ``n_unsettled_cases``, ``feasible`` (every ``c_*`` <= 0) and ``cases`` (C).
     """
-    import pandas as pd
-
-    from .objective import feasible
+    import pandas as pd  # lazy: startup
 
     out: dict[str, Any] = {}
     for m, _ in FIGURES:
@@ -145,7 +145,6 @@ def condition_24(
     dict: ``beta`` (the smallest), ``phi_max`` [rad/s^2] and ``case`` of the binding
     wheel, ``margin`` (min of beta / max|Phi|) and ``holds`` (margin > 1).
     """
-    from smo.conditions import bounds
 
     b = np.broadcast_to(np.asarray(beta, dtype=float), (4,))
     best: tuple[float, str, float, float] | None = None
@@ -281,7 +280,7 @@ def validate_front(
     The training figures are evaluated again (the trials hold only the aggregates);
     they equal the trials' objectives.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     space = config.space
     settings = front[space.names].reset_index(drop=True)

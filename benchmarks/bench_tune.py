@@ -49,7 +49,7 @@ variants = 3
 def load_cases(quick: bool, suite: str, folder: Path):
     """``(Suite, {case: Trajectory})``: the named suite (simulated once, then cached), or
     for ``--quick`` six variants of two 2 s synthetic chicane-like runs."""
-    from tuning import suite as suites
+    from tuning import suite_file as suites
 
     if not quick:
         s = suites.load(suite)

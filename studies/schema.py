@@ -138,7 +138,7 @@ class ParetoStudy:
     ``smo.INITS``).
     ``seeds``: the search and the sweep each run with that many seeds (``[baseline]
     seeds``, default 3, :mod:`tuning.baselines`).
-    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite.load`) replaces
+    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite_file.load`) replaces
     ``scenarios``; ``test_suite`` is where every front point and exported preset is
     scored (None: no validation); ``aggregate`` the aggregate over cases
     (:mod:`tuning.aggregate`). ``schemes``: each SMO is tuned under each of them.

@@ -60,8 +60,8 @@ from smo import INITS as SMO_INITS
 from smo import presets as presets_mod
 from tuning.aggregate import DEFAULT_AGGREGATE, QUANTILES
 from tuning.suite import DEFAULT_TEST
-from tuning.suite import load as load_suite
-from tuning.suite import names as suite_names
+from tuning.suite_file import load as load_suite
+from tuning.suite_file import names as suite_names
 
 from .schema import (
     INITS,
@@ -384,7 +384,7 @@ def _pareto(root: Table) -> ParetoStudy:
 def _suite(t: Table, key: str, default: str | None = None) -> str | None:
     """A suite key: a shipped suite name, a suite TOML path (relative to the study
     file; returned absolute) or ``"none"``; parsed here so a bad suite fails before any
-    work (:func:`tuning.suite.load`)."""
+    work (:func:`tuning.suite_file.load`)."""
     given = t.string(key, default=default)
     if given is None or given == "none":
         return None

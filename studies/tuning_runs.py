@@ -41,7 +41,7 @@ from smo import presets as presets_mod
 from smo.presets import Preset
 from tuning.study import StudyConfig
 from tuning.suite import Suite
-from tuning.suite import load as load_suite
+from tuning.suite_file import load as load_suite
 from tuning.tune import tune
 
 from . import cache

@@ -63,7 +63,7 @@ def test_code_hash_covers_sources_and_shipped_data_only(package):
 def test_pareto_key_keeps_the_value_of_the_old_formula():
     # the formula studies.pareto used before studies.cache, written out independently
     # (since the suites: the scheme list is left out, a suite enters by its content)
-    from tuning.suite import load as load_suite
+    from tuning.suite_file import load as load_suite
 
     s = spec_mod.load("pareto", quick=True)
     fields = dataclasses.asdict(s.body)

@@ -180,7 +180,7 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
     d, spec, md = suites
     out = md.parent
     from tuning.search import make_evaluator
-    from tuning.suite import load as load_suite
+    from tuning.suite_file import load as load_suite
 
     for o, s in spec.body.estimators:
         res = tuning_runs.tune_observer(
@@ -258,7 +258,7 @@ def test_chattering_split_runs_fixed_gains_under_each_scheme_and_sensor(suites):
     from smo import presets
     from tuning.objective import Evaluator
     from tuning.search import preset_params
-    from tuning.suite import load as load_suite
+    from tuning.suite_file import load as load_suite
 
     d, spec, md = suites
     split = pd.read_csv(md.parent / "data/pareto-chattering-split.csv")

@@ -29,7 +29,7 @@ from tuning.search import run_study
 from tuning.space import SearchSpace
 from tuning.storage import open_storage
 from tuning.study import StudyConfig, open_study
-from tuning.suite import load as load_suite
+from tuning.suite_file import load as load_suite
 from tuning.tune import tune
 from tuning.validate import validate_front
 

@@ -31,8 +31,8 @@ from .space import (
     parse_ranges,
 )
 from .suite import DEFAULT_TEST, DEFAULT_TRAIN, Suite
-from .suite import load as load_suite
-from .suite import names as suite_names
+from .suite_file import load as load_suite
+from .suite_file import names as suite_names
 from .sweep import grid_settings, random_settings, run_sweep
 
 TUNE_EPILOG = """\

@@ -101,8 +101,9 @@ def compare(
         parts += [ev, zero]
     ev = pd.concat(parts, ignore_index=True)
     ev["feasible"] = feasible(ev)
-    # tuning's finite stand-in for "undefined" (diverged / never converged) -> NaN here
-    num = ev.select_dtypes("number").columns
+    # tuning's finite stand-in for "undefined" (diverged / never converged) -> NaN here;
+    # the metrics only: a gain may well be >= BIG (a Kalman q of 1e7 N^2/s)
+    num = [c for c in ev.select_dtypes("number").columns if c not in space.names]
     ev[num] = ev[num].mask(ev[num] >= BIG)
     return ev
 

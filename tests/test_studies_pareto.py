@@ -171,6 +171,9 @@ def test_suite_study_tunes_every_estimator_and_compares_them(suites):
         cmp = pd.read_csv(out / f"data/pareto-{label}-presets.csv")
         assert set(cmp["suite"]) == {"train", "test"}
         assert {"t_settle@c#0", "t_settle@a#0"} <= set(cmp.columns)
+    # gains are shown as they are, however large (only the metrics' BIG means undefined)
+    kf = pd.read_csv(out / "data/pareto-kalman-presets.csv").set_index("preset")
+    assert kf.loc["kalman-enc2048", "q"].tolist() == [3.0e7, 3.0e7]
     # the trials ran under their scheme: the implicit SOSMO searches tau below dt
     tr = pd.read_csv(out / "data/pareto-sosmo-implicit-trials.csv")
     assert len(tr) == 8

@@ -138,7 +138,7 @@ class ParetoStudy:
     ``smo.INITS``).
     ``seeds``: the search and the sweep each run with that many seeds (``[baseline]
     seeds``, default 3, :mod:`tuning.baselines`).
-    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite.load`) replaces
+    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite_file.load`) replaces
     ``scenarios``; ``test_suite`` is where every front point and exported preset is
     scored (None: no validation); ``aggregate`` the aggregate over cases
     (:mod:`tuning.aggregate`). ``schemes``: each SMO is tuned under each of them.
@@ -230,7 +230,7 @@ class RobustnessStudy:
     """
 
     presets: tuple[str, ...]
-    tuned_from: str | None
+    tuned_from: Spec | None  # the pareto study loaded at load time (its knees join presets)
     scenario: str
     dt: float
     t_end: float | None

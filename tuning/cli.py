@@ -378,9 +378,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
         test = load_suite(args.test_suite)
     # the modules that import optuna load here, not at start-up, so that `smo-tune
     # --help` and the other subcommands do not pay for it
-    from .baselines import describe
-    from .study import StudyConfig
-    from .tune import tune
+    from .baselines import describe  # lazy: startup (optuna)
+    from .study import StudyConfig  # lazy: startup (optuna)
+    from .tune import tune  # lazy: startup (optuna)
 
     seed = _seed(args)
     make_sampler(args.sampler, seed=seed, population=args.batch)  # gp without torch

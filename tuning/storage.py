@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
+import importlib.util
 import json
 import os
 import re
@@ -69,7 +71,7 @@ def mask_url(spec: str) -> str:
     if "://" not in spec:
         return spec
     try:
-        from sqlalchemy.engine import make_url
+        from sqlalchemy.engine import make_url  # lazy: startup
 
         shown = make_url(spec).render_as_string(hide_password=True)
     except Exception:  # not parseable: mask ``user:password@`` by hand
@@ -256,7 +258,7 @@ def open_storage(
 
 def _password(url: str) -> str | None:
     try:
-        from sqlalchemy.engine import make_url
+        from sqlalchemy.engine import make_url  # lazy: startup
 
         return make_url(url).password or None
     except Exception:
@@ -273,8 +275,8 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
     released as soon as the tables exist. The connections get :func:`_pg_connect_args`
     (the timeouts of the module docstring).
     """
-    import sqlalchemy
-    from sqlalchemy.engine import make_url
+    import sqlalchemy  # lazy: startup
+    from sqlalchemy.engine import make_url  # lazy: startup
 
     parsed = make_url(url)
     if parsed.get_backend_name() != "postgresql":
@@ -282,7 +284,7 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
     if parsed.drivername == "postgresql" and not _importable("psycopg"):
         # SQLAlchemy 2.1 defaults to psycopg 3; the [test] extra installs psycopg2
         url = parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
-    from sqlalchemy.pool import NullPool
+    from sqlalchemy.pool import NullPool  # lazy: startup
 
     kw = {"connect_args": _pg_connect_args(make_url(url))}
     engine = sqlalchemy.create_engine(url, poolclass=NullPool, **kw)
@@ -298,7 +300,6 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
 
 
 def _importable(module: str) -> bool:
-    import importlib.util
 
     return importlib.util.find_spec(module) is not None
 
@@ -320,7 +321,7 @@ def _pg_connect_args(url: Any) -> dict[str, Any]:
     if "options" not in url.query:
         args["options"] = f"-c statement_timeout={int(STATEMENT_TIMEOUT * 1000)}"
     if driver == "psycopg2":
-        import psycopg2.extensions
+        import psycopg2.extensions  # lazy: optional
 
         if psycopg2.extensions.libpq_version() >= 120000:  # tcp_user_timeout: libpq 12
             args["tcp_user_timeout"] = max(1000, int(CONNECT_TIMEOUT * 1000))
@@ -337,8 +338,8 @@ def _wait(conn: Any) -> None:
     :data:`STATEMENT_TIMEOUT` + 5 s to be answered (the server cancels it at
     :data:`STATEMENT_TIMEOUT`); then ``psycopg2.OperationalError``.
     """
-    import psycopg2
-    import psycopg2.extensions as ext
+    import psycopg2  # lazy: optional
+    import psycopg2.extensions as ext  # lazy: optional
 
     connected = conn.status in (ext.STATUS_READY, ext.STATUS_BEGIN, ext.STATUS_PREPARED)
     limit = STATEMENT_TIMEOUT + 5.0 if connected else CONNECT_TIMEOUT
@@ -383,9 +384,7 @@ def creation_lock(storage: BaseStorage, name: str) -> Iterator[None]:
             os.close(fd)  # closing drops the flock
         return
     if url is not None and url.get_backend_name() == "postgresql":
-        import hashlib
-
-        import sqlalchemy
+        import sqlalchemy  # lazy: startup
 
         key = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big", signed=True)
         assert isinstance(storage, optuna.storages.RDBStorage)

@@ -138,7 +138,7 @@ def tables(
     ``study`` and ``seed``; default the study alone): the budget spent on the replicates
     is not thrown away, and a seed that found no feasible point does not leave the
     output empty. The hypervolume compares the seeds one by one."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     config = result.config
     trials = result.trials()

@@ -299,7 +299,7 @@ def check_seed(name: str, value: object) -> int:
     ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
     if not ok or not 0 <= value < SEED_END:  # type: ignore[operator]
         raise InputError(f"{name} must be an integer in [0, {SEED_END - 1}], got {show(value)}")
-    return int(value)  # type: ignore[arg-type]
+    return int(value)  # type: ignore[arg-type, call-overload]
 
 
 def parse_json(text: str, where: str) -> Any:

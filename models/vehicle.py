@@ -365,11 +365,12 @@ class VehicleRun:
             # the earliest row first; within a row the wheel signals, then the sensors
             rw = np.argwhere(bad_w)[0] if bad_w.any() else None
             rs = np.argwhere(bad_sd)[0] if bad_sd.any() else None
-            if rs is None or (rw is not None and rw[0] <= rs[0]):
+            if rw is not None and (rs is None or rw[0] <= rs[0]):
                 row, slot, i, j = (int(v) for v in rw)
                 what = f"{_WHEEL_LOG[slot]} of wheel {WHEELS[j]}"
                 value = w[row, slot, i, j]
             else:
+                assert rs is not None
                 row, i, col = (int(v) for v in rs)
                 what = self._sd_names[col]
                 value = sd[row, i, col]

@@ -16,7 +16,7 @@ from models.errors import InputError
 from models.limits import check_seed
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
-from smo import kalman
+from smo import KalmanGains, kalman
 from smo.observe import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
@@ -459,6 +459,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.observer == "kalman":  # a q/r the gain cannot be solved for: before any run
         for tr in trajs.values():
             g = space.to_gains(settings, tr)
+            assert isinstance(g, KalmanGains)
             kalman.check_gains(g, -tr.radius / tr.inertia, tr.dt, len(settings))
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(

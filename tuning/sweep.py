@@ -23,7 +23,7 @@ import secrets
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -253,7 +253,7 @@ class _maybe_atomic:
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
         return self.tmp
 
-    def __exit__(self, exc_type: Any, *exc: Any) -> bool:
+    def __exit__(self, exc_type: Any, *exc: Any) -> Literal[False]:
         if self.path is None:
             return False
         ok = exc_type is None and self.tmp is not None

@@ -117,7 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is, so every ``finally`` and every
     ``except BaseException`` clean-up runs as for Ctrl-C (a tune fails its unfinished
-    batch in the storage instead of leaving it RUNNING)."""
+    batch in the storage instead of leaving it RUNNING). Like Ctrl-C's
+    ``KeyboardInterrupt`` it is held until a journal operation or a trial's ask is whole
+    (:func:`tuning.storage.signals_held`)."""
 
 
 def _terminate(signum: int, frame: object) -> None:

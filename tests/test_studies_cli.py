@@ -65,6 +65,85 @@ def test_a_signal_mid_tune_ends_with_one_line_and_no_running_trial(tmp_path, sig
     assert not [t.number for t in trials if t.state == TrialState.RUNNING]
 
 
+# -- a signal at every storage step of a tune: no RUNNING trial is left behind -------------
+def _running_on_disk(journal: Path) -> list[int]:
+    """RUNNING trials in ``journal`` as a fresh reader replays it from the file."""
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal))
+    )
+    out = []
+    for s in storage.get_all_studies():
+        trials = storage.get_all_trials(s._study_id, deepcopy=False)
+        out += [t.number for t in trials if t.state == TrialState.RUNNING]
+    return out
+
+
+@pytest.mark.parametrize("where", ["after-a-write", "mid-replay"])
+def test_a_signal_mid_storage_step_leaves_no_running_trial(tmp_path, monkeypatch, where):
+    """SIGTERM delivered at the n-th journal write (the record is in the file, the call
+    has not returned) or while the n-th record is replayed into the process's view
+    (Optuna counts a record as read before it applies it), for every n of a small tune:
+    the tune ends with Terminated and the journal holds no RUNNING trial."""
+    from optuna.storages.journal._storage import JournalStorageReplayResult
+
+    from studies.cli import Terminated, _terminate
+    from tuning.search import run_study
+    from tuning.storage import SyncOnFinishBackend
+    from tuning.study import StudyConfig
+
+    trajs = chicane_pair(duration=0.8)
+    at = {"n": -1, "seen": 0}
+
+    def hit() -> None:
+        at["seen"] += 1
+        if at["seen"] - 1 == at["n"]:
+            signal.raise_signal(signal.SIGTERM)  # its handler runs right here
+
+    if where == "after-a-write":
+        write = SyncOnFinishBackend.append_logs
+
+        def append_logs(self, logs):
+            write(self, logs)
+            hit()
+
+        monkeypatch.setattr(SyncOnFinishBackend, "append_logs", append_logs)
+    else:
+        for name in [m for m in vars(JournalStorageReplayResult) if m.startswith("_apply_")]:
+            apply = getattr(JournalStorageReplayResult, name)
+
+            def patched(self, log, _apply=apply):
+                hit()
+                return _apply(self, log)
+
+            monkeypatch.setattr(JournalStorageReplayResult, name, patched)
+
+    def tune(journal: Path) -> bool:
+        cfg = StudyConfig(
+            observer="sosmo", scenarios=tuple(trajs), storage=str(journal), batch=3, seed=1
+        )
+        try:
+            run_study(cfg, 6, trajectories=trajs)
+        except Terminated:
+            return True
+        return False
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        assert not tune(tmp_path / "count.log")  # how many steps a whole tune takes
+        steps, bad = at["seen"], {}
+        for n in range(steps):
+            at.update(n=n, seen=0)
+            journal = tmp_path / f"journal-{n}.log"
+            assert tune(journal), n
+            running = _running_on_disk(journal)
+            if running:
+                bad[n] = running
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert steps > 20
+    assert not bad, f"RUNNING trials left by SIGTERM at step n ({steps} steps): {bad}"
+
+
 @pytest.mark.parametrize("where", ["under-a-file", "read-only"])
 def test_an_unwritable_output_path_is_one_line_and_exit_2(tmp_path, where):
     if where == "under-a-file":

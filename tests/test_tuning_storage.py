@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
+import time
 
 import optuna
 import pytest
@@ -11,7 +14,14 @@ from _tuning_synth import chicane_pair
 
 from models.errors import InputError
 from tuning.search import run_study
-from tuning.storage import FlockLock, SyncOnFinishBackend, group_commit, open_storage
+from tuning.storage import (
+    FlockLock,
+    HeldJournalStorage,
+    SyncOnFinishBackend,
+    group_commit,
+    open_storage,
+    signals_held,
+)
 from tuning.study import StudyConfig
 
 
@@ -176,3 +186,66 @@ def test_the_private_optuna_pieces_of_the_journal_backend_are_those_of_optuna_5_
         study_name="pin", storage=JournalStorage(JournalFileBackend(str(path)))
     )
     assert [t.state for t in back.trials] == [TrialState.COMPLETE]
+
+
+def test_signals_held_runs_the_handler_when_the_outermost_block_ends():
+    """Ctrl-C inside the block runs its handler when the block ends, also with another
+    thread the kernel can hand the signal to (where ``pthread_sigmask`` fails); outside
+    a block the handler is the caller's own and runs at once."""
+    ran: list[str] = []
+
+    def handler(signum, frame):
+        ran.append("handler")
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    other = threading.Thread(target=time.sleep, args=(0.3,))
+    other.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with signals_held():
+                with signals_held():
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(0.05)  # an unheld handler would have run by now
+                    ran.append("inner")
+                ran.append("outer")
+        assert ran == ["inner", "outer", "handler"]
+        assert signal.getsignal(signal.SIGINT) is handler
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+        assert ran == ["inner", "outer", "handler", "handler"]
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        other.join()
+
+
+def test_every_journal_write_and_replay_runs_with_signals_held(tmp_path, monkeypatch):
+    """Pins Optuna 5.1's ``JournalStorage._thread_lock`` around each record's write and
+    replay, which :class:`HeldJournalStorage` holds signals with."""
+    from optuna.storages.journal._storage import JournalStorageReplayResult
+
+    from tuning import storage as storage_mod
+
+    depths: list[tuple[str, int]] = []
+    replay = JournalStorageReplayResult.apply_logs
+
+    def apply_logs(self, logs):
+        for log in logs:
+            depths.append(("replay", storage_mod._HOLD.depth))
+            replay(self, [log])
+
+    monkeypatch.setattr(JournalStorageReplayResult, "apply_logs", apply_logs)
+
+    class Recording(SyncOnFinishBackend):
+        def append_logs(self, logs):
+            depths.append(("write", storage_mod._HOLD.depth))
+            super().append_logs(logs)
+
+    storage = HeldJournalStorage(Recording(str(tmp_path / "journal.log")))
+    depths.clear()  # the replay of an existing file when it is opened is not held
+    study = optuna.create_study(storage=storage, study_name="held")
+    study.enqueue_trial({"x": 0.5})
+    study.optimize(lambda t: t.suggest_float("x", 0, 1), n_trials=2)
+    assert {w for w, _ in depths} == {"write", "replay"}
+    assert all(d == 1 for _, d in depths), depths
+    assert storage_mod._HOLD.depth == 0

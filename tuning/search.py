@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import signal
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -43,7 +42,7 @@ from smo.presets import Preset
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
 from .space import SearchSpace, settings_from_params
-from .storage import group_commit, open_storage
+from .storage import group_commit, open_storage, signals_held
 from .study import (
     ATTR,
     StudyConfig,
@@ -287,7 +286,10 @@ def ask_owned(
 
     New trials are created from a RUNNING template holding the record (one journal
     record, as ``study.ask`` writes); an enqueued (WAITING) trial is popped by
-    ``study.ask`` and gets the record right after. Written for Optuna 5.1: relies on
+    ``study.ask`` (which creates a new trial when none is left) and gets the record right
+    after. The whole call runs with SIGINT and SIGTERM held
+    (:func:`tuning.storage.signals_held`): Ctrl-C between the pop and the record left a
+    RUNNING trial no clean-up could attribute. Written for Optuna 5.1: relies on
     the storage API ``create_new_trial(template_trial=...)`` and, to keep samplers from a
     stale per-thread trial cache, on the private ``Study._storage``, ``Study._study_id``
     and ``Study._thread_local`` as ``study.ask`` uses them; if those are not there it
@@ -295,18 +297,19 @@ def ask_owned(
     """
     storage = getattr(study, "_storage", None)
     local = getattr(study, "_thread_local", None)
-    if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
-        t = study.ask()
-        t.set_user_attr("worker", worker)
-        for k, v in (attrs or {}).items():
-            t.set_user_attr(k, v)
-        return t
-    template = create_trial(
-        state=TrialState.RUNNING, user_attrs={"worker": worker, **dict(attrs or {})}
-    )
-    trial_id = storage.create_new_trial(study._study_id, template_trial=template)
-    local.cached_all_trials = None
-    return optuna.Trial(study, trial_id)
+    with signals_held():
+        if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
+            t = study.ask()
+            t.set_user_attr("worker", worker)
+            for k, v in (attrs or {}).items():
+                t.set_user_attr(k, v)
+            return t
+        template = create_trial(
+            state=TrialState.RUNNING, user_attrs={"worker": worker, **dict(attrs or {})}
+        )
+        trial_id = storage.create_new_trial(study._study_id, template_trial=template)
+        local.cached_all_trials = None
+        return optuna.Trial(study, trial_id)
 
 
 def _count(study: optuna.Study) -> tuple[int, int]:
@@ -339,15 +342,12 @@ def surplus(study: optuna.Study, mine: Sequence[int], n_trials: int) -> list[int
 def _fail_unfinished(study: optuna.Study, worker: str) -> None:
     """Tell FAIL for every RUNNING trial of this ``worker`` (its batch, and a trial asked
     the instant the signal came, before the batch list held it), with SIGINT and SIGTERM
-    held off meanwhile (a second Ctrl-C must not leave half of them RUNNING)."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    try:
+    held meanwhile (:func:`tuning.storage.signals_held`: a second Ctrl-C must not leave
+    half of them RUNNING)."""
+    with signals_held():
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             if t.user_attrs.get("worker") == worker:
                 study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def study_trajectories(config: StudyConfig, progress: bool = False) -> dict[str, Trajectory]:

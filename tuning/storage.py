@@ -17,6 +17,12 @@
   others for its 30 s grace period. All workers on one journal must use smo-tune (they
   all take the same flock); on NFS use an RDB URL. The file format is Optuna's own
   (``optuna-dashboard FILE`` and ``JournalFileBackend`` read it).
+  Each operation of the journal storage (a record's write and its replay into this
+  process's view, or a replay alone) runs with SIGINT and SIGTERM held
+  (:class:`HeldJournalStorage`): Optuna counts a record as read before it applies it, and
+  a signal in between left a trial RUNNING in the file but missing from the process's
+  view, where the clean-up that fails a worker's unfinished trials could not see it. A
+  Ctrl-C waits for the operation at most (with the flock another worker may hold).
 * ``:memory:`` -- in-memory (tests, throw-away runs);
 * any Optuna RDB URL (``sqlite:///x.db``, ``postgresql://...``): workers on many machines.
 """
@@ -27,7 +33,9 @@ import contextlib
 import fcntl
 import json
 import os
-from collections.abc import Iterator
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
@@ -45,6 +53,112 @@ from . import journal
 MEMORY = ":memory:"
 #: key of the PostgreSQL advisory lock held while Optuna creates its tables
 SCHEMA_LOCK = 0x5D0_7E5E
+
+
+#: the signals :func:`signals_held` holds
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class _Deferring:
+    """Installed in place of a Python signal handler by :func:`signals_held`: calls it at
+    once outside a held block and, inside one, when the outermost block ends."""
+
+    def __init__(self, handler: Callable[[int, Any], Any]) -> None:
+        self.handler = handler
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if _HOLD.depth:
+            if _HOLD.pending is None:  # the first signal is the one that is run
+                _HOLD.pending = (self.handler, signum, frame)
+            return
+        self.handler(signum, frame)
+
+
+class _SignalHold:
+    """The main thread's held blocks (a nesting depth) and the signal that came in one."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: tuple[Callable[[int, Any], Any], int, Any] | None = None
+
+    def __enter__(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # handlers run in the main thread only: nothing to hold here
+        if not self.depth:
+            for sig in HELD_SIGNALS:
+                handler = signal.getsignal(sig)
+                if callable(handler) and not isinstance(handler, _Deferring):
+                    signal.signal(sig, _Deferring(handler))
+        self.depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        self.depth -= 1
+        if self.depth:
+            return
+        pending, self.pending = self.pending, None
+        for sig in HELD_SIGNALS:  # a wrapper a signal leaves here is harmless: depth is 0
+            handler = signal.getsignal(sig)
+            if isinstance(handler, _Deferring):
+                signal.signal(sig, handler.handler)
+        if pending is not None:
+            handler, signum, frame = pending
+            handler(signum, frame)  # raises KeyboardInterrupt (Terminated) here, after the block
+
+
+_HOLD = _SignalHold()
+
+
+def signals_held() -> AbstractContextManager[None]:
+    """Context manager: SIGINT and SIGTERM whose handler is a Python function (Ctrl-C's
+    ``KeyboardInterrupt``, ``smo-tune``'s ``Terminated``) run when the outermost such block
+    of the main thread ends, not inside it, so a block of storage calls completes or
+    raises before it starts. Signals left to the OS (``SIG_DFL``) are not held.
+
+    The outermost block puts a wrapper in the handler's place and puts the handler back
+    when it ends (a handler installed inside the block is left as it is). In other
+    threads the block holds nothing. ``signal.pthread_sigmask`` cannot do this: it blocks
+    the signal for the calling thread only, the kernel then delivers it to another thread
+    (numpy's OpenBLAS threads exist from its import on), and Python runs the handler in
+    the main thread at once all the same.
+    """
+    return _HOLD
+
+
+class _HeldLock:
+    """``JournalStorage._thread_lock`` taken inside :func:`signals_held`: each storage
+    operation (``_write_log`` and ``_sync_with_backend`` run under it) is whole."""
+
+    def __init__(self, lock: Any) -> None:
+        self._lock = lock
+
+    def __enter__(self) -> None:
+        _HOLD.__enter__()
+        try:
+            self._lock.acquire()
+        except BaseException:
+            _HOLD.__exit__()
+            raise
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
+        _HOLD.__exit__()
+
+
+class HeldJournalStorage(JournalStorage):
+    """Optuna's :class:`~optuna.storages.JournalStorage` whose operations run with SIGINT
+    and SIGTERM held (:func:`signals_held`, the module docstring). Relies on the private
+    ``_thread_lock`` that every method of Optuna 5.1's ``JournalStorage`` takes around
+    its write and replay."""
+
+    def __init__(self, log_storage: Any) -> None:
+        super().__init__(log_storage)
+        self._thread_lock = _HeldLock(self._thread_lock)  # type: ignore[assignment]  # a lock too
+
+    def __setstate__(self, state: dict[Any, Any]) -> None:
+        super().__setstate__(state)
+        self._thread_lock = _HeldLock(self._thread_lock)  # type: ignore[assignment]  # a lock too
 
 
 class FlockLock:
@@ -198,7 +312,7 @@ def open_storage(
     journal.check(path)  # a file that is not a journal is refused before any write
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        return JournalStorage(SyncOnFinishBackend(str(path))), str(path)
+        return HeldJournalStorage(SyncOnFinishBackend(str(path))), str(path)
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(
             f"--storage: cannot open journal file {spec!r} ({type(exc).__name__}: {exc}); "

@@ -276,6 +276,10 @@ def cmd_observe(args: argparse.Namespace) -> int:
             kalman.check_gains(g, U, traj.dt, g.n_settings)
     made = [d for d in (Path(args.out), *Path(args.out).parents) if not d.exists()]
     out = _check_out_dir(args.out)
+    for preset in loaded:  # a preset tuned for another sensor class runs, and says so
+        note = preset.sensor_note(args.encoder or "ideal")
+        if note is not None:
+            log.warning("%s", note)
     try:
         metrics, hist = run_presets(
             traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True

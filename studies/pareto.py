@@ -71,7 +71,7 @@ def compare(
     space = config.space
     first = next(iter(cases.train.values()))
     names, kinds, rows = [], [], []
-    refs = paper_presets(res.observer, res.scheme)
+    refs = paper_presets(res.observer, res.scheme, config.sensor)
     wanted = [p for p in body.baseline_presets if p in refs] or refs
     for p in wanted:
         names.append(p)

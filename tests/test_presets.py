@@ -373,7 +373,7 @@ def test_sosmo_notes_quote_the_force_beta_covers_and_the_filter():
     )
 
 
-@pytest.mark.parametrize("name", ["kalman-enc2048", "kalman-ideal"])
+@pytest.mark.parametrize("name", ["kalman-enc2048", "kalman-abs48", "kalman-ideal"])
 def test_kalman_notes_quote_the_steady_state_design(name):
     """The predictor gain, poles and force std of the notes: the DARE solved again here
     (smo.kalman.steady_state) for the project car at dt = 1 ms."""
@@ -388,7 +388,7 @@ def test_kalman_notes_quote_the_steady_state_design(name):
     mag = np.sort(np.abs(z))
     note = _note(name)
     rho = q * dt**5 * U**2 / r
-    if name == "kalman-enc2048":
+    if name != "kalman-ideal":
         assert f"rho = q dt^5 U^2 / r = {_sci(rho, '.1e')}" in note
         assert f"L = [{L[0]:.3f}, {L[1]:.0f} 1/s, {_sci(L[2], '.2e')} N/rad]" in note
         assert f"poles {mag[0]:.3f} and {mag[2]:.3f} exp(+-{abs(np.angle(z)).max():.3f} j)" in note
@@ -400,3 +400,40 @@ def test_kalman_notes_quote_the_steady_state_design(name):
         assert f"|z| = {mag[0]:.3f} and {mag[2]:.3f}" in note
         tc = sorted(-dt / np.log(mag[[0, 2]]) * 1e3)
         assert f"(time constants {tc[0]:.2f}-{tc[1]:.2f} ms" in note
+
+
+def test_kalman_abs48_r_is_the_rebuilt_angles_measured_error_variance(simulated):
+    """The r of kalman-abs48 and the figures of its notes: the abs-48 sensor's error
+    (each wheel's mean removed) on the six training scenarios, 4 edge phases each."""
+    from models.encoder import Encoder
+
+    var = []
+    for sc in ("chicane-60", "chicane-80", "brake", "accelerate", "mu-step", "drive-cycle"):
+        tr = simulated(sc)
+        for seed in range(4):
+            enc = Encoder(counts_per_rev=48, timer_rate=1e6, seed=seed)
+            e = enc.measure(tr.phi, tr.t) - tr.phi
+            var.append(float(((e - e.mean(axis=0)) ** 2).mean()))
+    p = P.load("kalman-abs48")
+    assert p.sensor == "abs-48" and p.params["r"] == float(f"{np.mean(var):.2g}")
+    note = _note("kalman-abs48")
+    assert (
+        f"{np.mean(var):.2g} rad^2 on average (std {1e3 * math.sqrt(np.mean(var)):.2f} mrad)"
+        in note
+    )
+    assert f"from {min(var):.2g} on a chicane to {max(var):.2g} accelerating" in note
+    assert (2 * math.pi / 48) ** 2 / 12 > 400 * p.params["r"]  # edge timing, not counting
+
+
+def test_a_preset_records_its_sensor_class_and_says_when_run_on_another(tmp_path):
+    p = P.load("kalman-enc2048")
+    assert p.sensor == "enc-2048" and p.sensor_note("enc-2048") is None
+    assert p.sensor_note("abs-48") == (
+        "preset kalman-enc2048 was tuned for sensor enc-2048; running it on abs-48"
+    )
+    assert P.load("paper-fosmo-60").sensor is None  # the paper does not say
+    assert P.load("paper-fosmo-60").sensor_note("abs-48") is None
+    back = P.loads(P.dumps(p))
+    assert back.sensor == "enc-2048"
+    with pytest.raises(InputError, match=r"'sensor' must be one of .*enc-2048.*; got 'laser'"):
+        P.loads(P.dumps(p).replace('sensor = "enc-2048"', 'sensor = "laser"'))

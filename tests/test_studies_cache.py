@@ -65,7 +65,7 @@ def test_pareto_key_keeps_the_value_of_the_old_formula():
     # (since the suites: the scheme list is left out, a suite enters by its content)
     from tuning.suite_file import load as load_suite
 
-    s = spec_mod.load("pareto", quick=True)
+    s = spec_mod.load("pareto-enc-2048", quick=True)
     fields = dataclasses.asdict(s.body)
     fields.pop("observers")
     fields.pop("baseline_presets")

@@ -185,5 +185,12 @@ def test_cli_unknown_study_exit_code_2():
 def test_cli_list_names_every_study(capsys):
     assert main(["study", "--list"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert [line.split()[0] for line in out] == ["main", "paper", "pareto", "robustness"]
+    assert [line.split()[0] for line in out] == [
+        "main",
+        "paper",
+        "pareto",
+        "pareto-abs-48",
+        "pareto-enc-2048",
+        "robustness",
+    ]
     assert "composite" in out[0]

@@ -28,11 +28,11 @@ def test_importing_the_study_cli_stays_light():
 def _robustness_tuned_from(tmp_path, pareto_text: str) -> str:
     (tmp_path / "p.toml").write_text(pareto_text)
     rob = (spec_mod.resolve("robustness")).read_text()
-    return rob.replace('tuned_from = "pareto"', f'tuned_from = "{tmp_path / "p.toml"}"')
+    return rob.replace('tuned_from = "pareto-enc-2048"', f'tuned_from = "{tmp_path / "p.toml"}"')
 
 
 def test_a_tuned_from_study_is_loaded_with_its_part_and_its_digest_counts(tmp_path):
-    pareto = spec_mod.resolve("pareto").read_text()
+    pareto = spec_mod.resolve("pareto-enc-2048").read_text()
     (tmp_path / "r.toml").write_text(_robustness_tuned_from(tmp_path, pareto))
     r = spec_mod.load(tmp_path / "r.toml", quick=True)
     dep = r.body.tuned_from
@@ -47,7 +47,7 @@ def test_a_tuned_from_study_is_loaded_with_its_part_and_its_digest_counts(tmp_pa
     (tmp_path / "r3.toml").write_text(
         spec_mod.resolve("robustness")
         .read_text()
-        .replace('tuned_from = "pareto"', 'tuned_from = "paper"')
+        .replace('tuned_from = "pareto-enc-2048"', 'tuned_from = "paper"')
     )
     with pytest.raises(InputError, match=r"\[presets\] tuned_from must be a pareto study, got"):
         spec_mod.load(tmp_path / "r3.toml")
@@ -65,10 +65,12 @@ def test_the_runner_builds_each_tuned_from_study_once_before_the_parts(monkeypat
     ctx = Context(quiet=True)
     runner.build_dependencies((r, r), ctx)  # two parts tuned from one study
     runner.build_dependencies((r,), ctx)  # and again: nothing to do
-    assert built == ["pareto"] and runner.dependencies((r, r)) == [r.body.tuned_from]
+    assert built == ["pareto-enc-2048"] and runner.dependencies((r, r)) == [r.body.tuned_from]
     got = robustness.load_presets(r.body, ctx)
     assert set(got) == {*r.body.presets, "tuned-knee"}
-    with pytest.raises(InputError, match="'pareto' was not built before the part tuned from it"):
+    with pytest.raises(
+        InputError, match="'pareto-enc-2048' was not built before the part tuned from it"
+    ):
         robustness.load_presets(r.body, Context(quiet=True))
 
 

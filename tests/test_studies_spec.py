@@ -48,9 +48,16 @@ def test_main_is_default_and_composes_paper_and_a_short_pareto():
     main = spec.load(None)
     assert main.name == "main" and main.kind == "composite"
     parts = {p.name: p for p in main.body.parts}
-    assert list(parts) == ["paper", "pareto"]
-    full = spec.load("pareto")
-    assert parts["pareto"].body.trials < full.body.trials  # "a short pareto"
+    assert list(parts) == ["paper", "pareto-enc-2048"]
+    full = spec.load("pareto-enc-2048")
+    assert parts["pareto-enc-2048"].body.trials < full.body.trials  # "a short pareto"
+    assert parts["pareto-enc-2048"].body.suite == "main-train"  # the default sensor class
+    # the full pareto study tunes every sensor class, each on its own suites
+    classes = {p.name: (p.body.suite, p.body.test_suite) for p in spec.load("pareto").body.parts}
+    assert classes == {
+        "pareto-enc-2048": ("train", "test"),
+        "pareto-abs-48": ("train-abs-48", "test-abs-48"),
+    }
     # the paper study's cases are the paper's two speeds with Tables 1-2 presets
     cases = parts["paper"].body.cases
     assert [c.source.scenario for c in cases] == ["chicane-60", "chicane-80"]
@@ -135,7 +142,7 @@ def test_not_toml_and_missing_file(tmp_path):
 
 
 def test_pareto_and_robustness_validation(tmp_path):
-    text = spec.resolve("pareto").read_text().replace("trials = 2000", "trials = 0")
+    text = spec.resolve("pareto-enc-2048").read_text().replace("trials = 2000", "trials = 0")
     with pytest.raises(
         InputError, match=r"pareto\.toml: \[tuning\] trials must be an integer >= 1, got 0"
     ):
@@ -280,7 +287,7 @@ def test_a_pareto_study_without_observers_or_schemes_is_refused(tmp_path, key):
             r"\[montecarlo\] seed must be an integer >= 0 and <= 4294967295, got 4294967296",
         ),
         (
-            "pareto",
+            "pareto-enc-2048",
             'sampler = "nsga2"\nseed = 0',
             'sampler = "nsga2"\nseed = 1099511627776',
             r"\[tuning\] seed must be an integer >= 0 and <= 4294967295, got 1099511627776",

@@ -297,9 +297,48 @@ def test_tune_without_scenarios_runs_on_the_default_training_suite(
     assert not (tmp_path / "p" / "generalisation.csv").exists()
 
 
+def test_tune_sensor_picks_the_class_suites_and_its_presets_record_the_class(
+    tmp_path, suites, monkeypatch, caplog
+):
+    asked = []
+    real = tuning_cli.load_suite
+    abs48 = {"train-abs-48": TRAIN, "test-abs-48": TEST}
+
+    def fake(name):  # the class's suites, built from the mini ones with sensor = abs-48
+        asked.append(str(name))
+        text = abs48[name].replace('encoder = "enc-2048"\n', "")
+        text = text.replace('encoder = ["enc-2048-noisy", "abs-96"]\n', "")
+        (tmp_path / f"{name}.toml").write_text('sensor = "abs-48"\n' + text)
+        (tmp_path / f"{name}.toml").write_text(
+            (tmp_path / f"{name}.toml").read_text().replace('file = "', f'file = "{suites}/')
+        )
+        return real(tmp_path / f"{name}.toml")
+
+    monkeypatch.setattr(tuning_cli, "load_suite", fake)
+    args = ["tune", "--observer", "sosmo", "--trials", "20", "--batch", "10", "--seeds", "1"]
+    assert main([*args, "--sensor", "abs-48", "--out", str(tmp_path / "o")]) == 0
+    assert asked == ["test-abs-48", "train-abs-48"]
+    found = list((tmp_path / "o" / "presets").glob("*.toml"))
+    assert found and all(presets.load(p).sensor == "abs-48" for p in found)
+    # running such a preset on another class works and says so in one line
+    knee = next(p for p in found if p.stem.endswith("-knee"))
+    traj = suites / "syn-60.npz"
+    obs = ["observe", "--trajectory", str(traj), "--preset", str(knee), "--no-plots"]
+    caplog.clear()
+    assert main([*obs, "--encoder", "enc-2048", "--out", str(tmp_path / "k")]) == 0
+    said = [r.getMessage() for r in caplog.records if "tuned for sensor" in r.getMessage()]
+    assert said == [f"preset {knee.stem} was tuned for sensor abs-48; running it on enc-2048"]
+    caplog.clear()
+    assert main([*obs, "--encoder", "abs-48", "--out", str(tmp_path / "k2")]) == 0
+    assert not [r for r in caplog.records if "tuned for sensor" in r.getMessage()]
+
+
 @pytest.mark.parametrize(
     "extra, match",
     [
+        (["--sensor", "laser"], "--sensor must be one of enc-2048, abs-48"),
+        (["--sensor", "abs-48", "--suite", "train"], "its sensor class is enc-2048, not --sensor"),
+        (["--sensor", "abs-48", "--scenarios", "brake"], "give --sensor or --scenarios, not"),
         (["--aggregate", "mean"], "--aggregate must be one of max, q90, q75, median"),
         (["--suite", "no-such"], "--suite: 'no-such' is neither a shipped suite"),
         (["--test-suite", "no-such"], "--suite: 'no-such' is neither a shipped suite"),

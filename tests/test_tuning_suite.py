@@ -17,7 +17,7 @@ from models.encoder import ENCODERS
 from models.errors import InputError
 from models.trajectory import Trajectory
 from tuning import suite
-from tuning.suite import Suite
+from tuning.suite import SENSOR_SUITES, Suite
 from tuning.suite_file import load, loads
 
 G = 9.81
@@ -51,19 +51,18 @@ def _sub(s: Suite, entry: str) -> Suite:
 # -- the shipped suites ----------------------------------------------------------------
 
 
-def test_training_suite_holds_the_manoeuvres_and_realistic_sensors():
-    train = load("train")
+@pytest.mark.parametrize("sensor", list(SENSOR_SUITES))
+def test_training_suites_hold_the_manoeuvres_and_one_sensor_class(sensor):
+    train = load(SENSOR_SUITES[sensor][0])
     entries = {c.scenario for c in train}
     assert {"chicane-60", "chicane-80", "brake", "accelerate", "mu-step", "drive-cycle"} <= entries
     for e in entries:
         assert sum(c.scenario == e for c in train) >= 4  # variants of each
-    # the noisy 2048-count encoder by default, the 48-tooth ring as a variant
-    nominal = [c for c in train if c.variant == 0]
-    assert all(c.encoder_name == "enc-2048-noisy" for c in nominal)
-    assert all(c.encoder.noise_std == ENCODERS["enc-2048-noisy"].noise_std for c in nominal)
-    assert any(c.encoder_name == "abs-48" for c in train)
-    assert "ideal" not in {c.encoder_name for c in train}
-    # each case measures with its own seed; variants change the plant and the model
+    # one sensor class for every case: the suite varies car, road and scenario only
+    assert train.sensor == sensor and {c.encoder_name for c in train} == {sensor}
+    assert all(c.encoder.noise_std == 0.0 for c in train)
+    # each case measures with its own seed (its own edge phase); variants change the
+    # plant and the model
     assert len({c.encoder.seed for c in train}) == len(train)
     assert len({c.mismatch["inertia"] for c in train}) > len(entries)
     assert len({c.tire_stiffness for c in train}) >= 2
@@ -71,8 +70,10 @@ def test_training_suite_holds_the_manoeuvres_and_realistic_sensors():
     assert all("mu" not in c.overrides for c in train if c.scenario == "mu-step")
 
 
-def test_train_and_test_share_no_trajectory():
-    train, test = load("train"), load("test")
+@pytest.mark.parametrize("sensor", list(SENSOR_SUITES))
+def test_train_and_test_share_no_trajectory_and_one_class(sensor):
+    train, test = (load(n) for n in SENSOR_SUITES[sensor])
+    assert train.sensor == test.sensor == sensor
     k_train = {c.truth_key() for c in train}
     k_test = {c.truth_key() for c in test}
     assert len(k_train) == len(train)  # every case its own ground truth
@@ -85,7 +86,16 @@ def test_train_and_test_share_no_trajectory():
     masses_train = [c.overrides.get("mass", 1200.0) for c in train]
     masses_test = [c.overrides.get("mass", 1200.0) for c in test]
     assert min(masses_test) < min(masses_train) and max(masses_test) > max(masses_train)
-    assert {c.encoder_name for c in test} - {c.encoder_name for c in train}  # other sensors
+
+
+def test_the_classes_share_their_cases_and_differ_in_the_sensor_only():
+    """train-abs-48 is train read by the ABS ring: the same ground truth, case by case."""
+    for a, b in zip(SENSOR_SUITES["enc-2048"], SENSOR_SUITES["abs-48"]):
+        sa, sb = load(a), load(b)
+        assert [c.truth_key() for c in sa] == [c.truth_key() for c in sb]
+        assert [c.mismatch for c in sa] == [c.mismatch for c in sb]
+        assert {c.encoder_name for c in sa} == {"enc-2048"}
+        assert {c.encoder_name for c in sb} == {"abs-48"}
 
 
 def test_training_suite_brakes_at_half_a_g_and_accelerates_at_0_3_g():
@@ -208,7 +218,10 @@ def test_main_job_suites_are_cuts_of_the_shipped_ones_and_stay_disjoint():
     # the nominal training cases are the full suite's (same seed, same scenarios)
     nominal = {c.truth_key() for c in train if c.variant == 0}
     assert nominal <= {c.truth_key() for c in mtrain}
-    assert {c.encoder_name for c in mtrain} >= {"enc-2048-noisy", "abs-48"}
+    assert mtrain.sensor == mtest.sensor == "enc-2048"
+    for name in ("main-train-abs-48", "main-test-abs-48"):
+        cut, full = load(name), load(name.replace("main-", ""))
+        assert cut.sensor == "abs-48" and {c.entry for c in cut} == {c.entry for c in full}
     k_train = {c.truth_key() for s in (train, mtrain) for c in s}
     k_test = {c.truth_key() for s in (test, mtest) for c in s}
     assert not k_train & k_test

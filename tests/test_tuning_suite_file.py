@@ -142,6 +142,21 @@ name = "nowhere"
             "label: must be 1 to 64 printable characters on one line",
         ),
         ("name = \"a\\nb\"\n[[scenario]]\nname = 'brake'", "name: must be 1 to 64 printable"),
+        ("name = 'x'\nsensor = 'laser'\n[[scenario]]\nname = 'brake'", "unknown sensor class"),
+        (
+            "name = 'x'\nsensor = 'abs-48'\nencoder = 'enc-2048'\n[[scenario]]\nname = 'brake'",
+            "encoder: must be the suite's sensor class 'abs-48' (or left out), got 'enc-2048'",
+        ),
+        (
+            "name = 'x'\nsensor = 'abs-48'\n[vary]\nnoise_std = [0.0, 0.001]\n"
+            "[[scenario]]\nname = 'brake'",
+            "vary.noise_std: a suite of one sensor class (abs-48) varies car, road and scenario",
+        ),
+        (
+            "name = 'x'\nsensor = 'abs-48'\n[[scenario]]\nname = 'brake'\n"
+            "set = { encoder = 'enc-2048' }",
+            "set.encoder: scenario brake: a suite of one sensor class (abs-48) varies car",
+        ),
     ],
 )
 def test_bad_suites_are_refused_with_one_line(text, message):
@@ -153,3 +168,11 @@ def test_bad_suites_are_refused_with_one_line(text, message):
 def test_unknown_suite_name_lists_the_shipped_ones():
     with pytest.raises(InputError, match="neither a shipped suite"):
         load("no-such-suite")
+
+
+def test_a_suite_of_one_class_reads_it_everywhere_with_its_own_edge_phase_per_case():
+    s = loads("name = 'x'\nsensor = 'abs-48'\n[[scenario]]\nname = 'brake'\nvariants = 3")
+    assert s.sensor == "abs-48" and {c.encoder_name for c in s} == {"abs-48"}
+    assert len({c.encoder.seed for c in s}) == 3  # each case its own edge phase
+    mixed = loads(SMALL)
+    assert mixed.sensor == "mixed" and mixed.sensor_class is None

@@ -30,7 +30,7 @@ from .space import (
     grid_gains,
     parse_ranges,
 )
-from .suite import DEFAULT_TEST, DEFAULT_TRAIN, Suite
+from .suite import DEFAULT_SENSOR, DEFAULT_TEST, DEFAULT_TRAIN, SENSOR_SUITES, Suite
 from .suite_file import load as load_suite
 from .suite_file import names as suite_names
 from .sweep import grid_settings, random_settings, run_sweep
@@ -84,13 +84,16 @@ random-walk intensity q [N^2/s] in [1e1, 1e10] and the angle variance r [rad^2] 
 q_omega [rad^2/s^3] with --ranges q_omega; kalman-enc2048 and kalman-ideal are
 evaluated first. With q_omega = 0 the filter depends on q/r only.
 
-suites: without --scenarios the study runs on the training suite (train: 24 cases, the
-paper chicanes, 0.65 g braking, 0.38 g acceleration, a mu step and a drive cycle x 4
-variants of mass, friction, tire stiffness, observer r/J model and sensor) and every
-front point and exported preset is scored on the held-out test suite (test: 21 cases);
---suite / --test-suite name a shipped suite or a TOML file (tuning/suite.py), and
---test-suite none skips the scoring. --aggregate max (default: the worst wheel of the
-worst case) or q90/q75/median (a quantile over the cases) is part of the study.
+suites: without --scenarios the study runs on the training suite of the sensor class
+--sensor (enc-2048, the default: train, 24 cases, the paper chicanes, 0.65 g braking,
+0.38 g acceleration, a mu step and a drive cycle x 4 variants of mass, friction, tire
+stiffness and observer r/J model; abs-48: train-abs-48, the same cases read by the
+48-tooth ABS ring) and every front point and exported preset is scored on the class's
+held-out test suite (test / test-abs-48: 21 cases); the exported presets record the
+class. --suite / --test-suite name a shipped suite or a TOML file
+(tuning/suite_file.py), and --test-suite none skips the scoring. --aggregate max
+(default: the worst wheel of the worst case) or q90/q75/median (a quantile over the
+cases) is part of the study.
 
 baselines: the search and a same-budget random sweep each run with --seeds seeds (default
 3); hypervolume.json gives the mean and spread; the search "beats" the sweep only when its
@@ -144,11 +147,20 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "and observed with the exact wheel model (default: the training suite)",
     )
     p.add_argument(
+        "--sensor",
+        default=None,
+        metavar="|".join(SENSOR_SUITES),
+        help=f"sensor class whose suites to run on (default {DEFAULT_SENSOR}: "
+        + ", ".join(f"{k} -> {a} / {b}" for k, (a, b) in SENSOR_SUITES.items())
+        + "); a --suite of another class is refused",
+    )
+    p.add_argument(
         "--suite",
         default=None,
         metavar="NAME|FILE",
         help=f"scenario suite to run on: a shipped one ({', '.join(suite_names())}) or a "
-        f"suite TOML file (default: {DEFAULT_TRAIN}, when --scenarios is not given)",
+        f"suite TOML file (default: the --sensor class's, {DEFAULT_TRAIN}, when "
+        "--scenarios is not given)",
     )
     p.add_argument(
         "--aggregate",
@@ -263,10 +275,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     p.add_argument(
         "--test-suite",
-        default=DEFAULT_TEST,
+        default=None,
         metavar="NAME|FILE|none",
-        help=f"score every front point and exported preset on this suite (default "
-        f"{DEFAULT_TEST}; none: skip)",
+        help=f"score every front point and exported preset on this suite (default: the "
+        f"--sensor class's, {DEFAULT_TEST}; none: skip)",
     )
     p.set_defaults(func=cmd_tune)
 
@@ -319,6 +331,10 @@ def _check_common(args: argparse.Namespace) -> str:
         check_seed("--seed", args.seed)
     if args.scenarios is not None and args.suite is not None:
         raise InputError("give --scenarios or --suite, not both")
+    if args.sensor is not None:
+        check_choice("", "--sensor", args.sensor, tuple(SENSOR_SUITES))
+        if args.scenarios is not None:
+            raise InputError("--sensor picks suites; give --sensor or --scenarios, not both")
     if args.init is None:
         return default_init(args.observer)
     return check_choice("", "--init", args.init, tuple(smo.INITS))
@@ -354,8 +370,27 @@ def _cases(args: argparse.Namespace) -> tuple[Suite | None, dict[str, Trajectory
     the training suite), simulated in batches and cached."""
     if args.scenarios is not None:
         return None, _trajectories(args)
-    suite = load_suite(args.suite or DEFAULT_TRAIN)
+    suite = _suite(args, 0)
+    assert suite is not None
     return suite, suite.trajectories(progress=not args.quiet)
+
+
+def _suite(args: argparse.Namespace, which: int) -> Suite | None:
+    """The training (``which = 0``) or test suite (1): ``--suite`` / ``--test-suite``,
+    else the ``--sensor`` class's; a suite of another class than ``--sensor`` is refused
+    (None: ``--test-suite none``)."""
+    given = args.suite if which == 0 else getattr(args, "test_suite", None)
+    if given is not None and str(given).lower() == "none" and which == 1:
+        return None
+    sensor = args.sensor or DEFAULT_SENSOR
+    suite = load_suite(given or SENSOR_SUITES[sensor][which])
+    flag = "--suite" if which == 0 else "--test-suite"
+    if args.sensor is not None and suite.sensor != args.sensor:
+        raise InputError(
+            f"{flag} {given}: its sensor class is {suite.sensor}, not --sensor "
+            f"{args.sensor}; give a suite of that class or leave --sensor out"
+        )
+    return suite
 
 
 def _seed(args: argparse.Namespace) -> int:
@@ -373,9 +408,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
             f"--seed + --seeds - 1 (the last replicate's seed, --seeds {args.seeds})",
             args.seed + args.seeds - 1,
         )
-    test = None
-    if str(args.test_suite).lower() != "none":
-        test = load_suite(args.test_suite)
+    test = _suite(args, 1)
     # the modules that import optuna load here, not at start-up, so that `smo-tune
     # --help` and the other subcommands do not pay for it
     from .baselines import describe  # lazy: startup (optuna)

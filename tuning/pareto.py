@@ -257,10 +257,11 @@ def preset_from_row(
     notes: Mapping[str, Any] | None = None,
     init: str = "paper",
     scheme: str = "euler",
+    sensor: str | None = None,
 ) -> Preset:
     """An ``smo.presets.Preset`` holding the setting of one trial/sweep row, meant to
-    start from ``init`` (a name of ``smo.INITS``) and run under ``scheme``
-    (:attr:`Preset.scheme`, written to the TOML).
+    start from ``init`` (a name of ``smo.INITS``), run under ``scheme``
+    (:attr:`Preset.scheme`, written to the TOML) and read ``sensor`` (a class).
 
     FOSMO presets store ``zeta`` (not ``lambda3``), like the paper presets: ``lambda3``
     follows from the car's ``U`` when the preset is used. Kalman presets store ``q``,
@@ -282,6 +283,7 @@ def preset_from_row(
         init=init,
         scheme=scheme,
         notes=dict(notes or {}),
+        sensor=sensor,
     )
 
 
@@ -294,6 +296,7 @@ def front_presets(
     nrmse_limit: float | None = None,
     init: str = "paper",
     scheme: str = "euler",
+    sensor: str | None = None,
 ) -> dict[str, Preset]:
     """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`),
     named ``<study>-<kind>``: ``{kind: Preset}``. Each preset records the observer initial
@@ -328,7 +331,14 @@ def front_presets(
             f"Pareto front of study {study_name}{under})"
         )
         out[kind] = preset_from_row(
-            space, row, name, description=desc, notes=notes, init=init, scheme=scheme
+            space,
+            row,
+            name,
+            description=desc,
+            notes=notes,
+            init=init,
+            scheme=scheme,
+            sensor=sensor,
         )
     return out
 

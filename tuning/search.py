@@ -69,16 +69,19 @@ REFERENCE_PREFIX: dict[str, str] = {
 }
 
 
-def paper_presets(observer: str, scheme: str = "euler") -> list[str]:
+def paper_presets(observer: str, scheme: str = "euler", sensor: str | None = None) -> list[str]:
     """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
     evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
-    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets."""
+    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets. With a
+    ``sensor`` class, a preset made for another class is left out (``kalman-enc2048``
+    for ``enc-2048``, ``kalman-abs48`` for ``abs-48``); the paper's state none."""
     prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
     out = []
     for n in presets.names():
         if n.startswith(prefix):
             p = presets.load(n)
-            if p.observer == observer and p.scheme == scheme:
+            mine = sensor is None or p.sensor is None or p.sensor == sensor
+            if p.observer == observer and p.scheme == scheme and mine:
                 out.append(n)
     return sorted(out)
 
@@ -150,12 +153,13 @@ def enqueue_presets(
     *,
     init: str | None = None,
     scheme: str = "euler",
+    sensor: str | None = None,
 ) -> list[str]:
     """Enqueue the reference presets not yet in the study (user attr ``preset``), so
     they are evaluated first and always on the chart. Returns the names enqueued.
 
-    ``names`` defaults to :func:`paper_presets` of the space's observer and ``scheme``
-    (the study's). Every trial of a study runs from the study's ``init`` (default
+    ``names`` defaults to :func:`paper_presets` of the space's observer, ``scheme`` and
+    ``sensor`` class (the study's). Every trial of a study runs from the study's ``init`` (default
     ``smo.DEFAULT_COMPARISON_INIT``), presets included, so the front is compared from
     one start. A preset whose own ``init`` differs is still enqueued, with a
     log line; its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
@@ -164,7 +168,7 @@ def enqueue_presets(
     ``q_omega`` log-uniformly) is not enqueued, with a log line.
     """
     init = check_init(init, space.observer)
-    names = paper_presets(space.observer, scheme) if names is None else list(names)
+    names = paper_presets(space.observer, scheme, sensor) if names is None else list(names)
     have = {
         t.user_attrs.get("preset")
         for t in study.get_trials(
@@ -419,9 +423,14 @@ def run_study(
     evaluator = make_evaluator(config, trajs)
     space = config.space
     fail_dead_trials(study)
-    if paper_presets(space.observer, config.scheme):
+    if paper_presets(space.observer, config.scheme, config.sensor):
         enqueue_presets(
-            study, space, next(iter(trajs.values())), init=config.init, scheme=config.scheme
+            study,
+            space,
+            next(iter(trajs.values())),
+            init=config.init,
+            scheme=config.scheme,
+            sensor=config.sensor,
         )
     me = worker_id()
     mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}

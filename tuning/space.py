@@ -38,8 +38,10 @@ only when asked (:data:`OPTIONAL_PARAMS`, ``--ranges q_omega``), the speed proce
 of the shipped scenarios:
 
 * ``r`` in ``[1e-12, 1e-2]``: an encoder's quantisation variance ``d^2/12`` (count size
-  ``d = 2 pi / counts``) spans ``7.8e-7`` (2048 counts) to ``1.4e-3`` (an ABS ring of 48
-  teeth, ``abs-48``); the low end is the noise-free encoder (``kalman-ideal``: 1 urad^2,
+  ``d = 2 pi / counts``) spans ``7.8e-7`` (2048 counts, ``enc-2048``) to ``1.4e-3`` (an
+  ABS ring of 48 teeth counted at the sample, ``abs-48-count``); the ring read by edge
+  timing (``abs-48``) errs by ``3.4e-6`` (measured, ``kalman-abs48``); the low end is
+  the noise-free encoder (``kalman-ideal``: 1 urad^2,
   above the float rounding of angles of ~1e3 rad), the high end ~7 x the 48-tooth
   variance (tooth-pitch errors; a slowly turning wheel's quantisation error is not white).
 * ``q`` in ``[1e1, 1e10]``: ``(dF)^2 / dT`` of the truth's force changes, measured on the
@@ -63,9 +65,14 @@ second real degree of freedom.
 Schemes (DESIGN.md "Discretisation"; ``observe(scheme=...)``): the default ranges are the
 ``"euler"`` ones; under ``"implicit"`` (:data:`SCHEME_PARAMS`) the SOSMO ``tau`` range
 goes down to ``1e-4`` s (``dt/10`` at 1 kHz): the implicit step keeps ``x2_hat`` and the
-force bounded for any ``tau > 0``, and ``tau -> 0`` is its chattering-free unfiltered
-estimate ``-beta s / U`` (the pole ``exp(-dt/tau) = 4.5e-5`` at ``dt/10``), so the search
-can choose no filter at all. The explicit scheme needs ``tau >= dt`` and keeps
+force bounded for any ``tau > 0``, and ``tau -> 0`` is its unfiltered estimate
+``-beta s / U`` (the pole ``exp(-dt/tau) = 4.5e-5`` at ``dt/10``), so the search can choose
+no filter at all. Unfiltered is not chattering-free: the implicit step removes the
+switching at the sample rate on exact angles, but the set-valued sign ``s`` follows every
+quantisation step and noise sample of the measured angle, so on real sensors the
+unfiltered force is mostly measurement (with 1 mrad of angle noise its force NRMSE
+reached 1800-3400 %); the search finds that out itself. The explicit scheme needs
+``tau >= dt`` and keeps
 ``[0.002, 0.5]``. The FOSMO and Kalman ranges do not depend on the scheme (the Kalman
 filter is linear: it has the ``"euler"`` scheme only).
 """

@@ -145,6 +145,14 @@ class StudyConfig:
                 f"{len(self.study_name)}"
             )
 
+    @property
+    def sensor(self) -> str | None:
+        """The sensor class the study tunes for: its suite's; ``ideal`` for plain
+        scenarios (measured without a sensor); None for a suite that mixes sensors."""
+        if self.suite is None:
+            return "ideal"
+        return None if self.suite.sensor == "mixed" else self.suite.sensor
+
     def identity(self) -> dict[str, Any]:
         """What a study must match to be continued (stored in ``user_attrs["smo_tune"]``)."""
         return {

@@ -38,6 +38,13 @@ if TYPE_CHECKING:
 #: the suites shipped in ``tuning/suites/``: tuning's default and its held-out test
 DEFAULT_TRAIN = "train"
 DEFAULT_TEST = "test"
+#: the sensor classes with shipped suites (DESIGN "Sensors, and presets per sensor"):
+#: ``{class: (training suite, test suite)}``; the default class is tuning's default
+SENSOR_SUITES: dict[str, tuple[str, str]] = {
+    "enc-2048": (DEFAULT_TRAIN, DEFAULT_TEST),
+    "abs-48": ("train-abs-48", "test-abs-48"),
+}
+DEFAULT_SENSOR = "enc-2048"
 
 #: simulation overrides a suite may set (``path`` and ``phases`` are not TOML-shaped)
 SIM_KEYS: tuple[str, ...] = (
@@ -148,12 +155,24 @@ class Suite:
     name, description : str
     source : str -- ``"package:NAME"`` or the file's path.
     cases : tuple of SuiteCase
+    sensor_class : str or None -- the one sensor class of every case (the file's
+        ``sensor``); None for a suite that mixes sensors (see :attr:`sensor`).
     """
 
     name: str
     description: str
     source: str
     cases: tuple[SuiteCase, ...]
+    sensor_class: str | None = None
+
+    @property
+    def sensor(self) -> str:
+        """The suite's sensor class: the file's ``sensor``, else the one encoder all its
+        cases share, else ``"mixed"``."""
+        if self.sensor_class is not None:
+            return self.sensor_class
+        names = {c.encoder_name for c in self.cases}
+        return names.pop() if len(names) == 1 else "mixed"
 
     def __len__(self) -> int:
         return len(self.cases)

@@ -10,6 +10,8 @@ File format
 
     name = "train"                  # required
     description = "..."
+    sensor = "enc-2048"             # the suite's sensor class (DESIGN "Sensors"): every
+                                    # case reads it (seeded per case), nothing varies it
     seed = 1                        # Monte Carlo seed of the whole suite (default 0)
     dt = 0.001                      # simulation step [s] (default 1e-3)
     encoder = "enc-2048-noisy"      # default sensor (models.encoder.ENCODERS)
@@ -88,10 +90,22 @@ SUITE_KEYS: dict[str, tuple[float | None, float | None, str]] = {
 FIXED_KEYS: tuple[str, ...] = ("duration", "rolling_resistance_on", "surfaces")
 
 
-_TOP = ("name", "description", "seed", "dt", "encoder", "nominal_first", "vary", "scenario")
+_TOP = (
+    "name",
+    "description",
+    "sensor",
+    "seed",
+    "dt",
+    "encoder",
+    "nominal_first",
+    "vary",
+    "scenario",
+)
 
 
 _ENTRY = ("name", "file", "label", "variants", "set", "vary")
+#: the keys a suite of one sensor class may not set or vary
+SENSOR_KEYS = {"encoder", "noise_std"}
 
 
 MAX_VARIANTS = 1000
@@ -164,10 +178,16 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
     if not _is_num(dt) or not 0 < dt <= 5e-3:
         p.add("dt", f"must be a number in (0, 0.005] s, got {dt!r}")
         dt = 1e-3
-    enc = data.get("encoder", "enc-2048-noisy")
+    sensor = data.get("sensor")
+    if sensor is not None and sensor not in ENCODERS:
+        p.add("sensor", f"unknown sensor class {sensor!r}; valid: {', '.join(ENCODERS)}")
+        sensor = None
+    enc = data.get("encoder", sensor or "enc-2048-noisy")
     if enc not in ENCODERS:
         p.add("encoder", f"unknown sensor {enc!r}; valid: {', '.join(ENCODERS)}")
         enc = "ideal"
+    if sensor is not None and enc != sensor:
+        p.add("encoder", f"must be the suite's sensor class {sensor!r} (or left out), got {enc!r}")
     nominal_first = data.get("nominal_first", True)
     if not isinstance(nominal_first, bool):
         p.add("nominal_first", f"must be true or false, got {nominal_first!r}")
@@ -176,6 +196,17 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
     if not isinstance(vary, Mapping):
         p.add("vary", f"must be a table, got {vary!r}")
         vary = {}
+    if sensor is not None:  # one class: car, road and scenario vary, the sensor does not
+        for e in [data, *(x for x in data.get("scenario") or [] if isinstance(x, Mapping))]:
+            tables = [("vary", e.get("vary")), ("set", e.get("set"))]
+            for tname, tbl in tables:
+                for k in SENSOR_KEYS & set(tbl if isinstance(tbl, Mapping) else ()):
+                    who = "" if e is data else f"scenario {e.get('label') or e.get('name')}: "
+                    p.add(
+                        f"{tname}.{k}",
+                        f"{who}a suite of one sensor class ({sensor}) varies car, road and "
+                        "scenario, not the sensor; drop it or drop 'sensor'",
+                    )
     entries = data.get("scenario")
     if not isinstance(entries, list) or not entries:
         p.add("scenario", "needs at least one [[scenario]] entry")
@@ -196,7 +227,7 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
             seen.add(c.entry)
         cases += got
     p.raise_if_any()
-    return Suite(str(name), str(description), source, tuple(cases))
+    return Suite(str(name), str(description), source, tuple(cases), sensor)
 
 
 # -- one entry -------------------------------------------------------------------------

@@ -160,6 +160,7 @@ def tables(
             nrmse_limit=config.nrmse_limit,
             init=config.init,
             scheme=config.scheme,
+            sensor=config.sensor,
         )
     where = f"suite {config.suite.name}, " if config.suite is not None else ""
     n_runs = searched["study"].nunique()

@@ -19,6 +19,9 @@ File format
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
     scheme = "euler"                 # optional: discretisation, a name of
                                      #   smo.observe.SCHEMES ("euler" default, "implicit")
+    sensor = "enc-2048"              # optional: the sensor class the gains were tuned
+                                     #   for (models.encoder.ENCODERS); running the preset
+                                     #   on another says so in one line (smo-tune observe)
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
@@ -64,6 +67,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import tomli_w
 
+from models.encoder import ENCODERS
 from models.errors import InputError
 from models.fileio import write_text
 from models.limits import parse_toml
@@ -91,6 +95,7 @@ _TOP_KEYS = (
     "rule",
     "init",
     "scheme",
+    "sensor",
     "description",
     "source",
     "gains",
@@ -142,6 +147,9 @@ class Preset:
         The ``[validated]`` table: the suites the gains were tuned and tested on and the
         figures there (written by ``smo-tune tune``, :mod:`tuning.validate`); empty if
         never validated.
+    sensor : str or None
+        The sensor class the gains were tuned for (a name of ``models.encoder.ENCODERS``,
+        DESIGN "Sensors, and presets per sensor"); None: not stated (the paper's).
     """
 
     name: str
@@ -155,6 +163,7 @@ class Preset:
     path: Path | None = None
     scheme: str = "euler"
     validated: dict[str, Any] = dataclasses.field(default_factory=dict)
+    sensor: str | None = None
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
@@ -232,6 +241,7 @@ class Preset:
         init: str = "paper",
         scheme: str = "euler",
         notes: Mapping[str, Any] | None = None,
+        sensor: str | None = None,
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
 
@@ -258,7 +268,15 @@ class Preset:
             init=init,
             scheme=scheme,
             notes=dict(notes or {}),
+            sensor=sensor,
         )
+
+    def sensor_note(self, sensor: str) -> str | None:
+        """One line when the preset runs on another sensor class than it was tuned for
+        (None when it is the same, or the preset does not say)."""
+        if self.sensor is None or self.sensor == sensor:
+            return None
+        return f"preset {self.name} was tuned for sensor {self.sensor}; running it on {sensor}"
 
 
 # -- validation ------------------------------------------------------------------------
@@ -392,6 +410,9 @@ def loads(
     _check_header(data["name"], data["observer"], data.get("rule"), where)
     _check_init(data.get("init", "paper"), where)
     _check_scheme(data.get("scheme", "euler"), where)
+    sensor = data.get("sensor")
+    if sensor is not None:
+        check_choice("", f"{where}: 'sensor'", sensor, tuple(ENCODERS))
     return Preset(
         name=data["name"],
         observer=data["observer"],
@@ -404,6 +425,7 @@ def loads(
         path=None if path is None else Path(path),
         scheme=data.get("scheme", "euler"),
         validated=data.get("validated", {}),
+        sensor=sensor,
     )
 
 
@@ -483,6 +505,8 @@ def dumps(preset: Preset) -> str:
         doc["init"] = preset.init
     if preset.scheme != "euler":
         doc["scheme"] = preset.scheme
+    if preset.sensor is not None:
+        doc["sensor"] = preset.sensor
     doc["description"] = preset.description
     doc["source"] = preset.source
     doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}

@@ -471,7 +471,8 @@ def test_kalman_tune_end_to_end(tmp_path, scen, capsys):
     assert main(args) == 0
     trials = pd.read_csv(out / "trials.csv")
     assert len(trials) == 30 and {"params_q", "params_r"} <= set(trials.columns)
-    assert trials["user_attrs_preset"].iloc[:2].tolist() == ["kalman-enc2048", "kalman-ideal"]
+    # plain scenarios are measured ideally: the reference preset of that sensor class only
+    assert trials["user_attrs_preset"].dropna().tolist() == ["kalman-ideal"]
     q, r = trials["params_q"], trials["params_r"]
     assert q.between(1e1, 1e10).all() and r.between(1e-12, 1e-2).all()
     base = pd.read_csv(out / "baseline.csv")

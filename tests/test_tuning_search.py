@@ -152,3 +152,11 @@ def test_enqueue_presets_is_idempotent(small):
         "paper-fosmo-80",
     ]
     assert enqueue_presets(study, cfg.space, small["syn-60"]) == []
+
+
+def test_reference_presets_of_a_sensor_class_leave_out_the_other_classes():
+    """kalman-* presets record their sensor class; the paper's SMO presets state none."""
+    assert paper_presets("kalman") == ["kalman-abs48", "kalman-enc2048", "kalman-ideal"]
+    assert paper_presets("kalman", sensor="enc-2048") == ["kalman-enc2048"]
+    assert paper_presets("kalman", sensor="abs-48") == ["kalman-abs48"]
+    assert paper_presets("sosmo", sensor="abs-48") == paper_presets("sosmo")

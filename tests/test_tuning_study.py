@@ -223,14 +223,16 @@ def test_scheme_is_part_of_the_identity(tmp_path, small):
 
 def test_kalman_study_starts_from_its_presets(small):
     """A Kalman study runs from the one comparison start (ls-slope) like the observers,
-    evaluates the kalman-* presets first, and does not enqueue them into a space whose
-    log range of q_omega excludes their 0."""
+    evaluates the kalman-* presets of its sensor class first (plain scenarios: ideal
+    angles, kalman-ideal), and does not enqueue them into a space whose log range of
+    q_omega excludes their 0."""
     cfg = StudyConfig(observer="kalman", scenarios=tuple(small), storage=":memory:", batch=6)
-    assert cfg.init == "ls-slope" and cfg.space.names == ["q", "r"]
+    assert cfg.init == "ls-slope" and cfg.space.names == ["q", "r"] and cfg.sensor == "ideal"
     res = run_study(cfg, 6, trajectories=small)
-    first = res.study.trials[:2]
-    assert [t.user_attrs["preset"] for t in first] == ["kalman-enc2048", "kalman-ideal"]
-    assert first[0].params == {"q": 3.0e7, "r": 7.843656858674175e-7}
+    first = res.study.trials[0]
+    assert first.user_attrs["preset"] == "kalman-ideal"
+    assert first.params == {"q": 3.0e7, "r": 1.0e-12}
+    assert "preset" not in res.study.trials[1].user_attrs
     from tuning.space import parse_ranges
 
     qo = StudyConfig(

@@ -295,7 +295,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     written = [write_text(out / "metrics.csv", metrics.to_csv(index=False))]
     if not args.no_plots:
-        from .plots import plot_result  # matplotlib: loaded only when drawing
+        from .plots import plot_result  # lazy: matplotlib
 
         scen = traj.meta.get("scenario")
         scen = scen.get("name") if isinstance(scen, dict) else scen

@@ -125,7 +125,7 @@ class Bounds:
 
     def to_frame(self) -> pd.DataFrame:
         """One row per wheel, one column per bound."""
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         cols = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         return pd.DataFrame(cols, index=pd.Index(list(WHEELS), name="wheel"))
@@ -253,7 +253,7 @@ def check_13_along_run(lambda1: Any, omega_hat: np.ndarray, traj: Trajectory) ->
         ``t_first_violation`` and ``t_last_violation`` [s after ``t[0]``; NaN if it never
         fails].
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     l1 = _per_wheel(lambda1, "lambda1")
     w = np.asarray(omega_hat, dtype=float)
@@ -303,7 +303,7 @@ def beta_margin(gains: SOSMOGains, b: Bounds) -> pd.DataFrame:
         [rad/s²], ``beta_over_phi`` (> 1: holds), ``fx_covered_N`` = β/|U| (the largest
         force the sliding mode follows), ``fx_max_N`` = max|Fx| of the run, ``holds``.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     (beta,) = _settings(gains, ("beta",))
     n = beta.shape[0]
@@ -338,7 +338,7 @@ def _settings(gains: Any, names: tuple[str, ...]) -> list[np.ndarray]:
 
 def _frame(rows: list[tuple[str, str, np.ndarray, np.ndarray, np.ndarray]]) -> pd.DataFrame:
     """Rows ``(condition, text, lhs (B,4), rhs (B,4), holds (B,4))`` → long frame."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     parts = []
     for cond, text, lhs, rhs, holds in rows:

@@ -156,7 +156,7 @@ class Gains:
         after it (``lambda1``); otherwise four columns ``lambda1_FL`` ... ``lambda1_RR``.
         :meth:`from_frame` reads both forms back.
         """
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         full = self.broadcast()
         cols: dict[str, Any] = {"setting": np.arange(self.n_settings)}
@@ -170,7 +170,7 @@ class Gains:
 
     def lane_frame(self) -> pd.DataFrame:
         """One row per setting x wheel (columns ``setting``, ``wheel`` and each field)."""
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         full = self.broadcast()
         B = self.n_settings

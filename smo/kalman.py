@@ -180,7 +180,7 @@ def _scaled_dare(rho_omega: float, rho: float) -> tuple[np.ndarray, np.ndarray, 
     equation, more when BLAS threads contend): the fallback of :func:`_scaled_dares` for
     a pair the doubling solver does not settle, memoised.
     """
-    import scipy.linalg
+    import scipy.linalg  # lazy: startup
 
     Q, R, s = _scaled_system(np.array([rho_omega]), np.array([rho]))
     P = scipy.linalg.solve_discrete_are(_FZ.T, _HZ, Q[0], R[0])

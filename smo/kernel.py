@@ -112,7 +112,7 @@ def _prefer_wide_vectors() -> bool:
     config: Any = numba.config  # attributes set from the environment at import
     if config.CPU_FEATURES is not None or config.CPU_NAME is not None:
         return False
-    import llvmlite.binding as llvm
+    import llvmlite.binding as llvm  # lazy: numba
 
     features = llvm.get_host_cpu_features()
     if not features.get("avx512f"):
@@ -562,7 +562,7 @@ def _cache_lock() -> Iterator[None]:
     fd = None
     if depth == 0:
         try:
-            import fcntl
+            import fcntl  # lazy: posix
 
             folder = _drive._cache._cache_path  # type: ignore[attr-defined]
             os.makedirs(folder, exist_ok=True)

@@ -327,7 +327,7 @@ def lowpass_sos(fc: float, dt: float, order: int = 2) -> np.ndarray:
 @functools.lru_cache(maxsize=64)
 def _butter(fc: float, dt: float, order: int) -> np.ndarray:
     """``scipy.signal.butter`` (~8 ms a call: once per (fc, dt, order) and process)."""
-    from scipy import signal
+    from scipy import signal  # lazy: startup
 
     return signal.butter(order, fc, btype="lowpass", fs=1.0 / dt, output="sos")
 
@@ -407,7 +407,7 @@ def detect_events(
         Event times on the clock of ``t`` [s], increasing; empty for a constant or zero
         force.
     """
-    from scipy import signal
+    from scipy import signal  # lazy: startup
 
     t = np.asarray(t, dtype=float)
     fx = np.asarray(fx, dtype=float)
@@ -595,7 +595,7 @@ def _lane(
 
 
 def _run(traj: Trajectory, fx_hat: Any, omega_hat: Any, options: Any):
-    from scipy import signal
+    from scipy import signal  # lazy: startup
 
     if not isinstance(traj, Trajectory):
         raise InputError(f"traj must be a models.Trajectory, got {type(traj).__name__}")
@@ -651,7 +651,7 @@ def evaluate(
     --------
     >>> evaluate(traj, np.zeros_like(traj.fx))  # the zero estimator  # doctest: +SKIP
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     _, lanes = _run(traj, fx_hat, omega_hat, options)
     rows = [{"setting": b, "wheel": WHEELS[w], **row} for b, w, row, _, _ in lanes]
@@ -674,7 +674,7 @@ def evaluate_events(
         ``t_event`` [s after t_0], ``t_recover`` [s], ``recovered`` (module docstring;
         NaN / False for a diverged lane). Empty without events.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     s, lanes = _run(traj, fx_hat, omega_hat, options)
     t_ev = s.t[s.events] - s.t[0]

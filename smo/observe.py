@@ -314,7 +314,7 @@ class Result:
             aggregates except ``t_conv`` and ``t_settle``, the run length; use
             ``diverged_any``).
         """
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         df = self.metrics
         names = list(metrics) if metrics is not None else list(AGGREGATES)
@@ -610,7 +610,7 @@ def _run_numba(
     threads: int | None,
 ) -> None:
     """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators."""
-    from . import kernel
+    from . import kernel  # lazy: numba
 
     N = y.shape[0]
     sig = np.zeros((4, 4, N))  # per wheel [-dy, dt f_hat, Fx, omega]
@@ -663,7 +663,7 @@ def _auto_backend(p: Any, case: tuple[str, str], B: int, N: int) -> str:
     ready (:func:`smo.kernel.ready`: compiled in this process or cached on disk), else
     NumPy until this process's NumPy work for ``case`` reaches :data:`AUTO_COMPILE_AFTER`
     (this call included), then numba (it compiles)."""
-    from . import kernel
+    from . import kernel  # lazy: numba
 
     if kernel.ready(p):
         return "numba"
@@ -687,14 +687,14 @@ def _env_backend() -> str:
 
 def _numba_available() -> tuple[bool, str]:
     try:
-        from . import kernel  # noqa: F401
+        from . import kernel  # noqa: F401  # lazy: numba
     except ImportError as exc:  # numba missing or broken
         return False, f"numba does not import ({exc})"
     return True, ""
 
 
 def _numba_threads() -> int:
-    from . import kernel
+    from . import kernel  # lazy: numba
 
     return kernel.max_threads()
 
@@ -719,7 +719,7 @@ def _events_frame(
 ) -> pd.DataFrame:
     """Rows of :attr:`Result.events` from the event times ``(n_ev,)`` and the
     recoveries ``(n_ev, 4, B)``."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     n_ev, B = t_rec.shape[0], gains.n_settings
     # rows setting-major, then wheel, then event
@@ -735,7 +735,7 @@ def _events_frame(
 
 
 def _frame(lanes: dict[str, np.ndarray], gains: Gains) -> pd.DataFrame:
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     df = gains.lane_frame()
     cols = {"setting": df["setting"], "wheel": df["wheel"]}

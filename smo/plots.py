@@ -287,7 +287,7 @@ _PAD = 4.0
 
 def _text_size(s: str, size: Any) -> tuple[float, float]:
     """Width and line height [pt] of the one-line text ``s`` at font size ``size``."""
-    from matplotlib.textpath import text_to_path
+    from matplotlib.textpath import text_to_path  # lazy: matplotlib
 
     prop = FontProperties(size=size)
     w = text_to_path.get_text_width_height_descent(s, prop, ismath="$" in s)[0] if s else 0.0
@@ -367,7 +367,7 @@ def _layout(
 
 def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:
     """Zero-phase 2nd-order Butterworth low-pass of the finite prefix of ``x``."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import butter, sosfiltfilt  # lazy: startup
 
     out = np.full_like(x, np.nan)
     bad = np.flatnonzero(~np.isfinite(x))

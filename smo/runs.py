@@ -152,7 +152,7 @@ def run_presets(
     InputError
         Bad presets (see :func:`load_presets`) or anything :func:`smo.observe` refuses.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     loaded = load_presets(presets)
     if not loaded:

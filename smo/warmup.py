@@ -51,14 +51,14 @@ def _cases(traj: Any) -> Iterator[tuple[tuple[str, str], Any]]:
 
 def _trajectory() -> Any:
     """1 s of a synthetic run at 1 kHz (the metrics need a scoring window after 0.5 s)."""
-    from models.synthetic import synthetic
+    from models.synthetic import synthetic  # lazy: startup
 
     return synthetic(duration=1.0, dt=1e-3)
 
 
 def _missing(traj: Any) -> list[tuple[tuple[str, str], Any]]:
     """The cores whose driver is neither compiled in this process nor cached on disk."""
-    from . import kernel
+    from . import kernel  # lazy: numba
 
     out = []
     U = -traj.radius / traj.inertia  # as observe() builds its parameters

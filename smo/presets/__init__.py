@@ -76,7 +76,7 @@ from models.validate import check_choice, check_number
 
 from ..conditions import levant
 from ..gains import FOSMOGains, KalmanGains, SOSMOGains
-from ..observe import INITS
+from ..observe import INITS, SCHEMES
 
 if TYPE_CHECKING:  # pragma: no cover
     from models.trajectory import Trajectory
@@ -314,7 +314,6 @@ def _check_init(init: Any, where: str) -> None:
 
 
 def _check_scheme(scheme: Any, where: str) -> None:
-    from ..observe import SCHEMES
 
     if scheme not in SCHEMES:
         raise InputError(f"{where}: 'scheme' must be one of {', '.join(SCHEMES)}, got {scheme!r}")

@@ -33,8 +33,9 @@ def trajs():
 
 def reference(space, settings, trajs, limit, init):
     """Slow independent aggregation: one observe call per setting and scenario, plain
-    Python over the 4 lanes of each (DESIGN.md 'Metrics (v2)', tuning.objective table:
-    max over wheels and scenarios, diverged lanes out of the chattering)."""
+    Python over the 4 lanes of each (DESIGN.md 'Metrics', tuning.objective table: max
+    over wheels and scenarios; a diverged lane is the worst value, BIG, of every figure;
+    an undefined (NaN) chattering drops out, with the case if none is left)."""
     rows = []
     for i in range(len(settings)):
         one = settings.iloc[[i]]
@@ -46,18 +47,21 @@ def reference(space, settings, trajs, limit, init):
             for _, lane in m.iterrows():
                 div = bool(lane["diverged"])
                 s_t.append(lane["t_settle"])
-                if not div:
+                if div:
+                    s_c.append(BIG)
+                elif not math.isnan(lane["chattering"]):
                     s_c.append(lane["chattering"])
                 s_n.append(lane["nrmse_force"] if not div else BIG)
                 n_div += div
                 n_uns += not (bool(lane["settled"]) and not div)
-            per[name] = (max(s_t), max(s_c) if s_c else BIG, max(s_n))
+            per[name] = (max(s_t), max(s_c) if s_c else math.nan, max(s_n))
             t_all += s_t
             chat += s_c
             nrm += s_n
         row = {
             "t_settle": max(t_all),
             "chattering": max(chat) if chat else BIG,
+            "chattering_cases": sum(not math.isnan(c) for _, c, _ in per.values()),
             "nrmse_force": max(nrm),
             "n_diverged": n_div,
             "n_unsettled": n_uns,

@@ -15,8 +15,13 @@ drives), then reduces over the cases (:data:`QUANTILES`):
     A_{\max}(x) = \max_c \max_w x_{cw}, \qquad
     A_q(x) = Q_q\big(\{\max_w x_{cw}\}_{c=1..C}\big)
 
-NaN lanes (diverged: no chattering is defined) are left out of the wheel maximum; a case
-whose every lane is NaN counts as :data:`BIG`. The same rule makes the settling
+A diverged lane is the worst value of every figure (:data:`BIG`, set by
+:func:`tuning.objective.lane_objectives`), never left out. A NaN lane is an *undefined*
+figure (DESIGN "Metrics (v3)": chattering where a lane has under 1 s of quiet samples):
+:func:`combine` with ``drop_undefined`` leaves it out of its case's wheel maximum, and a
+case with no defined lane out of the aggregate (:func:`defined_cases` says how many
+cases it covers; none at all: :data:`BIG`); without it, as for every other figure, a
+case whose every lane is NaN counts as :data:`BIG`. The same rule makes the settling
 constraint: under ``max`` every lane settles; under ``q`` at most
 ``floor((1 - q) C)`` cases may hold an unsettled lane (:func:`allowed_unsettled`), so a
 quantile figure is always one of settled cases. Divergence is never aggregated away: a
@@ -63,23 +68,51 @@ def worst_wheel(x: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(v), np.minimum(v, BIG), BIG)
 
 
-def combine(x: np.ndarray, how: str = DEFAULT_AGGREGATE) -> np.ndarray:
+def defined_wheel(x: np.ndarray) -> np.ndarray:
+    """``max`` over the last axis ignoring NaN; NaN where every entry is NaN (an undefined
+    case), values clipped to :data:`BIG`. ``x``: shape ``(..., 4)``."""
+    x = np.asarray(x, dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", category=RuntimeWarning)  # all-NaN slices
+        v = np.nanmax(x, axis=-1)
+    return np.where(np.isnan(v), np.nan, np.minimum(v, BIG))
+
+
+def defined_cases(x: np.ndarray) -> np.ndarray:
+    """Cases with at least one defined (non-NaN) lane, per setting: how many cases an
+    aggregate with ``drop_undefined`` covers. ``x``: shape ``(B, C, 4)``; returns ``(B,)``."""
+    return (~np.isnan(np.asarray(x, dtype=float))).any(axis=2).sum(axis=1).astype(int)
+
+
+def combine(
+    x: np.ndarray, how: str = DEFAULT_AGGREGATE, *, drop_undefined: bool = False
+) -> np.ndarray:
     """The aggregate ``how`` of per-lane figures (module docstring).
 
     Parameters
     ----------
     x : ndarray, shape ``(B, C, 4)`` -- settings x cases x wheels.
     how : a name of :data:`QUANTILES`.
+    drop_undefined : bool
+        NaN lanes drop out (and cases with no defined lane), instead of a case of NaN
+        lanes counting as :data:`BIG`; a setting with no defined case gets :data:`BIG`.
 
     Returns
     -------
     ndarray, shape ``(B,)``
     """
     q = QUANTILES[check_aggregate(how)]
-    per_case = worst_wheel(np.asarray(x, dtype=float))  # (B, C)
-    if q >= 1.0:
-        return per_case.max(axis=1)
-    return np.quantile(per_case, q, axis=1)
+    x = np.asarray(x, dtype=float)
+    if not drop_undefined:
+        per_case = worst_wheel(x)  # (B, C)
+        if q >= 1.0:
+            return per_case.max(axis=1)
+        return np.quantile(per_case, q, axis=1)
+    per_case = defined_wheel(x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", category=RuntimeWarning)  # no defined case
+        v = np.nanmax(per_case, axis=1) if q >= 1.0 else np.nanquantile(per_case, q, axis=1)
+    return np.where(np.isnan(v), BIG, v)
 
 
 def allowed_unsettled(n_cases: int, how: str = DEFAULT_AGGREGATE) -> int:

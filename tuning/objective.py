@@ -14,11 +14,16 @@ column             aggregate                                                   r
                    lane that never converges or diverged counts as the run
                    length, an event not recovered as its whole interval
 ``chattering``     **max** of the RMS of the fast part of the force error      minimise
-                   (above the metrics' 10 Hz split) [N]; diverged lanes left
-                   out (the ``diverged`` constraint already fails them)
+                   (above the metrics' 10 Hz split) [N]; a diverged lane
+                   counts as :data:`BIG` (the worst, never left out); a lane
+                   whose chattering is undefined (NaN) drops out, and a case
+                   with no defined lane (``chattering_cases`` counts those
+                   left)
 ``nrmse_force``    **max** of the force NRMSE [% of the force scale S] after   <= limit
                    ``t_conv`` (from ``window_start`` if never converged); a
                    diverged lane counts as :data:`BIG`
+``chattering_      the cases the ``chattering`` aggregate covers (with a       report
+cases``            defined lane)
 ``n_diverged``     number of diverged lanes                                    == 0
 ``n_unsettled``    number of lanes not ``settled`` (converged and every event  == 0
                    recovered; a diverged lane is not settled)
@@ -81,6 +86,8 @@ from .aggregate import (
     allowed_unsettled,
     check_aggregate,
     combine,
+    defined_cases,
+    defined_wheel,
     unsettled_cases,
     worst_wheel,
 )
@@ -175,8 +182,9 @@ def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]
     Returns
     -------
     dict with ``t_settle`` [s] (the run length for a diverged lane, as the metrics give),
-    ``chattering`` [N] (NaN where diverged or undefined), ``nrmse_force`` [%]
-    (:data:`BIG` where diverged or undefined), ``diverged`` and ``settled`` (bool).
+    ``chattering`` [N] (:data:`BIG` where diverged: the worst; NaN where undefined),
+    ``nrmse_force`` [%] (:data:`BIG` where diverged or undefined), ``diverged`` and
+    ``settled`` (bool).
     """
     m = metrics
     if len(m) != n_settings * 4:
@@ -201,7 +209,7 @@ def lane_objectives(lanes: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     )
     return {
         "t_settle": t_settle,
-        "chattering": np.where(diverged | ~np.isfinite(chat), np.nan, chat),
+        "chattering": np.where(diverged, BIG, np.where(np.isnan(chat), np.nan, chat)),
         "nrmse_force": np.where(~diverged & np.isfinite(nrmse), nrmse, BIG),
         "diverged": diverged,
         "settled": settled,
@@ -257,7 +265,8 @@ def aggregate(
     B = stack["t_settle"].shape[0]  # each (B, S, 4)
     out: dict[str, np.ndarray] = {
         "t_settle": combine(stack["t_settle"], how),
-        "chattering": combine(stack["chattering"], how),
+        "chattering": combine(stack["chattering"], how, drop_undefined=True),
+        "chattering_cases": defined_cases(stack["chattering"]),
         "nrmse_force": combine(stack["nrmse_force"], how),
         "n_diverged": stack["diverged"].reshape(B, -1).sum(axis=1).astype(int),
         "n_unsettled": (~stack["settled"]).reshape(B, -1).sum(axis=1).astype(int),
@@ -273,7 +282,8 @@ def aggregate(
         out["c_settled"] = (unsettled_cases(stack["settled"]) - allowed).astype(float)
     for k, s in enumerate(per):
         for name in ("t_settle", "chattering", "nrmse_force"):
-            out[f"{name}@{s}"] = worst_wheel(stack[name][:, k])
+            per_wheel = defined_wheel if name == "chattering" else worst_wheel  # NaN: undefined
+            out[f"{name}@{s}"] = per_wheel(stack[name][:, k])
         out[f"diverged@{s}"] = stack["diverged"][:, k].sum(axis=1).astype(float)
         out[f"settled@{s}"] = stack["settled"][:, k].all(axis=1).astype(float)
     return out
@@ -284,6 +294,7 @@ def aggregate_columns(scenarios: Sequence[str]) -> list[str]:
     cols = [
         "t_settle",
         "chattering",
+        "chattering_cases",
         "nrmse_force",
         "n_diverged",
         "n_unsettled",

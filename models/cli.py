@@ -18,7 +18,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from . import scenarios
+from .errors import InputError, SimulationError
+from .limits import RANGES, check_seed, parse_json
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +52,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="time step [s], in (0, 0.005] (default 0.001); duration/dt + 1 samples at "
         "most 1e7 (about 700 bytes each)",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed, >= 0 (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="road-texture seed in [0, 2^32) (default 0)")
     p.add_argument("--out", metavar="PATH.npz", help="trajectory file to write")
     p.add_argument("--plot", metavar="PATH.png", help="also write a plot of the trajectory")
     p.add_argument(
@@ -74,7 +76,7 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
         if not sep or not key:
             raise InputError(f"--set expects KEY=VALUE, got {item!r}")
         try:
-            out[key.strip()] = json.loads(value)
+            out[key.strip()] = parse_json(value, f"--set {key.strip()}")
         except json.JSONDecodeError:
             out[key.strip()] = value  # a bare word, e.g. surface=wet
     return out
@@ -82,8 +84,7 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
 
 def ranges_text() -> str:
     """The ``--ranges`` listing: every override, then every other bounded number."""
-    from .case import OVERRIDES, override_table
-    from .limits import RANGES
+    from .case import OVERRIDES, override_table  # lazy: mujoco
 
     lines = ["--set KEY=VALUE (models.simulate(**overrides)); VALUE is JSON or a word:"]
     for key, what, example, why in override_table():
@@ -98,7 +99,6 @@ def ranges_text() -> str:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from . import scenarios
 
     if args.ranges:
         print(ranges_text())
@@ -120,10 +120,10 @@ def _simulate(args: argparse.Namespace) -> int:
         raise InputError(f"--out must end in .npz, got {args.out!r}")
     if args.plot and Path(args.plot).suffix.lower() != ".png":
         raise InputError(f"--plot must end in .png, got {args.plot!r}")
+    check_seed("--seed", args.seed)
     overrides = _parse_set(args.set)
 
-    from .errors import SimulationError
-    from .rollout import simulate
+    from .rollout import simulate  # lazy: mujoco
 
     try:
         traj = simulate(
@@ -143,7 +143,7 @@ def _simulate(args: argparse.Namespace) -> int:
         f"v {traj.vx.min() * 3.6:.1f}-{traj.vx.max() * 3.6:.1f} km/h -> {out}"
     )
     if args.plot:
-        from .plots import plot_trajectory
+        from .plots import plot_trajectory  # lazy: matplotlib
 
         plot_trajectory(traj, args.plot)
         msg += f", {args.plot}"

@@ -3,7 +3,7 @@ r"""The vehicle step: ``n`` runs of one scenario stepped together on MuJoCo's ar
 :class:`VehicleRun` holds live views of MuJoCo's ``sensordata``, ``ctrl`` and
 ``xfrc_applied`` for ``n`` simulations, shape ``(n, ...)``; the front ends in
 :mod:`models.rollout` give it one ``MjData`` (``n = 1``) or a ``mujoco.batch.Batch``
-and a function that advances them. The tire (:class:`~models.tire.TireKernel`), the
+and a function that advances them. The tire (:class:`~models.tire_kernel.TireKernel`), the
 road friction (:class:`~models.road.RoadFriction`), the driver and the force
 application all work on ``(n, 4)`` arrays with the same operations for every ``n``, so
 a batch member reproduces the serial run bit for bit (``tests/test_rollout.py``).
@@ -58,7 +58,8 @@ from .case import Case
 from .driver import brake_torque, pure_pursuit, speed_control, split_torque, torque_actuator
 from .errors import SimulationError
 from .road import RoadFriction
-from .tire import TireModel, rolling_resistance_moment, slip_for_force
+from .tire import rolling_resistance_moment, slip_for_force
+from .tire_kernel import TireModel
 from .trajectory import WHEELS, Trajectory
 
 #: A wheel whose normal load stays zero this long [s] means the car left the road.
@@ -364,11 +365,12 @@ class VehicleRun:
             # the earliest row first; within a row the wheel signals, then the sensors
             rw = np.argwhere(bad_w)[0] if bad_w.any() else None
             rs = np.argwhere(bad_sd)[0] if bad_sd.any() else None
-            if rs is None or (rw is not None and rw[0] <= rs[0]):
+            if rw is not None and (rs is None or rw[0] <= rs[0]):
                 row, slot, i, j = (int(v) for v in rw)
                 what = f"{_WHEEL_LOG[slot]} of wheel {WHEELS[j]}"
                 value = w[row, slot, i, j]
             else:
+                assert rs is not None
                 row, i, col = (int(v) for v in rs)
                 what = self._sd_names[col]
                 value = sd[row, i, col]
@@ -387,7 +389,7 @@ class VehicleRun:
         """All steps from ``t_0``; ``progress``: a tqdm bar on stderr."""
         bar = None
         if progress:
-            from tqdm import tqdm
+            from tqdm import tqdm  # lazy: startup
 
             bar = tqdm(
                 total=self.nstep,

@@ -10,6 +10,7 @@ only when plotting.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import tempfile
@@ -259,7 +260,7 @@ def _check_out_dir(out: str) -> Path:
 def cmd_observe(args: argparse.Namespace) -> int:
     """``smo-tune observe``."""
     # every input is checked before the output folder is created or anything runs
-    enc = get_encoder(args.encoder) if args.encoder else None
+    enc = get_encoder(args.encoder) if args.encoder is not None else None  # "" is no name
     if args.init is not None:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
@@ -267,10 +268,27 @@ def cmd_observe(args: argparse.Namespace) -> int:
     for preset in loaded:  # refused before anything is created
         preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
+    U = -traj.radius / traj.inertia
+    for preset in loaded:  # a Kalman q/r the gain cannot be solved for: refused here
+        if preset.observer == "kalman":
+            g = preset.gains_for(U=U)
+            assert isinstance(g, KalmanGains)
+            kalman.check_gains(g, U, traj.dt, g.n_settings)
+    made = [d for d in (Path(args.out), *Path(args.out).parents) if not d.exists()]
     out = _check_out_dir(args.out)
-    metrics, hist = run_presets(
-        traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
-    )
+    for preset in loaded:  # a preset tuned for another sensor class runs, and says so
+        note = preset.sensor_note(args.encoder or "ideal")
+        if note is not None:
+            log.warning("%s", note)
+    try:
+        metrics, hist = run_presets(
+            traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
+        )
+    except InputError:  # e.g. Kalman gains with no steady state: leave no folder behind
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only when empty
+        raise
     metrics = metrics.drop(columns=["setting"])
 
     table = metrics[list(TABLE_COLUMNS)]

@@ -5,7 +5,8 @@ top layer, because it assembles every layer's subcommands: ``models.cli`` (simul
 ``smo.cli`` (observe, presets), ``tuning.cli`` (tune, sweep) and this module's
 ``study``. Plain argparse in Optuna's ``cli.py`` pattern: each part registers its own
 subcommands with ``register(sub, common)``; :func:`build_parser` adds the shared
-``-v/-q`` flags and :func:`main` turns bad input into exit code 2 with one line (numeric
+``-v/-q`` flags; a bad flag is one line and exit code 2 (:class:`Parser`, for every
+subcommand) and :func:`main` turns bad input into exit code 2 with one line (numeric
 warnings the bad input caused are dropped; on any other exit they are shown at the end).
 
 ``smo-tune study [NAME|PATH] --out DIR [--quick]`` builds a study report. Heavy imports
@@ -18,22 +19,53 @@ import argparse
 import logging
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 
 from models import cli as models_cli
 from models.errors import InputError
 from smo import cli as smo_cli
 from tuning import cli as tuning_cli
 
+from . import spec as spec_mod
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr, exit code 2:
+    ``smo-tune tune: error: unrecognized arguments: --bogus (see smo-tune tune --help)``.
+
+    Every subcommand's parser is one too (``add_subparsers`` makes its parsers of the
+    parent's class), and an unrecognised argument is reported by the subcommand it was
+    given to, not by ``smo-tune``.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Print one line naming the command and where its usage is, and exit 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[no-untyped-def]
+        ns, extras = super().parse_known_args(args, namespace)
+        if extras and not hasattr(ns, "_parser"):
+            ns._parser = self  # the innermost subcommand that left arguments over
+        return ns, extras
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[no-untyped-def]
+        ns, extras = self.parse_known_args(args, namespace)
+        owner = vars(ns).pop("_parser", self)
+        if extras:
+            owner.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full ``smo-tune`` parser with every subcommand registered."""
+    """The full ``smo-tune`` parser with every subcommand registered (:class:`Parser`)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="smo-tune",
         description=(
             "Sliding-mode observers (FOSMO, SOSMO) for longitudinal tire force: simulate "
@@ -88,7 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is, so every ``finally`` and every
     ``except BaseException`` clean-up runs as for Ctrl-C (a tune fails its unfinished
-    batch in the storage instead of leaving it RUNNING)."""
+    batch in the storage instead of leaving it RUNNING). Like Ctrl-C's
+    ``KeyboardInterrupt`` it is held until a journal operation or a trial's ask is whole
+    (:func:`tuning.storage.signals_held`)."""
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -109,7 +143,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
             "(default .cache/smo-tune), so a rerun is fast and a changed study is recomputed. "
             "An output folder holding another study's report is refused; the same study's "
             "report is replaced when the new one is complete (files you added to the "
-            "folder are kept)."
+            "folder are kept). An empty folder (also .) is filled; a symlink to a folder is "
+            "written through."
         ),
     )
     p.add_argument(
@@ -127,9 +162,6 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 
 def _study(args: argparse.Namespace) -> int:
-    import time
-
-    from . import spec as spec_mod
 
     if args.list:
         for name in spec_mod.names():
@@ -137,7 +169,7 @@ def _study(args: argparse.Namespace) -> int:
             print(f"{name:12s} {s.kind:11s} {s.title}")
         return 0
     spec = spec_mod.load(args.study, quick=args.quick)
-    from .runner import run
+    from .runner import run  # lazy: startup (optuna)
 
     out = args.out or f"reports/{spec.name}"
     t0 = time.perf_counter()

@@ -19,7 +19,8 @@ max|Φ| is computed for every SOSMO preset on every trajectory. A gain heatmap (
 β for SOSMO) shows where the presets sit, and a Monte Carlo set of vehicle variants from
 the batched simulator gives spreads (median, IQR, 5–95 %).
 
-:func:`compute` runs everything into :class:`RobustnessFrames`; :func:`write` turns the
+:func:`compute` runs everything into :class:`RobustnessFrames`;
+:func:`studies.robustness_report.write` turns the
 frames into the report's prose, CSV and PNG.
 """
 
@@ -41,26 +42,18 @@ from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
 
-from . import paper, plots, tuning_runs
-from . import spec as spec_mod
+from . import paper
 from .claims import ZERO_LABEL
-from .schema import Heatmap, MonteCarlo, ParetoStudy, RobustnessStudy, Source, Spec
+from .schema import Heatmap, MonteCarlo, RobustnessStudy, Source, Spec
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .report import Report
-    from .runner import Context
+    from .context import Context
 
 log = logging.getLogger("studies")
 
 SUMMARY = ("t_settle", "chattering", "nrmse_force")
-UNITS = {"t_settle": "s", "chattering": "N", "nrmse_force": "% of the force scale"}
-LABELS = {
-    "t_settle": "settling time t_settle, max over wheels [s]",
-    "chattering": "chattering (force error above 10 Hz), max over wheels [N]",
-    "nrmse_force": "force NRMSE, max over wheels [% of the force scale]",
-}
 GAIN_LABELS = {
     "alpha": "α [rad^½/s]",
     "beta": "β [rad/s²]",
@@ -158,7 +151,7 @@ def observe_presets(
     row per preset × wheel; with ``zero``, four rows ``preset = "zero estimator"``
     (:func:`zero_rows`: F̂ ≡ 0 does not depend on the sensor or the model).
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     m = run_presets(
         traj,
@@ -198,25 +191,13 @@ def summarise(m: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     return s
 
 
-def load_presets(body: RobustnessStudy, ctx: Context, quick: bool) -> dict[str, Preset]:
+def load_presets(body: RobustnessStudy, ctx: Context) -> dict[str, Preset]:
     """The paper presets and (with ``tuned_from``) the knee preset of each estimator of
-    that pareto study (observer x scheme, the Kalman baseline included)."""
+    that pareto study (observer x scheme, the Kalman baseline included), which the runner
+    tuned before this part (:func:`studies.runner.build_dependencies`)."""
     out = {n: presets_mod.load(n) for n in body.presets}
-    if not body.tuned_from:
-        return out
-    pspec = spec_mod.load(body.tuned_from, quick=quick)
-    pb = pspec.body
-    if not isinstance(pb, ParetoStudy):
-        raise InputError(
-            f"[presets] tuned_from: expected a pareto study, got {body.tuned_from!r} ({pspec.kind})"
-        )
-    cases = tuning_runs.load_cases(pb, ctx)
-    for obs, scheme in pb.estimators:
-        res = tuning_runs.tune_observer(pspec, pb, obs, cases, ctx, scheme)
-        knee = res.presets.get("knee")
-        if knee is not None and knee.is_file():
-            p = presets_mod.load(knee)
-            out[p.name] = p
+    if body.tuned_from is not None:
+        out.update(ctx.tuned_presets(body.tuned_from.digest, body.tuned_from.name))
     return out
 
 
@@ -251,7 +232,7 @@ def run_conditions(
 ) -> pd.DataFrame:
     """Every preset under every condition from ``init``, and the zero estimator:
     ``group, condition`` + :func:`observe_presets`."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for c in ctx.progress(conds, desc="conditions", unit="condition"):
@@ -271,7 +252,7 @@ def start_errors(
     from the measured angle (``"finite-difference"``, ``"ls-slope"``), per sensor
     condition (``smo.conditions.start_speed`` on the encoder's angles). The starts are
     ``init``, or with ``"preset"`` the presets' own; empty when none of them does."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     used = [init] if init != "preset" else sorted({p.init for p in presets.values()})
     starts = [s for s in used if s in ("finite-difference", "ls-slope")]
@@ -390,9 +371,9 @@ def montecarlo(
 ) -> MonteCarloFrames:
     """Uniform vehicle variants (seeded) through ``models.simulate_batch``; every preset on
     every variant, summarised per variant and spread over the variants."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
-    from models.rollout import simulate_batch  # MuJoCo: loaded only when needed
+    from models.rollout import simulate_batch  # lazy: mujoco
 
     rng = np.random.default_rng(mc.seed)
     variants = pd.DataFrame({k: rng.uniform(lo, hi, mc.n) for k, (lo, hi) in mc.variations.items()})
@@ -420,7 +401,7 @@ def montecarlo(
 def spreads(ms: pd.DataFrame, names: list[str]) -> pd.DataFrame:
     """Per preset over the variants: the shares that settled / diverged, and per metric
     the median, the interquartile range and the 5–95 % range (as text)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     rows = []
     for n in names:
@@ -447,7 +428,7 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
     body = spec.body
     assert isinstance(body, RobustnessStudy)
     ctx.wait_for_kernels()  # tuning (tuned_from) and the gain maps run the kernel
-    presets = load_presets(body, ctx, spec.quick)
+    presets = load_presets(body, ctx)
     conds = conditions(body)
     per_wheel = run_conditions(conds, presets, ctx, body.init)
     heatmaps = []
@@ -466,189 +447,3 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
         heatmaps=heatmaps,
         montecarlo=None if mc is None else montecarlo(mc, body, presets, ctx),
     )
-
-
-# ---------------------------------------------------------------------------------------
-# the report
-# ---------------------------------------------------------------------------------------
-def write(frames: RobustnessFrames, report: Report) -> None:
-    """Turn :class:`RobustnessFrames` into the report's sections, CSV and figures."""
-    presets = frames.presets
-    start = (
-        "each from its own start"
-        if frames.init == "preset"
-        else f"all from the start '{frames.init}'"
-    )
-    report.text(
-        "Presets: "
-        + ", ".join(f"`{n}` ({p.observer.upper()})" for n, p in presets.items())
-        + f", {start}, and the {ZERO_LABEL} (F̂ ≡ 0, the reference a tracking estimate "
-        "must beat). Summaries per condition (metrics v2, each the max over the wheels): "
-        "t_settle [s] (the run length when a wheel never settles), chattering [N] (RMS of "
-        "the force error above 10 Hz), nrmse_force [% of the force scale]; '—' where "
-        "undefined (a wheel diverged)."
-    )
-    with report.section("One change at a time"):
-        _write_conditions(frames, report)
-    if frames.beta is not None:
-        _write_beta(frames.beta, report)
-    for hm in frames.heatmaps:
-        _write_heatmap(hm, report)
-    if frames.montecarlo is not None:
-        _write_montecarlo(frames.montecarlo, report)
-
-
-def _write_conditions(frames: RobustnessFrames, report: Report) -> None:
-    summ = frames.summary
-    report.csv("robustness-conditions-per-wheel", frames.per_wheel)
-    report.table(
-        "robustness-conditions",
-        summ,
-        caption="Each preset and the zero estimator under each condition, max over wheels "
-        "(t_settle s, chattering N, nrmse_force % of the force scale)",
-    )
-    for start, g in frames.start_errors.groupby("init", sort=False):
-        notes = [f"{r.condition}: up to {r.error_max:.3g} rad/s" for r in g.itertuples()]
-        how = (
-            "the first two measured angles"
-            if start == "finite-difference"
-            else "the least-squares slope of the measured angle over 20 ms"
-        )
-        report.text(
-            f"The start '{start}' takes x̂2(0) from {how}; its error |x̂2(0) − ω(0)| "
-            "(eq. 13 asks FOSMO for less than λ1) with each sensor: " + "; ".join(notes) + "."
-        )
-    miss = [(r.condition, r.preset) for r in summ.itertuples() if r.n_diverged > 0]
-    for metric in SUMMARY:
-        report.figure(
-            f"robustness-{metric.replace('_', '-')}",
-            plots.bars(
-                summ,
-                group="condition",
-                hue="preset",
-                value=metric,
-                ylabel=LABELS[metric],
-                log_y=metric != "t_settle",
-                missing=miss,
-                title=f"{LABELS[metric].split(',')[0]} per condition",
-            ),
-            caption=f"{LABELS[metric]} per condition and preset (× = undefined: diverged)",
-        )
-    for n in [*frames.presets, ZERO_LABEL]:
-        line = preset_verdict(summ, n)
-        if line:
-            report.add_summary(line)
-
-
-def preset_verdict(summ: pd.DataFrame, name: str) -> str | None:
-    """One summary line: how a preset does in the baseline and where it fails to converge
-    or diverges (None if the baseline did not run it)."""
-    base = summ[summ["group"] == "baseline"].set_index("preset")
-    if name not in base.index:
-        return None
-    b = base.loc[name]
-    others = summ[(summ["preset"] == name) & (summ["group"] != "baseline")]
-    div = others[others["n_diverged"] > 0]["condition"].tolist()
-    unc = others[(others["n_unsettled"] > 0) & (others["n_diverged"] == 0)]["condition"].tolist()
-    if b["n_diverged"] > 0:
-        bits = ["diverges already in the baseline"]
-    elif b["n_unsettled"] > 0:
-        bits = ["does not settle in the baseline"]
-    else:
-        bits = [
-            f"baseline t_settle {b['t_settle']:.3g} s, chattering {b['chattering']:.3g} N, "
-            f"nrmse_force {b['nrmse_force']:.3g} %"
-        ]
-    if div:
-        bits.append("diverges under " + ", ".join(div))
-    if unc:
-        bits.append("does not settle under " + ", ".join(unc))
-    if not div and not unc and not (b["n_diverged"] or b["n_unsettled"]):
-        bits.append(
-            f"settles under every condition (t_settle up to {others['t_settle'].max():.3g} s)"
-        )
-    return f"`{name}`: " + "; ".join(bits) + "."
-
-
-def _write_beta(beta: pd.DataFrame, report: Report) -> None:
-    with report.section("Why the harder scenarios are hard for SOSMO"):
-        report.text(
-            "SOSMO keeps its sliding mode only while β exceeds the perturbation "
-            "|Φ| = |f̂ − f − U·Fx + μ| ≈ r·|Fx|/J (condition (24); eq. 27; "
-            "`smo.conditions.beta_margin`). Braking and accelerating hard need several "
-            "times the β that the chicane needs; where β does not cover max|Φ| the "
-            "estimate saturates at β/|U| (fx_covered_N) and the lane may run away."
-        )
-        report.table(
-            "robustness-beta-vs-perturbation",
-            beta,
-            caption="Condition (24) for every SOSMO preset on every condition with its own "
-            "ground truth (β, Φ rad/s²; fx_covered_N = β/|U|, fx_max_N = max|Fx|)",
-        )
-
-
-def _write_heatmap(h: HeatmapFrames, report: Report) -> None:
-    hm, s = h.heatmap, h.cells
-    where = Source.of(hm.scenario).label
-    stem = f"robustness-heatmap-{hm.observer}-{hm.x}-{hm.y}"
-    with report.section(f"{hm.observer.upper()} gain map: {hm.x} × {hm.y} on {where}"):
-        src = f" from {hm.fixed_from}" if hm.fixed_from else ""
-        report.text(
-            f"{hm.n[0]} × {hm.n[1]} log-spaced settings ({h.fixed_text} fixed{src}), all four "
-            "wheels each; hatched cells: a wheel never settled or diverged. A preset "
-            "whose other gains differ from the map's says so in the legend."
-        )
-        report.csv(stem, s)
-        bad = (s["n_unsettled"].to_numpy() > 0).reshape(hm.n[1], hm.n[0])
-        for metric in hm.metrics:
-            z = s[metric].to_numpy(float).reshape(hm.n[1], hm.n[0])
-            report.figure(
-                f"{stem}-{metric.replace('_', '-')}",
-                plots.heatmap(
-                    h.x,
-                    h.y,
-                    np.where(bad, np.nan, z),
-                    xlabel=GAIN_LABELS.get(hm.x, hm.x),
-                    ylabel=GAIN_LABELS.get(hm.y, hm.y),
-                    zlabel=LABELS[metric],
-                    title=f"{hm.observer.upper()} on {where}: {LABELS[metric].split(',')[0]}",
-                    marks=h.marks,
-                    log_z=metric != "t_settle",
-                    invalid=bad,
-                ),
-                caption=f"{hm.observer.upper()} {hm.x} × {hm.y}: {LABELS[metric]}",
-            )
-
-
-def _write_montecarlo(mc: MonteCarloFrames, report: Report) -> None:
-    spec = mc.montecarlo
-    with report.section(f"Monte Carlo over {spec.n} vehicle variants ({spec.scenario})"):
-        ranges = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in spec.variations.items())
-        report.text(
-            f"Uniform draws (seed {spec.seed}): {ranges} (mass kg, mu -, speed m/s), "
-            "simulated at once by `models.simulate_batch`; each preset on each variant."
-        )
-        report.csv("robustness-montecarlo-variants", mc.variants)
-        report.csv("robustness-montecarlo-per-wheel", mc.per_wheel)
-        report.csv("robustness-montecarlo", mc.summary)
-        report.table(
-            "robustness-montecarlo-spreads",
-            mc.spreads,
-            caption="Spread over the variants: median, interquartile range and 5–95 % "
-            "(t_settle s, chattering N, nrmse_force %; each the max over wheels); settled / "
-            "diverged: share of variants",
-        )
-        for metric in SUMMARY:
-            report.figure(
-                f"robustness-montecarlo-{metric.replace('_', '-')}",
-                plots.spreads(
-                    mc.summary,
-                    group="preset",
-                    hue="preset",
-                    value=metric,
-                    ylabel=LABELS[metric],
-                    log_y=metric != "t_settle",
-                ),
-                caption=f"Monte Carlo spread of {LABELS[metric]} per preset "
-                "(box: IQR, line: median, whiskers: 5–95 %)",
-            )

@@ -28,6 +28,8 @@ INITS = ("preset", *SMO_INITS)
 __all__ = [
     "INITS",
     "KINDS",
+    "MAX_HEATMAP",
+    "MAX_VARIANTS",
     "OBSERVERS",
     "SCHEMES",
     "TUNED_OBSERVERS",
@@ -136,7 +138,7 @@ class ParetoStudy:
     ``smo.INITS``).
     ``seeds``: the search and the sweep each run with that many seeds (``[baseline]
     seeds``, default 3, :mod:`tuning.baselines`).
-    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite.load`) replaces
+    ``suite`` (a shipped suite name or a suite file, :func:`tuning.suite_file.load`) replaces
     ``scenarios``; ``test_suite`` is where every front point and exported preset is
     scored (None: no validation); ``aggregate`` the aggregate over cases
     (:mod:`tuning.aggregate`). ``schemes``: each SMO is tuned under each of them.
@@ -180,6 +182,14 @@ def estimator_label(observer: str, scheme: str = "euler") -> str:
     return observer if scheme == "euler" else f"{observer}-{scheme}"
 
 
+#: Most cells of a ``[[heatmaps]]`` map (``nx * ny``): all of them run in one
+#: ``smo.observe`` call, memory and time linear in the cells (the shipped map: 24 x 24).
+MAX_HEATMAP = 10_000
+#: Most ``[montecarlo] n`` variants: one ``models.simulate_batch`` call, whose runs
+#: together hold at most ``models.limits.MAX_SAMPLES`` samples (1000 runs of 10 s).
+MAX_VARIANTS = 1000
+
+
 @dataclasses.dataclass(frozen=True)
 class Heatmap:
     """A gain grid (log-spaced ``x`` by ``y``) of one observer on one scenario.
@@ -220,7 +230,7 @@ class RobustnessStudy:
     """
 
     presets: tuple[str, ...]
-    tuned_from: str | None
+    tuned_from: Spec | None  # the pareto study loaded at load time (its knees join presets)
     scenario: str
     dt: float
     t_end: float | None

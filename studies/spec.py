@@ -1,10 +1,13 @@
 """Read a study TOML file into the dataclasses of :mod:`studies.schema`, validated.
 
 A study file has a ``[study]`` table (``name``, ``kind``, ``title``, ``description``) and
-the tables its kind reads (see :data:`KINDS`). A ``[quick]`` table holds overrides that
-``--quick`` deep-merges over the file before validation, so a quick run is the same study
-on a smaller budget, never a different code path. A ``composite`` study (the main job)
-lists ``[[parts]]``, each naming another study plus its own overrides.
+the tables its kind reads (see :data:`KINDS`). The name is one path component (it names
+the default report folder and the cache folders; :data:`NAME`); every preset, scenario
+and trajectory file a study names is checked here, so bad input fails before any work.
+A ``[quick]`` table holds overrides that ``--quick`` deep-merges over the file before
+validation, so a quick run is the same study on a smaller budget, never a different
+code path. A ``composite`` study (the main job) lists ``[[parts]]``, each naming another
+study plus its own overrides.
 
 Every error is an :class:`~models.errors.InputError` naming the file, the key and what is
 expected, e.g. ``paper.toml: [claims] nrmse_max must be a finite number > 0, got 'ten'``
@@ -32,8 +35,9 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
     ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
     encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
     ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed [{}],
-    fixed_from [none] (a preset for the other gains), metrics``; ``[montecarlo] scenario,
-    n, seed, variations = {field = [low, high]}``.
+    fixed_from [none] (a preset for the other gains), metrics``, ``nx * ny`` at most
+    ``schema.MAX_HEATMAP``; ``[montecarlo] scenario, n (at most ``schema.MAX_VARIANTS``),
+    seed, variations = {field = [low, high]}``. Every seed is in ``[0, 2**32)``.
 ``composite``
     ``[[parts]] study (name or path), overrides [{}], quick [{}]``.
 """
@@ -44,21 +48,26 @@ import copy
 import hashlib
 import importlib.resources
 import json
-import tomllib
+import re
 from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
+from models.limits import parse_toml
+from models.scenarios import scenario as _scenario
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
+from smo import presets as presets_mod
 from tuning.aggregate import DEFAULT_AGGREGATE, QUANTILES
 from tuning.suite import DEFAULT_TEST
-from tuning.suite import load as load_suite
-from tuning.suite import names as suite_names
+from tuning.suite_file import load as load_suite
+from tuning.suite_file import names as suite_names
 
 from .schema import (
     INITS,
     KINDS,
+    MAX_HEATMAP,
+    MAX_VARIANTS,
     OBSERVERS,
     SCHEMES,
     TUNED_OBSERVERS,
@@ -73,9 +82,15 @@ from .schema import (
     Source,
     Spec,
 )
-from .toml_table import Table
+from .toml_table import REQUIRED, Table
 
 __all__ = ["KINDS", "deep_merge", "from_dict", "load", "names", "resolve"]
+
+#: a study name: it names the report folder and the cache folders, so one path component
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+NAME_RULE = "1 to 64 letters, digits, '.', '-', '_', starting with a letter or digit"
+#: a case label: free text on one line (it names figures through a file stem)
+LABEL_MAX = 64
 
 
 # ---------------------------------------------------------------------------------------
@@ -110,12 +125,10 @@ def resolve(name_or_path: str | Path | None) -> Path:
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path.name}: not valid TOML: {exc}") from None
-    except OSError as exc:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"study file {str(path)!r} cannot be read: {exc}") from None
+    return parse_toml(text, path.name)  # nesting and integers bounded (models.limits)
 
 
 def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -191,6 +204,8 @@ def _from_dict(
     root.allow("quick")
     study = root.table("study")
     name = study.string("name")
+    if not NAME.fullmatch(name):
+        raise study.error("name", NAME_RULE, name)
     kind = study.string("kind", choices=KINDS)
     title = study.string("title", default=name)
     description = study.string("description", default="")
@@ -201,13 +216,15 @@ def _from_dict(
     elif kind == "pareto":
         body = _pareto(root)
     elif kind == "robustness":
-        body = _robustness(root)
+        body = _robustness(root, quick)
     else:
         body = _composite(root, quick=quick, chain=chain)
     root.done()
     digest_src: dict[str, Any] = {"study": merged, "quick": quick}
     if isinstance(body, CompositeStudy):
         digest_src["parts"] = [p.digest for p in body.parts]
+    if isinstance(body, RobustnessStudy) and body.tuned_from is not None:
+        digest_src["tuned_from"] = body.tuned_from.digest
     digest = hashlib.sha256(
         json.dumps(digest_src, sort_keys=True, default=str).encode()
     ).hexdigest()
@@ -217,11 +234,46 @@ def _from_dict(
 # ---------------------------------------------------------------------------------------
 # kinds
 # ---------------------------------------------------------------------------------------
+def _label(t: Table, key: str) -> str:
+    """A case label: non-empty, at most :data:`LABEL_MAX` characters, printable."""
+    v = t.string(key)
+    if not v.strip() or len(v) > LABEL_MAX or not v.isprintable():
+        raise t.error(key, f"a label of 1 to {LABEL_MAX} printable characters on one line", v)
+    return v
+
+
+def _preset(t: Table, key: str, default: Any = REQUIRED) -> Any:
+    """A preset name or file, read now so that a bad one fails before any work."""
+    v = t.string(key, default=default)
+    if v is not None:
+        try:
+            presets_mod.load(v)
+        except InputError as exc:
+            raise InputError(f"{t.where(key)}: {exc}") from None
+    return v
+
+
+def _check_scenario(t: Table, key: str, name: str) -> None:
+    """Refuse an unknown scenario name or a missing ``.npz`` file (before any work)."""
+    if name.endswith(".npz"):
+        if not Path(name).is_file():
+            raise t.error(key, "a scenario name or an existing .npz file", name)
+        return
+    try:
+        _scenario(name)
+    except InputError as exc:
+        raise InputError(f"{t.where(key)}: {exc}") from None
+
+
 def _source(t: Table, sim: dict[str, Any]) -> Source:
     scenario = t.string("scenario", default=None)
     trajectory = t.path("trajectory", default=None)
     if (scenario is None) == (trajectory is None):
         raise t.error("scenario", "exactly one of 'scenario' or 'trajectory' (a .npz file)")
+    if trajectory is not None and not trajectory.is_file():
+        raise t.error("trajectory", "an existing .npz file", str(trajectory))
+    if scenario is not None:
+        _check_scenario(t, "scenario", scenario)
     overrides = t.get("overrides", default={}, kind=dict, what="a table of simulate overrides")
     return Source(
         scenario=scenario,
@@ -237,7 +289,7 @@ def _simulation(root: Table) -> dict[str, Any]:
     sim = root.table("simulation", default={})
     out = {
         "dt": sim.number("dt", default=1e-3, gt=0, le=0.01),
-        "seed": sim.integer("seed", default=0, ge=0),
+        "seed": sim.seed(),
         "t_end": sim.number("t_end", default=None, gt=0),
     }
     sim.done()
@@ -246,12 +298,14 @@ def _simulation(root: Table) -> dict[str, Any]:
 
 def _paper(root: Table) -> PaperStudy:
     sim = _simulation(root)
-    cases = []
+    cases: list[PaperCase] = []
     for c in root.tables("cases"):
-        label = c.string("label")
+        label = _label(c, "label")
+        if label in [k.label for k in cases]:
+            raise c.error("label", "distinct from the other cases' labels", label)
         src = _source(c, sim)
-        fosmo = c.string("fosmo")
-        sosmo = c.string("sosmo")
+        fosmo = _preset(c, "fosmo")
+        sosmo = _preset(c, "sosmo")
         c.done()
         cases.append(PaperCase(label, src, fosmo, sosmo))
     if not cases:
@@ -276,6 +330,10 @@ def _pareto(root: Table) -> ParetoStudy:
     tu = root.table("tuning")
     observers = tu.strings("observers", default=list(OBSERVERS), choices=TUNED_OBSERVERS)
     schemes = tu.strings("schemes", default=["euler"], choices=SCHEMES)
+    for key, given in (("observers", observers), ("schemes", schemes)):
+        if not given:
+            choices = TUNED_OBSERVERS if key == "observers" else SCHEMES
+            raise tu.error(key, f"a non-empty list from {', '.join(choices)}", given)
     suite = _suite(tu, "suite")
     if suite is not None and "scenarios" in tu.raw:
         raise tu.error("scenarios", "either 'suite' or 'scenarios', not both")
@@ -286,10 +344,12 @@ def _pareto(root: Table) -> ParetoStudy:
         if suite is not None
         else [tu.npz(n) for n in tu.strings("scenarios", default=["chicane-60", "chicane-80"])]
     )
+    for i, sc in enumerate(scenarios):
+        _check_scenario(tu, f"scenarios[{i}]", sc)
     trials = tu.integer("trials", ge=1)
     batch = tu.integer("batch", default=64, ge=1)
     sampler = tu.string("sampler", default="nsga2", choices=("nsga2", "tpe", "gp", "random"))
-    seed = tu.integer("seed", default=0, ge=0)
+    seed = tu.seed()
     nrmse_max = tu.number("nrmse_max", default=NRMSE_LIMIT, gt=0)
     init = tu.string("init", default=DEFAULT_COMPARISON_INIT, choices=tuple(SMO_INITS))
     workers = tu.integer("workers", default=0, ge=0)
@@ -324,7 +384,7 @@ def _pareto(root: Table) -> ParetoStudy:
 def _suite(t: Table, key: str, default: str | None = None) -> str | None:
     """A suite key: a shipped suite name, a suite TOML path (relative to the study
     file; returned absolute) or ``"none"``; parsed here so a bad suite fails before any
-    work (:func:`tuning.suite.load`)."""
+    work (:func:`tuning.suite_file.load`)."""
     given = t.string(key, default=default)
     if given is None or given == "none":
         return None
@@ -344,11 +404,24 @@ def _suite(t: Table, key: str, default: str | None = None) -> str | None:
     return value
 
 
-def _robustness(root: Table) -> RobustnessStudy:
+def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
     presets = pr.strings("paper")
-    tuned_from = pr.string("tuned_from", default=None)
+    for i, v in enumerate(presets):
+        try:
+            presets_mod.load(v)
+        except InputError as exc:
+            raise InputError(f"{pr.where(f'paper[{i}]')}: {exc}") from None
+    tuned_name = pr.string("tuned_from", default=None)
+    tuned_from = None
+    if tuned_name is not None:  # resolved and validated now; the runner builds it first
+        try:
+            tuned_from = load(resolve(tuned_name), quick=quick)
+        except InputError as exc:
+            raise InputError(f"{pr.where('tuned_from')}: {exc}") from None
+        if tuned_from.kind != "pareto":
+            raise pr.error("tuned_from", "a pareto study", f"{tuned_name} ({tuned_from.kind})")
     pr.done()
     ob = root.table("observer", default={})
     init = ob.string("init", default=DEFAULT_COMPARISON_INIT, choices=INITS)
@@ -405,9 +478,9 @@ def _heatmap(h: Table, scenario: str) -> Heatmap:
         y=h.string("y"),
         x_range=h.interval("x_range"),
         y_range=h.interval("y_range"),
-        n=tuple(h.integers("n", length=2, ge=2)),  # type: ignore[arg-type]
+        n=tuple(h.integers("n", length=2, ge=2, prod=MAX_HEATMAP)),  # type: ignore[arg-type]
         fixed={k: h.sub("fixed").number(k, gt=0) for k in fixed},
-        fixed_from=h.string("fixed_from", default=None),
+        fixed_from=_preset(h, "fixed_from", default=None),
         metrics=tuple(h.strings("metrics", default=["t_settle", "chattering", "nrmse_force"])),
     )
     h.done()
@@ -420,8 +493,8 @@ def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
     variations = {k: m.sub("variations").interval(k, positive=False) for k in var_raw}
     mc = MonteCarlo(
         scenario=m.string("scenario", default=scenario),  # simulate_batch: a name
-        n=m.integer("n", ge=2),
-        seed=m.integer("seed", default=0, ge=0),
+        n=m.integer("n", ge=2, le=MAX_VARIANTS),
+        seed=m.seed(),
         variations=variations,
     )
     m.done()

@@ -65,6 +65,85 @@ def test_a_signal_mid_tune_ends_with_one_line_and_no_running_trial(tmp_path, sig
     assert not [t.number for t in trials if t.state == TrialState.RUNNING]
 
 
+# -- a signal at every storage step of a tune: no RUNNING trial is left behind -------------
+def _running_on_disk(journal: Path) -> list[int]:
+    """RUNNING trials in ``journal`` as a fresh reader replays it from the file."""
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal))
+    )
+    out = []
+    for s in storage.get_all_studies():
+        trials = storage.get_all_trials(s._study_id, deepcopy=False)
+        out += [t.number for t in trials if t.state == TrialState.RUNNING]
+    return out
+
+
+@pytest.mark.parametrize("where", ["after-a-write", "mid-replay"])
+def test_a_signal_mid_storage_step_leaves_no_running_trial(tmp_path, monkeypatch, where):
+    """SIGTERM delivered at the n-th journal write (the record is in the file, the call
+    has not returned) or while the n-th record is replayed into the process's view
+    (Optuna counts a record as read before it applies it), for every n of a small tune:
+    the tune ends with Terminated and the journal holds no RUNNING trial."""
+    from optuna.storages.journal._storage import JournalStorageReplayResult
+
+    from studies.cli import Terminated, _terminate
+    from tuning.search import run_study
+    from tuning.storage import SyncOnFinishBackend
+    from tuning.study import StudyConfig
+
+    trajs = chicane_pair(duration=0.8)
+    at = {"n": -1, "seen": 0}
+
+    def hit() -> None:
+        at["seen"] += 1
+        if at["seen"] - 1 == at["n"]:
+            signal.raise_signal(signal.SIGTERM)  # its handler runs right here
+
+    if where == "after-a-write":
+        write = SyncOnFinishBackend.append_logs
+
+        def append_logs(self, logs):
+            write(self, logs)
+            hit()
+
+        monkeypatch.setattr(SyncOnFinishBackend, "append_logs", append_logs)
+    else:
+        for name in [m for m in vars(JournalStorageReplayResult) if m.startswith("_apply_")]:
+            apply = getattr(JournalStorageReplayResult, name)
+
+            def patched(self, log, _apply=apply):
+                hit()
+                return _apply(self, log)
+
+            monkeypatch.setattr(JournalStorageReplayResult, name, patched)
+
+    def tune(journal: Path) -> bool:
+        cfg = StudyConfig(
+            observer="sosmo", scenarios=tuple(trajs), storage=str(journal), batch=3, seed=1
+        )
+        try:
+            run_study(cfg, 6, trajectories=trajs)
+        except Terminated:
+            return True
+        return False
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        assert not tune(tmp_path / "count.log")  # how many steps a whole tune takes
+        steps, bad = at["seen"], {}
+        for n in range(steps):
+            at.update(n=n, seen=0)
+            journal = tmp_path / f"journal-{n}.log"
+            assert tune(journal), n
+            running = _running_on_disk(journal)
+            if running:
+                bad[n] = running
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert steps > 20
+    assert not bad, f"RUNNING trials left by SIGTERM at step n ({steps} steps): {bad}"
+
+
 @pytest.mark.parametrize("where", ["under-a-file", "read-only"])
 def test_an_unwritable_output_path_is_one_line_and_exit_2(tmp_path, where):
     if where == "under-a-file":
@@ -164,3 +243,91 @@ def test_numeric_warnings_of_a_run_that_succeeds_are_shown_after_its_output(tmp_
     )
     assert p.returncode == 0, p.stderr
     assert "RuntimeWarning: overflow" in p.stderr and (out / "metrics.csv").is_file()
+
+
+# -- a bad study is refused before anything is printed or created -----------------------------
+_PAPER = """[study]
+name = "NAME"
+kind = "paper"
+[[cases]]
+label = "a"
+scenario = "chicane-60"
+fosmo = "FOSMO"
+sosmo = "paper-sosmo-60"
+"""
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (_PAPER.replace("NAME", "../escape"), "[study] name must be 1 to 64"),
+        (_PAPER.replace("NAME", ""), "[study] name must be 1 to 64"),
+        (_PAPER.replace("FOSMO", "nope"), "fosmo: unknown preset 'nope'"),
+        (
+            _PAPER + _PAPER[_PAPER.index("[[cases]]") :].replace("chicane-60", "chicane-80"),
+            "[cases[1]] label must be distinct",
+        ),
+        (
+            '[study]\nname = "p"\nkind = "pareto"\n[tuning]\ntrials = 4\nobservers = []\n',
+            "[tuning] observers must be a non-empty list",
+        ),
+    ],
+    ids=["escaping-name", "empty-name", "unknown-preset", "duplicate-label", "no-observers"],
+)
+def test_a_bad_study_is_one_line_exit_2_and_creates_nothing(tmp_path, text, expected):
+    work = tmp_path / "work"
+    work.mkdir()
+    study = tmp_path / "bad.toml"
+    study.write_text(text.replace("NAME", "ok").replace("FOSMO", "paper-fosmo-60"))
+    for out in ([], ["--out", "new/deep/out"]):
+        p = subprocess.run(
+            [sys.executable, "-m", "studies.cli", "study", str(study), *out],
+            cwd=work,
+            env=_env(tmp_path),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1, p.stderr
+        assert lines[0].startswith("smo-tune study: error: bad.toml: ") and expected in lines[0]
+        assert p.stdout == "" and list(work.iterdir()) == []  # no reports/, no new/deep
+        assert sorted(tmp_path.iterdir()) == [study, work]  # and no cache
+
+
+def _commands(parser, prefix=()):
+    """Every leaf subcommand of the ``smo-tune`` parser, as word tuples."""
+    import argparse
+
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [prefix]
+    return [c for name, p in subs[0].choices.items() for c in _commands(p, (*prefix, name))]
+
+
+def test_every_parser_error_is_one_line_exit_2(capsys):
+    from studies.cli import build_parser, main
+
+    commands = _commands(build_parser())
+    assert {"simulate", "observe", "tune", "sweep", "study"} <= {c[0] for c in commands}
+    assert ("presets", "list") in commands and ("presets", "show") in commands
+    for cmd in [(), ("presets",), *commands]:
+        prog = " ".join(("smo-tune", *cmd))
+        for bad in (["--bogus"], ["--seed", "x", "--dt", "y", "--trials", "z"]):
+            with pytest.raises(SystemExit) as e:
+                main([*cmd, *bad])
+            err = capsys.readouterr().err
+            assert e.value.code == 2 and err.count("\n") == 1, (cmd, err)
+            assert err.startswith(f"{prog}: error: ") and err.endswith(f"(see {prog} --help)\n")
+    # a flag no subcommand knows is reported by the subcommand it was given to
+    for cmd in (["presets", "list"], ["study"], ["simulate", "--list"]):
+        with pytest.raises(SystemExit):
+            main([*cmd, "--bogus"])
+        prog = " ".join(["smo-tune", *cmd[:2]]) if cmd[0] == "presets" else f"smo-tune {cmd[0]}"
+        assert capsys.readouterr().err == (
+            f"{prog}: error: unrecognized arguments: --bogus (see {prog} --help)\n"
+        )
+    with pytest.raises(SystemExit) as e:  # --help is still the full usage, on stdout
+        main(["tune", "--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and out.startswith("usage: smo-tune tune") and "--trials N" in out

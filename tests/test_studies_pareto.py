@@ -171,6 +171,9 @@ def test_suite_study_tunes_every_estimator_and_compares_them(suites):
         cmp = pd.read_csv(out / f"data/pareto-{label}-presets.csv")
         assert set(cmp["suite"]) == {"train", "test"}
         assert {"t_settle@c#0", "t_settle@a#0"} <= set(cmp.columns)
+    # gains are shown as they are, however large (only the metrics' BIG means undefined)
+    kf = pd.read_csv(out / "data/pareto-kalman-presets.csv").set_index("preset")
+    assert kf.loc["kalman-enc2048", "q"].tolist() == [3.0e7, 3.0e7]
     # the trials ran under their scheme: the implicit SOSMO searches tau below dt
     tr = pd.read_csv(out / "data/pareto-sosmo-implicit-trials.csv")
     assert len(tr) == 8
@@ -180,7 +183,7 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
     d, spec, md = suites
     out = md.parent
     from tuning.search import make_evaluator
-    from tuning.suite import load as load_suite
+    from tuning.suite_file import load as load_suite
 
     for o, s in spec.body.estimators:
         res = tuning_runs.tune_observer(
@@ -258,7 +261,7 @@ def test_chattering_split_runs_fixed_gains_under_each_scheme_and_sensor(suites):
     from smo import presets
     from tuning.objective import Evaluator
     from tuning.search import preset_params
-    from tuning.suite import load as load_suite
+    from tuning.suite_file import load as load_suite
 
     d, spec, md = suites
     split = pd.read_csv(md.parent / "data/pareto-chattering-split.csv")

@@ -48,9 +48,16 @@ def test_main_is_default_and_composes_paper_and_a_short_pareto():
     main = spec.load(None)
     assert main.name == "main" and main.kind == "composite"
     parts = {p.name: p for p in main.body.parts}
-    assert list(parts) == ["paper", "pareto"]
-    full = spec.load("pareto")
-    assert parts["pareto"].body.trials < full.body.trials  # "a short pareto"
+    assert list(parts) == ["paper", "pareto-enc-2048"]
+    full = spec.load("pareto-enc-2048")
+    assert parts["pareto-enc-2048"].body.trials < full.body.trials  # "a short pareto"
+    assert parts["pareto-enc-2048"].body.suite == "main-train"  # the default sensor class
+    # the full pareto study tunes every sensor class, each on its own suites
+    classes = {p.name: (p.body.suite, p.body.test_suite) for p in spec.load("pareto").body.parts}
+    assert classes == {
+        "pareto-enc-2048": ("train", "test"),
+        "pareto-abs-48": ("train-abs-48", "test-abs-48"),
+    }
     # the paper study's cases are the paper's two speeds with Tables 1-2 presets
     cases = parts["paper"].body.cases
     assert [c.source.scenario for c in cases] == ["chicane-60", "chicane-80"]
@@ -74,6 +81,7 @@ def test_quick_merges_overrides_and_changes_the_hash(tmp_path):
     assert full.digest != quick.digest
     # relative trajectory paths resolve against the study file's folder
     p2 = write(tmp_path, PAPER.replace('scenario = "chicane-60"', 'trajectory = "x.npz"'), "b.toml")
+    (tmp_path / "x.npz").write_bytes(b"")  # checked to exist at load; read when run
     assert spec.load(p2).body.cases[0].source.trajectory == tmp_path / "x.npz"
     # same content, same hash; one number changed, another hash
     assert spec.load(p).digest == full.digest
@@ -134,14 +142,16 @@ def test_not_toml_and_missing_file(tmp_path):
 
 
 def test_pareto_and_robustness_validation(tmp_path):
-    text = spec.resolve("pareto").read_text().replace("trials = 2000", "trials = 0")
+    text = spec.resolve("pareto-enc-2048").read_text().replace("trials = 2000", "trials = 0")
     with pytest.raises(
         InputError, match=r"pareto\.toml: \[tuning\] trials must be an integer >= 1, got 0"
     ):
         spec.load(write(tmp_path, text, "pareto.toml"))
     text = spec.resolve("robustness").read_text().replace("n = [24, 24]", "n = [24]")
     with pytest.raises(
-        InputError, match=r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2, got \[24\]"
+        InputError,
+        match=r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2 whose product is at most "
+        r"10000, got \[24\]",
     ):
         spec.load(write(tmp_path, text, "robustness.toml"))
     text = (
@@ -210,3 +220,93 @@ def test_a_composite_that_includes_itself_is_one_line_naming_the_cycle(tmp_path)
         spec.load(tmp_path / "b.toml")
     with pytest.raises(InputError, match=r"a cycle: c\.toml -> b\.toml -> c\.toml\)"):
         spec.load(tmp_path / "c.toml")
+
+
+@pytest.mark.parametrize("name", ["../escape", "/tmp/abs", "", "a\nb", "a/b", ".hidden", "x" * 65])
+def test_a_study_name_is_one_safe_path_component(tmp_path, name):
+    text = PAPER.replace('name = "mini"', f"name = {name!r}".replace("'", '"'), 1)
+    with pytest.raises(InputError) as e:
+        spec.load(write(tmp_path, text))
+    msg = str(e.value)
+    assert (
+        msg.startswith("mini.toml: [study] name must be 1 to 64 letters, digits")
+        and "\n" not in msg
+    )
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        ('label = "60 km/h"', 'label = "60\\nkm/h"', "[cases[0]] label must be a label of 1 to 64"),
+        ('label = "60 km/h"', 'label = " "', "[cases[0]] label must be a label of 1 to 64"),
+        ('fosmo = "paper-fosmo-60"', 'fosmo = "nope"', "[cases[0]] fosmo: unknown preset 'nope'"),
+        ('scenario = "chicane-60"', 'scenario = "nope"', "[cases[0]] scenario: unknown scenario"),
+        ('scenario = "chicane-60"', 'trajectory = "gone.npz"', "trajectory must be an existing"),
+    ],
+)
+def test_case_labels_presets_and_sources_are_checked_at_load(tmp_path, old, new, expected):
+    with pytest.raises(InputError) as e:
+        spec.load(write(tmp_path, PAPER.replace(old, new, 1)))
+    assert expected in str(e.value) and "\n" not in str(e.value)
+
+
+def test_two_cases_with_one_label_are_refused_at_load(tmp_path):
+    case = PAPER[PAPER.index("[[cases]]") : PAPER.index("[claims]")]
+    text = PAPER.replace(case, case + case.replace("chicane-60", "chicane-80"))
+    with pytest.raises(InputError, match=r"\[cases\[1\]\] label must be distinct from the other"):
+        spec.load(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("key", ["observers", "schemes"])
+def test_a_pareto_study_without_observers_or_schemes_is_refused(tmp_path, key):
+    text = '[study]\nname = "p"\nkind = "pareto"\n[tuning]\ntrials = 4\n' + f"{key} = []\n"
+    with pytest.raises(InputError, match=rf"\[tuning\] {key} must be a non-empty list from"):
+        spec.load(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    "study, old, new, words",
+    [
+        (
+            "robustness",
+            "n = [24, 24]",
+            "n = [100000, 100000]",
+            r"\[heatmaps\[0\]\] n must be a list of 2 integers >= 2 whose product is at most "
+            r"10000, got \[100000, 100000\]",
+        ),
+        (
+            "robustness",
+            "n = 32",
+            "n = 1000000000000",
+            r"\[montecarlo\] n must be an integer >= 2 and <= 1000, got 1000000000000",
+        ),
+        (
+            "robustness",
+            "n = 32\nseed = 0",
+            "n = 32\nseed = 4294967296",
+            r"\[montecarlo\] seed must be an integer >= 0 and <= 4294967295, got 4294967296",
+        ),
+        (
+            "pareto-enc-2048",
+            'sampler = "nsga2"\nseed = 0',
+            'sampler = "nsga2"\nseed = 1099511627776',
+            r"\[tuning\] seed must be an integer >= 0 and <= 4294967295, got 1099511627776",
+        ),
+        (
+            "paper",
+            "seed = 0",
+            "seed = -1",
+            r"\[simulation\] seed must be an integer >= 0 and <= 4294967295, got -1",
+        ),
+        ("paper", "[simulation]", "x = " + "[" * 5000 + "]" * 5000 + "\n[simulation]", "nested"),
+        ("paper", "[simulation]", "x = " + "9" * 5000 + "\n[simulation]", "4300 digits"),
+    ],
+)
+def test_sizes_seeds_and_nesting_are_bounded_at_parse_time(tmp_path, study, old, new, words):
+    text = spec.resolve(study).read_text()
+    assert old in text
+    p = write(tmp_path, text.replace(old, new, 1), f"{study}.toml")
+    with pytest.raises(InputError) as e:
+        spec.load(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{study}.toml: ") and re.search(words, msg) and "\n" not in msg, msg

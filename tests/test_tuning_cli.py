@@ -38,6 +38,14 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
 
 
+def _rc(argv: list[str]) -> int:
+    """``main(argv)``, or the code of the ``SystemExit`` argparse raises on a bad flag."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)  # type: ignore[arg-type]
+
+
 def _err(capsys) -> str:
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1, lines
@@ -67,6 +75,16 @@ def _err(capsys) -> str:
         ),
         (["--ranges", "q_omega"], "--ranges: unknown gain 'q_omega' for sosmo"),
         (["--ranges", "tau=1e-4"], "--ranges: 'tau=1e-4' must be NAME=LOW:HIGH[:log|lin]"),
+        (["--seed", "-1"], "--seed must be an integer in [0, 4294967295], got -1"),
+        (["--seed", str(2**32)], "--seed must be an integer in [0, 4294967295], got 4294967296"),
+        (["--seed", str(2**70)], f"--seed must be an integer in [0, 4294967295], got {2**70}"),
+        (["--bogus"], "unrecognized arguments: --bogus (see smo-tune tune --help)"),
+        (
+            ["--seed", str(2**32 - 2), "--seeds", "3"],
+            "--seed + --seeds - 1 (the last replicate's seed, --seeds 3) must be an integer in "
+            "[0, 4294967295], got 4294967296",
+        ),
+        (["--trials", "x"], "argument --trials: invalid int value: 'x' (see smo-tune tune --help)"),
     ],
 )
 def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
@@ -83,9 +101,94 @@ def test_tune_bad_input_exit_2_one_line(tmp_path, capsys, scen, extra, match):
     ]
     for i in range(0, len(extra), 2):  # later flags win in argparse
         args += extra[i : i + 2]
-    assert main(args) == 2
+    assert _rc(args) == 2
     line = _err(capsys)
     assert line.startswith("smo-tune tune: error: ") and match in line, line
+    if "--storage" not in extra:  # tune.py opens the storage after making the folder
+        assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "grid, match",
+    [
+        ("q=1e300,r=1e-300", r"\(q=1e\+300, r=1e-300, .*q/r must be in \[\S+, \S+\]\); lower q"),
+        ("q=1:1e9:log:100000000000,r=1", r"COUNT in 'q=1:1e9:log:100000000000' must be an"),
+        ("q=1:1e9:log:1000,r=1:2:log:1000", r"1000000 settings up to 'r=1:2:log:1000' exceed"),
+    ],
+)
+def test_sweep_kalman_grid_out_of_range_is_one_line_and_creates_nothing(
+    tmp_path, capsys, scen, grid, match
+):
+    import re
+
+    args = ["sweep", "--observer", "kalman", "--scenarios", scen, "--grid", grid]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    line = _err(capsys)
+    assert line.startswith("smo-tune sweep: error: ") and re.search(match, line), line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (b'{"a": 1}', "is not an Optuna journal"),
+        (b'{"a": 1}\n', "is not an Optuna journal"),
+        (b'{"op_code": 1, "a": 1}', "is not an Optuna journal"),
+        (b'{"op_code": 99, "x": 1}\n{"op_code": "z"}\n', "is not an Optuna journal"),
+        (b'{"op_code": 0}\n', "is not an Optuna journal"),
+        (None, "is a folder"),
+    ],
+)
+def test_tune_refuses_a_storage_file_that_is_not_a_journal_untouched(
+    tmp_path, capsys, scen, content, match
+):
+    """A user's JSON file (or a folder) as --storage: one line naming it and saying what
+    a journal is, exit 2, the file byte for byte as it was, nothing set aside, no --out."""
+    path = tmp_path / "mine.json"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    out = tmp_path / "o"
+    args = ["tune", "--observer", "sosmo", "--scenarios", scen, "--trials", "3"]
+    args += ["--no-baseline", "--test-suite", "none", "--storage", str(path)]
+    assert main([*args, "--out", str(out)]) == 2
+    line = _err(capsys)
+    assert line.startswith("smo-tune tune: error: --storage: ") and match in line, line
+    assert repr(str(path)) in line
+    if content is not None:
+        assert "an Optuna journal is a file of JSON records" in line
+        assert path.read_bytes() == content
+    assert not path.with_name(path.name + ".torn").exists()
+    assert not out.exists()
+    # the corrected rerun into the same --out runs
+    assert main([*args[:-1], str(tmp_path / "j.log"), "--out", str(out), "-q"]) == 0
+
+
+def test_tune_refuses_a_fifo_storage_at_once(tmp_path, scen):
+    """A FIFO as --storage (opening one blocks until a writer comes): refused in one line
+    without being opened; run as a process, so that a hang fails the test, bounded."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    fifo = tmp_path / "journal.fifo"
+    os.mkfifo(fifo)
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(
+        [sys.executable, "-m", "studies.cli", "tune", "--observer", "sosmo", "--trials", "3"]
+        + ["--scenarios", scen, "--no-baseline", "--test-suite", "none"]
+        + ["--storage", str(fifo), "--out", str(tmp_path / "o")],
+        env={**os.environ, "PYTHONPATH": str(root)},
+        capture_output=True,
+        text=True,
+        timeout=30,  # the old code never returned
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"{str(fifo)!r} is a FIFO (named pipe)" in lines[0], lines
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize(
@@ -245,7 +348,50 @@ def test_sweep_grid_streams_complete_csv(tmp_path, scen, monkeypatch):
     with pytest.raises(RuntimeError, match="boom"):
         main([a if a != str(out) else str(out2) for a in args])
     assert calls == [7, 7, 7]
-    assert list(out2.iterdir()) == []
+    assert not out2.exists()  # nothing created: no partial CSV, no staging file, no folder
+
+
+def test_a_later_sweep_removes_the_staging_file_of_a_killed_one_only(tmp_path, scen):
+    import fcntl
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tuning.sweep import remove_stale_staging
+
+    out = tmp_path / "o"
+    # a sweep killed (SIGKILL) while its staging file is open: no clean-up code runs
+    code = (
+        "import os, signal, sys\n"
+        "from tuning.sweep import _maybe_atomic\n"
+        "with _maybe_atomic(sys.argv[1]) as tmp:\n"
+        "    tmp.write_text('setting\\n0\\n')\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": root}
+    p = subprocess.run([sys.executable, "-c", code, str(out / "sweep.csv")], env=env)
+    assert p.returncode == -9
+    (dead,) = out.iterdir()  # left behind
+    # a live sweep's staging file (locked), and files of the user's that look alike
+    live = out / ".sweep.csv.1-0123abcd.staging"
+    live.write_text("live")
+    fd = os.open(live, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    mine = [out / n for n in ("sweep.csv.bak", ".sweep.csv.notes", ".sweep.csv.1-xyz.staging")]
+    for f in mine:
+        f.write_text("the user's")
+    try:
+        args = ["sweep", "-q", "--observer", "sosmo", "--scenarios", scen, "--out", str(out)]
+        assert main([*args, "--grid", "alpha=2,beta=100,tau=0.03"]) == 0
+        assert not dead.exists() and live.exists() and all(f.exists() for f in mine)
+        assert (out / "sweep.csv").is_file()
+        assert remove_stale_staging(out / "sweep.csv") == []  # the live one is held
+    finally:
+        os.close(fd)
+    assert remove_stale_staging(out / "sweep.csv") == [live]  # its holder is gone
+    assert sorted(out.iterdir()) == sorted([out / "sweep.csv", *mine])
 
 
 def test_sweep_random(tmp_path, scen):
@@ -325,7 +471,8 @@ def test_kalman_tune_end_to_end(tmp_path, scen, capsys):
     assert main(args) == 0
     trials = pd.read_csv(out / "trials.csv")
     assert len(trials) == 30 and {"params_q", "params_r"} <= set(trials.columns)
-    assert trials["user_attrs_preset"].iloc[:2].tolist() == ["kalman-enc2048", "kalman-ideal"]
+    # plain scenarios are measured ideally: the reference preset of that sensor class only
+    assert trials["user_attrs_preset"].dropna().tolist() == ["kalman-ideal"]
     q, r = trials["params_q"], trials["params_r"]
     assert q.between(1e1, 1e10).all() and r.between(1e-12, 1e-2).all()
     base = pd.read_csv(out / "baseline.csv")

@@ -1,4 +1,4 @@
-"""Scenario suites (``tuning.suite``): parsing, validation, Monte Carlo draws, simulation.
+"""Scenario suites (``tuning.suite``): the shipped suites' content, cases, simulation.
 
 The shipped suites are checked for what DESIGN.md asks of them (the training suite's
 manoeuvres and g levels, a test suite that shares no trajectory with it); the batch
@@ -17,7 +17,8 @@ from models.encoder import ENCODERS
 from models.errors import InputError
 from models.trajectory import Trajectory
 from tuning import suite
-from tuning.suite import Suite, draw, load, loads, names
+from tuning.suite import SENSOR_SUITES, Suite
+from tuning.suite_file import load, loads
 
 G = 9.81
 
@@ -48,27 +49,20 @@ def _sub(s: Suite, entry: str) -> Suite:
 
 
 # -- the shipped suites ----------------------------------------------------------------
-def test_shipped_suites_are_registered_and_parse():
-    assert {"train", "test"} <= set(names())
-    train, test = load("train"), load("test")
-    assert train.source == "package:train" and len(train) >= 24
-    assert len(set(train.labels)) == len(train) and len(set(test.labels)) == len(test)
-    assert len(test) >= 12
 
 
-def test_training_suite_holds_the_manoeuvres_and_realistic_sensors():
-    train = load("train")
+@pytest.mark.parametrize("sensor", list(SENSOR_SUITES))
+def test_training_suites_hold_the_manoeuvres_and_one_sensor_class(sensor):
+    train = load(SENSOR_SUITES[sensor][0])
     entries = {c.scenario for c in train}
     assert {"chicane-60", "chicane-80", "brake", "accelerate", "mu-step", "drive-cycle"} <= entries
     for e in entries:
         assert sum(c.scenario == e for c in train) >= 4  # variants of each
-    # the noisy 2048-count encoder by default, the 48-tooth ring as a variant
-    nominal = [c for c in train if c.variant == 0]
-    assert all(c.encoder_name == "enc-2048-noisy" for c in nominal)
-    assert all(c.encoder.noise_std == ENCODERS["enc-2048-noisy"].noise_std for c in nominal)
-    assert any(c.encoder_name == "abs-48" for c in train)
-    assert "ideal" not in {c.encoder_name for c in train}
-    # each case measures with its own seed; variants change the plant and the model
+    # one sensor class for every case: the suite varies car, road and scenario only
+    assert train.sensor == sensor and {c.encoder_name for c in train} == {sensor}
+    assert all(c.encoder.noise_std == 0.0 for c in train)
+    # each case measures with its own seed (its own edge phase); variants change the
+    # plant and the model
     assert len({c.encoder.seed for c in train}) == len(train)
     assert len({c.mismatch["inertia"] for c in train}) > len(entries)
     assert len({c.tire_stiffness for c in train}) >= 2
@@ -76,8 +70,10 @@ def test_training_suite_holds_the_manoeuvres_and_realistic_sensors():
     assert all("mu" not in c.overrides for c in train if c.scenario == "mu-step")
 
 
-def test_train_and_test_share_no_trajectory():
-    train, test = load("train"), load("test")
+@pytest.mark.parametrize("sensor", list(SENSOR_SUITES))
+def test_train_and_test_share_no_trajectory_and_one_class(sensor):
+    train, test = (load(n) for n in SENSOR_SUITES[sensor])
+    assert train.sensor == test.sensor == sensor
     k_train = {c.truth_key() for c in train}
     k_test = {c.truth_key() for c in test}
     assert len(k_train) == len(train)  # every case its own ground truth
@@ -90,7 +86,16 @@ def test_train_and_test_share_no_trajectory():
     masses_train = [c.overrides.get("mass", 1200.0) for c in train]
     masses_test = [c.overrides.get("mass", 1200.0) for c in test]
     assert min(masses_test) < min(masses_train) and max(masses_test) > max(masses_train)
-    assert {c.encoder_name for c in test} - {c.encoder_name for c in train}  # other sensors
+
+
+def test_the_classes_share_their_cases_and_differ_in_the_sensor_only():
+    """train-abs-48 is train read by the ABS ring: the same ground truth, case by case."""
+    for a, b in zip(SENSOR_SUITES["enc-2048"], SENSOR_SUITES["abs-48"]):
+        sa, sb = load(a), load(b)
+        assert [c.truth_key() for c in sa] == [c.truth_key() for c in sb]
+        assert [c.mismatch for c in sa] == [c.mismatch for c in sb]
+        assert {c.encoder_name for c in sa} == {"enc-2048"}
+        assert {c.encoder_name for c in sb} == {"abs-48"}
 
 
 def test_training_suite_brakes_at_half_a_g_and_accelerates_at_0_3_g():
@@ -104,34 +109,6 @@ def test_training_suite_brakes_at_half_a_g_and_accelerates_at_0_3_g():
 
 
 # -- variants --------------------------------------------------------------------------
-def test_variant_draws_are_reproducible_and_independent_per_key():
-    a, b = loads(SMALL), loads(SMALL)
-    assert [c.to_dict() for c in a] == [c.to_dict() for c in b]
-    assert a.digest() == b.digest()
-    # another seed: other draws
-    c = loads(SMALL.replace("seed = 7", "seed = 8"))
-    assert c.digest() != a.digest()
-    # a new varied key leaves the other keys' draws as they were
-    d = loads(SMALL.replace("[vary]", "[vary]\nmu = [0.8, 1.0]"))
-    for x, y in zip(a, d):
-        assert x.overrides.get("mass") == y.overrides.get("mass")
-        assert x.mismatch == y.mismatch and x.encoder == y.encoder
-
-
-def test_nominal_first_and_latin_hypercube_strata():
-    s = loads(SMALL)
-    c0 = s.cases[0]
-    assert c0.label == "chicane-60#0"
-    assert "mass" not in c0.overrides and c0.mismatch == {"radius": 1.0, "inertia": 1.0}
-    assert c0.encoder_name == "enc-2048-noisy"
-    masses = sorted(c.overrides["mass"] for c in s.cases[1:])
-    # one draw in each third of [1100, 1400]
-    assert [int((m - 1100.0) // 100.0) for m in masses] == [0, 1, 2]
-    seq = np.random.SeedSequence(3)
-    v = draw(("range", [0.0, 1.0]), 50, seq)
-    assert sorted(int(x * 50) for x in v) == list(range(50))
-    ch = draw(("choice", ["a", "a", "b"]), 6, np.random.SeedSequence(4))
-    assert sorted(ch) == ["a"] * 4 + ["b"] * 2  # repeating an item weights it
 
 
 def test_case_encoder_noise_and_model_are_what_the_file_says():
@@ -159,68 +136,6 @@ set = { speed_kmh = 72.0, tire_stiffness = 0.8, duration = 1.0 }
 
 
 # -- validation ------------------------------------------------------------------------
-def test_every_problem_of_a_file_gets_its_own_line():
-    bad = """
-name = "bad"
-colour = "red"
-[vary]
-mass = [1400.0, 1100.0]
-[[scenario]]
-name = "mu-step"
-vary = { mu = [0.8, 1.0] }
-[[scenario]]
-name = "brake"
-variants = 0
-[[scenario]]
-name = "chicane-60"
-set = { encoder = "laser" }
-vary = { duration = [1.0, 2.0] }
-[[scenario]]
-name = "nowhere"
-"""
-    with pytest.raises(InputError) as exc:
-        loads(bad, source="bad.toml")
-    msg = str(exc.value)
-    lines = msg.splitlines()
-    assert lines[0] == "suite bad.toml: 8 problems", msg
-    body = "\n".join(lines[1:])
-    for part in (
-        "unknown key(s) colour",
-        "scenario[0] (mu-step).vary.mass: a range [low, high] needs low < high",
-        "mu would replace the 3 surfaces of mu-step",
-        "scenario[1] (brake).variants: must be an integer in [1, 1000], got 0",
-        "scenario[2] (chicane-60).set.encoder: unknown sensor 'laser'",
-        "scenario[2] (chicane-60).vary.duration: cannot vary (a batch shares it)",
-        "scenario[3] (nowhere).name: unknown scenario 'nowhere'",
-    ):
-        assert part in body, (part, msg)
-
-
-@pytest.mark.parametrize(
-    "text, message",
-    [
-        ("name = 'x'", "suite <string>: scenario: needs at least one [[scenario]] entry"),
-        ("name = 'x'\n[[scenario]]\nname = 'brake'\nset = { masss = 1.0 }", "set.masss: unknown"),
-        ("name = 'x'\n[[scenario]]\nname = 'brake'\nvary = { mass = 1200.0 }", "under set"),
-        ("name = 'x'\n[[scenario]]\nname = 'brake'\nset = { mass = -5.0 }", "mass must be"),
-        ("name = 'x'\n[[scenario]]\nfile = 'x.csv'", "must be a path ending in .npz"),
-        ("name = 'x'\n[[scenario]]\nname = 'brake'\nfile = 'a.npz'", "exactly one of name"),
-        ("name = 'x'\nnot toml [", "not valid TOML"),
-        (
-            "name = 'x'\n[[scenario]]\nname = 'brake'\n[[scenario]]\nname = 'brake'",
-            "label 'brake' is used by another entry",
-        ),
-    ],
-)
-def test_bad_suites_are_refused_with_one_line(text, message):
-    with pytest.raises(InputError, match=None) as exc:
-        loads(text)
-    assert message in str(exc.value)
-
-
-def test_unknown_suite_name_lists_the_shipped_ones():
-    with pytest.raises(InputError, match="neither a shipped suite"):
-        load("no-such-suite")
 
 
 # -- simulation ------------------------------------------------------------------------
@@ -303,7 +218,10 @@ def test_main_job_suites_are_cuts_of_the_shipped_ones_and_stay_disjoint():
     # the nominal training cases are the full suite's (same seed, same scenarios)
     nominal = {c.truth_key() for c in train if c.variant == 0}
     assert nominal <= {c.truth_key() for c in mtrain}
-    assert {c.encoder_name for c in mtrain} >= {"enc-2048-noisy", "abs-48"}
+    assert mtrain.sensor == mtest.sensor == "enc-2048"
+    for name in ("main-train-abs-48", "main-test-abs-48"):
+        cut, full = load(name), load(name.replace("main-", ""))
+        assert cut.sensor == "abs-48" and {c.entry for c in cut} == {c.entry for c in full}
     k_train = {c.truth_key() for s in (train, mtrain) for c in s}
     k_test = {c.truth_key() for s in (test, mtest) for c in s}
     assert not k_train & k_test

@@ -13,8 +13,10 @@ from pathlib import Path
 
 import smo
 from models.errors import InputError
+from models.limits import check_seed
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
+from smo import KalmanGains, kalman
 from smo.observe import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
@@ -28,9 +30,9 @@ from .space import (
     grid_gains,
     parse_ranges,
 )
-from .suite import DEFAULT_TEST, DEFAULT_TRAIN, Suite
-from .suite import load as load_suite
-from .suite import names as suite_names
+from .suite import DEFAULT_SENSOR, DEFAULT_TEST, DEFAULT_TRAIN, SENSOR_SUITES, Suite
+from .suite_file import load as load_suite
+from .suite_file import names as suite_names
 from .sweep import grid_settings, random_settings, run_sweep
 
 TUNE_EPILOG = """\
@@ -47,7 +49,12 @@ storage:
   postgresql://...) lets workers on many machines share one study. The same --storage
   and --study-name continue a study; --trials is the study's total, so rerunning after a
   crash resumes and a larger --trials extends it. Watch it live with
-  `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard).
+  `optuna-dashboard DIR/journal.log` (pip install optuna-dashboard). A path must be a
+  regular file holding an Optuna journal, or new; anything else (another file, a folder,
+  a FIFO, a device) is refused untouched. A URL is shown and recorded with its password
+  masked (user:***@host). PostgreSQL: a server that does not complete a connection in
+  10 s is given up (one error line), each statement is limited to 60 s, and Ctrl-C or
+  SIGTERM end a run at once, even while connecting.
 
 objectives (metrics v2, smo.metrics): t_settle = max over wheels and scenarios of
 max(t_conv, t_recover_max), the start-up and the recovery after every force event;
@@ -77,13 +84,16 @@ random-walk intensity q [N^2/s] in [1e1, 1e10] and the angle variance r [rad^2] 
 q_omega [rad^2/s^3] with --ranges q_omega; kalman-enc2048 and kalman-ideal are
 evaluated first. With q_omega = 0 the filter depends on q/r only.
 
-suites: without --scenarios the study runs on the training suite (train: 24 cases, the
-paper chicanes, 0.65 g braking, 0.38 g acceleration, a mu step and a drive cycle x 4
-variants of mass, friction, tire stiffness, observer r/J model and sensor) and every
-front point and exported preset is scored on the held-out test suite (test: 21 cases);
---suite / --test-suite name a shipped suite or a TOML file (tuning/suite.py), and
---test-suite none skips the scoring. --aggregate max (default: the worst wheel of the
-worst case) or q90/q75/median (a quantile over the cases) is part of the study.
+suites: without --scenarios the study runs on the training suite of the sensor class
+--sensor (enc-2048, the default: train, 24 cases, the paper chicanes, 0.65 g braking,
+0.38 g acceleration, a mu step and a drive cycle x 4 variants of mass, friction, tire
+stiffness and observer r/J model; abs-48: train-abs-48, the same cases read by the
+48-tooth ABS ring) and every front point and exported preset is scored on the class's
+held-out test suite (test / test-abs-48: 21 cases); the exported presets record the
+class. --suite / --test-suite name a shipped suite or a TOML file
+(tuning/suite_file.py), and --test-suite none skips the scoring. --aggregate max
+(default: the worst wheel of the worst case) or q90/q75/median (a quantile over the
+cases) is part of the study.
 
 baselines: the search and a same-budget random sweep each run with --seeds seeds (default
 3); hypervolume.json gives the mean and spread; the search "beats" the sweep only when its
@@ -137,11 +147,20 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "and observed with the exact wheel model (default: the training suite)",
     )
     p.add_argument(
+        "--sensor",
+        default=None,
+        metavar="|".join(SENSOR_SUITES),
+        help=f"sensor class whose suites to run on (default {DEFAULT_SENSOR}: "
+        + ", ".join(f"{k} -> {a} / {b}" for k, (a, b) in SENSOR_SUITES.items())
+        + "); a --suite of another class is refused",
+    )
+    p.add_argument(
         "--suite",
         default=None,
         metavar="NAME|FILE",
         help=f"scenario suite to run on: a shipped one ({', '.join(suite_names())}) or a "
-        f"suite TOML file (default: {DEFAULT_TRAIN}, when --scenarios is not given)",
+        f"suite TOML file (default: the --sensor class's, {DEFAULT_TRAIN}, when "
+        "--scenarios is not given)",
     )
     p.add_argument(
         "--aggregate",
@@ -181,8 +200,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "--seed",
         type=int,
         default=None,
-        help="random seed (default: a fresh one from os.urandom, printed and recorded, so "
-        "workers started together search different points)",
+        help="random seed in [0, 2^32) (default: a fresh one from os.urandom, printed and "
+        "recorded, so workers started together search different points)",
     )
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
 
@@ -231,7 +250,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--storage",
         default=None,
         metavar="URL_OR_PATH",
-        help="journal file path, ':memory:' or RDB URL (default DIR/journal.log)",
+        help="journal file path, ':memory:' or RDB URL (default DIR/journal.log); a "
+        "PostgreSQL server gets 10 s to connect and 60 s per statement (see below)",
     )
     p.add_argument(
         "--study-name",
@@ -255,10 +275,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     p.add_argument(
         "--test-suite",
-        default=DEFAULT_TEST,
+        default=None,
         metavar="NAME|FILE|none",
-        help=f"score every front point and exported preset on this suite (default "
-        f"{DEFAULT_TEST}; none: skip)",
+        help=f"score every front point and exported preset on this suite (default: the "
+        f"--sensor class's, {DEFAULT_TEST}; none: skip)",
     )
     p.set_defaults(func=cmd_tune)
 
@@ -307,8 +327,14 @@ def _check_common(args: argparse.Namespace) -> str:
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
     check_number("", "--batch", args.batch, lo=1)
     check_aggregate(args.aggregate)
+    if args.seed is not None:
+        check_seed("--seed", args.seed)
     if args.scenarios is not None and args.suite is not None:
         raise InputError("give --scenarios or --suite, not both")
+    if args.sensor is not None:
+        check_choice("", "--sensor", args.sensor, tuple(SENSOR_SUITES))
+        if args.scenarios is not None:
+            raise InputError("--sensor picks suites; give --sensor or --scenarios, not both")
     if args.init is None:
         return default_init(args.observer)
     return check_choice("", "--init", args.init, tuple(smo.INITS))
@@ -344,8 +370,27 @@ def _cases(args: argparse.Namespace) -> tuple[Suite | None, dict[str, Trajectory
     the training suite), simulated in batches and cached."""
     if args.scenarios is not None:
         return None, _trajectories(args)
-    suite = load_suite(args.suite or DEFAULT_TRAIN)
+    suite = _suite(args, 0)
+    assert suite is not None
     return suite, suite.trajectories(progress=not args.quiet)
+
+
+def _suite(args: argparse.Namespace, which: int) -> Suite | None:
+    """The training (``which = 0``) or test suite (1): ``--suite`` / ``--test-suite``,
+    else the ``--sensor`` class's; a suite of another class than ``--sensor`` is refused
+    (None: ``--test-suite none``)."""
+    given = args.suite if which == 0 else getattr(args, "test_suite", None)
+    if given is not None and str(given).lower() == "none" and which == 1:
+        return None
+    sensor = args.sensor or DEFAULT_SENSOR
+    suite = load_suite(given or SENSOR_SUITES[sensor][which])
+    flag = "--suite" if which == 0 else "--test-suite"
+    if args.sensor is not None and suite.sensor != args.sensor:
+        raise InputError(
+            f"{flag} {given}: its sensor class is {suite.sensor}, not --sensor "
+            f"{args.sensor}; give a suite of that class or leave --sensor out"
+        )
+    return suite
 
 
 def _seed(args: argparse.Namespace) -> int:
@@ -358,14 +403,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
     check_choice("", "--sampler", args.sampler, SAMPLERS)
     check_number("", "--trials", args.trials, lo=1)
     check_number("", "--seeds", args.seeds, lo=1)
-    test = None
-    if str(args.test_suite).lower() != "none":
-        test = load_suite(args.test_suite)
+    if args.seed is not None and not args.no_baseline:  # replicates: seed .. seed + seeds - 1
+        check_seed(
+            f"--seed + --seeds - 1 (the last replicate's seed, --seeds {args.seeds})",
+            args.seed + args.seeds - 1,
+        )
+    test = _suite(args, 1)
     # the modules that import optuna load here, not at start-up, so that `smo-tune
     # --help` and the other subcommands do not pay for it
-    from .baselines import describe
-    from .study import StudyConfig
-    from .tune import tune
+    from .baselines import describe  # lazy: startup (optuna)
+    from .study import StudyConfig  # lazy: startup (optuna)
+    from .tune import tune  # lazy: startup (optuna)
 
     seed = _seed(args)
     make_sampler(args.sampler, seed=seed, population=args.batch)  # gp without torch
@@ -441,6 +489,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         else random_settings(space, args.random, seed)
     )
     suite, trajs = _cases(args)
+    if args.observer == "kalman":  # a q/r the gain cannot be solved for: before any run
+        for tr in trajs.values():
+            g = space.to_gains(settings, tr)
+            assert isinstance(g, KalmanGains)
+            kalman.check_gains(g, -tr.radius / tr.inertia, tr.dt, len(settings))
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(
         space,

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import signal
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -43,7 +42,7 @@ from smo.presets import Preset
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
 from .space import SearchSpace, settings_from_params
-from .storage import group_commit, open_storage
+from .storage import group_commit, open_storage, signals_held
 from .study import (
     ATTR,
     StudyConfig,
@@ -70,16 +69,19 @@ REFERENCE_PREFIX: dict[str, str] = {
 }
 
 
-def paper_presets(observer: str, scheme: str = "euler") -> list[str]:
+def paper_presets(observer: str, scheme: str = "euler", sensor: str | None = None) -> list[str]:
     """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
     evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
-    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets."""
+    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets. With a
+    ``sensor`` class, a preset made for another class is left out (``kalman-enc2048``
+    for ``enc-2048``, ``kalman-abs48`` for ``abs-48``); the paper's state none."""
     prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
     out = []
     for n in presets.names():
         if n.startswith(prefix):
             p = presets.load(n)
-            if p.observer == observer and p.scheme == scheme:
+            mine = sensor is None or p.sensor is None or p.sensor == sensor
+            if p.observer == observer and p.scheme == scheme and mine:
                 out.append(n)
     return sorted(out)
 
@@ -151,12 +153,13 @@ def enqueue_presets(
     *,
     init: str | None = None,
     scheme: str = "euler",
+    sensor: str | None = None,
 ) -> list[str]:
     """Enqueue the reference presets not yet in the study (user attr ``preset``), so
     they are evaluated first and always on the chart. Returns the names enqueued.
 
-    ``names`` defaults to :func:`paper_presets` of the space's observer and ``scheme``
-    (the study's). Every trial of a study runs from the study's ``init`` (default
+    ``names`` defaults to :func:`paper_presets` of the space's observer, ``scheme`` and
+    ``sensor`` class (the study's). Every trial of a study runs from the study's ``init`` (default
     ``smo.DEFAULT_COMPARISON_INIT``), presets included, so the front is compared from
     one start. A preset whose own ``init`` differs is still enqueued, with a
     log line; its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
@@ -165,7 +168,7 @@ def enqueue_presets(
     ``q_omega`` log-uniformly) is not enqueued, with a log line.
     """
     init = check_init(init, space.observer)
-    names = paper_presets(space.observer, scheme) if names is None else list(names)
+    names = paper_presets(space.observer, scheme, sensor) if names is None else list(names)
     have = {
         t.user_attrs.get("preset")
         for t in study.get_trials(
@@ -209,7 +212,8 @@ class StudyResult:
     ----------
     study : optuna.Study
     config : StudyConfig
-    storage : str -- where the study lives (path, URL or ``:memory:``).
+    storage : str -- where the study lives (path, ``:memory:`` or URL, its password
+        masked: :func:`tuning.storage.mask_url`).
     told : list of int -- trial numbers told by this run.
     seconds : float -- wall time of the ask/evaluate/tell loop.
     """
@@ -232,7 +236,7 @@ def completed_trials_frame(
     study: optuna.Study, space: SearchSpace, nrmse_limit: float | None = None
 ) -> pd.DataFrame:
     """COMPLETE trials of ``study`` as a frame (see :meth:`StudyResult.trials`)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     limit = (
         nrmse_limit
@@ -287,7 +291,10 @@ def ask_owned(
 
     New trials are created from a RUNNING template holding the record (one journal
     record, as ``study.ask`` writes); an enqueued (WAITING) trial is popped by
-    ``study.ask`` and gets the record right after. Written for Optuna 5.1: relies on
+    ``study.ask`` (which creates a new trial when none is left) and gets the record right
+    after. The whole call runs with SIGINT and SIGTERM held
+    (:func:`tuning.storage.signals_held`): Ctrl-C between the pop and the record left a
+    RUNNING trial no clean-up could attribute. Written for Optuna 5.1: relies on
     the storage API ``create_new_trial(template_trial=...)`` and, to keep samplers from a
     stale per-thread trial cache, on the private ``Study._storage``, ``Study._study_id``
     and ``Study._thread_local`` as ``study.ask`` uses them; if those are not there it
@@ -295,18 +302,19 @@ def ask_owned(
     """
     storage = getattr(study, "_storage", None)
     local = getattr(study, "_thread_local", None)
-    if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
-        t = study.ask()
-        t.set_user_attr("worker", worker)
-        for k, v in (attrs or {}).items():
-            t.set_user_attr(k, v)
-        return t
-    template = create_trial(
-        state=TrialState.RUNNING, user_attrs={"worker": worker, **dict(attrs or {})}
-    )
-    trial_id = storage.create_new_trial(study._study_id, template_trial=template)
-    local.cached_all_trials = None
-    return optuna.Trial(study, trial_id)
+    with signals_held():
+        if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
+            t = study.ask()
+            t.set_user_attr("worker", worker)
+            for k, v in (attrs or {}).items():
+                t.set_user_attr(k, v)
+            return t
+        template = create_trial(
+            state=TrialState.RUNNING, user_attrs={"worker": worker, **dict(attrs or {})}
+        )
+        trial_id = storage.create_new_trial(study._study_id, template_trial=template)
+        local.cached_all_trials = None
+        return optuna.Trial(study, trial_id)
 
 
 def _count(study: optuna.Study) -> tuple[int, int]:
@@ -339,15 +347,12 @@ def surplus(study: optuna.Study, mine: Sequence[int], n_trials: int) -> list[int
 def _fail_unfinished(study: optuna.Study, worker: str) -> None:
     """Tell FAIL for every RUNNING trial of this ``worker`` (its batch, and a trial asked
     the instant the signal came, before the batch list held it), with SIGINT and SIGTERM
-    held off meanwhile (a second Ctrl-C must not leave half of them RUNNING)."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    try:
+    held meanwhile (:func:`tuning.storage.signals_held`: a second Ctrl-C must not leave
+    half of them RUNNING)."""
+    with signals_held():
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             if t.user_attrs.get("worker") == worker:
                 study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def study_trajectories(config: StudyConfig, progress: bool = False) -> dict[str, Trajectory]:
@@ -418,9 +423,14 @@ def run_study(
     evaluator = make_evaluator(config, trajs)
     space = config.space
     fail_dead_trials(study)
-    if paper_presets(space.observer, config.scheme):
+    if paper_presets(space.observer, config.scheme, config.sensor):
         enqueue_presets(
-            study, space, next(iter(trajs.values())), init=config.init, scheme=config.scheme
+            study,
+            space,
+            next(iter(trajs.values())),
+            init=config.init,
+            scheme=config.scheme,
+            sensor=config.sensor,
         )
     me = worker_id()
     mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}
@@ -428,7 +438,7 @@ def run_study(
     finished, running = _count(study)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # lazy: startup
 
         bar = tqdm(
             total=int(n_trials),

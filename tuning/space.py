@@ -38,8 +38,10 @@ only when asked (:data:`OPTIONAL_PARAMS`, ``--ranges q_omega``), the speed proce
 of the shipped scenarios:
 
 * ``r`` in ``[1e-12, 1e-2]``: an encoder's quantisation variance ``d^2/12`` (count size
-  ``d = 2 pi / counts``) spans ``7.8e-7`` (2048 counts) to ``1.4e-3`` (an ABS ring of 48
-  teeth, ``abs-48``); the low end is the noise-free encoder (``kalman-ideal``: 1 urad^2,
+  ``d = 2 pi / counts``) spans ``7.8e-7`` (2048 counts, ``enc-2048``) to ``1.4e-3`` (an
+  ABS ring of 48 teeth counted at the sample, ``abs-48-count``); the ring read by edge
+  timing (``abs-48``) errs by ``3.4e-6`` (measured, ``kalman-abs48``); the low end is
+  the noise-free encoder (``kalman-ideal``: 1 urad^2,
   above the float rounding of angles of ~1e3 rad), the high end ~7 x the 48-tooth
   variance (tooth-pitch errors; a slowly turning wheel's quantisation error is not white).
 * ``q`` in ``[1e1, 1e10]``: ``(dF)^2 / dT`` of the truth's force changes, measured on the
@@ -63,9 +65,14 @@ second real degree of freedom.
 Schemes (DESIGN.md "Discretisation"; ``observe(scheme=...)``): the default ranges are the
 ``"euler"`` ones; under ``"implicit"`` (:data:`SCHEME_PARAMS`) the SOSMO ``tau`` range
 goes down to ``1e-4`` s (``dt/10`` at 1 kHz): the implicit step keeps ``x2_hat`` and the
-force bounded for any ``tau > 0``, and ``tau -> 0`` is its chattering-free unfiltered
-estimate ``-beta s / U`` (the pole ``exp(-dt/tau) = 4.5e-5`` at ``dt/10``), so the search
-can choose no filter at all. The explicit scheme needs ``tau >= dt`` and keeps
+force bounded for any ``tau > 0``, and ``tau -> 0`` is its unfiltered estimate
+``-beta s / U`` (the pole ``exp(-dt/tau) = 4.5e-5`` at ``dt/10``), so the search can choose
+no filter at all. Unfiltered is not chattering-free: the implicit step removes the
+switching at the sample rate on exact angles, but the set-valued sign ``s`` follows every
+quantisation step and noise sample of the measured angle, so on real sensors the
+unfiltered force is mostly measurement (with 1 mrad of angle noise its force NRMSE
+reached 1800-3400 %); the search finds that out itself. The explicit scheme needs
+``tau >= dt`` and keeps
 ``[0.002, 0.5]``. The FOSMO and Kalman ranges do not depend on the scheme (the Kalman
 filter is linear: it has the ``"euler"`` scheme only).
 """
@@ -262,7 +269,8 @@ class SearchSpace:
 
     def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
         """``{name: FloatDistribution(low, high, log=...)}`` for ``study.ask``."""
-        from optuna.distributions import FloatDistribution  # heavy; only when asked
+        # heavy; only when asked
+        from optuna.distributions import FloatDistribution  # lazy: startup
 
         return {
             n: FloatDistribution(self.param(n).low, self.param(n).high, log=self.param(n).log)
@@ -281,7 +289,7 @@ class SearchSpace:
     def sample_random(self, n: int, seed: int | None = 0) -> pd.DataFrame:
         """``n`` settings drawn independently, log-uniform in each range (as Optuna's
         ``RandomSampler`` does); a frame with one column per name, shape ``(n, P)``."""
-        import pandas as pd
+        import pandas as pd  # lazy: startup
 
         rng = np.random.default_rng(seed)
         cols = {}
@@ -450,9 +458,10 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
     -------
     DataFrame, shape ``(prod(COUNT), P)`` -- the Cartesian product, first name slowest.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     axes: dict[str, np.ndarray] = {}
+    size = 1  # settings so far, checked before the next axis is made
     for item in _split_items(spec, "--grid"):
         name, eq, rng = item.partition("=")
         name = name.strip()
@@ -475,12 +484,7 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
             values = np.array([_float(fields[0], "--grid", item)])
         elif len(fields) == 4 and fields[2] in ("log", "lin"):
             low, high = (_float(f, "--grid", item) for f in fields[:2])
-            try:
-                count = int(fields[3])
-            except ValueError:
-                count = 0
-            if count < 1:
-                raise InputError(f"--grid: COUNT in {item!r} must be an integer >= 1")
+            count = _count(fields[3], item)
             if fields[2] == "log":
                 if low <= 0 or high <= 0:
                     raise InputError(f"--grid: log range in {item!r} needs LOW, HIGH > 0")
@@ -489,6 +493,12 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
                 values = np.linspace(low, high, count)
         else:
             raise InputError(f"--grid: {item!r} must be NAME=VALUE or NAME=LOW:HIGH:log|lin:COUNT")
+        size *= values.size ** len(targets)  # a gain of both axes is two axes
+        if size > MAX_SWEEP:
+            raise InputError(
+                f"--grid: {size} settings up to {item!r} exceed the limit of {MAX_SWEEP} "
+                "(the product of the COUNTs)"
+            )
         for v in values[~(np.isfinite(values) & (values > 0))][:1]:
             check_number("", f"--grid {name}", float(v), lo=0, lo_open=True)
         for t in targets:
@@ -501,9 +511,6 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
             f"--grid: missing {', '.join(missing)}; every gain of "
             f"{space.observer}/{space.split} needs a value: {', '.join(space.names)}"
         )
-    size = math.prod(v.size for v in axes.values())
-    if size > MAX_SWEEP:
-        raise InputError(f"--grid: {size} settings exceed the limit of {MAX_SWEEP}")
     mesh = np.meshgrid(*(axes[n] for n in space.names), indexing="ij")
     return pd.DataFrame({n: m.reshape(-1) for n, m in zip(space.names, mesh)})
 
@@ -512,9 +519,21 @@ def parse_grid(space: SearchSpace, spec: str) -> pd.DataFrame:
 MAX_SWEEP = 100_000
 
 
+def _count(text: str, item: str) -> int:
+    """A grid COUNT in ``[1, MAX_SWEEP]``, checked before any array is made."""
+    ok = text.strip().isdigit() and len(text.strip()) <= 12
+    count = int(text) if ok else 0
+    if not 1 <= count <= MAX_SWEEP:
+        raise InputError(
+            f"--grid: COUNT in {item!r} must be an integer in [1, {MAX_SWEEP}] (a sweep holds "
+            f"at most {MAX_SWEEP} settings), got {text[:20]!r}"
+        )
+    return count
+
+
 def settings_from_params(space: SearchSpace, rows: Sequence[Mapping[str, float]]) -> pd.DataFrame:
     """A settings frame from a list of ``{name: value}`` dicts (e.g. trial params)."""
-    import pandas as pd
+    import pandas as pd  # lazy: startup
 
     frame = pd.DataFrame(list(rows), columns=space.names)
     space.validate_frame(frame)

@@ -17,17 +17,38 @@
   others for its 30 s grace period. All workers on one journal must use smo-tune (they
   all take the same flock); on NFS use an RDB URL. The file format is Optuna's own
   (``optuna-dashboard FILE`` and ``JournalFileBackend`` read it).
+  Each operation of the journal storage (a record's write and its replay into this
+  process's view, or a replay alone) runs with SIGINT and SIGTERM held
+  (:class:`HeldJournalStorage`): Optuna counts a record as read before it applies it, and
+  a signal in between left a trial RUNNING in the file but missing from the process's
+  view, where the clean-up that fails a worker's unfinished trials could not see it. A
+  Ctrl-C waits for the operation at most (with the flock another worker may hold).
 * ``:memory:`` -- in-memory (tests, throw-away runs);
 * any Optuna RDB URL (``sqlite:///x.db``, ``postgresql://...``): workers on many machines.
+
+A URL is shown, logged and recorded only with its password masked (:func:`mask_url`:
+``postgresql://user:***@host/db``); the real URL is used only to connect. A PostgreSQL
+server is given :data:`CONNECT_TIMEOUT` (10 s) to complete a connection and
+:data:`STATEMENT_TIMEOUT` (60 s, set on the server) for each statement; with psycopg2
+the waiting happens in Python (:func:`_wait`), so a server that accepts and never answers
+ends in one error line within 10 s, and SIGINT / SIGTERM are answered at once. TCP
+keepalives (and libpq's ``tcp_user_timeout``) detect a peer that vanished mid-run.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
+import importlib.util
 import json
 import os
-from collections.abc import Iterator
+import re
+import select
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
@@ -45,6 +66,131 @@ from . import journal
 MEMORY = ":memory:"
 #: key of the PostgreSQL advisory lock held while Optuna creates its tables
 SCHEMA_LOCK = 0x5D0_7E5E
+#: [s] a PostgreSQL connection not completed within this is given up
+CONNECT_TIMEOUT = 10.0
+#: [s] longest PostgreSQL statement (server side); a connected server that does not
+#: answer within this plus 5 s is given up (client side)
+STATEMENT_TIMEOUT = 60.0
+
+
+def mask_url(spec: str) -> str:
+    """``spec`` as it may be shown and stored: a URL's password (in its user part or a
+    ``password=`` query item) replaced by ``***``; paths and ``:memory:`` unchanged."""
+    if "://" not in spec:
+        return spec
+    try:
+        from sqlalchemy.engine import make_url  # lazy: startup
+
+        shown = make_url(spec).render_as_string(hide_password=True)
+    except Exception:  # not parseable: mask ``user:password@`` by hand
+        shown = re.sub(r"^([^/]*//[^/@:]*:)[^@]*@", r"\1***@", spec)
+    return re.sub(r"([?&]password=)[^&]*", r"\1***", shown)
+
+
+#: the signals :func:`signals_held` holds
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class _Deferring:
+    """Installed in place of a Python signal handler by :func:`signals_held`: calls it at
+    once outside a held block and, inside one, when the outermost block ends."""
+
+    def __init__(self, handler: Callable[[int, Any], Any]) -> None:
+        self.handler = handler
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if _HOLD.depth:
+            if _HOLD.pending is None:  # the first signal is the one that is run
+                _HOLD.pending = (self.handler, signum, frame)
+            return
+        self.handler(signum, frame)
+
+
+class _SignalHold:
+    """The main thread's held blocks (a nesting depth) and the signal that came in one."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: tuple[Callable[[int, Any], Any], int, Any] | None = None
+
+    def __enter__(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # handlers run in the main thread only: nothing to hold here
+        if not self.depth:
+            for sig in HELD_SIGNALS:
+                handler = signal.getsignal(sig)
+                if callable(handler) and not isinstance(handler, _Deferring):
+                    signal.signal(sig, _Deferring(handler))
+        self.depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        self.depth -= 1
+        if self.depth:
+            return
+        pending, self.pending = self.pending, None
+        for sig in HELD_SIGNALS:  # a wrapper a signal leaves here is harmless: depth is 0
+            handler = signal.getsignal(sig)
+            if isinstance(handler, _Deferring):
+                signal.signal(sig, handler.handler)
+        if pending is not None:
+            handler, signum, frame = pending
+            handler(signum, frame)  # raises KeyboardInterrupt (Terminated) here, after the block
+
+
+_HOLD = _SignalHold()
+
+
+def signals_held() -> AbstractContextManager[None]:
+    """Context manager: SIGINT and SIGTERM whose handler is a Python function (Ctrl-C's
+    ``KeyboardInterrupt``, ``smo-tune``'s ``Terminated``) run when the outermost such block
+    of the main thread ends, not inside it, so a block of storage calls completes or
+    raises before it starts. Signals left to the OS (``SIG_DFL``) are not held.
+
+    The outermost block puts a wrapper in the handler's place and puts the handler back
+    when it ends (a handler installed inside the block is left as it is). In other
+    threads the block holds nothing. ``signal.pthread_sigmask`` cannot do this: it blocks
+    the signal for the calling thread only, the kernel then delivers it to another thread
+    (numpy's OpenBLAS threads exist from its import on), and Python runs the handler in
+    the main thread at once all the same.
+    """
+    return _HOLD
+
+
+class _HeldLock:
+    """``JournalStorage._thread_lock`` taken inside :func:`signals_held`: each storage
+    operation (``_write_log`` and ``_sync_with_backend`` run under it) is whole."""
+
+    def __init__(self, lock: Any) -> None:
+        self._lock = lock
+
+    def __enter__(self) -> None:
+        _HOLD.__enter__()
+        try:
+            self._lock.acquire()
+        except BaseException:
+            _HOLD.__exit__()
+            raise
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
+        _HOLD.__exit__()
+
+
+class HeldJournalStorage(JournalStorage):
+    """Optuna's :class:`~optuna.storages.JournalStorage` whose operations run with SIGINT
+    and SIGTERM held (:func:`signals_held`, the module docstring). Relies on the private
+    ``_thread_lock`` that every method of Optuna 5.1's ``JournalStorage`` takes around
+    its write and replay."""
+
+    def __init__(self, log_storage: Any) -> None:
+        super().__init__(log_storage)
+        self._thread_lock = _HeldLock(self._thread_lock)  # type: ignore[assignment]  # a lock too
+
+    def __setstate__(self, state: dict[Any, Any]) -> None:
+        super().__setstate__(state)
+        self._thread_lock = _HeldLock(self._thread_lock)  # type: ignore[assignment]  # a lock too
 
 
 class FlockLock:
@@ -176,7 +322,13 @@ def open_storage(
     Returns
     -------
     ``(storage, description)`` -- an ``optuna.storages.BaseStorage`` and the string to
-    show the user (the path or URL).
+    show the user (the path, or the URL with its password masked: :func:`mask_url`).
+
+    Raises
+    ------
+    InputError
+        A database that cannot be opened (within :data:`CONNECT_TIMEOUT` for
+        PostgreSQL), or a path that is not a journal (:func:`tuning.journal.check`).
     """
     if spec is None:
         if default is None:
@@ -186,50 +338,137 @@ def open_storage(
     if spec in (MEMORY, "memory"):
         return optuna.storages.InMemoryStorage(), MEMORY
     if "://" in spec:
+        shown = mask_url(spec)
         try:
-            return _rdb_storage(spec), spec
+            return _rdb_storage(spec), shown
         except Exception as exc:  # sqlalchemy raises many types; all mean "cannot open"
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            first = re.sub(r"^\([\w.]+\) ", "", first)  # sqlalchemy's "(psycopg2.X) " prefix
+            password = _password(spec)
+            if password:
+                first = first.replace(password, "***")
             raise InputError(
-                f"--storage: cannot open database {spec!r} ({first}); valid: a journal file "
+                f"--storage: cannot open database {shown!r} ({first}); valid: a journal file "
                 "path, ':memory:' or an RDB URL such as sqlite:///study.db"
             ) from None
     path = Path(spec)
-    journal.check(path)  # a file that is not a journal is refused before any write
+    journal.check(path)  # not a regular file, or not a journal: refused before any open
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        return JournalStorage(SyncOnFinishBackend(str(path))), str(path)
+        backend = SyncOnFinishBackend(str(path))
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(
             f"--storage: cannot open journal file {spec!r} ({type(exc).__name__}: {exc}); "
             "valid: a writable journal file path, ':memory:' or an RDB URL"
         ) from None
+    try:
+        return HeldJournalStorage(backend), str(path)
+    except Exception as exc:  # Optuna's replay of records it cannot apply (KeyError, ...)
+        raise InputError(
+            f"--storage: {spec!r} is not a journal Optuna can replay ({type(exc).__name__}: "
+            f"{exc}); valid: a journal written by smo-tune or Optuna, or a new path"
+        ) from None
+
+
+def _password(url: str) -> str | None:
+    try:
+        from sqlalchemy.engine import make_url  # lazy: startup
+
+        return make_url(url).password or None
+    except Exception:
+        return None
 
 
 def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
-    """``RDBStorage(url)``; on PostgreSQL, under an advisory lock.
+    """``RDBStorage(url)``; on PostgreSQL with timeouts and under an advisory lock.
 
     Optuna creates its tables on first use; two workers doing that at the same moment on
     an empty PostgreSQL database race on the catalog (``UniqueViolation ...
     pg_type_typname_nsp_index``, a known PostgreSQL limit of concurrent ``CREATE
     TABLE``). A session-level ``pg_advisory_lock`` serialises the creation; the lock is
-    released as soon as the tables exist.
+    released as soon as the tables exist. The connections get :func:`_pg_connect_args`
+    (the timeouts of the module docstring).
     """
-    if not url.split(":", 1)[0].startswith("postgresql"):
-        return optuna.storages.RDBStorage(url)
-    import sqlalchemy
-    from sqlalchemy.pool import NullPool
+    import sqlalchemy  # lazy: startup
+    from sqlalchemy.engine import make_url  # lazy: startup
 
-    engine = sqlalchemy.create_engine(url, poolclass=NullPool)
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "postgresql":
+        return optuna.storages.RDBStorage(url)
+    if parsed.drivername == "postgresql" and not _importable("psycopg"):
+        # SQLAlchemy 2.1 defaults to psycopg 3; the [test] extra installs psycopg2
+        url = parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
+    from sqlalchemy.pool import NullPool  # lazy: startup
+
+    kw = {"connect_args": _pg_connect_args(make_url(url))}
+    engine = sqlalchemy.create_engine(url, poolclass=NullPool, **kw)
     try:
         with engine.connect() as conn:
             conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": SCHEMA_LOCK})
             try:
-                return optuna.storages.RDBStorage(url)
+                return optuna.storages.RDBStorage(url, engine_kwargs=kw)
             finally:
                 conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": SCHEMA_LOCK})
     finally:
         engine.dispose()
+
+
+def _importable(module: str) -> bool:
+
+    return importlib.util.find_spec(module) is not None
+
+
+def _pg_connect_args(url: Any) -> dict[str, Any]:
+    """libpq settings of a PostgreSQL connection (psycopg2 or psycopg): connect timeout,
+    server-side statement timeout, TCP keepalives and ``tcp_user_timeout``; with psycopg2
+    the :func:`_wait` callback is installed (it bounds every wait, and lets signals in)."""
+    driver = url.get_driver_name()
+    if driver not in ("psycopg2", "psycopg"):
+        return {}  # another driver: its own options
+    args: dict[str, Any] = {
+        "connect_timeout": max(2, round(CONNECT_TIMEOUT)),  # libpq's minimum is 2 s
+        "keepalives": 1,
+        "keepalives_idle": 5,
+        "keepalives_interval": 2,
+        "keepalives_count": 3,
+    }
+    if "options" not in url.query:
+        args["options"] = f"-c statement_timeout={int(STATEMENT_TIMEOUT * 1000)}"
+    if driver == "psycopg2":
+        import psycopg2.extensions  # lazy: optional
+
+        if psycopg2.extensions.libpq_version() >= 120000:  # tcp_user_timeout: libpq 12
+            args["tcp_user_timeout"] = max(1000, int(CONNECT_TIMEOUT * 1000))
+        psycopg2.extensions.set_wait_callback(_wait)
+    return args
+
+
+def _wait(conn: Any) -> None:
+    """psycopg2 wait callback: ``select`` in Python until ``conn`` is ready.
+
+    libpq's own blocking wait retries through signals, so a server that accepts and never
+    answers would hold SIGINT / SIGTERM until the timeout; here a signal's handler runs at
+    once. A connection gets :data:`CONNECT_TIMEOUT` to complete, a statement
+    :data:`STATEMENT_TIMEOUT` + 5 s to be answered (the server cancels it at
+    :data:`STATEMENT_TIMEOUT`); then ``psycopg2.OperationalError``.
+    """
+    import psycopg2  # lazy: optional
+    import psycopg2.extensions as ext  # lazy: optional
+
+    connected = conn.status in (ext.STATUS_READY, ext.STATUS_BEGIN, ext.STATUS_PREPARED)
+    limit = STATEMENT_TIMEOUT + 5.0 if connected else CONNECT_TIMEOUT
+    deadline = time.monotonic() + limit
+    while True:
+        state = conn.poll()
+        if state == ext.POLL_OK:
+            return
+        fd = conn.fileno()
+        rw = ([fd], []) if state == ext.POLL_READ else ([], [fd])
+        left = deadline - time.monotonic()
+        if left <= 0:
+            what = "a statement" if connected else "the connection"
+            raise psycopg2.OperationalError(f"no answer from the server to {what} in {limit:g} s")
+        select.select(*rw, [], left)
 
 
 @contextlib.contextmanager
@@ -259,9 +498,7 @@ def creation_lock(storage: BaseStorage, name: str) -> Iterator[None]:
             os.close(fd)  # closing drops the flock
         return
     if url is not None and url.get_backend_name() == "postgresql":
-        import hashlib
-
-        import sqlalchemy
+        import sqlalchemy  # lazy: startup
 
         key = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big", signed=True)
         assert isinstance(storage, optuna.storages.RDBStorage)

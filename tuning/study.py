@@ -39,6 +39,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from models.errors import InputError
 from models.fileio import safe_file_stem
+from models.limits import check_seed
 from models.validate import check_choice, check_number
 from smo.observe import SCHEMES, schemes_of
 
@@ -102,7 +103,7 @@ class StudyConfig:
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT
     batch: int = DEFAULT_BATCH
     study_name: str = None  # type: ignore[assignment]  # None: default_study_name
-    storage: str | None = None
+    storage: str | None = dataclasses.field(default=None, repr=False)  # a URL's password
     require_convergence: bool = True
     init: str = None  # type: ignore[assignment]  # None: smo.DEFAULT_COMPARISON_INIT
     scheme: str = "euler"
@@ -118,6 +119,7 @@ class StudyConfig:
         check_aggregate(self.aggregate)
         if self.seed is None:
             self.seed = fresh_seed()
+        self.seed = check_seed("StudyConfig.seed", self.seed)  # the samplers' [0, 2**32)
         self.init = check_init(self.init, self.observer, owner="StudyConfig")
         if self.space is None:
             self.space = SearchSpace.default(self.observer, self.split, scheme=self.scheme)
@@ -142,6 +144,14 @@ class StudyConfig:
                 f"--study-name must be at most {MAX_NAME} characters (it names files), got "
                 f"{len(self.study_name)}"
             )
+
+    @property
+    def sensor(self) -> str | None:
+        """The sensor class the study tunes for: its suite's; ``ideal`` for plain
+        scenarios (measured without a sensor); None for a suite that mixes sensors."""
+        if self.suite is None:
+            return "ideal"
+        return None if self.suite.sensor == "mixed" else self.suite.sensor
 
     def identity(self) -> dict[str, Any]:
         """What a study must match to be continued (stored in ``user_attrs["smo_tune"]``)."""
@@ -305,8 +315,9 @@ def _open_study_locked(
                 directions=directions,  # type: ignore[arg-type]  # Literal["minimize"]
                 load_if_exists=True,
             )
-        except Exception as exc:
-            raise InputError(f"--storage: cannot create study {name!r}: {exc}") from None
+        except Exception as exc:  # one line: sqlalchemy's errors span several
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise InputError(f"--storage: cannot create study {name!r}: {first}") from None
     want = config.identity()
     have = study.user_attrs.get(ATTR)
     if have is not None and have.get("format") != FORMAT_VERSION:

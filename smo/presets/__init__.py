@@ -12,13 +12,16 @@ File format
 -----------
 ::
 
-    name = "paper-fosmo-60"          # required; letters, digits, '-', '_', '.'
+    name = "paper-fosmo-60"          # required; 1-128 letters, digits, '-', '_', '.'
     observer = "fosmo"               # required; "fosmo", "sosmo" or "kalman"
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
     scheme = "euler"                 # optional: discretisation, a name of
                                      #   smo.observe.SCHEMES ("euler" default, "implicit")
+    sensor = "enc-2048"              # optional: the sensor class the gains were tuned
+                                     #   for (models.encoder.ENCODERS); running the preset
+                                     #   on another says so in one line (smo-tune observe)
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
@@ -57,7 +60,6 @@ import dataclasses
 import importlib.resources
 import os
 import re
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -65,8 +67,10 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from models.encoder import ENCODERS
 from models.errors import InputError
 from models.fileio import write_text
+from models.limits import parse_toml
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
@@ -89,13 +93,15 @@ _TOP_KEYS = (
     "rule",
     "init",
     "scheme",
+    "sensor",
     "description",
     "source",
     "gains",
     "notes",
     "validated",
 )
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+#: a preset name (it names files): fullmatch, so no trailing newline slips through ``$``
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
     # (observer, rule): (required keys, optional keys)
     ("fosmo", None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
@@ -139,6 +145,9 @@ class Preset:
         The ``[validated]`` table: the suites the gains were tuned and tested on and the
         figures there (written by ``smo-tune tune``, :mod:`tuning.validate`); empty if
         never validated.
+    sensor : str or None
+        The sensor class the gains were tuned for (a name of ``models.encoder.ENCODERS``,
+        DESIGN "Sensors, and presets per sensor"); None: not stated (the paper's).
     """
 
     name: str
@@ -152,6 +161,7 @@ class Preset:
     path: Path | None = None
     scheme: str = "euler"
     validated: dict[str, Any] = dataclasses.field(default_factory=dict)
+    sensor: str | None = None
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
@@ -229,6 +239,7 @@ class Preset:
         init: str = "paper",
         scheme: str = "euler",
         notes: Mapping[str, Any] | None = None,
+        sensor: str | None = None,
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
 
@@ -255,7 +266,15 @@ class Preset:
             init=init,
             scheme=scheme,
             notes=dict(notes or {}),
+            sensor=sensor,
         )
+
+    def sensor_note(self, sensor: str) -> str | None:
+        """One line when the preset runs on another sensor class than it was tuned for
+        (None when it is the same, or the preset does not say)."""
+        if self.sensor is None or self.sensor == sensor:
+            return None
+        return f"preset {self.name} was tuned for sensor {self.sensor}; running it on {sensor}"
 
 
 # -- validation ------------------------------------------------------------------------
@@ -276,9 +295,10 @@ _UNITS = {
 
 
 def _check_header(name: Any, observer: Any, rule: Any, where: str) -> None:
-    if not isinstance(name, str) or not _NAME_RE.match(name):
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
         raise InputError(
-            f"{where}: 'name' must be a string of letters, digits, '-', '_', '.', got {name!r}"
+            f"{where}: 'name' must be 1 to 128 letters, digits, '-', '_', '.' (starting with a "
+            f"letter or digit), got {name!r}"
         )
     check_choice("", f"{where}: 'observer'", observer, OBSERVERS)
     if rule is not None:
@@ -367,10 +387,7 @@ def loads(
     """
     if where is None:
         where = "preset text" if path is None else f"preset file {str(path)!r}"
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{where}: not valid TOML: {exc}") from None
+    data = parse_toml(text, where)  # nesting and integers bounded (models.limits)
     unknown = [k for k in data if k not in _TOP_KEYS]
     if unknown:
         raise InputError(
@@ -389,6 +406,9 @@ def loads(
     _check_header(data["name"], data["observer"], data.get("rule"), where)
     _check_init(data.get("init", "paper"), where)
     _check_scheme(data.get("scheme", "euler"), where)
+    sensor = data.get("sensor")
+    if sensor is not None:
+        check_choice("", f"{where}: 'sensor'", sensor, tuple(ENCODERS))
     return Preset(
         name=data["name"],
         observer=data["observer"],
@@ -401,6 +421,7 @@ def loads(
         path=None if path is None else Path(path),
         scheme=data.get("scheme", "euler"),
         validated=data.get("validated", {}),
+        sensor=sensor,
     )
 
 
@@ -480,6 +501,8 @@ def dumps(preset: Preset) -> str:
         doc["init"] = preset.init
     if preset.scheme != "euler":
         doc["scheme"] = preset.scheme
+    if preset.sensor is not None:
+        doc["sensor"] = preset.sensor
     doc["description"] = preset.description
     doc["source"] = preset.source
     doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}

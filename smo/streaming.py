@@ -7,11 +7,22 @@ and :meth:`StreamingMetrics.finalize` returns the same numbers as
 the same sample). Lanes are wheel-major: chunk arrays are ``(m, 4, B)``, per-lane
 results ``(4, B)``.
 
+The per-sample laws are those of :mod:`smo.laws`, the compiled kernel's too: the errors
+(:func:`~smo.laws.force_error`, :func:`~smo.laws.rate_error`), the fast part, the
+divergence test (:func:`~smo.laws.within_bounds`), the band test
+(:func:`~smo.laws.out_of_band`) and the scores from the sums (:func:`~smo.laws.scores`)
+are called on whole ``(m, 4, B)`` chunks, since none of them recurs in time. What does
+recur is streamed in chunk form here, the kernel doing it sample by sample: the biquad
+of the error split (:func:`~smo.laws.lowpass`; here one BLAS ``gemv`` per sample over
+all lanes, the same five products summed), and the streak searches of ``t_conv`` and the
+recoveries (:func:`~smo.laws.startup`, :func:`~smo.laws.recovery`; here per segment,
+below).
+
 How the definitions stream
 --------------------------
 * The error split runs along time in :class:`SOSFilter` with its state carried across
-  chunks: the estimate is written into the filter's input buffer, the truth subtracted
-  in place (so the buffer holds :math:`e`), and the filter yields :math:`\bar e`.
+  chunks: the force error is written into the filter's input buffer and the filter
+  yields :math:`\bar e`.
 * One number per lane carries the band test: ``lb``, the last out-of-band sample seen
   (-1: none). The start-up streak starts at ``lb + 1`` and the current event's at
   ``max(lb + 1, k_i)``; a streak that starts at ``j`` is held once sample ``j + H`` is
@@ -27,17 +38,16 @@ How the definitions stream
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from models.errors import InputError
 
-from .metrics import (
+from . import laws
+from .events import event_samples
+from .metric_options import (
     MetricOptions,
     band_of,
     divergence_bounds,
-    event_samples,
     force_scale,
     hold_samples,
     lowpass_sos,
@@ -165,11 +175,12 @@ class StreamingMetrics:
         self.band = band_of(opts, self.scale)
         self.mean_fz = np.mean(fz, axis=0)
         fbound, obound = divergence_bounds(opts, omega, fz)
-        self.fbound2 = (fbound**2)[:, None]
-        self.obound = obound[:, None]
-        # screen for the chunk's sum of squared omega errors: sum <= this implies every
-        # |d| < obound despite the rounding of d^2 (see :meth:`update`)
-        self.obound2_screen = self.obound**2 * (1.0 - 8.0 * np.finfo(float).eps)
+        self.fbound, self.obound = fbound[:, None], obound[:, None]
+        # screens for the chunk's sums of squared errors: sum <= this implies every
+        # |e| < bound despite the rounding of the squares (see :meth:`update`)
+        shrink = 1.0 - 8.0 * np.finfo(float).eps
+        self.fbound2_screen = self.fbound**2 * shrink
+        self.obound2_screen = self.obound**2 * shrink
         self.k_window = window_sample(t, opts.window_start)
         self.events = event_samples(t, events, H)
         self.ends = np.append(self.events[1:] - 1, N - 1).astype(np.int64)
@@ -177,8 +188,6 @@ class StreamingMetrics:
         self._cuts = np.unique(np.append(self.events, self.k_window))
         shape = (4, B)
         self.filter = SOSFilter(lowpass_sos(opts.fc, dt), shape, chunk)
-        self._d = np.empty((chunk,) + shape)
-        self._et = np.empty((chunk,) + shape)
         self.lb = np.full(shape, -1, dtype=np.int64)  # last out-of-band sample
         self.conv = np.full(shape, -1, dtype=np.int64)  # j_c, -1: not (yet) converged
         self.rec = np.full((self.events.size,) + shape, -1, dtype=np.int64)  # recovery j
@@ -190,22 +199,17 @@ class StreamingMetrics:
         self.diverged = np.zeros(shape, dtype=bool)
         self.div_idx = np.full(shape, -1, dtype=np.int64)
 
-    def force_buffer(self, m: int) -> np.ndarray:
-        """``(m, 4, B)`` array to write the chunk's force estimate into before
-        :meth:`update` (read it before :meth:`update`: it then holds the error)."""
-        return self.filter.input_buffer(m)
-
-    def update(self, c0: int, omega_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def update(
+        self, c0: int, fx_hat: np.ndarray, omega_hat: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Consume samples ``c0 .. c0 + m - 1``.
-
-        The force estimate of those samples must already be in :meth:`force_buffer`.
 
         Parameters
         ----------
         c0 : int
             Global index of the chunk's first sample.
-        omega_hat : ndarray, shape (m, 4, B)
-            Spin-rate estimate at those samples; ``m <= chunk``.
+        fx_hat, omega_hat : ndarray, shape (m, 4, B)
+            Force [N] and spin-rate [rad/s] estimates at those samples; ``m <= chunk``.
 
         Returns
         -------
@@ -226,27 +230,26 @@ class StreamingMetrics:
         """
         m = omega_hat.shape[0]
         e = self.filter.input_buffer(m)
-        d = self._d[:m]
         with np.errstate(all="ignore"):
-            np.subtract(e, self.fx[c0 : c0 + m, :, None], out=e)  # the buffer now holds e
-            np.subtract(omega_hat, self.omega[c0 : c0 + m, :, None], out=d)
+            e[...] = laws.force_error(fx_hat, self.fx[c0 : c0 + m, :, None])
+            d = laws.rate_error(omega_hat, self.omega[c0 : c0 + m, :, None])
             dsum = _sumsq(d)
             self.omega_sq += dsum
             ebar = self.filter.run(m)
-            et = np.subtract(e, ebar, out=self._et[:m])
+            et = laws.fast_part(e, ebar)
             cuts = self._cuts[(self._cuts > c0) & (self._cuts < c0 + m)] - c0
             bounds = [0, *cuts.tolist(), m]
             esum = np.zeros(self.diverged.shape)
             for r0, r1 in zip(bounds[:-1], bounds[1:]):
                 esum += self._segment(c0, r0, r1, e, et, ebar)
-            screen = ~(esum <= self.fbound2) | ~(dsum <= self.obound2_screen)
+            screen = ~(esum <= self.fbound2_screen) | ~(dsum <= self.obound2_screen)
             newly = screen & ~self.diverged
             if not newly.any():
                 return np.empty(0, np.int64), np.empty(0, np.int64)
             wi, bi = np.nonzero(newly)
             ee = e[:, wi, bi]
             dd = d[:, wi, bi]
-            cond = ~(ee * ee <= self.fbound2[wi, 0]) | ~(np.abs(dd) <= self.obound[wi, 0])
+            cond = ~laws.within_bounds(ee, dd, self.fbound[wi, 0], self.obound[wi, 0])
             hit = cond.any(axis=0)
             wi, bi, cond = wi[hit], bi[hit], cond[:, hit]
             self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
@@ -282,7 +285,7 @@ class StreamingMetrics:
         else:
             pos = np.flatnonzero(need)
             eb2 = eb2[:, pos]
-        bad = np.abs(eb2) > self.band  # (n, k)
+        bad = laws.out_of_band(eb2, self.band)  # (n, k)
         anyb = bad.any(axis=0)
         end_bad = bad[-1]
         H = self.H
@@ -355,12 +358,9 @@ class StreamingMetrics:
         j0 = np.where(conv, j_c, self.k_window)
         sums = np.where(conv, self.post, self.win)
         with np.errstate(all="ignore"):
-            rmse, chat = np.sqrt(sums / (N - j0))
-            nrmse = 100.0 * rmse / self.scale if self.scale > 0 else np.full(dv.shape, math.nan)
-            nrmse_load = np.where(
-                self.mean_fz[:, None] > 0, 100.0 * rmse / self.mean_fz[:, None], np.nan
+            rmse, chat, nrmse, nrmse_load, rmse_omega = laws.scores(
+                sums[0], sums[1], N - j0, self.omega_sq, N, self.scale, self.mean_fz[:, None]
             )
-            rmse_omega = np.sqrt(self.omega_sq / N)
         nan = np.nan
         full = np.full(dv.shape, 1.0)
         return {

@@ -3,11 +3,11 @@
 The compiled driver of :mod:`smo.kernel` costs 2.5-4 s per observer core to compile cold,
 once per machine (then ``cache=True`` loads it in ~0.1 s). :func:`start` hands that to one
 child process (``python -m smo.warmup``), which runs a tiny ``observe(...,
-backend="numba")`` per core of :data:`smo.observe.COMPILED` on a synthetic trajectory,
+backend="numba")`` per core of :data:`smo.backend.COMPILED` on a synthetic trajectory,
 through the same :func:`smo.kernel.run` as real calls (so the cached signature is theirs,
 :func:`smo.kernel.signature`). The caller goes on (a study draws its figures on the other
-core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` then finds
-every core ready (:func:`smo.kernel.ready`) and never compiles inline.
+core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` (the
+kernel whenever numba imports) then loads every core and never compiles inline.
 
 Nothing here may break the caller: numba missing, ``$SMO_TUNE_BACKEND=numpy`` or every core
 cached already means no child (:func:`start` returns None); a child that fails or overruns
@@ -28,8 +28,11 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from models.synthetic import synthetic
+
 from . import presets
-from .observe import _CORES, COMPILED, _env_backend, _numba_available, observe
+from .backend import COMPILED, CORES, _env_backend, _numba_available
+from .observe import observe
 
 __all__ = ["WarmUp", "needed", "start"]
 
@@ -51,8 +54,6 @@ def _cases(traj: Any) -> Iterator[tuple[tuple[str, str], Any]]:
 
 def _trajectory() -> Any:
     """1 s of a synthetic run at 1 kHz (the metrics need a scoring window after 0.5 s)."""
-    from models.synthetic import synthetic  # lazy: startup
-
     return synthetic(duration=1.0, dt=1e-3)
 
 
@@ -63,7 +64,7 @@ def _missing(traj: Any) -> list[tuple[tuple[str, str], Any]]:
     out = []
     U = -traj.radius / traj.inertia  # as observe() builds its parameters
     for case, gains in _cases(traj):
-        p = _CORES[case].prescale(gains, U, 1e-3, gains.n_settings)
+        p = CORES[case].prescale(gains, U, 1e-3, gains.n_settings)
         if not kernel.ready(p):
             out.append((case, gains))
     return out

@@ -1,0 +1,336 @@
+r"""Every law of :mod:`smo`, once: the observer steps and forces, the per-sample metrics.
+
+Each function here is a plain function of numbers, built only from operations that mean
+the same on NumPy arrays and on numba scalars: ``+ - * /``, comparisons, ``&``,
+:func:`abs`, :func:`numpy.sqrt`, :func:`numpy.copysign` and the helpers :func:`select`
+(``np.where`` here), :func:`clip`, :func:`signed` and :func:`scaled`, whose compiled
+twins (``a if c else b``; one compare and blend per bound; a tuple of scalars for a stack
+of gains) :mod:`smo.compiled` registers with ``numba.extending.overload``. A stack of gains
+(``A``, ``Bbt``, ``L``) is one ``(k, 4, B)`` array on NumPy, so one call serves its rows.
+So one source serves both backends of :func:`smo.observe`:
+
+* the NumPy backend (:mod:`smo.fosmo`, :mod:`smo.sosmo`, ... and :mod:`smo.streaming`)
+  calls them on wheel-major ``(4, B)`` arrays (per-sample inputs ``(4, 1)``), or on whole
+  ``(m, 4, B)`` chunks for the laws without a time recursion;
+* the compiled backend (:mod:`smo.kernel`) inlines them, one lane at a time, into its
+  lane loop (numba compiles this very source; the driver's disk-cache keys include a
+  hash of this file, :mod:`smo.numba_cache`, so an edit here recompiles).
+
+The operation order of every formula is part of the contract: the observer histories of
+both backends and of the scalar loops of ``tests/reference.py`` agree bit for bit (no
+``fastmath``, IEEE semantics; ``copysign(a, e)`` with ``a >= 0`` is the IEEE sign bit of
+``e`` on ``a``: ``sign(+0) = +1``, ``sign(-0) = -1``). The derivations, references and
+parameter definitions live in the observer modules (:mod:`smo.fosmo` eq. 10,
+:mod:`smo.sosmo` eqs. 21-22 and 32, :mod:`smo.fosmo_implicit`,
+:mod:`smo.sosmo_implicit`, :mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
+The independent oracles do not call this module: ``tests/reference.py`` (scalar loops)
+and :func:`smo.metrics.evaluate` (whole arrays).
+
+Observer steps
+--------------
+``*_step(e, x2, s3, mdy, dtf, *params) -> (e, x2, s3)`` moves the state of a lane from
+``t_k`` to ``t_{k+1}``: ``e = x1_hat - y`` [rad], ``x2 = omega_hat`` [rad/s], ``s3`` the
+force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
+``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
+parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N];
+:func:`angle` gives ``x1_hat``.
+
+Per-sample metrics
+------------------
+Per lane and sample ``k`` (:mod:`smo.metrics` defines them; the streaming state is in
+:mod:`smo.kernel` and :mod:`smo.streaming`): :func:`force_error`, :func:`lowpass`
+(the error split's biquad, direct form I), :func:`fast_part`, :func:`rate_error`,
+:func:`add_square`, :func:`within_bounds` (the divergence test) and
+:func:`diverged_at`, :func:`out_of_band`, :func:`last_bad`, :func:`startup` (the
+``t_conv`` streak and its sums), :func:`window_sum`, :func:`recovery` (an event's
+streak); and from the accumulated sums the scores, :func:`scores`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "select",
+    "signed",
+    "scaled",
+    "clip",
+    "angle",
+    "fosmo_step",
+    "fosmo_force",
+    "sosmo_step",
+    "sosmo_force",
+    "fosmo_implicit_step",
+    "sosmo_implicit_step",
+    "kalman_step",
+    "kalman_force",
+    "force_error",
+    "rate_error",
+    "add_square",
+    "lowpass",
+    "fast_part",
+    "within_bounds",
+    "diverged_at",
+    "out_of_band",
+    "last_bad",
+    "startup",
+    "window_sum",
+    "recovery",
+    "scores",
+]
+
+NAN = float("nan")
+
+
+def select(c: Any, a: Any, b: Any) -> Any:
+    """``a`` where ``c``, else ``b``: :func:`numpy.where` (compiled: ``a if c else b``)."""
+    return np.where(c, a, b)
+
+
+def signed(A: Any, e: Any) -> Any:
+    """``copysign(a, e)`` for each magnitude ``a >= +0`` (sign bit clear) of ``A``.
+
+    On NumPy ``A`` is an array (a stack ``(k, 4, B)`` against ``e`` of ``(4, B)``: one call
+    for its rows, which unpack) and the sign bit of ``e`` is OR-ed into it: the same bits
+    as :func:`numpy.copysign`, which NumPy does not vectorise (measured: ~1.4x the time of
+    the two bit operations). Compiled, ``A`` is a number or a tuple of numbers and the
+    twin is ``copysign`` of each.
+    """
+    A = np.asarray(A)
+    ityp, bit = _SIGN_BIT[A.dtype.itemsize]
+    sign = np.bitwise_and(np.asarray(e).view(ityp), bit)
+    return np.bitwise_or(A.view(ityp), sign).view(A.dtype)
+
+
+#: integer view and sign-bit mask of a float's width (what :func:`signed` works in)
+_SIGN_BIT: dict[int, tuple[Any, Any]] = {
+    8: (np.int64, np.int64(-(2**63))),
+    4: (np.int32, np.int32(-(2**31))),
+}
+
+
+def scaled(A: Any, x: Any) -> Any:
+    """``a x`` for each factor ``a`` of the stack ``A`` (as :func:`signed`)."""
+    return np.multiply(A, x)
+
+
+def clip(v: Any, lo: Any, hi: Any) -> Any:
+    """``min(max(v, lo), hi)``, a NaN ``v`` kept: :func:`numpy.maximum` then
+    :func:`numpy.minimum` (compiled: ``lo if v < lo else v``, then ``hi if p > hi else p``,
+    one compare and blend each; the bounds are finite parameters)."""
+    return np.minimum(np.maximum(v, lo), hi)
+
+
+# -- observer steps ----------------------------------------------------------------------
+
+
+def fosmo_step(e, x2, q, mdy, dtf, A, k1, k2):
+    r"""FOSMO, forward Euler (:mod:`smo.fosmo`): with ``s = sign e``
+
+    .. math::
+
+        e' = ((e - a_1 s) + k_1 x_2) - \Delta y, \quad
+        x_2' = ((x_2 - a_2 s) + k_2 q) + \Delta t \hat f, \quad q' = q - a_3 s
+
+    ``A = [a1, a2, a3] = [dt lambda1, dt lambda2, |dt lambda3|]`` (>= 0),
+    ``k = [dt, dt U sigma]``.
+    """
+    c1, c2, c3 = signed(A, e)
+    return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * q) + dtf, q - c3
+
+
+def angle(e, y):
+    """The angle estimate ``x1_hat = e + y`` [rad] from the output error (every observer)."""
+    return e + y
+
+
+def fosmo_force(q, sigma):
+    """FOSMO force ``x3_hat = sigma q`` [N] (both schemes)."""
+    return q * sigma
+
+
+def sosmo_step(e, x2, zf, mdy, dtf, b_alpha, Bbt, a, dt):
+    r"""SOSMO, forward Euler with the exact low-pass (:mod:`smo.sosmo`): with ``s = sign e``
+
+    .. math::
+
+        e' = ((e - \operatorname{copysign}(b_\alpha \sqrt{|e|}, e)) + x_2 \Delta t)
+            - \Delta y, \quad
+        x_2' = (x_2 - b_\beta s) + \Delta t \hat f, \quad \bar z_2' = a \bar z_2 - b_\tau s
+
+    with ``Bbt = [b_beta, b_tau]``.
+    """
+    c1 = signed(b_alpha * np.sqrt(abs(e)), e)
+    cb, ct = signed(Bbt, e)
+    return ((e - c1) + x2 * dt) + mdy, (x2 - cb) + dtf, a * zf - ct
+
+
+def sosmo_force(zf, U):
+    """SOSMO force ``z2_bar / U`` [N] (eq. 32; both schemes)."""
+    return zf / U
+
+
+def fosmo_implicit_step(e, x2, q, mdy, dtf, a1, neg_a1, A23, k1, k2):
+    r"""FOSMO with the implicit sign, a projection (:mod:`smo.fosmo_implicit`):
+
+    .. math::
+
+        v = (e + k_1 x_2) - \Delta y, \quad p = \min(\max(v, -a_1), a_1), \quad
+        s = p / a_1, \\
+        e' = v - p, \quad x_2' = ((x_2 - a_2 s) + k_2 q) + \Delta t \hat f, \quad
+        q' = q - a_3 s
+
+    with ``A23 = [a2, a3]`` (:func:`clip` keeps a NaN ``v``).
+    """
+    v = (e + k1 * x2) + mdy
+    p = clip(v, neg_a1, a1)
+    s = p / a1
+    c2, c3 = scaled(A23, s)
+    return v - p, ((x2 - c2) + k2 * q) + dtf, q - c3
+
+
+def sosmo_implicit_step(e, x2, zf, mdy, dtf, b_alpha, b_alpha2, c, neg_c, Bbt, a, dt):
+    r"""Implicit super-twisting (:mod:`smo.sosmo_implicit`): with ``w = x2 + dt f_hat``,
+    ``v = (e + w dt) - dy``, ``p = min(max(v, -c), c)``, ``u = v - p``:
+
+    .. math::
+
+        s = p / c, \quad \rho = (|u| + |u|) / (b_\alpha + \sqrt{b_\alpha b_\alpha + 4|u|}),
+        \quad e' = \operatorname{copysign}(\rho\rho, u), \quad
+        x_2' = w - b_\beta s, \quad \bar z_2' = a \bar z_2 - b_\tau s
+
+    (on the sliding set ``p = v`` exactly, so ``u = 0`` and ``e' = 0``; off it
+    ``s = +-1`` exactly). Both quotients are computed on every lane: the compiled loop
+    is vectorised (packed ``vdivpd``), where a lane-wise choice of the one quotient it
+    needs saved nothing (measured with ``benchmarks/bench_observe.py``).
+    """
+    w = x2 + dtf
+    v = (e + w * dt) + mdy
+    p = clip(v, neg_c, c)
+    u = v - p
+    s = p / c
+    m = abs(u)
+    rho = (m + m) / (b_alpha + np.sqrt(b_alpha2 + m * 4.0))
+    cb, ct = scaled(Bbt, s)  # Bbt = [b_beta, b_tau]
+    return np.copysign(rho * rho, u), w - cb, a * zf - ct
+
+
+def kalman_step(e, x2, fx, mdy, dtf, L, k1, k2):
+    r"""Steady-state Kalman predictor (:mod:`smo.kalman`), ``L = [l1, l2, l3]``,
+    ``k = [dt, dt U]``:
+
+    .. math::
+
+        e' = ((e - l_1 e) + k_1 \hat\omega) - \Delta y, \quad
+        \hat\omega' = ((\hat\omega - l_2 e) + k_2 \hat F) + \Delta t \hat f, \quad
+        \hat F' = \hat F - l_3 e
+    """
+    c1, c2, c3 = scaled(L, e)
+    return ((e - c1) + k1 * x2) + mdy, ((x2 - c2) + k2 * fx) + dtf, fx - c3
+
+
+def kalman_force(fx, unused):
+    """The Kalman force state itself [N] (``unused``: the common ``force(s3, param)``
+    form)."""
+    return fx
+
+
+# -- per-sample metrics (smo.metrics has the definitions) --------------------------------
+
+
+def force_error(fx_hat, fx):
+    """``e = F_hat - F`` [N]."""
+    return fx_hat - fx
+
+
+def rate_error(omega_hat, omega):
+    """``d = omega_hat - omega`` [rad/s]."""
+    return omega_hat - omega
+
+
+def add_square(s, x):
+    """``s + x^2``: one sample of a sum of squares."""
+    return s + x * x
+
+
+def lowpass(x0, x1, x2, y1, y2, b0, b1, b2, na1, na2):
+    r"""One biquad sample, direct form I, ``a0`` divided out and ``na = -a``:
+
+    .. math:: y_0 = (((b_2 x_2 + n_{a2} y_2) + b_1 x_1) + n_{a1} y_1) + b_0 x_0
+
+    ``x1, x2`` the last two inputs, ``y1, y2`` the last two outputs (zero at the start).
+    """
+    return (((b2 * x2 + na2 * y2) + b1 * x1) + na1 * y1) + b0 * x0
+
+
+def fast_part(e, ebar):
+    """``e_tilde = e - ebar``: the error's fast part [N]."""
+    return e - ebar
+
+
+def within_bounds(e, d, force_bound, omega_bound):
+    """The divergence test: a sample is sane while ``|e| <= force_bound`` and
+    ``|omega_hat - omega| <= omega_bound`` (False for a NaN)."""
+    return (abs(e) <= force_bound) & (abs(d) <= omega_bound)
+
+
+def diverged_at(k, ok, div):
+    """The divergence sample after sample ``k``: the first ``k`` that fails
+    :func:`within_bounds` (``div = -1``: none yet)."""
+    return select(ok | (div >= 0.0), div, k)
+
+
+def out_of_band(ebar, band):
+    """``|ebar| > band`` (a NaN is never out of band: divergence, not a band question)."""
+    return abs(ebar) > band
+
+
+def last_bad(bad, k, lb):
+    """The last out-of-band sample after sample ``k`` (``lb = -1``: none yet)."""
+    return select(bad, k, lb)
+
+
+def startup(k, lb, bad, conv, se, st, e, et, H):
+    """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``).
+
+    While not converged (``conv < 0``) a streak starts at ``lb + 1``; it holds at
+    ``k = lb + 1 + H`` (then ``k`` is in band: an out-of-band ``k`` is ``lb``), and then
+    ``conv = lb + 1``. The sums ``se``, ``st`` of ``e^2``, ``e_tilde^2`` restart at every
+    out-of-band sample until then and run on to the end after (the sums from ``t_conv``).
+    Returns ``(conv, se, st)``.
+    """
+    pend = conv < 0.0
+    reset = pend & bad
+    se = select(reset, 0.0, add_square(se, e))
+    st = select(reset, 0.0, add_square(st, et))
+    conv = select(pend & (k - lb - 1.0 == H), lb + 1.0, conv)
+    return conv, se, st
+
+
+def window_sum(inside, s, x):
+    """A sum of squares of ``x`` over the scoring window of a lane that never converges."""
+    return select(inside, add_square(s, x), s)
+
+
+def recovery(k, lb, k_event, rc, H):
+    """The current event's recovery after sample ``k`` (``k_event`` its sample, ``rc``
+    its recovery sample, -1: not yet): the streak starts at ``max(lb + 1, k_event)`` and
+    recovers the first time it holds, at ``k = start + H`` (in band, as in
+    :func:`startup`). Times are float samples (exact below 2**53)."""
+    j = np.maximum(lb + 1.0, k_event)
+    return select((rc < 0.0) & (k - j == H), j, rc)
+
+
+def scores(sums_e2, sums_et2, n, omega_sq, N, scale, mean_fz):
+    """``(rmse_force, fast_rms, nrmse_force, nrmse_load, rmse_omega)`` from the sums of
+    ``e^2`` and ``e_tilde^2`` over the ``n`` scored samples and of the spin-rate error
+    over all ``N`` (:mod:`smo.metrics`): ``rmse = sqrt(sum / n)``,
+    ``nrmse_force = 100 rmse / S`` (NaN for ``S = 0``), ``nrmse_load = 100 rmse /
+    mean Fz`` (NaN unless ``mean Fz > 0``)."""
+    rmse = np.sqrt(sums_e2 / n)
+    fast = np.sqrt(sums_et2 / n)
+    nrmse = select(scale > 0.0, 100.0 * rmse / scale, NAN)
+    nrmse_load = select(mean_fz > 0.0, 100.0 * rmse / mean_fz, NAN)
+    return rmse, fast, nrmse, nrmse_load, np.sqrt(omega_sq / N)

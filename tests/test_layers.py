@@ -104,8 +104,10 @@ def test_every_layer_is_checked(layer):
     assert list((ROOT / layer).rglob("*.py")), f"no modules found under {layer}/"
 
 
-#: the comment a function-local import must carry: ``# lazy: <one-word reason>``
-LAZY = re.compile(r"#\s*lazy:\s*[\w-]+")
+#: the comment a function-local import must carry: ``# lazy: <one-word reason>``, the
+#: reason one of :data:`REASONS` (a heavy module, start-up time, an optional package)
+LAZY = re.compile(r"#\s*lazy:\s*([\w-]+)")
+REASONS = {"numba", "matplotlib", "mujoco", "pandas", "scipy", "startup", "posix", "optional"}
 
 
 def local_imports(root: Path = ROOT) -> list[str]:
@@ -127,7 +129,8 @@ def local_imports(root: Path = ROOT) -> list[str]:
                     if not isinstance(node, (ast.Import, ast.ImportFrom)):
                         continue
                     span = lines[node.lineno - 1 : (node.end_lineno or node.lineno)]
-                    if not any(LAZY.search(s) for s in span):
+                    found = [m.group(1) for m in map(LAZY.search, span) if m]
+                    if not found or found[0] not in REASONS:
                         where = f"{path.relative_to(root)}:{node.lineno}"
                         bad.append(f"{where}: {lines[node.lineno - 1].strip()}")
     return sorted(set(bad))
@@ -145,11 +148,13 @@ def test_the_local_import_check_sees_nested_and_multiline_imports(tmp_path):
         "import numpy\n\n"
         "def f():\n    import pandas as pd  # lazy: startup\n    from . import b\n"
         "    def g():\n        from .c import (\n            d,\n        )\n"
-        "    from .e import (\n        h,\n    )  # lazy: cycle\n"
+        "    from .e import (\n        h,\n    )  # lazy: startup\n"
         "class K:\n    def m(self):\n        import json  # not a reason\n"
+        "        import csv  # lazy: because\n"
     )
     assert local_imports(tmp_path) == [
         "models/a.py:15: import json  # not a reason",
+        "models/a.py:16: import csv  # lazy: because",
         "models/a.py:5: from . import b",
         "models/a.py:7: from .c import (",
     ]

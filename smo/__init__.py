@@ -4,7 +4,7 @@
 ``smo.FOSMOGains`` / ``smo.SOSMOGains`` (or ``smo.KalmanGains``, the Kalman baseline);
 ``smo.run_presets(traj, presets)`` runs named presets (:mod:`smo.runs`). Every observer
 step and force and every per-sample metric is written once, in :mod:`smo.laws`, and run
-by both backends (NumPy, and the numba kernel :mod:`smo.kernel`). Metrics v2
+by both backends (NumPy, and the numba kernel :mod:`smo.kernel`). Metrics v3
 (their definitions, ``smo.metrics.evaluate`` for any estimate history,
 ``smo.NRMSE_LIMIT``) live in :mod:`smo.metrics`. Only numpy is imported eagerly (pandas
 and scipy load on first use).

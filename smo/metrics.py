@@ -348,7 +348,7 @@ def evaluate(
     *,
     options: MetricOptions | dict[str, Any] | None = None,
 ) -> pd.DataFrame:
-    """Score any estimate history with the v2 metrics (module docstring).
+    """Score any estimate history with the v3 metrics (module docstring).
 
     The plain whole-array implementation: per lane, ``scipy.signal.sosfilt`` for the
     error split and run lengths from a cumulative count of out-of-band samples. It is

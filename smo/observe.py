@@ -9,7 +9,7 @@ and inertia, and measures only the wheel angle (optionally through an encoder mo
     \hat f = (C_m - T) / \hat J
 
 (DESIGN.md, "The physics"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
-chunks of a few hundred samples; the v2 metrics (:mod:`smo.metrics`, definitions) are
+chunks of a few hundred samples; the v3 metrics (:mod:`smo.metrics`, definitions) are
 reduced once per chunk (:mod:`smo.streaming`), so memory is O(B) except for the
 settings named in ``record``; they equal :func:`smo.metrics.evaluate` on the full
 history.

@@ -136,7 +136,7 @@ def _sumsq(x: np.ndarray) -> np.ndarray:
 
 
 class StreamingMetrics:
-    """Accumulates the v2 metrics of ``L = 4 B`` lanes chunk by chunk.
+    """Accumulates the v3 metrics of ``L = 4 B`` lanes chunk by chunk.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """The paper's Section 5 claims as computed checks: holds / does not hold, with numbers.
 
 Each claim is a function of one tidy metrics frame (one row per case × observer × wheel,
-as :mod:`studies.paper` builds it from ``smo.observe``, metrics v2, with the zero
+as :mod:`studies.paper` builds it from ``smo.observe``, metrics v3, with the zero
 estimator's rows beside the observers') and the thresholds of the study file
 (:class:`studies.schema.PaperClaims`); nothing in a verdict is written by hand.
 Aggregates over the wheels are named: every claim takes the worst wheel (max), as

@@ -4,7 +4,7 @@ For each case (the chicane at 60 and at 80 km/h) the FOSMO and SOSMO presets of 
 1–2 run on the ground truth's wheel angles, both from one start (default
 ``smo.DEFAULT_COMPARISON_INIT``; the paper's own start is a labelled rerun,
 ``compare_inits``). The report gets the vehicle states (Fig. 5), ω and Fx real vs
-estimated on the four wheels per observer and speed (Figs. 6–13), the v2 metrics per
+estimated on the four wheels per observer and speed (Figs. 6–13), the v3 metrics per
 observer, speed and wheel with the zero estimator (F̂ ≡ 0, ``smo.metrics.evaluate``) beside
 them, the paper's convergence conditions evaluated on our trajectories (condition (13)
 also along the run, condition (24) for every SOSMO preset on every case), and the claims

@@ -98,7 +98,7 @@ def _write_summary(frames: PaperFrames, report: Report) -> None:
     verdicts = frames.claims
     report.add_summary(
         f"Paper claims: {sum(c.holds for c in verdicts)} of {len(verdicts)} hold on our car "
-        f"with the paper's gains (metrics v2; observer starts: {_start_text(frames)}; "
+        f"with the paper's gains (metrics v3; observer starts: {_start_text(frames)}; "
         "section 'The paper's claims, checked'):"
     )
     by_claim: dict[str, list[str]] = {}
@@ -211,11 +211,14 @@ def _write_metrics(frames: PaperFrames, report: Report) -> None:
     metrics = frames.metrics
     with report.section("Metrics per observer, speed and wheel"):
         report.text(
-            "Metrics v2 (`smo.metrics`): the force error e = F̂x − Fx is split by a 10 Hz "
+            "Metrics v3 (`smo.metrics`): the force error e = F̂x − Fx is split by a 10 Hz "
             "low-pass into ē and the fast part ẽ. t_conv: first time |ē| stays inside the "
             "band (max(20 N, 5 % of the force scale S, the RMS of Fx over the run and the "
             "wheels)) for 0.5 s; t_settle: the larger of t_conv and the longest recovery "
-            "after a force event; chattering: RMS of ẽ from t_conv on, and split into "
+            "after a force event; chattering: RMS of ẽ on the quiet samples from t_conv on "
+            "(away from force events and the truth's own fast content; undefined under "
+            "1 s of them), fast_rms: RMS of ẽ from t_conv on (v2's figure: it holds the "
+            "lag at force steps); the v2 split of ẽ into "
             f"[{th.chattering_start:g}, {th.chattering_window:g} s] (start-up included) and "
             "after (chatter_early / chatter_late); nrmse_force: force RMSE from t_conv on "
             "as a % of S. The zero estimator (F̂ ≡ 0) is scored with the same definitions "

@@ -2,7 +2,7 @@
 
 The estimators are the study's observers under its schemes (FOSMO, SOSMO, their implicit
 schemes, the Kalman baseline), tuned by :mod:`studies.tuning_runs` on a training suite
-(or a list of scenarios) with metrics v2 objectives ``t_settle`` and ``chattering``
+(or a list of scenarios) with metrics v3 objectives ``t_settle`` and ``chattering``
 (the study's aggregate over wheels and cases), every trial from one start (``init``,
 default ``smo.DEFAULT_COMPARISON_INIT``), each front point scored on the test suite.
 :func:`compute` adds, per estimator, its reference presets and tuned picks beside the

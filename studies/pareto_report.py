@@ -41,11 +41,14 @@ def write(frames: ParetoFrames, report: Report) -> None:
         f"Estimators: {labels}. Budget: {body.trials} trials per estimator ({body.sampler}, "
         f"populations of {body.batch}, seed {body.seed}) on {where}; one gain set for "
         f"all cases and wheels; every trial, preset and sweep setting from the start "
-        f"'{body.init}'. Objectives (metrics v2, both minimised, each the {body.aggregate} "
+        f"'{body.init}'. Objectives (metrics v3, both minimised, each the {body.aggregate} "
         "over wheels and cases): t_settle = max(t_conv, longest recovery after a "
         "force event) [s] (a lane that never settles counts as the run length, an event "
         "not recovered as its whole interval), chattering = RMS of the force error above "
-        f"10 Hz [N]. Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on "
+        "10 Hz on the samples where the truth is quiet (after t_conv, away from force "
+        "events and from the truth's own fast content) [N]; a diverged lane is the worst "
+        "value, a case with under 1 s of quiet samples drops out of the chattering only. "
+        "Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on "
         "every wheel, every wheel settled, nothing diverged. The zero estimator (F̂ ≡ 0) is "
         "scored beside the presets." + test
     )

@@ -13,7 +13,7 @@ Every preset (the paper's, plus the knee presets of a Pareto study when ``tuned_
 is set) runs on every condition from one start (``init``, default
 ``smo.DEFAULT_COMPARISON_INIT``; ``"preset"``: each preset's own), with the zero
 estimator (F̂ ≡ 0, ``smo.metrics.evaluate``) scored beside them; results per condition ×
-preset × wheel go to CSV and are summarised with the v2 metrics (t_settle, chattering and
+preset × wheel go to CSV and are summarised with the v3 metrics (t_settle, chattering and
 nrmse_force, each the max over wheels) in tables and bar charts. Condition (24) β >
 max|Φ| is computed for every SOSMO preset on every trajectory. A gain heatmap (e.g. α ×
 β for SOSMO) shows where the presets sit, and a Monte Carlo set of vehicle variants from

@@ -38,7 +38,7 @@ def write(frames: RobustnessFrames, report: Report) -> None:
         "Presets: "
         + ", ".join(f"`{n}` ({p.observer.upper()})" for n, p in presets.items())
         + f", {start}, and the {ZERO_LABEL} (F̂ ≡ 0, the reference a tracking estimate "
-        "must beat). Summaries per condition (metrics v2, each the max over the wheels): "
+        "must beat). Summaries per condition (metrics v3, each the max over the wheels): "
         "t_settle [s] (the run length when a wheel never settles), chattering [N] (RMS of "
         "the force error above 10 Hz), nrmse_force [% of the force scale]; '—' where "
         "undefined (a wheel diverged)."

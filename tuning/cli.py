@@ -56,7 +56,7 @@ storage:
   10 s is given up (one error line), each statement is limited to 60 s, and Ctrl-C or
   SIGTERM end a run at once, even while connecting.
 
-objectives (metrics v2, smo.metrics): t_settle = max over wheels and scenarios of
+objectives (metrics v3, smo.metrics): t_settle = max over wheels and scenarios of
 max(t_conv, t_recover_max), the start-up and the recovery after every force event;
 chattering = max over wheels and scenarios of the RMS of the force error above 10 Hz.
 constraints: nrmse_force (max) <= --nrmse-limit % of the force scale (default 20, the

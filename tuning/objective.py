@@ -2,7 +2,7 @@
 
 For ``B`` settings and scenarios ``s`` (trajectories), one ``smo.observe`` call per
 scenario (and per chunk of at most ``chunk`` settings, which bounds memory) gives the
-per-lane v2 metrics (one lane = one wheel of one setting; DESIGN.md "Metrics (v2)",
+per-lane v3 metrics (one lane = one wheel of one setting; DESIGN.md "Metrics (v3)",
 :mod:`smo.metrics`). They are aggregated per setting, explicitly and by name
 (:data:`AGGREGATES`), over the wheels and the scenarios:
 
@@ -176,7 +176,7 @@ def scenario_names_valid() -> list[str]:
 
 
 def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]:
-    """Per-lane arrays of shape ``(B, 4)`` from a v2 metrics frame (``Result.metrics`` or
+    """Per-lane arrays of shape ``(B, 4)`` from a metrics frame (``Result.metrics`` or
     ``smo.metrics.evaluate``: setting-major, wheels in ``models.WHEELS`` order).
 
     Returns
@@ -485,7 +485,7 @@ def zero_estimator(
     trajectories: Mapping[str, Trajectory], nrmse_limit: float = DEFAULT_NRMSE_LIMIT
 ) -> pd.DataFrame:
     """:func:`score_estimates` of the zero estimator (``F_hat = 0`` on every wheel), the
-    reference every "tracks Fx" verdict must beat (DESIGN.md, "Metrics (v2)"): one row."""
+    reference every "tracks Fx" verdict must beat (DESIGN.md, "Metrics (v3)"): one row."""
     zeros = {n: np.zeros_like(t.fx, dtype=float) for n, t in trajectories.items()}
     return score_estimates(trajectories, zeros, nrmse_limit)
 

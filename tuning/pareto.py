@@ -315,7 +315,7 @@ def front_presets(
             "study": own or study_name,
             "pick": kind,
             "scenarios": ", ".join(scenarios),
-            "metrics": "v2 (smo.metrics), init " + init,
+            "metrics": "v3 (smo.metrics), init " + init,
             "t_settle_max_s": float(row[OBJECTIVES[0]]),
             "chattering_max_N": float(row[OBJECTIVES[1]]),
         }

@@ -30,7 +30,7 @@ def pareto_figure(
     title: str = "",
     hv: Mapping[str, Any] | None = None,
 ) -> Figure:
-    """Settling time against chattering for a study (the objectives, metrics v2).
+    """Settling time against chattering for a study (the objectives, metrics v3).
 
     Parameters
     ----------

@@ -7,12 +7,13 @@ opening it with other settings, or a study of the same name with other direction
 refused with :class:`~models.errors.InputError`, so results of two different searches are
 never mixed in one study.
 
-:data:`FORMAT_VERSION` is 2 since metrics v2 (objectives ``t_settle`` and the max
-chattering of the force error's fast part, NRMSE in % of the force scale, every lane
-settling). A study of format 1 (``t_conv`` and the mean chattering of the high-passed
-estimate, NRMSE in % of the wheel load) holds numbers of other definitions under the same
-names; it is refused with a message naming the cause and the remedy (a new
-``--study-name`` or a new ``--storage``).
+:data:`FORMAT_VERSION` is 3 since metrics v3 (objectives ``t_settle`` and the max
+chattering of the force error's fast part *on the truth's quiet samples*, a diverged lane
+the worst value, NRMSE in % of the force scale, every lane settling). A study of format 2
+(v2: the chattering from ``t_conv`` on, the lag at force steps included) or 1 (``t_conv``
+and the mean chattering of the high-passed estimate, NRMSE in % of the wheel load) holds
+numbers of other definitions under the same names; it is refused with a message naming
+the cause and the remedy (a new ``--study-name`` or a new ``--storage``).
 
 Workers: each trial records ``user_attrs["worker"] = "host:pid"`` of the process that
 asked it. A process killed mid-batch leaves its trials RUNNING; :func:`fail_dead_trials`
@@ -62,7 +63,7 @@ log = logging.getLogger(__name__)
 #: Key of the study user attribute that records what the study searches.
 ATTR = "smo_tune"
 #: Version of the identity record and of what the objectives mean (module docstring).
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
 ORPHAN_AGE = 600.0
 
@@ -231,12 +232,15 @@ def outdated_message(name: str, fmt: Any) -> str:
         "metrics v1 objectives: t_conv and the mean chattering of the high-passed "
         "estimate, NRMSE in % of the wheel load"
         if fmt in (None, 1)
+        else "metrics v2 objectives: the chattering from t_conv on, lag at force steps included"
+        if fmt == 2
         else "objectives this version does not know"
     )
     return (
         f"study {name!r} was made with study format {fmt} ({what}); this smo-tune tunes "
-        f"format {FORMAT_VERSION} (metrics v2: {', '.join(OBJECTIVES)} as the max over "
-        f"wheels and scenarios, nrmse_force in % of the force scale, every lane settled), "
+        f"format {FORMAT_VERSION} (metrics v3: {', '.join(OBJECTIVES)} as the max over "
+        "wheels and scenarios, the chattering on the truth's quiet samples, nrmse_force "
+        "in % of the force scale, every lane settled), "
         "and the two cannot be mixed in one study: give a new --study-name, or a new "
         "--storage (e.g. another --out folder)"
     )

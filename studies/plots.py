@@ -203,6 +203,12 @@ def heatmap(
     return fig
 
 
+def _positive(v: Any) -> bool:
+    """Whether ``v`` holds a finite value > 0 (a log axis needs one)."""
+    a = np.asarray(v, dtype=float)
+    return bool(np.any(np.isfinite(a) & (a > 0)))
+
+
 def _log_edges(c: np.ndarray) -> np.ndarray:
     """Cell edges of log-spaced centres ``c`` (geometric midpoints, ends mirrored)."""
     if c.size == 1:
@@ -251,7 +257,7 @@ def spreads(
                 ax.text(
                     i if same else i - 0.4 + width * (k + 0.5),
                     0.03,
-                    "no value\n(diverged)",
+                    "no value\n(diverged or\nundefined)",
                     transform=ax.get_xaxis_transform(),
                     ha="center",
                     fontsize=7,
@@ -277,7 +283,7 @@ def spreads(
     ax.set_xticks(range(len(groups)), [str(g) for g in groups], rotation=20, ha="right")
     ax.set_xlim(-0.6, len(groups) - 0.4)
     ax.set_ylabel(ylabel)
-    if log_y:
+    if log_y and _positive(df[value]):  # an all-undefined metric has no log axis
         ax.set_yscale("log")
     ax.grid(True, axis="y", alpha=0.3)
     if not same:
@@ -330,7 +336,7 @@ def bars(
             )
     ax.set_xticks(range(len(groups)), [str(g) for g in groups], rotation=20, ha="right")
     ax.set_ylabel(ylabel)
-    if log_y:
+    if log_y and _positive(df[value]):  # an all-undefined metric has no log axis
         ax.set_yscale("log")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(

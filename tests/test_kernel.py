@@ -26,7 +26,7 @@ from smo.metrics import evaluate, evaluate_events
 
 pytest.importorskip("numba")
 
-RMS = ("chattering", "rmse_force", "nrmse_force", "nrmse_load", "rmse_omega")
+RMS = ("chattering", "fast_rms", "rmse_force", "nrmse_force", "nrmse_load", "rmse_omega")
 
 
 def _three_steps(t):

@@ -28,7 +28,7 @@ def _args(f, rng, n=257):
     names = list(inspect.signature(f).parameters)
     out = []
     for i, name in enumerate(names):
-        if name in ("ok", "bad", "inside") or (f is laws.select and name == "c"):
+        if name in ("ok", "bad", "inside", "defined") or (f is laws.select and name == "c"):
             out.append(rng.random(n) < 0.5)
             continue
         if name in STACKS:  # a stack of non-negative gains, (k, n); a tuple per lane

@@ -95,7 +95,7 @@ def test_sosmo_crazy_gain_isolated(traj, backend):
     res = smo.observe(traj, g, chunk=16, backend=backend)
     m = res.metrics
     assert m["diverged"].tolist() == [False] * 4 + [True] * 4
-    assert np.isfinite(m.loc[:3, "chattering"]).all()
+    assert np.isfinite(m.loc[:3, "fast_rms"]).all()  # (a short run: no quiet second)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

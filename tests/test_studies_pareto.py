@@ -288,5 +288,7 @@ def test_chattering_split_runs_fixed_gains_under_each_scheme_and_sensor(suites):
         encoders=enc,
         mismatches=test.mismatches(),
     )(pd.DataFrame([setting])[config.space.names])
-    want = float(ev["chattering@c#0"].iloc[0])
-    assert row["chattering_median"] == pytest.approx(want, rel=1e-8)  # CSV: 10 digits
+    want = float(ev["chattering@c#0"].iloc[0])  # NaN on these short runs: no quiet second
+    assert row["chattering_median"] == pytest.approx(want, rel=1e-8, nan_ok=True)
+    want_t = float(ev["t_settle@c#0"].iloc[0])
+    assert row["t_settle_median"] == pytest.approx(want_t, rel=1e-8)  # CSV: 10 digits

@@ -96,8 +96,11 @@ def test_batched_matches_per_setting_loop(trajs, observer, split, init):
         )
     np.testing.assert_array_equal(got[space.names].to_numpy(), settings.to_numpy())
     # per-scenario columns: the overall max is the max over scenarios
-    for m in ("t_settle", "chattering", "nrmse_force"):
+    for m in ("t_settle", "nrmse_force"):
         np.testing.assert_array_equal(got[m], np.maximum(got[f"{m}@a"], got[f"{m}@b"]))
+    # the chattering's undefined cases (NaN) drop out; none defined: BIG
+    both = np.fmax(got["chattering@a"], got["chattering@b"])
+    np.testing.assert_array_equal(got["chattering"], np.where(np.isnan(both), BIG, both))
 
 
 def test_aggregates_are_the_worst_case():

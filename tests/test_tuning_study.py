@@ -53,7 +53,7 @@ def test_config_defaults_and_bad_fields():
     assert cfg.space == SearchSpace.default("fosmo") and cfg.init == "ls-slope"
     assert cfg.nrmse_limit == 20.0 and cfg.require_convergence
     ident = StudyConfig(observer="fosmo", scenarios=("chicane-60",)).identity()
-    assert ident["format"] == 2 and ident["objectives"] == ["t_settle", "chattering"]
+    assert ident["format"] == 3 and ident["objectives"] == ["t_settle", "chattering"]
     assert ident["constraints"] == ["nrmse_force", "diverged", "settled"]
     assert ident["aggregates"]["chattering"] == "max"
     assert default_study_name("sosmo", "front-rear", ["a"]) == "sosmo-a-front-rear"
@@ -156,7 +156,7 @@ def test_a_v1_study_is_refused_with_cause_and_remedy(tmp_path, small):
     old.add_trial(optuna.trial.create_trial(values=[0.5, 3.0]))
     msg = (
         r"study 'sosmo-syn-60_syn-80' was made with study format 1 \(metrics v1 objectives: "
-        r"t_conv and the mean chattering.*this smo-tune tunes format 2 \(metrics v2: "
+        r"t_conv and the mean chattering.*this smo-tune tunes format 3 \(metrics v3: "
         r"t_settle, chattering.*give a new --study-name, or a new --storage"
     )
     with pytest.raises(InputError, match=msg):

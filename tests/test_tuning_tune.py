@@ -12,6 +12,7 @@ from _tuning_synth import chicane_pair
 import smo
 from smo import presets
 from smo.runs import run_presets
+from tuning.objective import BIG
 from tuning.pareto import front
 from tuning.search import run_study
 from tuning.study import StudyConfig
@@ -56,7 +57,9 @@ def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, sche
             t_all += m["t_settle"].tolist()
             chat += m["chattering"].tolist()
         trial = by_number[p.notes["trial"]]
-        np.testing.assert_allclose([max(t_all), max(chat)], trial.values, rtol=1e-9, atol=0)
+        defined = [c for c in chat if not np.isnan(c)]  # undefined chattering drops out
+        worst = max(defined) if defined else BIG
+        np.testing.assert_allclose([max(t_all), worst], trial.values, rtol=1e-9, atol=0)
         assert trial.values[0] == pytest.approx(p.notes["t_settle_max_s"], rel=1e-12)
         assert trial.values[1] == pytest.approx(p.notes["chattering_max_N"], rel=1e-12)
     # the same through what `smo-tune observe --preset PATH` runs (each preset's own init

@@ -45,7 +45,7 @@ for kind, scheme in cases:
     backend = "numba" if mode == "race" else "auto"
     a = smo.observe(traj, g, scheme=scheme, backend=backend, init="ls-slope")
     b = smo.observe(traj, g, scheme=scheme, backend="numpy", init="ls-slope")
-    cols = ["rmse_force", "chattering"]  # finite here, and different for every core
+    cols = ["rmse_force", "fast_rms"]  # finite here, and different for every core
     same = bool(np.allclose(a.metrics[cols], b.metrics[cols], rtol=1e-9, atol=0))
     out[f"{kind}/{scheme}"] = [ready, a.options["backend"], same]
 stats = kernel._drive.stats

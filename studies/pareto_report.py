@@ -301,8 +301,11 @@ def _desc(r: Any) -> str:
         )
     )
 
+    # a diverged lane is the worst value (DESIGN "Metrics (v3)"), not an undefined one
+    missing = f"diverged ({int(r['n_diverged'])} lanes)" if r["n_diverged"] else "undefined"
+
     def num(v: float, unit: str) -> str:
-        return f"{v:.3g} {unit}" if np.isfinite(v) else "undefined"
+        return f"{v:.3g} {unit}" if np.isfinite(v) else missing
 
     return (
         f"t_settle {num(r['t_settle'], 's')}, chattering {num(r['chattering'], 'N')}, "

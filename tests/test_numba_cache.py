@@ -83,6 +83,7 @@ print(json.dumps({"fx": float(np.sum(res.history["fx_hat"])),
 """
 
 
+@pytest.mark.slow  # compiles the driver twice in fresh processes (~11 s)
 def test_an_edit_of_the_laws_alone_recompiles_the_driver(tmp_path):
     """A copy of the packages in a fresh folder: compile, load, edit smo/laws.py only
     (the force law doubles), and the next process compiles anew and runs the edit."""

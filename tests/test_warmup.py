@@ -62,6 +62,7 @@ def _env(cache_dir):
     return env
 
 
+@pytest.mark.slow  # compiles every core cold in fresh processes (20-35 s)
 def test_the_warm_up_makes_every_core_ready_in_a_cold_cache_even_racing_a_compile(tmp_path):
     env = _env(tmp_path / "numba")
     handle = warmup.WarmUp([sys.executable, "-m", "smo.warmup"], env=env)

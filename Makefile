@@ -18,6 +18,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(BIN)/python -m pip install -q --disable-pip-version-check -r $(LOCK)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(BIN)/python -m pip check
+	$(BIN)/python -m smo.warmup  # compile the numba kernel once, at install (cached on disk)
 	touch $(STAMP)
 
 study: $(STAMP)

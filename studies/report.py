@@ -441,6 +441,8 @@ class Report:
 
     Every table is written as CSV under ``data/`` and every figure as PNG under
     ``figures/`` at once (atomically); :meth:`write` adds ``report.md`` and the manifest.
+    :attr:`namespace` prefixes every file name (the runner sets it to ``PART-`` for the
+    parts of a composite study that share a kind, so two pareto parts do not collide).
     """
 
     def __init__(self, folder: str | os.PathLike[str], spec: Spec) -> None:
@@ -451,6 +453,7 @@ class Report:
         self.files: list[str] = []
         self.level = 1
         self.extra: dict[str, Any] = {}
+        self.namespace = ""
 
     # structure -----------------------------------------------------------------------
     def heading(self, text: str) -> None:
@@ -476,6 +479,11 @@ class Report:
         self.summary.append(line)
 
     # files ---------------------------------------------------------------------------
+    def _named(self, rel: str) -> str:
+        """``rel`` with :attr:`namespace` before its file name."""
+        head, _, name = rel.rpartition("/")
+        return f"{head}/{self.namespace}{name}" if head else f"{self.namespace}{name}"
+
     def _register(self, rel: str) -> Path:
         if rel in self.files:
             raise ValueError(f"report file {rel!r} written twice")
@@ -486,7 +494,7 @@ class Report:
 
     def csv(self, name: str, df: pd.DataFrame) -> str:
         """Write ``data/NAME.csv`` from ``df`` (:func:`write_csv`); returns its relative path."""
-        rel = f"data/{name}.csv"
+        rel = self._named(f"data/{name}.csv")
         with atomic_path(self._register(rel)) as tmp:
             write_csv(df, tmp)
         return rel
@@ -516,7 +524,7 @@ class Report:
         :class:`~matplotlib.figure.Figure` (as :mod:`studies.plots` does) is simply
         dropped.
         """
-        rel = f"figures/{name}.png"
+        rel = self._named(f"figures/{name}.png")
         with atomic_path(self._register(rel)) as tmp:
             # figures are laid out (constrained or fixed), so no bbox_inches="tight" (a second draw)
             fig.savefig(tmp, dpi=dpi)
@@ -530,12 +538,13 @@ class Report:
 
     def image(self, rel: str, src: str | os.PathLike[str], *, caption: str) -> str:
         """Copy a PNG made elsewhere (e.g. ``tuning``'s Pareto plot) and show it inline."""
-        self.copy(rel, src)
+        rel = self.copy(self._named(rel), src)
         self.blocks.append(f"![{caption}]({rel})\n\n*{caption}*")
         return rel
 
     def copy(self, rel: str, src: str | os.PathLike[str]) -> str:
-        """Copy a file (e.g. a recommended preset) into the report folder."""
+        """Copy a file (e.g. a recommended preset, named after its study) into the report
+        folder, under ``rel`` as given."""
         with atomic_path(self._register(rel)) as tmp:
             shutil.copyfile(src, tmp)
         return rel

@@ -96,11 +96,15 @@ def run(spec: Spec, out: str | os.PathLike[str], *, quiet: bool = False) -> Path
         report = Report(stage, spec)
         build_dependencies(parts, ctx)
         if isinstance(spec.body, CompositeStudy):
+            kinds = [p.kind for p in spec.body.parts]
             for part in spec.body.parts:
+                # parts of one kind write files of one name: keep them apart
+                report.namespace = f"{part.name}-" if kinds.count(part.kind) > 1 else ""
                 with report.section(f"Part: {part.title}"):
                     if part.description:
                         report.text(part.description.strip())
                     run_part(part, report, ctx)
+            report.namespace = ""
             report.extra["parts"] = [
                 {"study": p.name, "spec_hash": p.digest} for p in spec.body.parts
             ]

@@ -352,3 +352,21 @@ def test_an_empty_working_directory_is_a_fine_out(tmp_path, monkeypatch):
     assert os.stat(".").st_ino == inode  # filled in place, not replaced
     assert sorted(p.name for p in here.iterdir()) == ["data", "report.md", "study.json"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]
+
+
+def test_a_namespace_keeps_the_files_of_two_parts_of_one_kind_apart(tmp_path):
+    """Two pareto parts of a composite write the same names; the runner's namespace
+    (``PART-``) keeps them apart, and a file written twice is still refused."""
+    import pandas as pd
+
+    from studies import spec as spec_mod
+    from studies.report import Report
+
+    r = Report(tmp_path, spec_mod.load("paper", quick=True))
+    df = pd.DataFrame({"a": [1.0]})
+    for ns in ("pareto-enc-2048-", "pareto-abs-48-"):
+        r.namespace = ns
+        assert r.csv("pareto-overview", df) == f"data/{ns}pareto-overview.csv"
+    assert (tmp_path / "data/pareto-abs-48-pareto-overview.csv").is_file()
+    with pytest.raises(ValueError, match="written twice"):
+        r.csv("pareto-overview", df)

@@ -203,6 +203,10 @@ def heatmap(
     return fig
 
 
+#: figures at or above this are tuning's stand-in for undefined or diverged (BIG = 1e6)
+OFF_CHART = 1.0e6
+
+
 def _positive(v: Any) -> bool:
     """Whether ``v`` holds a finite value > 0 (a log axis needs one)."""
     a = np.asarray(v, dtype=float)
@@ -421,7 +425,9 @@ def fronts(
                 else:
                     ax.plot([], [], color=color, marker=marker, ls="none", label=label)
             k = (knees or {}).get(name, {}).get(est)
-            if k is not None and np.isfinite(k[0]) and np.isfinite(k[1]):
+            # a knee whose figure is tuning's BIG stand-in (diverged: the worst value) is
+            # off the chart; its table row says "diverged"
+            if k is not None and all(np.isfinite(v) and v < OFF_CHART for v in k[:2]):
                 face = color if k[2] else "none"
                 ax.plot(k[0], k[1], marker="*", ms=16, mfc=face, mec=color, mew=1.5, ls="none")
                 ax.plot(k[0], k[1], marker="*", ms=16, mfc="none", mec="k", mew=0.6, ls="none")

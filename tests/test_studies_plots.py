@@ -78,3 +78,19 @@ def test_importing_the_plot_modules_forces_no_backend():
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
     )
     assert out.stdout.strip() == "svg"
+
+
+def test_a_diverged_knee_stays_off_the_fronts_chart():
+    """A knee whose test figure is tuning's BIG stand-in (diverged) is not drawn: one
+    point at 1e6 N would squash every front into the bottom of a log axis."""
+    import pandas as pd
+
+    from studies import plots
+
+    fr = pd.DataFrame({"t_settle": [0.2, 0.3], "chattering": [9.0, 2.0]})
+    knees = {"test": {"kalman": (0.25, 5.0, True), "fosmo": (6.0, 1.0e6, False)}}
+    fig = plots.fronts({"test": {"kalman": fr, "fosmo": fr.iloc[0:0]}}, knees=knees)
+    ax = fig.axes[0]
+    assert ax.get_ylim()[1] < 100.0
+    stars = [ln for ln in ax.lines if ln.get_marker() == "*"]
+    assert len(stars) == 2 and all(ln.get_ydata()[0] == 5.0 for ln in stars)  # kalman's

@@ -17,7 +17,7 @@ import numpy as np
 
 from models.errors import InputError
 
-from . import fosmo, fosmo_implicit, kalman, laws, sosmo, sosmo_implicit
+from . import fosmo, fosmo_implicit, kalman, laws, sosmo, sosmo_adaptive, sosmo_implicit
 from .metrics import lowpass_sos
 from .streaming import StreamingMetrics
 
@@ -44,6 +44,7 @@ CORES: dict[tuple[str, str], types.ModuleType] = {
     ("fosmo", "implicit"): fosmo_implicit,
     ("sosmo", "implicit"): sosmo_implicit,
     ("kalman", "euler"): kalman,
+    ("sosmo-adaptive", "euler"): sosmo_adaptive,
 }
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
 #: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the
@@ -72,10 +73,11 @@ def run_numpy(
     C: int,
 ) -> None:
     """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
-    freeze the lanes that diverged in it."""
+    freeze the lanes that diverged in it. ``x0`` ``(3 or 4, 4, B)``: the core's
+    ``STATES``; ``hist`` ``(3 or 4, N, R, 4)``: ``[fx_hat, omega_hat, phi_hat(, gain)]``."""
     N = y.shape[0]
     B = x0.shape[2]
-    S = np.empty((C + 1, 3, 4, B))
+    S = np.empty((C + 1, x0.shape[0], 4, B))  # 3 states, 4 with an adapted gain
     S[0] = x0
     u = inp[:, :, :, None]
     rec_idx = np.asarray(rec, dtype=np.int64)
@@ -91,6 +93,8 @@ def run_numpy(
                 hist[2, c0 : c0 + m] = laws.angle(
                     S[:m, 0][:, :, rec_idx].transpose(0, 2, 1), y[c0 : c0 + m, None, :]
                 )
+                if hist.shape[0] > 3:  # the adapted gain
+                    hist[3, c0 : c0 + m] = S[:m, 3][:, :, rec_idx].transpose(0, 2, 1)
             newly = acc.update(c0, fxh, S[:m, 1])
             if newly[0].size:
                 p.freeze(newly)

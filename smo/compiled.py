@@ -6,7 +6,7 @@
   compare and blend per bound, :func:`smo.laws.signed` / :func:`smo.laws.scaled` act on a
   number or a tuple of numbers (a stack of gains of one lane).
 * Each observer core binds its laws to lane ``(w, b)`` of its packed parameters (which
-  parameter goes to which argument): ``step(p, w, b, s0, s1, s2, mdy, dtf)`` and
+  parameter goes to which argument): ``step(p, w, b, s0, s1, s2, s3, mdy, dtf)`` and
   ``force(p, w, b, s2)``, a :class:`Core` in :data:`CORES`. The driver calls
   ``_step`` / ``_force``, resolved at compile time by the type of ``p`` (a namedtuple per
   parameter dataclass), so it is compiled, and cached on disk, once per core.
@@ -33,6 +33,7 @@ from .fosmo import FOSMOParams
 from .fosmo_implicit import FOSMOImplicitParams
 from .kalman import KalmanParams
 from .sosmo import SOSMOParams
+from .sosmo_adaptive import AdaptiveSOSMOParams
 from .sosmo_implicit import SOSMOImplicitParams
 
 __all__ = ["CORES", "Core", "pack", "plain", "register"]
@@ -108,9 +109,10 @@ for _name in laws.__all__:
 
 
 @njit(inline="always")
-def _fosmo_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
+def _fosmo_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
     A = (p.A[0, w, b], p.A[1, w, b], p.A[2, w, b])
-    return laws.fosmo_step(e, x2, q, mdy, dtf, A, p.dt, p.K[1, w, b])
+    s0, s1, s2 = laws.fosmo_step(e, x2, q, mdy, dtf, A, p.dt, p.K[1, w, b])
+    return s0, s1, s2, g
 
 
 @njit(inline="always")
@@ -119,9 +121,10 @@ def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
 
 
 @njit(inline="always")
-def _sosmo_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+def _sosmo_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
     Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
-    return laws.sosmo_step(e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt, p.M[2, w, b], p.dt)
+    s0, s1, s2 = laws.sosmo_step(e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt, p.M[2, w, b], p.dt)
+    return s0, s1, s2, g
 
 
 @njit(inline="always")
@@ -130,28 +133,39 @@ def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
 
 
 @njit(inline="always")
-def _fosmo_implicit_step(p, w, b, e, x2, q, mdy, dtf):  # pragma: no cover - compiled
+def _fosmo_implicit_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
     A23 = (p.A[1, w, b], p.A[2, w, b])
     a1, na1, k2 = p.A[0, w, b], p.neg_a1[w, b], p.K[1, w, b]
-    return laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
+    s0, s1, s2 = laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
+    return s0, s1, s2, g
 
 
 @njit(inline="always")
-def _sosmo_implicit_step(p, w, b, e, x2, zf, mdy, dtf):  # pragma: no cover - compiled
+def _sosmo_implicit_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
     Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
     ba, ba2, c, nc = p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b]
-    return laws.sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba2, c, nc, Bbt, p.a[w, b], p.dt)
+    s0, s1, s2 = laws.sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba2, c, nc, Bbt, p.a[w, b], p.dt)
+    return s0, s1, s2, g
 
 
 @njit(inline="always")
-def _kalman_step(p, w, b, e, x2, fx, mdy, dtf):  # pragma: no cover - compiled
+def _kalman_step(p, w, b, e, x2, fx, g, mdy, dtf):  # pragma: no cover - compiled
     L = (p.L[0, w, b], p.L[1, w, b], p.L[2, w, b])
-    return laws.kalman_step(e, x2, fx, mdy, dtf, L, p.dt, p.Kc[1, w, b])
+    s0, s1, s2 = laws.kalman_step(e, x2, fx, mdy, dtf, L, p.dt, p.Kc[1, w, b])
+    return s0, s1, s2, g
 
 
 @njit(inline="always")
 def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
     return laws.kalman_force(fx, p.U[w, b])
+
+
+@njit(inline="always")
+def _sosmo_adaptive_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
+    K = (p.K[0, w, b], p.K[1, w, b])
+    C = (p.C[0, w, b], p.C[1, w, b])
+    lo, hi, mu, a = p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b], p.a[w, b]
+    return laws.sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, p.r[w, b], lo, hi, mu, a, p.dt)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,16 +180,21 @@ class Core:
         Namedtuple with the dataclass's fields: the numba argument type that selects
         this core's ``step`` and ``force`` at compile time.
     step : numba dispatcher
-        ``step(p, w, b, s0, s1, s2, mdy, dtf) -> (s0, s1, s2)``: state at ``t_k`` to
-        ``t_{k+1}`` of lane ``(w, b)``; ``s0 = e``, ``s1 = omega_hat``.
+        ``step(p, w, b, s0, s1, s2, s3, mdy, dtf) -> (s0, s1, s2, s3)``: state at
+        ``t_k`` to ``t_{k+1}`` of lane ``(w, b)``; ``s0 = e``, ``s1 = omega_hat``,
+        ``s3`` the adapted gain (passed through by a core without one).
     force : numba dispatcher
         ``force(p, w, b, s2) -> F_hat`` [N].
+    states : int
+        3, or 4 with an adapted gain: the driver carries ``s3`` only then (a constant
+        at compile time, so the other cores do not pay for it).
     """
 
     params: type
     packed: Any
     step: Any
     force: Any
+    states: int = 3
 
     def pack(self, p: Any) -> Any:
         """The parameter dataclass as this core's namedtuple: arrays shared when C-contiguous
@@ -202,13 +221,14 @@ CORES: dict[type, Core] = {}
 _BY_PACKED: dict[type, Core] = {}
 
 
-def register(params: type, step: Any, force: Any) -> Core:
-    """Add an observer core: its parameter dataclass and its compiled step and force."""
+def register(params: type, step: Any, force: Any, states: int = 3) -> Core:
+    """Add an observer core: its parameter dataclass, its compiled step and force and its
+    number of states (3, or 4 with an adapted gain)."""
     fields = [f.name for f in dataclasses.fields(params)]
     packed = collections.namedtuple(params.__name__ + "Packed", fields)  # type: ignore[misc]
     packed.__module__ = __name__
     globals()[packed.__name__] = packed  # importable by name: numba's cache pickles it
-    core = Core(params, packed, step, force)
+    core = Core(params, packed, step, force, states)
     CORES[params] = core
     _BY_PACKED[packed] = core
     return core
@@ -219,9 +239,14 @@ register(SOSMOParams, _sosmo_step, _sosmo_force)
 register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
 register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_force)
 register(KalmanParams, _kalman_step, _kalman_force)
+register(AdaptiveSOSMOParams, _sosmo_adaptive_step, _sosmo_force, states=4)
 
 
-def _step(p, w, b, s0, s1, s2, mdy, dtf):  # pragma: no cover - replaced when compiled
+def _step(p, w, b, s0, s1, s2, s3, mdy, dtf):  # pragma: no cover - replaced when compiled
+    raise NotImplementedError
+
+
+def _states(p):  # pragma: no cover - replaced when compiled
     raise NotImplementedError
 
 
@@ -230,9 +255,15 @@ def _force(p, w, b, s2):  # pragma: no cover - replaced when compiled
 
 
 @overload(_step, inline="always")
-def _ov_step(p, w, b, s0, s1, s2, mdy, dtf):
+def _ov_step(p, w, b, s0, s1, s2, s3, mdy, dtf):
     step = _BY_PACKED[p.instance_class].step
-    return lambda p, w, b, s0, s1, s2, mdy, dtf: step(p, w, b, s0, s1, s2, mdy, dtf)
+    return lambda p, w, b, s0, s1, s2, s3, mdy, dtf: step(p, w, b, s0, s1, s2, s3, mdy, dtf)
+
+
+@overload(_states, inline="always")
+def _ov_states(p):
+    n = _BY_PACKED[p.instance_class].states
+    return lambda p: n  # a compile-time constant: the driver's branches on it fold
 
 
 @overload(_force, inline="always")

@@ -12,6 +12,9 @@ FOSMO (paper eq. 10) uses ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and ``lambd
 ``alpha`` [rad^0.5/s], ``beta`` [rad/s^2] and the low-pass time constant ``tau`` [s] of
 the force estimate; ``tau >= dt`` (euler scheme) is checked by :func:`smo.observe`,
 which knows ``dt``.
+The adaptive-gain SOSMO (:mod:`smo.sosmo_adaptive`) uses ``alpha_min``, ``alpha_max``
+[rad^0.5/s] (the adapted gain's bounds), ``rate`` [rad^0.5/s^2], ``eps`` [rad^0.5/s],
+``lam`` [rad/s^2], ``mu`` [rad] and ``tau`` [s].
 The Kalman baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`) uses the force
 random-walk intensity ``q`` [N^2/s], the angle measurement variance ``r`` [rad^2] and an
 optional process noise on the wheel speed ``q_omega`` [rad^2/s^3].
@@ -31,7 +34,14 @@ from models.trajectory import WHEELS
 if TYPE_CHECKING:
     import pandas as pd  # lazy: pandas
 
-__all__ = ["FOSMOGains", "SOSMOGains", "KalmanGains", "Gains", "gains_from_dict"]
+__all__ = [
+    "FOSMOGains",
+    "SOSMOGains",
+    "AdaptiveSOSMOGains",
+    "KalmanGains",
+    "Gains",
+    "gains_from_dict",
+]
 
 
 def _as_field(cls_name: str, name: str, value: Any) -> np.ndarray:
@@ -327,6 +337,76 @@ class SOSMOGains(Gains):
 
 
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class AdaptiveSOSMOGains(Gains):
+    r"""Adaptive-gain super-twisting observer gains (:mod:`smo.sosmo_adaptive`; Shtessel,
+    Taleb & Plestan, Automatica 48(5), 2012): the gain ``alpha`` is a state that grows
+    at ``rate`` while ``|e| >= mu`` and decreases at ``rate`` while ``|e| < mu``, within
+    ``[alpha_min, alpha_max]``, and :math:`\beta = 2\varepsilon\alpha + \lambda +
+    4\varepsilon^2`.
+
+    Parameters
+    ----------
+    alpha_min, alpha_max : array_like, ([B or 1] x [4 or 1])
+        Bounds of the adapted gain [rad^0.5/s], ``0 < alpha_min <= alpha_max``;
+        ``alpha(0) = alpha_min``.
+    rate : array_like, ([B or 1] x [4 or 1])
+        Adaptation rate ``omega1 sqrt(gamma1 / 2)`` [rad^0.5/s^2], > 0.
+    eps : array_like, ([B or 1] x [4 or 1])
+        ``beta``'s slope over ``2 alpha`` [rad^0.5/s], > 0.
+    lam : array_like, ([B or 1] x [4 or 1])
+        ``beta``'s offset [rad/s^2], >= 0.
+    mu : array_like, ([B or 1] x [4 or 1])
+        Sliding-loss threshold on ``|e|`` [rad], > 0; the rule
+        :func:`smo.sosmo_adaptive.mu_rule` ties it to the sensor's resolution.
+    tau : array_like, ([B or 1] x [4 or 1])
+        Force low-pass time constant [s], ``>= dt`` (checked by :func:`smo.observe`).
+    """
+
+    alpha_min: Any
+    alpha_max: Any
+    rate: Any
+    eps: Any
+    lam: Any
+    mu: Any
+    tau: Any
+
+    kind: ClassVar[str] = "sosmo-adaptive"
+    fields: ClassVar[tuple[str, ...]] = (
+        "alpha_min",
+        "alpha_max",
+        "rate",
+        "eps",
+        "lam",
+        "mu",
+        "tau",
+    )
+    rules: ClassVar[dict[str, str]] = {
+        "alpha_min": "positive",
+        "alpha_max": "positive",
+        "rate": "positive",
+        "eps": "positive",
+        "lam": "nonnegative",
+        "mu": "positive",
+        "tau": "positive",
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        lo, hi = np.broadcast_arrays(self.alpha_min, self.alpha_max)
+        if np.any(lo > hi):
+            raise InputError(
+                "AdaptiveSOSMOGains.alpha_min must be <= alpha_max, got "
+                f"alpha_min {self.alpha_min.max():g} > alpha_max {self.alpha_max.min():g} "
+                f"(shapes {self.alpha_min.shape}, {self.alpha_max.shape})"
+            )
+
+    @property
+    def beta_max(self) -> np.ndarray:
+        """``beta`` at ``alpha_max`` [rad/s^2], shape ``(1 or B, 1 or 4)``."""
+        return 2.0 * self.eps * self.alpha_max + self.lam + 4.0 * self.eps**2
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class KalmanGains(Gains):
     r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`).
 
@@ -361,6 +441,7 @@ class KalmanGains(Gains):
 _KINDS: dict[str, type[Gains]] = {
     "fosmo": FOSMOGains,
     "sosmo": SOSMOGains,
+    "sosmo-adaptive": AdaptiveSOSMOGains,
     "kalman": KalmanGains,
 }
 

@@ -13,13 +13,16 @@ One generic lane driver, :func:`_drive`, walks blocks of lanes through time once
 *block* is up to :data:`BLOCK` settings of one wheel, so the per-sample inputs and the
 truth are scalars for the whole block and the inner loop over its lanes is a contiguous,
 branch-free loop that LLVM vectorises (packed ``vsqrtpd`` / ``vdivpd``). Per lane the
-driver carries the observer state (three floats) and the streaming metrics (the
+driver carries the observer state (three floats; four for a core with an adapted gain,
+:attr:`smo.compiled.Core.states`, a compile-time constant, so the row costs the other
+cores nothing) and the streaming metrics (the
 low-pass biquad of the force error, the last out-of-band sample, the convergence,
 recovery and divergence samples, the sums of squares), all updated by the laws of
 :mod:`smo.laws`; :meth:`smo.streaming.StreamingMetrics.finalize` turns them into the
 metrics, as on the NumPy path.
 
-Each observer contributes a binding of its laws, ``step(p, w, b, s0, s1, s2, mdy, dtf)``
+Each observer contributes a binding of its laws,
+``step(p, w, b, s0, s1, s2, s3, mdy, dtf)``
 and ``force(p, w, b, s2)`` (a :class:`~smo.compiled.Core` in :data:`CORES`), picked at
 compile time by the type of the packed parameters (a namedtuple per parameter
 dataclass), so the driver is compiled, and cached on disk, once per core, the first time
@@ -71,7 +74,7 @@ import numpy as np
 from numba import njit
 
 from . import compiled, laws, numba_cache
-from .compiled import CORES, Core, _force, _step, pack, plain, register
+from .compiled import CORES, Core, _force, _states, _step, pack, plain, register
 
 __all__ = [
     "CORES",
@@ -143,6 +146,8 @@ def ready(p: Any) -> bool:
 # offsets let LLVM prove the rows independent and vectorise the lane loop)
 (_E, _X2, _X3, _EX1, _EX2, _EY1, _EY2, _OSQ, _SE, _ST, _WE, _WT, _LB, _CONV, _DIV, _RC) = range(16)
 _ROWS = 16
+#: the adapted gain's row (4-state cores only), after all the others
+_G = _ROWS
 
 
 @njit(nogil=True, cache=True)
@@ -157,15 +162,15 @@ def _drive(
     Parameters
     ----------
     p : packed parameters (namedtuple of a :class:`Core`)
-    x0 : (3, 4, B) start state ``[e, omega_hat, force state]``
+    x0 : (3 or 4, 4, B) start state ``[e, omega_hat, force state(, adapted gain)]``
     sig : (4, 4, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k]`` (inputs 0 at N-1)
     y : (N, 4) measured angle (for ``phi_hat`` of recorded lanes)
     wc : (4, 3) per wheel ``[band, force_bound, omega_bound]``
     ints : (2,) ``[H, k_window]``: hold [samples], first sample of the scoring window
     lp : (5,) low-pass ``[b0, b1, b2, a1, a2] / a0`` (direct form I)
     ev : (n_ev,) kept event samples, increasing
-    rec : (M, 3) recorded lanes ``(wheel, setting, slot)``; hist : (3, N, R, 4) out
-        ``[fx_hat, omega_hat, phi_hat]`` at ``[:, k, slot, wheel]``
+    rec : (M, 3) recorded lanes ``(wheel, setting, slot)``; hist : (3 or 4, N, R, 4) out
+        ``[fx_hat, omega_hat, phi_hat(, gain)]`` at ``[:, k, slot, wheel]``
     accf : (5, 4, B) out: sums ``[e^2, et^2]`` from the streak start (from ``t_conv``
         once converged), ``[e^2, et^2]`` from ``k_window``, and ``(omega_hat - omega)^2``
     acci : (3, 4, B) out ``[conv, div_idx, last out-of-band sample]`` (-1: none)
@@ -199,11 +204,14 @@ def _block(
     band, fb, ob = wc[w, 0], wc[w, 1], wc[w, 2]
     Hf = float(ints[0])
     k_win = ints[1]
-    Z = np.zeros(_ROWS * NB)
+    Z = np.zeros((_ROWS + 1) * NB)
+    has_g = _states(p) == 4  # a compile-time constant: the other cores skip row _G
     for j in range(n):
         Z[_E * NB + j] = x0[0, w, b0 + j]
         Z[_X2 * NB + j] = x0[1, w, b0 + j]
         Z[_X3 * NB + j] = x0[2, w, b0 + j]
+        if has_g:
+            Z[_G * NB + j] = x0[3, w, b0 + j]
         Z[_LB * NB + j] = -1.0
         Z[_CONV * NB + j] = -1.0
         Z[_DIV * NB + j] = -1.0
@@ -241,6 +249,8 @@ def _block(
             hist[0, k, rr[i], w] = _force(p, w, b0 + j, Z[_X3 * NB + j])
             hist[1, k, rr[i], w] = Z[_X2 * NB + j]
             hist[2, k, rr[i], w] = laws.angle(Z[_E * NB + j], y[k, w])
+            if has_g:
+                hist[3, k, rr[i], w] = Z[_G * NB + j]
         for j in range(n):
             b = b0 + j
             e = Z[_E * NB + j]
@@ -262,11 +272,14 @@ def _block(
                 kf, lb, bad, Z[_CONV * NB + j], Z[_SE * NB + j], Z[_ST * NB + j], ef, et, Hf
             )
             # observer step; a diverged lane is held at zero
-            e, x2, x3 = _step(p, w, b, e, x2, x3, mdy, dtf)
+            g = Z[_G * NB + j] if has_g else 0.0
+            e, x2, x3, g = _step(p, w, b, e, x2, x3, g, mdy, dtf)
             alive = div < 0.0
             Z[_E * NB + j] = laws.select(alive, e, 0.0)
             Z[_X2 * NB + j] = laws.select(alive, x2, 0.0)
             Z[_X3 * NB + j] = laws.select(alive, x3, 0.0)
+            if has_g:
+                Z[_G * NB + j] = laws.select(alive, g, 0.0)
             Z[_EX2 * NB + j] = Z[_EX1 * NB + j]
             Z[_EX1 * NB + j] = ef
             Z[_EY2 * NB + j] = Z[_EY1 * NB + j]

@@ -33,7 +33,8 @@ Observer steps
 force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
 ``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
 parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N];
-:func:`angle` gives ``x1_hat``.
+:func:`angle` gives ``x1_hat``. An observer with an adapted gain carries it as a fourth
+state: :func:`sosmo_adaptive_step` takes and returns ``(e, x2, s3, g)``.
 
 Per-sample metrics
 ------------------
@@ -66,6 +67,7 @@ __all__ = [
     "sosmo_implicit_step",
     "kalman_step",
     "kalman_force",
+    "sosmo_adaptive_step",
     "force_error",
     "rate_error",
     "add_square",
@@ -235,6 +237,32 @@ def kalman_force(fx, unused):
     """The Kalman force state itself [N] (``unused``: the common ``force(s3, param)``
     form)."""
     return fx
+
+
+def sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, r, g_lo, g_hi, mu, a, dt):
+    r"""Adaptive-gain SOSMO, forward Euler (:mod:`smo.sosmo_adaptive`): with
+    ``s = sign e`` and the gain ``g = alpha_k`` a state of the lane,
+
+    .. math::
+
+        b_\beta = k_\beta g + c_\beta, \quad b_\tau = k_\tau g + c_\tau, \quad
+        c_1 = \operatorname{copysign}((\Delta t\, g) \sqrt{|e|}, e), \\
+        e' = ((e - c_1) + x_2 \Delta t) - \Delta y, \quad
+        x_2' = (x_2 - b_\beta s) + \Delta t \hat f, \quad
+        \bar z_2' = a \bar z_2 - b_\tau s, \\
+        g' = \min(\max(g + \operatorname{copysign}(r, |e| - \mu), g_{lo}), g_{hi})
+
+    with ``K = [k_beta, k_tau]``, ``C = [c_beta, c_tau]`` (the affine map
+    ``beta = 2 eps alpha + lam + 4 eps^2`` scaled by ``dt`` and ``1 - a``), ``r = dt rate``.
+    The force is :func:`sosmo_force` of ``zf``.
+    """
+    kb, kt = K
+    cb, ct = C
+    c1 = signed((dt * g) * np.sqrt(abs(e)), e)
+    sb = signed(kb * g + cb, e)
+    st = signed(kt * g + ct, e)
+    g1 = clip(g + signed(r, abs(e) - mu), g_lo, g_hi)
+    return ((e - c1) + x2 * dt) + mdy, (x2 - sb) + dtf, a * zf - st, g1
 
 
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------

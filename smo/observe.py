@@ -33,7 +33,7 @@ from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
 from .backend import CORES, SCHEMES, schemes_of
-from .gains import FOSMOGains, KalmanGains, SOSMOGains
+from .gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
 from .initial import (
     DEFAULT_COMPARISON_INIT,
     INITS,
@@ -147,7 +147,7 @@ def observe(
     ----------
     traj : Trajectory
         Ground truth, ``N`` evenly spaced samples.
-    gains : FOSMOGains or SOSMOGains
+    gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains
         Fields broadcastable to ``([B or 1] x [4 or 1])``; the class picks the observer.
     encoder : object with ``.apply(traj) -> Trajectory``, optional
         Measurement model; the observer sees its ``phi``. Truth stays ``traj``.
@@ -196,9 +196,10 @@ def observe(
         ``record`` indices or options.
     """
     traj = _check_traj(traj)
-    if not isinstance(gains, (FOSMOGains, SOSMOGains, KalmanGains)):
+    if not isinstance(gains, (FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, KalmanGains)):
         raise InputError(
-            f"gains must be FOSMOGains, SOSMOGains or KalmanGains, got {type(gains).__name__}"
+            "gains must be FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains, got "
+            f"{type(gains).__name__}"
         )
     if scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
@@ -209,10 +210,10 @@ def observe(
     N = t.size
     dt = sample_step(t)
     B = gains.n_settings
-    euler_sosmo = isinstance(gains, SOSMOGains) and scheme == "euler"
+    euler_sosmo = isinstance(gains, (SOSMOGains, AdaptiveSOSMOGains)) and scheme == "euler"
     if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[union-attr]
         raise InputError(
-            f"SOSMOGains.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
+            f"{type(gains).__name__}.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
             f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[union-attr]
             f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
         )
@@ -242,18 +243,21 @@ def observe(
     core = CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
-    # start state [e, x2, force state]; inputs [-dy, dt f_hat]
-    x0 = np.empty((3, 4, B))
+    # start state [e, x2, force state(, adapted gain)]; inputs [-dy, dt f_hat]
+    x0 = np.empty((len(core.STATES), 4, B))
     x0[0] = 0.0
     x0[1] = omega_start(init_state, y, dt, traj.omega[0])[:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
     x0[2] = core.force_state(p, fx0)
+    if x0.shape[0] > 3:
+        x0[3] = core.gain_state(p)
     inp = np.empty((N - 1, 2, 4))
     inp[:, 0] = -np.diff(y, axis=0)
     inp[:, 1] = dt * f_hat[:-1]
 
     R = len(rec)
-    hist_arr = np.empty((3, N, R, 4))  # [fx_hat, omega_hat, phi_hat]
+    keys = HISTORY_KEYS[: 4 if x0.shape[0] > 3 else 3]
+    hist_arr = np.empty((len(keys), N, R, 4))  # [fx_hat, omega_hat, phi_hat(, gain)]
     C = chunk_size(chunk, 4 * B, H)
     events = event_times(traj, opts)
     if which == "numba":
@@ -266,13 +270,13 @@ def observe(
     out = acc.finalize()
     hist: dict[str, np.ndarray] = {}
     if R:
-        hist = dict(zip(("fx_hat", "omega_hat", "phi_hat"), hist_arr))
+        hist = dict(zip(keys, hist_arr))
         hist["t"] = t.copy()
         for r, b in enumerate(rec):
             for w in range(4):
                 if out["diverged"][w, b]:
                     k = int(acc.div_idx[w, b])
-                    for key in ("fx_hat", "omega_hat", "phi_hat"):
+                    for key in keys:
                         hist[key][k:, r, w] = np.nan
 
     lanes = {k: np.ascontiguousarray(v.T) for k, v in out.items()}  # (4, B) -> (B, 4)
@@ -290,6 +294,11 @@ def observe(
         "threads": threads,
     }
     return Result(lanes, hist, list(rec), gains, traj, options, recovery)
+
+
+#: the recorded histories, in the kernel's row order; ``gain`` (the adapted ``alpha``
+#: [rad^0.5/s]) only for an observer with an adapted gain (``sosmo-adaptive``)
+HISTORY_KEYS: tuple[str, ...] = ("fx_hat", "omega_hat", "phi_hat", "gain")
 
 
 def _check_record(record: Sequence[int] | None, B: int) -> list[int]:

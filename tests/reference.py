@@ -475,3 +475,62 @@ def edge_timed_lane(phi, t, q, theta, f):
                 y = min(max(aa + sa * q * (t[k] - ta) / (ta - tb), lo), lo + q)
         out.append(y)
     return np.array(out)
+
+
+def sosmo_adaptive_lane(
+    y, f_hat, U, dt, alpha_min, alpha_max, rate, eps, lam, mu, tau, x2_0=0.0, fx_0=0.0,
+    form="error",
+):  # fmt: skip
+    """Adaptive-gain SOSMO (Shtessel, Taleb & Plestan 2012 on ``e``), one lane.
+
+    ``alpha(0) = alpha_min``; ``d(alpha)/dt = rate sign(|e| - mu)`` clipped to
+    ``[alpha_min, alpha_max]``; ``beta = 2 eps alpha + lam + 4 eps^2``; ``z1, z2`` and
+    the force's low-pass as in :func:`sosmo_lane`. ``form="error"``: the
+    ``smo.sosmo_adaptive`` operation order (bit for bit); ``"absolute"``: the textbook
+    Euler loop on ``x1_hat`` (at a fine ``dt`` the continuous law's solution).
+
+    Returns
+    -------
+    phi_hat, omega_hat, fx_hat, alpha : ndarray, shape (N,)
+    """
+    n = len(y)
+    phi_hat, omega_hat, fx_hat, gain = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    a = math.exp(-dt / tau)
+    one_minus_a = -math.expm1(-dt / tau)
+    x2 = float(x2_0)
+    zf = U * fx_0
+    g = float(alpha_min)
+    if form == "error":
+        two_eps = 2.0 * eps
+        ell = lam + 4.0 * (eps * eps)
+        kb, kt, cb, ct = dt * two_eps, one_minus_a * two_eps, dt * ell, one_minus_a * ell
+        r = dt * rate
+        e = 0.0
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = e + y[k], x2, zf / U, g
+            if k == n - 1:
+                break
+            s = sgn(e)
+            c1 = math.copysign((dt * g) * math.sqrt(abs(e)), e)
+            bb, bt = kb * g + cb, kt * g + ct
+            g1 = min(max(g + math.copysign(r, abs(e) - mu), alpha_min), alpha_max)
+            dy = y[k + 1] - y[k]
+            dtf = dt * f_hat[k]
+            e, x2, zf = ((e - c1) + dt * x2) + (-dy), (x2 - bb * s) + dtf, a * zf - bt * s
+            g = g1
+    elif form == "absolute":
+        x1 = float(y[0])
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = x1, x2, zf / U, g
+            if k == n - 1:
+                break
+            err = x1 - y[k]
+            beta = 2.0 * eps * g + lam + 4.0 * eps**2
+            z1 = -g * math.sqrt(abs(err)) * sgn(err)
+            z2 = -beta * sgn(err)
+            dg = rate * (1.0 if abs(err) >= mu else -1.0)
+            x1, x2 = x1 + dt * (x2 + z1), x2 + dt * (f_hat[k] + z2)
+            zf, g = a * zf + one_minus_a * z2, min(max(g + dt * dg, alpha_min), alpha_max)
+    else:
+        raise ValueError(form)
+    return phi_hat, omega_hat, fx_hat, gain

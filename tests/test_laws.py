@@ -39,7 +39,9 @@ def _args(f, rng, n=257):
             x = np.floor(rng.uniform(-1, 40, n))
         elif i == 0:
             x[:6] = [0.0, -0.0, np.nan, 1e-300, -1e-300, 0.0]
-        elif name in ("a1", "a2", "a3", "b_alpha", "b_beta", "b_tau", "c", "b_alpha2", "a"):
+        elif name in ("a1", "a2", "a3", "b_alpha", "b_beta", "b_tau", "c", "b_alpha2", "a") or (
+            name in ADAPTED
+        ):
             x = np.abs(x)
             x[0] = 0.0 if name not in ("a1", "c") else x[0]
         elif name in ("neg_a1", "neg_c"):
@@ -54,7 +56,9 @@ def _args(f, rng, n=257):
 
 
 #: stack arguments of the laws and their heights (a (k, 4, B) array on NumPy)
-STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2}
+STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2, "K": 2, "C": 2}
+#: the adaptive law's gain state, its rate, bounds and threshold, and dt (>= 0)
+ADAPTED = ("g", "r", "g_lo", "g_hi", "mu", "dt")
 
 
 def _lane(a, i):
@@ -167,14 +171,11 @@ def _arithmetic(node):
 
 
 def test_the_backends_only_call_laws():
-    for mod in ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman"):
+    cores = ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman", "sosmo_adaptive")
+    for mod in cores:
         for name, fn in _functions(SMO / f"{mod}.py", {"run", "force"}).items():
             assert not _arithmetic(fn), (mod, name, _arithmetic(fn))
-    bindings = {
-        f"_{k}_{w}"
-        for k in ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman")
-        for w in ("step", "force")
-    }
+    bindings = {f"_{k}_{w}" for k in cores for w in ("step", "force")}
     fns = _functions(SMO / "compiled.py", bindings) | _functions(SMO / "kernel.py", {"_block"})
     assert bindings & set(fns) == {b for b in bindings if b in fns} and len(fns) >= 9
     for name, fn in fns.items():

@@ -2,7 +2,8 @@
 
 A *lane-step* is one wheel of one gain setting advanced by one sample. For B settings
 (4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured in one run,
-for FOSMO and SOSMO (forward Euler), their implicit schemes and the Kalman filter:
+for FOSMO and SOSMO (forward Euler), their implicit schemes, the adaptive-gain SOSMO
+(``sosmo-adaptive``, judged against the fixed SOSMO of the same run) and the Kalman filter:
 
 * ``numba 1t`` / ``numba 2t``: the whole :func:`smo.observe` call on the compiled backend
   (``backend="numba"``, ``threads=1`` / ``2``): set-up, the one-pass kernel (stepping and
@@ -52,7 +53,7 @@ import numpy as np
 
 import smo
 from models.synthetic import synthetic
-from smo import fosmo, fosmo_implicit, kalman, sosmo, sosmo_implicit
+from smo import fosmo, fosmo_implicit, kalman, sosmo, sosmo_adaptive, sosmo_implicit
 from smo.streaming import chunk_size
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,6 +62,7 @@ TARGET_SPEEDUP = 1000.0  # against the naive per-setting loop
 TARGET_THREADS = 1.7  # 2 threads vs 1
 TARGET_MB = 200.0  # peak memory at B = 4096
 TARGET_IMPLICIT = 1.5  # implicit scheme vs forward Euler, per lane-step, same backend
+TARGET_ADAPTIVE = 1.5  # adaptive-gain SOSMO vs fixed SOSMO, per lane-step, same backend
 
 #: benchmarked cases: label -> (observer, scheme)
 CASES: dict[str, tuple[str, str]] = {
@@ -69,6 +71,13 @@ CASES: dict[str, tuple[str, str]] = {
     "fosmo-implicit": ("fosmo", "implicit"),
     "sosmo-implicit": ("sosmo", "implicit"),
     "kalman": ("kalman", "euler"),
+    "sosmo-adaptive": ("sosmo-adaptive", "euler"),
+}
+#: the case each case is judged against (same run, same backend) and the target ratio
+BASELINES: dict[str, tuple[str, float]] = {
+    "fosmo-implicit": ("fosmo", TARGET_IMPLICIT),
+    "sosmo-implicit": ("sosmo", TARGET_IMPLICIT),
+    "sosmo-adaptive": ("sosmo", TARGET_ADAPTIVE),
 }
 CORE_MODULES = {
     ("fosmo", "euler"): fosmo,
@@ -76,6 +85,7 @@ CORE_MODULES = {
     ("fosmo", "implicit"): fosmo_implicit,
     ("sosmo", "implicit"): sosmo_implicit,
     ("kalman", "euler"): kalman,
+    ("sosmo-adaptive", "euler"): sosmo_adaptive,
 }
 
 
@@ -94,6 +104,13 @@ def make_gains(kind: str, B: int, traj, seed: int = 0):
         )
     if kind == "kalman":
         return smo.KalmanGains(q=10.0 ** rng.uniform(4, 7, (B, 1)), r=1e-9)
+    if kind == "sosmo-adaptive":
+        lo = rng.uniform(2, 10, (B, 1))
+        return smo.AdaptiveSOSMOGains(
+            alpha_min=lo, alpha_max=lo + rng.uniform(20, 200, (B, 1)),
+            rate=rng.uniform(300, 3000, (B, 1)), eps=rng.uniform(2, 6, (B, 1)), lam=50.0,
+            mu=rng.uniform(1e-4, 1e-2, (B, 1)), tau=0.05,
+        )  # fmt: skip
     return smo.SOSMOGains(
         alpha=rng.uniform(10, 40, (B, 1)), beta=rng.uniform(200, 400, (B, 1)), tau=0.05
     )
@@ -171,7 +188,9 @@ def time_core(traj, gains, kind: str, scheme: str, repeat: int) -> float:
 
     def go() -> None:
         p = core.prescale(gains, U, traj.dt, B)
-        S = np.zeros((C + 1, 3, 4, B))
+        S = np.zeros((C + 1, len(core.STATES), 4, B))
+        if len(core.STATES) > 3:
+            S[0, 3] = core.gain_state(p)
         for c0 in range(0, traj.n - 1, C):
             n = min(C, traj.n - 1 - c0)
             core.run(p, S, inp[c0 : c0 + n])
@@ -251,7 +270,7 @@ def run(
     smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj), backend="numpy")  # imports
     for label in cases:
         kind, scheme = CASES[label]
-        naive = scheme == "euler" and kind != "kalman"
+        naive = scheme == "euler" and kind in ("fosmo", "sosmo")
         g_naive = make_gains(kind, 2, traj_naive)
         for B in Bs:
             g = make_gains(kind, B, traj)
@@ -339,14 +358,13 @@ def report(rows: list[dict], n: int) -> str:
                 f"{nv / n1:.0f}x the naive loop (>= {TARGET_SPEEDUP:g}x: "
                 f"{_met(nv / n1 >= TARGET_SPEEDUP)})"
             )
-        kind, scheme = CASES[label]
-        euler = at.get(kind)
-        if scheme == "implicit" and euler is not None:
-            rn, rp = n1 / euler["numba1_ns"], r["numpy_ns"] / euler["numpy_ns"]
+        base, target = BASELINES.get(label, ("", 0.0))
+        ref = at.get(base)
+        if ref is not None:
+            rn, rp = n1 / ref["numba1_ns"], r["numpy_ns"] / ref["numpy_ns"]
             parts.append(
-                f"vs {kind} (euler) {rn:.2f}x on numba, {rp:.2f}x on NumPy (<= "
-                f"{TARGET_IMPLICIT:g}x: {_met(rn <= TARGET_IMPLICIT)}, "
-                f"{_met(rp <= TARGET_IMPLICIT)})"
+                f"vs {base} (euler) {rn:.2f}x on numba, {rp:.2f}x on NumPy (<= "
+                f"{target:g}x: {_met(rn <= target)}, {_met(rp <= target)})"
             )
         parts.append(f"NumPy path {r['numpy_ns']:.1f} ns ({r['numpy_ns'] / n1:.0f}x slower)")
         lines.append(f"  {label}: " + "; ".join(parts))
@@ -384,6 +402,9 @@ def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> st
     for label in cases:
         kind, scheme = CASES[label]
         ours_g = make_gains(kind, B, traj)
+        if not hasattr(theirs, type(ours_g).__name__):
+            lines.append(f"{label:15s} (not in {other})")
+            continue
         their_g = getattr(theirs, type(ours_g).__name__)(
             **{f: getattr(ours_g, f) for f in ours_g.fields}
         )

@@ -26,7 +26,7 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, kalman, presets
-from .gains import FOSMOGains, KalmanGains, SOSMOGains
+from .gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
 
@@ -184,7 +184,18 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         for i, lab in enumerate(("l1 [-]", "l2 [1/s]", "l3 [N/rad]")):
             rows.append((f"{lab} (dt {dt:g} s)", *(f"{v:.4g}" for v in p.L[i, :, 0])))
     _print_table(("gain", *WHEELS), rows, prefix="# ")
-    if traj is not None and preset.observer != "kalman":  # no SMO conditions for a KF
+    if traj is not None and preset.observer == "sosmo-adaptive":
+        b = conditions.bounds(traj, x2_hat0=preset.init)
+        assert isinstance(gains, AdaptiveSOSMOGains)
+        print()
+        lo, hi = gains.beta_at(gains.alpha_min), gains.beta_at(gains.alpha_max)
+        print(
+            f"# the adapted beta spans {float(np.min(lo)):.4g} .. {float(np.max(hi)):.4g} "
+            "rad/s^2; this run's max|Phi| = "
+            f"{float(np.max(b.phi_max)):.4g} rad/s^2 (condition (24) at alpha_max: "
+            f"{'holds' if np.all(hi > b.phi_max) else 'fails'})"
+        )
+    if traj is not None and preset.observer in ("fosmo", "sosmo"):  # no SMO conditions for a KF
         b = conditions.bounds(traj, x2_hat0=preset.init)
         if isinstance(gains, FOSMOGains):
             check = conditions.check_fosmo(gains, b)

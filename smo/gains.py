@@ -400,10 +400,15 @@ class AdaptiveSOSMOGains(Gains):
                 f"(shapes {self.alpha_min.shape}, {self.alpha_max.shape})"
             )
 
+    def beta_at(self, alpha: Any) -> np.ndarray:
+        """``beta = 2 eps alpha + lam + 4 eps^2`` [rad/s^2] at gain ``alpha`` (broadcast
+        with the fields)."""
+        return 2.0 * self.eps * np.asarray(alpha, dtype=float) + self.lam + 4.0 * self.eps**2
+
     @property
     def beta_max(self) -> np.ndarray:
         """``beta`` at ``alpha_max`` [rad/s^2], shape ``(1 or B, 1 or 4)``."""
-        return 2.0 * self.eps * self.alpha_max + self.lam + 4.0 * self.eps**2
+        return self.beta_at(self.alpha_max)
 
 
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)

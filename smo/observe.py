@@ -129,7 +129,7 @@ def _check_traj(traj: Any) -> Trajectory:
 
 def observe(
     traj: Trajectory,
-    gains: FOSMOGains | SOSMOGains | KalmanGains,
+    gains: FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains,
     *,
     encoder: Any = None,
     record: Sequence[int] | None = None,

@@ -20,7 +20,7 @@ from models.errors import InputError
 from models.trajectory import Trajectory
 
 from . import presets as presets_mod
-from .gains import FOSMOGains, Gains, KalmanGains, SOSMOGains
+from .gains import AdaptiveSOSMOGains, FOSMOGains, Gains, KalmanGains, SOSMOGains
 from .metrics import MetricOptions
 from .observe import SCHEMES, Mismatch, observe, schemes_of
 
@@ -197,8 +197,8 @@ def run_presets(
     return PresetRuns(out, hist)
 
 
-def _stack(gains: list[Gains]) -> FOSMOGains | SOSMOGains | KalmanGains:
+def _stack(gains: list[Gains]) -> FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains:
     """One gains object of the group's class holding each preset as a row ``(B, 4)``."""
     batch = type(gains[0]).concat(gains)
-    assert isinstance(batch, FOSMOGains | SOSMOGains | KalmanGains)
+    assert isinstance(batch, FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains)
     return batch

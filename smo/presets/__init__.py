@@ -13,7 +13,8 @@ File format
 ::
 
     name = "paper-fosmo-60"          # required; 1-128 letters, digits, '-', '_', '.'
-    observer = "fosmo"               # required; "fosmo", "sosmo" or "kalman"
+    observer = "fosmo"               # required; "fosmo", "sosmo", "sosmo-adaptive" or
+                                     #   "kalman"
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
@@ -49,6 +50,10 @@ Gains by observer (units as in :mod:`smo.gains`):
                           :math:`\\alpha = 1.5\\sqrt L`, :math:`\\beta = 1.1 L`
 ``kalman``                ``q`` > 0 [N²/s], ``r`` > 0 [rad²], optional ``q_omega`` >= 0
                           [rad²/s³] (:class:`smo.gains.KalmanGains`)
+``sosmo-adaptive``        ``alpha_min`` <= ``alpha_max`` (> 0), ``rate`` > 0, ``eps`` > 0,
+                          ``lam`` >= 0, ``mu`` > 0 [rad], ``tau`` > 0
+                          (:class:`smo.gains.AdaptiveSOSMOGains`; ``mu`` by the rule of
+                          :func:`smo.sosmo_adaptive.mu_rule`, the sensor's resolution)
 ========================  ================================================================
 
 Unknown keys are errors (put anything else under ``[notes]``).
@@ -76,7 +81,7 @@ from models.validate import check_choice, check_number
 
 from ..backend import SCHEMES
 from ..design import levant
-from ..gains import FOSMOGains, KalmanGains, SOSMOGains
+from ..gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
 from ..initial import INITS
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
@@ -85,7 +90,7 @@ __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 #: to *display* λ3 of ζ-presets when no trajectory is given (``smo-tune presets``).
 REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
-OBSERVERS = ("fosmo", "sosmo", "kalman")
+OBSERVERS = ("fosmo", "sosmo", "sosmo-adaptive", "kalman")
 RULES = ("levant",)
 _TOP_KEYS = (
     "name",
@@ -108,9 +113,10 @@ _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]
     ("sosmo", None): (("alpha", "beta", "tau"), ()),
     ("sosmo", "levant"): (("L", "tau"), ()),
     ("kalman", None): (("q", "r"), ("q_omega",)),
+    ("sosmo-adaptive", None): (AdaptiveSOSMOGains.fields, ()),
 }
 _NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
-_NONNEGATIVE = {"q_omega"}  # may be 0
+_NONNEGATIVE = {"q_omega", "lam"}  # may be 0
 
 #: a gain as written: one value for every wheel, or four (FL, FR, RL, RR)
 GainValue = float | tuple[float, ...]
@@ -182,7 +188,7 @@ class Preset:
 
     def gains_for(
         self, traj: Trajectory | None = None, *, U: Any = None
-    ) -> FOSMOGains | SOSMOGains | KalmanGains:
+    ) -> FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains:
         """The observer gains, shape ``(1, 4)`` (or ``(1, 1)``), resolved for a wheel set.
 
         Parameters
@@ -195,11 +201,13 @@ class Preset:
 
         Returns
         -------
-        FOSMOGains, SOSMOGains or KalmanGains
+        FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains
         """
         p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
         if self.observer == "kalman":
             return KalmanGains(**p)
+        if self.observer == "sosmo-adaptive":
+            return AdaptiveSOSMOGains(**p)
         if self.observer == "sosmo":
             if self.rule == "levant":
                 return levant(p["L"], tau=p["tau"])
@@ -219,7 +227,7 @@ class Preset:
         return FOSMOGains.from_damping(p["lambda1"], p["lambda2"], p["zeta"], U)
 
     @property
-    def gains(self) -> FOSMOGains | SOSMOGains | KalmanGains:
+    def gains(self) -> FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains:
         """The gains when they do not depend on U (else :meth:`gains_for` is needed)."""
         return self.gains_for()
 
@@ -232,7 +240,7 @@ class Preset:
     def from_gains(
         cls,
         name: str,
-        gains: FOSMOGains | SOSMOGains | KalmanGains,
+        gains: FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains,
         *,
         description: str = "",
         source: str = "",
@@ -245,7 +253,7 @@ class Preset:
 
         Parameters
         ----------
-        gains : FOSMOGains, SOSMOGains or KalmanGains
+        gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains
             Exactly one setting (``n_settings == 1``); fields equal on all wheels are
             written as scalars, others as 4-lists.
         """
@@ -291,6 +299,12 @@ _UNITS = {
     "q": "N^2/s",
     "r": "rad^2",
     "q_omega": "rad^2/s^3",
+    "alpha_min": "rad^0.5/s",
+    "alpha_max": "rad^0.5/s",
+    "rate": "rad^0.5/s^2",
+    "eps": "rad^0.5/s",
+    "lam": "rad/s^2",
+    "mu": "rad",
 }
 
 
@@ -363,7 +377,13 @@ def _check_gains(params: Any, observer: str, rule: str | None, where: str) -> di
             "damping rule)"
         )
     order = [k for k in required + optional if k in params]
-    return {k: _check_value(k, params[k], where) for k in order}
+    out = {k: _check_value(k, params[k], where) for k in order}
+    if observer == "sosmo-adaptive":  # alpha_min <= alpha_max
+        try:
+            AdaptiveSOSMOGains(**{k: np.asarray(v, dtype=float) for k, v in out.items()})
+        except InputError as exc:
+            raise InputError(f"{where}: [gains]: {exc}") from None
+    return out
 
 
 # -- reading ---------------------------------------------------------------------------

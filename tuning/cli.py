@@ -84,6 +84,11 @@ random-walk intensity q [N^2/s] in [1e1, 1e10] and the angle variance r [rad^2] 
 q_omega [rad^2/s^3] with --ranges q_omega; kalman-enc2048 and kalman-ideal are
 evaluated first. With q_omega = 0 the filter depends on q/r only.
 
+sosmo-adaptive (--observer sosmo-adaptive): the adaptive-gain super-twisting observer
+(smo.sosmo_adaptive; Shtessel, Taleb & Plestan 2012), searching alpha_min, alpha_span
+(alpha_max / alpha_min), rate, eps, lam, mu and tau (tuning.space states the ranges'
+reasons); forward Euler only; adaptive-sosmo-enc2048 is evaluated first on enc-2048.
+
 suites: without --scenarios the study runs on the training suite of the sensor class
 --sensor (enc-2048, the default: train, 24 cases, the paper chicanes, 0.65 g braking,
 0.38 g acceleration, a mu step and a drive cycle x 4 variants of mass, friction, tire
@@ -122,8 +127,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--observer",
         required=True,
-        metavar="fosmo|sosmo|kalman",
-        help="observer whose gains are searched: fosmo, sosmo or kalman (the Kalman baseline)",
+        metavar="fosmo|sosmo|sosmo-adaptive|kalman",
+        help="observer whose gains are searched: fosmo, sosmo, sosmo-adaptive (the "
+        "adaptive-gain super-twisting, euler only) or kalman (the Kalman baseline)",
     )
     p.add_argument(
         "--scheme",

@@ -65,6 +65,7 @@ log = logging.getLogger(__name__)
 REFERENCE_PREFIX: dict[str, str] = {
     "fosmo": "paper-fosmo-",
     "sosmo": "paper-sosmo-",
+    "sosmo-adaptive": "adaptive-sosmo-",
     "kalman": "kalman-",
 }
 
@@ -72,7 +73,8 @@ REFERENCE_PREFIX: dict[str, str] = {
 def paper_presets(observer: str, scheme: str = "euler", sensor: str | None = None) -> list[str]:
     """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
     evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
-    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets. With a
+    ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets, for
+    ``"sosmo-adaptive"`` the ``adaptive-sosmo-*`` ones. With a
     ``sensor`` class, a preset made for another class is left out (``kalman-enc2048``
     for ``enc-2048``, ``kalman-abs48`` for ``abs-48``); the paper's state none."""
     prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
@@ -109,6 +111,8 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
             U = -np.asarray(traj.radius, float) / np.asarray(traj.inertia, float)
             l1, l2, l3 = per["lambda1"], per["lambda2"], per["lambda3"]
             per["zeta"] = np.sqrt(l1 * (l2 / l1) ** 2 / (4.0 * l3 * U))
+        if space.observer == "sosmo-adaptive":
+            per["alpha_span"] = per["alpha_max"] / per["alpha_min"]
 
     def geomean(v: np.ndarray) -> float:
         return float(v[0]) if np.all(v == v[0]) else float(np.exp(np.mean(np.log(v))))

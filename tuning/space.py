@@ -31,6 +31,33 @@ between cars), ``zeta`` is dimensionless and transfers between scenarios; (iii) 
 already document their ``zeta``. The wheel's ``U`` is taken from each trajectory's
 ``radius`` and ``inertia`` when gains are built (:meth:`SearchSpace.to_gains`).
 
+Adaptive-gain SOSMO (:class:`smo.AdaptiveSOSMOGains`, :mod:`smo.sosmo_adaptive`): the
+adapted gain's floor ``alpha_min`` and its span ``alpha_span = alpha_max / alpha_min``
+(searched instead of ``alpha_max``, so every point has ``alpha_min <= alpha_max``; a span
+of 1 is the fixed-gain SOSMO), the rate, ``beta``'s slope ``eps`` and offset ``lam``
+(``beta = 2 eps alpha + lam + 4 eps^2``), the threshold ``mu`` and ``tau``, all log:
+
+* ``alpha_min`` in ``[0.5, 50]``: the gain the gentle cases settle to; the paper's
+  ``alpha`` 1.5 / 10 and Levant's ``1.5 sqrt(L)`` for the chicanes' ``max|Phi|`` of
+  ~50 rad/s^2 (``alpha`` ~ 11) lie inside, a decade either side.
+* ``alpha_span`` in ``[1, 1000]``: from no adaptation to three decades; with ``eps`` the
+  span must reach ``beta`` ~ 860-1160 rad/s^2 on hard braking from the ~50 of a chicane.
+* ``rate`` in ``[10, 1e5]`` rad^0.5/s^2: a brake application or a full-throttle start
+  builds 3 kN in 10-100 ms (``brake``, ``accelerate``; the Kalman ``q`` note), which
+  needs ``alpha`` to grow by ~100 within ~50 ms, ~2e3; the low end adapts over tens of
+  seconds (never, within a run), the high end changes ``alpha`` by 100 per 1 ms sample
+  (the adaptation itself switching at the sample rate).
+* ``eps`` in ``[0.1, 30]`` rad^0.5/s: ``beta``'s slope ``2 eps``; with ``alpha`` up to
+  ~200, ``eps`` ~ 3 gives the braking ``beta``; ``4 eps^2`` at 30 is 3600 rad/s^2, above
+  every shipped scenario's ``max|Phi|``.
+* ``lam`` in ``[1, 2000]`` rad/s^2: ``beta``'s floor, from none to above the hardest
+  braking's ``max|Phi|`` (then the law is a fixed SOSMO with a slow extra gain).
+* ``mu`` in ``[1e-5, 0.3]`` rad: the sliding-loss threshold, tied to the sensor
+  (:func:`smo.sosmo_adaptive.mu_rule`): from the Euler step's own sliding accuracy at
+  ideal angles (``beta dt^2`` = 1e-5 for ``beta`` = 10 at 1 kHz) through two counts of a
+  2048-count encoder (6.1e-3) to ~2 counts of a 48-tooth ring (``q`` = 0.13).
+* ``tau`` in ``[0.002, 0.5]`` s: as the fixed SOSMO's (euler; the law is Euler only).
+
 Kalman baseline (DESIGN.md "Baseline", :class:`smo.KalmanGains`): the force random-walk
 intensity ``q`` [N^2/s] and the angle sample variance ``r`` [rad^2], log-uniform, and,
 only when asked (:data:`OPTIONAL_PARAMS`, ``--ranges q_omega``), the speed process noise
@@ -96,7 +123,7 @@ if TYPE_CHECKING:
     import optuna
     import pandas as pd
 
-OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo", "kalman")
+OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo", "sosmo-adaptive", "kalman")
 SPLITS: tuple[str, ...] = ("shared", "front-rear")
 #: Wheel columns of each axle in ``models.WHEELS`` order (FL, FR, RL, RR).
 AXLES: dict[str, tuple[int, ...]] = {"front": (0, 1), "rear": (2, 3)}
@@ -134,6 +161,16 @@ DEFAULT_PARAMS: dict[str, tuple[Param, ...]] = {
     "sosmo": (
         Param("alpha", 0.1, 100.0, "rad^0.5/s"),
         Param("beta", 10.0, 5000.0, "rad/s^2"),
+        Param("tau", 0.002, 0.5, "s"),
+    ),
+    # adaptive-gain SOSMO: the span and the rate from the shipped scenarios (docstring)
+    "sosmo-adaptive": (
+        Param("alpha_min", 0.5, 50.0, "rad^0.5/s"),
+        Param("alpha_span", 1.0, 1000.0, "-"),
+        Param("rate", 10.0, 1e5, "rad^0.5/s^2"),
+        Param("eps", 0.1, 30.0, "rad^0.5/s"),
+        Param("lam", 1.0, 2000.0, "rad/s^2"),
+        Param("mu", 1e-5, 0.3, "rad"),
         Param("tau", 0.002, 0.5, "s"),
     ),
     # Kalman: from encoder quantisation variances and measured force rates (docstring)
@@ -198,7 +235,7 @@ class SearchSpace:
 
     Parameters
     ----------
-    observer : ``"fosmo"``, ``"sosmo"`` or ``"kalman"``
+    observer : ``"fosmo"``, ``"sosmo"``, ``"sosmo-adaptive"`` or ``"kalman"``
     params : tuple of Param -- the observer's gains (see the module docstring), each of
         :data:`DEFAULT_PARAMS` once, plus any of :data:`OPTIONAL_PARAMS`.
     split : ``"shared"`` or ``"front-rear"``
@@ -330,7 +367,7 @@ class SearchSpace:
 
     def to_gains(
         self, settings: pd.DataFrame | Mapping[str, Any], traj: Trajectory
-    ) -> smo.FOSMOGains | smo.SOSMOGains | smo.KalmanGains:
+    ) -> smo.FOSMOGains | smo.SOSMOGains | smo.AdaptiveSOSMOGains | smo.KalmanGains:
         """Observer gains for ``B`` settings on trajectory ``traj``.
 
         Parameters
@@ -340,10 +377,17 @@ class SearchSpace:
 
         Returns
         -------
-        ``smo.FOSMOGains``, ``smo.SOSMOGains`` or ``smo.KalmanGains`` with fields of
-        shape ``(B, 4)`` (a Kalman space without ``q_omega`` gives ``q_omega = 0``).
+        ``smo.FOSMOGains``, ``smo.SOSMOGains``, ``smo.AdaptiveSOSMOGains`` (``alpha_max =
+        alpha_min alpha_span``) or ``smo.KalmanGains`` with fields of shape ``(B, 4)``
+        (a Kalman space without ``q_omega`` gives ``q_omega = 0``).
         """
         self.validate_frame(settings)
+        if self.observer == "sosmo-adaptive":
+            lo = self.wheel_array(settings, "alpha_min")
+            w = {k: self.wheel_array(settings, k) for k in ("rate", "eps", "lam", "mu", "tau")}
+            return smo.AdaptiveSOSMOGains(
+                alpha_min=lo, alpha_max=lo * self.wheel_array(settings, "alpha_span"), **w
+            )
         if self.observer == "sosmo":
             return smo.SOSMOGains(
                 alpha=self.wheel_array(settings, "alpha"),

@@ -1,0 +1,110 @@
+"""sosmo-adaptive through the interfaces (issue 21): presets, the search space, the CLI."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import smo
+from models.errors import InputError
+from models.synthetic import synthetic
+from smo import presets as P
+from smo.sosmo_adaptive import mu_rule
+from tuning.search import paper_presets, preset_params, unrepresented
+from tuning.space import SearchSpace
+
+NAME = "adaptive-sosmo-enc2048"
+TOML = """name = "ad"
+observer = "sosmo-adaptive"
+[gains]
+alpha_min = 5.0
+alpha_max = 200.0
+rate = 3000.0
+eps = 3.0
+lam = 0.0
+mu = 6e-3
+tau = 0.02
+"""
+
+
+def test_packaged_preset_resolves_and_round_trips(tmp_path):
+    p = P.load(NAME)
+    want = ("sosmo-adaptive", "enc-2048", "ls-slope", "euler")
+    assert (p.observer, p.sensor, p.init, p.scheme) == want
+    g = p.gains_for()
+    assert isinstance(g, smo.AdaptiveSOSMOGains) and g.n_settings == 1
+    assert g.mu.item() == pytest.approx(mu_rule(2 * np.pi / 2048, 1e-3, g.beta_max.item()))
+    back = P.load(P.save(P.Preset.from_gains("x", g, sensor="enc-2048"), tmp_path / "x.toml"))
+    assert back.observer == "sosmo-adaptive"
+    for f, arr in back.gains_for().broadcast().items():
+        np.testing.assert_array_equal(arr, g.broadcast()[f])
+
+
+def test_preset_text_is_checked_naming_the_key():
+    assert P.loads(TOML).gains_for().lam.item() == 0.0  # lam may be 0
+    with pytest.raises(InputError, match=r"\[gains\]\.mu must be a finite number > 0"):
+        P.loads(TOML.replace("mu = 6e-3", "mu = 0.0"))
+    with pytest.raises(InputError, match=r"\[gains\] is missing rate"):
+        P.loads(TOML.replace("rate = 3000.0\n", ""))
+    with pytest.raises(InputError, match=r"preset text: \[gains\]: .*alpha_min must be <="):
+        P.loads(TOML.replace("alpha_max = 200.0", "alpha_max = 2.0"))
+    with pytest.raises(InputError, match="unknown \\[gains\\] key 'beta'"):
+        P.loads(TOML.replace("lam = 0.0", "beta = 1.0"))
+
+
+def test_search_space_builds_valid_gains_at_every_corner():
+    space = SearchSpace.default("sosmo-adaptive")
+    assert space.names == ["alpha_min", "alpha_span", "rate", "eps", "lam", "mu", "tau"]
+    corners = {p.name: [p.low, p.high] for p in space.params}
+    grid = pd.DataFrame(
+        np.array(np.meshgrid(*corners.values())).reshape(len(corners), -1).T, columns=list(corners)
+    )
+    tr = synthetic("constant", duration=0.7)
+    g = space.to_gains(grid, tr)
+    assert isinstance(g, smo.AdaptiveSOSMOGains) and g.n_settings == 2**7
+    np.testing.assert_allclose(g.alpha_max, g.alpha_min * grid[["alpha_span"]].to_numpy())
+    res = smo.observe(tr, g)  # every corner runs (a diverged lane is flagged, not an error)
+    assert len(res.metrics) == 4 * 2**7
+    split = SearchSpace.default("sosmo-adaptive", "front-rear")
+    row = {n: [split.param(n).low] for n in split.names} | {"alpha_span_rear": [10.0]}
+    ga = split.to_gains(pd.DataFrame(row), tr)
+    np.testing.assert_allclose(ga.alpha_max[0], [0.5, 0.5, 5.0, 5.0])
+
+
+def test_the_packaged_preset_is_a_point_of_the_space_and_enqueued_first():
+    space = SearchSpace.default("sosmo-adaptive")
+    tr = synthetic("constant", duration=0.7)
+    p = P.load(NAME)
+    assert unrepresented(space, p, tr) == []
+    assert preset_params(space, p, tr)["alpha_span"] == pytest.approx(40.0)
+    assert paper_presets("sosmo-adaptive", sensor="enc-2048") == [NAME]
+    assert paper_presets("sosmo-adaptive", sensor="abs-48") == []
+
+
+def test_mu_range_covers_the_rule_on_every_sensor():
+    """mu_rule at 1 kHz for the ideal angles (beta 10 .. 5000), enc-2048 and abs-48 falls
+    inside the searched mu range."""
+    mu = SearchSpace.default("sosmo-adaptive").param("mu")
+    for q, beta in ((0.0, 10.0), (0.0, 5000.0), (2 * np.pi / 2048, 1e3), (2 * np.pi / 48, 1e3)):
+        v = mu_rule(q, 1e-3, beta)
+        assert mu.low <= v <= mu.high, (q, beta, v)
+
+
+def test_cli_observe_and_sweep(tmp_path, capsys):
+    from studies.cli import main
+
+    tr = synthetic("step", duration=1.5, fx=1500.0, t_step=0.7)
+    path = tmp_path / "t.npz"
+    tr.save(path)
+    out = tmp_path / "obs"
+    args = ["observe", "--trajectory", str(path), "--preset", NAME, "--out", str(out)]
+    assert main([*args, "--encoder", "enc-2048", "--no-plots"]) == 0
+    m = pd.read_csv(out / "metrics.csv")
+    assert set(m["preset"]) == {NAME} and not m["diverged"].any()
+    sw = tmp_path / "sw"
+    args = ["sweep", "--observer", "sosmo-adaptive", "--scenarios", str(path), "--random", "4"]
+    assert main([*args, "--out", str(sw), "-q"]) == 0
+    s = pd.read_csv(sw / "sweep.csv")
+    assert len(s) == 4 and {"alpha_min", "alpha_span", "mu"} <= set(s.columns)
+    bad = ["sweep", "--observer", "sosmo-adaptive", "--scheme", "implicit", "--scenarios"]
+    assert main([*bad, str(path), "--random", "4", "--out", str(sw), "-q"]) == 2
+    assert "--scheme implicit does not apply to sosmo-adaptive" in capsys.readouterr().err

@@ -1,7 +1,8 @@
 """Batched sliding-mode observers (FOSMO, SOSMO) with streaming metrics.
 
 ``smo.observe(traj, gains)`` runs B gain settings x 4 wheels at once; gains are
-``smo.FOSMOGains`` / ``smo.SOSMOGains`` / ``smo.AdaptiveSOSMOGains`` (or
+``smo.FOSMOGains`` / ``smo.SOSMOGains`` / ``smo.AdaptiveSOSMOGains`` /
+``smo.AdaptiveFOSMOGains`` (or
 ``smo.KalmanGains``, the Kalman baseline);
 ``smo.run_presets(traj, presets)`` runs named presets (:mod:`smo.runs`). Every observer
 step and force and every per-sample metric is written once, in :mod:`smo.laws`, and run
@@ -12,7 +13,7 @@ and scipy load on first use).
 """
 
 from . import conditions, metrics, presets  # light: numpy, tomllib, tomli_w
-from .gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
+from .gains import AdaptiveFOSMOGains, AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
 from .metrics import NRMSE_LIMIT, MetricOptions
 from .observe import (
     AGGREGATES,
@@ -27,6 +28,7 @@ from .runs import PresetRuns, run_presets
 
 __all__ = [
     "AGGREGATES",
+    "AdaptiveFOSMOGains",
     "AdaptiveSOSMOGains",
     "DEFAULT_COMPARISON_INIT",
     "FOSMOGains",

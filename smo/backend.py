@@ -17,7 +17,16 @@ import numpy as np
 
 from models.errors import InputError
 
-from . import fosmo, fosmo_implicit, kalman, laws, sosmo, sosmo_adaptive, sosmo_implicit
+from . import (
+    fosmo,
+    fosmo_adaptive,
+    fosmo_implicit,
+    kalman,
+    laws,
+    sosmo,
+    sosmo_adaptive,
+    sosmo_implicit,
+)
 from .metrics import lowpass_sos
 from .streaming import StreamingMetrics
 
@@ -45,6 +54,7 @@ CORES: dict[tuple[str, str], types.ModuleType] = {
     ("sosmo", "implicit"): sosmo_implicit,
     ("kalman", "euler"): kalman,
     ("sosmo-adaptive", "euler"): sosmo_adaptive,
+    ("fosmo-adaptive", "euler"): fosmo_adaptive,
 }
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
 #: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the

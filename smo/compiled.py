@@ -30,6 +30,7 @@ from numba.extending import overload
 
 from . import laws
 from .fosmo import FOSMOParams
+from .fosmo_adaptive import AdaptiveFOSMOParams
 from .fosmo_implicit import FOSMOImplicitParams
 from .kalman import KalmanParams
 from .sosmo import SOSMOParams
@@ -168,6 +169,13 @@ def _sosmo_adaptive_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover -
     return laws.sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, p.r[w, b], lo, hi, mu, a, p.dt)
 
 
+@njit(inline="always")
+def _fosmo_adaptive_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
+    Kc = (p.Kc[0, w, b], p.Kc[1, w, b])
+    kU, r, lo, hi, mu = p.kU[w, b], p.r[w, b], p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b]
+    return laws.fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, p.dt, kU, r, lo, hi, mu)
+
+
 @dataclasses.dataclass(frozen=True)
 class Core:
     """One observer's compiled pieces.
@@ -240,6 +248,7 @@ register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
 register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_force)
 register(KalmanParams, _kalman_step, _kalman_force)
 register(AdaptiveSOSMOParams, _sosmo_adaptive_step, _sosmo_force, states=4)
+register(AdaptiveFOSMOParams, _fosmo_adaptive_step, _fosmo_force, states=4)
 
 
 def _step(p, w, b, s0, s1, s2, s3, mdy, dtf):  # pragma: no cover - replaced when compiled

@@ -38,6 +38,7 @@ __all__ = [
     "FOSMOGains",
     "SOSMOGains",
     "AdaptiveSOSMOGains",
+    "AdaptiveFOSMOGains",
     "KalmanGains",
     "Gains",
     "gains_from_dict",
@@ -412,6 +413,62 @@ class AdaptiveSOSMOGains(Gains):
 
 
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class AdaptiveFOSMOGains(Gains):
+    r"""Adaptive-gain FOSMO gains (:mod:`smo.fosmo_adaptive`; Plestan, Shtessel, Bregeault
+    & Poznyak, Int. J. Control 83(9), 2010): ``lambda1`` is a state that grows at
+    ``rate |e|`` while ``|e| >= mu`` and decreases at ``rate |e|`` while ``|e| < mu``,
+    within ``[lambda1_min, lambda1_max]``; ``lambda2 = r21 lambda1`` and ``lambda3`` by
+    the damping rule, so the averaged force loop
+    :math:`s^2 + r_{21} s + U\lambda_3/\lambda_1` keeps its poles while ``lambda1``
+    adapts.
+
+    Parameters
+    ----------
+    lambda1_min, lambda1_max : array_like, ([B or 1] x [4 or 1])
+        Bounds of the adapted ``lambda1`` [rad/s], ``0 < lambda1_min <= lambda1_max``;
+        ``lambda1(0) = lambda1_min``.
+    r21 : array_like, ([B or 1] x [4 or 1])
+        ``lambda2 / lambda1`` [1/s], > 0: the averaged force loop's ``2 zeta omega_n``.
+    zeta : array_like, ([B or 1] x [4 or 1])
+        Damping ratio of the averaged force loop, > 0:
+        :math:`\lambda_3/\lambda_1 = r_{21}^2 / (4\zeta^2 U)`.
+    rate : array_like, ([B or 1] x [4 or 1])
+        Adaptation gain ``K_bar`` [1/s^2], > 0: ``d(lambda1)/dt = rate |e| sign(|e| - mu)``.
+    mu : array_like, ([B or 1] x [4 or 1])
+        Sliding-loss threshold on ``|e|`` [rad], > 0 (the rule of
+        :func:`smo.sosmo_adaptive.mu_rule`, with ``lambda1_max dt`` for the Euler floor).
+    """
+
+    lambda1_min: Any
+    lambda1_max: Any
+    r21: Any
+    zeta: Any
+    rate: Any
+    mu: Any
+
+    kind: ClassVar[str] = "fosmo-adaptive"
+    fields: ClassVar[tuple[str, ...]] = (
+        "lambda1_min",
+        "lambda1_max",
+        "r21",
+        "zeta",
+        "rate",
+        "mu",
+    )
+    rules: ClassVar[dict[str, str]] = {f: "positive" for f in fields}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        lo, hi = np.broadcast_arrays(self.lambda1_min, self.lambda1_max)
+        if np.any(lo > hi):
+            raise InputError(
+                "AdaptiveFOSMOGains.lambda1_min must be <= lambda1_max, got lambda1_min "
+                f"{self.lambda1_min.max():g} > lambda1_max {self.lambda1_max.min():g} "
+                f"(shapes {self.lambda1_min.shape}, {self.lambda1_max.shape})"
+            )
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class KalmanGains(Gains):
     r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`).
 
@@ -447,6 +504,7 @@ _KINDS: dict[str, type[Gains]] = {
     "fosmo": FOSMOGains,
     "sosmo": SOSMOGains,
     "sosmo-adaptive": AdaptiveSOSMOGains,
+    "fosmo-adaptive": AdaptiveFOSMOGains,
     "kalman": KalmanGains,
 }
 

@@ -68,6 +68,7 @@ __all__ = [
     "kalman_step",
     "kalman_force",
     "sosmo_adaptive_step",
+    "fosmo_adaptive_step",
     "force_error",
     "rate_error",
     "add_square",
@@ -263,6 +264,31 @@ def sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, r, g_lo, g_hi, mu, a, dt):
     st = signed(kt * g + ct, e)
     g1 = clip(g + signed(r, abs(e) - mu), g_lo, g_hi)
     return ((e - c1) + x2 * dt) + mdy, (x2 - sb) + dtf, a * zf - st, g1
+
+
+def fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, dt, kU, r, g_lo, g_hi, mu):
+    r"""Adaptive-gain FOSMO, forward Euler (:mod:`smo.fosmo_adaptive`): with ``s = sign e``
+    and the gain ``g = lambda1_k`` a state of the lane, ``lambda2 = c_2 g``,
+    ``|lambda3| = c_3 g``,
+
+    .. math::
+
+        e' = ((e - (\Delta t\, g) s) + \Delta t\, x_2) - \Delta y, \quad
+        x_2' = ((x_2 - (k_2 g) s) + k_U q) + \Delta t \hat f, \quad
+        q' = q - (k_3 g) s, \\
+        g' = \min(\max(g + \operatorname{copysign}(r |e|, |e| - \mu), g_{lo}),
+        g_{hi})
+
+    with ``Kc = [k2, k3] = [dt c2, |dt c3|]``, ``kU = dt U sigma``, ``r = dt rate``.
+    The force is :func:`fosmo_force` of ``q``.
+    """
+    k2, k3 = Kc
+    c1 = signed(dt * g, e)
+    c2 = signed(k2 * g, e)
+    c3 = signed(k3 * g, e)
+    m = abs(e)
+    g1 = clip(g + signed(r * m, m - mu), g_lo, g_hi)
+    return ((e - c1) + dt * x2) + mdy, ((x2 - c2) + kU * q) + dtf, q - c3, g1
 
 
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------

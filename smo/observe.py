@@ -33,7 +33,13 @@ from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
 from .backend import CORES, SCHEMES, schemes_of
-from .gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
+from .gains import (
+    AdaptiveFOSMOGains,
+    AdaptiveSOSMOGains,
+    FOSMOGains,
+    KalmanGains,
+    SOSMOGains,
+)
 from .initial import (
     DEFAULT_COMPARISON_INIT,
     INITS,
@@ -129,7 +135,7 @@ def _check_traj(traj: Any) -> Trajectory:
 
 def observe(
     traj: Trajectory,
-    gains: FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains,
+    gains: FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | AdaptiveFOSMOGains | KalmanGains,
     *,
     encoder: Any = None,
     record: Sequence[int] | None = None,
@@ -147,7 +153,7 @@ def observe(
     ----------
     traj : Trajectory
         Ground truth, ``N`` evenly spaced samples.
-    gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains
+    gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or KalmanGains
         Fields broadcastable to ``([B or 1] x [4 or 1])``; the class picks the observer.
     encoder : object with ``.apply(traj) -> Trajectory``, optional
         Measurement model; the observer sees its ``phi``. Truth stays ``traj``.
@@ -196,10 +202,10 @@ def observe(
         ``record`` indices or options.
     """
     traj = _check_traj(traj)
-    if not isinstance(gains, (FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, KalmanGains)):
+    if not isinstance(gains, GAINS):
         raise InputError(
-            "gains must be FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains, got "
-            f"{type(gains).__name__}"
+            "gains must be FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or "
+            f"KalmanGains, got {type(gains).__name__}"
         )
     if scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
@@ -296,8 +302,11 @@ def observe(
     return Result(lanes, hist, list(rec), gains, traj, options, recovery)
 
 
+#: the gain classes :func:`observe` takes (the class picks the observer)
+GAINS = (FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains, KalmanGains)
 #: the recorded histories, in the kernel's row order; ``gain`` (the adapted ``alpha``
-#: [rad^0.5/s]) only for an observer with an adapted gain (``sosmo-adaptive``)
+#: [rad^0.5/s]; ``lambda1`` [rad/s] of ``fosmo-adaptive``) only for an observer with an
+#: adapted gain
 HISTORY_KEYS: tuple[str, ...] = ("fx_hat", "omega_hat", "phi_hat", "gain")
 
 

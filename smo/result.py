@@ -53,10 +53,10 @@ class Result:
         For the settings in ``record``: ``t`` (N,), and ``fx_hat`` [N], ``omega_hat``
         [rad/s], ``phi_hat`` [rad] as ``(N, len(record), 4)``: the state at ``t_k``
         before sample k is used; NaN from the first sample of a diverged lane on.
-        With an adapted gain (``sosmo-adaptive``) also ``gain``, the adapted ``alpha``
-        [rad^0.5/s] ``(N, len(record), 4)``; the fixed-gain observers have no ``gain``
-        key (their gains are :attr:`gains`). Empty without ``record``. Truth is in
-        :attr:`trajectory`.
+        With an adapted gain also ``gain`` ``(N, len(record), 4)``: the adapted ``alpha``
+        [rad^0.5/s] (``sosmo-adaptive``) or ``lambda1`` [rad/s] (``fosmo-adaptive``);
+        the fixed-gain observers have no ``gain`` key (their gains are :attr:`gains`).
+        Empty without ``record``. Truth is in :attr:`trajectory`.
     record : list of int
         Setting indices of the history's second axis.
     gains : FOSMOGains or SOSMOGains

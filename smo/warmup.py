@@ -39,7 +39,13 @@ __all__ = ["WarmUp", "needed", "start"]
 log = logging.getLogger("smo")
 
 #: a preset per observer kind: the gains of the warm-up runs (any valid values will do)
-PRESETS = {"fosmo": "paper-fosmo-60", "sosmo": "paper-sosmo-60", "kalman": "kalman-ideal"}
+PRESETS = {
+    "fosmo": "paper-fosmo-60",
+    "sosmo": "paper-sosmo-60",
+    "kalman": "kalman-ideal",
+    "sosmo-adaptive": "adaptive-sosmo-enc2048",
+    "fosmo-adaptive": "adaptive-fosmo-enc2048",
+}
 #: the cores in the order a study tunes them (the euler ones first), then any other
 ORDER = [("fosmo", "euler"), ("sosmo", "euler"), ("kalman", "euler")]
 

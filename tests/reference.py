@@ -534,3 +534,60 @@ def sosmo_adaptive_lane(
     else:
         raise ValueError(form)
     return phi_hat, omega_hat, fx_hat, gain
+
+
+def fosmo_adaptive_lane(
+    y, f_hat, U, dt, lambda1_min, lambda1_max, r21, zeta, rate, mu, x2_0=0.0, fx_0=0.0,
+    form="error",
+):  # fmt: skip
+    """Adaptive-gain FOSMO (Plestan et al. 2010 on ``e``, all three gains scaled by
+    ``lambda1``), one lane: ``lambda2 = r21 lambda1``, ``lambda3 = lambda1 r21^2 /
+    (4 zeta^2 U)``, ``d(lambda1)/dt = rate |e| sign(|e| - mu)`` clipped to the bounds,
+    ``lambda1(0) = lambda1_min``. ``form="error"``: the ``smo.fosmo_adaptive`` operation
+    order (bit for bit); ``"absolute"``: the textbook Euler loop on ``x1_hat``.
+
+    Returns
+    -------
+    phi_hat, omega_hat, fx_hat, lambda1 : ndarray, shape (N,)
+    """
+    n = len(y)
+    phi_hat, omega_hat, fx_hat, gain = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    c3 = r21 * r21 / (4.0 * zeta * zeta * U)
+    sigma = math.copysign(1.0, c3)
+    x2 = float(x2_0)
+    g = float(lambda1_min)
+    if form == "error":
+        k2, k3, kU, r = dt * r21, abs(dt * c3), dt * U * sigma, dt * rate
+        e, q = 0.0, sigma * fx_0
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = e + y[k], x2, q * sigma, g
+            if k == n - 1:
+                break
+            s = sgn(e)
+            m = abs(e)
+            g1 = min(max(g + math.copysign(r * m, m - mu), lambda1_min), lambda1_max)
+            dy = y[k + 1] - y[k]
+            e, x2, q = (
+                ((e - (dt * g) * s) + dt * x2) + (-dy),
+                ((x2 - (k2 * g) * s) + kU * q) + dt * f_hat[k],
+                q - (k3 * g) * s,
+            )
+            g = g1
+    elif form == "absolute":
+        x1, x3 = float(y[0]), float(fx_0)
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = x1, x2, x3, g
+            if k == n - 1:
+                break
+            err = x1 - y[k]
+            s = sgn(err)
+            dg = rate * abs(err) * (1.0 if abs(err) >= mu else -1.0)
+            x1, x2, x3 = (
+                x1 + dt * (x2 - g * s),
+                x2 + dt * (f_hat[k] + U * x3 - r21 * g * s),
+                x3 - dt * c3 * g * s,
+            )
+            g = min(max(g + dt * dg, lambda1_min), lambda1_max)
+    else:
+        raise ValueError(form)
+    return phi_hat, omega_hat, fx_hat, gain

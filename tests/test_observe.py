@@ -320,7 +320,10 @@ def test_bad_options(traj, kw, match):
 
 
 def test_bad_gains_type(traj):
-    with pytest.raises(InputError, match="gains must be FOSMOGains, SOSMOGains or KalmanGains"):
+    with pytest.raises(
+        InputError,
+        match="gains must be FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or",
+    ):
         smo.observe(traj, {"alpha": 1.0})
 
 

@@ -13,8 +13,8 @@ File format
 ::
 
     name = "paper-fosmo-60"          # required; 1-128 letters, digits, '-', '_', '.'
-    observer = "fosmo"               # required; "fosmo", "sosmo", "sosmo-adaptive" or
-                                     #   "kalman"
+    observer = "fosmo"               # required; "fosmo", "sosmo", "sosmo-adaptive",
+                                     #   "fosmo-adaptive" or "kalman"
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
@@ -54,6 +54,9 @@ Gains by observer (units as in :mod:`smo.gains`):
                           ``lam`` >= 0, ``mu`` > 0 [rad], ``tau`` > 0
                           (:class:`smo.gains.AdaptiveSOSMOGains`; ``mu`` by the rule of
                           :func:`smo.sosmo_adaptive.mu_rule`, the sensor's resolution)
+``fosmo-adaptive``        ``lambda1_min`` <= ``lambda1_max`` (> 0), ``r21`` > 0 [1/s],
+                          ``zeta`` > 0, ``rate`` > 0 [1/s²], ``mu`` > 0 [rad]
+                          (:class:`smo.gains.AdaptiveFOSMOGains`)
 ========================  ================================================================
 
 Unknown keys are errors (put anything else under ``[notes]``).
@@ -81,7 +84,14 @@ from models.validate import check_choice, check_number
 
 from ..backend import SCHEMES
 from ..design import levant
-from ..gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
+from ..gains import (
+    AdaptiveFOSMOGains,
+    AdaptiveSOSMOGains,
+    FOSMOGains,
+    Gains,
+    KalmanGains,
+    SOSMOGains,
+)
 from ..initial import INITS
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
@@ -90,7 +100,7 @@ __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 #: to *display* λ3 of ζ-presets when no trajectory is given (``smo-tune presets``).
 REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
-OBSERVERS = ("fosmo", "sosmo", "sosmo-adaptive", "kalman")
+OBSERVERS = ("fosmo", "sosmo", "sosmo-adaptive", "fosmo-adaptive", "kalman")
 RULES = ("levant",)
 _TOP_KEYS = (
     "name",
@@ -114,6 +124,12 @@ _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]
     ("sosmo", "levant"): (("L", "tau"), ()),
     ("kalman", None): (("q", "r"), ("q_omega",)),
     ("sosmo-adaptive", None): (AdaptiveSOSMOGains.fields, ()),
+    ("fosmo-adaptive", None): (AdaptiveFOSMOGains.fields, ()),
+}
+#: the adaptive-gain observers' gain classes
+_ADAPTIVE: dict[str, type[Gains]] = {
+    "sosmo-adaptive": AdaptiveSOSMOGains,
+    "fosmo-adaptive": AdaptiveFOSMOGains,
 }
 _NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
 _NONNEGATIVE = {"q_omega", "lam"}  # may be 0
@@ -186,9 +202,7 @@ class Preset:
         """True when a gain depends on the wheel's ``U = -r/J`` (FOSMO given by ``zeta``)."""
         return self.observer == "fosmo" and "zeta" in self.params
 
-    def gains_for(
-        self, traj: Trajectory | None = None, *, U: Any = None
-    ) -> FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains:
+    def gains_for(self, traj: Trajectory | None = None, *, U: Any = None) -> Gains:
         """The observer gains, shape ``(1, 4)`` (or ``(1, 1)``), resolved for a wheel set.
 
         Parameters
@@ -201,13 +215,13 @@ class Preset:
 
         Returns
         -------
-        FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains
+        FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or KalmanGains
         """
         p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
         if self.observer == "kalman":
             return KalmanGains(**p)
-        if self.observer == "sosmo-adaptive":
-            return AdaptiveSOSMOGains(**p)
+        if self.observer in _ADAPTIVE:
+            return _ADAPTIVE[self.observer](**p)
         if self.observer == "sosmo":
             if self.rule == "levant":
                 return levant(p["L"], tau=p["tau"])
@@ -227,7 +241,7 @@ class Preset:
         return FOSMOGains.from_damping(p["lambda1"], p["lambda2"], p["zeta"], U)
 
     @property
-    def gains(self) -> FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains:
+    def gains(self) -> Gains:
         """The gains when they do not depend on U (else :meth:`gains_for` is needed)."""
         return self.gains_for()
 
@@ -240,7 +254,7 @@ class Preset:
     def from_gains(
         cls,
         name: str,
-        gains: FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains,
+        gains: Gains,
         *,
         description: str = "",
         source: str = "",
@@ -253,7 +267,7 @@ class Preset:
 
         Parameters
         ----------
-        gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains or KalmanGains
+        gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or KalmanGains
             Exactly one setting (``n_settings == 1``); fields equal on all wheels are
             written as scalars, others as 4-lists.
         """
@@ -302,9 +316,12 @@ _UNITS = {
     "alpha_min": "rad^0.5/s",
     "alpha_max": "rad^0.5/s",
     "rate": "rad^0.5/s^2",
-    "eps": "rad^0.5/s",
     "lam": "rad/s^2",
     "mu": "rad",
+    "lambda1_min": "rad/s",
+    "lambda1_max": "rad/s",
+    "r21": "1/s",
+    "eps": "rad^0.5/s",
 }
 
 
@@ -378,9 +395,9 @@ def _check_gains(params: Any, observer: str, rule: str | None, where: str) -> di
         )
     order = [k for k in required + optional if k in params]
     out = {k: _check_value(k, params[k], where) for k in order}
-    if observer == "sosmo-adaptive":  # alpha_min <= alpha_max
+    if observer in _ADAPTIVE:  # the bounds in order
         try:
-            AdaptiveSOSMOGains(**{k: np.asarray(v, dtype=float) for k, v in out.items()})
+            _ADAPTIVE[observer](**{k: np.asarray(v, dtype=float) for k, v in out.items()})
         except InputError as exc:
             raise InputError(f"{where}: [gains]: {exc}") from None
     return out

@@ -31,8 +31,11 @@ a slower loop, just when the force changes).
 ceiling ``lambda1_max`` too; :math:`\lambda_1(0) = \lambda_{1,min}`). The threshold
 :math:`\mu` (the paper's :math:`\epsilon`, named as in :mod:`smo.sosmo_adaptive`) must
 exceed the error while sliding: the sensor's resolution
-and the Euler step's own sliding band, :math:`|e| \le \lambda_1 \Delta t` for FOSMO (the
-rule of :func:`smo.sosmo_adaptive.mu_rule` with ``lambda1_max dt`` as the floor).
+and the Euler step's own sliding band, :math:`|e| \le \lambda_1 \Delta t` for FOSMO, so
+:math:`\mu = k_\mu \max(q, \lambda_{1,max} \Delta t)`, :math:`k_\mu = 2` (as
+:func:`smo.sosmo_adaptive.mu_rule`, with FOSMO's band as the floor). Below
+:math:`\lambda_{1,max}\Delta t` the gain, once at its ceiling, stays there: its own
+switching reads as sliding lost.
 
 State: ``(4, 4, B)`` ``[e, x2_hat, q, lambda1]`` (``q = sign(lambda3) x3_hat`` as in
 :mod:`smo.fosmo`). Forward Euler, simultaneous update (the injections of step k use

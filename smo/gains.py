@@ -435,8 +435,8 @@ class AdaptiveFOSMOGains(Gains):
     rate : array_like, ([B or 1] x [4 or 1])
         Adaptation gain ``K_bar`` [1/s^2], > 0: ``d(lambda1)/dt = rate |e| sign(|e| - mu)``.
     mu : array_like, ([B or 1] x [4 or 1])
-        Sliding-loss threshold on ``|e|`` [rad], > 0 (the rule of
-        :func:`smo.sosmo_adaptive.mu_rule`, with ``lambda1_max dt`` for the Euler floor).
+        Sliding-loss threshold on ``|e|`` [rad], > 0: ``2 max(q, lambda1_max dt)`` by the
+        rule of :mod:`smo.fosmo_adaptive` (``q`` the sensor's count).
     """
 
     lambda1_min: Any

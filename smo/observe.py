@@ -37,6 +37,7 @@ from .gains import (
     AdaptiveFOSMOGains,
     AdaptiveSOSMOGains,
     FOSMOGains,
+    Gains,
     KalmanGains,
     SOSMOGains,
 )
@@ -135,7 +136,7 @@ def _check_traj(traj: Any) -> Trajectory:
 
 def observe(
     traj: Trajectory,
-    gains: FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | AdaptiveFOSMOGains | KalmanGains,
+    gains: Gains,
     *,
     encoder: Any = None,
     record: Sequence[int] | None = None,

@@ -88,6 +88,8 @@ sosmo-adaptive (--observer sosmo-adaptive): the adaptive-gain super-twisting obs
 (smo.sosmo_adaptive; Shtessel, Taleb & Plestan 2012), searching alpha_min, alpha_span
 (alpha_max / alpha_min), rate, eps, lam, mu and tau (tuning.space states the ranges'
 reasons); forward Euler only; adaptive-sosmo-enc2048 is evaluated first on enc-2048.
+fosmo-adaptive likewise (Plestan et al. 2010; lambda1_min, lambda1_span, r21, zeta,
+rate, mu; adaptive-fosmo-enc2048 first).
 
 suites: without --scenarios the study runs on the training suite of the sensor class
 --sensor (enc-2048, the default: train, 24 cases, the paper chicanes, 0.65 g braking,
@@ -127,9 +129,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--observer",
         required=True,
-        metavar="fosmo|sosmo|sosmo-adaptive|kalman",
-        help="observer whose gains are searched: fosmo, sosmo, sosmo-adaptive (the "
-        "adaptive-gain super-twisting, euler only) or kalman (the Kalman baseline)",
+        metavar="fosmo|sosmo|sosmo-adaptive|fosmo-adaptive|kalman",
+        help="observer whose gains are searched: fosmo, sosmo, sosmo-adaptive / "
+        "fosmo-adaptive (adaptive gains, euler only) or kalman (the Kalman baseline)",
     )
     p.add_argument(
         "--scheme",

@@ -66,6 +66,7 @@ REFERENCE_PREFIX: dict[str, str] = {
     "fosmo": "paper-fosmo-",
     "sosmo": "paper-sosmo-",
     "sosmo-adaptive": "adaptive-sosmo-",
+    "fosmo-adaptive": "adaptive-fosmo-",
     "kalman": "kalman-",
 }
 
@@ -74,7 +75,8 @@ def paper_presets(observer: str, scheme: str = "euler", sensor: str | None = Non
     """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
     evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
     ``paper-fosmo-60-implicit``, ...), for ``"kalman"`` the ``kalman-*`` presets, for
-    ``"sosmo-adaptive"`` the ``adaptive-sosmo-*`` ones. With a
+    ``"sosmo-adaptive"`` / ``"fosmo-adaptive"`` the ``adaptive-sosmo-*`` /
+    ``adaptive-fosmo-*`` ones. With a
     ``sensor`` class, a preset made for another class is left out (``kalman-enc2048``
     for ``enc-2048``, ``kalman-abs48`` for ``abs-48``); the paper's state none."""
     prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
@@ -113,6 +115,8 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
             per["zeta"] = np.sqrt(l1 * (l2 / l1) ** 2 / (4.0 * l3 * U))
         if space.observer == "sosmo-adaptive":
             per["alpha_span"] = per["alpha_max"] / per["alpha_min"]
+        if space.observer == "fosmo-adaptive":
+            per["lambda1_span"] = per["lambda1_max"] / per["lambda1_min"]
 
     def geomean(v: np.ndarray) -> float:
         return float(v[0]) if np.all(v == v[0]) else float(np.exp(np.mean(np.log(v))))

@@ -58,6 +58,24 @@ of 1 is the fixed-gain SOSMO), the rate, ``beta``'s slope ``eps`` and offset ``l
   2048-count encoder (6.1e-3) to ~2 counts of a 48-tooth ring (``q`` = 0.13).
 * ``tau`` in ``[0.002, 0.5]`` s: as the fixed SOSMO's (euler; the law is Euler only).
 
+Adaptive-gain FOSMO (:class:`smo.AdaptiveFOSMOGains`, :mod:`smo.fosmo_adaptive`): all
+three gains scaled by the adapted ``lambda1``; searched, all log:
+
+* ``lambda1_min`` in ``[0.1, 30]`` rad/s and ``lambda1_span`` (``lambda1_max /
+  lambda1_min``) in ``[1, 100]``: the FOSMO ``lambda1`` range above (the paper's 1.2
+  inside), the span from none to the two decades between a chicane's and a hard stop's
+  ``|x2_tilde|`` transients.
+* ``r21 = lambda2 / lambda1`` in ``[5, 500]`` 1/s: the averaged force loop's ``2 zeta
+  omega_n``; the paper's ``75 / 1.2 = 62`` and ``150 / 1.2 = 125`` inside, a decade
+  either side (a force bandwidth of ~0.5 Hz to ~80 Hz at ``zeta = 1``).
+* ``zeta`` in ``[0.05, 5]``: as the FOSMO space's.
+* ``rate`` in ``[1e2, 1e6]`` 1/s^2: ``d(lambda1)/dt = rate |e|`` with ``|e|`` of 1e-2 rad
+  while sliding is lost (a few ``lambda1 dt``): 1 to 1e4 rad/s per second, i.e. from a
+  span crossed in seconds to one crossed within a few samples.
+* ``mu`` in ``[1e-4, 0.5]`` rad: ``2 max(q, lambda1_max dt)`` (:mod:`smo.fosmo_adaptive`)
+  for ``lambda1_max`` of 0.1-3000 rad/s at 1 kHz and every sensor class (a 48-tooth
+  ring's ``q`` = 0.13 rad).
+
 Kalman baseline (DESIGN.md "Baseline", :class:`smo.KalmanGains`): the force random-walk
 intensity ``q`` [N^2/s] and the angle sample variance ``r`` [rad^2], log-uniform, and,
 only when asked (:data:`OPTIONAL_PARAMS`, ``--ranges q_omega``), the speed process noise
@@ -123,7 +141,7 @@ if TYPE_CHECKING:
     import optuna
     import pandas as pd
 
-OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo", "sosmo-adaptive", "kalman")
+OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo", "sosmo-adaptive", "fosmo-adaptive", "kalman")
 SPLITS: tuple[str, ...] = ("shared", "front-rear")
 #: Wheel columns of each axle in ``models.WHEELS`` order (FL, FR, RL, RR).
 AXLES: dict[str, tuple[int, ...]] = {"front": (0, 1), "rear": (2, 3)}
@@ -172,6 +190,15 @@ DEFAULT_PARAMS: dict[str, tuple[Param, ...]] = {
         Param("lam", 1.0, 2000.0, "rad/s^2"),
         Param("mu", 1e-5, 0.3, "rad"),
         Param("tau", 0.002, 0.5, "s"),
+    ),
+    # adaptive-gain FOSMO: lambda1's floor and span, the loop's r21 and zeta (docstring)
+    "fosmo-adaptive": (
+        Param("lambda1_min", 0.1, 30.0, "rad/s"),
+        Param("lambda1_span", 1.0, 100.0, "-"),
+        Param("r21", 5.0, 500.0, "1/s"),
+        Param("zeta", 0.05, 5.0, "-"),
+        Param("rate", 1e2, 1e6, "1/s^2"),
+        Param("mu", 1e-4, 0.5, "rad"),
     ),
     # Kalman: from encoder quantisation variances and measured force rates (docstring)
     "kalman": (
@@ -235,7 +262,7 @@ class SearchSpace:
 
     Parameters
     ----------
-    observer : ``"fosmo"``, ``"sosmo"``, ``"sosmo-adaptive"`` or ``"kalman"``
+    observer : a name of :data:`OBSERVERS`
     params : tuple of Param -- the observer's gains (see the module docstring), each of
         :data:`DEFAULT_PARAMS` once, plus any of :data:`OPTIONAL_PARAMS`.
     split : ``"shared"`` or ``"front-rear"``
@@ -367,7 +394,7 @@ class SearchSpace:
 
     def to_gains(
         self, settings: pd.DataFrame | Mapping[str, Any], traj: Trajectory
-    ) -> smo.FOSMOGains | smo.SOSMOGains | smo.AdaptiveSOSMOGains | smo.KalmanGains:
+    ) -> smo.gains.Gains:
         """Observer gains for ``B`` settings on trajectory ``traj``.
 
         Parameters
@@ -378,10 +405,17 @@ class SearchSpace:
         Returns
         -------
         ``smo.FOSMOGains``, ``smo.SOSMOGains``, ``smo.AdaptiveSOSMOGains`` (``alpha_max =
-        alpha_min alpha_span``) or ``smo.KalmanGains`` with fields of shape ``(B, 4)``
+        alpha_min alpha_span``), ``smo.AdaptiveFOSMOGains`` (``lambda1_max = lambda1_min
+        lambda1_span``) or ``smo.KalmanGains`` with fields of shape ``(B, 4)``
         (a Kalman space without ``q_omega`` gives ``q_omega = 0``).
         """
         self.validate_frame(settings)
+        if self.observer == "fosmo-adaptive":
+            lo = self.wheel_array(settings, "lambda1_min")
+            w = {k: self.wheel_array(settings, k) for k in ("r21", "zeta", "rate", "mu")}
+            return smo.AdaptiveFOSMOGains(
+                lambda1_min=lo, lambda1_max=lo * self.wheel_array(settings, "lambda1_span"), **w
+            )
         if self.observer == "sosmo-adaptive":
             lo = self.wheel_array(settings, "alpha_min")
             w = {k: self.wheel_array(settings, k) for k in ("rate", "eps", "lam", "mu", "tau")}

@@ -1,4 +1,5 @@
-"""sosmo-adaptive through the interfaces (issue 21): presets, the search space, the CLI."""
+"""sosmo-adaptive and fosmo-adaptive through the interfaces (issue 21): presets, the
+search space, the CLI."""
 
 import numpy as np
 import pandas as pd
@@ -51,33 +52,48 @@ def test_preset_text_is_checked_naming_the_key():
         P.loads(TOML.replace("lam = 0.0", "beta = 1.0"))
 
 
-def test_search_space_builds_valid_gains_at_every_corner():
-    space = SearchSpace.default("sosmo-adaptive")
-    assert space.names == ["alpha_min", "alpha_span", "rate", "eps", "lam", "mu", "tau"]
+SPANS = {
+    "sosmo-adaptive": ("alpha_min", "alpha_span"),
+    "fosmo-adaptive": ("lambda1_min", "lambda1_span"),
+}
+
+
+@pytest.mark.parametrize("observer", list(SPANS))
+def test_search_space_builds_valid_gains_at_every_corner(observer):
+    space = SearchSpace.default(observer)
+    lo, span = SPANS[observer]
+    assert space.names[:2] == [lo, span]
     corners = {p.name: [p.low, p.high] for p in space.params}
     grid = pd.DataFrame(
         np.array(np.meshgrid(*corners.values())).reshape(len(corners), -1).T, columns=list(corners)
     )
     tr = synthetic("constant", duration=0.7)
     g = space.to_gains(grid, tr)
-    assert isinstance(g, smo.AdaptiveSOSMOGains) and g.n_settings == 2**7
-    np.testing.assert_allclose(g.alpha_max, g.alpha_min * grid[["alpha_span"]].to_numpy())
+    n = 2 ** len(corners)
+    assert g.kind == observer and g.n_settings == n
+    hi = lo.replace("_min", "_max")
+    np.testing.assert_allclose(getattr(g, hi), getattr(g, lo) * grid[[span]].to_numpy())
     res = smo.observe(tr, g)  # every corner runs (a diverged lane is flagged, not an error)
-    assert len(res.metrics) == 4 * 2**7
-    split = SearchSpace.default("sosmo-adaptive", "front-rear")
-    row = {n: [split.param(n).low] for n in split.names} | {"alpha_span_rear": [10.0]}
+    assert len(res.metrics) == 4 * n
+    split = SearchSpace.default(observer, "front-rear")
+    row = {n: [split.param(n).low] for n in split.names} | {f"{span}_rear": [10.0]}
     ga = split.to_gains(pd.DataFrame(row), tr)
-    np.testing.assert_allclose(ga.alpha_max[0], [0.5, 0.5, 5.0, 5.0])
+    low = split.param(lo).low
+    np.testing.assert_allclose(getattr(ga, hi)[0], [low, low, 10 * low, 10 * low])
 
 
-def test_the_packaged_preset_is_a_point_of_the_space_and_enqueued_first():
-    space = SearchSpace.default("sosmo-adaptive")
+@pytest.mark.parametrize(
+    "observer, name, span",
+    [("sosmo-adaptive", NAME, 40.0), ("fosmo-adaptive", "adaptive-fosmo-enc2048", 10.0)],
+)
+def test_the_packaged_preset_is_a_point_of_the_space_and_enqueued_first(observer, name, span):
+    space = SearchSpace.default(observer)
     tr = synthetic("constant", duration=0.7)
-    p = P.load(NAME)
+    p = P.load(name)
     assert unrepresented(space, p, tr) == []
-    assert preset_params(space, p, tr)["alpha_span"] == pytest.approx(40.0)
-    assert paper_presets("sosmo-adaptive", sensor="enc-2048") == [NAME]
-    assert paper_presets("sosmo-adaptive", sensor="abs-48") == []
+    assert preset_params(space, p, tr)[SPANS[observer][1]] == pytest.approx(span)
+    assert paper_presets(observer, sensor="enc-2048") == [name]
+    assert paper_presets(observer, sensor="abs-48") == []
 
 
 def test_mu_range_covers_the_rule_on_every_sensor():
@@ -105,6 +121,9 @@ def test_cli_observe_and_sweep(tmp_path, capsys):
     assert main([*args, "--out", str(sw), "-q"]) == 0
     s = pd.read_csv(sw / "sweep.csv")
     assert len(s) == 4 and {"alpha_min", "alpha_span", "mu"} <= set(s.columns)
+    args = ["sweep", "--observer", "fosmo-adaptive", "--scenarios", str(path), "--random", "3"]
+    assert main([*args, "--out", str(tmp_path / "swf"), "-q"]) == 0
+    assert len(pd.read_csv(tmp_path / "swf" / "sweep.csv")) == 3
     bad = ["sweep", "--observer", "sosmo-adaptive", "--scheme", "implicit", "--scenarios"]
     assert main([*bad, str(path), "--random", "4", "--out", str(sw), "-q"]) == 2
     assert "--scheme implicit does not apply to sosmo-adaptive" in capsys.readouterr().err

@@ -2,8 +2,9 @@
 
 A *lane-step* is one wheel of one gain setting advanced by one sample. For B settings
 (4 B lanes) and N samples, ``ns/lane-step = wall time / (4 B N)``. Measured in one run,
-for FOSMO and SOSMO (forward Euler), their implicit schemes, the adaptive-gain SOSMO
-(``sosmo-adaptive``, judged against the fixed SOSMO of the same run) and the Kalman filter:
+for FOSMO and SOSMO (forward Euler), their implicit schemes, the adaptive-gain observers
+(``sosmo-adaptive``, ``fosmo-adaptive``, each judged against its fixed-gain observer of
+the same run, <= 1.5x) and the Kalman filter:
 
 * ``numba 1t`` / ``numba 2t``: the whole :func:`smo.observe` call on the compiled backend
   (``backend="numba"``, ``threads=1`` / ``2``): set-up, the one-pass kernel (stepping and
@@ -53,7 +54,15 @@ import numpy as np
 
 import smo
 from models.synthetic import synthetic
-from smo import fosmo, fosmo_implicit, kalman, sosmo, sosmo_adaptive, sosmo_implicit
+from smo import (
+    fosmo,
+    fosmo_adaptive,
+    fosmo_implicit,
+    kalman,
+    sosmo,
+    sosmo_adaptive,
+    sosmo_implicit,
+)
 from smo.streaming import chunk_size
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,12 +81,14 @@ CASES: dict[str, tuple[str, str]] = {
     "sosmo-implicit": ("sosmo", "implicit"),
     "kalman": ("kalman", "euler"),
     "sosmo-adaptive": ("sosmo-adaptive", "euler"),
+    "fosmo-adaptive": ("fosmo-adaptive", "euler"),
 }
 #: the case each case is judged against (same run, same backend) and the target ratio
 BASELINES: dict[str, tuple[str, float]] = {
     "fosmo-implicit": ("fosmo", TARGET_IMPLICIT),
     "sosmo-implicit": ("sosmo", TARGET_IMPLICIT),
     "sosmo-adaptive": ("sosmo", TARGET_ADAPTIVE),
+    "fosmo-adaptive": ("fosmo", TARGET_ADAPTIVE),
 }
 CORE_MODULES = {
     ("fosmo", "euler"): fosmo,
@@ -86,6 +97,7 @@ CORE_MODULES = {
     ("sosmo", "implicit"): sosmo_implicit,
     ("kalman", "euler"): kalman,
     ("sosmo-adaptive", "euler"): sosmo_adaptive,
+    ("fosmo-adaptive", "euler"): fosmo_adaptive,
 }
 
 
@@ -104,6 +116,13 @@ def make_gains(kind: str, B: int, traj, seed: int = 0):
         )
     if kind == "kalman":
         return smo.KalmanGains(q=10.0 ** rng.uniform(4, 7, (B, 1)), r=1e-9)
+    if kind == "fosmo-adaptive":
+        lo = rng.uniform(0.5, 3, (B, 1))
+        return smo.AdaptiveFOSMOGains(
+            lambda1_min=lo, lambda1_max=lo * rng.uniform(2, 20, (B, 1)),
+            r21=rng.uniform(30, 120, (B, 1)), zeta=rng.uniform(0.7, 2, (B, 1)),
+            rate=rng.uniform(1e3, 1e5, (B, 1)), mu=rng.uniform(1e-3, 3e-2, (B, 1)),
+        )  # fmt: skip
     if kind == "sosmo-adaptive":
         lo = rng.uniform(2, 10, (B, 1))
         return smo.AdaptiveSOSMOGains(

@@ -28,7 +28,8 @@ compile time by the type of the packed parameters (a namedtuple per parameter
 dataclass), so the driver is compiled, and cached on disk, once per core, the first time
 that core runs. The compiled twins of the laws and the bindings live in
 :mod:`smo.compiled`. To add a core: its laws in :mod:`smo.laws`, its binding and one
-:func:`register` line in :mod:`smo.compiled`.
+:func:`register` line in :mod:`smo.compiled` (``states=4`` for a core with an adapted
+gain, which the driver then carries in its own row and records as ``hist[3]``).
 
 Disk cache: numba tracks this file only, so :mod:`smo.numba_cache` keys the driver's
 cache entries by a hash of :mod:`smo.laws` and :mod:`smo.compiled` too

@@ -22,7 +22,8 @@ both backends and of the scalar loops of ``tests/reference.py`` agree bit for bi
 ``e`` on ``a``: ``sign(+0) = +1``, ``sign(-0) = -1``). The derivations, references and
 parameter definitions live in the observer modules (:mod:`smo.fosmo` eq. 10,
 :mod:`smo.sosmo` eqs. 21-22 and 32, :mod:`smo.fosmo_implicit`,
-:mod:`smo.sosmo_implicit`, :mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
+:mod:`smo.sosmo_implicit`, :mod:`smo.sosmo_adaptive`, :mod:`smo.fosmo_adaptive`,
+:mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
 The independent oracles do not call this module: ``tests/reference.py`` (scalar loops)
 and :func:`smo.metrics.evaluate` (whole arrays).
 
@@ -34,7 +35,8 @@ force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
 ``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
 parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N];
 :func:`angle` gives ``x1_hat``. An observer with an adapted gain carries it as a fourth
-state: :func:`sosmo_adaptive_step` takes and returns ``(e, x2, s3, g)``.
+state: :func:`sosmo_adaptive_step` and :func:`fosmo_adaptive_step` take and return
+``(e, x2, s3, g)``.
 
 Per-sample metrics
 ------------------

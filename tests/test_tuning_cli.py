@@ -57,7 +57,8 @@ def _err(capsys) -> str:
     [
         (
             ["--observer", "smo3"],
-            "--observer must be one of fosmo, sosmo, sosmo-adaptive, kalman; got 'smo3'",
+            "--observer must be one of fosmo, sosmo, sosmo-adaptive, fosmo-adaptive, kalman; "
+            "got 'smo3'",
         ),
         (["--sampler", "cmaes"], "--sampler must be one of nsga2, tpe, gp, random; got 'cmaes'"),
         (["--trials", "0"], "--trials must be a finite number >= 1, got 0"),

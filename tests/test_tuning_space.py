@@ -35,7 +35,8 @@ def test_names_shared_and_split():
     assert all(dist.log for dist in d.values())
     with pytest.raises(
         InputError,
-        match="SearchSpace.observer must be one of fosmo, sosmo, sosmo-adaptive, kalman; got 'smo3",
+        match="SearchSpace.observer must be one of fosmo, sosmo, sosmo-adaptive, "
+        "fosmo-adaptive, kalman; got 'smo3'",
     ):
         SearchSpace.default("smo3")
     with pytest.raises(InputError, match="SearchSpace.split must be one of shared, front-rear"):

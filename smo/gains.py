@@ -12,6 +12,9 @@ FOSMO (paper eq. 10) uses ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and ``lambd
 ``alpha`` [rad^0.5/s], ``beta`` [rad/s^2] and the low-pass time constant ``tau`` [s] of
 the force estimate; ``tau >= dt`` (euler scheme) is checked by :func:`smo.observe`,
 which knows ``dt``.
+The adaptive-gain SOSMO (:mod:`smo.sosmo_adaptive`) uses ``alpha_min``, ``alpha_max``
+[rad^0.5/s] (the adapted gain's bounds), ``rate`` [rad^0.5/s^2], ``eps`` [rad^0.5/s],
+``lam`` [rad/s^2], ``mu`` [rad] and ``tau`` [s].
 The Kalman baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`) uses the force
 random-walk intensity ``q`` [N^2/s], the angle measurement variance ``r`` [rad^2] and an
 optional process noise on the wheel speed ``q_omega`` [rad^2/s^3].
@@ -31,7 +34,15 @@ from models.trajectory import WHEELS
 if TYPE_CHECKING:
     import pandas as pd  # lazy: pandas
 
-__all__ = ["FOSMOGains", "SOSMOGains", "KalmanGains", "Gains", "gains_from_dict"]
+__all__ = [
+    "FOSMOGains",
+    "SOSMOGains",
+    "AdaptiveSOSMOGains",
+    "AdaptiveFOSMOGains",
+    "KalmanGains",
+    "Gains",
+    "gains_from_dict",
+]
 
 
 def _as_field(cls_name: str, name: str, value: Any) -> np.ndarray:
@@ -327,6 +338,137 @@ class SOSMOGains(Gains):
 
 
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class AdaptiveSOSMOGains(Gains):
+    r"""Adaptive-gain super-twisting observer gains (:mod:`smo.sosmo_adaptive`; Shtessel,
+    Taleb & Plestan, Automatica 48(5), 2012): the gain ``alpha`` is a state that grows
+    at ``rate`` while ``|e| >= mu`` and decreases at ``rate`` while ``|e| < mu``, within
+    ``[alpha_min, alpha_max]``, and :math:`\beta = 2\varepsilon\alpha + \lambda +
+    4\varepsilon^2`.
+
+    Parameters
+    ----------
+    alpha_min, alpha_max : array_like, ([B or 1] x [4 or 1])
+        Bounds of the adapted gain [rad^0.5/s], ``0 < alpha_min <= alpha_max``;
+        ``alpha(0) = alpha_min``.
+    rate : array_like, ([B or 1] x [4 or 1])
+        Adaptation rate ``omega1 sqrt(gamma1 / 2)`` [rad^0.5/s^2], > 0.
+    eps : array_like, ([B or 1] x [4 or 1])
+        ``beta``'s slope over ``2 alpha`` [rad^0.5/s], > 0.
+    lam : array_like, ([B or 1] x [4 or 1])
+        ``beta``'s offset [rad/s^2], >= 0.
+    mu : array_like, ([B or 1] x [4 or 1])
+        Sliding-loss threshold on ``|e|`` [rad], > 0; the rule
+        :func:`smo.sosmo_adaptive.mu_rule` ties it to the sensor's resolution.
+    tau : array_like, ([B or 1] x [4 or 1])
+        Force low-pass time constant [s], ``>= dt`` (checked by :func:`smo.observe`).
+    """
+
+    alpha_min: Any
+    alpha_max: Any
+    rate: Any
+    eps: Any
+    lam: Any
+    mu: Any
+    tau: Any
+
+    kind: ClassVar[str] = "sosmo-adaptive"
+    fields: ClassVar[tuple[str, ...]] = (
+        "alpha_min",
+        "alpha_max",
+        "rate",
+        "eps",
+        "lam",
+        "mu",
+        "tau",
+    )
+    rules: ClassVar[dict[str, str]] = {
+        "alpha_min": "positive",
+        "alpha_max": "positive",
+        "rate": "positive",
+        "eps": "positive",
+        "lam": "nonnegative",
+        "mu": "positive",
+        "tau": "positive",
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        lo, hi = np.broadcast_arrays(self.alpha_min, self.alpha_max)
+        if np.any(lo > hi):
+            raise InputError(
+                "AdaptiveSOSMOGains.alpha_min must be <= alpha_max, got "
+                f"alpha_min {self.alpha_min.max():g} > alpha_max {self.alpha_max.min():g} "
+                f"(shapes {self.alpha_min.shape}, {self.alpha_max.shape})"
+            )
+
+    def beta_at(self, alpha: Any) -> np.ndarray:
+        """``beta = 2 eps alpha + lam + 4 eps^2`` [rad/s^2] at gain ``alpha`` (broadcast
+        with the fields)."""
+        return 2.0 * self.eps * np.asarray(alpha, dtype=float) + self.lam + 4.0 * self.eps**2
+
+    @property
+    def beta_max(self) -> np.ndarray:
+        """``beta`` at ``alpha_max`` [rad/s^2], shape ``(1 or B, 1 or 4)``."""
+        return self.beta_at(self.alpha_max)
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class AdaptiveFOSMOGains(Gains):
+    r"""Adaptive-gain FOSMO gains (:mod:`smo.fosmo_adaptive`; Plestan, Shtessel, Bregeault
+    & Poznyak, Int. J. Control 83(9), 2010): ``lambda1`` is a state that grows at
+    ``rate |e|`` while ``|e| >= mu`` and decreases at ``rate |e|`` while ``|e| < mu``,
+    within ``[lambda1_min, lambda1_max]``; ``lambda2 = r21 lambda1`` and ``lambda3`` by
+    the damping rule, so the averaged force loop
+    :math:`s^2 + r_{21} s + U\lambda_3/\lambda_1` keeps its poles while ``lambda1``
+    adapts.
+
+    Parameters
+    ----------
+    lambda1_min, lambda1_max : array_like, ([B or 1] x [4 or 1])
+        Bounds of the adapted ``lambda1`` [rad/s], ``0 < lambda1_min <= lambda1_max``;
+        ``lambda1(0) = lambda1_min``.
+    r21 : array_like, ([B or 1] x [4 or 1])
+        ``lambda2 / lambda1`` [1/s], > 0: the averaged force loop's ``2 zeta omega_n``.
+    zeta : array_like, ([B or 1] x [4 or 1])
+        Damping ratio of the averaged force loop, > 0:
+        :math:`\lambda_3/\lambda_1 = r_{21}^2 / (4\zeta^2 U)`.
+    rate : array_like, ([B or 1] x [4 or 1])
+        Adaptation gain ``K_bar`` [1/s^2], > 0: ``d(lambda1)/dt = rate |e| sign(|e| - mu)``.
+    mu : array_like, ([B or 1] x [4 or 1])
+        Sliding-loss threshold on ``|e|`` [rad], > 0: ``2 max(q, lambda1_max dt)`` by the
+        rule of :mod:`smo.fosmo_adaptive` (``q`` the sensor's count).
+    """
+
+    lambda1_min: Any
+    lambda1_max: Any
+    r21: Any
+    zeta: Any
+    rate: Any
+    mu: Any
+
+    kind: ClassVar[str] = "fosmo-adaptive"
+    fields: ClassVar[tuple[str, ...]] = (
+        "lambda1_min",
+        "lambda1_max",
+        "r21",
+        "zeta",
+        "rate",
+        "mu",
+    )
+    rules: ClassVar[dict[str, str]] = {f: "positive" for f in fields}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        lo, hi = np.broadcast_arrays(self.lambda1_min, self.lambda1_max)
+        if np.any(lo > hi):
+            raise InputError(
+                "AdaptiveFOSMOGains.lambda1_min must be <= lambda1_max, got lambda1_min "
+                f"{self.lambda1_min.max():g} > lambda1_max {self.lambda1_max.min():g} "
+                f"(shapes {self.lambda1_min.shape}, {self.lambda1_max.shape})"
+            )
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class KalmanGains(Gains):
     r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`).
 
@@ -361,6 +503,8 @@ class KalmanGains(Gains):
 _KINDS: dict[str, type[Gains]] = {
     "fosmo": FOSMOGains,
     "sosmo": SOSMOGains,
+    "sosmo-adaptive": AdaptiveSOSMOGains,
+    "fosmo-adaptive": AdaptiveFOSMOGains,
     "kalman": KalmanGains,
 }
 

@@ -22,7 +22,8 @@ both backends and of the scalar loops of ``tests/reference.py`` agree bit for bi
 ``e`` on ``a``: ``sign(+0) = +1``, ``sign(-0) = -1``). The derivations, references and
 parameter definitions live in the observer modules (:mod:`smo.fosmo` eq. 10,
 :mod:`smo.sosmo` eqs. 21-22 and 32, :mod:`smo.fosmo_implicit`,
-:mod:`smo.sosmo_implicit`, :mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
+:mod:`smo.sosmo_implicit`, :mod:`smo.sosmo_adaptive`, :mod:`smo.fosmo_adaptive`,
+:mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
 The independent oracles do not call this module: ``tests/reference.py`` (scalar loops)
 and :func:`smo.metrics.evaluate` (whole arrays).
 
@@ -33,7 +34,9 @@ Observer steps
 force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
 ``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
 parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N];
-:func:`angle` gives ``x1_hat``.
+:func:`angle` gives ``x1_hat``. An observer with an adapted gain carries it as a fourth
+state: :func:`sosmo_adaptive_step` and :func:`fosmo_adaptive_step` take and return
+``(e, x2, s3, g)``.
 
 Per-sample metrics
 ------------------
@@ -67,6 +70,8 @@ __all__ = [
     "sosmo_implicit_step",
     "kalman_step",
     "kalman_force",
+    "sosmo_adaptive_step",
+    "fosmo_adaptive_step",
     "force_error",
     "rate_error",
     "add_square",
@@ -238,6 +243,57 @@ def kalman_force(fx, unused):
     """The Kalman force state itself [N] (``unused``: the common ``force(s3, param)``
     form)."""
     return fx
+
+
+def sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, r, g_lo, g_hi, mu, a, dt):
+    r"""Adaptive-gain SOSMO, forward Euler (:mod:`smo.sosmo_adaptive`): with
+    ``s = sign e`` and the gain ``g = alpha_k`` a state of the lane,
+
+    .. math::
+
+        b_\beta = k_\beta g + c_\beta, \quad b_\tau = k_\tau g + c_\tau, \quad
+        c_1 = \operatorname{copysign}((\Delta t\, g) \sqrt{|e|}, e), \\
+        e' = ((e - c_1) + x_2 \Delta t) - \Delta y, \quad
+        x_2' = (x_2 - b_\beta s) + \Delta t \hat f, \quad
+        \bar z_2' = a \bar z_2 - b_\tau s, \\
+        g' = \min(\max(g + \operatorname{copysign}(r, |e| - \mu), g_{lo}), g_{hi})
+
+    with ``K = [k_beta, k_tau]``, ``C = [c_beta, c_tau]`` (the affine map
+    ``beta = 2 eps alpha + lam + 4 eps^2`` scaled by ``dt`` and ``1 - a``), ``r = dt rate``.
+    The force is :func:`sosmo_force` of ``zf``.
+    """
+    kb, kt = K
+    cb, ct = C
+    c1 = signed((dt * g) * np.sqrt(abs(e)), e)
+    sb = signed(kb * g + cb, e)
+    st = signed(kt * g + ct, e)
+    g1 = clip(g + signed(r, abs(e) - mu), g_lo, g_hi)
+    return ((e - c1) + x2 * dt) + mdy, (x2 - sb) + dtf, a * zf - st, g1
+
+
+def fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, dt, kU, r, g_lo, g_hi, mu):
+    r"""Adaptive-gain FOSMO, forward Euler (:mod:`smo.fosmo_adaptive`): with ``s = sign e``
+    and the gain ``g = lambda1_k`` a state of the lane, ``lambda2 = c_2 g``,
+    ``|lambda3| = c_3 g``,
+
+    .. math::
+
+        e' = ((e - (\Delta t\, g) s) + \Delta t\, x_2) - \Delta y, \quad
+        x_2' = ((x_2 - (k_2 g) s) + k_U q) + \Delta t \hat f, \quad
+        q' = q - (k_3 g) s, \\
+        g' = \min(\max(g + \operatorname{copysign}(r |e|, |e| - \mu), g_{lo}),
+        g_{hi})
+
+    with ``Kc = [k2, k3] = [dt c2, |dt c3|]``, ``kU = dt U sigma``, ``r = dt rate``.
+    The force is :func:`fosmo_force` of ``q``.
+    """
+    k2, k3 = Kc
+    c1 = signed(dt * g, e)
+    c2 = signed(k2 * g, e)
+    c3 = signed(k3 * g, e)
+    m = abs(e)
+    g1 = clip(g + signed(r * m, m - mu), g_lo, g_hi)
+    return ((e - c1) + dt * x2) + mdy, ((x2 - c2) + kU * q) + dtf, q - c3, g1
 
 
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------

@@ -45,7 +45,7 @@ import numpy as np
 
 from models.encoder import Encoder
 from models.trajectory import Trajectory
-from tuning.objective import BIG
+from tuning.objective import BIG, diverged_wheels
 from tuning.pareto import attained, front
 from tuning.search import make_evaluator
 
@@ -213,7 +213,8 @@ def case_winners(
     DataFrame, one row per case: ``case, sensor`` (counts per revolution),
     ``noise_mrad``, ``model`` (``r_hat/r, J_hat/J``),
     ``{m}@{estimator}`` for every knee and ``best_{m}`` (``""`` when no knee has a
-    finite value).
+    finite value), and ``diverged``: the knees that diverge on the case, with their
+    wheels (``"FOSMO (FL, FR)"``; a diverged knee is the worst, never a winner).
     """
     import pandas as pd  # lazy: startup
 
@@ -235,6 +236,13 @@ def case_winners(
                 vals[k] = v
             ok = {k: v for k, v in vals.items() if np.isfinite(v)}
             row[f"best_{m}"] = min(ok, key=ok.__getitem__) if ok else ""
+        gone = []
+        for k, r in knees.items():
+            col = f"diverged_wheels@{c}"
+            wheels = diverged_wheels(float(r[col].iloc[0])) if col in r else ""
+            if wheels:
+                gone.append(f"{k.upper()} ({wheels})")
+        row["diverged"] = "; ".join(gone)
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -162,7 +162,8 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                 caption="Per test case (worst wheel), each knee's figures and the best knee "
                 "by each (sensor; model = the observer's r̂/r, Ĵ/J)",
                 columns=["case", "sensor", "noise_mrad", "model"]
-                + [x for x in c.winners.columns if x.startswith("best_")],
+                + [x for x in c.winners.columns if x.startswith("best_")]
+                + ["diverged"],
             )
         if c.split is not None and len(c.split):
             report.text(
@@ -307,8 +308,13 @@ def _desc(r: Any) -> str:
     def num(v: float, unit: str) -> str:
         return f"{v:.3g} {unit}" if np.isfinite(v) else missing
 
+    chat = num(r["chattering"], "N")
+    n_cases = sum(1 for k in getattr(r, "keys", lambda: [])() if str(k).startswith("t_settle@"))
+    covered = r.get("chattering_cases") if hasattr(r, "get") else None
+    if n_cases and covered is not None and np.isfinite(covered) and int(covered) < n_cases:
+        chat += f" (over the {int(covered)} of {n_cases} cases with a quiet second)"
     return (
-        f"t_settle {num(r['t_settle'], 's')}, chattering {num(r['chattering'], 'N')}, "
+        f"t_settle {num(r['t_settle'], 's')}, chattering {chat}, "
         f"nrmse_force {num(r['nrmse_force'], '%')} ({conv})"
     )
 

@@ -120,6 +120,8 @@ def test_case_winners_and_sentence():
                 "chattering@b": [1e12],
                 "t_settle@a": [0.1],
                 "t_settle@b": [0.5],
+                "diverged_wheels@a": [0.0],
+                "diverged_wheels@b": [3.0],  # FL and FR diverged on case b
             }
         ),
         "kalman": pd.DataFrame(
@@ -137,6 +139,7 @@ def test_case_winners_and_sentence():
     assert list(win["best_nrmse_force"]) == ["fosmo", "kalman"]
     assert list(win["best_chattering"]) == ["kalman", "kalman"]  # 1e12 = undefined (BIG)
     assert np.isnan(win["chattering@fosmo"].iloc[1])
+    assert list(win["diverged"]) == ["", "FOSMO (FL, FR)"]  # named, never a winner
     s = est.winners_sentence(win)
     assert "FOSMO on 1 of 2" in s and "KALMAN on 1 of 2" in s and "ideal ×1" in s
 

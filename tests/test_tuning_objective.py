@@ -238,3 +238,20 @@ def test_load_scenarios_files_and_names(tmp_path, monkeypatch):
     )
     got = load_scenarios(["chicane-60"])
     assert calls == ["chicane-60"] and got["chicane-60"].n == 501
+
+
+def test_the_diverged_wheels_of_a_case_are_named():
+    from tuning.objective import aggregate, diverged_wheels
+
+    lanes = {
+        "t_settle": np.array([[6.0, 6.0, 0.2, 0.2]]),
+        "chattering": np.array([[BIG, BIG, 1.0, 2.0]]),
+        "nrmse_force": np.array([[BIG, BIG, 3.0, 3.0]]),
+        "diverged": np.array([[True, True, False, False]]),
+        "settled": np.array([[False, False, True, True]]),
+    }
+    out = aggregate({"brake-heavy#0": lanes})
+    assert out["diverged_wheels@brake-heavy#0"].tolist() == [3.0]
+    assert diverged_wheels(3.0) == "FL, FR" and diverged_wheels(12.0) == "RL, RR"
+    assert diverged_wheels(0.0) == "" and diverged_wheels(float("nan")) == ""
+    assert out["chattering"].tolist() == [BIG]  # the worst value, never the calm wheels' 2 N

@@ -109,6 +109,16 @@ AGGREGATES: dict[str, str] = {
     "n_diverged": "count",
     "n_unsettled": "count",
 }
+#: bit of each wheel (FL, FR, RL, RR) in the per-case ``diverged_wheels@S`` mask
+WHEEL_BITS = np.array([1, 2, 4, 8])
+
+
+def diverged_wheels(mask: float) -> str:
+    """``"FL, FR"`` from a ``diverged_wheels@S`` mask (``""`` for none)."""
+    m = int(mask) if np.isfinite(mask) else 0
+    return ", ".join(w for w, b in zip(WHEELS, WHEEL_BITS) if m & int(b))
+
+
 #: Stand-in for an undefined or unbounded value (finite, so storages and dashboards
 #: that speak strict JSON keep working).
 BIG = 1.0e6
@@ -257,7 +267,8 @@ def aggregate(
     ``n_diverged``, ``n_unsettled`` (lanes), ``c_nrmse_force``, ``c_diverged``,
     ``c_settled`` and per scenario ``t_settle@S``, ``chattering@S``, ``nrmse_force@S``
     (worst wheel), ``diverged@S`` (diverged lanes), ``settled@S`` (1 if every wheel
-    settled, else 0).
+    settled, else 0), ``diverged_wheels@S`` (which: a mask of :data:`WHEEL_BITS`,
+    :func:`diverged_wheels` names them).
     """
     if not per:
         raise InputError("at least one scenario is needed")
@@ -286,6 +297,7 @@ def aggregate(
             out[f"{name}@{s}"] = per_wheel(stack[name][:, k])
         out[f"diverged@{s}"] = stack["diverged"][:, k].sum(axis=1).astype(float)
         out[f"settled@{s}"] = stack["settled"][:, k].all(axis=1).astype(float)
+        out[f"diverged_wheels@{s}"] = (stack["diverged"][:, k] * WHEEL_BITS).sum(axis=1) * 1.0
     return out
 
 
@@ -304,7 +316,7 @@ def aggregate_columns(scenarios: Sequence[str]) -> list[str]:
     ]
     for s in scenarios:
         cols += [f"t_settle@{s}", f"chattering@{s}", f"nrmse_force@{s}"]
-        cols += [f"diverged@{s}", f"settled@{s}"]
+        cols += [f"diverged@{s}", f"settled@{s}", f"diverged_wheels@{s}"]
     return cols
 
 

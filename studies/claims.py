@@ -267,8 +267,19 @@ def _less_chattering(fo: pd.DataFrame, so: pd.DataFrame, case: str) -> Claim:
         f"SOSMO/FOSMO = {ratio:.3g} (needs < 1); not at matched convergence time (see the "
         "pareto study's fronts)"
         if np.isfinite(ratio)
-        else f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N: undefined (diverged)",
+        else f"chattering SOSMO {_chat_text(so)} vs FOSMO {_chat_text(fo)}: no comparison",
     )
+
+
+def _chat_text(sub: pd.DataFrame) -> str:
+    """The worst wheel's chattering, or why there is none: a diverged wheel, or (metrics
+    v3) no quiet second after ``t_conv`` (a wheel that never settles has none)."""
+    v = _worst(sub["chattering"])
+    if np.isfinite(v):
+        return f"{v:.3g} N"
+    if sub["diverged"].astype(bool).any():
+        return "diverged"
+    return "undefined (no quiet second after t_conv)"
 
 
 def _tracks(

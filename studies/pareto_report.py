@@ -309,9 +309,11 @@ def _desc(r: Any) -> str:
         return f"{v:.3g} {unit}" if np.isfinite(v) else missing
 
     chat = num(r["chattering"], "N")
-    n_cases = sum(1 for k in getattr(r, "keys", lambda: [])() if str(k).startswith("t_settle@"))
+    keys = [k for k in getattr(r, "keys", lambda: [])() if str(k).startswith("t_settle@")]
+    n_cases = sum(1 for k in keys if np.isfinite(float(r[k])))  # this row's suite's cases
     covered = r.get("chattering_cases") if hasattr(r, "get") else None
-    if n_cases and covered is not None and np.isfinite(covered) and int(covered) < n_cases:
+    shown = np.isfinite(r["chattering"])
+    if shown and n_cases and covered is not None and np.isfinite(covered) and covered < n_cases:
         chat += f" (over the {int(covered)} of {n_cases} cases with a quiet second)"
     return (
         f"t_settle {num(r['t_settle'], 's')}, chattering {chat}, "

@@ -194,3 +194,16 @@ def test_matched_chattering_compares_the_fronts_at_the_same_t_settle():
     assert not c.holds and np.isnan(c.value) and "do not overlap" in c.detail
     c = claims.matched_chattering({"fosmo": fo, "sosmo": far.iloc[0:0]})
     assert not c.holds and "empty" in c.detail
+
+
+def test_a_chattering_claim_without_numbers_says_why():
+    """Metrics v3: a wheel that never settles has no quiet second after t_conv, so its
+    chattering is undefined -- not diverged; the claim's detail says which."""
+    df = frame()
+    so = (df["observer"] == "sosmo") & (df["case"] == "60 km/h")
+    df.loc[so, "chattering"] = np.nan
+    c = next(x for x in claims.evaluate(df, PaperClaims()) if x.id == "sosmo-less-chattering")
+    assert not c.holds and "SOSMO undefined (no quiet second after t_conv)" in c.detail
+    df.loc[so, "diverged"] = True
+    c = next(x for x in claims.evaluate(df, PaperClaims()) if x.id == "sosmo-less-chattering")
+    assert "SOSMO diverged vs FOSMO" in c.detail

@@ -4,42 +4,12 @@ one line."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
+from test_tuning_suite import SMALL  # the small mixed-sensor suite of those tests
 
 from models.errors import InputError
-from models.trajectory import Trajectory
-from tuning.suite import Suite
 from tuning.suite_file import draw, load, loads, names
-
-G = 9.81
-
-SMALL = """
-name = "small"
-seed = 7
-encoder = "enc-2048-noisy"
-[vary]
-mass = [1100.0, 1400.0]
-model_inertia = [0.9, 1.1]
-encoder = ["enc-2048-noisy", "abs-48"]
-[[scenario]]
-name = "chicane-60"
-variants = 4
-set = { duration = 0.3 }
-"""
-
-
-def _ax_g(traj: Trajectory) -> tuple[float, float]:
-    """Peak braking and acceleration [g] of the 0.2 s moving average of ``ax``."""
-    k = int(round(0.2 / traj.dt))
-    ax = np.convolve(traj.ax, np.ones(k) / k, mode="valid")
-    return -float(ax.min()) / G, float(ax.max()) / G
-
-
-def _sub(s: Suite, entry: str) -> Suite:
-    return dataclasses.replace(s, cases=tuple(c for c in s if c.entry == entry))
 
 
 def test_shipped_suites_are_registered_and_parse():

@@ -46,6 +46,7 @@ docstring of the quantity it affects):
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -60,9 +61,12 @@ from .initial import INITS, InitialState, ls_slope
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd  # lazy: pandas
 
+    from .presets import Preset
+
 __all__ = [
     "Bounds",
     "beta_margin",
+    "beta_table",
     "bounds",
     "check_13_along_run",
     "check_fosmo",
@@ -319,6 +323,57 @@ def beta_margin(gains: SOSMOGains, b: Bounds) -> pd.DataFrame:
             "holds": (beta > pm).ravel(),
         }
     )
+
+
+def beta_table(presets: Mapping[str, Preset], trajs: Mapping[str, Trajectory]) -> pd.DataFrame:
+    """Condition (24) β > max|Φ| of every SOSMO preset on every trajectory.
+
+    :func:`beta_margin` per wheel, summarised per preset and trajectory:
+    ``case, preset, beta`` [rad/s², mean over wheels], ``phi_max`` [rad/s², worst wheel]
+    and its ``wheel``, ``beta_over_phi`` (its smallest ratio), ``fx_covered_N`` (β/|U|,
+    the largest force the sliding mode follows, smallest over wheels), ``fx_max_N`` (the
+    run's max|Fx|), ``holds_on`` (``"k/4 wheels"``) and ``holds`` (on every wheel). Empty
+    without SOSMO presets.
+    """
+    import pandas as pd  # lazy: startup
+
+    rows = []
+    for label, tr in trajs.items():
+        b = bounds(tr)
+        for name, p in presets.items():
+            if p.observer != "sosmo":
+                continue
+            gains = p.gains_for(tr)
+            assert isinstance(gains, SOSMOGains)  # an observer "sosmo" preset
+            m = beta_margin(gains, b)
+            k = int(m["phi_max"].to_numpy().argmax())
+            rows.append(
+                {
+                    "case": label,
+                    "preset": name,
+                    "beta": float(m["beta"].mean()),
+                    "phi_max": float(m["phi_max"].iloc[k]),
+                    "wheel": str(m["wheel"].iloc[k]),
+                    "beta_over_phi": float(m["beta_over_phi"].min()),
+                    "fx_covered_N": float(m["fx_covered_N"].min()),
+                    "fx_max_N": float(m["fx_max_N"].max()),
+                    "holds_on": f"{int(m['holds'].sum())}/{len(m)} wheels",
+                    "holds": bool(m["holds"].all()),
+                }
+            )
+    cols = [
+        "case",
+        "preset",
+        "beta",
+        "phi_max",
+        "wheel",
+        "beta_over_phi",
+        "fx_covered_N",
+        "fx_max_N",
+        "holds_on",
+        "holds",
+    ]
+    return pd.DataFrame(rows, columns=cols)
 
 
 def _settings(gains: Any, names: tuple[str, ...]) -> list[np.ndarray]:

@@ -90,7 +90,7 @@ class PaperFrames:
         The paper's convergence conditions per case x observer x condition x wheel, with
         (13) along the run (``share_held``, ``t_first_violation``, ``t_last_violation``).
     beta : pandas.DataFrame
-        Condition (24) of every SOSMO preset on every case (:func:`beta_table`).
+        Condition (24) of every SOSMO preset on every case (:func:`smo.conditions.beta_table`).
     claims : list of Claim
         The verdicts with each preset's start.
     alternatives : dict of str to list of Claim
@@ -268,59 +268,6 @@ def case_conditions(
     return pd.concat(out, ignore_index=True)
 
 
-def beta_table(
-    presets: dict[str, presets_mod.Preset], trajs: dict[str, Trajectory]
-) -> pd.DataFrame:
-    """Condition (24) β > max|Φ| of every SOSMO preset on every trajectory.
-
-    ``smo.conditions.beta_margin`` per wheel, summarised per preset and trajectory:
-    ``case, preset, beta`` [rad/s², mean over wheels], ``phi_max`` [rad/s², worst wheel]
-    and its ``wheel``, ``beta_over_phi`` (its smallest ratio), ``fx_covered_N`` (β/|U|,
-    the largest force the sliding mode follows, smallest over wheels), ``fx_max_N`` (the
-    run's max|Fx|), ``holds_on`` (``"k/4 wheels"``) and ``holds`` (on every wheel). Empty
-    without SOSMO presets.
-    """
-    import pandas as pd  # lazy: startup
-
-    rows = []
-    for label, tr in trajs.items():
-        b = cond.bounds(tr)
-        for name, p in presets.items():
-            if p.observer != "sosmo":
-                continue
-            gains = p.gains_for(tr)
-            assert isinstance(gains, SOSMOGains)  # an observer "sosmo" preset
-            m = cond.beta_margin(gains, b)
-            k = int(m["phi_max"].to_numpy().argmax())
-            rows.append(
-                {
-                    "case": label,
-                    "preset": name,
-                    "beta": float(m["beta"].mean()),
-                    "phi_max": float(m["phi_max"].iloc[k]),
-                    "wheel": str(m["wheel"].iloc[k]),
-                    "beta_over_phi": float(m["beta_over_phi"].min()),
-                    "fx_covered_N": float(m["fx_covered_N"].min()),
-                    "fx_max_N": float(m["fx_max_N"].max()),
-                    "holds_on": f"{int(m['holds'].sum())}/{len(m)} wheels",
-                    "holds": bool(m["holds"].all()),
-                }
-            )
-    cols = [
-        "case",
-        "preset",
-        "beta",
-        "phi_max",
-        "wheel",
-        "beta_over_phi",
-        "fx_covered_N",
-        "fx_max_N",
-        "holds_on",
-        "holds",
-    ]
-    return pd.DataFrame(rows, columns=cols)
-
-
 def cases_frame(trajs: dict[str, Trajectory]) -> pd.DataFrame:
     """One row per case: duration [s], speed mean / min / max [km/h], largest steering
     angle [deg], largest |Fx| and mean Fz per wheel [N]."""
@@ -405,7 +352,7 @@ def compute(spec: Spec, ctx: Context) -> PaperFrames:
         presets=names,
         metrics=metrics,
         conditions=pd.concat(conds, ignore_index=True),
-        beta=beta_table(sosmo, trajs),
+        beta=cond.beta_table(sosmo, trajs),
         claims=claims_mod.evaluate(metrics, th),
         alternatives=alternatives,
         dt=first.dt,

@@ -42,7 +42,6 @@ from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
 
-from . import paper
 from .claims import ZERO_LABEL
 from .schema import Heatmap, MonteCarlo, RobustnessStudy, Source, Spec
 
@@ -117,7 +116,7 @@ class RobustnessFrames:
         Per start and sensor condition: ``init, condition`` and ``error_max`` [rad/s], the
         largest |x̂2(0) − ω(0)| of the starts that estimate it from the angle.
     beta : pandas.DataFrame or None
-        Condition (24) of every SOSMO preset per condition (``paper.beta_table``).
+        Condition (24) of every SOSMO preset per condition (``smo.conditions.beta_table``).
     heatmaps : list of HeatmapFrames
     montecarlo : MonteCarloFrames or None
     """
@@ -271,7 +270,7 @@ def start_errors(
 def beta_against_perturbation(
     conds: list[Condition], presets: dict[str, Preset], ctx: Context
 ) -> pd.DataFrame | None:
-    """Condition (24) β > max|Φ| of every SOSMO preset (``paper.beta_table``) on the
+    """Condition (24) β > max|Φ| of every SOSMO preset (``smo.conditions.beta_table``) on the
     baseline, road and scenario conditions (the ones with their own ground truth); None
     without SOSMO presets."""
     if not any(p.observer == "sosmo" for p in presets.values()):
@@ -281,7 +280,7 @@ def beta_against_perturbation(
         for c in conds
         if c.group in ("baseline", "scenario", "road")
     }
-    return paper.beta_table(presets, trajs).rename(columns={"case": "condition"})
+    return cond.beta_table(presets, trajs).rename(columns={"case": "condition"})
 
 
 def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[FOSMOGains | SOSMOGains, str, dict]:

@@ -206,3 +206,20 @@ def test_beta_margin_against_hand_bounds():
     c = check_sosmo(SOSMOGains(alpha=10.0, beta=[[120.0], [200.0]], tau=0.05), b)
     c24 = c[c["condition"] == "24"].sort_values(["setting", "wheel"])
     assert c24["holds"].tolist() == df.sort_values(["setting", "wheel"])["holds"].tolist()
+
+
+def test_beta_table_is_condition_24_of_every_sosmo_preset():
+    from models.synthetic import synthetic
+    from smo import conditions as cond
+    from smo import presets
+
+    traj = synthetic("sine", duration=2.0, fx=250.0, fx_offset=80.0, freq=0.5, omega0=57.0)
+    ps = {n: presets.load(n) for n in ("paper-sosmo-60", "levant", "paper-fosmo-60")}
+    t = cond.beta_table(ps, {"a": traj})
+    assert t["preset"].tolist() == ["paper-sosmo-60", "levant"]  # FOSMO has no (24)
+    b = cond.bounds(traj)
+    # synthetic truth, no unmodelled torque: max|Phi| = r max|Fx| / J exactly
+    np.testing.assert_allclose(t["phi_max"], 0.29 * np.max(np.abs(traj.fx)) / 0.9, rtol=1e-6)
+    np.testing.assert_allclose(t["fx_covered_N"].iloc[0], 150.0 * 0.9 / 0.29, rtol=1e-12)
+    beta = presets.load("levant").gains_for(traj).broadcast(1)["beta"][0]
+    assert t["holds"].tolist() == [bool(150.0 > b.phi_max.max()), bool((beta > b.phi_max).all())]

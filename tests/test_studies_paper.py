@@ -89,18 +89,6 @@ def test_case_conditions_are_smo_conditions_of_the_presets(traj):
     assert len(run) == 4 and run["share_held"].between(0, 1).all()
 
 
-def test_beta_table_is_condition_24_of_every_sosmo_preset(traj):
-    ps = {n: presets.load(n) for n in ("paper-sosmo-60", "levant", "paper-fosmo-60")}
-    t = paper.beta_table(ps, {"a": traj})
-    assert t["preset"].tolist() == ["paper-sosmo-60", "levant"]  # FOSMO has no (24)
-    b = cond.bounds(traj)
-    # synthetic truth, no unmodelled torque: max|Phi| = r max|Fx| / J exactly
-    np.testing.assert_allclose(t["phi_max"], 0.29 * np.max(np.abs(traj.fx)) / 0.9, rtol=1e-6)
-    np.testing.assert_allclose(t["fx_covered_N"].iloc[0], 150.0 * 0.9 / 0.29, rtol=1e-12)
-    beta = presets.load("levant").gains_for(traj).broadcast(1)["beta"][0]
-    assert t["holds"].tolist() == [bool(150.0 > b.phi_max.max()), bool((beta > b.phi_max).all())]
-
-
 def test_cases_states_and_estimates_frames(traj):
     cases = paper.cases_frame({"a": traj})
     row = cases.iloc[0]

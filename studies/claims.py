@@ -431,6 +431,44 @@ def matched_chattering(
     )
 
 
+def adaptive_claims(
+    fronts: dict[str, pd.DataFrame], case: str = "tuned fronts", *, init: str = ""
+) -> list[Claim]:
+    """Issue 21's two claims on the Euler fronts (``{"fosmo", "sosmo", "sosmo-adaptive"}``
+    keys; an estimator absent was not tuned):
+
+    * "adaptive SOSMO is feasible where fixed SOSMO is not": holds when the adaptive
+      front has a point and the fixed one has none (``value``: the adaptive front's size);
+    * "SOSMO (adaptive) chatters less than FOSMO at matched t_settle":
+      :func:`matched_chattering` with the adaptive front in SOSMO's place.
+    Empty without an adaptive front key.
+    """
+    if "sosmo-adaptive" not in fronts:
+        return []
+    ad, so = fronts["sosmo-adaptive"], fronts.get("sosmo")
+    n_ad, n_so = len(ad), (len(so) if so is not None else 0)
+    feasible = Claim(
+        "adaptive-feasible",
+        case,
+        "adaptive SOSMO is feasible where fixed SOSMO is not (tuned fronts"
+        + (f", init {init})" if init else ")"),
+        bool(n_ad > 0 and n_so == 0),
+        float(n_ad),
+        1.0,
+        "points",
+        f"the adaptive front has {n_ad} feasible points, the fixed SOSMO front {n_so}"
+        + ("" if so is not None else " (fixed SOSMO not tuned)"),
+    )
+    m = matched_chattering({"fosmo": fronts.get("fosmo"), "sosmo": ad}, case, init=init)
+    matched = dataclasses.replace(
+        m,
+        id="adaptive-less-chattering-matched",
+        paper=m.paper.replace("SOSMO reduces", "SOSMO (adaptive) reduces", 1),
+        detail=m.detail.replace("SOSMO", "adaptive SOSMO"),
+    )
+    return [feasible, matched]
+
+
 def to_frame(claims: list[Claim]) -> pd.DataFrame:
     """One row per claim: ``claim, case, paper, verdict, holds, value, threshold, unit,
     detail``."""

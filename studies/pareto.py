@@ -160,6 +160,9 @@ class ParetoFrames:
     matched : Claim or None
         "SOSMO reduces the chattering of FOSMO" at matched convergence time on the two
         Euler fronts (None unless both observers were tuned).
+    adaptive : list of Claim
+        The adaptive-gain SOSMO's claims (:func:`studies.claims.adaptive_claims`; empty
+        unless it was tuned).
     comparison : Comparison
     cases : the training and test cases.
     """
@@ -171,6 +174,7 @@ class ParetoFrames:
     matched: Claim | None = None
     comparison: Comparison | None = None
     cases: Cases | None = None
+    adaptive: list[Claim] = dataclasses.field(default_factory=list)
 
 
 def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
@@ -219,8 +223,12 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     if {"fosmo", "sosmo"} <= set(euler):
         where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
         matched = claims_mod.matched_chattering(euler, where, init=body.init)
+    where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
+    adaptive = claims_mod.adaptive_claims(euler, where, init=body.init)
     comparison = compare_estimators(observers, cases)
-    return ParetoFrames(body, list(cases.train), observers, hv, matched, comparison, cases)
+    return ParetoFrames(
+        body, list(cases.train), observers, hv, matched, comparison, cases, adaptive
+    )
 
 
 def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Comparison:

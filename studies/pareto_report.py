@@ -62,6 +62,17 @@ def write(frames: ParetoFrames, report: Report) -> None:
             buys.extend(_buys(o.result.label, o.compare))
     if frames.matched is not None:
         _write_matched(frames, report)
+    if frames.adaptive:
+        with report.section("Adaptive-gain SOSMO against the fixed gains"):
+            report.text(
+                "The adaptive-gain super-twisting observer (Shtessel, Taleb & Plestan 2012, "
+                "`smo.sosmo_adaptive`) against fixed-gain SOSMO and FOSMO on the same "
+                "training cases, objectives and start (`studies.claims.adaptive_claims`)."
+            )
+            for c in frames.adaptive:
+                report.text(f"- **{c.verdict.upper()}** — {c.paper}: {c.detail}")
+                report.add_summary(f"{c.paper}: {c.verdict} ({c.detail}).")
+            report.csv("pareto-adaptive-claims", claims_mod.to_frame(frames.adaptive))
     with report.section("Search vs random sweep, and what the tuned presets buy"):
         report.table(
             "pareto-hypervolume",

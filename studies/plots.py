@@ -361,6 +361,8 @@ ESTIMATOR_STYLE: dict[str, tuple[str, str]] = {
     "fosmo-implicit": ("tab:cyan", "s"),
     "sosmo": ("tab:red", "^"),
     "sosmo-implicit": ("tab:orange", "v"),
+    "sosmo-adaptive": ("tab:purple", "P"),
+    "fosmo-adaptive": ("tab:brown", "X"),
     "kalman": ("tab:green", "D"),
 }
 

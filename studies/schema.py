@@ -14,11 +14,12 @@ from typing import Any
 from models.errors import InputError
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
+from smo.backend import schemes_of
 
 KINDS = ("paper", "pareto", "robustness", "composite")
 OBSERVERS = ("fosmo", "sosmo")
 #: what a pareto study can tune: the SMOs and the Kalman baseline (``smo.KalmanGains``)
-TUNED_OBSERVERS = ("fosmo", "sosmo", "kalman")
+TUNED_OBSERVERS = ("fosmo", "sosmo", "sosmo-adaptive", "fosmo-adaptive", "kalman")
 #: discretisations (``smo.observe(scheme=)``); the Kalman filter has Euler only
 SCHEMES = ("euler", "implicit")
 #: Observer initial states: "preset" = each preset's own ``init``; the others are
@@ -167,11 +168,12 @@ class ParetoStudy:
 
     @property
     def estimators(self) -> list[tuple[str, str]]:
-        """``(observer, scheme)`` of every tuning study, in the study's order: each SMO
-        under each of :attr:`schemes`, the Kalman filter under Euler once."""
+        """``(observer, scheme)`` of every tuning study, in the study's order: each
+        observer under each of :attr:`schemes` it has (``smo.backend.schemes_of``: the
+        Kalman filter and the adaptive-gain observers under Euler only)."""
         out = []
         for obs in self.observers:
-            for scheme in self.schemes if obs != "kalman" else ("euler",):
+            for scheme in [s for s in self.schemes if s in schemes_of(obs)]:
                 if (obs, scheme) not in out:
                     out.append((obs, scheme))
         return out

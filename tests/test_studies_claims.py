@@ -207,3 +207,20 @@ def test_a_chattering_claim_without_numbers_says_why():
     df.loc[so, "diverged"] = True
     c = next(x for x in claims.evaluate(df, PaperClaims()) if x.id == "sosmo-less-chattering")
     assert "SOSMO diverged vs FOSMO" in c.detail
+
+
+def test_the_adaptive_claims_follow_the_fronts():
+    """Issue 21's claims: feasible where fixed SOSMO is not, and the matched chattering
+    against FOSMO with the adaptive front in SOSMO's place."""
+    fo = pd.DataFrame({"t_settle": [0.5, 1.0], "chattering": [10.0, 4.0]})
+    ad = pd.DataFrame({"t_settle": [0.6, 1.0], "chattering": [5.0, 2.0]})
+    empty = fo.iloc[0:0]
+    feas, matched = claims.adaptive_claims({"fosmo": fo, "sosmo": empty, "sosmo-adaptive": ad})
+    assert feas.holds and feas.value == 2.0 and "fixed SOSMO front 0" in feas.detail
+    assert matched.id == "adaptive-less-chattering-matched" and matched.holds
+    assert "adaptive SOSMO's front chatters less" in matched.detail
+    feas2, _ = claims.adaptive_claims({"fosmo": fo, "sosmo": fo, "sosmo-adaptive": ad})
+    assert not feas2.holds  # fixed SOSMO is feasible too
+    worse = ad.assign(chattering=[20.0, 9.0])
+    assert not claims.adaptive_claims({"fosmo": fo, "sosmo-adaptive": worse})[1].holds
+    assert claims.adaptive_claims({"fosmo": fo, "sosmo": fo}) == []

@@ -40,3 +40,13 @@ def test_robustness_mismatch_is_smo_mismatch_by_label():
     m = body.mismatch["J +10 %"]
     assert isinstance(m, smo.Mismatch)
     assert m.inertia.tolist() == [1.1] * 4 and m.radius.tolist() == [1.0] * 4
+
+
+def test_each_observer_is_tuned_under_the_schemes_it_has():
+    from studies import spec as spec_mod
+
+    body = spec_mod.load("pareto-enc-2048").body
+    assert body.estimators == [
+        ("fosmo", "euler"), ("fosmo", "implicit"), ("sosmo", "euler"), ("sosmo", "implicit"),
+        ("sosmo-adaptive", "euler"), ("kalman", "euler"),
+    ]  # fmt: skip

@@ -233,7 +233,7 @@ def test_kalman_study_starts_from_its_presets(small):
     assert first.user_attrs["preset"] == "kalman-ideal"
     assert first.params == {"q": 3.0e7, "r": 1.0e-12}
     assert "preset" not in res.study.trials[1].user_attrs
-    from tuning.space import parse_ranges
+    from tuning.space_spec import parse_ranges
 
     qo = StudyConfig(
         observer="kalman",

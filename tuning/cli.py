@@ -27,9 +27,8 @@ from .space import (
     OPTIONAL_PARAMS,
     SPLITS,
     SearchSpace,
-    grid_gains,
-    parse_ranges,
 )
+from .space_spec import grid_gains, parse_ranges
 from .suite import DEFAULT_SENSOR, DEFAULT_TEST, DEFAULT_TRAIN, SENSOR_SUITES, Suite
 from .suite_file import load as load_suite
 from .suite_file import names as suite_names

@@ -1,6 +1,6 @@
 """Sweeps without Optuna: a dense grid or a random set of settings, streamed to CSV.
 
-Up to :data:`~tuning.space.MAX_SWEEP` (10^5) settings are evaluated in batches of
+Up to :data:`~tuning.space_spec.MAX_SWEEP` (10^5) settings are evaluated in batches of
 ``batch`` (one ``smo.observe`` call per scenario and batch, so memory stays bounded by
 the batch, not the sweep) and appended to a staging file beside the target
 (``.sweep.csv.<pid>-<hex>.staging``, held with an ``flock`` while the sweep runs); only
@@ -33,7 +33,8 @@ from models.validate import check_number
 
 from .aggregate import DEFAULT_AGGREGATE
 from .objective import DEFAULT_NRMSE_LIMIT, Evaluator, feasible
-from .space import MAX_SWEEP, SearchSpace, parse_grid
+from .space import SearchSpace
+from .space_spec import MAX_SWEEP, parse_grid
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -61,7 +62,7 @@ def random_settings(space: SearchSpace, n: int, seed: int | None = 0) -> pd.Data
 
 
 def grid_settings(space: SearchSpace, spec: str) -> pd.DataFrame:
-    """The grid of ``spec`` (see :func:`tuning.space.parse_grid`)."""
+    """The grid of ``spec`` (see :func:`tuning.space_spec.parse_grid`)."""
     return parse_grid(space, spec)
 
 

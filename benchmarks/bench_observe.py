@@ -54,15 +54,8 @@ import numpy as np
 
 import smo
 from models.synthetic import synthetic
-from smo import (
-    fosmo,
-    fosmo_adaptive,
-    fosmo_implicit,
-    kalman,
-    sosmo,
-    sosmo_adaptive,
-    sosmo_implicit,
-)
+from smo import kalman
+from smo.backend import CORES
 from smo.streaming import chunk_size
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -90,15 +83,7 @@ BASELINES: dict[str, tuple[str, float]] = {
     "sosmo-adaptive": ("sosmo", TARGET_ADAPTIVE),
     "fosmo-adaptive": ("fosmo", TARGET_ADAPTIVE),
 }
-CORE_MODULES = {
-    ("fosmo", "euler"): fosmo,
-    ("sosmo", "euler"): sosmo,
-    ("fosmo", "implicit"): fosmo_implicit,
-    ("sosmo", "implicit"): sosmo_implicit,
-    ("kalman", "euler"): kalman,
-    ("sosmo-adaptive", "euler"): sosmo_adaptive,
-    ("fosmo-adaptive", "euler"): fosmo_adaptive,
-}
+CORE_MODULES = CORES  # the NumPy core of each (observer, scheme), as observe uses
 
 
 def make_traj(n: int, dt: float = 1e-3):

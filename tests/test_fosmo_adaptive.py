@@ -4,6 +4,7 @@ scalar reference, the continuous law, the adaptation and the shipped scenarios."
 import numpy as np
 import pytest
 from reference import fosmo_adaptive_lane, observer_model
+from test_sosmo_adaptive import fine_step_errors
 
 import smo
 from models.encoder import ENCODERS
@@ -56,17 +57,7 @@ def test_converges_to_the_continuous_law():
     g = smo.AdaptiveFOSMOGains(
         lambda1_min=1.0, lambda1_max=4.0, r21=40.0, zeta=1.0, rate=2e4, mu=6e-3
     )
-    fine_dt = 2e-6
-    fine = synthetic("sine", dt=fine_dt, **kw)
-    _, _, fx_f, g_f = _lane(fine, g, 0, 0, form="absolute")
-    err_f, err_g = [], []
-    for dt in (2e-3, 1e-3, 5e-4):
-        tr = synthetic("sine", dt=dt, **kw)
-        h = smo.observe(tr, g, record=[0]).history
-        step = int(round(dt / fine_dt))
-        k = np.arange(int(0.1 / dt), tr.t.size)
-        err_f.append(np.sqrt(np.mean((h["fx_hat"][k, 0, 0] - fx_f[k * step]) ** 2)))
-        err_g.append(np.sqrt(np.mean((h["gain"][k, 0, 0] - g_f[k * step]) ** 2)))
+    err_f, err_g, g_f = fine_step_errors(g, kw, _lane)
     assert err_f[0] > err_f[1] > err_f[2] and err_f[2] < 0.5 * err_f[0], err_f
     assert g_f.min() == 1.0 and g_f.max() == 4.0  # the whole span is used
     assert max(err_g) < 0.01 * 3.0, err_g

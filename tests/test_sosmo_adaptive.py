@@ -83,20 +83,27 @@ def test_converges_to_the_continuous_law(traj):
     g = smo.AdaptiveSOSMOGains(
         alpha_min=5.0, alpha_max=60.0, rate=400.0, eps=4.0, lam=20.0, mu=2e-4, tau=0.02
     )
-    fine_dt = 2e-6
+    err_f, err_g, _ = fine_step_errors(g, kw, _lane)
+    assert err_f[0] > err_f[1] > err_f[2], err_f
+    assert err_g[0] > err_g[1] > err_g[2], err_g
+    assert err_f[2] < 0.5 * err_f[0] and err_g[2] < 0.5 * err_g[0], (err_f, err_g)
+
+
+def fine_step_errors(g, kw, lane, fine_dt=2e-6, dts=(2e-3, 1e-3, 5e-4)):
+    """RMS force and gain errors of ``smo.observe`` at each ``dt`` of ``dts`` against
+    ``lane`` (a scalar reference loop) run in its continuous (``absolute``) form at
+    ``fine_dt`` on ``synthetic("sine", **kw)``, after the first 0.1 s; and the fine gain."""
     fine = synthetic("sine", dt=fine_dt, **kw)
-    _, _, fx_f, g_f = _lane(fine, g, 0, 0, form="absolute")
+    _, _, fx_f, g_f = lane(fine, g, 0, 0, form="absolute")
     err_f, err_g = [], []
-    for dt in (2e-3, 1e-3, 5e-4):
+    for dt in dts:
         tr = synthetic("sine", dt=dt, **kw)
         h = smo.observe(tr, g, record=[0]).history
         step = int(round(dt / fine_dt))
         k = np.arange(int(0.1 / dt), tr.t.size)  # after the start
         err_f.append(np.sqrt(np.mean((h["fx_hat"][k, 0, 0] - fx_f[k * step]) ** 2)))
         err_g.append(np.sqrt(np.mean((h["gain"][k, 0, 0] - g_f[k * step]) ** 2)))
-    assert err_f[0] > err_f[1] > err_f[2], err_f
-    assert err_g[0] > err_g[1] > err_g[2], err_g
-    assert err_f[2] < 0.5 * err_f[0] and err_g[2] < 0.5 * err_g[0], (err_f, err_g)
+    return err_f, err_g, g_f
 
 
 def test_gain_rises_after_a_force_step_and_decays_on_a_constant_force():

@@ -25,6 +25,7 @@ from . import (
     laws,
     sosmo,
     sosmo_adaptive,
+    sosmo_adaptive_implicit,
     sosmo_implicit,
 )
 from .metrics import lowpass_sos
@@ -54,6 +55,7 @@ CORES: dict[tuple[str, str], types.ModuleType] = {
     ("sosmo", "implicit"): sosmo_implicit,
     ("kalman", "euler"): kalman,
     ("sosmo-adaptive", "euler"): sosmo_adaptive,
+    ("sosmo-adaptive", "implicit"): sosmo_adaptive_implicit,
     ("fosmo-adaptive", "euler"): fosmo_adaptive,
 }
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")

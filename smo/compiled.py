@@ -35,6 +35,7 @@ from .fosmo_implicit import FOSMOImplicitParams
 from .kalman import KalmanParams
 from .sosmo import SOSMOParams
 from .sosmo_adaptive import AdaptiveSOSMOParams
+from .sosmo_adaptive_implicit import AdaptiveSOSMOImplicitParams
 from .sosmo_implicit import SOSMOImplicitParams
 
 __all__ = ["CORES", "Core", "pack", "plain", "register"]
@@ -170,6 +171,17 @@ def _sosmo_adaptive_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover -
 
 
 @njit(inline="always")
+def _sosmo_adaptive_implicit_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
+    K = (p.K[0, w, b], p.K[1, w, b])
+    C = (p.C[0, w, b], p.C[1, w, b])
+    Z = (p.Z[0, w, b], p.Z[1, w, b])
+    lo, hi, mu, a, r = p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b], p.a[w, b], p.r[w, b]
+    return laws.sosmo_adaptive_implicit_step(
+        e, x2, zf, g, mdy, dtf, K, C, Z, r, lo, hi, mu, a, p.dt
+    )
+
+
+@njit(inline="always")
 def _fosmo_adaptive_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
     Kc = (p.Kc[0, w, b], p.Kc[1, w, b])
     kU, r, lo, hi, mu = p.kU[w, b], p.r[w, b], p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b]
@@ -249,6 +261,7 @@ register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_force)
 register(KalmanParams, _kalman_step, _kalman_force)
 register(AdaptiveSOSMOParams, _sosmo_adaptive_step, _sosmo_force, states=4)
 register(AdaptiveFOSMOParams, _fosmo_adaptive_step, _fosmo_force, states=4)
+register(AdaptiveSOSMOImplicitParams, _sosmo_adaptive_implicit_step, _sosmo_force, states=4)
 
 
 def _step(p, w, b, s0, s1, s2, s3, mdy, dtf):  # pragma: no cover - replaced when compiled

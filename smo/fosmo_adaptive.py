@@ -53,7 +53,16 @@ sign bit of ``e``. One step, in this exact order (:func:`smo.laws.fosmo_adaptive
     \lambda_{1,k+1} &= \min\big(\max(g + \operatorname{copysign}(r|e_k|, |e_k| - \mu),
         \lambda_{1,min}), \lambda_{1,max}\big)
 
-and :math:`\hat x_3 = \sigma q`, :math:`\sigma = \operatorname{sign} U`. Euler only.
+and :math:`\hat x_3 = \sigma q`, :math:`\sigma = \operatorname{sign} U`.
+
+**Euler only, by design.** Under the implicit scheme (:mod:`smo.fosmo_implicit`) the
+step ends exactly on the sliding set, :math:`e_{k+1} = 0`, whenever the gain suffices
+(:math:`|v_k| \le \Delta t\,\lambda_1`). This law's decrease is proportional to
+:math:`|e|`, so it vanishes there: once a transient has raised :math:`\lambda_1`, the
+gain stays up for as long as sliding holds, the one time it should come down. The law
+only lowers the gain through the Euler step's own switching band (:math:`0 < |e| <
+\mu`), which the implicit step removes, so it does not apply as it stands; the
+super-twisting law's constant rate does (:mod:`smo.sosmo_adaptive_implicit`).
 """
 
 from __future__ import annotations

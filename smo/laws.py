@@ -22,7 +22,8 @@ both backends and of the scalar loops of ``tests/reference.py`` agree bit for bi
 ``e`` on ``a``: ``sign(+0) = +1``, ``sign(-0) = -1``). The derivations, references and
 parameter definitions live in the observer modules (:mod:`smo.fosmo` eq. 10,
 :mod:`smo.sosmo` eqs. 21-22 and 32, :mod:`smo.fosmo_implicit`,
-:mod:`smo.sosmo_implicit`, :mod:`smo.sosmo_adaptive`, :mod:`smo.fosmo_adaptive`,
+:mod:`smo.sosmo_implicit`, :mod:`smo.sosmo_adaptive`, :mod:`smo.sosmo_adaptive_implicit`,
+:mod:`smo.fosmo_adaptive`,
 :mod:`smo.kalman`) and in :mod:`smo.metrics` (definitions).
 The independent oracles do not call this module: ``tests/reference.py`` (scalar loops)
 and :func:`smo.metrics.evaluate` (whole arrays).
@@ -35,8 +36,8 @@ force state of the observer; inputs ``mdy = -(y_{k+1} - y_k)`` [rad] and
 ``dtf = dt f_hat_k`` [rad/s]; ``params`` the pre-scaled gains of the observer's
 parameter dataclass (names as there). ``*_force(s3, param) -> F_hat`` [N];
 :func:`angle` gives ``x1_hat``. An observer with an adapted gain carries it as a fourth
-state: :func:`sosmo_adaptive_step` and :func:`fosmo_adaptive_step` take and return
-``(e, x2, s3, g)``.
+state: :func:`sosmo_adaptive_step`, :func:`sosmo_adaptive_implicit_step` and
+:func:`fosmo_adaptive_step` take and return ``(e, x2, s3, g)``.
 
 Per-sample metrics
 ------------------
@@ -72,6 +73,7 @@ __all__ = [
     "kalman_force",
     "sosmo_adaptive_step",
     "fosmo_adaptive_step",
+    "sosmo_adaptive_implicit_step",
     "force_error",
     "rate_error",
     "add_square",
@@ -269,6 +271,45 @@ def sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, r, g_lo, g_hi, mu, a, dt):
     st = signed(kt * g + ct, e)
     g1 = clip(g + signed(r, abs(e) - mu), g_lo, g_hi)
     return ((e - c1) + x2 * dt) + mdy, (x2 - sb) + dtf, a * zf - st, g1
+
+
+def sosmo_adaptive_implicit_step(e, x2, zf, g, mdy, dtf, K, C, Z, r, g_lo, g_hi, mu, a, dt):
+    r"""Adaptive-gain SOSMO, implicit super-twisting (:mod:`smo.sosmo_adaptive_implicit`):
+    the gains of the step from ``g = alpha_k``, the multiplier ``s`` and ``e'`` of
+    :func:`sosmo_implicit_step`, and the gain decided by the new error ``e'``:
+
+    .. math::
+
+        b_\alpha = \Delta t\, g + z_\alpha, \quad b_\beta = k_\beta g + c_\beta, \quad
+        b_\tau = k_\tau g + c_\tau, \quad c = \Delta t\, b_\beta + z_c, \\
+        w = x_2 + \Delta t \hat f, \quad v = (e + w \Delta t) - \Delta y, \quad
+        p = \min(\max(v, -c), c), \quad u = v - p, \quad s = p / c, \\
+        \rho = (|u| + |u|) / (b_\alpha + \sqrt{b_\alpha b_\alpha + 4|u|}), \quad
+        e' = \operatorname{copysign}(\rho\rho, u), \\
+        x_2' = w - b_\beta s, \quad \bar z_2' = a \bar z_2 - b_\tau s, \quad
+        g' = \min(\max(g + \operatorname{copysign}(r, |e'| - \mu), g_{lo}), g_{hi})
+
+    with ``K = [k_beta, k_tau]``, ``C = [c_beta, c_tau]`` (as :func:`sosmo_adaptive_step`)
+    and ``Z = [z_alpha, z_c]``, zero offsets (``x + 0.0`` keeps the bits of ``x >= 0``)
+    that a frozen lane sets to 1 so its quotients stay finite.
+    """
+    kb, kt = K
+    cb, ct = C
+    za, zc = Z
+    ba = dt * g + za
+    bb = kb * g + cb
+    bt = kt * g + ct
+    c = dt * bb + zc
+    w = x2 + dtf
+    v = (e + w * dt) + mdy
+    p = clip(v, -c, c)
+    u = v - p
+    s = p / c
+    m = abs(u)
+    rho = (m + m) / (ba + np.sqrt(ba * ba + m * 4.0))
+    e1 = np.copysign(rho * rho, u)
+    g1 = clip(g + signed(r, abs(e1) - mu), g_lo, g_hi)
+    return e1, w - bb * s, a * zf - bt * s, g1
 
 
 def fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, dt, kU, r, g_lo, g_hi, mu):

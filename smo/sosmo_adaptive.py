@@ -61,9 +61,8 @@ pre-scaled :math:`k_\beta = \Delta t (2\varepsilon)`, :math:`k_\tau = (1-a)(2\va
     \alpha_{k+1} &= \min\big(\max(\alpha_k + \operatorname{copysign}(r, |e_k| - \mu),
         \alpha_{min}), \alpha_{max}\big)
 
-and :math:`\hat F_{x,k} = \bar z_{2,k} / U`. Euler only: ``scheme="implicit"`` is refused
-(the implicit step of :mod:`smo.sosmo_implicit` would need the gain at :math:`t_{k+1}`
-inside its projection; not derived yet).
+and :math:`\hat F_{x,k} = \bar z_{2,k} / U`. The implicit scheme of the same law is
+:mod:`smo.sosmo_adaptive_implicit` (``scheme="implicit"``).
 """
 
 from __future__ import annotations

@@ -224,7 +224,11 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
         where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
         matched = claims_mod.matched_chattering(euler, where, init=body.init)
     where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
-    adaptive = claims_mod.adaptive_claims(euler, where, init=body.init)
+    adaptive = []  # the adaptive claims under each scheme, on that scheme's fronts
+    for scheme in body.schemes:
+        fronts = {o.result.observer: o.result.front for o in observers if o.result.scheme == scheme}
+        case = where if scheme == "euler" else f"{where}, {scheme}"
+        adaptive += claims_mod.adaptive_claims(fronts, case, init=body.init)
     comparison = compare_estimators(observers, cases)
     return ParetoFrames(
         body, list(cases.train), observers, hv, matched, comparison, cases, adaptive

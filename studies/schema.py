@@ -170,7 +170,7 @@ class ParetoStudy:
     def estimators(self) -> list[tuple[str, str]]:
         """``(observer, scheme)`` of every tuning study, in the study's order: each
         observer under each of :attr:`schemes` it has (``smo.backend.schemes_of``: the
-        Kalman filter and the adaptive-gain observers under Euler only)."""
+        Kalman filter and the adaptive-gain FOSMO under Euler only)."""
         out = []
         for obs in self.observers:
             for scheme in [s for s in self.schemes if s in schemes_of(obs)]:

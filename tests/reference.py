@@ -554,6 +554,69 @@ def sosmo_adaptive_lane(
     return phi_hat, omega_hat, fx_hat, gain
 
 
+def sosmo_adaptive_implicit_lane(
+    y, f_hat, U, dt, alpha_min, alpha_max, rate, eps, lam, mu, tau, x2_0=0.0, fx_0=0.0,
+    form="error",
+):  # fmt: skip
+    """Adaptive-gain SOSMO under the implicit scheme, one lane: the step of
+    :func:`sosmo_implicit_lane` with ``alpha = alpha_k``, ``beta = 2 eps alpha_k + lam +
+    4 eps^2``, then ``alpha_{k+1} = clip(alpha_k + dt rate sign(|e_{k+1}| - mu))``.
+    ``form="error"``: closed form with branches, in the ``smo.sosmo_adaptive_implicit``
+    operation order (bit for bit); ``"absolute"``: on ``x1_hat`` with the inclusion solved
+    by bisection (:func:`sgn_resolvent`).
+
+    Returns
+    -------
+    phi_hat, omega_hat, fx_hat, alpha : ndarray, shape (N,)
+    """
+    n = len(y)
+    phi_hat, omega_hat, fx_hat, gain = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    a = math.exp(-dt / tau)
+    one_minus_a = -math.expm1(-dt / tau)
+    x2 = float(x2_0)
+    zf = U * fx_0
+    g = float(alpha_min)
+    if form == "error":
+        two_eps = 2.0 * eps
+        ell = lam + 4.0 * (eps * eps)
+        kb, kt, cb, ct = dt * two_eps, one_minus_a * two_eps, dt * ell, one_minus_a * ell
+        r = dt * rate
+        e = 0.0
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = e + y[k], x2, zf / U, g
+            if k == n - 1:
+                break
+            b_alpha, b_beta, b_tau = dt * g, kb * g + cb, kt * g + ct
+            c = dt * b_beta
+            w = x2 + dt * f_hat[k]
+            v = (e + dt * w) + (-(y[k + 1] - y[k]))
+            if abs(v) <= c:  # sliding: e_{k+1} = 0
+                e, s = 0.0, v / c
+            else:
+                s = math.copysign(1.0, v)
+                u = v - c * s
+                rho = (abs(u) + abs(u)) / (b_alpha + math.sqrt(b_alpha * b_alpha + 4.0 * abs(u)))
+                e = math.copysign(rho * rho, u)
+            x2, zf = w - b_beta * s, a * zf - b_tau * s
+            g = min(max(g + math.copysign(r, abs(e) - mu), alpha_min), alpha_max)
+    elif form == "absolute":
+        x1 = float(y[0])
+        for k in range(n):
+            phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = x1, x2, zf / U, g
+            if k == n - 1:
+                break
+            beta = 2.0 * eps * g + lam + 4.0 * eps**2
+            pred = x1 + dt * (x2 + dt * f_hat[k])
+            e, s = sgn_resolvent(pred - y[k + 1], dt * dt * beta, dt * g)
+            z2 = -beta * s
+            x1, x2, zf = y[k + 1] + e, x2 + dt * (f_hat[k] + z2), a * zf + one_minus_a * z2
+            dg = rate * (1.0 if abs(e) >= mu else -1.0)
+            g = min(max(g + dt * dg, alpha_min), alpha_max)
+    else:
+        raise ValueError(form)
+    return phi_hat, omega_hat, fx_hat, gain
+
+
 def fosmo_adaptive_lane(
     y, f_hat, U, dt, lambda1_min, lambda1_max, r21, zeta, rate, mu, x2_0=0.0, fx_0=0.0,
     form="error",

@@ -124,6 +124,10 @@ def test_cli_observe_and_sweep(tmp_path, capsys):
     args = ["sweep", "--observer", "fosmo-adaptive", "--scenarios", str(path), "--random", "3"]
     assert main([*args, "--out", str(tmp_path / "swf"), "-q"]) == 0
     assert len(pd.read_csv(tmp_path / "swf" / "sweep.csv")) == 3
-    bad = ["sweep", "--observer", "sosmo-adaptive", "--scheme", "implicit", "--scenarios"]
+    imp = ["sweep", "--observer", "sosmo-adaptive", "--scheme", "implicit", "--scenarios"]
+    assert main([*imp, str(path), "--random", "4", "--out", str(tmp_path / "swi"), "-q"]) == 0
+    si = pd.read_csv(tmp_path / "swi" / "sweep.csv")
+    assert len(si) == 4 and si["tau"].between(1e-4, 0.5).all()  # the implicit tau range
+    bad = ["sweep", "--observer", "fosmo-adaptive", "--scheme", "implicit", "--scenarios"]
     assert main([*bad, str(path), "--random", "4", "--out", str(sw), "-q"]) == 2
-    assert "--scheme implicit does not apply to sosmo-adaptive" in capsys.readouterr().err
+    assert "--scheme implicit does not apply to fosmo-adaptive" in capsys.readouterr().err

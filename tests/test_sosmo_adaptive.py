@@ -89,16 +89,17 @@ def test_converges_to_the_continuous_law(traj):
     assert err_f[2] < 0.5 * err_f[0] and err_g[2] < 0.5 * err_g[0], (err_f, err_g)
 
 
-def fine_step_errors(g, kw, lane, fine_dt=2e-6, dts=(2e-3, 1e-3, 5e-4)):
-    """RMS force and gain errors of ``smo.observe`` at each ``dt`` of ``dts`` against
-    ``lane`` (a scalar reference loop) run in its continuous (``absolute``) form at
-    ``fine_dt`` on ``synthetic("sine", **kw)``, after the first 0.1 s; and the fine gain."""
+def fine_step_errors(g, kw, lane, fine_dt=2e-6, dts=(2e-3, 1e-3, 5e-4), scheme="euler"):
+    """RMS force and gain errors of ``smo.observe`` (under ``scheme``) at each ``dt`` of
+    ``dts`` against ``lane`` (a scalar reference loop) run in its continuous
+    (``absolute``) form at ``fine_dt`` on ``synthetic("sine", **kw)``, after the first
+    0.1 s; and the fine gain."""
     fine = synthetic("sine", dt=fine_dt, **kw)
     _, _, fx_f, g_f = lane(fine, g, 0, 0, form="absolute")
     err_f, err_g = [], []
     for dt in dts:
         tr = synthetic("sine", dt=dt, **kw)
-        h = smo.observe(tr, g, record=[0]).history
+        h = smo.observe(tr, g, record=[0], scheme=scheme).history
         step = int(round(dt / fine_dt))
         k = np.arange(int(0.1 / dt), tr.t.size)  # after the start
         err_f.append(np.sqrt(np.mean((h["fx_hat"][k, 0, 0] - fx_f[k * step]) ** 2)))
@@ -176,10 +177,7 @@ def test_validation_names_the_field():
     assert smo.AdaptiveSOSMOGains(**{**GOOD, "lam": 0.0}).n_settings == 1
 
 
-def test_euler_only_and_tau_at_least_dt(traj):
-    g = smo.AdaptiveSOSMOGains(**GOOD)
-    with pytest.raises(InputError, match="scheme 'implicit' does not apply to sosmo-adaptive"):
-        smo.observe(traj, g, scheme="implicit")
+def test_tau_at_least_dt_under_euler(traj):
     with pytest.raises(InputError, match=r"AdaptiveSOSMOGains\.tau must be >= dt"):
         smo.observe(traj, smo.AdaptiveSOSMOGains(**{**GOOD, "tau": 1e-4}))
 

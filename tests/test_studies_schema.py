@@ -48,5 +48,6 @@ def test_each_observer_is_tuned_under_the_schemes_it_has():
     body = spec_mod.load("pareto-enc-2048").body
     assert body.estimators == [
         ("fosmo", "euler"), ("fosmo", "implicit"), ("sosmo", "euler"), ("sosmo", "implicit"),
-        ("sosmo-adaptive", "euler"), ("kalman", "euler"),
+        ("sosmo-adaptive", "euler"), ("sosmo-adaptive", "implicit"), ("fosmo-adaptive", "euler"),
+        ("kalman", "euler"),
     ]  # fmt: skip

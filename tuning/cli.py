@@ -86,9 +86,10 @@ evaluated first. With q_omega = 0 the filter depends on q/r only.
 sosmo-adaptive (--observer sosmo-adaptive): the adaptive-gain super-twisting observer
 (smo.sosmo_adaptive; Shtessel, Taleb & Plestan 2012), searching alpha_min, alpha_span
 (alpha_max / alpha_min), rate, eps, lam, mu and tau (tuning.space states the ranges'
-reasons); forward Euler only; adaptive-sosmo-enc2048 is evaluated first on enc-2048.
+reasons); under --scheme euler or implicit (smo.sosmo_adaptive_implicit);
+adaptive-sosmo-enc2048 is evaluated first on enc-2048.
 fosmo-adaptive likewise (Plestan et al. 2010; lambda1_min, lambda1_span, r21, zeta,
-rate, mu; adaptive-fosmo-enc2048 first).
+rate, mu; adaptive-fosmo-enc2048 first; Euler only).
 
 suites: without --scenarios the study runs on the training suite of the sensor class
 --sensor (enc-2048, the default: train, 24 cases, the paper chicanes, 0.65 g braking,
@@ -130,7 +131,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         required=True,
         metavar="fosmo|sosmo|sosmo-adaptive|fosmo-adaptive|kalman",
         help="observer whose gains are searched: fosmo, sosmo, sosmo-adaptive / "
-        "fosmo-adaptive (adaptive gains, euler only) or kalman (the Kalman baseline)",
+        "fosmo-adaptive (adaptive gains; fosmo-adaptive is euler only) or kalman (the Kalman "
+        "baseline)",
     )
     p.add_argument(
         "--scheme",

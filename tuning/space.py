@@ -56,7 +56,8 @@ of 1 is the fixed-gain SOSMO), the rate, ``beta``'s slope ``eps`` and offset ``l
   (:func:`smo.sosmo_adaptive.mu_rule`): from the Euler step's own sliding accuracy at
   ideal angles (``beta dt^2`` = 1e-5 for ``beta`` = 10 at 1 kHz) through two counts of a
   2048-count encoder (6.1e-3) to ~2 counts of a 48-tooth ring (``q`` = 0.13).
-* ``tau`` in ``[0.002, 0.5]`` s: as the fixed SOSMO's (euler; the law is Euler only).
+* ``tau`` in ``[0.002, 0.5]`` s: as the fixed SOSMO's (euler; down to ``1e-4`` s under
+  ``"implicit"``, as the fixed SOSMO's).
 
 Adaptive-gain FOSMO (:class:`smo.AdaptiveFOSMOGains`, :mod:`smo.fosmo_adaptive`): all
 three gains scaled by the adapted ``lambda1``; searched, all log:
@@ -109,6 +110,7 @@ second real degree of freedom.
 
 Schemes (DESIGN.md "Discretisation"; ``observe(scheme=...)``): the default ranges are the
 ``"euler"`` ones; under ``"implicit"`` (:data:`SCHEME_PARAMS`) the SOSMO ``tau`` range
+(fixed and adaptive)
 goes down to ``1e-4`` s (``dt/10`` at 1 kHz): the implicit step keeps ``x2_hat`` and the
 force bounded for any ``tau > 0``, and ``tau -> 0`` is its unfiltered estimate
 ``-beta s / U`` (the pole ``exp(-dt/tau) = 4.5e-5`` at ``dt/10``), so the search can choose
@@ -214,6 +216,7 @@ OPTIONAL_PARAMS: dict[str, tuple[Param, ...]] = {
 #: Default ranges that differ under a scheme: ``(observer, scheme) -> params``.
 SCHEME_PARAMS: dict[tuple[str, str], tuple[Param, ...]] = {
     ("sosmo", "implicit"): (Param("tau", 1e-4, 0.5, "s"),),
+    ("sosmo-adaptive", "implicit"): (Param("tau", 1e-4, 0.5, "s"),),
 }
 
 

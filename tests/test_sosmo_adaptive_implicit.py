@@ -159,3 +159,30 @@ def test_tau_below_dt_is_the_unfiltered_injection(traj):
     U, _ = observer_model(traj)
     bound = g.beta_max.item() / np.abs(U)
     assert np.all(np.abs(res.history["fx_hat"][1:, 0]) <= bound * (1 + 1e-12))
+
+
+def test_shipped_preset_adapts_beta_to_the_perturbation(simulated):
+    """``adaptive-sosmo-enc2048-implicit`` on enc-2048: on brake the front wheels' adapted
+    beta reaches the perturbation it must dominate, max r|Fx|/J (the condition on beta,
+    DESIGN.md "Adaptive gains"), within a factor 0.9; on chicane-60 the gain never leaves
+    its floor. One gain set, where a fixed beta must be chosen for the worse case."""
+    from smo import presets
+
+    p = presets.load("adaptive-sosmo-enc2048-implicit")
+    assert p.scheme == "implicit" and p.sensor == "enc-2048"
+    out = {}
+    for sc in ("brake", "chicane-60"):
+        tr = simulated(sc)
+        g = p.gains_for(tr)
+        res = smo.observe(
+            tr, g, encoder=ENCODERS["enc-2048"], init="ls-slope", scheme="implicit", record=[0]
+        )
+        assert not res.metrics["diverged"].any()
+        alpha = res.history["gain"][:, 0, :]
+        beta = 2 * g.eps[0] * alpha.max(0) + g.lam[0] + 4 * g.eps[0] ** 2
+        need = np.abs(tr.fx).max(0) * np.asarray(tr.radius) / np.asarray(tr.inertia)
+        out[sc] = (alpha, beta, need, g)
+    alpha, beta, need, g = out["brake"]
+    assert np.all(beta[:2] > 0.9 * need[:2]), (beta, need)
+    alpha, beta, need, g = out["chicane-60"]
+    assert np.all(alpha == g.alpha_min[0]), alpha.max(0)

@@ -72,7 +72,7 @@ than its own is labelled "NAME (init X)"; --init paper is the paper's x2_hat(0) 
 Exported presets record the init.
 
 scheme (--scheme): the discretisation of every trial, euler (default) or implicit
-(set-valued sign at e_{k+1}; fosmo and sosmo). It is part of the study's identity (a
+(set-valued sign at e_{k+1}; fosmo, sosmo and sosmo-adaptive). It is part of the study's identity (a
 study is never continued under another scheme) and of the exported presets; an
 implicit study enqueues paper-*-implicit (the paper's gains under that scheme) and
 searches sosmo tau down to 1e-4 s (tau -> 0 is the unfiltered implicit estimate).
@@ -139,7 +139,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         default="euler",
         metavar="euler|implicit",
         help="discretisation of every setting (default euler; implicit: set-valued sign at "
-        "e_{k+1}, fosmo and sosmo only); part of a study's identity",
+        "e_{k+1}, fosmo, sosmo and sosmo-adaptive); part of a study's identity",
     )
     p.add_argument(
         "--ranges",

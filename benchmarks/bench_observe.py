@@ -74,6 +74,7 @@ CASES: dict[str, tuple[str, str]] = {
     "sosmo-implicit": ("sosmo", "implicit"),
     "kalman": ("kalman", "euler"),
     "sosmo-adaptive": ("sosmo-adaptive", "euler"),
+    "sosmo-adaptive-implicit": ("sosmo-adaptive", "implicit"),
     "fosmo-adaptive": ("fosmo-adaptive", "euler"),
 }
 #: the case each case is judged against (same run, same backend) and the target ratio
@@ -81,6 +82,7 @@ BASELINES: dict[str, tuple[str, float]] = {
     "fosmo-implicit": ("fosmo", TARGET_IMPLICIT),
     "sosmo-implicit": ("sosmo", TARGET_IMPLICIT),
     "sosmo-adaptive": ("sosmo", TARGET_ADAPTIVE),
+    "sosmo-adaptive-implicit": ("sosmo-implicit", TARGET_ADAPTIVE),
     "fosmo-adaptive": ("fosmo", TARGET_ADAPTIVE),
 }
 CORE_MODULES = CORES  # the NumPy core of each (observer, scheme), as observe uses

@@ -56,7 +56,7 @@ def _args(f, rng, n=257):
 
 
 #: stack arguments of the laws and their heights (a (k, 4, B) array on NumPy)
-STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2, "K": 2, "C": 2, "Kc": 2}
+STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2, "K": 2, "C": 2, "Kc": 2, "Z": 2}
 #: the adaptive law's gain state, its rate, bounds and threshold, and dt (>= 0)
 ADAPTED = ("g", "r", "g_lo", "g_hi", "mu", "dt")
 

@@ -1,6 +1,7 @@
 """Presets: the packaged files hold the paper's tables, the format round-trips, bad
 files are named with the key and what is expected."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -151,6 +152,19 @@ def test_roundtrip_property(alpha, beta, tau, text, key):
     assert back.notes == {key: text, "sub": {key: [beta, tau]}}
 
 
+def test_a_carriage_return_round_trips():
+    """Found by the property above: a multi-line TOML string reads CR LF back as LF, so a
+    text with a CR is written with escapes instead."""
+    p = P.Preset(
+        name="cr", observer="sosmo", params={"alpha": 1.0, "beta": 2.0, "tau": 0.1},
+        description="two\r\nlines", notes={"n": "a\rb\nc"},
+    )  # fmt: skip
+    back = P.loads(P.dumps(p))
+    assert back.description == "two\r\nlines" and back.notes == {"n": "a\rb\nc"}
+    q = dataclasses.replace(p, description="two\nlines", notes={})
+    assert '"""' in P.dumps(q) and P.loads(P.dumps(q)).description == "two\nlines"
+
+
 def test_unknown_name_lists_valid_names():
     with pytest.raises(InputError, match=r"unknown preset 'nope'; valid: .*paper-fosmo-60"):
         P.load("nope")
@@ -294,7 +308,8 @@ def test_gain_errors_name_the_wheel_and_the_unit():
 
 def test_implicit_presets_are_the_paper_gains_under_the_implicit_scheme():
     """paper-*-implicit: the paper preset's gains, start and observer, scheme "implicit";
-    every other packaged preset is "euler" (the default, not written to the file)."""
+    every other packaged preset but the tuned implicit one is "euler" (the default, not
+    written to the file)."""
     for name in PAPER:
         base, impl = P.load(name), P.load(f"{name}-implicit")
         assert (base.scheme, impl.scheme) == ("euler", "implicit")
@@ -302,7 +317,9 @@ def test_implicit_presets_are_the_paper_gains_under_the_implicit_scheme():
         assert impl.notes and "scheme" in impl.notes
         assert 'scheme = "implicit"' in P.dumps(impl) and "scheme" not in P.dumps(base)
     schemes = {n: P.load(n).scheme for n in P.names()}
-    assert {n for n, s in schemes.items() if s == "implicit"} == {f"{n}-implicit" for n in PAPER}
+    tuned = {"adaptive-sosmo-enc2048-implicit"}  # tuned under the implicit scheme
+    want = {f"{n}-implicit" for n in PAPER} | tuned
+    assert {n for n, s in schemes.items() if s == "implicit"} == want
 
 
 def test_scheme_roundtrips_and_is_checked(tmp_path):

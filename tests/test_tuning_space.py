@@ -266,13 +266,14 @@ def test_implicit_scheme_lets_sosmo_tau_go_below_dt():
     for obs in ("fosmo", "kalman"):
         assert SearchSpace.default(obs) == SearchSpace.default(obs, scheme="implicit")
     assert parse_ranges("sosmo", "alpha=1:2", scheme="implicit").param("tau").low == 1e-4
-    # every paper-*-implicit preset is a point of the implicit space of its observer
+    # every implicit preset is a point of the implicit space of its observer
+    from models.synthetic import synthetic
     from smo import presets
+    from tuning.search import preset_params
 
+    tr = synthetic("step", duration=0.1)
     for name in presets.names():
         p = presets.load(name)
         if p.scheme == "implicit":
             space = SearchSpace.default(p.observer, scheme="implicit")
-            for prm in space.params:
-                v = np.asarray(p.params[prm.name], float)
-                assert np.all((prm.low <= v) & (v <= prm.high)), (name, prm.name)
+            assert space.outside(preset_params(space, p, tr)) == [], name

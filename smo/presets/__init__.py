@@ -68,6 +68,7 @@ import dataclasses
 import importlib.resources
 import os
 import re
+import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -547,7 +548,10 @@ def dumps(preset: Preset) -> str:
         doc["notes"] = {str(k): _plain(v, str(k)) for k, v in preset.notes.items()}
     if preset.validated:
         doc["validated"] = {str(k): _plain(v, str(k)) for k, v in preset.validated.items()}
-    return tomli_w.dumps(doc, multiline_strings=True)
+    text = tomli_w.dumps(doc, multiline_strings=True)
+    if tomllib.loads(text) != doc:  # a multi-line string turns CR LF into LF: escape them
+        text = tomli_w.dumps(doc)
+    return text
 
 
 def save(preset: Preset, path: str | os.PathLike[str]) -> Path:

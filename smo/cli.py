@@ -3,8 +3,8 @@
 ``smo-tune presets list`` / ``presets show NAME``: the registry of gain presets.
 ``smo-tune observe --trajectory T.npz --preset NAME [--preset ...] [--scheme S] --out DIR``:
 run presets on a trajectory (each under its own scheme, or all under ``--scheme``), print
-their metrics, write ``metrics.csv`` and the paper-style plots. matplotlib is imported
-only when plotting.
+their metrics, write ``metrics.csv`` and the paper-style plots (and an adaptive
+observer's gain, ``<preset>-gain.png``). matplotlib is imported only when plotting.
 """
 
 from __future__ import annotations
@@ -26,7 +26,13 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, kalman, presets
-from .gains import AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
+from .gains import (
+    AdaptiveFOSMOGains,
+    AdaptiveSOSMOGains,
+    FOSMOGains,
+    KalmanGains,
+    SOSMOGains,
+)
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
 
@@ -98,7 +104,9 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
             "run), print per-wheel "
             "metrics, write DIR/metrics.csv "
             "and, per preset, DIR/<preset>-omega.png and DIR/<preset>-fx.png (real vs "
-            "estimated, as the paper's Figs. 6-13)."
+            "estimated, as the paper's Figs. 6-13); an adaptive preset (sosmo-adaptive, "
+            "fosmo-adaptive) also DIR/<preset>-gain.png, its adapted gain per wheel within "
+            "its bounds."
         ),
     )
     o.add_argument("--trajectory", required=True, metavar="PATH.npz", help="ground truth")
@@ -313,6 +321,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
         scen = scen if isinstance(scen, str) and scen else Path(args.trajectory).stem
         sensor = f", encoder {args.encoder}" if args.encoder else ""
         sensor += f", scheme {args.scheme}" if args.scheme else ""
+        by_name = {p.name: p for p in loaded}
         for name, h in hist.items():
             written += plot_result(
                 traj.t,
@@ -325,9 +334,44 @@ def cmd_observe(args: argparse.Namespace) -> int:
                 stem=name,
                 zoom=args.zoom or None,
             )
+            if "gain" in h:  # an adaptive observer: its adapted gain, per wheel
+                written.append(
+                    _plot_gain(
+                        traj,
+                        by_name[name],
+                        h["gain"],
+                        title=f"{name} on {scen}{sensor}",
+                        path=out / f"{name}-gain.png",
+                        zoom=args.zoom or None,
+                    )
+                )
     for p in written:
         log.info("wrote %s", p)
     return 0
+
+
+def _plot_gain(
+    traj: Trajectory,
+    preset: presets.Preset,
+    gain: np.ndarray,
+    *,
+    title: str,
+    path: Path,
+    zoom: float | None,
+) -> Path:
+    """``<preset>-gain.png`` (:func:`smo.gain_plot.plot_gain`): the adapted gain and its
+    bounds; for SOSMO also the alpha whose beta reaches this run's max|Phi| (condition
+    (24) on the truth: ``observe`` runs the plant's own r and J, a matched model)."""
+    from .gain_plot import plot_gain  # lazy: matplotlib
+
+    gains = preset.gains_for(traj)
+    assert isinstance(gains, AdaptiveSOSMOGains | AdaptiveFOSMOGains)
+    phi = conditions.bounds(traj).phi_max if isinstance(gains, AdaptiveSOSMOGains) else None
+    fig = plot_gain(
+        traj.t, gain, gains, label=preset.name, title=title, path=path, zoom=zoom, phi_max=phi
+    )
+    assert isinstance(fig, Path)
+    return fig
 
 
 # -- helpers ---------------------------------------------------------------------------

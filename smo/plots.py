@@ -20,9 +20,9 @@ measures every artist on each of its passes (it took half the time of a figure).
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, overload
+from typing import Any, NamedTuple, overload
 
 import matplotlib
 import numpy as np
@@ -36,9 +36,27 @@ from models.errors import InputError
 from models.fileio import atomic_path
 from models.trajectory import WHEELS
 
-__all__ = ["plot_wheels", "plot_result", "column_extrema", "ColumnLine"]
+__all__ = [
+    "plot_wheels",
+    "plot_result",
+    "Level",
+    "legend_columns",
+    "write_png",
+    "column_extrema",
+    "ColumnLine",
+]
 
 _WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR": "rear right"}
+
+
+class Level(NamedTuple):
+    """A constant per wheel drawn across every panel of :func:`plot_wheels` (a bound, a
+    threshold): one horizontal line per wheel, one legend entry (none if ``label`` is
+    empty). Its values count in the y range of the panels."""
+
+    label: str
+    value: Any  #: shape (4,), per wheel FL, FR, RL, RR, in the y axis' unit
+    style: Mapping[str, Any]  #: Line2D properties, e.g. ``{"ls": "--", "color": "0.4"}``
 
 
 def column_extrema(px: np.ndarray, y: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -122,6 +140,7 @@ def plot_wheels(
     zoom: float | None = 2.0,
     truth_label: str = "real",
     smooth: float | None = None,
+    levels: Sequence[Level] = (),
 ) -> Figure: ...
 
 
@@ -137,6 +156,7 @@ def plot_wheels(
     zoom: float | None = 2.0,
     truth_label: str = "real",
     smooth: float | None = None,
+    levels: Sequence[Level] = (),
 ) -> Path: ...
 
 
@@ -151,6 +171,7 @@ def plot_wheels(
     zoom: float | None = 2.0,
     truth_label: str = "real",
     smooth: float | None = None,
+    levels: Sequence[Level] = (),
 ) -> Figure | Path:
     """Plot a per-wheel signal, real vs estimated, on a 2×2 grid of wheels.
 
@@ -177,6 +198,9 @@ def plot_wheels(
         zero-phase, so it adds no lag): with 10 Hz, the cutoff of the metrics' error
         split (``chattering`` is the RMS of the error's part above it, ``smo.metrics``).
         The raw estimate is drawn lighter.
+    levels : sequence of Level
+        Constants per wheel drawn as horizontal lines on every panel, in the legend after
+        the signals.
 
     Returns
     -------
@@ -194,6 +218,10 @@ def plot_wheels(
     for label, arr in series.items():
         if arr.shape != (n, 4):
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
+    levels = [lv._replace(value=np.asarray(lv.value, dtype=float)) for lv in levels]
+    for lv in levels:
+        if lv.value.shape != (4,) or not np.all(np.isfinite(lv.value)):
+            raise InputError(f"plot_wheels: level {lv.label!r} must be 4 finite values")
     zoom = zoom if zoom is not None and 0 < zoom < t[-1] - t[0] else None
     fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5))
     texts = [fig.suptitle(title, fontsize=13, va="top")]
@@ -202,17 +230,28 @@ def plot_wheels(
         w = WHEELS[j]
         texts.append(fig.text(0, 0, f"{w} ({_WHEEL_NAMES[w]})", fontsize=11, ha="center", va="top"))
         axes, h = _wheel_panel(
-            fig, j, t, series, truth is not None, ylabel=ylabel, zoom=zoom, smooth=smooth
+            fig,
+            j,
+            t,
+            series,
+            truth is not None,
+            ylabel=ylabel,
+            zoom=zoom,
+            smooth=smooth,
+            levels=levels,
         )
         panels.append(axes)
         handles += h if j == 0 else []
-    ncol = min(len(handles), 6)
+    ncol = legend_columns([h.get_label() for h in handles], fig.get_figwidth() * 72)
     legend = fig.legend(
         handles=handles, loc="lower center", ncol=ncol, frameon=False, borderaxespad=0
     )
     _layout(fig, texts, panels, legend, rows=-(-len(handles) // ncol))
-    if path is None:
-        return fig
+    return fig if path is None else write_png(fig, path)
+
+
+def write_png(fig: Figure, path: str | os.PathLike[str]) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (110 dpi), atomically; returns the path."""
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -229,9 +268,10 @@ def _wheel_panel(
     ylabel: str,
     zoom: float | None,
     smooth: float | None,
+    levels: Sequence[Level] = (),
 ) -> tuple[list[Any], list[Any]]:
-    """Wheel ``j``: the run (and a zoom on the start); its axes and legend handles. The
-    axes are placed by :func:`_layout`."""
+    """Wheel ``j``: the run (and a zoom on the start), the ``levels``; its axes and
+    legend handles. The axes are placed by :func:`_layout`."""
     w = WHEELS[j]
     ax = fig.add_axes((0, 0, 1, 1), label=f"{w} run")
     axz = fig.add_axes((0, 0, 1, 1), label=f"{w} zoom") if zoom else None
@@ -256,6 +296,10 @@ def _wheel_panel(
             handles.append(_line(ax, t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle))
             if axz is not None:
                 _line(axz, t[:k], lp[:k], **lstyle)
+    for lv in levels:
+        for a in (ax,) if axz is None else (ax, axz):
+            line = a.axhline(lv.value[j], label=lv.label, **{"lw": 1.0, **lv.style})
+        handles += [line] if lv.label else []
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
@@ -266,8 +310,9 @@ def _wheel_panel(
     axz.set_title(f"first {zoom:g} s", fontsize=9)
     axz.grid(alpha=0.3)
     axz.set_xlim(t[0], t[0] + zoom)
-    # main panel: y range of the run after the zoom window
-    if _set_ylim(ax, [a[k:, j] for a in series.values()], [a[:k, j] for a in series.values()]):
+    # main panel: y range of the run after the zoom window, and of the levels
+    after = [a[k:, j] for a in series.values()] + [lv.value[j : j + 1] for lv in levels]
+    if _set_ylim(ax, after, [a[:k, j] for a in series.values()]):
         ax.text(
             0.01,
             0.02,
@@ -282,6 +327,26 @@ def _wheel_panel(
 
 
 # -- layout ---------------------------------------------------------------------------
+
+
+def legend_columns(labels: Sequence[str], width: float, most: int = 6, size: Any = None) -> int:
+    """The most columns (up to ``most``) a legend of ``labels`` can have within ``width``
+    [pt], from the measured label widths at font ``size`` (default the rc legend font)
+    and the rc legend spacings; entries fill the columns top to bottom, as in
+    :meth:`~matplotlib.figure.Figure.legend`. 1 if no other fits."""
+    rc = matplotlib.rcParams
+    fs = FontProperties(size=size or rc["legend.fontsize"]).get_size_in_points()
+    widths = [_text_size(s, fs)[0] for s in labels]
+    entry = (rc["legend.handlelength"] + rc["legend.handletextpad"]) * fs
+    frame = 2 * (rc["legend.borderpad"] + rc["legend.borderaxespad"]) * fs
+    for ncol in range(min(most, len(labels)), 1, -1):
+        rows = -(-len(labels) // ncol)
+        cols = [widths[i : i + rows] for i in range(0, len(widths), rows)]
+        gaps = (len(cols) - 1) * rc["legend.columnspacing"] * fs
+        if sum(entry + max(c) for c in cols) + gaps + frame <= 0.95 * width:
+            return ncol
+    return 1
+
 
 #: gap [pt] around each block of text (constrained layout's is 3 pt)
 _PAD = 4.0

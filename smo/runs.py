@@ -20,7 +20,14 @@ from models.errors import InputError
 from models.trajectory import Trajectory
 
 from . import presets as presets_mod
-from .gains import AdaptiveSOSMOGains, FOSMOGains, Gains, KalmanGains, SOSMOGains
+from .gains import (
+    AdaptiveFOSMOGains,
+    AdaptiveSOSMOGains,
+    FOSMOGains,
+    Gains,
+    KalmanGains,
+    SOSMOGains,
+)
 from .metrics import MetricOptions
 from .observe import SCHEMES, Mismatch, observe, schemes_of
 
@@ -46,7 +53,8 @@ class PresetRuns(NamedTuple):
         :attr:`smo.Result.metrics`; its ``setting`` is the preset's lane in the batched
         call of its observer and start.
     histories : dict
-        Preset name -> ``{"fx_hat", "omega_hat", "phi_hat"}``, each an ``(N, 4)`` array
+        Preset name -> ``{"fx_hat", "omega_hat", "phi_hat"}`` (and ``"gain"`` for an
+        adaptive observer: its adapted ``alpha`` or ``lambda1``), each an ``(N, 4)`` array
         (NaN from the first sample of a diverged wheel on); empty unless ``record``.
     """
 
@@ -193,12 +201,17 @@ def run_presets(
             frames[i] = m
             if record:
                 hist[name] = {k: res.history[k][:, s, :] for k in HISTORY_KEYS}
+                if "gain" in res.history:  # an adaptive observer's adapted gain
+                    hist[name]["gain"] = res.history["gain"][:, s, :]
     out = pd.concat([frames[i] for i in range(len(loaded))], ignore_index=True)
     return PresetRuns(out, hist)
 
 
-def _stack(gains: list[Gains]) -> FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains:
+_Batch = FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | AdaptiveFOSMOGains | KalmanGains
+
+
+def _stack(gains: list[Gains]) -> _Batch:
     """One gains object of the group's class holding each preset as a row ``(B, 4)``."""
     batch = type(gains[0]).concat(gains)
-    assert isinstance(batch, FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | KalmanGains)
+    assert isinstance(batch, _Batch)
     return batch

@@ -114,6 +114,40 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+def test_observe_plots_the_adapted_gain_of_an_adaptive_preset(
+    env, traj_path, good_preset, tmp_path
+):
+    """An adaptive preset (either observer) also gets DIR/<preset>-gain.png, a fixed one
+    does not; run_presets hands the plot smo.observe's recorded gain."""
+    import smo
+    from models import Trajectory
+    from models.encoder import encoder
+
+    help_text = _run("observe", "--help", env=env, check_rc=0).stdout
+    assert "<preset>-gain.png" in " ".join(help_text.split())
+    out = tmp_path / "out"
+    adaptive = ["adaptive-sosmo-enc2048", "adaptive-fosmo-enc2048"]
+    argv = ["observe", "--trajectory", traj_path, "--out", out, "--encoder", "enc-2048"]
+    for name in (*adaptive, good_preset):
+        argv += ["--preset", name]
+    proc = _run(*argv, "--zoom", "0.3", env=env)
+    assert proc.returncode == 0, proc.stderr
+    for name in adaptive:
+        png = out / f"{name}-gain.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+        assert f"wrote {png}" in proc.stderr
+    assert not (out / "good-sosmo-gain.png").exists()
+    assert (out / "good-sosmo-fx.png").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+    tr = Trajectory.load(traj_path)
+    _, hist = run_presets(tr, [*adaptive, good_preset], encoder=encoder("enc-2048"), record=True)
+    assert "gain" not in hist["good-sosmo"]
+    for name in adaptive:
+        p = P.load(name)
+        res = smo.observe(tr, p.gains_for(tr), encoder=encoder("enc-2048"), init=p.init, record=[0])
+        np.testing.assert_array_equal(hist[name]["gain"], res.history["gain"][:, 0])
+
+
 def test_presets_run_under_their_own_scheme(traj_path):
     """run_presets groups by scheme: each preset's numbers are smo.observe's under its
     scheme, and the frame says which."""

@@ -120,3 +120,45 @@ def test_plot_wheels_layout_keeps_every_text_inside_and_apart(font, zoom, n_est,
     for (n1, b1), (n2, b2) in itertools.product(texts, panels):
         if n2.split()[1] not in n1:  # a panel's own tick labels touch it
             assert not b1.overlaps(b2), (n1, n2)
+
+
+def test_a_level_widens_the_run_panel_beyond_the_samples_after_the_zoom():
+    from models import InputError
+    from smo.plots import Level
+
+    t = np.arange(3001) * 1e-3
+    y = np.ones((3001, 4))
+    fig = plot_wheels(
+        t, None, {"g": y}, ylabel="g", title="x", levels=[Level("cap", np.full(4, 9.0), {})]
+    )
+    lo, hi = next(a for a in fig.axes if a.get_label() == "FL run").get_ylim()
+    assert lo < 1.0 and hi > 9.0
+    with pytest.raises(InputError, match="level 'cap' must be 4 finite values"):
+        plot_wheels(t, None, {"g": y}, ylabel="g", title="x", levels=[Level("cap", [1.0], {})])
+
+
+def test_legend_columns_fit_the_width():
+    """The most columns whose legend, drawn, fits the width; one when none does."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    from smo.plots import legend_columns
+
+    assert legend_columns(["a", "b", "c", "d"], 1000.0) == 4
+    assert legend_columns(["a", "b", "c", "d"], 1000.0, most=3) == 3
+    labels = ["x" * 60, "y" * 60, "z"]  # about 350 pt each at 10 pt
+
+    def drawn_width(ncol):
+        fig = Figure(figsize=(20, 2), dpi=72)
+        leg = fig.legend([Line2D([], []) for _ in labels], labels, ncol=ncol, fontsize=10)
+        FigureCanvasAgg(fig).draw()
+        return leg.get_window_extent().width
+
+    for width, want in ((1000.0, 3), (800.0, 2), (300.0, 1)):
+        ncol = legend_columns(labels, width, size=10)
+        assert ncol == want
+        if ncol > 1:
+            assert drawn_width(ncol) <= width  # the legend drawn fits
+        if ncol < len(labels):
+            assert drawn_width(ncol + 1) > 0.95 * width  # one more column would not

@@ -196,8 +196,8 @@ def heatmap(
         from matplotlib.patches import Patch  # lazy: matplotlib
 
         handles.append(Patch(facecolor="0.85", hatch="xx", label="not converged / diverged"))
-    if handles:
-        ax.legend(handles=handles, fontsize=8, loc="upper left", framealpha=0.9)
+    if handles:  # below the map, outside it: it hid the cells of its upper left corner
+        fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=2)
     if title:
         ax.set_title(title)
     return fig
@@ -391,8 +391,13 @@ def fronts(
     """
     from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter  # lazy: matplotlib
 
-    fig = _figure((13.0, 5.4))
-    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    from smo.plots import legend_columns  # lazy: matplotlib
+
+    fig = _figure((13.0, 6.0))
+    # a row of panels over a row of legend holders: each panel's legend below it, outside
+    # (it never hides a point), the panels of one height whatever their legends' lengths
+    grid = fig.add_gridspec(2, len(panels), height_ratios=(1.0, 1e-3))
+    axes = [fig.add_subplot(grid[0, i]) for i in range(len(panels))]
     notes = notes or {}
     for ax, (name, fr) in zip(axes, panels.items(), strict=True):
         xs: list[float] = []
@@ -446,7 +451,19 @@ def fronts(
         ax.set_ylabel("chattering [N] (worst case)")
         ax.set_title(name)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8, title="estimator (★ knee; hollow: infeasible here)", title_fontsize=8)
+    for i, ax in enumerate(axes):
+        holder = fig.add_subplot(grid[1, i], label=f"legend {i}")
+        holder.axis("off")
+        handles, labels = ax.get_legend_handles_labels()
+        holder.legend(
+            handles,
+            labels,
+            loc="upper center",
+            ncol=legend_columns(labels, 13.0 * 72 / len(axes), most=3, size=8),
+            fontsize=8,
+            title="estimator (★ knee; hollow: infeasible here)",
+            title_fontsize=8,
+        )
     if title:
         fig.suptitle(title)
     return fig

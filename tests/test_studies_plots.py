@@ -94,3 +94,53 @@ def test_a_diverged_knee_stays_off_the_fronts_chart():
     assert ax.get_ylim()[1] < 100.0
     stars = [ln for ln in ax.lines if ln.get_marker() == "*"]
     assert len(stars) == 2 and all(ln.get_ydata()[0] == 5.0 for ln in stars)  # kalman's
+
+
+def test_the_fronts_legends_sit_below_the_panels_and_hide_no_point():
+    """Each panel's legend is outside every axes (it covered front points near 1-2 s /
+    15-30 N of the training panel), inside the figure, and the panels keep one height."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fr = pd.DataFrame({"t_settle": [0.2, 0.8, 1.5], "chattering": [20.0, 15.0, 9.0]})
+    train = {est: fr for est in plots.ESTIMATOR_STYLE}  # every estimator: six long labels
+    test = {"kalman": fr, "fosmo": fr.iloc[0:0]}
+    notes = {"sosmo": "no feasible gain set"}
+    fig = plots.fronts({"train": train, "test": test}, notes=notes, title="t")
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()
+    panels = [a for a in fig.axes if a.axison]
+    legends = [a.get_legend() for a in fig.axes if not a.axison]  # the legend holders
+    assert len(panels) == len(legends) == 2 and not [a for a in panels if a.get_legend()]
+    boxes = [a.get_window_extent(r) for a in panels]
+    for leg in legends:
+        b = leg.get_window_extent(r)
+        assert not any(b.overlaps(a) for a in boxes)
+        assert fig.bbox.x0 <= b.x0 and b.x1 <= fig.bbox.x1 and fig.bbox.y0 <= b.y0
+        assert b.y1 < min(a.y0 for a in boxes)  # below the panels
+    assert boxes[0].y0 == boxes[1].y0 and boxes[0].height == boxes[1].height
+    labels = [t.get_text() for t in legends[0].get_texts()]
+    assert "SOSMO (no feasible gain set), 3 points" in labels and len(labels) == 7
+
+
+def test_the_heatmap_legend_sits_below_the_map():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    z = np.ones((3, 3))
+    z[2, 0] = np.nan  # a hatched cell in the upper left corner, where the legend was
+    fig = plots.heatmap(
+        np.array([1.0, 2.0, 4.0]),
+        np.array([10.0, 20.0, 40.0]),
+        z,
+        xlabel="x",
+        ylabel="y",
+        zlabel="z",
+        marks={"paper-sosmo-60": (1.0, 40.0)},
+    )
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    (leg,) = fig.legends
+    assert ax.get_legend() is None
+    assert [t.get_text() for t in leg.get_texts()] == ["paper-sosmo-60", "not converged / diverged"]
+    b = leg.get_window_extent(r)
+    assert b.y0 >= fig.bbox.y0 and b.y1 < ax.get_window_extent(r).y0

@@ -6,6 +6,7 @@ backend chosen for the caller); :func:`plot_pareto` writes it atomically.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,7 +38,7 @@ def pareto_figure(
     trials : DataFrame -- completed trials (objectives, ``feasible``, ``preset``).
     baseline : DataFrame, optional -- random-sweep rows (objectives and ``feasible``).
     picks : ``{"fastest"|"smoothest"|"knee": row in the trials' front}``, optional.
-    title : str -- the axes title (default: a generic one).
+    title : str -- the figure title, wrapped (default: a generic one).
     hv : output of :func:`tuning.pareto.compare_hypervolume`, shown in the legend.
     """
     # heavy; only when a figure is drawn
@@ -163,7 +164,8 @@ def pareto_figure(
     ax.set_ylim(top=top)
     ax.grid(True, which="major", alpha=0.35)
     ax.grid(True, which="minor", alpha=0.12)
-    ax.set_title(title or "Pareto front: settling time vs chattering")
+    # over the figure (the axes and its legend), wrapped: a study's title is ~140 characters
+    fig.suptitle(textwrap.fill(title or "Pareto front: settling time vs chattering", 100))
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
     return fig
 
@@ -223,7 +225,7 @@ def generalisation_figure(
     """
     from matplotlib.figure import Figure  # lazy: matplotlib
 
-    fig = Figure(figsize=(13.5, 4.6), layout="constrained")
+    fig = Figure(figsize=(13.5, 5.0), layout="constrained")
     axes = fig.subplots(1, len(GAP_PANELS))
     ok = gap["feasible_test"].to_numpy(bool) if len(gap) else np.zeros(0, bool)
     for ax, (m, label) in zip(axes, GAP_PANELS):
@@ -271,7 +273,17 @@ def generalisation_figure(
         ax.set_xlabel(f"{label}, training suite")
         ax.set_ylabel(f"{label}, test suite")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left")
+    entries: dict[str, Any] = {}  # one legend for the panels, below them: it hides no point
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(lab, h)
+    fig.legend(
+        list(entries.values()),
+        list(entries),
+        loc="outside lower center",
+        ncol=len(entries),
+        fontsize=8,
+    )
     fig.suptitle(title or "Generalisation: every front point on the training and the test suite")
     return fig
 

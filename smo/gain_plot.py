@@ -17,11 +17,17 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from models.errors import InputError
+from models.trajectory import WHEELS
 
 from .gains import AdaptiveFOSMOGains, AdaptiveSOSMOGains
 from .plots import Level, plot_wheels, write_png
 
-__all__ = ["plot_gain"]
+__all__ = ["plot_gain", "CEILING_SPAN"]
+
+#: the gain's ceiling is left off a wheel's panel (the legend says so) when it exceeds
+#: this multiple of the highest the panel shows otherwise (gain, floor, need): the gain
+#: keeps at least a quarter of the panel's height
+CEILING_SPAN = 4.0
 
 
 def _values(v: np.ndarray, fmt: str = "{:.4g}") -> str:
@@ -46,8 +52,10 @@ def plot_gain(
     ``alpha`` [rad^0.5/s] of ``sosmo-adaptive`` or ``lambda1`` [rad/s] of
     ``fosmo-adaptive`` (``Result.history["gain"]`` of one setting) on the layout of
     :func:`smo.plots.plot_wheels`, its bounds (``alpha_min``/``alpha_max`` or
-    ``lambda1_min``/``lambda1_max``) dashed; the title gives the sliding-loss threshold
-    :math:`\mu` (the gain grows while :math:`|e| \ge \mu`, else decays).
+    ``lambda1_min``/``lambda1_max``) dashed (the ceiling left off a panel where it exceeds
+    :data:`CEILING_SPAN` times the rest, as the legend says); the title gives the
+    sliding-loss threshold :math:`\mu` (the gain grows while :math:`|e| \ge \mu`, else
+    decays).
 
     With ``phi_max`` (SOSMO only) also the fixed-gain need, dotted: the least
     :math:`\alpha \ge 0` whose :math:`\beta(\alpha) = 2\varepsilon\alpha + \lambda +
@@ -79,6 +87,9 @@ def plot_gain(
     matplotlib.figure.Figure or pathlib.Path
         As :func:`smo.plots.plot_wheels`.
     """
+    gain = np.asarray(gain, dtype=float)
+    if gain.ndim != 2 or gain.shape[1] != 4:
+        raise InputError(f"plot_gain: gain must have shape (N, 4), got {gain.shape}")
     g = {k: v[0] for k, v in gains.broadcast(1).items()}  # each (4,)
     if isinstance(gains, AdaptiveSOSMOGains):
         name, sym, unit, lo, hi = "alpha", "α", "rad$^{1/2}$/s", g["alpha_min"], g["alpha_max"]
@@ -86,16 +97,14 @@ def plot_gain(
         name, sym, unit, lo, hi = "lambda1", "λ1", "rad/s", g["lambda1_min"], g["lambda1_max"]
     else:
         raise InputError(f"plot_gain: an adaptive observer's gains, got {type(gains).__name__}")
-    bound = {"color": "0.35", "ls": "--"}
-    levels = [
-        Level(f"bounds {name}_min = {_values(lo)}, {name}_max = {_values(hi)}", lo, bound),
-        Level("", hi, bound),
-    ]
+    levels = []
+    top = np.fmax(np.nanmax(np.vstack([gain, lo]), axis=0), lo)  # the highest drawn
     if phi_max is not None:
         if not isinstance(gains, AdaptiveSOSMOGains):
             raise InputError("plot_gain: phi_max (condition (24)) applies to sosmo-adaptive only")
         phi = np.broadcast_to(np.asarray(phi_max, dtype=float), (4,))
         need = np.maximum((phi - g["lam"] - 4.0 * g["eps"] ** 2) / (2.0 * g["eps"]), 0.0)
+        top = np.fmax(top, need)
         levels.append(
             Level(
                 f"fixed-gain need: least α with β(α) ≥ max|ω̇ − f̂| = {_values(phi, '{:.0f}')} "
@@ -104,6 +113,15 @@ def plot_gain(
                 {"color": "tab:red", "ls": ":", "lw": 1.5},
             )
         )
+    # a ceiling far above what the gain reaches would flatten it to the panel's bottom
+    off = hi > CEILING_SPAN * top
+    where = ", ".join(w for w, o in zip(WHEELS, off, strict=True) if o)
+    note = f" (above the {where} panels)" if where else ""
+    bound = {"color": "0.35", "ls": "--"}
+    levels[:0] = [
+        Level(f"bounds {name}_min = {_values(lo)}, {name}_max = {_values(hi)}{note}", lo, bound),
+        Level("", np.where(off, np.nan, hi), bound),
+    ]
     fig = plot_wheels(
         t,
         None,

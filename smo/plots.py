@@ -52,10 +52,10 @@ _WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR"
 class Level(NamedTuple):
     """A constant per wheel drawn across every panel of :func:`plot_wheels` (a bound, a
     threshold): one horizontal line per wheel, one legend entry (none if ``label`` is
-    empty). Its values count in the y range of the panels."""
+    empty). Its values count in the y range of the panels; a NaN is not drawn."""
 
     label: str
-    value: Any  #: shape (4,), per wheel FL, FR, RL, RR, in the y axis' unit
+    value: Any  #: shape (4,), per wheel FL, FR, RL, RR, in the y axis' unit; NaN: none
     style: Mapping[str, Any]  #: Line2D properties, e.g. ``{"ls": "--", "color": "0.4"}``
 
 
@@ -220,8 +220,8 @@ def plot_wheels(
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
     levels = [lv._replace(value=np.asarray(lv.value, dtype=float)) for lv in levels]
     for lv in levels:
-        if lv.value.shape != (4,) or not np.all(np.isfinite(lv.value)):
-            raise InputError(f"plot_wheels: level {lv.label!r} must be 4 finite values")
+        if lv.value.shape != (4,) or np.any(np.isinf(lv.value)):
+            raise InputError(f"plot_wheels: level {lv.label!r} must be 4 finite or NaN values")
     zoom = zoom if zoom is not None and 0 < zoom < t[-1] - t[0] else None
     fig = Figure(figsize=(15, 8.5) if zoom else (12, 8.5))
     texts = [fig.suptitle(title, fontsize=13, va="top")]
@@ -242,6 +242,7 @@ def plot_wheels(
         )
         panels.append(axes)
         handles += h if j == 0 else []
+    handles += [Line2D([], [], label=lv.label, **_level_style(lv)) for lv in levels if lv.label]
     ncol = legend_columns([h.get_label() for h in handles], fig.get_figwidth() * 72)
     legend = fig.legend(
         handles=handles, loc="lower center", ncol=ncol, frameon=False, borderaxespad=0
@@ -270,8 +271,8 @@ def _wheel_panel(
     smooth: float | None,
     levels: Sequence[Level] = (),
 ) -> tuple[list[Any], list[Any]]:
-    """Wheel ``j``: the run (and a zoom on the start), the ``levels``; its axes and
-    legend handles. The axes are placed by :func:`_layout`."""
+    """Wheel ``j``: the run (and a zoom on the start), the ``levels``; its axes and the
+    signals' legend handles. The axes are placed by :func:`_layout`."""
     w = WHEELS[j]
     ax = fig.add_axes((0, 0, 1, 1), label=f"{w} run")
     axz = fig.add_axes((0, 0, 1, 1), label=f"{w} zoom") if zoom else None
@@ -296,10 +297,9 @@ def _wheel_panel(
             handles.append(_line(ax, t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle))
             if axz is not None:
                 _line(axz, t[:k], lp[:k], **lstyle)
-    for lv in levels:
+    for lv in (lv for lv in levels if np.isfinite(lv.value[j])):
         for a in (ax,) if axz is None else (ax, axz):
-            line = a.axhline(lv.value[j], label=lv.label, **{"lw": 1.0, **lv.style})
-        handles += [line] if lv.label else []
+            a.axhline(lv.value[j], **_level_style(lv))
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
@@ -428,6 +428,10 @@ def _layout(
         for a, w in zip(axes, widths, strict=True):
             a.set_position((x / W, (y_top - above - height) / H, w / W, height / H))
             x += w + gap
+
+
+def _level_style(lv: Level) -> dict[str, Any]:
+    return {"lw": 1.0, **lv.style}
 
 
 def _lowpass(x: np.ndarray, dt: float, fc: float) -> np.ndarray:

@@ -27,7 +27,7 @@ def _panel(fig, label):
 
 def test_plot_gain_draws_the_recorded_gain_its_bounds_and_the_fixed_gain_need():
     from smo import conditions
-    from smo.gain_plot import plot_gain
+    from smo.gain_plot import CEILING_SPAN, plot_gain
     from smo.plots import ColumnLine
 
     tr, gains, gain = _adaptive_run("adaptive-sosmo-enc2048")
@@ -44,18 +44,22 @@ def test_plot_gain_draws_the_recorded_gain_its_bounds_and_the_fixed_gain_need():
         np.testing.assert_array_equal(line.get_ydata(), gain[:, j])
         (zl,) = [ln for ln in zoom.lines if isinstance(ln, ColumnLine)]
         np.testing.assert_array_equal(zl.get_ydata(), gain[:k, j])
+        # the ceiling alpha_max = 200 on the front panels (the gain reaches 134 there),
+        # left off the rear ones: 200 > CEILING_SPAN x 47, the highest drawn there
+        levels = [5.0, 200.0] if j < 2 else [5.0]
         for ax in (run, zoom):
             dashed = sorted(ln.get_ydata()[0] for ln in ax.lines if ln.get_linestyle() == "--")
-            assert dashed == [5.0, 200.0]  # alpha_min, alpha_max
+            assert dashed == levels  # alpha_min (, alpha_max)
             (dotted,) = [ln.get_ydata()[0] for ln in ax.lines if ln.get_linestyle() == ":"]
             assert dotted == pytest.approx(need[j])
             lo, hi = ax.get_ylim()
-            assert lo < 5.0 and hi > 200.0  # every level inside the panel, not on its edge
+            assert lo < 5.0 and hi > max(levels)  # every level inside the panel, off its edge
+        assert (200.0 > CEILING_SPAN * gain[:, j].max()) == (j >= 2)
     assert run.get_ylabel() == "α [rad$^{1/2}$/s]"
     labels = [h.get_label() for h in fig.legends[0].legend_handles]
     assert labels == [
         "p: adapted α",
-        "bounds alpha_min = 5, alpha_max = 200",
+        "bounds alpha_min = 5, alpha_max = 200 (above the RL, RR panels)",
         "fixed-gain need: least α with β(α) ≥ max|ω̇ − f̂| = 644, 644, 258, 258 rad/s² "
         "(condition (24), from the truth)",
     ]
@@ -79,6 +83,8 @@ def test_plot_gain_of_the_adaptive_fosmo_and_what_it_refuses(tmp_path):
     assert "bounds lambda1_min = 1, lambda1_max = 10" in [
         h.get_label() for h in fig.legends[0].legend_handles
     ]
+    with pytest.raises(InputError, match=r"gain must have shape \(N, 4\), got \(2001, 3\)"):
+        plot_gain(tr.t, gain[:, :3], gains, label="f", title="x")
     with pytest.raises(InputError, match="sosmo-adaptive only"):
         plot_gain(tr.t, gain, gains, label="f", title="x", phi_max=np.ones(4))
     with pytest.raises(InputError, match="adaptive observer's gains, got SOSMOGains"):

@@ -133,8 +133,16 @@ def test_a_level_widens_the_run_panel_beyond_the_samples_after_the_zoom():
     )
     lo, hi = next(a for a in fig.axes if a.get_label() == "FL run").get_ylim()
     assert lo < 1.0 and hi > 9.0
-    with pytest.raises(InputError, match="level 'cap' must be 4 finite values"):
-        plot_wheels(t, None, {"g": y}, ylabel="g", title="x", levels=[Level("cap", [1.0], {})])
+    # a NaN: not drawn on that wheel (nor in its y range); the legend entry stays
+    fig = plot_wheels(
+        t, None, {"g": y}, ylabel="g", title="x", levels=[Level("cap", [9.0, np.nan, 9, 9], {})]
+    )
+    fr = next(a for a in fig.axes if a.get_label() == "FR run")
+    assert len(fr.lines) == 1 and fr.get_ylim()[1] < 9.0
+    assert [h.get_label() for h in fig.legends[0].legend_handles] == ["g", "cap"]
+    for bad in ([1.0], [1.0, 2.0, np.inf, 3.0]):
+        with pytest.raises(InputError, match="level 'cap' must be 4 finite or NaN values"):
+            plot_wheels(t, None, {"g": y}, ylabel="g", title="x", levels=[Level("cap", bad, {})])
 
 
 def test_legend_columns_fit_the_width():

@@ -362,6 +362,7 @@ ESTIMATOR_STYLE: dict[str, tuple[str, str]] = {
     "sosmo": ("tab:red", "^"),
     "sosmo-implicit": ("tab:orange", "v"),
     "sosmo-adaptive": ("tab:purple", "P"),
+    "sosmo-adaptive-implicit": ("tab:pink", "p"),
     "fosmo-adaptive": ("tab:brown", "X"),
     "kalman": ("tab:green", "D"),
 }
@@ -393,7 +394,7 @@ def fronts(
 
     from smo.plots import legend_columns  # lazy: matplotlib
 
-    fig = _figure((13.0, 6.0))
+    fig = _figure((13.0, 6.6))
     # a row of panels over a row of legend holders: each panel's legend below it, outside
     # (it never hides a point), the panels of one height whatever their legends' lengths
     grid = fig.add_gridspec(2, len(panels), height_ratios=(1.0, 1e-3))

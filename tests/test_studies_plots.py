@@ -102,7 +102,7 @@ def test_the_fronts_legends_sit_below_the_panels_and_hide_no_point():
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     fr = pd.DataFrame({"t_settle": [0.2, 0.8, 1.5], "chattering": [20.0, 15.0, 9.0]})
-    train = {est: fr for est in plots.ESTIMATOR_STYLE}  # every estimator: six long labels
+    train = {est: fr for est in plots.ESTIMATOR_STYLE}  # every estimator: a long legend
     test = {"kalman": fr, "fosmo": fr.iloc[0:0]}
     notes = {"sosmo": "no feasible gain set"}
     fig = plots.fronts({"train": train, "test": test}, notes=notes, title="t")
@@ -119,7 +119,8 @@ def test_the_fronts_legends_sit_below_the_panels_and_hide_no_point():
         assert b.y1 < min(a.y0 for a in boxes)  # below the panels
     assert boxes[0].y0 == boxes[1].y0 and boxes[0].height == boxes[1].height
     labels = [t.get_text() for t in legends[0].get_texts()]
-    assert "SOSMO (no feasible gain set), 3 points" in labels and len(labels) == 7
+    assert "SOSMO (no feasible gain set), 3 points" in labels
+    assert len(labels) == len(plots.ESTIMATOR_STYLE)
 
 
 def test_the_heatmap_legend_sits_below_the_map():

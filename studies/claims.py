@@ -432,25 +432,33 @@ def matched_chattering(
 
 
 def adaptive_claims(
-    fronts: dict[str, pd.DataFrame], case: str = "tuned fronts", *, init: str = ""
+    fronts: dict[str, pd.DataFrame],
+    case: str = "tuned fronts",
+    *,
+    init: str = "",
+    scheme: str = "euler",
 ) -> list[Claim]:
-    """Issue 21's two claims on the Euler fronts (``{"fosmo", "sosmo", "sosmo-adaptive"}``
-    keys; an estimator absent was not tuned):
+    """Issue 21's two claims on the fronts of one ``scheme`` (``{"fosmo", "sosmo",
+    "sosmo-adaptive"}`` keys; an estimator absent was not tuned):
 
     * "adaptive SOSMO is feasible where fixed SOSMO is not": holds when the adaptive
       front has a point and the fixed one has none (``value``: the adaptive front's size);
     * "SOSMO (adaptive) chatters less than FOSMO at matched t_settle":
       :func:`matched_chattering` with the adaptive front in SOSMO's place.
+
+    Under a scheme other than Euler the ids end in ``-SCHEME`` and the wording names it.
     Empty without an adaptive front key.
     """
     if "sosmo-adaptive" not in fronts:
         return []
+    tail = "" if scheme == "euler" else f"-{scheme}"
+    where = "tuned fronts" + ("" if scheme == "euler" else f", {scheme} scheme")
     ad, so = fronts["sosmo-adaptive"], fronts.get("sosmo")
     n_ad, n_so = len(ad), (len(so) if so is not None else 0)
     feasible = Claim(
-        "adaptive-feasible",
+        "adaptive-feasible" + tail,
         case,
-        "adaptive SOSMO is feasible where fixed SOSMO is not (tuned fronts"
+        f"adaptive SOSMO is feasible where fixed SOSMO is not ({where}"
         + (f", init {init})" if init else ")"),
         bool(n_ad > 0 and n_so == 0),
         float(n_ad),
@@ -460,10 +468,11 @@ def adaptive_claims(
         + ("" if so is not None else " (fixed SOSMO not tuned)"),
     )
     m = matched_chattering({"fosmo": fronts.get("fosmo"), "sosmo": ad}, case, init=init)
+    paper = m.paper.replace("SOSMO reduces", "SOSMO (adaptive) reduces", 1)
     matched = dataclasses.replace(
         m,
-        id="adaptive-less-chattering-matched",
-        paper=m.paper.replace("SOSMO reduces", "SOSMO (adaptive) reduces", 1),
+        id="adaptive-less-chattering-matched" + tail,
+        paper=paper.replace("(tuned fronts", f"({where}", 1),
         detail=m.detail.replace("SOSMO", "adaptive SOSMO"),
     )
     return [feasible, matched]

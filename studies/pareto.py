@@ -228,7 +228,7 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     for scheme in body.schemes:
         fronts = {o.result.observer: o.result.front for o in observers if o.result.scheme == scheme}
         case = where if scheme == "euler" else f"{where}, {scheme}"
-        adaptive += claims_mod.adaptive_claims(fronts, case, init=body.init)
+        adaptive += claims_mod.adaptive_claims(fronts, case, init=body.init, scheme=scheme)
     comparison = compare_estimators(observers, cases)
     return ParetoFrames(
         body, list(cases.train), observers, hv, matched, comparison, cases, adaptive

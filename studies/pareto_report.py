@@ -66,8 +66,9 @@ def write(frames: ParetoFrames, report: Report) -> None:
         with report.section("Adaptive-gain SOSMO against the fixed gains"):
             report.text(
                 "The adaptive-gain super-twisting observer (Shtessel, Taleb & Plestan 2012, "
-                "`smo.sosmo_adaptive`) against fixed-gain SOSMO and FOSMO on the same "
-                "training cases, objectives and start (`studies.claims.adaptive_claims`)."
+                "`smo.sosmo_adaptive`, `smo.sosmo_adaptive_implicit`) against fixed-gain "
+                "SOSMO and FOSMO under the same scheme, on the same training cases, "
+                "objectives and start (`studies.claims.adaptive_claims`)."
             )
             for c in frames.adaptive:
                 report.text(f"- **{c.verdict.upper()}** — {c.paper}: {c.detail}")

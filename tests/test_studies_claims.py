@@ -224,3 +224,10 @@ def test_the_adaptive_claims_follow_the_fronts():
     worse = ad.assign(chattering=[20.0, 9.0])
     assert not claims.adaptive_claims({"fosmo": fo, "sosmo-adaptive": worse})[1].holds
     assert claims.adaptive_claims({"fosmo": fo, "sosmo": fo}) == []
+    imp = claims.adaptive_claims({"fosmo": fo, "sosmo-adaptive": ad}, scheme="implicit")
+    assert [c.id for c in imp] == [
+        "adaptive-feasible-implicit",
+        "adaptive-less-chattering-matched-implicit",
+    ]
+    assert all("(tuned fronts, implicit scheme" in c.paper for c in imp), [c.paper for c in imp]
+    assert "implicit" not in feas.paper + matched.paper  # Euler: the wording as before

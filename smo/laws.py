@@ -46,9 +46,14 @@ Per lane and sample ``k`` (:mod:`smo.metrics` defines them; the streaming state 
 (the error split's biquad, direct form I), :func:`fast_part`, :func:`rate_error`,
 :func:`add_square`, :func:`within_bounds` (the divergence test) and
 :func:`diverged_at`, :func:`out_of_band`, :func:`last_bad`, :func:`startup` (the
-``t_conv`` streak and its sums), :func:`quiet_part` (the fast part on the truth's quiet
-samples, metrics v3) and :func:`quiet_rms`, :func:`window_sum`, :func:`recovery` (an event's
-streak); and from the accumulated sums the scores, :func:`scores`.
+``t_conv`` streak and its sums: :func:`converged`, :func:`streak_reset`,
+:func:`restart`, from the pieces :func:`pending`, :func:`streak_start`,
+:func:`held_at`), :func:`quiet_part` (the fast part on the truth's quiet samples,
+metrics v3) and :func:`quiet_rms`, :func:`window_sum`, :func:`recovery` (an event's
+streak, from :func:`recovery_start`); and from the accumulated sums the scores,
+:func:`scores`. The kernel runs them sample by sample; :mod:`smo.streaming` runs the
+ones that recur in time at the one sample of a chunk segment where each can change a
+lane's state (its docstring says why that is exact).
 """
 
 from __future__ import annotations
@@ -83,10 +88,17 @@ __all__ = [
     "diverged_at",
     "out_of_band",
     "last_bad",
+    "pending",
+    "streak_start",
+    "held_at",
+    "converged",
+    "streak_reset",
+    "restart",
     "startup",
     "quiet_part",
     "quiet_rms",
     "window_sum",
+    "recovery_start",
     "recovery",
     "scores",
 ]
@@ -392,23 +404,54 @@ def last_bad(bad, k, lb):
     return select(bad, k, lb)
 
 
-def startup(k, lb, bad, conv, se, st, sq, e, et, eq, H):
-    """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``).
+def pending(x):
+    """A sample index still to be found: ``x < 0`` (-1: not yet; ``t_conv``'s ``conv``, a
+    recovery's ``rc``)."""
+    return x < 0.0
 
-    While not converged (``conv < 0``) a streak starts at ``lb + 1``; it holds at
-    ``k = lb + 1 + H`` (then ``k`` is in band: an out-of-band ``k`` is ``lb``), and then
-    ``conv = lb + 1``. The sums ``se``, ``st``, ``sq`` of ``e^2``, ``e_tilde^2`` and of
-    the quiet part ``eq`` squared (:func:`quiet_part`) restart at every out-of-band
-    sample until then and run on to the end after (the sums from ``t_conv``).
+
+def streak_start(lb):
+    """The first sample of the streak after the last out-of-band sample ``lb``: ``lb + 1``."""
+    return lb + 1.0
+
+
+def held_at(j, H):
+    """The sample at which a streak that starts at ``j`` has held for ``H`` samples: ``j + H``
+    (that sample in band too, since an out-of-band sample would restart the streak)."""
+    return j + H
+
+
+def converged(k, lb, conv, H):
+    """``t_conv`` after sample ``k`` (``lb`` already updated by ``k``): while not converged
+    (:func:`pending`) the streak from :func:`streak_start` holds at :func:`held_at`, and then
+    ``conv`` is its start."""
+    j = streak_start(lb)
+    return select(pending(conv) & (k == held_at(j, H)), j, conv)
+
+
+def streak_reset(conv, bad):
+    """Whether an out-of-band sample restarts the streak sums: only while not converged."""
+    return pending(conv) & bad
+
+
+def restart(reset, s):
+    """A streak sum after a sample: 0 where it restarts (:func:`streak_reset`; the sample
+    itself is not in the new streak, which starts after it), else ``s``."""
+    return select(reset, 0.0, s)
+
+
+def startup(k, lb, bad, conv, se, st, sq, e, et, eq, H):
+    """The ``t_conv`` search of sample ``k`` (``lb`` already updated by ``k``):
+    :func:`converged`, and the sums ``se``, ``st``, ``sq`` of ``e^2``, ``e_tilde^2`` and
+    of the quiet part ``eq`` squared (:func:`quiet_part`), which :func:`restart` at every
+    out-of-band sample until then and run on to the end after (the sums from ``t_conv``).
     Returns ``(conv, se, st, sq)``.
     """
-    pend = conv < 0.0
-    reset = pend & bad
-    se = select(reset, 0.0, add_square(se, e))
-    st = select(reset, 0.0, add_square(st, et))
-    sq = select(reset, 0.0, add_square(sq, eq))
-    conv = select(pend & (k - lb - 1.0 == H), lb + 1.0, conv)
-    return conv, se, st, sq
+    reset = streak_reset(conv, bad)
+    se = restart(reset, add_square(se, e))
+    st = restart(reset, add_square(st, et))
+    sq = restart(reset, add_square(sq, eq))
+    return converged(k, lb, conv, H), se, st, sq
 
 
 def quiet_part(quiet, et):
@@ -428,13 +471,18 @@ def window_sum(inside, s, x):
     return select(inside, add_square(s, x), s)
 
 
+def recovery_start(lb, k_event):
+    """The first sample of an event's recovery streak: ``max(lb + 1, k_event)``."""
+    return np.maximum(streak_start(lb), k_event)
+
+
 def recovery(k, lb, k_event, rc, H):
     """The current event's recovery after sample ``k`` (``k_event`` its sample, ``rc``
-    its recovery sample, -1: not yet): the streak starts at ``max(lb + 1, k_event)`` and
-    recovers the first time it holds, at ``k = start + H`` (in band, as in
-    :func:`startup`). Times are float samples (exact below 2**53)."""
-    j = np.maximum(lb + 1.0, k_event)
-    return select((rc < 0.0) & (k - j == H), j, rc)
+    its recovery sample, -1: not yet): the streak starts at :func:`recovery_start` and
+    recovers the first time it holds, at :func:`held_at` (as in :func:`converged`). Times
+    are float samples (exact below 2**53)."""
+    j = recovery_start(lb, k_event)
+    return select(pending(rc) & (k == held_at(j, H)), j, rc)
 
 
 def scores(sums_e2, sums_et2, n, omega_sq, N, scale, mean_fz):

@@ -28,7 +28,7 @@ def _args(f, rng, n=257):
     names = list(inspect.signature(f).parameters)
     out = []
     for i, name in enumerate(names):
-        if name in ("ok", "bad", "inside", "defined") or (f is laws.select and name == "c"):
+        if name in FLAGS or (f is laws.select and name == "c"):
             out.append(rng.random(n) < 0.5)
             continue
         if name in STACKS:  # a stack of non-negative gains, (k, n); a tuple per lane
@@ -55,6 +55,8 @@ def _args(f, rng, n=257):
     return out
 
 
+#: boolean arguments of the laws
+FLAGS = ("ok", "bad", "inside", "defined", "reset")
 #: stack arguments of the laws and their heights (a (k, 4, B) array on NumPy)
 STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2, "K": 2, "C": 2, "Kc": 2, "Z": 2}
 #: the adaptive law's gain state, its rate, bounds and threshold, and dt (>= 0)

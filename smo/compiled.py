@@ -92,6 +92,23 @@ overload(laws.signed)(_stacked(_copysign))
 overload(laws.scaled)(_stacked(_times))
 
 
+@overload(laws.dot)
+def _ov_dot(W, X):
+    """The compiled twin of :func:`smo.laws.dot` on two tuples of ``k`` numbers: the
+    products added one at a time from +0, as NumPy's ``einsum`` does on its rows."""
+    if isinstance(W, numba.types.UniTuple) and isinstance(X, numba.types.UniTuple):
+        if W.count == X.count:
+
+            def dot(W, X):  # pragma: no cover - compiled
+                s = 0.0
+                for i in range(len(W)):
+                    s = s + W[i] * X[i]
+                return s
+
+            return dot
+    return None
+
+
 def _twin(law: Any) -> None:
     """Compile ``law`` of :mod:`smo.laws` as itself, inlined where it is called (in the
     driver and inside other laws)."""
@@ -104,7 +121,7 @@ def _twin(law: Any) -> None:
 
 
 for _name in laws.__all__:
-    if _name not in ("select", "clip", "signed", "scaled"):
+    if _name not in ("select", "clip", "signed", "scaled", "dot"):
         _twin(getattr(laws, _name))
 
 # -- observer cores: which parameter of lane (w, b) goes to which argument of the law ----

@@ -205,7 +205,7 @@ def _block(
     b0 = max(b0, 0)  # lets LLVM drop the negative-index wrap-around: contiguous loads
     w = max(w, 0)
     n_ev = ev.shape[0]
-    c0, c1, c2, na1, na2 = lp[0], lp[1], lp[2], -lp[3], -lp[4]
+    lc = (lp[2], -lp[4], lp[1], -lp[3], lp[0])  # (b2, -a2, b1, -a1, b0) / a0
     band, fb, ob = wc[w, 0], wc[w, 1], wc[w, 2]
     Hf = float(ints[0])
     k_win = ints[1]
@@ -268,9 +268,8 @@ def _block(
             d = laws.rate_error(x2, om)
             div = laws.diverged_at(kf, laws.within_bounds(ef, d, fb, ob), Z[_DIV * NB + j])
             eb = laws.lowpass(
-                ef, Z[_EX1 * NB + j], Z[_EX2 * NB + j], Z[_EY1 * NB + j], Z[_EY2 * NB + j],
-                c0, c1, c2, na1, na2,
-            )  # fmt: skip
+                (Z[_EX2 * NB + j], Z[_EY2 * NB + j], Z[_EX1 * NB + j], Z[_EY1 * NB + j], ef), lc
+            )
             et = laws.fast_part(ef, eb)
             bad = laws.out_of_band(eb, band)
             lb = laws.last_bad(bad, kf, lb)

@@ -43,17 +43,17 @@ Per-sample metrics
 ------------------
 Per lane and sample ``k`` (:mod:`smo.metrics` defines them; the streaming state is in
 :mod:`smo.kernel` and :mod:`smo.streaming`): :func:`force_error`, :func:`lowpass`
-(the error split's biquad, direct form I), :func:`fast_part`, :func:`rate_error`,
-:func:`add_square`, :func:`within_bounds` (the divergence test) and
-:func:`diverged_at`, :func:`out_of_band`, :func:`last_bad`, :func:`startup` (the
-``t_conv`` streak and its sums: :func:`converged`, :func:`streak_reset`,
-:func:`restart`, from the pieces :func:`pending`, :func:`streak_start`,
-:func:`held_at`), :func:`quiet_part` (the fast part on the truth's quiet samples,
-metrics v3) and :func:`quiet_rms`, :func:`window_sum`, :func:`recovery` (an event's
-streak, from :func:`recovery_start`); and from the accumulated sums the scores,
-:func:`scores`. The kernel runs them sample by sample; :mod:`smo.streaming` runs the
-ones that recur in time at the one sample of a chunk segment where each can change a
-lane's state (its docstring says why that is exact).
+(the error split's biquad, direct form I, a :func:`dot` of its rows),
+:func:`fast_part`, :func:`rate_error`, :func:`add_square`, :func:`within_bounds` (the
+divergence test) and :func:`diverged_at`, :func:`out_of_band`, :func:`last_bad`,
+:func:`startup` (the ``t_conv`` streak and its sums: :func:`converged`,
+:func:`streak_reset`, :func:`restart`, from the pieces :func:`pending`,
+:func:`streak_start`, :func:`held_at`), :func:`quiet_part` (the fast part on the
+truth's quiet samples, metrics v3) and :func:`quiet_rms`, :func:`window_sum`,
+:func:`recovery` (an event's streak, from :func:`recovery_start`); and from the
+accumulated sums the scores, :func:`scores`. The kernel runs them sample by sample;
+:mod:`smo.streaming` runs the ones that recur in time at the one sample of a chunk
+segment where each can change a lane's state (its docstring says why that is exact).
 """
 
 from __future__ import annotations
@@ -82,6 +82,7 @@ __all__ = [
     "force_error",
     "rate_error",
     "add_square",
+    "dot",
     "lowpass",
     "fast_part",
     "within_bounds",
@@ -367,14 +368,25 @@ def add_square(s, x):
     return s + x * x
 
 
-def lowpass(x0, x1, x2, y1, y2, b0, b1, b2, na1, na2):
-    r"""One biquad sample, direct form I, ``a0`` divided out and ``na = -a``:
+def dot(W, X):
+    """``sum_i W[i] X[i]``: the products added one at a time in row order, from +0 (no
+    fused multiply-add). On NumPy ``W`` is a stack of ``k`` factors (``(k,)`` or ``(k,
+    ...)``) and ``X`` one of ``k`` rows, and :func:`numpy.einsum` sums them, row after
+    row on every lane (not documented by NumPy, hence tested bit for bit against the
+    compiled twin; one call where the formula written out is ``2k - 1``). Compiled, ``W``
+    and ``X`` are tuples of ``k`` numbers (:mod:`smo.compiled`)."""
+    return np.einsum("i...,i...->...", W, X)
 
-    .. math:: y_0 = (((b_2 x_2 + n_{a2} y_2) + b_1 x_1) + n_{a1} y_1) + b_0 x_0
 
-    ``x1, x2`` the last two inputs, ``y1, y2`` the last two outputs (zero at the start).
+def lowpass(X, W):
+    r"""One biquad sample, direct form I, ``a0`` divided out: the rows
+    ``X = (x2, y2, x1, y1, x0)`` (the last two inputs and outputs, zero at the start, then
+    the input) weighted by ``W = (b2, -a2, b1, -a1, b0)`` and summed in that order
+    (:func:`dot`):
+
+    .. math:: y_0 = ((((0 + b_2 x_2) - a_2 y_2) + b_1 x_1) - a_1 y_1) + b_0 x_0
     """
-    return (((b2 * x2 + na2 * y2) + b1 * x1) + na1 * y1) + b0 * x0
+    return dot(W, X)
 
 
 def fast_part(e, ebar):

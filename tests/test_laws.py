@@ -58,7 +58,7 @@ def _args(f, rng, n=257):
 #: boolean arguments of the laws
 FLAGS = ("ok", "bad", "inside", "defined", "reset")
 #: stack arguments of the laws and their heights (a (k, 4, B) array on NumPy)
-STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2, "K": 2, "C": 2, "Kc": 2, "Z": 2}
+STACKS = {"A": 3, "Bbt": 2, "L": 3, "A23": 2, "K": 2, "C": 2, "Kc": 2, "Z": 2, "W": 5, "X": 5}
 #: the adaptive law's gain state, its rate, bounds and threshold, and dt (>= 0)
 ADAPTED = ("g", "r", "g_lo", "g_hi", "mu", "dt")
 
@@ -74,7 +74,7 @@ def _bits(x):
 
 
 @pytest.mark.parametrize(
-    "name", [n for n in laws.__all__ if n not in ("scores", "signed", "scaled")]
+    "name", [n for n in laws.__all__ if n not in ("scores", "signed", "scaled", "dot")]
 )
 def test_each_law_is_the_same_on_arrays_and_compiled_per_lane(name):
     numba = pytest.importorskip("numba")
@@ -86,7 +86,7 @@ def test_each_law_is_the_same_on_arrays_and_compiled_per_lane(name):
     with np.errstate(all="ignore"):
         want = f(*args)
     one = numba.njit(error_model="numpy")(f)
-    got = [one(*(_lane(a, i) for a in args)) for i in range(args[0].size)]
+    got = [one(*(_lane(a, i) for a in args)) for i in range(args[0].shape[-1])]
     want = want if isinstance(want, tuple) else (want,)
     got_cols = list(zip(*got)) if isinstance(got[0], tuple) else [got]
     assert len(got_cols) == len(want)
@@ -141,6 +141,36 @@ def test_stack_helpers_twins(k):
             got = one(tuple(float(v) for v in A[:, i]), float(x[i]))
             assert len(got) == k
             np.testing.assert_array_equal(_bits(np.array(got)), _bits(want[:, i]))
+
+
+@pytest.mark.parametrize("lanes", [1, 4, 7, 256, 4096])
+def test_dot_twin(lanes):
+    """dot on NumPy (einsum over a stack of rows, its summation order not documented by
+    NumPy) against its compiled twin on tuples and the sum written out, bit for bit:
+    signed zeros, NaN, infinities, magnitudes that round; factors of one (k,) vector or
+    one per lane, rows of a strided view (the filter's interleaved buffer)."""
+    numba = pytest.importorskip("numba")
+    from smo import kernel  # noqa: F401
+
+    rng = np.random.default_rng(lanes)
+    for k in (2, 5):
+        W = rng.normal(0, 1, k) * 10.0 ** rng.integers(-8, 8, k)
+        Z = rng.normal(0, 1, (2 * k, lanes)) * 10.0 ** rng.integers(-12, 12, (2 * k, lanes))
+        Z[:, : min(lanes, 3)] = -0.0
+        if lanes > 4:
+            Z[0, 3], Z[1, 4] = np.nan, np.inf
+        X = Z[::2]  # every other row: a strided stack
+        Wl = np.repeat(W[:, None], lanes, axis=1)
+        one = numba.njit(lambda W, X: laws.dot(W, X))
+        for w in (W, Wl):
+            got = laws.dot(w, X)
+            want = np.zeros(lanes)
+            for i in range(k):
+                want = want + w[i] * X[i]
+            np.testing.assert_array_equal(_bits(got), _bits(want))
+        for j in range(lanes):
+            c = one(tuple(W.tolist()), tuple(float(v) for v in X[:, j]))
+            assert _bits(np.float64(c)) == _bits(got[j]), (k, j)
 
 
 def _functions(path, names):

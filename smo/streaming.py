@@ -7,35 +7,56 @@ and :meth:`StreamingMetrics.finalize` returns the same numbers as
 the same sample). Lanes are wheel-major: chunk arrays are ``(m, 4, B)``, per-lane
 results ``(4, B)``.
 
-The per-sample laws are those of :mod:`smo.laws`, the compiled kernel's too: the errors
-(:func:`~smo.laws.force_error`, :func:`~smo.laws.rate_error`), the fast part, the
-divergence test (:func:`~smo.laws.within_bounds`), the band test
-(:func:`~smo.laws.out_of_band`) and the scores from the sums (:func:`~smo.laws.scores`)
-are called on whole ``(m, 4, B)`` chunks, since none of them recurs in time. What does
-recur is streamed in chunk form here, the kernel doing it sample by sample: the biquad
-of the error split (:func:`~smo.laws.lowpass`; here one BLAS ``gemv`` per sample over
-all lanes, the same five products summed), and the streak searches of ``t_conv`` and the
-recoveries (:func:`~smo.laws.startup`, :func:`~smo.laws.recovery`; here per segment,
-below).
+Every formula is a law of :mod:`smo.laws`, the compiled kernel's too; this module only
+decides where each law is evaluated:
 
-How the definitions stream
---------------------------
+* the laws without a time recursion (:func:`~smo.laws.force_error`,
+  :func:`~smo.laws.rate_error`, :func:`~smo.laws.fast_part`,
+  :func:`~smo.laws.quiet_part`, :func:`~smo.laws.out_of_band`,
+  :func:`~smo.laws.within_bounds`) on whole ``(m, 4, B)`` chunks;
+* the error split's biquad, :func:`~smo.laws.lowpass`, sample by sample on the
+  ``(4, B)`` lanes (:class:`SOSFilter`), as the kernel runs it lane by lane: the same
+  bits;
+* the streak searches of ``t_conv`` and of the recoveries (:func:`~smo.laws.last_bad`,
+  :func:`~smo.laws.converged`, :func:`~smo.laws.streak_reset`,
+  :func:`~smo.laws.restart`, :func:`~smo.laws.recovery`) and the divergence sample
+  (:func:`~smo.laws.diverged_at`) once per segment of a chunk, each at the one sample
+  of the segment where it can change its lane's state (below).
+
+How the recursions stream
+-------------------------
 * The error split runs along time in :class:`SOSFilter` with its state carried across
-  chunks: the force error is written into the filter's input buffer and the filter
-  yields :math:`\bar e`.
-* One number per lane carries the band test: ``lb``, the last out-of-band sample seen
-  (-1: none). The start-up streak starts at ``lb + 1`` and the current event's at
-  ``max(lb + 1, k_i)``; a streak that starts at ``j`` is held once sample ``j + H`` is
-  reached in band. Each chunk is cut at the event samples and at the window start
-  (segments); the test is exact when a segment holds at most ``H + 1`` samples, which
-  :func:`chunk_size` guarantees: a streak that starts inside a segment cannot also end
-  in it, so each streak end is checked in exactly one segment, against the first
-  out-of-band row of that segment.
-* Sums of :math:`e^2`, :math:`\tilde e^2` and :math:`\tilde e^2` on the truth's quiet
-  samples (:mod:`smo.quiet`; v3's chattering) are kept from the streak start (reset to
-  the sum after the last out-of-band row) and from ``t_conv`` on once converged; those of
-  :math:`e^2` and :math:`\tilde e^2` from ``window_start`` on for lanes that never
-  converge. The quiet samples from ``t_conv`` on are counted from the mask at the end.
+  chunks.
+* Each chunk is cut at the event samples and at the window start (segments), and a
+  segment holds at most ``H + 1`` samples (:func:`chunk_size`). One number per lane
+  carries the band test: ``lb``, the last out-of-band sample seen (-1: none). Within a
+  segment, with its out-of-band rows found by :func:`~smo.laws.out_of_band`:
+
+  - ``lb`` changes last at the segment's last out-of-band row: :func:`~smo.laws.last_bad`
+    there gives its value after the segment;
+  - a streak that starts at ``j`` holds at ``held_at(j, H)`` if no sample from ``j`` to
+    there is out of band. A streak that starts inside the segment (after an
+    out-of-band row) cannot hold inside it (it is at most ``H + 1`` samples long), so
+    the only one that can is the streak from before the segment (the start-up's from
+    ``streak_start(lb)``, the current event's from ``recovery_start(lb, k_i)``), at its
+    :func:`~smo.laws.held_at` sample if that lies in the segment before its first
+    out-of-band row. :func:`~smo.laws.converged` and :func:`~smo.laws.recovery` are
+    evaluated at that sample; at every other sample of the segment they keep their
+    lane's state;
+  - the streak sums restart at every out-of-band sample of a lane not converged: at the
+    last one, :func:`~smo.laws.streak_reset` (after a convergence in the segment, which
+    can only come before its first out-of-band row, there is none), the lane's sums
+    :func:`~smo.laws.restart` and go on with the rows after it.
+
+* One accumulator per lane holds the sums of :math:`e^2`, :math:`\tilde e^2` and
+  :math:`\tilde e^2` on the truth's quiet samples (:mod:`smo.quiet`; v3's chattering)
+  from the streak start, and from ``t_conv`` on once converged (as the kernel's);
+  another those of :math:`e^2` and :math:`\tilde e^2` from ``window_start`` on for lanes
+  that never converge. The quiet samples from ``t_conv`` on are counted from the mask at
+  the end. Where a segment's rows of a wheel are all quiet, the quiet part is the fast
+  part itself (:func:`~smo.laws.quiet_part` of 1 is the identity) and where none is, it
+  is zero (a non-finite error is a diverged lane's, whose sums are discarded): the law
+  runs only where the quiet mask changes inside a segment.
 """
 
 from __future__ import annotations
@@ -76,15 +97,17 @@ def chunk_size(requested: int | None, lanes: int, hold: int, budget: int = 1 << 
 class SOSFilter:
     r"""Cascaded biquads run along time, chunk by chunk, for lanes of one shape.
 
-    Direct form I per section with the coefficients of ``sos`` (``a0`` divided out):
+    Each sample of each section is :func:`smo.laws.lowpass` (direct form I, ``a0``
+    divided out) on all lanes at once, the kernel's law:
 
     .. math:: y_i = b_0 x_i + b_1 x_{i-1} + b_2 x_{i-2} - a_1 y_{i-1} - a_2 y_{i-2}
 
     Input and output of a section are interleaved in one buffer, ``Z[i] = [x_i, y_i]``,
-    so the five terms of one sample are five consecutive rows ``Z[i-2], Z[i-1], x_i``
-    and the sample is a single matrix-vector product (BLAS ``gemv``) over all lanes. Same
-    transfer function and zero initial state as ``scipy.signal.sosfilt(sos, x)``; equal
-    to it up to rounding.
+    so the law's five rows ``x_{i-2}, y_{i-2}, x_{i-1}, y_{i-1}, x_i`` of a sample are
+    five consecutive rows of it (one stack, one :func:`smo.laws.dot`); the last two
+    inputs and outputs are carried across chunks. Same transfer function and zero
+    initial state as ``scipy.signal.sosfilt(sos, x)``, equal to it up to rounding, and to
+    the compiled kernel's filter bit for bit.
 
     Parameters
     ----------
@@ -99,8 +122,8 @@ class SOSFilter:
         self.shape = tuple(shape)
         self.sections = []
         for b0, b1, b2, a0, a1, a2 in np.asarray(sos, dtype=float):
-            # coefficients of the rows [x_-2, y_-2, x_-1, y_-1, x_0]
-            coef = np.array([b2, -a2, b1, -a1, b0]) / a0
+            # the factors of the rows [x_-2, y_-2, x_-1, y_-1, x_0], as the kernel's
+            coef = np.array([b2 / a0, -(a2 / a0), b1 / a0, -(a1 / a0), b0 / a0])
             self.sections.append((coef, np.zeros((chunk + 2, 2) + self.shape)))
 
     def input_buffer(self, m: int) -> np.ndarray:
@@ -114,15 +137,15 @@ class SOSFilter:
 
         The returned array (and the input buffer) are views, valid until the next call.
         """
-        dot, L = np.dot, int(np.prod(self.shape))
+        lowpass, L = laws.lowpass, int(np.prod(self.shape))
         prev = self.sections[0][1]
         for coef, Z in self.sections:
             if Z is not prev:
                 Z[2 : 2 + m, 0] = prev[2 : 2 + m, 1]
             flat = Z.reshape(Z.shape[0] * 2, L)  # rows x_0, y_0, x_1, y_1, ... (a view)
-            for i in range(m):
-                # y_i from rows x_{i-2}, y_{i-2}, x_{i-1}, y_{i-1}, x_i (buffer index i + 2)
-                dot(coef, flat[2 * i : 2 * i + 5], out=flat[2 * i + 5])
+            for i in range(0, 2 * m, 2):
+                # y from rows x_-2, y_-2, x_-1, y_-1, x_0 (buffer rows i .. i + 4)
+                flat[i + 5] = lowpass(flat[i : i + 5], coef)
             prev = Z
         out = prev[2 : 2 + m, 1]
         for _, Z in self.sections:
@@ -130,9 +153,9 @@ class SOSFilter:
         return out
 
 
-def _sumsq(x: np.ndarray) -> np.ndarray:
+def _sumsq(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``sum_i x[i]**2`` over the first axis."""
-    return np.einsum("i...,i...->...", x, x)
+    return np.einsum("i...,i...->...", x, x, out=out)
 
 
 class StreamingMetrics:
@@ -186,9 +209,11 @@ class StreamingMetrics:
         self.obound2_screen = self.obound**2 * shrink
         self.k_window = window_sample(t, opts.window_start)
         self.events = event_samples(t, events, H)
-        # the truth's quiet samples (metrics v3), per wheel; as a float to mask products
+        # the truth's quiet samples (metrics v3), per wheel; as a float to mask products,
+        # and counted (quiet samples before k: _nquiet[k])
         self.quiet = quiet_mask(t, fx, events, opts)
         self.quiet_f = self.quiet.astype(float)[:, :, None]
+        self._nquiet = np.concatenate([np.zeros((1, 4), np.int64), np.cumsum(self.quiet, 0)])
         self.ends = np.append(self.events[1:] - 1, N - 1).astype(np.int64)
         # segment boundaries: event samples and the window start
         self._cuts = np.unique(np.append(self.events, self.k_window))
@@ -197,14 +222,14 @@ class StreamingMetrics:
         self.lb = np.full(shape, -1, dtype=np.int64)  # last out-of-band sample
         self.conv = np.full(shape, -1, dtype=np.int64)  # j_c, -1: not (yet) converged
         self.rec = np.full((self.events.size,) + shape, -1, dtype=np.int64)  # recovery j
-        # sums of [e^2, etilde^2, etilde^2 on quiet samples]: since the streak start and
-        # since j_c; of [e^2, etilde^2] since window_start
-        self.streak = np.zeros((3,) + shape)
+        # sums of [e^2, etilde^2, etilde^2 on quiet samples] since the streak start (since
+        # j_c once converged); of [e^2, etilde^2] since window_start
         self.post = np.zeros((3,) + shape)
         self.win = np.zeros((2,) + shape)
         self.omega_sq = np.zeros(shape)
         self.diverged = np.zeros(shape, dtype=bool)
         self.div_idx = np.full(shape, -1, dtype=np.int64)
+        self._sums = np.empty((3,) + shape)
 
     def update(
         self, c0: int, fx_hat: np.ndarray, omega_hat: np.ndarray
@@ -226,14 +251,15 @@ class StreamingMetrics:
         Notes
         -----
         Cost per chunk, each a pass over the ``(m, 4, B)`` chunk: one difference each
-        for force and spin rate, the filter (one BLAS ``gemv`` per sample, see
-        :class:`SOSFilter`), the fast part and the sums of squares of the three errors;
-        the band test touches only the lanes still looking for ``t_conv`` or for the
-        current event's recovery. The divergence bounds are screened on the chunk sums
-        of squares: a sum of non-negative terms rounds to at least its largest term, so
-        a lane whose sum is within the bound (the omega bound shrunk by a few ulps for
-        the square) has no sample beyond it. Only the lanes that fail the screen are
-        checked sample by sample, with the exact per-sample test.
+        for force and spin rate, the filter (:func:`smo.laws.lowpass` per sample), the
+        fast part and the sums of squares of the errors; the band test touches only the
+        lanes still looking for ``t_conv`` or for the current event's recovery. The
+        divergence bounds are screened on the chunk sums of squares: a sum of
+        non-negative terms rounds to at least its largest term, so a lane whose sum is
+        within the bound (shrunk by a few ulps for the square) has no sample beyond it.
+        Only the lanes that fail the screen are checked sample by sample, with
+        :func:`smo.laws.within_bounds`, and :func:`smo.laws.diverged_at` at the first
+        sample that fails it.
         """
         m = omega_hat.shape[0]
         e = self.filter.input_buffer(m)
@@ -254,14 +280,46 @@ class StreamingMetrics:
             if not newly.any():
                 return np.empty(0, np.int64), np.empty(0, np.int64)
             wi, bi = np.nonzero(newly)
-            ee = e[:, wi, bi]
-            dd = d[:, wi, bi]
-            cond = ~laws.within_bounds(ee, dd, self.fbound[wi, 0], self.obound[wi, 0])
-            hit = cond.any(axis=0)
-            wi, bi, cond = wi[hit], bi[hit], cond[:, hit]
-            self.div_idx[wi, bi] = c0 + np.argmax(cond, axis=0)
+            fb, ob = self.fbound[wi, 0], self.obound[wi, 0]
+            ok = laws.within_bounds(e[:, wi, bi], d[:, wi, bi], fb, ob)
+            hit = ~ok.all(axis=0)
+            wi, bi, ok = wi[hit], bi[hit], ok[:, hit]
+            first = np.argmin(ok, axis=0)  # the first sample that fails the test
+            self.div_idx[wi, bi] = laws.diverged_at(c0 + first, False, self.div_idx[wi, bi])
             self.diverged[wi, bi] = True
         return wi, bi
+
+    def _quiet_sums(self, s0: int, s1: int, et: np.ndarray, out: np.ndarray) -> np.ndarray | None:
+        """Sum of the squared quiet part of rows ``et`` (samples ``s0 .. s1``) into ``out``
+        ``(4, B)``; returns the quiet part ``(n, 4, B)`` when some wheel's mask changes
+        inside the segment (else None: the part is ``et`` or zero, wheel by wheel)."""
+        nq = self._nquiet[s1 + 1] - self._nquiet[s0]  # quiet rows per wheel
+        if ((nq == 0) | (nq == et.shape[0])).all():
+            for w in range(4):
+                if nq[w]:  # all quiet: quiet_part(1, et) is et
+                    out[w] = self._sums[1, w]
+                else:
+                    out[w] = 0.0
+            return None
+        eq = laws.quiet_part(self.quiet_f[s0 : s1 + 1], et)
+        _sumsq(eq, out=out)
+        return eq
+
+    @staticmethod
+    def _before_bad(bad: np.ndarray, s0: int, *ks: np.ndarray) -> list[np.ndarray]:
+        """For each array of samples ``k`` (one per lane of ``bad``, ``(n, k)``, rows from
+        sample ``s0``): whether ``k`` lies in the rows before the lane's first out-of-band
+        one. Only the lanes with some ``k`` in the rows are looked at."""
+        n = bad.shape[0]
+        inside = [(k >= s0) & (k < s0 + n) for k in ks]
+        out = [np.zeros(bad.shape[1], dtype=bool) for _ in ks]
+        cand = np.flatnonzero(np.logical_or.reduce(inside))
+        if cand.size:
+            rows = np.arange(n, 0, -1, dtype=np.int16)[:, None]
+            first = n - np.max(np.take(bad, cand, axis=1) * rows, axis=0)  # n: none
+            for k, ins, o in zip(ks, inside, out):
+                o[cand] = ins[cand] & (k[cand] < s0 + first)
+        return out
 
     def _segment(
         self, c0: int, r0: int, r1: int, e: np.ndarray, et: np.ndarray, ebar: np.ndarray
@@ -271,18 +329,20 @@ class StreamingMetrics:
         :math:`e^2` per lane, ``(4, B)``."""
         s0, s1 = c0 + r0, c0 + r1 - 1  # global first and last sample
         n = r1 - r0
-        eq = laws.quiet_part(self.quiet_f[s0 : s1 + 1], et[r0:r1])
-        sums = np.stack([_sumsq(e[r0:r1]), _sumsq(et[r0:r1]), _sumsq(eq)])  # (3, 4, B)
+        sums = self._sums
+        _sumsq(e[r0:r1], out=sums[0])
+        _sumsq(et[r0:r1], out=sums[1])
+        eq = self._quiet_sums(s0, s1, et[r0:r1], sums[2])
         if s0 >= self.k_window:
             self.win += sums[:2]
-        done = self.conv >= 0
-        np.add(self.post, sums, out=self.post, where=done)
         i = int(np.searchsorted(self.events, s0, side="right")) - 1  # current event
-        need = ~done
+        need = self.conv < 0
         if i >= 0:
             need |= self.rec[i] < 0
         need &= ~self.diverged
         n_need = int(np.count_nonzero(need))
+        post = self.post.reshape(3, -1)
+        post += sums.reshape(3, -1)
         if not n_need:
             return sums[0]
         # flat lane views; the lanes that need the band test, gathered when few
@@ -294,61 +354,52 @@ class StreamingMetrics:
             pos = np.flatnonzero(need)
             eb2 = eb2[:, pos]
         bad = laws.out_of_band(eb2, self.band)  # (n, k)
-        anyb = bad.any(axis=0)
-        end_bad = bad[-1]
-        H = self.H
         lb_all, conv_all = self.lb.reshape(-1), self.conv.reshape(-1)
-        lb = lb_all[pos]
-        ok = need.reshape(-1)[pos]
-        pend = ok & (conv_all[pos] < 0)
-        # streaks whose hold window ends (w = start + H) inside this segment: held if no
-        # out-of-band row up to w; start-up streak from lb + 1, the current event's from
-        # max(lb + 1, k_i)
-        w_c = lb + 1 + H
-        cand_c = pend & (w_c >= s0) & (w_c <= s1)
+        lb, conv = lb_all[pos], conv_all[pos]
+        H = float(self.H)
+        # the one sample where a streak from before the segment can hold, its held_at
+        # sample, if it lies in the segment before its first out-of-band row
+        k_c = laws.held_at(laws.streak_start(lb), H)
         if i >= 0:
-            rec = self.rec[i].reshape(-1)
-            j_e = np.maximum(lb + 1, self.events[i])
-            w_e = j_e + H
-            cand_e = ok & (rec[pos] < 0) & (w_e >= s0) & (w_e <= s1)
+            rec, k_ev = self.rec[i].reshape(-1), float(self.events[i])
+            rc = rec[pos]
+            k_r = laws.held_at(laws.recovery_start(lb, k_ev), H)
+            at_c, at_r = self._before_bad(bad, s0, k_c, k_r)
+            rec[pos] = laws.select(at_r, laws.recovery(k_r, lb, k_ev, rc, H), rc)
         else:
-            cand_e = np.zeros_like(ok)
-        hit = np.zeros_like(ok)
-        for cand, w in ((cand_c, w_c), (cand_e, w_e if i >= 0 else w_c)):
-            if not cand.any():
-                continue
-            c = np.flatnonzero(cand)
-            rows = np.arange(n)[:, None] <= (w[c] - s0)
-            held = ~(bad[:, c] & rows).any(axis=0)
-            if cand is cand_c:
-                hit[c[held]] = True
-            else:
-                rec[pos[c[held]]] = j_e[c[held]]
-        streak, sums2 = self.streak.reshape(3, -1), sums.reshape(3, -1)
-        if hit.any():
-            ph = pos[hit]
-            conv_all[ph] = lb[hit] + 1
-            self.post.reshape(3, -1)[:, ph] = streak[:, ph] + sums2[:, ph]
-        # streak sums of the lanes still looking for t_conv: continue; restart after the
-        # segment (out of band at its last row); or restart after the last out-of-band row
-        pend &= ~hit
-        pc = pos[pend & ~anyb]
-        streak[:, pc] += sums2[:, pc]
-        streak[:, pos[pend & end_bad]] = 0.0
-        mid = anyb & ~end_bad  # out of band inside, in band at the end
-        last = np.full(pos.shape, n - 1)
+            (at_c,) = self._before_bad(bad, s0, k_c)
+        conv = laws.select(at_c, laws.converged(k_c, lb, conv, H), conv)
+        conv_all[pos] = conv
+        # the last out-of-band row: lb's last change, where the streak sums restart
+        anyb = bad.any(axis=0)
+        last = np.full(pos.size, n - 1)
+        mid = anyb & ~bad[-1]  # out of band inside, in band at the end
         if mid.any():
             c = np.flatnonzero(mid)
-            last[c] = n - 1 - np.argmax(bad[::-1, c], axis=0)
-            sel = pend[c]
-            if sel.any():
-                c = c[sel]
+            rows = np.arange(1, n + 1, dtype=np.int16)[:, None]
+            last[c] = np.max(np.take(bad, c, axis=1) * rows, axis=0) - 1
+        lb_all[pos] = laws.last_bad(anyb, s0 + last, lb)
+        # the streak sums restart at the last out-of-band row of a lane not converged and
+        # go on with the rows after it
+        reset = laws.streak_reset(conv, anyb)
+        if reset.any():
+            if pos.size < L:  # on every lane (a blend is cheaper than a scatter)
+                full = np.zeros(L, dtype=bool)
+                full[pos] = reset
+                post[...] = laws.restart(full, post)
+            else:
+                post[...] = laws.restart(reset, post)
+            c = np.flatnonzero(reset & mid)
+            if c.size:
                 pr = pos[c]
                 after = np.arange(n)[:, None] > last[c]
-                for q, x in enumerate((e[r0:r1], et[r0:r1], eq)):
-                    xs = x.reshape(n, L)[:, pr]
-                    streak[q, pr] = np.einsum("ij,ij,ij->j", xs, xs, after)
-        lb_all[pos[anyb]] = s0 + last[anyb]
+                parts = [e[r0:r1], et[r0:r1]] + ([eq] if eq is not None else [])
+                for q, x in enumerate(parts):
+                    xs = np.take(x.reshape(n, L), pr, axis=1) * after
+                    post[q, pr] = _sumsq(xs)
+                if eq is None:  # the quiet part of each wheel is et or zero
+                    quiet = self._nquiet[s1 + 1] - self._nquiet[s0] > 0
+                    post[2, pr] = np.where(quiet[pr // self.B], post[1, pr], 0.0)
         return sums[0]
 
     def finalize(self) -> dict[str, np.ndarray]:

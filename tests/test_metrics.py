@@ -12,6 +12,7 @@ import smo
 from models import list_scenarios
 from models.errors import InputError
 from models.synthetic import synthetic
+from smo import laws
 from smo.metrics import (
     METRIC_COLUMNS,
     NRMSE_LIMIT,
@@ -58,6 +59,40 @@ def test_sosfilter_matches_sosfilt_across_chunks(order):
         got.append(filt.run(m).copy())
         c0 += m
     np.testing.assert_allclose(np.concatenate(got), want[:c0], rtol=1e-12, atol=1e-9)
+
+
+def test_sosfilter_is_the_kernels_law_bit_for_bit():
+    """The streamed error split is smo.laws.lowpass, as the kernel runs it lane by lane
+    (compiled, one sample at a time): the same bits across chunks of any length."""
+    numba = pytest.importorskip("numba")
+    from smo import kernel  # noqa: F401 - registers the compiled twins
+
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(400, 4, 5)) * 10.0 ** rng.integers(-3, 4, (1, 4, 5))
+    x[:50, 0, 0] = 0.0
+    sos = signal.butter(2, 10.0, fs=1000.0, output="sos")
+    filt = SOSFilter(sos, (4, 5), chunk=37)
+    got, c0 = [], 0
+    while c0 < 400:
+        m = int(min(rng.integers(1, 38), 400 - c0))
+        filt.input_buffer(m)[:] = x[c0 : c0 + m]
+        got.append(filt.run(m).copy())
+        c0 += m
+    b0, b1, b2, a0, a1, a2 = sos[0]
+    w = (b2 / a0, -(a2 / a0), b1 / a0, -(a1 / a0), b0 / a0)
+
+    @numba.njit
+    def lane(x, w):
+        y = np.zeros_like(x)
+        x1 = x2 = y1 = y2 = 0.0
+        for k in range(x.size):
+            y[k] = laws.lowpass((x2, y2, x1, y1, x[k]), w)
+            x2, x1, y2, y1 = x1, x[k], y1, y[k]
+        return y
+
+    want = np.stack([lane(x[:, i, j], w) for i in range(4) for j in range(5)], axis=1)
+    got = np.concatenate(got).reshape(400, 20)
+    np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
 
 
 # -- evaluate against the loop reference -----------------------------------------------

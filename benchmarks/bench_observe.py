@@ -402,13 +402,17 @@ def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> st
     shutil.copytree(src, Path(tmp) / "smo_against", ignore=shutil.ignore_patterns("__pycache__"))
     sys.path.insert(0, tmp)
     theirs = importlib.import_module("smo_against")
+    try:  # its (observer, scheme) cores; a checkout older than smo.backend has them all
+        their_cores = set(importlib.import_module("smo_against.backend").CORES)
+    except ImportError:
+        their_cores = set(CASES.values())
     traj = make_traj(n)
     lines = [f"{'observer':15s} {'backend':8s} {'this':>8s} {'other':>8s} {'this/other':>10s}"]
     backends = ("numba", "numpy") if numba_threads() else ("numpy",)
     for label in cases:
         kind, scheme = CASES[label]
         ours_g = make_gains(kind, B, traj)
-        if not hasattr(theirs, type(ours_g).__name__):
+        if not hasattr(theirs, type(ours_g).__name__) or (kind, scheme) not in their_cores:
             lines.append(f"{label:15s} (not in {other})")
             continue
         their_g = getattr(theirs, type(ours_g).__name__)(

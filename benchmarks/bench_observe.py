@@ -369,7 +369,7 @@ def report(rows: list[dict], n: int) -> str:
         if ref is not None:
             rn, rp = n1 / ref["numba1_ns"], r["numpy_ns"] / ref["numpy_ns"]
             parts.append(
-                f"vs {base} (euler) {rn:.2f}x on numba, {rp:.2f}x on NumPy (<= "
+                f"vs {base} ({CASES[base][1]}) {rn:.2f}x on numba, {rp:.2f}x on NumPy (<= "
                 f"{target:g}x: {_met(rn <= target)}, {_met(rp <= target)})"
             )
         parts.append(f"NumPy path {r['numpy_ns']:.1f} ns ({r['numpy_ns'] / n1:.0f}x slower)")

@@ -3,13 +3,9 @@ physically supported at their bounds, and one line (exit 2) for anything outside
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from clibatch import run_many
 
 import models
 from models import limits
@@ -19,7 +15,6 @@ from models.errors import InputError
 from models.rollout import simulate_batch
 from studies.cli import main
 
-EXE = Path(sys.executable).with_name("smo-tune")
 GARBAGE = ["abc", "1e300", "-1e300", "-1", "nan", "[[[]]]", '{"x": 1}', "true", '"dry"']
 
 
@@ -63,28 +58,38 @@ def test_every_listed_override_refuses_garbage_with_one_line_naming_it(key, caps
     assert not (tmp_path / "x.npz").exists()
 
 
-@pytest.mark.parametrize(
-    "args, words",
-    [
-        (["--set", "duration=1e6"], "1e+09 samples (about 700 GB of memory)"),
-        (["--dt", "1e-9"], "6e+09 samples (about 4.2 TB of memory)"),
-        (["--set", "speed=2777.8"], "speed must be a finite number in [0, 70] m/s, got 2777.8"),
-        (["--set", "mass=1e9"], "mass must be a finite number in [500, 3000] kg"),
-        (["--set", "mass=0"], "mass must be a finite number in [500, 3000] kg, got 0.0"),
-        (["--set", "mass=-1200"], "mass must be a finite number in [500, 3000] kg"),
-        (["--set", "radius=0"], "radius must be a finite number in [0.2, 0.4] m, got 0"),
-        (["--set", "phases=[[0, 8.0]]"], "the target speed reaches 75.78 m/s (273 km/h) at t = 6"),
-    ],
-)
-def test_absurd_inputs_exit_2_with_one_line_before_anything_runs(args, words, tmp_path):
-    env = dict(os.environ, SMO_TUNE_CACHE=str(tmp_path / "cache"))
-    out = tmp_path / "x.npz"
-    cmd = [str(EXE), "simulate", "--scenario", "brake", "--out", str(out), *args]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+ABSURD = [
+    (["--set", "duration=1e6"], "1e+09 samples (about 700 GB of memory)"),
+    (["--dt", "1e-9"], "6e+09 samples (about 4.2 TB of memory)"),
+    (["--set", "speed=2777.8"], "speed must be a finite number in [0, 70] m/s, got 2777.8"),
+    (["--set", "mass=1e9"], "mass must be a finite number in [500, 3000] kg"),
+    (["--set", "mass=0"], "mass must be a finite number in [500, 3000] kg, got 0.0"),
+    (["--set", "mass=-1200"], "mass must be a finite number in [500, 3000] kg"),
+    (["--set", "radius=0"], "radius must be a finite number in [0.2, 0.4] m, got 0"),
+    (["--set", "phases=[[0, 8.0]]"], "the target speed reaches 75.78 m/s (273 km/h) at t = 6"),
+]
+
+
+@pytest.fixture(scope="module")
+def absurd_runs(tmp_path_factory):
+    """Every case of ``ABSURD`` through the CLI, all in one child
+    (:func:`clibatch.run_many`), each with a folder (output, cache) of its own."""
+    jobs, folders = [], []
+    for i, (args, _) in enumerate(ABSURD):
+        d = tmp_path_factory.mktemp(f"absurd-{i}")
+        argv = ["simulate", "--scenario", "brake", "--out", d / "x.npz", *args]
+        jobs.append({"argv": argv, "env": {"SMO_TUNE_CACHE": d / "cache"}})
+        folders.append(d)
+    return list(zip(run_many(jobs), folders, strict=True))
+
+
+@pytest.mark.parametrize("args, words", ABSURD)
+def test_absurd_inputs_exit_2_with_one_line_before_anything_runs(absurd_runs, args, words):
+    p, d = absurd_runs[ABSURD.index((args, words))]
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], p.stderr
-    assert not out.exists() and not (tmp_path / "cache").exists()
+    assert not (d / "x.npz").exists() and not (d / "cache").exists()
 
 
 def test_a_target_profile_beyond_the_speed_range_is_refused():

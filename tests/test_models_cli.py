@@ -1,4 +1,5 @@
-"""``smo-tune simulate`` through a subprocess, as a user runs it."""
+"""``smo-tune simulate`` through a subprocess, as a user runs it (the bad inputs through
+:func:`clibatch.run_many`: the same ``main``, many commands in one child)."""
 
 import os
 import subprocess
@@ -7,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from clibatch import run_many
 
 from models import Trajectory, list_scenarios
 
@@ -59,28 +61,40 @@ def test_simulate_writes_trajectory_and_plot(env, tmp_path):
     assert "brake" in p.stdout and str(out) in p.stdout
 
 
-@pytest.mark.parametrize(
-    "args, needle",
-    [
-        (("--scenario", "slalom", "--out", "x.npz"), "chicane-60"),
-        (("--scenario", "brake", "--out", "x.csv"), "--out"),
-        (("--scenario", "brake", "--out", "x.npz", "--dt", "0.02"), "dt"),
-        (("--scenario", "brake", "--out", "x.npz", "--set", "mass=-5"), "mass"),
-        (("--scenario", "brake", "--out", "x.npz", "--set", "mu=0"), "mu"),
-        (("--scenario", "brake", "--out", "x.npz", "--set", "colour=red"), "colour"),
-        (("--scenario", "brake", "--out", "x.npz", "--plot", "x.jpg"), "--plot"),
-        (("--out", "x.npz"), "--scenario"),
-    ],
-)
-def test_bad_input_exit_2_one_line_nothing_written(env, tmp_path, args, needle):
-    p = subprocess.run(
-        [str(EXE), "simulate", *args], capture_output=True, text=True, env=env, cwd=tmp_path
-    )
+BAD_SIMULATE = [
+    (("--scenario", "slalom", "--out", "x.npz"), "chicane-60"),
+    (("--scenario", "brake", "--out", "x.csv"), "--out"),
+    (("--scenario", "brake", "--out", "x.npz", "--dt", "0.02"), "dt"),
+    (("--scenario", "brake", "--out", "x.npz", "--set", "mass=-5"), "mass"),
+    (("--scenario", "brake", "--out", "x.npz", "--set", "mu=0"), "mu"),
+    (("--scenario", "brake", "--out", "x.npz", "--set", "colour=red"), "colour"),
+    (("--scenario", "brake", "--out", "x.npz", "--plot", "x.jpg"), "--plot"),
+    (("--out", "x.npz"), "--scenario"),
+]
+
+
+@pytest.fixture(scope="module")
+def bad_simulate_runs(tmp_path_factory):
+    """Every case of ``BAD_SIMULATE`` in one child (:func:`clibatch.run_many`), each in
+    an empty working folder of its own that is also its cache folder's parent."""
+    jobs, folders = [], []
+    for i, (args, _) in enumerate(BAD_SIMULATE):
+        work = tmp_path_factory.mktemp(f"bad-simulate-{i}")
+        jobs.append(
+            {"argv": ["simulate", *args], "cwd": work, "env": {"SMO_TUNE_CACHE": work / "cache"}}
+        )
+        folders.append(work)
+    return list(zip(run_many(jobs), folders, strict=True))
+
+
+@pytest.mark.parametrize("args, needle", BAD_SIMULATE)
+def test_bad_input_exit_2_one_line_nothing_written(bad_simulate_runs, args, needle):
+    p, work = bad_simulate_runs[BAD_SIMULATE.index((args, needle))]
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("smo-tune simulate: error:")
     assert needle in lines[0]
-    assert list(tmp_path.iterdir()) == []  # no output, no cache
+    assert list(work.iterdir()) == []  # no output, no cache
 
 
 def test_unstable_run_exits_1_and_writes_nothing(env, tmp_path):

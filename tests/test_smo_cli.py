@@ -1,4 +1,5 @@
-"""``smo-tune presets`` and ``smo-tune observe`` through the installed entry point."""
+"""``smo-tune presets`` and ``smo-tune observe`` through the installed entry point (and,
+for tests of many commands, :func:`clibatch.run_many`: the same ``main`` in one child)."""
 
 import os
 import subprocess
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from clibatch import run_many
 
 import smo.presets as P
 from models.synthetic import synthetic
@@ -25,6 +27,15 @@ def _run(*args, env=None, check_rc=None):
     if check_rc is not None:
         assert proc.returncode == check_rc, proc.stderr
     return proc
+
+
+def _runs(*argvs, env=None, check_rc=None):
+    """Several commands in one child (:func:`clibatch.run_many`), as ``_run`` each."""
+    procs = run_many([{"argv": a} for a in argvs], env=env)
+    for proc in procs:
+        if check_rc is not None:
+            assert proc.returncode == check_rc, proc.stderr
+    return procs
 
 
 @pytest.fixture
@@ -54,21 +65,27 @@ def test_presets_list_and_show(env, traj_path, tmp_path):
     for name in P.names():
         assert name in out
     assert "Paper Table 1, 60 km/h" in out and "lambda2=75" in out
-    show = _run("presets", "show", "paper-fosmo-60", env=env, check_rc=0).stdout
+    paper_start = P.Preset(**{**P.load("paper-fosmo-60").__dict__, "init": "paper"})
+    path = P.save(paper_start, tmp_path / "paper-start.toml")
+    show, traj_show, paper_show = _runs(
+        ["presets", "show", "paper-fosmo-60"],
+        ["presets", "show", "paper-fosmo-60", "--trajectory", traj_path],
+        ["presets", "show", path, "--trajectory", traj_path],
+        env=env,
+        check_rc=0,
+    )
+    show = show.stdout
     assert 'name = "paper-fosmo-60"' in show
     # project car: lambda3 = 1.2 * 62.5^2 / (4 * -0.29/0.9) = -3636.85
     assert "-3636.85" in show
-    show = _run("presets", "show", "paper-fosmo-60", "--trajectory", traj_path, env=env)
-    assert show.returncode == 0, show.stderr
+    show = traj_show
     # this trajectory's wheels: U = -0.25 -> lambda3 = 1.2 * 62.5^2 / (4 * -0.25) = -4687.5
     assert "-4687.5" in show.stdout
     # (13) from the preset's own start (encoder finite difference): |x2_tilde(0)| ~ 0
     line = next(ln for ln in show.stdout.splitlines() if ln.startswith("# 13 ") and " FL " in ln)
     assert line.split()[-1] == "yes"
     # ... and from the paper's x2_hat(0) = 0: lambda1 = 1.2 against |omega(0)| = 50
-    paper_start = P.Preset(**{**P.load("paper-fosmo-60").__dict__, "init": "paper"})
-    path = P.save(paper_start, tmp_path / "paper-start.toml")
-    show = _run("presets", "show", path, "--trajectory", traj_path, env=env, check_rc=0)
+    show = paper_show
     line = next(ln for ln in show.stdout.splitlines() if ln.startswith("# 13 ") and " FL " in ln)
     assert line.split()[-3:] == ["1.2", "50", "NO"]
     # ... and along the run: from x2_hat(0) = 0 it fails at t = 0
@@ -80,14 +97,18 @@ def test_presets_list_and_show(env, traj_path, tmp_path):
 def test_presets_show_condition_24_of_a_sosmo_preset(env, traj_path, good_preset):
     """|Phi| = r |Fx| / J = 0.25 * 200 = 50 rad/s^2 on the front wheels; beta = 150 holds
     on every wheel and follows forces up to beta / |U| = 600 N."""
-    show = _run("presets", "show", good_preset, "--trajectory", traj_path, env=env, check_rc=0)
+    show, levant = _runs(
+        ["presets", "show", good_preset, "--trajectory", traj_path],
+        ["presets", "show", "levant", "--trajectory", traj_path],
+        env=env,
+        check_rc=0,
+    )
     lines = show.stdout.splitlines()
     c24 = next(ln for ln in lines if ln.startswith("# condition (24)"))
     assert "beta = 150 rad/s^2 vs max|Phi| = 50 rad/s^2 (FL), holds on 4/4 wheels" in c24
     assert any("beta/|U| = 600 N; this run's max|Fx| = 200 N" in ln for ln in lines)
     # levant's rule is a SOSMO preset too
-    show = _run("presets", "show", "levant", "--trajectory", traj_path, env=env, check_rc=0)
-    assert "# condition (24) beta > max|Phi| on this trajectory: beta = 121 " in show.stdout
+    assert "# condition (24) beta > max|Phi| on this trajectory: beta = 121 " in levant.stdout
 
 
 def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path):
@@ -135,11 +156,12 @@ def test_presets_run_under_their_own_scheme(traj_path):
     assert not np.array_equal(
         hist["paper-sosmo-80"]["fx_hat"], hist["paper-sosmo-80-implicit"]["fx_hat"]
     )
-    out = _run("presets", "list", check_rc=0).stdout
-    line = next(ln for ln in out.splitlines() if ln.startswith("paper-sosmo-60-implicit "))
+    out, show = _runs(
+        ["presets", "list"], ["presets", "show", "paper-fosmo-80-implicit"], check_rc=0
+    )
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("paper-sosmo-60-implicit "))
     assert " implicit " in line
-    show = _run("presets", "show", "paper-fosmo-80-implicit", check_rc=0).stdout
-    assert "scheme 'implicit'" in show
+    assert "scheme 'implicit'" in show.stdout
 
 
 def test_observe_scheme_overrides_every_preset(env, traj_path, tmp_path):
@@ -154,8 +176,12 @@ def test_observe_scheme_overrides_every_preset(env, traj_path, tmp_path):
     argv = ["observe", "--trajectory", traj_path, "--no-plots", "-q"]
     for n in names:
         argv += ["--preset", n]
-    _run(*argv, "--scheme", "implicit", "--out", tmp_path / "imp", env=env, check_rc=0)
-    _run(*argv, "--out", tmp_path / "own", env=env, check_rc=0)
+    _runs(
+        [*argv, "--scheme", "implicit", "--out", tmp_path / "imp"],
+        [*argv, "--out", tmp_path / "own"],
+        env=env,
+        check_rc=0,
+    )
     imp = pd.read_csv(tmp_path / "imp" / "metrics.csv")
     own = pd.read_csv(tmp_path / "own" / "metrics.csv")
     assert (imp["scheme"] == "implicit").all()
@@ -179,68 +205,85 @@ def test_observe_scheme_overrides_every_preset(env, traj_path, tmp_path):
     assert not np.array_equal(a, own[own["preset"] == "paper-sosmo-80"][cols].to_numpy(float))
 
 
-@pytest.mark.parametrize(
-    "args, message",
-    [
-        (["--trajectory", "{tmp}/missing.npz"], "trajectory file '.*missing.npz' does not exist"),
-        (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
-        (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
-        (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
-        (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-48-count, abs-96"),
-        (
-            ["--preset", "{tmp}/kx.toml"],
-            r"KalmanGains setting 0, wheel FL \(q=1e\+308, r=1e-12, q_omega=0, dt=0.001\): .*"
-            r"q/r must be in \[\S+, \S+\]\); lower q or raise r$",
-        ),
-        (["--bogus"], r"unrecognized arguments: --bogus \(see smo-tune observe --help\)$"),
-        (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
-        (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
-        (
-            ["--init", "warm"],
-            "--init must be one of paper, finite-difference, ls-slope, truth; got 'warm'",
-        ),
-        (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
-        (["--zoom", "-1"], "--zoom must be a finite number >= 0 s, got -1.0"),
-        (["--scheme", "rk4"], "--scheme must be one of euler, implicit; got 'rk4'"),
-        (
-            ["--scheme", "implicit", "--preset", "kalman-ideal"],
-            "--scheme implicit does not apply to preset 'kalman-ideal' \\(kalman: euler only\\)",
-        ),
-    ],
-)
-def test_observe_bad_input_exits_2_with_one_line(env, traj_path, tmp_path, args, message):
-    import re
+BAD_OBSERVE = [
+    (["--trajectory", "{tmp}/missing.npz"], "trajectory file '.*missing.npz' does not exist"),
+    (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
+    (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
+    (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
+    (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-48-count, abs-96"),
+    (
+        ["--preset", "{tmp}/kx.toml"],
+        r"KalmanGains setting 0, wheel FL \(q=1e\+308, r=1e-12, q_omega=0, dt=0.001\): .*"
+        r"q/r must be in \[\S+, \S+\]\); lower q or raise r$",
+    ),
+    (["--bogus"], r"unrecognized arguments: --bogus \(see smo-tune observe --help\)$"),
+    (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
+    (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
+    (
+        ["--init", "warm"],
+        "--init must be one of paper, finite-difference, ls-slope, truth; got 'warm'",
+    ),
+    (["--preset", "paper-sosmo-60"], "preset 'paper-sosmo-60' given twice"),
+    (["--zoom", "-1"], "--zoom must be a finite number >= 0 s, got -1.0"),
+    (["--scheme", "rk4"], "--scheme must be one of euler, implicit; got 'rk4'"),
+    (
+        ["--scheme", "implicit", "--preset", "kalman-ideal"],
+        "--scheme implicit does not apply to preset 'kalman-ideal' \\(kalman: euler only\\)",
+    ),
+]
 
-    (tmp_path / "bad.npz").write_text("not a zip")
-    (tmp_path / "afile").write_text("x")
-    (tmp_path / "kx.toml").write_text(
+
+@pytest.fixture(scope="module")
+def bad_observe_runs(tmp_path_factory):
+    """Every case of ``BAD_OBSERVE`` in one child (:func:`clibatch.run_many`), each with
+    its own ``--out`` and cache folder; ``{tmp}`` is a folder of shared inputs."""
+    tmp = tmp_path_factory.mktemp("bad-observe")
+    traj_path = synthetic(
+        "constant", duration=1.0, omega0=50.0, fx=FX, radius=0.3, inertia=1.2
+    ).save(tmp / "syn.npz")
+    (tmp / "bad.npz").write_text("not a zip")
+    (tmp / "afile").write_text("x")
+    (tmp / "kx.toml").write_text(
         'name = "kx"\nobserver = "kalman"\n[gains]\nq = 1e308\nr = 1e-12\n'
     )
-    base = {
-        "--trajectory": str(traj_path),
-        "--preset": "paper-sosmo-60",
-        "--out": str(tmp_path / "o"),
-    }
-    argv = ["observe"]
-    extra = [a.format(tmp=tmp_path) for a in args]
-    for k, v in base.items():
-        if k not in extra or k == "--preset":
-            argv += [k, v]
-    argv += extra
-    proc = _run(*argv, env=env)
+    jobs, outs = [], []
+    for i, (args, _) in enumerate(BAD_OBSERVE):
+        case = tmp / f"case-{i}"
+        case.mkdir()
+        base = {
+            "--trajectory": str(traj_path),
+            "--preset": "paper-sosmo-60",
+            "--out": str(case / "o"),
+        }
+        argv = ["observe"]
+        extra = [a.format(tmp=tmp) for a in args]
+        for k, v in base.items():
+            if k not in extra or k == "--preset":
+                argv += [k, v]
+        argv += extra
+        jobs.append({"argv": argv, "env": {"SMO_TUNE_CACHE": str(case / "cache")}})
+        outs.append(case / "o")
+    return list(zip(run_many(jobs), outs, strict=True))
+
+
+@pytest.mark.parametrize("args, message", BAD_OBSERVE)
+def test_observe_bad_input_exits_2_with_one_line(bad_observe_runs, args, message):
+    import re
+
+    proc, out = bad_observe_runs[BAD_OBSERVE.index((args, message))]
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("smo-tune observe: error: ")
     assert re.search(message, lines[0]), lines[0]
-    assert not (tmp_path / "o").exists()  # nothing created on bad input
+    assert not out.exists()  # nothing created on bad input
 
 
 def test_presets_show_bad_input(env, tmp_path):
-    proc = _run("presets", "show", "nope", env=env)
-    assert proc.returncode == 2 and "unknown preset 'nope'" in proc.stderr
     bad = tmp_path / "x.toml"
     bad.write_text('name = "x"\nobserver = "sosmo"\n[gains]\nalpha = 1.0\nbeta = 2.0\n')
-    proc = _run("presets", "show", bad, env=env)
+    proc, bad_proc = _runs(["presets", "show", "nope"], ["presets", "show", bad], env=env)
+    assert proc.returncode == 2 and "unknown preset 'nope'" in proc.stderr
+    proc = bad_proc
     assert proc.returncode == 2
     assert "x.toml" in proc.stderr and "missing tau" in proc.stderr
 

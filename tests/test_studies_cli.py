@@ -14,6 +14,7 @@ import numpy as np
 import optuna
 import pytest
 from _tuning_synth import chicane_pair
+from clibatch import run_many
 from optuna.trial import TrialState
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -144,21 +145,29 @@ def test_a_signal_mid_storage_step_leaves_no_running_trial(tmp_path, monkeypatch
     assert not bad, f"RUNNING trials left by SIGTERM at step n ({steps} steps): {bad}"
 
 
-@pytest.mark.parametrize("where", ["under-a-file", "read-only"])
-def test_an_unwritable_output_path_is_one_line_and_exit_2(tmp_path, where):
-    if where == "under-a-file":
-        (tmp_path / "f").write_text("x")
-        out = tmp_path / "f" / "run.npz"
-    else:  # /proc is read-only for root too
-        out = Path("/proc/sys/run.npz")
-    proc = subprocess.run(
-        [sys.executable, "-m", "studies.cli", "simulate", "-q", "--scenario", "chicane-60"]
-        + ["--set", "duration=0.2", "--out", str(out)],
-        env=_env(tmp_path),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+UNWRITABLE = ["under-a-file", "read-only"]
+
+
+@pytest.fixture(scope="module")
+def unwritable_runs(tmp_path_factory):
+    """Both cases of ``UNWRITABLE`` in one child (:func:`clibatch.run_many`)."""
+    jobs, outs = [], []
+    for where in UNWRITABLE:
+        tmp = tmp_path_factory.mktemp(where)
+        if where == "under-a-file":
+            (tmp / "f").write_text("x")
+            out = tmp / "f" / "run.npz"
+        else:  # /proc is read-only for root too
+            out = Path("/proc/sys/run.npz")
+        argv = ["simulate", "-q", "--scenario", "chicane-60", "--set", "duration=0.2"]
+        jobs.append({"argv": [*argv, "--out", out], "env": {"SMO_TUNE_CACHE": tmp / "cache"}})
+        outs.append(out)
+    return dict(zip(UNWRITABLE, zip(run_many(jobs), outs, strict=True), strict=True))
+
+
+@pytest.mark.parametrize("where", UNWRITABLE)
+def test_an_unwritable_output_path_is_one_line_and_exit_2(unwritable_runs, where):
+    proc, out = unwritable_runs[where]
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"cannot write {out}" in lines[0], proc.stderr
@@ -183,51 +192,70 @@ def _tiny_preset(tmp_path, **gains):
     return p
 
 
-@pytest.fixture()
-def syn(tmp_path):
+def _syn_files(folder):
+    """``syn.npz`` (a chicane-like run), ``nan.npz`` (one NaN angle), ``zero-r.npz`` (zero
+    radius) in ``folder``; returns the first."""
     traj = chicane_pair(duration=1.0)["syn-60"]
-    good = traj.save(tmp_path / "syn.npz")
+    good = traj.save(folder / "syn.npz")
     nan_phi = traj.phi.copy()
     nan_phi[40, 1] = float("nan")
     arrays = {k: v for k, v in traj.to_dict().items() if k != "meta"}
-    np.savez(tmp_path / "nan.npz", **{**arrays, "phi": nan_phi})
-    np.savez(tmp_path / "zero-r.npz", **{**arrays, "radius": np.zeros(4)})
+    np.savez(folder / "nan.npz", **{**arrays, "phi": nan_phi})
+    np.savez(folder / "zero-r.npz", **{**arrays, "radius": np.zeros(4)})
     return good
 
 
-@pytest.mark.parametrize(
-    "case",
-    [
-        "observe-overflowing-gain",  # lambda3 = lambda1 (lambda2/lambda1)^2 / ... overflows
-        "presets-show-overflowing-gain",
-        "sweep-overflowing-grid",
-        "observe-nan-trajectory",
-        "observe-zero-radius",
-        "simulate-zero-radius",
-    ],
-)
-def test_a_bad_input_that_warns_numerically_prints_only_its_error_line(tmp_path, syn, case):
-    preset = _tiny_preset(tmp_path, lambda1=1e-300)
-    out = tmp_path / "out"
-    args = {
-        "observe-overflowing-gain": ["observe", "--trajectory", syn, "--preset", preset],
-        "presets-show-overflowing-gain": ["presets", "show", preset, "--trajectory", syn],
-        "sweep-overflowing-grid": ["sweep", "--observer", "fosmo", "--scenarios", syn]
-        + ["--grid", "lambda1=1.2,lambda2=1e300,zeta=1"],
-        "observe-nan-trajectory": ["observe", "--trajectory", tmp_path / "nan.npz"]
-        + ["--preset", "paper-fosmo-60"],
-        "observe-zero-radius": ["observe", "--trajectory", tmp_path / "zero-r.npz"]
-        + ["--preset", "paper-fosmo-60"],
-        "simulate-zero-radius": ["simulate", "--scenario", "brake", "--set", "radius=0"],
-    }[case]
-    if args[0] in ("observe", "sweep", "simulate"):
-        args += ["--out", out / "x.npz" if args[0] == "simulate" else out]
-    if args[0] == "observe":
-        args += ["--no-plots"]
-    p = _smo_tune(tmp_path, *args, "-q")  # -q: no progress bars
+@pytest.fixture()
+def syn(tmp_path):
+    return _syn_files(tmp_path)
+
+
+WARNS = [
+    "observe-overflowing-gain",  # lambda3 = lambda1 (lambda2/lambda1)^2 / ... overflows
+    "presets-show-overflowing-gain",
+    "sweep-overflowing-grid",
+    "observe-nan-trajectory",
+    "observe-zero-radius",
+    "simulate-zero-radius",
+]
+
+
+@pytest.fixture(scope="module")
+def warns_runs(tmp_path_factory):
+    """Every case of ``WARNS`` with ``-q`` (no progress bars), all in one child
+    (:func:`clibatch.run_many`), each with its own ``--out`` and cache folder."""
+    tmp = tmp_path_factory.mktemp("warns")
+    syn = _syn_files(tmp)
+    preset = _tiny_preset(tmp, lambda1=1e-300)
+    jobs = []
+    for case in WARNS:
+        out = tmp / case / "out"
+        args = {
+            "observe-overflowing-gain": ["observe", "--trajectory", syn, "--preset", preset],
+            "presets-show-overflowing-gain": ["presets", "show", preset, "--trajectory", syn],
+            "sweep-overflowing-grid": ["sweep", "--observer", "fosmo", "--scenarios", syn]
+            + ["--grid", "lambda1=1.2,lambda2=1e300,zeta=1"],
+            "observe-nan-trajectory": ["observe", "--trajectory", tmp / "nan.npz"]
+            + ["--preset", "paper-fosmo-60"],
+            "observe-zero-radius": ["observe", "--trajectory", tmp / "zero-r.npz"]
+            + ["--preset", "paper-fosmo-60"],
+            "simulate-zero-radius": ["simulate", "--scenario", "brake", "--set", "radius=0"],
+        }[case]
+        if args[0] in ("observe", "sweep", "simulate"):
+            args += ["--out", out / "x.npz" if args[0] == "simulate" else out]
+        if args[0] == "observe":
+            args += ["--no-plots"]
+        jobs.append({"argv": [*args, "-q"], "env": {"SMO_TUNE_CACHE": tmp / case / "cache"}})
+    return dict(zip(WARNS, run_many(jobs), strict=True))
+
+
+@pytest.mark.parametrize("case", WARNS)
+def test_a_bad_input_that_warns_numerically_prints_only_its_error_line(warns_runs, case):
+    p = warns_runs[case]
+    command = p.args[1]
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1, p.stderr
-    assert lines[0].startswith(f"smo-tune {args[0]}: error: "), lines[0]
+    assert lines[0].startswith(f"smo-tune {command}: error: "), lines[0]
 
 
 def test_numeric_warnings_of_a_run_that_succeeds_are_shown_after_its_output(tmp_path, syn):
@@ -257,42 +285,52 @@ sosmo = "paper-sosmo-60"
 """
 
 
-@pytest.mark.parametrize(
-    "text, expected",
-    [
-        (_PAPER.replace("NAME", "../escape"), "[study] name must be 1 to 64"),
-        (_PAPER.replace("NAME", ""), "[study] name must be 1 to 64"),
-        (_PAPER.replace("FOSMO", "nope"), "fosmo: unknown preset 'nope'"),
-        (
-            _PAPER + _PAPER[_PAPER.index("[[cases]]") :].replace("chicane-60", "chicane-80"),
-            "[cases[1]] label must be distinct",
-        ),
-        (
-            '[study]\nname = "p"\nkind = "pareto"\n[tuning]\ntrials = 4\nobservers = []\n',
-            "[tuning] observers must be a non-empty list",
-        ),
-    ],
-    ids=["escaping-name", "empty-name", "unknown-preset", "duplicate-label", "no-observers"],
-)
-def test_a_bad_study_is_one_line_exit_2_and_creates_nothing(tmp_path, text, expected):
-    work = tmp_path / "work"
-    work.mkdir()
-    study = tmp_path / "bad.toml"
-    study.write_text(text.replace("NAME", "ok").replace("FOSMO", "paper-fosmo-60"))
-    for out in ([], ["--out", "new/deep/out"]):
-        p = subprocess.run(
-            [sys.executable, "-m", "studies.cli", "study", str(study), *out],
-            cwd=work,
-            env=_env(tmp_path),
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+BAD_STUDIES = [
+    (_PAPER.replace("NAME", "../escape"), "[study] name must be 1 to 64"),
+    (_PAPER.replace("NAME", ""), "[study] name must be 1 to 64"),
+    (_PAPER.replace("FOSMO", "nope"), "fosmo: unknown preset 'nope'"),
+    (
+        _PAPER + _PAPER[_PAPER.index("[[cases]]") :].replace("chicane-60", "chicane-80"),
+        "[cases[1]] label must be distinct",
+    ),
+    (
+        '[study]\nname = "p"\nkind = "pareto"\n[tuning]\ntrials = 4\nobservers = []\n',
+        "[tuning] observers must be a non-empty list",
+    ),
+]
+BAD_STUDY_IDS = ["escaping-name", "empty-name", "unknown-preset", "duplicate-label", "no-observers"]
+
+
+@pytest.fixture(scope="module")
+def bad_study_runs(tmp_path_factory):
+    """Every ``BAD_STUDIES`` file without and with ``--out``, all in one child
+    (:func:`clibatch.run_many`); each file in a folder of its own beside an empty ``work``
+    folder (the working folder) and ``$SMO_TUNE_CACHE`` pointing at ``cache`` there."""
+    jobs, folders = [], []
+    for i, (text, _) in enumerate(BAD_STUDIES):
+        tmp = tmp_path_factory.mktemp(f"bad-study-{i}")
+        work = tmp / "work"
+        work.mkdir()
+        study = tmp / "bad.toml"
+        study.write_text(text.replace("NAME", "ok").replace("FOSMO", "paper-fosmo-60"))
+        for out in ([], ["--out", "new/deep/out"]):
+            env = {"SMO_TUNE_CACHE": tmp / "cache"}
+            jobs.append({"argv": ["study", study, *out], "cwd": work, "env": env})
+        folders.append((tmp, study, work))
+    procs = run_many(jobs)
+    return [(procs[2 * i : 2 * i + 2], *f) for i, f in enumerate(folders)]
+
+
+@pytest.mark.parametrize("text, expected", BAD_STUDIES, ids=BAD_STUDY_IDS)
+def test_a_bad_study_is_one_line_exit_2_and_creates_nothing(bad_study_runs, text, expected):
+    procs, tmp, study, work = bad_study_runs[BAD_STUDIES.index((text, expected))]
+    for p in procs:  # without --out, and with a new nested --out
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1, p.stderr
         assert lines[0].startswith("smo-tune study: error: bad.toml: ") and expected in lines[0]
-        assert p.stdout == "" and list(work.iterdir()) == []  # no reports/, no new/deep
-        assert sorted(tmp_path.iterdir()) == [study, work]  # and no cache
+        assert p.stdout == ""
+    assert list(work.iterdir()) == []  # no reports/, no new/deep
+    assert sorted(tmp.iterdir()) == [study, work]  # and no cache
 
 
 def _commands(parser, prefix=()):

@@ -16,8 +16,10 @@ Each command is ``sys.exit(studies.cli.main())`` of the installed ``smo-tune`` s
   any other value printed to stderr and 1), an uncaught exception into its traceback on
   stderr and exit code 1.
 
-Commands that need a process of their own (signals, kills, import side effects, the
-entry point itself) keep using ``subprocess`` directly.
+What differs from a process per command: a module is imported once, by the first command
+that needs it, so output printed at import time (none is known) would show in that
+command's stderr only. Commands that need a process of their own (signals, kills, import
+side effects, a cold start's output, the entry point itself) keep using ``subprocess``.
 """
 
 from __future__ import annotations

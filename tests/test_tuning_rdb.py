@@ -20,6 +20,7 @@ import pgserver
 import pytest
 from _tuning_synth import chicane_pair
 from optuna.trial import TrialState
+from startline import WAIT, start_together
 
 from tuning.storage import open_storage
 
@@ -28,11 +29,9 @@ TRIALS = 60
 
 #: a worker that imports everything first, then waits for a common start instant
 _AT = (
-    "import sys, time; import optuna, sqlalchemy, psycopg2; from studies.cli import main;"
-    "t0 = float(sys.argv[1])\n"
-    "time.sleep(max(0.0, t0 - time.time() - 0.02))\n"  # sleep, then spin the last 20 ms
-    "while time.time() < t0: pass\n"
-    "sys.exit(main(sys.argv[2:]))"
+    "import sys; import optuna, sqlalchemy, psycopg2; from studies.cli import main\n"
+    + WAIT
+    + "sys.exit(main(sys.argv[1:]))"
 )
 
 
@@ -64,17 +63,12 @@ def scen(tmp_path) -> str:
 def test_two_workers_on_an_empty_database_one_killed_then_resume(pg_server, tmp_path, scen):
     url = pgserver.create_database(pg_server, "two_workers")
     env = {**os.environ, "SMO_TUNE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
-    start = time.time() + 4.0  # both have imported everything by then
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", _AT, str(start), *_tune(scen, url, tmp_path / f"o{i}")],
-            cwd=tmp_path,
-            env=env,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for i in range(2)
-    ]
+    procs, start = start_together(  # once both have imported everything
+        [[sys.executable, "-c", _AT, *_tune(scen, url, tmp_path / f"o{i}")] for i in range(2)],
+        cwd=tmp_path,
+        env=env,
+        stderr=subprocess.PIPE,
+    )
     victim, survivor = procs
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and victim.poll() is None:
@@ -110,22 +104,13 @@ def test_concurrent_schema_creation_is_serialised(pg_server):
     """Four processes open the same empty database at one instant: all succeed."""
     url = pgserver.create_database(pg_server, "schema_race")
     code = (
-        "import sys, time; from tuning.storage import open_storage;"
-        "t0 = float(sys.argv[2])\n"
-        "time.sleep(max(0.0, t0 - time.time() - 0.02))\n"  # sleep, then spin the last 20 ms
-        "while time.time() < t0: pass\n"
-        "open_storage(sys.argv[1])"
+        "import sys; from tuning.storage import open_storage\n" + WAIT + "open_storage(sys.argv[1])"
     )
-    start = time.time() + 3.0
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", code, url, str(start)],
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for _ in range(4)
-    ]
+    procs, _ = start_together(
+        [[sys.executable, "-c", code, url] for _ in range(4)],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stderr=subprocess.PIPE,
+    )
     errors = [p.stderr.read() for p in procs if p.wait(timeout=60) != 0]
     assert not errors, errors[0]
 

@@ -16,6 +16,7 @@ import optuna
 import pytest
 from _tuning_synth import chicane_pair
 from optuna.trial import TrialState
+from startline import WAIT, start_together
 
 from models.errors import InputError
 from tuning.objective import Evaluator
@@ -421,16 +422,15 @@ def test_a_trajectory_file_is_one_study_by_content_not_by_spelling(tmp_path, sma
 
 
 _RACE = (
-    "import sys, time; sys.path.insert(0, sys.argv[4]);"
+    "import sys; sys.path.insert(0, sys.argv[3]);"
     "from _tuning_synth import chicane_pair; from tuning.study import StudyConfig, open_study;"
     "from tuning.storage import open_storage; from models.errors import InputError;"
     "s = chicane_pair(duration=0.5);"
     "cfg = StudyConfig(observer='sosmo', scenarios=tuple(s), study_name='race',"
     " nrmse_limit=float(sys.argv[2]));"
-    "storage, _ = open_storage(sys.argv[1]); t0 = float(sys.argv[3])\n"
-    "time.sleep(max(0.0, t0 - time.time() - 0.02))\n"  # sleep, then spin the last 20 ms
-    "while time.time() < t0: pass\n"
-    "try:\n    open_study(cfg, storage); print('ran')\n"
+    "storage, _ = open_storage(sys.argv[1])\n"
+    + WAIT
+    + "try:\n    open_study(cfg, storage); print('ran')\n"
     "except InputError: print('refused')"
 )
 
@@ -438,15 +438,10 @@ _RACE = (
 @pytest.mark.parametrize("attempt", range(3))
 def test_two_workers_creating_one_study_with_other_limits_one_is_refused(tmp_path, attempt):
     journal = str(tmp_path / "j.log")
-    start = time.time() + 2.5
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", _RACE, journal, lim, str(start), str(ROOT / "tests")],
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        for lim in ("10", "30")
-    ]
+    procs, _ = start_together(
+        [[sys.executable, "-c", _RACE, journal, lim, str(ROOT / "tests")] for lim in ("10", "30")],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.PIPE,
+    )
     outs = sorted(p.communicate(timeout=60)[0].strip() for p in procs)
     assert outs == ["ran", "refused"]

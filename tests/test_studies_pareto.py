@@ -120,7 +120,7 @@ trials = 8
 batch = 4
 seed = 3
 nrmse_max = 60.0
-workers = 2
+workers = 1
 
 [baseline]
 seeds = 1
@@ -206,12 +206,20 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
 
 
 def test_estimators_tuned_side_by_side_equal_a_serial_run(suites, tmp_path, monkeypatch):
-    """workers = 2 (the fixture's run) and workers = 1 give the same trials and fronts."""
+    """workers = 2 and workers = 1 (the fixture's run) give the same trials and fronts.
+    The side-by-side run tunes three of the fixture's estimators (sosmo, sosmo-implicit,
+    kalman) in two child processes: each estimator's study is seeded on its own, so the
+    others' absence changes none of its trials."""
     d, spec, md = suites
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
-    serial = dataclasses.replace(spec, body=dataclasses.replace(spec.body, workers=1))
-    md1 = run(serial, tmp_path / "out", quiet=True)
-    for label in ("fosmo", "sosmo-implicit", "kalman"):
+    body = dataclasses.replace(spec.body, observers=("sosmo", "kalman"), workers=2)
+    assert [estimator_label(o, s) for o, s in body.estimators] == [
+        "sosmo",
+        "sosmo-implicit",
+        "kalman",
+    ]
+    md1 = run(dataclasses.replace(spec, body=body), tmp_path / "out", quiet=True)
+    for label in ("sosmo", "sosmo-implicit", "kalman"):
         for name in ("trials", "front"):
             f = f"data/pareto-{label}-{name}.csv"
             a, b = md.parent / f, md1.parent / f

@@ -4,7 +4,9 @@
 computed once per test session and kept in the on-disk cache (``$SMO_TUNE_CACHE``,
 default ``.cache/smo-tune``), so a rerun of the suite does not simulate again. Tests
 that must not see a cache (cache behaviour itself, uncached timing) use
-``isolated_cache`` instead, and full uncached runs are marked ``slow``.
+``isolated_cache`` instead, and full uncached runs are marked ``slow``. The slowest of
+those runs are simulated ahead, in a child on the other core (``PREFETCH``,
+``prefetch.py``).
 """
 
 from __future__ import annotations
@@ -38,10 +40,55 @@ def freeze(traj: Any) -> Any:
     return traj
 
 
+#: runs the suite asks ``simulated`` for that take a second or more cold, in the order a
+#: full run first asks for them: a child simulates them into the disk cache on the other
+#: core while the tests run (``prefetch.py``); ``$SMO_TEST_PREFETCH=0`` turns that off
+PREFETCH: list[tuple[str, dict[str, Any]]] = [
+    ("brake", {}),
+    ("chicane-60", {}),
+    ("accelerate", {}),
+    ("mu-step", {}),
+    ("drive-cycle", {}),
+    ("brake-in-turn", {}),
+    ("chicane-80", {}),
+    ("chicane-100", {}),
+    ("straight-60", {}),
+    ("chicane-80", {"surface": "snow", "duration": 7.0}),
+    ("straight-60", {"duration": 2.0, "rolling_resistance_on": "wheel"}),
+    ("stop", {}),
+    ("mu-step", {"duration": 4.5}),
+]
+
+_prefetcher: Any = None
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the prefetch child when a selected test uses ``simulated``."""
+    global _prefetcher
+    import os
+
+    if os.environ.get("SMO_TEST_PREFETCH", "1") == "0" or session.config.option.collectonly:
+        return
+    if not any("simulated" in getattr(item, "fixturenames", ()) for item in session.items):
+        return
+    from prefetch import ROOT, Prefetcher
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
+    _prefetcher = Prefetcher(PREFETCH, env)
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    if _prefetcher is not None:
+        _prefetcher.stop()
+
+
 @pytest.fixture(scope="session")
 def simulated() -> Callable[..., Any]:
     """A memoised ``models.simulate``: same arguments, same Trajectory object, read-only
-    (a test that writes into a shared trajectory fails instead of corrupting others)."""
+    (a test that writes into a shared trajectory fails instead of corrupting others).
+    A run listed in :data:`PREFETCH` is first waited for (the child puts it in the disk
+    cache, where ``models.simulate`` finds it)."""
     import models
 
     memo: dict[tuple, Any] = {}
@@ -49,6 +96,8 @@ def simulated() -> Callable[..., Any]:
     def get(scenario: str, **overrides: Any) -> Any:
         key = (scenario, tuple(sorted(overrides.items())))
         if key not in memo:
+            if _prefetcher is not None:
+                _prefetcher.wait(scenario, overrides)
             memo[key] = freeze(models.simulate(scenario, **overrides))
         return memo[key]
 

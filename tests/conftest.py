@@ -58,6 +58,8 @@ PREFETCH: list[tuple[str, dict[str, Any]]] = [
     ("stop", {}),
     ("mu-step", {"duration": 4.5}),
 ]
+#: then these entries of shipped suites (``test_tuning_suite`` reads them late in a run)
+PREFETCH_SUITES: list[tuple[str, tuple[str, ...]]] = [("train", ("brake", "accelerate"))]
 
 _prefetcher: Any = None
 
@@ -75,7 +77,7 @@ def pytest_collection_finish(session: pytest.Session) -> None:
 
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
-    _prefetcher = Prefetcher(PREFETCH, env)
+    _prefetcher = Prefetcher(PREFETCH, env, PREFETCH_SUITES)
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:

@@ -10,9 +10,13 @@ the cached result. A run that is not listed, that the child failed or has not re
 yet is simulated by the test itself as before, so what a test receives is
 ``models.simulate``'s result either way.
 
-Run as ``python prefetch.py`` with the runs as JSON on stdin:
-``[["brake", {}], ["mu-step", {"duration": 4.5}], ...]``. SIGTERM ends it cleanly (a
-cache file being written is not left behind half done).
+After the runs it simulates the listed entries of shipped scenario suites
+(``conftest.PREFETCH_SUITES``, ``Suite.trajectories()``, cached the same way); the tests
+that read them find them in the cache, or simulate them themselves if the child is late.
+
+Run as ``python prefetch.py`` with JSON on stdin: ``{"runs": [["brake", {}],
+["mu-step", {"duration": 4.5}], ...], "suites": [["train", ["brake"]], ...]}``. SIGTERM
+ends it cleanly (a cache file being written is not left behind half done).
 """
 
 from __future__ import annotations
@@ -37,7 +41,12 @@ def key(scenario: str, overrides: Mapping[str, Any]) -> tuple:
 class Prefetcher:
     """The parent's side: the child process and which runs it has finished."""
 
-    def __init__(self, runs: Sequence[tuple[str, Mapping[str, Any]]], env: Mapping[str, str]):
+    def __init__(
+        self,
+        runs: Sequence[tuple[str, Mapping[str, Any]]],
+        env: Mapping[str, str],
+        suites: Sequence[tuple[str, Sequence[str]]] = (),
+    ):
         self.index = {key(s, o): i for i, (s, o) in enumerate(runs)}
         self.done: dict[int, bool] = {}
         self._cond = threading.Condition()
@@ -50,7 +59,8 @@ class Prefetcher:
             text=True,
         )
         assert self.proc.stdin is not None
-        self.proc.stdin.write(json.dumps([[s, dict(o)] for s, o in runs]))
+        job = {"runs": [[s, dict(o)] for s, o in runs], "suites": [[n, list(e)] for n, e in suites]}
+        self.proc.stdin.write(json.dumps(job))
         self.proc.stdin.close()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -96,16 +106,29 @@ def _terminated(signum: int, frame: object) -> None:
 
 def main() -> int:
     signal.signal(signal.SIGTERM, _terminated)
-    runs = json.load(sys.stdin)
-    import models  # lazy: after the signal handler, so a stop during the import is clean
+    job = json.load(sys.stdin)
+    import dataclasses  # lazy, as the next two: after the signal handler (a clean stop)
 
-    for i, (scenario, overrides) in enumerate(runs):
+    import models
+    from tuning.suite_file import load
+
+    for i, (scenario, overrides) in enumerate(job["runs"]):
         try:
             models.simulate(scenario, **overrides)
         except Exception as exc:  # noqa: BLE001 - the test then simulates it itself
             print(f"failed {i}: {type(exc).__name__}: {exc}", flush=True)
         else:
             print(f"done {i}", flush=True)
+    for name, entries in job["suites"]:
+        suite = load(name)
+        try:
+            dataclasses.replace(
+                suite, cases=tuple(c for c in suite if c.entry in entries)
+            ).trajectories()
+        except Exception as exc:  # noqa: BLE001 - the test then simulates them itself
+            print(f"failed suite {name}: {type(exc).__name__}: {exc}", flush=True)
+        else:
+            print(f"suite {name}", flush=True)
     return 0
 
 

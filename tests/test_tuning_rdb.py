@@ -51,6 +51,15 @@ def _trials(url: str) -> list[optuna.trial.FrozenTrial]:
         return []
 
 
+def _n_complete(storage) -> int:
+    """COMPLETE trials of study ``pg`` in an open storage (0 before the study exists)."""
+    try:
+        study = optuna.load_study(study_name="pg", storage=storage)
+    except KeyError:
+        return 0
+    return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+
+
 @pytest.fixture()
 def scen(tmp_path) -> str:
     paths = []
@@ -71,10 +80,13 @@ def test_two_workers_on_an_empty_database_one_killed_then_resume(pg_server, tmp_
     )
     victim, survivor = procs
     deadline = time.monotonic() + 90
+    storage = None  # opened once, at the start (a fresh open per poll took the workers' CPU)
     while time.monotonic() < deadline and victim.poll() is None:
-        n = sum(t.state == TrialState.COMPLETE for t in _trials(url)) if time.time() > start else 0
-        if n >= 20:
-            break
+        if time.time() > start:
+            if storage is None:
+                storage, _ = open_storage(url)  # the schema lock, as the workers take it
+            if _n_complete(storage) >= 20:
+                break
         time.sleep(0.2)
     assert victim.poll() is None, victim.stderr.read()  # schema race would have ended it
     os.kill(victim.pid, signal.SIGKILL)

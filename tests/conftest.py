@@ -55,7 +55,6 @@ PREFETCH: list[tuple[str, dict[str, Any]]] = [
     ("straight-60", {}),
     ("chicane-80", {"surface": "snow", "duration": 7.0}),
     ("straight-60", {"duration": 2.0, "rolling_resistance_on": "wheel"}),
-    ("stop", {}),
     ("mu-step", {"duration": 4.5}),
 ]
 #: then these entries of shipped suites (``test_tuning_suite`` reads them late in a run)

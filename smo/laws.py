@@ -274,16 +274,14 @@ def sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, r, g_lo, g_hi, mu, a, dt):
         g' = \min(\max(g + \operatorname{copysign}(r, |e| - \mu), g_{lo}), g_{hi})
 
     with ``K = [k_beta, k_tau]``, ``C = [c_beta, c_tau]`` (the affine map
-    ``beta = 2 eps alpha + lam + 4 eps^2`` scaled by ``dt`` and ``1 - a``), ``r = dt rate``.
-    The force is :func:`sosmo_force` of ``zf``.
+    ``beta = 2 eps alpha + lam + 4 eps^2`` scaled by ``dt`` and ``1 - a``), ``r = dt rate``:
+    :func:`sosmo_step` with the gains of ``g``, then the gain's update. The force is
+    :func:`sosmo_force` of ``zf``.
     """
     kb, kt = K
     cb, ct = C
-    c1 = signed((dt * g) * np.sqrt(abs(e)), e)
-    sb = signed(kb * g + cb, e)
-    st = signed(kt * g + ct, e)
-    g1 = clip(g + signed(r, abs(e) - mu), g_lo, g_hi)
-    return ((e - c1) + x2 * dt) + mdy, (x2 - sb) + dtf, a * zf - st, g1
+    e1, x21, zf1 = sosmo_step(e, x2, zf, mdy, dtf, dt * g, (kb * g + cb, kt * g + ct), a, dt)
+    return e1, x21, zf1, clip(g + signed(r, abs(e) - mu), g_lo, g_hi)
 
 
 def sosmo_adaptive_implicit_step(e, x2, zf, g, mdy, dtf, K, C, Z, r, g_lo, g_hi, mu, a, dt):
@@ -304,25 +302,18 @@ def sosmo_adaptive_implicit_step(e, x2, zf, g, mdy, dtf, K, C, Z, r, g_lo, g_hi,
 
     with ``K = [k_beta, k_tau]``, ``C = [c_beta, c_tau]`` (as :func:`sosmo_adaptive_step`)
     and ``Z = [z_alpha, z_c]``, zero offsets (``x + 0.0`` keeps the bits of ``x >= 0``)
-    that a frozen lane sets to 1 so its quotients stay finite.
+    that a frozen lane sets to 1 so its quotients stay finite: :func:`sosmo_implicit_step`
+    with the gains of ``g``, then the gain's update.
     """
     kb, kt = K
     cb, ct = C
     za, zc = Z
     ba = dt * g + za
     bb = kb * g + cb
-    bt = kt * g + ct
     c = dt * bb + zc
-    w = x2 + dtf
-    v = (e + w * dt) + mdy
-    p = clip(v, -c, c)
-    u = v - p
-    s = p / c
-    m = abs(u)
-    rho = (m + m) / (ba + np.sqrt(ba * ba + m * 4.0))
-    e1 = np.copysign(rho * rho, u)
-    g1 = clip(g + signed(r, abs(e1) - mu), g_lo, g_hi)
-    return e1, w - bb * s, a * zf - bt * s, g1
+    Bbt = (bb, kt * g + ct)
+    e1, x21, zf1 = sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba * ba, c, -c, Bbt, a, dt)
+    return e1, x21, zf1, clip(g + signed(r, abs(e1) - mu), g_lo, g_hi)
 
 
 def fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, dt, kU, r, g_lo, g_hi, mu):
@@ -338,16 +329,14 @@ def fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, dt, kU, r, g_lo, g_hi, mu):
         g' = \min(\max(g + \operatorname{copysign}(r |e|, |e| - \mu), g_{lo}),
         g_{hi})
 
-    with ``Kc = [k2, k3] = [dt c2, |dt c3|]``, ``kU = dt U sigma``, ``r = dt rate``.
-    The force is :func:`fosmo_force` of ``q``.
+    with ``Kc = [k2, k3] = [dt c2, |dt c3|]``, ``kU = dt U sigma``, ``r = dt rate``:
+    :func:`fosmo_step` with the gains of ``g``, then the gain's update. The force is
+    :func:`fosmo_force` of ``q``.
     """
     k2, k3 = Kc
-    c1 = signed(dt * g, e)
-    c2 = signed(k2 * g, e)
-    c3 = signed(k3 * g, e)
+    e1, x21, q1 = fosmo_step(e, x2, q, mdy, dtf, (dt * g, k2 * g, k3 * g), dt, kU)
     m = abs(e)
-    g1 = clip(g + signed(r * m, m - mu), g_lo, g_hi)
-    return ((e - c1) + dt * x2) + mdy, ((x2 - c2) + kU * q) + dtf, q - c3, g1
+    return e1, x21, q1, clip(g + signed(r * m, m - mu), g_lo, g_hi)
 
 
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------

@@ -495,6 +495,18 @@ def edge_timed_lane(phi, t, q, theta, f):
     return np.array(out)
 
 
+def _adaptive_sosmo_scales(dt, tau, eps, lam, rate):
+    """The low-pass pole ``a``, ``1 - a`` and the per-step scales of the adaptive SOSMO
+    (``smo.sosmo_adaptive.prescale``): ``k_beta, k_tau, c_beta, c_tau`` of ``beta = 2 eps
+    alpha + lam + 4 eps^2`` and ``r = dt rate``."""
+    a = math.exp(-dt / tau)
+    one_minus_a = -math.expm1(-dt / tau)
+    two_eps = 2.0 * eps
+    ell = lam + 4.0 * (eps * eps)
+    scales = (dt * two_eps, one_minus_a * two_eps, dt * ell, one_minus_a * ell, dt * rate)
+    return a, one_minus_a, scales
+
+
 def sosmo_adaptive_lane(
     y, f_hat, U, dt, alpha_min, alpha_max, rate, eps, lam, mu, tau, x2_0=0.0, fx_0=0.0,
     form="error",
@@ -513,16 +525,11 @@ def sosmo_adaptive_lane(
     """
     n = len(y)
     phi_hat, omega_hat, fx_hat, gain = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    a = math.exp(-dt / tau)
-    one_minus_a = -math.expm1(-dt / tau)
+    a, one_minus_a, (kb, kt, cb, ct, r) = _adaptive_sosmo_scales(dt, tau, eps, lam, rate)
     x2 = float(x2_0)
     zf = U * fx_0
     g = float(alpha_min)
     if form == "error":
-        two_eps = 2.0 * eps
-        ell = lam + 4.0 * (eps * eps)
-        kb, kt, cb, ct = dt * two_eps, one_minus_a * two_eps, dt * ell, one_minus_a * ell
-        r = dt * rate
         e = 0.0
         for k in range(n):
             phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = e + y[k], x2, zf / U, g
@@ -571,16 +578,11 @@ def sosmo_adaptive_implicit_lane(
     """
     n = len(y)
     phi_hat, omega_hat, fx_hat, gain = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    a = math.exp(-dt / tau)
-    one_minus_a = -math.expm1(-dt / tau)
+    a, one_minus_a, (kb, kt, cb, ct, r) = _adaptive_sosmo_scales(dt, tau, eps, lam, rate)
     x2 = float(x2_0)
     zf = U * fx_0
     g = float(alpha_min)
     if form == "error":
-        two_eps = 2.0 * eps
-        ell = lam + 4.0 * (eps * eps)
-        kb, kt, cb, ct = dt * two_eps, one_minus_a * two_eps, dt * ell, one_minus_a * ell
-        r = dt * rate
         e = 0.0
         for k in range(n):
             phi_hat[k], omega_hat[k], fx_hat[k], gain[k] = e + y[k], x2, zf / U, g

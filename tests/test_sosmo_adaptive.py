@@ -32,20 +32,26 @@ def _lane(tr, g, b, w, x2_0=0.0, form="error", dt=None):
     )  # fmt: skip
 
 
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_matches_reference_bit_for_bit(traj, backend):
-    """Every recorded history, the adapted gain included, equals the scalar loop's bits."""
-    rng = np.random.default_rng(21)
+def random_gains(seed, tau_min):
+    """3 random settings, per wheel where a gain may differ by wheel, ``tau`` from
+    ``tau_min`` to 50 ms."""
+    rng = np.random.default_rng(seed)
     lo = rng.uniform(1, 10, (3, 4))
-    g = smo.AdaptiveSOSMOGains(
+    return smo.AdaptiveSOSMOGains(
         alpha_min=lo,
         alpha_max=lo + rng.uniform(5, 60, (3, 1)),
         rate=rng.uniform(100, 3000, (3, 4)),
         eps=rng.uniform(1, 8, (3, 1)),
         lam=rng.uniform(0, 100, (3, 4)),
         mu=rng.uniform(1e-5, 1e-3, (3, 4)),
-        tau=rng.uniform(0.005, 0.05, (3, 4)),
+        tau=rng.uniform(tau_min, 0.05, (3, 4)),
     )
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_matches_reference_bit_for_bit(traj, backend):
+    """Every recorded history, the adapted gain included, equals the scalar loop's bits."""
+    g = random_gains(21, tau_min=0.005)
     res = smo.observe(traj, g, record=[2, 0], backend=backend)
     assert res.options["backend"] == backend
     for r, b in enumerate((2, 0)):

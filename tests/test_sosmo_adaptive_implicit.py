@@ -5,7 +5,7 @@ behaviour and the shipped scenarios."""
 import numpy as np
 import pytest
 from reference import observer_model, sosmo_adaptive_implicit_lane
-from test_sosmo_adaptive import GOOD, fine_step_errors
+from test_sosmo_adaptive import GOOD, fine_step_errors, random_gains
 
 import smo
 from models.encoder import ENCODERS
@@ -31,17 +31,7 @@ def _lane(tr, g, b, w, form="error"):
 def test_matches_reference_bit_for_bit(traj, backend):
     """Every history, the adapted gain included, equals the scalar loop's bits (its
     branches: sliding or not; the batched law has none), tau below dt included."""
-    rng = np.random.default_rng(22)
-    lo = rng.uniform(1, 10, (3, 4))
-    g = smo.AdaptiveSOSMOGains(
-        alpha_min=lo,
-        alpha_max=lo + rng.uniform(5, 60, (3, 1)),
-        rate=rng.uniform(100, 3000, (3, 4)),
-        eps=rng.uniform(1, 8, (3, 1)),
-        lam=rng.uniform(0, 100, (3, 4)),
-        mu=rng.uniform(1e-5, 1e-3, (3, 4)),
-        tau=rng.uniform(2e-4, 0.05, (3, 4)),
-    )
+    g = random_gains(22, tau_min=2e-4)
     res = smo.observe(traj, g, record=[2, 0], backend=backend, scheme="implicit")
     assert res.options["backend"] == backend and res.options["scheme"] == "implicit"
     for r, b in enumerate((2, 0)):

@@ -218,17 +218,18 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
             ObserverFrames(res, config.space, compare(res, cases, body, config), config)
         )
     hv = pd.DataFrame([hypervolume_row(o.result) for o in observers])
-    euler = {o.result.observer: o.result.front for o in observers if o.result.scheme == "euler"}
+    fronts: dict[str, dict[str, pd.DataFrame]] = {s: {} for s in body.schemes}
+    for o in observers:  # each scheme's fronts by observer
+        fronts[o.result.scheme][o.result.observer] = o.result.front
+    euler = fronts.get("euler", {})
+    where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
     matched = None
     if {"fosmo", "sosmo"} <= set(euler):
-        where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
         matched = claims_mod.matched_chattering(euler, where, init=body.init)
-    where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
     adaptive = []  # the adaptive claims under each scheme, on that scheme's fronts
-    for scheme in body.schemes:
-        fronts = {o.result.observer: o.result.front for o in observers if o.result.scheme == scheme}
+    for scheme, by_observer in fronts.items():
         case = where if scheme == "euler" else f"{where}, {scheme}"
-        adaptive += claims_mod.adaptive_claims(fronts, case, init=body.init, scheme=scheme)
+        adaptive += claims_mod.adaptive_claims(by_observer, case, init=body.init, scheme=scheme)
     comparison = compare_estimators(observers, cases)
     return ParetoFrames(
         body, list(cases.train), observers, hv, matched, comparison, cases, adaptive

@@ -31,10 +31,15 @@ both observers "track Fx"  every wheel's ``nrmse_force`` (% of the force scale S
                            zero estimator (F̂ ≡ 0, scored with ``smo.metrics.evaluate``
                            on the same case) is not: a limit the zero estimator meets
                            cannot tell tracking from not moving, so the claim is
-                           then reported as not holding
+                           then reported as not holding; nor may the torque-only
+                           estimate (Cm − T)/r (:mod:`smo.quasi_static`) meet it: a
+                           limit the torques alone meet is no result either
+(not a paper claim)        each observer "beats the torque-only estimate": its worst
+                           wheel's ``nrmse_force`` is below that estimate's worst wheel
 =========================  ==============================================================
 
-Rows of the zero estimator have ``observer == ZERO``.
+Rows of the zero estimator have ``observer == ZERO``, the torque-only estimate's
+``observer == QS``.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from smo import quasi_static
 from smo.metrics import lowpass_sos, sample_step
 from tuning.pareto import attained
 
@@ -56,6 +62,11 @@ if TYPE_CHECKING:
 ZERO = "zero"
 #: how the reports name it
 ZERO_LABEL = "zero estimator"
+#: the ``observer`` of the torque-only estimate's rows (F_hat = (Cm - T)/r_hat,
+#: :mod:`smo.quasi_static`), and how the reports name it
+QS, QS_LABEL = quasi_static.NAME, quasi_static.LABEL
+#: the estimates every study scores beside its presets (no gains), in this order
+BASELINES = (ZERO_LABEL, QS_LABEL)
 
 REQUIRED_COLUMNS = (
     "case",
@@ -283,14 +294,21 @@ def _chat_text(sub: pd.DataFrame) -> str:
 
 
 def _tracks(
-    sub: pd.DataFrame, zero: pd.DataFrame | None, observer: str, case: str, th: PaperClaims
+    sub: pd.DataFrame,
+    zero: pd.DataFrame | None,
+    observer: str,
+    case: str,
+    th: PaperClaims,
+    qs: pd.DataFrame | None = None,
 ) -> Claim:
     nr = sub["nrmse_force"].astype(float)
     worst = float(nr.max()) if nr.notna().all() else float("nan")
     w_worst = str(sub.loc[nr.idxmax(), "wheel"]) if nr.notna().any() else "—"
     z = _worst(zero["nrmse_force"]) if zero is not None and len(zero) else float("nan")
+    q = _worst(qs["nrmse_force"]) if qs is not None and len(qs) else float("nan")
     passes = bool(np.isfinite(worst) and worst < th.nrmse_max)
     zero_passes = bool(np.isfinite(z) and z < th.nrmse_max)
+    qs_passes = bool(np.isfinite(q) and q < th.nrmse_max)
     detail = (
         f"force NRMSE max {worst:.3g} % of the force scale ({w_worst}), mean "
         f"{float(nr.mean()):.3g} % (needs < {th.nrmse_max:g} % on every wheel)"
@@ -306,15 +324,42 @@ def _tracks(
         )
     else:
         detail += f"; {ZERO_LABEL} {z:.3g} %"
+    if qs_passes:
+        detail += (
+            f"; the {QS_LABEL} (Cm − T)/r scores {q:.3g} % and meets the limit too: no "
+            "result (the torques alone already track Fx here)"
+        )
+    elif np.isfinite(q):
+        detail += f"; {QS_LABEL} {q:.3g} %"
     return Claim(
         f"{observer}-tracks-fx",
         case,
         f"{observer.upper()} tracks Fx",
-        passes and zero is not None and len(zero) > 0 and not zero_passes,
+        passes and zero is not None and len(zero) > 0 and not zero_passes and not qs_passes,
         worst,
         th.nrmse_max,
         "%",
         detail,
+    )
+
+
+def _beats_torque_only(sub: pd.DataFrame, qs: pd.DataFrame, observer: str, case: str) -> Claim:
+    """The observer earns its place on the case: its worst wheel's ``nrmse_force`` is
+    below the torque-only estimate's worst wheel (``value``: the ratio)."""
+    o, q = _worst(sub["nrmse_force"]), _worst(qs["nrmse_force"])
+    ratio = o / q if np.isfinite(o) and q > 0 else float("inf")
+    o_text = f"{o:.3g} %" if np.isfinite(o) else "undefined (diverged)"
+    return Claim(
+        f"{observer}-beats-torque-only",
+        case,
+        f"{observer.upper()} estimates Fx better than the torques alone (not a paper claim: "
+        f"the {QS_LABEL} (Cm − T)/r, the estimate to beat)",
+        bool(ratio < 1.0),
+        ratio,
+        1.0,
+        "×",
+        f"nrmse_force max over wheels {o_text} vs {q:.3g} % for the {QS_LABEL}: "
+        f"ratio {ratio:.3g} (needs < 1)",
     )
 
 
@@ -325,8 +370,9 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
     ----------
     metrics : pandas.DataFrame
         One row per case × observer × wheel with :data:`REQUIRED_COLUMNS`; ``observer``
-        is ``"fosmo"``, ``"sosmo"`` or :data:`ZERO` (the zero estimator, the reference of
-        "tracks Fx").
+        is ``"fosmo"``, ``"sosmo"``, :data:`ZERO` (the zero estimator, the reference of
+        "tracks Fx") or :data:`QS` (the torque-only estimate: a "tracks Fx" it also
+        meets is no result, and each observer is checked against it).
     th : PaperClaims
         The thresholds (chattering window and ratio, NRMSE limit).
 
@@ -334,7 +380,8 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
     -------
     list of Claim
         Per case: FOSMO finite time, FOSMO early chattering, SOSMO finite time, SOSMO
-        chatters less (at the paper's gains), and Fx tracking for each observer.
+        chatters less (at the paper's gains), and for each observer Fx tracking and,
+        with :data:`QS` rows, whether it beats the torque-only estimate.
     """
     _check_columns(metrics)
     out: list[Claim] = []
@@ -343,6 +390,7 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
         fo = cdf[cdf["observer"] == "fosmo"]
         so = cdf[cdf["observer"] == "sosmo"]
         zero = cdf[cdf["observer"] == ZERO]
+        qs = cdf[cdf["observer"] == QS]
         if len(fo):
             out.append(
                 _converges(fo, "fosmo", case, "FOSMO's force estimate converges in finite time")
@@ -354,11 +402,11 @@ def evaluate(metrics: pd.DataFrame, th: PaperClaims) -> list[Claim]:
             )
         if len(fo) and len(so):
             out.append(_less_chattering(fo, so, case))
-        out += [
-            _tracks(sub, zero, obs, case, th)
-            for obs, sub in (("fosmo", fo), ("sosmo", so))
-            if len(sub)
-        ]
+        for obs, sub in (("fosmo", fo), ("sosmo", so)):
+            if len(sub):
+                out.append(_tracks(sub, zero, obs, case, th, qs))
+                if len(qs):
+                    out.append(_beats_torque_only(sub, qs, obs, case))
     return out
 
 

@@ -5,7 +5,8 @@ A pareto study tunes several *estimators* (an observer under a scheme: ``fosmo``
 with the same tuner, objectives, constraints, start and cases. This module compares
 them, from frames only (no tuning):
 
-- :func:`overview`: the zero estimator, the reference presets and the tuned knees of
+- :func:`overview`: the baselines (the zero estimator, the torque-only estimate), the
+  reference presets and the tuned knees of
   every estimator, with their figures on the training and the test suite side by side;
 - :func:`test_front`: a training front scored on the test suite (its points that stay
   feasible there, non-dominated); :func:`best_infeasible`: where an estimator with no
@@ -18,8 +19,13 @@ them, from frames only (no tuning):
   the best estimator at ``t`` is :math:`\arg\min_F c_F(t)` (estimators with no point at
   or before ``t`` are out); runs of equal winners over the sorted ``t_settle`` values of
   all fronts give the intervals;
-- :func:`case_winners`: per test case, which knee has the lowest ``nrmse_force``,
-  ``chattering`` and ``t_settle`` (worst wheel), with the case's sensor and model;
+- :func:`case_winners`: per test case, which knee (or the torque-only estimate) has the
+  lowest ``nrmse_force``, ``chattering`` and ``t_settle`` (worst wheel), with the
+  case's sensor and model;
+- :func:`against_torque_only`: per knee, on how many cases it beats the torque-only
+  estimate ``(Cm - T)/r_hat`` (:mod:`smo.quasi_static`) and by how much (the median and
+  worst per-case ratio of ``nrmse_force``): "an observer works" on a case means it
+  beats that estimate there;
 - :func:`chattering_split`: the chattering of fixed gains under Euler and implicit
   discretisation, with ideal angles and with a 2048-count encoder, on the test cases;
   with :math:`C_{s,m}` the median over cases (worst wheel) for scheme ``s`` and sensor
@@ -49,7 +55,7 @@ from tuning.objective import BIG, diverged_wheels
 from tuning.pareto import attained, front
 from tuning.search import make_evaluator
 
-from .claims import ZERO_LABEL
+from .claims import BASELINES
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -68,23 +74,24 @@ def overview(compares: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     ``feasible_{train|test}`` for ``m`` in :data:`FIGS`.
 
     ``compares`` maps an estimator label to its :func:`studies.pareto.compare` frame
-    (column ``suite``). The zero estimator, the same in every frame, comes first, once;
+    (column ``suite``). The baselines (the zero estimator, the torque-only estimate),
+    the same in every frame, come first, once each;
     then each estimator's reference presets and tuned picks in order.
     """
     import pandas as pd  # lazy: startup
 
     rows: list[dict[str, Any]] = []
-    seen_zero = False
+    seen: set[str] = set()
     for label, cmp in compares.items():
         if not len(cmp):
             continue
         for (preset, kind), g in cmp.groupby(["preset", "kind"], sort=False):
-            if kind == ZERO_LABEL:
-                if seen_zero:
+            if kind in BASELINES:
+                if kind in seen:
                     continue
-                seen_zero = True
+                seen.add(kind)
             row: dict[str, Any] = {
-                "estimator": "" if kind == ZERO_LABEL else label,
+                "estimator": "" if kind in BASELINES else label,
                 "preset": preset,
                 "kind": kind,
             }
@@ -96,8 +103,8 @@ def overview(compares: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     out = pd.DataFrame(rows)
     if not len(out):
         return out
-    zero = (out["kind"] == ZERO_LABEL).to_numpy()
-    return pd.concat([out[zero], out[~zero]], ignore_index=True)
+    base = out["kind"].isin(BASELINES).to_numpy()
+    return pd.concat([out[base], out[~base]], ignore_index=True)
 
 
 def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:
@@ -244,6 +251,57 @@ def case_winners(
                 gone.append(f"{k.upper()} ({wheels})")
         row["diverged"] = "; ".join(gone)
         rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def against_torque_only(
+    knees: Mapping[str, pd.DataFrame], qs: pd.DataFrame, labels: Sequence[str]
+) -> pd.DataFrame:
+    """Which knees beat the torque-only estimate, on how many cases, by how much.
+
+    Per case ``c`` the ratio :math:`\rho_c = \text{nrmse}_{knee}(c) /
+    \text{nrmse}_{qs}(c)` (each the worst wheel of the case): the knee beats the
+    torque-only estimate there when :math:`\rho_c < 1`. A case where the knee
+    diverges or has no figure counts as lost, with :math:`\rho_c = +\\infty`.
+
+    Parameters
+    ----------
+    knees : ``{estimator: one-row frame}`` with per-case columns ``nrmse_force@{case}``
+    qs : the torque-only estimate's one-row frame on the same cases
+    labels : the case labels
+
+    Returns
+    -------
+    DataFrame, one row per estimator: ``estimator, cases, beats`` (cases with
+    :math:`\rho_c < 1`), ``median_ratio``, ``worst_ratio`` (the largest
+    :math:`\rho_c`), ``best_ratio``.
+    """
+    import pandas as pd  # lazy: startup
+
+    def per_case(r: pd.DataFrame) -> np.ndarray:
+        v = [
+            float(r[f"nrmse_force@{c}"].iloc[0]) if f"nrmse_force@{c}" in r else np.nan
+            for c in labels
+        ]
+        a = np.asarray(v, dtype=float)
+        return np.where(np.isfinite(a) & (a < BIG), a, np.inf)
+
+    ref = per_case(qs)
+    rows = []
+    for k, r in knees.items():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = per_case(r) / ref
+        rho = np.where(np.isnan(rho), np.inf, rho)
+        rows.append(
+            {
+                "estimator": k,
+                "cases": len(labels),
+                "beats": int(np.sum(rho < 1.0)),
+                "median_ratio": float(np.median(rho)) if rho.size else np.nan,
+                "worst_ratio": float(np.max(rho)) if rho.size else np.nan,
+                "best_ratio": float(np.min(rho)) if rho.size else np.nan,
+            }
+        )
     return pd.DataFrame(rows)
 
 

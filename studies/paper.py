@@ -29,10 +29,11 @@ from smo import conditions as cond
 from smo import presets as presets_mod
 from smo.gains import FOSMOGains, SOSMOGains
 from smo.metrics import evaluate as evaluate_estimate
+from smo.quasi_static import quasi_static
 from smo.runs import run_presets
 
 from . import claims as claims_mod
-from .claims import ZERO, ZERO_LABEL, Claim
+from .claims import QS, QS_LABEL, ZERO, ZERO_LABEL, Claim
 from .schema import PaperCase, PaperClaims, PaperStudy, Spec
 
 if TYPE_CHECKING:
@@ -206,15 +207,32 @@ def zero_case(traj: Trajectory, case: PaperCase, th: PaperClaims) -> pd.DataFram
         Four rows in the layout of :func:`observe_case`: ``observer`` =
         :data:`studies.claims.ZERO`, ``preset`` = ``"zero estimator"``, ``init`` empty.
     """
-    zeros = np.zeros_like(traj.fx, dtype=float)
-    m = evaluate_estimate(traj, zeros)
+    return _baseline_case(traj, np.zeros_like(traj.fx, dtype=float), ZERO, ZERO_LABEL, case, th)
+
+
+def quasi_static_case(traj: Trajectory, case: PaperCase, th: PaperClaims) -> pd.DataFrame:
+    """The torque-only estimate F̂ = (Cm − T)/r (:mod:`smo.quasi_static`; the paper's
+    cases have the exact model) on a case, in the layout of :func:`zero_case` with
+    ``observer`` = :data:`studies.claims.QS`."""
+    return _baseline_case(traj, quasi_static(traj), QS, QS_LABEL, case, th)
+
+
+def _baseline_case(
+    traj: Trajectory,
+    fx_hat: np.ndarray,
+    observer: str,
+    label: str,
+    case: PaperCase,
+    th: PaperClaims,
+) -> pd.DataFrame:
+    m = evaluate_estimate(traj, fx_hat)
     early, late = claims_mod.chattering_split(
-        traj.t, zeros, traj.fx, th.chattering_window, start=th.chattering_start
+        traj.t, fx_hat, traj.fx, th.chattering_window, start=th.chattering_start
     )
     m["chatter_early"] = early
     m["chatter_late"] = late
-    m["observer"] = ZERO
-    m["preset"] = ZERO_LABEL
+    m["observer"] = observer
+    m["preset"] = label
     m["case"] = case.label
     m["scenario"] = case.source.label
     m["init"] = ""
@@ -325,7 +343,13 @@ def compute(spec: Spec, ctx: Context) -> PaperFrames:
     for case in ctx.progress(body.cases, desc="ground truth", unit="case"):
         trajs[case.label] = ctx.trajectory(case.source)
     frames, conds, estimates, names = [], [], {}, {}
-    zeros = {c.label: zero_case(trajs[c.label], c, th) for c in body.cases}
+    zeros = {
+        c.label: pd.concat(
+            [zero_case(trajs[c.label], c, th), quasi_static_case(trajs[c.label], c, th)],
+            ignore_index=True,
+        )
+        for c in body.cases
+    }
     for case in ctx.progress(body.cases, desc="observers", unit="case"):
         tr = trajs[case.label]
         m, hist = observe_case(tr, case, th, body.init)

@@ -28,7 +28,7 @@ import numpy as np
 
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
-from tuning.objective import BIG, feasible, zero_estimator
+from tuning.objective import BIG, feasible, quasi_static_estimator, zero_estimator
 from tuning.search import make_evaluator, paper_presets, preset_params
 from tuning.space import SearchSpace
 from tuning.study import StudyConfig
@@ -36,7 +36,7 @@ from tuning.suite import Suite
 
 from . import claims as claims_mod
 from . import estimators as est
-from .claims import ZERO_LABEL, Claim
+from .claims import QS_LABEL, ZERO_LABEL, Claim
 from .schema import ParetoStudy, Spec
 from .tuning_runs import Cases, ObserverResult, load_cases, study_config, tune_all
 
@@ -53,7 +53,8 @@ PICKS = ("fastest", "knee", "smoothest")
 def compare(
     res: ObserverResult, cases: Cases, body: ParetoStudy, config: StudyConfig
 ) -> pd.DataFrame:
-    """The reference presets, the recommended presets and the zero estimator, evaluated
+    """The reference presets, the recommended presets, the zero estimator and the
+    torque-only estimate, evaluated
     like the trials (the study's ``init``, aggregate, sensors and models) on the
     training cases and, when there are any, on the test cases.
 
@@ -61,10 +62,12 @@ def compare(
     -------
     pandas.DataFrame
         One row per preset and suite: ``preset, kind (paper|reference|tuned (pick)|zero
-        estimator), suite (train|test), gains..., t_settle, chattering, nrmse_force,
-        n_unsettled, n_diverged, feasible`` and per case ``t_settle@C, chattering@C,
-        nrmse_force@C`` (``tuning.objective.Evaluator``; the zero estimator from
-        ``tuning.objective.zero_estimator``, no gains). Undefined values are NaN.
+        estimator|torque-only estimate), suite (train|test), gains..., t_settle,
+        chattering, nrmse_force, n_unsettled, n_diverged, feasible`` and per case
+        ``t_settle@C, chattering@C, nrmse_force@C`` (``tuning.objective.Evaluator``; the
+        two baselines from ``tuning.objective.zero_estimator`` and
+        ``quasi_static_estimator``, with each case's observer model, no gains).
+        Undefined values are NaN.
     """
     import pandas as pd  # lazy: startup
 
@@ -94,11 +97,17 @@ def compare(
         ev.insert(0, "suite", which)
         ev.insert(0, "kind", kinds)
         ev.insert(0, "preset", names)
-        zero = zero_estimator(trajs, body.nrmse_max).drop(columns="feasible")
-        zero.insert(0, "suite", which)
-        zero.insert(0, "kind", ZERO_LABEL)
-        zero.insert(0, "preset", ZERO_LABEL)
-        parts += [ev, zero]
+        parts.append(ev)
+        mismatches = suite.mismatches() if suite is not None else None
+        for label, base in (
+            (ZERO_LABEL, zero_estimator(trajs, body.nrmse_max)),
+            (QS_LABEL, quasi_static_estimator(trajs, body.nrmse_max, mismatches)),
+        ):
+            base = base.drop(columns="feasible")
+            base.insert(0, "suite", which)
+            base.insert(0, "kind", label)
+            base.insert(0, "preset", label)
+            parts.append(base)
     ev = pd.concat(parts, ignore_index=True)
     ev["feasible"] = feasible(ev)
     # tuning's finite stand-in for "undefined" (diverged / never converged) -> NaN here;
@@ -124,12 +133,15 @@ class Comparison:
 
     Attributes
     ----------
-    overview : zero estimator, reference presets and tuned picks on train and test.
+    overview : the baselines, reference presets and tuned picks on train and test.
     fronts : ``{"train"|"test": {estimator: front}}`` (test: the training front's points
         that stay feasible on the test suite, non-dominated there).
     dominance : ``{"train"|"test": frame}`` of :func:`studies.estimators.dominance`.
     sentences : the summary's sentences, computed from the frames above.
-    winners : per test case, the best knee by each figure (empty without a test suite).
+    winners : per test case, the best knee (or the torque-only estimate) by each figure
+        (empty without a test suite).
+    torque_only : per suite and knee, :func:`studies.estimators.against_torque_only`:
+        on how many cases it beats the torque-only estimate, and by how much.
     split, shares : :func:`studies.estimators.chattering_split` and its shares (empty
         without both schemes).
     """
@@ -141,6 +153,7 @@ class Comparison:
     winners: pd.DataFrame | None = None
     split: pd.DataFrame | None = None
     shares: pd.DataFrame | None = None
+    torque_only: pd.DataFrame | None = None
 
 
 @dataclasses.dataclass
@@ -238,6 +251,8 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
 
 def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Comparison:
     """:class:`Comparison` of the tuned estimators (:mod:`studies.estimators`)."""
+    import pandas as pd  # lazy: startup
+
     overview = est.overview({o.result.label: o.compare for o in observers})
     fronts: dict[str, dict[str, pd.DataFrame]] = {
         "train": {o.result.label: o.result.front for o in observers}
@@ -255,17 +270,22 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
         if len(fr) > 1:
             sentences.append(est.dominance_sentence(dom[which], names[which], missing))
     winners = None
+    torque_only = []
+    for which, trajs in (("train", cases.train), ("test", cases.test)):
+        if trajs is None:
+            continue
+        knees = _rows(observers, "tuned (knee)", which)
+        qs = _rows(observers[:1], QS_LABEL, which)
+        if knees and qs:
+            vs = est.against_torque_only(knees, next(iter(qs.values())), list(trajs))
+            vs.insert(0, "suite", which)
+            torque_only.append(vs)
     if cases.test is not None:
-        knees = {
-            o.result.label: o.compare[
-                (o.compare["kind"] == "tuned (knee)") & (o.compare["suite"] == "test")
-            ]
-            for o in observers
-            if len(o.compare)
-        }
-        knees = {k: v for k, v in knees.items() if len(v)}
+        knees = _rows(observers, "tuned (knee)", "test")
         if len(knees) > 1:
-            winners = est.case_winners(knees, cases.test_suite, list(cases.test))
+            qs = _rows(observers[:1], QS_LABEL, "test")
+            contenders = {**knees, **({QS_LABEL: next(iter(qs.values()))} if qs else {})}
+            winners = est.case_winners(contenders, cases.test_suite, list(cases.test))
             sentences.append(est.winners_sentence(winners, "nrmse_force"))
             sentences.append(est.winners_sentence(winners, "chattering"))
     split = shares = None
@@ -277,7 +297,23 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
             split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
             shares = est.split_shares(split)
             sentences.append(est.split_sentence(shares))
-    return Comparison(overview, fronts, dom, [s for s in sentences if s], winners, split, shares)
+    vs_qs = pd.concat(torque_only, ignore_index=True) if torque_only else None
+    return Comparison(
+        overview, fronts, dom, [s for s in sentences if s], winners, split, shares, vs_qs
+    )
+
+
+def _rows(observers: list[ObserverFrames], kind: str, suite: str) -> dict[str, pd.DataFrame]:
+    """``{estimator: its compare row of kind ``kind`` on ``suite``}``, the estimators that
+    have one."""
+    out = {}
+    for o in observers:
+        c = o.compare
+        if len(c):
+            r = c[(c["kind"] == kind) & (c["suite"] == suite)]
+            if len(r):
+                out[o.result.label] = r
+    return out
 
 
 def _split_gain_sets(

@@ -11,7 +11,7 @@ import numpy as np
 from . import claims as claims_mod
 from . import estimators as est
 from . import plots
-from .claims import ZERO_LABEL
+from .claims import QS_LABEL, ZERO_LABEL
 from .pareto import ObserverFrames, ParetoFrames
 
 if TYPE_CHECKING:
@@ -49,7 +49,9 @@ def write(frames: ParetoFrames, report: Report) -> None:
         "events and from the truth's own fast content) [N]; a diverged lane is the worst "
         "value, a case with under 1 s of quiet samples drops out of the chattering only. "
         "Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on "
-        "every wheel, every wheel settled, nothing diverged. The zero estimator (F̂ ≡ 0) is "
+        "every wheel, every wheel settled, nothing diverged. The zero estimator (F̂ ≡ 0) and "
+        f"the {QS_LABEL} F̂ = (Cm − T)/r̂ (no sensor, no gains, no lag: the estimate an "
+        "engineer tries first, and the one an observer must beat to earn its place) are "
         "scored beside the presets." + test
     )
     if frames.comparison is not None and len(frames.observers) > 1:
@@ -131,11 +133,19 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
             for o in frames.observers
             if not len(o.result.front)
         }
+        refs = {}
+        for which in c.fronts:
+            qs = c.overview[c.overview["kind"] == QS_LABEL] if len(c.overview) else c.overview
+            if len(qs) and f"t_settle_{which}" in qs:
+                r = qs.iloc[0]
+                figs = tuple(float(r[f"{m}_{which}"]) for m in est.FIGS)
+                refs[panels[which]] = {QS_LABEL: figs}
         fig = plots.fronts(
             {panels[k]: v for k, v in c.fronts.items()},
             knees={panels[k]: v for k, v in knees.items()},
             notes=notes,
             infeasible={panels["train"]: bad},
+            references=refs,
             title="Convergence time vs chattering of every tuned estimator (★ knee)",
         )
         report.figure(
@@ -152,7 +162,8 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
         report.table(
             "pareto-overview",
             c.overview,
-            caption="The zero estimator, the reference presets and the tuned picks of every "
+            caption="The zero estimator, the torque-only estimate, the reference presets and "
+            "the tuned picks of every "
             "estimator on the training and the test suite (worst case over wheels and cases "
             "under the study's aggregate; t_settle s, chattering N, nrmse_force % of the "
             "force scale; feasible: the study's constraints hold)",
@@ -200,11 +211,66 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                     caption="Shares of the chattering under Euler with the encoder "
                     "(median test case)",
                 )
+        if c.torque_only is not None and len(c.torque_only):
+            report.table(
+                "pareto-torque-only",
+                c.torque_only,
+                caption=f"Each knee against the {QS_LABEL} (Cm − T)/r̂ per case: on how many "
+                "cases its nrmse_force (worst wheel) is lower, and the ratio knee / "
+                f"{QS_LABEL} over the cases (median, worst, best; a diverged knee counts as "
+                "∞). An observer works on a case only where it beats this estimate",
+            )
+            for x in torque_only_sentences(c.torque_only, _suite_names(frames)):
+                report.text(f"- {x}")
+                report.add_summary(x, lead=True)
         text = "\n".join(f"- {x}" for x in c.sentences)
         if text:
             report.text(text)
         for x in c.sentences:
             report.add_summary(x)
+
+
+def _suite_names(frames: ParetoFrames) -> dict[str, str]:
+    """``{"train"|"test": "the test suite 'main-test'"}``."""
+    cases = frames.cases
+    out = {"train": "the training cases", "test": "the test cases"}
+    if cases is not None:
+        for which, suite in (("train", cases.train_suite), ("test", cases.test_suite)):
+            if suite is not None:
+                out[which] = (
+                    f"the {'training' if which == 'train' else 'test'} suite '{suite.name}'"
+                )
+    return out
+
+
+def torque_only_sentences(vs: pd.DataFrame, names: dict[str, str]) -> list[str]:
+    """One sentence per suite (test first): which knees beat the torque-only estimate on
+    how many cases, and by how much (median and worst ratio of nrmse_force)."""
+    out = []
+    for which in ("test", "train"):
+        sub = vs[vs["suite"] == which]
+        if not len(sub):
+            continue
+        parts = []
+        for _, r in sub.sort_values(["beats", "median_ratio"], ascending=[False, True]).iterrows():
+            parts.append(
+                f"{str(r['estimator']).upper()} {int(r['beats'])} of {int(r['cases'])} "
+                f"(ratio median {_ratio(r['median_ratio'])}, worst {_ratio(r['worst_ratio'])})"
+            )
+        any_beats = bool((sub["beats"] > 0).any())
+        lead = (
+            f"On {names[which]}, the knees that beat the {QS_LABEL} (Cm − T)/r̂ in "
+            "nrmse_force, on how many cases: "
+            if any_beats
+            else f"On {names[which]}, no knee beats the {QS_LABEL} (Cm − T)/r̂ in "
+            "nrmse_force on any case: "
+        )
+        out.append(lead + "; ".join(parts) + ".")
+    return out
+
+
+def _ratio(v: float) -> str:
+    return "∞ (diverged)" if not np.isfinite(v) else f"{v:.2f}×"
 
 
 def _write_observer(o: ObserverFrames, report: Report) -> None:
@@ -342,6 +408,7 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
     paper = cmp[cmp["kind"].isin(["paper", "reference"])]
     tuned = cmp[cmp["kind"].str.startswith("tuned")]
     zero = cmp[cmp["kind"] == ZERO_LABEL]
+    qs = cmp[cmp["kind"] == QS_LABEL]
     if not len(paper) or not len(tuned):
         return out
     # the best paper preset: feasible first, then fastest
@@ -369,6 +436,7 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
     elif np.isfinite(float(k["t_settle"])):
         gain = f" Unlike `{p['preset']}`, the knee settles on every wheel and scenario."
     z = f"; {ZERO_LABEL}: {_desc(zero.iloc[0])}" if len(zero) else ""
+    z += f"; {QS_LABEL}: {_desc(qs.iloc[0])}" if len(qs) else ""
     kt = test[test["preset"] == k["preset"]]
     on_test = f" On the test suite the knee has {_desc(kt.iloc[0])}." if len(kt) else ""
     out.append(

@@ -374,6 +374,7 @@ def fronts(
     knees: Mapping[str, Mapping[str, tuple[float, float, bool]]] | None = None,
     notes: Mapping[str, str] | None = None,
     infeasible: Mapping[str, Mapping[str, pd.DataFrame]] | None = None,
+    references: Mapping[str, Mapping[str, tuple[float, float, float]]] | None = None,
     title: str = "",
 ) -> Figure:
     """The Pareto fronts of several estimators on shared axes, one panel per suite.
@@ -389,6 +390,9 @@ def fronts(
     infeasible : ``{panel title: {estimator: points}}``: for an estimator with no
         feasible point there, its best infeasible trials (non-dominated, constraints
         ignored), drawn hollow and dotted so the reader sees where it stands.
+    references : ``{panel title: {name: (t_settle, chattering, nrmse_force)}}``: estimates
+        with no gains (the torque-only estimate), each one black cross with its figures
+        in the legend; a ``t_settle`` of 0 is drawn at 1 ms on a log axis.
     """
     from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter  # lazy: matplotlib
 
@@ -441,6 +445,12 @@ def fronts(
                 ax.plot(k[0], k[1], marker="*", ms=16, mfc="none", mec="k", mew=0.6, ls="none")
                 xs.append(k[0])
                 ys.append(k[1])
+        for ref, (t, c, nr) in (references or {}).get(name, {}).items():
+            if np.isfinite(t) and np.isfinite(c) and t < OFF_CHART and c < OFF_CHART:
+                lab = f"{ref}: t_settle {t:.3g} s, chattering {c:.3g} N, nrmse {nr:.3g} %"
+                ax.plot(max(t, 1e-3), c, marker="X", ms=11, color="k", ls="none", label=lab)
+                xs.append(max(t, 1e-3))
+                ys.append(c)
         for axis, v in ((ax.xaxis, xs), (ax.yaxis, ys)):
             v = [q for q in v if q > 0]
             if v and max(v) / min(v) > 20:  # log only where the range asks for it

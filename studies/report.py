@@ -450,6 +450,7 @@ class Report:
         self.spec = spec
         self.blocks: list[str] = []
         self.summary: list[str] = []
+        self._leads = 0  # lead lines at the head of summary
         self.files: list[str] = []
         self.level = 1
         self.extra: dict[str, Any] = {}
@@ -474,9 +475,14 @@ class Report:
         """A Markdown paragraph (or list) as is."""
         self.blocks.append(md.strip("\n"))
 
-    def add_summary(self, line: str) -> None:
-        """A line for the summary at the top of the report."""
-        self.summary.append(line)
+    def add_summary(self, line: str, *, lead: bool = False) -> None:
+        """A line for the summary at the top of the report; ``lead``: before every line
+        that is not a lead line itself (the finding a reader must see first)."""
+        if lead:
+            self.summary.insert(self._leads, line)
+            self._leads += 1
+        else:
+            self.summary.append(line)
 
     # files ---------------------------------------------------------------------------
     def _named(self, rel: str) -> str:

@@ -231,3 +231,38 @@ def test_the_adaptive_claims_follow_the_fronts():
     ]
     assert all("(tuned fronts, implicit scheme" in c.paper for c in imp), [c.paper for c in imp]
     assert "implicit" not in feas.paper + matched.paper  # Euler: the wording as before
+
+
+def with_torque_only(df: pd.DataFrame, nrmse: float) -> pd.DataFrame:
+    """``df`` plus rows of the torque-only estimate scoring ``nrmse`` on every wheel."""
+    z = df[df["observer"] == claims.ZERO]
+    return pd.concat([df, z.assign(observer=claims.QS, nrmse_force=nrmse)], ignore_index=True)
+
+
+def test_tracks_fx_is_no_result_where_the_torques_alone_meet_the_limit():
+    """The torque-only estimate (Cm - T)/r meets the 20 % limit (here 1 %): no observer
+    "tracks Fx" then, the detail says why, and each observer's "beats the torque-only
+    estimate" claim compares the worst wheels (observers at 2 % against 1 % lose)."""
+    df = with_torque_only(frame(), 1.0)
+    cl = {(c.id, c.case): c for c in claims.evaluate(df, PaperClaims())}
+    track = cl[("fosmo-tracks-fx", "60 km/h")]
+    assert not track.holds and "torque-only estimate (Cm − T)/r scores 1 %" in track.detail
+    beats = cl[("sosmo-beats-torque-only", "80 km/h")]
+    worst = df[(df["observer"] == "sosmo") & (df["case"] == "80 km/h")]["nrmse_force"].max()
+    assert not beats.holds and beats.value == pytest.approx(worst / 1.0) and worst > 1.0
+
+
+def test_an_observer_beats_the_torque_only_estimate_where_it_misses_more():
+    """With the torque-only estimate at 25 % (an ABS stop: J dω/dt is a fifth of the
+    force), the limit no longer passes it: "tracks Fx" holds again and each observer
+    beats it by its worst wheel's ratio; a diverged wheel never beats it."""
+    df = with_torque_only(frame(), 25.0)
+    cl = {(c.id, c.case): c for c in claims.evaluate(df, PaperClaims())}
+    assert cl[("fosmo-tracks-fx", "60 km/h")].holds
+    b = cl[("fosmo-beats-torque-only", "60 km/h")]
+    worst = df[(df["observer"] == "fosmo") & (df["case"] == "60 km/h")]["nrmse_force"].max()
+    assert b.holds and b.value == pytest.approx(worst / 25.0)
+    sel = (df["observer"] == "fosmo") & (df["case"] == "60 km/h") & (df["wheel"] == "FL")
+    df.loc[sel, "nrmse_force"] = np.nan
+    (c,) = [c for c in claims.evaluate(df, PaperClaims()) if c.id == b.id and c.case == b.case]
+    assert not c.holds and c.value == np.inf and "diverged" in c.detail

@@ -144,24 +144,27 @@ def test_case_winners_and_sentence():
     assert "FOSMO on 1 of 2" in s and "KALMAN on 1 of 2" in s and "ideal ×1" in s
 
 
-def test_overview_puts_the_zero_estimator_first_once_with_both_suites():
+def test_overview_puts_the_baselines_first_once_each_with_both_suites():
+    zero, qs = "zero estimator", "torque-only estimate"
+
     def cmp(preset, kind):
         return pd.DataFrame(
             {
-                "preset": [preset, preset, "zero estimator", "zero estimator"],
-                "kind": [kind, kind, "zero estimator", "zero estimator"],
-                "suite": ["train", "test", "train", "test"],
-                "t_settle": [0.1, 0.2, 9.0, 9.0],
-                "chattering": [1.0, 2.0, 0.5, 0.5],
-                "nrmse_force": [3.0, 4.0, 140.0, 140.0],
-                "feasible": [True, False, False, False],
+                "preset": [preset, preset, zero, zero, qs, qs],
+                "kind": [kind, kind, zero, zero, qs, qs],
+                "suite": ["train", "test"] * 3,
+                "t_settle": [0.1, 0.2, 9.0, 9.0, 0.0, 0.0],
+                "chattering": [1.0, 2.0, 0.5, 0.5, 0.1, 0.1],
+                "nrmse_force": [3.0, 4.0, 140.0, 140.0, 2.0, 2.5],
+                "feasible": [True, False, False, False, True, True],
             }
         )
 
     ov = est.overview({"fosmo": cmp("k1", "tuned (knee)"), "kalman": cmp("k2", "tuned (knee)")})
-    assert list(ov["preset"]) == ["zero estimator", "k1", "k2"]
-    assert list(ov["estimator"]) == ["", "fosmo", "kalman"]
-    r = ov.iloc[1]
+    assert list(ov["preset"]) == [zero, qs, "k1", "k2"]
+    assert list(ov["estimator"]) == ["", "", "fosmo", "kalman"]
+    assert ov.iloc[1]["nrmse_force_test"] == 2.5
+    r = ov.iloc[2]
     assert r["t_settle_train"] == 0.1 and r["t_settle_test"] == 0.2
     assert r["feasible_train"] and not r["feasible_test"]
 
@@ -180,3 +183,19 @@ def test_best_infeasible_ignores_constraints_and_undefined_points():
         [0.5, 10.0],
         [0.8, 5.0],
     ]
+
+
+def test_against_torque_only_counts_and_ratios_per_case():
+    """Per case, knee nrmse / torque-only nrmse (worst wheel): beats where < 1; a
+    diverged knee (NaN, or tuning's BIG stand-in) counts as lost with an infinite ratio."""
+    labels = ["a", "b", "c", "d"]
+    qs = pd.DataFrame({f"nrmse_force@{c}": [v] for c, v in zip(labels, (10, 20, 5, 8))})
+    good = pd.DataFrame({f"nrmse_force@{c}": [v] for c, v in zip(labels, (5, 10, 10, 4))})
+    bad = pd.DataFrame({f"nrmse_force@{c}": [v] for c, v in zip(labels, (np.nan, 40, 5, 1e9))})
+    vs = est.against_torque_only({"sosmo": good, "fosmo": bad}, qs, labels).set_index("estimator")
+    # ratios sosmo: 0.5, 0.5, 2, 0.5 -> beats 3, median 0.5, worst 2
+    assert vs.loc["sosmo", "beats"] == 3 and vs.loc["sosmo", "cases"] == 4
+    assert vs.loc["sosmo", "median_ratio"] == 0.5 and vs.loc["sosmo", "worst_ratio"] == 2.0
+    # fosmo: inf, 2, 1, inf: never below 1 (equal is no win)
+    assert vs.loc["fosmo", "beats"] == 0 and np.isinf(vs.loc["fosmo", "worst_ratio"])
+    assert vs.loc["fosmo", "best_ratio"] == 1.0

@@ -113,8 +113,9 @@ def test_compute_gives_one_frame_per_table_and_figure(tmp_path):
         'sosmo = "paper-sosmo-80"\n'
     )
     f = paper.compute(spec_mod.load(tmp_path / "p.toml"), Context(quiet=True))
-    assert len(f.metrics) == 12 and len(f.cases) == 1 and list(f.states) == ["A"]
-    assert set(f.metrics["observer"]) == {"fosmo", "sosmo", claims.ZERO}
+    # 4 wheels x (two observers, the zero estimator, the torque-only estimate)
+    assert len(f.metrics) == 16 and len(f.cases) == 1 and list(f.states) == ["A"]
+    assert set(f.metrics["observer"]) == {"fosmo", "sosmo", claims.ZERO, claims.QS}
     assert set(f.estimates) == {("fosmo", "A"), ("sosmo", "A")}
     assert f.presets[("sosmo", "A")] == "paper-sosmo-80"
     assert f.starts == {"fosmo": "ls-slope", "sosmo": "ls-slope"}  # one start, the default

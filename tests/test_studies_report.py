@@ -370,3 +370,16 @@ def test_a_namespace_keeps_the_files_of_two_parts_of_one_kind_apart(tmp_path):
     assert (tmp_path / "data/pareto-abs-48-pareto-overview.csv").is_file()
     with pytest.raises(ValueError, match="written twice"):
         r.csv("pareto-overview", df)
+
+
+def test_lead_summary_lines_come_first_in_the_order_they_were_given(tmp_path):
+    rep = Report(tmp_path, make_spec("alpha"))
+    rep.add_summary("part one")
+    rep.add_summary("lead one", lead=True)
+    rep.add_summary("part two")
+    rep.add_summary("lead two", lead=True)
+    md = rep.markdown()
+    body = md[md.index("## Summary") :]
+    assert [body.index(x) for x in ("lead one", "lead two", "part one", "part two")] == sorted(
+        body.index(x) for x in ("lead one", "lead two", "part one", "part two")
+    )

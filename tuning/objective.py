@@ -80,6 +80,7 @@ from models.scenarios import list_scenarios
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 from smo.metrics import evaluate
+from smo.quasi_static import quasi_static
 
 from .aggregate import (
     DEFAULT_AGGREGATE,
@@ -500,6 +501,23 @@ def zero_estimator(
     reference every "tracks Fx" verdict must beat (DESIGN.md, "Metrics (v3)"): one row."""
     zeros = {n: np.zeros_like(t.fx, dtype=float) for n, t in trajectories.items()}
     return score_estimates(trajectories, zeros, nrmse_limit)
+
+
+def quasi_static_estimator(
+    trajectories: Mapping[str, Trajectory],
+    nrmse_limit: float = DEFAULT_NRMSE_LIMIT,
+    mismatches: Mapping[str, Any] | None = None,
+) -> pd.DataFrame:
+    """:func:`score_estimates` of the torque-only estimate ``F_hat = (Cm - T)/r_hat``
+    (:func:`smo.quasi_static.quasi_static`, each scenario's observer model from
+    ``mismatches`` as in :class:`Evaluator`), the estimate an observer must beat to earn
+    its place: one row."""
+    mm = mismatches or {}
+    unknown = sorted(set(mm) - set(trajectories))
+    if unknown:
+        raise InputError(f"quasi_static_estimator: mismatches name unknown scenarios {unknown}")
+    qs = {n: quasi_static(t, mismatch=mm.get(n)) for n, t in trajectories.items()}
+    return score_estimates(trajectories, qs, nrmse_limit)
 
 
 def feasible(frame: pd.DataFrame) -> np.ndarray:

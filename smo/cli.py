@@ -25,7 +25,7 @@ from models.fileio import write_text
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from . import conditions, kalman, presets
+from . import conditions, kalman, presets, quasi_static
 from .gains import (
     AdaptiveFOSMOGains,
     AdaptiveSOSMOGains,
@@ -322,6 +322,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
         sensor = f", encoder {args.encoder}" if args.encoder else ""
         sensor += f", scheme {args.scheme}" if args.scheme else ""
         by_name = {p.name: p for p in loaded}
+        qs = {f"{quasi_static.LABEL} (Cm − T)/r": quasi_static.quasi_static(traj)}
         for name, h in hist.items():
             written += plot_result(
                 traj.t,
@@ -333,6 +334,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
                 out_dir=out,
                 stem=name,
                 zoom=args.zoom or None,
+                fx_reference=qs,
             )
             if "gain" in h:  # an adaptive observer: its adapted gain, per wheel
                 written.append(

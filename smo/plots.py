@@ -141,6 +141,7 @@ def plot_wheels(
     truth_label: str = "real",
     smooth: float | None = None,
     levels: Sequence[Level] = (),
+    references: Mapping[str, np.ndarray] | None = None,
 ) -> Figure: ...
 
 
@@ -157,6 +158,7 @@ def plot_wheels(
     truth_label: str = "real",
     smooth: float | None = None,
     levels: Sequence[Level] = (),
+    references: Mapping[str, np.ndarray] | None = None,
 ) -> Path: ...
 
 
@@ -172,6 +174,7 @@ def plot_wheels(
     truth_label: str = "real",
     smooth: float | None = None,
     levels: Sequence[Level] = (),
+    references: Mapping[str, np.ndarray] | None = None,
 ) -> Figure | Path:
     """Plot a per-wheel signal, real vs estimated, on a 2×2 grid of wheels.
 
@@ -201,6 +204,9 @@ def plot_wheels(
     levels : sequence of Level
         Constants per wheel drawn as horizontal lines on every panel, in the legend after
         the signals.
+    references : mapping of str to ndarray, shape (N, 4), optional
+        Label → a reference estimate drawn dashed grey and never smoothed, after the
+        estimates (e.g. the torque-only estimate :mod:`smo.quasi_static` on a force plot).
 
     Returns
     -------
@@ -215,6 +221,9 @@ def plot_wheels(
     series = {} if truth is None else {truth_label: np.asarray(truth, dtype=float)}
     for label, est in estimates.items():
         series[label] = np.asarray(est, dtype=float)
+    refs = frozenset(references or {})
+    for label, ref in (references or {}).items():
+        series[label] = np.asarray(ref, dtype=float)
     for label, arr in series.items():
         if arr.shape != (n, 4):
             raise InputError(f"plot_wheels: {label!r} must have shape ({n}, 4), got {arr.shape}")
@@ -239,6 +248,7 @@ def plot_wheels(
             zoom=zoom,
             smooth=smooth,
             levels=levels,
+            refs=refs,
         )
         panels.append(axes)
         handles += h if j == 0 else []
@@ -270,6 +280,7 @@ def _wheel_panel(
     zoom: float | None,
     smooth: float | None,
     levels: Sequence[Level] = (),
+    refs: frozenset[str] = frozenset(),
 ) -> tuple[list[Any], list[Any]]:
     """Wheel ``j``: the run (and a zoom on the start), the ``levels``; its axes and the
     signals' legend handles. The axes are placed by :func:`_layout`."""
@@ -284,6 +295,8 @@ def _wheel_panel(
         colour = "black" if is_truth else colours[(i - has_truth) % len(colours)]
         if is_truth:
             style = {"color": colour, "lw": 2.2, "zorder": 3}
+        elif label in refs:
+            style = {"color": "0.4", "lw": 1.0, "ls": "--", "zorder": 2.5}
         elif smooth:
             style = {"color": colour, "lw": 0.7, "alpha": 0.35, "zorder": 2}
         else:
@@ -291,7 +304,7 @@ def _wheel_panel(
         handles.append(_line(ax, t, arr[:, j], label=label, **style))
         if axz is not None:
             _line(axz, t[:k], arr[:k, j], **style)
-        if smooth and not is_truth:
+        if smooth and not is_truth and label not in refs:
             lp = _lowpass(arr[:, j], t[1] - t[0], smooth)
             lstyle = {"color": colour, "lw": 1.1, "zorder": 4}
             handles.append(_line(ax, t, lp, label=f"{label}, {smooth:g} Hz low-pass", **lstyle))
@@ -472,6 +485,7 @@ def plot_result(
     stem: str,
     zoom: float | None = 2.0,
     smooth: float | None = 10.0,
+    fx_reference: Mapping[str, np.ndarray] | None = None,
 ) -> list[Path]:
     """The paper's pair of figures for one observer run: ω and Fx, real vs estimated.
 
@@ -492,6 +506,9 @@ def plot_result(
     zoom, smooth : float or None
         See :func:`plot_wheels`; by default the estimates are also shown low-passed at
         10 Hz, the cutoff of the metrics' error split.
+    fx_reference : mapping of str to ndarray, shape (N, 4), optional
+        Reference force estimates drawn dashed on the Fx figure (the torque-only
+        estimate, the one an observer must beat).
 
     Returns
     -------
@@ -519,5 +536,6 @@ def plot_result(
             path=out / f"{stem}-fx.png",
             zoom=zoom,
             smooth=smooth,
+            references=fx_reference,
         ),
     ]

@@ -40,9 +40,10 @@ from smo import conditions as cond
 from smo import presets as presets_mod
 from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
+from smo.quasi_static import quasi_static
 from smo.runs import run_presets
 
-from .claims import ZERO_LABEL
+from .claims import BASELINES, QS_LABEL, ZERO_LABEL
 from .schema import Heatmap, MonteCarlo, RobustnessStudy, Source, Spec
 
 if TYPE_CHECKING:
@@ -144,11 +145,13 @@ def observe_presets(
     zero: bool = True,
 ) -> pd.DataFrame:
     """Metrics of every preset on one trajectory from ``init`` (``"preset"``: each its own),
-    then the zero estimator's.
+    then the zero estimator's and the torque-only estimate's.
 
     :func:`smo.runs.run_presets`: ``preset, init`` and the ``smo.observe`` metrics, one
     row per preset × wheel; with ``zero``, four rows ``preset = "zero estimator"``
-    (:func:`zero_rows`: F̂ ≡ 0 does not depend on the sensor or the model).
+    (:func:`zero_rows`: F̂ ≡ 0 does not depend on the sensor or the model) and four
+    rows ``preset = "torque-only estimate"`` (:func:`quasi_static_rows`: no sensor,
+    the observer's radius from ``mismatch``).
     """
     import pandas as pd  # lazy: startup
 
@@ -159,7 +162,9 @@ def observe_presets(
         mismatch=mismatch,
         init=None if init == "preset" else init,
     ).metrics
-    return pd.concat([m, zero_rows(traj)], ignore_index=True) if zero else m
+    if not zero:
+        return m
+    return pd.concat([m, zero_rows(traj), quasi_static_rows(traj, mismatch)], ignore_index=True)
 
 
 def zero_rows(traj: Trajectory) -> pd.DataFrame:
@@ -168,6 +173,15 @@ def zero_rows(traj: Trajectory) -> pd.DataFrame:
     m = evaluate_estimate(traj, np.zeros_like(traj.fx, dtype=float))
     m.insert(0, "init", "")
     m.insert(0, "preset", ZERO_LABEL)
+    return m
+
+
+def quasi_static_rows(traj: Trajectory, mismatch: Mismatch | None = None) -> pd.DataFrame:
+    """The torque-only estimate (Cm − T)/r̂ (:mod:`smo.quasi_static`) on ``traj``,
+    ``smo.metrics.evaluate``: four rows with ``preset = "torque-only estimate"``."""
+    m = evaluate_estimate(traj, quasi_static(traj, mismatch=mismatch))
+    m.insert(0, "init", "")
+    m.insert(0, "preset", QS_LABEL)
     return m
 
 
@@ -393,7 +407,7 @@ def montecarlo(
     per_wheel = pd.concat(rows, ignore_index=True)
     variants = variants.reset_index(names="variant")
     summary = summarise(per_wheel, ["variant", "preset"]).merge(variants, on="variant")
-    names = [*presets, ZERO_LABEL]
+    names = [*presets, *BASELINES]
     return MonteCarloFrames(mc, variants, per_wheel, summary, spreads(summary, names))
 
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import plots
-from .claims import ZERO_LABEL
+from .claims import BASELINES, QS_LABEL, ZERO_LABEL
 from .robustness import GAIN_LABELS, SUMMARY, HeatmapFrames, MonteCarloFrames, RobustnessFrames
 from .schema import Source
 
@@ -37,8 +37,10 @@ def write(frames: RobustnessFrames, report: Report) -> None:
     report.text(
         "Presets: "
         + ", ".join(f"`{n}` ({p.observer.upper()})" for n, p in presets.items())
-        + f", {start}, and the {ZERO_LABEL} (F̂ ≡ 0, the reference a tracking estimate "
-        "must beat). Summaries per condition (metrics v3, each the max over the wheels): "
+        + f", {start}, the {ZERO_LABEL} (F̂ ≡ 0, the reference a tracking estimate "
+        f"must beat) and the {QS_LABEL} (F̂ = (Cm − T)/r̂ with the condition's observer "
+        "radius, no sensor: the estimate an observer must beat to earn its place). "
+        "Summaries per condition (metrics v3, each the max over the wheels): "
         "t_settle [s] (the run length when a wheel never settles), chattering [N] (RMS of "
         "the force error above 10 Hz), nrmse_force [% of the force scale]; '—' where "
         "undefined (a wheel diverged)."
@@ -59,7 +61,8 @@ def _write_conditions(frames: RobustnessFrames, report: Report) -> None:
     report.table(
         "robustness-conditions",
         summ,
-        caption="Each preset and the zero estimator under each condition, max over wheels "
+        caption="Each preset, the zero estimator and the torque-only estimate under each "
+        "condition, max over wheels "
         "(t_settle s, chattering N, nrmse_force % of the force scale)",
     )
     for start, g in frames.start_errors.groupby("init", sort=False):
@@ -89,7 +92,7 @@ def _write_conditions(frames: RobustnessFrames, report: Report) -> None:
             ),
             caption=f"{LABELS[metric]} per condition and preset (× = undefined: diverged)",
         )
-    for n in [*frames.presets, ZERO_LABEL]:
+    for n in [*frames.presets, *BASELINES]:
         line = preset_verdict(summ, n)
         if line:
             report.add_summary(line)

@@ -170,3 +170,24 @@ def test_legend_columns_fit_the_width():
             assert drawn_width(ncol) <= width  # the legend drawn fits
         if ncol < len(labels):
             assert drawn_width(ncol + 1) > 0.95 * width  # one more column would not
+
+
+def test_a_reference_estimate_is_drawn_dashed_unsmoothed_after_the_estimates():
+    """The torque-only estimate on a force plot: one dashed line per panel with its own
+    data (no low-passed twin), after the estimates in the legend, their colours kept."""
+    from matplotlib.colors import to_hex
+
+    t = np.arange(3001) * 1e-3
+    est, ref = np.ones((3001, 4)), np.tile(np.arange(3001.0)[:, None], (1, 4))
+    fig = plot_wheels(
+        t, 2 * est, {"g": est}, ylabel="F", title="x", smooth=10.0, references={"qs": ref}
+    )
+    labels = [h.get_label() for h in fig.legends[0].legend_handles]
+    assert labels == ["real", "g", "g, 10 Hz low-pass", "qs"]
+    run = next(a for a in fig.axes if a.get_label() == "RL run")
+    (dashed,) = [ln for ln in run.lines if ln.get_linestyle() == "--"]
+    np.testing.assert_array_equal(dashed.get_ydata(), ref[:, 2])
+    plain = plot_wheels(t, 2 * est, {"g": est}, ylabel="F", title="x", smooth=10.0)
+    colour = [to_hex(ln.get_color()) for ln in run.lines if ln.get_label() == "g"]
+    base = next(a for a in plain.axes if a.get_label() == "RL run")
+    assert colour == [to_hex(ln.get_color()) for ln in base.lines if ln.get_label() == "g"]

@@ -65,17 +65,23 @@ def test_conditions_table_and_figures(built):
         "angle noise",
         "model mismatch",
     ]
-    assert len(summ) == 4 * 3  # conditions x (presets + the zero estimator)
-    assert set(summ["preset"]) == {"paper-fosmo-80", "paper-sosmo-80", "zero estimator"}
+    qs = "torque-only estimate"
+    assert len(summ) == 4 * 4  # conditions x (presets + the zero and torque-only estimates)
+    assert set(summ["preset"]) == {"paper-fosmo-80", "paper-sosmo-80", "zero estimator", qs}
     per_wheel = pd.read_csv(built / "data/robustness-conditions-per-wheel.csv")
-    assert len(per_wheel) == 4 * 3 * 4
-    # one start for every preset (the default), none for the zero estimator
-    presets_rows = per_wheel[per_wheel["preset"] != "zero estimator"]
+    assert len(per_wheel) == 4 * 4 * 4
+    # one start for every preset (the default), none for the two baselines
+    presets_rows = per_wheel[~per_wheel["preset"].isin(["zero estimator", qs])]
     assert set(presets_rows["init"]) == {"ls-slope"}
     # the zero estimator fails the NRMSE limit under every condition (it ignores the sensor)
     zero = summ[summ["preset"] == "zero estimator"]
     assert (zero["nrmse_force"] > 4 * smo.NRMSE_LIMIT).all() and (zero["n_unsettled"] > 0).all()
     assert "zero estimator" in (built / "report.md").read_text()
+    # the torque-only estimate ignores the sensor and follows the observer's radius:
+    # the same figures under every encoder and noise condition, others under r/J mismatch
+    q = summ[summ["preset"] == qs].set_index("condition")["nrmse_force"]
+    sensor = summ[(summ["preset"] == qs) & summ["group"].isin(["encoder", "angle noise"])]
+    np.testing.assert_allclose(sensor["nrmse_force"], q.iloc[0], rtol=1e-12)
     # physics: FOSMO tracks the force from the ideal sensor; 0.02 rad of angle noise (a
     # derivative of 20 rad/s per sample at 1 kHz, far above lambda1) spoils it
     fos = summ[summ["preset"] == "paper-fosmo-80"].set_index("group")

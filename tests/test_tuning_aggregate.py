@@ -16,6 +16,7 @@ def test_a_setting_with_diverged_wheels_never_ranks_above_one_that_runs():
     lanes = {
         "chattering": np.array([[NAN, NAN, 1.0, 1.0], [5.0, 5.0, 4.0, 4.0]]),
         "nrmse_force": np.array([[NAN, NAN, 3.0, 3.0], [9.0, 9.0, 8.0, 8.0]]),
+        "fast_rms": np.array([[NAN, NAN, 30.0, 31.0], [90.0, 90.0, NAN, 80.0]]),
         "t_settle": np.array([[6.0, 6.0, 0.2, 0.2], [0.3, 0.3, 0.3, 0.3]]),
         "diverged": np.array([[True, True, False, False], [False] * 4]),
         "settled": np.array([[False, False, True, True], [True] * 4]),
@@ -25,6 +26,8 @@ def test_a_setting_with_diverged_wheels_never_ranks_above_one_that_runs():
     assert combine(x, drop_undefined=True).tolist() == [BIG, 5.0]
     assert np.argmin(combine(x, drop_undefined=True)) == 1
     assert obj["nrmse_force"][0].tolist() == [BIG, BIG, 3.0, 3.0]
+    # the slip regime's fast_rms: diverged or undefined (never converged) is the worst
+    assert obj["fast_rms"].tolist() == [[BIG, BIG, 30.0, 31.0], [90.0, 90.0, BIG, 80.0]]
 
 
 def test_undefined_lanes_and_cases_drop_out_of_the_chattering_only_and_are_counted():

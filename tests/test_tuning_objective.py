@@ -247,6 +247,7 @@ def test_the_diverged_wheels_of_a_case_are_named():
         "t_settle": np.array([[6.0, 6.0, 0.2, 0.2]]),
         "chattering": np.array([[BIG, BIG, 1.0, 2.0]]),
         "nrmse_force": np.array([[BIG, BIG, 3.0, 3.0]]),
+        "fast_rms": np.array([[BIG, BIG, 40.0, 50.0]]),
         "diverged": np.array([[True, True, False, False]]),
         "settled": np.array([[False, False, True, True]]),
     }
@@ -255,3 +256,4 @@ def test_the_diverged_wheels_of_a_case_are_named():
     assert diverged_wheels(3.0) == "FL, FR" and diverged_wheels(12.0) == "RL, RR"
     assert diverged_wheels(0.0) == "" and diverged_wheels(float("nan")) == ""
     assert out["chattering"].tolist() == [BIG]  # the worst value, never the calm wheels' 2 N
+    assert out["fast_rms"].tolist() == [BIG] and out["fast_rms@brake-heavy#0"].tolist() == [BIG]

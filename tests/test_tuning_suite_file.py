@@ -146,3 +146,19 @@ def test_a_suite_of_one_class_reads_it_everywhere_with_its_own_edge_phase_per_ca
     assert len({c.encoder.seed for c in s}) == 3  # each case its own edge phase
     mixed = loads(SMALL)
     assert mixed.sensor == "mixed" and mixed.sensor_class is None
+
+
+def test_a_suite_names_its_regime_and_a_study_on_it_takes_its_objectives():
+    from tuning.study import StudyConfig
+
+    assert loads(SMALL).regime == "driving"  # the default
+    slip = loads(SMALL.replace("seed = 7", 'seed = 7\nregime = "slip"'))
+    assert slip.regime == "slip" and slip.digest() == loads(SMALL).digest()  # same cases
+    cfg = StudyConfig(observer="kalman", suite=slip, storage=":memory:")
+    assert cfg.objectives == ("nrmse_force", "fast_rms") and not cfg.require_convergence
+    assert StudyConfig(observer="kalman", suite=loads(SMALL)).objectives == (
+        "t_settle",
+        "chattering",
+    )
+    with pytest.raises(InputError, match="regime: unknown regime 'abs'; valid: driving, slip"):
+        loads(SMALL.replace("seed = 7", 'seed = 7\nregime = "abs"'))

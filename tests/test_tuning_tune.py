@@ -186,3 +186,38 @@ def test_a_refused_storage_or_study_writes_nothing_into_out(tmp_path):
     assert not out.exists() and notes.read_text() == '{"a": 1}\n'
     tune(cfg(storage=str(tmp_path / "new.log")), 5, out, trajectories=small, baseline=False)
     assert (out / "tune.json").exists() and (out / "trials.csv").exists()
+
+
+def test_a_slip_regime_study_trades_nrmse_against_the_fast_part(tmp_path, small):
+    """Under the slip regime (tuning.regime) the trials' two values are nrmse_force and
+    fast_rms (the max over wheels and cases of each, aggregated here by hand from
+    ``smo.observe``), "settled" is no constraint, and the picks are ``accurate``,
+    ``smoothest``, ``knee``, each recording its regime and figures."""
+    cfg = StudyConfig(
+        observer="kalman",
+        scenarios=tuple(small),
+        storage=":memory:",
+        batch=20,
+        study_name="slip",
+        regime="slip",
+    )
+    assert cfg.objectives == ("nrmse_force", "fast_rms") and not cfg.require_convergence
+    assert cfg.identity()["objectives"] == ["nrmse_force", "fast_rms"]
+    out = tune(cfg, 40, tmp_path, trajectories=small, baseline=False)
+    assert set(out.presets) == {"accurate", "smoothest", "knee"}
+    by_number = {t.number: t for t in out.result.study.trials}
+    for kind, path in out.presets.items():
+        p = presets.load(path)
+        assert p.notes["regime"] == "slip" and p.notes["pick"] == kind
+        nr, fast = [], []
+        for traj in small.values():
+            m = smo.observe(traj, p.gains_for(traj), init=p.init, scheme=p.scheme).metrics
+            nr += m["nrmse_force"].tolist()
+            fast += m["fast_rms"].tolist()
+        trial = by_number[p.notes["trial"]]
+        np.testing.assert_allclose([max(nr), max(fast)], trial.values, rtol=1e-9, atol=0)
+        assert trial.values[1] == pytest.approx(p.notes["fast_rms_max_N"], rel=1e-12)
+        assert trial.constraints["settled"] == 0.0  # never binding without convergence
+    acc = by_number[presets.load(out.presets["accurate"]).notes["trial"]].values
+    smooth = by_number[presets.load(out.presets["smoothest"]).notes["trial"]].values
+    assert acc[0] <= smooth[0] and smooth[1] <= acc[1]

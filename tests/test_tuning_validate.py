@@ -82,6 +82,7 @@ def _frame(t_settle, chat, nrmse, diverged, settled, c):
         cols[f"t_settle@{lab}"] = [t_settle[k]]
         cols[f"chattering@{lab}"] = [chat[k]]
         cols[f"nrmse_force@{lab}"] = [nrmse[k]]
+        cols[f"fast_rms@{lab}"] = [10.0 * nrmse[k]]  # the slip regime's second objective
         cols[f"diverged@{lab}"] = [diverged[k]]
         cols[f"settled@{lab}"] = [settled[k]]
     cols.update({"c_nrmse_force": [c[0]], "c_diverged": [c[1]], "c_settled": [c[2]]})
@@ -96,6 +97,7 @@ def test_summarise_gives_worst_and_median_over_the_cases():
     assert s["t_settle_max"] == 0.9 and s["t_settle_median"] == 0.4
     assert s["worst_t_settle"] == "y#0" and s["worst_chattering"] == "z#0"
     assert s["nrmse_force_max"] == 12.0 and s["nrmse_force_median"] == 8.0
+    assert s["fast_rms_max"] == 120.0 and s["worst_fast_rms"] == "y#0"
     assert s["feasible"] and s["cases"] == 3
     assert verdict(s, 20.0) == "generalises"
 

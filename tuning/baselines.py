@@ -34,7 +34,6 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import Trajectory
 
-from .objective import OBJECTIVES
 from .pareto import HV_REFERENCE, front, hypervolume_2d
 from .search import StudyResult, make_evaluator, run_study
 from .study import StudyConfig
@@ -241,7 +240,7 @@ def run_baselines(
         searches.append(r.trials().assign(study=name, seed=s))
     budget = len(searches[0])
     sweeps = [sweep(config, budget, trajectories, s, progress=progress) for s in seed_list]
-    rec = hypervolume_seeds(searches, sweeps, OBJECTIVES, seeds=seed_list)
+    rec = hypervolume_seeds(searches, sweeps, config.objectives, seeds=seed_list)
     rec["budget"] = int(budget)
     rec["note"] = NOTE
     return Baselines(seed_list, searches, sweeps, rec)

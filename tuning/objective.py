@@ -92,13 +92,15 @@ from .aggregate import (
     unsettled_cases,
     worst_wheel,
 )
+from .regime import DEFAULT_REGIME, REGIMES
 from .space import OBSERVERS, SearchSpace
 
 if TYPE_CHECKING:
     import pandas as pd
 
-#: Objective names, both minimised, in the order told to Optuna.
-OBJECTIVES: tuple[str, ...] = ("t_settle", "chattering")
+#: Objective names of the driving regime, both minimised, in the order told to Optuna
+#: (a study's own are its regime's, :mod:`tuning.regime`).
+OBJECTIVES: tuple[str, ...] = REGIMES[DEFAULT_REGIME].objectives
 #: Constraint names (``trial.set_constraint``), feasible when <= 0.
 CONSTRAINTS: tuple[str, ...] = ("nrmse_force", "diverged", "settled")
 #: How each aggregate column is made from the per-lane metrics, over wheels and scenarios
@@ -195,7 +197,7 @@ def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]
     dict with ``t_settle`` [s] (the run length for a diverged lane, as the metrics give),
     ``chattering`` [N] (:data:`BIG` where diverged: the worst; NaN where undefined),
     ``nrmse_force`` [%] (:data:`BIG` where diverged or undefined), ``diverged`` and
-    ``settled`` (bool).
+    ``fast_rms`` [N] (:data:`BIG` where diverged or undefined), ``settled`` (bool).
     """
     m = metrics
     if len(m) != n_settings * 4:
@@ -206,7 +208,7 @@ def lane_arrays(metrics: pd.DataFrame, n_settings: int) -> dict[str, np.ndarray]
         m = m.assign(_w=m["wheel"].map({w: i for i, w in enumerate(WHEELS)}))
         m = m.sort_values(["setting", "_w"], kind="stable")
 
-    names = ("t_settle", "chattering", "nrmse_force", "diverged", "settled")
+    names = ("t_settle", "chattering", "nrmse_force", "fast_rms", "diverged", "settled")
     return lane_objectives({k: m[k].to_numpy().reshape(n_settings, 4) for k in names})
 
 
@@ -215,13 +217,15 @@ def lane_objectives(lanes: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     ``Result.lanes``, no frame in between)."""
     diverged = np.asarray(lanes["diverged"], dtype=bool)
     settled = np.asarray(lanes["settled"], dtype=bool) & ~diverged
-    chat, nrmse, t_settle = (
-        np.asarray(lanes[k], dtype=float) for k in ("chattering", "nrmse_force", "t_settle")
+    chat, nrmse, t_settle, fast = (
+        np.asarray(lanes[k], dtype=float)
+        for k in ("chattering", "nrmse_force", "t_settle", "fast_rms")
     )
     return {
         "t_settle": t_settle,
         "chattering": np.where(diverged, BIG, np.where(np.isnan(chat), np.nan, chat)),
         "nrmse_force": np.where(~diverged & np.isfinite(nrmse), nrmse, BIG),
+        "fast_rms": np.where(~diverged & np.isfinite(fast), fast, BIG),
         "diverged": diverged,
         "settled": settled,
     }
@@ -265,11 +269,11 @@ def aggregate(
     Returns
     -------
     dict of ``(B,)`` arrays: ``t_settle``, ``chattering``, ``nrmse_force``,
-    ``n_diverged``, ``n_unsettled`` (lanes), ``c_nrmse_force``, ``c_diverged``,
-    ``c_settled`` and per scenario ``t_settle@S``, ``chattering@S``, ``nrmse_force@S``
-    (worst wheel), ``diverged@S`` (diverged lanes), ``settled@S`` (1 if every wheel
-    settled, else 0), ``diverged_wheels@S`` (which: a mask of :data:`WHEEL_BITS`,
-    :func:`diverged_wheels` names them).
+    ``fast_rms``, ``n_diverged``, ``n_unsettled`` (lanes), ``c_nrmse_force``,
+    ``c_diverged``, ``c_settled`` and per scenario ``t_settle@S``, ``chattering@S``,
+    ``nrmse_force@S``, ``fast_rms@S`` (worst wheel), ``diverged@S`` (diverged lanes),
+    ``settled@S`` (1 if every wheel settled, else 0), ``diverged_wheels@S`` (which: a
+    mask of :data:`WHEEL_BITS`, :func:`diverged_wheels` names them).
     """
     if not per:
         raise InputError("at least one scenario is needed")
@@ -280,6 +284,7 @@ def aggregate(
         "chattering": combine(stack["chattering"], how, drop_undefined=True),
         "chattering_cases": defined_cases(stack["chattering"]),
         "nrmse_force": combine(stack["nrmse_force"], how),
+        "fast_rms": combine(stack["fast_rms"], how),
         "n_diverged": stack["diverged"].reshape(B, -1).sum(axis=1).astype(int),
         "n_unsettled": (~stack["settled"]).reshape(B, -1).sum(axis=1).astype(int),
     }
@@ -293,7 +298,7 @@ def aggregate(
         allowed = allowed_unsettled(len(per), how)
         out["c_settled"] = (unsettled_cases(stack["settled"]) - allowed).astype(float)
     for k, s in enumerate(per):
-        for name in ("t_settle", "chattering", "nrmse_force"):
+        for name in ("t_settle", "chattering", "nrmse_force", "fast_rms"):
             per_wheel = defined_wheel if name == "chattering" else worst_wheel  # NaN: undefined
             out[f"{name}@{s}"] = per_wheel(stack[name][:, k])
         out[f"diverged@{s}"] = stack["diverged"][:, k].sum(axis=1).astype(float)
@@ -309,6 +314,7 @@ def aggregate_columns(scenarios: Sequence[str]) -> list[str]:
         "chattering",
         "chattering_cases",
         "nrmse_force",
+        "fast_rms",
         "n_diverged",
         "n_unsettled",
         "c_nrmse_force",
@@ -316,7 +322,7 @@ def aggregate_columns(scenarios: Sequence[str]) -> list[str]:
         "c_settled",
     ]
     for s in scenarios:
-        cols += [f"t_settle@{s}", f"chattering@{s}", f"nrmse_force@{s}"]
+        cols += [f"t_settle@{s}", f"chattering@{s}", f"nrmse_force@{s}", f"fast_rms@{s}"]
         cols += [f"diverged@{s}", f"settled@{s}", f"diverged_wheels@{s}"]
     return cols
 

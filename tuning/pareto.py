@@ -52,6 +52,7 @@ from smo import presets
 from smo.presets import Preset
 
 from .objective import OBJECTIVES, feasible
+from .regime import DEFAULT_REGIME, NOTE_KEYS, REGIMES, Regime
 from .space import SearchSpace
 
 if TYPE_CHECKING:
@@ -229,10 +230,13 @@ def attained(
 
 
 def pick_presets(
-    front_frame: pd.DataFrame, objectives: Sequence[str] = OBJECTIVES
+    front_frame: pd.DataFrame,
+    objectives: Sequence[str] = OBJECTIVES,
+    names: tuple[str, str] = REGIMES[DEFAULT_REGIME].picks,
 ) -> dict[str, int]:
     """Row positions in ``front_frame`` of the ``fastest``, ``smoothest`` and ``knee``
-    settings (see the module docstring)."""
+    settings (see the module docstring); ``names`` name the first two (the slip
+    regime's least ``nrmse_force`` is ``accurate``, :mod:`tuning.regime`)."""
     if len(front_frame) == 0:
         raise InputError("the Pareto front is empty: no feasible trial to export")
     cand = np.arange(len(front_frame))
@@ -242,8 +246,8 @@ def pick_presets(
             cand = cand[ok]
     t, c = (front_frame[o].to_numpy(float)[cand] for o in objectives[:2])
     return {
-        "fastest": int(cand[np.lexsort((c, t))[0]]),
-        "smoothest": int(cand[np.lexsort((t, c))[0]]),
+        names[0]: int(cand[np.lexsort((c, t))[0]]),
+        names[1]: int(cand[np.lexsort((t, c))[0]]),
         "knee": int(cand[knee_index(np.c_[t, c])]),
     }
 
@@ -304,8 +308,10 @@ def front_presets(
     init: str = "paper",
     scheme: str = "euler",
     sensor: str | None = None,
+    regime: Regime = REGIMES[DEFAULT_REGIME],
 ) -> dict[str, Preset]:
-    """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`),
+    """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`;
+    under ``regime`` its objectives and pick names),
     named ``<study>-<kind>``: ``{kind: Preset}``. Each preset records the observer initial
     state ``init`` and the ``scheme`` the study ran with, so ``smo.observe(traj,
     preset.gains_for(traj), init=preset.init, scheme=preset.scheme)`` (and
@@ -314,7 +320,7 @@ def front_presets(
     ``chattering_max_N``: max over wheels and scenarios) and ``nrmse_force_max_pct``."""
     stem = safe_file_stem(study_name)
     out: dict[str, Preset] = {}
-    for kind, i in pick_presets(front_frame).items():
+    for kind, i in pick_presets(front_frame, regime.objectives, regime.picks).items():
         row = front_frame.iloc[i]
         name = f"{stem}-{kind}"
         own = row["study"] if "study" in row and isinstance(row["study"], str) else ""
@@ -323,9 +329,10 @@ def front_presets(
             "pick": kind,
             "scenarios": ", ".join(scenarios),
             "metrics": "v3 (smo.metrics), init " + init,
-            "t_settle_max_s": float(row[OBJECTIVES[0]]),
-            "chattering_max_N": float(row[OBJECTIVES[1]]),
+            **{NOTE_KEYS[o]: float(row[o]) for o in regime.objectives},
         }
+        if regime.name != DEFAULT_REGIME:
+            notes["regime"] = regime.name
         if "number" in row and not _isnan(row["number"]):
             notes["trial"] = int(row["number"])
         if "nrmse_force" in row and not _isnan(row["nrmse_force"]):

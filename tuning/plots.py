@@ -15,8 +15,9 @@ import numpy as np
 
 from models.fileio import atomic_path
 
-from .objective import BIG, OBJECTIVES
+from .objective import BIG
 from .pareto import front as pareto_front
+from .regime import DEFAULT_REGIME, REGIMES, Regime
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -30,8 +31,10 @@ def pareto_figure(
     picks: Mapping[str, int] | None = None,
     title: str = "",
     hv: Mapping[str, Any] | None = None,
+    regime: Regime = REGIMES[DEFAULT_REGIME],
 ) -> Figure:
-    """Settling time against chattering for a study (the objectives, metrics v3).
+    """Settling time against chattering for a study (the objectives, metrics v3; under
+    the slip regime nrmse_force against the error's fast part, :mod:`tuning.regime`).
 
     Parameters
     ----------
@@ -44,7 +47,7 @@ def pareto_figure(
     # heavy; only when a figure is drawn
     from matplotlib.figure import Figure  # lazy: matplotlib
 
-    x, y = OBJECTIVES
+    x, y = regime.objectives
     fig = Figure(figsize=(10.5, 5.8), layout="constrained")
     ax = fig.add_subplot()
     feas = trials[trials["feasible"].astype(bool)]
@@ -60,7 +63,7 @@ def pareto_figure(
             lw=0,
             label=f"random sweep, feasible ({len(bfeas)} of {len(baseline)})",
         )
-        bf = pareto_front(baseline)
+        bf = pareto_front(baseline, regime.objectives)
         if len(bf):
             ax.step(
                 bf[x],
@@ -93,7 +96,7 @@ def pareto_figure(
         lw=0,
         label=f"feasible trials ({len(feas)})",
     )
-    fr = pareto_front(trials)
+    fr = pareto_front(trials, regime.objectives)
     if len(fr):
         ax.step(
             fr[x],
@@ -104,7 +107,7 @@ def pareto_figure(
             label=f"tuned Pareto front ({len(fr)} points)" + _hv_label(hv, "hv_search"),
         )
         ax.scatter(fr[x], fr[y], s=22, c="tab:blue", edgecolor="k", lw=0.5, zorder=3)
-    for kind, marker in (("fastest", ">"), ("smoothest", "v"), ("knee", "D")):
+    for kind, marker in zip((*regime.picks, "knee"), (">", "v", "D"), strict=True):
         if picks and kind in picks and len(fr):
             r = fr.iloc[picks[kind]]
             ax.scatter(
@@ -120,8 +123,8 @@ def pareto_figure(
     presets = trials[trials["preset"].astype(str) != ""] if "preset" in trials else trials[:0]
     presets = presets.drop_duplicates("preset")  # one per preset, not one per search seed
     on_scale = presets[presets[y] < BIG]
-    ax.set_xlabel("settling time t_settle, max over wheels and scenarios [s]")
-    ax.set_ylabel("chattering (force error above 10 Hz), max over wheels and scenarios [N]")
+    ax.set_xlabel(AXIS_LABELS[x])
+    ax.set_ylabel(AXIS_LABELS[y])
     # axes from the feasible points and the presets, not from the infeasible cloud
     vals = [feas[y].to_numpy(float), on_scale[y].to_numpy(float)]
     if baseline is not None and len(baseline):
@@ -165,9 +168,18 @@ def pareto_figure(
     ax.grid(True, which="major", alpha=0.35)
     ax.grid(True, which="minor", alpha=0.12)
     # over the figure (the axes and its legend), wrapped: a study's title is ~140 characters
-    fig.suptitle(textwrap.fill(title or "Pareto front: settling time vs chattering", 100))
+    fig.suptitle(textwrap.fill(title or f"Pareto front: {x} vs {y}", 100))
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
     return fig
+
+
+#: axis label of each objective (max over wheels and scenarios, metrics v3)
+AXIS_LABELS: dict[str, str] = {
+    "t_settle": "settling time t_settle, max over wheels and scenarios [s]",
+    "chattering": "chattering (force error above 10 Hz), max over wheels and scenarios [N]",
+    "nrmse_force": "force error nrmse_force, max over wheels and scenarios [% of the force scale]",
+    "fast_rms": "fast part of the force error (1 − H, 10 Hz), max over wheels and scenarios [N]",
+}
 
 
 def plot_pareto(
@@ -178,9 +190,10 @@ def plot_pareto(
     picks: Mapping[str, int] | None = None,
     title: str = "",
     hv: Mapping[str, Any] | None = None,
+    regime: Regime = REGIMES[DEFAULT_REGIME],
 ) -> Path:
     """:func:`pareto_figure` written atomically to ``path`` (PNG at 130 dpi); returns it."""
-    fig = pareto_figure(trials, baseline=baseline, picks=picks, title=title, hv=hv)
+    fig = pareto_figure(trials, baseline=baseline, picks=picks, title=title, hv=hv, regime=regime)
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=130)

@@ -252,10 +252,11 @@ def completed_trials_frame(
         else float(study.user_attrs.get(ATTR, {}).get("nrmse_limit", np.nan))
     )
     study_init = stored_init(study.user_attrs.get(ATTR, {}))
+    objectives = tuple(study.user_attrs.get("objective_names", OBJECTIVES))
     rows = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
         row = {"number": t.number, **{n: t.params.get(n, np.nan) for n in space.names}}
-        row.update(dict(zip(OBJECTIVES, t.values)))
+        row.update(dict(zip(objectives, t.values)))
         c = t.constraints
         row["c_nrmse_force"] = c.get("nrmse_force", np.nan)
         row["nrmse_force"] = row["c_nrmse_force"] + limit
@@ -271,8 +272,8 @@ def completed_trials_frame(
     cols = [
         "number",
         *space.names,
-        *OBJECTIVES,
-        "nrmse_force",
+        *objectives,
+        *(["nrmse_force"] if "nrmse_force" not in objectives else []),
         "c_nrmse_force",
         "c_diverged",
         "c_settled",
@@ -481,7 +482,7 @@ def run_study(
                     if not trials:
                         break
                 res = evaluator(settings_from_params(space, params))
-                values = res[list(OBJECTIVES)].to_numpy(float)
+                values = res[list(config.objectives)].to_numpy(float)
                 cons = {c: res[f"c_{c}"].to_numpy(float) for c in CONSTRAINTS}
                 n_unsettled = res["n_unsettled"].to_numpy(int)
                 with group_commit(storage):
@@ -501,7 +502,7 @@ def run_study(
             if bar is not None:
                 frame = completed_trials_frame(study, space, config.nrmse_limit)
                 feas = frame[frame["feasible"]]
-                front = int(pareto_mask(feas[list(OBJECTIVES)].to_numpy(float)).sum())
+                front = int(pareto_mask(feas[list(config.objectives)].to_numpy(float)).sum())
                 bar.n = min(finished, int(n_trials))
                 bar.set_postfix(front=front, feasible=len(feas), refresh=False)
                 bar.refresh()

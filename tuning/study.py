@@ -53,6 +53,7 @@ from .objective import (
     check_init,
     column_rules,
 )
+from .regime import DEFAULT_REGIME, regime
 from .samplers import DEFAULT_BATCH, SAMPLERS, fresh_seed, make_sampler
 from .space import OBSERVERS, SearchSpace
 from .storage import creation_lock
@@ -87,6 +88,11 @@ class StudyConfig:
     discretisation of every trial; it picks the default space's ranges
     (:data:`tuning.space.SCHEME_PARAMS`) and the presets enqueued first.
 
+    ``regime`` (:mod:`tuning.regime`; default the suite's, else ``"driving"``) picks the
+    two objectives: ``t_settle`` and ``chattering`` when driving, ``nrmse_force`` and
+    ``fast_rms`` under slip control (where nothing settles: ``require_convergence`` is
+    then False).
+
     ``suite`` (a :class:`tuning.suite.Suite`) tunes on its cases: ``scenarios`` become its
     labels and the identity records the suite (``suite:NAME:DIGEST``), so a study of one
     suite is never continued on another. ``aggregate`` (``"max"``, ``"q90"``, ``"q75"``,
@@ -110,8 +116,13 @@ class StudyConfig:
     scheme: str = "euler"
     suite: Suite | None = None
     aggregate: str = DEFAULT_AGGREGATE
+    regime: str = None  # type: ignore[assignment]  # None: the suite's, else "driving"
 
     def __post_init__(self) -> None:
+        if self.regime is None:
+            self.regime = self.suite.regime if self.suite is not None else DEFAULT_REGIME
+        if not regime(self.regime).require_convergence:  # slip: no lane holds the band
+            self.require_convergence = False
         if self.suite is not None:
             self.scenarios = tuple(self.suite.labels)
         self.scenarios = tuple(self.scenarios)
@@ -147,6 +158,11 @@ class StudyConfig:
             )
 
     @property
+    def objectives(self) -> tuple[str, str]:
+        """The two objectives of the study's regime (:mod:`tuning.regime`), minimised."""
+        return regime(self.regime).objectives
+
+    @property
     def sensor(self) -> str | None:
         """The sensor class the study tunes for: its suite's; ``ideal`` for plain
         scenarios (measured without a sensor); None for a suite that mixes sensors."""
@@ -165,7 +181,7 @@ class StudyConfig:
                 else [scenario_key(s) for s in self.scenarios]
             ),
             "nrmse_limit": float(self.nrmse_limit),
-            "objectives": list(OBJECTIVES),
+            "objectives": list(self.objectives),
             "constraints": list(CONSTRAINTS),
             "aggregates": column_rules(self.aggregate),
             "require_convergence": bool(self.require_convergence),
@@ -299,7 +315,8 @@ def open_study(
 def _open_study_locked(
     config: StudyConfig, storage: BaseStorage, sampler: optuna.samplers.BaseSampler
 ) -> optuna.Study:
-    directions = ["minimize"] * len(OBJECTIVES)
+    objectives = list(config.objectives)
+    directions = ["minimize"] * len(objectives)
     name = config.study_name
     exists = name in {s.study_name for s in storage.get_all_studies()}
     if exists:
@@ -308,7 +325,7 @@ def _open_study_locked(
         if got != directions:
             raise InputError(
                 f"study {name!r} exists with directions {got}; this search needs "
-                f"{directions} ({', '.join(OBJECTIVES)}): use another --study-name"
+                f"{directions} ({', '.join(objectives)}): use another --study-name"
             )
     else:
         try:
@@ -335,10 +352,10 @@ def _open_study_locked(
                 "record): use another --study-name"
             )
         study.set_user_attr(ATTR, want)
-        study.set_user_attr("objective_names", list(OBJECTIVES))
+        study.set_user_attr("objective_names", objectives)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            study.set_metric_names(list(OBJECTIVES))
+            study.set_metric_names(objectives)
     elif have["scheme"] != want["scheme"]:
         raise InputError(
             f"study {name!r} was run with scheme {have['scheme']!r} (discretisation); "

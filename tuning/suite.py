@@ -157,6 +157,8 @@ class Suite:
     cases : tuple of SuiteCase
     sensor_class : str or None -- the one sensor class of every case (the file's
         ``sensor``); None for a suite that mixes sensors (see :attr:`sensor`).
+    regime : str -- what a study on it trades (:mod:`tuning.regime`): ``"driving"`` or
+        ``"slip"`` (ABS / traction control).
     """
 
     name: str
@@ -164,6 +166,7 @@ class Suite:
     source: str
     cases: tuple[SuiteCase, ...]
     sensor_class: str | None = None
+    regime: str = "driving"
 
     @property
     def sensor(self) -> str:

@@ -12,6 +12,8 @@ File format
     description = "..."
     sensor = "enc-2048"             # the suite's sensor class (DESIGN "Sensors"): every
                                     # case reads it (seeded per case), nothing varies it
+    regime = "driving"              # what its fronts trade (tuning.regime): "driving"
+                                    # (default) or "slip" (ABS / traction control)
     seed = 1                        # Monte Carlo seed of the whole suite (default 0)
     dt = 0.001                      # simulation step [s] (default 1e-3)
     encoder = "enc-2048-noisy"      # default sensor (models.encoder.ENCODERS)
@@ -70,6 +72,7 @@ from models.errors import InputError
 from models.limits import parse_toml
 from models.scenarios import scenario as get_scenario
 
+from .regime import DEFAULT_REGIME, REGIMES
 from .suite import KEYS, MEASURE_KEYS, Suite, SuiteCase
 
 if TYPE_CHECKING:
@@ -94,6 +97,7 @@ _TOP = (
     "name",
     "description",
     "sensor",
+    "regime",
     "seed",
     "dt",
     "encoder",
@@ -188,6 +192,10 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
         enc = "ideal"
     if sensor is not None and enc != sensor:
         p.add("encoder", f"must be the suite's sensor class {sensor!r} (or left out), got {enc!r}")
+    regime = data.get("regime", DEFAULT_REGIME)
+    if regime not in REGIMES:
+        p.add("regime", f"unknown regime {regime!r}; valid: {', '.join(REGIMES)}")
+        regime = DEFAULT_REGIME
     nominal_first = data.get("nominal_first", True)
     if not isinstance(nominal_first, bool):
         p.add("nominal_first", f"must be true or false, got {nominal_first!r}")
@@ -227,7 +235,7 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
             seen.add(c.entry)
         cases += got
     p.raise_if_any()
-    return Suite(str(name), str(description), source, tuple(cases), sensor)
+    return Suite(str(name), str(description), source, tuple(cases), sensor, str(regime))
 
 
 # -- one entry -------------------------------------------------------------------------

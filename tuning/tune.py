@@ -51,6 +51,7 @@ from smo.presets import Preset
 from .baselines import DEFAULT_SEEDS, run_baselines, sweep
 from .pareto import front, front_presets, pick_presets, save_presets
 from .plots import plot_generalisation, plot_pareto
+from .regime import DEFAULT_REGIME, REGIMES, Regime, regime
 from .search import StudyResult, run_study, study_trajectories
 from .storage import mask_url, open_storage
 from .study import StudyConfig, open_study
@@ -108,6 +109,7 @@ class TuneTables:
     presets: dict[str, Preset]  #: -> presets/<name>.toml
     title: str  #: the plot's title
     validation: Validation | None = None  #: -> generalisation.csv/.png, [validated]
+    regime: Regime = REGIMES[DEFAULT_REGIME]  #: what the front trades (tuning.regime)
 
 
 def baseline_sweep(
@@ -146,12 +148,13 @@ def tables(
         searched = pd.concat(list(searches), ignore_index=True)
     else:
         searched = trials.assign(study=config.study_name, seed=config.seed)
-    fr = front(searched)
+    reg = regime(config.regime)
+    fr = front(searched, reg.objectives)
     hv = dict(hypervolume or {})
     picks: dict[str, int] = {}
     found: dict[str, Preset] = {}
     if len(fr):
-        picks = pick_presets(fr)
+        picks = pick_presets(fr, reg.objectives, reg.picks)
         found = front_presets(
             fr,
             config.space,
@@ -161,6 +164,7 @@ def tables(
             init=config.init,
             scheme=config.scheme,
             sensor=config.sensor,
+            regime=reg,
         )
     where = f"suite {config.suite.name}, " if config.suite is not None else ""
     n_runs = searched["study"].nunique()
@@ -168,10 +172,18 @@ def tables(
     title = (
         f"{config.study_name}: {len(trials)} trials{runs}, {config.sampler}, {where}"
         f"aggregate {config.aggregate}, NRMSE <= {config.nrmse_limit:g} %, init {config.init}, "
-        f"scheme {config.scheme}"
+        f"scheme {config.scheme}" + ("" if reg.name == "driving" else f", regime {reg.name}")
     )
     return TuneTables(
-        result.study.trials_dataframe(), searched, fr, baseline, hv, picks, found, title
+        result.study.trials_dataframe(),
+        searched,
+        fr,
+        baseline,
+        hv,
+        picks,
+        found,
+        title,
+        regime=reg,
     )
 
 
@@ -216,6 +228,7 @@ def write_outputs(
         picks=t.picks,
         title=t.title,
         hv=first,
+        regime=t.regime,
     )
     if v is not None:
         files["generalisation"] = write_csv(out / "generalisation.csv", v.gap)

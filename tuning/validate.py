@@ -50,6 +50,7 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ("t_settle", "s"),
     ("chattering", "N"),
     ("nrmse_force", "pct"),
+    ("fast_rms", "N"),
 )
 GENERALISES = "generalises"
 NOT_GENERALISES = "does not generalise"
@@ -74,7 +75,7 @@ def summarise(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
     -------
     DataFrame with ``{m}_max``, ``{m}_median`` and ``{m}_agg`` (the frame's aggregate
     column ``m``: the study's aggregate) for ``m`` in ``t_settle, chattering,
-    nrmse_force``, ``worst_{m}`` (the case of the max), ``n_diverged_cases``,
+    nrmse_force, fast_rms``, ``worst_{m}`` (the case of the max), ``n_diverged_cases``,
     ``n_unsettled_cases``, ``feasible`` (every ``c_*`` <= 0) and ``cases`` (C).
     """
     import pandas as pd  # lazy: startup

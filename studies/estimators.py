@@ -51,7 +51,7 @@ import numpy as np
 
 from models.encoder import Encoder
 from models.trajectory import Trajectory
-from tuning.objective import BIG, diverged_wheels
+from tuning.objective import BIG, OBJECTIVES, diverged_wheels
 from tuning.pareto import attained, front
 from tuning.search import make_evaluator
 
@@ -63,7 +63,7 @@ if TYPE_CHECKING:
     from tuning.study import StudyConfig
     from tuning.suite import Suite
 
-FIGS = ("t_settle", "chattering", "nrmse_force")
+FIGS = ("t_settle", "chattering", "nrmse_force", "fast_rms")
 #: the sensors of :func:`chattering_split`: ideal angles and the 2048-count encoder
 #: (quantisation only, each case's own edge phase)
 SPLIT_SENSORS = ("ideal", "enc-2048")
@@ -107,27 +107,29 @@ def overview(compares: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.concat([out[base], out[~base]], ignore_index=True)
 
 
-def test_front(gap: pd.DataFrame | None) -> pd.DataFrame:
+def test_front(gap: pd.DataFrame | None, objectives: Sequence[str] = OBJECTIVES) -> pd.DataFrame:
     """The points of a training front (``generalisation.csv``) that are feasible on the
-    test suite, non-dominated in their test ``t_settle`` and ``chattering``, sorted by
-    ``t_settle``; columns ``t_settle, chattering, nrmse_force`` hold the test figures."""
+    test suite, non-dominated in their test ``objectives`` (``t_settle`` and
+    ``chattering``; the slip regime's ``nrmse_force`` and ``fast_rms``), sorted by the
+    first; columns :data:`FIGS` hold the test figures."""
     import pandas as pd  # lazy: startup
 
+    figs = [m for m in dict.fromkeys([*objectives, *FIGS])]
     if gap is None or not len(gap):
-        return pd.DataFrame(columns=list(FIGS))
+        return pd.DataFrame(columns=figs)
     sub = gap[gap["feasible_test"].astype(bool)]
-    sub = sub.assign(**{m: sub[f"{m}_test"].to_numpy(float) for m in FIGS})
-    sub = sub[np.isfinite(sub[list(FIGS[:2])].to_numpy(float)).all(axis=1)]
-    return front(sub.assign(feasible=True))
+    sub = sub.assign(**{m: sub[f"{m}_test"].to_numpy(float) for m in figs if f"{m}_test" in sub})
+    sub = sub[np.isfinite(sub[list(objectives)].to_numpy(float)).all(axis=1)]
+    return front(sub.assign(feasible=True), objectives)
 
 
-def best_infeasible(trials: pd.DataFrame) -> pd.DataFrame:
-    """The non-dominated ``t_settle``/``chattering`` points of ``trials`` with the
-    constraints ignored (rows with both figures finite and defined), sorted by
-    ``t_settle``: where an estimator with no feasible gain set stands."""
-    x = trials[["t_settle", "chattering"]].to_numpy(float)
+def best_infeasible(trials: pd.DataFrame, objectives: Sequence[str] = OBJECTIVES) -> pd.DataFrame:
+    """The non-dominated points of ``trials`` in ``objectives`` (``t_settle`` and
+    ``chattering``) with the constraints ignored (rows with both figures finite and
+    defined), sorted by the first: where an estimator with no feasible gain set stands."""
+    x = trials[list(objectives)].to_numpy(float)
     ok = np.isfinite(x).all(axis=1) & (x < BIG).all(axis=1)
-    return front(trials[ok].assign(feasible=True))
+    return front(trials[ok].assign(feasible=True), objectives)
 
 
 def dominance(fronts: Mapping[str, pd.DataFrame]) -> pd.DataFrame:

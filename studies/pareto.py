@@ -29,6 +29,7 @@ import numpy as np
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
 from tuning.objective import BIG, feasible, quasi_static_estimator, zero_estimator
+from tuning.regime import DEFAULT_REGIME, REGIMES, Regime, regime
 from tuning.search import make_evaluator, paper_presets, preset_params
 from tuning.space import SearchSpace
 from tuning.study import StudyConfig
@@ -47,7 +48,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("studies")
 
-PICKS = ("fastest", "knee", "smoothest")
+PICKS = ("fastest", "accurate", "knee", "smoothest")
 
 
 def compare(
@@ -126,6 +127,11 @@ class ObserverFrames:
     compare: pd.DataFrame
     config: StudyConfig
 
+    @property
+    def config_regime(self) -> Regime:
+        """What this estimator's front trades (:mod:`tuning.regime`)."""
+        return regime(self.config.regime)
+
 
 @dataclasses.dataclass
 class Comparison:
@@ -178,6 +184,7 @@ class ParetoFrames:
         unless it was tuned).
     comparison : Comparison
     cases : the training and test cases.
+    regime : what the fronts trade (:mod:`tuning.regime`, the training suite's).
     """
 
     study: ParetoStudy
@@ -188,6 +195,7 @@ class ParetoFrames:
     comparison: Comparison | None = None
     cases: Cases | None = None
     adaptive: list[Claim] = dataclasses.field(default_factory=list)
+    regime: Regime = REGIMES[DEFAULT_REGIME]
 
 
 def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
@@ -236,21 +244,27 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
         fronts[o.result.scheme][o.result.observer] = o.result.front
     euler = fronts.get("euler", {})
     where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
+    reg = regime(observers[0].config.regime if observers else None)
     matched = None
-    if {"fosmo", "sosmo"} <= set(euler):
-        matched = claims_mod.matched_chattering(euler, where, init=body.init)
     adaptive = []  # the adaptive claims under each scheme, on that scheme's fronts
-    for scheme, by_observer in fronts.items():
-        case = where if scheme == "euler" else f"{where}, {scheme}"
-        adaptive += claims_mod.adaptive_claims(by_observer, case, init=body.init, scheme=scheme)
-    comparison = compare_estimators(observers, cases)
+    if reg.name == DEFAULT_REGIME:  # both claims are about chattering at matched t_settle
+        if {"fosmo", "sosmo"} <= set(euler):
+            matched = claims_mod.matched_chattering(euler, where, init=body.init)
+        for scheme, by_observer in fronts.items():
+            case = where if scheme == "euler" else f"{where}, {scheme}"
+            adaptive += claims_mod.adaptive_claims(by_observer, case, init=body.init, scheme=scheme)
+    comparison = compare_estimators(observers, cases, reg)
     return ParetoFrames(
-        body, list(cases.train), observers, hv, matched, comparison, cases, adaptive
+        body, list(cases.train), observers, hv, matched, comparison, cases, adaptive, reg
     )
 
 
-def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Comparison:
-    """:class:`Comparison` of the tuned estimators (:mod:`studies.estimators`)."""
+def compare_estimators(
+    observers: list[ObserverFrames], cases: Cases, reg: Regime = REGIMES[DEFAULT_REGIME]
+) -> Comparison:
+    """:class:`Comparison` of the tuned estimators (:mod:`studies.estimators`) on the
+    fronts of regime ``reg``; who has the least chattering at matched t_settle, and what
+    the chattering is made of, only where the fronts trade those (driving)."""
     import pandas as pd  # lazy: startup
 
     overview = est.overview({o.result.label: o.compare for o in observers})
@@ -258,13 +272,17 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
         "train": {o.result.label: o.result.front for o in observers}
     }
     if cases.test is not None:
-        fronts["test"] = {o.result.label: est.test_front(o.result.gap) for o in observers}
+        fronts["test"] = {
+            o.result.label: est.test_front(o.result.gap, reg.objectives) for o in observers
+        }
     names = {
         "train": f"the training suite ({_cases_name(cases.train_suite, cases.train)})",
         "test": f"the test suite ({_cases_name(cases.test_suite, cases.test or {})})",
     }
     dom, sentences = {}, []
     for which, fr in fronts.items():
+        if reg.name != DEFAULT_REGIME:
+            continue
         dom[which] = est.dominance(fr)
         missing = [k for k, f in fr.items() if not len(f)]
         if len(fr) > 1:
@@ -287,10 +305,10 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
             contenders = {**knees, **({QS_LABEL: next(iter(qs.values()))} if qs else {})}
             winners = est.case_winners(contenders, cases.test_suite, list(cases.test))
             sentences.append(est.winners_sentence(winners, "nrmse_force"))
-            sentences.append(est.winners_sentence(winners, "chattering"))
+            sentences.append(est.winners_sentence(winners, reg.objectives[1]))
     split = shares = None
     by_key = {(o.result.observer, o.result.scheme): o for o in observers}
-    if cases.test is not None:
+    if cases.test is not None and reg.name == DEFAULT_REGIME:
         gain_sets = _split_gain_sets(by_key, cases)
         if gain_sets:
             configs = {k: v.config for k, v in by_key.items()}

@@ -20,6 +20,24 @@ if TYPE_CHECKING:
     from .report import Report
 
 
+#: what each regime's fronts trade, in the report's words (tuning.regime)
+OBJECTIVES_TEXT = {
+    "driving": "t_settle = max(t_conv, longest recovery after a force event) [s] (a lane "
+    "that never settles counts as the run length, an event not recovered as its whole "
+    "interval), chattering = RMS of the force error above 10 Hz on the samples where the "
+    "truth is quiet (after t_conv, away from force events and from the truth's own fast "
+    "content) [N]; a diverged lane is the worst value, a case with under 1 s of quiet "
+    "samples drops out of the chattering only. ",
+    "slip": "the slip-control regime (ABS and traction control cycle the slip at 4–12 Hz: "
+    "the truth is hardly ever quiet, so the v3 chattering is undefined, and no estimate "
+    "holds the band between force events, so t_settle is the whole run for every one, "
+    "the torque-only estimate included): nrmse_force = RMS of the force error from t_conv "
+    "on [% of the force scale], fast_rms = RMS of the error's fast part e − LP(e) (1 − H "
+    "of the 10 Hz Butterworth) from t_conv on [N]: the cycle content an estimate misses "
+    "plus the ripple it adds; a diverged lane is the worst value. ",
+}
+
+
 def write(frames: ParetoFrames, report: Report) -> None:
     """Turn :class:`ParetoFrames` into the report's sections, CSV, figures and presets."""
     body = frames.study
@@ -42,14 +60,10 @@ def write(frames: ParetoFrames, report: Report) -> None:
         f"populations of {body.batch}, seed {body.seed}) on {where}; one gain set for "
         f"all cases and wheels; every trial, preset and sweep setting from the start "
         f"'{body.init}'. Objectives (metrics v3, both minimised, each the {body.aggregate} "
-        "over wheels and cases): t_settle = max(t_conv, longest recovery after a "
-        "force event) [s] (a lane that never settles counts as the run length, an event "
-        "not recovered as its whole interval), chattering = RMS of the force error above "
-        "10 Hz on the samples where the truth is quiet (after t_conv, away from force "
-        "events and from the truth's own fast content) [N]; a diverged lane is the worst "
-        "value, a case with under 1 s of quiet samples drops out of the chattering only. "
-        "Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on "
-        "every wheel, every wheel settled, nothing diverged. The zero estimator (F̂ ≡ 0) and "
+        f"over wheels and cases): {OBJECTIVES_TEXT[frames.regime.name]}"
+        f"Feasible: nrmse_force ≤ {body.nrmse_max:g} % of the force scale on every wheel, "
+        + ("every wheel settled, " if frames.regime.require_convergence else "")
+        + "nothing diverged. The zero estimator (F̂ ≡ 0) and "
         f"the {QS_LABEL} F̂ = (Cm − T)/r̂ (no sensor, no gains, no lag: the estimate an "
         "engineer tries first, and the one an observer must beat to earn its place) are "
         "scored beside the presets." + test
@@ -61,7 +75,7 @@ def write(frames: ParetoFrames, report: Report) -> None:
         with report.section(o.result.label.upper()):
             _write_observer(o, report)
         if len(o.compare):
-            buys.extend(_buys(o.result.label, o.compare))
+            buys.extend(_buys(o.result.label, o.compare, o.config.objectives))
     if frames.matched is not None:
         _write_matched(frames, report)
     if frames.adaptive:
@@ -105,6 +119,8 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
     """The estimators on one figure, the side-by-side table and the sentences."""
     c = frames.comparison
     assert c is not None
+    reg = frames.regime
+    ox, oy = reg.objectives
     with report.section("The estimators compared"):
         notes = {}
         for o in frames.observers:
@@ -120,8 +136,8 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                 r = k.iloc[0]
                 for which in ("train", "test"):
                     knees.setdefault(which, {})[o.result.label] = (
-                        float(r[f"t_settle_{which}"]),
-                        float(r[f"chattering_{which}"]),
+                        float(r[f"{ox}_{which}"]),
+                        float(r[f"{oy}_{which}"]),
                         bool(r[f"feasible_{which}"]),
                     )
         panels = {
@@ -129,24 +145,28 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
             "test": "test suite: the training fronts' points feasible there",
         }
         bad = {
-            o.result.label: est.best_infeasible(o.result.trials)
+            o.result.label: est.best_infeasible(o.result.trials, reg.objectives)
             for o in frames.observers
             if not len(o.result.front)
         }
         refs = {}
         for which in c.fronts:
             qs = c.overview[c.overview["kind"] == QS_LABEL] if len(c.overview) else c.overview
-            if len(qs) and f"t_settle_{which}" in qs:
+            if len(qs) and f"{ox}_{which}" in qs:
                 r = qs.iloc[0]
-                figs = tuple(float(r[f"{m}_{which}"]) for m in est.FIGS)
-                refs[panels[which]] = {QS_LABEL: figs}
+                x, y, nr = (float(r[f"{m}_{which}"]) for m in (ox, oy, "nrmse_force"))
+                refs[panels[which]] = {QS_LABEL: (x, y, nr)}
         fig = plots.fronts(
             {panels[k]: v for k, v in c.fronts.items()},
             knees={panels[k]: v for k, v in knees.items()},
             notes=notes,
             infeasible={panels["train"]: bad},
             references=refs,
-            title="Convergence time vs chattering of every tuned estimator (★ knee)",
+            title=f"{ox} vs {oy} of every tuned estimator (★ knee)"
+            if reg.name != "driving"
+            else "Convergence time vs chattering of every tuned estimator (★ knee)",
+            objectives=reg.objectives,
+            units=reg.units,
         )
         report.figure(
             "pareto-estimators",
@@ -287,7 +307,7 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
         report.image(
             f"figures/pareto-{label}.png",
             png,
-            caption=f"{label.upper()}: convergence time vs chattering — trials, "
+            caption=f"{label.upper()}: {' vs '.join(o.config.objectives)} — trials, "
             "Pareto front, random sweep of the same budget, reference presets",
         )
     gpng = res.folder / "generalisation.png"
@@ -302,13 +322,15 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
         report.csv(f"pareto-{label}-generalisation", res.gap)
     report.csv(f"pareto-{label}-trials", res.trials)
     front = res.front
-    shown = ["number", *space.names, "t_settle", "chattering", "nrmse_force", "n_unsettled"]
+    objectives = o.config.objectives
+    shown = list(dict.fromkeys(["number", *space.names, *objectives, "nrmse_force"]))
+    shown.append("n_unsettled")
     report.table(
         f"pareto-{label}-front",
         front,
         caption=f"{label.upper()} Pareto front ({len(front)} feasible, non-dominated trials"
         + (", 15 evenly spread shown, all in the CSV" if len(front) > 15 else "")
-        + "; t_settle s, chattering N, nrmse_force % of the force scale)",
+        + "; t_settle s, chattering and fast_rms N, nrmse_force % of the force scale)",
         columns=[c for c in shown if c in front.columns],
         md=front if len(front) <= 15 else _thin(front, 15),
     )
@@ -328,7 +350,7 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
                 "kind",
                 "suite",
                 *space.names,
-                *("t_settle", "chattering", "nrmse_force", "n_unsettled", "feasible"),
+                *dict.fromkeys([*objectives, "t_settle", "nrmse_force", "n_unsettled", "feasible"]),
                 *(per_case if len(per_case) <= 6 else []),
             ],
         )
@@ -340,9 +362,9 @@ def _write_observer(o: ObserverFrames, report: Report) -> None:
             "Recommended presets (in `presets/`; use with `smo-tune observe --preset "
             "PATH`): "
             + ", ".join(f"`{p.name}` ({k})" for k, p in res.presets.items())
-            + ". *fastest*: lowest t_settle on the front; *smoothest*: lowest "
-            "chattering; *knee*: closest to the utopia point after normalising both "
-            "objectives over the front."
+            + f". *{o.config_regime.picks[0]}*: lowest {objectives[0]} on the front; "
+            f"*{o.config_regime.picks[1]}*: lowest {objectives[1]}; *knee*: closest to the "
+            "utopia point after normalising both objectives over the front."
         )
 
 
@@ -399,7 +421,18 @@ def _desc(r: Any) -> str:
     )
 
 
-def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
+#: how a ratio of each objective reads (paper / knee >= 1, < 1)
+_BETTER = {
+    "t_settle": ("settles", "faster", "slower"),
+    "chattering": ("chatters", "less", "more"),
+    "nrmse_force": ("errs", "less", "more"),
+    "fast_rms": ("has a fast error part", "smaller", "larger"),
+}
+
+
+def _buys(
+    observer: str, cmp: pd.DataFrame, objectives: tuple[str, str] = ("t_settle", "chattering")
+) -> list[str]:
     """Sentences with numbers: the knee preset against the best paper preset, and the zero
     estimator beside them (max over wheels and scenarios)."""
     out: list[str] = []
@@ -412,27 +445,18 @@ def _buys(observer: str, cmp: pd.DataFrame) -> list[str]:
     if not len(paper) or not len(tuned):
         return out
     # the best paper preset: feasible first, then fastest
-    p = paper.sort_values(
-        ["feasible", "t_settle", "chattering"], ascending=[False, True, True]
-    ).iloc[0]
+    p = paper.sort_values(["feasible", *objectives], ascending=[False, True, True]).iloc[0]
     knee = tuned[tuned["kind"] == "tuned (knee)"]
     k = knee.iloc[0] if len(knee) else tuned.iloc[0]
     gain = ""
-    if all(
-        np.isfinite(float(r[m])) and float(r[m]) > 0
-        for r in (k, p)
-        for m in ("t_settle", "chattering")
-    ):
+    if all(np.isfinite(float(r[m])) and float(r[m]) > 0 for r in (k, p) for m in objectives):
 
-        def rel(paper: float, knee: float, less: str, more: str) -> str:
-            r = paper / knee
-            return f"{r:.2g}× {less}" if r >= 1 else f"{1 / r:.2g}× {more}"
+        def rel(m: str) -> str:
+            verb, less, more = _BETTER[m]
+            r = float(p[m]) / float(k[m])
+            return f"{verb} {r:.2g}× {less}" if r >= 1 else f"{verb} {1 / r:.2g}× {more}"
 
-        gain = (
-            f" Against `{p['preset']}` the knee settles "
-            f"{rel(p['t_settle'], k['t_settle'], 'faster', 'slower')} and chatters "
-            f"{rel(p['chattering'], k['chattering'], 'less', 'more')}."
-        )
+        gain = f" Against `{p['preset']}` the knee {rel(objectives[0])} and {rel(objectives[1])}."
     elif np.isfinite(float(k["t_settle"])):
         gain = f" Unlike `{p['preset']}`, the knee settles on every wheel and scenario."
     z = f"; {ZERO_LABEL}: {_desc(zero.iloc[0])}" if len(zero) else ""

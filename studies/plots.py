@@ -376,6 +376,8 @@ def fronts(
     infeasible: Mapping[str, Mapping[str, pd.DataFrame]] | None = None,
     references: Mapping[str, Mapping[str, tuple[float, float, float]]] | None = None,
     title: str = "",
+    objectives: tuple[str, str] = ("t_settle", "chattering"),
+    units: tuple[str, str] = ("s", "N"),
 ) -> Figure:
     """The Pareto fronts of several estimators on shared axes, one panel per suite.
 
@@ -390,10 +392,14 @@ def fronts(
     infeasible : ``{panel title: {estimator: points}}``: for an estimator with no
         feasible point there, its best infeasible trials (non-dominated, constraints
         ignored), drawn hollow and dotted so the reader sees where it stands.
-    references : ``{panel title: {name: (t_settle, chattering, nrmse_force)}}``: estimates
-        with no gains (the torque-only estimate), each one black cross with its figures
-        in the legend; a ``t_settle`` of 0 is drawn at 1 ms on a log axis.
+    references : ``{panel title: {name: (x, y, nrmse_force)}}``: estimates with no gains
+        (the torque-only estimate), each one black cross with its figures in the legend;
+        an x of 0 is drawn at 1 ms on a log axis.
+    objectives, units : the two front columns (x, y) and their units: ``t_settle`` [s]
+        and ``chattering`` [N] (driving), ``nrmse_force`` [%] and ``fast_rms`` [N] under
+        slip control (:mod:`tuning.regime`).
     """
+    ox, oy = objectives
     from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter  # lazy: matplotlib
 
     from smo.plots import legend_columns  # lazy: matplotlib
@@ -415,8 +421,8 @@ def fronts(
             elif f is None or not len(f):
                 label += " (no point feasible here)"
             if f is not None and len(f):
-                f = f.sort_values("t_settle")
-                x, y = f["t_settle"].to_numpy(float), f["chattering"].to_numpy(float)
+                f = f.sort_values(ox)
+                x, y = f[ox].to_numpy(float), f[oy].to_numpy(float)
                 ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8)
                 label += f", {len(f)} point" + ("s" if len(f) > 1 else "")
                 ax.plot(x, y, marker=marker, ms=6, ls="none", color=color, label=label, zorder=3)
@@ -425,8 +431,8 @@ def fronts(
             else:
                 bad = (infeasible or {}).get(name, {}).get(est)
                 if bad is not None and len(bad):
-                    bad = bad.sort_values("t_settle")
-                    x, y = bad["t_settle"].to_numpy(float), bad["chattering"].to_numpy(float)
+                    bad = bad.sort_values(ox)
+                    x, y = bad[ox].to_numpy(float), bad[oy].to_numpy(float)
                     label += "; hollow: its best infeasible trials"
                     ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1, ls=":")
                     ax.plot(
@@ -447,7 +453,8 @@ def fronts(
                 ys.append(k[1])
         for ref, (t, c, nr) in (references or {}).get(name, {}).items():
             if np.isfinite(t) and np.isfinite(c) and t < OFF_CHART and c < OFF_CHART:
-                lab = f"{ref}: t_settle {t:.3g} s, chattering {c:.3g} N, nrmse {nr:.3g} %"
+                lab = f"{ref}: {ox} {t:.3g} {units[0]}, {oy} {c:.3g} {units[1]}"
+                lab += "" if ox == "nrmse_force" else f", nrmse {nr:.3g} %"
                 ax.plot(max(t, 1e-3), c, marker="X", ms=11, color="k", ls="none", label=lab)
                 xs.append(max(t, 1e-3))
                 ys.append(c)
@@ -458,8 +465,8 @@ def fronts(
                 axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))  # 0.2, 0.5, 1, 2
                 axis.set_major_formatter(ScalarFormatter())
                 axis.set_minor_formatter(NullFormatter())  # no crowded 3x10^-1 labels
-        ax.set_xlabel("t_settle [s] (worst case)")
-        ax.set_ylabel("chattering [N] (worst case)")
+        ax.set_xlabel(f"{ox} [{units[0]}] (worst case)")
+        ax.set_ylabel(f"{oy} [{units[1]}] (worst case)")
         ax.set_title(name)
         ax.grid(True, which="both", alpha=0.3)
     for i, ax in enumerate(axes):

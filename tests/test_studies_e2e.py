@@ -105,9 +105,10 @@ def test_report_files_and_csv_columns(built):
         "diverged",
     ):
         assert col in m.columns, col
-    assert len(m) == 2 * 3 * 4  # cases x (observers + the zero estimator) x wheels
+    # cases x (observers + the zero estimator + the torque-only estimate) x wheels
+    assert len(m) == 2 * 4 * 4
     assert set(m["wheel"]) == {"FL", "FR", "RL", "RR"}
-    assert set(m["observer"]) == {"fosmo", "sosmo", "zero"}
+    assert set(m["observer"]) == {"fosmo", "sosmo", "zero", "quasi-static"}
     assert "zero estimator" in md and (out / "data/paper-vs-zero.csv").is_file()
     c = pd.read_csv(out / "data/paper-claims.csv")
     assert list(c.columns) == [
@@ -134,13 +135,16 @@ def test_claims_follow_the_metrics_not_the_text(built, study_dir, tmp_path):
     m = pd.read_csv(out / "data/paper-metrics.csv")
     c = pd.read_csv(out / "data/paper-claims.csv")
     # independent recomputation of "tracks Fx" from the metrics CSV: every wheel below the
-    # limit, and the zero estimator's rows of the same case not
+    # limit, and neither the zero estimator's rows of the same case nor the torque-only
+    # estimate's
     for (case, obs), g in m.groupby(["case", "observer"]):
-        if obs == "zero":
+        if obs in ("zero", "quasi-static"):
             continue
-        z = m[(m["case"] == case) & (m["observer"] == "zero")]["nrmse_force"]
         expect = bool(g["nrmse_force"].notna().all() and (g["nrmse_force"] < 10.0).all())
-        expect &= not bool((z < 10.0).all())
+        for base in ("zero", "quasi-static"):
+            b = m[(m["case"] == case) & (m["observer"] == base)]["nrmse_force"]
+            assert len(b) == 4
+            expect &= not bool((b < 10.0).all())
         row = c[(c["claim"] == f"{obs}-tracks-fx") & (c["case"] == case)]
         assert bool(row["holds"].iloc[0]) == expect
     # change an input (the threshold), the verdict and the report change with it

@@ -156,6 +156,7 @@ def test_overview_puts_the_baselines_first_once_each_with_both_suites():
                 "t_settle": [0.1, 0.2, 9.0, 9.0, 0.0, 0.0],
                 "chattering": [1.0, 2.0, 0.5, 0.5, 0.1, 0.1],
                 "nrmse_force": [3.0, 4.0, 140.0, 140.0, 2.0, 2.5],
+                "fast_rms": [30.0, 40.0, 400.0, 400.0, 5.0, 6.0],
                 "feasible": [True, False, False, False, True, True],
             }
         )

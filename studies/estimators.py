@@ -55,7 +55,7 @@ from tuning.objective import BIG, OBJECTIVES, diverged_wheels
 from tuning.pareto import attained, front
 from tuning.search import make_evaluator
 
-from .claims import BASELINES
+from .claims import BASELINES, QS_LABEL
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -324,7 +324,8 @@ def winners_sentence(win: pd.DataFrame, metric: str = "nrmse_force") -> str:
         sensors = win.loc[win[col].replace("", "none") == est, "sensor"].value_counts()
         by = ", ".join(f"{k} ×{v}" for k, v in sensors.items())
         parts.append(f"{str(est).upper()} on {n} of {len(win)} ({by})")
-    return f"Lowest {metric} per test case among the knees: " + "; ".join(parts) + "."
+    among = "the knees" + (f" and the {QS_LABEL}" if f"{metric}@{QS_LABEL}" in win else "")
+    return f"Lowest {metric} per test case among {among}: " + "; ".join(parts) + "."
 
 
 @dataclasses.dataclass(frozen=True)

@@ -142,6 +142,12 @@ def test_case_winners_and_sentence():
     assert list(win["diverged"]) == ["", "FOSMO (FL, FR)"]  # named, never a winner
     s = est.winners_sentence(win)
     assert "FOSMO on 1 of 2" in s and "KALMAN on 1 of 2" in s and "ideal ×1" in s
+    assert "among the knees:" in s
+    # the torque-only estimate as a contender: it wins where it misses least, and is named
+    qs = pd.DataFrame({"nrmse_force@a": [1.0], "nrmse_force@b": [50.0]})
+    win = est.case_winners({**knees, "torque-only estimate": qs}, None, ["a", "b"])
+    assert list(win["best_nrmse_force"]) == ["torque-only estimate", "kalman"]
+    assert "among the knees and the torque-only estimate:" in est.winners_sentence(win)
 
 
 def test_overview_puts_the_baselines_first_once_each_with_both_suites():

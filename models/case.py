@@ -39,7 +39,7 @@ _SCENARIO_FIELDS: tuple[str, ...] = (
     "mu",
     "mass",
 )
-_SCENARIO_FIELDS += ("initial_height", "mu_noise")
+_SCENARIO_FIELDS += ("initial_height", "mu_noise", "mu_split", "slip_control")
 _CAR_FIELDS: tuple[str, ...] = ("radius", "drag_area", "air_density", "rolling_resistance")
 _CAR_FIELDS += ("rolling_resistance_on",)
 #: Names :func:`models.simulate` accepts as ``**overrides``: scenario fields, ``surface``
@@ -53,6 +53,7 @@ _FORMS = {
     "surfaces": "list of [x_start, surface name], sorted by x_start [m]",
     "surface": "one road surface for the whole road: dry, wet, snow, ice",
     "rolling_resistance_on": "body or wheel (the moment on the spin joints: the paper's mu)",
+    "slip_control": "off, abs, tcs or abs+tcs: the car's ABS / traction control",
 }
 #: A valid value of every override, as a ``--set KEY=VALUE`` spells it (JSON or a word).
 EXAMPLES = {
@@ -65,6 +66,8 @@ EXAMPLES = {
     "mass": "1400",
     "initial_height": "0.05",
     "mu_noise": "0.1",
+    "mu_split": "0.5",
+    "slip_control": "abs",
     "surface": "wet",
     "radius": "0.3",
     "drag_area": "0.7",

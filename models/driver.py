@@ -48,6 +48,8 @@ from typing import Protocol
 
 import numpy as np
 
+from .abs import AbsParams
+from .tcs import TcsParams
 from .validate import check_number, check_positive
 
 
@@ -124,10 +126,16 @@ class PathFollowerParams:
 
 @dataclass(frozen=True)
 class Driver:
-    """Both controllers' parameters (a variant is a copy with other numbers)."""
+    """The controllers' parameters (a variant is a copy with other numbers).
+
+    ``abs`` and ``tcs`` are the car's slip controllers (:mod:`models.slip_control`),
+    in effect where the scenario switches them on (``Scenario.slip_control``).
+    """
 
     speed: SpeedControllerParams = SpeedControllerParams()
     path: PathFollowerParams = PathFollowerParams()
+    abs: AbsParams = AbsParams()
+    tcs: TcsParams = TcsParams()
 
 
 def speed_control(
@@ -182,6 +190,8 @@ def speed_control(
 
 
 _DRIVE_SPLIT = np.array((0.5, 0.5, 0.0, 0.0))  # open differential, front-wheel drive
+#: The wheels the engine drives (FL, FR).
+DRIVEN = _DRIVE_SPLIT > 0
 
 
 def torque_actuator(tau_act: np.ndarray, tau: np.ndarray, dt: float, lag: float) -> np.ndarray:

@@ -162,6 +162,13 @@ RANGES: dict[str, Range] = {
         "0.05 floor: holes, not a texture",
         hi_open=True,
     ),
+    "mu_split": Range(
+        0.05,
+        1.0,
+        "",
+        "the right half's friction over the left's on a split-mu road (ice beside dry "
+        "asphalt is 0.1); 1: one friction across the road; the mirror case is symmetric",
+    ),
     "initial_height": Range(
         0.0,
         0.15,

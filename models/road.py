@@ -11,7 +11,8 @@ drawn from the run's ``seed``, interpolated linearly between cell edges,
           \quad u = x + 50, \; i = \lfloor u \rfloor, \; f = u - i,
 
 clamped to the texture's ends outside it. Each wheel reads the friction at its own hub
-``x``, so a μ step reaches the front wheels before the rear ones.
+``x``, so a μ step reaches the front wheels before the rear ones. On a split-μ road
+(``mu_split = q < 1``) a hub right of the line ``y = 0`` (``y < 0``) reads ``q μ(x)``.
 """
 
 from __future__ import annotations
@@ -56,21 +57,24 @@ class RoadFriction:
     Parameters
     ----------
     scenarios : sequence of Scenario, length n
-        Their ``mu``, ``surfaces`` and ``mu_noise``.
+        Their ``mu``, ``surfaces``, ``mu_noise`` and ``mu_split``.
     seeds : sequence of int, length n
         Texture seeds (used where ``mu_noise > 0``).
 
     Attributes
     ----------
     constant : ndarray, shape (n, 4) or None
-        The friction when it does not depend on ``x`` (one piece, no texture).
+        The friction when it does not depend on the position (one piece, no texture,
+        no split).
     """
 
     def __init__(self, scenarios: Sequence[Scenario], seeds: Sequence[int]) -> None:
         prof = [friction_profile(s) for s in scenarios]
         noisy = [s.mu_noise > 0 for s in scenarios]
+        split = np.array([[s.mu_split] for s in scenarios])
+        self._split = None if np.all(split == 1.0) else split  # (n, 1)
         self.constant: np.ndarray | None = None
-        if all(len(p) == 1 for p in prof) and not any(noisy):
+        if all(len(p) == 1 for p in prof) and not any(noisy) and self._split is None:
             self.constant = np.repeat(np.array([[p[0][1]] for p in prof]), 4, axis=1)
             return
         n, k = len(prof), max(len(p) for p in prof)
@@ -88,13 +92,23 @@ class RoadFriction:
                 [texture(s.mu_noise, seed) for s, seed in zip(scenarios, seeds)]
             )
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Friction ``mu`` [-] at hub positions ``x`` [m], shape ``(n, 4)`` -> ``(n, 4)``.
+    def __call__(self, x: np.ndarray, y: np.ndarray | None = None) -> np.ndarray:
+        """Friction ``mu`` [-] at hub positions ``x`` (and ``y``) [m], ``(n, 4)`` -> ``(n, 4)``.
 
-        The constant case returns :attr:`constant` itself (do not write into it).
+        ``y`` is needed on a split-μ road only. The constant case returns
+        :attr:`constant` itself (do not write into it).
         """
         if self.constant is not None:
             return self.constant
+        mu = self._along(x)
+        if self._split is not None:
+            if y is None:
+                raise ValueError("a split-mu road needs the hubs' y")
+            mu = np.where(y < 0.0, self._split * mu, mu)
+        return mu
+
+    def _along(self, x: np.ndarray) -> np.ndarray:
+        """The friction along the road at ``x``, before the split, ``(n, 4)``."""
         seg = (x[..., None] >= self._starts).sum(axis=-1) - 1
         mu = np.take_along_axis(self._values, seg, axis=1)
         tex = self._texture

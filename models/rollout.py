@@ -192,7 +192,8 @@ def batch_cases(
     ------
     InputError
         No variants, a bad override (names it), or variants that change the path, the
-        duration or ``rolling_resistance_on``.
+        duration, ``rolling_resistance_on`` or
+        ``slip_control``.
     """
     if hasattr(variants, "to_dict") and hasattr(variants, "columns"):
         rows = variants.to_dict(orient="records")
@@ -225,6 +226,8 @@ def batch_cases(
             )
         if c.car.rolling_resistance_on != base.car.rolling_resistance_on:
             raise InputError(f"variants[{i}] changes rolling_resistance_on; a batch shares it")
+        if c.scenario.slip_control != base.scenario.slip_control:
+            raise InputError(f"variants[{i}] changes slip_control; a batch shares it")
     return cases
 
 

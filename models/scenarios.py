@@ -10,7 +10,10 @@ Registered: ``chicane-60``, ``chicane-80`` (the paper's test, sec. 5.2: a chican
 constant 60 / 80 km/h on a plane road), ``chicane-100`` (the same at 100 km/h, with
 longer transitions), ``straight-60``, ``accelerate``, ``brake``, ``mu-step``,
 ``drive-cycle`` (stop-and-go: throttle and brake steps at 0.15-0.45 g) and
-``brake-in-turn`` (0.4 g braking in a 150 m radius turn, 1.6 s after turn-in).
+``brake-in-turn`` (0.4 g braking in a 150 m radius turn, 1.6 s after turn-in); and the
+slip-control manoeuvres, where the car's ABS or traction control cycles the slip
+(``models.slip_control``): ``abs-dry``, ``abs-wet``, ``abs-mu-jump``, ``abs-split``
+(split mu, the driver holding the lane) and ``tcs-ice`` (a launch on ice).
 
 Force events
 ------------
@@ -46,6 +49,10 @@ import numpy as np
 from . import limits
 from .errors import InputError
 from .tire import surface
+from .validate import check_choice
+
+#: Values of :attr:`Scenario.slip_control` (``models.slip_control``).
+SLIP_CONTROL = ("off", "abs", "tcs", "abs+tcs")
 
 KMH = 1.0 / 3.6
 
@@ -249,6 +256,13 @@ class Scenario:
     mu_noise : float
         Relative standard deviation of a random friction texture along the road (1 m
         cells, drawn from ``seed``), in [0, 0.5); 0 (default) gives the deterministic road.
+    mu_split : float
+        The friction of the road's right half (``y < 0``, right of the straight path's
+        line) as a share of the left's, in [0.05, 1]: a split-mu road (``abs-split``);
+        1 (default): one friction across the road.
+    slip_control : str
+        The car's slip controllers in this run (:mod:`models.slip_control`): ``"off"``
+        (default), ``"abs"``, ``"tcs"`` or ``"abs+tcs"``.
     """
 
     name: str
@@ -262,6 +276,8 @@ class Scenario:
     mass: float = 1200.0
     initial_height: float = 0.0
     mu_noise: float = 0.0
+    mu_split: float = 1.0
+    slip_control: str = "off"
 
     def __post_init__(self) -> None:
         own = f"Scenario({self.name!r})"
@@ -269,8 +285,9 @@ class Scenario:
         def bad(name: str, valid: str, value: object) -> InputError:
             return InputError(f"{own}.{name} must be {valid}, got {value!r}")
 
-        for name in ("duration", "speed", "mass", "mu", "mu_noise", "initial_height"):
+        for name in ("duration", "speed", "mass", "mu", "mu_noise", "initial_height", "mu_split"):
             limits.check(own, name, getattr(self, name))
+        check_choice(own, "slip_control", self.slip_control, SLIP_CONTROL)
         # lists from a --set or a study file become the tuples / objects of the fields
         try:
             path = coerce_path(self.path)
@@ -430,6 +447,43 @@ _DRIVE_CYCLE = (
     SpeedPhase(14.0, -0.30 * G, 15.0 * KMH),
 )
 
+#: a full-pedal stop from 100 km/h to 10 km/h (the target falls at 1.5 g from 0.5 s)
+_ABS_STOP = (SpeedPhase(0.5, -1.5 * G, 10.0 * KMH),)
+
+
+def _abs(name: str, road: str, duration: float, **fields: Any) -> Scenario:
+    return Scenario(
+        name=name,
+        description=f"ABS stop 100 -> 10 km/h, full pedal from 0.5 s, {road}, {duration:g} s",
+        duration=duration,
+        speed=100.0 * KMH,
+        phases=_ABS_STOP,
+        slip_control="abs",
+        **fields,
+    )
+
+
+_SLIP_CONTROL = (
+    _abs("abs-dry", "dry (mu 1)", 3.8),
+    _abs("abs-wet", "wet (mu 0.5)", 7.0, mu=0.5),
+    _abs(
+        "abs-mu-jump",
+        "dry, a wet patch (mu 0.7) at x 25-40 m, dry",
+        4.0,
+        surfaces=((0.0, "dry"), (25.0, "wet"), (40.0, "dry")),
+    ),
+    _abs("abs-split", "split mu: left dry (1.0), right wet (0.5), lane held", 4.5, mu_split=0.5),
+    Scenario(
+        name="tcs-ice",
+        description="traction control: full-throttle launch at 10 km/h on ice (mu 0.15), 5 s",
+        duration=5.0,
+        speed=10.0 * KMH,
+        phases=(SpeedPhase(0.5, 3.0, 60.0 * KMH),),
+        mu=0.15,
+        slip_control="tcs",
+    ),
+)
+
 _REGISTRY: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -487,6 +541,9 @@ _REGISTRY: dict[str, Scenario] = {
             phases=(SpeedPhase(3.0, -0.4 * G, 30.0 * KMH),),
             path=Turn(start=30.0, radius=150.0, angle=0.8),
         ),
+        # slip control: the driver stamps on the brake (1.5 g asked, the demand
+        # saturates) or the throttle, and the car's ABS / TCS cycle the slip
+        *_SLIP_CONTROL,
     )
 }
 

@@ -27,8 +27,9 @@ One step ``t_k -> t_{k+1}``
    is exactly :math:`-r f_x` for an upright wheel (``cos`` of the chassis roll/pitch
    otherwise, > 0.9998 here), which is why the logged ``radius`` is ``r``.
 5. Driver: PI speed control -> (first-order actuator lag) -> drive torque ``Cm`` (FWD,
-   open differential) and brake torque ``T`` (smooth law, ``models.driver``); pure
-   pursuit -> steering servo targets.
+   open differential) and brake torque ``T`` (smooth law, ``models.driver``), through
+   the car's ABS / traction control where the scenario has them
+   (``models.slip_control``); pure pursuit -> steering servo targets.
    The motor on each spin joint gets ``Cm - T`` (minus the rolling-resistance moment if
    ``rolling_resistance_on="wheel"``); the road load (drag + rolling resistance,
    ``rolling_resistance_on="body"``) acts on the chassis.
@@ -55,9 +56,17 @@ import numpy as np
 from . import car as carmod
 from .car import CarLayout
 from .case import Case
-from .driver import brake_torque, pure_pursuit, speed_control, split_torque, torque_actuator
+from .driver import (
+    DRIVEN,
+    brake_torque,
+    pure_pursuit,
+    speed_control,
+    split_torque,
+    torque_actuator,
+)
 from .errors import SimulationError
 from .road import RoadFriction
+from .slip_control import SlipControl
 from .tire import rolling_resistance_moment, slip_for_force
 from .tire_kernel import TireModel
 from .trajectory import WHEELS, Trajectory
@@ -145,12 +154,18 @@ class VehicleRun:
         self.v_ref = np.stack([v for v, _ in vr], axis=1)  # (N, n)
         self.a_ref = np.stack([a for _, a in vr], axis=1)
         self.road = RoadFriction([c.scenario for c in cases], [c.seed for c in cases])
+        mode = c0.scenario.slip_control
+        self.slip: SlipControl | None = None
+        if mode != "off":
+            dr = c0.driver
+            self.slip = SlipControl(mode, dr.abs, dr.tcs, n, self.nstep, self.dt, self.r, DRIVEN)
         # live views (n, ...) into sensordata
         self.omega = sd[:, L.s_omega]
         self.heading = sd[:, L.s_heading].reshape(n, 4, 3)
         self.hub_vel = sd[:, L.s_hub_vel].reshape(n, 4, 3)
         self.hub_pos = sd[:, L.s_hub_pos].reshape(n, 4, 3)
         self.hub_x = self.hub_pos[..., 0]  # (n, 4), where each wheel reads the friction
+        self.hub_y = self.hub_pos[..., 1]  # (and which half of a split-mu road)
         self.ch_vel = sd[:, L.s_chassis_vel]
         self.ch_head = sd[:, L.s_chassis_heading]
         self.rear = sd[:, L.s_rear_axle]
@@ -237,7 +252,9 @@ class VehicleRun:
         if self.rr_on_wheel:
             net = net - rolling_resistance_moment(self.omega, self.fz, self.tire.params, r)
         mf = self.tire.params.longitudinal
-        kappa0 = slip_for_force(net / r, np.maximum(self.fz, 1.0), self.road(self.hub_x), mf)
+        kappa0 = slip_for_force(
+            net / r, np.maximum(self.fz, 1.0), self.road(self.hub_x, self.hub_y), mf
+        )
         hd, hv = self.heading, self.hub_vel
         hn = np.hypot(hd[..., 0], hd[..., 1])
         vxw = (hv[..., 0] * hd[..., 0] + hv[..., 1] * hd[..., 1]) / hn
@@ -265,7 +282,7 @@ class VehicleRun:
         fz = self.fz
         lw = self.log_w[k]  # this step's (slot, n, 4) log rows
         f = lw[_W_FX : _W_FY + 1]  # (fx, fy), (2, n, 4)
-        self.kernel.step(omega, r, vx, vy, fz, self.road(self.hub_x), dt, out=f)
+        self.kernel.step(omega, r, vx, vy, fz, self.road(self.hub_x, self.hub_y), dt, out=f)
         lw[_W_KAPPA : _W_ALPHA + 1] = self.kernel.ka
         # F = fx h + fy l at the contact point: moment -r e_z x F about the hub
         w6 = self._w6  # (force x, y, z, moment x, y, z) of each wheel body, (6, n, 4)
@@ -308,6 +325,8 @@ class VehicleRun:
             self.tau_act = tau.copy()  # the start state is in equilibrium with the demand
         self.tau_act = torque_actuator(self.tau_act, tau, dt, sp.torque_lag)
         cm, t_cmd = split_torque(self.tau_act, sp)
+        if self.slip is not None:  # ABS / TCS between the driver and the wheels
+            cm, t_cmd = self.slip.step(k, cm, t_cmd, omega, vx)
         brake = brake_torque(t_cmd, omega, sp.brake_omega)
         lw[_W_CM] = cm
         lw[_W_BRAKE] = brake
@@ -458,6 +477,8 @@ class VehicleRun:
                 "fz": "normal load of the previous step's contact solve (what the tire used)",
                 "ax_ay": "chassis acceleration in the body frame, gravity removed",
             }
+            if self.slip is not None:
+                meta["slip_control"] = self.slip.meta(i, t)
             meta = json.loads(json.dumps(meta, default=str))  # as a saved file reads back
             out.append(
                 Trajectory(

@@ -56,6 +56,11 @@ PREFETCH: list[tuple[str, dict[str, Any]]] = [
     ("chicane-80", {"surface": "snow", "duration": 7.0}),
     ("straight-60", {"duration": 2.0, "rolling_resistance_on": "wheel"}),
     ("mu-step", {"duration": 4.5}),
+    ("abs-dry", {}),
+    ("abs-wet", {}),
+    ("abs-mu-jump", {}),
+    ("abs-split", {}),
+    ("tcs-ice", {}),
 ]
 #: then these entries of shipped suites (``test_tuning_suite`` reads them late in a run)
 PREFETCH_SUITES: list[tuple[str, tuple[str, ...]]] = [("train", ("brake", "accelerate"))]

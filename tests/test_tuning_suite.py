@@ -225,3 +225,33 @@ def test_main_job_suites_are_cuts_of_the_shipped_ones_and_stay_disjoint():
     k_train = {c.truth_key() for s in (train, mtrain) for c in s}
     k_test = {c.truth_key() for s in (test, mtest) for c in s}
     assert not k_train & k_test
+
+
+def test_slip_suites_vary_the_car_and_share_no_case_with_their_test_suites():
+    """The slip-control suites (ABS / TCS scenarios): one sensor class per pair, the car
+    varied over 1100-1800 kg and other roads and speeds, no ground truth in common
+    between any training and any test suite, and the main job's cuts are cuts."""
+    from models.scenarios import scenario as get
+
+    pairs = [("train-slip", "test-slip"), ("train-slip-abs-48", "test-slip-abs-48")]
+    pairs.append(("main-train-slip", "main-test-slip"))
+    k_train, k_test = set(), set()
+    for tr_name, te_name in pairs:
+        train, test = load(tr_name), load(te_name)
+        assert train.sensor == test.sensor == ("abs-48" if "abs-48" in tr_name else "enc-2048")
+        for s in (train, test):
+            assert all(get(c.scenario).slip_control != "off" for c in s)
+            f = s.to_frame()
+            drawn = f["mass"].dropna()
+            assert drawn.between(1100.0, 1800.0).all()
+            if not tr_name.startswith("main-"):
+                assert drawn.max() - drawn.min() > 300
+                assert f["mu"].dropna().nunique() > 2 and f["speed"].dropna().nunique() > 2
+        k_train |= {c.truth_key() for c in train}
+        k_test |= {c.truth_key() for c in test}
+    assert not k_train & k_test
+    # the same cases for both sensor classes; the main job's nominal cases are the full one's
+    same = [c.truth_key() for c in load("train-slip")]
+    assert same == [c.truth_key() for c in load("train-slip-abs-48")]
+    cut = {c.truth_key() for c in load("main-train-slip")}
+    assert {c.truth_key() for c in load("train-slip") if c.variant == 0} <= cut

@@ -55,6 +55,8 @@ SIM_KEYS: tuple[str, ...] = (
     "mass",
     "initial_height",
     "mu_noise",
+    "mu_split",
+    "slip_control",
     "surface",
     "radius",
     "drag_area",

@@ -36,7 +36,7 @@ directions: slip stiffness at the same peak force), ``encoder`` (a sensor name),
 ``noise_std`` (the encoder's noise [rad]), ``model_radius`` and ``model_inertia`` (the
 observer's ``r_hat / r`` and ``J_hat / J``). ``mu`` (one peak friction for the whole
 road) and ``surface`` replace the road's surfaces, so neither may touch a scenario with
-a friction step; ``duration`` and ``rolling_resistance_on`` are shared by a batch and
+a friction step; ``duration``, ``rolling_resistance_on`` and ``slip_control`` are shared by a batch and
 cannot vary. A file entry takes only the sensor and model keys.
 
 Variants (:func:`draw`)
@@ -87,7 +87,7 @@ SUITE_KEYS: dict[str, tuple[float | None, float | None, str]] = {
 
 
 #: keys a batch shares, so no ``vary``
-FIXED_KEYS: tuple[str, ...] = ("duration", "rolling_resistance_on", "surfaces")
+FIXED_KEYS: tuple[str, ...] = ("duration", "rolling_resistance_on", "surfaces", "slip_control")
 
 
 _TOP = (

@@ -14,6 +14,10 @@ Rows, all measured in this run (the machine is shared, so only ratios are meanin
 Targets (issue 2): serial at least 5x real time (<= 200 µs per 1 ms step); the batch at
 least 10x the serial throughput in simulated seconds per wall second.
 
+Slip control (issue 28): a serial ``abs-dry`` (ABS cycling on all four wheels) costs at
+most 1.5x a serial ``brake`` of the same length (:func:`abs_ratio`; the two runs
+alternate, best of ``--repeat`` each, so both see the same machine).
+
 Where the batch stands, and why: its cost per simulation-step is MuJoCo's ``Batch.step``
 in the run (timed inside the ``batch simulate`` row; more than the ``bare`` row's car at
 rest, whose contact solve often stops at the warm start) plus the NumPy work of one step
@@ -129,6 +133,18 @@ def measure(
     return out
 
 
+def abs_ratio(duration: float = 3.8, repeat: int = 3) -> dict[str, float]:
+    """Wall seconds of a serial ``abs-dry`` and a ``brake`` of ``duration`` s (best of
+    ``repeat``, alternating), and their ratio ``"abs / brake"``."""
+    best = {"abs-dry": np.inf, "brake": np.inf}
+    for _ in range(repeat):
+        for name in best:
+            t0 = time.perf_counter()
+            simulate(name, cache=False, duration=duration)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {**best, "abs / brake": best["abs-dry"] / best["brake"]}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smoke run (short, 8 sims)")
@@ -181,6 +197,12 @@ def main(argv: list[str] | None = None) -> int:
             else "MuJoCo plus the per-step NumPy work (over nsim) exceed a tenth of a serial step"
         )
         print(f"  not met: {why} on this machine now.")
+    sl = abs_ratio(duration if args.quick else 3.8, repeat)
+    print(
+        f"slip control: abs-dry {sl['abs-dry']:.2f} s, brake {sl['brake']:.2f} s of the same "
+        f"length: {sl['abs / brake']:.2f}x (target <= 1.5x): "
+        f"{'MET' if sl['abs / brake'] <= 1.5 else 'NOT met'}"
+    )
     return 0
 
 

@@ -249,3 +249,5 @@ def test_benchmark_functions_smoke():
     assert all(np.isfinite(v) and v > 0 for v in res.values())
     v = bench_simulate.variants(5, 1.0, seed=3)
     assert len(v) == 5 and all(0.6 <= x["mu"] <= 1.0 for x in v)
+    sl = bench_simulate.abs_ratio(duration=0.05, repeat=1)
+    assert sl["abs / brake"] == pytest.approx(sl["abs-dry"] / sl["brake"])

@@ -98,7 +98,10 @@ stiffness and observer r/J model; abs-48: train-abs-48, the same cases read by t
 48-tooth ABS ring) and every front point and exported preset is scored on the class's
 held-out test suite (test / test-abs-48: 21 cases); the exported presets record the
 class. --suite / --test-suite name a shipped suite or a TOML file
-(tuning/suite_file.py), and --test-suite none skips the scoring. --aggregate max
+(tuning/suite_file.py), and --test-suite none skips the scoring. The slip-control regime
+(ABS stops, a traction-controlled launch: where the wheel's inertia matters) has its own:
+--suite train-slip --test-suite test-slip (train-slip-abs-48 / test-slip-abs-48 for the
+ring). --aggregate max
 (default: the worst wheel of the worst case) or q90/q75/median (a quantile over the
 cases) is part of the study.
 

@@ -472,7 +472,12 @@ _SLIP_CONTROL = (
         4.0,
         surfaces=((0.0, "dry"), (25.0, "wet"), (40.0, "dry")),
     ),
-    _abs("abs-split", "split mu: left dry (1.0), right wet (0.5), the driver steering to hold the lane", 4.5, mu_split=0.5),
+    _abs(
+        "abs-split",
+        "split mu: left dry (1.0), right wet (0.5), the driver steering to hold the lane",
+        4.5,
+        mu_split=0.5,
+    ),
     Scenario(
         name="tcs-ice",
         description="traction control: full-throttle launch at 10 km/h on ice (mu 0.15), 5 s",

@@ -36,8 +36,8 @@ directions: slip stiffness at the same peak force), ``encoder`` (a sensor name),
 ``noise_std`` (the encoder's noise [rad]), ``model_radius`` and ``model_inertia`` (the
 observer's ``r_hat / r`` and ``J_hat / J``). ``mu`` (one peak friction for the whole
 road) and ``surface`` replace the road's surfaces, so neither may touch a scenario with
-a friction step; ``duration``, ``rolling_resistance_on`` and ``slip_control`` are shared by a batch and
-cannot vary. A file entry takes only the sensor and model keys.
+a friction step; ``duration``, ``rolling_resistance_on`` and ``slip_control`` are shared
+by a batch and cannot vary. A file entry takes only the sensor and model keys.
 
 Variants (:func:`draw`)
 -----------------------

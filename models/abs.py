@@ -47,7 +47,10 @@ then clipped to :math:`[-R_{dump} dt, R_{build} dt]`; the applied torque is
 rate ``R_build`` (5-10 kN m/s: the pump and inlet valve against the caliper's
 compliance) and the dump rate ``R_dump`` (15-30 kN m/s: the outlet valve to the
 low-pressure accumulator) are DESIGN's ranges for a passenger car. With
-``rear_select_low`` both rear wheels get the lower of their two applied torques.
+``rear_select_low`` both rear wheels get the lower of their two applied torques, and the
+higher front torque is at most the lower one plus :math:`\Delta T`, which grows at
+``yaw_torque_rate`` from 0 while ABS is active on the front axle (the yaw-moment
+build-up delay).
 """
 
 from __future__ import annotations
@@ -104,6 +107,11 @@ class AbsParams:
         Both rear wheels get the lower of their two torques (one rear channel, "select
         low", as production units do): on a split-mu road the rear axle then keeps its
         side force and the car its lane; on a uniform road it changes little.
+    yaw_torque_rate : float
+        [N m/s], the yaw-moment build-up delay of the front axle (Bosch's "GMA"): while
+        ABS is active on a front wheel, the front wheels' torque difference may grow at
+        most at this rate from 0, so on a split-mu road the driver has time to steer
+        against the yaw moment; a large value (1e9) turns the delay off.
     """
 
     loop: float = 0.005
@@ -117,6 +125,7 @@ class AbsParams:
     v_off: float = 2.0
     v_eps: float = 6.0
     rear_select_low: bool = True
+    yaw_torque_rate: float = 1000.0
 
     def __post_init__(self) -> None:
         own = "AbsParams"
@@ -128,6 +137,7 @@ class AbsParams:
             ("dump_rate", "N m/s"),
             ("caliper_lag", "s"),
             ("v_eps", "m/s"),
+            ("yaw_torque_rate", "N m/s"),
         ):
             check_positive(own, name, getattr(self, name), unit=unit)
         check_number(own, "v_off", self.v_off, lo=0.0, unit="m/s")

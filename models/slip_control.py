@@ -67,6 +67,7 @@ class SlipControl:
         self.active = np.zeros((n, 4), dtype=bool)
         self.torque = np.zeros((n, 4))
         self.omega_tick = np.zeros((n, 4))
+        self.yaw_dT = np.zeros((n, 1))  # the front torque difference allowed [N m]
         self.g = np.ones(n)
         self.g_rate = np.zeros(n)
         # per step: 0 inactive, else 1 + the phase code; the TCS factor
@@ -115,6 +116,10 @@ class SlipControl:
             self.torque = demand.copy()
         self.abs_log[k] = np.where(self.active, self.phase + 1, 0)
         out = np.minimum(self.torque, demand)
+        front = self.active[:, :2].any(axis=1, keepdims=True)  # yaw-moment build-up delay
+        self.yaw_dT = np.where(front, self.yaw_dT + p.yaw_torque_rate * self.dt, 0.0)
+        low = out[:, :2].min(axis=1, keepdims=True)
+        out[:, :2] = np.where(front, np.minimum(out[:, :2], low + self.yaw_dT), out[:, :2])
         if p.rear_select_low:
             out[:, 2:] = out[:, 2:].min(axis=1, keepdims=True)
         return out

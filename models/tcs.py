@@ -17,9 +17,12 @@ decided once per ECU loop from the larger drive slip of the driven wheels,
     \\ 0 & \text{otherwise (the slip's hysteresis)} \end{cases}, \qquad
     C_m \leftarrow g\,C_m .
 
-``k_cut`` (a full cut in 50 ms: ignition retard acts within a few engine revolutions)
-is ten times ``k_ramp`` (the ramp back over 0.5 s), as in the handbook's cycle. The
-thresholds bracket the tire's peak slip (0.11 for ``TireParams``).
+``k_cut`` (a full cut in 0.1 s: ignition retard and throttle act within a few engine
+revolutions) is ten times ``k_ramp`` (the ramp back over 1 s), as in the handbook's
+cycle. The thresholds bracket the tire's peak slip (0.11 for ``TireParams``). Measured
+on ``tcs-ice``: the car accelerates at 72 % of what the front axle's friction allows
+(``mu sum F_z,front / m``); a cut twice as fast overshoots into negative slip and
+reaches 48 %.
 """
 
 from __future__ import annotations
@@ -56,8 +59,8 @@ class TcsParams:
     loop: float = 0.005
     slip_on: float = 0.10
     slip_off: float = 0.05
-    cut_rate: float = 20.0
-    ramp_rate: float = 2.0
+    cut_rate: float = 10.0
+    ramp_rate: float = 1.0
     g_min: float = 0.0
     v_eps: float = 1.0
 

@@ -41,7 +41,7 @@ def test_no_wheel_locks_above_10_kmh(simulated, name):
     tr = simulated(name)
     fast = tr.vx > 10 * KMH
     roll = tr.omega[fast] * tr.radius / tr.vx[fast, None]
-    assert roll.min() > 0.3, roll.min(axis=0)  # locked: 0; measured min 0.43 (abs-split)
+    assert roll.min() > 0.3, roll.min(axis=0)  # locked: 0; measured min 0.39 (abs-split)
     # and ABS did work: every wheel was controlled, and slipped beyond the tire's peak
     act = tr.meta["slip_control"]["abs"]["active"]
     assert all(act[w] for w in ("FL", "FR", "RL", "RR"))
@@ -55,8 +55,9 @@ def test_abs_cycles_at_4_to_12_hz(simulated, name):
     fast_fall = dT < -1.5 * AbsParams().build_rate  # only a dump falls this fast
     starts = (np.diff(fast_fall.astype(int), axis=0) == 1).sum(axis=0)
     hz = starts / (tr.t[k1] - tr.t[k0])
-    # the front wheels have their own channels; on a uniform road the rear ones too
-    wheels = [0, 1] if name == "abs-split" else [0, 1, 2, 3]
+    # on split mu the dry side's torques follow the wet side's (rear select-low, the
+    # front yaw-moment delay): the wet side's wheels carry their own cycles
+    wheels = [1, 3] if name == "abs-split" else [0, 1, 2, 3]
     assert np.all((hz[wheels] >= 4.0) & (hz[wheels] <= 12.0)), hz
     # the meta's dump instants count the same cycles (within two at the ends)
     dumps = tr.meta["slip_control"]["abs"]["dumps"]
@@ -104,7 +105,9 @@ def test_wheel_inertia_term_is_at_least_15_percent_of_the_force(simulated, name)
 def test_split_mu_the_driver_holds_the_lane_and_each_side_brakes_its_own(simulated):
     tr = simulated("abs-split")
     k0, k1 = _stop(tr)
-    assert np.abs(tr.xy[:k1, 1]).max() < 2.0  # measured 1.9 m (select-low rear)
+    # measured 1.1 m (select-low rear, yaw-moment build-up delay; 1.9 m without the delay,
+    # 5.1 m without either)
+    assert np.abs(tr.xy[:k1, 1]).max() < 1.5
     # the dry left front wheel carries more brake force than the wet right one
     early = slice(k0, k0 + 500)
     assert -tr.fx[early, 0].mean() > 1.3 * -tr.fx[early, 1].mean()

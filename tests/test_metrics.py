@@ -10,8 +10,8 @@ from scipy import optimize, signal
 
 import smo
 from models import list_scenarios
-from models.scenarios import scenario as get_scenario
 from models.errors import InputError
+from models.scenarios import scenario as get_scenario
 from models.synthetic import synthetic
 from smo import laws
 from smo.metrics import (

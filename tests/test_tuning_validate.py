@@ -112,6 +112,9 @@ def test_verdict_names_what_breaks_and_where():
     assert "diverges on y#0" in v
     assert "does not settle on 2 of 3 cases (y#0, z#0)" in v
     assert "nrmse_force undefined > 20 % on y#0" in v
+    # the slip regime settles nothing by definition: not a reason there
+    slip = verdict(s, 20.0, require_convergence=False)
+    assert "settle" not in slip and "diverges on y#0" in slip
 
 
 def test_a_quantile_verdict_quotes_the_aggregate_and_the_allowance():

@@ -99,16 +99,22 @@ def summarise(frame: pd.DataFrame, labels: Sequence[str]) -> pd.DataFrame:
     return pd.DataFrame(out, index=frame.index)
 
 
-def verdict(row: Mapping[str, Any], nrmse_limit: float, aggregate: str = "max") -> str:
+def verdict(
+    row: Mapping[str, Any],
+    nrmse_limit: float,
+    aggregate: str = "max",
+    require_convergence: bool = True,
+) -> str:
     """``"generalises"``, or ``"does not generalise: "`` and what breaks where, for a
-    :func:`summarise` row of the test suite."""
+    :func:`summarise` row of the test suite (unsettled cases break it only with
+    ``require_convergence``: the slip regime has none, :mod:`tuning.regime`)."""
     if bool(row["feasible"]):
         return GENERALISES
     why = []
     if row["n_diverged_cases"]:
         why.append(f"diverges on {_first(row['diverged_cases'])}")
     allowed = allowed_unsettled(int(row["cases"]), aggregate)
-    if row["n_unsettled_cases"] > allowed:
+    if require_convergence and row["n_unsettled_cases"] > allowed:
         limit = f", at most {allowed} allowed" if allowed else ""
         why.append(
             f"does not settle on {row['n_unsettled_cases']} of {row['cases']} cases "
@@ -196,6 +202,7 @@ def validated_table(
     nrmse_limit: float,
     init: str,
     condition: Mapping[str, Mapping[str, Any]] | None = None,
+    require_convergence: bool = True,
 ) -> dict[str, Any]:
     """The ``[validated]`` table of a preset.
 
@@ -206,7 +213,7 @@ def validated_table(
     aggregate, nrmse_limit, init : the study's.
     condition : ``{"train": condition_24(...), "test": ...}`` for SOSMO; None: n/a.
     """
-    v = verdict(test, nrmse_limit, aggregate)
+    v = verdict(test, nrmse_limit, aggregate, require_convergence)
     table: dict[str, Any] = {
         "train_suite": str(train_suite[0]),
         "test_suite": str(test_suite[0]),
@@ -305,7 +312,8 @@ def validate_front(
     cols["feasible_train"] = s_tr["feasible"].to_numpy(bool)
     cols["feasible_test"] = s_te["feasible"].to_numpy(bool)
     cols["verdict"] = [
-        verdict(s_te.iloc[i], config.nrmse_limit, config.aggregate) for i in range(len(s_te))
+        verdict(s_te.iloc[i], config.nrmse_limit, config.aggregate, config.require_convergence)
+        for i in range(len(s_te))
     ]
     gap = pd.DataFrame(cols)
     gap["pick"] = ""
@@ -333,6 +341,7 @@ def validate_front(
             nrmse_limit=config.nrmse_limit,
             init=config.init,
             condition=cond,
+            require_convergence=config.require_convergence,
         )
         out[kind] = dataclasses.replace(preset, validated=table)
         verdicts[kind] = table["verdict"]
@@ -355,7 +364,8 @@ def closest(
     best = order.iloc[0]
     settings = order.iloc[[0]][config.space.names].reset_index(drop=True)
     row = summarise(make_evaluator(config, trajectories)(settings), list(trajectories)).iloc[0]
-    why = verdict(row, config.nrmse_limit, config.aggregate).split(": ", 1)[-1]
+    why = verdict(row, config.nrmse_limit, config.aggregate, config.require_convergence)
+    why = why.split(": ", 1)[-1]
     gains = ", ".join(f"{n}={float(best[n]):.4g}" for n in config.space.names)
     study = str(best.get("study", "") or config.study_name)
     of = "" if study == config.study_name else f" of {study}"

@@ -171,7 +171,8 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
         report.figure(
             "pareto-estimators",
             fig,
-            caption="Every estimator's front on the same axes: left, the training fronts "
+            caption=f"Every estimator's front ({ox} against {oy}) on the same axes: left, "
+            "the training fronts "
             "(an estimator without a feasible gain set: its best infeasible trials, hollow); "
             "right, the same points scored on the test suite (only those that stay feasible "
             "there, non-dominated); the knee of each estimator starred",
@@ -391,8 +392,17 @@ def _write_matched(frames: ParetoFrames, report: Report) -> None:
     report.add_summary(f"{c.paper}: {c.verdict} ({c.detail}).")
 
 
-def _desc(r: Any) -> str:
-    """``t_settle 0.1 s, chattering 2 N, nrmse_force 3 % (settles)``."""
+def _desc(r: Any, objectives: tuple[str, str] = ("t_settle", "chattering")) -> str:
+    """``t_settle 0.1 s, chattering 2 N, nrmse_force 3 % (settles)``; under the slip
+    regime (``objectives`` ``nrmse_force, fast_rms``) ``nrmse_force 20 %, fast_rms 500 N``
+    (nothing settles there by definition)."""
+    if objectives[0] == "nrmse_force":
+        bad = f"diverged ({int(r['n_diverged'])} lanes)" if r["n_diverged"] else "undefined"
+        nr, fast = (float(r[m]) for m in ("nrmse_force", "fast_rms"))
+        return (
+            f"nrmse_force {f'{nr:.3g} %' if np.isfinite(nr) else bad}, "
+            f"fast_rms {f'{fast:.3g} N' if np.isfinite(fast) else bad}"
+        )
     conv = (
         "settles"
         if r["n_unsettled"] == 0 and r["n_diverged"] == 0
@@ -457,15 +467,15 @@ def _buys(
             return f"{verb} {r:.2g}× {less}" if r >= 1 else f"{verb} {1 / r:.2g}× {more}"
 
         gain = f" Against `{p['preset']}` the knee {rel(objectives[0])} and {rel(objectives[1])}."
-    elif np.isfinite(float(k["t_settle"])):
+    elif objectives[0] == "t_settle" and np.isfinite(float(k["t_settle"])):
         gain = f" Unlike `{p['preset']}`, the knee settles on every wheel and scenario."
-    z = f"; {ZERO_LABEL}: {_desc(zero.iloc[0])}" if len(zero) else ""
-    z += f"; {QS_LABEL}: {_desc(qs.iloc[0])}" if len(qs) else ""
+    z = f"; {ZERO_LABEL}: {_desc(zero.iloc[0], objectives)}" if len(zero) else ""
+    z += f"; {QS_LABEL}: {_desc(qs.iloc[0], objectives)}" if len(qs) else ""
     kt = test[test["preset"] == k["preset"]]
-    on_test = f" On the test suite the knee has {_desc(kt.iloc[0])}." if len(kt) else ""
+    on_test = f" On the test suite the knee has {_desc(kt.iloc[0], objectives)}." if len(kt) else ""
     out.append(
-        f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {_desc(k)}; best reference "
-        f"preset `{p['preset']}`: {_desc(p)}{z} (training cases, worst case over wheels "
-        f"and cases).{gain}{on_test}"
+        f"{observer.upper()}: `{k['preset']}` ({k['kind']}): {_desc(k, objectives)}; best "
+        f"reference preset `{p['preset']}`: {_desc(p, objectives)}{z} (training cases, worst "
+        f"case over wheels and cases).{gain}{on_test}"
     )
     return out

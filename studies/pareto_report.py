@@ -20,6 +20,8 @@ if TYPE_CHECKING:
     from .report import Report
 
 
+#: how the summary names each regime
+REGIME_TEXT = {"driving": "Driving", "slip": "Slip control (ABS, TCS)"}
 #: what each regime's fronts trade, in the report's words (tuning.regime)
 OBJECTIVES_TEXT = {
     "driving": "t_settle = max(t_conv, longest recovery after a force event) [s] (a lane "
@@ -241,9 +243,11 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                 f"{QS_LABEL} over the cases (median, worst, best; a diverged knee counts as "
                 "∞). An observer works on a case only where it beats this estimate",
             )
-            for x in torque_only_sentences(c.torque_only, _suite_names(frames)):
+            lines = torque_only_sentences(c.torque_only, _suite_names(frames))
+            for i, x in enumerate(lines):
+                x = f"{REGIME_TEXT[reg.name]}: {x[0].lower()}{x[1:]}"
                 report.text(f"- {x}")
-                report.add_summary(x, lead=True)
+                report.add_summary(x, lead=i == 0)  # the held-out cases lead
         text = "\n".join(f"- {x}" for x in c.sentences)
         if text:
             report.text(text)

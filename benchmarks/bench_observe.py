@@ -54,8 +54,8 @@ import numpy as np
 
 import smo
 from models.synthetic import synthetic
-from smo import kalman
-from smo.backend import CORES
+from smo import kalman, registry
+from smo.backend import steps
 from smo.streaming import chunk_size
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,17 +66,8 @@ TARGET_MB = 200.0  # peak memory at B = 4096
 TARGET_IMPLICIT = 1.5  # implicit scheme vs forward Euler, per lane-step, same backend
 TARGET_ADAPTIVE = 1.5  # adaptive-gain SOSMO vs fixed SOSMO, per lane-step, same backend
 
-#: benchmarked cases: label -> (observer, scheme)
-CASES: dict[str, tuple[str, str]] = {
-    "fosmo": ("fosmo", "euler"),
-    "sosmo": ("sosmo", "euler"),
-    "fosmo-implicit": ("fosmo", "implicit"),
-    "sosmo-implicit": ("sosmo", "implicit"),
-    "kalman": ("kalman", "euler"),
-    "sosmo-adaptive": ("sosmo-adaptive", "euler"),
-    "sosmo-adaptive-implicit": ("sosmo-adaptive", "implicit"),
-    "fosmo-adaptive": ("fosmo-adaptive", "euler"),
-}
+#: benchmarked cases: every registered estimator, name -> (observer, scheme)
+CASES: dict[str, tuple[str, str]] = {e.name: (e.kind, e.scheme) for e in registry.ESTIMATORS}
 #: the case each case is judged against (same run, same backend) and the target ratio
 BASELINES: dict[str, tuple[str, float]] = {
     "fosmo-implicit": ("fosmo", TARGET_IMPLICIT),
@@ -85,7 +76,8 @@ BASELINES: dict[str, tuple[str, float]] = {
     "sosmo-adaptive-implicit": ("sosmo-implicit", TARGET_ADAPTIVE),
     "fosmo-adaptive": ("fosmo", TARGET_ADAPTIVE),
 }
-CORE_MODULES = CORES  # the NumPy core of each (observer, scheme), as observe uses
+#: the estimators the naive per-setting loop is written for (:func:`naive_setting`)
+NAIVE = ("fosmo", "sosmo")
 
 
 def make_traj(n: int, dt: float = 1e-3):
@@ -93,33 +85,55 @@ def make_traj(n: int, dt: float = 1e-3):
     return synthetic("sine", duration=(n - 1) * dt, dt=dt, fx=300.0, fx_offset=100.0, freq=1.0)
 
 
-def make_gains(kind: str, B: int, traj, seed: int = 0):
-    """B random, sane gain settings of one observer (the same for both schemes)."""
-    rng = np.random.default_rng(seed)
-    if kind == "fosmo":
-        U = -traj.radius / traj.inertia
-        return smo.FOSMOGains.from_damping(
-            rng.uniform(2, 6, (B, 1)), rng.uniform(100, 300, (B, 1)), rng.uniform(0.7, 2, (B, 1)), U
-        )
-    if kind == "kalman":
-        return smo.KalmanGains(q=10.0 ** rng.uniform(4, 7, (B, 1)), r=1e-9)
-    if kind == "fosmo-adaptive":
-        lo = rng.uniform(0.5, 3, (B, 1))
-        return smo.AdaptiveFOSMOGains(
-            lambda1_min=lo, lambda1_max=lo * rng.uniform(2, 20, (B, 1)),
-            r21=rng.uniform(30, 120, (B, 1)), zeta=rng.uniform(0.7, 2, (B, 1)),
-            rate=rng.uniform(1e3, 1e5, (B, 1)), mu=rng.uniform(1e-3, 3e-2, (B, 1)),
-        )  # fmt: skip
-    if kind == "sosmo-adaptive":
-        lo = rng.uniform(2, 10, (B, 1))
-        return smo.AdaptiveSOSMOGains(
-            alpha_min=lo, alpha_max=lo + rng.uniform(20, 200, (B, 1)),
-            rate=rng.uniform(300, 3000, (B, 1)), eps=rng.uniform(2, 6, (B, 1)), lam=50.0,
-            mu=rng.uniform(1e-4, 1e-2, (B, 1)), tau=0.05,
-        )  # fmt: skip
+def _fosmo(rng, B, traj):
+    U = -traj.radius / traj.inertia
+    return smo.FOSMOGains.from_damping(
+        rng.uniform(2, 6, (B, 1)), rng.uniform(100, 300, (B, 1)), rng.uniform(0.7, 2, (B, 1)), U
+    )
+
+
+def _sosmo(rng, B, traj):
     return smo.SOSMOGains(
         alpha=rng.uniform(10, 40, (B, 1)), beta=rng.uniform(200, 400, (B, 1)), tau=0.05
     )
+
+
+def _sosmo_adaptive(rng, B, traj):
+    lo = rng.uniform(2, 10, (B, 1))
+    return smo.AdaptiveSOSMOGains(
+        alpha_min=lo, alpha_max=lo + rng.uniform(20, 200, (B, 1)),
+        rate=rng.uniform(300, 3000, (B, 1)), eps=rng.uniform(2, 6, (B, 1)), lam=50.0,
+        mu=rng.uniform(1e-4, 1e-2, (B, 1)), tau=0.05,
+    )  # fmt: skip
+
+
+def _fosmo_adaptive(rng, B, traj):
+    lo = rng.uniform(0.5, 3, (B, 1))
+    return smo.AdaptiveFOSMOGains(
+        lambda1_min=lo, lambda1_max=lo * rng.uniform(2, 20, (B, 1)),
+        r21=rng.uniform(30, 120, (B, 1)), zeta=rng.uniform(0.7, 2, (B, 1)),
+        rate=rng.uniform(1e3, 1e5, (B, 1)), mu=rng.uniform(1e-3, 3e-2, (B, 1)),
+    )  # fmt: skip
+
+
+def _kalman(rng, B, traj):
+    return smo.KalmanGains(q=10.0 ** rng.uniform(4, 7, (B, 1)), r=1e-9)
+
+
+#: random, sane gains of each observer kind of the registry (``tests/test_registry.py``
+#: checks that every kind has one)
+GAIN_MAKERS = {
+    "fosmo": _fosmo,
+    "sosmo": _sosmo,
+    "sosmo-adaptive": _sosmo_adaptive,
+    "fosmo-adaptive": _fosmo_adaptive,
+    "kalman": _kalman,
+}
+
+
+def make_gains(kind: str, B: int, traj, seed: int = 0):
+    """B random, sane gain settings of one observer (the same for both schemes)."""
+    return GAIN_MAKERS[kind](np.random.default_rng(seed), B, traj)
 
 
 def best_of(fn, repeat: int) -> float:
@@ -185,7 +199,7 @@ def first_calls() -> dict[str, dict[str, float]]:
 def time_core(traj, gains, kind: str, scheme: str, repeat: int) -> float:
     """ns per lane-step of the NumPy stepping alone, chunked as ``observe`` does."""
     B = gains.n_settings
-    core = CORE_MODULES[(kind, scheme)]
+    est = registry.estimator(kind, scheme)
     U = -traj.radius / traj.inertia
     C = chunk_size(None, 4 * B, 500)
     inp = np.zeros((traj.n - 1, 2, 4, 1))
@@ -193,13 +207,13 @@ def time_core(traj, gains, kind: str, scheme: str, repeat: int) -> float:
     inp[:, 1, :, 0] = traj.dt * (traj.drive_torque - traj.brake_torque)[:-1] / traj.inertia
 
     def go() -> None:
-        p = core.prescale(gains, U, traj.dt, B)
-        S = np.zeros((C + 1, len(core.STATES), 4, B))
-        if len(core.STATES) > 3:
-            S[0, 3] = core.gain_state(p)
+        p = est.prescale(gains, U, traj.dt, B)
+        S = np.zeros((C + 1, len(est.states), 4, B))
+        if est.adaptive:
+            S[0, 3] = p.g_lo
         for c0 in range(0, traj.n - 1, C):
             n = min(C, traj.n - 1 - c0)
-            core.run(p, S, inp[c0 : c0 + n])
+            steps(est, p, S, inp[c0 : c0 + n])
             S[0] = S[n]
 
     return best_of(go, repeat) / (4 * B * (traj.n - 1)) * 1e9
@@ -220,7 +234,7 @@ def naive_setting(traj, gains, b: int) -> np.ndarray:
         out[k] = x3
         e = x1 - y[k]
         s = np.sign(e)
-        if gains.kind == "fosmo":
+        if isinstance(gains, smo.FOSMOGains):
             x1, x2, x3 = (
                 x1 + dt * (x2 - g["lambda1"] * s),
                 x2 + dt * (f[k] + U * x3 - g["lambda2"] * s),
@@ -276,11 +290,11 @@ def run(
     smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj), backend="numpy")  # imports
     for label in cases:
         kind, scheme = CASES[label]
-        naive = scheme == "euler" and kind in ("fosmo", "sosmo")
+        naive = label in NAIVE
         g_naive = make_gains(kind, 2, traj_naive)
         for B in Bs:
             g = make_gains(kind, B, traj)
-            if kind == "kalman":  # solve (and memoise) the Riccati gains outside the timing
+            if isinstance(g, smo.KalmanGains):  # solve (and memoise) the Riccati gains first
                 kalman.prescale(g, -traj.radius / traj.inertia, traj.dt, B)
             rep = repeat if B <= 1024 else 1
             t: dict[str, list[float]] = {k: [] for k in ("numba1", "numba2", "numpy", "core")}
@@ -402,10 +416,14 @@ def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> st
     shutil.copytree(src, Path(tmp) / "smo_against", ignore=shutil.ignore_patterns("__pycache__"))
     sys.path.insert(0, tmp)
     theirs = importlib.import_module("smo_against")
-    try:  # its (observer, scheme) cores; a checkout older than smo.backend has them all
-        their_cores = set(importlib.import_module("smo_against.backend").CORES)
+    try:  # its (observer, scheme) pairs: its registry, or before one its backend's CORES
+        reg = importlib.import_module("smo_against.registry")
+        their_cores = {(e.kind, e.scheme) for e in reg.ESTIMATORS}
     except ImportError:
-        their_cores = set(CASES.values())
+        try:
+            their_cores = set(importlib.import_module("smo_against.backend").CORES)
+        except ImportError:  # older than smo.backend: every one
+            their_cores = set(CASES.values())
     traj = make_traj(n)
     lines = [f"{'observer':15s} {'backend':8s} {'this':>8s} {'other':>8s} {'this/other':>10s}"]
     backends = ("numba", "numpy") if numba_threads() else ("numpy",)

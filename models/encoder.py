@@ -240,7 +240,7 @@ def edge_timed(phi: np.ndarray, t: np.ndarray, q: float, theta: float, f: float)
     return y
 
 
-#: Named sensors (DESIGN "Sensors, and presets per sensor"): an ideal one; ``abs-48``, an
+#: Named sensors (docs/sensors.md, "Sensor classes"): an ideal one; ``abs-48``, an
 #: ABS tone ring of 48 teeth read as ABS units read it (edges time-stamped by a 1 MHz
 #: capture timer, the angle rebuilt from the last edge period); ``enc-2048``, an optical
 #: encoder counting 2048 edges at the sample instant (quantisation only). Labelled stress

@@ -1,6 +1,6 @@
 r"""Synthetic wheel trajectories with a known longitudinal force (cheap, deterministic).
 
-Each wheel obeys the design's spin law (DESIGN.md, "The physics")
+Each wheel obeys the design's spin law (docs/physics.md, "The wheel model")
 
 .. math:: J \dot\omega = C_m - T - r F_x - \mu, \qquad \dot\varphi = \omega
 

@@ -21,7 +21,7 @@ Conventions (wheel frame: x along the wheel heading, y to the left, z up)
 ``fx``
     Longitudinal force on the wheel from the road [N], ``fx > 0`` propels the car forward
     (along the wheel heading); it has the sign of ``kappa``. In the spin dynamics it
-    appears as ``J omega' = Cm - T - r fx - ...`` (DESIGN.md, "The physics").
+    appears as ``J omega' = Cm - T - r fx - ...`` (docs/physics.md, "The wheel model").
 ``fy``
     Lateral force on the wheel from the road [N], positive to the left; it has the sign
     of ``alpha``, i.e. it pushes the contact point against its lateral velocity ``vy``.
@@ -491,7 +491,7 @@ def rolling_resistance_moment(
     .. math:: M_{rr} = f_{rr} F_z r \,\mathrm{sat}(\omega r / v_{rr}), \quad v_{rr} = 0.1 m/s
 
     The simulation applies it as ``J omega' = Cm - T - r fx - M_rr``: one of the
-    unmodelled terms the observers call ``mu`` (DESIGN.md). The saturation (linear below
+    unmodelled terms the observers call ``mu`` (docs/physics.md). The saturation (linear below
     0.1 m/s of rolling speed) keeps a wheel at rest from chattering.
     """
     r = params.rolling_radius if radius is None else radius

@@ -24,7 +24,7 @@ force [N], ``slip_ratio`` (N, 4) [-], ``slip_angle`` (N, 4) [rad], ``steer`` (N,
 road-wheel steering angle [rad], ``xy`` (N, 2) chassis position [m], ``ax``/``ay`` (N,)
 chassis accelerations in the body frame [m/s^2].
 
-The wheel spin dynamics the observers assume (DESIGN.md, "The physics") are
+The wheel spin dynamics the observers assume (docs/physics.md, "The wheel model") are
 ``J * d(omega)/dt = drive_torque - brake_torque - r * fx - (unmodelled)``; each sample k
 holds the state at ``t[k]`` and the inputs applied over ``[t[k], t[k+1])``.
 """

@@ -1,6 +1,6 @@
-"""Which implementation of the observers runs, and running it: the NumPy cores by
-(observer, scheme) and the compiled kernel (:mod:`smo.kernel`), both on the laws of
-:mod:`smo.laws`.
+"""Which implementation of the observers runs, and running it: the NumPy loop over the
+estimator's binding (:mod:`smo.registry`) and the compiled kernel (:mod:`smo.kernel`),
+both on the laws of :mod:`smo.laws`.
 
 ``backend="auto"`` is the compiled kernel whenever numba imports (whatever ran before in
 the process; :mod:`smo.warmup` compiles it in the background), else NumPy;
@@ -10,71 +10,56 @@ the process; :mod:`smo.warmup` compiles it in the background), else NumPy;
 from __future__ import annotations
 
 import os
-import types
 from typing import Any
 
 import numpy as np
 
 from models.errors import InputError
 
-from . import (
-    fosmo,
-    fosmo_adaptive,
-    fosmo_implicit,
-    kalman,
-    laws,
-    sosmo,
-    sosmo_adaptive,
-    sosmo_adaptive_implicit,
-    sosmo_implicit,
-)
+from . import laws
 from .metrics import lowpass_sos
+from .registry import Estimator
 from .streaming import StreamingMetrics
 
 __all__ = [
-    "SCHEMES",
-    "CORES",
-    "COMPILED",
     "BACKENDS",
     "BACKEND_ENV",
-    "schemes_of",
     "pick",
     "run_numpy",
     "run_numba",
 ]
 
-#: discretisations (DESIGN.md): ``"euler"`` forward Euler, simultaneous update (default);
-#: ``"implicit"`` the set-valued sign at ``e_{k+1}`` (:mod:`smo.fosmo_implicit`,
-#: :mod:`smo.sosmo_implicit`)
-SCHEMES: tuple[str, ...] = ("euler", "implicit")
-#: observer core by (observer kind, scheme); the Kalman filter is linear: one scheme
-CORES: dict[tuple[str, str], types.ModuleType] = {
-    ("fosmo", "euler"): fosmo,
-    ("sosmo", "euler"): sosmo,
-    ("fosmo", "implicit"): fosmo_implicit,
-    ("sosmo", "implicit"): sosmo_implicit,
-    ("kalman", "euler"): kalman,
-    ("sosmo-adaptive", "euler"): sosmo_adaptive,
-    ("sosmo-adaptive", "implicit"): sosmo_adaptive_implicit,
-    ("fosmo-adaptive", "euler"): fosmo_adaptive,
-}
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
 #: environment variable read by ``backend="auto"``: ``numpy``, ``numba`` or ``auto`` (the
 #: same choices as the argument; lets a whole ``smo-tune`` run be A/B-timed per backend)
 BACKEND_ENV = "SMO_TUNE_BACKEND"
-#: (observer, scheme) pairs the compiled kernel (:mod:`smo.kernel`) has a step for; the
-#: others run on NumPy under ``backend="auto"``
-COMPILED: frozenset[tuple[str, str]] = frozenset(CORES)
 
 
-def schemes_of(kind: str) -> tuple[str, ...]:
-    """The schemes of :data:`SCHEMES` observer ``kind`` (``"fosmo"``, ``"sosmo"``,
-    ``"kalman"``) has a core for; the Kalman filter is linear: ``("euler",)``."""
-    return tuple(s for s in SCHEMES if (kind, s) in CORES)
+def steps(est: Estimator, p: Any, S: np.ndarray, u: np.ndarray) -> None:
+    """Step ``n = len(u)`` samples of every lane in place, ``S[i] -> S[i + 1]``: the
+    estimator's binding (:attr:`smo.registry.Estimator.step`) on whole ``(4, B)`` arrays.
+
+    Parameters
+    ----------
+    est : Estimator
+    p : its parameter dataclass
+    S : ndarray, shape (>= n + 1, 3 or 4, 4, B)
+        Stacked states (:attr:`~smo.registry.Estimator.states`); ``S[0]`` is the start
+        state, rows ``1..n`` are overwritten.
+    u : ndarray, shape (n, 2, 4, 1)
+        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
+    """
+    step, four = est.step, est.adaptive
+    for i in range(u.shape[0]):
+        s, n = S[i], S[i + 1]
+        g = s[3] if four else None
+        n[0], n[1], n[2], g = step(p, None, None, s[0], s[1], s[2], g, u[i, 0], u[i, 1])
+        if four:
+            n[3] = g
 
 
 def run_numpy(
-    core: types.ModuleType,
+    est: Estimator,
     p: Any,
     acc: StreamingMetrics,
     x0: np.ndarray,
@@ -85,8 +70,8 @@ def run_numpy(
     C: int,
 ) -> None:
     """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
-    freeze the lanes that diverged in it. ``x0`` ``(3 or 4, 4, B)``: the core's
-    ``STATES``; ``hist`` ``(3 or 4, N, R, 4)``: ``[fx_hat, omega_hat, phi_hat(, gain)]``."""
+    freeze the lanes that diverged in it. ``x0`` ``(3 or 4, 4, B)``: the estimator's
+    ``states``; ``hist`` ``(3 or 4, N, R, 4)``: ``[fx_hat, omega_hat, phi_hat(, gain)]``."""
     N = y.shape[0]
     B = x0.shape[2]
     S = np.empty((C + 1, x0.shape[0], 4, B))  # 3 states, 4 with an adapted gain
@@ -97,8 +82,8 @@ def run_numpy(
         for c0 in range(0, N, C):
             m = min(C, N - c0)
             n_steps = m if c0 + m < N else m - 1
-            core.run(p, S, u[c0 : c0 + n_steps])
-            fxh = core.force(p, S, m)
+            steps(est, p, S, u[c0 : c0 + n_steps])
+            fxh = est.force(p, None, None, S[:m, 2])
             if rec_idx.size:
                 hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
                 hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
@@ -150,16 +135,14 @@ def run_numba(
     acc.diverged = acc.div_idx >= 0
 
 
-def pick(backend: str, threads: int | None, case: tuple[str, str]) -> str:
+def pick(backend: str, threads: int | None) -> str:
     """``"numba"`` or ``"numpy"`` for the requested backend (``"auto"``: ``$SMO_TUNE_BACKEND``
-    if set, else numba if it imports and has a kernel for ``case`` = (observer, scheme))."""
+    if set, else numba if it imports; every registered estimator has a compiled form)."""
     if backend not in BACKENDS:
         raise InputError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
     if backend == "auto":
         backend = _env_backend()
     ok, why = _numba_available() if backend != "numpy" else (False, "not asked for")
-    if ok and case not in COMPILED:
-        ok, why = False, f"no compiled kernel for {case[0]} under scheme {case[1]!r} yet"
     if threads is not None:
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
             raise InputError(f"threads must be an integer >= 1, got {threads!r}")

@@ -25,9 +25,8 @@ from models.fileio import write_text
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from . import conditions, kalman, presets
+from . import conditions, kalman, presets, registry
 from .gains import (
-    AdaptiveFOSMOGains,
     AdaptiveSOSMOGains,
     FOSMOGains,
     KalmanGains,
@@ -132,8 +131,8 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
     )
     o.add_argument(
         "--scheme",
-        metavar="euler|implicit",
-        help="discretisation for every preset (smo.observe scheme: euler, implicit); "
+        metavar="|".join(registry.SCHEMES),
+        help=f"discretisation for every preset (smo.registry; {registry.kinds_help()}); "
         "default: each preset's own (paper-*-implicit are implicit)",
     )
     o.add_argument(
@@ -181,20 +180,18 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
     )
     full = gains.broadcast()
     rows = [(f, *(f"{v:.6g}" for v in arr[0])) for f, arr in full.items()]
-    if preset.observer == "fosmo":
+    if isinstance(gains, FOSMOGains):
         zeta = conditions.damping_ratio(full["lambda1"], full["lambda2"], full["lambda3"], U)[0]
         rows.append(("zeta (force loop)", *(f"{v:.4g}" for v in zeta)))
         rows.append(("paper rule U*lambda1", *(f"{v:.4g}" for v in U * full["lambda1"][0])))
-    if preset.observer == "kalman":
+    if isinstance(gains, KalmanGains):
         dt = traj.dt if traj is not None else 1e-3
-        assert isinstance(gains, KalmanGains)
         p = kalman.prescale(gains, U, dt, 1)
         for i, lab in enumerate(("l1 [-]", "l2 [1/s]", "l3 [N/rad]")):
             rows.append((f"{lab} (dt {dt:g} s)", *(f"{v:.4g}" for v in p.L[i, :, 0])))
     _print_table(("gain", *WHEELS), rows, prefix="# ")
-    if traj is not None and preset.observer == "sosmo-adaptive":
+    if traj is not None and isinstance(gains, AdaptiveSOSMOGains):
         b = conditions.bounds(traj, x2_hat0=preset.init)
-        assert isinstance(gains, AdaptiveSOSMOGains)
         print()
         lo, hi = gains.beta_at(gains.alpha_min), gains.beta_at(gains.alpha_max)
         print(
@@ -203,12 +200,11 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
             f"{float(np.max(b.phi_max)):.4g} rad/s^2 (condition (24) at alpha_max: "
             f"{'holds' if np.all(hi > b.phi_max) else 'fails'})"
         )
-    if traj is not None and preset.observer in ("fosmo", "sosmo"):  # no SMO conditions for a KF
+    if traj is not None and isinstance(gains, FOSMOGains | SOSMOGains):  # the paper's (13)-(28)
         b = conditions.bounds(traj, x2_hat0=preset.init)
         if isinstance(gains, FOSMOGains):
             check = conditions.check_fosmo(gains, b)
         else:
-            assert isinstance(gains, SOSMOGains)
             check = conditions.check_sosmo(gains, b)
         print()
         print("# convergence conditions (smo.conditions) on this trajectory:")
@@ -288,11 +284,11 @@ def cmd_observe(args: argparse.Namespace) -> int:
         preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
     U = -traj.radius / traj.inertia
-    for preset in loaded:  # a Kalman q/r the gain cannot be solved for: refused here
-        if preset.observer == "kalman":
+    for preset in loaded:  # gains refused only once running (a Kalman q/r): refused here
+        check = registry.estimator(preset.observer, preset_scheme(preset, args.scheme)).check
+        if check is not None:
             g = preset.gains_for(U=U)
-            assert isinstance(g, KalmanGains)
-            kalman.check_gains(g, U, traj.dt, g.n_settings)
+            check(g, U, traj.dt, g.n_settings)
     made = [d for d in (Path(args.out), *Path(args.out).parents) if not d.exists()]
     out = _check_out_dir(args.out)
     for preset in loaded:  # a preset tuned for another sensor class runs, and says so
@@ -365,7 +361,6 @@ def _plot_gain(
     from .gain_plot import plot_gain  # lazy: matplotlib
 
     gains = preset.gains_for(traj)
-    assert isinstance(gains, AdaptiveSOSMOGains | AdaptiveFOSMOGains)
     phi = conditions.bounds(traj).phi_max if isinstance(gains, AdaptiveSOSMOGains) else None
     fig = plot_gain(
         traj.t, gain, gains, label=preset.name, title=title, path=path, zoom=zoom, phi_max=phi

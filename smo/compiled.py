@@ -5,15 +5,16 @@
   scalar twins: :func:`smo.laws.select` is ``a if c else b``, :func:`smo.laws.clip` one
   compare and blend per bound, :func:`smo.laws.signed` / :func:`smo.laws.scaled` act on a
   number or a tuple of numbers (a stack of gains of one lane).
-* Each observer core binds its laws to lane ``(w, b)`` of its packed parameters (which
-  parameter goes to which argument): ``step(p, w, b, s0, s1, s2, s3, mdy, dtf)`` and
-  ``force(p, w, b, s2)``, a :class:`Core` in :data:`CORES`. The driver calls
-  ``_step`` / ``_force``, resolved at compile time by the type of ``p`` (a namedtuple per
-  parameter dataclass), so it is compiled, and cached on disk, once per core.
+* :func:`smo.laws.lane` gets the twin that picks lane ``(w, b)`` of a parameter, so each
+  estimator's binding (:attr:`smo.registry.Estimator.step` / ``force``, written once for
+  both backends) compiles as it is: one :class:`Core` per registered estimator in
+  :data:`CORES`. The driver calls ``_step`` / ``_force``, resolved at compile time by
+  the type of ``p`` (a namedtuple per parameter dataclass), so it is compiled, and
+  cached on disk, once per core.
 
-No formula is written here: a binding only picks parameters. numba's disk cache of the
-driver tracks :mod:`smo.kernel`'s file only, so the driver's cache keys include a hash
-of this file and of :mod:`smo.laws` (:data:`smo.kernel.LAW_SOURCES`).
+No formula is written here. numba's disk cache of the driver tracks :mod:`smo.kernel`'s
+file only, so the driver's cache keys include a hash of this file, of :mod:`smo.laws`
+and of the modules that hold the bindings (:data:`smo.kernel.LAW_SOURCES`).
 """
 
 from __future__ import annotations
@@ -28,15 +29,7 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
-from . import laws
-from .fosmo import FOSMOParams
-from .fosmo_adaptive import AdaptiveFOSMOParams
-from .fosmo_implicit import FOSMOImplicitParams
-from .kalman import KalmanParams
-from .sosmo import SOSMOParams
-from .sosmo_adaptive import AdaptiveSOSMOParams
-from .sosmo_adaptive_implicit import AdaptiveSOSMOImplicitParams
-from .sosmo_implicit import SOSMOImplicitParams
+from . import laws, registry
 
 __all__ = ["CORES", "Core", "pack", "plain", "register"]
 
@@ -121,88 +114,25 @@ def _twin(law: Any) -> None:
 
 
 for _name in laws.__all__:
-    if _name not in ("select", "clip", "signed", "scaled", "dot"):
+    if _name not in ("lane", "select", "clip", "signed", "scaled", "dot"):
         _twin(getattr(laws, _name))
 
-# -- observer cores: which parameter of lane (w, b) goes to which argument of the law ----
 
-
-@njit(inline="always")
-def _fosmo_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
-    A = (p.A[0, w, b], p.A[1, w, b], p.A[2, w, b])
-    s0, s1, s2 = laws.fosmo_step(e, x2, q, mdy, dtf, A, p.dt, p.K[1, w, b])
-    return s0, s1, s2, g
-
-
-@njit(inline="always")
-def _fosmo_force(p, w, b, q):  # pragma: no cover - compiled
-    return laws.fosmo_force(q, p.sigma[w, b])
-
-
-@njit(inline="always")
-def _sosmo_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
-    Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
-    s0, s1, s2 = laws.sosmo_step(e, x2, zf, mdy, dtf, p.b_alpha[w, b], Bbt, p.M[2, w, b], p.dt)
-    return s0, s1, s2, g
-
-
-@njit(inline="always")
-def _sosmo_force(p, w, b, zf):  # pragma: no cover - compiled
-    return laws.sosmo_force(zf, p.U[w, b])
-
-
-@njit(inline="always")
-def _fosmo_implicit_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
-    A23 = (p.A[1, w, b], p.A[2, w, b])
-    a1, na1, k2 = p.A[0, w, b], p.neg_a1[w, b], p.K[1, w, b]
-    s0, s1, s2 = laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
-    return s0, s1, s2, g
-
-
-@njit(inline="always")
-def _sosmo_implicit_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
-    Bbt = (p.Bbt[0, w, b], p.Bbt[1, w, b])
-    ba, ba2, c, nc = p.b_alpha[w, b], p.b_alpha2[w, b], p.c[w, b], p.neg_c[w, b]
-    s0, s1, s2 = laws.sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba2, c, nc, Bbt, p.a[w, b], p.dt)
-    return s0, s1, s2, g
-
-
-@njit(inline="always")
-def _kalman_step(p, w, b, e, x2, fx, g, mdy, dtf):  # pragma: no cover - compiled
-    L = (p.L[0, w, b], p.L[1, w, b], p.L[2, w, b])
-    s0, s1, s2 = laws.kalman_step(e, x2, fx, mdy, dtf, L, p.dt, p.Kc[1, w, b])
-    return s0, s1, s2, g
-
-
-@njit(inline="always")
-def _kalman_force(p, w, b, fx):  # pragma: no cover - compiled
-    return laws.kalman_force(fx, p.U[w, b])
-
-
-@njit(inline="always")
-def _sosmo_adaptive_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
-    K = (p.K[0, w, b], p.K[1, w, b])
-    C = (p.C[0, w, b], p.C[1, w, b])
-    lo, hi, mu, a = p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b], p.a[w, b]
-    return laws.sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, p.r[w, b], lo, hi, mu, a, p.dt)
-
-
-@njit(inline="always")
-def _sosmo_adaptive_implicit_step(p, w, b, e, x2, zf, g, mdy, dtf):  # pragma: no cover - compiled
-    K = (p.K[0, w, b], p.K[1, w, b])
-    C = (p.C[0, w, b], p.C[1, w, b])
-    Z = (p.Z[0, w, b], p.Z[1, w, b])
-    lo, hi, mu, a, r = p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b], p.a[w, b], p.r[w, b]
-    return laws.sosmo_adaptive_implicit_step(
-        e, x2, zf, g, mdy, dtf, K, C, Z, r, lo, hi, mu, a, p.dt
-    )
-
-
-@njit(inline="always")
-def _fosmo_adaptive_step(p, w, b, e, x2, q, g, mdy, dtf):  # pragma: no cover - compiled
-    Kc = (p.Kc[0, w, b], p.Kc[1, w, b])
-    kU, r, lo, hi, mu = p.kU[w, b], p.r[w, b], p.g_lo[w, b], p.g_hi[w, b], p.mu[w, b]
-    return laws.fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, p.dt, kU, r, lo, hi, mu)
+@overload(laws.lane)
+def _ov_lane(x, w, b):
+    """The compiled twin of :func:`smo.laws.lane`: ``x[w, b]`` of a ``(4, B)`` array, the
+    tuple of its rows' ``[w, b]`` for a stack (packed as a tuple of arrays, :func:`plain`),
+    a number itself."""
+    if isinstance(x, numba.types.Array) and x.ndim == 2:
+        return lambda x, w, b: x[w, b]
+    if isinstance(x, numba.types.UniTuple) and isinstance(x.dtype, numba.types.Array):
+        if x.count == 2:
+            return lambda x, w, b: (x[0][w, b], x[1][w, b])
+        if x.count == 3:
+            return lambda x, w, b: (x[0][w, b], x[1][w, b], x[2][w, b])
+    if isinstance(x, numba.types.Float):
+        return lambda x, w, b: x
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,16 +142,17 @@ class Core:
     Attributes
     ----------
     params : type
-        The NumPy path's parameter dataclass (e.g. :class:`smo.fosmo.FOSMOParams`).
+        The estimator's parameter dataclass (e.g. :class:`smo.fosmo.FOSMOParams`).
     packed : type
         Namedtuple with the dataclass's fields: the numba argument type that selects
         this core's ``step`` and ``force`` at compile time.
     step : numba dispatcher
-        ``step(p, w, b, s0, s1, s2, s3, mdy, dtf) -> (s0, s1, s2, s3)``: state at
+        The estimator's binding (:attr:`smo.registry.Estimator.step`) compiled:
+        ``step(p, w, b, s0, s1, s2, s3, mdy, dtf) -> (s0, s1, s2, s3)``, the state at
         ``t_k`` to ``t_{k+1}`` of lane ``(w, b)``; ``s0 = e``, ``s1 = omega_hat``,
         ``s3`` the adapted gain (passed through by a core without one).
     force : numba dispatcher
-        ``force(p, w, b, s2) -> F_hat`` [N].
+        ``force(p, w, b, s2) -> F_hat`` [N], the binding compiled.
     states : int
         3, or 4 with an adapted gain: the driver carries ``s3`` only then (a constant
         at compile time, so the other cores do not pay for it).
@@ -236,8 +167,10 @@ class Core:
     def pack(self, p: Any) -> Any:
         """The parameter dataclass as this core's namedtuple: arrays shared when C-contiguous
         and writeable, else copied so (a read-only broadcast view, e.g. ``U`` at B = 1,
-        would be another numba type: a second compilation of the whole driver)."""
-        return self.packed(*(plain(getattr(p, f)) for f in self.packed._fields))
+        would be another numba type: a second compilation of the whole driver); a
+        ``(k, 4, B)`` stack as the tuple of its ``k`` rows (what :func:`smo.laws.lane`
+        reads per lane)."""
+        return self.packed(*(_stack(plain(getattr(p, f))) for f in self.packed._fields))
 
 
 def plain(v: Any, dtype: Any = None) -> Any:
@@ -246,6 +179,13 @@ def plain(v: Any, dtype: Any = None) -> Any:
     if isinstance(v, np.ndarray):
         return np.require(v, dtype=dtype, requirements=("C", "W"))
     return float(v)
+
+
+def _stack(v: Any) -> Any:
+    """A ``(k, 4, B)`` stack as the tuple of its rows (views: C-contiguous, writeable)."""
+    if isinstance(v, np.ndarray) and v.ndim == 3:
+        return tuple(v)
+    return v
 
 
 def pack(p: Any) -> Any:
@@ -271,14 +211,13 @@ def register(params: type, step: Any, force: Any, states: int = 3) -> Core:
     return core
 
 
-register(FOSMOParams, _fosmo_step, _fosmo_force)
-register(SOSMOParams, _sosmo_step, _sosmo_force)
-register(FOSMOImplicitParams, _fosmo_implicit_step, _fosmo_force)
-register(SOSMOImplicitParams, _sosmo_implicit_step, _sosmo_force)
-register(KalmanParams, _kalman_step, _kalman_force)
-register(AdaptiveSOSMOParams, _sosmo_adaptive_step, _sosmo_force, states=4)
-register(AdaptiveFOSMOParams, _fosmo_adaptive_step, _fosmo_force, states=4)
-register(AdaptiveSOSMOImplicitParams, _sosmo_adaptive_implicit_step, _sosmo_force, states=4)
+for _est in registry.ESTIMATORS:  # each binding compiled as itself, inlined in the driver
+    register(
+        _est.params,
+        njit(inline="always")(_est.step),
+        njit(inline="always")(_est.force),
+        len(_est.states),
+    )
 
 
 def _step(p, w, b, s0, s1, s2, s3, mdy, dtf):  # pragma: no cover - replaced when compiled

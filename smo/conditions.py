@@ -7,7 +7,7 @@ for FOSMO; 24–28 for SOSMO). :func:`bounds` measures those bounds on a ground-
 :func:`check_sosmo` say which conditions a gain set meets (:mod:`smo.design` builds
 gain sets that meet them).
 
-Plant (DESIGN.md, "The physics"), per wheel, with ``U = -r/J``:
+Plant (docs/physics.md, "The wheel model"), per wheel, with ``U = -r/J``:
 
 .. math::
 
@@ -61,8 +61,6 @@ from .initial import INITS, InitialState, ls_slope
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd  # lazy: pandas
 
-    from .presets import Preset
-
 __all__ = [
     "Bounds",
     "beta_margin",
@@ -95,7 +93,7 @@ class Bounds:
     phi_max : ndarray, shape (4,)
         :math:`\\max_t |\\Phi(t)|`, :math:`\\Phi = \\hat f - f - U F_x + \\mu` [rad/s²]
         (eq. 23), the perturbation actually met on this trajectory. With a matched model
-        it is :math:`r\\max|F_x|/J`; β must exceed it (DESIGN.md, "Sanity anchors").
+        it is :math:`r\\max|F_x|/J`; β must exceed it (docs/physics.md, "Sanity anchors").
     x2_tilde_max : ndarray, shape (4,)
         :math:`|\\hat x_2(0) - \\omega(0)|` [rad/s], the initial velocity error that (13)
         asks λ1 to exceed (``x2_hat0 = 0``, the paper's start, gives :math:`|\\omega(0)|`).
@@ -325,8 +323,13 @@ def beta_margin(gains: SOSMOGains, b: Bounds) -> pd.DataFrame:
     )
 
 
-def beta_table(presets: Mapping[str, Preset], trajs: Mapping[str, Trajectory]) -> pd.DataFrame:
+def beta_table(presets: Mapping[str, Any], trajs: Mapping[str, Trajectory]) -> pd.DataFrame:
     """Condition (24) β > max|Φ| of every SOSMO preset on every trajectory.
+
+    ``presets`` maps names to anything with ``gains_for(traj)`` (a
+    :class:`smo.presets.Preset`); the ones whose gains are :class:`SOSMOGains` on a
+    trajectory are tabulated (this module does not import the presets: they import
+    :mod:`smo.design`, which imports this).
 
     :func:`beta_margin` per wheel, summarised per preset and trajectory:
     ``case, preset, beta`` [rad/s², mean over wheels], ``phi_max`` [rad/s², worst wheel]
@@ -341,10 +344,9 @@ def beta_table(presets: Mapping[str, Preset], trajs: Mapping[str, Trajectory]) -
     for label, tr in trajs.items():
         b = bounds(tr)
         for name, p in presets.items():
-            if p.observer != "sosmo":
-                continue
             gains = p.gains_for(tr)
-            assert isinstance(gains, SOSMOGains)  # an observer "sosmo" preset
+            if not isinstance(gains, SOSMOGains):  # condition (24) is SOSMO's
+                continue
             m = beta_margin(gains, b)
             k = int(m["phi_max"].to_numpy().argmax())
             rows.append(

@@ -71,7 +71,7 @@ def derive_fosmo(
         \\lambda_2 = m \\max(N_{max}, n_{floor}) X_{max} \\lambda_1, \\quad
         \\lambda_3 = \\frac{\\lambda_1 (\\lambda_2/\\lambda_1)^2}{4\\zeta^2 U}
 
-    λ3 follows the damping rule (DESIGN.md), not the paper's :math:`\\Lambda_3 =
+    λ3 follows the damping rule (docs/physics.md, "FOSMO"), not the paper's :math:`\\Lambda_3 =
     U^T\\Lambda_1`, so the ``"lambda3-rule"`` row of :func:`check_fosmo` does not hold
     for it — by design; the ``"force-loop"`` row does.
 

@@ -16,10 +16,10 @@ With the output error :math:`e = \hat x_1 - y` the observer is
 with :math:`U = -\hat r/\hat J` and :math:`\hat f = (C_m - T)/\hat J`; the force estimate
 is :math:`\hat x_3` [N].
 
-Discretisation (DESIGN.md): forward Euler at the sample step ``dt``, simultaneous update;
-sample ``k`` (``dy_k = y_{k+1} - y_k`` and ``f_hat_k``) moves the state from ``t_k`` to
-``t_{k+1}``. The state is kept as the error ``e`` rather than :math:`\hat x_1` (no
-cancellation against a large angle), gains are pre-scaled by ``dt``, and
+Discretisation (docs/physics.md, "Discretisations"): forward Euler at the sample step
+``dt``, simultaneous update; sample ``k`` (``dy_k = y_{k+1} - y_k`` and ``f_hat_k``) moves
+the state from ``t_k`` to ``t_{k+1}``. The state is kept as the error ``e`` rather than
+:math:`\hat x_1` (no cancellation against a large angle), gains are pre-scaled by ``dt``, and
 :math:`\operatorname{sign}` is the IEEE sign bit, i.e. **sign(+0) = +1, sign(-0) = -1**
 (the set-valued sign at 0 is [-1, 1]; any member is valid), applied as
 ``copysign(a, e)`` on the (non-negative) pre-scaled gains. Because that keeps only a
@@ -48,8 +48,9 @@ import numpy as np
 
 from . import laws
 from .gains import FOSMOGains
+from .laws import lane
 
-__all__ = ["FOSMOParams", "prescale", "run", "force", "force_state", "STATES"]
+__all__ = ["FOSMOParams", "prescale", "step", "force", "start", "STATES"]
 
 #: stacked state rows: output error e [rad], omega_hat [rad/s], q = sign(lambda3) x3_hat [N]
 STATES: tuple[str, ...] = ("e", "x2", "q")
@@ -118,39 +119,20 @@ def prescale(
     )
 
 
-def run(p: FOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.fosmo_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : FOSMOParams
-    S : ndarray, shape (>= n + 1, 3, 4, B)
-        Stacked states ``[e, x2, q]`` per sample time; ``S[0]`` is the start state, rows
-        ``1..n`` are overwritten.
-    inp : ndarray, shape (n, 2, 4, 1)
-        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
-    """
-    step = laws.fosmo_step
-    A, k1, k2 = p.A, S.dtype.type(p.dt), p.K[1]  # K[0] is dt on every lane: a scalar
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], A, k1, k2)
+def step(p, w, b, e, x2, q, g, mdy, dtf):
+    """The binding of :func:`smo.laws.fosmo_step` (both backends, :mod:`smo.registry`):
+    lane ``(w, b)`` of ``p`` (:func:`smo.laws.lane`) into the law's arguments; the
+    state ``(e, x2, q, g)`` of ``t_k`` to ``t_{k+1}`` (``g`` unused, passed through)."""
+    e, x2, q = laws.fosmo_step(e, x2, q, mdy, dtf, lane(p.A, w, b), p.dt, lane(p.K[1], w, b))
+    return e, x2, q, g
 
 
-def force(p: FOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B), from stacked states (:func:`smo.laws.fosmo_force`)."""
-    return _into(out, laws.fosmo_force(S[:m, 2], p.sigma))
+def force(p, w, b, q):
+    """The binding of :func:`smo.laws.fosmo_force`: ``x3_hat = sigma q`` [N] (every FOSMO)."""
+    return laws.fosmo_force(q, lane(p.sigma, w, b))
 
 
-def _into(out: np.ndarray | None, x: np.ndarray) -> np.ndarray:
-    """``x``, copied into ``out`` when given."""
-    if out is None:
-        return x
-    out[...] = x
-    return out
-
-
-def force_state(p: FOSMOParams, fx0: np.ndarray) -> np.ndarray:
-    """Force state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``q = sigma fx0``."""
+def start(p: FOSMOParams, fx0: np.ndarray) -> np.ndarray:
+    """Force state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``q = sigma fx0``
+    (every FOSMO)."""
     return p.sigma * np.asarray(fx0, dtype=float)[:, None]

@@ -7,7 +7,7 @@ Int. J. Control 83(9), 1907-1919, 2010 (their eq. 8 there:
 small floor) applied to :math:`\sigma = e = \hat x_1 - y` and to the whole injection
 vector: :math:`[\lambda_1, \lambda_2, \lambda_3] = \lambda_1(t)\,[1, c_2, c_3]`.
 
-Why scale all three (DESIGN.md "The physics"): on the sliding surface the averaged force
+Why scale all three (docs/physics.md, "The wheel model"): on the sliding surface the averaged force
 loop is :math:`s^2 + (\lambda_2/\lambda_1)s + U\lambda_3/\lambda_1 = 0`. A perturbation
 (a brake application) does not break FOSMO's force loop, which is linear once ``e``
 slides; it breaks the sliding itself, :math:`\lambda_1 > |\tilde x_2|` (condition 13),
@@ -72,10 +72,10 @@ import dataclasses
 import numpy as np
 
 from . import laws
-from .fosmo import _into
 from .gains import AdaptiveFOSMOGains
+from .laws import lane
 
-__all__ = ["AdaptiveFOSMOParams", "prescale", "run", "force", "force_state", "gain_state"]
+__all__ = ["AdaptiveFOSMOParams", "prescale", "step", "STATES"]
 
 #: stacked state rows: e [rad], omega_hat [rad/s], q [N], lambda1 [rad/s]
 STATES: tuple[str, ...] = ("e", "x2", "q", "g")
@@ -146,40 +146,10 @@ def prescale(
     )
 
 
-def run(p: AdaptiveFOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.fosmo_adaptive_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : AdaptiveFOSMOParams
-    S : ndarray, shape (>= n + 1, 4, 4, B)
-        Stacked states ``[e, x2, q, lambda1]``; ``S[0]`` is the start state.
-    inp : ndarray, shape (n, 2, 4, 1)
-        ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
-    """
-    step = laws.fosmo_adaptive_step
-    Kc, kU, r, lo, hi, mu = p.Kc, p.kU, p.r, p.g_lo, p.g_hi, p.mu
-    dt = S.dtype.type(p.dt)
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2], n[3] = step(
-            s[0], s[1], s[2], s[3], inp[i, 0], inp[i, 1], Kc, dt, kU, r, lo, hi, mu
-        )
-
-
-def force(
-    p: AdaptiveFOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None
-) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): ``sigma q`` (:func:`smo.laws.fosmo_force`)."""
-    return _into(out, laws.fosmo_force(S[:m, 2], p.sigma))
-
-
-def force_state(p: AdaptiveFOSMOParams, fx0: np.ndarray) -> np.ndarray:
-    """Force state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``sigma fx0``."""
-    return p.sigma * np.asarray(fx0, dtype=float)[:, None]
-
-
-def gain_state(p: AdaptiveFOSMOParams) -> np.ndarray:
-    """The adapted gain's start ``(4, B)``: ``lambda1(0) = lambda1_min``."""
-    return p.g_lo.copy()
+def step(p, w, b, e, x2, q, g, mdy, dtf):
+    """The binding of :func:`smo.laws.fosmo_adaptive_step` (both backends,
+    :mod:`smo.registry`); the state ``(e, x2, q, lambda1)``. Force and start: those of
+    :mod:`smo.fosmo`; the gain starts at ``lambda1(0) = lambda1_min`` (``g_lo``)."""
+    Kc, kU, r = lane(p.Kc, w, b), lane(p.kU, w, b), lane(p.r, w, b)
+    lo, hi, mu = lane(p.g_lo, w, b), lane(p.g_hi, w, b), lane(p.mu, w, b)
+    return laws.fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, p.dt, kU, r, lo, hi, mu)

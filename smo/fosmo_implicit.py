@@ -40,7 +40,7 @@ update): the set-valued part needs nothing else to stay closed form, and the two
 then differ in the sign alone. On the sliding set (``e_k = 0``)
 :math:`s_{k+1} = (\hat x_{2,k} - \Delta y_k/h)/\lambda_1` and the step is forward Euler of
 the averaged force loop :math:`s^2 + (\lambda_2/\lambda_1)s + U\lambda_3/\lambda_1 = 0`
-(DESIGN.md), which stays on the set while :math:`|\hat x_{2,k} - \Delta y_k/h| \le
+(docs/physics.md), which stays on the set while :math:`|\hat x_{2,k} - \Delta y_k/h| \le
 \lambda_1` (the discrete form of condition (13)). With a constant force and an exact
 model its fixed point is :math:`\hat x_2 = \Delta y/h`, :math:`\hat x_3 = F_x` exactly.
 
@@ -68,10 +68,11 @@ import dataclasses
 import numpy as np
 
 from . import fosmo, laws
-from .fosmo import STATES, FOSMOParams, force, force_state
+from .fosmo import STATES, FOSMOParams
 from .gains import FOSMOGains
+from .laws import lane
 
-__all__ = ["FOSMOImplicitParams", "prescale", "run", "force", "force_state", "STATES"]
+__all__ = ["FOSMOImplicitParams", "prescale", "step", "STATES"]
 
 
 @dataclasses.dataclass(eq=False)
@@ -110,21 +111,15 @@ def prescale(
     )
 
 
-def run(p: FOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.fosmo_implicit_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : FOSMOImplicitParams
-    S : ndarray, shape (>= n + 1, 3, 4, B)
-        Stacked states ``[e, x2, q]`` per sample time; ``S[0]`` is the start state, rows
-        ``1..n`` are overwritten.
-    inp : ndarray, shape (n, 2, 4, 1)
-        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
-    """
-    step = laws.fosmo_implicit_step
-    a1, A23, na1, k1, k2 = p.A[0], p.A[1:], p.neg_a1, S.dtype.type(p.dt), p.K[1]  # K[0] = dt
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], a1, na1, A23, k1, k2)
+def step(p, w, b, e, x2, q, g, mdy, dtf):
+    """The binding of :func:`smo.laws.fosmo_implicit_step` (both backends,
+    :mod:`smo.registry`); ``g`` unused, passed through. Force and start: those of
+    :mod:`smo.fosmo`."""
+    a1, na1, A23, k2 = (
+        lane(p.A[0], w, b),
+        lane(p.neg_a1, w, b),
+        lane(p.A[1:], w, b),
+        lane(p.K[1], w, b),
+    )
+    e, x2, q = laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
+    return e, x2, q, g

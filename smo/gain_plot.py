@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from models.errors import InputError
 from models.trajectory import WHEELS
 
-from .gains import AdaptiveFOSMOGains, AdaptiveSOSMOGains
+from .gains import AdaptiveSOSMOGains, Gains
 from .plots import Level, plot_wheels, write_png
 
 __all__ = ["plot_gain", "CEILING_SPAN"]
@@ -39,7 +39,7 @@ def _values(v: np.ndarray, fmt: str = "{:.4g}") -> str:
 def plot_gain(
     t: np.ndarray,
     gain: np.ndarray,
-    gains: AdaptiveSOSMOGains | AdaptiveFOSMOGains,
+    gains: Gains,
     *,
     label: str,
     title: str,
@@ -91,12 +91,10 @@ def plot_gain(
     if gain.ndim != 2 or gain.shape[1] != 4:
         raise InputError(f"plot_gain: gain must have shape (N, 4), got {gain.shape}")
     g = {k: v[0] for k, v in gains.broadcast(1).items()}  # each (4,)
-    if isinstance(gains, AdaptiveSOSMOGains):
-        name, sym, unit, lo, hi = "alpha", "α", "rad$^{1/2}$/s", g["alpha_min"], g["alpha_max"]
-    elif isinstance(gains, AdaptiveFOSMOGains):
-        name, sym, unit, lo, hi = "lambda1", "λ1", "rad/s", g["lambda1_min"], g["lambda1_max"]
-    else:
+    if gains.adapted is None:
         raise InputError(f"plot_gain: an adaptive observer's gains, got {type(gains).__name__}")
+    name, sym, unit, floor, ceiling = gains.adapted  # smo.gains: the adapted gain's names
+    lo, hi = g[floor], g[ceiling]
     levels = []
     top = np.fmax(np.nanmax(np.vstack([gain, lo]), axis=0), lo)  # the highest drawn
     if phi_max is not None:

@@ -8,14 +8,14 @@ of gain settings run side by side by :func:`smo.observe`; fields may mix leading
 
 FOSMO (paper eq. 10) uses ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and ``lambda3``
 [N/s]; with the design's ``U = -r/J`` (forces in newtons) ``lambda3`` has the sign of
-``U``, i.e. it is **negative** (DESIGN.md, "The physics"). SOSMO (eqs. 21-22, 32) uses
+``U``, i.e. it is **negative** (docs/physics.md, "The wheel model"). SOSMO (eqs. 21-22, 32) uses
 ``alpha`` [rad^0.5/s], ``beta`` [rad/s^2] and the low-pass time constant ``tau`` [s] of
 the force estimate; ``tau >= dt`` (euler scheme) is checked by :func:`smo.observe`,
 which knows ``dt``.
 The adaptive-gain SOSMO (:mod:`smo.sosmo_adaptive`) uses ``alpha_min``, ``alpha_max``
 [rad^0.5/s] (the adapted gain's bounds), ``rate`` [rad^0.5/s^2], ``eps`` [rad^0.5/s],
 ``lam`` [rad/s^2], ``mu`` [rad] and ``tau`` [s].
-The Kalman baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`) uses the force
+The Kalman baseline (docs/physics.md, "The Kalman baseline"; :mod:`smo.kalman`) uses the force
 random-walk intensity ``q`` [N^2/s], the angle measurement variance ``r`` [rad^2] and an
 optional process noise on the wheel speed ``q_omega`` [rad^2/s^3].
 """
@@ -82,6 +82,9 @@ class Gains:
     rules: ClassVar[dict[str, str]] = {}
     #: fields that may be left out (of a frame or a dict) and their value then
     defaults: ClassVar[dict[str, float]] = {}
+    #: an adapted gain's ``(name, symbol, unit, floor field, ceiling field)`` (plots);
+    #: None for fixed gains
+    adapted: ClassVar[tuple[str, str, str, str, str] | None] = None
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -284,7 +287,7 @@ class FOSMOGains(Gains):
 
         .. math:: \lambda_3 = \frac{\lambda_1 (\lambda_2/\lambda_1)^2}{4\zeta^2 U}
 
-        (DESIGN.md, "The physics"), which has the sign of ``U``.
+        (docs/physics.md, "The wheel model"), which has the sign of ``U``.
 
         Parameters
         ----------
@@ -372,6 +375,9 @@ class AdaptiveSOSMOGains(Gains):
     tau: Any
 
     kind: ClassVar[str] = "sosmo-adaptive"
+    adapted: ClassVar[tuple[str, str, str, str, str] | None] = (
+        "alpha", "α", "rad$^{1/2}$/s", "alpha_min", "alpha_max",
+    )  # fmt: skip
     fields: ClassVar[tuple[str, ...]] = (
         "alpha_min",
         "alpha_max",
@@ -447,6 +453,9 @@ class AdaptiveFOSMOGains(Gains):
     mu: Any
 
     kind: ClassVar[str] = "fosmo-adaptive"
+    adapted: ClassVar[tuple[str, str, str, str, str] | None] = (
+        "lambda1", "λ1", "rad/s", "lambda1_min", "lambda1_max",
+    )  # fmt: skip
     fields: ClassVar[tuple[str, ...]] = (
         "lambda1_min",
         "lambda1_max",
@@ -470,7 +479,8 @@ class AdaptiveFOSMOGains(Gains):
 
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class KalmanGains(Gains):
-    r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"; :mod:`smo.kalman`).
+    r"""Steady-state Kalman filter baseline (:mod:`smo.kalman`; docs/physics.md, "The Kalman
+    baseline").
 
     The filter's model is the wheel's, with the force as a random walk:
     :math:`\dot\varphi = \omega`, :math:`\dot\omega = \hat f + U F_x + w_\omega`,
@@ -500,13 +510,9 @@ class KalmanGains(Gains):
     defaults: ClassVar[dict[str, float]] = {"q_omega": 0.0}
 
 
-_KINDS: dict[str, type[Gains]] = {
-    "fosmo": FOSMOGains,
-    "sosmo": SOSMOGains,
-    "sosmo-adaptive": AdaptiveSOSMOGains,
-    "fosmo-adaptive": AdaptiveFOSMOGains,
-    "kalman": KalmanGains,
-}
+#: every gains class by its ``kind`` (the classes above; :data:`smo.registry.KINDS`
+#: lists the same, in the registry's order)
+_KINDS: dict[str, type[Gains]] = {c.kind: c for c in Gains.__subclasses__()}
 
 
 def gains_from_dict(data: Mapping[str, Any], kind: str | None = None) -> Gains:

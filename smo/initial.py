@@ -67,7 +67,7 @@ INITS: dict[str, InitialState] = {
     "truth": InitialState("truth", "truth"),
 }
 
-#: the start for comparing observers (DESIGN.md, "Scenario suites"): it also works on
+#: the start for comparing observers (docs/sensors.md, "Suites"): it also works on
 #: quantised encoders (``tests/test_observe.py``); :func:`observe` keeps ``"paper"``
 DEFAULT_COMPARISON_INIT: str = "ls-slope"
 

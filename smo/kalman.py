@@ -1,4 +1,5 @@
-r"""Steady-state Kalman filter baseline (DESIGN.md, "Baseline"), batched over lanes.
+r"""Steady-state Kalman filter baseline, batched over lanes (docs/physics.md, "The Kalman
+baseline").
 
 The filter's model is the observers' wheel model with the force as a random walk:
 
@@ -12,7 +13,7 @@ white noises of intensities ``q`` [N²/s] (``w``) and ``q_omega`` [rad²/s³]
 (``w_omega``), and a sample variance ``r`` [rad²] (:class:`smo.gains.KalmanGains`). It
 is linear, so it cannot chatter.
 
-Discretisation (DESIGN.md, "Discretisation"): forward Euler at the sample step
+Discretisation (docs/physics.md, "Discretisations"): forward Euler at the sample step
 :math:`\Delta t`, with the noise integrated the same way (Euler-Maruyama), so the
 filter's discrete model is exactly the one the forward-Euler observers integrate:
 
@@ -95,8 +96,8 @@ from models.errors import InputError
 from models.trajectory import WHEELS
 
 from . import laws, riccati
-from .fosmo import _into
 from .gains import KalmanGains
+from .laws import lane
 
 __all__ = [
     "RHO_RANGE",
@@ -104,9 +105,9 @@ __all__ = [
     "check_gains",
     "RiccatiError",
     "prescale",
-    "run",
+    "step",
     "force",
-    "force_state",
+    "start",
     "steady_state",
     "STATES",
 ]
@@ -427,32 +428,18 @@ def _refused(
     )
 
 
-def run(p: KalmanParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.kalman_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : KalmanParams
-    S : ndarray, shape (>= n + 1, 3, 4, B)
-        Stacked states ``[e, omega_hat, fx_hat]`` per sample time; ``S[0]`` is the start
-        state, rows ``1..n`` are overwritten.
-    inp : ndarray, shape (n, 2, 4, 1)
-        Per-sample inputs ``[-dy_k, dt f_hat_k]`` (``dy_k = y_{k+1} - y_k``) [rad, rad/s].
-    """
-    step = laws.kalman_step
-    L, k1, k2 = p.L, S.dtype.type(p.dt), p.Kc[1]  # Kc[0] = dt on every lane: a scalar
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], L, k1, k2)
+def step(p, w, b, e, x2, fx, g, mdy, dtf):
+    """The binding of :func:`smo.laws.kalman_step` (both backends, :mod:`smo.registry`);
+    ``g`` unused, passed through."""
+    e, x2, fx = laws.kalman_step(e, x2, fx, mdy, dtf, lane(p.L, w, b), p.dt, lane(p.Kc[1], w, b))
+    return e, x2, fx, g
 
 
-def force(p: KalmanParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): the state ``fx_hat`` itself
-    (:func:`smo.laws.kalman_force`)."""
-    return _into(out, laws.kalman_force(S[:m, 2], p.U))
+def force(p, w, b, fx):
+    """The binding of :func:`smo.laws.kalman_force`: the force state itself [N]."""
+    return laws.kalman_force(fx, lane(p.U, w, b))
 
 
-def force_state(p: KalmanParams, fx0: np.ndarray) -> np.ndarray:
+def start(p: KalmanParams, fx0: np.ndarray) -> np.ndarray:
     """Force state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]."""
     return np.broadcast_to(np.asarray(fx0, dtype=float)[:, None], p.U.shape).copy()

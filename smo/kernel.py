@@ -21,20 +21,19 @@ recovery and divergence samples, the sums of squares), all updated by the laws o
 :mod:`smo.laws`; :meth:`smo.streaming.StreamingMetrics.finalize` turns them into the
 metrics, as on the NumPy path.
 
-Each observer contributes a binding of its laws,
-``step(p, w, b, s0, s1, s2, s3, mdy, dtf)``
-and ``force(p, w, b, s2)`` (a :class:`~smo.compiled.Core` in :data:`CORES`), picked at
-compile time by the type of the packed parameters (a namedtuple per parameter
-dataclass), so the driver is compiled, and cached on disk, once per core, the first time
-that core runs. The compiled twins of the laws and the bindings live in
-:mod:`smo.compiled`. To add a core: its laws in :mod:`smo.laws`, its binding and one
-:func:`register` line in :mod:`smo.compiled` (``states=4`` for a core with an adapted
-gain, which the driver then carries in its own row and records as ``hist[3]``).
+Each registered estimator (:mod:`smo.registry`) contributes the binding of its laws,
+``step(p, w, b, s0, s1, s2, s3, mdy, dtf)`` and ``force(p, w, b, s2)``, the same
+functions the NumPy path runs, compiled by :mod:`smo.compiled` (a
+:class:`~smo.compiled.Core` in :data:`CORES`) and picked at compile time by the type of
+the packed parameters (a namedtuple per parameter dataclass), so the driver is compiled,
+and cached on disk, once per core, the first time that core runs. An estimator with an
+adapted gain (four states) has it carried in its own row and recorded as ``hist[3]``.
+To add one: docs/architecture.md, "How to add an estimator".
 
 Disk cache: numba tracks this file only, so :mod:`smo.numba_cache` keys the driver's
-cache entries by a hash of :mod:`smo.laws` and :mod:`smo.compiled` too
-(:data:`LAW_SOURCES`), and locks their loads and saves across processes (the background
-compile of :mod:`smo.warmup` and a caller's own can overlap).
+cache entries by a hash of :mod:`smo.laws`, :mod:`smo.compiled`, :mod:`smo.registry`
+and the modules of the bindings too (:data:`LAW_SOURCES`), and locks their loads and
+saves across processes (the background compile of :mod:`smo.warmup` and a caller's own can overlap).
 
 Threads: the driver is compiled ``nogil`` and :func:`run` hands blocks to Python threads
 (one per core by default, a shared counter: a thread slowed by other load takes fewer
@@ -68,13 +67,14 @@ from __future__ import annotations
 import concurrent.futures
 import itertools
 import os
+import sys
 from typing import Any
 
 import numba
 import numpy as np
 from numba import njit
 
-from . import compiled, laws, numba_cache
+from . import compiled, laws, numba_cache, registry
 from .compiled import CORES, Core, _force, _states, _step, pack, plain, register
 
 __all__ = [
@@ -319,8 +319,16 @@ def _block(
 
 # -- the disk cache: keyed by the laws' source, locked across processes ---------------
 
+
+def _sources() -> tuple[str, ...]:
+    """The laws, their twins, the registry and every module that holds a binding."""
+    mods = [laws, compiled, registry]
+    mods += [sys.modules[f.__module__] for e in registry.ESTIMATORS for f in (e.step, e.force)]
+    return tuple(dict.fromkeys(str(m.__file__) for m in mods))
+
+
 #: the driver's cache keys include a hash of these sources (numba tracks this file only)
-LAW_SOURCES: tuple[str, ...] = (laws.__file__, compiled.__file__)
+LAW_SOURCES: tuple[str, ...] = _sources()
 CACHE_KEYED = all(numba_cache.key_by_sources(d, LAW_SOURCES) for d in (_drive, _block))
 CACHE_LOCKED = all(numba_cache.lock(d, folder_of=_drive) for d in (_drive, _block))
 

@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "lane",
     "select",
     "signed",
     "scaled",
@@ -105,6 +106,19 @@ __all__ = [
 ]
 
 NAN = float("nan")
+
+
+def lane(x: Any, w: Any, b: Any) -> Any:
+    """Lane ``(w, b)`` of a parameter: how an estimator's binding (:mod:`smo.registry`)
+    hands its parameters to a law, the same source on both backends.
+
+    On NumPy the binding runs on every lane at once, so this is ``x`` itself: a ``(4, B)``
+    array, a ``(k, 4, B)`` stack (one call serves its rows) or a number (``w``, ``b`` are
+    ignored). Compiled (:mod:`smo.compiled`), a ``(4, B)`` array gives ``x[w, b]``, a stack
+    (packed as a tuple of ``(4, B)`` arrays) the tuple of its rows' ``[w, b]`` and a
+    number itself.
+    """
+    return x
 
 
 def select(c: Any, a: Any, b: Any) -> Any:

@@ -33,7 +33,7 @@ EVENT_SOURCES: tuple[str, ...] = ("auto", "meta", "detect", "none")
 
 @dataclasses.dataclass(frozen=True)
 class MetricOptions:
-    """Metric definitions (module docstring; defaults from DESIGN.md).
+    """Metric definitions (module docstring; defaults from docs/metrics.md).
 
     Attributes
     ----------

@@ -1,4 +1,4 @@
-r"""Metrics v3 (DESIGN.md, "Metrics (v3)"): the definitions, and :func:`evaluate`.
+r"""Metrics v3 (docs/metrics.md): the definitions, and :func:`evaluate`.
 
 A *lane* is one wheel of one estimate (one gain setting). :func:`evaluate` scores any
 estimate history with these definitions on whole arrays, an oracle written apart on
@@ -26,6 +26,13 @@ must be below the Nyquist rate), so :math:`\bar e_0 = b_0 e_0`: an error present
 :math:`t_0` enters :math:`\bar e` as a step, and :math:`\tilde e` starts with it (a
 start transient of about ``1/(2 fc)``, which ``window_start`` leaves out of the scores of
 a lane that never converges).
+
+The fast part :math:`\tilde e = (1 - H) e` is the *complement* of that Butterworth, not a
+Butterworth high-pass: with :math:`x = f/f_c`,
+:math:`|1 - H| = x\sqrt{x^2 + 2}/\sqrt{1 + x^4}`, which at the default 10 Hz passes 29 %
+of a 2 Hz error, 73 % of a 5 Hz one, 122 % at 10 Hz and peaks at 127 % near 12.7 Hz
+(computed from the filter at 1 kHz in docs/metrics.md, and tested): slow errors reach
+``chattering`` and ``fast_rms`` in proportion, not only the ripple above ``fc``.
 
 ``force_scale`` :math:`S` [N]
     :math:`\sqrt{\mathrm{mean}_{k,w} F_{k,w}^2}` over the N samples and the four wheels:
@@ -169,7 +176,7 @@ __all__ = [
 ]
 
 #: per-lane metric columns of :func:`evaluate` and ``Result.metrics`` (after ``setting,
-#: wheel``): the DESIGN.md contract first, then the extras
+#: wheel``): the public contract (docs/architecture.md) first, then the extras
 METRIC_COLUMNS: tuple[str, ...] = (
     "t_conv",
     "t_recover_max",

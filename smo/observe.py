@@ -8,7 +8,7 @@ and inertia, and measures only the wheel angle (optionally through an encoder mo
     \hat r = k_r r, \quad \hat J = k_J J, \quad U = -\hat r / \hat J, \quad
     \hat f = (C_m - T) / \hat J
 
-(DESIGN.md, "The physics"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
+(docs/physics.md, "The wheel model"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
 chunks of a few hundred samples; the v3 metrics (:mod:`smo.metrics`, definitions) are
 reduced once per chunk (:mod:`smo.streaming`), so memory is O(B) except for the
 settings named in ``record``; they equal :func:`smo.metrics.evaluate` on the full
@@ -32,15 +32,8 @@ from models.errors import InputError
 from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
-from .backend import CORES, SCHEMES, schemes_of
-from .gains import (
-    AdaptiveFOSMOGains,
-    AdaptiveSOSMOGains,
-    FOSMOGains,
-    Gains,
-    KalmanGains,
-    SOSMOGains,
-)
+from . import registry
+from .gains import Gains
 from .initial import (
     DEFAULT_COMPARISON_INIT,
     INITS,
@@ -50,6 +43,7 @@ from .initial import (
     resolve,
 )
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
+from .registry import SCHEMES, schemes_of
 from .result import AGGREGATES, Result
 from .streaming import StreamingMetrics, chunk_size
 
@@ -203,32 +197,25 @@ def observe(
         ``record`` indices or options.
     """
     traj = _check_traj(traj)
-    if not isinstance(gains, GAINS):
-        raise InputError(
-            "gains must be FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or "
-            f"KalmanGains, got {type(gains).__name__}"
-        )
-    if scheme not in SCHEMES:
-        raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
-    if (gains.kind, scheme) not in CORES:
-        valid = ", ".join(s for k, s in CORES if k == gains.kind)
-        raise InputError(f"scheme {scheme!r} does not apply to {gains.kind}; valid: {valid}")
+    if type(gains) not in registry.KINDS.values():
+        *head, last = (c.__name__ for c in registry.KINDS.values())
+        raise InputError(f"gains must be {', '.join(head)} or {last}, got {type(gains).__name__}")
+    est = registry.estimator(gains.kind, scheme)
     t = traj.t
     N = t.size
     dt = sample_step(t)
     B = gains.n_settings
-    euler_sosmo = isinstance(gains, (SOSMOGains, AdaptiveSOSMOGains)) and scheme == "euler"
-    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[union-attr]
+    if est.tau_at_least_dt and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[attr-defined]
         raise InputError(
             f"{type(gains).__name__}.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
-            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[union-attr]
-            f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
+            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[attr-defined]
+            f"(shape {gains.tau.shape})"  # type: ignore[attr-defined]
         )
     mm = Mismatch.coerce(mismatch)
     init_state = resolve(init)
     opts = MetricOptions.coerce(metrics)
     rec = _check_record(record, B)
-    which = _backend.pick(backend, threads, (gains.kind, scheme))  # before the work
+    which = _backend.pick(backend, threads)  # before the work
 
     meas = traj
     if encoder is not None:
@@ -247,17 +234,16 @@ def observe(
     U = -r_hat / J_hat
     f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
 
-    core = CORES[(gains.kind, scheme)]
-    p = core.prescale(gains, U, dt, B)
+    p = est.prescale(gains, U, dt, B)
     H = hold_samples(opts, dt)
     # start state [e, x2, force state(, adapted gain)]; inputs [-dy, dt f_hat]
-    x0 = np.empty((len(core.STATES), 4, B))
+    x0 = np.empty((len(est.states), 4, B))
     x0[0] = 0.0
     x0[1] = omega_start(init_state, y, dt, traj.omega[0])[:, None]
     fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
-    x0[2] = core.force_state(p, fx0)
-    if x0.shape[0] > 3:
-        x0[3] = core.gain_state(p)
+    x0[2] = est.start(p, fx0)
+    if est.adaptive:
+        x0[3] = p.g_lo  # the adapted gain starts at its floor
     inp = np.empty((N - 1, 2, 4))
     inp[:, 0] = -np.diff(y, axis=0)
     inp[:, 1] = dt * f_hat[:-1]
@@ -272,7 +258,7 @@ def observe(
         _backend.run_numba(p, acc, x0, inp, y, rec, hist_arr, threads)
     else:
         acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C, events)
-        _backend.run_numpy(core, p, acc, x0, inp, y, rec, hist_arr, C)
+        _backend.run_numpy(est, p, acc, x0, inp, y, rec, hist_arr, C)
 
     out = acc.finalize()
     hist: dict[str, np.ndarray] = {}
@@ -303,8 +289,6 @@ def observe(
     return Result(lanes, hist, list(rec), gains, traj, options, recovery)
 
 
-#: the gain classes :func:`observe` takes (the class picks the observer)
-GAINS = (FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains, KalmanGains)
 #: the recorded histories, in the kernel's row order; ``gain`` (the adapted ``alpha``
 #: [rad^0.5/s]; ``lambda1`` [rad/s] of ``fosmo-adaptive``) only for an observer with an
 #: adapted gain

@@ -1,6 +1,8 @@
-r"""Quiet samples (DESIGN "Metrics (v3)"): where the truth leaves a lane's error alone.
+r"""Quiet samples (docs/metrics.md): where the truth leaves a lane's error alone.
 
-v2's chattering (the RMS of the error's fast part from ``t_conv`` on) measured lag: an
+The fast part is :math:`\tilde e = e - \mathrm{LP}(e) = (1 - H) e`, the complement of the
+2nd-order Butterworth at ``fc`` (it passes 29 % at 2 Hz, 73 % at 5 Hz and 122 % at 10 Hz:
+docs/metrics.md). v2's chattering (its RMS from ``t_conv`` on) measured lag: an
 estimator that lags a brake step carries the step's own fast content in its error. v3
 takes the chattering only where the *truth* is quiet, so it is the estimate's own ripple
 (switching, quantisation, noise); tracking at events is ``t_recover``'s and
@@ -36,7 +38,7 @@ from .metric_options import MetricOptions, force_scale, lowpass_sos, sample_step
 
 @dataclasses.dataclass(frozen=True)
 class QuietRule:
-    """The constants of the quiet mask (module docstring; DESIGN "Metrics (v3)").
+    """The constants of the quiet mask (module docstring; docs/metrics.md).
 
     Attributes
     ----------

@@ -21,12 +21,7 @@ from models.trajectory import Trajectory
 
 from . import presets as presets_mod
 from .gains import (
-    AdaptiveFOSMOGains,
-    AdaptiveSOSMOGains,
-    FOSMOGains,
     Gains,
-    KalmanGains,
-    SOSMOGains,
 )
 from .metrics import MetricOptions
 from .observe import SCHEMES, Mismatch, observe, schemes_of
@@ -207,11 +202,7 @@ def run_presets(
     return PresetRuns(out, hist)
 
 
-_Batch = FOSMOGains | SOSMOGains | AdaptiveSOSMOGains | AdaptiveFOSMOGains | KalmanGains
-
-
-def _stack(gains: list[Gains]) -> _Batch:
+def _stack(gains: list[Gains]) -> Gains:
     """One gains object of the group's class holding each preset as a row ``(B, 4)``."""
     batch = type(gains[0]).concat(gains)
-    assert isinstance(batch, _Batch)
     return batch

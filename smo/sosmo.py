@@ -39,10 +39,10 @@ import math
 import numpy as np
 
 from . import laws
-from .fosmo import _into
 from .gains import SOSMOGains
+from .laws import lane
 
-__all__ = ["SOSMOParams", "prescale", "run", "force", "force_state", "STATES"]
+__all__ = ["SOSMOParams", "prescale", "step", "force", "start", "STATES"]
 
 #: stacked state rows: output error e [rad], omega_hat [rad/s], z2_bar [rad/s^2]
 STATES: tuple[str, ...] = ("e", "x2", "zf")
@@ -102,31 +102,21 @@ def prescale(
     )
 
 
-def run(p: SOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.sosmo_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : SOSMOParams
-    S : ndarray, shape (>= n + 1, 3, 4, B)
-        Stacked states ``[e, x2, z2_bar]``; ``S[0]`` is the start state.
-    inp : ndarray, shape (n, 2, 4, 1)
-        ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
-    """
-    step = laws.sosmo_step
-    ba, Bbt, a, dt = p.b_alpha, p.Bbt, p.M[2], S.dtype.type(p.dt)
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, Bbt, a, dt)
+def step(p, w, b, e, x2, zf, g, mdy, dtf):
+    """The binding of :func:`smo.laws.sosmo_step` (both backends, :mod:`smo.registry`);
+    ``g`` unused, passed through."""
+    ba, Bbt, a = lane(p.b_alpha, w, b), lane(p.Bbt, w, b), lane(p.M[2], w, b)
+    e, x2, zf = laws.sosmo_step(e, x2, zf, mdy, dtf, ba, Bbt, a, p.dt)
+    return e, x2, zf, g
 
 
-def force(p: SOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (eq. 32,
-    :func:`smo.laws.sosmo_force`)."""
-    return _into(out, laws.sosmo_force(S[:m, 2], p.U))
+def force(p, w, b, zf):
+    """The binding of :func:`smo.laws.sosmo_force`: ``z2_bar / U_hat`` [N] (eq. 32; every
+    SOSMO, fixed or adaptive gain, both schemes)."""
+    return laws.sosmo_force(zf, lane(p.U, w, b))
 
 
-def force_state(p: SOSMOParams, fx0: np.ndarray) -> np.ndarray:
-    """Filter state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``U fx0``."""
+def start(p: SOSMOParams, fx0: np.ndarray) -> np.ndarray:
+    """Filter state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``U fx0``
+    (every SOSMO)."""
     return p.U * np.asarray(fx0, dtype=float)[:, None]

@@ -40,7 +40,7 @@ State: a stacked, wheel-major ``(4, 4, B)`` block ``[e, x2_hat, z2_bar, alpha]``
 adapted gain is the lane's fourth state (frozen and zeroed with the lane when it
 diverges; ``Result.history["gain"]`` records it).
 
-Discretisation: forward Euler (DESIGN.md "Discretisation"), every state from the state at
+Discretisation: forward Euler (docs/physics.md, "Discretisations"), every state from the state at
 :math:`t_k` (simultaneous update: the injections of step k use :math:`\alpha_k`, and
 :math:`\alpha_{k+1}` is decided by :math:`|e_k|`), the sign as the IEEE sign bit of ``e``
 (``copysign``; :math:`\operatorname{sign}(|e| - \mu)` is +1 at :math:`|e| = \mu`), the
@@ -73,16 +73,13 @@ import math
 import numpy as np
 
 from . import laws
-from .fosmo import _into
 from .gains import AdaptiveSOSMOGains
+from .laws import lane
 
 __all__ = [
     "AdaptiveSOSMOParams",
     "prescale",
-    "run",
-    "force",
-    "force_state",
-    "gain_state",
+    "step",
     "mu_rule",
     "STATES",
 ]
@@ -164,43 +161,13 @@ def prescale(
     )
 
 
-def run(p: AdaptiveSOSMOParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.sosmo_adaptive_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : AdaptiveSOSMOParams
-    S : ndarray, shape (>= n + 1, 4, 4, B)
-        Stacked states ``[e, x2, z2_bar, alpha]``; ``S[0]`` is the start state.
-    inp : ndarray, shape (n, 2, 4, 1)
-        ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
-    """
-    step = laws.sosmo_adaptive_step
-    K, C, r, lo, hi, mu, a = p.K, p.C, p.r, p.g_lo, p.g_hi, p.mu, p.a
-    dt = S.dtype.type(p.dt)
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2], n[3] = step(
-            s[0], s[1], s[2], s[3], inp[i, 0], inp[i, 1], K, C, r, lo, hi, mu, a, dt
-        )
-
-
-def force(
-    p: AdaptiveSOSMOParams, S: np.ndarray, m: int, out: np.ndarray | None = None
-) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (:func:`smo.laws.sosmo_force`)."""
-    return _into(out, laws.sosmo_force(S[:m, 2], p.U))
-
-
-def force_state(p: AdaptiveSOSMOParams, fx0: np.ndarray) -> np.ndarray:
-    """Filter state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``U fx0``."""
-    return p.U * np.asarray(fx0, dtype=float)[:, None]
-
-
-def gain_state(p: AdaptiveSOSMOParams) -> np.ndarray:
-    """The adapted gain's start ``(4, B)``: ``alpha(0) = alpha_min``."""
-    return p.g_lo.copy()
+def step(p, w, b, e, x2, zf, g, mdy, dtf):
+    """The binding of :func:`smo.laws.sosmo_adaptive_step` (both backends,
+    :mod:`smo.registry`); the state ``(e, x2, zf, alpha)``. Force and start: those of
+    :mod:`smo.sosmo`; the gain starts at ``alpha(0) = alpha_min`` (``g_lo``)."""
+    K, C, r = lane(p.K, w, b), lane(p.C, w, b), lane(p.r, w, b)
+    lo, hi, mu, a = lane(p.g_lo, w, b), lane(p.g_hi, w, b), lane(p.mu, w, b), lane(p.a, w, b)
+    return laws.sosmo_adaptive_step(e, x2, zf, g, mdy, dtf, K, C, r, lo, hi, mu, a, p.dt)
 
 
 def mu_rule(q: float, dt: float, beta_max: float, k_mu: float = 2.0) -> float:

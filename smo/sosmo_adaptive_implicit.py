@@ -66,15 +66,13 @@ import numpy as np
 
 from . import laws, sosmo_adaptive
 from .gains import AdaptiveSOSMOGains
-from .sosmo_adaptive import STATES, force, force_state, gain_state  # the same state layout
+from .laws import lane
+from .sosmo_adaptive import STATES  # the same state layout
 
 __all__ = [
     "AdaptiveSOSMOImplicitParams",
     "prescale",
-    "run",
-    "force",
-    "force_state",
-    "gain_state",
+    "step",
     "STATES",
 ]
 
@@ -109,23 +107,12 @@ def prescale(
     return AdaptiveSOSMOImplicitParams(**fields, Z=np.zeros((2, 4, B), dtype=dtype))
 
 
-def run(p: AdaptiveSOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.sosmo_adaptive_implicit_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : AdaptiveSOSMOImplicitParams
-    S : ndarray, shape (>= n + 1, 4, 4, B)
-        Stacked states ``[e, x2, z2_bar, alpha]``; ``S[0]`` is the start state.
-    inp : ndarray, shape (n, 2, 4, 1)
-        ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
-    """
-    step = laws.sosmo_adaptive_implicit_step
-    K, C, Z, r, lo, hi, mu, a = p.K, p.C, p.Z, p.r, p.g_lo, p.g_hi, p.mu, p.a
-    dt = S.dtype.type(p.dt)
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2], n[3] = step(
-            s[0], s[1], s[2], s[3], inp[i, 0], inp[i, 1], K, C, Z, r, lo, hi, mu, a, dt
-        )
+def step(p, w, b, e, x2, zf, g, mdy, dtf):
+    """The binding of :func:`smo.laws.sosmo_adaptive_implicit_step` (both backends,
+    :mod:`smo.registry`); the state ``(e, x2, zf, alpha)``, force and start as
+    :mod:`smo.sosmo_adaptive`."""
+    K, C, Z, r = lane(p.K, w, b), lane(p.C, w, b), lane(p.Z, w, b), lane(p.r, w, b)
+    lo, hi, mu, a = lane(p.g_lo, w, b), lane(p.g_hi, w, b), lane(p.mu, w, b), lane(p.a, w, b)
+    return laws.sosmo_adaptive_implicit_step(
+        e, x2, zf, g, mdy, dtf, K, C, Z, r, lo, hi, mu, a, p.dt
+    )

@@ -76,11 +76,11 @@ import dataclasses
 import numpy as np
 
 from . import laws, sosmo
-from .fosmo import _into
 from .gains import SOSMOGains
+from .laws import lane
 from .sosmo import STATES
 
-__all__ = ["SOSMOImplicitParams", "prescale", "run", "force", "force_state", "STATES"]
+__all__ = ["SOSMOImplicitParams", "prescale", "step", "STATES"]
 
 
 @dataclasses.dataclass(eq=False)
@@ -144,34 +144,16 @@ def prescale(
     )
 
 
-def run(p: SOSMOImplicitParams, S: np.ndarray, inp: np.ndarray) -> None:
-    """Step ``n = len(inp)`` samples in place, ``S[i] -> S[i + 1]``
-    (:func:`smo.laws.sosmo_implicit_step` on the ``(4, B)`` lanes).
-
-    Parameters
-    ----------
-    p : SOSMOImplicitParams
-    S : ndarray, shape (>= n + 1, 3, 4, B)
-        Stacked states ``[e, x2, z2_bar]``; ``S[0]`` is the start state.
-    inp : ndarray, shape (n, 2, 4, 1)
-        ``[-dy_k, dt f_hat_k]`` [rad, rad/s].
-    """
-    step = laws.sosmo_implicit_step
-    ba, ba2, c, nc, Bbt, a = p.b_alpha, p.b_alpha2, p.c, p.neg_c, p.Bbt, p.a
-    dt = S.dtype.type(p.dt)
-    for i in range(inp.shape[0]):
-        s, n = S[i], S[i + 1]
-        n[0], n[1], n[2] = step(s[0], s[1], s[2], inp[i, 0], inp[i, 1], ba, ba2, c, nc, Bbt, a, dt)
-
-
-def force(
-    p: SOSMOImplicitParams, S: np.ndarray, m: int, out: np.ndarray | None = None
-) -> np.ndarray:
-    """Force estimate [N], shape (m, 4, B): ``z2_bar / U_hat`` (eq. 32,
-    :func:`smo.laws.sosmo_force`)."""
-    return _into(out, laws.sosmo_force(S[:m, 2], p.U))
-
-
-def force_state(p: SOSMOImplicitParams, fx0: np.ndarray) -> np.ndarray:
-    """Filter state ``(4, B)`` for an initial force estimate ``fx0`` (4,) [N]: ``U fx0``."""
-    return p.U * np.asarray(fx0, dtype=float)[:, None]
+def step(p, w, b, e, x2, zf, g, mdy, dtf):
+    """The binding of :func:`smo.laws.sosmo_implicit_step` (both backends,
+    :mod:`smo.registry`); ``g`` unused, passed through. Force and start: those of
+    :mod:`smo.sosmo`."""
+    ba, ba2, c, nc = (
+        lane(p.b_alpha, w, b),
+        lane(p.b_alpha2, w, b),
+        lane(p.c, w, b),
+        lane(p.neg_c, w, b),
+    )
+    Bbt, a = lane(p.Bbt, w, b), lane(p.a, w, b)
+    e, x2, zf = laws.sosmo_implicit_step(e, x2, zf, mdy, dtf, ba, ba2, c, nc, Bbt, a, p.dt)
+    return e, x2, zf, g

@@ -3,7 +3,8 @@
 The compiled driver of :mod:`smo.kernel` costs 2.5-4 s per observer core to compile cold,
 once per machine (then ``cache=True`` loads it in ~0.1 s). :func:`start` hands that to one
 child process (``python -m smo.warmup``), which runs a tiny ``observe(...,
-backend="numba")`` per core of :data:`smo.backend.COMPILED` on a synthetic trajectory,
+backend="numba")`` per registered estimator (:data:`smo.registry.ESTIMATORS`, with its
+``warmup`` preset) on a synthetic trajectory,
 through the same :func:`smo.kernel.run` as real calls (so the cached signature is theirs,
 :func:`smo.kernel.signature`). The caller goes on (a study draws its figures on the other
 core) and calls :meth:`WarmUp.wait` before its first tuning; ``backend="auto"`` (the
@@ -30,32 +31,20 @@ from typing import IO, Any
 
 from models.synthetic import synthetic
 
-from . import presets
-from .backend import COMPILED, CORES, _env_backend, _numba_available
+from . import presets, registry
+from .backend import _env_backend, _numba_available
 from .observe import observe
 
 __all__ = ["WarmUp", "needed", "start"]
 
 log = logging.getLogger("smo")
 
-#: a preset per observer kind: the gains of the warm-up runs (any valid values will do)
-PRESETS = {
-    "fosmo": "paper-fosmo-60",
-    "sosmo": "paper-sosmo-60",
-    "kalman": "kalman-ideal",
-    "sosmo-adaptive": "adaptive-sosmo-enc2048",
-    "fosmo-adaptive": "adaptive-fosmo-enc2048",
-}
-#: the cores in the order a study tunes them (the euler ones first), then any other
-ORDER = [("fosmo", "euler"), ("sosmo", "euler"), ("kalman", "euler")]
 
-
-def _cases(traj: Any) -> Iterator[tuple[tuple[str, str], Any]]:
-    """``((kind, scheme), gains)`` of every compiled core, :data:`ORDER` first."""
-    cases = [c for c in ORDER if c in COMPILED]
-    cases += sorted(COMPILED - set(cases))
-    for kind, scheme in cases:
-        yield (kind, scheme), presets.load(PRESETS[kind]).gains_for(traj)
+def _cases(traj: Any) -> Iterator[tuple[registry.Estimator, Any]]:
+    """``(estimator, gains)`` of every registered estimator, the Euler ones first (the
+    order a study tunes them), each with the gains of its warm-up preset."""
+    for est in sorted(registry.ESTIMATORS, key=lambda e: e.scheme != "euler"):
+        yield est, presets.load(est.warmup).gains_for(traj)
 
 
 def _trajectory() -> Any:
@@ -63,16 +52,16 @@ def _trajectory() -> Any:
     return synthetic(duration=1.0, dt=1e-3)
 
 
-def _missing(traj: Any) -> list[tuple[tuple[str, str], Any]]:
-    """The cores whose driver is neither compiled in this process nor cached on disk."""
+def _missing(traj: Any) -> list[tuple[registry.Estimator, Any]]:
+    """The estimators whose driver is neither compiled in this process nor cached on disk."""
     from . import kernel  # lazy: numba
 
     out = []
     U = -traj.radius / traj.inertia  # as observe() builds its parameters
-    for case, gains in _cases(traj):
-        p = CORES[case].prescale(gains, U, 1e-3, gains.n_settings)
+    for est, gains in _cases(traj):
+        p = est.prescale(gains, U, 1e-3, gains.n_settings)
         if not kernel.ready(p):
-            out.append((case, gains))
+            out.append((est, gains))
     return out
 
 
@@ -156,11 +145,11 @@ def main() -> int:
     t_start = time.perf_counter()
     traj = _trajectory()
     missing = _missing(traj)
-    for (kind, scheme), gains in missing:
+    for est, gains in missing:
         t0 = time.perf_counter()
-        observe(traj, gains, scheme=scheme, backend="numba", threads=1)
-        print(f"{kind}/{scheme}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    names = ", ".join(f"{k}/{s}" for (k, s), _ in missing)
+        observe(traj, gains, scheme=est.scheme, backend="numba", threads=1)
+        print(f"{est.kind}/{est.scheme}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    names = ", ".join(f"{e.kind}/{e.scheme}" for e, _ in missing)
     did = f"compiled {names}" if names else "every core cached already"
     print(f"{did} in {time.perf_counter() - t_start:.1f} s", file=sys.stderr)
     return 0

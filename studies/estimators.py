@@ -169,32 +169,6 @@ def dominance(fronts: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
-def dominance_sentence(dom: pd.DataFrame, where: str, missing: Sequence[str] = ()) -> str:
-    """One sentence from :func:`dominance`: which estimator has the least chattering in
-    which ``t_settle`` range, and which estimators have no feasible point at all."""
-    if not len(dom):
-        text = f"On {where}, no estimator has a feasible gain set"
-    else:
-        parts = []
-        for _, r in dom.iterrows():
-            rng = (
-                f"at t_settle {r['t_from']:.3g} s"
-                if r["t_from"] == r["t_to"]
-                else f"for t_settle {r['t_from']:.3g}–{r['t_to']:.3g} s"
-            )
-            vs = (
-                f" (at {r['t_to']:.3g} s: {r['chattering']:.3g} N against "
-                f"{str(r['second']).upper()} {r['second_chattering']:.3g} N)"
-                if r["second"]
-                else " (no other front reaches it)"
-            )
-            parts.append(f"{str(r['best']).upper()} {rng}{vs}")
-        text = f"On {where}, the least chattering at matched settling time: " + "; ".join(parts)
-    if missing:
-        text += f"; no feasible gain set: {', '.join(m.upper() for m in missing)}"
-    return text + "."
-
-
 def case_winners(
     knees: Mapping[str, pd.DataFrame], suite: Suite | None, labels: Sequence[str]
 ) -> pd.DataFrame:
@@ -250,21 +224,6 @@ def case_winners(
 def _sensor(enc: Encoder) -> str:
     """``"2048 counts"``, ``"ideal"`` (the noise is in its own column)."""
     return f"{enc.counts_per_rev} counts" if enc.counts_per_rev else "ideal"
-
-
-def winners_sentence(win: pd.DataFrame, metric: str = "nrmse_force") -> str:
-    """``"Lowest nrmse_force per test case: KALMAN on 15 of 21 (...), ..."``, with the
-    sensors of the cases each estimator wins."""
-    col = f"best_{metric}"
-    if not len(win):
-        return ""
-    counts = win[col].replace("", "none").value_counts()
-    parts = []
-    for est, n in counts.items():
-        sensors = win.loc[win[col].replace("", "none") == est, "sensor"].value_counts()
-        by = ", ".join(f"{k} ×{v}" for k, v in sensors.items())
-        parts.append(f"{str(est).upper()} on {n} of {len(win)} ({by})")
-    return f"Lowest {metric} per test case among the knees: " + "; ".join(parts) + "."
 
 
 @dataclasses.dataclass(frozen=True)
@@ -375,21 +334,3 @@ def split_shares(split: pd.DataFrame, stat: str = "median") -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
-
-
-def split_sentence(shares: pd.DataFrame) -> str:
-    """One sentence per gain set: what share of its chattering under the 2048-count
-    encoder is discretisation, measurement and the rest."""
-    out = []
-    for _, r in shares.iterrows():
-        if not np.isfinite(r["discretisation"]):
-            continue
-        out.append(
-            f"{str(r['observer']).upper()} `{r['gains']}`: of {r['C_euler_enc']:.3g} N of "
-            f"chattering (Euler, 2048-count encoder, median test case) "
-            f"{100 * r['discretisation']:.0f} % is discretisation (the implicit scheme at the "
-            f"same gains removes it: {r['C_implicit_enc']:.3g} N), "
-            f"{100 * r['measurement']:.0f} % measurement (implicit with ideal angles: "
-            f"{r['C_implicit_ideal']:.3g} N) and {100 * r['rest']:.0f} % neither"
-        )
-    return ". ".join(out) + ("." if out else "")

@@ -28,6 +28,7 @@ import numpy as np
 
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
+from smo import registry
 from tuning.objective import BIG, feasible, zero_estimator
 from tuning.search import make_evaluator, paper_presets, preset_params
 from tuning.space import SearchSpace
@@ -128,7 +129,8 @@ class Comparison:
     fronts : ``{"train"|"test": {estimator: front}}`` (test: the training front's points
         that stay feasible on the test suite, non-dominated there).
     dominance : ``{"train"|"test": frame}`` of :func:`studies.estimators.dominance`.
-    sentences : the summary's sentences, computed from the frames above.
+    where : ``{"train"|"test": label}``, the suites' descriptions (the sentences of
+        :func:`studies.estimators_report.comparison_sentences` name them).
     winners : per test case, the best knee by each figure (empty without a test suite).
     split, shares : :func:`studies.estimators.chattering_split` and its shares (empty
         without both schemes).
@@ -137,7 +139,7 @@ class Comparison:
     overview: pd.DataFrame
     fronts: dict[str, dict[str, pd.DataFrame]]
     dominance: dict[str, pd.DataFrame]
-    sentences: list[str]
+    where: dict[str, str]
     winners: pd.DataFrame | None = None
     split: pd.DataFrame | None = None
     shares: pd.DataFrame | None = None
@@ -248,12 +250,7 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
         "train": f"the training suite ({_cases_name(cases.train_suite, cases.train)})",
         "test": f"the test suite ({_cases_name(cases.test_suite, cases.test or {})})",
     }
-    dom, sentences = {}, []
-    for which, fr in fronts.items():
-        dom[which] = est.dominance(fr)
-        missing = [k for k, f in fr.items() if not len(f)]
-        if len(fr) > 1:
-            sentences.append(est.dominance_sentence(dom[which], names[which], missing))
+    dom = {which: est.dominance(fr) for which, fr in fronts.items()}
     winners = None
     if cases.test is not None:
         knees = {
@@ -266,8 +263,6 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
         knees = {k: v for k, v in knees.items() if len(v)}
         if len(knees) > 1:
             winners = est.case_winners(knees, cases.test_suite, list(cases.test))
-            sentences.append(est.winners_sentence(winners, "nrmse_force"))
-            sentences.append(est.winners_sentence(winners, "chattering"))
     split = shares = None
     by_key = {(o.result.observer, o.result.scheme): o for o in observers}
     if cases.test is not None:
@@ -276,8 +271,8 @@ def compare_estimators(observers: list[ObserverFrames], cases: Cases) -> Compari
             configs = {k: v.config for k, v in by_key.items()}
             split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
             shares = est.split_shares(split)
-            sentences.append(est.split_sentence(shares))
-    return Comparison(overview, fronts, dom, [s for s in sentences if s], winners, split, shares)
+    where = {k: v for k, v in names.items() if k in fronts}
+    return Comparison(overview, fronts, dom, where, winners, split, shares)
 
 
 def _split_gain_sets(
@@ -303,7 +298,7 @@ def _split_gain_sets(
             if knee is None or not knee.is_file():
                 continue
             setting = preset_params(ob.space, presets_mod.load(knee), first)
-            both = obs != "sosmo" or setting["tau"] >= dt
+            both = not registry.estimator(obs).tau_at_least_dt or setting["tau"] >= dt
             out.append(
                 est.GainSet(
                     obs, knee.stem, setting, ("euler", "implicit") if both else ("implicit",)

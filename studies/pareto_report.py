@@ -12,6 +12,7 @@ from . import claims as claims_mod
 from . import estimators as est
 from . import plots
 from .claims import ZERO_LABEL
+from .estimators_report import comparison_sentences
 from .pareto import ObserverFrames, ParetoFrames
 
 if TYPE_CHECKING:
@@ -200,10 +201,11 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                     caption="Shares of the chattering under Euler with the encoder "
                     "(median test case)",
                 )
-        text = "\n".join(f"- {x}" for x in c.sentences)
+        sentences = comparison_sentences(c)
+        text = "\n".join(f"- {x}" for x in sentences)
         if text:
             report.text(text)
-        for x in c.sentences:
+        for x in sentences:
             report.add_summary(x)
 
 
@@ -314,7 +316,7 @@ def _desc(r: Any) -> str:
         )
     )
 
-    # a diverged lane is the worst value (DESIGN "Metrics (v3)"), not an undefined one
+    # a diverged lane is the worst value (docs/metrics.md), not an undefined one
     missing = f"diverged ({int(r['n_diverged'])} lanes)" if r["n_diverged"] else "undefined"
 
     def num(v: float, unit: str) -> str:

@@ -355,7 +355,8 @@ def bars(
     return fig
 
 
-#: one colour and marker per tuned estimator (observer x scheme) on the front figures
+#: one colour and marker per tuned estimator on the front figures, keyed by
+#: :attr:`smo.registry.Estimator.name` (every registered one: ``tests/test_registry.py``)
 ESTIMATOR_STYLE: dict[str, tuple[str, str]] = {
     "fosmo": ("tab:blue", "o"),
     "fosmo-implicit": ("tab:cyan", "s"),

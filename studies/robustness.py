@@ -35,9 +35,10 @@ import numpy as np
 from models.encoder import Encoder, encoder
 from models.errors import InputError
 from models.trajectory import Trajectory
-from smo import FOSMOGains, Mismatch, SOSMOGains, observe
+from smo import Mismatch, SOSMOGains, observe, registry
 from smo import conditions as cond
 from smo import presets as presets_mod
+from smo.gains import Gains
 from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
@@ -273,7 +274,7 @@ def beta_against_perturbation(
     """Condition (24) β > max|Φ| of every SOSMO preset (``smo.conditions.beta_table``) on the
     baseline, road and scenario conditions (the ones with their own ground truth); None
     without SOSMO presets."""
-    if not any(p.observer == "sosmo" for p in presets.values()):
+    if not any(registry.KINDS[p.observer] is SOSMOGains for p in presets.values()):
         return None
     trajs = {
         c.label: ctx.trajectory(c.source)
@@ -283,12 +284,12 @@ def beta_against_perturbation(
     return cond.beta_table(presets, trajs).rename(columns={"case": "condition"})
 
 
-def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[FOSMOGains | SOSMOGains, str, dict]:
+def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[Gains, str, dict]:
     """The gains of a map's log-spaced grid, the start, and every gain's value (the two
     axes as ``(nx * ny, 1)`` columns, row-major: setting = iy * nx + ix)."""
     nx, ny = hm.n
     X, Y = np.meshgrid(np.geomspace(*hm.x_range, nx), np.geomspace(*hm.y_range, ny))
-    cls = FOSMOGains if hm.observer == "fosmo" else SOSMOGains
+    cls = registry.KINDS[hm.observer]
     fields: dict[str, Any] = {}
     init = "paper"
     if hm.fixed_from:

@@ -12,16 +12,17 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import InputError
-from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
+from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch, registry
 from smo import INITS as SMO_INITS
-from smo.backend import schemes_of
+from smo.registry import schemes_of
 
 KINDS = ("paper", "pareto", "robustness", "composite")
+#: the paper's two observers (its Section 5, a heatmap's, a pareto study's default)
 OBSERVERS = ("fosmo", "sosmo")
-#: what a pareto study can tune: the SMOs and the Kalman baseline (``smo.KalmanGains``)
-TUNED_OBSERVERS = ("fosmo", "sosmo", "sosmo-adaptive", "fosmo-adaptive", "kalman")
+#: what a pareto study can tune: every observer kind of the registry (``smo.registry``)
+TUNED_OBSERVERS = tuple(registry.KINDS)
 #: discretisations (``smo.observe(scheme=)``); the Kalman filter has Euler only
-SCHEMES = ("euler", "implicit")
+SCHEMES = registry.SCHEMES
 #: Observer initial states: "preset" = each preset's own ``init``; the others are
 #: ``smo.INITS`` names ("paper": x2_hat(0) = 0, force 0, the paper's Sec. 4.2 start).
 INITS = ("preset", *SMO_INITS)
@@ -169,7 +170,7 @@ class ParetoStudy:
     @property
     def estimators(self) -> list[tuple[str, str]]:
         """``(observer, scheme)`` of every tuning study, in the study's order: each
-        observer under each of :attr:`schemes` it has (``smo.backend.schemes_of``: the
+        observer under each of :attr:`schemes` it has (``smo.registry.schemes_of``: the
         Kalman filter and the adaptive-gain FOSMO under Euler only)."""
         out = []
         for obs in self.observers:
@@ -180,8 +181,9 @@ class ParetoStudy:
 
 
 def estimator_label(observer: str, scheme: str = "euler") -> str:
-    """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``: one tuned estimator's name."""
-    return observer if scheme == "euler" else f"{observer}-{scheme}"
+    """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``: one tuned estimator's name
+    (:attr:`smo.registry.Estimator.name`)."""
+    return registry.estimator(observer, scheme).name
 
 
 #: Most cells of a ``[[heatmaps]]`` map (``nx * ny``): all of them run in one

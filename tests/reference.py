@@ -256,7 +256,7 @@ def sosmo_implicit_lane(y, f_hat, U, dt, alpha, beta, tau, x2_0=0.0, fx_0=0.0, f
 
 
 def observer_model(traj, mismatch_radius=1.0, mismatch_inertia=1.0):
-    """``(U, f_hat)`` per DESIGN.md: ``U = -r_hat/J_hat`` (4,), ``f_hat = (Cm - T)/J_hat``."""
+    """``(U, f_hat)`` per docs/physics.md: ``U = -r_hat/J_hat`` (4,), ``f_hat = (Cm - T)/J_hat``."""
     r_hat = traj.radius * mismatch_radius
     J_hat = traj.inertia * mismatch_inertia
     return -r_hat / J_hat, (traj.drive_torque - traj.brake_torque) / J_hat
@@ -390,7 +390,7 @@ def tire_step(kappa, alpha, omega, radius, vx, vy, fz, mu, dt, params):
 
 
 def kalman_gain(U, dt, q, r, q_omega=0.0):
-    """Steady-state Kalman gain of DESIGN's baseline, straight from the equations.
+    """Steady-state Kalman gain of the Kalman baseline (docs/physics.md), from the equations.
 
     Forward-Euler model ``x_{k+1} = F x_k + G dt f_hat_k + w_k`` with ``x = [phi, omega,
     Fx]``, ``F = [[1, dt, 0], [0, 1, dt U], [0, 0, 1]]``, ``Q = diag(0, q_omega dt, q dt)``,
@@ -417,7 +417,7 @@ def kalman_gain(U, dt, q, r, q_omega=0.0):
 
 
 def kalman_lane(y, f_hat, U, dt, gain, x2_0=0.0, fx_0=0.0, form="error"):
-    """Steady-state Kalman filter (DESIGN's baseline) for one lane.
+    """Steady-state Kalman filter (the Kalman baseline (docs/physics.md)) for one lane.
 
     ``form="error"``: one-step predictor form on the output error ``e = phi_hat - y``
     with the predictor gain ``gain = L = (l1, l2, l3)`` and the floating-point

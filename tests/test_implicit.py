@@ -18,8 +18,12 @@ import smo
 from models.encoder import Encoder
 from models.errors import InputError
 from models.synthetic import synthetic
-from smo import fosmo_implicit, sosmo_implicit
+from smo import registry, sosmo_implicit
+from smo.backend import steps
 from smo.observe import SCHEMES, ls_slope
+
+FOSMO_IMPLICIT = registry.estimator("fosmo", "implicit")
+SOSMO_IMPLICIT = registry.estimator("sosmo", "implicit")
 
 EPS = np.finfo(float).eps
 MISMATCH = {"radius": 1.02, "inertia": np.array([0.95, 1.0, 1.05, 1.0])}
@@ -55,7 +59,7 @@ def _sosmo_gains(seed):
 
 
 def _start(init, y, tr, w):
-    """(x2_0, force_0) of wheel w for an init name, as DESIGN.md defines them."""
+    """(x2_0, force_0) of wheel w for an init name, as smo/initial.py defines them."""
     x2_0 = {
         "paper": 0.0,
         "finite-difference": (y[1, w] - y[0, w]) / tr.dt,
@@ -156,9 +160,9 @@ def _run_core(core, tr, gains, x2_0):
     inp[:, 1, :, 0] = tr.dt * ((tr.drive_torque - tr.brake_torque) / tr.inertia)[:-1]
     S[0, 0] = 0.0
     S[0, 1] = np.asarray(x2_0)[:, None]
-    S[0, 2] = core.force_state(p, np.zeros(4))
-    core.run(p, S, inp)
-    return S, core.force(p, S, tr.n).transpose(0, 2, 1)  # force (N, B, 4)
+    S[0, 2] = core.start(p, np.zeros(4))
+    steps(core, p, S, inp)
+    return S, core.force(p, None, None, S[: tr.n, 2]).transpose(0, 2, 1)  # force (N, B, 4)
 
 
 @pytest.fixture(scope="module")
@@ -185,7 +189,7 @@ def test_fosmo_constant_force_slides_without_chattering(constant):
     tr = constant
     U = -tr.radius / tr.inertia
     g = smo.FOSMOGains.from_damping(lambda1=30.0, lambda2=1500.0, zeta=1.0, U=U)
-    S, fx_hat = _run_core(fosmo_implicit, tr, g, np.zeros(4))
+    S, fx_hat = _run_core(FOSMO_IMPLICIT, tr, g, np.zeros(4))
     k_s = _sliding_from(S[:, 0])
     assert k_s[0, 0] > 5 and np.all(k_s < 100), k_s  # FL has a reaching phase
     k2 = int(round(2.0 / tr.dt))
@@ -208,7 +212,7 @@ def test_sosmo_constant_force_is_exact_once_sliding(constant):
     p = sosmo_implicit.prescale(g, U, tr.dt, 2)
     np.testing.assert_array_equal(p.a, 0.0)
     np.testing.assert_array_equal(p.Bbt[1], g.broadcast()["beta"].T)  # (1 - a) beta = beta
-    S, fx_hat = _run_core(sosmo_implicit, tr, g, np.zeros(4))
+    S, fx_hat = _run_core(SOSMO_IMPLICIT, tr, g, np.zeros(4))
     k_s = _sliding_from(S[:, 0])
     assert np.all(k_s > 0) and np.all(k_s < 2000), k_s  # finite-time reaching
     tol = 4 * EPS * np.abs(tr.phi).max(axis=0) / (tr.dt**2 * np.abs(U))
@@ -284,8 +288,8 @@ def _one_step(core, gains, v, dt=1e-3):
     S = np.zeros((2, 3, 4, B))
     inp = np.zeros((1, 2, 4, B))
     inp[0, 0] = v
-    core.run(p, S, inp)
-    gain = dt * gains.broadcast(B)["lambda2" if core is fosmo_implicit else "beta"].T
+    steps(core, p, S, inp)
+    gain = dt * gains.broadcast(B)["lambda2" if core is FOSMO_IMPLICIT else "beta"].T
     return S[1, 0], -S[1, 1] / gain
 
 
@@ -300,8 +304,8 @@ def test_closed_form_solves_the_inclusion():
     lam1 = rng.uniform(0.5, 50, (400, 1))
     dt = 1e-3
     cases = [
-        (sosmo_implicit, smo.SOSMOGains(alpha, beta, 0.01), dt * dt * beta, dt * alpha),
-        (fosmo_implicit, smo.FOSMOGains(lam1, 100.0, -1000.0), dt * lam1, np.zeros_like(lam1)),
+        (SOSMO_IMPLICIT, smo.SOSMOGains(alpha, beta, 0.01), dt * dt * beta, dt * alpha),
+        (FOSMO_IMPLICIT, smo.FOSMOGains(lam1, 100.0, -1000.0), dt * lam1, np.zeros_like(lam1)),
     ]
     for core, gains, c, b in cases:
         e, s = (x[0] for x in _one_step(core, gains, v))  # FL
@@ -323,8 +327,8 @@ def test_boundary_is_continuous(kind):
     s = sign v; at v = bound (1 +- eps_r) the step moves by O(|dv|):
     |e - 0| <= |dv| and |s - sign v| <= |dv| / bound (the Lipschitz constants)."""
     core, gains, bound = {
-        "fosmo": (fosmo_implicit, smo.FOSMOGains(2.0, 100.0, -1000.0), 1e-3 * 2.0),
-        "sosmo": (sosmo_implicit, smo.SOSMOGains(10.0, 200.0, 0.01), 1e-3 * (1e-3 * 200.0)),
+        "fosmo": (FOSMO_IMPLICIT, smo.FOSMOGains(2.0, 100.0, -1000.0), 1e-3 * 2.0),
+        "sosmo": (SOSMO_IMPLICIT, smo.SOSMOGains(10.0, 200.0, 0.01), 1e-3 * (1e-3 * 200.0)),
     }[kind]
     rel = 10.0 ** -np.arange(1, 13)
     for sign in (1.0, -1.0):
@@ -380,8 +384,8 @@ def test_frozen_lane_stays_finite():
     """freeze() leaves unit projection constants: a frozen lane keeps stepping with
     finite numbers and no injection (x2 only integrates dt f_hat)."""
     for core, g in (
-        (fosmo_implicit, smo.FOSMOGains(2.0, 100.0, -1000.0)),
-        (sosmo_implicit, smo.SOSMOGains(10.0, 200.0, 0.01)),
+        (FOSMO_IMPLICIT, smo.FOSMOGains(2.0, 100.0, -1000.0)),
+        (SOSMO_IMPLICIT, smo.SOSMOGains(10.0, 200.0, 0.01)),
     ):
         p = core.prescale(g, np.full(4, -0.3), 1e-3, 2)
         p.freeze((np.array([0, 3]), np.array([1, 1])))
@@ -389,7 +393,7 @@ def test_frozen_lane_stays_finite():
         inp = np.zeros((50, 2, 4, 1))
         inp[:, 0] = -0.05
         inp[:, 1] = 1e-3 * 7.0
-        core.run(p, S, inp)
+        steps(core, p, S, inp)
         assert np.isfinite(S).all()
         np.testing.assert_allclose(S[-1, 1, 0, 1], 50 * 7e-3, rtol=1e-12)
         assert np.all(S[:, 2, 0, 1] == 0.0) and np.all(S[:, 2, 3, 1] == 0.0)

@@ -22,6 +22,7 @@ import smo
 from models.encoder import Encoder
 from models.errors import InputError
 from models.synthetic import synthetic
+from smo import registry
 from smo.metrics import evaluate, evaluate_events
 
 pytest.importorskip("numba")
@@ -312,7 +313,7 @@ def test_one_compilation_per_core(traj):
             g = random_gains(kind, scheme, rng, B, traj)
             smo.observe(view if B == 1 else traj, g, scheme=scheme, backend="numba")
         U = -traj.radius / traj.inertia
-        p = BACKEND.CORES[(kind, scheme)].prescale(g.take([0]), U, traj.dt, 1)
+        p = registry.estimator(kind, scheme).prescale(g.take([0]), U, traj.dt, 1)
         assert kernel.ready(p)
         packed = kernel.CORES[type(p)].packed
         sigs = [s for s in kernel._drive.signatures if s[0].instance_class is packed]

@@ -74,7 +74,7 @@ def _bits(x):
 
 
 @pytest.mark.parametrize(
-    "name", [n for n in laws.__all__ if n not in ("scores", "signed", "scaled", "dot")]
+    "name", [n for n in laws.__all__ if n not in ("scores", "signed", "scaled", "dot", "lane")]
 )
 def test_each_law_is_the_same_on_arrays_and_compiled_per_lane(name):
     numba = pytest.importorskip("numba")
@@ -202,15 +202,32 @@ def _arithmetic(node):
     return found
 
 
+def test_lane_twin():
+    """laws.lane is the identity on NumPy; compiled, lane (w, b) of a (4, B) array, of a
+    stack packed as a tuple of arrays, and a number itself."""
+    numba = pytest.importorskip("numba")
+    from smo import kernel  # noqa: F401 - registers the twins
+
+    A = np.arange(24.0).reshape(3, 4, 2)
+    assert laws.lane(A, 1, 0) is A
+    one = numba.njit(lambda x, w, b: laws.lane(x, w, b))
+    assert one(A[0], 2, 1) == A[0, 2, 1]
+    assert one(tuple(A), 3, 0) == tuple(A[:, 3, 0])
+    assert one(tuple(A[:2]), 1, 1) == tuple(A[:2, 1, 1])
+    assert one(0.25, 0, 0) == 0.25
+
+
 def test_the_backends_only_call_laws():
-    cores = ("fosmo", "sosmo", "fosmo_implicit", "sosmo_implicit", "kalman")
-    cores += ("sosmo_adaptive", "fosmo_adaptive")
-    for mod in cores:
-        for name, fn in _functions(SMO / f"{mod}.py", {"run", "force"}).items():
-            assert not _arithmetic(fn), (mod, name, _arithmetic(fn))
-    bindings = {f"_{k}_{w}" for k in cores for w in ("step", "force")}
-    fns = _functions(SMO / "compiled.py", bindings) | _functions(SMO / "kernel.py", {"_block"})
-    assert bindings & set(fns) == {b for b in bindings if b in fns} and len(fns) >= 9
+    """Every registered estimator's binding (both backends run it) and the kernel's lane
+    loop do no arithmetic of their own; the NumPy loop of smo.backend neither."""
+    from smo import registry
+
+    fns = {}
+    for est in registry.ESTIMATORS:  # every one: a new estimator cannot be left out
+        for f in (est.step, est.force):
+            fns[f"{f.__module__}.{f.__name__}"] = ast.parse(textwrap.dedent(inspect.getsource(f)))
+    assert len(fns) >= len(registry.ESTIMATORS) + 3
+    fns |= _functions(SMO / "kernel.py", {"_block"}) | _functions(SMO / "backend.py", {"steps"})
     for name, fn in fns.items():
         body = fn
         if name == "_block":  # the lane loop: the innermost loop that steps the observer

@@ -1,5 +1,5 @@
 """Metrics v2: evaluate against a loop reference and hand-computed cases, streaming against
-evaluate for any chunk size, force events, and the anchors of DESIGN.md."""
+evaluate for any chunk size, force events, and the anchors of docs/metrics.md."""
 
 import math
 
@@ -515,7 +515,7 @@ def test_evaluate_shapes_and_columns():
     assert 0 < one["chattering"].max() < 0.5
 
 
-# -- v3: chattering where the force is quiet (DESIGN "Metrics (v3)") --------------------
+# -- v3: chattering where the force is quiet (docs/metrics.md) --------------------
 def _delayed(tr, seconds):
     k = int(round(seconds / tr.dt))
     return np.concatenate([np.repeat(tr.fx[:1], k, axis=0), tr.fx[:-k]])
@@ -550,3 +550,27 @@ def test_a_run_without_a_quiet_second_has_an_undefined_chattering():
     m = evaluate(tr, tr.fx, tr.omega)
     assert m["converged"].all() and (m["quiet_s"] < 1.0).all()
     assert m["chattering"].isna().all() and (m["fast_rms"] == 0).all()
+
+
+def test_the_fast_part_is_one_minus_the_butterworth():
+    """e_tilde = e - LP(e) = (1 - H) e: its gain from the filter itself at 1 kHz equals the
+    analytic complement of the 2nd-order Butterworth, x sqrt(x^2 + 2) / sqrt(1 + x^4)
+    with x = f / fc (to the bilinear warping, 1e-3), and the figures docs/metrics.md
+    states (2, 5, 10 Hz and the peak)."""
+    from pathlib import Path
+
+    from smo.metrics import lowpass_sos
+
+    sos = lowpass_sos(10.0, 1e-3)
+    f = np.array([2.0, 5.0, 10.0, 50.0])
+    _, h = signal.sosfreqz(sos, worN=f, fs=1000.0)
+    x = f / 10.0
+    analytic = x * np.sqrt(x * x + 2.0) / np.sqrt(1.0 + x**4)
+    np.testing.assert_allclose(np.abs(1.0 - h), analytic, rtol=1e-3)
+    fine = np.linspace(1.0, 40.0, 39001)
+    _, hf = signal.sosfreqz(sos, worN=fine, fs=1000.0)
+    peak = np.abs(1.0 - hf)
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "metrics.md").read_text()
+    row = [f"{v:.3f}" for v in np.abs(1.0 - h)[:3]] + [f"{peak.max():.3f}"]
+    assert f"| `|1 − H|` | {' | '.join(row)} |" in doc
+    assert f"peak ({fine[peak.argmax()]:.1f} Hz)" in doc

@@ -1,4 +1,4 @@
-"""Quiet samples (``smo.quiet``, DESIGN "Metrics (v3)"): hand-computed masks on
+"""Quiet samples (``smo.quiet``, docs/metrics.md): hand-computed masks on
 synthetic forces -- event windows, the truth's own fast content widened by its margin."""
 
 import numpy as np

@@ -154,7 +154,7 @@ def test_tau_below_dt_is_the_unfiltered_injection(traj):
 def test_shipped_preset_adapts_beta_to_the_perturbation(simulated):
     """``adaptive-sosmo-enc2048-implicit`` on enc-2048: on brake the front wheels' adapted
     beta reaches the perturbation it must dominate, max r|Fx|/J (the condition on beta,
-    DESIGN.md "Adaptive gains"), within a factor 0.9; on chicane-60 the gain never leaves
+    docs/physics.md, "Adaptive gains"), within a factor 0.9; on chicane-60 the gain never leaves
     its floor. One gain set, where a fixed beta must be chosen for the worse case."""
     from smo import presets
 

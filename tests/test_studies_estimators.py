@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from studies import estimators as est
+from studies import estimators_report as rep
 
 
 def _front(points):
@@ -58,11 +59,11 @@ def test_dominance_sentence_names_ranges_and_missing_fronts():
     fronts = {"kalman": _front([[0.2, 50.0], [0.5, 20.0]]), "fosmo": _front([[0.1, 90.0]])}
     dom = est.dominance(fronts)
     assert list(dom["best"]) == ["fosmo", "kalman"]
-    s = est.dominance_sentence(dom, "the test suite", ["sosmo"])
+    s = rep.dominance_sentence(dom, "the test suite", ["sosmo"])
     assert "FOSMO at t_settle 0.1 s (no other front reaches it)" in s
     assert "KALMAN for t_settle 0.2–0.5 s (at 0.5 s: 20 N against FOSMO 90 N)" in s
     assert s.endswith("no feasible gain set: SOSMO.")
-    assert "no estimator" in est.dominance_sentence(est.dominance({}), "x")
+    assert "no estimator" in rep.dominance_sentence(est.dominance({}), "x")
 
 
 def test_test_front_keeps_test_feasible_non_dominated_points():
@@ -106,7 +107,7 @@ def test_split_shares_add_up():
     assert sh["measurement"] == pytest.approx(0.3)
     assert sh["rest"] == pytest.approx(0.1)
     assert sh["discretisation"] + sh["measurement"] + sh["rest"] == pytest.approx(1.0)
-    text = est.split_sentence(est.split_shares(pd.DataFrame(rows)))
+    text = rep.split_sentence(est.split_shares(pd.DataFrame(rows)))
     assert "60 % is discretisation" in text and "30 % measurement" in text
 
 
@@ -140,7 +141,7 @@ def test_case_winners_and_sentence():
     assert list(win["best_chattering"]) == ["kalman", "kalman"]  # 1e12 = undefined (BIG)
     assert np.isnan(win["chattering@fosmo"].iloc[1])
     assert list(win["diverged"]) == ["", "FOSMO (FL, FR)"]  # named, never a winner
-    s = est.winners_sentence(win)
+    s = rep.winners_sentence(win)
     assert "FOSMO on 1 of 2" in s and "KALMAN on 1 of 2" in s and "ideal ×1" in s
 
 

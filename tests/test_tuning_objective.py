@@ -33,7 +33,7 @@ def trajs():
 
 def reference(space, settings, trajs, limit, init):
     """Slow independent aggregation: one observe call per setting and scenario, plain
-    Python over the 4 lanes of each (DESIGN.md 'Metrics', tuning.objective table: max
+    Python over the 4 lanes of each (docs/metrics.md, tuning.objective table: max
     over wheels and scenarios; a diverged lane is the worst value, BIG, of every figure;
     an undefined (NaN) chattering drops out, with the case if none is left)."""
     rows = []

@@ -1,6 +1,6 @@
 """Scenario suites (``tuning.suite``): the shipped suites' content, cases, simulation.
 
-The shipped suites are checked for what DESIGN.md asks of them (the training suite's
+The shipped suites are checked for what docs/sensors.md asks of them (the training suite's
 manoeuvres and g levels, a test suite that shares no trajectory with it); the batch
 path is compared bit for bit with ``models.simulate`` on short runs.
 """

@@ -1,7 +1,7 @@
 """The stepped car (``models.vehicle``) against physics, and its instability checks.
 
 Physics references (independent of the simulation code):
-- the wheel spin law ``J dw/dt = Cm - T - r Fx`` (DESIGN.md) from the logged samples;
+- the wheel spin law ``J dw/dt = Cm - T - r Fx`` (docs/physics.md) from the logged samples;
 - Newton for the car: ``m a = sum Fx - F_drag - F_rr`` on a straight road;
 - friction: ``|a_y| <= mu g`` and the friction ellipse;
 - the driver's brief: chicanes hold their speed within +-2 km/h;

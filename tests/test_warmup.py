@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from smo import warmup
+from smo import registry, warmup
 from studies.context import Context
 
 pytest.importorskip("numba")
@@ -27,20 +27,18 @@ _SCRIPT = r"""
 import importlib, json, sys
 import numpy as np
 import smo
-from smo import kernel, presets
+from smo import kernel, presets, registry
 from models.synthetic import synthetic
-from smo.warmup import PRESETS
 
-BACKEND = importlib.import_module("smo.backend")
 mode = sys.argv[1]
 traj = synthetic("sine", duration=1.5, dt=1e-3, fx=400.0, radius=0.31, inertia=1.1)
-cases = sorted(BACKEND.COMPILED, reverse=True)
 out = {}
-for kind, scheme in cases:
-    g = presets.load(PRESETS[kind]).gains_for(traj)
+for est in reversed(registry.ESTIMATORS):
+    kind, scheme = est.kind, est.scheme
+    g = presets.load(est.warmup).gains_for(traj)
     g = type(g).concat([g, g, g])
     U = -traj.radius / traj.inertia
-    p = BACKEND.CORES[(kind, scheme)].prescale(g, U, 1e-3, 3)
+    p = est.prescale(g, U, 1e-3, 3)
     ready = kernel.ready(p)
     backend = "numba" if mode == "race" else "auto"
     a = smo.observe(traj, g, scheme=scheme, backend=backend, init="ls-slope")
@@ -81,7 +79,7 @@ def test_the_warm_up_makes_every_core_ready_in_a_cold_cache_even_racing_a_compil
     got = json.loads(check.stdout)
     assert got.pop("misses") == 0 and got.pop("locked") is True, got  # loaded, not compiled
     assert (next((tmp_path / "numba").iterdir()) / "smo-kernel.lock").is_file()
-    assert got == {f"{k}/{s}": [True, "numba", True] for k, s in warmup.COMPILED}
+    assert got == {f"{e.kind}/{e.scheme}": [True, "numba", True] for e in registry.ESTIMATORS}
     # a second warm-up finds nothing to do
     assert warmup.WarmUp([sys.executable, "-m", "smo.warmup"], env=env).wait(600) is True
 

@@ -17,7 +17,7 @@ drives), then reduces over the cases (:data:`QUANTILES`):
 
 A diverged lane is the worst value of every figure (:data:`BIG`, set by
 :func:`tuning.objective.lane_objectives`), never left out. A NaN lane is an *undefined*
-figure (DESIGN "Metrics (v3)": chattering where a lane has under 1 s of quiet samples):
+figure (docs/metrics.md: chattering where a lane has under 1 s of quiet samples):
 :func:`combine` with ``drop_undefined`` leaves it out of its case's wheel maximum, and a
 case with no defined lane out of the aggregate (:func:`defined_cases` says how many
 cases it covers; none at all: :data:`BIG`); without it, as for every other figure, a

@@ -16,8 +16,8 @@ from models.errors import InputError
 from models.limits import check_seed
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
-from smo import KalmanGains, kalman
-from smo.observe import SCHEMES, schemes_of
+from smo import registry
+from smo.registry import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
 from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
@@ -129,17 +129,16 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--observer",
         required=True,
-        metavar="fosmo|sosmo|sosmo-adaptive|fosmo-adaptive|kalman",
-        help="observer whose gains are searched: fosmo, sosmo, sosmo-adaptive / "
-        "fosmo-adaptive (adaptive gains; fosmo-adaptive is euler only) or kalman (the Kalman "
-        "baseline)",
+        metavar="|".join(OBSERVERS),
+        help="observer whose gains are searched, with the schemes it has (smo.registry): "
+        f"{registry.kinds_help()}; kalman is the Kalman baseline",
     )
     p.add_argument(
         "--scheme",
         default="euler",
-        metavar="euler|implicit",
+        metavar="|".join(SCHEMES),
         help="discretisation of every setting (default euler; implicit: set-valued sign at "
-        "e_{k+1}, fosmo, sosmo and sosmo-adaptive); part of a study's identity",
+        "e_{k+1}; the observers that have it: --observer); part of a study's identity",
     )
     p.add_argument(
         "--ranges",
@@ -498,11 +497,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         else random_settings(space, args.random, seed)
     )
     suite, trajs = _cases(args)
-    if args.observer == "kalman":  # a q/r the gain cannot be solved for: before any run
+    check = registry.estimator(args.observer, args.scheme).check
+    if check is not None:  # gains refused only once running (a Kalman q/r): before any run
         for tr in trajs.values():
             g = space.to_gains(settings, tr)
-            assert isinstance(g, KalmanGains)
-            kalman.check_gains(g, -tr.radius / tr.inertia, tr.dt, len(settings))
+            check(g, -tr.radius / tr.inertia, tr.dt, len(settings))
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(
         space,

@@ -2,7 +2,7 @@
 
 For ``B`` settings and scenarios ``s`` (trajectories), one ``smo.observe`` call per
 scenario (and per chunk of at most ``chunk`` settings, which bounds memory) gives the
-per-lane v3 metrics (one lane = one wheel of one setting; DESIGN.md "Metrics (v3)",
+per-lane v3 metrics (one lane = one wheel of one setting; docs/metrics.md,
 :mod:`smo.metrics`). They are aggregated per setting, explicitly and by name
 (:data:`AGGREGATES`), over the wheels and the scenarios:
 
@@ -497,7 +497,7 @@ def zero_estimator(
     trajectories: Mapping[str, Trajectory], nrmse_limit: float = DEFAULT_NRMSE_LIMIT
 ) -> pd.DataFrame:
     """:func:`score_estimates` of the zero estimator (``F_hat = 0`` on every wheel), the
-    reference every "tracks Fx" verdict must beat (DESIGN.md, "Metrics (v3)"): one row."""
+    reference every "tracks Fx" verdict must beat (docs/metrics.md): one row."""
     zeros = {n: np.zeros_like(t.fx, dtype=float) for n, t in trajectories.items()}
     return score_estimates(trajectories, zeros, nrmse_limit)
 

@@ -36,12 +36,12 @@ from optuna.trial import TrialState, create_trial
 from models.errors import InputError
 from models.trajectory import Trajectory
 from models.validate import check_number
-from smo import presets
+from smo import presets, registry
 from smo.presets import Preset
 
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
-from .space import SearchSpace, settings_from_params
+from .space import SPANS, SearchSpace, settings_from_params
 from .storage import group_commit, open_storage, signals_held
 from .study import (
     ATTR,
@@ -61,16 +61,6 @@ log = logging.getLogger(__name__)
 
 
 # -- the paper presets -----------------------------------------------------------------
-#: name prefix of the packaged presets a study of each observer evaluates first
-REFERENCE_PREFIX: dict[str, str] = {
-    "fosmo": "paper-fosmo-",
-    "sosmo": "paper-sosmo-",
-    "sosmo-adaptive": "adaptive-sosmo-",
-    "fosmo-adaptive": "adaptive-fosmo-",
-    "kalman": "kalman-",
-}
-
-
 def paper_presets(observer: str, scheme: str = "euler", sensor: str | None = None) -> list[str]:
     """Names of the reference presets of ``observer`` under ``scheme``, the ones a study
     evaluates first: the paper's (``paper-fosmo-60``, ...; under ``"implicit"``
@@ -79,7 +69,7 @@ def paper_presets(observer: str, scheme: str = "euler", sensor: str | None = Non
     ``adaptive-fosmo-*`` ones. With a
     ``sensor`` class, a preset made for another class is left out (``kalman-enc2048``
     for ``enc-2048``, ``kalman-abs48`` for ``abs-48``); the paper's state none."""
-    prefix = REFERENCE_PREFIX.get(observer, f"paper-{observer}-")
+    prefix = registry.estimator(observer).reference  # smo.registry: the kind's prefix
     out = []
     for n in presets.names():
         if n.startswith(prefix):
@@ -101,22 +91,20 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
     with ``U = -r/J`` of ``traj``. Per-wheel values are averaged over the wheels of each
     group in log space (exact when they are equal, as in the paper's tables).
     """
-    if space.observer == "fosmo" and "zeta" in preset.params:
+    if preset.needs_U:  # FOSMO by zeta: the space's own gains
         per = {
-            k: np.broadcast_to(np.asarray(preset.params[k], float), (4,))
-            for k in ("lambda1", "lambda2", "zeta")
+            p.name: np.broadcast_to(np.asarray(preset.params[p.name], float), (4,))
+            for p in space.params
         }
     else:
         gains = preset.gains_for(traj).broadcast(1)
         per = {k: v[0] for k, v in gains.items()}
-        if space.observer == "fosmo":
+        if "zeta" not in per and "zeta" in space.names:  # FOSMO by lambda3
             U = -np.asarray(traj.radius, float) / np.asarray(traj.inertia, float)
             l1, l2, l3 = per["lambda1"], per["lambda2"], per["lambda3"]
             per["zeta"] = np.sqrt(l1 * (l2 / l1) ** 2 / (4.0 * l3 * U))
-        if space.observer == "sosmo-adaptive":
-            per["alpha_span"] = per["alpha_max"] / per["alpha_min"]
-        if space.observer == "fosmo-adaptive":
-            per["lambda1_span"] = per["lambda1_max"] / per["lambda1_min"]
+        for lo, hi, span in SPANS.get(space.observer, ()):
+            per[span] = per[hi] / per[lo]
 
     def geomean(v: np.ndarray) -> float:
         return float(v[0]) if np.all(v == v[0]) else float(np.exp(np.mean(np.log(v))))
@@ -138,10 +126,11 @@ def unrepresented(space: SearchSpace, preset: Preset, traj: Trajectory) -> list[
     not have (a Kalman preset with ``q_omega != 0`` in a space without ``q_omega``), as
     ``"name=value"``; empty when it is a point of the space."""
     why = space.outside(preset_params(space, preset, traj))
-    if space.observer == "kalman" and "q_omega" not in {p.name for p in space.params}:
-        qo = np.asarray(preset.params.get("q_omega", 0.0), float)
-        if np.any(qo != 0):
-            why.append(f"q_omega={float(qo.max()):g} (not searched: 0)")
+    for name, default in registry.KINDS[space.observer].defaults.items():
+        if name not in {p.name for p in space.params}:  # left at its default
+            v = np.asarray(preset.params.get(name, default), float)
+            if np.any(v != default):
+                why.append(f"{name}={float(v.max()):g} (not searched: {default:g})")
     return why
 
 

@@ -16,7 +16,7 @@ low-pass time constant ``tau`` [s].
 FOSMO (paper eq. 10): ``lambda1`` [rad/s], ``lambda2`` [rad/s^2] and the damping ratio
 ``zeta`` [-] of the averaged force loop instead of ``lambda3`` itself. On the sliding
 surface the force loop is ``s^2 + (lambda2/lambda1) s + U lambda3 / lambda1 = 0`` with
-``U = -r/J`` (DESIGN.md), so
+``U = -r/J`` (docs/physics.md), so
 
 .. math::
 
@@ -77,8 +77,8 @@ three gains scaled by the adapted ``lambda1``; searched, all log:
   for ``lambda1_max`` of 0.1-3000 rad/s at 1 kHz and every sensor class (a 48-tooth
   ring's ``q`` = 0.13 rad).
 
-Kalman baseline (DESIGN.md "Baseline", :class:`smo.KalmanGains`): the force random-walk
-intensity ``q`` [N^2/s] and the angle sample variance ``r`` [rad^2], log-uniform, and,
+Kalman baseline (docs/physics.md, "The Kalman baseline", :class:`smo.KalmanGains`): the force
+random-walk intensity ``q`` [N^2/s] and the angle sample variance ``r`` [rad^2], log-uniform, and,
 only when asked (:data:`OPTIONAL_PARAMS`, ``--ranges q_omega``), the speed process noise
 ``q_omega`` [rad^2/s^3] (else 0). The default bounds come from the sensors and the forces
 of the shipped scenarios:
@@ -108,7 +108,7 @@ force pole at 0.997, to ~1e6, deadbeat) and its front a curve in ``q / r``. Sear
 keeps the issue's parametrisation and each gain's physical reading; ``q_omega`` adds the
 second real degree of freedom.
 
-Schemes (DESIGN.md "Discretisation"; ``observe(scheme=...)``): the default ranges are the
+Schemes (docs/physics.md, "Discretisations"; ``observe(scheme=...)``): the default ranges are the
 ``"euler"`` ones; under ``"implicit"`` (:data:`SCHEME_PARAMS`) the SOSMO ``tau`` range
 (fixed and adaptive)
 goes down to ``1e-4`` s (``dt/10`` at 1 kHz): the implicit step keeps ``x2_hat`` and the
@@ -138,12 +138,15 @@ import smo
 from models.errors import InputError
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
+from smo import registry
 
 if TYPE_CHECKING:
     import optuna
     import pandas as pd
 
-OBSERVERS: tuple[str, ...] = ("fosmo", "sosmo", "sosmo-adaptive", "fosmo-adaptive", "kalman")
+#: the observer kinds of the registry (``smo.registry.KINDS``); every one has a row in
+#: :data:`DEFAULT_PARAMS` (``tests/test_registry.py``)
+OBSERVERS: tuple[str, ...] = tuple(registry.KINDS)
 SPLITS: tuple[str, ...] = ("shared", "front-rear")
 #: Wheel columns of each axle in ``models.WHEELS`` order (FL, FR, RL, RR).
 AXLES: dict[str, tuple[int, ...]] = {"front": (0, 1), "rear": (2, 3)}
@@ -212,6 +215,12 @@ DEFAULT_PARAMS: dict[str, tuple[Param, ...]] = {
 #: left out, they take the gain class's default (``KalmanGains.q_omega = 0``).
 OPTIONAL_PARAMS: dict[str, tuple[Param, ...]] = {
     "kalman": (Param("q_omega", 1e-4, 1e4, "rad^2/s^3"),),
+}
+#: Gains searched as a span over a floor: ``observer -> ((floor, ceiling, span), ...)``,
+#: the ceiling ``floor * span`` (so every point has floor <= ceiling).
+SPANS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "sosmo-adaptive": (("alpha_min", "alpha_max", "alpha_span"),),
+    "fosmo-adaptive": (("lambda1_min", "lambda1_max", "lambda1_span"),),
 }
 #: Default ranges that differ under a scheme: ``(observer, scheme) -> params``.
 SCHEME_PARAMS: dict[tuple[str, str], tuple[Param, ...]] = {
@@ -413,36 +422,14 @@ class SearchSpace:
         (a Kalman space without ``q_omega`` gives ``q_omega = 0``).
         """
         self.validate_frame(settings)
-        if self.observer == "fosmo-adaptive":
-            lo = self.wheel_array(settings, "lambda1_min")
-            w = {k: self.wheel_array(settings, k) for k in ("r21", "zeta", "rate", "mu")}
-            return smo.AdaptiveFOSMOGains(
-                lambda1_min=lo, lambda1_max=lo * self.wheel_array(settings, "lambda1_span"), **w
-            )
-        if self.observer == "sosmo-adaptive":
-            lo = self.wheel_array(settings, "alpha_min")
-            w = {k: self.wheel_array(settings, k) for k in ("rate", "eps", "lam", "mu", "tau")}
-            return smo.AdaptiveSOSMOGains(
-                alpha_min=lo, alpha_max=lo * self.wheel_array(settings, "alpha_span"), **w
-            )
-        if self.observer == "sosmo":
-            return smo.SOSMOGains(
-                alpha=self.wheel_array(settings, "alpha"),
-                beta=self.wheel_array(settings, "beta"),
-                tau=self.wheel_array(settings, "tau"),
-            )
-        if self.observer == "kalman":
-            has = {p.name for p in self.params}
-            return smo.KalmanGains(
-                q=self.wheel_array(settings, "q"),
-                r=self.wheel_array(settings, "r"),
-                q_omega=self.wheel_array(settings, "q_omega") if "q_omega" in has else 0.0,
-            )
-        lambda1 = self.wheel_array(settings, "lambda1")
-        lambda2 = self.wheel_array(settings, "lambda2")
-        zeta = self.wheel_array(settings, "zeta")
-        U = -np.asarray(traj.radius, dtype=float) / np.asarray(traj.inertia, dtype=float)
-        return smo.FOSMOGains(lambda1, lambda2, lambda3_from_zeta(lambda1, lambda2, zeta, U))
+        cls = registry.KINDS[self.observer]
+        g = {p.name: self.wheel_array(settings, p.name) for p in self.params}
+        for lo, hi, span in SPANS.get(self.observer, ()):
+            g[hi] = g[lo] * g.pop(span)
+        if "zeta" in g and "lambda3" in cls.fields:  # FOSMO: lambda3 by the damping rule
+            U = -np.asarray(traj.radius, dtype=float) / np.asarray(traj.inertia, dtype=float)
+            g["lambda3"] = lambda3_from_zeta(g["lambda1"], g["lambda2"], g.pop("zeta"), U)
+        return cls(**g)  # a gain not searched takes its default (KalmanGains.q_omega = 0)
 
     # -- identity (stored in the study's user_attrs) -------------------------------------
     def to_dict(self) -> dict[str, Any]:

@@ -42,7 +42,7 @@ from models.errors import InputError
 from models.fileio import safe_file_stem
 from models.limits import check_seed
 from models.validate import check_choice, check_number
-from smo.observe import SCHEMES, schemes_of
+from smo.registry import SCHEMES, schemes_of
 
 from .aggregate import DEFAULT_AGGREGATE, check_aggregate
 from .objective import (

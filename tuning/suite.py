@@ -1,7 +1,7 @@
 r"""Scenario suites: the trajectories a preset is tuned on, and those it is tested on.
 
 A :class:`Suite` is a list of :class:`SuiteCase` -- scenarios x Monte Carlo variants
-(DESIGN.md, "Scenario suites and generalisation"). One case is everything one observer
+(docs/sensors.md, "Suites"). One case is everything one observer
 run needs besides the gains: the ground truth (a registered scenario with overrides,
 a tire, or an external ``.npz`` trajectory), the sensor (an encoder with its own seed)
 and the observer's model of the wheel (radius and inertia as factors of the plant's,
@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 #: the suites shipped in ``tuning/suites/``: tuning's default and its held-out test
 DEFAULT_TRAIN = "train"
 DEFAULT_TEST = "test"
-#: the sensor classes with shipped suites (DESIGN "Sensors, and presets per sensor"):
+#: the sensor classes with shipped suites (docs/sensors.md, "Sensor classes"):
 #: ``{class: (training suite, test suite)}``; the default class is tuning's default
 SENSOR_SUITES: dict[str, tuple[str, str]] = {
     "enc-2048": (DEFAULT_TRAIN, DEFAULT_TEST),

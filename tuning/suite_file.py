@@ -10,7 +10,7 @@ File format
 
     name = "train"                  # required
     description = "..."
-    sensor = "enc-2048"             # the suite's sensor class (DESIGN "Sensors"): every
+    sensor = "enc-2048"             # the suite's sensor class (docs/sensors.md): every
                                     # case reads it (seeded per case), nothing varies it
     seed = 1                        # Monte Carlo seed of the whole suite (default 0)
     dt = 0.001                      # simulation step [s] (default 1e-3)

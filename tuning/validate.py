@@ -1,7 +1,7 @@
 r"""Where a tuned preset was validated: its figures on the training and the test suite.
 
 Every preset ``smo-tune tune`` exports is scored on the test suite the search never saw
-(DESIGN.md, "Scenario suites and generalisation"). This module turns the frames of an
+(docs/sensors.md, "Suites"). This module turns the frames of an
 :class:`~tuning.objective.Evaluator` run (per-case columns ``{metric}@{case}``, the
 aggregates and the constraint columns ``c_*``) into:
 
@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from models.trajectory import Trajectory
+from smo import SOSMOGains, registry
 from smo.conditions import bounds
 from smo.presets import Preset
 
@@ -315,7 +316,7 @@ def validate_front(
     for kind, preset in found.items():
         i = picks[kind]
         cond = None
-        if space.observer == "sosmo":
+        if registry.KINDS[space.observer] is SOSMOGains:  # condition (24) is SOSMO's
             beta = space.wheel_array(settings.iloc[[i]], "beta")[0]
             cond = {
                 "train": condition_24(

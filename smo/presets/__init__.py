@@ -83,17 +83,10 @@ from models.limits import parse_toml
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from ..backend import SCHEMES
 from ..design import levant
-from ..gains import (
-    AdaptiveFOSMOGains,
-    AdaptiveSOSMOGains,
-    FOSMOGains,
-    Gains,
-    KalmanGains,
-    SOSMOGains,
-)
+from ..gains import FOSMOGains, Gains
 from ..initial import INITS
+from ..registry import KINDS, SCHEMES
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 
@@ -101,7 +94,8 @@ __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 #: to *display* λ3 of ζ-presets when no trajectory is given (``smo-tune presets``).
 REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
-OBSERVERS = ("fosmo", "sosmo", "sosmo-adaptive", "fosmo-adaptive", "kalman")
+#: the observer kinds of :mod:`smo.registry`
+OBSERVERS = tuple(KINDS)
 RULES = ("levant",)
 _TOP_KEYS = (
     "name",
@@ -119,18 +113,19 @@ _TOP_KEYS = (
 #: a preset name (it names files): fullmatch, so no trailing newline slips through ``$``
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
-    # (observer, rule): (required keys, optional keys)
-    ("fosmo", None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
-    ("sosmo", None): (("alpha", "beta", "tau"), ()),
+    # (observer, rule): (required keys, optional keys): its gains class's fields, those
+    # with a default optional (KalmanGains.q_omega) ...
+    **{
+        (kind, None): (
+            tuple(f for f in cls.fields if f not in cls.defaults),
+            tuple(f for f in cls.fields if f in cls.defaults),
+        )
+        for kind, cls in KINDS.items()
+    },
+    # ... but for the two written by a rule: FOSMO's lambda3 or zeta (the damping rule)
+    # and Levant's rule for SOSMO
+    (FOSMOGains.kind, None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
     ("sosmo", "levant"): (("L", "tau"), ()),
-    ("kalman", None): (("q", "r"), ("q_omega",)),
-    ("sosmo-adaptive", None): (AdaptiveSOSMOGains.fields, ()),
-    ("fosmo-adaptive", None): (AdaptiveFOSMOGains.fields, ()),
-}
-#: the adaptive-gain observers' gain classes
-_ADAPTIVE: dict[str, type[Gains]] = {
-    "sosmo-adaptive": AdaptiveSOSMOGains,
-    "fosmo-adaptive": AdaptiveFOSMOGains,
 }
 _NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
 _NONNEGATIVE = {"q_omega", "lam"}  # may be 0
@@ -170,7 +165,7 @@ class Preset:
         never validated.
     sensor : str or None
         The sensor class the gains were tuned for (a name of ``models.encoder.ENCODERS``,
-        DESIGN "Sensors, and presets per sensor"); None: not stated (the paper's).
+        docs/sensors.md, "Sensor classes"); None: not stated (the paper's).
     """
 
     name: str
@@ -200,8 +195,9 @@ class Preset:
     # -- resolution --------------------------------------------------------------------
     @property
     def needs_U(self) -> bool:
-        """True when a gain depends on the wheel's ``U = -r/J`` (FOSMO given by ``zeta``)."""
-        return self.observer == "fosmo" and "zeta" in self.params
+        """True when a gain depends on the wheel's ``U = -r/J`` (FOSMO given by ``zeta``:
+        the ``[gains]`` are not its class's fields and no rule names them)."""
+        return self.rule is None and not set(self.params) <= set(KINDS[self.observer].fields)
 
     def gains_for(self, traj: Trajectory | None = None, *, U: Any = None) -> Gains:
         """The observer gains, shape ``(1, 4)`` (or ``(1, 1)``), resolved for a wheel set.
@@ -219,16 +215,10 @@ class Preset:
         FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or KalmanGains
         """
         p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
-        if self.observer == "kalman":
-            return KalmanGains(**p)
-        if self.observer in _ADAPTIVE:
-            return _ADAPTIVE[self.observer](**p)
-        if self.observer == "sosmo":
-            if self.rule == "levant":
-                return levant(p["L"], tau=p["tau"])
-            return SOSMOGains(alpha=p["alpha"], beta=p["beta"], tau=p["tau"])
-        if "lambda3" in p:
-            return FOSMOGains(lambda1=p["lambda1"], lambda2=p["lambda2"], lambda3=p["lambda3"])
+        if self.rule == "levant":
+            return levant(p["L"], tau=p["tau"])
+        if not self.needs_U:  # the class's own fields
+            return KINDS[self.observer](**p)
         if U is None:
             if traj is None:
                 raise InputError(
@@ -389,16 +379,17 @@ def _check_gains(params: Any, observer: str, rule: str | None, where: str) -> di
             f"{where}: [gains] is missing {', '.join(missing)} (needed for {label}: "
             f"{', '.join(required)})"
         )
-    if observer == "fosmo" and ("lambda3" in params) == ("zeta" in params):
+    if observer == FOSMOGains.kind and ("lambda3" in params) == ("zeta" in params):
         raise InputError(
             f"{where}: [gains] for fosmo needs exactly one of lambda3 (< 0) or zeta (> 0, "
             "damping rule)"
         )
     order = [k for k in required + optional if k in params]
     out = {k: _check_value(k, params[k], where) for k in order}
-    if observer in _ADAPTIVE:  # the bounds in order
-        try:
-            _ADAPTIVE[observer](**{k: np.asarray(v, dtype=float) for k, v in out.items()})
+    cls = KINDS[observer]
+    if rule is None and set(out) <= set(cls.fields):
+        try:  # the rules between fields (the adaptive bounds in order)
+            cls(**{k: np.asarray(v, dtype=float) for k, v in out.items()})
         except InputError as exc:
             raise InputError(f"{where}: [gains]: {exc}") from None
     return out

@@ -1,4 +1,4 @@
-r"""Run FOSMO or SOSMO for B gain settings x 4 wheels over a trajectory: :func:`observe`.
+r"""Run one estimator for B gain settings x 4 wheels over a trajectory: :func:`observe`.
 
 The observer knows the wheel's drive and brake torques and (possibly mismatched) radius
 and inertia, and measures only the wheel angle (optionally through an encoder model):
@@ -14,10 +14,11 @@ reduced once per chunk (:mod:`smo.streaming`), so memory is O(B) except for the
 settings named in ``record``; they equal :func:`smo.metrics.evaluate` on the full
 history.
 
-The pieces live beside it: the initial state in :mod:`smo.initial`, which backend runs
-and how in :mod:`smo.backend` (the NumPy cores and the compiled kernel, both on the laws
-of :mod:`smo.laws`), the :class:`~smo.result.Result` in :mod:`smo.result`; their public
-names are importable from here too.
+The pieces live beside it: the estimator (gains class x scheme) in :mod:`smo.registry`,
+the initial state in :mod:`smo.initial`, which backend runs and how in
+:mod:`smo.backend` (the NumPy loop over the estimator's binding and the compiled kernel,
+both on the laws of :mod:`smo.laws`), the :class:`~smo.result.Result` in
+:mod:`smo.result`; their public names are importable from here too.
 """
 
 from __future__ import annotations
@@ -148,8 +149,9 @@ def observe(
     ----------
     traj : Trajectory
         Ground truth, ``N`` evenly spaced samples.
-    gains : FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or KalmanGains
-        Fields broadcastable to ``([B or 1] x [4 or 1])``; the class picks the observer.
+    gains : a gains class of :data:`smo.registry.KINDS` (FOSMOGains, SOSMOGains, ...)
+        Fields broadcastable to ``([B or 1] x [4 or 1])``; the class picks the observer,
+        with ``scheme`` the estimator (:func:`smo.registry.estimator`).
     encoder : object with ``.apply(traj) -> Trajectory``, optional
         Measurement model; the observer sees its ``phi``. Truth stays ``traj``.
     record : sequence of int, optional

@@ -95,7 +95,7 @@ class Result:
 
     @property
     def observer(self) -> str:
-        """``"fosmo"`` or ``"sosmo"``."""
+        """The observer kind (``"fosmo"``, ``"sosmo"``, ...: :data:`smo.registry.KINDS`)."""
         return self.gains.kind
 
     @property

@@ -28,6 +28,7 @@ import numpy as np
 
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
+from smo import registry
 from tuning.objective import BIG, feasible, quasi_static_estimator, zero_estimator
 from tuning.regime import DEFAULT_REGIME, REGIMES, Regime, regime
 from tuning.search import make_evaluator, paper_presets, preset_params
@@ -143,11 +144,13 @@ class Comparison:
     fronts : ``{"train"|"test": {estimator: front}}`` (test: the training front's points
         that stay feasible on the test suite, non-dominated there).
     dominance : ``{"train"|"test": frame}`` of :func:`studies.estimators.dominance`.
-    sentences : the summary's sentences, computed from the frames above.
+    where : ``{"train"|"test": label}``, the suites' descriptions (the sentences of
+        :func:`studies.estimators_report.comparison_sentences` name them).
     winners : per test case, the best knee (or the torque-only estimate) by each figure
         (empty without a test suite).
     torque_only : per suite and knee, :func:`studies.estimators.against_torque_only`:
         on how many cases it beats the torque-only estimate, and by how much.
+    regime : what the fronts trade (:mod:`tuning.regime`).
     split, shares : :func:`studies.estimators.chattering_split` and its shares (empty
         without both schemes).
     """
@@ -155,11 +158,12 @@ class Comparison:
     overview: pd.DataFrame
     fronts: dict[str, dict[str, pd.DataFrame]]
     dominance: dict[str, pd.DataFrame]
-    sentences: list[str]
+    where: dict[str, str]
     winners: pd.DataFrame | None = None
     split: pd.DataFrame | None = None
     shares: pd.DataFrame | None = None
     torque_only: pd.DataFrame | None = None
+    regime: Regime = REGIMES[DEFAULT_REGIME]
 
 
 @dataclasses.dataclass
@@ -279,14 +283,12 @@ def compare_estimators(
         "train": f"the training suite ({_cases_name(cases.train_suite, cases.train)})",
         "test": f"the test suite ({_cases_name(cases.test_suite, cases.test or {})})",
     }
-    dom, sentences = {}, []
-    for which, fr in fronts.items():
-        if reg.name != DEFAULT_REGIME:
-            continue
-        dom[which] = est.dominance(fr)
-        missing = [k for k, f in fr.items() if not len(f)]
-        if len(fr) > 1:
-            sentences.append(est.dominance_sentence(dom[which], names[which], missing))
+    # who has the least chattering at matched t_settle: where the fronts trade those
+    dom = (
+        {which: est.dominance(fr) for which, fr in fronts.items()}
+        if reg.name == DEFAULT_REGIME
+        else {}
+    )
     winners = None
     torque_only = []
     for which, trajs in (("train", cases.train), ("test", cases.test)):
@@ -304,8 +306,6 @@ def compare_estimators(
             qs = _rows(observers[:1], QS_LABEL, "test")
             contenders = {**knees, **({QS_LABEL: next(iter(qs.values()))} if qs else {})}
             winners = est.case_winners(contenders, cases.test_suite, list(cases.test))
-            sentences.append(est.winners_sentence(winners, "nrmse_force"))
-            sentences.append(est.winners_sentence(winners, reg.objectives[1]))
     split = shares = None
     by_key = {(o.result.observer, o.result.scheme): o for o in observers}
     if cases.test is not None and reg.name == DEFAULT_REGIME:
@@ -314,11 +314,9 @@ def compare_estimators(
             configs = {k: v.config for k, v in by_key.items()}
             split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
             shares = est.split_shares(split)
-            sentences.append(est.split_sentence(shares))
     vs_qs = pd.concat(torque_only, ignore_index=True) if torque_only else None
-    return Comparison(
-        overview, fronts, dom, [s for s in sentences if s], winners, split, shares, vs_qs
-    )
+    where = {k: v for k, v in names.items() if k in fronts}
+    return Comparison(overview, fronts, dom, where, winners, split, shares, vs_qs, reg)
 
 
 def _rows(observers: list[ObserverFrames], kind: str, suite: str) -> dict[str, pd.DataFrame]:
@@ -357,7 +355,7 @@ def _split_gain_sets(
             if knee is None or not knee.is_file():
                 continue
             setting = preset_params(ob.space, presets_mod.load(knee), first)
-            both = obs != "sosmo" or setting["tau"] >= dt
+            both = not registry.estimator(obs).tau_at_least_dt or setting["tau"] >= dt
             out.append(
                 est.GainSet(
                     obs, knee.stem, setting, ("euler", "implicit") if both else ("implicit",)

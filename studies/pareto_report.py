@@ -12,6 +12,7 @@ from . import claims as claims_mod
 from . import estimators as est
 from . import plots
 from .claims import QS_LABEL, ZERO_LABEL
+from .estimators_report import comparison_sentences
 from .pareto import ObserverFrames, ParetoFrames
 
 if TYPE_CHECKING:
@@ -244,15 +245,16 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                 "∞). An observer works on a case only where it beats this estimate",
             )
             lines = torque_only_sentences(c.torque_only, _suite_names(frames))
-            for i, x in enumerate(lines):
-                x = f"{REGIME_TEXT[reg.name]}: {x[0].lower()}{x[1:]}"
-                report.text(f"- {x}")
-                report.add_summary(x, lead=i == 0)  # the held-out cases lead
-        text = "\n".join(f"- {x}" for x in c.sentences)
+            for i, line in enumerate(lines):
+                line = f"{REGIME_TEXT[reg.name]}: {line[0].lower()}{line[1:]}"
+                report.text(f"- {line}")
+                report.add_summary(line, lead=i == 0)  # the held-out cases lead
+        sentences = comparison_sentences(c)
+        text = "\n".join(f"- {line}" for line in sentences)
         if text:
             report.text(text)
-        for x in c.sentences:
-            report.add_summary(x)
+        for line in sentences:
+            report.add_summary(line)
 
 
 def _suite_names(frames: ParetoFrames) -> dict[str, str]:
@@ -416,7 +418,7 @@ def _desc(r: Any, objectives: tuple[str, str] = ("t_settle", "chattering")) -> s
         )
     )
 
-    # a diverged lane is the worst value (DESIGN "Metrics (v3)"), not an undefined one
+    # a diverged lane is the worst value (docs/metrics.md), not an undefined one
     missing = f"diverged ({int(r['n_diverged'])} lanes)" if r["n_diverged"] else "undefined"
 
     def num(v: float, unit: str) -> str:

@@ -10,7 +10,7 @@ File format
 
     name = "train"                  # required
     description = "..."
-    sensor = "enc-2048"             # the suite's sensor class (DESIGN "Sensors"): every
+    sensor = "enc-2048"             # the suite's sensor class (docs/sensors.md): every
                                     # case reads it (seeded per case), nothing varies it
     regime = "driving"              # what its fronts trade (tuning.regime): "driving"
                                     # (default) or "slip" (ABS / traction control)

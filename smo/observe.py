@@ -1,12 +1,13 @@
 r"""Run FOSMO or SOSMO for B gain settings x 4 wheels over a trajectory: :func:`observe`.
 
-The observer knows the wheel's drive and brake torques and (possibly mismatched) radius
+The observer knows the wheel's drive and brake torques (the true ones, or what a torque
+class of :mod:`models.torque` reports) and (possibly mismatched) radius
 and inertia, and measures only the wheel angle (optionally through an encoder model):
 
 .. math::
 
     \hat r = k_r r, \quad \hat J = k_J J, \quad U = -\hat r / \hat J, \quad
-    \hat f = (C_m - T) / \hat J
+    \hat f = (\hat C_m - \hat T) / \hat J
 
 (DESIGN.md, "The physics"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
 chunks of a few hundred samples; the v3 metrics (:mod:`smo.metrics`, definitions) are
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from models.errors import InputError
+from models.torque import measured as measured_torques
 from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
@@ -139,6 +141,7 @@ def observe(
     gains: Gains,
     *,
     encoder: Any = None,
+    torque: Any = None,
     record: Sequence[int] | None = None,
     mismatch: Mismatch | dict[str, Any] | None = None,
     init: str | InitialState = "paper",
@@ -158,6 +161,10 @@ def observe(
         Fields broadcastable to ``([B or 1] x [4 or 1])``; the class picks the observer.
     encoder : object with ``.apply(traj) -> Trajectory``, optional
         Measurement model; the observer sees its ``phi``. Truth stays ``traj``.
+    torque : object with ``.measure(traj) -> (drive, brake)``, optional
+        Torque class (:mod:`models.torque`, e.g. ``models.torque.torque("production")``
+        seeded per case); the observer's ``f_hat`` is built from its torques. Default:
+        the true torques.
     record : sequence of int, optional
         Setting indices whose full history is kept (:attr:`Result.history`).
     mismatch : Mismatch or dict, optional
@@ -245,7 +252,8 @@ def observe(
     r_hat = traj.radius * mm.radius
     J_hat = traj.inertia * mm.inertia
     U = -r_hat / J_hat
-    f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
+    drive, brake = measured_torques(traj, torque)  # what the ECU knows of Cm and T
+    f_hat = (drive - brake) / J_hat
 
     core = CORES[(gains.kind, scheme)]
     p = core.prescale(gains, U, dt, B)
@@ -297,6 +305,7 @@ def observe(
         "chunk": C if which == "numpy" else None,
         "dt": dt,
         "encoder": encoder,
+        "torque": torque,
         "backend": which,
         "threads": threads,
     }

@@ -55,5 +55,6 @@ def test_a_brake_gain_error_maps_one_to_one_into_the_force(braking, kind):
     res = smo.observe(braking, GAINS[kind], torque=model, record=[0], init="truth")
     late = res.history["fx_hat"][braking.t >= 1.0, 0]  # (n, 4), long after the start
     np.testing.assert_allclose(late.mean(axis=0), -1000.0 * g, rtol=5e-3)  # SOSMO: its ripple
-    err = res.metrics["rmse_force"].to_numpy()
-    np.testing.assert_allclose(err, 1000.0 * np.abs(g - 1), rtol=0.05, atol=5.0)
+    if kind == "kalman":  # linear: no ripple, the error is the torque's alone
+        err = res.metrics["rmse_force"].to_numpy()
+        np.testing.assert_allclose(err, 1000.0 * np.abs(g - 1), rtol=0.05, atol=5.0)

@@ -22,6 +22,8 @@ import numpy as np
 from models.encoder import encoder as get_encoder
 from models.errors import InputError
 from models.fileio import write_text
+from models.torque import DEFAULT_TORQUE, TORQUES
+from models.torque import torque as get_torque
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
@@ -122,6 +124,14 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         metavar="NAME",
         help="wheel encoder model applied to the angles (models.encoder.ENCODERS, e.g. "
         "abs-48, enc-2048); default: the true angle",
+    )
+    o.add_argument(
+        "--torque",
+        metavar="CLASS",
+        default=DEFAULT_TORQUE,
+        help="torque class: what the observers know of the drive and brake torques "
+        f"(models.torque.TORQUES: {', '.join(TORQUES)}; default {DEFAULT_TORQUE}, the "
+        "true torques)",
     )
     o.add_argument(
         "--init",
@@ -280,6 +290,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
     """``smo-tune observe``."""
     # every input is checked before the output folder is created or anything runs
     enc = get_encoder(args.encoder) if args.encoder is not None else None  # "" is no name
+    torque = get_torque(args.torque)
     if args.init is not None:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
@@ -299,9 +310,18 @@ def cmd_observe(args: argparse.Namespace) -> int:
         note = preset.sensor_note(args.encoder or "ideal")
         if note is not None:
             log.warning("%s", note)
+        note = preset.torque_note(args.torque)
+        if note is not None:
+            log.warning("%s", note)
     try:
         metrics, hist = run_presets(
-            traj, loaded, encoder=enc, init=args.init, scheme=args.scheme, record=True
+            traj,
+            loaded,
+            encoder=enc,
+            torque=torque,
+            init=args.init,
+            scheme=args.scheme,
+            record=True,
         )
     except InputError:  # e.g. Kalman gains with no steady state: leave no folder behind
         for d in made:
@@ -321,6 +341,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
         scen = scen if isinstance(scen, str) and scen else Path(args.trajectory).stem
         sensor = f", encoder {args.encoder}" if args.encoder else ""
         sensor += f", scheme {args.scheme}" if args.scheme else ""
+        sensor += f", torque {args.torque}" if args.torque != DEFAULT_TORQUE else ""
         by_name = {p.name: p for p in loaded}
         for name, h in hist.items():
             written += plot_result(

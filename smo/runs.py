@@ -118,6 +118,7 @@ def run_presets(
     init: str | None = None,
     scheme: str | None = None,
     record: bool = False,
+    torque: Any = None,
     metrics: MetricOptions | dict[str, Any] | None = None,
 ) -> PresetRuns:
     """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, start,
@@ -137,6 +138,8 @@ def run_presets(
         Loaded presets, packaged names or preset files; names must be distinct.
     encoder : object with ``.apply(traj) -> Trajectory``, optional
         Measurement model (``models.encoder``); default the true angle.
+    torque : object with ``.measure(traj)``, optional
+        Torque class (``models.torque``); default the true torques.
     mismatch : smo.Mismatch or dict, optional
         Observer radius and inertia as factors of the plant's.
     init : str, optional
@@ -185,6 +188,7 @@ def run_presets(
             traj,
             gains,
             encoder=encoder,
+            torque=torque,
             mismatch=mismatch,
             init=start,
             scheme=scheme,

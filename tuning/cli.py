@@ -14,6 +14,7 @@ from pathlib import Path
 import smo
 from models.errors import InputError
 from models.limits import check_seed
+from models.torque import DEFAULT_TORQUE, TORQUES
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
 from smo import KalmanGains, kalman
@@ -162,6 +163,14 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help=f"sensor class whose suites to run on (default {DEFAULT_SENSOR}: "
         + ", ".join(f"{k} -> {a} / {b}" for k, (a, b) in SENSOR_SUITES.items())
         + "); a --suite of another class is refused",
+    )
+    p.add_argument(
+        "--torque",
+        default=None,
+        metavar="|".join(TORQUES),
+        help="torque class of every case: what the observers know of the drive and brake "
+        "torques, drawn per case from its seed (models.torque; default: the suite's own, "
+        f"{DEFAULT_TORQUE} for the shipped ones)",
     )
     p.add_argument(
         "--suite",
@@ -344,6 +353,13 @@ def _check_common(args: argparse.Namespace) -> str:
         check_choice("", "--sensor", args.sensor, tuple(SENSOR_SUITES))
         if args.scenarios is not None:
             raise InputError("--sensor picks suites; give --sensor or --scenarios, not both")
+    if args.torque is not None:
+        check_choice("", "--torque", args.torque, tuple(TORQUES))
+        if args.scenarios is not None:
+            raise InputError(
+                "--torque measures a suite's cases (each seeded); give --suite or leave "
+                "--scenarios out"
+            )
     if args.init is None:
         return default_init(args.observer)
     return check_choice("", "--init", args.init, tuple(smo.INITS))
@@ -399,7 +415,7 @@ def _suite(args: argparse.Namespace, which: int) -> Suite | None:
             f"{flag} {given}: its sensor class is {suite.sensor}, not --sensor "
             f"{args.sensor}; give a suite of that class or leave --sensor out"
         )
-    return suite
+    return suite if args.torque is None else suite.with_torque(args.torque)
 
 
 def _seed(args: argparse.Namespace) -> int:
@@ -517,6 +533,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         scheme=args.scheme,
         encoders=suite.encoders() if suite is not None else None,
         mismatches=suite.mismatches() if suite is not None else None,
+        torques=suite.torques() if suite is not None else None,
         aggregate=args.aggregate,
     )
     if not args.quiet:

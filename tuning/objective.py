@@ -337,6 +337,10 @@ class Evaluator:
     encoders : mapping ``{scenario: encoder}``, optional -- the sensor of each scenario
         (``smo.observe(encoder=)``; a suite case's own, :meth:`tuning.suite.Suite.encoders`);
         a scenario not named is measured ideally. Each is applied once, not per batch.
+    torques : mapping ``{scenario: torque class}``, optional -- what the observer knows
+        of each scenario's drive and brake torques (``smo.observe(torque=)``; a suite
+        case's own, :meth:`tuning.suite.Suite.torques`); a scenario not named gets the
+        true torques.
     mismatches : mapping ``{scenario: {"radius": k_r, "inertia": k_J}}``, optional --
         the observer's model of each scenario's wheel (``smo.observe(mismatch=)``); FOSMO's
         ``lambda3`` follows from ``zeta`` with the observer's ``U = -r_hat/J_hat``.
@@ -353,6 +357,7 @@ class Evaluator:
     encoders: Mapping[str, Any] | None = None
     mismatches: Mapping[str, Any] | None = None
     aggregate: str = DEFAULT_AGGREGATE
+    torques: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -361,7 +366,8 @@ class Evaluator:
         check_number("Evaluator", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         check_number("Evaluator", "chunk", self.chunk, lo=1)
         check_aggregate(self.aggregate, "Evaluator.aggregate")
-        for what, m in (("encoders", self.encoders), ("mismatches", self.mismatches)):
+        named = (("encoders", self.encoders), ("mismatches", self.mismatches))
+        for what, m in (*named, ("torques", self.torques)):
             unknown = sorted(set(m or {}) - set(self.trajectories))
             if unknown:
                 raise InputError(f"Evaluator.{what} names unknown scenarios {unknown}")
@@ -426,6 +432,7 @@ class Evaluator:
                 init=self.init,
                 scheme=self.scheme,
                 encoder=self._sensors.get(name),
+                torque=(self.torques or {}).get(name),
                 mismatch=mm,
             )
             per[name] = lane_objectives(result.lanes)

@@ -258,10 +258,12 @@ def preset_from_row(
     init: str = "paper",
     scheme: str = "euler",
     sensor: str | None = None,
+    torque: str | None = None,
 ) -> Preset:
     """An ``smo.presets.Preset`` holding the setting of one trial/sweep row, meant to
     start from ``init`` (a name of ``smo.INITS``), run under ``scheme``
-    (:attr:`Preset.scheme`, written to the TOML) and read ``sensor`` (a class).
+    (:attr:`Preset.scheme`, written to the TOML), read ``sensor`` (a class) and be given
+    the torques of class ``torque`` (None: exact).
 
     FOSMO presets store ``zeta`` (not ``lambda3``), like the paper presets: ``lambda3``
     follows from the car's ``U`` when the preset is used. Kalman presets store ``q``,
@@ -291,6 +293,7 @@ def preset_from_row(
         scheme=scheme,
         notes=dict(notes or {}),
         sensor=sensor,
+        torque=torque,
     )
 
 
@@ -304,6 +307,7 @@ def front_presets(
     init: str = "paper",
     scheme: str = "euler",
     sensor: str | None = None,
+    torque: str | None = None,
 ) -> dict[str, Preset]:
     """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`),
     named ``<study>-<kind>``: ``{kind: Preset}``. Each preset records the observer initial
@@ -346,6 +350,7 @@ def front_presets(
             init=init,
             scheme=scheme,
             sensor=sensor,
+            torque=torque,
         )
     return out
 

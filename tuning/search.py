@@ -378,8 +378,8 @@ def make_evaluator(
     **options: Any,
 ) -> Evaluator:
     """The :class:`Evaluator` of ``config`` on ``trajectories``: each case of ``suite``
-    (default ``config.suite``) measured by its own encoder and observed with its own
-    model mismatch, under ``config.scheme``, aggregated with ``config.aggregate``.
+    (default ``config.suite``) measured by its own encoder and torque class and observed
+    with its own model mismatch, under ``config.scheme``, aggregated with ``config.aggregate``.
     ``options`` replace :class:`Evaluator` fields (e.g. ``chunk``, ``scheme``,
     ``encoders``): the one place a study's settings become an evaluator's."""
     suite = suite if suite is not None else config.suite
@@ -389,6 +389,7 @@ def make_evaluator(
         "scheme": config.scheme,
         "encoders": suite.encoders() if suite is not None else None,
         "mismatches": suite.mismatches() if suite is not None else None,
+        "torques": suite.torques() if suite is not None else None,
         "aggregate": config.aggregate,
     }
     kw.update(options)

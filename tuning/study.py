@@ -41,6 +41,7 @@ from optuna.trial import FrozenTrial, TrialState
 from models.errors import InputError
 from models.fileio import safe_file_stem
 from models.limits import check_seed
+from models.torque import DEFAULT_TORQUE
 from models.validate import check_choice, check_number
 from smo.observe import SCHEMES, schemes_of
 
@@ -153,6 +154,14 @@ class StudyConfig:
         if self.suite is None:
             return "ideal"
         return None if self.suite.sensor == "mixed" else self.suite.sensor
+
+    @property
+    def torque(self) -> str | None:
+        """The torque class the study tunes with when it is not the default ``exact``
+        (its suite's, :mod:`models.torque`); None: exact (the true torques)."""
+        if self.suite is None or self.suite.torque == DEFAULT_TORQUE:
+            return None
+        return self.suite.torque
 
     def identity(self) -> dict[str, Any]:
         """What a study must match to be continued (stored in ``user_attrs["smo_tune"]``)."""

@@ -3,8 +3,9 @@ r"""Scenario suites: the trajectories a preset is tuned on, and those it is test
 A :class:`Suite` is a list of :class:`SuiteCase` -- scenarios x Monte Carlo variants
 (DESIGN.md, "Scenario suites and generalisation"). One case is everything one observer
 run needs besides the gains: the ground truth (a registered scenario with overrides,
-a tire, or an external ``.npz`` trajectory), the sensor (an encoder with its own seed)
-and the observer's model of the wheel (radius and inertia as factors of the plant's,
+a tire, or an external ``.npz`` trajectory), the sensor (an encoder with its own seed),
+the torque class (what the ECU knows of the drive and brake torques, :mod:`models.torque`,
+seeded alike) and the observer's model of the wheel (radius and inertia as factors of the plant's,
 ``smo.observe(..., mismatch=)``). Suites are data: TOML files, the defaults shipped
 beside this module (``tuning/suites/train.toml``, ``test.toml``), loaded by name or path
 with :func:`tuning.suite_file.load` (the file format and the variant draws are there).
@@ -26,9 +27,13 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from models.encoder import Encoder
 from models.errors import InputError
 from models.tire import TireParams
+from models.torque import DEFAULT_TORQUE, TORQUES, TorqueModel, measured
+from models.torque import torque as torque_class
 from models.trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -83,9 +88,13 @@ class SuiteCase:
     encoder_name : str
     encoder : models.encoder.Encoder -- seeded with :attr:`seed`.
     mismatch : dict -- ``{"radius": k_r, "inertia": k_J}`` for ``smo.observe``.
-    seed : int -- the case's seed (encoder; road texture where ``mu_noise > 0``).
+    seed : int -- the case's seed (encoder, torque class; road texture where
+        ``mu_noise > 0``).
     road_seed : int -- the ``seed`` of the simulation.
     dt : float -- simulation step [s].
+    torque_name : str -- the torque class (``models.torque.TORQUES``).
+    torque : models.torque.TorqueModel -- seeded with :attr:`seed`
+        (``smo.observe(torque=)``; :meth:`torques` gives the measured ``(Cm, T)``).
     """
 
     label: str
@@ -101,6 +110,19 @@ class SuiteCase:
     seed: int
     road_seed: int
     dt: float
+    torque_name: str = DEFAULT_TORQUE
+    torque: TorqueModel = TORQUES[DEFAULT_TORQUE]
+
+    def torques(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+        """The drive and brake torques ``(Cm, T)``, each ``(N, 4)`` [N m], that every
+        estimator of this case is given (``models.torque.measured`` of its class);
+        ``traj`` is the case's ground truth."""
+        return measured(traj, self.torque)
+
+    def with_torque(self, name: str) -> SuiteCase:
+        """The case measured by torque class ``name``, seeded with :attr:`seed`."""
+        model = dataclasses.replace(torque_class(name), seed=self.seed)
+        return dataclasses.replace(self, torque_name=name, torque=model)
 
     def tire(self) -> TireParams:
         """The tire: ``TireParams()`` with ``B`` of both curves scaled by
@@ -143,6 +165,8 @@ class SuiteCase:
             "mismatch": dict(self.mismatch),
             "road_seed": self.road_seed,
             "dt": self.dt,
+            # the default class adds nothing, so the suites' digests stay as they were
+            **({"torque": self.torque.to_meta()} if self.torque_name != DEFAULT_TORQUE else {}),
         }
 
 
@@ -201,6 +225,22 @@ class Suite:
     def identity(self) -> str:
         """How the suite enters a study's identity: ``suite:NAME:DIGEST``."""
         return f"suite:{self.name}:{self.digest()}"
+
+    @property
+    def torque(self) -> str:
+        """The torque class of every case (``exact`` by default), else ``"mixed"``."""
+        names = {c.torque_name for c in self.cases}
+        return names.pop() if len(names) == 1 else "mixed"
+
+    def with_torque(self, name: str) -> Suite:
+        """The suite with every case measured by torque class ``name`` (each seeded with
+        its case's seed); an unknown name raises ``InputError`` listing the classes."""
+        torque_class(name)
+        return dataclasses.replace(self, cases=tuple(c.with_torque(name) for c in self.cases))
+
+    def torques(self) -> dict[str, TorqueModel]:
+        """``{label: torque class}`` (``smo.observe(torque=)``)."""
+        return {c.label: c.torque for c in self.cases}
 
     def encoders(self) -> dict[str, Encoder]:
         """``{label: encoder}``."""
@@ -275,6 +315,7 @@ class Suite:
     def to_frame(self) -> pd.DataFrame:
         """One row per case: ``label, entry, variant, scenario, file``, the values of
         :data:`KEYS` that the case sets (NaN / empty where it does not), ``encoder``,
+        ``torque``,
         ``model_radius``, ``model_inertia``, ``seed``."""
         import pandas as pd  # lazy: startup
 
@@ -290,6 +331,7 @@ class Suite:
             row.update({k: _jsonable(v) for k, v in c.overrides.items()})
             row["tire_stiffness"] = c.tire_stiffness
             row["encoder"] = c.encoder_name
+            row["torque"] = c.torque_name
             row["noise_std"] = c.encoder.noise_std
             row["model_radius"] = c.mismatch["radius"]
             row["model_inertia"] = c.mismatch["inertia"]

@@ -12,6 +12,9 @@ File format
     description = "..."
     sensor = "enc-2048"             # the suite's sensor class (DESIGN "Sensors"): every
                                     # case reads it (seeded per case), nothing varies it
+    torque = "exact"                # the torque class every case is measured with
+                                    # (models.torque.TORQUES; default exact, the true
+                                    # torques), seeded per case like the sensor
     seed = 1                        # Monte Carlo seed of the whole suite (default 0)
     dt = 0.001                      # simulation step [s] (default 1e-3)
     encoder = "enc-2048-noisy"      # default sensor (models.encoder.ENCODERS)
@@ -48,8 +51,9 @@ a choice list is repeated to length ``m`` (so repeating an item weights it) and
 shuffled. Each key draws from its own stream, ``SeedSequence([seed, crc32(L),
 crc32(key)])``, so adding a key or an entry leaves the others' draws as they were. Every
 case gets a seed, ``SeedSequence([seed, crc32(L), k])``, for its encoder noise and edge
-phases, and for the road texture where ``mu_noise > 0`` (else the road seed is 0, so a
-case's ground truth is the one ``models.simulate`` gives for the same values).
+phases, its torque class's draws and noise, and for the road texture where
+``mu_noise > 0`` (else the road seed is 0, so a case's ground truth is the one
+``models.simulate`` gives for the same values).
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ from models.encoder import ENCODERS
 from models.errors import InputError
 from models.limits import parse_toml
 from models.scenarios import scenario as get_scenario
+from models.torque import DEFAULT_TORQUE, TORQUES
 
 from .suite import KEYS, MEASURE_KEYS, Suite, SuiteCase
 
@@ -94,6 +99,7 @@ _TOP = (
     "name",
     "description",
     "sensor",
+    "torque",
     "seed",
     "dt",
     "encoder",
@@ -182,6 +188,10 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
     if sensor is not None and sensor not in ENCODERS:
         p.add("sensor", f"unknown sensor class {sensor!r}; valid: {', '.join(ENCODERS)}")
         sensor = None
+    torque = data.get("torque", DEFAULT_TORQUE)
+    if not isinstance(torque, str) or torque not in TORQUES:
+        p.add("torque", f"unknown torque class {torque!r}; valid: {', '.join(TORQUES)}")
+        torque = DEFAULT_TORQUE
     enc = data.get("encoder", sensor or "enc-2048-noisy")
     if enc not in ENCODERS:
         p.add("encoder", f"unknown sensor {enc!r}; valid: {', '.join(ENCODERS)}")
@@ -227,6 +237,8 @@ def parse(data: Mapping[str, Any], *, source: str = "<dict>", base: Path | None 
             seen.add(c.entry)
         cases += got
     p.raise_if_any()
+    if torque != DEFAULT_TORQUE:
+        cases = [c.with_torque(torque) for c in cases]
     return Suite(str(name), str(description), source, tuple(cases), sensor)
 
 

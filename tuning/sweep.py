@@ -82,6 +82,7 @@ def run_sweep(
     encoders: Mapping[str, Any] | None = None,
     mismatches: Mapping[str, Any] | None = None,
     aggregate: str = DEFAULT_AGGREGATE,
+    torques: Mapping[str, Any] | None = None,
 ) -> SweepResult:
     """Evaluate every row of ``settings`` and stream the results to ``out_csv``.
 
@@ -99,8 +100,8 @@ def run_sweep(
     init : str, optional -- observer initial state (a name of ``smo.INITS``); default
         ``smo.DEFAULT_COMPARISON_INIT`` (:func:`tuning.objective.default_init`).
     scheme : str -- discretisation of every setting (``smo.observe(..., scheme=)``).
-    encoders, mismatches, aggregate : as :class:`~tuning.objective.Evaluator` (a suite's
-        sensors and observer models, and the aggregate).
+    encoders, mismatches, aggregate, torques : as :class:`~tuning.objective.Evaluator` (a
+        suite's sensors and observer models, the aggregate, its torque classes).
 
     Returns
     -------
@@ -122,6 +123,7 @@ def run_sweep(
         encoders=encoders,
         mismatches=mismatches,
         aggregate=aggregate,
+        torques=torques,
     )
     return sweep_settings(
         evaluator, settings, out_csv=out_csv, progress=progress, on_batch=on_batch

@@ -161,6 +161,7 @@ def tables(
             init=config.init,
             scheme=config.scheme,
             sensor=config.sensor,
+            torque=config.torque,
         )
     where = f"suite {config.suite.name}, " if config.suite is not None else ""
     n_runs = searched["study"].nunique()

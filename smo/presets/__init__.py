@@ -23,6 +23,9 @@ File format
     sensor = "enc-2048"              # optional: the sensor class the gains were tuned
                                      #   for (models.encoder.ENCODERS); running the preset
                                      #   on another says so in one line (smo-tune observe)
+    torque = "production"            # optional: the torque class the gains were tuned
+                                     #   with (models.torque.TORQUES); absent: exact, the
+                                     #   true torques (every preset before the classes)
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
@@ -80,6 +83,7 @@ from models.encoder import ENCODERS
 from models.errors import InputError
 from models.fileio import write_text
 from models.limits import parse_toml
+from models.torque import DEFAULT_TORQUE, TORQUES
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
@@ -110,6 +114,7 @@ _TOP_KEYS = (
     "init",
     "scheme",
     "sensor",
+    "torque",
     "description",
     "source",
     "gains",
@@ -171,6 +176,9 @@ class Preset:
     sensor : str or None
         The sensor class the gains were tuned for (a name of ``models.encoder.ENCODERS``,
         DESIGN "Sensors, and presets per sensor"); None: not stated (the paper's).
+    torque : str or None
+        The torque class the gains were tuned with (a name of ``models.torque.TORQUES``);
+        None: ``exact``, the true torques.
     """
 
     name: str
@@ -185,6 +193,7 @@ class Preset:
     scheme: str = "euler"
     validated: dict[str, Any] = dataclasses.field(default_factory=dict)
     sensor: str | None = None
+    torque: str | None = None
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
@@ -263,6 +272,7 @@ class Preset:
         scheme: str = "euler",
         notes: Mapping[str, Any] | None = None,
         sensor: str | None = None,
+        torque: str | None = None,
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
 
@@ -290,6 +300,7 @@ class Preset:
             scheme=scheme,
             notes=dict(notes or {}),
             sensor=sensor,
+            torque=torque,
         )
 
     def sensor_note(self, sensor: str) -> str | None:
@@ -298,6 +309,14 @@ class Preset:
         if self.sensor is None or self.sensor == sensor:
             return None
         return f"preset {self.name} was tuned for sensor {self.sensor}; running it on {sensor}"
+
+    def torque_note(self, torque: str) -> str | None:
+        """One line when the preset runs on another torque class than it was tuned with
+        (no preset given: ``exact``); None when it is the same."""
+        own = self.torque or DEFAULT_TORQUE
+        if own == torque:
+            return None
+        return f"preset {self.name} was tuned with torque class {own}; running it on {torque}"
 
 
 # -- validation ------------------------------------------------------------------------
@@ -447,6 +466,9 @@ def loads(
     sensor = data.get("sensor")
     if sensor is not None:
         check_choice("", f"{where}: 'sensor'", sensor, tuple(ENCODERS))
+    torque = data.get("torque")
+    if torque is not None:
+        check_choice("", f"{where}: 'torque'", torque, tuple(TORQUES))
     return Preset(
         name=data["name"],
         observer=data["observer"],
@@ -460,6 +482,7 @@ def loads(
         scheme=data.get("scheme", "euler"),
         validated=data.get("validated", {}),
         sensor=sensor,
+        torque=torque,
     )
 
 
@@ -541,6 +564,8 @@ def dumps(preset: Preset) -> str:
         doc["scheme"] = preset.scheme
     if preset.sensor is not None:
         doc["sensor"] = preset.sensor
+    if preset.torque is not None:
+        doc["torque"] = preset.torque
     doc["description"] = preset.description
     doc["source"] = preset.source
     doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}

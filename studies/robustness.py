@@ -7,7 +7,10 @@ exact wheel model):
 * white noise on the measured angle (``models.encoder.Encoder(noise_std=...)``),
 * road surfaces (``simulate(..., surface=name)``),
 * model mismatch (``smo.observe(mismatch=...)``: the observer's r and J as factors),
-* harder scenarios (``brake``, ``accelerate``, ``mu-step``).
+* harder scenarios (``brake``, ``accelerate``, ``mu-step``);
+
+and, with a ``[torque]`` table, what the torque class (``models.torque``) costs each
+estimator over a test suite (:mod:`studies.torque_cost`).
 
 Every preset (the paper's, plus the knee presets of a Pareto study when ``tuned_from``
 is set) runs on every condition from one start (``init``, default
@@ -42,6 +45,7 @@ from smo.metrics import evaluate as evaluate_estimate
 from smo.presets import Preset
 from smo.runs import run_presets
 
+from . import torque_cost
 from .claims import ZERO_LABEL
 from .schema import Heatmap, MonteCarlo, RobustnessStudy, Source, Spec
 
@@ -119,6 +123,11 @@ class RobustnessFrames:
         Condition (24) of every SOSMO preset per condition (``smo.conditions.beta_table``).
     heatmaps : list of HeatmapFrames
     montecarlo : MonteCarloFrames or None
+    torque : pandas.DataFrame or None
+        The ``[torque]`` part (:mod:`studies.torque_cost`): one row per suite x estimator
+        x torque class x case x wheel; None without it.
+    torque_classes : tuple of str
+        Its torque classes, in order.
     """
 
     presets: dict[str, Preset]
@@ -129,6 +138,8 @@ class RobustnessFrames:
     beta: pd.DataFrame | None
     heatmaps: list[HeatmapFrames]
     montecarlo: MonteCarloFrames | None
+    torque: pd.DataFrame | None = None
+    torque_classes: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------------------------
@@ -445,4 +456,6 @@ def compute(spec: Spec, ctx: Context) -> RobustnessFrames:
         beta=beta_against_perturbation(conds, presets, ctx),
         heatmaps=heatmaps,
         montecarlo=None if mc is None else montecarlo(mc, body, presets, ctx),
+        torque=None if body.torque is None else torque_cost.compute(body.torque, body.init, ctx),
+        torque_classes=() if body.torque is None else body.torque.classes,
     )

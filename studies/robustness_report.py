@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import plots
+from . import plots, torque_cost
 from .claims import ZERO_LABEL
 from .robustness import GAIN_LABELS, SUMMARY, HeatmapFrames, MonteCarloFrames, RobustnessFrames
 from .schema import Source
@@ -51,6 +51,70 @@ def write(frames: RobustnessFrames, report: Report) -> None:
         _write_heatmap(hm, report)
     if frames.montecarlo is not None:
         _write_montecarlo(frames.montecarlo, report)
+    if frames.torque is not None:
+        _write_torque(frames.torque, frames.torque_classes, report)
+
+
+def _write_torque(per_wheel: pd.DataFrame, classes: tuple[str, ...], report: Report) -> None:
+    summary = torque_cost.summarise(per_wheel)
+    with report.section("What the torque class costs each estimator"):
+        report.text(
+            "Every estimator is given the drive and brake torques; a torque class "
+            "(`models.torque`, `docs/torque.md`) is what an ECU knows of them: "
+            + ", ".join(f"`{c}`" for c in classes)
+            + ". Each preset runs on the test suite of its sensor class, each case with its "
+            "own draw of the class's errors; the torque-only estimate (Ĉm − T̂)/r̂ is scored "
+            "on the same torques. Worst over cases and wheels."
+        )
+        report.csv("torque-cost-per-wheel", per_wheel)
+        report.csv("torque-cost", summary)
+        report.table(
+            "torque-cost-table",
+            torque_cost.table(summary, classes),
+            caption="nrmse_force [% of the force scale] and t_settle [s] per torque class, "
+            "worst over the suite's cases and wheels (diverged: the number of lanes)",
+        )
+        report.table(
+            "torque-cost-median",
+            torque_cost.table(summary, classes, torque_cost.MEDIAN),
+            caption="nrmse_force [%] per torque class, the median over the suite's cases of "
+            "the worst wheel (the worst case of a quantised sensor is often a chicane, "
+            "where the force scale is small)",
+        )
+        line = torque_verdict(summary, classes)
+        if line:
+            report.text(line)
+            report.add_summary(line)
+
+
+def torque_verdict(summary: pd.DataFrame, classes: tuple[str, ...]) -> str | None:
+    """One sentence from the figures: how much each non-exact class raises the worst
+    nrmse_force of the presets (median and range over them, finite ones) and of the
+    torque-only estimate; None without ``exact`` to compare with."""
+    if "exact" not in classes:
+        return None
+    wide = summary.pivot_table(
+        index=["suite", "preset"], columns="torque", values="nrmse_force", aggfunc="max"
+    ).reset_index()
+    obs = wide[~wide["preset"].isin([ZERO_LABEL, torque_cost.TORQUE_ONLY])]
+    qs = wide[wide["preset"] == torque_cost.TORQUE_ONLY].iloc[:1]  # the same on any suite
+    bits = []
+    for c in classes:
+        if c == "exact":
+            continue
+        d = (obs[c] - obs["exact"]).to_numpy(float)
+        d = d[np.isfinite(d)]
+        q = qs[c].to_numpy(float)
+        q0 = qs["exact"].to_numpy(float)
+        span = f"{d.min():+.3g} to {d.max():+.3g}" if d.size else "—"
+        qtxt = ", ".join(f"{a:.3g} → {b:.3g} %" for a, b in zip(q0, q))
+        bits.append(
+            f"`{c}` changes the presets' worst nrmse_force by {np.median(d):+.3g} points "
+            f"(median; {span}) and takes the torque-only estimate from {qtxt}"
+            if d.size
+            else f"`{c}`: no preset stayed finite"
+        )
+    return "Torque classes against exact torques: " + "; ".join(bits) + "."
 
 
 def _write_conditions(frames: RobustnessFrames, report: Report) -> None:

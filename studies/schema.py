@@ -223,6 +223,18 @@ class MonteCarlo:
 
 
 @dataclasses.dataclass(frozen=True)
+class TorqueCost:
+    """What the torque class costs each estimator (``studies.torque_cost``): every preset
+    on the test suite of its sensor class (``suite`` for presets of no class) with each
+    torque class, worst over cases and wheels; ``nominal_only``: variant 0 of each entry."""
+
+    presets: tuple[str, ...]
+    classes: tuple[str, ...]
+    suite: str
+    nominal_only: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
 class RobustnessStudy:
     """``kind = "robustness"``: presets under sensor, road, model and scenario changes.
 
@@ -244,6 +256,7 @@ class RobustnessStudy:
     heatmaps: tuple[Heatmap, ...]
     montecarlo: MonteCarlo | None
     init: str = DEFAULT_COMPARISON_INIT
+    torque: TorqueCost | None = None
 
 
 @dataclasses.dataclass(frozen=True)

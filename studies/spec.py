@@ -55,6 +55,7 @@ from typing import Any
 from models.errors import InputError
 from models.limits import parse_toml
 from models.scenarios import scenario as _scenario
+from models.torque import TORQUES
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
 from smo import presets as presets_mod
@@ -81,6 +82,7 @@ from .schema import (
     RobustnessStudy,
     Source,
     Spec,
+    TorqueCost,
 )
 from .toml_table import REQUIRED, Table
 
@@ -436,6 +438,7 @@ def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     co.done()
     heatmaps = tuple(_heatmap(h, scenario) for h in root.tables("heatmaps"))
     mc = _montecarlo(root.table("montecarlo"), scenario) if "montecarlo" in root.raw else None
+    torque = _torque_cost(root.table("torque")) if "torque" in root.raw else None
     return RobustnessStudy(
         tuple(presets),
         tuned_from,
@@ -450,7 +453,25 @@ def _robustness(root: Table, quick: bool) -> RobustnessStudy:
         heatmaps,
         mc,
         init,
+        torque,
     )
+
+
+def _torque_cost(t: Table) -> TorqueCost:
+    """The ``[torque]`` table: presets, torque classes and the default test suite."""
+    names = t.strings("presets")
+    for i, v in enumerate(names):
+        try:
+            presets_mod.load(v)
+        except InputError as exc:
+            raise InputError(f"{t.where(f'presets[{i}]')}: {exc}") from None
+    classes = t.strings("classes", default=list(TORQUES), choices=tuple(TORQUES))
+    suite = _suite(t, "suite", default=DEFAULT_TEST)
+    if suite is None:
+        raise t.error("suite", "a test suite (not 'none')", "none")
+    tc = TorqueCost(tuple(names), tuple(classes), suite, t.boolean("nominal_only", default=False))
+    t.done()
+    return tc
 
 
 def _mismatches(co: Table) -> dict[str, Mismatch]:

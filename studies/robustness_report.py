@@ -88,31 +88,35 @@ def _write_torque(per_wheel: pd.DataFrame, classes: tuple[str, ...], report: Rep
 
 
 def torque_verdict(summary: pd.DataFrame, classes: tuple[str, ...]) -> str | None:
-    """One sentence from the figures: how much each non-exact class raises the worst
-    nrmse_force of the presets (median and range over them, finite ones) and of the
-    torque-only estimate; None without ``exact`` to compare with."""
+    """One sentence from the figures: how much each non-exact class raises the median-case
+    and the worst-case nrmse_force of the presets that never diverge (median over them and
+    range) and of the torque-only estimate; None without ``exact`` to compare with."""
     if "exact" not in classes:
         return None
-    wide = summary.pivot_table(
-        index=["suite", "preset"], columns="torque", values="nrmse_force", aggfunc="max"
-    ).reset_index()
-    obs = wide[~wide["preset"].isin([ZERO_LABEL, torque_cost.TORQUE_ONLY])]
-    qs = wide[wide["preset"] == torque_cost.TORQUE_ONLY].iloc[:1]  # the same on any suite
+    ok = summary.groupby(["suite", "preset"])["n_diverged"].transform("sum") == 0
+    wide = summary[ok].pivot_table(
+        index=["suite", "preset"], columns="torque", values=["nrmse_median", "nrmse_force"]
+    )
+    names = wide.index.get_level_values("preset")
+    obs = wide[~names.isin([ZERO_LABEL, torque_cost.TORQUE_ONLY])]
+    qs = wide[names == torque_cost.TORQUE_ONLY].iloc[:1]  # the same on every suite
+
+    def rise(metric: str, c: str) -> str:
+        d = (obs[(metric, c)] - obs[(metric, "exact")]).to_numpy(float)
+        return f"{np.median(d):+.3g} points ({d.min():+.3g} to {d.max():+.3g})"
+
     bits = []
     for c in classes:
         if c == "exact":
             continue
-        d = (obs[c] - obs["exact"]).to_numpy(float)
-        d = d[np.isfinite(d)]
-        q = qs[c].to_numpy(float)
-        q0 = qs["exact"].to_numpy(float)
-        span = f"{d.min():+.3g} to {d.max():+.3g}" if d.size else "—"
-        qtxt = ", ".join(f"{a:.3g} → {b:.3g} %" for a, b in zip(q0, q))
+        q = {m: (float(qs[(m, "exact")].iloc[0]), float(qs[(m, c)].iloc[0])) for m in
+             ("nrmse_median", "nrmse_force")}  # fmt: skip
         bits.append(
-            f"`{c}` changes the presets' worst nrmse_force by {np.median(d):+.3g} points "
-            f"(median; {span}) and takes the torque-only estimate from {qtxt}"
-            if d.size
-            else f"`{c}`: no preset stayed finite"
+            f"`{c}` raises the nrmse_force of the {len(obs)} presets that never diverge by "
+            f"{rise('nrmse_median', c)} in the median case and {rise('nrmse_force', c)} in "
+            f"the worst, the torque-only estimate's from {q['nrmse_median'][0]:.3g} to "
+            f"{q['nrmse_median'][1]:.3g} % (median case) and from "
+            f"{q['nrmse_force'][0]:.3g} to {q['nrmse_force'][1]:.3g} % (worst)"
         )
     return "Torque classes against exact torques: " + "; ".join(bits) + "."
 

@@ -117,9 +117,14 @@ def _zero(tr: Trajectory) -> pd.DataFrame:
 def summarise(per_wheel: pd.DataFrame) -> pd.DataFrame:
     """Per suite, sensor, estimator and torque class: the worst over cases and wheels of
     ``nrmse_force`` [%] and ``t_settle`` [s] (a diverged lane counts as the worst, as in
-    every table), ``nrmse_median`` (the median over cases of the worst wheel), how many
-    lanes diverged and over how many cases."""
+    every table), ``nrmse_median`` (the median over cases of the worst wheel; +inf where
+    more than half the cases have a diverged lane), how many lanes diverged, over how
+    many cases, and in how many cases a lane diverged."""
     keys = ["suite", "sensor", "preset", "torque"]
+    diverged = per_wheel["diverged"].astype(bool)
+    per_wheel = per_wheel.assign(  # a diverged lane's NaN is the worst figure: +inf
+        nrmse_force=per_wheel["nrmse_force"].where(~diverged, np.inf)
+    )
     per_case = per_wheel.groupby([*keys, "case"], sort=False)["nrmse_force"].max()
     g = per_wheel.groupby(keys, sort=False)
     out = g.agg(
@@ -129,6 +134,7 @@ def summarise(per_wheel: pd.DataFrame) -> pd.DataFrame:
         cases=("case", "nunique"),
     )
     out["nrmse_median"] = per_case.groupby(keys, sort=False).median()
+    out["cases_diverged"] = (~np.isfinite(per_case)).groupby(keys, sort=False).sum()
     return out.reset_index()
 
 
@@ -144,7 +150,7 @@ def table(
 ) -> pd.DataFrame:
     """One row per estimator: ``<metric> [unit] <class>`` for every metric and class, then
     ``suite`` and ``sensor``; a worst figure with a diverged lane shows as
-    ``diverged (n lanes)``."""
+    ``diverged (n lanes)``, a median one of diverged cases as ``diverged (k/n cases)``."""
     import pandas as pd  # lazy: startup
 
     rows = []
@@ -155,12 +161,13 @@ def table(
             for cls in classes:
                 r = by.loc[cls]
                 v = float(r[metric])
-                worst = metric != "nrmse_median" and r["n_diverged"]
-                row[f"{metric} [{unit}] {cls}"] = (
-                    f"diverged ({int(r['n_diverged'])})"
-                    if worst or not np.isfinite(v)
-                    else f"{v:.3g}"
-                )
+                if metric == "nrmse_median" and not np.isfinite(v):
+                    text = f"diverged ({int(r['cases_diverged'])}/{int(r['cases'])} cases)"
+                elif metric != "nrmse_median" and r["n_diverged"]:
+                    text = f"diverged ({int(r['n_diverged'])} lanes)"
+                else:
+                    text = f"{v:.3g}"
+                row[f"{metric} [{unit}] {cls}"] = text
         row["suite"] = suite
         row["sensor"] = sensor
         rows.append(row)

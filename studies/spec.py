@@ -409,12 +409,7 @@ def _suite(t: Table, key: str, default: str | None = None) -> str | None:
 def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
-    presets = pr.strings("paper")
-    for i, v in enumerate(presets):
-        try:
-            presets_mod.load(v)
-        except InputError as exc:
-            raise InputError(f"{pr.where(f'paper[{i}]')}: {exc}") from None
+    presets = _preset_names(pr, "paper")
     tuned_name = pr.string("tuned_from", default=None)
     tuned_from = None
     if tuned_name is not None:  # resolved and validated now; the runner builds it first
@@ -457,14 +452,20 @@ def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     )
 
 
-def _torque_cost(t: Table) -> TorqueCost:
-    """The ``[torque]`` table: presets, torque classes and the default test suite."""
-    names = t.strings("presets")
+def _preset_names(t: Table, key: str) -> list[str]:
+    """A list of preset names or files, each loaded now so a bad one fails before work."""
+    names = t.strings(key)
     for i, v in enumerate(names):
         try:
             presets_mod.load(v)
         except InputError as exc:
-            raise InputError(f"{t.where(f'presets[{i}]')}: {exc}") from None
+            raise InputError(f"{t.where(f'{key}[{i}]')}: {exc}") from None
+    return names
+
+
+def _torque_cost(t: Table) -> TorqueCost:
+    """The ``[torque]`` table: presets, torque classes and the default test suite."""
+    names = _preset_names(t, "presets")
     classes = t.strings("classes", default=list(TORQUES), choices=tuple(TORQUES))
     suite = _suite(t, "suite", default=DEFAULT_TEST)
     if suite is None:

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import smo
@@ -133,3 +134,18 @@ def test_observe_runs_a_preset_on_another_class_and_says_so(tmp_path):
     assert "torque class" not in exact.stderr
     a = (out / "metrics.csv").read_text()
     assert a != (tmp_path / "exact" / "metrics.csv").read_text()
+
+
+def test_sweep_measures_the_suite_with_the_given_class(folder, tmp_path):
+    (folder / "brakes.toml").write_text(SUITE)
+    common = ("--observer", "kalman", "--random", "2", "--seed", "1", "-q")
+    common += ("--suite", str(folder / "brakes.toml"))
+    runs = {}
+    for cls in ("exact", "production"):
+        r = _cli("sweep", *common, "--torque", cls, "--out", str(tmp_path / cls))
+        assert r.returncode == 0, r.stderr
+        runs[cls] = pd.read_csv(tmp_path / cls / "sweep.csv")
+    bare = _cli("sweep", *common, "--out", str(tmp_path / "bare"))
+    assert bare.returncode == 0, bare.stderr
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "bare" / "sweep.csv"), runs["exact"])
+    assert np.all(runs["production"]["nrmse_force"] > runs["exact"]["nrmse_force"])

@@ -131,7 +131,7 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         default=DEFAULT_TORQUE,
         help="torque class: what the observers know of the drive and brake torques "
         f"(models.torque.TORQUES: {', '.join(TORQUES)}; default {DEFAULT_TORQUE}, the "
-        "true torques)",
+        "true torques; a class's errors are drawn with seed 0)",
     )
     o.add_argument(
         "--init",

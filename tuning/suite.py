@@ -5,8 +5,8 @@ A :class:`Suite` is a list of :class:`SuiteCase` -- scenarios x Monte Carlo vari
 run needs besides the gains: the ground truth (a registered scenario with overrides,
 a tire, or an external ``.npz`` trajectory), the sensor (an encoder with its own seed),
 the torque class (what the ECU knows of the drive and brake torques, :mod:`models.torque`,
-seeded alike) and the observer's model of the wheel (radius and inertia as factors of the plant's,
-``smo.observe(..., mismatch=)``). Suites are data: TOML files, the defaults shipped
+seeded alike) and the observer's model of the wheel (radius and inertia as factors of
+the plant's, ``smo.observe(..., mismatch=)``). Suites are data: TOML files, the defaults shipped
 beside this module (``tuning/suites/train.toml``, ``test.toml``), loaded by name or path
 with :func:`tuning.suite_file.load` (the file format and the variant draws are there).
 
@@ -315,8 +315,8 @@ class Suite:
     def to_frame(self) -> pd.DataFrame:
         """One row per case: ``label, entry, variant, scenario, file``, the values of
         :data:`KEYS` that the case sets (NaN / empty where it does not), ``encoder``,
-        ``torque``,
-        ``model_radius``, ``model_inertia``, ``seed``."""
+        ``torque`` (only for a class other than ``exact``), ``model_radius``,
+        ``model_inertia``, ``seed``."""
         import pandas as pd  # lazy: startup
 
         rows = []
@@ -331,7 +331,8 @@ class Suite:
             row.update({k: _jsonable(v) for k, v in c.overrides.items()})
             row["tire_stiffness"] = c.tire_stiffness
             row["encoder"] = c.encoder_name
-            row["torque"] = c.torque_name
+            if self.torque != DEFAULT_TORQUE:  # the default's tables stay as they were
+                row["torque"] = c.torque_name
             row["noise_std"] = c.encoder.noise_std
             row["model_radius"] = c.mismatch["radius"]
             row["model_inertia"] = c.mismatch["inertia"]

@@ -21,6 +21,7 @@ import smo
 from models.errors import InputError
 from models.synthetic import synthetic
 from models.torque import measured
+from studies.cli import main
 from tuning.objective import Evaluator
 from tuning.space import SearchSpace
 from tuning.suite_file import loads
@@ -122,30 +123,29 @@ def test_clis_refuse_an_unknown_class_in_one_line_before_any_work(tmp_path, args
     assert not out.exists()
 
 
-def test_observe_runs_a_preset_on_another_class_and_says_so(tmp_path):
+def test_observe_runs_a_preset_on_another_class_and_says_so(tmp_path, caplog):
     path = tmp_path / "brake.npz"
     synthetic("constant", fx=-800.0, duration=0.6).save(path)
-    out = tmp_path / "obs"
-    args = ("--trajectory", str(path), "--preset", "kalman-ideal", "--no-plots")
-    r = _cli("observe", *args, "--torque", "production", "--out", str(out))
-    assert r.returncode == 0, r.stderr
-    assert "was tuned with torque class exact; running it on production" in r.stderr
-    exact = _cli("observe", *args, "--out", str(tmp_path / "exact"))
-    assert "torque class" not in exact.stderr
-    a = (out / "metrics.csv").read_text()
-    assert a != (tmp_path / "exact" / "metrics.csv").read_text()
+    args = ["observe", "--trajectory", str(path), "--preset", "kalman-ideal", "--no-plots"]
+    assert main([*args, "--torque", "production", "--out", str(tmp_path / "p")]) == 0
+    note = "preset kalman-ideal was tuned with torque class exact; running it on production"
+    assert note in caplog.text
+    caplog.clear()
+    assert main([*args, "--out", str(tmp_path / "e")]) == 0
+    assert "torque class" not in caplog.text
+    a = pd.read_csv(tmp_path / "p" / "metrics.csv")["rmse_force"]
+    b = pd.read_csv(tmp_path / "e" / "metrics.csv")["rmse_force"]
+    assert np.all(a > b)
 
 
 def test_sweep_measures_the_suite_with_the_given_class(folder, tmp_path):
     (folder / "brakes.toml").write_text(SUITE)
-    common = ("--observer", "kalman", "--random", "2", "--seed", "1", "-q")
-    common += ("--suite", str(folder / "brakes.toml"))
+    common = ["sweep", "--observer", "kalman", "--random", "2", "--seed", "1", "-q"]
+    common += ["--suite", str(folder / "brakes.toml")]
     runs = {}
-    for cls in ("exact", "production"):
-        r = _cli("sweep", *common, "--torque", cls, "--out", str(tmp_path / cls))
-        assert r.returncode == 0, r.stderr
-        runs[cls] = pd.read_csv(tmp_path / cls / "sweep.csv")
-    bare = _cli("sweep", *common, "--out", str(tmp_path / "bare"))
-    assert bare.returncode == 0, bare.stderr
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "bare" / "sweep.csv"), runs["exact"])
+    for cls in ("exact", "production", None):  # None: no flag, the suite's own (exact)
+        flag = ["--torque", cls] if cls else []
+        assert main([*common, *flag, "--out", str(tmp_path / str(cls))]) == 0
+        runs[cls] = pd.read_csv(tmp_path / str(cls) / "sweep.csv")
+    pd.testing.assert_frame_equal(runs[None], runs["exact"])
     assert np.all(runs["production"]["nrmse_force"] > runs["exact"]["nrmse_force"])

@@ -77,6 +77,7 @@ import models
 import smo
 from models.errors import InputError
 from models.scenarios import list_scenarios
+from models.torque import measured as measured_torques
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 from smo.metrics import evaluate
@@ -376,6 +377,11 @@ class Evaluator:
             for name, enc in (self.encoders or {}).items()
             if enc is not None
         }
+        self._torques = {
+            name: _MeasuredTorque(tq, self.trajectories[name])
+            for name, tq in (self.torques or {}).items()
+            if tq is not None
+        }
         self._models = {}
         for name, traj in self.trajectories.items():
             mm = smo.Mismatch.coerce((self.mismatches or {}).get(name))
@@ -432,7 +438,7 @@ class Evaluator:
                 init=self.init,
                 scheme=self.scheme,
                 encoder=self._sensors.get(name),
-                torque=(self.torques or {}).get(name),
+                torque=self._torques.get(name),
                 mismatch=mm,
             )
             per[name] = lane_objectives(result.lanes)
@@ -463,6 +469,19 @@ class _Measured:
 
     def apply(self, traj: Trajectory) -> Trajectory:
         return self.reading if traj is self.traj else self.encoder.apply(traj)
+
+
+class _MeasuredTorque:
+    """A torque class whose torques of one trajectory are computed once (``.measure`` as
+    ``models.torque.measured`` for that trajectory, the cached pair every later call)."""
+
+    def __init__(self, torque: Any, traj: Trajectory) -> None:
+        self.torque = torque
+        self.traj = traj
+        self.reading = measured_torques(traj, torque)
+
+    def measure(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+        return self.reading if traj is self.traj else measured_torques(traj, self.torque)
 
 
 def score_estimates(

@@ -23,7 +23,9 @@ from models.synthetic import synthetic
 from models.torque import measured
 from studies.cli import main
 from tuning.objective import Evaluator
+from tuning.pareto import preset_from_row
 from tuning.space import SearchSpace
+from tuning.study import StudyConfig
 from tuning.suite_file import loads
 
 SUITE = """
@@ -149,3 +151,14 @@ def test_sweep_measures_the_suite_with_the_given_class(folder, tmp_path):
         runs[cls] = pd.read_csv(tmp_path / str(cls) / "sweep.csv")
     pd.testing.assert_frame_equal(runs[None], runs["exact"])
     assert np.all(runs["production"]["nrmse_force"] > runs["exact"]["nrmse_force"])
+
+
+def test_a_study_on_a_torque_class_exports_presets_that_record_it(folder):
+    suite = loads(SUITE, base=folder)
+    assert StudyConfig(observer="kalman", suite=suite).torque is None  # exact: no key
+    config = StudyConfig(observer="kalman", suite=suite.with_torque("ev"))
+    assert config.torque == "ev"
+    assert config.identity() != StudyConfig(observer="kalman", suite=suite).identity()
+    row = config.space.sample_random(1, 0).iloc[0]
+    p = preset_from_row(config.space, row, "kf-ev", torque=config.torque)
+    assert smo.presets.loads(smo.presets.dumps(p)).torque == "ev"

@@ -101,9 +101,10 @@ def compare(
         ev.insert(0, "preset", names)
         parts.append(ev)
         mismatches = suite.mismatches() if suite is not None else None
+        torques = suite.torques() if suite is not None else None
         for label, base in (
             (ZERO_LABEL, zero_estimator(trajs, body.nrmse_max)),
-            (QS_LABEL, quasi_static_estimator(trajs, body.nrmse_max, mismatches)),
+            (QS_LABEL, quasi_static_estimator(trajs, body.nrmse_max, mismatches, torques)),
         ):
             base = base.drop(columns="feasible")
             base.insert(0, "suite", which)

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import plots
+from . import plots, torque_cost
 from .claims import BASELINES, QS_LABEL, ZERO_LABEL
 from .robustness import GAIN_LABELS, SUMMARY, HeatmapFrames, MonteCarloFrames, RobustnessFrames
 from .schema import Source
@@ -53,6 +53,74 @@ def write(frames: RobustnessFrames, report: Report) -> None:
         _write_heatmap(hm, report)
     if frames.montecarlo is not None:
         _write_montecarlo(frames.montecarlo, report)
+    if frames.torque is not None:
+        _write_torque(frames.torque, frames.torque_classes, report)
+
+
+def _write_torque(per_wheel: pd.DataFrame, classes: tuple[str, ...], report: Report) -> None:
+    summary = torque_cost.summarise(per_wheel)
+    with report.section("What the torque class costs each estimator"):
+        report.text(
+            "Every estimator is given the drive and brake torques; a torque class "
+            "(`models.torque`, `docs/torque.md`) is what an ECU knows of them: "
+            + ", ".join(f"`{c}`" for c in classes)
+            + ". Each preset runs on the test suite of its sensor class, each case with its "
+            "own draw of the class's errors; the torque-only estimate (Ĉm − T̂)/r̂ is scored "
+            "on the same torques. Worst over cases and wheels."
+        )
+        report.csv("torque-cost-per-wheel", per_wheel)
+        report.csv("torque-cost", summary)
+        report.table(
+            "torque-cost-table",
+            torque_cost.table(summary, classes),
+            caption="nrmse_force [% of the force scale] and t_settle [s] per torque class, "
+            "worst over the suite's cases and wheels (diverged: the number of lanes)",
+        )
+        report.table(
+            "torque-cost-median",
+            torque_cost.table(summary, classes, torque_cost.MEDIAN),
+            caption="nrmse_force [%] per torque class, the median over the suite's cases of "
+            "the worst wheel (the worst case of a quantised sensor is often a chicane, "
+            "where the force scale is small)",
+        )
+        line = torque_verdict(summary, classes)
+        if line:
+            report.text(line)
+            report.add_summary(line)
+
+
+def torque_verdict(summary: pd.DataFrame, classes: tuple[str, ...]) -> str | None:
+    """One sentence from the figures: how much each non-exact class raises the median-case
+    and the worst-case nrmse_force of the presets that never diverge (median over them and
+    range) and of the torque-only estimate; None without ``exact`` to compare with."""
+    if "exact" not in classes:
+        return None
+    ok = summary.groupby(["suite", "preset"])["n_diverged"].transform("sum") == 0
+    wide = summary[ok].pivot_table(
+        index=["suite", "preset"], columns="torque", values=["nrmse_median", "nrmse_force"]
+    )
+    names = wide.index.get_level_values("preset")
+    obs = wide[~names.isin([ZERO_LABEL, torque_cost.TORQUE_ONLY])]
+    qs = wide[names == torque_cost.TORQUE_ONLY].iloc[:1]  # the same on every suite
+
+    def rise(metric: str, c: str) -> str:
+        d = (obs[(metric, c)] - obs[(metric, "exact")]).to_numpy(float)
+        return f"{np.median(d):+.3g} points ({d.min():+.3g} to {d.max():+.3g})"
+
+    bits = []
+    for c in classes:
+        if c == "exact":
+            continue
+        q = {m: (float(qs[(m, "exact")].iloc[0]), float(qs[(m, c)].iloc[0])) for m in
+             ("nrmse_median", "nrmse_force")}  # fmt: skip
+        bits.append(
+            f"`{c}` raises the nrmse_force of the {len(obs)} presets that never diverge by "
+            f"{rise('nrmse_median', c)} in the median case and {rise('nrmse_force', c)} in "
+            f"the worst, the torque-only estimate's from {q['nrmse_median'][0]:.3g} to "
+            f"{q['nrmse_median'][1]:.3g} % (median case) and from "
+            f"{q['nrmse_force'][0]:.3g} to {q['nrmse_force'][1]:.3g} % (worst)"
+        )
+    return "Torque classes against exact torques: " + "; ".join(bits) + "."
 
 
 def _write_conditions(frames: RobustnessFrames, report: Report) -> None:

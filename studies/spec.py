@@ -55,6 +55,7 @@ from typing import Any
 from models.errors import InputError
 from models.limits import parse_toml
 from models.scenarios import scenario as _scenario
+from models.torque import TORQUES
 from smo import DEFAULT_COMPARISON_INIT, NRMSE_LIMIT, Mismatch
 from smo import INITS as SMO_INITS
 from smo import presets as presets_mod
@@ -81,6 +82,7 @@ from .schema import (
     RobustnessStudy,
     Source,
     Spec,
+    TorqueCost,
 )
 from .toml_table import REQUIRED, Table
 
@@ -407,12 +409,7 @@ def _suite(t: Table, key: str, default: str | None = None) -> str | None:
 def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     sim = _simulation(root)
     pr = root.table("presets")
-    presets = pr.strings("paper")
-    for i, v in enumerate(presets):
-        try:
-            presets_mod.load(v)
-        except InputError as exc:
-            raise InputError(f"{pr.where(f'paper[{i}]')}: {exc}") from None
+    presets = _preset_names(pr, "paper")
     tuned_name = pr.string("tuned_from", default=None)
     tuned_from = None
     if tuned_name is not None:  # resolved and validated now; the runner builds it first
@@ -436,6 +433,7 @@ def _robustness(root: Table, quick: bool) -> RobustnessStudy:
     co.done()
     heatmaps = tuple(_heatmap(h, scenario) for h in root.tables("heatmaps"))
     mc = _montecarlo(root.table("montecarlo"), scenario) if "montecarlo" in root.raw else None
+    torque = _torque_cost(root.table("torque")) if "torque" in root.raw else None
     return RobustnessStudy(
         tuple(presets),
         tuned_from,
@@ -450,7 +448,31 @@ def _robustness(root: Table, quick: bool) -> RobustnessStudy:
         heatmaps,
         mc,
         init,
+        torque,
     )
+
+
+def _preset_names(t: Table, key: str) -> list[str]:
+    """A list of preset names or files, each loaded now so a bad one fails before work."""
+    names = t.strings(key)
+    for i, v in enumerate(names):
+        try:
+            presets_mod.load(v)
+        except InputError as exc:
+            raise InputError(f"{t.where(f'{key}[{i}]')}: {exc}") from None
+    return names
+
+
+def _torque_cost(t: Table) -> TorqueCost:
+    """The ``[torque]`` table: presets, torque classes and the default test suite."""
+    names = _preset_names(t, "presets")
+    classes = t.strings("classes", default=list(TORQUES), choices=tuple(TORQUES))
+    suite = _suite(t, "suite", default=DEFAULT_TEST)
+    if suite is None:
+        raise t.error("suite", "a test suite (not 'none')", "none")
+    tc = TorqueCost(tuple(names), tuple(classes), suite, t.boolean("nominal_only", default=False))
+    t.done()
+    return tc
 
 
 def _mismatches(co: Table) -> dict[str, Mismatch]:

@@ -77,6 +77,7 @@ import models
 import smo
 from models.errors import InputError
 from models.scenarios import list_scenarios
+from models.torque import measured as measured_torques
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 from smo.metrics import evaluate
@@ -344,6 +345,10 @@ class Evaluator:
     encoders : mapping ``{scenario: encoder}``, optional -- the sensor of each scenario
         (``smo.observe(encoder=)``; a suite case's own, :meth:`tuning.suite.Suite.encoders`);
         a scenario not named is measured ideally. Each is applied once, not per batch.
+    torques : mapping ``{scenario: torque class}``, optional -- what the observer knows
+        of each scenario's drive and brake torques (``smo.observe(torque=)``; a suite
+        case's own, :meth:`tuning.suite.Suite.torques`); a scenario not named gets the
+        true torques.
     mismatches : mapping ``{scenario: {"radius": k_r, "inertia": k_J}}``, optional --
         the observer's model of each scenario's wheel (``smo.observe(mismatch=)``); FOSMO's
         ``lambda3`` follows from ``zeta`` with the observer's ``U = -r_hat/J_hat``.
@@ -360,6 +365,7 @@ class Evaluator:
     encoders: Mapping[str, Any] | None = None
     mismatches: Mapping[str, Any] | None = None
     aggregate: str = DEFAULT_AGGREGATE
+    torques: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -368,7 +374,8 @@ class Evaluator:
         check_number("Evaluator", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         check_number("Evaluator", "chunk", self.chunk, lo=1)
         check_aggregate(self.aggregate, "Evaluator.aggregate")
-        for what, m in (("encoders", self.encoders), ("mismatches", self.mismatches)):
+        named = (("encoders", self.encoders), ("mismatches", self.mismatches))
+        for what, m in (*named, ("torques", self.torques)):
             unknown = sorted(set(m or {}) - set(self.trajectories))
             if unknown:
                 raise InputError(f"Evaluator.{what} names unknown scenarios {unknown}")
@@ -376,6 +383,11 @@ class Evaluator:
             name: _Measured(enc, self.trajectories[name])
             for name, enc in (self.encoders or {}).items()
             if enc is not None
+        }
+        self._torques = {
+            name: _MeasuredTorque(tq, self.trajectories[name])
+            for name, tq in (self.torques or {}).items()
+            if tq is not None
         }
         self._models = {}
         for name, traj in self.trajectories.items():
@@ -433,6 +445,7 @@ class Evaluator:
                 init=self.init,
                 scheme=self.scheme,
                 encoder=self._sensors.get(name),
+                torque=self._torques.get(name),
                 mismatch=mm,
             )
             per[name] = lane_objectives(result.lanes)
@@ -463,6 +476,19 @@ class _Measured:
 
     def apply(self, traj: Trajectory) -> Trajectory:
         return self.reading if traj is self.traj else self.encoder.apply(traj)
+
+
+class _MeasuredTorque:
+    """A torque class whose torques of one trajectory are computed once (``.measure`` as
+    ``models.torque.measured`` for that trajectory, the cached pair every later call)."""
+
+    def __init__(self, torque: Any, traj: Trajectory) -> None:
+        self.torque = torque
+        self.traj = traj
+        self.reading = measured_torques(traj, torque)
+
+    def measure(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+        return self.reading if traj is self.traj else measured_torques(traj, self.torque)
 
 
 def score_estimates(
@@ -513,16 +539,26 @@ def quasi_static_estimator(
     trajectories: Mapping[str, Trajectory],
     nrmse_limit: float = DEFAULT_NRMSE_LIMIT,
     mismatches: Mapping[str, Any] | None = None,
+    torques: Mapping[str, Any] | None = None,
 ) -> pd.DataFrame:
     """:func:`score_estimates` of the torque-only estimate ``F_hat = (Cm - T)/r_hat``
     (:func:`smo.quasi_static.quasi_static`, each scenario's observer model from
-    ``mismatches`` as in :class:`Evaluator`), the estimate an observer must beat to earn
-    its place: one row."""
-    mm = mismatches or {}
-    unknown = sorted(set(mm) - set(trajectories))
-    if unknown:
-        raise InputError(f"quasi_static_estimator: mismatches name unknown scenarios {unknown}")
-    qs = {n: quasi_static(t, mismatch=mm.get(n)) for n, t in trajectories.items()}
+    ``mismatches`` and its measured torques from ``torques``, a torque class per
+    scenario, as in :class:`Evaluator`), the estimate an observer must beat to earn its
+    place: one row."""
+    mm, tq = mismatches or {}, torques or {}
+    for what, m in (("mismatches", mm), ("torques", tq)):
+        unknown = sorted(set(m) - set(trajectories))
+        if unknown:
+            raise InputError(f"quasi_static_estimator: {what} name unknown scenarios {unknown}")
+    qs = {
+        n: quasi_static(
+            t,
+            mismatch=mm.get(n),
+            torques=measured_torques(t, tq[n]) if tq.get(n) is not None else None,
+        )
+        for n, t in trajectories.items()
+    }
     return score_estimates(trajectories, qs, nrmse_limit)
 
 

@@ -165,6 +165,7 @@ def tables(
             scheme=config.scheme,
             sensor=config.sensor,
             regime=reg,
+            torque=config.torque,
         )
     where = f"suite {config.suite.name}, " if config.suite is not None else ""
     n_runs = searched["study"].nunique()

@@ -174,8 +174,11 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
     """``smo-tune presets show NAME_OR_PATH [--trajectory T]``."""
     text, _path, _label = presets.read_text(args.preset)
     preset = presets.load(args.preset)
-    print(text.rstrip("\n"))
     traj = Trajectory.load(args.trajectory) if args.trajectory else None
+    print(text.rstrip("\n"))
+    if registry.is_direct(preset.observer):  # a closed form: nothing to resolve
+        print(f"\n# {registry.DIRECT[preset.observer].label}: no gains to resolve")
+        return 0
     if traj is not None:
         U = -traj.radius / traj.inertia
         where = f"the wheels of {args.trajectory}"
@@ -297,6 +300,8 @@ def cmd_observe(args: argparse.Namespace) -> int:
     traj = Trajectory.load(args.trajectory)
     U = -traj.radius / traj.inertia
     for preset in loaded:  # gains refused only once running (a Kalman q/r): refused here
+        if registry.is_direct(preset.observer):  # a closed-form estimate: no gains
+            continue
         check = registry.estimator(preset.observer, preset_scheme(preset, args.scheme)).check
         if check is not None:
             g = preset.gains_for(U=U)

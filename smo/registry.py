@@ -38,6 +38,7 @@ from . import (
     fosmo_adaptive,
     fosmo_implicit,
     kalman,
+    quasi_static,
     sosmo,
     sosmo_adaptive,
     sosmo_adaptive_implicit,
@@ -53,6 +54,8 @@ from .gains import (
 )
 
 __all__ = [
+    "DIRECT",
+    "Direct",
     "ESTIMATORS",
     "FORMS",
     "KINDS",
@@ -60,6 +63,7 @@ __all__ = [
     "Estimator",
     "by_name",
     "estimator",
+    "is_direct",
     "kinds_help",
     "names",
     "schemes_of",
@@ -182,6 +186,41 @@ ESTIMATORS: tuple[Estimator, ...] = (
         check=kalman.check_gains,
     ),
 )  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Direct:
+    """An estimate in closed form, with no observer state and no gains: computed on the
+    whole trajectory and scored with :func:`smo.metrics.evaluate` (a preset of it has no
+    ``[gains]``; :func:`smo.run_presets` runs it beside the observers).
+
+    Attributes
+    ----------
+    kind : str
+        Its name (a preset's ``observer``).
+    label : str
+        How reports name it.
+    estimate : callable
+        ``estimate(traj, *, mismatch=None, torques=None) -> fx_hat`` ``(N, 4)`` [N]:
+        from the observer's model (``mismatch``) and the torques it knows.
+    """
+
+    kind: str
+    label: str
+    estimate: Callable[..., Any]
+
+
+#: the closed-form estimates: the torque-only estimate (Cm - T)/r_hat
+#: (:mod:`smo.quasi_static`), the estimate every observer must beat
+DIRECT: dict[str, Direct] = {
+    quasi_static.NAME: Direct(quasi_static.NAME, quasi_static.LABEL, quasi_static.quasi_static)
+}
+
+
+def is_direct(kind: str) -> bool:
+    """Whether ``kind`` names a closed-form estimate of :data:`DIRECT` (no gains)."""
+    return kind in DIRECT
+
 
 _BY_KEY: dict[tuple[str, str, str], Estimator] = {(e.kind, e.scheme, e.form): e for e in ESTIMATORS}
 _BY_NAME: dict[str, Estimator] = {e.name: e for e in ESTIMATORS}

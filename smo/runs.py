@@ -17,13 +17,15 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from models.errors import InputError
+from models.torque import measured as measured_torques
 from models.trajectory import Trajectory
 
 from . import presets as presets_mod
+from . import registry
 from .gains import (
     Gains,
 )
-from .metrics import MetricOptions
+from .metrics import MetricOptions, evaluate
 from .observe import SCHEMES, Mismatch, observe, schemes_of
 
 if TYPE_CHECKING:
@@ -91,7 +93,7 @@ def preset_scheme(preset: presets_mod.Preset, scheme: str | None = None) -> str:
         ``scheme`` is not a name of :data:`smo.observe.SCHEMES`, or one the preset's
         observer has no core for (the Kalman filter has ``"euler"`` only).
     """
-    if scheme is None:
+    if scheme is None or registry.is_direct(preset.observer):  # a closed form has none
         return preset.scheme
     if scheme not in SCHEMES:
         raise InputError(f"--scheme must be one of {', '.join(SCHEMES)}; got {scheme!r}")
@@ -165,10 +167,15 @@ def run_presets(
         raise InputError("run_presets needs at least one preset")
     schemes = [preset_scheme(p, scheme) for p in loaded]  # all refused before any run
     groups: dict[tuple[str, str, str], list[int]] = {}
-    for i, p in enumerate(loaded):
-        groups.setdefault((p.observer, init or p.init, schemes[i]), []).append(i)
     frames: dict[int, pd.DataFrame] = {}
     hist: dict[str, dict[str, np.ndarray]] = {}
+    for i, p in enumerate(loaded):
+        if registry.is_direct(p.observer):  # a closed-form estimate, scored on its own
+            frames[i], h = _run_direct(traj, p, mismatch, torque, metrics)
+            if record:
+                hist[p.name] = h
+        else:
+            groups.setdefault((p.observer, init or p.init, schemes[i]), []).append(i)
     for (observer, start, scheme), idx in groups.items():
         gains = _stack([loaded[i].gains_for(traj) for i in idx])
         log.info(
@@ -204,6 +211,29 @@ def run_presets(
                     hist[name]["gain"] = res.history["gain"][:, s, :]
     out = pd.concat([frames[i] for i in range(len(loaded))], ignore_index=True)
     return PresetRuns(out, hist)
+
+
+def _run_direct(
+    traj: Trajectory,
+    preset: presets_mod.Preset,
+    mismatch: Mismatch | dict[str, Any] | None,
+    torque: Any,
+    metrics: MetricOptions | dict[str, Any] | None,
+) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
+    """A closed-form estimate (:data:`smo.registry.DIRECT`) on ``traj`` from the
+    observer's model and the torques it knows, scored with :func:`smo.metrics.evaluate`
+    (no speed estimate: ``rmse_omega`` and the ``omega_hat``, ``phi_hat`` histories NaN),
+    in the layout of an observed preset (``init`` and ``scheme`` empty)."""
+    fx_hat = registry.DIRECT[preset.observer].estimate(
+        traj, mismatch=mismatch, torques=measured_torques(traj, torque)
+    )
+    m = evaluate(traj, fx_hat, options=metrics)
+    m.insert(2, "observer", preset.observer)
+    m.insert(0, "scheme", "")
+    m.insert(0, "init", "")
+    m.insert(0, "preset", preset.name)
+    nan = np.full_like(fx_hat, np.nan)
+    return m, {"fx_hat": fx_hat, "omega_hat": nan, "phi_hat": nan.copy()}
 
 
 def _stack(gains: list[Gains]) -> Gains:

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 import smo.presets as P
 from models import InputError
+from smo import registry
 from smo.gains import FOSMOGains, SOSMOGains
 
 U_CAR = -0.29 / 0.9  # the project car's wheel, U = -r/J
@@ -43,8 +44,11 @@ def test_registry_holds_the_paper_tables():
         assert "Table" in p.source and p.description
         assert p.notes  # each preset says what it uses for lambda3 / tau and why
     for name in P.names():  # every packaged file loads and resolves for the project car
-        g = P.load(name).gains_for(U=U_CAR)
-        assert g.n_settings == 1
+        p = P.load(name)
+        if registry.is_direct(p.observer):  # the closed forms have no gains
+            assert not p.params and name == "quasi-static"
+            continue
+        assert p.gains_for(U=U_CAR).n_settings == 1
 
 
 def test_zeta_preset_resolves_lambda3_by_damping_rule():
@@ -284,6 +288,8 @@ def test_packaged_presets_round_trip_through_save(tmp_path, name):
     assert (back.name, back.observer, back.rule, back.init) == (p.name, p.observer, p.rule, p.init)
     assert back.params == p.params and back.notes == p.notes
     assert (back.description, back.source) == (p.description, p.source)
+    if registry.is_direct(p.observer):  # no gains to resolve
+        return
     for f, arr in back.gains_for(U=U_CAR).broadcast().items():
         np.testing.assert_array_equal(arr, p.gains_for(U=U_CAR).broadcast()[f])
 

@@ -133,6 +133,15 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     assert "good-sosmo" in proc.stdout and "rmse_force" in proc.stdout
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+    # the torque-only estimate runs as a preset too: the torques over r, every wheel
+    qs_out = tmp_path / "qs"
+    proc = _run(
+        "observe", "--trajectory", traj_path, "--out", qs_out, "--preset", "quasi-static", env=env
+    )
+    assert proc.returncode == 0, proc.stderr
+    df = pd.read_csv(qs_out / "metrics.csv")
+    assert list(df.preset.unique()) == ["quasi-static"] and df.rmse_omega.isna().all()
+    assert (qs_out / "quasi-static-fx.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_observe_plots_the_adapted_gain_of_an_adaptive_preset(

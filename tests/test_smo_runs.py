@@ -138,3 +138,36 @@ def test_concat_keeps_each_preset_as_a_row():
     np.testing.assert_array_equal(g.broadcast()["alpha"][:, 0], [1.5, 10.0])
     with pytest.raises(InputError, match="concat got a FOSMOGains"):
         SOSMOGains.concat([a.gains_for(tr), P.load("paper-fosmo-60").gains_for(tr)])
+
+
+def test_the_torque_only_preset_is_its_closed_form_scored_like_any_estimate(traj, tmp_path):
+    """``quasi-static`` (smo.registry.DIRECT) has no gains: run beside an observer, its
+    rows are smo.metrics.evaluate of (Cm - T)/r_hat with the run's model (bit for bit),
+    with no speed estimate, and the observer's rows are what they are alone."""
+    from smo.metrics import evaluate
+    from smo.quasi_static import quasi_static
+
+    mm = {"radius": 1.02}
+    metrics, hist = run_presets(traj, ["quasi-static", "paper-sosmo-60"], mismatch=mm, record=True)
+    qs = metrics[metrics["preset"] == "quasi-static"].reset_index(drop=True)
+    ref = evaluate(traj, quasi_static(traj, mismatch=mm))
+    for col in ("t_settle", "chattering", "nrmse_force", "rmse_force", "converged"):
+        np.testing.assert_array_equal(qs[col].to_numpy(), ref[col].to_numpy())
+    assert qs["rmse_omega"].isna().all() and (qs["init"] == "").all()
+    np.testing.assert_array_equal(hist["quasi-static"]["fx_hat"], quasi_static(traj, mismatch=mm))
+    assert np.isnan(hist["quasi-static"]["omega_hat"]).all()
+    alone = run_presets(traj, ["paper-sosmo-60"], mismatch=mm)[0]
+    so = metrics[metrics["preset"] == "paper-sosmo-60"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(so, alone.reset_index(drop=True), check_like=True)
+    assert (qs["observer"] == "quasi-static").all()
+    # no gains to give, and none accepted
+    with pytest.raises(InputError, match="closed-form estimate with no gains"):
+        P.load("quasi-static").gains_for(traj)
+    bad = tmp_path / "qs.toml"
+    bad.write_text('name = "q"\nobserver = "quasi-static"\n[gains]\nalpha = 1.0\n')
+    with pytest.raises(InputError, match="unknown \\[gains\\] key 'alpha' for quasi-static"):
+        P.load(bad)
+    missing = tmp_path / "k.toml"
+    missing.write_text('name = "k"\nobserver = "kalman"\n')
+    with pytest.raises(InputError, match="missing required key 'gains'"):
+        P.load(missing)

@@ -14,7 +14,9 @@ File format
 
     name = "paper-fosmo-60"          # required; 1-128 letters, digits, '-', '_', '.'
     observer = "fosmo"               # required; "fosmo", "sosmo", "sosmo-adaptive",
-                                     #   "fosmo-adaptive" or "kalman"
+                                     #   "fosmo-adaptive", "kalman", or a closed-form
+                                     #   estimate of smo.registry.DIRECT ("quasi-static",
+                                     #   the torque-only estimate: no [gains])
     rule = "levant"                  # optional (sosmo only): gains from a rule, see below
     init = "paper"                   # optional: observer start, a name of smo.INITS
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
@@ -29,7 +31,8 @@ File format
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
-    [gains]                          # required; each value a number or a list of four
+    [gains]                          # required but for a closed-form estimate; each
+                                     #   value a number or a list of four
     lambda1 = 1.2                    #   numbers, one per wheel FL, FR, RL, RR
     lambda2 = 75.0
     zeta = 1.0                       # fosmo: exactly one of lambda3 [N/s, < 0] or zeta
@@ -90,7 +93,7 @@ from models.validate import check_choice, check_number
 from ..design import levant
 from ..gains import FOSMOGains, Gains
 from ..initial import INITS
-from ..registry import KINDS, SCHEMES
+from ..registry import DIRECT, KINDS, SCHEMES, is_direct
 
 __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 
@@ -98,8 +101,8 @@ __all__ = ["Preset", "REFERENCE_CAR", "dumps", "load", "loads", "names", "save"]
 #: to *display* λ3 of ζ-presets when no trajectory is given (``smo-tune presets``).
 REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 
-#: the observer kinds of :mod:`smo.registry`
-OBSERVERS = tuple(KINDS)
+#: the observer kinds of :mod:`smo.registry`, then its closed-form estimates (no gains)
+OBSERVERS = (*KINDS, *DIRECT)
 RULES = ("levant",)
 _TOP_KEYS = (
     "name",
@@ -131,6 +134,8 @@ _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]
     # and Levant's rule for SOSMO
     (FOSMOGains.kind, None): (("lambda1", "lambda2"), ("lambda3", "zeta")),
     ("sosmo", "levant"): (("L", "tau"), ()),
+    # a closed-form estimate has none
+    **{(kind, None): ((), ()) for kind in DIRECT},
 }
 _NEGATIVE = {"lambda3"}  # has the sign of U = -r/J < 0
 _NONNEGATIVE = {"q_omega", "lam"}  # may be 0
@@ -206,6 +211,8 @@ class Preset:
     def needs_U(self) -> bool:
         """True when a gain depends on the wheel's ``U = -r/J`` (FOSMO given by ``zeta``:
         the ``[gains]`` are not its class's fields and no rule names them)."""
+        if is_direct(self.observer):
+            return False
         return self.rule is None and not set(self.params) <= set(KINDS[self.observer].fields)
 
     def gains_for(self, traj: Trajectory | None = None, *, U: Any = None) -> Gains:
@@ -223,6 +230,11 @@ class Preset:
         -------
         FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or KalmanGains
         """
+        if is_direct(self.observer):
+            raise InputError(
+                f"preset {self.name!r} ({self.observer}) is a closed-form estimate with no "
+                "gains: run it with smo.run_presets or smo-tune observe --preset"
+            )
         p = {k: np.asarray(v, dtype=float) for k, v in self.params.items()}
         if self.rule == "levant":
             return levant(p["L"], tau=p["tau"])
@@ -405,6 +417,8 @@ def _check_gains(params: Any, observer: str, rule: str | None, where: str) -> di
         )
     order = [k for k in required + optional if k in params]
     out = {k: _check_value(k, params[k], where) for k in order}
+    if is_direct(observer):  # no gains at all (an unknown key was refused above)
+        return out
     cls = KINDS[observer]
     if rule is None and set(out) <= set(cls.fields):
         try:  # the rules between fields (the adaptive bounds in order)
@@ -442,9 +456,11 @@ def loads(
             f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(_TOP_KEYS)} "
             "(put free text under [notes])"
         )
-    for key in ("name", "observer", "gains"):
+    for key in ("name", "observer"):
         if key not in data:
             raise InputError(f"{where}: missing required key {key!r}")
+    if "gains" not in data and not is_direct(str(data["observer"])):
+        raise InputError(f"{where}: missing required key 'gains'")
     for key in ("description", "source"):
         if not isinstance(data.get(key, ""), str):
             raise InputError(f"{where}: {key!r} must be a string, got {data[key]!r}")
@@ -463,7 +479,7 @@ def loads(
     return Preset(
         name=data["name"],
         observer=data["observer"],
-        params=_check_gains(data["gains"], data["observer"], data.get("rule"), where),
+        params=_check_gains(data.get("gains", {}), data["observer"], data.get("rule"), where),
         description=data.get("description", ""),
         source=data.get("source", ""),
         rule=data.get("rule"),

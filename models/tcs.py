@@ -19,10 +19,14 @@ decided once per ECU loop from the larger drive slip of the driven wheels,
 
 ``k_cut`` (a full cut in 0.1 s: ignition retard and throttle act within a few engine
 revolutions) is ten times ``k_ramp`` (the ramp back over 1 s), as in the handbook's
-cycle. The thresholds bracket the tire's peak slip (0.11 for ``TireParams``). Measured
-on ``tcs-ice``: the car accelerates at 72 % of what the front axle's friction allows
-(``mu sum F_z,front / m``); a cut twice as fast overshoots into negative slip and
-reaches 48 %.
+cycle. The thresholds sit just below the tire's peak slip (0.11 for ``TireParams``) and
+close together (0.10 / 0.09): the torque ramps back as soon as the wheel is below the
+peak again, and the lag of the wheel and of the tire (relaxation length over speed,
+30-50 ms at launch speeds) makes the controller cycle. Measured on ``tcs-ice``: ~7 Hz,
+the car accelerating at 67 % of what the front axle's friction allows (``mu sum
+F_z,front / m``); with 0.05 for ``slip_off`` the factor rests in the dead band after the
+first spin (72 %, but a steady wheel); with a cut and a ramp twice as fast it cycles at
+11 Hz into negative slip (35 %).
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ class TcsParams:
 
     loop: float = 0.005
     slip_on: float = 0.10
-    slip_off: float = 0.05
+    slip_off: float = 0.09
     cut_rate: float = 10.0
     ramp_rate: float = 1.0
     g_min: float = 0.0

@@ -538,18 +538,17 @@ def test_a_lagging_truth_barely_chatters_in_v3(simulated, name):
 def test_a_100_hz_ripple_of_30_n_scores_its_rms_on_every_shipped_scenario(simulated, name):
     """30 N at 100 Hz on the truth: RMS 30 / sqrt(2) = 21.2 N (the 10 Hz split passes
     it whole), within 5 %, on every wheel with a defined chattering. Under slip control
-    (ABS, TCS) the braked / driven wheels' force is never quiet for a second (DESIGN
-    "Slip-control manoeuvres"): their chattering is undefined."""
+    (ABS, TCS) no wheel's force is quiet for a second (DESIGN "Slip-control
+    manoeuvres"; the free-rolling wheels feel the cycles through the chassis): the
+    chattering is undefined on every wheel."""
     tr = simulated(name)
     ripple = 30.0 * np.sin(2 * np.pi * 100.0 * tr.t)[:, None]
     m = evaluate(tr, tr.fx + ripple, tr.omega)
     d = m[m["chattering"].notna()]
     if get_scenario(name).slip_control != "off":
-        controlled = [0, 1] if get_scenario(name).slip_control == "tcs" else [0, 1, 2, 3]
-        assert (m["quiet_s"].iloc[controlled] < 1.0).all(), m[["wheel", "quiet_s"]]
-        assert m["chattering"].iloc[controlled].isna().all()
-        if len(d) == 0:
-            return
+        assert (m["quiet_s"] < 1.0).all(), m[["wheel", "quiet_s"]]
+        assert m["chattering"].isna().all()
+        return
     assert len(d) >= 2, m[["wheel", "quiet_s"]]
     np.testing.assert_allclose(d["chattering"], 30.0 / np.sqrt(2), rtol=0.05)
 

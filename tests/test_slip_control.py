@@ -120,6 +120,11 @@ def test_tcs_holds_the_drive_slip_that_spins_without_it(simulated):
     late = tr.t > 1.0
     slip = (tr.omega[late, :2] * tr.radius[:2] - tr.vx[late, None]) / tr.vx[late, None]
     assert slip.max() < 0.3 and slip.mean() < 0.15
+    # and the car gets most of what the driven axle's friction gives (measured 67 %)
+    k = int(np.searchsorted(tr.t, 1.5))
+    accel = (tr.vx[-1] - tr.vx[k]) / (tr.t[-1] - tr.t[k])
+    traction = tr.meta["scenario_params"]["mu"] * tr.fz[k:, :2].sum(axis=1).mean()
+    assert 0.55 * traction < tr.meta["car"]["mass"] * accel < traction
     free = simulate("tcs-ice", slip_control="off", duration=1.5)
     spin = (free.omega[-1, :2] * free.radius[:2] - free.vx[-1]) / free.vx[-1]
     assert spin.min() > 1.0  # the wheels spin up without it

@@ -65,6 +65,8 @@ class SlipControl:
         self.driven = np.flatnonzero(driven)
         self.phase = np.full((n, 4), BUILD)
         self.active = np.zeros((n, 4), dtype=bool)
+        self.any_active = False
+        self.code = np.zeros((n, 4), dtype=np.int8)
         self.torque = np.zeros((n, 4))
         self.omega_tick = np.zeros((n, 4))
         self.yaw_dT = np.zeros((n, 1))  # the front torque difference allowed [N m]
@@ -107,14 +109,15 @@ class SlipControl:
             phase[off] = BUILD
             self.active = (self.active | (phase != BUILD)) & ~off
             self.phase = phase
-        if self.active.any():
-            target = caliper_target(self.phase, self.torque, demand)
-            self.torque = np.where(
-                self.active, caliper_step(self.torque, target, self.dt, p), demand
-            )
-        else:
-            self.torque = demand.copy()
-        self.abs_log[k] = np.where(self.active, self.phase + 1, 0)
+            self.code = np.where(self.active, phase + 1, 0)  # phase, active: set per loop
+            self.any_active = bool(self.active.any())
+        self.abs_log[k] = self.code
+        if not self.any_active:  # the driver's demand as without ABS
+            self.torque = demand
+            self.yaw_dT[...] = 0.0
+            return demand
+        target = caliper_target(self.phase, self.torque, demand)
+        self.torque = np.where(self.active, caliper_step(self.torque, target, self.dt, p), demand)
         out = np.minimum(self.torque, demand)
         front = self.active[:, :2].any(axis=1, keepdims=True)  # yaw-moment build-up delay
         self.yaw_dT = np.where(front, self.yaw_dT + p.yaw_torque_rate * self.dt, 0.0)

@@ -208,7 +208,8 @@ def test_a_slip_regime_study_trades_nrmse_against_the_fast_part(tmp_path, small)
     by_number = {t.number: t for t in out.result.study.trials}
     for kind, path in out.presets.items():
         p = presets.load(path)
-        assert p.notes["regime"] == "slip" and p.notes["pick"] == kind
+        assert p.regime == "slip" and p.notes["pick"] == kind
+        assert 'regime = "slip"' in path.read_text()
         nr, fast = [], []
         for traj in small.values():
             m = smo.observe(traj, p.gains_for(traj), init=p.init, scheme=p.scheme).metrics

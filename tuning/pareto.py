@@ -263,8 +263,10 @@ def preset_from_row(
     scheme: str = "euler",
     sensor: str | None = None,
     torque: str | None = None,
+    regime: str = DEFAULT_REGIME,
 ) -> Preset:
-    """An ``smo.presets.Preset`` holding the setting of one trial/sweep row, meant to
+    """An ``smo.presets.Preset`` holding the setting of one trial/sweep row (tuned for
+    ``regime``, :attr:`Preset.regime`), meant to
     start from ``init`` (a name of ``smo.INITS``), run under ``scheme``
     (:attr:`Preset.scheme`, written to the TOML), read ``sensor`` (a class) and be given
     the torques of class ``torque`` (None: exact).
@@ -298,6 +300,7 @@ def preset_from_row(
         notes=dict(notes or {}),
         sensor=sensor,
         torque=torque,
+        regime=regime,
     )
 
 
@@ -335,8 +338,6 @@ def front_presets(
             "metrics": "v3 (smo.metrics), init " + init,
             **{NOTE_KEYS[o]: float(row[o]) for o in regime.objectives},
         }
-        if regime.name != DEFAULT_REGIME:
-            notes["regime"] = regime.name
         if "number" in row and not _isnan(row["number"]):
             notes["trial"] = int(row["number"])
         if "nrmse_force" in row and not _isnan(row["nrmse_force"]):
@@ -358,6 +359,7 @@ def front_presets(
             scheme=scheme,
             sensor=sensor,
             torque=torque,
+            regime=regime.name,
         )
     return out
 

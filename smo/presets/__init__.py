@@ -28,6 +28,9 @@ File format
     torque = "production"            # optional: the torque class the gains were tuned
                                      #   with (models.torque.TORQUES); absent: exact, the
                                      #   true torques (every preset before the classes)
+    regime = "slip"                  # optional: the regime it was tuned for (REGIMES:
+                                     #   "driving", the default, or "slip": ABS / TCS
+                                     #   active, as an ECU's flag says; tuning.regime)
     description = "..."              # optional, one line
     source = "Paper Table 1, 60 km/h"  # optional: where the numbers come from
 
@@ -104,6 +107,9 @@ REFERENCE_CAR: dict[str, float] = {"radius": 0.29, "inertia": 0.9}
 #: the observer kinds of :mod:`smo.registry`, then its closed-form estimates (no gains)
 OBSERVERS = (*KINDS, *DIRECT)
 RULES = ("levant",)
+#: the regimes a preset is tuned for; what a study's fronts trade in each is
+#: ``tuning.regime`` (tests/test_tuning_regime.py keeps the two lists equal)
+REGIMES = ("driving", "slip")
 _TOP_KEYS = (
     "name",
     "observer",
@@ -112,6 +118,7 @@ _TOP_KEYS = (
     "scheme",
     "sensor",
     "torque",
+    "regime",
     "description",
     "source",
     "gains",
@@ -179,6 +186,9 @@ class Preset:
     torque : str or None
         The torque class the gains were tuned with (a name of ``models.torque.TORQUES``);
         None: ``exact``, the true torques.
+    regime : str
+        The regime the gains were tuned for (:data:`REGIMES`): ``"driving"`` or
+        ``"slip"`` (ABS / traction control active; an ECU switches on its flag).
     """
 
     name: str
@@ -194,10 +204,12 @@ class Preset:
     validated: dict[str, Any] = dataclasses.field(default_factory=dict)
     sensor: str | None = None
     torque: str | None = None
+    regime: str = "driving"
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
         _check_header(self.name, self.observer, self.rule, where)
+        check_choice("", f"{where}: 'regime'", self.regime, REGIMES)
         _check_init(self.init, where)
         _check_scheme(self.scheme, where)
         object.__setattr__(
@@ -275,6 +287,7 @@ class Preset:
         notes: Mapping[str, Any] | None = None,
         sensor: str | None = None,
         torque: str | None = None,
+        regime: str = "driving",
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
 
@@ -303,7 +316,14 @@ class Preset:
             notes=dict(notes or {}),
             sensor=sensor,
             torque=torque,
+            regime=regime,
         )
+
+    def regime_note(self, regime: str) -> str | None:
+        """One line when the preset runs in another regime than it was tuned for."""
+        if self.regime == regime:
+            return None
+        return f"preset {self.name} was tuned for the {self.regime} regime; running it on {regime}"
 
     def sensor_note(self, sensor: str) -> str | None:
         """One line when the preset runs on another sensor class than it was tuned for
@@ -490,6 +510,7 @@ def loads(
         validated=data.get("validated", {}),
         sensor=sensor,
         torque=torque,
+        regime=data.get("regime", "driving"),
     )
 
 
@@ -573,6 +594,8 @@ def dumps(preset: Preset) -> str:
         doc["sensor"] = preset.sensor
     if preset.torque is not None:
         doc["torque"] = preset.torque
+    if preset.regime != "driving":
+        doc["regime"] = preset.regime
     doc["description"] = preset.description
     doc["source"] = preset.source
     doc["gains"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.params.items()}

@@ -24,7 +24,6 @@ both on the laws of :mod:`smo.laws`), the :class:`~smo.result.Result` in
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,6 +45,7 @@ from .initial import (
     resolve,
 )
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
+from .mismatch import Mismatch
 from .registry import SCHEMES, schemes_of
 from .result import AGGREGATES, Result
 from .streaming import StreamingMetrics, chunk_size
@@ -62,47 +62,6 @@ __all__ = [
     "ls_slope",
     "schemes_of",
 ]
-
-
-@dataclasses.dataclass(frozen=True)
-class Mismatch:
-    """Observer model error as factors of the plant's values.
-
-    Attributes
-    ----------
-    radius : float or (4,) array
-        ``r_hat = radius * r`` (1 = exact).
-    inertia : float or (4,) array
-        ``J_hat = inertia * J`` (1 = exact).
-    """
-
-    radius: Any = 1.0
-    inertia: Any = 1.0
-
-    def __post_init__(self) -> None:
-        for name in ("radius", "inertia"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape not in ((), (1,), (4,)):
-                raise InputError(f"mismatch.{name} must be a scalar or (4,), got shape {v.shape}")
-            if not np.all(np.isfinite(v)) or np.any(v <= 0):
-                raise InputError(f"mismatch.{name} must be finite and > 0, got {v.tolist()}")
-            object.__setattr__(self, name, np.broadcast_to(v, (4,)).copy())
-
-    @classmethod
-    def coerce(cls, value: Mismatch | dict[str, Any] | None) -> Mismatch:
-        """``None`` -> exact model; a dict with keys ``radius``/``inertia``."""
-        if value is None:
-            return cls()
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, dict):
-            bad = sorted(set(value) - {"radius", "inertia"})
-            if bad:
-                raise InputError(
-                    f"unknown mismatch key(s) {', '.join(bad)}; valid: radius, inertia"
-                )
-            return cls(**value)
-        raise InputError(f"mismatch must be a Mismatch or a dict, got {type(value).__name__}")
 
 
 def _check_phi(phi: np.ndarray, t: np.ndarray, n: int) -> np.ndarray:

@@ -22,6 +22,8 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import Trajectory
 
+from .mismatch import Mismatch
+
 __all__ = ["NAME", "LABEL", "quasi_static"]
 
 #: the estimator's name (CLI, presets, frames)
@@ -54,8 +56,6 @@ def quasi_static(
     ndarray, shape (N, 4)
         :math:`\\hat F_{qs}` [N].
     """
-    from .observe import Mismatch  # lazy: observe imports the registry, which lists this
-
     mm = Mismatch.coerce(mismatch)
     drive, brake = (traj.drive_torque, traj.brake_torque) if torques is None else torques
     drive = np.asarray(drive, dtype=float)

@@ -32,6 +32,7 @@ def pareto_figure(
     title: str = "",
     hv: Mapping[str, Any] | None = None,
     regime: Regime = REGIMES[DEFAULT_REGIME],
+    reference: pd.DataFrame | None = None,
 ) -> Figure:
     """Settling time against chattering for a study (the objectives, metrics v3; under
     the slip regime nrmse_force against the error's fast part, :mod:`tuning.regime`).
@@ -43,6 +44,11 @@ def pareto_figure(
     picks : ``{"fastest"|"smoothest"|"knee": row in the trials' front}``, optional.
     title : str -- the figure title, wrapped (default: a generic one).
     hv : output of :func:`tuning.pareto.compare_hypervolume`, shown in the legend.
+    regime : what the front trades (its two objectives are the axes).
+    reference : DataFrame, optional -- one row of the torque-only estimate's aggregates on
+        the same cases (:func:`tuning.objective.quasi_static_estimator`): a black cross,
+        the point an observer must beat, its figures in the legend (off the axes when
+        undefined there, e.g. a chattering the quiet samples do not define).
     """
     # heavy; only when a figure is drawn
     from matplotlib.figure import Figure  # lazy: matplotlib
@@ -120,13 +126,22 @@ def pareto_figure(
                 zorder=5,
                 label=f"exported: {kind}",
             )
+    ref = np.full(2, np.nan)  # the torque-only estimate's point, where both are defined
+    if reference is not None and len(reference):
+        r = reference.iloc[0]
+        ref = np.array([float(r[x]), float(r[y])])
+        lab = f"torque-only estimate (Cm − T)/r̂: {x} {ref[0]:.3g}, {y} {ref[1]:.3g}"
+        if np.isfinite(ref).all() and (ref < BIG).all():
+            ax.scatter([ref[0]], [ref[1]], s=110, marker="X", c="k", zorder=6, label=lab)
+        else:
+            ref[:] = np.nan
     presets = trials[trials["preset"].astype(str) != ""] if "preset" in trials else trials[:0]
     presets = presets.drop_duplicates("preset")  # one per preset, not one per search seed
     on_scale = presets[presets[y] < BIG]
     ax.set_xlabel(AXIS_LABELS[x])
     ax.set_ylabel(AXIS_LABELS[y])
     # axes from the feasible points and the presets, not from the infeasible cloud
-    vals = [feas[y].to_numpy(float), on_scale[y].to_numpy(float)]
+    vals = [feas[y].to_numpy(float), on_scale[y].to_numpy(float), ref[1:]]
     if baseline is not None and len(baseline):
         vals.append(baseline.loc[baseline["feasible"].astype(bool), y].to_numpy(float))
     v = np.concatenate(vals)
@@ -139,7 +154,7 @@ def pareto_figure(
         else:
             pad = 0.08 * (v.max() - v.min() or v.max())
             ax.set_ylim(max(0.0, v.min() - pad), v.max() + pad)
-    xs = trials[x].to_numpy(float)
+    xs = np.append(trials[x].to_numpy(float), ref[0])
     xs = xs[np.isfinite(xs)]
     if xs.size:
         ax.set_xlim(0.0, xs.max() * 1.03)
@@ -191,9 +206,18 @@ def plot_pareto(
     title: str = "",
     hv: Mapping[str, Any] | None = None,
     regime: Regime = REGIMES[DEFAULT_REGIME],
+    reference: pd.DataFrame | None = None,
 ) -> Path:
     """:func:`pareto_figure` written atomically to ``path`` (PNG at 130 dpi); returns it."""
-    fig = pareto_figure(trials, baseline=baseline, picks=picks, title=title, hv=hv, regime=regime)
+    fig = pareto_figure(
+        trials,
+        baseline=baseline,
+        picks=picks,
+        title=title,
+        hv=hv,
+        regime=regime,
+        reference=reference,
+    )
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=130)

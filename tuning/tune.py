@@ -49,6 +49,7 @@ from models.trajectory import Trajectory
 from smo.presets import Preset
 
 from .baselines import DEFAULT_SEEDS, run_baselines, sweep
+from .objective import quasi_static_estimator
 from .pareto import front, front_presets, pick_presets, save_presets
 from .plots import plot_generalisation, plot_pareto
 from .regime import DEFAULT_REGIME, REGIMES, Regime, regime
@@ -110,6 +111,9 @@ class TuneTables:
     title: str  #: the plot's title
     validation: Validation | None = None  #: -> generalisation.csv/.png, [validated]
     regime: Regime = REGIMES[DEFAULT_REGIME]  #: what the front trades (tuning.regime)
+    #: the torque-only estimate on the training cases (quasi_static_estimator), one row,
+    #: drawn on the plot as the point an observer must beat
+    reference: pd.DataFrame | None = None
 
 
 def baseline_sweep(
@@ -230,6 +234,7 @@ def write_outputs(
         title=t.title,
         hv=first,
         regime=t.regime,
+        reference=t.reference,
     )
     if v is not None:
         files["generalisation"] = write_csv(out / "generalisation.csv", v.gap)
@@ -377,6 +382,13 @@ def tune(
         )
         base, hv = b.sweeps[0], b.record
     t = tables(res, base, hv, b.searches if baseline else None)
+    suite = config.suite
+    t.reference = quasi_static_estimator(
+        trajs,
+        config.nrmse_limit,
+        suite.mismatches() if suite is not None else None,
+        suite.torques() if suite is not None else None,
+    )
     near = ""
     if not len(t.front):
         near = closest(config, t.trials, trajs)

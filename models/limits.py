@@ -252,6 +252,12 @@ RANGES: dict[str, Range] = {
         "ABS units capture edges with 0.25-10 MHz timers; none: edges counted at the sample",
         allow_none=True,
     ),
+    "Encoder.pitch_error": Range(
+        0.0, 0.02, "", "of the pitch; tone rings are toleranced at about 1 % (3 sigma)"
+    ),
+    "Encoder.runout": Range(
+        0.0, 0.02, "rad", "e / R; 20 mrad is a ring 1 mm off centre on a 50 mm radius"
+    ),
 }
 
 

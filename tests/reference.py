@@ -465,25 +465,39 @@ def kalman_lane(y, f_hat, U, dt, gain, x2_0=0.0, fx_0=0.0, form="error"):
     return phi_hat, omega_hat, fx_hat
 
 
-def edge_timed_lane(phi, t, q, theta, f):
+def edge_timed_lane(phi, t, q, theta, f, d=None):
     """An ABS unit's rebuilt angle, one sample at a time (``models.encoder.edge_timed``).
 
     Walks the samples keeping the tooth count and the last two time-stamped edges; each
     edge crossed between two samples is found by stepping through the teeth in order and
-    interpolating linearly in time, as a capture unit sees them one by one.
+    interpolating linearly in time, as a capture unit sees them one by one. ``d``: the
+    ring's edge offsets (edge ``m`` really at ``m q - theta + d[m % n]``); the unit
+    times the real edges and assigns them their nominal angles ``m q - theta``.
     """
-    tooth = math.floor((phi[0] + theta) / q)
-    edges: list[tuple[float, float, int]] = []  # (captured time, edge angle, direction)
+    n = 1 if d is None else len(d)
+
+    def real(m):
+        return m * q - theta + (0.0 if d is None else float(d[m % n]))
+
+    def settle(x, m):  # the tooth m with real(m) <= x < real(m + 1), from a guess
+        while x >= real(m + 1):
+            m += 1
+        while x < real(m):
+            m -= 1
+        return m
+
+    tooth = settle(phi[0], math.floor((phi[0] + theta) / q))
+    edges: list[tuple[float, float, int]] = []  # (captured time, nominal angle, direction)
     out = []
     for k in range(len(t)):
         if k > 0:
-            now = math.floor((phi[k] + theta) / q)
+            now = settle(phi[k], tooth)
             while now != tooth:
                 s = 1 if now > tooth else -1
                 m = tooth + 1 if s > 0 else tooth  # the edge between the teeth
-                a = m * q - theta
+                a = real(m)
                 te = t[k - 1] + (a - phi[k - 1]) / (phi[k] - phi[k - 1]) * (t[k] - t[k - 1])
-                edges.append((math.floor(te * f) / f, a, s))
+                edges.append((math.floor(te * f) / f, m * q - theta, s))
                 tooth += s
         lo = tooth * q - theta
         y = lo

@@ -72,11 +72,14 @@ class CarParams:
 
     The ranges and their reasons: :data:`models.limits.RANGES`.
     rolling_resistance_on : str
-        ``"body"`` (default): rolling resistance ``f_rr sum(fz)`` is part of the road
-        load on the chassis (the coast-down model), so the wheel spin equation has no
-        unmodelled term beyond the chassis pitch coupling. ``"wheel"``: the moment
-        ``f_rr fz r`` acts on each spin joint (``models.tire.rolling_resistance_moment``),
-        an unmodelled term of the size of ``r fx`` on a free-rolling wheel.
+        ``"wheel"`` (default): the moment ``f_rr fz r`` acts on each spin joint
+        (``models.tire.rolling_resistance_moment``), as the tire's hysteresis does: the
+        contact force ``fx`` (the truth an estimator is scored on) of a free-rolling wheel
+        is then about ``-f_rr fz`` (-29 N on a 2.4 kN rear wheel), and the moment is an unmodelled
+        term of the wheel's spin equation. ``"body"``: rolling resistance
+        ``f_rr sum(fz)`` is part of the road load on the chassis (the coast-down model;
+        the default before ``docs/ring.md``), so a free-rolling wheel carries no force and
+        the spin equation has no unmodelled term beyond the chassis pitch coupling.
     """
 
     mass: float = 1200.0
@@ -84,7 +87,7 @@ class CarParams:
     drag_area: float = 0.64
     air_density: float = 1.2
     rolling_resistance: float | None = None
-    rolling_resistance_on: str = "body"
+    rolling_resistance_on: str = "wheel"
 
     def __post_init__(self) -> None:
         for name in ("mass", "radius", "drag_area", "air_density", "rolling_resistance"):

@@ -52,7 +52,7 @@ _FORMS = {
     "path": '{"kind": "Straight"|"Chicane"|"Turn", <field>: <value>, ...}',
     "surfaces": "list of [x_start, surface name], sorted by x_start [m]",
     "surface": "one road surface for the whole road: dry, wet, snow, ice",
-    "rolling_resistance_on": "body or wheel (the moment on the spin joints: the paper's mu)",
+    "rolling_resistance_on": "wheel (default: the moment on the spin joints) or body",
 }
 #: A valid value of every override, as a ``--set KEY=VALUE`` spells it (JSON or a word).
 EXAMPLES = {
@@ -70,7 +70,7 @@ EXAMPLES = {
     "drag_area": "0.7",
     "air_density": "1.1",
     "rolling_resistance": "0.012",
-    "rolling_resistance_on": "wheel",
+    "rolling_resistance_on": "body",
 }
 
 

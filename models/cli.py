@@ -6,7 +6,7 @@ Examples::
     smo-tune simulate --ranges
     smo-tune simulate --scenario chicane-60 --out runs/c60.npz --plot runs/c60.png
     smo-tune simulate --scenario brake --set mass=1400 --set surface=wet --out b.npz
-    smo-tune simulate --scenario chicane-60 --set rolling_resistance_on=wheel --out rr.npz
+    smo-tune simulate --scenario chicane-60 --set rolling_resistance_on=body --out rr.npz
 """
 
 from __future__ import annotations
@@ -61,8 +61,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         action="append",
         default=[],
         help="override a scenario/car parameter (SI units), e.g. mass=1400 [kg], mu=0.7, "
-        "speed=20 [m/s], surface=wet, duration=5 [s], rolling_resistance_on=wheel (the "
-        "rolling-resistance moment on the wheels: the paper's unmodelled term mu); VALUE "
+        "speed=20 [m/s], surface=wet, duration=5 [s], rolling_resistance_on=body (rolling "
+        "resistance on the chassis instead of the wheels' spin joints); VALUE "
         "is JSON or a word; every key, its range and the reason: --ranges (repeatable)",
     )
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")

@@ -26,12 +26,12 @@ reaches 100 km/h ~0.2 s after its target does). The simulation writes them to
 
 Rolling resistance
 ------------------
-The override ``rolling_resistance_on="wheel"`` (``models.simulate(...,
-rolling_resistance_on="wheel")``, ``smo-tune simulate --set rolling_resistance_on=wheel``)
-moves the rolling-resistance moment from the chassis onto each spin joint
-(``models.car.CarParams``): the unmodelled term :math:`\mu` of the paper's wheel model
-:math:`\dot\omega = f + U F_x - \mu`, which the observers do not know and their sliding
-modes exist to reject.
+The rolling-resistance moment acts on each spin joint by default
+(``rolling_resistance_on="wheel"``, ``models.car.CarParams``): a free-rolling wheel's
+contact force is about ``-f_rr fz``, and the moment is the unmodelled term :math:`\mu` of
+the paper's wheel model :math:`\dot\omega = f + U F_x - \mu`, which the observers do not
+know and their sliding modes exist to reject. The override ``rolling_resistance_on="body"``
+(``smo-tune simulate --set rolling_resistance_on=body``) puts it on the chassis instead.
 """
 
 from __future__ import annotations

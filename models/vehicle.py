@@ -29,9 +29,9 @@ One step ``t_k -> t_{k+1}``
 5. Driver: PI speed control -> (first-order actuator lag) -> drive torque ``Cm`` (FWD,
    open differential) and brake torque ``T`` (smooth law, ``models.driver``); pure
    pursuit -> steering servo targets.
-   The motor on each spin joint gets ``Cm - T`` (minus the rolling-resistance moment if
-   ``rolling_resistance_on="wheel"``); the road load (drag + rolling resistance,
-   ``rolling_resistance_on="body"``) acts on the chassis.
+   The motor on each spin joint gets ``Cm - T`` minus the rolling-resistance moment
+   (``rolling_resistance_on="wheel"``, the default); the road load (drag, and rolling
+   resistance with ``rolling_resistance_on="body"``) acts on the chassis.
 6. ``mj_step2``: constraint solve (normal loads), sensors (touch, accelerometer),
    semi-implicit Euler.
 
@@ -39,8 +39,8 @@ Hence the logged data obey, per wheel,
 
 .. math:: J\,\frac{\omega_{k+1} - \omega_k}{dt} = C_{m,k} - T_k - r\,F_{x,k} - \mu_k
 
-with :math:`\mu` only the chassis pitch coupling :math:`J\ddot\theta` (and the rolling
-moment in ``"wheel"`` mode); sample ``k`` holds the state at ``t_k`` and the inputs over
+with :math:`\mu` the rolling-resistance moment :math:`f_{rr} F_z r` (``"wheel"`` mode, the
+default) and the chassis pitch coupling :math:`J\ddot\theta`; sample ``k`` holds the state at ``t_k`` and the inputs over
 ``[t_k, t_{k+1})`` (``models.trajectory``).
 """
 

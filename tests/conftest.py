@@ -55,6 +55,7 @@ PREFETCH: list[tuple[str, dict[str, Any]]] = [
     ("straight-60", {}),
     ("chicane-80", {"surface": "snow", "duration": 7.0}),
     ("straight-60", {"duration": 2.0, "rolling_resistance_on": "wheel"}),
+    ("straight-60", {"duration": 2.0, "rolling_resistance_on": "body"}),
     ("mu-step", {"duration": 4.5}),
 ]
 #: then these entries of shipped suites (``test_tuning_suite`` reads them late in a run)

@@ -31,6 +31,20 @@ def test_rolling_resistance_comes_from_the_tire_unless_given():
     assert c.car.rolling_resistance == 0.0
 
 
+def test_where_rolling_resistance_acts_is_part_of_the_key():
+    """The wheel-moment default and the body option are different runs: a trajectory
+    cached under one is never served for the other (nor one from before the change: the
+    models code's hash is in every key as well)."""
+    wheel, body = (
+        make_case("brake"),
+        make_case("brake", overrides={"rolling_resistance_on": "body"}),
+    )
+    assert wheel.car.rolling_resistance_on == "wheel"
+    assert wheel.params()["car"]["rolling_resistance_on"] == "wheel"
+    assert wheel.key != body.key
+    assert wheel.key == make_case("brake", overrides={"rolling_resistance_on": "wheel"}).key
+
+
 def test_params_are_what_meta_records():
     c = make_case("brake", dt=5e-4, seed=7)
     p = c.params()

@@ -120,21 +120,26 @@ def test_unstable_run_exits_1_and_writes_nothing(env, tmp_path):
     assert not out.exists()
 
 
-def test_rolling_resistance_on_the_wheel_is_a_set_option(env, tmp_path):
-    """``--set rolling_resistance_on=wheel``: the paper's unmodelled term mu, the rolling
-    moment on the spin joints, shows as the residual of the spin law."""
+def test_rolling_resistance_on_the_body_is_a_set_option(env, tmp_path):
+    """By default the rolling moment acts on the spin joints (the paper's unmodelled term
+    mu: the residual of the spin law); ``--set rolling_resistance_on=body`` moves it onto
+    the chassis, and the spin law closes without it."""
     from models.tire import TireParams, rolling_resistance_moment
 
-    out = tmp_path / "rr.npz"
     args = ("simulate", "--scenario", "straight-60", "--set", "duration=0.3")
-    p = _run(*args, "--set", "rolling_resistance_on=wheel", "--out", out, env=env)
-    assert p.returncode == 0, p.stderr
-    tr = Trajectory.load(out)
-    assert tr.meta["car"]["rolling_resistance_on"] == "wheel"
-    dt = tr.t[1] - tr.t[0]
-    lhs = tr.inertia * np.diff(tr.omega, axis=0) / dt
-    rhs = tr.drive_torque - tr.brake_torque - tr.radius * tr.fx
-    m_rr = rolling_resistance_moment(tr.omega, tr.fz, TireParams(), tr.radius)
-    np.testing.assert_allclose((rhs[:-1] - lhs).mean(axis=0), m_rr[:-1].mean(axis=0), rtol=0.05)
+    for mode in ("wheel", "body"):
+        out = tmp_path / f"rr-{mode}.npz"
+        extra = ("--set", "rolling_resistance_on=body") if mode == "body" else ()
+        p = _run(*args, *extra, "--out", out, env=env)
+        assert p.returncode == 0, p.stderr
+        tr = Trajectory.load(out)
+        assert tr.meta["car"]["rolling_resistance_on"] == mode
+        dt = tr.t[1] - tr.t[0]
+        lhs = tr.inertia * np.diff(tr.omega, axis=0) / dt
+        rhs = tr.drive_torque - tr.brake_torque - tr.radius * tr.fx
+        m_rr = rolling_resistance_moment(tr.omega, tr.fz, TireParams(), tr.radius)[:-1]
+        res = (rhs[:-1] - lhs).mean(axis=0)
+        want = m_rr.mean(axis=0) if mode == "wheel" else 0.0
+        np.testing.assert_allclose(res, want, rtol=0, atol=0.05 * m_rr.mean())
     bad = _run(*args, "--set", "rolling_resistance_on=road", "--out", out, env=env)
     assert bad.returncode == 2 and "rolling_resistance_on must be one of body, wheel" in bad.stderr

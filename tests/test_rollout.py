@@ -100,7 +100,8 @@ def test_custom_scenario_object():
     np.testing.assert_allclose(tr.vx, 50 / 3.6, rtol=1e-4)
     car = tr.meta["car"]
     road = 0.5 * car["air_density"] * car["drag_area"] * tr.vx**2
-    road += car["rolling_resistance"] * car["mass"] * GRAVITY
+    # rolling resistance on the wheels: the fronts push the drag and the rears' share
+    road += car["rolling_resistance"] * tr.fz[:, 2:].sum(axis=1)
     np.testing.assert_allclose(tr.fx[:, :2].sum(axis=1), road, rtol=0.01)
 
 
@@ -215,7 +216,7 @@ def test_batch_bad_variants_are_refused():
     with pytest.raises(InputError, match=r"variants\[1\] changes path or duration"):
         simulate_batch("brake", [{"duration": 1.0}, {"duration": 2.0}])
     with pytest.raises(InputError, match=r"variants\[1\] changes rolling_resistance_on"):
-        simulate_batch("brake", [{}, {"rolling_resistance_on": "wheel"}])
+        simulate_batch("brake", [{}, {"rolling_resistance_on": "body"}])
 
 
 def test_batch_threads_explicit_automatic_and_bad(monkeypatch):

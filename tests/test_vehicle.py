@@ -2,7 +2,9 @@
 
 Physics references (independent of the simulation code):
 - the wheel spin law ``J dw/dt = Cm - T - r Fx`` (DESIGN.md) from the logged samples;
-- Newton for the car: ``m a = sum Fx - F_drag - F_rr`` on a straight road;
+- Newton for the car: ``m a = sum Fx - F_drag`` on a straight road (rolling resistance
+  acts on the wheels, so it is in ``Fx``; ``- F_rr`` with it on the body);
+- a free-rolling wheel carries ``-f_rr Fz`` (the rolling moment on its spin joint);
 - friction: ``|a_y| <= mu g`` and the friction ellipse;
 - the driver's brief: chicanes hold their speed within +-2 km/h;
 - static equilibrium at rest, and the road load at the start (steady rolling).
@@ -30,17 +32,20 @@ def runs(simulated):
     return {n: simulated(n) for n in ("chicane-60", "chicane-80", "brake")}
 
 
-def spin_residual(tr):
-    """``J (w[k+1]-w[k])/dt - (Cm - T - r Fx)[k]``, shape (N-1, 4) [N m]."""
+def spin_residual(tr, rolling=False):
+    """``J (w[k+1]-w[k])/dt - (Cm - T - r Fx)[k]``, shape (N-1, 4) [N m]; ``rolling``:
+    minus the rolling-resistance moment of the tire module as well."""
     lhs = tr.inertia * np.diff(tr.omega, axis=0) / tr.dt
-    rhs = (tr.drive_torque - tr.brake_torque - tr.radius * tr.fx)[:-1]
-    return lhs - rhs
+    rhs = tr.drive_torque - tr.brake_torque - tr.radius * tr.fx
+    if rolling:
+        rhs = rhs - rolling_resistance_moment(tr.omega, tr.fz, TireParams(), tr.radius)
+    return lhs - rhs[:-1]
 
 
 @pytest.mark.parametrize("name", ["chicane-60", "chicane-80", "brake"])
 def test_wheel_spin_law_holds_within_5_percent(runs, name):
     tr = runs[name]
-    res = spin_residual(tr)
+    res = spin_residual(tr, rolling=True)
     scale = np.max(tr.radius * np.abs(tr.fx))
     share = np.abs(res).max() / scale
     assert share < 0.05
@@ -76,14 +81,14 @@ def test_brake_deceleration_is_newtons_law(runs):
     car = tr.meta["car"]
     m = car["mass"]
     a = np.gradient(tr.vx, tr.dt)  # measured from the chassis speed
+    assert car["rolling_resistance_on"] == "wheel"  # so it is in the tire forces
     road = 0.5 * car["air_density"] * car["drag_area"] * tr.vx**2
-    road += car["rolling_resistance"] * tr.fz.sum(axis=1)
     phase = (tr.t > 1.5) & (tr.t < 4.3)  # steady braking
     a_mean = a[phase].mean()
     assert a_mean == pytest.approx(-0.6 * GRAVITY, rel=0.03)  # the scenario's 0.6 g
     newton = ((tr.fx.sum(axis=1) - road) / m)[phase].mean()
     assert a_mean == pytest.approx(newton, rel=0.01)
-    # tire forces alone explain it within a few per cent (drag + rolling ~ 3-4 %)
+    # tire forces alone explain it within a few per cent (drag ~ 2-3 %)
     assert a_mean == pytest.approx((tr.fx.sum(axis=1) / m)[phase].mean(), rel=0.05)
     # the logged body-frame acceleration agrees
     assert tr.ax[phase].mean() == pytest.approx(a_mean, rel=0.01)
@@ -134,12 +139,33 @@ def test_at_rest_the_logged_loads_sum_to_m_g(simulated):
 def test_rolling_resistance_on_the_wheel_is_the_only_extra_term(simulated):
     """In ``"wheel"`` mode the spin-law residual is -M_rr = -f_rr fz r (tire module)."""
     tr = simulated("straight-60", duration=2.0, rolling_resistance_on="wheel")
+    assert simulated("straight-60", duration=2.0).meta["car"] == tr.meta["car"]  # default
     m_rr = rolling_resistance_moment(tr.omega, tr.fz, TireParams(), tr.radius)[:-1]
     res = spin_residual(tr)
     assert np.abs(m_rr).max() > 5.0  # ~10 N m per wheel: a real term
     np.testing.assert_allclose(res, -m_rr, atol=0.05 * np.abs(m_rr).max())
     # and the car now coasts down on its free-rolling rear wheels' tire force
     assert tr.fx[-1000:, 2:].mean() < -0.5 * 0.012 * tr.fz[-1000:, 2:].mean()
+
+
+def test_a_free_rolling_wheel_carries_minus_f_rr_fz_at_constant_speed(simulated):
+    """Constant 60 km/h on a straight: the rear wheels have no torque, so their spin law
+    J dw/dt = -r Fx - f_rr Fz r at dw/dt = 0 gives Fx = -f_rr Fz (-29 N at the rears'
+    2.4 kN; -40 N would be a 3.3 kN front wheel's);
+    the driven fronts push drag plus their own and the rears' rolling resistance, and the
+    four contact forces together balance the drag alone. With ``"body"`` the rears carry
+    nothing."""
+    tr = simulated("straight-60", duration=2.0, rolling_resistance_on="wheel")
+    car = tr.meta["car"]
+    f_rr = car["rolling_resistance"]
+    late = tr.t > 1.0
+    rear_fx, rear_fz = tr.fx[late, 2:].mean(axis=0), tr.fz[late, 2:].mean(axis=0)
+    np.testing.assert_allclose(rear_fx, -f_rr * rear_fz, rtol=0.02)
+    assert -32.0 < rear_fx.mean() < -26.0  # 0.012 x 2.43 kN
+    drag = 0.5 * car["air_density"] * car["drag_area"] * tr.vx[late] ** 2
+    assert tr.fx[late].sum(axis=1).mean() == pytest.approx(drag.mean(), rel=0.03)
+    body = simulated("straight-60", duration=2.0, rolling_resistance_on="body")
+    assert np.abs(body.fx[body.t > 1.0, 2:]).max() < 1.0
 
 
 def test_braking_to_standstill_does_not_chatter(simulated):
@@ -186,11 +212,12 @@ def test_start_is_steady_rolling(runs):
     fx = tr.fx[first, :2]
     assert np.ptp(fx, axis=0).max() < 0.02 * np.abs(fx).mean()
     assert np.ptp(tr.omega[first], axis=0).max() < 1e-3 * tr.omega[0].mean()
-    # and the driven wheels' force balances the road load (drag, rolling) at 60 km/h
+    # and the driven wheels' force balances the road load (drag, rolling) at 60 km/h:
+    # their own rolling moment is on the wheel, the rears' comes through the road
     car = tr.meta["car"]
     v = tr.vx[0]
     road = 0.5 * car["air_density"] * car["drag_area"] * v**2
-    road += car["rolling_resistance"] * 1200 * GRAVITY
+    road += car["rolling_resistance"] * tr.fz[0, 2:].sum()
     assert fx[0].sum() == pytest.approx(road, rel=0.02)
 
 
@@ -204,12 +231,13 @@ def test_start_is_steady_rolling_on_every_surface(simulated, road):
     tr = simulated("chicane-60", surface=road, duration=0.5)
     car = tr.meta["car"]
     v = tr.vx[0]
+    f_rr = car["rolling_resistance"]
     road_load = 0.5 * car["air_density"] * car["drag_area"] * v**2
-    road_load += car["rolling_resistance"] * car["mass"] * GRAVITY
+    road_load += f_rr * tr.fz[0, 2:].sum()  # the rears' rolling resistance, by the road
     fx = tr.fx[:, :2]  # driven front wheels, (N, 2)
     np.testing.assert_allclose(fx, road_load / 2, rtol=0.01)  # atol 0
-    assert np.all(np.abs(tr.fx[:, 2:]) < 0.01 * road_load)  # rear wheels free rolling
-    # J domega/dt = Cm - T - r fx: an imbalance of 1 % of r fx would be ~0.2 rad/s^2
+    np.testing.assert_allclose(tr.fx[:, 2:], -f_rr * tr.fz[:, 2:], rtol=0.01)  # free rolling
+    # J domega/dt = Cm - T - r fx - f_rr fz r: an imbalance of 1 % of r fx ~0.2 rad/s^2
     domega = np.gradient(tr.omega, tr.t, axis=0)
     assert np.abs(domega).max() < 0.5
 

@@ -40,8 +40,8 @@ Hence the logged data obey, per wheel,
 .. math:: J\,\frac{\omega_{k+1} - \omega_k}{dt} = C_{m,k} - T_k - r\,F_{x,k} - \mu_k
 
 with :math:`\mu` the rolling-resistance moment :math:`f_{rr} F_z r` (``"wheel"`` mode, the
-default) and the chassis pitch coupling :math:`J\ddot\theta`; sample ``k`` holds the state at ``t_k`` and the inputs over
-``[t_k, t_{k+1})`` (``models.trajectory``).
+default) and the chassis pitch coupling :math:`J\ddot\theta`; sample ``k`` holds the state
+at ``t_k`` and the inputs over ``[t_k, t_{k+1})`` (``models.trajectory``).
 """
 
 from __future__ import annotations

@@ -121,7 +121,7 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         "--encoder",
         metavar="NAME",
         help="wheel encoder model applied to the angles (models.encoder.ENCODERS, e.g. "
-        "abs-48, enc-2048); default: the true angle",
+        "abs-48, abs-48-ideal, enc-2048); default: the true angle",
     )
     o.add_argument(
         "--init",

@@ -419,27 +419,24 @@ def test_kalman_notes_quote_the_steady_state_design(name):
         assert f"(time constants {tc[0]:.2f}-{tc[1]:.2f} ms" in note
 
 
-def test_kalman_abs48_r_is_the_rebuilt_angles_measured_error_variance(simulated):
-    """The r of kalman-abs48 and the figures of its notes: the abs-48 sensor's error
-    (each wheel's mean removed) on the six training scenarios, 4 edge phases each."""
-    from models.encoder import Encoder
+def test_kalman_abs48_r_is_the_rings_measured_steady_state_variance(simulated):
+    """The r of kalman-abs48 is within 5 % of the abs-48 sensor's steady-state error
+    variance (models.encoder.steady_variance) on the six training scenarios, encoder
+    seeds 0-3, and its notes quote the figure; the ideal ring's, far below it, too."""
+    from models.encoder import encoder, steady_variance
 
-    var = []
-    for sc in ("chicane-60", "chicane-80", "brake", "accelerate", "mu-step", "drive-cycle"):
-        tr = simulated(sc)
-        for seed in range(4):
-            enc = Encoder(counts_per_rev=48, timer_rate=1e6, seed=seed)
-            e = enc.measure(tr.phi, tr.t) - tr.phi
-            var.append(float(((e - e.mean(axis=0)) ** 2).mean()))
+    trajs = [
+        simulated(sc)
+        for sc in ("chicane-60", "chicane-80", "brake", "accelerate", "mu-step", "drive-cycle")
+    ]
+    var = steady_variance(encoder("abs-48"), trajs)
     p = P.load("kalman-abs48")
-    assert p.sensor == "abs-48" and p.params["r"] == float(f"{np.mean(var):.2g}")
+    assert p.sensor == "abs-48" and p.params["r"] == pytest.approx(var, rel=0.05)
     note = _note("kalman-abs48")
-    assert (
-        f"{np.mean(var):.2g} rad^2 on average (std {1e3 * math.sqrt(np.mean(var)):.2f} mrad)"
-        in note
-    )
-    assert f"from {min(var):.2g} on a chicane to {max(var):.2g} accelerating" in note
-    assert (2 * math.pi / 48) ** 2 / 12 > 400 * p.params["r"]  # edge timing, not counting
+    assert f"{var:.2g} rad^2 ({1e3 * math.sqrt(var):.3g} mrad RMS)" in note
+    assert f"(abs-48-ideal) errs by {steady_variance(encoder('abs-48-ideal'), trajs):.2g}" in note
+    assert "within 5 % of it" in note
+    assert (2 * math.pi / 48) ** 2 / 12 > 200 * p.params["r"]  # edge timing, not counting
 
 
 def test_a_preset_records_its_sensor_class_and_says_when_run_on_another(tmp_path):

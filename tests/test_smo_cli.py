@@ -244,7 +244,7 @@ BAD_OBSERVE = [
     (["--trajectory", "{tmp}/bad.npz"], "bad.npz' is not a trajectory .npz file"),
     (["--preset", "nope"], "unknown preset 'nope'; valid: .*levant, paper-fosmo-60"),
     (["--encoder", "laser"], "unknown encoder 'laser'; valid: ideal"),
-    (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-48-count, abs-96"),
+    (["--encoder", ""], "unknown encoder ''; valid: ideal, abs-48, abs-48-ideal, abs-48-count"),
     (
         ["--preset", "{tmp}/kx.toml"],
         r"KalmanGains setting 0, wheel FL \(q=1e\+308, r=1e-12, q_omega=0, dt=0.001\): .*"

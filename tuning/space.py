@@ -86,7 +86,8 @@ of the shipped scenarios:
 * ``r`` in ``[1e-12, 1e-2]``: an encoder's quantisation variance ``d^2/12`` (count size
   ``d = 2 pi / counts``) spans ``7.8e-7`` (2048 counts, ``enc-2048``) to ``1.4e-3`` (an
   ABS ring of 48 teeth counted at the sample, ``abs-48-count``); the ring read by edge
-  timing (``abs-48``) errs by ``3.4e-6`` (measured, ``kalman-abs48``); the low end is
+  timing errs by ``4.7e-6`` in steady state as made (``abs-48``: pitch errors and runout,
+  measured, ``kalman-abs48``) and ``6e-9`` ideal (``abs-48-ideal``); the low end is
   the noise-free encoder (``kalman-ideal``: 1 urad^2,
   above the float rounding of angles of ~1e3 rad), the high end ~7 x the 48-tooth
   variance (tooth-pitch errors; a slowly turning wheel's quantisation error is not white).

@@ -4,7 +4,7 @@ scalar reference, the continuous law, the adaptation and the shipped scenarios."
 import numpy as np
 import pytest
 from reference import fosmo_adaptive_lane, observer_model
-from test_sosmo_adaptive import fine_step_errors
+from test_sosmo_adaptive import assert_shipped, fine_step_errors
 
 import smo
 from models.encoder import ENCODERS
@@ -102,12 +102,12 @@ def test_gain_stays_within_its_bounds(traj, backend):
 )
 def test_no_lane_diverges_on_the_shipped_scenarios(simulated, scenario):
     """The packaged preset on enc-2048 from the ls-slope start: no lane diverges and the
-    force NRMSE stays below 40 % (its notes quote this)."""
+    force NRMSE stays below 40 %, but where the rolling moment alone is more (its notes
+    quote this)."""
     g = presets.load("adaptive-fosmo-enc2048").gains_for()
-    res = smo.observe(simulated(scenario), g, encoder=ENCODERS["enc-2048"], init="ls-slope")
-    m = res.metrics
-    assert not m["diverged"].any()
-    assert (m["nrmse_force"] < 40.0).all(), m["nrmse_force"].tolist()
+    tr = simulated(scenario)
+    res = smo.observe(tr, g, encoder=ENCODERS["enc-2048"], init="ls-slope", record=[0])
+    assert_shipped(tr, res, scenario)
 
 
 def test_validation_and_euler_only(traj):

@@ -368,11 +368,12 @@ def test_truth_scores_zero(simulated):
 
 @pytest.mark.parametrize("name", list_scenarios())
 def test_zero_estimator_fails_the_nrmse_limit(simulated, name):
-    """On every shipped scenario, every wheel whose force exceeds 100 N (RMS) fails the
-    default limit with the zero estimator, and so does the worst wheel."""
+    """On every shipped scenario, every wheel whose RMS force exceeds twice the limit's
+    share of the force scale fails the default limit with the zero estimator, and so does
+    the worst wheel (twice: the RMSE counts from t_conv, the RMS over the whole run)."""
     tr = simulated(name)
     m = evaluate(tr, np.zeros_like(tr.fx), tr.omega)
-    big = np.sqrt(np.mean(tr.fx**2, axis=0)) > 100.0
+    big = np.sqrt(np.mean(tr.fx**2, axis=0)) > 2 * NRMSE_LIMIT / 100 * m["force_scale"].max()
     assert big.any()
     assert (m["nrmse_force"][big] > NRMSE_LIMIT).all(), m[["wheel", "nrmse_force"]]
     assert m["nrmse_force"].max() > 5 * NRMSE_LIMIT

@@ -162,10 +162,29 @@ def test_no_lane_diverges_on_the_shipped_scenarios(simulated, scenario):
     NRMSE stays below 40 % (brake: fixed SOSMO at beta = 150 diverges there)."""
     tr = simulated(scenario)
     g = smo.AdaptiveSOSMOGains(**GOOD)
-    res = smo.observe(tr, g, encoder=ENCODERS["enc-2048"], init="ls-slope")
+    res = smo.observe(tr, g, encoder=ENCODERS["enc-2048"], init="ls-slope", record=[0])
+    assert_shipped(tr, res, scenario)
+
+
+#: scenarios where the rolling-resistance moment alone is more than 40 % of the force
+#: scale: chicane-60 at constant speed (f_rr Fz = 29-42 N against 65 N)
+ROLLING_BOUND = ("chicane-60",)
+
+
+def assert_shipped(tr, res, scenario):
+    """No lane diverges, and the force NRMSE stays below 40 %; where the rolling moment
+    on the wheels alone exceeds that (:data:`ROLLING_BOUND`), the error is that moment:
+    a wheel-balance estimate sees ``Fx + f_rr Fz`` (models.car, docs/ring.md)."""
     m = res.metrics
     assert not m["diverged"].any()
-    assert (m["nrmse_force"] < 40.0).all(), m["nrmse_force"].tolist()
+    if scenario not in ROLLING_BOUND:
+        assert (m["nrmse_force"] < 40.0).all(), m["nrmse_force"].tolist()
+        return
+    late = tr.t > 2.0
+    err = (res.history["fx_hat"][:, 0] - tr.fx)[late].mean(axis=0)
+    bias = tr.meta["car"]["rolling_resistance"] * tr.fz[late].mean(axis=0)
+    np.testing.assert_allclose(err, bias, rtol=0.15)
+    assert (m["nrmse_force"] > 40.0).any()  # and that is why it is apart
 
 
 def test_the_fixed_gain_observers_have_no_gain_history(traj):

@@ -5,7 +5,7 @@ behaviour and the shipped scenarios."""
 import numpy as np
 import pytest
 from reference import observer_model, sosmo_adaptive_implicit_lane
-from test_sosmo_adaptive import GOOD, fine_step_errors, random_gains
+from test_sosmo_adaptive import GOOD, assert_shipped, fine_step_errors, random_gains
 
 import smo
 from models.encoder import ENCODERS
@@ -134,11 +134,9 @@ def test_no_lane_diverges_on_the_shipped_scenarios(simulated, scenario):
     and the force NRMSE stays below 40 %."""
     res = smo.observe(
         simulated(scenario), smo.AdaptiveSOSMOGains(**GOOD), encoder=ENCODERS["enc-2048"],
-        init="ls-slope", scheme="implicit",
+        init="ls-slope", scheme="implicit", record=[0],
     )  # fmt: skip
-    m = res.metrics
-    assert not m["diverged"].any()
-    assert (m["nrmse_force"] < 40.0).all(), m["nrmse_force"].tolist()
+    assert_shipped(simulated(scenario), res, scenario)
 
 
 def test_tau_below_dt_is_the_unfiltered_injection(traj):

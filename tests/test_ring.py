@@ -158,3 +158,23 @@ def test_steady_variance_averages_the_seeds_steady_states():
     # -d_a - u (d_a - d_b): (1 + 1 + 2/3) sigma_e^2 = (4/3) (sigma_p q)^2 (u uniform)
     want = RUNOUT**2 / 2 + 4 / 3 * (PITCH_ERROR * Q48) ** 2
     assert np.mean(v) == pytest.approx(want, rel=0.25)
+
+
+def test_the_measurement_scripts_refuse_bad_input_in_one_line(capsys):
+    """benchmarks/ring_error.py and ring_sensors.py: exit 2 and one line, before any work."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).parents[1] / "benchmarks"
+    for name, argv, want in (
+        ("ring_error", ["--seeds", "0"], "--seeds must be >= 1, got 0"),
+        ("ring_error", ["--sensors", "laser"], "unknown encoder 'laser'; valid: ideal, abs-48"),
+        ("ring_sensors", ["--sensors", "laser"], "unknown sensor 'laser'; valid: ideal"),
+        ("ring_sensors", ["--presets", "nope"], "unknown preset 'nope'"),
+    ):
+        spec = importlib.util.spec_from_file_location(name, root / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        assert mod.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and want in err, err

@@ -13,8 +13,8 @@ Per wheel ``j`` and sample ``k`` (``q = 2 pi / counts_per_rev``):
 where ``k'`` is the last sensor tick at or before ``k`` (sample-and-hold at ``rate``; every
 sample is a tick when ``rate`` is None), ``theta_j`` in ``[0, q)`` is the wheel's edge phase
 (where the ring's first edge sits relative to ``phi = 0``; drawn from ``seed`` when
-``random_phase``, else 0) and ``n`` is drawn once per tick; phases and noise come from
-two independent streams spawned from ``seed``. An incremental
+``random_phase``, else 0) and ``n`` is drawn once per tick; phases, noise and a ring's
+pattern (below) come from three independent streams spawned from ``seed``. An incremental
 encoder counts edges, hence the floor: the quantisation error ``phi - y`` (noise-free)
 lies in ``[0, q)``. ``counts_per_rev=None`` means no quantisation.
 
@@ -57,7 +57,8 @@ floor above, at the real edges).
 Start-up and steady state (:func:`angle_error`)
 -----------------------------------------------
 Before two edges the rebuild is the floor count, off by up to a tooth: those few
-samples hold nearly all of the error variance of a whole run. The error is therefore
+samples hold nearly all of an ideal ring's error variance over a whole run (21-65 % of
+the ring as made's, ``docs/ring.md``). The error is therefore
 reported in two parts, the start-up (the samples before each wheel's second edge) and
 the steady state (the rest), and a Kalman filter's ``r`` is the steady state's
 (:func:`steady_variance`).

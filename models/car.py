@@ -72,11 +72,18 @@ class CarParams:
 
     The ranges and their reasons: :data:`models.limits.RANGES`.
     rolling_resistance_on : str
-        ``"body"`` (default): rolling resistance ``f_rr sum(fz)`` is part of the road
-        load on the chassis (the coast-down model), so the wheel spin equation has no
-        unmodelled term beyond the chassis pitch coupling. ``"wheel"``: the moment
-        ``f_rr fz r`` acts on each spin joint (``models.tire.rolling_resistance_moment``),
-        an unmodelled term of the size of ``r fx`` on a free-rolling wheel.
+        ``"wheel"``: the moment ``f_rr fz r`` acts on each spin joint
+        (``models.tire.rolling_resistance_moment``), as the tire's hysteresis does: the
+        contact force ``fx`` (the truth an estimator is scored on) of a free-rolling wheel
+        is then about ``-f_rr fz`` (-29 N on a 2.4 kN rear wheel), and the moment is an
+        unmodelled term of the wheel's spin equation. ``"body"`` (default): rolling
+        resistance ``f_rr sum(fz)`` is part of the road load on the chassis (the
+        coast-down model), so a free-rolling wheel carries no force and the spin equation
+        has no unmodelled term beyond the chassis pitch coupling. The physically right
+        one is ``"wheel"``; it stays an option until the observers' model carries the
+        moment: unmodelled, it biases every wheel-balance estimate by ``f_rr Fz``
+        (29-42 N), above the metrics' 20 N band, and no estimator settles on a chicane
+        (docs/ring.md, "Rolling resistance on the wheel").
     """
 
     mass: float = 1200.0

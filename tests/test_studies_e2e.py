@@ -195,6 +195,8 @@ def test_cli_list_names_every_study(capsys):
         "pareto",
         "pareto-abs-48",
         "pareto-enc-2048",
+        "pareto-slip-abs-48",
+        "pareto-slip-enc-2048",
         "robustness",
     ]
     assert "composite" in out[0]

@@ -44,19 +44,25 @@ def test_shipped_studies_parse_full_and_quick():
             assert re.fullmatch(r"[0-9a-f]{64}", s.digest)
 
 
-def test_main_is_default_and_composes_paper_and_a_short_pareto():
+def test_main_is_default_and_composes_paper_and_a_short_pareto_per_regime():
     main = spec.load(None)
     assert main.name == "main" and main.kind == "composite"
     parts = {p.name: p for p in main.body.parts}
-    assert list(parts) == ["paper", "pareto-enc-2048"]
-    full = spec.load("pareto-enc-2048")
-    assert parts["pareto-enc-2048"].body.trials < full.body.trials  # "a short pareto"
-    assert parts["pareto-enc-2048"].body.suite == "main-train"  # the default sensor class
-    # the full pareto study tunes every sensor class, each on its own suites
+    assert list(parts) == ["paper", "pareto-enc-2048", "pareto-slip-enc-2048"]
+    for name, suite in (
+        ("pareto-enc-2048", "main-train"),
+        ("pareto-slip-enc-2048", "main-train-slip"),
+    ):
+        full = spec.load(name)
+        assert parts[name].body.trials < full.body.trials  # "a short pareto"
+        assert parts[name].body.suite == suite  # the default sensor class, each regime
+    # the full pareto study tunes every sensor class in both regimes, each on its suites
     classes = {p.name: (p.body.suite, p.body.test_suite) for p in spec.load("pareto").body.parts}
     assert classes == {
         "pareto-enc-2048": ("train", "test"),
         "pareto-abs-48": ("train-abs-48", "test-abs-48"),
+        "pareto-slip-enc-2048": ("train-slip", "test-slip"),
+        "pareto-slip-abs-48": ("train-slip-abs-48", "test-slip-abs-48"),
     }
     # the paper study's cases are the paper's two speeds with Tables 1-2 presets
     cases = parts["paper"].body.cases

@@ -320,15 +320,18 @@ def states_frame(traj: Trajectory) -> pd.DataFrame:
 
 
 def estimates_frame(traj: Trajectory, fx_hat: np.ndarray, omega_hat: np.ndarray) -> pd.DataFrame:
-    """``t`` and per wheel ``omega_W, omega_hat_W, fx_W, fx_hat_W`` (truth beside estimate)."""
+    """``t`` and per wheel ``omega_W, omega_hat_W, fx_W, fx_hat_W`` (truth beside estimate)
+    and ``fx_qs_W``, the torque-only estimate (Cm − T)/r (:mod:`smo.quasi_static`)."""
     import pandas as pd  # lazy: startup
 
+    qs = quasi_static(traj)
     cols = {"t": traj.t}
     for j, w in enumerate(WHEELS):
         cols[f"omega_{w}"] = traj.omega[:, j]
         cols[f"omega_hat_{w}"] = omega_hat[:, j]
         cols[f"fx_{w}"] = traj.fx[:, j]
         cols[f"fx_hat_{w}"] = fx_hat[:, j]
+        cols[f"fx_qs_{w}"] = qs[:, j]
     return pd.DataFrame(cols)
 
 

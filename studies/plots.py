@@ -100,7 +100,8 @@ def wheels_from_frame(
     title: str,
     zoom: float | None = 2.0,
 ) -> Figure:
-    """Real vs estimated ``quantity`` (``"omega"`` or ``"fx"``) on the four wheels.
+    """Real vs estimated ``quantity`` (``"omega"`` or ``"fx"``) on the four wheels, and the
+    torque-only estimate dashed where the frame has it (``{quantity}_qs_W``).
 
     Parameters
     ----------
@@ -116,8 +117,18 @@ def wheels_from_frame(
 
     truth = estimates[[f"{quantity}_{w}" for w in WHEELS]].to_numpy(float)
     est = estimates[[f"{quantity}_hat_{w}" for w in WHEELS]].to_numpy(float)
+    refs = {}
+    if all(f"{quantity}_qs_{w}" in estimates for w in WHEELS):  # the torque-only estimate
+        qs = estimates[[f"{quantity}_qs_{w}" for w in WHEELS]].to_numpy(float)
+        refs["torque-only estimate (Cm − T)/r"] = qs
     return plot_wheels(
-        estimates["t"].to_numpy(float), truth, {label: est}, ylabel=ylabel, title=title, zoom=zoom
+        estimates["t"].to_numpy(float),
+        truth,
+        {label: est},
+        ylabel=ylabel,
+        title=title,
+        zoom=zoom,
+        references=refs,
     )
 
 

@@ -103,6 +103,9 @@ def test_cases_states_and_estimates_frames(traj):
     np.testing.assert_array_equal(est["fx_hat_RL"], fx_hat[:, 2])
     np.testing.assert_array_equal(est["omega_hat_FR"], 2 * traj.omega[:, 1])
     np.testing.assert_array_equal(est["fx_FL"], traj.fx[:, 0])
+    # beside them the torque-only estimate, drawn on every force figure: (Cm - T)/r
+    qs = (traj.drive_torque[:, 3] - traj.brake_torque[:, 3]) / traj.radius[3]
+    np.testing.assert_allclose(est["fx_qs_RR"], qs, rtol=1e-15, atol=0)
 
 
 def test_compute_gives_one_frame_per_table_and_figure(tmp_path):

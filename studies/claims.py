@@ -526,6 +526,13 @@ def adaptive_claims(
     return [feasible, matched]
 
 
+def no_result(claim: Claim, why: str) -> Claim:
+    """``claim`` reported as no result: it does not hold, and its detail says ``why``
+    (e.g. the torque-only estimate is feasible on the same cases: a claim it also meets
+    tells nothing about the observers)."""
+    return dataclasses.replace(claim, holds=False, detail=f"{claim.detail}; but {why}: no result")
+
+
 def to_frame(claims: list[Claim]) -> pd.DataFrame:
     """One row per claim: ``claim, case, paper, verdict, holds, value, threshold, unit,
     detail``."""

@@ -258,6 +258,13 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
         for scheme, by_observer in fronts.items():
             case = where if scheme == "euler" else f"{where}, {scheme}"
             adaptive += claims_mod.adaptive_claims(by_observer, case, init=body.init, scheme=scheme)
+    qs = _rows(observers[:1], QS_LABEL, "train")
+    if qs and bool(next(iter(qs.values()))["feasible"].any()):  # feasible with no gains
+        why = f"the {QS_LABEL} (Cm − T)/r̂ is feasible on the same cases too"
+        adaptive = [
+            claims_mod.no_result(c, why) if c.id.startswith("adaptive-feasible") else c
+            for c in adaptive
+        ]
     comparison = compare_estimators(observers, cases, reg)
     return ParetoFrames(
         body, list(cases.train), observers, hv, matched, comparison, cases, adaptive, reg

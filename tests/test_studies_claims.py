@@ -266,3 +266,12 @@ def test_an_observer_beats_the_torque_only_estimate_where_it_misses_more():
     df.loc[sel, "nrmse_force"] = np.nan
     (c,) = [c for c in claims.evaluate(df, PaperClaims()) if c.id == b.id and c.case == b.case]
     assert not c.holds and c.value == np.inf and "diverged" in c.detail
+
+
+def test_a_claim_the_torque_only_estimate_also_meets_is_no_result():
+    fronts = {"sosmo-adaptive": pd.DataFrame({"t_settle": [1.0], "chattering": [5.0]})}
+    (feasible, _) = claims.adaptive_claims(fronts, "train")
+    assert feasible.holds
+    c = claims.no_result(feasible, "the torque-only estimate is feasible on the same cases")
+    assert not c.holds and c.id == feasible.id and c.value == feasible.value
+    assert c.detail.endswith("feasible on the same cases: no result")

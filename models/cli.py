@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from . import scenarios
+from .arguments import out_path
 from .errors import InputError, SimulationError
 from .limits import RANGES, check_seed, parse_json
 
@@ -53,7 +54,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "most 1e7 (about 700 bytes each)",
     )
     p.add_argument("--seed", type=int, default=0, help="road-texture seed in [0, 2^32) (default 0)")
-    p.add_argument("--out", metavar="PATH.npz", help="trajectory file to write")
+    p.add_argument("--out", type=out_path, metavar="PATH.npz", help="trajectory file to write")
     p.add_argument("--plot", metavar="PATH.png", help="also write a plot of the trajectory")
     p.add_argument(
         "--set",
@@ -115,9 +116,9 @@ def _simulate(args: argparse.Namespace) -> int:
         )
     if not args.out:
         raise InputError("--out PATH.npz is required")
-    out = Path(args.out)
+    out = args.out
     if out.suffix != ".npz":
-        raise InputError(f"--out must end in .npz, got {args.out!r}")
+        raise InputError(f"--out must end in .npz, got {str(args.out)!r}")
     if args.plot and Path(args.plot).suffix.lower() != ".png":
         raise InputError(f"--plot must end in .png, got {args.plot!r}")
     check_seed("--seed", args.seed)

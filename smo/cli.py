@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from models.arguments import check_folder, out_path
 from models.encoder import encoder as get_encoder
 from models.errors import InputError
 from models.fileio import write_text
@@ -144,7 +145,7 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         help="length of the zoom panel on the start [s] (0: none; default 2)",
     )
     o.add_argument("--no-plots", action="store_true", help="metrics only")
-    o.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    o.add_argument("--out", required=True, type=out_path, metavar="DIR", help="output folder")
     o.set_defaults(func=cmd_observe)
 
 
@@ -263,16 +264,14 @@ def _condition_lines(
 
 
 # -- observe ---------------------------------------------------------------------------
-def _check_out_dir(out: str) -> Path:
-    path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"--out {out!r} exists and is not a directory")
+def _check_out_dir(out: Path) -> Path:
+    path = check_folder(out)
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
             pass
     except OSError as exc:
-        raise InputError(f"--out {out!r} is not a writable directory ({exc.strerror})") from None
+        raise InputError(f"--out {str(out)!r} is not a writable folder ({exc.strerror})") from None
     return path
 
 

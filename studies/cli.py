@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from models import cli as models_cli
+from models.arguments import out_path
 from models.errors import InputError
 from smo import cli as smo_cli
 from tuning import cli as tuning_cli
@@ -155,7 +156,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="a shipped study (main, paper, pareto, robustness) or a study .toml file "
         "(default: main); --list names them",
     )
-    p.add_argument("--out", metavar="DIR", help="report folder (default: reports/NAME)")
+    p.add_argument(
+        "--out", type=out_path, metavar="DIR", help="report folder (default: reports/NAME)"
+    )
     p.add_argument("--quick", action="store_true", help="the study's [quick] budget (a smoke run)")
     p.add_argument("--list", action="store_true", help="list the shipped studies and exit")
     p.set_defaults(func=_study)

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from models.arguments import check_folder
 from models.errors import InputError
 from models.fileio import atomic_path, write_text
 
@@ -109,7 +110,7 @@ def check_output(out: str | os.PathLike[str], spec: Spec) -> str:
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out {str(out)!r} is a file; give a folder for the report")
+        check_folder(out, "a folder for the report")
     if not out.exists() or not any(out.iterdir()):
         return "new"
     manifest = read_manifest(out)

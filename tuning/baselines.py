@@ -34,6 +34,7 @@ import numpy as np
 from models.errors import InputError
 from models.trajectory import Trajectory
 
+from .counts import replicate_seeds
 from .objective import OBJECTIVES
 from .pareto import HV_REFERENCE, front, hypervolume_2d
 from .search import StudyResult, make_evaluator, run_study
@@ -46,13 +47,6 @@ if TYPE_CHECKING:
 #: default number of seeds of the search and of the sweep
 DEFAULT_SEEDS = 3
 VERDICTS = ("beats", "ties", "loses")
-
-
-def replicate_seeds(seed: int, n: int = DEFAULT_SEEDS) -> list[int]:
-    """``[seed, seed + 1, ..., seed + n - 1]`` (``n >= 1``)."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise InputError(f"--seeds must be an integer >= 1, got {n!r}")
-    return [int(seed) + k for k in range(n)]
 
 
 def hypervolume_seeds(
@@ -208,6 +202,29 @@ def replicate_name(study_name: str, seed: int) -> str:
     return f"{study_name}-seed{seed}"
 
 
+def replicate_configs(config: StudyConfig, seeds: int = DEFAULT_SEEDS) -> list[StudyConfig]:
+    """The studies of the search with the other seeds, ``<study>-seed<s>`` for ``s`` in
+    ``config.seed + 1 .. config.seed + seeds - 1`` (each checked as a
+    :class:`StudyConfig`: a name too long is refused here, before any run)."""
+    assert config.seed is not None  # StudyConfig draws one when none is given
+    return [
+        dataclasses.replace(config, seed=s, study_name=replicate_name(config.study_name, s))
+        for s in replicate_seeds(int(config.seed), seeds)[1:]
+    ]
+
+
+def check_budget(name: str, n: int, budget: int) -> None:
+    """Refuse a replicate study ``name`` that holds ``n`` COMPLETE trials, more than the
+    ``budget`` every seed gets (one :class:`~models.errors.InputError` line): the seeds
+    would be compared on unequal budgets."""
+    if n > budget:
+        raise InputError(
+            f"replicate study {name!r} holds {n} completed trials, more than the budget of "
+            f"every seed ({budget}: --trials, or the study's own count if larger); give "
+            f"--trials {n}, or another --study-name"
+        )
+
+
 def run_baselines(
     config: StudyConfig,
     result: StudyResult,
@@ -228,18 +245,18 @@ def run_baselines(
     assert config.seed is not None  # StudyConfig draws one when none is given
     seed_list = replicate_seeds(int(config.seed), seeds)
     searches = [result.trials().assign(study=config.study_name, seed=seed_list[0])]
-    for s in seed_list[1:]:
-        name = replicate_name(config.study_name, s)
-        rep = dataclasses.replace(config, seed=s, study_name=name)
+    budget = len(searches[0])
+    for rep in replicate_configs(config, seeds):
         r = run_study(
             rep,
-            n_trials,
+            max(int(n_trials), budget),
             trajectories=trajectories,
             progress=progress,
             default_storage=default_storage,
         )
-        searches.append(r.trials().assign(study=name, seed=s))
-    budget = len(searches[0])
+        done = r.trials()
+        check_budget(rep.study_name, len(done), budget)  # extended by another run meanwhile
+        searches.append(done.assign(study=rep.study_name, seed=rep.seed))
     sweeps = [sweep(config, budget, trajectories, s, progress=progress) for s in seed_list]
     rec = hypervolume_seeds(searches, sweeps, OBJECTIVES, seeds=seed_list)
     rec["budget"] = int(budget)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import smo
+from models.arguments import check_count, check_folder, out_path
 from models.errors import InputError
 from models.limits import check_seed
 from models.trajectory import Trajectory
@@ -20,6 +21,14 @@ from smo import KalmanGains, kalman
 from smo.observe import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
+from .counts import (
+    MAX_RANDOM,
+    MAX_SEEDS,
+    MAX_SWEEP_BATCH,
+    MAX_TRIALS,
+    MAX_TUNE_BATCH,
+    replicate_seeds,
+)
 from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
 from .samplers import SAMPLERS, fresh_seed, make_sampler
 from .space import (
@@ -212,7 +221,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="random seed in [0, 2^32) (default: a fresh one from os.urandom, printed and "
         "recorded, so workers started together search different points)",
     )
-    p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, type=out_path, metavar="DIR", help="output folder")
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
@@ -239,14 +248,16 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         required=True,
         type=int,
         metavar="N",
-        help="the study's total number of completed trials (a rerun resumes / extends)",
+        help=f"the study's total number of completed trials, at most {MAX_TRIALS} (a rerun "
+        "resumes / extends)",
     )
     p.add_argument(
         "--batch",
         type=int,
         default=100,
         metavar="K",
-        help="trials asked and evaluated together, = the NSGA-II population (default 100; "
+        help=f"trials asked and evaluated together, = the NSGA-II population, at most "
+        f"{MAX_TUNE_BATCH} (default 100; "
         "use 20-50 for studies of a few hundred trials)",
     )
     p.add_argument(
@@ -278,7 +289,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         type=int,
         default=3,
         metavar="N",
-        help="seeds of the search and of the same-budget random sweep (default 3: the "
+        help=f"seeds of the search and of the same-budget random sweep, at most {MAX_SEEDS} "
+        "(default 3: the "
         "search is said to beat the sweep only when its mean hypervolume lies outside the "
         "sweep's spread)",
     )
@@ -310,21 +322,22 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--random",
         type=int,
         metavar="N",
-        help="N log-uniform random settings in the ranges (default or --ranges)",
+        help=f"N log-uniform random settings in the ranges (default or --ranges), at most "
+        f"{MAX_RANDOM}",
     )
     s.add_argument(
         "--batch",
         type=int,
         default=1024,
         metavar="K",
-        help="settings per observer call (default 1024; bounds memory)",
+        help=f"settings per observer call, at most {MAX_SWEEP_BATCH} (default 1024; bounds memory)",
     )
     s.set_defaults(func=cmd_sweep)
 
 
-def _check_common(args: argparse.Namespace) -> str:
-    """Check the flags ``tune`` and ``sweep`` share; returns the ``--init`` to use (default
-    ``smo.DEFAULT_COMPARISON_INIT``)."""
+def _check_common(args: argparse.Namespace, max_batch: int) -> str:
+    """Check the flags ``tune`` and ``sweep`` share (``--batch`` up to ``max_batch``);
+    returns the ``--init`` to use (default ``smo.DEFAULT_COMPARISON_INIT``)."""
     check_choice("", "--observer", args.observer, OBSERVERS)
     check_choice("", "--scheme", args.scheme, SCHEMES)
     valid = schemes_of(args.observer)
@@ -334,7 +347,8 @@ def _check_common(args: argparse.Namespace) -> str:
         )
     check_choice("", "--split", args.split, SPLITS)
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
-    check_number("", "--batch", args.batch, lo=1)
+    check_count("--batch", args.batch, max_batch)
+    check_folder(args.out)
     check_aggregate(args.aggregate)
     if args.seed is not None:
         check_seed("--seed", args.seed)
@@ -408,15 +422,13 @@ def _seed(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune tune``."""
-    init = _check_common(args)
+    init = _check_common(args, MAX_TUNE_BATCH)
     check_choice("", "--sampler", args.sampler, SAMPLERS)
-    check_number("", "--trials", args.trials, lo=1)
-    check_number("", "--seeds", args.seeds, lo=1)
+    check_count("--trials", args.trials, MAX_TRIALS)
     if args.seed is not None and not args.no_baseline:  # replicates: seed .. seed + seeds - 1
-        check_seed(
-            f"--seed + --seeds - 1 (the last replicate's seed, --seeds {args.seeds})",
-            args.seed + args.seeds - 1,
-        )
+        replicate_seeds(args.seed, args.seeds)
+    else:
+        check_count("--seeds", args.seeds, MAX_SEEDS)
     test = _suite(args, 1)
     # the modules that import optuna load here, not at start-up, so that `smo-tune
     # --help` and the other subcommands do not pay for it
@@ -489,7 +501,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune sweep``."""
-    init = _check_common(args)
+    init = _check_common(args, MAX_SWEEP_BATCH)
+    if args.random is not None:
+        check_count("--random", args.random, MAX_RANDOM)
     space = _space(args, args.grid)
     seed = _seed(args)
     settings = (

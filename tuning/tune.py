@@ -43,12 +43,14 @@ from typing import TYPE_CHECKING, Any
 
 import optuna
 
+from models.arguments import check_count, check_folder
 from models.errors import InputError
 from models.fileio import atomic_path, write_text
 from models.trajectory import Trajectory
 from smo.presets import Preset
 
-from .baselines import DEFAULT_SEEDS, run_baselines, sweep
+from .baselines import DEFAULT_SEEDS, check_budget, replicate_configs, run_baselines, sweep
+from .counts import MAX_TRIALS
 from .pareto import front, front_presets, pick_presets, save_presets
 from .plots import plot_generalisation, plot_pareto
 from .search import StudyResult, run_study, study_trajectories
@@ -245,18 +247,14 @@ def check_output(out: Path, config: StudyConfig) -> bool:
     """Refuse ``out`` if it holds another study's outputs; writes nothing.
 
     ``out/tune.json`` names the study (and its storage, password masked) the folder's
-    files come from. A folder whose marker names another study, or which holds tune
-    outputs without a marker, is refused. Returns whether the marker is there.
+    files come from; a journal inside ``out`` is named relative to it, so a folder that
+    was moved still resumes. A folder whose marker names another study, or which holds
+    tune outputs without a marker, is refused. Returns whether the marker is there.
     """
     marker = out / MARKER
     mine = _marker(config, out)
     if marker.exists():
-        try:
-            have = json.loads(marker.read_text())
-        except (OSError, ValueError):
-            have = None
-        if isinstance(have, dict) and isinstance(have.get("storage"), str):
-            have = {**have, "storage": mask_url(have["storage"])}  # written before masking
+        have = _read_marker(marker, out)
         if have != mine:
             raise InputError(
                 f"--out {str(out)!r} holds the outputs of another study "
@@ -275,43 +273,86 @@ def check_output(out: Path, config: StudyConfig) -> bool:
 
 def claim_output(out: Path, config: StudyConfig) -> None:
     """:func:`check_output`, then record this study in ``out/tune.json`` (rewritten if
-    it holds a storage password)."""
+    it is of an older form: a storage password, an absolute path to a journal in ``out``)."""
     marker = out / MARKER
-    if not check_output(out, config) or _password_in(marker):
-        write_text(marker, json.dumps(_marker(config, out), indent=2) + "\n")
+    mine = _marker(config, out)
+    if not check_output(out, config) or _raw_marker(marker) != mine:
+        write_text(marker, json.dumps(mine, indent=2) + "\n")
 
 
 def _marker(config: StudyConfig, out: Path) -> dict[str, str]:
     return {"study_name": config.study_name, "storage": _storage_label(config.storage, out)}
 
 
-def _password_in(marker: Path) -> bool:
+def _raw_marker(marker: Path) -> Any:
     try:
-        storage = json.loads(marker.read_text()).get("storage", "")
-    except (OSError, ValueError, AttributeError):
-        return False
-    return isinstance(storage, str) and mask_url(storage) != storage
+        return json.loads(marker.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _read_marker(marker: Path, out: Path) -> Any:
+    """The marker as :func:`_marker` writes it today: a URL's password masked (markers
+    of older versions held it) and the absolute path older versions recorded for the
+    default journal (``/somewhere/journal.log``, where the folder was then) as
+    ``journal.log``, when the folder holds its journal."""
+    have = _raw_marker(marker)
+    if not isinstance(have, dict) or not isinstance(have.get("storage"), str):
+        return have
+    storage = mask_url(have["storage"])
+    if os.path.isabs(storage) and Path(storage).name == _JOURNAL and (out / _JOURNAL).is_file():
+        storage = _storage_label(storage if Path(storage).exists() else None, out)
+    return {**have, "storage": storage}
+
+
+#: the default journal, inside the output folder
+_JOURNAL = "journal.log"
 
 
 def _storage_label(storage: str | None, out: Path) -> str:
-    if storage is None:
-        return str((out / "journal.log").resolve())
-    if "://" in storage or storage in (":memory:", "memory"):
+    """The storage as ``tune.json`` records it: a URL with its password masked, a journal
+    inside ``out`` relative to it (``journal.log``), any other path absolute."""
+    if storage is not None and ("://" in storage or storage in (":memory:", "memory")):
         return mask_url(storage)
-    return str(Path(storage).resolve())
+    path = (out / _JOURNAL if storage is None else Path(storage)).resolve()
+    try:
+        return path.relative_to(out.resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
-def check_storage(config: StudyConfig, default: Path) -> None:
+def check_storage(
+    config: StudyConfig,
+    default: Path,
+    n_trials: int | None = None,
+    replicates: Sequence[StudyConfig] = (),
+) -> None:
     """Open ``config.storage`` (default ``default``) and the study in it once, so that a
     storage that cannot be opened, or that holds the study with other settings, is
-    refused (:class:`~models.errors.InputError`) before ``out/`` is written."""
+    refused (:class:`~models.errors.InputError`) before ``out/`` is written.
+
+    Each of the ``replicates`` (the searches with the other seeds) that the storage holds
+    already must match its settings too, and hold no more COMPLETE trials than the budget
+    every seed gets (``n_trials``, or the study's own count if that is larger): a replicate
+    another run extended would compare the seeds on unequal budgets."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # as run_study
     storage, _ = open_storage(config.storage, default=default)
     try:
-        open_study(config, storage)
+        study = open_study(config, storage)
+        have = {s.study_name for s in storage.get_all_studies()}
+        budget = max(int(n_trials or 0), completed_count(study))
+        for rep in replicates:
+            if rep.study_name not in have:
+                continue
+            check_budget(rep.study_name, completed_count(open_study(rep, storage)), budget)
     finally:
         if isinstance(storage, optuna.storages.RDBStorage):
             storage.engine.dispose()
+
+
+def completed_count(study: optuna.Study) -> int:
+    """The number of COMPLETE trials of ``study``."""
+    return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
 
 
 def tune(
@@ -344,14 +385,17 @@ def tune(
     test_trajectories : its ground truth; default ``test_suite.trajectories()``.
     progress : tqdm bars on stderr.
     """
-    out = Path(out)
+    out = check_folder(out)
+    check_count("n_trials", n_trials, MAX_TRIALS)
+    assert config.seed is not None  # StudyConfig draws one when none is given
+    reps = replicate_configs(config, seeds) if baseline else []
     trajs = trajectories if trajectories is not None else study_trajectories(config, progress)
-    journal = out / "journal.log"
+    journal = out / _JOURNAL
     # every input is checked before anything is written into out/ (a new default journal
     # has nothing to check)
     check_output(out, config)
     if config.storage is not None or journal.exists():
-        check_storage(config, journal)
+        check_storage(config, journal, n_trials, reps)
     claim_output(out, config)
     res = run_study(
         config, n_trials, trajectories=trajs, progress=progress, default_storage=journal

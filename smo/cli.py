@@ -271,7 +271,7 @@ def _check_out_dir(out: Path) -> Path:
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
             pass
     except OSError as exc:
-        raise InputError(f"--out {str(out)!r} is not a writable folder ({exc.strerror})") from None
+        raise InputError(f"--out {str(out)!r} is not a writable directory ({exc.strerror})") from None
     return path
 
 

@@ -193,6 +193,21 @@ def window_sample(t: np.ndarray, window_start: float) -> int:
     return k
 
 
+def check_run(t: np.ndarray, opts: MetricOptions) -> float:
+    """Refuse a time base the metrics cannot score (uneven steps, a cutoff at or above
+    the Nyquist rate, a window with no samples) before any run; returns the step ``dt``.
+
+    Raises
+    ------
+    InputError
+        As :func:`sample_step`, :func:`lowpass_sos` and :func:`window_sample`.
+    """
+    dt = sample_step(t)
+    lowpass_sos(opts.fc, dt)
+    window_sample(np.asarray(t, dtype=float), opts.window_start)
+    return dt
+
+
 def divergence_bounds(
     opts: MetricOptions, omega: np.ndarray, fz: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

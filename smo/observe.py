@@ -33,6 +33,7 @@ from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
 from .backend import CORES, SCHEMES, schemes_of
+from .gain_check import check_scheme_step, prescaled
 from .gains import (
     AdaptiveFOSMOGains,
     AdaptiveSOSMOGains,
@@ -49,6 +50,7 @@ from .initial import (
     omega_start,
     resolve,
 )
+from .metric_options import check_run
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
 from .result import AGGREGATES, Result
 from .streaming import StreamingMetrics, chunk_size
@@ -208,25 +210,15 @@ def observe(
             "gains must be FOSMOGains, SOSMOGains, AdaptiveSOSMOGains, AdaptiveFOSMOGains or "
             f"KalmanGains, got {type(gains).__name__}"
         )
-    if scheme not in SCHEMES:
-        raise InputError(f"unknown scheme {scheme!r}; valid: {', '.join(SCHEMES)}")
-    if (gains.kind, scheme) not in CORES:
-        valid = ", ".join(s for k, s in CORES if k == gains.kind)
-        raise InputError(f"scheme {scheme!r} does not apply to {gains.kind}; valid: {valid}")
     t = traj.t
     N = t.size
     dt = sample_step(t)
     B = gains.n_settings
-    euler_sosmo = isinstance(gains, (SOSMOGains, AdaptiveSOSMOGains)) and scheme == "euler"
-    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[union-attr]
-        raise InputError(
-            f"{type(gains).__name__}.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
-            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[union-attr]
-            f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
-        )
+    check_scheme_step(gains, scheme, dt)
     mm = Mismatch.coerce(mismatch)
     init_state = resolve(init)
     opts = MetricOptions.coerce(metrics)
+    check_run(t, opts)  # a run the metrics cannot score: refused before any work
     rec = _check_record(record, B)
     which = _backend.pick(backend, threads, (gains.kind, scheme))  # before the work
 
@@ -248,7 +240,7 @@ def observe(
     f_hat = (traj.drive_torque - traj.brake_torque) / J_hat
 
     core = CORES[(gains.kind, scheme)]
-    p = core.prescale(gains, U, dt, B)
+    p = prescaled(gains, scheme, U, dt, B)  # refused if a pre-scaled gain overflows
     H = hold_samples(opts, dt)
     # start state [e, x2, force state(, adapted gain)]; inputs [-dy, dt f_hat]
     x0 = np.empty((len(core.STATES), 4, B))

@@ -57,8 +57,11 @@ def test_verdict_edges_and_infeasible_fronts():
 
 def test_seeds():
     assert replicate_seeds(4, 3) == [4, 5, 6]
-    with pytest.raises(InputError, match="--seeds must be an integer >= 1"):
-        replicate_seeds(0, 0)
+    for n in (0, 11, 10**12):  # at most tuning.counts.MAX_SEEDS: no seed list of GBs
+        with pytest.raises(InputError, match=r"--seeds must be an integer in \[1, 10\]"):
+            replicate_seeds(0, n)
+    with pytest.raises(InputError, match="the last replicate's seed"):
+        replicate_seeds(2**32 - 2, 3)
     seeds = {fresh_seed() for _ in range(50)}
     assert len(seeds) == 50 and all(0 <= s < 2**31 for s in seeds)
 

@@ -17,7 +17,6 @@ from models.errors import InputError
 from models.limits import check_seed
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
-from smo import KalmanGains, kalman
 from smo.observe import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
@@ -37,6 +36,7 @@ from .space import (
     SPLITS,
     SearchSpace,
 )
+from .space_check import check_space
 from .space_spec import grid_gains, parse_ranges
 from .suite import DEFAULT_SENSOR, DEFAULT_TEST, DEFAULT_TRAIN, SENSOR_SUITES, Suite
 from .suite_file import load as load_suite
@@ -512,11 +512,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         else random_settings(space, args.random, seed)
     )
     suite, trajs = _cases(args)
-    if args.observer == "kalman":  # a q/r the gain cannot be solved for: before any run
-        for tr in trajs.values():
-            g = space.to_gains(settings, tr)
-            assert isinstance(g, KalmanGains)
-            kalman.check_gains(g, -tr.radius / tr.inertia, tr.dt, len(settings))
+    # every setting must run on every case (a Kalman q/r the gain cannot be solved for, a
+    # gain that overflows, a case the metrics cannot score): refused before any run
+    mismatches = suite.mismatches() if suite is not None else None
+    columns = {n: settings[n].to_numpy(float) for n in space.names}
+    check_space(space, trajs, args.scheme, mismatches, settings=columns)
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(
         space,

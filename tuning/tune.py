@@ -54,6 +54,7 @@ from .counts import MAX_TRIALS
 from .pareto import front, front_presets, pick_presets, save_presets
 from .plots import plot_generalisation, plot_pareto
 from .search import StudyResult, run_study, study_trajectories
+from .space_check import check_space
 from .storage import mask_url, open_storage
 from .study import StudyConfig, open_study
 from .suite import Suite
@@ -390,6 +391,8 @@ def tune(
     assert config.seed is not None  # StudyConfig draws one when none is given
     reps = replicate_configs(config, seeds) if baseline else []
     trajs = trajectories if trajectories is not None else study_trajectories(config, progress)
+    mismatches = config.suite.mismatches() if config.suite is not None else None
+    check_space(config.space, trajs, config.scheme, mismatches)  # every point can run
     journal = out / _JOURNAL
     # every input is checked before anything is written into out/ (a new default journal
     # has nothing to check)

@@ -251,7 +251,7 @@ BAD_OBSERVE = [
         r"q/r must be in \[\S+, \S+\]\); lower q or raise r$",
     ),
     (["--bogus"], r"unrecognized arguments: --bogus \(see smo-tune observe --help\)$"),
-    (["--out", "{tmp}/afile"], "--out '.*afile' exists and is not a directory"),
+    (["--out", "{tmp}/afile"], "--out '.*afile' is a file; give an output folder"),
     (["--out", "/proc/smo-out"], "--out '/proc/smo-out' is not a writable directory"),
     (
         ["--init", "warm"],

@@ -39,10 +39,9 @@ def check_count(name: str, value: object, hi: int, *, lo: int = 1) -> int:
     InputError
         ``--seeds must be an integer in [1, 10], got 1000000000000``.
     """
-    ok = isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
-    if not ok:
+    if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
         raise InputError(f"{name} must be an integer in [{lo}, {hi}], got {show(value)}")
-    return int(value)  # type: ignore[arg-type]
+    return int(value)
 
 
 def check_folder(out: str | os.PathLike[str], what: str = "an output folder") -> Path:

@@ -27,6 +27,7 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, kalman, presets
+from .gain_check import check_gains
 from .gains import (
     AdaptiveFOSMOGains,
     AdaptiveSOSMOGains,
@@ -34,6 +35,7 @@ from .gains import (
     KalmanGains,
     SOSMOGains,
 )
+from .metric_options import MetricOptions, check_run
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
 
@@ -271,7 +273,9 @@ def _check_out_dir(out: Path) -> Path:
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
             pass
     except OSError as exc:
-        raise InputError(f"--out {str(out)!r} is not a writable directory ({exc.strerror})") from None
+        raise InputError(
+            f"--out {str(out)!r} is not a writable directory ({exc.strerror})"
+        ) from None
     return path
 
 
@@ -286,12 +290,10 @@ def cmd_observe(args: argparse.Namespace) -> int:
     for preset in loaded:  # refused before anything is created
         preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
+    dt = check_run(traj.t, MetricOptions())  # a run the metrics cannot score
     U = -traj.radius / traj.inertia
-    for preset in loaded:  # a Kalman q/r the gain cannot be solved for: refused here
-        if preset.observer == "kalman":
-            g = preset.gains_for(U=U)
-            assert isinstance(g, KalmanGains)
-            kalman.check_gains(g, U, traj.dt, g.n_settings)
+    for preset in loaded:  # gains that overflow, a Kalman q/r with no gain: refused here
+        check_gains(preset.gains_for(traj), preset_scheme(preset, args.scheme), dt, U)
     made = [d for d in (Path(args.out), *Path(args.out).parents) if not d.exists()]
     out = _check_out_dir(args.out)
     for preset in loaded:  # a preset tuned for another sensor class runs, and says so

@@ -39,12 +39,12 @@ def check_scheme_step(gains: Gains, scheme: str, dt: float) -> None:
     if (gains.kind, scheme) not in CORES:
         valid = ", ".join(s for k, s in CORES if k == gains.kind)
         raise InputError(f"scheme {scheme!r} does not apply to {gains.kind}; valid: {valid}")
-    euler_sosmo = isinstance(gains, (SOSMOGains, AdaptiveSOSMOGains)) and scheme == "euler"
-    if euler_sosmo and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[union-attr]
+    if not isinstance(gains, (SOSMOGains, AdaptiveSOSMOGains)) or scheme != "euler":
+        return
+    if np.any(gains.tau < dt * (1 - 1e-9)):
         raise InputError(
             f"{type(gains).__name__}.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
-            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[union-attr]
-            f"(shape {gains.tau.shape})"  # type: ignore[union-attr]
+            f"under 'implicit'), got min {gains.tau.min():g} s (shape {gains.tau.shape})"
         )
 
 
@@ -73,9 +73,7 @@ def _check_finite(what: str, v: np.ndarray) -> None:
         )
 
 
-def check_gains(
-    gains: Gains, scheme: str, dt: float, U: np.ndarray, B: int | None = None
-) -> None:
+def check_gains(gains: Gains, scheme: str, dt: float, U: np.ndarray, B: int | None = None) -> None:
     """Refuse, without a run, what :func:`smo.observe` would refuse in ``gains`` on a
     trajectory of step ``dt`` observed with ``U = -r_hat / J_hat`` ``(4,)``: the scheme,
     ``tau``, a pre-scaled gain that overflows (:func:`prescaled`), a Kalman ``q/r`` out of

@@ -173,14 +173,6 @@ def run_presets(
     hist: dict[str, dict[str, np.ndarray]] = {}
     for (observer, start, scheme), idx in groups.items():
         gains = _stack([loaded[i].gains_for(traj) for i in idx])
-        log.info(
-            "observe: %s (init %s, scheme %s) x %d preset(s): %s",
-            observer.upper(),
-            start,
-            scheme,
-            len(idx),
-            ", ".join(loaded[i].name for i in idx),
-        )
         res = observe(
             traj,
             gains,
@@ -191,7 +183,15 @@ def run_presets(
             metrics=metrics,
             record=list(range(len(idx))) if record else None,
         )
-        log.info("observe: backend %s", res.options["backend"])
+        log.info(  # after the run: bad input is one error line, with nothing before it
+            "observe: %s (init %s, scheme %s, backend %s) x %d preset(s): %s",
+            observer.upper(),
+            start,
+            scheme,
+            res.options["backend"],
+            len(idx),
+            ", ".join(loaded[i].name for i in idx),
+        )
         for s, i in enumerate(idx):
             name = loaded[i].name
             m = res.metrics[res.metrics["setting"] == s].copy()

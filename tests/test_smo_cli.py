@@ -116,7 +116,7 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     argv = ["observe", "--trajectory", traj_path, "--out", out]
     proc = _run(*argv, "--preset", good_preset, "--preset", "paper-fosmo-60", "-v", env=env)
     assert proc.returncode == 0, proc.stderr
-    assert "observe: backend numba" in proc.stderr  # -v says which backend ran
+    assert "backend numba) x 1 preset(s)" in proc.stderr  # -v says which backend ran
     df = pd.read_csv(out / "metrics.csv")
     assert len(df) == 8 and list(df.preset.unique()) == ["good-sosmo", "paper-fosmo-60"]
     cols = {"wheel", "init", "t_conv", "chattering", "rmse_force", "nrmse_force", "diverged"}

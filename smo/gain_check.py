@@ -80,9 +80,9 @@ def check_gains(gains: Gains, scheme: str, dt: float, U: np.ndarray, B: int | No
     its solvable range (:func:`smo.kalman.check_gains`, nothing solved)."""
     B = gains.n_settings if B is None else B
     check_scheme_step(gains, scheme, dt)
-    if isinstance(gains, KalmanGains):
+    if isinstance(gains, KalmanGains):  # its q/r range first: the line says what to change
+        kalman.check_gains(gains, U, dt, B)
         for field in gains.fields:
             _check_finite(f"KalmanGains.{field}", getattr(gains, field))
-        kalman.check_gains(gains, U, dt, B)
     else:
         prescaled(gains, scheme, U, dt, B)

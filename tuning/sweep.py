@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from models.errors import InputError
+from models.fileio import remove_unlocked
 from models.trajectory import Trajectory
 from models.validate import check_number
 
@@ -199,25 +200,9 @@ def remove_stale_staging(out_csv: str | Path) -> list[Path]:
     lock can be taken belongs to a run that died (SIGKILL, power loss). Only names of that
     pattern are looked at: no file of the user's is touched.
     """
-    removed = []
-    for p in staging_files(out_csv):
-        try:
-            fd = os.open(p, os.O_RDONLY)
-        except OSError:
-            continue  # gone meanwhile, or not ours to read
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            continue  # a live sweep holds it
-        else:
-            try:
-                p.unlink()
-            except OSError:  # gone meanwhile, or a folder we may not change
-                continue
-            removed.append(p)
-            log.warning("sweep: removed %s, the staging file of a sweep that died", p)
-        finally:
-            os.close(fd)
+    removed = remove_unlocked(staging_files(out_csv))
+    for p in removed:
+        log.warning("sweep: removed %s, the staging file of a sweep that died", p)
     return removed
 
 

@@ -26,7 +26,7 @@ from typing import NoReturn
 
 from models import cli as models_cli
 from models.arguments import out_path
-from models.errors import InputError
+from models.errors import InputError, RunFailed
 from smo import cli as smo_cli
 from tuning import cli as tuning_cli
 
@@ -99,6 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         caught.clear()
         print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RunFailed as exc:  # e.g. a storage that stopped answering: what was told is kept
+        print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:  # an output path that is read-only, under a file, on a full disk
         caught.clear()
         what = f"cannot write {exc.filename}: " if exc.filename else ""

@@ -42,7 +42,7 @@ from smo.presets import Preset
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
 from .space import SearchSpace, settings_from_params
-from .storage import group_commit, open_storage, signals_held
+from .storage import cleanup_deadline, group_commit, open_storage, signals_held
 from .study import (
     ATTR,
     StudyConfig,
@@ -356,11 +356,16 @@ def _fail_unfinished(study: optuna.Study, worker: str) -> None:
     """Tell FAIL for every RUNNING trial of this ``worker`` (its batch, and a trial asked
     the instant the signal came, before the batch list held it), with SIGINT and SIGTERM
     held meanwhile (:func:`tuning.storage.signals_held`: a second Ctrl-C must not leave
-    half of them RUNNING)."""
-    with signals_held():
-        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            if t.user_attrs.get("worker") == worker:
-                study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
+    half of them RUNNING). On an RDB it waits at most
+    :data:`tuning.storage.CLEANUP_TIMEOUT` in all; trials it cannot fail then (a stalled
+    server) are failed by the next run (:func:`tuning.study.fail_dead_trials`)."""
+    with signals_held(), cleanup_deadline():
+        try:
+            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                if t.user_attrs.get("worker") == worker:
+                    study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
+        except Exception as exc:  # a storage that fails: the next run fails them
+            log.debug("left this worker's unfinished trials to the next run: %s", exc)
 
 
 def study_trajectories(config: StudyConfig, progress: bool = False) -> dict[str, Trajectory]:
@@ -493,7 +498,7 @@ def run_study(
                         study.tell(t, values[i].tolist())
                         told.append(t.number)
             except BaseException:  # Ctrl-C, SIGTERM, a crash: no trial left RUNNING
-                _fail_unfinished(study, me)
+                _fail_unfinished(study, me)  # within CLEANUP_TIMEOUT on an RDB
                 raise
             if on_batch is not None:
                 on_batch(len(told))

@@ -29,10 +29,22 @@
 A URL is shown, logged and recorded only with its password masked (:func:`mask_url`:
 ``postgresql://user:***@host/db``); the real URL is used only to connect. A PostgreSQL
 server is given :data:`CONNECT_TIMEOUT` (10 s) to complete a connection and
-:data:`STATEMENT_TIMEOUT` (60 s, set on the server) for each statement; with psycopg2
-the waiting happens in Python (:func:`_wait`), so a server that accepts and never answers
-ends in one error line within 10 s, and SIGINT / SIGTERM are answered at once. TCP
-keepalives (and libpq's ``tcp_user_timeout``) detect a peer that vanished mid-run.
+:data:`STATEMENT_TIMEOUT` (60 s, set on the server; ``$SMO_TUNE_STATEMENT_TIMEOUT``
+overrides it) for each statement; with psycopg2 the waiting happens in Python
+(:func:`_wait`), so a server that accepts and never answers ends in one error line within
+10 s, and SIGINT / SIGTERM are answered at once. TCP keepalives (and libpq's
+``tcp_user_timeout``) detect a peer that vanished mid-run.
+
+One deadline for the whole run: a statement that fails (a table another client locks, a
+connection on which no byte flows) ends the run; whatever Optuna retries after it, and the
+clean-up, end within :data:`CLEANUP_TIMEOUT` (0.5 s) of that failure, so a stalled server
+costs one statement timeout, not one per statement. The clean-up after a Ctrl-C or a
+failure (failing this worker's unfinished trials, :func:`cleanup_deadline`) gives each
+statement :data:`CLEANUP_TIMEOUT` and stops at the first that fails, so Ctrl-C returns
+within a second; trials it could not fail are failed by the next run
+(:func:`tuning.study.fail_dead_trials`).
+:func:`storage_errors` turns the failure into one :class:`~models.errors.RunFailed` line
+naming the storage, password masked (exit code 1).
 """
 
 from __future__ import annotations
@@ -42,6 +54,8 @@ import fcntl
 import hashlib
 import importlib.util
 import json
+import logging
+import math
 import os
 import re
 import select
@@ -59,7 +73,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.storages.journal._storage import JournalOperation  # private: SyncOnFinishBackend
 from optuna.trial import TrialState
 
-from models.errors import InputError
+from models.errors import InputError, RunFailed
 
 from . import journal
 
@@ -71,6 +85,116 @@ CONNECT_TIMEOUT = 10.0
 #: [s] longest PostgreSQL statement (server side); a connected server that does not
 #: answer within this plus 5 s is given up (client side)
 STATEMENT_TIMEOUT = 60.0
+#: [s] longest wait of a clean-up statement, and of anything after a failed statement
+CLEANUP_TIMEOUT = 0.5
+
+
+def statement_timeout() -> float:
+    """:data:`STATEMENT_TIMEOUT`, or ``$SMO_TUNE_STATEMENT_TIMEOUT`` [s] when it is set."""
+    text = os.environ.get("SMO_TUNE_STATEMENT_TIMEOUT")
+    if text is None:
+        return STATEMENT_TIMEOUT
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 1.0 <= value <= 86400.0:
+        raise InputError(
+            f"$SMO_TUNE_STATEMENT_TIMEOUT must be a number of seconds in [1, 86400], got {text!r}"
+        )
+    return value
+
+
+class _Deadline:
+    """The monotonic time by which every RDB wait of this process must end (None: none),
+    how many :func:`storage_errors` blocks (runs) and :func:`cleanup_deadline` blocks are
+    open."""
+
+    at: float | None = None
+    runs: int = 0
+    cleanups: int = 0
+
+
+_DEADLINE = _Deadline()
+
+
+def _on_error(context: Any) -> None:
+    """SQLAlchemy ``handle_error`` hook of a PostgreSQL storage: :func:`_fail_soon`."""
+    _fail_soon()
+
+
+def _fail_soon() -> None:
+    """A storage operation failed: every later wait of the run ends within
+    :data:`CLEANUP_TIMEOUT` (until :func:`storage_errors` ends)."""
+    if not _DEADLINE.runs:
+        return  # outside a run (an API call): the caller decides what comes next
+    end = time.monotonic() + CLEANUP_TIMEOUT
+    _DEADLINE.at = end if _DEADLINE.at is None else min(_DEADLINE.at, end)
+
+
+class _QuietFallback(logging.Filter):
+    """Drops Optuna's "Caught an error from sqlalchemy ... Falling back" warning: the
+    failure it retries is reported in one line by :func:`storage_errors`."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "Falling back to a slower alternative" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def cleanup_deadline() -> Iterator[None]:
+    """Context manager: every PostgreSQL wait inside it ends within
+    :data:`CLEANUP_TIMEOUT` (the module docstring)."""
+    _DEADLINE.cleanups += 1
+    try:
+        yield
+    finally:
+        _DEADLINE.cleanups -= 1
+
+
+@contextlib.contextmanager
+def storage_errors(spec: str | os.PathLike[str] | None) -> Iterator[None]:
+    """Context manager: a storage that fails inside it (Optuna's
+    ``StorageInternalError``, an SQLAlchemy or driver error) becomes one
+    :class:`~models.errors.RunFailed` line naming the storage ``spec`` (password masked)
+    and the cause; other exceptions pass unchanged."""
+    before = _DEADLINE.at
+    _DEADLINE.runs += 1
+    try:
+        yield
+    except Exception as exc:
+        cause = _storage_cause(exc)
+        if cause is None:
+            raise
+        shown = mask_url(str(spec)) if spec is not None else "the journal file"
+        first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]
+        first = re.sub(r"^\([\w.]+\) ", "", first)  # sqlalchemy's "(psycopg2.X) " prefix
+        password = _password(str(spec)) if spec is not None else None
+        if password:
+            first = first.replace(password, "***")
+        raise RunFailed(
+            f"storage {shown!r} failed: {first}; the trials finished before are kept in it: "
+            "rerun the same command to resume"
+        ) from None
+    finally:
+        _DEADLINE.runs -= 1
+        _DEADLINE.at = before  # the run is over: a failure's deadline ends with it
+
+
+def _storage_cause(exc: BaseException) -> BaseException | None:
+    """The innermost storage error behind ``exc`` (the driver's, else SQLAlchemy's or
+    Optuna's), or None if ``exc`` is not a storage error."""
+    found = None
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        module = type(e).__module__.split(".")[0]
+        if module in ("sqlalchemy", "psycopg2", "psycopg") or isinstance(
+            e, optuna.exceptions.StorageInternalError
+        ):
+            found = e
+        e = e.__cause__ or e.__context__
+    return found
 
 
 def mask_url(spec: str) -> str:
@@ -392,6 +516,9 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
     import sqlalchemy  # lazy: startup
     from sqlalchemy.engine import make_url  # lazy: startup
 
+    rdb_log = logging.getLogger("optuna.storages._rdb.storage")
+    if not any(isinstance(f, _QuietFallback) for f in rdb_log.filters):
+        rdb_log.addFilter(_QuietFallback())
     parsed = make_url(url)
     if parsed.get_backend_name() != "postgresql":
         return optuna.storages.RDBStorage(url)
@@ -406,7 +533,10 @@ def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
         with engine.connect() as conn:
             conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": SCHEMA_LOCK})
             try:
-                return optuna.storages.RDBStorage(url, engine_kwargs=kw)
+                storage = optuna.storages.RDBStorage(url, engine_kwargs=kw)
+                # any failed statement (a server-side timeout included) starts the end
+                sqlalchemy.event.listen(storage.engine, "handle_error", _on_error)
+                return storage
             finally:
                 conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": SCHEMA_LOCK})
     finally:
@@ -433,7 +563,7 @@ def _pg_connect_args(url: Any) -> dict[str, Any]:
         "keepalives_count": 3,
     }
     if "options" not in url.query:
-        args["options"] = f"-c statement_timeout={int(STATEMENT_TIMEOUT * 1000)}"
+        args["options"] = f"-c statement_timeout={int(statement_timeout() * 1000)}"
     if driver == "psycopg2":
         import psycopg2.extensions  # lazy: optional
 
@@ -456,10 +586,18 @@ def _wait(conn: Any) -> None:
     import psycopg2.extensions as ext  # lazy: optional
 
     connected = conn.status in (ext.STATUS_READY, ext.STATUS_BEGIN, ext.STATUS_PREPARED)
-    limit = STATEMENT_TIMEOUT + 5.0 if connected else CONNECT_TIMEOUT
+    limit = statement_timeout() + 5.0 if connected else CONNECT_TIMEOUT
+    if _DEADLINE.cleanups:
+        limit = min(limit, CLEANUP_TIMEOUT)
     deadline = time.monotonic() + limit
+    if _DEADLINE.at is not None and _DEADLINE.at < deadline:  # after a failed statement
+        deadline, limit = _DEADLINE.at, max(0.0, _DEADLINE.at - time.monotonic())
     while True:
-        state = conn.poll()
+        try:
+            state = conn.poll()
+        except psycopg2.Error:  # the link broke: the run is failing, whatever Optuna
+            _fail_soon()  # retries gets CLEANUP_TIMEOUT
+            raise
         if state == ext.POLL_OK:
             return
         fd = conn.fileno()
@@ -467,6 +605,7 @@ def _wait(conn: Any) -> None:
         left = deadline - time.monotonic()
         if left <= 0:
             what = "a statement" if connected else "the connection"
+            _fail_soon()
             raise psycopg2.OperationalError(f"no answer from the server to {what} in {limit:g} s")
         select.select(*rw, [], left)
 

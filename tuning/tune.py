@@ -55,7 +55,7 @@ from .pareto import front, front_presets, pick_presets, save_presets
 from .plots import plot_generalisation, plot_pareto
 from .search import StudyResult, run_study, study_trajectories
 from .space_check import check_space
-from .storage import mask_url, open_storage
+from .storage import mask_url, open_storage, storage_errors
 from .study import StudyConfig, open_study
 from .suite import Suite
 from .validate import Validation, closest, validate_front
@@ -397,19 +397,26 @@ def tune(
     # every input is checked before anything is written into out/ (a new default journal
     # has nothing to check)
     check_output(out, config)
-    if config.storage is not None or journal.exists():
-        check_storage(config, journal, n_trials, reps)
-    claim_output(out, config)
-    res = run_study(
-        config, n_trials, trajectories=trajs, progress=progress, default_storage=journal
-    )
-    base, hv = None, {}
-    if baseline:
-        b = run_baselines(
-            config, res, n_trials, trajs, seeds=seeds, default_storage=journal, progress=progress
+    with storage_errors(config.storage):  # a storage that fails mid-run: one line
+        if config.storage is not None or journal.exists():
+            check_storage(config, journal, n_trials, reps)
+        claim_output(out, config)
+        res = run_study(
+            config, n_trials, trajectories=trajs, progress=progress, default_storage=journal
         )
-        base, hv = b.sweeps[0], b.record
-    t = tables(res, base, hv, b.searches if baseline else None)
+        base, hv, searches = None, {}, None
+        if baseline:
+            b = run_baselines(
+                config,
+                res,
+                n_trials,
+                trajs,
+                seeds=seeds,
+                default_storage=journal,
+                progress=progress,
+            )
+            base, hv, searches = b.sweeps[0], b.record, b.searches
+        t = tables(res, base, hv, searches)
     near = ""
     if not len(t.front):
         near = closest(config, t.trials, trajs)

@@ -113,6 +113,7 @@ class _Deadline:
     at: float | None = None
     runs: int = 0
     cleanups: int = 0
+    first: BaseException | None = None  # the failure that started the end
 
 
 _DEADLINE = _Deadline()
@@ -120,14 +121,16 @@ _DEADLINE = _Deadline()
 
 def _on_error(context: Any) -> None:
     """SQLAlchemy ``handle_error`` hook of a PostgreSQL storage: :func:`_fail_soon`."""
-    _fail_soon()
+    _fail_soon(context.original_exception)
 
 
-def _fail_soon() -> None:
-    """A storage operation failed: every later wait of the run ends within
-    :data:`CLEANUP_TIMEOUT` (until :func:`storage_errors` ends)."""
+def _fail_soon(exc: BaseException) -> None:
+    """A storage operation failed with ``exc``: every later wait of the run ends within
+    :data:`CLEANUP_TIMEOUT` (until :func:`storage_errors` ends), which reports ``exc``."""
     if not _DEADLINE.runs:
         return  # outside a run (an API call): the caller decides what comes next
+    if _DEADLINE.first is None:
+        _DEADLINE.first = exc
     end = time.monotonic() + CLEANUP_TIMEOUT
     _DEADLINE.at = end if _DEADLINE.at is None else min(_DEADLINE.at, end)
 
@@ -157,14 +160,17 @@ def storage_errors(spec: str | os.PathLike[str] | None) -> Iterator[None]:
     ``StorageInternalError``, an SQLAlchemy or driver error) becomes one
     :class:`~models.errors.RunFailed` line naming the storage ``spec`` (password masked)
     and the cause; other exceptions pass unchanged."""
-    before = _DEADLINE.at
+    before = _DEADLINE.at, _DEADLINE.first
     _DEADLINE.runs += 1
     try:
         yield
+    except (InputError, RunFailed):
+        raise
     except Exception as exc:
         cause = _storage_cause(exc)
         if cause is None:
             raise
+        cause = _DEADLINE.first or cause  # what failed first, not the retries cut short
         shown = mask_url(str(spec)) if spec is not None else "the journal file"
         first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]
         first = re.sub(r"^\([\w.]+\) ", "", first)  # sqlalchemy's "(psycopg2.X) " prefix
@@ -177,7 +183,7 @@ def storage_errors(spec: str | os.PathLike[str] | None) -> Iterator[None]:
         ) from None
     finally:
         _DEADLINE.runs -= 1
-        _DEADLINE.at = before  # the run is over: a failure's deadline ends with it
+        _DEADLINE.at, _DEADLINE.first = before  # the run is over: so is its deadline
 
 
 def _storage_cause(exc: BaseException) -> BaseException | None:
@@ -595,8 +601,8 @@ def _wait(conn: Any) -> None:
     while True:
         try:
             state = conn.poll()
-        except psycopg2.Error:  # the link broke: the run is failing, whatever Optuna
-            _fail_soon()  # retries gets CLEANUP_TIMEOUT
+        except psycopg2.Error as exc:  # the link broke: the run is failing, whatever
+            _fail_soon(exc)  # Optuna retries gets CLEANUP_TIMEOUT
             raise
         if state == ext.POLL_OK:
             return
@@ -605,8 +611,9 @@ def _wait(conn: Any) -> None:
         left = deadline - time.monotonic()
         if left <= 0:
             what = "a statement" if connected else "the connection"
-            _fail_soon()
-            raise psycopg2.OperationalError(f"no answer from the server to {what} in {limit:g} s")
+            err = psycopg2.OperationalError(f"no answer from the server to {what} in {limit:.3g} s")
+            _fail_soon(err)
+            raise err
         select.select(*rw, [], left)
 
 

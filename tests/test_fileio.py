@@ -48,3 +48,35 @@ def test_an_unwritable_target_is_named_not_its_temporary_file(tmp_path):
     with pytest.raises(OSError) as info:
         write_text(tmp_path / "f" / "out.csv", "y")
     assert info.value.filename == str(tmp_path / "f" / "out.csv")
+
+
+def test_temporary_files_of_dead_writers_are_removed_by_the_next_write(tmp_path):
+    """``.f.npz.XXXXXXXX.npz`` left by a killed writer goes at the next write of f.npz
+    (main 8d1039e kept them for ever); a live writer's (locked), a symlink of that name
+    and the user's files stay."""
+    import fcntl
+
+    dead = tmp_path / ".f.npz.k3j_x9qa.npz"
+    dead.write_bytes(b"half")
+    live = tmp_path / ".f.npz.abcd1234.npz"
+    live.write_bytes(b"busy")
+    fd = os.open(live, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    target = tmp_path / "elsewhere"
+    target.write_text("the user's")
+    link = tmp_path / ".f.npz.zzzz0000.npz"
+    link.symlink_to(target)
+    other = tmp_path / ".f.npz.notes.npz"  # not the temporary pattern
+    other.write_text("mine")
+    try:
+        with atomic_path(tmp_path / "f.npz") as tmp:
+            assert not dead.exists()  # before this writer's own temporary file exists
+            tmp.write_bytes(b"new")
+    finally:
+        os.close(fd)
+    assert (tmp_path / "f.npz").read_bytes() == b"new"
+    assert live.exists() and link.is_symlink() and target.read_text() == "the user's"
+    assert other.read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [live.name, link.name, other.name, "elsewhere", "f.npz"]
+    )

@@ -370,3 +370,43 @@ def test_a_namespace_keeps_the_files_of_two_parts_of_one_kind_apart(tmp_path):
     assert (tmp_path / "data/pareto-abs-48-pareto-overview.csv").is_file()
     with pytest.raises(ValueError, match="written twice"):
         r.csv("pareto-overview", df)
+
+
+def test_an_old_report_half_deleted_by_a_killed_swap_is_removed(tmp_path, caplog):
+    """A kill -9 while the swap deletes the previous report leaves ``.rep.old-*`` with
+    part of it and no study.json; the next run removes it (main 8d1039e kept it for ever,
+    "would overwrite files in rep"), and keeps the user's file."""
+    from studies.report import MARKER
+
+    out = tmp_path / "rep"
+    build(out, make_spec("alpha"))
+    (out / "notes.txt").write_text("mine")  # already moved back before the deletion
+    old = tmp_path / ".rep.old-abcd1234"
+    (old / "report" / "data").mkdir(parents=True)
+    (old / MARKER).write_text("")
+    (old / "report" / "report.md").write_text("old")
+    (old / "report" / "data" / "x.csv").write_text("1\n")
+    build(out, make_spec("alpha"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    assert (out / "notes.txt").read_text() == "mine" and "kept" not in caplog.text
+
+
+def test_debris_is_deleted_with_its_marker_last(tmp_path, monkeypatch):
+    """A deletion that dies half-way leaves a folder still marked as the tool's."""
+    from studies import output
+    from studies.report import MARKER
+
+    folder = tmp_path / ".rep.staging-abcd1234"
+    (folder / "figures").mkdir(parents=True)
+    (folder / MARKER).write_text("")
+    (folder / "a.png").write_text("x")
+    seen: list[str] = []
+    real = Path.unlink
+
+    def unlink(self, missing_ok=False):
+        seen.append(self.name)
+        return real(self, missing_ok=missing_ok)
+
+    monkeypatch.setattr(Path, "unlink", unlink)
+    output._remove(folder)
+    assert not folder.exists() and seen[-1] == MARKER

@@ -186,3 +186,60 @@ def test_a_refused_storage_or_study_writes_nothing_into_out(tmp_path):
     assert not out.exists() and notes.read_text() == '{"a": 1}\n'
     tune(cfg(storage=str(tmp_path / "new.log")), 5, out, trajectories=small, baseline=False)
     assert (out / "tune.json").exists() and (out / "trials.csv").exists()
+
+
+def test_a_reused_replicate_must_match_its_settings_and_budget(tmp_path):
+    """The replicate ``<study>-seed<k>`` a rerun reuses is checked before the main search:
+    another run that extended it (main 8d1039e reused it silently and the hypervolume
+    changed under "budget 5"), or one of other settings, is refused in one line."""
+    import dataclasses
+
+    from models.errors import InputError
+
+    small = chicane_pair(duration=0.6)
+
+    def cfg(**kw):
+        base = {"observer": "sosmo", "scenarios": tuple(small), "batch": 5, "seed": 1}
+        return StudyConfig(study_name="foo", storage=str(tmp_path / "j.log"), **{**base, **kw})
+
+    def main_trials() -> int:
+        from tuning.storage import open_storage
+
+        storage, _ = open_storage(str(tmp_path / "j.log"))
+        return sum(len(s.trials) for s in optuna_studies(storage) if s.study_name == "foo")
+
+    rep = dataclasses.replace(cfg(), seed=2, study_name="foo-seed2")
+    run_study(rep, 10, trajectories=small)  # extended by another run
+    budget = r"'foo-seed2' holds 10 completed trials, more than the budget of every seed \(5"
+    with pytest.raises(InputError, match=budget):
+        tune(cfg(), 5, tmp_path / "o", trajectories=small, seeds=2)
+    assert not (tmp_path / "o").exists() and main_trials() == 0  # before the main search
+    other = dataclasses.replace(cfg(nrmse_limit=30.0), seed=3, study_name="foo-seed3")
+    run_study(other, 5, trajectories=small)
+    with pytest.raises(InputError, match="foo-seed3"):
+        tune(cfg(), 10, tmp_path / "o", trajectories=small, seeds=3)
+    assert not (tmp_path / "o").exists() and main_trials() == 0
+
+
+def optuna_studies(storage):
+    import optuna
+
+    return [optuna.load_study(study_name=s.study_name, storage=storage)
+            for s in storage.get_all_studies()]  # fmt: skip
+
+
+def test_a_moved_output_folder_resumes(tmp_path):
+    """tune.json names the default journal relative to --out, so a moved folder resumes
+    (main 8d1039e stored the absolute path and refused it as "another study"); a marker
+    of that version, naming where the folder was, is accepted and rewritten."""
+    small = chicane_pair(duration=0.6)
+    cfg = StudyConfig(observer="sosmo", scenarios=tuple(small), study_name="mv", batch=5)
+    tune(cfg, 5, tmp_path / "a", trajectories=small, baseline=False)
+    assert json.loads((tmp_path / "a" / "tune.json").read_text())["storage"] == "journal.log"
+    (tmp_path / "a").rename(tmp_path / "b")
+    assert len(tune(cfg, 10, tmp_path / "b", trajectories=small, baseline=False).trials) == 10
+    old = {"study_name": "mv", "storage": str(tmp_path / "a" / "journal.log")}  # absolute
+    (tmp_path / "b" / "tune.json").write_text(json.dumps(old))
+    (tmp_path / "b").rename(tmp_path / "c")
+    assert len(tune(cfg, 10, tmp_path / "c", trajectories=small, baseline=False).trials) == 10
+    assert json.loads((tmp_path / "c" / "tune.json").read_text())["storage"] == "journal.log"

@@ -154,3 +154,157 @@ def test_a_password_in_the_url_is_never_shown_nor_recorded(pg_server, tmp_path, 
     assert secret not in proc.stdout + proc.stderr
     assert json.loads((out / "tune.json").read_text())["storage"] == shown
     assert all(secret not in p.read_text(errors="replace") for p in out.rglob("*") if p.is_file())
+
+
+# -- a server that stalls: one deadline, one line, Ctrl-C at once, nothing lost ----------
+def _stalled_tune(scen: str, url: str, out: Path, trials: int = 5) -> list[str]:
+    return [
+        *(sys.executable, "-m", "studies.cli", "tune", "-q", "--observer", "sosmo"),
+        *("--scenarios", scen, "--trials", str(trials), "--batch", "5", "--storage", url),
+        *("--study-name", "st", "--out", str(out), "--no-baseline", "--test-suite", "none"),
+    ]
+
+
+def _one_line(stderr: str, *parts: str) -> None:
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert all(p in lines[0] for p in parts) and "pw@" not in stderr, (parts, lines[0])
+
+
+def test_a_locked_table_ends_the_run_in_one_line_ctrl_c_at_once_and_the_rerun_resumes(
+    pg_server, tmp_path, scen
+):
+    """Another client locks ``trials``: the run ends after ONE statement timeout with one
+    line naming the storage, password masked (main 8d1039e: several statements waiting
+    60 s each, a 226-line traceback, exit 1); Ctrl-C while it waits exits 130 at once
+    (main: 61 s, a traceback, exit 1); once the lock is gone the rerun completes the
+    study with no trial left RUNNING."""
+    import psycopg2
+    from sqlalchemy.engine import make_url
+
+    url = make_url(pgserver.create_database(pg_server, "locked")).set(password="pw")
+    shown = url.render_as_string(hide_password=True)
+    url_s = url.render_as_string(hide_password=False)
+    storage, _ = open_storage(url_s)  # the schema, so that the table can be locked
+    storage.engine.dispose()
+    dsn = pg_server.replace("postgresql+psycopg2://", "postgresql://").rsplit("/", 1)[0]
+    monitor = psycopg2.connect(f"{dsn}/locked")
+    monitor.autocommit = True
+    locker = psycopg2.connect(f"{dsn}/locked")
+    locker.cursor().execute("LOCK TABLE trials IN ACCESS EXCLUSIVE MODE")
+    env = {**os.environ, "SMO_TUNE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+
+    def waiting() -> bool:
+        with monitor.cursor() as cur:
+            cur.execute("SELECT count(*) FROM pg_locks WHERE NOT granted")
+            return cur.fetchone()[0] > 0
+
+    def run(timeout_s: str, sig: int | None = None) -> tuple[subprocess.Popen, str, list]:
+        p = subprocess.Popen(
+            _stalled_tune(scen, url_s, tmp_path / "o"),
+            env={**env, "SMO_TUNE_STATEMENT_TIMEOUT": timeout_s},
+            cwd=tmp_path,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        waits, since, sent = [], None, None  # the lock waits the server saw, in s
+        while p.poll() is None:
+            w = waiting()
+            if w and since is None:
+                since = time.monotonic()
+                if sig is not None and sent is None:
+                    time.sleep(0.3)
+                    p.send_signal(sig)
+                    sent = time.monotonic()
+            elif not w and since is not None:
+                waits.append(time.monotonic() - since)
+                since = None
+            time.sleep(0.02)
+        return p, p.stderr.read(), [sent, time.monotonic(), waits]
+
+    try:
+        p, err, (_, _, waits) = run("2")
+        assert p.returncode == 1, err
+        _one_line(err, f"storage '{shown}' failed: canceling statement due to statement timeout")
+        assert len([w for w in waits if w > 1.0]) == 1, waits  # one timeout, not several
+        p, err, (sent, end, _) = run("30", signal.SIGINT)
+        assert p.returncode == 130, err
+        _one_line(err, "smo-tune tune: interrupted; finished work is kept")
+        assert sent is not None and end - sent < 5.0  # within 2 s; margin for a loaded host
+    finally:
+        locker.rollback()
+        locker.close()
+        monitor.close()
+    p = subprocess.run(
+        _stalled_tune(scen, url_s, tmp_path / "o"), env=env, cwd=tmp_path, capture_output=True
+    )
+    assert p.returncode == 0, p.stderr
+    storage, _ = open_storage(url_s)
+    states = [t.state for t in optuna.load_study(study_name="st", storage=storage).trials]
+    storage.engine.dispose()
+    assert states.count(TrialState.COMPLETE) == 5 and TrialState.RUNNING not in states
+
+
+def _told(url) -> int:
+    """COMPLETE trials on the server of ``url`` (a SQLAlchemy URL), read directly."""
+    import psycopg2
+
+    dsn = url.set(drivername="postgresql").render_as_string(hide_password=False)
+    try:
+        with psycopg2.connect(dsn) as conn, conn.cursor() as cur:
+            cur.execute("SELECT count(*) FROM trials WHERE state = 'COMPLETE'")
+            return int(cur.fetchone()[0])
+    except psycopg2.Error:  # no table yet
+        return 0
+
+
+def _through_stalling_proxy(pg_server: str, tmp_path: Path, scen: str, sig: int | None):
+    """A tune through :class:`stallproxy.StallProxy`, stalled once it has told its first
+    batch; ``sig`` sent 0.5 s after the stall. Returns ``(exit code,
+    stderr, seconds from the stall or the signal to the exit, the masked URL)``."""
+    from sqlalchemy.engine import make_url
+    from stallproxy import StallProxy
+
+    url = make_url(pgserver.create_database(pg_server, f"stall{sig or 0}"))
+    proxy = StallProxy((url.host, url.port))
+    through = url.set(port=proxy.port, password="pw")
+    env = {
+        **os.environ,
+        "SMO_TUNE_CACHE": str(tmp_path / "cache"),
+        "PYTHONPATH": str(ROOT),
+        "SMO_TUNE_STATEMENT_TIMEOUT": "2",
+    }
+    argv = _stalled_tune(scen, through.render_as_string(hide_password=False), tmp_path / "o", 2000)
+    p = subprocess.Popen(argv, env=env, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120  # mid-run: once the first batch is told
+        while _told(url) < 5 and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert p.poll() is None and _told(url) >= 5, p.stderr.read() if p.stderr else ""
+        proxy.stall()
+        t0 = time.monotonic()
+        if sig is not None:
+            time.sleep(0.5)
+            p.send_signal(sig)
+            t0 = time.monotonic()
+        err = p.communicate(timeout=60)[1]
+        return p.returncode, err, time.monotonic() - t0, through.render_as_string()
+    finally:
+        p.kill()
+        proxy.close()
+
+
+def test_ctrl_c_while_no_byte_flows_exits_130_at_once(pg_server, tmp_path, scen):
+    """A connection that stays open while no byte flows (main 8d1039e: 76 s and a 314-line
+    traceback): Ctrl-C exits 130 with one line, within 2 s (margin for a loaded host)."""
+    rc, err, seconds, _ = _through_stalling_proxy(pg_server, tmp_path, scen, signal.SIGINT)
+    assert rc == 130, err
+    _one_line(err, "smo-tune tune: interrupted; finished work is kept")
+    assert seconds < 5.0
+
+
+@pytest.mark.slow
+def test_a_stall_ends_the_run_after_one_statement_timeout_in_one_line(pg_server, tmp_path, scen):
+    rc, err, _, shown = _through_stalling_proxy(pg_server, tmp_path, scen, None)
+    assert rc == 1, err
+    _one_line(err, f"storage '{shown}' failed: no answer from the server to ")

@@ -42,6 +42,7 @@ import numpy as np
 from . import limits
 from .errors import InputError
 from .fileio import atomic_path
+from .validate import distinct
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -296,7 +297,8 @@ def _check_arrays(where: str, data: dict[str, np.ndarray]) -> None:
     off = np.abs(d - ref) > STEP_RTOL * ref
     if off.any():
         j = int(np.argmax(off))
+        ref_s, dj_s = distinct(ref, float(d[j]))
         raise InputError(
             f"{where}: t must be evenly spaced (every step within {STEP_RTOL:g} of the median "
-            f"step {ref:g} s); step {j}->{j + 1} at t = {t[j]:g} s is {d[j]:.9g} s"
+            f"step {ref_s} s); step {j}->{j + 1} at t = {t[j]:g} s is {dj_s} s"
         )

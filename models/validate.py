@@ -83,6 +83,17 @@ def show(value: object) -> str:
     return repr(value)
 
 
+def distinct(a: float, b: float) -> tuple[str, str]:
+    """``a`` and ``b`` with the fewest significant digits (at least 6, ``%g``) that show
+    them apart, so that "median 0.001 s ... is 0.001 s" cannot be printed; equal numbers
+    come back equal."""
+    for digits in range(6, 18):
+        sa, sb = f"{a:.{digits}g}", f"{b:.{digits}g}"
+        if sa != sb:
+            return sa, sb
+    return repr(float(a)), repr(float(b))
+
+
 def check_positive(owner: str, name: str, value: object, *, unit: str = "") -> float:
     """:func:`check_number` with ``> 0``."""
     out = check_number(owner, name, value, lo=0.0, lo_open=True, unit=unit)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from models.errors import InputError
-from models.validate import check_choice, check_number, check_positive
+from models.validate import check_choice, check_number, check_positive, distinct
 
 __all__ = [
     "EVENT_SOURCES",
@@ -130,9 +130,10 @@ def sample_step(t: np.ndarray) -> float:
     bad = np.nonzero(np.abs(d - ref) > 1e-6 * ref)[0]
     if bad.size:
         k = int(bad[0])
+        ref_s, dk_s = distinct(ref, float(d[k]))
         raise InputError(
-            f"trajectory time steps must be even (median step {ref:g} s, relative "
-            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {d[k]:.9g} s"
+            f"trajectory time steps must be even (median step {ref_s} s, relative "
+            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {dk_s} s"
         )
     return dt
 

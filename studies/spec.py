@@ -527,6 +527,8 @@ def _composite(root: Table, *, quick: bool, chain: tuple[Path, ...]) -> Composit
         sub = _from_dict(_read_toml(path), path, quick, over, chain)
         if sub.kind == "composite":
             raise root.error("parts", f"a non-composite study, got {study!r}")
+        if any(q.name == sub.name for q in parts):  # its report files would be written twice
+            raise p.error("study", "a study not listed before (each part once)", study)
         parts.append(sub)
     if not parts:
         raise root.error("parts", "at least one [[parts]] table")

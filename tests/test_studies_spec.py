@@ -310,3 +310,10 @@ def test_sizes_seeds_and_nesting_are_bounded_at_parse_time(tmp_path, study, old,
         spec.load(p)
     msg = str(e.value)
     assert msg.startswith(f"{study}.toml: ") and re.search(words, msg) and "\n" not in msg, msg
+
+
+def test_composite_with_the_same_part_twice_is_refused_before_any_work(tmp_path):
+    """main 8d1039e tuned both, then raised ``ValueError: report file ... written twice``."""
+    body = '[study]\nname = "c"\nkind = "composite"\n' + '[[parts]]\nstudy = "paper"\n' * 2
+    with pytest.raises(InputError, match=r"\[parts\[1\]\] study must be a study not listed"):
+        spec.load(write(tmp_path, body))

@@ -215,3 +215,19 @@ def test_a_cache_entry_that_would_inflate_is_recomputed_not_loaded(isolated_cach
     with caplog.at_level("WARNING", logger="models.cache"):
         assert cache.load_trajectory(path) is None
     assert "unreadable" in caplog.text
+
+
+def test_an_uneven_step_is_printed_with_the_digits_that_show_it():
+    """main 8d1039e printed "median step 0.001 s ... is 0.001 s" for these."""
+    import re
+
+    from models.validate import distinct
+    from smo.metric_options import sample_step
+
+    t = np.concatenate([[0.0], np.cumsum(np.full(40, 0.0010000015))])
+    t[21:] -= 0.0000000015  # step 20->21 is 0.001 s: 1.5e-6 off the median
+    with pytest.raises(InputError) as err:
+        sample_step(t)
+    median, step = re.search(r"median step (\S+) s.* is (\S+) s$", str(err.value)).groups()
+    assert median != step and float(median) == pytest.approx(0.0010000015, rel=1e-6)
+    assert distinct(1.5, 1.5) == ("1.5", "1.5") and distinct(1.0, 1.0 + 1e-12)[0] == "1"

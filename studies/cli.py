@@ -10,7 +10,9 @@ subcommand) and :func:`main` turns bad input into exit code 2 with one line (num
 warnings the bad input caused are dropped; on any other exit they are shown at the end).
 
 ``smo-tune study [NAME|PATH] --out DIR [--quick]`` builds a study report. Heavy imports
-happen inside the handler, so ``smo-tune --help`` stays fast.
+happen inside the handler, so ``smo-tune --help`` stays fast. The layers' CLIs are
+imported by :func:`build_parser`, inside :func:`main`: a Ctrl-C while they load ends the
+program like one later (exit 130, one line), not with a traceback.
 """
 
 from __future__ import annotations
@@ -24,13 +26,8 @@ import warnings
 from collections.abc import Sequence
 from typing import NoReturn
 
-from models import cli as models_cli
 from models.arguments import out_path
 from models.errors import InputError, RunFailed
-from smo import cli as smo_cli
-from tuning import cli as tuning_cli
-
-from . import spec as spec_mod
 
 
 class Parser(argparse.ArgumentParser):
@@ -62,6 +59,12 @@ class Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The full ``smo-tune`` parser with every subcommand registered (:class:`Parser`)."""
+    # the layers' CLIs import numpy, numba, ...: imported here, a Ctrl-C meanwhile is
+    # answered by main() (exit 130, one line), not with a traceback of the import
+    from models import cli as models_cli  # lazy: startup
+    from smo import cli as smo_cli  # lazy: startup
+    from tuning import cli as tuning_cli  # lazy: startup
+
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
@@ -83,7 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``smo-tune``; returns the process exit code (0 ok, 2 bad input, 1 failure,
     130 interrupted)."""
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except KeyboardInterrupt:  # while the program is still being imported
+        print("smo-tune: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
     logging.basicConfig(level=level, format="%(message)s")
@@ -168,6 +175,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 
 def _study(args: argparse.Namespace) -> int:
+    from . import spec as spec_mod  # lazy: startup (it imports smo)
 
     if args.list:
         for name in spec_mod.names():

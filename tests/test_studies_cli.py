@@ -369,3 +369,22 @@ def test_every_parser_error_is_one_line_exit_2(capsys):
         main(["tune", "--help"])
     out = capsys.readouterr().out
     assert e.value.code == 0 and out.startswith("usage: smo-tune tune") and "--trials N" in out
+
+
+def test_ctrl_c_while_the_program_is_still_importing_is_one_line_and_130():
+    """main 8d1039e imported every layer before main() ran: a Ctrl-C then printed a
+    KeyboardInterrupt traceback. The interrupt is raised where the import of the tuning
+    CLI (numpy, numba, ...) would run."""
+    code = (
+        "import sys\n"
+        "class Interrupt:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'tuning.cli':\n"
+        "            raise KeyboardInterrupt\n"
+        "sys.meta_path.insert(0, Interrupt())\n"
+        "from studies.cli import main\n"
+        "sys.exit(main(['--help']))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert p.returncode == 130 and p.stderr == "smo-tune: interrupted\n", p.stderr

@@ -502,7 +502,7 @@ def _montecarlo(m: Table, scenario: str) -> MonteCarlo:
 
 
 def _composite(root: Table, *, quick: bool, chain: tuple[Path, ...]) -> CompositeStudy:
-    parts = []
+    parts: list[Spec] = []
     for p in root.tables("parts"):
         study = p.string("study")
         over = p.get("overrides", default={}, kind=dict, what="a table of overrides")

@@ -61,8 +61,10 @@ storage:
   regular file holding an Optuna journal, or new; anything else (another file, a folder,
   a FIFO, a device) is refused untouched. A URL is shown and recorded with its password
   masked (user:***@host). PostgreSQL: a server that does not complete a connection in
-  10 s is given up (one error line), each statement is limited to 60 s, and Ctrl-C or
-  SIGTERM end a run at once, even while connecting.
+  10 s is given up (one error line), each statement is limited to 60 s
+  ($SMO_TUNE_STATEMENT_TIMEOUT), the first statement that fails ends the run (one line
+  naming the storage, exit 1; rerun to resume), and Ctrl-C or SIGTERM end a run at once,
+  even while connecting or waiting on a locked table.
 
 objectives (metrics v3, smo.metrics): t_settle = max over wheels and scenarios of
 max(t_conv, t_recover_max), the start-up and the recovery after every force event;

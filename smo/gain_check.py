@@ -14,7 +14,6 @@ folder is made.
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from typing import Any
 
@@ -28,7 +27,7 @@ from .gains import AdaptiveSOSMOGains, Gains, KalmanGains, SOSMOGains
 
 #: largest magnitude of a gain or a pre-scaled gain: the square root of the largest float,
 #: so that the product of two is finite
-MAX_GAIN = math.sqrt(sys.float_info.max)
+MAX_GAIN = sys.float_info.max**0.5
 
 
 def check_scheme_step(gains: Gains, scheme: str, dt: float) -> None:

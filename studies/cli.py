@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import time
@@ -126,6 +127,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
         for w in caught:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno, w.file, w.line)
+        if argv is None:  # the program itself: what is left is the interpreter's exit
+            signal.signal(signal.SIGINT, _interrupted_at_exit)
+
+
+def _interrupted_at_exit(signum: int, frame: object) -> None:
+    """Ctrl-C once :func:`main` has returned, while the interpreter shuts down (it joins
+    the kernel's worker threads): every file is written; one line and exit code 130, not
+    a traceback of ``threading._shutdown``."""
+    sys.stdout.flush()
+    print("smo-tune: interrupted while exiting; finished work is kept", file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(130)
 
 
 class Terminated(KeyboardInterrupt):

@@ -388,3 +388,25 @@ def test_ctrl_c_while_the_program_is_still_importing_is_one_line_and_130():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert p.returncode == 130 and p.stderr == "smo-tune: interrupted\n", p.stderr
+
+
+def test_ctrl_c_while_the_interpreter_exits_is_one_line_and_130():
+    """After main() returns the interpreter joins non-daemon threads (the kernel's worker
+    pool); a Ctrl-C then printed a ``threading._shutdown`` traceback (main 8d1039e)."""
+    code = (
+        "import os, signal, sys, threading, time\n"
+        "from studies.cli import main\n"
+        "sys.argv = ['smo-tune', 'presets', 'list']\n"
+        "rc = main()\n"
+        "def late():\n"
+        "    time.sleep(0.3)\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    time.sleep(3)\n"
+        "threading.Thread(target=late).start()  # non-daemon: joined at exit\n"
+        "sys.exit(rc)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert p.returncode == 130 and "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.splitlines() == ["smo-tune: interrupted while exiting; finished work is kept"]
+    assert "paper-sosmo-60" in p.stdout  # the command's output is all there

@@ -171,7 +171,7 @@ def storage_errors(spec: str | os.PathLike[str] | None) -> Iterator[None]:
         if cause is None:
             raise
         cause = _DEADLINE.first or cause  # what failed first, not the retries cut short
-        shown = mask_url(str(spec)) if spec is not None else "the journal file"
+        shown = mask_url(str(spec)) if spec is not None else "the default journal"
         first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]
         first = re.sub(r"^\([\w.]+\) ", "", first)  # sqlalchemy's "(psycopg2.X) " prefix
         password = _password(str(spec)) if spec is not None else None

@@ -397,7 +397,7 @@ def tune(
     # every input is checked before anything is written into out/ (a new default journal
     # has nothing to check)
     check_output(out, config)
-    with storage_errors(config.storage):  # a storage that fails mid-run: one line
+    with storage_errors(config.storage or journal):  # a storage that fails mid-run: one line
         if config.storage is not None or journal.exists():
             check_storage(config, journal, n_trials, reps)
         claim_output(out, config)

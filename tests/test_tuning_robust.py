@@ -342,7 +342,7 @@ def test_tune_sensor_picks_the_class_suites_and_its_presets_record_the_class(
         (["--aggregate", "mean"], "--aggregate must be one of max, q90, q75, median"),
         (["--suite", "no-such"], "--suite: 'no-such' is neither a shipped suite"),
         (["--test-suite", "no-such"], "--suite: 'no-such' is neither a shipped suite"),
-        (["--seeds", "0"], "--seeds must be a finite number >= 1"),
+        (["--seeds", "0"], "--seeds must be an integer in [1, 10], got 0"),
         (["--suite", "train", "--scenarios", "brake"], "give --scenarios or --suite, not both"),
     ],
 )

@@ -176,10 +176,10 @@ def test_a_database_that_cannot_be_opened_is_named_with_its_password_masked():
 
 def test_a_postgresql_server_that_never_answers_is_given_up(silent_server, monkeypatch):
     pytest.importorskip("psycopg2")
-    from tuning import storage
+    from tuning import rdb
 
     port, conns = silent_server
-    monkeypatch.setattr(storage, "CONNECT_TIMEOUT", 0.5, raising=False)  # 10 s in use
+    monkeypatch.setattr(rdb, "CONNECT_TIMEOUT", 0.5)  # 10 s in use
     got: dict[str, str] = {}
 
     def connect() -> None:

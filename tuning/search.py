@@ -221,7 +221,7 @@ class StudyResult:
     study : optuna.Study
     config : StudyConfig
     storage : str -- where the study lives (path, ``:memory:`` or URL, its password
-        masked: :func:`tuning.storage.mask_url`).
+        masked: :func:`tuning.rdb.mask_url`).
     told : list of int -- trial numbers told by this run.
     seconds : float -- wall time of the ask/evaluate/tell loop.
     """
@@ -356,8 +356,8 @@ def _fail_unfinished(study: optuna.Study, worker: str) -> None:
     """Tell FAIL for every RUNNING trial of this ``worker`` (its batch, and a trial asked
     the instant the signal came, before the batch list held it), with SIGINT and SIGTERM
     held meanwhile (:func:`tuning.storage.signals_held`: a second Ctrl-C must not leave
-    half of them RUNNING). On an RDB it waits at most
-    :data:`tuning.storage.CLEANUP_TIMEOUT` in all; trials it cannot fail then (a stalled
+    half of them RUNNING). On an RDB each statement waits at most
+    :data:`tuning.rdb.CLEANUP_TIMEOUT` a statement; trials it cannot fail then (a stalled
     server) are failed by the next run (:func:`tuning.study.fail_dead_trials`)."""
     with signals_held(), cleanup_deadline():
         try:

@@ -375,38 +375,41 @@ def test_ctrl_c_while_the_program_is_still_importing_is_one_line_and_130():
     """main 8d1039e imported every layer before main() ran: a Ctrl-C then printed a
     KeyboardInterrupt traceback. The interrupt is raised where the import of the tuning
     CLI (numpy, numba, ...) would run."""
-    code = (
-        "import sys\n"
-        "class Interrupt:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name == 'tuning.cli':\n"
-        "            raise KeyboardInterrupt\n"
-        "sys.meta_path.insert(0, Interrupt())\n"
-        "from studies.cli import main\n"
-        "sys.exit(main(['--help']))\n"
+    p = _python(
+        "import sys",
+        "class Interrupt:",
+        "    def find_spec(self, name, path=None, target=None):",
+        "        if name == 'tuning.cli':",
+        "            raise KeyboardInterrupt",
+        "sys.meta_path.insert(0, Interrupt())",
+        "from studies.cli import main",
+        "sys.exit(main(['--help']))",
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert p.returncode == 130 and p.stderr == "smo-tune: interrupted\n", p.stderr
+
+
+def _python(*lines: str) -> subprocess.CompletedProcess:
+    """``python -c`` the ``lines`` with the repository importable."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    code = "\n".join(lines) + "\n"
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
 
 
 def test_ctrl_c_while_the_interpreter_exits_is_one_line_and_130():
     """After main() returns the interpreter joins non-daemon threads (the kernel's worker
     pool); a Ctrl-C then printed a ``threading._shutdown`` traceback (main 8d1039e)."""
-    code = (
-        "import os, signal, sys, threading, time\n"
-        "from studies.cli import main\n"
-        "sys.argv = ['smo-tune', 'presets', 'list']\n"
-        "rc = main()\n"
-        "def late():\n"
-        "    time.sleep(0.3)\n"
-        "    os.kill(os.getpid(), signal.SIGINT)\n"
-        "    time.sleep(3)\n"
-        "threading.Thread(target=late).start()  # non-daemon: joined at exit\n"
-        "sys.exit(rc)\n"
+    p = _python(
+        "import os, signal, sys, threading, time",
+        "from studies.cli import main",
+        "sys.argv = ['smo-tune', 'presets', 'list']",
+        "rc = main()",
+        "def late():",
+        "    time.sleep(0.3)",
+        "    os.kill(os.getpid(), signal.SIGINT)",
+        "    time.sleep(3)",
+        "threading.Thread(target=late).start()  # non-daemon: joined at exit",
+        "sys.exit(rc)",
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert p.returncode == 130 and "Traceback" not in p.stderr, p.stderr
     assert p.stderr.splitlines() == ["smo-tune: interrupted while exiting; finished work is kept"]
     assert "paper-sosmo-60" in p.stdout  # the command's output is all there

@@ -74,10 +74,19 @@ class _Deadline:
     at: float | None = None
     runs: int = 0
     cleanups: int = 0
+    held: bool = False  # a signal waits for a held block (tuning.storage.signals_held) to end
     first: BaseException | None = None  # the failure that started the end
 
 
 _DEADLINE = _Deadline()
+
+
+def signal_held(on: bool) -> None:
+    """``on``: a SIGINT / SIGTERM came inside a held block of :func:`tuning.storage.
+    signals_held`; every PostgreSQL wait ends at once (within 50 ms), so the block ends and
+    the signal is answered instead of waiting out a stalled server. ``off`` when the
+    outermost block has ended."""
+    _DEADLINE.held = on
 
 
 def _on_error(context: Any) -> None:
@@ -264,7 +273,8 @@ def _wait(conn: Any) -> None:
     answers would hold SIGINT / SIGTERM until the timeout; here a signal's handler runs at
     once. A connection gets :data:`CONNECT_TIMEOUT` to complete, a statement
     :data:`STATEMENT_TIMEOUT` + 5 s to be answered (the server cancels it at
-    :data:`STATEMENT_TIMEOUT`); then ``psycopg2.OperationalError``.
+    :data:`STATEMENT_TIMEOUT`); then ``psycopg2.OperationalError``. A signal held by
+    :func:`tuning.storage.signals_held` ends the wait too (:func:`signal_held`).
     """
     import psycopg2  # lazy: optional
     import psycopg2.extensions as ext  # lazy: optional
@@ -286,10 +296,12 @@ def _wait(conn: Any) -> None:
             return
         fd = conn.fileno()
         rw = ([fd], []) if state == ext.POLL_READ else ([], [fd])
+        if _DEADLINE.held:  # end the held block now: its signal (Ctrl-C) is answered then
+            raise psycopg2.OperationalError("interrupted while waiting for the server")
         left = deadline - time.monotonic()
         if left <= 0:
             what = "a statement" if connected else "the connection"
             err = psycopg2.OperationalError(f"no answer from the server to {what} in {limit:.3g} s")
             _fail_soon(err)
             raise err
-        select.select(*rw, [], left)
+        select.select(*rw, [], min(left, 0.05))  # a slice: a held signal is seen within it

@@ -55,7 +55,7 @@ from models.errors import InputError
 
 from . import journal
 from .rdb import cleanup_deadline as cleanup_deadline  # re-exported: tuning.search
-from .rdb import mask_url, rdb_storage, url_password
+from .rdb import mask_url, rdb_storage, signal_held, url_password
 from .rdb import storage_errors as storage_errors  # re-exported: tuning.tune
 
 MEMORY = ":memory:"
@@ -74,6 +74,7 @@ class _Deferring:
         if _HOLD.depth:
             if _HOLD.pending is None:  # the first signal is the one that is run
                 _HOLD.pending = (self.handler, signum, frame)
+                signal_held(True)  # a PostgreSQL wait in the block ends now
             return
         self.handler(signum, frame)
 
@@ -102,6 +103,7 @@ class _SignalHold:
         if self.depth:
             return
         pending, self.pending = self.pending, None
+        signal_held(False)
         for sig in HELD_SIGNALS:  # a wrapper a signal leaves here is harmless: depth is 0
             handler = signal.getsignal(sig)
             if isinstance(handler, _Deferring):

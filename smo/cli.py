@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from models.arguments import check_folder, out_path
 from models.encoder import encoder as get_encoder
 from models.errors import InputError
 from models.fileio import write_text
@@ -29,12 +30,14 @@ from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
 from . import conditions, kalman, presets, quasi_static, registry
+from .gain_check import check_gains
 from .gains import (
     AdaptiveSOSMOGains,
     FOSMOGains,
     KalmanGains,
     SOSMOGains,
 )
+from .metric_options import MetricOptions, check_run
 from .observe import INITS, observe
 from .runs import load_presets, preset_scheme, run_presets
 
@@ -154,7 +157,7 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         help="length of the zoom panel on the start [s] (0: none; default 2)",
     )
     o.add_argument("--no-plots", action="store_true", help="metrics only")
-    o.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    o.add_argument("--out", required=True, type=out_path, metavar="DIR", help="output folder")
     o.set_defaults(func=cmd_observe)
 
 
@@ -273,16 +276,16 @@ def _condition_lines(
 
 
 # -- observe ---------------------------------------------------------------------------
-def _check_out_dir(out: str) -> Path:
-    path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"--out {out!r} exists and is not a directory")
+def _check_out_dir(out: Path) -> Path:
+    path = check_folder(out)
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
             pass
     except OSError as exc:
-        raise InputError(f"--out {out!r} is not a writable directory ({exc.strerror})") from None
+        raise InputError(
+            f"--out {str(out)!r} is not a writable directory ({exc.strerror})"
+        ) from None
     return path
 
 
@@ -298,14 +301,12 @@ def cmd_observe(args: argparse.Namespace) -> int:
     for preset in loaded:  # refused before anything is created
         preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
+    dt = check_run(traj.t, MetricOptions())  # a run the metrics cannot score
     U = -traj.radius / traj.inertia
-    for preset in loaded:  # gains refused only once running (a Kalman q/r): refused here
+    for preset in loaded:  # gains that overflow, a Kalman q/r with no gain: refused here
         if registry.is_direct(preset.observer):  # a closed-form estimate: no gains
             continue
-        check = registry.estimator(preset.observer, preset_scheme(preset, args.scheme)).check
-        if check is not None:
-            g = preset.gains_for(U=U)
-            check(g, U, traj.dt, g.n_settings)
+        check_gains(preset.gains_for(traj), preset_scheme(preset, args.scheme), dt, U)
     made = [d for d in (Path(args.out), *Path(args.out).parents) if not d.exists()]
     out = _check_out_dir(args.out)
     for preset in loaded:  # a preset tuned for another sensor class runs, and says so

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from models.errors import InputError
-from models.validate import check_choice, check_number, check_positive
+from models.validate import check_choice, check_number, check_positive, distinct
 
 __all__ = [
     "EVENT_SOURCES",
@@ -130,9 +130,10 @@ def sample_step(t: np.ndarray) -> float:
     bad = np.nonzero(np.abs(d - ref) > 1e-6 * ref)[0]
     if bad.size:
         k = int(bad[0])
+        ref_s, dk_s = distinct(ref, float(d[k]))
         raise InputError(
-            f"trajectory time steps must be even (median step {ref:g} s, relative "
-            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {d[k]:.9g} s"
+            f"trajectory time steps must be even (median step {ref_s} s, relative "
+            f"tolerance 1e-6); step {k}->{k + 1} at t={t[k]:g} s is {dk_s} s"
         )
     return dt
 
@@ -191,6 +192,21 @@ def window_sample(t: np.ndarray, window_start: float) -> int:
             f"{t[-1] - t[0]:g} s"
         )
     return k
+
+
+def check_run(t: np.ndarray, opts: MetricOptions) -> float:
+    """Refuse a time base the metrics cannot score (uneven steps, a cutoff at or above
+    the Nyquist rate, a window with no samples) before any run; returns the step ``dt``.
+
+    Raises
+    ------
+    InputError
+        As :func:`sample_step`, :func:`lowpass_sos` and :func:`window_sample`.
+    """
+    dt = sample_step(t)
+    lowpass_sos(opts.fc, dt)
+    window_sample(np.asarray(t, dtype=float), opts.window_start)
+    return dt
 
 
 def divergence_bounds(

@@ -35,6 +35,7 @@ from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
 from . import registry
+from .gain_check import check_scheme_step, prescaled
 from .gains import Gains
 from .initial import (
     DEFAULT_COMPARISON_INIT,
@@ -44,6 +45,7 @@ from .initial import (
     omega_start,
     resolve,
 )
+from .metric_options import check_run
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
 from .mismatch import Mismatch
 from .registry import SCHEMES, schemes_of
@@ -173,15 +175,11 @@ def observe(
     N = t.size
     dt = sample_step(t)
     B = gains.n_settings
-    if est.tau_at_least_dt and np.any(gains.tau < dt * (1 - 1e-9)):  # type: ignore[attr-defined]
-        raise InputError(
-            f"{type(gains).__name__}.tau must be >= dt={dt:g} s under scheme 'euler' (any tau > 0 "
-            f"under 'implicit'), got min {gains.tau.min():g} s "  # type: ignore[attr-defined]
-            f"(shape {gains.tau.shape})"  # type: ignore[attr-defined]
-        )
+    check_scheme_step(gains, scheme, dt)
     mm = Mismatch.coerce(mismatch)
     init_state = resolve(init)
     opts = MetricOptions.coerce(metrics)
+    check_run(t, opts)  # a run the metrics cannot score: refused before any work
     rec = _check_record(record, B)
     which = _backend.pick(backend, threads)  # before the work
 
@@ -203,7 +201,7 @@ def observe(
     drive, brake = measured_torques(traj, torque)  # what the ECU knows of Cm and T
     f_hat = (drive - brake) / J_hat
 
-    p = est.prescale(gains, U, dt, B)
+    p = prescaled(gains, scheme, U, dt, B)  # refused if a pre-scaled gain overflows
     H = hold_samples(opts, dt)
     # start state [e, x2, force state(, adapted gain)]; inputs [-dy, dt f_hat]
     x0 = np.empty((len(est.states), 4, B))

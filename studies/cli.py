@@ -10,13 +10,16 @@ subcommand) and :func:`main` turns bad input into exit code 2 with one line (num
 warnings the bad input caused are dropped; on any other exit they are shown at the end).
 
 ``smo-tune study [NAME|PATH] --out DIR [--quick]`` builds a study report. Heavy imports
-happen inside the handler, so ``smo-tune --help`` stays fast.
+happen inside the handler, so ``smo-tune --help`` stays fast. The layers' CLIs are
+imported by :func:`build_parser`, inside :func:`main`: a Ctrl-C while they load ends the
+program like one later (exit 130, one line), not with a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import time
@@ -24,12 +27,8 @@ import warnings
 from collections.abc import Sequence
 from typing import NoReturn
 
-from models import cli as models_cli
-from models.errors import InputError
-from smo import cli as smo_cli
-from tuning import cli as tuning_cli
-
-from . import spec as spec_mod
+from models.arguments import out_path
+from models.errors import InputError, RunFailed
 
 
 class Parser(argparse.ArgumentParser):
@@ -61,6 +60,12 @@ class Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The full ``smo-tune`` parser with every subcommand registered (:class:`Parser`)."""
+    # the layers' CLIs import numpy, numba, ...: imported here, a Ctrl-C meanwhile is
+    # answered by main() (exit 130, one line), not with a traceback of the import
+    from models import cli as models_cli  # lazy: startup
+    from smo import cli as smo_cli  # lazy: startup
+    from tuning import cli as tuning_cli  # lazy: startup
+
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
@@ -82,7 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``smo-tune``; returns the process exit code (0 ok, 2 bad input, 1 failure,
     130 interrupted)."""
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except KeyboardInterrupt:  # while the program is still being imported
+        print("smo-tune: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
     logging.basicConfig(level=level, format="%(message)s")
@@ -98,6 +107,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         caught.clear()
         print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RunFailed as exc:  # e.g. a storage that stopped answering: what was told is kept
+        print(f"smo-tune {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:  # an output path that is read-only, under a file, on a full disk
         caught.clear()
         what = f"cannot write {exc.filename}: " if exc.filename else ""
@@ -115,6 +127,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
         for w in caught:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno, w.file, w.line)
+        if argv is None:  # the program itself: what is left is the interpreter's exit
+            signal.signal(signal.SIGINT, _interrupted_at_exit)
+
+
+def _interrupted_at_exit(signum: int, frame: object) -> None:
+    """Ctrl-C once :func:`main` has returned, while the interpreter shuts down (it joins
+    the kernel's worker threads): every file is written; one line and exit code 130, not
+    a traceback of ``threading._shutdown``."""
+    sys.stdout.flush()
+    print("smo-tune: interrupted while exiting; finished work is kept", file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(130)
 
 
 class Terminated(KeyboardInterrupt):
@@ -155,13 +179,16 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="a shipped study (main, paper, pareto, robustness) or a study .toml file "
         "(default: main); --list names them",
     )
-    p.add_argument("--out", metavar="DIR", help="report folder (default: reports/NAME)")
+    p.add_argument(
+        "--out", type=out_path, metavar="DIR", help="report folder (default: reports/NAME)"
+    )
     p.add_argument("--quick", action="store_true", help="the study's [quick] budget (a smoke run)")
     p.add_argument("--list", action="store_true", help="list the shipped studies and exit")
     p.set_defaults(func=_study)
 
 
 def _study(args: argparse.Namespace) -> int:
+    from . import spec as spec_mod  # lazy: startup (it imports smo)
 
     if args.list:
         for name in spec_mod.names():

@@ -369,3 +369,47 @@ def test_every_parser_error_is_one_line_exit_2(capsys):
         main(["tune", "--help"])
     out = capsys.readouterr().out
     assert e.value.code == 0 and out.startswith("usage: smo-tune tune") and "--trials N" in out
+
+
+def test_ctrl_c_while_the_program_is_still_importing_is_one_line_and_130():
+    """main 8d1039e imported every layer before main() ran: a Ctrl-C then printed a
+    KeyboardInterrupt traceback. The interrupt is raised where the import of the tuning
+    CLI (numpy, numba, ...) would run."""
+    p = _python(
+        "import sys",
+        "class Interrupt:",
+        "    def find_spec(self, name, path=None, target=None):",
+        "        if name == 'tuning.cli':",
+        "            raise KeyboardInterrupt",
+        "sys.meta_path.insert(0, Interrupt())",
+        "from studies.cli import main",
+        "sys.exit(main(['--help']))",
+    )
+    assert p.returncode == 130 and p.stderr == "smo-tune: interrupted\n", p.stderr
+
+
+def _python(*lines: str) -> subprocess.CompletedProcess:
+    """``python -c`` the ``lines`` with the repository importable."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    code = "\n".join(lines) + "\n"
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+
+
+def test_ctrl_c_while_the_interpreter_exits_is_one_line_and_130():
+    """After main() returns the interpreter joins non-daemon threads (the kernel's worker
+    pool); a Ctrl-C then printed a ``threading._shutdown`` traceback (main 8d1039e)."""
+    p = _python(
+        "import os, signal, sys, threading, time",
+        "from studies.cli import main",
+        "sys.argv = ['smo-tune', 'presets', 'list']",
+        "rc = main()",
+        "def late():",
+        "    time.sleep(0.3)",
+        "    os.kill(os.getpid(), signal.SIGINT)",
+        "    time.sleep(3)",
+        "threading.Thread(target=late).start()  # non-daemon: joined at exit",
+        "sys.exit(rc)",
+    )
+    assert p.returncode == 130 and "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.splitlines() == ["smo-tune: interrupted while exiting; finished work is kept"]
+    assert "paper-sosmo-60" in p.stdout  # the command's output is all there

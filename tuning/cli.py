@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import smo
+from models.arguments import check_count, check_folder, out_path
 from models.errors import InputError
 from models.limits import check_seed
 from models.torque import DEFAULT_TORQUE, TORQUES
@@ -21,6 +22,14 @@ from smo import registry
 from smo.registry import SCHEMES, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
+from .counts import (
+    MAX_RANDOM,
+    MAX_SEEDS,
+    MAX_SWEEP_BATCH,
+    MAX_TRIALS,
+    MAX_TUNE_BATCH,
+    replicate_seeds,
+)
 from .objective import default_init, load_scenarios, parse_scenarios, scenario_names_valid
 from .samplers import SAMPLERS, fresh_seed, make_sampler
 from .space import (
@@ -29,6 +38,7 @@ from .space import (
     SPLITS,
     SearchSpace,
 )
+from .space_check import check_space
 from .space_spec import grid_gains, parse_ranges
 from .suite import DEFAULT_SENSOR, DEFAULT_TEST, DEFAULT_TRAIN, SENSOR_SUITES, Suite
 from .suite_file import load as load_suite
@@ -53,8 +63,10 @@ storage:
   regular file holding an Optuna journal, or new; anything else (another file, a folder,
   a FIFO, a device) is refused untouched. A URL is shown and recorded with its password
   masked (user:***@host). PostgreSQL: a server that does not complete a connection in
-  10 s is given up (one error line), each statement is limited to 60 s, and Ctrl-C or
-  SIGTERM end a run at once, even while connecting.
+  10 s is given up (one error line), each statement is limited to 60 s
+  ($SMO_TUNE_STATEMENT_TIMEOUT), the first statement that fails ends the run (one line
+  naming the storage, exit 1; rerun to resume), and Ctrl-C or SIGTERM end a run at once,
+  even while connecting or waiting on a locked table.
 
 objectives (metrics v3, smo.metrics): t_settle = max over wheels and scenarios of
 max(t_conv, t_recover_max), the start-up and the recovery after every force event;
@@ -223,7 +235,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="random seed in [0, 2^32) (default: a fresh one from os.urandom, printed and "
         "recorded, so workers started together search different points)",
     )
-    p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, type=out_path, metavar="DIR", help="output folder")
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
@@ -250,14 +262,16 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         required=True,
         type=int,
         metavar="N",
-        help="the study's total number of completed trials (a rerun resumes / extends)",
+        help=f"the study's total number of completed trials, at most {MAX_TRIALS} (a rerun "
+        "resumes / extends)",
     )
     p.add_argument(
         "--batch",
         type=int,
         default=100,
         metavar="K",
-        help="trials asked and evaluated together, = the NSGA-II population (default 100; "
+        help=f"trials asked and evaluated together, = the NSGA-II population, at most "
+        f"{MAX_TUNE_BATCH} (default 100; "
         "use 20-50 for studies of a few hundred trials)",
     )
     p.add_argument(
@@ -289,7 +303,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         type=int,
         default=3,
         metavar="N",
-        help="seeds of the search and of the same-budget random sweep (default 3: the "
+        help=f"seeds of the search and of the same-budget random sweep, at most {MAX_SEEDS} "
+        "(default 3: the "
         "search is said to beat the sweep only when its mean hypervolume lies outside the "
         "sweep's spread)",
     )
@@ -321,21 +336,22 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--random",
         type=int,
         metavar="N",
-        help="N log-uniform random settings in the ranges (default or --ranges)",
+        help=f"N log-uniform random settings in the ranges (default or --ranges), at most "
+        f"{MAX_RANDOM}",
     )
     s.add_argument(
         "--batch",
         type=int,
         default=1024,
         metavar="K",
-        help="settings per observer call (default 1024; bounds memory)",
+        help=f"settings per observer call, at most {MAX_SWEEP_BATCH} (default 1024; bounds memory)",
     )
     s.set_defaults(func=cmd_sweep)
 
 
-def _check_common(args: argparse.Namespace) -> str:
-    """Check the flags ``tune`` and ``sweep`` share; returns the ``--init`` to use (default
-    ``smo.DEFAULT_COMPARISON_INIT``)."""
+def _check_common(args: argparse.Namespace, max_batch: int) -> str:
+    """Check the flags ``tune`` and ``sweep`` share (``--batch`` up to ``max_batch``);
+    returns the ``--init`` to use (default ``smo.DEFAULT_COMPARISON_INIT``)."""
     check_choice("", "--observer", args.observer, OBSERVERS)
     check_choice("", "--scheme", args.scheme, SCHEMES)
     valid = schemes_of(args.observer)
@@ -345,7 +361,8 @@ def _check_common(args: argparse.Namespace) -> str:
         )
     check_choice("", "--split", args.split, SPLITS)
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
-    check_number("", "--batch", args.batch, lo=1)
+    check_count("--batch", args.batch, max_batch)
+    check_folder(args.out)
     check_aggregate(args.aggregate)
     if args.seed is not None:
         check_seed("--seed", args.seed)
@@ -426,15 +443,13 @@ def _seed(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune tune``."""
-    init = _check_common(args)
+    init = _check_common(args, MAX_TUNE_BATCH)
     check_choice("", "--sampler", args.sampler, SAMPLERS)
-    check_number("", "--trials", args.trials, lo=1)
-    check_number("", "--seeds", args.seeds, lo=1)
+    check_count("--trials", args.trials, MAX_TRIALS)
     if args.seed is not None and not args.no_baseline:  # replicates: seed .. seed + seeds - 1
-        check_seed(
-            f"--seed + --seeds - 1 (the last replicate's seed, --seeds {args.seeds})",
-            args.seed + args.seeds - 1,
-        )
+        replicate_seeds(args.seed, args.seeds)
+    else:
+        check_count("--seeds", args.seeds, MAX_SEEDS)
     test = _suite(args, 1)
     # the modules that import optuna load here, not at start-up, so that `smo-tune
     # --help` and the other subcommands do not pay for it
@@ -507,7 +522,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Handler of ``smo-tune sweep``."""
-    init = _check_common(args)
+    init = _check_common(args, MAX_SWEEP_BATCH)
+    if args.random is not None:
+        check_count("--random", args.random, MAX_RANDOM)
     space = _space(args, args.grid)
     seed = _seed(args)
     settings = (
@@ -516,11 +533,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         else random_settings(space, args.random, seed)
     )
     suite, trajs = _cases(args)
-    check = registry.estimator(args.observer, args.scheme).check
-    if check is not None:  # gains refused only once running (a Kalman q/r): before any run
-        for tr in trajs.values():
-            g = space.to_gains(settings, tr)
-            check(g, -tr.radius / tr.inertia, tr.dt, len(settings))
+    # every setting must run on every case (a Kalman q/r the gain cannot be solved for, a
+    # gain that overflows, a case the metrics cannot score): refused before any run
+    mismatches = suite.mismatches() if suite is not None else None
+    columns = {n: settings[n].to_numpy(float) for n in space.names}
+    check_space(space, trajs, args.scheme, mismatches, settings=columns)
     path = Path(args.out) / "sweep.csv"
     res = run_sweep(
         space,

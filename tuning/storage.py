@@ -26,13 +26,8 @@
 * ``:memory:`` -- in-memory (tests, throw-away runs);
 * any Optuna RDB URL (``sqlite:///x.db``, ``postgresql://...``): workers on many machines.
 
-A URL is shown, logged and recorded only with its password masked (:func:`mask_url`:
-``postgresql://user:***@host/db``); the real URL is used only to connect. A PostgreSQL
-server is given :data:`CONNECT_TIMEOUT` (10 s) to complete a connection and
-:data:`STATEMENT_TIMEOUT` (60 s, set on the server) for each statement; with psycopg2
-the waiting happens in Python (:func:`_wait`), so a server that accepts and never answers
-ends in one error line within 10 s, and SIGINT / SIGTERM are answered at once. TCP
-keepalives (and libpq's ``tcp_user_timeout``) detect a peer that vanished mid-run.
+A URL is shown, logged and recorded only with its password masked; a PostgreSQL server
+gets timeouts, one deadline for the whole run and one error line (:mod:`tuning.rdb`).
 """
 
 from __future__ import annotations
@@ -40,14 +35,11 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
-import importlib.util
 import json
 import os
 import re
-import select
 import signal
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
@@ -62,31 +54,11 @@ from optuna.trial import TrialState
 from models.errors import InputError
 
 from . import journal
+from .rdb import cleanup_deadline as cleanup_deadline  # re-exported: tuning.search
+from .rdb import mask_url, rdb_storage, signal_held, url_password
+from .rdb import storage_errors as storage_errors  # re-exported: tuning.tune
 
 MEMORY = ":memory:"
-#: key of the PostgreSQL advisory lock held while Optuna creates its tables
-SCHEMA_LOCK = 0x5D0_7E5E
-#: [s] a PostgreSQL connection not completed within this is given up
-CONNECT_TIMEOUT = 10.0
-#: [s] longest PostgreSQL statement (server side); a connected server that does not
-#: answer within this plus 5 s is given up (client side)
-STATEMENT_TIMEOUT = 60.0
-
-
-def mask_url(spec: str) -> str:
-    """``spec`` as it may be shown and stored: a URL's password (in its user part or a
-    ``password=`` query item) replaced by ``***``; paths and ``:memory:`` unchanged."""
-    if "://" not in spec:
-        return spec
-    try:
-        from sqlalchemy.engine import make_url  # lazy: startup
-
-        shown = make_url(spec).render_as_string(hide_password=True)
-    except Exception:  # not parseable: mask ``user:password@`` by hand
-        shown = re.sub(r"^([^/]*//[^/@:]*:)[^@]*@", r"\1***@", spec)
-    return re.sub(r"([?&]password=)[^&]*", r"\1***", shown)
-
-
 #: the signals :func:`signals_held` holds
 HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -102,6 +74,7 @@ class _Deferring:
         if _HOLD.depth:
             if _HOLD.pending is None:  # the first signal is the one that is run
                 _HOLD.pending = (self.handler, signum, frame)
+                signal_held(True)  # a PostgreSQL wait in the block ends now
             return
         self.handler(signum, frame)
 
@@ -130,6 +103,7 @@ class _SignalHold:
         if self.depth:
             return
         pending, self.pending = self.pending, None
+        signal_held(False)
         for sig in HELD_SIGNALS:  # a wrapper a signal leaves here is harmless: depth is 0
             handler = signal.getsignal(sig)
             if isinstance(handler, _Deferring):
@@ -340,11 +314,11 @@ def open_storage(
     if "://" in spec:
         shown = mask_url(spec)
         try:
-            return _rdb_storage(spec), shown
+            return rdb_storage(spec), shown
         except Exception as exc:  # sqlalchemy raises many types; all mean "cannot open"
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             first = re.sub(r"^\([\w.]+\) ", "", first)  # sqlalchemy's "(psycopg2.X) " prefix
-            password = _password(spec)
+            password = url_password(spec)
             if password:
                 first = first.replace(password, "***")
             raise InputError(
@@ -368,107 +342,6 @@ def open_storage(
             f"--storage: {spec!r} is not a journal Optuna can replay ({type(exc).__name__}: "
             f"{exc}); valid: a journal written by smo-tune or Optuna, or a new path"
         ) from None
-
-
-def _password(url: str) -> str | None:
-    try:
-        from sqlalchemy.engine import make_url  # lazy: startup
-
-        return make_url(url).password or None
-    except Exception:
-        return None
-
-
-def _rdb_storage(url: str) -> optuna.storages.RDBStorage:
-    """``RDBStorage(url)``; on PostgreSQL with timeouts and under an advisory lock.
-
-    Optuna creates its tables on first use; two workers doing that at the same moment on
-    an empty PostgreSQL database race on the catalog (``UniqueViolation ...
-    pg_type_typname_nsp_index``, a known PostgreSQL limit of concurrent ``CREATE
-    TABLE``). A session-level ``pg_advisory_lock`` serialises the creation; the lock is
-    released as soon as the tables exist. The connections get :func:`_pg_connect_args`
-    (the timeouts of the module docstring).
-    """
-    import sqlalchemy  # lazy: startup
-    from sqlalchemy.engine import make_url  # lazy: startup
-
-    parsed = make_url(url)
-    if parsed.get_backend_name() != "postgresql":
-        return optuna.storages.RDBStorage(url)
-    if parsed.drivername == "postgresql" and not _importable("psycopg"):
-        # SQLAlchemy 2.1 defaults to psycopg 3; the [test] extra installs psycopg2
-        url = parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
-    from sqlalchemy.pool import NullPool  # lazy: startup
-
-    kw = {"connect_args": _pg_connect_args(make_url(url))}
-    engine = sqlalchemy.create_engine(url, poolclass=NullPool, **kw)
-    try:
-        with engine.connect() as conn:
-            conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": SCHEMA_LOCK})
-            try:
-                return optuna.storages.RDBStorage(url, engine_kwargs=kw)
-            finally:
-                conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": SCHEMA_LOCK})
-    finally:
-        engine.dispose()
-
-
-def _importable(module: str) -> bool:
-
-    return importlib.util.find_spec(module) is not None
-
-
-def _pg_connect_args(url: Any) -> dict[str, Any]:
-    """libpq settings of a PostgreSQL connection (psycopg2 or psycopg): connect timeout,
-    server-side statement timeout, TCP keepalives and ``tcp_user_timeout``; with psycopg2
-    the :func:`_wait` callback is installed (it bounds every wait, and lets signals in)."""
-    driver = url.get_driver_name()
-    if driver not in ("psycopg2", "psycopg"):
-        return {}  # another driver: its own options
-    args: dict[str, Any] = {
-        "connect_timeout": max(2, round(CONNECT_TIMEOUT)),  # libpq's minimum is 2 s
-        "keepalives": 1,
-        "keepalives_idle": 5,
-        "keepalives_interval": 2,
-        "keepalives_count": 3,
-    }
-    if "options" not in url.query:
-        args["options"] = f"-c statement_timeout={int(STATEMENT_TIMEOUT * 1000)}"
-    if driver == "psycopg2":
-        import psycopg2.extensions  # lazy: optional
-
-        if psycopg2.extensions.libpq_version() >= 120000:  # tcp_user_timeout: libpq 12
-            args["tcp_user_timeout"] = max(1000, int(CONNECT_TIMEOUT * 1000))
-        psycopg2.extensions.set_wait_callback(_wait)
-    return args
-
-
-def _wait(conn: Any) -> None:
-    """psycopg2 wait callback: ``select`` in Python until ``conn`` is ready.
-
-    libpq's own blocking wait retries through signals, so a server that accepts and never
-    answers would hold SIGINT / SIGTERM until the timeout; here a signal's handler runs at
-    once. A connection gets :data:`CONNECT_TIMEOUT` to complete, a statement
-    :data:`STATEMENT_TIMEOUT` + 5 s to be answered (the server cancels it at
-    :data:`STATEMENT_TIMEOUT`); then ``psycopg2.OperationalError``.
-    """
-    import psycopg2  # lazy: optional
-    import psycopg2.extensions as ext  # lazy: optional
-
-    connected = conn.status in (ext.STATUS_READY, ext.STATUS_BEGIN, ext.STATUS_PREPARED)
-    limit = STATEMENT_TIMEOUT + 5.0 if connected else CONNECT_TIMEOUT
-    deadline = time.monotonic() + limit
-    while True:
-        state = conn.poll()
-        if state == ext.POLL_OK:
-            return
-        fd = conn.fileno()
-        rw = ([fd], []) if state == ext.POLL_READ else ([], [fd])
-        left = deadline - time.monotonic()
-        if left <= 0:
-            what = "a statement" if connected else "the connection"
-            raise psycopg2.OperationalError(f"no answer from the server to {what} in {limit:g} s")
-        select.select(*rw, [], left)
 
 
 @contextlib.contextmanager

@@ -27,6 +27,9 @@ SAMPLERS: tuple[str, ...] = ("nsga2", "tpe", "gp", "random")
 #: is mostly per time step, so larger batches are cheaper per trial
 #: (``benchmarks/bench_tune.py`` measures it).
 DEFAULT_BATCH = 100
+#: Samplers whose first population is a scrambled Sobol' set (:mod:`tuning.population`),
+#: enqueued by :func:`tuning.search.run_study` after the reference presets.
+QMC_FIRST: frozenset[str] = frozenset({"nsga2"})
 
 
 def fresh_seed() -> int:

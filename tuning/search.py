@@ -41,6 +41,8 @@ from smo.presets import Preset
 
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
+from .population import enqueue_first, enqueue_sobol
+from .samplers import QMC_FIRST
 from .space import SearchSpace, settings_from_params
 from .storage import group_commit, open_storage, signals_held
 from .study import (
@@ -206,7 +208,7 @@ def enqueue_presets(
                 preset_label(name, preset.init, init),
             )
         params = preset_params(space, preset, traj)
-        study.enqueue_trial(params, user_attrs={"preset": name, "preset_init": preset.init})
+        enqueue_first(study, params, {"preset": name, "preset_init": preset.init})
         done.append(name)
     return done
 
@@ -440,6 +442,10 @@ def run_study(
             scheme=config.scheme,
             sensor=config.sensor,
         )
+    if config.sampler in QMC_FIRST:
+        held = study.get_trials(deepcopy=False)
+        n_presets = sum(bool(t.user_attrs.get("preset")) for t in held)
+        enqueue_sobol(study, space, int(config.batch) - n_presets, config.seed)
     me = worker_id()
     mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}
 

@@ -44,6 +44,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--trials", type=int, default=0, help="budget (default: the main job's)")
     p.add_argument("--batch", type=int, default=0, help="population (default: the main job's)")
     p.add_argument("--sampler", default="", help="sampler (default: the main job's)")
+    p.add_argument("--seed", type=int, default=-1, help="first seed (default: the main job's)")
+    p.add_argument("--first", type=int, default=0, help="first generation (default: batch)")
     p.add_argument("--code", default=str(ROOT), help="checkout whose packages to import")
     p.add_argument("--cache", default=str(ROOT / ".cache" / "search-vs-random"))
     p.add_argument("--label", default="", help="name of this code in the table")
@@ -63,7 +65,15 @@ def main_part():
 
 
 def run_one(
-    part, observer: str, scheme: str, seeds: int, trials: int, batch: int, sampler: str
+    part,
+    observer: str,
+    scheme: str,
+    seeds: int,
+    trials: int,
+    batch: int,
+    sampler: str,
+    first: int = 0,
+    seed: int = -1,
 ) -> dict:
     """The search and the sweep of one estimator at the budget, as the main job runs them."""
     from studies.tuning_runs import Cases, study_config
@@ -76,6 +86,10 @@ def run_one(
     cases = Cases(suite.trajectories(), suite)
     config = study_config(part, body, observer, scheme, cases)
     config = dataclasses.replace(config, storage=":memory:", batch=batch, sampler=sampler)
+    if first:
+        config = dataclasses.replace(config, first=first)
+    if seed >= 0:
+        config = dataclasses.replace(config, seed=seed)
     t0 = time.perf_counter()
     res = run_study(config, trials, trajectories=cases.train)
     b = baselines.run_baselines(config, res, trials, cases.train, seeds=seeds)
@@ -109,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     trials = args.trials or body.trials
     batch = args.batch or body.batch
     sampler = args.sampler or body.sampler
+    seed = args.seed if args.seed >= 0 else body.seed
     every = {estimator_label(o, s): (o, s) for o, s in body.estimators}
     want = [e for e in args.estimators.split(",") if e] or list(every)
     bad = [e for e in want if e not in every]
@@ -122,18 +137,19 @@ def main(argv: list[str] | None = None) -> int:
     where = Path(tuning.__file__).parent.parent
     print(
         f"code {code} ({where}), suite {body.suite}, {trials} trials per run in populations "
-        f"of {batch}, sampler {sampler}, seeds {body.seed}..{body.seed + args.seeds - 1}",
+        f"of {batch}, sampler {sampler}, seeds {seed}..{seed + args.seeds - 1}",
         flush=True,
     )
     lines = []
     for est in want:
-        path = cache / f"{code}-{est}-{sampler}-{trials}-{batch}-{body.seed}x{args.seeds}.json"
+        tag = f"-first{args.first}" if args.first else ""
+        path = cache / f"{code}-{est}-{sampler}{tag}-{trials}-{batch}-{seed}x{args.seeds}.json"
         if path.exists():
             rec = json.loads(path.read_text())
         elif args.show:
             continue
         else:
-            rec = run_one(part, *every[est], args.seeds, trials, batch, sampler)
+            rec = run_one(part, *every[est], args.seeds, trials, batch, sampler, args.first, seed)
             path.write_text(json.dumps(rec, indent=1))
             print(f"{est}: {rec['seconds']:.0f} s", flush=True)
         lines.append(row(label, est, rec))

@@ -10,6 +10,7 @@ import pytest
 from _tuning_synth import chicane_pair
 
 from tuning.population import ATTR, enqueue_sobol, generation_key, sobol_settings
+from tuning.samplers import first_generation
 from tuning.search import run_study
 from tuning.space import SearchSpace
 from tuning.storage import open_storage
@@ -53,29 +54,42 @@ def test_sobol_points_lie_in_the_ranges_and_follow_the_seed():
     assert a.equals(b) and not a.equals(c)
 
 
-def test_first_generation_is_the_presets_then_the_sobol_points(small):
+def test_first_generation_follows_the_budget_in_whole_populations():
+    assert first_generation(250, 25) == 100  # the main job: 4 populations, then 6 bred
+    assert first_generation(2000, 100) == 400  # at most 4 populations
+    assert first_generation(40, 8) == 16  # at most 40 % of the budget, whole populations
+    assert first_generation(24, 8) == 8  # at least one population
+    assert first_generation(5, 8) == 8
+
+
+@pytest.mark.parametrize(("n_trials", "first"), [(24, 8), (40, 16)])
+def test_first_generation_is_the_presets_then_the_sobol_points(small, n_trials, first):
     batch = 8
     cfg = StudyConfig(
         observer="sosmo", scenarios=tuple(small), storage=":memory:", batch=batch, seed=4
     )
-    res = run_study(cfg, 3 * batch, trajectories=small)
+    res = run_study(cfg, n_trials, trajectories=small)
     study, sampler = res.study, res.study.sampler
     assert isinstance(sampler, optuna.samplers.NSGAIISampler)
     assert sampler.population_size == batch
-    first = sorted(sampler.get_population(study, 0), key=lambda t: t.number)
-    assert len(first) == batch  # exactly one population, presets included
-    presets = [t.user_attrs.get("preset") for t in first if t.user_attrs.get("preset")]
+    gen0 = sorted(sampler.get_population(study, 0), key=lambda t: t.number)
+    assert len(gen0) == first  # presets included
+    presets = [t.user_attrs.get("preset") for t in gen0 if t.user_attrs.get("preset")]
     assert presets == ["paper-sosmo-60", "paper-sosmo-80"]
-    qmc = [t for t in first if ATTR in t.user_attrs]
-    assert [t.user_attrs[ATTR] for t in qmc] == list(range(batch - 2))
-    want = sobol_settings(cfg.space, batch - 2, seed=4)
+    qmc = [t for t in gen0 if ATTR in t.user_attrs]
+    assert [t.user_attrs[ATTR] for t in qmc] == list(range(first - 2))
+    want = sobol_settings(cfg.space, first - 2, seed=4)
     got = np.array([[t.params[n] for n in cfg.space.names] for t in qmc])
     np.testing.assert_allclose(got, want.to_numpy(), rtol=1e-12)
-    # the next batches are bred: one generation each, none of them enqueued
-    for g in (1, 2):
+    # generation 1 is bred from them (an enqueued trial without a generation never was)
+    parents = {t.number for t in sampler.get_parent_population(study, 1)}
+    assert len(parents) == batch and parents <= {t.number for t in gen0}
+    # the batches after it are bred: one generation of `batch` each, none enqueued
+    for g in range(1, (n_trials - first) // batch + 1):
         pop = sampler.get_population(study, g)
         assert len(pop) == batch
         assert not any(ATTR in t.user_attrs or t.user_attrs.get("preset") for t in pop)
+        assert all(t.number >= first for t in pop)
 
 
 def test_a_resumed_or_searched_study_gets_no_second_first_population(small, tmp_path):

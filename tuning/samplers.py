@@ -2,7 +2,9 @@
 
 =========  ==============================================================================
 ``nsga2``  NSGA-II with ``population_size = batch`` (one batch is one generation) and SBX
-           crossover; the default
+           crossover, its first generation the reference presets plus scrambled Sobol'
+           points (:mod:`tuning.population`), :func:`first_generation` trials; the
+           default
 ``tpe``    multi-objective TPE with the constant liar (a batch is asked before any result
            is told); its cost per trial grows with the study
 ``gp``     Gaussian-process sampler (needs ``torch``), for small budgets
@@ -27,9 +29,34 @@ SAMPLERS: tuple[str, ...] = ("nsga2", "tpe", "gp", "random")
 #: is mostly per time step, so larger batches are cheaper per trial
 #: (``benchmarks/bench_tune.py`` measures it).
 DEFAULT_BATCH = 100
-#: Samplers whose first population is a scrambled Sobol' set (:mod:`tuning.population`),
+#: Samplers whose first generation is a scrambled Sobol' set (:mod:`tuning.population`),
 #: enqueued by :func:`tuning.search.run_study` after the reference presets.
 QMC_FIRST: frozenset[str] = frozenset({"nsga2"})
+#: The first generation holds at most this many populations, and at most
+#: :data:`FIRST_SHARE` of the budget (:func:`first_generation`).
+FIRST_POPULATIONS = 4
+FIRST_SHARE = 0.4
+
+
+def first_generation(n_trials: int, population: int) -> int:
+    """Size of NSGA-II's first generation (presets and Sobol' points) for a budget of
+    ``n_trials``: ``k`` whole populations, ``k = clip(floor(0.4 n_trials / population),
+    1, 4)`` (:data:`FIRST_SHARE`, :data:`FIRST_POPULATIONS`), so batches and generations
+    stay aligned.
+
+    Generation 0 is where the search looks before it breeds; the ones after it are
+    ``population`` each. At the main job's budget (250 trials, populations of 25) that is
+    100 quasi-random points, then six bred generations. Measured there
+    (``benchmarks/search_vs_random.py``, the main job's hypervolume test over 3 seeds), it
+    beat the same random sweep for 6 of 8 estimators, against 3 for one population of 50
+    Sobol' points then 4 bred generations of 50, 5 for 25 then 9 of 25, 4 for 16 then 15
+    of 16 and 3 for 100 then 9 of 16: the feasible sets are small (0-0.25 % of random
+    points for FOSMO and the SOSMOs), so the search needs both a wide quasi-random look
+    and enough generations to breed from what it found.
+    """
+    p = max(1, int(population))
+    k = min(FIRST_POPULATIONS, max(1, int(FIRST_SHARE * int(n_trials)) // p))
+    return k * p
 
 
 def fresh_seed() -> int:

@@ -17,7 +17,10 @@ Before the first batch the reference presets of the observer are enqueued
 implicit scheme the same gains as ``paper-sosmo-60-implicit``, ...) or, for the Kalman
 baseline, ``kalman-*``. So they are evaluated first, from the study's ``init`` (default
 ``smo.DEFAULT_COMPARISON_INIT``, ``"ls-slope"``, for every observer) and under its scheme
-like every trial, and always appear on the chart.
+like every trial, and always appear on the chart. Under NSGA-II they are members of its
+first generation, which scrambled Sobol' points fill up to
+:func:`tuning.samplers.first_generation` trials (:mod:`tuning.population`): the search
+breeds from an even look at every range, presets included.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from smo.presets import Preset
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
 from .population import enqueue_first, enqueue_sobol
-from .samplers import QMC_FIRST
+from .samplers import QMC_FIRST, first_generation
 from .space import SearchSpace, settings_from_params
 from .storage import group_commit, open_storage, signals_held
 from .study import (
@@ -445,7 +448,9 @@ def run_study(
     if config.sampler in QMC_FIRST:
         held = study.get_trials(deepcopy=False)
         n_presets = sum(bool(t.user_attrs.get("preset")) for t in held)
-        enqueue_sobol(study, space, int(config.batch) - n_presets, config.seed)
+        first = int(config.first) or first_generation(n_trials, config.batch)
+        first = min(first, int(n_trials))  # nothing left WAITING beyond the budget
+        enqueue_sobol(study, space, first - n_presets, config.seed)
     me = worker_id()
     mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}
 

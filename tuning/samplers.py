@@ -47,12 +47,14 @@ def first_generation(n_trials: int, population: int) -> int:
     Generation 0 is where the search looks before it breeds; the ones after it are
     ``population`` each. At the main job's budget (250 trials, populations of 25) that is
     100 quasi-random points, then six bred generations. Measured there
-    (``benchmarks/search_vs_random.py``, the main job's hypervolume test over 3 seeds), it
+    (``benchmarks/search_vs_random.py``, the main job's hypervolume test, seeds 0-2), it
     beat the same random sweep for 6 of 8 estimators, against 3 for one population of 50
     Sobol' points then 4 bred generations of 50, 5 for 25 then 9 of 25, 4 for 16 then 15
-    of 16 and 3 for 100 then 9 of 16: the feasible sets are small (0-0.25 % of random
-    points for FOSMO and the SOSMOs), so the search needs both a wide quasi-random look
-    and enough generations to breed from what it found.
+    of 16 and 3 for 100 then 9 of 16 (8d1039e: 3). The feasible sets are small (of 2000
+    random points 5 FOSMO, 1 adaptive SOSMO, 0 implicit SOSMO and 0 SOSMO ones are
+    feasible), so the search needs both a wide quasi-random look and generations to breed
+    from what it found; and with so few feasible points a verdict over 3 seeds is partly
+    luck: at seeds 3-5 these settings beat the sweep for 3 of 8 (8d1039e's for 2).
     """
     p = max(1, int(population))
     k = min(FIRST_POPULATIONS, max(1, int(FIRST_SHARE * int(n_trials)) // p))

@@ -19,6 +19,7 @@ class StallProxy:
     def __init__(self, upstream: tuple[str, int]) -> None:
         self.upstream = upstream
         self.stalled = threading.Event()
+        self.waiting = threading.Event()  # a byte was held back: its sender waits for an answer
         self.closed = threading.Event()
         self.connections = 0
         self._listener = socket.create_server(("127.0.0.1", 0))
@@ -70,6 +71,7 @@ class StallProxy:
             if not data:
                 return
             if self.stalled.is_set():  # held back: the peer waits for it forever
+                self.waiting.set()
                 self.closed.wait()
                 return
             try:

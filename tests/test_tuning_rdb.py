@@ -260,7 +260,7 @@ def _told(url) -> int:
 
 def _through_stalling_proxy(pg_server: str, tmp_path: Path, scen: str, sig: int | None):
     """A tune through :class:`stallproxy.StallProxy`, stalled once it has told its first
-    batch; ``sig`` sent 0.5 s after the stall. Returns ``(exit code,
+    batch; ``sig`` sent 0.3 s after the run has begun to wait for the server. Returns ``(exit code,
     stderr, seconds from the stall or the signal to the exit, the masked URL)``."""
     from sqlalchemy.engine import make_url
     from stallproxy import StallProxy
@@ -283,8 +283,9 @@ def _through_stalling_proxy(pg_server: str, tmp_path: Path, scen: str, sig: int 
         assert p.poll() is None and _told(url) >= 5, p.stderr.read() if p.stderr else ""
         proxy.stall()
         t0 = time.monotonic()
-        if sig is not None:
-            time.sleep(0.5)
+        if sig is not None:  # once the run waits for the server (not in a batch's evaluation)
+            assert proxy.waiting.wait(timeout=60), "the run never talked to the server again"
+            time.sleep(0.3)
             p.send_signal(sig)
             t0 = time.monotonic()
         err = p.communicate(timeout=60)[1]

@@ -230,7 +230,8 @@ def test_a_locked_table_ends_the_run_in_one_line_ctrl_c_at_once_and_the_rerun_re
         p, err, (sent, end, _) = run("30", signal.SIGINT)
         assert p.returncode == 130, err
         _one_line(err, "smo-tune tune: interrupted; finished work is kept")
-        assert sent is not None and end - sent < 5.0  # within 2 s; margin for a loaded host
+        # ~1 s on a quiet host; far below the 35 s a wait for the statement would take
+        assert sent is not None and end - sent < 15.0
     finally:
         locker.rollback()
         locker.close()
@@ -258,7 +259,9 @@ def _told(url) -> int:
         return 0
 
 
-def _through_stalling_proxy(pg_server: str, tmp_path: Path, scen: str, sig: int | None):
+def _through_stalling_proxy(
+    pg_server: str, tmp_path: Path, scen: str, sig: int | None, timeout_s: str = "2"
+):
     """A tune through :class:`stallproxy.StallProxy`, stalled once it has told its first
     batch; ``sig`` sent 0.3 s after the run has begun to wait for the server. Returns ``(exit code,
     stderr, seconds from the stall or the signal to the exit, the masked URL)``."""
@@ -272,7 +275,7 @@ def _through_stalling_proxy(pg_server: str, tmp_path: Path, scen: str, sig: int 
         **os.environ,
         "SMO_TUNE_CACHE": str(tmp_path / "cache"),
         "PYTHONPATH": str(ROOT),
-        "SMO_TUNE_STATEMENT_TIMEOUT": "2",
+        "SMO_TUNE_STATEMENT_TIMEOUT": timeout_s,
     }
     argv = _stalled_tune(scen, through.render_as_string(hide_password=False), tmp_path / "o", 2000)
     p = subprocess.Popen(argv, env=env, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
@@ -297,11 +300,11 @@ def _through_stalling_proxy(pg_server: str, tmp_path: Path, scen: str, sig: int 
 
 def test_ctrl_c_while_no_byte_flows_exits_130_at_once(pg_server, tmp_path, scen):
     """A connection that stays open while no byte flows (main 8d1039e: 76 s and a 314-line
-    traceback): Ctrl-C exits 130 with one line, within 2 s (margin for a loaded host)."""
-    rc, err, seconds, _ = _through_stalling_proxy(pg_server, tmp_path, scen, signal.SIGINT)
+    traceback): Ctrl-C exits 130 with one line at once (the bound: margin for a loaded host)."""
+    rc, err, seconds, _ = _through_stalling_proxy(pg_server, tmp_path, scen, signal.SIGINT, "30")
     assert rc == 130, err
     _one_line(err, "smo-tune tune: interrupted; finished work is kept")
-    assert seconds < 5.0
+    assert seconds < 15.0  # ~1 s on a quiet host; waiting for the statement would take 35 s
 
 
 @pytest.mark.slow

@@ -357,7 +357,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
                 traj.t,
                 traj.omega,
                 traj.fx,
-                {name: h["omega_hat"]},
+                {} if np.isnan(h["omega_hat"]).all() else {name: h["omega_hat"]},
                 {name: h["fx_hat"]},
                 title=f"{name} on {scen}{sensor}",
                 out_dir=out,

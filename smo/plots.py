@@ -489,8 +489,8 @@ def plot_result(
 ) -> list[Path]:
     """The paper's pair of figures for one observer run: ω and Fx, real vs estimated.
 
-    Writes ``out_dir/<stem>-omega.png`` (as Figs. 6, 7, 10, 11) and
-    ``out_dir/<stem>-fx.png`` (as Figs. 8, 9, 12, 13).
+    Writes ``out_dir/<stem>-omega.png`` (as Figs. 6, 7, 10, 11; not for an empty
+    ``omega_hat``) and ``out_dir/<stem>-fx.png`` (as Figs. 8, 9, 12, 13).
 
     Parameters
     ----------
@@ -516,17 +516,23 @@ def plot_result(
         The two files written.
     """
     out = Path(out_dir)
-    return [
-        plot_wheels(
-            t,
-            truth_omega,
-            omega_hat,
-            ylabel="ω [rad/s]",
-            title=f"{title}: wheel speed, real vs estimated",
-            path=out / f"{stem}-omega.png",
-            zoom=zoom,
-            smooth=smooth,
-        ),
+    speed = (
+        []
+        if not omega_hat
+        else [  # an estimate with no speed (a closed form): none
+            plot_wheels(
+                t,
+                truth_omega,
+                omega_hat,
+                ylabel="ω [rad/s]",
+                title=f"{title}: wheel speed, real vs estimated",
+                path=out / f"{stem}-omega.png",
+                zoom=zoom,
+                smooth=smooth,
+            )
+        ]
+    )
+    return speed + [
         plot_wheels(
             t,
             truth_fx,

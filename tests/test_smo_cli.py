@@ -142,6 +142,7 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     df = pd.read_csv(qs_out / "metrics.csv")
     assert list(df.preset.unique()) == ["quasi-static"] and df.rmse_omega.isna().all()
     assert (qs_out / "quasi-static-fx.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (qs_out / "quasi-static-omega.png").exists()  # it estimates no speed
 
 
 def test_observe_plots_the_adapted_gain_of_an_adaptive_preset(

@@ -40,7 +40,7 @@ Rows of the zero estimator have ``observer == ZERO``.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -88,8 +88,9 @@ class Claim:
     value, threshold : float
         The deciding number and what it was compared with (units in ``unit``).
     unit : str
-    detail : str
-        One line with the numbers behind the verdict.
+    figures : dict
+        The numbers behind the verdict, ``"what"`` naming the check they come from;
+        :func:`studies.claims_report.detail` writes them as one line.
     """
 
     id: str
@@ -99,7 +100,7 @@ class Claim:
     value: float
     threshold: float
     unit: str
-    detail: str
+    figures: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def verdict(self) -> str:
@@ -196,18 +197,12 @@ def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim
     n_ok = int(ok.sum())
     t_max = float(sub["t_settle"].where(ok).max()) if n_ok else float("nan")
     slow = ", ".join(sub.loc[~ok, "wheel"].astype(str)) or "none"
-    detail = (
-        f"{n_ok}/{len(sub)} wheels settle; t_settle max {t_max:.3g} s"
-        if n_ok
-        else f"no wheel settles ({len(sub)} checked)"
-    )
-    if n_ok < len(sub):
-        detail += f"; not settled: {slow}"
     n_div = int(sub["diverged"].astype(bool).sum())
-    if n_div:
-        detail += f"; {n_div} diverged"
-        if "t_diverged" in sub.columns and sub["t_diverged"].notna().any():
-            detail += f" (first at t = {float(sub['t_diverged'].min()):.3g} s)"
+    t_div = None
+    if n_div and "t_diverged" in sub.columns and sub["t_diverged"].notna().any():
+        t_div = float(sub["t_diverged"].min())
+    figures = {"what": "converges", "n_ok": n_ok, "n": len(sub), "t_max": t_max}
+    figures |= {"slow": slow, "n_div": n_div, "t_div": t_div}
     return Claim(
         f"{observer}-finite-time",
         case,
@@ -216,7 +211,7 @@ def _converges(sub: pd.DataFrame, observer: str, case: str, paper: str) -> Claim
         t_max,
         float("nan"),
         "s",
-        detail,
+        figures,
     )
 
 
@@ -224,14 +219,9 @@ def _early_chattering(fo: pd.DataFrame, case: str, th: PaperClaims) -> Claim:
     early = _worst(fo["chatter_early"])
     late = _worst(fo["chatter_late"])
     ratio = early / late if late > 0 else float("inf") if early > 0 else float("nan")
-    detail = (
-        f"chattering {early:.3g} N in [{th.chattering_start:g}, "
-        f"{th.chattering_window:g} s] vs {late:.3g} N after (max over wheels; RMS of "
-        f"the force error above 10 Hz, start-up included): ratio {ratio:.3g} (needs ≥ "
-        f"{th.chattering_ratio_min:g})"
-        if np.isfinite(ratio)
-        else "chattering undefined: no finite FOSMO estimate (diverged)"
-    )
+    figures = {"what": "early-chattering", "early": early, "late": late, "ratio": ratio}
+    figures |= {"start": th.chattering_start, "window": th.chattering_window}
+    figures |= {"ratio_min": th.chattering_ratio_min}
     return Claim(
         "fosmo-early-chattering",
         case,
@@ -240,7 +230,7 @@ def _early_chattering(fo: pd.DataFrame, case: str, th: PaperClaims) -> Claim:
         ratio,
         th.chattering_ratio_min,
         "×",
-        detail,
+        figures,
     )
 
 
@@ -263,23 +253,15 @@ def _less_chattering(fo: pd.DataFrame, so: pd.DataFrame, case: str) -> Claim:
         ratio,
         1.0,
         "×",
-        f"chattering SOSMO {c_so:.3g} N vs FOSMO {c_fo:.3g} N (max over wheels): "
-        f"SOSMO/FOSMO = {ratio:.3g} (needs < 1); not at matched convergence time (see the "
-        "pareto study's fronts)"
-        if np.isfinite(ratio)
-        else f"chattering SOSMO {_chat_text(so)} vs FOSMO {_chat_text(fo)}: no comparison",
+        {
+            "what": "less-chattering",
+            "c_so": c_so,
+            "c_fo": c_fo,
+            "ratio": ratio,
+            "so_diverged": bool(so["diverged"].astype(bool).any()),
+            "fo_diverged": bool(fo["diverged"].astype(bool).any()),
+        },
     )
-
-
-def _chat_text(sub: pd.DataFrame) -> str:
-    """The worst wheel's chattering, or why there is none: a diverged wheel, or (metrics
-    v3) no quiet second after ``t_conv`` (a wheel that never settles has none)."""
-    v = _worst(sub["chattering"])
-    if np.isfinite(v):
-        return f"{v:.3g} N"
-    if sub["diverged"].astype(bool).any():
-        return "diverged"
-    return "undefined (no quiet second after t_conv)"
 
 
 def _tracks(
@@ -291,21 +273,9 @@ def _tracks(
     z = _worst(zero["nrmse_force"]) if zero is not None and len(zero) else float("nan")
     passes = bool(np.isfinite(worst) and worst < th.nrmse_max)
     zero_passes = bool(np.isfinite(z) and z < th.nrmse_max)
-    detail = (
-        f"force NRMSE max {worst:.3g} % of the force scale ({w_worst}), mean "
-        f"{float(nr.mean()):.3g} % (needs < {th.nrmse_max:g} % on every wheel)"
-        if np.isfinite(worst)
-        else "force NRMSE undefined on some wheel (diverged)"
-    )
-    if zero is None or not len(zero):
-        detail += "; no zero-estimator reference"
-    elif zero_passes:
-        detail += (
-            f"; but the {ZERO_LABEL} scores {z:.3g} % and passes too: the limit cannot "
-            "tell tracking from not moving"
-        )
-    else:
-        detail += f"; {ZERO_LABEL} {z:.3g} %"
+    figures = {"what": "tracks", "worst": worst, "wheel": w_worst, "mean": float(nr.mean())}
+    figures |= {"nrmse_max": th.nrmse_max, "zero": z, "zero_passes": zero_passes}
+    figures |= {"has_zero": zero is not None and len(zero) > 0}
     return Claim(
         f"{observer}-tracks-fx",
         case,
@@ -314,7 +284,7 @@ def _tracks(
         worst,
         th.nrmse_max,
         "%",
-        detail,
+        figures,
     )
 
 
@@ -393,7 +363,7 @@ def matched_chattering(
             float("nan"),
             1.0,
             "×",
-            "a front is empty: nothing to compare",
+            {"what": "matched", "empty": True},
         )
     tf, ts = fo["t_settle"].to_numpy(float), so["t_settle"].to_numpy(float)
     lo, hi = max(tf.min(), ts.min()), min(tf.max(), ts.max())
@@ -408,8 +378,8 @@ def matched_chattering(
             float("nan"),
             1.0,
             "×",
-            f"the fronts do not overlap in t_settle (FOSMO {tf.min():.3g}–{tf.max():.3g} s, "
-            f"SOSMO {ts.min():.3g}–{ts.max():.3g} s): no matched comparison",
+            {"what": "matched", "overlap": False, "fo": (tf.min(), tf.max())}
+            | {"so": (ts.min(), ts.max())},
         )
     cf, cs = attained(fo, t), attained(so, t)
     ratio = cs / cf
@@ -424,10 +394,14 @@ def matched_chattering(
         worst,
         1.0,
         "×",
-        f"at {t.size} matched t_settle in [{lo:.3g}, {hi:.3g} s] SOSMO's front chatters less "
-        f"at {below}; SOSMO/FOSMO from {float(np.min(ratio)):.3g} to {worst:.3g} (median "
-        f"{float(np.median(ratio)):.3g}; at t_settle = {t[k]:.3g} s: SOSMO {cs[k]:.3g} N vs "
-        f"FOSMO {cf[k]:.3g} N)",
+        {
+            "what": "matched",
+            "n": t.size,
+            "range": (lo, hi),
+            "below": below,
+            "ratio": (float(np.min(ratio)), worst, float(np.median(ratio))),
+            "at": (t[k], cs[k], cf[k]),
+        },
     )
 
 
@@ -464,8 +438,7 @@ def adaptive_claims(
         float(n_ad),
         1.0,
         "points",
-        f"the adaptive front has {n_ad} feasible points, the fixed SOSMO front {n_so}"
-        + ("" if so is not None else " (fixed SOSMO not tuned)"),
+        {"what": "adaptive-feasible", "n_ad": n_ad, "n_so": n_so, "so_tuned": so is not None},
     )
     m = matched_chattering({"fosmo": fronts.get("fosmo"), "sosmo": ad}, case, init=init)
     paper = m.paper.replace("SOSMO reduces", "SOSMO (adaptive) reduces", 1)
@@ -473,29 +446,6 @@ def adaptive_claims(
         m,
         id="adaptive-less-chattering-matched" + tail,
         paper=paper.replace("(tuned fronts", f"({where}", 1),
-        detail=m.detail.replace("SOSMO", "adaptive SOSMO"),
+        figures=m.figures | {"adaptive": True},
     )
     return [feasible, matched]
-
-
-def to_frame(claims: list[Claim]) -> pd.DataFrame:
-    """One row per claim: ``claim, case, paper, verdict, holds, value, threshold, unit,
-    detail``."""
-    import pandas as pd  # lazy: startup
-
-    return pd.DataFrame(
-        [
-            {
-                "claim": c.id,
-                "case": c.case,
-                "paper": c.paper,
-                "verdict": c.verdict,
-                "holds": c.holds,
-                "value": c.value,
-                "threshold": c.threshold,
-                "unit": c.unit,
-                "detail": c.detail,
-            }
-            for c in claims
-        ]
-    )

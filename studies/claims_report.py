@@ -1,22 +1,156 @@
-"""Why a claim differs from the paper, as prose computed from the conditions and reruns.
+"""The claims in prose: each verdict's numbers as one line, and why a claim differs from
+the paper, computed from the conditions and reruns.
 
-:func:`differences` reads the verdicts of :mod:`studies.claims`, the paper's convergence
-conditions evaluated on our runs (``smo.conditions``) and the claims rechecked from other
-observer starts, and returns one Markdown line per claim that does not hold (with the
-causes the conditions point to and what the rerun showed), then the conditions our runs
-violate. Nothing in it is written by hand: every cause is a failed condition or a gain.
+:func:`detail` writes the figures of a :class:`studies.claims.Claim` (what
+:mod:`studies.claims` computes) as the line the reports and ``*-claims.csv`` show, and
+:func:`to_frame` gives the claims' table. :func:`differences` reads the verdicts of
+:mod:`studies.claims`, the paper's convergence conditions evaluated on our runs
+(``smo.conditions``) and the claims rechecked from other observer starts, and returns
+one Markdown line per claim that does not hold (with the causes the conditions point to
+and what the rerun showed), then the conditions our runs violate. Nothing in it is
+written by hand: every cause is a failed condition or a gain.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .claims import Claim
+from .claims import ZERO_LABEL, Claim
 
 if TYPE_CHECKING:
     import pandas as pd
+
+
+def detail(c: Claim) -> str:
+    """One line with the numbers behind ``c``'s verdict (its ``figures``)."""
+    f = c.figures
+    return _DETAILS[f["what"]](f)
+
+
+def to_frame(claims: list[Claim]) -> pd.DataFrame:
+    """One row per claim: ``claim, case, paper, verdict, holds, value, threshold, unit,
+    detail``."""
+    import pandas as pd  # lazy: startup
+
+    return pd.DataFrame(
+        [
+            {
+                "claim": c.id,
+                "case": c.case,
+                "paper": c.paper,
+                "verdict": c.verdict,
+                "holds": c.holds,
+                "value": c.value,
+                "threshold": c.threshold,
+                "unit": c.unit,
+                "detail": detail(c),
+            }
+            for c in claims
+        ]
+    )
+
+
+def _converges(f: dict[str, Any]) -> str:
+    n_ok, n = f["n_ok"], f["n"]
+    text = (
+        f"{n_ok}/{n} wheels settle; t_settle max {f['t_max']:.3g} s"
+        if n_ok
+        else f"no wheel settles ({n} checked)"
+    )
+    if n_ok < n:
+        text += f"; not settled: {f['slow']}"
+    if f["n_div"]:
+        text += f"; {f['n_div']} diverged"
+        if f["t_div"] is not None:
+            text += f" (first at t = {f['t_div']:.3g} s)"
+    return text
+
+
+def _early_chattering(f: dict[str, Any]) -> str:
+    if not np.isfinite(f["ratio"]):
+        return "chattering undefined: no finite FOSMO estimate (diverged)"
+    return (
+        f"chattering {f['early']:.3g} N in [{f['start']:g}, "
+        f"{f['window']:g} s] vs {f['late']:.3g} N after (max over wheels; RMS of "
+        f"the force error above 10 Hz, start-up included): ratio {f['ratio']:.3g} (needs ≥ "
+        f"{f['ratio_min']:g})"
+    )
+
+
+def _chat_text(v: float, diverged: bool) -> str:
+    """The worst wheel's chattering, or why there is none: a diverged wheel, or (metrics
+    v3) no quiet second after ``t_conv`` (a wheel that never settles has none)."""
+    if np.isfinite(v):
+        return f"{v:.3g} N"
+    if diverged:
+        return "diverged"
+    return "undefined (no quiet second after t_conv)"
+
+
+def _less_chattering(f: dict[str, Any]) -> str:
+    if not np.isfinite(f["ratio"]):
+        so, fo = _chat_text(f["c_so"], f["so_diverged"]), _chat_text(f["c_fo"], f["fo_diverged"])
+        return f"chattering SOSMO {so} vs FOSMO {fo}: no comparison"
+    return (
+        f"chattering SOSMO {f['c_so']:.3g} N vs FOSMO {f['c_fo']:.3g} N (max over wheels): "
+        f"SOSMO/FOSMO = {f['ratio']:.3g} (needs < 1); not at matched convergence time (see the "
+        "pareto study's fronts)"
+    )
+
+
+def _tracks(f: dict[str, Any]) -> str:
+    text = (
+        f"force NRMSE max {f['worst']:.3g} % of the force scale ({f['wheel']}), mean "
+        f"{f['mean']:.3g} % (needs < {f['nrmse_max']:g} % on every wheel)"
+        if np.isfinite(f["worst"])
+        else "force NRMSE undefined on some wheel (diverged)"
+    )
+    if not f["has_zero"]:
+        return text + "; no zero-estimator reference"
+    if f["zero_passes"]:
+        return text + (
+            f"; but the {ZERO_LABEL} scores {f['zero']:.3g} % and passes too: the limit cannot "
+            "tell tracking from not moving"
+        )
+    return text + f"; {ZERO_LABEL} {f['zero']:.3g} %"
+
+
+def _matched(f: dict[str, Any]) -> str:
+    if f.get("empty"):
+        text = "a front is empty: nothing to compare"
+    elif f.get("overlap") is False:
+        (f0, f1), (s0, s1) = f["fo"], f["so"]
+        text = (
+            f"the fronts do not overlap in t_settle (FOSMO {f0:.3g}–{f1:.3g} s, "
+            f"SOSMO {s0:.3g}–{s1:.3g} s): no matched comparison"
+        )
+    else:
+        (lo, hi), (rmin, worst, median), (tk, cs, cf) = f["range"], f["ratio"], f["at"]
+        text = (
+            f"at {f['n']} matched t_settle in [{lo:.3g}, {hi:.3g} s] SOSMO's front chatters "
+            f"less at {f['below']}; SOSMO/FOSMO from {rmin:.3g} to {worst:.3g} (median "
+            f"{median:.3g}; at t_settle = {tk:.3g} s: SOSMO {cs:.3g} N vs FOSMO {cf:.3g} N)"
+        )
+    return text.replace("SOSMO", "adaptive SOSMO") if f.get("adaptive") else text
+
+
+def _adaptive_feasible(f: dict[str, Any]) -> str:
+    return f"the adaptive front has {f['n_ad']} feasible points, the fixed SOSMO front " + (
+        f"{f['n_so']}" + ("" if f["so_tuned"] else " (fixed SOSMO not tuned)")
+    )
+
+
+#: the line of each kind of claim (``Claim.figures["what"]``)
+_DETAILS = {
+    "converges": _converges,
+    "early-chattering": _early_chattering,
+    "less-chattering": _less_chattering,
+    "tracks": _tracks,
+    "matched": _matched,
+    "adaptive-feasible": _adaptive_feasible,
+}
 
 
 def differences(
@@ -58,7 +192,7 @@ def differences(
             lines += _start_dependence(c, alt)
             continue
         why = _causes(c, conditions, metrics, dt)
-        text = f"**{c.paper} ({c.case})** does not hold here: {c.detail}."
+        text = f"**{c.paper} ({c.case})** does not hold here: {detail(c)}."
         if why:
             text += " What the conditions and gains point to: " + "; ".join(why) + "."
         lines.append(text + _tested(c, alt))
@@ -71,8 +205,8 @@ Alternatives = dict[str, dict[tuple[str, str], Claim]]
 def _start_dependence(c: Claim, alt: Alternatives) -> list[str]:
     """A claim that holds, but not with another start: one line per such start."""
     return [
-        f"**{c.paper} ({c.case})** holds ({c.detail}), but not with the observer "
-        f"start '{init}' for both observers ({v[(c.id, c.case)].detail}): the verdict "
+        f"**{c.paper} ({c.case})** holds ({detail(c)}), but not with the observer "
+        f"start '{init}' for both observers ({detail(v[(c.id, c.case)])}): the verdict "
         "depends on the start, which the paper gives only for SOSMO."
         for init, v in alt.items()
         if (c.id, c.case) in v and not v[(c.id, c.case)].holds
@@ -84,7 +218,7 @@ def _tested(c: Claim, alt: Alternatives) -> str:
     tried = [(init, v[(c.id, c.case)]) for init, v in alt.items() if (c.id, c.case) in v]
     flips = [(init, a) for init, a in tried if a.holds]
     text = "".join(
-        f" *Tested:* with the start '{init}' for both observers it holds ({a.detail}), "
+        f" *Tested:* with the start '{init}' for both observers it holds ({detail(a)}), "
         "so the start is enough to explain the difference."
         for init, a in flips
     )

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import claims as claims_mod
 from . import claims_report, plots
 from .claims import Claim
 from .paper import METRIC_COLUMNS, OBSERVERS, PaperFrames
@@ -254,11 +253,11 @@ def _write_claims(frames: PaperFrames, report: Report) -> None:
         )
         report.text(
             "\n".join(
-                f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {c.detail}"
+                f"- **{c.verdict.upper()}** — {c.paper} ({c.case}): {claims_report.detail(c)}"
                 for c in frames.claims
             )
         )
-        report.csv("paper-claims", claims_mod.to_frame(frames.claims))
+        report.csv("paper-claims", claims_report.to_frame(frames.claims))
 
 
 def _write_differences(frames: PaperFrames, report: Report) -> None:
@@ -322,8 +321,8 @@ def _write_differences(frames: PaperFrames, report: Report) -> None:
 def claims_against(claims: list[Claim], alt: list[Claim], init: str) -> pd.DataFrame:
     """The claims beside the same claims with the start ``init``: ``claim, case, verdict,
     value, unit``, then ``verdict (init)``, ``value (init)``, ``detail (init)``."""
-    cmp = claims_mod.to_frame(claims)[["claim", "case", "verdict", "value", "unit"]]
-    other = claims_mod.to_frame(alt)
+    cmp = claims_report.to_frame(claims)[["claim", "case", "verdict", "value", "unit"]]
+    other = claims_report.to_frame(alt)
     cmp[f"verdict ({init})"] = other["verdict"].to_numpy()
     cmp[f"value ({init})"] = other["value"].to_numpy()
     cmp[f"detail ({init})"] = other["detail"].to_numpy()

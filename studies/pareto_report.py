@@ -8,9 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import claims as claims_mod
+from . import claims_report, plots
 from . import estimators as est
-from . import plots
 from .claims import ZERO_LABEL
 from .estimators_report import comparison_sentences
 from .pareto import ObserverFrames, ParetoFrames
@@ -72,9 +71,9 @@ def write(frames: ParetoFrames, report: Report) -> None:
                 "objectives and start (`studies.claims.adaptive_claims`)."
             )
             for c in frames.adaptive:
-                report.text(f"- **{c.verdict.upper()}** — {c.paper}: {c.detail}")
-                report.add_summary(f"{c.paper}: {c.verdict} ({c.detail}).")
-            report.csv("pareto-adaptive-claims", claims_mod.to_frame(frames.adaptive))
+                report.text(f"- **{c.verdict.upper()}** — {c.paper}: {claims_report.detail(c)}")
+                report.add_summary(f"{c.paper}: {c.verdict} ({claims_report.detail(c)}).")
+            report.csv("pareto-adaptive-claims", claims_report.to_frame(frames.adaptive))
     with report.section("Search vs random sweep, and what the tuned presets buy"):
         report.table(
             "pareto-hypervolume",
@@ -300,9 +299,9 @@ def _write_matched(frames: ParetoFrames, report: Report) -> None:
             "between two trials were never run), at every t_settle of either front inside "
             "the range both reach (`studies.claims.matched_chattering`)."
         )
-        report.text(f"- **{c.verdict.upper()}** — {c.paper}: {c.detail}")
-        report.csv("pareto-claims", claims_mod.to_frame([c]))
-    report.add_summary(f"{c.paper}: {c.verdict} ({c.detail}).")
+        report.text(f"- **{c.verdict.upper()}** — {c.paper}: {claims_report.detail(c)}")
+        report.csv("pareto-claims", claims_report.to_frame([c]))
+    report.add_summary(f"{c.paper}: {c.verdict} ({claims_report.detail(c)}).")
 
 
 def _desc(r: Any) -> str:

@@ -10,7 +10,8 @@ import pytest
 
 import smo
 from models.trajectory import WHEELS
-from studies import claims, paper
+from studies import claims, claims_report, paper
+from studies.claims_report import detail
 from studies.schema import PaperCase, PaperClaims, Source
 
 
@@ -115,7 +116,7 @@ def test_tracks_fx_fails_when_the_zero_estimator_would_pass():
     v = verdicts(df, PaperClaims(nrmse_max=150.0))
     assert not v[("fosmo-tracks-fx", "60 km/h")] and not v[("sosmo-tracks-fx", "80 km/h")]
     c = next(c for c in claims.evaluate(df, PaperClaims(nrmse_max=150.0)) if "tracks" in c.id)
-    assert "zero estimator scores 140 % and passes too" in c.detail
+    assert "zero estimator scores 140 % and passes too" in detail(c)
     only = df[df["observer"] != claims.ZERO]
     assert not any(v for (cid, _), v in verdicts(only).items() if cid.endswith("tracks-fx"))
 
@@ -133,7 +134,7 @@ def test_the_zero_estimator_never_tracks_fx(simulated, scenario):
     as_observer = zero.assign(observer="fosmo")
     for frame_ in (as_observer, pd.concat([as_observer, zero], ignore_index=True)):
         (c,) = [c for c in claims.evaluate(frame_, th) if c.id == "fosmo-tracks-fx"]
-        assert not c.holds, c.detail
+        assert not c.holds, detail(c)
 
 
 def test_thresholds_come_from_the_study_file():
@@ -151,11 +152,11 @@ def test_numbers_in_details_and_frame():
     cs = claims.evaluate(frame(), PaperClaims())
     c = next(c for c in cs if c.id == "sosmo-less-chattering")
     assert c.value == pytest.approx(5.0 / 40.0, rel=1e-12)
-    assert "5 N" in c.detail and "40 N" in c.detail and "max over wheels" in c.detail
+    assert "5 N" in detail(c) and "40 N" in detail(c) and "max over wheels" in detail(c)
     assert "at the paper's gains" in c.paper
     t = next(c for c in cs if c.id == "fosmo-tracks-fx")
-    assert "zero estimator 140 %" in t.detail
-    f = claims.to_frame(cs)
+    assert "zero estimator 140 %" in detail(t)
+    f = claims_report.to_frame(cs)
     assert list(f.columns) == [
         "claim",
         "case",
@@ -182,18 +183,18 @@ def test_matched_chattering_compares_the_fronts_at_the_same_t_settle():
     so = _front([(0.15, 4.0), (0.3, 1.5)])
     c = claims.matched_chattering({"fosmo": fo, "sosmo": so}, "c", init="ls-slope")
     assert c.holds and c.value == pytest.approx(0.8) and c.id == "sosmo-less-chattering-matched"
-    assert "at 3 matched t_settle in [0.15, 0.3 s]" in c.detail and "init ls-slope" in c.paper
+    assert "at 3 matched t_settle in [0.15, 0.3 s]" in detail(c) and "init ls-slope" in c.paper
     # SOSMO at 12 N until 0.3 s: ratios 1.2 and 12 / 5 = 2.4, then 0.3: it fails
     worse = _front([(0.15, 12.0), (0.3, 1.5)])
     c = claims.matched_chattering({"fosmo": fo, "sosmo": worse})
     assert not c.holds and c.value == pytest.approx(2.4)
-    assert "chatters less at 1;" in c.detail
+    assert "chatters less at 1;" in detail(c)
     # fronts that do not overlap in t_settle, or an empty one: no comparison, no claim
     far = _front([(1.0, 0.1)])
     c = claims.matched_chattering({"fosmo": fo, "sosmo": far})
-    assert not c.holds and np.isnan(c.value) and "do not overlap" in c.detail
+    assert not c.holds and np.isnan(c.value) and "do not overlap" in detail(c)
     c = claims.matched_chattering({"fosmo": fo, "sosmo": far.iloc[0:0]})
-    assert not c.holds and "empty" in c.detail
+    assert not c.holds and "empty" in detail(c)
 
 
 def test_a_chattering_claim_without_numbers_says_why():
@@ -203,10 +204,10 @@ def test_a_chattering_claim_without_numbers_says_why():
     so = (df["observer"] == "sosmo") & (df["case"] == "60 km/h")
     df.loc[so, "chattering"] = np.nan
     c = next(x for x in claims.evaluate(df, PaperClaims()) if x.id == "sosmo-less-chattering")
-    assert not c.holds and "SOSMO undefined (no quiet second after t_conv)" in c.detail
+    assert not c.holds and "SOSMO undefined (no quiet second after t_conv)" in detail(c)
     df.loc[so, "diverged"] = True
     c = next(x for x in claims.evaluate(df, PaperClaims()) if x.id == "sosmo-less-chattering")
-    assert "SOSMO diverged vs FOSMO" in c.detail
+    assert "SOSMO diverged vs FOSMO" in detail(c)
 
 
 def test_the_adaptive_claims_follow_the_fronts():
@@ -216,9 +217,9 @@ def test_the_adaptive_claims_follow_the_fronts():
     ad = pd.DataFrame({"t_settle": [0.6, 1.0], "chattering": [5.0, 2.0]})
     empty = fo.iloc[0:0]
     feas, matched = claims.adaptive_claims({"fosmo": fo, "sosmo": empty, "sosmo-adaptive": ad})
-    assert feas.holds and feas.value == 2.0 and "fixed SOSMO front 0" in feas.detail
+    assert feas.holds and feas.value == 2.0 and "fixed SOSMO front 0" in detail(feas)
     assert matched.id == "adaptive-less-chattering-matched" and matched.holds
-    assert "adaptive SOSMO's front chatters less" in matched.detail
+    assert "adaptive SOSMO's front chatters less" in detail(matched)
     feas2, _ = claims.adaptive_claims({"fosmo": fo, "sosmo": fo, "sosmo-adaptive": ad})
     assert not feas2.holds  # fixed SOSMO is feasible too
     worse = ad.assign(chattering=[20.0, 9.0])

@@ -44,11 +44,13 @@ def test_conditions_summary_worst_wheel_and_count():
 
 
 def test_claims_against_another_start():
-    a = claims.Claim("x", "c", "p", True, 1.0, 2.0, "s", "d1")
-    b = claims.Claim("x", "c", "p", False, 3.0, 2.0, "s", "d2")
+    fig = {"what": "adaptive-feasible", "n_so": 0, "so_tuned": True}
+    a = claims.Claim("x", "c", "p", True, 1.0, 2.0, "s", fig | {"n_ad": 1})
+    b = claims.Claim("x", "c", "p", False, 3.0, 2.0, "s", fig | {"n_ad": 2})
     f = paper_report.claims_against([a], [b], "truth")
     assert f.loc[0, "verdict (truth)"] == "does not hold" and f.loc[0, "value (truth)"] == 3.0
-    assert f.loc[0, "detail (truth)"] == "d2" and f.loc[0, "verdict"] == "holds"
+    assert f.loc[0, "detail (truth)"].startswith("the adaptive front has 2 feasible points")
+    assert f.loc[0, "detail (truth)"].endswith("SOSMO front 0") and f.loc[0, "verdict"] == "holds"
 
 
 def test_slug():

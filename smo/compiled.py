@@ -118,18 +118,26 @@ for _name in laws.__all__:
         _twin(getattr(laws, _name))
 
 
+#: a ``(k, 4, B)`` stack as the compiled driver gets it: the array itself, in a namedtuple
+#: whose class says ``k`` (a numba array type does not hold its shape), so that
+#: :func:`smo.laws.lane` can give its ``k`` rows at compile time; one array, one base
+#: pointer (as the loads of the lane loop were before the bindings were shared)
+Stack2 = collections.namedtuple("Stack2", ["rows"])
+Stack3 = collections.namedtuple("Stack3", ["rows"])
+_STACKS = {2: Stack2, 3: Stack3}
+
+
 @overload(laws.lane)
 def _ov_lane(x, w, b):
     """The compiled twin of :func:`smo.laws.lane`: ``x[w, b]`` of a ``(4, B)`` array, the
-    tuple of its rows' ``[w, b]`` for a stack (packed as a tuple of arrays, :func:`plain`),
-    a number itself."""
+    tuple of its rows' ``[i, w, b]`` for a stack (packed as :data:`Stack2` / :data:`Stack3`,
+    :meth:`Core.pack`), a number itself."""
     if isinstance(x, numba.types.Array) and x.ndim == 2:
         return lambda x, w, b: x[w, b]
-    if isinstance(x, numba.types.UniTuple) and isinstance(x.dtype, numba.types.Array):
-        if x.count == 2:
-            return lambda x, w, b: (x[0][w, b], x[1][w, b])
-        if x.count == 3:
-            return lambda x, w, b: (x[0][w, b], x[1][w, b], x[2][w, b])
+    if isinstance(x, numba.types.NamedUniTuple) and x.instance_class is Stack2:
+        return lambda x, w, b: (x.rows[0, w, b], x.rows[1, w, b])
+    if isinstance(x, numba.types.NamedUniTuple) and x.instance_class is Stack3:
+        return lambda x, w, b: (x.rows[0, w, b], x.rows[1, w, b], x.rows[2, w, b])
     if isinstance(x, numba.types.Float):
         return lambda x, w, b: x
     return None
@@ -168,8 +176,8 @@ class Core:
         """The parameter dataclass as this core's namedtuple: arrays shared when C-contiguous
         and writeable, else copied so (a read-only broadcast view, e.g. ``U`` at B = 1,
         would be another numba type: a second compilation of the whole driver); a
-        ``(k, 4, B)`` stack as the tuple of its ``k`` rows (what :func:`smo.laws.lane`
-        reads per lane)."""
+        ``(k, 4, B)`` stack wrapped in :data:`Stack2` / :data:`Stack3` (what
+        :func:`smo.laws.lane` reads per lane)."""
         return self.packed(*(_stack(plain(getattr(p, f))) for f in self.packed._fields))
 
 
@@ -182,9 +190,9 @@ def plain(v: Any, dtype: Any = None) -> Any:
 
 
 def _stack(v: Any) -> Any:
-    """A ``(k, 4, B)`` stack as the tuple of its rows (views: C-contiguous, writeable)."""
-    if isinstance(v, np.ndarray) and v.ndim == 3:
-        return tuple(v)
+    """A ``(k, 4, B)`` stack (k = 2, 3) in its :data:`Stack2` / :data:`Stack3`; else ``v``."""
+    if isinstance(v, np.ndarray) and v.ndim == 3 and v.shape[0] in _STACKS:
+        return _STACKS[v.shape[0]](v)
     return v
 
 

@@ -123,7 +123,7 @@ def step(p, w, b, e, x2, q, g, mdy, dtf):
     """The binding of :func:`smo.laws.fosmo_step` (both backends, :mod:`smo.registry`):
     lane ``(w, b)`` of ``p`` (:func:`smo.laws.lane`) into the law's arguments; the
     state ``(e, x2, q, g)`` of ``t_k`` to ``t_{k+1}`` (``g`` unused, passed through)."""
-    e, x2, q = laws.fosmo_step(e, x2, q, mdy, dtf, lane(p.A, w, b), p.dt, lane(p.K[1], w, b))
+    e, x2, q = laws.fosmo_step(e, x2, q, mdy, dtf, lane(p.A, w, b), p.dt, lane(p.K, w, b)[1])
     return e, x2, q, g
 
 

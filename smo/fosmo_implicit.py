@@ -116,10 +116,10 @@ def step(p, w, b, e, x2, q, g, mdy, dtf):
     :mod:`smo.registry`); ``g`` unused, passed through. Force and start: those of
     :mod:`smo.fosmo`."""
     a1, na1, A23, k2 = (
-        lane(p.A[0], w, b),
+        lane(p.A, w, b)[0],
         lane(p.neg_a1, w, b),
-        lane(p.A[1:], w, b),
-        lane(p.K[1], w, b),
+        lane(p.A, w, b)[1:],
+        lane(p.K, w, b)[1],
     )
     e, x2, q = laws.fosmo_implicit_step(e, x2, q, mdy, dtf, a1, na1, A23, p.dt, k2)
     return e, x2, q, g

@@ -431,7 +431,7 @@ def _refused(
 def step(p, w, b, e, x2, fx, g, mdy, dtf):
     """The binding of :func:`smo.laws.kalman_step` (both backends, :mod:`smo.registry`);
     ``g`` unused, passed through."""
-    e, x2, fx = laws.kalman_step(e, x2, fx, mdy, dtf, lane(p.L, w, b), p.dt, lane(p.Kc[1], w, b))
+    e, x2, fx = laws.kalman_step(e, x2, fx, mdy, dtf, lane(p.L, w, b), p.dt, lane(p.Kc, w, b)[1])
     return e, x2, fx, g
 
 

@@ -115,8 +115,8 @@ def lane(x: Any, w: Any, b: Any) -> Any:
     On NumPy the binding runs on every lane at once, so this is ``x`` itself: a ``(4, B)``
     array, a ``(k, 4, B)`` stack (one call serves its rows) or a number (``w``, ``b`` are
     ignored). Compiled (:mod:`smo.compiled`), a ``(4, B)`` array gives ``x[w, b]``, a stack
-    (packed as a tuple of ``(4, B)`` arrays) the tuple of its rows' ``[w, b]`` and a
-    number itself.
+    the tuple of its rows' ``[i, w, b]`` (a binding takes one row as ``lane(p.K, w, b)[1]``:
+    ``p.K[1]`` on NumPy) and a number itself.
     """
     return x
 

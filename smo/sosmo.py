@@ -105,7 +105,7 @@ def prescale(
 def step(p, w, b, e, x2, zf, g, mdy, dtf):
     """The binding of :func:`smo.laws.sosmo_step` (both backends, :mod:`smo.registry`);
     ``g`` unused, passed through."""
-    ba, Bbt, a = lane(p.b_alpha, w, b), lane(p.Bbt, w, b), lane(p.M[2], w, b)
+    ba, Bbt, a = lane(p.b_alpha, w, b), lane(p.Bbt, w, b), lane(p.M, w, b)[2]
     e, x2, zf = laws.sosmo_step(e, x2, zf, mdy, dtf, ba, Bbt, a, p.dt)
     return e, x2, zf, g
 

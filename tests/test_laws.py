@@ -204,17 +204,19 @@ def _arithmetic(node):
 
 def test_lane_twin():
     """laws.lane is the identity on NumPy; compiled, lane (w, b) of a (4, B) array, of a
-    stack packed as a tuple of arrays, and a number itself."""
+    (k, 4, B) stack packed as compiled.Stack2 / Stack3, and a number itself."""
     numba = pytest.importorskip("numba")
-    from smo import kernel  # noqa: F401 - registers the twins
+    from smo import compiled, kernel  # noqa: F401 - registers the twins
 
     A = np.arange(24.0).reshape(3, 4, 2)
     assert laws.lane(A, 1, 0) is A
     one = numba.njit(lambda x, w, b: laws.lane(x, w, b))
     assert one(A[0], 2, 1) == A[0, 2, 1]
-    assert one(tuple(A), 3, 0) == tuple(A[:, 3, 0])
-    assert one(tuple(A[:2]), 1, 1) == tuple(A[:2, 1, 1])
+    assert one(compiled._stack(A), 3, 0) == tuple(A[:, 3, 0])
+    assert one(compiled._stack(A[:2].copy()), 1, 1) == tuple(A[:2, 1, 1])
     assert one(0.25, 0, 0) == 0.25
+    row = numba.njit(lambda x, w, b: laws.lane(x, w, b)[1:])  # a binding's rows of a stack
+    assert row(compiled._stack(A), 2, 0) == tuple(A[1:, 2, 0])
 
 
 def test_the_backends_only_call_laws():

@@ -90,8 +90,8 @@ def pareto_figure(
             marker="x",
             lw=0.6,
             alpha=0.35,
-            label=f"trials violating a constraint ({len(infeas)};\n"
-            "never settled: at the run length)",
+            label=f"trials violating a constraint ({len(infeas)}"
+            + (";\nnever settled: at the run length)" if x == "t_settle" else ")"),
         )
     ax.scatter(
         feas[x],
@@ -154,8 +154,13 @@ def pareto_figure(
         else:
             pad = 0.08 * (v.max() - v.min() or v.max())
             ax.set_ylim(max(0.0, v.min() - pad), v.max() + pad)
-    xs = np.append(trials[x].to_numpy(float), ref[0])
-    xs = xs[np.isfinite(xs)]
+    # the x range: every trial's where x is bounded by the run (t_settle), else the
+    # feasible points' (a broken trial's nrmse of 2000 % would squeeze the front to a line)
+    xsrc = trials if x == "t_settle" else feas
+    xs = np.append(xsrc[x].to_numpy(float), ref[0])
+    if x != "t_settle" and baseline is not None and len(baseline):
+        xs = np.append(xs, baseline.loc[baseline["feasible"].astype(bool), x].to_numpy(float))
+    xs = xs[np.isfinite(xs) & (xs < BIG)]
     if xs.size:
         ax.set_xlim(0.0, xs.max() * 1.03)
     # paper presets last, so that those off the scale (diverged) sit on the top edge

@@ -52,3 +52,27 @@ def test_a_long_pareto_title_is_wrapped_inside_the_figure():
     text = fig.get_suptitle()
     assert "\n" in text and " ".join(text.split()) == title
     assert _inside(fig, fig._suptitle.get_window_extent(fig.canvas.get_renderer()))
+
+
+def test_a_slip_front_is_drawn_on_its_feasible_range_with_the_torque_only_cross():
+    """Slip regime: the axes are nrmse_force and fast_rms; a broken trial at 2000 %
+    does not stretch the x axis past the feasible points, and the torque-only estimate is
+    a labelled cross on it."""
+    from tuning.regime import REGIMES
+
+    trials = pd.DataFrame(
+        {
+            "nrmse_force": [20.0, 30.0, 40.0, 2000.0],
+            "fast_rms": [700.0, 620.0, 560.0, 900.0],
+            "feasible": [True, True, True, False],
+            "preset": ["", "", "", ""],
+        }
+    )
+    ref = pd.DataFrame([{"nrmse_force": 35.0, "fast_rms": 650.0}])
+    fig = pareto_figure(trials, regime=REGIMES["slip"], reference=ref)
+    ax = fig.axes[0]
+    assert ax.get_xlim()[1] < 60.0 and "nrmse_force" in ax.get_xlabel()
+    assert "fast part" in ax.get_ylabel()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(lab.startswith("torque-only estimate") and "35" in lab for lab in labels)
+    assert not any("never settled" in lab for lab in labels)

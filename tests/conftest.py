@@ -11,10 +11,17 @@ those runs are simulated ahead, in a child on the other core (``PREFETCH``,
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable
 from typing import Any
 
 import pytest
+
+# A suite started as a shell's background job inherits SIGINT ignored, and so would every
+# child it starts: the Ctrl-C tests (exit 130, one line) would then test nothing and fail.
+# Python's own handler here makes the children start with SIGINT at its default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 class FrozenMeta(dict):

@@ -99,7 +99,7 @@ def test_the_layers_cover_every_estimator(traj):
     kinds = list(registry.KINDS)
     # smo: presets take every kind, warm-up compiles every estimator
     assert list(presets.OBSERVERS) == [*kinds, *registry.DIRECT]  # and the closed forms
-    assert all((k, None) in presets._GAIN_KEYS for k in kinds)
+    assert all((k, None) in presets.checks._GAIN_KEYS for k in kinds)
     assert [e for e, _ in warmup._cases(traj)] == sorted(EST, key=lambda e: e.scheme != "euler")
     # tuning: a search space per kind and scheme that builds the estimator's gains
     assert list(tuning.space.OBSERVERS) == kinds

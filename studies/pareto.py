@@ -258,8 +258,8 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
         for scheme, by_observer in fronts.items():
             case = where if scheme == "euler" else f"{where}, {scheme}"
             adaptive += claims_mod.adaptive_claims(by_observer, case, init=body.init, scheme=scheme)
-    qs = _rows(observers[:1], QS_LABEL, "train")
-    if qs and bool(next(iter(qs.values()))["feasible"].any()):  # feasible with no gains
+    qs = _torque_only_row(observers, "train")
+    if qs is not None and bool(qs["feasible"].any()):  # feasible with no gains
         why = f"the {QS_LABEL} (Cm − T)/r̂ is feasible on the same cases too"
         adaptive = [
             claims_mod.no_result(c, why) if c.id.startswith("adaptive-feasible") else c
@@ -303,17 +303,14 @@ def compare_estimators(
         if trajs is None:
             continue
         knees = _rows(observers, "tuned (knee)", which)
-        qs = _rows(observers[:1], QS_LABEL, which)
-        if knees and qs:
-            vs = est.against_torque_only(knees, next(iter(qs.values())), list(trajs))
+        qs = _torque_only_row(observers, which)
+        if knees and qs is not None:
+            vs = est.against_torque_only(knees, qs, list(trajs))
             vs.insert(0, "suite", which)
             torque_only.append(vs)
-    if cases.test is not None:
-        knees = _rows(observers, "tuned (knee)", "test")
-        if len(knees) > 1:
-            qs = _rows(observers[:1], QS_LABEL, "test")
-            contenders = {**knees, **({QS_LABEL: next(iter(qs.values()))} if qs else {})}
-            winners = est.case_winners(contenders, cases.test_suite, list(cases.test))
+        if which == "test" and len(knees) > 1:  # the torque-only estimate a contender too
+            contenders = {**knees, **({QS_LABEL: qs} if qs is not None else {})}
+            winners = est.case_winners(contenders, cases.test_suite, list(trajs))
     split = shares = None
     by_key = {(o.result.observer, o.result.scheme): o for o in observers}
     if cases.test is not None and reg.name == DEFAULT_REGIME:
@@ -325,6 +322,12 @@ def compare_estimators(
     vs_qs = pd.concat(torque_only, ignore_index=True) if torque_only else None
     where = {k: v for k, v in names.items() if k in fronts}
     return Comparison(overview, fronts, dom, where, winners, split, shares, vs_qs, reg)
+
+
+def _torque_only_row(observers: list[ObserverFrames], suite: str) -> pd.DataFrame | None:
+    """The torque-only estimate's compare row on ``suite`` (the same in every
+    estimator's frame: the first that has one), or None."""
+    return next(iter(_rows(observers[:1], QS_LABEL, suite).values()), None)
 
 
 def _rows(observers: list[ObserverFrames], kind: str, suite: str) -> dict[str, pd.DataFrame]:

@@ -68,10 +68,13 @@ def run_numpy(
     rec: list[int],
     hist: np.ndarray,
     C: int,
+    fq: np.ndarray,
 ) -> None:
     """The reference loop: step a chunk of ``C`` samples for all lanes, reduce its metrics,
     freeze the lanes that diverged in it. ``x0`` ``(3 or 4, 4, B)``: the estimator's
-    ``states``; ``hist`` ``(3 or 4, N, R, 4)``: ``[fx_hat, omega_hat, phi_hat(, gain)]``."""
+    ``states``; ``hist`` ``(3 or 4, N, R, 4)``: ``[fx_hat, omega_hat, phi_hat(, gain)]``;
+    ``fq`` ``(N, 4)``: the force fed forward (the torque-only estimate in the feedforward
+    form, zeros in the plain), ``F_hat = fq + force(state)``."""
     N = y.shape[0]
     B = x0.shape[2]
     S = np.empty((C + 1, x0.shape[0], 4, B))  # 3 states, 4 with an adapted gain
@@ -83,7 +86,7 @@ def run_numpy(
             m = min(C, N - c0)
             n_steps = m if c0 + m < N else m - 1
             steps(est, p, S, u[c0 : c0 + n_steps])
-            fxh = est.force(p, None, None, S[:m, 2])
+            fxh = fq[c0 : c0 + m, :, None] + est.force(p, None, None, S[:m, 2])
             if rec_idx.size:
                 hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
                 hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)
@@ -109,16 +112,19 @@ def run_numba(
     rec: list[int],
     hist: np.ndarray,
     threads: int | None,
+    fq: np.ndarray,
 ) -> None:
-    """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators."""
+    """The compiled pass (:func:`smo.kernel.run`); fills ``acc``'s accumulators. ``fq``
+    ``(N, 4)`` as :func:`run_numpy`."""
     from . import kernel  # lazy: numba
 
     N = y.shape[0]
-    sig = np.zeros((4, 5, N))  # per wheel [-dy, dt f_hat, Fx, omega, quiet]
+    sig = np.zeros((4, 6, N))  # per wheel [-dy, dt f_hat, Fx, omega, quiet, F_qs]
     sig[:, :2, : N - 1] = inp.transpose(2, 1, 0)
     sig[:, 2] = acc.fx.T
     sig[:, 3] = acc.omega.T
     sig[:, 4] = acc.quiet.T
+    sig[:, 5] = fq.T
     wc = np.stack([np.full(4, acc.band), acc.fbound[:, 0], acc.obound[:, 0]], axis=1)
     sos = lowpass_sos(acc.opts.fc, acc.dt)[0]
     lp = np.array([sos[0], sos[1], sos[2], sos[4], sos[5]]) / sos[3]

@@ -150,6 +150,12 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         "default: each preset's own (paper-*-implicit are implicit)",
     )
     o.add_argument(
+        "--form",
+        metavar="|".join(registry.FORMS),
+        help=f"the observers' form for every preset ({registry.forms_help()}); default: each "
+        "preset's own (plain unless it says form = \"feedforward\")",
+    )
+    o.add_argument(
         "--zoom",
         type=float,
         default=2.0,
@@ -168,8 +174,10 @@ def cmd_presets_list(args: argparse.Namespace) -> int:
     for name in presets.names():
         p = presets.load(name)
         rule = f" (rule {p.rule})" if p.rule else ""
-        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.scheme, p.source))
-    _print_table(("name", "observer", "gains", "init", "scheme", "source"), rows)
+        rows.append(
+            (p.name, p.observer + rule, p.summary(), p.init, p.scheme, p.form, p.source)
+        )
+    _print_table(("name", "observer", "gains", "init", "scheme", "form", "source"), rows)
     return 0
 
 
@@ -193,7 +201,7 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
     print()
     print(
         f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, "
-        f"scheme {preset.scheme!r}, for {where}:"
+        f"scheme {preset.scheme!r}, form {preset.form!r}, for {where}:"
     )
     full = gains.broadcast()
     rows = [(f, *(f"{v:.6g}" for v in arr[0])) for f, arr in full.items()]
@@ -298,6 +306,8 @@ def cmd_observe(args: argparse.Namespace) -> int:
         check_choice("", "--init", args.init, tuple(INITS))
     check_number("", "--zoom", args.zoom, lo=0.0, unit="s")
     loaded = load_presets(args.preset)
+    if args.form is not None:
+        check_choice("", "--form", args.form, registry.FORMS)
     for preset in loaded:  # refused before anything is created
         preset_scheme(preset, args.scheme)
     traj = Trajectory.load(args.trajectory)
@@ -328,6 +338,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
             torque=torque,
             init=args.init,
             scheme=args.scheme,
+            form=args.form,
             record=True,
         )
     except InputError:  # e.g. Kalman gains with no steady state: leave no folder behind
@@ -348,6 +359,7 @@ def cmd_observe(args: argparse.Namespace) -> int:
         scen = scen if isinstance(scen, str) and scen else Path(args.trajectory).stem
         sensor = f", encoder {args.encoder}" if args.encoder else ""
         sensor += f", scheme {args.scheme}" if args.scheme else ""
+        sensor += f", form {args.form}" if args.form else ""
         sensor += f", torque {args.torque}" if args.torque != DEFAULT_TORQUE else ""
         by_name = {p.name: p for p in loaded}
         qs_hat = quasi_static.quasi_static(traj, torques=measured_torques(traj, torque))

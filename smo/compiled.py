@@ -219,7 +219,7 @@ def register(params: type, step: Any, force: Any, states: int = 3) -> Core:
     return core
 
 
-for _est in registry.ESTIMATORS:  # each binding compiled as itself, inlined in the driver
+for _est in registry.BINDINGS:  # each binding compiled as itself, inlined in the driver
     register(
         _est.params,
         njit(inline="always")(_est.step),

@@ -42,7 +42,8 @@ class InitialState:
         measured angle over the first ``window`` seconds (:func:`ls_slope`), or the true
         ``omega(0)``.
     force : {"zero", "truth"}
-        Initial force estimate: 0 (paper) or the true ``Fx(0)``.
+        Initial force state: 0 (paper; in the feedforward form the correction ``d_hat``, so
+        the estimate starts at the torque-only one) or the true ``Fx(0)``.
     window : float
         Length of the ``"ls-slope"`` fit [s] (> 0; default 0.02).
     """

@@ -166,8 +166,10 @@ def _drive(
     ----------
     p : packed parameters (namedtuple of a :class:`Core`)
     x0 : (3 or 4, 4, B) start state ``[e, omega_hat, force state(, adapted gain)]``
-    sig : (4, 5, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k, quiet_k]`` (inputs 0
-        at N-1; ``quiet_k`` 1.0 on the truth's quiet samples, :mod:`smo.quiet`)
+    sig : (4, 6, N) per wheel ``[-dy_k, dt f_hat_k, Fx_k, omega_k, quiet_k, Fqs_k]``
+        (inputs 0 at N-1; ``quiet_k`` 1.0 on the truth's quiet samples, :mod:`smo.quiet`;
+        ``Fqs_k`` the force fed forward: the torque-only estimate in the feedforward form,
+        0 in the plain; the force estimate is ``Fqs_k + force(state)``)
     y : (N, 4) measured angle (for ``phi_hat`` of recorded lanes)
     wc : (4, 3) per wheel ``[band, force_bound, omega_bound]``
     ints : (2,) ``[H, k_window]``: hold [samples], first sample of the scoring window
@@ -248,11 +250,12 @@ def _block(
         fx = sig[w, 2, k]
         om = sig[w, 3, k]
         qk = sig[w, 4, k]
+        fq = sig[w, 5, k]
         kf = float(k)
         win = k >= k_win
         for i in range(nr):
             j = rj[i]
-            hist[0, k, rr[i], w] = _force(p, w, b0 + j, Z[_X3 * NB + j])
+            hist[0, k, rr[i], w] = fq + _force(p, w, b0 + j, Z[_X3 * NB + j])
             hist[1, k, rr[i], w] = Z[_X2 * NB + j]
             hist[2, k, rr[i], w] = laws.angle(Z[_E * NB + j], y[k, w])
             if has_g:
@@ -264,7 +267,7 @@ def _block(
             x3 = Z[_X3 * NB + j]
             lb = Z[_LB * NB + j]
             # metrics of sample k
-            ef = laws.force_error(_force(p, w, b, x3), fx)
+            ef = laws.force_error(fq + _force(p, w, b, x3), fx)
             d = laws.rate_error(x2, om)
             div = laws.diverged_at(kf, laws.within_bounds(ef, d, fb, ob), Z[_DIV * NB + j])
             eb = laws.lowpass(
@@ -323,7 +326,7 @@ def _block(
 def _sources() -> tuple[str, ...]:
     """The laws, their twins, the registry and every module that holds a binding."""
     mods = [laws, compiled, registry]
-    mods += [sys.modules[f.__module__] for e in registry.ESTIMATORS for f in (e.step, e.force)]
+    mods += [sys.modules[f.__module__] for e in registry.BINDINGS for f in (e.step, e.force)]
     return tuple(dict.fromkeys(str(m.__file__) for m in mods))
 
 

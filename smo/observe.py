@@ -48,6 +48,7 @@ from .initial import (
 from .metric_options import check_run
 from .metrics import MetricOptions, event_times, hold_samples, sample_step
 from .mismatch import Mismatch
+from .quasi_static import quasi_static
 from .registry import SCHEMES, schemes_of
 from .result import AGGREGATES, Result
 from .streaming import StreamingMetrics, chunk_size
@@ -103,6 +104,7 @@ def observe(
     init: str | InitialState = "paper",
     metrics: MetricOptions | dict[str, Any] | None = None,
     scheme: str = "euler",
+    form: str = "plain",
     chunk: int | None = None,
     backend: str = "auto",
     threads: int | None = None,
@@ -140,6 +142,14 @@ def observe(
         ``"implicit"`` (set-valued sign at ``e_{k+1}``, closed form; ``tau < dt`` allowed
         for SOSMO, ``tau -> 0`` is no filter). See :data:`SCHEMES`. The Kalman filter
         has only ``"euler"``.
+    form : {"plain", "feedforward"}
+        ``"plain"`` (default, the paper's): the torques enter the model as
+        ``f_hat = (C_m - T) / J_hat`` and the force state is the whole force;
+        ``"feedforward"``: ``F_hat = F_qs + d_hat`` with ``F_qs = (C_m - T) / r_hat``
+        (:mod:`smo.quasi_static`, from the same torques and radius), the model's input 0
+        (``f_hat + U F_qs = 0``) and the force state the correction ``d_hat``, which covers
+        only ``-J omega_dot / r`` (docs/physics.md, "The feedforward form"). With the
+        force-state injection at zero it is the torque-only estimate, bit for bit.
     chunk : int, optional
         Samples per chunk of the NumPy path (default: by memory, at most
         ``hold / dt + 1``); the compiled path walks each lane through time in one pass.
@@ -170,7 +180,7 @@ def observe(
     if type(gains) not in registry.KINDS.values():
         *head, last = (c.__name__ for c in registry.KINDS.values())
         raise InputError(f"gains must be {', '.join(head)} or {last}, got {type(gains).__name__}")
-    est = registry.estimator(gains.kind, scheme)
+    est = registry.estimator(gains.kind, scheme, form)
     t = traj.t
     N = t.size
     dt = sample_step(t)
@@ -200,6 +210,12 @@ def observe(
     U = -r_hat / J_hat
     drive, brake = measured_torques(traj, torque)  # what the ECU knows of Cm and T
     f_hat = (drive - brake) / J_hat
+    # the force fed forward: the torque-only estimate (feedforward form), else none
+    if est.feedforward:
+        f_qs = quasi_static(traj, mismatch=mm, torques=(drive, brake))
+        f_hat = np.zeros_like(f_hat)  # f_hat + U F_qs = 0: the torques are in F_qs
+    else:
+        f_qs = np.zeros_like(f_hat)
 
     p = prescaled(gains, scheme, U, dt, B)  # refused if a pre-scaled gain overflows
     H = hold_samples(opts, dt)
@@ -207,7 +223,9 @@ def observe(
     x0 = np.empty((len(est.states), 4, B))
     x0[0] = 0.0
     x0[1] = omega_start(init_state, y, dt, traj.omega[0])[:, None]
-    fx0 = traj.fx[0] if init_state.force == "truth" else np.zeros(4)
+    # the force state starts at zero (F_hat(0) = F_qs(0) in the feedforward form) or at
+    # the truth (all of Fx(0), or its correction Fx(0) - F_qs(0))
+    fx0 = traj.fx[0] - f_qs[0] if init_state.force == "truth" else np.zeros(4)
     x0[2] = est.start(p, fx0)
     if est.adaptive:
         x0[3] = p.g_lo  # the adapted gain starts at its floor
@@ -222,10 +240,10 @@ def observe(
     events = event_times(traj, opts)
     if which == "numba":
         acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, 1, events)
-        _backend.run_numba(p, acc, x0, inp, y, rec, hist_arr, threads)
+        _backend.run_numba(p, acc, x0, inp, y, rec, hist_arr, threads, f_qs)
     else:
         acc = StreamingMetrics(t, traj.fx, traj.omega, traj.fz, B, opts, C, events)
-        _backend.run_numpy(est, p, acc, x0, inp, y, rec, hist_arr, C)
+        _backend.run_numpy(est, p, acc, x0, inp, y, rec, hist_arr, C, f_qs)
 
     out = acc.finalize()
     hist: dict[str, np.ndarray] = {}
@@ -247,6 +265,7 @@ def observe(
         "mismatch": mm,
         "metrics": opts,
         "scheme": scheme,
+        "form": form,
         "chunk": C if which == "numpy" else None,
         "dt": dt,
         "encoder": encoder,

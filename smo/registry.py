@@ -2,7 +2,8 @@ r"""Every estimator, declared once: :data:`ESTIMATORS`.
 
 An *estimator* is an observer kind (the class of its gains: ``fosmo``, ``sosmo``, ...)
 under one discretisation ``scheme`` (``euler`` or ``implicit``) and one ``form``
-(``plain`` today). Its :class:`Estimator` entry holds everything the layers need:
+(:data:`FORMS`: ``plain``, the paper's, or ``feedforward``, whose force state corrects the
+torque-only estimate). Its :class:`Estimator` entry holds everything the layers need:
 
 * the gains class (:mod:`smo.gains`) and the pre-scaled parameters its ``prescale``
   builds (a dataclass of wheel-major ``(4, B)`` arrays and ``(k, 4, B)`` stacks);
@@ -54,6 +55,7 @@ from .gains import (
 )
 
 __all__ = [
+    "BINDINGS",
     "DIRECT",
     "Direct",
     "ESTIMATORS",
@@ -63,6 +65,7 @@ __all__ = [
     "Estimator",
     "by_name",
     "estimator",
+    "forms_help",
     "is_direct",
     "kinds_help",
     "names",
@@ -72,9 +75,14 @@ __all__ = [
 #: discretisations (docs/physics.md, "Discretisations"): ``"euler"`` forward Euler,
 #: simultaneous update (the default); ``"implicit"`` the set-valued sign at ``e_{k+1}``
 SCHEMES: tuple[str, ...] = ("euler", "implicit")
-#: forms of an observer: ``"plain"`` (the paper's); docs/architecture.md says how the
-#: feedforward form (``F_hat = F_qs + d_hat``) enters as a second value
-FORMS: tuple[str, ...] = ("plain",)
+#: forms of an observer (docs/physics.md, "The feedforward form"): ``"plain"`` (the
+#: paper's: the force state is the whole force, the model's input ``f_hat`` the torques)
+#: and ``"feedforward"`` (``F_hat = F_qs + d_hat``: the torques enter as the torque-only
+#: estimate F_qs, the model's input is 0 and the force state ``d_hat`` covers only
+#: ``-J omega_dot / r``; every law and binding unchanged)
+FORMS: tuple[str, ...] = ("plain", "feedforward")
+#: the name suffix of each form (``sosmo-implicit-ff``)
+FORM_SUFFIX: dict[str, str] = {"plain": "", "feedforward": "-ff"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,9 +140,16 @@ class Estimator:
 
     @property
     def name(self) -> str:
-        """``kind``, then ``-scheme`` unless Euler (``sosmo``, ``sosmo-implicit``, ...):
-        the estimator's name in studies, tables, plots and benchmarks."""
-        return self.kind if self.scheme == "euler" else f"{self.kind}-{self.scheme}"
+        """``kind``, then ``-scheme`` unless Euler, then ``-ff`` in the feedforward form
+        (``sosmo``, ``sosmo-implicit``, ``sosmo-implicit-ff``, ...): the estimator's name in
+        studies, tables, plots and benchmarks."""
+        base = self.kind if self.scheme == "euler" else f"{self.kind}-{self.scheme}"
+        return base + FORM_SUFFIX[self.form]
+
+    @property
+    def feedforward(self) -> bool:
+        """Whether the torques enter as the torque-only estimate (``F_hat = F_qs + d_hat``)."""
+        return self.form == "feedforward"
 
     @property
     def adaptive(self) -> bool:
@@ -142,8 +157,9 @@ class Estimator:
         return len(self.states) > 3
 
 
-#: every estimator, in the order the layers list them
-ESTIMATORS: tuple[Estimator, ...] = (
+#: one entry per binding of the laws (the plain form): what the compiled kernel, its cache
+#: key and the warm-up walk (the feedforward form runs the same bindings)
+BINDINGS: tuple[Estimator, ...] = (
     Estimator(
         "fosmo", "euler", FOSMOGains, fosmo.FOSMOParams, fosmo.prescale, fosmo.step,
         fosmo.force, fosmo.start, fosmo.STATES, "paper-fosmo-", "paper-fosmo-60",
@@ -186,6 +202,11 @@ ESTIMATORS: tuple[Estimator, ...] = (
         check=kalman.check_gains,
     ),
 )  # fmt: skip
+
+#: every estimator, in the order the layers list them: each binding in each form
+ESTIMATORS: tuple[Estimator, ...] = tuple(
+    dataclasses.replace(e, form=f) for f in FORMS for e in BINDINGS
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -232,6 +253,12 @@ def kinds_help() -> str:
     """Every observer kind with its schemes, for help texts:
     ``fosmo (euler, implicit), ..., kalman (euler)``."""
     return ", ".join(f"{k} ({', '.join(schemes_of(k))})" for k in KINDS)
+
+
+def forms_help() -> str:
+    """The forms for help texts: ``plain (the paper's), feedforward (F_hat = F_qs +
+    d_hat)``."""
+    return "plain (the paper's), feedforward (F_hat = F_qs + d_hat, the torques fed forward)"
 
 
 def names() -> tuple[str, ...]:

@@ -117,9 +117,11 @@ def run_presets(
     record: bool = False,
     torque: Any = None,
     metrics: MetricOptions | dict[str, Any] | None = None,
+    form: str | None = None,
 ) -> PresetRuns:
     """Run presets on a trajectory, one batched :func:`smo.observe` per (observer, start,
-    scheme): each preset runs under its own :attr:`Preset.scheme`, or under ``scheme``.
+    scheme, form): each preset runs under its own :attr:`Preset.scheme` and
+    :attr:`Preset.form`, or under ``scheme`` and ``form``.
 
     Preset ``p`` runs with the gains :meth:`Preset.gains_for` resolves on ``traj``
     (a ``zeta`` preset's :math:`\\lambda_3 = \\lambda_1 (\\lambda_2/\\lambda_1)^2 /
@@ -144,6 +146,9 @@ def run_presets(
     scheme : str, optional
         Discretisation of every preset (a name of :data:`smo.observe.SCHEMES`); default
         each preset's own (:func:`preset_scheme`).
+    form : str, optional
+        The observers' form (a name of :data:`smo.registry.FORMS`); default each preset's
+        own :attr:`Preset.form`. A closed-form estimate has none.
     record : bool
         Keep every preset's ``(N, 4)`` histories (memory ``O(N)`` per preset).
     metrics : smo.MetricOptions or dict, optional
@@ -166,7 +171,10 @@ def run_presets(
     if not loaded:
         raise InputError("run_presets needs at least one preset")
     schemes = [preset_scheme(p, scheme) for p in loaded]  # all refused before any run
-    groups: dict[tuple[str, str, str], list[int]] = {}
+    if form is not None and form not in registry.FORMS:
+        raise InputError(f"--form must be one of {', '.join(registry.FORMS)}; got {form!r}")
+    forms = [form or p.form for p in loaded]
+    groups: dict[tuple[str, str, str, str], list[int]] = {}
     frames: dict[int, pd.DataFrame] = {}
     hist: dict[str, dict[str, np.ndarray]] = {}
     for i, p in enumerate(loaded):
@@ -175,8 +183,8 @@ def run_presets(
             if record:
                 hist[p.name] = h
         else:
-            groups.setdefault((p.observer, init or p.init, schemes[i]), []).append(i)
-    for (observer, start, scheme), idx in groups.items():
+            groups.setdefault((p.observer, init or p.init, schemes[i], forms[i]), []).append(i)
+    for (observer, start, scheme, in_form), idx in groups.items():
         gains = _stack([loaded[i].gains_for(traj) for i in idx])
         res = observe(
             traj,
@@ -186,14 +194,16 @@ def run_presets(
             mismatch=mismatch,
             init=start,
             scheme=scheme,
+            form=in_form,
             metrics=metrics,
             record=list(range(len(idx))) if record else None,
         )
         log.info(  # after the run: bad input is one error line, with nothing before it
-            "observe: %s (init %s, scheme %s, backend %s) x %d preset(s): %s",
+            "observe: %s (init %s, scheme %s, form %s, backend %s) x %d preset(s): %s",
             observer.upper(),
             start,
             scheme,
+            in_form,
             res.options["backend"],
             len(idx),
             ", ".join(loaded[i].name for i in idx),
@@ -201,6 +211,7 @@ def run_presets(
         for s, i in enumerate(idx):
             name = loaded[i].name
             m = res.metrics[res.metrics["setting"] == s].copy()
+            m.insert(0, "form", in_form)
             m.insert(0, "scheme", scheme)
             m.insert(0, "init", start)
             m.insert(0, "preset", name)
@@ -223,12 +234,13 @@ def _run_direct(
     """A closed-form estimate (:data:`smo.registry.DIRECT`) on ``traj`` from the
     observer's model and the torques it knows, scored with :func:`smo.metrics.evaluate`
     (no speed estimate: ``rmse_omega`` and the ``omega_hat``, ``phi_hat`` histories NaN),
-    in the layout of an observed preset (``init`` and ``scheme`` empty)."""
+    in the layout of an observed preset (``init``, ``scheme`` and ``form`` empty)."""
     fx_hat = registry.DIRECT[preset.observer].estimate(
         traj, mismatch=mismatch, torques=measured_torques(traj, torque)
     )
     m = evaluate(traj, fx_hat, options=metrics)
     m.insert(2, "observer", preset.observer)
+    m.insert(0, "form", "")
     m.insert(0, "scheme", "")
     m.insert(0, "init", "")
     m.insert(0, "preset", preset.name)

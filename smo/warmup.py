@@ -3,7 +3,7 @@
 The compiled driver of :mod:`smo.kernel` costs 2.5-4 s per observer core to compile cold,
 once per machine (then ``cache=True`` loads it in ~0.1 s). :func:`start` hands that to one
 child process (``python -m smo.warmup``), which runs a tiny ``observe(...,
-backend="numba")`` per registered estimator (:data:`smo.registry.ESTIMATORS`, with its
+backend="numba")`` per registered estimator (:data:`smo.registry.BINDINGS`, with its
 ``warmup`` preset) on a synthetic trajectory,
 through the same :func:`smo.kernel.run` as real calls (so the cached signature is theirs,
 :func:`smo.kernel.signature`). The caller goes on (a study draws its figures on the other
@@ -43,7 +43,7 @@ log = logging.getLogger("smo")
 def _cases(traj: Any) -> Iterator[tuple[registry.Estimator, Any]]:
     """``(estimator, gains)`` of every registered estimator, the Euler ones first (the
     order a study tunes them), each with the gains of its warm-up preset."""
-    for est in sorted(registry.ESTIMATORS, key=lambda e: e.scheme != "euler"):
+    for est in sorted(registry.BINDINGS, key=lambda e: e.scheme != "euler"):
         yield est, presets.load(est.warmup).gains_for(traj)
 
 

@@ -19,7 +19,7 @@ from models.torque import DEFAULT_TORQUE, TORQUES
 from models.trajectory import Trajectory
 from models.validate import check_choice, check_number
 from smo import registry
-from smo.registry import SCHEMES, schemes_of
+from smo.registry import FORMS, SCHEMES, forms_help, schemes_of
 
 from .aggregate import BIG, DEFAULT_AGGREGATE, QUANTILES, check_aggregate
 from .counts import (
@@ -155,6 +155,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         metavar="|".join(SCHEMES),
         help="discretisation of every setting (default euler; implicit: set-valued sign at "
         "e_{k+1}; the observers that have it: --observer); part of a study's identity",
+    )
+    p.add_argument(
+        "--form",
+        default="plain",
+        metavar="|".join(FORMS),
+        help=f"the observer's form in every setting: {forms_help()}; default plain; part of "
+        "a study's identity and of the exported presets",
     )
     p.add_argument(
         "--ranges",
@@ -359,6 +366,7 @@ def _check_common(args: argparse.Namespace, max_batch: int) -> str:
         raise InputError(
             f"--scheme {args.scheme} does not apply to {args.observer}; valid: {', '.join(valid)}"
         )
+    check_choice("", "--form", args.form, FORMS)
     check_choice("", "--split", args.split, SPLITS)
     check_number("", "--nrmse-limit", args.nrmse_limit, lo=0, lo_open=True, unit="%")
     check_count("--batch", args.batch, max_batch)
@@ -392,7 +400,7 @@ def _space(args: argparse.Namespace, grid: str | None = None) -> SearchSpace:
         optional = {p.name for p in OPTIONAL_PARAMS.get(args.observer, ())}
         extra = [n for n in grid_gains(grid) if n in optional]
         spec = ",".join(x for x in (args.ranges, *extra) if x) or None
-    return parse_ranges(args.observer, spec, args.split, scheme=args.scheme)
+    return parse_ranges(args.observer, spec, args.split, scheme=args.scheme, form=args.form)
 
 
 def _trajectories(args: argparse.Namespace) -> dict[str, Trajectory]:
@@ -467,6 +475,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         split=args.split,
         space=space,
         scheme=args.scheme,
+        form=args.form,
         sampler=args.sampler,
         seed=seed,
         nrmse_limit=args.nrmse_limit,
@@ -493,7 +502,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     msg = [
         f"study {config.study_name!r} in {res.storage}: {len(res.trials())} completed "
         f"trials on {on} ({len(res.told)} this run, {res.seconds:.1f} s, seed {seed}, init "
-        f"{config.init}, scheme {config.scheme}, aggregate {config.aggregate}); front of every "
+        f"{config.init}, scheme {config.scheme}, form {config.form}, aggregate "
+        f"{config.aggregate}); front of every "
         f"search seed {len(out.front)}"
     ]
     if out.hypervolume:
@@ -550,6 +560,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         require_convergence=not args.allow_unconverged,
         init=init,
         scheme=args.scheme,
+        form=args.form,
         encoders=suite.encoders() if suite is not None else None,
         mismatches=suite.mismatches() if suite is not None else None,
         torques=suite.torques() if suite is not None else None,
@@ -558,7 +569,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not args.quiet:
         n_feas = int(res.frame["feasible"].sum())
         print(
-            f"{len(res.frame)} settings ({n_feas} feasible, init {init}, scheme {args.scheme}"
+            f"{len(res.frame)} settings ({n_feas} feasible, init {init}, scheme {args.scheme}, "
+            f"form {args.form}"
             f"{'' if args.grid is not None else f', seed {seed}'}, on "
             f"{'suite ' + suite.name if suite is not None else 'scenarios'}) in "
             f"{res.seconds:.1f} s -> {path}",

@@ -342,6 +342,8 @@ class Evaluator:
     init : str, optional -- observer initial state, a name of ``smo.INITS``; default
         :func:`default_init` (``"ls-slope"``).
     scheme : str -- discretisation passed to ``smo.observe`` (``"euler"``, ``"implicit"``).
+    form : str -- the observer's form passed to ``smo.observe`` (``"plain"``,
+        ``"feedforward"``).
     encoders : mapping ``{scenario: encoder}``, optional -- the sensor of each scenario
         (``smo.observe(encoder=)``; a suite case's own, :meth:`tuning.suite.Suite.encoders`);
         a scenario not named is measured ideally. Each is applied once, not per batch.
@@ -366,6 +368,7 @@ class Evaluator:
     mismatches: Mapping[str, Any] | None = None
     aggregate: str = DEFAULT_AGGREGATE
     torques: Mapping[str, Any] | None = None
+    form: str = "plain"
 
     def __post_init__(self) -> None:
         self.init = check_init(self.init, self.space.observer, owner="Evaluator")
@@ -444,6 +447,7 @@ class Evaluator:
                 gains,
                 init=self.init,
                 scheme=self.scheme,
+                form=self.form,
                 encoder=self._sensors.get(name),
                 torque=self._torques.get(name),
                 mismatch=mm,

@@ -264,12 +264,13 @@ def preset_from_row(
     sensor: str | None = None,
     torque: str | None = None,
     regime: str = DEFAULT_REGIME,
+    form: str = "plain",
 ) -> Preset:
     """An ``smo.presets.Preset`` holding the setting of one trial/sweep row (tuned for
     ``regime``, :attr:`Preset.regime`), meant to
     start from ``init`` (a name of ``smo.INITS``), run under ``scheme``
     (:attr:`Preset.scheme`, written to the TOML), read ``sensor`` (a class) and be given
-    the torques of class ``torque`` (None: exact).
+    the torques of class ``torque`` (None: exact), in the observer's ``form``.
 
     FOSMO presets store ``zeta`` (not ``lambda3``), like the paper presets: ``lambda3``
     follows from the car's ``U`` when the preset is used. Kalman presets store ``q``,
@@ -301,6 +302,7 @@ def preset_from_row(
         sensor=sensor,
         torque=torque,
         regime=regime,
+        form=form,
     )
 
 
@@ -316,6 +318,7 @@ def front_presets(
     sensor: str | None = None,
     regime: Regime = REGIMES[DEFAULT_REGIME],
     torque: str | None = None,
+    form: str = "plain",
 ) -> dict[str, Preset]:
     """The ``fastest``, ``smoothest`` and ``knee`` presets of a front (:func:`pick_presets`;
     under ``regime`` its objectives and pick names),
@@ -345,6 +348,7 @@ def front_presets(
         if nrmse_limit is not None:
             notes["nrmse_limit_pct"] = float(nrmse_limit)
         under = "" if scheme == "euler" else f", {scheme} scheme"
+        under += "" if form == "plain" else f", {form} form"
         desc = (
             f"{space.observer.upper()} gains tuned by smo-tune ({kind} point of the "
             f"Pareto front of study {study_name}{under})"
@@ -360,6 +364,7 @@ def front_presets(
             sensor=sensor,
             torque=torque,
             regime=regime.name,
+            form=form,
         )
     return out
 

@@ -374,7 +374,8 @@ def make_evaluator(
 ) -> Evaluator:
     """The :class:`Evaluator` of ``config`` on ``trajectories``: each case of ``suite``
     (default ``config.suite``) measured by its own encoder and torque class and observed
-    with its own model mismatch, under ``config.scheme``, aggregated with ``config.aggregate``.
+    with its own model mismatch, under ``config.scheme`` in ``config.form``, aggregated with
+    ``config.aggregate``.
     ``options`` replace :class:`Evaluator` fields (e.g. ``chunk``, ``scheme``,
     ``encoders``): the one place a study's settings become an evaluator's."""
     suite = suite if suite is not None else config.suite
@@ -382,6 +383,7 @@ def make_evaluator(
         "require_convergence": config.require_convergence,
         "init": config.init,
         "scheme": config.scheme,
+        "form": config.form,
         "encoders": suite.encoders() if suite is not None else None,
         "mismatches": suite.mismatches() if suite is not None else None,
         "torques": suite.torques() if suite is not None else None,

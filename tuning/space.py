@@ -123,6 +123,14 @@ reached 1800-3400 %); the search finds that out itself. The explicit scheme need
 ``tau >= dt`` and keeps
 ``[0.002, 0.5]``. The FOSMO and Kalman ranges do not depend on the scheme (the Kalman
 filter is linear: it has the ``"euler"`` scheme only).
+
+Forms (``observe(form=...)``; docs/physics.md, "The feedforward form"): in the
+``"feedforward"`` form the injection covers only ``|omega_dot|`` (95-250 rad/s^2 outside
+slip control, up to ~1100 under ABS) instead of ``r |F_x| / J`` (830-1165 on 0.65 g
+stops), so :data:`FORM_PARAMS` moves the ranges of the gains that must exceed it (FOSMO
+``lambda2``, SOSMO ``beta``, the adaptive SOSMO's offset ``lam``) and the Kalman force
+noise ``q`` down: their ceilings at about half the plain ones' and their floors two
+decades lower, towards zero injection, where the observer is the torque-only estimate.
 """
 
 from __future__ import annotations
@@ -230,14 +238,25 @@ SCHEME_PARAMS: dict[tuple[str, str], tuple[Param, ...]] = {
 }
 
 
+#: Default ranges that differ in a form: ``(observer, form) -> params`` (module docstring).
+FORM_PARAMS: dict[tuple[str, str], tuple[Param, ...]] = {
+    ("fosmo", "feedforward"): (Param("lambda2", 0.05, 2500.0, "rad/s^2"),),
+    ("sosmo", "feedforward"): (Param("beta", 0.1, 2500.0, "rad/s^2"),),
+    ("sosmo-adaptive", "feedforward"): (Param("lam", 0.01, 1000.0, "rad/s^2"),),
+    ("kalman", "feedforward"): (Param("q", 1e-1, 1e10, "N^2/s"),),
+}
+
+
 def default_params(
-    observer: str, scheme: str = "euler", optional: Sequence[str] = ()
+    observer: str, scheme: str = "euler", optional: Sequence[str] = (), form: str = "plain"
 ) -> tuple[Param, ...]:
-    """The default ranges of ``observer`` under ``scheme`` (:data:`DEFAULT_PARAMS` with
-    :data:`SCHEME_PARAMS` applied), plus the ``optional`` gains named
-    (:data:`OPTIONAL_PARAMS`)."""
+    """The default ranges of ``observer`` under ``scheme`` in ``form`` (:data:`DEFAULT_PARAMS`
+    with :data:`SCHEME_PARAMS` and :data:`FORM_PARAMS` applied), plus the ``optional``
+    gains named (:data:`OPTIONAL_PARAMS`)."""
     check_choice("SearchSpace", "observer", observer, OBSERVERS)
+    check_choice("SearchSpace", "form", form, registry.FORMS)
     over = {p.name: p for p in SCHEME_PARAMS.get((observer, scheme), ())}
+    over.update({p.name: p for p in FORM_PARAMS.get((observer, form), ())})
     params = [over.get(p.name, p) for p in DEFAULT_PARAMS[observer]]
     extra = {p.name: p for p in OPTIONAL_PARAMS.get(observer, ())}
     for name in optional:
@@ -306,10 +325,11 @@ class SearchSpace:
         *,
         scheme: str = "euler",
         optional: Sequence[str] = (),
+        form: str = "plain",
     ) -> SearchSpace:
-        """The default space of ``observer`` under ``scheme`` with ``split``
+        """The default space of ``observer`` under ``scheme`` in ``form`` with ``split``
         (:func:`default_params`), plus the ``optional`` gains named."""
-        return cls(observer, default_params(observer, scheme, optional), split)
+        return cls(observer, default_params(observer, scheme, optional, form), split)
 
     # -- names and distributions ---------------------------------------------------------
     @property

@@ -19,16 +19,21 @@ if TYPE_CHECKING:
 
 
 def parse_ranges(
-    observer: str, spec: str | None, split: str = "shared", *, scheme: str = "euler"
+    observer: str,
+    spec: str | None,
+    split: str = "shared",
+    *,
+    scheme: str = "euler",
+    form: str = "plain",
 ) -> SearchSpace:
     """A space from ``"alpha=0.5:50,beta=50:2000"``: override some default ranges.
 
-    Items not mentioned keep :func:`default_params` (of ``scheme``);
+    Items not mentioned keep :func:`default_params` (of ``scheme`` and ``form``);
     ``name=low:high[:log|lin]`` (log unless ``lin``). An optional gain
     (:data:`OPTIONAL_PARAMS`, e.g. kalman ``q_omega``) named here is searched too: bare
     ``name`` for its default range.
     """
-    space = SearchSpace.default(observer, split, scheme=scheme)
+    space = SearchSpace.default(observer, split, scheme=scheme, form=form)
     if not spec:
         return space
     params = {p.name: p for p in space.params}

@@ -43,7 +43,7 @@ from models.fileio import safe_file_stem
 from models.limits import check_seed
 from models.torque import DEFAULT_TORQUE
 from models.validate import check_choice, check_number
-from smo.registry import SCHEMES, schemes_of
+from smo.registry import FORM_SUFFIX, FORMS, SCHEMES, schemes_of
 
 from .aggregate import DEFAULT_AGGREGATE, check_aggregate
 from .objective import (
@@ -87,7 +87,10 @@ class StudyConfig:
     (every lane settles) to True. ``scheme`` (a name of ``smo.observe.SCHEMES`` that
     applies to the observer; the Kalman filter has ``"euler"`` only) is the
     discretisation of every trial; it picks the default space's ranges
-    (:data:`tuning.space.SCHEME_PARAMS`) and the presets enqueued first.
+    (:data:`tuning.space.SCHEME_PARAMS`) and the presets enqueued first. ``form`` (a name
+    of ``smo.registry.FORMS``: ``"plain"``, the paper's, or ``"feedforward"``, ``F_hat =
+    F_qs + d_hat``) is the observer's form in every trial; it picks the default space's
+    ranges (:data:`tuning.space.FORM_PARAMS`) and is part of the identity.
 
     ``regime`` (:mod:`tuning.regime`; default the suite's, else ``"driving"``) picks the
     two objectives: ``t_settle`` and ``chattering`` when driving, ``nrmse_force`` and
@@ -117,6 +120,7 @@ class StudyConfig:
     scheme: str = "euler"
     suite: Suite | None = None
     aggregate: str = DEFAULT_AGGREGATE
+    form: str = "plain"
     regime: str = None  # type: ignore[assignment]  # None: the suite's, else "driving"
 
     def __post_init__(self) -> None:
@@ -129,13 +133,16 @@ class StudyConfig:
         self.scenarios = tuple(self.scenarios)
         check_choice("StudyConfig", "observer", self.observer, OBSERVERS)
         self.scheme = check_scheme(self.scheme, self.observer, owner="StudyConfig")
+        check_choice("StudyConfig", "form", self.form, FORMS)
         check_aggregate(self.aggregate)
         if self.seed is None:
             self.seed = fresh_seed()
         self.seed = check_seed("StudyConfig.seed", self.seed)  # the samplers' [0, 2**32)
         self.init = check_init(self.init, self.observer, owner="StudyConfig")
         if self.space is None:
-            self.space = SearchSpace.default(self.observer, self.split, scheme=self.scheme)
+            self.space = SearchSpace.default(
+                self.observer, self.split, scheme=self.scheme, form=self.form
+            )
         elif self.space.observer != self.observer or self.space.split != self.split:
             raise InputError("space does not match observer/split")
         check_choice("StudyConfig", "sampler", self.sampler, SAMPLERS)
@@ -149,6 +156,7 @@ class StudyConfig:
                 scheme=self.scheme,
                 suite=self.suite,
                 aggregate=self.aggregate,
+                form=self.form,
             )
         if not isinstance(self.study_name, str) or not self.study_name.strip():
             raise InputError(f"--study-name must be a non-empty name, got {self.study_name!r}")
@@ -196,6 +204,7 @@ class StudyConfig:
             "require_convergence": bool(self.require_convergence),
             "init": self.init,
             "scheme": self.scheme,
+            "form": self.form,
         }
 
 
@@ -233,10 +242,11 @@ def default_study_name(
     scheme: str = "euler",
     suite: Suite | None = None,
     aggregate: str = DEFAULT_AGGREGATE,
+    form: str = "plain",
 ) -> str:
     """``fosmo-chicane-60_chicane-80``, or ``sosmo-train`` for a suite (``-q90`` added for a
     quantile aggregate, ``-front-rear`` for the split space, ``-implicit`` for a scheme
-    other than euler)."""
+    other than euler, ``-ff`` for the feedforward form)."""
     if suite is not None:
         base = f"{observer}-{safe_file_stem(suite.name)}"
     else:
@@ -248,7 +258,8 @@ def default_study_name(
     if aggregate != DEFAULT_AGGREGATE:
         base = f"{base}-{aggregate}"
     base = base if split == "shared" else f"{base}-{split}"
-    return base if scheme == "euler" else f"{base}-{scheme}"
+    base = base if scheme == "euler" else f"{base}-{scheme}"
+    return base + FORM_SUFFIX[form]
 
 
 def outdated_message(name: str, fmt: Any) -> str:
@@ -283,6 +294,12 @@ def stored_scheme(ident: Mapping[str, Any]) -> str:
     return str(ident.get("scheme", "euler"))
 
 
+def stored_form(ident: Mapping[str, Any]) -> str:
+    """The form of a stored identity; studies made before ``form`` was recorded ran every
+    trial in the paper's, ``"plain"``."""
+    return str(ident.get("form", "plain"))
+
+
 def describe_identity(ident: Mapping[str, Any]) -> str:
     """One line naming what a stored identity searches (for refusal messages)."""
     sp = SearchSpace.from_dict(ident["space"])
@@ -291,7 +308,7 @@ def describe_identity(ident: Mapping[str, Any]) -> str:
     return (
         f"{sp.describe()}; scenarios {','.join(ident['scenarios'])}; aggregate {agg}; nrmse "
         f"limit {ident['nrmse_limit']:g} %{conv}; init {stored_init(ident)}; scheme "
-        f"{stored_scheme(ident)}"
+        f"{stored_scheme(ident)}; form {stored_form(ident)}"
     )
 
 
@@ -353,7 +370,12 @@ def _open_study_locked(
     if have is not None and have.get("format") != FORMAT_VERSION:
         raise InputError(outdated_message(name, have.get("format")))
     if have is not None:  # records older than init / scheme: the defaults they ran with
-        have = {**have, "init": stored_init(have), "scheme": stored_scheme(have)}
+        have = {
+            **have,
+            "init": stored_init(have),
+            "scheme": stored_scheme(have),
+            "form": stored_form(have),
+        }
     if have is None:
         if study.get_trials(deepcopy=False):
             raise InputError(
@@ -370,6 +392,12 @@ def _open_study_locked(
             f"study {name!r} was run with scheme {have['scheme']!r} (discretisation); "
             f"refusing to mix it with scheme {want['scheme']!r}: pass --scheme "
             f"{have['scheme']} to continue it, or use another --study-name"
+        )
+    elif have["form"] != want["form"]:
+        raise InputError(
+            f"study {name!r} was run in form {have['form']!r}; refusing to mix it with form "
+            f"{want['form']!r}: pass --form {have['form']} to continue it, or use another "
+            "--study-name"
         )
     elif have != want and {**have, "init": want["init"]} == want:
         raise InputError(

@@ -84,6 +84,7 @@ def run_sweep(
     mismatches: Mapping[str, Any] | None = None,
     aggregate: str = DEFAULT_AGGREGATE,
     torques: Mapping[str, Any] | None = None,
+    form: str = "plain",
 ) -> SweepResult:
     """Evaluate every row of ``settings`` and stream the results to ``out_csv``.
 
@@ -101,6 +102,7 @@ def run_sweep(
     init : str, optional -- observer initial state (a name of ``smo.INITS``); default
         ``smo.DEFAULT_COMPARISON_INIT`` (:func:`tuning.objective.default_init`).
     scheme : str -- discretisation of every setting (``smo.observe(..., scheme=)``).
+    form : str -- the observer's form in every setting (``smo.observe(..., form=)``).
     encoders, mismatches, aggregate, torques : as :class:`~tuning.objective.Evaluator` (a
         suite's sensors and observer models, the aggregate, its torque classes).
 
@@ -125,6 +127,7 @@ def run_sweep(
         mismatches=mismatches,
         aggregate=aggregate,
         torques=torques,
+        form=form,
     )
     return sweep_settings(
         evaluator, settings, out_csv=out_csv, progress=progress, on_batch=on_batch

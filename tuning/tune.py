@@ -173,6 +173,7 @@ def tables(
             sensor=config.sensor,
             regime=reg,
             torque=config.torque,
+            form=config.form,
         )
     where = f"suite {config.suite.name}, " if config.suite is not None else ""
     n_runs = searched["study"].nunique()
@@ -180,7 +181,9 @@ def tables(
     title = (
         f"{config.study_name}: {len(trials)} trials{runs}, {config.sampler}, {where}"
         f"aggregate {config.aggregate}, NRMSE <= {config.nrmse_limit:g} %, init {config.init}, "
-        f"scheme {config.scheme}" + ("" if reg.name == "driving" else f", regime {reg.name}")
+        f"scheme {config.scheme}"
+        + ("" if config.form == "plain" else f", form {config.form}")
+        + ("" if reg.name == "driving" else f", regime {reg.name}")
     )
     return TuneTables(
         result.study.trials_dataframe(),

@@ -22,6 +22,9 @@ File format
                                      #   ("paper" default: x2_hat(0) = 0, force 0)
     scheme = "euler"                 # optional: discretisation, a name of
                                      #   smo.observe.SCHEMES ("euler" default, "implicit")
+    form = "feedforward"             # optional: the observer's form, a name of
+                                     #   smo.registry.FORMS ("plain" default, the paper's;
+                                     #   "feedforward": F_hat = F_qs + d_hat)
     sensor = "enc-2048"              # optional: the sensor class the gains were tuned
                                      #   for (models.encoder.ENCODERS); running the preset
                                      #   on another says so in one line (smo-tune observe)
@@ -104,6 +107,7 @@ from .checks import (
     _check_gains,
     _check_header,
     _check_init,
+    _check_form,
     _check_scheme,
 )
 
@@ -145,6 +149,9 @@ class Preset:
     scheme : str
         Discretisation the gains are meant for, a name of :data:`smo.observe.SCHEMES`
         (pass it as ``smo.observe(..., scheme=preset.scheme)``); ``"euler"`` by default.
+    form : str
+        The observer's form the gains are meant for, a name of :data:`smo.registry.FORMS`
+        (pass it as ``smo.observe(..., form=preset.form)``); ``"plain"`` by default.
     notes : dict
         The free ``[notes]`` table (provenance).
     path : Path or None
@@ -179,6 +186,7 @@ class Preset:
     sensor: str | None = None
     torque: str | None = None
     regime: str = "driving"
+    form: str = "plain"
 
     def __post_init__(self) -> None:
         where = f"preset {self.name!r}" if self.path is None else f"preset file {str(self.path)!r}"
@@ -186,6 +194,7 @@ class Preset:
         check_choice("", f"{where}: 'regime'", self.regime, REGIMES)
         _check_init(self.init, where)
         _check_scheme(self.scheme, where)
+        _check_form(self.form, self.observer, where)
         object.__setattr__(
             self, "params", _check_gains(self.params, self.observer, self.rule, where)
         )
@@ -262,6 +271,7 @@ class Preset:
         sensor: str | None = None,
         torque: str | None = None,
         regime: str = "driving",
+        form: str = "plain",
     ) -> Preset:
         """A preset holding one gain setting (what tuning exports).
 
@@ -291,6 +301,7 @@ class Preset:
             sensor=sensor,
             torque=torque,
             regime=regime,
+            form=form,
         )
 
     def regime_note(self, regime: str) -> str | None:
@@ -357,6 +368,7 @@ def loads(
     _check_header(data["name"], data["observer"], data.get("rule"), where)
     _check_init(data.get("init", "paper"), where)
     _check_scheme(data.get("scheme", "euler"), where)
+    _check_form(data.get("form", "plain"), data["observer"], where)
     sensor = data.get("sensor")
     if sensor is not None:
         check_choice("", f"{where}: 'sensor'", sensor, tuple(ENCODERS))
@@ -378,6 +390,7 @@ def loads(
         sensor=sensor,
         torque=torque,
         regime=data.get("regime", "driving"),
+        form=data.get("form", "plain"),
     )
 
 
@@ -457,6 +470,8 @@ def dumps(preset: Preset) -> str:
         doc["init"] = preset.init
     if preset.scheme != "euler":
         doc["scheme"] = preset.scheme
+    if preset.form != "plain":
+        doc["form"] = preset.form
     if preset.sensor is not None:
         doc["sensor"] = preset.sensor
     if preset.torque is not None:

@@ -17,7 +17,7 @@ from models.validate import check_choice, check_number
 
 from ..gains import FOSMOGains
 from ..initial import INITS
-from ..registry import DIRECT, KINDS, SCHEMES, is_direct
+from ..registry import DIRECT, FORMS, KINDS, SCHEMES, is_direct
 
 #: the observer kinds of :mod:`smo.registry`, then its closed-form estimates (no gains)
 OBSERVERS = (*KINDS, *DIRECT)
@@ -31,6 +31,7 @@ _TOP_KEYS = (
     "rule",
     "init",
     "scheme",
+    "form",
     "sensor",
     "torque",
     "regime",
@@ -106,6 +107,13 @@ def _check_header(name: Any, observer: Any, rule: Any, where: str) -> None:
 
 def _check_init(init: Any, where: str) -> None:
     check_choice("", f"{where}: 'init'", init, tuple(INITS))
+
+
+def _check_form(form: Any, observer: Any, where: str) -> None:
+    if form not in FORMS:
+        raise InputError(f"{where}: 'form' must be one of {', '.join(FORMS)}, got {form!r}")
+    if form != "plain" and is_direct(observer):
+        raise InputError(f"{where}: 'form' applies to an observer, not to {observer!r}")
 
 
 def _check_scheme(scheme: Any, where: str) -> None:

@@ -156,6 +156,7 @@ def test_kalman_feedforward_is_the_filter_on_phi_omega_d(traj):
     assert all(a > b for a, b in zip(dev, dev[1:])) and dev[-1] < 0.1 * dev[0], dev
 
 
+@pytest.mark.parametrize("name", [e.name for e in FF])
 def test_the_backends_agree_bit_for_bit(name, traj):
     e = registry.by_name(name)
     g = presets.load(e.warmup).gains_for(traj)

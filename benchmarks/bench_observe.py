@@ -65,9 +65,12 @@ TARGET_THREADS = 1.7  # 2 threads vs 1
 TARGET_MB = 200.0  # peak memory at B = 4096
 TARGET_IMPLICIT = 1.5  # implicit scheme vs forward Euler, per lane-step, same backend
 TARGET_ADAPTIVE = 1.5  # adaptive-gain SOSMO vs fixed SOSMO, per lane-step, same backend
+TARGET_FEEDFORWARD = 1.1  # the feedforward form vs its plain twin, per lane-step (issue 29)
 
-#: benchmarked cases: every registered estimator, name -> (observer, scheme)
-CASES: dict[str, tuple[str, str]] = {e.name: (e.kind, e.scheme) for e in registry.ESTIMATORS}
+#: benchmarked cases: every registered estimator, name -> (observer, scheme, form)
+CASES: dict[str, tuple[str, str, str]] = {
+    e.name: (e.kind, e.scheme, e.form) for e in registry.ESTIMATORS
+}
 #: the case each case is judged against (same run, same backend) and the target ratio
 BASELINES: dict[str, tuple[str, float]] = {
     "fosmo-implicit": ("fosmo", TARGET_IMPLICIT),
@@ -75,6 +78,12 @@ BASELINES: dict[str, tuple[str, float]] = {
     "sosmo-adaptive": ("sosmo", TARGET_ADAPTIVE),
     "sosmo-adaptive-implicit": ("sosmo-implicit", TARGET_ADAPTIVE),
     "fosmo-adaptive": ("fosmo", TARGET_ADAPTIVE),
+    # the feedforward form: one more load and add per lane-step than its plain twin
+    **{
+        e.name: (e.name[: -len("-ff")], TARGET_FEEDFORWARD)
+        for e in registry.ESTIMATORS
+        if e.feedforward
+    },
 }
 #: the estimators the naive per-setting loop is written for (:func:`naive_setting`)
 NAIVE = ("fosmo", "sosmo")
@@ -146,9 +155,12 @@ def best_of(fn, repeat: int) -> float:
     return best
 
 
-def time_observe(traj, gains, scheme: str, backend: str = "numpy", threads=None) -> float:
+def time_observe(
+    traj, gains, scheme: str, backend: str = "numpy", threads=None, form: str = "plain"
+) -> float:
     """ns per lane-step of one full ``smo.observe`` call on one backend."""
     kw = {"init": "finite-difference", "backend": backend, "threads": threads, "scheme": scheme}
+    kw["form"] = form
     s = best_of(lambda: smo.observe(traj, gains, **kw), 1)
     return s / (4 * gains.n_settings * traj.n) * 1e9
 
@@ -172,9 +184,9 @@ from bench_observe import CASES, make_gains
 traj = synthetic("sine", duration=0.6, dt=1e-3, fx=300.0, fx_offset=100.0, freq=1.0)
 smo.observe(traj, make_gains("fosmo", 2, traj), backend="numpy")  # imports
 out = {{"import": time.perf_counter() - t0}}
-for label, (kind, scheme) in CASES.items():
+for label, (kind, scheme, form) in CASES.items():
     t = time.perf_counter()
-    smo.observe(traj, make_gains(kind, 2, traj), scheme=scheme, backend="numba")
+    smo.observe(traj, make_gains(kind, 2, traj), scheme=scheme, form=form, backend="numba")
     out[label] = time.perf_counter() - t
 print(json.dumps(out))
 """
@@ -284,12 +296,12 @@ def run(
     if nt and first:
         rows.append({"first_call_s": first_calls()})
         for label in cases:  # compile or load outside the timings
-            kind, scheme = CASES[label]
+            kind, scheme, form = CASES[label]
             g = make_gains(kind, 2, traj)
-            smo.observe(traj.slice(0, 600), g, backend="numba", scheme=scheme)
+            smo.observe(traj.slice(0, 600), g, backend="numba", scheme=scheme, form=form)
     smo.observe(traj.slice(0, 600), make_gains("sosmo", 2, traj), backend="numpy")  # imports
     for label in cases:
-        kind, scheme = CASES[label]
+        kind, scheme, form = CASES[label]
         naive = label in NAIVE
         g_naive = make_gains(kind, 2, traj_naive)
         for B in Bs:
@@ -301,10 +313,10 @@ def run(
             t["naive"] = []
             for _ in range(rep):  # alternate: a change of machine load hits every variant
                 if nt:
-                    t["numba1"].append(time_observe(traj, g, scheme, "numba", 1))
+                    t["numba1"].append(time_observe(traj, g, scheme, "numba", 1, form))
                     if nt >= 2:
-                        t["numba2"].append(time_observe(traj, g, scheme, "numba", 2))
-                t["numpy"].append(time_observe(traj, g, scheme, "numpy"))
+                        t["numba2"].append(time_observe(traj, g, scheme, "numba", 2, form))
+                t["numpy"].append(time_observe(traj, g, scheme, "numpy", form=form))
                 t["core"].append(time_core(traj, g, kind, scheme, 1))
                 if naive:
                     t["naive"].append(time_naive(traj_naive, g_naive, 2, 1))
@@ -314,7 +326,7 @@ def run(
     if mem:
         big = max(Bs)
         for label in cases:
-            kind, scheme = CASES[label]
+            kind, scheme, _ = CASES[label]
             g = make_gains(kind, big, traj)  # (Kalman gains memoised by the timing rows)
             for backend in ("numba", "numpy") if nt else ("numpy",):
                 rows.append(
@@ -423,14 +435,16 @@ def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> st
         try:
             their_cores = set(importlib.import_module("smo_against.backend").CORES)
         except ImportError:  # older than smo.backend: every one
-            their_cores = set(CASES.values())
+            their_cores = {(k, s) for k, s, _ in CASES.values()}
     traj = make_traj(n)
     lines = [f"{'observer':15s} {'backend':8s} {'this':>8s} {'other':>8s} {'this/other':>10s}"]
     backends = ("numba", "numpy") if numba_threads() else ("numpy",)
     for label in cases:
-        kind, scheme = CASES[label]
+        kind, scheme, form = CASES[label]
         ours_g = make_gains(kind, B, traj)
-        if not hasattr(theirs, type(ours_g).__name__) or (kind, scheme) not in their_cores:
+        forms = getattr(importlib.import_module("smo_against.registry"), "FORMS", ("plain",))
+        known = (kind, scheme) in their_cores and form in forms
+        if not hasattr(theirs, type(ours_g).__name__) or not known:
             lines.append(f"{label:15s} (not in {other})")
             continue
         their_g = getattr(theirs, type(ours_g).__name__)(

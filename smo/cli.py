@@ -153,7 +153,7 @@ def _register_observe(sub: argparse._SubParsersAction, common: argparse.Argument
         "--form",
         metavar="|".join(registry.FORMS),
         help=f"the observers' form for every preset ({registry.forms_help()}); default: each "
-        "preset's own (plain unless it says form = \"feedforward\")",
+        'preset\'s own (plain unless it says form = "feedforward")',
     )
     o.add_argument(
         "--zoom",
@@ -174,9 +174,7 @@ def cmd_presets_list(args: argparse.Namespace) -> int:
     for name in presets.names():
         p = presets.load(name)
         rule = f" (rule {p.rule})" if p.rule else ""
-        rows.append(
-            (p.name, p.observer + rule, p.summary(), p.init, p.scheme, p.form, p.source)
-        )
+        rows.append((p.name, p.observer + rule, p.summary(), p.init, p.scheme, p.form, p.source))
     _print_table(("name", "observer", "gains", "init", "scheme", "form", "source"), rows)
     return 0
 

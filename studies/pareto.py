@@ -211,6 +211,7 @@ def hypervolume_row(res: ObserverResult) -> dict[str, Any]:
         "estimator": res.label,
         "observer": res.observer,
         "scheme": res.scheme,
+        "form": res.form,
         "trials": int(len(res.trials)),  # over every search seed
         "feasible_trials": int(res.trials["feasible"].astype(bool).sum()),
         "front_size": int(len(res.front)),
@@ -239,14 +240,15 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     cases = load_cases(body, ctx, workers=workers)
     observers = []
     for res in tune_all(spec, body, cases, ctx, workers=workers):
-        config = study_config(spec, body, res.observer, res.scheme, cases)
+        config = study_config(spec, body, res.observer, res.scheme, cases, res.form)
         observers.append(
             ObserverFrames(res, config.space, compare(res, cases, body, config), config)
         )
     hv = pd.DataFrame([hypervolume_row(o.result) for o in observers])
     fronts: dict[str, dict[str, pd.DataFrame]] = {s: {} for s in body.schemes}
-    for o in observers:  # each scheme's fronts by observer
-        fronts[o.result.scheme][o.result.observer] = o.result.front
+    for o in observers:  # each scheme's fronts by observer (the paper's claims: plain form)
+        if o.result.form == "plain":
+            fronts[o.result.scheme][o.result.observer] = o.result.front
     euler = fronts.get("euler", {})
     where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
     reg = regime(observers[0].config.regime if observers else None)
@@ -312,7 +314,10 @@ def compare_estimators(
             contenders = {**knees, **({QS_LABEL: qs} if qs is not None else {})}
             winners = est.case_winners(contenders, cases.test_suite, list(trajs))
     split = shares = None
-    by_key = {(o.result.observer, o.result.scheme): o for o in observers}
+    # the chattering split compares schemes: the plain form's fixed gains
+    by_key = {
+        (o.result.observer, o.result.scheme): o for o in observers if o.result.form == "plain"
+    }
     if cases.test is not None and reg.name == DEFAULT_REGIME:
         gain_sets = _split_gain_sets(by_key, cases)
         if gain_sets:

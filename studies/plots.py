@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from models.trajectory import WHEELS
+from smo.registry import FORM_SUFFIX
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -377,6 +378,15 @@ ESTIMATOR_STYLE: dict[str, tuple[str, str]] = {
     "sosmo-adaptive-implicit": ("tab:pink", "p"),
     "fosmo-adaptive": ("tab:brown", "X"),
     "kalman": ("tab:green", "D"),
+    # the feedforward form: its plain twin's colour, another marker, a dashed front
+    "fosmo-ff": ("tab:blue", "h"),
+    "fosmo-implicit-ff": ("tab:cyan", "d"),
+    "sosmo-ff": ("tab:red", "<"),
+    "sosmo-implicit-ff": ("tab:orange", ">"),
+    "sosmo-adaptive-ff": ("tab:purple", "*"),
+    "sosmo-adaptive-implicit-ff": ("tab:pink", "H"),
+    "fosmo-adaptive-ff": ("tab:brown", "8"),
+    "kalman-ff": ("tab:green", "d"),
 }
 
 
@@ -435,7 +445,10 @@ def fronts(
             if f is not None and len(f):
                 f = f.sort_values(ox)
                 x, y = f[ox].to_numpy(float), f[oy].to_numpy(float)
-                ax.step(x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8)
+                ls = "--" if est.endswith(FORM_SUFFIX["feedforward"]) else "-"
+                ax.step(
+                    x, np.minimum.accumulate(y), where="post", color=color, lw=1.2, alpha=0.8, ls=ls
+                )
                 label += f", {len(f)} point" + ("s" if len(f) > 1 else "")
                 ax.plot(x, y, marker=marker, ms=6, ls="none", color=color, label=label, zorder=3)
                 xs += list(x)

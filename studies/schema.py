@@ -23,6 +23,8 @@ OBSERVERS = ("fosmo", "sosmo")
 TUNED_OBSERVERS = tuple(registry.KINDS)
 #: discretisations (``smo.observe(scheme=)``); the Kalman filter has Euler only
 SCHEMES = registry.SCHEMES
+#: the observers' forms a pareto study tunes each in (``smo.registry.FORMS``)
+FORMS = registry.FORMS
 #: Observer initial states: "preset" = each preset's own ``init``; the others are
 #: ``smo.INITS`` names ("paper": x2_hat(0) = 0, force 0, the paper's Sec. 4.2 start).
 INITS = ("preset", *SMO_INITS)
@@ -166,24 +168,27 @@ class ParetoStudy:
     test_suite: str | None = None
     aggregate: str = "max"
     workers: int = 0
+    forms: tuple[str, ...] = ("plain",)
 
     @property
-    def estimators(self) -> list[tuple[str, str]]:
-        """``(observer, scheme)`` of every tuning study, in the study's order: each
-        observer under each of :attr:`schemes` it has (``smo.registry.schemes_of``: the
-        Kalman filter and the adaptive-gain FOSMO under Euler only)."""
+    def estimators(self) -> list[tuple[str, str, str]]:
+        """``(observer, scheme, form)`` of every tuning study, in the study's order: each
+        form of :attr:`forms`, and in it each observer under each of :attr:`schemes` it
+        has (``smo.registry.schemes_of``: the Kalman filter and the adaptive-gain FOSMO
+        under Euler only)."""
         out = []
-        for obs in self.observers:
-            for scheme in [s for s in self.schemes if s in schemes_of(obs)]:
-                if (obs, scheme) not in out:
-                    out.append((obs, scheme))
+        for form in self.forms:
+            for obs in self.observers:
+                for scheme in [s for s in self.schemes if s in schemes_of(obs)]:
+                    if (obs, scheme, form) not in out:
+                        out.append((obs, scheme, form))
         return out
 
 
-def estimator_label(observer: str, scheme: str = "euler") -> str:
-    """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``: one tuned estimator's name
-    (:attr:`smo.registry.Estimator.name`)."""
-    return registry.estimator(observer, scheme).name
+def estimator_label(observer: str, scheme: str = "euler", form: str = "plain") -> str:
+    """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``, ``"sosmo-ff"``: one tuned
+    estimator's name (:attr:`smo.registry.Estimator.name`)."""
+    return registry.estimator(observer, scheme, form).name
 
 
 #: Most cells of a ``[[heatmaps]]`` map (``nx * ny``): all of them run in one

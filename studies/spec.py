@@ -65,6 +65,7 @@ from tuning.suite_file import load as load_suite
 from tuning.suite_file import names as suite_names
 
 from .schema import (
+    FORMS,
     INITS,
     KINDS,
     MAX_HEATMAP,
@@ -332,9 +333,10 @@ def _pareto(root: Table) -> ParetoStudy:
     tu = root.table("tuning")
     observers = tu.strings("observers", default=list(OBSERVERS), choices=TUNED_OBSERVERS)
     schemes = tu.strings("schemes", default=["euler"], choices=SCHEMES)
-    for key, given in (("observers", observers), ("schemes", schemes)):
+    forms = tu.strings("forms", default=["plain"], choices=FORMS)
+    lists = (("observers", observers, TUNED_OBSERVERS), ("schemes", schemes, SCHEMES))
+    for key, given, choices in (*lists, ("forms", forms, FORMS)):
         if not given:
-            choices = TUNED_OBSERVERS if key == "observers" else SCHEMES
             raise tu.error(key, f"a non-empty list from {', '.join(choices)}", given)
     suite = _suite(tu, "suite")
     if suite is not None and "scenarios" in tu.raw:
@@ -380,6 +382,7 @@ def _pareto(root: Table) -> ParetoStudy:
         test_suite,
         aggregate,
         workers,
+        tuple(dict.fromkeys(forms)),
     )
 
 

@@ -74,11 +74,12 @@ class ObserverResult:
     scheme: str = "euler"
     gap: pd.DataFrame | None = None
     closest: str = ""
+    form: str = "plain"
 
     @property
     def label(self) -> str:
-        """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``."""
-        return estimator_label(self.observer, self.scheme)
+        """``"sosmo"``, ``"sosmo-implicit"``, ``"kalman"``, ``"sosmo-ff"``."""
+        return estimator_label(self.observer, self.scheme, self.form)
 
 
 @dataclasses.dataclass
@@ -143,12 +144,14 @@ def _simulate_suite(suite: str) -> int:
     return len(load_suite(suite).trajectories())
 
 
-def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> str:
-    """Hash of everything one estimator's tuning result depends on: the observer and
-    scheme, the study's name and settings (not its observer, scheme or baseline preset
-    lists), the content of its suites and the code of :data:`CODE`."""
+def cache_key(
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler", form: str = "plain"
+) -> str:
+    """Hash of everything one estimator's tuning result depends on: the observer, scheme
+    and form, the study's name and settings (not its observer, scheme, form or baseline
+    preset lists), the content of its suites and the code of :data:`CODE`."""
     fields = dataclasses.asdict(body)
-    for k in ("observers", "baseline_presets", "schemes", "workers"):
+    for k in ("observers", "baseline_presets", "schemes", "workers", "forms"):
         fields.pop(k)
     for k in ("suite", "test_suite"):
         if fields[k] is not None:
@@ -157,6 +160,7 @@ def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler
         {
             "observer": observer,
             **({"scheme": scheme} if scheme != "euler" else {}),
+            **({"form": form} if form != "plain" else {}),
             "study": spec.name,
             "fields": fields,
             "code": cache.code_hash(*CODE),
@@ -165,7 +169,7 @@ def cache_key(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler
 
 
 def study_config(
-    spec: Spec, body: ParetoStudy, observer: str, scheme: str, cases: Cases
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str, cases: Cases, form: str = "plain"
 ) -> StudyConfig:
     """The :class:`tuning.study.StudyConfig` of one estimator's tuning study."""
     return StudyConfig(
@@ -175,18 +179,22 @@ def study_config(
         seed=body.seed,
         nrmse_limit=body.nrmse_max,
         batch=body.batch,
-        study_name=f"{spec.name}-{estimator_label(observer, scheme)}",
+        study_name=f"{spec.name}-{estimator_label(observer, scheme, form)}",
         init=body.init,
         scheme=scheme,
+        form=form,
         suite=cases.train_suite,
         aggregate=body.aggregate,
     )
 
 
-def result_folder(spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler") -> Path:
+def result_folder(
+    spec: Spec, body: ParetoStudy, observer: str, scheme: str = "euler", form: str = "plain"
+) -> Path:
     """The cache folder of one estimator's tuning result (``done.json`` when finished)."""
-    key = cache_key(spec, body, observer, scheme)
-    return cache.folder("studies", f"{spec.name}-{estimator_label(observer, scheme)}-{key}")
+    key = cache_key(spec, body, observer, scheme, form)
+    label = estimator_label(observer, scheme, form)
+    return cache.folder("studies", f"{spec.name}-{label}-{key}")
 
 
 #: a preset file name in ``done.json`` (one plain name inside ``presets/``)
@@ -288,16 +296,18 @@ def tune_observer(
     cases: Cases,
     ctx: Context,
     scheme: str = "euler",
+    form: str = "plain",
 ) -> ObserverResult:
     """Run (or reuse from cache) the tuning study of one estimator."""
-    folder = result_folder(spec, body, observer, scheme)
-    label = estimator_label(observer, scheme)
+    folder = result_folder(spec, body, observer, scheme, form)
+    label = estimator_label(observer, scheme, form)
     with _locked(folder, label):
         cached = _cached(folder, body, label)
         if not cached:
             ctx.wait_for_kernels()
-            _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
-        return read_result(folder, observer, cached=cached, scheme=scheme)
+            config = study_config(spec, body, observer, scheme, cases, form)
+            _tune(config, body, cases, folder, ctx)
+        return read_result(folder, observer, cached=cached, scheme=scheme, form=form)
 
 
 def tune_all(
@@ -310,10 +320,10 @@ def tune_all(
     results are those of a serial run; the kernel is compiled first, by the warm-up,
     so the children only load it). A failure in any child is raised here.
     """
-    folders = {(o, s): result_folder(spec, body, o, s) for o, s in body.estimators}
+    folders = {k: result_folder(spec, body, *k) for k in body.estimators}
     with contextlib.ExitStack() as held:
-        for (o, s), f in sorted(folders.items(), key=lambda kv: kv[1]):  # one order: no deadlock
-            held.enter_context(_locked(f, estimator_label(o, s)))
+        for k, f in sorted(folders.items(), key=lambda kv: kv[1]):  # one order: no deadlock
+            held.enter_context(_locked(f, estimator_label(*k)))
         return _tune_all(spec, body, cases, ctx, folders, workers)
 
 
@@ -322,11 +332,11 @@ def _tune_all(
     body: ParetoStudy,
     cases: Cases,
     ctx: Context,
-    folders: dict[tuple[str, str], Path],
+    folders: dict[tuple[str, str, str], Path],
     workers: int,
 ) -> list[ObserverResult]:
-    """:func:`tune_all` with its folders locked."""
-    cached = {(o, s): _cached(f, body, estimator_label(o, s)) for (o, s), f in folders.items()}
+    """:func:`tune_all` with its folders locked (keyed by ``(observer, scheme, form)``)."""
+    cached = {k: _cached(f, body, estimator_label(*k)) for k, f in folders.items()}
     todo = [k for k, done in cached.items() if not done]
     if workers > 1 and len(todo) > 1:
         ctx.wait_for_kernels()
@@ -334,9 +344,7 @@ def _tune_all(
         log.info("tuning %d estimators in %d processes", len(todo), n)
         with _child_pool(n) as pool:
             level = logging.getLogger().getEffectiveLevel()
-            futures = [
-                pool.submit(_tune_child, spec, body, o, s, folders[(o, s)], level) for o, s in todo
-            ]
+            futures = [pool.submit(_tune_child, spec, body, *k, folders[k], level) for k in todo]
             bar = ctx.progress(total=len(futures), desc="estimators tuned", unit="estimator")
             try:
                 for f in concurrent.futures.as_completed(futures):
@@ -349,11 +357,11 @@ def _tune_all(
             finally:
                 bar.close()
     out = []
-    for (o, s), folder in folders.items():
-        if not cached[(o, s)] and not (folder / "done.json").is_file():  # here, in turn
+    for (o, s, f), folder in folders.items():
+        if not cached[(o, s, f)] and not (folder / "done.json").is_file():  # here, in turn
             ctx.wait_for_kernels()
-            _tune(study_config(spec, body, o, s, cases), body, cases, folder, ctx)
-        out.append(read_result(folder, o, cached=cached[(o, s)], scheme=s))
+            _tune(study_config(spec, body, o, s, cases, f), body, cases, folder, ctx)
+        out.append(read_result(folder, o, cached=cached[(o, s, f)], scheme=s, form=f))
     return out
 
 
@@ -376,6 +384,7 @@ def _tune_child(
     body: ParetoStudy,
     observer: str,
     scheme: str,
+    form: str,
     folder: Path,
     level: int = logging.WARNING,
 ) -> None:
@@ -385,16 +394,17 @@ def _tune_child(
     logging.basicConfig(level=max(level, logging.WARNING), format="%(message)s")
     ctx = Context(quiet=True)
     cases = load_cases(body, ctx)
-    _tune(study_config(spec, body, observer, scheme, cases), body, cases, folder, ctx)
+    _tune(study_config(spec, body, observer, scheme, cases, form), body, cases, folder, ctx)
 
 
 def _tune(config: StudyConfig, body: ParetoStudy, cases: Cases, folder: Path, ctx: Context) -> None:
     """``tuning.tune.tune`` into ``folder``, then its trials frame and ``done.json``."""
     where = f"suite {config.suite.name}" if config.suite else ", ".join(cases.train)
     log.info(
-        "tuning %s (scheme %s): %d trials on %s (batch %d, %s) -> %s",
+        "tuning %s (scheme %s, form %s): %d trials on %s (batch %d, %s) -> %s",
         config.observer,
         config.scheme,
+        config.form,
         body.trials,
         where,
         body.batch,
@@ -424,7 +434,7 @@ def _tune(config: StudyConfig, body: ParetoStudy, cases: Cases, folder: Path, ct
 
 
 def read_result(
-    folder: Path, observer: str, *, cached: bool, scheme: str = "euler"
+    folder: Path, observer: str, *, cached: bool, scheme: str = "euler", form: str = "plain"
 ) -> ObserverResult:
     """An estimator's tuning outputs from its (finished) folder."""
     import pandas as pd  # lazy: startup
@@ -455,4 +465,5 @@ def read_result(
         scheme,
         optional("generalisation.csv"),
         info.get("closest", ""),
+        form,
     )

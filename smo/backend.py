@@ -86,7 +86,7 @@ def run_numpy(
             m = min(C, N - c0)
             n_steps = m if c0 + m < N else m - 1
             steps(est, p, S, u[c0 : c0 + n_steps])
-            fxh = fq[c0 : c0 + m, :, None] + est.force(p, None, None, S[:m, 2])
+            fxh = laws.fed_forward(fq[c0 : c0 + m, :, None], est.force(p, None, None, S[:m, 2]))
             if rec_idx.size:
                 hist[0, c0 : c0 + m] = fxh[:, :, rec_idx].transpose(0, 2, 1)
                 hist[1, c0 : c0 + m] = S[:m, 1][:, :, rec_idx].transpose(0, 2, 1)

@@ -29,7 +29,7 @@ from models.torque import torque as get_torque
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from . import conditions, kalman, presets, quasi_static, registry
+from . import conditions, design, kalman, presets, quasi_static, registry
 from .gain_check import check_gains
 from .gains import (
     AdaptiveSOSMOGains,
@@ -90,7 +90,9 @@ def _register_presets(sub: argparse._SubParsersAction, common: argparse.Argument
             "Print a preset file and the per-wheel gains it resolves to. lambda3 of a "
             "zeta-preset depends on the wheels' U = -r/J: give --trajectory for a car's "
             "wheels (default: the project car, r = 0.29 m, J = 0.9 kg m^2); with "
-            "--trajectory the paper's convergence conditions are checked too."
+            "--trajectory the paper's convergence conditions are checked too (in the "
+            "preset's form: on the residual F - F_qs for a feedforward preset). A tuned "
+            "preset also gets them against its training suite's largest perturbation."
         ),
     )
     ps.add_argument("preset", metavar="NAME_OR_PATH", help="a packaged name or a .toml path")
@@ -213,8 +215,10 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         for i, lab in enumerate(("l1 [-]", "l2 [1/s]", "l3 [N/rad]")):
             rows.append((f"{lab} (dt {dt:g} s)", *(f"{v:.4g}" for v in p.L[i, :, 0])))
     _print_table(("gain", *WHEELS), rows, prefix="# ")
+    for line in _suite_condition_lines(preset, gains):
+        print(f"# {line}")
     if traj is not None and isinstance(gains, AdaptiveSOSMOGains):
-        b = conditions.bounds(traj, x2_hat0=preset.init)
+        b = conditions.bounds(traj, x2_hat0=preset.init, form=preset.form)
         print()
         lo, hi = gains.beta_at(gains.alpha_min), gains.beta_at(gains.alpha_max)
         print(
@@ -224,13 +228,14 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
             f"{'holds' if np.all(hi > b.phi_max) else 'fails'})"
         )
     if traj is not None and isinstance(gains, FOSMOGains | SOSMOGains):  # the paper's (13)-(28)
-        b = conditions.bounds(traj, x2_hat0=preset.init)
+        b = conditions.bounds(traj, x2_hat0=preset.init, form=preset.form)
         if isinstance(gains, FOSMOGains):
             check = conditions.check_fosmo(gains, b)
         else:
             check = conditions.check_sosmo(gains, b)
         print()
-        print("# convergence conditions (smo.conditions) on this trajectory:")
+        on = " on the residual F - F_qs" if preset.form == "feedforward" else ""
+        print(f"# convergence conditions (smo.conditions) on this trajectory{on}:")
         crow = [
             (
                 r.condition,
@@ -255,7 +260,9 @@ def _condition_lines(
     """SOSMO: condition (24) on this trajectory, with the force beta covers; FOSMO:
     condition (13) along a run of the preset from its own start (``smo.observe``)."""
     if isinstance(gains, FOSMOGains):
-        res = observe(traj, gains, init=preset.init, scheme=preset.scheme, record=[0])
+        res = observe(
+            traj, gains, init=preset.init, scheme=preset.scheme, form=preset.form, record=[0]
+        )
         l1 = gains.broadcast(1)["lambda1"][0]
         run = conditions.check_13_along_run(l1, res.history["omega_hat"][:, 0], traj)
         out = [f"condition (13) lambda1 > |x2_tilde(t)| along a run from init {preset.init!r}:"]
@@ -279,6 +286,59 @@ def _condition_lines(
         f"  beta covers |Fx| <= beta/|U| = {m['fx_covered_N'].min():.4g} N; this run's "
         f"max|Fx| = {m['fx_max_N'].max():.4g} N",
     ]
+
+
+#: the notes a tuned preset records (tuning.bounds): the training suite's perturbation
+#: bound in the preset's form, and max|omega_dot| (the feedforward form's), rad/s^2
+_SUITE_PHI, _SUITE_WDOT = "suite_phi_max_rad_s2", "suite_omega_dot_max_rad_s2"
+
+
+def _suite_condition_lines(preset: presets.Preset, gains: Any) -> list[str]:
+    """The gains against the training suite's largest perturbation ``L`` (a tuned
+    preset's notes): SOSMO's (24) ``beta > L`` and (28) with ``Phi+ = L``, Levant's rule
+    for ``L`` (``alpha = 1.5 sqrt(L)``, ``beta = 1.1 L``); FOSMO's ``lambda2 > L`` (the
+    velocity injection dominates the perturbation); the adaptive SOSMO's ``beta`` span.
+    In the feedforward form ``L`` is ``max|omega_dot|``, the residual's."""
+    notes = preset.notes
+    if _SUITE_PHI not in notes:
+        return []
+    L, wdot = float(notes[_SUITE_PHI]), float(notes.get(_SUITE_WDOT, np.nan))
+    what = "|omega_dot| (residual)" if preset.form == "feedforward" else "|Phi| = r|Fx|/J"
+    out = [
+        f"against the training suite ({preset.form} form): max {what} = {L:.4g} rad/s^2"
+        + (f"; max|omega_dot| = {wdot:.4g} rad/s^2" if preset.form == "plain" else "")
+    ]
+
+    def verdict(ok: Any) -> str:
+        return "holds" if bool(np.all(ok)) else "fails"
+
+    if isinstance(gains, SOSMOGains):
+        full = gains.broadcast(1)
+        a, b = full["alpha"][0], full["beta"][0]
+        a28 = conditions.alpha_min(b, L)
+        out.append(f"  (24) beta {float(b.min()):.4g} > {L:.4g}: {verdict(b > L)}")
+        out.append(
+            f"  (28) alpha {float(a.min()):.4g} > {float(a28.max()):.4g}: {verdict(a > a28)}"
+        )
+    elif isinstance(gains, AdaptiveSOSMOGains):
+        hi = gains.beta_at(gains.alpha_max)
+        out.append(
+            f"  (24) at alpha_max: beta {float(np.min(hi)):.4g} > {L:.4g}: {verdict(hi > L)}"
+        )
+    elif isinstance(gains, FOSMOGains):
+        l2 = gains.broadcast(1)["lambda2"][0]
+        out.append(f"  lambda2 {float(l2.min()):.4g} > {L:.4g}: {verdict(l2 > L)}")
+    lev = design.levant(L)
+    line = f"  Levant's rule for L = {L:.4g}: alpha = {lev.alpha.item():.4g}, beta = "
+    line += f"{lev.beta.item():.4g}"
+    if preset.form == "plain" and np.isfinite(wdot) and wdot > 0:
+        ff = design.levant(wdot)
+        line += (
+            f"; in the feedforward form (L = max|omega_dot|): alpha = {ff.alpha.item():.4g}, "
+            f"beta = {ff.beta.item():.4g}"
+        )
+    out.append(line)
+    return out
 
 
 # -- observe ---------------------------------------------------------------------------

@@ -36,6 +36,13 @@ docstring of the quantity it affects):
   :math:`s^2 + (\\lambda_2/\\lambda_1) s + U\\lambda_3/\\lambda_1` is what actually sets
   the force dynamics, so the checks also report whether it is Hurwitz
   (:math:`U\\lambda_3/\\lambda_1 > 0`) and :func:`damping_ratio` gives its ζ.
+* In the feedforward form (``form="feedforward"``, :func:`smo.observe`; docs/physics.md,
+  "The feedforward form") the model's input is 0 and the force state is the residual
+  :math:`d = F_x - \\hat F_{qs}`, so the observer's model :math:`\\dot{\\hat x}_2 = \\hat U
+  \\hat d` is exact by construction for :math:`d = \\dot\\omega / \\hat U`: the conditions
+  hold on the residual, with :math:`f_{max} = 0`, :math:`x_{3max} = \\max|\\dot\\omega| /
+  |\\hat U|` (the residual force the state must hold), :math:`\\Phi = -\\dot\\omega`
+  (its bound :math:`\\Phi^+ = \\max|\\dot\\omega|`) and :math:`N = 0`.
 * (28) is the super-twisting condition of Davila, Fridman & Levant (2005), where the
   same perturbation bound appears in (27) and (28). The paper writes :math:`f_{max}` in
   (28) but :math:`\\Phi^+` in (27); both readings are checked (``"28"`` literal,
@@ -71,6 +78,7 @@ __all__ = [
     "check_sosmo",
     "damping_ratio",
     "start_speed",
+    "worst",
 ]
 
 
@@ -148,6 +156,7 @@ def bounds(
     r: Any = None,
     J: Any = None,
     x2_hat0: Any = "paper",
+    form: str = "plain",
 ) -> Bounds:
     """Measure the bounds of the convergence conditions on a trajectory.
 
@@ -162,12 +171,18 @@ def bounds(
         The observer's initial velocity estimate [rad/s], or a start of
         :data:`smo.INITS` resolved by :func:`x2_hat0` on ``traj.phi`` (pass
         ``encoder.apply(traj)`` to include the sensor).
+    form : {"plain", "feedforward"}
+        The observer's form: ``"feedforward"`` gives the bounds on the residual (module
+        docstring): ``f_max = 0``, ``x3_max = max|omega_dot| / |U_hat|``, ``phi_plus =
+        phi_max = max|omega_dot|``, ``N_max = 0``.
 
     Returns
     -------
     Bounds
         See :class:`Bounds` for each definition.
     """
+    if form not in ("plain", "feedforward"):
+        raise InputError(f"unknown form {form!r}; valid: plain, feedforward")
     r_p, J_p = traj.radius, traj.inertia
     r_o = r_p if r is None else _per_wheel(r, "r")
     J_o = J_p if J is None else _per_wheel(J, "J")
@@ -183,6 +198,20 @@ def bounds(
     f_max = np.max(np.abs(f_hat), axis=0)
     phi = f_hat[:-1] - f[:-1] - U_p * traj.fx[:-1] + mu
     n_max = np.max(np.abs(f_hat[:-1] - f[:-1] + mu), axis=0) + np.abs(U_o - U_p) * 2 * x3_max
+    if form == "feedforward":  # the conditions on the residual d = omega_dot / U_hat
+        wdot = np.max(np.abs(omega_dot), axis=0)
+        zero = np.zeros(4)
+        return Bounds(
+            f_max=zero,
+            x3_max=wdot / np.abs(U_o),
+            phi_plus=wdot,
+            phi_max=wdot,
+            x2_tilde_max=np.abs(x2_hat0 - traj.omega[0]),
+            N_max=zero.copy(),
+            X_max=np.max(np.abs(traj.omega), axis=0),
+            mu_max=np.max(np.abs(mu), axis=0),
+            U=U_o,
+        )
     return Bounds(
         f_max=f_max,
         x3_max=x3_max,
@@ -194,6 +223,16 @@ def bounds(
         mu_max=np.max(np.abs(mu), axis=0),
         U=U_o,
     )
+
+
+def worst(bounds_list: list[Bounds]) -> Bounds:
+    """The bounds over several trajectories (a suite's cases): each the largest, per
+    wheel (``U`` must be the same observer's on every one: the first is kept)."""
+    if not bounds_list:
+        raise InputError("worst needs at least one Bounds")
+    fields = [f.name for f in dataclasses.fields(Bounds) if f.name != "U"]
+    top = {k: np.max([getattr(b, k) for b in bounds_list], axis=0) for k in fields}
+    return Bounds(**top, U=bounds_list[0].U)
 
 
 def start_speed(traj: Trajectory, init: str | InitialState = "paper") -> np.ndarray:

@@ -255,7 +255,7 @@ def _block(
         win = k >= k_win
         for i in range(nr):
             j = rj[i]
-            hist[0, k, rr[i], w] = fq + _force(p, w, b0 + j, Z[_X3 * NB + j])
+            hist[0, k, rr[i], w] = laws.fed_forward(fq, _force(p, w, b0 + j, Z[_X3 * NB + j]))
             hist[1, k, rr[i], w] = Z[_X2 * NB + j]
             hist[2, k, rr[i], w] = laws.angle(Z[_E * NB + j], y[k, w])
             if has_g:
@@ -267,7 +267,7 @@ def _block(
             x3 = Z[_X3 * NB + j]
             lb = Z[_LB * NB + j]
             # metrics of sample k
-            ef = laws.force_error(fq + _force(p, w, b, x3), fx)
+            ef = laws.force_error(laws.fed_forward(fq, _force(p, w, b, x3)), fx)
             d = laws.rate_error(x2, om)
             div = laws.diverged_at(kf, laws.within_bounds(ef, d, fb, ob), Z[_DIV * NB + j])
             eb = laws.lowpass(

@@ -80,6 +80,7 @@ __all__ = [
     "sosmo_adaptive_step",
     "fosmo_adaptive_step",
     "sosmo_adaptive_implicit_step",
+    "fed_forward",
     "force_error",
     "rate_error",
     "add_square",
@@ -354,6 +355,12 @@ def fosmo_adaptive_step(e, x2, q, g, mdy, dtf, Kc, dt, kU, r, g_lo, g_hi, mu):
 
 
 # -- per-sample metrics (smo.metrics has the definitions) --------------------------------
+
+
+def fed_forward(f_qs, d):
+    """``F_hat = F_qs + d``: the force fed forward (the torque-only estimate in the
+    feedforward form, 0 in the plain) plus what the force state says [N]."""
+    return f_qs + d
 
 
 def force_error(fx_hat, fx):

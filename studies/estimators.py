@@ -51,6 +51,7 @@ import numpy as np
 
 from models.encoder import Encoder
 from models.trajectory import Trajectory
+from smo import registry
 from tuning.objective import BIG, OBJECTIVES, diverged_wheels
 from tuning.pareto import attained, front
 from tuning.search import make_evaluator
@@ -278,6 +279,57 @@ def against_torque_only(
                 "best_ratio": float(np.min(rho)) if rho.size else np.nan,
             }
         )
+    return pd.DataFrame(rows)
+
+
+def forms_table(vs: pd.DataFrame) -> pd.DataFrame:
+    """Plain form against feedforward form, per estimator and suite, from the knees'
+    :func:`against_torque_only` rows (``vs``, with a ``suite`` column).
+
+    The form that wins on a suite is the one whose knee has the lower median ratio to
+    the torque-only estimate over its cases (ties, within 1 %, are ``tie``); an
+    estimator tuned in one form only has no row.
+
+    Returns
+    -------
+    DataFrame, one row per estimator with both forms and suite: ``estimator`` (the plain
+    name), ``suite``, ``cases``, ``plain_beats``, ``feedforward_beats`` (cases where the
+    knee beats the torque-only estimate), ``plain_median_ratio``,
+    ``feedforward_median_ratio``, ``plain_worst_ratio``, ``feedforward_worst_ratio``,
+    ``winner`` (``plain``, ``feedforward`` or ``tie``).
+    """
+    import pandas as pd  # lazy: startup
+
+    suffix = registry.FORM_SUFFIX["feedforward"]
+    rows = []
+    for suite, sub in vs.groupby("suite", sort=False):
+        by = {str(r["estimator"]): r for _, r in sub.iterrows()}
+        for name, ff in by.items():
+            if not name.endswith(suffix) or name[: -len(suffix)] not in by:
+                continue
+            pl = by[name[: -len(suffix)]]
+            a, b = float(pl["median_ratio"]), float(ff["median_ratio"])
+            winner = (
+                "tie"
+                if (np.isinf(a) and np.isinf(b)) or abs(a - b) <= 0.01 * min(a, b)
+                else "plain"
+                if a < b
+                else "feedforward"
+            )
+            rows.append(
+                {
+                    "estimator": name[: -len(suffix)],
+                    "suite": suite,
+                    "cases": int(pl["cases"]),
+                    "plain_beats": int(pl["beats"]),
+                    "feedforward_beats": int(ff["beats"]),
+                    "plain_median_ratio": a,
+                    "feedforward_median_ratio": b,
+                    "plain_worst_ratio": float(pl["worst_ratio"]),
+                    "feedforward_worst_ratio": float(ff["worst_ratio"]),
+                    "winner": winner,
+                }
+            )
     return pd.DataFrame(rows)
 
 

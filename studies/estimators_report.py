@@ -98,3 +98,31 @@ def split_sentence(shares: pd.DataFrame) -> str:
             f"{r['C_implicit_ideal']:.3g} N) and {100 * r['rest']:.0f} % neither"
         )
     return ". ".join(out) + ("." if out else "")
+
+
+def forms_sentence(forms: pd.DataFrame, suite: str = "test") -> str:
+    """Which form wins per estimator on ``suite`` (test: the held-out cases), by the
+    median ratio of its knee to the torque-only estimate; "" without a row there."""
+    sub = forms[forms["suite"] == suite] if len(forms) else forms
+    if not len(sub):
+        return ""
+    parts = []
+    for _, r in sub.iterrows():
+        a, b = r["plain_median_ratio"], r["feedforward_median_ratio"]
+        parts.append(
+            f"{str(r['estimator']).upper()} {r['winner']} ({_x(a)} plain, {_x(b)} feedforward; "
+            f"beats it on {int(r['plain_beats'])} / {int(r['feedforward_beats'])} of "
+            f"{int(r['cases'])})"
+        )
+    n_ff = int((sub["winner"] == "feedforward").sum())
+    where = "held-out" if suite == "test" else "training"
+    return (
+        f"Plain against feedforward form (F̂ = F̂_qs + d̂), knee / {QS_LABEL} median over the "
+        f"{where} cases: the feedforward form wins for {n_ff} of {len(sub)} estimators: "
+        + "; ".join(parts)
+        + "."
+    )
+
+
+def _x(v: float) -> str:
+    return "∞" if not np.isfinite(v) else f"{v:.2f}×"

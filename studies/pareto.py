@@ -151,6 +151,8 @@ class Comparison:
         (empty without a test suite).
     torque_only : per suite and knee, :func:`studies.estimators.against_torque_only`:
         on how many cases it beats the torque-only estimate, and by how much.
+    forms : per estimator tuned in both forms and suite, plain against feedforward
+        (:func:`studies.estimators.forms_table`); empty with one form.
     regime : what the fronts trade (:mod:`tuning.regime`).
     split, shares : :func:`studies.estimators.chattering_split` and its shares (empty
         without both schemes).
@@ -165,6 +167,7 @@ class Comparison:
     shares: pd.DataFrame | None = None
     torque_only: pd.DataFrame | None = None
     regime: Regime = REGIMES[DEFAULT_REGIME]
+    forms: pd.DataFrame | None = None
 
 
 @dataclasses.dataclass
@@ -325,8 +328,9 @@ def compare_estimators(
             split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
             shares = est.split_shares(split)
     vs_qs = pd.concat(torque_only, ignore_index=True) if torque_only else None
+    forms = est.forms_table(vs_qs) if vs_qs is not None else None
     where = {k: v for k, v in names.items() if k in fronts}
-    return Comparison(overview, fronts, dom, where, winners, split, shares, vs_qs, reg)
+    return Comparison(overview, fronts, dom, where, winners, split, shares, vs_qs, reg, forms)
 
 
 def _torque_only_row(observers: list[ObserverFrames], suite: str) -> pd.DataFrame | None:

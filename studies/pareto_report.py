@@ -11,7 +11,7 @@ import numpy as np
 from . import claims_report, plots
 from . import estimators as est
 from .claims import QS_LABEL, ZERO_LABEL
-from .estimators_report import comparison_sentences
+from .estimators_report import comparison_sentences, forms_sentence
 from .pareto import ObserverFrames, ParetoFrames
 
 if TYPE_CHECKING:
@@ -248,6 +248,20 @@ def _write_comparison(frames: ParetoFrames, report: Report) -> None:
                 line = f"{REGIME_TEXT[reg.name]}: {line[0].lower()}{line[1:]}"
                 report.text(f"- {line}")
                 report.add_summary(line, lead=i == 0)  # the held-out cases lead
+        if c.forms is not None and len(c.forms):
+            report.table(
+                "pareto-forms",
+                c.forms,
+                caption="Each estimator in both forms: plain (the paper's) against "
+                "feedforward (F̂ = F̂_qs + d̂), by its knee's ratio to the "
+                f"{QS_LABEL} per case (median, worst) and the cases it beats it on",
+            )
+            for suite in ("test", "train"):
+                line = forms_sentence(c.forms, suite)
+                if line:
+                    line = f"{REGIME_TEXT[reg.name]}: {line[0].lower()}{line[1:]}"
+                    report.text(f"- {line}")
+                    report.add_summary(line)
         sentences = comparison_sentences(c)
         text = "\n".join(f"- {line}" for line in sentences)
         if text:

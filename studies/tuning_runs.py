@@ -357,11 +357,12 @@ def _tune_all(
             finally:
                 bar.close()
     out = []
-    for (o, s, f), folder in folders.items():
-        if not cached[(o, s, f)] and not (folder / "done.json").is_file():  # here, in turn
+    for (o, s, form), folder in folders.items():
+        done = cached[(o, s, form)]
+        if not done and not (folder / "done.json").is_file():  # here, in turn
             ctx.wait_for_kernels()
-            _tune(study_config(spec, body, o, s, cases, f), body, cases, folder, ctx)
-        out.append(read_result(folder, o, cached=cached[(o, s, f)], scheme=s, form=f))
+            _tune(study_config(spec, body, o, s, cases, form), body, cases, folder, ctx)
+        out.append(read_result(folder, o, cached=done, scheme=s, form=form))
     return out
 
 

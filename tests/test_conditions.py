@@ -223,3 +223,34 @@ def test_beta_table_is_condition_24_of_every_sosmo_preset():
     np.testing.assert_allclose(t["fx_covered_N"].iloc[0], 150.0 * 0.9 / 0.29, rtol=1e-12)
     beta = presets.load("levant").gains_for(traj).broadcast(1)["beta"][0]
     assert t["holds"].tolist() == [bool(150.0 > b.phi_max.max()), bool((beta > b.phi_max).all())]
+
+
+def test_feedforward_bounds_are_on_the_residual():
+    """In the feedforward form the model's input is 0 and the state holds the residual:
+    here omega_dot = 10 rad/s^2 exactly, so Phi+ = max|Phi| = 10, x3_max = 10 / |U| = 40 N,
+    f_max = N_max = 0, against the plain form's 140 rad/s^2 on FL."""
+    tr = _traj()
+    b = bounds(tr, form="feedforward")
+    np.testing.assert_allclose(b.phi_max, 10.0, rtol=1e-9)
+    np.testing.assert_allclose(b.phi_plus, 10.0, rtol=1e-9)
+    np.testing.assert_allclose(b.x3_max, 40.0, rtol=1e-9)
+    assert np.all(b.f_max == 0) and np.all(b.N_max == 0)
+    plain = bounds(tr)
+    assert np.all(b.phi_max < plain.phi_max)
+    # the conditions of a gain set then read against the residual: beta = 50 covers it
+    chk = check_sosmo(SOSMOGains(alpha=20.0, beta=50.0, tau=0.02), b)
+    assert _row(chk, "24", "FL").holds and not _row(check_sosmo(
+        SOSMOGains(alpha=20.0, beta=50.0, tau=0.02), plain), "24", "FL").holds  # fmt: skip
+    with pytest.raises(InputError, match="unknown form 'x'; valid: plain, feedforward"):
+        bounds(tr, form="x")
+
+
+def test_worst_bounds_over_cases():
+    from smo.conditions import worst
+
+    a, b = bounds(_traj()), bounds(_traj(), x2_hat0=48.0)
+    w = worst([b, a])
+    np.testing.assert_array_equal(w.x2_tilde_max, np.maximum(a.x2_tilde_max, b.x2_tilde_max))
+    np.testing.assert_array_equal(w.phi_max, a.phi_max)
+    with pytest.raises(InputError, match="at least one"):
+        worst([])

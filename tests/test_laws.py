@@ -225,10 +225,10 @@ def test_the_backends_only_call_laws():
     from smo import registry
 
     fns = {}
-    for est in registry.ESTIMATORS:  # every one: a new estimator cannot be left out
+    for est in registry.BINDINGS:  # every one: a new binding cannot be left out
         for f in (est.step, est.force):
             fns[f"{f.__module__}.{f.__name__}"] = ast.parse(textwrap.dedent(inspect.getsource(f)))
-    assert len(fns) >= len(registry.ESTIMATORS) + 3
+    assert len(fns) >= len(registry.BINDINGS) + 3
     fns |= _functions(SMO / "kernel.py", {"_block"}) | _functions(SMO / "backend.py", {"steps"})
     for name, fn in fns.items():
         body = fn

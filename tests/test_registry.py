@@ -34,7 +34,8 @@ def test_names_and_kinds():
     assert len(set(IDS)) == len(IDS) == len(EST)
     assert registry.names() == tuple(IDS)
     for e in EST:
-        assert e.name == (e.kind if e.scheme == "euler" else f"{e.kind}-{e.scheme}")
+        base = e.kind if e.scheme == "euler" else f"{e.kind}-{e.scheme}"
+        assert e.name == base + ("-ff" if e.form == "feedforward" else "")
         assert e.scheme in registry.SCHEMES and e.form in registry.FORMS
         assert e.gains.kind == e.kind and registry.KINDS[e.kind] is e.gains
         assert registry.by_name(e.name) is e is registry.estimator(e.kind, e.scheme, e.form)
@@ -76,7 +77,7 @@ def test_each_estimator_is_complete(name, traj):
     u = np.zeros((2, 2, 4, 1))
     steps(e, p, S, u)
     assert np.isfinite(S).all()
-    res = smo.observe(traj, g, scheme=e.scheme, backend="numpy", record=[0])
+    res = smo.observe(traj, g, scheme=e.scheme, form=e.form, backend="numpy", record=[0])
     assert len(res.metrics) == 4 * B
     assert ("gain" in res.history) == e.adaptive
 
@@ -100,17 +101,22 @@ def test_the_layers_cover_every_estimator(traj):
     # smo: presets take every kind, warm-up compiles every estimator
     assert list(presets.OBSERVERS) == [*kinds, *registry.DIRECT]  # and the closed forms
     assert all((k, None) in presets.checks._GAIN_KEYS for k in kinds)
-    assert [e for e, _ in warmup._cases(traj)] == sorted(EST, key=lambda e: e.scheme != "euler")
+    # (one compiled driver per binding: the feedforward twins run the plain ones')
+    bindings = registry.BINDINGS
+    assert [e for e, _ in warmup._cases(traj)] == sorted(
+        bindings, key=lambda e: e.scheme != "euler"
+    )
+    assert {(e.kind, e.scheme) for e in EST} == {(e.kind, e.scheme) for e in bindings}
     # tuning: a search space per kind and scheme that builds the estimator's gains
     assert list(tuning.space.OBSERVERS) == kinds
     assert set(tuning.space.DEFAULT_PARAMS) == set(kinds)
     for e in EST:
-        space = tuning.space.SearchSpace.default(e.kind, scheme=e.scheme)
+        space = tuning.space.SearchSpace.default(e.kind, scheme=e.scheme, form=e.form)
         g = space.to_gains(space.sample_random(3, seed=1), traj)
         assert isinstance(g, e.gains) and g.n_settings == 3
     # studies: the schema tunes every kind; a distinct style per estimator name
     assert list(studies.schema.TUNED_OBSERVERS) == kinds
-    assert [studies.schema.estimator_label(e.kind, e.scheme) for e in EST] == IDS
+    assert [studies.schema.estimator_label(e.kind, e.scheme, e.form) for e in EST] == IDS
     style = studies.plots.ESTIMATOR_STYLE
     assert set(style) == set(IDS) and len(set(style.values())) == len(style)
     # benchmarks: every estimator timed, random gains of every kind
@@ -136,6 +142,8 @@ def test_the_clis_offer_every_kind_and_scheme():
     tuning.cli._add_common(ap)
     act = next(a for a in ap._actions if a.dest == "observer")
     assert act.metavar == "|".join(registry.KINDS) and help_text in act.help
+    form = next(a for a in ap._actions if a.dest == "form")  # every form, on tune and sweep
+    assert form.metavar == "|".join(registry.FORMS) and form.default == "plain"
 
 
 def test_the_compiled_backend_has_every_estimator():

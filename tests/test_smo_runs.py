@@ -41,9 +41,12 @@ def mixed():
     tuned = P.Preset.from_gains(
         "tuned-fosmo", FOSMOGains(lambda1=3.0, lambda2=90.0, lambda3=-2000.0), init="paper"
     )
+    ff = P.Preset.from_gains(  # the same kind as paper-sosmo-*, in another group: its form
+        "ff-sosmo", SOSMOGains(alpha=5.0, beta=80.0, tau=0.02), init="paper", form="feedforward"
+    )
     names = ["paper-sosmo-80", "paper-fosmo-60", "levant", "paper-fosmo-80", "paper-sosmo-60"]
     names += ["paper-sosmo-80-implicit", "kalman-enc2048"]
-    return [per_wheel, *map(P.load, names), tuned]
+    return [per_wheel, *map(P.load, names), tuned, ff]
 
 
 def one_by_one(traj, presets, *, init=None, **kw):
@@ -51,8 +54,10 @@ def one_by_one(traj, presets, *, init=None, **kw):
     rows, hist = [], {}
     for p in presets:
         start = init or p.init
-        res = smo.observe(traj, p.gains_for(traj), init=start, scheme=p.scheme, record=[0], **kw)
+        g = p.gains_for(traj)
+        res = smo.observe(traj, g, init=start, scheme=p.scheme, form=p.form, record=[0], **kw)
         m = res.metrics.copy()
+        m.insert(0, "form", p.form)
         m.insert(0, "scheme", p.scheme)
         m.insert(0, "init", start)
         m.insert(0, "preset", p.name)
@@ -79,14 +84,14 @@ def test_batched_groups_equal_separate_observe_calls(traj, mixed):
         for k in HISTORY_KEYS:
             assert hist[p.name][k].shape == (traj.n, 4)
             np.testing.assert_array_equal(hist[p.name][k], want_hist[p.name][k])
-    # each (observer, init, scheme) group is one batch: settings 0..B-1 in the given order
-    sosmo_fd = metrics[
-        (metrics["observer"] == "sosmo")
-        & (metrics["init"] == "paper")
-        & (metrics["scheme"] == "euler")
-    ]
+    # each (observer, init, scheme, form) group is one batch: settings 0..B-1 in the given
+    # order; the feedforward SOSMO is a batch of its own
+    sosmo = (metrics["observer"] == "sosmo") & (metrics["init"] == "paper")
+    sosmo_fd = metrics[sosmo & (metrics["scheme"] == "euler") & (metrics["form"] == "plain")]
     assert list(dict.fromkeys(sosmo_fd["preset"])) == ["paper-sosmo-80", "levant", "paper-sosmo-60"]
     assert list(dict.fromkeys(sosmo_fd["setting"])) == [0, 1, 2]
+    ff = metrics[sosmo & (metrics["form"] == "feedforward")]
+    assert set(ff["preset"]) == {"ff-sosmo"} and set(ff["setting"]) == {0}
 
 
 def test_one_start_for_all_and_names_or_paths(traj, mixed, tmp_path):

@@ -71,6 +71,7 @@ def test_pareto_key_keeps_the_value_of_the_old_formula():
     fields.pop("baseline_presets")
     fields.pop("schemes")
     fields.pop("workers")
+    fields.pop("forms")  # since the forms: a list of the study's, like the schemes
     fields["suite"] = load_suite(s.body.suite).identity()
     fields["test_suite"] = load_suite(s.body.test_suite).identity()
     src = {

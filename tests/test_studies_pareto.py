@@ -156,7 +156,7 @@ def test_suite_study_tunes_every_estimator_and_compares_them(suites):
     out = md.parent
     text = md.read_text()
     labels = ["fosmo", "fosmo-implicit", "sosmo", "sosmo-implicit", "kalman"]
-    assert [estimator_label(o, s) for o, s in spec.body.estimators] == labels
+    assert [estimator_label(*k) for k in spec.body.estimators] == labels
     hv = pd.read_csv(out / "data/pareto-hypervolume.csv")
     assert list(hv["estimator"]) == labels
     assert list(hv["scheme"]) == ["euler", "implicit", "euler", "implicit", "euler"]
@@ -185,9 +185,9 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
     from tuning.search import make_evaluator
     from tuning.suite_file import load as load_suite
 
-    for o, s in spec.body.estimators:
+    for o, s, f in spec.body.estimators:
         res = tuning_runs.tune_observer(
-            spec, spec.body, o, tuning_runs.load_cases(spec.body, _Quiet()), _Quiet(), s
+            spec, spec.body, o, tuning_runs.load_cases(spec.body, _Quiet()), _Quiet(), s, f
         )
         assert res.cached
         if len(res.front):
@@ -196,12 +196,12 @@ def test_suite_study_front_points_are_scored_on_the_test_suite(suites):
             # the test figures are those of a direct evaluation of the point on the test
             # suite (its sensor), not the training figures
             config = tuning_runs.study_config(
-                spec, spec.body, o, s, tuning_runs.load_cases(spec.body, _Quiet())
+                spec, spec.body, o, s, tuning_runs.load_cases(spec.body, _Quiet()), f
             )
             test = load_suite(spec.body.test_suite)
             ev = make_evaluator(config, test.trajectories(), test)(gap[config.space.names])
             np.testing.assert_allclose(gap["t_settle_test"], ev["t_settle"], rtol=1e-12)
-            label = estimator_label(o, s)
+            label = estimator_label(o, s, f)
             assert (out / f"data/pareto-{label}-generalisation.csv").is_file()
 
 
@@ -213,7 +213,7 @@ def test_estimators_tuned_side_by_side_equal_a_serial_run(suites, tmp_path, monk
     d, spec, md = suites
     monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
     body = dataclasses.replace(spec.body, observers=("sosmo", "kalman"), workers=2)
-    assert [estimator_label(o, s) for o, s in body.estimators] == [
+    assert [estimator_label(*k) for k in body.estimators] == [
         "sosmo",
         "sosmo-implicit",
         "kalman",

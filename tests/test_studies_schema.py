@@ -46,8 +46,10 @@ def test_each_observer_is_tuned_under_the_schemes_it_has():
     from studies import spec as spec_mod
 
     body = spec_mod.load("pareto-enc-2048").body
-    assert body.estimators == [
+    pairs = [
         ("fosmo", "euler"), ("fosmo", "implicit"), ("sosmo", "euler"), ("sosmo", "implicit"),
         ("sosmo-adaptive", "euler"), ("sosmo-adaptive", "implicit"), ("fosmo-adaptive", "euler"),
         ("kalman", "euler"),
     ]  # fmt: skip
+    # each in both forms, the plain first
+    assert body.estimators == [(o, s, f) for f in ("plain", "feedforward") for o, s in pairs]

@@ -27,11 +27,11 @@ def small():
 
 
 @pytest.mark.parametrize(
-    "observer, scheme, init",
-    [("fosmo", "euler", "ls-slope"), ("sosmo", "implicit", "ls-slope"),
-     ("kalman", "euler", "ls-slope")],
+    "observer, scheme, init, form",
+    [("fosmo", "euler", "ls-slope", "plain"), ("sosmo", "implicit", "ls-slope", "plain"),
+     ("kalman", "euler", "ls-slope", "plain"), ("sosmo", "implicit", "ls-slope", "feedforward")],
 )  # fmt: skip
-def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, scheme, init):
+def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, scheme, init, form):
     """``smo.observe`` on an exported preset (its gains, init and scheme, as ``smo-tune
     observe --preset PATH`` runs it) gives the trial's stored objectives: aggregated here
     by hand from the per-lane metrics (tuning.objective table)."""
@@ -42,17 +42,23 @@ def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, sche
         batch=20,
         study_name="rep",
         scheme=scheme,
+        form=form,
     )
     out = tune(cfg, 40, tmp_path, trajectories=small, baseline=False)
     assert set(out.presets) == {"fastest", "smoothest", "knee"}
     by_number = {t.number: t for t in out.result.study.trials}
     for path in out.presets.values():
         p = presets.load(path)
-        assert (p.observer, p.init, p.scheme) == (observer, init, scheme)
+        assert (p.observer, p.init, p.scheme, p.form) == (observer, init, scheme, form)
         assert (f'scheme = "{scheme}"' in path.read_text()) == (scheme != "euler")
+        assert ('form = "feedforward"' in path.read_text()) == (form == "feedforward")
+        # the training cases' largest wheel acceleration, for `presets show`
+        wdot = max(np.max(np.abs(np.diff(t.omega, axis=0))) / t.dt for t in small.values())
+        assert p.notes["suite_omega_dot_max_rad_s2"] == pytest.approx(wdot, rel=1e-9)
         t_all, chat = [], []
         for traj in small.values():
-            m = smo.observe(traj, p.gains_for(traj), init=p.init, scheme=p.scheme).metrics
+            g = p.gains_for(traj)
+            m = smo.observe(traj, g, init=p.init, scheme=p.scheme, form=p.form).metrics
             assert not m["diverged"].any() and m["settled"].all()
             t_all += m["t_settle"].tolist()
             chat += m["chattering"].tolist()
@@ -70,6 +76,7 @@ def test_exported_presets_reproduce_their_trials(tmp_path, small, observer, sche
         p = presets.load(path)
         lanes = pd.concat([m[m["preset"] == p.name] for m in ms])
         assert (lanes["init"] == init).all() and (lanes["scheme"] == scheme).all()
+        assert (lanes["form"] == form).all()
         np.testing.assert_allclose(
             [lanes["t_settle"].max(), lanes["chattering"].max()],
             by_number[p.notes["trial"]].values,
@@ -212,7 +219,8 @@ def test_a_slip_regime_study_trades_nrmse_against_the_fast_part(tmp_path, small)
         assert 'regime = "slip"' in path.read_text()
         nr, fast = [], []
         for traj in small.values():
-            m = smo.observe(traj, p.gains_for(traj), init=p.init, scheme=p.scheme).metrics
+            g = p.gains_for(traj)
+            m = smo.observe(traj, g, init=p.init, scheme=p.scheme, form=p.form).metrics
             nr += m["nrmse_force"].tolist()
             fast += m["fast_rms"].tolist()
         trial = by_number[p.notes["trial"]]

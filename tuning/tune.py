@@ -50,6 +50,7 @@ from models.trajectory import Trajectory
 from smo.presets import Preset
 
 from .baselines import DEFAULT_SEEDS, check_budget, replicate_configs, run_baselines, sweep
+from .bounds import suite_bounds
 from .counts import MAX_TRIALS
 from .objective import quasi_static_estimator
 from .pareto import front, front_presets, pick_presets, save_presets
@@ -439,6 +440,12 @@ def tune(
             )
             base, hv, searches = b.sweeps[0], b.record, b.searches
         t = tables(res, base, hv, searches)
+    if t.presets:  # what the gains must cover on the training cases, for presets show
+        mm = config.suite.mismatches() if config.suite is not None else None
+        bound = suite_bounds(trajs, form=config.form, init=config.init, mismatches=mm)
+        t.presets = {
+            k: dataclasses.replace(p, notes={**p.notes, **bound}) for k, p in t.presets.items()
+        }
     suite = config.suite  # the torque-only estimate on the same cases: the plot's cross
     t.reference = quasi_static_estimator(
         trajs,

@@ -104,10 +104,10 @@ from .checks import (
     REGIMES,
     RULES,
     GainValue,
+    _check_form,
     _check_gains,
     _check_header,
     _check_init,
-    _check_form,
     _check_scheme,
 )
 

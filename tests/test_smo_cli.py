@@ -111,6 +111,38 @@ def test_presets_show_condition_24_of_a_sosmo_preset(env, traj_path, good_preset
     assert "# condition (24) beta > max|Phi| on this trajectory: beta = 121 " in levant.stdout
 
 
+def test_presets_show_the_conditions_in_the_presets_form(env, traj_path, tmp_path):
+    """A feedforward preset's conditions are on the residual: on this run omega is
+    constant, so max|Phi| = max|omega_dot| = 0 (plain: 50 rad/s^2). A tuned preset's
+    notes (the training suite's bounds, tuning.bounds) are checked with Levant's rule:
+    L = 120 gives alpha = 1.5 sqrt(120) = 16.43, beta = 132; the feedforward L = 40 gives
+    9.487 and 44."""
+    g = SOSMOGains(alpha=30.0, beta=150.0, tau=0.05)
+    ff = P.save(
+        P.Preset.from_gains("ff", g, init="finite-difference", form="feedforward"),
+        tmp_path / "ff.toml",
+    )
+    notes = {"suite_phi_max_rad_s2": 120.0, "suite_omega_dot_max_rad_s2": 40.0}
+    tuned = P.save(P.Preset.from_gains("tuned", g, notes=notes), tmp_path / "tuned.toml")
+    show_ff, show_tuned = _runs(
+        ["presets", "show", ff, "--trajectory", traj_path],
+        ["presets", "show", tuned],
+        env=env,
+        check_rc=0,
+    )
+    out = show_ff.stdout
+    assert "form 'feedforward'" in out and "on this trajectory on the residual F - F_qs" in out
+    assert "vs max|Phi| = 0 rad/s^2" in out
+    lines = show_tuned.stdout.splitlines()
+    assert (
+        "# against the training suite (plain form): max |Phi| = r|Fx|/J = 120 rad/s^2"
+        in "\n".join(lines)
+    )
+    assert "#   (24) beta 150 > 120: holds" in lines
+    lev = next(ln for ln in lines if "Levant's rule" in ln)
+    assert "alpha = 16.43, beta = 132" in lev and "alpha = 9.487, beta = 44" in lev
+
+
 def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path):
     out = tmp_path / "out"
     argv = ["observe", "--trajectory", traj_path, "--out", out]

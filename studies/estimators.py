@@ -282,13 +282,14 @@ def against_torque_only(
     return pd.DataFrame(rows)
 
 
-def forms_table(vs: pd.DataFrame) -> pd.DataFrame:
+def forms_table(vs: pd.DataFrame, tuned: Sequence[str]) -> pd.DataFrame:
     """Plain form against feedforward form, per estimator and suite, from the knees'
     :func:`against_torque_only` rows (``vs``, with a ``suite`` column).
 
-    The form that wins on a suite is the one whose knee has the lower median ratio to
-    the torque-only estimate over its cases (ties, within 1 %, are ``tie``); an
-    estimator tuned in one form only has no row.
+    ``tuned`` names every estimator the study tuned: one tuned in both forms gets a row
+    per suite; a form with no knee (no feasible point) counts as ratio ``inf``, 0 cases
+    won. The form that wins on a suite is the one whose knee has the lower median ratio
+    to the torque-only estimate over its cases (ties, within 1 %, are ``tie``).
 
     Returns
     -------
@@ -301,13 +302,16 @@ def forms_table(vs: pd.DataFrame) -> pd.DataFrame:
     import pandas as pd  # lazy: startup
 
     suffix = registry.FORM_SUFFIX["feedforward"]
+    pairs = [
+        (n[: -len(suffix)], n) for n in tuned if n.endswith(suffix) and n[: -len(suffix)] in tuned
+    ]
     rows = []
     for suite, sub in vs.groupby("suite", sort=False):
         by = {str(r["estimator"]): r for _, r in sub.iterrows()}
-        for name, ff in by.items():
-            if not name.endswith(suffix) or name[: -len(suffix)] not in by:
-                continue
-            pl = by[name[: -len(suffix)]]
+        n_cases = int(sub["cases"].iloc[0])
+        none = {"cases": n_cases, "beats": 0, "median_ratio": np.inf, "worst_ratio": np.inf}
+        for plain, ffname in pairs:
+            pl, ff = by.get(plain, none), by.get(ffname, none)
             a, b = float(pl["median_ratio"]), float(ff["median_ratio"])
             winner = (
                 "tie"
@@ -318,9 +322,9 @@ def forms_table(vs: pd.DataFrame) -> pd.DataFrame:
             )
             rows.append(
                 {
-                    "estimator": name[: -len(suffix)],
+                    "estimator": plain,
                     "suite": suite,
-                    "cases": int(pl["cases"]),
+                    "cases": n_cases,
                     "plain_beats": int(pl["beats"]),
                     "feedforward_beats": int(ff["beats"]),
                     "plain_median_ratio": a,

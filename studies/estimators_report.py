@@ -110,9 +110,9 @@ def forms_sentence(forms: pd.DataFrame, suite: str = "test") -> str:
     for _, r in sub.iterrows():
         a, b = r["plain_median_ratio"], r["feedforward_median_ratio"]
         parts.append(
-            f"{str(r['estimator']).upper()} {r['winner']} ({_x(a)} plain, {_x(b)} feedforward; "
-            f"beats it on {int(r['plain_beats'])} / {int(r['feedforward_beats'])} of "
-            f"{int(r['cases'])})"
+            f"{str(r['estimator']).upper()} {r['winner']} (median ratio {_x(a)} plain, {_x(b)} "
+            f"feedforward; beats it on {int(r['plain_beats'])} and "
+            f"{int(r['feedforward_beats'])} of {int(r['cases'])} cases)"
         )
     n_ff = int((sub["winner"] == "feedforward").sum())
     where = "held-out" if suite == "test" else "training"
@@ -125,4 +125,4 @@ def forms_sentence(forms: pd.DataFrame, suite: str = "test") -> str:
 
 
 def _x(v: float) -> str:
-    return "∞" if not np.isfinite(v) else f"{v:.2f}×"
+    return "∞" if not np.isfinite(v) else f"{v:.3g}×"

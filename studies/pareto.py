@@ -328,7 +328,8 @@ def compare_estimators(
             split = est.chattering_split(gain_sets, configs, cases.test, cases.test_suite)
             shares = est.split_shares(split)
     vs_qs = pd.concat(torque_only, ignore_index=True) if torque_only else None
-    forms = est.forms_table(vs_qs) if vs_qs is not None else None
+    tuned = [o.result.label for o in observers]
+    forms = est.forms_table(vs_qs, tuned) if vs_qs is not None else None
     where = {k: v for k, v in names.items() if k in fronts}
     return Comparison(overview, fronts, dom, where, winners, split, shares, vs_qs, reg, forms)
 

@@ -300,3 +300,37 @@ def test_chattering_split_runs_fixed_gains_under_each_scheme_and_sensor(suites):
     assert row["chattering_median"] == pytest.approx(want, rel=1e-8, nan_ok=True)
     want_t = float(ev["t_settle@c#0"].iloc[0])
     assert row["t_settle_median"] == pytest.approx(want_t, rel=1e-8)  # CSV: 10 digits
+
+
+def test_both_forms_are_tuned_and_compared(suites, tmp_path, monkeypatch):
+    """``forms = [plain, feedforward]``: each observer tuned in both, the feedforward
+    twin under its own name, and the forms table says which wins per suite, from the
+    two knees' rows of the torque-only table."""
+    d, spec, _ = suites
+    monkeypatch.setenv("SMO_TUNE_CACHE", str(tmp_path / "cache"))
+    body = dataclasses.replace(
+        spec.body, observers=("sosmo",), schemes=("implicit",), forms=("plain", "feedforward")
+    )
+    assert body.estimators == [("sosmo", "implicit", "plain"), ("sosmo", "implicit", "feedforward")]
+    md = run(dataclasses.replace(spec, body=body), tmp_path / "out", quiet=True)
+    out = md.parent / "data"
+    hv = pd.read_csv(out / "pareto-hypervolume.csv")
+    assert list(hv["estimator"]) == ["sosmo-implicit", "sosmo-implicit-ff"]
+    assert list(hv["form"]) == ["plain", "feedforward"]
+    vs = pd.read_csv(out / "pareto-torque-only.csv").set_index(["suite", "estimator"])
+    forms = pd.read_csv(out / "pareto-forms.csv")
+    assert set(forms["suite"]) == {"train", "test"} and set(forms["estimator"]) == {
+        "sosmo-implicit"
+    }
+    for _, r in forms.iterrows():  # a form with no knee: no row there, ratio inf
+
+        def ratio(name, suite=r["suite"]):
+            key = (suite, name)
+            return vs.loc[key, "median_ratio"] if key in vs.index else np.inf
+
+        a, b = ratio("sosmo-implicit"), ratio("sosmo-implicit-ff")
+        assert (r["plain_median_ratio"], r["feedforward_median_ratio"]) == pytest.approx((a, b))
+        tie = (np.isinf(a) and np.isinf(b)) or abs(a - b) <= 0.01 * min(a, b)
+        want = "tie" if tie else ("plain" if a < b else "feedforward")
+        assert r["winner"] == want
+    assert "plain against feedforward form" in md.read_text()

@@ -9,9 +9,10 @@ seeded with the case's seed and the observer given the case's r/J model, from on
 (``--init``, default ``smo.DEFAULT_COMPARISON_INIT``). Per preset and sensor: the worst
 and the median over the cases of each case's worst wheel, for ``nrmse_force`` [%],
 ``chattering`` [N] and ``t_settle`` [s] (``smo.metrics``; a diverged case counts as
-infinite), and how many cases diverged. The torque-only estimate ``(Cm - T) / r_hat``
-needs no sensor: it is scored once (``smo.metrics.evaluate``). ``--rolling body`` puts
-the rolling resistance back on the chassis (the model before ``docs/ring.md``).
+infinite), and how many cases diverged. The torque-only estimate
+``(Cm - T - M_rr_hat) / r_hat`` (``smo.quasi_static``) needs no sensor: it is scored
+once (``smo.metrics.evaluate``). ``--rolling body`` puts the rolling resistance on the
+chassis (``docs/ring.md``, "Rolling resistance on the wheel").
 
     .venv/bin/python benchmarks/ring_sensors.py [--suite test-abs-48] [--presets a,b]
 
@@ -32,6 +33,7 @@ from models.encoder import ENCODERS
 from models.errors import InputError
 from smo import presets as presets_mod
 from smo.metrics import evaluate
+from smo.quasi_static import quasi_static
 from tuning import suite_file
 
 METRICS = ("nrmse_force", "chattering", "t_settle")
@@ -58,8 +60,7 @@ def table(
     rows: list[dict[str, object]] = []
     for case in suite:
         tr = truth[case.label]
-        k_r = case.mismatch.get("radius", 1.0)
-        qs = (tr.drive_torque - tr.brake_torque) / (k_r * tr.radius)
+        qs = quasi_static(tr, mismatch=dict(case.mismatch))
         rows.append({"estimator": "torque-only", "sensor": "-", **_worst(evaluate(tr, qs))})
         for name in presets:
             p = presets_mod.load(name)

@@ -1,7 +1,7 @@
 """The torque-only estimate on the slip-control scenarios, and how much the wheel moves.
 
 Per scenario (``abs-*``, ``tcs-ice``): the torque-only (quasi-static) estimate
-``F_qs = (Cm - T) / r`` (DESIGN "The estimate to beat"; the true ``r``) scored with
+``F_qs = (Cm - T - M_rr_hat) / r`` (``smo.quasi_static``; the true ``r``) scored with
 ``smo.metrics.evaluate`` (the worst wheel's ``nrmse_force``, ``t_settle`` and
 ``chattering``, and the zero estimator's ``nrmse_force`` for scale), the RMS of
 ``J domega/dt / r`` over the force's, and the ABS cycles per second of each wheel (the
@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import models  # noqa: E402
 from smo.metrics import evaluate  # noqa: E402
+from smo.quasi_static import quasi_static  # noqa: E402
 
 SCENARIOS = ("abs-dry", "abs-wet", "abs-mu-jump", "abs-split", "tcs-ice")
 
@@ -31,7 +32,7 @@ SCENARIOS = ("abs-dry", "abs-wet", "abs-mu-jump", "abs-split", "tcs-ice")
 def row(name: str) -> dict[str, object]:
     """The figures of one scenario (module docstring)."""
     tr = models.simulate(name)
-    qs = (tr.drive_torque - tr.brake_torque) / tr.radius
+    qs = quasi_static(tr)
     m = evaluate(tr, qs)
     zero = evaluate(tr, np.zeros_like(qs))
     j_wdot = tr.inertia * np.diff(tr.omega, axis=0) / tr.dt / tr.radius

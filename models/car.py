@@ -72,18 +72,16 @@ class CarParams:
 
     The ranges and their reasons: :data:`models.limits.RANGES`.
     rolling_resistance_on : str
-        ``"wheel"``: the moment ``f_rr fz r`` acts on each spin joint
-        (``models.tire.rolling_resistance_moment``), as the tire's hysteresis does: the
-        contact force ``fx`` (the truth an estimator is scored on) of a free-rolling wheel
-        is then about ``-f_rr fz`` (-29 N on a 2.4 kN rear wheel), and the moment is an
-        unmodelled term of the wheel's spin equation. ``"body"`` (default): rolling
-        resistance ``f_rr sum(fz)`` is part of the road load on the chassis (the
-        coast-down model), so a free-rolling wheel carries no force and the spin equation
-        has no unmodelled term beyond the chassis pitch coupling. The physically right
-        one is ``"wheel"``; it stays an option until the observers' model carries the
-        moment: unmodelled, it biases every wheel-balance estimate by ``f_rr Fz``
-        (29-42 N), above the metrics' 20 N band, and no estimator settles on a chicane
-        (docs/ring.md, "Rolling resistance on the wheel").
+        ``"wheel"`` (default): the moment ``f_rr fz r`` acts on each spin joint
+        (``models.tire.rolling_moment``), as the tire's hysteresis does: the contact
+        force ``fx`` (the truth an estimator is scored on) of a free-rolling wheel is
+        then about ``-f_rr fz`` (-29 N on a 2.4 kN rear wheel). The observers' nominal
+        model carries the moment with the static load (:func:`static_loads`,
+        ``smo.wheel_model``), so only ``f_rr (fz - fz_static)`` is unmodelled.
+        ``"body"``: rolling resistance ``f_rr sum(fz)`` is part of the road load on the
+        chassis (the coast-down model), so a free-rolling wheel carries no force and
+        the observers' model has no moment (docs/ring.md, "Rolling resistance on the
+        wheel").
     """
 
     mass: float = 1200.0
@@ -91,7 +89,7 @@ class CarParams:
     drag_area: float = 0.64
     air_density: float = 1.2
     rolling_resistance: float | None = None
-    rolling_resistance_on: str = "body"
+    rolling_resistance_on: str = "wheel"
 
     def __post_init__(self) -> None:
         for name in ("mass", "radius", "drag_area", "air_density", "rolling_resistance"):
@@ -148,6 +146,7 @@ def _base_info(data: bytes, path: str) -> dict:
         "x_f": float(base.body_pos[corners["fl"]][0]),
         "x_r": float(base.body_pos[corners["rl"]][0]),
         "k": k,
+        "unsprung": {c: float(base.body_subtreemass[i]) for c, i in corners.items()},
     }
 
 
@@ -190,16 +189,42 @@ def build_model(
     chassis.mass = m_chassis
     chassis.inertia = np.asarray(chassis.inertia) * (m_chassis / info["m_chassis"])
     # static corner loads -> spring references (equilibrium at q = 0)
-    share_f = (info["x_cg"] - info["x_r"]) / (info["x_f"] - info["x_r"])
-    for c in CORNERS:
-        share = share_f if c in ("fl", "fr") else 1.0 - share_f
-        load = 0.5 * m_chassis * GRAVITY * share
+    for c, load in zip(CORNERS, _sprung_loads(info, m_chassis)):
         spec.joint(f"{c}_susp").springref = -load / info["k"][c]
     spec.option.timestep = dt
     try:
         return spec.compile()
     except ValueError as exc:  # pragma: no cover - the base compiled already
         raise InputError(f"car model {str(p)!r}: {' '.join(str(exc).split())}") from None
+
+
+def _sprung_loads(info: dict, m_chassis: float) -> np.ndarray:
+    """The static sprung load ``F_s`` [N] on each corner (FL, FR, RL, RR): module docstring."""
+    share_f = (info["x_cg"] - info["x_r"]) / (info["x_f"] - info["x_r"])
+    share = np.array([share_f, share_f, 1.0 - share_f, 1.0 - share_f])
+    return 0.5 * m_chassis * GRAVITY * share
+
+
+def static_loads(car: CarParams, path: str | os.PathLike[str] | None = None) -> np.ndarray:
+    r"""The static normal load of each wheel (FL, FR, RL, RR) of the car at rest [N].
+
+    .. math:: F_{z,static} = F_s + m_{u} g
+
+    with the sprung corner load :math:`F_s` of the module docstring and the corner's
+    unsprung mass :math:`m_u` (corner, knuckle and wheel bodies of the MJCF). What an ECU
+    knows of the loads from the nominal mass and the axle distribution alone: the
+    observers' nominal rolling-resistance moment uses it (:mod:`smo.wheel_model`), not
+    the dynamic ``fz``.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    p, data = read_xml(path)
+    info = _base_info(data, str(p))
+    m_chassis = car.mass - (info["total"] - info["m_chassis"])
+    unsprung = np.array([info["unsprung"][c] for c in CORNERS])
+    return _sprung_loads(info, m_chassis) + unsprung * GRAVITY
 
 
 def _block(model: mujoco.MjModel, kind: str, names: list[str]) -> slice:

@@ -52,8 +52,8 @@ _FORMS = {
     "path": '{"kind": "Straight"|"Chicane"|"Turn", <field>: <value>, ...}',
     "surfaces": "list of [x_start, surface name], sorted by x_start [m]",
     "surface": "one road surface for the whole road: dry, wet, snow, ice",
-    "rolling_resistance_on": "body (default) or wheel (the moment on the spin joints: "
-    "the contact force then carries -f_rr Fz)",
+    "rolling_resistance_on": "wheel (default: the moment on the spin joints, the contact "
+    "force carries -f_rr Fz) or body (part of the road load on the chassis)",
     "slip_control": "off, abs, tcs or abs+tcs: the car's ABS / traction control",
 }
 #: A valid value of every override, as a ``--set KEY=VALUE`` spells it (JSON or a word).

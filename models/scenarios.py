@@ -31,10 +31,12 @@ Rolling resistance
 ------------------
 The rolling-resistance moment acts on each spin joint by default
 (``rolling_resistance_on="wheel"``, ``models.car.CarParams``): a free-rolling wheel's
-contact force is about ``-f_rr fz``, and the moment is the unmodelled term :math:`\mu` of
-the paper's wheel model :math:`\dot\omega = f + U F_x - \mu`, which the observers do not
-know and their sliding modes exist to reject. The override ``rolling_resistance_on="body"``
-(``smo-tune simulate --set rolling_resistance_on=body``) puts it on the chassis instead.
+contact force is about ``-f_rr fz``. The observers' model knows the moment at the
+wheel's static load (``smo.wheel_model``), so what is left of it in the unmodelled term
+:math:`\mu` of the paper's wheel model :math:`\dot\omega = f + U F_x - \mu` is the load
+transfer's share, :math:`f_{rr}(F_z - F_{z,static})`. The override
+``rolling_resistance_on="body"`` (``smo-tune simulate --set rolling_resistance_on=body``)
+puts it on the chassis instead, and the observers' model then has none.
 """
 
 from __future__ import annotations

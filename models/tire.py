@@ -483,17 +483,30 @@ def tire_forces(
     return combined_forces(k_eff, a_eff, fz, mu, params)
 
 
-def rolling_resistance_moment(
-    omega: ArrayLike, fz: ArrayLike, params: TireParams, radius: ArrayLike | None = None
+#: Rolling speed below which the rolling-resistance moment fades out linearly [m/s]
+V_RR = 0.1
+
+
+def rolling_moment(
+    omega: ArrayLike, fz: ArrayLike, f_rr: ArrayLike, radius: ArrayLike
 ) -> np.ndarray:
     r"""Rolling-resistance moment [N m] with the sign of ``omega`` (to be subtracted).
 
-    .. math:: M_{rr} = f_{rr} F_z r \,\mathrm{sat}(\omega r / v_{rr}), \quad v_{rr} = 0.1 m/s
+    .. math:: M_{rr} = f_{rr} \max(F_z, 0)\, r \,\mathrm{sat}(\omega r / v_{rr}),
+              \quad v_{rr} = 0.1 m/s
 
-    The simulation applies it as ``J omega' = Cm - T - r fx - M_rr``: one of the
-    unmodelled terms the observers call ``mu`` (docs/physics.md). The saturation (linear below
-    0.1 m/s of rolling speed) keeps a wheel at rest from chattering.
+    The simulation applies it as ``J omega' = Cm - T - r fx - M_rr``
+    (``rolling_resistance_on="wheel"``); the observers' nominal model carries the same
+    form with the static load (:mod:`smo.wheel_model`). The saturation (linear below
+    0.1 m/s of rolling speed) keeps a wheel at rest from chattering. Arrays broadcast.
     """
+    sat = np.clip(np.asarray(omega) * radius / V_RR, -1.0, 1.0)
+    return np.asarray(f_rr) * np.maximum(fz, 0.0) * radius * sat
+
+
+def rolling_resistance_moment(
+    omega: ArrayLike, fz: ArrayLike, params: TireParams, radius: ArrayLike | None = None
+) -> np.ndarray:
+    """:func:`rolling_moment` with the tire's ``f_rr`` (and its radius unless given)."""
     r = params.rolling_radius if radius is None else radius
-    sat = np.clip(np.asarray(omega) * r / 0.1, -1.0, 1.0)
-    return params.rolling_resistance * np.maximum(fz, 0.0) * r * sat
+    return rolling_moment(omega, fz, params.rolling_resistance, r)

@@ -67,7 +67,7 @@ from .driver import (
 from .errors import SimulationError
 from .road import RoadFriction
 from .slip_control import SlipControl
-from .tire import rolling_resistance_moment, slip_for_force
+from .tire import rolling_moment, slip_for_force
 from .tire_kernel import TireModel
 from .trajectory import WHEELS, Trajectory
 
@@ -250,7 +250,7 @@ class VehicleRun:
         cm, t_cmd = split_torque(tau, sp)
         net = cm - brake_torque(t_cmd, self.omega, sp.brake_omega)
         if self.rr_on_wheel:
-            net = net - rolling_resistance_moment(self.omega, self.fz, self.tire.params, r)
+            net = net - rolling_moment(self.omega, self.fz, self.f_rr[:, None], r)
         mf = self.tire.params.longitudinal
         kappa0 = slip_for_force(
             net / r, np.maximum(self.fz, 1.0), self.road(self.hub_x, self.hub_y), mf
@@ -332,7 +332,7 @@ class VehicleRun:
         lw[_W_BRAKE] = brake
         net = cm - brake
         if self.rr_on_wheel:
-            net = net - rolling_resistance_moment(omega, fz, self.tire.params, r)
+            net = net - rolling_moment(omega, fz, self.f_rr[:, None], r)
         self.ctrl[:, L.a_torque] = net
         yaw = np.arctan2(chy, chx)
         delta = pure_pursuit(
@@ -474,6 +474,8 @@ class VehicleRun:
                 "mujoco_version": versions["mujoco"],
                 "numpy_version": versions["numpy"],
                 "cache_key": c.key,
+                # what an ECU knows of the loads (nominal mass, axles): smo.wheel_model
+                "static_fz": carmod.static_loads(c.car, c.xml_path).tolist(),
                 "fz": "normal load of the previous step's contact solve (what the tire used)",
                 "ax_ay": "chassis acceleration in the body frame, gravity removed",
             }

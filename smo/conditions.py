@@ -57,6 +57,7 @@ from models.validate import check_number
 
 from .gains import FOSMOGains, SOSMOGains
 from .initial import INITS, InitialState, ls_slope
+from .wheel_model import known_torque
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd  # lazy: pandas
@@ -83,8 +84,9 @@ class Bounds:
     Attributes
     ----------
     f_max : ndarray, shape (4,)
-        :math:`\\max_t |\\hat f(t)|`, :math:`\\hat f = (C_m - T)/\\hat J` [rad/s²]; the
-        paper's ":math:`\\forall \\hat f(t), |\\hat f(t)| \\le f_{max}`" (before eq. 26).
+        :math:`\\max_t |\\hat f(t)|`, :math:`\\hat f = (C_m - T - \\hat M_{rr})/\\hat J`
+        [rad/s²] (:func:`smo.wheel_model.known_torque`); the paper's
+        ":math:`\\forall \\hat f(t), |\\hat f(t)| \\le f_{max}`" (before eq. 26).
     x3_max : ndarray, shape (4,)
         :math:`\\max_t |F_x(t)|` [N] (before eq. 26).
     phi_plus : ndarray, shape (4,)
@@ -175,8 +177,8 @@ def bounds(
         x2_hat0 = start_speed(traj, x2_hat0)
     x2_hat0 = np.broadcast_to(np.asarray(x2_hat0, dtype=float), (4,))
     U_p, U_o = -r_p / J_p, -r_o / J_o
-    torque = traj.drive_torque - traj.brake_torque  # (N, 4)
-    f, f_hat = torque / J_p, torque / J_o
+    f = (traj.drive_torque - traj.brake_torque) / J_p  # (N, 4); mu holds the rest
+    f_hat = known_torque(traj, mismatch={"radius": r_o / r_p}) / J_o  # the observer's model
     omega_dot = np.diff(traj.omega, axis=0) / np.diff(traj.t)[:, None]  # (N-1, 4)
     mu = f[:-1] + U_p * traj.fx[:-1] - omega_dot
     x3_max = np.max(np.abs(traj.fx), axis=0)

@@ -7,7 +7,7 @@ and inertia, and measures only the wheel angle (optionally through an encoder mo
 .. math::
 
     \hat r = k_r r, \quad \hat J = k_J J, \quad U = -\hat r / \hat J, \quad
-    \hat f = (\hat C_m - \hat T) / \hat J
+    \hat f = (\hat C_m - \hat T - \hat M_{rr}) / \hat J
 
 (docs/physics.md, "The wheel model"; ``k_r``, ``k_J`` from ``mismatch``). States advance in
 chunks of a few hundred samples; the v3 metrics (:mod:`smo.metrics`, definitions) are
@@ -51,6 +51,7 @@ from .mismatch import Mismatch
 from .registry import SCHEMES, schemes_of
 from .result import AGGREGATES, Result
 from .streaming import StreamingMetrics, chunk_size
+from .wheel_model import known_torque
 
 __all__ = [
     "observe",
@@ -199,7 +200,7 @@ def observe(
     J_hat = traj.inertia * mm.inertia
     U = -r_hat / J_hat
     drive, brake = measured_torques(traj, torque)  # what the ECU knows of Cm and T
-    f_hat = (drive - brake) / J_hat
+    f_hat = known_torque(traj, mismatch=mm, torques=(drive, brake), phi=y) / J_hat
 
     p = prescaled(gains, scheme, U, dt, B)  # refused if a pre-scaled gain overflows
     H = hold_samples(opts, dt)

@@ -1,16 +1,19 @@
 r"""The torque-only (quasi-static) estimate: the estimate every observer must beat.
 
-The wheel balance :math:`J\dot\omega = C_m - T - r F_x` with :math:`\dot\omega = 0`
-gives the force from the torques alone, with the observer's (possibly mismatched) radius:
+The wheel balance :math:`J\dot\omega = C_m - T - r F_x - M_{rr}` with
+:math:`\dot\omega = 0` gives the force from the torques alone, with the observer's
+(possibly mismatched) radius and its nominal rolling-resistance moment
+(:func:`smo.wheel_model.known_torque`):
 
-.. math:: \hat F_{qs} = \frac{C_m - T}{\hat r}, \qquad \hat r = k_r\, r
+.. math:: \hat F_{qs} = \frac{C_m - T - \hat M_{rr}}{\hat r}, \qquad \hat r = k_r\, r
 
 No sensor, no gains, no lag. It misses exactly :math:`J\dot\omega/r` (plus the moments
-the model leaves out): where the wheel speed moves slowly it is within a few percent of
-the force scale, and an observer adds only noise and lag to it; under ABS or traction
-control (slip cycled at 4-12 Hz) :math:`J\dot\omega/r` is a large part of the force, and
-there an observer earns its place. "An observer works" on a case means it beats this
-estimate there (``docs/metrics.md``).
+the model leaves out, :math:`f_{rr}(F_z - F_{z,static})` among them): where the wheel
+speed moves slowly it is within a few percent of the force scale, and an observer adds
+only noise and lag to it; under ABS or traction control (slip cycled at 4-12 Hz)
+:math:`J\dot\omega/r` is a large part of the force, and there an observer earns its
+place. "An observer works" on a case means it beats this estimate there
+(``docs/metrics.md``).
 """
 
 from __future__ import annotations
@@ -19,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from models.errors import InputError
 from models.trajectory import Trajectory
 
 from .mismatch import Mismatch
+from .wheel_model import known_torque
 
 __all__ = ["NAME", "LABEL", "quasi_static"]
 
@@ -37,6 +40,7 @@ def quasi_static(
     *,
     mismatch: Any = None,
     torques: tuple[np.ndarray, np.ndarray] | None = None,
+    phi: np.ndarray | None = None,
 ) -> np.ndarray:
     """The torque-only force estimate of every wheel.
 
@@ -46,10 +50,14 @@ def quasi_static(
         The torques ``drive_torque`` :math:`C_m` and ``brake_torque`` :math:`T` [N m],
         shape (N, 4), and the radius ``r`` (4,) [m].
     mismatch : smo.Mismatch or dict, optional
-        The observer's model, ``r_hat = mismatch.radius * r`` (``inertia`` plays no part).
+        The observer's model, ``r_hat = mismatch.radius * r`` and ``rolling``
+        (``inertia`` plays no part).
     torques : (drive, brake), each of shape (N, 4), optional
         The torques the estimator knows (a torque measurement class); default the
         trajectory's own.
+    phi : ndarray, shape (N, 4), optional
+        Measured angles, whose wheel speed sets the nominal moment's sign near
+        standstill (:func:`smo.wheel_model.measured_speed`); default the true angle.
 
     Returns
     -------
@@ -57,11 +65,5 @@ def quasi_static(
         :math:`\\hat F_{qs}` [N].
     """
     mm = Mismatch.coerce(mismatch)
-    drive, brake = (traj.drive_torque, traj.brake_torque) if torques is None else torques
-    drive = np.asarray(drive, dtype=float)
-    brake = np.asarray(brake, dtype=float)
-    if drive.shape != traj.fx.shape or brake.shape != traj.fx.shape:
-        raise InputError(
-            f"torques must have shape {traj.fx.shape} (N, 4), got {drive.shape} and {brake.shape}"
-        )
-    return (drive - brake) / (traj.radius * mm.radius)
+    net = known_torque(traj, mismatch=mm, torques=torques, phi=phi)
+    return net / (traj.radius * mm.radius)

@@ -33,7 +33,8 @@ Keys by kind (defaults in brackets; the shipped files are commented examples):
 ``robustness``
     ``[simulation]``; ``[presets] paper, tuned_from [none]``; ``[observer] init
     ["ls-slope"; "preset": each preset's own]``; ``[conditions] scenario,
-    encoders, angle_noise, surfaces, scenarios, mismatch = [{label, radius, inertia}]``;
+    encoders, angle_noise, surfaces, scenarios,
+    mismatch = [{label, radius, inertia, rolling}]``;
     ``[[heatmaps]] observer, scenario, x, y, x_range, y_range, n = [nx, ny], fixed [{}],
     fixed_from [none] (a preset for the other gains), metrics``, ``nx * ny`` at most
     ``schema.MAX_HEATMAP``; ``[montecarlo] scenario, n (at most ``schema.MAX_VARIANTS``),
@@ -485,6 +486,7 @@ def _mismatches(co: Table) -> dict[str, Mismatch]:
         out[label] = Mismatch(
             radius=m.number("radius", default=1.0, gt=0),
             inertia=m.number("inertia", default=1.0, gt=0),
+            rolling=m.number("rolling", default=1.0, ge=0),
         )
         m.done()
     return out

@@ -25,6 +25,7 @@ import numpy as np
 from models.trajectory import Trajectory
 from smo import presets as presets_mod
 from smo.metrics import evaluate
+from smo.quasi_static import quasi_static
 from smo.runs import run_presets
 from tuning.suite import SENSOR_SUITES, Suite, SuiteCase
 from tuning.suite_file import load as load_suite
@@ -101,9 +102,7 @@ def compute(tc: TorqueCost, init: str, ctx: Context) -> pd.DataFrame:
 
 
 def _torque_only(case: SuiteCase, tr: Trajectory) -> pd.DataFrame:
-    drive, brake = case.torques(tr)
-    r_hat = tr.radius * case.mismatch["radius"]
-    m = evaluate(tr, (drive - brake) / r_hat)
+    m = evaluate(tr, quasi_static(tr, mismatch=dict(case.mismatch), torques=case.torques(tr)))
     m.insert(0, "preset", TORQUE_ONLY)
     return m
 

@@ -1,9 +1,9 @@
 """What the rolling-resistance model costs or saves: every packaged preset, three models.
 
-Per scenario of ``--scenarios`` (default the paper's chicanes and the preset scores'
-``brake`` and ``drive-cycle``) and per packaged preset (``smo.presets``, the torque-only
-``quasi-static`` among them; each from ``--init``, default
-``smo.DEFAULT_COMPARISON_INIT``, on the true angle, under its own scheme), the worst
+Per scenario of ``--scenarios`` (default the free-rolling ``straight-60``, the paper's
+chicanes and the preset scores' ``brake`` and ``drive-cycle``) and per packaged preset
+(``smo.presets``, the torque-only ``quasi-static`` among them; each from ``--init``,
+default ``smo.DEFAULT_COMPARISON_INIT``, on the true angle, under its own scheme), the worst
 wheel's ``nrmse_force`` [%] (``smo.metrics``; ``div`` where a wheel diverges) in three
 set-ups:
 
@@ -13,6 +13,10 @@ set-ups:
   without it (``Mismatch(rolling=0)``);
 - ``wheel-modelled``: the moment on the wheel, the observers' nominal moment at the
   static load (``smo.wheel_model``, ``Mismatch(rolling=1)``).
+
+Then, per scenario, what stays unmodelled of the moment in ``wheel-modelled``: the load
+transfer ``f_rr (Fz - Fz_static)`` [N], its largest value and RMS over the wheels and
+samples.
 
     .venv/bin/python benchmarks/rolling_model.py [--scenarios a,b] [--csv out.csv]
 
@@ -32,7 +36,7 @@ import smo
 from smo import presets as presets_mod
 from smo.runs import run_presets
 
-SCENARIOS = ("chicane-60", "chicane-80", "brake", "drive-cycle")
+SCENARIOS = ("straight-60", "chicane-60", "chicane-80", "brake", "drive-cycle")
 #: label -> (where the plant puts rolling resistance, the model's factor k_rr)
 SETUPS = {
     "body": ("body", 1.0),
@@ -70,6 +74,16 @@ def markdown(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def transfer(scenarios: tuple[str, ...]) -> str:
+    """The load transfer's rolling force ``f_rr (Fz - Fz_static)`` per scenario, Markdown."""
+    lines = ["| scenario | max abs [N] | RMS [N] |", "| --- | --- | --- |"]
+    for scen in scenarios:
+        tr = models.simulate(scen)
+        d = tr.meta["car"]["rolling_resistance"] * (tr.fz - np.asarray(tr.meta["static_fz"]))
+        lines.append(f"| {scen} | {np.abs(d).max():.2g} | {np.sqrt(np.mean(d**2)):.2g} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", default=",".join(SCENARIOS), metavar="A,B")
@@ -84,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{' / '.join(SETUPS)}\n"
     )
     print(markdown(df))
+    print("\nf_rr (Fz - Fz_static), the rolling moment's part the model leaves out\n")
+    print(transfer(tuple(args.scenarios.split(","))))
     return 0
 
 

@@ -75,8 +75,9 @@ def measured_speed(phi: np.ndarray, t: np.ndarray, window: float = SPEED_WINDOW)
     dt = (t[-1] - t[0]) / (n - 1)
     w = max(1, int(round(window / dt)))
     k = np.arange(n)
-    lag = np.clip(k, 1, w)
-    out = (phi - phi[np.maximum(k - lag, 0)]) / (lag * dt)[:, None]
+    lag = np.minimum(k, w)
+    lag[0] = 1  # (overwritten below)
+    out = (phi - phi[k - lag]) / (lag * dt)[:, None]
     out[0] = out[1]
     return out
 

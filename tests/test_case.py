@@ -32,17 +32,17 @@ def test_rolling_resistance_comes_from_the_tire_unless_given():
 
 
 def test_where_rolling_resistance_acts_is_part_of_the_key():
-    """The body default and the wheel-moment option are different runs: a trajectory
+    """The wheel-moment default and the body option are different runs: a trajectory
     cached under one is never served for the other (the models code's hash is in every
     key as well)."""
-    body, wheel = (
+    wheel, body = (
         make_case("brake"),
-        make_case("brake", overrides={"rolling_resistance_on": "wheel"}),
+        make_case("brake", overrides={"rolling_resistance_on": "body"}),
     )
-    assert body.car.rolling_resistance_on == "body"
-    assert wheel.params()["car"]["rolling_resistance_on"] == "wheel"
+    assert wheel.car.rolling_resistance_on == "wheel"
+    assert body.params()["car"]["rolling_resistance_on"] == "body"
     assert wheel.key != body.key
-    assert body.key == make_case("brake", overrides={"rolling_resistance_on": "body"}).key
+    assert wheel.key == make_case("brake", overrides={"rolling_resistance_on": "wheel"}).key
 
 
 def test_params_are_what_meta_records():

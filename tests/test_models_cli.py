@@ -121,15 +121,15 @@ def test_unstable_run_exits_1_and_writes_nothing(env, tmp_path):
 
 
 def test_rolling_resistance_on_the_wheel_is_a_set_option(env, tmp_path):
-    """``--set rolling_resistance_on=wheel`` puts the rolling moment on the spin joints
-    (the paper's unmodelled term mu: the residual of the spin law); by default it is on
-    the chassis, and the spin law closes without it."""
+    """By default (and with ``--set rolling_resistance_on=wheel``) the rolling moment is on
+    the spin joints: the residual of the spin law; ``--set rolling_resistance_on=body``
+    puts it on the chassis, and the spin law closes without it."""
     from models.tire import TireParams, rolling_resistance_moment
 
     args = ("simulate", "--scenario", "straight-60", "--set", "duration=0.3")
     for mode in ("wheel", "body"):
         out = tmp_path / f"rr-{mode}.npz"
-        extra = ("--set", "rolling_resistance_on=wheel") if mode == "wheel" else ()
+        extra = ("--set", "rolling_resistance_on=body") if mode == "body" else ()
         p = _run(*args, *extra, "--out", out, env=env)
         assert p.returncode == 0, p.stderr
         tr = Trajectory.load(out)

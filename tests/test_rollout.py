@@ -92,7 +92,9 @@ def test_missing_and_malformed_model_name_the_file(tmp_path):
 
 def test_custom_scenario_object():
     """A Scenario object runs like a registered one: at a constant 50 km/h on mu 0.8 the
-    driver holds the speed and the driven wheels push the road load (drag + rolling)."""
+    driver holds the speed and the driven wheels push the drag plus the free-rolling
+    rears' rolling resistance f_rr Fz (the moment on the wheels, the default: the
+    contact forces together balance the drag alone)."""
     sc = Scenario("cruise", "constant 50 km/h", 1.0, 50 / 3.6, mu=0.8)
     tr = simulate(sc, cache=False)
     assert tr.meta["scenario"] == "cruise" and tr.meta["scenario_params"]["mu"] == 0.8
@@ -100,7 +102,8 @@ def test_custom_scenario_object():
     np.testing.assert_allclose(tr.vx, 50 / 3.6, rtol=1e-4)
     car = tr.meta["car"]
     road = 0.5 * car["air_density"] * car["drag_area"] * tr.vx**2
-    road += car["rolling_resistance"] * car["mass"] * GRAVITY
+    assert car["rolling_resistance_on"] == "wheel"
+    road += car["rolling_resistance"] * tr.fz[:, 2:].sum(axis=1)
     np.testing.assert_allclose(tr.fx[:, :2].sum(axis=1), road, rtol=0.01)
 
 
@@ -215,7 +218,7 @@ def test_batch_bad_variants_are_refused():
     with pytest.raises(InputError, match=r"variants\[1\] changes path or duration"):
         simulate_batch("brake", [{"duration": 1.0}, {"duration": 2.0}])
     with pytest.raises(InputError, match=r"variants\[1\] changes rolling_resistance_on"):
-        simulate_batch("brake", [{}, {"rolling_resistance_on": "wheel"}])
+        simulate_batch("brake", [{}, {"rolling_resistance_on": "body"}])
 
 
 def test_batch_threads_explicit_automatic_and_bad(monkeypatch):

@@ -7,7 +7,9 @@ Physics references (independent of the controller code):
   faster than the caliper builds) runs at 4-12 Hz;
 - the mean deceleration over the stop is >= 80 % of ``mu g``;
 - the work-energy balance of car and wheels closes (``d/dt (m v^2/2 + sum J w^2/2) =
-  sum (Cm - T - r Fx) w + sum Fx v - (F_drag + F_rr) v``);
+  sum (Cm - T - r Fx - M_rr) w + sum Fx v - F_drag v``, the rolling moment M_rr
+  dissipating at the wheel; with rolling resistance on the body, ``M_rr = 0`` and the
+  road load takes ``F_rr v``);
 - ``J domega/dt / r`` is >= 15 % of the force, RMS (where an observer can beat the
   torque alone).
 """
@@ -22,6 +24,7 @@ from models.driver import Driver
 from models.scenarios import KMH, scenario
 from models.slip_control import intervals
 from models.tcs import TcsParams
+from models.tire import rolling_moment
 
 ABS = ("abs-dry", "abs-wet", "abs-mu-jump", "abs-split")
 SLIP = (*ABS, "tcs-ice")
@@ -82,8 +85,12 @@ def test_work_energy_balance_closes(simulated, name):
     car = tr.meta["car"]
     e = 0.5 * car["mass"] * tr.vx**2 + 0.5 * (tr.inertia * tr.omega**2).sum(axis=1)
     road = 0.5 * car["air_density"] * car["drag_area"] * tr.vx**2
-    road = road + car["rolling_resistance"] * tr.fz.sum(axis=1)
-    wheel = (tr.drive_torque - tr.brake_torque - tr.radius * tr.fx) * tr.omega
+    net = tr.drive_torque - tr.brake_torque - tr.radius * tr.fx
+    if car["rolling_resistance_on"] == "wheel":  # the hysteresis moment, at the wheel
+        net = net - rolling_moment(tr.omega, tr.fz, car["rolling_resistance"], tr.radius)
+    else:  # a road load on the chassis
+        road = road + car["rolling_resistance"] * tr.fz.sum(axis=1)
+    wheel = net * tr.omega
     p = wheel.sum(axis=1) + (tr.fx.sum(axis=1) - road) * tr.vx
     work = np.concatenate([[0.0], np.cumsum(p[:-1]) * tr.dt])
     # measured 0.06-0.08 % of the start's energy (suspension and pitch energy unlogged)

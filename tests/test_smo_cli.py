@@ -108,7 +108,7 @@ def test_presets_show_condition_24_of_a_sosmo_preset(env, traj_path, good_preset
     assert "beta = 150 rad/s^2 vs max|Phi| = 50 rad/s^2 (FL), holds on 4/4 wheels" in c24
     assert any("beta/|U| = 600 N; this run's max|Fx| = 200 N" in ln for ln in lines)
     # levant's rule is a SOSMO preset too
-    assert "# condition (24) beta > max|Phi| on this trajectory: beta = 121 " in levant.stdout
+    assert "# condition (24) beta > max|Phi| on this trajectory: beta = 99 " in levant.stdout
 
 
 def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path):

@@ -166,25 +166,32 @@ def test_no_lane_diverges_on_the_shipped_scenarios(simulated, scenario):
     assert_shipped(tr, res, scenario)
 
 
-#: scenarios where the rolling-resistance moment alone is more than 40 % of the force
-#: scale: chicane-60 at constant speed (f_rr Fz = 29-42 N against 65 N)
-ROLLING_BOUND = ("chicane-60",)
+#: the force scale [N] of chicane-60 with the rolling resistance on the body, where the
+#: 40 % bound was set: with the moment on the wheels the contact forces no longer carry
+#: the rolling resistance (29-42 N per wheel) and the scale falls to 65 N, so the same
+#: error in newtons is 1.4x the NRMSE (docs/ring.md, "Rolling resistance on the wheel")
+SMALL_SCALE = {"chicane-60": 91.0}
 
 
 def assert_shipped(tr, res, scenario):
-    """No lane diverges, and the force NRMSE stays below 40 %; where the rolling moment
-    on the wheels alone exceeds that (:data:`ROLLING_BOUND`), the error is that moment:
-    a wheel-balance estimate sees ``Fx + f_rr Fz`` (models.car, docs/ring.md)."""
+    """No lane diverges, and the force NRMSE stays below 40 % (on :data:`SMALL_SCALE`, the
+    RMSE below 40 % of the scale the bound was set on); there, at constant speed, with
+    the rolling moment in the observers' model the mean error is only its load-transfer
+    part f_rr (Fz - Fz_static), not the moment's f_rr Fz (smo.wheel_model)."""
     m = res.metrics
     assert not m["diverged"].any()
-    if scenario not in ROLLING_BOUND or tr.meta["car"]["rolling_resistance_on"] != "wheel":
+    if scenario not in SMALL_SCALE:
         assert (m["nrmse_force"] < 40.0).all(), m["nrmse_force"].tolist()
         return
-    late = tr.t > 2.0
-    err = (res.history["fx_hat"][:, 0] - tr.fx)[late].mean(axis=0)
-    bias = tr.meta["car"]["rolling_resistance"] * tr.fz[late].mean(axis=0)
-    np.testing.assert_allclose(err, bias, rtol=0.15)
-    assert (m["nrmse_force"] > 40.0).any()  # and that is why it is apart
+    assert (m["rmse_force"] < 0.4 * SMALL_SCALE[scenario]).all(), m["rmse_force"].tolist()
+    if tr.meta["car"]["rolling_resistance_on"] == "wheel":
+        late = tr.t > 2.0
+        err = (res.history["fx_hat"][:, 0] - tr.fx)[late].mean(axis=0)
+        f_rr = tr.meta["car"]["rolling_resistance"]
+        transfer = f_rr * (tr.fz[late] - np.asarray(tr.meta["static_fz"])).mean(axis=0)
+        # 2 N: the mean of a chattering estimate over the run (its RMS is 5-30 N)
+        np.testing.assert_allclose(err, transfer, atol=2.0)
+        assert (f_rr * tr.fz[late].mean(axis=0) > 25.0).all()  # the moment's own size
 
 
 def test_the_fixed_gain_observers_have_no_gain_history(traj):

@@ -42,6 +42,18 @@ def test_robustness_mismatch_is_smo_mismatch_by_label():
     assert m.inertia.tolist() == [1.1] * 4 and m.radius.tolist() == [1.0] * 4
 
 
+def test_robustness_mismatch_takes_the_rolling_resistance_factor():
+    def load(**m):
+        rows = [{"label": "f_rr", **m}]
+        return spec_mod.load("robustness", overrides={"conditions": {"mismatch": rows}})
+
+    m = load(rolling=0.5).body.mismatch["f_rr"]
+    assert m.rolling.tolist() == [0.5] * 4 and m.radius.tolist() == [1.0] * 4
+    assert load().body.mismatch["f_rr"].rolling.tolist() == [1.0] * 4  # the model's default
+    with pytest.raises(InputError, match="rolling"):
+        load(rolling=-1.0)
+
+
 def test_each_observer_is_tuned_under_the_schemes_it_has():
     from studies import spec as spec_mod
 

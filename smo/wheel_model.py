@@ -76,7 +76,7 @@ def measured_speed(phi: np.ndarray, t: np.ndarray, window: float = SPEED_WINDOW)
     w = max(1, int(round(window / dt)))
     k = np.arange(n)
     lag = np.minimum(k, w)
-    lag[0] = 1  # (overwritten below)
+    lag[0] = 1  # no division by 0; row 0 is replaced below
     out = (phi - phi[k - lag]) / (lag * dt)[:, None]
     out[0] = out[1]
     return out

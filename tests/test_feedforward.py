@@ -209,3 +209,32 @@ def test_feedforward_needs_less_injection_than_the_plain_form():
 def test_bad_form_is_one_clear_error(traj):
     with pytest.raises(InputError, match="unknown form 'ff'; valid: plain, feedforward"):
         smo.observe(traj, smo.SOSMOGains(alpha=3.0, beta=300.0, tau=0.01), form="ff")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_on_the_car_the_zero_injection_form_is_the_torque_only_estimate(
+    simulated, backend, monkeypatch
+):
+    """On the MuJoCo car (rolling resistance on the wheel, the observers' nominal moment
+    near standstill set by the measured speed) and through a 2048-count encoder: the
+    feedforward form's F_qs is the torque-only estimate of the same measurement."""
+    from models.encoder import encoder
+
+    traj = simulated("brake")
+    enc = encoder("enc-2048")
+    real = observe_mod.prescaled
+
+    def zero_injection(*args, **kw):
+        p = real(*args, **kw)
+        w, b = np.meshgrid(np.arange(4), np.arange(args[-1]), indexing="ij")
+        p.freeze((w.ravel(), b.ravel()))
+        return p
+
+    monkeypatch.setattr(observe_mod, "prescaled", zero_injection)
+    g = smo.SOSMOGains(alpha=3.0, beta=300.0, tau=0.01)
+    res = smo.observe(
+        traj, g, scheme="implicit", form="feedforward", encoder=enc, record=[0],
+        backend=backend, mismatch=MISMATCH,
+    )  # fmt: skip
+    f_qs = quasi_static(traj, mismatch=MISMATCH, phi=enc.apply(traj).phi)
+    assert np.array_equal(res.history["fx_hat"][:, 0, :], f_qs)

@@ -64,6 +64,22 @@ def test_sample_random_is_log_uniform_and_seeded():
         np.testing.assert_allclose(counts, 0.25, atol=0.015)
 
 
+def test_from_unit_maps_the_cube_log_uniformly_onto_each_range():
+    space = SearchSpace(
+        "sosmo",
+        (
+            Param("alpha", 0.1, 1000.0, "-"),
+            Param("beta", 10.0, 30.0, "-", log=False),
+            Param("tau", 0.002, 0.5, "s"),
+        ),
+    )
+    f = space.from_unit(np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 1.0], [0.25, 1.0, 0.5]]))
+    assert list(f.columns) == ["alpha", "beta", "tau"]
+    np.testing.assert_allclose(f["alpha"], [0.1, 10.0, 1.0], rtol=1e-12)  # 4 decades
+    np.testing.assert_allclose(f["beta"], [10.0, 20.0, 30.0], rtol=1e-12)  # linear
+    np.testing.assert_allclose(f["tau"], [0.002, 0.5, math.sqrt(0.002 * 0.5)], rtol=1e-12)
+
+
 def test_to_gains_split_places_axles():
     traj = synthetic(
         "constant", duration=0.1, radius=[0.3, 0.3, 0.28, 0.28], inertia=[1.0, 1.0, 0.8, 0.8]

@@ -189,8 +189,10 @@ def test_scheme_is_part_of_the_identity(tmp_path, small):
     want = Evaluator(imp.space, small, scheme="implicit")(settings)
     got = np.array([t.values for t in res.study.trials])
     np.testing.assert_allclose(got, want[["t_settle", "chattering"]].to_numpy(), rtol=1e-12)
-    euler = Evaluator(imp.space, small)(settings)[["t_settle", "chattering"]].to_numpy()
-    assert not np.allclose(got, euler)
+    ok = (settings["tau"] >= 1e-3).to_numpy()  # Euler needs tau >= dt; implicit any tau > 0
+    assert ok[:2].all()  # the paper presets at least
+    euler = Evaluator(imp.space, small)(settings[ok])[["t_settle", "chattering"]].to_numpy()
+    assert not np.allclose(got[ok], euler)
     again = StudyConfig(**kw, scheme="euler", study_name=imp.study_name, space=imp.space)
     with pytest.raises(InputError) as err:
         run_study(again, 12, trajectories=small)

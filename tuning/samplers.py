@@ -2,7 +2,9 @@
 
 =========  ==============================================================================
 ``nsga2``  NSGA-II with ``population_size = batch`` (one batch is one generation) and SBX
-           crossover; the default
+           crossover, its first generation the reference presets plus scrambled Sobol'
+           points (:mod:`tuning.population`), :func:`first_generation` trials; the
+           default
 ``tpe``    multi-objective TPE with the constant liar (a batch is asked before any result
            is told); its cost per trial grows with the study
 ``gp``     Gaussian-process sampler (needs ``torch``), for small budgets
@@ -27,6 +29,36 @@ SAMPLERS: tuple[str, ...] = ("nsga2", "tpe", "gp", "random")
 #: is mostly per time step, so larger batches are cheaper per trial
 #: (``benchmarks/bench_tune.py`` measures it).
 DEFAULT_BATCH = 100
+#: Samplers whose first generation is a scrambled Sobol' set (:mod:`tuning.population`),
+#: enqueued by :func:`tuning.search.run_study` after the reference presets.
+QMC_FIRST: frozenset[str] = frozenset({"nsga2"})
+#: The first generation holds at most this many populations, and at most
+#: :data:`FIRST_SHARE` of the budget (:func:`first_generation`).
+FIRST_POPULATIONS = 4
+FIRST_SHARE = 0.4
+
+
+def first_generation(n_trials: int, population: int) -> int:
+    """Size of NSGA-II's first generation (presets and Sobol' points) for a budget of
+    ``n_trials``: ``k`` whole populations, ``k = clip(floor(0.4 n_trials / population),
+    1, 4)`` (:data:`FIRST_SHARE`, :data:`FIRST_POPULATIONS`), so batches and generations
+    stay aligned.
+
+    Generation 0 is where the search looks before it breeds; the ones after it are
+    ``population`` each. At the main job's budget (250 trials, populations of 25) that is
+    100 quasi-random points, then six bred generations. Measured there
+    (``benchmarks/search_vs_random.py``, the main job's hypervolume test, seeds 0-2), it
+    beat the same random sweep for 6 of 8 estimators, against 3 for one population of 50
+    Sobol' points then 4 bred generations of 50, 5 for 25 then 9 of 25, 4 for 16 then 15
+    of 16 and 3 for 100 then 9 of 16 (8d1039e: 3). The feasible sets are small (of 2000
+    random points 5 FOSMO, 1 adaptive SOSMO, 0 implicit SOSMO and 0 SOSMO ones are
+    feasible), so the search needs both a wide quasi-random look and generations to breed
+    from what it found; and with so few feasible points a verdict over 3 seeds is partly
+    luck: at seeds 3-5 these settings beat the sweep for 3 of 8 (8d1039e's for 2).
+    """
+    p = max(1, int(population))
+    k = min(FIRST_POPULATIONS, max(1, int(FIRST_SHARE * int(n_trials)) // p))
+    return k * p
 
 
 def fresh_seed() -> int:

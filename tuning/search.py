@@ -17,7 +17,10 @@ Before the first batch the reference presets of the observer are enqueued
 implicit scheme the same gains as ``paper-sosmo-60-implicit``, ...) or, for the Kalman
 baseline, ``kalman-*``. So they are evaluated first, from the study's ``init`` (default
 ``smo.DEFAULT_COMPARISON_INIT``, ``"ls-slope"``, for every observer) and under its scheme
-like every trial, and always appear on the chart.
+like every trial, and always appear on the chart. Under NSGA-II they are members of its
+first generation, which scrambled Sobol' points fill up to
+:func:`tuning.samplers.first_generation` trials (:mod:`tuning.population`): the search
+breeds from an even look at every range, presets included.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ from smo.presets import Preset
 
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
+from .population import enqueue_first, enqueue_sobol
+from .samplers import QMC_FIRST, first_generation
 from .space import SPANS, SearchSpace, settings_from_params
 from .storage import cleanup_deadline, group_commit, open_storage, signals_held
 from .study import (
@@ -195,7 +200,7 @@ def enqueue_presets(
                 preset_label(name, preset.init, init),
             )
         params = preset_params(space, preset, traj)
-        study.enqueue_trial(params, user_attrs={"preset": name, "preset_init": preset.init})
+        enqueue_first(study, params, {"preset": name, "preset_init": preset.init})
         done.append(name)
     return done
 
@@ -436,6 +441,12 @@ def run_study(
             scheme=config.scheme,
             sensor=config.sensor,
         )
+    if config.sampler in QMC_FIRST:
+        held = study.get_trials(deepcopy=False)
+        n_presets = sum(bool(t.user_attrs.get("preset")) for t in held)
+        first = int(config.first) or first_generation(n_trials, config.batch)
+        first = min(first, int(n_trials))  # nothing left WAITING beyond the budget
+        enqueue_sobol(study, space, first - n_presets, config.seed)
     me = worker_id()
     mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}
 

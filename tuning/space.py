@@ -378,6 +378,23 @@ class SearchSpace:
                 cols[name] = rng.uniform(p.low, p.high, n)
         return pd.DataFrame(cols)
 
+    def from_unit(self, u: np.ndarray) -> pd.DataFrame:
+        """Settings from points ``u`` of the unit cube, shape ``(n, P)`` in :attr:`names`
+        order: ``low * (high / low) ** u`` for a log range (log-uniform for uniform ``u``,
+        as :meth:`sample_random`), ``low + u (high - low)`` otherwise."""
+        import pandas as pd  # lazy: startup
+
+        u = np.asarray(u, dtype=float).reshape(-1, len(self.names))
+        cols = {}
+        for j, name in enumerate(self.names):
+            p = self.param(name)
+            if p.log:
+                x = np.exp(math.log(p.low) + u[:, j] * (math.log(p.high) - math.log(p.low)))
+            else:
+                x = p.low + u[:, j] * (p.high - p.low)
+            cols[name] = np.clip(x, p.low, p.high)  # exp/log rounding stays in the range
+        return pd.DataFrame(cols)
+
     def validate_frame(self, settings: pd.DataFrame | Mapping[str, Any]) -> None:
         """Raise :class:`InputError` unless ``settings`` has every name, finite and > 0."""
         missing = [n for n in self.names if n not in settings]

@@ -118,6 +118,7 @@ class StudyConfig:
     suite: Suite | None = None
     aggregate: str = DEFAULT_AGGREGATE
     regime: str = None  # type: ignore[assignment]  # None: the suite's, else "driving"
+    first: int = 0  # NSGA-II's first generation (presets + Sobol'); 0: first_generation()
 
     def __post_init__(self) -> None:
         if self.regime is None:
@@ -140,6 +141,7 @@ class StudyConfig:
             raise InputError("space does not match observer/split")
         check_choice("StudyConfig", "sampler", self.sampler, SAMPLERS)
         check_number("StudyConfig", "batch", self.batch, lo=1)
+        check_number("StudyConfig", "first", self.first, lo=0)
         check_number("StudyConfig", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         if self.study_name is None:
             self.study_name = default_study_name(

@@ -1,0 +1,168 @@
+"""Does the search beat its own random sweep? The main job's hypervolume test, per estimator.
+
+    .venv/bin/python benchmarks/search_vs_random.py                      # all 8, this code
+    .venv/bin/python benchmarks/search_vs_random.py --estimators fosmo,kalman
+    .venv/bin/python benchmarks/search_vs_random.py --code /tmp/base     # another checkout
+    .venv/bin/python benchmarks/search_vs_random.py --show               # cached rows only
+
+For each estimator of the main job's pareto part (``studies/main.toml``: its suite, budget,
+population, seed, limit, init and scheme, read through :func:`studies.spec.load`), this runs
+exactly what ``make study`` runs for the comparison: :func:`tuning.search.run_study` (the
+search, seed ``s``) and :func:`tuning.baselines.run_baselines` (the searches of seeds
+``s + 1 .. s + n - 1`` and the same-budget random sweeps of seeds ``s .. s + n - 1``), on
+in-memory storage, and prints the record of :func:`tuning.baselines.hypervolume_seeds`:
+the search's mean hypervolume with its min..max over the seeds, the sweep's, and the
+verdict ("beats" only when the search's mean lies above the sweep's whole spread).
+
+Hypervolumes are deterministic given the seeds (the wall time is not: the machines are
+shared), so each estimator's record is cached as JSON under ``--cache`` keyed by the code
+(:func:`studies.cache.code_hash` of ``models``, ``smo``, ``tuning``), the estimator and the
+budget; a rerun prints the cached rows and computes only what is missing. ``--code DIR``
+imports the packages from another checkout first (e.g. ``git archive 8d1039e models smo
+tuning studies | tar -x -C /tmp/base``): the "before" table of the same script.
+
+Run the estimators one or two at a time on a shared machine (``--estimators``): each is
+``2 n`` runs of the budget on the training suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--estimators", default="", help="comma list (default: the main job's)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds of the search and the sweep")
+    p.add_argument("--trials", type=int, default=0, help="budget (default: the main job's)")
+    p.add_argument("--batch", type=int, default=0, help="population (default: the main job's)")
+    p.add_argument("--sampler", default="", help="sampler (default: the main job's)")
+    p.add_argument("--seed", type=int, default=-1, help="first seed (default: the main job's)")
+    p.add_argument("--first", type=int, default=0, help="first generation (default: batch)")
+    p.add_argument("--code", default=str(ROOT), help="checkout whose packages to import")
+    p.add_argument("--cache", default=str(ROOT / ".cache" / "search-vs-random"))
+    p.add_argument("--label", default="", help="name of this code in the table")
+    p.add_argument("--show", action="store_true", help="print cached rows, compute nothing")
+    return p.parse_args(argv)
+
+
+def main_part():
+    """The main job's pareto part, its overrides applied (the budget ``make study`` tunes)."""
+    from studies import spec as spec_mod
+
+    main = spec_mod.load("main")
+    for part in main.body.parts:
+        if part.kind == "pareto":
+            return part
+    raise SystemExit("studies/main.toml has no pareto part")
+
+
+def run_one(
+    part,
+    observer: str,
+    scheme: str,
+    seeds: int,
+    trials: int,
+    batch: int,
+    sampler: str,
+    first: int = 0,
+    seed: int = -1,
+) -> dict:
+    """The search and the sweep of one estimator at the budget, as the main job runs them."""
+    from studies.tuning_runs import Cases, study_config
+    from tuning import baselines
+    from tuning.search import run_study
+    from tuning.suite_file import load as load_suite
+
+    body = part.body
+    suite = load_suite(body.suite)
+    cases = Cases(suite.trajectories(), suite)
+    config = study_config(part, body, observer, scheme, cases)
+    config = dataclasses.replace(config, storage=":memory:", batch=batch, sampler=sampler)
+    if first:
+        config = dataclasses.replace(config, first=first)
+    if seed >= 0:
+        config = dataclasses.replace(config, seed=seed)
+    t0 = time.perf_counter()
+    res = run_study(config, trials, trajectories=cases.train)
+    b = baselines.run_baselines(config, res, trials, cases.train, seeds=seeds)
+    rec = dict(b.record)
+    rec["seconds"] = time.perf_counter() - t0
+    rec["feasible_search"] = [int(f["feasible"].sum()) for f in b.searches]
+    rec["feasible_sweep"] = [int(f["feasible"].sum()) for f in b.sweeps]
+    rec["sampler"] = type(res.study.sampler).__name__
+    return rec
+
+
+def row(label: str, est: str, rec: dict) -> str:
+    s, b = rec["search"], rec["sweep"]
+    return (
+        f"| {label} | {est} | {s['mean']:.3f} [{s['min']:.3f}..{s['max']:.3f}] | "
+        f"{b['mean']:.3f} [{b['min']:.3f}..{b['max']:.3f}] | **{rec['verdict']}** | "
+        f"{'/'.join(map(str, rec['feasible_search']))} | "
+        f"{'/'.join(map(str, rec['feasible_sweep']))} |"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    sys.path.insert(0, str(Path(args.code).resolve()))
+    import tuning
+    from studies.cache import code_hash
+    from studies.schema import estimator_label
+
+    part = main_part()
+    body = part.body
+    trials = args.trials or body.trials
+    batch = args.batch or body.batch
+    sampler = args.sampler or body.sampler
+    seed = args.seed if args.seed >= 0 else body.seed
+    every = {estimator_label(o, s): (o, s) for o, s in body.estimators}
+    want = [e for e in args.estimators.split(",") if e] or list(every)
+    bad = [e for e in want if e not in every]
+    if bad:
+        print(f"unknown estimator {bad[0]!r}; valid: {', '.join(every)}", file=sys.stderr)
+        return 2
+    code = code_hash("models", "smo", "tuning")
+    label = args.label or code[:8]
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    where = Path(tuning.__file__).parent.parent
+    print(
+        f"code {code} ({where}), suite {body.suite}, {trials} trials per run in populations "
+        f"of {batch}, sampler {sampler}, seeds {seed}..{seed + args.seeds - 1}",
+        flush=True,
+    )
+    lines = []
+    for est in want:
+        tag = f"-first{args.first}" if args.first else ""
+        path = cache / f"{code}-{est}-{sampler}{tag}-{trials}-{batch}-{seed}x{args.seeds}.json"
+        if path.exists():
+            rec = json.loads(path.read_text())
+        elif args.show:
+            continue
+        else:
+            rec = run_one(part, *every[est], args.seeds, trials, batch, sampler, args.first, seed)
+            path.write_text(json.dumps(rec, indent=1))
+            print(f"{est}: {rec['seconds']:.0f} s", flush=True)
+        lines.append(row(label, est, rec))
+    print(
+        "| code | estimator | search mean [min..max] | sweep mean [min..max] | verdict "
+        "| feasible search | feasible sweep |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    print("\n".join(lines))
+    beats = sum("**beats**" in x for x in lines)
+    print(f"search beats its sweep for {beats} of {len(lines)} estimators")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

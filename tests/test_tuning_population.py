@@ -9,12 +9,12 @@ import optuna
 import pytest
 from _tuning_synth import chicane_pair
 
-from tuning.population import ATTR, enqueue_sobol, generation_key, sobol_settings
+from tuning.population import ATTR, generation_key, pending, sobol_points, sobol_settings
 from tuning.samplers import first_generation
 from tuning.search import run_study
 from tuning.space import SearchSpace
 from tuning.storage import open_storage
-from tuning.study import StudyConfig, open_study
+from tuning.study import StudyConfig, open_study, worker_id
 
 
 @pytest.fixture(scope="module")
@@ -101,11 +101,17 @@ def test_a_resumed_or_searched_study_gets_no_second_first_population(small, tmp_
     again = run_study(cfg, 18, trajectories=small)  # resumed and extended
     assert len(again.study.trials) == 18
     assert sum(ATTR in t.user_attrs for t in again.study.trials) == 4
-    assert enqueue_sobol(again.study, cfg.space, 6, cfg.seed) == 0  # searched trials exist
+    assert sobol_points(again.study, cfg.space, 6, cfg.seed) == []  # searched trials exist
     storage, _ = open_storage(":memory:")
-    fresh = open_study(dataclasses.replace(cfg, storage=":memory:"), storage)
-    assert enqueue_sobol(fresh, cfg.space, 3, 0) == 3
-    assert enqueue_sobol(fresh, cfg.space, 5, 0) == 2  # indices 0..2 are held already
+    fresh = open_study(dataclasses.replace(cfg, storage=":memory:", seed=7), storage)
+    points = sobol_points(fresh, cfg.space, 5, seed=99)  # the study's recorded seed wins
+    want = sobol_settings(cfg.space, 5, seed=7).to_dict("records")
+    assert [p.params for p in points] == want
+    assert pending(fresh, points) == points
+    trial = fresh.ask()
+    trial.set_user_attr(ATTR, 2)  # index 2 is held (RUNNING, by this live process)
+    trial.set_user_attr("worker", worker_id())
+    assert [p.key[1] for p in pending(fresh, points)] == [0, 1, 3, 4]
 
 
 @pytest.mark.parametrize("sampler", ["tpe", "random"])

@@ -13,16 +13,16 @@ from _tuning_synth import chicane_pair
 from models.errors import InputError
 from smo import presets as registry
 from tuning.objective import Evaluator
+from tuning.population import pending
 from tuning.search import (
-    enqueue_presets,
     paper_presets,
     preset_label,
     preset_params,
+    preset_points,
     run_study,
 )
 from tuning.space import SearchSpace, settings_from_params
-from tuning.storage import open_storage
-from tuning.study import ATTR, StudyConfig, open_study
+from tuning.study import ATTR, StudyConfig
 
 
 @pytest.fixture(scope="module")
@@ -143,15 +143,14 @@ def test_init_is_recorded_checked_and_labelled(small, caplog):
     assert preset_label("p", "paper", "paper") == "p"
 
 
-def test_enqueue_presets_is_idempotent(small):
-    cfg = StudyConfig(observer="fosmo", scenarios=tuple(small), storage=":memory:")
-    storage, _ = open_storage(":memory:")
-    study = open_study(cfg, storage)
-    assert enqueue_presets(study, cfg.space, small["syn-60"]) == [
-        "paper-fosmo-60",
-        "paper-fosmo-80",
-    ]
-    assert enqueue_presets(study, cfg.space, small["syn-60"]) == []
+def test_presets_are_taken_once(small):
+    cfg = StudyConfig(observer="fosmo", scenarios=tuple(small), storage=":memory:", batch=4)
+    points = preset_points(cfg.space, small["syn-60"])
+    assert [p.key for p in points] == [("preset", "paper-fosmo-60"), ("preset", "paper-fosmo-80")]
+    res = run_study(cfg, 4, trajectories=small)
+    assert pending(res.study, points) == []  # both COMPLETE: a resume takes neither again
+    names = [t.user_attrs.get("preset") for t in res.study.trials]
+    assert names[:2] == ["paper-fosmo-60", "paper-fosmo-80"] and len(res.study.trials) == 4
 
 
 def test_reference_presets_of_a_sensor_class_leave_out_the_other_classes():

@@ -20,6 +20,9 @@ from startline import WAIT, start_together
 
 from models.errors import InputError
 from tuning.objective import Evaluator
+from tuning.population import ATTR as QMC
+from tuning.population import sobol_settings
+from tuning.samplers import first_generation
 from tuning.search import run_study
 from tuning.space import SearchSpace, settings_from_params
 from tuning.storage import open_storage
@@ -374,6 +377,83 @@ def test_sigkill_mid_study_then_resume_loses_nothing(tmp_path):
     assert (tmp_path / "out" / "trials.csv").exists()
 
 
+#: ``python -c _KILL_AT N tune ...``: the tune command, SIGKILLed the instant the
+#: storage first holds trial ``N`` RUNNING (the write that creates it from a template, or
+#: that pops it from the WAITING queue), before any other write for it
+_KILL_AT = """
+import os, signal, sys
+from optuna.storages import JournalStorage
+from optuna.trial import TrialState
+from studies.cli import main
+
+at = int(sys.argv[1])
+create, claim = JournalStorage.create_new_trial, JournalStorage.set_trial_state_values
+
+def started(storage, trial_id):
+    if storage.get_trial_number_from_id(trial_id) == at:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+def create_new_trial(self, study_id, template_trial=None):
+    trial_id = create(self, study_id, template_trial)
+    if template_trial is None or template_trial.state == TrialState.RUNNING:
+        started(self, trial_id)
+    return trial_id
+
+def set_trial_state_values(self, trial_id, state, values=None):
+    ok = claim(self, trial_id, state, values)
+    if ok and state == TrialState.RUNNING:
+        started(self, trial_id)
+    return ok
+
+JournalStorage.create_new_trial = create_new_trial
+JournalStorage.set_trial_state_values = set_trial_state_values
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+# trial 1: a preset in the first batch; 7: a Sobol' point of the second; 12: a bred one
+@pytest.mark.parametrize("at", [1, 7, 12])
+def test_a_kill_the_instant_a_trial_starts_loses_neither_a_trial_nor_a_point(tmp_path, at):
+    """The first generation (2 presets + 8 Sobol' points of 30 trials in batches of 5)
+    is evaluated exactly once, each point at its own parameters, however the run died."""
+    scen = _scenario_files(tmp_path)
+    journal = tmp_path / "journal.log"
+    cmd = _tune_cmd(scen, journal, tmp_path / "out", trials=30, batch=5)
+    killed = subprocess.run(
+        [sys.executable, "-c", _KILL_AT, str(at), *cmd[3:]],
+        cwd=tmp_path,
+        env=_env(tmp_path),
+        capture_output=True,
+        timeout=120,
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr.decode()
+    before = _complete(journal)
+    assert len(before) == 5 * (at // 5)  # the batches before the killed one
+    done = subprocess.run(
+        cmd, cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    after = _complete(journal)
+    assert len(after) == 30
+    assert all(after[n] == v for n, v in before.items())
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal))
+    )
+    study = optuna.load_study(study_name="crash", storage=storage)
+    assert TrialState.RUNNING not in {t.state for t in study.trials}
+    complete = study.get_trials(states=(TrialState.COMPLETE,))
+    presets = sorted(t.user_attrs["preset"] for t in complete if t.user_attrs.get("preset"))
+    assert presets == ["paper-sosmo-60", "paper-sosmo-80"]
+    qmc = sorted((t.user_attrs[QMC], t.number) for t in complete if QMC in t.user_attrs)
+    assert [i for i, _ in qmc] == list(range(first_generation(30, 5) - 2))
+    space = SearchSpace.default("sosmo")
+    want = sobol_settings(space, len(qmc), seed=study.user_attrs["first_seed"])
+    got = [[after[n][1][p] for p in space.names] for _, n in qmc]
+    np.testing.assert_allclose(got, want.to_numpy(), rtol=1e-12)
+    gen0 = optuna.samplers.NSGAIISampler().get_population(study, 0)
+    assert len(gen0) == 10  # NSGA-II breeds from all of them, once each
+
+
 def test_two_workers_share_one_journal(tmp_path):
     scen = _scenario_files(tmp_path)
     journal = tmp_path / "journal.log"
@@ -395,6 +475,10 @@ def test_two_workers_share_one_journal(tmp_path):
     pids = {p.pid for p in procs}
     owners = {int(t.user_attrs["worker"].rsplit(":", 1)[1]) for t in complete}
     assert owners == pids  # both workers contributed
+    # the first generation once: two workers that took one point keep the lower trial
+    qmc = sorted(t.user_attrs[QMC] for t in complete if QMC in t.user_attrs)
+    assert qmc == list(range(first_generation(160, 10) - 2))  # 2 presets
+    assert sum(bool(t.user_attrs.get("preset")) for t in complete) == 2
     # no lost or mixed results: every trial's values are the objective of its own params
     from models.trajectory import Trajectory
 

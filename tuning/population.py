@@ -9,13 +9,12 @@ bred, and generation 0 was the ``population - presets`` random trials of the fir
 of its trials are complete, and a batch is asked before any is told), so 250 trials in
 batches of 50 ran 98 random trials and three bred generations.
 
-:func:`enqueue_first` adds a trial as :meth:`~optuna.Study.enqueue_trial` does (a
-WAITING trial with ``fixed_params``) and, under a genetic sampler, with the sampler's
-generation key set to 0. :func:`enqueue_sobol` fills the rest of the first population
-with the first ``n`` points of a scrambled Sobol' sequence (:class:`scipy.stats.qmc.Sobol`,
-the engine of :class:`optuna.samplers.QMCSampler`, seeded with the study's seed) mapped to
-each range as the random sampler and the random sweep map a uniform draw
-(:meth:`tuning.space.SearchSpace.from_unit`, log-uniform for a log range):
+The first generation is a list of :class:`Point`: the presets (:func:`tuning.search.preset_points`),
+then the first ``n`` points of a scrambled Sobol' sequence (:func:`sobol_points`;
+:class:`scipy.stats.qmc.Sobol`, the engine of :class:`optuna.samplers.QMCSampler`,
+seeded with the study's recorded seed) mapped to each range as the random sampler and
+the random sweep map a uniform draw (:meth:`tuning.space.SearchSpace.from_unit`,
+log-uniform for a log range):
 
 .. math::
 
@@ -23,21 +22,31 @@ each range as the random sampler and the random sweep map a uniform draw
 
 So generation 0 is exactly ``population`` trials, presets included, its points spread
 evenly over every range's decades (a scrambled Sobol' prefix leaves fewer gaps and
-clusters than ``n`` independent draws), different for every seed. Each Sobol' trial
-records its index (``user_attrs["qmc"]``): a resumed study, or a second worker on the
-same storage, enqueues none twice, and a study that already holds searched trials gets
-none.
+clusters than ``n`` independent draws), different for every seed.
+
+A point is never enqueued (a WAITING trial). The worker that takes it creates its trial
+RUNNING, with its parameters, its generation 0, its key (``user_attrs["preset"]`` or
+``user_attrs["qmc"]``) and the worker's record in one storage write
+(:func:`tuning.search.ask_owned`). Popping an enqueued trial takes two: the pop (WAITING
+to RUNNING), then the worker's record. A SIGKILL between them left a RUNNING trial that
+no clean-up could attribute. It held a slot of the budget, so the study ended one trial
+short, and its point was never evaluated. Each batch takes the points no live trial holds
+(:func:`pending`: a killed worker's trial is failed first, so its point is taken again).
+Two workers that take one point at the same moment keep the lower-numbered trial
+(:func:`duplicates`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
-from collections.abc import Mapping
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from optuna.trial import TrialState, create_trial
+from optuna.trial import FrozenTrial, TrialState, create_trial
 
 from .space import SearchSpace
+from .study import SEED_ATTR, owner_state
 
 if TYPE_CHECKING:
     import optuna
@@ -45,6 +54,25 @@ if TYPE_CHECKING:
 
 #: user attribute of a first-population Sobol' trial: its index in the sequence
 ATTR = "qmc"
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    """A point of the first generation: ``key`` (``("preset", name)`` or ``("qmc", i)``),
+    its ``params`` and the ``user_attrs`` its trial records."""
+
+    key: tuple[str, Any]
+    params: dict[str, float]
+    user_attrs: dict[str, Any]
+
+
+def point_key(trial: FrozenTrial) -> tuple[str, Any] | None:
+    """The first-generation key of ``trial``; ``None`` for a searched trial."""
+    if trial.user_attrs.get("preset"):
+        return ("preset", trial.user_attrs["preset"])
+    if ATTR in trial.user_attrs:
+        return (ATTR, int(trial.user_attrs[ATTR]))
+    return None
 
 
 def generation_key(sampler: optuna.samplers.BaseSampler) -> str | None:
@@ -57,17 +85,26 @@ def generation_key(sampler: optuna.samplers.BaseSampler) -> str | None:
     return None
 
 
-def enqueue_first(
-    study: optuna.Study, params: Mapping[str, float], user_attrs: Mapping[str, Any]
-) -> None:
-    """Enqueue ``params`` as :meth:`optuna.Study.enqueue_trial` does, as a member of
-    generation 0 when the study's sampler is genetic (:func:`generation_key`)."""
-    system: dict[str, Any] = {"fixed_params": dict(params)}
+def system_attrs(study: optuna.Study, point: Point) -> dict[str, Any]:
+    """The system attributes of ``point``'s trial: its ``fixed_params`` (as
+    :meth:`optuna.Study.enqueue_trial` writes them) and, under a genetic sampler, its
+    generation 0 (:func:`generation_key`)."""
+    system: dict[str, Any] = {"fixed_params": dict(point.params)}
     key = generation_key(study.sampler)
     if key is not None:
         system[key] = 0
+    return system
+
+
+def enqueue_first(study: optuna.Study, point: Point) -> None:
+    """Enqueue ``point`` as a WAITING trial (:func:`system_attrs`). Only for a storage
+    without the one-write trial creation (:func:`tuning.search.ask_owned`)."""
     study.add_trial(
-        create_trial(state=TrialState.WAITING, system_attrs=system, user_attrs=dict(user_attrs))
+        create_trial(
+            state=TrialState.WAITING,
+            system_attrs=system_attrs(study, point),
+            user_attrs=dict(point.user_attrs),
+        )
     )
 
 
@@ -83,19 +120,55 @@ def sobol_settings(space: SearchSpace, n: int, seed: int | None) -> pd.DataFrame
     return space.from_unit(u)
 
 
-def enqueue_sobol(study: optuna.Study, space: SearchSpace, n: int, seed: int | None) -> int:
-    """Enqueue the Sobol' points ``0 .. n - 1`` (:func:`sobol_settings`) that ``study``
-    does not hold yet, each with :func:`enqueue_first`; none when the study holds a trial
-    that is neither a preset nor one of them. Returns the number enqueued."""
+def searched(study: optuna.Study) -> bool:
+    """Whether ``study`` holds a live or finished trial that is not a first-generation
+    point (a study resumed after its first generation, or made by another sampler)."""
     trials = study.get_trials(
         deepcopy=False, states=(TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING)
     )
-    if any(not t.user_attrs.get("preset") and ATTR not in t.user_attrs for t in trials):
-        return 0
-    have = {int(t.user_attrs[ATTR]) for t in trials if ATTR in t.user_attrs}
-    done = 0
-    for i, row in enumerate(sobol_settings(space, n, seed).to_dict("records")):
-        if i not in have:
-            enqueue_first(study, {k: float(v) for k, v in row.items()}, {ATTR: i})
-            done += 1
-    return done
+    return any(point_key(t) is None for t in trials)
+
+
+def sobol_points(study: optuna.Study, space: SearchSpace, n: int, seed: int | None) -> list[Point]:
+    """The Sobol' points ``0 .. n - 1`` of ``study`` (:func:`sobol_settings`, seeded with
+    its recorded :data:`tuning.study.SEED_ATTR`, else ``seed``); none once it holds a
+    searched trial (:func:`searched`)."""
+    if n <= 0 or searched(study):
+        return []
+    seed = study.user_attrs.get(SEED_ATTR, seed)
+    rows = sobol_settings(space, n, None if seed is None else int(seed)).to_dict("records")
+    return [
+        Point((ATTR, i), {k: float(v) for k, v in row.items()}, {ATTR: i})
+        for i, row in enumerate(rows)
+    ]
+
+
+def _held(study: optuna.Study) -> list[tuple[int, tuple[str, Any]]]:
+    """``(number, key)`` of the live trials of first-generation points: COMPLETE,
+    WAITING, or RUNNING and not of a dead worker (:func:`tuning.study.owner_state`)."""
+    out = []
+    for t in study.get_trials(
+        deepcopy=False, states=(TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING)
+    ):
+        key = point_key(t)
+        if key is not None and (t.state != TrialState.RUNNING or owner_state(t) != "dead"):
+            out.append((t.number, key))
+    return out
+
+
+def pending(study: optuna.Study, points: Sequence[Point]) -> list[Point]:
+    """The ``points`` no live trial of ``study`` holds (:func:`_held`), in order."""
+    have = {key for _, key in _held(study)}
+    return [p for p in points if p.key not in have]
+
+
+def duplicates(study: optuna.Study, mine: Sequence[int]) -> list[int]:
+    """Of this worker's just-asked trials ``mine``, those whose point a lower-numbered
+    live trial holds (another worker took it at the same moment). Every trial numbered
+    below one of ``mine`` exists when this runs, so the workers agree which one keeps it."""
+    held = sorted(_held(study))
+    first: dict[tuple[str, Any], int] = {}
+    for number, key in held:
+        first.setdefault(key, number)
+    want = set(mine)
+    return [n for n, key in held if n in want and first[key] < n]

@@ -12,15 +12,17 @@ kept elsewhere.
 a crash resumes, and a larger ``--trials`` extends the study. Several workers may
 overshoot by at most one batch each.
 
-Before the first batch the reference presets of the observer are enqueued
-(:func:`enqueue_presets`): the paper's (``paper-sosmo-60``, ...; in a study of the
+The first batches evaluate the reference presets of the observer
+(:func:`preset_points`): the paper's (``paper-sosmo-60``, ...; in a study of the
 implicit scheme the same gains as ``paper-sosmo-60-implicit``, ...) or, for the Kalman
 baseline, ``kalman-*``. So they are evaluated first, from the study's ``init`` (default
 ``smo.DEFAULT_COMPARISON_INIT``, ``"ls-slope"``, for every observer) and under its scheme
 like every trial, and always appear on the chart. Under NSGA-II they are members of its
 first generation, which scrambled Sobol' points fill up to
 :func:`tuning.samplers.first_generation` trials (:mod:`tuning.population`): the search
-breeds from an even look at every range, presets included.
+breeds from an even look at every range, presets included. No point is enqueued: each
+batch creates the trials of the points no live trial holds, each in one storage write
+(:func:`ask_owned`), so a kill at any instant loses neither a trial nor a point.
 """
 
 from __future__ import annotations
@@ -44,7 +46,14 @@ from smo.presets import Preset
 
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
-from .population import enqueue_first, enqueue_sobol
+from .population import (
+    Point,
+    duplicates,
+    enqueue_first,
+    pending,
+    sobol_points,
+    system_attrs,
+)
 from .samplers import QMC_FIRST, first_generation
 from .space import SPANS, SearchSpace, settings_from_params
 from .storage import cleanup_deadline, group_commit, open_storage, signals_held
@@ -147,8 +156,7 @@ def preset_label(name: str, preset_init: str | None, study_init: str | None) -> 
     return f"{name} (init {study_init})"
 
 
-def enqueue_presets(
-    study: optuna.Study,
+def preset_points(
     space: SearchSpace,
     traj: Trajectory,
     names: Sequence[str] | None = None,
@@ -156,36 +164,29 @@ def enqueue_presets(
     init: str | None = None,
     scheme: str = "euler",
     sensor: str | None = None,
-) -> list[str]:
-    """Enqueue the reference presets not yet in the study (user attr ``preset``), so
-    they are evaluated first and always on the chart. Returns the names enqueued.
+) -> list[Point]:
+    """The reference presets as points of the first generation (:class:`Point`, key
+    ``("preset", name)``, user attrs ``preset`` and ``preset_init``), evaluated first
+    (:func:`run_study` takes those no live trial holds) and always on the chart.
 
     ``names`` defaults to :func:`paper_presets` of the space's observer, ``scheme`` and
     ``sensor`` class (the study's). Every trial of a study runs from the study's ``init`` (default
     ``smo.DEFAULT_COMPARISON_INIT``), presets included, so the front is compared from
-    one start. A preset whose own ``init`` differs is still enqueued, with a
+    one start. A preset whose own ``init`` differs is still taken, with a
     log line; its trial records ``preset_init`` and is labelled ``NAME (init STUDY_INIT)``
     (:func:`preset_label`). A preset that is not a point of the space
     (:func:`unrepresented`: a narrowed range, or ``q_omega = 0`` in a space that searches
-    ``q_omega`` log-uniformly) is not enqueued, with a log line.
+    ``q_omega`` log-uniformly) is left out, with a log line.
     """
     init = check_init(init, space.observer)
     names = paper_presets(space.observer, scheme, sensor) if names is None else list(names)
-    have = {
-        t.user_attrs.get("preset")
-        for t in study.get_trials(
-            deepcopy=False, states=(TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING)
-        )
-    }
-    done = []
+    out = []
     for name in names:
-        if name in have:
-            continue
         preset = presets.load(name)
         why = unrepresented(space, preset, traj)
         if why:
             log.info(
-                "preset %s is not a point of the search space (%s): not enqueued",
+                "preset %s is not a point of the search space (%s): not evaluated",
                 name,
                 ", ".join(why),
             )
@@ -200,9 +201,8 @@ def enqueue_presets(
                 preset_label(name, preset.init, init),
             )
         params = preset_params(space, preset, traj)
-        enqueue_first(study, params, {"preset": name, "preset_init": preset.init})
-        done.append(name)
-    return done
+        out.append(Point(("preset", name), params, {"preset": name, "preset_init": preset.init}))
+    return out
 
 
 # -- the trials ------------------------------------------------------------------------
@@ -286,35 +286,46 @@ def ask_owned(
     *,
     waiting: bool = True,
     attrs: Mapping[str, Any] | None = None,
+    point: Point | None = None,
 ) -> optuna.Trial:
     """``study.ask()`` for a trial that carries ``user_attrs["worker"]`` from its first
     storage record on, so a process killed at any point leaves RUNNING trials that
     :func:`tuning.study.fail_dead_trials` can attribute. ``attrs`` (e.g. the worker's
-    ``sampler_seed``) are written with it.
+    ``sampler_seed``) are written with it; ``point`` (a first-generation
+    :class:`~tuning.population.Point`) makes it that point's trial: its parameters fixed,
+    its generation 0, its key.
 
     New trials are created from a RUNNING template holding the record (one journal
-    record, as ``study.ask`` writes); an enqueued (WAITING) trial is popped by
-    ``study.ask`` (which creates a new trial when none is left) and gets the record right
-    after. The whole call runs with SIGINT and SIGTERM held
-    (:func:`tuning.storage.signals_held`): Ctrl-C between the pop and the record left a
-    RUNNING trial no clean-up could attribute. Written for Optuna 5.1: relies on
-    the storage API ``create_new_trial(template_trial=...)`` and, to keep samplers from a
-    stale per-thread trial cache, on the private ``Study._storage``, ``Study._study_id``
-    and ``Study._thread_local`` as ``study.ask`` uses them; if those are not there it
-    falls back to ``study.ask()`` plus ``set_user_attr``.
+    record, as ``study.ask`` writes). An enqueued (WAITING) trial, which only a study of
+    another tool or version holds, is popped by ``study.ask`` (which creates a new trial
+    when none is left) and gets the record right after: a SIGKILL between the two writes
+    leaves a RUNNING trial that only :data:`tuning.study.ORPHAN_AGE` frees, so the first
+    generation is never enqueued (:mod:`tuning.population`). The whole call runs with
+    SIGINT and SIGTERM held (:func:`tuning.storage.signals_held`). Written for Optuna
+    5.1: relies on the storage API ``create_new_trial(template_trial=...)`` and, to keep
+    samplers from a stale per-thread trial cache, on the private ``Study._storage``,
+    ``Study._study_id`` and ``Study._thread_local`` as ``study.ask`` uses them; if those
+    are not there it falls back to ``study.ask()`` plus ``set_user_attr`` (a ``point``
+    enqueued first).
     """
     storage = getattr(study, "_storage", None)
     local = getattr(study, "_thread_local", None)
+    attrs = {"worker": worker, **dict(attrs or {}), **(point.user_attrs if point else {})}
     with signals_held():
-        if waiting or storage is None or local is None or not hasattr(study, "_study_id"):
+        if storage is None or local is None or not hasattr(study, "_study_id"):
+            if point is not None:
+                enqueue_first(study, point)
             t = study.ask()
-            t.set_user_attr("worker", worker)
-            for k, v in (attrs or {}).items():
+            for k, v in attrs.items():
                 t.set_user_attr(k, v)
             return t
-        template = create_trial(
-            state=TrialState.RUNNING, user_attrs={"worker": worker, **dict(attrs or {})}
-        )
+        if waiting and point is None:
+            t = study.ask()
+            for k, v in attrs.items():
+                t.set_user_attr(k, v)
+            return t
+        system = system_attrs(study, point) if point is not None else {}
+        template = create_trial(state=TrialState.RUNNING, user_attrs=attrs, system_attrs=system)
         trial_id = storage.create_new_trial(study._study_id, template_trial=template)
         local.cached_all_trials = None
         return optuna.Trial(study, trial_id)
@@ -432,9 +443,9 @@ def run_study(
     evaluator = make_evaluator(config, trajs)
     space = config.space
     fail_dead_trials(study)
+    points: list[Point] = []  # the first generation; each batch takes those not held
     if paper_presets(space.observer, config.scheme, config.sensor):
-        enqueue_presets(
-            study,
+        points += preset_points(
             space,
             next(iter(trajs.values())),
             init=config.init,
@@ -442,11 +453,9 @@ def run_study(
             sensor=config.sensor,
         )
     if config.sampler in QMC_FIRST:
-        held = study.get_trials(deepcopy=False)
-        n_presets = sum(bool(t.user_attrs.get("preset")) for t in held)
         first = int(config.first) or first_generation(n_trials, config.batch)
-        first = min(first, int(n_trials))  # nothing left WAITING beyond the budget
-        enqueue_sobol(study, space, first - n_presets, config.seed)
+        first = min(first, int(n_trials))  # no point beyond the budget
+        points += sobol_points(study, space, first - len(points), config.seed)
     me = worker_id()
     mine = {"sampler_seed": int(config.seed)} if config.seed is not None else {}
 
@@ -474,11 +483,15 @@ def run_study(
             params: list[dict] = []
             try:
                 waiting = bool(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
-                for _ in range(k):
-                    t = ask_owned(study, me, waiting=waiting, attrs=mine)
+                todo = pending(study, points)[:k] if points else []
+                for j in range(k):
+                    point = todo[j] if j < len(todo) else None
+                    t = ask_owned(study, me, waiting=waiting, attrs=mine, point=point)
                     trials.append(t)
                     params.append(space.suggest(t))
-                extra = set(surplus(study, [t.number for t in trials], n_trials))
+                numbers = [t.number for t in trials]
+                extra = set(surplus(study, numbers, n_trials))
+                extra |= set(duplicates(study, numbers)) if todo else set()
                 if extra:
                     for t in trials:
                         if t.number in extra:

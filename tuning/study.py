@@ -68,6 +68,10 @@ ATTR = "smo_tune"
 FORMAT_VERSION = 3
 #: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
 ORPHAN_AGE = 600.0
+#: study user attribute: the seed of the first generation's Sobol' scrambling
+#: (:mod:`tuning.population`), recorded when the study is created, so a resume or a
+#: second worker with another sampler seed takes the same points
+SEED_ATTR = "first_seed"
 
 
 #: longest study name: it becomes file stems (``<name>-smoothest.toml``)
@@ -363,6 +367,7 @@ def _open_study_locked(
                 "record): use another --study-name"
             )
         study.set_user_attr(ATTR, want)
+        study.set_user_attr(SEED_ATTR, config.seed)  # StudyConfig drew one if None
         study.set_user_attr("objective_names", objectives)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)

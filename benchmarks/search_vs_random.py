@@ -5,8 +5,10 @@
     .venv/bin/python benchmarks/search_vs_random.py --code /tmp/base     # another checkout
     .venv/bin/python benchmarks/search_vs_random.py --show               # cached rows only
 
-For each estimator of the main job's pareto part (``studies/main.toml``: its suite, budget,
-population, seed, limit, init and scheme, read through :func:`studies.spec.load`), this runs
+For each estimator of the registry (:data:`smo.registry.ESTIMATORS`: a new kind, scheme or
+form joins by itself) that the main job's pareto part tunes (``studies/main.toml``: its
+observers and schemes; its suite, budget, population, seed, limit and init, read through
+:func:`studies.spec.load`), or those named by ``--estimators``, this runs
 exactly what ``make study`` runs for the comparison: :func:`tuning.search.run_study` (the
 search, seed ``s``) and :func:`tuning.baselines.run_baselines` (the searches of seeds
 ``s + 1 .. s + n - 1`` and the same-budget random sweeps of seeds ``s .. s + n - 1``), on
@@ -64,10 +66,22 @@ def main_part():
     raise SystemExit("studies/main.toml has no pareto part")
 
 
+def estimators(body) -> dict:
+    """``{name: smo.registry.Estimator}`` of every registry entry the pareto part tunes
+    (its observers, schemes and, once the study file has them, forms), in registry order."""
+    from smo import registry
+
+    forms = getattr(body, "forms", None) or registry.FORMS
+    return {
+        e.name: e
+        for e in registry.ESTIMATORS
+        if e.kind in body.observers and e.scheme in body.schemes and e.form in forms
+    }
+
+
 def run_one(
     part,
-    observer: str,
-    scheme: str,
+    est,
     seeds: int,
     trials: int,
     batch: int,
@@ -84,7 +98,9 @@ def run_one(
     body = part.body
     suite = load_suite(body.suite)
     cases = Cases(suite.trajectories(), suite)
-    config = study_config(part, body, observer, scheme, cases)
+    config = study_config(part, body, est.kind, est.scheme, cases)
+    if est.form != "plain":  # a StudyConfig without a form field fails here, loudly
+        config = dataclasses.replace(config, form=est.form)
     config = dataclasses.replace(config, storage=":memory:", batch=batch, sampler=sampler)
     if first:
         config = dataclasses.replace(config, first=first)
@@ -116,7 +132,6 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(Path(args.code).resolve()))
     import tuning
     from studies.cache import code_hash
-    from studies.schema import estimator_label
 
     part = main_part()
     body = part.body
@@ -124,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     batch = args.batch or body.batch
     sampler = args.sampler or body.sampler
     seed = args.seed if args.seed >= 0 else body.seed
-    every = {estimator_label(o, s): (o, s) for o, s in body.estimators}
+    every = estimators(body)
     want = [e for e in args.estimators.split(",") if e] or list(every)
     bad = [e for e in want if e not in every]
     if bad:
@@ -149,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.show:
             continue
         else:
-            rec = run_one(part, *every[est], args.seeds, trials, batch, sampler, args.first, seed)
+            rec = run_one(part, every[est], args.seeds, trials, batch, sampler, args.first, seed)
             path.write_text(json.dumps(rec, indent=1))
             print(f"{est}: {rec['seconds']:.0f} s", flush=True)
         lines.append(row(label, est, rec))

@@ -92,6 +92,7 @@ def run_one(
     """The search and the sweep of one estimator at the budget, as the main job runs them."""
     from studies.tuning_runs import Cases, study_config
     from tuning import baselines
+    from tuning.objective import CONSTRAINTS
     from tuning.search import run_study
     from tuning.suite_file import load as load_suite
 
@@ -111,10 +112,28 @@ def run_one(
     b = baselines.run_baselines(config, res, trials, cases.train, seeds=seeds)
     rec = dict(b.record)
     rec["seconds"] = time.perf_counter() - t0
+    rec["trials"] = trials * seeds
     rec["feasible_search"] = [int(f["feasible"].sum()) for f in b.searches]
     rec["feasible_sweep"] = [int(f["feasible"].sum()) for f in b.sweeps]
     rec["sampler"] = type(res.study.sampler).__name__
+    for side, frames in (("search", b.searches), ("sweep", b.sweeps)):  # what binds
+        rec[f"pass_{side}"] = {
+            c: sum(int((f[f"c_{c}"] <= 0).sum()) for f in frames) for c in CONSTRAINTS
+        }
     return rec
+
+
+def passes(est: str, rec: dict) -> str:
+    """A row of the constraint table: of all the search's and the sweep's points, how
+    many pass each constraint (a front needs all three)."""
+    if "pass_sweep" not in rec:  # a record of an older version of this script
+        return f"| {est} | (rerun) | (rerun) |"
+    n = int(rec.get("trials", 0))
+    cells = [
+        ", ".join(f"{c} {k}" for c, k in rec[f"pass_{side}"].items()) + f" of {n}"
+        for side in ("search", "sweep")
+    ]
+    return f"| {est} | {cells[0]} | {cells[1]} |"
 
 
 def row(label: str, est: str, rec: dict) -> str:
@@ -156,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     lines = []
+    records = []
     for est in want:
         tag = f"-first{args.first}" if args.first else ""
         path = cache / f"{code}-{est}-{sampler}{tag}-{trials}-{batch}-{seed}x{args.seeds}.json"
@@ -168,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             path.write_text(json.dumps(rec, indent=1))
             print(f"{est}: {rec['seconds']:.0f} s", flush=True)
         lines.append(row(label, est, rec))
+        records.append((est, rec))
     print(
         "| code | estimator | search mean [min..max] | sweep mean [min..max] | verdict "
         "| feasible search | feasible sweep |"
@@ -175,7 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|")
     print("\n".join(lines))
     beats = sum("**beats**" in x for x in lines)
-    print(f"search beats its sweep for {beats} of {len(lines)} estimators")
+    print(f"search beats its sweep for {beats} of {len(lines)} estimators\n")
+    print("| estimator | search: points passing each constraint | sweep: the same |")
+    print("|---|---|---|")
+    print("\n".join(passes(est, rec) for est, rec in records))
     return 0
 
 

@@ -47,7 +47,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--batch", type=int, default=0, help="population (default: the main job's)")
     p.add_argument("--sampler", default="", help="sampler (default: the main job's)")
     p.add_argument("--seed", type=int, default=-1, help="first seed (default: the main job's)")
-    p.add_argument("--first", type=int, default=0, help="first generation (default: batch)")
+    p.add_argument(
+        "--first",
+        type=int,
+        default=0,
+        help="first generation, presets included (default: tuning.samplers.first_generation)",
+    )
     p.add_argument("--code", default=str(ROOT), help="checkout whose packages to import")
     p.add_argument("--cache", default=str(ROOT / ".cache" / "search-vs-random"))
     p.add_argument("--label", default="", help="name of this code in the table")

@@ -54,7 +54,9 @@ def first_generation(n_trials: int, population: int) -> int:
     random points 5 FOSMO, 1 adaptive SOSMO, 0 implicit SOSMO and 0 SOSMO ones are
     feasible), so the search needs both a wide quasi-random look and generations to breed
     from what it found; and with so few feasible points a verdict over 3 seeds is partly
-    luck: at seeds 3-5 these settings beat the sweep for 3 of 8 (8d1039e's for 2).
+    luck: at seeds 3-5 these settings beat the sweep for 3 of 8 (8d1039e's for 2). The
+    plain SOSMO ties at both: none of its 1500 searched and swept points passes the
+    ``nrmse_force`` limit (the script's constraint table), an empty front for either.
     """
     p = max(1, int(population))
     k = min(FIRST_POPULATIONS, max(1, int(FIRST_SHARE * int(n_trials)) // p))

@@ -57,6 +57,9 @@ def first_generation(n_trials: int, population: int) -> int:
     luck: at seeds 3-5 these settings beat the sweep for 3 of 8 (8d1039e's for 2). The
     plain SOSMO ties at both: none of its 1500 searched and swept points passes the
     ``nrmse_force`` limit (the script's constraint table), an empty front for either.
+    Seeds 0-2 / 3-5 of the other settings: populations of 10 (40 first) 4 / 4, of 25 with
+    50 first 3 / 3, of 50 (100 first) 1 / 2; ``tpe`` (presets first) 6 / 5, the steadiest,
+    at 1.6-2x the wall time of a search-and-sweep (``--sampler tpe``).
     """
     p = max(1, int(population))
     k = min(FIRST_POPULATIONS, max(1, int(FIRST_SHARE * int(n_trials)) // p))

@@ -68,6 +68,10 @@ ATTR = "smo_tune"
 FORMAT_VERSION = 3
 #: A RUNNING trial without a ``worker`` record older than this [s] is an orphan.
 ORPHAN_AGE = 600.0
+#: study user attribute: the seed of the first generation's Sobol' scrambling
+#: (:mod:`tuning.population`), recorded when the study is created, so a resume or a
+#: second worker with another sampler seed takes the same points
+SEED_ATTR = "first_seed"
 
 
 #: longest study name: it becomes file stems (``<name>-smoothest.toml``)
@@ -122,6 +126,7 @@ class StudyConfig:
     aggregate: str = DEFAULT_AGGREGATE
     form: str = "plain"
     regime: str = None  # type: ignore[assignment]  # None: the suite's, else "driving"
+    first: int = 0  # NSGA-II's first generation (presets + Sobol'); 0: first_generation()
 
     def __post_init__(self) -> None:
         if self.regime is None:
@@ -147,6 +152,7 @@ class StudyConfig:
             raise InputError("space does not match observer/split")
         check_choice("StudyConfig", "sampler", self.sampler, SAMPLERS)
         check_number("StudyConfig", "batch", self.batch, lo=1)
+        check_number("StudyConfig", "first", self.first, lo=0)
         check_number("StudyConfig", "nrmse_limit", self.nrmse_limit, lo=0, lo_open=True, unit="%")
         if self.study_name is None:
             self.study_name = default_study_name(
@@ -383,6 +389,7 @@ def _open_study_locked(
                 "record): use another --study-name"
             )
         study.set_user_attr(ATTR, want)
+        study.set_user_attr(SEED_ATTR, config.seed)  # StudyConfig drew one if None
         study.set_user_attr("objective_names", objectives)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)

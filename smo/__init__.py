@@ -12,7 +12,7 @@ by both backends (NumPy, and the numba kernel :mod:`smo.kernel`). Metrics v3
 and scipy load on first use).
 """
 
-from . import conditions, metrics, presets, quasi_static  # light: numpy, tomllib, tomli_w
+from . import ceilings, conditions, metrics, presets, quasi_static  # light: numpy, tomllib, tomli_w
 from .gains import AdaptiveFOSMOGains, AdaptiveSOSMOGains, FOSMOGains, KalmanGains, SOSMOGains
 from .metrics import NRMSE_LIMIT, MetricOptions
 from .observe import (
@@ -41,6 +41,7 @@ __all__ = [
     "PresetRuns",
     "Result",
     "SOSMOGains",
+    "ceilings",
     "conditions",
     "metrics",
     "presets",

@@ -29,7 +29,7 @@ from models.torque import torque as get_torque
 from models.trajectory import WHEELS, Trajectory
 from models.validate import check_choice, check_number
 
-from . import conditions, kalman, presets, quasi_static, registry
+from . import ceilings, conditions, kalman, presets, quasi_static, registry
 from .gain_check import check_gains
 from .gains import (
     AdaptiveSOSMOGains,
@@ -190,11 +190,26 @@ def cmd_presets_show(args: argparse.Namespace) -> int:
         U = np.full(4, -car["radius"] / car["inertia"])
         where = f"the project car (r = {car['radius']} m, J = {car['inertia']} kg m^2)"
     gains = preset.gains_for(U=U)
+    ceiling_note = None
+    name = ceilings.CEILING_FIELDS.get(gains.kind)
+    if name is not None and getattr(gains, name) is None:  # from physics (smo.ceilings)
+        if traj is not None:
+            bound = ceilings.perturbation_bound(traj)
+        else:
+            bound = ceilings.plain_bound(None, -U, 1.0)  # the shipped car; r/J = -U
+        gains = gains.replace(**{name: ceilings.ceiling(gains, bound)})
+        ceiling_note = (
+            f"# {name} from physics (smo.ceilings, plain form): perturbation bound "
+            f"mu_max Fz_max r/J = {', '.join(f'{v:.4g}' for v in bound)} rad/s^2 "
+            f"(FL, FR, RL, RR) x margin {ceilings.MARGIN:g}"
+        )
     print()
     print(
         f"# resolved gains, {preset.observer.upper()}, init {preset.init!r}, "
         f"scheme {preset.scheme!r}, for {where}:"
     )
+    if ceiling_note:
+        print(ceiling_note)
     full = gains.broadcast()
     rows = [(f, *(f"{v:.6g}" for v in arr[0])) for f, arr in full.items()]
     if isinstance(gains, FOSMOGains):

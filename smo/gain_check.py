@@ -78,6 +78,10 @@ def check_gains(gains: Gains, scheme: str, dt: float, U: np.ndarray, B: int | No
     its solvable range (the registry's ``check``, e.g. :func:`smo.kalman.check_gains`,
     nothing solved)."""
     B = gains.n_settings if B is None else B
+    if gains.adapted is not None and getattr(gains, gains.adapted[4]) is None:
+        # a ceiling from physics, set when it runs (smo.ceilings), is finite and >= the
+        # floor: check the rest with the floor in its place
+        gains = gains.replace(**{gains.adapted[4]: getattr(gains, gains.adapted[3])})
     check_scheme_step(gains, scheme, dt)
     check = registry.estimator(gains.kind, scheme).check
     if check is not None:  # its own range first (Kalman q/r): the line says what to change

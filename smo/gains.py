@@ -85,11 +85,16 @@ class Gains:
     #: an adapted gain's ``(name, symbol, unit, floor field, ceiling field)`` (plots);
     #: None for fixed gains
     adapted: ClassVar[tuple[str, str, str, str, str] | None] = None
+    #: fields that may be None: the adaptive ceiling, then from physics for the
+    #: trajectory's car when :func:`smo.observe` runs (:mod:`smo.ceilings`)
+    optional: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
         name = type(self).__name__
         lead = 1
         for f in self.fields:
+            if f in self.optional and getattr(self, f) is None:
+                continue
             arr = _as_field(name, f, getattr(self, f))
             rule = self.rules.get(f)
             if rule == "positive" and np.any(arr <= 0):
@@ -134,8 +139,17 @@ class Gains:
         if self.n_settings not in (1, B):
             raise InputError(f"cannot broadcast {self.n_settings} gain settings to B={B}")
         return {
-            f: np.ascontiguousarray(np.broadcast_to(getattr(self, f), (B, 4))) for f in self.fields
+            f: np.ascontiguousarray(np.broadcast_to(getattr(self, f), (B, 4))) for f in self.given
         }
+
+    @property
+    def given(self) -> tuple[str, ...]:
+        """The fields that are set (all but an absent :attr:`optional` ceiling)."""
+        return tuple(f for f in self.fields if getattr(self, f) is not None)
+
+    def replace(self, **changes: Any) -> Gains:
+        """A copy with some fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
 
     def take(self, indices: int | Sequence[int] | np.ndarray) -> Gains:
         """The settings at ``indices`` (in that order) as a new gains object."""
@@ -145,10 +159,10 @@ class Gains:
         B = self.n_settings
         if idx.size and (idx.min() < -B or idx.max() >= B):
             raise InputError(f"gain setting index out of range 0..{B - 1}: {idx.tolist()}")
-        out = {}
+        out: dict[str, Any] = {}
         for f in self.fields:
             arr = getattr(self, f)
-            out[f] = np.broadcast_to(arr, (B, arr.shape[1]))[idx]
+            out[f] = None if arr is None else np.broadcast_to(arr, (B, arr.shape[1]))[idx]
         return type(self)(**out)
 
     @classmethod
@@ -159,7 +173,18 @@ class Gains:
         for g in items:
             if not isinstance(g, cls):
                 raise InputError(f"{cls.__name__}.concat got a {type(g).__name__}")
-        out = {f: np.concatenate([g.broadcast()[f] for g in items], axis=0) for f in cls.fields}
+        out: dict[str, Any] = {}
+        for f in cls.fields:
+            unset = [getattr(g, f) is None for g in items]
+            if all(unset):
+                out[f] = None
+            elif any(unset):
+                raise InputError(
+                    f"{cls.__name__}.concat: {f} is set in some gains and absent (from "
+                    "physics) in others; set it in all or none"
+                )
+            else:
+                out[f] = np.concatenate([g.broadcast()[f] for g in items], axis=0)
         return cls(**out)
 
     # -- reporting ---------------------------------------------------------------------
@@ -204,7 +229,7 @@ class Gains:
         :func:`gains_from_dict` inverts it.
         """
         out: dict[str, Any] = {"kind": self.kind}
-        for f in self.fields:
+        for f in self.given:
             arr = getattr(self, f)
             if np.all(arr == arr.flat[0]):
                 out[f] = float(arr.flat[0])
@@ -221,10 +246,11 @@ class Gains:
         Each field is read from a column named after it (``lambda1``: same value on all
         wheels) or from four columns ``lambda1_FL`` ... ``lambda1_RR``. Other columns are
         ignored, so a tuning population or :meth:`to_frame` output can be passed as is; a
-        field with a default (:attr:`defaults`, e.g. ``KalmanGains.q_omega``) may be absent.
+        field with a default (:attr:`defaults`, e.g. ``KalmanGains.q_omega``) or an
+        :attr:`optional` ceiling (then None: from physics) may be absent.
         """
         cols = frame if isinstance(frame, Mapping) else {c: frame[c] for c in frame.columns}
-        out = {}
+        out: dict[str, np.ndarray | None] = {}
         for f in cls.fields:
             wheel_cols = [f"{f}_{w}" for w in WHEELS]
             if f in cols:
@@ -233,6 +259,8 @@ class Gains:
                 out[f] = np.stack([np.asarray(cols[c], dtype=float) for c in wheel_cols], axis=1)
             elif f in cls.defaults:
                 out[f] = np.full((1, 1), cls.defaults[f])
+            elif f in cls.optional:
+                out[f] = None
             else:
                 raise InputError(
                     f"{cls.__name__}.from_frame: no column {f!r} (or {wheel_cols[0]!r}..); "
@@ -245,7 +273,9 @@ class Gains:
         return f"{type(self).__name__}({parts}; B={self.n_settings})"
 
 
-def _short(arr: np.ndarray) -> str:
+def _short(arr: np.ndarray | None) -> str:
+    if arr is None:
+        return "physics"
     if np.all(arr == arr.flat[0]):
         return f"{arr.flat[0]:g}"
     return f"array{arr.shape}"
@@ -350,9 +380,12 @@ class AdaptiveSOSMOGains(Gains):
 
     Parameters
     ----------
-    alpha_min, alpha_max : array_like, ([B or 1] x [4 or 1])
-        Bounds of the adapted gain [rad^0.5/s], ``0 < alpha_min <= alpha_max``;
-        ``alpha(0) = alpha_min``.
+    alpha_min : array_like, ([B or 1] x [4 or 1])
+        Floor of the adapted gain [rad^0.5/s], > 0; ``alpha(0) = alpha_min``.
+    alpha_max : array_like, ([B or 1] x [4 or 1]) or None
+        Ceiling [rad^0.5/s], ``>= alpha_min``. None (default): from physics when
+        :func:`smo.observe` runs, for the trajectory's car (:mod:`smo.ceilings`:
+        ``beta(alpha_max)`` covers the largest perturbation the tire allows).
     rate : array_like, ([B or 1] x [4 or 1])
         Adaptation rate ``omega1 sqrt(gamma1 / 2)`` [rad^0.5/s^2], > 0.
     eps : array_like, ([B or 1] x [4 or 1])
@@ -367,14 +400,15 @@ class AdaptiveSOSMOGains(Gains):
     """
 
     alpha_min: Any
-    alpha_max: Any
     rate: Any
     eps: Any
     lam: Any
     mu: Any
     tau: Any
+    alpha_max: Any = dataclasses.field(default=None, kw_only=True)
 
     kind: ClassVar[str] = "sosmo-adaptive"
+    optional: ClassVar[tuple[str, ...]] = ("alpha_max",)
     adapted: ClassVar[tuple[str, str, str, str, str] | None] = (
         "alpha", "α", "rad$^{1/2}$/s", "alpha_min", "alpha_max",
     )  # fmt: skip
@@ -399,6 +433,8 @@ class AdaptiveSOSMOGains(Gains):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.alpha_max is None:
+            return
         lo, hi = np.broadcast_arrays(self.alpha_min, self.alpha_max)
         if np.any(lo > hi):
             raise InputError(
@@ -415,6 +451,11 @@ class AdaptiveSOSMOGains(Gains):
     @property
     def beta_max(self) -> np.ndarray:
         """``beta`` at ``alpha_max`` [rad/s^2], shape ``(1 or B, 1 or 4)``."""
+        if self.alpha_max is None:
+            raise InputError(
+                "AdaptiveSOSMOGains.alpha_max is not set (from physics for a trajectory: "
+                "smo.ceilings.with_ceiling)"
+            )
         return self.beta_at(self.alpha_max)
 
 
@@ -430,9 +471,12 @@ class AdaptiveFOSMOGains(Gains):
 
     Parameters
     ----------
-    lambda1_min, lambda1_max : array_like, ([B or 1] x [4 or 1])
-        Bounds of the adapted ``lambda1`` [rad/s], ``0 < lambda1_min <= lambda1_max``;
-        ``lambda1(0) = lambda1_min``.
+    lambda1_min : array_like, ([B or 1] x [4 or 1])
+        Floor of the adapted ``lambda1`` [rad/s], > 0; ``lambda1(0) = lambda1_min``.
+    lambda1_max : array_like, ([B or 1] x [4 or 1]) or None
+        Ceiling [rad/s], ``>= lambda1_min``. None (default): from physics when
+        :func:`smo.observe` runs, for the trajectory's car (:mod:`smo.ceilings`:
+        ``lambda2 = r21 lambda1_max`` covers the largest perturbation the tire allows).
     r21 : array_like, ([B or 1] x [4 or 1])
         ``lambda2 / lambda1`` [1/s], > 0: the averaged force loop's ``2 zeta omega_n``.
     zeta : array_like, ([B or 1] x [4 or 1])
@@ -446,13 +490,14 @@ class AdaptiveFOSMOGains(Gains):
     """
 
     lambda1_min: Any
-    lambda1_max: Any
     r21: Any
     zeta: Any
     rate: Any
     mu: Any
+    lambda1_max: Any = dataclasses.field(default=None, kw_only=True)
 
     kind: ClassVar[str] = "fosmo-adaptive"
+    optional: ClassVar[tuple[str, ...]] = ("lambda1_max",)
     adapted: ClassVar[tuple[str, str, str, str, str] | None] = (
         "lambda1", "λ1", "rad/s", "lambda1_min", "lambda1_max",
     )  # fmt: skip
@@ -468,6 +513,8 @@ class AdaptiveFOSMOGains(Gains):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.lambda1_max is None:
+            return
         lo, hi = np.broadcast_arrays(self.lambda1_min, self.lambda1_max)
         if np.any(lo > hi):
             raise InputError(
@@ -526,7 +573,9 @@ def gains_from_dict(data: Mapping[str, Any], kind: str | None = None) -> Gains:
         raise InputError(f"unknown observer kind {kind!r}; valid: {', '.join(_KINDS)}")
     cls = _KINDS[kind]
     extra = sorted(set(data) - set(cls.fields) - {"kind"})
-    missing = [f for f in cls.fields if f not in data and f not in cls.defaults]
+    missing = [
+        f for f in cls.fields if f not in data and f not in cls.defaults and f not in cls.optional
+    ]
     if missing or extra:
         raise InputError(
             f"{cls.__name__} needs fields {', '.join(cls.fields)}; "

@@ -35,6 +35,7 @@ from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
 from . import registry
+from .ceilings import with_ceiling
 from .gain_check import check_scheme_step, prescaled
 from .gains import Gains
 from .initial import (
@@ -200,6 +201,8 @@ def observe(
     U = -r_hat / J_hat
     drive, brake = measured_torques(traj, torque)  # what the ECU knows of Cm and T
     f_hat = (drive - brake) / J_hat
+    # an absent adaptive ceiling from physics, for this car and observer model
+    gains = with_ceiling(gains, traj, radius=r_hat, inertia=J_hat, torque=drive - brake)
 
     p = prescaled(gains, scheme, U, dt, B)  # refused if a pre-scaled gain overflows
     H = hold_samples(opts, dt)

@@ -33,9 +33,12 @@ def test_packaged_preset_resolves_and_round_trips(tmp_path):
     assert (p.observer, p.sensor, p.init, p.scheme) == want
     g = p.gains_for()
     assert isinstance(g, smo.AdaptiveSOSMOGains) and g.n_settings == 1
-    assert g.mu.item() == pytest.approx(mu_rule(2 * np.pi / 2048, 1e-3, g.beta_max.item()))
+    assert g.alpha_max is None  # the ceiling from physics, for the car it runs on
+    full = smo.ceilings.with_ceiling(g, synthetic("constant", duration=0.7))
+    beta_max = full.beta_max.max()
+    assert full.mu.item() == pytest.approx(mu_rule(2 * np.pi / 2048, 1e-3, beta_max))
     back = P.load(P.save(P.Preset.from_gains("x", g, sensor="enc-2048"), tmp_path / "x.toml"))
-    assert back.observer == "sosmo-adaptive"
+    assert back.observer == "sosmo-adaptive" and back.gains_for().alpha_max is None
     for f, arr in back.gains_for().broadcast().items():
         np.testing.assert_array_equal(arr, g.broadcast()[f])
 
@@ -53,16 +56,18 @@ def test_preset_text_is_checked_naming_the_key():
 
 
 SPANS = {
-    "sosmo-adaptive": ("alpha_min", "alpha_span"),
-    "fosmo-adaptive": ("lambda1_min", "lambda1_span"),
+    "sosmo-adaptive": ("alpha_min", "alpha_max"),
+    "fosmo-adaptive": ("lambda1_min", "lambda1_max"),
 }
 
 
 @pytest.mark.parametrize("observer", list(SPANS))
 def test_search_space_builds_valid_gains_at_every_corner(observer):
+    """The ceiling is not searched: the space's gains leave it to physics, and every
+    corner runs with a ceiling at or above its floor."""
     space = SearchSpace.default(observer)
-    lo, span = SPANS[observer]
-    assert space.names[:2] == [lo, span]
+    lo, hi = SPANS[observer]
+    assert space.names[0] == lo and hi not in space.names
     corners = {p.name: [p.low, p.high] for p in space.params}
     grid = pd.DataFrame(
         np.array(np.meshgrid(*corners.values())).reshape(len(corners), -1).T, columns=list(corners)
@@ -70,28 +75,22 @@ def test_search_space_builds_valid_gains_at_every_corner(observer):
     tr = synthetic("constant", duration=0.7)
     g = space.to_gains(grid, tr)
     n = 2 ** len(corners)
-    assert g.kind == observer and g.n_settings == n
-    hi = lo.replace("_min", "_max")
-    np.testing.assert_allclose(getattr(g, hi), getattr(g, lo) * grid[[span]].to_numpy())
+    assert g.kind == observer and g.n_settings == n and getattr(g, hi) is None
     res = smo.observe(tr, g)  # every corner runs (a diverged lane is flagged, not an error)
     assert len(res.metrics) == 4 * n
-    split = SearchSpace.default(observer, "front-rear")
-    row = {n: [split.param(n).low] for n in split.names} | {f"{span}_rear": [10.0]}
-    ga = split.to_gains(pd.DataFrame(row), tr)
-    low = split.param(lo).low
-    np.testing.assert_allclose(getattr(ga, hi)[0], [low, low, 10 * low, 10 * low])
+    assert np.all(getattr(res.gains, hi) >= getattr(res.gains, lo))  # the ceiling used
 
 
 @pytest.mark.parametrize(
-    "observer, name, span",
-    [("sosmo-adaptive", NAME, 40.0), ("fosmo-adaptive", "adaptive-fosmo-enc2048", 10.0)],
+    "observer, name", [("sosmo-adaptive", NAME), ("fosmo-adaptive", "adaptive-fosmo-enc2048")]
 )
-def test_the_packaged_preset_is_a_point_of_the_space_and_enqueued_first(observer, name, span):
+def test_the_packaged_preset_is_a_point_of_the_space_and_enqueued_first(observer, name):
     space = SearchSpace.default(observer)
     tr = synthetic("constant", duration=0.7)
     p = P.load(name)
     assert unrepresented(space, p, tr) == []
-    assert preset_params(space, p, tr)[SPANS[observer][1]] == pytest.approx(span)
+    assert SPANS[observer][1] not in p.params  # both leave the ceiling to physics
+    assert set(preset_params(space, p, tr)) == set(space.names)
     assert paper_presets(observer, sensor="enc-2048") == [name]
     assert paper_presets(observer, sensor="abs-48") == []
 
@@ -120,7 +119,8 @@ def test_cli_observe_and_sweep(tmp_path, capsys):
     args = ["sweep", "--observer", "sosmo-adaptive", "--scenarios", str(path), "--random", "4"]
     assert main([*args, "--out", str(sw), "-q"]) == 0
     s = pd.read_csv(sw / "sweep.csv")
-    assert len(s) == 4 and {"alpha_min", "alpha_span", "mu"} <= set(s.columns)
+    assert len(s) == 4 and {"alpha_min", "mu"} <= set(s.columns)
+    assert "alpha_span" not in s.columns
     args = ["sweep", "--observer", "fosmo-adaptive", "--scenarios", str(path), "--random", "3"]
     assert main([*args, "--out", str(tmp_path / "swf"), "-q"]) == 0
     assert len(pd.read_csv(tmp_path / "swf" / "sweep.csv")) == 3

@@ -114,6 +114,6 @@ def test_validation_and_euler_only(traj):
     with pytest.raises(InputError, match=r"AdaptiveFOSMOGains\.rate must be > 0"):
         smo.AdaptiveFOSMOGains(**{**GOOD, "rate": -1.0})
     with pytest.raises(InputError, match=r"lambda1_min must be <= lambda1_max"):
-        smo.AdaptiveFOSMOGains(**{**GOOD, "lambda1_min": 20.0})
+        smo.AdaptiveFOSMOGains(**{**GOOD, "lambda1_min": 20.0, "lambda1_max": 10.0})
     with pytest.raises(InputError, match="scheme 'implicit' does not apply to fosmo-adaptive"):
         smo.observe(traj, smo.AdaptiveFOSMOGains(**GOOD), scheme="implicit")

@@ -97,12 +97,12 @@ q_omega [rad^2/s^3] with --ranges q_omega; kalman-enc2048 and kalman-ideal are
 evaluated first. With q_omega = 0 the filter depends on q/r only.
 
 sosmo-adaptive (--observer sosmo-adaptive): the adaptive-gain super-twisting observer
-(smo.sosmo_adaptive; Shtessel, Taleb & Plestan 2012), searching alpha_min, alpha_span
-(alpha_max / alpha_min), rate, eps, lam, mu and tau (tuning.space states the ranges'
-reasons); under --scheme euler or implicit (smo.sosmo_adaptive_implicit);
-adaptive-sosmo-enc2048 is evaluated first on enc-2048.
-fosmo-adaptive likewise (Plestan et al. 2010; lambda1_min, lambda1_span, r21, zeta,
-rate, mu; adaptive-fosmo-enc2048 first; Euler only).
+(smo.sosmo_adaptive; Shtessel, Taleb & Plestan 2012), searching alpha_min, rate, eps,
+lam, mu and tau (tuning.space states the ranges' reasons; the ceiling alpha_max comes
+from physics for each case's car, smo.ceilings); under --scheme euler or implicit
+(smo.sosmo_adaptive_implicit); adaptive-sosmo-enc2048 is evaluated first on enc-2048.
+fosmo-adaptive likewise (Plestan et al. 2010; lambda1_min, r21, zeta, rate, mu, the
+ceiling lambda1_max from physics; adaptive-fosmo-enc2048 first; Euler only).
 
 suites: without --scenarios the study runs on the training suite of the sensor class
 --sensor (enc-2048, the default: train, 24 cases, the paper chicanes, 0.65 g braking,

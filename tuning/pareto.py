@@ -282,13 +282,6 @@ def preset_from_row(
         else:
             f, r = float(row[f"{p.name}_front"]), float(row[f"{p.name}_rear"])
             params[p.name] = (f, f, r, r)
-    # the adaptive spaces search the gain's ceiling as a span over its floor; the preset
-    # stores the ceiling (the gain field)
-    for span, lo, hi in (("alpha_span", "alpha_min", "alpha_max"),
-                         ("lambda1_span", "lambda1_min", "lambda1_max")):  # fmt: skip
-        if span in params:
-            s_, l_ = params.pop(span), params[lo]
-            params[hi] = tuple(a * b for a, b in zip(l_, s_)) if isinstance(l_, tuple) else l_ * s_
     return Preset(
         name=name,
         observer=space.observer,

@@ -41,7 +41,7 @@ from smo.presets import Preset
 
 from .objective import CONSTRAINTS, OBJECTIVES, Evaluator, check_init, load_scenarios
 from .pareto import pareto_mask
-from .space import SPANS, SearchSpace, settings_from_params
+from .space import SearchSpace, settings_from_params
 from .storage import cleanup_deadline, group_commit, open_storage, signals_held
 from .study import (
     ATTR,
@@ -103,8 +103,6 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
             U = -np.asarray(traj.radius, float) / np.asarray(traj.inertia, float)
             l1, l2, l3 = per["lambda1"], per["lambda2"], per["lambda3"]
             per["zeta"] = np.sqrt(l1 * (l2 / l1) ** 2 / (4.0 * l3 * U))
-        for lo, hi, span in SPANS.get(space.observer, ()):
-            per[span] = per[hi] / per[lo]
 
     def geomean(v: np.ndarray) -> float:
         return float(v[0]) if np.all(v == v[0]) else float(np.exp(np.mean(np.log(v))))

@@ -32,16 +32,16 @@ already document their ``zeta``. The wheel's ``U`` is taken from each trajectory
 ``radius`` and ``inertia`` when gains are built (:meth:`SearchSpace.to_gains`).
 
 Adaptive-gain SOSMO (:class:`smo.AdaptiveSOSMOGains`, :mod:`smo.sosmo_adaptive`): the
-adapted gain's floor ``alpha_min`` and its span ``alpha_span = alpha_max / alpha_min``
-(searched instead of ``alpha_max``, so every point has ``alpha_min <= alpha_max``; a span
-of 1 is the fixed-gain SOSMO), the rate, ``beta``'s slope ``eps`` and offset ``lam``
-(``beta = 2 eps alpha + lam + 4 eps^2``), the threshold ``mu`` and ``tau``, all log:
+adapted gain's floor ``alpha_min``, the rate, ``beta``'s slope ``eps`` and offset ``lam``
+(``beta = 2 eps alpha + lam + 4 eps^2``), the threshold ``mu`` and ``tau``, all log. The
+ceiling ``alpha_max`` is not searched: it comes from physics for each case's car when
+the gains run (:mod:`smo.ceilings`), so it covers the largest perturbation that car's
+tires allow, not the training cases' (a tuned ceiling 1 % above the training suite's
+max|Phi| lost sliding on a heavier test car).
 
 * ``alpha_min`` in ``[0.5, 50]``: the gain the gentle cases settle to; the paper's
   ``alpha`` 1.5 / 10 and Levant's ``1.5 sqrt(L)`` for the chicanes' ``max|Phi|`` of
   ~50 rad/s^2 (``alpha`` ~ 11) lie inside, a decade either side.
-* ``alpha_span`` in ``[1, 1000]``: from no adaptation to three decades; with ``eps`` the
-  span must reach ``beta`` ~ 860-1160 rad/s^2 on hard braking from the ~50 of a chicane.
 * ``rate`` in ``[10, 1e5]`` rad^0.5/s^2: a brake application or a full-throttle start
   builds 3 kN in 10-100 ms (``brake``, ``accelerate``; the Kalman ``q`` note), which
   needs ``alpha`` to grow by ~100 within ~50 ms, ~2e3; the low end adapts over tens of
@@ -60,12 +60,11 @@ of 1 is the fixed-gain SOSMO), the rate, ``beta``'s slope ``eps`` and offset ``l
   ``"implicit"``, as the fixed SOSMO's).
 
 Adaptive-gain FOSMO (:class:`smo.AdaptiveFOSMOGains`, :mod:`smo.fosmo_adaptive`): all
-three gains scaled by the adapted ``lambda1``; searched, all log:
+three gains scaled by the adapted ``lambda1``; searched, all log (the ceiling
+``lambda1_max`` from physics, :mod:`smo.ceilings`, as ``alpha_max`` above):
 
-* ``lambda1_min`` in ``[0.1, 30]`` rad/s and ``lambda1_span`` (``lambda1_max /
-  lambda1_min``) in ``[1, 100]``: the FOSMO ``lambda1`` range above (the paper's 1.2
-  inside), the span from none to the two decades between a chicane's and a hard stop's
-  ``|x2_tilde|`` transients.
+* ``lambda1_min`` in ``[0.1, 30]`` rad/s: the FOSMO ``lambda1`` range above (the
+  paper's 1.2 inside).
 * ``r21 = lambda2 / lambda1`` in ``[5, 500]`` 1/s: the averaged force loop's ``2 zeta
   omega_n``; the paper's ``75 / 1.2 = 62`` and ``150 / 1.2 = 125`` inside, a decade
   either side (a force bandwidth of ~0.5 Hz to ~80 Hz at ``zeta = 1``).
@@ -187,20 +186,18 @@ DEFAULT_PARAMS: dict[str, tuple[Param, ...]] = {
         Param("beta", 10.0, 5000.0, "rad/s^2"),
         Param("tau", 0.002, 0.5, "s"),
     ),
-    # adaptive-gain SOSMO: the span and the rate from the shipped scenarios (docstring)
+    # adaptive-gain SOSMO: the rate from the shipped scenarios; the ceiling from physics
     "sosmo-adaptive": (
         Param("alpha_min", 0.5, 50.0, "rad^0.5/s"),
-        Param("alpha_span", 1.0, 1000.0, "-"),
         Param("rate", 10.0, 1e5, "rad^0.5/s^2"),
         Param("eps", 0.1, 30.0, "rad^0.5/s"),
         Param("lam", 1.0, 2000.0, "rad/s^2"),
         Param("mu", 1e-5, 0.3, "rad"),
         Param("tau", 0.002, 0.5, "s"),
     ),
-    # adaptive-gain FOSMO: lambda1's floor and span, the loop's r21 and zeta (docstring)
+    # adaptive-gain FOSMO: lambda1's floor, the loop's r21 and zeta (docstring)
     "fosmo-adaptive": (
         Param("lambda1_min", 0.1, 30.0, "rad/s"),
-        Param("lambda1_span", 1.0, 100.0, "-"),
         Param("r21", 5.0, 500.0, "1/s"),
         Param("zeta", 0.05, 5.0, "-"),
         Param("rate", 1e2, 1e6, "1/s^2"),
@@ -216,12 +213,6 @@ DEFAULT_PARAMS: dict[str, tuple[Param, ...]] = {
 #: left out, they take the gain class's default (``KalmanGains.q_omega = 0``).
 OPTIONAL_PARAMS: dict[str, tuple[Param, ...]] = {
     "kalman": (Param("q_omega", 1e-4, 1e4, "rad^2/s^3"),),
-}
-#: Gains searched as a span over a floor: ``observer -> ((floor, ceiling, span), ...)``,
-#: the ceiling ``floor * span`` (so every point has floor <= ceiling).
-SPANS: dict[str, tuple[tuple[str, str, str], ...]] = {
-    "sosmo-adaptive": (("alpha_min", "alpha_max", "alpha_span"),),
-    "fosmo-adaptive": (("lambda1_min", "lambda1_max", "lambda1_span"),),
 }
 #: Default ranges that differ under a scheme: ``(observer, scheme) -> params``.
 SCHEME_PARAMS: dict[tuple[str, str], tuple[Param, ...]] = {
@@ -417,16 +408,14 @@ class SearchSpace:
 
         Returns
         -------
-        ``smo.FOSMOGains``, ``smo.SOSMOGains``, ``smo.AdaptiveSOSMOGains`` (``alpha_max =
-        alpha_min alpha_span``), ``smo.AdaptiveFOSMOGains`` (``lambda1_max = lambda1_min
-        lambda1_span``) or ``smo.KalmanGains`` with fields of shape ``(B, 4)``
+        ``smo.FOSMOGains``, ``smo.SOSMOGains``, ``smo.AdaptiveSOSMOGains``,
+        ``smo.AdaptiveFOSMOGains`` (their ceilings unset: from physics when they run,
+        :mod:`smo.ceilings`) or ``smo.KalmanGains`` with fields of shape ``(B, 4)``
         (a Kalman space without ``q_omega`` gives ``q_omega = 0``).
         """
         self.validate_frame(settings)
         cls = registry.KINDS[self.observer]
         g = {p.name: self.wheel_array(settings, p.name) for p in self.params}
-        for lo, hi, span in SPANS.get(self.observer, ()):
-            g[hi] = g[lo] * g.pop(span)
         if "zeta" in g and "lambda3" in cls.fields:  # FOSMO: lambda3 by the damping rule
             U = -np.asarray(traj.radius, dtype=float) / np.asarray(traj.inertia, dtype=float)
             g["lambda3"] = lambda3_from_zeta(g["lambda1"], g["lambda2"], g.pop("zeta"), U)

@@ -1,13 +1,13 @@
 """A search space checked before any work: every setting it can ask for must run.
 
-``--ranges alpha_span=0.1:0.5`` parses (a range of positive numbers) but gives
-``alpha_max < alpha_min`` at every point; an extreme Kalman range gives a ``q/r`` the
-gain cannot be solved for; a FOSMO range gives a ``lambda3`` (damping rule) that
-overflows. Found at the first batch, such a space left failed trials in ``--out``, and the
-corrected command was then refused as another study. :func:`check_space` builds the gains
-of the space's **corners** (every gain at its low or its high end; each derived gain --
-``alpha_max = alpha_min alpha_span``, ``lambda3``, ``beta``, the Kalman ``q/r`` -- is a
-product of powers of the searched ones, so its extremes lie at corners) on every
+A range can parse (positive numbers) and still give settings that cannot run: an
+extreme Kalman range gives a ``q/r`` the gain cannot be solved for; a FOSMO range gives
+a ``lambda3`` (damping rule) that overflows. Found at the first batch, such a space left
+failed trials in ``--out``, and the corrected command was then refused as another study.
+:func:`check_space` builds the gains of the space's **corners** (every gain at its low or its high end; each derived gain --
+``lambda3``, ``beta``, the Kalman ``q/r``, the adaptive ceiling from physics
+(:mod:`smo.ceilings`) -- is monotone in each searched one, so its extremes lie at
+corners) on every
 trajectory, with its sample step and observer model, and checks them as
 :func:`smo.observe` would (:func:`smo.gain_check.check_gains`), before an output folder
 or a storage is created.
@@ -22,6 +22,7 @@ import numpy as np
 
 from models.errors import InputError
 from models.trajectory import Trajectory
+from smo.ceilings import with_ceiling
 from smo.gain_check import check_gains
 from smo.metric_options import MetricOptions, check_run
 
@@ -101,7 +102,9 @@ def _why(
     part = {name: v[:m] for name, v in columns.items()}
     try:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            check_gains(space.to_gains(part, traj), scheme, dt, U)
+            # the ceiling's bound needs only r/J = -U (smo.ceilings.perturbation_bound)
+            gains = with_ceiling(space.to_gains(part, traj), traj, radius=-U, inertia=1.0)
+            check_gains(gains, scheme, dt, U)
     except InputError as exc:
         return str(exc)
     return None

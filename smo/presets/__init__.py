@@ -59,12 +59,15 @@ Gains by observer (units as in :mod:`smo.gains`):
                           :math:`\\alpha = 1.5\\sqrt L`, :math:`\\beta = 1.1 L`
 ``kalman``                ``q`` > 0 [N²/s], ``r`` > 0 [rad²], optional ``q_omega`` >= 0
                           [rad²/s³] (:class:`smo.gains.KalmanGains`)
-``sosmo-adaptive``        ``alpha_min`` <= ``alpha_max`` (> 0), ``rate`` > 0, ``eps`` > 0,
-                          ``lam`` >= 0, ``mu`` > 0 [rad], ``tau`` > 0
+``sosmo-adaptive``        ``alpha_min`` > 0, ``rate`` > 0, ``eps`` > 0,
+                          ``lam`` >= 0, ``mu`` > 0 [rad], ``tau`` > 0, optional
+                          ``alpha_max`` >= ``alpha_min`` (left out: from physics for the
+                          car it runs on, :mod:`smo.ceilings`)
                           (:class:`smo.gains.AdaptiveSOSMOGains`; ``mu`` by the rule of
                           :func:`smo.sosmo_adaptive.mu_rule`, the sensor's resolution)
-``fosmo-adaptive``        ``lambda1_min`` <= ``lambda1_max`` (> 0), ``r21`` > 0 [1/s],
-                          ``zeta`` > 0, ``rate`` > 0 [1/s²], ``mu`` > 0 [rad]
+``fosmo-adaptive``        ``lambda1_min`` > 0, ``r21`` > 0 [1/s],
+                          ``zeta`` > 0, ``rate`` > 0 [1/s²], ``mu`` > 0 [rad], optional
+                          ``lambda1_max`` >= ``lambda1_min`` (left out: from physics)
                           (:class:`smo.gains.AdaptiveFOSMOGains`)
 ========================  ================================================================
 

@@ -44,11 +44,12 @@ _TOP_KEYS = (
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}")
 _GAIN_KEYS: dict[tuple[str, str | None], tuple[tuple[str, ...], tuple[str, ...]]] = {
     # (observer, rule): (required keys, optional keys): its gains class's fields, those
-    # with a default optional (KalmanGains.q_omega) ...
+    # with a default (KalmanGains.q_omega) or from physics (the adaptive ceilings)
+    # optional ...
     **{
         (kind, None): (
-            tuple(f for f in cls.fields if f not in cls.defaults),
-            tuple(f for f in cls.fields if f in cls.defaults),
+            tuple(f for f in cls.fields if f not in cls.defaults and f not in cls.optional),
+            tuple(f for f in cls.fields if f in cls.defaults or f in cls.optional),
         )
         for kind, cls in KINDS.items()
     },

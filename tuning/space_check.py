@@ -1,16 +1,15 @@
 """A search space checked before any work: every setting it can ask for must run.
 
-A range can parse (positive numbers) and still give settings that cannot run: an
-extreme Kalman range gives a ``q/r`` the gain cannot be solved for; a FOSMO range gives
-a ``lambda3`` (damping rule) that overflows. Found at the first batch, such a space left
+A range can parse (positive numbers) and still give settings that cannot run: an extreme
+Kalman range gives a ``q/r`` the gain cannot be solved for; a FOSMO range gives a
+``lambda3`` (damping rule) that overflows. Found at the first batch, such a space left
 failed trials in ``--out``, and the corrected command was then refused as another study.
-:func:`check_space` builds the gains of the space's **corners** (every gain at its low or its high end; each derived gain --
-``lambda3``, ``beta``, the Kalman ``q/r``, the adaptive ceiling from physics
-(:mod:`smo.ceilings`) -- is monotone in each searched one, so its extremes lie at
-corners) on every
-trajectory, with its sample step and observer model, and checks them as
-:func:`smo.observe` would (:func:`smo.gain_check.check_gains`), before an output folder
-or a storage is created.
+:func:`check_space` builds the gains of the space's **corners** (every gain at its low
+or its high end; each derived gain -- ``lambda3``, ``beta``, the Kalman ``q/r``, the
+adaptive ceiling from physics (:mod:`smo.ceilings`) -- is monotone in each searched one,
+so its extremes lie at corners) on every trajectory, with its sample step and observer
+model, and checks them as :func:`smo.observe` would
+(:func:`smo.gain_check.check_gains`), before an output folder or a storage is created.
 """
 
 from __future__ import annotations

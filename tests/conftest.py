@@ -71,7 +71,10 @@ PREFETCH: list[tuple[str, dict[str, Any]]] = [
     ("tcs-ice", {}),
 ]
 #: then these entries of shipped suites (``test_tuning_suite`` reads them late in a run)
-PREFETCH_SUITES: list[tuple[str, tuple[str, ...]]] = [("train", ("brake", "accelerate"))]
+PREFETCH_SUITES: list[tuple[str, tuple[str, ...]]] = [
+    ("train", ("brake", "accelerate")),
+    ("main-test", ("brake-heavy",)),
+]
 
 _prefetcher: Any = None
 

@@ -49,6 +49,7 @@ import numpy as np
 from models.errors import InputError
 from models.fileio import safe_file_stem
 from smo import presets
+from smo.ceilings import CEILING_FIELDS, MARGIN
 from smo.presets import Preset
 
 from .objective import OBJECTIVES, feasible
@@ -282,6 +283,14 @@ def preset_from_row(
         else:
             f, r = float(row[f"{p.name}_front"]), float(row[f"{p.name}_rear"])
             params[p.name] = (f, f, r, r)
+    notes = dict(notes or {})
+    top = CEILING_FIELDS.get(space.observer)
+    if top is not None and top not in params:  # the adaptive ceiling: not tuned
+        notes.setdefault(
+            top,
+            f"from physics for the car it runs on (smo.ceilings, margin {MARGIN:g} on "
+            "mu_max Fz_max r/J); `smo-tune presets show` prints it",
+        )
     return Preset(
         name=name,
         observer=space.observer,
@@ -290,7 +299,7 @@ def preset_from_row(
         source="smo-tune tune",
         init=init,
         scheme=scheme,
-        notes=dict(notes or {}),
+        notes=notes,
         sensor=sensor,
         torque=torque,
         regime=regime,

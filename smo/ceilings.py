@@ -4,7 +4,7 @@ An adaptive gain (:mod:`smo.sosmo_adaptive`, :mod:`smo.fosmo_adaptive`) rises wh
 sliding is lost and falls while it holds, within ``[floor, ceiling]``. The ceiling is
 not a tuning choice: it is the gain that covers the largest perturbation the vehicle
 can produce, so it follows from the car the observer knows, never from the cases a
-search happened to see (docs/physics.md, "Adaptive gains: the ceiling").
+search happened to see (docs/physics.md, "The ceiling").
 
 The perturbation bound ``P`` [rad/s^2], per wheel
 -------------------------------------------------
@@ -64,6 +64,8 @@ from models.errors import InputError
 from models.trajectory import Trajectory
 from models.validate import check_choice
 
+from .gains import AdaptiveFOSMOGains, AdaptiveSOSMOGains
+
 __all__ = [
     "FORMS",
     "MARGIN",
@@ -79,10 +81,12 @@ __all__ = [
 FORMS: tuple[str, ...] = ("plain", "feedforward")
 #: factor on the bound: the observer's radius and inertia errors (a few %; the suites'
 #: 0.98-1.02 and 0.9-1.1) and the pitch overshoot of the load transfer (measured in
-#: docs/physics.md, "Adaptive gains: the ceiling")
+#: docs/physics.md, "The ceiling")
 MARGIN = 1.25
-#: the ceiling field of each adaptive gains kind
-CEILING_FIELDS: dict[str, str] = {"sosmo-adaptive": "alpha_max", "fosmo-adaptive": "lambda1_max"}
+#: the ceiling field of each adaptive gains kind (``alpha_max``, ``lambda1_max``)
+CEILING_FIELDS: dict[str, str] = {
+    c.kind: c.adapted[4] for c in (AdaptiveSOSMOGains, AdaptiveFOSMOGains) if c.adapted
+}
 
 
 def mu_max(traj: Trajectory | None = None) -> float:
@@ -218,8 +222,7 @@ def ceiling(gains: Any, bound: Any, margin: float = MARGIN) -> np.ndarray:
     perturbation bound ``bound`` [rad/s^2], shape ``(4,)`` (:func:`perturbation_bound`);
     never below the floor.
     """
-    kind = getattr(gains, "kind", None)
-    if kind not in CEILING_FIELDS:
+    if not isinstance(gains, AdaptiveSOSMOGains | AdaptiveFOSMOGains):
         raise InputError(
             f"a ceiling from physics is for {', '.join(CEILING_FIELDS)} gains, "
             f"got {type(gains).__name__}"
@@ -230,7 +233,7 @@ def ceiling(gains: Any, bound: Any, margin: float = MARGIN) -> np.ndarray:
     def field(name: str) -> np.ndarray:
         return np.broadcast_to(getattr(gains, name), (n, 4))
 
-    if kind == "sosmo-adaptive":
+    if isinstance(gains, AdaptiveSOSMOGains):
         eps, lam, lo = field("eps"), field("lam"), field("alpha_min")
         return np.maximum(lo, (P - lam - 4.0 * eps * eps) / (2.0 * eps))
     return np.maximum(field("lambda1_min"), P / field("r21"))

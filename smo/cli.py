@@ -410,7 +410,7 @@ def _plot_gain(
     (24) on the truth: ``observe`` runs the plant's own r and J, a matched model)."""
     from .gain_plot import plot_gain  # lazy: matplotlib
 
-    gains = preset.gains_for(traj)
+    gains = ceilings.with_ceiling(preset.gains_for(traj), traj)  # the ceiling the run used
     phi = conditions.bounds(traj).phi_max if isinstance(gains, AdaptiveSOSMOGains) else None
     fig = plot_gain(
         traj.t, gain, gains, label=preset.name, title=title, path=path, zoom=zoom, phi_max=phi

@@ -80,13 +80,13 @@ def test_bad_input_is_one_line_exit_2_before_any_work(tmp_path):
         ([*sweep[:-1], "1000000", "--out", "o"], "--random " + count),
         (
             ["tune", "--observer", "sosmo-adaptive", "--scenarios", ok, "--trials", "3"]
-            + ["--ranges", "alpha_span=0.1:0.5", "--out", "o"],
-            r"corner .*alpha_span=0.1.* cannot run .*alpha_min must be <= alpha_max",
+            + ["--ranges", "alpha_span=0.1:0.5", "--out", "o"],  # the ceiling: not searched
+            r"unknown gain 'alpha_span' for sosmo-adaptive; valid: alpha_min, rate",
         ),
         (
             ["tune", "--observer", "fosmo-adaptive", "--scenarios", ok, "--trials", "3"]
-            + ["--ranges", "lambda1_span=0.2:0.9", "--out", "o"],
-            r"corner .* cannot run .*lambda1_min must be <= lambda1_max",
+            + ["--ranges", "lambda1_min=1e160:1e161", "--out", "o"],
+            r"corner .* cannot run .*must be finite and at most",
         ),
         (
             ["tune", "--observer", "kalman", "--scenarios", ok, "--trials", "3"]

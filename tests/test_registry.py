@@ -56,7 +56,7 @@ def test_each_estimator_is_complete(name, traj):
 
     refs = paper_presets(e.kind, e.scheme)
     assert refs and all(r.startswith(e.reference) for r in refs), refs
-    g = warm.gains_for(traj)
+    g = smo.ceilings.with_ceiling(warm.gains_for(traj), traj)  # an adaptive ceiling
     assert isinstance(g, e.gains)
     B = 2
     g = type(g).concat([g, g])

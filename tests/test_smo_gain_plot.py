@@ -8,15 +8,24 @@ import pytest
 from test_smo_plots import _boxes  # the texts and panels of a drawn wheel figure
 
 
+#: explicit ceilings (and the mu that went with the FOSMO one) for the packaged presets,
+#: whose own ceilings come from physics: fixed numbers for the figure's levels
+CEILINGS = {
+    "adaptive-sosmo-enc2048": {"alpha_max": 200.0},
+    "adaptive-fosmo-enc2048": {"lambda1_max": 10.0, "mu": 0.02},
+}
+
+
 def _adaptive_run(name):
     """A force step on every wheel (0 -> 2000 / 800 N at 0.5 s), the packaged adaptive
-    preset ``name``: its gains and the recorded adapted gain ``(N, 4)``."""
+    preset ``name`` with an explicit ceiling (:data:`CEILINGS`): its gains and the
+    recorded adapted gain ``(N, 4)``."""
     import smo
     import smo.presets as P
     from models.synthetic import synthetic
 
     tr = synthetic("step", duration=2.0, fx=np.array([2000.0, 2000.0, 800.0, 800.0]), t_step=0.5)
-    gains = P.load(name).gains_for(tr)
+    gains = P.load(name).gains_for(tr).replace(**CEILINGS[name])
     res = smo.observe(tr, gains, record=[0], init="truth")
     return tr, gains, res.history["gain"][:, 0]
 

@@ -187,25 +187,23 @@ def test_attained_is_the_fronts_step_curve():
     assert np.isnan(attained(fr.iloc[0:0], [1.0])).all()
 
 
-def test_an_adaptive_preset_stores_the_gain_ceiling_not_the_searched_span():
-    """The adaptive spaces search ``alpha_span`` / ``lambda1_span``; an exported preset
-    holds ``alpha_max`` / ``lambda1_max`` and gives the trial's own gains."""
+def test_an_adaptive_preset_leaves_the_ceiling_to_physics():
+    """The adaptive spaces do not search the ceiling; an exported preset leaves
+    ``alpha_max`` / ``lambda1_max`` out (notes say so) and gives the trial's own gains."""
     from models.synthetic import synthetic
     from smo import presets as presets_mod
     from tuning.pareto import preset_from_row
 
     traj = synthetic("constant", duration=0.5)
-    for obs, span, lo, hi in (
-        ("sosmo-adaptive", "alpha_span", "alpha_min", "alpha_max"),
-        ("fosmo-adaptive", "lambda1_span", "lambda1_min", "lambda1_max"),
-    ):
+    for obs, hi in (("sosmo-adaptive", "alpha_max"), ("fosmo-adaptive", "lambda1_max")):
         space = SearchSpace.default(obs)
         row = space.sample_random(1, seed=3).iloc[0]
         p = preset_from_row(space, row, f"x-{obs}")
-        assert span not in p.params and p.params[hi] == row[lo] * row[span]
+        assert hi not in p.params and "from physics" in p.notes[hi]
         back = presets_mod.loads(presets_mod.dumps(p))  # a valid preset file
         want = space.to_gains(row.to_frame().T, traj)
         got = back.gains_for(traj)
-        for f in want.fields:
+        assert got.given == want.given and hi not in got.given
+        for f in want.given:
             a, b = np.broadcast_arrays(getattr(got, f), getattr(want, f))
             np.testing.assert_allclose(a, b, rtol=1e-12)

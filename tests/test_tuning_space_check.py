@@ -36,8 +36,8 @@ def test_every_default_space_runs(trajs):
 @pytest.mark.parametrize(
     "observer, ranges, match",
     [
-        ("sosmo-adaptive", "alpha_span=0.1:0.5", "alpha_min must be <= alpha_max"),
-        ("fosmo-adaptive", "lambda1_span=0.1:0.5", "lambda1_min must be <= lambda1_max"),
+        ("sosmo-adaptive", "tau=1e-5:1e-3", r"tau must be >= dt=0.001 s"),
+        ("fosmo-adaptive", "lambda1_min=1e160:1e161", "must be finite and at most"),
         ("kalman", "q=1e40:1e60,r=1e-14:1e-12", r"q/r must be in"),
         ("fosmo", "lambda1=1e160:1e161", "must be finite and at most"),
         ("sosmo", "tau=1e-5:1e-3", r"tau must be >= dt=0.001 s"),

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from test_smo_plots import _boxes  # the texts and panels of a drawn wheel figure
 
-
 #: explicit ceilings (and the mu that went with the FOSMO one) for the packaged presets,
 #: whose own ceilings come from physics: fixed numbers for the figure's levels
 CEILINGS = {

@@ -79,10 +79,11 @@ __all__ = [
 
 #: the observer forms whose bound :func:`perturbation_bound` knows
 FORMS: tuple[str, ...] = ("plain", "feedforward")
-#: factor on the bound: the observer's radius and inertia errors (a few %; the suites'
-#: 0.98-1.02 and 0.9-1.1) and the pitch overshoot of the load transfer (measured in
-#: docs/physics.md, "The ceiling")
-MARGIN = 1.25
+#: factor on the bound: the load transfer's overshoot under ABS (pitch, a split road's
+#: lateral transfer: Fz up to 1.16 x Fz_max) and the observer's radius and inertia errors
+#: (the suites' 0.98-1.02, 0.9-1.1); max|Phi| reaches 1.24 P on the shipped suites
+#: (docs/physics.md, "The ceiling")
+MARGIN = 1.5
 #: the ceiling field of each adaptive gains kind (``alpha_max``, ``lambda1_max``)
 CEILING_FIELDS: dict[str, str] = {
     c.kind: c.adapted[4] for c in (AdaptiveSOSMOGains, AdaptiveFOSMOGains) if c.adapted

@@ -22,6 +22,7 @@ from models.trajectory import Trajectory
 
 from . import presets as presets_mod
 from . import registry
+from .ceilings import CEILING_FIELDS, with_ceiling
 from .gains import (
     Gains,
 )
@@ -177,7 +178,7 @@ def run_presets(
         else:
             groups.setdefault((p.observer, init or p.init, schemes[i]), []).append(i)
     for (observer, start, scheme), idx in groups.items():
-        gains = _stack([loaded[i].gains_for(traj) for i in idx])
+        gains = _stack([loaded[i].gains_for(traj) for i in idx], traj, mismatch)
         res = observe(
             traj,
             gains,
@@ -236,7 +237,15 @@ def _run_direct(
     return m, {"fx_hat": fx_hat, "omega_hat": nan, "phi_hat": nan.copy()}
 
 
-def _stack(gains: list[Gains]) -> Gains:
-    """One gains object of the group's class holding each preset as a row ``(B, 4)``."""
+def _stack(gains: list[Gains], traj: Trajectory, mismatch: Any) -> Gains:
+    """One gains object of the group's class holding each preset as a row ``(B, 4)``;
+    where some give an adaptive ceiling and others leave it to physics, those get it
+    here, as :func:`smo.observe` would set it (:mod:`smo.ceilings`, the observer's
+    r and J)."""
+    top = CEILING_FIELDS.get(gains[0].kind)
+    if top is not None and len({getattr(g, top) is None for g in gains}) > 1:
+        mm = Mismatch.coerce(mismatch)
+        r_hat, J_hat = traj.radius * mm.radius, traj.inertia * mm.inertia
+        gains = [with_ceiling(g, traj, radius=r_hat, inertia=J_hat) for g in gains]
     batch = type(gains[0]).concat(gains)
     return batch

@@ -33,6 +33,7 @@ from models.synthetic import synthetic
 
 from . import presets, registry
 from .backend import _env_backend, _numba_available
+from .ceilings import with_ceiling
 from .observe import observe
 
 __all__ = ["WarmUp", "needed", "start"]
@@ -44,7 +45,7 @@ def _cases(traj: Any) -> Iterator[tuple[registry.Estimator, Any]]:
     """``(estimator, gains)`` of every registered estimator, the Euler ones first (the
     order a study tunes them), each with the gains of its warm-up preset."""
     for est in sorted(registry.ESTIMATORS, key=lambda e: e.scheme != "euler"):
-        yield est, presets.load(est.warmup).gains_for(traj)
+        yield est, with_ceiling(presets.load(est.warmup).gains_for(traj), traj)
 
 
 def _trajectory() -> Any:

@@ -330,7 +330,7 @@ def heatmap_gains(hm: Heatmap, traj: Trajectory) -> tuple[Gains, str, dict]:
     fields.update(hm.fixed)
     fields[hm.x] = X.ravel()[:, None]
     fields[hm.y] = Y.ravel()[:, None]
-    missing = [f for f in cls.fields if f not in fields]
+    missing = [f for f in cls.fields if f not in fields and f not in cls.optional]
     if missing:
         raise InputError(
             f"heatmap of {hm.observer}: set {', '.join(missing)} in 'fixed' (gains are "

@@ -134,3 +134,18 @@ def test_physics_ceiling_keeps_sliding_on_the_heavy_test_stop():
     assert np.all(fx_hat["new"][front] > 0.95 * fx_peak[front])
     assert r_new.metrics["settled"].all()
     assert np.all(r_new.metrics["nrmse_force"] < 20.0)
+
+
+def test_presets_with_and_without_a_ceiling_run_together():
+    """run_presets batches presets of one kind: one that gives a ceiling and one that
+    leaves it to physics score as each does alone."""
+    from smo.runs import run_presets
+
+    tr = synthetic("step", duration=1.0, fx=1500.0, t_step=0.5)
+    explicit = smo.presets.Preset.from_gains("x", smo.AdaptiveSOSMOGains(**BASE, alpha_max=80.0))
+    both, _ = run_presets(tr, ["adaptive-sosmo-enc2048", explicit])
+    for p in ("adaptive-sosmo-enc2048", explicit):
+        alone, _ = run_presets(tr, [p])
+        name = alone["preset"].iloc[0]
+        got = both[both["preset"] == name].reset_index(drop=True)
+        np.testing.assert_array_equal(got["nrmse_force"], alone["nrmse_force"])

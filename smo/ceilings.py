@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from models.errors import InputError
+from models.tire import SURFACES, TireParams
 from models.trajectory import Trajectory
 from models.validate import check_choice
 
@@ -94,8 +95,6 @@ def mu_max(traj: Trajectory | None = None) -> float:
     """The largest friction coefficient the tire model allows [-]: the longitudinal peak
     factor ``D`` (``meta["tire"]``, else :class:`models.tire.TireParams`' default) times
     the largest surface friction (:data:`models.tire.SURFACES`, the dry road's 1.0)."""
-    from models.tire import SURFACES, TireParams
-
     D = TireParams().longitudinal.D
     tire = (traj.meta.get("tire") if traj is not None else None) or {}
     if isinstance(tire, dict) and isinstance(tire.get("longitudinal"), dict):
@@ -127,7 +126,7 @@ def plain_bound(
     for a car of ``mass`` [kg] (None: the shipped car's, ``models.car.CarParams``) on
     ``model_file`` (default ``car.xml``) and the observer's wheel radius [m] and inertia
     [kg m^2] (scalars or ``(4,)``); ``mu`` default :func:`mu_max`."""
-    from models.car import CarParams
+    from models.car import CarParams  # lazy: mujoco
 
     mass = CarParams().mass if mass is None else float(mass)
     mu = mu_max() if mu is None else float(mu)
@@ -137,7 +136,7 @@ def plain_bound(
 
 
 def _model_path(model_file: str | None) -> Path:
-    from models.car import CAR_XML
+    from models.car import CAR_XML  # lazy: mujoco
 
     if model_file and Path(model_file).is_file():
         return Path(model_file)
@@ -147,9 +146,9 @@ def _model_path(model_file: str | None) -> Path:
 @functools.lru_cache(maxsize=32)
 def _loads(mass: float, path: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Static loads and load transfer per unit ``mu`` of each wheel [N] (cached)."""
-    import mujoco
+    import mujoco  # lazy: startup
 
-    from models.car import CORNERS, GRAVITY, CarParams, build_model
+    from models.car import CORNERS, GRAVITY, CarParams, build_model  # lazy: mujoco
 
     model = build_model(CarParams(mass=mass), path)
     data = mujoco.MjData(model)
@@ -168,7 +167,7 @@ def _loads(mass: float, path: str) -> tuple[tuple[float, ...], tuple[float, ...]
 def _vehicle(traj: Trajectory) -> tuple[float, str | None]:
     """Mass [kg] and model file of the trajectory's car; the shipped car's defaults when
     ``meta`` has none (a synthetic trajectory)."""
-    from models.car import CarParams
+    from models.car import CarParams  # lazy: mujoco
 
     car = traj.meta.get("car")
     mass = CarParams().mass

@@ -35,6 +35,7 @@ from models.trajectory import WHEELS, Trajectory
 
 from . import backend as _backend
 from . import registry
+from .ceilings import with_ceiling
 from .gain_check import check_scheme_step, prescaled
 from .gains import Gains
 from .initial import (
@@ -217,6 +218,8 @@ def observe(
         f_hat = np.zeros_like(f_hat)
     else:
         f_qs = np.zeros_like(f_hat)
+    # an absent adaptive ceiling from physics, for this car, observer model and form
+    gains = with_ceiling(gains, traj, radius=r_hat, inertia=J_hat, torque=drive - brake, form=form)
 
     p = prescaled(gains, scheme, U, dt, B)  # refused if a pre-scaled gain overflows
     H = hold_samples(opts, dt)

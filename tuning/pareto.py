@@ -49,6 +49,7 @@ import numpy as np
 from models.errors import InputError
 from models.fileio import safe_file_stem
 from smo import presets
+from smo.ceilings import CEILING_FIELDS, MARGIN
 from smo.presets import Preset
 
 from .objective import OBJECTIVES, feasible
@@ -283,13 +284,14 @@ def preset_from_row(
         else:
             f, r = float(row[f"{p.name}_front"]), float(row[f"{p.name}_rear"])
             params[p.name] = (f, f, r, r)
-    # the adaptive spaces search the gain's ceiling as a span over its floor; the preset
-    # stores the ceiling (the gain field)
-    for span, lo, hi in (("alpha_span", "alpha_min", "alpha_max"),
-                         ("lambda1_span", "lambda1_min", "lambda1_max")):  # fmt: skip
-        if span in params:
-            s_, l_ = params.pop(span), params[lo]
-            params[hi] = tuple(a * b for a, b in zip(l_, s_)) if isinstance(l_, tuple) else l_ * s_
+    notes = dict(notes or {})
+    top = CEILING_FIELDS.get(space.observer)
+    if top is not None and top not in params:  # the adaptive ceiling: not tuned
+        notes.setdefault(
+            top,
+            f"from physics for the car it runs on (smo.ceilings, margin {MARGIN:g} on "
+            "mu_max Fz_max r/J); `smo-tune presets show` prints it",
+        )
     return Preset(
         name=name,
         observer=space.observer,
@@ -298,7 +300,7 @@ def preset_from_row(
         source="smo-tune tune",
         init=init,
         scheme=scheme,
-        notes=dict(notes or {}),
+        notes=notes,
         sensor=sensor,
         torque=torque,
         regime=regime,

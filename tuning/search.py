@@ -55,7 +55,7 @@ from .population import (
     system_attrs,
 )
 from .samplers import QMC_FIRST, first_generation
-from .space import SPANS, SearchSpace, settings_from_params
+from .space import SearchSpace, settings_from_params
 from .storage import cleanup_deadline, group_commit, open_storage, signals_held
 from .study import (
     ATTR,
@@ -117,8 +117,6 @@ def preset_params(space: SearchSpace, preset: Preset, traj: Trajectory) -> dict[
             U = -np.asarray(traj.radius, float) / np.asarray(traj.inertia, float)
             l1, l2, l3 = per["lambda1"], per["lambda2"], per["lambda3"]
             per["zeta"] = np.sqrt(l1 * (l2 / l1) ** 2 / (4.0 * l3 * U))
-        for lo, hi, span in SPANS.get(space.observer, ()):
-            per[span] = per[hi] / per[lo]
 
     def geomean(v: np.ndarray) -> float:
         return float(v[0]) if np.all(v == v[0]) else float(np.exp(np.mean(np.log(v))))

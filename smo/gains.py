@@ -138,8 +138,10 @@ class Gains:
         B = self.n_settings if B is None else int(B)
         if self.n_settings not in (1, B):
             raise InputError(f"cannot broadcast {self.n_settings} gain settings to B={B}")
+        # a copy, always: a (B, 4) field comes back from broadcast_to as a read-only view,
+        # which parameters built on it would share (a diverged lane could not be frozen)
         return {
-            f: np.ascontiguousarray(np.broadcast_to(getattr(self, f), (B, 4))) for f in self.given
+            f: np.array(np.broadcast_to(getattr(self, f), (B, 4)), order="C") for f in self.given
         }
 
     @property

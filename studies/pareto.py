@@ -52,8 +52,26 @@ log = logging.getLogger("studies")
 PICKS = ("fastest", "accurate", "knee", "smoothest")
 
 
+def baseline_rows(
+    trajs: dict[str, Trajectory], suite: Suite | None, limit: float
+) -> list[tuple[str, pd.DataFrame]]:
+    """The zero estimator's and the torque-only estimate's rows on ``trajs`` (each case
+    with its observer model and torques; no gains): ``[(label, frame), ...]``, the same
+    for every estimator of a study, so :func:`compute` finds them once per suite."""
+    mismatches = suite.mismatches() if suite is not None else None
+    torques = suite.torques() if suite is not None else None
+    return [
+        (ZERO_LABEL, zero_estimator(trajs, limit)),
+        (QS_LABEL, quasi_static_estimator(trajs, limit, mismatches, torques)),
+    ]
+
+
 def compare(
-    res: ObserverResult, cases: Cases, body: ParetoStudy, config: StudyConfig
+    res: ObserverResult,
+    cases: Cases,
+    body: ParetoStudy,
+    config: StudyConfig,
+    baselines: dict[str, list[tuple[str, pd.DataFrame]]] | None = None,
 ) -> pd.DataFrame:
     """The reference presets, the recommended presets, the zero estimator and the
     torque-only estimate, evaluated
@@ -100,12 +118,11 @@ def compare(
         ev.insert(0, "kind", kinds)
         ev.insert(0, "preset", names)
         parts.append(ev)
-        mismatches = suite.mismatches() if suite is not None else None
-        torques = suite.torques() if suite is not None else None
-        for label, base in (
-            (ZERO_LABEL, zero_estimator(trajs, body.nrmse_max)),
-            (QS_LABEL, quasi_static_estimator(trajs, body.nrmse_max, mismatches, torques)),
-        ):
+        if baselines is None or which not in baselines:
+            rows = baseline_rows(trajs, suite, body.nrmse_max)
+        else:
+            rows = baselines[which]
+        for label, base in rows:
             base = base.drop(columns="feasible")
             base.insert(0, "suite", which)
             base.insert(0, "kind", label)
@@ -242,16 +259,18 @@ def compute(spec: Spec, ctx: Context) -> ParetoFrames:
     workers = body.workers or os.cpu_count() or 1
     cases = load_cases(body, ctx, workers=workers)
     observers = []
+    baselines = {"train": baseline_rows(cases.train, cases.train_suite, body.nrmse_max)}
+    if cases.test is not None:
+        baselines["test"] = baseline_rows(cases.test, cases.test_suite, body.nrmse_max)
     for res in tune_all(spec, body, cases, ctx, workers=workers):
         config = study_config(spec, body, res.observer, res.scheme, cases, res.form)
-        observers.append(
-            ObserverFrames(res, config.space, compare(res, cases, body, config), config)
-        )
+        frame = compare(res, cases, body, config, baselines)
+        observers.append(ObserverFrames(res, config.space, frame, config))
     hv = pd.DataFrame([hypervolume_row(o.result) for o in observers])
     fronts: dict[str, dict[str, pd.DataFrame]] = {s: {} for s in body.schemes}
     for o in observers:  # each scheme's fronts by observer (the paper's claims: plain form)
         if o.result.form == "plain":
-            fronts[o.result.scheme][o.result.observer] = o.result.front
+            fronts.setdefault(o.result.scheme, {})[o.result.observer] = o.result.front
     euler = fronts.get("euler", {})
     where = cases.train_suite.name if cases.train_suite else ", ".join(cases.train)
     reg = regime(observers[0].config.regime if observers else None)

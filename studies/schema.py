@@ -175,11 +175,13 @@ class ParetoStudy:
         """``(observer, scheme, form)`` of every tuning study, in the study's order: each
         form of :attr:`forms`, and in it each observer under each of :attr:`schemes` it
         has (``smo.registry.schemes_of``: the Kalman filter and the adaptive-gain FOSMO
-        under Euler only)."""
+        under Euler only); an observer that has none of them, under its default,
+        ``"euler"`` (``schemes = ["implicit"]`` tunes the Kalman filter too)."""
         out = []
         for form in self.forms:
             for obs in self.observers:
-                for scheme in [s for s in self.schemes if s in schemes_of(obs)]:
+                mine = [s for s in self.schemes if s in schemes_of(obs)] or ["euler"]
+                for scheme in mine:
                     if (obs, scheme, form) not in out:
                         out.append((obs, scheme, form))
         return out

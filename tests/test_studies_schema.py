@@ -65,3 +65,17 @@ def test_each_observer_is_tuned_under_the_schemes_it_has():
     ]  # fmt: skip
     # each in both forms, the plain first
     assert body.estimators == [(o, s, f) for f in ("plain", "feedforward") for o, s in pairs]
+
+
+def test_an_observer_without_the_studys_schemes_is_tuned_under_its_default():
+    import dataclasses
+
+    from studies import spec as spec_mod
+
+    body = spec_mod.load("pareto-enc-2048").body
+    body = dataclasses.replace(body, schemes=("implicit",), forms=("plain",))
+    assert body.estimators == [
+        ("fosmo", "implicit", "plain"), ("sosmo", "implicit", "plain"),
+        ("sosmo-adaptive", "implicit", "plain"), ("fosmo-adaptive", "euler", "plain"),
+        ("kalman", "euler", "plain"),
+    ]  # fmt: skip

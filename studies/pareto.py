@@ -119,10 +119,10 @@ def compare(
         ev.insert(0, "preset", names)
         parts.append(ev)
         if baselines is None or which not in baselines:
-            rows = baseline_rows(trajs, suite, body.nrmse_max)
+            known = baseline_rows(trajs, suite, body.nrmse_max)
         else:
-            rows = baselines[which]
-        for label, base in rows:
+            known = baselines[which]
+        for label, base in known:
             base = base.drop(columns="feasible")
             base.insert(0, "suite", which)
             base.insert(0, "kind", label)

@@ -15,16 +15,20 @@ LATEST := .venv-latest
 
 $(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --disable-pip-version-check -r $(LOCK)
+	$(BIN)/python -m pip install -q --disable-pip-version-check --no-compile -r $(LOCK)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(BIN)/python -m pip check
+	# pip byte-compiles on one core, libraries' own test folders too: here on every core, without
+	$(BIN)/python -m compileall -q -j 0 -x '/tests/' $(VENV)/lib >/dev/null
 	$(BIN)/python -m smo.warmup  # compile the numba kernel once, at install (cached on disk)
 	touch $(STAMP)
 
 study: $(STAMP)
 	$(BIN)/smo-tune study --out reports/main
 
+# the project's bytecode first (PYTHONDONTWRITEBYTECODE=1 would recompile it in every child)
 test: $(STAMP)
+	$(BIN)/python -m compileall -q -j 0 models smo tuning studies tests >/dev/null
 	$(BIN)/python -m pytest
 
 # the newest versions pyproject.toml allows, in a venv of their own

@@ -9,6 +9,7 @@
 """
 
 import ast
+import functools
 import inspect
 import textwrap
 from pathlib import Path
@@ -143,6 +144,12 @@ def test_stack_helpers_twins(k):
             np.testing.assert_array_equal(_bits(np.array(got)), _bits(want[:, i]))
 
 
+@functools.cache
+def _dot_compiled(numba):
+    """dot's compiled twin, compiled once for every case of test_dot_twin (not per case)."""
+    return numba.njit(lambda W, X: laws.dot(W, X))
+
+
 @pytest.mark.parametrize("lanes", [1, 4, 7, 256, 4096])
 def test_dot_twin(lanes):
     """dot on NumPy (einsum over a stack of rows, its summation order not documented by
@@ -161,7 +168,7 @@ def test_dot_twin(lanes):
             Z[0, 3], Z[1, 4] = np.nan, np.inf
         X = Z[::2]  # every other row: a strided stack
         Wl = np.repeat(W[:, None], lanes, axis=1)
-        one = numba.njit(lambda W, X: laws.dot(W, X))
+        one = _dot_compiled(numba)
         for w in (W, Wl):
             got = laws.dot(w, X)
             want = np.zeros(lanes)

@@ -113,8 +113,13 @@ def test_presets_show_condition_24_of_a_sosmo_preset(env, traj_path, good_preset
 
 def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path):
     out = tmp_path / "out"
+    qs_out = tmp_path / "qs"
     argv = ["observe", "--trajectory", traj_path, "--out", out]
-    proc = _run(*argv, "--preset", good_preset, "--preset", "paper-fosmo-60", "-v", env=env)
+    proc, qs_proc = _runs(  # and the torque-only estimate (below), in one child
+        [*argv, "--preset", good_preset, "--preset", "paper-fosmo-60", "-v"],
+        ["observe", "--trajectory", traj_path, "--out", qs_out, "--preset", "quasi-static"],
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "backend numba) x 1 preset(s)" in proc.stderr  # -v says which backend ran
     df = pd.read_csv(out / "metrics.csv")
@@ -134,11 +139,7 @@ def test_observe_writes_metrics_and_plots(env, traj_path, good_preset, tmp_path)
     assert "good-sosmo" in proc.stdout and "rmse_force" in proc.stdout
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
     # the torque-only estimate runs as a preset too: the torques over r, every wheel
-    qs_out = tmp_path / "qs"
-    proc = _run(
-        "observe", "--trajectory", traj_path, "--out", qs_out, "--preset", "quasi-static", env=env
-    )
-    assert proc.returncode == 0, proc.stderr
+    assert qs_proc.returncode == 0, qs_proc.stderr
     df = pd.read_csv(qs_out / "metrics.csv")
     assert list(df.preset.unique()) == ["quasi-static"] and df.rmse_omega.isna().all()
     assert (qs_out / "quasi-static-fx.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -154,14 +155,14 @@ def test_observe_plots_the_adapted_gain_of_an_adaptive_preset(
     from models import Trajectory
     from models.encoder import encoder
 
-    help_text = _run("observe", "--help", env=env, check_rc=0).stdout
-    assert "<preset>-gain.png" in " ".join(help_text.split())
     out = tmp_path / "out"
     adaptive = ["adaptive-sosmo-enc2048", "adaptive-fosmo-enc2048"]
     argv = ["observe", "--trajectory", traj_path, "--out", out, "--encoder", "enc-2048"]
     for name in (*adaptive, good_preset):
         argv += ["--preset", name]
-    proc = _run(*argv, "--zoom", "0.3", env=env)
+    helped, proc = _runs(["observe", "--help"], [*argv, "--zoom", "0.3"], env=env)
+    assert helped.returncode == 0, helped.stderr
+    assert "<preset>-gain.png" in " ".join(helped.stdout.split())
     assert proc.returncode == 0, proc.stderr
     for name in adaptive:
         png = out / f"{name}-gain.png"

@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-compile -r $(LOCK)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(BIN)/python -m pip check
-	# pip byte-compiles on one core, libraries' own test folders too: here on every core, without
+	# the bytecode (pip's would take one core, and the libraries' test folders): every core, none
 	$(BIN)/python -m compileall -q -j 0 -x '/tests/' $(VENV)/lib >/dev/null
 	$(BIN)/python -m smo.warmup  # compile the numba kernel once, at install (cached on disk)
 	touch $(STAMP)

@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(BIN)/python -m pip check
 	# the bytecode (pip's would take one core, and the libraries' test folders): every core, none
 	$(BIN)/python -m compileall -q -j 0 -x '/tests/' $(VENV)/lib >/dev/null
-	$(BIN)/python -m smo.warmup  # compile the numba kernel once, at install (cached on disk)
+	$(BIN)/python -m smo.warmup --jobs 2  # compile the numba kernel once, at install (cached on disk), on two cores
 	touch $(STAMP)
 
 study: $(STAMP)

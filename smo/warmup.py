@@ -141,11 +141,37 @@ def start() -> WarmUp | None:
     return w
 
 
-def main() -> int:
-    """Compile (or load) every core's driver; the body of ``python -m smo.warmup``."""
+def main(argv: Sequence[str] | None = None) -> int:
+    """Compile (or load) every core's driver; the body of ``python -m smo.warmup``.
+
+    ``--jobs N`` (the install's ``make``: one per core) splits the cores still missing
+    over ``N`` child processes, each compiling every ``N``-th (``--part k/N``); numba's
+    disk cache takes them side by side (:mod:`smo.numba_cache` locks its writes)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m smo.warmup", description=main.__doc__)
+    ap.add_argument("--jobs", type=int, default=1, help="processes compiling side by side")
+    ap.add_argument("--part", default=None, metavar="K/N", help="compile every N-th from K")
+    a = ap.parse_args(argv)
+    if a.jobs < 1:
+        ap.error(f"--jobs must be >= 1, got {a.jobs}")
     t_start = time.perf_counter()
     traj = _trajectory()
     missing = _missing(traj)
+    if a.part is not None:
+        k, _, n = a.part.partition("/")
+        if not (k.isdigit() and n.isdigit() and 0 <= int(k) < int(n)):
+            ap.error(f"--part must be K/N with 0 <= K < N, got {a.part!r}")
+        missing = missing[int(k) :: int(n)]
+    elif a.jobs > 1 and len(missing) > 1:
+        jobs = min(a.jobs, len(missing))
+        children = [
+            subprocess.Popen([sys.executable, "-m", "smo.warmup", "--part", f"{k}/{jobs}"])
+            for k in range(jobs)
+        ]
+        rc = max(c.wait() for c in children)
+        print(f"{jobs} processes in {time.perf_counter() - t_start:.1f} s", file=sys.stderr)
+        return rc
     for est, gains in missing:
         t0 = time.perf_counter()
         observe(traj, gains, scheme=est.scheme, backend="numba", threads=1)

@@ -119,3 +119,12 @@ def test_no_warm_up_without_numba_under_numpy_or_when_the_process_cannot_start(m
         assert warmup.start() is None
     assert "could not start" in caplog.text
     Context(quiet=True).wait_for_kernels()  # no warm-up: nothing to wait for
+
+
+def test_warmup_jobs_and_part_refuse_bad_values(capsys):
+    from smo import warmup
+
+    for argv, what in ((["--jobs", "0"], "--jobs must be >= 1"), (["--part", "2/2"], "K/N")):
+        with pytest.raises(SystemExit) as exc:
+            warmup.main(argv)
+        assert exc.value.code == 2 and what in capsys.readouterr().err

@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--part", type=int, default=0, help="main job pareto part: 0 driving, 1 slip")
     p.add_argument("--estimators", default="", help="comma list (default: the main job's)")
     p.add_argument("--seeds", type=int, default=3, help="seeds of the search and the sweep")
     p.add_argument("--trials", type=int, default=0, help="budget (default: the main job's)")
@@ -60,28 +61,24 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def main_part():
-    """The main job's pareto part, its overrides applied (the budget ``make study`` tunes)."""
+def main_part(index: int = 0):
+    """The main job's ``index``-th pareto part (0: driving, 1: slip control), its
+    overrides applied (the budget ``make study`` tunes)."""
     from studies import spec as spec_mod
 
     main = spec_mod.load("main")
-    for part in main.body.parts:
-        if part.kind == "pareto":
-            return part
-    raise SystemExit("studies/main.toml has no pareto part")
+    parts = [p for p in main.body.parts if p.kind == "pareto"]
+    if not 0 <= index < len(parts):
+        raise SystemExit(f"--part must be in 0..{len(parts) - 1} (the main job's pareto parts)")
+    return parts[index]
 
 
 def estimators(body) -> dict:
-    """``{name: smo.registry.Estimator}`` of every registry entry the pareto part tunes
-    (its observers, schemes and, once the study file has them, forms), in registry order."""
+    """``{name: smo.registry.Estimator}`` of every estimator the pareto part tunes
+    (``ParetoStudy.estimators``: its observers, schemes and forms), in its order."""
     from smo import registry
 
-    forms = getattr(body, "forms", None) or registry.FORMS
-    return {
-        e.name: e
-        for e in registry.ESTIMATORS
-        if e.kind in body.observers and e.scheme in body.schemes and e.form in forms
-    }
+    return {e.name: e for e in (registry.estimator(o, s, f) for o, s, f in body.estimators)}
 
 
 def run_one(
@@ -104,9 +101,7 @@ def run_one(
     body = part.body
     suite = load_suite(body.suite)
     cases = Cases(suite.trajectories(), suite)
-    config = study_config(part, body, est.kind, est.scheme, cases)
-    if est.form != "plain":  # a StudyConfig without a form field fails here, loudly
-        config = dataclasses.replace(config, form=est.form)
+    config = study_config(part, body, est.kind, est.scheme, cases, est.form)  # its form's space
     config = dataclasses.replace(config, storage=":memory:", batch=batch, sampler=sampler)
     if first:
         config = dataclasses.replace(config, first=first)
@@ -157,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     import tuning
     from studies.cache import code_hash
 
-    part = main_part()
+    part = main_part(args.part)
     body = part.body
     trials = args.trials or body.trials
     batch = args.batch or body.batch
@@ -183,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     for est in want:
         tag = f"-first{args.first}" if args.first else ""
-        path = cache / f"{code}-{est}-{sampler}{tag}-{trials}-{batch}-{seed}x{args.seeds}.json"
+        suite = Path(str(body.suite)).stem
+        name = f"{code}-{suite}-{est}-{sampler}{tag}-{trials}-{batch}-{seed}x{args.seeds}.json"
+        path = cache / name
         if path.exists():
             rec = json.loads(path.read_text())
         elif args.show:

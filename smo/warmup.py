@@ -147,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ``--jobs N`` (the install's ``make``: one per core) splits the cores still missing
     over ``N`` child processes, each compiling every ``N``-th (``--part k/N``); numba's
     disk cache takes them side by side (:mod:`smo.numba_cache` locks its writes)."""
-    import argparse
+    import argparse  # lazy: only the command line parses arguments
 
     ap = argparse.ArgumentParser(prog="python -m smo.warmup", description=main.__doc__)
     ap.add_argument("--jobs", type=int, default=1, help="processes compiling side by side")

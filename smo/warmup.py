@@ -19,6 +19,7 @@ loads and saves of the driver run under a lock file ("Processes" in :mod:`smo.ke
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import subprocess
@@ -147,7 +148,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     ``--jobs N`` (the install's ``make``: one per core) splits the cores still missing
     over ``N`` child processes, each compiling every ``N``-th (``--part k/N``); numba's
     disk cache takes them side by side (:mod:`smo.numba_cache` locks its writes)."""
-    import argparse  # lazy: only the command line parses arguments
 
     ap = argparse.ArgumentParser(prog="python -m smo.warmup", description=main.__doc__)
     ap.add_argument("--jobs", type=int, default=1, help="processes compiling side by side")

@@ -431,7 +431,9 @@ def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> st
     try:  # its (observer, scheme) pairs: its registry, or before one its backend's CORES
         reg = importlib.import_module("smo_against.registry")
         their_cores = {(e.kind, e.scheme) for e in reg.ESTIMATORS}
+        their_forms = getattr(reg, "FORMS", ("plain",))
     except ImportError:
+        their_forms = ("plain",)
         try:
             their_cores = set(importlib.import_module("smo_against.backend").CORES)
         except ImportError:  # older than smo.backend: every one
@@ -442,8 +444,7 @@ def against(other: str, B: int, n: int, repeat: int, cases: Sequence[str]) -> st
     for label in cases:
         kind, scheme, form = CASES[label]
         ours_g = make_gains(kind, B, traj)
-        forms = getattr(importlib.import_module("smo_against.registry"), "FORMS", ("plain",))
-        known = (kind, scheme) in their_cores and form in forms
+        known = (kind, scheme) in their_cores and form in their_forms
         if not hasattr(theirs, type(ours_g).__name__) or not known:
             lines.append(f"{label:15s} (not in {other})")
             continue

@@ -399,6 +399,9 @@ def cmd_observe(args: argparse.Namespace) -> int:
         note = preset.torque_note(args.torque)
         if note is not None:
             log.warning("%s", note)
+        note = preset.form_note(args.form)
+        if note is not None:
+            log.warning("%s", note)
         # the trajectory's regime: slip control active somewhere (its meta says where)
         note = preset.regime_note("slip" if traj.meta.get("slip_control") else "driving")
         if note is not None:

@@ -457,3 +457,22 @@ def test_a_preset_records_its_sensor_class_and_says_when_run_on_another(tmp_path
     assert back.sensor == "enc-2048"
     with pytest.raises(InputError, match=r"'sensor' must be one of .*enc-2048.*; got 'laser'"):
         P.loads(P.dumps(p).replace('sensor = "enc-2048"', 'sensor = "laser"'))
+
+
+def test_a_preset_run_in_another_form_says_so_in_one_line(tmp_path):
+    """The form a preset is for round-trips through its file; running it in the other
+    form gives one line (observe's warning); a closed-form estimate has no form and no
+    regime, so neither note."""
+    g = P.load("paper-sosmo-60").gains_for(U=np.full(4, -0.3))
+    ff = P.Preset.from_gains("ff", g, form="feedforward")
+    back = P.load(P.save(ff, tmp_path / "ff.toml"))
+    assert back.form == "feedforward" and back.form_note(None) is None
+    assert back.form_note("feedforward") is None
+    assert (
+        back.form_note("plain")
+        == "preset ff is for the feedforward form; running it in the plain form"
+    )
+    qs = P.load("quasi-static")
+    assert qs.form_note("feedforward") is None and qs.regime_note("slip") is None
+    with pytest.raises(InputError, match="'form' must be one of plain, feedforward, got 'ff'"):
+        P.Preset.from_gains("x", g, form="ff")

@@ -308,8 +308,9 @@ class Preset:
         )
 
     def regime_note(self, regime: str) -> str | None:
-        """One line when the preset runs in another regime than it was tuned for."""
-        if self.regime == regime:
+        """One line when the preset runs in another regime than it was tuned for (a
+        closed-form estimate is tuned for none)."""
+        if self.regime == regime or is_direct(self.observer):
             return None
         return f"preset {self.name} was tuned for the {self.regime} regime; running it on {regime}"
 
@@ -327,6 +328,13 @@ class Preset:
         if own == torque:
             return None
         return f"preset {self.name} was tuned with torque class {own}; running it on {torque}"
+
+    def form_note(self, form: str | None) -> str | None:
+        """One line when the preset runs in another observer form than its own (``form``
+        None: its own); None otherwise and for a closed-form estimate (it has none)."""
+        if form is None or form == self.form or is_direct(self.observer):
+            return None
+        return f"preset {self.name} is for the {self.form} form; running it in the {form} form"
 
 
 # -- reading ---------------------------------------------------------------------------

@@ -125,4 +125,4 @@ def forms_sentence(forms: pd.DataFrame, suite: str = "test") -> str:
 
 
 def _x(v: float) -> str:
-    return "∞" if not np.isfinite(v) else f"{v:.3g}×"
+    return "∞" if not np.isfinite(v) else (f"{v:.3g}×" if v >= 1000 else f"{v:.3f}×")

@@ -79,11 +79,7 @@ BASELINES: dict[str, tuple[str, float]] = {
     "sosmo-adaptive-implicit": ("sosmo-implicit", TARGET_ADAPTIVE),
     "fosmo-adaptive": ("fosmo", TARGET_ADAPTIVE),
     # the feedforward form: one more load and add per lane-step than its plain twin
-    **{
-        e.name: (e.name[: -len("-ff")], TARGET_FEEDFORWARD)
-        for e in registry.ESTIMATORS
-        if e.feedforward
-    },
+    **{e.name: (e.plain.name, TARGET_FEEDFORWARD) for e in registry.ESTIMATORS if e.feedforward},
 }
 #: the estimators the naive per-setting loop is written for (:func:`naive_setting`)
 NAIVE = ("fosmo", "sosmo")

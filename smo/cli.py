@@ -303,11 +303,6 @@ def _condition_lines(
     ]
 
 
-#: the notes a tuned preset records (tuning.bounds): the training suite's perturbation
-#: bound in the preset's form, and max|omega_dot| (the feedforward form's), rad/s^2
-_SUITE_PHI, _SUITE_WDOT = "suite_phi_max_rad_s2", "suite_omega_dot_max_rad_s2"
-
-
 def _suite_condition_lines(preset: presets.Preset, gains: Any) -> list[str]:
     """The gains against the training suite's largest perturbation ``L`` (a tuned
     preset's notes): SOSMO's (24) ``beta > L`` and (28) with ``Phi+ = L``, Levant's rule
@@ -315,9 +310,9 @@ def _suite_condition_lines(preset: presets.Preset, gains: Any) -> list[str]:
     velocity injection dominates the perturbation); the adaptive SOSMO's ``beta`` span.
     In the feedforward form ``L`` is ``max|omega_dot|``, the residual's."""
     notes = preset.notes
-    if _SUITE_PHI not in notes:
+    if conditions.NOTE_PHI not in notes:
         return []
-    L, wdot = float(notes[_SUITE_PHI]), float(notes.get(_SUITE_WDOT, np.nan))
+    L, wdot = float(notes[conditions.NOTE_PHI]), float(notes.get(conditions.NOTE_OMEGA_DOT, np.nan))
     what = "|omega_dot| (residual)" if preset.form == "feedforward" else "|Phi| = r|Fx|/J"
     out = [
         f"against the training suite ({preset.form} form): max {what} = {L:.4g} rad/s^2"

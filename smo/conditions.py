@@ -83,6 +83,12 @@ __all__ = [
 ]
 
 
+#: the ``[notes]`` keys of a tuned preset (written by ``tuning.bounds``): its training
+#: suite's ``max|Phi|`` in the preset's form and ``max|omega_dot|`` [rad/s^2]
+NOTE_PHI = "suite_phi_max_rad_s2"
+NOTE_OMEGA_DOT = "suite_omega_dot_max_rad_s2"
+
+
 @dataclasses.dataclass(frozen=True)
 class Bounds:
     """Signal bounds of the convergence conditions, one value per wheel (FL, FR, RL, RR).
@@ -200,25 +206,16 @@ def bounds(
     f_max = np.max(np.abs(f_hat), axis=0)
     phi = f_hat[:-1] - f[:-1] - U_p * traj.fx[:-1] + mu
     n_max = np.max(np.abs(f_hat[:-1] - f[:-1] + mu), axis=0) + np.abs(U_o - U_p) * 2 * x3_max
+    phi_max = np.max(np.abs(phi), axis=0)
+    phi_plus = f_max + np.abs(U_o) * x3_max
     if form == "feedforward":  # the conditions on the residual d = omega_dot / U_hat
-        wdot = np.max(np.abs(omega_dot), axis=0)
-        zero = np.zeros(4)
-        return Bounds(
-            f_max=zero,
-            x3_max=wdot / np.abs(U_o),
-            phi_plus=wdot,
-            phi_max=wdot,
-            x2_tilde_max=np.abs(x2_hat0 - traj.omega[0]),
-            N_max=zero.copy(),
-            X_max=np.max(np.abs(traj.omega), axis=0),
-            mu_max=np.max(np.abs(mu), axis=0),
-            U=U_o,
-        )
+        phi_max = phi_plus = np.max(np.abs(omega_dot), axis=0)
+        f_max, x3_max, n_max = np.zeros(4), phi_max / np.abs(U_o), np.zeros(4)
     return Bounds(
         f_max=f_max,
         x3_max=x3_max,
-        phi_plus=f_max + np.abs(U_o) * x3_max,
-        phi_max=np.max(np.abs(phi), axis=0),
+        phi_plus=phi_plus,
+        phi_max=phi_max,
         x2_tilde_max=np.abs(x2_hat0 - traj.omega[0]),
         N_max=n_max,
         X_max=np.max(np.abs(traj.omega), axis=0),

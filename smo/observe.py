@@ -211,12 +211,13 @@ def observe(
     J_hat = traj.inertia * mm.inertia
     U = -r_hat / J_hat
     drive, brake = measured_torques(traj, torque)  # what the ECU knows of Cm and T
-    f_hat = known_torque(traj, mismatch=mm, torques=(drive, brake), phi=y) / J_hat
-    # the force fed forward: the torque-only estimate (feedforward form), else none
-    if est.feedforward:  # the same known torque: f_hat + U F_qs = 0
+    # plain: the known torque enters as f_hat; feedforward: as the torque-only estimate
+    # F_qs from the same known torque, fed forward, and f_hat = 0 (f_hat + U F_qs = 0)
+    if est.feedforward:
         f_qs = quasi_static(traj, mismatch=mm, torques=(drive, brake), phi=y)
-        f_hat = np.zeros_like(f_hat)
+        f_hat = np.zeros_like(f_qs)
     else:
+        f_hat = known_torque(traj, mismatch=mm, torques=(drive, brake), phi=y) / J_hat
         f_qs = np.zeros_like(f_hat)
     # an absent adaptive ceiling from physics, for this car, observer model and form
     gains = with_ceiling(gains, traj, radius=r_hat, inertia=J_hat, torque=drive - brake, form=form)

@@ -152,6 +152,11 @@ class Estimator:
         return self.form == "feedforward"
 
     @property
+    def plain(self) -> Estimator:
+        """Its twin in the plain form (itself when plain): the same binding."""
+        return estimator(self.kind, self.scheme)
+
+    @property
     def adaptive(self) -> bool:
         """Whether it carries an adapted gain (a fourth state row)."""
         return len(self.states) > 3

@@ -301,10 +301,8 @@ def forms_table(vs: pd.DataFrame, tuned: Sequence[str]) -> pd.DataFrame:
     """
     import pandas as pd  # lazy: startup
 
-    suffix = registry.FORM_SUFFIX["feedforward"]
-    pairs = [
-        (n[: -len(suffix)], n) for n in tuned if n.endswith(suffix) and n[: -len(suffix)] in tuned
-    ]
+    twins = [registry.by_name(n) for n in tuned]
+    pairs = [(e.plain.name, e.name) for e in twins if e.feedforward and e.plain.name in tuned]
     rows = []
     for suite, sub in vs.groupby("suite", sort=False):
         by = {str(r["estimator"]): r for _, r in sub.iterrows()}

@@ -71,12 +71,14 @@ def compare(
     cases: Cases,
     body: ParetoStudy,
     config: StudyConfig,
-    baselines: dict[str, list[tuple[str, pd.DataFrame]]] | None = None,
+    baselines: dict[str, list[tuple[str, pd.DataFrame]]],
 ) -> pd.DataFrame:
     """The reference presets, the recommended presets, the zero estimator and the
     torque-only estimate, evaluated
     like the trials (the study's ``init``, aggregate, sensors and models) on the
-    training cases and, when there are any, on the test cases.
+    training cases and, when there are any, on the test cases; the baselines' rows come
+    in ``baselines`` (``{"train"|"test": baseline_rows(...)}``, the same for every
+    estimator).
 
     Returns
     -------
@@ -118,11 +120,7 @@ def compare(
         ev.insert(0, "kind", kinds)
         ev.insert(0, "preset", names)
         parts.append(ev)
-        if baselines is None or which not in baselines:
-            known = baseline_rows(trajs, suite, body.nrmse_max)
-        else:
-            known = baselines[which]
-        for label, base in known:
+        for label, base in baselines[which]:
             base = base.drop(columns="feasible")
             base.insert(0, "suite", which)
             base.insert(0, "kind", label)

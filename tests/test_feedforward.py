@@ -38,40 +38,43 @@ def traj():
     )  # fmt: skip
 
 
-def test_every_binding_has_a_feedforward_twin():
-    plain = [e for e in registry.ESTIMATORS if not e.feedforward]
-    assert [dataclasses_key(e) for e in plain] == [dataclasses_key(e) for e in FF]
-    assert len(FF) == len(registry.BINDINGS) == len(plain)
-    for e in FF:
-        assert e.name.endswith("-ff") and registry.by_name(e.name) is e
-        assert e is registry.estimator(e.kind, e.scheme, "feedforward")
-        # one axis: the same laws, parameters and presets as the plain entry
-        p = registry.estimator(e.kind, e.scheme)
-        assert (e.step, e.force, e.params, e.prescale) == (p.step, p.force, p.params, p.prescale)
-
-
-def dataclasses_key(e):
-    return (e.kind, e.scheme)
-
-
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("name", [e.name for e in FF])
-def test_with_every_injection_at_zero_it_is_the_torque_only_estimate(
-    name, backend, traj, monkeypatch
-):
-    """``freeze`` (what a diverged lane gets) zeroes every injection gain of a lane: the
-    force state then holds its start, ``d_hat = 0``, and ``F_hat`` is ``F_qs`` exactly; the
-    metrics are those of the torque-only estimate."""
-    e = registry.by_name(name)
+@pytest.fixture
+def zero_injection(monkeypatch):
+    """Every lane of every observe() call frozen from the start: ``freeze`` (what a
+    diverged lane gets) zeroes every injection gain, so the force state holds its start."""
     real = observe_mod.prescaled
 
-    def zero_injection(*args, **kw):
+    def frozen(*args, **kw):
         p = real(*args, **kw)
         w, b = np.meshgrid(np.arange(4), np.arange(args[-1]), indexing="ij")
         p.freeze((w.ravel(), b.ravel()))
         return p
 
-    monkeypatch.setattr(observe_mod, "prescaled", zero_injection)
+    monkeypatch.setattr(observe_mod, "prescaled", frozen)
+
+
+def test_every_binding_has_a_feedforward_twin():
+    plain = [e for e in registry.ESTIMATORS if not e.feedforward]
+    assert [(e.kind, e.scheme) for e in plain] == [(e.kind, e.scheme) for e in FF]
+    assert len(FF) == len(registry.BINDINGS) == len(plain)
+    for e in FF:
+        assert e.name.endswith("-ff") and registry.by_name(e.name) is e
+        assert e is registry.estimator(e.kind, e.scheme, "feedforward")
+        # one axis: the same laws, parameters and presets as the plain entry
+        p = e.plain
+        assert p is registry.estimator(e.kind, e.scheme) and p.form == "plain"
+        assert (e.step, e.force, e.params, e.prescale) == (p.step, p.force, p.params, p.prescale)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("name", [e.name for e in FF])
+def test_with_every_injection_at_zero_it_is_the_torque_only_estimate(
+    name, backend, traj, zero_injection
+):
+    """``freeze`` (what a diverged lane gets) zeroes every injection gain of a lane: the
+    force state then holds its start, ``d_hat = 0``, and ``F_hat`` is ``F_qs`` exactly; the
+    metrics are those of the torque-only estimate."""
+    e = registry.by_name(name)
     g = presets.load(e.warmup).gains_for(traj)
     res = smo.observe(
         traj, g, scheme=e.scheme, form="feedforward", record=[0], backend=backend,
@@ -213,7 +216,7 @@ def test_bad_form_is_one_clear_error(traj):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_on_the_car_the_zero_injection_form_is_the_torque_only_estimate(
-    simulated, backend, monkeypatch
+    simulated, backend, zero_injection
 ):
     """On the MuJoCo car (rolling resistance on the wheel, the observers' nominal moment
     near standstill set by the measured speed) and through a 2048-count encoder: the
@@ -222,15 +225,6 @@ def test_on_the_car_the_zero_injection_form_is_the_torque_only_estimate(
 
     traj = simulated("brake")
     enc = encoder("enc-2048")
-    real = observe_mod.prescaled
-
-    def zero_injection(*args, **kw):
-        p = real(*args, **kw)
-        w, b = np.meshgrid(np.arange(4), np.arange(args[-1]), indexing="ij")
-        p.freeze((w.ravel(), b.ravel()))
-        return p
-
-    monkeypatch.setattr(observe_mod, "prescaled", zero_injection)
     g = smo.SOSMOGains(alpha=3.0, beta=300.0, tau=0.01)
     res = smo.observe(
         traj, g, scheme="implicit", form="feedforward", encoder=enc, record=[0],

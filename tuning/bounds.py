@@ -26,8 +26,8 @@ from smo import conditions
 
 __all__ = ["NOTE_PHI", "NOTE_OMEGA_DOT", "suite_bounds"]
 
-NOTE_PHI = "suite_phi_max_rad_s2"
-NOTE_OMEGA_DOT = "suite_omega_dot_max_rad_s2"
+#: the notes' keys (``smo.conditions``, which ``presets show`` reads them with)
+NOTE_PHI, NOTE_OMEGA_DOT = conditions.NOTE_PHI, conditions.NOTE_OMEGA_DOT
 
 
 def suite_bounds(
@@ -43,8 +43,8 @@ def suite_bounds(
     for name, traj in trajectories.items():
         mm = smo.Mismatch.coerce((mismatches or {}).get(name))
         kw = {"r": traj.radius * mm.radius, "J": traj.inertia * mm.inertia, "x2_hat0": init}
-        own.append(conditions.bounds(traj, **kw, form=form))
         ff.append(conditions.bounds(traj, **kw, form="feedforward"))
+        own.append(ff[-1] if form == "feedforward" else conditions.bounds(traj, **kw, form=form))
     return {
         NOTE_PHI: float(np.max(conditions.worst(own).phi_max)),
         NOTE_OMEGA_DOT: float(np.max(conditions.worst(ff).phi_max)),
